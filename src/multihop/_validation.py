@@ -1,0 +1,134 @@
+"""Validation helpers shared by the boundary objects (messages name the field)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .exceptions import InvalidInputError
+
+__all__ = ["as_matrix", "as_positive", "as_vector"]
+
+
+def as_matrix(
+    value: Any,
+    name: str,
+    *,
+    rows: int | None = None,
+    cols: int | None = None,
+    square: bool = False,
+) -> NDArray[np.float64]:
+    """Return ``value`` as a read-only 2-D float array, or raise a clear error.
+
+    An empty list ``[]`` is accepted as a matrix with zero rows (``cols`` gives
+    the number of columns, default 0).
+
+    Parameters
+    ----------
+    value : array_like
+        Nested lists or an array.
+    name : str
+        Field name used in the error message, e.g. ``"agents[2].C"``.
+    rows, cols : int, optional
+        Required number of rows / columns.
+    square : bool
+        Require a square matrix.
+
+    Raises
+    ------
+    InvalidInputError
+        Ragged, non-numeric, non-finite or wrongly shaped input.
+
+    Examples
+    --------
+    >>> as_matrix([[1, 2], [3, 4]], "A", square=True).shape
+    (2, 2)
+    >>> as_matrix([], "C", cols=4).shape
+    (0, 4)
+    """
+    if isinstance(value, list | tuple) and len(value) == 0:
+        arr = np.zeros((0, cols or 0))
+    else:
+        try:
+            arr = np.array(value, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise InvalidInputError(
+                f"`{name}` must be a matrix of numbers given as a list of rows of equal length;"
+                f" could not read it ({err})",
+                field=name,
+            ) from err
+        if arr.ndim == 1 and arr.size > 0 and cols is not None and arr.size == cols:
+            arr = arr.reshape(1, -1)
+        if arr.ndim != 2:
+            raise InvalidInputError(
+                f"`{name}` must be a 2-D matrix (a list of rows); got an array with"
+                f" {arr.ndim} dimension(s), shape {arr.shape}",
+                field=name,
+            )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"`{name}` contains NaN or inf; all entries must be finite", name)
+    if square and arr.shape[0] != arr.shape[1]:
+        raise InvalidInputError(
+            f"`{name}` must be square; got shape {arr.shape[0]}x{arr.shape[1]}", field=name
+        )
+    if rows is not None and arr.shape[0] != rows:
+        raise InvalidInputError(
+            f"`{name}` has {arr.shape[0]} rows; expected {rows}", field=name
+        )
+    if cols is not None and arr.shape[1] != cols:
+        raise InvalidInputError(
+            f"`{name}` has {arr.shape[1]} columns; expected {cols} (one per plant state)",
+            field=name,
+        )
+    arr = np.ascontiguousarray(arr)
+    arr.setflags(write=False)
+    return arr
+
+
+def as_vector(value: Any, name: str, *, length: int | None = None) -> NDArray[np.float64]:
+    """Return ``value`` as a read-only 1-D float array of the given length.
+
+    Examples
+    --------
+    >>> as_vector([1, 0, 1, 0], "x0", length=4)
+    array([1., 0., 1., 0.])
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InvalidInputError(f"`{name}` must be a list of numbers ({err})", field=name) from err
+    if arr.ndim != 1:
+        raise InvalidInputError(
+            f"`{name}` must be a flat list of numbers; got shape {arr.shape}", field=name
+        )
+    if length is not None and arr.size != length:
+        raise InvalidInputError(
+            f"`{name}` has length {arr.size}; expected {length}", field=name
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"`{name}` contains NaN or inf; all entries must be finite", name)
+    arr.setflags(write=False)
+    return arr
+
+
+def as_positive(value: Any, name: str, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as a finite float > 0 (or >= 0 with ``allow_zero``).
+
+    Examples
+    --------
+    >>> as_positive(0.1, "period")
+    0.1
+    """
+    try:
+        x = float(value)
+    except (TypeError, ValueError) as err:
+        raise InvalidInputError(f"`{name}` must be a number; got {value!r}", field=name) from err
+    if not math.isfinite(x):
+        raise InvalidInputError(f"`{name}` must be finite; got {x}", field=name)
+    if x < 0 or (x == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise InvalidInputError(f"`{name}` must be {bound}; got {x}", field=name)
+    return x

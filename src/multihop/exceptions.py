@@ -1,0 +1,63 @@
+"""Error hierarchy of multihop.
+
+Every error raised on purpose by the library derives from :class:`MultihopError`
+and from the builtin that describes it best, so that callers may catch either
+``multihop.MultihopError`` or the builtin (``ValueError``, ``KeyError`` ...).
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "DesignError",
+    "InvalidInputError",
+    "MultihopError",
+    "NotDetectableError",
+    "NumericalWarning",
+]
+
+
+class MultihopError(Exception):
+    """Base class of all errors raised deliberately by multihop."""
+
+
+class InvalidInputError(MultihopError, ValueError):
+    """Input with the wrong shape, type or value.
+
+    ``field`` is the dotted path of the offending input (e.g. ``agents[2].C``)
+    when it is known, else ``None``.
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+class NotDetectableError(MultihopError, ValueError):
+    """The plant is not collectively alpha-detectable over the network.
+
+    Attributes
+    ----------
+    failing : dict
+        Agent name -> tuple of the unobservable eigenvalues (at the final hop)
+        whose real part is not below ``-rate``.
+    rate : float
+        The requested rate alpha.
+    best_rate : float
+        Supremum of the rates this network can certify (``multihop.best_rate``).
+    """
+
+    def __init__(
+        self, message: str, failing: dict[str, tuple[complex, ...]], rate: float, best_rate: float
+    ) -> None:
+        super().__init__(message)
+        self.failing = failing
+        self.rate = rate
+        self.best_rate = best_rate
+
+
+class DesignError(MultihopError, ValueError):
+    """Observer gains meeting Property 1 could not be computed as requested."""
+
+
+class NumericalWarning(UserWarning):
+    """A numerical decision (rank, defective eigenvalue ...) is close to ambiguous."""

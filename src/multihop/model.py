@@ -1,0 +1,418 @@
+"""The user's specification: plant, agents, network and design request.
+
+These are frozen dataclasses validated once, in ``__post_init__``; every
+algorithm downstream may assume they are consistent.
+
+Conventions
+-----------
+* An edge ``(j, i)`` is written ``[sender, receiver]``: agent ``j`` sends its
+  estimate to agent ``i``, i.e. ``j`` is an *in-neighbour* of ``i``
+  (``j in N_i``), exactly as in the paper.
+* Self-loops are **rejected**: an agent always has its own estimate, and an
+  edge ``(i, i)`` would add nothing to the multi-hop decomposition while
+  suggesting a measurement that does not exist. Duplicate edges are rejected
+  too.
+* An agent may have no sensor (``C`` with zero rows).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._validation import as_matrix, as_positive
+from .exceptions import InvalidInputError
+
+__all__ = ["Agent", "DesignSpec", "Network", "Plant", "Scenario"]
+
+
+@dataclass(frozen=True)
+class Plant:
+    """Linear plant ``dx/dt = A x + d0``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+        State matrix.
+
+    Examples
+    --------
+    >>> Plant([[0, 1], [-1, 0]]).n
+    2
+    """
+
+    A: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        A = as_matrix(self.A, "plant.A", square=True)
+        if A.shape[0] == 0:
+            raise InvalidInputError("`plant.A` is empty; the plant needs at least one state",
+                                    "plant.A")
+        object.__setattr__(self, "A", A)
+
+    @property
+    def n(self) -> int:
+        """Number of plant states."""
+        return int(self.A.shape[0])
+
+    @classmethod
+    def from_statespace(cls, sys: Any) -> Plant:
+        """Take ``A`` of a continuous-time :class:`control.StateSpace`.
+
+        The plant of the paper has no control input: ``B`` and ``D`` are ignored
+        (the process disturbance enters every state directly).
+
+        Raises
+        ------
+        InvalidInputError
+            If ``sys`` is a discrete-time system or has no ``A`` matrix.
+        """
+        if not hasattr(sys, "A") or not hasattr(sys, "C"):
+            raise InvalidInputError("expected a control.StateSpace with A and C matrices", "plant")
+        dt = getattr(sys, "dt", 0)
+        if dt not in (0, None):
+            raise InvalidInputError(
+                f"the StateSpace plant must be continuous time (dt = 0); got dt = {dt}", "plant"
+            )
+        return cls(np.asarray(sys.A, dtype=float))
+
+
+@dataclass(frozen=True)
+class Agent:
+    """A sensing agent: a name and its output matrix ``C_i`` (m_i x n, m_i may be 0).
+
+    Examples
+    --------
+    >>> Agent("1", [[1, 0, 0, 0]]).m
+    1
+    """
+
+    name: str
+    C: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise InvalidInputError(
+                f"agent names must be non-empty strings; got {self.name!r}", "agents.name"
+            )
+        object.__setattr__(self, "C", as_matrix(self.C, f"agent '{self.name}'.C"))
+
+    @property
+    def m(self) -> int:
+        """Number of outputs of this agent's sensor."""
+        return int(self.C.shape[0])
+
+
+def agents_from_statespace(sys: Any, outputs: Mapping[str, Sequence[int]]) -> tuple[Agent, ...]:
+    """Split the outputs of a :class:`control.StateSpace` among agents.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous-time plant whose ``C`` stacks all sensors.
+    outputs : mapping
+        Agent name -> indices of the rows of ``sys.C`` that agent measures
+        (an empty list for an agent without a sensor). Order is kept.
+
+    Examples
+    --------
+    >>> import control
+    >>> sys = control.ss([[0, 1], [-1, 0]], [[0], [1]], [[1, 0], [0, 1]], 0)
+    >>> [a.m for a in agents_from_statespace(sys, {"a": [0], "b": [1], "c": []})]
+    [1, 1, 0]
+    """
+    C = np.asarray(sys.C, dtype=float)
+    agents = []
+    for name, rows in outputs.items():
+        idx = list(rows)
+        bad = [r for r in idx if not (isinstance(r, int | np.integer) and 0 <= r < C.shape[0])]
+        if bad:
+            raise InvalidInputError(
+                f"agent '{name}': output indices {bad} do not exist; the system has"
+                f" {C.shape[0]} outputs (0..{C.shape[0] - 1})",
+                f"outputs.{name}",
+            )
+        agents.append(Agent(str(name), C[idx, :] if idx else np.zeros((0, C.shape[1]))))
+    return tuple(agents)
+
+
+@dataclass(frozen=True)
+class Network:
+    """Directed communication graph and exchange period ``T``.
+
+    Parameters
+    ----------
+    edges : sequence of (sender, receiver)
+        Agent names; ``(j, i)`` means ``j`` is an in-neighbour of ``i``.
+    period : float
+        Exchange period ``T > 0`` in seconds.
+
+    Examples
+    --------
+    >>> Network([("1", "2"), ("2", "1")], 0.1).period
+    0.1
+    """
+
+    edges: tuple[tuple[str, str], ...]
+    period: float
+
+    def __post_init__(self) -> None:
+        period = as_positive(self.period, "network.period")
+        edges: list[tuple[str, str]] = []
+        for k, e in enumerate(self.edges):
+            if not isinstance(e, Sequence) or isinstance(e, str) or len(e) != 2:
+                raise InvalidInputError(
+                    f"`network.edges[{k}]` must be a pair [sender, receiver]; got {e!r}",
+                    f"network.edges[{k}]",
+                )
+            s, r = str(e[0]), str(e[1])
+            if s == r:
+                raise InvalidInputError(
+                    f"`network.edges[{k}]` = [{s!r}, {r!r}] is a self-loop; self-loops are"
+                    " rejected (an agent always has its own estimate): remove the edge",
+                    f"network.edges[{k}]",
+                )
+            if (s, r) in edges:
+                raise InvalidInputError(
+                    f"`network.edges[{k}]` = [{s!r}, {r!r}] appears twice; remove the duplicate",
+                    f"network.edges[{k}]",
+                )
+            edges.append((s, r))
+        object.__setattr__(self, "edges", tuple(edges))
+        object.__setattr__(self, "period", period)
+
+    @classmethod
+    def from_digraph(cls, graph: Any, period: float) -> Network:
+        """Build from a :class:`networkx.DiGraph` (node labels become names via ``str``).
+
+        Examples
+        --------
+        >>> import networkx as nx
+        >>> Network.from_digraph(nx.cycle_graph(3, create_using=nx.DiGraph), 0.1).edges
+        (('0', '1'), ('1', '2'), ('2', '0'))
+        """
+        if not getattr(graph, "is_directed", lambda: False)():
+            raise InvalidInputError(
+                "the network graph must be a networkx.DiGraph (directed); convert it with"
+                " graph.to_directed() if every link is two-way",
+                "network",
+            )
+        return cls(tuple((str(u), str(v)) for u, v in graph.edges()), period)
+
+    def to_digraph(self, nodes: Iterable[str] = ()) -> Any:
+        """Return the network as a :class:`networkx.DiGraph` (``nodes`` added first)."""
+        import networkx as nx
+
+        g = nx.DiGraph()
+        g.add_nodes_from(nodes)
+        g.add_edges_from(self.edges)
+        return g
+
+
+@dataclass(frozen=True)
+class DesignSpec:
+    """What the user asks of the observer.
+
+    Parameters
+    ----------
+    rate : float
+        Requested exponential rate alpha > 0.
+    local_abscissa : float, optional
+        Spectral abscissa of each local observer ``Abar_{i,0}``; default
+        ``-5 * rate`` as in the paper. Must be ``<= -rate``.
+    consensus_radius : float, optional
+        Spectral radius of each consensus matrix ``Abar_{i,r}``; must lie in
+        ``[0, exp(-rate * period)]``. Default ``exp(-2 * rate * period)``:
+        strictly inside the paper's bound so that the certified rate equals the
+        requested one (the paper's choice ``exp(-rate * period)`` produces
+        defective eigenvalues at the radius and a certified rate slightly below
+        ``rate``; pass it explicitly to reproduce the paper).
+    """
+
+    rate: float
+    local_abscissa: float | None = None
+    consensus_radius: float | None = None
+
+    def __post_init__(self) -> None:
+        rate = as_positive(self.rate, "design.rate")
+        object.__setattr__(self, "rate", rate)
+        if self.local_abscissa is not None:
+            a = float(self.local_abscissa)
+            if not math.isfinite(a) or a > -rate:
+                raise InvalidInputError(
+                    f"`design.local_abscissa` = {a} must be <= -rate = {-rate} (the local"
+                    " observers must be at least as fast as the requested rate)",
+                    "design.local_abscissa",
+                )
+            object.__setattr__(self, "local_abscissa", a)
+        if self.consensus_radius is not None:
+            b = float(self.consensus_radius)
+            if not math.isfinite(b) or b < 0:
+                raise InvalidInputError(
+                    f"`design.consensus_radius` = {b} must be >= 0", "design.consensus_radius"
+                )
+            object.__setattr__(self, "consensus_radius", b)
+
+    def resolved(self, period: float) -> DesignSpec:
+        """Return a copy with the defaults filled in and checked against ``period``."""
+        a = -5.0 * self.rate if self.local_abscissa is None else self.local_abscissa
+        bmax = math.exp(-self.rate * period)
+        b = math.exp(-2.0 * self.rate * period) if self.consensus_radius is None \
+            else self.consensus_radius
+        if b > bmax * (1 + 1e-12):
+            raise InvalidInputError(
+                f"`design.consensus_radius` = {b} must lie in [0, exp(-rate*period)] ="
+                f" [0, {bmax:.6g}]",
+                "design.consensus_radius",
+            )
+        return DesignSpec(self.rate, a, b)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Plant, agents, network and design request, checked for consistency.
+
+    Parameters
+    ----------
+    plant : Plant
+    agents : sequence of Agent
+        In order; names must be unique; every ``C_i`` has ``n`` columns.
+    network : Network
+        Edges must name existing agents.
+    design : DesignSpec
+    name : str
+        Free text.
+    simulation : object, optional
+        Simulation settings (see :mod:`multihop.scenario`); ``None`` if absent.
+
+    Examples
+    --------
+    >>> s = Scenario(Plant([[0.0]]), (Agent("a", [[1.0]]),), Network((), 0.1), DesignSpec(1.0))
+    >>> s.in_neighbours
+    ((),)
+    """
+
+    plant: Plant
+    agents: tuple[Agent, ...]
+    network: Network
+    design: DesignSpec
+    name: str = "scenario"
+    simulation: Any = None
+    index: Mapping[str, int] = field(init=False, repr=False, compare=False)
+    in_neighbours: tuple[tuple[int, ...], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        agents = tuple(self.agents)
+        if not agents:
+            raise InvalidInputError("`agents` is empty; give at least one agent", "agents")
+        n = self.plant.n
+        index: dict[str, int] = {}
+        for k, ag in enumerate(agents):
+            if not isinstance(ag, Agent):
+                raise InvalidInputError(f"`agents[{k}]` must be an Agent", f"agents[{k}]")
+            if ag.name in index:
+                raise InvalidInputError(
+                    f"`agents[{k}].name` = {ag.name!r} is a duplicate (also agents[{index[ag.name]}]);"
+                    " agent names must be unique",
+                    f"agents[{k}].name",
+                )
+            index[ag.name] = k
+            if ag.m == 0 and ag.C.shape[1] != n:
+                ag = Agent(ag.name, np.zeros((0, n)))  # `C = []`: no sensor
+                agents = (*agents[:k], ag, *agents[k + 1 :])
+            elif ag.C.shape[1] != n:
+                raise InvalidInputError(
+                    f"`agents[{k}].C` of agent {ag.name!r} has {ag.C.shape[1]} columns;"
+                    f" the plant has n = {n} states",
+                    f"agents[{k}].C",
+                )
+        nbrs: list[list[int]] = [[] for _ in agents]
+        for k, (s, r) in enumerate(self.network.edges):
+            for who, role in ((s, "sender"), (r, "receiver")):
+                if who not in index:
+                    raise InvalidInputError(
+                        f"`network.edges[{k}]` names unknown {role} {who!r}; known agents:"
+                        f" {', '.join(repr(a) for a in index)}",
+                        f"network.edges[{k}]",
+                    )
+            nbrs[index[r]].append(index[s])
+        object.__setattr__(self, "agents", agents)
+        object.__setattr__(self, "index", dict(index))
+        object.__setattr__(self, "in_neighbours", tuple(tuple(v) for v in nbrs))
+        object.__setattr__(self, "design", self.design.resolved(self.network.period))
+        if self.design.consensus_radius is not None and math.isclose(
+            self.design.consensus_radius, math.exp(-self.design.rate * self.network.period)
+        ):
+            warnings.warn(
+                "consensus_radius = exp(-rate*period) (the paper's choice) makes the"
+                " consensus eigenvalues defective along hop chains: the certified rate"
+                " will be slightly below the requested rate",
+                stacklevel=2,
+            )
+
+    @property
+    def n(self) -> int:
+        """Number of plant states."""
+        return self.plant.n
+
+    @property
+    def p(self) -> int:
+        """Number of agents."""
+        return len(self.agents)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Agent names in order."""
+        return tuple(a.name for a in self.agents)
+
+    def replace(self, **changes: Any) -> Scenario:
+        """Return a copy with fields replaced (re-validated)."""
+        kw = {
+            "plant": self.plant, "agents": self.agents, "network": self.network,
+            "design": self.design, "name": self.name, "simulation": self.simulation,
+        }
+        kw.update(changes)
+        return Scenario(**kw)
+
+    @classmethod
+    def from_statespace(
+        cls,
+        sys: Any,
+        outputs: Mapping[str, Sequence[int]],
+        graph: Any,
+        period: float,
+        rate: float,
+        *,
+        local_abscissa: float | None = None,
+        consensus_radius: float | None = None,
+        name: str = "scenario",
+    ) -> Scenario:
+        """Build a scenario from a :class:`control.StateSpace` and a networkx graph.
+
+        ``graph`` may also be a sequence of ``(sender, receiver)`` name pairs.
+
+        Examples
+        --------
+        >>> import control, networkx as nx
+        >>> sys = control.ss([[0, 1], [-1, 0]], [[0], [1]], [[1, 0], [0, 1]], 0)
+        >>> g = nx.DiGraph([("a", "b"), ("b", "a")])
+        >>> Scenario.from_statespace(sys, {"a": [0], "b": []}, g, 0.1, 1.0).p
+        2
+        """
+        network = (
+            Network.from_digraph(graph, period) if hasattr(graph, "is_directed")
+            else Network(tuple(graph), period)
+        )
+        return cls(
+            Plant.from_statespace(sys),
+            agents_from_statespace(sys, outputs),
+            network,
+            DesignSpec(rate, local_abscissa, consensus_radius),
+            name=name,
+        )
