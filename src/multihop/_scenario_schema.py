@@ -1,0 +1,298 @@
+"""Pydantic schema of the scenario TOML file, and readable messages for its errors.
+
+This module checks the *structure* of a scenario file: known keys, required
+keys, value types and finiteness. Checks that need the meaning of the values
+(shapes against ``n``, bounds that depend on the period ...) belong to
+:mod:`multihop.model` and :mod:`multihop.scenario`.
+
+The models are strict: a string is never read as a number, a float never as an
+integer and a boolean never as either; integers are accepted where a float is
+expected. TOML's ``nan`` and ``inf`` literals are rejected.
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Sequence
+from typing import Any, Literal, Union, get_args, get_origin
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from .exceptions import InvalidInputError
+
+__all__ = [
+    "ScenarioModel",
+    "allowed_keys",
+    "describe_type",
+    "format_loc",
+    "schema_child",
+    "validation_error",
+]
+
+Loc = Sequence[str | int]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+
+
+class PlantModel(_Strict):
+    """``[plant]``."""
+
+    A: list[list[float]]
+
+
+class AgentModel(_Strict):
+    """One ``[[agents]]`` table."""
+
+    name: str
+    C: list[list[float]]
+
+
+class NetworkModel(_Strict):
+    """``[network]``."""
+
+    period: float
+    edges: list[list[str]]
+
+
+class DesignModel(_Strict):
+    """``[design]``."""
+
+    rate: float
+    local_abscissa: float | None = None
+    consensus_radius: float | None = None
+
+
+class DisturbancesModel(_Strict):
+    """``[simulation.disturbances]``."""
+
+    process: float = 0.0
+    measurement: float = 0.0
+    communication: float = 0.0
+    kind: Literal["ball", "box", "gaussian"] = "ball"
+
+
+class TimingModel(_Strict):
+    """``[simulation.timing]``."""
+
+    jitter: float = 0.0
+    delay: float = 0.0
+    loss: float = 0.0
+
+
+class DropoutModel(_Strict):
+    """One ``[[simulation.dropout]]`` table."""
+
+    agent: str
+    start: float
+    stop: float
+
+
+class SimulationModel(_Strict):
+    """``[simulation]``."""
+
+    duration: float
+    x0: list[float]
+    xhat0: list[list[float]] | None = None
+    hold_step: float | None = None
+    seed: int = 0
+    timer0: float = 0.0
+    disturbances: DisturbancesModel = DisturbancesModel()
+    timing: TimingModel = TimingModel()
+    dropout: list[DropoutModel] = []
+
+
+class ScenarioModel(_Strict):
+    """The whole file."""
+
+    name: str = "scenario"
+    plant: PlantModel
+    agents: list[AgentModel]
+    network: NetworkModel
+    design: DesignModel
+    simulation: SimulationModel | None = None
+
+
+# ---------------------------------------------------------------------------
+# Walking the schema (used for error messages and for ``--set`` paths)
+# ---------------------------------------------------------------------------
+
+
+def _strip_optional(tp: Any) -> Any:
+    if get_origin(tp) in (Union, types.UnionType):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return args[0]
+    return tp
+
+
+def _is_model(tp: Any) -> bool:
+    return isinstance(tp, type) and issubclass(tp, BaseModel)
+
+
+def schema_child(tp: Any, key: str | int) -> Any:
+    """Type found under ``key`` (a field name or a list index) of type ``tp``.
+
+    Returns ``None`` when ``tp`` has no such child (unknown field, index into a
+    non-list, key into a non-table).
+
+    Examples
+    --------
+    >>> schema_child(ScenarioModel, "network").__name__
+    'NetworkModel'
+    >>> schema_child(schema_child(ScenarioModel, "agents"), 0).__name__
+    'AgentModel'
+    >>> schema_child(ScenarioModel, "nope") is None
+    True
+    """
+    tp = _strip_optional(tp)
+    if isinstance(key, int):
+        if get_origin(tp) in (list, tuple):
+            return _strip_optional(get_args(tp)[0])
+        return None
+    if _is_model(tp) and key in tp.model_fields:
+        return _strip_optional(tp.model_fields[key].annotation)
+    return None
+
+
+def schema_at(loc: Loc) -> Any:
+    """Type at ``loc`` from the root, or ``None`` if the path leaves the schema."""
+    tp: Any = ScenarioModel
+    for key in loc:
+        tp = schema_child(tp, key)
+        if tp is None:
+            return None
+    return tp
+
+
+def allowed_keys(tp: Any) -> tuple[str, ...]:
+    """Field names of a table type (empty for anything else).
+
+    Examples
+    --------
+    >>> allowed_keys(schema_at(["simulation", "timing"]))
+    ('jitter', 'delay', 'loss')
+    """
+    tp = _strip_optional(tp)
+    return tuple(tp.model_fields) if _is_model(tp) else ()
+
+
+def describe_type(tp: Any) -> str:
+    """Plain-words description of a schema type, for messages.
+
+    Examples
+    --------
+    >>> describe_type(schema_at(["agents", 0, "C"]))
+    'a matrix (a list of rows of numbers)'
+    """
+    tp = _strip_optional(tp)
+    if _is_model(tp):
+        return "a table"
+    if get_origin(tp) is Literal:
+        return "one of " + ", ".join(repr(a) for a in get_args(tp))
+    if get_origin(tp) is list:
+        inner = _strip_optional(get_args(tp)[0])
+        if inner is float:
+            return "a list of numbers"
+        if _is_model(inner):
+            return "an array of tables"
+        if get_origin(inner) is list and _strip_optional(get_args(inner)[0]) is float:
+            return "a matrix (a list of rows of numbers)"
+        if get_origin(inner) is list:
+            return "a list of [sender, receiver] pairs"
+        return "a list"
+    return {float: "a number", int: "an integer", str: "a string"}.get(tp, str(tp))
+
+
+def is_string_leaf(tp: Any) -> bool:
+    """Whether values at this schema type are strings (``str`` or a string literal)."""
+    tp = _strip_optional(tp)
+    return tp is str or get_origin(tp) is Literal
+
+
+def format_loc(loc: Loc) -> str:
+    """Dotted path of a location: ``("agents", 2, "C")`` -> ``"agents[2].C"``.
+
+    Examples
+    --------
+    >>> format_loc(("network", "edges", 1, 0))
+    'network.edges[1][0]'
+    """
+    out = ""
+    for key in loc:
+        if isinstance(key, int):
+            out += f"[{key}]"
+        else:
+            out += f".{key}" if out else str(key)
+    return out
+
+
+def _where(loc: Loc) -> str:
+    """Name of the table holding a key, for messages (``"the top level"`` at the root)."""
+    return f"`{format_loc(loc)}`" if loc else "the top level"
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+_TOML_NAMES = {
+    bool: "a boolean", int: "an integer", float: "a number", str: "a string",
+    list: "a list", dict: "a table",
+}
+
+
+def _error_text(err: Any) -> tuple[str, str]:
+    """Message (without source prefix) and dotted path for one pydantic error."""
+    loc = tuple(err["loc"])
+    path = format_loc(loc)
+    kind = err["type"]
+    value = err.get("input")
+    if kind == "extra_forbidden":
+        keys = allowed_keys(schema_at(loc[:-1]))
+        return (
+            f"unknown key `{path}`; allowed keys in {_where(loc[:-1])}: {', '.join(keys)}."
+            " Remove it or fix its spelling",
+            path,
+        )
+    expected = describe_type(schema_at(loc))
+    if kind == "missing":
+        return (
+            f"`{path}` is required but missing: add `{loc[-1]} = ...` ({expected})"
+            f" to {_where(loc[:-1])}",
+            path,
+        )
+    if kind == "finite_number":
+        return (
+            f"`{path}` = {value} is not finite; write a finite number"
+            " (TOML's nan and inf are not accepted)",
+            path,
+        )
+    got = _TOML_NAMES.get(type(value), type(value).__name__)
+    if kind == "literal_error":
+        return f"`{path}` = {_short(value)} is not allowed; expected {expected}", path
+    hint = " (remove the quotes)" if isinstance(value, str) and expected.startswith("a num") else ""
+    return f"`{path}` must be {expected}; got {got} {_short(value)}{hint}", path
+
+
+def validation_error(err: ValidationError, source: str) -> InvalidInputError:
+    """Turn a pydantic :class:`~pydantic.ValidationError` into one readable error.
+
+    The first problem is reported (with the number of further problems); its
+    ``loc`` becomes the dotted ``field`` of the :class:`InvalidInputError`.
+
+    Examples
+    --------
+    >>> try:
+    ...     ScenarioModel.model_validate({"plant": {"A": [[0]], "B": 1}})
+    ... except ValidationError as e:
+    ...     print(validation_error(e, "f.toml").field)
+    plant.B
+    """
+    errors = err.errors()
+    message, path = _error_text(errors[0])
+    more = len(errors) - 1
+    tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
+    return InvalidInputError(f"{source}: {message}{tail}", field=path)

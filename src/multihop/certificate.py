@@ -1,0 +1,249 @@
+"""ISS certificate of Theorem 1 (paper Sec. VI), computed honestly.
+
+Recipe (Proposition 1 and the proof of Theorem 1)
+-------------------------------------------------
+``V(eps, tau) = sqrt(eps^T expm(A_eps^T (T-tau)) P expm(A_eps (T-tau)) eps)``
+with ``Phi^T P Phi <= eta'^2 P``, ``Phi = expm(A_eps T) J_eps``. Then
+
+* ``c1 = sqrt(lambda_min(P)) theta1``, ``c2 = sqrt(lambda_max(P)) theta2`` with
+  ``theta2 = max_{s in [0,T]} |expm(A_eps s)|`` and
+  ``theta1 = 1 / max_{s in [0,T]} |expm(-A_eps s)|``;
+* ``M = lambda_max theta2 / (sqrt(lambda_min) theta1)`` (the paper's gradient
+  bound), ``c_C = M |R|``, ``c_D = M |S|``;
+* ``kappa = c2 / (c1 eta')``, ``gamma_C = T c_C / (c1 (1 - eta'))``,
+  ``gamma_D = c_D / (c1 (1 - eta'))``, and the certified rate is
+  ``-ln(eta') / T``.
+
+Where the paper is not honest
+-----------------------------
+*The radius.* A ``P > 0`` with ``Phi^T P Phi < eta^2 P`` (strict, as the paper
+writes) exists only for ``eta > rho(Phi)``; with ``<=`` it exists for
+``eta = rho`` only when the eigenvalues of modulus ``rho`` are semisimple. The
+paper's own example (consensus radius exactly ``exp(-alpha T)`` on every hop)
+has Jordan chains at the radius. We therefore use
+``eta' = exp(-alpha T)`` when ``rho <= exp(-alpha T) / (1 + slack)`` and
+``eta' = rho (1 + slack)`` otherwise (``slack`` default 1e-2), so the certified
+rate may be *below* the requested one; a warning says so. ``P`` is the
+solution of ``(Phi/eta')^T P (Phi/eta') - P = -I``, which then satisfies the
+strict inequality.
+
+*Max over tau on a grid.* ``theta1, theta2`` are maxima over ``[0, T]``. We
+evaluate ``|expm(B s_k)|`` on ``K`` grid points ``s_k = k h`` and bound between
+them rigorously: for ``s in [s_k, s_k + h]``,
+``|expm(B s)| <= |expm(B s_k)| exp(max(mu(B), 0) h)`` with ``mu`` the
+logarithmic 2-norm ``lambda_max((B + B^T)/2)``. The flow does not couple
+agents, so ``|expm(A_eps s)| = max_i |expm((A - W_{i,0} L_i C_i) s)|``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from .design import ObserverDesign
+from .errordyn import ErrorDynamics, error_dynamics
+
+__all__ = ["Certificate", "certify", "max_expm_norm"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Constants of the ISS bound ``|e(t)| <= kappa e^{-rate t} |e(0)| + gamma_c |d| + gamma_d |w|``.
+
+    Attributes
+    ----------
+    method : str
+        How the constants were obtained (``"paper"``: Proposition 1 / Theorem 1).
+    rate : float
+        Certified exponential rate ``-ln(eta_used) / T``.
+    requested_rate : float
+        The alpha asked for.
+    eta : float
+        Spectral radius of ``Phi`` (from its triangular structure).
+    eta_used : float
+        The ``eta'`` of the Lyapunov inequality (``>= eta``).
+    kappa, gamma_c, gamma_d : float
+        Constants of the bound (``|d|``, ``|w|``: sup over time of the
+        Euclidean norm of the stacked vectors).
+    P : ndarray
+        Lyapunov matrix (None for methods without one).
+    c1, c2, M, theta1, theta2, c_C, c_D : float
+        Intermediate constants of Proposition 1.
+    grid_points : int
+        Grid used for the maxima over ``tau`` (with the rigorous inflation).
+    notes : tuple of str
+        Human-readable remarks (e.g. why the certified rate is lower).
+    """
+
+    method: str
+    rate: float
+    requested_rate: float
+    eta: float
+    eta_used: float
+    kappa: float
+    gamma_c: float
+    gamma_d: float
+    P: Array | None
+    c1: float
+    c2: float
+    M: float
+    theta1: float
+    theta2: float
+    c_C: float
+    c_D: float
+    grid_points: int
+    notes: tuple[str, ...]
+
+    def bound(
+        self, t: float | Array, e0: float, d_inf: float = 0.0, w_inf: float = 0.0
+    ) -> float | Array:
+        """Evaluate the ISS bound at time(s) ``t`` for ``|e(0)| = e0``, ``|d|∞``, ``|w|∞``.
+
+        Examples
+        --------
+        >>> c = Certificate("x", 1.0, 1.0, 0.9, 0.9, 2.0, 3.0, 4.0, None, 1, 1, 1, 1, 1, 1, 1,
+        ...                 8, ())
+        >>> float(c.bound(0.0, 1.0, 0.1, 0.1))
+        2.7
+        """
+        t = np.asarray(t, dtype=float)
+        val = self.kappa * np.exp(-self.rate * t) * e0 + self.gamma_c * d_inf \
+            + self.gamma_d * w_inf
+        return float(val) if val.ndim == 0 else val
+
+    def as_dict(self) -> dict[str, object]:
+        """Scalars of the certificate, for JSON output."""
+        keys = ("method", "rate", "requested_rate", "eta", "eta_used", "kappa", "gamma_c",
+                "gamma_d", "c1", "c2", "M", "theta1", "theta2", "c_C", "c_D", "grid_points")
+        out: dict[str, object] = {
+            k: (v if isinstance(v, str) else float(v) if k != "grid_points" else int(v))
+            for k in keys for v in [getattr(self, k)]
+        }
+        out["notes"] = list(self.notes)
+        return out
+
+
+def max_expm_norm(B: Array, T: float, grid: int = 64) -> float:
+    """Rigorous upper bound on ``max_{s in [0, T]} |expm(B s)|_2``.
+
+    Evaluates on ``grid + 1`` points and inflates by ``exp(max(mu(B), 0) h)``,
+    ``mu`` the logarithmic 2-norm, which bounds the growth between points.
+
+    Examples
+    --------
+    >>> max_expm_norm(np.array([[-1.0]]), 1.0)
+    1.0
+    >>> round(max_expm_norm(np.array([[1.0]]), 1.0), 3) >= round(math.e, 3)
+    True
+    """
+    if B.size == 0:
+        return 1.0
+    h = T / grid
+    step = sla.expm(B * h)
+    E = np.eye(B.shape[0])
+    best = 1.0
+    for _ in range(grid):
+        E = E @ step
+        best = max(best, float(np.linalg.norm(E, 2)))
+    mu = float(np.max(np.linalg.eigvalsh((B + B.T) / 2)))
+    # E accumulates products: inflate a little for the rounding of repeated products too
+    return best * math.exp(max(mu, 0.0) * h) * (1 + 64 * grid * np.finfo(float).eps)
+
+
+def certify(
+    design: ObserverDesign,
+    *,
+    method: str = "paper",
+    slack: float = 1e-2,
+    grid: int = 64,
+    dynamics: ErrorDynamics | None = None,
+) -> Certificate:
+    """ISS certificate (Theorem 1) for a designed observer.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    method : {"paper"}
+        The recipe of Proposition 1 / Theorem 1, with the corrections in the
+        module notes.
+    slack : float
+        Relative margin above the spectral radius when it reaches the requested
+        ``exp(-rate T)`` (see the module notes).
+    grid : int
+        Grid points per period for the maxima over ``tau``.
+    dynamics : ErrorDynamics, optional
+        Reuse precomputed Lemma-1 matrices.
+
+    Returns
+    -------
+    Certificate
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop.scenario import example_scenario
+    >>> from multihop.design import design as make_design
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     cert = certify(make_design(example_scenario("paper")))
+    >>> cert.rate < cert.requested_rate   # the paper's radius is defective
+    True
+    """
+    if method != "paper":
+        raise ValueError(f"unknown certificate method {method!r}; available: 'paper'")
+    if not slack > 0:
+        raise ValueError(f"`slack` must be > 0; got {slack}")
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    T, alpha = design.period, design.rate
+    target = math.exp(-alpha * T)
+    notes: list[str] = []
+    rho = ed.eta
+    if rho * (1 + slack) <= target:
+        eta_used = target
+    else:
+        eta_used = rho * (1 + slack)
+        notes.append(
+            f"spectral radius {rho:.6g} of the monodromy is not below exp(-rate*T) ="
+            f" {target:.6g} with margin: eta' = {eta_used:.6g} is used, so the certified"
+            f" rate {-math.log(eta_used) / T:.6g} is below the requested {alpha:g}"
+        )
+    if eta_used >= 1:
+        raise ValueError(f"the error dynamics are not stable (spectral radius {rho:.6g})")
+    Phi = ed.monodromy()
+    P = sla.solve_discrete_lyapunov((Phi / eta_used).T, np.eye(ed.size))
+    P = (P + P.T) / 2
+    lam = np.linalg.eigvalsh(P)
+    lam_m, lam_M = float(lam[0]), float(lam[-1])
+    if not lam_m > 0:
+        raise ValueError(
+            "the Lyapunov matrix P is not positive definite in double precision"
+            f" (lambda_min = {lam_m:.3g}); the paper's recipe breaks down on this network")
+    sc = design.scenario
+    th2 = th_inv = 1.0
+    for i, ag in enumerate(design.decomposition.agents):
+        Acl = sc.plant.A - ag.W[0] @ design.L[i] @ sc.agents[i].C
+        th2 = max(th2, max_expm_norm(Acl, T, grid))
+        th_inv = max(th_inv, max_expm_norm(-Acl, T, grid))
+    th1 = 1.0 / th_inv
+    c1 = math.sqrt(lam_m) * th1
+    c2 = math.sqrt(lam_M) * th2
+    M = lam_M * th2 / (math.sqrt(lam_m) * th1)
+    nR = float(np.linalg.norm(ed.R, 2)) if ed.R.size else 0.0
+    nS = float(np.linalg.norm(ed.S, 2)) if ed.S.size else 0.0
+    cC, cD = M * nR, M * nS
+    rate = -math.log(eta_used) / T
+    if rate < alpha * (1 - 1e-12):
+        warnings.warn(notes[-1], stacklevel=2)
+    return Certificate(
+        method="paper", rate=rate, requested_rate=alpha, eta=rho, eta_used=eta_used,
+        kappa=c2 / (c1 * eta_used), gamma_c=T * cC / (c1 * (1 - eta_used)),
+        gamma_d=cD / (c1 * (1 - eta_used)), P=P, c1=c1, c2=c2, M=M, theta1=th1, theta2=th2,
+        c_C=cC, c_D=cD, grid_points=grid, notes=tuple(notes),
+    )

@@ -1,0 +1,344 @@
+"""Observer gains ``L_i`` and ``N_{i,j,r}`` meeting Property 1 (paper Sec. III-C, Thm. 2).
+
+Local gains
+-----------
+``Abar_{i,0} = (W_{i,0}^T A - L_i C_i) W_{i,0}``. The pair
+``(C_i W_{i,0}, W_{i,0}^T A W_{i,0})`` is observable (``O_{i,0}`` is the
+observable subspace). Redundant sensor rows are compressed first
+(``C_i W_{i,0} = U S V^T``, design on the ``rank`` independent rows, then
+``L_i = L_r U_k^T``). The default poles are real and distinct,
+``local_abscissa * (1 + 0.2 q / n_{i,0})``, ``q = 0..n_{i,0}-1``, placed with
+:func:`scipy.signal.place_poles`, which cannot repeat a pole more than
+``rank`` times. Should placement fail or miss the target, a shifted
+Riccati design is used instead: the filter ARE of
+``(Abar - a I, C)`` gives ``L`` with ``Abar - L C`` of abscissa ``< a``.
+
+Consensus gains
+---------------
+With ``E = expm(W_{i,r}^T A W_{i,r} T)``, ``Cbar_{i,r} = col_j(W_{j,r-1}^T) W_{i,r}``
+and ``Nbar = E [N_{i,j,r}]_j``, Property 1 asks for the spectral radius of
+``Abar_{i,r} = E - Nbar Cbar``. The paper's proof of Theorem 2 claims
+``Im W_{i,r} ⊆ sum_j Im W_{j,r-1}``, which is false in general. What holds,
+and what is checked here (its smallest singular value is recorded), is that
+``Cbar_{i,r}`` has full column rank. Proof: let ``Cbar x = 0`` and
+``v = W_{i,r} x``. Then ``v ⟂ Im W_{j,r-1}`` for every ``j in N_i``; and
+``v ⟂ O_{i,r-1} ⊇ O_{j,r-2}``. As ``O_{j,r-1} = O_{j,r-2} ⊕ Im W_{j,r-1}``,
+``v ⟂ O_{j,r-1}`` for all ``j``, so ``v ⟂ O_{i,r-1} + sum_j O_{j,r-1} = O_{i,r}``;
+but ``v ∈ O_{i,r}``, hence ``v = 0``.
+
+Given a target matrix ``Gamma`` (default ``consensus_radius * I``; the paper's
+choice when the radius is ``exp(-rate T)``), the minimum-norm gains reaching
+``Abar_{i,r} = Gamma`` exactly are
+
+    [N_{i,j,r}]_j = (I - E^{-1} Gamma) Cbar^+ .
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.signal as ssig
+from numpy.typing import NDArray
+
+from .decomposition import Decomposition, decompose
+from .exceptions import DesignError, InvalidInputError
+from .model import Scenario
+
+__all__ = ["ConsensusGain", "ObserverDesign", "design", "target_from_poles"]
+
+Array = NDArray[np.float64]
+
+#: relative slack with which achieved abscissae / radii are compared to the request
+PROPERTY_RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class ConsensusGain:
+    """``N_{i,j,r}``: how agent ``i`` corrects hop ``r`` from neighbour ``j``.
+
+    ``gain`` has shape ``(n_{i,r}, n_{j,r-1})``.
+    """
+
+    agent: int
+    sender: int
+    hop: int
+    gain: Array
+
+
+@dataclass(frozen=True)
+class ObserverDesign:
+    """Gains of the distributed hybrid observer and their diagnostics.
+
+    Attributes
+    ----------
+    scenario : Scenario
+    decomposition : Decomposition
+    L : tuple of ndarray
+        ``L_i``, shape ``(n_{i,0}, m_i)``, per agent.
+    N : tuple of tuple of ConsensusGain
+        Per agent, every ``N_{i,j,r}`` for ``r = 1..l_i`` and ``j in N_i``
+        (ordered by hop, then by in-neighbour).
+    local_abscissa : tuple of float
+        Achieved spectral abscissa of ``Abar_{i,0}`` (``-inf`` if ``n_{i,0}=0``).
+    consensus_radius : tuple of tuple of float
+        Achieved spectral radius of ``Abar_{i,r}``, ``r = 1..l_i`` (0 for an
+        empty hop).
+    cbar_min_sv : tuple of tuple of float
+        Smallest singular value of ``Cbar_{i,r}`` (``inf`` for an empty hop).
+    """
+
+    scenario: Scenario
+    decomposition: Decomposition
+    L: tuple[Array, ...]
+    N: tuple[tuple[ConsensusGain, ...], ...]
+    local_abscissa: tuple[float, ...]
+    consensus_radius: tuple[tuple[float, ...], ...]
+    cbar_min_sv: tuple[tuple[float, ...], ...]
+
+    @property
+    def rate(self) -> float:
+        """Requested rate alpha."""
+        return self.decomposition.rate
+
+    @property
+    def period(self) -> float:
+        """Exchange period T."""
+        return self.scenario.network.period
+
+    def gain(self, agent: str, sender: str, hop: int) -> Array:
+        """``N_{i,j,r}`` by agent names.
+
+        Raises
+        ------
+        KeyError
+            Unknown agent, ``sender`` not an in-neighbour, or hop outside ``1..l_i``.
+        """
+        idx = self.scenario.index
+        for name in (agent, sender):
+            if name not in idx:
+                raise KeyError(f"unknown agent {name!r}; known: {', '.join(idx)}")
+        for g in self.N[idx[agent]]:
+            if g.sender == idx[sender] and g.hop == hop:
+                return g.gain
+        raise KeyError(f"no gain N[{agent!r}, {sender!r}, hop {hop}]: {sender!r} is not an"
+                       f" in-neighbour of {agent!r} or hop is outside 1..l_i")
+
+    def property1(self) -> dict[str, bool]:
+        """Check Property 1 of the paper and the user's request on the achieved values.
+
+        Returns
+        -------
+        dict
+            ``"local"``: every ``Abar_{i,0}`` has abscissa ``<= -rate``;
+            ``"consensus"``: every ``Abar_{i,r}`` has radius ``<= exp(-rate T)``;
+            ``"local_request"`` / ``"consensus_request"``: the same against the
+            requested ``local_abscissa`` / ``consensus_radius``. All comparisons
+            allow a relative slack of ``PROPERTY_RTOL``.
+        """
+        spec = self.scenario.design
+        a, b = spec.local_abscissa, spec.consensus_radius
+        bmax = math.exp(-self.rate * self.period)
+        loc = list(self.local_abscissa)
+        rad = [x for row in self.consensus_radius for x in row]
+        s = PROPERTY_RTOL
+        return {
+            "local": all(x <= -self.rate + s * self.rate for x in loc),
+            "consensus": all(x <= bmax * (1 + s) for x in rad),
+            "local_request": all(x <= a + s * abs(a) for x in loc),
+            "consensus_request": all(x <= b + s * max(b, 1e-12) + 1e-12 for x in rad),
+        }
+
+    @property
+    def meets_property1(self) -> bool:
+        """True when Property 1 holds (``property1()["local"]`` and ``["consensus"]``)."""
+        p = self.property1()
+        return p["local"] and p["consensus"]
+
+
+def target_from_poles(poles: Sequence[complex]) -> Array:
+    """Real matrix with the given eigenvalues (complex ones in conjugate pairs).
+
+    Each real pole gives a 1x1 block; each pair ``a ± bj`` gives the block
+    ``[[a, b], [-b, a]]`` (a normal matrix, so its norm equals its radius).
+
+    Examples
+    --------
+    >>> np.sort_complex(np.linalg.eigvals(target_from_poles([0.5, 0.2 + 0.1j, 0.2 - 0.1j])))
+    array([0.2-0.1j, 0.2+0.1j, 0.5+0.j ])
+    """
+    poles = [complex(z) for z in poles]
+    blocks: list[Array] = []
+    used = [False] * len(poles)
+    for k, z in enumerate(poles):
+        if used[k]:
+            continue
+        used[k] = True
+        if abs(z.imag) <= 1e-12 * max(1.0, abs(z)):
+            blocks.append(np.array([[z.real]]))
+            continue
+        mate = next((q for q in range(k + 1, len(poles)) if not used[q]
+                     and abs(poles[q] - z.conjugate()) <= 1e-9 * max(1.0, abs(z))), None)
+        if mate is None:
+            raise InvalidInputError(f"pole {z} has no complex conjugate in the list", "poles")
+        used[mate] = True
+        blocks.append(np.array([[z.real, abs(z.imag)], [-abs(z.imag), z.real]]))
+    return sla.block_diag(*blocks) if blocks else np.zeros((0, 0))
+
+
+def _abscissa(M: Array) -> float:
+    return float(np.max(np.linalg.eigvals(M).real)) if M.size else -math.inf
+
+
+def _radius(M: Array) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
+
+
+def _local_gain(
+    Abar: Array, Ct: Array, a: float, poles: Sequence[complex] | None, name: str
+) -> Array:
+    """``L`` with ``eig(Abar - L Ct)`` at ``poles`` (default: spread below ``a``)."""
+    n0, m = Abar.shape[0], Ct.shape[0]
+    if n0 == 0:
+        return np.zeros((0, m))
+    U, s, _ = sla.svd(Ct, full_matrices=False)
+    k = int(np.sum(s > 1e-9 * (s[0] if s.size else 1.0)))
+    if k == 0:  # pragma: no cover - O_{i,0} nonempty implies C_i W_{i,0} != 0
+        raise DesignError(f"agent {name!r}: C_i W_i0 is zero although n_i0 = {n0}")
+    Uk = U[:, :k]
+    Cr = Uk.T @ Ct
+    target = a if poles is None else max(complex(z).real for z in poles)
+    if poles is None:
+        poles = [a * (1 + 0.2 * q / n0) for q in range(n0)]
+    elif len(poles) != n0:
+        raise InvalidInputError(
+            f"agent {name!r}: {len(poles)} local poles given; the local observer has"
+            f" n_i0 = {n0} states", f"local_poles.{name}")
+    Lr = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = ssig.place_poles(Abar.T, Cr.T, np.asarray(poles))
+        Lr = res.gain_matrix.T
+        if _abscissa(Abar - Lr @ Cr) > target + PROPERTY_RTOL * max(1.0, abs(target)):
+            Lr = None
+    except (ValueError, np.linalg.LinAlgError):
+        Lr = None
+    if Lr is None:
+        # shifted filter Riccati equation: (Abar - a I) - L Cr is Hurwitz
+        shift = Abar - (target - 1e-3 * max(1.0, abs(target))) * np.eye(n0)
+        P = sla.solve_continuous_are(shift.T, Cr.T, np.eye(n0), np.eye(k))
+        Lr = P @ Cr.T
+    return Lr @ Uk.T
+
+
+def design(
+    scenario: Scenario,
+    *,
+    decomposition: Decomposition | None = None,
+    local_poles: Mapping[str, Sequence[complex]] | None = None,
+    consensus_targets: Mapping[tuple[str, int], Array] | None = None,
+) -> ObserverDesign:
+    """Design ``L_i`` and ``N_{i,j,r}`` meeting Property 1 at the requested values.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    decomposition : Decomposition, optional
+        Reuse an existing decomposition (default: ``decompose(scenario)``).
+    local_poles : mapping, optional
+        Agent name -> the ``n_{i,0}`` poles of ``Abar_{i,0}``.
+    consensus_targets : mapping, optional
+        ``(agent name, hop)`` -> target ``Abar_{i,r}`` (``n_{i,r}`` square); use
+        :func:`target_from_poles` to give poles instead.
+
+    Returns
+    -------
+    ObserverDesign
+
+    Raises
+    ------
+    NotDetectableError
+        The network cannot estimate the state at the requested rate.
+    DesignError
+        ``Cbar_{i,r}`` is numerically rank deficient (should not happen).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop.scenario import example_scenario
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     obs = design(example_scenario("paper"))
+    >>> obs.meets_property1
+    True
+    >>> [round(x, 6) for x in obs.local_abscissa]
+    [-5.0, -5.0, -5.0, -5.0]
+    """
+    dec = decompose(scenario) if decomposition is None else decomposition
+    A, T = scenario.plant.A, scenario.network.period
+    spec = scenario.design
+    local_poles = dict(local_poles or {})
+    targets = dict(consensus_targets or {})
+    for key in [*local_poles, *(k[0] for k in targets)]:
+        if key not in scenario.index:
+            raise InvalidInputError(f"gain request names unknown agent {key!r}", "design")
+    Ls, Ns, absc, radii, svs = [], [], [], [], []
+    for i, ag in enumerate(dec.agents):
+        C_i = scenario.agents[i].C
+        W0 = ag.W[0]
+        Abar0 = W0.T @ A @ W0
+        L = _local_gain(Abar0, C_i @ W0, spec.local_abscissa, local_poles.get(ag.name), ag.name)
+        Ls.append(_ro(L))
+        absc.append(_abscissa(Abar0 - L @ C_i @ W0))
+        gains, rad, sv = [], [], []
+        nbrs = scenario.in_neighbours[i]
+        for r in range(1, ag.hops + 1):
+            Wr = ag.W[r]
+            nr = Wr.shape[1]
+            blocks = [dec.agents[j].W[r - 1] for j in nbrs]
+            widths = [b.shape[1] for b in blocks]
+            if nr == 0:
+                gains += [ConsensusGain(i, j, r, _ro(np.zeros((0, w))))
+                          for j, w in zip(nbrs, widths, strict=True)]
+                rad.append(0.0)
+                sv.append(math.inf)
+                continue
+            Cbar = np.vstack([b.T @ Wr for b in blocks]) if blocks else np.zeros((0, nr))
+            s = sla.svdvals(Cbar) if Cbar.size else np.zeros(1)
+            smin = float(s[nr - 1]) if s.size >= nr else 0.0
+            if smin <= 1e-9 * max(1.0, float(s[0])):
+                raise DesignError(
+                    f"agent {ag.name!r} hop {r}: Cbar has rank below {nr} (smallest singular"
+                    f" value {smin:.3g}); the consensus gains cannot be designed")
+            E = sla.expm(Wr.T @ A @ Wr * T)
+            Gamma = targets.get((ag.name, r))
+            if Gamma is None:
+                Gamma = spec.consensus_radius * np.eye(nr)
+            Gamma = np.asarray(Gamma, dtype=float)
+            if Gamma.shape != (nr, nr):
+                raise InvalidInputError(
+                    f"consensus target for agent {ag.name!r} hop {r} has shape {Gamma.shape};"
+                    f" expected ({nr}, {nr})", f"consensus_targets.{ag.name}.{r}")
+            Nstack = (np.eye(nr) - np.linalg.solve(E, Gamma)) @ np.linalg.pinv(Cbar)
+            off = np.cumsum([0, *widths])
+            for k, j in enumerate(nbrs):
+                gains.append(ConsensusGain(i, j, r, _ro(Nstack[:, off[k]:off[k + 1]])))
+            Abar = E @ (np.eye(nr) - Nstack @ Cbar)
+            rad.append(_radius(Abar))
+            sv.append(smin)
+        Ns.append(tuple(gains))
+        radii.append(tuple(rad))
+        svs.append(tuple(sv))
+    return ObserverDesign(scenario, dec, tuple(Ls), tuple(Ns), tuple(absc), tuple(radii),
+                          tuple(svs))
+
+
+def _ro(a: Array) -> Array:
+    a = np.ascontiguousarray(a, dtype=float)
+    a.setflags(write=False)
+    return a
