@@ -25,6 +25,8 @@ __all__ = [
     "allowed_keys",
     "describe_type",
     "format_loc",
+    "is_string_leaf",
+    "schema_at",
     "schema_child",
     "validation_error",
 ]
@@ -230,12 +232,20 @@ def format_loc(loc: Loc) -> str:
 
 def _where(loc: Loc) -> str:
     """Name of the table holding a key, for messages (``"the top level"`` at the root)."""
-    return f"`{format_loc(loc)}`" if loc else "the top level"
+    return f"`{format_loc(loc)}`" if loc else "the top level of the file"
 
 
 def _short(value: Any, limit: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _quoted_number(value: Any) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return isinstance(value, str)
 
 
 _TOML_NAMES = {
@@ -253,17 +263,20 @@ def _error_text(err: Any) -> tuple[str, str]:
     if kind == "extra_forbidden":
         keys = allowed_keys(schema_at(loc[:-1]))
         return (
-            f"unknown key `{path}`; allowed keys in {_where(loc[:-1])}: {', '.join(keys)}."
+            f"unknown key `{path}`; allowed keys at {_where(loc[:-1])}: {', '.join(keys)}."
             " Remove it or fix its spelling",
             path,
         )
-    expected = describe_type(schema_at(loc))
+    tp = schema_at(loc)
+    expected = describe_type(tp)
     if kind == "missing":
-        return (
-            f"`{path}` is required but missing: add `{loc[-1]} = ...` ({expected})"
-            f" to {_where(loc[:-1])}",
-            path,
-        )
+        if _is_model(tp):
+            fix = f"add a [{path}] table"
+        elif get_origin(tp) is list and _is_model(_strip_optional(get_args(tp)[0])):
+            fix = f"add one [[{path}]] table per entry"
+        else:
+            fix = f"add `{loc[-1]} = ...` ({expected}) to {_where(loc[:-1])}"
+        return f"`{path}` is required but missing: {fix}", path
     if kind == "finite_number":
         return (
             f"`{path}` = {value} is not finite; write a finite number"
@@ -273,7 +286,7 @@ def _error_text(err: Any) -> tuple[str, str]:
     got = _TOML_NAMES.get(type(value), type(value).__name__)
     if kind == "literal_error":
         return f"`{path}` = {_short(value)} is not allowed; expected {expected}", path
-    hint = " (remove the quotes)" if isinstance(value, str) and expected.startswith("a num") else ""
+    hint = " (remove the quotes)" if _quoted_number(value) and "number" in expected else ""
     return f"`{path}` must be {expected}; got {got} {_short(value)}{hint}", path
 
 
@@ -291,7 +304,8 @@ def validation_error(err: ValidationError, source: str) -> InvalidInputError:
     ...     print(validation_error(e, "f.toml").field)
     plant.B
     """
-    errors = err.errors()
+    # An unknown key is often a misspelt required one: report it first.
+    errors = sorted(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
     message, path = _error_text(errors[0])
     more = len(errors) - 1
     tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""

@@ -232,7 +232,7 @@ def best_rate(scenario: Scenario, *, rtol: float = DEFAULT_RTOL) -> float:
 
 
 def _best_rate(st: _HopState) -> float:
-    return min(-_slowest(u[-1]) for u in st.unobs)
+    return min(-_slowest(u[-1]) for u in st.unobs) + 0.0  # + 0.0: no '-0'
 
 
 def decompose(

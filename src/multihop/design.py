@@ -49,7 +49,7 @@ from .decomposition import Decomposition, decompose
 from .exceptions import DesignError, InvalidInputError
 from .model import Scenario
 
-__all__ = ["ConsensusGain", "ObserverDesign", "design", "target_from_poles"]
+__all__ = ["ConsensusGain", "ObserverDesign", "assemble_design", "design", "target_from_poles"]
 
 Array = NDArray[np.float64]
 
@@ -199,7 +199,8 @@ def _radius(M: Array) -> float:
 
 
 def _local_gain(
-    Abar: Array, Ct: Array, a: float, poles: Sequence[complex] | None, name: str
+    Abar: Array, Ct: Array, a: float, poles: Sequence[complex] | None, name: str,
+    rate_bound: float,
 ) -> Array:
     """``L`` with ``eig(Abar - L Ct)`` at ``poles`` (default: spread below ``a``)."""
     n0, m = Abar.shape[0], Ct.shape[0]
@@ -212,6 +213,11 @@ def _local_gain(
     Uk = U[:, :k]
     Cr = Uk.T @ Ct
     target = a if poles is None else max(complex(z).real for z in poles)
+    if poles is not None and target > rate_bound:
+        raise InvalidInputError(
+            f"agent {name!r}: local pole with real part {target:g} is slower than -rate ="
+            f" {rate_bound:g}; Property 1 needs every local pole at or left of -rate",
+            f"local_poles.{name}")
     if poles is None:
         poles = [a * (1 + 0.2 * q / n0) for q in range(n0)]
     elif len(poles) != n0:
@@ -287,31 +293,27 @@ def design(
     for key in [*local_poles, *(k[0] for k in targets)]:
         if key not in scenario.index:
             raise InvalidInputError(f"gain request names unknown agent {key!r}", "design")
-    Ls, Ns, absc, radii, svs = [], [], [], [], []
+    Ls: list[Array] = []
+    Ns: list[tuple[ConsensusGain, ...]] = []
     for i, ag in enumerate(dec.agents):
-        C_i = scenario.agents[i].C
         W0 = ag.W[0]
-        Abar0 = W0.T @ A @ W0
-        L = _local_gain(Abar0, C_i @ W0, spec.local_abscissa, local_poles.get(ag.name), ag.name)
-        Ls.append(_ro(L))
-        absc.append(_abscissa(Abar0 - L @ C_i @ W0))
-        gains, rad, sv = [], [], []
+        Ls.append(_ro(_local_gain(W0.T @ A @ W0, scenario.agents[i].C @ W0,
+                                  spec.local_abscissa, local_poles.get(ag.name), ag.name,
+                                  -spec.rate)))
+        gains: list[ConsensusGain] = []
         nbrs = scenario.in_neighbours[i]
         for r in range(1, ag.hops + 1):
             Wr = ag.W[r]
             nr = Wr.shape[1]
             blocks = [dec.agents[j].W[r - 1] for j in nbrs]
             widths = [b.shape[1] for b in blocks]
+            Cbar = _cbar(blocks, Wr)
             if nr == 0:
                 gains += [ConsensusGain(i, j, r, _ro(np.zeros((0, w))))
                           for j, w in zip(nbrs, widths, strict=True)]
-                rad.append(0.0)
-                sv.append(math.inf)
                 continue
-            Cbar = np.vstack([b.T @ Wr for b in blocks]) if blocks else np.zeros((0, nr))
-            s = sla.svdvals(Cbar) if Cbar.size else np.zeros(1)
-            smin = float(s[nr - 1]) if s.size >= nr else 0.0
-            if smin <= 1e-9 * max(1.0, float(s[0])):
+            smin = _min_sv(Cbar, nr)
+            if smin <= 1e-9 * max(1.0, float(np.linalg.norm(Cbar, 2))):
                 raise DesignError(
                     f"agent {ag.name!r} hop {r}: Cbar has rank below {nr} (smallest singular"
                     f" value {smin:.3g}); the consensus gains cannot be designed")
@@ -328,14 +330,55 @@ def design(
             off = np.cumsum([0, *widths])
             for k, j in enumerate(nbrs):
                 gains.append(ConsensusGain(i, j, r, _ro(Nstack[:, off[k]:off[k + 1]])))
-            Abar = E @ (np.eye(nr) - Nstack @ Cbar)
-            rad.append(_radius(Abar))
-            sv.append(smin)
         Ns.append(tuple(gains))
+    return assemble_design(scenario, dec, tuple(Ls), tuple(Ns))
+
+
+def _cbar(blocks: Sequence[Array], Wr: Array) -> Array:
+    """``Cbar_{i,r} = col_j(W_{j,r-1}^T) W_{i,r}``."""
+    return np.vstack([b.T @ Wr for b in blocks]) if blocks else np.zeros((0, Wr.shape[1]))
+
+
+def _min_sv(Cbar: Array, nr: int) -> float:
+    s = sla.svdvals(Cbar) if Cbar.size else np.zeros(0)
+    return float(s[nr - 1]) if s.size >= nr else 0.0
+
+
+def assemble_design(
+    scenario: Scenario,
+    decomposition: Decomposition,
+    L: tuple[Array, ...],
+    N: tuple[tuple[ConsensusGain, ...], ...],
+) -> ObserverDesign:
+    """Wrap given gains into an :class:`ObserverDesign`, computing its diagnostics.
+
+    The achieved abscissae, radii and ``Cbar`` singular values are computed
+    from the gains themselves (not from the targets), so a design read back
+    from a file is checked exactly like a freshly computed one.
+    """
+    A, T = scenario.plant.A, scenario.network.period
+    absc, radii, svs = [], [], []
+    for i, ag in enumerate(decomposition.agents):
+        W0 = ag.W[0]
+        absc.append(_abscissa(W0.T @ A @ W0 - L[i] @ scenario.agents[i].C @ W0))
+        rad, sv = [], []
+        for r in range(1, ag.hops + 1):
+            Wr = ag.W[r]
+            nr = Wr.shape[1]
+            if nr == 0:
+                rad.append(0.0)
+                sv.append(math.inf)
+                continue
+            hop_gains = [g for g in N[i] if g.hop == r]
+            blocks = [decomposition.agents[g.sender].W[r - 1] for g in hop_gains]
+            Cbar = _cbar(blocks, Wr)
+            Nstack = np.hstack([g.gain for g in hop_gains]) if hop_gains else np.zeros((nr, 0))
+            E = sla.expm(Wr.T @ A @ Wr * T)
+            rad.append(_radius(E @ (np.eye(nr) - Nstack @ Cbar)))
+            sv.append(_min_sv(Cbar, nr))
         radii.append(tuple(rad))
         svs.append(tuple(sv))
-    return ObserverDesign(scenario, dec, tuple(Ls), tuple(Ns), tuple(absc), tuple(radii),
-                          tuple(svs))
+    return ObserverDesign(scenario, decomposition, L, N, tuple(absc), tuple(radii), tuple(svs))
 
 
 def _ro(a: Array) -> Array:

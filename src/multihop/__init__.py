@@ -1,0 +1,58 @@
+"""multihop: distributed hybrid observers with multi-hop decomposition.
+
+Design, certify and simulate the observer of Bertollo, Millán, Orihuela,
+Seuret and Zaccarian, "Distributed hybrid observer with prescribed convergence
+rate for a linear plant using multi-hop decomposition".
+
+The flat API::
+
+    scenario = multihop.load_scenario("paper.toml")
+    dec = multihop.decompose(scenario)
+    obs = multihop.design(scenario)
+    cert = multihop.certify(obs)
+"""
+
+from __future__ import annotations
+
+from .certificate import Certificate, certify
+from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
+from .design import ConsensusGain, ObserverDesign, design, target_from_poles
+from .errordyn import ErrorDynamics, error_dynamics
+from .exceptions import (
+    DesignError,
+    InvalidInputError,
+    MultihopError,
+    NotDetectableError,
+    NumericalWarning,
+)
+from .io import load_design, save_design
+from .model import Agent, DesignSpec, Network, Plant, Scenario
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Agent",
+    "AgentDecomposition",
+    "Certificate",
+    "ConsensusGain",
+    "Decomposition",
+    "DesignError",
+    "DesignSpec",
+    "ErrorDynamics",
+    "InvalidInputError",
+    "MultihopError",
+    "Network",
+    "NotDetectableError",
+    "NumericalWarning",
+    "ObserverDesign",
+    "Plant",
+    "Scenario",
+    "best_rate",
+    "certify",
+    "decompose",
+    "design",
+    "error_dynamics",
+    "load_design",
+    "save_design",
+    "target_from_poles",
+]

@@ -1,0 +1,252 @@
+"""Files: the design JSON format and atomic writes.
+
+Design file (``"format": "multihop-design-1"``)::
+
+    {"format": "multihop-design-1", "scenario": NAME, "n": 4, "period": 0.1, "rate": 1.0,
+     "agents": [{"name": "1", "hops": 1,
+                 "W": [W_0, ..., W_{hops+1}],   # each n rows of n_{i,r} numbers
+                 "L": L,                         # n_{i,0} rows of m_i numbers; [] if n_{i,0}=0
+                 "N": [{"hop": r, "from": "4", "gain": N_ijr}, ...]},   # n_{i,r} x n_{j,r-1}
+                ...]}
+
+Agents are in scenario order. Reading a design back checks it against the
+scenario (dimensions, agent names, rate, period, in-neighbours) and checks
+that every ``W_i`` is orthogonal, then recomputes all diagnostics from the
+gains, so the observer read back is the one that was written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .decomposition import AgentDecomposition, Decomposition
+from .design import ConsensusGain, ObserverDesign, assemble_design
+from .exceptions import InvalidInputError
+from .model import Scenario
+
+__all__ = ["DESIGN_FORMAT", "atomic_write", "design_from_dict", "design_to_dict",
+           "load_design", "save_design"]
+
+DESIGN_FORMAT = "multihop-design-1"
+
+Array = NDArray[np.float64]
+
+
+def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None], *,
+                 force: bool = True) -> Path:
+    """Write ``path`` through a temporary file in the same folder, then rename it.
+
+    A failed or interrupted ``write`` never leaves a truncated file at ``path``
+    (an existing file there is kept as it was).
+
+    Parameters
+    ----------
+    path : path-like
+        Destination. Its folder must exist.
+    write : callable
+        Called with the temporary path; must create that file.
+    force : bool
+        If False, refuse to replace an existing file.
+
+    Raises
+    ------
+    InvalidInputError
+        Missing folder, or existing file without ``force``.
+    """
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InvalidInputError(
+            f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist; create it first",
+            "output")
+    if path.exists() and not force:
+        raise InvalidInputError(
+            f"{str(path)!r} exists; pass --force to overwrite it", "output")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".tmp",
+                               dir=folder)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        write(tmp_path)
+        os.replace(tmp_path, path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _rows(a: Array) -> list[list[float]]:
+    return [[float(x) for x in row] for row in np.asarray(a)]
+
+
+def design_to_dict(design: ObserverDesign) -> dict[str, Any]:
+    """The design as a JSON-ready dict (format ``multihop-design-1``)."""
+    sc = design.scenario
+    agents = []
+    for i, ag in enumerate(design.decomposition.agents):
+        agents.append({
+            "name": ag.name,
+            "hops": ag.hops,
+            "W": [_rows(w) for w in ag.W],
+            "L": _rows(design.L[i]) if design.L[i].shape[0] else [],
+            "N": [{"hop": g.hop, "from": sc.agents[g.sender].name, "gain": _rows(g.gain)}
+                  for g in design.N[i]],
+        })
+    return {"format": DESIGN_FORMAT, "scenario": sc.name, "n": sc.n,
+            "period": sc.network.period, "rate": design.rate, "agents": agents}
+
+
+def save_design(design: ObserverDesign, path: str | os.PathLike[str], *,
+                force: bool = True) -> Path:
+    """Write the design JSON atomically."""
+    text = json.dumps(design_to_dict(design), indent=1)
+    return atomic_write(path, lambda p: p.write_text(text + "\n"), force=force)
+
+
+def _matrix(value: Any, rows: int, cols: int, where: str) -> Array:
+    if rows == 0 or cols == 0:
+        if isinstance(value, list) and (value == [] or all(v == [] for v in value)) and (
+            len(value) in (0, rows)
+        ):
+            return np.zeros((rows, cols))
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InvalidInputError(f"{where}: not a matrix of numbers ({err})", where) from err
+    if a.shape != (rows, cols):
+        raise InvalidInputError(f"{where}: shape {a.shape}; expected ({rows}, {cols})", where)
+    if not np.all(np.isfinite(a)):
+        raise InvalidInputError(f"{where}: contains NaN or inf", where)
+    a.setflags(write=False)
+    return a
+
+
+def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> ObserverDesign:
+    """Rebuild an :class:`ObserverDesign` from :func:`design_to_dict` output.
+
+    Raises
+    ------
+    InvalidInputError
+        Wrong format, a design made for another scenario, or corrupted content.
+    """
+    def bad(msg: str, field: str) -> InvalidInputError:
+        return InvalidInputError(f"{source}: {msg}", field)
+
+    if not isinstance(data, dict) or data.get("format") != DESIGN_FORMAT:
+        got = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise bad(f"not a multihop design file (format {got!r}; expected {DESIGN_FORMAT!r})",
+                  "format")
+    for key in ("n", "period", "rate", "agents"):
+        if key not in data:
+            raise bad(f"missing key {key!r}", key)
+    n = scenario.n
+    if data["n"] != n:
+        raise bad(f"made for a plant with n = {data['n']} states; this scenario has n = {n}:"
+                  " the design belongs to another scenario, run `multihop design` again", "n")
+    for key, mine in (("period", scenario.network.period), ("rate", scenario.design.rate)):
+        if not isinstance(data[key], int | float) or not math.isclose(
+                float(data[key]), mine, rel_tol=1e-12):
+            raise bad(f"made for {key} = {data[key]}; this scenario has {key} = {mine}: run"
+                      " `multihop design` again", key)
+    agents = data["agents"]
+    names = [a.get("name") if isinstance(a, dict) else None for a in agents] \
+        if isinstance(agents, list) else None
+    if names != list(scenario.names):
+        raise bad(f"agents {names} differ from the scenario's {list(scenario.names)}: the"
+                  " design belongs to another scenario", "agents")
+    decs: list[AgentDecomposition] = []
+    Ls: list[Array] = []
+    Ns: list[tuple[ConsensusGain, ...]] = []
+    for i, a in enumerate(agents):
+        f = f"agents[{i}]"
+        hops = a.get("hops")
+        W_in = a.get("W")
+        if not isinstance(hops, int) or hops < 0 or not isinstance(W_in, list) \
+                or len(W_in) != hops + 2:
+            raise bad(f"{f}: `hops` must be an integer >= 0 and `W` a list of hops + 2 matrices",
+                      f"{f}.W")
+        Ws = []
+        for r, w in enumerate(W_in):
+            cols = len(w[0]) if isinstance(w, list) and w and isinstance(w[0], list) else 0
+            Ws.append(_matrix(w, n, cols, f"{source}: {f}.W[{r}]"))
+        Wi = np.hstack(Ws)
+        if Wi.shape != (n, n) or not np.allclose(Wi.T @ Wi, np.eye(n), atol=1e-8):
+            raise bad(f"{f}.W: the bases do not form an orthogonal n x n matrix (corrupted"
+                      " file?)", f"{f}.W")
+        dims = [w.shape[1] for w in Ws]
+        A = scenario.plant.A
+        Wl = Ws[-1]
+        eigs = np.linalg.eigvals(Wl.T @ A @ Wl) if Wl.shape[1] else np.zeros(0, complex)
+        slow = float(np.max(eigs.real)) if eigs.size else -math.inf
+        decs.append(AgentDecomposition(
+            name=scenario.names[i], index=i, hops=hops, W=tuple(Ws),
+            observable_dims=tuple(int(x) for x in np.cumsum(dims[:-1])),
+            unobservable_eigenvalues=eigs.astype(complex), margin=-slow - float(data["rate"]),
+            decisions=()))
+        m = scenario.agents[i].m
+        Ls.append(_matrix(a.get("L", []), dims[0], m, f"{source}: {f}.L"))
+        gains = []
+        Nin = a.get("N", [])
+        if not isinstance(Nin, list):
+            raise bad(f"{f}.N must be a list", f"{f}.N")
+        for k, g in enumerate(Nin):
+            fg = f"{f}.N[{k}]"
+            if not isinstance(g, dict) or g.get("from") not in scenario.index:
+                raise bad(f"{fg}: `from` must name an agent", fg)
+            j = scenario.index[g["from"]]
+            r = g.get("hop")
+            if j not in scenario.in_neighbours[i]:
+                raise bad(f"{fg}: {g['from']!r} is not an in-neighbour of {a['name']!r} in this"
+                          " scenario's network: the design belongs to another network", fg)
+            if not isinstance(r, int) or not 1 <= r <= hops:
+                raise bad(f"{fg}: hop {r!r} outside 1..{hops}", fg)
+            gains.append((r, j, g.get("gain")))
+        Ns.append(tuple((r, j, gain) for r, j, gain in gains))  # shapes checked below
+        Ls[-1].setflags(write=False)
+    decomposition = Decomposition(scenario, float(data["rate"]), tuple(decs), math.nan, 0.0)
+    N_final = []
+    for i, gains in enumerate(Ns):
+        out = []
+        for r, j, gain in gains:
+            rows = decs[i].dims[r]
+            cols = decs[j].dims[r - 1] if r - 1 < len(decs[j].dims) else 0
+            out.append(ConsensusGain(i, j, r, _matrix(
+                gain, rows, cols, f"{source}: agents[{i}].N(hop {r}, from {scenario.names[j]})")))
+        expected = {(r, j) for r in range(1, decs[i].hops + 1) for j in scenario.in_neighbours[i]}
+        if {(g.hop, g.sender) for g in out} != expected or len(out) != len(expected):
+            raise bad(f"agents[{i}].N: expected one gain per hop 1..{decs[i].hops} and"
+                      " in-neighbour", f"agents[{i}].N")
+        N_final.append(tuple(sorted(out, key=lambda g: (g.hop, scenario.in_neighbours[i]
+                                                        .index(g.sender)))))
+    return assemble_design(scenario, decomposition, tuple(Ls), tuple(N_final))
+
+
+def load_design(path: str | os.PathLike[str], scenario: Scenario) -> ObserverDesign:
+    """Read a design JSON written by :func:`save_design` and check it against ``scenario``.
+
+    Raises
+    ------
+    InvalidInputError
+        Missing or unreadable file, invalid JSON, or a design for another scenario.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise InvalidInputError(f"cannot read design file {str(path)!r}: {err.strerror}",
+                                "design") from err
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InvalidInputError(f"{path}: invalid JSON at line {err.lineno} column {err.colno}:"
+                                f" {err.msg} (corrupted design file?)", "design") from err
+    return design_from_dict(data, scenario, source=str(path))

@@ -1,0 +1,44 @@
+"""Independent reference computations used by several test modules."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.linalg as sla
+
+from multihop import NotDetectableError, design
+
+
+def design_or_none(sc):
+    """Design for a random scenario, or None when it is not detectable."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return design(sc)
+    except NotDetectableError:
+        return None
+
+
+def observer_period(obs, x, xhat):
+    """Advance plant and observers by one noise-free period, then apply the jump.
+
+    Written straight from eqs. (7)-(8) of the paper with the 2n-state
+    [x; xhat_i] flow of each agent: independent of multihop.errordyn.
+    """
+    sc = obs.scenario
+    A, T = sc.plant.A, sc.network.period
+    n = sc.n
+    new = np.empty_like(xhat)
+    for i, ag in enumerate(obs.decomposition.agents):
+        K = ag.W[0] @ obs.L[i] @ sc.agents[i].C
+        F = np.block([[A, np.zeros((n, n))], [K, A - K]])
+        z = sla.expm(F * T) @ np.concatenate([x, xhat[i]])
+        new[i] = z[n:]
+        x_next = z[:n]
+    out = new.copy()
+    for i, ag in enumerate(obs.decomposition.agents):
+        for g in obs.N[i]:
+            Wj = obs.decomposition.agents[g.sender].W[g.hop - 1]
+            out[i] += ag.W[g.hop] @ g.gain @ Wj.T @ (new[g.sender] - new[i])
+    return x_next, out

@@ -1,0 +1,139 @@
+"""Theorem 1: the certificate's bound along exact propagations of the error."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from helpers import design_or_none
+from hypothesis import given
+from strategies import scenarios
+
+from multihop import certify, design, error_dynamics
+from multihop.certificate import max_expm_norm
+from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+
+PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
+RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
+
+
+def paper_design(radius=None):
+    agents = tuple(Agent(str(i + 1), np.eye(4)[i : i + 1]) for i in range(4))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sc = Scenario(Plant(PAPER_A), agents, Network(RING, 0.1),
+                      DesignSpec(1.0, local_abscissa=-5.0, consensus_radius=radius))
+        return design(sc)
+
+
+def propagate(ed, eps0, periods, substeps, d_draw=None, w_draw=None):
+    """Exact hybrid propagation with Lemma 1's matrices; disturbances held per substep.
+
+    Returns the times and |eps| at every substep, both just before and after jumps.
+    """
+    T = ed.design.period
+    h = T / substeps
+    ne, nd = ed.R.shape
+    aug = np.zeros((ne + nd, ne + nd))
+    aug[:ne, :ne] = ed.A_eps
+    aug[:ne, ne:] = ed.R
+    F = sla.expm(aug * h)
+    Ad, Bd = F[:ne, :ne], F[:ne, ne:]
+    eps = eps0.copy()
+    ts, norms = [0.0], [np.linalg.norm(eps)]
+    t = 0.0
+    for _ in range(periods):
+        for _ in range(substeps):
+            d = d_draw() if d_draw is not None else np.zeros(nd)
+            eps = Ad @ eps + Bd @ d
+            t += h
+            ts.append(t)
+            norms.append(np.linalg.norm(eps))
+        w = w_draw() if w_draw is not None else np.zeros(ed.S.shape[1])
+        eps = ed.J_eps @ eps + ed.S @ w
+        ts.append(t)
+        norms.append(np.linalg.norm(eps))
+    return np.array(ts), np.array(norms)
+
+
+def ball(rng, dim, radius):
+    if dim == 0:
+        return np.zeros(0)
+    v = rng.standard_normal(dim)
+    return v / np.linalg.norm(v) * radius * rng.uniform() ** (1 / dim)
+
+
+def test_paper_certificate_values_and_rate():
+    obs = paper_design(radius=math.exp(-0.1))
+    with pytest.warns(UserWarning, match="below the requested"):
+        cert = certify(obs)
+    assert cert.eta == pytest.approx(math.exp(-0.1), rel=1e-12)
+    assert cert.eta_used > cert.eta
+    assert cert.rate < 1.0
+    assert cert.rate == pytest.approx(-math.log(cert.eta_used) / 0.1)
+    # the paper's formulas, recomputed from the intermediate constants
+    assert cert.kappa == pytest.approx(cert.c2 / cert.c1 * math.exp(cert.rate * 0.1))
+    ed = error_dynamics(obs)
+    assert cert.gamma_c == pytest.approx(
+        cert.M * np.linalg.norm(ed.R, 2) * 0.1 / (cert.c1 * (1 - cert.eta_used)))
+    assert cert.gamma_d == pytest.approx(
+        cert.M * np.linalg.norm(ed.S, 2) / (cert.c1 * (1 - cert.eta_used)))
+    lam = np.linalg.eigvalsh(cert.P)
+    assert cert.M == pytest.approx(lam[-1] * cert.theta2 / (math.sqrt(lam[0]) * cert.theta1))
+    # Lyapunov inequality of Proposition 1 (iv)
+    Phi = ed.monodromy()
+    gap = cert.eta_used**2 * cert.P - Phi.T @ cert.P @ Phi
+    assert np.linalg.eigvalsh((gap + gap.T) / 2)[0] > 0
+
+
+def test_default_radius_certifies_requested_rate():
+    cert = certify(paper_design())
+    assert cert.rate == pytest.approx(1.0)
+    assert cert.notes == ()
+
+
+def test_max_expm_norm_bounds_a_fine_grid():
+    rng = np.random.default_rng(3)
+    B = rng.standard_normal((5, 5))
+    fine = max(np.linalg.norm(sla.expm(B * s), 2) for s in np.linspace(0, 0.7, 2001))
+    bound = max_expm_norm(B, 0.7, grid=16)
+    assert fine <= bound <= fine * 1.5
+
+
+@pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
+def test_paper_bound_holds_with_and_without_disturbances(radius):
+    obs = paper_design(radius)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cert = certify(obs)
+    ed = error_dynamics(obs)
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        eps0 = rng.standard_normal(ed.size)
+        ts, norms = propagate(ed, eps0, periods=40, substeps=10)
+        assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0)) * (1 + 1e-9))
+        dd, ww = 0.04, 0.02
+        ts, norms = propagate(ed, eps0, 40, 10, lambda: ball(rng, ed.R.shape[1], dd),
+                              lambda: ball(rng, ed.S.shape[1], ww))
+        assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), dd, ww))
+
+
+@given(scenarios(max_agents=4))
+def test_random_bound_holds(sc):
+    obs = design_or_none(sc)
+    if obs is None:
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cert = certify(obs)
+    assert cert.rate >= sc.design.rate * (1 - 1e-9)  # default radius keeps the rate
+    ed = error_dynamics(obs)
+    rng = np.random.default_rng(0)
+    eps0 = rng.standard_normal(ed.size)
+    ts, norms = propagate(ed, eps0, periods=15, substeps=5,
+                          d_draw=lambda: ball(rng, ed.R.shape[1], 0.1),
+                          w_draw=lambda: ball(rng, ed.S.shape[1], 0.1))
+    assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), 0.1, 0.1) * (1 + 1e-9))

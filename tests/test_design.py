@@ -1,0 +1,99 @@
+"""Gain design: Property 1 on the paper's example and on random networks."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from helpers import design_or_none
+from hypothesis import given
+from strategies import scenarios
+
+from multihop import design, target_from_poles
+from multihop.exceptions import InvalidInputError
+from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+
+PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
+RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
+
+
+def paper(**spec):
+    agents = tuple(Agent(str(i + 1), np.eye(4)[i : i + 1]) for i in range(4))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Scenario(Plant(PAPER_A), agents, Network(RING, 0.1), DesignSpec(1.0, **spec))
+
+
+def test_paper_property1():
+    obs = design(paper(local_abscissa=-5.0, consensus_radius=math.exp(-0.1)))
+    assert obs.meets_property1
+    assert all(v for v in obs.property1().values())
+    np.testing.assert_allclose(obs.local_abscissa, -5.0, rtol=1e-9)
+    for i, radii in enumerate(obs.consensus_radius):
+        nonempty = [r for r, d in zip(radii, obs.decomposition.agents[i].dims[1:-1],
+                                      strict=True) if d]
+        np.testing.assert_allclose(nonempty, math.exp(-0.1), rtol=1e-9)
+    # agent 2's hop 1 adds nothing: an empty gain
+    assert obs.gain("2", "1", 1).shape == (0, 2)
+    assert obs.gain("2", "1", 2).shape == (2, 2)
+
+
+def test_gain_lookup_errors():
+    obs = design(paper())
+    with pytest.raises(KeyError, match="unknown agent 'zz'"):
+        obs.gain("zz", "1", 1)
+    with pytest.raises(KeyError, match="not an in-neighbour"):
+        obs.gain("2", "3", 1)
+
+
+def test_user_poles_and_targets():
+    target = target_from_poles([0.5 + 0.2j, 0.5 - 0.2j])
+    obs = design(paper(), local_poles={"1": [-7.0, -8.0]}, consensus_targets={("2", 2): target})
+    assert obs.local_abscissa[0] == pytest.approx(-7.0)
+    assert obs.consensus_radius[1][1] == pytest.approx(abs(0.5 + 0.2j))
+    with pytest.raises(InvalidInputError, match="3 local poles given; .* n_i0 = 2"):
+        design(paper(), local_poles={"3": [-6.0, -7.0, -8.0]})
+    with pytest.raises(InvalidInputError, match="slower than -rate"):
+        design(paper(), local_poles={"3": [-6.0, -0.5]})
+    with pytest.raises(InvalidInputError, match="unknown agent"):
+        design(paper(), local_poles={"nobody": [-6.0]})
+
+
+def test_redundant_and_multi_output_sensors():
+    C = np.array([[1.0, 0, 0, 0], [2.0, 0, 0, 0], [0, 1.0, 1.0, 0]])  # redundant rows
+    agents = (Agent("a", C), Agent("b", np.zeros((0, 4))))
+    sc = Scenario(Plant(PAPER_A), agents, Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    obs = design(sc)
+    assert obs.decomposition["a"].dims == (4, 0)
+    assert obs.local_abscissa[0] <= -5.0 + 1e-6
+    assert obs.L[1].shape == (0, 0)
+    assert obs.meets_property1
+
+
+def test_single_output_deep_local_block():
+    # 6 states seen through one output: place_poles needs distinct poles
+    A = np.diag(np.ones(5), 1) - np.diag(np.ones(5), -1)
+    sc = Scenario(Plant(A), (Agent("a", np.eye(6)[:1]),), Network((), 0.1), DesignSpec(1.0))
+    obs = design(sc)
+    assert obs.decomposition["a"].dims == (6, 0)
+    assert obs.local_abscissa[0] <= -5.0 * (1 - 1e-6)
+
+
+@given(scenarios())
+def test_random_property1(sc):
+    obs = design_or_none(sc)
+    if obs is None:
+        return
+    p1 = obs.property1()
+    assert p1["local_request"] and p1["consensus_request"], p1
+    assert obs.meets_property1
+    for i, ag in enumerate(obs.decomposition.agents):
+        assert obs.L[i].shape == (ag.dims[0], sc.agents[i].m)
+        for r, sv in enumerate(obs.cbar_min_sv[i], start=1):
+            if ag.dims[r]:
+                assert sv > 1e-8  # Cbar_{i,r} has full column rank
+        for g in obs.N[i]:
+            assert g.gain.shape == (ag.dims[g.hop], obs.decomposition.agents[g.sender]
+                                    .dims[g.hop - 1])
