@@ -8,13 +8,13 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from helpers import design_or_none
 from hypothesis import given
-from strategies import scenarios
 
+from helpers import design_or_none
 from multihop import certify, design, error_dynamics
 from multihop.certificate import max_expm_norm
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+from strategies import scenarios
 
 PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
 RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
@@ -82,7 +82,7 @@ def test_paper_certificate_values_and_rate():
     assert cert.gamma_d == pytest.approx(
         cert.M * np.linalg.norm(ed.S, 2) / (cert.c1 * (1 - cert.eta_used)))
     lam = np.linalg.eigvalsh(cert.P)
-    assert cert.M == pytest.approx(lam[-1] * cert.theta2 / (math.sqrt(lam[0]) * cert.theta1))
+    assert pytest.approx(lam[-1] * cert.theta2 / (math.sqrt(lam[0]) * cert.theta1)) == cert.M
     # Lyapunov inequality of Proposition 1 (iv)
     Phi = ed.monodromy()
     gap = cert.eta_used**2 * cert.P - Phi.T @ cert.P @ Phi
@@ -116,8 +116,8 @@ def test_paper_bound_holds_with_and_without_disturbances(radius):
         ts, norms = propagate(ed, eps0, periods=40, substeps=10)
         assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0)) * (1 + 1e-9))
         dd, ww = 0.04, 0.02
-        ts, norms = propagate(ed, eps0, 40, 10, lambda: ball(rng, ed.R.shape[1], dd),
-                              lambda: ball(rng, ed.S.shape[1], ww))
+        ts, norms = propagate(ed, eps0, 40, 10, lambda: ball(rng, ed.R.shape[1], 0.04),
+                              lambda: ball(rng, ed.S.shape[1], 0.02))
         assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), dd, ww))
 
 

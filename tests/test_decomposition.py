@@ -8,11 +8,11 @@ import warnings
 import numpy as np
 import pytest
 from hypothesis import given
-from strategies import literal_stack, obsv_rank, scenarios
 
 from multihop import NotDetectableError, best_rate, decompose
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.subspaces import complement
+from strategies import literal_stack, obsv_rank, scenarios
 
 PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
 RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
@@ -84,7 +84,7 @@ def test_agent_without_sensor_and_no_spanning_tree():
     agents = (Agent("s1", C[0:1]), Agent("s2", C[1:2]), Agent("blind", []))
     sc = Scenario(Plant(PAPER_A), agents, Network((("s1", "blind"), ("s2", "blind")), 0.1),
                   DesignSpec(0.5))
-    with pytest.raises(NotDetectableError, match="agent 's1'.*agent 's2'"):
+    with pytest.raises(NotDetectableError, match=r"agent 's1'.*agent 's2'"):
         decompose(sc)
     # with a fast second mode pair and a sensor that sees both, all is fine
     A = np.array(PAPER_A, dtype=float)
@@ -104,10 +104,11 @@ def _detectable_or_skip(sc):
             warnings.simplefilter("ignore")
             return decompose(sc)
     except NotDetectableError as err:
-        # the error must be consistent with the best achievable rate
-        assert best_rate(sc) <= sc.design.rate + 1e-6
-        assert err.failing
-        return None
+        failing = err.failing
+    # the error must be consistent with the best achievable rate
+    assert best_rate(sc) <= sc.design.rate + 1e-6
+    assert failing
+    return None
 
 
 @given(scenarios())

@@ -7,13 +7,13 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers import design_or_none
 from hypothesis import given
-from strategies import scenarios
 
+from helpers import design_or_none
 from multihop import design, target_from_poles
 from multihop.exceptions import InvalidInputError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+from strategies import scenarios
 
 PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
 RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
@@ -53,7 +53,7 @@ def test_user_poles_and_targets():
     obs = design(paper(), local_poles={"1": [-7.0, -8.0]}, consensus_targets={("2", 2): target})
     assert obs.local_abscissa[0] == pytest.approx(-7.0)
     assert obs.consensus_radius[1][1] == pytest.approx(abs(0.5 + 0.2j))
-    with pytest.raises(InvalidInputError, match="3 local poles given; .* n_i0 = 2"):
+    with pytest.raises(InvalidInputError, match=r"3 local poles given; .* n_i0 = 2"):
         design(paper(), local_poles={"3": [-6.0, -7.0, -8.0]})
     with pytest.raises(InvalidInputError, match="slower than -rate"):
         design(paper(), local_poles={"3": [-6.0, -0.5]})
@@ -87,7 +87,8 @@ def test_random_property1(sc):
     if obs is None:
         return
     p1 = obs.property1()
-    assert p1["local_request"] and p1["consensus_request"], p1
+    assert p1["local_request"], p1
+    assert p1["consensus_request"], p1
     assert obs.meets_property1
     for i, ag in enumerate(obs.decomposition.agents):
         assert obs.L[i].shape == (ag.dims[0], sc.agents[i].m)

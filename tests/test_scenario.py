@@ -199,6 +199,8 @@ ERRORS = [
     ('["4", "1"]]', '["4", "5"]]', "network.edges[3]",
      r"`network.edges\[3\]` names unknown receiver '5'; known agents: '1', '2', '3', '4'"),
     ('["4", "1"]]', '["4", "4"]]', "network.edges[3]", r"is a self-loop"),
+    ('["4", "1"]]', '["4", "1"], ["1", "2"]]', "network.edges[4]", r"appears twice"),
+    ('["4", "1"]]', '["4", 1]]', "network.edges[3][1]", r"must be a string; got an integer 1"),
     ('["4", "1"]]', '["4", "1", "2"]]', "network.edges[3]", r"must be a pair \[sender, receiver\]"),
     ("period = 0.1", "period = 0.0", "network.period", r"`network.period` must be > 0; got 0.0"),
     ("period = 0.1", "period = -1", "network.period", r"`network.period` must be > 0"),
@@ -305,13 +307,13 @@ def test_model_errors_keep_their_field() -> None:
 
 
 def test_spec_constructors_validate() -> None:
-    with pytest.raises(InvalidInputError, match="`simulation.seed` must be an integer >= 0"):
+    with pytest.raises(InvalidInputError, match=r"`simulation.seed` must be an integer >= 0"):
         SimulationSpec(1.0, [0.0], seed=True)
-    with pytest.raises(InvalidInputError, match="`simulation.disturbances.kind` = 'x'"):
+    with pytest.raises(InvalidInputError, match=r"`simulation.disturbances.kind` = 'x'"):
         DisturbanceSpec(kind="x")
-    with pytest.raises(InvalidInputError, match="`simulation.dropout.stop`"):
+    with pytest.raises(InvalidInputError, match=r"`simulation.dropout.stop`"):
         Dropout("a", 1.0, 0.5)
-    with pytest.raises(InvalidInputError, match="`simulation.timing` must be a TimingSpec"):
+    with pytest.raises(InvalidInputError, match=r"`simulation.timing` must be a TimingSpec"):
         SimulationSpec(1.0, [0.0], timing=0.1)  # type: ignore[arg-type]
 
 

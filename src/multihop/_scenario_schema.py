@@ -13,11 +13,15 @@ expected. TOML's ``nan`` and ``inf`` literals are rejected.
 from __future__ import annotations
 
 import types
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, Literal, Union, get_args, get_origin
 
+import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from ._validation import as_matrix
 from .exceptions import InvalidInputError
 
 __all__ = [
@@ -25,7 +29,10 @@ __all__ = [
     "allowed_keys",
     "describe_type",
     "format_loc",
+    "indexed",
     "is_string_leaf",
+    "prefixed",
+    "rect_matrix",
     "schema_at",
     "schema_child",
     "validation_error",
@@ -310,3 +317,44 @@ def validation_error(err: ValidationError, source: str) -> InvalidInputError:
     more = len(errors) - 1
     tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
     return InvalidInputError(f"{source}: {message}{tail}", field=path)
+
+
+# ---------------------------------------------------------------------------
+# Errors of the later stages
+# ---------------------------------------------------------------------------
+
+
+def prefixed(err: InvalidInputError, source: str) -> InvalidInputError:
+    """Same error with the source in front (and the field named if the text does not)."""
+    message = str(err)
+    if err.field and err.field not in message:
+        message = f"`{err.field}`: {message}"
+    return InvalidInputError(f"{source}: {message}", err.field)
+
+
+@contextmanager
+def indexed(prefix: str, k: int, name: str | None = None) -> Iterator[None]:
+    """Rewrite ``prefix.x`` (and ``agent 'name'``) as ``prefix[k].x`` in errors raised inside."""
+    try:
+        yield
+    except InvalidInputError as err:
+        message, path = str(err), err.field or prefix
+        if name is not None:
+            message = message.replace(f"agent '{name}'.", f"{prefix}[{k}].")
+            path = path.replace(f"agent '{name}'.", f"{prefix}[{k}].")
+        message = message.replace(f"`{prefix}.", f"`{prefix}[{k}].")
+        if path == prefix or path.startswith(prefix + "."):
+            path = f"{prefix}[{k}]{path[len(prefix):]}"
+        raise InvalidInputError(message, path) from err
+
+
+def rect_matrix(rows: list[list[float]], path: str, **kw: Any) -> NDArray[np.float64]:
+    """``as_matrix`` with a clear message for ragged input."""
+    for i, row in enumerate(rows[1:], start=1):
+        if len(row) != len(rows[0]):
+            raise InvalidInputError(
+                f"`{path}` is ragged: row {i} has {len(row)} entries but row 0 has"
+                f" {len(rows[0])}; every row must have the same number of entries",
+                path,
+            )
+    return as_matrix(rows, path, **kw)

@@ -55,7 +55,9 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Certificate:
-    """Constants of the ISS bound ``|e(t)| <= kappa e^{-rate t} |e(0)| + gamma_c |d| + gamma_d |w|``.
+    """Constants of the ISS bound.
+
+    ``|e(t)| <= kappa e^{-rate t} |e(0)| + gamma_c ||d||_inf + gamma_d ||w||_inf``.
 
     Attributes
     ----------
@@ -110,7 +112,7 @@ class Certificate:
         --------
         >>> c = Certificate("x", 1.0, 1.0, 0.9, 0.9, 2.0, 3.0, 4.0, None, 1, 1, 1, 1, 1, 1, 1,
         ...                 8, ())
-        >>> float(c.bound(0.0, 1.0, 0.1, 0.1))
+        >>> round(c.bound(0.0, 1.0, 0.1, 0.1), 12)
         2.7
         """
         t = np.asarray(t, dtype=float)
@@ -138,7 +140,7 @@ def max_expm_norm(B: Array, T: float, grid: int = 64) -> float:
 
     Examples
     --------
-    >>> max_expm_norm(np.array([[-1.0]]), 1.0)
+    >>> round(max_expm_norm(np.array([[-1.0]]), 1.0), 9)
     1.0
     >>> round(max_expm_norm(np.array([[1.0]]), 1.0), 3) >= round(math.e, 3)
     True

@@ -113,11 +113,10 @@ def save_design(design: ObserverDesign, path: str | os.PathLike[str], *,
 
 
 def _matrix(value: Any, rows: int, cols: int, where: str) -> Array:
-    if rows == 0 or cols == 0:
-        if isinstance(value, list) and (value == [] or all(v == [] for v in value)) and (
-            len(value) in (0, rows)
-        ):
-            return np.zeros((rows, cols))
+    if (rows == 0 or cols == 0) and isinstance(value, list) and (
+        value == [] or (all(v == [] for v in value) and len(value) == rows)
+    ):
+        return np.zeros((rows, cols))
     try:
         a = np.array(value, dtype=float)
     except (TypeError, ValueError) as err:

@@ -32,7 +32,24 @@ from .exceptions import InvalidInputError
 __all__ = ["Agent", "DesignSpec", "Network", "Plant", "Scenario"]
 
 
-@dataclass(frozen=True)
+def _arrays_equal(a: object, b: object) -> bool:
+    """Field-wise equality for frozen dataclasses holding numpy arrays."""
+    if type(a) is not type(b):
+        return NotImplemented  # type: ignore[return-value]
+    for f in a.__dataclass_fields__.values():  # type: ignore[attr-defined]
+        if not f.compare:
+            continue
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not (isinstance(x, np.ndarray) and isinstance(y, np.ndarray)
+                    and x.shape == y.shape and np.array_equal(x, y)):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+@dataclass(frozen=True, eq=False)
 class Plant:
     """Linear plant ``dx/dt = A x + d0``.
 
@@ -48,6 +65,9 @@ class Plant:
     """
 
     A: NDArray[np.float64]
+
+    __eq__ = _arrays_equal
+    __hash__ = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         A = as_matrix(self.A, "plant.A", square=True)
@@ -83,7 +103,7 @@ class Plant:
         return cls(np.asarray(sys.A, dtype=float))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Agent:
     """A sensing agent: a name and its output matrix ``C_i`` (m_i x n, m_i may be 0).
 
@@ -95,6 +115,9 @@ class Agent:
 
     name: str
     C: NDArray[np.float64]
+
+    __eq__ = _arrays_equal
+    __hash__ = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -318,8 +341,8 @@ class Scenario:
                 raise InvalidInputError(f"`agents[{k}]` must be an Agent", f"agents[{k}]")
             if ag.name in index:
                 raise InvalidInputError(
-                    f"`agents[{k}].name` = {ag.name!r} is a duplicate (also agents[{index[ag.name]}]);"
-                    " agent names must be unique",
+                    f"`agents[{k}].name` = {ag.name!r} is a duplicate (also"
+                    f" agents[{index[ag.name]}]); agent names must be unique",
                     f"agents[{k}].name",
                 )
             index[ag.name] = k

@@ -21,11 +21,9 @@ file.
 
 from __future__ import annotations
 
-import math
 import os
 import tomllib
-from collections.abc import Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from typing import Any
@@ -57,13 +55,6 @@ __all__ = [
 ]
 
 DISTURBANCE_KINDS = ("ball", "box", "gaussian")
-
-
-def _finite(value: Any, name: str) -> float:
-    x = float(value)
-    if not math.isfinite(x):
-        raise InvalidInputError(f"`{name}` must be finite; got {x}", name)
-    return x
 
 
 @dataclass(frozen=True)
@@ -161,7 +152,7 @@ class Dropout:
                 "simulation.dropout.agent",
             )
         start = as_positive(self.start, "simulation.dropout.start", allow_zero=True)
-        stop = _finite(self.stop, "simulation.dropout.stop")
+        stop = as_positive(self.stop, "simulation.dropout.stop", allow_zero=True)
         if stop <= start:
             raise InvalidInputError(
                 f"`simulation.dropout.stop` = {stop} must be > start = {start}",
@@ -316,48 +307,12 @@ class SimulationSpec:
 # ---------------------------------------------------------------------------
 
 
-def _prefixed(err: InvalidInputError, source: str) -> InvalidInputError:
-    """Same error with the source in front (and the field named if the text does not)."""
-    message = str(err)
-    if err.field and err.field not in message:
-        message = f"`{err.field}`: {message}"
-    return InvalidInputError(f"{source}: {message}", err.field)
-
-
-@contextmanager
-def _indexed(prefix: str, k: int, name: str | None = None) -> Iterator[None]:
-    """Rewrite ``prefix.x`` (and ``agent 'name'``) as ``prefix[k].x`` in errors raised inside."""
-    try:
-        yield
-    except InvalidInputError as err:
-        message, path = str(err), err.field or prefix
-        if name is not None:
-            message = message.replace(f"agent '{name}'.", f"{prefix}[{k}].")
-            path = path.replace(f"agent '{name}'.", f"{prefix}[{k}].")
-        message = message.replace(f"`{prefix}.", f"`{prefix}[{k}].")
-        if path == prefix or path.startswith(prefix + "."):
-            path = f"{prefix}[{k}]{path[len(prefix):]}"
-        raise InvalidInputError(message, path) from err
-
-
-def _matrix(rows: list[list[float]], path: str, **kw: Any) -> NDArray[np.float64]:
-    """``as_matrix`` with a clear message for ragged input."""
-    for i, row in enumerate(rows[1:], start=1):
-        if len(row) != len(rows[0]):
-            raise InvalidInputError(
-                f"`{path}` is ragged: row {i} has {len(row)} entries but row 0 has"
-                f" {len(rows[0])}; every row must have the same number of entries",
-                path,
-            )
-    return as_matrix(rows, path, **kw)
-
-
 def _build(m: schema.ScenarioModel) -> Scenario:
-    plant = Plant(_matrix(m.plant.A, "plant.A", square=True))
+    plant = Plant(schema.rect_matrix(m.plant.A, "plant.A", square=True))
     agents = []
     for k, a in enumerate(m.agents):
-        with _indexed("agents", k, a.name):
-            agents.append(Agent(a.name, _matrix(a.C, f"agents[{k}].C", cols=plant.n)))
+        with schema.indexed("agents", k, a.name):
+            agents.append(Agent(a.name, schema.rect_matrix(a.C, f"agents[{k}].C", cols=plant.n)))
     network = Network(tuple(tuple(e) for e in m.network.edges), m.network.period)
     design = DesignSpec(m.design.rate, m.design.local_abscissa, m.design.consensus_radius)
     simulation = None
@@ -365,9 +320,9 @@ def _build(m: schema.ScenarioModel) -> Scenario:
         s = m.simulation
         dropout = []
         for k, d in enumerate(s.dropout):
-            with _indexed("simulation.dropout", k):
+            with schema.indexed("simulation.dropout", k):
                 dropout.append(Dropout(d.agent, d.start, d.stop))
-        xhat0 = None if s.xhat0 is None else _matrix(s.xhat0, "simulation.xhat0")
+        xhat0 = None if s.xhat0 is None else schema.rect_matrix(s.xhat0, "simulation.xhat0")
         simulation = SimulationSpec(
             s.duration, s.x0, xhat0, s.hold_step, s.seed, s.timer0,
             DisturbanceSpec(**s.disturbances.model_dump()),
@@ -445,7 +400,7 @@ def parse_scenario(
     try:
         data = apply_overrides(data, overrides) if overrides else data
     except InvalidInputError as err:
-        raise _prefixed(err, source) from err
+        raise schema.prefixed(err, source) from err
     try:
         model = schema.ScenarioModel.model_validate(data)
     except ValidationError as err:
@@ -453,7 +408,7 @@ def parse_scenario(
     try:
         return _build(model)
     except InvalidInputError as err:
-        raise _prefixed(err, source) from err
+        raise schema.prefixed(err, source) from err
 
 
 def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Scenario:

@@ -1,0 +1,69 @@
+"""Plain-data summaries of results, shared by the CLI's tables and its JSON output."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .certificate import Certificate
+from .decomposition import Decomposition
+from .design import ObserverDesign
+
+__all__ = ["certificate_report", "decomposition_report", "design_report", "fmt_eigs"]
+
+
+def _num(x: float) -> float | str | None:
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    if math.isnan(x):
+        return None
+    return float(x)
+
+
+def fmt_eigs(eigs: Any) -> str:
+    """Eigenvalues as short text, conjugate pairs written once as ``a±bj``."""
+    out = []
+    for z in eigs:
+        z = complex(z)
+        if abs(z.imag) <= 1e-12 * max(1.0, abs(z)):
+            out.append(f"{z.real:.4g}")
+        elif z.imag > 0:
+            out.append(f"{z.real:.4g}±{z.imag:.4g}j")
+    return ", ".join(out) if out else "-"
+
+
+def decomposition_report(dec: Decomposition) -> dict[str, Any]:
+    """Per-agent hops, W dimensions, leftover eigenvalues, margins, best rate."""
+    agents = []
+    for ag in dec.agents:
+        agents.append({
+            "name": ag.name,
+            "hops": ag.hops,
+            "dims": list(ag.dims),
+            "observable_dims": list(ag.observable_dims),
+            "unobservable_eigenvalues": [[float(z.real), float(z.imag)]
+                                         for z in ag.unobservable_eigenvalues],
+            "margin": _num(ag.margin),
+            "min_gap": _num(min((d.gap for d in ag.decisions), default=math.inf)),
+        })
+    return {"scenario": dec.scenario.name, "n": dec.scenario.n, "p": dec.scenario.p,
+            "rate": dec.rate, "best_rate": _num(dec.best_rate), "agents": agents}
+
+
+def design_report(obs: ObserverDesign) -> dict[str, Any]:
+    """Achieved abscissae / radii and the Property 1 checks."""
+    return {
+        "local_abscissa": [_num(x) for x in obs.local_abscissa],
+        "consensus_radius": [[_num(x) for x in row] for row in obs.consensus_radius],
+        "property1": obs.property1(),
+        "max_gain_norm": _num(max(
+            [float(np.linalg.norm(g.gain, 2)) for row in obs.N for g in row if g.gain.size]
+            or [0.0])),
+    }
+
+
+def certificate_report(cert: Certificate) -> dict[str, Any]:
+    """The certificate's scalars (``rate``, ``eta``, ``kappa``, ``gamma_c``, ``gamma_d`` ...)."""
+    return {k: (_num(v) if isinstance(v, float) else v) for k, v in cert.as_dict().items()}
