@@ -156,7 +156,7 @@ def max_expm_norm(B: Array, T: float, grid: int = 64) -> float:
         best = max(best, float(np.linalg.norm(E, 2)))
     mu = float(np.max(np.linalg.eigvalsh((B + B.T) / 2)))
     # E accumulates products: inflate a little for the rounding of repeated products too
-    return best * math.exp(max(mu, 0.0) * h) * (1 + 64 * grid * np.finfo(float).eps)
+    return float(best * math.exp(max(mu, 0.0) * h) * (1 + 64 * grid * np.finfo(float).eps))
 
 
 def certify(
