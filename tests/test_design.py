@@ -98,3 +98,18 @@ def test_random_property1(sc):
         for g in obs.N[i]:
             assert g.gain.shape == (ag.dims[g.hop], obs.decomposition.agents[g.sender]
                                     .dims[g.hop - 1])
+
+
+def test_theorem2_inclusion_is_false_but_cbar_has_full_rank():
+    """docs/theory.md: the counterexample to the inclusion claimed in Thm. 2's proof."""
+    agents = (Agent("i", [[1.0, 0.0]]), Agent("j", [[1.0, 1.0]]))
+    sc = Scenario(Plant(np.eye(2)), agents, Network((("j", "i"),), 0.1), DesignSpec(1.0))
+    obs = design(sc)
+    W_i1 = obs.decomposition["i"].W[1]
+    W_j0 = obs.decomposition["j"].W[0]
+    # Im W_{i,1} is not inside Im W_{j,0}
+    residual = W_i1 - W_j0 @ (W_j0.T @ W_i1)
+    assert np.linalg.norm(residual) > 0.5
+    # ... yet Cbar_{i,1} = W_{j,0}^T W_{i,1} has full column rank and Property 1 holds
+    assert obs.cbar_min_sv[0][0] == pytest.approx(1 / np.sqrt(2))
+    assert obs.meets_property1
