@@ -103,7 +103,8 @@ def test_random_property1(sc):
 def test_theorem2_inclusion_is_false_but_cbar_has_full_rank():
     """docs/theory.md: the counterexample to the inclusion claimed in Thm. 2's proof."""
     agents = (Agent("i", [[1.0, 0.0]]), Agent("j", [[1.0, 1.0]]))
-    sc = Scenario(Plant(np.eye(2)), agents, Network((("j", "i"),), 0.1), DesignSpec(1.0))
+    edges = (("j", "i"), ("i", "j"))
+    sc = Scenario(Plant(np.eye(2)), agents, Network(edges, 0.1), DesignSpec(1.0))
     obs = design(sc)
     W_i1 = obs.decomposition["i"].W[1]
     W_j0 = obs.decomposition["j"].W[0]
