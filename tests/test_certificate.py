@@ -8,12 +8,14 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import given
+from hypothesis import given, settings
 
 from helpers import design_or_none
 from multihop import certify, design, error_dynamics
-from multihop.certificate import max_expm_norm
+from multihop.certificate import METHODS, certify_all, max_expm_norm
+from multihop.direct import direct_constants
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+from multihop.tightness import worst_case
 from strategies import scenarios
 
 PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
@@ -69,7 +71,7 @@ def ball(rng, dim, radius):
 def test_paper_certificate_values_and_rate():
     obs = paper_design(radius=math.exp(-0.1))
     with pytest.warns(UserWarning, match="below the requested"):
-        cert = certify(obs)
+        cert = certify(obs, method="paper")
     assert cert.eta == pytest.approx(math.exp(-0.1), rel=1e-12)
     assert cert.eta_used > cert.eta
     assert cert.rate < 1.0
@@ -89,10 +91,12 @@ def test_paper_certificate_values_and_rate():
     assert np.linalg.eigvalsh((gap + gap.T) / 2)[0] > 0
 
 
-def test_default_radius_certifies_requested_rate():
-    cert = certify(paper_design())
+@pytest.mark.parametrize("method", METHODS)
+def test_default_radius_certifies_requested_rate(method):
+    cert = certify(paper_design(), method=method)
     assert cert.rate == pytest.approx(1.0)
-    assert cert.notes == ()
+    assert cert.method == method
+    assert len(cert.notes) == 1  # only the label of the method
 
 
 def test_max_expm_norm_bounds_a_fine_grid():
@@ -103,12 +107,13 @@ def test_max_expm_norm_bounds_a_fine_grid():
     assert fine <= bound <= fine * 1.5
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
-def test_paper_bound_holds_with_and_without_disturbances(radius):
+def test_paper_bound_holds_with_and_without_disturbances(radius, method):
     obs = paper_design(radius)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cert = certify(obs)
+        cert = certify(obs, method=method)
     ed = error_dynamics(obs)
     rng = np.random.default_rng(1)
     for _ in range(10):
@@ -121,14 +126,24 @@ def test_paper_bound_holds_with_and_without_disturbances(radius):
         assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), dd, ww))
 
 
-@given(scenarios(max_agents=4))
-def test_random_bound_holds(sc):
+@pytest.mark.parametrize("method", METHODS)
+@settings(max_examples=12)
+@given(sc=scenarios(max_agents=4))
+def test_random_bound_holds(sc, method):
     obs = design_or_none(sc)
     if obs is None:
         return
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cert = certify(obs)
+        try:
+            cert = certify(obs, method=method, grid=8)
+        except ValueError as err:  # the paper's P may be numerically singular
+            failure = str(err)
+            cert = None
+    if cert is None:
+        assert method == "paper", failure
+        assert "use method='direct'" in failure
+        return
     assert cert.rate >= sc.design.rate * (1 - 1e-9)  # default radius keeps the rate
     ed = error_dynamics(obs)
     rng = np.random.default_rng(0)
@@ -137,3 +152,44 @@ def test_random_bound_holds(sc):
                           d_draw=lambda: ball(rng, ed.R.shape[1], 0.1),
                           w_draw=lambda: ball(rng, ed.S.shape[1], 0.1))
     assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), 0.1, 0.1) * (1 + 1e-9))
+
+
+def test_ladder_order_on_paper_example():
+    ladder = certify_all(paper_design())
+    assert set(ladder) == set(METHODS)
+    d, ly, pa = ladder["direct"], ladder["lyapunov"], ladder["paper"]
+    assert d.kappa < ly.kappa < pa.kappa
+    assert d.gamma_c < ly.gamma_c < pa.gamma_c
+    assert d.gamma_d < ly.gamma_d < pa.gamma_d
+
+
+def test_direct_is_within_2x_of_worst_case_on_paper_example():
+    """Issue 7: default certificate within 2x of the worst case found."""
+    obs = paper_design()
+    cert = certify(obs)
+    assert cert.method == "direct"
+    wc = worst_case(error_dynamics(obs), cert.rate)
+    for part in ("kappa", "gamma_c", "gamma_d"):
+        ratio = getattr(cert, part) / getattr(wc, part)
+        assert 1.0 <= ratio <= 2.0, (part, ratio)
+
+
+def test_direct_constants_agree_with_brute_force():
+    """kappa and gamma_D against a fine time grid over a long horizon."""
+    obs = paper_design()
+    ed = error_dynamics(obs)
+    dc = direct_constants(ed, 1.0, grid=32)
+    T = 0.1
+    fine = np.linspace(0, T, 201)
+    E = [sla.expm(ed.A_eps * x) for x in fine]
+    M = ed.J_eps @ sla.expm(ed.A_eps * T)
+    X = np.eye(ed.size)
+    kappa_bf, acc = 0.0, np.zeros(len(fine))
+    Es = np.stack(E)
+    for k in range(300):
+        kappa_bf = max(kappa_bf, float(np.max(
+            np.linalg.norm(Es @ X, 2, axis=(-2, -1)) * np.exp(k * T + fine))))
+        acc += np.linalg.norm(Es @ (X @ ed.S), 2, axis=(-2, -1))
+        X = M @ X
+    assert kappa_bf <= dc.kappa <= kappa_bf * 1.1
+    assert acc.max() <= dc.gamma_d <= acc.max() * 1.1

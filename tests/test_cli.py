@@ -37,7 +37,7 @@ def test_example_prints_a_loadable_scenario(capsys, tmp_path):
 
 
 def test_analyze_table_and_json(capsys, paper_file):
-    code, out, err = run(capsys, "analyze", str(paper_file))
+    code, out, _ = run(capsys, "analyze", str(paper_file))
     assert code == 0
     assert "best achievable rate" in out
     assert "2 0 2 0" in out
@@ -73,7 +73,7 @@ def test_design_writes_file_and_certify_reads_it(capsys, paper_file, tmp_path):
     code, out2, _ = run(capsys, "certify", str(paper_file), "--json")
     assert json.loads(out2)["kappa"] == pytest.approx(cert["kappa"], rel=1e-9)
     # the design read back is the same observer
-    with pytest.warns(UserWarning):
+    with pytest.warns(UserWarning, match="defective"):
         sc = load_scenario(paper_file)
     obs = load_design(out_file, sc)
     assert obs.meets_property1

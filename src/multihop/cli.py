@@ -137,13 +137,18 @@ def certify(
     scenario: ScenarioArg,
     design_file: Annotated[Path | None, typer.Option("--design",
                                                      help="Use this design JSON.")] = None,
-    method: Annotated[str, typer.Option(help="Certificate method: paper.")] = "paper",
+    method: Annotated[str, typer.Option(
+        help="direct (default, tightest) | lyapunov | paper | all (the ladder, with the"
+             " certified/worst-case-found ratios).")] = "direct",
     json_out: JsonOpt = False,
     sets: SetOpt = None,
 ) -> None:
     """ISS certificate (Theorem 1): certified rate, kappa, gamma_C, gamma_D."""
     sc = _load(scenario, sets)
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    if method == "all":
+        _certify_all(sc, obs, json_out)
+        return
     cert = make_certificate(obs, method=method)
     report = certificate_report(cert)
     if json_out:
@@ -163,6 +168,41 @@ def certify(
     con.print("|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf")
     for note in cert.notes:
         con.print(f"note: {note}")
+
+
+def _certify_all(sc: Scenario, obs: object, json_out: bool) -> None:
+    from .certificate import certify_all
+    from .errordyn import error_dynamics
+    from .tightness import worst_case
+
+    ladder = certify_all(obs)  # type: ignore[arg-type]
+    if not ladder:
+        raise ValueError("no certificate method succeeded")
+    rate = next(iter(ladder.values())).rate
+    wc = worst_case(error_dynamics(obs), rate)  # type: ignore[arg-type]
+    parts = ("kappa", "gamma_c", "gamma_d")
+    rows = {}
+    for m, cert in ladder.items():
+        rep = certificate_report(cert)
+        rep["ratio_to_worst_found"] = {p: getattr(cert, p) / getattr(wc, p)
+                                       if getattr(wc, p) > 0 else None for p in parts}
+        rows[m] = rep
+    worst = {p: getattr(wc, p) for p in parts}
+    if json_out:
+        typer.echo(json.dumps({"methods": rows, "worst_found": worst}, indent=1))
+        return
+    con = _out()
+    table = Table(title=f"certificate ladder of {sc.name!r} (certified rate {rate:.6g};"
+                  " ratio = certified / worst case found)")
+    for col in ("method", "kappa", "gamma_C", "gamma_D", "ratio kappa", "ratio gamma_C",
+                "ratio gamma_D"):
+        table.add_column(col)
+    for m, rep in rows.items():
+        r = rep["ratio_to_worst_found"]
+        table.add_row(m, *(f"{rep[p]:.4g}" for p in parts),
+                      *(f"{r[p]:.3g}" if r[p] is not None else "-" for p in parts))
+    table.add_row("worst found", *(f"{worst[p]:.4g}" for p in parts), "1", "1", "1")
+    con.print(table)
 
 
 def main(argv: list[str] | None = None) -> int:
