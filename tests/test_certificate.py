@@ -27,7 +27,8 @@ def paper_design(radius=None):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sc = Scenario(Plant(PAPER_A), agents, Network(RING, 0.1),
-                      DesignSpec(1.0, local_abscissa=-5.0, consensus_radius=radius))
+                      DesignSpec(1.0, local_abscissa=-5.0, consensus_radius=radius,
+                                 consensus="graded" if radius is None else "paper"))
         return design(sc)
 
 
@@ -163,10 +164,13 @@ def test_ladder_order_on_paper_example():
     assert d.gamma_d < ly.gamma_d < pa.gamma_d
 
 
-def test_direct_is_within_2x_of_worst_case_on_paper_example():
+@pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
+def test_direct_is_within_2x_of_worst_case_on_paper_example(radius):
     """Issue 7: default certificate within 2x of the worst case found."""
-    obs = paper_design()
-    cert = certify(obs)
+    obs = paper_design(radius)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cert = certify(obs)
     assert cert.method == "direct"
     wc = worst_case(error_dynamics(obs), cert.rate)
     for part in ("kappa", "gamma_c", "gamma_d"):

@@ -19,11 +19,12 @@ PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
 RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
 
 
-def paper(**spec):
+def paper(consensus="radius", **spec):
     agents = tuple(Agent(str(i + 1), np.eye(4)[i : i + 1]) for i in range(4))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return Scenario(Plant(PAPER_A), agents, Network(RING, 0.1), DesignSpec(1.0, **spec))
+        return Scenario(Plant(PAPER_A), agents, Network(RING, 0.1),
+                        DesignSpec(1.0, **spec, consensus=consensus))
 
 
 def test_paper_property1():

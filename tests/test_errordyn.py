@@ -26,7 +26,7 @@ def paper_design(radius=PAPER_RADIUS):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sc = Scenario(Plant(PAPER_A), agents, Network(RING, 0.1),
-                      DesignSpec(1.0, consensus_radius=radius))
+                      DesignSpec(1.0, consensus_radius=radius, consensus="radius"))
     return design(sc)
 
 

@@ -80,7 +80,7 @@ def test_paper_example_values() -> None:
     assert s.network.edges == (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
     assert s.in_neighbours == ((3,), (0,), (1,), (2,))
     assert s.network.period == 0.1
-    assert s.design == DesignSpec(1.0, -5.0, math.exp(-0.1))
+    assert s.design == DesignSpec(1.0, -5.0, math.exp(-0.1), consensus="paper")
     sim = s.simulation
     assert isinstance(sim, SimulationSpec)
     assert sim.duration == 10.0
@@ -274,7 +274,7 @@ def test_missing_section() -> None:
     # without its header, [design]'s keys land in [network]: the unknown key is reported first
     with pytest.raises(InvalidInputError, match=r"^f.toml: unknown key `network.rate`; allowed"
                                                 r" keys at `network`: period, edges\. .*"
-                                                r"\(and 3 more problems\)") as info:
+                                                r"\(and 4 more problems\)") as info:
         parse_scenario(edit("[design]\n", ""), "f.toml")
     assert info.value.field == "network.rate"
     with pytest.raises(InvalidInputError, match=r"`design` is required but missing: add a"

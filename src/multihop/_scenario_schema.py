@@ -71,6 +71,7 @@ class DesignModel(_Strict):
     rate: float
     local_abscissa: float | None = None
     consensus_radius: float | None = None
+    consensus: str = "graded"
 
 
 class DisturbancesModel(_Strict):

@@ -47,9 +47,10 @@ from numpy.typing import NDArray
 
 from .decomposition import Decomposition, decompose
 from .exceptions import DesignError, InvalidInputError
-from .model import Scenario
+from .model import CONSENSUS_TARGETS, Scenario
 
-__all__ = ["ConsensusGain", "ObserverDesign", "assemble_design", "design", "target_from_poles"]
+__all__ = ["ConsensusGain", "ObserverDesign", "assemble_design", "consensus_target", "design",
+           "target_from_poles"]
 
 Array = NDArray[np.float64]
 
@@ -242,12 +243,38 @@ def _local_gain(
     return Lr @ Uk.T
 
 
+def consensus_target(kind: str, E: Array, radius: float, hop: int, rate_bound: float) -> Array:
+    """Target ``Abar_{i,r}`` of a named family (see :func:`design`).
+
+    Examples
+    --------
+    >>> consensus_target("deadbeat", np.eye(2), 0.5, 1, 0.9)
+    array([[0., 0.],
+           [0., 0.]])
+    """
+    nr = E.shape[0]
+    if kind == "radius":
+        return radius * np.eye(nr)
+    if kind == "paper":
+        return rate_bound * np.eye(nr)
+    if kind == "graded":
+        return radius * 0.5 ** (hop - 1) * np.eye(nr)
+    if kind == "deadbeat":
+        return np.zeros((nr, nr))
+    if kind == "min-gain":
+        rho = float(np.max(np.abs(np.linalg.eigvals(E))))
+        return (radius / rho) * E
+    raise InvalidInputError(f"unknown consensus target {kind!r}; choose one of"
+                            f" {', '.join(CONSENSUS_TARGETS)}", "design.consensus")
+
+
 def design(
     scenario: Scenario,
     *,
     decomposition: Decomposition | None = None,
     local_poles: Mapping[str, Sequence[complex]] | None = None,
     consensus_targets: Mapping[tuple[str, int], Array] | None = None,
+    consensus: str | None = None,
 ) -> ObserverDesign:
     """Design ``L_i`` and ``N_{i,j,r}`` meeting Property 1 at the requested values.
 
@@ -261,6 +288,9 @@ def design(
     consensus_targets : mapping, optional
         ``(agent name, hop)`` -> target ``Abar_{i,r}`` (``n_{i,r}`` square); use
         :func:`target_from_poles` to give poles instead.
+    consensus : str, optional
+        Family of targets for the hops not in ``consensus_targets`` (default
+        ``scenario.design.consensus``; see :class:`~multihop.model.DesignSpec`).
 
     Returns
     -------
@@ -286,6 +316,7 @@ def design(
     [-5.0, -5.0, -5.0, -5.0]
     """
     dec = decompose(scenario) if decomposition is None else decomposition
+    consensus = scenario.design.consensus if consensus is None else consensus
     A, T = scenario.plant.A, scenario.network.period
     spec = scenario.design
     local_poles = dict(local_poles or {})
@@ -320,7 +351,8 @@ def design(
             E = sla.expm(Wr.T @ A @ Wr * T)
             Gamma = targets.get((ag.name, r))
             if Gamma is None:
-                Gamma = spec.consensus_radius * np.eye(nr)
+                Gamma = consensus_target(consensus, E, spec.consensus_radius, r,
+                                         math.exp(-spec.rate * T))
             Gamma = np.asarray(Gamma, dtype=float)
             if Gamma.shape != (nr, nr):
                 raise InvalidInputError(

@@ -29,7 +29,10 @@ from numpy.typing import NDArray
 from ._validation import as_matrix, as_positive
 from .exceptions import InvalidInputError
 
-__all__ = ["Agent", "DesignSpec", "Network", "Plant", "Scenario"]
+__all__ = ["CONSENSUS_TARGETS", "Agent", "DesignSpec", "Network", "Plant", "Scenario"]
+
+#: named families of consensus targets (see :func:`multihop.design.design`)
+CONSENSUS_TARGETS = ("graded", "deadbeat", "radius", "paper", "min-gain")
 
 
 def _arrays_equal(a: object, b: object) -> bool:
@@ -250,17 +253,27 @@ class DesignSpec:
         Spectral abscissa of each local observer ``Abar_{i,0}``; default
         ``-5 * rate`` as in the paper. Must be ``<= -rate``.
     consensus_radius : float, optional
-        Spectral radius of each consensus matrix ``Abar_{i,r}``; must lie in
-        ``[0, exp(-rate * period)]``. Default ``exp(-2 * rate * period)``:
+        Largest spectral radius of the consensus matrices ``Abar_{i,r}``; must
+        lie in ``[0, exp(-rate * period)]``. Default ``exp(-2 * rate * period)``:
         strictly inside the paper's bound so that the certified rate equals the
         requested one (the paper's choice ``exp(-rate * period)`` produces
         defective eigenvalues at the radius and a certified rate slightly below
-        ``rate``; pass it explicitly to reproduce the paper).
+        ``rate``).
+    consensus : str
+        Family of consensus targets (``Abar_{i,r}`` chosen exactly):
+        ``"graded"`` (default) ``consensus_radius * 2^{-(r-1)} I``, the radius
+        halving with the hop; ``"deadbeat"`` ``0``; ``"radius"``
+        ``consensus_radius * I`` on every hop; ``"paper"``
+        ``exp(-rate * period) I`` on every hop (the paper's Section V, whatever
+        ``consensus_radius`` says); ``"min-gain"``
+        ``consensus_radius * E / rho(E)``, the smallest gains. The default was
+        chosen by measurement on deep rings (``docs/consensus.md``).
     """
 
     rate: float
     local_abscissa: float | None = None
     consensus_radius: float | None = None
+    consensus: str = "graded"
 
     def __post_init__(self) -> None:
         rate = as_positive(self.rate, "design.rate")
@@ -281,6 +294,10 @@ class DesignSpec:
                     f"`design.consensus_radius` = {b} must be >= 0", "design.consensus_radius"
                 )
             object.__setattr__(self, "consensus_radius", b)
+        if self.consensus not in CONSENSUS_TARGETS:
+            raise InvalidInputError(
+                f"`design.consensus` = {self.consensus!r} is not a known family; choose one of"
+                f" {', '.join(repr(c) for c in CONSENSUS_TARGETS)}", "design.consensus")
 
     def resolved(self, period: float) -> DesignSpec:
         """Return a copy with the defaults filled in and checked against ``period``."""
@@ -294,7 +311,7 @@ class DesignSpec:
                 f" [0, {bmax:.6g}]",
                 "design.consensus_radius",
             )
-        return DesignSpec(self.rate, a, b)
+        return DesignSpec(self.rate, a, b, self.consensus)
 
 
 @dataclass(frozen=True)
@@ -369,12 +386,13 @@ class Scenario:
         object.__setattr__(self, "index", dict(index))
         object.__setattr__(self, "in_neighbours", tuple(tuple(v) for v in nbrs))
         object.__setattr__(self, "design", self.design.resolved(self.network.period))
-        if self.design.consensus_radius is not None and math.isclose(
-            self.design.consensus_radius, math.exp(-self.design.rate * self.network.period)
-        ):
+        at_bound = self.design.consensus_radius is not None and math.isclose(
+            self.design.consensus_radius, math.exp(-self.design.rate * self.network.period))
+        if self.design.consensus == "paper" or (
+                at_bound and self.design.consensus in ("radius", "min-gain")):
             warnings.warn(
-                "consensus_radius = exp(-rate*period) (the paper's choice) makes the"
-                " consensus eigenvalues defective along hop chains: the certified rate"
+                "consensus_radius = exp(-rate*period) on every hop (the paper's choice) makes"
+                " the consensus eigenvalues defective along hop chains: the certified rate"
                 " will be slightly below the requested rate",
                 stacklevel=2,
             )
@@ -414,6 +432,7 @@ class Scenario:
         *,
         local_abscissa: float | None = None,
         consensus_radius: float | None = None,
+        consensus: str = "graded",
         name: str = "scenario",
     ) -> Scenario:
         """Build a scenario from a :class:`control.StateSpace` and a networkx graph.
@@ -436,6 +455,6 @@ class Scenario:
             Plant.from_statespace(sys),
             agents_from_statespace(sys, outputs),
             network,
-            DesignSpec(rate, local_abscissa, consensus_radius),
+            DesignSpec(rate, local_abscissa, consensus_radius, consensus),
             name=name,
         )

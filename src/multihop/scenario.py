@@ -314,7 +314,8 @@ def _build(m: schema.ScenarioModel) -> Scenario:
         with schema.indexed("agents", k, a.name):
             agents.append(Agent(a.name, schema.rect_matrix(a.C, f"agents[{k}].C", cols=plant.n)))
     network = Network(tuple(tuple(e) for e in m.network.edges), m.network.period)
-    design = DesignSpec(m.design.rate, m.design.local_abscissa, m.design.consensus_radius)
+    design = DesignSpec(m.design.rate, m.design.local_abscissa, m.design.consensus_radius,
+                        m.design.consensus)
     simulation = None
     if m.simulation is not None:
         s = m.simulation
@@ -468,7 +469,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
         "network": {"period": scenario.network.period,
                     "edges": [list(e) for e in scenario.network.edges]},
         "design": {k: v for k, v in (("rate", d.rate), ("local_abscissa", d.local_abscissa),
-                                     ("consensus_radius", d.consensus_radius)) if v is not None},
+                                     ("consensus_radius", d.consensus_radius),
+                                     ("consensus", d.consensus)) if v is not None},
     }
     sim = scenario.simulation
     if sim is None:
