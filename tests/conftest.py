@@ -1,6 +1,10 @@
 import os
 import sys
 
+# Many tiny expm / eigvalsh calls: OpenBLAS threads only add contention on small
+# matrices (100x slower on a loaded 2-core machine). Set before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import matplotlib
 from hypothesis import HealthCheck, settings
 

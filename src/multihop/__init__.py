@@ -27,6 +27,8 @@ from .exceptions import (
 )
 from .io import load_design, save_design
 from .model import Agent, DesignSpec, Network, Plant, Scenario
+from .scenario import example_scenario, load_scenario
+from .simulation import Trajectory, load_trajectory, simulate
 
 __version__ = "0.1.0"
 
@@ -47,12 +49,17 @@ __all__ = [
     "ObserverDesign",
     "Plant",
     "Scenario",
+    "Trajectory",
     "best_rate",
     "certify",
     "decompose",
     "design",
     "error_dynamics",
+    "example_scenario",
     "load_design",
+    "load_scenario",
+    "load_trajectory",
     "save_design",
+    "simulate",
     "target_from_poles",
 ]

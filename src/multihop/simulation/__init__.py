@@ -1,0 +1,61 @@
+"""Exact simulation of the distributed hybrid observer (paper Secs. II, III-B, V).
+
+* :mod:`.engine`: the flow by matrix exponentials of per-agent augmented
+  generators (zero-order hold of the disturbances) and the jump, edge by edge;
+* :mod:`.events`: exchange timers, jitter, delay, loss, dropout, output
+  samples, and the order of simultaneous events;
+* :mod:`.disturbances`: process / measurement / communication disturbances,
+  the bound convention and the seeding;
+* :mod:`.trajectory`: results as hybrid arcs ``(t, j)`` and their files;
+* :mod:`.runner`: :func:`simulate`.
+
+Examples
+--------
+>>> import warnings
+>>> from multihop.scenario import example_scenario
+>>> with warnings.catch_warnings():
+...     warnings.simplefilter("ignore")
+...     sc = example_scenario("paper")
+>>> traj = simulate(sc, duration=1.0, record="jumps")
+>>> traj.jump_times.size, traj.t.size        # t = 0, then 10 jumps (before, after)
+(10, 21)
+"""
+
+from __future__ import annotations
+
+from .disturbances import (
+    NOISE_KINDS,
+    STREAMS,
+    BallNoise,
+    BoxNoise,
+    GaussianNoise,
+    NoiseModel,
+    noise,
+    run_streams,
+    stacked_bounds,
+)
+from .engine import Discretisation, ObserverMatrices
+from .runner import RECORD_MODES, SAMPLES_PER_PERIOD, simulate
+from .settings import OVERRIDES
+from .trajectory import TRAJECTORY_FORMAT, Trajectory, load_trajectory
+
+__all__ = [
+    "NOISE_KINDS",
+    "OVERRIDES",
+    "RECORD_MODES",
+    "SAMPLES_PER_PERIOD",
+    "STREAMS",
+    "TRAJECTORY_FORMAT",
+    "BallNoise",
+    "BoxNoise",
+    "Discretisation",
+    "GaussianNoise",
+    "NoiseModel",
+    "ObserverMatrices",
+    "Trajectory",
+    "load_trajectory",
+    "noise",
+    "run_streams",
+    "simulate",
+    "stacked_bounds",
+]

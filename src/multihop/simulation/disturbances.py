@@ -1,0 +1,377 @@
+"""Disturbances of Section II: process ``d_0``, measurement ``d_i``, communication ``w_ij``.
+
+Signals
+-------
+* ``d_0(t)`` (n) enters ``dx/dt = A x + d_0`` and ``d_i(t)`` (m_i) enters
+  ``y_i = C_i x + d_i``; both are held constant on each hold step
+  ``[g h, (g + 1) h)`` (zero-order hold, ``g = 0, 1, ...``, ``T / h`` integer).
+* ``w_ij(k)`` (n) is added to the estimate agent ``j`` sends to agent ``i`` at
+  its ``k``-th exchange (``k = 0, 1, ...``; with jitter, the ``k``-th firing of
+  the receiver's timer): one value per message.
+
+Bound convention
+----------------
+The paper's ``|d|`` is the Euclidean norm of the stacked
+``d = (d_0, d_1, ..., d_p)`` and ``|w|`` that of the stacked
+``w = col_i col_{j in N_i} w_ij`` (the orders of :mod:`multihop.errordyn`).
+The scenario gives one bound per *block*: ``process`` bounds ``|d_0|``,
+``measurement`` bounds every ``|d_i|`` and ``communication`` every
+``|w_ij|`` (Euclidean norms), and each block is drawn within its own bound.
+Hence ``|d|∞ <= sqrt(process² + p_s measurement²)`` (``p_s`` agents with a
+sensor) and ``|w|∞ <= sqrt(E) communication`` (``E`` edges), see
+:func:`stacked_bounds`. The simulation reports the *realised* sup-norms
+(``Trajectory.d_sup``, ``w_sup``): the largest stacked norm over the hold
+steps used, and over the exchange rounds (messages actually delivered).
+
+Distributions (each honours its bound exactly)
+----------------------------------------------
+``"ball"``: uniform in the Euclidean ball of radius ``bound``.
+``"box"``: uniform in the cube ``[-b, b]^dim`` with ``b = bound / sqrt(dim)``
+(the largest cube inside the ball). ``"gaussian"``: every entry
+``N(0, (bound / 2)²)``, and a sample whose norm exceeds ``bound`` is scaled
+down onto the sphere of radius ``bound``.
+
+Seeding
+-------
+Run ``r`` of a batch uses the seed ``seed + r`` (so run 0 is the single run
+with ``seed``). Each run's :class:`numpy.random.SeedSequence` is split with
+``spawn`` into independent streams, in the order of :data:`STREAMS`:
+process, measurement, communication, jitter, loss. Values are drawn in
+chunks of :data:`CHUNK` indices (hold steps or exchange rounds), so a value
+depends only on the seed and its index: not on the duration, on the event
+schedule, nor on which other disturbances are switched on.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..exceptions import InvalidInputError
+
+__all__ = [
+    "CHUNK",
+    "NOISE_KINDS",
+    "STREAMS",
+    "BallNoise",
+    "BlockStream",
+    "BoxNoise",
+    "GaussianNoise",
+    "NoiseModel",
+    "noise",
+    "run_streams",
+    "stacked_bounds",
+]
+
+Array = NDArray[np.float64]
+
+#: number of indices drawn at once by every random stream (fixed: changing it changes the values)
+CHUNK = 256
+
+#: the independent random streams of one run, in ``SeedSequence.spawn`` order
+STREAMS = ("process", "measurement", "communication", "jitter", "loss")
+
+
+def run_streams(seed: int) -> dict[str, np.random.Generator]:
+    """The independent generators of one run.
+
+    Examples
+    --------
+    >>> g = run_streams(0)
+    >>> sorted(g) == sorted(STREAMS)
+    True
+    >>> float(run_streams(0)["loss"].random()) == float(g["loss"].random())
+    True
+    """
+    children = np.random.SeedSequence(int(seed)).spawn(len(STREAMS))
+    return {name: np.random.default_rng(s) for name, s in zip(STREAMS, children, strict=True)}
+
+
+#: relative shrink applied to samples scaled onto the bound, so that rounding never exceeds it
+_SHRINK = 1.0 - 8 * np.finfo(float).eps
+
+
+def _mask(dims: NDArray[np.int64], width: int) -> Array:
+    return (np.arange(width)[None, :] < dims[:, None]).astype(float)
+
+
+@dataclass(frozen=True)
+class _Noise:
+    """Random vectors whose Euclidean norm never exceeds ``bound``."""
+
+    bound: float
+    kind: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        try:
+            b = float(self.bound)
+        except (TypeError, ValueError) as err:
+            raise InvalidInputError(f"noise `bound` must be a number; got {self.bound!r}",
+                                    "bound") from err
+        if not math.isfinite(b) or b < 0:
+            raise InvalidInputError(f"noise `bound` must be finite and >= 0; got {b}", "bound")
+        object.__setattr__(self, "bound", b)
+
+    def draw(self, rng: np.random.Generator, count: int, dims: Sequence[int],
+             width: int) -> Array:
+        """``count`` samples of ``len(dims)`` blocks, block ``b`` of size ``dims[b]``.
+
+        Returns
+        -------
+        ndarray, shape (count, len(dims), width)
+            Zero-padded beyond each block's size; every block has norm <= bound.
+        """
+        dims_a = np.asarray(dims, dtype=np.int64)
+        return self._draw(rng, count, dims_a, width) * _mask(dims_a, width)
+
+    def _draw(self, rng: np.random.Generator, count: int, dims: NDArray[np.int64],
+              width: int) -> Array:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class BallNoise(_Noise):
+    """Uniform in the Euclidean ball of radius ``bound``.
+
+    Examples
+    --------
+    >>> v = BallNoise(0.5).draw(np.random.default_rng(1), 1000, [3], 3)
+    >>> bool(np.linalg.norm(v, axis=-1).max() <= 0.5)
+    True
+    """
+
+    kind: ClassVar[str] = "ball"
+
+    def _draw(self, rng: np.random.Generator, count: int, dims: NDArray[np.int64],
+              width: int) -> Array:
+        g = rng.standard_normal((count, dims.size, width)) * _mask(dims, width)
+        u = rng.random((count, dims.size))
+        nrm = np.linalg.norm(g, axis=-1)
+        safe = np.where(dims > 0, dims, 1)
+        radius = self.bound * _SHRINK * u ** (1.0 / safe)
+        scale = np.divide(radius, nrm, out=np.zeros_like(nrm), where=nrm > 0)
+        return g * scale[..., None]
+
+
+@dataclass(frozen=True)
+class BoxNoise(_Noise):
+    """Uniform in the cube ``[-b, b]^dim``, ``b = bound / sqrt(dim)`` (inside the ball).
+
+    Examples
+    --------
+    >>> v = BoxNoise(1.0).draw(np.random.default_rng(1), 1000, [4], 4)
+    >>> bool(np.abs(v).max() <= 0.5)
+    True
+    """
+
+    kind: ClassVar[str] = "box"
+
+    def _draw(self, rng: np.random.Generator, count: int, dims: NDArray[np.int64],
+              width: int) -> Array:
+        half = self.bound * _SHRINK / np.sqrt(np.where(dims > 0, dims, 1))
+        return rng.uniform(-1.0, 1.0, (count, dims.size, width)) * half[None, :, None]
+
+
+@dataclass(frozen=True)
+class GaussianNoise(_Noise):
+    """Entries ``N(0, (bound/2)²)``; samples with norm above ``bound`` are scaled onto it.
+
+    Examples
+    --------
+    >>> v = GaussianNoise(0.1).draw(np.random.default_rng(1), 1000, [2], 2)
+    >>> bool(np.linalg.norm(v, axis=-1).max() <= 0.1)
+    True
+    """
+
+    kind: ClassVar[str] = "gaussian"
+
+    def _draw(self, rng: np.random.Generator, count: int, dims: NDArray[np.int64],
+              width: int) -> Array:
+        g = rng.standard_normal((count, dims.size, width)) * _mask(dims, width)
+        g *= self.bound / 2
+        nrm = np.linalg.norm(g, axis=-1)
+        scale = np.minimum(1.0, np.divide(self.bound * _SHRINK, nrm, out=np.ones_like(nrm),
+                                          where=nrm > 0))
+        return g * scale[..., None]
+
+
+NoiseModel = BallNoise | BoxNoise | GaussianNoise
+
+NOISE_KINDS: dict[str, type[_Noise]] = {"ball": BallNoise, "box": BoxNoise,
+                                        "gaussian": GaussianNoise}
+
+
+def noise(kind: str, bound: float) -> NoiseModel:
+    """The noise model of a scenario's ``kind`` with the given bound.
+
+    Examples
+    --------
+    >>> noise("box", 0.1)
+    BoxNoise(bound=0.1)
+    """
+    if kind not in NOISE_KINDS:
+        raise InvalidInputError(
+            f"`simulation.disturbances.kind` = {kind!r} is unknown; use one of"
+            f" {', '.join(repr(k) for k in NOISE_KINDS)}", "simulation.disturbances.kind")
+    return NOISE_KINDS[kind](bound)  # type: ignore[return-value]
+
+
+def stacked_bounds(p_sensing: int, edges: int, process: float, measurement: float,
+                   communication: float) -> tuple[float, float]:
+    """A priori bounds on ``|d|∞`` and ``|w|∞`` of the stacked vectors.
+
+    Parameters
+    ----------
+    p_sensing : int
+        Number of agents with a sensor (``m_i > 0``).
+    edges : int
+        Number of edges ``E`` (messages per exchange round).
+    process, measurement, communication : float
+        The per-block bounds of :class:`~multihop.scenario.DisturbanceSpec`.
+
+    Examples
+    --------
+    >>> [round(b, 12) for b in stacked_bounds(4, 4, 0.03, 0.02, 0.01)]
+    [0.05, 0.02]
+    """
+    return (math.sqrt(process**2 + p_sensing * measurement**2),
+            math.sqrt(edges) * communication)
+
+
+class BlockStream:
+    """Values ``v[index]`` of shape ``(runs, B, width)``: random, user arrays or callables.
+
+    ``B`` blocks of sizes ``dims`` (zero padded to ``width``). Random values
+    are drawn, run by run from that run's generator, in chunks of
+    :data:`CHUNK` consecutive indices, in index order.
+
+    Parameters
+    ----------
+    name : str
+        Field name used in messages (``"process"``, ...).
+    runs : int
+    dims : sequence of int
+        Block sizes.
+    width : int
+        Padded block width.
+    """
+
+    def __init__(self, name: str, runs: int, dims: Sequence[int], width: int) -> None:
+        self.name = name
+        self.runs = runs
+        self.dims = np.asarray(dims, dtype=np.int64)
+        self.width = width
+        self.active = False
+        self._draw: Callable[[np.random.Generator, int], Array] | None = None
+        self._rngs: Sequence[np.random.Generator] = ()
+        self._array: Array | None = None
+        self._func: Callable[[Any], Any] | None = None
+        self._arg: Callable[[int], Any] = lambda k: k
+        self._chunks: dict[int, Array] = {}
+        self._next_chunk = 0
+        bidx = np.repeat(np.arange(self.dims.size), self.dims)
+        qidx = np.concatenate([np.arange(d) for d in self.dims]) if self.dims.size \
+            else np.zeros(0, np.int64)
+        self._scatter = (bidx, qidx.astype(np.int64))
+        self.flat = int(self.dims.sum())
+
+    # -- constructors -----------------------------------------------------------------
+    @classmethod
+    def random(cls, name: str, draw: Callable[[np.random.Generator, int], Array],
+               rngs: Sequence[np.random.Generator], dims: Sequence[int],
+               width: int) -> BlockStream:
+        """Drawn by ``draw(rng, count) -> (count, B, width)`` from one generator per run."""
+        s = cls(name, len(rngs), dims, width)
+        s._draw, s._rngs, s.active = draw, rngs, True
+        return s
+
+    @classmethod
+    def from_array(cls, name: str, values: Any, runs: int, dims: Sequence[int],
+                   width: int, unit: str) -> BlockStream:
+        """User samples, shape ``(L, F)`` or ``(runs, L, F)``.
+
+        ``F = sum(dims)``; when every block has size ``width`` the trailing
+        axis may also be given as ``(B, width)``.
+        """
+        s = cls(name, runs, dims, width)
+        a = np.asarray(values, dtype=float)
+        blocked = (s.dims.size, width)
+        if a.ndim >= 2 and a.shape[-2:] == blocked and np.all(s.dims == width) \
+                and a.ndim in (3, 4):
+            a = a.reshape(*a.shape[:-2], s.flat)
+        if a.ndim == 2:
+            a = np.broadcast_to(a, (runs, *a.shape))
+        if a.ndim != 3 or a.shape[0] != runs or a.shape[2] != s.flat:
+            raise InvalidInputError(
+                f"`{name}` array has shape {np.shape(values)}; expected ({unit}, {s.flat}) or"
+                f" (runs={runs}, {unit}, {s.flat})", name)
+        if not np.all(np.isfinite(a)):
+            raise InvalidInputError(f"`{name}` array contains NaN or inf", name)
+        s._array = s._unflatten(a)
+        s.active = True
+        return s
+
+    @classmethod
+    def from_callable(cls, name: str, func: Callable[[Any], Any], runs: int,
+                      dims: Sequence[int], width: int,
+                      arg: Callable[[int], Any]) -> BlockStream:
+        """``func(arg(index))`` returns ``F = sum(dims)`` numbers (or ``(B, width)``)."""
+        s = cls(name, runs, dims, width)
+        s._func, s._arg, s.active = func, arg, True
+        return s
+
+    # -- access -----------------------------------------------------------------------
+    def _unflatten(self, flat: Array) -> Array:
+        out = np.zeros((*flat.shape[:-1], self.dims.size, self.width))
+        out[..., self._scatter[0], self._scatter[1]] = flat
+        return out
+
+    def length(self) -> int | None:
+        """Number of indices a user array provides (``None`` otherwise)."""
+        return None if self._array is None else int(self._array.shape[1])
+
+    def get(self, index: int) -> Array:
+        """``v[index]``, shape ``(runs, B, width)``; zeros if the stream is inactive."""
+        if not self.active:
+            return np.zeros((self.runs, self.dims.size, self.width))
+        if self._array is not None:
+            if index >= self._array.shape[1]:
+                raise InvalidInputError(
+                    f"`{self.name}` array has {self._array.shape[1]} rows; the simulation"
+                    f" needs row {index} (give at least {index + 1})", self.name)
+            return self._array[:, index]
+        if self._func is not None:
+            return self._call(index)
+        c = index // CHUNK
+        while self._next_chunk <= c:
+            assert self._draw is not None
+            self._chunks[self._next_chunk] = np.stack(
+                [self._draw(rng, CHUNK) for rng in self._rngs])
+            self._next_chunk += 1
+        return self._chunks[c][:, index % CHUNK]
+
+    def _call(self, index: int) -> Array:
+        assert self._func is not None
+        arg = self._arg(index)
+        try:
+            v = np.asarray(self._func(arg), dtype=float)
+        except (TypeError, ValueError) as err:
+            raise InvalidInputError(f"`{self.name}` callable failed at {arg!r}: {err}",
+                                    self.name) from err
+        if v.shape == (self.dims.size, self.width) and np.all(self.dims == self.width):
+            v = v.reshape(self.flat)
+        if v.shape != (self.flat,) or not np.all(np.isfinite(v)):
+            raise InvalidInputError(
+                f"`{self.name}` callable returned shape {v.shape} at {arg!r}; expected"
+                f" ({self.flat},) finite numbers", self.name)
+        return np.broadcast_to(self._unflatten(v), (self.runs, self.dims.size, self.width))
+
+    def release(self, below: int) -> None:
+        """Forget random chunks holding only indices ``< below`` (they will not be asked again)."""
+        for c in [c for c in self._chunks if (c + 1) * CHUNK <= below]:
+            del self._chunks[c]

@@ -1,0 +1,299 @@
+"""Exact simulation of the hybrid observer (paper eqs. 7-8), vectorised over agents and runs.
+
+Flow (between events)
+---------------------
+``dx/dt = A x + d_0`` and ``dxhat_i/dt = A xhat_i + W_{i,0} L_i (y_i - C_i xhat_i)``
+with ``y_i = C_i x + d_i``. With ``K_i = W_{i,0} L_i C_i`` and
+``B_i = W_{i,0} L_i`` the observer reads
+``dxhat_i/dt = (A - K_i) xhat_i + K_i x + B_i d_i``. On a step of length
+``s`` where ``d_0, d_i`` are constant (zero-order hold), the augmented state
+``z_i = (x, xhat_i, d_0, d_i)`` obeys ``dz_i/dt = F_i z_i`` with::
+
+    F_i = [[A,   0,       I, 0  ],
+           [K_i, A - K_i, 0, B_i],
+           [0,   0,       0, 0  ],
+           [0,   0,       0, 0  ]]
+
+so ``z_i(s) = expm(F_i s) z_i(0)`` exactly. The first block row of
+``expm(F_i s)`` is ``[Phi, 0, Gamma, 0]`` with ``Phi = e^{As}`` and
+``Gamma = int_0^s e^{A r} dr``, the same for every agent: the plant is
+propagated once, from ``expm([[A, I], [0, 0]] s)``. The second block row is
+``[Bx_i, Ad_i, Bd0_i, Bdi_i]`` and gives
+``xhat_i <- Ad_i xhat_i + Bx_i x + Bd0_i d_0 + Bdi_i d_i`` (``x`` at the start
+of the step). Only that row is kept, its blocks stacked over agents in
+``(p, n, .)`` arrays (``B_i`` zero padded to ``m = max_i m_i``);
+``scipy.linalg.expm`` is called once on the ``(p, 3n+m, 3n+m)`` stack, i.e.
+``p`` small exponentials, never one of the ``n(p+1)`` stacked state.
+Without held disturbances the generator is the upper-left ``2n x 2n`` block.
+Discretisations are cached by exact step length (:class:`Discretisation`);
+the schedule makes periodic step lengths bitwise equal (:mod:`.events`), so a
+nominal run computes one exponential per distinct step, e.g. one per period
+without disturbances.
+
+Jump
+----
+``xhat_i+ = xhat_i + sum_{j in N_i} G_ij (xhat_j + w_ij - xhat_i)`` with
+``G_ij = sum_{r=1}^{l_i} W_{i,r} N_{i,j,r} W_{j,r-1}^T`` precomputed per edge:
+gather senders and receivers, one batched product, ``np.add.at`` scatter
+(:meth:`ObserverMatrices.jump`). Every operation costs ``O(runs (p + E) n²)``.
+
+Accuracy
+--------
+The state at events is only ever advanced by exact step maps, and output
+samples are computed from the last event without being fed back, so the
+values at events do not depend on the sample grid. The plant is advanced by
+the same ``expm(A T)`` every period; for the paper's marginally stable plant
+the oscillator energies drift by about ``1.1e-16`` per step (``1.1e-11`` after
+``1e5`` periods; a direct ``expm(A t)`` at ``t = 1e4`` is no better,
+``3.6e-11``), far below the ``1e-9`` the tests ask.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from ..design import ObserverDesign
+
+__all__ = ["Discretisation", "ObserverMatrices", "StepMaps"]
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: cached discretisations kept at most (step lengths); jittered runs see new lengths each event
+CACHE_SIZE = 4096
+
+
+def _ro(a: NDArray[Any]) -> NDArray[Any]:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class ObserverMatrices:
+    """The matrices of eqs. (7)-(8) per agent and per edge.
+
+    Attributes
+    ----------
+    A : ndarray, shape (n, n)
+    K : ndarray, shape (p, n, n)
+        ``K_i = W_{i,0} L_i C_i``.
+    B : ndarray, shape (p, n, m)
+        ``B_i = W_{i,0} L_i``, zero padded to ``m = max_i m_i``.
+    m : ndarray of int, shape (p,)
+        ``m_i``.
+    G : ndarray, shape (E, n, n)
+        ``G_ij`` per edge, edges ordered by receiver (agent order), then by
+        in-neighbour (edge order): the order of ``w`` in :mod:`multihop.errordyn`.
+    receivers, senders : ndarray of int, shape (E,)
+    edges_into : tuple of ndarray
+        Per agent, the indices of the edges it receives.
+    """
+
+    A: Array
+    K: Array
+    B: Array
+    m: IntArray
+    G: Array
+    receivers: IntArray
+    senders: IntArray
+    edges_into: tuple[IntArray, ...]
+
+    @property
+    def n(self) -> int:
+        """Number of plant states."""
+        return int(self.A.shape[0])
+
+    @property
+    def p(self) -> int:
+        """Number of agents."""
+        return int(self.K.shape[0])
+
+    @property
+    def edges(self) -> int:
+        """Number of edges ``E``."""
+        return int(self.G.shape[0])
+
+    @classmethod
+    def from_design(cls, design: ObserverDesign) -> ObserverMatrices:
+        """Precompute ``K_i``, ``B_i`` and ``G_ij`` from a design.
+
+        Examples
+        --------
+        >>> import warnings
+        >>> from multihop.scenario import example_scenario
+        >>> from multihop.design import design
+        >>> with warnings.catch_warnings():
+        ...     warnings.simplefilter("ignore")
+        ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
+        >>> mats.K.shape, mats.G.shape, mats.receivers.tolist()
+        ((4, 4, 4), (4, 4, 4), [0, 1, 2, 3])
+        """
+        sc, dec = design.scenario, design.decomposition
+        n, p = sc.n, sc.p
+        m = np.array([a.m for a in sc.agents], dtype=np.int64)
+        mmax = int(m.max(initial=0))
+        K = np.zeros((p, n, n))
+        B = np.zeros((p, n, mmax))
+        for i, ag in enumerate(dec.agents):
+            Bi = ag.W[0] @ design.L[i]
+            B[i, :, : m[i]] = Bi
+            K[i] = Bi @ sc.agents[i].C
+        recv, send, into = [], [], []
+        pos: dict[tuple[int, int], int] = {}
+        for i in range(p):
+            mine = []
+            for j in sc.in_neighbours[i]:
+                pos[i, j] = len(recv)
+                mine.append(len(recv))
+                recv.append(i)
+                send.append(j)
+            into.append(_ro(np.array(mine, dtype=np.int64)))
+        G = np.zeros((len(recv), n, n))
+        for i, gains in enumerate(design.N):
+            Wi = dec.agents[i].W
+            for g in gains:
+                Wj = dec.agents[g.sender].W[g.hop - 1]
+                G[pos[i, g.sender]] += Wi[g.hop] @ g.gain @ Wj.T
+        return cls(_ro(np.array(sc.plant.A, dtype=float)), _ro(K), _ro(B), _ro(m), _ro(G),
+                   _ro(np.array(recv, dtype=np.int64)), _ro(np.array(send, dtype=np.int64)),
+                   tuple(into))
+
+    def jump(self, xhat: Array, edges: IntArray, messages: Array,
+             delivered: NDArray[np.bool_] | None = None) -> Array:
+        """Apply the consensus jump for the messages of ``edges``.
+
+        Parameters
+        ----------
+        xhat : ndarray, shape (runs, p, n)
+            Estimates just before the jump.
+        edges : ndarray of int, shape (k,)
+            Edge indices (each edge at most once).
+        messages : ndarray, shape (runs, k, n)
+            Received values ``xhat_j(s) + w_ij``.
+        delivered : ndarray of bool, shape (runs, k), optional
+            False for lost messages (they contribute nothing).
+
+        Returns
+        -------
+        ndarray, shape (runs, p, n)
+            ``xhat_i + sum_e G_e (message_e - xhat_i)`` for the receivers.
+        """
+        if edges.size == 0:
+            return xhat
+        recv = self.receivers[edges]
+        diff = messages - xhat[:, recv]
+        if delivered is not None:
+            diff = diff * delivered[..., None]
+        corr = np.einsum("eab,reb->rea", self.G[edges], diff)
+        delta = np.zeros_like(xhat)
+        np.add.at(delta, (slice(None), recv), corr)
+        return xhat + delta
+
+
+class StepMaps(NamedTuple):
+    """Blocks of the exact step map over one step length.
+
+    ``plant``: ``[Phi | Gamma]`` (n, 2n) with held disturbances, else ``Phi``
+    (n, n); ``Ad``: ``Ad_i`` (p, n, n); ``Bu``: ``[Bx_i | Bd0_i]`` (p, n, 2n),
+    else ``Bx_i`` (p, n, n); ``Bdm``: ``Bdi_i`` (p, n, m).
+    """
+
+    plant: Array
+    Ad: Array
+    Bu: Array
+    Bdm: Array
+
+
+class Discretisation:
+    """Exact step maps of plant and observers, cached by step length.
+
+    Parameters
+    ----------
+    mats : ObserverMatrices
+    held : bool
+        Include the held disturbances ``d_0, d_i`` (generator of size
+        ``3n + m``); otherwise the noise-free ``2n`` generator.
+
+    Attributes
+    ----------
+    computed : int
+        Number of distinct step lengths discretised so far (cache misses).
+    """
+
+    def __init__(self, mats: ObserverMatrices, held: bool) -> None:
+        self.mats, self.held = mats, held
+        n, p = mats.n, mats.p
+        A, K = mats.A, mats.K
+        mw = mats.B.shape[2] if held else 0
+        size = 3 * n + mw if held else 2 * n
+        F = np.zeros((p, size, size))
+        F[:, :n, :n] = A
+        F[:, n:2 * n, :n] = K
+        F[:, n:2 * n, n:2 * n] = A[None] - K
+        if held:
+            F[:, :n, 2 * n:3 * n] = np.eye(n)
+            F[:, n:2 * n, 3 * n:] = mats.B
+        self._F = F
+        P = np.zeros((2 * n, 2 * n))
+        P[:n, :n] = A
+        P[:n, n:] = np.eye(n)
+        self._P = P
+        self._cache: dict[float, StepMaps] = {}
+        self.computed = 0
+
+    def maps(self, s: float) -> StepMaps:
+        """The blocks of ``expm(F_i s)`` for a step ``s`` (cached by exact ``s``)."""
+        hit = self._cache.get(s)
+        if hit is not None:
+            return hit
+        n = self.mats.n
+        EP = sla.expm(self._P * s)
+        row = sla.expm(self._F * s)[:, n:2 * n]     # [Bx_i, Ad_i, Bd0_i, Bdi_i] per agent
+        c = np.ascontiguousarray
+        shared = np.concatenate([row[:, :, :n], row[:, :, 2 * n:3 * n]], axis=-1) \
+            if self.held else row[:, :, :n]
+        out = StepMaps(c(EP[:n, :] if self.held else EP[:n, :n]), c(row[:, :, n:2 * n]),
+                       c(shared), c(row[:, :, 3 * n:]))
+        if len(self._cache) >= CACHE_SIZE:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[s] = out
+        self.computed += 1
+        return out
+
+    def flow(self, x: Array, xhat: Array, s: float, d0: Array | None = None,
+             dm: Array | None = None) -> tuple[Array, Array]:
+        """Advance ``x`` (runs, n) and ``xhat`` (runs, p, n) exactly by ``s``.
+
+        ``d0`` (runs, n) and ``dm`` (runs, p, m) are the held disturbances
+        (required when ``held``).
+
+        Examples
+        --------
+        >>> import warnings
+        >>> from multihop.scenario import example_scenario
+        >>> from multihop.design import design
+        >>> with warnings.catch_warnings():
+        ...     warnings.simplefilter("ignore")
+        ...     disc = Discretisation(ObserverMatrices.from_design(
+        ...         design(example_scenario("paper"))), held=False)
+        >>> x, xh = disc.flow(np.ones((1, 4)), np.ones((1, 4, 4)), 0.1)
+        >>> bool(np.allclose(xh, x[:, None, :]))   # zero error stays zero
+        True
+        """
+        m = self.maps(s)
+        if self.held:
+            assert d0 is not None
+            assert dm is not None
+            u = np.concatenate([x, d0], axis=-1)          # shared by all agents: (x, d_0)
+            xh = np.einsum("pab,rpb->rpa", m.Ad, xhat) + np.einsum("pab,rb->rpa", m.Bu, u)
+            if dm.shape[-1]:
+                xh += np.einsum("pab,rpb->rpa", m.Bdm, dm)
+            return np.einsum("ab,rb->ra", m.plant, u), xh
+        xh = np.einsum("pab,rpb->rpa", m.Ad, xhat) + np.einsum("pab,rb->rpa", m.Bu, x)
+        return np.einsum("ab,rb->ra", m.plant, x), xh

@@ -1,0 +1,395 @@
+"""``simulate``: run the hybrid observer on a scenario (the loop over events).
+
+See :mod:`.engine` for the exact flow and jump maps, :mod:`.events` for the
+schedule (timers, jitter, delay, loss, dropout; the order of simultaneous
+events) and :mod:`.disturbances` for the bound convention and the seeding.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..design import ObserverDesign
+from ..exceptions import InvalidInputError
+from ..model import Scenario
+from .disturbances import BlockStream, NoiseModel, run_streams
+from .engine import Discretisation, ObserverMatrices
+from .events import Clock, Dropouts, FireSchedule, Instant, SampleSource, Timeline
+from .settings import RunSettings, Source, resolve_settings
+from .trajectory import Trajectory
+
+__all__ = ["RECORD_MODES", "SAMPLES_PER_PERIOD", "simulate"]
+
+Array = NDArray[np.float64]
+
+#: spacing of the default output grid: ``period / SAMPLES_PER_PERIOD``
+SAMPLES_PER_PERIOD = 20
+
+#: ``"all"``: output grid and every jump (before and after); ``"samples"``: the
+#: output grid only; ``"jumps"``: ``t = 0``, every jump and the final time
+RECORD_MODES = ("all", "samples", "jumps")
+
+
+def simulate(
+    scenario: Scenario,
+    design: ObserverDesign | None = None,
+    *,
+    runs: int = 1,
+    sample_times: Sequence[float] | NDArray[np.float64] | None = None,
+    record: str = "all",
+    progress: bool = False,
+    **overrides: Any,
+) -> Trajectory:
+    """Simulate plant and distributed hybrid observer exactly (paper eqs. 1, 7, 8).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``simulation`` section gives the defaults of every setting.
+    design : ObserverDesign, optional
+        Default: :func:`multihop.design.design` of ``scenario``.
+    runs : int
+        Monte Carlo runs, simulated together; run ``r`` uses the seed
+        ``seed + r`` and equals the single run with that seed. Needs
+        ``jitter = 0`` (all runs then share their jump times).
+    sample_times : array_like, optional
+        Output times in ``[0, duration]``; default a grid of
+        ``period / 20`` (with ``t = 0`` and ``duration``). Samples never change
+        the computed values: each is propagated exactly from the last event.
+    record : {"all", "samples", "jumps"}
+        Output grid and jumps, output grid only, or ``t = 0``, the jumps and
+        ``duration`` only (long runs).
+    progress : bool
+        Show a progress bar (:mod:`rich`).
+    **overrides
+        Replace settings of ``scenario.simulation``: ``duration``, ``x0``,
+        ``xhat0``, ``hold_step``, ``seed``, ``timer0``, ``dropout`` (a list of
+        ``Dropout`` or ``(agent, start, stop)``), ``jitter``, ``delay``,
+        ``loss``, ``kind``, and ``process``, ``measurement``,
+        ``communication``: a bound (float), a noise model
+        (:class:`BallNoise` ...), an array of samples (process
+        ``(steps, n)``, measurement ``(steps, sum m_i)``, communication
+        ``(rounds, E, n)``, optionally with a leading ``runs`` axis) or a
+        callable (``f(t)`` at each hold-step start for process and
+        measurement, ``f(k)`` for exchange round ``k`` for communication).
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    InvalidInputError
+        An invalid setting (the message names the field, e.g.
+        ``simulation.timing.jitter``), a scenario without ``[simulation]``
+        and no ``duration`` / ``x0``, or a design for another scenario.
+
+    Notes
+    -----
+    Between events the flow is the exact matrix exponential of each agent's
+    augmented generator with the disturbances held on each hold step; at an
+    exchange the jump (8) is applied edge by edge. Disturbances, jitter and
+    loss come from independent seeded streams. See :mod:`multihop.simulation`.
+
+    References
+    ----------
+    Bertollo, Millán, Orihuela, Seuret, Zaccarian, "Distributed hybrid
+    observer with prescribed convergence rate for a linear plant using
+    multi-hop decomposition", Secs. II, III-B and V.
+
+    Examples
+    --------
+    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
+    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
+    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> traj = simulate(sc, duration=1.0, x0=[1.0, 0.0])
+    >>> traj.jump_times.size, traj.xhat.shape[1:]
+    (10, (2, 2))
+    >>> bool(traj.stacked_error_norm[-1] < traj.stacked_error_norm[0])
+    True
+    """
+    settings = resolve_settings(scenario, overrides)
+    spec = settings.spec
+    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
+        raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
+    if runs > 1 and spec.timing.jitter > 0:
+        raise InvalidInputError(
+            f"`runs` = {runs} needs a common jump schedule, but with"
+            f" `simulation.timing.jitter` = {spec.timing.jitter} every run has its own jump"
+            " times: call simulate() once per seed (seed=..., runs=1)", "runs")
+    if record not in RECORD_MODES:
+        raise InvalidInputError(
+            f"`record` = {record!r} is unknown; use one of {', '.join(map(repr, RECORD_MODES))}",
+            "record")
+    if record == "jumps" and sample_times is not None:
+        raise InvalidInputError(
+            "`sample_times` is not used with record='jumps' (which keeps t = 0, the jumps and"
+            " the final time): use record='all' or 'samples'", "sample_times")
+    times = _sample_times(sample_times, spec.duration)
+    if design is None:
+        from ..design import design as make_design
+
+        design = make_design(scenario)
+    _check_design(design, scenario)
+    mats = ObserverMatrices.from_design(design)
+    return _Integrator(settings, design, mats, int(runs), times, record, progress).run()
+
+
+def _sample_times(value: Any, duration: float) -> NDArray[np.float64] | None:
+    if value is None:
+        return None
+    try:
+        t = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as err:
+        raise InvalidInputError(f"`sample_times` must be numbers ({err})", "sample_times") \
+            from err
+    if not np.all(np.isfinite(t)) or (t.size and (t.min() < 0 or t.max() > duration * (1 + 1e-12))):
+        raise InvalidInputError(
+            f"`sample_times` must be finite and lie in [0, duration] = [0, {duration:g}]",
+            "sample_times")
+    return np.unique(np.minimum(t, duration))
+
+
+def _check_design(design: ObserverDesign, scenario: Scenario) -> None:
+    d = design.scenario
+    same = (d.names == scenario.names and d.n == scenario.n
+            and d.network.edges == scenario.network.edges
+            and d.network.period == scenario.network.period
+            and np.array_equal(d.plant.A, scenario.plant.A)
+            and all(np.array_equal(a.C, b.C) for a, b in zip(d.agents, scenario.agents,
+                                                               strict=True)))
+    if not same:
+        raise InvalidInputError(
+            f"`design` was made for scenario {d.name!r}, which differs from {scenario.name!r}"
+            " (plant, sensors, agents, edges or period): design this scenario with"
+            " multihop.design(scenario)", "design")
+
+
+def _stream(name: str, source: Source, rngs: Sequence[np.random.Generator], runs: int,
+            dims: Sequence[int], width: int, unit: str,
+            arg: Callable[[int], Any]) -> BlockStream:
+    if source is None:
+        return BlockStream(name, runs, dims, width)
+    if isinstance(source, NoiseModel):
+        if source.bound == 0:
+            return BlockStream(name, runs, dims, width)
+        model = source
+        return BlockStream.random(name, lambda rng, c: model.draw(rng, c, dims, width), rngs,
+                                  dims, width)
+    if callable(source):
+        return BlockStream.from_callable(name, source, runs, dims, width, arg)
+    return BlockStream.from_array(name, source, runs, dims, width, unit)
+
+
+@dataclass
+class _Batch:
+    """Messages sampled at one instant for one exchange round."""
+
+    round: int
+    edges: NDArray[np.int64]
+    messages: Array
+    delivered: NDArray[np.bool_] | None
+    wsq: Array | None
+
+
+class _Integrator:
+    """State and bookkeeping of one :func:`simulate` call."""
+
+    def __init__(self, settings: RunSettings, design: ObserverDesign, mats: ObserverMatrices,
+                 runs: int, times: NDArray[np.float64] | None, record: str,
+                 progress: bool) -> None:
+        spec, sc = settings.spec, settings.scenario
+        self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
+        self.record, self.progress = record, progress
+        T, n, p, E = sc.network.period, mats.n, mats.p, mats.edges
+        self.clock = clock = Clock(T, max(1e-12 * T, 16 * math.ulp(spec.duration)))
+        self.end = end = clock.split(spec.duration)
+        rngs = [run_streams(spec.seed + r) for r in range(runs)]
+        h = float(spec.hold_step)
+        mw = mats.B.shape[2]
+
+        def pick(stream: str) -> list[np.random.Generator]:
+            return [g[stream] for g in rngs]
+
+        self.proc = _stream("process", settings.process, pick("process"), runs, [n], n,
+                            "hold steps", lambda g: g * h)
+        self.meas = _stream("measurement", settings.measurement, pick("measurement"), runs,
+                            mats.m.tolist(), mw, "hold steps", lambda g: g * h)
+        self.comm = _stream("communication", settings.communication, pick("communication"),
+                            runs, [n] * E, n, "exchange rounds", lambda k: k)
+        held = self.proc.active or self.meas.active
+        steps = math.floor(spec.duration / h - 1e-9) + 1
+        for s in (self.proc, self.meas):
+            if s.length() is not None and s.length() < steps:  # type: ignore[operator]
+                raise InvalidInputError(
+                    f"`{s.name}` array has {s.length()} rows; the simulation needs one per hold"
+                    f" step: {steps} (duration / hold_step)", s.name)
+        tm = spec.timing
+        self.delay, self.q = tm.delay, tm.loss
+        jit = BlockStream.random("jitter", lambda rng, c: rng.uniform(-1.0, 1.0, (c, 1, p)),
+                                 pick("jitter"), [p], p) if tm.jitter > 0 else None
+        self.loss = BlockStream.random("loss", lambda rng, c: rng.random((c, 1, E)),
+                                       pick("loss"), [E], E) if tm.loss > 0 and E else None
+        self.fires = FireSchedule(clock, p, spec.timer0, tm.jitter, jit)
+        samples = SampleSource(
+            clock, end, per_period=SAMPLES_PER_PERIOD if times is None else None,
+            times=times, ends_only=record == "jumps")
+        self.timeline = Timeline(clock, end, self.fires, samples, h if held else None,
+                                 self._window)
+        self.disc = Discretisation(mats, held)
+        self.dropouts = Dropouts([(sc.index[d.agent], d.start, d.stop) for d in spec.dropout],
+                                 p, clock.tol)
+        self._edge_sets: dict[tuple[int, ...], NDArray[np.int64]] = {}
+        self.sent = 0
+        self.delivered = np.zeros(runs, dtype=np.int64)
+        self.wround: dict[int, Array] = {}
+        self.wmax = np.zeros(runs)
+        self._bar: Callable[[int], None] | None = None
+
+    # -- bookkeeping ----------------------------------------------------------------
+    def _window(self, k: int) -> None:
+        below = self.fires.min_round() - 2
+        for s in (self.comm, self.loss):
+            if s is not None:
+                s.release(below)
+        for r in [r for r in self.wround if r < below]:
+            self.wmax = np.maximum(self.wmax, self.wround.pop(r))
+        if self._bar is not None:
+            self._bar(k)
+
+    def _edges(self, agents: tuple[int, ...]) -> NDArray[np.int64]:
+        e = self._edge_sets.get(agents)
+        if e is None:
+            into = self.mats.edges_into
+            e = np.concatenate([into[i] for i in agents]) if agents else np.zeros(0, np.int64)
+            self._edge_sets[agents] = e
+        return e
+
+    # -- exchanges ------------------------------------------------------------------
+    def _send(self, inst: Instant, xhat: Array) -> list[_Batch]:
+        by_round: dict[int, list[int]] = {}
+        for i, r in inst.fires:
+            by_round.setdefault(r, []).append(i)
+        silent = self.dropouts.silent(inst.t) if self.dropouts else None
+        out = []
+        for r, agents in by_round.items():
+            edges = self._edges(tuple(agents))
+            senders = self.mats.senders[edges]
+            msgs = xhat[:, senders]
+            wsq = None
+            if self.comm.active and edges.size:
+                w = self.comm.get(r)[:, edges]
+                msgs = msgs + w
+                wsq = np.sum(w * w, axis=-1)
+            ok = None
+            if self.loss is not None and edges.size:
+                ok = self.loss.get(r)[:, 0, edges] >= self.q
+            if silent is not None and silent[senders].any():
+                alive = np.broadcast_to(~silent[senders], (self.runs, edges.size))
+                ok = alive if ok is None else ok & alive
+            self.sent += int(edges.size)
+            out.append(_Batch(r, edges, msgs, ok, wsq))
+        return out
+
+    def _apply(self, xhat: Array, batches: list[_Batch]) -> Array:
+        for b in batches:
+            if b.delivered is None:
+                self.delivered += b.edges.size
+            else:
+                self.delivered += b.delivered.sum(axis=-1)
+            if b.wsq is not None:
+                ws = b.wsq if b.delivered is None else b.wsq * b.delivered
+                self.wround[b.round] = self.wround.get(b.round, 0.0) + ws.sum(axis=-1)
+        if len(batches) == 1:
+            b = batches[0]
+            return self.mats.jump(xhat, b.edges, b.messages, b.delivered)
+        edges = np.concatenate([b.edges for b in batches])
+        msgs = np.concatenate([b.messages for b in batches], axis=1)
+        ok = None
+        if any(b.delivered is not None for b in batches):
+            ok = np.concatenate([np.ones((self.runs, b.edges.size), bool) if b.delivered is None
+                                 else b.delivered for b in batches], axis=1)
+        return self.mats.jump(xhat, edges, msgs, ok)
+
+    # -- main loop ------------------------------------------------------------------
+    def run(self) -> Trajectory:
+        if not self.progress:
+            return self._loop()
+        from rich.progress import Progress
+
+        with Progress(transient=True) as bar:
+            task = bar.add_task("simulating", total=self.end[0] + 1)
+            self._bar = lambda k: bar.update(task, completed=k)
+            return self._loop()
+
+    def _loop(self) -> Trajectory:
+        spec, mats, clock, disc, R = self.settings.spec, self.mats, self.clock, self.disc, \
+            self.runs
+        n, p = mats.n, mats.p
+        x = np.tile(np.asarray(spec.x0, dtype=float), (R, 1))
+        xh = np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1))
+        d0, dm = np.zeros((R, n)), np.zeros((R, p, mats.B.shape[2]))
+        dmax = np.zeros(R)
+        cur, j = (0, 0.0), 0
+        rt: list[float] = []
+        rj: list[int] = []
+        rx: list[Array] = []
+        rxh: list[Array] = []
+        jumps: list[float] = []
+        rec_jumps = self.record != "samples"
+        for inst in self.timeline:
+            key = inst.key
+            jumping = bool(inst.applies) or (bool(inst.fires) and self.delay == 0)
+            if (jumping or inst.hold is not None) and key != cur:
+                x, xh = disc.flow(x, xh, clock.step(cur, key), d0, dm)
+                cur = key
+            if inst.hold is not None:
+                g = inst.hold
+                d0, dm = self.proc.get(g)[:, 0], self.meas.get(g)
+                self.proc.release(g)
+                self.meas.release(g)
+                dmax = np.maximum(dmax, np.sum(d0 * d0, axis=-1) + np.sum(dm * dm, axis=(1, 2)))
+            px, pxh = x, xh
+            if key != cur and (inst.sample or inst.fires):
+                px, pxh = disc.flow(x, xh, clock.step(cur, key), d0, dm)
+            if inst.sample or (jumping and rec_jumps):
+                rt.append(inst.t)
+                rj.append(j)
+                rx.append(px)
+                rxh.append(pxh)
+            batches = self._send(inst, pxh) if inst.fires else []
+            applies = inst.applies
+            if self.delay == 0:
+                applies = applies + batches
+            else:
+                due = clock.normalize(key[0], key[1] + self.delay)
+                for b in batches:
+                    self.timeline.push_apply(due, b)
+            if applies:
+                xh = self._apply(xh, applies)
+                j += 1
+                jumps.append(inst.t)
+                if inst.sample or rec_jumps:
+                    rt.append(inst.t)
+                    rj.append(j)
+                    rx.append(x)
+                    rxh.append(xh)
+        for r in list(self.wround):
+            self.wmax = np.maximum(self.wmax, self.wround.pop(r))
+        X = np.stack(rx, axis=1) if rx else np.zeros((R, 0, n))
+        XH = np.stack(rxh, axis=1) if rxh else np.zeros((R, 0, p, n))
+        d_sup, w_sup = np.sqrt(dmax), np.sqrt(self.wmax)
+        delivered: Any = self.delivered
+        if R == 1:
+            X, XH, d_sup, w_sup, delivered = X[0], XH[0], d_sup[0], w_sup[0], delivered[0]
+        return Trajectory(np.array(rt), np.array(rj, dtype=np.int64), X, XH, np.array(jumps),
+                          self.settings.scenario, self.design, spec.seed, d_sup, w_sup,
+                          self.sent, delivered, disc.computed, self.record,
+                          self.settings.notes)

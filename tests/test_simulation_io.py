@@ -1,0 +1,190 @@
+"""Disturbance generators, settings validation, files of trajectories."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+from multihop.simulation import (
+    BallNoise,
+    BoxNoise,
+    GaussianNoise,
+    load_trajectory,
+    noise,
+    run_streams,
+    simulate,
+    stacked_bounds,
+)
+from test_simulation_helpers import paper_design
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return paper_design()
+
+
+# -- generators -------------------------------------------------------------------
+@pytest.mark.parametrize("cls", [BallNoise, BoxNoise, GaussianNoise])
+def test_generators_honour_their_bound(cls):
+    rng = np.random.default_rng(0)
+    v = cls(0.3).draw(rng, 4000, [1, 3, 0, 2], 3)
+    assert v.shape == (4000, 4, 3)
+    norms = np.linalg.norm(v, axis=-1)
+    assert norms.max() <= 0.3
+    assert norms[:, 1].max() > 0.25          # the bound is nearly reached
+    assert np.all(v[:, 0, 1:] == 0)
+    assert np.all(v[:, 2] == 0)
+    assert np.all(v[:, 3, 2] == 0)
+    assert abs(v[:, 1].mean()) < 0.02        # centred
+
+
+def test_ball_is_uniform_in_volume():
+    v = BallNoise(1.0).draw(np.random.default_rng(1), 20000, [3], 3)[:, 0]
+    r = np.linalg.norm(v, axis=-1)
+    assert np.mean(r < 0.5) == pytest.approx(0.125, abs=0.01)   # volume fraction 0.5^3
+
+
+def test_noise_factory_and_streams():
+    assert noise("ball", 0.1) == BallNoise(0.1)
+    with pytest.raises(ValueError, match="kind"):
+        noise("uniform", 0.1)
+    with pytest.raises(ValueError, match="bound"):
+        BallNoise(-1.0)
+    a, b = run_streams(5), run_streams(5)
+    assert a["process"].random() == b["process"].random()
+    assert run_streams(5)["process"].random() != run_streams(5)["measurement"].random()
+    d, w = stacked_bounds(4, 4, 0.04, 0.04, 0.02)
+    assert d == pytest.approx(np.sqrt(5) * 0.04)
+    assert w == pytest.approx(0.04)
+
+
+def test_user_callables_and_array_errors(paper):
+    sc, obs = paper
+    traj = simulate(sc, obs, duration=0.5, process=lambda t: np.full(4, 0.01),
+                    measurement=lambda t: 0.01 * np.ones(4),
+                    communication=lambda k: np.zeros((4, 4)))
+    assert traj.d_sup == pytest.approx(np.sqrt(8) * 0.01)
+    assert any("user-supplied" in n for n in traj.notes)
+    with pytest.raises(ValueError, match=r"process.*rows"):
+        simulate(sc, obs, duration=0.5, process=np.zeros((10, 4)))
+    with pytest.raises(ValueError, match=r"communication.*row"):
+        simulate(sc, obs, duration=0.5, communication=np.zeros((2, 4, 4)))
+    with pytest.raises(ValueError, match=r"measurement.*shape"):
+        simulate(sc, obs, duration=0.5, measurement=lambda t: np.zeros(3))
+    with pytest.raises(ValueError, match=r"process.*shape"):
+        simulate(sc, obs, duration=0.5, process=np.zeros((600, 3)))
+
+
+# -- validation -------------------------------------------------------------------
+def test_overrides_are_validated(paper):
+    sc, obs = paper
+    with pytest.raises(ValueError, match=r"simulation\.timing\.jitter"):
+        simulate(sc, obs, jitter=0.06)
+    with pytest.raises(ValueError, match=r"simulation\.timing\.loss"):
+        simulate(sc, obs, loss=1.0)
+    with pytest.raises(ValueError, match=r"simulation\.timing\.delay"):
+        simulate(sc, obs, delay=0.1)
+    with pytest.raises(ValueError, match=r"simulation\.hold_step"):
+        simulate(sc, obs, hold_step=0.03)
+    with pytest.raises(ValueError, match=r"simulation\.x0"):
+        simulate(sc, obs, x0=[1.0, 2.0])
+    with pytest.raises(ValueError, match=r"simulation\.disturbances\.process"):
+        simulate(sc, obs, process=-0.1)
+    with pytest.raises(ValueError, match=r"simulation\.disturbances\.kind"):
+        simulate(sc, obs, kind="laplace")
+    with pytest.raises(ValueError, match=r"simulation\.dropout\[0\]\.agent"):
+        simulate(sc, obs, dropout=[("9", 0.0, 1.0)])
+    with pytest.raises(ValueError, match=r"unknown simulation setting.*'speed'"):
+        simulate(sc, obs, speed=2)
+    with pytest.raises(ValueError, match="runs"):
+        simulate(sc, obs, runs=0)
+    with pytest.raises(ValueError, match="record"):
+        simulate(sc, obs, record="everything")
+    with pytest.raises(ValueError, match="sample_times"):
+        simulate(sc, obs, sample_times=[-1.0])
+
+
+def test_scenario_without_simulation_section():
+    sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]), (Agent("a", [[1.0, 0.0]]),),
+                  Network((), 0.1), DesignSpec(1.0))
+    with pytest.raises(ValueError, match=r"no \[simulation\] section.*duration= and x0="):
+        simulate(sc)
+    with pytest.raises(ValueError, match="x0="):
+        simulate(sc, duration=1.0)
+    traj = simulate(sc, duration=1.0, x0=[1.0, 0.0])
+    assert traj.scenario.simulation.duration == 1.0
+    assert traj.design is not None
+
+
+def test_design_for_another_scenario_is_rejected(paper):
+    _sc, obs = paper
+    other = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]), (Agent("a", [[1.0, 0.0]]),),
+                     Network((), 0.1), DesignSpec(1.0))
+    with pytest.raises(ValueError, match="design"):
+        simulate(other, obs, duration=1.0, x0=[1.0, 0.0])
+
+
+def test_progress_bar_runs(paper):
+    sc, obs = paper
+    assert simulate(sc, obs, duration=0.5, progress=True).jump_times.size == 5
+
+
+# -- files ------------------------------------------------------------------------
+@pytest.mark.filterwarnings("ignore:consensus_radius")  # reading the paper scenario back
+@pytest.mark.parametrize("suffix", [".npz", ".nc"])
+@pytest.mark.parametrize("runs", [1, 2])
+def test_round_trip(tmp_path, paper, suffix, runs):
+    sc, obs = paper
+    traj = simulate(sc, obs, duration=0.5, runs=runs, seed=2, process=0.01, communication=0.01,
+                    loss=0.1)
+    path = traj.save(tmp_path / f"traj{suffix}")
+    back = load_trajectory(path)
+    for name in ("t", "j", "x", "xhat", "jump_times"):
+        assert np.array_equal(getattr(back, name), getattr(traj, name)), name
+    assert back.names == traj.names == ("1", "2", "3", "4")
+    assert back.seed == 2
+    assert back.runs == runs
+    np.testing.assert_array_equal(back.d_sup, traj.d_sup)
+    np.testing.assert_array_equal(back.w_sup, traj.w_sup)
+    np.testing.assert_array_equal(back.messages_delivered, traj.messages_delivered)
+    assert back.messages_sent == traj.messages_sent
+    assert back.record == traj.record
+    assert back.scenario.simulation.timing.loss == 0.1
+    assert back.scenario.simulation.disturbances.process == 0.01
+    for ga, gb in zip(back.design.N, obs.N, strict=True):
+        for a, b in zip(ga, gb, strict=True):
+            np.testing.assert_allclose(a.gain, b.gain, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="exists"):
+        traj.save(path, force=False)
+    traj.save(path)  # force=True replaces it
+
+
+def test_netcdf_dims(tmp_path, paper):
+    import xarray as xr
+
+    sc, obs = paper
+    traj = simulate(sc, obs, duration=0.3, runs=2)
+    ds = traj.to_dataset()
+    assert ds["xhat"].dims == ("run", "time", "agent", "state")
+    assert ds["x"].dims == ("run", "time", "state")
+    assert list(ds["agent"].values) == ["1", "2", "3", "4"]
+    assert ds.attrs["seed"] == 0
+    assert ds.attrs["scenario"] == "paper"
+    path = traj.save(tmp_path / "t.nc")
+    with xr.open_dataset(path, engine="h5netcdf") as back:
+        assert back.sizes["run"] == 2
+
+
+def test_file_errors(tmp_path, paper):
+    sc, obs = paper
+    traj = simulate(sc, obs, duration=0.2)
+    with pytest.raises(ValueError, match=r"\.npz"):
+        traj.save(tmp_path / "t.csv")
+    with pytest.raises(ValueError, match="does not exist"):
+        traj.save(tmp_path / "missing" / "t.npz")
+    with pytest.raises(ValueError, match="no such"):
+        load_trajectory(tmp_path / "nothing.npz")
+    np.savez(tmp_path / "other.npz", a=np.zeros(2))
+    with pytest.raises(ValueError, match="not a multihop trajectory"):
+        load_trajectory(tmp_path / "other.npz")
