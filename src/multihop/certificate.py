@@ -293,10 +293,11 @@ def _direct(design, ed, eta_used, grid):  # type: ignore[no-untyped-def]
     dc = direct_constants(ed, rate, grid=grid)
     nan = math.nan
     return dict(kappa=dc.kappa, gamma_c=dc.gamma_c, gamma_d=dc.gamma_d, P=None, c1=nan,
-                c2=nan, M=nan, theta1=nan, theta2=dc.theta2, c_C=nan, c_D=nan)
+                c2=nan, M=nan, theta1=nan, theta2=dc.theta2, c_C=nan, c_D=nan,
+                grid_points=dc.grid)
 
 
-_RUNGS = {"paper": (_paper, 64), "lyapunov": (_lyapunov, 64), "direct": (_direct, 32)}
+_RUNGS = {"paper": (_paper, 64), "lyapunov": (_lyapunov, 64), "direct": (_direct, None)}
 
 
 def certify(
@@ -318,8 +319,9 @@ def certify(
         Relative margin above the spectral radius when it reaches the requested
         ``exp(-rate T)`` (see the module notes).
     grid : int, optional
-        Grid points per period for the maxima over ``tau`` (default 64, 32 for
-        ``"direct"``); always with a rigorous bound between the points.
+        Grid points per period for the maxima over ``tau`` (default 64; for
+        ``"direct"`` 32, fewer on large networks); always with a rigorous bound
+        between the points.
     dynamics : ErrorDynamics, optional
         Reuse precomputed Lemma-1 matrices.
 
@@ -357,6 +359,7 @@ def certify(
     eta_used, notes = _choose_rate(ed, alpha, slack)
     fn, default_grid = _RUNGS[method]
     consts = fn(design, ed, eta_used, grid or default_grid)
+    grid_points = int(consts.pop("grid_points", grid or default_grid))
     rate = -math.log(eta_used) / T
     if notes:
         warnings.warn(notes[-1], stacklevel=2)
@@ -364,7 +367,7 @@ def certify(
               "lyapunov": "lyapunov: well-conditioned P, tight gradient bounds",
               "direct": "direct: exact transition matrices"}
     return Certificate(method=method, rate=rate, requested_rate=alpha, eta=ed.eta,
-                       eta_used=eta_used, grid_points=grid or default_grid,
+                       eta_used=eta_used, grid_points=grid_points,
                        notes=(labels[method], *notes), **consts)
 
 

@@ -66,6 +66,7 @@ class DirectConstants:
     periods_w: int
     theta2: float
     t_kappa: float
+    grid: int
 
 
 def _norms(stack: Array) -> Array:
@@ -83,8 +84,45 @@ def _norms(stack: Array) -> Array:
     return np.sqrt(np.maximum(lam, 0.0)) * (1 + 1e-10)
 
 
+class _BlockFlow:
+    """``E_s = expm(A_eps s)`` kept as ``p`` blocks of ``n x n`` (agent-major order).
+
+    The flow never couples agents, so ``E_s Y`` costs ``p n^2`` per column of
+    ``Y`` instead of ``(n p)^2``.
+    """
+
+    def __init__(self, ed: ErrorDynamics, times: Array) -> None:
+        p = len(ed.design.decomposition.agents)
+        self.perm = np.concatenate([
+            np.concatenate([np.arange(a, b) for _, a, b in ed.agent_slices(i)] or [[]])
+            for i in range(p)]).astype(int)
+        n = ed.size // p
+        self.p, self.n = p, n
+        A = np.asarray(ed.A_eps)[np.ix_(self.perm, self.perm)]
+        blocks = np.stack([A[i * n:(i + 1) * n, i * n:(i + 1) * n] for i in range(p)])
+        import scipy.linalg as sla
+
+        self.E = np.stack([np.stack([sla.expm(b * t) for b in blocks]) for t in times])
+
+    def apply(self, k: int | slice, Y: Array) -> Array:
+        """``E_{s_k} Y`` for ``Y`` (..., ne, m) in agent-major order -> (K?, ..., ne, m)."""
+        E = self.E[k]
+        Yb = Y.reshape(*Y.shape[:-2], self.p, self.n, Y.shape[-1])
+        if E.ndim == 3:
+            out = np.einsum("pab,...pbm->...pam", E, Yb)
+        else:
+            out = np.einsum("kpab,...pbm->k...pam", E, Yb)
+        return out.reshape(*out.shape[:-3], self.p * self.n, Y.shape[-1])
+
+    def dense(self, k: int) -> Array:
+        """``E_{s_k}`` as a dense matrix in agent-major order."""
+        import scipy.linalg as sla
+
+        return sla.block_diag(*self.E[k])
+
+
 def direct_constants(
-    ed: ErrorDynamics, rate: float, *, grid: int = 32, tail_rtol: float = 1e-4,
+    ed: ErrorDynamics, rate: float, *, grid: int | None = None, tail_rtol: float = 1e-4,
     max_periods: int = 200_000,
 ) -> DirectConstants:
     """Compute ``kappa``, ``gamma_C``, ``gamma_D`` from the transition matrices.
@@ -94,8 +132,10 @@ def direct_constants(
     ed : ErrorDynamics
     rate : float
         Certified rate ``r``; must satisfy ``rho(M) < exp(-r T)``.
-    grid : int
-        Grid cells per period for ``s`` and for ``u``.
+    grid : int, optional
+        Grid cells per period for ``s`` (``2 grid`` cells for ``u``). Default
+        32, reduced to 16 or 8 for large networks (the bounds stay rigorous,
+        only the inflation between points grows).
     tail_rtol : float
         Stop a sum when the tail bound is below this fraction of it.
     max_periods : int
@@ -103,27 +143,32 @@ def direct_constants(
     """
     T = ed.design.period
     ne = ed.size
+    nd = ed.R.shape[1]
+    if grid is None:
+        grid = 32 if ne * nd <= 2_000 else 16 if ne * nd <= 20_000 else 8
     h = T / grid
     s = np.linspace(0.0, T, grid + 1)
-    E = np.stack([ed.flow_matrix(x) for x in s])  # (grid+1, ne, ne)
-    Aeps = np.asarray(ed.A_eps)
+    F = _BlockFlow(ed, s)
+    perm = F.perm
+    Aeps = np.asarray(ed.A_eps)[np.ix_(perm, perm)]
+    J = np.asarray(ed.J_eps)[np.ix_(perm, perm)]
+    R = np.asarray(ed.R)[perm]
+    S = np.asarray(ed.S)[perm]
     mu_plus = max(0.0, float(np.linalg.eigvalsh((Aeps + Aeps.T) / 2)[-1])) if ne else 0.0
     infl = math.exp(mu_plus * h)
-    theta2 = float(_norms(E).max()) * infl
-    J = np.asarray(ed.J_eps)
-    M = J @ E[-1]
-    R, S = np.asarray(ed.R), np.asarray(ed.S)
+    theta2 = float(_norms(F.E).max()) * infl  # |E_s| = max over agents' blocks
+    M = J @ F.dense(grid)
 
     # --- kappa: exact sup over k < K0 (see module notes) ---
     X = np.eye(ne)
     kappa, t_kappa, Msum = 0.0, 0.0, 0.0
     k = 0
     while True:
-        vals = _norms(E @ X) * np.exp(rate * (k * T + s))
+        vals = _norms(F.apply(slice(None), X)) * np.exp(rate * (k * T + s))
         jmax = int(np.argmax(vals))
         if vals[jmax] > kappa:
-            kappa, t_kappa = float(vals[jmax]), k * T + s[jmax]
-        nX = float(np.linalg.norm(X, 2))
+            kappa, t_kappa = float(vals[jmax]), float(k * T + s[jmax])
+        nX = float(_norms(X))
         if k >= 1 and nX * math.exp(rate * k * T) <= 0.5:
             K0, MK0 = k, nX
             break
@@ -143,10 +188,10 @@ def direct_constants(
         acc = np.zeros(grid + 1)
         Z = S.copy()
         while True:
-            acc += _norms(E @ Z)
+            acc += _norms(F.apply(slice(None), Z))
             periods_w += 1
             Z = M @ Z
-            tail = theta2 * C_M * float(np.linalg.norm(Z, 2))
+            tail = theta2 * C_M * float(_norms(Z))
             if tail <= tail_rtol * acc.max() or periods_w > max_periods:
                 break
         gamma_d = infl * float(acc.max()) + tail
@@ -156,31 +201,32 @@ def direct_constants(
     if R.size:
         nu = 2 * grid
         hu = T / nu
-        Eu = np.stack([ed.flow_matrix(x) for x in np.linspace(0.0, T, nu + 1)[:-1]])
+        Fu = _BlockFlow(ed, np.linspace(0.0, T, nu + 1)[:-1])
         infl_u = math.exp(mu_plus * hu)
         AR = Aeps @ R
-        A2R = float(np.linalg.norm(Aeps @ AR, 2))
-        ER = Eu @ R  # K(u_i) for X = I
-        I0 = hu * math.exp(mu_plus * hu) * float(_norms(ER).sum())  # >= int_0^s |E_u R| du
+        A2R = float(_norms(Aeps @ AR))
+        ER = Fu.apply(slice(None), R)  # K(u_i) for X = I: (nu, ne, nd)
+        I0 = hu * infl_u * float(_norms(ER).sum())  # >= int_0^s |E_u R| du
         Z = J @ ER  # M^k J E_{u_i} R
-        Zp = J @ (Eu @ AR)  # its derivative in u: M^k J E_{u_i} A R
+        Zp = J @ Fu.apply(slice(None), AR)  # its derivative in u: M^k J E_{u_i} A R
         Y = J.copy()  # M^k J
         acc = np.zeros(grid + 1)
         rem = 0.0
+        normR = float(_norms(R))
         while True:
             # convexity of |K_i + δ K'_i| in δ: trapezoid over-estimates its integral
-            left = _norms(E[:, None] @ Z[None])
-            right = _norms(E[:, None] @ (Z + hu * Zp)[None])
+            left = _norms(F.apply(slice(None), Z))  # (grid+1, nu)
+            right = _norms(F.apply(slice(None), Z + hu * Zp))
             acc += (hu / 2) * (left + right).sum(axis=1)
             # Taylor remainder |K''| <= |E_s M^k J E_{u_i}| e^{mu+ hu} |A^2 R|, over nu cells
-            rem += nu * hu**3 / 6 * theta2 * theta2 * infl_u * A2R * float(np.linalg.norm(Y, 2))
+            rem += nu * hu**3 / 6 * theta2 * theta2 * infl_u * A2R * float(_norms(Y))
             periods_d += 1
             Z = M @ Z
             Zp = M @ Zp
             Y = M @ Y
-            tail = theta2 * C_M * T * theta2 * float(np.linalg.norm(R, 2)) * float(
-                np.linalg.norm(Y, 2))
+            tail = theta2 * C_M * T * theta2 * normR * float(_norms(Y))
             if tail <= tail_rtol * max(acc.max(), 1e-300) or periods_d > max_periods:
                 break
         gamma_c = I0 + infl * float(acc.max()) + rem + tail
-    return DirectConstants(kappa, gamma_c, gamma_d, K0, periods_d, periods_w, theta2, t_kappa)
+    return DirectConstants(kappa, gamma_c, gamma_d, K0, periods_d, periods_w, theta2, t_kappa,
+                           grid)

@@ -1,0 +1,97 @@
+"""Deep hop chains (issue 7): transients of the default targets and every certificate."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from multihop import certify, design, error_dynamics
+from multihop.networks import deep_chain
+
+
+@pytest.fixture(scope="module")
+def ring30():
+    obs = design(deep_chain(30))
+    return obs, error_dynamics(obs)
+
+
+def _propagate(ed, eps0, periods, substeps=4, rng=None, d=0.0, w=0.0):
+    """Exact Lemma-1 propagation; returns times and |eps| (with bounded random noise)."""
+    T = ed.design.period
+    h = T / substeps
+    ne, nd = ed.R.shape
+    aug = np.zeros((ne + nd, ne + nd))
+    aug[:ne, :ne] = ed.A_eps
+    aug[:ne, ne:] = ed.R
+    F = sla.expm(aug * h)
+    Ad, Bd = F[:ne, :ne], F[:ne, ne:]
+    eps = eps0.copy()
+    ts, out = [0.0], [np.linalg.norm(eps)]
+    for k in range(periods):
+        for q in range(substeps):
+            dv = np.zeros(nd)
+            if d:
+                dv = rng.standard_normal(nd)
+                dv *= d / np.linalg.norm(dv)
+            eps = Ad @ eps + Bd @ dv
+            ts.append(k * T + (q + 1) * h)
+            out.append(np.linalg.norm(eps))
+        wv = np.zeros(ed.S.shape[1])
+        if w:
+            wv = rng.standard_normal(wv.size)
+            wv *= w / np.linalg.norm(wv)
+        eps = ed.J_eps @ eps + ed.S @ wv
+        ts.append((k + 1) * T)
+        out.append(np.linalg.norm(eps))
+    return np.array(ts), np.array(out)
+
+
+def test_ring30_is_deep(ring30):
+    obs, _ = ring30
+    assert max(obs.decomposition.hops) == 20
+    assert obs.meets_property1
+
+
+def test_default_targets_keep_transient_small(ring30):
+    """Peak |e(t)| / |e(0)| below 100 for random initial errors (paper targets: ~1e2-1e6)."""
+    _, ed = ring30
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        eps0 = rng.standard_normal(ed.size)
+        _, norms = _propagate(ed, eps0, periods=60, substeps=2)
+        assert norms.max() / norms[0] < 100
+
+
+def test_paper_targets_amplify_on_deep_chains():
+    obs = design(deep_chain(20), consensus="paper")
+    ed = error_dynamics(obs)
+    M = ed.J_eps @ sla.expm(ed.A_eps * 0.1)
+    X, peak = np.eye(ed.size), 1.0
+    for _ in range(300):
+        X = M @ X
+        peak = max(peak, np.linalg.norm(X, 2))
+    default = design(deep_chain(20))
+    ed2 = error_dynamics(default)
+    M2 = ed2.J_eps @ sla.expm(ed2.A_eps * 0.1)
+    X2, peak2 = np.eye(ed2.size), 1.0
+    for _ in range(300):
+        X2 = M2 @ X2
+        peak2 = max(peak2, np.linalg.norm(X2, 2))
+    assert peak > 100 * peak2
+
+
+@pytest.mark.parametrize("method", ["direct", "lyapunov", "paper"])
+def test_every_rung_bound_holds_on_ring30(ring30, method):
+    obs, ed = ring30
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cert = certify(obs, method=method, grid=8, dynamics=ed)
+    assert np.isfinite([cert.kappa, cert.gamma_c, cert.gamma_d]).all()
+    rng = np.random.default_rng(1)
+    for d, w in ((0.0, 0.0), (0.04, 0.02)):
+        eps0 = rng.standard_normal(ed.size)
+        ts, norms = _propagate(ed, eps0, periods=40, rng=rng, d=d, w=w)
+        assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), d, w))
