@@ -17,15 +17,15 @@ from __future__ import annotations
 import os
 import sys
 import time
-import warnings
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from multihop import certify, design, error_dynamics, simulate  # noqa: E402
-from multihop.model import CONSENSUS_TARGETS  # noqa: E402
-from multihop.networks import deep_chain  # noqa: E402
+from multihop import design, error_dynamics, simulate
+from multihop.certificate import certified_rate
+from multihop.model import CONSENSUS_TARGETS
+from multihop.networks import deep_chain
 
 
 def transient(ed, T: float, periods: int = 3000) -> tuple[float, float, float | None]:
@@ -56,9 +56,7 @@ def measure(p: int, path: bool, kind: str, duration: float) -> dict[str, object]
     T = sc.network.period
     peak, rpeak, t3 = transient(ed, T)
     gain = max(float(np.linalg.norm(g.gain, 2)) for row in obs.N for g in row if g.gain.size)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cert = certify(obs, method="lyapunov", dynamics=ed)
+    rate = certified_rate(obs, dynamics=ed)
     traj = simulate(sc, obs, duration=duration, x0=np.ones(sc.n), process=0.04,
                     measurement=0.04, communication=0.02, kind="ball", hold_step=T / 10,
                     record="samples")
@@ -66,7 +64,7 @@ def measure(p: int, path: bool, kind: str, duration: float) -> dict[str, object]
     steady = float(traj.stacked_error_norm[late].mean())
     return {"network": f"{'path' if path else 'ring'}-{p}", "targets": kind,
             "depth": max(obs.decomposition.hops), "peak": peak, "random_peak": rpeak,
-            "t_1e-3": t3, "steady_noise": steady, "max_gain": gain, "rate": cert.rate}
+            "t_1e-3": t3, "steady_noise": steady, "max_gain": gain, "rate": rate}
 
 
 def main(argv: list[str]) -> None:

@@ -68,7 +68,8 @@ from numpy.typing import NDArray
 from .design import ObserverDesign
 from .errordyn import ErrorDynamics, error_dynamics
 
-__all__ = ["METHODS", "Certificate", "certify", "certify_all", "max_expm_norm"]
+__all__ = ["METHODS", "Certificate", "certified_rate", "certify", "certify_all",
+           "max_expm_norm"]
 
 Array = NDArray[np.float64]
 
@@ -183,6 +184,25 @@ def max_expm_norm(B: Array, T: float, grid: int = 64) -> float:
 METHODS = ("direct", "lyapunov", "paper")
 
 
+def certified_rate(design: ObserverDesign, *, slack: float = 1e-2,
+                   dynamics: ErrorDynamics | None = None) -> float:
+    """The rate every method of :func:`certify` certifies for this design (no constants).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop.scenario import example_scenario
+    >>> from multihop.design import design as make_design
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     round(certified_rate(make_design(example_scenario("paper"))), 4)
+    0.9005
+    """
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    eta_used, _ = _choose_rate(ed, design.rate, slack)
+    return -math.log(eta_used) / design.period
+
+
 def _choose_rate(ed: ErrorDynamics, alpha: float, slack: float) -> tuple[float, list[str]]:
     """``eta'`` of the module notes and the remarks explaining it."""
     T = ed.design.period
@@ -241,7 +261,6 @@ def _paper(design, ed, eta_used, grid):  # type: ignore[no-untyped-def]
 
 
 def _lyapunov(design, ed, eta_used, grid):  # type: ignore[no-untyped-def]
-    T = design.period
     Phi = ed.monodromy()
     hop = np.empty(ed.size)
     for _, r, a, b in ed.blocks:
@@ -251,9 +270,11 @@ def _lyapunov(design, ed, eta_used, grid):  # type: ignore[no-untyped-def]
         D = c ** (-hop)
         try:
             P = _lyapunov_P(Phi, eta_used, D)
+            if not np.all(np.isfinite(P)):
+                continue
+            lam = np.linalg.eigvalsh(P)
         except (np.linalg.LinAlgError, ValueError):
             continue
-        lam = np.linalg.eigvalsh(P)
         if lam[0] > 0 and np.all(np.isfinite(lam)):
             cond = lam[-1] / lam[0]
             if best is None or cond < best[0]:
@@ -262,6 +283,15 @@ def _lyapunov(design, ed, eta_used, grid):  # type: ignore[no-untyped-def]
         raise ValueError("no positive definite Lyapunov matrix found in double precision;"
                          " use method='direct'")
     P = best[1]
+    try:
+        return _lyapunov_constants(design, ed, eta_used, grid, P)
+    except np.linalg.LinAlgError as err:
+        raise ValueError(f"the Lyapunov certificate failed numerically ({err});"
+                         " use method='direct'") from err
+
+
+def _lyapunov_constants(design, ed, eta_used, grid, P):  # type: ignore[no-untyped-def]
+    T = design.period
     w, V = np.linalg.eigh(P)
     Ph = (V * np.sqrt(w)) @ V.T  # P^{1/2}
     Pmh = (V / np.sqrt(w)) @ V.T  # P^{-1/2}

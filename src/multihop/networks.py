@@ -10,8 +10,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-
+from .model import Agent, DesignSpec, Network, Plant, Scenario
 
 __all__ = ["deep_chain"]
 
