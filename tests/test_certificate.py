@@ -156,8 +156,15 @@ def test_random_bound_holds(sc, method):
 
 
 def test_ladder_order_on_paper_example():
-    ladder = certify_all(paper_design())
+    obs = paper_design()
+    ladder = certify_all(obs)
     assert set(ladder) == set(METHODS)
+    # adversarial initial errors and disturbances never beat any rung
+    wc = worst_case(error_dynamics(obs), ladder["direct"].rate, grid=16)
+    for cert in ladder.values():
+        assert cert.kappa >= wc.kappa
+        assert cert.gamma_c >= wc.gamma_c
+        assert cert.gamma_d >= wc.gamma_d
     d, ly, pa = ladder["direct"], ladder["lyapunov"], ladder["paper"]
     assert d.kappa < ly.kappa < pa.kappa
     assert d.gamma_c < ly.gamma_c < pa.gamma_c
