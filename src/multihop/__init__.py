@@ -25,6 +25,7 @@ from .exceptions import (
     NotDetectableError,
     NumericalWarning,
 )
+from .experiments import reproduce_paper
 from .io import load_design, save_design
 from .model import Agent, DesignSpec, Network, Plant, Scenario
 from .scenario import example_scenario, load_scenario
@@ -59,6 +60,7 @@ __all__ = [
     "load_design",
     "load_scenario",
     "load_trajectory",
+    "reproduce_paper",
     "save_design",
     "simulate",
     "target_from_poles",

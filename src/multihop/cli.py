@@ -12,8 +12,9 @@ import sys
 import traceback
 import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
@@ -22,10 +23,11 @@ from ._report import certificate_report, decomposition_report, design_report, fm
 from .certificate import certify as make_certificate
 from .decomposition import decompose
 from .design import design as make_design
-from .exceptions import MultihopError
+from .exceptions import InvalidInputError, MultihopError
 from .io import load_design, save_design
 from .model import Scenario
 from .scenario import example_text, list_examples, load_scenario
+from .simulation import simulate as run_simulation
 
 try:  # typer >= 0.2x vendors click
     from typer._click import exceptions as _click_exc
@@ -203,6 +205,189 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool) -> None:
                       *(f"{r[p]:.3g}" if r[p] is not None else "-" for p in parts))
     table.add_row("worst found", *(f"{worst[p]:.4g}" for p in parts), "1", "1", "1")
     con.print(table)
+
+
+# -- simulate / plot / reproduce ------------------------------------------------------
+OutputOpt = Annotated[Path | None, typer.Option("-o", "--output", show_default=False,
+                                                help="File to write.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
+TRAJECTORY_SUFFIXES = (".npz", ".nc")
+
+
+def _required(path: Path | None, what: str) -> Path:
+    if path is None:
+        raise InvalidInputError(f"missing `-o/--output`: give the {what} to write", "output")
+    return path
+
+
+def _check_new(path: Path, force: bool) -> None:
+    """Fail before any work if ``path`` cannot be written (folder missing, exists)."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InvalidInputError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not"
+                                " exist; create it first", "output")
+    if path.exists() and not force:
+        raise InvalidInputError(f"{str(path)!r} exists; pass --force to overwrite it", "output")
+
+
+def _check_trajectory_path(path: Path) -> None:
+    if path.suffix.lower() not in TRAJECTORY_SUFFIXES:
+        raise InvalidInputError(
+            f"cannot write a trajectory as {str(path)!r}: use a '.npz' or '.nc' file name",
+            "output")
+
+
+@app.command("simulate")
+def simulate_cmd(
+    scenario: ScenarioArg,
+    output: OutputOpt = None,
+    design_file: Annotated[Path | None, typer.Option(
+        "--design", help="Use this design JSON (default: design the scenario).")] = None,
+    plot: Annotated[Path | None, typer.Option(
+        "--plot", help="Also draw the error norms to this figure (.png, .pdf, .svg ...).")]
+    = None,
+    runs: Annotated[int, typer.Option("--runs", help="Monte Carlo runs (seeds seed, seed+1,"
+                                                     " ...); needs jitter = 0.")] = 1,
+    force: ForceOpt = False,
+    sets: SetOpt = None,
+) -> None:
+    """Simulate plant and observers (the scenario's [simulation] section); write .npz or .nc."""
+    out = _required(output, "trajectory file (.npz or .nc)")
+    _check_trajectory_path(out)
+    _check_new(out, force)
+    if plot is not None:
+        from .plotting import figure_format
+
+        figure_format(plot)
+        _check_new(plot, force)
+        if plot.resolve() == out.resolve():
+            raise InvalidInputError("`--plot` and `-o` name the same file", "plot")
+    sc = _load(scenario, sets)
+    if sc.simulation is None:
+        raise InvalidInputError(
+            f"{scenario}: no [simulation] section; add one with duration and x0 (see"
+            " `multihop example paper`), or pass --set simulation.duration=10"
+            " --set 'simulation.x0=[...]'", "simulation")
+    if isinstance(runs, bool) or runs < 1:
+        raise InvalidInputError(f"`--runs` must be an integer >= 1; got {runs}", "runs")
+    if runs > 1 and sc.simulation.timing.jitter > 0:
+        raise InvalidInputError(
+            f"`--runs` {runs} needs simulation.timing.jitter = 0 (with jitter every run has its"
+            " own jump times): simulate one seed at a time with --set simulation.seed=K",
+            "runs")
+    obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    traj = run_simulation(sc, obs, runs=runs, progress=sys.stderr.isatty())
+    traj.save(out, force=force)
+    final = float(np.max(traj.stacked_error_norm[..., -1]))
+    msg = (f"wrote {out}: {traj.runs} run(s), {traj.t.size} records, {traj.jump_times.size}"
+           f" jumps, t = 0..{traj.t[-1]:g} s, final stacked error {final:.3g}")
+    if plot is not None:
+        _save_plot(lambda p: p.plot_error_norms(traj), plot, force)
+        msg += f"; figure {plot}"
+    typer.echo(msg, err=True)
+
+
+def _save_plot(draw: Any, path: Path, force: bool) -> None:
+    import matplotlib.pyplot as plt
+
+    from . import plotting
+
+    fig = draw(plotting)
+    try:
+        plotting.save_figure(fig, path, force=force)
+    finally:
+        plt.close(fig)
+
+
+PLOT_KINDS = ("errors", "estimates", "graph")
+
+
+@app.command("plot")
+def plot_cmd(
+    source: Annotated[Path, typer.Argument(
+        help="Trajectory (.npz / .nc) from `multihop simulate`; for --kind graph also a"
+             " scenario TOML.", show_default=False)],
+    output: OutputOpt = None,
+    kind: Annotated[str, typer.Option(
+        "--kind", help="errors: error norms (log scale) | estimates: one agent's estimates"
+                       " against the plant | graph: the network with l_i and dim W_i,r.")]
+    = "errors",
+    agent: Annotated[str | None, typer.Option(
+        "--agent", help="Agent of --kind estimates (default: the first).")] = None,
+    force: ForceOpt = False,
+    sets: SetOpt = None,
+) -> None:
+    """Draw a figure from a trajectory file or (--kind graph) a scenario file."""
+    out = _required(output, "figure (.png, .pdf, .svg ...)")
+    if kind not in PLOT_KINDS:
+        raise InvalidInputError(f"`--kind` = {kind!r} is unknown; use one of"
+                                f" {', '.join(PLOT_KINDS)}", "kind")
+    if agent is not None and kind != "estimates":
+        raise InvalidInputError(f"`--agent` applies to --kind estimates only (got --kind"
+                                f" {kind})", "agent")
+    from .plotting import figure_format
+    from .simulation import load_trajectory
+
+    figure_format(out)
+    _check_new(out, force)
+    is_traj = source.suffix.lower() in TRAJECTORY_SUFFIXES
+    if sets and is_traj:
+        raise InvalidInputError("`--set` changes a scenario file; a trajectory file is plotted"
+                                " as it was simulated", "set")
+    if kind == "graph":
+        if is_traj:
+            traj = load_trajectory(source)
+            what: Any = traj.design.decomposition if traj.design is not None else traj.scenario
+        else:
+            what = _load(source, sets)
+        _save_plot(lambda p: p.plot_network(what), out, force)
+    else:
+        if not is_traj:
+            raise InvalidInputError(
+                f"--kind {kind} needs a trajectory file (.npz or .nc) written by `multihop"
+                f" simulate`; got {str(source)!r} (for a scenario: `multihop simulate"
+                f" {source} -o run.npz --plot fig.png`, or --kind graph)", "source")
+        traj = load_trajectory(source)
+        if kind == "errors":
+            _save_plot(lambda p: p.plot_error_norms(traj), out, force)
+        else:
+            name = traj.names[0] if agent is None else agent
+            _save_plot(lambda p: p.plot_estimates(traj, name), out, force)
+    typer.echo(f"wrote {out} ({kind})", err=True)
+
+
+reproduce_app = typer.Typer(name="reproduce", help="Reproduce published results.",
+                            no_args_is_help=True)
+app.add_typer(reproduce_app)
+
+
+@reproduce_app.command("paper")
+def reproduce_paper_cmd(
+    output: Annotated[Path | None, typer.Option(
+        "-o", "--output", show_default=False,
+        help="Output folder (created if missing; its parent must exist).")] = None,
+    force: ForceOpt = False,
+    quick: Annotated[bool, typer.Option(
+        "--quick", help="Coarser certificate grid and low-resolution PNGs (smoke tests).")]
+    = False,
+) -> None:
+    """Section V of the paper: Figs. 2-5 (PNG, PDF), summary.json and summary.md."""
+    from .experiments import reproduce_paper
+
+    out = _required(output, "output folder")
+    result = reproduce_paper(out, force=force, quick=quick)
+    cert = result.certificate
+    table = Table(title=f"Section V reproduced (certified rate {cert.rate:.4g}, kappa"
+                  f" {cert.kappa:.4g}, gamma_C {cert.gamma_c:.4g}, gamma_D {cert.gamma_d:.4g})")
+    for col in ("case", "final stacked |e|", "fitted rate", "fit window [s]", "ISS margin"):
+        table.add_column(col)
+    for name, c in result.cases.items():
+        table.add_row(name, f"{c.final_stacked:.3g}", f"{c.fit.rate:.3f}",
+                      f"{c.fit.window[0]:.2f}-{c.fit.window[1]:.2f}",
+                      f"{c.iss_margin:.3g}" + ("" if c.case.within_theorem
+                                               else " (outside Thm 1)"))
+    _out().print(table)
+    typer.echo(f"wrote {len(result.files)} files to {out}", err=True)
 
 
 def main(argv: list[str] | None = None) -> int:
