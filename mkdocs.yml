@@ -1,0 +1,71 @@
+# Documentation of multihop: `mkdocs build --strict` (tests/test_docs.py does it
+# into a temporary folder) or `mkdocs serve` for a live preview.
+# Needs the docs packages: mkdocs, mkdocs-material, mkdocstrings[python].
+site_name: multihop
+site_description: >-
+  Design, certify and simulate distributed hybrid observers with multi-hop
+  decomposition (Bertollo, Millán, Orihuela, Seuret, Zaccarian).
+docs_dir: docs
+strict: true
+
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+    - navigation.top
+    - toc.follow
+
+# helpers of the build, not pages
+exclude_docs: |
+  _hooks/
+
+hooks:
+  - docs/_hooks/multihop_docs.py   # CLI reference, tutorial page, command outputs
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Your own network: own-network.md
+  - Tutorial (notebook): tutorial.md        # generated from examples/tutorial.ipynb
+  - Notation: notation.md
+  - Conventions: conventions.md
+  - Consensus targets: consensus.md
+  - Theory notes: theory.md
+  - CLI reference: cli.md                   # generated from the typer app
+  - Python API: api.md
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - def_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.superfences
+  - pymdownx.snippets:
+      base_path: ["."]      # --8<-- "examples/ring20.toml" includes a file of the repository
+      check_paths: true     # a missing file fails the build
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: numpy
+            extensions:
+              - docs/_hooks/griffe_roles.py:SphinxRoles
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            heading_level: 2
+            members_order: source
+            filters: ["!^_"]
+            show_signature_annotations: true
+            separate_signature: true
+            merge_init_into_class: true
+            show_if_no_docstring: false
