@@ -207,9 +207,9 @@ ERRORS = [
     ("rate = 1.0", "rate = -1.0", "design.rate", r"`design.rate` must be > 0"),
     ("local_abscissa = -5.0", "local_abscissa = -0.5", "design.local_abscissa",
      r"`design.local_abscissa` = -0.5 must be <= -rate = -1.0"),
-    ("consensus_radius = 0.9048374180359595", "consensus_radius = 0.95",
+    ("consensus = \"paper\"", "consensus = \"paper\"\nconsensus_radius = 0.95",
      "design.consensus_radius", r"must lie in \[0, exp\(-rate\*period\)\]"),
-    ("consensus_radius = 0.9048374180359595", "consensus_radius = -0.1",
+    ("consensus = \"paper\"", "consensus = \"paper\"\nconsensus_radius = -0.1",
      "design.consensus_radius", r"`design.consensus_radius` = -0.1 must be >= 0"),
     ("duration = 10.0", "", "simulation.duration",
      r"`simulation.duration` is required but missing: add `duration = \.\.\.` \(a number\)"),
@@ -274,7 +274,7 @@ def test_missing_section() -> None:
     # without its header, [design]'s keys land in [network]: the unknown key is reported first
     with pytest.raises(InvalidInputError, match=r"^f.toml: unknown key `network.rate`; allowed"
                                                 r" keys at `network`: period, edges\. .*"
-                                                r"\(and 4 more problems\)") as info:
+                                                r"\(and 3 more problems\)") as info:
         parse_scenario(edit("[design]\n", ""), "f.toml")
     assert info.value.field == "network.rate"
     with pytest.raises(InvalidInputError, match=r"`design` is required but missing: add a"

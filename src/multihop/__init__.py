@@ -30,6 +30,7 @@ from .io import load_design, save_design
 from .model import Agent, DesignSpec, Network, Plant, Scenario
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, load_trajectory, simulate
+from .sweeps import sweep
 
 __version__ = "0.1.0"
 
@@ -63,5 +64,6 @@ __all__ = [
     "reproduce_paper",
     "save_design",
     "simulate",
+    "sweep",
     "target_from_poles",
 ]

@@ -390,6 +390,11 @@ def reproduce_paper_cmd(
     typer.echo(f"wrote {len(result.files)} files to {out}", err=True)
 
 
+from .cli_sweep import register as _register_sweep  # noqa: E402 - needs `app`
+
+_register_sweep(app)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (used by the console script and the tests)."""
     args = sys.argv[1:] if argv is None else list(argv)
@@ -397,8 +402,8 @@ def main(argv: list[str] | None = None) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            app(args=args, prog_name="multihop", standalone_mode=False)
-            code = 0
+            rv = app(args=args, prog_name="multihop", standalone_mode=False)
+            code = rv if isinstance(rv, int) else 0  # typer.Exit(code) is returned here
         except typer.Exit as err:
             code = int(err.exit_code)
         except typer.Abort:

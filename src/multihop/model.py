@@ -254,7 +254,8 @@ class DesignSpec:
         ``-5 * rate`` as in the paper. Must be ``<= -rate``.
     consensus_radius : float, optional
         Largest spectral radius of the consensus matrices ``Abar_{i,r}``; must
-        lie in ``[0, exp(-rate * period)]``. Default ``exp(-2 * rate * period)``:
+        lie in ``[0, exp(-rate * period)]``. Default ``exp(-2 * rate * period)``
+        (``exp(-rate * period)`` with ``consensus = "paper"``):
         strictly inside the paper's bound so that the certified rate equals the
         requested one (the paper's choice ``exp(-rate * period)`` produces
         defective eigenvalues at the radius and a certified rate slightly below
@@ -303,8 +304,12 @@ class DesignSpec:
         """Return a copy with the defaults filled in and checked against ``period``."""
         a = -5.0 * self.rate if self.local_abscissa is None else self.local_abscissa
         bmax = math.exp(-self.rate * period)
-        b = math.exp(-2.0 * self.rate * period) if self.consensus_radius is None \
-            else self.consensus_radius
+        if self.consensus_radius is not None:
+            b = self.consensus_radius
+        elif self.consensus == "paper":  # the paper's radius, whatever the period
+            b = bmax
+        else:
+            b = math.exp(-2.0 * self.rate * period)
         if b > bmax * (1 + 1e-12):
             raise InvalidInputError(
                 f"`design.consensus_radius` = {b} must lie in [0, exp(-rate*period)] ="

@@ -1,0 +1,168 @@
+"""The ``multihop sweep`` and ``multihop sweep-plot`` commands (wired by :func:`register`).
+
+Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
+``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
+stderr with exit status 2; so does an interrupted sweep (Ctrl-C), saying how to
+resume it.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from .exceptions import InvalidInputError
+
+__all__ = ["register", "sweep_cmd", "sweep_plot_cmd"]
+
+VaryOpt = Annotated[list[str] | None, typer.Option(
+    "--vary", help="Parameter to sweep: dotted.path=start:stop:count (inclusive, linear),"
+                   " log:start:stop:count (geometric) or a,b,c (repeatable; the points are"
+                   " all combinations).", show_default=False)]
+SetOpt = Annotated[list[str] | None, typer.Option(
+    "--set", help="Override a scenario value: dotted.path=value (repeatable).")]
+
+
+def sweep_cmd(
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
+    vary: VaryOpt = None,
+    output: Annotated[Path | None, typer.Option(
+        "-o", "--output", help="Results file: .nc (NetCDF) or .zarr.",
+        show_default=False)] = None,
+    runs: Annotated[int, typer.Option(help="Monte Carlo runs per point.")] = 100,
+    samples: Annotated[int, typer.Option(help="Samples of |e(t)| kept per run.")] = 200,
+    scheduler: Annotated[str | None, typer.Option(
+        help="Dask scheduler address (tcp://host:8786); default a local cluster; 'inline'"
+             " runs without Dask.", show_default=False)] = None,
+    workers: Annotated[int | None, typer.Option(
+        help="Worker processes of the local cluster (default: one per core).",
+        show_default=False)] = None,
+    chunk_runs: Annotated[int | None, typer.Option(
+        help="Runs per task (default: at most 64, balanced).", show_default=False)] = None,
+    max_memory: Annotated[str | None, typer.Option(
+        help="Refuse a sweep whose results would exceed this, e.g. 2GB.",
+        show_default=False)] = None,
+    window: Annotated[float, typer.Option(
+        help="Late window of the steady-state error, fraction of the duration.")] = 0.2,
+    tolerance: Annotated[float, typer.Option(
+        help="Settling threshold, relative to |e(0)|.")] = 0.01,
+    seeds: Annotated[str, typer.Option(
+        help="independent (a seed stream per point) or common (the same seeds at every"
+             " point).")] = "independent",
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="Finish an interrupted sweep (same definition) from <output>.parts/.")
+    ] = False,
+    force: Annotated[bool, typer.Option(
+        "--force", help="Overwrite the output and discard an unfinished sweep.")] = False,
+    keep_parts: Annotated[bool, typer.Option(
+        "--keep-parts", help="Keep <output>.parts/ after writing the output.")] = False,
+    dry_run: Annotated[bool, typer.Option(
+        "--dry-run", help="Check the sweep and print its size; compute nothing.")] = False,
+    sets: SetOpt = None,
+) -> None:
+    """Monte Carlo sweep of scenario parameters on Dask (resumable), written as NetCDF."""
+    from .sweeps import SweepDefinition, SweepError, sweep
+    from .sweeps.values import format_bytes
+
+    if not vary:
+        raise InvalidInputError("give at least one --vary dotted.path=values, e.g."
+                                " --vary network.period=0.05:0.5:10", "vary")
+    if dry_run:
+        defn = SweepDefinition.build(scenario, vary, runs=runs, samples=samples,
+                                     chunk_runs=chunk_runs, overrides=sets or [],
+                                     window=window, tolerance=tolerance, seeds=seeds)
+        defn.check_memory(max_memory)
+        bad = Counter(p.status for p in defn.plans())
+        shape = " x ".join(f"{p.name} {len(p.values)}" for p in defn.parameters)
+        typer.echo(f"{defn.points} points ({shape}) x {defn.runs} runs:"
+                   f" {bad['ok']} valid, {defn.points - bad['ok']} invalid;"
+                   f" {bad['ok'] * (1 + len(defn.chunks()))} tasks; results about"
+                   f" {format_bytes(defn.estimate_bytes())}")
+        return
+    if output is None:
+        raise InvalidInputError("give the results file with -o, e.g. -o sweep.nc", "output")
+    start = time.perf_counter()
+    try:
+        ds = sweep(scenario, vary, runs=runs, samples=samples, output=output, resume=resume,
+                   force=force, scheduler=scheduler, workers=workers, chunk_runs=chunk_runs,
+                   overrides=sets or [], window=window, tolerance=tolerance, seeds=seeds,
+                   max_memory=max_memory, keep_parts=keep_parts,
+                   progress=sys.stderr.isatty())
+    except KeyboardInterrupt:
+        raise SweepError(f"interrupted: the finished tasks are kept in {output}.parts; run the"
+                         " same command with --resume to finish the sweep") from None
+    _summary(ds, output, time.perf_counter() - start)
+
+
+def _summary(ds: Any, output: Path, seconds: float) -> None:
+    from .sweeps.results import parameter_dims
+
+    dims = parameter_dims(ds)
+    status = ds["status"]
+    counts = Counter(str(s) for s in status.values.ravel())
+    shape = " x ".join(f"{d} {ds.sizes[d]}" for d in dims)
+    parts = ", ".join(f"{n} {s}" for s, n in counts.most_common())
+    typer.echo(f"wrote {output}: {status.size} points ({shape}) x"
+               f" {ds.sizes['run']} runs in {seconds:.1f} s; {parts}", err=True)
+    flat = status.stack(point=dims)
+    for s in counts:
+        if s == "ok":
+            continue
+        first = flat.where(flat == s, drop=True)
+        where = {d: first[d].values[0] for d in dims}
+        reason = str(ds["reason"].sel(where).values)
+        at = ", ".join(f"{d} = {v}" for d, v in where.items())
+        typer.echo(f"  {s} ({counts[s]} points), e.g. at {at}: {reason}", err=True)
+    notes = dict.fromkeys(line for n in ds["notes"].values.ravel()
+                          for line in str(n).split("\n") if line)
+    for line in list(notes)[:3]:
+        typer.echo(f"note: {line}", err=True)
+
+
+def sweep_plot_cmd(
+    sweep_file: Annotated[Path, typer.Argument(help="Sweep results (.nc or .zarr).",
+                                               show_default=False)],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Folder for the PNG files.")
+                      ] = Path("."),
+    x: Annotated[str | None, typer.Option(
+        help="Swept parameter on the x axis (heat map, decay rate).", show_default=False)
+    ] = None,
+    y: Annotated[str | None, typer.Option(
+        help="Swept parameter on the y axis of the heat map.", show_default=False)] = None,
+    select: Annotated[list[str] | None, typer.Option(
+        "--select", help="Show only these values of a swept parameter: name=value or"
+                         " name=a,b,c (repeatable).")] = None,
+) -> None:
+    """Figures of a sweep: error envelopes vs the certified bound, steady-state heat map,
+    decay rate."""
+    from .sweeps import load_sweep, save_figures
+
+    ds = load_sweep(sweep_file)
+    chosen = {}
+    for item in select or []:
+        name, eq, value = item.partition("=")
+        if not eq or name.strip() not in ds.dims:
+            raise InvalidInputError(f"cannot read --select {item!r}; write name=value with a"
+                                    " swept parameter name", "select")
+        kind = type(ds[name.strip()].values.flat[0].item())
+        try:
+            values = [kind(v.strip()) for v in value.split(",")]
+        except ValueError as err:
+            raise InvalidInputError(f"--select {item!r}: {err}", "select") from err
+        chosen[name.strip()] = values[0] if len(values) == 1 else values
+    for path in save_figures(ds, output, x=x, y=y, select=chosen or None):
+        typer.echo(f"wrote {path}", err=True)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``sweep`` and ``sweep-plot`` to ``app`` (once; calling again changes nothing)."""
+    have = {c.name or getattr(c.callback, "__name__", "") for c in app.registered_commands}
+    if "sweep" not in have:
+        app.command("sweep")(sweep_cmd)
+    if "sweep-plot" not in have:
+        app.command("sweep-plot")(sweep_plot_cmd)

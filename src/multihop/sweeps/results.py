@@ -1,0 +1,275 @@
+"""Sweep results: the :class:`xarray.Dataset`, its files (NetCDF, Zarr) and reading them back.
+
+Layout (``P...`` stands for one dimension per varied parameter, in the order
+given, named by :attr:`Parameter.name`, e.g. ``period``, ``loss``)
+
+============================  ====================  ==========================================
+variable                      dimensions            meaning
+============================  ====================  ==========================================
+``error_norm``                ``P..., run, time``   ``|col_i e_i(t)|`` on the common grid (NaN
+                                                    past a point's duration or on failure)
+``seed``                      ``P..., run``         seed of the run
+``steady_mean/_max``          ``P..., run``         mean / max of ``|e|`` over the late window
+``decay_rate``                ``P..., run``         fitted rate of the upper envelope
+``settling_time``             ``P..., run``         first time the envelope is below the
+                                                    tolerance
+``d_sup``, ``w_sup``          ``P..., run``         realised ``||d||_inf``, ``||w||_inf``
+``initial_error``             ``P..., run``         ``|e(0)|``
+``certified_rate``, ...       ``P...``              certificate (Theorem 1): rate, requested
+                                                    rate, ``kappa``, ``gamma_c``, ``gamma_d``
+``duration``                  ``P...``              simulated time of the point
+``status``, ``reason``        ``P...``              ``"ok"`` or why the point failed
+``notes``                     ``P...``              warnings met (one per line)
+============================  ====================  ==========================================
+
+The definitions of the summaries are in :mod:`multihop.sweeps.tasks`. The
+attributes hold the format name, the scenario (TOML) and the sweep definition
+(JSON), so a file says how to recompute it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..exceptions import InvalidInputError
+from .definition import PointPlan, SweepDefinition
+from .tasks import POINT_FIELDS, RUN_FIELDS
+
+__all__ = ["SWEEP_FORMAT", "assemble", "load_sweep", "parameter_dims", "save_sweep"]
+
+SWEEP_FORMAT = "multihop-sweep-1"
+
+_LONG = {
+    "error_norm": "stacked estimation error |e(t)|",
+    "seed": "seed of the run",
+    "steady_mean": "mean of |e| over the late window",
+    "steady_max": "max of |e| over the late window",
+    "decay_rate": "decay rate fitted to the upper envelope of |e|",
+    "settling_time": "first time the envelope of |e| is below tolerance * |e(0)|",
+    "d_sup": "realised sup |d(t)| (stacked process and measurement disturbances)",
+    "w_sup": "realised sup |w| (stacked communication disturbances)",
+    "initial_error": "|e(0)|",
+    "certified_rate": "certified exponential rate (Theorem 1, direct method)",
+    "requested_rate": "requested rate alpha",
+    "kappa": "ISS constant kappa",
+    "gamma_c": "ISS gain gamma_C of the disturbances d",
+    "gamma_d": "ISS gain gamma_D of the communication disturbances w",
+    "duration": "simulated time of the point",
+    "status": "ok, invalid, not-detectable, design-error or error",
+    "reason": "why the point failed (empty when ok)",
+    "notes": "warnings met at the point, one per line",
+}
+
+
+class PartStore(Protocol):
+    """Where finished task results are kept (memory or a ``.parts`` folder)."""
+
+    def get(self, name: str) -> dict[str, NDArray[Any]]: ...
+
+
+def certify_name(index: int) -> str:
+    """Part name of the certificate task of point ``index``."""
+    return f"certify-{index:06d}"
+
+
+def chunk_name(index: int, chunk: int) -> str:
+    """Part name of simulation chunk ``chunk`` of point ``index``."""
+    return f"simulate-{index:06d}-{chunk:04d}"
+
+
+def _merge(plan: PointPlan, cert: dict[str, Any] | None,
+           chunks: Sequence[tuple[int, int, dict[str, Any]]]) -> tuple[str, str]:
+    if plan.status != "ok":
+        return plan.status, plan.reason
+    assert cert is not None
+    status, reason = str(cert["status"]), str(cert["reason"])
+    if status not in ("ok", "error"):
+        return status, reason
+    if status == "error":
+        return status, f"certificate: {reason}"
+    for a, b, part in chunks:
+        if str(part["status"]) != "ok":
+            s = str(part["status"])
+            return s, f"simulation of runs {a}..{b - 1}: {part['reason']}" if s == "error" \
+                else str(part["reason"])
+    return "ok", ""
+
+
+def assemble(defn: SweepDefinition, plans: Sequence[PointPlan], grid: NDArray[np.float64],
+             store: PartStore) -> Any:
+    """Build the results :class:`xarray.Dataset` from the stored parts.
+
+    Parameters
+    ----------
+    defn : SweepDefinition
+    plans : sequence of PointPlan
+        One per point, in flat order.
+    grid : ndarray, shape (samples,)
+        The common time grid.
+    store : PartStore
+        Holds every part of every valid point.
+    """
+    import xarray as xr
+
+    from .. import __version__
+
+    P, R, S = defn.shape, defn.runs, grid.size
+    err = np.full((*P, R, S), math.nan)
+    seed = np.full((*P, R), -1, dtype=np.int64)
+    runs = {k: np.full((*P, R), math.nan) for k in RUN_FIELDS}
+    point = {k: np.full(P, math.nan) for k in (*POINT_FIELDS, "duration")}
+    texts = {k: np.full(P, "", dtype=object) for k in ("status", "reason", "notes")}
+    for plan in plans:
+        at = np.unravel_index(plan.index, P)
+        cert = store.get(certify_name(plan.index)) if plan.status == "ok" else None
+        chunks = [(a, b, store.get(chunk_name(plan.index, c))) for c, a, b in defn.chunks()] \
+            if plan.status == "ok" else []
+        status, reason = _merge(plan, cert, chunks)
+        notes = list(plan.notes)
+        point["duration"][at] = plan.duration
+        if cert is not None:
+            for k in POINT_FIELDS:
+                point[k][at] = float(cert[k])
+            notes.append(str(cert["notes"]))
+        for a, b, part in chunks:
+            err[(*at, slice(a, b))] = part["error_norm"]
+            seed[(*at, slice(a, b))] = part["seed"]
+            for k in RUN_FIELDS:
+                runs[k][(*at, slice(a, b))] = part[k]
+            notes.append(str(part["notes"]))
+        lines = [s for n in notes for s in n.split("\n") if s]
+        texts["status"][at], texts["reason"][at] = status, reason
+        texts["notes"][at] = "\n".join(dict.fromkeys(lines))
+    names = defn.names
+    coords: dict[str, Any] = {
+        p.name: (p.name, p.coordinate(), {"parameter": p.path, "long_name": p.path})
+        for p in defn.parameters}
+    coords["run"] = ("run", np.arange(R), {"long_name": "run (its seed is in `seed`)"})
+    coords["time"] = ("time", grid, {"units": "s", "long_name": "time"})
+    data: dict[str, Any] = {"error_norm": ((*names, "run", "time"), err),
+                            "seed": ((*names, "run"), seed)}
+    data.update({k: ((*names, "run"), v) for k, v in runs.items()})
+    data.update({k: (names, v) for k, v in point.items()})
+    data.update({k: (names, v.astype(str)) for k, v in texts.items()})
+    ds = xr.Dataset(data, coords=coords)
+    for k in ds.data_vars:
+        ds[k].attrs["long_name"] = _LONG[str(k)]
+    for k in ("settling_time", "duration"):
+        ds[k].attrs["units"] = "s"
+    ds["decay_rate"].attrs["units"] = "1/s"
+    ds.attrs = {
+        "format": SWEEP_FORMAT, "scenario": defn.source,
+        "scenario_toml": _toml(defn.scenario),
+        "definition": json.dumps(defn.to_dict()),
+        "parameters": " ".join(p.path for p in defn.parameters),
+        "runs": R, "samples": S, "window": defn.window, "tolerance": defn.tolerance,
+        "seeds": defn.seeds, "multihop_version": __version__,
+    }
+    return ds
+
+
+def _toml(data: dict[str, Any]) -> str:
+    from .._toml_emit import dumps_toml
+
+    try:
+        return dumps_toml(data)
+    except (TypeError, ValueError):  # pragma: no cover - validated data always writes
+        return ""
+
+
+def parameter_dims(ds: Any) -> tuple[str, ...]:
+    """Names of the swept dimensions of a sweep dataset (those of ``status``).
+
+    Raises
+    ------
+    InvalidInputError
+        If ``ds`` is not a sweep dataset.
+    """
+    if ds.attrs.get("format") != SWEEP_FORMAT or "status" not in ds:
+        raise InvalidInputError(f"not a multihop sweep (format {ds.attrs.get('format')!r};"
+                                f" expected {SWEEP_FORMAT!r})", "sweep")
+    return tuple(str(d) for d in ds["status"].dims)
+
+
+def check_output(path: str | os.PathLike[str]) -> Path:
+    """Check the suffix of a results file (``.nc``, or ``.zarr`` with zarr installed)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".zarr":
+        try:
+            import zarr  # noqa: F401
+        except ImportError:
+            raise InvalidInputError(
+                f"cannot write {str(path)!r}: zarr is not installed; `pip install zarr`, or"
+                " write a .nc file", "output") from None
+    elif suffix != ".nc":
+        raise InvalidInputError(f"cannot write a sweep as {str(path)!r}: use a '.nc' (NetCDF)"
+                                " or '.zarr' file name", "output")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InvalidInputError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not"
+                                " exist; create it first", "output")
+    return path
+
+
+def save_sweep(ds: Any, path: str | os.PathLike[str]) -> Path:
+    """Write a sweep dataset atomically: NetCDF (h5netcdf) or Zarr, by the suffix.
+
+    An existing file (or Zarr folder) is replaced only once the new one is
+    complete.
+    """
+    from ..io import atomic_write
+
+    path = check_output(path)
+    if path.suffix.lower() == ".nc":
+        return atomic_write(path, lambda p: ds.to_netcdf(p, engine="h5netcdf"))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        ds.to_zarr(tmp, mode="w")
+        if path.exists():
+            shutil.rmtree(path)
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def load_sweep(path: str | os.PathLike[str]) -> Any:
+    """Read a sweep written by :func:`multihop.sweep` (``.nc`` or ``.zarr``), into memory.
+
+    Raises
+    ------
+    InvalidInputError
+        Missing file, unknown suffix, or not a sweep file.
+    """
+    import xarray as xr
+
+    path = Path(path)
+    if not path.exists():
+        raise InvalidInputError(f"no such sweep file: {str(path)!r}", "sweep")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".zarr":
+            ds = xr.open_zarr(path).load()
+        elif suffix == ".nc":
+            with xr.open_dataset(path, engine="h5netcdf") as f:
+                ds = f.load()
+        else:
+            raise InvalidInputError(f"{path}: use a '.nc' or '.zarr' sweep file", "sweep")
+    except (OSError, ValueError) as err:
+        if isinstance(err, InvalidInputError):
+            raise
+        raise InvalidInputError(f"{path}: cannot read it as a sweep ({err})", "sweep") from err
+    parameter_dims(ds)
+    return ds
