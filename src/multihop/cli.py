@@ -251,7 +251,7 @@ def simulate_cmd(
     force: ForceOpt = False,
     sets: SetOpt = None,
 ) -> None:
-    """Simulate plant and observers (the scenario's [simulation] section); write .npz or .nc."""
+    """Simulate plant and observers (the scenario's \\[simulation] section); write .npz or .nc."""
     out = _required(output, "trajectory file (.npz or .nc)")
     _check_trajectory_path(out)
     _check_new(out, force)
