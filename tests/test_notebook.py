@@ -37,6 +37,8 @@ def test_tutorial_runs(monkeypatch) -> None:
     nbclient = pytest.importorskip("nbclient", reason="nbclient is not installed")
     pytest.importorskip("ipykernel", reason="ipykernel is not installed (the notebook's kernel)")
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")
+    # the kernel must draw inline; MPLBACKEND=Agg (as CI sets it) would swallow the figures
+    monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
     client = nbclient.NotebookClient(
         nb, timeout=CELL_TIMEOUT, kernel_name="python3",
         resources={"metadata": {"path": str(NOTEBOOK.parent)}})
