@@ -158,6 +158,8 @@ class ObserverMatrices:
         for i, gains in enumerate(design.N):
             Wi = dec.agents[i].W
             for g in gains:
+                if not g.gain.size:
+                    continue  # empty hop (n_{i,r} = 0): adds nothing; most hops of deep rings
                 Wj = dec.agents[g.sender].W[g.hop - 1]
                 G[pos[i, g.sender]] += Wi[g.hop] @ g.gain @ Wj.T
         return cls(_ro(np.array(sc.plant.A, dtype=float)), _ro(K), _ro(B), _ro(m), _ro(G),

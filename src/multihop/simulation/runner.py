@@ -244,6 +244,7 @@ class _Integrator:
         self.timeline = Timeline(clock, end, self.fires, samples, h if held else None,
                                  self._window)
         self.disc = Discretisation(mats, held)
+        self.hold = h if held else None
         self.dropouts = Dropouts([(sc.index[d.agent], d.start, d.stop) for d in spec.dropout],
                                  p, clock.tol)
         self._edge_sets: dict[tuple[int, ...], NDArray[np.int64]] = {}
@@ -271,6 +272,24 @@ class _Integrator:
             e = np.concatenate([into[i] for i in agents]) if agents else np.zeros(0, np.int64)
             self._edge_sets[agents] = e
         return e
+
+    def _step(self, a: tuple[int, float], b: tuple[int, float]) -> float:
+        """Length of the step from key ``a`` to ``b``, snapped to a multiple of the hold step.
+
+        Hold instants sit at ``k T + m h``; their offsets are rounded, so the
+        differences ``o_(m+1) - o_m`` differ from ``h`` (and from each other) in the
+        last bits and every hold offset would need its own exponential. A step
+        within ``clock.tol`` of ``q h`` (instants that close are the same instant
+        for the clock) is taken as exactly ``q h``: one discretisation per hold
+        step, and no less accurate.
+        """
+        s = self.clock.step(a, b)
+        h = self.hold
+        if h is not None:
+            q = round(s / h)
+            if q >= 1 and abs(s - q * h) <= self.clock.tol:
+                return q * h
+        return s
 
     # -- exchanges ------------------------------------------------------------------
     def _send(self, inst: Instant, xhat: Array) -> list[_Batch]:
@@ -348,7 +367,7 @@ class _Integrator:
             key = inst.key
             jumping = bool(inst.applies) or (bool(inst.fires) and self.delay == 0)
             if (jumping or inst.hold is not None) and key != cur:
-                x, xh = disc.flow(x, xh, clock.step(cur, key), d0, dm)
+                x, xh = disc.flow(x, xh, self._step(cur, key), d0, dm)
                 cur = key
             if inst.hold is not None:
                 g = inst.hold
@@ -358,7 +377,7 @@ class _Integrator:
                 dmax = np.maximum(dmax, np.sum(d0 * d0, axis=-1) + np.sum(dm * dm, axis=(1, 2)))
             px, pxh = x, xh
             if key != cur and (inst.sample or inst.fires):
-                px, pxh = disc.flow(x, xh, clock.step(cur, key), d0, dm)
+                px, pxh = disc.flow(x, xh, self._step(cur, key), d0, dm)
             if inst.sample or (jumping and rec_jumps):
                 rt.append(inst.t)
                 rj.append(j)
