@@ -42,3 +42,33 @@ def observer_period(obs, x, xhat):
             Wj = obs.decomposition.agents[g.sender].W[g.hop - 1]
             out[i] += ag.W[g.hop] @ g.gain @ Wj.T @ (new[g.sender] - new[i])
     return x_next, out
+
+
+def propagate(ed, eps0, periods, substeps, d_draw=None, w_draw=None):
+    """Exact hybrid propagation with Lemma 1's matrices; disturbances held per substep.
+
+    Returns the times and |eps| at every substep, both just before and after jumps.
+    """
+    T = ed.design.period
+    h = T / substeps
+    ne, nd = ed.R.shape
+    aug = np.zeros((ne + nd, ne + nd))
+    aug[:ne, :ne] = ed.A_eps
+    aug[:ne, ne:] = ed.R
+    F = sla.expm(aug * h)
+    Ad, Bd = F[:ne, :ne], F[:ne, ne:]
+    eps = eps0.copy()
+    ts, norms = [0.0], [np.linalg.norm(eps)]
+    t = 0.0
+    for _ in range(periods):
+        for _ in range(substeps):
+            d = d_draw() if d_draw is not None else np.zeros(nd)
+            eps = Ad @ eps + Bd @ d
+            t += h
+            ts.append(t)
+            norms.append(np.linalg.norm(eps))
+        w = w_draw() if w_draw is not None else np.zeros(ed.S.shape[1])
+        eps = ed.J_eps @ eps + ed.S @ w
+        ts.append(t)
+        norms.append(np.linalg.norm(eps))
+    return np.array(ts), np.array(norms)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from helpers import propagate
 from multihop import certify, design, error_dynamics
 from multihop.networks import deep_chain
 
@@ -18,35 +19,12 @@ def ring30():
     return obs, error_dynamics(obs)
 
 
-def _propagate(ed, eps0, periods, substeps=4, rng=None, d=0.0, w=0.0):
-    """Exact Lemma-1 propagation; returns times and |eps| (with bounded random noise)."""
-    T = ed.design.period
-    h = T / substeps
-    ne, nd = ed.R.shape
-    aug = np.zeros((ne + nd, ne + nd))
-    aug[:ne, :ne] = ed.A_eps
-    aug[:ne, ne:] = ed.R
-    F = sla.expm(aug * h)
-    Ad, Bd = F[:ne, :ne], F[:ne, ne:]
-    eps = eps0.copy()
-    ts, out = [0.0], [np.linalg.norm(eps)]
-    for k in range(periods):
-        for q in range(substeps):
-            dv = np.zeros(nd)
-            if d:
-                dv = rng.standard_normal(nd)
-                dv *= d / np.linalg.norm(dv)
-            eps = Ad @ eps + Bd @ dv
-            ts.append(k * T + (q + 1) * h)
-            out.append(np.linalg.norm(eps))
-        wv = np.zeros(ed.S.shape[1])
-        if w:
-            wv = rng.standard_normal(wv.size)
-            wv *= w / np.linalg.norm(wv)
-        eps = ed.J_eps @ eps + ed.S @ wv
-        ts.append((k + 1) * T)
-        out.append(np.linalg.norm(eps))
-    return np.array(ts), np.array(out)
+def _sphere(rng, dim, radius):
+    """A random vector of norm ``radius`` (bounded noise at its bound)."""
+    if dim == 0:
+        return np.zeros(0)
+    v = rng.standard_normal(dim)
+    return v * (radius / np.linalg.norm(v))
 
 
 def test_ring30_is_deep(ring30):
@@ -61,7 +39,7 @@ def test_default_targets_keep_transient_small(ring30):
     rng = np.random.default_rng(0)
     for _ in range(10):
         eps0 = rng.standard_normal(ed.size)
-        _, norms = _propagate(ed, eps0, periods=60, substeps=2)
+        _, norms = propagate(ed, eps0, periods=60, substeps=2)
         assert norms.max() / norms[0] < 100
 
 
@@ -93,5 +71,7 @@ def test_every_rung_bound_holds_on_ring30(ring30, method):
     rng = np.random.default_rng(1)
     for d, w in ((0.0, 0.0), (0.04, 0.02)):
         eps0 = rng.standard_normal(ed.size)
-        ts, norms = _propagate(ed, eps0, periods=40, rng=rng, d=d, w=w)
+        ts, norms = propagate(ed, eps0, periods=40, substeps=4,
+                              d_draw=lambda d=d: _sphere(rng, ed.R.shape[1], d),
+                              w_draw=lambda w=w: _sphere(rng, ed.S.shape[1], w))
         assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), d, w))
