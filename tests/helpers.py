@@ -8,6 +8,24 @@ import numpy as np
 import scipy.linalg as sla
 
 from multihop import NotDetectableError, design
+from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+
+#: Section V of the paper: two oscillators, C_i = e_i^T, directed ring 1 -> 2 -> 3 -> 4 -> 1
+PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
+RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
+
+
+def paper_scenario(*, edges=RING, A=PAPER_A, C=None, rate=1.0, **spec):
+    """The paper's example (variations: edges, A, sensors, design keywords).
+
+    The warning about the paper's defective radius is silenced: tests that
+    check it ask for it explicitly.
+    """
+    C = np.eye(4) if C is None else np.asarray(C, dtype=float)
+    agents = tuple(Agent(str(i + 1), C[i : i + 1]) for i in range(4))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(rate, **spec))
 
 
 def design_or_none(sc):

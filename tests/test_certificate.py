@@ -10,25 +10,19 @@ import pytest
 import scipy.linalg as sla
 from hypothesis import given, settings
 
-from helpers import design_or_none, propagate
+from helpers import design_or_none, paper_scenario, propagate
 from multihop import certify, design, error_dynamics
 from multihop.certificate import METHODS, certify_all, max_expm_norm
 from multihop.direct import direct_constants
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.tightness import worst_case
 from strategies import scenarios
 
-PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
-RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
-
 
 def paper_design(radius=None):
-    agents = tuple(Agent(str(i + 1), np.eye(4)[i : i + 1]) for i in range(4))
+    sc = paper_scenario(local_abscissa=-5.0, consensus_radius=radius,
+                        consensus="graded" if radius is None else "paper")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sc = Scenario(Plant(PAPER_A), agents, Network(RING, 0.1),
-                      DesignSpec(1.0, local_abscissa=-5.0, consensus_radius=radius,
-                                 consensus="graded" if radius is None else "paper"))
         return design(sc)
 
 

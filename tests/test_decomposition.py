@@ -9,19 +9,15 @@ import numpy as np
 import pytest
 from hypothesis import given
 
+from helpers import PAPER_A, RING, paper_scenario
 from multihop import NotDetectableError, best_rate, decompose
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.subspaces import complement
 from strategies import literal_stack, obsv_rank, scenarios
 
-PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
-RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
-
 
 def paper(edges=RING, rate=1.0, A=PAPER_A, C=None):
-    C = np.eye(4) if C is None else C
-    agents = tuple(Agent(str(i + 1), C[i : i + 1]) for i in range(4))
-    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(rate))
+    return paper_scenario(edges=edges, A=A, C=C, rate=rate)
 
 
 def test_paper_example_hops_and_dims():

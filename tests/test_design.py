@@ -3,28 +3,20 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
 from hypothesis import given
 
-from helpers import design_or_none
+from helpers import PAPER_A, design_or_none, paper_scenario
 from multihop import design, target_from_poles
 from multihop.exceptions import InvalidInputError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from strategies import scenarios
 
-PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
-RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
-
 
 def paper(consensus="radius", **spec):
-    agents = tuple(Agent(str(i + 1), np.eye(4)[i : i + 1]) for i in range(4))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return Scenario(Plant(PAPER_A), agents, Network(RING, 0.1),
-                        DesignSpec(1.0, **spec, consensus=consensus))
+    return paper_scenario(consensus=consensus, **spec)
 
 
 def test_paper_property1():

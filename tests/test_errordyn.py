@@ -3,31 +3,20 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import scipy.linalg as sla
 from hypothesis import given
 
-from helpers import design_or_none, observer_period
+from helpers import design_or_none, observer_period, paper_scenario
 from multihop import design, error_dynamics
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from strategies import scenarios
-
-PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
-RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
-
 
 PAPER_RADIUS = math.exp(-0.1)
 
 
 def paper_design(radius=PAPER_RADIUS):
-    agents = tuple(Agent(str(i + 1), np.eye(4)[i : i + 1]) for i in range(4))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sc = Scenario(Plant(PAPER_A), agents, Network(RING, 0.1),
-                      DesignSpec(1.0, consensus_radius=radius, consensus="radius"))
-    return design(sc)
+    return design(paper_scenario(consensus_radius=radius, consensus="radius"))
 
 
 def check_structure(ed):
