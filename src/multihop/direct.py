@@ -93,9 +93,7 @@ class _BlockFlow:
 
     def __init__(self, ed: ErrorDynamics, times: Array) -> None:
         p = len(ed.design.decomposition.agents)
-        self.perm = np.concatenate([
-            np.concatenate([np.arange(a, b) for _, a, b in ed.agent_slices(i)] or [[]])
-            for i in range(p)]).astype(int)
+        self.perm = np.concatenate([ed.agent_indices(i) for i in range(p)])
         n = ed.size // p
         self.p, self.n = p, n
         A = np.asarray(ed.A_eps)[np.ix_(self.perm, self.perm)]

@@ -87,6 +87,10 @@ class ErrorDynamics:
         """``(hop, start, stop)`` of the coordinates of agent ``i``."""
         return [(r, a, b) for (k, r, a, b) in self.blocks if k == i]
 
+    def agent_indices(self, i: int) -> NDArray[np.int64]:
+        """Positions in ``eps`` of all ``n`` coordinates of agent ``i``, by increasing hop."""
+        return np.concatenate([np.arange(a, b) for _, a, b in self.agent_slices(i)])
+
     def to_eps(self, e: Array) -> Array:
         """Map stacked errors ``e`` of shape ``(..., p, n)`` to ``eps`` ``(..., n_eps)``."""
         e = np.asarray(e, dtype=float)
@@ -110,7 +114,7 @@ class ErrorDynamics:
         """``expm(A_eps t)``, computed agent by agent (the flow does not couple agents)."""
         out = np.zeros_like(self.A_eps)
         for i in range(len(self.design.decomposition.agents)):
-            idx = np.concatenate([np.arange(a, b) for _, a, b in self.agent_slices(i)])
+            idx = self.agent_indices(i)
             out[np.ix_(idx, idx)] = sla.expm(self.A_eps[np.ix_(idx, idx)] * t)
         return out
 
