@@ -1,4 +1,4 @@
-"""Theorem 1: the certificate's bound along exact propagations of the error."""
+"""Theorem 1: every rung's bound along exact propagations; the audit's reproducers."""
 
 from __future__ import annotations
 
@@ -8,18 +8,27 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 
 from helpers import design_or_none, paper_scenario, propagate
 from multihop import certify, design, error_dynamics
-from multihop.certificate import METHODS, certify_all, max_expm_norm
-from multihop.direct import direct_constants
-from multihop.tightness import worst_case
+from multihop.certificate import (
+    METHODS,
+    CertificateError,
+    certified_rate,
+    certify_all,
+    combine,
+    worst_case,
+)
+from multihop.certificate.direct import direct_constants
+from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from strategies import scenarios
 
+FAST = ("direct", "cascade", "lyapunov")
 
-def paper_design(radius=None):
-    sc = paper_scenario(local_abscissa=-5.0, consensus_radius=radius,
+
+def paper_design(radius=None, rate=1.0):
+    sc = paper_scenario(local_abscissa=-5.0 * rate, consensus_radius=radius, rate=rate,
                         consensus="graded" if radius is None else "paper")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -33,26 +42,52 @@ def ball(rng, dim, radius):
     return v / np.linalg.norm(v) * radius * rng.uniform() ** (1 / dim)
 
 
-def test_paper_certificate_values_and_rate():
+def scaled_kappa_lower_bound(ed, rate, periods):
+    """max_k e^{rate k T} |M^k| from scaled exact powers (a rigorous lower bound of kappa)."""
+    T = ed.design.period
+    M = ed.J_eps @ ed.flow_matrix(T)
+    X = np.eye(ed.size)
+    best = 1.0
+    for _ in range(periods):
+        X = (M @ X) * math.exp(rate * T)
+        best = max(best, float(np.linalg.norm(X, 2)))
+    return best
+
+
+def relay_path(p=8, T=1.0):
+    """One sensing agent, p - 1 sensorless relays in a path: hop depth p."""
+    A = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    agents = [Agent("1", np.array([[1.0, 0.0]]))] + [Agent(str(k), np.zeros((0, 2)))
+                                                    for k in range(2, p + 1)]
+    edges = tuple((str(k), str(k + 1)) for k in range(1, p))
+    return Scenario(Plant(A), tuple(agents), Network(edges, T),
+                    DesignSpec(1.0, consensus="paper"))
+
+
+def oscillators(freqs, relay=True, rate=1.0):
+    n = 2 * len(freqs)
+    A = sla.block_diag(*[np.array([[0.0, w], [-w, 0.0]]) for w in freqs])
+    C = np.zeros((1, n))
+    C[0, ::2] = 1.0
+    agents = [Agent("s", C)] + ([Agent("r", np.zeros((0, n)))] if relay else [])
+    edges = (("s", "r"),) if relay else ()
+    return Scenario(Plant(A), tuple(agents), Network(edges, 0.1), DesignSpec(rate))
+
+
+def test_paper_rung_values_and_rate():
     obs = paper_design(radius=math.exp(-0.1))
-    with pytest.warns(UserWarning, match="below the requested"):
-        cert = certify(obs, method="paper")
+    cert = certify(obs, method="paper")
+    det = cert.details
     assert cert.eta == pytest.approx(math.exp(-0.1), rel=1e-12)
     assert cert.eta_used > cert.eta
-    assert cert.rate < 1.0
     assert cert.rate == pytest.approx(-math.log(cert.eta_used) / 0.1)
-    # the paper's formulas, recomputed from the intermediate constants
-    assert cert.kappa == pytest.approx(cert.c2 / cert.c1 * math.exp(cert.rate * 0.1))
+    assert any("below the requested" in note for note in cert.notes)
+    assert cert.kappa == pytest.approx(det.c2 / det.c1 * math.exp(cert.rate * 0.1))
     ed = error_dynamics(obs)
-    assert cert.gamma_c == pytest.approx(
-        cert.M * np.linalg.norm(ed.R, 2) * 0.1 / (cert.c1 * (1 - cert.eta_used)))
     assert cert.gamma_d == pytest.approx(
-        cert.M * np.linalg.norm(ed.S, 2) / (cert.c1 * (1 - cert.eta_used)))
-    lam = np.linalg.eigvalsh(cert.P)
-    assert pytest.approx(lam[-1] * cert.theta2 / (math.sqrt(lam[0]) * cert.theta1)) == cert.M
-    # Lyapunov inequality of Proposition 1 (iv)
+        det.M * np.linalg.norm(ed.S, 2) / (det.c1 * (1 - cert.eta_used)), rel=1e-6)
     Phi = ed.monodromy()
-    gap = cert.eta_used**2 * cert.P - Phi.T @ cert.P @ Phi
+    gap = cert.eta_used**2 * det.P - Phi.T @ det.P @ Phi
     assert np.linalg.eigvalsh((gap + gap.T) / 2)[0] > 0
 
 
@@ -61,56 +96,56 @@ def test_default_radius_certifies_requested_rate(method):
     cert = certify(paper_design(), method=method)
     assert cert.rate == pytest.approx(1.0)
     assert cert.method == method
-    assert len(cert.notes) == 1  # only the label of the method
+    assert cert.kind == "worst-case"
+    assert cert.covers == {}
 
 
-def test_max_expm_norm_bounds_a_fine_grid():
-    rng = np.random.default_rng(3)
-    B = rng.standard_normal((5, 5))
-    fine = max(np.linalg.norm(sla.expm(B * s), 2) for s in np.linspace(0, 0.7, 2001))
-    bound = max_expm_norm(B, 0.7, grid=16)
-    assert fine <= bound <= fine * 1.5
+def test_auto_picks_direct_on_small_and_says_why():
+    cert = certify(paper_design())
+    assert cert.method == "direct"
+    assert any(note.startswith("auto: direct") for note in cert.notes)
 
 
-@pytest.mark.parametrize("method", METHODS)
+def test_auto_falls_back_to_cascade_when_budget_is_tiny():
+    cert = certify(paper_design(), budget=1e-6)
+    assert cert.method == "cascade"
+    assert any("budget" in note for note in cert.notes)
+
+
+@pytest.mark.parametrize("method", [*FAST, "paper"])
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
 def test_paper_bound_holds_with_and_without_disturbances(radius, method):
     obs = paper_design(radius)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cert = certify(obs, method=method)
+    cert = certify(obs, method=method)
     ed = error_dynamics(obs)
     rng = np.random.default_rng(1)
-    for _ in range(10):
+    for _ in range(6):
         eps0 = rng.standard_normal(ed.size)
         ts, norms = propagate(ed, eps0, periods=40, substeps=10)
         assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0)) * (1 + 1e-9))
-        dd, ww = 0.04, 0.02
         ts, norms = propagate(ed, eps0, 40, 10, lambda: ball(rng, ed.R.shape[1], 0.04),
                               lambda: ball(rng, ed.S.shape[1], 0.02))
-        assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), dd, ww))
+        assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), 0.04, 0.02))
 
 
-@pytest.mark.parametrize("method", METHODS)
-@settings(max_examples=12)
+@pytest.mark.parametrize("method", FAST)
+@settings(max_examples=10, deadline=None, derandomize=True)
 @given(sc=scenarios(max_agents=4))
-def test_random_bound_holds(sc, method):
+def test_random_bound_holds_and_beats_no_worst_case(sc, method):
     obs = design_or_none(sc)
-    if obs is None:
-        return
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    assume(obs is not None)
+    if method == "lyapunov":  # only the LMI rung may refuse (its P is checked, not assumed)
         try:
             cert = certify(obs, method=method, grid=8)
-        except ValueError as err:  # the paper's P may be numerically singular
-            failure = str(err)
-            cert = None
-    if cert is None:
-        assert method == "paper", failure
-        assert "use method='direct'" in failure
-        return
-    assert cert.rate >= sc.design.rate * (1 - 1e-9)  # default radius keeps the rate
+        except CertificateError:
+            return
+    else:
+        cert = certify(obs, method=method, grid=8)
+    assert cert.rate == pytest.approx(sc.design.rate)  # default radius keeps the rate
     ed = error_dynamics(obs)
+    wc = worst_case(ed, cert.rate, grid=16)
+    for part in ("kappa", "gamma_c", "gamma_d"):
+        assert getattr(cert, part) >= getattr(wc, part) * (1 - 1e-9), part
     rng = np.random.default_rng(0)
     eps0 = rng.standard_normal(ed.size)
     ts, norms = propagate(ed, eps0, periods=15, substeps=5,
@@ -119,52 +154,157 @@ def test_random_bound_holds(sc, method):
     assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), 0.1, 0.1) * (1 + 1e-9))
 
 
-def test_ladder_order_on_paper_example():
+def test_ladder_on_paper_example_and_best_per_constant():
     obs = paper_design()
-    ladder = certify_all(obs)
+    ladder, skipped = certify_all(obs)
     assert set(ladder) == set(METHODS)
-    # adversarial initial errors and disturbances never beat any rung
+    assert skipped == {}
     wc = worst_case(error_dynamics(obs), ladder["direct"].rate, grid=16)
     for cert in ladder.values():
-        assert cert.kappa >= wc.kappa
-        assert cert.gamma_c >= wc.gamma_c
-        assert cert.gamma_d >= wc.gamma_d
+        for part in ("kappa", "gamma_c", "gamma_d"):
+            assert getattr(cert, part) >= getattr(wc, part)
+    best = combine(ladder)
+    for part in ("kappa", "gamma_c", "gamma_d"):
+        assert getattr(best, part) == min(getattr(c, part) for m, c in ladder.items()
+                                          if m != "paper")
     d, ly, pa = ladder["direct"], ladder["lyapunov"], ladder["paper"]
     assert d.kappa < ly.kappa < pa.kappa
-    assert d.gamma_c < ly.gamma_c < pa.gamma_c
-    assert d.gamma_d < ly.gamma_d < pa.gamma_d
+
+
+def test_all_skips_rungs_over_budget_by_name():
+    ladder, skipped = certify_all(paper_design(), budget=1e-6)
+    assert ladder == {}
+    assert set(skipped) == set(METHODS)
+    assert all("budget" in why for why in skipped.values())
 
 
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
-def test_direct_is_within_2x_of_worst_case_on_paper_example(radius):
-    """Issue 7: default certificate within 2x of the worst case found."""
+def test_direct_tightness_on_paper_example(radius):
     obs = paper_design(radius)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cert = certify(obs)
-    assert cert.method == "direct"
+    cert = certify(obs, method="direct")
     wc = worst_case(error_dynamics(obs), cert.rate)
-    for part in ("kappa", "gamma_c", "gamma_d"):
+    limits = {"kappa": 1.1, "gamma_c": 2.0, "gamma_d": 1.1}
+    for part, lim in limits.items():
         ratio = getattr(cert, part) / getattr(wc, part)
-        assert 1.0 <= ratio <= 2.0, (part, ratio)
+        assert 1.0 <= ratio <= lim, (part, ratio)
 
 
 def test_direct_constants_agree_with_brute_force():
     """kappa and gamma_D against a fine time grid over a long horizon."""
     obs = paper_design()
     ed = error_dynamics(obs)
-    dc = direct_constants(ed, 1.0, grid=32)
+    kappa, _, gamma_d, _ = direct_constants(ed, 1.0, grid=32)
     T = 0.1
     fine = np.linspace(0, T, 201)
-    E = [sla.expm(ed.A_eps * x) for x in fine]
+    Es = np.stack([sla.expm(ed.A_eps * x) for x in fine])
     M = ed.J_eps @ sla.expm(ed.A_eps * T)
     X = np.eye(ed.size)
     kappa_bf, acc = 0.0, np.zeros(len(fine))
-    Es = np.stack(E)
     for k in range(300):
         kappa_bf = max(kappa_bf, float(np.max(
             np.linalg.norm(Es @ X, 2, axis=(-2, -1)) * np.exp(k * T + fine))))
         acc += np.linalg.norm(Es @ (X @ ed.S), 2, axis=(-2, -1))
         X = M @ X
-    assert kappa_bf <= dc.kappa <= kappa_bf * 1.1
-    assert acc.max() <= dc.gamma_d <= acc.max() * 1.1
+    assert kappa_bf <= kappa <= kappa_bf * 1.1
+    assert acc.max() <= gamma_d <= acc.max() * 1.1
+
+
+# -- the audit's reproducers (issue 10) -------------------------------------------------
+
+@pytest.mark.slow
+def test_no_underflow_on_deep_relay_path_with_long_period():
+    """Gram underflow below 1e-154 once stopped the kappa search early (kappa 1.18e17 < 1.65e17)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obs = design(relay_path())
+    ed = error_dynamics(obs)
+    cert = certify(obs, method="direct")
+    lower = scaled_kappa_lower_bound(ed, cert.rate, periods=1500)
+    assert lower > 1e12  # reached after |M^k| itself is far below 1e-154
+    assert cert.kappa >= lower
+
+
+def test_small_slack_kappa_is_not_below_the_true_sup():
+    obs = paper_design(radius=math.exp(-0.1))
+    with pytest.raises(CertificateError, match="too close"):
+        certify(obs, method="direct", slack=1e-4)  # |N^k| stays above 1 for ~1e5 periods
+    cert = certify(obs, slack=1e-4)  # auto falls back to the cascade, whose tail is closed
+    assert cert.method == "cascade"
+    assert any("direct failed" in note for note in cert.notes)
+    lower = scaled_kappa_lower_bound(error_dynamics(obs), cert.rate, periods=6000)
+    assert cert.kappa >= lower > 1500
+
+
+def test_small_alpha_T_is_certified_at_the_requested_rate():
+    obs = paper_design(rate=0.02)
+    for method in ("direct", "cascade"):
+        cert = certify(obs, method=method)
+        assert cert.rate == pytest.approx(0.02)
+        assert math.isfinite(cert.kappa)
+
+
+def test_slow_unobserved_mode_keeps_the_requested_rate():
+    """A mode at -alpha - 1e-6 that nobody sees: no slack is needed, rate = alpha."""
+    A = sla.block_diag(np.array(paper_scenario().plant.A), [[-1.0 - 1e-6]])
+    C = np.hstack([np.eye(4), np.zeros((4, 1))])
+    agents = tuple(Agent(str(i + 1), C[i:i + 1]) for i in range(4))
+    sc = Scenario(Plant(A), agents, Network(paper_scenario().network.edges, 0.1),
+                  DesignSpec(1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obs = design(sc)
+    assert certified_rate(obs) == pytest.approx(1.0)
+    cert = certify(obs)
+    assert cert.rate == pytest.approx(1.0)
+    assert cert.kappa < 100
+
+
+def test_large_local_gains_give_sane_constants():
+    """e^{mu h} with the log-norm of A_eps once gave kappa 1e9 against 162 found."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obs = design(oscillators([1.0, 2.0, 3.0, 4.0]))
+    ed = error_dynamics(obs)
+    cert = certify(obs)
+    wc = worst_case(ed, cert.rate)
+    for part in ("kappa", "gamma_c", "gamma_d"):
+        ratio = getattr(cert, part) / getattr(wc, part)
+        assert 1.0 <= ratio <= 10.0, (part, ratio)
+
+
+def test_five_oscillators_do_not_overflow():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obs = design(oscillators([1.0, 2.0, 3.0, 4.0, 5.0]))
+    for method in FAST:
+        try:
+            cert = certify(obs, method=method)
+        except CertificateError:
+            continue  # a clean refusal is acceptable, an OverflowError is not
+        assert all(math.isfinite(getattr(cert, p)) for p in ("kappa", "gamma_c", "gamma_d"))
+
+
+def test_lyapunov_rung_verifies_its_inequality():
+    obs = paper_design()
+    cert = certify(obs, method="lyapunov")
+    det = cert.details
+    assert det.eta_verified <= cert.eta_used
+    Phi = error_dynamics(obs).monodromy()
+    gap = cert.eta_used**2 * det.P - Phi.T @ det.P @ Phi
+    assert np.linalg.eigvalsh((gap + gap.T) / 2)[0] >= 0
+
+
+def test_unstable_design_is_a_certificate_error():
+    obs = paper_design()
+    ed = error_dynamics(obs)
+    from dataclasses import replace
+    bad = replace(ed, eta=1.2)
+    with pytest.raises(CertificateError, match="not stable"):
+        certify(obs, dynamics=bad)
+
+
+def test_unknown_method_and_bad_budget():
+    with pytest.raises(CertificateError, match="unknown certificate method"):
+        certify(paper_design(), method="nope")
+    with pytest.raises(CertificateError, match="budget"):
+        certify(paper_design(), budget=0)

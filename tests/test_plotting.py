@@ -12,7 +12,7 @@ import pytest
 from matplotlib.collections import LineCollection
 
 from multihop import plotting
-from multihop.certificate import Certificate
+from multihop.certificate import Certificate, CombinedDetails
 from multihop.decomposition import decompose
 from multihop.exceptions import InvalidInputError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
@@ -42,8 +42,7 @@ def runs(paper):
 
 
 def fake_certificate(rate=0.9, kappa=20.0, gc=10.0, gd=5.0):
-    return Certificate("direct", rate, 1.0, 0.9, 0.9, kappa, gc, gd, None, *[np.nan] * 7, 8,
-                       ())
+    return Certificate("direct", rate, 1.0, 0.9, 0.9, kappa, gc, gd, CombinedDetails({}))
 
 
 def test_estimates_one_panel_per_state_with_hops(runs):

@@ -14,7 +14,7 @@ The flat API::
 
 from __future__ import annotations
 
-from .certificate import Certificate, certify
+from .certificate import Certificate, CertificateError, certified_rate, certify
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
 from .design import ConsensusGain, ObserverDesign, design, target_from_poles
 from .errordyn import ErrorDynamics, error_dynamics
@@ -38,6 +38,7 @@ __all__ = [
     "Agent",
     "AgentDecomposition",
     "Certificate",
+    "CertificateError",
     "ConsensusGain",
     "Decomposition",
     "DesignError",
@@ -53,6 +54,7 @@ __all__ = [
     "Scenario",
     "Trajectory",
     "best_rate",
+    "certified_rate",
     "certify",
     "decompose",
     "design",

@@ -65,5 +65,6 @@ def design_report(obs: ObserverDesign) -> dict[str, Any]:
 
 
 def certificate_report(cert: Certificate) -> dict[str, Any]:
-    """The certificate's scalars (``rate``, ``eta``, ``kappa``, ``gamma_c``, ``gamma_d`` ...)."""
-    return {k: (_num(v) if isinstance(v, float) else v) for k, v in cert.as_dict().items()}
+    """The certificate's scalars (``rate``, ``eta``, ``kappa``, ``gamma_c``, ``gamma_d``,
+    ``method``, ``kind``, ``covers``, ``details`` ...), JSON-ready."""
+    return cert.as_dict()

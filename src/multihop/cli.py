@@ -140,8 +140,12 @@ def certify(
     design_file: Annotated[Path | None, typer.Option("--design",
                                                      help="Use this design JSON.")] = None,
     method: Annotated[str, typer.Option(
-        help="direct (default, tightest) | lyapunov | paper | all (the ladder, with the"
-             " certified/worst-case-found ratios).")] = "direct",
+        help="auto (default: the tightest rung that fits --budget) | direct (exact, small"
+             " networks) | cascade (structured, any size) | lyapunov | paper | all (the"
+             " ladder, with the certified/worst-case-found ratios).")] = "auto",
+    budget: Annotated[float, typer.Option(
+        help="Seconds allowed to --method auto / all (rungs estimated to exceed it are"
+             " skipped, by name).")] = 60.0,
     json_out: JsonOpt = False,
     sets: SetOpt = None,
 ) -> None:
@@ -149,16 +153,17 @@ def certify(
     sc = _load(scenario, sets)
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
     if method == "all":
-        _certify_all(sc, obs, json_out)
+        _certify_all(sc, obs, json_out, budget)
         return
-    cert = make_certificate(obs, method=method)
+    cert = make_certificate(obs, method=method, budget=budget, progress=True)
     report = certificate_report(cert)
     if json_out:
         report["property1"] = obs.property1()
         typer.echo(json.dumps(report, indent=1))
         return
     con = _out()
-    table = Table(title=f"ISS certificate of {sc.name!r} ({cert.method} method)")
+    table = Table(title=f"ISS certificate of {sc.name!r} ({cert.method} method,"
+                        f" {cert.seconds:.2g} s)")
     table.add_column("quantity")
     table.add_column("value")
     rows = [("requested rate", cert.requested_rate), ("certified rate", cert.rate),
@@ -169,19 +174,22 @@ def certify(
     con.print(table)
     con.print("|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf")
     for note in cert.notes:
-        con.print(f"note: {note}")
+        con.print(f"note: {note}", markup=False)
 
 
-def _certify_all(sc: Scenario, obs: object, json_out: bool) -> None:
-    from .certificate import certify_all
+def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> None:
+    from .certificate import certify_all, combine, worst_case
     from .errordyn import error_dynamics
-    from .tightness import worst_case
 
-    ladder = certify_all(obs)  # type: ignore[arg-type]
+    ed = error_dynamics(obs)  # type: ignore[arg-type]
+    ladder, skipped = certify_all(obs, budget=budget, dynamics=ed,  # type: ignore[arg-type]
+                                  progress=True)
     if not ladder:
-        raise ValueError("no certificate method succeeded")
+        raise MultihopError("no certificate method succeeded: "
+                            + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
+    ladder["best"] = combine(ladder)
     rate = next(iter(ladder.values())).rate
-    wc = worst_case(error_dynamics(obs), rate)  # type: ignore[arg-type]
+    wc = worst_case(ed, rate)
     parts = ("kappa", "gamma_c", "gamma_d")
     rows = {}
     for m, cert in ladder.items():
@@ -191,20 +199,24 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool) -> None:
         rows[m] = rep
     worst = {p: getattr(wc, p) for p in parts}
     if json_out:
-        typer.echo(json.dumps({"methods": rows, "worst_found": worst}, indent=1))
+        typer.echo(json.dumps({"methods": rows, "worst_found": worst, "skipped": skipped},
+                              indent=1))
         return
     con = _out()
     table = Table(title=f"certificate ladder of {sc.name!r} (certified rate {rate:.6g};"
                   " ratio = certified / worst case found)")
     for col in ("method", "kappa", "gamma_C", "gamma_D", "ratio kappa", "ratio gamma_C",
-                "ratio gamma_D"):
+                "ratio gamma_D", "seconds"):
         table.add_column(col)
     for m, rep in rows.items():
         r = rep["ratio_to_worst_found"]
         table.add_row(m, *(f"{rep[p]:.4g}" for p in parts),
-                      *(f"{r[p]:.3g}" if r[p] is not None else "-" for p in parts))
-    table.add_row("worst found", *(f"{worst[p]:.4g}" for p in parts), "1", "1", "1")
+                      *(f"{r[p]:.3g}" if r[p] is not None else "-" for p in parts),
+                      f"{ladder[m].seconds:.2g}")
+    table.add_row("worst found", *(f"{worst[p]:.4g}" for p in parts), "1", "1", "1", "")
     con.print(table)
+    for m, why in skipped.items():
+        con.print(f"skipped {m}: {why}", markup=False)
 
 
 # -- simulate / plot / reproduce ------------------------------------------------------

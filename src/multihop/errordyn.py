@@ -20,7 +20,16 @@ Ordered by increasing hop, ``A_eps`` and ``J_eps`` are block **lower**
 triangular by hop with block-diagonal (per agent) diagonal blocks; the paper
 draws them upper triangular, which is the decreasing order. The flow only
 couples hops of the same agent (``A_eps`` is block diagonal by agent after a
-permutation), so ``expm(A_eps t)`` is computed agent by agent.
+permutation), so ``expm(A_eps t)`` is computed agent by agent
+(:mod:`multihop.blockflow`).
+
+Storage
+-------
+The matrices are assembled sparse (``scipy.sparse`` CSR): ``A_eps`` has
+``p n^2`` non-zeros at most, ``J_eps`` and ``S`` about ``(p + |E|) n^2``. The
+dense ``(n p) x (n p)`` arrays ``A_eps``, ``J_eps``, ``R``, ``S`` are only built
+on request, and refused above :data:`DENSE_LIMIT` error states (use the
+``*_sparse`` attributes and :attr:`ErrorDynamics.agent_flow` instead).
 
 Spectral radius
 ---------------
@@ -34,17 +43,23 @@ therefore taken from the small diagonal blocks, which is exact up to rounding.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
-import scipy.linalg as sla
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from .blockflow import block_expm
 from .design import ObserverDesign
+from .exceptions import MultihopError
 
-__all__ = ["ErrorDynamics", "error_dynamics"]
+__all__ = ["DENSE_LIMIT", "ErrorDynamics", "error_dynamics"]
 
 Array = NDArray[np.float64]
+
+#: largest ``n p`` for which the dense Lemma-1 matrices are built on request
+DENSE_LIMIT = 4000
 
 
 @dataclass(frozen=True)
@@ -56,8 +71,11 @@ class ErrorDynamics:
     design : ObserverDesign
     blocks : tuple of (agent, hop, start, stop)
         Position of each ``eps_{i,r}`` in ``eps`` (empty blocks included).
-    A_eps, J_eps, R, S : ndarray
+    A_sparse, J_sparse, R_sparse, S_sparse : scipy.sparse.csr_array
         Flow, jump, process/measurement and communication matrices.
+    agent_flow : ndarray, shape (p, n, n)
+        ``A_eps`` restricted to each agent's coordinates (by increasing hop):
+        the flow never couples agents, so these blocks are all of it.
     diagonal_blocks : tuple of ndarray
         Diagonal blocks of ``Phi = expm(A_eps T) J_eps``, one per ``(i, r)``.
     eta : float
@@ -70,18 +88,56 @@ class ErrorDynamics:
 
     design: ObserverDesign
     blocks: tuple[tuple[int, int, int, int], ...]
-    A_eps: Array
-    J_eps: Array
-    R: Array
-    S: Array
+    A_sparse: sp.csr_array
+    J_sparse: sp.csr_array
+    R_sparse: sp.csr_array
+    S_sparse: sp.csr_array
+    agent_flow: Array
     diagonal_blocks: tuple[Array, ...]
     eta: float
     structure_residual: float
+    _dense: dict[str, Array] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def size(self) -> int:
         """``n_eps = n p``."""
-        return int(self.A_eps.shape[0])
+        return int(self.A_sparse.shape[0])
+
+    @property
+    def p(self) -> int:
+        """Number of agents."""
+        return len(self.design.decomposition.agents)
+
+    def _densify(self, name: str) -> Array:
+        if name not in self._dense:
+            if self.size > DENSE_LIMIT:
+                raise MultihopError(
+                    f"the dense Lemma-1 matrix {name} would have {self.size}^2 entries (more"
+                    f" than DENSE_LIMIT = {DENSE_LIMIT}^2); use ErrorDynamics.{name}_sparse")
+            a = getattr(self, f"{name}_sparse").toarray()
+            a.setflags(write=False)
+            self._dense[name] = a
+        return self._dense[name]
+
+    @property
+    def A_eps(self) -> Array:
+        """Dense flow matrix (refused above :data:`DENSE_LIMIT` states)."""
+        return self._densify("A")
+
+    @property
+    def J_eps(self) -> Array:
+        """Dense jump matrix (refused above :data:`DENSE_LIMIT` states)."""
+        return self._densify("J")
+
+    @property
+    def R(self) -> Array:
+        """Dense disturbance matrix of the flow, ``d = (d_0, d_1, ..., d_p)``."""
+        return self._densify("R")
+
+    @property
+    def S(self) -> Array:
+        """Dense communication-noise matrix of the jump."""
+        return self._densify("S")
 
     def agent_slices(self, i: int) -> list[tuple[int, int, int]]:
         """``(hop, start, stop)`` of the coordinates of agent ``i``."""
@@ -89,7 +145,18 @@ class ErrorDynamics:
 
     def agent_indices(self, i: int) -> NDArray[np.int64]:
         """Positions in ``eps`` of all ``n`` coordinates of agent ``i``, by increasing hop."""
-        return np.concatenate([np.arange(a, b) for _, a, b in self.agent_slices(i)])
+        return self.agent_order[i]
+
+    @cached_property
+    def agent_order(self) -> NDArray[np.int64]:
+        """``(p, n)``: row ``i`` lists the positions of agent ``i``'s coordinates."""
+        out = np.zeros((self.p, self.design.scenario.n), dtype=np.int64)
+        fill = [0] * self.p
+        for i, _, a, b in self.blocks:
+            out[i, fill[i]:fill[i] + b - a] = np.arange(a, b)
+            fill[i] += b - a
+        out.setflags(write=False)
+        return out
 
     def to_eps(self, e: Array) -> Array:
         """Map stacked errors ``e`` of shape ``(..., p, n)`` to ``eps`` ``(..., n_eps)``."""
@@ -110,17 +177,50 @@ class ErrorDynamics:
             out[..., i, :] += eps[..., a:b] @ dec.agents[i].W[r].T
         return out
 
+    def agent_flows(self, times: Array) -> Array:
+        """``expm(A_eps t)`` as per-agent blocks ``(len(times), p, n, n)`` (one batched call)."""
+        return block_expm(self.agent_flow, np.atleast_1d(np.asarray(times, dtype=float)))
+
     def flow_matrix(self, t: float) -> Array:
-        """``expm(A_eps t)``, computed agent by agent (the flow does not couple agents)."""
-        out = np.zeros_like(self.A_eps)
-        for i in range(len(self.design.decomposition.agents)):
-            idx = self.agent_indices(i)
-            out[np.ix_(idx, idx)] = sla.expm(self.A_eps[np.ix_(idx, idx)] * t)
+        """``expm(A_eps t)`` as a dense matrix (small networks; see :data:`DENSE_LIMIT`)."""
+        self._densify("A")
+        E = self.agent_flows(np.array([t]))[0]
+        out = np.zeros((self.size, self.size))
+        for i in range(self.p):
+            idx = self.agent_order[i]
+            out[np.ix_(idx, idx)] = E[i]
         return out
 
     def monodromy(self) -> Array:
         """``Phi = expm(A_eps T) J_eps``: the error map from just before a jump to the next."""
         return self.flow_matrix(self.design.period) @ self.J_eps
+
+
+class _Coo:
+    """Accumulates ``(rows, cols, values)`` triplets of dense sub-blocks."""
+
+    def __init__(self) -> None:
+        self.r: list[Array] = []
+        self.c: list[Array] = []
+        self.v: list[Array] = []
+
+    def add(self, ra: int, ca: int, blk: Array) -> None:
+        if blk.size == 0:
+            return
+        rr, cc = np.meshgrid(np.arange(ra, ra + blk.shape[0]),
+                             np.arange(ca, ca + blk.shape[1]), indexing="ij")
+        self.r.append(rr.ravel())
+        self.c.append(cc.ravel())
+        self.v.append(np.asarray(blk, dtype=float).ravel())
+
+    def build(self, shape: tuple[int, int]) -> sp.csr_array:
+        if not self.v:
+            return sp.csr_array(shape)
+        out = sp.coo_array((np.concatenate(self.v), (np.concatenate(self.r),
+                                                    np.concatenate(self.c))), shape=shape)
+        csr = sp.csr_array(out)  # duplicates summed
+        csr.sum_duplicates()
+        return csr
 
 
 def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
@@ -164,57 +264,67 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     dpos = np.cumsum([n, *[a.m for a in sc.agents]])  # d_0 first, then d_1..d_p
     nd = int(dpos[-1])
 
-    A_eps = np.zeros((ne, ne))
-    J_eps = np.eye(ne)
-    R = np.zeros((ne, nd))
-    S = np.zeros((ne, nw))
+    Ac, Jc, Rc, Sc = _Coo(), _Coo(), _Coo(), _Coo()
+    Jc.add(0, 0, np.zeros((0, 0)))
+    flow = np.zeros((p, n, n))
     upper = 0.0
+    jnorm = 1.0
     for i, ag in enumerate(dec.agents):
         C_i = sc.agents[i].C
         W = ag.W
         hops = range(ag.hops + 2)
+        Wi = np.hstack(W)  # n x n orthogonal, by increasing hop
         Acl = A - W[0] @ design.L[i] @ C_i
+        Fi = Wi.T @ Acl @ Wi
+        starts = np.cumsum([0, *[w.shape[1] for w in W]])
         for r in hops:
-            ra, rb = pos[i, r]
+            ra, _rb = pos[i, r]
             for s in hops:
-                sa, sb = pos[i, s]
-                blk = W[r].T @ Acl @ W[s]
+                blk = Fi[starts[r]:starts[r + 1], starts[s]:starts[s + 1]]
                 if s <= r:
-                    A_eps[ra:rb, sa:sb] = blk
+                    Ac.add(ra, pos[i, s][0], blk)
                 elif blk.size:
                     upper = max(upper, float(np.max(np.abs(blk))))
-            R[ra:rb, :n] = W[r].T
-        a0, b0 = pos[i, 0]
-        R[a0:b0, dpos[i]:dpos[i + 1]] = -design.L[i]
+                    Fi[starts[r]:starts[r + 1], starts[s]:starts[s + 1]] = 0.0
+            Rc.add(ra, 0, W[r].T)
+        flow[i] = Fi
+        a0, _ = pos[i, 0]
+        Rc.add(a0, int(dpos[i]), -design.L[i])
         for g in design.N[i]:
             r, j = g.hop, g.sender
-            ra, rb = pos[i, r]
+            if not g.gain.size:
+                continue
+            ra, _ = pos[i, r]
             Wj = dec.agents[j].W[r - 1]
             G = g.gain @ Wj.T  # n_{i,r} x n
+            jnorm = max(jnorm, float(np.abs(G).sum(axis=1).max()))
             for s in hops:
-                sa, sb = pos[i, s]
                 blk = G @ W[s]
                 if s <= r:
-                    J_eps[ra:rb, sa:sb] -= blk
+                    Jc.add(ra, pos[i, s][0], -blk)
                 elif blk.size:
                     upper = max(upper, float(np.max(np.abs(blk))))
-            ja, jb = pos[j, r - 1]
-            J_eps[ra:rb, ja:jb] += g.gain
-            S[ra:rb, wpos[i, j]:wpos[i, j] + n] = -G
-    scale = max(1.0, float(np.linalg.norm(A_eps, 1)), float(np.linalg.norm(J_eps, 1)))
+            Jc.add(ra, pos[j, r - 1][0], g.gain)
+            Sc.add(ra, wpos[i, j], -G)
+    A_sp = Ac.build((ne, ne))
+    J_sp = (Jc.build((ne, ne)) + sp.eye_array(ne, format="csr")).tocsr()
+    scale = max(1.0, float(abs(A_sp).sum(axis=0).max(initial=0.0)), jnorm)
     diag: list[Array] = []
     eta = 0.0
-    for i, ag in enumerate(dec.agents):
-        for r in range(ag.hops + 2):
-            a, b = pos[i, r]
-            if b == a:
-                diag.append(np.zeros((0, 0)))
-                continue
-            blk = sla.expm(A_eps[a:b, a:b] * T) @ J_eps[a:b, a:b]
-            diag.append(blk)
-            eta = max(eta, float(np.max(np.abs(np.linalg.eigvals(blk)))))
-    return ErrorDynamics(design, tuple(blocks), _ro(A_eps), _ro(J_eps), _ro(R), _ro(S),
-                         tuple(diag), eta, upper / scale)
+    order = [(i, r) for (i, r, _, _) in blocks]
+    Jd = [J_sp[a:b, a:b].toarray() for (_, _, a, b) in blocks]
+    for (i, r), Jb in zip(order, Jd, strict=True):
+        a, b = pos[i, r]
+        if b == a:
+            diag.append(np.zeros((0, 0)))
+            continue
+        off_i = sum(dec.agents[i].dims[:r])
+        Ab = flow[i][off_i:off_i + b - a, off_i:off_i + b - a]
+        blk = block_expm(Ab[None], np.array([T]))[0, 0] @ Jb
+        diag.append(blk)
+        eta = max(eta, float(np.max(np.abs(np.linalg.eigvals(blk)))))
+    return ErrorDynamics(design, tuple(blocks), A_sp, J_sp, Rc.build((ne, nd)),
+                         Sc.build((ne, nw)), _ro(flow), tuple(diag), eta, upper / scale)
 
 
 def _ro(a: Array) -> Array:

@@ -8,6 +8,7 @@ and from the builtin that describes it best, so that callers may catch either
 from __future__ import annotations
 
 __all__ = [
+    "CertificateError",
     "DesignError",
     "InvalidInputError",
     "MultihopError",
@@ -61,3 +62,8 @@ class DesignError(MultihopError, ValueError):
 
 class NumericalWarning(UserWarning):
     """A numerical decision (rank, defective eigenvalue ...) is close to ambiguous."""
+
+
+class CertificateError(MultihopError, ValueError):
+    """A certificate could not be computed as requested (unstable design, a method that
+    breaks down numerically, a budget that is too small); the message says what to do."""

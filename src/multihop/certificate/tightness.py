@@ -27,7 +27,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from .errordyn import ErrorDynamics
+from ..errordyn import ErrorDynamics
 
 __all__ = ["WorstCase", "worst_case"]
 

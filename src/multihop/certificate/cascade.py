@@ -1,0 +1,386 @@
+"""Structured rung: a comparison system on the ``(agent, hop)`` blocks (scales to 1000s).
+
+Idea
+----
+Ordered by hop, the post-jump monodromy ``M = J_eps E_T`` is block lower
+triangular, and its diagonal blocks ``D_a`` (``a = (i, r)``) do not couple
+agents. Give each block its own norm ``|x_a|_a = |P_a^{1/2} x_a|`` in which
+``D_a`` contracts (``P_a = I``, or the solution of a small discrete Lyapunov
+equation, whichever amplifies less), and let ``b_a(k) = |x_a(kT^+)|_a``. Then
+
+    b(k+1) <= H b(k) + (inputs),   H_ab = |P_a^{1/2} M_ab P_b^{-1/2}|,
+
+entrywise: ``H`` is a sparse non-negative matrix, lower triangular, with
+diagonal ``|D_a|_a < e^{-rate T}``. Within a period the flow maps the block
+norms back to the Euclidean norm through
+``psi_i = sup_s e^{rate s} |E_{i,s} blkdiag_r(P_{i,r}^{-1/2})|`` per agent, and
+``|x_a(0)|_a <= |P_a^{1/2}| |x_a(0)|``. Everything above is a rigorous upper
+bound, and the norms of non-negative matrices are bounded by Schur's test
+``|X|_2 <= sqrt(|X|_1 |X|_inf)``, computed with sparse matrix-vector products:
+
+* ``kappa <= sup_k sqrt(max(Psi H_w^k Mu 1) max(Mu (H_w^T)^k Psi 1))``,
+  ``H_w = e^{rate T} H``;
+* ``gamma_D <= sum_k |Psi' H^k Sigma_S|_2`` (``Sigma_S``: block norms of ``S``
+  per edge; ``|w|_2`` is the Euclidean norm of the per-edge norms);
+* ``gamma_C``: the process disturbance ``d_0`` enters every block at once
+  (one input: ``b <= (I - H)^{-1} beta`` entrywise), the sensor noises ``d_i``
+  per agent (Schur's test per cell of ``u``, since ``|d(u)|_2 <= 1`` holds
+  pointwise in time), plus the current period's ``int_0^T |E_u R| du``.
+
+Tails
+-----
+``theta = (1 + max_a H_aa) / 2`` and ``z = (I - H/theta)^{-1} 1 > 0`` (a
+triangular solve) give ``H z <= theta z``, so for ``k >= K``
+``H^k y <= theta^{k-K} max(H^K y / z) z``: the iterations stop once this tail
+bound is below the best value (``kappa``) or a fraction of the sum (gains),
+and the tail is added. No dense ``(n p) x (n p)`` matrix is ever formed:
+memory is ``O((p + |E|) n^2)``.
+
+The price is conservatism: norms of blocks replace the blocks, so alignment
+between errors arriving along different paths is lost. The ladder reports the
+ratio to the worst case found (:mod:`.tightness`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+from numpy.typing import NDArray
+from scipy.sparse.linalg import spsolve_triangular
+
+from ..blockflow import spectral_norms
+from ..errordyn import ErrorDynamics
+from ..exceptions import CertificateError
+from ._common import flow_grid
+from .result import CascadeDetails
+
+__all__ = ["cascade_constants"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class _Blocks:
+    """Non-empty ``(agent, hop)`` blocks in level order and their norms."""
+
+    agent: NDArray[np.int64]      # (nb,)
+    rows: list[NDArray[np.int64]]  # agent-major positions of each block
+    Ph: list[Array]                # P_a^{1/2}
+    Pmh: list[Array]               # P_a^{-1/2}
+    diag: Array                    # |D_a|_a
+    cond: Array                    # sqrt(cond(P_a))
+
+
+def _block_norm(D: Array, zeta: float) -> tuple[Array, Array, float, float]:
+    """``P^{1/2}, P^{-1/2}, |D|_P, sqrt(cond P)`` for the better of ``P = I`` and Lyapunov."""
+    d = D.shape[0]
+    I = np.eye(d)
+    c_id = float(spectral_norms(D))
+    rho = float(np.max(np.abs(np.linalg.eigvals(D)))) if d else 0.0
+    best = (I, I, c_id, 1.0)
+    score_id = 1.0 / (1 - c_id / zeta) if c_id < zeta else math.inf
+    if rho >= zeta:
+        raise CertificateError(f"a diagonal block has spectral radius {rho:.6g} >= exp(-rate T)"
+                               f" = {zeta:.6g}: this rate cannot be certified")
+    eta = math.sqrt(max(rho, 1e-3 * zeta) * zeta)
+    try:
+        P = sla.solve_discrete_lyapunov((D / eta).T, I)
+        P = (P + P.T) / 2
+        w, V = np.linalg.eigh(P)
+        if w[0] > 0 and np.all(np.isfinite(w)):
+            Ph = (V * np.sqrt(w)) @ V.T
+            Pmh = (V / np.sqrt(w)) @ V.T
+            c = float(spectral_norms(Ph @ D @ Pmh))
+            cond = math.sqrt(w[-1] / w[0])
+            score = cond / (1 - c / zeta) if c < zeta else math.inf
+            if score < score_id:
+                best = (Ph, Pmh, c, cond)
+    except (np.linalg.LinAlgError, ValueError):
+        pass
+    if not best[2] < zeta:
+        raise CertificateError("no block norm contracts at this rate (numerically)")
+    return best
+
+
+def _tail_vector(H: sp.csr_array, lower: bool) -> tuple[float, Array]:
+    """``theta < 1`` and ``z > 0`` with ``H z <= theta z`` (``H`` triangular, diag < 1)."""
+    nb = H.shape[0]
+    dmax = float(H.diagonal().max(initial=0.0))
+    theta = (1 + dmax) / 2
+    Mmat = (sp.eye_array(nb, format="csr") - H / theta).tocsr()
+    z = spsolve_triangular(Mmat, np.ones(nb), lower=lower)
+    z = np.maximum(np.asarray(z, dtype=float), 1.0)
+    # verify (rounding): take the smallest theta' >= theta that holds
+    ratio = float(np.max((H @ z) / z))
+    theta = max(theta, ratio * (1 + 1e-12))
+    if not theta < 1:
+        raise CertificateError("the comparison system is not contractive at this rate")
+    return theta, z
+
+
+def _noop(_: float) -> None:
+    return None
+
+
+def cascade_constants(
+    ed: ErrorDynamics, rate: float, *, grid: int | None = None, tail_rtol: float = 1e-4,
+    max_periods: int = 1_000_000, progress: Callable[[float], None] = _noop,
+) -> tuple[float, float, float, CascadeDetails]:
+    """``kappa``, ``gamma_C``, ``gamma_D`` from the block comparison system.
+
+    Parameters
+    ----------
+    ed : ErrorDynamics
+    rate : float
+        Certified rate; every diagonal block must have radius below ``exp(-rate T)``.
+    grid : int, optional
+        Grid cells per period for the sup over ``s`` (default 16).
+    tail_rtol : float
+        Stop a sum once its tail bound is below this fraction of it.
+    max_periods : int
+        Safety cap on the iterations (the tail bound is then used as is).
+    progress : callable
+        Called with the fraction done.
+    """
+    grid = 16 if grid is None else grid
+    sc = ed.design.scenario
+    dec = ed.design.decomposition
+    T, n, p = ed.design.period, sc.n, ed.p
+    zeta = math.exp(-rate * T)
+    fg = flow_grid(ed, grid)
+    phi, h = fg.phi, fg.h
+    perm = fg.perm
+    E_T = fg.E[-1]
+    J_am = ed.J_sparse[perm][:, perm].tocsr()
+    offs = [np.cumsum([0, *ag.dims]) for ag in dec.agents]
+    # --- blocks, level order ---
+    order = sorted(((r, i) for i, ag in enumerate(dec.agents)
+                    for r in range(ag.hops + 2) if ag.dims[r] > 0))
+    bid = {(i, r): k for k, (r, i) in enumerate(order)}
+    nb = len(order)
+    agent = np.array([i for (_, i) in order], dtype=np.int64)
+    rows = [i * n + np.arange(offs[i][r], offs[i][r + 1]) for (r, i) in order]
+    # --- agent blocks of M = J E_T ---
+    pairs = [(i, i) for i in range(p)] + [(i, j) for i in range(p) for j in sc.in_neighbours[i]]
+    Mblk: dict[tuple[int, int], Array] = {}
+    for i, j in pairs:
+        Jij = J_am[i * n:(i + 1) * n, j * n:(j + 1) * n].toarray()
+        if np.any(Jij):
+            Mblk[i, j] = Jij @ E_T[j]
+    progress(0.05)
+    Ph, Pmh, diag, cond = [], [], np.zeros(nb), np.zeros(nb)
+    for k, (r, i) in enumerate(order):
+        o = offs[i]
+        D = Mblk[i, i][o[r]:o[r + 1], o[r]:o[r + 1]]
+        a, b, c, q = _block_norm(D, zeta)
+        Ph.append(a)
+        Pmh.append(b)
+        diag[k], cond[k] = c, q
+    progress(0.15)
+    # --- off-diagonal couplings H_ab ---
+    nmax = max((x.shape[0] for x in Ph), default=1)
+    ent_r: list[int] = []
+    ent_c: list[int] = []
+    mats: list[Array] = []
+    for (i, j), Mij in Mblk.items():
+        oi, oj = offs[i], offs[j]
+        for r in range(dec.agents[i].hops + 2):
+            if (i, r) not in bid:
+                continue
+            a = bid[i, r]
+            for s in range(dec.agents[j].hops + 2):
+                if (j, s) not in bid or (i == j and s == r):
+                    continue
+                sub = Mij[oi[r]:oi[r + 1], oj[s]:oj[s + 1]]
+                if not np.any(sub):
+                    continue
+                b = bid[j, s]
+                Y = np.zeros((nmax, nmax))
+                Y[:sub.shape[0], :sub.shape[1]] = Ph[a] @ sub @ Pmh[b]
+                ent_r.append(a)
+                ent_c.append(b)
+                mats.append(Y)
+    vals = spectral_norms(np.stack(mats)) if mats else np.zeros(0)
+    H = sp.csr_array((np.concatenate([vals, diag]),
+                      (np.array(ent_r + list(range(nb)), dtype=np.int64),
+                       np.array(ent_c + list(range(nb)), dtype=np.int64))), shape=(nb, nb))
+    progress(0.3)
+    # --- flow factors per agent ---
+    Q = np.zeros((p, n, n))
+    for k, (r, i) in enumerate(order):
+        o = offs[i]
+        Q[i, o[r]:o[r + 1], o[r]:o[r + 1]] = Pmh[k]
+    EQ = spectral_norms(np.matmul(fg.E, Q[None]))          # (grid+1, p)
+    psi_w = (EQ * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h)
+    psi_u = EQ.max(axis=0) * phi
+    Psi_w, Psi_u = psi_w[agent], psi_u[agent]
+    Mu = np.array([float(spectral_norms(x)) for x in Ph])
+    # --- kappa ---
+    Hw = (H * math.exp(rate * T)).tocsr()
+    Hwt = Hw.T.tocsr()
+    th_w, z = _tail_vector(Hw, lower=True)
+    _, zt = _tail_vector(Hwt, lower=False)
+    th_w = max(th_w, _)
+    u, v = Mu.copy(), Psi_w.copy()
+    kappa, periods = 0.0, 0
+    zr, ztr = float(np.max(Psi_w * z)), float(np.max(Mu * zt))
+    while True:
+        kappa = max(kappa, math.sqrt(float(np.max(Psi_w * u)) * float(np.max(Mu * v))))
+        tail = math.sqrt(float(np.max(u / z)) * zr * float(np.max(v / zt)) * ztr)
+        if tail <= kappa:
+            break
+        if periods >= max_periods:
+            kappa = max(kappa, tail)
+            break
+        u, v = Hw @ u, Hwt @ v
+        periods += 1
+    kappa *= 1 + 1e-9
+    progress(0.45)
+    # --- gamma_D ---
+    Ht = H.T.tocsr()
+    th, zu = _tail_vector(H, lower=True)
+    th2_, zut = _tail_vector(Ht, lower=False)
+    th = max(th, th2_)
+    gamma_d = 0.0
+    if ed.S_sparse.nnz:
+        SigS = _input_norms_am(rows, Ph, ed.S_sparse[perm].tocsr(), _edge_groups(sc, n))
+        gamma_d = _schur_sum([SigS], [1.0], H, Ht, Psi_u, th, zu, zut, tail_rtol, max_periods)
+    progress(0.6)
+    # --- gamma_C ---
+    gamma_c = 0.0
+    R = ed.R_sparse
+    if R.nnz:
+        gamma_c = _gamma_c(ed, fg, grid, rate, perm, rows, Ph, H, Ht, Psi_u, th, zu, zut,
+                           J_am, tail_rtol, max_periods)
+    progress(1.0)
+    det = CascadeDetails(nb, len(vals), float((diag * math.exp(rate * T)).max(initial=0.0)),
+                         periods, grid, float(cond.max(initial=1.0)))
+    return kappa, gamma_c, gamma_d, det
+
+
+def _edge_groups(sc: object, n: int) -> Array:
+    """Column -> edge index for ``S`` (blocks of ``n`` columns per edge)."""
+    E = sum(len(x) for x in sc.in_neighbours)  # type: ignore[attr-defined]
+    return np.repeat(np.arange(E), n)
+
+
+def _schur_sum(inputs: list[sp.csr_array], weights: list[float], H: sp.csr_array,
+               Ht: sp.csr_array, Psi: Array, th: float, z: Array, zt: Array, tail_rtol: float,
+               max_periods: int) -> float:
+    """``sum_c weights_c sum_k |Psi H^k X_c|_2`` by Schur's test, with the rigorous tail."""
+    total = 0.0
+    Xs = list(inputs)
+    U = np.column_stack([np.asarray(x.sum(axis=1)).ravel() for x in Xs])  # H^k X_c 1
+    v = Psi.copy()                                                       # (H^T)^k Psi
+    wts = np.asarray(weights)
+    zr = float(np.max(Psi * z))
+    ztr = np.array([float(np.max(x.T @ zt)) for x in Xs])
+    k = 0
+    while True:
+        r = np.max(Psi[:, None] * U, axis=0)
+        c = np.array([float(np.max(x.T @ v)) if x.shape[1] else 0.0 for x in Xs])
+        total += float(np.sum(wts * np.sqrt(r * c)))
+        tail_r = np.max(H @ U / z[:, None], axis=0) * zr / (1 - th)
+        tail_c = float(np.max((Ht @ v) / zt)) * ztr / (1 - th)
+        tail = float(np.sum(wts * np.sqrt(tail_r * tail_c)))
+        k += 1
+        if tail <= tail_rtol * total or k >= max_periods:
+            return (total + tail) * (1 + 1e-9)
+        U, v = H @ U, Ht @ v
+
+
+def _gamma_c(ed: ErrorDynamics, fg: object, grid: int, rate: float,
+             perm: NDArray[np.int64], rows: list[NDArray[np.int64]], Ph: list[Array],
+             H: sp.csr_array, Ht: sp.csr_array, Psi: Array, th: float, z: Array, zt: Array,
+             J_am: sp.csr_array, tail_rtol: float, max_periods: int) -> float:
+    """``gamma_C``: ``d_0`` as one input on every block, ``d_i`` per agent by cells of ``u``."""
+    sc = ed.design.scenario
+    T, n, p = ed.design.period, sc.n, ed.p
+    nu = 2 * grid
+    hu = T / nu
+    fu = flow_grid(ed, nu, np.linspace(0.0, T, nu + 1)[:-1])
+    phi_u = fu.phi
+    R = ed.R_sparse[perm].tocsr()
+    R0 = R[:, :n].toarray()                          # (ne, n), agent-major
+    Rl = R[:, n:].tocsr()
+    m = np.array([a.m for a in sc.agents], dtype=np.int64)
+    agent_of_col = np.repeat(np.arange(p), m)
+    A_blocks = ed.agent_flow
+    # |A_eps R0| and theta2 for the Taylor remainder of each cell
+    AR0 = np.matmul(A_blocks, R0.reshape(p, n, n)).reshape(p * n, n)
+    nAR0 = float(spectral_norms(AR0))
+    theta2 = float(spectral_norms(fu.E).max()) * phi_u
+    Jrow = np.sqrt(np.asarray(J_am.multiply(J_am).sum(axis=1)).ravel())
+    nb = len(rows)
+    Jrow_b = np.array([math.sqrt(float((Jrow[r] ** 2).sum())) for r in rows])
+    Ph_n = np.array([float(spectral_norms(x)) for x in Ph])
+    # d_0: one input; beta_a >= int_0^T |P_a^{1/2} (J E_u R0)_a| du
+    beta = np.zeros(nb)
+    I0 = 0.0
+    loc_cells: list[sp.csr_array] = []
+    I0_loc = 0.0
+    zero_group = np.zeros(n, dtype=np.int64)
+    for j in range(nu):
+        ER0 = fu.apply_one(j, R0)
+        I0 += hu * phi_u * float(spectral_norms(ER0))
+        Y = sp.csr_array(np.asarray(J_am @ ER0))
+        nrm = _input_norms_am(rows, Ph, Y, zero_group).toarray().ravel() if nb else np.zeros(0)
+        beta += hu * nrm
+        if Rl.shape[1]:
+            Ebd = sp.block_diag([sp.csr_array(x) for x in fu.E[j]], format="csr")
+            ERl = (Ebd @ Rl).tocsr()
+            I0_loc = max(I0_loc, max(
+                float(spectral_norms(ERl[i * n:(i + 1) * n][
+                    :, np.flatnonzero(agent_of_col == i)].toarray())) if m[i] else 0.0
+                for i in range(p)))
+            Kj = _input_norms_am(rows, Ph, (J_am @ ERl).tocsr(), agent_of_col, p)
+            loc_cells.append(Kj)
+    beta += nu * hu**2 / 2 * Ph_n * Jrow_b * theta2 * phi_u * nAR0
+    b_star = spsolve_triangular((sp.eye_array(nb, format="csr") - H).tocsr(), beta, lower=True)
+    g0 = I0 + float(np.linalg.norm(Psi * np.maximum(b_star, 0.0))) * (1 + 1e-9)
+    gl = 0.0
+    if loc_cells:
+        # Taylor remainder of each local cell, entrywise: hu/2 |P_a^{1/2}| |J_a| theta2 phi |A R_i|
+        ARl = np.array([float(spectral_norms(A_blocks[i] @ Rl[i * n:(i + 1) * n][
+            :, np.flatnonzero(agent_of_col == i)].toarray())) if m[i] else 0.0
+            for i in range(p)])
+        # the remainder lives where J couples block a to agent i: a's own agent and its
+        # in-neighbours
+        pr, pc = [], []
+        for a, (_, i_) in enumerate(_order_of(rows, n)):
+            for j_ in (i_, *sc.in_neighbours[i_]):
+                pr.append(a)
+                pc.append(j_)
+        pattern = sp.csr_array((np.ones(len(pr)), (pr, pc)), shape=(nb, p))
+        pattern.data[:] = 1.0
+        rem = pattern.multiply(np.outer(hu / 2 * Ph_n * Jrow_b * theta2 * phi_u, ARl))
+        cells = [(c + rem).tocsr() for c in loc_cells]
+        gl = _schur_sum(cells, [hu * phi_u] * len(cells), H, Ht, Psi, th, z, zt, tail_rtol,
+                        max_periods)
+        I0_loc *= T * phi_u
+    return g0 + gl + I0_loc
+
+
+def _input_norms_am(rows: list[NDArray[np.int64]], Ph: list[Array], Y: sp.csr_array,
+                    col_group: Array, groups: int | None = None) -> sp.csr_array:
+    """As :func:`_input_norms` for a matrix already in agent-major rows."""
+    nb = len(rows)
+    blkPh = sp.block_diag([sp.csr_array(x) for x in Ph], format="csr")
+    ridx = np.concatenate(rows)
+    W = (blkPh @ Y[ridx]).tocoo()
+    row_block = np.repeat(np.arange(nb), [len(r) for r in rows])
+    ng = int(col_group.max(initial=-1)) + 1 if groups is None else groups
+    sq = sp.coo_array((W.data**2, (row_block[W.row], col_group[W.col])), shape=(nb, ng)).tocsr()
+    sq.sum_duplicates()
+    sq.data = np.sqrt(sq.data) * (1 + 1e-12)
+    return sq
+
+
+def _order_of(rows: list[NDArray[np.int64]], n: int) -> list[tuple[int, int]]:
+    """``(first row, agent)`` of each block (only the agent is used)."""
+    return [(int(r[0]), int(r[0]) // n) for r in rows]

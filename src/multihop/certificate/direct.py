@@ -1,0 +1,294 @@
+"""Exact rung: constants from the hybrid transition matrices (no Lyapunov function).
+
+Notation: ``E_s = expm(A_eps s)`` (agent by agent), the post-jump monodromy
+``M = J_eps E_T``, ``N = e^{r T} M`` and ``t = kT + s`` with ``s in [0, T]``.
+The noise-free error is ``eps(t) = E_s M^k eps(0)``; the disturbances add
+
+    d:  int_0^s E_{s-σ} R d dσ  +  sum_{k'} E_s M^{k'} J int_0^T E_{T-σ} R d dσ
+    w:  sum_{k'} E_s M^{k'} S w_{k-k'}
+
+Constants:
+
+* ``kappa = sup_{k, s} e^{r s} |E_s N^k|``;
+* ``gamma_D = sup_s sum_k |E_s M^k S|``;
+* ``gamma_C = sup_s [ int_0^T |E_u R| du + sum_k int_0^T |E_s M^k J E_u R| du ]``.
+
+Rigour
+------
+*Scaled powers.* ``N^k`` is propagated, never ``M^k`` alone, so nothing
+underflows however long the search; norms divide by the largest entry first
+(:func:`multihop.blockflow.spectral_norms`).
+
+*Infinite horizon.* Let ``K0 >= 1`` be the first ``k`` with ``q = |N^{K0}| < 1``
+(checked with the upper bound ``sqrt(|X|_1 |X|_inf)``). For ``k = m K0 + j``,
+``|E_s N^k| <= |E_s N^j| q^m``: the sup over all ``k`` is attained for
+``k < K0`` and the search is exact. For the sums,
+``sum_i |M^i| <= C_M = sum_{j<K0} |M^j| / (1 - |M^{K0}|)`` bounds the tail
+after ``L`` terms by ``theta2 C_M |M^L X|``, which is added.
+
+*Between grid points.* For ``s in [s_j, s_j + h]``,
+``|E_s Y| <= phi(h) |E_{s_j} Y|`` with ``phi(h) = sup_{δ<=h} |E_δ|`` computed
+rigorously (:func:`multihop.blockflow.sup_flow_norm`), and
+``e^{r s} <= e^{r s_j} e^{r h}``. Inside the ``u`` integrals the exponential
+sits between two matrices: the cell ``[u_i, u_i + hu]`` is bounded by the
+convex first-order part (trapezoid over-estimates it) plus the Taylor
+remainder ``hu^3/6 |X E_{u_i}| phi(hu) |A_eps^2 R|``.
+
+*Pruning.* A grid point is evaluated exactly only when the cheap bound
+``sqrt(sum_i |E_{i,s}|^2 |X_i|^2)`` (agent row blocks ``X_i``) could beat the
+best value so far; late, small terms of the sums use that cheap bound.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..blockflow import spectral_norms
+from ..errordyn import ErrorDynamics
+from ..exceptions import CertificateError
+from ._common import cheap_norm, flow_grid, norm, row_block_norms
+from .result import DirectDetails
+
+__all__ = ["DIRECT_LIMIT", "direct_constants"]
+
+Array = NDArray[np.float64]
+
+#: largest ``n p`` the exact rung accepts (dense ``(n p)^2`` matrices)
+DIRECT_LIMIT = 2000
+
+
+def _progress_noop(_: float) -> None:
+    return None
+
+
+def direct_constants(
+    ed: ErrorDynamics, rate: float, *, grid: int | None = None, tail_rtol: float = 1e-4,
+    max_periods: int = 20_000, progress: Callable[[float], None] = _progress_noop,
+) -> tuple[float, float, float, DirectDetails]:
+    """``kappa``, ``gamma_C``, ``gamma_D`` from the exact transition matrices.
+
+    Parameters
+    ----------
+    ed : ErrorDynamics
+    rate : float
+        Certified rate ``r``; requires ``rho(M) < exp(-r T)``.
+    grid : int, optional
+        Grid cells per period (default 32, 16 above 500 error states).
+    tail_rtol : float
+        Stop a sum when its rigorous tail bound is below this fraction of it.
+    max_periods : int
+        Give up (:class:`CertificateError`) if ``|N^k|`` stays above 1.
+    progress : callable
+        Called with the fraction done (0..1).
+    """
+    ne = ed.size
+    if ne > DIRECT_LIMIT:
+        raise CertificateError(f"the direct rung is limited to n p <= {DIRECT_LIMIT} error"
+                               f" states (here {ne}); use method='cascade'")
+    T = ed.design.period
+    p = ed.p
+    if grid is None:
+        grid = 32 if ne <= 500 else 16
+    fg = flow_grid(ed, grid)
+    perm = fg.perm
+    s, phi, h = fg.s, fg.phi, fg.h
+    J = ed.J_sparse[perm][:, perm].tocsr()
+    A = ed.A_sparse[perm][:, perm].tocsr()
+    R = ed.R_sparse[perm].toarray()
+    S = ed.S_sparse[perm].toarray()
+    E_T = fg.E[-1]
+    blkE = spectral_norms(fg.E)                  # (grid+1, p)
+    theta2 = float(blkE.max()) * phi
+
+    def M_times(X: Array) -> Array:
+        """``M X`` for ``X`` of shape (ne, m) or a stack (c, ne, m)."""
+        if X.ndim == 3:
+            c, _, m = X.shape
+            flat = np.moveaxis(X, 0, 1).reshape(ne, c * m)
+            return np.moveaxis(M_times(flat).reshape(ne, c, m), 1, 0)
+        n = ne // p
+        Y = np.matmul(E_T, X.reshape(p, n, X.shape[-1])).reshape(ne, X.shape[-1])
+        return np.asarray(J @ Y)
+
+    weight = np.exp(rate * s)
+    small = ne <= 256  # batched exact norms at every grid point are cheap
+    blk_w = blkE * weight[:, None]              # e^{r s_j} |E_{i, s_j}|
+    # --- kappa over scaled powers X = N^k ---
+    growth = math.exp(rate * T)
+    X = np.eye(ne)
+    kappa, t_kappa = 0.0, 0.0
+    Msum = 0.0  # sum_{j<K0} |M^j|
+    k = 0
+    if small:
+        kappa, t_kappa, Msum, K0, MK0 = _kappa_batched(fg, M_times, rate, T, max_periods)
+        Msum += MK0  # removed again below
+    while not small:
+        rb = row_block_norms(X, p)               # (p,)
+        ub = np.sqrt(((blk_w * rb[None]) ** 2).sum(axis=1))  # cheap bound per grid point
+        for j in np.argsort(-ub):
+            if ub[j] <= kappa:
+                break
+            val = float(weight[j]) * norm(fg.apply_one(int(j), X))
+            if val > kappa:
+                kappa, t_kappa = val, k * T + float(s[j])
+        nX = 1.0
+        if k >= 1:
+            nX = cheap_norm(X)
+            if 1 <= nX <= 4:
+                nX = min(nX, norm(X))
+        Msum += nX * math.exp(-rate * k * T)
+        if k >= 1 and nX < 1:
+            K0, MK0 = k, nX * math.exp(-rate * k * T)
+            break
+        X = M_times(X) * growth
+        k += 1
+        if k % 16 == 0:
+            progress(min(0.3, 0.3 * k / 400))
+        if k > max_periods or not np.all(np.isfinite(X)):
+            raise CertificateError(
+                f"|(e^(rate T) M)^k| did not fall below 1 within {max_periods} periods: the"
+                f" rate {rate:g} is too close to the spectral radius for the direct rung")
+    Msum -= MK0  # the loop added |M^{K0}| too
+    kappa *= phi * math.exp(rate * h)
+    C_M = Msum / (1.0 - MK0)
+    progress(0.35)
+
+    def summed(Z0: Array, step: Callable[[Array], Array], tail_of: Callable[[Array], float],
+               left: Callable[[Array], Array], exact_terms: int) -> tuple[Array, float, int]:
+        """``sum_k`` of per-grid-point norms of ``E_s (M^k Z0)``, plus the tail bound."""
+        acc = np.zeros(grid + 1)
+        Z = Z0
+        terms = 0
+        while True:
+            vals = left(Z) if terms < exact_terms else \
+                np.sqrt(((blkE * row_block_norms(Z, p)[None]) ** 2).sum(axis=1))
+            acc += vals
+            terms += 1
+            Z = step(Z)
+            tail = tail_of(Z)
+            if tail <= tail_rtol * max(float(acc.max()), 1e-300) or terms > max_periods:
+                return acc, tail, terms
+            if terms % 16 == 0:
+                progress(0.35 + 0.3 * min(1.0, terms / 400))
+
+    exact_terms = max_periods if small else 4 * (ed.design.decomposition.max_hop + 2) + 8
+    # --- gamma_D ---
+    gamma_d, periods_w = 0.0, 0
+    if S.size:
+        if small:
+            acc, tail, periods_w = _summed_batched(fg, M_times, S, theta2 * C_M, tail_rtol,
+                                                   max_periods)
+        else:
+            acc, tail, periods_w = summed(
+                S, M_times, lambda Z: theta2 * C_M * norm(Z),
+                lambda Z: spectral_norms(fg.apply(Z)), exact_terms)
+        gamma_d = phi * float(acc.max()) + tail
+    progress(0.65)
+    # --- gamma_C ---
+    gamma_c, periods_d = 0.0, 0
+    if R.size:
+        # coarser grids for the double (s, u) grid: still rigorous, 4x cheaper
+        gs = max(4, grid // 2)
+        fgc = flow_grid(ed, gs)
+        blkEc = spectral_norms(fgc.E)
+        nu = grid
+        hu = T / nu
+        fu = flow_grid(ed, nu, np.linspace(0.0, T, nu + 1)[:-1])
+        phi_u = fu.phi
+        AR = np.asarray(A @ R)
+        A2R = norm(np.asarray(A @ AR))
+        ER = fu.apply(R)                               # (nu, ne, nd): E_{u_i} R
+        I0 = hu * phi_u * float(spectral_norms(ER).sum())  # >= int_0^s |E_u R| du
+        Jd = J.toarray()
+        Z = np.matmul(Jd, ER)                          # M^k J E_{u_i} R (k = 0)
+        Zp = np.matmul(Jd, fu.apply(AR))               # its derivative in u
+        Y = Jd.copy()
+        acc = np.zeros(gs + 1)
+        rem = 0.0
+        normR = norm(R)
+        while True:
+            if periods_d < exact_terms:
+                lf = spectral_norms(fgc.apply_stack(Z))            # (gs+1, nu)
+                rt = spectral_norms(fgc.apply_stack(Z + hu * Zp))
+                acc += (hu / 2) * (lf + rt).sum(axis=1)
+            else:  # small late terms: cheap row-block bound of E_s (M^k J E_u R), per cell
+                cells = [np.sqrt(((blkEc * row_block_norms(Z[i], p)[None]) ** 2).sum(axis=1))
+                         + hu * np.sqrt(((blkEc * row_block_norms(Zp[i], p)[None]) ** 2)
+                                        .sum(axis=1)) for i in range(nu)]
+                acc += hu * np.sum(cells, axis=0)
+            rem += nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * norm(Y)
+            periods_d += 1
+            Z = M_times(Z)
+            Zp = M_times(Zp)
+            Y = M_times(Y)
+            tail = theta2 * C_M * T * theta2 * normR * norm(Y)
+            if tail <= 10 * tail_rtol * max(float(acc.max()), 1e-300) \
+                    or periods_d > max_periods:
+                break
+            if periods_d % 4 == 0:
+                progress(0.65 + 0.3 * min(1.0, periods_d / 200))
+        gamma_c = I0 + fgc.phi * float(acc.max()) + rem + tail
+    progress(1.0)
+    infl = phi * math.exp(rate * h)
+    return kappa, gamma_c, gamma_d, DirectDetails(K0, periods_d, periods_w, grid, infl,
+                                                  t_kappa)
+
+
+def _kappa_batched(fg: object, M_times: Callable[[Array], Array], rate: float, T: float,
+                   max_periods: int, chunk: int = 32) -> tuple[float, float, float, int, float]:
+    """The kappa search of :func:`direct_constants`, ``chunk`` periods per batched call."""
+    ne = fg.perm.size  # type: ignore[attr-defined]
+    weight = np.exp(rate * fg.s)  # type: ignore[attr-defined]
+    growth = math.exp(rate * T)
+    X = np.eye(ne)
+    kappa, t_kappa, Msum = 0.0, 0.0, 0.0
+    k0 = 0
+    while k0 <= max_periods:
+        stack = []
+        for _ in range(chunk):
+            stack.append(X)
+            X = M_times(X) * growth
+        St = np.stack(stack)                                   # N^k, k = k0 .. k0+chunk-1
+        vals = spectral_norms(fg.apply_stack(St)) * weight[:, None]  # type: ignore[attr-defined]
+        j, c = np.unravel_index(int(np.argmax(vals)), vals.shape)
+        if vals[j, c] > kappa:
+            kappa, t_kappa = float(vals[j, c]), (k0 + int(c)) * T + float(fg.s[j])  # type: ignore[attr-defined]
+        A = np.abs(St)
+        cheap = np.sqrt(A.sum(axis=1).max(axis=1) * A.sum(axis=2).max(axis=1)) * (1 + 1e-12)
+        exact = spectral_norms(St)
+        nX = np.minimum(cheap, exact)
+        for c in range(chunk):
+            k = k0 + c
+            Msum += float(nX[c]) * math.exp(-rate * k * T)
+            if k >= 1 and nX[c] < 1:
+                return kappa, t_kappa, Msum - float(nX[c]) * math.exp(-rate * k * T), k, \
+                    float(nX[c]) * math.exp(-rate * k * T)
+        k0 += chunk
+        if not np.all(np.isfinite(X)):
+            break
+    raise CertificateError(
+        f"|(e^(rate T) M)^k| did not fall below 1 within {max_periods} periods: the rate"
+        f" {rate:g} is too close to the spectral radius for the direct rung")
+
+
+def _summed_batched(fg: object, M_times: Callable[[Array], Array], Z0: Array, tail_coef: float,
+                    tail_rtol: float, max_periods: int, chunk: int = 32,
+                    ) -> tuple[Array, float, int]:
+    """``sum_k |E_s M^k Z0|`` per grid point, ``chunk`` terms per batched call, plus the tail."""
+    acc = np.zeros(fg.s.size)  # type: ignore[attr-defined]
+    Z = Z0
+    terms = 0
+    while True:
+        stack = []
+        for _ in range(chunk):
+            stack.append(Z)
+            Z = M_times(Z)
+        acc += spectral_norms(fg.apply_stack(np.stack(stack))).sum(axis=1)  # type: ignore[attr-defined]
+        terms += chunk
+        tail = tail_coef * norm(Z)
+        if tail <= tail_rtol * max(float(acc.max()), 1e-300) or terms > max_periods:
+            return acc, tail, terms

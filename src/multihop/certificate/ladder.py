@@ -1,0 +1,274 @@
+"""``certify``: pick a rung, run it, report what was used and why.
+
+Rungs (one module each): ``direct`` (exact transition matrices, dense, the
+tightest on small networks), ``cascade`` (block comparison system, sparse,
+any size), ``lyapunov`` (verified quadratic Lyapunov function, dense) and
+``paper`` (the paper's recipe, reference only). ``"auto"`` (the default) runs
+the tightest rung whose estimated cost fits ``budget`` seconds; ``"all"``
+(:func:`certify_all`) runs every rung that fits and skips, by name, those that
+do not.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from ..design import ObserverDesign
+from ..errordyn import ErrorDynamics, error_dynamics
+from ..exceptions import CertificateError
+from .cascade import cascade_constants
+from .direct import DIRECT_LIMIT, direct_constants
+from .lyapunov import lyapunov_constants
+from .paper import paper_constants
+from .rate import DEFAULT_SLACK, choose_rate
+from .result import Certificate, CombinedDetails
+
+__all__ = ["DEFAULT_BUDGET", "METHODS", "certified_rate", "certify", "certify_all",
+           "estimate_seconds"]
+
+#: the rungs, tightest first (``auto`` and ``all`` are selections over them)
+METHODS = ("direct", "cascade", "lyapunov", "paper")
+#: default time budget of ``method="auto"`` / ``"all"``, seconds
+DEFAULT_BUDGET = 60.0
+
+_LABELS = {"paper": "paper: Proposition 1 / Theorem 1 (reference)",
+           "lyapunov": "lyapunov: well-conditioned P, verified LMI, tight gradient bounds",
+           "direct": "direct: exact transition matrices",
+           "cascade": "cascade: block comparison system on (agent, hop) blocks (sparse)"}
+
+
+def estimate_seconds(ed: ErrorDynamics, method: str) -> float:
+    """Rough cost model of a rung on this machine class (used by ``auto`` / ``all``).
+
+    Dense rungs grow like ``(n p)^3`` per period searched; the cascade like the
+    number of ``(agent, hop)`` couplings. The constants were fitted on a 2-core
+    machine with one BLAS thread (benchmarks/RESULTS.md).
+    """
+    ne = ed.size
+    depth = ed.design.decomposition.max_hop + 2
+    if method == "cascade":
+        return 0.5 + 2e-6 * ed.J_sparse.nnz * depth + 1e-4 * ed.p * depth
+    if method == "direct":
+        if ne > DIRECT_LIMIT:
+            return math.inf
+        return 0.05 + 6e-10 * ne**3 * (6 * depth + 40)
+    if method in ("lyapunov", "paper"):
+        if ne > DIRECT_LIMIT:
+            return math.inf
+        return 0.05 + 1.5e-8 * ne**3 * (8 if method == "lyapunov" else 2)
+    raise CertificateError(f"unknown certificate method {method!r}; available: auto, all,"
+                           f" {', '.join(METHODS)}")
+
+
+@contextmanager
+def _bar(enabled: bool, label: str) -> Iterator[Callable[[float], None]]:
+    """A rich progress bar on stderr (only if enabled and stderr is a terminal)."""
+    import sys
+
+    if not enabled or not sys.stderr.isatty():
+        yield lambda _f: None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                  console=Console(stderr=True), transient=True) as prog:
+        task = prog.add_task(label, total=1.0)
+        yield lambda f: prog.update(task, completed=min(max(f, 0.0), 1.0))
+
+
+def _run(method: str, ed: ErrorDynamics, eta_used: float, rate: float, grid: int | None,
+         progress: Callable[[float], None]) -> tuple[float, float, float, Any]:
+    if method == "direct":
+        return direct_constants(ed, rate, grid=grid, progress=progress)
+    if method == "cascade":
+        return cascade_constants(ed, rate, grid=grid, progress=progress)
+    if method in ("lyapunov", "paper"):
+        if ed.size > DIRECT_LIMIT:
+            raise CertificateError(f"the {method} rung is dense and limited to n p <="
+                                   f" {DIRECT_LIMIT} error states (here {ed.size});"
+                                   " use method='cascade'")
+        fn = lyapunov_constants if method == "lyapunov" else paper_constants
+        return fn(ed, eta_used, grid or 64)
+    raise CertificateError(f"unknown certificate method {method!r}; available: auto, all,"
+                           f" {', '.join(METHODS)}")
+
+
+def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float,
+         notes: list[str], grid: int | None, progress: Callable[[float], None],
+         extra: tuple[str, ...] = ()) -> Certificate:
+    T = design.period
+    rate = -math.log(eta_used) / T
+    t0 = time.perf_counter()
+    try:
+        kappa, gc, gd, det = _run(method, ed, eta_used, rate, grid, progress)
+    except (OverflowError, FloatingPointError, ArithmeticError) as err:
+        raise CertificateError(f"the {method} rung overflowed ({err}); try another method"
+                               ) from err
+    if not all(math.isfinite(x) for x in (kappa, gc, gd)):
+        raise CertificateError(f"the {method} rung gave a non-finite constant; try another"
+                               " method")
+    return Certificate(method=method, rate=rate, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=eta_used, kappa=kappa, gamma_c=gc, gamma_d=gd, details=det,
+                       notes=(_LABELS[method], *extra, *notes),
+                       seconds=time.perf_counter() - t0)
+
+
+def combine(certs: dict[str, Certificate]) -> Certificate:
+    """Best rigorous value per constant over certificates of the same rate.
+
+    Valid because each constant bounds its own part of the linear error
+    response (initial error, ``d``, ``w``) separately.
+    """
+    if not certs:
+        raise CertificateError("no certificate to combine")
+    first = next(iter(certs.values()))
+    src: dict[str, str] = {}
+    best: dict[str, float] = {}
+    for part in ("kappa", "gamma_c", "gamma_d"):
+        m = min((c for c in certs.values() if c.method != "paper"),
+                key=lambda c: getattr(c, part), default=first)
+        src[part] = m.method
+        best[part] = getattr(m, part)
+    methods = set(src.values())
+    if len(methods) == 1:
+        return certs[methods.pop()]
+    return Certificate(method="best", rate=first.rate, requested_rate=first.requested_rate,
+                       eta=first.eta, eta_used=first.eta_used, details=CombinedDetails(src),
+                       notes=("best constant per part over " + ", ".join(sorted(certs)) + ": "
+                              + ", ".join(f"{k} from {v}" for k, v in src.items()),
+                              *first.notes[1:]),
+                       seconds=sum(c.seconds for c in certs.values()), **best)
+
+
+def certify(
+    design: ObserverDesign,
+    *,
+    method: str = "auto",
+    budget: float = DEFAULT_BUDGET,
+    slack: float = DEFAULT_SLACK,
+    grid: int | None = None,
+    dynamics: ErrorDynamics | None = None,
+    progress: bool = False,
+) -> Certificate:
+    """ISS certificate (Theorem 1) for a designed observer.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    method : {"auto", "direct", "cascade", "lyapunov", "paper"}
+        ``"auto"`` runs the tightest rung whose estimated cost fits ``budget``
+        (the exact ``direct`` rung on small networks, ``cascade`` beyond) and
+        keeps the best constant per part when several ran.
+    budget : float
+        Seconds allowed to ``"auto"``.
+    slack : float
+        Relative margin above the spectral radius, used only when the radius
+        reaches ``exp(-rate T)`` (see :mod:`.rate`).
+    grid : int, optional
+        Grid cells per period for the sup over the time since a jump (always
+        with a rigorous bound between points).
+    dynamics : ErrorDynamics, optional
+        Reuse precomputed Lemma-1 matrices.
+    progress : bool
+        Show a progress bar on stderr (when it is a terminal).
+
+    Returns
+    -------
+    Certificate
+
+    Raises
+    ------
+    CertificateError
+        Unknown method, unstable design, a rung that breaks down or does not fit.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop import design, example_scenario
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     obs = design(example_scenario("paper"))
+    >>> cert = certify(obs)
+    >>> cert.method, round(cert.rate, 4)           # the paper's defective radius
+    ('direct', 0.9005)
+    >>> cert.kappa < certify(obs, method="paper").kappa / 100
+    True
+    """
+    if not budget > 0:
+        raise CertificateError(f"`budget` must be > 0 seconds; got {budget}")
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    eta_used, notes = choose_rate(ed, design.rate, slack)
+    with _bar(progress, f"certificate ({method})") as bar:
+        if method != "auto":
+            return _one(design, ed, method, eta_used, notes, grid, bar)
+        est = {m: estimate_seconds(ed, m) for m in ("direct", "cascade")}
+        why = []
+        if est["direct"] <= budget:
+            try:
+                cert = _one(design, ed, "direct", eta_used, notes, grid, bar,
+                            (f"auto: direct (estimated {est['direct']:.2g} s, budget"
+                             f" {budget:g} s)",))
+                return cert
+            except CertificateError as err:
+                why.append(f"direct failed ({err})")
+        else:
+            why.append(f"direct would take ~{est['direct']:.2g} s > budget {budget:g} s"
+                       if math.isfinite(est["direct"]) else
+                       f"direct needs n p <= {DIRECT_LIMIT} (here {ed.size})")
+        return _one(design, ed, "cascade", eta_used, notes, grid, bar,
+                    ("auto: cascade because " + "; ".join(why),))
+
+
+def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
+                slack: float = DEFAULT_SLACK, grid: int | None = None,
+                dynamics: ErrorDynamics | None = None, progress: bool = False,
+                ) -> tuple[dict[str, Certificate], dict[str, str]]:
+    """Every rung that fits the budget, and the reason each other one was skipped.
+
+    Returns
+    -------
+    certs : dict
+        Method name -> :class:`Certificate`, tightest first.
+    skipped : dict
+        Method name -> why it was not run or failed.
+    """
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    eta_used, notes = choose_rate(ed, design.rate, slack)
+    out: dict[str, Certificate] = {}
+    skipped: dict[str, str] = {}
+    with _bar(progress, "certificate ladder") as bar:
+        for m in METHODS:
+            est = estimate_seconds(ed, m)
+            if est > budget:
+                skipped[m] = (f"estimated {est:.2g} s > budget {budget:g} s"
+                              if math.isfinite(est) else
+                              f"dense rung limited to n p <= {DIRECT_LIMIT}")
+                continue
+            try:
+                out[m] = _one(design, ed, m, eta_used, notes, grid, bar)
+            except CertificateError as err:
+                skipped[m] = str(err)
+    return out, skipped
+
+
+def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
+                   dynamics: ErrorDynamics | None = None) -> float:
+    """The rate every rung certifies for this design (no constants; cheap at any size).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop import design, example_scenario
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     round(certified_rate(design(example_scenario("paper"))), 4)
+    0.9005
+    """
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    eta_used, _ = choose_rate(ed, design.rate, slack)
+    return -math.log(eta_used) / design.period

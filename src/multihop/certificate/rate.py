@@ -1,0 +1,64 @@
+"""Which rate a certificate can claim: the requested one whenever the spectrum allows.
+
+Let ``rho`` be the spectral radius of the monodromy (from its diagonal blocks,
+:mod:`multihop.errordyn`) and ``target = exp(-alpha T)``.
+
+* ``rho < target``: the requested rate is certified (``eta_used = target``),
+  however small the gap. No slack is taken: the exact rungs only need
+  ``rho(e^{alpha T} M) < 1``.
+* ``rho >= target`` (up to a relative ``1e-9``, the rounding of the diagonal
+  blocks' eigenvalues): the requested rate is not reachable with a quadratic
+  Lyapunov function when the radius is defective (the paper's own targets,
+  equal radii on consecutive hops), so ``eta_used = rho (1 + slack)`` is used,
+  capped at ``(1 + rho) / 2`` so that a stable design is never refused.
+* ``rho >= 1``: not stable, :class:`CertificateError`.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..errordyn import ErrorDynamics
+from ..exceptions import CertificateError
+
+__all__ = ["DEFAULT_SLACK", "choose_rate"]
+
+#: relative margin above a spectral radius that reaches the requested rate
+DEFAULT_SLACK = 1e-2
+#: relative tolerance to decide ``rho >= exp(-alpha T)`` (eigenvalue rounding)
+RADIUS_RTOL = 1e-9
+
+
+def choose_rate(ed: ErrorDynamics, alpha: float, slack: float = DEFAULT_SLACK,
+                ) -> tuple[float, list[str]]:
+    """``eta_used`` and the remarks explaining it (empty when the requested rate holds).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop import design, error_dynamics, example_scenario
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     ed = error_dynamics(design(example_scenario("paper")))
+    >>> eta, notes = choose_rate(ed, 1.0)
+    >>> round(eta / ed.eta, 6), len(notes)     # the paper's radius: 1 % slack
+    (1.01, 1)
+    """
+    if not slack > 0:
+        raise CertificateError(f"`slack` must be > 0; got {slack}")
+    T = ed.design.period
+    target = math.exp(-alpha * T)
+    rho = ed.eta
+    if not math.isfinite(rho) or rho >= 1:
+        raise CertificateError(
+            f"the error dynamics are not stable (spectral radius {rho:.6g} of the monodromy"
+            " is not below 1): check Property 1 of the design")
+    if rho < target * (1 - RADIUS_RTOL):
+        return target, []
+    eta_used = min(rho * (1 + slack), (1 + rho) / 2)
+    return eta_used, [
+        f"spectral radius {rho:.6g} of the monodromy reaches exp(-rate*T) = {target:.6g}:"
+        f" eta' = {eta_used:.6g} is used, so the certified rate"
+        f" {-math.log(eta_used) / T:.6g} is below the requested {alpha:g} (leave `consensus`"
+        " out, or use radii below exp(-rate*T), to certify the requested rate)"
+    ]

@@ -1,0 +1,198 @@
+"""The one result type of every certificate method, with typed per-method details."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["CascadeDetails", "Certificate", "CombinedDetails", "DirectDetails",
+           "LyapunovDetails", "PaperDetails"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class DirectDetails:
+    """How the exact (``"direct"``) rung reached its constants.
+
+    ``periods_kappa`` periods were searched for ``kappa`` (the search is exact:
+    beyond them ``|(e^{rate T} M)^k| < 1`` makes every later value smaller);
+    ``periods_d`` / ``periods_w`` terms were summed for the gains before the
+    rigorous tail bound was added; ``grid`` cells per period with the
+    rigorous inflation ``inflation`` between grid points; ``t_kappa`` is where
+    the sup was reached.
+    """
+
+    periods_kappa: int
+    periods_d: int
+    periods_w: int
+    grid: int
+    inflation: float
+    t_kappa: float
+
+
+@dataclass(frozen=True)
+class CascadeDetails:
+    """How the structured (``"cascade"``) rung reached its constants.
+
+    ``blocks``: non-empty ``(agent, hop)`` blocks of the comparison system;
+    ``couplings``: its non-zero off-diagonal entries; ``contraction``: the
+    largest diagonal entry of the rate-weighted comparison matrix (below 1);
+    ``periods``: periods iterated before the tail bounds took over;
+    ``conversion``: largest ``sqrt(cond(P_ir))`` of the block norms.
+    """
+
+    blocks: int
+    couplings: int
+    contraction: float
+    periods: int
+    grid: int
+    conversion: float
+
+
+@dataclass(frozen=True)
+class LyapunovDetails:
+    """Constants of the Lyapunov rung (``V = |P^{1/2} expm(A_eps (T - tau)) eps|``).
+
+    ``eta_verified`` is the contraction ``|P^{1/2} Phi P^{-1/2}|`` actually
+    verified for the ``P`` used (at most ``eta_used``).
+    """
+
+    P: Array = field(repr=False)
+    c1: float
+    c2: float
+    c_C: float
+    c_D: float
+    theta1: float
+    theta2: float
+    eta_verified: float
+    grid: int
+
+
+@dataclass(frozen=True)
+class PaperDetails:
+    """Constants of Proposition 1 / Theorem 1 of the paper."""
+
+    P: Array = field(repr=False)
+    c1: float
+    c2: float
+    M: float
+    c_C: float
+    c_D: float
+    theta1: float
+    theta2: float
+    grid: int
+
+
+@dataclass(frozen=True)
+class CombinedDetails:
+    """The best rigorous value of each constant over several rungs (same rate).
+
+    ``sources`` maps ``"kappa"``, ``"gamma_c"``, ``"gamma_d"`` to the rung
+    that gave it; valid because each constant bounds its own part of the
+    (linear) error response.
+    """
+
+    sources: dict[str, str]
+
+
+Details = DirectDetails | CascadeDetails | LyapunovDetails | PaperDetails | CombinedDetails
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Constants of the ISS bound of Theorem 1.
+
+    ``|e(t)| <= kappa e^{-rate t} |e(0)| + gamma_c ||d||_inf + gamma_d ||w||_inf``
+    for every initial error and all disturbances (``|d|``, ``|w|``: sup over
+    time of the Euclidean norm of the stacked vectors; ``e`` stacked over agents).
+
+    Attributes
+    ----------
+    method : str
+        ``"direct"``, ``"cascade"``, ``"lyapunov"``, ``"paper"`` or
+        ``"best"`` (best constant per part over the rungs computed).
+    rate : float
+        Certified exponential rate ``-ln(eta_used) / T``.
+    requested_rate : float
+        The alpha asked for.
+    eta : float
+        Spectral radius of the monodromy ``Phi`` (from its triangular structure).
+    eta_used : float
+        ``exp(-rate T)`` (``>= eta``).
+    kappa, gamma_c, gamma_d : float
+        Constants of the bound.
+    details : DirectDetails | CascadeDetails | LyapunovDetails | PaperDetails | CombinedDetails
+        Method-specific diagnostics.
+    notes : tuple of str
+        Human-readable remarks (the method in words, why the rate is lower ...).
+    kind : str
+        ``"worst-case"``: the bound holds for every trajectory.
+    covers : dict
+        Network imperfections covered (``{}``: the ideal network of the paper).
+    seconds : float
+        Wall time spent computing this certificate.
+    """
+
+    method: str
+    rate: float
+    requested_rate: float
+    eta: float
+    eta_used: float
+    kappa: float
+    gamma_c: float
+    gamma_d: float
+    details: Details
+    notes: tuple[str, ...] = ()
+    kind: str = "worst-case"
+    covers: dict[str, float] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def bound(
+        self, t: float | Array, e0: float, d_inf: float = 0.0, w_inf: float = 0.0
+    ) -> float | Array:
+        """Evaluate the ISS bound at time(s) ``t`` for ``|e(0)| = e0``, ``|d|∞``, ``|w|∞``.
+
+        Examples
+        --------
+        >>> c = Certificate("direct", 1.0, 1.0, 0.9, 0.9, 2.0, 3.0, 4.0,
+        ...                 CombinedDetails({}))
+        >>> round(c.bound(0.0, 1.0, 0.1, 0.1), 12)
+        2.7
+        """
+        t = np.asarray(t, dtype=float)
+        val = self.kappa * np.exp(-self.rate * t) * e0 + self.gamma_c * d_inf \
+            + self.gamma_d * w_inf
+        return float(val) if val.ndim == 0 else val
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready data (no ``inf``/``nan``: ``None``); matrices left out."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            if f.name == "details":
+                continue
+            out[f.name] = _plain(getattr(self, f.name))
+        det = {k: _plain(v) for k, v in asdict(self.details).items()
+               if not isinstance(v, np.ndarray)}
+        out["details"] = det
+        out["notes"] = list(self.notes)
+        return out
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, bool | str) or v is None:
+        return v
+    if isinstance(v, int | np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        v = float(v)
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    return v
