@@ -1,0 +1,301 @@
+"""The output of a live run: a trajectory plus the message and sample trace.
+
+File layout (``.npz`` or ``.nc``)
+---------------------------------
+Everything :class:`~multihop.simulation.Trajectory` writes (``t``, ``j``,
+``x`` (K, n), ``xhat`` (K, p, n), ``agents`` ...; so ``multihop plot`` reads
+a live file), on the grid ``t_m = m h`` of the run (``h`` the sample period),
+with the values before and after each jump. ``xhat`` is NaN where an agent
+had no process (killed, not yet restarted); ``x`` is the plant,
+``expm(A t) x_0``. Then the trace:
+
+* messages, one row per estimate sent or received: ``msg_sender``,
+  ``msg_receiver`` (names), ``msg_round``, ``msg_send_time``,
+  ``msg_recv_time`` (NaN: never arrived), ``msg_lost`` (not used by a jump:
+  dropped, never arrived, late or rejected), ``msg_dropped`` (injected loss),
+  ``msg_applied_step`` (-1 if not applied), ``msg_value`` (n values as received);
+* samples, one row per agent and step: ``sample_agent`` (index),
+  ``sample_step`` ``m``, ``sample_value`` (the measurement held on the step
+  ``m - 1 -> m``, zero padded to ``max m_i``), ``sample_time`` (when the plant
+  took it; NaN before the first);
+* ``segment_agent``, ``segment_step``, ``segment_xhat``: each process's start
+  (first process, restarts) and initial estimate;
+* ``exchange_agent``, ``exchange_round``, ``exchange_time``: the exchanges as
+  they happened on each agent's clock;
+* ``jump_agent``, ``jump_step``, ``jump_round``, ``jump_xhat``: each agent's
+  jumps and its estimate after them;
+* ``reject_agent``, ``reject_reason``, ``reject_count``: rejected datagrams;
+* ``edge_sender``, ``edge_receiver``, ``edge_min_latency``: per edge the
+  smallest receive time minus the sender's time stamp (latency plus clock offset);
+* ``fault_agent``, ``fault_start``, ``fault_stop``; ``runtime_json`` (the
+  settings, no key) and ``run_status``.
+
+Times are seconds since the run's start.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..design import ObserverDesign
+from ..exceptions import InvalidInputError
+from ..model import Scenario
+from ..simulation.trajectory import TRAJECTORY_FORMAT, Trajectory, load_trajectory
+from .config import RuntimeConfig
+from .plant import plant_state
+
+__all__ = ["TRACE_PREFIXES", "LiveTrace", "assemble", "build_trajectory", "load_live"]
+
+Array = NDArray[np.float64]
+TRACE_PREFIXES = ("msg_", "sample_", "segment_", "exchange_", "jump_", "reject_", "edge_",
+                  "fault_", "runtime_json", "run_status", "replay_")
+_NOT_TRACE = {"jump_times"}
+
+
+def _is_trace(key: str) -> bool:
+    return key not in _NOT_TRACE and key.startswith(TRACE_PREFIXES)
+
+
+@dataclass(frozen=True, eq=False)
+class LiveTrace:
+    """A live run (or its replay): the trajectory and the trace arrays.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+    trace : dict of str to ndarray
+        The arrays listed in this module's documentation.
+    config : RuntimeConfig
+        The run's settings (without the key).
+    status : str
+        ``"ok"`` or why the run ended early.
+    """
+
+    trajectory: Trajectory
+    trace: dict[str, Any]
+    config: RuntimeConfig
+    status: str
+
+    def save(self, path: str | os.PathLike[str], *, force: bool = True) -> Path:
+        """Write ``.npz`` or ``.nc`` atomically (the suffix chooses)."""
+        from ..io import atomic_write
+
+        suffix = Path(path).suffix.lower()
+        if suffix == ".npz":
+            return atomic_write(path, self._npz, force=force)
+        if suffix == ".nc":
+            return atomic_write(path, self._nc, force=force)
+        raise InvalidInputError(f"cannot write {str(path)!r}: use a '.npz' or '.nc' file name",
+                                "output")
+
+    def _extras(self) -> dict[str, Any]:
+        out = dict(self.trace)
+        out["runtime_json"] = json.dumps(self.config.to_dict())
+        out["run_status"] = self.status
+        return out
+
+    def _npz(self, tmp: Path) -> None:
+        from ..io import design_to_dict
+        from ..scenario import dumps_scenario
+
+        tr = self.trajectory
+        design = json.dumps(design_to_dict(tr.design)) if tr.design is not None else ""
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(
+                fh, format=TRAJECTORY_FORMAT, t=tr.t, j=tr.j, x=tr.x, xhat=tr.xhat,
+                agents=np.array(tr.names, dtype=str), jump_times=tr.jump_times, seed=tr.seed,
+                d_sup=tr.d_sup, w_sup=tr.w_sup, messages_sent=tr.messages_sent,
+                messages_delivered=tr.messages_delivered, discretisations=tr.discretisations,
+                record=tr.record, notes=np.array(tr.notes, dtype=str),
+                scenario_toml=dumps_scenario(tr.scenario), design_json=design,
+                **self._extras())
+
+    def _nc(self, tmp: Path) -> None:
+        ds = self.trajectory.to_dataset()
+        n = self.trajectory.scenario.n
+        for key, value in self._extras().items():
+            a = np.asarray(value)
+            if a.ndim == 0:
+                ds[key] = ((), a)
+                continue
+            group = key.split("_")[0]
+            dims = (f"{group}_row",) if a.ndim == 1 else \
+                (f"{group}_row", "state" if a.shape[1] == n else f"{key}_col")
+            ds[key] = (dims, a)
+        ds.to_netcdf(tmp, engine="h5netcdf")
+
+
+def load_live(path: str | os.PathLike[str]) -> LiveTrace:
+    """Read a file written by ``multihop run`` (or ``multihop replay``)."""
+    traj = load_trajectory(path)
+    suffix = Path(path).suffix.lower()
+    if suffix == ".npz":
+        with np.load(path, allow_pickle=False) as z:
+            trace = {k: z[k] for k in z.files if _is_trace(k)}
+    else:
+        import xarray as xr
+
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            trace = {k: ds[k].values for k in ds.data_vars if _is_trace(str(k))}
+    if "runtime_json" not in trace:
+        raise InvalidInputError(f"{os.fspath(path)}: a trajectory without a live trace (write"
+                                " one with `multihop run`)", "trace")
+    cfg = RuntimeConfig.from_dict(json.loads(str(trace.pop("runtime_json"))))
+    status = str(trace.pop("run_status"))
+    for k, v in list(trace.items()):
+        if v.dtype.kind in "OU" and v.ndim:
+            trace[k] = v.astype(str)
+    return LiveTrace(traj, trace, cfg, status)
+
+
+def build_trajectory(scenario: Scenario, design: ObserverDesign | None, config: RuntimeConfig,
+                     x0: Array, pre: Array, jumps: dict[int, dict[int, Array]], *,
+                     messages: tuple[int, int] = (0, 0), notes: tuple[str, ...] = ()
+                     ) -> Trajectory:
+    """The hybrid arc of a run: ``pre[m]`` (p, n) at ``t_m``, then the jumps of step ``m``.
+
+    ``jumps[m][i]`` is agent ``i``'s estimate after its jump at step ``m``.
+    """
+    h = config.step
+    steps = pre.shape[0]
+    rt: list[float] = []
+    rj: list[int] = []
+    rxh: list[Array] = []
+    jt: list[float] = []
+    j = 0
+    for m in range(steps):
+        rt.append(m * h)
+        rj.append(j)
+        rxh.append(pre[m])
+        if m in jumps:
+            after = pre[m].copy()
+            for i, v in jumps[m].items():
+                after[i] = v
+            j += 1
+            jt.append(m * h)
+            rt.append(m * h)
+            rj.append(j)
+            rxh.append(after)
+    t = np.array(rt)
+    x = plant_state(np.array(scenario.plant.A, dtype=float), x0, t)
+    return Trajectory(t, np.array(rj, dtype=np.int64), x, np.array(rxh).reshape(-1, *pre.shape[1:]),
+                      np.array(jt), scenario, design, config.seed, 0.0, 0.0, messages[0],
+                      messages[1], 1, "all", notes)
+
+
+def _records(folder: Path) -> list[dict[str, Any]]:
+    out = []
+    for path in sorted(folder.glob("agent-*-*.npz")):
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                out.append({k: z[k] for k in z.files})
+        except (OSError, ValueError, KeyError):  # pragma: no cover - a torn file is skipped
+            continue
+    out.sort(key=lambda r: (int(r["index"]), int(r["segment"])))
+    return out
+
+
+def assemble(scenario: Scenario, design: ObserverDesign | None, config: RuntimeConfig,
+             folder: str | os.PathLike[str], x0: Array, *, status: str = "ok",
+             faults: tuple[tuple[int, float, float], ...] = ()) -> LiveTrace:
+    """Collect the agents' record files of ``folder`` into a :class:`LiveTrace`."""
+    recs = _records(Path(folder))
+    n, p, names = scenario.n, scenario.p, scenario.names
+    width = max((a.m for a in scenario.agents), default=0)
+    M = config.steps
+    pre = np.full((M + 1, p, n), np.nan)
+    jumps: dict[int, dict[int, Array]] = {}
+    cols: dict[str, list[Any]] = {k: [] for k in (
+        "sample_agent", "sample_step", "sample_value", "sample_time", "segment_agent",
+        "segment_step", "segment_xhat", "exchange_agent", "exchange_round", "exchange_time",
+        "jump_agent", "jump_step", "jump_round", "jump_xhat", "reject_agent", "reject_reason",
+        "reject_count")}
+    msgs: dict[tuple[int, int, int], dict[str, Any]] = {}
+    for r in recs:
+        i = int(r["index"])
+        s0 = int(r["start_step"])
+        if s0 <= M:
+            pre[s0, i] = r["xhat0"]
+        cols["segment_agent"].append(i)
+        cols["segment_step"].append(s0)
+        cols["segment_xhat"].append(r["xhat0"])
+        steps = r["steps"]
+        pre[steps, i] = r["xhat"]
+        y = np.zeros((steps.size, width))
+        y[:, : r["y"].shape[1]] = r["y"]
+        cols["sample_agent"].extend([i] * steps.size)
+        cols["sample_step"].extend(steps.tolist())
+        cols["sample_value"].extend(list(y))
+        cols["sample_time"].extend(r["y_time"].tolist())
+        cols["exchange_agent"].extend([i] * r["exchange_round"].size)
+        cols["exchange_round"].extend(r["exchange_round"].tolist())
+        cols["exchange_time"].extend(r["exchange_time"].tolist())
+        for m, k, v in zip(r["jump_step"], r["jump_round"], r["jump_xhat"], strict=True):
+            jumps.setdefault(int(m), {})[i] = v
+            cols["jump_agent"].append(i)
+            cols["jump_step"].append(int(m))
+            cols["jump_round"].append(int(k))
+            cols["jump_xhat"].append(v)
+        for reason, count in zip(r["reject_reason"], r["reject_count"], strict=True):
+            cols["reject_agent"].append(i)
+            cols["reject_reason"].append(str(reason))
+            cols["reject_count"].append(int(count))
+        for rc, k, t, d in zip(r["sent_receiver"], r["sent_round"], r["sent_time"],
+                               r["sent_dropped"], strict=True):
+            row = msgs.setdefault((i, int(rc), int(k)), {})
+            row.update(send_time=float(t), dropped=bool(d))
+        for j, k, ts, tr, v, a in zip(r["recv_sender"], r["recv_round"], r["recv_send_time"],
+                                      r["recv_time"], r["recv_value"], r["recv_applied"],
+                                      strict=True):
+            row = msgs.setdefault((int(j), i, int(k)), {})
+            row.update(stamp=float(ts), recv_time=float(tr), value=v, applied=int(a))
+    keys = sorted(msgs, key=lambda key: (key[2], key[0], key[1]))
+    trace: dict[str, Any] = {}
+    for k, v in cols.items():
+        dtype = str if k == "reject_reason" else (
+            np.int64 if k.endswith(("agent", "step", "round", "count")) else float)
+        a = np.array(v, dtype=dtype)
+        if k in ("sample_value", "segment_xhat", "jump_xhat"):
+            a = a.reshape(-1, width if k == "sample_value" else n)
+        trace[k] = a
+    rows = [msgs[k] for k in keys]
+    trace["msg_sender"] = np.array([names[k[0]] for k in keys], dtype=str)
+    trace["msg_receiver"] = np.array([names[k[1]] for k in keys], dtype=str)
+    trace["msg_round"] = np.array([k[2] for k in keys], dtype=np.int64)
+    trace["msg_send_time"] = np.array([r.get("send_time", r.get("stamp", np.nan)) for r in rows])
+    trace["msg_recv_time"] = np.array([r.get("recv_time", np.nan) for r in rows])
+    trace["msg_applied_step"] = np.array([r.get("applied", -1) for r in rows], dtype=np.int64)
+    trace["msg_lost"] = trace["msg_applied_step"] < 0
+    trace["msg_dropped"] = np.array([r.get("dropped", False) for r in rows], dtype=bool)
+    trace["msg_value"] = np.array([r.get("value", np.full(n, np.nan)) for r in rows],
+                                  dtype=float).reshape(-1, n)
+    lat: dict[tuple[int, int], float] = {}
+    for k, r in zip(keys, rows, strict=True):
+        if "stamp" in r:
+            e = (k[0], k[1])
+            lat[e] = min(lat.get(e, np.inf), r["recv_time"] - r["stamp"])
+    trace["edge_sender"] = np.array([names[e[0]] for e in lat], dtype=str)
+    trace["edge_receiver"] = np.array([names[e[1]] for e in lat], dtype=str)
+    trace["edge_min_latency"] = np.array(list(lat.values()), dtype=float)
+    trace["fault_agent"] = np.array([names[f[0]] for f in faults], dtype=str)
+    trace["fault_start"] = np.array([f[1] for f in faults], dtype=float)
+    trace["fault_stop"] = np.array([f[2] for f in faults], dtype=float)
+    sent = int(len(keys))
+    delivered = int(np.sum(~trace["msg_lost"]))
+    traj = build_trajectory(scenario, design, config, x0, pre, jumps,
+                            messages=(sent, delivered))
+    return LiveTrace(traj, trace, replace_key(config), status)
+
+
+def replace_key(config: RuntimeConfig) -> RuntimeConfig:
+    """``config`` without its key (never written to a file)."""
+    from dataclasses import replace
+
+    return replace(config, key=None)
