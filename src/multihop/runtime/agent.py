@@ -27,6 +27,7 @@ recompute the estimates exactly.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import signal
 import time
@@ -160,10 +161,8 @@ class AgentNode:
     # -- sending ---------------------------------------------------------------------
     def _send(self, data: bytes, addr: tuple[str, int]) -> None:
         if self.transport is not None and not self.transport.is_closing():
-            try:
+            with contextlib.suppress(OSError):   # e.g. a full socket buffer: a lost datagram
                 self.transport.sendto(data, addr)
-            except OSError:  # pragma: no cover - e.g. a full socket buffer
-                pass
 
     def _request_sample(self, m: int) -> None:
         if self.obs.m == 0:
@@ -258,10 +257,8 @@ class AgentNode:
         transport, _ = await loop.create_datagram_endpoint(_Proto, local_addr=bind)
         self.transport = transport   # type: ignore[assignment]
         for sig in (signal.SIGTERM, signal.SIGINT):
-            try:
+            with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
                 loop.add_signal_handler(sig, self.stop)
-            except (NotImplementedError, RuntimeError):  # pragma: no cover - not main thread
-                pass
         h, M = self.h, self.cfg.steps
         mono0 = time.monotonic() + (self.cfg.start - time.time())
         if first_step is None:
@@ -283,7 +280,7 @@ class AgentNode:
                 delay = mono0 + (m + 1) * h - time.monotonic()
                 if delay > 0:
                     await asyncio.sleep(delay)
-                due = min(M, int(math.floor((time.monotonic() - mono0) / h + 1e-9)))
+                due = min(M, math.floor((time.monotonic() - mono0) / h + 1e-9))
                 for s in range(m + 1, due + 1):
                     self._advance(s)
                 m = max(m, due)

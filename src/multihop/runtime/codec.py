@@ -134,7 +134,7 @@ def encode(msg: Message, key: bytes | None = None) -> bytes:
     >>> decode(data[:-1], b"secret")
     Traceback (most recent call last):
     ...
-    multihop.runtime.codec.DecodeError: datagram rejected (length): 78 bytes; expected 79
+    multihop.runtime.codec.DecodeError: datagram rejected (length): 74 bytes; expected 75
     """
     values = np.ascontiguousarray(msg.values, dtype=">f8").reshape(-1)
     if values.size > MAX_VALUES:

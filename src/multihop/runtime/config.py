@@ -118,7 +118,7 @@ class RuntimeConfig:
     @property
     def steps_per_period(self) -> int:
         """``N = T / h``."""
-        return int(round(self.period / self.sample_period))
+        return round(self.period / self.sample_period)
 
     @property
     def step(self) -> float:
@@ -134,12 +134,12 @@ class RuntimeConfig:
     @property
     def steps(self) -> int:
         """Last step index ``M`` of the run: steps ``0..M`` cover ``[0, duration]``."""
-        return int(math.floor(self.duration / self.step + 1e-9))
+        return math.floor(self.duration / self.step + 1e-9)
 
     @property
     def first_round(self) -> int:
         """Global round index of ``t_0`` (``t_0 = first_round * T``)."""
-        return int(round(self.start / self.period))
+        return round(self.start / self.period)
 
     def with_start(self, start: float) -> RuntimeConfig:
         """The same settings starting at Unix time ``start`` (rounded up to a multiple of ``T``)."""

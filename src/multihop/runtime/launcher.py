@@ -15,6 +15,7 @@ recorded, and :class:`LiveRunError` is raised.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -133,8 +134,8 @@ def _wait_ready(procs: Sequence[_Proc], timeout: float) -> None:
     while waiting:
         left = end - time.monotonic()
         if left <= 0:
-            raise TimeoutError("processes not ready after"
-                               f" {timeout:g} s: {[p.role + str(p.index) for p in waiting.values()]}")
+            late = [f"{p.role} {p.index}" for p in waiting.values()]
+            raise TimeoutError(f"processes not ready after {timeout:g} s: {late}")
         ready, _, _ = select.select(list(waiting), [], [], min(left, 1.0))
         for fd in ready:
             p = waiting.pop(fd)
@@ -146,8 +147,11 @@ def _wait_ready(procs: Sequence[_Proc], timeout: float) -> None:
 
 def _go(p: _Proc, t0: float) -> None:
     assert p.popen.stdin is not None
-    p.popen.stdin.write(f"GO {t0!r}\n")
-    p.popen.stdin.flush()
+    try:
+        p.popen.stdin.write(f"GO {t0!r}\n")
+        p.popen.stdin.flush()
+    except OSError:   # it died meanwhile: the monitor reports it
+        return
     p.started = True
 
 
@@ -267,6 +271,10 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
         _stop_all(procs)
         for q in procs:
             q.log.close()
+            for pipe in (q.popen.stdin, q.popen.stdout):
+                if pipe is not None:
+                    with contextlib.suppress(OSError):   # a broken pipe of a dead process
+                        pipe.close()
     trace = assemble(scenario, design, cfg, folder, x0a, status=status, faults=fault_rows)
     if status != "ok":
         raise LiveRunError(f"the live run ended early: {status}; run folder {folder}", trace)

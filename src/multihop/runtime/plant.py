@@ -11,6 +11,7 @@ datagram (:mod:`.codec`); rejected ones are counted and get no answer.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import signal
 import time
 from typing import Any
@@ -20,8 +21,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ..model import Scenario
-from .codec import KIND_REPLY, KIND_REQUEST, PLANT, DecodeError, Message, Rejections, decode, \
-    encode
+from .codec import KIND_REPLY, KIND_REQUEST, PLANT, DecodeError, Message, Rejections, decode, encode
 from .config import RuntimeConfig
 
 __all__ = ["PlantServer", "plant_state"]
@@ -106,10 +106,8 @@ class PlantServer:
         transport, _ = await loop.create_datagram_endpoint(_Proto, local_addr=self.cfg.plant)
         self.transport = transport  # type: ignore[assignment]
         for sig in (signal.SIGTERM, signal.SIGINT):
-            try:
+            with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
                 loop.add_signal_handler(sig, self.stop)
-            except (NotImplementedError, RuntimeError):  # pragma: no cover
-                pass
         end = self.cfg.start + self.cfg.duration + GRACE
         try:
             while not self._stop and time.time() < end:

@@ -287,7 +287,7 @@ def assemble(scenario: Scenario, design: ObserverDesign | None, config: RuntimeC
     trace["fault_agent"] = np.array([names[f[0]] for f in faults], dtype=str)
     trace["fault_start"] = np.array([f[1] for f in faults], dtype=float)
     trace["fault_stop"] = np.array([f[2] for f in faults], dtype=float)
-    sent = int(len(keys))
+    sent = len(keys)
     delivered = int(np.sum(~trace["msg_lost"]))
     traj = build_trajectory(scenario, design, config, x0, pre, jumps,
                             messages=(sent, delivered))

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import select
 import sys
 import warnings
@@ -52,9 +53,14 @@ def _wait_go(timeout: float) -> float | None:
 
 
 def main(argv: list[str]) -> int:
-    """Run one worker; returns its exit status."""
+    """Run one worker; returns its exit status.
+
+    It writes its process id to ``<role>-<index>-<segment>.pid`` in the run folder.
+    """
     role, spec_file = argv[0], Path(argv[1])
     spec = json.loads(spec_file.read_text(encoding="utf-8"))
+    tag = "plant-0-0" if role == "plant" else f"agent-{argv[2]}-{argv[3]}"
+    (Path(spec["folder"]) / f"{tag}.pid").write_text(str(os.getpid()), encoding="utf-8")
     sc, design, cfg = _load(spec)
     if role == "plant":
         from .plant import PlantServer
