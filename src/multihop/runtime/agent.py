@@ -134,6 +134,8 @@ class AgentNode:
         if msg.seq <= self.last_seq.get(j, -1):
             raise DecodeError("stale", f"seq {msg.seq} <= {self.last_seq[j]}")
         k = msg.seq - self.K0
+        if k < 0 or (k + 1) * self.N + self.D <= self.step:
+            raise DecodeError("stale", f"round {k}, older than the previous one")
         if k * self.N > self.step + FUTURE_ROUNDS * self.N:
             raise DecodeError("future", f"round {k} while at step {self.step}")
         self.last_seq[j] = msg.seq

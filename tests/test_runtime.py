@@ -1,0 +1,270 @@
+"""Live runs on loopback (real processes, real UDP, real time): run, replay, fuzz, faults.
+
+Each run lasts a few seconds of real time plus the processes' start-up.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from multihop import design
+from multihop.cli import main
+from multihop.runtime import Message, RuntimeConfig, encode, load_live, replay, run_live
+from multihop.runtime.codec import KIND_ESTIMATE, KIND_REQUEST, PLANT
+from multihop.scenario import example_scenario, example_text
+from multihop.simulation import simulate
+
+pytestmark = [pytest.mark.integration,
+              pytest.mark.filterwarnings("ignore:consensus_radius")]
+
+KEY = b"a-shared-key-of-the-test-deployment"
+_bases = itertools.count(0)
+
+
+def free_base(p=4):
+    """A base port with p + 1 free UDP ports above it (each call a new range)."""
+    start = 40000 + (os.getpid() * 37) % 15000
+    for _ in range(200):
+        base = start + 10 * next(_bases)
+        ok = True
+        for port in range(base, base + p + 1):
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                try:
+                    s.bind(("127.0.0.1", port))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return base
+    raise RuntimeError("no free UDP ports")  # pragma: no cover
+
+
+def run(capsys, *args):
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def paper_files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("live")
+    scenario = folder / "paper.toml"
+    scenario.write_text(example_text("paper"))
+    key = folder / "key"
+    key.write_bytes(KEY)
+    return folder, scenario, key
+
+
+@pytest.fixture(scope="module")
+def nominal(paper_files):
+    folder, scenario, key = paper_files
+    out = folder / "live.npz"
+    code = main(["run", str(scenario), "--duration", "2.5", "-o", str(out), "--base-port",
+                 str(free_base()), "--key-file", str(key), "--sample-period", "0.005"])
+    return code, out
+
+
+def test_live_run_converges_and_writes_the_trace(nominal):
+    code, out = nominal
+    assert code == 0
+    live = load_live(out)
+    tr, t = live.trajectory, live.trace
+    assert live.status == "ok"
+    assert tr.names == ("1", "2", "3", "4")
+    assert tr.x.shape == (tr.t.size, 4) and tr.xhat.shape == (tr.t.size, 4, 4)
+    assert tr.t[0] == 0.0 and tr.t[-1] == pytest.approx(2.5)
+    e = tr.stacked_error_norm
+    assert np.all(np.isfinite(e))
+    assert e[-1] < 0.45 * e[0]                     # 3.16 -> about 1 in 2.5 s
+    # one message per edge and round whose jump falls inside the run (rounds 0..24)
+    assert t["msg_sender"].size == 4 * 25
+    assert set(zip(t["msg_sender"], t["msg_receiver"], strict=True)) == \
+        {("1", "2"), ("2", "3"), ("3", "4"), ("4", "1")}
+    assert np.all(t["msg_recv_time"] >= t["msg_send_time"] - 1e-3)
+    assert t["msg_lost"].dtype == bool and t["msg_lost"].sum() <= 4
+    assert set(t["sample_agent"].tolist()) == {0, 1, 2, 3}
+    assert t["sample_step"].size == 4 * 500
+    assert np.isfinite(t["sample_time"][t["sample_step"] > 5]).all()
+    assert t["exchange_round"].size == 4 * 25 and t["jump_step"].size == 4 * 25
+    assert t["edge_min_latency"].size == 4 and np.all(t["edge_min_latency"] > -1e-3)
+    assert int(np.sum(t["reject_count"])) == 0
+
+
+def test_live_run_stays_close_to_the_simulator(nominal):
+    """The simulator with the live run's jump delay (D h) and exact measurements."""
+    live = load_live(nominal[1])
+    cfg = live.config
+    sim = simulate(example_scenario("paper"), duration=2.5, delay=cfg.apply_steps * cfg.step,
+                   record="jumps")
+    e_live = live.trajectory.stacked_error_norm[-1]
+    assert e_live == pytest.approx(sim.stacked_error_norm[-1], rel=0.1)
+
+
+def test_replay_reproduces_the_live_estimates(capsys, nominal, paper_files):
+    folder = paper_files[0]
+    out = folder / "replay.nc"
+    code, _, err = run(capsys, "replay", nominal[1], "-o", out, "--plot", folder / "r.png")
+    assert code == 0, err
+    assert "max relative difference" in err
+    rep = load_live(out)
+    live = load_live(nominal[1])
+    np.testing.assert_allclose(rep.trajectory.xhat, live.trajectory.xhat, rtol=1e-6, atol=0)
+    assert float(rep.trace["replay_max_rel_error"]) <= 1e-6
+    assert float(rep.trace["replay_content_error"]) <= 1e-12
+    assert (folder / "r.png").stat().st_size > 0
+    code, _, err = run(capsys, "replay", nominal[1], "-o", out)
+    assert code == 2 and "exists" in err
+
+
+def test_replay_detects_a_tampered_trace(nominal, tmp_path):
+    live = load_live(nominal[1])
+    t = dict(live.trace)
+    applied = np.flatnonzero(t["msg_applied_step"] >= 0)[3]
+    t["msg_value"] = t["msg_value"].copy()
+    t["msg_value"][applied] += 0.5
+    forged = type(live)(live.trajectory, t, live.config, live.status)
+    res = replay(forged)
+    assert res.max_rel_error > 1e-3 and res.content_error > 1e-3
+
+
+def _fuzz(stop, ports, plant_port, rng, counts):
+    """Send hostile datagrams until ``stop`` (at most 3000)."""
+    good_looking = [
+        encode(Message(KIND_ESTIMATE, 0, 1, 0, time.time(), np.ones(4)), KEY),        # stale
+        encode(Message(KIND_ESTIMATE, 0, 1, 2**62, time.time(), np.ones(4)), KEY),    # future
+        encode(Message(KIND_ESTIMATE, 0, 1, 2**40, time.time(), np.ones(4)), b"x" * 20),
+        encode(Message(KIND_ESTIMATE, 2, 1, 2**40, time.time(), np.ones(4)), KEY),    # sender
+        encode(Message(KIND_ESTIMATE, 0, 1, 2**40, time.time(), np.ones(4))),         # no tag
+        encode(Message(KIND_REQUEST, 9, PLANT, 5, time.time(), np.zeros(0)), KEY),
+    ]
+    deadline = time.monotonic() + 150
+    while not stop.is_set() and time.monotonic() < deadline:    # until agent 2 is listening
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind(("127.0.0.1", ports[1]))
+            except OSError:
+                break
+        time.sleep(0.02)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for n in range(3000):
+            if stop.is_set():
+                break
+            kind = n % 5
+            if kind == 0:
+                data = rng.bytes(int(rng.integers(0, 200)))
+            elif kind == 1:
+                g = good_looking[int(rng.integers(len(good_looking)))]
+                data = g[: int(rng.integers(0, len(g)))]            # truncated
+            elif kind == 2:
+                data = good_looking[int(rng.integers(len(good_looking)))] + b"\x00" * 9
+            else:
+                data = good_looking[int(rng.integers(len(good_looking)))]
+            port = plant_port if n % 7 == 0 else ports[1]
+            s.sendto(data, ("127.0.0.1", port))
+            counts[port] = counts.get(port, 0) + 1
+            time.sleep(0.002)
+
+
+def test_fuzzed_agents_reject_everything_hostile_and_keep_the_estimate_exact():
+    sc = example_scenario("paper")
+    obs = design(sc)
+    cfg = RuntimeConfig.build(sc, None, base_port=free_base(), loopback=True, duration=2.0,
+                              sample_period=0.005, key=KEY)
+    stop, counts = threading.Event(), {}
+    th = threading.Thread(target=_fuzz, args=(stop, [p for _, p in cfg.agents], cfg.plant[1],
+                                              np.random.default_rng(7), counts))
+    th.start()
+    try:
+        live = run_live(sc, obs, cfg, x0=sc.simulation.x0)
+    finally:
+        stop.set()
+        th.join(10)
+    t = live.trace
+    rejected = dict(zip(t["reject_reason"], t["reject_count"], strict=True))
+    mine = {str(r): int(c) for a, r, c in zip(t["reject_agent"], t["reject_reason"],
+                                              t["reject_count"], strict=True) if a == 1}
+    sent = counts.get(cfg.agents[1][1], 0)
+    assert sent > 100
+    assert {"foreign", "truncated", "oversized", "bad-tag", "stale", "future", "sender",
+            "unauthenticated"} <= set(mine), rejected
+    # loopback delivers nearly everything; those that arrived during the run are all counted
+    assert sum(mine.values()) > 0.5 * sent
+    res = replay(live)
+    assert res.max_rel_error <= 1e-6
+    assert res.content_error <= 1e-12             # every applied message was a real estimate
+    e = live.trajectory.stacked_error_norm
+    assert e[-1] < 0.6 * e[0]
+
+
+def test_fault_kills_and_restarts_an_agent_from_its_checkpoint(capsys, paper_files):
+    folder, scenario, key = paper_files
+    out = folder / "fault.nc"
+    code, _, err = run(capsys, "run", scenario, "--duration", "3", "-o", out, "--base-port",
+                       free_base(), "--sample-period", "0.005", "--fault", "3:0.8-1.4",
+                       "--loss", "0.05", "--delay", "0.002", "--jitter", "0.001")
+    assert code == 0, err
+    live = load_live(out)
+    tr, t = live.trajectory, live.trace
+    i = 2
+    assert np.sum(t["segment_agent"] == i) == 2
+    assert list(t["fault_agent"]) == ["3"]
+    dead = ~np.isfinite(tr.xhat[:, i, 0])
+    gap = tr.t[dead]
+    assert gap.size and 0.5 < gap.min() <= 0.8 + 1e-9 and 1.4 <= gap.max() < 2.5
+    assert np.isfinite(tr.xhat[:, [0, 1, 3]]).all()          # the others kept running
+    restart = t["segment_step"][t["segment_agent"] == i].max()
+    before = np.flatnonzero(np.isfinite(tr.xhat[:, i, 0]) & (tr.t < gap.min()))[-1]
+    np.testing.assert_array_equal(t["segment_xhat"][t["segment_agent"] == i][-1],
+                                  tr.xhat[before, i])        # restarted from its checkpoint
+    # while it was dead, agent 4 got nothing from it
+    k_dead = (gap.min() + 0.1) / live.config.period, restart * live.config.step / 0.1
+    quiet = (t["msg_sender"] == "3") & (t["msg_round"] > k_dead[0]) & \
+        (t["msg_round"] < k_dead[1] - 1)
+    assert not quiet.any()
+    assert t["msg_dropped"].any() or t["msg_lost"].any()
+    res = replay(live)
+    assert res.max_rel_error <= 1e-6 and res.content_error <= 1e-12
+
+
+@pytest.mark.parametrize("victim", ["plant-0-0", "agent-1-0"])
+def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_files, tmp_path,
+                                                               victim):
+    _, scenario, _ = paper_files
+    out, keep = tmp_path / "dead.npz", tmp_path / "run"
+    pid_file = keep / f"{victim}.pid"
+    done = threading.Event()
+
+    def killer():
+        deadline = time.monotonic() + 150
+        while not done.is_set() and time.monotonic() < deadline:
+            go = keep / "agent-0-0.npz"     # the agents have started and flushed
+            if pid_file.is_file() and go.is_file():
+                time.sleep(0.6)
+                os.kill(int(pid_file.read_text()), signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    th = threading.Thread(target=killer)
+    th.start()
+    try:
+        code, _, err = run(capsys, "run", scenario, "--duration", "3", "-o", out,
+                           "--base-port", free_base(), "--sample-period", "0.005",
+                           "--keep-run", keep)
+    finally:
+        done.set()
+        th.join(10)
+    assert code == 2
+    who = victim.split("-")[0]
+    assert "ended early" in err and who in err and str(out) in err
+    live = load_live(out)
+    assert who in live.status
+    assert live.trajectory.t.size > 0 and np.isfinite(live.trajectory.xhat[1]).all()
+    assert (keep / "agent-0-0.npz").is_file()
