@@ -79,8 +79,10 @@ def test_live_run_converges_and_writes_the_trace(nominal):
     tr, t = live.trajectory, live.trace
     assert live.status == "ok"
     assert tr.names == ("1", "2", "3", "4")
-    assert tr.x.shape == (tr.t.size, 4) and tr.xhat.shape == (tr.t.size, 4, 4)
-    assert tr.t[0] == 0.0 and tr.t[-1] == pytest.approx(2.5)
+    assert tr.x.shape == (tr.t.size, 4)
+    assert tr.xhat.shape == (tr.t.size, 4, 4)
+    assert tr.t[0] == 0.0
+    assert tr.t[-1] == pytest.approx(2.5)
     e = tr.stacked_error_norm
     assert np.all(np.isfinite(e))
     assert e[-1] < 0.45 * e[0]                     # 3.16 -> about 1 in 2.5 s
@@ -89,12 +91,15 @@ def test_live_run_converges_and_writes_the_trace(nominal):
     assert set(zip(t["msg_sender"], t["msg_receiver"], strict=True)) == \
         {("1", "2"), ("2", "3"), ("3", "4"), ("4", "1")}
     assert np.all(t["msg_recv_time"] >= t["msg_send_time"] - 1e-3)
-    assert t["msg_lost"].dtype == bool and t["msg_lost"].sum() <= 4
+    assert t["msg_lost"].dtype == bool
+    assert t["msg_lost"].sum() <= 4
     assert set(t["sample_agent"].tolist()) == {0, 1, 2, 3}
     assert t["sample_step"].size == 4 * 500
     assert np.isfinite(t["sample_time"][t["sample_step"] > 5]).all()
-    assert t["exchange_round"].size == 4 * 25 and t["jump_step"].size == 4 * 25
-    assert t["edge_min_latency"].size == 4 and np.all(t["edge_min_latency"] > -1e-3)
+    assert t["exchange_round"].size == 4 * 25
+    assert t["jump_step"].size == 4 * 25
+    assert t["edge_min_latency"].size == 4
+    assert np.all(t["edge_min_latency"] > -1e-3)
     assert int(np.sum(t["reject_count"])) == 0
 
 
@@ -121,7 +126,8 @@ def test_replay_reproduces_the_live_estimates(capsys, nominal, paper_files):
     assert float(rep.trace["replay_content_error"]) <= 1e-12
     assert (folder / "r.png").stat().st_size > 0
     code, _, err = run(capsys, "replay", nominal[1], "-o", out)
-    assert code == 2 and "exists" in err
+    assert code == 2
+    assert "exists" in err
 
 
 def test_replay_detects_a_tampered_trace(nominal, tmp_path):
@@ -132,7 +138,8 @@ def test_replay_detects_a_tampered_trace(nominal, tmp_path):
     t["msg_value"][applied] += 0.5
     forged = type(live)(live.trajectory, t, live.config, live.status)
     res = replay(forged)
-    assert res.max_rel_error > 1e-3 and res.content_error > 1e-3
+    assert res.max_rel_error > 1e-3
+    assert res.content_error > 1e-3
 
 
 def _fuzz(stop, ports, plant_port, rng, counts):
@@ -205,7 +212,7 @@ def test_fuzzed_agents_reject_everything_hostile_and_keep_the_estimate_exact():
 
 
 def test_fault_kills_and_restarts_an_agent_from_its_checkpoint(capsys, paper_files):
-    folder, scenario, key = paper_files
+    folder, scenario, _key = paper_files
     out = folder / "fault.nc"
     code, _, err = run(capsys, "run", scenario, "--duration", "3", "-o", out, "--base-port",
                        free_base(), "--sample-period", "0.005", "--fault", "3:0.8-1.4",
@@ -218,7 +225,9 @@ def test_fault_kills_and_restarts_an_agent_from_its_checkpoint(capsys, paper_fil
     assert list(t["fault_agent"]) == ["3"]
     dead = ~np.isfinite(tr.xhat[:, i, 0])
     gap = tr.t[dead]
-    assert gap.size and 0.5 < gap.min() <= 0.8 + 1e-9 and 1.4 <= gap.max() < 2.5
+    assert gap.size
+    assert 0.5 < gap.min() <= 0.8 + 1e-9
+    assert 1.4 <= gap.max() < 2.5
     assert np.isfinite(tr.xhat[:, [0, 1, 3]]).all()          # the others kept running
     restart = t["segment_step"][t["segment_agent"] == i].max()
     before = np.flatnonzero(np.isfinite(tr.xhat[:, i, 0]) & (tr.t < gap.min()))[-1]
@@ -231,7 +240,8 @@ def test_fault_kills_and_restarts_an_agent_from_its_checkpoint(capsys, paper_fil
     assert not quiet.any()
     assert t["msg_dropped"].any() or t["msg_lost"].any()
     res = replay(live)
-    assert res.max_rel_error <= 1e-6 and res.content_error <= 1e-12
+    assert res.max_rel_error <= 1e-6
+    assert res.content_error <= 1e-12
 
 
 @pytest.mark.parametrize("victim", ["plant-0-0", "agent-1-0"])
@@ -263,8 +273,30 @@ def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_fil
         th.join(10)
     assert code == 2
     who = victim.split("-")[0]
-    assert "ended early" in err and who in err and str(out) in err
+    assert "ended early" in err
+    assert who in err
+    assert str(out) in err
     live = load_live(out)
     assert who in live.status
-    assert live.trajectory.t.size > 0 and np.isfinite(live.trajectory.xhat[1]).all()
+    assert live.trajectory.t.size > 0
+    assert np.isfinite(live.trajectory.xhat[1]).all()
     assert (keep / "agent-0-0.npz").is_file()
+
+
+def test_one_agent_alone_reads_a_recorded_sensor(capsys, paper_files, tmp_path):
+    _, scenario, _ = paper_files
+    samples = tmp_path / "y.npz"
+    t = np.linspace(0.0, 2.0, 201)
+    np.savez(samples, t=t, y=np.cos(t)[:, None])
+    out = tmp_path / "agent1.npz"
+    code, _, err = run(capsys, "agent", scenario, "--name", "1", "--duration", "0.5", "-o",
+                       out, "--base-port", free_base(), "--samples", samples,
+                       "--sample-period", "0.005")
+    assert code == 0, err
+    assert "status finished" in err
+    with np.load(out) as z:
+        assert str(z["status"]) == "finished"
+        assert z["steps"][-1] == 100
+        assert z["exchange_round"].size >= 4          # it kept its schedule with no peers
+        y = z["y"][5:, 0]
+        assert np.all(np.abs(y - np.cos(z["y_time"][5:])) < 1e-2)  # held within 10 ms

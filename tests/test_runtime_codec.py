@@ -306,3 +306,58 @@ def test_record_flush_and_checkpoint(tmp_path):
     assert load_checkpoint(tmp_path, 2, 1) == (1, pytest.approx(np.full(4, 2.0)))
     assert load_checkpoint(tmp_path, 3, 1) is None
     assert sorted(p.name for p in Path(tmp_path).iterdir()) == ["agent-2-0.npz"]
+
+
+# -- scenario [runtime] table and CLI errors (no processes start) -------------------------
+RUNTIME_TABLE = """
+[runtime]
+sample_period = 0.005
+plant = "127.0.0.1:47504"
+[runtime.agents]
+"3" = "10.1.2.3:47502"
+"""
+
+
+@pytest.fixture
+def runtime_file(tmp_path):
+    from multihop.scenario import example_text
+    path = tmp_path / "rt.toml"
+    path.write_text(example_text("paper") + RUNTIME_TABLE)
+    return path
+
+
+@pytest.mark.filterwarnings("ignore:consensus_radius")
+def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
+    from multihop.runtime import load_runtime_scenario
+    from multihop.scenario import load_scenario
+
+    sc, table = load_runtime_scenario(runtime_file)
+    assert table["agents"] == {"3": "10.1.2.3:47502"}
+    cfg = RuntimeConfig.build(sc, table, duration=1.0)
+    assert cfg.agents[2] == ("10.1.2.3", 47502) and cfg.sample_period == 0.005
+    assert load_scenario(runtime_file).names == sc.names
+
+
+@pytest.mark.filterwarnings("ignore:consensus_radius")
+@pytest.mark.parametrize(("args", "message"), [
+    (["run", "{f}", "--duration", "1", "-o", "{d}/x.txt"], "use a .npz or .nc"),
+    (["run", "{f}", "--duration", "1", "-o", "{d}/no/x.npz"], "does not exist"),
+    (["run", "{f}", "--duration", "1", "-o", "{d}/x.npz", "--fault", "7:0.1-0.2"],
+     "no agent '7'"),
+    (["run", "{f}", "--duration", "1", "-o", "{d}/x.npz", "--delay", "0.2"],
+     "below the period"),
+    (["run", "{f}", "--duration", "1", "-o", "{d}/x.npz", "--restart", "later"],
+     "'checkpoint' or 'zero'"),
+    (["agent", "{f}", "--name", "9", "--duration", "1", "-o", "{d}/a.npz"], "no such agent"),
+    (["agent", "{f}", "--name", "1", "--duration", "1", "-o", "{d}/a.nc"], "use a .npz"),
+    (["replay", "{d}/sim.npz", "-o", "{d}/r.npz"], "without a live trace"),
+])
+def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, message):
+    from multihop.cli import main
+    from multihop.simulation import simulate
+
+    simulate(paper_scenario(), duration=0.2, x0=[1.0, 0, 0, 0]).save(tmp_path / "sim.npz")
+    argv = [a.format(f=runtime_file, d=tmp_path) for a in args]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert message in err[0] and err[0].startswith("error:")

@@ -122,6 +122,7 @@ class ScenarioModel(_Strict):
     network: NetworkModel
     design: DesignModel
     simulation: SimulationModel | None = None
+    runtime: dict[str, Any] | None = None   # [runtime]: read by multihop.runtime.config
 
 
 # ---------------------------------------------------------------------------
