@@ -27,6 +27,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Your own network: own-network.md
+  - Running on a network: running.md
   - Tutorial (notebook): tutorial.md        # generated from examples/tutorial.ipynb
   - Notation: notation.md
   - Conventions: conventions.md

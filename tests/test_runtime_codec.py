@@ -334,7 +334,8 @@ def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
     sc, table = load_runtime_scenario(runtime_file)
     assert table["agents"] == {"3": "10.1.2.3:47502"}
     cfg = RuntimeConfig.build(sc, table, duration=1.0)
-    assert cfg.agents[2] == ("10.1.2.3", 47502) and cfg.sample_period == 0.005
+    assert cfg.agents[2] == ("10.1.2.3", 47502)
+    assert cfg.sample_period == 0.005
     assert load_scenario(runtime_file).names == sc.names
 
 
@@ -360,4 +361,5 @@ def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, m
     argv = [a.format(f=runtime_file, d=tmp_path) for a in args]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert message in err[0] and err[0].startswith("error:")
+    assert message in err[0]
+    assert err[0].startswith("error:")
