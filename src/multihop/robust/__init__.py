@@ -1,0 +1,22 @@
+"""Robust certificates: the ISS bound under declared network imperfections.
+
+==================  ===========================================================
+module              job
+==================  ===========================================================
+:mod:`.spec`        :class:`Imperfections`: what is declared (validated once)
+:mod:`.blocks`      the ``(agent, hop)`` blocks of Lemma 1 per loss pattern
+:mod:`.contraction` robust contraction of one diagonal block (jitter, worst-case
+                    losses by lifting, mean-square losses)
+:mod:`.comparison`  the blocks coupled through a sup-norm comparison system
+:mod:`.certify`     :func:`certify_robust`: rate, constants, ``Certificate``
+:mod:`.search`      worst cases reached by exact simulation (lower bounds)
+:mod:`.margins`     largest certifiable imperfections, with tightness evidence
+==================  ===========================================================
+"""
+
+from __future__ import annotations
+
+from .certify import RobustDetails, certify_robust, robust_rate
+from .spec import Imperfections
+
+__all__ = ["Imperfections", "RobustDetails", "certify_robust", "robust_rate"]

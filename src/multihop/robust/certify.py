@@ -1,0 +1,223 @@
+"""``certify_robust``: the ISS certificate of Theorem 1 under declared imperfections.
+
+Steps: the diagonal ``(agent, hop)`` blocks of Lemma 1 (block triangular by
+hop, so robust stability is robust stability of every diagonal block, whose
+dynamics depend only on its own agent's timer and incoming messages); per
+block a norm in which it contracts over the declared set
+(:mod:`.contraction`); the blocks coupled through a comparison system in
+weighted sup norms (:mod:`.comparison`). The certified rate is the requested
+one when every block allows it, else a fraction of the largest rate the block
+norms allow (said in ``notes``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+from ..certificate import Certificate, certified_rate, certify
+from ..design import ObserverDesign
+from ..errordyn import ErrorDynamics, error_dynamics
+from ..exceptions import CertificateError
+from .blocks import Block, block_data
+from .comparison import comparison, polynomial_kappa
+from .contraction import block_limit, block_model
+from .spec import Imperfections
+
+__all__ = ["RobustDetails", "certify_robust", "robust_rate"]
+
+#: below the block norms' largest rate, the certified rate keeps this relative margin
+RATE_MARGIN = 0.1
+
+_ARGUMENT = {
+    "jitter": "common quadratic Lyapunov function per (agent, hop) block over every interval"
+              " in [T - eps, T + eps] (gridded, rigorous between points), blocks coupled"
+              " at each receiver's own jump times through weighted sup norms",
+    "lossy": "per block: lifting by the renewal at each delivered message (one sender) or"
+             " words of M + 1 jumps (several senders), every pattern with at most M"
+             " consecutive losses per edge",
+    "loss": "mean-square: per block E[F^T P F] <= rho^2 P over the independent losses of a"
+            " round, blocks coupled in L2(Omega) norms (Minkowski)",
+    "delay": "messages sampled `delay` before the jump: the diagonal blocks are the nominal"
+             " ones, the couplings read the sender's error at the sampling time",
+}
+
+
+@dataclass(frozen=True)
+class RobustDetails:
+    """How the robust certificate was reached.
+
+    ``blocks``: non-empty ``(agent, hop)`` blocks; ``couplings``: non-zero
+    entries of the comparison matrix; ``rate_limit``: the largest rate the
+    block norms allow over the declared set; ``contraction``: the largest
+    per-window contraction at the certified rate (below 1); ``conversion``:
+    largest ``sqrt(cond P_a)``; ``gamma_motion``: gain of the plant-motion input
+    ``sup_s |x(s + delay) - x(s)|`` (uncompensated delay) or
+    ``sup_s |x(s + delay) - expm(A delay) x(s)|`` (compensated, non-zero only
+    with process noise), ``0`` without delay; ``argument``: the proof in words.
+    """
+
+    blocks: int
+    couplings: int
+    rate_limit: float
+    contraction: float
+    conversion: float
+    gamma_motion: float
+    argument: str
+
+
+def _imperfections(design: ObserverDesign, jitter: float, max_consecutive_losses: int | None,
+                   delay: float, compensated: bool, loss: float) -> Imperfections:
+    imp = Imperfections(jitter=jitter, max_consecutive_losses=max_consecutive_losses,
+                        delay=delay, compensated=compensated, loss=loss)
+    imp.check(design.period)
+    return imp
+
+
+def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
+                max_consecutive_losses: int | None = None, delay: float = 0.0,
+                compensated: bool = False, loss: float = 0.0,
+                dynamics: ErrorDynamics | None = None,
+                blocks: list[Block] | None = None) -> float:
+    """Largest rate the block norms certify over the declared set (``<= 0``: none).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop import design, example_scenario
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     obs = design(example_scenario("paper"))
+    >>> robust_rate(obs, jitter=0.02) > 0.5
+    True
+    """
+    imp = _imperfections(design, jitter, max_consecutive_losses, delay, compensated, loss)
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    blks = block_data(ed, imp.delay, imp.compensated) if blocks is None else blocks
+    target = certified_rate(design, dynamics=ed)
+    return min((block_limit(b, imp, design.period, target) for b in blks), default=math.inf)
+
+
+def certify_robust(
+    design: ObserverDesign,
+    *,
+    jitter: float = 0.0,
+    max_consecutive_losses: int | None = None,
+    delay: float = 0.0,
+    compensated: bool = False,
+    loss: float = 0.0,
+    rate: float | None = None,
+    grid: int = 64,
+    dynamics: ErrorDynamics | None = None,
+) -> Certificate:
+    """ISS certificate valid for every schedule and loss pattern of the declared set.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    jitter : float
+        Every agent's every interval lies in ``[T - jitter, T + jitter]``.
+    max_consecutive_losses : int, optional
+        At most this many consecutive losses on every edge (worst case).
+    delay : float
+        Messages are applied ``delay`` after they are sampled.
+    compensated : bool
+        Time-stamp compensation of the delay (``expm(A delay)`` at the receiver).
+    loss : float
+        Independent loss probability: a mean-square certificate
+        ``E|e(t)|^2 <= (kappa e^{-rate t} |e(0)| + ...)^2``.
+    rate : float, optional
+        Rate to certify; default the nominal certified rate, lowered (with a
+        note) when the declared set does not allow it.
+    grid : int
+        Grid cells for the sups over the time since a jump.
+    dynamics : ErrorDynamics, optional
+        Precomputed Lemma-1 matrices.
+
+    Returns
+    -------
+    Certificate
+        ``method = "robust"`` (nominal network: :func:`multihop.certify`),
+        ``kind`` ``"worst-case"`` or ``"mean-square"``, ``covers`` the declared
+        values; with delay, ``details.gamma_motion`` multiplies the plant
+        motion (the bound gains ``gamma_motion sup_s |x(s + delay) - x(s)|``).
+
+    Raises
+    ------
+    CertificateError
+        No positive rate (or not ``rate``) can be certified over the declared set.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop import design, example_scenario
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     obs = design(example_scenario("paper"))
+    >>> c = certify_robust(obs, jitter=0.02)
+    >>> c.kind, c.covers, c.rate > 0
+    ('worst-case', {'jitter': 0.02}, True)
+    >>> certify_robust(obs, loss=0.2).kind
+    'mean-square'
+    """
+    t0 = time.perf_counter()
+    imp = _imperfections(design, jitter, max_consecutive_losses, delay, compensated, loss)
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    if imp.nominal:
+        return certify(design, dynamics=ed)
+    T = design.period
+    blks = block_data(ed, imp.delay, imp.compensated)
+    target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
+    limits = [block_limit(b, imp, T, target) for b in blks]
+    lim = min(limits, default=math.inf)
+    what = ", ".join(f"{k} = {v}" for k, v in imp.covers.items())
+    if not lim > 0:
+        worst = blks[limits.index(lim)]
+        raise CertificateError(
+            f"no positive rate can be certified with {what}: block (agent {worst.agent},"
+            f" hop {worst.hop}) has no norm that contracts over the declared set")
+    notes = [f"robust ({imp.kind}): {_argument(imp)}"]
+    if rate is not None and not lim > rate:
+        raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
+                               f" norms allow rates below {lim:.6g}")
+    if lim >= target / (1 - RATE_MARGIN):
+        use = target
+    else:
+        use = min(target, lim * (1 - RATE_MARGIN))
+        notes.append(f"rate lowered from {target:.6g} to {use:.6g}: over the declared set the"
+                     f" block norms allow rates below {lim:.6g}")
+    models = [block_model(b, imp, T, use) for b in blks]
+    models0 = [block_model(b, imp, T, 0.0, target=use) for b in blks]
+    cw = comparison(blks, models, imp, T, use, grid)
+    c0 = comparison(blks, models0, imp, T, 0.0, grid)
+    kappa = cw.kappa
+    if math.isfinite(lim):
+        weight = lim * (1 - 1e-6)
+        mods = [block_model(b, imp, T, weight, target=use) for b in blks]
+        cl = comparison(blks, mods, imp, T, weight, grid)
+        kappa = min(kappa, polynomial_kappa(blks, mods, cl.pieces, imp, T, weight, use))
+    if imp.delay > 0:
+        notes.append("with delay, add gamma_motion * sup_s |x(s + delay) - x(s)|"
+                     + (" (compensated: x(s + delay) - expm(A delay) x(s), zero without"
+                        " process noise)" if imp.compensated else "") + " to the bound")
+    det = RobustDetails(len(blks), cw.couplings, lim, max(m.rho for m in models),
+                        max(m.cond for m in models), c0.gamma_motion, _argument(imp))
+    return Certificate(method="robust", rate=use, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=math.exp(-use * T), kappa=kappa, gamma_c=c0.gamma_c,
+                       gamma_d=c0.gamma_d, details=det,  # type: ignore[arg-type]
+                       notes=tuple(notes), kind=imp.kind, covers=imp.covers,
+                       seconds=time.perf_counter() - t0)
+
+
+def _argument(imp: Imperfections) -> str:
+    parts = []
+    if imp.jitter > 0:
+        parts.append(_ARGUMENT["jitter"])
+    if imp.lossy:
+        parts.append(_ARGUMENT["lossy"])
+    if imp.loss > 0:
+        parts.append(_ARGUMENT["loss"])
+    if imp.delay > 0:
+        parts.append(_ARGUMENT["delay"])
+    return "; ".join(parts) or "nominal blocks through the comparison system"

@@ -1,0 +1,109 @@
+"""The declared imperfections a robust certificate covers (validated once)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from ..exceptions import InvalidInputError
+
+__all__ = ["Imperfections"]
+
+
+@dataclass(frozen=True)
+class Imperfections:
+    """Network imperfections, with the simulator's semantics (:mod:`multihop.simulation.events`).
+
+    Parameters
+    ----------
+    jitter : float
+        Half-width ``eps``: every interval of every agent's timer lies in
+        ``[T - eps, T + eps]`` (any sequence, chosen independently per agent).
+    max_consecutive_losses : int, optional
+        On every edge at most this many messages in a row are lost (any pattern).
+    delay : float
+        Every message is applied ``delay`` seconds after it was sampled.
+    compensated : bool
+        The receiver propagates a delayed estimate by ``expm(A delay)`` (time stamps).
+    loss : float
+        Every message is lost independently with this probability (mean-square).
+
+    Examples
+    --------
+    >>> Imperfections(jitter=0.02).covers
+    {'jitter': 0.02}
+    >>> Imperfections().nominal
+    True
+    """
+
+    jitter: float = 0.0
+    max_consecutive_losses: int | None = None
+    delay: float = 0.0
+    compensated: bool = False
+    loss: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("jitter", "delay", "loss"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
+                    or v < 0:
+                raise InvalidInputError(f"`{name}` must be a finite number >= 0; got {v!r}",
+                                        name)
+        if self.loss >= 1:
+            raise InvalidInputError(f"`loss` = {self.loss} must lie in [0, 1) (a probability)",
+                                    "loss")
+        M = self.max_consecutive_losses
+        if M is not None and (isinstance(M, bool) or not isinstance(M, int) or M < 0):
+            raise InvalidInputError(
+                f"`max_consecutive_losses` must be an integer >= 0; got {M!r}",
+                "max_consecutive_losses")
+        if self.jitter > 0 and (self.lossy or self.loss > 0):
+            raise InvalidInputError(
+                "jitter combined with message losses is not certified (yet): certify them"
+                " one at a time", "jitter")
+        if self.lossy and self.loss > 0:
+            raise InvalidInputError(
+                "give either `max_consecutive_losses` (worst case) or `loss` (mean-square),"
+                " not both", "loss")
+
+    @property
+    def lossy(self) -> bool:
+        """A worst-case loss bound ``M >= 1`` is declared."""
+        return bool(self.max_consecutive_losses)
+
+    @property
+    def kind(self) -> str:
+        """``"mean-square"`` for Bernoulli loss, else ``"worst-case"``."""
+        return "mean-square" if self.loss > 0 else "worst-case"
+
+    @property
+    def nominal(self) -> bool:
+        """Nothing declared: the paper's ideal network."""
+        return not self.covers
+
+    @property
+    def covers(self) -> dict[str, Any]:
+        """The declared imperfections with their values (``Certificate.covers``)."""
+        out: dict[str, Any] = {}
+        if self.jitter > 0:
+            out["jitter"] = self.jitter
+        if self.max_consecutive_losses is not None:
+            out["max_consecutive_losses"] = self.max_consecutive_losses
+        if self.delay > 0:
+            out["delay"] = self.delay
+            out["compensated"] = self.compensated
+        if self.loss > 0:
+            out["loss"] = self.loss
+        return out
+
+    def check(self, period: float) -> None:
+        """Bounds that depend on the period ``T`` (as the simulator's)."""
+        if self.jitter >= period / 2:
+            raise InvalidInputError(f"`jitter` = {self.jitter} must be < period/2 ="
+                                    f" {period / 2:g}", "jitter")
+        if self.delay >= period - self.jitter:
+            raise InvalidInputError(
+                f"`delay` = {self.delay} must be < period - jitter ="
+                f" {period - self.jitter:g} (a message must be applied before its"
+                " receiver's next exchange)", "delay")
