@@ -17,6 +17,9 @@ module              job
 from __future__ import annotations
 
 from .certify import RobustDetails, certify_robust, robust_rate
+from .margins import Margin, Margins, margin, margins
+from .search import SearchResult, ms_rate, search
 from .spec import Imperfections
 
-__all__ = ["Imperfections", "RobustDetails", "certify_robust", "robust_rate"]
+__all__ = ["Imperfections", "Margin", "Margins", "RobustDetails", "SearchResult",
+           "certify_robust", "margin", "margins", "ms_rate", "robust_rate", "search"]
