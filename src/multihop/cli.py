@@ -148,10 +148,25 @@ def certify(
              " skipped, by name).")] = 60.0,
     json_out: JsonOpt = False,
     sets: SetOpt = None,
+    jitter: Annotated[float | None, typer.Option(help="Certify every timer interval in"
+                                                 " [T - EPS, T + EPS].")] = None,
+    max_consecutive_losses: Annotated[int | None, typer.Option(
+        help="Certify every loss pattern with at most M consecutive losses per edge.")] = None,
+    delay: Annotated[float | None, typer.Option(help="Certify a message delay.")] = None,
+    compensated: Annotated[bool, typer.Option(help="Delay with time-stamp compensation.")]
+    = False,
+    loss: Annotated[float | None, typer.Option(help="Mean-square certificate under"
+                                               " Bernoulli loss Q.")] = None,
+    timing_from_scenario: Annotated[bool, typer.Option(
+        help="Certify the scenario's [simulation.timing] (jitter, delay, loss).")] = False,
 ) -> None:
     """ISS certificate (Theorem 1): certified rate, kappa, gamma_C, gamma_D."""
     sc = _load(scenario, sets)
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    if _robust.requested(jitter, max_consecutive_losses, delay, loss, timing_from_scenario):
+        return _robust.certify_robust_cmd(
+            sc, obs, jitter=jitter, max_losses=max_consecutive_losses, delay=delay, loss=loss,
+            compensated=compensated, from_scenario=timing_from_scenario, json_out=json_out)
     if method == "all":
         _certify_all(sc, obs, json_out, budget)
         return
@@ -409,6 +424,10 @@ _register_sweep(app)
 from .cli_runtime import register as _register_runtime  # noqa: E402 - needs `app`
 
 _register_runtime(app)
+
+from . import cli_robust as _robust  # noqa: E402 - needs `app`
+
+_robust.register(app)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,145 @@
+"""``multihop certify --jitter/--max-consecutive-losses/--delay/--loss`` and ``multihop margins``.
+
+Wired by :func:`register` (``margins``) and called from ``multihop certify``
+(:func:`certify_robust_cmd`) when an imperfection is declared. A declared
+imperfection that cannot be certified exits with status 3 and one line giving
+the largest value that can be (no certificate is printed).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from .certificate import Certificate
+from .exceptions import CertificateError
+
+__all__ = ["certify_robust_cmd", "margins_cmd", "register", "requested"]
+
+#: exit status when the declared imperfection cannot be certified
+NOT_CERTIFIED = 3
+
+
+def requested(jitter: float | None, max_losses: int | None, delay: float | None,
+              loss: float | None, from_scenario: bool) -> bool:
+    """Did the user declare any imperfection?"""
+    return from_scenario or any(v is not None for v in (jitter, max_losses, delay, loss))
+
+
+def _declared(sc: Any, jitter: float | None, max_losses: int | None, delay: float | None,
+              loss: float | None, compensated: bool, from_scenario: bool) -> dict[str, Any]:
+    kw: dict[str, Any] = {}
+    if from_scenario and sc.simulation is not None:
+        tm = sc.simulation.timing
+        kw.update(jitter=tm.jitter, delay=tm.delay, loss=tm.loss)
+    for k, v in (("jitter", jitter), ("delay", delay), ("loss", loss),
+                 ("max_consecutive_losses", max_losses)):
+        if v is not None:
+            kw[k] = v
+    kw["compensated"] = compensated
+    return kw
+
+
+def certify_robust_cmd(sc: Any, obs: Any, *, jitter: float | None, max_losses: int | None,
+                       delay: float | None, loss: float | None, compensated: bool,
+                       from_scenario: bool, json_out: bool) -> None:
+    """Print the robust certificate, or exit 3 with the largest certifiable value."""
+    from ._report import certificate_report
+    from .robust import certify_robust, margin
+
+    kw = _declared(sc, jitter, max_losses, delay, loss, compensated, from_scenario)
+    try:
+        cert = certify_robust(obs, **kw)
+    except CertificateError as err:
+        typer.echo(f"error: {_largest_line(obs, kw, margin)} ({err})", err=True)
+        raise typer.Exit(NOT_CERTIFIED) from err
+    report = certificate_report(cert)
+    if json_out:
+        typer.echo(json.dumps(report, indent=1))
+        return
+    _print(sc, cert)
+
+
+def _largest_line(obs: Any, kw: dict[str, Any], margin: Any) -> str:
+    names = [k for k in ("jitter", "max_consecutive_losses", "delay", "loss")
+             if kw.get(k) not in (None, 0, 0.0)]
+    parts = []
+    for k in names:
+        which = "delay_compensated" if k == "delay" and kw.get("compensated") else k
+        m = margin(obs, which, evidence=False)
+        v = m.any_rate
+        parts.append(f"{k} = {kw[k]:g} cannot be certified; the largest certifiable {k} is"
+                     f" {'none' if v is None else f'{v:.6g}'}")
+    return "; ".join(parts) or "the declared imperfections cannot be certified"
+
+
+def _print(sc: Any, cert: Certificate) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    table = Table(title=f"{cert.kind} certificate of {sc.name!r} covering"
+                        f" {cert.covers or 'the nominal network'}")
+    table.add_column("quantity")
+    table.add_column("value")
+    rows = [("certified rate", cert.rate), ("kappa", cert.kappa), ("gamma_C", cert.gamma_c),
+            ("gamma_D", cert.gamma_d)]
+    mot = getattr(cert.details, "gamma_motion", 0.0)
+    if cert.covers.get("delay"):
+        rows.append(("gamma_motion", mot))
+    for k, v in rows:
+        table.add_row(k, f"{v:.6g}")
+    con.print(table)
+    for note in cert.notes:
+        con.print(f"note: {note}", markup=False)
+
+
+def margins_cmd(
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
+    design_file: Annotated[Path | None, typer.Option("--design",
+                                                     help="Use this design JSON.")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    evidence: Annotated[bool, typer.Option(
+        help="Also search for the smallest values that break the rate (worst-case search).")]
+    = True,
+) -> None:
+    """Largest certifiable jitter, delay, consecutive losses and Bernoulli loss."""
+    from .design import design as make_design
+    from .io import load_design
+    from .robust import margins
+    from .scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    res = margins(obs, evidence=evidence).as_dict()
+    if json_out:
+        typer.echo(json.dumps(res, indent=1))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"margins of {sc.name!r} (requested rate {res['target_rate']:.4g})")
+    for col in ("imperfection", "at requested rate", "at any positive rate",
+                "search: rate violated at", "search: diverges at", "ratio"):
+        table.add_column(col)
+
+    def f(v: Any) -> str:
+        return "-" if v is None else f"{v:.4g}"
+
+    for k in ("jitter", "delay", "delay_compensated", "max_consecutive_losses", "loss"):
+        m = res[k]
+        sup = " (every value < T)" if m["supremum"] else ""
+        cap = " (search capped)" if m["capped"] else ""
+        table.add_row(k, f(m["requested_rate"]) + sup, f(m["any_rate"]) + cap,
+                      f(m["rate_violated_at"]), f(m["diverges_at"]), f(m["conservatism"]))
+    Console().print(table)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``margins`` to ``app`` (once)."""
+    have = {c.name or getattr(c.callback, "__name__", "") for c in app.registered_commands}
+    if "margins" not in have:
+        app.command("margins")(margins_cmd)

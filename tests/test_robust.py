@@ -1,0 +1,214 @@
+"""Robust certificates: jitter, worst-case losses, delay, Bernoulli loss; margins; CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from multihop import design, example_scenario
+from multihop.certificate import certify
+from multihop.cli import main
+from multihop.errordyn import error_dynamics
+from multihop.exceptions import CertificateError, InvalidInputError
+from multihop.networks import deep_chain
+from multihop.robust import Imperfections, certify_robust, margin, search
+from multihop.robust.blocks import block_data
+from multihop.robust.search import ms_rate, run_schedule
+from multihop.simulation import simulate
+
+from .strategies import scenarios
+
+PAPER_TOML = "src/multihop/examples/paper.toml"
+
+
+@pytest.fixture(scope="module")
+def paper():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return design(example_scenario("paper"))
+
+
+def _schedules_hold(obs, cert, imp, periods=60, starts=2, seed=0):
+    """max over adversarial + random schedules of e^{rate t}|e(t)|/|e(0)| <= kappa."""
+    found = search(obs, imp, cert.rate, periods=periods, starts=starts, seed=seed)
+    assert found.kappa <= cert.kappa
+    assert found.decay >= cert.rate * (1 - 1e-9)  # periodic schedules: exact Floquet rates
+    return found
+
+
+def test_blocks_rebuild_the_monodromy_diagonal(paper):
+    import scipy.linalg as sla
+
+    ed = error_dynamics(paper)
+    blocks = block_data(ed)
+    diag = [d for d in ed.diagonal_blocks if d.size]
+    mine = [b.jump((False,) * len(b.senders)) @ sla.expm(b.Abar * paper.period)
+            for b in sorted(blocks, key=lambda b: (b.hop, b.agent))]
+    assert len(diag) == len(mine)
+    for a, b in zip(diag, mine, strict=True):
+        assert np.allclose(a, b, atol=1e-12)
+
+
+def test_paper_example_certificates_and_conservatism(paper):
+    """Sec. V example: jitter 0.02, M = 2, q = 0.2, each with its conservatism."""
+    T = paper.period
+    cj = certify_robust(paper, jitter=0.02)
+    assert (cj.kind, cj.covers, cj.method) == ("worst-case", {"jitter": 0.02}, "robust")
+    fj = _schedules_hold(paper, cj, Imperfections(jitter=0.02))
+    # the rate limit of the block norms is within 2 % of the worst periodic schedule
+    assert fj.decay / cj.details.rate_limit < 1.02
+    assert fj.decay == pytest.approx(1.0 * T / (T + 0.02), rel=1e-6)  # all intervals T + eps
+    cm = certify_robust(paper, max_consecutive_losses=2)
+    fm = _schedules_hold(paper, cm, Imperfections(max_consecutive_losses=2))
+    assert cm.details.rate_limit == pytest.approx(fm.decay, rel=1e-3)   # exact here
+    cq = certify_robust(paper, loss=0.2)
+    assert cq.kind == "mean-square" and cq.covers == {"loss": 0.2}
+    assert cq.details.rate_limit == pytest.approx(ms_rate(paper, 0.2), rel=1e-3)
+    for c in (cj, cm, cq):
+        assert math.isfinite(c.kappa) and c.kappa >= 1 and c.rate > 0
+
+
+def test_nominal_request_is_the_ladder(paper):
+    c = certify_robust(paper)
+    assert c.covers == {} and c.method == certify(paper).method
+
+
+def test_jitter_certificate_holds_on_the_simulator(paper):
+    cert = certify_robust(paper, jitter=0.02)
+    e0 = None
+    for seed in range(3):
+        traj = simulate(paper.scenario, paper, duration=6.0, jitter=0.02, seed=seed,
+                        x0=[1.0, 0.0, 0.5, 0.0], xhat0=np.zeros((4, 4)), process=0.0,
+                        measurement=0.0, communication=0.0)
+        e = traj.stacked_error_norm
+        e0 = e[0]
+        assert np.all(e <= cert.bound(traj.t, e0) * (1 + 1e-9))
+
+
+def test_delay_certificates(paper):
+    for comp in (False, True):
+        cert = certify_robust(paper, delay=0.05, compensated=comp)
+        assert cert.covers == {"delay": 0.05, "compensated": comp}
+        assert cert.rate == pytest.approx(certify(paper).rate, rel=0.01)
+        t, logs, _, _ = run_schedule(paper, np.eye(16).reshape(16, 4, 4)[:4],
+                                     lambda i, k: paper.period, None, 8.0, 0.05, comp)
+        assert np.all(np.exp(logs + cert.rate * t) <= cert.kappa)
+    # uncompensated, moving plant: the motion term of the bound covers it
+    cert = certify_robust(paper, delay=0.05)
+    traj = simulate(paper.scenario, paper, duration=5.0, delay=0.05, x0=[1.0, 0.0, 1.0, 0.0],
+                    xhat0=np.zeros((4, 4)), process=0.0, measurement=0.0, communication=0.0)
+    from scipy.linalg import expm
+
+    A = paper.scenario.plant.A
+    motion = np.linalg.norm(expm(A * 0.05) - np.eye(4), 2) * np.abs(traj.x).max() * 2
+    e = traj.stacked_error_norm
+    assert np.all(e <= cert.bound(traj.t, e[0]) + cert.details.gamma_motion * motion)
+
+
+def test_mean_square_certificate_on_monte_carlo(paper):
+    cert = certify_robust(paper, loss=0.2)
+    runs = 300
+    traj = simulate(paper.scenario, paper, runs=runs, duration=5.0, loss=0.2, seed=3,
+                    x0=[1.0, 0.0, 0.0, 1.0], xhat0=np.zeros((4, 4)), process=0.0,
+                    measurement=0.0, communication=0.0, record="jumps")
+    ms = np.mean(traj.stacked_error_norm ** 2, axis=0)
+    e0 = traj.stacked_error_norm[0, 0]
+    # sampling tolerance: 5 standard errors of the mean
+    se = np.std(traj.stacked_error_norm ** 2, axis=0) / math.sqrt(runs)
+    assert np.all(ms - 5 * se <= (cert.kappa * np.exp(-cert.rate * traj.t) * e0) ** 2)
+
+
+@pytest.mark.slow
+@settings(max_examples=6, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(sc=scenarios(max_agents=4, max_modes=3), eps=st.sampled_from([0.005, 0.02]),
+       M=st.integers(1, 2), q=st.sampled_from([0.1, 0.3]))
+def test_property_random_networks(sc, eps, M, q):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            obs = design(sc)
+        except ValueError:
+            return
+    for kw in ({"jitter": eps}, {"max_consecutive_losses": M}):
+        try:
+            cert = certify_robust(obs, **kw)
+        except CertificateError:
+            continue
+        _schedules_hold(obs, cert, Imperfections(**kw), periods=40, starts=2)
+    try:
+        cq = certify_robust(obs, loss=q)
+    except CertificateError:
+        return
+    exact = ms_rate(obs, q)
+    assert exact >= cq.rate * (1 - 1e-9)
+
+
+def test_margins_certify_at_099(paper):
+    for which, key in (("jitter", "jitter"), ("loss", "loss")):
+        m = margin(paper, which)
+        assert m.requested_rate is not None and m.any_rate >= m.requested_rate
+        target = certify(paper).rate
+        certify_robust(paper, rate=target, **{key: 0.99 * m.requested_rate})
+        certify_robust(paper, **{key: 0.99 * m.any_rate})
+        # the search violates the requested rate just above the margin (tight within 10 %)
+        assert m.rate_violated_at is not None
+        assert 1.0 <= m.conservatism < 1.1
+    d = margin(paper, "delay")
+    assert d.supremum and d.requested_rate == paper.period
+
+
+def test_bad_declarations():
+    with pytest.raises(InvalidInputError, match="jitter"):
+        Imperfections(jitter=-1.0)
+    with pytest.raises(InvalidInputError, match="not both"):
+        Imperfections(max_consecutive_losses=2, loss=0.1)
+    with pytest.raises(InvalidInputError, match="period/2"):
+        Imperfections(jitter=0.06).check(0.1)
+
+
+def test_cli_certify_and_margins(capsys):
+    assert main(["certify", PAPER_TOML, "--jitter", "0.02", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["covers"] == {"jitter": 0.02} and rep["kind"] == "worst-case"
+    for k in ("rate", "kappa", "gamma_c", "gamma_d", "eta"):
+        assert k in rep
+    assert main(["certify", PAPER_TOML, "--loss", "0.2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["kind"] == "mean-square"
+    assert main(["certify", PAPER_TOML, "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["covers"] == {} and rep["kind"] == "worst-case"
+    assert main(["margins", PAPER_TOML, "--json", "--no-evidence"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert {"jitter", "delay", "delay_compensated", "max_consecutive_losses", "loss"} <= set(rep)
+
+
+def test_cli_exit_3_gives_the_largest_value(capsys, tmp_path):
+    # an unstable plant observed by one agent only: long loss bursts cannot be certified
+    toml = tmp_path / "unstable.toml"
+    toml.write_text(
+        'name = "unstable"\n[plant]\nA = [[1.5, 0.0], [0.0, -1.0]]\n'
+        '[[agents]]\nname = "a"\nC = [[1.0, 0.0], [0.0, 1.0]]\n'
+        '[[agents]]\nname = "b"\nC = []\n'
+        '[network]\nedges = [["a", "b"]]\nperiod = 0.5\n[design]\nrate = 0.5\n')
+    code = main(["certify", str(toml), "--max-consecutive-losses", "12"])
+    err = capsys.readouterr().err
+    assert code == 3, err
+    assert "largest certifiable max_consecutive_losses" in err and err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_thirty_agents_sparse():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obs = design(deep_chain(30, 2))
+    for kw in ({"jitter": 0.005}, {"max_consecutive_losses": 1}, {"loss": 0.05},
+               {"delay": 0.03, "compensated": True}):
+        cert = certify_robust(obs, **kw)
+        assert cert.rate > 0 and math.isfinite(cert.kappa)
