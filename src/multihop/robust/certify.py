@@ -21,8 +21,9 @@ from ..design import ObserverDesign
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
 from .blocks import Block, block_data
-from .comparison import comparison, polynomial_kappa
+from .comparison import comparison
 from .contraction import block_limit, block_model
+from .multirate import multirate_kappa
 from .spec import Imperfections
 
 __all__ = ["RobustDetails", "certify_robust", "robust_rate"]
@@ -191,12 +192,7 @@ def certify_robust(
     models0 = [block_model(b, imp, T, 0.0, target=use) for b in blks]
     cw = comparison(blks, models, imp, T, use, grid)
     c0 = comparison(blks, models0, imp, T, 0.0, grid)
-    kappa = cw.kappa
-    if math.isfinite(lim):
-        weight = lim * (1 - 1e-6)
-        mods = [block_model(b, imp, T, weight, target=use) for b in blks]
-        cl = comparison(blks, mods, imp, T, weight, grid)
-        kappa = min(kappa, polynomial_kappa(blks, mods, cl.pieces, imp, T, weight, use))
+    kappa = min(cw.kappa, multirate_kappa(blks, imp, T, use, limits, grid))
     if imp.delay > 0:
         notes.append("with delay, add gamma_motion * sup_s |x(s + delay) - x(s)|"
                      + (" (compensated: x(s + delay) - expm(A delay) x(s), zero without"

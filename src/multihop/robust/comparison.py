@@ -12,7 +12,7 @@ own agent and ``z_k = e^{rate t_k} |x_a(t_k^+)|_P``:
   interval, ``delta_a phi^F_ab beta_b``, and the couplings of the jump,
   ``c^J_ab beta_b`` (a message sampled ``delay`` before the jump:
   ``e^{rate delay} |P^{1/2} N|``), so with the block's robust constants
-  (:mod:`.contraction`) ``sup_k z_k <= C K0 |x_a(0)| + (C + S) u``;
+  (:mod:`.contraction`) ``sup_k z_k <= C K0 |x_a(0)| + S u`` (``S`` counts the current jump);
 * between jumps ``e^{rate t} |x_a(t)| <= psi_a z_k + sum_b phi^F_ab beta_b``
   with ``psi_a = sup_s e^{rate s} |expm(Abar s) P^{-1/2}|`` (a grid with the
   inflation :func:`multihop.blockflow.sup_flow_norm` between points).
@@ -79,14 +79,18 @@ def _sup_cells(E: Array, Y: Array, weights: Array, phi: float) -> Array:
 
 
 def comparison(blocks: list[Block], models: list[BlockModel], imp: Imperfections,
-               T: float, rate: float, grid: int = 64) -> Comparison:
-    """``kappa`` and the gains of the block comparison system at weight ``rate``."""
+               T: float, rate: float | Array, grid: int = 64) -> Comparison:
+    """``kappa`` and the gains of the block comparison system at weight ``rate``.
+
+    ``rate`` may be one weight per block (then only :attr:`Comparison.pieces` is
+    meaningful: they are what :func:`polynomial_kappa` needs).
+    """
     nb = len(blocks)
+    rates = np.broadcast_to(np.asarray(rate, dtype=float), (nb,))
     idx = {b.key: k for k, b in enumerate(blocks)}
     L0 = T + imp.jitter + imp.delay
     h = L0 / grid
     s = np.arange(grid) * h
-    w = np.exp(rate * (s + h))
     ms = imp.loss > 0
     q = imp.loss
     rows: list[int] = []
@@ -102,11 +106,12 @@ def comparison(blocks: list[Block], models: list[BlockModel], imp: Imperfections
     pg: list[float] = []
     pf: list[float] = []
     for a, (blk, mod) in enumerate(zip(blocks, models, strict=True)):
+        w = np.exp(rates[a] * (s + h))
         E = block_expm(blk.Abar[None], s)[:, 0]
         phi = float(sup_flow_norm(blk.Abar[None], h)[0])
         psi = float(_sup_cells(E, mod.Pmh, w, phi).max())
         psi0 = float(_sup_cells(E, np.eye(blk.dim), w, phi).max())
-        amp = psi * (mod.C + mod.S)
+        amp = psi * mod.S
         PSI[a] = psi
         K[a] = max(psi0, psi * mod.C * mod.delta * psi0)
         # flow couplings from own lower hops
@@ -136,7 +141,7 @@ def comparison(blocks: list[Block], models: list[BlockModel], imp: Imperfections
             b = idx[blk.agent, sh]
             coup[b] = coup.get(b, 0.0) + amp * cj
             gin[b] = gin.get(b, 0.0) + cj
-        wd = math.exp(rate * imp.delay)
+        wd = math.exp(rates[a] * imp.delay)
         for nin in blk.neighbour_in:
             for key, N in nin.items():
                 cj = float(spectral_norms(mod.Ph @ N)) * wd * (math.sqrt(1 - q) if ms else 1.0)
@@ -169,77 +174,14 @@ def comparison(blocks: list[Block], models: list[BlockModel], imp: Imperfections
     def solve_t(y: Array) -> Array:
         return np.maximum(np.asarray(spsolve_triangular(I_Gt, y, lower=False)), 0.0)
 
-    kappa = _schur(lambda v: solve(K * v), lambda v: K * solve_t(v), nb)
+    kappa = _schur(lambda v: solve(K * v), lambda v: K * solve_t(v), nb) \
+        if np.ndim(rate) == 0 else math.inf
     infl = 1 + 1e-9
     pieces = _Pieces(K, PSI, np.array(pr, dtype=np.int64), np.array(pc, dtype=np.int64),
                      np.array(pg), np.array(pf))
     return Comparison(kappa * infl, float(np.linalg.norm(solve(GR))) * infl,
                       float(np.linalg.norm(solve(GS))) * infl,
                       float(np.linalg.norm(solve(GM))) * infl, len(vals), pieces)
-
-
-def polynomial_kappa(blocks: list[Block], models: list[BlockModel], pieces: _Pieces,
-                     imp: Imperfections, T: float, weight: float, rate: float) -> float:
-    """``kappa`` at ``rate`` from bounds ``e^{weight t} |x_a(t)| <= sum_m c_am t^m / m!``.
-
-    At the weight ``weight`` (the largest the block norms allow) every block's
-    transitions are bounded by ``C_a``; an input summed over the jumps either
-    keeps its degree times ``C_a + S_a`` (blocks that still contract at that
-    weight) or gains one degree: ``sum_{t_l <= t} t_l^m / m! <= t^m / m! +
-    t^{m + 1} / ((m + 1)! tau_min)``. With ``mu = weight - rate > 0``,
-    ``sup_t t^m e^{-mu t} / m! = (m / (e mu))^m / m!``, so
-    ``kappa <= sum_m |M_m|_2 (m / (e mu))^m / m!`` with ``M_m`` the
-    (non-negative) map from ``|x_a(0)|`` to the degree-``m`` coefficients.
-    """
-    nb = len(blocks)
-    if nb == 0:
-        return 0.0
-    mu = weight - rate
-    tau_min = T - imp.jitter
-    depth = max(b.hop for b in blocks) + 2
-    D = depth + 1
-    geo = np.array([m.S < 1 + 1 / (mu * tau_min) for m in models])
-    Cs = np.array([m.C for m in models])
-    Ss = np.array([m.S if np.isfinite(m.S) else 0.0 for m in models])
-    a, b = pieces.rows, pieces.cols
-    psi = pieces.psi
-    w0 = np.where(geo[a], psi[a] * (Cs[a] + Ss[a]) * pieces.g, psi[a] * Cs[a] * pieces.g) \
-        + pieces.phiF
-    w1 = np.where(geo[a], 0.0, psi[a] * Cs[a] * pieces.g / tau_min)
-    r_, c_, v_ = [], [], []
-    for m in range(D):
-        r_.append(a * D + m)
-        c_.append(b * D + m)
-        v_.append(w0)
-        if m + 1 < D:
-            r_.append(a * D + m + 1)
-            c_.append(b * D + m)
-            v_.append(w1)
-    n_l = nb * D
-    Gl = sp.csr_array((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))),
-                      shape=(n_l, n_l))
-    I_G = (sp.eye_array(n_l, format="csr") - Gl).tocsr()
-    I_Gt = I_G.T.tocsr()
-    K = pieces.K
-
-    def fwd(v: Array) -> Array:
-        y = np.zeros(n_l)
-        y[np.arange(nb) * D] = K * v
-        return np.maximum(np.asarray(spsolve_triangular(I_G, y, lower=True)), 0.0
-                          ).reshape(nb, D)
-
-    def bwd(u: Array, m: int) -> Array:
-        y = np.zeros((nb, D))
-        y[:, m] = u
-        z = np.asarray(spsolve_triangular(I_Gt, y.reshape(-1), lower=False)).reshape(nb, D)
-        return np.maximum(K * z[:, 0], 0.0)
-
-    total = 0.0
-    for m in range(D):
-        wm = (m / (math.e * mu)) ** m / math.factorial(m) if m else 1.0
-        nm = _schur(lambda v, m=m: fwd(v)[:, m], lambda u, m=m: bwd(u, m), nb)
-        total += wm * nm
-    return total * (1 + 1e-9)
 
 
 def _schur(X, Xt, n: int, iters: int = 30) -> float:  # type: ignore[no-untyped-def]

@@ -263,7 +263,7 @@ def _flow_only(blk: Block, imp: Imperfections, T: float, rate: float,
         short = grid <= (m - 1) * tmax
         C = max(1.0, float((raw[short] * np.exp(rate * (grid[short] + h))).max()))
         S = _geo(C, rho, m)
-        sc = C * (C + S) if lim > target else math.inf
+        sc = C * S if lim > target else math.inf
         if best is None or sc < score or (not math.isfinite(score) and lim > best.limit):
             best, score = BlockModel(np.eye(d), np.eye(d), C, S, rho, 1.0, lim, 1.0), sc
     assert best is not None
@@ -295,7 +295,7 @@ def block_model(blk: Block, imp: Imperfections, T: float, rate: float,
         Ph, Pmh, cond = halves
         C, S, rho, delta, lim = lt.constants(Ph, Pmh, rate)
         model = BlockModel(Ph, Pmh, C, S, rho, delta, lim, cond)
-        score = cond * C * (C + S) * max(delta, 1e-300)
+        score = cond * C * S * max(delta, 1e-300)
         key = (0.0 if math.isfinite(S) else 1.0, score if math.isfinite(S) else -lim)
         if best is None or key < best[:2]:
             best = (*key, model)
