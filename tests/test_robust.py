@@ -68,15 +68,19 @@ def test_paper_example_certificates_and_conservatism(paper):
     fm = _schedules_hold(paper, cm, Imperfections(max_consecutive_losses=2))
     assert cm.details.rate_limit == pytest.approx(fm.decay, rel=1e-3)   # exact here
     cq = certify_robust(paper, loss=0.2)
-    assert cq.kind == "mean-square" and cq.covers == {"loss": 0.2}
+    assert cq.kind == "mean-square"
+    assert cq.covers == {"loss": 0.2}
     assert cq.details.rate_limit == pytest.approx(ms_rate(paper, 0.2), rel=1e-3)
     for c in (cj, cm, cq):
-        assert math.isfinite(c.kappa) and c.kappa >= 1 and c.rate > 0
+        assert math.isfinite(c.kappa)
+        assert c.kappa >= 1
+        assert c.rate > 0
 
 
 def test_nominal_request_is_the_ladder(paper):
     c = certify_robust(paper)
-    assert c.covers == {} and c.method == certify(paper).method
+    assert c.covers == {}
+    assert c.method == certify(paper).method
 
 
 def test_jitter_certificate_holds_on_the_simulator(paper):
@@ -153,7 +157,8 @@ def test_property_random_networks(sc, eps, M, q):
 def test_margins_certify_at_099(paper):
     for which, key in (("jitter", "jitter"), ("loss", "loss")):
         m = margin(paper, which)
-        assert m.requested_rate is not None and m.any_rate >= m.requested_rate
+        assert m.requested_rate is not None
+        assert m.any_rate >= m.requested_rate
         target = certify(paper).rate
         certify_robust(paper, rate=target, **{key: 0.99 * m.requested_rate})
         certify_robust(paper, **{key: 0.99 * m.any_rate})
@@ -161,7 +166,8 @@ def test_margins_certify_at_099(paper):
         assert m.rate_violated_at is not None
         assert 1.0 <= m.conservatism < 1.1
     d = margin(paper, "delay")
-    assert d.supremum and d.requested_rate == paper.period
+    assert d.supremum
+    assert d.requested_rate == paper.period
 
 
 def test_bad_declarations():
@@ -176,14 +182,16 @@ def test_bad_declarations():
 def test_cli_certify_and_margins(capsys):
     assert main(["certify", PAPER_TOML, "--jitter", "0.02", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
-    assert rep["covers"] == {"jitter": 0.02} and rep["kind"] == "worst-case"
+    assert rep["covers"] == {"jitter": 0.02}
+    assert rep["kind"] == "worst-case"
     for k in ("rate", "kappa", "gamma_c", "gamma_d", "eta"):
         assert k in rep
     assert main(["certify", PAPER_TOML, "--loss", "0.2", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["kind"] == "mean-square"
     assert main(["certify", PAPER_TOML, "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
-    assert rep["covers"] == {} and rep["kind"] == "worst-case"
+    assert rep["covers"] == {}
+    assert rep["kind"] == "worst-case"
     assert main(["margins", PAPER_TOML, "--json", "--no-evidence"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert {"jitter", "delay", "delay_compensated", "max_consecutive_losses", "loss"} <= set(rep)
@@ -200,7 +208,8 @@ def test_cli_exit_3_gives_the_largest_value(capsys, tmp_path):
     code = main(["certify", str(toml), "--max-consecutive-losses", "12"])
     err = capsys.readouterr().err
     assert code == 3, err
-    assert "largest certifiable max_consecutive_losses" in err and err.count("\n") == 1
+    assert "largest certifiable max_consecutive_losses" in err
+    assert err.count("\n") == 1
 
 
 @pytest.mark.slow
@@ -211,4 +220,5 @@ def test_thirty_agents_sparse():
     for kw in ({"jitter": 0.005}, {"max_consecutive_losses": 1}, {"loss": 0.05},
                {"delay": 0.03, "compensated": True}):
         cert = certify_robust(obs, **kw)
-        assert cert.rate > 0 and math.isfinite(cert.kappa)
+        assert cert.rate > 0
+        assert math.isfinite(cert.kappa)

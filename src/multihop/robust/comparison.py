@@ -61,7 +61,7 @@ class Comparison:
 
 @dataclass(frozen=True)
 class _Pieces:
-    """Per block: ``K_a``, ``psi_a``; per coupling ``(a, b)``: jump input ``g_ab``, flow ``phi_ab``."""
+    """Per block ``K_a``, ``psi_a``; per coupling ``(a, b)`` jump input ``g`` and flow ``phiF``."""
 
     K: Array
     psi: Array

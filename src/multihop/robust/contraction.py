@@ -38,7 +38,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
 from numpy.typing import NDArray
 
 from ..blockflow import block_expm, spectral_norms, sup_flow_norm

@@ -122,7 +122,7 @@ def multirate_kappa_q(blks: list[Block], imp: Imperfections, T: float, rate: flo
                 C, S = mods[a].C, mods[a].S
                 gp, f = pc.psi[a] * pc.g[k], pc.phiF[k]
                 mu = L[c] - rate
-                geo = math.isfinite(S) and S < 1 + 1 / (mu * tau_min)
+                geo = math.isfinite(S) and 1 + 1 / (mu * tau_min) > S
                 for m in range(D):
                     r_.append(ix(a, c, m))
                     c_.append(ix(b, c, m))

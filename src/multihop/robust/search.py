@@ -235,8 +235,8 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
         _loss_patterns(imp.max_consecutive_losses or 0, E, seed) if imp.lossy else {"none": None}
     worst_decay, name = _periodic(design, imp)
     best_k, est, tried = 0.0, math.inf, 0
-    for sn, f in scheds.items():
-        for ln, g in losses.items():
+    for _sn, f in scheds.items():
+        for _ln, g in losses.items():
             def iv(i: int, k: int, f: Callable[[int, int], float] = f) -> float:
                 return first if k == 0 else f(i, k)
             t, logs, _, _ = run_schedule(design, e0, iv, g, horizon, imp.delay,
