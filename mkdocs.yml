@@ -28,6 +28,7 @@ nav:
   - Getting started: getting-started.md
   - Your own network: own-network.md
   - Running on a network: running.md
+  - Imperfect networks: imperfect.md
   - Tutorial (notebook): tutorial.md        # generated from examples/tutorial.ipynb
   - Notation: notation.md
   - Conventions: conventions.md

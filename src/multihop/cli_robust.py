@@ -131,9 +131,9 @@ def margins_cmd(
 
     for k in ("jitter", "delay", "delay_compensated", "max_consecutive_losses", "loss"):
         m = res[k]
-        sup = " (every value < T)" if m["supremum"] else ""
-        cap = " (search capped)" if m["capped"] else ""
-        table.add_row(k, f(m["requested_rate"]) + sup, f(m["any_rate"]) + cap,
+        sup = " (end of set)" if m["supremum"] else ""
+        cap = " (scan capped)" if m["capped"] else ""
+        table.add_row(k, f(m["requested_rate"]), f(m["any_rate"]) + sup + cap,
                       f(m["rate_violated_at"]), f(m["diverges_at"]), f(m["conservatism"]))
     Console().print(table)
 

@@ -39,7 +39,12 @@ MAX_M = 12
 
 @dataclass(frozen=True)
 class Margin:
-    """One margin: certified values and the search's evidence (``None``: none / not found)."""
+    """One margin: certified values and the search's evidence (``None``: none / not found).
+
+    ``supremum``: the value reached the end of the declared set (``jitter < T/2``,
+    ``delay < T``, ``loss < 1``), every smaller value is certified; ``capped``:
+    the scan of ``M`` stopped at :data:`MAX_M` (or at the enumeration limit).
+    """
 
     requested_rate: float | None
     any_rate: float | None
@@ -153,6 +158,7 @@ def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Marg
                                " max_consecutive_losses or loss")
     req = _largest(lambda v: rate_of(**{key: v}) > target, hi)
     anyr = _largest(lambda v: rate_of(**{key: v}) > 0, hi)
+    end = anyr is not None and anyr >= hi * (1 - 1e-3)
     viol = div = None
     if evidence:
         if key == "jitter":
@@ -164,7 +170,7 @@ def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Marg
         if math.isfinite(found(0.0)):
             viol = _smallest(lambda v: found(v) < target, req or 0.0, hi)
             div = _smallest(lambda v: found(v) <= 0, anyr or 0.0, hi)
-    return Margin(req, anyr, viol, div)
+    return Margin(req, anyr, viol, div, supremum=end)
 
 
 def _m_margin(design: ObserverDesign, rate_of: Callable[..., float], target: float,
