@@ -222,3 +222,33 @@ def test_thirty_agents_sparse():
         cert = certify_robust(obs, **kw)
         assert cert.rate > 0
         assert math.isfinite(cert.kappa)
+
+
+def test_figures_draw_a_bound_only_where_it_applies(paper):
+    import matplotlib.pyplot as plt
+
+    from multihop.plotting import plot_error_comparison
+    from multihop.robust.applies import uncovered_timing
+
+    kw = dict(duration=2.0, x0=[1.0, 0.0, 0.5, 0.0], process=0.0, measurement=0.0,
+              communication=0.0)
+    nom = simulate(paper.scenario, paper, **kw)
+    jit = simulate(paper.scenario, paper, jitter=0.02, seed=1, **kw)
+
+    def labels(fig):
+        return [str(h.get_label()) for h in fig.axes[0].get_lines()]
+
+    def texts(fig):
+        return " ".join(t.get_text() for t in fig.axes[0].texts)
+
+    fig = plot_error_comparison(nom, jit, certificate=certify(paper), label="jitter")
+    assert not any(x.startswith("certified") for x in labels(fig))
+    assert "not certified for this case" in texts(fig)
+    plt.close(fig)
+    fig = plot_error_comparison(nom, jit, certificate=certify_robust(paper, jitter=0.02),
+                                label="jitter")
+    assert any(x.startswith("certified") for x in labels(fig))
+    assert "not certified" not in texts(fig)
+    plt.close(fig)
+    assert uncovered_timing({"simulation.timing.loss": np.array(0.1)}) is not None
+    assert uncovered_timing({"simulation.timing.loss": np.array(0.0), "period": 0.1}) is None

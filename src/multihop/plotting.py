@@ -306,6 +306,17 @@ def _log_limits(ax: Axes, data: Sequence[Array], *, headroom: float = 10.0) -> N
     ax.set_ylim(max(lo, hi * 1e-14), hi)
 
 
+def _applies(ax: Axes, certificate: Certificate, tr: Trajectory) -> bool:
+    """Draw a bound only where the certificate covers the run; else say so on the axes."""
+    from .robust.applies import not_covered
+
+    why = not_covered(certificate, tr)
+    if why is not None:
+        ax.text(0.02, 0.02, f"not certified for this case: {why}", transform=ax.transAxes,
+                fontsize=7, color="0.3", va="bottom")
+    return why is None
+
+
 def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
                   d_inf: float, w_inf: float) -> list[Line2D]:
     """Dashed certified decay and, with disturbances, the dash-dotted ISS bound."""
@@ -405,7 +416,7 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
     with _styled():
         fig, a = _figure(ax, SIZE_ONE)
         data = _error_lines(a, tr, idx, 1.0, True, stacked)
-        if certificate is not None:
+        if certificate is not None and _applies(a, certificate, tr):
             d = _sup(tr.d_sup) if d_inf is None else float(d_inf)
             w = _sup(tr.w_sup) if w_inf is None else float(w_inf)
             _bound_curves(a, tr.t, _e0(tr), certificate, d, w)
@@ -492,7 +503,7 @@ def plot_error_comparison(nominal: Trajectory, other: Trajectory, ax: Axes | Non
         fig, a = _figure(ax, SIZE_COMPARE)
         data = _error_lines(a, oth, idx, COMPARE_ALPHA, False, False)
         data += _error_lines(a, nom, idx, 1.0, True, False)
-        if certificate is not None:
+        if certificate is not None and _applies(a, certificate, oth):
             d = _sup(oth.d_sup) if d_inf is None else float(d_inf)
             w = _sup(oth.w_sup) if w_inf is None else float(w_inf)
             _bound_curves(a, nom.t, _e0(nom), certificate, d, w)

@@ -77,9 +77,15 @@ def _envelope_panel(ax: Any, point: Any, title: str, band: tuple[float, float]) 
         ax.fill_between(t, lo, hi, alpha=0.3, lw=0,
                         label=f"{band[0]:.0%}–{band[1]:.0%} of runs")
         ax.plot(t, np.nanmedian(e, axis=0), lw=1.2, label="median |e(t)|")
-        b = _bound(point)
+        from ..robust.applies import uncovered_timing
+
+        why = uncovered_timing({k: point[k].values for k in point.coords})
+        b = _bound(point) if why is None else None
         if b is not None:
             ax.plot(t, b, "k--", lw=1, label="certified bound")
+        elif why is not None:
+            ax.text(0.02, 0.02, f"not certified for this case ({why})", fontsize=6,
+                    transform=ax.transAxes, color="0.3")
         ax.set_yscale("log")
     if status != "ok":
         reason = textwrap.shorten(str(point["reason"].values), 90)

@@ -1,0 +1,65 @@
+"""Does a certificate bound a given run?  (Figures draw a bound only where it applies.)"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from ..certificate import Certificate
+
+__all__ = ["not_covered", "uncovered_timing"]
+
+_TOL = 1e-12
+
+
+def not_covered(cert: Certificate, traj: Any) -> str | None:
+    """Why ``cert`` does not bound the single run ``traj`` (``None``: it does).
+
+    The run's ``[simulation]`` settings must lie in the declared set:
+    jitter at most the covered one, the same delay (uncompensated runs: the
+    plant-motion term is not drawn, so only a plant at rest qualifies), no
+    Bernoulli loss for a worst-case certificate (random losses have unbounded
+    runs), no dropout; a mean-square certificate bounds ``E|e|^2``, not a run.
+
+    Examples
+    --------
+    >>> from multihop.certificate import Certificate, CombinedDetails
+    >>> from types import SimpleNamespace as NS
+    >>> c = Certificate("direct", 1.0, 1.0, 0.9, 0.9, 2.0, 3.0, 4.0, CombinedDetails({}))
+    >>> run = NS(scenario=NS(simulation=NS(timing=NS(jitter=0.01, delay=0.0, loss=0.0),
+    ...                                    dropout=())))
+    >>> not_covered(c, run)
+    'jitter 0.01 is not covered (certificate: 0)'
+    """
+    sim = getattr(traj.scenario, "simulation", None)
+    if sim is None:
+        return None
+    tm = sim.timing
+    cov = cert.covers
+    if cert.kind == "mean-square":
+        return "a mean-square certificate bounds E|e|^2, not a single run"
+    if tm.jitter > cov.get("jitter", 0.0) + _TOL:
+        return f"jitter {tm.jitter:g} is not covered (certificate: {cov.get('jitter', 0):g})"
+    if abs(tm.delay - cov.get("delay", 0.0)) > _TOL:
+        return f"delay {tm.delay:g} is not covered (certificate: {cov.get('delay', 0):g})"
+    if tm.delay > 0 and cov.get("compensated"):
+        return "the run's delay is not compensated"
+    if tm.delay > 0:
+        return "an uncompensated delay adds the plant-motion term (not drawn)"
+    if tm.loss > 0:
+        return f"Bernoulli loss {tm.loss:g} has unbounded loss runs (no worst-case bound)"
+    if getattr(sim, "dropout", ()):
+        return "dropouts are not covered"
+    return None
+
+
+def uncovered_timing(coords: Mapping[str, Any]) -> str | None:
+    """A swept ``simulation.timing.*`` value > 0 in ``coords`` (nominal certificates only)."""
+    for k, v in coords.items():
+        if str(k).startswith("simulation.timing.") or str(k) in ("jitter", "delay", "loss"):
+            try:
+                if float(v) > 0:
+                    return f"{k} = {float(v):g}"
+            except (TypeError, ValueError):
+                continue
+    return None
