@@ -1,0 +1,543 @@
+"""What every method of the comparison shares: one problem, one noise realisation, one grid.
+
+Problem
+-------
+:func:`build_problem` resolves the scenario's ``[simulation]`` section with
+the same :func:`~multihop.simulation.settings.resolve_settings` as
+:func:`~multihop.simulation.simulate`, and draws the disturbances with the
+simulator's own streams (:class:`~multihop.simulation.disturbances.BlockStream`
+over :func:`~multihop.simulation.disturbances.run_streams` of ``seed + r``,
+same block sizes and widths as the runner), so run ``r`` of every baseline
+sees exactly the ``d_0``, ``d_i`` and ``w_ij`` of run ``r`` of the hybrid
+observer.
+
+Grid
+----
+Everything is advanced on the hold grid ``t_g = g h`` (``h`` the hold step),
+on which the disturbances are constant: the plant by
+``x_{g+1} = Phi x_g + Gamma d_0[g]`` with ``[Phi, Gamma]`` the first block row of
+``expm([[A, I], [0, 0]] h)`` (exact zero-order hold), every observer by its
+own exact step map. Exchange round ``r`` (``r = 0, 1, ...``) happens at
+``t = (r + 1) T - timer0``, as in the simulator; a sampled measurement at
+``t_g`` is ``y_i = C_i x_g + d_i[g]`` (the value held from ``t_g`` on).
+Records are taken every ``stride`` hold steps (``T / 20`` by default), after
+the exchange of that instant.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from ..exceptions import InvalidInputError
+from ..model import DesignSpec, Network, Scenario
+from ..simulation.disturbances import BallNoise, BlockStream, BoxNoise, NoiseModel, run_streams
+from ..simulation.runner import SAMPLES_PER_PERIOD
+from ..simulation.settings import RunSettings, resolve_settings
+
+__all__ = ["HEADER_BYTES", "HeldSystem", "MethodRun", "NoiseCovariances", "Problem",
+           "Realisation", "Traffic", "abscissa", "build_problem", "entry_variance",
+           "initial_covariance", "march", "spectral_radius", "with_period"]
+
+Array = NDArray[np.float64]
+
+#: bytes of UDP (8) + IPv4 (20) headers counted for every message
+HEADER_BYTES = 28
+
+
+def entry_variance(model: NoiseModel | None, dim: int) -> float:
+    """Variance of one entry of a ``dim``-block drawn by ``model`` (0 without noise).
+
+    ``ball``: ``b² / (dim + 2)``; ``box``: ``b² / (3 dim)``; ``gaussian``:
+    ``(b / 2)²`` (the rare scaling onto the bound is neglected).
+
+    Examples
+    --------
+    >>> from multihop.simulation import BallNoise, BoxNoise, GaussianNoise
+    >>> entry_variance(BallNoise(1.0), 2), entry_variance(BoxNoise(3.0), 3)
+    (0.25, 1.0)
+    >>> round(entry_variance(GaussianNoise(0.2), 5), 12)
+    0.01
+    """
+    if model is None or dim == 0:
+        return 0.0
+    b = model.bound
+    if isinstance(model, BallNoise):
+        return b * b / (dim + 2)
+    if isinstance(model, BoxNoise):
+        return b * b / (3 * dim)
+    return (b / 2) ** 2
+
+
+@dataclass(frozen=True)
+class NoiseCovariances:
+    """Covariances of the held disturbance samples (the tuning data of the filters).
+
+    Attributes
+    ----------
+    process : ndarray, shape (n, n)
+        ``Cov(d_0[g])``, one hold step.
+    measurement : tuple of ndarray
+        ``Cov(d_i[g])`` per agent, shapes ``(m_i, m_i)``.
+    communication : ndarray, shape (n, n)
+        ``Cov(w_ij(k))``.
+    hold_step : float
+        ``h``. A sequence of variance ``S`` held on steps ``h`` has the
+        low-frequency spectral density of white noise of intensity ``S h``:
+        :attr:`process_intensity`, :meth:`measurement_intensity`.
+    """
+
+    process: Array
+    measurement: tuple[Array, ...]
+    communication: Array
+    hold_step: float
+
+    @property
+    def process_intensity(self) -> Array:
+        """``Q_c = Cov(d_0) h``."""
+        return self.process * self.hold_step
+
+    def measurement_intensity(self, agents: tuple[int, ...]) -> Array:
+        """``R_c = blockdiag_i Cov(d_i) h`` over ``agents``, floored at ``1e-12``."""
+        return self.stacked_measurement(agents) * self.hold_step
+
+    def stacked_measurement(self, agents: tuple[int, ...]) -> Array:
+        """``blockdiag_i Cov(d_i)`` over ``agents``, floored at ``1e-12 I`` (positive definite)."""
+        R = sla.block_diag(*[self.measurement[i] for i in agents]) if agents \
+            else np.zeros((0, 0))
+        return R + 1e-12 * np.eye(R.shape[0])
+
+
+@dataclass(frozen=True)
+class Traffic:
+    """What a method sends: messages per second, floats per message, bits per second.
+
+    ``None`` everywhere for continuous communication (an infinite rate).
+
+    Examples
+    --------
+    >>> t = Traffic.periodic([2, 2, 4], 0.5)      # 3 messages every 0.5 s
+    >>> t.messages_per_second, t.floats_per_message, t.bits_per_second
+    (6.0, 2.6666666666666665, 2368.0)
+    """
+
+    messages_per_second: float | None
+    floats_per_message: float | None
+    bits_per_second: float | None
+
+    @classmethod
+    def periodic(cls, floats: list[int] | tuple[int, ...], period: float) -> Traffic:
+        """One message of ``floats[k]`` float64 numbers per entry, every ``period``."""
+        sent = [f for f in floats if f > 0]
+        if not sent:
+            return cls(0.0, 0.0, 0.0)
+        bits = sum(64 * f + 8 * HEADER_BYTES for f in sent) / period
+        return cls(len(sent) / period, sum(sent) / len(sent), bits)
+
+    @classmethod
+    def continuous(cls) -> Traffic:
+        """Continuous exchange: no finite rate."""
+        return cls(None, None, None)
+
+
+@dataclass(frozen=True)
+class Realisation:
+    """Disturbances of every run on the hold grid (zeros for the noise-free run).
+
+    Attributes
+    ----------
+    d0 : ndarray, shape (runs, S + 1, n)
+    dm : ndarray, shape (runs, S + 1, p, m)
+        ``d_i`` zero padded to ``m = max_i m_i``.
+    w : ndarray, shape (runs, rounds, E, n)
+        ``w_ij`` per exchange round and edge (edge order of
+        :class:`~multihop.simulation.ObserverMatrices`).
+    x : ndarray, shape (runs, S + 1, n)
+        The plant state on the hold grid.
+    """
+
+    d0: Array
+    dm: Array
+    w: Array
+    x: Array
+
+    @property
+    def runs(self) -> int:
+        """Number of runs."""
+        return int(self.x.shape[0])
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One comparison problem: scenario, settings, grid, network and noise.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        Its ``simulation`` holds the resolved settings.
+    settings : RunSettings
+    overrides : mapping
+        The simulation overrides (passed on to :func:`~multihop.simulation.simulate`).
+    runs : int
+    steps_per_period : int
+        ``N = T / h``.
+    steps : int
+        ``S = duration / h``.
+    first : int
+        Hold index of exchange round 0, ``N - timer0 / h``.
+    record : ndarray of int
+        Hold indices of the records.
+    receivers, senders : ndarray of int, shape (E,)
+    covariances : NoiseCovariances
+    noisy, nominal : Realisation
+        The Monte Carlo runs, and one run without any disturbance.
+    """
+
+    scenario: Scenario
+    settings: RunSettings
+    overrides: Mapping[str, Any]
+    runs: int
+    steps_per_period: int
+    steps: int
+    first: int
+    record: NDArray[np.int64]
+    receivers: NDArray[np.int64]
+    senders: NDArray[np.int64]
+    covariances: NoiseCovariances
+    noisy: Realisation = field(repr=False)
+    nominal: Realisation = field(repr=False)
+
+    @property
+    def period(self) -> float:
+        """Exchange period ``T``."""
+        return float(self.scenario.network.period)
+
+    @property
+    def hold_step(self) -> float:
+        """Hold step ``h``."""
+        return float(self.settings.spec.hold_step)
+
+    @property
+    def times(self) -> Array:
+        """Record times ``t = g h``."""
+        return self.record * self.hold_step
+
+    @property
+    def rounds(self) -> int:
+        """Exchange rounds in ``[0, duration]``."""
+        return max(0, (self.steps - self.first) // self.steps_per_period + 1)
+
+    def round_at(self, g: int) -> int | None:
+        """The exchange round at hold index ``g``, or ``None``."""
+        q, rem = divmod(g - self.first, self.steps_per_period)
+        return q if g >= self.first and rem == 0 else None
+
+    @property
+    def xhat0(self) -> Array:
+        """Initial estimates ``(p, n)``."""
+        return np.asarray(self.settings.spec.xhat0, dtype=float)
+
+    def measure(self, real: Realisation, g: int, i: int) -> Array:
+        """``y_i(t_g) = C_i x_g + d_i[g]``, shape ``(runs, m_i)``."""
+        C = self.scenario.agents[i].C
+        return real.x[:, g] @ C.T + real.dm[:, g, i, : C.shape[0]]
+
+
+@dataclass(frozen=True)
+class MethodRun:
+    """The outcome of one method on a :class:`Problem`.
+
+    Attributes
+    ----------
+    name : str
+    error : ndarray or None
+        ``x - xhat_i`` on the record grid, shape ``(runs, K, q, n)``
+        (``q = 1`` for a centralised estimate, shared by every agent);
+        ``None`` when the method could not be built.
+    nominal_error : ndarray or None
+        The same without disturbances, shape ``(1, K, q, n)``.
+    traffic : Traffic
+    stable : bool
+    reason : str or None
+        Why not ``stable`` (or why it could not be built).
+    diagnostics : mapping
+        Method-specific numbers (gains, radii, maximum period ...), JSON-ready.
+    times : ndarray or None
+        Record times when they differ from the problem's (never for the built-in methods).
+    """
+
+    name: str
+    error: Array | None
+    nominal_error: Array | None
+    traffic: Traffic
+    stable: bool
+    reason: str | None = None
+    diagnostics: Mapping[str, Any] = field(default_factory=dict)
+
+
+def with_period(scenario: Scenario, period: float) -> Scenario:
+    """The scenario at another exchange period, design defaults re-derived for it.
+
+    The consensus radius is re-derived from its default rule (or kept when it
+    was given explicitly and still fits the new period).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop.scenario import example_scenario
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     sc = with_period(example_scenario("paper"), 3.0)
+    >>> sc.network.period, round(sc.design.consensus_radius, 6)
+    (3.0, 0.049787)
+    """
+    d = scenario.design
+    T0 = scenario.network.period
+    default = math.exp(-(1.0 if d.consensus == "paper" else 2.0) * d.rate * T0)
+    radius = None if d.consensus_radius is None or math.isclose(d.consensus_radius, default) \
+        else d.consensus_radius
+    if radius is not None and radius > math.exp(-d.rate * period):
+        radius = None
+    return scenario.replace(network=Network(scenario.network.edges, float(period)),
+                            design=DesignSpec(d.rate, d.local_abscissa, radius, d.consensus))
+
+
+def _check_supported(settings: RunSettings) -> None:
+    spec = settings.spec
+    tm = spec.timing
+    for name, value in (("jitter", tm.jitter), ("delay", tm.delay), ("loss", tm.loss)):
+        if value > 0:
+            raise InvalidInputError(
+                f"`simulation.timing.{name}` = {value:g}: the comparison runs every method on"
+                " the same synchronous schedule; set it to 0", f"simulation.timing.{name}")
+    if spec.dropout:
+        raise InvalidInputError("`simulation.dropout` is not supported by the comparison;"
+                                " remove the dropout windows", "simulation.dropout")
+    for name in ("process", "measurement", "communication"):
+        src = getattr(settings, name)
+        if src is not None and not isinstance(src, NoiseModel):
+            raise InvalidInputError(
+                f"`{name}` disturbance: the comparison needs random disturbances (a bound or a"
+                " noise model), so that the filters can be tuned to their covariance; got"
+                " user-supplied samples or a function", f"simulation.disturbances.{name}")
+
+
+def _integer_ratio(a: float, b: float, what: str, field_: str) -> int:
+    q = round(a / b)
+    if q < 0 or abs(q * b - a) > 1e-9 * max(abs(a), b):
+        raise InvalidInputError(f"{what} = {a:g} must be a multiple of the hold step"
+                                f" {b:g} for the comparison", field_)
+    return int(q)
+
+
+def build_problem(scenario: Scenario, runs: int, overrides: Mapping[str, Any]) -> Problem:
+    """Resolve settings, grid and disturbances for :func:`multihop.compare`.
+
+    Raises
+    ------
+    InvalidInputError
+        Non-synchronous timing, dropout, user-supplied disturbance signals, or a
+        duration / timer not on the hold grid.
+    """
+    if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
+        raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
+    settings = resolve_settings(scenario, dict(overrides))
+    _check_supported(settings)
+    sc, spec = settings.scenario, settings.spec
+    h, T = float(spec.hold_step), float(sc.network.period)
+    N = _integer_ratio(T, h, "`network.period`", "simulation.hold_step")
+    S = math.floor(spec.duration / h + 1e-9)   # records end at S h <= duration
+    first = N - _integer_ratio(spec.timer0, h, "`simulation.timer0`", "simulation.timer0")
+    stride = next(s for s in range(max(1, N // SAMPLES_PER_PERIOD), 0, -1) if N % s == 0)
+    record = np.arange(0, S + 1, stride, dtype=np.int64)
+    if record[-1] != S:
+        record = np.append(record, S)
+    recv, send = [], []
+    for i in range(sc.p):
+        for j in sc.in_neighbours[i]:
+            recv.append(i)
+            send.append(j)
+    n = sc.n
+    m = [a.m for a in sc.agents]
+    cov = NoiseCovariances(
+        entry_variance(settings.process, n) * np.eye(n),  # type: ignore[arg-type]
+        tuple(entry_variance(settings.measurement, mi) * np.eye(mi)  # type: ignore[arg-type]
+              for mi in m),
+        entry_variance(settings.communication, n) * np.eye(n),  # type: ignore[arg-type]
+        h)
+    proto = Problem(sc, settings, dict(overrides), int(runs), N, S, first, record,
+                    np.array(recv, dtype=np.int64), np.array(send, dtype=np.int64), cov,
+                    _EMPTY, _EMPTY)
+    noisy = _realise(proto, int(runs), noisy=True)
+    nominal = _realise(proto, 1, noisy=False)
+    return Problem(sc, settings, dict(overrides), int(runs), N, S, first, record,
+                   proto.receivers, proto.senders, cov, noisy, nominal)
+
+
+_EMPTY = Realisation(np.zeros((0, 0, 0)), np.zeros((0, 0, 0, 0)), np.zeros((0, 0, 0, 0)),
+                     np.zeros((0, 0, 0)))
+
+
+def _draws(name: str, model: NoiseModel | None, seeds: list[int], dims: list[int], width: int,
+           count: int) -> Array:
+    """``count`` values of the simulator's stream ``name`` per run: ``(runs, count, B, width)``."""
+    out = np.zeros((len(seeds), count, len(dims), width))
+    if model is None or model.bound == 0 or count == 0 or not dims:
+        return out
+    rngs = [run_streams(s)[name] for s in seeds]
+    stream = BlockStream.random(name, lambda rng, c: model.draw(rng, c, dims, width), rngs,
+                                dims, width)
+    for k in range(count):
+        out[:, k] = stream.get(k)
+        stream.release(k)
+    return out
+
+
+def _realise(pb: Problem, runs: int, *, noisy: bool) -> Realisation:
+    sc, st = pb.scenario, pb.settings
+    n, S, E = sc.n, pb.steps, pb.receivers.size
+    m = [a.m for a in sc.agents]
+    mw = max(m, default=0)
+    seeds = [st.spec.seed + r for r in range(runs)]
+    pick: Callable[[Any], Any] = (lambda s: s) if noisy else (lambda s: None)
+    d0 = _draws("process", pick(st.process), seeds, [n], n, S + 1)[:, :, 0]
+    dm = _draws("measurement", pick(st.measurement), seeds, m, mw, S + 1)
+    w = _draws("communication", pick(st.communication), seeds, [n] * E, n, pb.rounds)
+    A = sc.plant.A
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n], M[:n, n:] = A, np.eye(n)
+    PG = sla.expm(M * pb.hold_step)[:n]
+    Phi, Gam = PG[:, :n], PG[:, n:]
+    x = np.zeros((runs, S + 1, n))
+    x[:, 0] = np.asarray(st.spec.x0, dtype=float)
+    for g in range(S):
+        x[:, g + 1] = x[:, g] @ Phi.T + d0[:, g] @ Gam.T
+    return Realisation(d0, dm, w, x)
+
+
+class HeldSystem:
+    """Exact step maps of per-agent linear observers driven by held signals.
+
+    Agent ``k`` obeys ``dxhat_k/dt = D_k xhat_k + Kx_k x + B_k d_k + U_k u_k`` with
+    the plant ``dx/dt = A x + d_0``, ``d_0, d_k`` held on each step and the
+    input ``u_k`` following ``du_k/dt = H u_k`` (``H = 0``: zero-order hold;
+    ``H = A``: model-based hold). With ``z_k = (x, xhat_k, d_0, d_k, u_k)`` and
+    ``dz_k/dt = F_k z_k``, the step map is ``expm(F_k s)`` (Van Loan's
+    augmented exponential); its second block row is kept, its last block row
+    advances ``u``. One batched ``expm`` per step length (cached).
+
+    Parameters
+    ----------
+    A : ndarray, shape (n, n)
+    Kx, D : ndarray, shape (q, n, n)
+    B : ndarray, shape (q, n, m)
+    U : ndarray, shape (q, n, n), optional
+    H : ndarray, shape (n, n), optional
+    """
+
+    def __init__(self, A: Array, Kx: Array, D: Array, B: Array, U: Array | None = None,
+                 H: Array | None = None) -> None:
+        q, n = Kx.shape[0], A.shape[0]
+        m = B.shape[2]
+        u = 0 if U is None else n
+        size = 3 * n + m + u
+        F = np.zeros((q, size, size))
+        F[:, :n, :n] = A
+        F[:, :n, 2 * n:3 * n] = np.eye(n)
+        F[:, n:2 * n, :n] = Kx
+        F[:, n:2 * n, n:2 * n] = D
+        F[:, n:2 * n, 3 * n:3 * n + m] = B
+        if U is not None:
+            F[:, n:2 * n, 3 * n + m:] = U
+            F[:, 3 * n + m:, 3 * n + m:] = np.zeros((n, n)) if H is None else H
+        self._F, self.n, self.m, self.u = F, n, m, u
+        self._cache: dict[float, tuple[Array, Array]] = {}
+
+    def maps(self, s: float) -> tuple[Array, Array]:
+        """``(row, hold)``: the second block row ``(q, n, size)`` and ``expm(H s)``."""
+        hit = self._cache.get(s)
+        if hit is None:
+            Ex = sla.expm(self._F * s)
+            n, m = self.n, self.m
+            hit = (np.ascontiguousarray(Ex[:, n:2 * n]),
+                   np.ascontiguousarray(Ex[0, 3 * n + m:, 3 * n + m:]))
+            self._cache[s] = hit
+        return hit
+
+    def step(self, xhat: Array, x: Array, d0: Array, dm: Array, s: float,
+             u: Array | None = None) -> tuple[Array, Array | None]:
+        """Advance ``xhat`` (runs, q, n) by ``s``; returns ``(xhat, u)`` at the end."""
+        row, hold = self.maps(s)
+        n, m = self.n, self.m
+        out = np.einsum("qab,rb->rqa", row[:, :, :n], x)
+        out += np.einsum("qab,rqb->rqa", row[:, :, n:2 * n], xhat)
+        out += np.einsum("qab,rb->rqa", row[:, :, 2 * n:3 * n], d0)
+        if m:
+            out += np.einsum("qab,rqb->rqa", row[:, :, 3 * n:3 * n + m], dm)
+        if u is not None:
+            out += np.einsum("qab,rqb->rqa", row[:, :, 3 * n + m:], u)
+            u = u @ hold.T
+        return out, u
+
+
+def march(pb: Problem, real: Realisation, xhat0: Array,
+          flow: Callable[[Array, int], Array],
+          exchange: Callable[[Array, int, int], Array]) -> Array:
+    """Run a sampled-data observer on the hold grid; returns ``x - xhat`` at the records.
+
+    Parameters
+    ----------
+    xhat0 : ndarray, shape (runs, q, n)
+    flow : callable
+        ``flow(xhat, g)``: ``xhat`` at ``t_{g+1}`` from ``xhat`` at ``t_g``.
+    exchange : callable
+        ``exchange(xhat, g, r)``: the update of exchange round ``r`` at ``t_g``.
+
+    Returns
+    -------
+    ndarray, shape (runs, K, q, n)
+    """
+    xh = np.array(xhat0, dtype=float)
+    rec = set(pb.record.tolist())
+    out = np.zeros((real.runs, pb.record.size, *xh.shape[1:]))
+    k = 0
+    with np.errstate(over="ignore", invalid="ignore"):
+        for g in range(pb.steps + 1):
+            r = pb.round_at(g)
+            if r is not None:
+                xh = exchange(xh, g, r)
+            if g in rec:
+                out[:, k] = real.x[:, g, None, :] - xh
+                k += 1
+            if g < pb.steps:
+                xh = flow(xh, g)
+    return out
+
+
+def initial_covariance(pb: Problem) -> Array:
+    """``P_0 = max(|x_0 - mean_i xhat_i(0)|² / n, 1e-12) I``: the initial error's energy.
+
+    The covariance with which the Kalman-type baselines start; spread evenly
+    over the states, as a user who knows only the size of the initial error
+    would.
+    """
+    spec = pb.settings.spec
+    e0 = np.asarray(spec.x0, dtype=float) - pb.xhat0.mean(axis=0)
+    n = e0.size
+    return max(float(e0 @ e0) / n, 1e-12) * np.eye(n)
+
+
+def spectral_radius(M: Array) -> float:
+    """``max |eig(M)|`` (0 for an empty matrix)."""
+    return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
+
+
+def abscissa(M: Array) -> float:
+    """``max Re eig(M)`` (``-inf`` for an empty matrix)."""
+    return float(np.max(np.linalg.eigvals(M).real)) if M.size else -math.inf

@@ -1,0 +1,196 @@
+"""``kim-shim``: a continuous-communication distributed observer, emulated with sample-and-hold.
+
+Continuous observer (Kim, Shim, Cho, CDC 2016 type)
+---------------------------------------------------
+    dxhat_i/dt = A xhat_i + W_{i,0} L_i (y_i - C_i xhat_i) + gamma sum_{j in N_i} (xhat_j - xhat_i),
+
+the local injection on the locally observable subspace (the gains ``L_i`` of
+the hybrid design, so the local poles are the same) plus a diffusive
+coupling of strength ``gamma`` (the paper's weighting ``M_i`` taken as
+``I``). Its error obeys ``de/dt = (blockdiag_i(A - K_i) - gamma L (x) I) e`` with
+``L`` the in-degree Laplacian.
+
+Rate-matched coupling: ``gamma`` is the smallest value of the geometric grid
+:data:`GAMMA_GRID` for which that matrix has spectral abscissa ``<= -rate``
+(the hybrid observer's requested rate); if none reaches it, the one with the
+smallest abscissa (reported).
+
+Emulation at period ``T``
+-------------------------
+Agents only hear each other at the exchange instants: ``xhat_j`` is replaced
+by the last message ``xhat_j(kT) + w_ij``, held constant (zero-order hold)
+until the next one; before the first message the coupling is off. The
+variant ``kim-shim-predictive`` extrapolates each message with the model
+instead, ``e^{A (t - kT)} (xhat_j(kT) + w_ij)`` (model-based hold), which is
+consistent (no error floor without disturbances) but can lose stability when
+the extrapolation horizon ``T`` grows. The
+per-agent flow with the held input is integrated exactly
+(:class:`~._common.HeldSystem`). Stability of the emulation is that of the
+monodromy matrix over one period (with ``x = 0``): ``stable`` is its spectral
+radius ``< 1``, and :attr:`KimShim.max_period` is the largest period, found by
+scanning and bisection, below which every period is stable. The held
+neighbour values lag ``x`` by up to ``T``, so even without disturbances the
+error keeps a floor of order ``gamma T |dx/dt|``: the emulation is not
+consistent, unlike the hybrid observer, whose jump only ever adds
+consistent information.
+
+Messages: per edge and round, the ``n`` floats of ``xhat_j``.
+
+References
+----------
+T. Kim, H. Shim, D. D. Cho, "Distributed Luenberger observer design",
+Proc. 55th IEEE CDC (2016) 6928-6933.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..design import ObserverDesign
+from ..simulation import ObserverMatrices
+from ._common import HeldSystem, MethodRun, Problem, Realisation, Traffic, abscissa, march
+from ._common import spectral_radius as _rho
+
+__all__ = ["GAMMA_GRID", "KimShim", "design_kim_shim", "monodromy_radius", "run"]
+
+Array = NDArray[np.float64]
+
+NAME = "kim-shim"
+#: the variant with model-based hold
+PREDICTIVE = "kim-shim-predictive"
+
+#: candidate coupling gains
+GAMMA_GRID = tuple(float(v) for v in np.geomspace(1e-2, 1e3, 51))
+
+
+@dataclass(frozen=True)
+class KimShim:
+    """Coupling gain, continuous abscissa, emulation radius and maximum period."""
+
+    gamma: float
+    abscissa: float
+    radius: float
+    max_period: float
+
+
+def _laplacian(pb: Problem) -> Array:
+    p = pb.scenario.p
+    Lap = np.zeros((p, p))
+    for i, j in zip(pb.receivers, pb.senders, strict=True):
+        Lap[i, i] += 1.0
+        Lap[i, j] -= 1.0
+    return Lap
+
+
+def _system(pb: Problem, mats: ObserverMatrices, gamma: float,
+            hold: str = "zoh") -> HeldSystem:
+    A = mats.A
+    n, p = mats.n, mats.p
+    deg = np.diag(_laplacian(pb))
+    D = A[None] - mats.K - gamma * deg[:, None, None] * np.eye(n)[None]
+    U = np.broadcast_to(gamma * np.eye(n), (p, n, n)).copy()
+    return HeldSystem(A, mats.K, D, mats.B, U, A if hold == "model" else None)
+
+
+def monodromy_radius(pb: Problem, mats: ObserverMatrices, gamma: float, T: float,
+                     hold: str = "zoh") -> float:
+    """Spectral radius of ``xhat(kT) -> xhat((k+1)T)`` with ``x = 0`` and no disturbance."""
+    n, p = mats.n, mats.p
+    row, _ = _system(pb, mats, gamma, hold).maps(T)
+    m = mats.B.shape[2]
+    Psi = np.zeros((p * n, p * n))
+    for i in range(p):
+        Psi[i * n:(i + 1) * n, i * n:(i + 1) * n] = row[i, :, n:2 * n]
+    Bu = row[:, :, 3 * n + m:]
+    for i, j in zip(pb.receivers, pb.senders, strict=True):
+        Psi[i * n:(i + 1) * n, j * n:(j + 1) * n] += Bu[i]
+    return _rho(Psi)
+
+
+def _max_period(pb: Problem, mats: ObserverMatrices, gamma: float, hold: str) -> float:
+    grid = np.geomspace(1e-4, 100.0, 49)
+    stable = [monodromy_radius(pb, mats, gamma, float(T), hold) < 1 for T in grid]
+    if not stable[0]:
+        return 0.0
+    if all(stable):
+        return math.inf
+    k = stable.index(False)
+    lo, hi = float(grid[k - 1]), float(grid[k])
+    for _ in range(40):
+        mid = math.sqrt(lo * hi)
+        if monodromy_radius(pb, mats, gamma, mid, hold) < 1:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def design_kim_shim(pb: Problem, design: ObserverDesign, hold: str = "zoh") -> KimShim:
+    """Choose ``gamma`` (rate-matched), then the emulation's radius and maximum period."""
+    mats = ObserverMatrices.from_design(design)
+    n, p = mats.n, mats.p
+    base = np.zeros((p * n, p * n))
+    for i in range(p):
+        base[i * n:(i + 1) * n, i * n:(i + 1) * n] = mats.A - mats.K[i]
+    Lk = np.kron(_laplacian(pb), np.eye(n))
+    rate = pb.scenario.design.rate
+    absc = [abscissa(base - g * Lk) for g in GAMMA_GRID]
+    good = [k for k, a in enumerate(absc) if a <= -rate]
+    k = good[0] if good else int(np.argmin(absc))
+    gamma = GAMMA_GRID[k]
+    return KimShim(gamma, absc[k], monodromy_radius(pb, mats, gamma, pb.period, hold),
+                   _max_period(pb, mats, gamma, hold))
+
+
+def _simulate(pb: Problem, mats: ObserverMatrices, ks: KimShim, real: Realisation,
+              hold: str) -> Array:
+    sys = _system(pb, mats, ks.gamma, hold)
+    recv, send = pb.receivers, pb.senders
+    h = pb.hold_step
+    deg = np.diag(_laplacian(pb))
+    held = {"u": np.broadcast_to(pb.xhat0 * deg[:, None],
+                                 (real.runs, *pb.xhat0.shape)).copy()}
+
+    def exchange(xh: Array, g: int, r: int) -> Array:
+        u = np.zeros_like(xh)
+        if recv.size:
+            np.add.at(u, (slice(None), recv), xh[:, send] + real.w[:, r])
+        held["u"] = u
+        return xh
+
+    def flow(xh: Array, g: int) -> Array:
+        out, held["u"] = sys.step(xh, real.x[:, g], real.d0[:, g], real.dm[:, g], h,
+                                  held["u"])
+        return out
+
+    xh0 = np.broadcast_to(pb.xhat0, (real.runs, *pb.xhat0.shape))
+    return march(pb, real, xh0, flow, exchange)
+
+
+def run(pb: Problem, design: ObserverDesign, hold: str = "zoh") -> MethodRun:
+    """Tune and run the emulated observer (``design``: the hybrid design, for ``L_i``).
+
+    ``hold="zoh"`` holds each message constant (method ``kim-shim``);
+    ``hold="model"`` extrapolates it with ``e^{A (t - kT)}`` (``kim-shim-predictive``).
+    """
+    ks = design_kim_shim(pb, design, hold)
+    mats = ObserverMatrices.from_design(design)
+    reasons = []
+    if ks.abscissa >= 0:
+        reasons.append(f"no coupling gain makes the continuous observer stable (best"
+                       f" abscissa {ks.abscissa:.4g})")
+    if ks.radius >= 1:
+        reasons.append(f"sample-and-hold emulation unstable: T = {pb.period:g} exceeds the"
+                       f" maximum period {ks.max_period:.4g} (monodromy radius"
+                       f" {ks.radius:.4g})")
+    diag = {"gamma": ks.gamma, "abscissa": ks.abscissa, "radius": ks.radius,
+            "max_period": ks.max_period}
+    return MethodRun(
+        NAME if hold == "zoh" else PREDICTIVE,
+        _simulate(pb, mats, ks, pb.noisy, hold), _simulate(pb, mats, ks, pb.nominal, hold),
+        Traffic.periodic([pb.scenario.n] * pb.receivers.size, pb.period), not reasons,
+        "; ".join(reasons) or None, diag)

@@ -1,0 +1,364 @@
+"""``multihop.compare``: the hybrid observer against a zoo of baselines, on equal terms.
+
+Protocol
+--------
+Every method runs on the same :class:`~multihop.baselines.Problem`: the same
+plant, sensors, network and period; the same initial state and estimates;
+run ``r`` uses seed ``seed + r`` and sees exactly the disturbance values of
+run ``r`` of :func:`~multihop.simulation.simulate` (the simulator's own
+streams). The ``hybrid`` numbers come from ``simulate`` itself. When the
+scenario has no disturbance at all, the paper's noisy case is used (the
+bounds of ``multihop reproduce paper``, Gaussian) and a note says so.
+
+Metrics (``window`` = the last ``window`` fraction of the run, default half)
+--------------------------------------------------------------------------
+* ``rmse``: per agent ``sqrt(mean_{t in window} |x - xhat_i|²)``, averaged
+  over agents and runs; ``rmse_normalised``: divided by ``kalman``'s;
+* ``decay_rate``: least-squares rate of the stacked error ``|col_i e_i|`` of the
+  noise-free run (:func:`multihop.experiments.fit_decay`, late half above
+  ``1e-10`` of the peak);
+* ``ultimate_bound``: ``max`` over runs, agents and window of ``|e_i|``;
+* ``time_to_1_percent``: first time from which the noise-free stacked error
+  stays below ``tolerance`` (1 %) of its initial value (``None``: never);
+* ``disagreement``: mean over runs and window of ``max_{i,j} |xhat_i - xhat_j|``;
+* ``messages_per_second``, ``floats_per_message``, ``bits_per_second``
+  (float64 payload plus a 28-byte UDP/IP header per message), ``None`` for
+  continuous communication;
+* ``stable`` and ``reason``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .baselines import DEFAULT_METHODS, METHODS, NEEDS_DESIGN, MethodRun, build_problem, runner
+from .baselines._common import Problem, Traffic, with_period
+from .design import ObserverDesign
+from .exceptions import InvalidInputError, MultihopError
+from .experiments.paper import fit_decay, paper_cases
+from .io import atomic_write
+from .model import Scenario
+from .scenario import dumps_scenario
+from .simulation.settings import resolve_settings
+
+__all__ = ["COMPARE_FORMAT", "DEFAULT_METHODS", "METHODS", "compare", "compare_periods",
+           "load_comparison", "parse_methods", "save_comparison", "summary", "with_period"]
+
+Array = NDArray[np.float64]
+
+#: ``format`` attribute of comparison files
+COMPARE_FORMAT = "multihop-compare/1"
+
+#: per-method scalars of the dataset, in the order of the JSON
+METRICS = ("rmse", "rmse_normalised", "decay_rate", "ultimate_bound", "time_to_1_percent",
+           "disagreement", "messages_per_second", "floats_per_message", "bits_per_second")
+
+
+def parse_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
+    """Validate method names (``"hybrid,kalman"`` or a sequence).
+
+    Examples
+    --------
+    >>> parse_methods("hybrid, kcf")
+    ('hybrid', 'kcf')
+    >>> parse_methods("kalmann")
+    Traceback (most recent call last):
+    ...
+    multihop.exceptions.InvalidInputError: unknown method 'kalmann'; known: hybrid, kalman, ...
+    """
+    items = [m.strip() for m in methods.split(",")] if isinstance(methods, str) \
+        else [str(m).strip() for m in methods]
+    items = [m for m in items if m]
+    if not items:
+        raise InvalidInputError(f"`methods` is empty; choose from {', '.join(METHODS)}",
+                                "methods")
+    for m in items:
+        if m not in METHODS:
+            raise InvalidInputError(
+                f"unknown method {m!r}; known: {', '.join(METHODS)}", "methods")
+    return tuple(dict.fromkeys(items))
+
+
+def _default_noise(scenario: Scenario, overrides: dict[str, Any]) -> tuple[str, ...]:
+    keys = ("process", "measurement", "communication")
+    if any(overrides.get(k) is not None for k in keys):
+        return ()
+    dist = resolve_settings(scenario, overrides).spec.disturbances
+    if any(getattr(dist, k) > 0 for k in keys):
+        return ()
+    noisy = paper_cases(scenario)[-1].overrides
+    overrides.update(noisy)
+    return ("the scenario has no disturbance: the paper's noisy case is used (process ="
+            f" measurement = {noisy['process']:.4g}, communication ="
+            f" {noisy['communication']:.4g}, gaussian)",)
+
+
+def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, *,
+            runs: int = 20, window: float = 0.5, tolerance: float = 0.01,
+            design: ObserverDesign | None = None, **overrides: Any) -> Any:
+    """Run every method on the same problem and return the table as an :class:`xarray.Dataset`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    methods : str or sequence of str
+        Names from :data:`METHODS` (``"hybrid,kalman,..."`` also works).
+    runs : int
+        Monte Carlo runs (seeds ``seed .. seed + runs - 1``).
+    window : float
+        Fraction of the run, at its end, over which ``rmse``, ``ultimate_bound``
+        and ``disagreement`` are taken (in ``(0, 1]``).
+    tolerance : float
+        Threshold of ``time_to_1_percent``, relative to the initial error.
+    design : ObserverDesign, optional
+        The hybrid design (default ``multihop.design(scenario)``).
+    **overrides
+        Simulation settings, as for :func:`~multihop.simulation.simulate`
+        (synchronous timing only; random disturbances only).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``estimator`` (the methods; not ``method``, which
+        :meth:`xarray.Dataset.sel` reserves). ``error``
+        ``(estimator, run, time, agent)``: ``|x - xhat_i|``; ``error_nominal``
+        ``(estimator, time, agent)``: the noise-free run; one variable per
+        metric over ``estimator`` (NaN for "none"); ``stable`` (int8),
+        ``reason`` and ``diagnostics`` (JSON) per method; attributes
+        ``scenario_toml``, ``seed``, ``runs``, ``window``, ``notes``.
+
+    Raises
+    ------
+    InvalidInputError
+        Unknown method, bad ``runs`` / ``window``, or a setting the
+        comparison does not support (jitter, delay, loss, dropout, user
+        signals).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop.scenario import example_scenario
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     ds = compare(example_scenario("paper"), "hybrid,kalman,kcf", runs=2, duration=2.0)
+    >>> ds["rmse"].sel(estimator="kalman").item() < ds["rmse"].sel(estimator="hybrid").item()
+    True
+    >>> summary(ds)["methods"]["hybrid"]["messages_per_second"]    # |E| / T
+    40.0
+    """
+    names = parse_methods(methods)
+    if not (isinstance(window, int | float) and 0 < window <= 1):
+        raise InvalidInputError(f"`window` must lie in (0, 1]; got {window!r}", "window")
+    if not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
+        raise InvalidInputError(f"`tolerance` must lie in (0, 1); got {tolerance!r}",
+                                "tolerance")
+    over = dict(overrides)
+    notes = list(_default_noise(scenario, over))
+    pb = build_problem(scenario, runs, over)
+    hyb_error: str | None = None
+    if design is None and any(m in NEEDS_DESIGN for m in names):
+        from .design import design as make_design
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                design = make_design(pb.scenario)
+        except MultihopError as err:
+            hyb_error = f"no hybrid design: {err}"
+    results = []
+    for name in names:
+        if name in NEEDS_DESIGN and design is None:
+            results.append(MethodRun(name, None, None, Traffic.periodic([], pb.period), False,
+                                     hyb_error))
+            continue
+        results.append(runner(name)(pb, design))
+    return _dataset(pb, results, window, tolerance, notes)
+
+
+def _stacked(err: Array) -> Array:
+    return np.linalg.norm(err, axis=(-2, -1))
+
+
+def _time_to(t: Array, e: Array, tol: float) -> float | None:
+    if not np.all(np.isfinite(e)):
+        return None
+    if e[0] == 0:
+        return 0.0
+    above = np.flatnonzero(e > tol * e[0])
+    if above.size == 0:
+        return float(t[0])
+    k = int(above[-1])
+    return None if k == e.size - 1 else float(t[k + 1])
+
+
+def _disagreement(err: Array) -> Array:
+    """``max_{i,j} |xhat_i - xhat_j| = max_{i,j} |e_i - e_j|``, shape ``(runs, K)``."""
+    q = err.shape[2]
+    out = np.zeros(err.shape[:2])
+    for i in range(q):
+        out = np.maximum(out, np.linalg.norm(err[:, :, i:i + 1] - err, axis=-1).max(axis=-1))
+    return out
+
+
+def _metrics(pb: Problem, mr: MethodRun, window: float, tol: float) -> dict[str, float | None]:
+    tr = mr.traffic
+    out: dict[str, float | None] = {
+        "messages_per_second": tr.messages_per_second,
+        "floats_per_message": tr.floats_per_message, "bits_per_second": tr.bits_per_second}
+    if mr.error is None or mr.nominal_error is None:
+        return {k: out.get(k) for k in METRICS}
+    t = pb.times
+    w = t >= t[-1] - window * (t[-1] - t[0]) - 1e-12 * max(1.0, t[-1])
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.linalg.norm(mr.error, axis=-1)                  # (runs, K, q)
+        out["rmse"] = float(np.mean(np.sqrt(np.mean(norms[:, w] ** 2, axis=1))))
+        out["ultimate_bound"] = float(np.max(norms[:, w]))
+        out["disagreement"] = float(np.mean(_disagreement(mr.error[:, w])))
+        nom = _stacked(mr.nominal_error[0])
+        if np.all(np.isfinite(nom)) and nom.max() > 0:
+            fit = fit_decay(t, nom, floor=1e-10 * float(nom.max()))
+            out["decay_rate"] = fit.rate
+        else:
+            out["decay_rate"] = None
+        out["time_to_1_percent"] = _time_to(t, nom, tol)
+    return {k: out.get(k) for k in METRICS}
+
+
+def _nan(v: float | None) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _dataset(pb: Problem, results: list[MethodRun], window: float, tol: float,
+             notes: list[str]) -> Any:
+    import xarray as xr
+
+    sc = pb.scenario
+    names = [r.name for r in results]
+    R, K, p = pb.runs, pb.record.size, sc.p
+    err = np.full((len(results), R, K, p), np.nan)
+    nom = np.full((len(results), K, p), np.nan)
+    table = {k: np.full(len(results), np.nan) for k in METRICS}
+    for m, r in enumerate(results):
+        if r.error is not None and r.nominal_error is not None:
+            with np.errstate(over="ignore", invalid="ignore"):
+                err[m] = np.linalg.norm(r.error, axis=-1)             # q = 1 broadcasts
+                nom[m] = np.linalg.norm(r.nominal_error[0], axis=-1)
+        for k, v in _metrics(pb, r, window, tol).items():
+            table[k][m] = _nan(v)
+    ref = names.index("kalman") if "kalman" in names else None
+    if ref is not None and table["rmse"][ref] > 0:
+        table["rmse_normalised"] = table["rmse"] / table["rmse"][ref]
+    data: dict[str, Any] = {
+        "error": (("estimator", "run", "time", "agent"), err),
+        "error_nominal": (("estimator", "time", "agent"), nom),
+        "stable": (("estimator",), np.array([r.stable for r in results], dtype=np.int8)),
+        "reason": (("estimator",), np.array([r.reason or "" for r in results], dtype=object)),
+        "diagnostics": (("estimator",), np.array([json.dumps(_jsonable(r.diagnostics))
+                                               for r in results], dtype=object)),
+    }
+    for k, v in table.items():
+        data[k] = (("estimator",), v)
+    coords = {"estimator": np.array(names, dtype=str),
+              "run": pb.settings.spec.seed + np.arange(R), "time": pb.times,
+              "agent": np.array(sc.names, dtype=str)}
+    attrs = {"format": COMPARE_FORMAT, "scenario": sc.name, "scenario_toml": dumps_scenario(sc),
+             "seed": pb.settings.spec.seed, "runs": R, "window": float(window),
+             "tolerance": float(tol), "period": pb.period, "hold_step": pb.hold_step,
+             "header_bytes": 28, "notes": "\n".join(notes)}
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, Mapping):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple | np.ndarray):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, bool | np.bool_):
+        return bool(v)
+    if isinstance(v, int | np.integer):
+        return int(v)
+    if isinstance(v, float | np.floating):
+        return float(v) if math.isfinite(v) else None
+    return v
+
+
+def summary(ds: Any) -> dict[str, Any]:
+    """The JSON table: ``{"methods": {name: {metric: value, ...}}}`` (``None`` for NaN / inf).
+
+    Every value is a plain number, a bool, a string or ``None``, so
+    ``json.dumps(summary(ds), allow_nan=False)`` always works.
+    """
+    out: dict[str, Any] = {}
+    for m, name in enumerate(ds["estimator"].values.tolist()):
+        row: dict[str, Any] = {k: _jsonable(float(ds[k].values[m])) for k in METRICS}
+        row["stable"] = bool(ds["stable"].values[m])
+        reason = str(ds["reason"].values[m])
+        if not row["stable"] or reason:
+            row["reason"] = reason or None
+        row["diagnostics"] = json.loads(str(ds["diagnostics"].values[m]))
+        out[str(name)] = row
+    return {"methods": out}
+
+
+def save_comparison(ds: Any, path: str | Path, *, force: bool = True) -> Path:
+    """Write a comparison as NetCDF (h5netcdf), atomically."""
+    return atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf"), force=force)
+
+
+def load_comparison(path: str | Path) -> Any:
+    """Read a file written by :func:`save_comparison`."""
+    import xarray as xr
+
+    ds = xr.load_dataset(path, engine="h5netcdf")
+    if ds.attrs.get("format") != COMPARE_FORMAT:
+        raise InvalidInputError(f"{str(path)!r} is not a multihop comparison (format"
+                                f" {ds.attrs.get('format')!r})", "path")
+    return ds
+
+
+def compare_periods(scenario: Scenario, periods: Sequence[float],
+                    methods: str | Sequence[str] = DEFAULT_METHODS, *, runs: int = 4,
+                    min_periods: int = 30, window: float = 0.5,
+                    **overrides: Any) -> Any:
+    """The comparison at several exchange periods: ``(period, estimator)`` tables.
+
+    At each period ``T`` the scenario is :func:`with_period` ``T``, the hold
+    step is the one closest to the scenario's that divides ``T`` (so the
+    disturbance statistics hardly change), and the duration is at least
+    ``min_periods`` periods.
+
+    Returns
+    -------
+    xarray.Dataset
+        Every metric, ``stable`` and ``reason`` over ``(period, estimator)``.
+    """
+    import xarray as xr
+
+    names = parse_methods(methods)
+    base = resolve_settings(scenario, dict(overrides)).spec
+    h0, dur = float(base.hold_step), float(base.duration)
+    rows = []
+    for T in periods:
+        T = float(T)
+        if not (math.isfinite(T) and T > 0):
+            raise InvalidInputError(f"periods must be > 0; got {T!r}", "periods")
+        sc = with_period(scenario, T)
+        h = T / max(1, round(T / h0))
+        over = {**overrides, "hold_step": h, "duration": max(dur, min_periods * T)}
+        over.pop("timer0", None)
+        rows.append(compare(sc, names, runs=runs, window=window, **over))
+    data: dict[str, Any] = {}
+    for k in (*METRICS, "stable", "reason"):
+        data[k] = (("period", "estimator"), np.stack([r[k].values for r in rows]))
+    return xr.Dataset(data, coords={"period": np.asarray(periods, dtype=float),
+                                    "estimator": np.array(names, dtype=str)},
+                      attrs={"format": COMPARE_FORMAT + "-periods", "scenario": scenario.name,
+                             "runs": runs, "window": window})
