@@ -394,6 +394,10 @@ from .cli_sweep import register as _register_sweep  # noqa: E402 - needs `app`
 
 _register_sweep(app)
 
+from .cli_compare import register as _register_compare  # noqa: E402 - needs `app`
+
+_register_compare(app)
+
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (used by the console script and the tests)."""

@@ -18,8 +18,10 @@ Initial transient: the filter starts from ``P(0) = P_0`` (:func:`~._common.initi
 and follows the Riccati differential equation, one step of the exact
 Möbius map ``P <- (Θ21 + Θ22 P)(Θ11 + Θ12 P)^{-1}``, ``Θ = expm([[-A^T, C^T R^{-1} C],
 [Q, A]] h)``, per hold step, with the gain ``K = P C^T R^{-1}`` of the step's
-start held on the step, until the gain is within ``1e-6`` (relative) of the
-steady-state one; from then on the steady-state filter runs. Without this
+start held on the step (refreshed whenever it has moved by :data:`GAIN_RTOL`
+relative to the steady-state gain), until the gain is within
+:data:`GAIN_RTOL` of the steady-state one; from then on the steady-state
+filter runs. Without this
 transient a filter tuned to small process noise would spend the run
 forgetting its initial error, and would not be the lower bound it is.
 
@@ -39,6 +41,7 @@ IEEE Trans. Autom. Control 23 (1978) 395-404.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -60,6 +63,10 @@ __all__ = ["KalmanBucy", "kalman_bucy", "run"]
 Array = NDArray[np.float64]
 
 NAME = "kalman"
+
+#: the held gain is refreshed when the Riccati gain has moved by this much (relative to the
+#: steady-state gain), and the steady-state filter takes over within it
+GAIN_RTOL = 1e-4
 
 
 @dataclass(frozen=True)
@@ -133,23 +140,24 @@ def _simulate(pb: Problem, kb: KalmanBucy, real: Realisation) -> Array:
     Rinv_C = np.linalg.solve(kb.R, C)
     H = np.block([[-A.T, C.T @ Rinv_C], [kb.Q, A]])
     Th = sla.expm(H * h)
-    state = {"P": initial_covariance(pb), "done": False}
+    scale = max(float(np.linalg.norm(kb.K)), 1e-300)
+    state: dict[str, Any] = {"P": initial_covariance(pb), "done": False, "sys": steady,
+                             "K": np.full_like(kb.K, np.inf)}
 
     def flow(xh: Array, g: int) -> Array:
         d = np.zeros((real.runs, 1, m))
         for k, i in enumerate(kb.sensing):
             d[:, 0, offs[k]:offs[k + 1]] = real.dm[:, g, i, : sc.agents[i].m]
-        sys = steady
         if not state["done"]:
             P = state["P"]
             K = (Rinv_C @ P).T
-            if np.linalg.norm(K - kb.K) <= 1e-6 * max(np.linalg.norm(kb.K), 1e-300):
-                state["done"] = True
-            else:
-                sys = _held(A, K, C)
-                state["P"] = np.linalg.solve((Th[:n, :n] + Th[:n, n:] @ P).T,
-                                             (Th[n:, :n] + Th[n:, n:] @ P).T).T
-        return sys.step(xh, real.x[:, g], real.d0[:, g], d, h)[0]
+            if np.linalg.norm(K - kb.K) <= GAIN_RTOL * scale:
+                state["done"], state["sys"] = True, steady
+            elif np.linalg.norm(K - state["K"]) > GAIN_RTOL * scale:
+                state["sys"], state["K"] = _held(A, K, C), K
+            state["P"] = np.linalg.solve((Th[:n, :n] + Th[:n, n:] @ P).T,
+                                         (Th[n:, :n] + Th[n:, n:] @ P).T).T
+        return state["sys"].step(xh, real.x[:, g], real.d0[:, g], d, h)[0]
 
     xh0 = np.broadcast_to(pb.xhat0.mean(axis=0), (real.runs, 1, n))
     return march(pb, real, xh0, flow, lambda xh, g, r: xh)
