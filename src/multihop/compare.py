@@ -23,7 +23,7 @@ Metrics (``window`` = the last ``window`` fraction of the run, default half)
 * ``disagreement``: mean over runs and window of ``max_{i,j} |xhat_i - xhat_j|``;
 * ``messages_per_second``, ``floats_per_message``, ``bits_per_second``
   (float64 payload plus a 28-byte UDP/IP header per message), ``None`` for
-  continuous communication;
+  continuous communication (``kalman``) or a method that could not be built;
 * ``stable`` and ``reason``.
 """
 
@@ -176,7 +176,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     results = []
     for name in names:
         if name in NEEDS_DESIGN and design is None:
-            results.append(MethodRun(name, None, None, Traffic.periodic([], pb.period), False,
+            results.append(MethodRun(name, None, None, Traffic(None, None, None), False,
                                      hyb_error))
             continue
         results.append(runner(name)(pb, design))

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.special as sps
 from numpy.typing import NDArray
 
 from ..exceptions import InvalidInputError
@@ -54,16 +55,19 @@ HEADER_BYTES = 28
 def entry_variance(model: NoiseModel | None, dim: int) -> float:
     """Variance of one entry of a ``dim``-block drawn by ``model`` (0 without noise).
 
-    ``ball``: ``b² / (dim + 2)``; ``box``: ``b² / (3 dim)``; ``gaussian``:
-    ``(b / 2)²`` (the rare scaling onto the bound is neglected).
+    ``ball``: ``b² / (dim + 2)``; ``box``: ``b² / (3 dim)``; ``gaussian``
+    (entries ``N(0, s²)``, ``s = b / 2``, scaled onto the sphere of radius ``b``
+    when outside, i.e. ``|v|² = min(s² X, b²)`` with ``X ~ chi²_dim``):
+    ``s² (dim F_{dim+2}(4) + 4 (1 - F_dim(4))) / dim``, ``F_k`` the chi-square
+    distribution function, by ``E[X; X < c] = k F_{k+2}(c)``.
 
     Examples
     --------
     >>> from multihop.simulation import BallNoise, BoxNoise, GaussianNoise
     >>> entry_variance(BallNoise(1.0), 2), entry_variance(BoxNoise(3.0), 3)
     (0.25, 1.0)
-    >>> round(entry_variance(GaussianNoise(0.2), 5), 12)
-    0.01
+    >>> round(entry_variance(GaussianNoise(0.2), 1), 6)     # 0.01 without the scaling
+    0.008859
     """
     if model is None or dim == 0:
         return 0.0
@@ -72,7 +76,8 @@ def entry_variance(model: NoiseModel | None, dim: int) -> float:
         return b * b / (dim + 2)
     if isinstance(model, BoxNoise):
         return b * b / (3 * dim)
-    return (b / 2) ** 2
+    F = sps.gammainc   # chi-square cdf: F_k(x) = P(k / 2, x / 2)
+    return (b / 2) ** 2 * (dim * F(dim / 2 + 1, 2.0) + 4.0 * (1.0 - F(dim / 2, 2.0))) / dim
 
 
 @dataclass(frozen=True)

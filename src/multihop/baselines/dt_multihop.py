@@ -267,7 +267,7 @@ def run(pb: Problem) -> MethodRun:
             "radius": dt.radius, "target_radius": math.exp(-pb.scenario.design.rate
                                                            * pb.period)}
     if not dt.feasible:
-        return MethodRun(NAME, None, None, Traffic.periodic([], pb.period), False, dt.reason,
+        return MethodRun(NAME, None, None, Traffic(None, None, None), False, dt.reason,
                          diag)
     stable = dt.radius < 1
     return MethodRun(

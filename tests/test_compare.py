@@ -1,0 +1,219 @@
+"""``multihop.compare`` and ``multihop compare``: same seeds, same noise, honest numbers."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+from helpers import paper_scenario
+
+from multihop.cli import main
+from multihop.compare import (
+    compare,
+    compare_periods,
+    load_comparison,
+    parse_methods,
+    save_comparison,
+    summary,
+)
+from multihop.scenario import example_scenario, example_text
+from multihop.simulation import simulate
+
+X0 = [1.0, 0.5, -1.0, 0.5]
+NOISE = {"process": 0.0179, "measurement": 0.0179, "communication": 0.01, "kind": "gaussian"}
+KEYS = {"rmse", "rmse_normalised", "decay_rate", "ultimate_bound", "time_to_1_percent",
+        "disagreement", "messages_per_second", "floats_per_message", "bits_per_second",
+        "stable"}
+
+
+def _compare(sc, methods, runs=2, **over):
+    kw = {"duration": 2.0, "x0": X0, "hold_step": 0.001, **NOISE, **over}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return compare(sc, methods, runs=runs, **kw)
+
+
+@pytest.fixture(scope="module")
+def small():
+    return _compare(paper_scenario(), "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim",
+                    runs=3)
+
+
+def test_hybrid_numbers_are_simulates(small):
+    sc = paper_scenario()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        tr = simulate(sc, runs=3, duration=2.0, x0=X0, hold_step=0.001,
+                      sample_times=small["time"].values, record="samples", **NOISE)
+    t = tr.t
+    keep = np.r_[t[1:] != t[:-1], True]          # after the jump where a sample is a jump
+    norms = tr.error_norm[:, keep]
+    np.testing.assert_array_equal(small["error"].sel(estimator="hybrid").values, norms)
+    late = small["time"].values >= 1.0
+    rmse = np.mean(np.sqrt(np.mean(norms[:, late] ** 2, axis=1)))
+    assert small["rmse"].sel(estimator="hybrid").item() == rmse
+    assert small["run"].values.tolist() == [0, 1, 2]
+
+
+def test_every_method_sees_the_same_plant(small):
+    """Same x0, same process noise: the centralised errors differ only by the estimate."""
+    e = small["error"].values
+    assert np.all(np.isfinite(e))
+    assert e.shape == (6, 3, small.sizes["time"], 4)
+    # at t = 0 every distributed method has the same initial error |x0 - xhat0|
+    np.testing.assert_allclose(e[:, :, 0], np.linalg.norm(X0))
+
+
+def test_json_is_valid_and_complete(small):
+    table = summary(small)
+    text = json.dumps(table, allow_nan=False)
+    assert "Infinity" not in text
+    assert "NaN" not in text
+    methods = table["methods"]
+    assert list(methods) == ["hybrid", "kalman", "kalman-sampled", "dt-multihop", "kcf",
+                             "kim-shim"]
+    for row in methods.values():
+        assert KEYS <= set(row)
+        assert isinstance(row["stable"], bool)
+        assert row["stable"] or row["reason"]
+    assert methods["kalman"]["rmse_normalised"] == 1.0
+    assert methods["kalman"]["bits_per_second"] is None          # continuous: null, not inf
+    hyb = methods["hybrid"]
+    assert hyb["messages_per_second"] == pytest.approx(4 / 0.1)   # |E| / T
+    assert hyb["floats_per_message"] <= 4
+    assert hyb["bits_per_second"] == pytest.approx(40 * (2 * 64 + 28 * 8))
+    assert methods["kalman-sampled"]["disagreement"] == 0.0
+
+
+def test_netcdf_roundtrip(small, tmp_path):
+    path = save_comparison(small, tmp_path / "cmp.nc")
+    back = load_comparison(path)
+    np.testing.assert_array_equal(back["error"].values, small["error"].values)
+    assert summary(back) == summary(small)
+    (tmp_path / "bad.nc").write_bytes(b"")
+    import xarray as xr
+
+    xr.Dataset({"a": (("x",), [1.0])}).to_netcdf(tmp_path / "other.nc", engine="h5netcdf")
+    with pytest.raises(ValueError, match="not a multihop comparison"):
+        load_comparison(tmp_path / "other.nc")
+
+
+def test_bad_requests_name_the_field():
+    sc = paper_scenario()
+    with pytest.raises(ValueError, match="unknown method 'kalmann'"):
+        parse_methods("hybrid,kalmann")
+    with pytest.raises(ValueError, match="`window`"):
+        _compare(sc, "kalman", window=0.0)
+    with pytest.raises(ValueError, match="simulation.timing.loss"):
+        _compare(sc, "kalman", loss=0.1)
+
+
+def test_noise_free_scenario_gets_the_papers_noise():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = compare(example_scenario("paper"), "kalman", runs=1, duration=0.5)
+    assert "paper's noisy case" in ds.attrs["notes"]
+    assert ds["rmse"].item() > 0
+
+
+def test_infeasible_hybrid_is_reported_not_raised():
+    from helpers import PAPER_A, RING
+
+    from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+
+    ags = (Agent("1", [[1.0, 0, 0, 0]]),) + tuple(Agent(str(i), []) for i in (2, 3, 4))
+    sc = Scenario(Plant(PAPER_A), ags, Network(RING, 0.1), DesignSpec(1.0))   # x3, x4 unseen
+    ds = _compare(sc, "hybrid,kalman-sampled", runs=1, duration=0.5)
+    table = summary(ds)["methods"]
+    assert not table["hybrid"]["stable"]
+    assert "no hybrid design" in table["hybrid"]["reason"]
+    assert table["hybrid"]["rmse"] is None
+
+
+def test_period_sweep_marks_the_pathological_period():
+    from test_baselines import _shared_sensor
+
+    sw = compare_periods(_shared_sensor(1.0), [1.0, math.pi], "hybrid,dt-multihop", runs=1,
+                         x0=X0, duration=10.0, hold_step=0.01, min_periods=8, **NOISE)
+    stable = sw["stable"].sel(estimator="dt-multihop").values.tolist()
+    assert stable == [1, 0]
+    assert sw["stable"].sel(estimator="hybrid").values.tolist() == [1, 1]
+    assert np.all(sw["decay_rate"].sel(estimator="hybrid").values >= 1.0)
+
+
+# -- CLI -------------------------------------------------------------------------------------
+@pytest.fixture
+def paper_file(tmp_path):
+    path = tmp_path / "paper.toml"
+    path.write_text(example_text("paper"))
+    return path
+
+
+def test_cli_json_output_and_figures(capsys, paper_file, tmp_path):
+    out, figs = tmp_path / "cmp.nc", tmp_path / "figs"
+    code = main(["compare", str(paper_file), "--methods", "hybrid,kalman,dt-multihop",
+                 "--runs", "2", "-o", str(out), "--json", "--plot", str(figs), "--periods",
+                 "0.1,pi/8", "--period-runs", "1", "--set", "simulation.duration=1"])
+    stdout, err = capsys.readouterr()
+    assert code == 0, err
+    table = json.loads(stdout)
+    assert set(table["methods"]) == {"hybrid", "kalman", "dt-multihop"}
+    assert load_comparison(out).sizes["run"] == 2
+    assert sorted(p.name for p in figs.iterdir()) == [
+        "compare_envelopes.png", "compare_pareto.png", "compare_periods.png"]
+
+
+def test_cli_table_and_errors(capsys, paper_file, tmp_path):
+    code = main(["compare", str(paper_file), "--methods", "kalman,kcf", "--runs", "1",
+                 "--set", "simulation.duration=0.5"])
+    stdout, _ = capsys.readouterr()
+    assert code == 0
+    assert "kcf" in stdout
+    assert "bit/s" in stdout
+    for args, match in ((["--methods", "foo"], "unknown method 'foo'"),
+                        (["--set", "simulation.timing.jitter=0.01"], "simulation.timing.jitter"),
+                        (["--plot", str(tmp_path), "--periods", "0.1,x"], "--periods")):
+        code = main(["compare", str(paper_file), "--runs", "1", *args])
+        _, err = capsys.readouterr()
+        assert code == 2
+        assert match in err
+        assert "Traceback" not in err
+    (tmp_path / "exists.nc").write_text("")
+    code = main(["compare", str(paper_file), "-o", str(tmp_path / "exists.nc")])
+    _, err = capsys.readouterr()
+    assert code == 2
+    assert "--force" in err
+
+
+# -- Monte Carlo checks ----------------------------------------------------------------------
+@pytest.mark.slow
+def test_kalman_is_a_lower_bound_in_noisy_runs():
+    ds = _compare(paper_scenario(), "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim,"
+                  "kim-shim-predictive", runs=8, duration=10.0)
+    table = summary(ds)["methods"]
+    best = table["kalman"]["rmse"]
+    se = ds["error"].sel(estimator="kalman").values
+    late = ds["time"].values >= 5.0
+    per_run = np.sqrt(np.mean(se[:, late] ** 2, axis=1)).mean(axis=-1)
+    tol = 3 * per_run.std(ddof=1) / math.sqrt(per_run.size)     # Monte Carlo tolerance
+    for name, row in table.items():
+        if name != "kalman" and row["rmse"] is not None:
+            assert best <= row["rmse"] + tol, name
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_twenty_agent_ring():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ds = compare(example_scenario("ring20"), runs=2, duration=3.0)
+    table = summary(ds)["methods"]
+    assert ds.sizes["agent"] == 20
+    assert table["hybrid"]["messages_per_second"] == pytest.approx(
+        len(example_scenario("ring20").network.edges) / 0.1)
+    json.dumps(table, allow_nan=False)
+    assert all(np.isfinite(ds["error"].sel(estimator=m).values).all()
+               for m in ("hybrid", "kalman", "dt-multihop", "kcf"))
