@@ -8,8 +8,8 @@ import warnings
 import control
 import numpy as np
 import pytest
-from helpers import PAPER_A, RING, paper_scenario
 
+from helpers import PAPER_A, RING, paper_scenario
 from multihop import design
 from multihop.baselines import Traffic, build_problem, dt_multihop, hybrid, kalman, kcf, kim_shim
 from multihop.baselines._common import entry_variance, with_period
@@ -68,11 +68,11 @@ def test_noise_is_the_simulators():
 
 def test_unsupported_settings_are_named():
     sc = paper_scenario()
-    with pytest.raises(ValueError, match="simulation.timing.jitter"):
+    with pytest.raises(ValueError, match=r"simulation\.timing\.jitter"):
         _problem(sc, jitter=0.01)
     with pytest.raises(ValueError, match="random disturbances"):
         _problem(sc, process=lambda t: np.zeros(4))
-    with pytest.raises(ValueError, match="`runs`"):
+    with pytest.raises(ValueError, match=r"`runs`"):
         build_problem(sc, 0, {"duration": 1.0, "x0": X0})
 
 

@@ -8,8 +8,8 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers import paper_scenario
 
+from helpers import paper_scenario
 from multihop.cli import main
 from multihop.compare import (
     compare,
@@ -76,7 +76,7 @@ def test_json_is_valid_and_complete(small):
     assert list(methods) == ["hybrid", "kalman", "kalman-sampled", "dt-multihop", "kcf",
                              "kim-shim"]
     for row in methods.values():
-        assert KEYS <= set(row)
+        assert set(row) >= KEYS
         assert isinstance(row["stable"], bool)
         assert row["stable"] or row["reason"]
     assert methods["kalman"]["rmse_normalised"] == 1.0
@@ -105,9 +105,9 @@ def test_bad_requests_name_the_field():
     sc = paper_scenario()
     with pytest.raises(ValueError, match="unknown method 'kalmann'"):
         parse_methods("hybrid,kalmann")
-    with pytest.raises(ValueError, match="`window`"):
+    with pytest.raises(ValueError, match=r"`window`"):
         _compare(sc, "kalman", window=0.0)
-    with pytest.raises(ValueError, match="simulation.timing.loss"):
+    with pytest.raises(ValueError, match=r"simulation\.timing\.loss"):
         _compare(sc, "kalman", loss=0.1)
 
 
@@ -121,10 +121,9 @@ def test_noise_free_scenario_gets_the_papers_noise():
 
 def test_infeasible_hybrid_is_reported_not_raised():
     from helpers import PAPER_A, RING
-
     from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 
-    ags = (Agent("1", [[1.0, 0, 0, 0]]),) + tuple(Agent(str(i), []) for i in (2, 3, 4))
+    ags = (Agent("1", [[1.0, 0, 0, 0]]), *(Agent(str(i), []) for i in (2, 3, 4)))
     sc = Scenario(Plant(PAPER_A), ags, Network(RING, 0.1), DesignSpec(1.0))   # x3, x4 unseen
     ds = _compare(sc, "hybrid,kalman-sampled", runs=1, duration=0.5)
     table = summary(ds)["methods"]
