@@ -31,6 +31,7 @@ nav:
   - Notation: notation.md
   - Conventions: conventions.md
   - Consensus targets: consensus.md
+  - How multihop compares: compare.md
   - Theory notes: theory.md
   - CLI reference: cli.md                   # generated from the typer app
   - Python API: api.md

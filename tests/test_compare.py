@@ -216,3 +216,14 @@ def test_twenty_agent_ring():
     json.dumps(table, allow_nan=False)
     assert all(np.isfinite(ds["error"].sel(estimator=m).values).all()
                for m in ("hybrid", "kalman", "dt-multihop", "kcf"))
+
+
+def test_docs_page_examples():
+    """The ``>>>`` examples of docs/compare.md (pathological sampling at T = pi) run."""
+    import doctest
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parents[1] / "docs" / "compare.md"
+    res = doctest.testfile(str(page), module_relative=False, optionflags=doctest.ELLIPSIS)
+    assert res.attempted > 0
+    assert res.failed == 0

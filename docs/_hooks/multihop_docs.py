@@ -197,7 +197,40 @@ def on_files(files: Files, config: Any) -> Files:
         files.append(File.generated(config, "tutorial.md", content=notebook_page()))
     for name, data in figures().items():
         files.append(File.generated(config, f"figures/{name}", content=data))
+    for name, data in compare_figures().items():
+        files.append(File.generated(config, f"figures/{name}", content=data))
     return files
+
+
+def compare_figures() -> dict[str, bytes]:
+    """Figures of ``compare.md``: the paper example, seed 0 (see that page for the settings)."""
+    import math
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import multihop
+    from multihop.baselines.figures import plot_envelopes, plot_error_vs_period, plot_pareto
+    from multihop.compare import compare, compare_periods
+
+    methods = "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim,kim-shim-predictive"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the paper's radius: the pages say so
+        paper = multihop.example_scenario("paper")
+        ds = compare(paper, methods, runs=8)
+        sweep = compare_periods(paper, [0.1, 0.3, 1.0, math.pi / 2, 3.0, math.pi, 3.3],
+                                methods, runs=2, min_periods=20, hold_step=0.01)
+    out = {}
+    for name, fig in (("compare-envelopes.png", plot_envelopes(ds)),
+                      ("compare-pareto.png", plot_pareto(ds)),
+                      ("compare-periods.png",
+                       plot_error_vs_period(sweep, marks={"π": math.pi}))):
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        matplotlib.pyplot.close(fig)
+        out[name] = buf.getvalue()
+    return out
 
 
 # ---------------------------------------------------------------------------

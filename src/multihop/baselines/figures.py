@@ -88,11 +88,12 @@ def plot_envelopes(ds: Any, *, band: tuple[float, float] = (10.0, 90.0)) -> Any:
     return fig
 
 
-def plot_error_vs_period(sweep: Any) -> Any:
+def plot_error_vs_period(sweep: Any, *, marks: dict[str, float] | None = None) -> Any:
     """RMSE (top) and noise-free decay rate (bottom) against the exchange period.
 
     Unstable or infeasible points are marked with a cross on the upper edge of
-    the RMSE panel (their value, if any, is not shown).
+    the RMSE panel (their value, if any, is not shown). ``marks`` draws
+    labelled vertical lines, e.g. ``{"π": math.pi}`` for a pathological period.
     """
     import matplotlib.pyplot as plt
 
@@ -112,6 +113,11 @@ def plot_error_vs_period(sweep: Any) -> Any:
                     color=colour[name], ms=7, mew=1.5)
         r = np.where(ok, sweep["decay_rate"].values[:, k], np.nan)
         bx.plot(T, r, "o-", color=colour[name], ms=3.5, lw=1.0)
+    for label, x in (marks or {}).items():
+        for a in (ax, bx):
+            a.axvline(x, color="0.5", lw=0.7, ls=":")
+        ax.annotate(f"T = {label}", (x, 1.0), xycoords=("data", "axes fraction"),
+                    xytext=(3, -10), textcoords="offset points", fontsize=7)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_ylabel("RMSE (window)")
