@@ -15,6 +15,7 @@ The flat API::
 from __future__ import annotations
 
 from .certificate import Certificate, certify
+from .compare import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
 from .design import ConsensusGain, ObserverDesign, design, target_from_poles
 from .errordyn import ErrorDynamics, error_dynamics
@@ -54,6 +55,7 @@ __all__ = [
     "Trajectory",
     "best_rate",
     "certify",
+    "compare",
     "decompose",
     "design",
     "error_dynamics",

@@ -184,7 +184,8 @@ def run(pb: Problem, design: ObserverDesign, hold: str = "zoh") -> MethodRun:
         reasons.append(f"no coupling gain makes the continuous observer stable (best"
                        f" abscissa {ks.abscissa:.4g})")
     if ks.radius >= 1:
-        reasons.append(f"sample-and-hold emulation unstable: T = {pb.period:g} exceeds the"
+        what = "sample-and-hold" if hold == "zoh" else "model-based-hold"
+        reasons.append(f"{what} emulation unstable: T = {pb.period:g} exceeds the"
                        f" maximum period {ks.max_period:.4g} (monodromy radius"
                        f" {ks.radius:.4g})")
     diag = {"gamma": ks.gamma, "abscissa": ks.abscissa, "radius": ks.radius,
