@@ -67,7 +67,7 @@ def entry_variance(model: NoiseModel | None, dim: int) -> float:
     >>> entry_variance(BallNoise(1.0), 2), entry_variance(BoxNoise(3.0), 3)
     (0.25, 1.0)
     >>> round(entry_variance(GaussianNoise(0.2), 1), 6)     # 0.01 without the scaling
-    0.008859
+    0.009205
     """
     if model is None or dim == 0:
         return 0.0
@@ -77,7 +77,7 @@ def entry_variance(model: NoiseModel | None, dim: int) -> float:
     if isinstance(model, BoxNoise):
         return b * b / (3 * dim)
     F = sps.gammainc   # chi-square cdf: F_k(x) = P(k / 2, x / 2)
-    return (b / 2) ** 2 * (dim * F(dim / 2 + 1, 2.0) + 4.0 * (1.0 - F(dim / 2, 2.0))) / dim
+    return float((b / 2) ** 2 * (dim * F(dim / 2 + 1, 2.0) + 4.0 * (1.0 - F(dim / 2, 2.0))) / dim)
 
 
 @dataclass(frozen=True)
