@@ -24,9 +24,9 @@ from multihop.simulation import simulate
 
 X0 = [1.0, 0.5, -1.0, 0.5]
 NOISE = {"process": 0.0179, "measurement": 0.0179, "communication": 0.01, "kind": "gaussian"}
-KEYS = {"rmse", "rmse_normalised", "decay_rate", "ultimate_bound", "time_to_1_percent",
-        "disagreement", "messages_per_second", "floats_per_message", "bits_per_second",
-        "stable"}
+KEYS = {"rmse", "rmse_normalised", "rmse_noise", "decay_rate", "ultimate_bound",
+        "time_to_1_percent", "disagreement", "messages_per_second", "floats_per_message",
+        "bits_per_second", "stable"}
 
 
 def _compare(sc, methods, runs=2, **over):
@@ -86,6 +86,9 @@ def test_json_is_valid_and_complete(small):
     assert hyb["floats_per_message"] <= 4
     assert hyb["bits_per_second"] == pytest.approx(40 * (2 * 64 + 28 * 8))
     assert methods["kalman-sampled"]["disagreement"] == 0.0
+    # the noise-driven part: kalman's transient is over at once, the hybrid observer's is not
+    assert methods["kalman"]["rmse_noise"] == pytest.approx(methods["kalman"]["rmse"], rel=1e-3)
+    assert methods["hybrid"]["rmse_noise"] < methods["hybrid"]["rmse"]
 
 
 def test_netcdf_roundtrip(small, tmp_path):

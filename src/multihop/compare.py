@@ -14,6 +14,9 @@ Metrics (``window`` = the last ``window`` fraction of the run, default half)
 --------------------------------------------------------------------------
 * ``rmse``: per agent ``sqrt(mean_{t in window} |x - xhat_i|²)``, averaged
   over agents and runs; ``rmse_normalised``: divided by ``kalman``'s;
+  ``rmse_noise``: the same for ``e - e_nominal``, the part of the error due
+  to the disturbances (for a linear method, the error is the noise-free
+  error plus that part, so this is the RMSE without the initial transient);
 * ``decay_rate``: least-squares rate of the stacked error ``|col_i e_i|`` of the
   noise-free run (:func:`multihop.experiments.fit_decay`, late half above
   ``1e-10`` of the peak);
@@ -58,8 +61,9 @@ Array = NDArray[np.float64]
 COMPARE_FORMAT = "multihop-compare/1"
 
 #: per-method scalars of the dataset, in the order of the JSON
-METRICS = ("rmse", "rmse_normalised", "decay_rate", "ultimate_bound", "time_to_1_percent",
-           "disagreement", "messages_per_second", "floats_per_message", "bits_per_second")
+METRICS = ("rmse", "rmse_normalised", "rmse_noise", "decay_rate", "ultimate_bound",
+           "time_to_1_percent", "disagreement", "messages_per_second", "floats_per_message",
+           "bits_per_second")
 
 
 def parse_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
@@ -220,6 +224,8 @@ def _metrics(pb: Problem, mr: MethodRun, window: float, tol: float) -> dict[str,
     with np.errstate(over="ignore", invalid="ignore"):
         norms = np.linalg.norm(mr.error, axis=-1)                  # (runs, K, q)
         out["rmse"] = float(np.mean(np.sqrt(np.mean(norms[:, w] ** 2, axis=1))))
+        part = np.linalg.norm(mr.error[:, w] - mr.nominal_error[:, w], axis=-1)
+        out["rmse_noise"] = float(np.mean(np.sqrt(np.mean(part ** 2, axis=1))))
         out["ultimate_bound"] = float(np.max(norms[:, w]))
         out["disagreement"] = float(np.mean(_disagreement(mr.error[:, w])))
         nom = _stacked(mr.nominal_error[0])
