@@ -410,6 +410,10 @@ from .cli_runtime import register as _register_runtime  # noqa: E402 - needs `ap
 
 _register_runtime(app)
 
+from .cli_compare import register as _register_compare  # noqa: E402 - needs `app`
+
+_register_compare(app)
+
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (used by the console script and the tests)."""
