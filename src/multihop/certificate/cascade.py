@@ -87,21 +87,23 @@ def _block_norm(D: Array, zeta: float) -> tuple[Array, Array, float, float]:
     if rho >= zeta:
         raise CertificateError(f"a diagonal block has spectral radius {rho:.6g} >= exp(-rate T)"
                                f" = {zeta:.6g}: this rate cannot be certified")
-    eta = math.sqrt(max(rho, 1e-3 * zeta) * zeta)
-    try:
-        P = sla.solve_discrete_lyapunov((D / eta).T, I)
+    for eta in sorted({math.sqrt(max(rho, 1e-3 * zeta) * zeta), (rho + zeta) / 2,
+                       zeta * (1 - 1e-3) + rho * 1e-3}):
+        try:
+            P = sla.solve_discrete_lyapunov((D / eta).T, I)
+        except (np.linalg.LinAlgError, ValueError):
+            continue
         P = (P + P.T) / 2
         w, V = np.linalg.eigh(P)
-        if w[0] > 0 and np.all(np.isfinite(w)):
-            Ph = (V * np.sqrt(w)) @ V.T
-            Pmh = (V / np.sqrt(w)) @ V.T
-            c = float(spectral_norms(Ph @ D @ Pmh))
-            cond = math.sqrt(w[-1] / w[0])
-            score = cond / (1 - c / zeta) if c < zeta else math.inf
-            if score < score_id:
-                best = (Ph, Pmh, c, cond)
-    except (np.linalg.LinAlgError, ValueError):
-        pass
+        if not (w[0] > 0 and np.all(np.isfinite(w))):
+            continue
+        Ph = (V * np.sqrt(w)) @ V.T
+        Pmh = (V / np.sqrt(w)) @ V.T
+        c = float(spectral_norms(Ph @ D @ Pmh))
+        cond = math.sqrt(w[-1] / w[0])
+        score = cond / (1 - c / zeta) if c < zeta else math.inf
+        if score < score_id:
+            best, score_id = (Ph, Pmh, c, cond), score
     if not best[2] < zeta:
         raise CertificateError("no block norm contracts at this rate (numerically)")
     return best
@@ -174,9 +176,11 @@ def cascade_constants(
             Mblk[i, j] = Jij @ E_T[j]
     progress(0.05)
     Ph, Pmh, diag, cond = [], [], np.zeros(nb), np.zeros(nb)
+    Dlist: list[Array] = []
     for k, (r, i) in enumerate(order):
         o = offs[i]
         D = Mblk[i, i][o[r]:o[r + 1], o[r]:o[r + 1]]
+        Dlist.append(D)
         a, b, c, q = _block_norm(D, zeta)
         Ph.append(a)
         Pmh.append(b)
@@ -187,6 +191,7 @@ def cascade_constants(
     ent_r: list[int] = []
     ent_c: list[int] = []
     mats: list[Array] = []
+    raw: list[Array] = []
     for (i, j), Mij in Mblk.items():
         oi, oj = offs[i], offs[j]
         for r in range(dec.agents[i].hops + 2):
@@ -200,6 +205,7 @@ def cascade_constants(
                 if not np.any(sub):
                     continue
                 b = bid[j, s]
+                raw.append(sub)
                 Y = np.zeros((nmax, nmax))
                 Y[:sub.shape[0], :sub.shape[1]] = Ph[a] @ sub @ Pmh[b]
                 ent_r.append(a)
@@ -226,6 +232,7 @@ def cascade_constants(
     th_w, z = _tail_vector(Hw, lower=True)
     _, zt = _tail_vector(Hwt, lower=False)
     th_w = max(th_w, _)
+    # (a) the P-norm comparison system
     u, v = Mu.copy(), Psi_w.copy()
     kappa, periods = 0.0, 0
     zr, ztr = float(np.max(Psi_w * z)), float(np.max(Mu * zt))
@@ -239,6 +246,14 @@ def cascade_constants(
             break
         u, v = Hw @ u, Hwt @ v
         periods += 1
+    # (b) exact diagonal powers, Euclidean couplings; both are rigorous: keep the smaller
+    EN = spectral_norms(fg.E)                                # (grid+1, p): P = I flows
+    psi_e = (EN * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h)
+    kappa_conv, _ = _kappa_convolution(
+        Dlist, raw, np.array(ent_r, dtype=np.int64), np.array(ent_c, dtype=np.int64),
+        psi_e[agent], Psi_w, Mu, Hw, z, zt, math.exp(rate * T),
+        max(periods, 2 * (dec.max_hop + 2)) + 8, 4 * max(periods, 64))
+    kappa = min(kappa, kappa_conv)
     kappa *= 1 + 1e-9
     progress(0.45)
     # --- gamma_D ---
@@ -384,3 +399,72 @@ def _input_norms_am(rows: list[NDArray[np.int64]], Ph: list[Array], Y: sp.csr_ar
 def _order_of(rows: list[NDArray[np.int64]], n: int) -> list[tuple[int, int]]:
     """``(first row, agent)`` of each block (only the agent is used)."""
     return [(int(r[0]), int(r[0]) // n) for r in rows]
+
+
+def _powers_by_size(mats: list[Array], left: list[Array] | None, L: int) -> Array:
+    """``|D_a^i X_a|`` for ``i = 0..L`` (``X_a = I`` if ``left`` is None), grouped by shape."""
+    out = np.zeros((L + 1, len(mats)))
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for k, D in enumerate(mats):
+        key = (D.shape[0],) if left is None else (D.shape[0], left[k].shape[1])
+        groups.setdefault(key, []).append(k)
+    for key, idx in groups.items():
+        Ds = np.stack([mats[k] for k in idx])
+        Y = np.broadcast_to(np.eye(key[0]), Ds.shape).copy() if left is None else \
+            np.stack([left[k] for k in idx])
+        for i in range(L + 1):
+            out[i, idx] = spectral_norms(Y)
+            Y = np.matmul(Ds, Y)
+    return out
+
+
+def _kappa_convolution(D: list[Array], coup: list[Array], cr: NDArray[np.int64],
+                       cc: NDArray[np.int64], psi: Array, psi_P: Array, Mu: Array,
+                       Hw: sp.csr_array, z: Array, zt: Array, growth: float, horizon: int,
+                       max_periods: int) -> tuple[float, int]:
+    """``kappa`` from the exact-diagonal convolution comparison, with a P-norm tail.
+
+    With Euclidean block norms ``b_a(k) = |x_a(kT^+)|``,
+    ``b_a(k) <= g_a(k) u_a + sum_{j<k} sum_b K_ab(k-1-j) b_b(j)`` where
+    ``g_a(i) = |D_a^i|`` and ``K_ab(i) = |D_a^i M_ab|`` (exact powers of the
+    small diagonal blocks: no Lyapunov conversion loss), all weighted by
+    ``e^{rate T}`` per period. ``b(k) <= B(k) u`` with ``B(k) >= 0``; Schur's
+    test needs the row sums ``B(k) 1`` (this recursion with ``u = 1``) and the
+    column sums ``B(k)^T psi`` (the transposed recursion ``y``, then
+    ``B(k)^T psi = sum_i g(k - i) y(i)``: convolutions transpose with their
+    order reversed). Beyond ``horizon`` the P-norm comparison ``H_w`` takes
+    over from the bound at ``horizon`` (tail vectors ``z``, ``zt``); the
+    horizon doubles until that tail is below the sup found.
+    """
+    nb = len(D)
+    while True:
+        L = horizon
+        g = _powers_by_size(D, None, L) * (growth ** np.arange(L + 1))[:, None]
+        Kc = _powers_by_size([D[a] for a in cr], coup, L) if len(cr) else np.zeros((L + 1, 0))
+        Kc = Kc * (growth ** np.arange(1, L + 2))[:, None]
+        mats = [sp.csr_array((Kc[i], (cr, cc)), shape=(nb, nb)) for i in range(L)]
+        matsT = [m.T.tocsr() for m in mats]
+        v = np.zeros((L + 1, nb))
+        y = np.zeros((L + 1, nb))
+        yt = np.zeros((L + 1, nb))
+        best = 0.0
+        w_tail = Mu * zt
+        for k in range(L + 1):
+            acc_v = g[k].copy()
+            acc_y = psi.copy() if k == 0 else np.zeros(nb)
+            acc_t = w_tail.copy() if k == 0 else np.zeros(nb)
+            for i in range(k):
+                acc_v += mats[i] @ v[k - 1 - i]
+                acc_y += matsT[i] @ y[k - 1 - i]
+                acc_t += matsT[i] @ yt[k - 1 - i]
+            v[k], y[k], yt[k] = acc_v, acc_y, acc_t
+            col = (g[k::-1] * y[:k + 1]).sum(axis=0)        # B(k)^T psi
+            best = max(best, math.sqrt(float(np.max(psi * v[k])) * float(np.max(col))))
+        # tail from k = L on, in the P-norms of the cascade
+        colL = (g[L::-1] * yt[:L + 1]).sum(axis=0)         # B(L)^T (Mu zt)
+        R = float(np.max(psi_P * z)) * float(np.max(Mu * v[L] / z))
+        C = float(np.max(colL)) * float(np.max(psi_P / zt))
+        tail = math.sqrt(R * C)
+        if tail <= best or 2 * horizon > max_periods:
+            return max(best, tail), L
+        horizon *= 2

@@ -92,7 +92,7 @@ def direct_constants(
     T = ed.design.period
     p = ed.p
     if grid is None:
-        grid = 32 if ne <= 500 else 16
+        grid = 32 if ne <= 64 else 16
     fg = flow_grid(ed, grid)
     perm = fg.perm
     s, phi, h = fg.s, fg.phi, fg.h
@@ -115,7 +115,7 @@ def direct_constants(
         return np.asarray(J @ Y)
 
     weight = np.exp(rate * s)
-    small = ne <= 256  # batched exact norms at every grid point are cheap
+    small = ne <= 64  # batched exact norms at every grid point are cheap
     blk_w = blkE * weight[:, None]              # e^{r s_j} |E_{i, s_j}|
     # --- kappa over scaled powers X = N^k ---
     growth = math.exp(rate * T)
@@ -164,8 +164,16 @@ def direct_constants(
         Z = Z0
         terms = 0
         while True:
-            vals = left(Z) if terms < exact_terms else \
-                np.sqrt(((blkE * row_block_norms(Z, p)[None]) ** 2).sum(axis=1))
+            nz = min(cheap_norm(Z), norm(Z)) if terms >= exact_terms else math.inf
+            ub = np.minimum(np.sqrt(((blkE * row_block_norms(Z, p)[None]) ** 2).sum(axis=1)),
+                            blkE.max(axis=1) * nz)
+            # exact norms only where the term still matters (> 0.1 % of the sum so far)
+            need = np.flatnonzero(ub > 1e-3 * acc) if terms else np.arange(acc.size)
+            vals = ub
+            if need.size:
+                vals = ub.copy()
+                vals[need] = np.minimum(ub[need], spectral_norms(
+                    np.stack([fg.apply_one(int(j), Z) for j in need])))
             acc += vals
             terms += 1
             Z = step(Z)
@@ -175,7 +183,7 @@ def direct_constants(
             if terms % 16 == 0:
                 progress(0.35 + 0.3 * min(1.0, terms / 400))
 
-    exact_terms = max_periods if small else 4 * (ed.design.decomposition.max_hop + 2) + 8
+    exact_terms = max_periods if small else 2 * (ed.design.decomposition.max_hop + 2) + 8
     # --- gamma_D ---
     gamma_d, periods_w = 0.0, 0
     if S.size:
@@ -215,11 +223,9 @@ def direct_constants(
                 lf = spectral_norms(fgc.apply_stack(Z))            # (gs+1, nu)
                 rt = spectral_norms(fgc.apply_stack(Z + hu * Zp))
                 acc += (hu / 2) * (lf + rt).sum(axis=1)
-            else:  # small late terms: cheap row-block bound of E_s (M^k J E_u R), per cell
-                cells = [np.sqrt(((blkEc * row_block_norms(Z[i], p)[None]) ** 2).sum(axis=1))
-                         + hu * np.sqrt(((blkEc * row_block_norms(Zp[i], p)[None]) ** 2)
-                                        .sum(axis=1)) for i in range(nu)]
-                acc += hu * np.sum(cells, axis=0)
+            else:  # small late terms: |E_s| (|Z_i| + hu |Z'_i|) per cell
+                zn = spectral_norms(Z) + hu * spectral_norms(Zp)          # (nu,)
+                acc += hu * blkEc.max(axis=1) * float(zn.sum())
             rem += nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * norm(Y)
             periods_d += 1
             Z = M_times(Z)
