@@ -308,3 +308,13 @@ def test_unknown_method_and_bad_budget():
         certify(paper_design(), method="nope")
     with pytest.raises(CertificateError, match="budget"):
         certify(paper_design(), budget=0)
+
+
+@settings(max_examples=15, deadline=None, derandomize=True)
+@given(sc=scenarios(max_agents=5))
+def test_radius_from_design_equals_the_monodromy_radius(sc):
+    from multihop.certificate.rate import design_radius
+
+    obs = design_or_none(sc)
+    assume(obs is not None)
+    assert design_radius(obs) == pytest.approx(error_dynamics(obs).eta, rel=1e-9, abs=1e-12)

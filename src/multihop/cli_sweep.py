@@ -16,7 +16,7 @@ from typing import Annotated, Any
 
 import typer
 
-from .exceptions import InvalidInputError
+from .exceptions import InvalidInputError, MultihopError
 
 __all__ = ["register", "sweep_cmd", "sweep_plot_cmd"]
 
@@ -77,11 +77,14 @@ def sweep_cmd(
                                      chunk_runs=chunk_runs, overrides=sets or [],
                                      window=window, tolerance=tolerance, seeds=seeds)
         defn.check_memory(max_memory)
-        bad = Counter(p.status for p in defn.plans())
+        plans = defn.plans()
+        bad = Counter(p.status for p in plans)
         shape = " x ".join(f"{p.name} {len(p.values)}" for p in defn.parameters)
+        ncert, cost = _certificate_cost(defn, plans)
         typer.echo(f"{defn.points} points ({shape}) x {defn.runs} runs:"
                    f" {bad['ok']} valid, {defn.points - bad['ok']} invalid;"
-                   f" {bad['ok'] * (1 + len(defn.chunks()))} tasks; results about"
+                   f" {ncert + bad['ok'] * len(defn.chunks())} tasks ({ncert} distinct"
+                   f" certificates, about {cost:.2g} s of certificate work); results about"
                    f" {format_bytes(defn.estimate_bytes())}")
         return
     if output is None:
@@ -97,6 +100,26 @@ def sweep_cmd(
         raise SweepError(f"interrupted: the finished tasks are kept in {output}.parts; run the"
                          " same command with --resume to finish the sweep") from None
     _summary(ds, output, time.perf_counter() - start)
+
+
+def _certificate_cost(defn: Any, plans: Any) -> tuple[int, float]:
+    """Distinct certificates of a sweep and their estimated cost (one design is built)."""
+    from .certificate import estimate_seconds
+    from .design import design
+    from .errordyn import error_dynamics
+    from .sweeps.results import certificate_owners
+    from .sweeps.tasks import _scenario
+
+    owners = certificate_owners(plans)
+    reps = [p for p in plans if p.status == "ok" and owners[p.index] == p.index]
+    if not reps:
+        return 0, 0.0
+    try:
+        ed = error_dynamics(design(_scenario(defn.scenario, reps[0].assignments, defn.source)))
+        each = min(estimate_seconds(ed, "direct"), estimate_seconds(ed, "cascade"))
+    except MultihopError:
+        each = float("nan")
+    return len(reps), each * len(reps)
 
 
 def _summary(ds: Any, output: Path, seconds: float) -> None:

@@ -258,7 +258,7 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
 
 def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
                    dynamics: ErrorDynamics | None = None) -> float:
-    """The rate every rung certifies for this design (no constants; cheap at any size).
+    """The rate every rung certifies for this design (no constants; ``O(p)``, no matrices).
 
     Examples
     --------
@@ -269,6 +269,5 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
     ...     round(certified_rate(design(example_scenario("paper"))), 4)
     0.9005
     """
-    ed = error_dynamics(design) if dynamics is None else dynamics
-    eta_used, _ = choose_rate(ed, design.rate, slack)
+    eta_used, _ = choose_rate(design if dynamics is None else dynamics, design.rate, slack)
     return -math.log(eta_used) / design.period

@@ -18,10 +18,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from ..design import ObserverDesign
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 
-__all__ = ["DEFAULT_SLACK", "choose_rate"]
+__all__ = ["DEFAULT_SLACK", "choose_rate", "design_radius"]
 
 #: relative margin above a spectral radius that reaches the requested rate
 DEFAULT_SLACK = 1e-2
@@ -29,8 +32,24 @@ DEFAULT_SLACK = 1e-2
 RADIUS_RTOL = 1e-9
 
 
-def choose_rate(ed: ErrorDynamics, alpha: float, slack: float = DEFAULT_SLACK,
-                ) -> tuple[float, list[str]]:
+def design_radius(design: ObserverDesign) -> float:
+    """Spectral radius of the monodromy from the design's diagnostics alone (``O(p)``).
+
+    The monodromy is block triangular with diagonal blocks ``expm(Abar_{i,0} T)``,
+    the consensus matrices ``Abar_{i,r}`` and ``expm(W_{i,l_i+1}^T A W_{i,l_i+1} T)``,
+    whose radii the design and the decomposition already hold; this equals
+    :attr:`multihop.ErrorDynamics.eta` without assembling any matrix.
+    """
+    T = design.period
+    cands = [math.exp(a * T) for a in design.local_abscissa if np.isfinite(a)]
+    cands += [r for row in design.consensus_radius for r in row]
+    cands += [math.exp(max(z.real for z in ag.unobservable_eigenvalues) * T)
+              for ag in design.decomposition.agents if len(ag.unobservable_eigenvalues)]
+    return max(cands, default=0.0)
+
+
+def choose_rate(ed: ErrorDynamics | ObserverDesign, alpha: float,
+                slack: float = DEFAULT_SLACK) -> tuple[float, list[str]]:
     """``eta_used`` and the remarks explaining it (empty when the requested rate holds).
 
     Examples
@@ -46,9 +65,11 @@ def choose_rate(ed: ErrorDynamics, alpha: float, slack: float = DEFAULT_SLACK,
     """
     if not slack > 0:
         raise CertificateError(f"`slack` must be > 0; got {slack}")
-    T = ed.design.period
+    if isinstance(ed, ErrorDynamics):
+        T, rho = ed.design.period, ed.eta
+    else:
+        T, rho = ed.period, design_radius(ed)
     target = math.exp(-alpha * T)
-    rho = ed.eta
     if not math.isfinite(rho) or rho >= 1:
         raise CertificateError(
             f"the error dynamics are not stable (spectral radius {rho:.6g} of the monodromy"

@@ -41,7 +41,14 @@ from numpy.typing import NDArray
 from ..exceptions import InvalidInputError, MultihopError
 from ..model import Scenario
 from .definition import SweepDefinition, grid_for
-from .results import assemble, certify_name, check_output, chunk_name, save_sweep
+from .results import (
+    assemble,
+    certificate_owners,
+    certify_name,
+    check_output,
+    chunk_name,
+    save_sweep,
+)
 from .tasks import certify_point, simulate_chunk
 
 __all__ = ["PARTS_FORMAT", "FolderStore", "MemoryStore", "SweepError", "sweep"]
@@ -188,10 +195,12 @@ def _tasks(defn: SweepDefinition, plans: Sequence[Any], grid: NDArray[np.float64
            ) -> list[Task]:
     base, src = defn.scenario, defn.source
     certs, sims = [], []
+    owners = certificate_owners(plans)
     for p in plans:
         if p.status != "ok":
             continue
-        certs.append(Task(certify_name(p.index), certify_point, (base, p.assignments, src)))
+        if owners[p.index] == p.index:  # one certificate per distinct design
+            certs.append(Task(certify_name(p.index), certify_point, (base, p.assignments, src)))
         for c, a, b in defn.chunks():
             sims.append(Task(chunk_name(p.index, c), simulate_chunk,
                              (base, p.assignments, src, p.seed + a, b - a, grid, defn.window,

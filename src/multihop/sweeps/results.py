@@ -77,6 +77,22 @@ class PartStore(Protocol):
     def get(self, name: str) -> dict[str, NDArray[Any]]: ...
 
 
+def certificate_owners(plans: Any) -> dict[int, int]:
+    """Point index -> the point whose certificate it reuses.
+
+    A certificate depends on the design only, i.e. on everything but the
+    ``simulation.*`` settings: points that differ only there share one.
+    """
+    first: dict[tuple[str, ...], int] = {}
+    out: dict[int, int] = {}
+    for p in plans:
+        if p.status != "ok":
+            continue
+        key = tuple(sorted(a for a in p.assignments if not a.startswith("simulation.")))
+        out[p.index] = first.setdefault(key, p.index)
+    return out
+
+
 def certify_name(index: int) -> str:
     """Part name of the certificate task of point ``index``."""
     return f"certify-{index:06d}"
@@ -129,9 +145,10 @@ def assemble(defn: SweepDefinition, plans: Sequence[PointPlan], grid: NDArray[np
     runs = {k: np.full((*P, R), math.nan) for k in RUN_FIELDS}
     point = {k: np.full(P, math.nan) for k in (*POINT_FIELDS, "duration")}
     texts = {k: np.full(P, "", dtype=object) for k in ("status", "reason", "notes")}
+    owners = certificate_owners(plans)
     for plan in plans:
         at = np.unravel_index(plan.index, P)
-        cert = store.get(certify_name(plan.index)) if plan.status == "ok" else None
+        cert = store.get(certify_name(owners[plan.index])) if plan.status == "ok" else None
         chunks = [(a, b, store.get(chunk_name(plan.index, c))) for c, a, b in defn.chunks()] \
             if plan.status == "ok" else []
         status, reason = _merge(plan, cert, chunks)
