@@ -29,8 +29,8 @@ def test_example_prints_a_loadable_scenario(capsys, tmp_path):
     assert code == 0
     f = tmp_path / "s.toml"
     f.write_text(out)
-    with pytest.warns(UserWarning, match="defective"):
-        sc = load_scenario(f)
+    sc = load_scenario(f)  # the template uses the recommended default: no warning
+    assert sc.design.consensus == "graded"
     assert sc.names == ("1", "2", "3", "4")
     code, out, _ = run(capsys, "example", "--list")
     assert "paper" in out.split()
@@ -73,8 +73,7 @@ def test_design_writes_file_and_certify_reads_it(capsys, paper_file, tmp_path):
     code, out2, _ = run(capsys, "certify", str(paper_file), "--json")
     assert json.loads(out2)["kappa"] == pytest.approx(cert["kappa"], rel=1e-9)
     # the design read back is the same observer
-    with pytest.warns(UserWarning, match="defective"):
-        sc = load_scenario(paper_file)
+    sc = load_scenario(paper_file)
     obs = load_design(out_file, sc)
     assert obs.meets_property1
 
@@ -83,6 +82,9 @@ def test_certify_table(capsys, paper_file):
     code, out, err = run(capsys, "certify", str(paper_file))
     assert code == 0
     assert "certified rate" in out
+    assert "warning" not in err  # the template's default targets certify the requested rate
+    code, out, err = run(capsys, "certify", str(paper_file), "--set", "design.consensus=paper")
+    assert code == 0
     assert "below the requested" in err  # the warning about the paper's radius
 
 

@@ -70,8 +70,10 @@ def edit(old: str, new: str, text: str = PLAIN) -> str:
 
 
 def test_paper_example_values() -> None:
+    s = example_scenario("paper")  # the template: the recommended default, no warning
+    assert s.design == DesignSpec(1.0, -5.0, math.exp(-0.2), consensus="graded")
     with pytest.warns(UserWarning, match="paper's choice"):
-        s = example_scenario("paper")
+        s = example_scenario("paper", overrides=["design.consensus=paper"])
     A = np.array([[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]], dtype=float)
     np.testing.assert_array_equal(s.plant.A, A)
     assert s.names == ("1", "2", "3", "4")
@@ -207,9 +209,9 @@ ERRORS = [
     ("rate = 1.0", "rate = -1.0", "design.rate", r"`design.rate` must be > 0"),
     ("local_abscissa = -5.0", "local_abscissa = -0.5", "design.local_abscissa",
      r"`design.local_abscissa` = -0.5 must be <= -rate = -1.0"),
-    ("consensus = \"paper\"", "consensus = \"paper\"\nconsensus_radius = 0.95",
+    ("local_abscissa = -5.0\n", "local_abscissa = -5.0\nconsensus_radius = 0.95\n",
      "design.consensus_radius", r"must lie in \[0, exp\(-rate\*period\)\]"),
-    ("consensus = \"paper\"", "consensus = \"paper\"\nconsensus_radius = -0.1",
+    ("local_abscissa = -5.0\n", "local_abscissa = -5.0\nconsensus_radius = -0.1\n",
      "design.consensus_radius", r"`design.consensus_radius` = -0.1 must be >= 0"),
     ("duration = 10.0", "", "simulation.duration",
      r"`simulation.duration` is required but missing: add `duration = \.\.\.` \(a number\)"),
@@ -274,7 +276,7 @@ def test_missing_section() -> None:
     # without its header, [design]'s keys land in [network]: the unknown key is reported first
     with pytest.raises(InvalidInputError, match=r"^f.toml: unknown key `network.rate`; allowed"
                                                 r" keys at `network`: period, edges\. .*"
-                                                r"\(and 3 more problems\)") as info:
+                                                r"\(and 2 more problems\)") as info:
         parse_scenario(edit("[design]\n", ""), "f.toml")
     assert info.value.field == "network.rate"
     with pytest.raises(InvalidInputError, match=r"`design` is required but missing: add a"

@@ -552,19 +552,26 @@ def example_text(name: str = "paper") -> str:
     return _examples_dir().joinpath(f"{name}.toml").read_text(encoding="utf-8")
 
 
-def example_scenario(name: str = "paper") -> Scenario:
+def example_scenario(name: str = "paper", overrides: Sequence[str] = ()) -> Scenario:
     """A packaged example scenario, validated.
 
-    The paper example uses the paper's ``consensus_radius = exp(-rate*period)``
-    and therefore emits the :class:`~multihop.model.Scenario` warning about it.
+    The packaged ``paper`` example uses the recommended default consensus
+    targets (``"graded"``); the paper's own setting is one override away,
+    ``overrides=["design.consensus=paper"]`` (what ``multihop reproduce paper``
+    uses, :data:`multihop.experiments.paper.PAPER_OVERRIDES`).
+
+    Parameters
+    ----------
+    name : str
+        A name of :func:`list_examples`.
+    overrides : sequence of str
+        ``"dotted.path=value"`` assignments (:func:`apply_overrides`).
 
     Examples
     --------
-    >>> import warnings
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     s = example_scenario("paper")
-    >>> s.p, s.n, s.network.period
-    (4, 4, 0.1)
+    >>> s = example_scenario("paper")
+    >>> s.p, s.n, s.network.period, s.design.consensus
+    (4, 4, 0.1, 'graded')
     """
-    return parse_scenario(example_text(name), source=f"examples/{name}.toml")
+    return parse_scenario(example_text(name), source=f"examples/{name}.toml",
+                          overrides=overrides)

@@ -84,6 +84,7 @@ __all__ = [
     "FINAL_WINDOW",
     "JITTER",
     "OUTPUTS",
+    "PAPER_OVERRIDES",
     "SUMMARY_FORMAT",
     "W_INF",
     "CaseResult",
@@ -98,6 +99,9 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
+#: the paper's Section V sets every consensus radius to exp(-alpha T) (``consensus = "paper"``);
+#: the packaged template uses the recommended default ("graded"), so the reproduction says so
+PAPER_OVERRIDES = ("design.consensus=paper",)
 #: simulated time of every case (s), quick mode included: the runs cost well under a second,
 #: and a shorter run would leave the nominal error still above the noise case's floor
 DURATION = 10.0
@@ -180,7 +184,7 @@ def paper_cases(scenario: Scenario) -> tuple[PaperCase, ...]:
     >>> import warnings
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
-    ...     cases = paper_cases(example_scenario("paper"))
+    ...     cases = paper_cases(example_scenario("paper", overrides=PAPER_OVERRIDES))
     >>> [c.name for c in cases]
     ['nominal', 'jitter', 'delay', 'noise']
     >>> o = cases[3].overrides              # p_s = 4 sensors, E = 4 edges
@@ -443,7 +447,7 @@ def _compute(quick: bool) -> PaperResult:
     notes: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        sc = example_scenario("paper")
+        sc = example_scenario("paper", overrides=PAPER_OVERRIDES)
         if sc.simulation is None:  # pragma: no cover - the packaged example has one
             raise InvalidInputError("the packaged paper example lost its [simulation] section",
                                     "simulation")
