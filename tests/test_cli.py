@@ -45,7 +45,7 @@ def test_analyze_table_and_json(capsys, paper_file):
     rep = json.loads(out)
     assert [a["hops"] for a in rep["agents"]] == [1, 2, 1, 2]
     assert rep["agents"][1]["dims"] == [2, 0, 2, 0]
-    assert rep["best_rate"] == "inf"
+    assert rep["best_rate"] is None  # JSON has no infinity: null (unbounded)
 
 
 def test_design_writes_file_and_certify_reads_it(capsys, paper_file, tmp_path):
@@ -94,7 +94,8 @@ def test_certify_table(capsys, paper_file):
         (("analyze", "missing.toml"), "missing.toml: no such file"),
         (("analyze", "{paper}", "--set", "design.rate=0"), "design.rate"),
         (("analyze", "{paper}", "--set", "design.nope=1"), "nope"),
-        (("analyze", "{paper}", "--set", "network.edges=[]"), r"agent '1'.*not faster"),
+        (("analyze", "{paper}", "--set", "network.edges=[]"),
+         r"agents '1', '2' cannot see the mode 0±2j, which the sensor of agents '3', '4' see"),
         (("certify", "{paper}", "--design", "{garbage}"), "invalid JSON"),
         (("certify", "{paper}", "--method", "magic"), "unknown certificate method"),
         (("example", "nothing"), "unknown example 'nothing'"),

@@ -6,7 +6,6 @@ import re
 
 import pytest
 
-import multihop.cli as cli
 from multihop.cli import main
 from multihop.scenario import example_text
 
@@ -69,7 +68,7 @@ CASES = [
     ("--set unknown path", PAPER, ("--set", "simulation.timing.lag=1"),
      r"simulation\.timing\.lag"),
     ("not detectable", PAPER, ("--set", 'network.edges=[["1","2"],["2","3"],["3","4"]]'),
-     r"not collectively alpha-detectable.*agent '1'.*agent '2'"),
+     r"not collectively alpha-detectable.*agents '1', '2' cannot see"),
 ]
 
 
@@ -121,7 +120,7 @@ def test_internal_error_exit_1_traceback_only_with_debug(tmp_path, capsys, monke
     def boom(*args, **kwargs):
         raise RuntimeError("simulated bug")
 
-    monkeypatch.setattr(cli, "decompose", boom)
+    monkeypatch.setattr("multihop.decomposition.decompose", boom)  # the CLI imports it lazily
     assert main(["analyze", str(f)]) == 1
     err = capsys.readouterr().err
     assert "internal error" in err

@@ -40,10 +40,16 @@ def test_unknown_agent_lookup():
 
 
 def test_not_detectable_names_agents_and_modes():
-    # a path 1 -> 2 -> 3 -> 4: agents 1 and 2 never see the second oscillator
-    with pytest.raises(NotDetectableError, match=r"agent '1'.*0\+2j.*agent '2'") as info:
+    # a path 1 -> 2 -> 3 -> 4: agents 1 and 2 never see the second oscillator; the
+    # sensors of 3 and 4 see it, so an edge helps; the modes are named once, not per agent
+    with pytest.raises(NotDetectableError, match=r"agents '1', '2' cannot see the mode 0±2j,"
+                       r" which the sensor of agents '3', '4' see: add an edge") as info:
         decompose(paper(edges=(("1", "2"), ("2", "3"), ("3", "4"))))
+    assert str(info.value).count("0±2j") == 1
     assert set(info.value.failing) == {"1", "2"}
+    (mode,) = info.value.modes
+    assert (mode.remedy, mode.sensed_by, mode.missing) == ("edge", ("3", "4"), ("1", "2"))
+    assert [a.detectable for a in info.value.agents] == [False, False, True, True]
     assert isinstance(info.value, ValueError)
     assert "No positive rate" in str(info.value)
 
@@ -62,7 +68,8 @@ def test_not_detectable_reports_best_rate():
 def test_mode_exactly_at_minus_rate_fails():
     A = np.diag([-1.0, 0.0])
     sc = Scenario(Plant(A), (Agent("a", [[0.0, 1.0]]),), Network((), 0.1), DesignSpec(1.0))
-    with pytest.raises(NotDetectableError, match=r"agent 'a'.*-1 \(not faster than -rate = -1\)"):
+    with pytest.raises(NotDetectableError, match=r"not faster than -rate = -1\): no agent's"
+                       r" sensor sees the mode -1, so no edge can help \(agent 'a' misses it\)"):
         decompose(sc)
     assert decompose(sc, rate=0.999).hops == (0,)
 

@@ -11,15 +11,50 @@ from .certificate import Certificate
 from .decomposition import Decomposition
 from .design import ObserverDesign
 
-__all__ = ["certificate_report", "decomposition_report", "design_report", "fmt_eigs"]
+__all__ = ["certificate_report", "decomposition_report", "design_report", "dumps_json",
+           "fmt_eigs", "json_safe"]
 
 
-def _num(x: float) -> float | str | None:
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    if math.isnan(x):
-        return None
-    return float(x)
+def _num(x: float) -> float | None:
+    """A finite float, or ``None`` (JSON ``null``) for an infinite or undefined value."""
+    return float(x) if math.isfinite(x) else None
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with numpy scalars and arrays made plain, and non-finite floats made ``None``.
+
+    JSON has no infinity: ``null`` stands for an unbounded value (a best rate
+    or margin of ``inf``) as well as an undefined one.
+
+    Examples
+    --------
+    >>> json_safe({"a": float("inf"), "b": [np.float64(1.5), np.int64(2)], "c": (1,)})
+    {'a': None, 'b': [1.5, 2], 'c': [1]}
+    """
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        return json_safe(obj.item())
+    if isinstance(obj, float):
+        return _num(obj)
+    return obj
+
+
+def dumps_json(obj: Any) -> str:
+    """Strict JSON text of ``obj`` (:func:`json_safe`; never ``Infinity`` or ``NaN``).
+
+    Examples
+    --------
+    >>> dumps_json({"best_rate": float("inf")})
+    '{\\n "best_rate": null\\n}'
+    """
+    import json
+
+    return json.dumps(json_safe(obj), indent=1, allow_nan=False, ensure_ascii=False)
 
 
 def fmt_eigs(eigs: Any) -> str:

@@ -1,33 +1,29 @@
 """The ``multihop`` command line (typer). Thin: parsing, printing, exit codes.
 
 Exit status: 0 on success; 2 for invalid input or an infeasible request (one
-line on stderr, no traceback); 1 for an internal error (traceback only with
-``--debug``).
+line on stderr, no traceback); 130 when interrupted (Ctrl-C, one line); 1 for
+an internal error (traceback only with ``--debug``). ``--json`` on every
+command that computes something prints strict JSON on stdout (``null`` for an
+infinite value). The computing modules are imported inside the commands, so
+``multihop --help`` and a mistyped command answer without loading them.
 """
 
 from __future__ import annotations
 
-import json
 import sys
 import traceback
 import warnings
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
 import typer
-from rich.console import Console
-from rich.table import Table
 
-from ._report import certificate_report, decomposition_report, design_report, fmt_eigs
-from .certificate import certify as make_certificate
-from .decomposition import decompose
-from .design import design as make_design
-from .exceptions import InvalidInputError, MultihopError
-from .io import load_design, save_design
-from .model import Scenario
-from .scenario import example_text, list_examples, load_scenario
-from .simulation import simulate as run_simulation
+from .exceptions import Interrupted, InvalidInputError, MultihopError
+
+if TYPE_CHECKING:  # pragma: no cover - typing only; imported lazily where used
+    from rich.console import Console
+
+    from .model import Scenario
 
 try:  # typer >= 0.2x vendors click
     from typer._click import exceptions as _click_exc
@@ -40,11 +36,45 @@ app = typer.Typer(
     name="multihop",
     help="Design, certify and simulate distributed hybrid observers (multi-hop decomposition).",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
 
-_state = {"debug": False}
+_state: dict[str, Any] = {"debug": False, "said": set()}
+
+
+def _hide_flag_types() -> None:
+    """Show no ``<bool>`` type next to flags in ``--help`` (typer >= 0.2x shows one).
+
+    A flag takes no value, so the type column stays empty for it, as in click.
+    """
+    from typer.core import TyperOption
+
+    shown = TyperOption.display_type_rich
+    if getattr(shown, "_multihop", False):
+        return
+
+    def display_type_rich(self: Any, ctx: Any) -> str | None:
+        return None if self.is_flag and self.metavar is None else shown(self, ctx)
+
+    display_type_rich._multihop = True  # type: ignore[attr-defined]
+    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+
+
+_hide_flag_types()
+
+
+def _say(prefix: str, text: str) -> None:
+    """Print ``prefix: text`` on stderr, once per run (a warning repeating a note is dropped)."""
+    if text not in _state["said"]:
+        _state["said"].add(text)
+        typer.echo(f"{prefix}: {text}", err=True)
+
+
+def _echo_json(obj: Any) -> None:
+    from ._report import dumps_json
+
+    typer.echo(dumps_json(obj))
 
 ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
 SetOpt = Annotated[
@@ -55,16 +85,40 @@ JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON instead of a t
 
 
 def _out() -> Console:
+    from rich.console import Console
+
     return Console(soft_wrap=True)
 
 
+def _table(title: str, columns: tuple[str, ...]) -> Any:
+    from rich.table import Table
+
+    table = Table(title=title)
+    for col in columns:
+        table.add_column(col)
+    return table
+
+
 def _load(path: Path, sets: list[str] | None) -> Scenario:
+    from .scenario import load_scenario
+
     return load_scenario(path, overrides=sets or [])
+
+
+def _version(value: bool) -> None:
+    if value:
+        from . import __version__
+
+        typer.echo(f"multihop {__version__}")
+        raise typer.Exit()
 
 
 @app.callback()
 def _root(
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks of internal errors.")]
+    = False,
+    version: Annotated[bool, typer.Option(
+        "--version", callback=_version, is_eager=True, help="Print the version and exit.")]
     = False,
 ) -> None:
     """Distributed hybrid observers with prescribed convergence rate."""
@@ -77,6 +131,8 @@ def example(
     list_all: Annotated[bool, typer.Option("--list", help="List the examples.")] = False,
 ) -> None:
     """Print a built-in scenario file (start from it: multihop example paper > my.toml)."""
+    from .scenario import example_text, list_examples
+
     if list_all:
         typer.echo("\n".join(list_examples()))
         return
@@ -86,27 +142,69 @@ def example(
 @app.command()
 def analyze(scenario: ScenarioArg, json_out: JsonOpt = False, sets: SetOpt = None) -> None:
     """Multi-hop decomposition: l_i, dimensions of W_{i,r}, leftover modes, best rate."""
+    from ._report import decomposition_report, fmt_eigs
+    from .decomposition import decompose
+    from .exceptions import NotDetectableError
+
     sc = _load(scenario, sets)
-    report = decomposition_report(decompose(sc))
-    if json_out:
-        typer.echo(json.dumps(report, indent=1))
+    try:
+        report = decomposition_report(decompose(sc))
+    except NotDetectableError as err:
+        _not_detectable(sc, err, json_out)
         return
-    con = _out()
-    table = Table(title=f"multi-hop decomposition of {sc.name!r} (rate alpha = {sc.design.rate:g},"
-                  f" n = {sc.n}, p = {sc.p})")
-    for col in ("agent", "l_i", "dim W_i,r (r = 0..l_i+1)", "unobservable eigenvalues",
-                "margin", "rank gap"):
-        table.add_column(col)
+    if json_out:
+        _echo_json(report)
+        return
+    table = _table(f"multi-hop decomposition of {sc.name!r} (rate alpha = {sc.design.rate:g},"
+                   f" n = {sc.n}, p = {sc.p})",
+                   ("agent", "l_i", "dim W_i,r (r = 0..l_i+1)", "unobservable eigenvalues",
+                    "margin", "rank gap"))
     for ag in report["agents"]:
         eig = [complex(a, b) for a, b in ag["unobservable_eigenvalues"]]
         table.add_row(ag["name"], str(ag["hops"]), " ".join(map(str, ag["dims"])),
                       fmt_eigs(eig), _fmt(ag["margin"]), _fmt(ag["min_gap"]))
-    con.print(table)
-    con.print(f"best achievable rate: {_fmt(report['best_rate'])}"
-              " (every rate below it can be certified)")
+    _out().print(table)
+    _out().print(f"best achievable rate: {_fmt(report['best_rate'])}"
+                 " (every rate below it can be certified)")
+
+
+def _not_detectable(sc: Scenario, err: Any, json_out: bool) -> None:
+    """The per-agent table with the failing agents marked, and why (exit status 2)."""
+    from .diagnosis import fmt_modes
+
+    def pairs(eigs: Any) -> list[list[float]]:
+        return [[z.real, z.imag] for z in eigs]
+
+    if json_out:
+        _echo_json({
+            "scenario": sc.name, "n": sc.n, "p": sc.p, "rate": err.rate, "detectable": False,
+            "best_rate": err.best_rate if err.best_rate > 0 else 0.0,
+            "agents": [{"name": a.name, "detectable": a.detectable, "hops": a.hops,
+                        "observable_dims": list(a.observable_dims),
+                        "slow_eigenvalues": pairs(a.slow_eigenvalues)} for a in err.agents],
+            "modes": [{"eigenvalues": pairs(m.eigenvalues), "sensed_by": list(m.sensed_by),
+                       "missing": list(m.missing), "remedy": m.remedy} for m in err.modes],
+            "message": str(err)})
+        raise InvalidInputError(str(err), "design.rate")
+    table = _table(f"{sc.name!r} is not detectable at rate alpha = {err.rate:g} (n = {sc.n},"
+                   f" p = {sc.p}; x: never sees a mode not faster than -alpha)",
+                   ("agent", "detectable", "l_i", "dim O_i,r (r = 0, 1, ...)",
+                    "modes never seen"))
+    for a in err.agents:
+        table.add_row(a.name, "yes" if a.detectable else "x NO",
+                      "-" if a.hops is None else str(a.hops),
+                      " ".join(map(str, a.observable_dims)), fmt_modes(a.slow_eigenvalues))
+    _out().print(table)
+    best = err.best_rate
+    _out().print("best achievable rate: " + (f"{best:.4g} (every rate below it can be"
+                                              " certified)" if best > 0 else
+                                              "none (no positive rate can be certified)"))
+    raise InvalidInputError(str(err), "design.rate")
 
 
 def _fmt(x: object) -> str:
+    if x is None:
+        return "inf"
     return f"{x:.4g}" if isinstance(x, float) else str(x)
 
 
@@ -116,16 +214,29 @@ def design_cmd(
     output: Annotated[Path | None, typer.Option("-o", "--output",
                                                 help="Design JSON to write.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print a JSON summary (achieved abscissae and radii, Property 1) on"
+                       " stdout instead of the design.")] = False,
     sets: SetOpt = None,
 ) -> None:
     """Compute the observer gains L_i, N_{i,j,r} and write them as JSON."""
+    from ._report import design_report
+    from .design import design as make_design
+    from .io import design_to_dict, save_design
+
+    if output is not None and output.suffix.lower() != ".json":
+        raise InvalidInputError(f"cannot write a design as {str(output)!r}: the design is JSON;"
+                                " use a '.json' file name", "output")
     sc = _load(scenario, sets)
     obs = make_design(sc)
     rep = design_report(obs)
+    if json_out:
+        _echo_json({"scenario": sc.name, "hops": list(obs.decomposition.hops), **rep,
+                    "meets_property1": obs.meets_property1,
+                    "output": None if output is None else str(output)})
     if output is None:
-        from .io import design_to_dict
-
-        typer.echo(json.dumps(design_to_dict(obs), indent=1))
+        if not json_out:
+            _echo_json(design_to_dict(obs))
         return
     save_design(obs, output, force=force)
     p1 = rep["property1"]
@@ -146,8 +257,11 @@ def certify(
     sets: SetOpt = None,
 ) -> None:
     """ISS certificate (Theorem 1): certified rate, kappa, gamma_C, gamma_D."""
+    from ._report import certificate_report
+    from .certificate import certify as make_certificate
+
     sc = _load(scenario, sets)
-    obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    obs = _design_for(sc, design_file)
     if method == "all":
         _certify_all(sc, obs, json_out)
         return
@@ -155,12 +269,11 @@ def certify(
     report = certificate_report(cert)
     if json_out:
         report["property1"] = obs.property1()
-        typer.echo(json.dumps(report, indent=1))
+        _echo_json(report)
         return
     con = _out()
-    table = Table(title=f"ISS certificate of {sc.name!r} ({cert.method} method)")
-    table.add_column("quantity")
-    table.add_column("value")
+    table = _table(f"ISS certificate of {sc.name!r} ({cert.method} method)",
+                   ("quantity", "value"))
     rows = [("requested rate", cert.requested_rate), ("certified rate", cert.rate),
             ("eta (spectral radius)", cert.eta), ("eta' used", cert.eta_used),
             ("kappa", cert.kappa), ("gamma_C", cert.gamma_c), ("gamma_D", cert.gamma_d)]
@@ -169,10 +282,22 @@ def certify(
     con.print(table)
     con.print("|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf")
     for note in cert.notes:
-        con.print(f"note: {note}")
+        _say("note", note)
+
+
+def _design_for(sc: Scenario, design_file: Path | None) -> Any:
+    """The design read from ``design_file`` (checked against ``sc``), or computed."""
+    if design_file is not None:
+        from .io import load_design
+
+        return load_design(design_file, sc)
+    from .design import design as make_design
+
+    return make_design(sc)
 
 
 def _certify_all(sc: Scenario, obs: object, json_out: bool) -> None:
+    from ._report import certificate_report
     from .certificate import certify_all
     from .errordyn import error_dynamics
     from .tightness import worst_case
@@ -191,14 +316,13 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool) -> None:
         rows[m] = rep
     worst = {p: getattr(wc, p) for p in parts}
     if json_out:
-        typer.echo(json.dumps({"methods": rows, "worst_found": worst}, indent=1))
+        _echo_json({"methods": rows, "worst_found": worst})
         return
     con = _out()
-    table = Table(title=f"certificate ladder of {sc.name!r} (certified rate {rate:.6g};"
-                  " ratio = certified / worst case found)")
-    for col in ("method", "kappa", "gamma_C", "gamma_D", "ratio kappa", "ratio gamma_C",
-                "ratio gamma_D"):
-        table.add_column(col)
+    table = _table(f"certificate ladder of {sc.name!r} (certified rate {rate:.6g};"
+                   " ratio = certified / worst case found)",
+                   ("method", "kappa", "gamma_C", "gamma_D", "ratio kappa", "ratio gamma_C",
+                    "ratio gamma_D"))
     for m, rep in rows.items():
         r = rep["ratio_to_worst_found"]
         table.add_row(m, *(f"{rep[p]:.4g}" for p in parts),
@@ -211,6 +335,10 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool) -> None:
 OutputOpt = Annotated[Path | None, typer.Option("-o", "--output", show_default=False,
                                                 help="File to write.")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
+BoundOpt = Annotated[bool, typer.Option(
+    "--bound", help="Draw the certified bound (Theorem 1) on the error norms; where the"
+                    " certificate does not cover the case (jitter, delay, loss, dropout) the"
+                    " legend says so instead.")]
 TRAJECTORY_SUFFIXES = (".npz", ".nc")
 
 
@@ -248,10 +376,17 @@ def simulate_cmd(
     = None,
     runs: Annotated[int, typer.Option("--runs", help="Monte Carlo runs (seeds seed, seed+1,"
                                                      " ...); needs jitter = 0.")] = 1,
+    bound: BoundOpt = False,
     force: ForceOpt = False,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print a JSON summary of the run on stdout.")] = False,
     sets: SetOpt = None,
 ) -> None:
     """Simulate plant and observers (the scenario's \\[simulation] section); write .npz or .nc."""
+    import numpy as np
+
+    from .simulation import simulate as run_simulation
+
     out = _required(output, "trajectory file (.npz or .nc)")
     _check_trajectory_path(out)
     _check_new(out, force)
@@ -275,16 +410,40 @@ def simulate_cmd(
             f"`--runs` {runs} needs simulation.timing.jitter = 0 (with jitter every run has its"
             " own jump times): simulate one seed at a time with --set simulation.seed=K",
             "runs")
-    obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    if bound and plot is None:
+        raise InvalidInputError("`--bound` draws on the figure of `--plot`; give --plot too",
+                                "bound")
+    obs = _design_for(sc, design_file)
     traj = run_simulation(sc, obs, runs=runs, progress=sys.stderr.isatty())
     traj.save(out, force=force)
     final = float(np.max(traj.stacked_error_norm[..., -1]))
     msg = (f"wrote {out}: {traj.runs} run(s), {traj.t.size} records, {traj.jump_times.size}"
            f" jumps, t = 0..{traj.t[-1]:g} s, final stacked error {final:.3g}")
     if plot is not None:
-        _save_plot(lambda p: p.plot_error_norms(traj), plot, force)
+        cert = _bound_for(traj) if bound else None
+        _save_plot(lambda p: p.plot_error_norms(traj, certificate=cert), plot, force)
         msg += f"; figure {plot}"
+    if json_out:
+        from .scope import uncertified
+
+        _echo_json({"output": str(out), "runs": traj.runs, "records": int(traj.t.size),
+                    "jumps": int(traj.jump_times.size), "duration": float(traj.t[-1]),
+                    "final_stacked_error": final, "d_sup": traj.d_sup, "w_sup": traj.w_sup,
+                    "messages_sent": traj.messages_sent,
+                    "messages_delivered": traj.messages_delivered,
+                    "certified_case": uncertified(sc.simulation) is None,
+                    "plot": None if plot is None else str(plot)})
     typer.echo(msg, err=True)
+
+
+def _bound_for(traj: Any) -> Any:
+    """The certificate of the trajectory's design, for ``--bound``."""
+    from .certificate import certify as make_certificate
+
+    if traj.design is None:
+        raise InvalidInputError("`--bound` needs the design: this trajectory file holds none",
+                                "bound")
+    return make_certificate(traj.design)
 
 
 def _save_plot(draw: Any, path: Path, force: bool) -> None:
@@ -314,11 +473,15 @@ def plot_cmd(
     = "errors",
     agent: Annotated[str | None, typer.Option(
         "--agent", help="Agent of --kind estimates (default: the first).")] = None,
+    bound: BoundOpt = False,
     force: ForceOpt = False,
     sets: SetOpt = None,
 ) -> None:
     """Draw a figure from a trajectory file or (--kind graph) a scenario file."""
     out = _required(output, "figure (.png, .pdf, .svg ...)")
+    if bound and kind != "errors":
+        raise InvalidInputError(f"`--bound` applies to --kind errors only (got --kind {kind})",
+                                "bound")
     if kind not in PLOT_KINDS:
         raise InvalidInputError(f"`--kind` = {kind!r} is unknown; use one of"
                                 f" {', '.join(PLOT_KINDS)}", "kind")
@@ -349,7 +512,8 @@ def plot_cmd(
                 f" {source} -o run.npz --plot fig.png`, or --kind graph)", "source")
         traj = load_trajectory(source)
         if kind == "errors":
-            _save_plot(lambda p: p.plot_error_norms(traj), out, force)
+            cert = _bound_for(traj) if bound else None
+            _save_plot(lambda p: p.plot_error_norms(traj, certificate=cert), out, force)
         else:
             name = traj.names[0] if agent is None else agent
             _save_plot(lambda p: p.plot_estimates(traj, name), out, force)
@@ -370,17 +534,24 @@ def reproduce_paper_cmd(
     quick: Annotated[bool, typer.Option(
         "--quick", help="Coarser certificate grid and low-resolution PNGs (smoke tests).")]
     = False,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print the summary (summary.json) on stdout instead of the table.")]
+    = False,
 ) -> None:
     """Section V of the paper: Figs. 2-5 (PNG, PDF), summary.json and summary.md."""
     from .experiments import reproduce_paper
 
     out = _required(output, "output folder")
     result = reproduce_paper(out, force=force, quick=quick)
+    if json_out:
+        _echo_json(result.summary())
+        typer.echo(f"wrote {len(result.files)} files to {out}", err=True)
+        return
     cert = result.certificate
-    table = Table(title=f"Section V reproduced (certified rate {cert.rate:.4g}, kappa"
-                  f" {cert.kappa:.4g}, gamma_C {cert.gamma_c:.4g}, gamma_D {cert.gamma_d:.4g})")
-    for col in ("case", "final stacked |e|", "fitted rate", "fit window [s]", "ISS margin"):
-        table.add_column(col)
+    table = _table(f"Section V reproduced (certified rate {cert.rate:.4g}, kappa"
+                   f" {cert.kappa:.4g}, gamma_C {cert.gamma_c:.4g}, gamma_D"
+                   f" {cert.gamma_d:.4g})",
+                   ("case", "final stacked |e|", "fitted rate", "fit window [s]", "ISS margin"))
     for name, c in result.cases.items():
         table.add_row(name, f"{c.final_stacked:.3g}", f"{c.fit.rate:.3f}",
                       f"{c.fit.window[0]:.2f}-{c.fit.window[1]:.2f}",
@@ -399,6 +570,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (used by the console script and the tests)."""
     args = sys.argv[1:] if argv is None else list(argv)
     _state["debug"] = "--debug" in args
+    told = False
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -409,6 +581,9 @@ def main(argv: list[str] | None = None) -> int:
         except typer.Abort:
             typer.echo("aborted", err=True)
             code = 1
+        except (Interrupted, KeyboardInterrupt) as err:
+            typer.echo(str(err) or "interrupted", err=True)
+            code, told = 130, True
         except _click_exc.ClickException as err:
             err.show()
             code = 2 if err.exit_code else 0
@@ -425,12 +600,11 @@ def main(argv: list[str] | None = None) -> int:
                 typer.echo("internal error (a bug in multihop); rerun with --debug for the"
                            " traceback and report it", err=True)
             code = 1
-        seen = set()
+        if code == 130 and not told:  # Ctrl-C inside a command (typer returns 130)
+            typer.echo("interrupted", err=True)
         for w in caught:
-            text = str(w.message)
-            if text not in seen:
-                seen.add(text)
-                typer.echo(f"warning: {text}", err=True)
+            _say("warning", str(w.message))
+    _state["said"] = set()
     return code
 
 

@@ -2,8 +2,8 @@
 
 Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
 ``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
-stderr with exit status 2; so does an interrupted sweep (Ctrl-C), saying how to
-resume it.
+stderr with exit status 2; an interrupted sweep (Ctrl-C) prints one line saying
+how to resume it and exits with status 130.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Annotated, Any
 
 import typer
 
-from .exceptions import InvalidInputError
+from .exceptions import Interrupted, InvalidInputError
 
 __all__ = ["register", "sweep_cmd", "sweep_plot_cmd"]
 
@@ -63,10 +63,13 @@ def sweep_cmd(
         "--keep-parts", help="Keep <output>.parts/ after writing the output.")] = False,
     dry_run: Annotated[bool, typer.Option(
         "--dry-run", help="Check the sweep and print its size; compute nothing.")] = False,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print the summary (or, with --dry-run, the size) as JSON on stdout.")]
+    = False,
     sets: SetOpt = None,
 ) -> None:
     """Monte Carlo sweep of scenario parameters on Dask (resumable), written as NetCDF."""
-    from .sweeps import SweepDefinition, SweepError, sweep
+    from .sweeps import SweepDefinition, sweep
     from .sweeps.values import format_bytes
 
     if not vary:
@@ -79,6 +82,13 @@ def sweep_cmd(
         defn.check_memory(max_memory)
         bad = Counter(p.status for p in defn.plans())
         shape = " x ".join(f"{p.name} {len(p.values)}" for p in defn.parameters)
+        if json_out:
+            _echo_json({"points": defn.points, "runs": defn.runs,
+                        "parameters": {p.name: list(p.values) for p in defn.parameters},
+                        "valid": bad["ok"], "invalid": defn.points - bad["ok"],
+                        "tasks": bad["ok"] * (1 + len(defn.chunks())),
+                        "estimated_bytes": defn.estimate_bytes()})
+            return
         typer.echo(f"{defn.points} points ({shape}) x {defn.runs} runs:"
                    f" {bad['ok']} valid, {defn.points - bad['ok']} invalid;"
                    f" {bad['ok'] * (1 + len(defn.chunks()))} tasks; results about"
@@ -94,12 +104,18 @@ def sweep_cmd(
                    max_memory=max_memory, keep_parts=keep_parts,
                    progress=sys.stderr.isatty())
     except KeyboardInterrupt:
-        raise SweepError(f"interrupted: the finished tasks are kept in {output}.parts; run the"
-                         " same command with --resume to finish the sweep") from None
-    _summary(ds, output, time.perf_counter() - start)
+        raise Interrupted(f"interrupted: the finished tasks are kept in {output}.parts; run the"
+                          " same command with --resume to finish the sweep") from None
+    _summary(ds, output, time.perf_counter() - start, json_out)
 
 
-def _summary(ds: Any, output: Path, seconds: float) -> None:
+def _echo_json(obj: Any) -> None:
+    from ._report import dumps_json
+
+    typer.echo(dumps_json(obj))
+
+
+def _summary(ds: Any, output: Path, seconds: float, json_out: bool = False) -> None:
     from .sweeps.results import parameter_dims
 
     dims = parameter_dims(ds)
@@ -107,6 +123,10 @@ def _summary(ds: Any, output: Path, seconds: float) -> None:
     counts = Counter(str(s) for s in status.values.ravel())
     shape = " x ".join(f"{d} {ds.sizes[d]}" for d in dims)
     parts = ", ".join(f"{n} {s}" for s, n in counts.most_common())
+    if json_out:
+        _echo_json({"output": str(output), "points": int(status.size), "runs": ds.sizes["run"],
+                    "parameters": {d: ds[d].values.tolist() for d in dims},
+                    "status": dict(counts), "seconds": seconds})
     typer.echo(f"wrote {output}: {status.size} points ({shape}) x"
                f" {ds.sizes['run']} runs in {seconds:.1f} s; {parts}", err=True)
     flat = status.stack(point=dims)

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .exceptions import InvalidInputError, NotDetectableError
+from .diagnosis import not_detectable
+from .exceptions import InvalidInputError
 from .model import Scenario
 from .subspaces import DEFAULT_RTOL, RankDecision, complement, extend_basis, observable_subspace
 
@@ -199,16 +200,6 @@ def _eig_tol(scenario: Scenario) -> float:
     return EIG_RTOL * max(1.0, float(np.linalg.norm(scenario.plant.A, 2)))
 
 
-def _fmt_eigs(eigs: NDArray[np.complex128]) -> str:
-    out = []
-    for z in eigs:
-        if abs(z.imag) < 1e-12:
-            out.append(f"{z.real:.4g}")
-        else:
-            out.append(f"{z.real:.4g}{z.imag:+.4g}j")
-    return ", ".join(out)
-
-
 def best_rate(scenario: Scenario, *, rtol: float = DEFAULT_RTOL) -> float:
     """The fastest rate this network can certify: ``min_i -max Re(leftover eigenvalues)``.
 
@@ -281,29 +272,11 @@ def decompose(
 
     st = _iterate_hops(scenario, rtol)
     sup = _best_rate(st)
-    failing: dict[str, tuple[complex, ...]] = {}
-    for ag, us in zip(scenario.agents, st.unobs, strict=True):
-        if not any(detectable_at(u) for u in us):
-            eigs = us[-1]
-            failing[ag.name] = tuple(complex(z) for z in eigs[eigs.real >= -alpha - etol])
-    if failing:
-        parts = [
-            f"agent {name!r} cannot see modes with eigenvalues "
-            f"{_fmt_eigs(np.array(eigs))} (not faster than -rate = {-alpha:g})"
-            for name, eigs in failing.items()
-        ]
-        if sup > 0:
-            hint = (f"The fastest rate this network can certify is {sup:.6g} (every rate below"
-                    f" it works). Fix: lower `design.rate` below {sup:.6g}, or add an edge or a"
-                    " sensor that sees these modes")
-        else:
-            hint = (f"No positive rate can be certified on this network (best rate {sup:.6g})."
-                    " Fix: add an edge or a sensor that sees these modes")
-        raise NotDetectableError(
-            "the plant is not collectively alpha-detectable over this network for rate"
-            f" {alpha:g}: " + "; ".join(parts) + f". {hint}",
-            failing, alpha, sup,
-        )
+    hops = [next((r for r, u in enumerate(us) if detectable_at(u)), None) for us in st.unobs]
+    if any(h is None for h in hops):
+        raise not_detectable(scenario.names, np.linalg.eigvals(scenario.plant.A),
+                             [u[0] for u in st.unobs], [u[-1] for u in st.unobs], st.dims,
+                             hops, alpha, etol, sup)
     agents = []
     for i, ag in enumerate(scenario.agents):
         l_i = next(r for r, u in enumerate(st.unobs[i]) if detectable_at(u))

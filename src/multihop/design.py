@@ -42,7 +42,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as ssig
 from numpy.typing import NDArray
 
 from .decomposition import Decomposition, decompose
@@ -229,6 +228,8 @@ def _local_gain(
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
+            import scipy.signal as ssig  # here: importing it costs ~0.5 s at startup
+
             res = ssig.place_poles(Abar.T, Cr.T, np.asarray(poles))
         Lr = res.gain_matrix.T
         if _abscissa(Abar - Lr @ Cr) > target + PROPERTY_RTOL * max(1.0, abs(target)):

@@ -7,8 +7,11 @@ and from the builtin that describes it best, so that callers may catch either
 
 from __future__ import annotations
 
+from typing import Any
+
 __all__ = [
     "DesignError",
+    "Interrupted",
     "InvalidInputError",
     "MultihopError",
     "NotDetectableError",
@@ -44,19 +47,34 @@ class NotDetectableError(MultihopError, ValueError):
         The requested rate alpha.
     best_rate : float
         Supremum of the rates this network can certify (``multihop.best_rate``).
+    modes : tuple of multihop.diagnosis.SlowModes
+        Each group of slow modes once, with the agents that miss it and whether
+        a sensor or an edge would help.
+    agents : tuple of multihop.diagnosis.AgentStatus
+        Every agent, the failing ones with ``detectable`` False.
     """
 
     def __init__(
-        self, message: str, failing: dict[str, tuple[complex, ...]], rate: float, best_rate: float
+        self, message: str, failing: dict[str, tuple[complex, ...]], rate: float,
+        best_rate: float, *, modes: tuple[Any, ...] = (), agents: tuple[Any, ...] = ()
     ) -> None:
         super().__init__(message)
         self.failing = failing
         self.rate = rate
         self.best_rate = best_rate
+        self.modes = modes
+        self.agents = agents
 
 
 class DesignError(MultihopError, ValueError):
     """Observer gains meeting Property 1 could not be computed as requested."""
+
+
+class Interrupted(MultihopError):
+    """Work stopped by the user (Ctrl-C); the message says what was kept and how to go on.
+
+    The command line prints the message as one line and exits with status 130.
+    """
 
 
 class NumericalWarning(UserWarning):

@@ -307,8 +307,18 @@ def _log_limits(ax: Axes, data: Sequence[Array], *, headroom: float = 10.0) -> N
 
 
 def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
-                  d_inf: float, w_inf: float) -> list[Line2D]:
-    """Dashed certified decay and, with disturbances, the dash-dotted ISS bound."""
+                  d_inf: float, w_inf: float, traj: Trajectory | None = None) -> list[Line2D]:
+    """Dashed certified decay and, with disturbances, the dash-dotted ISS bound.
+
+    Where the certificate does not cover the case simulated by ``traj``
+    (:func:`multihop.scope.uncertified`: jitter, delay, loss, dropout), no
+    bound is drawn; the legend says "not certified for this case" instead.
+    """
+    from .scope import uncertified
+
+    reason = uncertified(traj.scenario.simulation) if traj is not None else None
+    if reason is not None:
+        return ax.plot([], [], linestyle="none", label=f"certified bound: {reason}")
     tt = np.linspace(float(t[0]), float(t[-1]), 400)
     decay = certificate.bound(tt, e0)
     lines = ax.plot(tt, decay, color="black", linestyle="--", linewidth=1.0,
@@ -329,6 +339,16 @@ def _error_lines(ax: Axes, tr: Trajectory, agents: Sequence[int], alpha: float,
     norms = tr.error_norm  # (..., K, p)
     runs = norms[None] if not tr.batched else norms
     lw = mpl.rcParams["lines.linewidth"] * (1.0 if runs.shape[0] == 1 else 0.7)
+    if runs.shape[0] > 1:  # a batch: one envelope (min..max over the runs) and median per agent
+        for i in agents:
+            lo, hi = runs[:, :, i].min(axis=0), runs[:, :, i].max(axis=0)
+            ax.fill_between(tr.t, lo, hi, color=agent_colour(i), alpha=0.25 * alpha,
+                            linewidth=0)
+            ax.plot(tr.t, np.median(runs[:, :, i], axis=0), color=agent_colour(i),
+                    alpha=alpha, label=f"agent {tr.names[i]} (median, min-max of"
+                    f" {runs.shape[0]} runs)" if labelled else "_nolegend_")
+            data += [lo, hi]
+        runs = runs[:0]
     for r, nr in enumerate(runs):
         for i in agents:
             ax.plot(tr.t, nr[:, i], color=agent_colour(i), alpha=alpha, linewidth=lw,
@@ -408,7 +428,7 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
         if certificate is not None:
             d = _sup(tr.d_sup) if d_inf is None else float(d_inf)
             w = _sup(tr.w_sup) if w_inf is None else float(w_inf)
-            _bound_curves(a, tr.t, _e0(tr), certificate, d, w)
+            _bound_curves(a, tr.t, _e0(tr), certificate, d, w, tr)
         if jumps:
             _jump_ticks(a, tr.jump_times)
         _decorate_errors(a, tr, data, title, certificate is not None)
@@ -495,7 +515,7 @@ def plot_error_comparison(nominal: Trajectory, other: Trajectory, ax: Axes | Non
         if certificate is not None:
             d = _sup(oth.d_sup) if d_inf is None else float(d_inf)
             w = _sup(oth.w_sup) if w_inf is None else float(w_inf)
-            _bound_curves(a, nom.t, _e0(nom), certificate, d, w)
+            _bound_curves(a, nom.t, _e0(nom), certificate, d, w, oth)
         _jump_ticks(a, nom.jump_times)
         ticks = "jumps: ticks along the bottom"
         if not np.array_equal(nom.jump_times, oth.jump_times):
@@ -525,10 +545,25 @@ def _decomposition(obj: Scenario | Decomposition) -> tuple[Scenario, Decompositi
         "scenario")
 
 
+def _path_order(sc: Scenario) -> list[str] | None:
+    """The agents in order along the graph if it is a path (a chain, edges either way)."""
+    import networkx as nx
+
+    U = nx.Graph(sc.network.to_digraph(sc.names))
+    if sc.p < 2 or not nx.is_connected(U) or U.number_of_edges() != sc.p - 1 \
+            or max(d for _, d in U.degree()) > 2:
+        return None
+    start = next(v for v, d in U.degree() if d == 1)
+    return list(nx.dfs_preorder_nodes(U, start))
+
+
 def _layout(sc: Scenario) -> dict[str, Any]:
     import networkx as nx
 
     G = sc.network.to_digraph(sc.names)
+    chain = _path_order(sc)
+    if chain is not None:  # a path is drawn as a path, left to right
+        return {v: np.array([float(k), 0.0]) for k, v in enumerate(chain)}
     if sc.p <= 12:
         return nx.circular_layout(G)
     return nx.spring_layout(G, seed=0)
@@ -600,6 +635,7 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
                                node_size=size, connectionstyle="arc3,rad=0.12",
                                edge_color="0.35", width=1.0)
         centre = np.array([pos[v] for v in nodes]).mean(axis=0)
+        chain = _path_order(sc)
         for i, name in enumerate(nodes):
             if dec is not None:
                 ag = dec.agents[i]
@@ -611,6 +647,8 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
             out = np.asarray(pos[name]) - centre
             norm = float(np.linalg.norm(out))
             dx, dy = out / norm if norm > 1e-9 else (0.0, -1.0)
+            if chain is not None:  # along a path: above and below in turn, never overlapping
+                dx, dy = 0.0, (1.0 if chain.index(name) % 2 == 0 else -1.0) * 1.3
             a.annotate(text, xy=pos[name], xytext=(30 * dx, 30 * dy),
                        textcoords="offset points", ha="center", va="center", fontsize=7.5,
                        color="0.15", linespacing=1.1)
