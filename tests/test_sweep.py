@@ -489,6 +489,7 @@ def test_cli_interrupt_says_how_to_resume(cli, osc_file, tmp_path, monkeypatch):
     monkeypatch.setattr(multihop.sweeps, "sweep", interrupted)
     code, _, err = cli("sweep", osc_file, "--vary", "network.period=0.1", "-o",
                        tmp_path / "i.nc")
-    assert code == 2
+    assert code == 130  # Ctrl-C exits 130 everywhere, with one line
     assert "interrupted: the finished tasks are kept in" in err
     assert "--resume" in err
+    assert len(err.strip().splitlines()) == 1

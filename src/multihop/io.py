@@ -9,7 +9,11 @@ Design file (``"format": "multihop-design-1"``)::
                  "N": [{"hop": r, "from": "4", "gain": N_ijr}, ...]},   # n_{i,r} x n_{j,r-1}
                 ...]}
 
-Agents are in scenario order. Reading a design back checks it against the
+Agents are in scenario order. The file also carries a ``"fingerprint"`` of
+what the design was computed for (:func:`design_fingerprint`: hashes of the
+plant ``A``, of each agent's ``C`` and of the edges, the period and the
+resolved design targets). Reading a design back refuses one made for another
+scenario in one line that names what differs, then checks it against the
 scenario (dimensions, agent names, rate, period, in-neighbours) and checks
 that every ``W_i`` is orthogonal, then recomputes all diagnostics from the
 gains, so the observer read back is the one that was written.
@@ -17,6 +21,7 @@ gains, so the observer read back is the one that was written.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -33,8 +38,8 @@ from .design import ConsensusGain, ObserverDesign, assemble_design
 from .exceptions import InvalidInputError
 from .model import Scenario
 
-__all__ = ["DESIGN_FORMAT", "atomic_write", "design_from_dict", "design_to_dict",
-           "load_design", "save_design"]
+__all__ = ["DESIGN_FORMAT", "atomic_write", "design_fingerprint", "design_from_dict",
+           "design_to_dict", "fingerprint_mismatch", "load_design", "save_design"]
 
 DESIGN_FORMAT = "multihop-design-1"
 
@@ -87,6 +92,63 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None], *,
     return path
 
 
+def _digest(*arrays: Any) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(np.asarray(a, dtype=float))
+        h.update(repr(a.shape).encode())
+        h.update((a + 0.0).tobytes())  # + 0.0: -0.0 and 0.0 hash alike
+    return h.hexdigest()[:16]
+
+
+def design_fingerprint(scenario: Scenario) -> dict[str, Any]:
+    """What a design is computed for: plant, sensors, edges, period and targets.
+
+    Examples
+    --------
+    >>> from multihop.scenario import example_scenario
+    >>> a = design_fingerprint(example_scenario("paper"))
+    >>> b = design_fingerprint(example_scenario("paper", overrides=["plant.A[0][1]=2"]))
+    >>> sorted(a), fingerprint_mismatch(b, a)
+    (['edges', 'period', 'plant', 'sensors', 'targets'], 'the plant A differs')
+    """
+    d = scenario.design
+    edges = "\n".join(f"{s}->{r}" for s, r in scenario.network.edges)
+    return {
+        "plant": _digest(scenario.plant.A),
+        "sensors": {a.name: _digest(a.C) for a in scenario.agents},
+        "edges": hashlib.sha256(edges.encode()).hexdigest()[:16],
+        "period": scenario.network.period,
+        "targets": {"rate": d.rate, "local_abscissa": d.local_abscissa,
+                    "consensus_radius": d.consensus_radius, "consensus": d.consensus},
+    }
+
+
+def fingerprint_mismatch(stored: Any, current: dict[str, Any]) -> str | None:
+    """What differs between a stored fingerprint and the scenario's, in words; ``None`` if
+    nothing does."""
+    if not isinstance(stored, dict):
+        return "the fingerprint is unreadable"
+    why = []
+    if stored.get("plant") != current["plant"]:
+        why.append("the plant A differs")
+    sensors = stored.get("sensors")
+    if isinstance(sensors, dict):
+        changed = [n for n, h in current["sensors"].items() if n in sensors and sensors[n] != h]
+        if changed:
+            why.append(f"the sensors C of {', '.join(f'agent {n!r}' for n in changed)} differ")
+    if stored.get("edges") != current["edges"]:
+        why.append("the edges differ")
+    if stored.get("period") != current["period"]:
+        why.append(f"the period differs ({stored.get('period')} in the design,"
+                   f" {current['period']} here)")
+    targets = stored.get("targets")
+    if isinstance(targets, dict):
+        why += [f"design.{k} differs ({targets.get(k)!r} in the design, {v!r} here)"
+                for k, v in current["targets"].items() if targets.get(k) != v]
+    return "; ".join(why) or None
+
+
 def _rows(a: Array) -> list[list[float]]:
     return [[float(x) for x in row] for row in np.asarray(a)]
 
@@ -105,7 +167,8 @@ def design_to_dict(design: ObserverDesign) -> dict[str, Any]:
                   for g in design.N[i]],
         })
     return {"format": DESIGN_FORMAT, "scenario": sc.name, "n": sc.n,
-            "period": sc.network.period, "rate": design.rate, "agents": agents}
+            "period": sc.network.period, "rate": design.rate,
+            "fingerprint": design_fingerprint(sc), "agents": agents}
 
 
 def save_design(design: ObserverDesign, path: str | os.PathLike[str], *,
@@ -150,6 +213,11 @@ def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> O
     for key in ("n", "period", "rate", "agents"):
         if key not in data:
             raise bad(f"missing key {key!r}", key)
+    if "fingerprint" in data:
+        why = fingerprint_mismatch(data["fingerprint"], design_fingerprint(scenario))
+        if why is not None:
+            raise bad(f"made for another scenario ({why}): run `multihop design` again",
+                      "fingerprint")
     n = scenario.n
     if data["n"] != n:
         raise bad(f"made for a plant with n = {data['n']} states; this scenario has n = {n}:"
