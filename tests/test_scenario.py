@@ -257,10 +257,21 @@ ERRORS = [
 @pytest.mark.parametrize(("old", "new", "field", "match"), ERRORS,
                          ids=[f"{e[2]}-{k}" for k, e in enumerate(ERRORS)])
 def test_error_names_file_and_field(old: str, new: str, field: str, match: str) -> None:
-    with pytest.raises(InvalidInputError, match=r"^paper\.toml: .*" + match) as info:
+    # messages name the agent, agents[2] (agent "3"), when its name is a string
+    named = r'agents\[\1\](?: \(agent "[^"]*"\))?'
+    with pytest.raises(InvalidInputError, match=r"^paper\.toml: .*"
+                       + re.sub(r"agents\\\[(\d+)\\\]", named, match)) as info:
         parse_scenario(edit(old, new), "paper.toml")
     assert info.value.field == field
-    assert f"`{field}`" in str(info.value)
+    shown = re.sub(r"agents\\\[(\d+)\\\]", named, re.escape(field))
+    assert re.search(f"`{shown}`", str(info.value)), str(info.value)
+
+
+def test_messages_name_agents_by_name() -> None:
+    with pytest.raises(InvalidInputError) as info:
+        parse_scenario(edit("C = [[0.0, 0.0, 1.0, 0.0]]", "C = [[0.0, 0.0, 1.0]]"), "p.toml")
+    assert '`agents[2] (agent "3").C` has 3 columns' in str(info.value)
+    assert info.value.field == "agents[2].C"
 
 
 def test_empty_agent_list() -> None:

@@ -12,6 +12,7 @@ expected. TOML's ``nan`` and ``inf`` literals are rejected.
 
 from __future__ import annotations
 
+import re
 import types
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -323,6 +324,33 @@ def validation_error(err: ValidationError, source: str) -> InvalidInputError:
 # ---------------------------------------------------------------------------
 # Errors of the later stages
 # ---------------------------------------------------------------------------
+
+
+def name_agents(err: InvalidInputError, data: Any) -> InvalidInputError:
+    """Same error with each ``agents[k]`` of the message followed by the agent's name.
+
+    ``agents[2].C`` becomes ``agents[2] (agent "3").C`` when the third agent is
+    called "3"; ``field`` keeps the plain path.
+
+    Examples
+    --------
+    >>> e = name_agents(InvalidInputError("`agents[1].C` is bad", "agents[1].C"),
+    ...                 {"agents": [{"name": "a"}, {"name": "b"}]})
+    >>> str(e), e.field
+    ('`agents[1] (agent "b").C` is bad', 'agents[1].C')
+    """
+    agents = data.get("agents") if isinstance(data, dict) else None
+    if not isinstance(agents, list):
+        return err
+
+    def named(match: re.Match[str]) -> str:
+        k = int(match.group(1))
+        entry = agents[k] if k < len(agents) else None
+        name = entry.get("name") if isinstance(entry, dict) else None
+        return f'{match.group(0)} (agent "{name}")' if isinstance(name, str) else match.group(0)
+
+    message = re.sub(r"agents\[(\d+)\](?! \(agent)", named, str(err))
+    return InvalidInputError(message, err.field)
 
 
 def prefixed(err: InvalidInputError, source: str) -> InvalidInputError:

@@ -405,11 +405,11 @@ def parse_scenario(
     try:
         model = schema.ScenarioModel.model_validate(data)
     except ValidationError as err:
-        raise schema.validation_error(err, source) from err
+        raise schema.name_agents(schema.validation_error(err, source), data) from err
     try:
         return _build(model)
     except InvalidInputError as err:
-        raise schema.prefixed(err, source) from err
+        raise schema.name_agents(schema.prefixed(err, source), data) from err
 
 
 def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Scenario:
