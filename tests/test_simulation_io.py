@@ -188,3 +188,36 @@ def test_file_errors(tmp_path, paper):
     np.savez(tmp_path / "other.npz", a=np.zeros(2))
     with pytest.raises(ValueError, match="not a multihop trajectory"):
         load_trajectory(tmp_path / "other.npz")
+
+
+def test_netcdf_is_self_describing_and_selectable(tmp_path, paper):
+    """CF attributes, states x1..xn, and time selection / interpolation on the file."""
+    import xarray as xr
+
+    sc, obs = paper
+    traj = simulate(sc, obs, duration=1.0, runs=2)
+    path = traj.save(tmp_path / "t.nc")
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        assert ds.attrs["Conventions"].startswith("CF-")
+        for name in ("x", "xhat", "j", "time", "x_before_jump", "jump_times", "d_sup"):
+            assert ds[name].attrs.get("units"), name
+            assert ds[name].attrs.get("long_name"), name
+        assert ds["time"].attrs["units"] == "s"
+        assert list(ds["state"].values) == ["x1", "x2", "x3", "x4"]
+        t = ds["time"].values
+        assert np.all(np.diff(t) > 0)          # a proper index: distinct, increasing
+        near = ds.sel(time=0.5, method="nearest")
+        assert float(near["time"]) == pytest.approx(0.5)
+        assert int(near["j"]) == 5              # after the jump at t = 0.5
+        k = int(np.searchsorted(t, 0.55))
+        mid = ds.interp(time=[(t[k] + t[k + 1]) / 2])
+        halfway = (ds["x"].isel(time=k) + ds["x"].isel(time=k + 1)) / 2
+        np.testing.assert_allclose(mid["x"].isel(time=0), halfway)
+        # the values just before each jump are kept aside, with their hybrid time
+        assert ds.sizes["before_jump"] == traj.jump_index.size
+        np.testing.assert_array_equal(ds["j_before_jump"].values + 1,
+                                      traj.j[traj.jump_index + 1])
+    back = load_trajectory(path)
+    np.testing.assert_array_equal(back.t, traj.t)
+    np.testing.assert_array_equal(back.j, traj.j)
+    np.testing.assert_array_equal(back.xhat, traj.xhat)

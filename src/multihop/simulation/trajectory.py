@@ -21,9 +21,25 @@ Files
 ``j`` (K,), ``x``, ``xhat``, ``agents`` (p,) names, ``jump_times``, the scalars
 above, ``scenario_toml`` (:func:`multihop.scenario.dumps_scenario`) and
 ``design_json`` (:func:`multihop.io.design_to_dict`). ``.nc`` holds the same
-as an :class:`xarray.Dataset` with dimensions ``(run,) time, agent, state``,
-the texts as scalar string variables and a summary in the attributes. Files
-are written atomically (:func:`multihop.io.atomic_write`).
+as an :class:`xarray.Dataset` (:meth:`Trajectory.to_dataset`), following the
+CF conventions (``units``, ``long_name``, ``standard_name`` on every variable;
+states named ``x1 .. xn``). Files are written atomically
+(:func:`multihop.io.atomic_write`).
+
+NetCDF layout: one value per time, the jumps kept aside
+---------------------------------------------------------
+A hybrid arc repeats ``t`` at every recorded jump, which no time index can
+hold. The dataset's dimension ``time`` is therefore the *distinct* record
+times, strictly increasing, and ``x``, ``xhat`` hold the last record at each
+time (after any jump there: the right-continuous value). Coordinates on
+``time`` keep the hybrid time: ``j`` (jumps so far) and ``sample`` (the
+record's index in the arc). The records dropped from that axis, the values
+just before each jump, are the variables ``x_before_jump``,
+``xhat_before_jump`` on the dimension ``before_jump``, with coordinates
+``t_before_jump``, ``j_before_jump`` and ``sample_before_jump``; reading the
+file puts them back by ``sample``, so the arc round-trips exactly. Hence
+``ds.sel(time=5.0, method="nearest")`` and ``ds.interp(time=[0.5])`` work on
+the file as read by :func:`xarray.open_dataset`.
 """
 
 from __future__ import annotations
@@ -241,17 +257,72 @@ class Trajectory:
                 notes=np.array(self.notes, dtype=str), scenario_toml=toml, design_json=design)
 
     def to_dataset(self) -> Any:
-        """The trajectory as an :class:`xarray.Dataset` (dims ``(run,) time, agent, state``)."""
+        """The trajectory as a CF-described :class:`xarray.Dataset`.
+
+        Dimensions ``(run,) time, agent, state`` with ``time`` the distinct
+        record times and the values just before each jump on ``before_jump``
+        (see the module notes).
+
+        Examples
+        --------
+        >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+        >>> from multihop.simulation import simulate
+        >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
+        ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
+        ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+        >>> ds = simulate(sc, duration=0.2, x0=[1.0, 0.0], record="jumps").to_dataset()
+        >>> ds["time"].values.tolist(), ds["j"].values.tolist(), ds["state"].values.tolist()
+        ([0.0, 0.1, 0.2], [0, 1, 2], ['x1', 'x2'])
+        >>> ds["x"].attrs["long_name"], ds["time"].attrs["units"], ds.sizes["before_jump"]
+        ('plant state x', 's', 2)
+        >>> x1 = ds["x"].sel(state="x1")
+        >>> float(x1.sel(time=0.09, method="nearest")) == float(x1.isel(time=1))
+        True
+        """
         import xarray as xr
+
+        from .. import __version__
 
         toml, design = self._texts()
         lead: tuple[str, ...] = ("run",) if self.batched else ()
-        coords: dict[str, Any] = {"time": self.t, "agent": np.array(self.names, dtype=str),
-                                  "state": np.arange(self.scenario.n)}
+        t = self.t
+        last = np.ones(t.size, dtype=bool)
+        last[:-1] = t[1:] != t[:-1]          # the last record at each distinct time
+        keep, before = np.flatnonzero(last), np.flatnonzero(~last)
+        one = {"units": "1"}
+        coords: dict[str, Any] = {
+            "time": ("time", t[keep], {"standard_name": "time", "long_name": "time t",
+                                       "units": "s", "axis": "T"}),
+            "j": ("time", self.j[keep], {**one, "long_name": "jumps so far j (hybrid time"
+                                          " (t, j)), after any jump at this time"}),
+            "sample": ("time", keep, {**one, "long_name": "index of the record in the hybrid"
+                                              " arc"}),
+            "t_before_jump": ("before_jump", t[before], {
+                "standard_name": "time", "long_name": "time t of a record just before a jump",
+                "units": "s"}),
+            "j_before_jump": ("before_jump", self.j[before], {
+                **one, "long_name": "jumps so far j, just before the jump"}),
+            "sample_before_jump": ("before_jump", before, {
+                **one, "long_name": "index of the record in the hybrid arc"}),
+            "agent": ("agent", np.array(self.names, dtype=str), {"long_name": "agent name"}),
+            "state": ("state", np.array([f"x{k + 1}" for k in range(self.scenario.n)]),
+                      {"long_name": "plant state component"}),
+        }
         if self.batched:
-            coords["run"] = self.seed + np.arange(self.runs)
+            coords["run"] = ("run", self.seed + np.arange(self.runs),
+                             {**one, "long_name": "run, named by its random seed"})
         dec = self.design.decomposition if self.design is not None else None
         attrs: dict[str, Any] = {
+            "Conventions": "CF-1.10",
+            "title": f"multihop simulation of {self.scenario.name!r}: plant and distributed"
+                     " hybrid observers",
+            "source": f"multihop {__version__}",
+            "references": "R. Bertollo, P. Millán, L. Orihuela, A. Seuret, L. Zaccarian,"
+                          " Distributed hybrid observer with prescribed convergence rate for a"
+                          " linear plant using multi-hop decomposition, arXiv:2203.10817",
+            "comment": "time holds the distinct record times, x and xhat the value after any"
+                       " jump there; the values just before each jump are the *_before_jump"
+                       " variables (hybrid time (t, j))",
             "format": TRAJECTORY_FORMAT, "scenario": self.scenario.name, "seed": self.seed,
             "period": self.scenario.network.period, "rate": self.scenario.design.rate,
             "record": self.record, "messages_sent": self.messages_sent,
@@ -259,21 +330,54 @@ class Trajectory:
             "hops": np.array(dec.hops if dec is not None else [], dtype=np.int64),
             "notes": "\n".join(self.notes),
         }
+        units = {"units": "1", "comment": "in the plant's own units"}
+        x_attrs = {**units, "long_name": "plant state x"}
+        xhat_attrs = {**units, "long_name": "estimate xhat_i of the plant state by agent i"}
         data = {
-            "x": ((*lead, "time", "state"), self.x),
-            "xhat": ((*lead, "time", "agent", "state"), self.xhat),
-            "j": (("time",), self.j),
-            "jump_times": (("jump",), self.jump_times),
-            "d_sup": (lead, np.asarray(self.d_sup)),
-            "w_sup": (lead, np.asarray(self.w_sup)),
-            "messages_delivered": (lead, np.asarray(self.messages_delivered)),
-            "scenario_toml": ((), toml),
-            "design_json": ((), design),
+            "x": ((*lead, "time", "state"), self.x[..., keep, :], x_attrs),
+            "xhat": ((*lead, "time", "agent", "state"), self.xhat[..., keep, :, :], xhat_attrs),
+            "x_before_jump": ((*lead, "before_jump", "state"), self.x[..., before, :],
+                              {**x_attrs, "long_name": "plant state x just before a jump"}),
+            "xhat_before_jump": ((*lead, "before_jump", "agent", "state"),
+                                 self.xhat[..., before, :, :],
+                                 {**xhat_attrs, "long_name": "estimates xhat_i just before a"
+                                                             " jump"}),
+            "jump_times": (("jump",), self.jump_times, {
+                "units": "s", "long_name": "every jump (exchange) instant, recorded or not"}),
+            "d_sup": (lead, np.asarray(self.d_sup), {
+                **units, "long_name": "realised sup norm of the stacked process and"
+                                      " measurement disturbances d"}),
+            "w_sup": (lead, np.asarray(self.w_sup), {
+                **units, "long_name": "realised sup norm of the stacked communication"
+                                      " disturbances w"}),
+            "messages_delivered": (lead, np.asarray(self.messages_delivered), {
+                **one, "long_name": "messages applied, neither lost nor dropped"}),
+            "scenario_toml": ((), toml, {"long_name": "the scenario simulated, as TOML"}),
+            "design_json": ((), design, {"long_name": "the observer design, as JSON"}),
         }
         return xr.Dataset(data, coords=coords, attrs=attrs)
 
     def _write_nc(self, tmp: Path) -> None:
         self.to_dataset().to_netcdf(tmp, engine="h5netcdf")
+
+
+def _arc_from_dataset(ds: Any) -> dict[str, Any]:
+    """The arrays of a trajectory from :meth:`Trajectory.to_dataset` (records put back in order)."""
+    a = {k: ds[k].values for k in ("jump_times", "d_sup", "w_sup", "messages_delivered",
+                                   "scenario_toml", "design_json")}
+    if "sample" not in ds.coords:  # written before the layout with distinct times
+        a.update(x=ds["x"].values, xhat=ds["xhat"].values, j=ds["j"].values,
+                 t=ds["time"].values)
+        return a
+    order = np.concatenate([ds["sample"].values, ds["sample_before_jump"].values])
+    at = np.argsort(order, kind="stable")
+    a["t"] = np.concatenate([ds["time"].values, ds["t_before_jump"].values])[at]
+    a["j"] = np.concatenate([ds["j"].values, ds["j_before_jump"].values])[at]
+    for name, dim in (("x", "time"), ("xhat", "time")):
+        axis = ds[name].dims.index(dim)
+        both = np.concatenate([ds[name].values, ds[f"{name}_before_jump"].values], axis=axis)
+        a[name] = np.take(both, at, axis=axis)
+    return a
 
 
 def _rebuild(toml: str, design_json: str, scenario: Scenario | None,
@@ -322,9 +426,7 @@ def load_trajectory(path: str | os.PathLike[str], scenario: Scenario | None = No
             ds = ds.load()
         if ds.attrs.get("format") != TRAJECTORY_FORMAT:
             raise InvalidInputError(f"{path}: not a multihop trajectory file", "trajectory")
-        a = {k: ds[k].values for k in ("x", "xhat", "j", "jump_times", "d_sup", "w_sup",
-                                       "messages_delivered", "scenario_toml", "design_json")}
-        a["t"] = ds["time"].values
+        a = _arc_from_dataset(ds)
         for k in ("seed", "messages_sent", "discretisations", "record"):
             a[k] = ds.attrs[k]
         notes = tuple(s for s in str(ds.attrs.get("notes", "")).split("\n") if s)
