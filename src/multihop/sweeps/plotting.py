@@ -57,6 +57,33 @@ def _fix(ds: Any, keep: Sequence[str], select: Mapping[str, Any] | None) -> tupl
     return ds, ", ".join(fixed)
 
 
+_TIMING = ("jitter", "delay", "loss")
+
+
+def _uncertified(ds: Any, point: Any) -> str | None:
+    """Why the certificate does not cover this parameter point (jitter, delay, loss,
+    dropout: :mod:`multihop.scope`), or ``None`` where it does."""
+    import tomllib
+
+    from ..scope import NOT_CERTIFIED
+
+    try:
+        base = tomllib.loads(str(ds.attrs.get("scenario_toml", ""))).get("simulation", {})
+    except tomllib.TOMLDecodeError:  # pragma: no cover - written by multihop itself
+        base = {}
+    timing = {k: float(base.get("timing", {}).get(k, 0.0)) for k in _TIMING}
+    for d in parameter_dims(ds):
+        path = str(ds[d].attrs.get("parameter", d))
+        key = path.rsplit(".", 1)[-1]
+        if path.startswith("simulation.timing.") and key in timing and d in point.coords \
+                and point[d].size == 1:
+            timing[key] = float(point[d].values)
+    why = [f"{k} {v:g}" for k, v in timing.items() if v > 0]
+    if base.get("dropout"):
+        why.append("dropout")
+    return f"{NOT_CERTIFIED} ({', '.join(why)})" if why else None
+
+
 def _bound(point: Any) -> np.ndarray | None:
     k, r = float(point["kappa"]), float(point["certified_rate"])
     if not (math.isfinite(k) and math.isfinite(r)):
@@ -68,7 +95,8 @@ def _bound(point: Any) -> np.ndarray | None:
     return np.nanmax(per_run, axis=0) if np.isfinite(per_run).any() else None
 
 
-def _envelope_panel(ax: Any, point: Any, title: str, band: tuple[float, float]) -> None:
+def _envelope_panel(ax: Any, point: Any, title: str, band: tuple[float, float],
+                    uncertified: str | None = None) -> None:
     t = point["time"].values
     e = point["error_norm"].values
     status = str(point["status"].values)
@@ -77,9 +105,12 @@ def _envelope_panel(ax: Any, point: Any, title: str, band: tuple[float, float]) 
         ax.fill_between(t, lo, hi, alpha=0.3, lw=0,
                         label=f"{band[0]:.0%}–{band[1]:.0%} of runs")
         ax.plot(t, np.nanmedian(e, axis=0), lw=1.2, label="median |e(t)|")
-        b = _bound(point)
+        b = _bound(point) if uncertified is None else None
         if b is not None:
             ax.plot(t, b, "k--", lw=1, label="certified bound")
+        elif uncertified is not None:  # the certificate does not cover this case: say so
+            ax.text(0.97, 0.95, textwrap.fill(uncertified, 28), ha="right", va="top",
+                    fontsize=6.5, color="0.25", transform=ax.transAxes)
         ax.set_yscale("log")
     if status != "ok":
         reason = textwrap.shorten(str(point["reason"].values), 90)
@@ -139,7 +170,7 @@ def plot_envelopes(ds: Any, *, select: Mapping[str, Any] | None = None,
         ax = axes.flat[k]
         point = sub.isel(cell)
         title = ", ".join(f"{d} = {_fmt(point[d].values)}" for d in cell)
-        _envelope_panel(ax, point, title, band)
+        _envelope_panel(ax, point, title, band, _uncertified(ds, point))
     for ax in axes.flat[len(cells):]:
         ax.set_visible(False)
     for ax in axes[-1]:
@@ -198,8 +229,9 @@ def plot_steady_heatmap(ds: Any, x: str | None = None, y: str | None = None, *,
     sub, fixed = _fix(ds, [x, y], select)
     z = sub[stat].median("run", skipna=True).transpose(y, x).values
     status = sub["status"].transpose(y, x).values
-    if ax is None:
-        ax = Figure(figsize=(1.0 + 0.75 * sub.sizes[x], 1.2 + 0.5 * sub.sizes[y]),
+    if ax is None:  # room for the title and the colour bar's label even on a tiny grid
+        ax = Figure(figsize=(max(4.2, 1.6 + 0.75 * sub.sizes[x]),
+                             max(3.2, 1.6 + 0.5 * sub.sizes[y])),
                     layout="constrained").subplots()
     px, lx = _positions(sub[x].values)
     py, ly = _positions(sub[y].values)
@@ -220,8 +252,9 @@ def plot_steady_heatmap(ds: Any, x: str | None = None, y: str | None = None, *,
     bar = ax.figure.colorbar(mesh, ax=ax)
     bar.set_label(f"median over runs of {stat}", fontsize=8)
     bar.ax.tick_params(which="both", labelsize=7)
-    ax.set_title(f"{stat} ({ds[stat].attrs.get('long_name', stat)})"
-                 + (f"\n{fixed}" if fixed else ""), fontsize=8)
+    width = max(30, int(11 * ax.figure.get_figwidth()))  # characters that fit the figure
+    title = f"{stat} ({ds[stat].attrs.get('long_name', stat)})" + (f"; {fixed}" if fixed else "")
+    ax.set_title(textwrap.fill(title, width), fontsize=8)
     return ax
 
 
@@ -272,7 +305,13 @@ def plot_decay_rate(ds: Any, x: str | None = None, *, select: Mapping[str, Any] 
         (line,) = ax.plot(pos, med, "o-", ms=3, lw=1.2, label=f"fitted, {label}"
                           if shown else "fitted (median over runs)")
         ax.fill_between(pos, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
-        c = part["certified_rate"].values
+        c = np.array(part["certified_rate"].values, dtype=float)
+        why = [_uncertified(ds, part.isel({x: k})) for k in range(xv.size)]
+        if any(why):  # the certificate does not cover these points: no certified rate there
+            c[[w is not None for w in why]] = math.nan
+            note = next(w for w in why if w is not None)
+            ax.plot([], [], ls="none", label=f"certified rate: {note.split(' (')[0]}"
+                    f" ({label if shown else x})")
         if cert is None or not np.allclose(c, cert, equal_nan=True):
             ax.plot(pos, c, "--", color="k" if cert is None else line.get_color(), lw=1,
                     label="certified rate" if cert is None else f"certified, {label}")
@@ -317,6 +356,6 @@ def save_figures(ds: Any, folder: str | os.PathLike[str], *, x: str | None = Non
     figs.append(("sweep_decay.png", plot_decay_rate(ds, x, select=select).figure))
     out = []
     for name, fig in figs:
-        out.append(atomic_write(folder / name,
-                                lambda p, f=fig: f.savefig(p, format="png", dpi=dpi)))
+        out.append(atomic_write(folder / name, lambda p, f=fig: f.savefig(
+            p, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)))
     return out
