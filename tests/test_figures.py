@@ -160,8 +160,10 @@ def test_small_heatmap_keeps_title_and_colour_bar_label_inside(small_sweep):
     bar_label = fig.axes[1].yaxis.label
     for text in (ax.title, bar_label):
         box = text.get_window_extent(renderer)
-        assert inside.x0 - 1 <= box.x0 and box.x1 <= inside.x1 + 1, text.get_text()
-        assert inside.y0 - 1 <= box.y0 and box.y1 <= inside.y1 + 1, text.get_text()
+        assert inside.x0 - 1 <= box.x0, text.get_text()
+        assert box.x1 <= inside.x1 + 1, text.get_text()
+        assert inside.y0 - 1 <= box.y0, text.get_text()
+        assert box.y1 <= inside.y1 + 1, text.get_text()
 
 
 @pytest.mark.parametrize("command", ["simulate", "plot"])
