@@ -137,8 +137,9 @@ def test_error_norms_with_certificate_and_iss_bound(runs):
 def test_error_norms_of_a_batch(paper):
     batch = simulate(paper, duration=0.5, runs=3, process=0.01)
     a = plotting.plot_error_norms(batch, agents=["2"]).axes[0]
-    assert len(a.get_lines()) == 3
-    assert [t.get_text() for t in a.get_legend().get_texts()] == ["agent 2"]
+    assert len(a.get_lines()) == 1  # the median; the runs make a min-max band
+    assert [t.get_text() for t in a.get_legend().get_texts()] == \
+        ["agent 2 (median, min-max of 3 runs)"]
 
 
 def test_comparison_opaque_against_transparent(runs):
