@@ -51,6 +51,8 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_quick_writes_both_files(quick_run: Path) -> None:
     res = json.loads((quick_run / "results.json").read_text(encoding="utf-8"))
     assert res["quick"] is True
@@ -65,6 +67,8 @@ def test_quick_writes_both_files(quick_run: Path) -> None:
     assert "| case | p | n |" in md
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_quick_results_are_well_formed(quick_run: Path) -> None:
     res = json.loads((quick_run / "results.json").read_text(encoding="utf-8"))
     rows = res["simulation"]["rows"]
@@ -91,6 +95,8 @@ def test_quick_results_are_well_formed(quick_run: Path) -> None:
         assert t["met"] in (True, False, None)
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_render_from_json(quick_run: Path, tmp_path: Path) -> None:
     from benchmarks.__main__ import main
 

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 
 from helpers import design_or_none, paper_scenario, propagate
 from multihop import certify, design, error_dynamics
@@ -96,8 +96,7 @@ def test_paper_bound_holds_with_and_without_disturbances(radius, method):
 @given(sc=scenarios(max_agents=4))
 def test_random_bound_holds(sc, method):
     obs = design_or_none(sc)
-    if obs is None:
-        return
+    assume(obs is not None)  # not detectable: checked by test_decomposition
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:

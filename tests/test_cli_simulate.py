@@ -165,6 +165,8 @@ def test_plot_errors_exit_2_with_one_line(capsys, traj_file, paper_file, tmp_pat
     assert (tmp_path / "old.png").read_bytes() == b"keep"
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_reproduce_paper_command(capsys, tmp_path):
     out = tmp_path / "results"
     code, stdout, err = run(capsys, "reproduce", "paper", "-o", out, "--quick")

@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 
 from helpers import PAPER_A, RING, paper_scenario
 from multihop import NotDetectableError, best_rate, decompose
@@ -117,8 +117,7 @@ def _detectable_or_skip(sc):
 @given(scenarios())
 def test_random_decomposition_invariants(sc):
     dec = _detectable_or_skip(sc)
-    if dec is None:
-        return
+    assume(dec is not None)  # the not-detectable case was checked in the helper
     A, n = sc.plant.A, sc.n
     assert best_rate(sc) > sc.design.rate
     for i, ag in enumerate(dec.agents):

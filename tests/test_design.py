@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 
 from helpers import PAPER_A, design_or_none, paper_scenario
 from multihop import design, target_from_poles
@@ -77,8 +77,7 @@ def test_single_output_deep_local_block():
 @given(scenarios())
 def test_random_property1(sc):
     obs = design_or_none(sc)
-    if obs is None:
-        return
+    assume(obs is not None)  # not detectable: checked by test_decomposition
     p1 = obs.property1()
     assert p1["local_request"], p1
     assert p1["consensus_request"], p1

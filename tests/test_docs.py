@@ -62,6 +62,8 @@ def site(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_build_is_strict_and_complete(site: Path) -> None:
     assert (site / "index.html").is_file()
     for page in ("getting-started", "own-network", "tutorial", "notation", "conventions",
@@ -72,6 +74,8 @@ def test_build_is_strict_and_complete(site: Path) -> None:
         assert data.startswith(b"\x89PNG"), fig
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_cli_reference_has_every_command(site: Path) -> None:
     import typer.main
 
@@ -90,6 +94,8 @@ def test_cli_reference_has_every_command(site: Path) -> None:
                     assert opt in text, f"{name} {opt}"
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_pages_show_what_the_commands_print(site: Path) -> None:
     """The outputs in the pages are the program's own (the error text, the table)."""
     page = _text(site / "own-network" / "index.html")

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import scipy.linalg as sla
-from hypothesis import given
+from hypothesis import assume, given
 
 from helpers import design_or_none, observer_period, paper_scenario
 from multihop import design, error_dynamics
@@ -87,8 +87,7 @@ def test_paper_lemma1_matches_observer():
 @given(scenarios())
 def test_random_structure_and_lemma1(sc):
     obs = design_or_none(sc)
-    if obs is None:
-        return
+    assume(obs is not None)  # not detectable: checked by test_decomposition
     ed = error_dynamics(obs)
     check_structure(ed)
     assert ed.structure_residual < 1e-9

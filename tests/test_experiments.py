@@ -42,6 +42,8 @@ def summary(paper_dir):
     return json.loads((paper_dir[0] / "summary.json").read_text(encoding="utf-8"))
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_every_output_is_written_and_non_empty(paper_dir):
     out, result = paper_dir
     assert sorted(p.name for p in result.files) == sorted(OUTPUTS)
@@ -54,6 +56,8 @@ def test_every_output_is_written_and_non_empty(paper_dir):
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary leftovers
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_summary_records_the_setting_and_certificates(summary):
     assert summary["format"] == SUMMARY_FORMAT
     st = summary["settings"]
@@ -74,6 +78,8 @@ def test_summary_records_the_setting_and_certificates(summary):
     assert set(summary["cases"]) == {"nominal", "jitter", "delay", "noise"}
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_nominal_error_is_tiny_and_decays_at_the_certified_rate(summary, paper_dir):
     cases = summary["cases"]
     nominal, noise = cases["nominal"], cases["noise"]
@@ -97,6 +103,8 @@ def test_nominal_error_is_tiny_and_decays_at_the_certified_rate(summary, paper_d
                   <= result.certificate.bound(tr.t, tr.stacked_error_norm[0]))
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_noise_case_meets_the_paper_bounds_and_the_iss_bound(summary, paper_dir):
     noise = summary["cases"]["noise"]
     assert noise["d_bound"] == D_INF
@@ -116,6 +124,8 @@ def test_noise_case_meets_the_paper_bounds_and_the_iss_bound(summary, paper_dir)
     assert np.all(e <= bound)
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_delay_settles_at_a_floor_above_the_nominal_error(summary):
     cases = summary["cases"]
     delay = cases["delay"]
@@ -127,6 +137,8 @@ def test_delay_settles_at_a_floor_above_the_nominal_error(summary):
     assert cases["jitter"]["jumps"] > cases["nominal"]["jumps"]  # each agent has its timer
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_result_object(paper_dir):
     out, result = paper_dir
     assert result.out_dir == out
@@ -138,6 +150,8 @@ def test_result_object(paper_dir):
         result["nope"]
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_refuses_to_overwrite_without_force(paper_dir):
     out, _ = paper_dir
     with pytest.raises(InvalidInputError, match=r"fig2\.png' exists; pass --force"):

@@ -24,7 +24,7 @@ README = ROOT / "README.md"
 #: selects it. Empty: every console command of the README runs.
 NOT_WALKED_YET: dict[str, str] = {}
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
 def console_commands(text: str) -> list[str]:

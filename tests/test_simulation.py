@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 
 from helpers import design_or_none
 from multihop import error_dynamics
@@ -62,8 +62,7 @@ def test_paper_held_noise_equals_solve_ivp_with_split_hold_steps():
 @given(scenarios(max_agents=4, max_modes=3))
 def test_random_scenarios_equal_solve_ivp(sc):
     obs = design_or_none(sc)
-    if obs is None:
-        return
+    assume(obs is not None)  # not detectable: checked by test_decomposition
     rng = np.random.default_rng(0)
     x0 = rng.standard_normal(sc.n)
     T = sc.network.period

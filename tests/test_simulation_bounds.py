@@ -6,7 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 
 from helpers import design_or_none
 from multihop import certify
@@ -47,11 +47,9 @@ def test_paper_uges_bound_from_several_initial_errors(paper):
 @given(scenarios(max_agents=4, max_modes=3))
 def test_random_uges_bound(sc):
     obs = design_or_none(sc)
-    if obs is None:
-        return
+    assume(obs is not None)  # not detectable: checked by test_decomposition
     cert = _cert(obs, grid=16)
-    if cert is None:
-        return
+    assume(cert is not None)  # no certificate for this case (see _cert)
     x0 = np.random.default_rng(1).standard_normal(sc.n)
     traj = simulate(sc, obs, duration=10 * sc.network.period, x0=x0)
     e = traj.stacked_error_norm

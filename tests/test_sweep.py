@@ -249,6 +249,8 @@ def test_summaries_of_a_known_decay():
 # -- Dask: results, seeds, resume ---------------------------------------------------------
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_cluster_results_match_inline_and_a_rerun_point(reference, osc_file, tmp_path):
     ds, out = reference
     assert dict(ds.sizes) == {"period": 2, "loss": 2, "run": RUNS, "time": SAMPLES}
@@ -279,6 +281,8 @@ def test_cluster_results_match_inline_and_a_rerun_point(reference, osc_file, tmp
     assert (ds["certified_rate"] > 0.9).all()
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_resume_after_deleting_parts(reference, osc_file, client, tmp_path):
     ds, _ = reference
     out = tmp_path / "s.nc"
@@ -317,6 +321,8 @@ sweep(sys.argv[1], {vary!r}, runs={runs}, samples={samples}, chunk_runs={chunk},
 """
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_resume_after_killing_the_client(reference, osc_file, client, tmp_path):
     ds, _ = reference
     out = tmp_path / "k.nc"
@@ -345,6 +351,8 @@ def test_resume_after_killing_the_client(reference, osc_file, client, tmp_path):
     assert all(after[n] == before[n] for n in before)
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_worker_death_and_lost_tasks(reference, osc_file, client, tmp_path):
     ds, _ = reference
     marker = tmp_path / "died"
@@ -389,6 +397,8 @@ def test_worker_death_and_lost_tasks(reference, osc_file, client, tmp_path):
 # -- plots and files ----------------------------------------------------------------------
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_plots(reference, tmp_path):
     ds, _ = reference
     fig = plot_envelopes(ds)
@@ -409,6 +419,8 @@ def test_plots(reference, tmp_path):
         plot_steady_heatmap(ds, x="speed", y="loss")
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_zarr_output(reference, osc_file, tmp_path):
     pytest.importorskip("zarr")
     out = tmp_path / "s.zarr"
