@@ -72,6 +72,7 @@ def test_max_expm_norm_bounds_a_fine_grid():
     assert fine <= bound <= fine * 1.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
 def test_paper_bound_holds_with_and_without_disturbances(radius, method):
@@ -91,6 +92,7 @@ def test_paper_bound_holds_with_and_without_disturbances(radius, method):
         assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), dd, ww))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 @settings(max_examples=12)
 @given(sc=scenarios(max_agents=4))
@@ -118,6 +120,7 @@ def test_random_bound_holds(sc, method):
     assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), 0.1, 0.1) * (1 + 1e-9))
 
 
+@pytest.mark.slow
 def test_ladder_order_on_paper_example():
     obs = paper_design()
     ladder = certify_all(obs)
@@ -134,6 +137,7 @@ def test_ladder_order_on_paper_example():
     assert d.gamma_d < ly.gamma_d < pa.gamma_d
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
 def test_direct_is_within_2x_of_worst_case_on_paper_example(radius):
     """Issue 7: default certificate within 2x of the worst case found."""

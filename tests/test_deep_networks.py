@@ -61,6 +61,7 @@ def test_paper_targets_amplify_on_deep_chains():
     assert peak > 100 * peak2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["direct", "lyapunov", "paper"])
 def test_every_rung_bound_holds_on_ring30(ring30, method):
     obs, ed = ring30

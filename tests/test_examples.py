@@ -92,8 +92,9 @@ def test_no_spanning_tree_has_none_and_is_detectable() -> None:
 def test_not_detectable_names_the_agents() -> None:
     sc = _load("not-detectable")
     with pytest.raises(multihop.NotDetectableError,
-                       match=r"agent 'a' cannot see .*agent 'b' cannot see .*agent 'c' cannot"
-                             r" see modes with eigenvalues -0\.5") as info:
+                       match=r"agents 'a', 'b' cannot see the mode 0±2j, which the sensor of"
+                             r" agent 'c' sees: add an edge .*no agent's sensor sees the mode"
+                             r" -0\.5, so no edge can help") as info:
         multihop.decompose(sc)
     assert set(info.value.failing) == {"a", "b", "c"}
     assert info.value.best_rate == 0.0
@@ -104,7 +105,7 @@ def test_not_detectable_names_the_agents() -> None:
 def test_not_detectable_cli_is_one_line(capsys) -> None:
     assert main(["analyze", str(EXAMPLES / "not-detectable.toml")]) == 2
     out, err = capsys.readouterr()
-    assert out == ""
+    assert out.count("x NO") == 3  # the table, with the failing agents marked
     assert len(err.strip().splitlines()) == 1
     assert err.startswith("error: the plant is not collectively alpha-detectable")
 

@@ -32,6 +32,7 @@ def paper():
     return sc, obs, _cert(obs)
 
 
+@pytest.mark.slow
 def test_paper_uges_bound_from_several_initial_errors(paper):
     sc, obs, cert = paper
     rng = np.random.default_rng(0)
@@ -56,6 +57,7 @@ def test_random_uges_bound(sc):
     assert np.all(e <= cert.bound(traj.t, e[0]) * (1 + SLACK) + 1e-12)
 
 
+@pytest.mark.slow
 def test_paper_iss_bound_over_many_seeds(paper):
     sc, obs, cert = paper
     for kind in ("ball", "box", "gaussian"):
@@ -73,6 +75,7 @@ def test_paper_iss_bound_over_many_seeds(paper):
         assert np.all(e[:, -1] > 1e-4)
 
 
+@pytest.mark.slow
 def test_long_run_conserves_oscillator_energy(paper):
     """1e5 jumps of the marginally stable plant: no drift from repeated exponentials.
 

@@ -204,7 +204,7 @@ def test_infeasible_points_are_recorded_not_raised(tmp_path):
                runs=2, samples=5, scheduler="inline")
     status = ds["status"].values
     assert status.tolist() == [["ok", "ok"], ["not-detectable", "not-detectable"]]
-    assert "agent 'b' cannot see modes" in str(ds["reason"].values[1, 0])
+    assert "agent 'b' cannot see the mode" in str(ds["reason"].values[1, 0])
     assert np.isnan(ds["error_norm"].values[1]).all()
     assert np.isfinite(ds["certified_rate"].values[0]).all()
     # jitter = 0.06 >= period/2 at period 0.1: invalid, with the scenario's own message
@@ -456,6 +456,7 @@ def cli(capsys):
     return run
 
 
+@pytest.mark.slow
 def test_cli_sweep_and_plot(cli, osc_file, tmp_path):
     out = tmp_path / "c.nc"
     code, _, err = cli("sweep", osc_file, "--vary", "network.period=0.1:0.2:2", "--vary",
