@@ -175,3 +175,26 @@ def test_a_warning_is_printed_once(capsys, paper):
     lines = [ln for ln in err.splitlines() if "is below the requested" in ln]
     assert len(lines) == 1, err  # a note, not also a warning
     assert re.match(r"^(note|warning): ", lines[0])
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_sweep_on_a_local_cluster_prints_only_its_summary(tmp_path):
+    """No Dask chatter (sockets, ports, closing workers) around the one summary line."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    (tmp_path / "paper.toml").write_text(example_text("paper"))
+    src = Path(__file__).resolve().parents[1] / "src"
+    env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
+    proc = subprocess.run(
+        [sys.executable, "-m", "multihop.cli", "sweep", "paper.toml", "--vary",
+         "network.period=0.1,0.2", "--runs", "2", "--samples", "5", "--workers", "1",
+         "--set", "simulation.duration=0.5", "-o", "s.nc"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("wrote s.nc: 2 points")

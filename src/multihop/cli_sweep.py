@@ -97,6 +97,7 @@ def sweep_cmd(
     if output is None:
         raise InvalidInputError("give the results file with -o, e.g. -o sweep.nc", "output")
     start = time.perf_counter()
+    _quiet_dask()
     try:
         ds = sweep(scenario, vary, runs=runs, samples=samples, output=output, resume=resume,
                    force=force, scheduler=scheduler, workers=workers, chunk_runs=chunk_runs,
@@ -107,6 +108,17 @@ def sweep_cmd(
         raise Interrupted(f"interrupted: the finished tasks are kept in {output}.parts; run the"
                           " same command with --resume to finish the sweep") from None
     _summary(ds, output, time.perf_counter() - start, json_out)
+
+
+def _quiet_dask() -> None:
+    """Keep Dask's log lines (sockets, ports, closing workers) off the terminal: the
+    summary line says what happened, and real failures reach the results as statuses."""
+    import logging
+    import warnings
+
+    for name in ("distributed", "dask", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    warnings.filterwarnings("ignore", category=ResourceWarning)  # unclosed sockets at exit
 
 
 def _echo_json(obj: Any) -> None:
