@@ -73,7 +73,8 @@ def test_batches_are_drawn_as_envelopes(paper):
     a = fig.axes[0]
     bands = [c for c in a.collections if "Poly" in type(c).__name__]
     assert len(bands) == sc.p                   # one band per agent
-    assert len(a.get_lines()) == sc.p           # one median per agent, not runs x agents
+    medians = [h for h in a.get_lines() if str(h.get_label()).startswith("agent")]
+    assert len(medians) == sc.p                 # one median per agent, not runs x agents
     assert np.all(np.isfinite(bands[0].get_paths()[0].vertices[:, 1]))
 
 

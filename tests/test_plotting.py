@@ -137,9 +137,8 @@ def test_error_norms_with_certificate_and_iss_bound(runs):
 def test_error_norms_of_a_batch(paper):
     batch = simulate(paper, duration=0.5, runs=3, process=0.01)
     a = plotting.plot_error_norms(batch, agents=["2"]).axes[0]
-    assert len(a.get_lines()) == 1  # the median; the runs make a min-max band
-    assert [t.get_text() for t in a.get_legend().get_texts()] == \
-        ["agent 2 (median, min-max of 3 runs)"]
+    labels = [str(h.get_label()) for h in a.get_lines()]
+    assert labels == ["agent 2", "median (line) and min-max (band) of 3 runs"]  # no run lines
 
 
 def test_comparison_opaque_against_transparent(runs):

@@ -345,9 +345,11 @@ def _error_lines(ax: Axes, tr: Trajectory, agents: Sequence[int], alpha: float,
             ax.fill_between(tr.t, lo, hi, color=agent_colour(i), alpha=0.25 * alpha,
                             linewidth=0)
             ax.plot(tr.t, np.median(runs[:, :, i], axis=0), color=agent_colour(i),
-                    alpha=alpha, label=f"agent {tr.names[i]} (median, min-max of"
-                    f" {runs.shape[0]} runs)" if labelled else "_nolegend_")
+                    alpha=alpha, label=f"agent {tr.names[i]}" if labelled else "_nolegend_")
             data += [lo, hi]
+        if labelled:
+            ax.plot([], [], color="0.3", label=f"median (line) and min-max (band) of"
+                    f" {runs.shape[0]} runs")
         runs = runs[:0]
     for r, nr in enumerate(runs):
         for i in agents:
@@ -439,8 +441,9 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
 def _legends(a: Axes, style: Sequence[Line2D]) -> None:
     """Agents (colours) inside, top right; line styles and bounds below the axes."""
     lines = a.get_lines()
-    agents = [h for h in lines if not str(h.get_label()).startswith(("_", "certified", "ISS"))]
-    bounds = [h for h in lines if str(h.get_label()).startswith(("certified", "ISS"))]
+    below_labels = ("certified", "ISS", "median")
+    agents = [h for h in lines if not str(h.get_label()).startswith(("_", *below_labels))]
+    bounds = [h for h in lines if str(h.get_label()).startswith(below_labels)]
     first = a.legend(handles=agents, loc="upper right", ncols=2 if len(agents) > 3 else 1)
     below = [*style, *bounds]
     if below:
@@ -617,8 +620,9 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
             return "#d9d9d9"
         return _LEVEL_COLOURS[levels.index(hops[i]) % len(_LEVEL_COLOURS)]
 
+    chain = _path_order(sc)
     with _styled():
-        fig, a = _figure(ax, SIZE_GRAPH)
+        fig, a = _figure(ax, SIZE_GRAPH if chain is None else (max(4.0, 1.1 * sc.p), 2.6))
         a.grid(False)
         size = 650
         nodes = list(sc.names)
@@ -635,7 +639,6 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
                                node_size=size, connectionstyle="arc3,rad=0.12",
                                edge_color="0.35", width=1.0)
         centre = np.array([pos[v] for v in nodes]).mean(axis=0)
-        chain = _path_order(sc)
         for i, name in enumerate(nodes):
             if dec is not None:
                 ag = dec.agents[i]
@@ -648,7 +651,7 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
             norm = float(np.linalg.norm(out))
             dx, dy = out / norm if norm > 1e-9 else (0.0, -1.0)
             if chain is not None:  # along a path: above and below in turn, never overlapping
-                dx, dy = 0.0, (1.0 if chain.index(name) % 2 == 0 else -1.0) * 1.3
+                dx, dy = 0.0, (1.0 if chain.index(name) % 2 == 0 else -1.0) * 1.1
             a.annotate(text, xy=pos[name], xytext=(30 * dx, 30 * dy),
                        textcoords="offset points", ha="center", va="center", fontsize=7.5,
                        color="0.15", linespacing=1.1)
@@ -663,8 +666,12 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
         a.text(0.0, 0.0, f"T = {sc.network.period:g} s, rate α = {sc.design.rate:g}; next to"
                " each agent: $\\ell_i$ and dim $W_{i,r}$, r = 0..$\\ell_i$+1",
                transform=a.transAxes, fontsize=7, color="0.3", va="top")
-        a.set_aspect("equal")
-        a.margins(0.3)
+        if chain is not None:  # one row: room above and below for the labels
+            a.set_xlim(-0.6, sc.p - 0.4)
+            a.set_ylim(-1.0, 1.0)
+        else:
+            a.set_aspect("equal")
+            a.margins(0.3)
         a.set_axis_off()
     return fig
 

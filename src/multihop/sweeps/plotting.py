@@ -312,7 +312,7 @@ def plot_decay_rate(ds: Any, x: str | None = None, *, select: Mapping[str, Any] 
             note = next(w for w in why if w is not None)
             ax.plot([], [], ls="none", label=f"certified rate: {note.split(' (')[0]}"
                     f" ({label if shown else x})")
-        if cert is None or not np.allclose(c, cert, equal_nan=True):
+        if np.isfinite(c).any() and (cert is None or not np.allclose(c, cert, equal_nan=True)):
             ax.plot(pos, c, "--", color="k" if cert is None else line.get_color(), lw=1,
                     label="certified rate" if cert is None else f"certified, {label}")
             cert = c if cert is None else cert
