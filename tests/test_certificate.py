@@ -56,6 +56,7 @@ def test_paper_certificate_values_and_rate():
     assert np.linalg.eigvalsh((gap + gap.T) / 2)[0] > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 def test_default_radius_certifies_requested_rate(method):
     cert = certify(paper_design(), method=method)
@@ -152,6 +153,7 @@ def test_direct_is_within_2x_of_worst_case_on_paper_example(radius):
         assert 1.0 <= ratio <= 2.0, (part, ratio)
 
 
+@pytest.mark.slow
 def test_direct_constants_agree_with_brute_force():
     """kappa and gamma_D against a fine time grid over a long horizon."""
     obs = paper_design()

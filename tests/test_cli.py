@@ -48,6 +48,7 @@ def test_analyze_table_and_json(capsys, paper_file):
     assert rep["best_rate"] is None  # JSON has no infinity: null (unbounded)
 
 
+@pytest.mark.slow
 def test_design_writes_file_and_certify_reads_it(capsys, paper_file, tmp_path):
     out_file = tmp_path / "design.json"
     code, _, err = run(capsys, "design", str(paper_file), "-o", str(out_file))
@@ -78,6 +79,7 @@ def test_design_writes_file_and_certify_reads_it(capsys, paper_file, tmp_path):
     assert obs.meets_property1
 
 
+@pytest.mark.slow
 def test_certify_table(capsys, paper_file):
     code, out, err = run(capsys, "certify", str(paper_file))
     assert code == 0

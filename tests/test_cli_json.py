@@ -65,6 +65,7 @@ def test_typo_exits_2_with_a_hint(capsys):
     assert "analyze" in err
 
 
+@pytest.mark.slow
 def test_json_of_every_computing_command(capsys, paper, tmp_path):
     code, out, err = run(capsys, "analyze", paper, "--json")
     assert code == 0, err
@@ -94,6 +95,7 @@ def test_json_of_every_computing_command(capsys, paper, tmp_path):
         list(rep["parameters"].values()) == [[0.1, 0.2]]
 
 
+@pytest.mark.slow
 def test_sweep_json_summary(capsys, paper, tmp_path):
     code, out, err = run(capsys, "sweep", paper, "--vary", "network.period=0.1,0.2",
                          "--runs", 2, "--samples", 5, "--scheduler", "inline",
@@ -169,6 +171,7 @@ def test_ctrl_c_exits_130_with_one_line(capsys, paper, tmp_path, monkeypatch, ta
     assert err.startswith("interrupted")
 
 
+@pytest.mark.slow
 def test_a_warning_is_printed_once(capsys, paper):
     code, _, err = run(capsys, "certify", paper, "--set", "design.consensus=paper")
     assert code == 0

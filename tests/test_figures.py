@@ -167,6 +167,7 @@ def test_small_heatmap_keeps_title_and_colour_bar_label_inside(small_sweep):
         assert box.y1 <= inside.y1 + 1, text.get_text()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["simulate", "plot"])
 def test_cli_bound(capsys, tmp_path, command):
     paper_file = tmp_path / "paper.toml"
