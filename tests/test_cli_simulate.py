@@ -179,6 +179,11 @@ def test_reproduce_paper_command(capsys, tmp_path):
     code, _, err = run(capsys, "reproduce", "paper", "-o", out)
     assert code == 2
     assert "exists; pass --force" in one_error(err)
+    code, stdout, err = run(capsys, "reproduce", "paper", "-o", out, "--quick", "--force",
+                            "--json")
+    assert code == 0, err
+    summary = json.loads(stdout, parse_constant=lambda c: pytest.fail(f"not strict JSON: {c}"))
+    assert summary["settings"]["consensus"] == "paper"  # the paper's setting, not the template's
     code, _, err = run(capsys, "reproduce", "paper", "-o", tmp_path / "a" / "b")
     assert code == 2
     assert "parent" in one_error(err)
