@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from ._cli_output import hide_flag_types, not_detectable_report
 from .exceptions import Interrupted, InvalidInputError, MultihopError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; imported lazily where used
@@ -43,25 +44,7 @@ app = typer.Typer(
 _state: dict[str, Any] = {"debug": False, "said": set()}
 
 
-def _hide_flag_types() -> None:
-    """Show no ``<bool>`` type next to flags in ``--help`` (typer >= 0.2x shows one).
-
-    A flag takes no value, so the type column stays empty for it, as in click.
-    """
-    from typer.core import TyperOption
-
-    shown = TyperOption.display_type_rich
-    if getattr(shown, "_multihop", False):
-        return
-
-    def display_type_rich(self: Any, ctx: Any) -> str | None:
-        return None if self.is_flag and self.metavar is None else shown(self, ctx)
-
-    display_type_rich._multihop = True  # type: ignore[attr-defined]
-    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
-
-
-_hide_flag_types()
+hide_flag_types()
 
 
 def _say(prefix: str, text: str) -> None:
@@ -150,7 +133,7 @@ def analyze(scenario: ScenarioArg, json_out: JsonOpt = False, sets: SetOpt = Non
     try:
         report = decomposition_report(decompose(sc))
     except NotDetectableError as err:
-        _not_detectable(sc, err, json_out)
+        not_detectable_report(sc, err, json_out, _table, _out())
         return
     if json_out:
         _echo_json(report)
@@ -166,40 +149,6 @@ def analyze(scenario: ScenarioArg, json_out: JsonOpt = False, sets: SetOpt = Non
     _out().print(table)
     _out().print(f"best achievable rate: {_fmt(report['best_rate'])}"
                  " (every rate below it can be certified)")
-
-
-def _not_detectable(sc: Scenario, err: Any, json_out: bool) -> None:
-    """The per-agent table with the failing agents marked, and why (exit status 2)."""
-    from .diagnosis import fmt_modes
-
-    def pairs(eigs: Any) -> list[list[float]]:
-        return [[z.real, z.imag] for z in eigs]
-
-    if json_out:
-        _echo_json({
-            "scenario": sc.name, "n": sc.n, "p": sc.p, "rate": err.rate, "detectable": False,
-            "best_rate": err.best_rate if err.best_rate > 0 else 0.0,
-            "agents": [{"name": a.name, "detectable": a.detectable, "hops": a.hops,
-                        "observable_dims": list(a.observable_dims),
-                        "slow_eigenvalues": pairs(a.slow_eigenvalues)} for a in err.agents],
-            "modes": [{"eigenvalues": pairs(m.eigenvalues), "sensed_by": list(m.sensed_by),
-                       "missing": list(m.missing), "remedy": m.remedy} for m in err.modes],
-            "message": str(err)})
-        raise InvalidInputError(str(err), "design.rate")
-    table = _table(f"{sc.name!r} is not detectable at rate alpha = {err.rate:g} (n = {sc.n},"
-                   f" p = {sc.p}; x: never sees a mode not faster than -alpha)",
-                   ("agent", "detectable", "l_i", "dim O_i,r (r = 0, 1, ...)",
-                    "modes never seen"))
-    for a in err.agents:
-        table.add_row(a.name, "yes" if a.detectable else "x NO",
-                      "-" if a.hops is None else str(a.hops),
-                      " ".join(map(str, a.observable_dims)), fmt_modes(a.slow_eigenvalues))
-    _out().print(table)
-    best = err.best_rate
-    _out().print("best achievable rate: " + (f"{best:.4g} (every rate below it can be"
-                                              " certified)" if best > 0 else
-                                              "none (no positive rate can be certified)"))
-    raise InvalidInputError(str(err), "design.rate")
 
 
 def _fmt(x: object) -> str:
