@@ -32,6 +32,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+from multihop.experiments.paper import PAPER_OVERRIDES
 from multihop.scenario import example_scenario
 
 __all__ = ["PERIOD", "Case", "paper", "plant", "random_regular", "ring"]
@@ -167,6 +168,6 @@ def paper() -> Case:
     """The paper's Section V example (4 agents, n = 4, consensus = 'paper')."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sc = example_scenario("paper")
+        sc = example_scenario("paper", overrides=PAPER_OVERRIDES)
     spec = sc.simulation
     return Case("paper", sc, np.asarray(spec.x0, dtype=float), np.zeros((sc.p, sc.n)))
