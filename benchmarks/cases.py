@@ -31,8 +31,8 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.experiments.paper import PAPER_OVERRIDES
+from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.scenario import example_scenario
 
 __all__ = ["PERIOD", "Case", "paper", "plant", "random_regular", "ring"]
