@@ -184,3 +184,22 @@ def test_cli_bound(capsys, tmp_path, command):
     code = main(["plot", str(run), "-o", str(tmp_path / "g.png"), "--kind", "graph", "--bound"])
     assert code == 2
     assert "--bound` applies to --kind errors only" in capsys.readouterr().err
+
+
+def test_hybrid_time_view_draws_jumps_dashed(paper, capsys, tmp_path):
+    from multihop.hybrid_view import plot_hybrid_time
+
+    sc, obs, _ = paper
+    tr = simulate(sc, obs, duration=0.5)
+    fig = plot_hybrid_time(tr)
+    a, top = fig.axes
+    dashed = [h for h in a.get_lines() if h.get_linestyle() == "--" and h.get_xdata().size]
+    assert len(dashed) == sc.p * tr.jump_index.size       # one dashed segment per jump, agent
+    x = dashed[0].get_xdata()
+    assert x[0] == x[1]                                   # vertical: same t, j -> j + 1
+    assert top.get_xlabel() == "jumps j"
+    assert [t.get_text() for t in top.get_xticklabels()] == [str(j) for j in range(1, 6)]
+    run = tmp_path / "run.npz"
+    tr.save(run)
+    assert main(["plot", str(run), "-o", str(tmp_path / "h.png"), "--kind", "hybrid"]) == 0
+    assert (tmp_path / "h.png").read_bytes().startswith(b"\x89PNG")

@@ -407,7 +407,7 @@ def _save_plot(draw: Any, path: Path, force: bool) -> None:
         plt.close(fig)
 
 
-PLOT_KINDS = ("errors", "estimates", "graph")
+PLOT_KINDS = ("errors", "estimates", "graph", "hybrid")
 
 
 @app.command("plot")
@@ -418,7 +418,9 @@ def plot_cmd(
     output: OutputOpt = None,
     kind: Annotated[str, typer.Option(
         "--kind", help="errors: error norms (log scale) | estimates: one agent's estimates"
-                       " against the plant | graph: the network with l_i and dim W_i,r.")]
+                       " against the plant | graph: the network with l_i and dim W_i,r |"
+                       " hybrid: error norms on the hybrid time domain (t, j), jumps"
+                       " dashed.")]
     = "errors",
     agent: Annotated[str | None, typer.Option(
         "--agent", help="Agent of --kind estimates (default: the first).")] = None,
@@ -463,6 +465,10 @@ def plot_cmd(
         if kind == "errors":
             cert = _bound_for(traj) if bound else None
             _save_plot(lambda p: p.plot_error_norms(traj, certificate=cert), out, force)
+        elif kind == "hybrid":
+            from .hybrid_view import plot_hybrid_time
+
+            _save_plot(lambda p: plot_hybrid_time(traj), out, force)
         else:
             name = traj.names[0] if agent is None else agent
             _save_plot(lambda p: p.plot_estimates(traj, name), out, force)
