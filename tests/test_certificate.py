@@ -91,6 +91,7 @@ def test_paper_rung_values_and_rate():
     assert np.linalg.eigvalsh((gap + gap.T) / 2)[0] > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 def test_default_radius_certifies_requested_rate(method):
     cert = certify(paper_design(), method=method)
@@ -112,6 +113,7 @@ def test_auto_falls_back_to_cascade_when_budget_is_tiny():
     assert any("budget" in note for note in cert.notes)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", [*FAST, "paper"])
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
 def test_paper_bound_holds_with_and_without_disturbances(radius, method):
@@ -128,6 +130,7 @@ def test_paper_bound_holds_with_and_without_disturbances(radius, method):
         assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), 0.04, 0.02))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", FAST)
 @settings(max_examples=10, deadline=None, derandomize=True)
 @given(sc=scenarios(max_agents=4))
@@ -154,6 +157,7 @@ def test_random_bound_holds_and_beats_no_worst_case(sc, method):
     assert np.all(norms <= cert.bound(ts, np.linalg.norm(eps0), 0.1, 0.1) * (1 + 1e-9))
 
 
+@pytest.mark.slow
 def test_ladder_on_paper_example_and_best_per_constant():
     obs = paper_design()
     ladder, skipped = certify_all(obs)
@@ -178,6 +182,7 @@ def test_all_skips_rungs_over_budget_by_name():
     assert all("budget" in why for why in skipped.values())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
 def test_direct_tightness_on_paper_example(radius):
     obs = paper_design(radius)
@@ -189,6 +194,7 @@ def test_direct_tightness_on_paper_example(radius):
         assert 1.0 <= ratio <= lim, (part, ratio)
 
 
+@pytest.mark.slow
 def test_direct_constants_agree_with_brute_force():
     """kappa and gamma_D against a fine time grid over a long horizon."""
     obs = paper_design()

@@ -29,8 +29,8 @@ def test_example_prints_a_loadable_scenario(capsys, tmp_path):
     assert code == 0
     f = tmp_path / "s.toml"
     f.write_text(out)
-    with pytest.warns(UserWarning, match="defective"):
-        sc = load_scenario(f)
+    sc = load_scenario(f)  # the template uses the recommended default: no warning
+    assert sc.design.consensus == "graded"
     assert sc.names == ("1", "2", "3", "4")
     code, out, _ = run(capsys, "example", "--list")
     assert "paper" in out.split()
@@ -45,9 +45,10 @@ def test_analyze_table_and_json(capsys, paper_file):
     rep = json.loads(out)
     assert [a["hops"] for a in rep["agents"]] == [1, 2, 1, 2]
     assert rep["agents"][1]["dims"] == [2, 0, 2, 0]
-    assert rep["best_rate"] == "inf"
+    assert rep["best_rate"] is None  # JSON has no infinity: null (unbounded)
 
 
+@pytest.mark.slow
 def test_design_writes_file_and_certify_reads_it(capsys, paper_file, tmp_path):
     out_file = tmp_path / "design.json"
     code, _, err = run(capsys, "design", str(paper_file), "-o", str(out_file))
@@ -73,16 +74,19 @@ def test_design_writes_file_and_certify_reads_it(capsys, paper_file, tmp_path):
     code, out2, _ = run(capsys, "certify", str(paper_file), "--json")
     assert json.loads(out2)["kappa"] == pytest.approx(cert["kappa"], rel=1e-9)
     # the design read back is the same observer
-    with pytest.warns(UserWarning, match="defective"):
-        sc = load_scenario(paper_file)
+    sc = load_scenario(paper_file)
     obs = load_design(out_file, sc)
     assert obs.meets_property1
 
 
+@pytest.mark.slow
 def test_certify_table(capsys, paper_file):
     code, out, err = run(capsys, "certify", str(paper_file))
     assert code == 0
     assert "certified rate" in out
+    assert "warning" not in err  # the template's default targets certify the requested rate
+    code, out, err = run(capsys, "certify", str(paper_file), "--set", "design.consensus=paper")
+    assert code == 0
     assert "below the requested" in err  # the warning about the paper's radius
 
 
@@ -92,7 +96,8 @@ def test_certify_table(capsys, paper_file):
         (("analyze", "missing.toml"), "missing.toml: no such file"),
         (("analyze", "{paper}", "--set", "design.rate=0"), "design.rate"),
         (("analyze", "{paper}", "--set", "design.nope=1"), "nope"),
-        (("analyze", "{paper}", "--set", "network.edges=[]"), r"agent '1'.*not faster"),
+        (("analyze", "{paper}", "--set", "network.edges=[]"),
+         r"agents '1', '2' cannot see the mode 0±2j, which the sensor of agents '3', '4' see"),
         (("certify", "{paper}", "--design", "{garbage}"), "invalid JSON"),
         (("certify", "{paper}", "--method", "magic"), "unknown certificate method"),
         (("example", "nothing"), "unknown example 'nothing'"),

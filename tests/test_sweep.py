@@ -204,7 +204,7 @@ def test_infeasible_points_are_recorded_not_raised(tmp_path):
                runs=2, samples=5, scheduler="inline")
     status = ds["status"].values
     assert status.tolist() == [["ok", "ok"], ["not-detectable", "not-detectable"]]
-    assert "agent 'b' cannot see modes" in str(ds["reason"].values[1, 0])
+    assert "agent 'b' cannot see the mode" in str(ds["reason"].values[1, 0])
     assert np.isnan(ds["error_norm"].values[1]).all()
     assert np.isfinite(ds["certified_rate"].values[0]).all()
     # jitter = 0.06 >= period/2 at period 0.1: invalid, with the scenario's own message
@@ -249,6 +249,8 @@ def test_summaries_of_a_known_decay():
 # -- Dask: results, seeds, resume ---------------------------------------------------------
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_cluster_results_match_inline_and_a_rerun_point(reference, osc_file, tmp_path):
     ds, out = reference
     assert dict(ds.sizes) == {"period": 2, "loss": 2, "run": RUNS, "time": SAMPLES}
@@ -279,6 +281,8 @@ def test_cluster_results_match_inline_and_a_rerun_point(reference, osc_file, tmp
     assert (ds["certified_rate"] > 0.9).all()
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_resume_after_deleting_parts(reference, osc_file, client, tmp_path):
     ds, _ = reference
     out = tmp_path / "s.nc"
@@ -317,6 +321,8 @@ sweep(sys.argv[1], {vary!r}, runs={runs}, samples={samples}, chunk_runs={chunk},
 """
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_resume_after_killing_the_client(reference, osc_file, client, tmp_path):
     ds, _ = reference
     out = tmp_path / "k.nc"
@@ -345,6 +351,8 @@ def test_resume_after_killing_the_client(reference, osc_file, client, tmp_path):
     assert all(after[n] == before[n] for n in before)
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_worker_death_and_lost_tasks(reference, osc_file, client, tmp_path):
     ds, _ = reference
     marker = tmp_path / "died"
@@ -389,6 +397,8 @@ def test_worker_death_and_lost_tasks(reference, osc_file, client, tmp_path):
 # -- plots and files ----------------------------------------------------------------------
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_plots(reference, tmp_path):
     ds, _ = reference
     fig = plot_envelopes(ds)
@@ -409,6 +419,8 @@ def test_plots(reference, tmp_path):
         plot_steady_heatmap(ds, x="speed", y="loss")
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_zarr_output(reference, osc_file, tmp_path):
     pytest.importorskip("zarr")
     out = tmp_path / "s.zarr"
@@ -444,6 +456,7 @@ def cli(capsys):
     return run
 
 
+@pytest.mark.slow
 def test_cli_sweep_and_plot(cli, osc_file, tmp_path):
     out = tmp_path / "c.nc"
     code, _, err = cli("sweep", osc_file, "--vary", "network.period=0.1:0.2:2", "--vary",
@@ -489,6 +502,7 @@ def test_cli_interrupt_says_how_to_resume(cli, osc_file, tmp_path, monkeypatch):
     monkeypatch.setattr(multihop.sweeps, "sweep", interrupted)
     code, _, err = cli("sweep", osc_file, "--vary", "network.period=0.1", "-o",
                        tmp_path / "i.nc")
-    assert code == 2
+    assert code == 130  # Ctrl-C exits 130 everywhere, with one line
     assert "interrupted: the finished tasks are kept in" in err
     assert "--resume" in err
+    assert len(err.strip().splitlines()) == 1

@@ -192,11 +192,11 @@ def certify(
     >>> from multihop import design, example_scenario
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
-    ...     obs = design(example_scenario("paper"))
+    ...     obs = design(example_scenario("paper"))          # default consensus targets
     >>> cert = certify(obs)
-    >>> cert.method, round(cert.rate, 4)           # the paper's defective radius
-    ('direct', 0.9005)
-    >>> cert.kappa < certify(obs, method="paper").kappa / 100
+    >>> cert.method, round(cert.rate, 4)
+    ('direct', 1.0)
+    >>> cert.kappa < certify(obs, method="cascade").kappa    # exact rung is tighter
     True
     """
     if not budget > 0:
@@ -266,7 +266,8 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
     >>> from multihop import design, example_scenario
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
-    ...     round(certified_rate(design(example_scenario("paper"))), 4)
+    ...     paper = example_scenario("paper", overrides=["design.consensus=paper"])
+    ...     round(certified_rate(design(paper)), 4)      # the paper's defective radius
     0.9005
     """
     eta_used, _ = choose_rate(design if dynamics is None else dynamics, design.rate, slack)

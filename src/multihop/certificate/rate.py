@@ -58,7 +58,8 @@ def choose_rate(ed: ErrorDynamics | ObserverDesign, alpha: float,
     >>> from multihop import design, error_dynamics, example_scenario
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
-    ...     ed = error_dynamics(design(example_scenario("paper")))
+    ...     ed = error_dynamics(design(example_scenario(
+    ...         "paper", overrides=["design.consensus=paper"])))
     >>> eta, notes = choose_rate(ed, 1.0)
     >>> round(eta / ed.eta, 6), len(notes)     # the paper's radius: 1 % slack
     (1.01, 1)
