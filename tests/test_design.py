@@ -106,3 +106,12 @@ def test_theorem2_inclusion_is_false_but_cbar_has_full_rank():
     # ... yet Cbar_{i,1} = W_{j,0}^T W_{i,1} has full column rank and Property 1 holds
     assert obs.cbar_min_sv[0][0] == pytest.approx(1 / np.sqrt(2))
     assert obs.meets_property1
+
+
+def test_min_gain_is_zero_when_the_open_loop_block_already_meets_the_radius():
+    from multihop.design import consensus_target
+
+    E = np.diag([0.5, 0.3])
+    assert np.array_equal(consensus_target("min-gain", E, 0.8, 1, 0.9), E)
+    scaled = consensus_target("min-gain", 2 * E, 0.8, 1, 0.9)
+    assert max(abs(np.linalg.eigvals(scaled))) == pytest.approx(0.8)

@@ -263,8 +263,9 @@ def consensus_target(kind: str, E: Array, radius: float, hop: int, rate_bound: f
     if kind == "deadbeat":
         return np.zeros((nr, nr))
     if kind == "min-gain":
-        rho = float(np.max(np.abs(np.linalg.eigvals(E))))
-        return (radius / rho) * E
+        # the smallest change of the open-loop block E: none when it already meets the radius
+        rho = float(np.max(np.abs(np.linalg.eigvals(E)))) if nr else 0.0
+        return E.copy() if rho <= radius else (radius / rho) * E
     raise InvalidInputError(f"unknown consensus target {kind!r}; choose one of"
                             f" {', '.join(CONSENSUS_TARGETS)}", "design.consensus")
 
