@@ -31,6 +31,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from multihop.experiments.paper import PAPER_OVERRIDES
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.scenario import example_scenario
 
@@ -167,6 +168,6 @@ def paper() -> Case:
     """The paper's Section V example (4 agents, n = 4, consensus = 'paper')."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sc = example_scenario("paper")
+        sc = example_scenario("paper", overrides=PAPER_OVERRIDES)
     spec = sc.simulation
     return Case("paper", sc, np.asarray(spec.x0, dtype=float), np.zeros((sc.p, sc.n)))

@@ -6,7 +6,6 @@ import re
 
 import pytest
 
-import multihop.cli as cli
 from multihop.cli import main
 from multihop.scenario import example_text
 
@@ -27,13 +26,14 @@ CASES = [
     ("A not square", edit("    [ 0.0, 0.0, -2.0, 0.0],\n", ""), (),
      r"s\.toml: .*plant\.A.*square"),
     ("C wrong columns", edit("C = [[1.0, 0.0, 0.0, 0.0]]", "C = [[1.0, 0.0, 0.0]]"), (),
-     r"s\.toml: .*agents\[0\]\.C.*3 columns; expected 4"),
+     r's\.toml: .*agents\[0\] \(agent "1"\)\.C.*3 columns; expected 4'),
     ("ragged", edit("[-1.0, 0.0,  0.0, 0.0]", "[-1.0, 0.0,  0.0]"), (),
      r"s\.toml: .*plant\.A"),
     ("NaN", edit("period = 0.1", "period = nan"), (), r"s\.toml: .*network\.period"),
     ("inf in A", edit("[ 0.0, 0.0, -2.0, 0.0]", "[ 0.0, 0.0, -2.0, inf]"), (),
      r"s\.toml: .*plant\.A"),
-    ("duplicate names", edit('name = "2"', 'name = "1"'), (), r"s\.toml: .*agents\[1\]\.name"),
+    ("duplicate names", edit('name = "2"', 'name = "1"'), (),
+     r's\.toml: .*agents\[1\] \(agent "1"\)\.name'),
     ("unknown agent", edit('["4", "1"]]', '["4", "9"]]'), (),
      r"s\.toml: .*network\.edges\[3\].*'9'"),
     ("self-loop", edit('["4", "1"]]', '["4", "4"]]'), (), r"s\.toml: .*edges\[3\].*self-loop"),
@@ -69,7 +69,7 @@ CASES = [
     ("--set unknown path", PAPER, ("--set", "simulation.timing.lag=1"),
      r"simulation\.timing\.lag"),
     ("not detectable", PAPER, ("--set", 'network.edges=[["1","2"],["2","3"],["3","4"]]'),
-     r"not collectively alpha-detectable.*agent '1'.*agent '2'"),
+     r"not collectively alpha-detectable.*agents '1', '2' cannot see"),
 ]
 
 
@@ -121,7 +121,7 @@ def test_internal_error_exit_1_traceback_only_with_debug(tmp_path, capsys, monke
     def boom(*args, **kwargs):
         raise RuntimeError("simulated bug")
 
-    monkeypatch.setattr(cli, "decompose", boom)
+    monkeypatch.setattr("multihop.decomposition.decompose", boom)  # the CLI imports it lazily
     assert main(["analyze", str(f)]) == 1
     err = capsys.readouterr().err
     assert "internal error" in err

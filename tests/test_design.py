@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 
 from helpers import PAPER_A, design_or_none, paper_scenario
 from multihop import design, target_from_poles
@@ -77,8 +77,7 @@ def test_single_output_deep_local_block():
 @given(scenarios())
 def test_random_property1(sc):
     obs = design_or_none(sc)
-    if obs is None:
-        return
+    assume(obs is not None)  # not detectable: checked by test_decomposition
     p1 = obs.property1()
     assert p1["local_request"], p1
     assert p1["consensus_request"], p1
@@ -107,3 +106,12 @@ def test_theorem2_inclusion_is_false_but_cbar_has_full_rank():
     # ... yet Cbar_{i,1} = W_{j,0}^T W_{i,1} has full column rank and Property 1 holds
     assert obs.cbar_min_sv[0][0] == pytest.approx(1 / np.sqrt(2))
     assert obs.meets_property1
+
+
+def test_min_gain_is_zero_when_the_open_loop_block_already_meets_the_radius():
+    from multihop.design import consensus_target
+
+    E = np.diag([0.5, 0.3])
+    assert np.array_equal(consensus_target("min-gain", E, 0.8, 1, 0.9), E)
+    scaled = consensus_target("min-gain", 2 * E, 0.8, 1, 0.9)
+    assert max(abs(np.linalg.eigvals(scaled))) == pytest.approx(0.8)

@@ -25,13 +25,15 @@ from multihop.simulation import simulate
 from .strategies import scenarios
 
 PAPER_TOML = "src/multihop/examples/paper.toml"
+PAPER_SET = ["--set", "design.consensus=paper"]
 
 
 @pytest.fixture(scope="module")
 def paper():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return design(example_scenario("paper"))
+        # the paper's own consensus targets (Sec. V), as `multihop reproduce paper`
+        return design(example_scenario("paper", overrides=["design.consensus=paper"]))
 
 
 def _schedules_hold(obs, cert, imp, periods=60, starts=2, seed=0):
@@ -180,7 +182,7 @@ def test_bad_declarations():
 
 
 def test_cli_certify_and_margins(capsys):
-    assert main(["certify", PAPER_TOML, "--jitter", "0.02", "--json"]) == 0
+    assert main(["certify", PAPER_TOML, *PAPER_SET, "--jitter", "0.02", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["covers"] == {"jitter": 0.02}
     assert rep["kind"] == "worst-case"
@@ -228,7 +230,6 @@ def test_figures_draw_a_bound_only_where_it_applies(paper):
     import matplotlib.pyplot as plt
 
     from multihop.plotting import plot_error_comparison
-    from multihop.robust.applies import uncovered_timing
 
     kw = dict(duration=2.0, x0=[1.0, 0.0, 0.5, 0.0], process=0.0, measurement=0.0,
               communication=0.0)
@@ -238,17 +239,12 @@ def test_figures_draw_a_bound_only_where_it_applies(paper):
     def labels(fig):
         return [str(h.get_label()) for h in fig.axes[0].get_lines()]
 
-    def texts(fig):
-        return " ".join(t.get_text() for t in fig.axes[0].texts)
-
     fig = plot_error_comparison(nom, jit, certificate=certify(paper), label="jitter")
-    assert not any(x.startswith("certified") for x in labels(fig))
-    assert "not certified for this case" in texts(fig)
+    assert not any("kappa" in x for x in labels(fig))
+    assert any("not certified for this case" in x for x in labels(fig))
     plt.close(fig)
     fig = plot_error_comparison(nom, jit, certificate=certify_robust(paper, jitter=0.02),
                                 label="jitter")
-    assert any(x.startswith("certified") for x in labels(fig))
-    assert "not certified" not in texts(fig)
+    assert any("kappa" in x for x in labels(fig))
+    assert not any("not certified" in x for x in labels(fig))
     plt.close(fig)
-    assert uncovered_timing({"simulation.timing.loss": np.array(0.1)}) is not None
-    assert uncovered_timing({"simulation.timing.loss": np.array(0.0), "period": 0.1}) is None

@@ -6,7 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 
 from helpers import design_or_none
 from multihop import certify
@@ -32,6 +32,7 @@ def paper():
     return sc, obs, _cert(obs)
 
 
+@pytest.mark.slow
 def test_paper_uges_bound_from_several_initial_errors(paper):
     sc, obs, cert = paper
     rng = np.random.default_rng(0)
@@ -47,17 +48,16 @@ def test_paper_uges_bound_from_several_initial_errors(paper):
 @given(scenarios(max_agents=4, max_modes=3))
 def test_random_uges_bound(sc):
     obs = design_or_none(sc)
-    if obs is None:
-        return
+    assume(obs is not None)  # not detectable: checked by test_decomposition
     cert = _cert(obs, grid=16)
-    if cert is None:
-        return
+    assume(cert is not None)  # no certificate for this case (see _cert)
     x0 = np.random.default_rng(1).standard_normal(sc.n)
     traj = simulate(sc, obs, duration=10 * sc.network.period, x0=x0)
     e = traj.stacked_error_norm
     assert np.all(e <= cert.bound(traj.t, e[0]) * (1 + SLACK) + 1e-12)
 
 
+@pytest.mark.slow
 def test_paper_iss_bound_over_many_seeds(paper):
     sc, obs, cert = paper
     for kind in ("ball", "box", "gaussian"):
@@ -75,6 +75,7 @@ def test_paper_iss_bound_over_many_seeds(paper):
         assert np.all(e[:, -1] > 1e-4)
 
 
+@pytest.mark.slow
 def test_long_run_conserves_oscillator_energy(paper):
     """1e5 jumps of the marginally stable plant: no drift from repeated exponentials.
 

@@ -15,6 +15,7 @@ The flat API::
 from __future__ import annotations
 
 from .certificate import Certificate, CertificateError, certified_rate, certify
+from .compare import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
 from .design import ConsensusGain, ObserverDesign, design, target_from_poles
 from .errordyn import ErrorDynamics, error_dynamics
@@ -56,6 +57,7 @@ __all__ = [
     "best_rate",
     "certified_rate",
     "certify",
+    "compare",
     "decompose",
     "design",
     "error_dynamics",

@@ -42,7 +42,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as ssig
 from numpy.typing import NDArray
 
 from .decomposition import Decomposition, decompose
@@ -229,6 +228,8 @@ def _local_gain(
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
+            import scipy.signal as ssig  # here: importing it costs ~0.5 s at startup
+
             res = ssig.place_poles(Abar.T, Cr.T, np.asarray(poles))
         Lr = res.gain_matrix.T
         if _abscissa(Abar - Lr @ Cr) > target + PROPERTY_RTOL * max(1.0, abs(target)):
@@ -262,8 +263,9 @@ def consensus_target(kind: str, E: Array, radius: float, hop: int, rate_bound: f
     if kind == "deadbeat":
         return np.zeros((nr, nr))
     if kind == "min-gain":
-        rho = float(np.max(np.abs(np.linalg.eigvals(E))))
-        return (radius / rho) * E
+        # the smallest change of the open-loop block E: none when it already meets the radius
+        rho = float(np.max(np.abs(np.linalg.eigvals(E)))) if nr else 0.0
+        return E.copy() if rho <= radius else (radius / rho) * E
     raise InvalidInputError(f"unknown consensus target {kind!r}; choose one of"
                             f" {', '.join(CONSENSUS_TARGETS)}", "design.consensus")
 

@@ -233,7 +233,8 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     >>> from multihop.design import design as make_design
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
-    ...     ed = error_dynamics(make_design(example_scenario("paper")))
+    ...     ed = error_dynamics(make_design(example_scenario(
+    ...         "paper", overrides=["design.consensus=paper"])))
     >>> round(ed.eta, 6), ed.structure_residual < 1e-12
     (0.904837, True)
     """

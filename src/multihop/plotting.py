@@ -306,20 +306,24 @@ def _log_limits(ax: Axes, data: Sequence[Array], *, headroom: float = 10.0) -> N
     ax.set_ylim(max(lo, hi * 1e-14), hi)
 
 
-def _applies(ax: Axes, certificate: Certificate, tr: Trajectory) -> bool:
-    """Draw a bound only where the certificate covers the run; else say so on the axes."""
-    from .robust.applies import not_covered
-
-    why = not_covered(certificate, tr)
-    if why is not None:
-        ax.text(0.02, 0.02, f"not certified for this case: {why}", transform=ax.transAxes,
-                fontsize=7, color="0.3", va="bottom")
-    return why is None
-
-
 def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
-                  d_inf: float, w_inf: float) -> list[Line2D]:
-    """Dashed certified decay and, with disturbances, the dash-dotted ISS bound."""
+                  d_inf: float, w_inf: float, traj: Trajectory | None = None) -> list[Line2D]:
+    """Dashed certified decay and, with disturbances, the dash-dotted ISS bound.
+
+    Where the certificate does not cover the case simulated by ``traj``
+    (:func:`multihop.scope.uncertified`: jitter, delay, loss, dropout), no
+    bound is drawn; the legend says "not certified for this case" instead.
+    """
+    from .scope import uncertified
+
+    reason = uncertified(traj.scenario.simulation) if traj is not None else None
+    if traj is not None and certificate.covers:  # a robust certificate: its declared set
+        from .robust.applies import not_covered
+
+        why = not_covered(certificate, traj)
+        reason = None if why is None else f"not certified for this case ({why})"
+    if reason is not None:
+        return ax.plot([], [], linestyle="none", label=f"certified bound: {reason}")
     tt = np.linspace(float(t[0]), float(t[-1]), 400)
     decay = certificate.bound(tt, e0)
     lines = ax.plot(tt, decay, color="black", linestyle="--", linewidth=1.0,
@@ -340,6 +344,18 @@ def _error_lines(ax: Axes, tr: Trajectory, agents: Sequence[int], alpha: float,
     norms = tr.error_norm  # (..., K, p)
     runs = norms[None] if not tr.batched else norms
     lw = mpl.rcParams["lines.linewidth"] * (1.0 if runs.shape[0] == 1 else 0.7)
+    if runs.shape[0] > 1:  # a batch: one envelope (min..max over the runs) and median per agent
+        for i in agents:
+            lo, hi = runs[:, :, i].min(axis=0), runs[:, :, i].max(axis=0)
+            ax.fill_between(tr.t, lo, hi, color=agent_colour(i), alpha=0.25 * alpha,
+                            linewidth=0)
+            ax.plot(tr.t, np.median(runs[:, :, i], axis=0), color=agent_colour(i),
+                    alpha=alpha, label=f"agent {tr.names[i]}" if labelled else "_nolegend_")
+            data += [lo, hi]
+        if labelled:
+            ax.plot([], [], color="0.3", label=f"median (line) and min-max (band) of"
+                    f" {runs.shape[0]} runs")
+        runs = runs[:0]
     for r, nr in enumerate(runs):
         for i in agents:
             ax.plot(tr.t, nr[:, i], color=agent_colour(i), alpha=alpha, linewidth=lw,
@@ -416,10 +432,10 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
     with _styled():
         fig, a = _figure(ax, SIZE_ONE)
         data = _error_lines(a, tr, idx, 1.0, True, stacked)
-        if certificate is not None and _applies(a, certificate, tr):
+        if certificate is not None:
             d = _sup(tr.d_sup) if d_inf is None else float(d_inf)
             w = _sup(tr.w_sup) if w_inf is None else float(w_inf)
-            _bound_curves(a, tr.t, _e0(tr), certificate, d, w)
+            _bound_curves(a, tr.t, _e0(tr), certificate, d, w, tr)
         if jumps:
             _jump_ticks(a, tr.jump_times)
         _decorate_errors(a, tr, data, title, certificate is not None)
@@ -430,8 +446,9 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
 def _legends(a: Axes, style: Sequence[Line2D]) -> None:
     """Agents (colours) inside, top right; line styles and bounds below the axes."""
     lines = a.get_lines()
-    agents = [h for h in lines if not str(h.get_label()).startswith(("_", "certified", "ISS"))]
-    bounds = [h for h in lines if str(h.get_label()).startswith(("certified", "ISS"))]
+    below_labels = ("certified", "ISS", "median")
+    agents = [h for h in lines if not str(h.get_label()).startswith(("_", *below_labels))]
+    bounds = [h for h in lines if str(h.get_label()).startswith(below_labels)]
     first = a.legend(handles=agents, loc="upper right", ncols=2 if len(agents) > 3 else 1)
     below = [*style, *bounds]
     if below:
@@ -503,10 +520,10 @@ def plot_error_comparison(nominal: Trajectory, other: Trajectory, ax: Axes | Non
         fig, a = _figure(ax, SIZE_COMPARE)
         data = _error_lines(a, oth, idx, COMPARE_ALPHA, False, False)
         data += _error_lines(a, nom, idx, 1.0, True, False)
-        if certificate is not None and _applies(a, certificate, oth):
+        if certificate is not None:
             d = _sup(oth.d_sup) if d_inf is None else float(d_inf)
             w = _sup(oth.w_sup) if w_inf is None else float(w_inf)
-            _bound_curves(a, nom.t, _e0(nom), certificate, d, w)
+            _bound_curves(a, nom.t, _e0(nom), certificate, d, w, oth)
         _jump_ticks(a, nom.jump_times)
         ticks = "jumps: ticks along the bottom"
         if not np.array_equal(nom.jump_times, oth.jump_times):
@@ -536,10 +553,25 @@ def _decomposition(obj: Scenario | Decomposition) -> tuple[Scenario, Decompositi
         "scenario")
 
 
+def _path_order(sc: Scenario) -> list[str] | None:
+    """The agents in order along the graph if it is a path (a chain, edges either way)."""
+    import networkx as nx
+
+    U = nx.Graph(sc.network.to_digraph(sc.names))
+    if sc.p < 2 or not nx.is_connected(U) or U.number_of_edges() != sc.p - 1 \
+            or max(d for _, d in U.degree()) > 2:
+        return None
+    start = next(v for v, d in U.degree() if d == 1)
+    return list(nx.dfs_preorder_nodes(U, start))
+
+
 def _layout(sc: Scenario) -> dict[str, Any]:
     import networkx as nx
 
     G = sc.network.to_digraph(sc.names)
+    chain = _path_order(sc)
+    if chain is not None:  # a path is drawn as a path, left to right
+        return {v: np.array([float(k), 0.0]) for k, v in enumerate(chain)}
     if sc.p <= 12:
         return nx.circular_layout(G)
     return nx.spring_layout(G, seed=0)
@@ -593,8 +625,9 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
             return "#d9d9d9"
         return _LEVEL_COLOURS[levels.index(hops[i]) % len(_LEVEL_COLOURS)]
 
+    chain = _path_order(sc)
     with _styled():
-        fig, a = _figure(ax, SIZE_GRAPH)
+        fig, a = _figure(ax, SIZE_GRAPH if chain is None else (max(4.0, 1.1 * sc.p), 2.6))
         a.grid(False)
         size = 650
         nodes = list(sc.names)
@@ -622,6 +655,8 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
             out = np.asarray(pos[name]) - centre
             norm = float(np.linalg.norm(out))
             dx, dy = out / norm if norm > 1e-9 else (0.0, -1.0)
+            if chain is not None:  # along a path: above and below in turn, never overlapping
+                dx, dy = 0.0, (1.0 if chain.index(name) % 2 == 0 else -1.0) * 1.1
             a.annotate(text, xy=pos[name], xytext=(30 * dx, 30 * dy),
                        textcoords="offset points", ha="center", va="center", fontsize=7.5,
                        color="0.15", linespacing=1.1)
@@ -636,8 +671,12 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
         a.text(0.0, 0.0, f"T = {sc.network.period:g} s, rate α = {sc.design.rate:g}; next to"
                " each agent: $\\ell_i$ and dim $W_{i,r}$, r = 0..$\\ell_i$+1",
                transform=a.transAxes, fontsize=7, color="0.3", va="top")
-        a.set_aspect("equal")
-        a.margins(0.3)
+        if chain is not None:  # one row: room above and below for the labels
+            a.set_xlim(-0.6, sc.p - 0.4)
+            a.set_ylim(-1.0, 1.0)
+        else:
+            a.set_aspect("equal")
+            a.margins(0.3)
         a.set_axis_off()
     return fig
 

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from typing import Any
 
 from ..certificate import Certificate
 
-__all__ = ["not_covered", "uncovered_timing"]
+__all__ = ["not_covered"]
 
 _TOL = 1e-12
 
@@ -50,16 +49,4 @@ def not_covered(cert: Certificate, traj: Any) -> str | None:
         return f"Bernoulli loss {tm.loss:g} has unbounded loss runs (no worst-case bound)"
     if getattr(sim, "dropout", ()):
         return "dropouts are not covered"
-    return None
-
-
-def uncovered_timing(coords: Mapping[str, Any]) -> str | None:
-    """A swept ``simulation.timing.*`` value > 0 in ``coords`` (nominal certificates only)."""
-    for k, v in coords.items():
-        if str(k).startswith("simulation.timing.") or str(k) in ("jitter", "delay", "loss"):
-            try:
-                if float(v) > 0:
-                    return f"{k} = {float(v):g}"
-            except (TypeError, ValueError):
-                continue
     return None

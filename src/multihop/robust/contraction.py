@@ -253,20 +253,22 @@ def _flow_only(blk: Block, imp: Imperfections, T: float, rate: float,
     phi = float(sup_flow_norm(blk.Abar[None], h)[0])
     raw = spectral_norms(E) * phi                       # sup over [grid_j, grid_j + h]
     best: BlockModel | None = None
-    score = math.inf
+    score, top_lim = math.inf, -math.inf
     for m in (1, 2, 4, 8, 16, 32, 64):
         sel = (grid + h >= m * tmin) & (grid <= m * tmax)
         r0 = float(raw[sel].max())
         lim = -math.log(r0) / (m * tmax) if r0 < 1 else -math.inf
+        top_lim = max(top_lim, lim)
         rho = float((raw[sel] * np.exp(rate * (grid[sel] + h))).max())
         short = grid <= (m - 1) * tmax
         C = max(1.0, float((raw[short] * np.exp(rate * (grid[short] + h))).max()))
         S = _geo(C, rho, m)
-        sc = C * S if lim > target else math.inf
-        if best is None or sc < score or (not math.isfinite(score) and lim > best.limit):
+        sc = C * S if math.isfinite(S) else math.inf
+        if best is None or sc < score:
             best, score = BlockModel(np.eye(d), np.eye(d), C, S, rho, 1.0, lim, 1.0), sc
     assert best is not None
-    return best
+    # the limit is the best over the windows (any window length gives a valid norm)
+    return BlockModel(best.Ph, best.Pmh, best.C, best.S, best.rho, 1.0, top_lim, 1.0)
 
 
 def block_model(blk: Block, imp: Imperfections, T: float, rate: float,

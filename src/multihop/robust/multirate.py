@@ -27,14 +27,16 @@ sum by ``S_a(w)``; ``g``, ``phi`` the jump and flow couplings at that weight,
   ``tau_min`` apart).
 
 The initial error enters ``(c_a, 0)`` with ``K_a``. Finally
-``kappa <= sum_{c,m} |diag(s_m(lambda_c - rate)) M_{c,m}|_2``, ``M_{c,m}`` the
-non-negative map from ``|x_a(0)|`` to the coefficients (Schur's test on a
-sparse triangular system of size ``blocks x q x (depth + 1)``).
+``kappa <= |sum_{c,m} s_m(lambda_c - rate) M_{c,m}|_2``, ``M_{c,m}`` the
+non-negative map from ``|x_a(0)|`` to the coefficients (each term's sup over
+``t`` taken separately; Schur's test on a sparse triangular system of size
+``blocks x q x (depth + 1)``).
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -54,6 +56,8 @@ Array = NDArray[np.float64]
 #: the numbers of distinct rates tried (the best result is kept): one common weight
 #: suits long chains of fast blocks, several suit a slow block feeding slow blocks
 RATE_COUNTS = (1, 4)
+#: weights are capped at ``rate + cap / T`` for each of these caps (the best is kept)
+CAPS = (0.1, 0.25, 1.0)
 
 
 def _smax(m: int, nu: float) -> float:
@@ -75,21 +79,23 @@ def multirate_kappa(blks: list[Block], imp: Imperfections, T: float, rate: float
                     limits: list[float], grid: int = 64,
                     counts: tuple[int, ...] = RATE_COUNTS) -> float:
     """The best :func:`multirate_kappa_q` over ``counts`` rates."""
-    return min((multirate_kappa_q(blks, imp, T, rate, limits, grid, q) for q in counts),
-               default=math.inf)
+    cache: dict[bytes, tuple[list[Any], Any]] = {}
+    return min((multirate_kappa_q(blks, imp, T, rate, limits, grid, q, cap, cache)
+                for q in counts for cap in CAPS), default=math.inf)
 
 
 def multirate_kappa_q(blks: list[Block], imp: Imperfections, T: float, rate: float,
-                      limits: list[float], grid: int, q: int) -> float:
+                      limits: list[float], grid: int, q: int, cap: float = 1.0,
+                      cache: dict[bytes, tuple[list[Any], Any]] | None = None) -> float:
     """``kappa`` at ``rate`` (``inf`` when a block norm breaks down).
 
-    Weights are capped at ``rate + 1 / T``: a weight ``w`` costs ``e^{w T}`` in the
-    sup over one interval, where the flow alone need not decay.
+    Weights are capped at ``rate + cap / T``: a weight ``w`` costs ``e^{w T}`` in
+    the sup over one interval, where the flow alone need not decay.
     """
     nb = len(blks)
     if nb == 0:
         return 0.0
-    top = rate + 1 / T  # higher weights cost e^{weight T} over one interval
+    top = rate + cap / T  # higher weights cost e^{weight T} over one interval
     lam = np.array([min(x * (1 - 1e-6), top) if math.isfinite(x) else top for x in limits])
     if not np.all(lam > rate):
         return math.inf
@@ -103,8 +109,14 @@ def multirate_kappa_q(blks: list[Block], imp: Imperfections, T: float, rate: flo
         per = []
         for c in range(nq):
             w = np.minimum(L[c], lam)
-            mods = [block_model(b, imp, T, float(w[a]), target=rate) for a, b in enumerate(blks)]
-            per.append((mods, comparison(blks, mods, imp, T, w, grid).pieces))
+            key = w.tobytes()
+            if cache is None or key not in cache:
+                mods = [block_model(b, imp, T, float(w[a]), target=rate)
+                        for a, b in enumerate(blks)]
+                got = (mods, comparison(blks, mods, imp, T, w, grid).pieces)
+                if cache is not None:
+                    cache[key] = got
+            per.append(got if cache is None else cache[key])
     except CertificateError:
         return math.inf
 
@@ -156,17 +168,13 @@ def multirate_kappa_q(blks: list[Block], imp: Imperfections, T: float, rate: flo
         y = np.zeros(n_l)
         y[start] = K * v
         z = np.asarray(spsolve_triangular(I_G, y, lower=True)).reshape(nb, nq, D)
-        return np.maximum(z, 0.0) * out_w[None]
+        return (np.maximum(z, 0.0) * out_w[None]).sum(axis=(1, 2))
 
-    def bwd(u: Array, c: int, m: int) -> Array:
-        y = np.zeros((nb, nq, D))
-        y[:, c, m] = u * out_w[c, m]
+    def bwd(u: Array) -> Array:
+        y = u[:, None, None] * out_w[None]
         z = np.asarray(spsolve_triangular(I_Gt, y.reshape(-1), lower=False))
         return np.maximum(K * z[start], 0.0)
 
-    total = 0.0
-    for c in range(nq):
-        for m in range(D):
-            total += _schur(lambda v, c=c, m=m: fwd(v)[:, c, m],
-                            lambda u, c=c, m=m: bwd(u, c, m), nb)
+    # e^{rate t} |x_a(t)| <= sum_{c,m} (M_cm xi)_a s_m(lambda_c - rate) = (N xi)_a
+    total = _schur(fwd, bwd, nb)
     return total * (1 + 1e-9)
