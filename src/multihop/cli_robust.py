@@ -105,6 +105,8 @@ def margins_cmd(
     evidence: Annotated[bool, typer.Option(
         help="Also search for the smallest values that break the rate (worst-case search).")]
     = True,
+    sets: Annotated[list[str] | None, typer.Option(
+        "--set", help="Override a scenario value: dotted.path=value (repeatable).")] = None,
 ) -> None:
     """Largest certifiable jitter, delay, consecutive losses and Bernoulli loss."""
     from .design import design as make_design
@@ -112,7 +114,7 @@ def margins_cmd(
     from .robust import margins
     from .scenario import load_scenario
 
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario, overrides=sets or [])
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
     res = margins(obs, evidence=evidence).as_dict()
     if json_out:
