@@ -288,7 +288,8 @@ def test_resume_after_deleting_parts(reference, osc_file, client, tmp_path):
     out = tmp_path / "s.nc"
     _sweep(osc_file, out, client, keep_parts=True)
     parts = _parts(out)
-    assert len(parts) == 4 + 4 * (RUNS // CHUNK)
+    # 2 distinct designs (the loss is a simulation setting): one certificate each
+    assert len(parts) == 2 + 4 * (RUNS // CHUNK)
     gone = sorted(parts)[::3]
     for name in gone:
         (out.with_name(out.name + ".parts") / name).unlink()
@@ -384,10 +385,10 @@ def test_worker_death_and_lost_tasks(reference, osc_file, client, tmp_path):
         client.wait_for_workers(2, timeout=30)
         client.run(exec, patch.format(mode="oserror"), {})
         out = tmp_path / "l.nc"
-        with pytest.raises(SweepError, match=r"6 of 16 tasks failed on the cluster .*OSError:"
+        with pytest.raises(SweepError, match=r"6 of 14 tasks failed on the cluster .*OSError:"
                            r" disk gone.*--resume"):
             _sweep(osc_file, out, client, retries=1)
-        assert len(_parts(out)) == 10
+        assert len(_parts(out)) == 8
     finally:
         client.run(exec, restore, {})
     resumed = _sweep(osc_file, out, client, resume=True)

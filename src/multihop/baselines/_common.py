@@ -298,7 +298,7 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
     >>> from multihop.scenario import example_scenario
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
-    ...     sc = with_period(example_scenario("paper"), 3.0)
+    ...     sc = with_period(example_scenario("paper", ["design.consensus=paper"]), 3.0)
     >>> sc.network.period, round(sc.design.consensus_radius, 6)
     (3.0, 0.049787)
     """

@@ -140,7 +140,7 @@ def design_dt(pb: Problem, *, rtol: float = DEFAULT_RTOL) -> DTMultiHop:
     >>> from multihop.baselines._common import build_problem, with_period
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
-    ...     sc = example_scenario("paper")
+    ...     sc = example_scenario("paper", ["design.consensus=paper"])
     ...     d = design_dt(build_problem(sc, 1, {"duration": 0.2}))
     ...     pi = design_dt(build_problem(with_period(sc, math.pi), 1,
     ...                                  {"duration": 7.0, "hold_step": math.pi / 100}))

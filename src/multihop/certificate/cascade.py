@@ -437,6 +437,10 @@ def _kappa_convolution(D: list[Array], coup: list[Array], cr: NDArray[np.int64],
     horizon doubles until that tail is below the sup found.
     """
     nb = len(D)
+    # weights growth^L must stay finite, and the recursion costs O(L^2): cap the horizon
+    cap = int(min(512, max_periods, 600 / max(math.log(growth), 1e-12)))
+    if horizon > cap:
+        return math.inf, 0
     while True:
         L = horizon
         g = _powers_by_size(D, None, L) * (growth ** np.arange(L + 1))[:, None]
@@ -465,6 +469,6 @@ def _kappa_convolution(D: list[Array], coup: list[Array], cr: NDArray[np.int64],
         R = float(np.max(psi_P * z)) * float(np.max(Mu * v[L] / z))
         C = float(np.max(colL)) * float(np.max(psi_P / zt))
         tail = math.sqrt(R * C)
-        if tail <= best or 2 * horizon > max_periods:
+        if tail <= best or 2 * horizon > cap:
             return max(best, tail), L
         horizon *= 2

@@ -47,7 +47,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ..blockflow import spectral_norms
+from ..blockflow import spectral_norms, sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 from ._common import cheap_norm, flow_grid, norm, row_block_norms
@@ -93,6 +93,14 @@ def direct_constants(
     p = ed.p
     if grid is None:
         grid = 32 if ne <= 64 else 16
+        base_grid = grid
+        # strongly non-normal local flows (large gains) inflate the bound between grid
+        # points: refine while sup_{δ<=h} |E_δ| > 1.1, within a cost cap
+        cap = max(grid, int(1e6 / max(ne, 1) ** 2))
+        while grid < cap and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
+            grid *= 2
+    else:
+        base_grid = grid
     fg = flow_grid(ed, grid)
     perm = fg.perm
     s, phi, h = fg.s, fg.phi, fg.h
@@ -200,10 +208,10 @@ def direct_constants(
     gamma_c, periods_d = 0.0, 0
     if R.size:
         # coarser grids for the double (s, u) grid: still rigorous, 4x cheaper
-        gs = max(4, grid // 2)
+        gs = max(4, base_grid // 2)
         fgc = flow_grid(ed, gs)
         blkEc = spectral_norms(fgc.E)
-        nu = grid
+        nu = base_grid
         hu = T / nu
         fu = flow_grid(ed, nu, np.linspace(0.0, T, nu + 1)[:-1])
         phi_u = fu.phi
@@ -248,6 +256,7 @@ def _kappa_batched(fg: object, M_times: Callable[[Array], Array], rate: float, T
                    max_periods: int, chunk: int = 32) -> tuple[float, float, float, int, float]:
     """The kappa search of :func:`direct_constants`, ``chunk`` periods per batched call."""
     ne = fg.perm.size  # type: ignore[attr-defined]
+    chunk = max(1, min(chunk, int(4e6 // (fg.s.size * ne * ne))))  # type: ignore[attr-defined]
     weight = np.exp(rate * fg.s)  # type: ignore[attr-defined]
     growth = math.exp(rate * T)
     X = np.eye(ne)
@@ -286,6 +295,7 @@ def _summed_batched(fg: object, M_times: Callable[[Array], Array], Z0: Array, ta
                     ) -> tuple[Array, float, int]:
     """``sum_k |E_s M^k Z0|`` per grid point, ``chunk`` terms per batched call, plus the tail."""
     acc = np.zeros(fg.s.size)  # type: ignore[attr-defined]
+    chunk = max(1, min(chunk, int(4e6 // (fg.s.size * Z0.size))))  # type: ignore[attr-defined]
     Z = Z0
     terms = 0
     while True:

@@ -452,7 +452,7 @@ def _compute(quick: bool) -> PaperResult:
             raise InvalidInputError("the packaged paper example lost its [simulation] section",
                                     "simulation")
         obs = make_design(sc)
-        cert = certify(obs, grid=QUICK_CERT_GRID if quick else CERT_GRID)
+        cert = certify(obs, grid=QUICK_CERT_GRID if quick else CERT_GRID, progress=True)
         paper_cert = certify(obs, method="paper")
         duration = DURATION
         cases = {}
