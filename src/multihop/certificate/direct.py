@@ -99,6 +99,12 @@ def direct_constants(
         cap = max(grid, int(1e6 / max(ne, 1) ** 2))
         while grid < cap and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
             grid *= 2
+        if ne > 64:  # exact norms are expensive: coarsen while the inflation barely grows
+            def infl(g: int) -> float:
+                return float(sup_flow_norm(ed.agent_flow, T / g).max()) * math.exp(rate * T / g)
+            ref = infl(grid)
+            while grid > 4 and infl(grid // 2) <= 1.02 * ref:
+                grid //= 2
     else:
         base_grid = grid
     fg = flow_grid(ed, grid)
@@ -134,9 +140,13 @@ def direct_constants(
     if small:
         kappa, t_kappa, Msum, K0, MK0 = _kappa_batched(fg, M_times, rate, T, max_periods)
         Msum += MK0  # removed again below
+    # sup_{δ <= s_j} |E_δ| (rigorous: grid maxima times the inflation) for |E_s X| <= it |X|
+    theta_upto = np.maximum.accumulate(blkE.max(axis=1)) * phi
     while not small:
         rb = row_block_norms(X, p)               # (p,)
         ub = np.sqrt(((blk_w * rb[None]) ** 2).sum(axis=1))  # cheap bound per grid point
+        if ub.max() > kappa:
+            ub = np.minimum(ub, weight * theta_upto * norm(X))
         for j in np.argsort(-ub):
             if ub[j] <= kappa:
                 break
@@ -145,9 +155,7 @@ def direct_constants(
                 kappa, t_kappa = val, k * T + float(s[j])
         nX = 1.0
         if k >= 1:
-            nX = cheap_norm(X)
-            if 1 <= nX <= 4:
-                nX = min(nX, norm(X))
+            nX = cheap_norm(X)  # an upper bound: stopping a little later is still exact
         Msum += nX * math.exp(-rate * k * T)
         if k >= 1 and nX < 1:
             K0, MK0 = k, nX * math.exp(-rate * k * T)
@@ -172,10 +180,11 @@ def direct_constants(
         Z = Z0
         terms = 0
         while True:
-            nz = min(cheap_norm(Z), norm(Z)) if terms >= exact_terms else math.inf
+            # |E_s Z| <= min(row-block bound, sup_{δ<=s}|E_δ| |Z|); exact per grid point only
+            # where the term still matters (> 0.1 % of the sum so far)
+            nz = cheap_norm(Z) if terms >= exact_terms else norm(Z)
             ub = np.minimum(np.sqrt(((blkE * row_block_norms(Z, p)[None]) ** 2).sum(axis=1)),
-                            blkE.max(axis=1) * nz)
-            # exact norms only where the term still matters (> 0.1 % of the sum so far)
+                            theta_upto * nz)
             need = np.flatnonzero(ub > 1e-3 * acc) if terms else np.arange(acc.size)
             vals = ub
             if need.size:
@@ -200,7 +209,7 @@ def direct_constants(
                                                    max_periods)
         else:
             acc, tail, periods_w = summed(
-                S, M_times, lambda Z: theta2 * C_M * norm(Z),
+                S, M_times, lambda Z: theta2 * C_M * cheap_norm(Z),
                 lambda Z: spectral_norms(fg.apply(Z)), exact_terms)
         gamma_d = phi * float(acc.max()) + tail
     progress(0.65)
@@ -234,12 +243,13 @@ def direct_constants(
             else:  # small late terms: |E_s| (|Z_i| + hu |Z'_i|) per cell
                 zn = spectral_norms(Z) + hu * spectral_norms(Zp)          # (nu,)
                 acc += hu * blkEc.max(axis=1) * float(zn.sum())
-            rem += nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * norm(Y)
+            nY = cheap_norm(Y)  # remainder and tail are small corrections: a cheap bound
+            rem += nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * nY
             periods_d += 1
             Z = M_times(Z)
             Zp = M_times(Zp)
             Y = M_times(Y)
-            tail = theta2 * C_M * T * theta2 * normR * norm(Y)
+            tail = theta2 * C_M * T * theta2 * normR * cheap_norm(Y)
             if tail <= 10 * tail_rtol * max(float(acc.max()), 1e-300) \
                     or periods_d > max_periods:
                 break

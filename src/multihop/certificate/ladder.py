@@ -55,7 +55,8 @@ def estimate_seconds(ed: ErrorDynamics, method: str) -> float:
     if method == "direct":
         if ne > DIRECT_LIMIT:
             return math.inf
-        return 0.05 + 6e-10 * ne**3 * (6 * depth + 40)
+        # fitted: 0.55 s (n p = 16), 1.3 s (160), 45 s (480) on a loaded 2-core machine
+        return 0.3 + 4e-7 * ne**3 * (depth + 10) / 30
     if method in ("lyapunov", "paper"):
         if ne > DIRECT_LIMIT:
             return math.inf
