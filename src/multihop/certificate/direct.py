@@ -47,7 +47,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ..blockflow import spectral_norms
+from ..blockflow import spectral_norms, sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 from ._common import cheap_norm, flow_grid, norm, row_block_norms
@@ -93,6 +93,20 @@ def direct_constants(
     p = ed.p
     if grid is None:
         grid = 32 if ne <= 64 else 16
+        base_grid = grid
+        # strongly non-normal local flows (large gains) inflate the bound between grid
+        # points: refine while sup_{δ<=h} |E_δ| > 1.1, within a cost cap
+        cap = max(grid, int(1e6 / max(ne, 1) ** 2))
+        while grid < cap and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
+            grid *= 2
+        if ne > 64:  # exact norms are expensive: coarsen while the inflation barely grows
+            def infl(g: int) -> float:
+                return float(sup_flow_norm(ed.agent_flow, T / g).max()) * math.exp(rate * T / g)
+            ref = infl(grid)
+            while grid > 4 and infl(grid // 2) <= 1.02 * ref:
+                grid //= 2
+    else:
+        base_grid = grid
     fg = flow_grid(ed, grid)
     perm = fg.perm
     s, phi, h = fg.s, fg.phi, fg.h
@@ -126,9 +140,13 @@ def direct_constants(
     if small:
         kappa, t_kappa, Msum, K0, MK0 = _kappa_batched(fg, M_times, rate, T, max_periods)
         Msum += MK0  # removed again below
+    # sup_{δ <= s_j} |E_δ| (rigorous: grid maxima times the inflation) for |E_s X| <= it |X|
+    theta_upto = np.maximum.accumulate(blkE.max(axis=1)) * phi
     while not small:
         rb = row_block_norms(X, p)               # (p,)
         ub = np.sqrt(((blk_w * rb[None]) ** 2).sum(axis=1))  # cheap bound per grid point
+        if ub.max() > kappa:
+            ub = np.minimum(ub, weight * theta_upto * norm(X))
         for j in np.argsort(-ub):
             if ub[j] <= kappa:
                 break
@@ -137,9 +155,7 @@ def direct_constants(
                 kappa, t_kappa = val, k * T + float(s[j])
         nX = 1.0
         if k >= 1:
-            nX = cheap_norm(X)
-            if 1 <= nX <= 4:
-                nX = min(nX, norm(X))
+            nX = cheap_norm(X)  # an upper bound: stopping a little later is still exact
         Msum += nX * math.exp(-rate * k * T)
         if k >= 1 and nX < 1:
             K0, MK0 = k, nX * math.exp(-rate * k * T)
@@ -164,10 +180,11 @@ def direct_constants(
         Z = Z0
         terms = 0
         while True:
-            nz = min(cheap_norm(Z), norm(Z)) if terms >= exact_terms else math.inf
+            # |E_s Z| <= min(row-block bound, sup_{δ<=s}|E_δ| |Z|); exact per grid point only
+            # where the term still matters (> 0.1 % of the sum so far)
+            nz = cheap_norm(Z) if terms >= exact_terms else norm(Z)
             ub = np.minimum(np.sqrt(((blkE * row_block_norms(Z, p)[None]) ** 2).sum(axis=1)),
-                            blkE.max(axis=1) * nz)
-            # exact norms only where the term still matters (> 0.1 % of the sum so far)
+                            theta_upto * nz)
             need = np.flatnonzero(ub > 1e-3 * acc) if terms else np.arange(acc.size)
             vals = ub
             if need.size:
@@ -192,7 +209,7 @@ def direct_constants(
                                                    max_periods)
         else:
             acc, tail, periods_w = summed(
-                S, M_times, lambda Z: theta2 * C_M * norm(Z),
+                S, M_times, lambda Z: theta2 * C_M * cheap_norm(Z),
                 lambda Z: spectral_norms(fg.apply(Z)), exact_terms)
         gamma_d = phi * float(acc.max()) + tail
     progress(0.65)
@@ -200,10 +217,10 @@ def direct_constants(
     gamma_c, periods_d = 0.0, 0
     if R.size:
         # coarser grids for the double (s, u) grid: still rigorous, 4x cheaper
-        gs = max(4, grid // 2)
+        gs = max(4, base_grid // 2)
         fgc = flow_grid(ed, gs)
         blkEc = spectral_norms(fgc.E)
-        nu = grid
+        nu = base_grid
         hu = T / nu
         fu = flow_grid(ed, nu, np.linspace(0.0, T, nu + 1)[:-1])
         phi_u = fu.phi
@@ -226,12 +243,13 @@ def direct_constants(
             else:  # small late terms: |E_s| (|Z_i| + hu |Z'_i|) per cell
                 zn = spectral_norms(Z) + hu * spectral_norms(Zp)          # (nu,)
                 acc += hu * blkEc.max(axis=1) * float(zn.sum())
-            rem += nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * norm(Y)
+            nY = cheap_norm(Y)  # remainder and tail are small corrections: a cheap bound
+            rem += nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * nY
             periods_d += 1
             Z = M_times(Z)
             Zp = M_times(Zp)
             Y = M_times(Y)
-            tail = theta2 * C_M * T * theta2 * normR * norm(Y)
+            tail = theta2 * C_M * T * theta2 * normR * cheap_norm(Y)
             if tail <= 10 * tail_rtol * max(float(acc.max()), 1e-300) \
                     or periods_d > max_periods:
                 break
@@ -248,6 +266,7 @@ def _kappa_batched(fg: object, M_times: Callable[[Array], Array], rate: float, T
                    max_periods: int, chunk: int = 32) -> tuple[float, float, float, int, float]:
     """The kappa search of :func:`direct_constants`, ``chunk`` periods per batched call."""
     ne = fg.perm.size  # type: ignore[attr-defined]
+    chunk = max(1, min(chunk, int(4e6 // (fg.s.size * ne * ne))))  # type: ignore[attr-defined]
     weight = np.exp(rate * fg.s)  # type: ignore[attr-defined]
     growth = math.exp(rate * T)
     X = np.eye(ne)
@@ -286,6 +305,7 @@ def _summed_batched(fg: object, M_times: Callable[[Array], Array], Z0: Array, ta
                     ) -> tuple[Array, float, int]:
     """``sum_k |E_s M^k Z0|`` per grid point, ``chunk`` terms per batched call, plus the tail."""
     acc = np.zeros(fg.s.size)  # type: ignore[attr-defined]
+    chunk = max(1, min(chunk, int(4e6 // (fg.s.size * Z0.size))))  # type: ignore[attr-defined]
     Z = Z0
     terms = 0
     while True:
