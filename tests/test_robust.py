@@ -97,6 +97,26 @@ def test_jitter_certificate_holds_on_the_simulator(paper):
         assert np.all(e <= cert.bound(traj.t, e0) * (1 + 1e-9))
 
 
+def test_jitter_iss_bound_with_noise(paper):
+    """The gains: process, measurement and communication noise on jittered runs."""
+    cert = certify_robust(paper, jitter=0.02)
+    for seed in range(2):
+        traj = simulate(paper.scenario, paper, duration=4.0, jitter=0.02, seed=seed,
+                        x0=[1.0, 0.0, 0.5, 0.0], xhat0=np.zeros((4, 4)), process=0.05,
+                        measurement=0.05, communication=0.05)
+        e = traj.stacked_error_norm
+        bound = cert.bound(traj.t, e[0], float(traj.d_sup), float(traj.w_sup))
+        assert np.all(e <= bound * (1 + 1e-9))
+
+
+def test_cli_timing_from_scenario(capsys):
+    args = ["certify", PAPER_TOML, *PAPER_SET, "--set", "simulation.timing.jitter=0.02",
+            "--timing-from-scenario", "--json"]
+    assert main(args) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["covers"] == {"jitter": 0.02}
+
+
 def test_delay_certificates(paper):
     for comp in (False, True):
         cert = certify_robust(paper, delay=0.05, compensated=comp)
@@ -219,6 +239,9 @@ def test_thirty_agents_sparse():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         obs = design(deep_chain(30, 2))
+    m = margin(obs, "loss", evidence=False)
+    assert m.requested_rate > 0
+    certify_robust(obs, loss=0.99 * m.requested_rate, rate=1.0)
     for kw in ({"jitter": 0.005}, {"max_consecutive_losses": 1}, {"loss": 0.05},
                {"delay": 0.03, "compensated": True}):
         cert = certify_robust(obs, **kw)
