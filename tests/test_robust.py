@@ -271,3 +271,10 @@ def test_figures_draw_a_bound_only_where_it_applies(paper):
     assert any("kappa" in x for x in labels(fig))
     assert not any("not certified" in x for x in labels(fig))
     plt.close(fig)
+
+
+def test_certify_forwards_imperfections(paper):
+    c = certify(paper, jitter=0.02)
+    assert c.covers == {"jitter": 0.02}
+    assert c.method == "robust"
+    assert certify(paper, loss=0.2).kind == "mean-square"
