@@ -254,6 +254,21 @@ def cascade_constants(
         psi_e[agent], Psi_w, Mu, Hw, z, zt, math.exp(rate * T),
         max(periods, 2 * (dec.max_hop + 2)) + 8, 4 * max(periods, 64))
     kappa = min(kappa, kappa_conv)
+    # (c) the local (hop-0) blocks exactly: they are autonomous, and their non-normal
+    # local-observer transient is what costs the P-norms most
+    Q0 = Q.copy()
+    lvl0 = np.array([r == 0 for (r, _) in order])
+    for r, i in order:
+        if r == 0:
+            o = offs[i]
+            Q0[i, o[0]:o[1], o[0]:o[1]] = np.eye(o[1] - o[0])
+    EQ0 = spectral_norms(np.matmul(fg.E, Q0[None]))
+    psi0 = ((EQ0 * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h))[agent]
+    if lvl0.any():
+        kappa = min(kappa, _kappa_local_exact(
+            Dlist, raw, np.array(ent_r, dtype=np.int64), np.array(ent_c, dtype=np.int64),
+            Ph, Pmh, lvl0, psi0, Psi_w, Mu, Hw, z, zt, math.exp(rate * T),
+            2 * (dec.max_hop + 2) + 16, 4096))
     kappa *= 1 + 1e-9
     progress(0.45)
     # --- gamma_D ---
@@ -471,4 +486,91 @@ def _kappa_convolution(D: list[Array], coup: list[Array], cr: NDArray[np.int64],
         tail = math.sqrt(R * C)
         if tail <= best or 2 * horizon > cap:
             return max(best, tail), L
+        horizon *= 2
+
+
+def _kappa_local_exact(D: list[Array], coup: list[Array], cr: NDArray[np.int64],
+                       cc: NDArray[np.int64], Ph: list[Array], Pmh: list[Array],
+                       lvl0: NDArray[np.bool_], psi0: Array, psi_P: Array, Mu: Array,
+                       Hw: sp.csr_array, z: Array, zt: Array, growth: float, horizon: int,
+                       cap: int) -> float:
+    """``kappa`` with the hop-0 blocks propagated exactly (Euclidean), the rest in P-norms.
+
+    Level 0 is autonomous: ``x_b(k) = D_b^k x_b(0)``. It feeds the other blocks
+    through ``F(m)_ab = e^{rate T (m+1)} |P_a^{1/2} M_ab D_b^m|``, so for the
+    other blocks ``y(k+1) <= H'_w y(k) + F(k) u_0`` (``H'_w``: the comparison
+    matrix without level 0). Schur's test on the map ``u -> b(k)`` needs its row
+    sums (this recursion with ``u = 1``) and column sums (the transposed
+    recursion, with ``sum_m F(m)^T (H'^T_w)^{k-1-m} psi`` for the level-0
+    columns). From ``horizon`` on, the full P-norm comparison takes over from
+    ``|P_b^{1/2} D_b^K|`` (level 0) and the bound reached (the rest), with the
+    tail vectors ``z``, ``zt``; the horizon doubles until that tail is below
+    the sup found.
+    """
+    nb = len(D)
+    rest = ~lvl0
+    keep = rest[cr] & rest[cc]
+    from0 = rest[cr] & lvl0[cc]
+    kept = np.asarray(Hw[cr[keep], cc[keep]], dtype=float).ravel() if keep.any() \
+        else np.zeros(0)
+    Hr = sp.csr_array((kept, (cr[keep], cc[keep])), shape=(nb, nb)) \
+        + sp.diags_array(np.where(rest, Hw.diagonal(), 0.0))
+    Hr = Hr.tocsr()
+    Hrt = Hr.T.tocsr()
+    a_idx, b_idx = cr[from0], cc[from0]
+    sub = [coup[k] for k in np.flatnonzero(from0)]
+    L0 = np.flatnonzero(lvl0)
+    while True:
+        K = min(horizon, cap)
+        # F(m) entries, m = 0..K-1, and g_b(m) = |D_b^m|, |P_b^{1/2} D_b^K|
+        Fv = np.zeros((K, len(sub)))
+        Y = [Ph[a] @ x for a, x in zip(a_idx, sub, strict=True)]
+        for m in range(K):
+            Fv[m] = [float(spectral_norms(y)) for y in Y] if Y else []
+            Fv[m] *= growth ** (m + 1)
+            Y = [y @ D[b] for y, b in zip(Y, b_idx, strict=True)]
+        g = np.zeros((K + 1, nb))
+        gP = np.zeros(nb)
+        for b in L0:
+            X = np.eye(D[b].shape[0])
+            for m in range(K + 1):
+                g[m, b] = float(spectral_norms(X)) * growth**m
+                if m < K:
+                    X = D[b] @ X
+            gP[b] = float(spectral_norms(Ph[b] @ X)) * growth**K
+        F = [sp.csr_array((Fv[m], (a_idx, b_idx)), shape=(nb, nb)) for m in range(K)]
+        Ft = [f.T.tocsr() for f in F]
+        one0 = lvl0.astype(float)
+        v = np.where(rest, Mu, 0.0)          # rows, non-level-0 part
+        vs = []                               # (H'^T_w)^j psi, restricted to the rest
+        w = np.where(rest, psi0, 0.0)
+        best = 0.0
+        for k in range(K + 1):
+            vs.append(w)
+            rows = np.where(lvl0, g[k], v)
+            col_rest = np.where(rest, Mu * w, 0.0)
+            col0 = psi0 * g[k] * one0
+            for m in range(k):
+                col0 = col0 + Ft[m] @ vs[k - 1 - m]
+            col = np.where(lvl0, col0, col_rest)
+            best = max(best, math.sqrt(float(np.max(psi0 * rows)) * float(np.max(col))))
+            if k < K:
+                v = Hr @ v + F[k] @ one0
+                w = Hrt @ w
+        # tail in the P-norms of the full cascade, from k = K
+        rowsP = np.where(lvl0, gP, v)
+        R = float(np.max(psi_P * z)) * float(np.max(rowsP / z))
+        # B^P(K)^T zt: level-0 columns |P^{1/2} D^K| zt + sum_m F(m)^T (H'^T_w)^{K-1-m} zt
+        wz = np.where(rest, zt, 0.0)
+        hist = [wz]
+        for _ in range(K):
+            hist.append(Hrt @ hist[-1])
+        colP0 = gP * zt * one0
+        for m in range(K):
+            colP0 = colP0 + Ft[m] @ hist[K - 1 - m]
+        colP = np.where(lvl0, colP0, Mu * hist[K])
+        C = float(np.max(colP)) * float(np.max(psi_P / zt))
+        tail = math.sqrt(R * C)
+        if tail <= best or cap <= K:
+            return max(best, tail)
         horizon *= 2
