@@ -66,13 +66,22 @@ def test_streams_are_independent(paper):
 
 
 def test_batch_equals_single_runs(paper):
+    """Bitwise with the deterministic kernels; to rounding with the default BLAS kernels."""
     sc, obs = paper
-    batch = simulate(sc, obs, runs=3, duration=2.0, seed=20, loss=0.2, **NOISE)
+    batch = simulate(sc, obs, runs=3, duration=2.0, seed=20, loss=0.2, deterministic=True,
+                     **NOISE)
+    fast = simulate(sc, obs, runs=3, duration=2.0, seed=20, loss=0.2, **NOISE)
     assert batch.x.shape == (3, batch.t.size, 4)
     assert batch.xhat.shape == (3, batch.t.size, 4, 4)
     for r in range(3):
-        single = simulate(sc, obs, duration=2.0, seed=20 + r, loss=0.2, **NOISE)
+        single = simulate(sc, obs, duration=2.0, seed=20 + r, loss=0.2, deterministic=True,
+                          **NOISE)
         assert _same(batch.run(r), single)
+        alone = simulate(sc, obs, duration=2.0, seed=20 + r, loss=0.2, **NOISE)
+        np.testing.assert_allclose(fast.xhat[r], alone.xhat, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(alone.xhat, single.xhat, rtol=0, atol=1e-13)
+        assert fast.d_sup[r] == single.d_sup
+        assert fast.messages_delivered[r] == single.messages_delivered
         assert batch.d_sup[r] == single.d_sup
         assert batch.w_sup[r] == single.w_sup
         assert batch.messages_delivered[r] == single.messages_delivered

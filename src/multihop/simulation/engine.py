@@ -50,7 +50,8 @@ the oscillator energies drift by about ``1.1e-16`` per step (``1.1e-11`` after
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import weakref
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -66,6 +67,9 @@ IntArray = NDArray[np.int64]
 
 #: cached discretisations kept at most (step lengths); jittered runs see new lengths each event
 CACHE_SIZE = 4096
+
+#: ObserverMatrices.cached: id(design) -> (weak reference to the design, matrices)
+_MATS: dict[int, tuple[weakref.ref[Any], ObserverMatrices]] = {}
 
 
 def _ro(a: NDArray[Any]) -> NDArray[Any]:
@@ -103,6 +107,8 @@ class ObserverMatrices:
     receivers: IntArray
     senders: IntArray
     edges_into: tuple[IntArray, ...]
+    #: step maps and kernels derived from these matrices, shared by every simulation of them
+    cache: dict[Any, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -118,6 +124,21 @@ class ObserverMatrices:
     def edges(self) -> int:
         """Number of edges ``E``."""
         return int(self.G.shape[0])
+
+    @classmethod
+    def cached(cls, design: ObserverDesign) -> ObserverMatrices:
+        """:meth:`from_design`, computed once per design object (kept while it lives).
+
+        Repeated simulations of one design (Monte Carlo loops, sweeps) then
+        share the matrices and, through :attr:`cache`, every step map.
+        """
+        hit = _MATS.get(id(design))
+        if hit is not None and hit[0]() is design:
+            return hit[1]
+        mats = cls.from_design(design)
+        key = id(design)
+        _MATS[key] = (weakref.ref(design, lambda _r: _MATS.pop(key, None)), mats)
+        return mats
 
     @classmethod
     def from_design(cls, design: ObserverDesign) -> ObserverMatrices:
@@ -225,7 +246,9 @@ class Discretisation:
     Attributes
     ----------
     computed : int
-        Number of distinct step lengths discretised so far (cache misses).
+        Number of distinct step lengths this instance was asked for. The
+        exponentials themselves are cached in ``mats.cache`` and shared by
+        every :class:`Discretisation` of the same matrices.
     """
 
     def __init__(self, mats: ObserverMatrices, held: bool) -> None:
@@ -246,11 +269,15 @@ class Discretisation:
         P[:n, :n] = A
         P[:n, n:] = np.eye(n)
         self._P = P
-        self._cache: dict[float, StepMaps] = {}
+        self._cache: dict[float, StepMaps] = mats.cache.setdefault(("maps", held), {})
+        self._seen: set[float] = set()
         self.computed = 0
 
     def maps(self, s: float) -> StepMaps:
         """The blocks of ``expm(F_i s)`` for a step ``s`` (cached by exact ``s``)."""
+        if s not in self._seen and len(self._seen) < CACHE_SIZE:
+            self._seen.add(s)
+            self.computed += 1
         hit = self._cache.get(s)
         if hit is not None:
             return hit
@@ -265,7 +292,6 @@ class Discretisation:
         if len(self._cache) >= CACHE_SIZE:
             self._cache.pop(next(iter(self._cache)))
         self._cache[s] = out
-        self.computed += 1
         return out
 
     def flow(self, x: Array, xhat: Array, s: float, d0: Array | None = None,

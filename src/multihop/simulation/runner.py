@@ -21,10 +21,12 @@ from ..model import Scenario
 from .disturbances import BlockStream, NoiseModel, run_streams
 from .engine import Discretisation, ObserverMatrices
 from .events import Clock, Dropouts, FireSchedule, Instant, SampleSource, Timeline
+from .fused import SyncLoop, is_synchronous
 from .settings import RunSettings, Source, resolve_settings
 from .trajectory import Trajectory
 
-__all__ = ["RECORD_MODES", "SAMPLES_PER_PERIOD", "simulate"]
+__all__ = ["CHUNK_BYTES", "ENGINES", "RECORD_MODES", "SAMPLES_PER_PERIOD", "chunk_runs",
+           "simulate"]
 
 Array = NDArray[np.float64]
 
@@ -32,8 +34,16 @@ Array = NDArray[np.float64]
 SAMPLES_PER_PERIOD = 20
 
 #: ``"all"``: output grid and every jump (before and after); ``"samples"``: the
-#: output grid only; ``"jumps"``: ``t = 0``, every jump and the final time
-RECORD_MODES = ("all", "samples", "jumps")
+#: output grid only; ``"jumps"``: ``t = 0``, every jump and the final time;
+#: ``"final"``: the final time only
+RECORD_MODES = ("all", "samples", "jumps", "final")
+
+#: ``engine=`` of :func:`simulate`: the fused synchronous path where the schedule allows
+#: (``"auto"``), always the event queue (``"events"``), or the fused path (``"fused"``)
+ENGINES = ("auto", "fused", "events")
+
+#: working memory one chunk of runs may take (bytes), records not counted; see :func:`simulate`
+CHUNK_BYTES = 512 * 1024**2
 
 
 def simulate(
@@ -44,6 +54,9 @@ def simulate(
     sample_times: Sequence[float] | NDArray[np.float64] | None = None,
     record: str = "all",
     progress: bool = False,
+    deterministic: bool = False,
+    engine: str = "auto",
+    chunk: int | None = None,
     **overrides: Any,
 ) -> Trajectory:
     """Simulate plant and distributed hybrid observer exactly (paper eqs. 1, 7, 8).
@@ -62,11 +75,31 @@ def simulate(
         Output times in ``[0, duration]``; default a grid of
         ``period / 20`` (with ``t = 0`` and ``duration``). Samples never change
         the computed values: each is propagated exactly from the last event.
-    record : {"all", "samples", "jumps"}
-        Output grid and jumps, output grid only, or ``t = 0``, the jumps and
-        ``duration`` only (long runs).
+    record : {"all", "samples", "jumps", "final"}
+        Output grid and jumps, output grid only, ``t = 0``, the jumps and
+        ``duration`` only, or ``duration`` only (long runs: the cost is then
+        the recursion alone).
     progress : bool
-        Show a progress bar (:mod:`rich`).
+        Show a progress bar (:mod:`rich`) on the terminal.
+    deterministic : bool
+        Use the einsum kernels, whose sums do not depend on the number of runs:
+        run ``r`` of a batch is then *bitwise* the single run with seed
+        ``seed + r`` (and bitwise the event queue's result). The default BLAS
+        kernels are faster and agree with it to rounding (relative ``1e-13``
+        in the tests; :mod:`multihop.simulation.kernels`).
+    engine : {"auto", "fused", "events"}
+        ``"auto"``: the fused synchronous path (:mod:`.fused`: one batched
+        flow and one batched jump per exchange) when there is no jitter and no
+        delay, else the event queue (:mod:`.events`). ``"fused"`` insists on
+        the former, ``"events"`` always uses the latter (with the einsum
+        kernels).
+    chunk : int, optional
+        Runs simulated together. Default: as many as keep the working memory
+        (state, temporaries, drawn noise blocks; records not counted) of one
+        chunk under :data:`CHUNK_BYTES` (:func:`chunk_runs`). The chunks run
+        one after the other and their records are concatenated; the values
+        do not depend on the chunking with ``deterministic=True`` (and to
+        rounding otherwise).
     **overrides
         Replace settings of ``scenario.simulation``: ``duration``, ``x0``,
         ``xhat0``, ``hold_step``, ``seed``, ``timer0``, ``dropout`` (a list of
@@ -128,18 +161,121 @@ def simulate(
         raise InvalidInputError(
             f"`record` = {record!r} is unknown; use one of {', '.join(map(repr, RECORD_MODES))}",
             "record")
-    if record == "jumps" and sample_times is not None:
+    if record in ("jumps", "final") and sample_times is not None:
         raise InvalidInputError(
-            "`sample_times` is not used with record='jumps' (which keeps t = 0, the jumps and"
-            " the final time): use record='all' or 'samples'", "sample_times")
+            f"`sample_times` is not used with record={record!r} (which keeps only t = 0, the"
+            " jumps and the final time, or the final time): use record='all' or 'samples'",
+            "sample_times")
+    if engine not in ENGINES:
+        raise InvalidInputError(
+            f"`engine` = {engine!r} is unknown; use one of {', '.join(map(repr, ENGINES))}",
+            "engine")
+    sync = is_synchronous(spec.timing.jitter, spec.timing.delay)
+    if engine == "fused" and not sync:
+        raise InvalidInputError(
+            "`engine` = 'fused' needs a synchronous schedule (simulation.timing.jitter = 0 and"
+            f" delay = 0; got {spec.timing.jitter} and {spec.timing.delay}): use"
+            " engine='auto'", "engine")
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int | np.integer)
+                              or chunk < 1):
+        raise InvalidInputError(f"`chunk` must be an integer >= 1; got {chunk!r}", "chunk")
     times = _sample_times(sample_times, spec.duration)
+    if record == "final":
+        times = np.array([float(spec.duration)])
     if design is None:
         from ..design import design as make_design
 
         design = make_design(scenario)
     _check_design(design, scenario)
-    mats = ObserverMatrices.from_design(design)
-    return _Integrator(settings, design, mats, int(runs), times, record, progress).run()
+    mats = ObserverMatrices.cached(design)
+    fused = engine == "fused" or (engine == "auto" and sync)
+    size = int(runs) if chunk is None else min(int(chunk), int(runs))
+    if chunk is None and runs > 1:
+        size = chunk_runs(mats, spec.duration / scenario.network.period, int(runs))
+    parts: list[Trajectory] = []
+    bar = _Bar(progress, -(-int(runs) // size) * (settings.spec.duration
+                                                 / scenario.network.period + 1))
+    with bar:
+        for first in range(0, int(runs), size):
+            integ = _Integrator(settings, design, mats, min(size, int(runs) - first), times,
+                                record, bar, first)
+            parts.append(integ.run(fused, deterministic))
+    return parts[0] if len(parts) == 1 else _concat(parts, spec.seed)
+
+
+def chunk_runs(mats: ObserverMatrices, periods: float, runs: int,
+               budget: int | None = None) -> int:
+    """Runs per chunk so that one chunk's working memory stays under ``budget`` bytes.
+
+    Per run: the noise blocks drawn ahead (:data:`~.disturbances.CHUNK` hold steps of
+    ``d_0, d_i`` and exchange rounds of ``w, loss``, twice while a block is stacked),
+    and about 16 copies of the state and the messages (temporaries of a step).
+    Records are the result and not counted.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop.scenario import example_scenario
+    >>> from multihop.design import design
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
+    >>> chunk_runs(mats, 100, 10_000) <= 10_000, chunk_runs(mats, 100, 3)
+    (True, 3)
+    """
+    from .disturbances import CHUNK
+
+    n, p, E, m = mats.n, mats.p, mats.edges, mats.B.shape[2]
+    per_run = 8 * (2 * CHUNK * (n + p * m + E * n + 2 * E) + 16 * (p + E + 1) * n)
+    limit = CHUNK_BYTES if budget is None else budget
+    return max(1, min(runs, limit // max(per_run, 1)))
+
+
+class _Bar:
+    """A rich progress bar over the period windows of every chunk (or nothing)."""
+
+    def __init__(self, show: bool, total: float) -> None:
+        self.show, self.total, self.done = show, int(total), 0
+        self._progress: Any = None
+        self._task: Any = None
+        self._step = max(1, self.total // 200)
+
+    def __enter__(self) -> _Bar:
+        if self.show:
+            from rich.progress import Progress
+
+            self._progress = Progress(transient=True)
+            self._progress.__enter__()
+            self._task = self._progress.add_task("simulating", total=self.total)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._progress is not None:
+            self._progress.__exit__(*exc)
+
+    def __call__(self, k: int) -> None:
+        if self._progress is not None and k % self._step == 0:
+            self._progress.update(self._task, completed=self.done + k)
+
+    def chunk_done(self, windows: int) -> None:
+        """Advance the base count after one chunk."""
+        self.done += windows
+
+
+def _concat(parts: list[Trajectory], seed: int) -> Trajectory:
+    def lead(a: Any, batched: bool) -> Any:
+        return np.asarray(a) if batched else np.asarray(a)[None]
+
+    def cat(name: str) -> Any:
+        return np.concatenate([lead(getattr(t, name), t.batched) for t in parts])
+
+    first = parts[0]
+    x = np.concatenate([t.x if t.batched else t.x[None] for t in parts])
+    xh = np.concatenate([t.xhat if t.batched else t.xhat[None] for t in parts])
+    return Trajectory(first.t, first.j, x, xh, first.jump_times, first.scenario, first.design,
+                      seed, cat("d_sup"), cat("w_sup"), first.messages_sent,
+                      cat("messages_delivered"),
+                      max(t.discretisations for t in parts), first.record, first.notes)
 
 
 def _sample_times(value: Any, duration: float) -> NDArray[np.float64] | None:
@@ -204,26 +340,31 @@ class _Integrator:
 
     def __init__(self, settings: RunSettings, design: ObserverDesign, mats: ObserverMatrices,
                  runs: int, times: NDArray[np.float64] | None, record: str,
-                 progress: bool) -> None:
+                 bar: _Bar | None = None, first: int = 0) -> None:
         spec, sc = settings.spec, settings.scenario
         self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
-        self.record, self.progress = record, progress
+        self.record, self.first = record, first
         T, n, p, E = sc.network.period, mats.n, mats.p, mats.edges
         self.clock = clock = Clock(T, max(1e-12 * T, 16 * math.ulp(spec.duration)))
         self.end = end = clock.split(spec.duration)
-        rngs = [run_streams(spec.seed + r) for r in range(runs)]
+        rngs = [run_streams(spec.seed + first + r) for r in range(runs)]
         h = float(spec.hold_step)
         mw = mats.B.shape[2]
 
         def pick(stream: str) -> list[np.random.Generator]:
             return [g[stream] for g in rngs]
 
-        self.proc = _stream("process", settings.process, pick("process"), runs, [n], n,
-                            "hold steps", lambda g: g * h)
-        self.meas = _stream("measurement", settings.measurement, pick("measurement"), runs,
-                            mats.m.tolist(), mw, "hold steps", lambda g: g * h)
-        self.comm = _stream("communication", settings.communication, pick("communication"),
-                            runs, [n] * E, n, "exchange rounds", lambda k: k)
+        def mine(source: Source, dims: Sequence[int], width: int) -> Source:
+            return _runs_slice(source, dims, width, first, runs)
+
+        self.proc = _stream("process", mine(settings.process, [n], n), pick("process"), runs,
+                            [n], n, "hold steps", lambda g: g * h)
+        self.meas = _stream("measurement", mine(settings.measurement, mats.m.tolist(), mw),
+                            pick("measurement"), runs, mats.m.tolist(), mw, "hold steps",
+                            lambda g: g * h)
+        self.comm = _stream("communication", mine(settings.communication, [n] * E, n),
+                            pick("communication"), runs, [n] * E, n, "exchange rounds",
+                            lambda k: k)
         held = self.proc.active or self.meas.active
         steps = math.floor(spec.duration / h - 1e-9) + 1
         for s in (self.proc, self.meas):
@@ -252,7 +393,8 @@ class _Integrator:
         self.delivered = np.zeros(runs, dtype=np.int64)
         self.wround: dict[int, Array] = {}
         self.wmax = np.zeros(runs)
-        self._bar: Callable[[int], None] | None = None
+        self._bar: _Bar | None = bar if bar is not None and bar.show else None
+        self._total = bar.total if bar is not None else 0
 
     # -- bookkeeping ----------------------------------------------------------------
     def _window(self, k: int) -> None:
@@ -338,17 +480,15 @@ class _Integrator:
         return self.mats.jump(xhat, edges, msgs, ok)
 
     # -- main loop ------------------------------------------------------------------
-    def run(self) -> Trajectory:
-        if not self.progress:
-            return self._loop()
-        from rich.progress import Progress
+    def run(self, fused: bool = False, deterministic: bool = False) -> Trajectory:
+        """The fused synchronous loop (:mod:`.fused`) or the event queue."""
+        out = SyncLoop(self, deterministic).run() if fused else self._loop()
+        if self._bar is not None:
+            self._bar.chunk_done(self.end[0] + 1)
+        return self._finish(*out)
 
-        with Progress(transient=True) as bar:
-            task = bar.add_task("simulating", total=self.end[0] + 1)
-            self._bar = lambda k: bar.update(task, completed=k)
-            return self._loop()
-
-    def _loop(self) -> Trajectory:
+    def _loop(self) -> tuple[list[float], list[int], list[Array], list[Array], list[float],
+                             Array]:
         spec, mats, clock, disc, R = self.settings.spec, self.mats, self.clock, self.disc, \
             self.runs
         n, p = mats.n, mats.p
@@ -362,7 +502,7 @@ class _Integrator:
         rx: list[Array] = []
         rxh: list[Array] = []
         jumps: list[float] = []
-        rec_jumps = self.record != "samples"
+        rec_jumps = self.record not in ("samples", "final")
         for inst in self.timeline:
             key = inst.key
             jumping = bool(inst.applies) or (bool(inst.fires) and self.delay == 0)
@@ -400,6 +540,11 @@ class _Integrator:
                     rj.append(j)
                     rx.append(x)
                     rxh.append(xh)
+        return rt, rj, rx, rxh, jumps, dmax
+
+    def _finish(self, rt: list[float], rj: list[int], rx: list[Array], rxh: list[Array],
+                jumps: list[float], dmax: Array) -> Trajectory:
+        spec, R, n, p = self.settings.spec, self.runs, self.mats.n, self.mats.p
         for r in list(self.wround):
             self.wmax = np.maximum(self.wmax, self.wround.pop(r))
         X = np.stack(rx, axis=1) if rx else np.zeros((R, 0, n))
@@ -409,6 +554,20 @@ class _Integrator:
         if R == 1:
             X, XH, d_sup, w_sup, delivered = X[0], XH[0], d_sup[0], w_sup[0], delivered[0]
         return Trajectory(np.array(rt), np.array(rj, dtype=np.int64), X, XH, np.array(jumps),
-                          self.settings.scenario, self.design, spec.seed, d_sup, w_sup,
-                          self.sent, delivered, disc.computed, self.record,
+                          self.settings.scenario, self.design, spec.seed + self.first, d_sup,
+                          w_sup, self.sent, delivered, self.disc.computed, self.record,
                           self.settings.notes)
+
+
+def _runs_slice(source: Source, dims: Sequence[int], width: int, first: int,
+                runs: int) -> Source:
+    """Rows ``first:first + runs`` of a user array with a leading ``runs`` axis (chunks)."""
+    if not isinstance(source, np.ndarray):
+        return source
+    nd = source.ndim
+    if nd in (3, 4) and source.shape[-2:] == (len(dims), width) \
+            and all(d == width for d in dims):
+        nd -= 1
+    if nd == 3 and source.shape[0] >= first + runs and (first or source.shape[0] != runs):
+        return source[first:first + runs]
+    return source

@@ -1,0 +1,314 @@
+"""Batched kernels of the synchronous path: the flow and the jump over all agents and edges.
+
+Two implementations of one interface (used by :mod:`.fused`):
+
+* :class:`RowKernels` (``deterministic=True``): layout ``(runs, p, n)``, the
+  engine's own :meth:`Discretisation.flow <multihop.simulation.engine.Discretisation.flow>`
+  and :meth:`ObserverMatrices.jump <multihop.simulation.engine.ObserverMatrices.jump>`
+  (``numpy.einsum``), one step at a time. Every output element is summed in
+  an order that does not depend on the number of runs, so a run in a batch is
+  *bitwise* the same run alone, and the result is bitwise the event queue's.
+* :class:`BlasKernels` (default): runs as rows, every product a BLAS call
+  through :func:`numpy.matmul` on strided views of the ``(runs, p, n)``
+  arrays (``(p, R, k)`` with leading dimension ``p k``, no copies):
+
+  - flow ``xhat_i <- [xhat_i, d_i] [Ad_i, Bdi_i]^T + [x, d_0] [Bx_i, Bd0_i]^T``
+    as ``(p, R, n + m) @ (p, n + m, n)`` and one ``(R, 2n) @ (2n, p n)``
+    product for the input shared by every agent;
+  - jump: each agent's own estimate and its ``d`` in-neighbours' messages
+    gathered side by side, ``(p, R, (d + 1) n) @ (p, (d + 1) n, n)`` with
+    ``[I - sum_j G_ij, G_i1, ..., G_id]^T`` (in-degrees below the largest
+    padded with zero blocks); with a loss mask, the masked differences
+    ``ok (m_ij - xhat_i)`` against ``[G_i1, ..., G_id]^T``;
+  - ``L >= 2`` consecutive hold steps with no record or jump in between are
+    one *composed* step: ``(x, xhat, d_0^(1..L), d_i^(1..L))`` maps linearly
+    to the state after them, and the composed blocks (computed once per tuple
+    of step lengths, by pushing unit inputs through the exact step maps) are
+    applied as three products. Between two exchanges of a noisy run that is
+    one flow instead of ``T / h``.
+
+Reproducibility
+---------------
+BLAS does not promise the same summation order for every number of rows:
+on this machine's OpenBLAS, ``matmul`` of a single row goes through ``dgemv``
+and, from inner dimensions of a few hundred on, ``dgemm`` blocks differently
+for different row counts (``tests/test_fused.py`` records this). With
+:class:`BlasKernels` a run in a batch therefore equals the same run alone
+only to rounding: the tests bound the relative difference by ``1e-13`` of the
+state's scale on 100 periods of the paper's example and of random networks;
+it stays at rounding level because every map is applied with the same
+matrices, only the order of the additions differs. ``deterministic=True``
+gives the bitwise guarantee at einsum speed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .engine import Discretisation, ObserverMatrices
+
+__all__ = ["BlasKernels", "Kernels", "RowKernels", "Step"]
+
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: one pending flow step: (length, held d_0 (R, n) or None, held d_i (R, p, m) or None)
+Step = tuple[float, "Array | None", "Array | None"]
+
+#: composed maps kept at most (tuples of step lengths)
+COMPOSED_CACHE = 16
+
+#: smallest batch for which consecutive hold steps are composed into one map
+COMPOSE_MIN_RUNS = 16
+
+
+class RowKernels:
+    """The engine's einsum maps, layout ``(runs, p, n)``: bitwise the event queue's result.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> from multihop.scenario import example_scenario
+    >>> from multihop.design import design
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")
+    ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
+    >>> k = RowKernels(mats, Discretisation(mats, held=False))
+    >>> x, xh = k.flow(np.ones((2, 4)), k.state(np.zeros((2, 4, 4))), 0.1, None, None)
+    >>> k.rows(k.jump(xh, None, None)).shape
+    (2, 4, 4)
+    """
+
+    deterministic = True
+
+    def __init__(self, mats: ObserverMatrices, disc: Discretisation) -> None:
+        self.mats, self.disc = mats, disc
+        self._all = np.arange(mats.edges, dtype=np.int64)
+
+    def state(self, xhat: Array) -> Array:
+        """Internal layout of estimates given as ``(runs, p, n)``."""
+        return xhat
+
+    def rows(self, xh: Array) -> Array:
+        """Estimates as ``(runs, p, n)`` (a view where possible)."""
+        return xh
+
+    def flow(self, x: Array, xh: Array, s: float, d0: Array | None,
+             dm: Array | None) -> tuple[Array, Array]:
+        """Exact flow over ``s`` with the held disturbances ``d0`` (R, n), ``dm`` (R, p, m)."""
+        return self.disc.flow(x, xh, s, d0, dm)
+
+    def flow_steps(self, x: Array, xh: Array, steps: Sequence[Step]) -> tuple[Array, Array]:
+        """The pending steps one after the other."""
+        for s, d0, dm in steps:
+            x, xh = self.disc.flow(x, xh, s, d0, dm)
+        return x, xh
+
+    def jump(self, xh: Array, w: Array | None, ok: BoolArray | None) -> Array:
+        """Every agent's jump, messages ``xhat_j + w_ij`` (w: (R, E, n)), ``ok``: (R, E)."""
+        mats = self.mats
+        msgs = xh[:, mats.senders]
+        if w is not None:
+            msgs = msgs + w
+        return mats.jump(xh, self._all, msgs, ok)
+
+
+class BlasKernels:
+    """BLAS products on the runs-as-rows layout (see the module notes).
+
+    Parameters
+    ----------
+    mats : ObserverMatrices
+    disc : Discretisation
+        Its exact step maps (and its cache and counter) are used; only the
+        order of the products differs.
+    compose : bool
+        Apply ``L >= 2`` consecutive steps as one composed map (when the batch
+        has at least :data:`COMPOSE_MIN_RUNS` runs: for fewer, the composed
+        blocks, ``(L + 1) n x p n``, cost more memory traffic than the steps).
+    """
+
+    deterministic = False
+
+    def __init__(self, mats: ObserverMatrices, disc: Discretisation,
+                 compose: bool = True) -> None:
+        self.mats, self.disc, self.compose = mats, disc, compose
+        pre = mats.cache.get("jump")
+        if pre is None:
+            pre = mats.cache["jump"] = _jump_blocks(mats)
+        (self._slot, self._recv_pos, self._deg, self._uniform, self._GT_edges,
+         self._GT_all) = pre
+        self._counted: set[tuple[float, ...]] = set()
+        held = disc.held
+        self._maps: dict[float, tuple[Array, Array, Array]] = \
+            mats.cache.setdefault(("blas", held), {})
+        self._composed: dict[tuple[float, ...], tuple[Array, Array, Array]] = \
+            mats.cache.setdefault(("composed", held), {})
+
+    # -- layout ------------------------------------------------------------------------
+    def state(self, xhat: Array) -> Array:
+        """Internal layout of estimates given as ``(runs, p, n)``: the same."""
+        return np.ascontiguousarray(xhat)
+
+    def rows(self, xh: Array) -> Array:
+        """Estimates as ``(runs, p, n)``."""
+        return xh
+
+    # -- flow --------------------------------------------------------------------------
+    def _step_maps(self, s: float) -> tuple[Array, Array, Array]:
+        hit = self._maps.get(s)
+        if hit is not None:
+            self.disc.maps(s)  # counts the step length (a cache hit)
+        else:
+            m = self.disc.maps(s)
+            p, n = m.Ad.shape[:2]
+            own = np.concatenate([m.Ad, m.Bdm], axis=-1) if self.disc.held else m.Ad
+            c = np.ascontiguousarray
+            hit = (c(own.transpose(0, 2, 1)), c(m.Bu.reshape(p * n, -1).T), c(m.plant.T))
+            if len(self._maps) >= COMPOSED_CACHE:
+                self._maps.pop(next(iter(self._maps)))
+            self._maps[s] = hit
+        return hit
+
+    @staticmethod
+    def _apply(v: Array, u: Array, maps: tuple[Array, Array, Array]) -> tuple[Array, Array]:
+        """``xhat_i <- v_i own_i^T + u shared^T``, ``x <- u plant^T``; ``v`` (R, p, k)."""
+        ownT, sharedT, plantT = maps
+        R, p, _ = v.shape
+        out = np.empty((R, p, ownT.shape[-1]))
+        np.matmul(v.transpose(1, 0, 2), ownT, out=out.transpose(1, 0, 2))
+        out += (u @ sharedT).reshape(out.shape)
+        return u @ plantT, out
+
+    def flow(self, x: Array, xh: Array, s: float, d0: Array | None,
+             dm: Array | None) -> tuple[Array, Array]:
+        """Exact flow over ``s``; ``d0`` (R, n), ``dm`` (R, p, m) held (``None``: noise-free)."""
+        maps = self._step_maps(s)
+        if not self.disc.held:
+            return self._apply(xh, x, maps)
+        assert d0 is not None
+        assert dm is not None
+        return self._apply(np.concatenate([xh, dm], axis=-1), np.concatenate([x, d0], axis=-1),
+                           maps)
+
+    def flow_steps(self, x: Array, xh: Array, steps: Sequence[Step]) -> tuple[Array, Array]:
+        """The pending steps, as one composed map when there are several."""
+        if len(steps) == 1 or not self.compose or x.shape[0] < COMPOSE_MIN_RUNS:
+            for s, d0, dm in steps:
+                x, xh = self.flow(x, xh, s, d0, dm)
+            return x, xh
+        maps = self._composed_maps(tuple(s for s, _, _ in steps))
+        if not self.disc.held:
+            return self._apply(xh, x, maps)
+        u = np.concatenate([x, *(d0 for _, d0, _ in steps)], axis=-1)  # type: ignore[misc]
+        v = np.concatenate([xh, *(dm for _, _, dm in steps)], axis=-1)  # type: ignore[misc]
+        return self._apply(v, u, maps)
+
+    def _composed_maps(self, lengths: tuple[float, ...]) -> tuple[Array, Array, Array]:
+        if lengths not in self._counted:          # count the step lengths used
+            self._counted.add(lengths)
+            for s in set(lengths):
+                self.disc.maps(s)
+        hit = self._composed.get(lengths)
+        if hit is None:
+            hit = self._compose(lengths)
+            if len(self._composed) >= COMPOSED_CACHE:
+                self._composed.pop(next(iter(self._composed)))
+            self._composed[lengths] = hit
+        return hit
+
+    def _compose(self, lengths: tuple[float, ...]) -> tuple[Array, Array, Array]:
+        """Blocks of the composed step, by pushing unit inputs through the exact step maps.
+
+        The map is linear in ``(x, xhat_i, d_0^(l), d_i^(l))`` and agents do not
+        couple during a flow, so one batch of unit "runs" gives every agent's
+        response at once: ``n`` for ``x``, ``n`` for ``xhat`` (all agents'
+        ``c``-th entry set together), ``n`` and ``m`` per step for the held values.
+        Column order: ``u = [x, d_0^(1), ..., d_0^(L)]``, ``v_i = [xhat_i, d_i^(1), ...]``.
+        """
+        mats, disc = self.mats, self.disc
+        n, p, L = mats.n, mats.p, len(lengths)
+        m = mats.B.shape[2] if disc.held else 0
+        du = n if disc.held else 0
+        nb = 2 * n + L * (du + m)
+        eye = np.eye(nb)
+        x = eye[:, :n].copy()
+        xh = np.repeat(eye[:, n:2 * n][:, None, :], p, axis=1)
+        col = 2 * n
+        for s in lengths:
+            d0 = dm = None
+            if disc.held:
+                d0 = eye[:, col:col + n]
+                dm = np.repeat(eye[:, col + n:col + n + m][:, None, :], p, axis=1)
+                col += n + m
+            x, xh = disc.flow(x, xh, s, d0, dm)
+        shared = np.r_[0:n, [2 * n + q * (du + m) + c for q in range(L) for c in range(du)]]
+        own = np.r_[n:2 * n, [2 * n + q * (du + m) + du + c for q in range(L)
+                              for c in range(m)]].astype(np.int64)
+        c = np.ascontiguousarray
+        return (c(xh[own].transpose(1, 0, 2)),                          # (p, n + L m, n)
+                c(xh[shared].reshape(shared.size, p * n)),               # ((L + 1) n, p n)
+                c(x[shared]))                                            # ((L + 1) n, n)
+
+    # -- jump --------------------------------------------------------------------------
+    def jump(self, xh: Array, w: Array | None, ok: BoolArray | None) -> Array:
+        """Every agent's jump; ``w`` (R, E, n) communication noise, ``ok`` (R, E) delivered.
+
+        One product per agent over its stacked inputs: noise-free and lossless
+        ``[xhat_i, m_1, ..., m_d] [(I - sum_j G_ij), G_i1, ..., G_id]^T``; with a
+        loss mask ``xhat_i + [ok_1 (m_1 - xhat_i), ...] [G_i1, ...]^T``.
+        """
+        mats = self.mats
+        if mats.edges == 0:
+            return xh
+        R, p, n = xh.shape
+        d = self._deg
+        g = xh[:, self._slot]                                    # (R, p, d + 1, n)
+        if w is not None:
+            if self._uniform:
+                g[:, :, 1:] += w.reshape(R, p, d, n)
+            else:
+                recv, pos = self._recv_pos
+                g[:, recv, 1 + pos] += w
+        out = np.empty_like(xh)
+        if ok is None:
+            v = g.reshape(R, p, (d + 1) * n)
+            np.matmul(v.transpose(1, 0, 2), self._GT_all, out=out.transpose(1, 0, 2))
+            return out
+        diff = g[:, :, 1:] - xh[:, :, None, :]
+        mask = np.zeros((R, p, d), dtype=bool)
+        recv, pos = self._recv_pos
+        mask[:, recv, pos] = ok
+        diff *= mask[..., None]
+        v = diff.reshape(R, p, d * n)
+        np.matmul(v.transpose(1, 0, 2), self._GT_edges, out=out.transpose(1, 0, 2))
+        out += xh
+        return out
+
+
+def _jump_blocks(mats: ObserverMatrices) -> tuple[Any, ...]:
+    """Slots and stacked ``G`` blocks of :meth:`BlasKernels.jump` (cached per matrices)."""
+    n, p, E = mats.n, mats.p, mats.edges
+    recv, send = mats.receivers, mats.senders
+    deg = np.bincount(recv, minlength=p) if E else np.zeros(p, np.int64)
+    d = int(deg.max(initial=0))
+    # slot 0: the agent itself; slots 1..d: its in-edges, padded with itself (zero block)
+    slot = np.repeat(np.arange(p)[:, None], d + 1, axis=1)
+    pos = np.zeros(E, dtype=np.int64)
+    if E:
+        starts = np.r_[0, np.cumsum(deg)[:-1]]
+        pos = np.arange(E) - starts[recv]
+        slot[recv, 1 + pos] = send
+    GT = np.zeros((p, d + 1, n, n))
+    GT[recv, 1 + pos] = mats.G.transpose(0, 2, 1)
+    edges = np.ascontiguousarray(GT[:, 1:].reshape(p, d * n, n))
+    GT[:, 0] = np.eye(n) - GT[:, 1:].sum(axis=1)   # (I - sum_j G_ij)^T
+    return (slot, (recv, pos), d, bool(E) and bool(np.all(deg == d)), edges,
+            np.ascontiguousarray(GT.reshape(p, (d + 1) * n, n)))
+
+
+Kernels = RowKernels | BlasKernels
