@@ -151,11 +151,11 @@ class BlasKernels:
 
     # -- layout ------------------------------------------------------------------------
     def state(self, xhat: Array) -> Array:
-        """Internal layout of estimates given as ``(runs, p, n)``: the same."""
-        return np.ascontiguousarray(xhat)
+        """Internal layout of estimates given as ``(runs, p, n)``: the same (any strides)."""
+        return xhat
 
     def rows(self, xh: Array) -> Array:
-        """Estimates as ``(runs, p, n)``."""
+        """Estimates as ``(runs, p, n)`` (possibly a transposed view of ``(p, runs, n)``)."""
         return xh
 
     # -- flow --------------------------------------------------------------------------
@@ -179,9 +179,8 @@ class BlasKernels:
         """``xhat_i <- v_i own_i^T + u shared^T``, ``x <- u plant^T``; ``v`` (R, p, k)."""
         ownT, sharedT, plantT = maps
         R, p, _ = v.shape
-        out = np.empty((R, p, ownT.shape[-1]))
-        np.matmul(v.transpose(1, 0, 2), ownT, out=out.transpose(1, 0, 2))
-        out += (u @ sharedT).reshape(out.shape)
+        out = (u @ sharedT).reshape(R, p, -1)
+        out += np.matmul(v.transpose(1, 0, 2), ownT).transpose(1, 0, 2)
         return u @ plantT, out
 
     def flow(self, x: Array, xh: Array, s: float, d0: Array | None,
@@ -274,20 +273,16 @@ class BlasKernels:
             else:
                 recv, pos = self._recv_pos
                 g[:, recv, 1 + pos] += w
-        out = np.empty_like(xh)
         if ok is None:
             v = g.reshape(R, p, (d + 1) * n)
-            np.matmul(v.transpose(1, 0, 2), self._GT_all, out=out.transpose(1, 0, 2))
-            return out
+            return np.matmul(v.transpose(1, 0, 2), self._GT_all).transpose(1, 0, 2)
         diff = g[:, :, 1:] - xh[:, :, None, :]
         mask = np.zeros((R, p, d), dtype=bool)
         recv, pos = self._recv_pos
         mask[:, recv, pos] = ok
         diff *= mask[..., None]
         v = diff.reshape(R, p, d * n)
-        np.matmul(v.transpose(1, 0, 2), self._GT_edges, out=out.transpose(1, 0, 2))
-        out += xh
-        return out
+        return xh + np.matmul(v.transpose(1, 0, 2), self._GT_edges).transpose(1, 0, 2)
 
 
 def _jump_blocks(mats: ObserverMatrices) -> tuple[Any, ...]:
