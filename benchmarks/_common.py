@@ -106,9 +106,10 @@ def make_noise(case: Case, periods: int, hold: float, seed: int = 1) -> Noise:
 
 
 def run_engine(case: Case, obs: ObserverDesign, periods: int, noise: Noise | None,
-               record: str = "jumps") -> Trajectory:
-    """:func:`multihop.simulate` over ``periods`` exchange periods."""
+               record: str = "jumps", **options: Any) -> Trajectory:
+    """:func:`multihop.simulate` over ``periods`` exchange periods (``options``: engine=...)."""
     kw: dict[str, Any] = {} if noise is None else noise.simulate_kwargs()
+    kw.update(options)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return simulate(case.scenario, obs, duration=periods * case.scenario.network.period,

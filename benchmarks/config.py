@@ -55,6 +55,10 @@ class Config:
         Shapes of the inner-loop flop-rate measurement.
     memory_case : tuple of (p, n, periods)
         The large stored noisy simulation whose peak memory is a target.
+    mc_large_runs, mc_large_duration : int, float
+        The large chunked batch of the paper's example (issue 15: 10 000 runs).
+    mc_network : tuple of (p, runs)
+        The large batch on a random 3-regular graph (issue 15: 100 agents, 100 runs).
     """
 
     quick: bool
@@ -80,6 +84,9 @@ class Config:
     mc_duration: float
     flop_batches: tuple[tuple[str, int], ...]
     memory_case: tuple[int, int, int]
+    mc_large_runs: int = 10_000
+    mc_large_duration: float = 10.0
+    mc_network: tuple[int, int] = (100, 100)
 
 
 FULL = Config(
@@ -98,5 +105,6 @@ QUICK = Config(
     hold_divisions=10, repeats=1, baseline_repeats=1,
     design_p=(10, 20, 40), design_ring_p=(10, 20), design_p_n=6, design_n=(4, 6, 8),
     design_n_p=10, certificate_max_size=60, direct_max_size=0, mc_runs=8, mc_duration=0.5,
-    flop_batches=(("paper", 64),), memory_case=(20, 6, 5),
+    flop_batches=(("paper", 64),), memory_case=(20, 6, 5), mc_large_runs=40,
+    mc_large_duration=0.5, mc_network=(10, 4),
 )

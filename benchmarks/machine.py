@@ -31,13 +31,13 @@ import numpy as np
 from multihop import simulate
 from multihop.design import ObserverDesign
 from multihop.simulation import Discretisation, ObserverMatrices
+from multihop.simulation.kernels import BlasKernels
 
 from . import cases
 from ._common import NOISE_BOUNDS, peak_memory, quiet_design
 from .config import Config
-from .proposals import MatmulDiscretisation
 
-__all__ = ["flow_flops", "rate", "run"]
+__all__ = ["flow_flops", "period_flops", "rate", "run"]
 
 
 def flow_flops(R: int, p: int, n: int, m: int) -> int:
@@ -68,6 +68,20 @@ def rate(fn: Any, flops: float, seconds: float = 0.2, repeats: int = 5) -> dict[
     return {"seconds": s, "gflops": flops / s / 1e9}
 
 
+def period_flops(R: int, p: int, n: int, E: int) -> int:
+    """Flops of one noise-free period: the flow (``Ad_i``, ``Bx_i``, ``Phi``) and the jump.
+
+    The jump counts ``2 R (E + p) n^2``: each agent's ``(I - sum_j G_ij)`` and one
+    ``G_ij`` per edge (:class:`multihop.simulation.kernels.BlasKernels`).
+
+    Examples
+    --------
+    >>> period_flops(1, 1, 1, 1)
+    8
+    """
+    return 4 * R * p * n * n + 2 * R * n * n + 2 * R * (E + p) * n * n
+
+
 def _flow_case(name: str, obs: ObserverDesign, R: int, quick: bool) -> dict[str, Any]:
     mats = ObserverMatrices.from_design(obs)
     n, p, m = mats.n, mats.p, mats.B.shape[2]
@@ -77,15 +91,22 @@ def _flow_case(name: str, obs: ObserverDesign, R: int, quick: bool) -> dict[str,
     d0, dm = rng.standard_normal((R, n)), rng.standard_normal((R, p, m))
     s = obs.period / 100
     sec = 0.05 if quick else 0.3
-    cur, new = Discretisation(mats, True), MatmulDiscretisation(mats, True)
+    cur = Discretisation(mats, True)
+    blas = BlasKernels(mats, Discretisation(mats, True))
     f = flow_flops(R, p, n, m)
     out: dict[str, Any] = {"case": name, "runs": R, "p": p, "n": n, "m": m, "edges": E,
                            "flow_flops": f}
-    out["flow_engine"] = rate(lambda: cur.flow(x, xh, s, d0, dm), f, sec)
-    out["flow_proposed"] = rate(lambda: new.flow(x, xh, s, d0, dm), f, sec)
+    out["flow_engine"] = rate(lambda: blas.flow(x, xh, s, d0, dm), f, sec)
+    out["flow_einsum"] = rate(lambda: cur.flow(x, xh, s, d0, dm), f, sec)
+    steps = [(s, d0, dm)] * 10
+    L = len(steps)
+    fc = 2 * R * p * n * (n + L * m) + 2 * R * (L + 1) * n * (p * n + n)
+    out["composed_flops"] = fc
+    out["flow_composed"] = rate(lambda: blas.flow_steps(x, xh, steps), fc, sec)
     edges = np.arange(E)
     msgs = xh[:, mats.senders] + 0.01
-    out["jump_engine"] = rate(lambda: mats.jump(xh, edges, msgs), 2 * R * E * n * n, sec)
+    out["jump_einsum"] = rate(lambda: mats.jump(xh, edges, msgs), 2 * R * E * n * n, sec)
+    out["jump_engine"] = rate(lambda: blas.jump(xh, None, None), 2 * R * (E + p) * n * n, sec)
     Ad = cur.maps(s).Ad
     AdT = np.ascontiguousarray(Ad.transpose(0, 2, 1))
     xt = np.ascontiguousarray(xh.transpose(1, 0, 2))
@@ -95,9 +116,54 @@ def _flow_case(name: str, obs: ObserverDesign, R: int, quick: bool) -> dict[str,
     out["square_N"] = N
     out["matmul_square_same_flops"] = rate(lambda: a @ b, 2 * N**3, sec)
     ref = out["matmul_square_same_flops"]["gflops"]
-    for k in ("flow_engine", "flow_proposed", "jump_engine"):
+    for k in ("flow_engine", "flow_einsum", "flow_composed", "jump_engine", "jump_einsum"):
         out[k]["fraction_of_matmul"] = out[k]["gflops"] / ref
+    out["flow_proposed"] = out["flow_engine"]        # issue 5's name for the BLAS flow
     return out
+
+
+def _period_case(name: str, obs: ObserverDesign, R: int, periods: int,
+                 quick: bool) -> dict[str, Any]:
+    """Per-period cost of a noise-free ``simulate(runs=R, record="final")``, warm.
+
+    The marginal cost: ``(t(2 P) - t(P)) / P`` from the medians of both horizons,
+    so the fixed cost of a call (settings, seeding, the result) cancels.
+    """
+    mats = ObserverMatrices.cached(obs)
+    n, p, E = mats.n, mats.p, mats.edges
+    sc = obs.scenario
+
+    def call(P: int) -> float:
+        t0 = time.perf_counter()
+        simulate(sc, obs, duration=P * sc.network.period, x0=np.ones(n), record="final",
+                 runs=R, process=0.0, measurement=0.0, communication=0.0)
+        return time.perf_counter() - t0
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        call(periods)                                           # warm the caches
+        one, two = [], []
+        for _ in range(3 if quick else 5):
+            one.append(call(periods))
+            two.append(call(2 * periods))
+    reps = [(float(np.median(two)) - float(np.median(one))) / periods]
+    per = max(float(np.median(reps)), 1e-9)
+    fl = period_flops(R, p, n, E)
+    rng = np.random.default_rng(0)
+    sec = 0.05 if quick else 0.3
+    xt = rng.standard_normal((p, R, n))
+    M = rng.standard_normal((p, n, n))
+    mm = rate(lambda: np.matmul(xt, M), 2 * R * p * n * n, sec)
+    N = max(16, round((fl / 2) ** (1 / 3)))
+    a, b = rng.standard_normal((N, N)), rng.standard_normal((N, N))
+    sq = rate(lambda: a @ b, 2 * N**3, sec)
+    return {"case": name, "runs": R, "p": p, "n": n, "edges": E, "periods": periods,
+            "period_seconds": per, "call_overhead_seconds": float(np.median(one)) - per * periods,
+            "period_flops": fl, "gflops": fl / per / 1e9,
+            "matmul_same_shapes": mm, "square_N": N, "matmul_square_same_flops": sq,
+            "ideal_seconds": fl / (mm["gflops"] * 1e9),
+            "over_ideal": per / (fl / (mm["gflops"] * 1e9)),
+            "fraction_of_square": fl / per / 1e9 / sq["gflops"]}
 
 
 def big_run(obs: ObserverDesign, periods: int) -> None:
@@ -126,8 +192,19 @@ def run(cfg: Config, designs: dict[str, ObserverDesign], log: Any = print) -> di
             fl = _flow_case(name, obs, R, cfg.quick)
         flows.append(fl)
         log(f"(d) {name} x {R} runs: engine flow {fl['flow_engine']['gflops']:.3g} GF/s,"
-            f" proposed {fl['flow_proposed']['gflops']:.3g},"
+            f" einsum {fl['flow_einsum']['gflops']:.3g},"
             f" square matmul N={fl['square_N']} {fl['matmul_square_same_flops']['gflops']:.3g}")
+    period_rows = []
+    for name, R in cfg.flop_batches:
+        obs = designs.get(name) or quiet_design(
+            cases.paper() if name == "paper" else cases.random_regular(
+                int(name.split("-")[1]), cfg.sim_n))
+        for runs in sorted({1, R}):
+            pc = _period_case(name, obs, runs, 20 if cfg.quick else 200, cfg.quick)
+            period_rows.append(pc)
+            log(f"(d) {name} x {runs}: {pc['period_seconds'] * 1e6:.3g} us per period,"
+                f" {pc['over_ideal']:.3g}x the matmul-rate ideal,"
+                f" {pc['fraction_of_square']:.0%} of a square matmul")
     rng = np.random.default_rng(0)
     a, b = rng.standard_normal((512, 512)), rng.standard_normal((512, 512))
     peak = rate(lambda: a @ b, 2 * 512**3, 0.05 if cfg.quick else 0.3)
@@ -141,7 +218,7 @@ def run(cfg: Config, designs: dict[str, ObserverDesign], log: Any = print) -> di
     wall = time.perf_counter() - t0
     stored = (periods * 22 + 1) * p * n * 8 * 1.0   # ~20 samples + 2 jump records per period
     log(f"(d) memory case {case.name}, n = {n}, {periods} periods: {mem}")
-    return {"flows": flows, "matmul_512": peak,
+    return {"flows": flows, "periods": period_rows, "matmul_512": peak,
             "memory_case": {"case": case.name, "p": p, "n": n, "periods": periods,
                             "design_seconds": t_design, "wall_seconds_in_child": wall,
                             "estimated_stored_bytes": stored, **mem}}

@@ -1,10 +1,18 @@
-"""(c) Monte Carlo: seeded noisy runs of the paper's example, batched against a loop.
+"""(c) Monte Carlo: seeded noisy runs, batched against a loop; large batches in chunks.
 
 ``simulate(..., runs=R, seed=0)`` against ``[simulate(..., seed=r) for r in range(R)]``
 with the paper's Fig. 5 noise (Gaussian, ``|d| <= 0.04``, ``|w| <= 0.02``),
-default output grid and hold step. Run ``r`` of the batch must equal the
-single run with seed ``r`` bitwise; the loop checks that for every run. The
-proposed BLAS flow (:mod:`.proposals`) is timed on the same batch.
+default output grid and hold step, on the paper's example.
+
+* The default (BLAS) batch against the loop of default single runs: time, and
+  the largest deviation of a batch run from the same run alone (rounding).
+* ``deterministic=True``: its batch time, and *bitwise* equality of batch runs
+  with single runs (checked on a spread of runs; the guarantee of that option).
+* Large batches (:func:`large`): ``runs = 10_000`` on the paper's example and
+  ``runs = 100`` on a 100-agent random 3-regular graph, ``record="final"``,
+  simulated in chunks of :func:`multihop.simulation.runner.chunk_runs` runs; their
+  time, and their peak memory in a fresh process against the documented bound
+  (``CHUNK_BYTES`` of working memory per chunk plus the records).
 """
 
 from __future__ import annotations
@@ -16,13 +24,14 @@ import numpy as np
 
 from multihop import simulate
 from multihop.design import ObserverDesign
+from multihop.simulation import ObserverMatrices
+from multihop.simulation.runner import CHUNK_BYTES, chunk_runs
 
 from . import cases
 from ._common import NOISE_BOUNDS, peak_memory, quiet_design, timed
 from .config import Config
-from .proposals import patched_engine
 
-__all__ = ["run"]
+__all__ = ["large", "run"]
 
 
 def _kw(duration: float) -> dict[str, Any]:
@@ -31,47 +40,78 @@ def _kw(duration: float) -> dict[str, Any]:
             "kind": "gaussian"}
 
 
-def batched(obs: ObserverDesign, runs: int, duration: float) -> Any:
+def batched(obs: ObserverDesign, runs: int, duration: float, **options: Any) -> Any:
     """The batched call (module level, so that its peak memory can be measured apart)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return simulate(obs.scenario, obs, runs=runs, seed=0, **_kw(duration))
+        return simulate(obs.scenario, obs, runs=runs, seed=0, **_kw(duration), **options)
+
+
+def large(obs: ObserverDesign, runs: int, duration: float, hold: float | None) -> None:
+    """A large batch, only the final state recorded (module level: run in a fresh process)."""
+    kw: dict[str, Any] = {"record": "final"}
+    if hold is not None:
+        kw["hold_step"] = hold
+    if obs.scenario.simulation is None:
+        kw["x0"] = np.ones(obs.scenario.n)
+    traj = batched(obs, runs, duration, **kw)
+    assert traj.xhat.shape[0] == runs
+
+
+def _large_case(name: str, obs: ObserverDesign, runs: int, duration: float,
+                hold: float | None, log: Any) -> dict[str, Any]:
+    mats = ObserverMatrices.cached(obs)
+    T = obs.scenario.network.period
+    chunk = chunk_runs(mats, duration / T, runs)
+    t, _ = timed(lambda: large(obs, runs, duration, hold), 1)
+    mem = peak_memory(large, obs, runs, duration, hold)
+    records = 2 * runs * (mats.n + mats.p * mats.n) * 8    # <= 2 records per run
+    # the records exist up to 4 times at the end (lists, stack, concatenation, Trajectory)
+    bound = CHUNK_BYTES + 4 * records + mem.get("rss_before_bytes", 0)
+    log(f"(c) {name} x {runs} runs in chunks of {chunk}: {t.median:.3g} s, {mem}")
+    return {"case": name, "runs": runs, "duration": duration, "hold_step": hold,
+            "chunk": chunk, "seconds": t.median, "memory": mem,
+            "bound_bytes": bound, "within_bound": mem.get("rss_peak_bytes", bound + 1) <= bound}
 
 
 def run(cfg: Config, log: Any = print) -> dict[str, Any]:
-    """Time the batch, the loop and the proposed flow; check the runs agree."""
+    """Time the batches and the loop; check the runs agree; the large chunked batches."""
     case = cases.paper()
     obs = quiet_design(case)
     R, dur = cfg.mc_runs, cfg.mc_duration
     reps = 1 if cfg.quick else 2
     t_batch, batch = timed(lambda: batched(obs, R, dur), reps, budget=60.0)
     log(f"(c) batch of {R}: {t_batch.median:.3g} s")
-    mismatches = 0
+    t_det, det = timed(lambda: batched(obs, R, dur, deterministic=True), reps, budget=60.0)
+    log(f"(c) deterministic batch of {R}: {t_det.median:.3g} s")
+    scale = float(np.abs(batch.xhat).max())
+    worst = 0.0
 
     def loop() -> None:
-        nonlocal mismatches
+        nonlocal worst
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             for r in range(R):
                 one = simulate(case.scenario, obs, seed=r, **_kw(dur))
-                if not (np.array_equal(one.xhat, batch.xhat[r])
-                        and np.array_equal(one.x, batch.x[r])):
-                    mismatches += 1
+                worst = max(worst, float(np.abs(one.xhat - batch.xhat[r]).max()))
 
     t_loop, _ = timed(loop, 1)
-    log(f"(c) loop of {R}: {t_loop.median:.3g} s, {mismatches} runs differ from the batch")
-    with patched_engine():
-        t_prop, prop = timed(lambda: batched(obs, R, dur), reps, budget=60.0)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            singles = [simulate(case.scenario, obs, seed=r, **_kw(dur))
-                       for r in (0, R // 2, R - 1)]
-    prop_bitwise = all(np.array_equal(prop.xhat[r], s.xhat)
-                       for r, s in zip((0, R // 2, R - 1), singles, strict=True))
-    scale = float(np.abs(batch.xhat).max())
-    prop_dev = float(np.abs(prop.xhat - batch.xhat).max()) / scale
-    log(f"(c) proposed flow, batch of {R}: {t_prop.median:.3g} s")
+    log(f"(c) loop of {R}: {t_loop.median:.3g} s, largest deviation {worst / scale:.3g}")
+    checked = sorted({0, 1, R // 3, R // 2, R - 1} | set(range(0, R, max(1, R // 20))))
+    mismatches = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for r in checked:
+            one = simulate(case.scenario, obs, seed=r, deterministic=True, **_kw(dur))
+            if not (np.array_equal(one.xhat, det.xhat[r]) and np.array_equal(one.x, det.x[r])):
+                mismatches += 1
     mem = peak_memory(batched, obs, R, dur)
+    big = [_large_case("paper", obs, cfg.mc_large_runs, cfg.mc_large_duration, None, log)]
+    p_net, runs_net = cfg.mc_network
+    net = cases.random_regular(p_net, cfg.sim_n)
+    obs_net = quiet_design(net)
+    big.append(_large_case(net.name, obs_net, runs_net, cfg.mc_large_duration,
+                           net.scenario.network.period / 10, log))
     return {
         "case": case.name, "runs": R, "duration": dur, "records": int(batch.t.size),
         "hold_step": float(batch.scenario.simulation.hold_step),
@@ -79,11 +119,11 @@ def run(cfg: Config, log: Any = print) -> dict[str, Any]:
                   "communication": NOISE_BOUNDS[2], "kind": "gaussian"},
         "batched": t_batch.as_dict(), "loop": t_loop.as_dict(),
         "speedup": t_loop.median / t_batch.median,
+        "deterministic_batched": t_det.as_dict(),
+        "deterministic_speedup": t_loop.median / t_det.median,
+        "batch_vs_single_relative_deviation": worst / scale,
+        "runs_checked_bitwise": len(checked),
         "runs_differing_from_loop": mismatches,
-        "proposed_batched": t_prop.as_dict(),
-        "proposed_speedup_vs_loop": t_loop.median / t_prop.median,
-        "proposed_speedup_vs_batched": t_batch.median / t_prop.median,
-        "proposed_bitwise_single": prop_bitwise,
-        "proposed_relative_deviation": prop_dev,
         "batched_memory": mem,
+        "large": big,
     }

@@ -96,12 +96,28 @@ def _facts(res: dict[str, Any]) -> dict[str, str]:
     facts["rk_pp_noisy"] = f(rn["solve_ivp"]["per_period"] * 1e3)
     facts["eu_pp_noisy"] = f(rn["euler"]["per_period"] * 1e3)
     mc = res["montecarlo"]
-    facts["mc_prop"] = f(mc["proposed_speedup_vs_batched"])
+    facts["mc_prop"] = f(mc.get("proposed_speedup_vs_batched", mc["speedup"]))
     flows = res["machine"]["flows"]
     big = max(flows, key=lambda x: x["flow_flops"])
-    facts["flow_gf"] = f(big["flow_engine"]["gflops"])
+    facts["flow_gf"] = f(big.get("flow_einsum", big["flow_engine"])["gflops"])
     facts["prop_gf"] = f(big["flow_proposed"]["gflops"])
     facts["mm_gf"] = f(big["matmul_square_same_flops"]["gflops"])
+    facts["composed_gf"] = f(big.get("flow_composed", {}).get("gflops"))
+    per = res["machine"].get("periods", [])
+    for pc in per:
+        tag = "1" if pc["runs"] == 1 else "R"
+        facts[f"period_us_{tag}"] = f(pc["period_seconds"] * 1e6)
+        facts[f"ideal_us_{tag}"] = f(pc["ideal_seconds"] * 1e6)
+        facts[f"over_ideal_{tag}"] = f(pc["over_ideal"])
+        facts[f"period_gf_{tag}"] = f(pc["gflops"])
+        facts[f"square_gf_{tag}"] = f(pc["matmul_square_same_flops"]["gflops"])
+        facts[f"same_gf_{tag}"] = f(pc["matmul_same_shapes"]["gflops"])
+        facts[f"frac_{tag}"] = f"{pc['fraction_of_square']:.0%}"
+    for key, r in (("free", by.get(("regular3-100", False))),
+                   ("noisy", by.get(("regular3-100", True)))):
+        if r is not None and r.get("events") is not None:
+            facts[f"events_pp_{key}"] = f(r["events"]["per_period"] * 1e3)
+            facts[f"events_x_{key}"] = f(r["ratios"]["events"])
     frac = big["flow_proposed"]["fraction_of_matmul"]
     facts["prop_frac"] = f"{frac:.0%}"
     facts["prop_phrase"] = ("which meets the target" if frac >= 0.3
@@ -144,6 +160,27 @@ def _simulation(res: dict[str, Any]) -> list[str]:
            " period). solve_ivp and"
            f" Euler on {cfg['large_p']} agents run {cfg['baseline_periods_large']} periods and"
            " are extrapolated per period (their work per period is constant).", ""]
+    rows = []
+    for r in sim["rows"]:
+        if r.get("events") is not None:
+            rows.append([r["case"], "yes" if r["noise"] else "no",
+                         r["engine"]["per_period"] * 1e3, r["events"]["per_period"] * 1e3,
+                         r["ratios"]["events"], r["deterministic"]["per_period"] * 1e3,
+                         r["ratios"]["deterministic"],
+                         r["deterministic"]["bitwise_equal_to_events"],
+                         r["fused_vs_events_deviation"],
+                         r["engine"].get("first_call_seconds")])
+    if rows:
+        out += ["Engines side by side (issue 15), ms per period, same run: the default"
+                " (fused synchronous path, BLAS kernels), the event queue (`engine=\"events\"`,"
+                " einsum, the engine before issue 15) and the fused path with"
+                " `deterministic=True` (einsum; bitwise the event queue's values, checked"
+                " here). `deviation`: relative difference of the default from the event queue"
+                " (stacked states after each jump). `cold`: seconds of the first call on a"
+                " design (event queue; matrices and exponentials computed, then cached per"
+                " design); the other columns are warm medians.", ""]
+        out += _table(["case", "noise", "engine", "events", "x", "deterministic", "x",
+                       "bitwise", "deviation", "cold (s)"], rows)
     rows = []
     for r in sim["rows"]:
         rows.append([r["case"], r["p"], r["n"], r["max_hops"], "yes" if r["noise"] else "no",
@@ -212,20 +249,42 @@ def _montecarlo(res: dict[str, Any]) -> list[str]:
         f" hold step {mc['hold_step']:g}, {mc['records']} records per run, Gaussian noise as"
         " Fig. 5).", "",
     ]
-    table = _table(
-        ["", "seconds (median)", "speed-up"],
-        [[f"loop of {mc['runs']} `simulate(seed=r)`", mc["loop"]["median"], 1.0],
-         [f"`simulate(runs={mc['runs']})`", mc["batched"]["median"], mc["speedup"]],
-         ["same, proposed BLAS flow (`benchmarks/proposals.py`)",
-          mc["proposed_batched"]["median"], mc["proposed_speedup_vs_loop"]]])
+    rows = [[f"loop of {mc['runs']} `simulate(seed=r)`", mc["loop"]["median"], 1.0],
+            [f"`simulate(runs={mc['runs']})`", mc["batched"]["median"], mc["speedup"]]]
+    if "deterministic_batched" in mc:
+        rows.append([f"`simulate(runs={mc['runs']}, deterministic=True)`",
+                     mc["deterministic_batched"]["median"], mc["deterministic_speedup"]])
+    if "proposed_batched" in mc:
+        rows.append(["same, proposed BLAS flow (`benchmarks/proposals.py`)",
+                     mc["proposed_batched"]["median"], mc["proposed_speedup_vs_loop"]])
+    table = _table(["", "seconds (median)", "speed-up"], rows)
+    if "batch_vs_single_relative_deviation" in mc:
+        text = (f"Largest relative deviation of a default batch run from the same run alone:"
+                f" {f(mc['batch_vs_single_relative_deviation'])} (BLAS sums in another order;"
+                f" see `multihop.simulation.kernels`). With `deterministic=True`, runs"
+                f" differing bitwise from the single runs: {mc['runs_differing_from_loop']} of"
+                f" {mc['runs_checked_bitwise']} checked.")
+    else:
+        text = ("Runs of the batch differing (bitwise) from the loop's single runs:"
+                f" {mc['runs_differing_from_loop']}.")
     tail = [
-        "Runs of the batch differing (bitwise) from the loop's single runs:"
-        f" {mc['runs_differing_from_loop']}. Proposed flow: relative deviation from the"
-        f" engine {f(mc['proposed_relative_deviation'])}, bitwise equal to its own single"
-        f" runs: {f(mc['proposed_bitwise_single'])}. Peak resident set of the batched call in"
+        f"{text} Peak resident set of the batched call in"
         f" a fresh process: {f(mem.get('rss_peak_bytes', 0) / GIB)} GiB (traced"
         f" {f(mem.get('traced_peak_bytes', 0) / GIB)} GiB).", "",
     ]
+    big = mc.get("large", [])
+    if big:
+        tail += ["Large batches (issue 15), `record=\"final\"`, simulated in chunks of runs"
+                 " (`multihop.simulation.runner.chunk_runs`: working memory per chunk under"
+                 " `CHUNK_BYTES` = 512 MiB, records not counted). Bound = 512 MiB + 4 x the"
+                 " records + the resident set before the call; peak in a fresh process.", ""]
+        tail += _table(["case", "runs", "duration (s)", "hold step", "chunk", "seconds",
+                        "peak RSS (GiB)", "before (GiB)", "bound (GiB)", "within"],
+                       [[b["case"], b["runs"], b["duration"], b["hold_step"] or "default",
+                         b["chunk"], b["seconds"],
+                         b["memory"].get("rss_peak_bytes", 0) / GIB,
+                         b["memory"].get("rss_before_bytes", 0) / GIB,
+                         b["bound_bytes"] / GIB, b["within_bound"]] for b in big])
     return [*head, *table, *tail]
 
 
@@ -240,13 +299,31 @@ def _machine(res: dict[str, Any]) -> list[str]:
            ""]
     rows = []
     for fl in mach["flows"]:
+        ein = fl.get("flow_einsum", fl["flow_proposed"])
         rows.append([f"{fl['case']} x {fl['runs']}", fl["p"], fl["n"],
                      fl["flow_engine"]["gflops"], fl["flow_engine"]["fraction_of_matmul"],
-                     fl["flow_proposed"]["gflops"], fl["flow_proposed"]["fraction_of_matmul"],
-                     fl["jump_engine"]["gflops"], fl["matmul_same_shapes"]["gflops"],
+                     ein["gflops"], ein["fraction_of_matmul"],
+                     fl.get("flow_composed", {}).get("gflops"),
+                     fl["jump_engine"]["gflops"], fl.get("jump_einsum", {}).get("gflops"),
+                     fl["matmul_same_shapes"]["gflops"],
                      f"{fl['matmul_square_same_flops']['gflops']:.3g} (N={fl['square_N']})"])
-    out += _table(["batch", "p", "n", "flow GF/s", "of matmul", "proposed GF/s", "of matmul",
-                   "jump GF/s", "matmul same shapes", "matmul square"], rows)
+    out += _table(["batch", "p", "n", "flow GF/s (BLAS)", "of matmul", "einsum GF/s",
+                   "of matmul", "10 steps composed GF/s", "jump GF/s (BLAS)", "einsum",
+                   "matmul same shapes", "matmul square"], rows)
+    per = mach.get("periods", [])
+    if per:
+        out += ["A whole simulated period (issue 15): noise-free `simulate(runs=R,"
+                " record=\"final\")`, warm, wall time per period (flow + jump + the loop's"
+                " Python), flops as `benchmarks.machine.period_flops`. `ideal`: flops / the"
+                " rate of `matmul` at the flow's shapes `(p, R, n) @ (p, n, n)` for the same"
+                " R; `of square`: the achieved rate / a square product of equal flops.", ""]
+        out += _table(["case", "runs", "us per period", "GFlop/s", "ideal (us)", "x ideal",
+                       "matmul same shapes GF/s", "square GF/s", "of square"],
+                      [[pc["case"], pc["runs"], pc["period_seconds"] * 1e6, pc["gflops"],
+                        pc["ideal_seconds"] * 1e6, pc["over_ideal"],
+                        pc["matmul_same_shapes"]["gflops"],
+                        f"{pc['matmul_square_same_flops']['gflops']:.3g} (N={pc['square_N']})",
+                        pc["fraction_of_square"]] for pc in per])
     mc = mach["memory_case"]
     out += ["Peak memory of the large stored run (fresh process): "
             f"{mc['case']}, n = {mc['n']}, {mc['periods']} periods with noise (hold step"

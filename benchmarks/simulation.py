@@ -66,8 +66,15 @@ def _case_row(cfg: Config, case: cases.Case, obs: ObserverDesign, noisy: bool,
     N = case.n * (case.p + 1)
     tag = f"{case.name} {'noisy' if noisy else 'noise-free'}"
 
+    t_cold, _ = timed(lambda: run_engine(case, obs, P, noise, engine="events"), 1)
     t_eng, traj = timed(lambda: run_engine(case, obs, P, noise), cfg.repeats, budget=20.0)
+    t_ev, ev = timed(lambda: run_engine(case, obs, P, noise, engine="events"), cfg.repeats,
+                     budget=20.0)
+    t_det, det = timed(lambda: run_engine(case, obs, P, noise, deterministic=True),
+                       cfg.repeats, budget=20.0)
     eng = engine_states(traj)
+    bitwise = bool(np.array_equal(det.xhat, ev.xhat) and np.array_equal(det.x, ev.x))
+    dev = rel_error(eng, engine_states(ev))
     if cfg.reference_max_size >= N:
         ref, ref_label = bl.run_stacked_expm(st, z0, P, noise), "stacked expm"
         eng_err: float | None = rel_error(eng, ref)
@@ -93,7 +100,14 @@ def _case_row(cfg: Config, case: cases.Case, obs: ObserverDesign, noisy: bool,
         "engine": {"method": "engine", "periods": P, "time": t_eng.as_dict(),
                    "per_period": t_eng.median / P, "error": eng_err,
                    "discretisations": traj.discretisations,
-                   "memory": memory(lambda: run_engine(case, obs, P, noise))},
+                   "memory": memory(lambda: run_engine(case, obs, P, noise)),
+                   "first_call_seconds": t_cold.median},
+        "events": {"method": "event queue (einsum)", "periods": P, "time": t_ev.as_dict(),
+                   "per_period": t_ev.median / P},
+        "deterministic": {"method": "fused, deterministic=True (einsum)", "periods": P,
+                          "time": t_det.as_dict(), "per_period": t_det.median / P,
+                          "bitwise_equal_to_events": bitwise},
+        "fused_vs_events_deviation": dev,
         "solve_ivp": _method("solve_ivp RK45 (vectorised rhs)", t_rk, Pb, rk, ref,
                              memory(lambda: bl.run_solve_ivp(st, z0, Pb, noise))),
         "euler": _method("forward Euler dt = 0.01", t_eu, Pb, eu, ref,
@@ -114,7 +128,8 @@ def _case_row(cfg: Config, case: cases.Case, obs: ObserverDesign, noisy: bool,
         row["dense"] = _method("solve_ivp RK45 (dense stacked matrix)", t_de, Pd, de, ref)
     e = row["engine"]["per_period"]
     row["ratios"] = {k: (row[k]["per_period"] / e if row[k] is not None else None)
-                     for k in ("solve_ivp", "dop853", "dense", "euler")}
+                     for k in ("solve_ivp", "dop853", "dense", "euler", "events",
+                               "deterministic")}
     return row
 
 

@@ -1,4 +1,4 @@
-"""The targets of issue 5, checked against the measured results.
+"""The targets of issues 5 and 15, checked against the measured results.
 
 Each target is a ratio on this machine; :func:`evaluate` returns, per target,
 the measured value, the threshold, whether it is met, and the measurement it
@@ -73,6 +73,73 @@ def _growth(res: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def _issue15(res: dict[str, Any], p: int) -> list[dict[str, Any]]:
+    """The targets of issue 15 (simulation speed near the hardware limit)."""
+    out = []
+    rows = _rows(res, p)
+
+    def case(r: dict[str, Any]) -> str:
+        return f"{r['case']} {'noisy' if r['noise'] else 'noise-free'}"
+
+    for noisy, label in ((False, "noise-free"), (True, "noisy, hold step T/10")):
+        got = [(r["ratios"]["dense"], r) for r in rows
+               if r["noise"] == noisy and r["ratios"].get("dense") is not None]
+        if got:
+            worst, row = min(got, key=lambda g: g[0])
+            out.append(_target(f"i15_dense_{'noisy' if noisy else 'free'}",
+                               f"issue 15: >= 200x faster than stacked solve_ivp (RK45, rtol"
+                               f" 1e-8), {p} agents, {label}", worst, 200.0, worst >= 200,
+                               f"smallest over {len(got)} cases: {case(row)}"))
+    got = [(r["ratios"]["solve_ivp"], r) for r in rows]
+    if got:
+        worst, row = min(got, key=lambda g: g[0])
+        out.append(_target("i15_vectorised", f"issue 15: >= 20x faster than vectorised-RHS"
+                           f" solve_ivp, {p} agents", worst, 20.0, worst >= 20,
+                           f"smallest over {len(got)} cases: {case(row)}"))
+    allrows = list(res["simulation"]["rows"])
+    slow = min(allrows, key=lambda r: r["ratios"]["euler"])
+    acc = min(r["ratios"]["euler_accuracy"] or 0.0 for r in allrows)
+    out.append(_target("i15_euler", "issue 15: >= 3x faster than forward Euler dt = 0.01,"
+                       " every case, at >= 1e12x better accuracy", slow["ratios"]["euler"],
+                       3.0, slow["ratios"]["euler"] >= 3 and acc >= 1e12,
+                       f"slowest: {case(slow)}; smallest accuracy ratio {acc:.3g}"))
+    per = res["machine"].get("periods", [])
+    batched = [pc for pc in per if pc["runs"] > 1]
+    if batched:
+        big = max(batched, key=lambda pc: pc["period_flops"])
+        out.append(_target("i15_flops", "issue 15: a simulated period (flow + jump), 100 runs"
+                           " batched, at >= 40 % of a matmul of equal flops",
+                           big["fraction_of_square"], 0.4, big["fraction_of_square"] >= 0.4,
+                           f"{big['case']} x {big['runs']} runs, noise-free,"
+                           f" {big['gflops']:.3g} GFlop/s"))
+    single = [pc for pc in per if pc["runs"] == 1]
+    if single:
+        big = max(single, key=lambda pc: pc["period_flops"])
+        out.append(_target("i15_ideal", "issue 15: per-period cost <= 5x flop count / measured"
+                           " batched-matmul rate, 1 run", big["over_ideal"], 5.0,
+                           big["over_ideal"] <= 5,
+                           f"{big['case']}: {big['period_seconds'] * 1e6:.3g} us per period"
+                           f" against {big['ideal_seconds'] * 1e6:.3g} us"))
+    for sweep in ("vs_p_regular3", "vs_p_ring"):
+        sw = res["design"][sweep]
+        for stage, label in (("simulate", "noise-free"), ("simulate_noisy", "noisy")):
+            e = sw["exponents"].get(stage)
+            out.append(_target(f"i15_growth_{sweep}_{stage}", f"issue 15: growth exponent"
+                               f" in p <= 1.0: simulation, {label}, {sw['graph']}", e, 1.0,
+                               None if e is None else e <= 1.0,
+                               f"p = {[pt['p'] for pt in sw['points']]}"))
+    for big in res["montecarlo"].get("large", []):
+        mem = big["memory"]
+        rss = mem.get("rss_peak_bytes")
+        out.append(_target(f"i15_mc_{big['case']}", f"issue 15: simulate(runs={big['runs']})"
+                           f" on {big['case']} in chunks within the documented memory bound",
+                           None if rss is None else rss / GIB, big["bound_bytes"] / GIB,
+                           None if rss is None else bool(big["within_bound"]),
+                           f"peak resident set (GiB), chunks of {big['chunk']} runs,"
+                           f" {big['seconds']:.3g} s"))
+    return out
+
+
 def evaluate(res: dict[str, Any]) -> list[dict[str, Any]]:
     """Every target with its measured value (``met`` is None where nothing was measured)."""
     out: list[dict[str, Any]] = []
@@ -96,8 +163,10 @@ def evaluate(res: dict[str, Any]) -> list[dict[str, Any]]:
     flows = res["machine"]["flows"]
     big = max(flows, key=lambda f: f["flow_flops"])
     frac = big["flow_engine"]["fraction_of_matmul"]
+    einsum = big.get("flow_einsum", big["flow_engine"])
     out.append(_target("flops", "inner loop at >= 30 % of the matmul rate at large batch",
                        frac, 0.3, frac >= 0.3,
-                       f"{big['case']} x {big['runs']} runs; proposed BLAS flow"
-                       f" {big['flow_proposed']['fraction_of_matmul']:.0%}"))
+                       f"{big['case']} x {big['runs']} runs; the BLAS flow (default since issue"
+                       f" 15; the einsum flow: {einsum['fraction_of_matmul']:.0%})"))
+    out += _issue15(res, p)
     return out

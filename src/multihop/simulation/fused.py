@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from .disturbances import CHUNK
 from .kernels import BlasKernels, Kernels, RowKernels, Step
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -74,6 +75,11 @@ class SyncLoop:
         self.q = 0 if h is None else round(T / h)
         self.holds = [] if h is None else [float(o) for o in np.arange(self.q) * h]
         self.tol = clock.tol
+        E = integ.mats.edges
+        self._w = integ.comm if integ.comm.active and E else None
+        self._loss = integ.loss if E else None
+        self._masked = self._loss is not None or bool(integ.dropouts)
+        self.plain = 0          # jumps with every message delivered (counted at the end)
         self._memo: dict[tuple[bool, tuple[float, ...]], list[tuple[float, int | None, bool,
                                                                      bool]]] = {}
 
@@ -118,29 +124,32 @@ class SyncLoop:
         return out
 
     def _release(self, k: int) -> None:
-        below = k - self.base[0] - 2
-        for s in (self.it.comm, self.it.loss):
-            if s is not None:
-                s.release(below)
+        if k % 32 == 0:                     # streams drop whole chunks of 256 rounds
+            below = k - self.base[0] - 2
+            for s in (self.it.comm, self.it.loss):
+                if s is not None:
+                    s.release(below)
         if self.it._bar is not None:
             self.it._bar(k)
 
     # -- exchanges -------------------------------------------------------------------
     def _jump(self, xh: Array, r: int, t: float) -> Array:
-        it, E, R = self.it, self.it.mats.edges, self.it.runs
+        it, E = self.it, self.it.mats.edges
+        if not self._masked and self._w is None:           # the plain synchronous jump
+            self.plain += 1
+            return self.kernels.jump(xh, None, None)
         w = ok = None
-        if it.comm.active and E:
-            w = it.comm.get(r)
-        if it.loss is not None and E:
-            ok = it.loss.get(r)[:, 0, :] >= it.q
+        if self._w is not None:
+            w = self._w.get(r)
+        if self._loss is not None:
+            ok = self._loss.get(r)[:, 0, :] >= it.q
         if it.dropouts:
             silent = it.dropouts.silent(t)[it.mats.senders]
             if silent.any():
-                alive = np.broadcast_to(~silent, (R, E))
+                alive = np.broadcast_to(~silent, (it.runs, E))
                 ok = alive if ok is None else ok & alive
-        it.sent += E
         if ok is None:
-            it.delivered += E
+            self.plain += 1
         else:
             it.delivered += ok.sum(axis=-1)
         if w is not None:
@@ -195,8 +204,9 @@ class SyncLoop:
                 if g is not None:
                     d0 = it.proc.get(g)[:, 0] if it.proc.active else zero0
                     dm = it.meas.get(g) if it.meas.active else zerom
-                    it.proc.release(g)
-                    it.meas.release(g)
+                    if g % CHUNK == 0:
+                        it.proc.release(g)
+                        it.meas.release(g)
                     used.append((d0, dm))
                 if not (sample or jumping):
                     continue
@@ -229,4 +239,6 @@ class SyncLoop:
                 used = []
             if stop:
                 break
+        it.sent += mats.edges * j
+        it.delivered += mats.edges * self.plain
         return rt, rj, rx, rxh, jumps, dmax
