@@ -11,13 +11,16 @@ default output grid and hold step, on the paper's example.
 * Large batches (:func:`large`): ``runs = 10_000`` on the paper's example and
   ``runs = 100`` on a 100-agent random 3-regular graph, ``record="final"``,
   simulated in chunks of :func:`multihop.simulation.runner.chunk_runs` runs; their
-  time, and their peak memory in a fresh process against the documented bound
+  time and peak memory, both measured in a fresh process against the documented bound
   (``CHUNK_BYTES`` of working memory per chunk plus the records).
 """
 
 from __future__ import annotations
 
+import tempfile
+import time
 import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,8 +50,13 @@ def batched(obs: ObserverDesign, runs: int, duration: float, **options: Any) -> 
         return simulate(obs.scenario, obs, runs=runs, seed=0, **_kw(duration), **options)
 
 
-def large(obs: ObserverDesign, runs: int, duration: float, hold: float | None) -> None:
-    """A large batch, only the final state recorded (module level: run in a fresh process)."""
+def large(obs: ObserverDesign, runs: int, duration: float, hold: float | None,
+          clock: str | None = None) -> None:
+    """A large batch, only the final state recorded (module level: run in a fresh process).
+
+    ``clock``: a file to write the call's wall time (seconds) into.
+    """
+    t0 = time.perf_counter()
     kw: dict[str, Any] = {"record": "final"}
     if hold is not None:
         kw["hold_step"] = hold
@@ -56,6 +64,8 @@ def large(obs: ObserverDesign, runs: int, duration: float, hold: float | None) -
         kw["x0"] = np.ones(obs.scenario.n)
     traj = batched(obs, runs, duration, **kw)
     assert traj.xhat.shape[0] == runs
+    if clock is not None:
+        Path(clock).write_text(f"{time.perf_counter() - t0!r}\n", encoding="utf-8")
 
 
 def _large_case(name: str, obs: ObserverDesign, runs: int, duration: float,
@@ -63,14 +73,17 @@ def _large_case(name: str, obs: ObserverDesign, runs: int, duration: float,
     mats = ObserverMatrices.cached(obs)
     T = obs.scenario.network.period
     chunk = chunk_runs(mats, duration / T, runs)
-    t, _ = timed(lambda: large(obs, runs, duration, hold), 1)
-    mem = peak_memory(large, obs, runs, duration, hold)
+    with tempfile.TemporaryDirectory() as tmp:
+        clock = str(Path(tmp) / "seconds")
+        mem = peak_memory(large, obs, runs, duration, hold, clock)
+        seconds = float(Path(clock).read_text(encoding="utf-8")) \
+            if Path(clock).is_file() else float("nan")
     records = 2 * runs * (mats.n + mats.p * mats.n) * 8    # <= 2 records per run
     # the records exist up to 4 times at the end (lists, stack, concatenation, Trajectory)
     bound = CHUNK_BYTES + 4 * records + mem.get("rss_before_bytes", 0)
-    log(f"(c) {name} x {runs} runs in chunks of {chunk}: {t.median:.3g} s, {mem}")
+    log(f"(c) {name} x {runs} runs in chunks of {chunk}: {seconds:.3g} s, {mem}")
     return {"case": name, "runs": runs, "duration": duration, "hold_step": hold,
-            "chunk": chunk, "seconds": t.median, "memory": mem,
+            "chunk": chunk, "seconds": seconds, "memory": mem,
             "bound_bytes": bound, "within_bound": mem.get("rss_peak_bytes", bound + 1) <= bound}
 
 
