@@ -132,17 +132,21 @@ def test_hybrid_arc_convention():
     assert traj.stacked_error_norm.shape == traj.t.shape
 
 
-def test_sampling_never_changes_the_values():
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_sampling_never_changes_the_values(deterministic):
+    """Bitwise with the step-by-step kernels; to rounding when hold steps are composed."""
     sc, obs = paper_design()
-    kw = dict(duration=2.0, process=0.01, measurement=0.01, communication=0.01)
+    kw = dict(duration=2.0, process=0.01, measurement=0.01, communication=0.01,
+              deterministic=deterministic)
     full = simulate(sc, obs, **kw)
     jumps = simulate(sc, obs, record="jumps", **kw)
     odd = simulate(sc, obs, sample_times=np.random.default_rng(0).uniform(0, 2, 37), **kw)
     a, b, c = full.jump_index, jumps.jump_index, odd.jump_index
-    assert np.array_equal(full.xhat[a], jumps.xhat[b])
-    assert np.array_equal(full.xhat[a + 1],
-                                                                          odd.xhat[c + 1])
-    assert np.array_equal(full.x[a], odd.x[c])
+    same = np.array_equal if deterministic else \
+        (lambda u, v: np.allclose(u, v, rtol=0, atol=1e-12))
+    assert same(full.xhat[a], jumps.xhat[b])
+    assert same(full.xhat[a + 1], odd.xhat[c + 1])
+    assert same(full.x[a], odd.x[c])
     # a sample strictly between events equals the exact propagation from the last event
     mats = ObserverMatrices.from_design(obs)
     disc = Discretisation(mats, held=False)

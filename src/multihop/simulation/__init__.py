@@ -3,7 +3,12 @@
 * :mod:`.engine`: the flow by matrix exponentials of per-agent augmented
   generators (zero-order hold of the disturbances) and the jump, edge by edge;
 * :mod:`.events`: exchange timers, jitter, delay, loss, dropout, output
-  samples, and the order of simultaneous events;
+  samples, and the order of simultaneous events (the event queue, for
+  asynchronous schedules);
+* :mod:`.fused`: the synchronous path (no jitter, no delay): one batched flow
+  and one batched jump per exchange, without per-agent events;
+* :mod:`.kernels`: its batched kernels, BLAS (default) or einsum
+  (``deterministic=True``: a run in a batch is bitwise the same run alone);
 * :mod:`.disturbances`: process / measurement / communication disturbances,
   the bound convention and the seeding;
 * :mod:`.trajectory`: results as hybrid arcs ``(t, j)`` and their files;

@@ -62,8 +62,12 @@ Step = tuple[float, "Array | None", "Array | None"]
 #: composed maps kept at most (tuples of step lengths)
 COMPOSED_CACHE = 16
 
-#: smallest batch for which consecutive hold steps are composed into one map
+#: smallest batch for which consecutive hold steps are always composed into one map
 COMPOSE_MIN_RUNS = 16
+
+#: below that batch, compose only while the composed shared block ``(L + 1) n x p n``
+#: takes at most this many bytes (it is then read from cache; larger, the steps are faster)
+COMPOSE_SMALL_BYTES = 1024**2
 
 
 class RowKernels:
@@ -127,9 +131,10 @@ class BlasKernels:
         Its exact step maps (and its cache and counter) are used; only the
         order of the products differs.
     compose : bool
-        Apply ``L >= 2`` consecutive steps as one composed map (when the batch
-        has at least :data:`COMPOSE_MIN_RUNS` runs: for fewer, the composed
-        blocks, ``(L + 1) n x p n``, cost more memory traffic than the steps).
+        Apply ``L >= 2`` consecutive steps as one composed map when the batch
+        has at least :data:`COMPOSE_MIN_RUNS` runs, or its shared block
+        ``(L + 1) n x p n`` is at most :data:`COMPOSE_SMALL_BYTES` (for a few
+        runs a larger block costs more memory traffic than the steps).
     """
 
     deterministic = False
@@ -196,7 +201,9 @@ class BlasKernels:
 
     def flow_steps(self, x: Array, xh: Array, steps: Sequence[Step]) -> tuple[Array, Array]:
         """The pending steps, as one composed map when there are several."""
-        if len(steps) == 1 or not self.compose or x.shape[0] < COMPOSE_MIN_RUNS:
+        if len(steps) == 1 or not self.compose or (
+                x.shape[0] < COMPOSE_MIN_RUNS
+                and 8 * (len(steps) + 1) * self.mats.n ** 2 * self.mats.p > COMPOSE_SMALL_BYTES):
             for s, d0, dm in steps:
                 x, xh = self.flow(x, xh, s, d0, dm)
             return x, xh

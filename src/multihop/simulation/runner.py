@@ -1,8 +1,22 @@
-"""``simulate``: run the hybrid observer on a scenario (the loop over events).
+"""``simulate``: run the hybrid observer on a scenario.
 
 See :mod:`.engine` for the exact flow and jump maps, :mod:`.events` for the
 schedule (timers, jitter, delay, loss, dropout; the order of simultaneous
 events) and :mod:`.disturbances` for the bound convention and the seeding.
+
+Two loops walk the schedule: the event queue (:class:`.events.Timeline`, any
+schedule) and, when every agent fires at the same instants (no jitter, no
+delay), the fused synchronous loop (:mod:`.fused`), chosen automatically.
+Both use the same step lengths, grouping and records; with
+``deterministic=True`` their values are bitwise equal.
+
+Large batches run in chunks of runs (:func:`chunk_runs`): the working memory of
+a chunk (state, temporaries and the noise blocks drawn ahead) stays under
+:data:`CHUNK_BYTES`; the records of every run are kept, so the whole call
+needs about ``CHUNK_BYTES`` plus four times the records (lists, stack,
+concatenation of the chunks, :class:`~.trajectory.Trajectory`). With
+``record="final"`` a batch of 10 000 runs of the paper's example needs a
+few megabytes of records.
 """
 
 from __future__ import annotations
@@ -74,7 +88,9 @@ def simulate(
     sample_times : array_like, optional
         Output times in ``[0, duration]``; default a grid of
         ``period / 20`` (with ``t = 0`` and ``duration``). Samples never change
-        the computed values: each is propagated exactly from the last event.
+        the computed values: each is propagated exactly from the last event
+        (bitwise with ``deterministic=True``; otherwise to rounding, since the
+        default kernels compose the hold steps between two records into one map).
     record : {"all", "samples", "jumps", "final"}
         Output grid and jumps, output grid only, ``t = 0``, the jumps and
         ``duration`` only, or ``duration`` only (long runs: the cost is then
