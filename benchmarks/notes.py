@@ -29,26 +29,13 @@ NOTES = {
     "solve_ivp_dense": (
         "Against the dense stacked matrix (memory-bound matrix-vector products of size"
         " n (p + 1), 68 per period) the engine is {dense_min}x to {dense_max}x faster on the"
-        " four 100-agent cases; the worst case falls short because the engine's own cost per"
-        " period there is mostly event-loop overhead (see the Euler note); proposals 3 and 4"
-        " below address it. The baseline itself cannot run on 1000 agents (3.2 GB per"
-        " matrix)."
+        " four 100-agent cases (see the issue 15 notes for what bounds the engine's side)."
+        " The baseline itself cannot run on 1000 agents (3.2 GB per matrix)."
     ),
     "euler": (
         "Euler's error is O(1) in every case (its forward step amplifies the undamped and"
         " unstable modes: 0.15 to 0.36 after 100 periods), the engine's at rounding level,"
-        " more than 1e12 times smaller; Euler at an error even 1e4 times the engine's would"
-        " need steps far below 1e-6 s. The speed part holds for small networks noise-free"
-        " (2 to 5x) and fails elsewhere. With noise the hold step equals Euler's step"
-        " (h = dt = 0.01): both take the same number of steps, and an engine step is three"
-        " batched `einsum` products plus the event loop against Euler's one right-hand side"
-        " (regular3-100: {eng_pp_noisy} ms per period against {eu_pp_noisy} ms). Noise-free"
-        " on 100 agents ({eng_pp} against {eu_pp} ms per period) the engine's setup is 15 ms"
-        " (discretisation, jump matrices; 0.15 ms per period over 100 periods) and its loop"
-        " 0.4 ms per period, of which the arithmetic (one flow, one jump over 300 edges) is"
-        " under half: the rest is the event loop handling 100 exchange events per period"
-        " one by one (heap entries, `Instant`, message batches). Proposals 3 and 4 below"
-        " address both."
+        " more than 1e12 times smaller. Speed: see the issue 15 note on Euler."
     ),
     "growth_vs_p_ring": (
         "On a directed ring the hop depth grows like p (information travels p (k-1)/k"
@@ -65,14 +52,14 @@ NOTES = {
         " log p, which adds a logarithmic factor to the decomposition."
     ),
     "flops": (
-        "`Discretisation.flow` uses `numpy.einsum(\"pab,rpb->rpa\")`, whose C loop does not"
-        " call BLAS: {flow_gf} GFlop/s against {mm_gf} GFlop/s for a matrix product of the"
-        " same flop count. The same products through `numpy.matmul` on the runs-as-rows"
-        " layout (`benchmarks/proposals.py`) reach {prop_gf} GFlop/s ({prop_frac} of the"
-        " matmul rate), {prop_phrase}; it is not applied because batch runs would"
-        " then equal single runs only as long as OpenBLAS's dgemm orders each row's sums"
-        " independently of the number of rows (true for this machine's kernel, checked in"
-        " (c), not guaranteed for others)."
+        "The flow now runs on BLAS (`multihop.simulation.kernels.BlasKernels`):"
+        " {prop_gf} GFlop/s for one held-noise step at large batch against {flow_gf} for the"
+        " einsum kernel (`deterministic=True`), {prop_frac} of a square product of equal"
+        " flops ({mm_gf} GFlop/s). One step is a batch of p small products"
+        " `(R, n + m) @ (n + m, n)` plus one `(R, 2n) @ (2n, p n)`: at n = 20 a BLAS call"
+        " on 20 x 20 blocks cannot reach the rate of a square product with N in the"
+        " hundreds (the `matmul same shapes` column is its ceiling). Ten hold steps"
+        " composed into one map run at {composed_gf} GFlop/s."
     ),
     "montecarlo": (
         "A batch still draws every run's noise from that run's own generator (the seeding"
@@ -84,13 +71,68 @@ NOTES = {
         " the stored trajectory at once), on top of the noise chunks; see (d) and proposal"
         " 5."
     ),
+    "i15_dense": (
+        "The dense stacked solve_ivp spends {rk_pp} ms (vectorised) to 55 ms (dense) per"
+        " period; the engine {eng_pp} ms noise-free. Where a ratio falls short of 200x"
+        " it is the engine's per-period cost, see the note on the vectorised baseline."
+    ),
+    "i15_vectorised": (
+        "Noise-free on regular3-100 the engine takes {eng_pp} ms per period against"
+        " {rk_pp} ms for the vectorised solve_ivp. One period is one flow and one jump:"
+        " a batch of p = 100 products `(1, n) @ (n, n)`, one `(1, n) @ (n, p n)`, a gather"
+        " of the in-neighbours and p products `(1, 4n) @ (4n, n)` (0.48 MFlop). At one run"
+        " these are BLAS calls on single rows, about 0.1-0.25 us each, so the arithmetic"
+        " is bounded by the call rate, not the flop rate: the measured period"
+        " ({period_us_1} us in (d)) is {over_ideal_1}x the time of the flow's own batched"
+        " matmul rate applied to the period's flops ({ideal_us_1} us). Profile of a"
+        " 1000-period run (cProfile, this machine): the jump kernel (gather + one batched"
+        " matmul) about 45 %, the flow kernel about 25 %, the fused loop's Python (instants,"
+        " records, counters) about 20 %, stream bookkeeping the rest. RK45 needs 68"
+        " right-hand-side evaluations per period here, each about as cheap as one flow"
+        " (a sparse matrix-vector product), so 20x asks for an engine period below 3.4"
+        " evaluations: that is what the engine reaches when the machine is quiet, and why"
+        " the ratio moves with the load. With noise (h = T/10) the engine steps the hold"
+        " steps one by one at one run (a composed map of 10 steps is a 3.5 MB block for"
+        " 100 agents, slower than the steps); solve_ivp restarts at every hold step."
+    ),
+    "i15_euler": (
+        "Forward Euler with dt = h takes as many steps as the engine's noisy run has"
+        " hold steps, and each Euler step is one sparse matrix-vector product of the"
+        " stacked system: a single scipy call. The engine's hold step at one run is a"
+        " handful of numpy calls (concatenations, a batch of p row products, a shared"
+        " product, an addition), 10-20 us of call overhead regardless of size, so on small"
+        " networks (p = 4, 10) noisy, and on 100 agents with noise, the engine is about as"
+        " fast as Euler per step, not 3x: regular3-100 noisy {eng_pp_noisy} against"
+        " {eu_pp_noisy} ms per period. Where the composed map is small (p n <= a few"
+        " hundred) ten hold steps are one product and the engine is several times faster."
+        " The accuracy part holds everywhere (rounding level against O(1))."
+    ),
+    "i15_flops": (
+        "At 100 runs a noise-free period is {period_gf_R} GFlop/s, {frac_R} of a square"
+        " product of equal flops ({square_gf_R} GFlop/s) and close to the rate of the"
+        " flow's own shapes `(p, R, n) @ (p, n, n)` ({same_gf_R} GFlop/s): the products"
+        " are 100 x 20 by 20 x 20, whose BLAS rate is a third to a half of a square"
+        " product's. The gather of the in-neighbours (a copy of 4x the state) and the"
+        " strided additions take the rest."
+    ),
+    "i15_ideal": (
+        "See the note on the vectorised baseline: at one run the products are single"
+        " rows, bounded by the BLAS call rate."
+    ),
+    "i15_growth": (
+        "The sweep is over short runs (100 periods), so the fixed cost of a call weighs on"
+        " the small networks and flattens the fit."
+    ),
+    "i15_mc": (
+        "The chunks keep the working memory bounded; the peak above the bound would be"
+        " the noise blocks of the streams, drawn 256 hold steps ahead per run."
+    ),
 }
 
 #: the profiles and proposals section (measured numbers filled in)
 PROPOSALS = """\
 Profiles (cProfile, this machine) of the engine, and what would make it faster.
-Items 1 and 2 are applied (in `src/multihop/simulation/engine.py` and `runner.py`);
-the rest are proposals.
+Items 1 to 4 are applied (in `src/multihop/simulation/`); the rest are proposals.
 
 1. **Applied: `ObserverMatrices.from_design` skips empty hops.** On deep rings almost
    every `N_{{i,j,r}}` is 0 x k (the agent gains nothing at that hop); forming
@@ -105,23 +147,30 @@ the rest are proposals.
    within `clock.tol` of `q h` as exactly `q h` (the clock already treats instants
    that close as one); the `expm's` column of (a) shows one per run, and the errors
    against the stacked expm stay at rounding level.
-3. **Proposed: BLAS products in `Discretisation.flow`** (prototype
-   `benchmarks/proposals.py`, measured in (c) and (d)): {prop_gf} against {flow_gf}
-   GFlop/s at large batch ({prop_frac} of the matmul rate), Monte Carlo batch
-   {mc_prop}x faster. Costs the guarantee that batched runs equal single runs
-   *bitwise* on every BLAS kernel (they agree bitwise on this machine's); the same
-   applies to the jump's `einsum("eab,reb->rea")`.
-4. **Proposed: fewer Python objects per instant** (`events.Timeline`: one heap entry per
-   agent per period, one `Instant` per instant; `runner._loop`: per-step noise look-ups
-   and record lists). Noise-free, the loop overhead is comparable to the arithmetic up to
-   p = 100; a per-period fast path (all agents fire together, no samples in between)
-   would remove most of it.
-5. **Proposed: batched noise draws.** In a Monte Carlo batch every run draws its own
-   noise chunk from its own generator (a Python loop over runs, about a third of the
-   batched time on the paper example); keeping the seeding contract, the draws of
-   Gaussian / ball noise can be vectorised per run chunk but not across runs. Also the
-   final `np.stack` of the records and the copy in `Trajectory.__post_init__` each touch
-   the whole (runs, K, p, n) array once more.
+3. **Applied (issue 15): BLAS kernels** (`multihop.simulation.kernels`): the flow as
+   `matmul` on runs-as-rows views, `[xhat_i, d_i]` in one product and the input shared
+   by every agent in one `(R, 2n) @ (2n, p n)`; the jump as one product per agent over
+   its stacked in-neighbours (`[I - sum_j G_ij, G_i1, ..., G_id]`). Batched runs equal
+   single runs to rounding (BLAS sums in an order that depends on the number of rows:
+   `dgemv` for one row, other blockings from inner dimensions of a few hundred on);
+   `deterministic=True` keeps the einsum kernels and the bitwise guarantee. Monte
+   Carlo batch {mc_prop}x faster than the loop.
+4. **Applied (issue 15): the fused synchronous path** (`multihop.simulation.fused`):
+   with no jitter and no delay, no heap and no per-agent events; the instants of a
+   period window are computed once and reused, flows are pending until a record or a
+   jump needs the state, and consecutive hold steps are one composed map (large
+   batches, or small networks). Noise-free on regular3-100 the event queue took
+   {events_pp_free} ms per period, {events_x_free}x the fused path; with noise
+   {events_pp_noisy} ms, {events_x_noisy}x. The matrices and exponentials are cached per
+   design (`ObserverMatrices.cached`), so repeated calls skip the setup.
+5. **Proposed: batched noise draws** (`disturbances.py`, not owned by issue 15). With
+   the engine faster, the draws dominate large Monte Carlo batches: profile of 200 runs
+   of the paper example (10 s, h = 0.001, cProfile): `_Noise.draw` 1.6 of 3.2 s (16,200
+   calls, about 100 us each for 256 x 4 numbers: masks, norms, scalings), the records'
+   `np.stack` and `Trajectory` copy 0.7 s, the fused loop and its kernels 0.6 s.
+   Keeping the seeding contract, the raw normals must come from each run's generator,
+   but the masking and scaling can be done once for the whole chunk of runs (same
+   values, 3-5x fewer calls); the records can be written into preallocated arrays.
 6. **Proposed: work lists in `decompose` and no empty gains in `design`** (rings): only
    agents with an in-neighbour that gained directions in the last round need a new basis
    extension, which makes the hop iteration O(p n) extensions instead of O(p * depth);

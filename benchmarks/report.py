@@ -86,7 +86,11 @@ def _facts(res: dict[str, Any]) -> dict[str, str]:
     """Numbers quoted by the notes."""
     rows = res["simulation"]["rows"]
     by = {(r["case"], r["noise"]): r for r in rows}
-    facts: dict[str, str] = {}
+    facts: dict[str, str] = dict.fromkeys((
+        "period_us_1", "ideal_us_1", "over_ideal_1", "period_gf_1", "square_gf_1",
+        "same_gf_1", "frac_1", "period_us_R", "ideal_us_R", "over_ideal_R", "period_gf_R",
+        "square_gf_R", "same_gf_R", "frac_R", "events_pp_free", "events_x_free",
+        "events_pp_noisy", "events_x_noisy"), "-")
     r = by.get(("regular3-100", False)) or rows[-1]
     facts["eng_pp"] = f(r["engine"]["per_period"] * 1e3)
     facts["rk_pp"] = f(r["solve_ivp"]["per_period"] * 1e3)
