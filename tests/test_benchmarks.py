@@ -76,6 +76,9 @@ def test_quick_results_are_well_formed(quick_run: Path) -> None:
         assert r["engine"]["error"] < 1e-10
         assert r["euler"]["error"] > r["engine"]["error"]
         assert r["solve_ivp"]["error"] < 1e-5
+        # issue 15: the fused path with deterministic=True is the event queue, bitwise
+        assert r["deterministic"]["bitwise_equal_to_events"]
+        assert r["fused_vs_events_deviation"] < 1e-12
     for sweep in res["design"].values():
         assert sweep["points"]
         assert set(sweep["exponents"]) >= {"decompose", "gains", "design_total"}
