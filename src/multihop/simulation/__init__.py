@@ -9,6 +9,7 @@
   and one batched jump per exchange, without per-agent events;
 * :mod:`.kernels`: its batched kernels, BLAS (default) or einsum
   (``deterministic=True``: a run in a batch is bitwise the same run alone);
+* :mod:`.batches`: large batches in chunks of runs within a memory bound;
 * :mod:`.disturbances`: process / measurement / communication disturbances,
   the bound convention and the seeding;
 * :mod:`.trajectory`: results as hybrid arcs ``(t, j)`` and their files;

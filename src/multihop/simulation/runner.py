@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from ..design import ObserverDesign
 from ..exceptions import InvalidInputError
 from ..model import Scenario
+from .batches import CHUNK_BYTES, ProgressBar, chunk_runs, concat_runs, runs_slice
 from .disturbances import BlockStream, NoiseModel, run_streams
 from .engine import Discretisation, ObserverMatrices
 from .events import Clock, Dropouts, FireSchedule, Instant, SampleSource, Timeline
@@ -55,9 +56,6 @@ RECORD_MODES = ("all", "samples", "jumps", "final")
 #: ``engine=`` of :func:`simulate`: the fused synchronous path where the schedule allows
 #: (``"auto"``), always the event queue (``"events"``), or the fused path (``"fused"``)
 ENGINES = ("auto", "fused", "events")
-
-#: working memory one chunk of runs may take (bytes), records not counted; see :func:`simulate`
-CHUNK_BYTES = 512 * 1024**2
 
 
 def simulate(
@@ -94,7 +92,8 @@ def simulate(
     record : {"all", "samples", "jumps", "final"}
         Output grid and jumps, output grid only, ``t = 0``, the jumps and
         ``duration`` only, or ``duration`` only (long runs: the cost is then
-        the recursion alone).
+        the recursion alone; a jump at ``duration`` keeps the values before and
+        after it, as every record of a jump).
     progress : bool
         Show a progress bar (:mod:`rich`) on the terminal.
     deterministic : bool
@@ -209,89 +208,14 @@ def simulate(
     if chunk is None and runs > 1:
         size = chunk_runs(mats, spec.duration / scenario.network.period, int(runs))
     parts: list[Trajectory] = []
-    bar = _Bar(progress, -(-int(runs) // size) * (settings.spec.duration
+    bar = ProgressBar(progress, -(-int(runs) // size) * (settings.spec.duration
                                                  / scenario.network.period + 1))
     with bar:
         for first in range(0, int(runs), size):
             integ = _Integrator(settings, design, mats, min(size, int(runs) - first), times,
                                 record, bar, first)
             parts.append(integ.run(fused, deterministic))
-    return parts[0] if len(parts) == 1 else _concat(parts, spec.seed)
-
-
-def chunk_runs(mats: ObserverMatrices, periods: float, runs: int,
-               budget: int | None = None) -> int:
-    """Runs per chunk so that one chunk's working memory stays under ``budget`` bytes.
-
-    Per run: the noise blocks drawn ahead (:data:`~.disturbances.CHUNK` hold steps of
-    ``d_0, d_i`` and exchange rounds of ``w, loss``, twice while a block is stacked),
-    and about 16 copies of the state and the messages (temporaries of a step).
-    Records are the result and not counted.
-
-    Examples
-    --------
-    >>> import warnings
-    >>> from multihop.scenario import example_scenario
-    >>> from multihop.design import design
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
-    >>> chunk_runs(mats, 100, 10_000) <= 10_000, chunk_runs(mats, 100, 3)
-    (True, 3)
-    """
-    from .disturbances import CHUNK
-
-    n, p, E, m = mats.n, mats.p, mats.edges, mats.B.shape[2]
-    per_run = 8 * (2 * CHUNK * (n + p * m + E * n + 2 * E) + 16 * (p + E + 1) * n)
-    limit = CHUNK_BYTES if budget is None else budget
-    return max(1, min(runs, limit // max(per_run, 1)))
-
-
-class _Bar:
-    """A rich progress bar over the period windows of every chunk (or nothing)."""
-
-    def __init__(self, show: bool, total: float) -> None:
-        self.show, self.total, self.done = show, int(total), 0
-        self._progress: Any = None
-        self._task: Any = None
-        self._step = max(1, self.total // 200)
-
-    def __enter__(self) -> _Bar:
-        if self.show:
-            from rich.progress import Progress
-
-            self._progress = Progress(transient=True)
-            self._progress.__enter__()
-            self._task = self._progress.add_task("simulating", total=self.total)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._progress is not None:
-            self._progress.__exit__(*exc)
-
-    def __call__(self, k: int) -> None:
-        if self._progress is not None and k % self._step == 0:
-            self._progress.update(self._task, completed=self.done + k)
-
-    def chunk_done(self, windows: int) -> None:
-        """Advance the base count after one chunk."""
-        self.done += windows
-
-
-def _concat(parts: list[Trajectory], seed: int) -> Trajectory:
-    def lead(a: Any, batched: bool) -> Any:
-        return np.asarray(a) if batched else np.asarray(a)[None]
-
-    def cat(name: str) -> Any:
-        return np.concatenate([lead(getattr(t, name), t.batched) for t in parts])
-
-    first = parts[0]
-    x = np.concatenate([t.x if t.batched else t.x[None] for t in parts])
-    xh = np.concatenate([t.xhat if t.batched else t.xhat[None] for t in parts])
-    return Trajectory(first.t, first.j, x, xh, first.jump_times, first.scenario, first.design,
-                      seed, cat("d_sup"), cat("w_sup"), first.messages_sent,
-                      cat("messages_delivered"),
-                      max(t.discretisations for t in parts), first.record, first.notes)
+    return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
 
 
 def _sample_times(value: Any, duration: float) -> NDArray[np.float64] | None:
@@ -356,7 +280,7 @@ class _Integrator:
 
     def __init__(self, settings: RunSettings, design: ObserverDesign, mats: ObserverMatrices,
                  runs: int, times: NDArray[np.float64] | None, record: str,
-                 bar: _Bar | None = None, first: int = 0) -> None:
+                 bar: ProgressBar | None = None, first: int = 0) -> None:
         spec, sc = settings.spec, settings.scenario
         self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
         self.record, self.first = record, first
@@ -371,7 +295,7 @@ class _Integrator:
             return [g[stream] for g in rngs]
 
         def mine(source: Source, dims: Sequence[int], width: int) -> Source:
-            return _runs_slice(source, dims, width, first, runs)
+            return runs_slice(source, dims, width, first, runs)
 
         self.proc = _stream("process", mine(settings.process, [n], n), pick("process"), runs,
                             [n], n, "hold steps", lambda g: g * h)
@@ -409,7 +333,7 @@ class _Integrator:
         self.delivered = np.zeros(runs, dtype=np.int64)
         self.wround: dict[int, Array] = {}
         self.wmax = np.zeros(runs)
-        self._bar: _Bar | None = bar if bar is not None and bar.show else None
+        self._bar: ProgressBar | None = bar if bar is not None and bar.show else None
         self._total = bar.total if bar is not None else 0
 
     # -- bookkeeping ----------------------------------------------------------------
@@ -573,17 +497,3 @@ class _Integrator:
                           self.settings.scenario, self.design, spec.seed + self.first, d_sup,
                           w_sup, self.sent, delivered, self.disc.computed, self.record,
                           self.settings.notes)
-
-
-def _runs_slice(source: Source, dims: Sequence[int], width: int, first: int,
-                runs: int) -> Source:
-    """Rows ``first:first + runs`` of a user array with a leading ``runs`` axis (chunks)."""
-    if not isinstance(source, np.ndarray):
-        return source
-    nd = source.ndim
-    if nd in (3, 4) and source.shape[-2:] == (len(dims), width) \
-            and all(d == width for d in dims):
-        nd -= 1
-    if nd == 3 and source.shape[0] >= first + runs and (first or source.shape[0] != runs):
-        return source[first:first + runs]
-    return source
