@@ -31,8 +31,9 @@ def chunk_runs(mats: ObserverMatrices, periods: float, runs: int,
 
     Per run: the noise blocks drawn ahead (:data:`~.disturbances.CHUNK` hold steps of
     ``d_0, d_i`` and exchange rounds of ``w, loss``, twice while a block is stacked),
-    and about 16 copies of the state and the messages (temporaries of a step).
-    Records are the result and not counted.
+    about 16 copies of the state and of the gathered messages (temporaries of a step),
+    up to 32 hold values kept for ``sup |d|``, and the run's generators; once per chunk,
+    the temporaries of drawing one run's block. Records are the result and not counted.
 
     Examples
     --------
@@ -48,8 +49,12 @@ def chunk_runs(mats: ObserverMatrices, periods: float, runs: int,
     from .disturbances import CHUNK
 
     n, p, E, m = mats.n, mats.p, mats.edges, mats.B.shape[2]
-    per_run = 8 * (2 * CHUNK * (n + p * m + E * n + 2 * E) + 16 * (p + E + 1) * n)
-    limit = CHUNK_BYTES if budget is None else budget
+    blocks = CHUNK * (n + p * m + E * n + E)            # d_0, d_i, w, loss: one block each
+    states = 16 * (4 * p + E + 1) * n                   # temporaries of a step and a jump
+    holds = 3 * 32 * (n + p * m)                        # hold values stacked for sup |d|
+    per_run = 8 * (2 * blocks + states + holds) + 16 * 1024   # + the run's generators
+    fixed = 8 * 4 * CHUNK * max(E * n, p * m, n)        # one run's draw, while it is drawn
+    limit = (CHUNK_BYTES if budget is None else budget) - fixed
     return max(1, min(runs, limit // max(per_run, 1)))
 
 

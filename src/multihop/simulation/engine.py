@@ -253,6 +253,24 @@ class Discretisation:
 
     def __init__(self, mats: ObserverMatrices, held: bool) -> None:
         self.mats, self.held = mats, held
+        self._cache: dict[float, StepMaps] = mats.cache.setdefault(("maps", held), {})
+        self._seen: set[float] = set()
+        self._gen: tuple[Array, Array] | None = None
+        self.computed = 0
+
+    @property
+    def _F(self) -> Array:
+        return self._generators()[0]
+
+    def _generators(self) -> tuple[Array, Array]:
+        """``F_i`` stacked ``(p, size, size)`` and the plant's ``[[A, I], [0, 0]]``.
+
+        Built on the first cache miss only (the step maps are shared per design,
+        so a repeated simulation needs none).
+        """
+        if self._gen is not None:
+            return self._gen
+        mats, held = self.mats, self.held
         n, p = mats.n, mats.p
         A, K = mats.A, mats.K
         mw = mats.B.shape[2] if held else 0
@@ -264,14 +282,11 @@ class Discretisation:
         if held:
             F[:, :n, 2 * n:3 * n] = np.eye(n)
             F[:, n:2 * n, 3 * n:] = mats.B
-        self._F = F
         P = np.zeros((2 * n, 2 * n))
         P[:n, :n] = A
         P[:n, n:] = np.eye(n)
-        self._P = P
-        self._cache: dict[float, StepMaps] = mats.cache.setdefault(("maps", held), {})
-        self._seen: set[float] = set()
-        self.computed = 0
+        self._gen = F, P
+        return F, P
 
     def maps(self, s: float) -> StepMaps:
         """The blocks of ``expm(F_i s)`` for a step ``s`` (cached by exact ``s``)."""
@@ -282,8 +297,9 @@ class Discretisation:
         if hit is not None:
             return hit
         n = self.mats.n
-        EP = sla.expm(self._P * s)
-        row = sla.expm(self._F * s)[:, n:2 * n]     # [Bx_i, Ad_i, Bd0_i, Bdi_i] per agent
+        F, P = self._generators()
+        EP = sla.expm(P * s)
+        row = sla.expm(F * s)[:, n:2 * n]     # [Bx_i, Ad_i, Bd0_i, Bdi_i] per agent
         c = np.ascontiguousarray
         shared = np.concatenate([row[:, :, :n], row[:, :, 2 * n:3 * n]], axis=-1) \
             if self.held else row[:, :, :n]

@@ -42,6 +42,14 @@ Array = NDArray[np.float64]
 _HOLD, _SAMPLE, _FIRE = 0, 1, 2
 
 
+def _sup(dmax: Array, used: list[tuple[Array, Array]]) -> Array:
+    """``max(dmax, |d_0|^2 + sum_i |d_i|^2)`` over the hold values ``used``, per run."""
+    d0s = np.stack([u[0] for u in used])
+    dms = np.stack([u[1] for u in used])
+    return np.maximum(dmax, (np.sum(d0s * d0s, axis=-1)
+                             + np.sum(dms * dms, axis=(2, 3))).max(axis=0))
+
+
 def is_synchronous(jitter: float, delay: float) -> bool:
     """True when every agent fires at the same instants and messages apply at once.
 
@@ -208,6 +216,9 @@ class SyncLoop:
                         it.proc.release(g)
                         it.meas.release(g)
                     used.append((d0, dm))
+                    if len(used) == 32:
+                        dmax = _sup(dmax, used)
+                        used = []
                 if not (sample or jumping):
                     continue
                 t = k * T + o
@@ -232,10 +243,7 @@ class SyncLoop:
                         rx.append(x)
                         rxh.append(ker.rows(xh))
             if used:
-                d0s = np.stack([u[0] for u in used])
-                dms = np.stack([u[1] for u in used])
-                dmax = np.maximum(dmax, (np.sum(d0s * d0s, axis=-1)
-                                         + np.sum(dms * dms, axis=(2, 3))).max(axis=0))
+                dmax = _sup(dmax, used)
                 used = []
             if stop:
                 break

@@ -423,6 +423,10 @@ class _Integrator:
     def run(self, fused: bool = False, deterministic: bool = False) -> Trajectory:
         """The fused synchronous loop (:mod:`.fused`) or the event queue."""
         out = SyncLoop(self, deterministic).run() if fused else self._loop()
+        for s in (self.proc, self.meas, self.comm, self.loss):
+            if s is not None:     # drop the drawn blocks now: the next chunk draws its own
+                s.release(2**62)
+        self.timeline.on_window = None                  # no cycle through the timeline
         if self._bar is not None:
             self._bar.chunk_done(self.end[0] + 1)
         return self._finish(*out)
