@@ -62,8 +62,14 @@ NOTES = {
         " composed into one map run at {composed_gf} GFlop/s."
     ),
     "montecarlo": (
-        "A batch still draws every run's noise from that run's own generator (the seeding"
-        " contract), and that cost is per run."
+        "The batch and the loop both draw every run's noise from that run's own generator"
+        " (the seeding contract), and since issue 15 that per-run cost dominates the batch:"
+        " profile of a batch of 200 runs (10 s, h = 0.001, cProfile): the draws"
+        " (`disturbances._Noise.draw`, 16,200 calls of about 100 us) 1.6 of 3.2 s, the"
+        " records' stack and copy 0.7 s, the fused loop and its kernels 0.6 s. The single"
+        " runs of the loop got about twice as fast as before (one composed map per 5 hold"
+        " steps of this 4-agent network), so the ratio fell although both sides are faster"
+        " than in issue 5; batched draws (proposal 5) would restore it."
     ),
     "memory": (
         "The peak is reached at the end, when the per-record lists of states are stacked"
@@ -124,8 +130,10 @@ NOTES = {
         " the small networks and flattens the fit."
     ),
     "i15_mc": (
-        "The chunks keep the working memory bounded; the peak above the bound would be"
-        " the noise blocks of the streams, drawn 256 hold steps ahead per run."
+        "A chunk's working memory is estimated by `chunk_runs` (noise blocks drawn 256"
+        " indices ahead, twice while stacked; state temporaries; the run's generators);"
+        " the peak above that is what the estimate misses, see `results.json`"
+        " (`montecarlo.large`)."
     ),
 }
 
