@@ -77,7 +77,7 @@ def period_flops(R: int, p: int, n: int, E: int) -> int:
     Examples
     --------
     >>> period_flops(1, 1, 1, 1)
-    8
+    10
     """
     return 4 * R * p * n * n + 2 * R * n * n + 2 * R * (E + p) * n * n
 

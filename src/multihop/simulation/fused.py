@@ -242,11 +242,10 @@ class SyncLoop:
                         rj.append(j)
                         rx.append(x)
                         rxh.append(ker.rows(xh))
-            if used:
-                dmax = _sup(dmax, used)
-                used = []
             if stop:
                 break
+        if used:
+            dmax = _sup(dmax, used)
         it.sent += mats.edges * j
         it.delivered += mats.edges * self.plain
         return rt, rj, rx, rxh, jumps, dmax

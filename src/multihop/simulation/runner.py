@@ -235,6 +235,8 @@ def _sample_times(value: Any, duration: float) -> NDArray[np.float64] | None:
 
 def _check_design(design: ObserverDesign, scenario: Scenario) -> None:
     d = design.scenario
+    if d is scenario:
+        return
     same = (d.names == scenario.names and d.n == scenario.n
             and d.network.edges == scenario.network.edges
             and d.network.period == scenario.network.period
