@@ -117,6 +117,21 @@ def _facts(res: dict[str, Any]) -> dict[str, str]:
         facts[f"square_gf_{tag}"] = f(pc["matmul_square_same_flops"]["gflops"])
         facts[f"same_gf_{tag}"] = f(pc["matmul_same_shapes"]["gflops"])
         facts[f"frac_{tag}"] = f"{pc['fraction_of_square']:.0%}"
+    reg = by.get(("regular3-100", False))
+    one = [pc for pc in per if pc["runs"] == 1 and pc["case"] == "regular3-100"]
+    facts["rk_over_marginal"] = (f(reg["solve_ivp"]["per_period"] / one[0]["period_seconds"])
+                                 if reg is not None and one else "-")
+    worst = min((r for r in rows if r["p"] == 100),
+                key=lambda r: r["ratios"]["solve_ivp"], default=None)
+    facts["vec_worst"] = "-" if worst is None else (
+        f"{worst['case']} {'noisy' if worst['noise'] else 'noise-free'},"
+        f" {f(worst['ratios']['solve_ivp'])}x ({f(worst['engine']['per_period'] * 1e3)} against"
+        f" {f(worst['solve_ivp']['per_period'] * 1e3)} ms per period)")
+    slow = min(rows, key=lambda r: r["ratios"]["euler"])
+    eng_ms, eu_ms = slow["engine"]["per_period"] * 1e3, slow["euler"]["per_period"] * 1e3
+    facts["euler_worst"] = (f"{slow['case']} {'noisy' if slow['noise'] else 'noise-free'},"
+                            f" {f(slow['ratios']['euler'])}x ({f(eng_ms)} against {f(eu_ms)}"
+                            " ms per period)")
     for key, r in (("free", by.get(("regular3-100", False))),
                    ("noisy", by.get(("regular3-100", True)))):
         if r is not None and r.get("events") is not None:
