@@ -50,7 +50,8 @@ the oscillator energies drift by about ``1.1e-16`` per step (``1.1e-11`` after
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import weakref
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -66,6 +67,9 @@ IntArray = NDArray[np.int64]
 
 #: cached discretisations kept at most (step lengths); jittered runs see new lengths each event
 CACHE_SIZE = 4096
+
+#: ObserverMatrices.cached: id(design) -> (weak reference to the design, matrices)
+_MATS: dict[int, tuple[weakref.ref[Any], ObserverMatrices]] = {}
 
 
 def _ro(a: NDArray[Any]) -> NDArray[Any]:
@@ -103,6 +107,8 @@ class ObserverMatrices:
     receivers: IntArray
     senders: IntArray
     edges_into: tuple[IntArray, ...]
+    #: step maps and kernels derived from these matrices, shared by every simulation of them
+    cache: dict[Any, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -118,6 +124,21 @@ class ObserverMatrices:
     def edges(self) -> int:
         """Number of edges ``E``."""
         return int(self.G.shape[0])
+
+    @classmethod
+    def cached(cls, design: ObserverDesign) -> ObserverMatrices:
+        """:meth:`from_design`, computed once per design object (kept while it lives).
+
+        Repeated simulations of one design (Monte Carlo loops, sweeps) then
+        share the matrices and, through :attr:`cache`, every step map.
+        """
+        hit = _MATS.get(id(design))
+        if hit is not None and hit[0]() is design:
+            return hit[1]
+        mats = cls.from_design(design)
+        key = id(design)
+        _MATS[key] = (weakref.ref(design, lambda _r: _MATS.pop(key, None)), mats)
+        return mats
 
     @classmethod
     def from_design(cls, design: ObserverDesign) -> ObserverMatrices:
@@ -225,11 +246,31 @@ class Discretisation:
     Attributes
     ----------
     computed : int
-        Number of distinct step lengths discretised so far (cache misses).
+        Number of distinct step lengths this instance was asked for. The
+        exponentials themselves are cached in ``mats.cache`` and shared by
+        every :class:`Discretisation` of the same matrices.
     """
 
     def __init__(self, mats: ObserverMatrices, held: bool) -> None:
         self.mats, self.held = mats, held
+        self._cache: dict[float, StepMaps] = mats.cache.setdefault(("maps", held), {})
+        self._seen: set[float] = set()
+        self._gen: tuple[Array, Array] | None = None
+        self.computed = 0
+
+    @property
+    def _F(self) -> Array:
+        return self._generators()[0]
+
+    def _generators(self) -> tuple[Array, Array]:
+        """``F_i`` stacked ``(p, size, size)`` and the plant's ``[[A, I], [0, 0]]``.
+
+        Built on the first cache miss only (the step maps are shared per design,
+        so a repeated simulation needs none).
+        """
+        if self._gen is not None:
+            return self._gen
+        mats, held = self.mats, self.held
         n, p = mats.n, mats.p
         A, K = mats.A, mats.K
         mw = mats.B.shape[2] if held else 0
@@ -241,22 +282,24 @@ class Discretisation:
         if held:
             F[:, :n, 2 * n:3 * n] = np.eye(n)
             F[:, n:2 * n, 3 * n:] = mats.B
-        self._F = F
         P = np.zeros((2 * n, 2 * n))
         P[:n, :n] = A
         P[:n, n:] = np.eye(n)
-        self._P = P
-        self._cache: dict[float, StepMaps] = {}
-        self.computed = 0
+        self._gen = F, P
+        return F, P
 
     def maps(self, s: float) -> StepMaps:
         """The blocks of ``expm(F_i s)`` for a step ``s`` (cached by exact ``s``)."""
+        if s not in self._seen and len(self._seen) < CACHE_SIZE:
+            self._seen.add(s)
+            self.computed += 1
         hit = self._cache.get(s)
         if hit is not None:
             return hit
         n = self.mats.n
-        EP = sla.expm(self._P * s)
-        row = sla.expm(self._F * s)[:, n:2 * n]     # [Bx_i, Ad_i, Bd0_i, Bdi_i] per agent
+        F, P = self._generators()
+        EP = sla.expm(P * s)
+        row = sla.expm(F * s)[:, n:2 * n]     # [Bx_i, Ad_i, Bd0_i, Bdi_i] per agent
         c = np.ascontiguousarray
         shared = np.concatenate([row[:, :, :n], row[:, :, 2 * n:3 * n]], axis=-1) \
             if self.held else row[:, :, :n]
@@ -265,7 +308,6 @@ class Discretisation:
         if len(self._cache) >= CACHE_SIZE:
             self._cache.pop(next(iter(self._cache)))
         self._cache[s] = out
-        self.computed += 1
         return out
 
     def flow(self, x: Array, xhat: Array, s: float, d0: Array | None = None,
