@@ -29,26 +29,13 @@ NOTES = {
     "solve_ivp_dense": (
         "Against the dense stacked matrix (memory-bound matrix-vector products of size"
         " n (p + 1), 68 per period) the engine is {dense_min}x to {dense_max}x faster on the"
-        " four 100-agent cases; the worst case falls short because the engine's own cost per"
-        " period there is mostly event-loop overhead (see the Euler note); proposals 3 and 4"
-        " below address it. The baseline itself cannot run on 1000 agents (3.2 GB per"
-        " matrix)."
+        " four 100-agent cases (see the issue 15 notes for what bounds the engine's side)."
+        " The baseline itself cannot run on 1000 agents (3.2 GB per matrix)."
     ),
     "euler": (
         "Euler's error is O(1) in every case (its forward step amplifies the undamped and"
         " unstable modes: 0.15 to 0.36 after 100 periods), the engine's at rounding level,"
-        " more than 1e12 times smaller; Euler at an error even 1e4 times the engine's would"
-        " need steps far below 1e-6 s. The speed part holds for small networks noise-free"
-        " (2 to 5x) and fails elsewhere. With noise the hold step equals Euler's step"
-        " (h = dt = 0.01): both take the same number of steps, and an engine step is three"
-        " batched `einsum` products plus the event loop against Euler's one right-hand side"
-        " (regular3-100: {eng_pp_noisy} ms per period against {eu_pp_noisy} ms). Noise-free"
-        " on 100 agents ({eng_pp} against {eu_pp} ms per period) the engine's setup is 15 ms"
-        " (discretisation, jump matrices; 0.15 ms per period over 100 periods) and its loop"
-        " 0.4 ms per period, of which the arithmetic (one flow, one jump over 300 edges) is"
-        " under half: the rest is the event loop handling 100 exchange events per period"
-        " one by one (heap entries, `Instant`, message batches). Proposals 3 and 4 below"
-        " address both."
+        " more than 1e12 times smaller. Speed: see the issue 15 note on Euler."
     ),
     "growth_vs_p_ring": (
         "On a directed ring the hop depth grows like p (information travels p (k-1)/k"
@@ -65,18 +52,24 @@ NOTES = {
         " log p, which adds a logarithmic factor to the decomposition."
     ),
     "flops": (
-        "`Discretisation.flow` uses `numpy.einsum(\"pab,rpb->rpa\")`, whose C loop does not"
-        " call BLAS: {flow_gf} GFlop/s against {mm_gf} GFlop/s for a matrix product of the"
-        " same flop count. The same products through `numpy.matmul` on the runs-as-rows"
-        " layout (`benchmarks/proposals.py`) reach {prop_gf} GFlop/s ({prop_frac} of the"
-        " matmul rate), {prop_phrase}; it is not applied because batch runs would"
-        " then equal single runs only as long as OpenBLAS's dgemm orders each row's sums"
-        " independently of the number of rows (true for this machine's kernel, checked in"
-        " (c), not guaranteed for others)."
+        "The flow now runs on BLAS (`multihop.simulation.kernels.BlasKernels`):"
+        " {prop_gf} GFlop/s for one held-noise step at large batch against {flow_gf} for the"
+        " einsum kernel (`deterministic=True`), {prop_frac} of a square product of equal"
+        " flops ({mm_gf} GFlop/s). One step is a batch of p small products"
+        " `(R, n + m) @ (n + m, n)` plus one `(R, 2n) @ (2n, p n)`: at n = 20 a BLAS call"
+        " on 20 x 20 blocks cannot reach the rate of a square product with N in the"
+        " hundreds (the `matmul same shapes` column is its ceiling). Ten hold steps"
+        " composed into one map run at {composed_gf} GFlop/s."
     ),
     "montecarlo": (
-        "A batch still draws every run's noise from that run's own generator (the seeding"
-        " contract), and that cost is per run."
+        "The batch and the loop both draw every run's noise from that run's own generator"
+        " (the seeding contract), and since issue 15 that per-run cost dominates the batch:"
+        " profile of a batch of 200 runs (10 s, h = 0.001, cProfile): the draws"
+        " (`disturbances._Noise.draw`, 16,200 calls of about 100 us) 1.6 of 3.2 s, the"
+        " records' stack and copy 0.7 s, the fused loop and its kernels 0.6 s. The single"
+        " runs of the loop got about twice as fast as before (one composed map per 5 hold"
+        " steps of this 4-agent network), so the ratio fell although both sides are faster"
+        " than in issue 5; batched draws (proposal 5) would restore it."
     ),
     "memory": (
         "The peak is reached at the end, when the per-record lists of states are stacked"
@@ -84,13 +77,77 @@ NOTES = {
         " the stored trajectory at once), on top of the noise chunks; see (d) and proposal"
         " 5."
     ),
+    "i15_dense": (
+        "The dense stacked solve_ivp spends {rk_pp} ms (vectorised) to 55 ms (dense) per"
+        " period; the engine {eng_pp} ms noise-free. Where a ratio falls short of 200x"
+        " it is the engine's per-period cost, see the note on the vectorised baseline."
+    ),
+    "i15_vectorised": (
+        "Worst case: {vec_worst}. The engine's time in (a) is a whole 100-period call,"
+        " which includes the fixed cost of a call (settings, streams, generators, the"
+        " result: about 1.5 ms, profiled) and runs while other sessions load the machine."
+        " The marginal cost of a noise-free period on regular3-100 in (d) is"
+        " {period_us_1} us, {over_ideal_1}x the time its flops take at the batched-matmul"
+        " rate of single-row products ({ideal_us_1} us); against that period the"
+        " vectorised solve_ivp ratio is {rk_over_marginal}x. A period is one flow and one"
+        " jump: a batch of p = 100 products `(1, n) @ (n, n)`, one `(1, n) @ (n, p n)`, a"
+        " gather of the in-neighbours and p products `(1, (d + 1) n) @ ((d + 1) n, n)`; at"
+        " one run these are BLAS calls on single rows, bounded by the call rate (about"
+        " 0.1-0.25 us per row product), not the flop rate. Profile of a 1000-period run"
+        " (cProfile): the jump kernel about 45 %, the flow kernel 25 %, the fused loop's"
+        " Python (instants, records, counters) 20 %. RK45 needs 68 cheap right-hand-side"
+        " evaluations per period here (sparse products), so 20x means an engine period"
+        " worth 3.4 evaluations: reached by the marginal period, not by a 100-period call"
+        " on a loaded machine. With noise the engine steps the 10 hold steps one by one at"
+        " one run on 100 agents (a composed map is a 3.5 MB block there, slower than the"
+        " steps)."
+    ),
+    "i15_euler": (
+        "Slowest case: {euler_worst}. With noise Euler (dt = h) and the engine take the"
+        " same number of steps; an Euler step is one sparse matrix-vector product, a"
+        " single scipy call of a few microseconds on small networks. The engine at one run"
+        " spends per hold instant 3-8 us of Python in the fused loop (two stream look-ups,"
+        " the pending step, the hold bookkeeping) even when ten hold steps are applied as"
+        " one composed map (paper, p = 10); profile of the paper's noisy 100-period call"
+        " (cProfile): the fused loop's own Python about 20 %, `sup |d|` bookkeeping 25 %"
+        " (batched since, 32 hold steps at a time), the kernels 25 %, the stream look-ups"
+        " and records the rest. On 100 and 1000 agents with noise the hold step is a"
+        " memory-bound product with the shared block `[Bx_i, Bd0_i]` (2n x p n, 6.4 MB at"
+        " p = 1000) read once per hold step, as Euler reads its sparse matrix: both are"
+        " bounded by the same memory traffic. Noise-free the engine is 2-10x faster than"
+        " Euler (one step per period). The accuracy part holds everywhere (rounding level"
+        " against O(1))."
+    ),
+    "i15_flops": (
+        "At 100 runs a noise-free period is {period_gf_R} GFlop/s, {frac_R} of a square"
+        " product of equal flops ({square_gf_R} GFlop/s), against {same_gf_R} GFlop/s for"
+        " `matmul` at the flow's own shapes `(p, R, n) @ (p, n, n)`: the products are"
+        " 100 x 20 by 20 x 20 (flow) and 100 x 80 by 80 x 20 (jump), whose BLAS rate is"
+        " well below a square product's; the single held-noise flow step alone reaches 33 %"
+        " of the square rate and ten composed hold steps 75 % ((d), first table). The rest"
+        " of a period is memory traffic: the gather of the in-neighbours (a copy of 4x the"
+        " state), the strided addition of the shared product, the records."
+    ),
+    "i15_ideal": (
+        "See the note on the vectorised baseline: at one run the products are single"
+        " rows, bounded by the BLAS call rate."
+    ),
+    "i15_growth": (
+        "The sweep is over short runs (100 periods), so the fixed cost of a call weighs on"
+        " the small networks and flattens the fit."
+    ),
+    "i15_mc": (
+        "A chunk's working memory is estimated by `chunk_runs` (noise blocks drawn 256"
+        " indices ahead, twice while stacked; state temporaries; the run's generators);"
+        " the peak above that is what the estimate misses, see `results.json`"
+        " (`montecarlo.large`)."
+    ),
 }
 
 #: the profiles and proposals section (measured numbers filled in)
 PROPOSALS = """\
 Profiles (cProfile, this machine) of the engine, and what would make it faster.
-Items 1 and 2 are applied (in `src/multihop/simulation/engine.py` and `runner.py`);
-the rest are proposals.
+Items 1 to 4 are applied (in `src/multihop/simulation/`); the rest are proposals.
 
 1. **Applied: `ObserverMatrices.from_design` skips empty hops.** On deep rings almost
    every `N_{{i,j,r}}` is 0 x k (the agent gains nothing at that hop); forming
@@ -105,23 +162,30 @@ the rest are proposals.
    within `clock.tol` of `q h` as exactly `q h` (the clock already treats instants
    that close as one); the `expm's` column of (a) shows one per run, and the errors
    against the stacked expm stay at rounding level.
-3. **Proposed: BLAS products in `Discretisation.flow`** (prototype
-   `benchmarks/proposals.py`, measured in (c) and (d)): {prop_gf} against {flow_gf}
-   GFlop/s at large batch ({prop_frac} of the matmul rate), Monte Carlo batch
-   {mc_prop}x faster. Costs the guarantee that batched runs equal single runs
-   *bitwise* on every BLAS kernel (they agree bitwise on this machine's); the same
-   applies to the jump's `einsum("eab,reb->rea")`.
-4. **Proposed: fewer Python objects per instant** (`events.Timeline`: one heap entry per
-   agent per period, one `Instant` per instant; `runner._loop`: per-step noise look-ups
-   and record lists). Noise-free, the loop overhead is comparable to the arithmetic up to
-   p = 100; a per-period fast path (all agents fire together, no samples in between)
-   would remove most of it.
-5. **Proposed: batched noise draws.** In a Monte Carlo batch every run draws its own
-   noise chunk from its own generator (a Python loop over runs, about a third of the
-   batched time on the paper example); keeping the seeding contract, the draws of
-   Gaussian / ball noise can be vectorised per run chunk but not across runs. Also the
-   final `np.stack` of the records and the copy in `Trajectory.__post_init__` each touch
-   the whole (runs, K, p, n) array once more.
+3. **Applied (issue 15): BLAS kernels** (`multihop.simulation.kernels`): the flow as
+   `matmul` on runs-as-rows views, `[xhat_i, d_i]` in one product and the input shared
+   by every agent in one `(R, 2n) @ (2n, p n)`; the jump as one product per agent over
+   its stacked in-neighbours (`[I - sum_j G_ij, G_i1, ..., G_id]`). Batched runs equal
+   single runs to rounding (BLAS sums in an order that depends on the number of rows:
+   `dgemv` for one row, other blockings from inner dimensions of a few hundred on);
+   `deterministic=True` keeps the einsum kernels and the bitwise guarantee. Monte
+   Carlo batch {mc_prop}x faster than the loop.
+4. **Applied (issue 15): the fused synchronous path** (`multihop.simulation.fused`):
+   with no jitter and no delay, no heap and no per-agent events; the instants of a
+   period window are computed once and reused, flows are pending until a record or a
+   jump needs the state, and consecutive hold steps are one composed map (large
+   batches, or small networks). Noise-free on regular3-100 the event queue took
+   {events_pp_free} ms per period, {events_x_free}x the fused path; with noise
+   {events_pp_noisy} ms, {events_x_noisy}x. The matrices and exponentials are cached per
+   design (`ObserverMatrices.cached`), so repeated calls skip the setup.
+5. **Proposed: batched noise draws** (`disturbances.py`, not owned by issue 15). With
+   the engine faster, the draws dominate large Monte Carlo batches: profile of 200 runs
+   of the paper example (10 s, h = 0.001, cProfile): `_Noise.draw` 1.6 of 3.2 s (16,200
+   calls, about 100 us each for 256 x 4 numbers: masks, norms, scalings), the records'
+   `np.stack` and `Trajectory` copy 0.7 s, the fused loop and its kernels 0.6 s.
+   Keeping the seeding contract, the raw normals must come from each run's generator,
+   but the masking and scaling can be done once for the whole chunk of runs (same
+   values, 3-5x fewer calls); the records can be written into preallocated arrays.
 6. **Proposed: work lists in `decompose` and no empty gains in `design`** (rings): only
    agents with an in-neighbour that gained directions in the last round need a new basis
    extension, which makes the hop iteration O(p n) extensions instead of O(p * depth);
