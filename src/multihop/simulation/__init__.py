@@ -9,6 +9,7 @@
   and one batched jump per exchange, without per-agent events;
 * :mod:`.kernels`: its batched kernels, BLAS (default) or einsum
   (``deterministic=True``: a run in a batch is bitwise the same run alone);
+* :mod:`.links`: per-edge, bursty (Gilbert-Elliott) losses and switching graphs;
 * :mod:`.batches`: large batches in chunks of runs within a memory bound;
 * :mod:`.disturbances`: process / measurement / communication disturbances,
   the bound convention and the seeding;
@@ -41,6 +42,7 @@ from .disturbances import (
     stacked_bounds,
 )
 from .engine import Discretisation, ObserverMatrices
+from .links import EdgeLoss, GilbertElliott, SwitchingGraph
 from .runner import RECORD_MODES, SAMPLES_PER_PERIOD, simulate
 from .settings import OVERRIDES
 from .trajectory import TRAJECTORY_FORMAT, Trajectory, load_trajectory
@@ -55,9 +57,12 @@ __all__ = [
     "BallNoise",
     "BoxNoise",
     "Discretisation",
+    "EdgeLoss",
     "GaussianNoise",
+    "GilbertElliott",
     "NoiseModel",
     "ObserverMatrices",
+    "SwitchingGraph",
     "Trajectory",
     "load_trajectory",
     "noise",

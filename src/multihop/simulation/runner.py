@@ -37,6 +37,7 @@ from .disturbances import BlockStream, NoiseModel, run_streams
 from .engine import Discretisation, ObserverMatrices
 from .events import Clock, Dropouts, FireSchedule, Instant, SampleSource, Timeline
 from .fused import SyncLoop, is_synchronous
+from .links import LinkModel
 from .settings import RunSettings, Source, resolve_settings
 from .trajectory import Trajectory
 
@@ -69,6 +70,8 @@ def simulate(
     deterministic: bool = False,
     engine: str = "auto",
     chunk: int | None = None,
+    links: LinkModel | None = None,
+    compensated: bool = False,
     **overrides: Any,
 ) -> Trajectory:
     """Simulate plant and distributed hybrid observer exactly (paper eqs. 1, 7, 8).
@@ -108,6 +111,13 @@ def simulate(
         delay, else the event queue (:mod:`.events`). ``"fused"`` insists on
         the former, ``"events"`` always uses the latter (with the einsum
         kernels).
+    links : EdgeLoss, GilbertElliott or SwitchingGraph, optional
+        Which messages arrive, per edge and round (:mod:`.links`): per-edge loss
+        probabilities, bursty losses, a switching graph on the scenario's edges
+        (missing edges are losses). Not with ``simulation.timing.loss``.
+    compensated : bool
+        Time-stamped delay compensation: the receiver propagates each message
+        by ``expm(A delay)`` (its age) before using it.
     chunk : int, optional
         Runs simulated together. Default: as many as keep the working memory
         (state, temporaries, drawn noise blocks; records not counted) of one
@@ -213,7 +223,7 @@ def simulate(
     with bar:
         for first in range(0, int(runs), size):
             integ = _Integrator(settings, design, mats, min(size, int(runs) - first), times,
-                                record, bar, first)
+                                record, bar, first, links, compensated)
             parts.append(integ.run(fused, deterministic))
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
 
@@ -282,7 +292,8 @@ class _Integrator:
 
     def __init__(self, settings: RunSettings, design: ObserverDesign, mats: ObserverMatrices,
                  runs: int, times: NDArray[np.float64] | None, record: str,
-                 bar: ProgressBar | None = None, first: int = 0) -> None:
+                 bar: ProgressBar | None = None, first: int = 0,
+                 links: LinkModel | None = None, compensated: bool = False) -> None:
         spec, sc = settings.spec, settings.scenario
         self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
         self.record, self.first = record, first
@@ -320,6 +331,13 @@ class _Integrator:
                                  pick("jitter"), [p], p) if tm.jitter > 0 else None
         self.loss = BlockStream.random("loss", lambda rng, c: rng.random((c, 1, E)),
                                        pick("loss"), [E], E) if tm.loss > 0 and E else None
+        if links is not None and E:  # flags 1.0 / 0.0 compared with q = 0.5 (see .links)
+            if tm.loss > 0:
+                raise InvalidInputError("give either `links` or simulation.timing.loss, not"
+                                        " both", "links")
+            self.loss, self.q = BlockStream.random("loss", links.sampler(sc), pick("loss"),
+                                                   [E], E), 0.5
+        self.compensate = None
         self.fires = FireSchedule(clock, p, spec.timer0, tm.jitter, jit)
         samples = SampleSource(
             clock, end, per_period=SAMPLES_PER_PERIOD if times is None else None,
@@ -327,6 +345,8 @@ class _Integrator:
         self.timeline = Timeline(clock, end, self.fires, samples, h if held else None,
                                  self._window)
         self.disc = Discretisation(mats, held)
+        if compensated and self.delay > 0:
+            self.compensate = self.disc.maps(self.delay).plant[:, :n]  # e^{A delay}
         self.hold = h if held else None
         self.dropouts = Dropouts([(sc.index[d.agent], d.start, d.stop) for d in spec.dropout],
                                  p, clock.tol)
@@ -391,6 +411,8 @@ class _Integrator:
                 w = self.comm.get(r)[:, edges]
                 msgs = msgs + w
                 wsq = np.sum(w * w, axis=-1)
+            if self.compensate is not None:   # time stamps: the receiver propagates by e^{A delay}
+                msgs = np.einsum("ab,rkb->rka", self.compensate, msgs)
             ok = None
             if self.loss is not None and edges.size:
                 ok = self.loss.get(r)[:, 0, edges] >= self.q

@@ -1,0 +1,93 @@
+"""Link models (per-edge loss, Gilbert-Elliott, switching graphs) and delay compensation."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from multihop import design, example_scenario
+from multihop.exceptions import InvalidInputError
+from multihop.robust import certify_robust
+from multihop.simulation import EdgeLoss, GilbertElliott, SwitchingGraph, simulate
+from multihop.simulation.links import edge_names
+
+
+@pytest.fixture(scope="module")
+def paper():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return design(example_scenario("paper", overrides=["design.consensus=paper"]))
+
+
+KW = dict(x0=[1.0, 0.0, 0.5, 0.0], process=0.0, measurement=0.0, communication=0.0)
+
+
+def test_edge_loss_rates_per_edge(paper):
+    names = edge_names(paper.scenario)
+    links = EdgeLoss({names[0]: 0.5, names[1]: 1.0})
+    traj = simulate(paper.scenario, paper, duration=40.0, links=links, record="jumps", **KW)
+    rounds = traj.jump_times.size
+    # edge 1 never delivers, edge 0 about half the time, the others always
+    expected = rounds * 2 + rounds * 0.5
+    assert abs(traj.messages_delivered - expected) < 4 * np.sqrt(rounds * 0.25)
+    assert traj.messages_sent == 4 * rounds
+
+
+def test_gilbert_elliott_bursts_and_rate():
+    sc = example_scenario("paper")
+    ge = GilbertElliott(0.1, 0.25)
+    draw = ge.sampler(sc)
+    rng = np.random.default_rng(0)
+    flags = np.concatenate([draw(rng, 256) for _ in range(40)])[:, 0, 0]  # one edge
+    lost = flags == 0
+    assert abs(lost.mean() - ge.loss_rate) < 0.03
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[0, lost.astype(int), 0])))[::2]
+    assert abs(runs.mean() - 1 / 0.25) < 0.5   # mean burst length 1 / p_bad_good
+
+
+def test_switching_graph_is_losses_on_the_union_graph(paper):
+    names = edge_names(paper.scenario)
+    g = SwitchingGraph([names, names[:2]], dwell=3)
+    flags = np.concatenate([g.sampler(paper.scenario)(np.random.default_rng(1), 6)])
+    assert flags[:3, 0].tolist() == [[1.0, 1.0, 1.0, 1.0]] * 3
+    assert flags[3:6, 0].tolist() == [[1.0, 1.0, 0.0, 0.0]] * 3
+    a = simulate(paper.scenario, paper, duration=5.0, links=g, record="jumps", **KW)
+    b = simulate(paper.scenario, paper, duration=5.0, links=g, record="jumps",
+                 engine="events", **KW)
+    assert np.allclose(a.xhat, b.xhat, atol=1e-12)
+    # at most 3 consecutive losses per edge: the worst-case certificate holds
+    cert = certify_robust(paper, max_consecutive_losses=3)
+    e = a.stacked_error_norm
+    assert np.all(e <= cert.bound(a.t, e[0]) * (1 + 1e-9))
+    with pytest.raises(InvalidInputError, match="not an edge"):
+        SwitchingGraph([[("x", "y")]]).sampler(paper.scenario)
+
+
+def test_markov_switching_and_bad_inputs(paper):
+    names = edge_names(paper.scenario)
+    g = SwitchingGraph([names, []], transition=[[0.8, 0.2], [0.5, 0.5]])
+    traj = simulate(paper.scenario, paper, duration=5.0, links=g, seed=2, record="jumps",
+                    **KW)
+    assert 0 < traj.messages_delivered < traj.messages_sent
+    with pytest.raises(InvalidInputError, match="row-stochastic"):
+        SwitchingGraph([names], transition=[[0.5]])
+    with pytest.raises(InvalidInputError, match="not both"):
+        simulate(paper.scenario, paper, duration=1.0, links=g, loss=0.1, **KW)
+    with pytest.raises(InvalidInputError, match="probability"):
+        EdgeLoss({names[0]: 1.5})
+
+
+def test_time_stamp_compensation(paper):
+    """With compensation the delayed error dynamics are autonomous: the error of a moving
+    plant converges (the compensated certificate holds); without, it stalls at the
+    plant-motion floor."""
+    kw = dict(duration=20.0, delay=0.05, **KW)
+    comp = simulate(paper.scenario, paper, compensated=True, **kw)
+    plain = simulate(paper.scenario, paper, **kw)
+    cert = certify_robust(paper, delay=0.05, compensated=True)
+    e = comp.stacked_error_norm
+    assert np.all(e <= cert.bound(comp.t, e[0]) * (1 + 1e-9))
+    assert e[-1] < 1e-5
+    assert plain.stacked_error_norm[-1] > 100 * e[-1]
