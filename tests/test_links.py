@@ -91,3 +91,28 @@ def test_time_stamp_compensation(paper):
     assert np.all(e <= cert.bound(comp.t, e[0]) * (1 + 1e-9))
     assert e[-1] < 1e-5
     assert plain.stacked_error_norm[-1] > 100 * e[-1]
+
+
+def test_clock_offset_and_drift(paper):
+    from multihop.simulation import AgentClocks
+
+    T = paper.period
+    sc = paper.scenario
+    names = sc.names
+    clocks = AgentClocks(offset={names[1]: 0.03}, drift={names[2]: 0.08, names[3]: -0.08})
+    traj = simulate(sc, paper, duration=3.0, clocks=clocks, record="jumps", timer0=0.0, **KW)
+    jt = traj.jump_times
+    for i, off, d in ((0, 0.0, 0.0), (1, 0.03, 0.0), (2, 0.0, 0.08), (3, 0.0, -0.08)):
+        mine = np.array([(r + 1) * T * (1 + d) + off for r in range(40)])
+        mine = mine[mine <= 3.0]
+        # every instant of this agent is a jump of the run
+        assert np.all(np.min(np.abs(jt[None, :] - mine[:, None]), axis=1) < 1e-9)
+    # drift 0.08 T = 0.008 <= eps: the jitter certificate covers these runs
+    cert = certify_robust(paper, jitter=0.0081)
+    traj = simulate(sc, paper, duration=6.0, clocks=clocks, **KW)
+    e = traj.stacked_error_norm
+    assert np.all(e <= cert.bound(traj.t, e[0]) * (1 + 1e-9))
+    with pytest.raises(InvalidInputError, match="unknown agent"):
+        simulate(sc, paper, duration=1.0, clocks=AgentClocks(offset={"zz": 0.0}), **KW)
+    with pytest.raises(InvalidInputError, match="drift"):
+        AgentClocks(drift={names[0]: 0.7})

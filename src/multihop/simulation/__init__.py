@@ -9,6 +9,7 @@
   and one batched jump per exchange, without per-agent events;
 * :mod:`.kernels`: its batched kernels, BLAS (default) or einsum
   (``deterministic=True``: a run in a batch is bitwise the same run alone);
+* :mod:`.clocks`: per-agent clock offset and drift;
 * :mod:`.links`: per-edge, bursty (Gilbert-Elliott) losses and switching graphs;
 * :mod:`.batches`: large batches in chunks of runs within a memory bound;
 * :mod:`.disturbances`: process / measurement / communication disturbances,
@@ -30,6 +31,7 @@ Examples
 
 from __future__ import annotations
 
+from .clocks import AgentClocks
 from .disturbances import (
     NOISE_KINDS,
     STREAMS,
@@ -54,6 +56,7 @@ __all__ = [
     "SAMPLES_PER_PERIOD",
     "STREAMS",
     "TRAJECTORY_FORMAT",
+    "AgentClocks",
     "BallNoise",
     "BoxNoise",
     "Discretisation",

@@ -129,25 +129,37 @@ class FireSchedule:
         Half-width ``eps`` of the interval window (0: all agents fire together).
     stream : BlockStream, optional
         ``U[-1, 1]`` draws, one ``(1, p)`` block per exchange round (jitter only).
+    offsets, drifts : ndarray (p,), optional
+        Per-agent clocks: agent ``i``'s ``r``-th exchange moves by
+        ``offsets[i] + drifts[i] T (r + 1)`` (intervals ``T (1 + drift_i)``).
     """
 
     def __init__(self, clock: Clock, p: int, timer0: float, jitter: float,
-                 stream: BlockStream | None) -> None:
+                 stream: BlockStream | None, offsets: NDArray[np.float64] | None = None,
+                 drifts: NDArray[np.float64] | None = None) -> None:
         self.clock, self.p, self.jitter, self.stream = clock, p, jitter, stream
         self.base = clock.normalize(0, clock.period - timer0)
         self._sum = np.zeros(p)
         self._round = np.zeros(p, dtype=np.int64)
-        self._next: list[Key] = [self._key(i, 0) for i in range(p)] if jitter > 0 else []
+        self._off = np.zeros(p) if offsets is None else np.asarray(offsets, dtype=float)
+        self._drift = np.zeros(p) if drifts is None else np.asarray(drifts, dtype=float)
+        #: agents fire at their own instants (jitter, or per-agent clock offset / drift)
+        self.asynchronous = jitter > 0 or offsets is not None or drifts is not None
+        self._next: list[Key] = [self._key(i, 0) for i in range(p)] if self.asynchronous \
+            else []
         self._done = 0
 
     def _key(self, i: int, r: int) -> Key:
-        assert self.stream is not None
-        self._sum[i] += float(self.stream.get(r)[0, 0, i])
-        return self.clock.normalize(self.base[0] + r, self.base[1] + self.jitter * self._sum[i])
+        if self.stream is not None:
+            self._sum[i] += float(self.stream.get(r)[0, 0, i])
+        # clock model: offset o_i, intervals T (1 + drift_i) (plus the jitter draws)
+        extra = self._off[i] + self._drift[i] * self.clock.period * (r + 1)
+        return self.clock.normalize(self.base[0] + r,
+                                    self.base[1] + extra + self.jitter * self._sum[i])
 
     def window(self, k: int) -> list[tuple[Key, int, int]]:
         """``(key, agent, round)`` of the exchanges whose key lies in period window ``k``."""
-        if self.jitter == 0:
+        if not self.asynchronous:
             r = k - self.base[0]
             if r < 0:
                 return []
@@ -166,7 +178,7 @@ class FireSchedule:
 
     def min_round(self) -> int:
         """Smallest round any agent has still to fire."""
-        if self.jitter == 0:
+        if not self.asynchronous:
             return self._done
         return int(self._round.min())
 

@@ -33,6 +33,7 @@ from ..design import ObserverDesign
 from ..exceptions import InvalidInputError
 from ..model import Scenario
 from .batches import CHUNK_BYTES, ProgressBar, chunk_runs, concat_runs, runs_slice
+from .clocks import AgentClocks
 from .disturbances import BlockStream, NoiseModel, run_streams
 from .engine import Discretisation, ObserverMatrices
 from .events import Clock, Dropouts, FireSchedule, Instant, SampleSource, Timeline
@@ -72,6 +73,7 @@ def simulate(
     chunk: int | None = None,
     links: LinkModel | None = None,
     compensated: bool = False,
+    clocks: AgentClocks | None = None,
     **overrides: Any,
 ) -> Trajectory:
     """Simulate plant and distributed hybrid observer exactly (paper eqs. 1, 7, 8).
@@ -118,6 +120,9 @@ def simulate(
     compensated : bool
         Time-stamped delay compensation: the receiver propagates each message
         by ``expm(A delay)`` (its age) before using it.
+    clocks : AgentClocks, optional
+        Per-agent clock offset and drift (:mod:`.clocks`); the agents then fire
+        at their own instants (event queue).
     chunk : int, optional
         Runs simulated together. Default: as many as keep the working memory
         (state, temporaries, drawn noise blocks; records not counted) of one
@@ -195,7 +200,7 @@ def simulate(
         raise InvalidInputError(
             f"`engine` = {engine!r} is unknown; use one of {', '.join(map(repr, ENGINES))}",
             "engine")
-    sync = is_synchronous(spec.timing.jitter, spec.timing.delay)
+    sync = is_synchronous(spec.timing.jitter, spec.timing.delay) and clocks is None
     if engine == "fused" and not sync:
         raise InvalidInputError(
             "`engine` = 'fused' needs a synchronous schedule (simulation.timing.jitter = 0 and"
@@ -223,7 +228,7 @@ def simulate(
     with bar:
         for first in range(0, int(runs), size):
             integ = _Integrator(settings, design, mats, min(size, int(runs) - first), times,
-                                record, bar, first, links, compensated)
+                                record, bar, first, links, compensated, clocks)
             parts.append(integ.run(fused, deterministic))
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
 
@@ -293,7 +298,8 @@ class _Integrator:
     def __init__(self, settings: RunSettings, design: ObserverDesign, mats: ObserverMatrices,
                  runs: int, times: NDArray[np.float64] | None, record: str,
                  bar: ProgressBar | None = None, first: int = 0,
-                 links: LinkModel | None = None, compensated: bool = False) -> None:
+                 links: LinkModel | None = None, compensated: bool = False,
+                 clocks: AgentClocks | None = None) -> None:
         spec, sc = settings.spec, settings.scenario
         self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
         self.record, self.first = record, first
@@ -338,7 +344,8 @@ class _Integrator:
             self.loss, self.q = BlockStream.random("loss", links.sampler(sc), pick("loss"),
                                                    [E], E), 0.5
         self.compensate = None
-        self.fires = FireSchedule(clock, p, spec.timer0, tm.jitter, jit)
+        offs, drifts = clocks.arrays(sc) if clocks is not None else (None, None)
+        self.fires = FireSchedule(clock, p, spec.timer0, tm.jitter, jit, offs, drifts)
         samples = SampleSource(
             clock, end, per_period=SAMPLES_PER_PERIOD if times is None else None,
             times=times, ends_only=record == "jumps")
