@@ -102,7 +102,7 @@ def test_clock_offset_and_drift(paper):
     clocks = AgentClocks(offset={names[1]: 0.03}, drift={names[2]: 0.08, names[3]: -0.08})
     traj = simulate(sc, paper, duration=3.0, clocks=clocks, record="jumps", timer0=0.0, **KW)
     jt = traj.jump_times
-    for i, off, d in ((0, 0.0, 0.0), (1, 0.03, 0.0), (2, 0.0, 0.08), (3, 0.0, -0.08)):
+    for off, d in ((0.0, 0.0), (0.03, 0.0), (0.0, 0.08), (0.0, -0.08)):
         mine = np.array([(r + 1) * T * (1 + d) + off for r in range(40)])
         mine = mine[mine <= 3.0]
         # every instant of this agent is a jump of the run
