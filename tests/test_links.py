@@ -116,3 +116,26 @@ def test_clock_offset_and_drift(paper):
         simulate(sc, paper, duration=1.0, clocks=AgentClocks(offset={"zz": 0.0}), **KW)
     with pytest.raises(InvalidInputError, match="drift"):
         AgentClocks(drift={names[0]: 0.7})
+
+
+def test_event_triggered_sends(paper):
+    from multihop.certificate import certify
+    from multihop.simulation import EventTrigger
+
+    trig = EventTrigger(0.2)
+    kw = dict(duration=15.0, trigger=trig, **KW)
+    a = simulate(paper.scenario, paper, **kw)
+    b = simulate(paper.scenario, paper, engine="events", **kw)
+    assert np.allclose(a.xhat, b.xhat, atol=1e-10)
+    assert a.messages_delivered == b.messages_delivered
+    saved = a.messages_sent - a.messages_delivered
+    assert 0 < saved < a.messages_sent
+    cert = certify(paper)
+    ub = trig.ultimate_bound(cert.gamma_d, len(edge_names(paper.scenario)))
+    e = a.stacked_error_norm
+    assert np.all(e <= cert.bound(a.t, e[0]) + ub)
+    # a zero threshold sends everything: the nominal run
+    c = simulate(paper.scenario, paper, duration=3.0, trigger=EventTrigger(0.0), **KW)
+    d = simulate(paper.scenario, paper, duration=3.0, **KW)
+    assert np.allclose(c.xhat, d.xhat, atol=1e-12)
+    assert c.messages_delivered == d.messages_delivered

@@ -9,6 +9,7 @@
   and one batched jump per exchange, without per-agent events;
 * :mod:`.kernels`: its batched kernels, BLAS (default) or einsum
   (``deterministic=True``: a run in a batch is bitwise the same run alone);
+* :mod:`.trigger`: event-triggered sends (send on delta);
 * :mod:`.clocks`: per-agent clock offset and drift;
 * :mod:`.links`: per-edge, bursty (Gilbert-Elliott) losses and switching graphs;
 * :mod:`.batches`: large batches in chunks of runs within a memory bound;
@@ -48,6 +49,7 @@ from .links import EdgeLoss, GilbertElliott, SwitchingGraph
 from .runner import RECORD_MODES, SAMPLES_PER_PERIOD, simulate
 from .settings import OVERRIDES
 from .trajectory import TRAJECTORY_FORMAT, Trajectory, load_trajectory
+from .trigger import EventTrigger
 
 __all__ = [
     "NOISE_KINDS",
@@ -61,6 +63,7 @@ __all__ = [
     "BoxNoise",
     "Discretisation",
     "EdgeLoss",
+    "EventTrigger",
     "GaussianNoise",
     "GilbertElliott",
     "NoiseModel",

@@ -143,7 +143,8 @@ class SyncLoop:
     # -- exchanges -------------------------------------------------------------------
     def _jump(self, xh: Array, r: int, t: float) -> Array:
         it, E = self.it, self.it.mats.edges
-        if not self._masked and self._w is None:           # the plain synchronous jump
+        trig = it.trigger
+        if not self._masked and self._w is None and trig is None:  # the plain synchronous jump
             self.plain += 1
             return self.kernels.jump(xh, None, None)
         w = ok = None
@@ -164,6 +165,9 @@ class SyncLoop:
             wsq = np.sum(w * w, axis=-1)
             ws = wsq if ok is None else wsq * ok
             it.wmax = np.maximum(it.wmax, ws.sum(axis=-1))
+        if trig is not None:   # event-triggered sends: the hold error enters as w
+            hold = trig.messages(xh, it.mats.senders) - xh[:, it.mats.senders]
+            w = hold if w is None else w + hold
         return self.kernels.jump(xh, w, ok)
 
     # -- main loop -------------------------------------------------------------------

@@ -41,6 +41,7 @@ from .fused import SyncLoop, is_synchronous
 from .links import LinkModel
 from .settings import RunSettings, Source, resolve_settings
 from .trajectory import Trajectory
+from .trigger import EventTrigger, TriggerState
 
 __all__ = ["CHUNK_BYTES", "ENGINES", "RECORD_MODES", "SAMPLES_PER_PERIOD", "chunk_runs",
            "simulate"]
@@ -74,6 +75,7 @@ def simulate(
     links: LinkModel | None = None,
     compensated: bool = False,
     clocks: AgentClocks | None = None,
+    trigger: EventTrigger | None = None,
     **overrides: Any,
 ) -> Trajectory:
     """Simulate plant and distributed hybrid observer exactly (paper eqs. 1, 7, 8).
@@ -123,6 +125,9 @@ def simulate(
     clocks : AgentClocks, optional
         Per-agent clock offset and drift (:mod:`.clocks`); the agents then fire
         at their own instants (event queue).
+    trigger : EventTrigger, optional
+        Event-triggered sends (:mod:`.trigger`): a message not transmitted is
+        not counted in ``messages_delivered``.
     chunk : int, optional
         Runs simulated together. Default: as many as keep the working memory
         (state, temporaries, drawn noise blocks; records not counted) of one
@@ -228,7 +233,7 @@ def simulate(
     with bar:
         for first in range(0, int(runs), size):
             integ = _Integrator(settings, design, mats, min(size, int(runs) - first), times,
-                                record, bar, first, links, compensated, clocks)
+                                record, bar, first, links, compensated, clocks, trigger)
             parts.append(integ.run(fused, deterministic))
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
 
@@ -299,7 +304,8 @@ class _Integrator:
                  runs: int, times: NDArray[np.float64] | None, record: str,
                  bar: ProgressBar | None = None, first: int = 0,
                  links: LinkModel | None = None, compensated: bool = False,
-                 clocks: AgentClocks | None = None) -> None:
+                 clocks: AgentClocks | None = None,
+                 trigger: EventTrigger | None = None) -> None:
         spec, sc = settings.spec, settings.scenario
         self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
         self.record, self.first = record, first
@@ -344,6 +350,7 @@ class _Integrator:
             self.loss, self.q = BlockStream.random("loss", links.sampler(sc), pick("loss"),
                                                    [E], E), 0.5
         self.compensate = None
+        self.trigger = TriggerState(trigger, mats, runs) if trigger is not None and E else None
         offs, drifts = clocks.arrays(sc) if clocks is not None else (None, None)
         self.fires = FireSchedule(clock, p, spec.timer0, tm.jitter, jit, offs, drifts)
         samples = SampleSource(
@@ -412,7 +419,8 @@ class _Integrator:
         for r, agents in by_round.items():
             edges = self._edges(tuple(agents))
             senders = self.mats.senders[edges]
-            msgs = xhat[:, senders]
+            msgs = xhat[:, senders] if self.trigger is None else \
+                self.trigger.messages(xhat, senders)
             wsq = None
             if self.comm.active and edges.size:
                 w = self.comm.get(r)[:, edges]
@@ -526,6 +534,8 @@ class _Integrator:
         XH = np.stack(rxh, axis=1) if rxh else np.zeros((R, 0, p, n))
         d_sup, w_sup = np.sqrt(dmax), np.sqrt(self.wmax)
         delivered: Any = self.delivered
+        if self.trigger is not None:
+            delivered = delivered - self.trigger.saved
         if R == 1:
             X, XH, d_sup, w_sup, delivered = X[0], XH[0], d_sup[0], w_sup[0], delivered[0]
         return Trajectory(np.array(rt), np.array(rj, dtype=np.int64), X, XH, np.array(jumps),
