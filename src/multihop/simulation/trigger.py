@@ -66,7 +66,7 @@ class TriggerState:
             if out.size == 0:
                 Q.append(np.zeros((n, 0)))
                 continue
-            u, s, vt = np.linalg.svd(out.reshape(-1, n), full_matrices=False)
+            _, s, vt = np.linalg.svd(out.reshape(-1, n), full_matrices=False)
             keep = s > 1e-12 * max(float(s.max(initial=0.0)), 1e-300)
             Q.append(vt[keep].T)
         width = max((q.shape[1] for q in Q), default=0)
