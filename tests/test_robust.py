@@ -176,13 +176,15 @@ def test_property_random_networks(sc, eps, M, q):
     assert exact >= cq.rate * (1 - 1e-9)
 
 
+@pytest.mark.slow
 def test_margins_certify_at_099(paper):
     for which, key in (("jitter", "jitter"), ("loss", "loss")):
         m = margin(paper, which)
         assert m.requested_rate is not None
         assert m.any_rate >= m.requested_rate
         target = certify(paper).rate
-        certify_robust(paper, rate=target, **{key: 0.99 * m.requested_rate})
+        c = certify_robust(paper, rate=target, **{key: 0.99 * m.requested_rate})
+        assert c.rate == target
         certify_robust(paper, **{key: 0.99 * m.any_rate})
         # the search violates the requested rate just above the margin (tight within 10 %)
         assert m.rate_violated_at is not None

@@ -182,7 +182,7 @@ def certify_robust(
     if rate is not None and not lim > rate:
         raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
                                f" norms allow rates below {lim:.6g}")
-    if lim >= target / (1 - RATE_MARGIN):
+    if rate is not None or lim >= target / (1 - RATE_MARGIN):
         use = target
     else:
         use = min(target, lim * (1 - RATE_MARGIN))
