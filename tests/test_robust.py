@@ -79,6 +79,16 @@ def test_paper_example_certificates_and_conservatism(paper):
         assert c.rate > 0
 
 
+def test_jitter_with_worst_case_losses(paper):
+    imp = Imperfections(jitter=0.02, max_consecutive_losses=2)
+    cert = certify_robust(paper, jitter=0.02, max_consecutive_losses=2)
+    assert cert.covers == {"jitter": 0.02, "max_consecutive_losses": 2}
+    found = _schedules_hold(paper, cert, imp, periods=60)
+    assert found.decay / cert.details.rate_limit < 1.02     # all long, bursts in phase
+    with pytest.raises(InvalidInputError, match="Bernoulli"):
+        Imperfections(jitter=0.02, loss=0.1)
+
+
 def test_nominal_request_is_the_ladder(paper):
     c = certify_robust(paper)
     assert c.covers == {}

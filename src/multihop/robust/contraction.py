@@ -148,6 +148,27 @@ class _Letters:
         rho = float(np.max(N * np.exp(rate * tops)))
         return 1.0, _geo(1.0, rho, 1), rho, delta, lim
 
+    def _lifted_jitter(self, Ph: Array, Pmh: Array, rate: float) -> tuple[float, float, float]:
+        """One sender, jitter and at most ``M`` losses: a chunk of ``a`` losses and a
+        delivery is ``D expm(Abar s)`` with ``s`` the sum of its ``a + 1`` intervals,
+        ``s in [(a + 1)(T - eps), (a + 1)(T + eps)]`` (lost jumps are pure flows)."""
+        T, eps = self.T, self.imp.jitter
+        M = self.imp.max_consecutive_losses or 0
+        D = self.D[self.pats[0]]
+        I = np.eye(self.blk.dim)
+        chunk, lims, trail = [], [], [1.0]
+        for a in range(M + 1):
+            c, lim = _sup_range(self, D, Ph, Pmh, (a + 1) * (T - eps), (a + 1) * (T + eps),
+                                rate)
+            chunk.append(c)
+            lims.append(lim)
+            if a < M:
+                trail.append(_sup_range(self, I, Ph, Pmh, (a + 1) * (T - eps),
+                                        (a + 1) * (T + eps), rate)[0])
+        self._lim = min(lims)
+        rho, C = max(chunk), max(trail)
+        return C, _geo(C, rho, M + 1), rho
+
     def _lifted(self, Ph: Array, Pmh: Array, rate: float) -> tuple[float, float, float]:
         T = self.T
         M = self.imp.max_consecutive_losses or 0
@@ -155,6 +176,12 @@ class _Letters:
         k = len(self.blk.senders)
         Fh = {L: Ph @ self.F(L) @ Pmh for L in self.pats}
         ok = self.pats[0]
+        if k <= 1 and self.imp.jitter > 0:
+            return self._lifted_jitter(Ph, Pmh, rate)
+        if self.imp.jitter > 0:
+            raise CertificateError(
+                f"agent {self.blk.agent} hop {self.blk.hop} hears {k} senders: jitter with"
+                " max_consecutive_losses is certified for one sender per hop only")
         if k <= 1:
             lost = self.pats[-1]
             X = np.eye(self.blk.dim)
@@ -194,6 +221,25 @@ class _Letters:
         self._lim = -math.log(worst) / (m * T) if worst > 0 else math.inf
         rho = worst * math.exp(rate * m * T)
         return C, _geo(C, rho, m), rho
+
+
+def _sup_range(lt: _Letters, X: Array, Ph: Array, Pmh: Array, lo: float, hi: float,
+               rate: float) -> tuple[float, float]:
+    """``sup_{s in [lo, hi]} e^{rate s} |Ph X expm(Abar s) Pmh|`` and the rate limit of that
+    range (``min -ln N / s``), on a grid with the inflation between points."""
+    Abar = lt.blk.Abar
+    g = TAU_GRID if hi > lo else 0
+    s = np.linspace(lo, hi, g + 1)
+    h = (hi - lo) / g if g else 0.0
+    E = block_expm(Abar[None], s)[:, 0]
+    N = spectral_norms(np.matmul(Ph @ X, E) @ Pmh)
+    if h > 0:
+        N = N * float(sup_flow_norm((Ph @ Abar @ Pmh)[None], h)[0])
+    tops = s + h
+    with np.errstate(divide="ignore"):
+        lim = float(np.min(-np.log(N) / np.maximum(tops, 1e-300))) if np.all(N > 0) \
+            else math.inf
+    return float(np.max(N * np.exp(rate * tops))), lim
 
 
 def _geo(C: float, rho: float, m: int) -> float:

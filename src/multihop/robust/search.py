@@ -256,17 +256,19 @@ def _periodic(design: ObserverDesign, imp: Imperfections) -> tuple[float, str]:
                       float]] = []
     if imp.delay > 0:
         return math.inf, "none (delay: no periodic search)"
-    if eps > 0:
+    if eps > 0 and M == 0:
         cases += [("all short", lambda i, k: T - eps, None, T - eps),
                   ("all long", lambda i, k: T + eps, None, T + eps),
                   ("alternating", lambda i, k: T + eps * (1 if k % 2 else -1), None, 2 * T),
                   ("staggered alternating",
                    lambda i, k: T + eps * (1 if (k + i) % 2 else -1), None, 2 * T)]
     elif M > 0:
-        cases += [("bursts in phase", lambda i, k: T, lambda i, k, e: k % (M + 1) == M,
-                   (M + 1) * T),
-                  ("bursts staggered", lambda i, k: T,
-                   lambda i, k, e: (k + e) % (M + 1) == M, (M + 1) * T)]
+        for nm, tau in ((("all long", T + eps), ("all short", T - eps)) if eps > 0
+                        else (("periodic", T),)):
+            cases += [(f"{nm}, bursts in phase", lambda i, k, tau=tau: tau,
+                       lambda i, k, e: k % (M + 1) == M, (M + 1) * tau),
+                      (f"{nm}, bursts staggered", lambda i, k, tau=tau: tau,
+                       lambda i, k, e: (k + e) % (M + 1) == M, (M + 1) * tau)]
     else:
         cases.append(("periodic", lambda i, k: T, None, T))
     basis = np.eye(p * n).reshape(p * n, p, n)

@@ -58,10 +58,10 @@ class Imperfections:
             raise InvalidInputError(
                 f"`max_consecutive_losses` must be an integer >= 0; got {M!r}",
                 "max_consecutive_losses")
-        if self.jitter > 0 and (self.lossy or self.loss > 0):
+        if self.jitter > 0 and self.loss > 0:
             raise InvalidInputError(
-                "jitter combined with message losses is not certified (yet): certify them"
-                " one at a time", "jitter")
+                "jitter combined with Bernoulli loss is not certified (yet): certify them"
+                " one at a time, or jitter with `max_consecutive_losses`", "jitter")
         if self.lossy and self.loss > 0:
             raise InvalidInputError(
                 "give either `max_consecutive_losses` (worst case) or `loss` (mean-square),"
