@@ -290,3 +290,18 @@ def test_certify_forwards_imperfections(paper):
     assert c.covers == {"jitter": 0.02}
     assert c.method == "robust"
     assert certify(paper, loss=0.2).kind == "mean-square"
+
+
+@pytest.mark.slow
+def test_cli_on_thirty_agents(tmp_path, capsys):
+    from multihop.scenario import dumps_scenario
+
+    toml = tmp_path / "chain30.toml"
+    toml.write_text(dumps_scenario(deep_chain(30, 2)))
+    assert main(["certify", str(toml), "--jitter", "0.005", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["covers"] == {"jitter": 0.005}
+    assert rep["rate"] > 0
+    assert main(["margins", str(toml), "--json", "--no-evidence"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["loss"]["any_rate"] > 0
