@@ -53,7 +53,7 @@ def _jsonable(x: Any) -> Any:
 
 def measure(quick: bool, log: Any = print) -> dict[str, Any]:
     """Run every section; return the results (what ``results.json`` holds)."""
-    from . import design_cost, machine, montecarlo, simulation
+    from . import certificates, design_cost, machine, montecarlo, simulation
     from .config import FULL, QUICK
     from .machine_info import describe
     from .targets import evaluate
@@ -65,6 +65,7 @@ def measure(quick: bool, log: Any = print) -> dict[str, Any]:
     res["design"] = design_cost.run(cfg, log)
     res["montecarlo"] = montecarlo.run(cfg, log)
     res["machine"] = machine.run(cfg, designs, log)
+    res["certificates"] = certificates.run(quick, log)
     res["targets"] = evaluate(res)
     res["meta_end"] = describe()
     res["wall_seconds"] = time.perf_counter() - t0

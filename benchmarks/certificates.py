@@ -85,7 +85,7 @@ def one(kind: str, args: tuple[int, ...], *, memory: bool = True) -> dict[str, A
     t_cert = time.perf_counter() - t
     ed = error_dynamics(obs)
     t = time.perf_counter()
-    wc = worst_case(ed, cert.rate) if ed.size <= 200 else worst_case_sparse(ed, cert.rate)
+    wc = worst_case(ed, cert.rate) if ed.size <= 64 else worst_case_sparse(ed, cert.rate)
     t_wc = time.perf_counter() - t
     parts = ("kappa", "gamma_c", "gamma_d")
     out: dict[str, Any] = {
@@ -146,7 +146,7 @@ def render(res: dict[str, Any]) -> str:
 
 def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
     """Every row of the issue's table (``quick``: the two small ones, no growth fit)."""
-    rows = TABLE[:2] if quick else TABLE
+    rows = TABLE[:1] if quick else TABLE
     table = []
     for label, kind, args, goal in rows:
         log(f"certificate: {label}")

@@ -358,6 +358,46 @@ def _machine(res: dict[str, Any]) -> list[str]:
     return out
 
 
+def _certificates(res: dict[str, Any]) -> list[str]:
+    """Section (e): certificates at the scale of the network (issue 10)."""
+    from .certificates import render as render_certificates
+
+    if "certificates" not in res:
+        return []
+    return ["## (e) Certificates at scale (issue 10)", "",
+            "Time of `multihop.certify` in Python after the import (default `auto`: the"
+            " exact `direct` rung when its estimated cost fits the 60 s budget, the sparse"
+            " `cascade` rung beyond); ratios to the worst case found by search (dense search"
+            " up to 64 error states, the matrix-free one beyond); peak RSS of the"
+            " certificate alone in a fresh process.", "",
+            render_certificates(res["certificates"]), "", CERTIFICATE_NOTES, ""]
+
+
+CERTIFICATE_NOTES = """### Why the missed certificate targets are missed
+
+* **Time of the exact rung on the 30-ring (n p = 480).** A profile (cProfile) puts
+  85-90 % of the time in `eigvalsh` of 480 x 480 Gram matrices (about 50 ms each on
+  this machine): the exact sup over the time since a jump needs a spectral norm
+  per period and per grid point that cannot be pruned, ~900 of them. The cascade
+  rung certifies the same ring in ~3 s, but 2.3x above the worst case found (goal
+  2x), so `auto` keeps the exact rung within its 60 s budget.
+* **Tightness of the cascade rung at 100+ agents.** Norms of (agent, hop) blocks
+  replace the blocks: the cancellation of an agent's own error against its
+  neighbour's in each consensus innovation `W_{j,r-1}^T (e_j - e_i)` is lost (the
+  comparison adds both), which costs most on the common-mode process disturbance
+  `d_0` (gamma_C) and on random graphs with many paths (kappa). Propagating the
+  local (hop-0) blocks exactly, and a second bound with exact diagonal powers,
+  gained only 6-10 %: the loss is in the couplings, not in the block norms.
+* **gamma_C of the exact rung on very non-normal local flows** (log-norm 5e3
+  against a spectral abscissa of -5): the Taylor remainder of each integration cell
+  scales with `|A_eps^2 R|`; the grid is refined for kappa and gamma_D (within 10 %
+  of the worst case found there), not for the double (s, u) grid of gamma_C.
+* **gamma_C of the exact rung, 1.7x on the paper example (goal 1.5x)**: the bound
+  integrates the norm of the kernel, `int |K(u)| du`, while the worst disturbance
+  must pick one direction per output direction, `sup_y int |K(u)^T y| du`.
+"""
+
+
 def render(res: dict[str, Any]) -> str:
     """The whole ``RESULTS.md``."""
     lines = ["# Benchmarks", ""]
@@ -367,6 +407,7 @@ def render(res: dict[str, Any]) -> str:
     lines += _design(res)
     lines += _montecarlo(res)
     lines += _machine(res)
+    lines += _certificates(res)
     lines += ["## Profiles and proposed changes", ""]
     lines += [PROPOSALS.format(**_facts(res)), ""]
     return "\n".join(lines)

@@ -1,0 +1,39 @@
+"""``python -m benchmarks.update_certificates``: rerun section (e) only, splice it into RESULTS.md.
+
+The other sections keep the measurements (and text) already in ``results.json``
+and ``RESULTS.md``; the full ``python -m benchmarks`` reruns everything.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import json
+from pathlib import Path
+
+from . import certificates
+from .__main__ import _jsonable
+from .report import _certificates
+
+HERE_RESULTS = Path(__file__).resolve().parent
+
+
+def main() -> None:
+    path = HERE_RESULTS / "results.json"
+    res = json.loads(path.read_text())
+    res["certificates"] = certificates.run(False)
+    path.write_text(json.dumps(_jsonable(res), indent=1, sort_keys=False) + "\n")
+    md = HERE_RESULTS / "RESULTS.md"
+    text = md.read_text()
+    start = text.find("## (e) Certificates at scale")
+    end = text.find("## Profiles and proposed changes")
+    section = "\n".join(_certificates(res))
+    text = text[:start if start >= 0 else end] + section + text[end:]
+    md.write_text(text)
+    print(certificates.render(res["certificates"]))
+
+
+if __name__ == "__main__":
+    main()
