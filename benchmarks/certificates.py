@@ -33,6 +33,7 @@ HERE = Path(__file__).resolve().parent
 #: (label, builder, args, goal seconds) of the issue's table
 TABLE = [
     ("paper example (4 agents, n = 4)", "paper", (), 0.5),
+    ("paper example, the paper's radius e^{-alpha T}", "paper-radius", (), 0.5),
     ("packaged ring20", "ring20", (), 3.0),
     ("30-agent directed ring, n = 16", "ring", (30, 16), 10.0),
     ("100 agents, in-degree 3, n = 16", "regular", (100, 16), 30.0),
@@ -46,6 +47,8 @@ def _scenario(kind: str, args: tuple[int, ...]) -> Any:
 
     from .cases import random_regular, ring
 
+    if kind == "paper-radius":
+        return multihop.example_scenario("paper", overrides=["design.consensus=paper"])
     if kind in ("paper", "ring20"):
         return multihop.example_scenario(kind)
     return (ring if kind == "ring" else random_regular)(*args).scenario

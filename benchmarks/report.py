@@ -375,6 +375,10 @@ def _certificates(res: dict[str, Any]) -> list[str]:
 
 CERTIFICATE_NOTES = """### Why the missed certificate targets are missed
 
+* **Time on the paper's own radius (0.7 s, goal 0.5 s).** That radius is defective, the
+  certified rate is `rho (1 + 1 %)`, and the exact stopping rule `|N^K| < 1` of the
+  kappa search is reached only after ~570 periods (`t e^{-0.1 t}`); with the default
+  targets the same example takes 0.3 s.
 * **Time of the exact rung on the 30-ring (n p = 480).** A profile (cProfile) puts
   85-90 % of the time in `eigvalsh` of 480 x 480 Gram matrices (about 50 ms each on
   this machine): the exact sup over the time since a jump needs a spectral norm
