@@ -30,8 +30,12 @@ _bases = itertools.count(0)
 
 
 def free_base(p=4):
-    """A base port with p + 1 free UDP ports above it (each call a new range)."""
-    start = 40000 + (os.getpid() * 37) % 15000
+    """A base port with p + 1 free UDP ports above it (each call a new range).
+
+    Below the ephemeral range (32768-60999 on Linux): a port found free there could
+    be handed to an outgoing socket (the fuzzer's, Dask's) before the agents bind it.
+    """
+    start = 20000 + (os.getpid() * 37) % 10000
     for _ in range(200):
         base = start + 10 * next(_bases)
         ok = True

@@ -4,11 +4,11 @@ The ``[runtime]`` table of a scenario file (optional; read here, not by the
 simulator)::
 
     [runtime]
-    plant = "127.0.0.1:47004"      # host:port of the plant process
+    plant = "127.0.0.1:27004"      # host:port of the plant process
     sample_period = 0.001          # sensor sampling (default: period / 100)
     guard = 0.01                   # wait after an exchange before the jump
     [runtime.agents]               # agent name -> host:port (default: base port + index)
-    "1" = "127.0.0.1:47000"
+    "1" = "127.0.0.1:27000"
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ from ..model import Scenario
 __all__ = ["DEFAULT_BASE_PORT", "RuntimeConfig", "load_key", "load_runtime_scenario",
            "parse_address"]
 
-DEFAULT_BASE_PORT = 47000
+#: below Linux's ephemeral range (32768-60999), so outgoing sockets never take an agent's port
+DEFAULT_BASE_PORT = 27000
 _KEYS = {"plant", "agents", "sample_period", "guard"}
 
 
