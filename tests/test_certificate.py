@@ -332,3 +332,24 @@ def test_radius_from_design_equals_the_monodromy_radius(sc):
     obs = design_or_none(sc)
     assume(obs is not None)
     assert design_radius(obs) == pytest.approx(error_dynamics(obs).eta, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.slow
+def test_worst_case_on_a_large_network_uses_the_sparse_search():
+    """Beyond the dense search limit the worst case comes from the matrix-free search."""
+    from multihop.certificate.tightness import DENSE_SEARCH_LIMIT
+
+    sc = Scenario(Plant(np.array([[0.0, 1.0], [-1.0, 0.0]])),
+                  tuple(Agent(str(k), np.array([[1.0, 0.0]]) if k == 0 else np.zeros((0, 2)))
+                        for k in range(120)),
+                  Network(tuple((str(k), str(k + 1)) for k in range(119)), 0.1),
+                  DesignSpec(1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obs = design(sc)
+    ed = error_dynamics(obs)
+    assert ed.size > DENSE_SEARCH_LIMIT
+    wc = worst_case(ed, 1.0)
+    cert = certify(obs, method="cascade", dynamics=ed)
+    for part in ("kappa", "gamma_c", "gamma_d"):
+        assert getattr(cert, part) >= getattr(wc, part)

@@ -70,6 +70,10 @@ def _best_direction(G: Array, iters: int = 50) -> float:
     return best
 
 
+#: largest ``n p`` searched with dense transition matrices
+DENSE_SEARCH_LIMIT = 200
+
+
 def worst_case(ed: ErrorDynamics, rate: float, *, horizon: int | None = None,
                grid: int = 64) -> WorstCase:
     """Search for the worst initial error and the worst bounded disturbances.
@@ -85,7 +89,15 @@ def worst_case(ed: ErrorDynamics, rate: float, *, horizon: int | None = None,
         at most 300 (a truncated search still gives lower bounds).
     grid : int
         Grid points per period.
+
+    Above :data:`DENSE_SEARCH_LIMIT` error states the matrix-free search of
+    :mod:`.tightness_sparse` is used instead (same meaning, weaker ``gamma_C``
+    search: ``d`` held per period).
     """
+    if ed.size > DENSE_SEARCH_LIMIT:
+        from .tightness_sparse import worst_case_sparse
+
+        return worst_case_sparse(ed, rate, horizon=horizon)
     T = ed.design.period
     ne = ed.size
     s = np.linspace(0.0, T, grid + 1)
