@@ -61,7 +61,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.signal as ssig
 from numpy.typing import NDArray
 
 from ..decomposition import _iterate_hops  # the same hop iteration, on (C_i, e^{AT})
@@ -123,6 +122,8 @@ def _local_gain(E0: Array, Ct: Array, poles: list[float]) -> Array:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
+            import scipy.signal as ssig  # here: importing it costs ~0.5 s at startup
+
             Lp = ssig.place_poles(E0.T, Cr.T, np.asarray(poles)).gain_matrix.T
     except (ValueError, np.linalg.LinAlgError):
         P = sla.solve_discrete_are(E0.T, Cr.T, np.eye(n0), np.eye(k))
