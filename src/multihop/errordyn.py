@@ -181,15 +181,18 @@ class ErrorDynamics:
         """``expm(A_eps t)`` as per-agent blocks ``(len(times), p, n, n)`` (one batched call)."""
         return block_expm(self.agent_flow, np.atleast_1d(np.asarray(times, dtype=float)))
 
-    def flow_matrix(self, t: float) -> Array:
-        """``expm(A_eps t)`` as a dense matrix (small networks; see :data:`DENSE_LIMIT`)."""
-        self._densify("A")
-        E = self.agent_flows(np.array([t]))[0]
+    def dense_blocks(self, blocks: Array) -> Array:
+        """Per-agent blocks ``(p, n, n)`` as the dense block-diagonal matrix in ``eps`` order."""
+        self._densify("A")  # refuses above DENSE_LIMIT
         out = np.zeros((self.size, self.size))
         for i in range(self.p):
             idx = self.agent_order[i]
-            out[np.ix_(idx, idx)] = E[i]
+            out[np.ix_(idx, idx)] = blocks[i]
         return out
+
+    def flow_matrix(self, t: float) -> Array:
+        """``expm(A_eps t)`` as a dense matrix (small networks; see :data:`DENSE_LIMIT`)."""
+        return self.dense_blocks(self.agent_flows(np.array([t]))[0])
 
     def monodromy(self) -> Array:
         """``Phi = expm(A_eps T) J_eps``: the error map from just before a jump to the next."""
@@ -266,7 +269,6 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     nd = int(dpos[-1])
 
     Ac, Jc, Rc, Sc = _Coo(), _Coo(), _Coo(), _Coo()
-    Jc.add(0, 0, np.zeros((0, 0)))
     flow = np.zeros((p, n, n))
     upper = 0.0
     jnorm = 1.0

@@ -229,9 +229,8 @@ def cascade_constants(
     # --- kappa ---
     Hw = (H * math.exp(rate * T)).tocsr()
     Hwt = Hw.T.tocsr()
-    th_w, z = _tail_vector(Hw, lower=True)
+    _, z = _tail_vector(Hw, lower=True)     # only z matters for kappa: sup, not a sum
     _, zt = _tail_vector(Hwt, lower=False)
-    th_w = max(th_w, _)
     # (a) the P-norm comparison system
     u, v = Mu.copy(), Psi_w.copy()
     kappa, periods = 0.0, 0
@@ -285,7 +284,7 @@ def cascade_constants(
     gamma_c = 0.0
     R = ed.R_sparse
     if R.nnz:
-        gamma_c = _gamma_c(ed, fg, grid, rate, perm, rows, Ph, H, Ht, Psi_u, th, zu, zut,
+        gamma_c = _gamma_c(ed, grid, perm, rows, agent, Ph, H, Ht, Psi_u, th, zu, zut,
                            J_am, tail_rtol, max_periods)
     progress(1.0)
     det = CascadeDetails(nb, len(vals), float((diag * math.exp(rate * T)).max(initial=0.0)),
@@ -324,8 +323,8 @@ def _schur_sum(inputs: list[sp.csr_array], weights: list[float], H: sp.csr_array
         U, v = H @ U, Ht @ v
 
 
-def _gamma_c(ed: ErrorDynamics, fg: object, grid: int, rate: float,
-             perm: NDArray[np.int64], rows: list[NDArray[np.int64]], Ph: list[Array],
+def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
+             rows: list[NDArray[np.int64]], agent: NDArray[np.int64], Ph: list[Array],
              H: sp.csr_array, Ht: sp.csr_array, Psi: Array, th: float, z: Array, zt: Array,
              J_am: sp.csr_array, tail_rtol: float, max_periods: int) -> float:
     """``gamma_C``: ``d_0`` as one input on every block, ``d_i`` per agent by cells of ``u``."""
@@ -382,7 +381,7 @@ def _gamma_c(ed: ErrorDynamics, fg: object, grid: int, rate: float,
         # the remainder lives where J couples block a to agent i: a's own agent and its
         # in-neighbours
         pr, pc = [], []
-        for a, (_, i_) in enumerate(_order_of(rows, n)):
+        for a, i_ in enumerate(agent):
             for j_ in (i_, *sc.in_neighbours[i_]):
                 pr.append(a)
                 pc.append(j_)
@@ -409,11 +408,6 @@ def _input_norms_am(rows: list[NDArray[np.int64]], Ph: list[Array], Y: sp.csr_ar
     sq.sum_duplicates()
     sq.data = np.sqrt(sq.data) * (1 + 1e-12)
     return sq
-
-
-def _order_of(rows: list[NDArray[np.int64]], n: int) -> list[tuple[int, int]]:
-    """``(first row, agent)`` of each block (only the agent is used)."""
-    return [(int(r[0]), int(r[0]) // n) for r in rows]
 
 
 def _powers_by_size(mats: list[Array], left: list[Array] | None, L: int) -> Array:

@@ -174,7 +174,7 @@ def direct_constants(
     progress(0.35)
 
     def summed(Z0: Array, step: Callable[[Array], Array], tail_of: Callable[[Array], float],
-               left: Callable[[Array], Array], exact_terms: int) -> tuple[Array, float, int]:
+               exact_terms: int) -> tuple[Array, float, int]:
         """``sum_k`` of per-grid-point norms of ``E_s (M^k Z0)``, plus the tail bound."""
         acc = np.zeros(grid + 1)
         Z = Z0
@@ -209,8 +209,7 @@ def direct_constants(
                                                    max_periods)
         else:
             acc, tail, periods_w = summed(
-                S, M_times, lambda Z: theta2 * C_M * cheap_norm(Z),
-                lambda Z: spectral_norms(fg.apply(Z)), exact_terms)
+                S, M_times, lambda Z: theta2 * C_M * cheap_norm(Z), exact_terms)
         gamma_d = phi * float(acc.max()) + tail
     progress(0.65)
     # --- gamma_C ---

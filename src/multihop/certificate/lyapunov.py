@@ -83,18 +83,8 @@ def lyapunov_constants(ed: ErrorDynamics, eta_used: float, grid: int = 64,
     eta = eta_used
     h = T / grid
     s = np.linspace(0.0, T, grid + 1)
-    perm = np.asarray(ed.agent_order).reshape(-1)
-    inv = np.argsort(perm)
-
-    def dense(Eb: Array) -> Array:
-        p, n = Eb.shape[0], Eb.shape[1]
-        out = np.zeros((p * n, p * n))
-        for i in range(p):
-            out[i * n:(i + 1) * n, i * n:(i + 1) * n] = Eb[i]
-        return out[np.ix_(inv, inv)]
-
-    E = [dense(x) for x in ed.agent_flows(s)]
-    Ei = [dense(x) for x in ed.agent_flows(-s)]
+    E = [ed.dense_blocks(x) for x in ed.agent_flows(s)]
+    Ei = [ed.dense_blocks(x) for x in ed.agent_flows(-s)]
     phi = float(sup_flow_norm(ed.agent_flow, h).max(initial=1.0))
     phim = float(sup_flow_norm(-np.asarray(ed.agent_flow), h).max(initial=1.0))
     PhE = [Ph @ X for X in E]
