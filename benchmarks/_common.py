@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from multihop import Trajectory, design, simulate
-from multihop.design import ObserverDesign
+from multihop.gains import ObserverDesign
 from multihop.simulation import GaussianNoise
 
 from .baselines import Noise

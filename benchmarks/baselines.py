@@ -36,7 +36,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
-from multihop.design import ObserverDesign
+from multihop.gains import ObserverDesign
 
 __all__ = ["Noise", "Stacked", "run_euler", "run_solve_ivp", "run_solve_ivp_dense",
            "run_stacked_expm", "stacked_generator"]

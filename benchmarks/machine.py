@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from multihop import simulate
-from multihop.design import ObserverDesign
+from multihop.gains import ObserverDesign
 from multihop.simulation import Discretisation, ObserverMatrices
 from multihop.simulation.kernels import BlasKernels
 

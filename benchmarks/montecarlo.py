@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from multihop import simulate
-from multihop.design import ObserverDesign
+from multihop.gains import ObserverDesign
 from multihop.simulation import ObserverMatrices
 from multihop.simulation.runner import CHUNK_BYTES, chunk_runs
 

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from multihop.design import ObserverDesign
+from multihop.gains import ObserverDesign
 
 from . import baselines as bl
 from . import cases

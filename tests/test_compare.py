@@ -11,7 +11,7 @@ import pytest
 
 from helpers import paper_scenario
 from multihop.cli import main
-from multihop.compare import (
+from multihop.comparison import (
     compare,
     compare_periods,
     load_comparison,

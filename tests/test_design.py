@@ -109,7 +109,7 @@ def test_theorem2_inclusion_is_false_but_cbar_has_full_rank():
 
 
 def test_min_gain_is_zero_when_the_open_loop_block_already_meets_the_radius():
-    from multihop.design import consensus_target
+    from multihop.gains import consensus_target
 
     E = np.diag([0.5, 0.3])
     assert np.array_equal(consensus_target("min-gain", E, 0.8, 1, 0.9), E)

@@ -10,7 +10,7 @@ import pytest
 from multihop import plotting
 from multihop.certificate import certify
 from multihop.cli import main
-from multihop.design import design
+from multihop.gains import design
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.scenario import example_scenario, example_text
 from multihop.scope import NOT_CERTIFIED, uncertified

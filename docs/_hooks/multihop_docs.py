@@ -212,7 +212,7 @@ def compare_figures() -> dict[str, bytes]:
     matplotlib.use("Agg")
     import multihop
     from multihop.baselines.figures import plot_envelopes, plot_error_vs_period, plot_pareto
-    from multihop.compare import compare, compare_periods
+    from multihop.comparison import compare, compare_periods
 
     methods = "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim,kim-shim-predictive"
     with warnings.catch_warnings():

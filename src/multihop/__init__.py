@@ -15,9 +15,8 @@ The flat API::
 from __future__ import annotations
 
 from .certificate import Certificate, CertificateError, certified_rate, certify
-from .compare import compare
+from .comparison import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
-from .design import ConsensusGain, ObserverDesign, design, target_from_poles
 from .errordyn import ErrorDynamics, error_dynamics
 from .exceptions import (
     DesignError,
@@ -27,6 +26,7 @@ from .exceptions import (
     NumericalWarning,
 )
 from .experiments import reproduce_paper
+from .gains import ConsensusGain, ObserverDesign, design, target_from_poles
 from .io import load_design, save_design
 from .model import Agent, DesignSpec, Network, Plant, Scenario
 from .scenario import example_scenario, load_scenario

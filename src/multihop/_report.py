@@ -9,7 +9,7 @@ import numpy as np
 
 from .certificate import Certificate
 from .decomposition import Decomposition
-from .design import ObserverDesign
+from .gains import ObserverDesign
 
 __all__ = ["certificate_report", "decomposition_report", "design_report", "dumps_json",
            "fmt_eigs", "json_safe"]

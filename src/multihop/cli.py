@@ -170,7 +170,7 @@ def design_cmd(
 ) -> None:
     """Compute the observer gains L_i, N_{i,j,r} and write them as JSON."""
     from ._report import design_report
-    from .design import design as make_design
+    from .gains import design as make_design
     from .io import design_to_dict, save_design
 
     if output is not None and output.suffix.lower() != ".json":
@@ -259,7 +259,7 @@ def _design_for(sc: Scenario, design_file: Path | None) -> Any:
         from .io import load_design
 
         return load_design(design_file, sc)
-    from .design import design as make_design
+    from .gains import design as make_design
 
     return make_design(sc)
 

@@ -86,7 +86,7 @@ def compare_cmd(
     sets: SetOpt = None,
 ) -> None:
     """Compare the hybrid observer with baselines on the same noise, seeds and network."""
-    from .compare import compare, compare_periods, parse_methods, save_comparison, summary
+    from .comparison import compare, compare_periods, parse_methods, save_comparison, summary
     from .scenario import load_scenario
 
     names = parse_methods(methods)

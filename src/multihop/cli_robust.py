@@ -109,7 +109,7 @@ def margins_cmd(
         "--set", help="Override a scenario value: dotted.path=value (repeatable).")] = None,
 ) -> None:
     """Largest certifiable jitter, delay, consecutive losses and Bernoulli loss."""
-    from .design import design as make_design
+    from .gains import design as make_design
     from .io import load_design
     from .robust import margins
     from .scenario import load_scenario

@@ -57,7 +57,7 @@ def _check_out(path: Path, force: bool, suffixes: tuple[str, ...] = (".npz", ".n
 
 
 def _setup(scenario: Path, design_file: Path | None, sets: list[str] | None):
-    from .design import design as make_design
+    from .gains import design as make_design
     from .io import load_design
     from .runtime import load_runtime_scenario
 

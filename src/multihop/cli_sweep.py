@@ -117,8 +117,8 @@ def sweep_cmd(
 def _certificate_cost(defn: Any, plans: Any) -> tuple[int, float]:
     """Distinct certificates of a sweep and their estimated cost (one design is built)."""
     from .certificate import estimate_seconds
-    from .design import design
     from .errordyn import error_dynamics
+    from .gains import design
     from .sweeps.results import certificate_owners
     from .sweeps.tasks import _scenario
 

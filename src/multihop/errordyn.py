@@ -51,8 +51,8 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .blockflow import block_expm
-from .design import ObserverDesign
 from .exceptions import MultihopError
+from .gains import ObserverDesign
 
 __all__ = ["DENSE_LIMIT", "ErrorDynamics", "error_dynamics"]
 
@@ -233,7 +233,7 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     --------
     >>> import warnings
     >>> from multihop.scenario import example_scenario
-    >>> from multihop.design import design as make_design
+    >>> from multihop.gains import design as make_design
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
     ...     ed = error_dynamics(make_design(example_scenario(

@@ -34,8 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .decomposition import AgentDecomposition, Decomposition
-from .design import ConsensusGain, ObserverDesign, assemble_design
 from .exceptions import InvalidInputError
+from .gains import ConsensusGain, ObserverDesign, assemble_design
 from .model import Scenario
 
 __all__ = ["DESIGN_FORMAT", "atomic_write", "design_fingerprint", "design_from_dict",

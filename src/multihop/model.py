@@ -31,7 +31,7 @@ from .exceptions import InvalidInputError
 
 __all__ = ["CONSENSUS_TARGETS", "Agent", "DesignSpec", "Network", "Plant", "Scenario"]
 
-#: named families of consensus targets (see :func:`multihop.design.design`)
+#: named families of consensus targets (see :func:`multihop.gains.design`)
 CONSENSUS_TARGETS = ("graded", "deadbeat", "radius", "paper", "min-gain")
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from ..design import ObserverDesign
+from ..gains import ObserverDesign
 from . import dt_multihop, hybrid, kalman, kalman_sampled, kcf, kim_shim
 from ._common import HEADER_BYTES, MethodRun, Problem, Traffic, build_problem
 

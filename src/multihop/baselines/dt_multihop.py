@@ -39,7 +39,7 @@ Rate-matched tuning: the local poles are the images ``e^{lambda T}`` of the
 hybrid observer's local poles (``local_abscissa (1 + 0.2 q / n_{i,0})``),
 placed by :func:`scipy.signal.place_poles`; the consensus targets are the
 scenario's family (``design.consensus``) at its radius, with the minimum-norm
-gains ``[N_{i,j,r}]_j = (I - E_r^{-1} Gamma) Cbar^+`` of :mod:`multihop.design`.
+gains ``[N_{i,j,r}]_j = (I - E_r^{-1} Gamma) Cbar^+`` of :mod:`multihop.gains`.
 Then the error dynamics over one period has spectral radius ``e^{-alpha T}``
 with the paper's targets (checked in the tests).
 
@@ -64,7 +64,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ..decomposition import _iterate_hops  # the same hop iteration, on (C_i, e^{AT})
-from ..design import consensus_target
+from ..gains import consensus_target
 from ..model import Plant
 from ..subspaces import DEFAULT_RTOL, complement, observable_subspace
 from ._common import MethodRun, Problem, Realisation, Traffic, march, spectral_radius

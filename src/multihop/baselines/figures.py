@@ -5,7 +5,7 @@
   noise-free run;
 * :func:`plot_error_vs_period`: RMSE and noise-free decay rate against the
   exchange period ``T`` for every method (data of
-  :func:`multihop.compare.compare_periods`); unstable or infeasible points
+  :func:`multihop.comparison.compare_periods`); unstable or infeasible points
   are drawn as crosses at the top of the panel;
 * :func:`plot_pareto`: RMSE against bits per second, with the Pareto front
   (continuous ``kalman`` drawn at the right edge).
@@ -39,7 +39,7 @@ def plot_envelopes(ds: Any, *, band: tuple[float, float] = (10.0, 90.0)) -> Any:
     --------
     >>> import warnings
     >>> from multihop.scenario import example_scenario
-    >>> from multihop.compare import compare
+    >>> from multihop.comparison import compare
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
     ...     ds = compare(example_scenario("paper"), "hybrid,kalman", runs=2, duration=1.0)

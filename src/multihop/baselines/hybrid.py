@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..design import ObserverDesign
+from ..gains import ObserverDesign
 from ..simulation import Trajectory, simulate
 from ._common import MethodRun, Problem, Traffic
 

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..design import ObserverDesign
+from ..gains import ObserverDesign
 from ..simulation import ObserverMatrices
 from ._common import HeldSystem, MethodRun, Problem, Realisation, Traffic, abscissa, march
 from ._common import spectral_radius as _rho

@@ -17,9 +17,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from ..design import ObserverDesign
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
+from ..gains import ObserverDesign
 from .cascade import cascade_constants
 from .direct import DIRECT_LIMIT, direct_constants
 from .lyapunov import lyapunov_constants

@@ -20,9 +20,9 @@ import math
 
 import numpy as np
 
-from ..design import ObserverDesign
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
+from ..gains import ObserverDesign
 
 __all__ = ["DEFAULT_SLACK", "choose_rate", "design_radius"]
 

@@ -65,9 +65,9 @@ from numpy.typing import NDArray
 
 from .._report import certificate_report
 from ..certificate import Certificate, certify
-from ..design import ObserverDesign
-from ..design import design as make_design
 from ..exceptions import InvalidInputError
+from ..gains import ObserverDesign
+from ..gains import design as make_design
 from ..io import atomic_write
 from ..model import Scenario
 from ..scenario import example_scenario

@@ -17,9 +17,9 @@ import time
 from dataclasses import dataclass
 
 from ..certificate import Certificate, certified_rate, certify
-from ..design import ObserverDesign
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
+from ..gains import ObserverDesign
 from .blocks import Block, block_data
 from .comparison import comparison
 from .contraction import block_limit, block_model

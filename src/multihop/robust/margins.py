@@ -22,9 +22,9 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from ..certificate import certified_rate
-from ..design import ObserverDesign
 from ..errordyn import error_dynamics
 from ..exceptions import CertificateError
+from ..gains import ObserverDesign
 from .certify import robust_rate
 from .search import _periodic, ms_rate
 from .spec import Imperfections

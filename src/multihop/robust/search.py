@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..design import ObserverDesign
+from ..gains import ObserverDesign
 from ..simulation.engine import Discretisation, ObserverMatrices
 from .spec import Imperfections
 

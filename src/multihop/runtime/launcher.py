@@ -33,8 +33,8 @@ from typing import IO
 
 import numpy as np
 
-from ..design import ObserverDesign
 from ..exceptions import InvalidInputError, MultihopError
+from ..gains import ObserverDesign
 from ..model import Scenario
 from .config import RuntimeConfig
 from .plant import GRACE

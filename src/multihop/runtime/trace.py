@@ -44,8 +44,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..design import ObserverDesign
 from ..exceptions import InvalidInputError
+from ..gains import ObserverDesign
 from ..model import Scenario
 from ..simulation.trajectory import TRAJECTORY_FORMAT, Trajectory, load_trajectory
 from .config import RuntimeConfig

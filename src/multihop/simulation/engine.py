@@ -58,7 +58,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from ..design import ObserverDesign
+from ..gains import ObserverDesign
 
 __all__ = ["Discretisation", "ObserverMatrices", "StepMaps"]
 
@@ -148,7 +148,7 @@ class ObserverMatrices:
         --------
         >>> import warnings
         >>> from multihop.scenario import example_scenario
-        >>> from multihop.design import design
+        >>> from multihop.gains import design
         >>> with warnings.catch_warnings():
         ...     warnings.simplefilter("ignore")
         ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
@@ -321,7 +321,7 @@ class Discretisation:
         --------
         >>> import warnings
         >>> from multihop.scenario import example_scenario
-        >>> from multihop.design import design
+        >>> from multihop.gains import design
         >>> with warnings.catch_warnings():
         ...     warnings.simplefilter("ignore")
         ...     disc = Discretisation(ObserverMatrices.from_design(

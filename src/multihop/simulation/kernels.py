@@ -77,7 +77,7 @@ class RowKernels:
     --------
     >>> import warnings
     >>> from multihop.scenario import example_scenario
-    >>> from multihop.design import design
+    >>> from multihop.gains import design
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
     ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))

@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..design import ObserverDesign
 from ..exceptions import InvalidInputError
+from ..gains import ObserverDesign
 from ..model import Scenario
 from .batches import CHUNK_BYTES, ProgressBar, chunk_runs, concat_runs, runs_slice
 from .clocks import AgentClocks
@@ -85,7 +85,7 @@ def simulate(
     scenario : Scenario
         Its ``simulation`` section gives the defaults of every setting.
     design : ObserverDesign, optional
-        Default: :func:`multihop.design.design` of ``scenario``.
+        Default: :func:`multihop.gains.design` of ``scenario``.
     runs : int
         Monte Carlo runs, simulated together; run ``r`` uses the seed
         ``seed + r`` and equals the single run with that seed. Needs
@@ -218,7 +218,7 @@ def simulate(
     if record == "final":
         times = np.array([float(spec.duration)])
     if design is None:
-        from ..design import design as make_design
+        from ..gains import design as make_design
 
         design = make_design(scenario)
     _check_design(design, scenario)

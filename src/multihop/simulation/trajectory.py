@@ -53,8 +53,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..design import ObserverDesign
 from ..exceptions import InvalidInputError
+from ..gains import ObserverDesign
 from ..model import Scenario
 
 __all__ = ["TRAJECTORY_FORMAT", "Trajectory", "load_trajectory"]

@@ -144,7 +144,7 @@ def certify_point(base: dict[str, Any], assignments: Sequence[str], source: str,
     """
     def work() -> dict[str, Any]:
         from ..certificate import certify
-        from ..design import design
+        from ..gains import design
 
         sc = _scenario(base, assignments, source)
         cert = certify(design(sc))
@@ -191,7 +191,7 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
     seeds = seed0 + np.arange(runs, dtype=np.int64)
 
     def work() -> dict[str, Any]:
-        from ..design import design
+        from ..gains import design
         from ..simulation import simulate
 
         sc = _scenario(base, assignments, source)

@@ -1,4 +1,4 @@
-"""``multihop.compare``: the hybrid observer against a zoo of baselines, on equal terms.
+"""``multihop.comparison``: the hybrid observer against a zoo of baselines, on equal terms.
 
 Protocol
 --------
@@ -44,9 +44,9 @@ from numpy.typing import NDArray
 
 from .baselines import DEFAULT_METHODS, METHODS, NEEDS_DESIGN, MethodRun, build_problem, runner
 from .baselines._common import Problem, Traffic, with_period
-from .design import ObserverDesign
 from .exceptions import InvalidInputError, MultihopError
 from .experiments.paper import fit_decay, paper_cases
+from .gains import ObserverDesign
 from .io import atomic_write
 from .model import Scenario
 from .scenario import dumps_scenario
@@ -169,7 +169,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     pb = build_problem(scenario, runs, over)
     hyb_error: str | None = None
     if design is None and any(m in NEEDS_DESIGN for m in names):
-        from .design import design as make_design
+        from .gains import design as make_design
 
         try:
             with warnings.catch_warnings():
