@@ -58,6 +58,7 @@ from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 from ._common import flow_grid
 from .result import CascadeDetails
+from .schur import Sequence, weighted_norms
 
 __all__ = ["cascade_constants"]
 
@@ -231,20 +232,11 @@ def cascade_constants(
     Hwt = Hw.T.tocsr()
     _, z = _tail_vector(Hw, lower=True)     # only z matters for kappa: sup, not a sum
     _, zt = _tail_vector(Hwt, lower=False)
-    # (a) the P-norm comparison system
-    u, v = Mu.copy(), Psi_w.copy()
-    kappa, periods = 0.0, 0
-    zr, ztr = float(np.max(Psi_w * z)), float(np.max(Mu * zt))
-    while True:
-        kappa = max(kappa, math.sqrt(float(np.max(Psi_w * u)) * float(np.max(Mu * v))))
-        tail = math.sqrt(float(np.max(u / z)) * zr * float(np.max(v / zt)) * ztr)
-        if tail <= kappa:
-            break
-        if periods >= max_periods:
-            kappa = max(kappa, tail)
-            break
-        u, v = Hw @ u, Hwt @ v
-        periods += 1
+    # (a) the P-norm comparison system, by the weighted Schur test (.schur)
+    th_w = max(_tail_vector(Hw, lower=True)[0], _tail_vector(Hwt, lower=False)[0])
+    kappa, periods = weighted_norms(
+        [Sequence(Hw, Hwt, Psi_w, sp.diags_array(Mu).tocsr(), z, zt, th_w)], "sup",
+        max_periods=max_periods)
     # (b) exact diagonal powers, Euclidean couplings; both are rigorous: keep the smaller
     EN = spectral_norms(fg.E)                                # (grid+1, p): P = I flows
     psi_e = (EN * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h)
@@ -278,7 +270,8 @@ def cascade_constants(
     gamma_d = 0.0
     if ed.S_sparse.nnz:
         SigS = _input_norms_am(rows, Ph, ed.S_sparse[perm].tocsr(), _edge_groups(sc, n))
-        gamma_d = _schur_sum([SigS], [1.0], H, Ht, Psi_u, th, zu, zut, tail_rtol, max_periods)
+        gamma_d, _ = weighted_norms([Sequence(H, Ht, Psi_u, SigS, zu, zut, th)], "sum",
+                                    tail_rtol=tail_rtol, max_periods=max_periods)
     progress(0.6)
     # --- gamma_C ---
     gamma_c = 0.0
@@ -296,31 +289,6 @@ def _edge_groups(sc: object, n: int) -> Array:
     """Column -> edge index for ``S`` (blocks of ``n`` columns per edge)."""
     E = sum(len(x) for x in sc.in_neighbours)  # type: ignore[attr-defined]
     return np.repeat(np.arange(E), n)
-
-
-def _schur_sum(inputs: list[sp.csr_array], weights: list[float], H: sp.csr_array,
-               Ht: sp.csr_array, Psi: Array, th: float, z: Array, zt: Array, tail_rtol: float,
-               max_periods: int) -> float:
-    """``sum_c weights_c sum_k |Psi H^k X_c|_2`` by Schur's test, with the rigorous tail."""
-    total = 0.0
-    Xs = list(inputs)
-    U = np.column_stack([np.asarray(x.sum(axis=1)).ravel() for x in Xs])  # H^k X_c 1
-    v = Psi.copy()                                                       # (H^T)^k Psi
-    wts = np.asarray(weights)
-    zr = float(np.max(Psi * z))
-    ztr = np.array([float(np.max(x.T @ zt)) for x in Xs])
-    k = 0
-    while True:
-        r = np.max(Psi[:, None] * U, axis=0)
-        c = np.array([float(np.max(x.T @ v)) if x.shape[1] else 0.0 for x in Xs])
-        total += float(np.sum(wts * np.sqrt(r * c)))
-        tail_r = np.max(H @ U / z[:, None], axis=0) * zr / (1 - th)
-        tail_c = float(np.max((Ht @ v) / zt)) * ztr / (1 - th)
-        tail = float(np.sum(wts * np.sqrt(tail_r * tail_c)))
-        k += 1
-        if tail <= tail_rtol * total or k >= max_periods:
-            return (total + tail) * (1 + 1e-9)
-        U, v = H @ U, Ht @ v
 
 
 def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
@@ -389,8 +357,8 @@ def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
         pattern.data[:] = 1.0
         rem = pattern.multiply(np.outer(hu / 2 * Ph_n * Jrow_b * theta2 * phi_u, ARl))
         cells = [(c + rem).tocsr() for c in loc_cells]
-        gl = _schur_sum(cells, [hu * phi_u] * len(cells), H, Ht, Psi, th, z, zt, tail_rtol,
-                        max_periods)
+        gl, _ = weighted_norms([Sequence(H, Ht, hu * phi_u * Psi, c, z, zt, th) for c in cells],
+                               "sum", tail_rtol=tail_rtol, max_periods=max_periods, refine=8)
         I0_loc *= T * phi_u
     return g0 + gl + I0_loc
 
