@@ -102,6 +102,12 @@ def one(kind: str, args: tuple[int, ...], *, memory: bool = True) -> dict[str, A
                   for k in parts},
         "notes": list(cert.notes),
     }
+    if cert.method != "direct" and ed.size <= 500:
+        # the exact rung as the reference the issue asks for ("within 2x of the exact sup")
+        t = time.perf_counter()
+        ref = certify(obs, method="direct")
+        out["direct_reference"] = {"seconds": time.perf_counter() - t,
+                                   **{k: getattr(ref, k) for k in parts}}
     if memory:
         out["memory"] = peak_memory(_certify_alone, kind, args)
     return out
@@ -137,6 +143,15 @@ def render(res: dict[str, Any]) -> str:
             + "".join(f" {r[k]:.4g} ({rat[k]:.3g}x) |" if rat[k] else f" {r[k]:.4g} (-) |"
                       for k in ("kappa", "gamma_c", "gamma_d"))
             + (f" {mem / 2**30:.2f} GiB |" if mem else " - |"))
+    refs = [(row["label"], row["result"]) for row in res["table"]
+            if "direct_reference" in row["result"]]
+    for label, r in refs:
+        ref = r["direct_reference"]
+        lines += ["", f"{label}: the exact `direct` rung ({ref['seconds']:.3g} s, not part of"
+                  " `auto` within the default budget) gives "
+                  + ", ".join(f"{k} {ref[k]:.4g}" for k in ("kappa", "gamma_c", "gamma_d"))
+                  + f"; the `{r['method']}` kappa is {r['kappa'] / ref['kappa']:.3g}x of it"
+                  f" (between this and {r['ratio']['kappa']:.3g}x of the exact sup)."]
     g = res["growth"]
     lines += ["", f"Certified rate alone at 1000 agents: {res['rate_1000_seconds']:.3g} s"
               " (goal < 1 s).", "",

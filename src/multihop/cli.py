@@ -205,7 +205,7 @@ def certify(
              " ladder, with the certified/worst-case-found ratios).")] = "auto",
     budget: Annotated[float, typer.Option(
         help="Seconds allowed to --method auto / all (rungs estimated to exceed it are"
-             " skipped, by name).")] = 60.0,
+             " skipped, by name).")] = 10.0,
     json_out: JsonOpt = False,
     sets: SetOpt = None,
     jitter: Annotated[float | None, typer.Option(help="Certify every timer interval in"

@@ -56,9 +56,10 @@ from scipy.sparse.linalg import spsolve_triangular
 from ..blockflow import spectral_norms
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
-from ._common import flow_grid
+from ._common import FlowGrid, flow_grid
+from .lifted import Lift, choose_lift, lifted_powers
 from .result import CascadeDetails
-from .schur import Sequence, weighted_norms
+from .schur import Sequence, nonneg_norm, tail_vector, weighted_norms
 
 __all__ = ["cascade_constants"]
 
@@ -110,22 +111,6 @@ def _block_norm(D: Array, zeta: float) -> tuple[Array, Array, float, float]:
     return best
 
 
-def _tail_vector(H: sp.csr_array, lower: bool) -> tuple[float, Array]:
-    """``theta < 1`` and ``z > 0`` with ``H z <= theta z`` (``H`` triangular, diag < 1)."""
-    nb = H.shape[0]
-    dmax = float(H.diagonal().max(initial=0.0))
-    theta = (1 + dmax) / 2
-    Mmat = (sp.eye_array(nb, format="csr") - H / theta).tocsr()
-    z = spsolve_triangular(Mmat, np.ones(nb), lower=lower)
-    z = np.maximum(np.asarray(z, dtype=float), 1.0)
-    # verify (rounding): take the smallest theta' >= theta that holds
-    ratio = float(np.max((H @ z) / z))
-    theta = max(theta, ratio * (1 + 1e-12))
-    if not theta < 1:
-        raise CertificateError("the comparison system is not contractive at this rate")
-    return theta, z
-
-
 def _noop(_: float) -> None:
     return None
 
@@ -133,6 +118,7 @@ def _noop(_: float) -> None:
 def cascade_constants(
     ed: ErrorDynamics, rate: float, *, grid: int | None = None, tail_rtol: float = 1e-4,
     max_periods: int = 1_000_000, progress: Callable[[float], None] = _noop,
+    lift_budget: float = 1e8,
 ) -> tuple[float, float, float, CascadeDetails]:
     """``kappa``, ``gamma_C``, ``gamma_D`` from the block comparison system.
 
@@ -149,6 +135,9 @@ def cascade_constants(
         Safety cap on the iterations (the tail bound is then used as is).
     progress : callable
         Called with the fraction done.
+    lift_budget : float
+        Padded entries of the small block norms the lifted comparison may use
+        (:func:`.lifted.choose_lift`); 0 turns lifting off.
     """
     grid = 16 if grid is None else grid
     sc = ed.design.scenario
@@ -218,22 +207,14 @@ def cascade_constants(
                        np.array(ent_c + list(range(nb)), dtype=np.int64))), shape=(nb, nb))
     progress(0.3)
     # --- flow factors per agent ---
-    Q = np.zeros((p, n, n))
-    for k, (r, i) in enumerate(order):
-        o = offs[i]
-        Q[i, o[r]:o[r + 1], o[r]:o[r + 1]] = Pmh[k]
-    EQ = spectral_norms(np.matmul(fg.E, Q[None]))          # (grid+1, p)
-    psi_w = (EQ * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h)
-    psi_u = EQ.max(axis=0) * phi
-    Psi_w, Psi_u = psi_w[agent], psi_u[agent]
-    Mu = np.array([float(spectral_norms(x)) for x in Ph])
+    Q, Psi_w, Psi_u, Mu = _flow_factors(fg, order, offs, Pmh, Ph, agent, rate)
     # --- kappa ---
     Hw = (H * math.exp(rate * T)).tocsr()
     Hwt = Hw.T.tocsr()
-    _, z = _tail_vector(Hw, lower=True)     # only z matters for kappa: sup, not a sum
-    _, zt = _tail_vector(Hwt, lower=False)
+    _, z = tail_vector(Hw, lower=True)     # only z matters for kappa: sup, not a sum
+    _, zt = tail_vector(Hwt, lower=False)
     # (a) the P-norm comparison system, by the weighted Schur test (.schur)
-    th_w = max(_tail_vector(Hw, lower=True)[0], _tail_vector(Hwt, lower=False)[0])
+    th_w = max(tail_vector(Hw, lower=True)[0], tail_vector(Hwt, lower=False)[0])
     kappa, periods = weighted_norms(
         [Sequence(Hw, Hwt, Psi_w, sp.diags_array(Mu).tocsr(), z, zt, th_w)], "sup",
         max_periods=max_periods)
@@ -260,29 +241,110 @@ def cascade_constants(
             Dlist, raw, np.array(ent_r, dtype=np.int64), np.array(ent_c, dtype=np.int64),
             Ph, Pmh, lvl0, psi0, Psi_w, Mu, Hw, z, zt, math.exp(rate * T),
             2 * (dec.max_hop + 2) + 16, 4096))
+    # (d) the lifted comparison: exact powers M^s for s <= q keep the cancellations
+    lifts = _lift(Mblk, n, rows, Ph, Pmh, Dlist, agent, nmax, lift_budget, zeta, diag, cond)
+    lift_psi = []
+    for lift in lifts:
+        _, lPsi_w, lPsi_u, lMu = _flow_factors(fg, order, offs, lift.Pmh, lift.Ph, agent, rate)
+        lift_psi.append(lPsi_u)
+        kappa_l, _ = weighted_norms(
+            lift.sequences(lPsi_w, sp.diags_array(lMu).tocsr(), growth=math.exp(rate * T)),
+            "sup", max_periods=max_periods)
+        kappa = min(kappa, kappa_l)
     kappa *= 1 + 1e-9
     progress(0.45)
     # --- gamma_D ---
     Ht = H.T.tocsr()
-    th, zu = _tail_vector(H, lower=True)
-    th2_, zut = _tail_vector(Ht, lower=False)
+    th, zu = tail_vector(H, lower=True)
+    th2_, zut = tail_vector(Ht, lower=False)
     th = max(th, th2_)
     gamma_d = 0.0
     if ed.S_sparse.nnz:
-        SigS = _input_norms_am(rows, Ph, ed.S_sparse[perm].tocsr(), _edge_groups(sc, n))
+        SigS = _Scale(rows, Ph).norms(ed.S_sparse[perm].tocsr(), _edge_groups(sc, n))
         gamma_d, _ = weighted_norms([Sequence(H, Ht, Psi_u, SigS, zu, zut, th)], "sum",
                                     tail_rtol=tail_rtol, max_periods=max_periods)
+        for lift, lPsi_u in zip(lifts, lift_psi, strict=True):
+            SigL = _Scale(rows, lift.Ph).norms(ed.S_sparse[perm].tocsr(), _edge_groups(sc, n))
+            gamma_d = min(gamma_d, weighted_norms(lift.sequences(lPsi_u, SigL), "sum",
+                                                  tail_rtol=tail_rtol,
+                                                  max_periods=max_periods)[0])
     progress(0.6)
     # --- gamma_C ---
     gamma_c = 0.0
     R = ed.R_sparse
     if R.nnz:
         gamma_c = _gamma_c(ed, grid, perm, rows, agent, Ph, H, Ht, Psi_u, th, zu, zut,
-                           J_am, tail_rtol, max_periods)
+                           J_am, tail_rtol, max_periods,
+                           list(zip(lifts, lift_psi, strict=True)))
     progress(1.0)
     det = CascadeDetails(nb, len(vals), float((diag * math.exp(rate * T)).max(initial=0.0)),
-                         periods, grid, float(cond.max(initial=1.0)))
+                         periods, grid, float(cond.max(initial=1.0)),
+                         max((x.q for x in lifts), default=1))
     return kappa, gamma_c, gamma_d, det
+
+
+def _flow_factors(fg: FlowGrid, order: list[tuple[int, int]], offs: list[Array],
+                  Pmh: list[Array], Ph: list[Array], agent: NDArray[np.int64],
+                  rate: float) -> tuple[Array, Array, Array, Array]:
+    """``Q_i = blkdiag_r P_{i,r}^{-1/2}``, per-block ``psi`` (with, without rate), ``|P^{1/2}|``."""
+    _, p, n, _ = fg.E.shape
+    Q = np.zeros((p, n, n))
+    for k, (r, i) in enumerate(order):
+        o = offs[i]
+        Q[i, o[r]:o[r + 1], o[r]:o[r + 1]] = Pmh[k]
+    EQ = spectral_norms(np.matmul(fg.E, Q[None]))          # (grid+1, p)
+    psi_w = (EQ * np.exp(rate * fg.s)[:, None]).max(axis=0) * fg.phi * math.exp(rate * fg.h)
+    psi_u = EQ.max(axis=0) * fg.phi
+    Mu = np.array([float(spectral_norms(x)) for x in Ph])
+    return Q, psi_w[agent], psi_u[agent], Mu
+
+
+def _lift(Mblk: dict[tuple[int, int], Array], n: int, rows: list[NDArray[np.int64]],
+          Ph: list[Array], Pmh: list[Array], D: list[Array], agent: NDArray[np.int64],
+          nmax: int, budget: float, zeta: float, diag: Array, cond: Array) -> list[Lift]:
+    """Lifted comparisons with the largest ``q >= 2`` within ``budget`` (none if ``q < 2``).
+
+    Two choices of block norms, both rigorous: the P-norms of the cascade, and
+    a mix where a block takes the Euclidean norm (no conversion loss) if
+    ``|D_a^q|`` contracts at the rate over ``q`` periods by enough (the smaller
+    ``conversion / (1 - contraction)``). Neither dominates: the second wins on
+    strongly non-normal local flows, the first on long chains.
+    """
+    p = int(agent.max(initial=-1)) + 1
+    if budget <= 0 or p == 0:
+        return []
+    ij = np.array(list(Mblk), dtype=np.int64).reshape(-1, 2)
+    adj = sp.csr_array((np.ones(len(ij)), (ij[:, 0], ij[:, 1])), shape=(p, p))
+    q = choose_lift(adj, np.bincount(agent, minlength=p), nmax, budget=budget)
+    if q < 2:
+        return []
+    dq = _powers_by_size(D, None, q)[q]
+    c_e = dq / zeta**q
+    c_p = (diag / zeta) ** q
+    with np.errstate(divide="ignore"):
+        eucl = (c_e < 1) & (1 / (1 - c_e) <= cond / (1 - c_p))
+    Ph_l = [np.eye(x.shape[0]) if e else x for x, e in zip(Ph, eucl, strict=True)]
+    Pmh_l = [np.eye(x.shape[0]) if e else x for x, e in zip(Pmh, eucl, strict=True)]
+    M = _sparse_blocks(Mblk, p, n)
+    out = [Lift(lifted_powers(M, rows, Ph, Pmh, q), Ph, Pmh)]
+    if eucl.any():
+        out.append(Lift(lifted_powers(M, rows, Ph_l, Pmh_l, q), Ph_l, Pmh_l))
+    return out
+
+
+def _sparse_blocks(Mblk: dict[tuple[int, int], Array], p: int, n: int) -> sp.csr_array:
+    """Agent blocks ``(i, j) -> (n, n)`` as one sparse ``(p n, p n)`` matrix."""
+    r, c, v = [], [], []
+    ii, jj = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    for (i, j), X in Mblk.items():
+        nz = X != 0
+        r.append(i * n + ii[nz])
+        c.append(j * n + jj[nz])
+        v.append(X[nz])
+    if not r:
+        return sp.csr_array((p * n, p * n))
+    return sp.csr_array((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
+                        shape=(p * n, p * n))
 
 
 def _edge_groups(sc: object, n: int) -> Array:
@@ -294,7 +356,8 @@ def _edge_groups(sc: object, n: int) -> Array:
 def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
              rows: list[NDArray[np.int64]], agent: NDArray[np.int64], Ph: list[Array],
              H: sp.csr_array, Ht: sp.csr_array, Psi: Array, th: float, z: Array, zt: Array,
-             J_am: sp.csr_array, tail_rtol: float, max_periods: int) -> float:
+             J_am: sp.csr_array, tail_rtol: float, max_periods: int,
+             lifts: list[tuple[Lift, Array]] | None = None) -> float:
     """``gamma_C``: ``d_0`` as one input on every block, ``d_i`` per agent by cells of ``u``."""
     sc = ed.design.scenario
     T, n, p = ed.design.period, sc.n, ed.p
@@ -318,16 +381,23 @@ def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
     Ph_n = np.array([float(spectral_norms(x)) for x in Ph])
     # d_0: one input; beta_a >= int_0^T |P_a^{1/2} (J E_u R0)_a| du
     beta = np.zeros(nb)
+    lifts = lifts or []
+    beta_l = [np.zeros(nb) for _ in lifts]
     I0 = 0.0
     loc_cells: list[sp.csr_array] = []
+    loc_cells_l: list[list[sp.csr_array]] = [[] for _ in lifts]
     I0_loc = 0.0
     zero_group = np.zeros(n, dtype=np.int64)
+    scale = _Scale(rows, Ph)
+    scale_l = [_Scale(rows, lift.Ph) for lift, _ in lifts]
     for j in range(nu):
         ER0 = fu.apply_one(j, R0)
         I0 += hu * phi_u * float(spectral_norms(ER0))
         Y = sp.csr_array(np.asarray(J_am @ ER0))
-        nrm = _input_norms_am(rows, Ph, Y, zero_group).toarray().ravel() if nb else np.zeros(0)
+        nrm = scale.norms(Y, zero_group).toarray().ravel() if nb else np.zeros(0)
         beta += hu * nrm
+        for bl, sc_l in zip(beta_l, scale_l, strict=True):
+            bl += hu * sc_l.norms(Y, zero_group).toarray().ravel()
         if Rl.shape[1]:
             Ebd = sp.block_diag([sp.csr_array(x) for x in fu.E[j]], format="csr")
             ERl = (Ebd @ Rl).tocsr()
@@ -335,11 +405,18 @@ def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
                 float(spectral_norms(ERl[i * n:(i + 1) * n][
                     :, np.flatnonzero(agent_of_col == i)].toarray())) if m[i] else 0.0
                 for i in range(p)))
-            Kj = _input_norms_am(rows, Ph, (J_am @ ERl).tocsr(), agent_of_col, p)
-            loc_cells.append(Kj)
+            JE = (J_am @ ERl).tocsr()
+            loc_cells.append(scale.norms(JE, agent_of_col, p))
+            for cl, sc_l in zip(loc_cells_l, scale_l, strict=True):
+                cl.append(sc_l.norms(JE, agent_of_col, p))
     beta += nu * hu**2 / 2 * Ph_n * Jrow_b * theta2 * phi_u * nAR0
     b_star = spsolve_triangular((sp.eye_array(nb, format="csr") - H).tocsr(), beta, lower=True)
-    g0 = I0 + float(np.linalg.norm(Psi * np.maximum(b_star, 0.0))) * (1 + 1e-9)
+    resp = float(np.linalg.norm(Psi * np.maximum(b_star, 0.0)))
+    for (lift, lpsi), bl in zip(lifts, beta_l, strict=True):
+        Ph_l = np.array([float(spectral_norms(x)) for x in lift.Ph])
+        bl += nu * hu**2 / 2 * Ph_l * Jrow_b * theta2 * phi_u * nAR0
+        resp = min(resp, float(np.linalg.norm(lpsi * lift.resolvent(bl))))
+    g0 = I0 + resp * (1 + 1e-9)
     gl = 0.0
     if loc_cells:
         # Taylor remainder of each local cell, entrywise: hu/2 |P_a^{1/2}| |J_a| theta2 phi |A R_i|
@@ -359,23 +436,41 @@ def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
         cells = [(c + rem).tocsr() for c in loc_cells]
         gl, _ = weighted_norms([Sequence(H, Ht, hu * phi_u * Psi, c, z, zt, th) for c in cells],
                                "sum", tail_rtol=tail_rtol, max_periods=max_periods, refine=8)
+        # lifted: sum_c sum_k |Psi G^k X_c| <= (sum_k |Psi G^k|) (sum_c |X_c|)
+        for (lift, lpsi), cl in zip(lifts, loc_cells_l, strict=True):
+            Ph_l = np.array([float(spectral_norms(x)) for x in lift.Ph])
+            rem_l = pattern.multiply(np.outer(hu / 2 * Ph_l * Jrow_b * theta2 * phi_u, ARl))
+            cnorm = sum(nonneg_norm((c + rem_l).tocsr()) for c in cl)
+            resp_l, _ = weighted_norms(lift.sequences(lpsi, sp.eye_array(nb, format="csr")),
+                                       "sum", tail_rtol=tail_rtol, max_periods=max_periods)
+            gl = min(gl, hu * phi_u * cnorm * resp_l)
         I0_loc *= T * phi_u
     return g0 + gl + I0_loc
 
 
-def _input_norms_am(rows: list[NDArray[np.int64]], Ph: list[Array], Y: sp.csr_array,
-                    col_group: Array, groups: int | None = None) -> sp.csr_array:
-    """As :func:`_input_norms` for a matrix already in agent-major rows."""
-    nb = len(rows)
-    blkPh = sp.block_diag([sp.csr_array(x) for x in Ph], format="csr")
-    ridx = np.concatenate(rows)
-    W = (blkPh @ Y[ridx]).tocoo()
-    row_block = np.repeat(np.arange(nb), [len(r) for r in rows])
-    ng = int(col_group.max(initial=-1)) + 1 if groups is None else groups
-    sq = sp.coo_array((W.data**2, (row_block[W.row], col_group[W.col])), shape=(nb, ng)).tocsr()
-    sq.sum_duplicates()
-    sq.data = np.sqrt(sq.data) * (1 + 1e-12)
-    return sq
+class _Scale:
+    """Per-block norms ``|P_a^{1/2} Y_{a, g}|_F`` of matrices in agent-major rows.
+
+    ``P^{1/2}`` (block diagonal) and the row permutation are built once.
+    """
+
+    def __init__(self, rows: list[NDArray[np.int64]], Ph: list[Array]) -> None:
+        self.nb = len(rows)
+        self.blk = sp.block_diag([sp.csr_array(x) for x in Ph], format="csr") if rows \
+            else sp.csr_array((0, 0))
+        self.ridx = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
+        self.row_block = np.repeat(np.arange(self.nb), [len(r) for r in rows])
+
+    def norms(self, Y: sp.csr_array, col_group: Array, groups: int | None = None
+              ) -> sp.csr_array:
+        """``(nb, groups)`` Frobenius norms (``>=`` spectral) of the scaled sub-blocks."""
+        W = (self.blk @ Y[self.ridx]).tocoo()
+        ng = int(col_group.max(initial=-1)) + 1 if groups is None else groups
+        sq = sp.coo_array((W.data**2, (self.row_block[W.row], col_group[W.col])),
+                          shape=(self.nb, ng)).tocsr()
+        sq.sum_duplicates()
+        sq.data = np.sqrt(sq.data) * (1 + 1e-12)
+        return sq
 
 
 def _powers_by_size(mats: list[Array], left: list[Array] | None, L: int) -> Array:

@@ -33,7 +33,7 @@ __all__ = ["DEFAULT_BUDGET", "METHODS", "certified_rate", "certify", "certify_al
 #: the rungs, tightest first (``auto`` and ``all`` are selections over them)
 METHODS = ("direct", "cascade", "lyapunov", "paper")
 #: default time budget of ``method="auto"`` / ``"all"``, seconds
-DEFAULT_BUDGET = 60.0
+DEFAULT_BUDGET = 10.0
 
 _LABELS = {"paper": "paper: Proposition 1 / Theorem 1 (reference)",
            "lyapunov": "lyapunov: well-conditioned P, verified LMI, tight gradient bounds",

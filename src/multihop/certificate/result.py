@@ -43,7 +43,9 @@ class CascadeDetails:
     ``couplings``: its non-zero off-diagonal entries; ``contraction``: the
     largest diagonal entry of the rate-weighted comparison matrix (below 1);
     ``periods``: periods iterated before the tail bounds took over;
-    ``conversion``: largest ``sqrt(cond(P_ir))`` of the block norms.
+    ``conversion``: largest ``sqrt(cond(P_ir))`` of the block norms;
+    ``lift``: periods ``q`` of the exact powers ``M^q`` in the lifted
+    comparison (:mod:`multihop.certificate.lifted`; 1: not lifted).
     """
 
     blocks: int
@@ -52,6 +54,7 @@ class CascadeDetails:
     periods: int
     grid: int
     conversion: float
+    lift: int = 1
 
 
 @dataclass(frozen=True)

@@ -40,8 +40,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
+from scipy.sparse.linalg import spsolve_triangular
 
-__all__ = ["Sequence", "weighted_norms"]
+from ..exceptions import CertificateError
+
+__all__ = ["Sequence", "nonneg_norm", "tail_vector", "weighted_norms"]
 
 Array = NDArray[np.float64]
 
@@ -76,11 +79,21 @@ class Sequence:
     theta: float
 
 
-def _positive(w: Array) -> Array:
-    top = float(np.max(w, initial=0.0))
-    if not top > 0 or not math.isfinite(top):
-        return np.ones_like(w)
-    return np.maximum(w / top, 1e-12)
+def tail_vector(H: sp.csr_array, lower: bool) -> tuple[float, Array]:
+    """``theta < 1`` and ``z > 0`` with ``H z <= theta z`` (``H`` triangular, diag < 1)."""
+    nb = H.shape[0]
+    dmax = float(H.diagonal().max(initial=0.0))
+    theta = (1 + dmax) / 2
+    Mmat = (sp.eye_array(nb, format="csr") - H / theta).tocsr()
+    z = spsolve_triangular(Mmat, np.ones(nb), lower=lower)
+    z = np.maximum(np.asarray(z, dtype=float), 1.0)
+    # verify (rounding): take the smallest theta' >= theta that holds
+    ratio = float(np.max((H @ z) / z))
+    theta = max(theta, ratio * (1 + 1e-12))
+    if not theta < 1:
+        raise CertificateError("the comparison system is not contractive at this rate")
+    return theta, z
+
 
 
 #: below this many blocks, dense products are faster than sparse ones
@@ -161,6 +174,25 @@ def _profile(s: Sequence, u: Array, v: Array, horizon: int) -> tuple[Array, Arra
         a = s.H @ a
         c = s.Ht @ c
     return out, tails
+
+
+def nonneg_norm(X: sp.csr_array, iters: int = 30) -> float:
+    """Rigorous upper bound of ``|X|_2`` for a non-negative matrix (Collatz-Wielandt).
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> X = sp.csr_array(np.array([[1.0, 2.0], [0.0, 3.0]]))
+    >>> bool(np.linalg.norm(X.toarray(), 2) <= nonneg_norm(X) <= 1.001 * 3.702)
+    True
+    """
+    nb, m = X.shape
+    if nb == 0 or m == 0 or X.nnz == 0:
+        return 0.0
+    Z = sp.csr_array((nb, nb))
+    s = Sequence(Z, Z, np.ones(nb), sp.csr_array(X), np.ones(nb), np.ones(nb), 0.5)
+    schur = math.sqrt(float(np.max(X.sum(axis=0))) * float(np.max(X.sum(axis=1))))
+    return min(schur, float(_collatz(s, np.array([0]), iters)[0])) * _ROUND
 
 
 def _refine(s: Sequence, best: Array, mode: str, refine: int, iters: int) -> None:
