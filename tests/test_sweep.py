@@ -181,7 +181,7 @@ def test_memory_budget_names_the_parameters(osc_file):
     vary = {"network.period": "0.05:0.5:10", "simulation.timing.loss": "0,0.1,0.3"}
     defn = SweepDefinition.build(osc_file, vary, runs=1000, samples=200)
     assert defn.estimate_bytes() == 30 * (1000 * 208 * 8 + 1024)
-    with pytest.raises(InvalidInputError, match=r"about 50 MB \(network.period \(10\) x"
+    with pytest.raises(InvalidInputError, match=r"about 47.64 MiB \(network.period \(10\) x"
                        r" simulation.timing.loss \(3\) = 30 points x 1000 runs"):
         sweep(osc_file, vary, runs=1000, max_memory="10MB", scheduler="inline")
     with pytest.raises(InvalidInputError, match="cannot read the memory budget"):
@@ -481,7 +481,7 @@ def test_cli_sweep_and_plot(cli, osc_file, tmp_path):
     (["--vary", "network.period=0.1:0.5:0"], "is empty"),
     (["--vary", "network.period=x,y"], "must be a number; got a string 'x'"),
     (["--vary", "network.period=0.05:0.5:10", "--runs", "10000", "--max-memory", "1MB"],
-     "over the memory budget of 1 MB"),
+     "over the memory budget of 0.95 MiB"),
     ([], "give at least one --vary"),
     (["--vary", "network.period=0.1"], "give the results file with -o"),
 ])

@@ -34,7 +34,6 @@ from pydantic import ValidationError
 
 from . import _scenario_schema as schema
 from ._overrides import apply_overrides
-from ._toml_emit import dumps_toml
 from ._validation import as_matrix, as_positive, as_vector
 from .exceptions import InvalidInputError
 from .model import Agent, DesignSpec, Network, Plant, Scenario
@@ -507,7 +506,9 @@ def dumps_scenario(scenario: Scenario) -> str:
     >>> scenario_to_dict(parse_scenario(dumps_scenario(s))) == scenario_to_dict(s)
     True
     """
-    return dumps_toml(scenario_to_dict(scenario))
+    import tomli_w
+
+    return tomli_w.dumps(scenario_to_dict(scenario))
 
 
 # ---------------------------------------------------------------------------

@@ -37,19 +37,22 @@ def vary_error(path: str, message: str) -> InvalidInputError:
 
 
 def toml_text(value: Any) -> str:
-    """TOML text of a plain value, as an override reads it back."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else ("nan" if math.isnan(value)
-                                                          else ("inf" if value > 0 else "-inf"))
-    if isinstance(value, str):
-        return json.dumps(value)
+    """TOML text of a plain value, as an override reads it back (written by :mod:`tomli_w`).
+
+    Lists are kept on one line, ``[a, b]``, so that the text reads as a label.
+
+    Examples
+    --------
+    >>> toml_text(0.1), toml_text("graded"), toml_text([[1, 0], [0.5, True]])
+    ('0.1', '"graded"', '[[1, 0], [0.5, true]]')
+    """
     if isinstance(value, list | tuple):
         return "[" + ", ".join(toml_text(v) for v in value) + "]"
-    raise TypeError(type(value).__name__)
+    import tomli_w
+
+    if not isinstance(value, bool | int | float | str):
+        raise TypeError(type(value).__name__)
+    return tomli_w.dumps({"v": value}).removeprefix("v = ").rstrip("\n")
 
 
 def _plain(value: Any) -> Any:
@@ -208,38 +211,39 @@ def parse_values(path: str, spec: Any) -> tuple[list[Any], list[str]]:
 
 
 
-
-_UNITS = {"": 1, "b": 1, "k": 10**3, "m": 10**6, "g": 10**9, "t": 10**12,
-          "ki": 2**10, "mi": 2**20, "gi": 2**30, "ti": 2**40}
-
-
 def parse_bytes(value: int | str) -> int:
-    """Bytes from ``"2GB"``, ``"500 MiB"``, ``"1.5e9"`` or an integer.
+    """Bytes from ``"2GB"``, ``"500 MiB"``, ``"1.5e9"`` or an integer (:func:`dask.utils.parse_bytes`).
+
+    Raises
+    ------
+    InvalidInputError
+        Not a size, or not > 0 (``field`` is ``max_memory``).
 
     Examples
     --------
     >>> parse_bytes("2GB"), parse_bytes("1KiB"), parse_bytes(10)
     (2000000000, 1024, 10)
     """
-    if isinstance(value, int | np.integer) and not isinstance(value, bool) and value > 0:
-        return int(value)
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:e[0-9]+)?)\s*([kmgt]i?)?b?\s*", str(value),
-                     re.IGNORECASE)
-    if m is None or float(m.group(1)) <= 0:
-        raise InvalidInputError(f"cannot read the memory budget {value!r}; write e.g. 2GB,"
-                                " 500MB or 1GiB", "max_memory")
-    return int(float(m.group(1)) * _UNITS[(m.group(2) or "").lower()])
+    from dask.utils import parse_bytes as dask_parse_bytes
+
+    try:
+        n = None if isinstance(value, bool) else dask_parse_bytes(value)
+    except (TypeError, ValueError):
+        n = None
+    if n is None or n <= 0:
+        raise InvalidInputError(f"cannot read the memory budget {value!r}; write a size > 0,"
+                                " e.g. 2GB, 500MB or 1GiB", "max_memory")
+    return int(n)
 
 
 def format_bytes(n: float) -> str:
-    """``1.2 GB`` style (decimal units).
+    """``2.33 GiB`` style (:func:`dask.utils.format_bytes`, binary units).
 
     Examples
     --------
     >>> format_bytes(2.5e9), format_bytes(512)
-    ('2.5 GB', '512 B')
+    ('2.33 GiB', '512 B')
     """
-    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if n >= size:
-            return f"{n / size:.3g} {unit}"
-    return f"{int(n)} B"
+    from dask.utils import format_bytes as dask_format_bytes
+
+    return dask_format_bytes(int(n))
