@@ -212,7 +212,7 @@ def parse_values(path: str, spec: Any) -> tuple[list[Any], list[str]]:
 
 
 def parse_bytes(value: int | str) -> int:
-    """Bytes from ``"2GB"``, ``"500 MiB"``, ``"1.5e9"`` or an integer (:func:`dask.utils.parse_bytes`).
+    """Bytes from ``"2GB"``, ``"500 MiB"`` or an integer (:func:`dask.utils.parse_bytes`).
 
     Raises
     ------
