@@ -62,7 +62,6 @@ def test_simulate_writes_npz_and_plot(capsys, paper_file, tmp_path):
         assert int(z["seed"]) == 3
 
 
-@pytest.mark.filterwarnings("ignore:consensus_radius = exp")
 def test_simulate_overrides_runs_design_and_netcdf(capsys, paper_file, tmp_path):
     design = tmp_path / "design.json"
     assert run(capsys, "design", paper_file, "-o", design)[0] == 0

@@ -22,8 +22,7 @@ from multihop.runtime.codec import KIND_ESTIMATE, KIND_REQUEST, PLANT
 from multihop.scenario import example_scenario, example_text
 from multihop.simulation import simulate
 
-pytestmark = [pytest.mark.integration,
-              pytest.mark.filterwarnings("ignore:consensus_radius")]
+pytestmark = [pytest.mark.integration]
 
 KEY = b"a-shared-key-of-the-test-deployment"
 _bases = itertools.count(0)

@@ -326,7 +326,6 @@ def runtime_file(tmp_path):
     return path
 
 
-@pytest.mark.filterwarnings("ignore:consensus_radius")
 def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
     from multihop.runtime import load_runtime_scenario
     from multihop.scenario import load_scenario
@@ -339,7 +338,6 @@ def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
     assert load_scenario(runtime_file).names == sc.names
 
 
-@pytest.mark.filterwarnings("ignore:consensus_radius")
 @pytest.mark.parametrize(("args", "message"), [
     (["run", "{f}", "--duration", "1", "-o", "{d}/x.txt"], "use a .npz or .nc"),
     (["run", "{f}", "--duration", "1", "-o", "{d}/no/x.npz"], "does not exist"),

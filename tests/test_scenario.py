@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from multihop.exceptions import InvalidInputError
+from multihop.gains import resolve_targets
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.scenario import (
     DisturbanceSpec,
@@ -29,9 +30,6 @@ from multihop.scenario import (
     parse_scenario,
     scenario_to_dict,
 )
-
-# The paper's consensus radius exp(-rate*period) warns on purpose (see model.Scenario).
-pytestmark = pytest.mark.filterwarnings("ignore:consensus_radius = exp:UserWarning")
 
 PAPER = example_text("paper")
 # the same without comments, so that `edit` finds each setting exactly once
@@ -70,10 +68,10 @@ def edit(old: str, new: str, text: str = PLAIN) -> str:
 
 
 def test_paper_example_values() -> None:
-    s = example_scenario("paper")  # the template: the recommended default, no warning
-    assert s.design == DesignSpec(1.0, -5.0, math.exp(-0.2), consensus="graded")
-    with pytest.warns(UserWarning, match="paper's choice"):
-        s = example_scenario("paper", overrides=["design.consensus=paper"])
+    s = example_scenario("paper")  # the template: the recommended default
+    assert s.design == DesignSpec(1.0, -5.0, None, consensus="graded")  # kept as written
+    assert resolve_targets(s.design, 0.1).consensus_radius == math.exp(-0.2)
+    s = example_scenario("paper", overrides=["design.consensus=paper"])  # no warning here
     A = np.array([[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]], dtype=float)
     np.testing.assert_array_equal(s.plant.A, A)
     assert s.names == ("1", "2", "3", "4")
@@ -82,7 +80,8 @@ def test_paper_example_values() -> None:
     assert s.network.edges == (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
     assert s.in_neighbours == ((3,), (0,), (1,), (2,))
     assert s.network.period == 0.1
-    assert s.design == DesignSpec(1.0, -5.0, math.exp(-0.1), consensus="paper")
+    assert s.design == DesignSpec(1.0, -5.0, None, consensus="paper")
+    assert resolve_targets(s.design, 0.1).consensus_radius == math.exp(-0.1)
     sim = s.simulation
     assert isinstance(sim, SimulationSpec)
     assert sim.duration == 10.0
@@ -157,8 +156,10 @@ def test_defaults() -> None:
     assert sim.timing == TimingSpec(0.0, 0.0, 0.0)
     assert sim.dropout == ()
     assert s.name == "scenario"
-    assert s.design.local_abscissa == -5.0
-    assert s.design.consensus_radius == pytest.approx(math.exp(-2 * 1.0 * 0.1))
+    assert s.design == DesignSpec(1.0)  # the request as written: defaults left to the design
+    targets = resolve_targets(s.design, s.network.period)
+    assert targets.local_abscissa == -5.0
+    assert targets.consensus_radius == pytest.approx(math.exp(-2 * 1.0 * 0.1))
     with pytest.raises(ValueError, match="read-only"):
         sim.x0[0] = 3.0
 
@@ -418,8 +419,7 @@ def test_override_section_absent_from_file() -> None:
     np.testing.assert_array_equal(s.simulation.xhat0[0], [1, 1, 1, 1])
 
 
-def test_scenario_to_dict_rejects_foreign_simulation() -> None:
-    s = Scenario(Plant([[0.0]]), (Agent("a", [[1.0]]),), Network((), 0.1), DesignSpec(1.0),
-                 simulation={"duration": 1})
+def test_scenario_rejects_foreign_simulation() -> None:
     with pytest.raises(InvalidInputError, match="`simulation` must be a SimulationSpec"):
-        scenario_to_dict(s)
+        Scenario(Plant([[0.0]]), (Agent("a", [[1.0]]),), Network((), 0.1), DesignSpec(1.0),
+                 simulation={"duration": 1})  # type: ignore[arg-type]

@@ -26,9 +26,19 @@ from .exceptions import (
     NumericalWarning,
 )
 from .experiments import reproduce_paper
-from .gains import ConsensusGain, ObserverDesign, design, target_from_poles
+from .gains import ConsensusGain, DesignTargets, ObserverDesign, design, target_from_poles
 from .io import load_design, save_design
-from .model import Agent, DesignSpec, Network, Plant, Scenario
+from .model import (
+    Agent,
+    DesignSpec,
+    DisturbanceSpec,
+    Dropout,
+    Network,
+    Plant,
+    Scenario,
+    SimulationSpec,
+    TimingSpec,
+)
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, load_trajectory, simulate
 from .sweeps import sweep
@@ -44,6 +54,9 @@ __all__ = [
     "Decomposition",
     "DesignError",
     "DesignSpec",
+    "DesignTargets",
+    "DisturbanceSpec",
+    "Dropout",
     "ErrorDynamics",
     "InvalidInputError",
     "MultihopError",
@@ -53,6 +66,8 @@ __all__ = [
     "ObserverDesign",
     "Plant",
     "Scenario",
+    "SimulationSpec",
+    "TimingSpec",
     "Trajectory",
     "best_rate",
     "certified_rate",

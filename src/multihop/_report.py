@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -93,6 +94,8 @@ def design_report(obs: ObserverDesign) -> dict[str, Any]:
         "local_abscissa": [_num(x) for x in obs.local_abscissa],
         "consensus_radius": [[_num(x) for x in row] for row in obs.consensus_radius],
         "property1": obs.property1(),
+        "targets": dataclasses.asdict(obs.targets),
+        "notes": list(obs.notes),
         "max_gain_norm": _num(max(
             [float(np.linalg.norm(g.gain, 2)) for row in obs.N for g in row if g.gain.size]
             or [0.0])),

@@ -179,6 +179,8 @@ def design_cmd(
     sc = _load(scenario, sets)
     obs = make_design(sc)
     rep = design_report(obs)
+    for note in obs.notes:
+        _say("note", note)
     if json_out:
         _echo_json({"scenario": sc.name, "hops": list(obs.decomposition.hops), **rep,
                     "meets_property1": obs.meets_property1,

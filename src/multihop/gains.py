@@ -46,15 +46,103 @@ from numpy.typing import NDArray
 
 from .decomposition import Decomposition, decompose
 from .exceptions import DesignError, InvalidInputError
-from .model import CONSENSUS_TARGETS, Scenario
+from .model import CONSENSUS_TARGETS, DesignSpec, Scenario
 
-__all__ = ["ConsensusGain", "ObserverDesign", "assemble_design", "consensus_target", "design",
-           "target_from_poles"]
+__all__ = ["ConsensusGain", "DesignTargets", "ObserverDesign", "assemble_design",
+           "consensus_target", "design", "resolve_targets", "target_from_poles"]
 
 Array = NDArray[np.float64]
 
 #: relative slack with which achieved abscissae / radii are compared to the request
 PROPERTY_RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class DesignTargets:
+    """What the gains aim at: a :class:`~multihop.model.DesignSpec` resolved against ``T``.
+
+    Attributes
+    ----------
+    rate : float
+        Requested rate alpha.
+    local_abscissa : float
+        Spectral abscissa asked of each ``Abar_{i,0}`` (default ``-5 rate``).
+    consensus_radius : float
+        Radius asked of the consensus matrices (default ``exp(-2 rate T)``,
+        ``exp(-rate T)`` for the ``"paper"`` family).
+    consensus : str
+        Family of consensus targets.
+    period : float
+        Exchange period ``T`` the defaults were resolved with.
+    """
+
+    rate: float
+    local_abscissa: float
+    consensus_radius: float
+    consensus: str
+    period: float
+
+    @property
+    def bound(self) -> float:
+        """Largest radius Property 1 allows, ``exp(-rate T)``."""
+        return math.exp(-self.rate * self.period)
+
+    @property
+    def defective(self) -> bool:
+        """Every hop at radius ``exp(-rate T)`` (the paper's choice): defective eigenvalues."""
+        at_bound = math.isclose(self.consensus_radius, self.bound)
+        return self.consensus == "paper" or (at_bound and self.consensus in ("radius", "min-gain"))
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """Remarks on the request (the paper's defective radius), empty when there are none."""
+        if not self.defective:
+            return ()
+        return ("consensus_radius = exp(-rate*period) on every hop (the paper's choice) makes"
+                " the consensus eigenvalues defective along hop chains: the certified rate"
+                " will be slightly below the requested rate",)
+
+
+def resolve_targets(spec: DesignSpec, period: float, consensus: str | None = None
+                    ) -> DesignTargets:
+    """Fill in the defaults of ``spec`` for the period ``T`` (the user's spec is not changed).
+
+    Parameters
+    ----------
+    spec : DesignSpec
+        The request as the user gave it.
+    period : float
+        Exchange period ``T``.
+    consensus : str, optional
+        Family replacing ``spec.consensus`` (see :func:`design`).
+
+    Raises
+    ------
+    InvalidInputError
+        An explicit ``consensus_radius`` above ``exp(-rate T)``, an unknown family.
+
+    Examples
+    --------
+    >>> from multihop.model import DesignSpec
+    >>> t = resolve_targets(DesignSpec(1.0), 0.1)
+    >>> t.local_abscissa, round(t.consensus_radius, 6), t.defective
+    (-5.0, 0.818731, False)
+    >>> resolve_targets(DesignSpec(1.0, consensus="paper"), 0.1).defective
+    True
+    """
+    spec.check_period(period)
+    consensus = spec.consensus if consensus is None else consensus
+    if consensus not in CONSENSUS_TARGETS:
+        raise InvalidInputError(f"unknown consensus target {consensus!r}; choose one of"
+                                f" {', '.join(CONSENSUS_TARGETS)}", "design.consensus")
+    a = -5.0 * spec.rate if spec.local_abscissa is None else spec.local_abscissa
+    if spec.consensus_radius is not None:
+        b = spec.consensus_radius
+    elif consensus == "paper":  # the paper's radius, whatever the period
+        b = math.exp(-spec.rate * period)
+    else:
+        b = math.exp(-2.0 * spec.rate * period)
+    return DesignTargets(spec.rate, a, b, consensus, period)
 
 
 @dataclass(frozen=True)
@@ -90,6 +178,8 @@ class ObserverDesign:
         empty hop).
     cbar_min_sv : tuple of tuple of float
         Smallest singular value of ``Cbar_{i,r}`` (``inf`` for an empty hop).
+    targets : DesignTargets
+        The request resolved against the period: what the gains aim at.
     """
 
     scenario: Scenario
@@ -99,6 +189,12 @@ class ObserverDesign:
     local_abscissa: tuple[float, ...]
     consensus_radius: tuple[tuple[float, ...], ...]
     cbar_min_sv: tuple[tuple[float, ...], ...]
+    targets: DesignTargets
+
+    @property
+    def notes(self) -> tuple[str, ...]:
+        """Remarks on the design (the paper's defective radius ...); empty when none."""
+        return self.targets.notes
 
     @property
     def rate(self) -> float:
@@ -140,8 +236,7 @@ class ObserverDesign:
             requested ``local_abscissa`` / ``consensus_radius``. All comparisons
             allow a relative slack of ``PROPERTY_RTOL``.
         """
-        spec = self.scenario.design
-        a, b = spec.local_abscissa, spec.consensus_radius
+        a, b = self.targets.local_abscissa, self.targets.consensus_radius
         bmax = math.exp(-self.rate * self.period)
         loc = list(self.local_abscissa)
         rad = [x for row in self.consensus_radius for x in row]
@@ -307,20 +402,18 @@ def design(
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     obs = design(example_scenario("paper"))
-    >>> obs.meets_property1
-    True
+    >>> obs = design(example_scenario("paper"))
+    >>> obs.meets_property1, obs.notes
+    (True, ())
     >>> [round(x, 6) for x in obs.local_abscissa]
     [-5.0, -5.0, -5.0, -5.0]
+    >>> design(example_scenario("paper", ["design.consensus=paper"])).targets.defective
+    True
     """
     dec = decompose(scenario) if decomposition is None else decomposition
-    consensus = scenario.design.consensus if consensus is None else consensus
     A, T = scenario.plant.A, scenario.network.period
-    spec = scenario.design
+    spec = resolve_targets(scenario.design, T, consensus)
     local_poles = dict(local_poles or {})
     targets = dict(consensus_targets or {})
     for key in [*local_poles, *(k[0] for k in targets)]:
@@ -353,7 +446,7 @@ def design(
             E = sla.expm(Wr.T @ A @ Wr * T)
             Gamma = targets.get((ag.name, r))
             if Gamma is None:
-                Gamma = consensus_target(consensus, E, spec.consensus_radius, r,
+                Gamma = consensus_target(spec.consensus, E, spec.consensus_radius, r,
                                          math.exp(-spec.rate * T))
             Gamma = np.asarray(Gamma, dtype=float)
             if Gamma.shape != (nr, nr):
@@ -365,7 +458,7 @@ def design(
             for k, j in enumerate(nbrs):
                 gains.append(ConsensusGain(i, j, r, _ro(Nstack[:, off[k]:off[k + 1]])))
         Ns.append(tuple(gains))
-    return assemble_design(scenario, dec, tuple(Ls), tuple(Ns))
+    return assemble_design(scenario, dec, tuple(Ls), tuple(Ns), targets=spec)
 
 
 def _cbar(blocks: Sequence[Array], Wr: Array) -> Array:
@@ -383,8 +476,13 @@ def assemble_design(
     decomposition: Decomposition,
     L: tuple[Array, ...],
     N: tuple[tuple[ConsensusGain, ...], ...],
+    *,
+    targets: DesignTargets | None = None,
 ) -> ObserverDesign:
     """Wrap given gains into an :class:`ObserverDesign`, computing its diagnostics.
+
+    ``targets`` default to the scenario's request resolved against its period
+    (:func:`resolve_targets`).
 
     The achieved abscissae, radii and ``Cbar`` singular values are computed
     from the gains themselves (not from the targets), so a design read back
@@ -412,7 +510,10 @@ def assemble_design(
             sv.append(_min_sv(Cbar, nr))
         radii.append(tuple(rad))
         svs.append(tuple(sv))
-    return ObserverDesign(scenario, decomposition, L, N, tuple(absc), tuple(radii), tuple(svs))
+    if targets is None:
+        targets = resolve_targets(scenario.design, T)
+    return ObserverDesign(scenario, decomposition, L, N, tuple(absc), tuple(radii), tuple(svs),
+                          targets)
 
 
 def _ro(a: Array) -> Array:

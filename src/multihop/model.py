@@ -1,7 +1,14 @@
-"""The user's specification: plant, agents, network and design request.
+"""The user's specification: plant, agents, network, design and simulation requests.
 
 These are frozen dataclasses validated once, in ``__post_init__``; every
-algorithm downstream may assume they are consistent.
+algorithm downstream may assume they are consistent. They hold what the user
+asked for, never derived values: the design targets that follow from a
+:class:`DesignSpec` and the period (the default radius ...) are resolved by
+:func:`multihop.gains.resolve_targets` when the observer is designed, and
+recorded on the :class:`~multihop.gains.ObserverDesign`. The simulation specs
+(:class:`SimulationSpec`, :class:`TimingSpec`, :class:`DisturbanceSpec`,
+:class:`Dropout`) live in :mod:`multihop.model_simulation` and are re-exported
+here.
 
 Conventions
 -----------
@@ -18,7 +25,6 @@ Conventions
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,8 +34,20 @@ from numpy.typing import NDArray
 
 from ._validation import as_matrix, as_positive
 from .exceptions import InvalidInputError
+from .model_simulation import DisturbanceSpec, Dropout, SimulationSpec, TimingSpec
 
-__all__ = ["CONSENSUS_TARGETS", "Agent", "DesignSpec", "Network", "Plant", "Scenario"]
+__all__ = [
+    "CONSENSUS_TARGETS",
+    "Agent",
+    "DesignSpec",
+    "DisturbanceSpec",
+    "Dropout",
+    "Network",
+    "Plant",
+    "Scenario",
+    "SimulationSpec",
+    "TimingSpec",
+]
 
 #: named families of consensus targets (see :func:`multihop.gains.design`)
 CONSENSUS_TARGETS = ("graded", "deadbeat", "radius", "paper", "min-gain")
@@ -300,23 +318,21 @@ class DesignSpec:
                 f"`design.consensus` = {self.consensus!r} is not a known family; choose one of"
                 f" {', '.join(repr(c) for c in CONSENSUS_TARGETS)}", "design.consensus")
 
-    def resolved(self, period: float) -> DesignSpec:
-        """Return a copy with the defaults filled in and checked against ``period``."""
-        a = -5.0 * self.rate if self.local_abscissa is None else self.local_abscissa
+    def check_period(self, period: float) -> None:
+        """Check the request against the exchange period ``T`` (nothing is stored).
+
+        Raises
+        ------
+        InvalidInputError
+            An explicit ``consensus_radius`` above ``exp(-rate * period)``.
+        """
         bmax = math.exp(-self.rate * period)
-        if self.consensus_radius is not None:
-            b = self.consensus_radius
-        elif self.consensus == "paper":  # the paper's radius, whatever the period
-            b = bmax
-        else:
-            b = math.exp(-2.0 * self.rate * period)
-        if b > bmax * (1 + 1e-12):
+        if self.consensus_radius is not None and self.consensus_radius > bmax * (1 + 1e-12):
             raise InvalidInputError(
-                f"`design.consensus_radius` = {b} must lie in [0, exp(-rate*period)] ="
-                f" [0, {bmax:.6g}]",
+                f"`design.consensus_radius` = {self.consensus_radius} must lie in"
+                f" [0, exp(-rate*period)] = [0, {bmax:.6g}]",
                 "design.consensus_radius",
             )
-        return DesignSpec(self.rate, a, b, self.consensus)
 
 
 @dataclass(frozen=True)
@@ -331,10 +347,12 @@ class Scenario:
     network : Network
         Edges must name existing agents.
     design : DesignSpec
+        Kept as given: its defaults are resolved when the observer is designed
+        (:func:`multihop.gains.resolve_targets`), so they follow a changed period.
     name : str
         Free text.
-    simulation : object, optional
-        Simulation settings (see :mod:`multihop.scenario`); ``None`` if absent.
+    simulation : SimulationSpec, optional
+        What :func:`multihop.simulate` runs by default; ``None`` if absent.
 
     Examples
     --------
@@ -348,7 +366,7 @@ class Scenario:
     network: Network
     design: DesignSpec
     name: str = "scenario"
-    simulation: Any = None
+    simulation: SimulationSpec | None = None
     index: Mapping[str, int] = field(init=False, repr=False, compare=False)
     in_neighbours: tuple[tuple[int, ...], ...] = field(init=False, repr=False, compare=False)
 
@@ -390,17 +408,13 @@ class Scenario:
         object.__setattr__(self, "agents", agents)
         object.__setattr__(self, "index", dict(index))
         object.__setattr__(self, "in_neighbours", tuple(tuple(v) for v in nbrs))
-        object.__setattr__(self, "design", self.design.resolved(self.network.period))
-        at_bound = self.design.consensus_radius is not None and math.isclose(
-            self.design.consensus_radius, math.exp(-self.design.rate * self.network.period))
-        if self.design.consensus == "paper" or (
-                at_bound and self.design.consensus in ("radius", "min-gain")):
-            warnings.warn(
-                "consensus_radius = exp(-rate*period) on every hop (the paper's choice) makes"
-                " the consensus eigenvalues defective along hop chains: the certified rate"
-                " will be slightly below the requested rate",
-                stacklevel=2,
-            )
+        if not isinstance(self.design, DesignSpec):
+            raise InvalidInputError("`design` must be a DesignSpec", "design")
+        self.design.check_period(self.network.period)
+        if self.simulation is not None and not isinstance(self.simulation, SimulationSpec):
+            raise InvalidInputError(
+                f"`simulation` must be a SimulationSpec or None; got"
+                f" {type(self.simulation).__name__}", "simulation")
 
     @property
     def n(self) -> int:

@@ -24,19 +24,27 @@ from __future__ import annotations
 import os
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import fields
 from importlib import resources
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from . import _scenario_schema as schema
 from ._overrides import apply_overrides
-from ._validation import as_matrix, as_positive, as_vector
 from .exceptions import InvalidInputError
-from .model import Agent, DesignSpec, Network, Plant, Scenario
+from .model import (
+    Agent,
+    DesignSpec,
+    DisturbanceSpec,
+    Dropout,
+    Network,
+    Plant,
+    Scenario,
+    SimulationSpec,
+    TimingSpec,
+)
 
 __all__ = [
     "DisturbanceSpec",
@@ -52,254 +60,6 @@ __all__ = [
     "parse_scenario",
     "scenario_to_dict",
 ]
-
-DISTURBANCE_KINDS = ("ball", "box", "gaussian")
-
-
-@dataclass(frozen=True)
-class DisturbanceSpec:
-    """Bounds on ``sup_t |.|`` of the disturbances, and how they are drawn.
-
-    Parameters
-    ----------
-    process : float
-        Bound on the process disturbance ``d_0`` (>= 0).
-    measurement : float
-        Bound on each measurement noise ``d_i`` (>= 0).
-    communication : float
-        Bound on each communication disturbance ``w_ij`` (>= 0).
-    kind : {"ball", "box", "gaussian"}
-        Distribution of the random selections within the bounds.
-    """
-
-    process: float = 0.0
-    measurement: float = 0.0
-    communication: float = 0.0
-    kind: str = "ball"
-
-    def __post_init__(self) -> None:
-        for name in ("process", "measurement", "communication"):
-            value = as_positive(getattr(self, name), f"simulation.disturbances.{name}",
-                                allow_zero=True)
-            object.__setattr__(self, name, value)
-        if self.kind not in DISTURBANCE_KINDS:
-            raise InvalidInputError(
-                f"`simulation.disturbances.kind` = {self.kind!r} is unknown; use one of"
-                f" {', '.join(repr(k) for k in DISTURBANCE_KINDS)}",
-                "simulation.disturbances.kind",
-            )
-
-
-@dataclass(frozen=True)
-class TimingSpec:
-    """Non-ideal communication: timer jitter, delay and packet loss.
-
-    Parameters
-    ----------
-    jitter : float
-        Half-width ``epsilon_tau`` of the window ``[T - eps, T + eps]`` in which
-        each agent's timer fires; ``0 <= jitter < period / 2``.
-    delay : float
-        Fixed transmission delay in seconds; ``0 <= delay < period``.
-    loss : float
-        Probability that a message is lost; ``0 <= loss < 1``.
-    """
-
-    jitter: float = 0.0
-    delay: float = 0.0
-    loss: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name in ("jitter", "delay", "loss"):
-            value = as_positive(getattr(self, name), f"simulation.timing.{name}", allow_zero=True)
-            object.__setattr__(self, name, value)
-        if self.loss >= 1:
-            raise InvalidInputError(
-                f"`simulation.timing.loss` = {self.loss} must lie in [0, 1) (a probability;"
-                " 1 would mean no message ever arrives)",
-                "simulation.timing.loss",
-            )
-
-    def check(self, period: float) -> None:
-        """Check the bounds that depend on the exchange period ``T``."""
-        if self.jitter >= period / 2:
-            raise InvalidInputError(
-                f"`simulation.timing.jitter` = {self.jitter} must be < period/2 ="
-                f" {period / 2:g} so that consecutive exchanges cannot overlap",
-                "simulation.timing.jitter",
-            )
-        if self.delay >= period:
-            raise InvalidInputError(
-                f"`simulation.timing.delay` = {self.delay} must be < period = {period:g}"
-                " (a message must arrive before the next one is sent)",
-                "simulation.timing.delay",
-            )
-
-
-@dataclass(frozen=True)
-class Dropout:
-    """Agent ``agent`` sends nothing over the time interval ``[start, stop)``."""
-
-    agent: str
-    start: float
-    stop: float
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.agent, str) or not self.agent:
-            raise InvalidInputError(
-                f"`simulation.dropout.agent` must be an agent name; got {self.agent!r}",
-                "simulation.dropout.agent",
-            )
-        start = as_positive(self.start, "simulation.dropout.start", allow_zero=True)
-        stop = as_positive(self.stop, "simulation.dropout.stop", allow_zero=True)
-        if stop <= start:
-            raise InvalidInputError(
-                f"`simulation.dropout.stop` = {stop} must be > start = {start}",
-                "simulation.dropout.stop",
-            )
-        object.__setattr__(self, "start", start)
-        object.__setattr__(self, "stop", stop)
-
-
-@dataclass(frozen=True, eq=False)
-class SimulationSpec:
-    """What to simulate: horizon, initial conditions, disturbances, timing.
-
-    Parameters
-    ----------
-    duration : float
-        Simulated time in seconds (> 0).
-    x0 : array_like, shape (n,)
-        Initial plant state.
-    xhat0 : array_like, shape (p, n), optional
-        Initial estimates, one row per agent; ``None`` means zeros (filled in
-        by :meth:`resolved`).
-    hold_step : float, optional
-        Zero-order-hold step ``h`` of the disturbances; ``period / h`` must be
-        an integer. ``None`` means ``period / 100`` (filled in by :meth:`resolved`).
-    seed : int
-        Seed of :func:`numpy.random.default_rng` (>= 0).
-    timer0 : float
-        Initial timer value in ``[0, period)``.
-    disturbances : DisturbanceSpec
-    timing : TimingSpec
-    dropout : sequence of Dropout
-
-    Examples
-    --------
-    >>> spec = SimulationSpec(10.0, [1.0, 0.0]).resolved(period=0.1, n=2, names=("a", "b"))
-    >>> spec.hold_step, spec.xhat0.shape
-    (0.001, (2, 2))
-    """
-
-    duration: float
-    x0: NDArray[np.float64]
-    xhat0: NDArray[np.float64] | None = None
-    hold_step: float | None = None
-    seed: int = 0
-    timer0: float = 0.0
-    disturbances: DisturbanceSpec = field(default_factory=DisturbanceSpec)
-    timing: TimingSpec = field(default_factory=TimingSpec)
-    dropout: tuple[Dropout, ...] = ()
-
-    def __post_init__(self) -> None:
-        set_ = object.__setattr__
-        set_(self, "duration", as_positive(self.duration, "simulation.duration"))
-        set_(self, "x0", as_vector(self.x0, "simulation.x0"))
-        if self.xhat0 is not None:
-            set_(self, "xhat0", as_matrix(self.xhat0, "simulation.xhat0"))
-        if self.hold_step is not None:
-            set_(self, "hold_step", as_positive(self.hold_step, "simulation.hold_step"))
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) \
-                or self.seed < 0:
-            raise InvalidInputError(
-                f"`simulation.seed` must be an integer >= 0; got {self.seed!r}", "simulation.seed"
-            )
-        set_(self, "seed", int(self.seed))
-        set_(self, "timer0", as_positive(self.timer0, "simulation.timer0", allow_zero=True))
-        for name, cls in (("disturbances", DisturbanceSpec), ("timing", TimingSpec)):
-            if not isinstance(getattr(self, name), cls):
-                raise InvalidInputError(f"`simulation.{name}` must be a {cls.__name__}",
-                                        f"simulation.{name}")
-        dropout = tuple(self.dropout)
-        for k, d in enumerate(dropout):
-            if not isinstance(d, Dropout):
-                raise InvalidInputError(f"`simulation.dropout[{k}]` must be a Dropout",
-                                        f"simulation.dropout[{k}]")
-        set_(self, "dropout", dropout)
-
-    def resolved(self, *, period: float, n: int, names: Sequence[str]) -> SimulationSpec:
-        """Return a copy with defaults filled in and checked against the scenario.
-
-        Parameters
-        ----------
-        period : float
-            Exchange period ``T`` of the network.
-        n : int
-            Number of plant states.
-        names : sequence of str
-            Agent names, in order (``p = len(names)``).
-
-        Raises
-        ------
-        InvalidInputError
-            ``x0`` or ``xhat0`` of the wrong shape, ``hold_step`` not dividing
-            the period, ``timer0``, jitter or delay too large for the period, a
-            dropout naming an unknown agent.
-        """
-        p = len(names)
-        if self.x0.shape != (n,):
-            raise InvalidInputError(
-                f"`simulation.x0` has length {self.x0.size}; expected n = {n}"
-                " (one entry per plant state)",
-                "simulation.x0",
-            )
-        xhat0 = np.zeros((p, n)) if self.xhat0 is None else self.xhat0
-        if xhat0.shape != (p, n):
-            raise InvalidInputError(
-                f"`simulation.xhat0` has shape {xhat0.shape[0]}x{xhat0.shape[1]}; expected"
-                f" {p}x{n} (one row of n = {n} entries per agent, in the order of [[agents]])",
-                "simulation.xhat0",
-            )
-        h = period / 100 if self.hold_step is None else self.hold_step
-        steps = period / h
-        if round(steps) < 1 or abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-            raise InvalidInputError(
-                f"`simulation.hold_step` = {h} does not divide the period {period:g}"
-                f" (period/hold_step = {steps:.6g}); choose period/N for an integer N,"
-                f" e.g. {period / max(1, round(steps)):g}",
-                "simulation.hold_step",
-            )
-        if self.timer0 >= period:
-            raise InvalidInputError(
-                f"`simulation.timer0` = {self.timer0} must lie in [0, period) = [0, {period:g})",
-                "simulation.timer0",
-            )
-        self.timing.check(period)
-        for k, d in enumerate(self.dropout):
-            if d.agent not in names:
-                raise InvalidInputError(
-                    f"`simulation.dropout[{k}].agent` = {d.agent!r} is not an agent; known"
-                    f" agents: {', '.join(repr(a) for a in names)}",
-                    f"simulation.dropout[{k}].agent",
-                )
-        return SimulationSpec(self.duration, self.x0, xhat0, h, self.seed, self.timer0,
-                              self.disturbances, self.timing, self.dropout)
-
-    def __eq__(self, other: object) -> bool:
-        if not isinstance(other, SimulationSpec):
-            return NotImplemented
-        for f in fields(self):
-            a, b = getattr(self, f.name), getattr(other, f.name)
-            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-                if a is None or b is None or not np.array_equal(a, b):
-                    return False
-            elif a != b:
-                return False
-        return True
-
-    __hash__ = None  # type: ignore[assignment]  # holds arrays
-
 
 # ---------------------------------------------------------------------------
 # Reading

@@ -287,30 +287,23 @@ class MethodRun:
 
 
 def with_period(scenario: Scenario, period: float) -> Scenario:
-    """The scenario at another exchange period, design defaults re-derived for it.
+    """The scenario at another exchange period (design defaults follow it at design time).
 
-    The consensus radius is re-derived from its default rule (or kept when it
-    was given explicitly and still fits the new period).
+    An explicit consensus radius is kept when it still fits the new period,
+    else left to its default rule.
 
     Examples
     --------
-    >>> import warnings
+    >>> from multihop.gains import resolve_targets
     >>> from multihop.scenario import example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     sc = with_period(example_scenario("paper", ["design.consensus=paper"]), 3.0)
-    >>> sc.network.period, round(sc.design.consensus_radius, 6)
+    >>> sc = with_period(example_scenario("paper", ["design.consensus=paper"]), 3.0)
+    >>> sc.network.period, round(resolve_targets(sc.design, 3.0).consensus_radius, 6)
     (3.0, 0.049787)
     """
     d = scenario.design
-    T0 = scenario.network.period
-    default = math.exp(-(1.0 if d.consensus == "paper" else 2.0) * d.rate * T0)
-    radius = None if d.consensus_radius is None or math.isclose(d.consensus_radius, default) \
-        else d.consensus_radius
-    if radius is not None and radius > math.exp(-d.rate * period):
-        radius = None
-    return scenario.replace(network=Network(scenario.network.edges, float(period)),
-                            design=DesignSpec(d.rate, d.local_abscissa, radius, d.consensus))
+    if d.consensus_radius is not None and d.consensus_radius > math.exp(-d.rate * period):
+        d = DesignSpec(d.rate, d.local_abscissa, None, d.consensus)
+    return scenario.replace(network=Network(scenario.network.edges, float(period)), design=d)
 
 
 def _check_supported(settings: RunSettings) -> None:

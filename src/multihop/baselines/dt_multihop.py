@@ -64,7 +64,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ..decomposition import _iterate_hops  # the same hop iteration, on (C_i, e^{AT})
-from ..gains import consensus_target
+from ..gains import consensus_target, resolve_targets
 from ..model import Plant
 from ..subspaces import DEFAULT_RTOL, complement, observable_subspace
 from ._common import MethodRun, Problem, Realisation, Traffic, march, spectral_radius
@@ -152,7 +152,7 @@ def design_dt(pb: Problem, *, rtol: float = DEFAULT_RTOL) -> DTMultiHop:
     """
     sc = pb.scenario
     A, T, n, p = sc.plant.A, pb.period, sc.n, sc.p
-    spec = sc.design.resolved(T)
+    spec = resolve_targets(sc.design, T)
     alpha = spec.rate
     Ad = sla.expm(A * T)
     bound = math.exp(-alpha * T)

@@ -33,7 +33,13 @@ from numpy.typing import NDArray
 
 from ..decomposition import AgentDecomposition, Decomposition
 from ..exceptions import InvalidInputError
-from ..gains import ConsensusGain, ObserverDesign, assemble_design
+from ..gains import (
+    ConsensusGain,
+    DesignTargets,
+    ObserverDesign,
+    assemble_design,
+    resolve_targets,
+)
 from ..model import Scenario
 from .files import atomic_write
 
@@ -54,8 +60,14 @@ def _digest(*arrays: Any) -> str:
     return h.hexdigest()[:16]
 
 
-def design_fingerprint(scenario: Scenario) -> dict[str, Any]:
+def design_fingerprint(scenario: Scenario, targets: DesignTargets | None = None
+                       ) -> dict[str, Any]:
     """What a design is computed for: plant, sensors, edges, period and targets.
+
+    The targets are the scenario's request resolved against its period
+    (:func:`~multihop.gains.resolve_targets`), so that a default radius and
+    the same radius written out give the same fingerprint; ``targets``
+    replaces them (a design's own :attr:`~multihop.gains.ObserverDesign.targets`).
 
     Examples
     --------
@@ -65,7 +77,7 @@ def design_fingerprint(scenario: Scenario) -> dict[str, Any]:
     >>> sorted(a), fingerprint_mismatch(b, a)
     (['edges', 'period', 'plant', 'sensors', 'targets'], 'the plant A differs')
     """
-    d = scenario.design
+    d = resolve_targets(scenario.design, scenario.network.period) if targets is None else targets
     edges = "\n".join(f"{s}->{r}" for s, r in scenario.network.edges)
     return {
         "plant": _digest(scenario.plant.A),
@@ -121,7 +133,7 @@ def design_to_dict(design: ObserverDesign) -> dict[str, Any]:
         })
     return {"format": DESIGN_FORMAT, "scenario": sc.name, "n": sc.n,
             "period": sc.network.period, "rate": design.rate,
-            "fingerprint": design_fingerprint(sc), "agents": agents}
+            "fingerprint": design_fingerprint(sc, design.targets), "agents": agents}
 
 
 def save_design(design: ObserverDesign, path: str | os.PathLike[str], *,

@@ -1,13 +1,13 @@
 """Simulation settings: the scenario's ``[simulation]`` section with keyword overrides.
 
 Every override is validated by the same dataclasses as the scenario file
-(:class:`~multihop.scenario.SimulationSpec` and friends), so a bad value gets
-the same message, naming the field (``simulation.timing.jitter`` ...).
+(:class:`~multihop.model.SimulationSpec` and friends, re-exported here), so a
+bad value gets the same message, naming the field (``simulation.timing.jitter``
+...). This module imports the data model only, never the file layer.
 """
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import numbers
 from collections.abc import Callable, Mapping
@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import InvalidInputError
-from ..model import Scenario
-from ..scenario import DisturbanceSpec, Dropout, SimulationSpec
+from ..model import DisturbanceSpec, Dropout, Scenario, SimulationSpec, TimingSpec
 from .disturbances import NOISE_KINDS, NoiseModel, noise
 
-__all__ = ["OVERRIDES", "RunSettings", "resolve_settings"]
+__all__ = ["OVERRIDES", "DisturbanceSpec", "Dropout", "RunSettings", "SimulationSpec", "TimingSpec",
+           "resolve_settings"]
 
 _SPEC = ("duration", "x0", "xhat0", "hold_step", "seed", "timer0", "dropout")
 _DIST = ("process", "measurement", "communication")
@@ -101,11 +101,8 @@ def resolve_settings(scenario: Scenario, overrides: Mapping[str, Any]) -> RunSet
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     sc = example_scenario("paper")
+    >>> sc = example_scenario("paper")
     >>> resolve_settings(sc, {"jitter": 0.01}).spec.timing.jitter
     0.01
     >>> resolve_settings(sc, {"jitter": 0.2})  # doctest: +ELLIPSIS
@@ -158,8 +155,6 @@ def resolve_settings(scenario: Scenario, overrides: Mapping[str, Any]) -> RunSet
         elif isinstance(sources[name], NoiseModel) and sources[name].kind != kind:
             notes.append(f"{name} disturbance: {sources[name].kind} noise (not {kind!r})")
     assert kind in NOISE_KINDS
-    sim_scenario = copy.copy(scenario)
-    object.__setattr__(sim_scenario, "simulation", spec)  # already validated: no re-check
-    return RunSettings(sim_scenario, spec, sources["process"], sources["measurement"],
-                       sources["communication"], tuple(notes))
+    return RunSettings(scenario.replace(simulation=spec), spec, sources["process"],
+                       sources["measurement"], sources["communication"], tuple(notes))
 
