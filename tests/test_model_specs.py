@@ -157,8 +157,8 @@ def test_fingerprint_hashes_resolved_targets(tmp_path) -> None:
     path = save_design(design(sc), tmp_path / "d.json")
     assert load_design(path, written).targets == design(sc).targets
     other = sc.replace(network=Network(sc.network.edges, 0.05))
-    with pytest.raises(InvalidInputError, match="the period differs.*design.consensus_radius"
-                                                " differs"):
+    with pytest.raises(InvalidInputError, match=r"the period differs.*design\.consensus_radius"
+                                                r" differs"):
         load_design(path, other)
     # a design aimed at another family says so in its file
     dead = design_to_dict(design(sc, consensus="deadbeat"))
@@ -167,5 +167,5 @@ def test_fingerprint_hashes_resolved_targets(tmp_path) -> None:
 
 def test_dataclasses_replace_revalidates() -> None:
     sc = example_scenario("paper")
-    with pytest.raises(InvalidInputError, match="`network.period` must be > 0"):
-        dataclasses.replace(sc, network=Network(sc.network.edges, -1.0))
+    with pytest.raises(InvalidInputError, match=r"`network\.edges\[4\]` names unknown sender"):
+        dataclasses.replace(sc, network=Network((*sc.network.edges, ("9", "1")), 0.1))
