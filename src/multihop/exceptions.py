@@ -28,12 +28,24 @@ class InvalidInputError(MultihopError, ValueError):
     """Input with the wrong shape, type or value.
 
     ``field`` is the dotted path of the offending input (e.g. ``agents[2].C``)
-    when it is known, else ``None``.
+    when it is known, else ``None``. ``detail`` is what the message says about
+    that field (the message is ```field` detail``), so that a file reader can
+    name the field by its own path (:mod:`multihop.io.scenario_errors`).
+
+    Examples
+    --------
+    >>> e = InvalidInputError("`network.period` must be > 0; got -1.0", "network.period")
+    >>> e.detail
+    'must be > 0; got -1.0'
     """
 
-    def __init__(self, message: str, field: str | None = None) -> None:
+    def __init__(self, message: str, field: str | None = None, *,
+                 detail: str | None = None) -> None:
         super().__init__(message)
         self.field = field
+        if detail is None and field and message.startswith(f"`{field}` "):
+            detail = message[len(field) + 3:]
+        self.detail = detail
 
 
 class NotDetectableError(MultihopError, ValueError):

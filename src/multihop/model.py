@@ -390,11 +390,10 @@ class Scenario:
                 ag = Agent(ag.name, np.zeros((0, n)))  # `C = []`: no sensor
                 agents = (*agents[:k], ag, *agents[k + 1 :])
             elif ag.C.shape[1] != n:
-                raise InvalidInputError(
-                    f"`agents[{k}].C` of agent {ag.name!r} has {ag.C.shape[1]} columns;"
-                    f" the plant has n = {n} states",
-                    f"agents[{k}].C",
-                )
+                detail = (f"has {ag.C.shape[1]} columns; expected {n}, one per plant state"
+                          f" (n = {n})")
+                raise InvalidInputError(f'`agents[{k}] (agent "{ag.name}").C` {detail}',
+                                        f"agents[{k}].C", detail=detail)
         nbrs: list[list[int]] = [[] for _ in agents]
         for k, (s, r) in enumerate(self.network.edges):
             for who, role in ((s, "sender"), (r, "receiver")):

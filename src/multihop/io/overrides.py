@@ -1,6 +1,6 @@
 """``--set dotted.path=value`` overrides of a parsed scenario file.
 
-Paths are checked against the scenario schema (:mod:`multihop._scenario_schema`)
+Paths are checked against the scenario schema (:mod:`multihop.io.scenario_schema`)
 before anything is changed, so a misspelt key fails with the keys allowed at
 that level instead of being silently added. The edited data is then validated
 exactly like a file.
@@ -14,8 +14,9 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from . import _scenario_schema as schema
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
+from . import scenario_schema as schema
+from .scenario_errors import format_loc
 
 __all__ = ["apply_overrides"]
 
@@ -48,7 +49,7 @@ def _check_path(tokens: list[str | int], assignment: str) -> Any:
     for depth, key in enumerate(tokens):
         child = schema.schema_child(tp, key)
         if child is None:
-            here, there = schema.format_loc(tokens[:depth]), schema.format_loc(tokens[: depth + 1])
+            here, there = format_loc(tokens[:depth]), format_loc(tokens[: depth + 1])
             keys = schema.allowed_keys(tp)
             where = f"`{here}`" if here else "the top level of the file"
             if keys and isinstance(key, str):
@@ -77,7 +78,7 @@ def _assign(data: dict[str, Any], tokens: list[str | int], value: Any, assignmen
     """Set ``value`` at ``tokens`` in ``data``, creating absent tables (not list entries)."""
     node: Any = data
     for depth, key in enumerate(tokens):
-        parent, here = schema.format_loc(tokens[:depth]), schema.format_loc(tokens[: depth + 1])
+        parent, here = format_loc(tokens[:depth]), format_loc(tokens[: depth + 1])
         if isinstance(key, str) and not isinstance(node, dict):
             raise _override_error(assignment, f"`{parent}` in the file is not a table", here)
         if isinstance(key, int):

@@ -1,72 +1,162 @@
-"""Pydantic schema of the scenario TOML file, and readable messages for its errors.
+"""Pydantic schema of the scenario TOML file: it validates the format once and builds the model.
 
-This module checks the *structure* of a scenario file: known keys, required
-keys, value types and finiteness. Checks that need the meaning of the values
-(shapes against ``n``, bounds that depend on the period ...) belong to
-:mod:`multihop.model` and :mod:`multihop.scenario`.
+Each table of the file has a model here; validating one returns the
+:mod:`multihop.model` dataclass it describes (``[plant]`` gives a
+:class:`~multihop.model.Plant`, each ``[[agents]]`` an
+:class:`~multihop.model.Agent`, the whole file a
+:class:`~multihop.model.Scenario`). Checks of the *format* (known keys,
+required keys, types, finite numbers, rectangular matrices) are pydantic's;
+checks of the *meaning* (shapes against ``n``, bounds that depend on the
+period, agent names) are the dataclasses' own, run inside the validator of
+the table they belong to, so every error carries pydantic's ``loc``
+(:mod:`multihop.io.scenario_errors` turns it into a message).
 
 The models are strict: a string is never read as a number, a float never as an
 integer and a boolean never as either; integers are accepted where a float is
-expected. TOML's ``nan`` and ``inf`` literals are rejected.
+expected. TOML's ``nan`` and ``inf`` literals are rejected. Matrices and
+vectors may also be given as numpy arrays (when a parsed dict is validated).
 """
 
 from __future__ import annotations
 
-import re
 import types
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from typing import Any, Literal, Union, get_args, get_origin
+from collections.abc import Sequence
+from typing import Annotated, Any, Literal, Union, cast, get_args, get_origin
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidatorFunctionWrapHandler,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
 
-from ._validation import as_matrix
-from .exceptions import InvalidInputError
+from ..model import (
+    Agent,
+    DesignSpec,
+    DisturbanceSpec,
+    Dropout,
+    Network,
+    Plant,
+    Scenario,
+    SimulationSpec,
+    TimingSpec,
+)
 
 __all__ = [
+    "Matrix",
     "ScenarioModel",
+    "Vector",
     "allowed_keys",
     "describe_type",
-    "format_loc",
-    "indexed",
     "is_string_leaf",
-    "prefixed",
-    "rect_matrix",
     "schema_at",
     "schema_child",
-    "validation_error",
+    "validate_scenario",
 ]
 
 Loc = Sequence[str | int]
 
 
+# ---------------------------------------------------------------------------
+# numpy-aware types
+# ---------------------------------------------------------------------------
+
+
+def _from_numpy(value: Any) -> Any:
+    """numpy arrays (and scalars) to plain lists, so the strict list schema reads them."""
+    return value.tolist() if isinstance(value, np.ndarray | np.generic) else value
+
+
+def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a = np.ascontiguousarray(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _matrix(rows: list[list[float]]) -> NDArray[np.float64]:
+    for i, row in enumerate(rows[1:], start=1):
+        if len(row) != len(rows[0]):
+            raise PydanticCustomError(
+                "ragged",
+                "is ragged: row {row} has {got} entries but row 0 has {want}; every row must"
+                " have the same number of entries",
+                {"row": i, "got": len(row), "want": len(rows[0])},
+            )
+    return _readonly(np.array(rows, dtype=float).reshape(len(rows), -1 if rows else 0))
+
+
+#: a matrix given as a list of rows of numbers (``[]``: no rows), read as a read-only array
+Matrix = Annotated[list[list[float]], BeforeValidator(_from_numpy), AfterValidator(_matrix)]
+#: a flat list of numbers, read as a read-only array
+Vector = Annotated[list[float], BeforeValidator(_from_numpy),
+                   AfterValidator(lambda v: _readonly(np.array(v, dtype=float)))]
+
+
+# ---------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False,
+                              arbitrary_types_allowed=True)
 
 
-class PlantModel(_Strict):
+class _Builds(_Strict):
+    """A table whose validation returns the model object it describes (:meth:`build`).
+
+    Errors raised by the object's constructor are reported by pydantic at the
+    table's ``loc``, the constructor's own ``field`` naming the key inside.
+    """
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _build(cls, data: Any, handler: ValidatorFunctionWrapHandler) -> Any:
+        return handler(data).build()
+
+    def build(self) -> Any:  # pragma: no cover - every table defines it
+        raise NotImplementedError
+
+
+class PlantModel(_Builds):
     """``[plant]``."""
 
-    A: list[list[float]]
+    A: Matrix
+
+    def build(self) -> Plant:
+        """The :class:`~multihop.model.Plant`."""
+        return Plant(self.A)
 
 
-class AgentModel(_Strict):
+class AgentModel(_Builds):
     """One ``[[agents]]`` table."""
 
     name: str
-    C: list[list[float]]
+    C: Matrix
+
+    def build(self) -> Agent:
+        """The :class:`~multihop.model.Agent` (``C = []``: no sensor)."""
+        return Agent(self.name, self.C)
 
 
-class NetworkModel(_Strict):
+class NetworkModel(_Builds):
     """``[network]``."""
 
     period: float
     edges: list[list[str]]
 
+    def build(self) -> Network:
+        """The :class:`~multihop.model.Network`."""
+        return Network(tuple(tuple(e) for e in self.edges), self.period)  # type: ignore[misc]
 
-class DesignModel(_Strict):
+
+class DesignModel(_Builds):
     """``[design]``."""
 
     rate: float
@@ -74,8 +164,12 @@ class DesignModel(_Strict):
     consensus_radius: float | None = None
     consensus: str = "graded"
 
+    def build(self) -> DesignSpec:
+        """The :class:`~multihop.model.DesignSpec`, as written (defaults left unresolved)."""
+        return DesignSpec(self.rate, self.local_abscissa, self.consensus_radius, self.consensus)
 
-class DisturbancesModel(_Strict):
+
+class DisturbancesModel(_Builds):
     """``[simulation.disturbances]``."""
 
     process: float = 0.0
@@ -83,38 +177,56 @@ class DisturbancesModel(_Strict):
     communication: float = 0.0
     kind: Literal["ball", "box", "gaussian"] = "ball"
 
+    def build(self) -> DisturbanceSpec:
+        """The :class:`~multihop.model.DisturbanceSpec`."""
+        return DisturbanceSpec(self.process, self.measurement, self.communication, self.kind)
 
-class TimingModel(_Strict):
+
+class TimingModel(_Builds):
     """``[simulation.timing]``."""
 
     jitter: float = 0.0
     delay: float = 0.0
     loss: float = 0.0
 
+    def build(self) -> TimingSpec:
+        """The :class:`~multihop.model.TimingSpec`."""
+        return TimingSpec(self.jitter, self.delay, self.loss)
 
-class DropoutModel(_Strict):
+
+class DropoutModel(_Builds):
     """One ``[[simulation.dropout]]`` table."""
 
     agent: str
     start: float
     stop: float
 
+    def build(self) -> Dropout:
+        """The :class:`~multihop.model.Dropout`."""
+        return Dropout(self.agent, self.start, self.stop)
 
-class SimulationModel(_Strict):
+
+class SimulationModel(_Builds):
     """``[simulation]``."""
 
     duration: float
-    x0: list[float]
-    xhat0: list[list[float]] | None = None
+    x0: Vector
+    xhat0: Matrix | None = None
     hold_step: float | None = None
     seed: int = 0
     timer0: float = 0.0
-    disturbances: DisturbancesModel = DisturbancesModel()
-    timing: TimingModel = TimingModel()
+    disturbances: DisturbancesModel = Field(default_factory=DisturbanceSpec)  # type: ignore[arg-type]
+    timing: TimingModel = Field(default_factory=TimingSpec)  # type: ignore[arg-type]
     dropout: list[DropoutModel] = []
 
+    def build(self) -> SimulationSpec:
+        """The :class:`~multihop.model.SimulationSpec` (checked against the scenario later)."""
+        return SimulationSpec(self.duration, self.x0, self.xhat0, self.hold_step, self.seed,
+                              self.timer0, cast(DisturbanceSpec, self.disturbances),
+                              cast(TimingSpec, self.timing), tuple(self.dropout))  # type: ignore[arg-type]
 
-class ScenarioModel(_Strict):
+
+class ScenarioModel(_Builds):
     """The whole file."""
 
     name: str = "scenario"
@@ -125,17 +237,44 @@ class ScenarioModel(_Strict):
     simulation: SimulationModel | None = None
     runtime: dict[str, Any] | None = None   # [runtime]: read by multihop.runtime.config
 
+    def build(self) -> Scenario:
+        """The :class:`~multihop.model.Scenario`, its simulation resolved against it."""
+        plant, network = cast(Plant, self.plant), cast(Network, self.network)
+        agents = tuple(cast(list[Agent], self.agents))
+        sc = Scenario(plant, agents, network, cast(DesignSpec, self.design), name=self.name)
+        sim = cast(SimulationSpec | None, self.simulation)
+        if sim is None:
+            return sc
+        return sc.replace(simulation=sim.resolved(period=network.period, n=sc.n,
+                                                  names=sc.names))
+
+
+def validate_scenario(data: Any) -> Scenario:
+    """Validate parsed TOML data and build the :class:`~multihop.model.Scenario`.
+
+    Raises
+    ------
+    pydantic.ValidationError
+        Every problem found, each with its ``loc``; the meaning checks of a
+        table (``value_error``) carry the model's :class:`InvalidInputError`
+        in ``ctx["error"]``.
+    """
+    return cast(Scenario, ScenarioModel.model_validate(data))
+
 
 # ---------------------------------------------------------------------------
-# Walking the schema (used for error messages and for ``--set`` paths)
+# Walking the schema (used for error messages and for overrides)
 # ---------------------------------------------------------------------------
 
 
 def _strip_optional(tp: Any) -> Any:
+    """``X | None`` and ``Annotated[X, ...]`` -> ``X``."""
+    if get_origin(tp) is Annotated:
+        tp = get_args(tp)[0]
     if get_origin(tp) in (Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
         if len(args) == 1:
-            return args[0]
+            return _strip_optional(args[0])
     return tp
 
 
@@ -221,170 +360,3 @@ def is_string_leaf(tp: Any) -> bool:
     """Whether values at this schema type are strings (``str`` or a string literal)."""
     tp = _strip_optional(tp)
     return tp is str or get_origin(tp) is Literal
-
-
-def format_loc(loc: Loc) -> str:
-    """Dotted path of a location: ``("agents", 2, "C")`` -> ``"agents[2].C"``.
-
-    Examples
-    --------
-    >>> format_loc(("network", "edges", 1, 0))
-    'network.edges[1][0]'
-    """
-    out = ""
-    for key in loc:
-        if isinstance(key, int):
-            out += f"[{key}]"
-        else:
-            out += f".{key}" if out else str(key)
-    return out
-
-
-def _where(loc: Loc) -> str:
-    """Name of the table holding a key, for messages (``"the top level"`` at the root)."""
-    return f"`{format_loc(loc)}`" if loc else "the top level of the file"
-
-
-def _short(value: Any, limit: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _quoted_number(value: Any) -> bool:
-    try:
-        float(value)
-    except (TypeError, ValueError):
-        return False
-    return isinstance(value, str)
-
-
-_TOML_NAMES = {
-    bool: "a boolean", int: "an integer", float: "a number", str: "a string",
-    list: "a list", dict: "a table",
-}
-
-
-def _error_text(err: Any) -> tuple[str, str]:
-    """Message (without source prefix) and dotted path for one pydantic error."""
-    loc = tuple(err["loc"])
-    path = format_loc(loc)
-    kind = err["type"]
-    value = err.get("input")
-    if kind == "extra_forbidden":
-        keys = allowed_keys(schema_at(loc[:-1]))
-        return (
-            f"unknown key `{path}`; allowed keys at {_where(loc[:-1])}: {', '.join(keys)}."
-            " Remove it or fix its spelling",
-            path,
-        )
-    tp = schema_at(loc)
-    expected = describe_type(tp)
-    if kind == "missing":
-        if _is_model(tp):
-            fix = f"add a [{path}] table"
-        elif get_origin(tp) is list and _is_model(_strip_optional(get_args(tp)[0])):
-            fix = f"add one [[{path}]] table per entry"
-        else:
-            fix = f"add `{loc[-1]} = ...` ({expected}) to {_where(loc[:-1])}"
-        return f"`{path}` is required but missing: {fix}", path
-    if kind == "finite_number":
-        return (
-            f"`{path}` = {value} is not finite; write a finite number"
-            " (TOML's nan and inf are not accepted)",
-            path,
-        )
-    got = _TOML_NAMES.get(type(value), type(value).__name__)
-    if kind == "literal_error":
-        return f"`{path}` = {_short(value)} is not allowed; expected {expected}", path
-    hint = " (remove the quotes)" if _quoted_number(value) and "number" in expected else ""
-    return f"`{path}` must be {expected}; got {got} {_short(value)}{hint}", path
-
-
-def validation_error(err: ValidationError, source: str) -> InvalidInputError:
-    """Turn a pydantic :class:`~pydantic.ValidationError` into one readable error.
-
-    The first problem is reported (with the number of further problems); its
-    ``loc`` becomes the dotted ``field`` of the :class:`InvalidInputError`.
-
-    Examples
-    --------
-    >>> try:
-    ...     ScenarioModel.model_validate({"plant": {"A": [[0]], "B": 1}})
-    ... except ValidationError as e:
-    ...     print(validation_error(e, "f.toml").field)
-    plant.B
-    """
-    # An unknown key is often a misspelt required one: report it first.
-    errors = sorted(err.errors(), key=lambda e: e["type"] != "extra_forbidden")
-    message, path = _error_text(errors[0])
-    more = len(errors) - 1
-    tail = f" (and {more} more problem{'s' if more > 1 else ''})" if more else ""
-    return InvalidInputError(f"{source}: {message}{tail}", field=path)
-
-
-# ---------------------------------------------------------------------------
-# Errors of the later stages
-# ---------------------------------------------------------------------------
-
-
-def name_agents(err: InvalidInputError, data: Any) -> InvalidInputError:
-    """Same error with each ``agents[k]`` of the message followed by the agent's name.
-
-    ``agents[2].C`` becomes ``agents[2] (agent "3").C`` when the third agent is
-    called "3"; ``field`` keeps the plain path.
-
-    Examples
-    --------
-    >>> e = name_agents(InvalidInputError("`agents[1].C` is bad", "agents[1].C"),
-    ...                 {"agents": [{"name": "a"}, {"name": "b"}]})
-    >>> str(e), e.field
-    ('`agents[1] (agent "b").C` is bad', 'agents[1].C')
-    """
-    agents = data.get("agents") if isinstance(data, dict) else None
-    if not isinstance(agents, list):
-        return err
-
-    def named(match: re.Match[str]) -> str:
-        k = int(match.group(1))
-        entry = agents[k] if k < len(agents) else None
-        name = entry.get("name") if isinstance(entry, dict) else None
-        return f'{match.group(0)} (agent "{name}")' if isinstance(name, str) else match.group(0)
-
-    message = re.sub(r"agents\[(\d+)\](?! \(agent)", named, str(err))
-    return InvalidInputError(message, err.field)
-
-
-def prefixed(err: InvalidInputError, source: str) -> InvalidInputError:
-    """Same error with the source in front (and the field named if the text does not)."""
-    message = str(err)
-    if err.field and err.field not in message:
-        message = f"`{err.field}`: {message}"
-    return InvalidInputError(f"{source}: {message}", err.field)
-
-
-@contextmanager
-def indexed(prefix: str, k: int, name: str | None = None) -> Iterator[None]:
-    """Rewrite ``prefix.x`` (and ``agent 'name'``) as ``prefix[k].x`` in errors raised inside."""
-    try:
-        yield
-    except InvalidInputError as err:
-        message, path = str(err), err.field or prefix
-        if name is not None:
-            message = message.replace(f"agent '{name}'.", f"{prefix}[{k}].")
-            path = path.replace(f"agent '{name}'.", f"{prefix}[{k}].")
-        message = message.replace(f"`{prefix}.", f"`{prefix}[{k}].")
-        if path == prefix or path.startswith(prefix + "."):
-            path = f"{prefix}[{k}]{path[len(prefix):]}"
-        raise InvalidInputError(message, path) from err
-
-
-def rect_matrix(rows: list[list[float]], path: str, **kw: Any) -> NDArray[np.float64]:
-    """``as_matrix`` with a clear message for ragged input."""
-    for i, row in enumerate(rows[1:], start=1):
-        if len(row) != len(rows[0]):
-            raise InvalidInputError(
-                f"`{path}` is ragged: row {i} has {len(row)} entries but row 0 has"
-                f" {len(rows[0])}; every row must have the same number of entries",
-                path,
-            )
-    return as_matrix(rows, path, **kw)

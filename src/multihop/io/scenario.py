@@ -1,0 +1,296 @@
+"""Scenario files: TOML -> validated :class:`~multihop.model.Scenario`, and back.
+
+A scenario file holds the plant, the agents, the network, the design request
+and, optionally, the simulation settings. Reading one goes through two
+stages, each with messages that start with the file name and name the field as
+a dotted path (``agents[2] (agent "3").C``, ``simulation.timing.jitter``):
+
+1. TOML syntax (:mod:`tomllib`, with line and column);
+2. one pydantic validation (:mod:`multihop.io.scenario_schema`) that checks
+   the format (known keys, required keys, types, finite numbers) and builds
+   the dataclasses of :mod:`multihop.model`, whose own checks (shapes against
+   ``n``, bounds that depend on the period, names of agents) run inside it;
+   :mod:`multihop.io.scenario_errors` words the first problem from its ``loc``.
+
+Overrides ``path=value`` (:func:`~multihop.io.overrides.apply_overrides`) edit
+the parsed TOML first, so they are validated exactly like the file.
+:func:`dumps_scenario` writes a scenario back (with :mod:`tomli_w`) as TOML that
+reads back to the same scenario; the design is written as the user gave it.
+
+See ``multihop/examples/paper.toml`` (:func:`example_text`) for a commented
+file.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+from importlib import resources
+from typing import Any
+
+import numpy as np
+from pydantic import ValidationError
+
+from ..exceptions import InvalidInputError
+from ..model import Scenario
+from .overrides import apply_overrides
+from .scenario_errors import scenario_error
+from .scenario_schema import validate_scenario
+
+__all__ = [
+    "dumps_scenario",
+    "example_scenario",
+    "example_text",
+    "list_examples",
+    "load_scenario",
+    "parse_scenario",
+    "scenario_to_dict",
+]
+
+
+def parse_scenario(
+    text_or_dict: str | Mapping[str, Any],
+    source: str = "<string>",
+    *,
+    overrides: Sequence[str] = (),
+) -> Scenario:
+    """Validate a scenario given as TOML text or as an already parsed dict.
+
+    Parameters
+    ----------
+    text_or_dict : str or mapping
+        TOML text, or the dict :func:`tomllib.loads` would return.
+    source : str
+        Name put at the start of every error message (usually the file name).
+    overrides : sequence of str
+        ``"dotted.path=value"`` assignments applied first
+        (:func:`~multihop.io.overrides.apply_overrides`).
+
+    Returns
+    -------
+    Scenario
+        With ``simulation`` a resolved :class:`~multihop.model.SimulationSpec`, or
+        ``None``; the design as written.
+
+    Raises
+    ------
+    InvalidInputError
+        Invalid TOML, unknown or missing keys, wrong types, or inconsistent
+        values; ``.field`` is the dotted path of the offending entry.
+
+    Examples
+    --------
+    >>> text = '''
+    ... [plant]
+    ... A = [[0.0, 1.0], [-1.0, 0.0]]
+    ... [[agents]]
+    ... name = "a"
+    ... C = [[1, 0]]
+    ... [[agents]]
+    ... name = "b"
+    ... C = []
+    ... [network]
+    ... period = 0.1
+    ... edges = [["a", "b"]]
+    ... [design]
+    ... rate = 1.0
+    ... '''
+    >>> s = parse_scenario(text)
+    >>> s.names, s.agents[1].C.shape, s.design.local_abscissa  # as written: a default
+    (('a', 'b'), (0, 2), None)
+    >>> parse_scenario(text.replace("period = 0.1", "period = -1"), "f.toml")
+    Traceback (most recent call last):
+    ...
+    multihop.exceptions.InvalidInputError: f.toml: `network.period` must be > 0; got -1.0
+    """
+    if isinstance(text_or_dict, str):
+        try:
+            data: Any = tomllib.loads(text_or_dict)
+        except tomllib.TOMLDecodeError as err:
+            raise InvalidInputError(
+                f"{source}: invalid TOML: {err}; fix the syntax there", None
+            ) from err
+    elif isinstance(text_or_dict, Mapping):
+        data = text_or_dict
+    else:
+        raise InvalidInputError(
+            f"{source}: expected TOML text or a dict; got {type(text_or_dict).__name__}", None
+        )
+    try:
+        data = apply_overrides(data, overrides) if overrides else data
+    except InvalidInputError as err:
+        raise InvalidInputError(f"{source}: {err}", err.field) from err
+    try:
+        return validate_scenario(data)
+    except ValidationError as err:
+        exc = scenario_error(err, source, data)
+        raise exc from exc.__cause__
+
+
+def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Scenario:
+    """Read and validate a scenario TOML file.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The file; its name starts every error message.
+    overrides : sequence of str
+        ``"dotted.path=value"`` assignments
+        (:func:`~multihop.io.overrides.apply_overrides`), e.g.
+        ``["simulation.timing.jitter=0.01"]``.
+
+    Raises
+    ------
+    InvalidInputError
+        Missing or unreadable file, or any problem listed in :func:`parse_scenario`.
+    """
+    source = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read().decode("utf-8")
+    except FileNotFoundError as err:
+        raise InvalidInputError(
+            f"{source}: no such file; check the path, or start from the paper's example with"
+            " `multihop example paper > scenario.toml`",
+            None,
+        ) from err
+    except (OSError, UnicodeDecodeError) as err:
+        raise InvalidInputError(f"{source}: cannot read the file as UTF-8 text ({err})",
+                                None) from err
+    return parse_scenario(text, source, overrides=overrides)
+
+
+# ---------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """Plain-Python (TOML-ready) form of a scenario, as read by :func:`parse_scenario`.
+
+    The design appears as the user gave it (defaults left out, so they follow
+    a changed period); an all-zero ``xhat0`` and an empty dropout list are
+    left out (they are the defaults).
+
+    Examples
+    --------
+    >>> from multihop.model import Agent, DesignSpec, Network, Plant
+    >>> s = Scenario(Plant([[0.0]]), (Agent("a", [[1.0]]),), Network((), 0.1), DesignSpec(1.0))
+    >>> scenario_to_dict(s)["design"]
+    {'rate': 1.0, 'consensus': 'graded'}
+    """
+    d = scenario.design
+    out: dict[str, Any] = {
+        "name": scenario.name,
+        "plant": {"A": scenario.plant.A.tolist()},
+        "agents": [{"name": a.name, "C": a.C.tolist()} for a in scenario.agents],
+        "network": {"period": scenario.network.period,
+                    "edges": [list(e) for e in scenario.network.edges]},
+        "design": {k: v for k, v in (("rate", d.rate), ("local_abscissa", d.local_abscissa),
+                                     ("consensus_radius", d.consensus_radius),
+                                     ("consensus", d.consensus)) if v is not None},
+    }
+    sim = scenario.simulation
+    if sim is None:
+        return out
+    s: dict[str, Any] = {"duration": sim.duration, "x0": sim.x0.tolist()}
+    if sim.xhat0 is not None and np.any(sim.xhat0):
+        s["xhat0"] = sim.xhat0.tolist()
+    if sim.hold_step is not None:
+        s["hold_step"] = sim.hold_step
+    s["seed"] = sim.seed
+    s["timer0"] = sim.timer0
+    s["disturbances"] = {f.name: getattr(sim.disturbances, f.name)
+                         for f in fields(sim.disturbances)}
+    s["timing"] = {f.name: getattr(sim.timing, f.name) for f in fields(sim.timing)}
+    if sim.dropout:
+        s["dropout"] = [{"agent": x.agent, "start": x.start, "stop": x.stop} for x in sim.dropout]
+    out["simulation"] = s
+    return out
+
+
+def dumps_scenario(scenario: Scenario) -> str:
+    """TOML text of a scenario; :func:`parse_scenario` reads it back to the same scenario.
+
+    Examples
+    --------
+    >>> from multihop.model import Agent, DesignSpec, Network, Plant
+    >>> s = Scenario(Plant([[0.0]]), (Agent("a", [[1.0]]),), Network((), 0.1), DesignSpec(1.0))
+    >>> print(dumps_scenario(s).splitlines()[0])
+    name = "scenario"
+    >>> scenario_to_dict(parse_scenario(dumps_scenario(s))) == scenario_to_dict(s)
+    True
+    """
+    import tomli_w
+
+    return tomli_w.dumps(scenario_to_dict(scenario))
+
+
+# ---------------------------------------------------------------------------
+# Packaged examples
+# ---------------------------------------------------------------------------
+
+
+def _examples_dir() -> Any:
+    return resources.files("multihop").joinpath("examples")
+
+
+def list_examples() -> tuple[str, ...]:
+    """Names of the packaged example scenarios.
+
+    Examples
+    --------
+    >>> "paper" in list_examples()
+    True
+    """
+    return tuple(sorted(p.name[:-5] for p in _examples_dir().iterdir()
+                        if p.name.endswith(".toml")))
+
+
+def example_text(name: str = "paper") -> str:
+    """Commented TOML text of a packaged example (a starting point for new scenarios).
+
+    Raises
+    ------
+    InvalidInputError
+        If there is no example of that name.
+
+    Examples
+    --------
+    >>> "[network]" in example_text("paper")
+    True
+    """
+    names = list_examples()
+    if name not in names:
+        raise InvalidInputError(
+            f"unknown example {name!r}; available examples: {', '.join(names)}", "example"
+        )
+    return _examples_dir().joinpath(f"{name}.toml").read_text(encoding="utf-8")
+
+
+def example_scenario(name: str = "paper", overrides: Sequence[str] = ()) -> Scenario:
+    """A packaged example scenario, validated.
+
+    The packaged ``paper`` example uses the recommended default consensus
+    targets (``"graded"``); the paper's own setting is one override away,
+    ``overrides=["design.consensus=paper"]`` (what ``multihop reproduce paper``
+    uses, :data:`multihop.experiments.paper.PAPER_OVERRIDES`).
+
+    Parameters
+    ----------
+    name : str
+        A name of :func:`list_examples`.
+    overrides : sequence of str
+        ``"dotted.path=value"`` assignments
+        (:func:`~multihop.io.overrides.apply_overrides`).
+
+    Examples
+    --------
+    >>> s = example_scenario("paper")
+    >>> s.p, s.n, s.network.period, s.design.consensus
+    (4, 4, 0.1, 'graded')
+    """
+    return parse_scenario(example_text(name), source=f"examples/{name}.toml",
+                          overrides=overrides)
