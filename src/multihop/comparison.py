@@ -148,11 +148,8 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     ds = compare(example_scenario("paper"), "hybrid,kalman,kcf", runs=2, duration=2.0)
+    >>> ds = compare(example_scenario("paper"), "hybrid,kalman,kcf", runs=2, duration=2.0)
     >>> ds["rmse"].sel(estimator="kalman").item() < ds["rmse"].sel(estimator="hybrid").item()
     True
     >>> summary(ds)["methods"]["hybrid"]["messages_per_second"]    # |E| / T

@@ -252,11 +252,8 @@ def decompose(
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     dec = decompose(example_scenario("paper"))
+    >>> dec = decompose(example_scenario("paper"))
     >>> dec.hops
     (1, 2, 1, 2)
     >>> dec["2"].dims

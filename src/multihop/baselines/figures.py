@@ -37,12 +37,9 @@ def plot_envelopes(ds: Any, *, band: tuple[float, float] = (10.0, 90.0)) -> Any:
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
     >>> from multihop.comparison import compare
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     ds = compare(example_scenario("paper"), "hybrid,kalman", runs=2, duration=1.0)
+    >>> ds = compare(example_scenario("paper"), "hybrid,kalman", runs=2, duration=1.0)
     >>> len(plot_envelopes(ds).axes)
     2
     """

@@ -102,12 +102,9 @@ def block_data(ed: ErrorDynamics, delay: float = 0.0,
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop import design, example_scenario
     >>> from multihop.errordyn import error_dynamics
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     ed = error_dynamics(design(example_scenario("paper")))
+    >>> ed = error_dynamics(design(example_scenario("paper")))
     >>> [(b.key, b.dim, b.senders) for b in block_data(ed)][:5]
     [((0, 0), 2, ()), ((1, 0), 2, ()), ((2, 0), 2, ()), ((3, 0), 2, ()), ((0, 1), 2, (3,))]
     """

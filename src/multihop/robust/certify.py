@@ -85,11 +85,8 @@ def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop import design, example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     obs = design(example_scenario("paper"))
+    >>> obs = design(example_scenario("paper"))
     >>> robust_rate(obs, jitter=0.02) > 0.5
     True
     """
@@ -151,11 +148,8 @@ def certify_robust(
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop import design, example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     obs = design(example_scenario("paper"))
+    >>> obs = design(example_scenario("paper"))
     >>> c = certify_robust(obs, jitter=0.02)
     >>> c.kind, c.covers, c.rate > 0
     ('worst-case', {'jitter': 0.02}, True)

@@ -120,11 +120,8 @@ def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Marg
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop import design, example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     obs = design(example_scenario("paper"))
+    >>> obs = design(example_scenario("paper"))
     >>> m = margin(obs, "loss", evidence=False)
     >>> 0.2 < m.any_rate < 1
     True

@@ -210,11 +210,8 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop import design, example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     obs = design(example_scenario("paper"))
+    >>> obs = design(example_scenario("paper"))
     >>> res = search(obs, Imperfections(jitter=0.02), 0.5, periods=30, starts=1)
     >>> res.kappa >= 1.0, res.tried, res.decay > 0
     (True, 7, True)

@@ -72,10 +72,7 @@ def parse_fault(text: str, scenario: Scenario, duration: float) -> Fault:
     Examples
     --------
     >>> from multihop.scenario import example_scenario
-    >>> import warnings
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     sc = example_scenario("paper")
+    >>> sc = example_scenario("paper")
     >>> parse_fault("3:1-1.5", sc, 3.0)
     Fault(agent=2, start=1.0, stop=1.5)
     """

@@ -52,12 +52,9 @@ class LocalObserver:
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
     >>> from multihop.gains import design
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
+    >>> mats = ObserverMatrices.from_design(design(example_scenario("paper")))
     >>> obs = LocalObserver(mats, 1)
     >>> obs.senders, obs.receivers
     ((0,), (2,))

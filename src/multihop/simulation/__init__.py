@@ -20,11 +20,8 @@
 
 Examples
 --------
->>> import warnings
 >>> from multihop.scenario import example_scenario
->>> with warnings.catch_warnings():
-...     warnings.simplefilter("ignore")
-...     sc = example_scenario("paper")
+>>> sc = example_scenario("paper")
 >>> traj = simulate(sc, duration=1.0, record="jumps")
 >>> traj.jump_times.size, traj.t.size        # t = 0, then 10 jumps (before, after)
 (10, 21)

@@ -75,12 +75,9 @@ class RowKernels:
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
     >>> from multihop.gains import design
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
+    >>> mats = ObserverMatrices.from_design(design(example_scenario("paper")))
     >>> k = RowKernels(mats, Discretisation(mats, held=False))
     >>> x, xh = k.flow(np.ones((2, 4)), k.state(np.zeros((2, 4, 4))), 0.1, None, None)
     >>> k.rows(k.jump(xh, None, None)).shape

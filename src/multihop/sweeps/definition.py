@@ -119,12 +119,9 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     sc = example_scenario("paper")
-    ...     renamed = sc.replace(name="renamed")
+    >>> sc = example_scenario("paper")
+    >>> renamed = sc.replace(name="renamed")
     >>> point_seed(sc) == point_seed(renamed) != point_seed(sc, "common")
     True
     >>> point_seed(sc, "common")
@@ -264,9 +261,8 @@ class SweepDefinition:
         scenario : Scenario, path or mapping
             A scenario file (its keys as written: design defaults left out are
             re-derived at every point), parsed TOML data, or a
-            :class:`~multihop.model.Scenario` (its design defaults appear
-            resolved, :func:`~multihop.scenario.scenario_to_dict`, so they do
-            not follow a varied period or rate).
+            :class:`~multihop.model.Scenario` (its design as the user gave it,
+            so its defaults follow a varied period or rate just the same).
         vary : mapping or sequence of str
             Path -> values (see :func:`parse_values`), or ``"path=values"``
             strings as on the command line.
@@ -284,10 +280,8 @@ class SweepDefinition:
             type, or a bad setting; the message names the parameter.
         """
         data, source = _base_data(scenario)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            data = apply_overrides(data, list(overrides)) if overrides else data
-            base = parse_scenario(data, source)
+        data = apply_overrides(data, list(overrides)) if overrides else data
+        base = parse_scenario(data, source)
         if base.simulation is None:
             raise InvalidInputError(
                 f"{source}: the scenario has no [simulation] section; a sweep simulates it:"
@@ -402,9 +396,7 @@ def _base_data(scenario: Any) -> tuple[dict[str, Any], str]:
     if isinstance(scenario, str | os.PathLike):
         from ..scenario import load_scenario
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            load_scenario(scenario)  # the file's own messages for a missing or bad file
+        load_scenario(scenario)  # the file's own messages for a missing or bad file
         with open(scenario, "rb") as fh:
             return tomllib.load(fh), os.fspath(scenario)
     raise InvalidInputError(f"`scenario` must be a Scenario, a file path or parsed TOML; got"
@@ -447,13 +439,11 @@ def _check_values(data: dict[str, Any], source: str, path: str, texts: Sequence[
             apply_overrides(data, [assign])
         except InvalidInputError as err:
             raise vary_error(path, _PREFIX.sub("", str(err))) from err
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                parse_scenario(data, source, overrides=[assign])
-            except InvalidInputError as err:
-                if isinstance(err.__cause__, ValidationError):
-                    raise vary_error(path, f"value {text}: {err}") from err
+        try:
+            parse_scenario(data, source, overrides=[assign])
+        except InvalidInputError as err:
+            if isinstance(err.__cause__, ValidationError):  # the format, not the meaning
+                raise vary_error(path, f"value {text}: {err}") from err
 
 
 def grid_for(plans: Sequence[PointPlan], samples: int) -> NDArray[np.float64]:

@@ -112,6 +112,7 @@ def _guarded(fn: Callable[[], dict[str, Any]], failed: Callable[[str, str], dict
         raise
     except Exception as err:  # deterministic: record it, do not retry
         out = failed(*classify(err))
+    notes = list(dict.fromkeys([*out.pop("design_notes", ()), *notes]))  # the design's own
     out["notes"] = _text("\n".join(notes))
     return out
 
@@ -147,11 +148,12 @@ def certify_point(base: dict[str, Any], assignments: Sequence[str], source: str,
         from ..gains import design
 
         sc = _scenario(base, assignments, source)
-        cert = certify(design(sc))
+        obs = design(sc)
+        cert = certify(obs)
         vals = (cert.rate, cert.requested_rate, cert.kappa, cert.gamma_c, cert.gamma_d)
         out: dict[str, Any] = {k: np.array(float(v)) for k, v in zip(POINT_FIELDS, vals,
                                                                       strict=True)}
-        out.update(status=_text("ok"), reason=_text(""))
+        out.update(status=_text("ok"), reason=_text(""), design_notes=obs.notes)
         return out
 
     def failed(status: str, reason: str) -> dict[str, Any]:
@@ -218,7 +220,7 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
             parts = one(int(seed0), runs)
         out: dict[str, Any] = {k: np.concatenate([p[k] for p in parts])
                                for k in ("error_norm", *RUN_FIELDS)}
-        out.update(seed=seeds, status=_text("ok"), reason=_text(""))
+        out.update(seed=seeds, status=_text("ok"), reason=_text(""), design_notes=obs.notes)
         return out
 
     def failed(status: str, reason: str) -> dict[str, Any]:
