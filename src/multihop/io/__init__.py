@@ -3,6 +3,10 @@
 * :mod:`multihop.io.files`: the atomic writer every output goes through.
 * :mod:`multihop.io.design`: the design JSON (``multihop-design-1``) with its
   fingerprint of the scenario it was computed for.
+* :mod:`multihop.io.scenario`: the scenario TOML, read through the pydantic
+  schema of :mod:`multihop.io.scenario_schema` (messages:
+  :mod:`multihop.io.scenario_errors`), written with :mod:`tomli_w`;
+  :mod:`multihop.io.overrides`: ``path=value`` edits of a parsed file.
 """
 
 from __future__ import annotations
@@ -17,6 +21,9 @@ from .design import (
     save_design,
 )
 from .files import atomic_write
+from .overrides import apply_overrides
+from .scenario import dumps_scenario, load_scenario, parse_scenario, scenario_to_dict
 
-__all__ = ["DESIGN_FORMAT", "atomic_write", "design_fingerprint", "design_from_dict",
-           "design_to_dict", "fingerprint_mismatch", "load_design", "save_design"]
+__all__ = ["DESIGN_FORMAT", "apply_overrides", "atomic_write", "design_fingerprint",
+           "design_from_dict", "design_to_dict", "dumps_scenario", "fingerprint_mismatch",
+           "load_design", "load_scenario", "parse_scenario", "save_design", "scenario_to_dict"]
