@@ -91,7 +91,7 @@ def test_random_structure_and_lemma1(sc):
     ed = error_dynamics(obs)
     check_structure(ed)
     assert ed.structure_residual < 1e-9
-    T, a = sc.network.period, sc.design
+    T, a = sc.network.period, obs.targets  # the request resolved at design time
     # eta within the requested bounds (Property 1 + Assumption 1)
     bound = max(math.exp(a.local_abscissa * T), a.consensus_radius, math.exp(-a.rate * T))
     assert ed.eta <= bound * (1 + 1e-6)

@@ -388,7 +388,7 @@ class PaperResult:
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json``."""
         sc, spec = self.scenario, self.scenario.simulation
-        ds = sc.design
+        ds = self.design.targets  # the request resolved at design time
         cert = _cert_dict(self.certificate)
         return {
             "format": SUMMARY_FORMAT,
@@ -466,6 +466,7 @@ def _compute(quick: bool) -> PaperResult:
             notes.append(text)
             if not any(k in text for k in _EXPECTED_WARNINGS):
                 warnings.warn(text, w.category, stacklevel=3)
+    notes = list(dict.fromkeys([*obs.notes, *notes]))  # the design's own notes first
     return PaperResult(None, (), sim_sc, obs, cert, paper_cert, cases, quick, tuple(notes))
 
 
