@@ -169,3 +169,18 @@ def test_dataclasses_replace_revalidates() -> None:
     sc = example_scenario("paper")
     with pytest.raises(InvalidInputError, match=r"`network\.edges\[4\]` names unknown sender"):
         dataclasses.replace(sc, network=Network((*sc.network.edges, ("9", "1")), 0.1))
+
+
+def test_sweep_definition_from_file_and_from_python_agree(tmp_path) -> None:
+    from multihop.scenario import parse_scenario
+    from multihop.sweeps.definition import SweepDefinition
+
+    path = tmp_path / "paper.toml"
+    path.write_text(example_text("paper"))
+    vary = {"network.period": "0.05,0.2"}
+    defs = [SweepDefinition.build(src, vary, runs=1, samples=2)
+            for src in (path, load_scenario(path))]
+    for k in range(2):
+        scs = [parse_scenario(d.scenario, overrides=d.assignments(k)) for d in defs]
+        assert scs[0].design == scs[1].design == DesignSpec(1.0, -5.0, None, "graded")
+        assert design(scs[0]).targets == design(scs[1]).targets

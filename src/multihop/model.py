@@ -287,6 +287,18 @@ class DesignSpec:
         ``consensus_radius`` says); ``"min-gain"``
         ``consensus_radius * E / rho(E)``, the smallest gains. The default was
         chosen by measurement on deep rings (``docs/consensus.md``).
+
+    Notes
+    -----
+    The spec is kept as given: ``None`` stays ``None``. The defaults depend on
+    the period and are filled in when the observer is designed
+    (:func:`multihop.gains.resolve_targets`, recorded as
+    :attr:`multihop.gains.ObserverDesign.targets`).
+
+    Examples
+    --------
+    >>> DesignSpec(1.0).consensus_radius is None
+    True
     """
 
     rate: float
