@@ -24,6 +24,7 @@ Conventions
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -443,13 +444,16 @@ class Scenario:
         return tuple(a.name for a in self.agents)
 
     def replace(self, **changes: Any) -> Scenario:
-        """Return a copy with fields replaced (re-validated)."""
-        kw = {
-            "plant": self.plant, "agents": self.agents, "network": self.network,
-            "design": self.design, "name": self.name, "simulation": self.simulation,
-        }
-        kw.update(changes)
-        return Scenario(**kw)
+        """Return a copy with fields replaced, validated again (:func:`dataclasses.replace`).
+
+        Examples
+        --------
+        >>> s = Scenario(Plant([[0.0]]), (Agent("a", [[1.0]]),), Network((), 0.1),
+        ...              DesignSpec(1.0))
+        >>> s.replace(network=Network((), 0.2)).network.period
+        0.2
+        """
+        return dataclasses.replace(self, **changes)
 
     @classmethod
     def from_statespace(

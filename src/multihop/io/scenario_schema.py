@@ -131,7 +131,7 @@ class PlantModel(_Builds):
 
     def build(self) -> Plant:
         """The :class:`~multihop.model.Plant`."""
-        return Plant(self.A)
+        return Plant(np.asarray(self.A))  # validated: already a read-only array
 
 
 class AgentModel(_Builds):
@@ -142,7 +142,7 @@ class AgentModel(_Builds):
 
     def build(self) -> Agent:
         """The :class:`~multihop.model.Agent` (``C = []``: no sensor)."""
-        return Agent(self.name, self.C)
+        return Agent(self.name, np.asarray(self.C))
 
 
 class NetworkModel(_Builds):
@@ -215,15 +215,18 @@ class SimulationModel(_Builds):
     hold_step: float | None = None
     seed: int = 0
     timer0: float = 0.0
-    disturbances: DisturbancesModel = Field(default_factory=DisturbanceSpec)  # type: ignore[arg-type]
-    timing: TimingModel = Field(default_factory=TimingSpec)  # type: ignore[arg-type]
+    # the defaults are the built objects (pydantic does not validate defaults)
+    disturbances: DisturbancesModel = Field(default_factory=DisturbanceSpec)  # type: ignore[assignment]
+    timing: TimingModel = Field(default_factory=TimingSpec)  # type: ignore[assignment]
     dropout: list[DropoutModel] = []
 
     def build(self) -> SimulationSpec:
         """The :class:`~multihop.model.SimulationSpec` (checked against the scenario later)."""
-        return SimulationSpec(self.duration, self.x0, self.xhat0, self.hold_step, self.seed,
-                              self.timer0, cast(DisturbanceSpec, self.disturbances),
-                              cast(TimingSpec, self.timing), tuple(self.dropout))  # type: ignore[arg-type]
+        xhat0 = None if self.xhat0 is None else np.asarray(self.xhat0)
+        return SimulationSpec(self.duration, np.asarray(self.x0), xhat0, self.hold_step,
+                              self.seed, self.timer0, cast(DisturbanceSpec, self.disturbances),
+                              cast(TimingSpec, self.timing),
+                              tuple(cast(list[Dropout], self.dropout)))
 
 
 class ScenarioModel(_Builds):
