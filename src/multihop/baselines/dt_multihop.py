@@ -64,7 +64,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ..decomposition import _iterate_hops  # the same hop iteration, on (C_i, e^{AT})
-from ..gains import consensus_target
+from ..gains import consensus_target, resolve_targets
 from ..model import Plant
 from ..subspaces import DEFAULT_RTOL, complement, observable_subspace
 from ._common import MethodRun, Problem, Realisation, Traffic, march, spectral_radius
@@ -136,15 +136,12 @@ def design_dt(pb: Problem, *, rtol: float = DEFAULT_RTOL) -> DTMultiHop:
 
     Examples
     --------
-    >>> import warnings
     >>> from multihop.scenario import example_scenario
     >>> from multihop.baselines._common import build_problem, with_period
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     sc = example_scenario("paper", ["design.consensus=paper"])
-    ...     d = design_dt(build_problem(sc, 1, {"duration": 0.2}))
-    ...     pi = design_dt(build_problem(with_period(sc, math.pi), 1,
-    ...                                  {"duration": 7.0, "hold_step": math.pi / 100}))
+    >>> sc = example_scenario("paper", ["design.consensus=paper"])
+    >>> d = design_dt(build_problem(sc, 1, {"duration": 0.2}))
+    >>> pi = design_dt(build_problem(with_period(sc, math.pi), 1,
+    ...                              {"duration": 7.0, "hold_step": math.pi / 100}))
     >>> d.feasible, d.hops, round(d.radius, 6) == round(math.exp(-0.1), 6)
     (True, (1, 2, 1, 2), True)
     >>> pi.pathological, pi.hops      # each agent sees one state; the ring restores the rest
@@ -152,7 +149,7 @@ def design_dt(pb: Problem, *, rtol: float = DEFAULT_RTOL) -> DTMultiHop:
     """
     sc = pb.scenario
     A, T, n, p = sc.plant.A, pb.period, sc.n, sc.p
-    spec = sc.design.resolved(T)
+    spec = resolve_targets(sc.design, T)
     alpha = spec.rate
     Ad = sla.expm(A * T)
     bound = math.exp(-alpha * T)
