@@ -195,14 +195,18 @@ def nonneg_norm(X: sp.csr_array, iters: int = 30) -> float:
     return min(schur, float(_collatz(s, np.array([0]), iters)[0])) * _ROUND
 
 
-def _refine(s: Sequence, best: Array, mode: str, refine: int, iters: int) -> None:
+def _refine(s: Sequence, best: Array, mode: str, refine: int, iters: int,
+            work: float = 3e8) -> None:
     """Replace the terms that matter by their Collatz-Wielandt bounds (in place).
 
     ``sup``: the largest term first, then every term still above the largest
-    refined one. ``sum``: the largest terms, up to ``refine`` of them.
+    refined one. ``sum``: the largest terms, up to ``refine`` of them. A term
+    ``k`` costs about ``2 k iters nnz(H)`` operations; the terms are taken in
+    order until ``work`` is spent (the others keep Schur's bound).
     """
     if iters <= 0 or refine <= 0 or best.size == 0:
         return
+    unit = 2.0 * iters * max(s.H.nnz + s.B.nnz, 1)
     done = np.zeros(best.size, dtype=bool)
     if mode == "sup":
         k0 = int(np.argmax(best))
@@ -210,8 +214,11 @@ def _refine(s: Sequence, best: Array, mode: str, refine: int, iters: int) -> Non
         done[k0] = True
         pick = np.flatnonzero(~done & (best > best[k0]))
         pick = pick[np.argsort(-best[pick], kind="stable")][:refine - 1]
+        work -= unit * (k0 + 1)
     else:
         pick = np.argsort(-best, kind="stable")[:refine]
+    cost = np.cumsum(unit * (pick + 1.0))
+    pick = pick[cost <= max(work, 0.0)]
     ks = np.sort(pick)[::-1].astype(np.int64)
     if ks.size:
         best[ks] = np.minimum(best[ks], _collatz(s, ks, iters))
