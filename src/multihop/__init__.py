@@ -27,10 +27,10 @@ from .exceptions import (
 )
 from .experiments import reproduce_paper
 from .gains import ConsensusGain, ObserverDesign, design, target_from_poles
-from .io import load_design, save_design
+from .io import load_design, load_trajectory, save_design, save_trajectory
 from .model import Agent, DesignSpec, Network, Plant, Scenario
 from .scenario import example_scenario, load_scenario
-from .simulation import Trajectory, load_trajectory, simulate
+from .simulation import Trajectory, TrajectoryRun, simulate
 from .sweeps import sweep
 
 __version__ = "0.1.0"
@@ -54,6 +54,7 @@ __all__ = [
     "Plant",
     "Scenario",
     "Trajectory",
+    "TrajectoryRun",
     "best_rate",
     "certified_rate",
     "certify",
@@ -67,6 +68,7 @@ __all__ = [
     "load_trajectory",
     "reproduce_paper",
     "save_design",
+    "save_trajectory",
     "simulate",
     "sweep",
     "target_from_poles",

@@ -1,4 +1,12 @@
-"""Writing files safely: one atomic writer shared by every output of multihop."""
+"""Writing files safely: one output-path check and one atomic writer for every output.
+
+:func:`check_output_path` is the one place that decides whether a path may be
+written (its folder exists; an existing file only with ``force``);
+:func:`atomic_write` checks it, then writes through a temporary file in the
+same folder and renames it. The messages name the library's arguments
+(``force=True``); the command line maps them to its flags
+(:class:`OutputExistsError` carries the path).
+"""
 
 from __future__ import annotations
 
@@ -9,7 +17,68 @@ from pathlib import Path
 
 from ..exceptions import InvalidInputError
 
-__all__ = ["atomic_write"]
+__all__ = ["OutputExistsError", "atomic_write", "check_output_path"]
+
+
+class OutputExistsError(InvalidInputError):
+    """An output file (or folder) exists and overwriting it was not asked for.
+
+    Attributes
+    ----------
+    path : Path
+        The existing output.
+    """
+
+    def __init__(self, message: str, path: Path, field: str | None = "output") -> None:
+        super().__init__(message, field)
+        self.path = path
+
+
+def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
+                      what: str = "file") -> Path:
+    """``path`` as a :class:`~pathlib.Path` if it may be written, else raise.
+
+    Parameters
+    ----------
+    path : path-like
+        The output. Its folder must exist.
+    force : bool
+        Allow replacing an existing ``path``.
+    what : str
+        What is written there (``"file"``, ``"folder"``), for the message.
+
+    Raises
+    ------
+    InvalidInputError
+        The folder of ``path`` does not exist.
+    OutputExistsError
+        ``path`` exists and ``force`` is False.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     p = check_output_path(Path(tmp) / "out.json")
+    ...     _ = p.write_text("{}")
+    ...     check_output_path(p)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    multihop.io.files.OutputExistsError: '...out.json' exists; pass force=True to overwrite it, or choose another path
+    """
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise InvalidInputError(
+            f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist; create it first",
+            "output")
+    if path.exists() and not force:
+        raise OutputExistsError(
+            f"{str(path)!r} exists; pass force=True to overwrite it, or choose another path",
+            path)
+    if path.is_dir() and what != "folder":
+        raise InvalidInputError(f"cannot write the {what} {str(path)!r}: it is a folder",
+                                "output")
+    return path
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None], *,
@@ -22,26 +91,32 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None], *,
     Parameters
     ----------
     path : path-like
-        Destination. Its folder must exist.
+        Destination. Its folder must exist (:func:`check_output_path`).
     write : callable
         Called with the temporary path; must create that file.
     force : bool
         If False, refuse to replace an existing file.
 
+    Returns
+    -------
+    Path
+        ``path``.
+
     Raises
     ------
     InvalidInputError
-        Missing folder, or existing file without ``force``.
+        Missing folder, or existing file without ``force`` (:class:`OutputExistsError`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     p = atomic_write(Path(tmp) / "a.txt", lambda t: t.write_text("hi"))
+    ...     p.read_text()
+    'hi'
     """
-    path = Path(path)
+    path = check_output_path(path, force=force)
     folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InvalidInputError(
-            f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist; create it first",
-            "output")
-    if path.exists() and not force:
-        raise InvalidInputError(
-            f"{str(path)!r} exists; pass --force to overwrite it", "output")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".tmp",
                                dir=folder)
     os.close(fd)

@@ -15,7 +15,8 @@
 * :mod:`.batches`: large batches in chunks of runs within a memory bound;
 * :mod:`.disturbances`: process / measurement / communication disturbances,
   the bound convention and the seeding;
-* :mod:`.trajectory`: results as hybrid arcs ``(t, j)`` and their files;
+* :mod:`.trajectory`: results as hybrid arcs ``(t, j)`` (their files:
+  :mod:`multihop.io.trajectory`);
 * :mod:`.runner`: :func:`simulate`.
 
 Examples
@@ -47,13 +48,12 @@ from .disturbances import (
 from .engine import Discretisation, ObserverMatrices
 from .links import EdgeLoss, GilbertElliott, SwitchingGraph
 from .runner import RECORD_MODES, SAMPLES_PER_PERIOD, simulate
-from .settings import OVERRIDES
-from .trajectory import TRAJECTORY_FORMAT, Trajectory, load_trajectory
+from .settings import Overrides
+from .trajectory import TRAJECTORY_FORMAT, Trajectory, TrajectoryRun
 from .trigger import EventTrigger
 
 __all__ = [
     "NOISE_KINDS",
-    "OVERRIDES",
     "RECORD_MODES",
     "SAMPLES_PER_PERIOD",
     "STREAMS",
@@ -68,9 +68,10 @@ __all__ = [
     "GilbertElliott",
     "NoiseModel",
     "ObserverMatrices",
+    "Overrides",
     "SwitchingGraph",
     "Trajectory",
-    "load_trajectory",
+    "TrajectoryRun",
     "noise",
     "run_streams",
     "simulate",

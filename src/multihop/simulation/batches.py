@@ -91,15 +91,12 @@ class ProgressBar:
 
 def concat_runs(parts: list[Trajectory], seed: int) -> Trajectory:
     """One batched trajectory of the chunks' trajectories (run ``r`` = seed ``seed + r``)."""
-    def lead(a: Any, batched: bool) -> Any:
-        return np.asarray(a) if batched else np.asarray(a)[None]
-
     def cat(name: str) -> Any:
-        return np.concatenate([lead(getattr(t, name), t.batched) for t in parts])
+        return np.concatenate([np.asarray(getattr(t, name)) for t in parts])
 
     first = parts[0]
-    x = np.concatenate([t.x if t.batched else t.x[None] for t in parts])
-    xh = np.concatenate([t.xhat if t.batched else t.xhat[None] for t in parts])
+    x = np.concatenate([t.x for t in parts])
+    xh = np.concatenate([t.xhat for t in parts])
     return Trajectory(first.t, first.j, x, xh, first.jump_times, first.scenario, first.design,
                       seed, cat("d_sup"), cat("w_sup"), first.messages_sent,
                       cat("messages_delivered"),

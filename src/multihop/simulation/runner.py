@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
@@ -39,7 +39,14 @@ from .engine import Discretisation, ObserverMatrices
 from .events import Clock, Dropouts, FireSchedule, Instant, SampleSource, Timeline
 from .fused import SyncLoop, is_synchronous
 from .links import LinkModel
-from .settings import RunSettings, Source, resolve_settings
+from .settings import (
+    DisturbanceInput,
+    Dropout,
+    Overrides,
+    RunSettings,
+    Source,
+    resolve_settings,
+)
 from .trajectory import Trajectory
 from .trigger import EventTrigger, TriggerState
 
@@ -76,7 +83,20 @@ def simulate(
     compensated: bool = False,
     clocks: AgentClocks | None = None,
     trigger: EventTrigger | None = None,
-    **overrides: Any,
+    duration: float | None = None,
+    x0: ArrayLike | None = None,
+    xhat0: ArrayLike | None = None,
+    hold_step: float | None = None,
+    seed: int | None = None,
+    timer0: float | None = None,
+    dropout: Sequence[Dropout | tuple[str, float, float]] | None = None,
+    jitter: float | None = None,
+    delay: float | None = None,
+    loss: float | None = None,
+    kind: str | None = None,
+    process: DisturbanceInput = None,
+    measurement: DisturbanceInput = None,
+    communication: DisturbanceInput = None,
 ) -> Trajectory:
     """Simulate plant and distributed hybrid observer exactly (paper eqs. 1, 7, 8).
 
@@ -135,24 +155,51 @@ def simulate(
         one after the other and their records are concatenated; the values
         do not depend on the chunking with ``deterministic=True`` (and to
         rounding otherwise).
-    **overrides
-        Replace settings of ``scenario.simulation``: ``duration``, ``x0``,
-        ``xhat0``, ``hold_step``, ``seed``, ``timer0``, ``dropout`` (a list of
-        ``Dropout`` or ``(agent, start, stop)``), ``jitter``, ``delay``,
-        ``loss``, ``kind``, and ``process``, ``measurement``,
-        ``communication``: a bound (float), a noise model
-        (:class:`BallNoise` ...), an array of samples (process
+    duration : float, optional
+        Replaces ``simulation.duration`` (seconds; needed when the scenario has
+        no ``[simulation]`` section). Every setting below is ``None`` to keep
+        the scenario's value.
+    x0 : array_like, shape (n,), optional
+        Replaces ``simulation.x0``, the plant's initial state (needed without
+        a ``[simulation]`` section).
+    xhat0 : array_like, shape (n,) or (p, n), optional
+        Replaces ``simulation.xhat0``: one initial estimate for every agent,
+        or one row per agent.
+    hold_step : float, optional
+        Replaces ``simulation.hold_step``, the zero-order hold of the
+        disturbances (must divide the period).
+    seed : int, optional
+        Replaces ``simulation.seed`` (run ``r`` uses ``seed + r``).
+    timer0 : float, optional
+        Replaces ``simulation.timer0``, the time of the first exchange.
+    dropout : sequence of Dropout or (agent, start, stop), optional
+        Replaces ``simulation.dropout``: agents silent on ``[start, stop)``.
+    jitter, delay, loss : float, optional
+        Replace ``simulation.timing.jitter`` (half-width of the uniform timer
+        jitter), ``.delay`` (message delay) and ``.loss`` (probability that a
+        message is lost).
+    kind : {"ball", "box", "gaussian"}, optional
+        Replaces ``simulation.disturbances.kind``, the noise of the bounds.
+    process, measurement, communication : float, NoiseModel, array_like or callable, optional
+        A bound (float) replaces ``simulation.disturbances.<name>``; a noise
+        model (:class:`BallNoise` ...), an array of samples (process
         ``(steps, n)``, measurement ``(steps, sum m_i)``, communication
         ``(rounds, E, n)``, optionally with a leading ``runs`` axis) or a
         callable (``f(t)`` at each hold-step start for process and
-        measurement, ``f(k)`` for exchange round ``k`` for communication).
+        measurement, ``f(k)`` for exchange round ``k`` for communication)
+        gives the signal itself.
 
     Returns
     -------
     Trajectory
+        Always with the leading run axis: ``x`` ``(runs, K, n)``, ``xhat``
+        ``(runs, K, p, n)``, also for ``runs=1`` (:meth:`Trajectory.run`
+        gives one run without it).
 
     Raises
     ------
+    TypeError
+        An unknown keyword argument (Python's own message names it).
     InvalidInputError
         An invalid setting (the message names the field, e.g.
         ``simulation.timing.jitter``), a scenario without ``[simulation]``
@@ -178,12 +225,16 @@ def simulate(
     ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
     ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
     >>> traj = simulate(sc, duration=1.0, x0=[1.0, 0.0])
-    >>> traj.jump_times.size, traj.xhat.shape[1:]
-    (10, (2, 2))
-    >>> bool(traj.stacked_error_norm[-1] < traj.stacked_error_norm[0])
+    >>> traj.jump_times.size, traj.xhat.shape       # (runs, K, p, n)
+    (10, (1, 211, 2, 2))
+    >>> e = traj.run(0).stacked_error_norm
+    >>> bool(e[-1] < e[0])
     True
     """
-    settings = resolve_settings(scenario, overrides)
+    settings = resolve_settings(scenario, Overrides(
+        duration=duration, x0=x0, xhat0=xhat0, hold_step=hold_step, seed=seed, timer0=timer0,
+        dropout=dropout, jitter=jitter, delay=delay, loss=loss, kind=kind, process=process,
+        measurement=measurement, communication=communication))
     spec = settings.spec
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
         raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
@@ -536,8 +587,6 @@ class _Integrator:
         delivered: Any = self.delivered
         if self.trigger is not None:
             delivered = delivered - self.trigger.saved
-        if R == 1:
-            X, XH, d_sup, w_sup, delivered = X[0], XH[0], d_sup[0], w_sup[0], delivered[0]
         return Trajectory(np.array(rt), np.array(rj, dtype=np.int64), X, XH, np.array(jumps),
                           self.settings.scenario, self.design, spec.seed + self.first, d_sup,
                           w_sup, self.sent, delivered, self.disc.computed, self.record,

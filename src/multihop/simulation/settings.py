@@ -1,4 +1,4 @@
-"""Simulation settings: the scenario's ``[simulation]`` section with keyword overrides.
+"""Simulation settings: the scenario's ``[simulation]`` section with :class:`Overrides`.
 
 Every override is validated by the same dataclasses as the scenario file
 (:class:`~multihop.scenario.SimulationSpec` and friends), so a bad value gets
@@ -10,28 +10,75 @@ from __future__ import annotations
 import copy
 import dataclasses
 import numbers
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..exceptions import InvalidInputError
 from ..model import Scenario
 from ..scenario import DisturbanceSpec, Dropout, SimulationSpec
 from .disturbances import NOISE_KINDS, NoiseModel, noise
 
-__all__ = ["OVERRIDES", "RunSettings", "resolve_settings"]
-
-_SPEC = ("duration", "x0", "xhat0", "hold_step", "seed", "timer0", "dropout")
-_DIST = ("process", "measurement", "communication")
-_TIMING = ("jitter", "delay", "loss")
-
-#: keyword overrides accepted by :func:`multihop.simulation.simulate`
-OVERRIDES = (*_SPEC, *_DIST, "kind", *_TIMING)
+__all__ = ["DisturbanceInput", "Overrides", "RunSettings", "Source", "resolve_settings"]
 
 #: a disturbance given by the user: a bound, a noise model, samples or a function
+DisturbanceInput = float | NoiseModel | ArrayLike | Callable[[Any], Any] | None
+
+#: where a resolved disturbance comes from: a noise model, samples, a function or nothing
 Source = NoiseModel | np.ndarray | Callable[[Any], Any] | None
+
+
+@dataclass(frozen=True, eq=False)
+class Overrides:
+    """Settings that replace those of a scenario's ``[simulation]`` section.
+
+    Each is ``None`` to keep the scenario's value. They are the keyword
+    arguments of :func:`~multihop.simulation.simulate` (documented there) and
+    are checked by :func:`resolve_settings` with the scenario's own dataclasses.
+
+    Attributes
+    ----------
+    duration, x0, xhat0, hold_step, seed, timer0, dropout
+        Replace ``simulation.<name>``.
+    jitter, delay, loss
+        Replace ``simulation.timing.<name>``.
+    kind
+        Replaces ``simulation.disturbances.kind``.
+    process, measurement, communication
+        A bound replaces ``simulation.disturbances.<name>``; a noise model, an
+        array of samples or a callable gives the signal itself.
+
+    Examples
+    --------
+    >>> Overrides(jitter=0.01).keywords()["jitter"]
+    0.01
+    >>> Overrides(speed=2)
+    Traceback (most recent call last):
+    ...
+    TypeError: Overrides.__init__() got an unexpected keyword argument 'speed'
+    """
+
+    duration: float | None = None
+    x0: ArrayLike | None = None
+    xhat0: ArrayLike | None = None
+    hold_step: float | None = None
+    seed: int | None = None
+    timer0: float | None = None
+    dropout: Sequence[Dropout | tuple[str, float, float]] | None = None
+    jitter: float | None = None
+    delay: float | None = None
+    loss: float | None = None
+    kind: str | None = None
+    process: DisturbanceInput = None
+    measurement: DisturbanceInput = None
+    communication: DisturbanceInput = None
+
+    def keywords(self) -> dict[str, Any]:
+        """The overrides as keyword arguments of :func:`~multihop.simulation.simulate`."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
 @dataclass(frozen=True)
@@ -90,14 +137,14 @@ def _source(name: str, value: Any, default: float) -> tuple[float | None, Source
     return 0.0, np.asarray(value, dtype=float), f"{name} disturbance: user-supplied samples"
 
 
-def resolve_settings(scenario: Scenario, overrides: Mapping[str, Any]) -> RunSettings:
+def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> RunSettings:
     """Merge ``overrides`` into the scenario's simulation section and validate them.
 
     Raises
     ------
     InvalidInputError
-        Unknown override, invalid value (the message names the field), or a
-        scenario without ``[simulation]`` when ``duration`` or ``x0`` is missing.
+        An invalid value (the message names the field), or a scenario without
+        ``[simulation]`` when ``duration`` or ``x0`` is missing.
 
     Examples
     --------
@@ -106,44 +153,48 @@ def resolve_settings(scenario: Scenario, overrides: Mapping[str, Any]) -> RunSet
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
     ...     sc = example_scenario("paper")
-    >>> resolve_settings(sc, {"jitter": 0.01}).spec.timing.jitter
+    >>> resolve_settings(sc, Overrides(jitter=0.01)).spec.timing.jitter
     0.01
-    >>> resolve_settings(sc, {"jitter": 0.2})  # doctest: +ELLIPSIS
+    >>> resolve_settings(sc, Overrides(jitter=0.2))  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
     multihop.exceptions.InvalidInputError: `simulation.timing.jitter` = 0.2 must be < ...
     """
-    unknown = sorted(set(overrides) - set(OVERRIDES))
-    if unknown:
-        raise InvalidInputError(
-            f"unknown simulation setting(s) {', '.join(repr(u) for u in unknown)}; known:"
-            f" {', '.join(OVERRIDES)}", f"simulation.{unknown[0]}")
+    o = Overrides() if overrides is None else overrides
+    if not isinstance(o, Overrides):
+        raise InvalidInputError(f"`overrides` must be an Overrides; got {type(o).__name__}",
+                                "overrides")
     base = scenario.simulation
     if base is None:
-        missing = [k for k in ("duration", "x0") if overrides.get(k) is None]
+        missing = [k for k, v in (("duration", o.duration), ("x0", o.x0)) if v is None]
         if missing:
             raise InvalidInputError(
                 f"scenario {scenario.name!r} has no [simulation] section: pass"
                 f" {' and '.join(f'{k}=' for k in missing)} to simulate() (or add a"
                 " [simulation] section with duration and x0)", f"simulation.{missing[0]}")
-        base = SimulationSpec(overrides["duration"], overrides["x0"])
+        base = SimulationSpec(o.duration, o.x0)  # type: ignore[arg-type]
     if not isinstance(base, SimulationSpec):
         raise InvalidInputError("`scenario.simulation` must be a SimulationSpec or None",
                                 "simulation")
-    changes = {k: overrides[k] for k in _SPEC if overrides.get(k) is not None}
-    if "dropout" in changes:
-        changes["dropout"] = _dropouts(changes["dropout"])
-    timing = dataclasses.replace(base.timing, **{k: overrides[k] for k in _TIMING
-                                                 if overrides.get(k) is not None})
-    kind = overrides.get("kind") or base.disturbances.kind
+    spec_changes: dict[str, Any] = {
+        "duration": o.duration, "x0": o.x0, "xhat0": o.xhat0, "hold_step": o.hold_step,
+        "seed": o.seed, "timer0": o.timer0,
+        "dropout": None if o.dropout is None else _dropouts(o.dropout)}
+    timing_changes = {"jitter": o.jitter, "delay": o.delay, "loss": o.loss}
+    timing = dataclasses.replace(base.timing, **{k: v for k, v in timing_changes.items()
+                                                 if v is not None})
+    kind = o.kind or base.disturbances.kind
+    given = {"process": o.process, "measurement": o.measurement,
+             "communication": o.communication}
     bounds, sources, notes = {}, {}, []
-    for name in _DIST:
-        b, src, note = _source(name, overrides.get(name), getattr(base.disturbances, name))
+    for name, value in given.items():
+        b, src, note = _source(name, value, getattr(base.disturbances, name))
         bounds[name], sources[name] = b, src
         if note:
             notes.append(note)
     dist = DisturbanceSpec(**bounds, kind=kind)  # type: ignore[arg-type]
-    spec = dataclasses.replace(base, **changes, timing=timing, disturbances=dist)
+    spec = dataclasses.replace(base, **{k: v for k, v in spec_changes.items() if v is not None},
+                               timing=timing, disturbances=dist)
     spec = spec.resolved(period=scenario.network.period, n=scenario.n, names=scenario.names)
     T = scenario.network.period
     if spec.timing.jitter > 0 and spec.timer0 + spec.timing.jitter >= T:
@@ -151,7 +202,7 @@ def resolve_settings(scenario: Scenario, overrides: Mapping[str, Any]) -> RunSet
             f"`simulation.timer0` = {spec.timer0} plus `simulation.timing.jitter` ="
             f" {spec.timing.jitter} must be < period = {T:g}, so that no timer can fire"
             " at t = 0; lower timer0", "simulation.timer0")
-    for name in _DIST:
+    for name in given:
         if sources[name] is None:
             b = getattr(dist, name)
             sources[name] = noise(kind, b) if b > 0 else None
@@ -162,4 +213,3 @@ def resolve_settings(scenario: Scenario, overrides: Mapping[str, Any]) -> RunSet
     object.__setattr__(sim_scenario, "simulation", spec)  # already validated: no re-check
     return RunSettings(sim_scenario, spec, sources["process"], sources["measurement"],
                        sources["communication"], tuple(notes))
-
