@@ -15,7 +15,7 @@ from multihop.baselines import Traffic, build_problem, dt_multihop, hybrid, kalm
 from multihop.baselines._common import entry_variance, with_period
 from multihop.baselines.kalman_sampled import sampled_kalman, van_loan
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-from multihop.simulation import BallNoise, BoxNoise, GaussianNoise, simulate
+from multihop.simulation import BallNoise, BoxNoise, GaussianNoise, Overrides, simulate
 
 X0 = [1.0, 0.5, -1.0, 0.5]
 NOISE = {"process": 0.0179, "measurement": 0.0179, "communication": 0.01, "kind": "gaussian"}
@@ -25,7 +25,7 @@ def _problem(sc, runs=2, **over):
     kw = {"duration": 2.0, "x0": X0, "hold_step": sc.network.period / 100, **NOISE, **over}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return build_problem(sc, runs, kw)
+        return build_problem(sc, runs, Overrides(**kw))
 
 
 def _at(period, **spec):
@@ -73,7 +73,7 @@ def test_unsupported_settings_are_named():
     with pytest.raises(ValueError, match="random disturbances"):
         _problem(sc, process=lambda t: np.zeros(4))
     with pytest.raises(ValueError, match=r"`runs`"):
-        build_problem(sc, 0, {"duration": 1.0, "x0": X0})
+        build_problem(sc, 0, Overrides(duration=1.0, x0=X0))
 
 
 def test_traffic_counts_header_and_payload():

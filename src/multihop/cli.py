@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from ._cli_output import hide_flag_types, not_detectable_report
-from .exceptions import Interrupted, InvalidInputError, MultihopError
+from .exceptions import Interrupted, InvalidInputError, MultihopError, OutputExistsError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; imported lazily where used
     from rich.console import Console
@@ -324,19 +324,9 @@ def _required(path: Path | None, what: str) -> Path:
 
 def _check_new(path: Path, force: bool) -> None:
     """Fail before any work if ``path`` cannot be written (folder missing, exists)."""
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InvalidInputError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not"
-                                " exist; create it first", "output")
-    if path.exists() and not force:
-        raise InvalidInputError(f"{str(path)!r} exists; pass --force to overwrite it", "output")
+    from .io.files import check_output_path
 
-
-def _check_trajectory_path(path: Path) -> None:
-    if path.suffix.lower() not in TRAJECTORY_SUFFIXES:
-        raise InvalidInputError(
-            f"cannot write a trajectory as {str(path)!r}: use a '.npz' or '.nc' file name",
-            "output")
+    check_output_path(path, force=force)
 
 
 @app.command("simulate")
@@ -359,10 +349,11 @@ def simulate_cmd(
     """Simulate plant and observers (the scenario's \\[simulation] section); write .npz or .nc."""
     import numpy as np
 
+    from .io.trajectory import check_trajectory_suffix, save_trajectory
     from .simulation import simulate as run_simulation
 
     out = _required(output, "trajectory file (.npz or .nc)")
-    _check_trajectory_path(out)
+    check_trajectory_suffix(out)
     _check_new(out, force)
     if plot is not None:
         from .plotting import figure_format
@@ -389,7 +380,7 @@ def simulate_cmd(
                                 "bound")
     obs = _design_for(sc, design_file)
     traj = run_simulation(sc, obs, runs=runs, progress=sys.stderr.isatty())
-    traj.save(out, force=force)
+    save_trajectory(traj, out, force=force)
     final = float(np.max(traj.stacked_error_norm[..., -1]))
     msg = (f"wrote {out}: {traj.runs} run(s), {traj.t.size} records, {traj.jump_times.size}"
            f" jumps, t = 0..{traj.t[-1]:g} s, final stacked error {final:.3g}")
@@ -402,9 +393,9 @@ def simulate_cmd(
 
         _echo_json({"output": str(out), "runs": traj.runs, "records": int(traj.t.size),
                     "jumps": int(traj.jump_times.size), "duration": float(traj.t[-1]),
-                    "final_stacked_error": final, "d_sup": traj.d_sup, "w_sup": traj.w_sup,
-                    "messages_sent": traj.messages_sent,
-                    "messages_delivered": traj.messages_delivered,
+                    "final_stacked_error": final, "d_sup": traj.d_sup.tolist(),
+                    "w_sup": traj.w_sup.tolist(), "messages_sent": traj.messages_sent,
+                    "messages_delivered": traj.messages_delivered.tolist(),
                     "certified_case": uncertified(sc.simulation) is None,
                     "plot": None if plot is None else str(plot)})
     typer.echo(msg, err=True)
@@ -464,8 +455,8 @@ def plot_cmd(
     if agent is not None and kind != "estimates":
         raise InvalidInputError(f"`--agent` applies to --kind estimates only (got --kind"
                                 f" {kind})", "agent")
+    from .io.trajectory import load_trajectory
     from .plotting import figure_format
-    from .simulation import load_trajectory
 
     figure_format(out)
     _check_new(out, force)
@@ -579,6 +570,10 @@ def main(argv: list[str] | None = None) -> int:
         except _click_exc.ClickException as err:
             err.show()
             code = 2 if err.exit_code else 0
+        except OutputExistsError as err:  # the library says force=True; the CLI has --force
+            typer.echo(f"error: {str(err.path)!r} exists; pass --force to overwrite it",
+                       err=True)
+            code = 2
         except (MultihopError, ValueError, KeyError, OSError) as err:
             msg = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
             typer.echo(f"error: {msg}", err=True)

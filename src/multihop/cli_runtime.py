@@ -130,7 +130,7 @@ def run_cmd(
         raise typer.Exit(130) from None
     live.save(output, force=True)
     tr, t = live.trajectory, live.trace
-    e = tr.stacked_error_norm
+    e = tr.run(0).stacked_error_norm
     rejected = int(np.sum(t["reject_count"]))
     typer.echo(f"wrote {output}: {sc.p} agents, {duration:g} s in"
                f" {time.perf_counter() - start:.1f} s wall, {tr.t.size} records,"

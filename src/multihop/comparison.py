@@ -50,7 +50,7 @@ from .gains import ObserverDesign
 from .io import atomic_write
 from .model import Scenario
 from .scenario import dumps_scenario
-from .simulation.settings import resolve_settings
+from .simulation.settings import overrides_from, resolve_settings
 
 __all__ = ["COMPARE_FORMAT", "DEFAULT_METHODS", "METHODS", "compare", "compare_periods",
            "load_comparison", "parse_methods", "save_comparison", "summary", "with_period"]
@@ -95,7 +95,7 @@ def _default_noise(scenario: Scenario, overrides: dict[str, Any]) -> tuple[str, 
     keys = ("process", "measurement", "communication")
     if any(overrides.get(k) is not None for k in keys):
         return ()
-    dist = resolve_settings(scenario, overrides).spec.disturbances
+    dist = resolve_settings(scenario, overrides_from(overrides, "compare()")).spec.disturbances
     if any(getattr(dist, k) > 0 for k in keys):
         return ()
     noisy = paper_cases(scenario)[-1].overrides
@@ -125,8 +125,10 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     design : ObserverDesign, optional
         The hybrid design (default ``multihop.design(scenario)``).
     **overrides
-        Simulation settings, as for :func:`~multihop.simulation.simulate`
-        (synchronous timing only; random disturbances only).
+        Simulation settings: the keyword arguments ``duration`` ...
+        ``communication`` of :func:`~multihop.simulation.simulate`
+        (:class:`~multihop.simulation.Overrides`; synchronous timing only,
+        random disturbances only). Another keyword raises :class:`TypeError`.
 
     Returns
     -------
@@ -166,7 +168,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
                                 "tolerance")
     over = dict(overrides)
     notes = list(_default_noise(scenario, over))
-    pb = build_problem(scenario, runs, over)
+    pb = build_problem(scenario, runs, overrides_from(over, "compare()"))
     hyb_error: str | None = None
     if design is None and any(m in NEEDS_DESIGN for m in names):
         from .gains import design as make_design
@@ -349,7 +351,7 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     import xarray as xr
 
     names = parse_methods(methods)
-    base = resolve_settings(scenario, dict(overrides)).spec
+    base = resolve_settings(scenario, overrides_from(overrides, "compare_periods()")).spec
     h0, dur = float(base.hold_step), float(base.duration)
     rows = []
     for T in periods:

@@ -17,6 +17,7 @@ __all__ = [
     "MultihopError",
     "NotDetectableError",
     "NumericalWarning",
+    "OutputExistsError",
 ]
 
 
@@ -34,6 +35,23 @@ class InvalidInputError(MultihopError, ValueError):
     def __init__(self, message: str, field: str | None = None) -> None:
         super().__init__(message)
         self.field = field
+
+
+class OutputExistsError(InvalidInputError):
+    """An output exists and replacing it was not asked for (``force=False``).
+
+    The message names the library's argument (``force=True``); the command
+    line says its own flag instead, from ``path``.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The existing output.
+    """
+
+    def __init__(self, message: str, path: Any, field: str | None = "output") -> None:
+        super().__init__(message, field)
+        self.path = path
 
 
 class NotDetectableError(MultihopError, ValueError):

@@ -52,7 +52,7 @@ from .decomposition import Decomposition, decompose
 from .exceptions import InvalidInputError, NotDetectableError
 from .io import atomic_write
 from .model import Scenario
-from .simulation import Trajectory
+from .simulation import Trajectory, TrajectoryRun
 
 __all__ = [
     "STYLE",
@@ -124,7 +124,7 @@ def _figure(ax: Axes | None, size: tuple[float, float]) -> tuple[Figure, Axes]:
     return fig, new
 
 
-def _single(traj: Trajectory, run: int) -> Trajectory:
+def _single(traj: Trajectory, run: int) -> TrajectoryRun:
     if not isinstance(traj, Trajectory):
         raise InvalidInputError(
             f"expected a Trajectory (from multihop.simulate or load_trajectory); got"
@@ -307,7 +307,8 @@ def _log_limits(ax: Axes, data: Sequence[Array], *, headroom: float = 10.0) -> N
 
 
 def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
-                  d_inf: float, w_inf: float, traj: Trajectory | None = None) -> list[Line2D]:
+                  d_inf: float, w_inf: float,
+                  traj: Trajectory | TrajectoryRun | None = None) -> list[Line2D]:
     """Dashed certified decay and, with disturbances, the dash-dotted ISS bound.
 
     Where the certificate does not cover the case simulated by ``traj``
@@ -338,11 +339,11 @@ def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
     return lines
 
 
-def _error_lines(ax: Axes, tr: Trajectory, agents: Sequence[int], alpha: float,
+def _error_lines(ax: Axes, tr: Trajectory | TrajectoryRun, agents: Sequence[int], alpha: float,
                  labelled: bool, stacked: bool) -> list[Array]:
     data = []
-    norms = tr.error_norm  # (..., K, p)
-    runs = norms[None] if not tr.batched else norms
+    norms = tr.error_norm  # (runs, K, p), or (K, p) for one run
+    runs = norms.reshape(-1, *norms.shape[-2:])
     lw = mpl.rcParams["lines.linewidth"] * (1.0 if runs.shape[0] == 1 else 0.7)
     if runs.shape[0] > 1:  # a batch: one envelope (min..max over the runs) and median per agent
         for i in agents:
@@ -363,7 +364,7 @@ def _error_lines(ax: Axes, tr: Trajectory, agents: Sequence[int], alpha: float,
             data.append(nr[:, i])
     if stacked:
         st = tr.stacked_error_norm
-        for r, s in enumerate(st[None] if not tr.batched else st):
+        for r, s in enumerate(st.reshape(-1, st.shape[-1])):
             ax.plot(tr.t, s, color="0.2", alpha=alpha, linewidth=lw,
                     label=r"stacked $|e|$" if labelled and r == 0 else "_nolegend_")
             data.append(s)
@@ -379,7 +380,7 @@ def _sup(value: float | Array) -> float:
     return float(np.max(np.asarray(value)))
 
 
-def _e0(traj: Trajectory) -> float:
+def _e0(traj: Trajectory | TrajectoryRun) -> float:
     return _sup(traj.stacked_error_norm[..., 0])
 
 
@@ -457,8 +458,8 @@ def _legends(a: Axes, style: Sequence[Line2D]) -> None:
                  frameon=False, borderaxespad=0.0)
 
 
-def _decorate_errors(a: Axes, tr: Trajectory, data: Sequence[Array], title: str | None,
-                     bounds: bool) -> None:
+def _decorate_errors(a: Axes, tr: Trajectory | TrajectoryRun, data: Sequence[Array],
+                     title: str | None, bounds: bool) -> None:
     a.set_yscale("log")
     a.set_xlabel("time t [s]")
     a.set_ylabel(r"error norm $|x - \hat x_i|$ [state units]")

@@ -40,7 +40,7 @@ from ..exceptions import InvalidInputError
 from ..model import DesignSpec, Network, Scenario
 from ..simulation.disturbances import BallNoise, BlockStream, BoxNoise, NoiseModel, run_streams
 from ..simulation.runner import SAMPLES_PER_PERIOD
-from ..simulation.settings import RunSettings, resolve_settings
+from ..simulation.settings import Overrides, RunSettings, resolve_settings
 
 __all__ = ["HEADER_BYTES", "HeldSystem", "MethodRun", "NoiseCovariances", "Problem",
            "Realisation", "Traffic", "abscissa", "build_problem", "entry_variance",
@@ -187,8 +187,8 @@ class Problem:
     scenario : Scenario
         Its ``simulation`` holds the resolved settings.
     settings : RunSettings
-    overrides : mapping
-        The simulation overrides (passed on to :func:`~multihop.simulation.simulate`).
+    overrides : Overrides
+        The simulation settings (passed on to :func:`~multihop.simulation.simulate`).
     runs : int
     steps_per_period : int
         ``N = T / h``.
@@ -206,7 +206,7 @@ class Problem:
 
     scenario: Scenario
     settings: RunSettings
-    overrides: Mapping[str, Any]
+    overrides: Overrides
     runs: int
     steps_per_period: int
     steps: int
@@ -341,7 +341,7 @@ def _integer_ratio(a: float, b: float, what: str, field_: str) -> int:
     return int(q)
 
 
-def build_problem(scenario: Scenario, runs: int, overrides: Mapping[str, Any]) -> Problem:
+def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Problem:
     """Resolve settings, grid and disturbances for :func:`multihop.compare`.
 
     Raises
@@ -352,7 +352,7 @@ def build_problem(scenario: Scenario, runs: int, overrides: Mapping[str, Any]) -
     """
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
         raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
-    settings = resolve_settings(scenario, dict(overrides))
+    settings = resolve_settings(scenario, overrides)
     _check_supported(settings)
     sc, spec = settings.scenario, settings.spec
     h, T = float(spec.hold_step), float(sc.network.period)
@@ -376,12 +376,12 @@ def build_problem(scenario: Scenario, runs: int, overrides: Mapping[str, Any]) -
               for mi in m),
         entry_variance(settings.communication, n) * np.eye(n),  # type: ignore[arg-type]
         h)
-    proto = Problem(sc, settings, dict(overrides), int(runs), N, S, first, record,
+    proto = Problem(sc, settings, overrides, int(runs), N, S, first, record,
                     np.array(recv, dtype=np.int64), np.array(send, dtype=np.int64), cov,
                     _EMPTY, _EMPTY)
     noisy = _realise(proto, int(runs), noisy=True)
     nominal = _realise(proto, 1, noisy=False)
-    return Problem(sc, settings, dict(overrides), int(runs), N, S, first, record,
+    return Problem(sc, settings, overrides, int(runs), N, S, first, record,
                    proto.receivers, proto.senders, cov, noisy, nominal)
 
 

@@ -139,12 +139,13 @@ def design_dt(pb: Problem, *, rtol: float = DEFAULT_RTOL) -> DTMultiHop:
     >>> import warnings
     >>> from multihop.scenario import example_scenario
     >>> from multihop.baselines._common import build_problem, with_period
+    >>> from multihop.simulation import Overrides
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
     ...     sc = example_scenario("paper", ["design.consensus=paper"])
-    ...     d = design_dt(build_problem(sc, 1, {"duration": 0.2}))
+    ...     d = design_dt(build_problem(sc, 1, Overrides(duration=0.2)))
     ...     pi = design_dt(build_problem(with_period(sc, math.pi), 1,
-    ...                                  {"duration": 7.0, "hold_step": math.pi / 100}))
+    ...                                  Overrides(duration=7.0, hold_step=math.pi / 100)))
     >>> d.feasible, d.hops, round(d.radius, 6) == round(math.exp(-0.1), 6)
     (True, (1, 2, 1, 2), True)
     >>> pi.pathological, pi.hops      # each agent sees one state; the ring restores the rest

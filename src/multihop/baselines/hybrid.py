@@ -50,14 +50,12 @@ def on_grid(pb: Problem, traj: Trajectory) -> Array:
     idx = np.rint(traj.t / pb.hold_step).astype(np.int64)
     last = np.flatnonzero(np.r_[idx[1:] != idx[:-1], True])
     err = traj.error
-    if not traj.batched:
-        err = err[None]
     assert np.array_equal(idx[last], pb.record), "simulate's records are not on the grid"
     return np.ascontiguousarray(err[:, last])
 
 
 def _simulate(pb: Problem, design: ObserverDesign, runs: int, quiet: bool) -> Trajectory:
-    over: dict[str, Any] = dict(pb.overrides)
+    over: dict[str, Any] = pb.overrides.keywords()
     if quiet:
         over.update(process=0.0, measurement=0.0, communication=0.0)
     return simulate(pb.scenario, design, runs=runs, sample_times=pb.times, record="samples",

@@ -106,10 +106,11 @@ def kalman_bucy(pb: Problem) -> KalmanBucy:
     >>> import warnings
     >>> from multihop.scenario import example_scenario
     >>> from multihop.baselines._common import build_problem
+    >>> from multihop.simulation import Overrides
     >>> with warnings.catch_warnings():
     ...     warnings.simplefilter("ignore")
     ...     pb = build_problem(example_scenario("paper"), 1,
-    ...                        {"duration": 0.2, "process": 0.02, "measurement": 0.02})
+    ...                        Overrides(duration=0.2, process=0.02, measurement=0.02))
     >>> kb = kalman_bucy(pb)
     >>> kb.K.shape, bool(kb.abscissa < 0)
     ((4, 4), True)

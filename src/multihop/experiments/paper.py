@@ -68,7 +68,7 @@ from ..certificate import Certificate, certify
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
 from ..gains import design as make_design
-from ..io import atomic_write
+from ..io import atomic_write, check_output_path
 from ..model import Scenario
 from ..scenario import example_scenario
 from ..simulation import Trajectory, simulate
@@ -431,13 +431,14 @@ def _cert_dict(cert: Certificate) -> dict[str, Any]:
 
 
 def _case_result(case: PaperCase, tr: Trajectory, cert: Certificate) -> CaseResult:
-    t = tr.t
+    one = tr.run(0)                               # each case is one run
+    t = one.t
     last = t >= t[-1] - FINAL_WINDOW - 1e-12
-    per_agent = tr.error_norm[last].mean(axis=0)
-    stacked = tr.stacked_error_norm
+    per_agent = one.error_norm[last].mean(axis=0)
+    stacked = one.stacked_error_norm
     final = float(stacked[last].mean())
     fit = fit_decay(t, stacked, floor=0.0 if case.converges else final)
-    d, w = float(tr.d_sup), float(tr.w_sup)
+    d, w = one.d_sup, one.w_sup
     bound = np.asarray(cert.bound(t, float(stacked[0]), d, w))
     return CaseResult(case, tr, {n: float(v) for n, v in zip(tr.names, per_agent, strict=True)},
                       final, fit, d, w, float(np.min(bound - stacked)), float(bound[-1]))
@@ -569,12 +570,9 @@ def _prepare(out_dir: str | os.PathLike[str], force: bool) -> Path:
         raise InvalidInputError(
             f"cannot create output folder {str(out)!r}: its parent {str(parent)!r} does not"
             " exist; create it first", "output")
-    if not force:
+    if out.is_dir():
         for name in OUTPUTS:
-            if (out / name).exists():
-                raise InvalidInputError(
-                    f"{str(out / name)!r} exists; pass --force (force=True) to overwrite the"
-                    " outputs in this folder, or choose another folder", "output")
+            check_output_path(out / name, force=force)
     return out
 
 

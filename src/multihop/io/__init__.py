@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+from ..exceptions import OutputExistsError
 from .design import (
     DESIGN_FORMAT,
     design_fingerprint,
@@ -19,7 +20,7 @@ from .design import (
     load_design,
     save_design,
 )
-from .files import OutputExistsError, atomic_write, check_output_path
+from .files import atomic_write, check_output_path
 from .trajectory import (
     TRAJECTORY_FORMAT,
     TRAJECTORY_SUFFIXES,

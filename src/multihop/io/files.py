@@ -5,7 +5,7 @@ written (its folder exists; an existing file only with ``force``);
 :func:`atomic_write` checks it, then writes through a temporary file in the
 same folder and renames it. The messages name the library's arguments
 (``force=True``); the command line maps them to its flags
-(:class:`OutputExistsError` carries the path).
+(:class:`~multihop.exceptions.OutputExistsError` carries the path).
 """
 
 from __future__ import annotations
@@ -15,27 +15,12 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from ..exceptions import InvalidInputError
+from ..exceptions import InvalidInputError, OutputExistsError
 
 __all__ = ["OutputExistsError", "atomic_write", "check_output_path"]
 
 
-class OutputExistsError(InvalidInputError):
-    """An output file (or folder) exists and overwriting it was not asked for.
-
-    Attributes
-    ----------
-    path : Path
-        The existing output.
-    """
-
-    def __init__(self, message: str, path: Path, field: str | None = "output") -> None:
-        super().__init__(message, field)
-        self.path = path
-
-
-def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
-                      what: str = "file") -> Path:
+def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> Path:
     """``path`` as a :class:`~pathlib.Path` if it may be written, else raise.
 
     Parameters
@@ -43,15 +28,13 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
     path : path-like
         The output. Its folder must exist.
     force : bool
-        Allow replacing an existing ``path``.
-    what : str
-        What is written there (``"file"``, ``"folder"``), for the message.
+        Allow replacing an existing file at ``path``.
 
     Raises
     ------
     InvalidInputError
-        The folder of ``path`` does not exist.
-    OutputExistsError
+        The folder of ``path`` does not exist, or ``path`` is a folder.
+    ~multihop.exceptions.OutputExistsError
         ``path`` exists and ``force`` is False.
 
     Examples
@@ -63,7 +46,7 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
     ...     check_output_path(p)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    multihop.io.files.OutputExistsError: '...out.json' exists; pass force=True to overwrite it, or choose another path
+    multihop.exceptions.OutputExistsError: '...out.json' exists; pass force=True to overwrite ...
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
@@ -71,13 +54,13 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
         raise InvalidInputError(
             f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist; create it first",
             "output")
+    if path.is_dir():
+        raise InvalidInputError(f"cannot write {str(path)!r}: it is a folder; give a file name",
+                                "output")
     if path.exists() and not force:
         raise OutputExistsError(
             f"{str(path)!r} exists; pass force=True to overwrite it, or choose another path",
             path)
-    if path.is_dir() and what != "folder":
-        raise InvalidInputError(f"cannot write the {what} {str(path)!r}: it is a folder",
-                                "output")
     return path
 
 
@@ -105,7 +88,8 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None], *,
     Raises
     ------
     InvalidInputError
-        Missing folder, or existing file without ``force`` (:class:`OutputExistsError`).
+        Missing folder, or existing file without ``force``
+        (:class:`~multihop.exceptions.OutputExistsError`).
 
     Examples
     --------

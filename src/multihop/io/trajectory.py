@@ -114,7 +114,7 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike[str], *,
     ------
     InvalidInputError
         Unknown suffix, missing folder, or an existing file without ``force``
-        (:class:`~multihop.io.files.OutputExistsError`).
+        (:class:`~multihop.exceptions.OutputExistsError`).
     """
     if check_trajectory_suffix(path) == ".npz":
         return atomic_write(path, lambda tmp: write_npz(traj, tmp), force=force)

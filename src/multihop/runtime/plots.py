@@ -22,9 +22,10 @@ def plot_replay(live: Trajectory, replayed: Trajectory, ax: Any = None) -> Any:
         fig, ax = plt.subplots(figsize=(7, 4))
     else:
         fig = ax.figure
+    live_run, replayed_run = live.run(0), replayed.run(0)   # a live run is one run
     for i, name in enumerate(live.names):
-        ax.semilogy(live.t, live.error_norm[:, i], lw=1.5, label=f"agent {name} live")
-        ax.semilogy(replayed.t, replayed.error_norm[:, i], ":", lw=1.2, color="black",
+        ax.semilogy(live.t, live_run.error_norm[:, i], lw=1.5, label=f"agent {name} live")
+        ax.semilogy(replayed.t, replayed_run.error_norm[:, i], ":", lw=1.2, color="black",
                     label=f"agent {name} replay")
     ax.set_xlabel("t [s]")
     ax.set_ylabel(r"$|x - \hat x_i|$")

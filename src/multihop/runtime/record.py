@@ -12,7 +12,6 @@ grid ``t_m = t_0 + m h``; rounds are exchange indices ``k`` (``t = k T``).
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -93,16 +92,14 @@ class AgentRecord:
         }
 
     def flush(self, path: str | os.PathLike[str]) -> None:
-        """Rewrite the file atomically (a temporary file, then a rename)."""
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".npz", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
+        """Rewrite the file atomically (:func:`multihop.io.atomic_write`)."""
+        from ..io.files import atomic_write
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as fh:
                 np.savez(fh, **self.arrays())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+
+        atomic_write(path, write)
 
 
 def load_checkpoint(folder: str | os.PathLike[str], index: int, segment: int

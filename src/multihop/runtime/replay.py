@@ -129,8 +129,8 @@ def replay(live: LiveTrace) -> ReplayResult:
                 edges = np.array([r[0] for r in rows], dtype=np.int64)
                 xh = mats.jump(xh, edges, np.stack([r[1] for r in rows])[None])
             jumps[m] = {i: xh[0, i].copy() for i in jumpers[m]}
-    traj = build_trajectory(sc, tr.design, cfg, np.asarray(tr.x[0]), pre, jumps,
-                            messages=(tr.messages_sent, int(tr.messages_delivered)),
+    traj = build_trajectory(sc, tr.design, cfg, np.asarray(tr.x[0, 0]), pre, jumps,
+                            messages=(tr.messages_sent, int(tr.messages_delivered[0])),
                             notes=("replay of a live run",))
     err = relative_difference(tr.xhat, traj.xhat) if traj.xhat.shape == tr.xhat.shape \
         else float("inf")

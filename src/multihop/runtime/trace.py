@@ -2,9 +2,9 @@
 
 File layout (``.npz`` or ``.nc``)
 ---------------------------------
-Everything :class:`~multihop.simulation.Trajectory` writes (``t``, ``j``,
-``x`` (K, n), ``xhat`` (K, p, n), ``agents`` ...; so ``multihop plot`` reads
-a live file), on the grid ``t_m = m h`` of the run (``h`` the sample period),
+Everything a trajectory file holds (:mod:`multihop.io.trajectory`: ``t``,
+``j``, ``x`` (1, K, n), ``xhat`` (1, K, p, n), ``agents`` ...; so ``multihop
+plot`` reads a live file), on the grid ``t_m = m h`` of the run (``h`` the sample period),
 with the values before and after each jump. ``xhat`` is NaN where an agent
 had no process (killed, not yet restarted); ``x`` is the plant,
 ``expm(A t) x_0``. Then the trace:
@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
 from ..model import Scenario
-from ..simulation.trajectory import TRAJECTORY_FORMAT, Trajectory, load_trajectory
+from ..simulation.trajectory import Trajectory
 from .config import RuntimeConfig
 from .plant import plant_state
 
@@ -86,14 +86,11 @@ class LiveTrace:
     def save(self, path: str | os.PathLike[str], *, force: bool = True) -> Path:
         """Write ``.npz`` or ``.nc`` atomically (the suffix chooses)."""
         from ..io import atomic_write
+        from ..io.trajectory import check_trajectory_suffix
 
-        suffix = Path(path).suffix.lower()
-        if suffix == ".npz":
+        if check_trajectory_suffix(path) == ".npz":
             return atomic_write(path, self._npz, force=force)
-        if suffix == ".nc":
-            return atomic_write(path, self._nc, force=force)
-        raise InvalidInputError(f"cannot write {str(path)!r}: use a '.npz' or '.nc' file name",
-                                "output")
+        return atomic_write(path, self._nc, force=force)
 
     def _extras(self) -> dict[str, Any]:
         out = dict(self.trace)
@@ -102,23 +99,14 @@ class LiveTrace:
         return out
 
     def _npz(self, tmp: Path) -> None:
-        from ..io import design_to_dict
-        from ..scenario import dumps_scenario
+        from ..io.trajectory import write_npz
 
-        tr = self.trajectory
-        design = json.dumps(design_to_dict(tr.design)) if tr.design is not None else ""
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(
-                fh, format=TRAJECTORY_FORMAT, t=tr.t, j=tr.j, x=tr.x, xhat=tr.xhat,
-                agents=np.array(tr.names, dtype=str), jump_times=tr.jump_times, seed=tr.seed,
-                d_sup=tr.d_sup, w_sup=tr.w_sup, messages_sent=tr.messages_sent,
-                messages_delivered=tr.messages_delivered, discretisations=tr.discretisations,
-                record=tr.record, notes=np.array(tr.notes, dtype=str),
-                scenario_toml=dumps_scenario(tr.scenario), design_json=design,
-                **self._extras())
+        write_npz(self.trajectory, tmp, self._extras())
 
     def _nc(self, tmp: Path) -> None:
-        ds = self.trajectory.to_dataset()
+        from ..io.trajectory import trajectory_to_dataset
+
+        ds = trajectory_to_dataset(self.trajectory)
         n = self.trajectory.scenario.n
         for key, value in self._extras().items():
             a = np.asarray(value)
@@ -134,6 +122,8 @@ class LiveTrace:
 
 def load_live(path: str | os.PathLike[str]) -> LiveTrace:
     """Read a file written by ``multihop run`` (or ``multihop replay``)."""
+    from ..io.trajectory import load_trajectory
+
     traj = load_trajectory(path)
     suffix = Path(path).suffix.lower()
     if suffix == ".npz":
@@ -185,9 +175,10 @@ def build_trajectory(scenario: Scenario, design: ObserverDesign | None, config: 
             rxh.append(after)
     t = np.array(rt)
     x = plant_state(np.array(scenario.plant.A, dtype=float), x0, t)
-    return Trajectory(t, np.array(rj, dtype=np.int64), x, np.array(rxh).reshape(-1, *pre.shape[1:]),
-                      np.array(jt), scenario, design, config.seed, 0.0, 0.0, messages[0],
-                      messages[1], 1, "all", notes)
+    xhat = np.array(rxh).reshape(-1, *pre.shape[1:])
+    return Trajectory(t, np.array(rj, dtype=np.int64), x[None], xhat[None], np.array(jt),
+                      scenario, design, config.seed, 0.0, 0.0, messages[0], messages[1], 1,
+                      "all", notes)
 
 
 def _records(folder: Path) -> list[dict[str, Any]]:

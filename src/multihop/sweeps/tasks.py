@@ -205,10 +205,10 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
         def one(seed: int, k: int) -> list[dict[str, Array]]:
             traj = simulate(sc, obs, runs=k, seed=int(seed), sample_times=times,
                             record="samples")
-            err = traj.stacked_error_norm.reshape(k, -1)
+            err = traj.stacked_error_norm                       # (k, K)
             stats = summarise(traj.t, err, spec.duration, window, tolerance)
-            stats["d_sup"] = np.asarray(traj.d_sup, dtype=float).reshape(k)
-            stats["w_sup"] = np.asarray(traj.w_sup, dtype=float).reshape(k)
+            stats["d_sup"] = np.asarray(traj.d_sup, dtype=float)
+            stats["w_sup"] = np.asarray(traj.w_sup, dtype=float)
             stats["error_norm"] = _on_grid(traj.t, err, grid, mine.size, T)
             return [stats]
 
