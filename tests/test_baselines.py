@@ -181,7 +181,7 @@ def test_hybrid_keeps_its_rate_at_the_pathological_period():
     sc = _shared_sensor(math.pi)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        tr = simulate(sc, duration=20 * math.pi, x0=X0, hold_step=math.pi / 100)
+        tr = simulate(sc, duration=20 * math.pi, x0=X0, hold_step=math.pi / 100).run(0)
     fit = fit_decay(tr.t, tr.stacked_error_norm, floor=1e-10 * tr.stacked_error_norm.max())
     assert fit.rate >= sc.design.rate
 

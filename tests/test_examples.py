@@ -57,7 +57,7 @@ def test_detectable_examples_design_and_certify(name: str) -> None:
 @pytest.mark.parametrize("name", DETECTABLE)
 def test_detectable_examples_simulate(name: str) -> None:
     sc = _load(name)
-    traj = multihop.simulate(sc, record="jumps")      # the file's [simulation] section
+    traj = multihop.simulate(sc, record="jumps").run(0)   # the file's [simulation] section
     e = traj.stacked_error_norm
     assert traj.t[-1] == pytest.approx(sc.simulation.duration)
     assert e[-1] < 1e-2 * e[0]

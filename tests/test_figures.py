@@ -11,6 +11,7 @@ from multihop import plotting
 from multihop.certificate import certify
 from multihop.cli import main
 from multihop.gains import design
+from multihop.io import save_trajectory
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.scenario import example_scenario, example_text
 from multihop.scope import NOT_CERTIFIED, uncertified
@@ -200,6 +201,6 @@ def test_hybrid_time_view_draws_jumps_dashed(paper, capsys, tmp_path):
     assert top.get_xlabel() == "jumps j"
     assert [t.get_text() for t in top.get_xticklabels()] == [str(j) for j in range(1, 6)]
     run = tmp_path / "run.npz"
-    tr.save(run)
+    save_trajectory(tr, run)
     assert main(["plot", str(run), "-o", str(tmp_path / "h.png"), "--kind", "hybrid"]) == 0
     assert (tmp_path / "h.png").read_bytes().startswith(b"\x89PNG")

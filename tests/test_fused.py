@@ -49,11 +49,11 @@ def paper():
 @pytest.mark.parametrize("record", ["all", "jumps", "samples", "final"])
 def test_fused_deterministic_is_bitwise_the_event_queue(paper, kw, record):
     sc, obs = paper
-    ev = simulate(sc, obs, duration=2.0, record=record, engine="events", seed=3, **kw)
+    ev = simulate(sc, obs, duration=2.0, record=record, engine="events", seed=3, **kw).run(0)
     fd = simulate(sc, obs, duration=2.0, record=record, engine="fused", deterministic=True,
-                  seed=3, **kw)
+                  seed=3, **kw).run(0)
     assert _same(ev, fd)
-    fb = simulate(sc, obs, duration=2.0, record=record, seed=3, **kw)
+    fb = simulate(sc, obs, duration=2.0, record=record, seed=3, **kw).run(0)
     assert np.array_equal(fb.t, ev.t)
     assert np.array_equal(fb.j, ev.j)
     assert fb.d_sup == ev.d_sup
@@ -75,8 +75,8 @@ def test_sample_times_and_runs(paper):
 
 def test_final_records_only_the_end(paper):
     sc, obs = paper
-    traj = simulate(sc, obs, duration=1.05, record="final")
-    full = simulate(sc, obs, duration=1.05, record="jumps")
+    traj = simulate(sc, obs, duration=1.05, record="final").run(0)
+    full = simulate(sc, obs, duration=1.05, record="jumps").run(0)
     assert traj.t.tolist() == [1.05]
     assert traj.jump_times.size == full.jump_times.size == 10
     np.testing.assert_allclose(traj.xhat[-1], full.xhat[-1], rtol=0, atol=1e-14)
@@ -93,8 +93,8 @@ def test_engine_choice_is_validated(paper):
     with pytest.raises(InvalidInputError, match="chunk"):
         simulate(sc, obs, duration=1.0, runs=2, chunk=0)
     # asynchronous schedules go to the event queue with engine="auto"
-    a = simulate(sc, obs, duration=1.0, delay=0.01, record="jumps")
-    b = simulate(sc, obs, duration=1.0, delay=0.01, record="jumps", engine="events")
+    a = simulate(sc, obs, duration=1.0, delay=0.01, record="jumps").run(0)
+    b = simulate(sc, obs, duration=1.0, delay=0.01, record="jumps", engine="events").run(0)
     assert _same(a, b)
 
 
@@ -114,7 +114,7 @@ def test_chunks_do_not_change_the_runs(paper):
     b = simulate(sc, obs, duration=1.0, runs=5, process=d0, record="jumps",
                  deterministic=True, chunk=3)
     assert _same(a, b)
-    one = simulate(sc, obs, duration=1.0, process=d0[3], record="jumps", deterministic=True)
+    one = simulate(sc, obs, duration=1.0, process=d0[3], record="jumps", deterministic=True).run(0)
     assert np.array_equal(b.xhat[3], one.xhat)
 
 
@@ -142,9 +142,9 @@ def test_uneven_degrees(kw):
         warnings.simplefilter("ignore")
         obs = design(sc)
     run = dict(duration=2.0, x0=[1.0, -0.5], runs=3, **kw)
-    ev = simulate(sc, obs, engine="events", **run)
-    fd = simulate(sc, obs, deterministic=True, **run)
-    fb = simulate(sc, obs, **run)
+    ev = simulate(sc, obs, engine="events", **run).run(0)
+    fd = simulate(sc, obs, deterministic=True, **run).run(0)
+    fb = simulate(sc, obs, **run).run(0)
     assert _same(ev, fd)
     assert _rel(fb.xhat, ev.xhat) <= 1e-13
 
@@ -164,7 +164,7 @@ def test_random_networks_batch_equals_single(sc):
     batch = simulate(sc, obs, runs=20, **kw)          # >= 16 runs: composed hold steps
     det = simulate(sc, obs, runs=20, deterministic=True, **kw)
     for r in (0, 7, 19):
-        alone = simulate(sc, obs, seed=r, deterministic=True, **kw)
+        alone = simulate(sc, obs, seed=r, deterministic=True, **kw).run(0)
         assert np.array_equal(det.xhat[r], alone.xhat)        # the bitwise guarantee
         scale = max(1.0, float(np.abs(alone.xhat).max()))
         assert float(np.abs(batch.xhat[r] - alone.xhat).max()) <= 1e-12 * scale
@@ -197,7 +197,7 @@ def test_kernels_agree_on_one_period(paper):
 def test_design_matrices_are_cached_per_design(paper):
     sc, obs = paper
     assert ObserverMatrices.cached(obs) is ObserverMatrices.cached(obs)
-    first = simulate(sc, obs, duration=1.0, record="jumps")
-    again = simulate(sc, obs, duration=1.0, record="jumps")
+    first = simulate(sc, obs, duration=1.0, record="jumps").run(0)
+    again = simulate(sc, obs, duration=1.0, record="jumps").run(0)
     assert first.discretisations == again.discretisations == 1
     assert np.array_equal(first.xhat, again.xhat)

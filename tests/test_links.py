@@ -27,7 +27,7 @@ KW = dict(x0=[1.0, 0.0, 0.5, 0.0], process=0.0, measurement=0.0, communication=0
 def test_edge_loss_rates_per_edge(paper):
     names = edge_names(paper.scenario)
     links = EdgeLoss({names[0]: 0.5, names[1]: 1.0})
-    traj = simulate(paper.scenario, paper, duration=40.0, links=links, record="jumps", **KW)
+    traj = simulate(paper.scenario, paper, duration=40.0, links=links, record="jumps", **KW).run(0)
     rounds = traj.jump_times.size
     # edge 1 never delivers, edge 0 about half the time, the others always
     expected = rounds * 2 + rounds * 0.5
@@ -53,9 +53,9 @@ def test_switching_graph_is_losses_on_the_union_graph(paper):
     flags = np.concatenate([g.sampler(paper.scenario)(np.random.default_rng(1), 6)])
     assert flags[:3, 0].tolist() == [[1.0, 1.0, 1.0, 1.0]] * 3
     assert flags[3:6, 0].tolist() == [[1.0, 1.0, 0.0, 0.0]] * 3
-    a = simulate(paper.scenario, paper, duration=5.0, links=g, record="jumps", **KW)
+    a = simulate(paper.scenario, paper, duration=5.0, links=g, record="jumps", **KW).run(0)
     b = simulate(paper.scenario, paper, duration=5.0, links=g, record="jumps",
-                 engine="events", **KW)
+                 engine="events", **KW).run(0)
     assert np.allclose(a.xhat, b.xhat, atol=1e-12)
     # at most 3 consecutive losses per edge: the worst-case certificate holds
     cert = certify_robust(paper, max_consecutive_losses=3)
@@ -69,7 +69,7 @@ def test_markov_switching_and_bad_inputs(paper):
     names = edge_names(paper.scenario)
     g = SwitchingGraph([names, []], transition=[[0.8, 0.2], [0.5, 0.5]])
     traj = simulate(paper.scenario, paper, duration=5.0, links=g, seed=2, record="jumps",
-                    **KW)
+                    **KW).run(0)
     assert 0 < traj.messages_delivered < traj.messages_sent
     with pytest.raises(InvalidInputError, match="row-stochastic"):
         SwitchingGraph([names], transition=[[0.5]])
@@ -84,8 +84,8 @@ def test_time_stamp_compensation(paper):
     plant converges (the compensated certificate holds); without, it stalls at the
     plant-motion floor."""
     kw = dict(duration=20.0, delay=0.05, **KW)
-    comp = simulate(paper.scenario, paper, compensated=True, **kw)
-    plain = simulate(paper.scenario, paper, **kw)
+    comp = simulate(paper.scenario, paper, compensated=True, **kw).run(0)
+    plain = simulate(paper.scenario, paper, **kw).run(0)
     cert = certify_robust(paper, delay=0.05, compensated=True)
     e = comp.stacked_error_norm
     assert np.all(e <= cert.bound(comp.t, e[0]) * (1 + 1e-9))
@@ -100,7 +100,7 @@ def test_clock_offset_and_drift(paper):
     sc = paper.scenario
     names = sc.names
     clocks = AgentClocks(offset={names[1]: 0.03}, drift={names[2]: 0.08, names[3]: -0.08})
-    traj = simulate(sc, paper, duration=3.0, clocks=clocks, record="jumps", timer0=0.0, **KW)
+    traj = simulate(sc, paper, duration=3.0, clocks=clocks, record="jumps", timer0=0.0, **KW).run(0)
     jt = traj.jump_times
     for off, d in ((0.0, 0.0), (0.03, 0.0), (0.0, 0.08), (0.0, -0.08)):
         mine = np.array([(r + 1) * T * (1 + d) + off for r in range(40)])
@@ -109,7 +109,7 @@ def test_clock_offset_and_drift(paper):
         assert np.all(np.min(np.abs(jt[None, :] - mine[:, None]), axis=1) < 1e-9)
     # drift 0.08 T = 0.008 <= eps: the jitter certificate covers these runs
     cert = certify_robust(paper, jitter=0.0081)
-    traj = simulate(sc, paper, duration=6.0, clocks=clocks, **KW)
+    traj = simulate(sc, paper, duration=6.0, clocks=clocks, **KW).run(0)
     e = traj.stacked_error_norm
     assert np.all(e <= cert.bound(traj.t, e[0]) * (1 + 1e-9))
     with pytest.raises(InvalidInputError, match="unknown agent"):
@@ -124,8 +124,8 @@ def test_event_triggered_sends(paper):
 
     trig = EventTrigger(0.2)
     kw = dict(duration=15.0, trigger=trig, **KW)
-    a = simulate(paper.scenario, paper, **kw)
-    b = simulate(paper.scenario, paper, engine="events", **kw)
+    a = simulate(paper.scenario, paper, **kw).run(0)
+    b = simulate(paper.scenario, paper, engine="events", **kw).run(0)
     assert np.allclose(a.xhat, b.xhat, atol=1e-10)
     assert a.messages_delivered == b.messages_delivered
     saved = a.messages_sent - a.messages_delivered
@@ -135,7 +135,7 @@ def test_event_triggered_sends(paper):
     e = a.stacked_error_norm
     assert np.all(e <= cert.bound(a.t, e[0]) + ub)
     # a zero threshold sends everything: the nominal run
-    c = simulate(paper.scenario, paper, duration=3.0, trigger=EventTrigger(0.0), **KW)
-    d = simulate(paper.scenario, paper, duration=3.0, **KW)
+    c = simulate(paper.scenario, paper, duration=3.0, trigger=EventTrigger(0.0), **KW).run(0)
+    d = simulate(paper.scenario, paper, duration=3.0, **KW).run(0)
     assert np.allclose(c.xhat, d.xhat, atol=1e-12)
     assert c.messages_delivered == d.messages_delivered

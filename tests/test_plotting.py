@@ -14,7 +14,7 @@ from matplotlib.collections import LineCollection
 from multihop import plotting
 from multihop.certificate import Certificate, CombinedDetails
 from multihop.decomposition import decompose
-from multihop.exceptions import InvalidInputError
+from multihop.exceptions import InvalidInputError, OutputExistsError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.scenario import example_scenario
 from multihop.simulation import simulate
@@ -54,7 +54,7 @@ def test_estimates_one_panel_per_state_with_hops(runs):
     assert "own sensor (hop 0)" in titles[2]
     a = axes[0]
     plant, est = a.get_lines()[:2]
-    tr = runs[0]
+    tr = runs[0].run(0)
     assert np.array_equal(plant.get_ydata(), tr.x[:, 0])
     assert np.array_equal(est.get_ydata(), tr.xhat[:, 2, 0])
     assert est.get_linestyle() == "--"
@@ -118,7 +118,7 @@ def test_error_norms_with_certificate_and_iss_bound(runs):
     assert len(decay) == 1
     assert decay[0].get_linestyle() == "--"
     assert "stacked $|e(0)|$" in decay[0].get_label()
-    e0 = nominal.stacked_error_norm[0]
+    e0 = nominal.run(0).stacked_error_norm[0]
     assert decay[0].get_ydata()[0] == pytest.approx(20.0 * e0)
     assert not [ln for ln in a.get_lines() if ln.get_label().startswith("ISS")]
     assert any(ln.get_label() == "stacked $|e|$" for ln in a.get_lines())
@@ -126,9 +126,10 @@ def test_error_norms_with_certificate_and_iss_bound(runs):
     a = plotting.plot_error_norms(noisy, certificate=cert).axes[0]
     iss = [ln for ln in a.get_lines() if ln.get_label().startswith("ISS")]
     assert len(iss) == 1
-    floor = 10.0 * noisy.d_sup + 5.0 * noisy.w_sup
+    one = noisy.run(0)
+    floor = 10.0 * one.d_sup + 5.0 * one.w_sup
     assert iss[0].get_ydata()[-1] == pytest.approx(
-        20.0 * np.exp(-0.9 * 2.0) * noisy.stacked_error_norm[0] + floor)
+        20.0 * np.exp(-0.9 * 2.0) * one.stacked_error_norm[0] + floor)
     below = a.get_legend()  # bounds are listed in the legend below the axes
     assert any(t.get_text().startswith("ISS") for t in below.get_texts())
 
@@ -150,7 +151,7 @@ def test_comparison_opaque_against_transparent(runs):
     solid = [ln for ln in data if ln.get_alpha() == 1.0]
     assert len(faint) == len(solid) == 4
     assert [ln.get_color() for ln in faint] == [ln.get_color() for ln in solid]
-    assert np.array_equal(faint[1].get_ydata(), noisy.error_norm[:, 1])
+    assert np.array_equal(faint[1].get_ydata(), noisy.run(0).error_norm[:, 1])
     legends = [c for c in a.get_children() if c.__class__.__name__ == "Legend"]
     texts = [t.get_text() for lg in legends for t in lg.get_texts()]
     assert "nominal (opaque)" in texts
@@ -199,7 +200,7 @@ def test_save_figure(tmp_path, runs):
     fig = plotting.plot_error_norms(runs[0])
     png = plotting.save_figure(fig, tmp_path / "f.png", dpi=50)
     assert png.read_bytes()[:4] == b"\x89PNG"
-    with pytest.raises(InvalidInputError, match="exists; pass --force"):
+    with pytest.raises(OutputExistsError, match="exists; pass force=True"):
         plotting.save_figure(fig, png, force=False)
     with pytest.raises(InvalidInputError, match=r"use one of the suffixes .*\.png"):
         plotting.save_figure(fig, tmp_path / "f.txt")

@@ -101,7 +101,7 @@ def test_jitter_certificate_holds_on_the_simulator(paper):
     for seed in range(3):
         traj = simulate(paper.scenario, paper, duration=6.0, jitter=0.02, seed=seed,
                         x0=[1.0, 0.0, 0.5, 0.0], xhat0=np.zeros((4, 4)), process=0.0,
-                        measurement=0.0, communication=0.0)
+                        measurement=0.0, communication=0.0).run(0)
         e = traj.stacked_error_norm
         e0 = e[0]
         assert np.all(e <= cert.bound(traj.t, e0) * (1 + 1e-9))
@@ -113,7 +113,7 @@ def test_jitter_iss_bound_with_noise(paper):
     for seed in range(2):
         traj = simulate(paper.scenario, paper, duration=4.0, jitter=0.02, seed=seed,
                         x0=[1.0, 0.0, 0.5, 0.0], xhat0=np.zeros((4, 4)), process=0.05,
-                        measurement=0.05, communication=0.05)
+                        measurement=0.05, communication=0.05).run(0)
         e = traj.stacked_error_norm
         bound = cert.bound(traj.t, e[0], float(traj.d_sup), float(traj.w_sup))
         assert np.all(e <= bound * (1 + 1e-9))
@@ -138,7 +138,8 @@ def test_delay_certificates(paper):
     # uncompensated, moving plant: the motion term of the bound covers it
     cert = certify_robust(paper, delay=0.05)
     traj = simulate(paper.scenario, paper, duration=5.0, delay=0.05, x0=[1.0, 0.0, 1.0, 0.0],
-                    xhat0=np.zeros((4, 4)), process=0.0, measurement=0.0, communication=0.0)
+                    xhat0=np.zeros((4, 4)), process=0.0, measurement=0.0,
+                    communication=0.0).run(0)
     from scipy.linalg import expm
 
     A = paper.scenario.plant.A

@@ -35,7 +35,7 @@ def _compare(traj, ref, rel=1e-8):
 
 def test_paper_noise_free_equals_solve_ivp():
     sc, obs = paper_design()
-    traj = simulate(sc, obs, duration=1.0)
+    traj = simulate(sc, obs, duration=1.0).run(0)
     ref = reference(obs, X0, np.zeros((4, 4)), 1.0)
     _compare(traj, ref)
 
@@ -45,7 +45,7 @@ def test_paper_held_noise_equals_solve_ivp_with_split_hold_steps():
     sc, obs = paper_design(hold_step=0.01)
     d0, dm, w = held_samples(sc, 1.0, 0.01, 12, seed=3)
     traj = simulate(sc, obs, duration=1.0, timer0=0.0335, process=d0, measurement=dm,
-                    communication=w)
+                    communication=w).run(0)
     ref = reference(obs, X0, np.zeros((4, 4)), 1.0, timer0=0.0335, h=0.01, d0=d0, dm=dm, w=w)
     assert traj.jump_times[0] == pytest.approx(0.1 - 0.0335, abs=1e-15)
     _compare(traj, ref)
@@ -68,13 +68,13 @@ def test_random_scenarios_equal_solve_ivp(sc):
     T = sc.network.period
     dur = 3 * T
     ref = reference(obs, x0, np.zeros((sc.p, sc.n)), dur)
-    traj = simulate(sc, obs, duration=dur, x0=x0)
+    traj = simulate(sc, obs, duration=dur, x0=x0).run(0)
     _compare(traj, ref)
     h = T / 4
     d0, dm, w = held_samples(sc, dur, h, 4, seed=1)
     ref = reference(obs, x0, np.zeros((sc.p, sc.n)), dur, h=h, d0=d0, dm=dm, w=w)
     traj = simulate(sc, obs, duration=dur, x0=x0, hold_step=h, process=d0, measurement=dm,
-                    communication=w)
+                    communication=w).run(0)
     _compare(traj, ref)
 
 
@@ -92,7 +92,7 @@ def test_errors_at_jumps_follow_lemma_1():
     ed = error_dynamics(obs)
     d0, dm, w = held_samples(sc, 1.0, 0.025, 12, seed=7)
     traj = simulate(sc, obs, duration=1.0, process=d0, measurement=dm, communication=w,
-                    xhat0=np.ones((4, 4)))
+                    xhat0=np.ones((4, 4))).run(0)
     idx = traj.jump_index
     err = traj.error
     eps = ed.to_eps(err[0])
@@ -111,7 +111,7 @@ def test_errors_at_jumps_follow_lemma_1():
 
 def test_hybrid_arc_convention():
     sc, obs = paper_design()
-    traj = simulate(sc, obs, duration=1.0, timer0=0.04)
+    traj = simulate(sc, obs, duration=1.0, timer0=0.04).run(0)
     assert traj.t[0] == 0.0
     assert traj.j[0] == 0
     assert np.all(np.diff(traj.t) >= 0)
@@ -124,7 +124,7 @@ def test_hybrid_arc_convention():
     assert np.array_equal(traj.x[idx], traj.x[idx + 1])        # the plant does not jump
     assert traj.t[-1] == 1.0
     # default: no jump at t = 0, first one at T
-    nominal = simulate(sc, obs, duration=0.35)
+    nominal = simulate(sc, obs, duration=0.35).run(0)
     assert nominal.jump_times.tolist() == pytest.approx([0.1, 0.2, 0.3])
     assert traj.error.shape == traj.xhat.shape
     assert traj.error_norm.shape == (*traj.t.shape, 4)
@@ -137,9 +137,9 @@ def test_sampling_never_changes_the_values(deterministic):
     sc, obs = paper_design()
     kw = dict(duration=2.0, process=0.01, measurement=0.01, communication=0.01,
               deterministic=deterministic)
-    full = simulate(sc, obs, **kw)
-    jumps = simulate(sc, obs, record="jumps", **kw)
-    odd = simulate(sc, obs, sample_times=np.random.default_rng(0).uniform(0, 2, 37), **kw)
+    full = simulate(sc, obs, **kw).run(0)
+    jumps = simulate(sc, obs, record="jumps", **kw).run(0)
+    odd = simulate(sc, obs, sample_times=np.random.default_rng(0).uniform(0, 2, 37), **kw).run(0)
     a, b, c = full.jump_index, jumps.jump_index, odd.jump_index
     same = np.array_equal if deterministic else \
         (lambda u, v: np.allclose(u, v, rtol=0, atol=1e-12))
@@ -151,7 +151,7 @@ def test_sampling_never_changes_the_values(deterministic):
     disc = Discretisation(mats, held=False)
     ref = reference(obs, X0, np.zeros((4, 4)), 0.1)
     _x, xh = disc.flow(np.array([X0]), np.zeros((1, 4, 4)), 0.0375)
-    s = simulate(sc, obs, duration=0.1, sample_times=[0.0375], record="samples")
+    s = simulate(sc, obs, duration=0.1, sample_times=[0.0375], record="samples").run(0)
     np.testing.assert_array_equal(s.xhat[0], xh[0])
     assert ref  # one jump at 0.1
     assert s.t.tolist() == [0.0375]
@@ -159,8 +159,8 @@ def test_sampling_never_changes_the_values(deterministic):
 
 def test_one_exponential_per_distinct_step():
     sc, obs = paper_design()
-    assert simulate(sc, obs, duration=10.0, record="jumps").discretisations == 1
-    noisy = simulate(sc, obs, duration=10.0, record="jumps", process=0.01)
+    assert simulate(sc, obs, duration=10.0, record="jumps").run(0).discretisations == 1
+    noisy = simulate(sc, obs, duration=10.0, record="jumps", process=0.01).run(0)
     assert noisy.discretisations <= 100     # at most one per hold-step offset in a period
     # per-agent generators: (p, 2n, 2n) noise free, (p, 3n + m, 3n + m) with held noise
     mats = ObserverMatrices.from_design(obs)
@@ -194,5 +194,5 @@ def test_zero_error_is_invariant_noise_free():
     sc, obs = paper_design()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        traj = simulate(sc, obs, duration=1.0, xhat0=np.tile(X0, (4, 1)))
+        traj = simulate(sc, obs, duration=1.0, xhat0=np.tile(X0, (4, 1))).run(0)
     assert traj.stacked_error_norm.max() < 1e-13

@@ -38,7 +38,7 @@ def test_paper_uges_bound_from_several_initial_errors(paper):
     rng = np.random.default_rng(0)
     for _ in range(4):
         xhat0 = rng.standard_normal((4, 4)) * 3
-        traj = simulate(sc, obs, duration=5.0, xhat0=xhat0)
+        traj = simulate(sc, obs, duration=5.0, xhat0=xhat0).run(0)
         e = traj.stacked_error_norm
         assert np.all(e <= cert.bound(traj.t, e[0]) * (1 + SLACK))
         assert e[-1] < 1e-1 * e[0]
@@ -52,7 +52,7 @@ def test_random_uges_bound(sc):
     cert = _cert(obs, grid=16)
     assume(cert is not None)  # no certificate for this case (see _cert)
     x0 = np.random.default_rng(1).standard_normal(sc.n)
-    traj = simulate(sc, obs, duration=10 * sc.network.period, x0=x0)
+    traj = simulate(sc, obs, duration=10 * sc.network.period, x0=x0).run(0)
     e = traj.stacked_error_norm
     assert np.all(e <= cert.bound(traj.t, e[0]) * (1 + SLACK) + 1e-12)
 
@@ -84,7 +84,7 @@ def test_long_run_conserves_oscillator_energy(paper):
     """
     sc, obs, _ = paper
     checkpoints = np.linspace(0.0, 1e4, 11)
-    traj = simulate(sc, obs, duration=1e4, record="samples", sample_times=checkpoints)
+    traj = simulate(sc, obs, duration=1e4, record="samples", sample_times=checkpoints).run(0)
     assert traj.jump_times.size == 100_000
     x = traj.x
     energy = np.stack([x[:, 0] ** 2 + x[:, 1] ** 2, x[:, 2] ** 2 + x[:, 3] ** 2], axis=1)

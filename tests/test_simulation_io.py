@@ -5,17 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from multihop.exceptions import OutputExistsError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.simulation import (
     BallNoise,
     BoxNoise,
     GaussianNoise,
-    load_trajectory,
     noise,
     run_streams,
     simulate,
     stacked_bounds,
 )
+from multihop.io import load_trajectory, save_trajectory, trajectory_to_dataset
 from test_simulation_helpers import paper_design
 
 
@@ -63,7 +64,7 @@ def test_user_callables_and_array_errors(paper):
     sc, obs = paper
     traj = simulate(sc, obs, duration=0.5, process=lambda t: np.full(4, 0.01),
                     measurement=lambda t: 0.01 * np.ones(4),
-                    communication=lambda k: np.zeros((4, 4)))
+                    communication=lambda k: np.zeros((4, 4))).run(0)
     assert traj.d_sup == pytest.approx(np.sqrt(8) * 0.01)
     assert any("user-supplied" in n for n in traj.notes)
     with pytest.raises(ValueError, match=r"process.*rows"):
@@ -95,7 +96,7 @@ def test_overrides_are_validated(paper):
         simulate(sc, obs, kind="laplace")
     with pytest.raises(ValueError, match=r"simulation\.dropout\[0\]\.agent"):
         simulate(sc, obs, dropout=[("9", 0.0, 1.0)])
-    with pytest.raises(ValueError, match=r"unknown simulation setting.*'speed'"):
+    with pytest.raises(TypeError, match=r"simulate\(\) got an unexpected keyword .*'speed'"):
         simulate(sc, obs, speed=2)
     with pytest.raises(ValueError, match="runs"):
         simulate(sc, obs, runs=0)
@@ -138,7 +139,7 @@ def test_round_trip(tmp_path, paper, suffix, runs):
     sc, obs = paper
     traj = simulate(sc, obs, duration=0.5, runs=runs, seed=2, process=0.01, communication=0.01,
                     loss=0.1)
-    path = traj.save(tmp_path / f"traj{suffix}")
+    path = save_trajectory(traj, tmp_path / f"traj{suffix}")
     back = load_trajectory(path)
     for name in ("t", "j", "x", "xhat", "jump_times"):
         assert np.array_equal(getattr(back, name), getattr(traj, name)), name
@@ -155,9 +156,9 @@ def test_round_trip(tmp_path, paper, suffix, runs):
     for ga, gb in zip(back.design.N, obs.N, strict=True):
         for a, b in zip(ga, gb, strict=True):
             np.testing.assert_allclose(a.gain, b.gain, rtol=0, atol=0)
-    with pytest.raises(ValueError, match="exists"):
-        traj.save(path, force=False)
-    traj.save(path)  # force=True replaces it
+    with pytest.raises(OutputExistsError, match="exists; pass force=True"):
+        save_trajectory(traj, path, force=False)
+    save_trajectory(traj, path)  # force=True replaces it
 
 
 def test_netcdf_dims(tmp_path, paper):
@@ -165,13 +166,13 @@ def test_netcdf_dims(tmp_path, paper):
 
     sc, obs = paper
     traj = simulate(sc, obs, duration=0.3, runs=2)
-    ds = traj.to_dataset()
+    ds = trajectory_to_dataset(traj)
     assert ds["xhat"].dims == ("run", "time", "agent", "state")
     assert ds["x"].dims == ("run", "time", "state")
     assert list(ds["agent"].values) == ["1", "2", "3", "4"]
     assert ds.attrs["seed"] == 0
     assert ds.attrs["scenario"] == "paper"
-    path = traj.save(tmp_path / "t.nc")
+    path = save_trajectory(traj, tmp_path / "t.nc")
     with xr.open_dataset(path, engine="h5netcdf") as back:
         assert back.sizes["run"] == 2
 
@@ -180,9 +181,9 @@ def test_file_errors(tmp_path, paper):
     sc, obs = paper
     traj = simulate(sc, obs, duration=0.2)
     with pytest.raises(ValueError, match=r"\.npz"):
-        traj.save(tmp_path / "t.csv")
+        save_trajectory(traj, tmp_path / "t.csv")
     with pytest.raises(ValueError, match="does not exist"):
-        traj.save(tmp_path / "missing" / "t.npz")
+        save_trajectory(traj, tmp_path / "missing" / "t.npz")
     with pytest.raises(ValueError, match="no such"):
         load_trajectory(tmp_path / "nothing.npz")
     np.savez(tmp_path / "other.npz", a=np.zeros(2))
@@ -196,7 +197,7 @@ def test_netcdf_is_self_describing_and_selectable(tmp_path, paper):
 
     sc, obs = paper
     traj = simulate(sc, obs, duration=1.0, runs=2)
-    path = traj.save(tmp_path / "t.nc")
+    path = save_trajectory(traj, tmp_path / "t.nc")
     with xr.open_dataset(path, engine="h5netcdf") as ds:
         assert ds.attrs["Conventions"].startswith("CF-")
         for name in ("x", "xhat", "j", "time", "x_before_jump", "jump_times", "d_sup"):

@@ -24,9 +24,9 @@ def paper():
 
 def test_zero_imperfections_reproduce_the_nominal_run(paper):
     sc, obs = paper
-    nominal = simulate(sc, obs, duration=3.0, **NOISE)
-    zero = simulate(sc, obs, duration=3.0, jitter=0.0, delay=0.0, loss=0.0, **NOISE)
-    late = simulate(sc, obs, duration=3.0, dropout=[("2", 5.0, 6.0)], **NOISE)
+    nominal = simulate(sc, obs, duration=3.0, **NOISE).run(0)
+    zero = simulate(sc, obs, duration=3.0, jitter=0.0, delay=0.0, loss=0.0, **NOISE).run(0)
+    late = simulate(sc, obs, duration=3.0, dropout=[("2", 5.0, 6.0)], **NOISE).run(0)
     assert _same(nominal, zero)
     assert _same(nominal, late)
     assert nominal.d_sup == zero.d_sup
@@ -34,9 +34,9 @@ def test_zero_imperfections_reproduce_the_nominal_run(paper):
     # a tiny delay gives a nearby run (a tiny jitter does not: the agents then jump one
     # after the other, each using its in-neighbours' estimates after their jumps)
     between = 0.0123 + 0.05 * np.arange(58)          # never at an exchange instant
-    ref = simulate(sc, obs, duration=3.0, record="samples", sample_times=between, **NOISE)
+    ref = simulate(sc, obs, duration=3.0, record="samples", sample_times=between, **NOISE).run(0)
     near = simulate(sc, obs, duration=3.0, record="samples", sample_times=between, delay=1e-10,
-                    **NOISE)
+                    **NOISE).run(0)
     assert near.t.shape == ref.t.shape
     np.testing.assert_allclose(near.xhat, ref.xhat, atol=1e-8)
 
@@ -44,9 +44,9 @@ def test_zero_imperfections_reproduce_the_nominal_run(paper):
 @pytest.mark.parametrize("kw", [dict(jitter=0.01), dict(delay=0.005), dict(loss=0.3)])
 def test_imperfect_runs_are_reproducible_and_seeded(paper, kw):
     sc, obs = paper
-    a = simulate(sc, obs, duration=1.0, seed=4, record="jumps", **kw)
-    b = simulate(sc, obs, duration=1.0, seed=4, record="jumps", **kw)
-    c = simulate(sc, obs, duration=1.0, seed=5, record="jumps", **kw)
+    a = simulate(sc, obs, duration=1.0, seed=4, record="jumps", **kw).run(0)
+    b = simulate(sc, obs, duration=1.0, seed=4, record="jumps", **kw).run(0)
+    c = simulate(sc, obs, duration=1.0, seed=5, record="jumps", **kw).run(0)
     assert _same(a, b)
     if "delay" in kw:   # a fixed delay is deterministic
         assert _same(a, c)
@@ -56,9 +56,9 @@ def test_imperfect_runs_are_reproducible_and_seeded(paper, kw):
 
 def test_streams_are_independent(paper):
     sc, obs = paper
-    base = simulate(sc, obs, duration=2.0, seed=9, communication=0.02)
-    more = simulate(sc, obs, duration=2.0, seed=9, communication=0.02, process=0.01)
-    lossy = simulate(sc, obs, duration=2.0, seed=9, communication=0.02, loss=0.2)
+    base = simulate(sc, obs, duration=2.0, seed=9, communication=0.02).run(0)
+    more = simulate(sc, obs, duration=2.0, seed=9, communication=0.02, process=0.01).run(0)
+    lossy = simulate(sc, obs, duration=2.0, seed=9, communication=0.02, loss=0.2).run(0)
     assert base.w_sup == more.w_sup  # same w samples whether d is on or not
     # loss draws from its own stream: the delivered messages carry the same w
     assert lossy.w_sup <= base.w_sup
@@ -75,9 +75,9 @@ def test_batch_equals_single_runs(paper):
     assert batch.xhat.shape == (3, batch.t.size, 4, 4)
     for r in range(3):
         single = simulate(sc, obs, duration=2.0, seed=20 + r, loss=0.2, deterministic=True,
-                          **NOISE)
+                          **NOISE).run(0)
         assert _same(batch.run(r), single)
-        alone = simulate(sc, obs, duration=2.0, seed=20 + r, loss=0.2, **NOISE)
+        alone = simulate(sc, obs, duration=2.0, seed=20 + r, loss=0.2, **NOISE).run(0)
         np.testing.assert_allclose(fast.xhat[r], alone.xhat, rtol=0, atol=1e-13)
         np.testing.assert_allclose(alone.xhat, single.xhat, rtol=0, atol=1e-13)
         assert fast.d_sup[r] == single.d_sup
@@ -91,7 +91,7 @@ def test_batch_equals_single_runs(paper):
 
 def test_jitter_timers_and_intervals(paper):
     sc, obs = paper
-    traj = simulate(sc, obs, duration=2.0, jitter=0.01, seed=1, record="jumps")
+    traj = simulate(sc, obs, duration=2.0, jitter=0.01, seed=1, record="jumps").run(0)
     # one jump per agent firing (the agents no longer fire together)
     assert traj.jump_times.size in range(4 * 19, 4 * 21 + 1)
     assert traj.messages_sent == traj.jump_times.size  # one in-neighbour each
@@ -106,7 +106,7 @@ def test_jitter_timers_and_intervals(paper):
 def test_delay_applies_old_messages_to_current_estimates(paper):
     sc, obs = paper
     delta = 0.005
-    traj = simulate(sc, obs, duration=0.31, delay=delta, record="jumps")
+    traj = simulate(sc, obs, duration=0.31, delay=delta, record="jumps").run(0)
     np.testing.assert_allclose(traj.jump_times, [0.105, 0.205, 0.305], atol=1e-14)
     # reference: flow to kT, keep messages, flow to kT + delta, apply
     mats = ObserverMatrices.from_design(obs)
@@ -128,13 +128,13 @@ def test_delay_applies_old_messages_to_current_estimates(paper):
 
 def test_loss_and_dropout_drop_messages(paper):
     sc, obs = paper
-    lossy = simulate(sc, obs, duration=5.0, loss=0.5, seed=3)
+    lossy = simulate(sc, obs, duration=5.0, loss=0.5, seed=3).run(0)
     assert lossy.messages_sent == 200
     assert 60 < lossy.messages_delivered < 140
-    drop = simulate(sc, obs, duration=5.0, dropout=[Dropout("2", 1.0, 2.0)])
+    drop = simulate(sc, obs, duration=5.0, dropout=[Dropout("2", 1.0, 2.0)]).run(0)
     assert drop.messages_delivered == 200 - 10       # agent 2 silent at 1.0, ..., 1.9
     # while agent 3 hears nothing, its estimate of the oscillator it cannot see drifts
-    ref = simulate(sc, obs, duration=5.0)
+    ref = simulate(sc, obs, duration=5.0).run(0)
     k = np.searchsorted(ref.t, 1.95)
     assert drop.error_norm[k, 2] > ref.error_norm[k, 2]
     # and it recovers
@@ -144,7 +144,7 @@ def test_loss_and_dropout_drop_messages(paper):
 def test_lost_messages_keep_the_estimate(paper):
     sc, obs = paper
     # loss close to 1: almost nothing arrives, each agent runs its local observer only
-    traj = simulate(sc, obs, duration=0.1, loss=0.999999, seed=0, record="jumps")
+    traj = simulate(sc, obs, duration=0.1, loss=0.999999, seed=0, record="jumps").run(0)
     ref = reference(obs, X0, np.zeros((4, 4)), 0.1)
     i = traj.jump_index[0]
     np.testing.assert_allclose(traj.xhat[i + 1], ref[0][1][1], atol=1e-12)
