@@ -46,8 +46,8 @@ def test_simulate_writes_npz_and_plot(capsys, paper_file, tmp_path):
         for key in ("t", "j", "x", "xhat", "agents"):
             assert key in z.files
         assert z["agents"].tolist() == ["1", "2", "3", "4"]
-        assert z["x"].shape == (z["t"].size, 4)
-        assert z["xhat"].shape == (z["t"].size, 4, 4)
+        assert z["x"].shape == (1, z["t"].size, 4)        # the run axis, also for one run
+        assert z["xhat"].shape == (1, z["t"].size, 4, 4)
         assert z["t"][-1] == 1.0
         assert z["j"][-1] == 10
     assert fig.read_bytes()[:4] == b"\x89PNG"
@@ -71,7 +71,7 @@ def test_simulate_overrides_runs_design_and_netcdf(capsys, paper_file, tmp_path)
                        "--runs", "2", "--set", "simulation.disturbances.process=0.01", *SHORT)
     assert code == 0, err
     assert "2 run(s)" in err
-    from multihop.simulation import load_trajectory
+    from multihop import load_trajectory
 
     tr = load_trajectory(out)
     assert tr.runs == 2

@@ -97,7 +97,7 @@ def test_nominal_error_is_tiny_and_decays_at_the_certified_rate(summary, paper_d
     assert nominal["bound_holds"]
     assert nominal["within_theorem"]
     result = paper_dir[1]
-    tr = result["nominal"].trajectory
+    tr = result["nominal"].trajectory.run(0)
     assert tr.jump_times.size == 100
     assert np.all(tr.stacked_error_norm
                   <= result.certificate.bound(tr.t, tr.stacked_error_norm[0]))
@@ -119,7 +119,7 @@ def test_noise_case_meets_the_paper_bounds_and_the_iss_bound(summary, paper_dir)
     assert 0 < fit["window"][0] < fit["window"][1] < 10.0
     assert fit["floor"] == pytest.approx(noise["final_error"]["stacked"])
     c = paper_dir[1]["noise"]
-    t, e = c.trajectory.t, c.trajectory.stacked_error_norm
+    t, e = c.trajectory.t, c.trajectory.run(0).stacked_error_norm
     bound = paper_dir[1].certificate.bound(t, e[0], c.d_sup, c.w_sup)
     assert np.all(e <= bound)
 
@@ -154,7 +154,7 @@ def test_result_object(paper_dir):
 @pytest.mark.slow
 def test_refuses_to_overwrite_without_force(paper_dir):
     out, _ = paper_dir
-    with pytest.raises(InvalidInputError, match=r"fig2\.png' exists; pass --force"):
+    with pytest.raises(InvalidInputError, match=r"fig2\.png' exists; pass force=True"):
         reproduce_paper(out)
 
 
