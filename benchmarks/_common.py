@@ -118,9 +118,10 @@ def run_engine(case: Case, obs: ObserverDesign, periods: int, noise: Noise | Non
 
 def engine_states(traj: Trajectory) -> Array:
     """Stacked ``(x, xhat)`` just after each jump, shape ``(jumps, n (p + 1))``."""
-    after = traj.jump_index + 1
-    x = traj.x[after]
-    return np.concatenate([x, traj.xhat[after].reshape(x.shape[0], -1)], axis=1)
+    one = traj.run(0)
+    after = one.jump_index + 1
+    x = one.x[after]
+    return np.concatenate([x, one.xhat[after].reshape(x.shape[0], -1)], axis=1)
 
 
 def rel_error(z: Array, ref: Array) -> float:

@@ -61,7 +61,7 @@ def measure(p: int, path: bool, kind: str, duration: float) -> dict[str, object]
                     measurement=0.04, communication=0.02, kind="ball", hold_step=T / 10,
                     record="samples")
     late = traj.t >= 0.75 * duration
-    steady = float(traj.stacked_error_norm[late].mean())
+    steady = float(traj.run(0).stacked_error_norm[late].mean())
     return {"network": f"{'path' if path else 'ring'}-{p}", "targets": kind,
             "depth": max(obs.decomposition.hops), "peak": peak, "random_peak": rpeak,
             "t_1e-3": t3, "steady_noise": steady, "max_gain": gain, "rate": rate}

@@ -175,7 +175,7 @@ def big_run(obs: ObserverDesign, periods: int) -> None:
         traj = simulate(sc, obs, duration=periods * sc.network.period,
                         x0=np.ones(sc.n), process=d, measurement=m, communication=w,
                         kind="gaussian")
-    assert traj.xhat.shape[1:] == (sc.p, sc.n)
+    assert traj.xhat.shape[2:] == (sc.p, sc.n)
 
 
 def run(cfg: Config, designs: dict[str, ObserverDesign], log: Any = print) -> dict[str, Any]:

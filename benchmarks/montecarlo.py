@@ -105,7 +105,7 @@ def run(cfg: Config, log: Any = print) -> dict[str, Any]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             for r in range(R):
-                one = simulate(case.scenario, obs, seed=r, **_kw(dur))
+                one = simulate(case.scenario, obs, seed=r, **_kw(dur)).run(0)
                 worst = max(worst, float(np.abs(one.xhat - batch.xhat[r]).max()))
 
     t_loop, _ = timed(loop, 1)
@@ -115,7 +115,7 @@ def run(cfg: Config, log: Any = print) -> dict[str, Any]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for r in checked:
-            one = simulate(case.scenario, obs, seed=r, deterministic=True, **_kw(dur))
+            one = simulate(case.scenario, obs, seed=r, deterministic=True, **_kw(dur)).run(0)
             if not (np.array_equal(one.xhat, det.xhat[r]) and np.array_equal(one.x, det.x[r])):
                 mismatches += 1
     mem = peak_memory(batched, obs, R, dur)
