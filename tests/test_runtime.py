@@ -80,7 +80,7 @@ def test_live_run_converges_and_writes_the_trace(nominal):
     code, out = nominal
     assert code == 0
     live = load_live(out)
-    tr, t = live.trajectory, live.trace
+    tr, t = live.trajectory.run(0), live.trace
     assert live.status == "ok"
     assert tr.names == ("1", "2", "3", "4")
     assert tr.x.shape == (tr.t.size, 4)
@@ -115,8 +115,8 @@ def test_live_run_stays_close_to_the_simulator(nominal):
     live = load_live(nominal[1])
     cfg = live.config
     sim = simulate(example_scenario("paper"), duration=2.5, delay=cfg.apply_steps * cfg.step,
-                   record="jumps")
-    e_live = live.trajectory.stacked_error_norm[-1]
+                   record="jumps").run(0)
+    e_live = live.trajectory.run(0).stacked_error_norm[-1]
     lost = int(live.trace["msg_lost"].sum())      # late under CPU load: then only roughly
     assert e_live == pytest.approx(sim.stacked_error_norm[-1], rel=0.1 if lost == 0 else 0.5)
 
@@ -215,7 +215,7 @@ def test_fuzzed_agents_reject_everything_hostile_and_keep_the_estimate_exact():
     res = replay(live)
     assert res.max_rel_error <= 1e-6
     assert res.content_error <= 1e-12             # every applied message was a real estimate
-    e = live.trajectory.stacked_error_norm
+    e = live.trajectory.run(0).stacked_error_norm
     assert e[-1] < 0.6 * e[0]
 
 
@@ -227,7 +227,7 @@ def test_fault_kills_and_restarts_an_agent_from_its_checkpoint(capsys, paper_fil
                        "--loss", "0.05", "--delay", "0.002", "--jitter", "0.001")
     assert code == 0, err
     live = load_live(out)
-    tr, t = live.trajectory, live.trace
+    tr, t = live.trajectory.run(0), live.trace
     i = 2
     assert np.sum(t["segment_agent"] == i) == 2
     assert list(t["fault_agent"]) == ["3"]
@@ -287,7 +287,7 @@ def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_fil
     live = load_live(out)
     assert who in live.status
     assert live.trajectory.t.size > 0
-    assert np.isfinite(live.trajectory.xhat[1]).all()
+    assert np.isfinite(live.trajectory.run(0).xhat[1]).all()
     assert (keep / "agent-0-0.npz").is_file()
 
 

@@ -355,9 +355,11 @@ def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
 ])
 def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, message):
     from multihop.cli import main
+    from multihop.io import save_trajectory
     from multihop.simulation import simulate
 
-    simulate(paper_scenario(), duration=0.2, x0=[1.0, 0, 0, 0]).save(tmp_path / "sim.npz")
+    save_trajectory(simulate(paper_scenario(), duration=0.2, x0=[1.0, 0, 0, 0]),
+                    tmp_path / "sim.npz")
     argv = [a.format(f=runtime_file, d=tmp_path) for a in args]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
