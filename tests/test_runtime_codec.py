@@ -266,7 +266,7 @@ def test_config_grid_and_ports(paper):
     ({}, {"sample_period": 0.03}, "must divide the period"),
     ({}, {"loss": 1.0}, "below 1"),
     ({}, {"delay": 0.095}, "below the period"),
-    ({}, {"base_port": 80}, "base-port"),
+    ({}, {"base_port": 80}, "`base_port` must be in"),
     ({}, {"duration": -1.0}, "duration"),
 ])
 def test_config_errors_name_the_field(paper, table, kw, match):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from multihop.exceptions import OutputExistsError
+from multihop.io import load_trajectory, save_trajectory, trajectory_to_dataset
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.simulation import (
     BallNoise,
@@ -16,7 +17,6 @@ from multihop.simulation import (
     simulate,
     stacked_bounds,
 )
-from multihop.io import load_trajectory, save_trajectory, trajectory_to_dataset
 from test_simulation_helpers import paper_design
 
 

@@ -294,8 +294,12 @@ def test_resume_after_deleting_parts(reference, osc_file, client, tmp_path):
     for name in gone:
         (out.with_name(out.name + ".parts") / name).unlink()
     out.unlink()
-    with pytest.raises(InvalidInputError, match="holds an unfinished sweep: pass --resume"):
+    with pytest.raises(InvalidInputError, match="holds an unfinished sweep: pass resume=True") \
+            as caught:
         _sweep(osc_file, out, client)
+    # the command line spells the same arguments as its flags
+    assert "pass --resume to finish it, or --force to discard" in \
+        caught.value.render(lambda name: f"--{name}")
     with pytest.raises(InvalidInputError, match=r"another definition \(different runs\)"):
         _sweep(osc_file, out, client, resume=True, runs=RUNS + 1)
     resumed = _sweep(osc_file, out, client, resume=True, keep_parts=True)
@@ -304,7 +308,7 @@ def test_resume_after_deleting_parts(reference, osc_file, client, tmp_path):
     after = _parts(out)
     assert after.keys() == parts.keys()
     assert all(after[n] == parts[n] for n in parts if n not in gone)  # not recomputed
-    with pytest.raises(InvalidInputError, match=r"s\.nc' exists; pass --force to overwrite"):
+    with pytest.raises(InvalidInputError, match=r"s\.nc' exists; pass force=True to overwrite"):
         _sweep(osc_file, out, client)
 
 
@@ -386,7 +390,7 @@ def test_worker_death_and_lost_tasks(reference, osc_file, client, tmp_path):
         client.run(exec, patch.format(mode="oserror"), {})
         out = tmp_path / "l.nc"
         with pytest.raises(SweepError, match=r"6 of 14 tasks failed on the cluster .*OSError:"
-                           r" disk gone.*--resume"):
+                           r" disk gone.*with resume=True"):
             _sweep(osc_file, out, client, retries=1)
         assert len(_parts(out)) == 8
     finally:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from ._cli_output import hide_flag_types, not_detectable_report
-from .exceptions import Interrupted, InvalidInputError, MultihopError, OutputExistsError
+from .exceptions import Interrupted, InvalidInputError, MultihopError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; imported lazily where used
     from rich.console import Console
@@ -549,6 +549,11 @@ from . import cli_robust as _robust  # noqa: E402 - needs `app`
 _robust.register(app)
 
 
+def _flag(option: str) -> str:
+    """The command-line spelling of a library argument named in an error (``--force``)."""
+    return "--" + option.replace("_", "-")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (used by the console script and the tests)."""
     args = sys.argv[1:] if argv is None else list(argv)
@@ -565,17 +570,16 @@ def main(argv: list[str] | None = None) -> int:
             typer.echo("aborted", err=True)
             code = 1
         except (Interrupted, KeyboardInterrupt) as err:
-            typer.echo(str(err) or "interrupted", err=True)
+            said = err.render(_flag) if isinstance(err, Interrupted) else str(err)
+            typer.echo(said or "interrupted", err=True)
             code, told = 130, True
         except _click_exc.ClickException as err:
             err.show()
             code = 2 if err.exit_code else 0
-        except OutputExistsError as err:  # the library says force=True; the CLI has --force
-            typer.echo(f"error: {str(err.path)!r} exists; pass --force to overwrite it",
-                       err=True)
-            code = 2
         except (MultihopError, ValueError, KeyError, OSError) as err:
             msg = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
+            if isinstance(err, MultihopError):  # the library's force=True is our --force
+                msg = err.render(_flag)
             typer.echo(f"error: {msg}", err=True)
             if _state["debug"]:
                 traceback.print_exc()

@@ -7,6 +7,7 @@ and from the builtin that describes it best, so that callers may catch either
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 __all__ = [
@@ -18,22 +19,57 @@ __all__ = [
     "NotDetectableError",
     "NumericalWarning",
     "OutputExistsError",
+    "literal",
 ]
 
 
 class MultihopError(Exception):
-    """Base class of all errors raised deliberately by multihop."""
+    """Base class of all errors raised deliberately by multihop.
+
+    A message that tells the caller to pass an argument names it through
+    ``options``: ``message`` is then a template with one ``{name}`` per option,
+    filled with the library's spelling (``{"force": "force=True"}``) for
+    ``str(err)``; :meth:`render` fills it with another spelling (the command
+    line's ``--force``), so the library never names a command-line flag.
+    Literal text in such a template goes through :func:`literal`.
+
+    Examples
+    --------
+    >>> err = InvalidInputError(literal("'a{1}.nc'") + " exists; pass {force} to overwrite it",
+    ...                         "output", options={"force": "force=True"})
+    >>> str(err)
+    "'a{1}.nc' exists; pass force=True to overwrite it"
+    >>> err.render(lambda name: f"--{name}")
+    "'a{1}.nc' exists; pass --force to overwrite it"
+    """
+
+    def __init__(self, message: str = "", *, options: dict[str, str] | None = None) -> None:
+        self.template = message
+        self.options = dict(options or {})
+        super().__init__(message.format(**self.options) if self.options else message)
+
+    def render(self, spell: Callable[[str], str]) -> str:
+        """The message with each option spelled by ``spell(name)`` instead."""
+        if not self.options:
+            return str(self)
+        return self.template.format(**{k: spell(k) for k in self.options})
+
+
+def literal(text: str) -> str:
+    """``text`` escaped for a message template with ``options`` (braces doubled)."""
+    return text.replace("{", "{{").replace("}", "}}")
 
 
 class InvalidInputError(MultihopError, ValueError):
     """Input with the wrong shape, type or value.
 
     ``field`` is the dotted path of the offending input (e.g. ``agents[2].C``)
-    when it is known, else ``None``.
+    when it is known, else ``None``. ``options``: see :class:`MultihopError`.
     """
 
-    def __init__(self, message: str, field: str | None = None) -> None:
-        super().__init__(message)
+    def __init__(self, message: str, field: str | None = None, *,
+                 options: dict[str, str] | None = None) -> None:
+        super().__init__(message, options=options)
         self.field = field
 
 
@@ -41,7 +77,7 @@ class OutputExistsError(InvalidInputError):
     """An output exists and replacing it was not asked for (``force=False``).
 
     The message names the library's argument (``force=True``); the command
-    line says its own flag instead, from ``path``.
+    line renders it with its flag (:meth:`InvalidInputError.render`).
 
     Attributes
     ----------
@@ -49,8 +85,9 @@ class OutputExistsError(InvalidInputError):
         The existing output.
     """
 
-    def __init__(self, message: str, path: Any, field: str | None = "output") -> None:
-        super().__init__(message, field)
+    def __init__(self, path: Any, field: str | None = "output") -> None:
+        super().__init__(literal(repr(str(path))) + " exists; pass {force} to overwrite it,"
+                         " or choose another path", field, options={"force": "force=True"})
         self.path = path
 
 

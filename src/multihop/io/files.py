@@ -20,7 +20,8 @@ from ..exceptions import InvalidInputError, OutputExistsError
 __all__ = ["OutputExistsError", "atomic_write", "check_output_path"]
 
 
-def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> Path:
+def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
+                      folder_output: bool = False) -> Path:
     """``path`` as a :class:`~pathlib.Path` if it may be written, else raise.
 
     Parameters
@@ -28,12 +29,15 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> P
     path : path-like
         The output. Its folder must exist.
     force : bool
-        Allow replacing an existing file at ``path``.
+        Allow replacing an existing output at ``path``.
+    folder_output : bool
+        The output is itself a folder (a Zarr store), not a file.
 
     Raises
     ------
     InvalidInputError
-        The folder of ``path`` does not exist, or ``path`` is a folder.
+        The folder of ``path`` does not exist, or ``path`` is a folder where a
+        file is written (or a file where a folder is).
     ~multihop.exceptions.OutputExistsError
         ``path`` exists and ``force`` is False.
 
@@ -54,13 +58,12 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False) -> P
         raise InvalidInputError(
             f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist; create it first",
             "output")
-    if path.is_dir():
-        raise InvalidInputError(f"cannot write {str(path)!r}: it is a folder; give a file name",
-                                "output")
+    if path.is_dir() != folder_output and path.exists():
+        raise InvalidInputError(
+            f"cannot write {str(path)!r}: it is a {'file' if folder_output else 'folder'};"
+            f" give a {'folder' if folder_output else 'file'} name", "output")
     if path.exists() and not force:
-        raise OutputExistsError(
-            f"{str(path)!r} exists; pass force=True to overwrite it, or choose another path",
-            path)
+        raise OutputExistsError(path)
     return path
 
 

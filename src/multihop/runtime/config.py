@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import InvalidInputError
+from ..exceptions import InvalidInputError, literal
 from ..model import Scenario
 
 __all__ = ["DEFAULT_BASE_PORT", "RuntimeConfig", "load_key", "load_runtime_scenario",
@@ -106,15 +106,17 @@ class RuntimeConfig:
             if not (math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"`{name}` must be >= 0; got {v}", name)
         if self.loss >= 1:
-            raise InvalidInputError(f"`--loss` must be below 1; got {self.loss}", "loss")
+            raise InvalidInputError(f"`{{loss}}` must be below 1; got {self.loss}", "loss",
+                                    options={"loss": "loss"})
         if self.apply_steps >= self.steps_per_period:
             raise InvalidInputError(
                 f"delay + jitter + guard = {self.delay + self.jitter + self.guard:g} s must be"
                 f" below the period {T:g} s (the jump of a round is applied before the next"
-                " exchange): lower --delay / --jitter or runtime.guard", "delay")
+                " exchange): lower {delay} / {jitter} or runtime.guard", "delay",
+                options={"delay": "delay", "jitter": "jitter"})
         if not (math.isfinite(self.duration) and self.duration >= 0):
-            raise InvalidInputError(f"`--duration` must be >= 0; got {self.duration}",
-                                    "duration")
+            raise InvalidInputError(f"`{{duration}}` must be >= 0; got {self.duration}",
+                                    "duration", options={"duration": "duration"})
 
     @property
     def steps_per_period(self) -> int:
@@ -181,8 +183,8 @@ class RuntimeConfig:
         p, T = scenario.p, scenario.network.period
         base = DEFAULT_BASE_PORT if base_port is None else int(base_port)
         if not 1024 <= base <= 65535 - p:
-            raise InvalidInputError(f"`--base-port` must be in 1024..{65535 - p}; got {base}",
-                                    "base_port")
+            raise InvalidInputError(f"`{{base_port}}` must be in 1024..{65535 - p}; got {base}",
+                                    "base_port", options={"base_port": "base_port"})
         agents = [("127.0.0.1", base + k) for k in range(p)]
         plant = ("127.0.0.1", base + p)
         if not loopback:
@@ -233,10 +235,12 @@ def load_key(path: str | os.PathLike[str] | None) -> bytes | None:
     try:
         key = Path(path).read_bytes().strip()
     except OSError as err:
-        raise InvalidInputError(f"cannot read --key-file {os.fspath(path)!r}: {err}",
-                                "key_file") from err
+        raise InvalidInputError(f"cannot read {{key_file}} {literal(repr(os.fspath(path)))}:"
+                                f" {literal(str(err))}", "key_file",
+                                options={"key_file": "key_file"}) from err
     if len(key) < 16:
         raise InvalidInputError(
-            f"--key-file {os.fspath(path)!r} holds {len(key)} bytes; use at least 16 (e.g."
-            " `head -c 32 /dev/urandom | xxd -p > key`)", "key_file")
+            f"{{key_file}} {literal(repr(os.fspath(path)))} holds {len(key)} bytes; use at least"
+            " 16 (e.g. `head -c 32 /dev/urandom | xxd -p > key`)", "key_file",
+            options={"key_file": "key_file"})
     return key

@@ -33,7 +33,7 @@ from typing import IO
 
 import numpy as np
 
-from ..exceptions import InvalidInputError, MultihopError
+from ..exceptions import InvalidInputError, MultihopError, literal
 from ..gains import ObserverDesign
 from ..model import Scenario
 from .config import RuntimeConfig
@@ -86,11 +86,14 @@ def parse_fault(text: str, scenario: Scenario, duration: float) -> Fault:
     except ValueError:
         start = stop = math.nan
     if name not in scenario.index:
-        raise InvalidInputError(f"--fault {text!r}: no agent {name!r}; agents are"
-                                f" {', '.join(scenario.names)}", "fault")
+        raise InvalidInputError(f"{{fault}} {literal(repr(text))}: no agent"
+                                f" {literal(repr(name))}; agents are"
+                                f" {literal(', '.join(scenario.names))}", "fault",
+                                options={"fault": "fault"})
     if not (0 < start < stop < duration):
-        raise InvalidInputError(f"--fault {text!r}: write AGENT:START-STOP with 0 < START <"
-                                f" STOP < duration ({duration:g} s)", "fault")
+        raise InvalidInputError(f"{{fault}} {literal(repr(text))}: write AGENT:START-STOP with"
+                                f" 0 < START < STOP < duration ({duration:g} s)", "fault",
+                                options={"fault": "fault"})
     return Fault(scenario.index[name], start, stop)
 
 
@@ -112,8 +115,8 @@ def _check_ports(cfg: RuntimeConfig) -> None:
                 s.bind((host, port))
             except OSError as err:
                 raise InvalidInputError(
-                    f"UDP port {host}:{port} is not free ({err}): choose another --base-port",
-                    "base_port") from err
+                    f"UDP port {host}:{port} is not free ({literal(str(err))}): choose another"
+                    " {base_port}", "base_port", options={"base_port": "base_port"}) from err
 
 
 def _spawn(role: str, folder: Path, index: int = 0, segment: int = 0) -> _Proc:

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
-from ..exceptions import InvalidInputError
+from ..exceptions import InvalidInputError, literal
 from ..model import Scenario
 from ..scenario import apply_overrides, parse_scenario, scenario_to_dict
 from .values import format_bytes, parse_bytes, parse_values, vary_error
@@ -236,8 +236,9 @@ class SweepDefinition:
             raise InvalidInputError(f"`seeds` = {self.seeds!r} is unknown; use one of"
                                     f" {', '.join(map(repr, SEED_MODES))}", "seeds")
         if not self.parameters:
-            raise InvalidInputError("a sweep needs at least one varied parameter"
-                                    " (e.g. --vary network.period=0.05:0.5:10)", "vary")
+            raise InvalidInputError("a sweep needs at least one varied parameter in {vary}, e.g."
+                                    " network.period=0.05:0.5:10", "vary",
+                                    options={"vary": "`vary`"})
         paths = [p.path for p in self.parameters]
         if len(set(paths)) != len(paths) or len({p.name for p in self.parameters}) != len(paths):
             raise InvalidInputError("each parameter may be varied once", "vary")
@@ -374,8 +375,8 @@ class SweepDefinition:
             raise InvalidInputError(
                 f"the sweep needs about {format_bytes(need)} ({dims} = {self.points} points x"
                 f" {self.runs} runs x {self.samples} samples x 8 bytes), over the memory budget"
-                f" of {format_bytes(limit)}: lower --runs or --samples, or give fewer values",
-                "max_memory")
+                f" of {format_bytes(limit)}: lower {{runs}} or {{samples}}, or give fewer values",
+                "max_memory", options={"runs": "`runs`", "samples": "`samples`"})
 
     # -- manifest -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -419,19 +420,21 @@ def _vary_items(vary: Any) -> list[tuple[str, Any]]:
         for a in vary:
             path, eq, spec = str(a).partition("=")
             if not eq or not path.strip():
-                raise InvalidInputError(f"cannot read --vary {a!r}; write path=values, e.g."
-                                        " network.period=0.05:0.5:10", "vary")
+                raise InvalidInputError(f"cannot read {{vary}} entry {literal(repr(str(a)))};"
+                                        " write path=values, e.g. network.period=0.05:0.5:10",
+                                        "vary", options={"vary": "`vary`"})
             items.append((path.strip(), spec))
     else:
         raise InvalidInputError("`vary` must map paths to values, e.g."
                                 " {'network.period': '0.05:0.5:10'}", "vary")
     if not items:
-        raise InvalidInputError("a sweep needs at least one varied parameter"
-                                " (e.g. --vary network.period=0.05:0.5:10)", "vary")
+        raise InvalidInputError("a sweep needs at least one varied parameter in {vary}, e.g."
+                                " network.period=0.05:0.5:10", "vary",
+                                options={"vary": "`vary`"})
     seen = set()
     for path, _ in items:
         if path in seen:
-            raise vary_error(path, "given twice; list all its values in one --vary")
+            raise vary_error(path, "given twice; list all its values in one entry")
         seen.add(path)
     return items
 

@@ -38,18 +38,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import InvalidInputError, MultihopError
+from ..exceptions import InvalidInputError, MultihopError, literal
+from ..io.files import check_output_path
 from ..model import Scenario
 from .definition import SweepDefinition, grid_for
 from .results import (
     assemble,
     certificate_owners,
     certify_name,
-    check_output,
+    check_sweep_path,
     chunk_name,
     save_sweep,
 )
 from .tasks import certify_point, simulate_chunk
+
+#: the argument a message tells the caller to pass (the command line says --force)
+_FORCE = {"force": "force=True"}
 
 __all__ = ["PARTS_FORMAT", "FolderStore", "MemoryStore", "SweepError", "sweep"]
 
@@ -114,8 +118,9 @@ class FolderStore:
         if folder.exists() and not resume:
             if not force:
                 raise InvalidInputError(
-                    f"{str(folder)!r} holds an unfinished sweep: pass --resume to finish it, or"
-                    " --force to discard it and start again", "resume")
+                    f"{literal(repr(str(folder)))} holds an unfinished sweep: pass {{resume}} to"
+                    " finish it, or {force} to discard it and start again", "resume",
+                    options={"resume": "resume=True", **_FORCE})
             store.remove()
         if folder.exists() and not manifest.exists() and not any(folder.glob("*.npz")):
             store.remove()  # stopped before its manifest was written: nothing to keep
@@ -123,19 +128,22 @@ class FolderStore:
             try:
                 stored = json.loads(manifest.read_text())
             except (OSError, json.JSONDecodeError) as err:
-                raise InvalidInputError(f"cannot resume from {str(folder)!r}: unreadable"
-                                        f" manifest ({err}); start again with --force",
-                                        "resume") from err
+                raise InvalidInputError(
+                    f"cannot resume from {literal(repr(str(folder)))}: unreadable manifest"
+                    f" ({literal(str(err))}); start again with"
+                    " {force}", "resume", options=_FORCE) from err
             if stored.get("format") != PARTS_FORMAT:
                 raise InvalidInputError(f"cannot resume from {str(folder)!r}: not a sweep"
                                         " parts folder", "resume")
             diff = defn.differences(stored.get("definition", {}))
             if diff:
                 raise InvalidInputError(
-                    f"cannot resume from {str(folder)!r}: it was started with another"
+                    f"cannot resume from {literal(repr(str(folder)))}: it was started with another"
                     f" definition (different {', '.join(diff)}); rerun with the same scenario,"
-                    " --vary, --set, --runs, --samples and --chunk-runs, or start again with"
-                    " --force", "resume")
+                    " {vary}, {set}, {runs}, {samples} and {chunk_runs}, or start again with"
+                    " {force}", "resume", options={
+                        "vary": "vary", "set": "overrides", "runs": "runs",
+                        "samples": "samples", "chunk_runs": "chunk_runs", **_FORCE})
             return store
         folder.mkdir()
         from ..io import atomic_write
@@ -241,9 +249,10 @@ def _client(scheduler: Any, workers: int | None) -> Iterator[Any]:
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError, ValueError) as err:
-            raise SweepError(f"cannot reach the Dask scheduler at {scheduler!r} ({err}); start"
-                             " one (see docs/sweeps.md) or leave --scheduler out for a local"
-                             " cluster") from err
+            raise SweepError(f"cannot reach the Dask scheduler at {literal(repr(scheduler))}"
+                             f" ({literal(str(err))}); start one (see docs/sweeps.md) or leave"
+                             " {scheduler} out for a local cluster",
+                             options={"scheduler": "`scheduler`"}) from err
         try:
             yield client
         finally:
@@ -428,7 +437,7 @@ def sweep(
                                   or value < low):
             raise InvalidInputError(f"`{name}` must be an integer >= {low}; got {value!r}",
                                     name)
-    out = check_output(output) if output is not None else None
+    out = check_sweep_path(output) if output is not None else None
     store: Store
     if out is None:
         if resume:
@@ -438,10 +447,13 @@ def sweep(
     else:
         parts = _parts_folder(out)
         if out.exists() and not force and not (resume and parts.exists()):
-            hint = (f" and there is no unfinished sweep ({parts.name}) to resume: it is"
-                    " complete; pass --force to compute it again" if resume
-                    else "; pass --force to overwrite it")
-            raise InvalidInputError(f"{str(out)!r} exists{hint}", "output")
+            if not resume:
+                check_output_path(out, force=False, folder_output=out.suffix == ".zarr")
+            raise InvalidInputError(
+                f"{literal(repr(str(out)))} exists and there is no unfinished sweep"
+                f" ({literal(parts.name)}) to"
+                " resume: it is complete; pass {force} to compute it again", "force",
+                options=_FORCE)
     plans = defn.plans()
     grid = grid_for(plans, defn.samples)
     fresh = out is not None and not _parts_folder(out).exists()
@@ -462,10 +474,11 @@ def sweep(
         raise
     if lost:
         where = (f"the {len(todo) - len(lost)} finished ones are saved in"
-                 f" {str(_parts_folder(out))!r}: run the same sweep with --resume to compute"
-                 " the rest" if out is not None else "run the sweep again")
+                 f" {literal(repr(str(_parts_folder(out))))}: run the same sweep with {{resume}}"
+                 " to compute the rest" if out is not None else "run the sweep again")
         raise SweepError(f"{len(lost)} of {len(todo)} tasks failed on the cluster (first:"
-                         f" {lost[0][0]}: {lost[0][1]}); {where}")
+                         f" {literal(str(lost[0][0]))}: {literal(str(lost[0][1]))}); {where}",
+                         options={"resume": "resume=True"} if out is not None else None)
     ds = assemble(defn, plans, grid, store)
     if out is not None:
         save_sweep(ds, out)

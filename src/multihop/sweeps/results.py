@@ -1,4 +1,6 @@
-"""Sweep results: the :class:`xarray.Dataset`, its files (NetCDF, Zarr) and reading them back.
+"""Sweep results: the :class:`xarray.Dataset` built from the finished tasks.
+
+Its files (NetCDF, Zarr) are written and read by :mod:`multihop.io.sweep_store`.
 
 Layout (``P...`` stands for one dimension per varied parameter, in the order
 given, named by :attr:`Parameter.name`, e.g. ``period``, ``loss``)
@@ -31,23 +33,18 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import shutil
-import tempfile
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import InvalidInputError
+from ..io.sweep_store import SWEEP_FORMAT, check_sweep_path, load_sweep, parameter_dims, save_sweep
 from .definition import PointPlan, SweepDefinition
 from .tasks import POINT_FIELDS, RUN_FIELDS
 
-__all__ = ["SWEEP_FORMAT", "assemble", "load_sweep", "parameter_dims", "save_sweep"]
-
-SWEEP_FORMAT = "multihop-sweep-1"
+__all__ = ["SWEEP_FORMAT", "assemble", "check_sweep_path", "load_sweep", "parameter_dims",
+           "save_sweep"]  # the file functions re-exported from multihop.io.sweep_store
 
 _LONG = {
     "error_norm": "stacked estimation error |e(t)|",
@@ -202,91 +199,3 @@ def _toml(data: dict[str, Any]) -> str:
         return dumps_toml(data)
     except (TypeError, ValueError):  # pragma: no cover - validated data always writes
         return ""
-
-
-def parameter_dims(ds: Any) -> tuple[str, ...]:
-    """Names of the swept dimensions of a sweep dataset (those of ``status``).
-
-    Raises
-    ------
-    InvalidInputError
-        If ``ds`` is not a sweep dataset.
-    """
-    if ds.attrs.get("format") != SWEEP_FORMAT or "status" not in ds:
-        raise InvalidInputError(f"not a multihop sweep (format {ds.attrs.get('format')!r};"
-                                f" expected {SWEEP_FORMAT!r})", "sweep")
-    return tuple(str(d) for d in ds["status"].dims)
-
-
-def check_output(path: str | os.PathLike[str]) -> Path:
-    """Check the suffix of a results file (``.nc``, or ``.zarr`` with zarr installed)."""
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".zarr":
-        try:
-            import zarr  # noqa: F401
-        except ImportError:
-            raise InvalidInputError(
-                f"cannot write {str(path)!r}: zarr is not installed; `pip install zarr`, or"
-                " write a .nc file", "output") from None
-    elif suffix != ".nc":
-        raise InvalidInputError(f"cannot write a sweep as {str(path)!r}: use a '.nc' (NetCDF)"
-                                " or '.zarr' file name", "output")
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InvalidInputError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not"
-                                " exist; create it first", "output")
-    return path
-
-
-def save_sweep(ds: Any, path: str | os.PathLike[str]) -> Path:
-    """Write a sweep dataset atomically: NetCDF (h5netcdf) or Zarr, by the suffix.
-
-    An existing file (or Zarr folder) is replaced only once the new one is
-    complete.
-    """
-    from ..io import atomic_write
-
-    path = check_output(path)
-    if path.suffix.lower() == ".nc":
-        return atomic_write(path, lambda p: ds.to_netcdf(p, engine="h5netcdf"))
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    try:
-        ds.to_zarr(tmp, mode="w")
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return path
-
-
-def load_sweep(path: str | os.PathLike[str]) -> Any:
-    """Read a sweep written by :func:`multihop.sweep` (``.nc`` or ``.zarr``), into memory.
-
-    Raises
-    ------
-    InvalidInputError
-        Missing file, unknown suffix, or not a sweep file.
-    """
-    import xarray as xr
-
-    path = Path(path)
-    if not path.exists():
-        raise InvalidInputError(f"no such sweep file: {str(path)!r}", "sweep")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".zarr":
-            ds = xr.open_zarr(path).load()
-        elif suffix == ".nc":
-            with xr.open_dataset(path, engine="h5netcdf") as f:
-                ds = f.load()
-        else:
-            raise InvalidInputError(f"{path}: use a '.nc' or '.zarr' sweep file", "sweep")
-    except (OSError, ValueError) as err:
-        if isinstance(err, InvalidInputError):
-            raise
-        raise InvalidInputError(f"{path}: cannot read it as a sweep ({err})", "sweep") from err
-    parameter_dims(ds)
-    return ds
