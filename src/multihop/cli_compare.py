@@ -91,9 +91,10 @@ def compare_cmd(
 
     names = parse_methods(methods)
     grid = _periods(periods) if periods is not None else None
-    if output is not None and output.exists() and not force:
-        raise InvalidInputError(f"{str(output)!r} exists; pass --force to overwrite it",
-                                "output")
+    if output is not None:
+        from .io.files import check_output_path
+
+        check_output_path(output, force=force)
     sc = load_scenario(scenario, overrides=sets or [])
     try:
         ds = compare(sc, names, runs=runs, window=window)

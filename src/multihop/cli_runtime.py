@@ -48,12 +48,9 @@ def _check_out(path: Path, force: bool, suffixes: tuple[str, ...] = (".npz", ".n
     if path.suffix.lower() not in suffixes:
         raise InvalidInputError(f"cannot write {str(path)!r}: use a {' or '.join(suffixes)}"
                                 " file name", "output")
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InvalidInputError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not"
-                                " exist; create it first", "output")
-    if path.exists() and not force:
-        raise InvalidInputError(f"{str(path)!r} exists; pass --force to overwrite it", "output")
+    from .io.files import check_output_path
+
+    check_output_path(path, force=force)
 
 
 def _setup(scenario: Path, design_file: Path | None, sets: list[str] | None):
@@ -155,12 +152,11 @@ def replay_cmd(
 
     _check_out(output, force)
     if plot is not None:
+        from .io.files import check_output_path
         from .plotting import figure_format
 
         figure_format(plot)
-        if plot.exists() and not force:
-            raise InvalidInputError(f"{str(plot)!r} exists; pass --force to overwrite it",
-                                    "plot")
+        check_output_path(plot, force=force)
     live = load_live(live_file)
     res = replay(live)
     res.trace.save(output, force=True)
