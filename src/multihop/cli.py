@@ -313,7 +313,6 @@ BoundOpt = Annotated[bool, typer.Option(
     "--bound", help="Draw the certified bound (Theorem 1) on the error norms; where the"
                     " certificate does not cover the case (jitter, delay, loss, dropout) the"
                     " legend says so instead.")]
-TRAJECTORY_SUFFIXES = (".npz", ".nc")
 
 
 def _required(path: Path | None, what: str) -> Path:
@@ -455,7 +454,7 @@ def plot_cmd(
     if agent is not None and kind != "estimates":
         raise InvalidInputError(f"`--agent` applies to --kind estimates only (got --kind"
                                 f" {kind})", "agent")
-    from .io.trajectory import load_trajectory
+    from .io.trajectory import TRAJECTORY_SUFFIXES, load_trajectory
     from .plotting import figure_format
 
     figure_format(out)

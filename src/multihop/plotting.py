@@ -135,7 +135,7 @@ def _single(traj: Trajectory, run: int) -> TrajectoryRun:
         raise InvalidInputError(f"`run` = {run}: {err}", "run") from err
 
 
-def _agent_index(traj: Trajectory, agent: str) -> int:
+def _agent_index(traj: Trajectory | TrajectoryRun, agent: str) -> int:
     names = traj.names
     if agent not in names:
         raise InvalidInputError(
@@ -153,7 +153,7 @@ def _jump_ticks(ax: Axes, times: Array, *, colour: str = "0.35", alpha: float = 
               alpha=alpha, linewidth=0.5, zorder=1)
 
 
-def _hop_of_state(traj: Trajectory, agent: int, state: int) -> int | None:
+def _hop_of_state(traj: Trajectory | TrajectoryRun, agent: int, state: int) -> int | None:
     """Hop ``r`` whose ``W_{i,r}`` contains the coordinate axis ``e_state`` (None if mixed)."""
     if traj.design is None:
         return None
@@ -371,7 +371,8 @@ def _error_lines(ax: Axes, tr: Trajectory | TrajectoryRun, agents: Sequence[int]
     return data
 
 
-def _agent_indices(traj: Trajectory, agents: Sequence[str] | None) -> list[int]:
+def _agent_indices(traj: Trajectory | TrajectoryRun,
+                   agents: Sequence[str] | None) -> list[int]:
     return list(range(traj.scenario.p)) if agents is None else [
         _agent_index(traj, a) for a in agents]
 

@@ -67,7 +67,7 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
     return path
 
 
-def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], None], *,
+def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], object], *,
                  force: bool = True) -> Path:
     """Write ``path`` through a temporary file in the same folder, then rename it.
 

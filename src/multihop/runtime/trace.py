@@ -177,8 +177,8 @@ def build_trajectory(scenario: Scenario, design: ObserverDesign | None, config: 
     x = plant_state(np.array(scenario.plant.A, dtype=float), x0, t)
     xhat = np.array(rxh).reshape(-1, *pre.shape[1:])
     return Trajectory(t, np.array(rj, dtype=np.int64), x[None], xhat[None], np.array(jt),
-                      scenario, design, config.seed, 0.0, 0.0, messages[0], messages[1], 1,
-                      "all", notes)
+                      scenario, design, config.seed, np.zeros(1), np.zeros(1), messages[0],
+                      np.array([messages[1]]), 1, "all", notes)
 
 
 def _records(folder: Path) -> list[dict[str, Any]]:

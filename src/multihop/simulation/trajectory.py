@@ -107,11 +107,12 @@ class Trajectory(_Arc):
         Seed of run 0 (run ``r`` used ``seed + r``).
     d_sup, w_sup : ndarray, shape (runs,)
         Realised ``sup_t |d(t)|`` and ``sup_k |w(k)|`` of the stacked vectors
-        (a scalar is broadcast to every run).
+        (default zero; one value, or a scalar, is broadcast to every run).
     messages_sent : int
         Messages sampled in ``[0, duration]`` (per run).
     messages_delivered : ndarray of int, shape (runs,)
-        Messages applied in ``[0, duration]`` and neither lost nor dropped.
+        Messages applied in ``[0, duration]`` and neither lost nor dropped
+        (broadcast like ``d_sup``).
     discretisations : int
         Distinct step lengths for which exponentials were computed.
     record : str
@@ -149,10 +150,11 @@ class Trajectory(_Arc):
     scenario: Scenario
     design: ObserverDesign | None
     seed: int
-    d_sup: Array | float = 0.0
-    w_sup: Array | float = 0.0
+    d_sup: Array = field(default_factory=lambda: np.zeros(1))
+    w_sup: Array = field(default_factory=lambda: np.zeros(1))
     messages_sent: int = 0
-    messages_delivered: NDArray[np.int64] | int = 0
+    messages_delivered: NDArray[np.int64] = field(
+        default_factory=lambda: np.zeros(1, dtype=np.int64))
     discretisations: int = 0
     record: str = "all"
     notes: tuple[str, ...] = field(default=())
