@@ -248,3 +248,30 @@ def test_cli_says_its_flag_for_an_existing_output(capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"error: {str(out)!r} exists; pass --force to overwrite it, or choose"
                    " another path"]
+
+
+def test_atomic_write_of_a_folder_replaces_it_whole(tmp_path):
+    """A Zarr store is a folder: it is written beside and renamed once complete."""
+    store = tmp_path / "s.zarr"
+
+    def fill(text):
+        def write(p):
+            (p / "part").write_text(text)
+        return write
+
+    atomic_write(store, fill("one"), folder_output=True)
+    atomic_write(store, fill("two"), folder_output=True)
+    assert (store / "part").read_text() == "two"
+
+    def broken(p):
+        (p / "part").write_text("half")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write(store, broken, folder_output=True)
+    assert (store / "part").read_text() == "two"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.zarr"]
+    with pytest.raises(OutputExistsError):
+        atomic_write(store, fill("three"), force=False, folder_output=True)
+    with pytest.raises(InvalidInputError, match="it is a folder; give a file name"):
+        atomic_write(store, fill("four"))

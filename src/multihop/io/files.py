@@ -11,6 +11,7 @@ same folder and renames it. The messages name the library's arguments
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -68,20 +69,25 @@ def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
 
 
 def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], object], *,
-                 force: bool = True) -> Path:
+                 force: bool = True, folder_output: bool = False) -> Path:
     """Write ``path`` through a temporary file in the same folder, then rename it.
 
     A failed or interrupted ``write`` never leaves a truncated file at ``path``
-    (an existing file there is kept as it was).
+    (an existing file there is kept as it was). With ``folder_output`` the
+    output is a folder (a Zarr store): ``write`` fills an empty temporary folder,
+    which replaces ``path`` once complete.
 
     Parameters
     ----------
     path : path-like
         Destination. Its folder must exist (:func:`check_output_path`).
     write : callable
-        Called with the temporary path; must create that file.
+        Called with the temporary path; must create that file (or fill that
+        folder).
     force : bool
         If False, refuse to replace an existing file.
+    folder_output : bool
+        The output is a folder.
 
     Returns
     -------
@@ -102,19 +108,29 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], object], 
     ...     p.read_text()
     'hi'
     """
-    path = check_output_path(path, force=force)
+    path = check_output_path(path, force=force, folder_output=folder_output)
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".tmp",
-                               dir=folder)
-    os.close(fd)
-    tmp_path = Path(tmp)
+    if folder_output:
+        tmp_path = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=folder))
+    else:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix or ".tmp",
+                                   dir=folder)
+        os.close(fd)
+        tmp_path = Path(tmp)
     try:
         write(tmp_path)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; give the usual mode
+        if folder_output:
+            if path.exists():
+                shutil.rmtree(path)
+        else:
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; give the usual mode
         os.replace(tmp_path, path)
     except BaseException:
-        tmp_path.unlink(missing_ok=True)
+        if folder_output:
+            shutil.rmtree(tmp_path, ignore_errors=True)
+        else:
+            tmp_path.unlink(missing_ok=True)
         raise
     return path

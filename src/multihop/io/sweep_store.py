@@ -2,16 +2,13 @@
 
 The dataset's layout (variables, dimensions, attributes) is documented in
 :mod:`multihop.sweeps.results`, which builds it; this module writes it
-atomically (:func:`multihop.io.atomic_write` for a file; a Zarr store is
-written to a temporary folder beside it, then renamed) and reads it back,
-checking the format.
+atomically (:func:`multihop.io.atomic_write`; a Zarr store through a
+temporary folder beside it) and reads it back, checking the format.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -85,16 +82,7 @@ def save_sweep(ds: Any, path: str | os.PathLike[str]) -> Path:
     path = check_sweep_path(path)
     if path.suffix.lower() == ".nc":
         return atomic_write(path, lambda p: ds.to_netcdf(p, engine="h5netcdf"))
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    try:
-        ds.to_zarr(tmp, mode="w")
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return path
+    return atomic_write(path, lambda p: ds.to_zarr(p, mode="w"), folder_output=True)
 
 
 def load_sweep(path: str | os.PathLike[str]) -> Any:
