@@ -162,18 +162,19 @@ def simulate(
     x0 : array_like, shape (n,), optional
         Replaces ``simulation.x0``, the plant's initial state (needed without
         a ``[simulation]`` section).
-    xhat0 : array_like, shape (n,) or (p, n), optional
-        Replaces ``simulation.xhat0``: one initial estimate for every agent,
-        or one row per agent.
+    xhat0 : array_like, shape (p, n), optional
+        Replaces ``simulation.xhat0``: the initial estimates, one row per agent.
     hold_step : float, optional
-        Replaces ``simulation.hold_step``, the zero-order hold of the
-        disturbances (must divide the period).
+        Replaces ``simulation.hold_step``, the zero-order-hold step of the
+        disturbances (``period / hold_step`` must be an integer).
     seed : int, optional
         Replaces ``simulation.seed`` (run ``r`` uses ``seed + r``).
     timer0 : float, optional
-        Replaces ``simulation.timer0``, the time of the first exchange.
+        Replaces ``simulation.timer0``, the initial timer value in
+        ``[0, period)`` (the first exchange is at ``period - timer0``).
     dropout : sequence of Dropout or (agent, start, stop), optional
-        Replaces ``simulation.dropout``: agents silent on ``[start, stop)``.
+        Replaces ``simulation.dropout``: each agent sends nothing over
+        ``[start, stop)``.
     jitter, delay, loss : float, optional
         Replace ``simulation.timing.jitter`` (half-width of the uniform timer
         jitter), ``.delay`` (message delay) and ``.loss`` (probability that a
