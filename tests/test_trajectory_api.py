@@ -275,3 +275,14 @@ def test_atomic_write_of_a_folder_replaces_it_whole(tmp_path):
         atomic_write(store, fill("three"), force=False, folder_output=True)
     with pytest.raises(InvalidInputError, match="it is a folder; give a file name"):
         atomic_write(store, fill("four"))
+
+
+def test_errors_pickle_with_their_options(tmp_path):
+    import pickle
+
+    err = pickle.loads(pickle.dumps(OutputExistsError(tmp_path / "a.nc")))
+    assert err.path == tmp_path / "a.nc"
+    assert str(err).endswith("a.nc' exists; pass force=True to overwrite it, or choose"
+                             " another path")
+    plain = pickle.loads(pickle.dumps(InvalidInputError("`x` must be > 0", "x")))
+    assert str(plain) == "`x` must be > 0"

@@ -90,6 +90,9 @@ class OutputExistsError(InvalidInputError):
                          " or choose another path", field, options={"force": "force=True"})
         self.path = path
 
+    def __reduce__(self) -> tuple[Any, ...]:  # pickled by its path, not by its message
+        return type(self), (self.path, self.field)
+
 
 class NotDetectableError(MultihopError, ValueError):
     """The plant is not collectively alpha-detectable over the network.
