@@ -152,7 +152,7 @@ def _echo_json(obj: Any) -> None:
 
 
 def _summary(ds: Any, output: Path, seconds: float, json_out: bool = False) -> None:
-    from .sweeps.results import parameter_dims
+    from .io.sweep_store import parameter_dims
 
     dims = parameter_dims(ds)
     status = ds["status"]

@@ -17,10 +17,10 @@ needed.
 
 from __future__ import annotations
 
+from ..io.sweep_store import SWEEP_FORMAT, load_sweep, save_sweep
 from .definition import Parameter, PointPlan, SweepDefinition, parse_values, point_seed
 from .engine import SweepError, sweep
 from .plotting import plot_decay_rate, plot_envelopes, plot_steady_heatmap, save_figures
-from .results import SWEEP_FORMAT, load_sweep, save_sweep
 from .tasks import STATUSES
 
 __all__ = [

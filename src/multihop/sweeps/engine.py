@@ -40,15 +40,14 @@ from numpy.typing import NDArray
 
 from ..exceptions import InvalidInputError, MultihopError, literal
 from ..io.files import check_output_path
+from ..io.sweep_store import check_sweep_path, save_sweep
 from ..model import Scenario
 from .definition import SweepDefinition, grid_for
 from .results import (
     assemble,
     certificate_owners,
     certify_name,
-    check_sweep_path,
     chunk_name,
-    save_sweep,
 )
 from .tasks import certify_point, simulate_chunk
 

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import InvalidInputError
-from .results import parameter_dims
+from ..io.sweep_store import parameter_dims
 
 __all__ = ["plot_decay_rate", "plot_envelopes", "plot_steady_heatmap", "save_figures"]
 

@@ -39,12 +39,11 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..io.sweep_store import SWEEP_FORMAT, check_sweep_path, load_sweep, parameter_dims, save_sweep
+from ..io.sweep_store import SWEEP_FORMAT
 from .definition import PointPlan, SweepDefinition
 from .tasks import POINT_FIELDS, RUN_FIELDS
 
-__all__ = ["SWEEP_FORMAT", "assemble", "check_sweep_path", "load_sweep", "parameter_dims",
-           "save_sweep"]  # the file functions re-exported from multihop.io.sweep_store
+__all__ = ["assemble", "certificate_owners", "certify_name", "chunk_name"]
 
 _LONG = {
     "error_norm": "stacked estimation error |e(t)|",
