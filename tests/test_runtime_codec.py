@@ -266,7 +266,7 @@ def test_config_grid_and_ports(paper):
     ({}, {"sample_period": 0.03}, "must divide the period"),
     ({}, {"loss": 1.0}, "below 1"),
     ({}, {"delay": 0.095}, "below the period"),
-    ({}, {"base_port": 80}, "base-port"),
+    ({}, {"base_port": 80}, "`base_port` must be in"),
     ({}, {"duration": -1.0}, "duration"),
 ])
 def test_config_errors_name_the_field(paper, table, kw, match):
@@ -353,9 +353,11 @@ def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
 ])
 def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, message):
     from multihop.cli import main
+    from multihop.io import save_trajectory
     from multihop.simulation import simulate
 
-    simulate(paper_scenario(), duration=0.2, x0=[1.0, 0, 0, 0]).save(tmp_path / "sim.npz")
+    save_trajectory(simulate(paper_scenario(), duration=0.2, x0=[1.0, 0, 0, 0]),
+                    tmp_path / "sim.npz")
     argv = [a.format(f=runtime_file, d=tmp_path) for a in args]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()

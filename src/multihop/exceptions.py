@@ -7,6 +7,7 @@ and from the builtin that describes it best, so that callers may catch either
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 __all__ = [
@@ -17,11 +18,46 @@ __all__ = [
     "MultihopError",
     "NotDetectableError",
     "NumericalWarning",
+    "OutputExistsError",
+    "literal",
 ]
 
 
 class MultihopError(Exception):
-    """Base class of all errors raised deliberately by multihop."""
+    """Base class of all errors raised deliberately by multihop.
+
+    A message that tells the caller to pass an argument names it through
+    ``options``: ``message`` is then a template with one ``{name}`` per option,
+    filled with the library's spelling (``{"force": "force=True"}``) for
+    ``str(err)``; :meth:`render` fills it with another spelling (the command
+    line's ``--force``), so the library never names a command-line flag.
+    Literal text in such a template goes through :func:`literal`.
+
+    Examples
+    --------
+    >>> err = InvalidInputError(literal("'a{1}.nc'") + " exists; pass {force} to overwrite it",
+    ...                         "output", options={"force": "force=True"})
+    >>> str(err)
+    "'a{1}.nc' exists; pass force=True to overwrite it"
+    >>> err.render(lambda name: f"--{name}")
+    "'a{1}.nc' exists; pass --force to overwrite it"
+    """
+
+    def __init__(self, message: str = "", *, options: dict[str, str] | None = None) -> None:
+        self.template = message
+        self.options = dict(options or {})
+        super().__init__(message.format(**self.options) if self.options else message)
+
+    def render(self, spell: Callable[[str], str]) -> str:
+        """The message with each option spelled by ``spell(name)`` instead."""
+        if not self.options:
+            return str(self)
+        return self.template.format(**{k: spell(k) for k in self.options})
+
+
+def literal(text: str) -> str:
+    """``text`` escaped for a message template with ``options`` (braces doubled)."""
+    return text.replace("{", "{{").replace("}", "}}")
 
 
 class InvalidInputError(MultihopError, ValueError):
@@ -31,6 +67,7 @@ class InvalidInputError(MultihopError, ValueError):
     when it is known, else ``None``. ``detail`` is what the message says about
     that field (the message is ```field` detail``), so that a file reader can
     name the field by its own path (:mod:`multihop.io.scenario_errors`).
+    ``options``: see :class:`MultihopError`.
 
     Examples
     --------
@@ -40,12 +77,33 @@ class InvalidInputError(MultihopError, ValueError):
     """
 
     def __init__(self, message: str, field: str | None = None, *,
-                 detail: str | None = None) -> None:
-        super().__init__(message)
+                 detail: str | None = None, options: dict[str, str] | None = None) -> None:
+        super().__init__(message, options=options)
         self.field = field
         if detail is None and field and message.startswith(f"`{field}` "):
             detail = message[len(field) + 3:]
         self.detail = detail
+
+
+class OutputExistsError(InvalidInputError):
+    """An output exists and replacing it was not asked for (``force=False``).
+
+    The message names the library's argument (``force=True``); the command
+    line renders it with its flag (:meth:`InvalidInputError.render`).
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The existing output.
+    """
+
+    def __init__(self, path: Any, field: str | None = "output") -> None:
+        super().__init__(literal(repr(str(path))) + " exists; pass {force} to overwrite it,"
+                         " or choose another path", field, options={"force": "force=True"})
+        self.path = path
+
+    def __reduce__(self) -> tuple[Any, ...]:  # pickled by its path, not by its message
+        return type(self), (self.path, self.field)
 
 
 class NotDetectableError(MultihopError, ValueError):

@@ -52,7 +52,7 @@ from .decomposition import Decomposition, decompose
 from .exceptions import InvalidInputError, NotDetectableError
 from .io import atomic_write
 from .model import Scenario
-from .simulation import Trajectory
+from .simulation import Trajectory, TrajectoryRun
 
 __all__ = [
     "STYLE",
@@ -124,7 +124,7 @@ def _figure(ax: Axes | None, size: tuple[float, float]) -> tuple[Figure, Axes]:
     return fig, new
 
 
-def _single(traj: Trajectory, run: int) -> Trajectory:
+def _single(traj: Trajectory, run: int) -> TrajectoryRun:
     if not isinstance(traj, Trajectory):
         raise InvalidInputError(
             f"expected a Trajectory (from multihop.simulate or load_trajectory); got"
@@ -135,7 +135,7 @@ def _single(traj: Trajectory, run: int) -> Trajectory:
         raise InvalidInputError(f"`run` = {run}: {err}", "run") from err
 
 
-def _agent_index(traj: Trajectory, agent: str) -> int:
+def _agent_index(traj: Trajectory | TrajectoryRun, agent: str) -> int:
     names = traj.names
     if agent not in names:
         raise InvalidInputError(
@@ -153,7 +153,7 @@ def _jump_ticks(ax: Axes, times: Array, *, colour: str = "0.35", alpha: float = 
               alpha=alpha, linewidth=0.5, zorder=1)
 
 
-def _hop_of_state(traj: Trajectory, agent: int, state: int) -> int | None:
+def _hop_of_state(traj: Trajectory | TrajectoryRun, agent: int, state: int) -> int | None:
     """Hop ``r`` whose ``W_{i,r}`` contains the coordinate axis ``e_state`` (None if mixed)."""
     if traj.design is None:
         return None
@@ -307,7 +307,8 @@ def _log_limits(ax: Axes, data: Sequence[Array], *, headroom: float = 10.0) -> N
 
 
 def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
-                  d_inf: float, w_inf: float, traj: Trajectory | None = None) -> list[Line2D]:
+                  d_inf: float, w_inf: float,
+                  traj: Trajectory | TrajectoryRun | None = None) -> list[Line2D]:
     """Dashed certified decay and, with disturbances, the dash-dotted ISS bound.
 
     Where the certificate does not cover the case simulated by ``traj``
@@ -338,11 +339,11 @@ def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
     return lines
 
 
-def _error_lines(ax: Axes, tr: Trajectory, agents: Sequence[int], alpha: float,
+def _error_lines(ax: Axes, tr: Trajectory | TrajectoryRun, agents: Sequence[int], alpha: float,
                  labelled: bool, stacked: bool) -> list[Array]:
     data = []
-    norms = tr.error_norm  # (..., K, p)
-    runs = norms[None] if not tr.batched else norms
+    norms = tr.error_norm  # (runs, K, p), or (K, p) for one run
+    runs = norms.reshape(-1, *norms.shape[-2:])
     lw = mpl.rcParams["lines.linewidth"] * (1.0 if runs.shape[0] == 1 else 0.7)
     if runs.shape[0] > 1:  # a batch: one envelope (min..max over the runs) and median per agent
         for i in agents:
@@ -363,14 +364,15 @@ def _error_lines(ax: Axes, tr: Trajectory, agents: Sequence[int], alpha: float,
             data.append(nr[:, i])
     if stacked:
         st = tr.stacked_error_norm
-        for r, s in enumerate(st[None] if not tr.batched else st):
+        for r, s in enumerate(st.reshape(-1, st.shape[-1])):
             ax.plot(tr.t, s, color="0.2", alpha=alpha, linewidth=lw,
                     label=r"stacked $|e|$" if labelled and r == 0 else "_nolegend_")
             data.append(s)
     return data
 
 
-def _agent_indices(traj: Trajectory, agents: Sequence[str] | None) -> list[int]:
+def _agent_indices(traj: Trajectory | TrajectoryRun,
+                   agents: Sequence[str] | None) -> list[int]:
     return list(range(traj.scenario.p)) if agents is None else [
         _agent_index(traj, a) for a in agents]
 
@@ -379,7 +381,7 @@ def _sup(value: float | Array) -> float:
     return float(np.max(np.asarray(value)))
 
 
-def _e0(traj: Trajectory) -> float:
+def _e0(traj: Trajectory | TrajectoryRun) -> float:
     return _sup(traj.stacked_error_norm[..., 0])
 
 
@@ -457,8 +459,8 @@ def _legends(a: Axes, style: Sequence[Line2D]) -> None:
                  frameon=False, borderaxespad=0.0)
 
 
-def _decorate_errors(a: Axes, tr: Trajectory, data: Sequence[Array], title: str | None,
-                     bounds: bool) -> None:
+def _decorate_errors(a: Axes, tr: Trajectory | TrajectoryRun, data: Sequence[Array],
+                     title: str | None, bounds: bool) -> None:
     a.set_yscale("log")
     a.set_xlabel("time t [s]")
     a.set_ylabel(r"error norm $|x - \hat x_i|$ [state units]")

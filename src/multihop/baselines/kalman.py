@@ -105,8 +105,9 @@ def kalman_bucy(pb: Problem) -> KalmanBucy:
     --------
     >>> from multihop.scenario import example_scenario
     >>> from multihop.baselines._common import build_problem
+    >>> from multihop.simulation import Overrides
     >>> pb = build_problem(example_scenario("paper"), 1,
-    ...                    {"duration": 0.2, "process": 0.02, "measurement": 0.02})
+    ...                    Overrides(duration=0.2, process=0.02, measurement=0.02))
     >>> kb = kalman_bucy(pb)
     >>> kb.K.shape, bool(kb.abscissa < 0)
     ((4, 4), True)
