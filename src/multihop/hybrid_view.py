@@ -56,7 +56,7 @@ def plot_hybrid_time(traj: Trajectory, ax: Axes | None = None, *,
     'jumps j'
     >>> plt.close(fig)
     """
-    from .plotting import SIZE_ONE, _agent_indices, _figure, _styled, agent_colour
+    from .plotting.style import SIZE_ONE, _agent_indices, _figure, _styled, agent_colour
 
     if not isinstance(traj, Trajectory):
         raise InvalidInputError(f"expected a Trajectory; got {type(traj).__name__}",
