@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from multihop import reproduce_paper
+from multihop._report import dumps_json
 from multihop.exceptions import InvalidInputError
 from multihop.experiments import paper_cases
 from multihop.experiments.paper import (
@@ -37,9 +38,26 @@ def paper_dir(tmp_path_factory):
     return out, result
 
 
+def _reject(name):
+    raise AssertionError(f"summary.json is not strict JSON: it contains {name}")
+
+
 @pytest.fixture(scope="module")
 def summary(paper_dir):
-    return json.loads((paper_dir[0] / "summary.json").read_text(encoding="utf-8"))
+    text = (paper_dir[0] / "summary.json").read_text(encoding="utf-8")
+    assert '"inf"' not in text   # null, never a string, for inf
+    assert '"-inf"' not in text
+    return json.loads(text, parse_constant=_reject)
+
+
+def test_summary_values_are_strict_json():
+    # an undefined fit (too short a window) and an unbounded value are null, never "inf"
+    fit = fit_decay(np.array([0.0, 0.1, 0.2]), np.array([1.0, 0.5, 0.25]))
+    assert math.isnan(fit.rate)
+    assert fit.as_dict()["rate"] is None
+    text = dumps_json({"margin": math.inf, "fit": fit.as_dict()})
+    assert json.loads(text, parse_constant=_reject) == {
+        "margin": None, "fit": {"rate": None, "window": [0.1, 0.2], "floor": 0.0, "points": 2}}
 
 
 @pytest.mark.integration
