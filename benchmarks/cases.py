@@ -9,7 +9,7 @@ one mode locally and must learn the other ``k - 1`` over the network, which is
 what makes the multi-hop decomposition matter.
 
 * :func:`ring`: the directed ring ``i -> i + 1``; agent ``i`` measures block
-  ``floor(i k / p)`` (contiguous arcs, as :func:`multihop.networks.deep_chain`),
+  ``floor(i k / p)`` (contiguous arcs, as :func:`multihop.examples.deep_chain`),
   so information travels up to about ``p (k - 1) / k`` hops.
 * :func:`random_regular`: a random undirected 3-regular graph (networkx),
   every edge used in both directions (in- and out-degree 3); agent ``i``
@@ -23,7 +23,6 @@ detectable for every rate (checked by :func:`multihop.decompose`).
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import networkx as nx
@@ -31,9 +30,8 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from multihop.experiments.paper import PAPER_OVERRIDES
+from multihop import examples
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-from multihop.scenario import example_scenario
 
 __all__ = ["PERIOD", "Case", "paper", "plant", "random_regular", "ring"]
 
@@ -166,8 +164,6 @@ def random_regular(p: int, n: int = 16, *, seed: int = 0, rate: float = 1.0) -> 
 
 def paper() -> Case:
     """The paper's Section V example (4 agents, n = 4, consensus = 'paper')."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sc = example_scenario("paper", overrides=PAPER_OVERRIDES)
+    sc = examples.paper(consensus="paper")
     spec = sc.simulation
     return Case("paper", sc, np.asarray(spec.x0, dtype=float), np.zeros((sc.p, sc.n)))

@@ -3,7 +3,7 @@
     python -m benchmarks.consensus_targets [--quick]
 
 For rings and paths of 10-50 agents with single-row sensors
-(:func:`multihop.networks.deep_chain`) and each family of
+(:func:`multihop.examples.deep_chain`) and each family of
 :data:`multihop.model.CONSENSUS_TARGETS`, reports: the worst transient peak
 ``max_t |Phi(t,0)|`` (over all initial directions) and the peak over 20 random
 initial errors, the time until ``|Phi(t,0)| <= 1e-3``, the steady error under
@@ -24,8 +24,8 @@ import numpy as np
 
 from multihop import design, error_dynamics, simulate
 from multihop.certificate import certified_rate
+from multihop.examples import deep_chain
 from multihop.model import CONSENSUS_TARGETS
-from multihop.networks import deep_chain
 
 
 def transient(ed, T: float, periods: int = 3000) -> tuple[float, float, float | None]:

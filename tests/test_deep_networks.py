@@ -10,7 +10,7 @@ import scipy.linalg as sla
 
 from helpers import propagate
 from multihop import certify, design, error_dynamics
-from multihop.networks import deep_chain
+from multihop.examples import deep_chain
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ from multihop import design, example_scenario
 from multihop.certificate import certify
 from multihop.cli import main
 from multihop.errordyn import error_dynamics
+from multihop.examples import deep_chain
 from multihop.exceptions import CertificateError, InvalidInputError
-from multihop.networks import deep_chain
 from multihop.robust import Imperfections, certify_robust, margin, search
 from multihop.robust.blocks import block_data
 from multihop.robust.search import ms_rate, run_schedule

@@ -46,11 +46,9 @@ def plot_hybrid_time(traj: Trajectory, ax: Axes | None = None, *,
     Examples
     --------
     >>> import matplotlib.pyplot as plt
-    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> from multihop.examples import oscillators
     >>> from multihop.simulation import simulate
-    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
     >>> fig = plot_hybrid_time(simulate(sc, duration=0.3, x0=[1.0, 0.0]))
     >>> fig.axes[1].get_xlabel()
     'jumps j'

@@ -154,11 +154,9 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
     Examples
     --------
     >>> import matplotlib.pyplot as plt
-    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> from multihop.examples import oscillators
     >>> from multihop.simulation import simulate
-    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
     >>> fig = plot_error_norms(simulate(sc, duration=1.0, x0=[1.0, 0.0]))
     >>> fig.axes[0].get_yscale(), fig.axes[0].get_legend() is not None
     ('log', True)
@@ -236,11 +234,9 @@ def plot_error_comparison(nominal: Trajectory, other: Trajectory, ax: Axes | Non
     Examples
     --------
     >>> import matplotlib.pyplot as plt
-    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> from multihop.examples import oscillators
     >>> from multihop.simulation import simulate
-    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
     >>> a, b = (simulate(sc, duration=1.0, x0=[1.0, 0.0], delay=d) for d in (0.0, 0.01))
     >>> fig = plot_error_comparison(a, b, label="delay 0.01 s")
     >>> len(fig.axes[0].get_lines())

@@ -83,11 +83,9 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
     Examples
     --------
     >>> import matplotlib.pyplot as plt
-    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> from multihop.examples import oscillators
     >>> from multihop.simulation import simulate
-    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
     >>> fig = plot_estimates(simulate(sc, duration=1.0, x0=[1.0, 0.0]), "b")
     >>> len(fig.axes)
     2
