@@ -211,6 +211,18 @@ def best_rate(scenario: Scenario, *, rtol: float = DEFAULT_RTOL) -> float:
     agent eventually observes the whole state (then any rate is achievable by
     the gains), ``<= 0`` when no positive rate is achievable.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Plant, sensors and network (the design request is not used).
+    rtol : float
+        Relative rank tolerance (see :mod:`multihop.subspaces`).
+
+    Returns
+    -------
+    float
+        The supremum of the achievable rates (``inf`` when unbounded).
+
     Examples
     --------
     >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario

@@ -27,8 +27,13 @@ class MultihopError(Exception):
 class InvalidInputError(MultihopError, ValueError):
     """Input with the wrong shape, type or value.
 
-    ``field`` is the dotted path of the offending input (e.g. ``agents[2].C``)
-    when it is known, else ``None``.
+    Parameters
+    ----------
+    message : str
+        What is wrong, with expected against actual and the fix.
+    field : str, optional
+        The dotted path of the offending input (e.g. ``agents[2].C``) when it
+        is known, else ``None``; kept as the attribute ``field``.
     """
 
     def __init__(self, message: str, field: str | None = None) -> None:
@@ -38,6 +43,11 @@ class InvalidInputError(MultihopError, ValueError):
 
 class NotDetectableError(MultihopError, ValueError):
     """The plant is not collectively alpha-detectable over the network.
+
+    Parameters
+    ----------
+    message : str
+        The diagnosis: failing agents, their slow modes and the fix.
 
     Attributes
     ----------

@@ -87,6 +87,17 @@ class PaperCase:
 def paper_cases(scenario: Scenario) -> tuple[PaperCase, ...]:
     """The four cases of Section V for ``scenario``, noise scaled to the stacked bounds.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        The paper example (or a variation); its sensors and edges set the
+        per-block noise bounds.
+
+    Returns
+    -------
+    tuple of PaperCase
+        ``nominal``, ``jitter``, ``delay``, ``noise``, in that order.
+
     Examples
     --------
     >>> import warnings

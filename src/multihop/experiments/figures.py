@@ -25,6 +25,17 @@ def paper_figures(result: PaperResult) -> dict[str, Figure]:
     error norms of every agent, nominal (opaque) against jitter, delay and
     noise (transparent), with the certified decay and, in Fig. 5, the ISS
     bound with the paper's ``|d|inf = 0.04``, ``|w|inf = 0.02``.
+
+    Parameters
+    ----------
+    result : PaperResult
+        From :func:`~multihop.experiments.computation.compute_paper` or
+        :func:`~multihop.experiments.reports.reproduce_paper`.
+
+    Returns
+    -------
+    dict of str to Figure
+        ``"fig2"`` ... ``"fig5"``; the caller closes them.
     """
     from .. import plotting
 

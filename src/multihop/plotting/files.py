@@ -21,6 +21,16 @@ Array = NDArray[np.float64]
 def figure_format(path: str | os.PathLike[str]) -> str:
     """The matplotlib format named by the suffix of ``path`` (``"png"``, ``"pdf"`` ...).
 
+    Parameters
+    ----------
+    path : path-like
+        File name of the figure; only its suffix is read.
+
+    Returns
+    -------
+    str
+        The format, lower case, without the dot.
+
     Raises
     ------
     InvalidInputError

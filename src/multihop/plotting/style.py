@@ -71,6 +71,16 @@ def _styled() -> Iterator[None]:
 def agent_colour(index: int) -> str:
     """Colour of agent ``index`` (scenario order), the same in every figure.
 
+    Parameters
+    ----------
+    index : int
+        Position of the agent in the scenario (0-based).
+
+    Returns
+    -------
+    str
+        A colour of matplotlib's default cycle, ``"C0"`` to ``"C9"``.
+
     Examples
     --------
     >>> agent_colour(0), agent_colour(10)

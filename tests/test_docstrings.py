@@ -1,0 +1,88 @@
+"""Every public function and class documents its parameters (numpydoc PR01, PR02, PR03).
+
+As python-control's ``control/tests/docstrings_test.py``: the flat API
+(``multihop.__all__``) and the public names of the submodules below, checked
+with :func:`numpydoc.validate.validate` restricted to the parameter checks:
+PR01 (a parameter is not documented), PR02 (an unknown parameter is
+documented), PR03 (the documented order differs from the signature). A frozen
+result dataclass documents its fields under "Attributes" (its constructor's
+parameters are its fields), which counts as documenting them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import re
+import warnings
+
+import numpydoc.validate as numpydoc_validate
+import pytest
+from numpydoc.docscrape import ClassDoc
+
+CHECKS = ("PR01", "PR02", "PR03")
+MODULES = ("multihop", "multihop.decomposition", "multihop.examples", "multihop.experiments",
+           "multihop.plotting")
+
+#: docstrings in files other sessions are editing now (model, gains, io, the runner,
+#: certificate, errordyn): listed so that the check runs everywhere else; each must
+#: still fail (test_pending_entries_still_fail), so an entry is dropped once fixed
+PENDING = {
+    "multihop.Agent": "model.py",
+    "multihop.ConsensusGain": "gains.py",
+    "multihop.target_from_poles": "gains.py",
+    "multihop.certified_rate": "certificate/ladder.py",
+    "multihop.error_dynamics": "errordyn.py",
+    "multihop.load_design": "io/design.py",
+    "multihop.save_design": "io/design.py",
+    "multihop.simulate": "simulation/runner.py (chunk documented after trigger)",
+}
+
+
+def _public(modname: str) -> list[tuple[str, object]]:
+    mod = importlib.import_module(modname)
+    return [(f"{modname}.{name}", obj) for name in mod.__all__
+            if inspect.isfunction(obj := getattr(mod, name)) or inspect.isclass(obj)]
+
+
+def _attributes(obj: object) -> set[str]:
+    if not inspect.isclass(obj):
+        return set()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numpydoc warns about sections it does not know
+        doc = ClassDoc(obj, config={"show_class_members": False})
+    return {n.strip() for p in doc["Attributes"] for n in p.name.split(",")}
+
+
+def problems(obj: object) -> list[str]:
+    """The parameter problems numpydoc finds in ``obj``'s docstring."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = numpydoc_validate.validate(f"{obj.__module__}.{obj.__qualname__}")
+    documented = _attributes(obj)
+    out = []
+    for code, msg in res["errors"]:
+        if code not in CHECKS:
+            continue
+        if code == "PR01":
+            missing = {n for n in re.findall(r"'([^']+)'", msg)
+                       if n not in documented and not n.startswith("_")}
+            if not missing:
+                continue
+            msg = f"parameters {sorted(missing)} not documented"
+        out.append(f"{code} {msg}")
+    return out
+
+
+CASES = dict(item for m in MODULES for item in _public(m))
+
+
+@pytest.mark.parametrize("name", sorted(set(CASES) - set(PENDING)))
+def test_public_callables_document_their_parameters(name):
+    assert problems(CASES[name]) == []
+
+
+@pytest.mark.parametrize("name", sorted(PENDING))
+def test_pending_entries_still_fail(name):
+    # once the docstring is fixed, remove the entry from PENDING
+    assert problems(CASES[name]), f"{name} passes now: drop it from PENDING"
