@@ -16,3 +16,16 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("ci")
+
+
+import pytest  # noqa: E402
+
+from multihop.scenario import example_text  # noqa: E402
+
+
+@pytest.fixture
+def paper_file(tmp_path):
+    """The packaged paper example written to ``tmp_path / "paper.toml"``."""
+    path = tmp_path / "paper.toml"
+    path.write_text(example_text("paper"))
+    return path

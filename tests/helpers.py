@@ -2,30 +2,19 @@
 
 from __future__ import annotations
 
+import json
 import warnings
 
 import numpy as np
 import scipy.linalg as sla
 
-from multihop import NotDetectableError, design
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+from multihop import NotDetectableError, design, examples
+from multihop.cli import main
 
-#: Section V of the paper: two oscillators, C_i = e_i^T, directed ring 1 -> 2 -> 3 -> 4 -> 1
-PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
-RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
-
-
-def paper_scenario(*, edges=RING, A=PAPER_A, C=None, rate=1.0, **spec):
-    """The paper's example (variations: edges, A, sensors, design keywords).
-
-    The warning about the paper's defective radius is silenced: tests that
-    check it ask for it explicitly.
-    """
-    C = np.eye(4) if C is None else np.asarray(C, dtype=float)
-    agents = tuple(Agent(str(i + 1), C[i : i + 1]) for i in range(4))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(rate, **spec))
+#: the paper's Section V example (variations: edges, A, C, design keywords) and its data
+paper_scenario = examples.paper
+PAPER_A = examples.PAPER_A
+RING = examples.PAPER_EDGES
 
 
 def design_or_none(sc):
@@ -90,3 +79,44 @@ def propagate(ed, eps0, periods, substeps, d_draw=None, w_draw=None):
         ts.append(t)
         norms.append(np.linalg.norm(eps))
     return np.array(ts), np.array(norms)
+
+
+def run_cli(capsys, *args):
+    """``multihop.cli.main`` on ``args`` (made strings): exit code, stdout, stderr."""
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def strict_json(text: str):
+    """``json.loads`` refusing ``NaN``, ``Infinity`` and ``-Infinity`` (not JSON)."""
+    def refuse(name):
+        raise AssertionError(f"not strict JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def osc_toml(duration: float, simulation: str = "") -> str:
+    """:func:`multihop.examples.oscillators` with edges both ways, as a scenario file.
+
+    ``simulation``: more lines of the ``[simulation]`` section (and sub-tables).
+    """
+    return f"""
+name = "osc"
+[plant]
+A = [[0.0, 1.0], [-1.0, 0.0]]
+[[agents]]
+name = "a"
+C = [[1.0, 0.0]]
+[[agents]]
+name = "b"
+C = []
+[network]
+period = 0.1
+edges = [["a", "b"], ["b", "a"]]
+[design]
+rate = 1.0
+[simulation]
+duration = {duration!r}
+x0 = [1.0, 0.0]
+{simulation}"""

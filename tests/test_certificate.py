@@ -21,6 +21,7 @@ from multihop.certificate import (
     worst_case,
 )
 from multihop.certificate.direct import direct_constants
+from multihop.examples import oscillators, relay_path
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from strategies import scenarios
 
@@ -52,26 +53,6 @@ def scaled_kappa_lower_bound(ed, rate, periods):
         X = (M @ X) * math.exp(rate * T)
         best = max(best, float(np.linalg.norm(X, 2)))
     return best
-
-
-def relay_path(p=8, T=1.0):
-    """One sensing agent, p - 1 sensorless relays in a path: hop depth p."""
-    A = np.array([[0.0, 1.0], [-1.0, 0.0]])
-    agents = [Agent("1", np.array([[1.0, 0.0]]))] + [Agent(str(k), np.zeros((0, 2)))
-                                                    for k in range(2, p + 1)]
-    edges = tuple((str(k), str(k + 1)) for k in range(1, p))
-    return Scenario(Plant(A), tuple(agents), Network(edges, T),
-                    DesignSpec(1.0, consensus="paper"))
-
-
-def oscillators(freqs, relay=True, rate=1.0):
-    n = 2 * len(freqs)
-    A = sla.block_diag(*[np.array([[0.0, w], [-w, 0.0]]) for w in freqs])
-    C = np.zeros((1, n))
-    C[0, ::2] = 1.0
-    agents = [Agent("s", C)] + ([Agent("r", np.zeros((0, n)))] if relay else [])
-    edges = (("s", "r"),) if relay else ()
-    return Scenario(Plant(A), tuple(agents), Network(edges, 0.1), DesignSpec(rate))
 
 
 def test_paper_rung_values_and_rate():
@@ -222,7 +203,7 @@ def test_no_underflow_on_deep_relay_path_with_long_period():
     """Gram underflow below 1e-154 once stopped the kappa search early (kappa 1.18e17 < 1.65e17)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        obs = design(relay_path())
+        obs = design(relay_path(consensus="paper"))
     ed = error_dynamics(obs)
     cert = certify(obs, method="direct")
     lower = scaled_kappa_lower_bound(ed, cert.rate, periods=1500)

@@ -6,22 +6,10 @@ import json
 
 import pytest
 
+from helpers import run_cli as run
 from multihop.cli import main
 from multihop.io import load_design
-from multihop.scenario import example_text, load_scenario
-
-
-@pytest.fixture
-def paper_file(tmp_path):
-    path = tmp_path / "paper.toml"
-    path.write_text(example_text("paper"))
-    return path
-
-
-def run(capsys, *args):
-    code = main(list(args))
-    out, err = capsys.readouterr()
-    return code, out, err
+from multihop.scenario import load_scenario
 
 
 def test_example_prints_a_loadable_scenario(capsys, tmp_path):

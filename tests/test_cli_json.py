@@ -8,34 +8,19 @@ infinite value).
 
 from __future__ import annotations
 
-import json
 import re
 
 import pytest
 
+from helpers import run_cli as run
+from helpers import strict_json as strict
 from multihop import __version__
-from multihop.cli import main
 from multihop.scenario import example_text
 
 
-def strict(text: str):
-    def refuse(name):
-        raise AssertionError(f"not strict JSON: {name}")
-
-    return json.loads(text, parse_constant=refuse)
-
-
 @pytest.fixture
-def paper(tmp_path):
-    path = tmp_path / "paper.toml"
-    path.write_text(example_text("paper"))
-    return path
-
-
-def run(capsys, *args):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return code, out, err
+def paper(paper_file):
+    return paper_file
 
 
 def test_version(capsys):

@@ -7,24 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from multihop.cli import main
+from helpers import run_cli as run
 from multihop.experiments.paper import OUTPUTS
 from multihop.scenario import example_text
 
 SHORT = ["--set", "simulation.duration=1"]
-
-
-@pytest.fixture
-def paper_file(tmp_path):
-    path = tmp_path / "paper.toml"
-    path.write_text(example_text("paper"))
-    return path
-
-
-def run(capsys, *args):
-    code = main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def one_error(err):

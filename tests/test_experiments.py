@@ -8,13 +8,13 @@ e^{-0.1}; jitter T/10, delay 5 ms, |d|inf = 0.04, |w|inf = 0.02.
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 
 import numpy as np
 import pytest
 
+from helpers import strict_json
 from multihop import reproduce_paper
 from multihop._report import dumps_json
 from multihop.exceptions import InvalidInputError
@@ -38,16 +38,12 @@ def paper_dir(tmp_path_factory):
     return out, result
 
 
-def _reject(name):
-    raise AssertionError(f"summary.json is not strict JSON: it contains {name}")
-
-
 @pytest.fixture(scope="module")
 def summary(paper_dir):
     text = (paper_dir[0] / "summary.json").read_text(encoding="utf-8")
     assert '"inf"' not in text   # null, never a string, for inf
     assert '"-inf"' not in text
-    return json.loads(text, parse_constant=_reject)
+    return strict_json(text)
 
 
 def test_summary_values_are_strict_json():
@@ -56,7 +52,7 @@ def test_summary_values_are_strict_json():
     assert math.isnan(fit.rate)
     assert fit.as_dict()["rate"] is None
     text = dumps_json({"margin": math.inf, "fit": fit.as_dict()})
-    assert json.loads(text, parse_constant=_reject) == {
+    assert strict_json(text) == {
         "margin": None, "fit": {"rate": None, "window": [0.1, 0.2], "floor": 0.0, "points": 2}}
 
 

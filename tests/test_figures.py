@@ -7,17 +7,18 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
+from helpers import osc_toml
 from multihop import plotting
 from multihop.certificate import certify
 from multihop.cli import main
+from multihop.examples import oscillators
 from multihop.gains import design
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.scenario import example_scenario, example_text
 from multihop.scope import NOT_CERTIFIED, uncertified
 from multihop.simulation import simulate
 
-OSC = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]), (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+OSC = oscillators()
 
 
 @pytest.fixture(autouse=True)
@@ -99,25 +100,7 @@ def test_path_is_drawn_as_a_path_with_separate_labels():
             assert not b1.overlaps(b2)
 
 
-OSC_TOML = """
-name = "osc"
-[plant]
-A = [[0.0, 1.0], [-1.0, 0.0]]
-[[agents]]
-name = "a"
-C = [[1.0, 0.0]]
-[[agents]]
-name = "b"
-C = []
-[network]
-period = 0.1
-edges = [["a", "b"], ["b", "a"]]
-[design]
-rate = 1.0
-[simulation]
-duration = 1.0
-x0 = [1.0, 0.0]
-"""
+OSC_TOML = osc_toml(1.0)
 
 
 @pytest.fixture(scope="module")

@@ -12,24 +12,16 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from multihop import design
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-from multihop.scenario import SimulationSpec
+from multihop.examples import PAPER_X0, paper
+from multihop.model import Scenario
 
-PAPER_A = [[0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 2], [0, 0, -2, 0]]
-RING = (("1", "2"), ("2", "3"), ("3", "4"), ("4", "1"))
-X0 = (1.0, 0.5, -1.0, 0.5)
+X0 = PAPER_X0
 
 
 def paper_scenario(radius: float | None = math.exp(-0.1), duration: float = 10.0,
                    hold_step: float = 0.001) -> Scenario:
-    """Section V: two oscillators, C_i = e_i^T, ring 1->2->3->4->1, T = 0.1, rate 1."""
-    agents = tuple(Agent(str(i + 1), np.eye(4)[i : i + 1]) for i in range(4))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return Scenario(
-            Plant(PAPER_A), agents, Network(RING, 0.1), DesignSpec(1.0, consensus_radius=radius),
-            name="paper", simulation=SimulationSpec(duration, X0, hold_step=hold_step).resolved(
-                period=0.1, n=4, names=[a.name for a in agents]))
+    """Section V (:func:`multihop.examples.paper`) at the consensus radius ``radius``."""
+    return paper(consensus_radius=radius, duration=duration, hold_step=hold_step)
 
 
 def paper_design(**kw):

@@ -22,6 +22,7 @@ import pytest
 xr = pytest.importorskip("xarray")
 distributed = pytest.importorskip("distributed")
 
+from helpers import osc_toml  # noqa: E402
 from multihop import sweep  # noqa: E402
 from multihop.exceptions import InvalidInputError  # noqa: E402
 from multihop.scenario import parse_scenario  # noqa: E402
@@ -38,30 +39,12 @@ from multihop.sweeps import (  # noqa: E402
 )
 from multihop.sweeps.tasks import summarise  # noqa: E402
 
-OSC = """
-name = "osc"
-[plant]
-A = [[0.0, 1.0], [-1.0, 0.0]]
-[[agents]]
-name = "a"
-C = [[1.0, 0.0]]
-[[agents]]
-name = "b"
-C = []
-[network]
-period = 0.1
-edges = [["a", "b"], ["b", "a"]]
-[design]
-rate = 1.0
-[simulation]
-duration = 2.0
-x0 = [1.0, 0.0]
-seed = 3
+OSC = osc_toml(2.0, """seed = 3
 [simulation.disturbances]
 process = 0.01
 measurement = 0.01
 communication = 0.01
-"""
+""")
 
 # agent 'b' has no sensor and no in-neighbour: detectable only for rate < 1
 LONELY = """
