@@ -21,7 +21,8 @@ X0 = PAPER_X0
 def paper_scenario(radius: float | None = math.exp(-0.1), duration: float = 10.0,
                    hold_step: float = 0.001) -> Scenario:
     """Section V (:func:`multihop.examples.paper`) at the consensus radius ``radius``."""
-    return paper(consensus_radius=radius, duration=duration, hold_step=hold_step)
+    sc = paper(consensus_radius=radius, duration=duration, hold_step=hold_step)
+    return sc.replace(name="paper")   # the name the trajectory files of these tests carry
 
 
 def paper_design(**kw):
