@@ -29,7 +29,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only; imported lazily where used
 try:  # typer >= 0.2x vendors click
     from typer._click import exceptions as _click_exc
 except ImportError:  # pragma: no cover - older typer depends on click
-    import click.exceptions as _click_exc
+    import click.exceptions as _click_exc  # type: ignore[no-redef]  # one of two imports
 
 __all__ = ["app", "main"]
 

@@ -239,7 +239,7 @@ def agent_cmd(
             from err
     rec = node.record
     assert rec is not None
-    offsets = {}
+    offsets: dict[int, float] = {}
     for j, _, stamp, recv in rec.received:
         offsets[j] = min(offsets.get(j, math.inf), recv - stamp)
     for j, o in offsets.items():

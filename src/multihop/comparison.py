@@ -270,8 +270,8 @@ def _dataset(pb: Problem, results: list[MethodRun], window: float, tol: float,
         "diagnostics": (("estimator",), np.array([json.dumps(_jsonable(r.diagnostics))
                                                for r in results], dtype=object)),
     }
-    for k, v in table.items():
-        data[k] = (("estimator",), v)
+    for k, column in table.items():
+        data[k] = (("estimator",), column)
     coords = {"estimator": np.array(names, dtype=str),
               "run": pb.settings.spec.seed + np.arange(R), "time": pb.times,
               "agent": np.array(sc.names, dtype=str)}
@@ -350,7 +350,7 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
 
     names = parse_methods(methods)
     base = resolve_settings(scenario, dict(overrides)).spec
-    h0, dur = float(base.hold_step), float(base.duration)
+    h0, dur = float(base.hold_step), float(base.duration)  # type: ignore[arg-type]  # resolved: never None here (model.py types it Optional)
     rows = []
     for T in periods:
         T = float(T)

@@ -286,7 +286,8 @@ def decompose(
     sup = _best_rate(st)
     hops = [next((r for r, u in enumerate(us) if detectable_at(u)), None) for us in st.unobs]
     if any(h is None for h in hops):
-        raise not_detectable(scenario.names, np.linalg.eigvals(scenario.plant.A),
+        raise not_detectable(scenario.names,
+                             np.linalg.eigvals(scenario.plant.A).astype(np.complex128),
                              [u[0] for u in st.unobs], [u[-1] for u in st.unobs], st.dims,
                              hops, alpha, etol, sup)
     agents = []

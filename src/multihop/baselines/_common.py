@@ -226,12 +226,12 @@ class Problem:
     @property
     def hold_step(self) -> float:
         """Hold step ``h``."""
-        return float(self.settings.spec.hold_step)
+        return float(self.settings.spec.hold_step)  # type: ignore[arg-type]  # resolved: never None here (model.py types it Optional)
 
     @property
     def times(self) -> Array:
         """Record times ``t = g h``."""
-        return self.record * self.hold_step
+        return np.asarray(self.record * self.hold_step, dtype=np.float64)
 
     @property
     def rounds(self) -> int:
@@ -355,7 +355,7 @@ def build_problem(scenario: Scenario, runs: int, overrides: Mapping[str, Any]) -
     settings = resolve_settings(scenario, dict(overrides))
     _check_supported(settings)
     sc, spec = settings.scenario, settings.spec
-    h, T = float(spec.hold_step), float(sc.network.period)
+    h, T = float(spec.hold_step), float(sc.network.period)  # type: ignore[arg-type]  # resolved: never None here (model.py types it Optional)
     N = _integer_ratio(T, h, "`network.period`", "simulation.hold_step")
     S = math.floor(spec.duration / h + 1e-9)   # records end at S h <= duration
     first = N - _integer_ratio(spec.timer0, h, "`simulation.timer0`", "simulation.timer0")

@@ -214,7 +214,7 @@ def design_dt(pb: Problem, *, rtol: float = DEFAULT_RTOL) -> DTMultiHop:
             nbrs = [j for j in sc.in_neighbours[i] if W[j][r - 1].shape[1] > 0]
             Cbar = np.vstack([W[j][r - 1].T @ Wr for j in nbrs])
             E = Wr.T @ Ad @ Wr
-            Gam = consensus_target(spec.consensus, E, spec.consensus_radius, r, bound)
+            Gam = consensus_target(spec.consensus, E, spec.consensus_radius, r, bound)  # type: ignore[arg-type]  # resolved: never None here (model.py types it Optional)
             Nst = (np.eye(nr) - np.linalg.solve(E, Gam)) @ np.linalg.pinv(Cbar)
             c = 0
             for j in nbrs:
@@ -254,7 +254,7 @@ def _simulate(pb: Problem, dt: DTMultiHop, real: Realisation) -> Array:
         if recv.size:
             diff = xh[:, send] + real.w[:, r] - xh[:, recv]
             corr = np.einsum("eab,reb->rea", dt.G, diff)
-            np.add.at(out, (slice(None), recv), corr)
+            np.add.at(out, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
         return out
 
     xh0 = np.broadcast_to(pb.xhat0, (real.runs, *pb.xhat0.shape))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -191,7 +192,6 @@ def save_figures(ds: Any, folder: str | os.PathLike[str], *, sweep: Any | None =
         figs.append(("compare_periods.png", plot_error_vs_period(sweep)))
     out = []
     for name, fig in figs:
-        out.append(atomic_write(folder / name,
-                                lambda p, f=fig: f.savefig(p, format="png", dpi=dpi)))
+        out.append(atomic_write(folder / name, partial(fig.savefig, format="png", dpi=dpi)))
         plt.close(fig)
     return out

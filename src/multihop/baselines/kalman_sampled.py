@@ -122,7 +122,7 @@ def riccati_gains(f: SampledKalman, P0: Array, rounds: int) -> list[Array]:
     C, Ad, n = f.C, f.Ad, f.C.shape[1]
     for _ in range(rounds):
         K = P @ C.T @ np.linalg.inv(C @ P @ C.T + f.Rd)
-        if np.linalg.norm(K - f.K) <= 1e-6 * max(np.linalg.norm(f.K), 1e-300):
+        if np.linalg.norm(K - f.K) <= 1e-6 * max(float(np.linalg.norm(f.K)), 1e-300):
             break
         out.append(K)
         P = Ad @ ((np.eye(n) - K @ C) @ P) @ Ad.T + f.Qd

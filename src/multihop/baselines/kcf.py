@@ -142,7 +142,7 @@ def _simulate(pb: Problem, gains: KCFGains, real: Realisation) -> Array:
         if recv.size:
             diff = xh[:, send] + real.w[:, r] - xh[:, recv]
             corr = np.einsum("eab,reb->rea", gam[recv, None, None] * M[recv], diff)
-            np.add.at(out, (slice(None), recv), corr)
+            np.add.at(out, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
         return out
 
     xh0 = np.broadcast_to(pb.xhat0, (real.runs, *pb.xhat0.shape))

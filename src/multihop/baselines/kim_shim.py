@@ -152,13 +152,13 @@ def _simulate(pb: Problem, mats: ObserverMatrices, ks: KimShim, real: Realisatio
     recv, send = pb.receivers, pb.senders
     h = pb.hold_step
     deg = np.diag(_laplacian(pb))
-    held = {"u": np.broadcast_to(pb.xhat0 * deg[:, None],
+    held: dict[str, Array | None] = {"u": np.broadcast_to(pb.xhat0 * deg[:, None],
                                  (real.runs, *pb.xhat0.shape)).copy()}
 
     def exchange(xh: Array, g: int, r: int) -> Array:
         u = np.zeros_like(xh)
         if recv.size:
-            np.add.at(u, (slice(None), recv), xh[:, send] + real.w[:, r])
+            np.add.at(u, (slice(None), recv), xh[:, send] + real.w[:, r])  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
         held["u"] = u
         return xh
 

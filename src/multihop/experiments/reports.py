@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 from .._report import dumps_json
@@ -78,6 +79,13 @@ def _markdown(result: PaperResult) -> str:
     if s["notes"]:
         lines += ["", "## Notes", ""] + [f"- {n}" for n in s["notes"]]
     return "\n".join(lines) + "\n"
+
+
+def _text_writer(text: str) -> Callable[[Path], None]:
+    def write(path: Path) -> None:
+        path.write_text(text, encoding="utf-8")
+
+    return write
 
 
 def _prepare(out_dir: str | os.PathLike[str], force: bool) -> Path:
@@ -158,10 +166,7 @@ def reproduce_paper(out_dir: str | os.PathLike[str], *, force: bool = False,
     done = PaperResult(out, (), result.scenario, result.design, result.certificate,
                        result.paper_certificate, result.cases, quick, result.notes)
     text = dumps_json(done.summary())
-    files.append(atomic_write(out / "summary.json", lambda p: p.write_text(text + "\n",
-                                                                           encoding="utf-8")))
-    md = _markdown(done)
-    files.append(atomic_write(out / "summary.md", lambda p: p.write_text(md,
-                                                                         encoding="utf-8")))
+    files.append(atomic_write(out / "summary.json", _text_writer(text + "\n")))
+    files.append(atomic_write(out / "summary.md", _text_writer(_markdown(done))))
     return PaperResult(out, tuple(files), result.scenario, result.design, result.certificate,
                        result.paper_certificate, result.cases, quick, result.notes)

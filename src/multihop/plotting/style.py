@@ -64,7 +64,7 @@ COMPARE_ALPHA = 0.35
 
 @contextmanager
 def _styled() -> Iterator[None]:
-    with mpl.rc_context(STYLE):
+    with mpl.rc_context(STYLE):  # type: ignore[arg-type]  # stubs want literal rc keys
         yield
 
 

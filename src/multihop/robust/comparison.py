@@ -107,7 +107,7 @@ def comparison(blocks: list[Block], models: list[BlockModel], imp: Imperfections
     pf: list[float] = []
     for a, (blk, mod) in enumerate(zip(blocks, models, strict=True)):
         w = np.exp(rates[a] * (s + h))
-        E = block_expm(blk.Abar[None], s)[:, 0]
+        E = block_expm(blk.Abar[None], np.asarray(s, dtype=np.float64))[:, 0]
         phi = float(sup_flow_norm(blk.Abar[None], h)[0])
         psi = float(_sup_cells(E, mod.Pmh, w, phi).max())
         psi0 = float(_sup_cells(E, np.eye(blk.dim), w, phi).max())
@@ -132,8 +132,8 @@ def comparison(blocks: list[Block], models: list[BlockModel], imp: Imperfections
             if not mats:
                 continue
             if ms:
-                Gm = sum(q ** sum(L) * (1 - q) ** (len(L) - sum(L)) * (mod.Ph @ X).T
-                         @ (mod.Ph @ X) for L, X in mats)
+                Gm = np.asarray(sum(q ** sum(L) * (1 - q) ** (len(L) - sum(L)) * (mod.Ph @ X).T
+                                    @ (mod.Ph @ X) for L, X in mats), dtype=np.float64)
                 cj = math.sqrt(max(float(np.linalg.eigvalsh((Gm + Gm.T) / 2)[-1]), 0.0)) \
                     * (1 + 1e-10)
             else:

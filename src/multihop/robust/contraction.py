@@ -102,7 +102,7 @@ class _Letters:
     # -- candidate norms ---------------------------------------------------------------
     def candidates(self, zeta: float) -> list[Array]:
         d = self.blk.dim
-        out = [np.eye(d)]
+        out: list[Array | None] = [np.eye(d)]
         out.append(_lyap([(1.0, self.nominal)], zeta))
         if self.imp.jitter > 0:
             fam = [(1.0 / 3, self.D[self.pats[0]] @ self.E[j])
@@ -125,11 +125,12 @@ class _Letters:
         """``(C, S, rho, delta, limit)``; ``S = inf`` when it does not contract."""
         imp, T = self.imp, self.T
         if imp.loss > 0:
-            G = sum(self.prob[L] * (Pmh @ self.F(L).T @ Ph) @ (Ph @ self.F(L) @ Pmh)
-                    for L in self.pats)
+            G = np.asarray(sum(self.prob[L] * (Pmh @ self.F(L).T @ Ph) @ (Ph @ self.F(L) @ Pmh)
+                               for L in self.pats), dtype=np.float64)
             r2 = _lam_max(G)
             rho0 = math.sqrt(r2)
-            Dm = sum(self.prob[L] * (Ph @ self.D[L]).T @ (Ph @ self.D[L]) for L in self.pats)
+            Dm = np.asarray(sum(self.prob[L] * (Ph @ self.D[L]).T @ (Ph @ self.D[L])
+                                for L in self.pats), dtype=np.float64)
             delta = math.sqrt(_lam_max(Dm))
             lim = -math.log(rho0) / T if rho0 > 0 else math.inf
             rho = rho0 * math.exp(rate * T)
@@ -294,7 +295,7 @@ def _flow_only(blk: Block, imp: Imperfections, T: float, rate: float,
     d = blk.dim
     top = 64
     h = tmin / 8
-    grid = np.arange(0, int(np.ceil(top * tmax / h)) + 1) * h
+    grid = np.arange(0, int(np.ceil(top * tmax / h)) + 1, dtype=np.float64) * float(h)
     E = block_expm(blk.Abar[None], grid)[:, 0]
     phi = float(sup_flow_norm(blk.Abar[None], h)[0])
     raw = spectral_norms(E) * phi                       # sup over [grid_j, grid_j + h]

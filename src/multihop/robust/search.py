@@ -231,8 +231,9 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
     scheds = _jitter_schedules(T, imp.jitter, p, seed) if imp.jitter > 0 else \
         {"periodic": lambda i, k: T}
     E = sum(len(x) for x in sc.in_neighbours)
-    losses: dict[str, Callable[[int, int, int], bool] | None] = \
-        _loss_patterns(imp.max_consecutive_losses or 0, E, seed) if imp.lossy else {"none": None}
+    losses: dict[str, Callable[[int, int, int], bool] | None] = {"none": None}
+    if imp.lossy:
+        losses = dict(_loss_patterns(imp.max_consecutive_losses or 0, E, seed).items())
     worst_decay, name = _periodic(design, imp)
     best_k, est, tried = 0.0, math.inf, 0
     for _sn, f in scheds.items():
@@ -245,6 +246,11 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
             best_k = max(best_k, float(np.exp(logs + rate * t[None]).max()))
             est = min(est, _decay(t, logs))
     return SearchResult(best_k, worst_decay, name, tried, est)
+
+
+def _constant(tau: float) -> Callable[[int, int], float]:
+    """The interval schedule ``(agent, k) -> tau``."""
+    return lambda i, k: tau
 
 
 def _periodic(design: ObserverDesign, imp: Imperfections) -> tuple[float, str]:
@@ -265,9 +271,10 @@ def _periodic(design: ObserverDesign, imp: Imperfections) -> tuple[float, str]:
     elif M > 0:
         for nm, tau in ((("all long", T + eps), ("all short", T - eps)) if eps > 0
                         else (("periodic", T),)):
-            cases += [(f"{nm}, bursts in phase", lambda i, k, tau=tau: tau,
+            fixed = _constant(tau)
+            cases += [(f"{nm}, bursts in phase", fixed,
                        lambda i, k, e: k % (M + 1) == M, (M + 1) * tau),
-                      (f"{nm}, bursts staggered", lambda i, k, tau=tau: tau,
+                      (f"{nm}, bursts staggered", fixed,
                        lambda i, k, e: (k + e) % (M + 1) == M, (M + 1) * tau)]
     else:
         cases.append(("periodic", lambda i, k: T, None, T))

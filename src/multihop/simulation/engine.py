@@ -165,7 +165,9 @@ class ObserverMatrices:
             Bi = ag.W[0] @ design.L[i]
             B[i, :, : m[i]] = Bi
             K[i] = Bi @ sc.agents[i].C
-        recv, send, into = [], [], []
+        recv: list[int] = []
+        send: list[int] = []
+        into: list[IntArray] = []
         pos: dict[tuple[int, int], int] = {}
         for i in range(p):
             mine = []
@@ -215,7 +217,7 @@ class ObserverMatrices:
             diff = diff * delivered[..., None]
         corr = np.einsum("eab,reb->rea", self.G[edges], diff)
         delta = np.zeros_like(xhat)
-        np.add.at(delta, (slice(None), recv), corr)
+        np.add.at(delta, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
         return xhat + delta
 
 

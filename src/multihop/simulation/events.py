@@ -299,7 +299,7 @@ class Timeline:
             self.per_period = 0
         else:
             self.per_period = round(clock.period / hold_step)
-            self._holds = np.arange(self.per_period) * hold_step
+            self._holds = np.arange(self.per_period, dtype=np.float64) * float(hold_step)
 
     def _push(self, key: Key, kind: int, payload: Any) -> None:
         self._seq += 1

@@ -202,8 +202,8 @@ class SwitchingGraph:
         pos = {e: k for k, e in enumerate(names)}
         masks = np.zeros((len(self.edge_sets), len(names)))
         for g, es in enumerate(self.edge_sets):
-            for e in es:
-                e = tuple(e)
+            for edge in es:
+                e = tuple(edge)
                 if e not in pos:
                     raise InvalidInputError(f"links.edge_sets[{g}]: {e} is not an edge of the"
                                             f" scenario; edges: {names}", "links.edge_sets")

@@ -141,7 +141,10 @@ class FolderStore:
         from ..io import atomic_write
 
         text = json.dumps({"format": PARTS_FORMAT, "definition": defn.to_dict()}, indent=1)
-        atomic_write(manifest, lambda p: p.write_text(text + "\n"))
+        def write(p: Path) -> None:
+            p.write_text(text + "\n")
+
+        atomic_write(manifest, write)
         return store
 
     def _path(self, name: str) -> Path:

@@ -19,6 +19,7 @@ import math
 import os
 import textwrap
 from collections.abc import Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -356,6 +357,6 @@ def save_figures(ds: Any, folder: str | os.PathLike[str], *, x: str | None = Non
     figs.append(("sweep_decay.png", plot_decay_rate(ds, x, select=select).figure))
     out = []
     for name, fig in figs:
-        out.append(atomic_write(folder / name, lambda p, f=fig: f.savefig(
-            p, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)))
+        out.append(atomic_write(folder / name, partial(
+            fig.savefig, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)))
     return out
