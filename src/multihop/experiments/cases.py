@@ -100,11 +100,8 @@ def paper_cases(scenario: Scenario) -> tuple[PaperCase, ...]:
 
     Examples
     --------
-    >>> import warnings
-    >>> from multihop.scenario import example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     cases = paper_cases(example_scenario("paper", overrides=PAPER_OVERRIDES))
+    >>> from multihop import examples
+    >>> cases = paper_cases(examples.paper())   # the noise depends on sensors and edges only
     >>> [c.name for c in cases]
     ['nominal', 'jitter', 'delay', 'noise']
     >>> o = cases[3].overrides              # p_s = 4 sensors, E = 4 edges
