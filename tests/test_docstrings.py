@@ -21,8 +21,9 @@ import pytest
 from numpydoc.docscrape import ClassDoc
 
 CHECKS = ("PR01", "PR02", "PR03")
-MODULES = ("multihop", "multihop.decomposition", "multihop.examples", "multihop.experiments",
-           "multihop.plotting")
+MODULES = ("multihop", "multihop.baselines", "multihop.comparison", "multihop.decomposition",
+           "multihop.examples", "multihop.experiments", "multihop.plotting", "multihop.robust",
+           "multihop.simulation", "multihop.sweeps")
 
 #: docstrings in files other sessions are editing now (model, gains, io, the runner,
 #: certificate, errordyn): listed so that the check runs everywhere else; each must
@@ -36,13 +37,23 @@ PENDING = {
     "multihop.load_design": "io/design.py",
     "multihop.save_design": "io/design.py",
     "multihop.simulate": "simulation/runner.py (chunk documented after trigger)",
+    "multihop.sweeps.load_sweep": "sweeps/results.py",
+    "multihop.sweeps.save_sweep": "sweeps/results.py",
 }
 
 
-def _public(modname: str) -> list[tuple[str, object]]:
-    mod = importlib.import_module(modname)
-    return [(f"{modname}.{name}", obj) for name in mod.__all__
-            if inspect.isfunction(obj := getattr(mod, name)) or inspect.isclass(obj)]
+def _public(modules: tuple[str, ...]) -> dict[str, object]:
+    """Public functions and classes by their first name in ``modules`` (each object once)."""
+    out: dict[str, object] = {}
+    seen: set[int] = set()
+    for modname in modules:
+        mod = importlib.import_module(modname)
+        for name in mod.__all__:
+            obj = getattr(mod, name)
+            if (inspect.isfunction(obj) or inspect.isclass(obj)) and id(obj) not in seen:
+                seen.add(id(obj))
+                out[f"{modname}.{name}"] = obj
+    return out
 
 
 def _attributes(obj: object) -> set[str]:
@@ -74,7 +85,7 @@ def problems(obj: object) -> list[str]:
     return out
 
 
-CASES = dict(item for m in MODULES for item in _public(m))
+CASES = _public(MODULES)
 
 
 @pytest.mark.parametrize("name", sorted(set(CASES) - set(PENDING)))

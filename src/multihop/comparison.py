@@ -69,6 +69,15 @@ METRICS = ("rmse", "rmse_normalised", "rmse_noise", "decay_rate", "ultimate_boun
 def parse_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
     """Validate method names (``"hybrid,kalman"`` or a sequence).
 
+    Parameters
+    ----------
+    methods : str or sequence of str
+        Comma-separated names or a sequence of names.
+
+    Returns
+    -------
+    tuple of str
+
     Examples
     --------
     >>> parse_methods("hybrid, kcf")
@@ -301,6 +310,15 @@ def summary(ds: Any) -> dict[str, Any]:
 
     Every value is a plain number, a bool, a string or ``None``, so
     ``json.dumps(summary(ds), allow_nan=False)`` always works.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        From :func:`compare`.
+
+    Returns
+    -------
+    dict
     """
     out: dict[str, Any] = {}
     for m, name in enumerate(ds["estimator"].values.tolist()):
@@ -315,12 +333,34 @@ def summary(ds: Any) -> dict[str, Any]:
 
 
 def save_comparison(ds: Any, path: str | Path, *, force: bool = True) -> Path:
-    """Write a comparison as NetCDF (h5netcdf), atomically."""
+    """Write a comparison as NetCDF (h5netcdf), atomically.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        From :func:`compare` or :func:`compare_periods`.
+    path : path-like
+    force : bool
+        Replace an existing file.
+
+    Returns
+    -------
+    Path
+    """
     return atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf"), force=force)
 
 
 def load_comparison(path: str | Path) -> Any:
-    """Read a file written by :func:`save_comparison`."""
+    """Read a file written by :func:`save_comparison`.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    xarray.Dataset
+    """
     import xarray as xr
 
     ds = xr.load_dataset(path, engine="h5netcdf")
@@ -340,6 +380,23 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     step is the one closest to the scenario's that divides ``T`` (so the
     disturbance statistics hardly change), and the duration is at least
     ``min_periods`` periods.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    periods : sequence of float
+        Exchange periods ``T`` in seconds.
+    methods : str or sequence of str
+        As for :func:`compare`.
+    runs : int
+        Monte Carlo runs per period.
+    min_periods : int
+        Shortest duration, in periods.
+    window : float
+        Fraction of the run at its end over which steady-state metrics are taken
+        (as for :func:`compare`).
+    **overrides
+        Simulation settings, as for :func:`compare`.
 
     Returns
     -------

@@ -40,6 +40,11 @@ NEEDS_DESIGN = frozenset({"hybrid", "kim-shim", "kim-shim-predictive"})
 def runner(name: str) -> Callable[[Problem, ObserverDesign | None], MethodRun]:
     """The function running method ``name`` on a problem (and the hybrid design).
 
+    Parameters
+    ----------
+    name : str
+        A method of :data:`METHODS` (``"kalman"``, ``"kcf"``, ...).
+
     Examples
     --------
     >>> callable(runner("kcf"))

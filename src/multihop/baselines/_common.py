@@ -125,6 +125,11 @@ class Traffic:
 
     ``None`` everywhere for continuous communication (an infinite rate).
 
+    Attributes
+    ----------
+    messages_per_second, floats_per_message, bits_per_second : float or None
+        Over the whole network; ``None`` for continuous communication.
+
     Examples
     --------
     >>> t = Traffic.periodic([2, 2, 4], 0.5)      # 3 messages every 0.5 s
@@ -292,6 +297,16 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
     The consensus radius is re-derived from its default rule (or kept when it
     was given explicitly and still fits the new period).
 
+    Parameters
+    ----------
+    scenario : Scenario
+    period : float
+        The new exchange period ``T`` in seconds.
+
+    Returns
+    -------
+    Scenario
+
     Examples
     --------
     >>> import warnings
@@ -343,6 +358,19 @@ def _integer_ratio(a: float, b: float, what: str, field_: str) -> int:
 
 def build_problem(scenario: Scenario, runs: int, overrides: Mapping[str, Any]) -> Problem:
     """Resolve settings, grid and disturbances for :func:`multihop.compare`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    runs : int
+        Monte Carlo runs.
+    overrides : mapping
+        Keyword overrides of the scenario's simulation settings (as for
+        :func:`multihop.simulate`).
+
+    Returns
+    -------
+    Problem
 
     Raises
     ------

@@ -49,14 +49,24 @@ _ARGUMENT = {
 class RobustDetails:
     """How the robust certificate was reached.
 
-    ``blocks``: non-empty ``(agent, hop)`` blocks; ``couplings``: non-zero
-    entries of the comparison matrix; ``rate_limit``: the largest rate the
-    block norms allow over the declared set; ``contraction``: the largest
-    per-window contraction at the certified rate (below 1); ``conversion``:
-    largest ``sqrt(cond P_a)``; ``gamma_motion``: gain of the plant-motion input
-    ``sup_s |x(s + delay) - x(s)|`` (uncompensated delay) or
-    ``sup_s |x(s + delay) - expm(A delay) x(s)|`` (compensated, non-zero only
-    with process noise), ``0`` without delay; ``argument``: the proof in words.
+    Attributes
+    ----------
+    blocks : int
+        Non-empty ``(agent, hop)`` blocks.
+    couplings : int
+        Non-zero entries of the comparison matrix.
+    rate_limit : float
+        The largest rate the block norms allow over the declared set.
+    contraction : float
+        The largest per-window contraction at the certified rate (below 1).
+    conversion : float
+        Largest ``sqrt(cond P_a)``.
+    gamma_motion : float
+        Gain of the plant-motion input ``sup_s |x(s + delay) - x(s)|``
+        (uncompensated delay) or ``sup_s |x(s + delay) - expm(A delay) x(s)|``
+        (compensated, non-zero only with process noise); ``0`` without delay.
+    argument : str
+        The proof in words.
     """
 
     blocks: int
@@ -82,6 +92,28 @@ def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
                 dynamics: ErrorDynamics | None = None,
                 blocks: list[Block] | None = None) -> float:
     """Largest rate the block norms certify over the declared set (``<= 0``: none).
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    jitter : float
+        Every agent's every interval lies in ``[T - jitter, T + jitter]``.
+    max_consecutive_losses : int, optional
+        At most this many consecutive losses on every edge (worst case).
+    delay : float
+        Messages are applied ``delay`` after they are sampled.
+    compensated : bool
+        Time-stamp compensation of the delay (``expm(A delay)`` at the receiver).
+    loss : float
+        Independent loss probability (mean-square certificate).
+    dynamics : ErrorDynamics, optional
+        Precomputed Lemma-1 matrices.
+    blocks : list of Block, optional
+        Precomputed per-``(agent, hop)`` blocks (:func:`multihop.robust.blocks.block_data`).
+
+    Returns
+    -------
+    float
 
     Examples
     --------

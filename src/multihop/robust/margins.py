@@ -41,9 +41,22 @@ MAX_M = 12
 class Margin:
     """One margin: certified values and the search's evidence (``None``: none / not found).
 
-    ``supremum``: the value reached the end of the declared set (``jitter < T/2``,
-    ``delay < T``, ``loss < 1``), every smaller value is certified; ``capped``:
-    the scan of ``M`` stopped at :data:`MAX_M` (or at the enumeration limit).
+    Attributes
+    ----------
+    requested_rate : float or None
+        Largest value whose robust certificate reaches the requested (nominal
+        certified) rate.
+    any_rate : float or None
+        Largest value whose robust certificate reaches some positive rate.
+    rate_violated_at : float or None
+        Smallest value at which a schedule of the search violates the requested rate.
+    diverges_at : float or None
+        Smallest value at which a schedule of the search diverges.
+    supremum : bool
+        The value reached the end of the declared set (``jitter < T/2``,
+        ``delay < T``, ``loss < 1``): every smaller value is certified.
+    capped : bool
+        The scan of ``M`` stopped at :data:`MAX_M` (or at the enumeration limit).
     """
 
     requested_rate: float | None
@@ -63,7 +76,15 @@ class Margin:
 
 @dataclass(frozen=True)
 class Margins:
-    """Every margin of a design (JSON keys of ``multihop margins``)."""
+    """Every margin of a design (JSON keys of ``multihop margins``).
+
+    Attributes
+    ----------
+    target_rate : float
+        The nominal certified rate the margins are measured against.
+    jitter, delay, delay_compensated, max_consecutive_losses, loss : Margin
+        One :class:`Margin` per imperfection alone.
+    """
 
     target_rate: float
     jitter: Margin
@@ -117,6 +138,19 @@ def _smallest(bad: Callable[[float], bool], lo: float, hi: float) -> float | Non
 def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Margin:
     """The margin of one imperfection: ``"jitter"``, ``"delay"``, ``"delay_compensated"``,
     ``"max_consecutive_losses"`` or ``"loss"``.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    which : str
+        The imperfection.
+    evidence : bool
+        Also run the worst-case search (``rate_violated_at``, ``diverges_at``);
+        without it those stay ``None``.
+
+    Returns
+    -------
+    Margin
 
     Examples
     --------
@@ -206,7 +240,18 @@ def _m_margin(design: ObserverDesign, rate_of: Callable[..., float], target: flo
 
 
 def margins(design: ObserverDesign, *, evidence: bool = True) -> Margins:
-    """All margins of ``design`` (see :func:`margin`)."""
+    """All margins of ``design`` (see :func:`margin`).
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    evidence : bool
+        Also run the worst-case searches.
+
+    Returns
+    -------
+    Margins
+    """
     ed = error_dynamics(design)
     target = certified_rate(design, dynamics=ed)
     return Margins(target, *(margin(design, k, evidence=evidence) for k in

@@ -42,13 +42,22 @@ Array = NDArray[np.float64]
 class SearchResult:
     """Worst values found over the adversarial schedules.
 
-    ``kappa``: largest ``e^{rate t} |e(t)| / |e(0)|``; ``decay``: slowest
-    exact decay rate of a *periodic* schedule of the set (``-ln rho(Phi) / P``
-    from its monodromy ``Phi`` over one schedule period ``P``; ``<= 0``:
-    divergence), an upper bound on the rate any certificate can claim;
-    ``schedule``: the schedule that gave it; ``tried``: schedules simulated;
-    ``decay_estimate``: slowest decay over the second half of the finite runs
-    (biased low by polynomial transients of Jordan chains).
+    Attributes
+    ----------
+    kappa : float
+        Largest ``e^{rate t} |e(t)| / |e(0)|``.
+    decay : float
+        Slowest exact decay rate of a *periodic* schedule of the set
+        (``-ln rho(Phi) / P`` from its monodromy ``Phi`` over one schedule
+        period ``P``; ``<= 0``: divergence), an upper bound on the rate any
+        certificate can claim.
+    schedule : str
+        The schedule that gave ``decay``.
+    tried : int
+        Schedules simulated.
+    decay_estimate : float
+        Slowest decay over the second half of the finite runs (biased low by
+        polynomial transients of Jordan chains).
     """
 
     kappa: float
@@ -208,6 +217,24 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
            starts: int = 3, seed: int = 0) -> SearchResult:
     """Run the adversarial schedules of the declared set; worst ``kappa`` and decay found.
 
+    Parameters
+    ----------
+    design : ObserverDesign
+    imp : Imperfections
+        The declared set of imperfections.
+    rate : float
+        Rate at which ``kappa = e^{rate t} |e(t)| / |e(0)|`` is measured.
+    periods : int
+        Exchange periods simulated per schedule.
+    starts : int
+        Random initial errors per schedule.
+    seed : int
+        Seed of the initial errors and of the random schedules.
+
+    Returns
+    -------
+    SearchResult
+
     Examples
     --------
     >>> import warnings
@@ -326,6 +353,17 @@ def ms_rate(design: ObserverDesign, q: float) -> float:
     ``Jbar = I + (1 - q) sum_e G_e``
     (both from the simulator's maps); the rate is ``-ln rho / (2 T)`` for the
     spectral radius ``rho`` of that linear map.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+    q : float
+        Independent loss probability of every message, in ``[0, 1)``.
+
+    Returns
+    -------
+    float
+        The rate; ``inf`` (not computed) above :data:`MS_EXACT_LIMIT` error states.
     """
     mats = ObserverMatrices.from_design(design)
     p, n, E = mats.p, mats.n, mats.edges

@@ -30,6 +30,13 @@ class AgentClocks:
 
     Agents not named have offset and drift 0.
 
+    Parameters
+    ----------
+    offset : mapping of str to float, optional
+        Agent name -> clock offset in seconds, in ``[0, T)``.
+    drift : mapping of str to float, optional
+        Agent name -> relative clock drift, ``|drift| < 0.5``.
+
     Examples
     --------
     >>> AgentClocks(offset={"a": 0.01}, drift={"b": 1e-3}).drift

@@ -80,6 +80,16 @@ STREAMS = ("process", "measurement", "communication", "jitter", "loss")
 def run_streams(seed: int) -> dict[str, np.random.Generator]:
     """The independent generators of one run.
 
+    Parameters
+    ----------
+    seed : int
+        Seed of the run; every stream is derived from it.
+
+    Returns
+    -------
+    dict of str to numpy.random.Generator
+        One generator per name of :data:`STREAMS`.
+
     Examples
     --------
     >>> g = run_streams(0)
@@ -138,6 +148,11 @@ class _Noise:
 class BallNoise(_Noise):
     """Uniform in the Euclidean ball of radius ``bound``.
 
+    Parameters
+    ----------
+    bound : float
+        Bound (>= 0) on the Euclidean norm of every sample.
+
     Examples
     --------
     >>> v = BallNoise(0.5).draw(np.random.default_rng(1), 1000, [3], 3)
@@ -162,6 +177,11 @@ class BallNoise(_Noise):
 class BoxNoise(_Noise):
     """Uniform in the cube ``[-b, b]^dim``, ``b = bound / sqrt(dim)`` (inside the ball).
 
+    Parameters
+    ----------
+    bound : float
+        Bound (>= 0) on the Euclidean norm of every sample.
+
     Examples
     --------
     >>> v = BoxNoise(1.0).draw(np.random.default_rng(1), 1000, [4], 4)
@@ -180,6 +200,11 @@ class BoxNoise(_Noise):
 @dataclass(frozen=True)
 class GaussianNoise(_Noise):
     """Entries ``N(0, (bound/2)²)``; samples with norm above ``bound`` are scaled onto it.
+
+    Parameters
+    ----------
+    bound : float
+        Bound (>= 0) on the Euclidean norm of every sample.
 
     Examples
     --------
@@ -208,6 +233,17 @@ NOISE_KINDS: dict[str, type[_Noise]] = {"ball": BallNoise, "box": BoxNoise,
 
 def noise(kind: str, bound: float) -> NoiseModel:
     """The noise model of a scenario's ``kind`` with the given bound.
+
+    Parameters
+    ----------
+    kind : str
+        ``"ball"``, ``"box"`` or ``"gaussian"``.
+    bound : float
+        Bound on the Euclidean norm of every sample.
+
+    Returns
+    -------
+    NoiseModel
 
     Examples
     --------

@@ -97,6 +97,9 @@ class ObserverMatrices:
     receivers, senders : ndarray of int, shape (E,)
     edges_into : tuple of ndarray
         Per agent, the indices of the edges it receives.
+    cache : dict
+        Step maps and kernels derived from these matrices, shared by every
+        simulation of them (filled on use; not compared).
     """
 
     A: Array

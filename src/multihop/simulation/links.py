@@ -63,6 +63,13 @@ class EdgeLoss:
 
     Edges not named use ``default``.
 
+    Parameters
+    ----------
+    probabilities : mapping of (str, str) to float
+        ``(sender, receiver)`` -> probability in ``[0, 1)`` that a message is lost.
+    default : float
+        Probability for the edges not named.
+
     Examples
     --------
     >>> EdgeLoss({("a", "b"): 0.3}).probability(("a", "b")), EdgeLoss({}).default

@@ -34,6 +34,12 @@ Array = NDArray[np.float64]
 class EventTrigger:
     """Send-on-delta with threshold ``delta`` (state units, in the receivers' projection).
 
+    Parameters
+    ----------
+    delta : float
+        Threshold (> 0): agent ``j`` transmits only when
+        ``|Q_j^T (xhat_j - h_j)|`` exceeds it (``h_j`` its last transmitted value).
+
     Examples
     --------
     >>> EventTrigger(0.01).ultimate_bound(gamma_d=2.0, edges=4)

@@ -341,6 +341,20 @@ def save_figures(ds: Any, folder: str | os.PathLike[str], *, x: str | None = Non
     """Write ``sweep_envelopes.png``, ``sweep_heatmap.png`` (two or more swept parameters)
     and ``sweep_decay.png`` into ``folder`` (created if absent).
 
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A sweep result (:func:`multihop.sweep`, :func:`multihop.sweeps.load_sweep`).
+    folder : path-like
+        Output folder.
+    x, y : str, optional
+        Swept parameters on the x axis and on the heat map's y axis (the
+        defaults of :func:`plot_steady_heatmap` and :func:`plot_decay_rate`).
+    select : mapping, optional
+        Values of the other swept parameters to hold fixed.
+    dpi : int
+        Resolution of the PNG files.
+
     Returns
     -------
     list of Path
