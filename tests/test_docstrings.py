@@ -1,10 +1,11 @@
-"""Every public function and class documents its parameters (numpydoc PR01, PR02, PR03).
+"""Every public function and class documents its parameters (numpydoc PR01, PR02, PR03, PR07).
 
 As python-control's ``control/tests/docstrings_test.py``: the flat API
 (``multihop.__all__``) and the public names of the submodules below, checked
 with :func:`numpydoc.validate.validate` restricted to the parameter checks:
 PR01 (a parameter is not documented), PR02 (an unknown parameter is
-documented), PR03 (the documented order differs from the signature). A frozen
+documented), PR03 (the documented order differs from the signature), PR07 (a
+parameter has a type but no description). A frozen
 result dataclass documents its fields under "Attributes" (its constructor's
 parameters are its fields), which counts as documenting them.
 """
@@ -20,7 +21,7 @@ import numpydoc.validate as numpydoc_validate
 import pytest
 from numpydoc.docscrape import ClassDoc
 
-CHECKS = ("PR01", "PR02", "PR03")
+CHECKS = ("PR01", "PR02", "PR03", "PR07")
 MODULES = ("multihop", "multihop.baselines", "multihop.comparison", "multihop.decomposition",
            "multihop.examples", "multihop.experiments", "multihop.plotting", "multihop.robust",
            "multihop.simulation", "multihop.sweeps")
@@ -30,6 +31,10 @@ MODULES = ("multihop", "multihop.baselines", "multihop.comparison", "multihop.de
 #: still fail (test_pending_entries_still_fail), so an entry is dropped once fixed
 PENDING = {
     "multihop.Agent": "model.py",
+    "multihop.Scenario": "model.py (plant, design: no description)",
+    "multihop.certify": "certificate/ladder.py (design: no description)",
+    "multihop.design": "gains.py (scenario: no description)",
+    "multihop.load_trajectory": "simulation/trajectory.py (path: no description)",
     "multihop.ConsensusGain": "gains.py",
     "multihop.target_from_poles": "gains.py",
     "multihop.certified_rate": "certificate/ladder.py",

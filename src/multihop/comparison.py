@@ -122,6 +122,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     Parameters
     ----------
     scenario : Scenario
+        Plant, agents, network and design request.
     methods : str or sequence of str
         Names from :data:`METHODS` (``"hybrid,kalman,..."`` also works).
     runs : int
@@ -340,6 +341,7 @@ def save_comparison(ds: Any, path: str | Path, *, force: bool = True) -> Path:
     ds : xarray.Dataset
         From :func:`compare` or :func:`compare_periods`.
     path : path-like
+        Destination ``.nc`` file (its folder must exist).
     force : bool
         Replace an existing file.
 
@@ -356,6 +358,7 @@ def load_comparison(path: str | Path) -> Any:
     Parameters
     ----------
     path : path-like
+        A file written by :func:`save_comparison`.
 
     Returns
     -------
@@ -384,6 +387,7 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     Parameters
     ----------
     scenario : Scenario
+        Plant, agents, network and design request.
     periods : sequence of float
         Exchange periods ``T`` in seconds.
     methods : str or sequence of str

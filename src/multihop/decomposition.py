@@ -246,6 +246,7 @@ def decompose(
     Parameters
     ----------
     scenario : Scenario
+        Plant, agents, network and design request.
     rate : float, optional
         alpha; defaults to ``scenario.design.rate``.
     rtol : float

@@ -300,6 +300,7 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
     Parameters
     ----------
     scenario : Scenario
+        Plant, agents, network and design request.
     period : float
         The new exchange period ``T`` in seconds.
 
@@ -362,6 +363,7 @@ def build_problem(scenario: Scenario, runs: int, overrides: Mapping[str, Any]) -
     Parameters
     ----------
     scenario : Scenario
+        Plant, agents, network and design request.
     runs : int
         Monte Carlo runs.
     overrides : mapping

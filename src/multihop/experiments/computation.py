@@ -90,6 +90,7 @@ def fit_decay(t: Array, e: Array, *, floor: float = 0.0, factor: float = FLOOR_F
         Noise floor: the window ends at the last time ``e >= factor * floor``
         (at the end of the run when ``floor = 0``).
     factor : float
+        The window ends at the last time ``e >= factor * floor``.
     min_span : float
         Shortest window (s); a shorter one gives ``rate = NaN``.
 

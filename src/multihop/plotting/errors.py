@@ -132,6 +132,7 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
     traj : Trajectory
         A single run, or a batch (each run drawn thinner).
     ax : Axes, optional
+        Axes to draw on; default a new figure.
     certificate : Certificate, optional
         Adds the certified decay ``kappa e^{-rate t} |e(0)|`` (dashed; stacked
         ``|e(0)|`` of the trajectory) and, when ``d_inf`` or ``w_inf`` is
@@ -146,6 +147,7 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
     jumps : bool
         Mark the jump times along the bottom edge.
     title : str, optional
+        Title of the axes; none by default.
 
     Returns
     -------
@@ -217,6 +219,7 @@ def plot_error_comparison(nominal: Trajectory, other: Trajectory, ax: Axes | Non
     nominal, other : Trajectory
         Single runs of the same scenario.
     ax : Axes, optional
+        Axes to draw on; default a new figure.
     certificate : Certificate, optional
         Adds the certified decay from the nominal ``|e(0)|`` and, when
         ``d_inf`` or ``w_inf`` is positive, the ISS bound.
@@ -226,6 +229,7 @@ def plot_error_comparison(nominal: Trajectory, other: Trajectory, ax: Axes | Non
         ``|d|inf``, ``|w|inf`` of the ISS bound; default the realised sup
         norms of ``other``.
     title : str, optional
+        Title of the axes; none by default.
 
     Returns
     -------

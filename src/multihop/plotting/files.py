@@ -59,6 +59,7 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, force: bool = True
     Parameters
     ----------
     fig : Figure
+        The figure to write.
     path : path-like
         ``.png``, ``.pdf``, ``.svg`` ... (any format matplotlib writes).
     force : bool

@@ -74,6 +74,7 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
         collectively detectable, the graph is drawn without ``l_i``, the
         failing agents in red, with a warning.
     ax : Axes, optional
+        Axes to draw on; default a new figure.
 
     Returns
     -------

@@ -96,6 +96,7 @@ def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
     Parameters
     ----------
     design : ObserverDesign
+        The observer design (:func:`multihop.design`).
     jitter : float
         Every agent's every interval lies in ``[T - jitter, T + jitter]``.
     max_consecutive_losses : int, optional
@@ -149,6 +150,7 @@ def certify_robust(
     Parameters
     ----------
     design : ObserverDesign
+        The observer design (:func:`multihop.design`).
     jitter : float
         Every agent's every interval lies in ``[T - jitter, T + jitter]``.
     max_consecutive_losses : int, optional

@@ -142,6 +142,7 @@ def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Marg
     Parameters
     ----------
     design : ObserverDesign
+        The observer design (:func:`multihop.design`).
     which : str
         The imperfection.
     evidence : bool
@@ -245,6 +246,7 @@ def margins(design: ObserverDesign, *, evidence: bool = True) -> Margins:
     Parameters
     ----------
     design : ObserverDesign
+        The observer design (:func:`multihop.design`).
     evidence : bool
         Also run the worst-case searches.
 

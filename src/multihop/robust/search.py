@@ -220,6 +220,7 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
     Parameters
     ----------
     design : ObserverDesign
+        The observer design (:func:`multihop.design`).
     imp : Imperfections
         The declared set of imperfections.
     rate : float
@@ -357,6 +358,7 @@ def ms_rate(design: ObserverDesign, q: float) -> float:
     Parameters
     ----------
     design : ObserverDesign
+        The observer design (:func:`multihop.design`).
     q : float
         Independent loss probability of every message, in ``[0, 1)``.
 

@@ -244,6 +244,7 @@ class Discretisation:
     Parameters
     ----------
     mats : ObserverMatrices
+        The observer's matrices (:meth:`ObserverMatrices.from_design`).
     held : bool
         Include the held disturbances ``d_0, d_i`` (generator of size
         ``3n + m``); otherwise the noise-free ``2n`` generator.

@@ -198,6 +198,7 @@ def plot_steady_heatmap(ds: Any, x: str | None = None, y: str | None = None, *,
     Parameters
     ----------
     ds : xarray.Dataset
+        A sweep result (:func:`multihop.sweep` or :func:`multihop.sweeps.load_sweep`).
     x, y : str, optional
         Swept parameters on the axes (default the first two).
     stat : str
@@ -206,6 +207,7 @@ def plot_steady_heatmap(ds: Any, x: str | None = None, y: str | None = None, *,
     select : mapping, optional
         Values of the other swept parameters (default their first value).
     ax : matplotlib.axes.Axes, optional
+        Axes to draw on; default a new figure.
 
     Returns
     -------
@@ -269,12 +271,15 @@ def plot_decay_rate(ds: Any, x: str | None = None, *, select: Mapping[str, Any] 
     Parameters
     ----------
     ds : xarray.Dataset
+        A sweep result (:func:`multihop.sweep` or :func:`multihop.sweeps.load_sweep`).
     x : str, optional
         Swept parameter on the axis (default ``period`` if swept, else the first).
     select : mapping, optional
         Values of the other swept parameters.
     band : (float, float)
+        Quantiles of the runs' fitted rates drawn as a band.
     ax : matplotlib.axes.Axes, optional
+        Axes to draw on; default a new figure.
 
     Returns
     -------
