@@ -89,11 +89,9 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
 
     Examples
     --------
-    >>> import matplotlib.pyplot as plt, warnings
-    >>> from multihop.scenario import example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     fig = plot_network(example_scenario("paper"))
+    >>> import matplotlib.pyplot as plt
+    >>> from multihop import examples
+    >>> fig = plot_network(examples.paper())
     >>> fig.axes[0].get_title(loc="left")
     "network of 'paper-example'"
     >>> plt.close(fig)
