@@ -29,3 +29,12 @@ def paper_file(tmp_path):
     path = tmp_path / "paper.toml"
     path.write_text(example_text("paper"))
     return path
+
+
+@pytest.fixture
+def close_figures():
+    """Close every matplotlib figure after the test (``pytest.mark.usefixtures``)."""
+    yield
+    import matplotlib.pyplot as plt
+
+    plt.close("all")

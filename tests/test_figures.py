@@ -3,7 +3,6 @@ of batches, paths drawn as paths, sweep heat maps that fit, and ``--bound`` on t
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
@@ -21,10 +20,7 @@ from multihop.simulation import simulate
 OSC = oscillators()
 
 
-@pytest.fixture(autouse=True)
-def _close_figures():
-    yield
-    plt.close("all")
+pytestmark = pytest.mark.usefixtures("close_figures")
 
 
 @pytest.fixture(scope="module")

@@ -19,11 +19,7 @@ from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.scenario import example_scenario
 from multihop.simulation import simulate
 
-
-@pytest.fixture(autouse=True)
-def _close_figures():
-    yield
-    plt.close("all")
+pytestmark = pytest.mark.usefixtures("close_figures")
 
 
 @pytest.fixture(scope="module")
