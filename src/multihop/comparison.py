@@ -69,6 +69,15 @@ METRICS = ("rmse", "rmse_normalised", "rmse_noise", "decay_rate", "ultimate_boun
 def parse_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
     """Validate method names (``"hybrid,kalman"`` or a sequence).
 
+    Parameters
+    ----------
+    methods : str or sequence of str
+        Comma-separated names or a sequence of names.
+
+    Returns
+    -------
+    tuple of str
+
     Examples
     --------
     >>> parse_methods("hybrid, kcf")
@@ -113,6 +122,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     Parameters
     ----------
     scenario : Scenario
+        Plant, agents, network and design request.
     methods : str or sequence of str
         Names from :data:`METHODS` (``"hybrid,kalman,..."`` also works).
     runs : int
@@ -269,8 +279,8 @@ def _dataset(pb: Problem, results: list[MethodRun], window: float, tol: float,
         "diagnostics": (("estimator",), np.array([json.dumps(_jsonable(r.diagnostics))
                                                for r in results], dtype=object)),
     }
-    for k, v in table.items():
-        data[k] = (("estimator",), v)
+    for k, column in table.items():
+        data[k] = (("estimator",), column)
     coords = {"estimator": np.array(names, dtype=str),
               "run": pb.settings.spec.seed + np.arange(R), "time": pb.times,
               "agent": np.array(sc.names, dtype=str)}
@@ -300,6 +310,15 @@ def summary(ds: Any) -> dict[str, Any]:
 
     Every value is a plain number, a bool, a string or ``None``, so
     ``json.dumps(summary(ds), allow_nan=False)`` always works.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        From :func:`compare`.
+
+    Returns
+    -------
+    dict
     """
     out: dict[str, Any] = {}
     for m, name in enumerate(ds["estimator"].values.tolist()):
@@ -314,12 +333,36 @@ def summary(ds: Any) -> dict[str, Any]:
 
 
 def save_comparison(ds: Any, path: str | Path, *, force: bool = True) -> Path:
-    """Write a comparison as NetCDF (h5netcdf), atomically."""
+    """Write a comparison as NetCDF (h5netcdf), atomically.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        From :func:`compare` or :func:`compare_periods`.
+    path : path-like
+        Destination ``.nc`` file (its folder must exist).
+    force : bool
+        Replace an existing file.
+
+    Returns
+    -------
+    Path
+    """
     return atomic_write(path, lambda tmp: ds.to_netcdf(tmp, engine="h5netcdf"), force=force)
 
 
 def load_comparison(path: str | Path) -> Any:
-    """Read a file written by :func:`save_comparison`."""
+    """Read a file written by :func:`save_comparison`.
+
+    Parameters
+    ----------
+    path : path-like
+        A file written by :func:`save_comparison`.
+
+    Returns
+    -------
+    xarray.Dataset
+    """
     import xarray as xr
 
     ds = xr.load_dataset(path, engine="h5netcdf")
@@ -340,6 +383,24 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     disturbance statistics hardly change), and the duration is at least
     ``min_periods`` periods.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Plant, agents, network and design request.
+    periods : sequence of float
+        Exchange periods ``T`` in seconds.
+    methods : str or sequence of str
+        As for :func:`compare`.
+    runs : int
+        Monte Carlo runs per period.
+    min_periods : int
+        Shortest duration, in periods.
+    window : float
+        Fraction of the run at its end over which steady-state metrics are taken
+        (as for :func:`compare`).
+    **overrides
+        Simulation settings, as for :func:`compare`.
+
     Returns
     -------
     xarray.Dataset
@@ -349,7 +410,7 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
 
     names = parse_methods(methods)
     base = resolve_settings(scenario, overrides_from(overrides, "compare_periods()")).spec
-    h0, dur = float(base.hold_step), float(base.duration)
+    h0, dur = float(base.hold_step), float(base.duration)  # type: ignore[arg-type]  # resolved: never None
     rows = []
     for T in periods:
         T = float(T)

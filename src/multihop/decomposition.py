@@ -211,6 +211,18 @@ def best_rate(scenario: Scenario, *, rtol: float = DEFAULT_RTOL) -> float:
     agent eventually observes the whole state (then any rate is achievable by
     the gains), ``<= 0`` when no positive rate is achievable.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Plant, sensors and network (the design request is not used).
+    rtol : float
+        Relative rank tolerance (see :mod:`multihop.subspaces`).
+
+    Returns
+    -------
+    float
+        The supremum of the achievable rates (``inf`` when unbounded).
+
     Examples
     --------
     >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
@@ -234,6 +246,7 @@ def decompose(
     Parameters
     ----------
     scenario : Scenario
+        Plant, agents, network and design request.
     rate : float, optional
         alpha; defaults to ``scenario.design.rate``.
     rtol : float
@@ -271,7 +284,8 @@ def decompose(
     sup = _best_rate(st)
     hops = [next((r for r, u in enumerate(us) if detectable_at(u)), None) for us in st.unobs]
     if any(h is None for h in hops):
-        raise not_detectable(scenario.names, np.linalg.eigvals(scenario.plant.A),
+        raise not_detectable(scenario.names,
+                             np.linalg.eigvals(scenario.plant.A).astype(np.complex128),
                              [u[0] for u in st.unobs], [u[-1] for u in st.unobs], st.dims,
                              hops, alpha, etol, sup)
     agents = []

@@ -33,6 +33,13 @@ class MultihopError(Exception):
     line's ``--force``), so the library never names a command-line flag.
     Literal text in such a template goes through :func:`literal`.
 
+    Parameters
+    ----------
+    message : str
+        What is wrong and the fix (a template when ``options`` is given).
+    options : dict, optional
+        Argument name -> the library's spelling of it, filled into ``message``.
+
     Examples
     --------
     >>> err = InvalidInputError(literal("'a{1}.nc'") + " exists; pass {force} to overwrite it",
@@ -63,11 +70,19 @@ def literal(text: str) -> str:
 class InvalidInputError(MultihopError, ValueError):
     """Input with the wrong shape, type or value.
 
-    ``field`` is the dotted path of the offending input (e.g. ``agents[2].C``)
-    when it is known, else ``None``. ``detail`` is what the message says about
-    that field (the message is ```field` detail``), so that a file reader can
-    name the field by its own path (:mod:`multihop.io.scenario_errors`).
-    ``options``: see :class:`MultihopError`.
+    Parameters
+    ----------
+    message : str
+        What is wrong, with expected against actual and the fix.
+    field : str, optional
+        The dotted path of the offending input (e.g. ``agents[2].C``) when it
+        is known, else ``None``; kept as the attribute ``field``.
+    detail : str, optional
+        What the message says about that field (the message is
+        ```field` detail``), so that a file reader can name the field by its
+        own path (:mod:`multihop.io.scenario_errors`); derived when omitted.
+    options : dict, optional
+        See :class:`MultihopError`.
 
     Examples
     --------
@@ -109,6 +124,11 @@ class OutputExistsError(InvalidInputError):
 class NotDetectableError(MultihopError, ValueError):
     """The plant is not collectively alpha-detectable over the network.
 
+    Parameters
+    ----------
+    message : str
+        The diagnosis: failing agents, their slow modes and the fix.
+
     Attributes
     ----------
     failing : dict
@@ -138,7 +158,15 @@ class NotDetectableError(MultihopError, ValueError):
 
 
 class DesignError(MultihopError, ValueError):
-    """Observer gains meeting Property 1 could not be computed as requested."""
+    """Observer gains meeting Property 1 could not be computed as requested.
+
+    Parameters
+    ----------
+    message : str
+        What failed and what to do.
+    options : dict, optional
+        See :class:`MultihopError`.
+    """
 
 
 class Interrupted(MultihopError):
@@ -154,4 +182,12 @@ class NumericalWarning(UserWarning):
 
 class CertificateError(MultihopError, ValueError):
     """A certificate could not be computed as requested (unstable design, a method that
-    breaks down numerically, a budget that is too small); the message says what to do."""
+    breaks down numerically, a budget that is too small); the message says what to do.
+
+    Parameters
+    ----------
+    message : str
+        What failed and what to do.
+    options : dict, optional
+        See :class:`MultihopError`.
+    """

@@ -104,7 +104,15 @@ class TimingSpec:
 
 @dataclass(frozen=True)
 class Dropout:
-    """Agent ``agent`` sends nothing over the time interval ``[start, stop)``."""
+    """Agent ``agent`` sends nothing over the time interval ``[start, stop)``.
+
+    Parameters
+    ----------
+    agent : str
+        Name of the silent agent.
+    start, stop : float
+        The interval in seconds, ``0 <= start < stop``.
+    """
 
     agent: str
     start: float
@@ -148,8 +156,11 @@ class SimulationSpec:
     timer0 : float
         Initial timer value in ``[0, period)``.
     disturbances : DisturbanceSpec
+        Bounds and kinds of ``d_0``, ``d_i`` and ``w_ij``.
     timing : TimingSpec
+        Timer jitter, transmission delay and message loss.
     dropout : sequence of Dropout
+        Agents that send nothing over given intervals.
 
     Examples
     --------

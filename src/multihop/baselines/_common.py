@@ -125,6 +125,11 @@ class Traffic:
 
     ``None`` everywhere for continuous communication (an infinite rate).
 
+    Attributes
+    ----------
+    messages_per_second, floats_per_message, bits_per_second : float or None
+        Over the whole network; ``None`` for continuous communication.
+
     Examples
     --------
     >>> t = Traffic.periodic([2, 2, 4], 0.5)      # 3 messages every 0.5 s
@@ -226,12 +231,12 @@ class Problem:
     @property
     def hold_step(self) -> float:
         """Hold step ``h``."""
-        return float(self.settings.spec.hold_step)
+        return float(self.settings.spec.hold_step)  # type: ignore[arg-type]  # resolved: never None here (model.py types it Optional)
 
     @property
     def times(self) -> Array:
         """Record times ``t = g h``."""
-        return self.record * self.hold_step
+        return np.asarray(self.record * self.hold_step, dtype=np.float64)
 
     @property
     def rounds(self) -> int:
@@ -292,6 +297,17 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
     An explicit consensus radius is kept when it still fits the new period,
     else left to its default rule.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Plant, agents, network and design request.
+    period : float
+        The new exchange period ``T`` in seconds.
+
+    Returns
+    -------
+    Scenario
+
     Examples
     --------
     >>> from multihop.gains import resolve_targets
@@ -337,6 +353,20 @@ def _integer_ratio(a: float, b: float, what: str, field_: str) -> int:
 def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Problem:
     """Resolve settings, grid and disturbances for :func:`multihop.compare`.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        Plant, agents, network and design request.
+    runs : int
+        Monte Carlo runs.
+    overrides : mapping
+        Keyword overrides of the scenario's simulation settings (as for
+        :func:`multihop.simulate`).
+
+    Returns
+    -------
+    Problem
+
     Raises
     ------
     InvalidInputError
@@ -348,7 +378,7 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Proble
     settings = resolve_settings(scenario, overrides)
     _check_supported(settings)
     sc, spec = settings.scenario, settings.spec
-    h, T = float(spec.hold_step), float(sc.network.period)
+    h, T = float(spec.hold_step), float(sc.network.period)  # type: ignore[arg-type]  # resolved: never None here (model.py types it Optional)
     N = _integer_ratio(T, h, "`network.period`", "simulation.hold_step")
     S = math.floor(spec.duration / h + 1e-9)   # records end at S h <= duration
     first = N - _integer_ratio(spec.timer0, h, "`simulation.timer0`", "simulation.timer0")

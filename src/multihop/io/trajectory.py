@@ -100,6 +100,7 @@ def save_trajectory(traj: Trajectory, path: str | os.PathLike[str], *,
     Parameters
     ----------
     traj : Trajectory
+        What :func:`multihop.simulate` returned.
     path : path-like
         ``*.npz`` or ``*.nc``; its folder must exist.
     force : bool

@@ -42,13 +42,22 @@ Array = NDArray[np.float64]
 class SearchResult:
     """Worst values found over the adversarial schedules.
 
-    ``kappa``: largest ``e^{rate t} |e(t)| / |e(0)|``; ``decay``: slowest
-    exact decay rate of a *periodic* schedule of the set (``-ln rho(Phi) / P``
-    from its monodromy ``Phi`` over one schedule period ``P``; ``<= 0``:
-    divergence), an upper bound on the rate any certificate can claim;
-    ``schedule``: the schedule that gave it; ``tried``: schedules simulated;
-    ``decay_estimate``: slowest decay over the second half of the finite runs
-    (biased low by polynomial transients of Jordan chains).
+    Attributes
+    ----------
+    kappa : float
+        Largest ``e^{rate t} |e(t)| / |e(0)|``.
+    decay : float
+        Slowest exact decay rate of a *periodic* schedule of the set
+        (``-ln rho(Phi) / P`` from its monodromy ``Phi`` over one schedule
+        period ``P``; ``<= 0``: divergence), an upper bound on the rate any
+        certificate can claim.
+    schedule : str
+        The schedule that gave ``decay``.
+    tried : int
+        Schedules simulated.
+    decay_estimate : float
+        Slowest decay over the second half of the finite runs (biased low by
+        polynomial transients of Jordan chains).
     """
 
     kappa: float
@@ -208,6 +217,25 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
            starts: int = 3, seed: int = 0) -> SearchResult:
     """Run the adversarial schedules of the declared set; worst ``kappa`` and decay found.
 
+    Parameters
+    ----------
+    design : ObserverDesign
+        The observer design (:func:`multihop.design`).
+    imp : Imperfections
+        The declared set of imperfections.
+    rate : float
+        Rate at which ``kappa = e^{rate t} |e(t)| / |e(0)|`` is measured.
+    periods : int
+        Exchange periods simulated per schedule.
+    starts : int
+        Random initial errors per schedule.
+    seed : int
+        Seed of the initial errors and of the random schedules.
+
+    Returns
+    -------
+    SearchResult
+
     Examples
     --------
     >>> from multihop import design, example_scenario
@@ -228,8 +256,9 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
     scheds = _jitter_schedules(T, imp.jitter, p, seed) if imp.jitter > 0 else \
         {"periodic": lambda i, k: T}
     E = sum(len(x) for x in sc.in_neighbours)
-    losses: dict[str, Callable[[int, int, int], bool] | None] = \
-        _loss_patterns(imp.max_consecutive_losses or 0, E, seed) if imp.lossy else {"none": None}
+    losses: dict[str, Callable[[int, int, int], bool] | None] = {"none": None}
+    if imp.lossy:
+        losses = dict(_loss_patterns(imp.max_consecutive_losses or 0, E, seed).items())
     worst_decay, name = _periodic(design, imp)
     best_k, est, tried = 0.0, math.inf, 0
     for _sn, f in scheds.items():
@@ -242,6 +271,11 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
             best_k = max(best_k, float(np.exp(logs + rate * t[None]).max()))
             est = min(est, _decay(t, logs))
     return SearchResult(best_k, worst_decay, name, tried, est)
+
+
+def _constant(tau: float) -> Callable[[int, int], float]:
+    """The interval schedule ``(agent, k) -> tau``."""
+    return lambda i, k: tau
 
 
 def _periodic(design: ObserverDesign, imp: Imperfections) -> tuple[float, str]:
@@ -262,9 +296,10 @@ def _periodic(design: ObserverDesign, imp: Imperfections) -> tuple[float, str]:
     elif M > 0:
         for nm, tau in ((("all long", T + eps), ("all short", T - eps)) if eps > 0
                         else (("periodic", T),)):
-            cases += [(f"{nm}, bursts in phase", lambda i, k, tau=tau: tau,
+            fixed = _constant(tau)
+            cases += [(f"{nm}, bursts in phase", fixed,
                        lambda i, k, e: k % (M + 1) == M, (M + 1) * tau),
-                      (f"{nm}, bursts staggered", lambda i, k, tau=tau: tau,
+                      (f"{nm}, bursts staggered", fixed,
                        lambda i, k, e: (k + e) % (M + 1) == M, (M + 1) * tau)]
     else:
         cases.append(("periodic", lambda i, k: T, None, T))
@@ -316,6 +351,18 @@ def ms_rate(design: ObserverDesign, q: float) -> float:
     ``Jbar = I + (1 - q) sum_e G_e``
     (both from the simulator's maps); the rate is ``-ln rho / (2 T)`` for the
     spectral radius ``rho`` of that linear map.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        The observer design (:func:`multihop.design`).
+    q : float
+        Independent loss probability of every message, in ``[0, 1)``.
+
+    Returns
+    -------
+    float
+        The rate; ``inf`` (not computed) above :data:`MS_EXACT_LIMIT` error states.
     """
     mats = ObserverMatrices.from_design(design)
     p, n, E = mats.p, mats.n, mats.edges

@@ -97,6 +97,9 @@ class ObserverMatrices:
     receivers, senders : ndarray of int, shape (E,)
     edges_into : tuple of ndarray
         Per agent, the indices of the edges it receives.
+    cache : dict
+        Step maps and kernels derived from these matrices, shared by every
+        simulation of them (filled on use; not compared).
     """
 
     A: Array
@@ -165,7 +168,9 @@ class ObserverMatrices:
             Bi = ag.W[0] @ design.L[i]
             B[i, :, : m[i]] = Bi
             K[i] = Bi @ sc.agents[i].C
-        recv, send, into = [], [], []
+        recv: list[int] = []
+        send: list[int] = []
+        into: list[IntArray] = []
         pos: dict[tuple[int, int], int] = {}
         for i in range(p):
             mine = []
@@ -215,7 +220,7 @@ class ObserverMatrices:
             diff = diff * delivered[..., None]
         corr = np.einsum("eab,reb->rea", self.G[edges], diff)
         delta = np.zeros_like(xhat)
-        np.add.at(delta, (slice(None), recv), corr)
+        np.add.at(delta, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
         return xhat + delta
 
 
@@ -239,6 +244,7 @@ class Discretisation:
     Parameters
     ----------
     mats : ObserverMatrices
+        The observer's matrices (:meth:`ObserverMatrices.from_design`).
     held : bool
         Include the held disturbances ``d_0, d_i`` (generator of size
         ``3n + m``); otherwise the noise-free ``2n`` generator.

@@ -60,7 +60,15 @@ PARTS_FORMAT = "multihop-sweep-parts-1"
 
 
 class SweepError(MultihopError, RuntimeError):
-    """Tasks of a sweep could not be run (lost workers, an unreachable scheduler)."""
+    """Tasks of a sweep could not be run (lost workers, an unreachable scheduler).
+
+    Parameters
+    ----------
+    message : str
+        What failed and what to do.
+    options : dict, optional
+        See :class:`multihop.MultihopError`.
+    """
 
 
 @dataclass(frozen=True)
@@ -148,7 +156,10 @@ class FolderStore:
         from ..io import atomic_write
 
         text = json.dumps({"format": PARTS_FORMAT, "definition": defn.to_dict()}, indent=1)
-        atomic_write(manifest, lambda p: p.write_text(text + "\n"))
+        def write(p: Path) -> None:
+            p.write_text(text + "\n")
+
+        atomic_write(manifest, write)
         return store
 
     def _path(self, name: str) -> Path:

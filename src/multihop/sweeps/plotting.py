@@ -19,6 +19,7 @@ import math
 import os
 import textwrap
 from collections.abc import Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -197,6 +198,7 @@ def plot_steady_heatmap(ds: Any, x: str | None = None, y: str | None = None, *,
     Parameters
     ----------
     ds : xarray.Dataset
+        A sweep result (:func:`multihop.sweep` or :func:`multihop.sweeps.load_sweep`).
     x, y : str, optional
         Swept parameters on the axes (default the first two).
     stat : str
@@ -205,6 +207,7 @@ def plot_steady_heatmap(ds: Any, x: str | None = None, y: str | None = None, *,
     select : mapping, optional
         Values of the other swept parameters (default their first value).
     ax : matplotlib.axes.Axes, optional
+        Axes to draw on; default a new figure.
 
     Returns
     -------
@@ -268,12 +271,15 @@ def plot_decay_rate(ds: Any, x: str | None = None, *, select: Mapping[str, Any] 
     Parameters
     ----------
     ds : xarray.Dataset
+        A sweep result (:func:`multihop.sweep` or :func:`multihop.sweeps.load_sweep`).
     x : str, optional
         Swept parameter on the axis (default ``period`` if swept, else the first).
     select : mapping, optional
         Values of the other swept parameters.
     band : (float, float)
+        Quantiles of the runs' fitted rates drawn as a band.
     ax : matplotlib.axes.Axes, optional
+        Axes to draw on; default a new figure.
 
     Returns
     -------
@@ -340,6 +346,20 @@ def save_figures(ds: Any, folder: str | os.PathLike[str], *, x: str | None = Non
     """Write ``sweep_envelopes.png``, ``sweep_heatmap.png`` (two or more swept parameters)
     and ``sweep_decay.png`` into ``folder`` (created if absent).
 
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A sweep result (:func:`multihop.sweep`, :func:`multihop.sweeps.load_sweep`).
+    folder : path-like
+        Output folder.
+    x, y : str, optional
+        Swept parameters on the x axis and on the heat map's y axis (the
+        defaults of :func:`plot_steady_heatmap` and :func:`plot_decay_rate`).
+    select : mapping, optional
+        Values of the other swept parameters to hold fixed.
+    dpi : int
+        Resolution of the PNG files.
+
     Returns
     -------
     list of Path
@@ -356,6 +376,6 @@ def save_figures(ds: Any, folder: str | os.PathLike[str], *, x: str | None = Non
     figs.append(("sweep_decay.png", plot_decay_rate(ds, x, select=select).figure))
     out = []
     for name, fig in figs:
-        out.append(atomic_write(folder / name, lambda p, f=fig: f.savefig(
-            p, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)))
+        out.append(atomic_write(folder / name, partial(
+            fig.savefig, format="png", dpi=dpi, bbox_inches="tight", pad_inches=0.05)))
     return out
