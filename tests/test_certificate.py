@@ -169,7 +169,7 @@ def test_direct_tightness_on_paper_example(radius):
     obs = paper_design(radius)
     cert = certify(obs, method="direct")
     wc = worst_case(error_dynamics(obs), cert.rate)
-    limits = {"kappa": 1.1, "gamma_c": 2.0, "gamma_d": 1.1}
+    limits = {"kappa": 1.1, "gamma_c": 1.5, "gamma_d": 1.1}
     for part, lim in limits.items():
         ratio = getattr(cert, part) / getattr(wc, part)
         assert 1.0 <= ratio <= lim, (part, ratio)

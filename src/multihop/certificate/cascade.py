@@ -118,7 +118,7 @@ def _noop(_: float) -> None:
 def cascade_constants(
     ed: ErrorDynamics, rate: float, *, grid: int | None = None, tail_rtol: float = 1e-4,
     max_periods: int = 1_000_000, progress: Callable[[float], None] = _noop,
-    lift_budget: float = 1e8,
+    lift_budget: float = 1e9,
 ) -> tuple[float, float, float, CascadeDetails]:
     """``kappa``, ``gamma_C``, ``gamma_D`` from the block comparison system.
 
@@ -326,9 +326,9 @@ def _lift(Mblk: dict[tuple[int, int], Array], n: int, rows: list[NDArray[np.int6
     Ph_l = [np.eye(x.shape[0]) if e else x for x, e in zip(Ph, eucl, strict=True)]
     Pmh_l = [np.eye(x.shape[0]) if e else x for x, e in zip(Pmh, eucl, strict=True)]
     M = _sparse_blocks(Mblk, p, n)
-    out = [Lift(lifted_powers(M, rows, Ph, Pmh, q), Ph, Pmh)]
+    out = [Lift(lifted_powers(M, rows, Ph, Pmh, q), Ph, Pmh, M)]
     if eucl.any():
-        out.append(Lift(lifted_powers(M, rows, Ph_l, Pmh_l, q), Ph_l, Pmh_l))
+        out.append(Lift(lifted_powers(M, rows, Ph_l, Pmh_l, q), Ph_l, Pmh_l, M))
     return out
 
 
@@ -382,22 +382,26 @@ def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
     # d_0: one input; beta_a >= int_0^T |P_a^{1/2} (J E_u R0)_a| du
     beta = np.zeros(nb)
     lifts = lifts or []
-    beta_l = [np.zeros(nb) for _ in lifts]
+    # lifted: the input propagated exactly for s < q periods, per residue s
+    beta_l = [[np.zeros(nb) for _ in range(lift.q)] for lift, _ in lifts]
+    xbar_l: list[list[sp.csr_array | None]] = [[None] * lift.q for lift, _ in lifts]
     I0 = 0.0
     loc_cells: list[sp.csr_array] = []
     loc_cells_l: list[list[sp.csr_array]] = [[] for _ in lifts]
     I0_loc = 0.0
-    zero_group = np.zeros(n, dtype=np.int64)
     scale = _Scale(rows, Ph)
     scale_l = [_Scale(rows, lift.Ph) for lift, _ in lifts]
     for j in range(nu):
         ER0 = fu.apply_one(j, R0)
         I0 += hu * phi_u * float(spectral_norms(ER0))
-        Y = sp.csr_array(np.asarray(J_am @ ER0))
-        nrm = scale.norms(Y, zero_group).toarray().ravel() if nb else np.zeros(0)
-        beta += hu * nrm
-        for bl, sc_l in zip(beta_l, scale_l, strict=True):
-            bl += hu * sc_l.norms(Y, zero_group).toarray().ravel()
+        Y = np.asarray(J_am @ ER0)
+        beta += hu * scale.spectral(Y)
+        for (lift, _), bl, sc_l in zip(lifts, beta_l, scale_l, strict=True):
+            Zs = Y
+            for s in range(lift.q):
+                bl[s] += hu * sc_l.spectral(Zs)
+                if s + 1 < lift.q:
+                    Zs = np.asarray(lift.M @ Zs)
         if Rl.shape[1]:
             Ebd = sp.block_diag([sp.csr_array(x) for x in fu.E[j]], format="csr")
             ERl = (Ebd @ Rl).tocsr()
@@ -407,15 +411,23 @@ def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
                 for i in range(p)))
             JE = (J_am @ ERl).tocsr()
             loc_cells.append(scale.norms(JE, agent_of_col, p))
-            for cl, sc_l in zip(loc_cells_l, scale_l, strict=True):
+            for (lift, _), cl, xb, sc_l in zip(lifts, loc_cells_l, xbar_l, scale_l,
+                                               strict=True):
                 cl.append(sc_l.norms(JE, agent_of_col, p))
+                Zl = JE
+                for s in range(lift.q):
+                    X = sc_l.norms(Zl, agent_of_col, p)
+                    xb[s] = X if xb[s] is None else xb[s].maximum(X).tocsr()
+                    if s + 1 < lift.q:
+                        Zl = (lift.M @ Zl).tocsr()
     beta += nu * hu**2 / 2 * Ph_n * Jrow_b * theta2 * phi_u * nAR0
     b_star = spsolve_triangular((sp.eye_array(nb, format="csr") - H).tocsr(), beta, lower=True)
     resp = float(np.linalg.norm(Psi * np.maximum(b_star, 0.0)))
     for (lift, lpsi), bl in zip(lifts, beta_l, strict=True):
         Ph_l = np.array([float(spectral_norms(x)) for x in lift.Ph])
-        bl += nu * hu**2 / 2 * Ph_l * Jrow_b * theta2 * phi_u * nAR0
-        resp = min(resp, float(np.linalg.norm(lpsi * lift.resolvent(bl))))
+        r_l = nu * hu**2 / 2 * Ph_l * Jrow_b * theta2 * phi_u * nAR0   # remainder: by G_s
+        bl = [b + lift.G[s] @ r_l for s, b in enumerate(bl)]
+        resp = min(resp, float(np.linalg.norm(lpsi * lift.resolvent_exact(bl))))
     g0 = I0 + resp * (1 + 1e-9)
     gl = 0.0
     if loc_cells:
@@ -437,13 +449,18 @@ def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
         gl, _ = weighted_norms([Sequence(H, Ht, hu * phi_u * Psi, c, z, zt, th) for c in cells],
                                "sum", tail_rtol=tail_rtol, max_periods=max_periods, refine=8)
         # lifted: sum_c sum_k |Psi G^k X_c| <= (sum_k |Psi G^k|) (sum_c |X_c|)
-        for (lift, lpsi), cl in zip(lifts, loc_cells_l, strict=True):
+        for (lift, lpsi), cl, xb in zip(lifts, loc_cells_l, xbar_l, strict=True):
             Ph_l = np.array([float(spectral_norms(x)) for x in lift.Ph])
             rem_l = pattern.multiply(np.outer(hu / 2 * Ph_l * Jrow_b * theta2 * phi_u, ARl))
             cnorm = sum(nonneg_norm((c + rem_l).tocsr()) for c in cl)
             resp_l, _ = weighted_norms(lift.sequences(lpsi, sp.eye_array(nb, format="csr")),
                                        "sum", tail_rtol=tail_rtol, max_periods=max_periods)
             gl = min(gl, hu * phi_u * cnorm * resp_l)
+            # exact for s < q periods; every cell below the entrywise max over the cells
+            Bs = [(x + lift.G[s] @ rem_l).tocsr() for s, x in enumerate(xb)]
+            ex, _ = weighted_norms(lift.exact_sequences(lpsi, Bs), "sum", tail_rtol=tail_rtol,
+                                   max_periods=max_periods)
+            gl = min(gl, T * phi_u * ex)
         I0_loc *= T * phi_u
     return g0 + gl + I0_loc
 
@@ -460,6 +477,17 @@ class _Scale:
             else sp.csr_array((0, 0))
         self.ridx = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
         self.row_block = np.repeat(np.arange(self.nb), [len(r) for r in rows])
+
+    def spectral(self, Y: Array) -> Array:
+        """``(nb,)`` spectral norms ``|P_a^{1/2} Y_a|`` of the block rows of a dense ``Y``."""
+        if self.nb == 0:
+            return np.zeros(0)
+        W = np.asarray(self.blk @ Y[self.ridx])
+        sizes = np.bincount(self.row_block, minlength=self.nb)
+        stack = np.zeros((self.nb, int(sizes.max()), W.shape[1]))
+        loc = np.arange(W.shape[0]) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+        stack[self.row_block, loc] = W
+        return spectral_norms(stack) * (1 + 1e-12)
 
     def norms(self, Y: sp.csr_array, col_group: Array, groups: int | None = None
               ) -> sp.csr_array:

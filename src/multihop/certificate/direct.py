@@ -59,6 +59,8 @@ Array = NDArray[np.float64]
 
 #: largest ``n p`` the exact rung accepts (dense ``(n p)^2`` matrices)
 DIRECT_LIMIT = 2000
+#: largest ``n p`` for the Gram (Cauchy-Schwarz) bound of gamma_C (an ``(n p)^2`` sum per cell)
+GRAM_LIMIT = 200
 
 
 def _progress_noop(_: float) -> None:
@@ -234,14 +236,25 @@ def direct_constants(
         acc = np.zeros(gs + 1)
         rem = 0.0
         normR = norm(R)
+        gram = ne <= GRAM_LIMIT
+        Q = np.zeros((ne, ne)) if gram else None
+        W = 0.0
         while True:
             if periods_d < exact_terms:
                 lf = spectral_norms(fgc.apply_stack(Z))            # (gs+1, nu)
                 rt = spectral_norms(fgc.apply_stack(Z + hu * Zp))
                 acc += (hu / 2) * (lf + rt).sum(axis=1)
+                w_l, w_r = lf[0], rt[0]                            # s_0 = 0: |Z_i|, |Z_i + hu Z'_i|
             else:  # small late terms: |E_s| (|Z_i| + hu |Z'_i|) per cell
                 zn = spectral_norms(Z) + hu * spectral_norms(Zp)          # (nu,)
                 acc += hu * blkEc.max(axis=1) * float(zn.sum())
+                w_l = w_r = zn if gram else None
+            if Q is not None:
+                for X, w in ((Z, w_l), (Z + hu * Zp, w_r)):
+                    wt = np.maximum(np.asarray(w, dtype=float), 1e-300)
+                    F = (X / np.sqrt(wt)[:, None, None]).transpose(1, 0, 2).reshape(ne, -1)
+                    Q += (hu / 2) * (F @ F.T)
+                    W += (hu / 2) * float(wt.sum())
             nY = cheap_norm(Y)  # remainder and tail are small corrections: a cheap bound
             rem += nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * nY
             periods_d += 1
@@ -254,11 +267,37 @@ def direct_constants(
                 break
             if periods_d % 4 == 0:
                 progress(0.65 + 0.3 * min(1.0, periods_d / 200))
-        gamma_c = I0 + fgc.phi * float(acc.max()) + rem + tail
+        main = float(acc.max())
+        if Q is not None:
+            main = min(main, _gram_bound(fgc, Q, W))
+        gamma_c = I0 + fgc.phi * main + rem + tail
     progress(1.0)
     infl = phi * math.exp(rate * h)
     return kappa, gamma_c, gamma_d, DirectDetails(K0, periods_d, periods_w, grid, infl,
                                                   t_kappa)
+
+
+def _gram_bound(fg: object, Q: Array, W: float) -> float:
+    """``sup_j sqrt(W lambda_max(E_{s_j} Q E_{s_j}^T))`` (rounded up): the Cauchy-Schwarz bound.
+
+    For points ``X_i`` with weights ``c_i`` (trapezoid) and any ``w_i > 0``,
+    ``sum_i c_i |X_i^T E^T y| <= sqrt(sum_i c_i w_i) sqrt(y^T E Q E^T y)`` with
+    ``Q = sum_i c_i X_i X_i^T / w_i``; ``w_i = |X_i|`` makes it never larger
+    than ``sum_i c_i |E X_i|`` up to the alignment of the ``X_i``, and equal
+    when they all point the same way.
+    """
+    E = fg.E                                   # type: ignore[attr-defined]
+    K, p, n, _ = E.shape
+    ne = p * n
+    Qs = (Q + Q.T) / 2
+    L = np.matmul(E, Qs.reshape(p, n, ne)[None])                # (K, p, n, ne): E Q
+    L = L.reshape(K, ne, p, n)
+    G = np.matmul(L.transpose(0, 2, 1, 3), E.transpose(0, 1, 3, 2))  # (K, p, ne, n): (E Q) E^T
+    G = G.transpose(0, 2, 1, 3).reshape(K, ne, ne)
+    G = (G + G.transpose(0, 2, 1)) / 2
+    lam = np.linalg.eigvalsh(G)[:, -1]
+    lam = lam + 1e-12 * np.abs(np.trace(G, axis1=1, axis2=2)) + 1e-300
+    return math.sqrt(W * float(lam.max())) * (1 + 1e-9)
 
 
 def _kappa_batched(fg: object, M_times: Callable[[Array], Array], rate: float, T: float,

@@ -42,7 +42,7 @@ _CHUNK = 4_000_000
 
 
 def choose_lift(adjacency: sp.csr_array, blocks_per_agent: Array, block_size: int, *,
-                budget: float = 3e7, q_max: int = 16) -> int:
+                budget: float = 3e7, q_max: int = 32) -> int:
     """Largest ``q <= q_max`` whose lifted block pairs cost at most ``budget`` entries.
 
     ``adjacency``: agent coupling pattern (``p x p``, with the diagonal);
@@ -151,13 +151,18 @@ class Lift:
         :func:`lifted_powers` output, ``q = len(G) - 1 >= 1``.
     Ph, Pmh : list of ndarray
         The block norms ``P_a^{1/2}``, ``P_a^{-1/2}`` it was computed with.
+    M : sparse, optional
+        The monodromy itself (agent-major), to propagate inputs exactly for
+        ``s < q`` periods (:meth:`exact_sequences`).
     """
 
-    def __init__(self, G: list[sp.csr_array], Ph: list[Array], Pmh: list[Array]) -> None:
+    def __init__(self, G: list[sp.csr_array], Ph: list[Array], Pmh: list[Array],
+                 M: sp.csr_array | None = None) -> None:
         self.G = G
         self.q = len(G) - 1
         self.Ph = Ph
         self.Pmh = Pmh
+        self.M = M
 
     def sequences(self, psi: Array, B: sp.csr_array, growth: float = 1.0) -> list[Sequence]:
         """``diag(psi) (g^q G_q)^m (g^s G_s) B`` for ``s = 0..q-1`` (``g = growth``).
@@ -172,6 +177,29 @@ class Lift:
         th = max(th1, th2)
         return [Sequence(Gq, Gqt, psi, ((self.G[s] * growth**s) @ B).tocsr(), z, zt, th)
                 for s in range(q)]
+
+    def exact_sequences(self, psi: Array, Bs: list[sp.csr_array],
+                        growth: float = 1.0) -> list[Sequence]:
+        """``diag(psi) (g^q G_q)^m B_s`` for ``s = 0..q-1``, ``B_s`` the block norms of ``M^s X``.
+
+        With ``B_s >= [|(M^s X)_{a,g}|_a]`` (the input propagated exactly for
+        ``s`` periods), they bound the responses ``k = m q + s`` of ``X``.
+        """
+        q = self.q
+        Gq = (self.G[q] * growth**q).tocsr()
+        Gqt = Gq.T.tocsr()
+        th1, z = tail_vector(Gq, lower=True)
+        th2, zt = tail_vector(Gqt, lower=False)
+        th = max(th1, th2)
+        return [Sequence(Gq, Gqt, psi, (sp.csr_array(Bs[s]) * growth**s).tocsr(), z, zt, th)
+                for s in range(q)]
+
+    def resolvent_exact(self, betas: list[Array]) -> Array:
+        """``(I - G_q)^{-1} sum_{s<q} beta_s`` (``beta_s``: input norms after ``s`` periods)."""
+        nb = betas[0].size
+        x = spsolve_triangular((sp.eye_array(nb, format="csr") - self.G[self.q]).tocsr(),
+                               sum(betas, np.zeros(nb)), lower=True)
+        return np.maximum(np.asarray(x, dtype=float), 0.0)
 
     def resolvent(self, beta: Array) -> Array:
         """``sum_k G-bound of M^k beta = (I - G_q)^{-1} sum_{s<q} G_s beta`` (entrywise)."""
