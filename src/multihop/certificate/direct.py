@@ -239,8 +239,11 @@ def direct_constants(
         gram = ne <= GRAM_LIMIT
         Q = np.zeros((ne, ne)) if gram else None
         W = 0.0
+        # with the Gram bound, late periods need no exact norms per grid point
+        exact_c = min(exact_terms, 2 * (ed.design.decomposition.max_hop + 2) + 8) if gram \
+            else exact_terms
         while True:
-            if periods_d < exact_terms:
+            if periods_d < exact_c:
                 lf = spectral_norms(fgc.apply_stack(Z))            # (gs+1, nu)
                 rt = spectral_norms(fgc.apply_stack(Z + hu * Zp))
                 acc += (hu / 2) * (lf + rt).sum(axis=1)
