@@ -2,6 +2,7 @@
 
 The other sections keep the measurements (and text) already in ``results.json``
 and ``RESULTS.md``; the full ``python -m benchmarks`` reruns everything.
+``--render-only`` re-renders section (e) from ``results.json`` without measuring.
 """
 
 from __future__ import annotations
@@ -21,10 +22,13 @@ HERE_RESULTS = Path(__file__).resolve().parent
 
 
 def main() -> None:
+    import sys
+
     path = HERE_RESULTS / "results.json"
     res = json.loads(path.read_text())
-    res["certificates"] = certificates.run(False)
-    path.write_text(json.dumps(_jsonable(res), indent=1, sort_keys=False) + "\n")
+    if "--render-only" not in sys.argv[1:]:
+        res["certificates"] = certificates.run(False)
+        path.write_text(json.dumps(_jsonable(res), indent=1, sort_keys=False) + "\n")
     md = HERE_RESULTS / "RESULTS.md"
     text = md.read_text()
     start = text.find("## (e) Certificates at scale")
