@@ -190,8 +190,9 @@ Items 1 to 4 are applied (in `src/multihop/simulation/`); the rest are proposals
    agents with an in-neighbour that gained directions in the last round need a new basis
    extension, which makes the hop iteration O(p n) extensions instead of O(p * depth);
    `design` can skip hops with `n_{{i,r}} = 0` without changing any gain.
-7. **Does not scale, by construction:** `error_dynamics` (dense `n p x n p` A_eps, J_eps
-   and `n p x E n` S: 9.6 GB for 1000 agents, n = 20) and the certificates built on it
-   (`lyapunov`: `solve_discrete_lyapunov` O((n p)^3); `direct`: dense transition
-   matrices). They are measured while n p <= the cap in (b).
+7. **Dense by construction, and why that no longer limits the certificate:** the
+   `lyapunov` (`solve_discrete_lyapunov`, O((n p)^3)) and `direct` (dense transition
+   matrices, `n p <= 2000`) rungs. `error_dynamics` is sparse (CSR; dense matrices
+   only on request below `n p = 4000`), and the sparse `cascade` rung certifies any
+   size (section (e)).
 """

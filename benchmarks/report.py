@@ -366,39 +366,58 @@ def _certificates(res: dict[str, Any]) -> list[str]:
         return []
     return ["## (e) Certificates at scale (issue 10)", "",
             "Time of `multihop.certify` in Python after the import (default `auto`: the"
-            " exact `direct` rung when its estimated cost fits the 60 s budget, the sparse"
+            " exact `direct` rung when its estimated cost fits the 10 s budget, the sparse"
             " `cascade` rung beyond); ratios to the worst case found by search (dense search"
             " up to 64 error states, the matrix-free one beyond); peak RSS of the"
             " certificate alone in a fresh process.", "",
             render_certificates(res["certificates"]), "", CERTIFICATE_NOTES, ""]
 
 
-CERTIFICATE_NOTES = """### Why the missed certificate targets are missed
+CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
 
-* **Time on the paper's own radius (0.7 s, goal 0.5 s).** That radius is defective, the
-  certified rate is `rho (1 + 1 %)`, and the exact stopping rule `|N^K| < 1` of the
-  kappa search is reached only after ~570 periods (`t e^{-0.1 t}`); with the default
-  targets the same example takes 0.3 s.
-* **Time of the exact rung on the 30-ring (n p = 480).** A profile (cProfile) puts
-  85-90 % of the time in `eigvalsh` of 480 x 480 Gram matrices (about 50 ms each on
-  this machine): the exact sup over the time since a jump needs a spectral norm
-  per period and per grid point that cannot be pruned, ~900 of them. The cascade
-  rung certifies the same ring in ~3 s, but 2.3x above the worst case found (goal
-  2x), so `auto` keeps the exact rung within its 60 s budget.
-* **Tightness of the cascade rung at 100+ agents.** Norms of (agent, hop) blocks
-  replace the blocks: the cancellation of an agent's own error against its
-  neighbour's in each consensus innovation `W_{j,r-1}^T (e_j - e_i)` is lost (the
-  comparison adds both), which costs most on the common-mode process disturbance
-  `d_0` (gamma_C) and on random graphs with many paths (kappa). Propagating the
-  local (hop-0) blocks exactly, and a second bound with exact diagonal powers,
-  gained only 6-10 %: the loss is in the couplings, not in the block norms.
-* **gamma_C of the exact rung on very non-normal local flows** (log-norm 5e3
-  against a spectral abscissa of -5): the Taylor remainder of each integration cell
-  scales with `|A_eps^2 R|`; the grid is refined for kappa and gamma_D (within 10 %
-  of the worst case found there), not for the double (s, u) grid of gamma_C.
-* **gamma_C of the exact rung, 1.7x on the paper example (goal 1.5x)**: the bound
-  integrates the norm of the kernel, `int |K(u)| du`, while the worst disturbance
-  must pick one direction per output direction, `sup_y int |K(u)^T y| du`.
+* **30-agent ring in ~5-7 s (was 60 s).** `auto` now has a 10 s default budget, so the
+  exact `direct` rung (480 x 480 Gram matrices, ~900 `eigvalsh` of ~50 ms: 85-90 % of
+  its time) is kept for networks where it is cheap, and the 30-ring takes the
+  `cascade` rung, which became tight enough: kappa within 1.25x of the worst case
+  found (1.14x of the exact rung's value, goal 2x). Two changes did it: the weighted
+  Schur test (Collatz-Wielandt refinement of the terms that matter; 2.3x -> 1.8x)
+  and the lifted comparison (block norms of the exact sparse powers `M^s`,
+  `s <= q`: cancellations within `q` periods kept; 1.8x -> 1.25x).
+* **100 agents: kappa 13.9x -> ~2x, gamma_C 53x -> ~10x; 1000 agents: kappa 16x ->
+  ~2.3x, gamma_D 11.7x -> ~3.6x.** Same two changes, plus `d_0` and the sensor noises
+  propagated exactly for `s < q` periods and spectral (not Frobenius) norms of the
+  `d_0` blocks. The certificate costs more (lifting: `q` sparse products and one
+  small norm per block pair), still far inside the time and memory goals.
+* **Time at 100 agents.** This run was made with two other sessions running test
+  suites on the 2 cores (load average 3-3.5): the row took 31.4 s, the same network in
+  the growth run of the same benchmark 12.9 s, and alone (load 3.6) 8.0 s; most of it is
+  the lifted comparison at `q = 32` (32 sparse powers, ~170k small block norms each).
+* **gamma_C at 1000 agents (~19x, goal 10x).** The common-mode process disturbance
+  `d_0` dominates (about 90 % of the bound): it cancels in every consensus innovation
+  `W_{j,r-1}^T (e_j - e_i)` in reality, but beyond the lifting horizon (`q = 6` fits
+  the budget at 1000 agents, against 32 at 100) the comparison adds the block norms.
+  A comparison in disagreement coordinates would keep that cancellation; not done.
+* **gamma_C of the exact rung on the paper example: 1.76x -> 1.45x (goal 1.5x)** by a
+  Cauchy-Schwarz bound with a weighted Gramian (docs/theory.md): the old bound
+  integrated the norm of the kernel, `int |K(u)| du`, while the worst disturbance
+  must pick one output direction. Below 200 error states only (an `(n p)^2` sum
+  per cell); ring20 1.93x -> ~1.5x.
+* **The paper's own radius (0.9 s -> ~0.35 s, goal 0.5 s).** With the Gram bound the
+  late periods of the gamma_C sum (~570 of them: the radius is defective, the rate
+  is `rho (1 + 1 %)`) no longer need exact norms per grid point.
+* **gamma_C of the exact rung on very non-normal local flows** (one agent with a
+  large gain watching four oscillators, log-norm 5e3 against a spectral abscissa
+  of -5): still absurd (3.8e8 against 380 found). The Taylor remainder of each
+  integration cell scales with `|A_eps^2 R|` (here `|R|` = 5e3: the sensor noise
+  enters through the large gain). Tried and dropped (no better than 7e4): cells
+  refined until the remainder is 1 % (81 s), a factored bound
+  `sum_k |E_s M^k J| int |E_u R|` (3.7e6) and a remainder-free cell bound
+  `|E_s M^k J E_{u_i}| int_0^h |E_δ R|` (1.9e7): each loses the alignment of the
+  kernel with `R`. kappa and gamma_D stay within 1.2x there.
+* **The cascade rung on the hard cases** (deep relay path with `T = 1 s` and the
+  paper's consensus: overflow, reported as a `CertificateError`; the large-gain
+  oscillators: kappa 8e3x) is far looser than the exact rung, which `auto` uses on
+  those small networks.
 """
 
 
