@@ -218,29 +218,6 @@ def cascade_constants(
     kappa, periods = weighted_norms(
         [Sequence(Hw, Hwt, Psi_w, sp.diags_array(Mu).tocsr(), z, zt, th_w)], "sup",
         max_periods=max_periods)
-    # (b) exact diagonal powers, Euclidean couplings; both are rigorous: keep the smaller
-    EN = spectral_norms(fg.E)                                # (grid+1, p): P = I flows
-    psi_e = (EN * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h)
-    kappa_conv, _ = _kappa_convolution(
-        Dlist, raw, np.array(ent_r, dtype=np.int64), np.array(ent_c, dtype=np.int64),
-        psi_e[agent], Psi_w, Mu, Hw, z, zt, math.exp(rate * T),
-        max(periods, 2 * (dec.max_hop + 2)) + 8, 4 * max(periods, 64))
-    kappa = min(kappa, kappa_conv)
-    # (c) the local (hop-0) blocks exactly: they are autonomous, and their non-normal
-    # local-observer transient is what costs the P-norms most
-    Q0 = Q.copy()
-    lvl0 = np.array([r == 0 for (r, _) in order])
-    for r, i in order:
-        if r == 0:
-            o = offs[i]
-            Q0[i, o[0]:o[1], o[0]:o[1]] = np.eye(o[1] - o[0])
-    EQ0 = spectral_norms(np.matmul(fg.E, Q0[None]))
-    psi0 = ((EQ0 * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h))[agent]
-    if lvl0.any():
-        kappa = min(kappa, _kappa_local_exact(
-            Dlist, raw, np.array(ent_r, dtype=np.int64), np.array(ent_c, dtype=np.int64),
-            Ph, Pmh, lvl0, psi0, Psi_w, Mu, Hw, z, zt, math.exp(rate * T),
-            2 * (dec.max_hop + 2) + 16, 4096))
     # (d) the lifted comparison: exact powers M^s for s <= q keep the cancellations
     lifts = _lift(Mblk, n, rows, Ph, Pmh, Dlist, agent, nmax, lift_budget, zeta, diag, cond)
     lift_psi = []
@@ -251,6 +228,31 @@ def cascade_constants(
             lift.sequences(lPsi_w, sp.diags_array(lMu).tocsr(), growth=math.exp(rate * T)),
             "sup", max_periods=max_periods)
         kappa = min(kappa, kappa_l)
+    if not lifts:
+        # no lift fits: (b) exact diagonal powers with Euclidean couplings, (c) the local
+        # (hop-0) blocks exactly; measured never to beat the lifted comparison when it runs
+        EN = spectral_norms(fg.E)                                # (grid+1, p): P = I flows
+        psi_e = (EN * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h)
+        kappa_conv, _ = _kappa_convolution(
+            Dlist, raw, np.array(ent_r, dtype=np.int64), np.array(ent_c, dtype=np.int64),
+            psi_e[agent], Psi_w, Mu, Hw, z, zt, math.exp(rate * T),
+            max(periods, 2 * (dec.max_hop + 2)) + 8, 4 * max(periods, 64))
+        kappa = min(kappa, kappa_conv)
+        # (c) the local (hop-0) blocks exactly: they are autonomous, and their non-normal
+        # local-observer transient is what costs the P-norms most
+        Q0 = Q.copy()
+        lvl0 = np.array([r == 0 for (r, _) in order])
+        for r, i in order:
+            if r == 0:
+                o = offs[i]
+                Q0[i, o[0]:o[1], o[0]:o[1]] = np.eye(o[1] - o[0])
+        EQ0 = spectral_norms(np.matmul(fg.E, Q0[None]))
+        psi0 = ((EQ0 * np.exp(rate * fg.s)[:, None]).max(axis=0) * phi * math.exp(rate * h))[agent]
+        if lvl0.any():
+            kappa = min(kappa, _kappa_local_exact(
+                Dlist, raw, np.array(ent_r, dtype=np.int64), np.array(ent_c, dtype=np.int64),
+                Ph, Pmh, lvl0, psi0, Psi_w, Mu, Hw, z, zt, math.exp(rate * T),
+                2 * (dec.max_hop + 2) + 16, 4096))
     kappa *= 1 + 1e-9
     progress(0.45)
     # --- gamma_D ---
