@@ -7,12 +7,14 @@ import pytest
 
 from multihop import decompose, design, examples
 from multihop.scenario import example_scenario, list_examples
+from multihop.simulation.settings import resolve_settings
 
 
 def _same(a, b):
     return (np.array_equal(a.plant.A, b.plant.A) and a.names == b.names
             and all(np.array_equal(x.C, y.C) for x, y in zip(a.agents, b.agents, strict=True))
-            and a.network == b.network and a.design == b.design and a.simulation == b.simulation)
+            and a.network == b.network and a.design == b.design
+            and resolve_settings(a).spec == resolve_settings(b).spec)  # the same run
 
 
 @pytest.mark.parametrize("consensus", ["graded", "paper"])
@@ -32,7 +34,8 @@ def test_paper_variations():
     assert path.network.edges == examples.PAPER_EDGES[:3]
     slow = examples.paper(rate=0.5, period=0.2)
     assert slow.design.local_abscissa == -2.5
-    assert slow.simulation.hold_step == pytest.approx(0.002)
+    assert slow.simulation.hold_step is None   # as given: period / 100 at run time
+    assert resolve_settings(slow).spec.hold_step == pytest.approx(0.002)
 
 
 def test_oscillators_and_chains_have_their_hop_depths():

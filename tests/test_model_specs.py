@@ -184,3 +184,48 @@ def test_sweep_definition_from_file_and_from_python_agree(tmp_path) -> None:
         scs = [parse_scenario(d.scenario, overrides=d.assignments(k)) for d in defs]
         assert scs[0].design == scs[1].design == DesignSpec(1.0, -5.0, None, "graded")
         assert design(scs[0]).targets == design(scs[1]).targets
+
+
+def _without_hold_step(tmp_path: Path) -> Path:
+    text = "\n".join(ln for ln in example_text("paper").splitlines()
+                     if not ln.lstrip().startswith(("hold_step", "xhat0")))
+    path = tmp_path / "paper.toml"
+    path.write_text(text + "\n")
+    return path
+
+
+def test_simulation_spec_is_kept_as_given(tmp_path) -> None:
+    """``hold_step``/``xhat0`` absent from the file stay ``None`` until the run (issue 11)."""
+    from multihop.simulation.settings import resolve_settings
+
+    sc = load_scenario(_without_hold_step(tmp_path))
+    assert sc.simulation.hold_step is None
+    assert sc.simulation.xhat0 is None
+    spec = resolve_settings(sc).spec
+    assert spec.hold_step == pytest.approx(0.001)
+    np.testing.assert_array_equal(spec.xhat0, np.zeros((4, 4)))
+    assert example_scenario("paper").simulation.hold_step == 0.001  # written: kept
+
+
+@pytest.mark.parametrize("period", [0.05, 0.2])
+def test_period_change_rederives_the_hold_step(tmp_path, period: float) -> None:
+    """A period changed from Python gives ``period / 100``, as from the file or a sweep."""
+    from multihop.scenario import parse_scenario
+    from multihop.simulation import simulate
+    from multihop.simulation.settings import resolve_settings
+    from multihop.sweeps.definition import SweepDefinition, point_seed
+
+    path = _without_hold_step(tmp_path)
+    base = load_scenario(path)
+    from_python = base.replace(network=Network(base.network.edges, period))
+    from_file = load_scenario(path, overrides=[f"network.period={period}"])
+    sweep = SweepDefinition.build(path, {"network.period": f"{period}"}, runs=1, samples=2)
+    from_sweep = parse_scenario(sweep.scenario, overrides=sweep.assignments(0))
+    for sc in (from_python, from_file, from_sweep):
+        assert resolve_settings(sc).spec.hold_step == pytest.approx(period / 100)
+    assert point_seed(from_python) == point_seed(from_file) == point_seed(from_sweep)
+    short = {"duration": 1.0}
+    a = simulate(from_python, design(from_python), **short)
+    b = simulate(from_file, design(from_file), **short)
+    assert a.scenario.simulation.hold_step == pytest.approx(period / 100)
+    np.testing.assert_allclose(a.xhat, b.xhat, rtol=0, atol=1e-12)

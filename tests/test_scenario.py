@@ -30,6 +30,7 @@ from multihop.scenario import (
     parse_scenario,
     scenario_to_dict,
 )
+from multihop.simulation.settings import resolve_settings
 
 PAPER = example_text("paper")
 # the same without comments, so that `edit` finds each setting exactly once
@@ -86,7 +87,7 @@ def test_paper_example_values() -> None:
     assert isinstance(sim, SimulationSpec)
     assert sim.duration == 10.0
     np.testing.assert_array_equal(sim.x0, [1.0, 0.5, -1.0, 0.5])
-    np.testing.assert_array_equal(sim.xhat0, np.zeros((4, 4)))
+    assert sim.xhat0 is None   # not in the file: zeros at run time
     assert (sim.hold_step, sim.seed, sim.timer0) == (0.001, 0, 0.0)
     assert sim.disturbances == DisturbanceSpec()
     assert sim.timing == TimingSpec()
@@ -148,10 +149,13 @@ def test_parse_accepts_a_dict() -> None:
 def test_defaults() -> None:
     s = parse_scenario(SMALL + "[simulation]\nduration = 1.0\nx0 = [1, 2]\n")
     sim = s.simulation
-    assert sim.hold_step == pytest.approx(0.1 / 100)
+    assert sim.hold_step is None
+    assert sim.xhat0 is None
+    run = resolve_settings(s).spec                       # resolved at run time
+    assert run.hold_step == pytest.approx(0.1 / 100)
     assert sim.seed == 0
     assert sim.timer0 == 0.0
-    np.testing.assert_array_equal(sim.xhat0, np.zeros((2, 2)))
+    np.testing.assert_array_equal(run.xhat0, np.zeros((2, 2)))
     assert sim.disturbances == DisturbanceSpec(0.0, 0.0, 0.0, "ball")
     assert sim.timing == TimingSpec(0.0, 0.0, 0.0)
     assert sim.dropout == ()

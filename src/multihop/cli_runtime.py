@@ -69,8 +69,8 @@ def _initial(sc):
             f"scenario {sc.name!r} has no [simulation] section: the plant needs x0 (add"
             " [simulation] with x0, or --set 'simulation.x0=[...]' --set"
             " simulation.duration=1)", "simulation.x0")
-    return np.asarray(sc.simulation.x0, dtype=float), np.asarray(sc.simulation.xhat0,
-                                                                  dtype=float)
+    spec = sc.simulation.resolved(period=sc.network.period, n=sc.n, names=sc.names)
+    return np.asarray(spec.x0, dtype=float), np.asarray(spec.xhat0, dtype=float)
 
 
 def run_cmd(

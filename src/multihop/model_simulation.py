@@ -3,7 +3,10 @@
 Part of the data model (:mod:`multihop.model` re-exports every name): frozen
 dataclasses validated once, in ``__post_init__``. Bounds that depend on the
 scenario (the period, ``n``, the agent names) are checked by
-:meth:`SimulationSpec.resolved`.
+:meth:`SimulationSpec.resolved`. The spec is kept as the user gave it
+(``None`` stays ``None``); each run resolves it against the scenario it runs
+(:func:`multihop.simulation.settings.resolve_settings`), so that a scenario
+whose period is changed gets the new default hold step.
 """
 
 from __future__ import annotations
@@ -147,10 +150,11 @@ class SimulationSpec:
         Initial plant state.
     xhat0 : array_like, shape (p, n), optional
         Initial estimates, one row per agent; ``None`` means zeros (filled in
-        by :meth:`resolved`).
+        at run time by :meth:`resolved`).
     hold_step : float, optional
         Zero-order-hold step ``h`` of the disturbances; ``period / h`` must be
-        an integer. ``None`` means ``period / 100`` (filled in by :meth:`resolved`).
+        an integer. ``None`` means ``period / 100`` of the period run (filled in at run
+        time by :meth:`resolved`).
     seed : int
         Seed of :func:`numpy.random.default_rng` (>= 0).
     timer0 : float

@@ -95,8 +95,8 @@ def paper(*, edges: Sequence[tuple[str, str]] = PAPER_EDGES, A: ArrayLike = PAPE
     """
     sensors = np.eye(4) if C is None else np.asarray(C, dtype=float)
     agents = tuple(Agent(str(i + 1), sensors[i : i + 1]) for i in range(sensors.shape[0]))
-    simulation = SimulationSpec(duration, np.asarray(PAPER_X0), hold_step=hold_step).resolved(
-        period=period, n=4, names=[a.name for a in agents])
+    simulation = SimulationSpec(duration, np.asarray(PAPER_X0), hold_step=hold_step)
+    simulation.resolved(period=period, n=4, names=[a.name for a in agents])  # checked, kept
     return Scenario(
         Plant(np.asarray(A, dtype=float)), agents, Network(tuple(edges), period),
         DesignSpec(rate, local_abscissa=-5.0 * rate if local_abscissa is None else local_abscissa,

@@ -23,6 +23,7 @@ from ..gains import design as make_design
 from ..model import Scenario
 from ..scenario import example_scenario
 from ..simulation import Trajectory, simulate
+from ..simulation.settings import resolve_settings
 from .cases import DURATION, FIGURES, PAPER_OVERRIDES, PaperCase, paper_cases
 
 __all__ = [
@@ -234,7 +235,8 @@ class PaperResult:
         infinite (an unbounded constant or margin) or undefined (a decay rate
         fitted on too short a window), as in every JSON output of multihop.
         """
-        sc, spec = self.scenario, self.scenario.simulation
+        sc = self.scenario
+        spec = resolve_settings(sc).spec  # hold_step and xhat0 as simulated
         ds = self.design.targets  # the request resolved at design time
         cert = _cert_dict(self.certificate)
         return json_safe({

@@ -241,15 +241,20 @@ class ScenarioModel(_Builds):
     runtime: dict[str, Any] | None = None   # [runtime]: read by multihop.runtime.config
 
     def build(self) -> Scenario:
-        """The :class:`~multihop.model.Scenario`, its simulation resolved against it."""
+        """The :class:`~multihop.model.Scenario`, its simulation checked against it.
+
+        The simulation is stored as written (``hold_step`` and ``xhat0`` stay
+        ``None`` when absent): the run resolves them against the scenario it is
+        given (:func:`~multihop.simulation.settings.resolve_settings`).
+        """
         plant, network = cast(Plant, self.plant), cast(Network, self.network)
         agents = tuple(cast(list[Agent], self.agents))
         sc = Scenario(plant, agents, network, cast(DesignSpec, self.design), name=self.name)
         sim = cast(SimulationSpec | None, self.simulation)
         if sim is None:
             return sc
-        return sc.replace(simulation=sim.resolved(period=network.period, n=sc.n,
-                                                  names=sc.names))
+        sim.resolved(period=network.period, n=sc.n, names=sc.names)  # the checks, once
+        return sc.replace(simulation=sim)
 
 
 def validate_scenario(data: Any) -> Scenario:

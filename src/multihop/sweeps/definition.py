@@ -112,8 +112,9 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
         ``"common"``: the scenario's ``simulation.seed``. ``"independent"``:
         62 bits drawn from ``numpy.random.SeedSequence([seed, *h])``, ``h``
         four 32-bit words of the SHA-256 of the scenario's data
-        (:func:`~multihop.scenario.scenario_to_dict`, without its ``name`` and
-        ``seed``). The seed is thus a function of the point's scenario only:
+        (:func:`~multihop.scenario.scenario_to_dict` of the scenario with its
+        simulation resolved, without its ``name`` and ``seed``). The seed is
+        thus a function of the point's scenario only:
         the same point in another sweep (another order of the parameters, a
         subset of the values, a value given by ``--set``) gets the same runs.
 
@@ -130,7 +131,9 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
     seed = int(scenario.simulation.seed)
     if mode == "common":
         return seed
-    data = scenario_to_dict(scenario)
+    sim = scenario.simulation.resolved(period=scenario.network.period, n=scenario.n,
+                                       names=scenario.names)  # hold_step as run
+    data = scenario_to_dict(scenario.replace(simulation=sim))
     data.pop("name", None)
     data["simulation"].pop("seed", None)
     digest = hashlib.sha256(json.dumps(data, sort_keys=True).encode()).digest()
