@@ -192,9 +192,9 @@ def assemble(defn: SweepDefinition, plans: Sequence[PointPlan], grid: NDArray[np
 
 
 def _toml(data: dict[str, Any]) -> str:
-    from .._toml_emit import dumps_toml
+    import tomli_w
 
     try:
-        return dumps_toml(data)
+        return tomli_w.dumps(data)
     except (TypeError, ValueError):  # pragma: no cover - validated data always writes
         return ""
