@@ -20,7 +20,7 @@ from multihop.comparison import (
     summary,
 )
 from multihop.scenario import example_scenario, example_text
-from multihop.simulation import simulate
+from multihop.simulation import Overrides, simulate
 
 X0 = [1.0, 0.5, -1.0, 0.5]
 NOISE = {"process": 0.0179, "measurement": 0.0179, "communication": 0.01, "kind": "gaussian"}
@@ -29,11 +29,11 @@ KEYS = {"rmse", "rmse_normalised", "rmse_noise", "decay_rate", "ultimate_bound",
         "bits_per_second", "stable"}
 
 
-def _compare(sc, methods, runs=2, **over):
+def _compare(sc, methods, runs=2, window=0.5, **over):
     kw = {"duration": 2.0, "x0": X0, "hold_step": 0.001, **NOISE, **over}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return compare(sc, methods, runs=runs, **kw)
+        return compare(sc, methods, runs=runs, window=window, overrides=Overrides(**kw))
 
 
 @pytest.fixture(scope="module")
@@ -114,10 +114,24 @@ def test_bad_requests_name_the_field():
         _compare(sc, "kalman", loss=0.1)
 
 
+def test_settings_are_one_typed_overrides():
+    sc = paper_scenario()
+    with pytest.raises(ValueError, match=r"`overrides` must be a multihop\.simulation\.Overrides"):
+        compare(sc, "kalman", runs=1, overrides={"duration": 0.5})  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="unexpected keyword argument 'duration'"):
+        compare(sc, "kalman", runs=1, duration=0.5)  # type: ignore[call-arg]
+    a = _compare(sc, "kalman", runs=1, duration=0.5)
+    b = _compare(sc, "kalman", runs=1, duration=0.5, seed=0)
+    assert a["rmse"].item() == b["rmse"].item()
+    assert a.attrs["hold_step"] == 0.001
+    assert a["time"].values[-1] == 0.5
+
+
 def test_noise_free_scenario_gets_the_papers_noise():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ds = compare(example_scenario("paper"), "kalman", runs=1, duration=0.5)
+        ds = compare(example_scenario("paper"), "kalman", runs=1,
+                     overrides=Overrides(duration=0.5))
     assert "paper's noisy case" in ds.attrs["notes"]
     assert ds["rmse"].item() > 0
 
@@ -139,7 +153,8 @@ def test_period_sweep_marks_the_pathological_period():
     from test_baselines import _shared_sensor
 
     sw = compare_periods(_shared_sensor(1.0), [1.0, math.pi], "hybrid,dt-multihop", runs=1,
-                         x0=X0, duration=10.0, hold_step=0.01, min_periods=8, **NOISE)
+                         min_periods=8, overrides=Overrides(x0=X0, duration=10.0,
+                                                            hold_step=0.01, **NOISE))
     stable = sw["stable"].sel(estimator="dt-multihop").values.tolist()
     assert stable == [1, 0]
     assert sw["stable"].sel(estimator="hybrid").values.tolist() == [1, 1]
@@ -211,7 +226,7 @@ def test_kalman_is_a_lower_bound_in_noisy_runs():
 def test_twenty_agent_ring():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ds = compare(example_scenario("ring20"), runs=2, duration=3.0)
+        ds = compare(example_scenario("ring20"), runs=2, overrides=Overrides(duration=3.0))
     table = summary(ds)["methods"]
     assert ds.sizes["agent"] == 20
     assert table["hybrid"]["messages_per_second"] == pytest.approx(

@@ -20,7 +20,7 @@ from multihop.io import (
 )
 from multihop.io.trajectory import trajectory_arrays
 from multihop.simulation import Overrides, Trajectory, TrajectoryRun, simulate
-from multihop.simulation.settings import overrides_from, resolve_settings
+from multihop.simulation.settings import resolve_settings
 from test_simulation_helpers import paper_design
 
 NPZ_KEYS = {"format", "t", "j", "x", "xhat", "agents", "jump_times", "seed", "d_sup", "w_sup",
@@ -126,11 +126,10 @@ def test_unknown_keyword_is_a_clear_type_error(paper):
     with pytest.raises(TypeError, match=r"simulate\(\) got an unexpected keyword argument"
                                         r" 'jiter'"):
         simulate(sc, obs, duration=0.2, jiter=0.01)
-    with pytest.raises(TypeError, match=r"compare\(\) got an unexpected keyword argument"
-                                        r" 'speed'; the simulation settings are duration, x0"):
-        overrides_from({"speed": 2}, "compare()")
     with pytest.raises(TypeError, match="unexpected keyword argument 'speed'"):
-        multihop.compare(sc, "kalman", runs=1, duration=0.5, speed=2)
+        Overrides(speed=2)  # type: ignore[call-arg]
+    with pytest.raises(TypeError, match="unexpected keyword argument 'speed'"):
+        multihop.compare(sc, "kalman", runs=1, speed=2)  # type: ignore[call-arg]
     with pytest.raises(TypeError, match="positional"):
         simulate(sc, obs, 1)  # type: ignore[misc]
 

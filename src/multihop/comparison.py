@@ -32,6 +32,7 @@ Metrics (``window`` = the last ``window`` fraction of the run, default half)
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import warnings
@@ -50,7 +51,7 @@ from .gains import ObserverDesign
 from .io import atomic_write
 from .model import Scenario
 from .scenario import dumps_scenario
-from .simulation.settings import overrides_from, resolve_settings
+from .simulation.settings import Overrides, resolve_settings
 
 __all__ = ["COMPARE_FORMAT", "DEFAULT_METHODS", "METHODS", "compare", "compare_periods",
            "load_comparison", "parse_methods", "save_comparison", "summary", "with_period"]
@@ -100,23 +101,34 @@ def parse_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(items))
 
 
-def _default_noise(scenario: Scenario, overrides: dict[str, Any]) -> tuple[str, ...]:
+def _default_noise(scenario: Scenario, overrides: Overrides) -> tuple[Overrides, tuple[str, ...]]:
+    """``overrides`` with the paper's noise when there is no disturbance at all, and the note."""
     keys = ("process", "measurement", "communication")
-    if any(overrides.get(k) is not None for k in keys):
-        return ()
-    dist = resolve_settings(scenario, overrides_from(overrides, "compare()")).spec.disturbances
+    if any(getattr(overrides, k) is not None for k in keys):
+        return overrides, ()
+    dist = resolve_settings(scenario, overrides).spec.disturbances
     if any(getattr(dist, k) > 0 for k in keys):
-        return ()
+        return overrides, ()
     noisy = paper_cases(scenario)[-1].overrides
-    overrides.update(noisy)
-    return ("the scenario has no disturbance: the paper's noisy case is used (process ="
-            f" measurement = {noisy['process']:.4g}, communication ="
-            f" {noisy['communication']:.4g}, gaussian)",)
+    return dataclasses.replace(overrides, **noisy), (
+        "the scenario has no disturbance: the paper's noisy case is used (process ="
+        f" measurement = {noisy['process']:.4g}, communication ="
+        f" {noisy['communication']:.4g}, gaussian)",)
+
+
+def _as_overrides(overrides: Overrides | None) -> Overrides:
+    if overrides is None:
+        return Overrides()
+    if not isinstance(overrides, Overrides):
+        raise InvalidInputError(
+            f"`overrides` must be a multihop.simulation.Overrides (e.g. Overrides(duration=2.0));"
+            f" got {type(overrides).__name__}", "overrides")
+    return overrides
 
 
 def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, *,
             runs: int = 20, window: float = 0.5, tolerance: float = 0.01,
-            design: ObserverDesign | None = None, **overrides: Any) -> Any:
+            design: ObserverDesign | None = None, overrides: Overrides | None = None) -> Any:
     """Run every method on the same problem and return the table as an :class:`xarray.Dataset`.
 
     Parameters
@@ -134,11 +146,11 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         Threshold of ``time_to_1_percent``, relative to the initial error.
     design : ObserverDesign, optional
         The hybrid design (default ``multihop.design(scenario)``).
-    **overrides
-        Simulation settings: the keyword arguments ``duration`` ...
-        ``communication`` of :func:`~multihop.simulation.simulate`
-        (:class:`~multihop.simulation.Overrides`; synchronous timing only,
-        random disturbances only). Another keyword raises :class:`TypeError`.
+    overrides : Overrides, optional
+        Simulation settings that replace the scenario's: the keyword arguments
+        ``duration`` ... ``communication`` of :func:`~multihop.simulation.simulate`,
+        gathered in one typed :class:`~multihop.simulation.Overrides`
+        (synchronous timing only, random disturbances only).
 
     Returns
     -------
@@ -154,14 +166,16 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     Raises
     ------
     InvalidInputError
-        Unknown method, bad ``runs`` / ``window``, or a setting the
-        comparison does not support (jitter, delay, loss, dropout, user
-        signals).
+        Unknown method, bad ``runs`` / ``window``, ``overrides`` not an
+        :class:`~multihop.simulation.Overrides`, or a setting the comparison
+        does not support (jitter, delay, loss, dropout, user signals).
 
     Examples
     --------
     >>> from multihop.scenario import example_scenario
-    >>> ds = compare(example_scenario("paper"), "hybrid,kalman,kcf", runs=2, duration=2.0)
+    >>> from multihop.simulation import Overrides
+    >>> ds = compare(example_scenario("paper"), "hybrid,kalman,kcf", runs=2,
+    ...              overrides=Overrides(duration=2.0))
     >>> ds["rmse"].sel(estimator="kalman").item() < ds["rmse"].sel(estimator="hybrid").item()
     True
     >>> summary(ds)["methods"]["hybrid"]["messages_per_second"]    # |E| / T
@@ -173,9 +187,9 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     if not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
         raise InvalidInputError(f"`tolerance` must lie in (0, 1); got {tolerance!r}",
                                 "tolerance")
-    over = dict(overrides)
-    notes = list(_default_noise(scenario, over))
-    pb = build_problem(scenario, runs, overrides_from(over, "compare()"))
+    over, notes_ = _default_noise(scenario, _as_overrides(overrides))
+    notes = list(notes_)
+    pb = build_problem(scenario, runs, over)
     hyb_error: str | None = None
     if design is None and any(m in NEEDS_DESIGN for m in names):
         from .gains import design as make_design
@@ -375,7 +389,7 @@ def load_comparison(path: str | Path) -> Any:
 def compare_periods(scenario: Scenario, periods: Sequence[float],
                     methods: str | Sequence[str] = DEFAULT_METHODS, *, runs: int = 4,
                     min_periods: int = 30, window: float = 0.5,
-                    **overrides: Any) -> Any:
+                    overrides: Overrides | None = None) -> Any:
     """The comparison at several exchange periods: ``(period, estimator)`` tables.
 
     At each period ``T`` the scenario is :func:`with_period` ``T``, the hold
@@ -398,8 +412,9 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     window : float
         Fraction of the run at its end over which steady-state metrics are taken
         (as for :func:`compare`).
-    **overrides
-        Simulation settings, as for :func:`compare`.
+    overrides : Overrides, optional
+        Simulation settings, as for :func:`compare` (``hold_step`` and
+        ``duration`` are adapted to each period, ``timer0`` is dropped).
 
     Returns
     -------
@@ -409,7 +424,8 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     import xarray as xr
 
     names = parse_methods(methods)
-    base = resolve_settings(scenario, overrides_from(overrides, "compare_periods()")).spec
+    given = _as_overrides(overrides)
+    base = resolve_settings(scenario, given).spec
     h0, dur = float(base.hold_step), float(base.duration)  # type: ignore[arg-type]  # resolved: never None
     rows = []
     for T in periods:
@@ -418,9 +434,9 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
             raise InvalidInputError(f"periods must be > 0; got {T!r}", "periods")
         sc = with_period(scenario, T)
         h = T / max(1, round(T / h0))
-        over = {**overrides, "hold_step": h, "duration": max(dur, min_periods * T)}
-        over.pop("timer0", None)
-        rows.append(compare(sc, names, runs=runs, window=window, **over))
+        over = dataclasses.replace(given, hold_step=h, duration=max(dur, min_periods * T),
+                                   timer0=None)
+        rows.append(compare(sc, names, runs=runs, window=window, overrides=over))
     data: dict[str, Any] = {}
     for k in (*METRICS, "stable", "reason"):
         data[k] = (("period", "estimator"), np.stack([r[k].values for r in rows]))

@@ -40,7 +40,9 @@ def plot_envelopes(ds: Any, *, band: tuple[float, float] = (10.0, 90.0)) -> Any:
     --------
     >>> from multihop.scenario import example_scenario
     >>> from multihop.comparison import compare
-    >>> ds = compare(example_scenario("paper"), "hybrid,kalman", runs=2, duration=1.0)
+    >>> from multihop.simulation import Overrides
+    >>> ds = compare(example_scenario("paper"), "hybrid,kalman", runs=2,
+    ...              overrides=Overrides(duration=1.0))
     >>> len(plot_envelopes(ds).axes)
     2
     """

@@ -22,7 +22,7 @@ from ..model import DisturbanceSpec, Dropout, Scenario, SimulationSpec, TimingSp
 from .disturbances import NOISE_KINDS, NoiseModel, noise
 
 __all__ = ["DisturbanceInput", "DisturbanceSpec", "Dropout", "Overrides", "RunSettings",
-           "SimulationSpec", "Source", "TimingSpec", "overrides_from", "resolve_settings"]
+           "SimulationSpec", "Source", "TimingSpec", "resolve_settings"]
 
 #: a disturbance given by the user: a bound, a noise model, samples or a function
 DisturbanceInput = float | NoiseModel | ArrayLike | Callable[[Any], Any] | None
@@ -79,31 +79,6 @@ class Overrides:
     def keywords(self) -> dict[str, Any]:
         """The overrides as keyword arguments of :func:`~multihop.simulation.simulate`."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-
-
-def overrides_from(keywords: Mapping[str, Any], caller: str) -> Overrides:
-    """:class:`Overrides` of the simulation keywords that ``caller`` passes on.
-
-    Raises
-    ------
-    TypeError
-        An unknown keyword: the message names it, ``caller`` and the known settings.
-
-    Examples
-    --------
-    >>> overrides_from({"loss": 0.1}, "compare()").loss
-    0.1
-    >>> overrides_from({"speed": 2}, "compare()")  # doctest: +ELLIPSIS
-    Traceback (most recent call last):
-    ...
-    TypeError: compare() got an unexpected keyword argument 'speed'; the simulation ...
-    """
-    known = [f.name for f in dataclasses.fields(Overrides)]
-    unknown = [k for k in keywords if k not in known]
-    if unknown:
-        raise TypeError(f"{caller} got an unexpected keyword argument {unknown[0]!r}; the"
-                        f" simulation settings are {', '.join(known)}")
-    return Overrides(**keywords)
 
 
 @dataclass(frozen=True)
