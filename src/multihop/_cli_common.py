@@ -1,0 +1,106 @@
+"""What the ``multihop`` commands share: options, the console, loading, messages.
+
+Used by :mod:`multihop.cli` and its command modules (:mod:`multihop.cli_design`,
+:mod:`multihop.cli_simulate` ...); nothing else imports it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
+
+import typer
+
+from .exceptions import InvalidInputError
+
+if TYPE_CHECKING:  # pragma: no cover - typing only; imported lazily where used
+    from rich.console import Console
+
+    from .model import Scenario
+
+__all__ = ["BoundOpt", "ForceOpt", "JsonOpt", "OutputOpt", "ScenarioArg", "SetOpt",
+           "check_new", "design_for", "echo_json", "fmt", "load", "out", "required", "say",
+           "state", "table"]
+
+#: ``--debug`` and the messages already printed in this run (reset by ``main``)
+state: dict[str, Any] = {"debug": False, "said": set()}
+
+
+def say(prefix: str, text: str) -> None:
+    """Print ``prefix: text`` on stderr, once per run (a warning repeating a note is dropped)."""
+    if text not in state["said"]:
+        state["said"].add(text)
+        typer.echo(f"{prefix}: {text}", err=True)
+
+
+def echo_json(obj: Any) -> None:
+    from ._report import dumps_json
+
+    typer.echo(dumps_json(obj))
+
+ScenarioArg = Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="Override a scenario value: dotted.path=value (repeatable)."),
+]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")]
+
+
+def out() -> Console:
+    from rich.console import Console
+
+    return Console(soft_wrap=True)
+
+
+def table(title: str, columns: tuple[str, ...]) -> Any:
+    from rich.table import Table
+
+    tab = Table(title=title)
+    for col in columns:
+        tab.add_column(col)
+    return tab
+
+
+def load(path: Path, sets: list[str] | None) -> Scenario:
+    from .scenario import load_scenario
+
+    return load_scenario(path, overrides=sets or [])
+
+
+def fmt(x: object) -> str:
+    if x is None:
+        return "inf"
+    return f"{x:.4g}" if isinstance(x, float) else str(x)
+
+
+def design_for(sc: Scenario, design_file: Path | None) -> Any:
+    """The design read from ``design_file`` (checked against ``sc``), or computed."""
+    if design_file is not None:
+        from .io import load_design
+
+        return load_design(design_file, sc)
+    from .gains import design as make_design
+
+    return make_design(sc)
+
+
+OutputOpt = Annotated[Path | None, typer.Option("-o", "--output", show_default=False,
+                                                help="File to write.")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Overwrite existing outputs.")]
+BoundOpt = Annotated[bool, typer.Option(
+    "--bound", help="Draw the certified bound (Theorem 1) on the error norms; where the"
+                    " certificate does not cover the case (jitter, delay, loss, dropout) the"
+                    " legend says so instead.")]
+
+
+def required(path: Path | None, what: str) -> Path:
+    if path is None:
+        raise InvalidInputError(f"missing `-o/--output`: give the {what} to write", "output")
+    return path
+
+
+def check_new(path: Path, force: bool) -> None:
+    """Fail before any work if ``path`` cannot be written (folder missing, exists)."""
+    from .io.files import check_output_path
+
+    check_output_path(path, force=force)

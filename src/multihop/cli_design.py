@@ -1,0 +1,200 @@
+"""The ``multihop analyze``, ``design`` and ``certify`` commands (wired by :func:`register`).
+
+Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
+``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
+stderr with exit status 2. ``certify`` with a declared imperfection is
+:func:`multihop.cli_robust.certify_robust_cmd`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from . import _cli_common as common
+from ._cli_common import JsonOpt, ScenarioArg, SetOpt
+from ._cli_output import not_detectable_report
+from .exceptions import InvalidInputError, MultihopError
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from .model import Scenario
+
+__all__ = ["analyze_cmd", "certify_cmd", "design_cmd", "register"]
+
+
+def analyze_cmd(scenario: ScenarioArg, json_out: JsonOpt = False, sets: SetOpt = None) -> None:
+    """Multi-hop decomposition: l_i, dimensions of W_{i,r}, leftover modes, best rate."""
+    from ._report import decomposition_report, fmt_eigs
+    from .decomposition import decompose
+    from .exceptions import NotDetectableError
+
+    sc = common.load(scenario, sets)
+    try:
+        report = decomposition_report(decompose(sc))
+    except NotDetectableError as err:
+        not_detectable_report(sc, err, json_out, common.table, common.out())
+        return
+    if json_out:
+        common.echo_json(report)
+        return
+    table = common.table(f"multi-hop decomposition of {sc.name!r} (rate alpha = {sc.design.rate:g},"
+                         f" n = {sc.n}, p = {sc.p})",
+                         ("agent", "l_i", "dim W_i,r (r = 0..l_i+1)", "unobservable eigenvalues",
+                          "margin", "rank gap"))
+    for ag in report["agents"]:
+        eig = [complex(a, b) for a, b in ag["unobservable_eigenvalues"]]
+        table.add_row(ag["name"], str(ag["hops"]), " ".join(map(str, ag["dims"])),
+                      fmt_eigs(eig), common.fmt(ag["margin"]), common.fmt(ag["min_gap"]))
+    common.out().print(table)
+    common.out().print(f"best achievable rate: {common.fmt(report['best_rate'])}"
+                             " (every rate below it can be certified)")
+
+
+def design_cmd(
+    scenario: ScenarioArg,
+    output: Annotated[Path | None, typer.Option("-o", "--output",
+                                                help="Design JSON to write.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+    json_out: Annotated[bool, typer.Option(
+        "--json", help="Print a JSON summary (achieved abscissae and radii, Property 1) on"
+                       " stdout instead of the design.")] = False,
+    sets: SetOpt = None,
+) -> None:
+    """Compute the observer gains L_i, N_{i,j,r} and write them as JSON."""
+    from ._report import design_report
+    from .gains import design as make_design
+    from .io import design_to_dict, save_design
+
+    if output is not None and output.suffix.lower() != ".json":
+        raise InvalidInputError(f"cannot write a design as {str(output)!r}: the design is JSON;"
+                                " use a '.json' file name", "output")
+    sc = common.load(scenario, sets)
+    obs = make_design(sc)
+    rep = design_report(obs)
+    for note in obs.notes:
+        common.say("note", note)
+    if json_out:
+        common.echo_json({"scenario": sc.name, "hops": list(obs.decomposition.hops), **rep,
+                          "meets_property1": obs.meets_property1,
+                          "output": None if output is None else str(output)})
+    if output is None:
+        if not json_out:
+            common.echo_json(design_to_dict(obs))
+        return
+    save_design(obs, output, force=force)
+    p1 = rep["property1"]
+    typer.echo(f"wrote {output}: {sc.p} agents, hops {list(obs.decomposition.hops)},"
+               f" Property 1 {'met' if obs.meets_property1 else 'NOT met'}"
+               f" (local {p1['local']}, consensus {p1['consensus']})", err=True)
+
+
+def certify_cmd(
+    scenario: ScenarioArg,
+    design_file: Annotated[Path | None, typer.Option("--design",
+                                                     help="Use this design JSON.")] = None,
+    method: Annotated[str, typer.Option(
+        help="auto (default: the tightest rung that fits --budget) | direct (exact, small"
+             " networks) | cascade (structured, any size) | lyapunov | paper | all (the"
+             " ladder, with the certified/worst-case-found ratios).")] = "auto",
+    budget: Annotated[float, typer.Option(
+        help="Seconds allowed to --method auto / all (rungs estimated to exceed it are"
+             " skipped, by name).")] = 10.0,
+    json_out: JsonOpt = False,
+    sets: SetOpt = None,
+    jitter: Annotated[float | None, typer.Option(help="Certify every timer interval in"
+                                                 " [T - EPS, T + EPS].")] = None,
+    max_consecutive_losses: Annotated[int | None, typer.Option(
+        help="Certify every loss pattern with at most M consecutive losses per edge.")] = None,
+    delay: Annotated[float | None, typer.Option(help="Certify a message delay.")] = None,
+    compensated: Annotated[bool, typer.Option(help="Delay with time-stamp compensation.")]
+    = False,
+    loss: Annotated[float | None, typer.Option(help="Mean-square certificate under"
+                                               " Bernoulli loss Q.")] = None,
+    timing_from_scenario: Annotated[bool, typer.Option(
+        help="Certify the scenario's [simulation.timing] (jitter, delay, loss).")] = False,
+) -> None:
+    """ISS certificate (Theorem 1): certified rate, kappa, gamma_C, gamma_D."""
+    from . import cli_robust
+    from ._report import certificate_report
+    from .certificate import certify as make_certificate
+
+    sc = common.load(scenario, sets)
+    obs = common.design_for(sc, design_file)
+    if cli_robust.requested(jitter, max_consecutive_losses, delay, loss,
+                            timing_from_scenario):
+        return cli_robust.certify_robust_cmd(
+            sc, obs, jitter=jitter, max_losses=max_consecutive_losses, delay=delay, loss=loss,
+            compensated=compensated, from_scenario=timing_from_scenario, json_out=json_out)
+    if method == "all":
+        _certify_all(sc, obs, json_out, budget)
+        return
+    cert = make_certificate(obs, method=method, budget=budget, progress=True)
+    report = certificate_report(cert)
+    if json_out:
+        report["property1"] = obs.property1()
+        common.echo_json(report)
+        return
+    con = common.out()
+    table = common.table(f"ISS certificate of {sc.name!r} ({cert.method} method,"
+                         f" {cert.seconds:.2g} s)", ("quantity", "value"))
+    rows = [("requested rate", cert.requested_rate), ("certified rate", cert.rate),
+            ("eta (spectral radius)", cert.eta), ("eta' used", cert.eta_used),
+            ("kappa", cert.kappa), ("gamma_C", cert.gamma_c), ("gamma_D", cert.gamma_d)]
+    for k, v in rows:
+        table.add_row(k, f"{v:.6g}")
+    con.print(table)
+    con.print("|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf")
+    for note in cert.notes:
+        common.say("note", note)
+
+
+def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> None:
+    from ._report import certificate_report
+    from .certificate import certify_all, combine, worst_case
+    from .errordyn import error_dynamics
+
+    ed = error_dynamics(obs)  # type: ignore[arg-type]
+    ladder, skipped = certify_all(obs, budget=budget, dynamics=ed,  # type: ignore[arg-type]
+                                  progress=True)
+    if not ladder:
+        raise MultihopError("no certificate method succeeded: "
+                            + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
+    ladder["best"] = combine(ladder)
+    rate = next(iter(ladder.values())).rate
+    wc = worst_case(ed, rate)
+    parts = ("kappa", "gamma_c", "gamma_d")
+    rows = {}
+    for m, cert in ladder.items():
+        rep = certificate_report(cert)
+        rep["ratio_to_worst_found"] = {p: getattr(cert, p) / getattr(wc, p)
+                                       if getattr(wc, p) > 0 else None for p in parts}
+        rows[m] = rep
+    worst = {p: getattr(wc, p) for p in parts}
+    if json_out:
+        common.echo_json({"methods": rows, "worst_found": worst, "skipped": skipped})
+        return
+    con = common.out()
+    table = common.table(f"certificate ladder of {sc.name!r} (certified rate {rate:.6g};"
+                         " ratio = certified / worst case found)",
+                         ("method", "kappa", "gamma_C", "gamma_D", "ratio kappa", "ratio gamma_C",
+                          "ratio gamma_D", "seconds"))
+    for m, rep in rows.items():
+        r = rep["ratio_to_worst_found"]
+        table.add_row(m, *(f"{rep[p]:.4g}" for p in parts),
+                      *(f"{r[p]:.3g}" if r[p] is not None else "-" for p in parts),
+                      f"{ladder[m].seconds:.2g}")
+    table.add_row("worst found", *(f"{worst[p]:.4g}" for p in parts), "1", "1", "1", "")
+    con.print(table)
+    for m, why in skipped.items():
+        con.print(f"skipped {m}: {why}", markup=False)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``analyze``, ``design`` and ``certify`` to ``app`` (once; again changes nothing)."""
+    have = {i.name or getattr(i.callback, "__name__", "") for i in app.registered_commands}
+    for name, cmd in (("analyze", analyze_cmd), ("design", design_cmd),
+                      ("certify", certify_cmd)):
+        if name not in have:
+            app.command(name)(cmd)
