@@ -251,7 +251,7 @@ class PaperResult:
                 "local_abscissa": ds.local_abscissa, "consensus_radius": ds.consensus_radius,
                 "consensus": ds.consensus, "duration": spec.duration,
                 "x0": [float(v) for v in spec.x0],
-                "xhat0": [[float(v) for v in row] for row in spec.xhat0],
+                "xhat0": np.asarray(spec.xhat0, dtype=float).tolist(),
                 "seed": spec.seed, "hold_step": spec.hold_step, "timer0": spec.timer0,
                 "hops": list(self.design.decomposition.hops),
                 "x0_and_seed_source": "the paper gives neither: taken from the [simulation]"

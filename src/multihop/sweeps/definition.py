@@ -128,11 +128,15 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
     >>> point_seed(sc, "common")
     0
     """
-    seed = int(scenario.simulation.seed)
+    spec = scenario.simulation
+    if spec is None:
+        raise InvalidInputError(f"scenario {scenario.name!r} has no [simulation] section: a"
+                                " sweep point needs one (duration, x0, seed)", "simulation")
+    seed = int(spec.seed)
     if mode == "common":
         return seed
-    sim = scenario.simulation.resolved(period=scenario.network.period, n=scenario.n,
-                                       names=scenario.names)  # hold_step as run
+    sim = spec.resolved(period=scenario.network.period, n=scenario.n,
+                        names=scenario.names)  # hold_step as run
     data = scenario_to_dict(scenario.replace(simulation=sim))
     data.pop("name", None)
     data["simulation"].pop("seed", None)
