@@ -35,6 +35,7 @@ nav:
   - Consensus targets: consensus.md
   - How multihop compares: compare.md
   - Theory notes: theory.md
+  - Architecture: architecture.md
   - CLI reference: cli.md                   # generated from the typer app
   - Python API: api.md
 

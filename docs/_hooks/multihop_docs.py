@@ -213,6 +213,7 @@ def compare_figures() -> dict[str, bytes]:
     import multihop
     from multihop.baselines.figures import plot_envelopes, plot_error_vs_period, plot_pareto
     from multihop.comparison import compare, compare_periods
+    from multihop.simulation import Overrides
 
     methods = "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim,kim-shim-predictive"
     with warnings.catch_warnings():
@@ -220,7 +221,8 @@ def compare_figures() -> dict[str, bytes]:
         paper = multihop.example_scenario("paper")
         ds = compare(paper, methods, runs=8)
         sweep = compare_periods(paper, [0.1, 0.3, 1.0, math.pi / 2, 3.0, math.pi, 3.3],
-                                methods, runs=2, min_periods=20, hold_step=0.01)
+                                methods, runs=2, min_periods=20,
+                                overrides=Overrides(hold_step=0.01))
     out = {}
     for name, fig in (("compare-envelopes.png", plot_envelopes(ds)),
                       ("compare-pareto.png", plot_pareto(ds)),
