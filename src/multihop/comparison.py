@@ -187,8 +187,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     if not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
         raise InvalidInputError(f"`tolerance` must lie in (0, 1); got {tolerance!r}",
                                 "tolerance")
-    over, notes_ = _default_noise(scenario, _as_overrides(overrides))
-    notes = list(notes_)
+    over, notes = _default_noise(scenario, _as_overrides(overrides))
     pb = build_problem(scenario, runs, over)
     hyb_error: str | None = None
     if design is None and any(m in NEEDS_DESIGN for m in names):
@@ -207,7 +206,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
                                      hyb_error))
             continue
         results.append(runner(name)(pb, design))
-    return _dataset(pb, results, window, tolerance, notes)
+    return _dataset(pb, results, window, tolerance, list(notes))
 
 
 def _stacked(err: Array) -> Array:

@@ -5,7 +5,10 @@ algorithm downstream may assume they are consistent. They hold what the user
 asked for, never derived values: the design targets that follow from a
 :class:`DesignSpec` and the period (the default radius ...) are resolved by
 :func:`multihop.gains.resolve_targets` when the observer is designed, and
-recorded on the :class:`~multihop.gains.ObserverDesign`. The simulation specs
+recorded on the :class:`~multihop.gains.ObserverDesign`; likewise a
+:class:`SimulationSpec` keeps ``hold_step`` and ``xhat0`` as given (``None``:
+the default), resolved against the scenario at each run by
+:func:`multihop.simulation.settings.resolve_settings`. The simulation specs
 (:class:`SimulationSpec`, :class:`TimingSpec`, :class:`DisturbanceSpec`,
 :class:`Dropout`) live in :mod:`multihop.model_simulation` and are re-exported
 here.
@@ -366,6 +369,8 @@ class Scenario:
         Free text.
     simulation : SimulationSpec, optional
         What :func:`multihop.simulate` runs by default; ``None`` if absent.
+        Kept as given: its defaults (``hold_step = period / 100``, zero
+        ``xhat0``) are resolved at each run, so they follow a changed period.
 
     Examples
     --------

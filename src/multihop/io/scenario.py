@@ -71,8 +71,8 @@ def parse_scenario(
     Returns
     -------
     Scenario
-        With ``simulation`` a resolved :class:`~multihop.model.SimulationSpec`, or
-        ``None``; the design as written.
+        With ``simulation`` a :class:`~multihop.model.SimulationSpec` checked
+        against the scenario and kept as written, or ``None``; the design as written.
 
     Raises
     ------
