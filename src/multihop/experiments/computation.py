@@ -20,7 +20,7 @@ from ..certificate import Certificate, certify
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
 from ..gains import design as make_design
-from ..model import Scenario
+from ..model import Scenario, SimulationSpec
 from ..scenario import example_scenario
 from ..simulation import Trajectory, simulate
 from ..simulation.settings import resolve_settings
@@ -219,14 +219,19 @@ class PaperResult:
             raise KeyError(f"unknown case {name!r}; cases: {', '.join(self.cases)}") from None
 
     @property
+    def spec(self) -> SimulationSpec:
+        """The simulation settings as simulated (``hold_step``, ``xhat0`` resolved)."""
+        return resolve_settings(self.scenario).spec
+
+    @property
     def x0(self) -> Array:
         """Initial plant state used (the paper gives none)."""
-        return np.asarray(self.scenario.simulation.x0)
+        return np.asarray(self.spec.x0)
 
     @property
     def seed(self) -> int:
         """Seed used (the paper gives none)."""
-        return int(self.scenario.simulation.seed)
+        return int(self.spec.seed)
 
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json``: strict JSON data.
@@ -235,8 +240,7 @@ class PaperResult:
         infinite (an unbounded constant or margin) or undefined (a decay rate
         fitted on too short a window), as in every JSON output of multihop.
         """
-        sc = self.scenario
-        spec = resolve_settings(sc).spec  # hold_step and xhat0 as simulated
+        sc, spec = self.scenario, self.spec
         ds = self.design.targets  # the request resolved at design time
         cert = _cert_dict(self.certificate)
         return json_safe({

@@ -345,9 +345,10 @@ class SweepDefinition:
             except InvalidInputError as err:
                 return PointPlan(index, assign, "invalid", str(err), math.nan, -1)
         notes = tuple(dict.fromkeys(str(w.message) for w in caught))
-        sim = sc.simulation
-        return PointPlan(index, assign, "ok", "", sim.duration, point_seed(sc, self.seeds),
-                         notes)
+        if sc.simulation is None:  # pragma: no cover - build() checked the section
+            return PointPlan(index, assign, "invalid", "no [simulation] section", math.nan, -1)
+        return PointPlan(index, assign, "ok", "", sc.simulation.duration,
+                         point_seed(sc, self.seeds), notes)
 
     def plans(self) -> list[PointPlan]:
         """:meth:`plan` of every point."""
