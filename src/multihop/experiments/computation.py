@@ -20,9 +20,10 @@ from ..certificate import Certificate, certify
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
 from ..gains import design as make_design
-from ..model import Scenario
+from ..model import Scenario, SimulationSpec
 from ..scenario import example_scenario
 from ..simulation import Trajectory, simulate
+from ..simulation.settings import resolve_settings
 from .cases import DURATION, FIGURES, PAPER_OVERRIDES, PaperCase, paper_cases
 
 __all__ = [
@@ -218,14 +219,19 @@ class PaperResult:
             raise KeyError(f"unknown case {name!r}; cases: {', '.join(self.cases)}") from None
 
     @property
+    def spec(self) -> SimulationSpec:
+        """The simulation settings as simulated (``hold_step``, ``xhat0`` resolved)."""
+        return resolve_settings(self.scenario).spec
+
+    @property
     def x0(self) -> Array:
         """Initial plant state used (the paper gives none)."""
-        return np.asarray(self.scenario.simulation.x0)
+        return np.asarray(self.spec.x0)
 
     @property
     def seed(self) -> int:
         """Seed used (the paper gives none)."""
-        return int(self.scenario.simulation.seed)
+        return int(self.spec.seed)
 
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json``: strict JSON data.
@@ -234,7 +240,7 @@ class PaperResult:
         infinite (an unbounded constant or margin) or undefined (a decay rate
         fitted on too short a window), as in every JSON output of multihop.
         """
-        sc, spec = self.scenario, self.scenario.simulation
+        sc, spec = self.scenario, self.spec
         ds = self.design.targets  # the request resolved at design time
         cert = _cert_dict(self.certificate)
         return json_safe({
@@ -249,7 +255,7 @@ class PaperResult:
                 "local_abscissa": ds.local_abscissa, "consensus_radius": ds.consensus_radius,
                 "consensus": ds.consensus, "duration": spec.duration,
                 "x0": [float(v) for v in spec.x0],
-                "xhat0": [[float(v) for v in row] for row in spec.xhat0],
+                "xhat0": np.asarray(spec.xhat0, dtype=float).tolist(),
                 "seed": spec.seed, "hold_step": spec.hold_step, "timer0": spec.timer0,
                 "hops": list(self.design.decomposition.hops),
                 "x0_and_seed_source": "the paper gives neither: taken from the [simulation]"

@@ -112,8 +112,9 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
         ``"common"``: the scenario's ``simulation.seed``. ``"independent"``:
         62 bits drawn from ``numpy.random.SeedSequence([seed, *h])``, ``h``
         four 32-bit words of the SHA-256 of the scenario's data
-        (:func:`~multihop.scenario.scenario_to_dict`, without its ``name`` and
-        ``seed``). The seed is thus a function of the point's scenario only:
+        (:func:`~multihop.scenario.scenario_to_dict` of the scenario with its
+        simulation resolved, without its ``name`` and ``seed``). The seed is
+        thus a function of the point's scenario only:
         the same point in another sweep (another order of the parameters, a
         subset of the values, a value given by ``--set``) gets the same runs.
 
@@ -127,10 +128,16 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
     >>> point_seed(sc, "common")
     0
     """
-    seed = int(scenario.simulation.seed)
+    spec = scenario.simulation
+    if spec is None:
+        raise InvalidInputError(f"scenario {scenario.name!r} has no [simulation] section: a"
+                                " sweep point needs one (duration, x0, seed)", "simulation")
+    seed = int(spec.seed)
     if mode == "common":
         return seed
-    data = scenario_to_dict(scenario)
+    sim = spec.resolved(period=scenario.network.period, n=scenario.n,
+                        names=scenario.names)  # hold_step as run
+    data = scenario_to_dict(scenario.replace(simulation=sim))
     data.pop("name", None)
     data["simulation"].pop("seed", None)
     digest = hashlib.sha256(json.dumps(data, sort_keys=True).encode()).digest()
@@ -338,9 +345,10 @@ class SweepDefinition:
             except InvalidInputError as err:
                 return PointPlan(index, assign, "invalid", str(err), math.nan, -1)
         notes = tuple(dict.fromkeys(str(w.message) for w in caught))
-        sim = sc.simulation
-        return PointPlan(index, assign, "ok", "", sim.duration, point_seed(sc, self.seeds),
-                         notes)
+        if sc.simulation is None:  # pragma: no cover - build() checked the section
+            return PointPlan(index, assign, "invalid", "no [simulation] section", math.nan, -1)
+        return PointPlan(index, assign, "ok", "", sc.simulation.duration,
+                         point_seed(sc, self.seeds), notes)
 
     def plans(self) -> list[PointPlan]:
         """:meth:`plan` of every point."""
