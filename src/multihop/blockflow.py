@@ -95,7 +95,7 @@ def log_norm(B: Array) -> Array:
     B = np.asarray(B, dtype=float)
     if B.shape[-1] == 0:
         return np.zeros(B.shape[:-2])
-    return np.linalg.eigvalsh((B + np.swapaxes(B, -1, -2)) / 2)[..., -1]
+    return np.linalg.eigvalsh((B + np.swapaxes(B, -1, -2)) / 2)[..., -1].astype(np.float64)
 
 
 def sup_flow_norm(gen: Array, h: float) -> Array:

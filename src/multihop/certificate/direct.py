@@ -256,8 +256,8 @@ def direct_constants(
                 progress(0.65 + 0.3 * min(1.0, periods_d / 200))
         gamma_c = I0 + fgc.phi * float(acc.max()) + rem + tail
     progress(1.0)
-    infl = phi * math.exp(rate * h)
-    return kappa, gamma_c, gamma_d, DirectDetails(K0, periods_d, periods_w, grid, infl,
+    inflation = phi * math.exp(rate * h)
+    return kappa, gamma_c, gamma_d, DirectDetails(K0, periods_d, periods_w, grid, inflation,
                                                   t_kappa)
 
 
@@ -285,12 +285,12 @@ def _kappa_batched(fg: object, M_times: Callable[[Array], Array], rate: float, T
         cheap = np.sqrt(A.sum(axis=1).max(axis=1) * A.sum(axis=2).max(axis=1)) * (1 + 1e-12)
         exact = spectral_norms(St)
         nX = np.minimum(cheap, exact)
-        for c in range(chunk):
-            k = k0 + c
-            Msum += float(nX[c]) * math.exp(-rate * k * T)
-            if k >= 1 and nX[c] < 1:
-                return kappa, t_kappa, Msum - float(nX[c]) * math.exp(-rate * k * T), k, \
-                    float(nX[c]) * math.exp(-rate * k * T)
+        for m in range(chunk):
+            k = k0 + m
+            Msum += float(nX[m]) * math.exp(-rate * k * T)
+            if k >= 1 and nX[m] < 1:
+                return kappa, t_kappa, Msum - float(nX[m]) * math.exp(-rate * k * T), k, \
+                    float(nX[m]) * math.exp(-rate * k * T)
         k0 += chunk
         if not np.all(np.isfinite(X)):
             break

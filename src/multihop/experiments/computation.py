@@ -20,7 +20,7 @@ from ..certificate import Certificate, certify
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
 from ..gains import design as make_design
-from ..model import Scenario
+from ..model import Scenario, SimulationSpec
 from ..scenario import example_scenario
 from ..simulation import Trajectory, simulate
 from .cases import DURATION, FIGURES, PAPER_OVERRIDES, PaperCase, paper_cases
@@ -218,14 +218,21 @@ class PaperResult:
             raise KeyError(f"unknown case {name!r}; cases: {', '.join(self.cases)}") from None
 
     @property
+    def _spec(self) -> SimulationSpec:
+        spec = self.scenario.simulation
+        # reproduce_paper stores the nominal run's resolved scenario: never None
+        assert spec is not None
+        return spec
+
+    @property
     def x0(self) -> Array:
         """Initial plant state used (the paper gives none)."""
-        return np.asarray(self.scenario.simulation.x0)
+        return np.asarray(self._spec.x0)
 
     @property
     def seed(self) -> int:
         """Seed used (the paper gives none)."""
-        return int(self.scenario.simulation.seed)
+        return int(self._spec.seed)
 
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json``: strict JSON data.
@@ -234,7 +241,8 @@ class PaperResult:
         infinite (an unbounded constant or margin) or undefined (a decay rate
         fitted on too short a window), as in every JSON output of multihop.
         """
-        sc, spec = self.scenario, self.scenario.simulation
+        sc, spec = self.scenario, self._spec
+        assert spec.xhat0 is not None  # a resolved spec (SimulationSpec.resolved) has xhat0
         ds = self.design.targets  # the request resolved at design time
         cert = _cert_dict(self.certificate)
         return json_safe({

@@ -69,6 +69,19 @@ def design_fingerprint(scenario: Scenario, targets: DesignTargets | None = None
     the same radius written out give the same fingerprint; ``targets``
     replaces them (a design's own :attr:`~multihop.gains.ObserverDesign.targets`).
 
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario the design is (or would be) computed for.
+    targets : DesignTargets, optional
+        Resolved targets to record instead of the scenario's request.
+
+    Returns
+    -------
+    dict
+        ``plant``, ``sensors`` (per agent), ``edges``: SHA-256 hashes;
+        ``period`` and ``targets`` as values.
+
     Examples
     --------
     >>> from multihop.scenario import example_scenario
@@ -90,8 +103,20 @@ def design_fingerprint(scenario: Scenario, targets: DesignTargets | None = None
 
 
 def fingerprint_mismatch(stored: Any, current: dict[str, Any]) -> str | None:
-    """What differs between a stored fingerprint and the scenario's, in words; ``None`` if
-    nothing does."""
+    """What differs between a stored fingerprint and the scenario's, in words.
+
+    Parameters
+    ----------
+    stored : object
+        The fingerprint read from a design file (anything: it is checked).
+    current : dict
+        :func:`design_fingerprint` of the scenario at hand.
+
+    Returns
+    -------
+    str or None
+        The differences joined by ``"; "``; ``None`` if nothing differs.
+    """
     if not isinstance(stored, dict):
         return "the fingerprint is unreadable"
     why = []
@@ -119,7 +144,19 @@ def _rows(a: Array) -> list[list[float]]:
 
 
 def design_to_dict(design: ObserverDesign) -> dict[str, Any]:
-    """The design as a JSON-ready dict (format ``multihop-design-1``)."""
+    """The design as a JSON-ready dict (format ``multihop-design-1``).
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        The design to store.
+
+    Returns
+    -------
+    dict
+        Per agent its hops, bases ``W`` and gains ``L``, ``N``; the period,
+        the rate and the fingerprint (:func:`design_fingerprint`).
+    """
     sc = design.scenario
     agents = []
     for i, ag in enumerate(design.decomposition.agents):
@@ -138,7 +175,27 @@ def design_to_dict(design: ObserverDesign) -> dict[str, Any]:
 
 def save_design(design: ObserverDesign, path: str | os.PathLike[str], *,
                 force: bool = True) -> Path:
-    """Write the design JSON atomically."""
+    """Write the design JSON atomically.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        The design to store (:func:`design_to_dict`).
+    path : path-like
+        Destination ``.json`` file; its folder must exist.
+    force : bool
+        If False, refuse to replace an existing file.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    InvalidInputError
+        Missing folder, or an existing file without ``force``.
+    """
     text = json.dumps(design_to_dict(design), indent=1)
     return atomic_write(path, lambda p: p.write_text(text + "\n"), force=force)
 
@@ -162,6 +219,20 @@ def _matrix(value: Any, rows: int, cols: int, where: str) -> Array:
 
 def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> ObserverDesign:
     """Rebuild an :class:`ObserverDesign` from :func:`design_to_dict` output.
+
+    Parameters
+    ----------
+    data : object
+        The parsed JSON (anything: it is checked).
+    scenario : Scenario
+        The scenario the design must belong to (its fingerprint must match).
+    source : str
+        Name of the input in error messages (e.g. the file name).
+
+    Returns
+    -------
+    ObserverDesign
+        Reassembled over ``scenario``, its diagnostics recomputed from the gains.
 
     Raises
     ------
@@ -200,7 +271,7 @@ def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> O
                   " design belongs to another scenario", "agents")
     decs: list[AgentDecomposition] = []
     Ls: list[Array] = []
-    Ns: list[tuple[ConsensusGain, ...]] = []
+    Ns: list[list[tuple[int, int, Any]]] = []  # (hop, sender, raw gain) per agent
     for i, a in enumerate(agents):
         f = f"agents[{i}]"
         hops = a.get("hops")
@@ -229,7 +300,7 @@ def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> O
             decisions=()))
         m = scenario.agents[i].m
         Ls.append(_matrix(a.get("L", []), dims[0], m, f"{source}: {f}.L"))
-        gains = []
+        gains: list[tuple[int, int, Any]] = []
         Nin = a.get("N", [])
         if not isinstance(Nin, list):
             raise bad(f"{f}.N must be a list", f"{f}.N")
@@ -238,20 +309,20 @@ def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> O
             if not isinstance(g, dict) or g.get("from") not in scenario.index:
                 raise bad(f"{fg}: `from` must name an agent", fg)
             j = scenario.index[g["from"]]
-            r = g.get("hop")
+            hop = g.get("hop")
             if j not in scenario.in_neighbours[i]:
                 raise bad(f"{fg}: {g['from']!r} is not an in-neighbour of {a['name']!r} in this"
                           " scenario's network: the design belongs to another network", fg)
-            if not isinstance(r, int) or not 1 <= r <= hops:
-                raise bad(f"{fg}: hop {r!r} outside 1..{hops}", fg)
-            gains.append((r, j, g.get("gain")))
-        Ns.append(tuple((r, j, gain) for r, j, gain in gains))  # shapes checked below
+            if not isinstance(hop, int) or not 1 <= hop <= hops:
+                raise bad(f"{fg}: hop {hop!r} outside 1..{hops}", fg)
+            gains.append((hop, j, g.get("gain")))
+        Ns.append(gains)  # shapes checked below
         Ls[-1].setflags(write=False)
     decomposition = Decomposition(scenario, float(data["rate"]), tuple(decs), math.nan, 0.0)
     N_final = []
-    for i, gains in enumerate(Ns):
+    for i, raw in enumerate(Ns):
         out = []
-        for r, j, gain in gains:
+        for r, j, gain in raw:
             rows = decs[i].dims[r]
             cols = decs[j].dims[r - 1] if r - 1 < len(decs[j].dims) else 0
             out.append(ConsensusGain(i, j, r, _matrix(
@@ -267,6 +338,18 @@ def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> O
 
 def load_design(path: str | os.PathLike[str], scenario: Scenario) -> ObserverDesign:
     """Read a design JSON written by :func:`save_design` and check it against ``scenario``.
+
+    Parameters
+    ----------
+    path : path-like
+        The design ``.json`` file.
+    scenario : Scenario
+        The scenario the design must belong to (same plant, sensors, edges,
+        period and targets); the design is rebuilt over it.
+
+    Returns
+    -------
+    ObserverDesign
 
     Raises
     ------

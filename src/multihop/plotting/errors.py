@@ -18,6 +18,7 @@ from .style import (
     COMPARE_ALPHA,
     SIZE_COMPARE,
     SIZE_ONE,
+    Arc,
     _agent_indices,
     _figure,
     _jump_ticks,
@@ -47,7 +48,7 @@ def _log_limits(ax: Axes, data: Sequence[Array], *, headroom: float = 10.0) -> N
 
 
 def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
-                  d_inf: float, w_inf: float, traj: Trajectory | None = None) -> list[Line2D]:
+                  d_inf: float, w_inf: float, traj: Arc | None = None) -> list[Line2D]:
     """Dashed certified decay and, with disturbances, the dash-dotted ISS bound.
 
     Where the certificate does not cover the case simulated by ``traj``
@@ -78,7 +79,7 @@ def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
     return lines
 
 
-def _error_lines(ax: Axes, tr: Trajectory, agents: Sequence[int], alpha: float,
+def _error_lines(ax: Axes, tr: Arc, agents: Sequence[int], alpha: float,
                  labelled: bool, stacked: bool) -> list[Array]:
     data = []
     norms = tr.error_norm  # (..., K, p)
@@ -116,7 +117,7 @@ def _sup(value: float | Array) -> float:
     return float(np.max(np.asarray(value)))
 
 
-def _e0(traj: Trajectory) -> float:
+def _e0(traj: Arc) -> float:
     return _sup(traj.stacked_error_norm[..., 0])
 
 
@@ -194,7 +195,7 @@ def _legends(a: Axes, style: Sequence[Line2D]) -> None:
                  frameon=False, borderaxespad=0.0)
 
 
-def _decorate_errors(a: Axes, tr: Trajectory, data: Sequence[Array], title: str | None,
+def _decorate_errors(a: Axes, tr: Arc, data: Sequence[Array], title: str | None,
                      bounds: bool) -> None:
     a.set_yscale("log")
     a.set_xlabel("time t [s]")

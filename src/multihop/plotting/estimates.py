@@ -17,6 +17,7 @@ from .style import (
     SIZE_GRID,
     SIZE_ONE,
     STYLE,
+    Arc,
     _agent_index,
     _jump_ticks,
     _single,
@@ -29,7 +30,7 @@ __all__ = ["plot_estimates"]
 Array = NDArray[np.float64]
 
 
-def _hop_of_state(traj: Trajectory, agent: int, state: int) -> int | None:
+def _hop_of_state(traj: Arc, agent: int, state: int) -> int | None:
     """Hop ``r`` whose ``W_{i,r}`` contains the coordinate axis ``e_state`` (None if mixed)."""
     if traj.design is None:
         return None

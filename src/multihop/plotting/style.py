@@ -29,6 +29,8 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
+#: a batch of runs or one run (the helpers below take either)
+Arc = Trajectory | TrajectoryRun
 
 
 #: rc parameters applied while a figure is drawn (matplotlib.rc_context)
@@ -109,7 +111,7 @@ def _single(traj: Trajectory, run: int) -> TrajectoryRun:
         raise InvalidInputError(f"`run` = {run}: {err}", "run") from err
 
 
-def _agent_index(traj: Trajectory, agent: str) -> int:
+def _agent_index(traj: Arc, agent: str) -> int:
     names = traj.names
     if agent not in names:
         raise InvalidInputError(
@@ -129,6 +131,6 @@ def _jump_ticks(ax: Axes, times: Array, *, colour: str = "0.35", alpha: float = 
 
 
 
-def _agent_indices(traj: Trajectory, agents: Sequence[str] | None) -> list[int]:
+def _agent_indices(traj: Arc, agents: Sequence[str] | None) -> list[int]:
     return list(range(traj.scenario.p)) if agents is None else [
         _agent_index(traj, a) for a in agents]

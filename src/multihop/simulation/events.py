@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -231,7 +231,7 @@ class SampleSource:
     """
 
     def __init__(self, clock: Clock, end: Key, *, per_period: int | None = None,
-                 times: Sequence[float] | None = None, ends_only: bool = False) -> None:
+                 times: Iterable[float] | None = None, ends_only: bool = False) -> None:
         self.clock, self.end = clock, end
         self.per_period = per_period
         if ends_only:

@@ -135,7 +135,12 @@ def _dropouts(value: Any) -> tuple[Dropout, ...]:
         if isinstance(d, Dropout):
             out.append(d)
         elif isinstance(d, Mapping):
-            out.append(Dropout(d.get("agent"), d.get("start"), d.get("stop")))
+            missing = [key for key in ("agent", "start", "stop") if key not in d]
+            if missing:
+                raise InvalidInputError(
+                    f"`simulation.dropout[{k}]` lacks {', '.join(missing)}; give agent, start"
+                    " and stop", f"simulation.dropout[{k}].{missing[0]}")
+            out.append(Dropout(d["agent"], d["start"], d["stop"]))
         elif isinstance(d, tuple | list) and len(d) == 3:
             out.append(Dropout(*d))
         else:
@@ -225,11 +230,12 @@ def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> 
             f" {spec.timing.jitter} must be < period = {T:g}, so that no timer can fire"
             " at t = 0; lower timer0", "simulation.timer0")
     for name in given:
-        if sources[name] is None:
+        src = sources[name]
+        if src is None:
             b = getattr(dist, name)
             sources[name] = noise(kind, b) if b > 0 else None
-        elif isinstance(sources[name], NoiseModel) and sources[name].kind != kind:
-            notes.append(f"{name} disturbance: {sources[name].kind} noise (not {kind!r})")
+        elif isinstance(src, NoiseModel) and src.kind != kind:
+            notes.append(f"{name} disturbance: {src.kind} noise (not {kind!r})")
     assert kind in NOISE_KINDS
     return RunSettings(scenario.replace(simulation=spec), spec, sources["process"],
                        sources["measurement"], sources["communication"], tuple(notes))

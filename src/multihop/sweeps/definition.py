@@ -127,6 +127,9 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
     >>> point_seed(sc, "common")
     0
     """
+    if scenario.simulation is None:
+        raise InvalidInputError("a sweep point needs a [simulation] section (its seed)",
+                                "simulation")
     seed = int(scenario.simulation.seed)
     if mode == "common":
         return seed
@@ -339,6 +342,7 @@ class SweepDefinition:
                 return PointPlan(index, assign, "invalid", str(err), math.nan, -1)
         notes = tuple(dict.fromkeys(str(w.message) for w in caught))
         sim = sc.simulation
+        assert sim is not None  # overrides of a base with [simulation] cannot remove it
         return PointPlan(index, assign, "ok", "", sim.duration, point_seed(sc, self.seeds),
                          notes)
 

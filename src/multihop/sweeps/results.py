@@ -143,7 +143,7 @@ def assemble(defn: SweepDefinition, plans: Sequence[PointPlan], grid: NDArray[np
     texts = {k: np.full(P, "", dtype=object) for k in ("status", "reason", "notes")}
     owners = certificate_owners(plans)
     for plan in plans:
-        at = np.unravel_index(plan.index, P)
+        at = tuple(int(i) for i in np.unravel_index(plan.index, P))
         cert = store.get(certify_name(owners[plan.index])) if plan.status == "ok" else None
         chunks = [(a, b, store.get(chunk_name(plan.index, c))) for c, a, b in defn.chunks()] \
             if plan.status == "ok" else []
@@ -155,10 +155,11 @@ def assemble(defn: SweepDefinition, plans: Sequence[PointPlan], grid: NDArray[np
                 point[k][at] = float(cert[k])
             notes.append(str(cert["notes"]))
         for a, b, part in chunks:
-            err[(*at, slice(a, b))] = part["error_norm"]
-            seed[(*at, slice(a, b))] = part["seed"]
+            cell: tuple[int | slice, ...] = (*at, slice(a, b))  # runs a..b-1 of the point
+            err[cell] = part["error_norm"]
+            seed[cell] = part["seed"]
             for k in RUN_FIELDS:
-                runs[k][(*at, slice(a, b))] = part[k]
+                runs[k][cell] = part[k]
             notes.append(str(part["notes"]))
         lines = [s for n in notes for s in n.split("\n") if s]
         texts["status"][at], texts["reason"][at] = status, reason
@@ -175,8 +176,8 @@ def assemble(defn: SweepDefinition, plans: Sequence[PointPlan], grid: NDArray[np
     data.update({k: (names, v) for k, v in point.items()})
     data.update({k: (names, v.astype(str)) for k, v in texts.items()})
     ds = xr.Dataset(data, coords=coords)
-    for k in ds.data_vars:
-        ds[k].attrs["long_name"] = _LONG[str(k)]
+    for var in ds.data_vars:
+        ds[var].attrs["long_name"] = _LONG[str(var)]
     for k in ("settling_time", "duration"):
         ds[k].attrs["units"] = "s"
     ds["decay_rate"].attrs["units"] = "1/s"

@@ -76,7 +76,10 @@ def _read_item(text: str) -> Any:
 
 def _split_top(spec: str) -> list[str]:
     """Split at commas outside brackets and quotes."""
-    out, depth, quote, cur = [], [], "", []
+    out: list[str] = []
+    depth: list[str] = []
+    cur: list[str] = []
+    quote = ""
     for ch in spec:
         if quote:
             quote = "" if ch == quote else quote
