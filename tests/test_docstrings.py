@@ -22,29 +22,10 @@ import pytest
 from numpydoc.docscrape import ClassDoc
 
 CHECKS = ("PR01", "PR02", "PR03", "PR07")
-MODULES = ("multihop", "multihop.baselines", "multihop.comparison", "multihop.decomposition",
-           "multihop.examples", "multihop.experiments", "multihop.plotting", "multihop.robust",
-           "multihop.simulation", "multihop.sweeps")
-
-#: docstrings in files other sessions are editing now (model, gains, io, the runner,
-#: certificate, errordyn): listed so that the check runs everywhere else; each must
-#: still fail (test_pending_entries_still_fail), so an entry is dropped once fixed
-PENDING = {
-    "multihop.Agent": "model.py",
-    "multihop.Scenario": "model.py (plant, design: no description)",
-    "multihop.certify": "certificate/ladder.py (design: no description)",
-    "multihop.design": "gains.py (scenario: no description)",
-    "multihop.load_trajectory": "simulation/trajectory.py (path: no description)",
-    "multihop.ConsensusGain": "gains.py",
-    "multihop.target_from_poles": "gains.py",
-    "multihop.certified_rate": "certificate/ladder.py",
-    "multihop.error_dynamics": "errordyn.py",
-    "multihop.load_design": "io/design.py",
-    "multihop.save_design": "io/design.py",
-    "multihop.simulate": "simulation/runner.py (chunk documented after trigger)",
-    "multihop.sweeps.load_sweep": "sweeps/results.py",
-    "multihop.sweeps.save_sweep": "sweeps/results.py",
-}
+MODULES = ("multihop", "multihop.baselines", "multihop.certificate", "multihop.comparison",
+           "multihop.decomposition", "multihop.examples", "multihop.experiments", "multihop.io",
+           "multihop.plotting", "multihop.robust", "multihop.scenario", "multihop.simulation",
+           "multihop.sweeps")
 
 
 def _public(modules: tuple[str, ...]) -> dict[str, object]:
@@ -93,12 +74,7 @@ def problems(obj: object) -> list[str]:
 CASES = _public(MODULES)
 
 
-@pytest.mark.parametrize("name", sorted(set(CASES) - set(PENDING)))
+@pytest.mark.parametrize("name", sorted(CASES))
 def test_public_callables_document_their_parameters(name):
     assert problems(CASES[name]) == []
 
-
-@pytest.mark.parametrize("name", sorted(PENDING))
-def test_pending_entries_still_fail(name):
-    # once the docstring is fixed, remove the entry from PENDING
-    assert problems(CASES[name]), f"{name} passes now: drop it from PENDING"

@@ -229,6 +229,15 @@ class _Coo:
 def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     """Build ``A_eps``, ``J_eps``, ``R``, ``S`` of Lemma 1 and check their structure.
 
+    Parameters
+    ----------
+    design : ObserverDesign
+        The designed observer (gains ``L_i``, ``N_{i,j,r}`` and its decomposition).
+
+    Returns
+    -------
+    ErrorDynamics
+
     Examples
     --------
     >>> import warnings

@@ -106,10 +106,12 @@ class OutputExistsError(InvalidInputError):
     The message names the library's argument (``force=True``); the command
     line renders it with its flag (:meth:`InvalidInputError.render`).
 
-    Attributes
+    Parameters
     ----------
-    path : pathlib.Path
-        The existing output.
+    path : path-like
+        The existing output; kept as the attribute ``path``.
+    field : str, optional
+        The dotted path of the argument that named it (default ``"output"``).
     """
 
     def __init__(self, path: Any, field: str | None = "output") -> None:

@@ -149,7 +149,16 @@ def resolve_targets(spec: DesignSpec, period: float, consensus: str | None = Non
 class ConsensusGain:
     """``N_{i,j,r}``: how agent ``i`` corrects hop ``r`` from neighbour ``j``.
 
-    ``gain`` has shape ``(n_{i,r}, n_{j,r-1})``.
+    Attributes
+    ----------
+    agent : int
+        Index ``i`` of the receiving agent, in scenario order.
+    sender : int
+        Index ``j`` of the in-neighbour whose estimate is used.
+    hop : int
+        Hop ``r >= 1`` that the gain corrects.
+    gain : ndarray, shape (n_{i,r}, n_{j,r-1})
+        The matrix ``N_{i,j,r}``.
     """
 
     agent: int
@@ -260,6 +269,15 @@ def target_from_poles(poles: Sequence[complex]) -> Array:
 
     Each real pole gives a 1x1 block; each pair ``a ± bj`` gives the block
     ``[[a, b], [-b, a]]`` (a normal matrix, so its norm equals its radius).
+
+    Parameters
+    ----------
+    poles : sequence of complex
+        The eigenvalues; a non-real one must come with its conjugate.
+
+    Returns
+    -------
+    ndarray, shape (len(poles), len(poles))
 
     Examples
     --------
@@ -378,6 +396,7 @@ def design(
     Parameters
     ----------
     scenario : Scenario
+        Plant, agents, network and the design request (``scenario.design``).
     decomposition : Decomposition, optional
         Reuse an existing decomposition (default: ``decompose(scenario)``).
     local_poles : mapping, optional

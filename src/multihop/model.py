@@ -129,6 +129,14 @@ class Plant:
 class Agent:
     """A sensing agent: a name and its output matrix ``C_i`` (m_i x n, m_i may be 0).
 
+    Parameters
+    ----------
+    name : str
+        Unique name of the agent in its scenario (edges refer to it).
+    C : array_like, shape (m_i, n)
+        Output matrix ``C_i``: the agent measures ``y_i = C_i x``; zero rows
+        (shape ``(0, n)``) for an agent without a sensor.
+
     Examples
     --------
     >>> Agent("1", [[1, 0, 0, 0]]).m
@@ -355,6 +363,7 @@ class Scenario:
     Parameters
     ----------
     plant : Plant
+        The observed plant ``dx/dt = A x``.
     agents : sequence of Agent
         In order; names must be unique; every ``C_i`` has ``n`` columns.
     network : Network

@@ -47,6 +47,23 @@ def estimate_seconds(ed: ErrorDynamics, method: str) -> float:
     Dense rungs grow like ``(n p)^3`` per period searched; the cascade like the
     number of ``(agent, hop)`` couplings. The constants were fitted on a 2-core
     machine with one BLAS thread (benchmarks/RESULTS.md).
+
+    Parameters
+    ----------
+    ed : ErrorDynamics
+        Lemma 1's matrices of the design.
+    method : {"direct", "cascade", "lyapunov", "paper"}
+        The rung.
+
+    Returns
+    -------
+    float
+        Estimated seconds; ``inf`` for a dense rung beyond its size limit.
+
+    Raises
+    ------
+    CertificateError
+        Unknown method.
     """
     ne = ed.size
     depth = ed.design.decomposition.max_hop + 2
@@ -124,6 +141,23 @@ def combine(certs: dict[str, Certificate]) -> Certificate:
 
     Valid because each constant bounds its own part of the linear error
     response (initial error, ``d``, ``w``) separately.
+
+    Parameters
+    ----------
+    certs : dict of str to Certificate
+        Method name -> certificate, all at the same rate; ``"paper"`` ones
+        give no constant unless they are the only ones.
+
+    Returns
+    -------
+    Certificate
+        The single best one, or a ``"best"`` certificate with
+        :class:`CombinedDetails` naming the source of each constant.
+
+    Raises
+    ------
+    CertificateError
+        No certificate given.
     """
     if not certs:
         raise CertificateError("no certificate to combine")
@@ -143,7 +177,8 @@ def combine(certs: dict[str, Certificate]) -> Certificate:
                        notes=("best constant per part over " + ", ".join(sorted(certs)) + ": "
                               + ", ".join(f"{k} from {v}" for k, v in src.items()),
                               *first.notes[1:]),
-                       seconds=sum(c.seconds for c in certs.values()), **best)
+                       seconds=sum(c.seconds for c in certs.values()), kappa=best["kappa"],
+                       gamma_c=best["gamma_c"], gamma_d=best["gamma_d"])
 
 
 def certify(
@@ -166,6 +201,7 @@ def certify(
     Parameters
     ----------
     design : ObserverDesign
+        The observer to certify (:func:`multihop.design`).
     method : {"auto", "direct", "cascade", "lyapunov", "paper"}
         ``"auto"`` runs the tightest rung whose estimated cost fits ``budget``
         (the exact ``direct`` rung on small networks, ``cascade`` beyond) and
@@ -246,6 +282,22 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
                 ) -> tuple[dict[str, Certificate], dict[str, str]]:
     """Every rung that fits the budget, and the reason each other one was skipped.
 
+    Parameters
+    ----------
+    design : ObserverDesign
+        The observer to certify (:func:`multihop.design`).
+    budget : float
+        Seconds allowed to each rung (by :func:`estimate_seconds`).
+    slack : float
+        Relative margin above the spectral radius, used only when the radius
+        reaches ``exp(-rate T)`` (see :mod:`.rate`).
+    grid : int, optional
+        Grid cells per period for the sup over the time since a jump.
+    dynamics : ErrorDynamics, optional
+        Reuse precomputed Lemma-1 matrices.
+    progress : bool
+        Show a progress bar on stderr (when it is a terminal).
+
     Returns
     -------
     certs : dict
@@ -276,14 +328,26 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
                    dynamics: ErrorDynamics | None = None) -> float:
     """The rate every rung certifies for this design (no constants; ``O(p)``, no matrices).
 
+    Parameters
+    ----------
+    design : ObserverDesign
+        The designed observer.
+    slack : float
+        Relative margin above the spectral radius, used only when the radius
+        reaches ``exp(-rate T)`` (see :mod:`.rate`).
+    dynamics : ErrorDynamics, optional
+        Reuse precomputed Lemma-1 matrices.
+
+    Returns
+    -------
+    float
+        The certified rate: the requested ``design.rate`` where the design's
+        spectral radius reaches it, less otherwise.
+
     Examples
     --------
-    >>> import warnings
-    >>> from multihop import design, example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     paper = example_scenario("paper", overrides=["design.consensus=paper"])
-    ...     round(certified_rate(design(paper)), 4)      # the paper's defective radius
+    >>> from multihop import design, examples
+    >>> round(certified_rate(design(examples.paper(consensus="paper"))), 4)  # defective radius
     0.9005
     """
     eta_used, _ = choose_rate(design if dynamics is None else dynamics, design.rate, slack)

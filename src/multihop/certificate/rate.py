@@ -52,14 +52,33 @@ def choose_rate(ed: ErrorDynamics | ObserverDesign, alpha: float,
                 slack: float = DEFAULT_SLACK) -> tuple[float, list[str]]:
     """``eta_used`` and the remarks explaining it (empty when the requested rate holds).
 
+    Parameters
+    ----------
+    ed : ErrorDynamics or ObserverDesign
+        Lemma 1's matrices, or the design (its radius is then computed
+        without building them).
+    alpha : float
+        Requested rate.
+    slack : float
+        Relative margin above the spectral radius ``rho`` when ``rho`` reaches
+        ``exp(-alpha T)``: ``eta_used = min(rho (1 + slack), (1 + rho) / 2)``.
+
+    Returns
+    -------
+    eta_used : float
+        The contraction per period the certificate uses.
+    notes : list of str
+        Why ``eta_used`` is above ``exp(-alpha T)`` (empty otherwise).
+
+    Raises
+    ------
+    CertificateError
+        ``slack`` not positive, or a spectral radius not below 1.
+
     Examples
     --------
-    >>> import warnings
-    >>> from multihop import design, error_dynamics, example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     ed = error_dynamics(design(example_scenario(
-    ...         "paper", overrides=["design.consensus=paper"])))
+    >>> from multihop import design, error_dynamics, examples
+    >>> ed = error_dynamics(design(examples.paper(consensus="paper")))
     >>> eta, notes = choose_rate(ed, 1.0)
     >>> round(eta / ed.eta, 6), len(notes)     # the paper's radius: 1 % slack
     (1.01, 1)

@@ -19,12 +19,20 @@ Array = NDArray[np.float64]
 class DirectDetails:
     """How the exact (``"direct"``) rung reached its constants.
 
-    ``periods_kappa`` periods were searched for ``kappa`` (the search is exact:
-    beyond them ``|(e^{rate T} M)^k| < 1`` makes every later value smaller);
-    ``periods_d`` / ``periods_w`` terms were summed for the gains before the
-    rigorous tail bound was added; ``grid`` cells per period with the
-    rigorous inflation ``inflation`` between grid points; ``t_kappa`` is where
-    the sup was reached.
+    Attributes
+    ----------
+    periods_kappa : int
+        Periods searched for ``kappa`` (the search is exact: beyond them
+        ``|(e^{rate T} M)^k| < 1`` makes every later value smaller).
+    periods_d, periods_w : int
+        Terms summed for ``gamma_c`` / ``gamma_d`` before the rigorous tail
+        bound was added.
+    grid : int
+        Grid cells per period of the sup over the time since a jump.
+    inflation : float
+        Rigorous inflation factor of the norms between grid points.
+    t_kappa : float
+        Time (seconds) at which the sup defining ``kappa`` was reached.
     """
 
     periods_kappa: int
@@ -39,13 +47,23 @@ class DirectDetails:
 class CascadeDetails:
     """How the structured (``"cascade"``) rung reached its constants.
 
-    ``blocks``: non-empty ``(agent, hop)`` blocks of the comparison system;
-    ``couplings``: its non-zero off-diagonal entries; ``contraction``: the
-    largest diagonal entry of the rate-weighted comparison matrix (below 1);
-    ``periods``: periods iterated before the tail bounds took over;
-    ``conversion``: largest ``sqrt(cond(P_ir))`` of the block norms;
-    ``lift``: periods ``q`` of the exact powers ``M^q`` in the lifted
-    comparison (:mod:`multihop.certificate.lifted`; 1: not lifted).
+    Attributes
+    ----------
+    blocks : int
+        Non-empty ``(agent, hop)`` blocks of the comparison system.
+    couplings : int
+        Its non-zero off-diagonal entries.
+    contraction : float
+        Largest diagonal entry of the rate-weighted comparison matrix (below 1).
+    periods : int
+        Periods iterated before the tail bounds took over.
+    grid : int
+        Grid cells per period of the sup over the time since a jump.
+    conversion : float
+        Largest ``sqrt(cond(P_ir))`` of the block norms.
+    lift : int
+        Periods ``q`` of the exact powers ``M^q`` in the lifted comparison
+        (:mod:`multihop.certificate.lifted`; 1: not lifted).
     """
 
     blocks: int
@@ -61,8 +79,27 @@ class CascadeDetails:
 class LyapunovDetails:
     """Constants of the Lyapunov rung (``V = |P^{1/2} expm(A_eps (T - tau)) eps|``).
 
-    ``eta_verified`` is the contraction ``|P^{1/2} Phi P^{-1/2}|`` actually
-    verified for the ``P`` used (at most ``eta_used``).
+    The names follow :mod:`multihop.certificate.lyapunov` (``E_s =
+    expm(A_eps s)``).
+
+    Attributes
+    ----------
+    P : ndarray, shape (N, N)
+        The Lyapunov matrix (``Phi^T P Phi <= eta^2 P``).
+    c1, c2 : float
+        ``c1 |eps| <= V <= c2 |eps|``: ``c2 = max_s |P^{1/2} E_s|``,
+        ``1/c1 = max_s |E_{-s} P^{-1/2}|``.
+    c_C : float
+        ``max_s |P^{1/2} E_s R|``: the growth of ``V`` per unit of ``|d|``.
+    c_D : float
+        ``|P^{1/2} E_T S|``: the jump of ``V`` per unit of ``|w|``.
+    theta1, theta2 : float
+        Rigorous bounds of the min / max of ``|expm(±A_eps s)|`` on ``[0, T]``.
+    eta_verified : float
+        The contraction ``|P^{1/2} Phi P^{-1/2}|`` actually verified for the
+        ``P`` used (at most ``eta_used``).
+    grid : int
+        Grid cells per period of the maxima over ``s``.
     """
 
     P: Array = field(repr=False)
@@ -78,7 +115,25 @@ class LyapunovDetails:
 
 @dataclass(frozen=True)
 class PaperDetails:
-    """Constants of Proposition 1 / Theorem 1 of the paper."""
+    """Constants of Proposition 1 / Theorem 1 of the paper.
+
+    The formulas are in :mod:`multihop.certificate.paper`.
+
+    Attributes
+    ----------
+    P : ndarray, shape (N, N)
+        The Lyapunov matrix of Proposition 1.
+    c1, c2 : float
+        ``sqrt(lambda_min(P)) theta1`` and ``sqrt(lambda_max(P)) theta2``.
+    M : float
+        ``lambda_max theta2 / (sqrt(lambda_min) theta1)``.
+    c_C, c_D : float
+        ``M |R|`` and ``M |S|``.
+    theta1, theta2 : float
+        ``1 / max_s |expm(-A_eps s)|`` and ``max_s |expm(A_eps s)|`` on ``[0, T]``.
+    grid : int
+        Grid cells per period of the maxima over ``s``.
+    """
 
     P: Array = field(repr=False)
     c1: float
@@ -95,9 +150,14 @@ class PaperDetails:
 class CombinedDetails:
     """The best rigorous value of each constant over several rungs (same rate).
 
-    ``sources`` maps ``"kappa"``, ``"gamma_c"``, ``"gamma_d"`` to the rung
-    that gave it; valid because each constant bounds its own part of the
-    (linear) error response.
+    Valid because each constant bounds its own part of the (linear) error
+    response.
+
+    Attributes
+    ----------
+    sources : dict of str to str
+        ``"kappa"``, ``"gamma_c"``, ``"gamma_d"`` -> the rung (method) that
+        gave it.
     """
 
     sources: dict[str, str]

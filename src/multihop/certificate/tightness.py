@@ -36,7 +36,22 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class WorstCase:
-    """Achieved worst cases (lower bounds) for the three parts of the ISS bound."""
+    """Achieved worst cases (lower bounds) for the three parts of the ISS bound.
+
+    Attributes
+    ----------
+    kappa : float
+        Largest ``|e(t)| e^{rate t} / |e(0)|`` reached from the worst initial
+        error found.
+    gamma_c : float
+        Largest error per unit of ``||d||_inf`` (process and measurement noise).
+    gamma_d : float
+        Largest error per unit of ``||w||_inf`` (communication noise).
+    t_kappa : float
+        Time (seconds) at which ``kappa`` was reached.
+    horizon : int
+        Powers of the monodromy used (periods searched, plus one).
+    """
 
     kappa: float
     gamma_c: float
@@ -81,6 +96,7 @@ def worst_case(ed: ErrorDynamics, rate: float, *, horizon: int | None = None,
     Parameters
     ----------
     ed : ErrorDynamics
+        Lemma 1's matrices of the design (:func:`multihop.error_dynamics`).
     rate : float
         The rate ``r`` of the certificate being tested.
     horizon : int, optional
@@ -90,6 +106,12 @@ def worst_case(ed: ErrorDynamics, rate: float, *, horizon: int | None = None,
     grid : int
         Grid points per period.
 
+    Returns
+    -------
+    WorstCase
+
+    Notes
+    -----
     Above :data:`DENSE_SEARCH_LIMIT` error states the matrix-free search of
     :mod:`.tightness_sparse` is used instead (same meaning, weaker ``gamma_C``
     search: ``d`` held per period).

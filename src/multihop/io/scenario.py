@@ -174,6 +174,16 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     a changed period); an all-zero ``xhat0`` and an empty dropout list are
     left out (they are the defaults).
 
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to convert.
+
+    Returns
+    -------
+    dict
+        Nested dicts, lists, strings and numbers.
+
     Examples
     --------
     >>> from multihop.model import Agent, DesignSpec, Network, Plant
@@ -214,6 +224,15 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
 def dumps_scenario(scenario: Scenario) -> str:
     """TOML text of a scenario; :func:`parse_scenario` reads it back to the same scenario.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to write.
+
+    Returns
+    -------
+    str
+
     Examples
     --------
     >>> from multihop.model import Agent, DesignSpec, Network, Plant
@@ -251,6 +270,15 @@ def list_examples() -> tuple[str, ...]:
 
 def example_text(name: str = "paper") -> str:
     """Commented TOML text of a packaged example (a starting point for new scenarios).
+
+    Parameters
+    ----------
+    name : str
+        The example's name (:func:`list_examples`).
+
+    Returns
+    -------
+    str
 
     Raises
     ------

@@ -74,6 +74,14 @@ def save_sweep(ds: Any, path: str | os.PathLike[str]) -> Path:
     An existing file (or Zarr folder) is replaced only once the new one is
     complete.
 
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The sweep, as built by :func:`multihop.sweep`.
+    path : path-like
+        Destination, ``.nc`` or ``.zarr`` (:func:`check_sweep_path`); its
+        folder must exist.
+
     Returns
     -------
     Path
@@ -87,6 +95,15 @@ def save_sweep(ds: Any, path: str | os.PathLike[str]) -> Path:
 
 def load_sweep(path: str | os.PathLike[str]) -> Any:
     """Read a sweep written by :func:`multihop.sweep` (``.nc`` or ``.zarr``), into memory.
+
+    Parameters
+    ----------
+    path : path-like
+        The sweep file (``.nc``) or Zarr folder (``.zarr``).
+
+    Returns
+    -------
+    xarray.Dataset
 
     Raises
     ------

@@ -147,6 +147,15 @@ def trajectory_to_dataset(traj: Trajectory) -> Any:
     times and the values just before each jump on ``before_jump`` (see the
     module notes); ``run`` is named by the seed.
 
+    Parameters
+    ----------
+    traj : Trajectory
+        The simulated batch (every run).
+
+    Returns
+    -------
+    xarray.Dataset
+
     Examples
     --------
     >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
@@ -281,6 +290,7 @@ def load_trajectory(path: str | os.PathLike[str], scenario: Scenario | None = No
     Parameters
     ----------
     path : path-like
+        The ``.npz`` or ``.nc`` file.
     scenario : Scenario, optional
         Use this scenario instead of the one stored in the file.
 

@@ -135,6 +135,13 @@ def simulate(
         delay, else the event queue (:mod:`.events`). ``"fused"`` insists on
         the former, ``"events"`` always uses the latter (with the einsum
         kernels).
+    chunk : int, optional
+        Runs simulated together. Default: as many as keep the working memory
+        (state, temporaries, drawn noise blocks; records not counted) of one
+        chunk under :data:`CHUNK_BYTES` (:func:`chunk_runs`). The chunks run
+        one after the other and their records are concatenated; the values
+        do not depend on the chunking with ``deterministic=True`` (and to
+        rounding otherwise).
     links : EdgeLoss, GilbertElliott or SwitchingGraph, optional
         Which messages arrive, per edge and round (:mod:`.links`): per-edge loss
         probabilities, bursty losses, a switching graph on the scenario's edges
@@ -148,13 +155,6 @@ def simulate(
     trigger : EventTrigger, optional
         Event-triggered sends (:mod:`.trigger`): a message not transmitted is
         not counted in ``messages_delivered``.
-    chunk : int, optional
-        Runs simulated together. Default: as many as keep the working memory
-        (state, temporaries, drawn noise blocks; records not counted) of one
-        chunk under :data:`CHUNK_BYTES` (:func:`chunk_runs`). The chunks run
-        one after the other and their records are concatenated; the values
-        do not depend on the chunking with ``deterministic=True`` (and to
-        rounding otherwise).
     duration : float, optional
         Replaces ``simulation.duration`` (seconds; needed when the scenario has
         no ``[simulation]`` section). Every setting below is ``None`` to keep
@@ -365,6 +365,7 @@ class _Integrator:
         self.clock = clock = Clock(T, max(1e-12 * T, 16 * math.ulp(spec.duration)))
         self.end = end = clock.split(spec.duration)
         rngs = [run_streams(spec.seed + first + r) for r in range(runs)]
+        assert spec.hold_step is not None  # RunSettings holds a resolved spec
         h = float(spec.hold_step)
         mw = mats.B.shape[2]
 
