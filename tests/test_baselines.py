@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import control
 import numpy as np
@@ -23,15 +22,11 @@ NOISE = {"process": 0.0179, "measurement": 0.0179, "communication": 0.01, "kind"
 
 def _problem(sc, runs=2, **over):
     kw = {"duration": 2.0, "x0": X0, "hold_step": sc.network.period / 100, **NOISE, **over}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return build_problem(sc, runs, Overrides(**kw))
+    return build_problem(sc, runs, Overrides(**kw))
 
 
 def _at(period, **spec):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return with_period(paper_scenario(**spec), period)
+    return with_period(paper_scenario(**spec), period)
 
 
 def _shared_sensor(period):
@@ -53,9 +48,7 @@ def test_noise_is_the_simulators():
     """Feeding the problem's draws to simulate as arrays reproduces simulate's own draws."""
     sc = paper_scenario()
     pb = _problem(sc, runs=3)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(sc)
+    obs = design(sc)
     kw = {"duration": 2.0, "x0": X0, "hold_step": 0.001, "record": "jumps"}
     own = simulate(sc, obs, runs=3, **kw, **NOISE)
     real = pb.noisy
@@ -86,9 +79,7 @@ def test_traffic_counts_header_and_payload():
 def test_hybrid_sends_projections_only():
     sc = paper_scenario()
     pb = _problem(sc)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(sc)
+    obs = design(sc)
     floats = hybrid.edge_floats(pb, obs)
     assert len(floats) == len(sc.network.edges)
     assert all(0 < f <= sc.n for f in floats)
@@ -179,9 +170,7 @@ def test_hybrid_keeps_its_rate_at_the_pathological_period():
     from multihop.experiments import fit_decay
 
     sc = _shared_sensor(math.pi)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        tr = simulate(sc, duration=20 * math.pi, x0=X0, hold_step=math.pi / 100).run(0)
+    tr = simulate(sc, duration=20 * math.pi, x0=X0, hold_step=math.pi / 100).run(0)
     fit = fit_decay(tr.t, tr.stacked_error_norm, floor=1e-10 * tr.stacked_error_norm.max())
     assert fit.rate >= sc.design.rate
 
@@ -213,9 +202,7 @@ def test_kcf_gain_rule_minimises_the_radius():
 def test_kim_shim_coupling_is_rate_matched():
     sc = paper_scenario()
     pb = _problem(sc)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(sc)
+    obs = design(sc)
     ks = kim_shim.design_kim_shim(pb, obs)
     assert ks.abscissa <= -sc.design.rate
     smaller = [g for g in kim_shim.GAMMA_GRID if g < ks.gamma]
@@ -231,9 +218,7 @@ def test_kim_shim_coupling_is_rate_matched():
 def test_kim_shim_predictive_loses_stability_above_its_maximum_period():
     sc = _at(0.3)
     pb = _problem(sc, runs=1, duration=3.0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(sc)
+    obs = design(sc)
     run = kim_shim.run(pb, obs, "model")
     assert run.name == "kim-shim-predictive"
     assert not run.stable
@@ -250,9 +235,7 @@ def test_kim_shim_zero_order_hold_has_an_error_floor():
     """Sample-and-hold emulation stays bounded but is not consistent: no noise, no decay."""
     sc = paper_scenario()
     pb = _problem(sc, runs=1, duration=6.0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        run = kim_shim.run(pb, design(sc), "zoh")
+    run = kim_shim.run(pb, design(sc), "zoh")
     assert run.stable
     e = np.linalg.norm(run.nominal_error[0], axis=(-2, -1))
     assert e[-1] > 0.1 * e[0]

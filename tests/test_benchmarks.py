@@ -11,7 +11,6 @@ import json
 import os
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -154,11 +153,9 @@ def test_proposed_flow_matches_the_engine() -> None:
             np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-14)
     from multihop.simulation import runner
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with patched_engine():
-            assert runner.Discretisation is MatmulDiscretisation
-            simulate(case.scenario, obs, duration=0.2, x0=case.x0)
+    with patched_engine():
+        assert runner.Discretisation is MatmulDiscretisation
+        simulate(case.scenario, obs, duration=0.2, x0=case.x0)
     assert runner.Discretisation is Discretisation
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -31,9 +30,7 @@ FAST = ("direct", "cascade", "lyapunov")
 def paper_design(radius=None, rate=1.0):
     sc = paper_scenario(local_abscissa=-5.0 * rate, consensus_radius=radius, rate=rate,
                         consensus="graded" if radius is None else "paper")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return design(sc)
+    return design(sc)
 
 
 def ball(rng, dim, radius):
@@ -201,9 +198,7 @@ def test_direct_constants_agree_with_brute_force():
 @pytest.mark.slow
 def test_no_underflow_on_deep_relay_path_with_long_period():
     """Gram underflow below 1e-154 once stopped the kappa search early (kappa 1.18e17 < 1.65e17)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(relay_path(consensus="paper"))
+    obs = design(relay_path(consensus="paper"))
     ed = error_dynamics(obs)
     cert = certify(obs, method="direct")
     lower = scaled_kappa_lower_bound(ed, cert.rate, periods=1500)
@@ -237,9 +232,7 @@ def test_slow_unobserved_mode_keeps_the_requested_rate():
     agents = tuple(Agent(str(i + 1), C[i:i + 1]) for i in range(4))
     sc = Scenario(Plant(A), agents, Network(paper_scenario().network.edges, 0.1),
                   DesignSpec(1.0))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(sc)
+    obs = design(sc)
     assert certified_rate(obs) == pytest.approx(1.0)
     cert = certify(obs)
     assert cert.rate == pytest.approx(1.0)
@@ -255,9 +248,7 @@ def test_large_local_gains_give_sane_constants():
     remainder scales with |A_eps^2 R| (a documented miss), but it is finite and
     valid.
     """
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(oscillators([1.0, 2.0, 3.0, 4.0]))
+    obs = design(oscillators([1.0, 2.0, 3.0, 4.0]))
     ed = error_dynamics(obs)
     cert = certify(obs)
     wc = worst_case(ed, cert.rate)
@@ -268,9 +259,7 @@ def test_large_local_gains_give_sane_constants():
 
 
 def test_five_oscillators_do_not_overflow():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(oscillators([1.0, 2.0, 3.0, 4.0, 5.0]))
+    obs = design(oscillators([1.0, 2.0, 3.0, 4.0, 5.0]))
     for method in FAST:
         try:
             cert = certify(obs, method=method)
@@ -325,9 +314,7 @@ def test_worst_case_on_a_large_network_uses_the_sparse_search():
                         for k in range(120)),
                   Network(tuple((str(k), str(k + 1)) for k in range(119)), 0.1),
                   DesignSpec(1.0))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(sc)
+    obs = design(sc)
     ed = error_dynamics(obs)
     assert ed.size > DENSE_SEARCH_LIMIT
     wc = worst_case(ed, 1.0)

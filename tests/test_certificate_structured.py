@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -109,9 +108,7 @@ def test_choose_lift_respects_the_budget():
 
 def _ring_design():
     sc = paper_scenario(local_abscissa=-5.0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return design(sc)
+    return design(sc)
 
 
 def test_lifting_tightens_and_stays_above_the_exact_sup():

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -31,9 +30,7 @@ KEYS = {"rmse", "rmse_normalised", "rmse_noise", "decay_rate", "ultimate_bound",
 
 def _compare(sc, methods, runs=2, **over):
     kw = {"duration": 2.0, "x0": X0, "hold_step": 0.001, **NOISE, **over}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return compare(sc, methods, runs=runs, **kw)
+    return compare(sc, methods, runs=runs, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -44,10 +41,8 @@ def small():
 
 def test_hybrid_numbers_are_simulates(small):
     sc = paper_scenario()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        tr = simulate(sc, runs=3, duration=2.0, x0=X0, hold_step=0.001,
-                      sample_times=small["time"].values, record="samples", **NOISE)
+    tr = simulate(sc, runs=3, duration=2.0, x0=X0, hold_step=0.001,
+                  sample_times=small["time"].values, record="samples", **NOISE)
     t = tr.t
     keep = np.r_[t[1:] != t[:-1], True]          # after the jump where a sample is a jump
     norms = tr.error_norm[:, keep]
@@ -115,9 +110,7 @@ def test_bad_requests_name_the_field():
 
 
 def test_noise_free_scenario_gets_the_papers_noise():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ds = compare(example_scenario("paper"), "kalman", runs=1, duration=0.5)
+    ds = compare(example_scenario("paper"), "kalman", runs=1, duration=0.5)
     assert "paper's noisy case" in ds.attrs["notes"]
     assert ds["rmse"].item() > 0
 
@@ -209,9 +202,7 @@ def test_kalman_is_a_lower_bound_in_noisy_runs():
 @pytest.mark.slow
 @pytest.mark.integration
 def test_twenty_agent_ring():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ds = compare(example_scenario("ring20"), runs=2, duration=3.0)
+    ds = compare(example_scenario("ring20"), runs=2, duration=3.0)
     table = summary(ds)["methods"]
     assert ds.sizes["agent"] == 20
     assert table["hybrid"]["messages_per_second"] == pytest.approx(

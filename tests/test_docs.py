@@ -16,7 +16,6 @@ import os
 import re
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -99,9 +98,7 @@ def test_cli_reference_has_every_command(site: Path) -> None:
 def test_pages_show_what_the_commands_print(site: Path) -> None:
     """The outputs in the pages are the program's own (the error text, the table)."""
     page = _text(site / "own-network" / "index.html")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        scenario = multihop.example_scenario("not-detectable")
+    scenario = multihop.example_scenario("not-detectable")
     with pytest.raises(multihop.NotDetectableError) as info:
         multihop.decompose(scenario)
     # the page wraps long lines as an 80-column terminal does
@@ -186,7 +183,5 @@ def test_page_examples_run(page: str, tmp_path, monkeypatch) -> None:
     assert test.examples, f"docs/{page} has no >>> examples"
     report: list[str] = []
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # the paper's radius: the pages say so
-        result = runner.run(test, out=report.append)
+    result = runner.run(test, out=report.append)
     assert result.failed == 0, "".join(report)

@@ -9,7 +9,6 @@ e^{-0.1}; jitter T/10, delay 5 ms, |d|inf = 0.04, |w|inf = 0.02.
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -182,9 +181,7 @@ def test_output_folder_errors(tmp_path):
 
 
 def test_noise_is_scaled_to_the_stacked_bounds():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sc = example_scenario("paper")
+    sc = example_scenario("paper")
     noise = {c.name: c for c in paper_cases(sc)}["noise"]
     o = noise.overrides
     p_s, E = 4, 4

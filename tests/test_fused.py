@@ -138,9 +138,7 @@ def _uneven():
 @pytest.mark.parametrize("kw", [dict(), dict(NOISE), dict(NOISE, loss=0.4)])
 def test_uneven_degrees(kw):
     sc = _uneven()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(sc)
+    obs = design(sc)
     run = dict(duration=2.0, x0=[1.0, -0.5], runs=3, **kw)
     ev = simulate(sc, obs, engine="events", **run).run(0)
     fd = simulate(sc, obs, deterministic=True, **run).run(0)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 
@@ -16,9 +14,7 @@ from multihop.simulation.links import edge_names
 
 @pytest.fixture(scope="module")
 def paper():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return design(example_scenario("paper", overrides=["design.consensus=paper"]))
+    return design(example_scenario("paper", overrides=["design.consensus=paper"]))
 
 
 KW = dict(x0=[1.0, 0.0, 0.5, 0.0], process=0.0, measurement=0.0, communication=0.0)

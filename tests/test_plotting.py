@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import warnings
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -24,9 +23,7 @@ pytestmark = pytest.mark.usefixtures("close_figures")
 
 @pytest.fixture(scope="module")
 def paper():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return example_scenario("paper")
+    return example_scenario("paper")
 
 
 @pytest.fixture(scope="module")

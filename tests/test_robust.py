@@ -30,10 +30,8 @@ PAPER_SET = ["--set", "design.consensus=paper"]
 
 @pytest.fixture(scope="module")
 def paper():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        # the paper's own consensus targets (Sec. V), as `multihop reproduce paper`
-        return design(example_scenario("paper", overrides=["design.consensus=paper"]))
+    # the paper's own consensus targets (Sec. V), as `multihop reproduce paper`
+    return design(example_scenario("paper", overrides=["design.consensus=paper"]))
 
 
 def _schedules_hold(obs, cert, imp, periods=60, starts=2, seed=0):
@@ -249,9 +247,7 @@ def test_cli_exit_3_gives_the_largest_value(capsys, tmp_path):
 
 @pytest.mark.slow
 def test_thirty_agents_sparse():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(deep_chain(30, 2))
+    obs = design(deep_chain(30, 2))
     m = margin(obs, "loss", evidence=False)
     assert m.requested_rate > 0
     certify_robust(obs, loss=0.99 * m.requested_rate, rate=1.0)

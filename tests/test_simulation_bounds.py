@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -18,12 +16,10 @@ SLACK = 1e-10
 
 
 def _cert(obs, grid=64):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            return certify(obs, grid=grid)  # a coarser grid gives looser, still valid constants
-        except ValueError:  # P not positive definite in double precision: no certificate
-            return None
+    try:
+        return certify(obs, grid=grid)  # a coarser grid gives looser, still valid constants
+    except ValueError:  # P not positive definite in double precision: no certificate
+        return None
 
 
 @pytest.fixture(scope="module")

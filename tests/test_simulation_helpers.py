@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -26,10 +25,8 @@ def paper_scenario(radius: float | None = math.exp(-0.1), duration: float = 10.0
 
 
 def paper_design(**kw):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        sc = paper_scenario(**kw)
-        return sc, design(sc)
+    sc = paper_scenario(**kw)
+    return sc, design(sc)
 
 
 def edge_list(sc):

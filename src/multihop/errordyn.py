@@ -240,13 +240,8 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
 
     Examples
     --------
-    >>> import warnings
-    >>> from multihop.scenario import example_scenario
-    >>> from multihop.gains import design as make_design
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     ed = error_dynamics(make_design(example_scenario(
-    ...         "paper", overrides=["design.consensus=paper"])))
+    >>> from multihop import design, examples
+    >>> ed = error_dynamics(design(examples.paper(consensus="paper")))
     >>> round(ed.eta, 6), ed.structure_residual < 1e-12
     (0.904837, True)
     """

@@ -234,11 +234,8 @@ def certify(
 
     Examples
     --------
-    >>> import warnings
-    >>> from multihop import design, example_scenario
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     obs = design(example_scenario("paper"))          # default consensus targets
+    >>> from multihop import design, examples
+    >>> obs = design(examples.paper())          # default consensus targets
     >>> cert = certify(obs)
     >>> cert.method, round(cert.rate, 4)
     ('direct', 1.0)

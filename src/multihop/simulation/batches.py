@@ -37,12 +37,8 @@ def chunk_runs(mats: ObserverMatrices, periods: float, runs: int,
 
     Examples
     --------
-    >>> import warnings
-    >>> from multihop.scenario import example_scenario
-    >>> from multihop.gains import design
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
+    >>> from multihop import design, examples
+    >>> mats = ObserverMatrices.from_design(design(examples.paper()))
     >>> chunk_runs(mats, 100, 10_000) <= 10_000, chunk_runs(mats, 100, 3)
     (True, 3)
     """

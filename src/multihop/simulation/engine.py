@@ -149,12 +149,8 @@ class ObserverMatrices:
 
         Examples
         --------
-        >>> import warnings
-        >>> from multihop.scenario import example_scenario
-        >>> from multihop.gains import design
-        >>> with warnings.catch_warnings():
-        ...     warnings.simplefilter("ignore")
-        ...     mats = ObserverMatrices.from_design(design(example_scenario("paper")))
+        >>> from multihop import design, examples
+        >>> mats = ObserverMatrices.from_design(design(examples.paper()))
         >>> mats.K.shape, mats.G.shape, mats.receivers.tolist()
         ((4, 4, 4), (4, 4, 4), [0, 1, 2, 3])
         """
@@ -325,13 +321,9 @@ class Discretisation:
 
         Examples
         --------
-        >>> import warnings
-        >>> from multihop.scenario import example_scenario
-        >>> from multihop.gains import design
-        >>> with warnings.catch_warnings():
-        ...     warnings.simplefilter("ignore")
-        ...     disc = Discretisation(ObserverMatrices.from_design(
-        ...         design(example_scenario("paper"))), held=False)
+        >>> from multihop import design, examples
+        >>> disc = Discretisation(ObserverMatrices.from_design(design(examples.paper())),
+        ...                       held=False)
         >>> x, xh = disc.flow(np.ones((1, 4)), np.ones((1, 4, 4)), 0.1)
         >>> bool(np.allclose(xh, x[:, None, :]))   # zero error stays zero
         True
