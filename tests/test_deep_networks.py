@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
 import scipy.linalg as sla
@@ -43,31 +41,27 @@ def test_default_targets_keep_transient_small(ring30):
         assert norms.max() / norms[0] < 100
 
 
-def test_paper_targets_amplify_on_deep_chains():
-    obs = design(deep_chain(20), consensus="paper")
+def _monodromy_peak(obs, periods=300):
+    """``max_k |M^k|`` over ``k <= periods`` (``M = J_eps expm(A_eps T)``, T = 0.1)."""
     ed = error_dynamics(obs)
     M = ed.J_eps @ sla.expm(ed.A_eps * 0.1)
     X, peak = np.eye(ed.size), 1.0
-    for _ in range(300):
+    for _ in range(periods):
         X = M @ X
         peak = max(peak, np.linalg.norm(X, 2))
-    default = design(deep_chain(20))
-    ed2 = error_dynamics(default)
-    M2 = ed2.J_eps @ sla.expm(ed2.A_eps * 0.1)
-    X2, peak2 = np.eye(ed2.size), 1.0
-    for _ in range(300):
-        X2 = M2 @ X2
-        peak2 = max(peak2, np.linalg.norm(X2, 2))
-    assert peak > 100 * peak2
+    return peak
+
+
+def test_paper_targets_amplify_on_deep_chains():
+    paper = _monodromy_peak(design(deep_chain(20), consensus="paper"))
+    assert paper > 100 * _monodromy_peak(design(deep_chain(20)))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["direct", "lyapunov", "paper"])
 def test_every_rung_bound_holds_on_ring30(ring30, method):
     obs, ed = ring30
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cert = certify(obs, method=method, grid=8, dynamics=ed)
+    cert = certify(obs, method=method, grid=8, dynamics=ed)
     assert np.isfinite([cert.kappa, cert.gamma_c, cert.gamma_d]).all()
     rng = np.random.default_rng(1)
     for d, w in ((0.0, 0.0), (0.04, 0.02)):

@@ -27,7 +27,7 @@ the exchange of that instant.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,7 +44,7 @@ from ..simulation.settings import Overrides, RunSettings, resolve_settings
 
 __all__ = ["HEADER_BYTES", "HeldSystem", "MethodRun", "NoiseCovariances", "Problem",
            "Realisation", "Traffic", "abscissa", "build_problem", "entry_variance",
-           "initial_covariance", "march", "spectral_radius", "with_period"]
+           "exchange_update", "initial_covariance", "march", "spectral_radius", "with_period"]
 
 Array = NDArray[np.float64]
 
@@ -512,6 +512,45 @@ class HeldSystem:
             out += np.einsum("qab,rqb->rqa", row[:, :, 3 * n + m:], u)
             u = u @ hold.T
         return out, u
+
+
+def exchange_update(pb: Problem, real: Realisation, xh: Array, g: int, r: int,
+                    local: Sequence[Array], edge: Array) -> Array:
+    """One exchange round of a consensus-type observer at ``t_g`` (round ``r``).
+
+    Returns ``xhat`` plus, for every agent with a sensor, ``local[i] (y_i -
+    C_i xhat_i)``, and for every edge ``e = (j -> i)``, ``edge[e] (xhat_j +
+    w_e - xhat_i)`` added to receiver ``i`` (``w``: communication noise).
+
+    Parameters
+    ----------
+    pb : Problem
+        The sampled problem (scenario, hold grid, exchange rounds, edges).
+    real : Realisation
+        The noise realisation (measurements and ``w``).
+    xh : ndarray, shape (runs, p, n)
+        Estimates just before the round.
+    g, r : int
+        Hold-grid index and exchange round.
+    local : sequence of ndarray, shape (n, m_i)
+        Innovation gain of each agent (ignored for an agent without a sensor).
+    edge : ndarray, shape (E, n, n)
+        Consensus gain of each edge, in the order of ``pb.receivers``.
+
+    Returns
+    -------
+    ndarray, shape (runs, p, n)
+    """
+    out = xh.copy()
+    for i, ag in enumerate(pb.scenario.agents):
+        if ag.m:
+            out[:, i] += (pb.measure(real, g, i) - xh[:, i] @ ag.C.T) @ local[i].T
+    recv, send = pb.receivers, pb.senders
+    if recv.size:
+        diff = xh[:, send] + real.w[:, r] - xh[:, recv]
+        corr = np.einsum("eab,reb->rea", edge, diff)
+        np.add.at(out, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
+    return out
 
 
 def march(pb: Problem, real: Realisation, xhat0: Array,

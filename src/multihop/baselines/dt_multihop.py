@@ -67,7 +67,15 @@ from ..decomposition import _iterate_hops  # the same hop iteration, on (C_i, e^
 from ..gains import consensus_target, resolve_targets
 from ..model import Plant
 from ..subspaces import DEFAULT_RTOL, complement, observable_subspace
-from ._common import MethodRun, Problem, Realisation, Traffic, march, spectral_radius
+from ._common import (
+    MethodRun,
+    Problem,
+    Realisation,
+    Traffic,
+    exchange_update,
+    march,
+    spectral_radius,
+)
 
 __all__ = ["DTMultiHop", "design_dt", "run"]
 
@@ -242,18 +250,9 @@ def error_matrix(pb: Problem, dt: DTMultiHop) -> Array:
 def _simulate(pb: Problem, dt: DTMultiHop, real: Realisation) -> Array:
     sc = pb.scenario
     Phi = sla.expm(sc.plant.A * pb.hold_step)
-    recv, send = pb.receivers, pb.senders
 
     def exchange(xh: Array, g: int, r: int) -> Array:
-        out = xh.copy()
-        for i, ag in enumerate(sc.agents):
-            if ag.m:
-                out[:, i] += (pb.measure(real, g, i) - xh[:, i] @ ag.C.T) @ dt.M[i].T
-        if recv.size:
-            diff = xh[:, send] + real.w[:, r] - xh[:, recv]
-            corr = np.einsum("eab,reb->rea", dt.G, diff)
-            np.add.at(out, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
-        return out
+        return exchange_update(pb, real, xh, g, r, dt.M, dt.G)
 
     xh0 = np.broadcast_to(pb.xhat0, (real.runs, *pb.xhat0.shape))
     return march(pb, real, xh0, lambda xh, g: xh @ Phi.T, exchange)

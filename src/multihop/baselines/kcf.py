@@ -45,6 +45,7 @@ from ._common import (
     Problem,
     Realisation,
     Traffic,
+    exchange_update,
     initial_covariance,
     march,
     spectral_radius,
@@ -129,21 +130,14 @@ def kcf_gains(pb: Problem) -> KCFGains:
 def _simulate(pb: Problem, gains: KCFGains, real: Realisation) -> Array:
     sc = pb.scenario
     Phi = sla.expm(sc.plant.A * pb.hold_step)
-    recv, send = pb.receivers, pb.senders
+    recv = pb.receivers
 
     def exchange(xh: Array, g: int, r: int) -> Array:
         q = min(r, len(gains.M) - 1)
         K, M = gains.K[q], gains.M[q]
         gam = gains.eps / (1 + np.linalg.norm(M, axis=(1, 2)))
-        out = xh.copy()
-        for i, ag in enumerate(sc.agents):
-            if ag.m:
-                out[:, i] += (pb.measure(real, g, i) - xh[:, i] @ ag.C.T) @ K[i, :, : ag.m].T
-        if recv.size:
-            diff = xh[:, send] + real.w[:, r] - xh[:, recv]
-            corr = np.einsum("eab,reb->rea", gam[recv, None, None] * M[recv], diff)
-            np.add.at(out, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
-        return out
+        local = [K[i, :, : ag.m] for i, ag in enumerate(sc.agents)]
+        return exchange_update(pb, real, xh, g, r, local, gam[recv, None, None] * M[recv])
 
     xh0 = np.broadcast_to(pb.xhat0, (real.runs, *pb.xhat0.shape))
     return march(pb, real, xh0, lambda xh, g: xh @ Phi.T, exchange)

@@ -30,11 +30,9 @@ the file as read by :func:`xarray.open_dataset`.
 Examples
 --------
 >>> import pathlib, tempfile
->>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+>>> from multihop.examples import oscillators
 >>> from multihop.simulation import simulate
->>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+>>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
 >>> traj = simulate(sc, duration=0.2, x0=[1.0, 0.0], record="jumps")
 >>> with tempfile.TemporaryDirectory() as tmp:
 ...     back = load_trajectory(save_trajectory(traj, pathlib.Path(tmp) / "run.npz"))
@@ -158,11 +156,9 @@ def trajectory_to_dataset(traj: Trajectory) -> Any:
 
     Examples
     --------
-    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> from multihop.examples import oscillators
     >>> from multihop.simulation import simulate
-    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
     >>> ds = trajectory_to_dataset(simulate(sc, duration=0.2, x0=[1.0, 0.0], record="jumps"))
     >>> ds["time"].values.tolist(), ds["j"].values.tolist(), ds["state"].values.tolist()
     ([0.0, 0.1, 0.2], [0, 1, 2], ['x1', 'x2'])

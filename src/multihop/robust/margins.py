@@ -104,20 +104,24 @@ class Margins:
         return out
 
 
-def _largest(pred: Callable[[float], bool], hi: float) -> float | None:
-    """Largest ``v`` in ``[0, hi)`` with ``pred(v)`` by bisection (``pred`` monotone)."""
-    if not pred(0.0):
-        return None
-    lo, up = 0.0, hi
-    if pred(hi * (1 - 1e-3)):
-        return hi * (1 - 1e-3)
+def _bisect(pred: Callable[[float], bool], lo: float, up: float) -> tuple[float, float]:
+    """``STEPS`` bisections of ``[lo, up]`` keeping ``pred(lo)`` true and ``pred(up)`` false."""
     for _ in range(STEPS):
         mid = (lo + up) / 2
         if pred(mid):
             lo = mid
         else:
             up = mid
-    return lo
+    return lo, up
+
+
+def _largest(pred: Callable[[float], bool], hi: float) -> float | None:
+    """Largest ``v`` in ``[0, hi)`` with ``pred(v)`` by bisection (``pred`` monotone)."""
+    if not pred(0.0):
+        return None
+    if pred(hi * (1 - 1e-3)):
+        return hi * (1 - 1e-3)
+    return _bisect(pred, 0.0, hi)[0]
 
 
 def _smallest(bad: Callable[[float], bool], lo: float, hi: float) -> float | None:
@@ -125,14 +129,7 @@ def _smallest(bad: Callable[[float], bool], lo: float, hi: float) -> float | Non
     top = hi * (1 - 1e-3)
     if not bad(top):
         return None
-    a, b = lo, top
-    for _ in range(STEPS):
-        mid = (a + b) / 2
-        if bad(mid):
-            b = mid
-        else:
-            a = mid
-    return b
+    return _bisect(lambda v: not bad(v), lo, top)[1]
 
 
 def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Margin:

@@ -221,10 +221,8 @@ def simulate(
 
     Examples
     --------
-    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> from multihop.examples import oscillators
+    >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
     >>> traj = simulate(sc, duration=1.0, x0=[1.0, 0.0])
     >>> traj.jump_times.size, traj.xhat.shape       # (runs, K, p, n)
     (10, (1, 211, 2, 2))

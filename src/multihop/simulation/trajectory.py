@@ -127,11 +127,9 @@ class Trajectory(_Arc):
 
     Examples
     --------
-    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> from multihop.examples import oscillators
     >>> from multihop.simulation import simulate
-    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
     >>> traj = simulate(sc, duration=0.2, x0=[1.0, 0.0], record="jumps")
     >>> traj.t.tolist(), traj.j.tolist()
     ([0.0, 0.1, 0.1, 0.2, 0.2], [0, 0, 1, 1, 2])
@@ -199,11 +197,9 @@ class Trajectory(_Arc):
 
         Examples
         --------
-        >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+        >>> from multihop.examples import oscillators
         >>> from multihop.simulation import simulate
-        >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-        ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-        ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+        >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
         >>> batch = simulate(sc, duration=0.2, x0=[1.0, 0.0], runs=3, seed=7, process=0.1)
         >>> r = batch.run(2)
         >>> r.seed, r.x.shape, bool(np.shares_memory(r.x, batch.x)), type(r.d_sup).__name__
