@@ -160,7 +160,6 @@ def notebook_page(path: Path = NOTEBOOK) -> str:
 
 def figures() -> dict[str, bytes]:
     """PNG figures of the pages, drawn from the packaged examples (file name -> bytes)."""
-    import warnings
 
     import matplotlib
 
@@ -178,15 +177,13 @@ def figures() -> dict[str, bytes]:
         plt.close(fig)
         out[name] = buf.getvalue()
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the paper's radius: the pages say so
-        paper = multihop.example_scenario("paper")
-        obs = multihop.design(paper)
-        traj = multihop.simulate(paper, obs, duration=10.0)
-        png("getting-started-errors.png",
-            plot_error_norms(traj, certificate=multihop.certify(obs), stacked=True))
-        png("no-spanning-tree-network.png",
-            plot_network(multihop.decompose(multihop.example_scenario("no-spanning-tree"))))
+    paper = multihop.example_scenario("paper")
+    obs = multihop.design(paper)
+    traj = multihop.simulate(paper, obs, duration=10.0)
+    png("getting-started-errors.png",
+        plot_error_norms(traj, certificate=multihop.certify(obs), stacked=True))
+    png("no-spanning-tree-network.png",
+        plot_network(multihop.decompose(multihop.example_scenario("no-spanning-tree"))))
     return out
 
 
@@ -216,7 +213,7 @@ def compare_figures() -> dict[str, bytes]:
 
     methods = "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim,kim-shim-predictive"
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the paper's radius: the pages say so
+        warnings.simplefilter("ignore")  # baselines near the pathological periods (T = pi)
         paper = multihop.example_scenario("paper")
         ds = compare(paper, methods, runs=8)
         sweep = compare_periods(paper, [0.1, 0.3, 1.0, math.pi / 2, 3.0, math.pi, 3.3],
