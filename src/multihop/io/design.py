@@ -184,17 +184,18 @@ def save_design(design: ObserverDesign, path: str | os.PathLike[str], *,
     path : path-like
         Destination ``.json`` file; its folder must exist.
     force : bool
-        If False, refuse to replace an existing file.
+        Replace an existing file (default); with False it is refused.
 
     Returns
     -------
     Path
-        ``path``.
+        The file written.
 
     Raises
     ------
     InvalidInputError
-        Missing folder, or an existing file without ``force``.
+        A missing folder, or an existing file with ``force=False``
+        (:class:`~multihop.exceptions.OutputExistsError`).
     """
     text = json.dumps(design_to_dict(design), indent=1)
     return atomic_write(path, lambda p: p.write_text(text + "\n"), force=force)
