@@ -10,6 +10,7 @@ import scipy.linalg as sla
 
 from multihop import NotDetectableError, design, examples
 from multihop.cli import main
+from multihop.exceptions import NumericalWarning
 
 #: the paper's Section V example (variations: edges, A, C, design keywords) and its data
 paper_scenario = examples.paper
@@ -21,7 +22,7 @@ def design_or_none(sc):
     """Design for a random scenario, or None when it is not detectable."""
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
             return design(sc)
     except NotDetectableError:
         return None

@@ -11,6 +11,7 @@ from hypothesis import assume, given
 
 from helpers import PAPER_A, RING, paper_scenario
 from multihop import NotDetectableError, best_rate, decompose
+from multihop.exceptions import NumericalWarning
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.subspaces import complement
 from strategies import literal_stack, obsv_rank, scenarios
@@ -104,7 +105,7 @@ def test_agent_without_sensor_and_no_spanning_tree():
 def _detectable_or_skip(sc):
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+            warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
             return decompose(sc)
     except NotDetectableError as err:
         failing = err.failing

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 
 from multihop import design
-from multihop.exceptions import InvalidInputError
+from multihop.exceptions import InvalidInputError, NumericalWarning
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.simulation import ObserverMatrices, simulate
 from multihop.simulation.engine import Discretisation
@@ -151,7 +151,7 @@ def test_uneven_degrees(kw):
 @given(scenarios(max_agents=5, max_modes=3))
 def test_random_networks_batch_equals_single(sc):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
         try:
             obs = design(sc)
         except Exception:

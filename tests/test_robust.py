@@ -16,7 +16,7 @@ from multihop.certificate import certify
 from multihop.cli import main
 from multihop.errordyn import error_dynamics
 from multihop.examples import deep_chain
-from multihop.exceptions import CertificateError, InvalidInputError
+from multihop.exceptions import CertificateError, InvalidInputError, NumericalWarning
 from multihop.robust import Imperfections, certify_robust, margin, search
 from multihop.robust.blocks import block_data
 from multihop.robust.search import ms_rate, run_schedule
@@ -166,7 +166,7 @@ def test_mean_square_certificate_on_monte_carlo(paper):
        M=st.integers(1, 2), q=st.sampled_from([0.1, 0.3]))
 def test_property_random_networks(sc, eps, M, q):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
         try:
             obs = design(sc)
         except ValueError:
