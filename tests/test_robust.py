@@ -16,7 +16,7 @@ from multihop.certificate import certify
 from multihop.cli import main
 from multihop.errordyn import error_dynamics
 from multihop.examples import deep_chain
-from multihop.exceptions import CertificateError, InvalidInputError
+from multihop.exceptions import CertificateError, InvalidInputError, NumericalWarning
 from multihop.robust import Imperfections, certify_robust, margin, search
 from multihop.robust.blocks import block_data
 from multihop.robust.search import ms_rate, run_schedule
@@ -30,10 +30,8 @@ PAPER_SET = ["--set", "design.consensus=paper"]
 
 @pytest.fixture(scope="module")
 def paper():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        # the paper's own consensus targets (Sec. V), as `multihop reproduce paper`
-        return design(example_scenario("paper", overrides=["design.consensus=paper"]))
+    # the paper's own consensus targets (Sec. V), as `multihop reproduce paper`
+    return design(example_scenario("paper", overrides=["design.consensus=paper"]))
 
 
 def _schedules_hold(obs, cert, imp, periods=60, starts=2, seed=0):
@@ -168,7 +166,7 @@ def test_mean_square_certificate_on_monte_carlo(paper):
        M=st.integers(1, 2), q=st.sampled_from([0.1, 0.3]))
 def test_property_random_networks(sc, eps, M, q):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
         try:
             obs = design(sc)
         except ValueError:
@@ -249,9 +247,7 @@ def test_cli_exit_3_gives_the_largest_value(capsys, tmp_path):
 
 @pytest.mark.slow
 def test_thirty_agents_sparse():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        obs = design(deep_chain(30, 2))
+    obs = design(deep_chain(30, 2))
     m = margin(obs, "loss", evidence=False)
     assert m.requested_rate > 0
     certify_robust(obs, loss=0.99 * m.requested_rate, rate=1.0)

@@ -229,15 +229,19 @@ class _Coo:
 def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     """Build ``A_eps``, ``J_eps``, ``R``, ``S`` of Lemma 1 and check their structure.
 
+    Parameters
+    ----------
+    design : ObserverDesign
+        The designed observer (gains ``L_i``, ``N_{i,j,r}`` and its decomposition).
+
+    Returns
+    -------
+    ErrorDynamics
+
     Examples
     --------
-    >>> import warnings
-    >>> from multihop.scenario import example_scenario
-    >>> from multihop.gains import design as make_design
-    >>> with warnings.catch_warnings():
-    ...     warnings.simplefilter("ignore")
-    ...     ed = error_dynamics(make_design(example_scenario(
-    ...         "paper", overrides=["design.consensus=paper"])))
+    >>> from multihop import design, examples
+    >>> ed = error_dynamics(design(examples.paper(consensus="paper")))
     >>> round(ed.eta, 6), ed.structure_residual < 1e-12
     (0.904837, True)
     """

@@ -241,6 +241,7 @@ class PaperResult:
         fitted on too short a window), as in every JSON output of multihop.
         """
         sc, spec = self.scenario, self.spec
+        assert spec.xhat0 is not None  # a resolved spec (SimulationSpec.resolved) has xhat0
         ds = self.design.targets  # the request resolved at design time
         cert = _cert_dict(self.certificate)
         return json_safe({

@@ -30,11 +30,9 @@ the file as read by :func:`xarray.open_dataset`.
 Examples
 --------
 >>> import pathlib, tempfile
->>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+>>> from multihop.examples import oscillators
 >>> from multihop.simulation import simulate
->>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+>>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
 >>> traj = simulate(sc, duration=0.2, x0=[1.0, 0.0], record="jumps")
 >>> with tempfile.TemporaryDirectory() as tmp:
 ...     back = load_trajectory(save_trajectory(traj, pathlib.Path(tmp) / "run.npz"))
@@ -147,13 +145,20 @@ def trajectory_to_dataset(traj: Trajectory) -> Any:
     times and the values just before each jump on ``before_jump`` (see the
     module notes); ``run`` is named by the seed.
 
+    Parameters
+    ----------
+    traj : Trajectory
+        The simulated batch (every run).
+
+    Returns
+    -------
+    xarray.Dataset
+
     Examples
     --------
-    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> from multihop.examples import oscillators
     >>> from multihop.simulation import simulate
-    >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
-    ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
-    ...               Network((("a", "b"),), 0.1), DesignSpec(1.0))
+    >>> sc = oscillators()          # agent "a" sees one oscillator, "b" hears "a"
     >>> ds = trajectory_to_dataset(simulate(sc, duration=0.2, x0=[1.0, 0.0], record="jumps"))
     >>> ds["time"].values.tolist(), ds["j"].values.tolist(), ds["state"].values.tolist()
     ([0.0, 0.1, 0.2], [0, 1, 2], ['x1', 'x2'])
@@ -281,6 +286,7 @@ def load_trajectory(path: str | os.PathLike[str], scenario: Scenario | None = No
     Parameters
     ----------
     path : path-like
+        The ``.npz`` or ``.nc`` file.
     scenario : Scenario, optional
         Use this scenario instead of the one stored in the file.
 
