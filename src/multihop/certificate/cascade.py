@@ -171,10 +171,10 @@ def cascade_constants(
         o = offs[i]
         D = Mblk[i, i][o[r]:o[r + 1], o[r]:o[r + 1]]
         Dlist.append(D)
-        a, b, c, q = _block_norm(D, zeta)
-        Ph.append(a)
-        Pmh.append(b)
-        diag[k], cond[k] = c, q
+        ph_k, pmh_k, c_k, q_k = _block_norm(D, zeta)
+        Ph.append(ph_k)
+        Pmh.append(pmh_k)
+        diag[k], cond[k] = c_k, q_k
     progress(0.15)
     # --- off-diagonal couplings H_ab ---
     nmax = max((x.shape[0] for x in Ph), default=1)
@@ -349,9 +349,9 @@ def _sparse_blocks(Mblk: dict[tuple[int, int], Array], p: int, n: int) -> sp.csr
                         shape=(p * n, p * n))
 
 
-def _edge_groups(sc: object, n: int) -> Array:
+def _edge_groups(sc: object, n: int) -> NDArray[np.int64]:
     """Column -> edge index for ``S`` (blocks of ``n`` columns per edge)."""
-    E = sum(len(x) for x in sc.in_neighbours)  # type: ignore[attr-defined]
+    E = int(sum(len(x) for x in sc.in_neighbours))  # type: ignore[attr-defined,misc]
     return np.repeat(np.arange(E), n)
 
 
@@ -419,7 +419,8 @@ def _gamma_c(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
                 Zl = JE
                 for s in range(lift.q):
                     X = sc_l.norms(Zl, agent_of_col, p)
-                    xb[s] = X if xb[s] is None else xb[s].maximum(X).tocsr()
+                    prev = xb[s]
+                    xb[s] = X if prev is None else prev.maximum(X).tocsr()
                     if s + 1 < lift.q:
                         Zl = (lift.M @ Zl).tocsr()
     beta += nu * hu**2 / 2 * Ph_n * Jrow_b * theta2 * phi_u * nAR0
@@ -491,7 +492,7 @@ class _Scale:
         stack[self.row_block, loc] = W
         return spectral_norms(stack) * (1 + 1e-12)
 
-    def norms(self, Y: sp.csr_array, col_group: Array, groups: int | None = None
+    def norms(self, Y: sp.csr_array, col_group: NDArray[np.int64], groups: int | None = None
               ) -> sp.csr_array:
         """``(nb, groups)`` Frobenius norms (``>=`` spectral) of the scaled sub-blocks."""
         W = (self.blk @ Y[self.ridx]).tocoo()
@@ -508,7 +509,7 @@ def _powers_by_size(mats: list[Array], left: list[Array] | None, L: int) -> Arra
     out = np.zeros((L + 1, len(mats)))
     groups: dict[tuple[int, ...], list[int]] = {}
     for k, D in enumerate(mats):
-        key = (D.shape[0],) if left is None else (D.shape[0], left[k].shape[1])
+        key: tuple[int, ...] = (D.shape[0],) if left is None else (D.shape[0], left[k].shape[1])
         groups.setdefault(key, []).append(k)
     for key, idx in groups.items():
         Ds = np.stack([mats[k] for k in idx])

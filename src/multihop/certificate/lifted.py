@@ -41,7 +41,8 @@ Array = NDArray[np.float64]
 _CHUNK = 4_000_000
 
 
-def choose_lift(adjacency: sp.csr_array, blocks_per_agent: Array, block_size: int, *,
+def choose_lift(adjacency: sp.csr_array, blocks_per_agent: NDArray[np.generic],
+                block_size: int, *,
                 budget: float = 3e7, q_max: int = 32) -> int:
     """Largest ``q <= q_max`` whose lifted block pairs cost at most ``budget`` entries.
 

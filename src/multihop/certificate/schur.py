@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -86,7 +87,7 @@ def tail_vector(H: sp.csr_array, lower: bool) -> tuple[float, Array]:
     theta = (1 + dmax) / 2
     Mmat = (sp.eye_array(nb, format="csr") - H / theta).tocsr()
     z = spsolve_triangular(Mmat, np.ones(nb), lower=lower)
-    z = np.maximum(np.asarray(z, dtype=float), 1.0)
+    z = np.maximum(np.asarray(z, dtype=np.float64), 1.0)
     # verify (rounding): take the smallest theta' >= theta that holds
     ratio = float(np.max((H @ z) / z))
     theta = max(theta, ratio * (1 + 1e-12))
@@ -100,7 +101,7 @@ def tail_vector(H: sp.csr_array, lower: bool) -> tuple[float, Array]:
 _DENSE = 256
 
 
-def _ops(s: Sequence) -> tuple[object, object, object, object]:
+def _ops(s: Sequence) -> tuple[Any, Any, Any, Any]:
     """``H, H^T, B, B^T`` as dense arrays when small (scipy.sparse overhead), else sparse."""
     if s.H.shape[0] <= _DENSE and s.B.shape[1] <= _DENSE:
         B = s.B.toarray() if sp.issparse(s.B) else np.asarray(s.B)
@@ -108,24 +109,24 @@ def _ops(s: Sequence) -> tuple[object, object, object, object]:
     return s.H, s.Ht, s.B, s.B.T.tocsr()
 
 
-def _apply(ops: tuple[object, ...], psi: Array, V: Array, ks: NDArray[np.int64]) -> Array:
+def _apply(ops: tuple[Any, ...], psi: Array, V: Array, ks: NDArray[np.int64]) -> Array:
     """Columns ``X_{ks[c]} V[:, c]`` (``ks`` sorted in decreasing order)."""
     H, _, B, _ = ops
-    A = np.asarray(B @ V, dtype=float)
+    A = np.asarray(B @ V, dtype=np.float64)
     for t in range(1, int(ks[0]) + 1 if ks.size else 1):
         c = int(np.searchsorted(-ks, -t, side="right"))    # columns with ks >= t
         A[:, :c] = H @ A[:, :c]
     return psi[:, None] * A
 
 
-def _apply_t(ops: tuple[object, ...], psi: Array, U: Array, ks: NDArray[np.int64]) -> Array:
+def _apply_t(ops: tuple[Any, ...], psi: Array, U: Array, ks: NDArray[np.int64]) -> Array:
     """Columns ``X_{ks[c]}^T U[:, c]``."""
     _, Ht, _, Bt = ops
     C = psi[:, None] * U
     for t in range(1, int(ks[0]) + 1 if ks.size else 1):
         c = int(np.searchsorted(-ks, -t, side="right"))
         C[:, :c] = Ht @ C[:, :c]
-    return np.asarray(Bt @ C, dtype=float)
+    return np.asarray(Bt @ C, dtype=np.float64)
 
 
 def _collatz(s: Sequence, ks: NDArray[np.int64], iters: int) -> Array:
