@@ -119,7 +119,8 @@ def test_random_bound_holds_and_beats_no_worst_case(sc, method):
         try:
             cert = certify(obs, method=method, grid=8)
         except CertificateError:
-            return
+            assume(False)   # the LMI rung refused this case: not applicable
+            raise
     else:
         cert = certify(obs, method=method, grid=8)
     assert cert.rate == pytest.approx(sc.design.rate)  # default radius keeps the rate

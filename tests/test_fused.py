@@ -6,10 +6,10 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 
 from multihop import design
-from multihop.exceptions import InvalidInputError, NumericalWarning
+from multihop.exceptions import InvalidInputError, MultihopError, NumericalWarning
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.simulation import ObserverMatrices, simulate
 from multihop.simulation.engine import Discretisation
@@ -154,8 +154,9 @@ def test_random_networks_batch_equals_single(sc):
         warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
         try:
             obs = design(sc)
-        except Exception:
-            return
+        except MultihopError:
+            obs = None
+    assume(obs is not None)   # a random network that cannot be designed: not applicable
     x0 = np.random.default_rng(0).standard_normal(sc.n)
     kw = dict(duration=10 * sc.network.period, x0=x0, record="jumps", loss=0.2, process=0.01,
               measurement=0.01, communication=0.01, hold_step=sc.network.period / 5)

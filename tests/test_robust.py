@@ -8,7 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from multihop import design, example_scenario
@@ -170,7 +170,8 @@ def test_property_random_networks(sc, eps, M, q):
         try:
             obs = design(sc)
         except ValueError:
-            return
+            obs = None
+    assume(obs is not None)   # a random network that cannot be designed: not applicable
     for kw in ({"jitter": eps}, {"max_consecutive_losses": M}):
         try:
             cert = certify_robust(obs, **kw)
@@ -180,9 +181,9 @@ def test_property_random_networks(sc, eps, M, q):
     try:
         cq = certify_robust(obs, loss=q)
     except CertificateError:
-        return
-    exact = ms_rate(obs, q)
-    assert exact >= cq.rate * (1 - 1e-9)
+        cq = None   # no mean-square certificate at this loss: nothing more to compare
+    if cq is not None:
+        assert ms_rate(obs, q) >= cq.rate * (1 - 1e-9)
 
 
 @pytest.mark.slow
