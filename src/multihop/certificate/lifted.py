@@ -170,14 +170,8 @@ class Lift:
 
         Together they bound ``diag(psi) (g H)^k B`` for every ``k = m q + s``.
         """
-        q = self.q
-        Gq = (self.G[q] * growth**q).tocsr()
-        Gqt = Gq.T.tocsr()
-        th1, z = tail_vector(Gq, lower=True)
-        th2, zt = tail_vector(Gqt, lower=False)
-        th = max(th1, th2)
-        return [Sequence(Gq, Gqt, psi, ((self.G[s] * growth**s) @ B).tocsr(), z, zt, th)
-                for s in range(q)]
+        return self.exact_sequences(
+            psi, [(self.G[s] @ B).tocsr() for s in range(self.q)], growth)
 
     def exact_sequences(self, psi: Array, Bs: list[sp.csr_array],
                         growth: float = 1.0) -> list[Sequence]:
@@ -204,9 +198,4 @@ class Lift:
 
     def resolvent(self, beta: Array) -> Array:
         """``sum_k G-bound of M^k beta = (I - G_q)^{-1} sum_{s<q} G_s beta`` (entrywise)."""
-        q = self.q
-        rhs = sum((self.G[s] @ beta for s in range(q)), np.zeros_like(beta))
-        nb = beta.size
-        x = spsolve_triangular((sp.eye_array(nb, format="csr") - self.G[q]).tocsr(), rhs,
-                               lower=True)
-        return np.maximum(np.asarray(x, dtype=float), 0.0)
+        return self.resolvent_exact([np.asarray(self.G[s] @ beta) for s in range(self.q)])
