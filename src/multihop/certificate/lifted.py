@@ -195,7 +195,3 @@ class Lift:
         x = spsolve_triangular((sp.eye_array(nb, format="csr") - self.G[self.q]).tocsr(),
                                sum(betas, np.zeros(nb)), lower=True)
         return np.maximum(np.asarray(x, dtype=float), 0.0)
-
-    def resolvent(self, beta: Array) -> Array:
-        """``sum_k G-bound of M^k beta = (I - G_q)^{-1} sum_{s<q} G_s beta`` (entrywise)."""
-        return self.resolvent_exact([np.asarray(self.G[s] @ beta) for s in range(self.q)])
