@@ -41,12 +41,12 @@ from ..gains import (
     resolve_targets,
 )
 from ..model import Scenario
+from .design_schema import DESIGN_FORMAT, fit_matrix, validate_design_file
 from .files import atomic_write
+from .scenario_errors import display_loc, format_loc
 
 __all__ = ["DESIGN_FORMAT", "design_fingerprint", "design_from_dict",
            "design_to_dict", "fingerprint_mismatch", "load_design", "save_design"]
-
-DESIGN_FORMAT = "multihop-design-1"
 
 Array = NDArray[np.float64]
 
@@ -201,25 +201,13 @@ def save_design(design: ObserverDesign, path: str | os.PathLike[str], *,
     return atomic_write(path, lambda p: p.write_text(text + "\n"), force=force)
 
 
-def _matrix(value: Any, rows: int, cols: int, where: str) -> Array:
-    if (rows == 0 or cols == 0) and isinstance(value, list) and (
-        value == [] or (all(v == [] for v in value) and len(value) == rows)
-    ):
-        return np.zeros((rows, cols))
-    try:
-        a = np.array(value, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise InvalidInputError(f"{where}: not a matrix of numbers ({err})", where) from err
-    if a.shape != (rows, cols):
-        raise InvalidInputError(f"{where}: shape {a.shape}; expected ({rows}, {cols})", where)
-    if not np.all(np.isfinite(a)):
-        raise InvalidInputError(f"{where}: contains NaN or inf", where)
-    a.setflags(write=False)
-    return a
-
-
 def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> ObserverDesign:
     """Rebuild an :class:`ObserverDesign` from :func:`design_to_dict` output.
+
+    The format is validated once (:mod:`multihop.io.design_schema`); what is
+    checked here is what needs the scenario: the fingerprint, ``n``, the
+    period, the rate, the agent names, the in-neighbours of each gain, the
+    shapes of ``W`` and ``L`` and the orthogonality of each ``W_i``.
 
     Parameters
     ----------
@@ -238,100 +226,83 @@ def design_from_dict(data: Any, scenario: Scenario, source: str = "design") -> O
     Raises
     ------
     InvalidInputError
-        Wrong format, a design made for another scenario, or corrupted content.
+        Wrong format, a design made for another scenario, or corrupted content;
+        the message names the field path (``agents[1] (agent "2").N[0].gain``).
     """
-    def bad(msg: str, field: str) -> InvalidInputError:
-        return InvalidInputError(f"{source}: {msg}", field)
+    f = validate_design_file(data, source)
 
-    if not isinstance(data, dict) or data.get("format") != DESIGN_FORMAT:
-        got = data.get("format") if isinstance(data, dict) else type(data).__name__
-        raise bad(f"not a multihop design file (format {got!r}; expected {DESIGN_FORMAT!r})",
-                  "format")
-    for key in ("n", "period", "rate", "agents"):
-        if key not in data:
-            raise bad(f"missing key {key!r}", key)
-    if "fingerprint" in data:
-        why = fingerprint_mismatch(data["fingerprint"], design_fingerprint(scenario))
+    def bad(msg: str, loc: tuple[str | int, ...]) -> InvalidInputError:
+        shown = display_loc(loc, data)
+        return InvalidInputError(f"{source}: `{shown}` {msg}" if loc else f"{source}: {msg}",
+                                 format_loc(loc))
+
+    if "fingerprint" in data:   # validated: data is a dict
+        why = fingerprint_mismatch(f.fingerprint, design_fingerprint(scenario))
         if why is not None:
-            raise bad(f"made for another scenario ({why}): run `multihop design` again",
-                      "fingerprint")
+            raise InvalidInputError(f"{source}: made for another scenario ({why}): run"
+                                    " `multihop design` again", "fingerprint")
     n = scenario.n
-    if data["n"] != n:
-        raise bad(f"made for a plant with n = {data['n']} states; this scenario has n = {n}:"
-                  " the design belongs to another scenario, run `multihop design` again", "n")
-    for key, mine in (("period", scenario.network.period), ("rate", scenario.design.rate)):
-        if not isinstance(data[key], int | float) or not math.isclose(
-                float(data[key]), mine, rel_tol=1e-12):
-            raise bad(f"made for {key} = {data[key]}; this scenario has {key} = {mine}: run"
-                      " `multihop design` again", key)
-    agents = data["agents"]
-    names = [a.get("name") if isinstance(a, dict) else None for a in agents] \
-        if isinstance(agents, list) else None
+    if f.n != n:
+        raise InvalidInputError(
+            f"{source}: made for a plant with n = {f.n} states; this scenario has n = {n}:"
+            " the design belongs to another scenario, run `multihop design` again", "n")
+    for key, value, mine in (("period", f.period, scenario.network.period),
+                             ("rate", f.rate, scenario.design.rate)):
+        if not math.isclose(value, mine, rel_tol=1e-12):
+            raise InvalidInputError(f"{source}: made for {key} = {value}; this scenario has"
+                                    f" {key} = {mine}: run `multihop design` again", key)
+    names = [a.name for a in f.agents]
     if names != list(scenario.names):
-        raise bad(f"agents {names} differ from the scenario's {list(scenario.names)}: the"
-                  " design belongs to another scenario", "agents")
+        raise InvalidInputError(f"{source}: agents {names} differ from the scenario's"
+                                f" {list(scenario.names)}: the design belongs to another"
+                                " scenario", "agents")
     decs: list[AgentDecomposition] = []
     Ls: list[Array] = []
-    Ns: list[list[tuple[int, int, Any]]] = []  # (hop, sender, raw gain) per agent
-    for i, a in enumerate(agents):
-        f = f"agents[{i}]"
-        hops = a.get("hops")
-        W_in = a.get("W")
-        if not isinstance(hops, int) or hops < 0 or not isinstance(W_in, list) \
-                or len(W_in) != hops + 2:
-            raise bad(f"{f}: `hops` must be an integer >= 0 and `W` a list of hops + 2 matrices",
-                      f"{f}.W")
+    A = scenario.plant.A
+    for i, a in enumerate(f.agents):
         Ws = []
-        for r, w in enumerate(W_in):
-            cols = len(w[0]) if isinstance(w, list) and w and isinstance(w[0], list) else 0
-            Ws.append(_matrix(w, n, cols, f"{source}: {f}.W[{r}]"))
+        for r, w in enumerate(a.W):
+            fitted = fit_matrix(np.asarray(w), n, np.asarray(w).shape[1])
+            if fitted is None:
+                raise bad(f"has {np.asarray(w).shape[0]} rows; expected n = {n}",
+                          ("agents", i, "W", r))
+            Ws.append(fitted)
         Wi = np.hstack(Ws)
         if Wi.shape != (n, n) or not np.allclose(Wi.T @ Wi, np.eye(n), atol=1e-8):
-            raise bad(f"{f}.W: the bases do not form an orthogonal n x n matrix (corrupted"
-                      " file?)", f"{f}.W")
+            raise bad("the bases do not form an orthogonal n x n matrix (corrupted file?)",
+                      ("agents", i, "W"))
         dims = [w.shape[1] for w in Ws]
-        A = scenario.plant.A
         Wl = Ws[-1]
         eigs = np.linalg.eigvals(Wl.T @ A @ Wl) if Wl.shape[1] else np.zeros(0, complex)
         slow = float(np.max(eigs.real)) if eigs.size else -math.inf
         decs.append(AgentDecomposition(
-            name=scenario.names[i], index=i, hops=hops, W=tuple(Ws),
+            name=scenario.names[i], index=i, hops=a.hops, W=tuple(Ws),
             observable_dims=tuple(int(x) for x in np.cumsum(dims[:-1])),
-            unobservable_eigenvalues=eigs.astype(complex), margin=-slow - float(data["rate"]),
+            unobservable_eigenvalues=eigs.astype(complex), margin=-slow - f.rate,
             decisions=()))
         m = scenario.agents[i].m
-        Ls.append(_matrix(a.get("L", []), dims[0], m, f"{source}: {f}.L"))
-        gains: list[tuple[int, int, Any]] = []
-        Nin = a.get("N", [])
-        if not isinstance(Nin, list):
-            raise bad(f"{f}.N must be a list", f"{f}.N")
-        for k, g in enumerate(Nin):
-            fg = f"{f}.N[{k}]"
-            if not isinstance(g, dict) or g.get("from") not in scenario.index:
-                raise bad(f"{fg}: `from` must name an agent", fg)
-            j = scenario.index[g["from"]]
-            hop = g.get("hop")
-            if j not in scenario.in_neighbours[i]:
-                raise bad(f"{fg}: {g['from']!r} is not an in-neighbour of {a['name']!r} in this"
-                          " scenario's network: the design belongs to another network", fg)
-            if not isinstance(hop, int) or not 1 <= hop <= hops:
-                raise bad(f"{fg}: hop {hop!r} outside 1..{hops}", fg)
-            gains.append((hop, j, g.get("gain")))
-        Ns.append(gains)  # shapes checked below
-        Ls[-1].setflags(write=False)
-    decomposition = Decomposition(scenario, float(data["rate"]), tuple(decs), math.nan, 0.0)
+        L = fit_matrix(np.asarray(a.L), dims[0], m)
+        if L is None:
+            raise bad(f"has shape {np.asarray(a.L).shape}; expected ({dims[0]}, {m})"
+                      f" (n_{{i,0}} x m_i)", ("agents", i, "L"))
+        Ls.append(L)
+    decomposition = Decomposition(scenario, f.rate, tuple(decs), math.nan, 0.0)
     N_final = []
-    for i, raw in enumerate(Ns):
+    for i, a in enumerate(f.agents):
         out = []
-        for r, j, gain in raw:
-            rows = decs[i].dims[r]
-            cols = decs[j].dims[r - 1] if r - 1 < len(decs[j].dims) else 0
-            out.append(ConsensusGain(i, j, r, _matrix(
-                gain, rows, cols, f"{source}: agents[{i}].N(hop {r}, from {scenario.names[j]})")))
-        expected = {(r, j) for r in range(1, decs[i].hops + 1) for j in scenario.in_neighbours[i]}
+        for k, g in enumerate(a.N):
+            j = scenario.index[g.sender]
+            if j not in scenario.in_neighbours[i]:
+                raise bad(f"= {g.sender!r} is not an in-neighbour of {a.name!r} in this"
+                          " scenario's network: the design belongs to another network",
+                          ("agents", i, "N", k, "from"))
+            gain = fit_matrix(np.asarray(g.gain), decs[i].dims[g.hop], decs[j].dims[g.hop - 1])
+            assert gain is not None  # shape checked by the schema
+            out.append(ConsensusGain(i, j, g.hop, gain))
+        expected = {(r, j) for r in range(1, a.hops + 1) for j in scenario.in_neighbours[i]}
         if {(g.hop, g.sender) for g in out} != expected or len(out) != len(expected):
-            raise bad(f"agents[{i}].N: expected one gain per hop 1..{decs[i].hops} and"
-                      " in-neighbour", f"agents[{i}].N")
+            raise bad(f"expected one gain per hop 1..{a.hops} and in-neighbour",
+                      ("agents", i, "N"))
         N_final.append(tuple(sorted(out, key=lambda g: (g.hop, scenario.in_neighbours[i]
                                                         .index(g.sender)))))
     return assemble_design(scenario, decomposition, tuple(Ls), tuple(N_final))

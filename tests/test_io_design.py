@@ -1,0 +1,172 @@
+"""The design JSON: validated once by its schema, errors naming the field path."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from multihop.exceptions import InvalidInputError
+from multihop.gains import design
+from multihop.io import design_from_dict, design_to_dict, load_design, save_design
+from multihop.io.design_schema import DesignFile, validate_design_file
+from multihop.scenario import example_scenario
+
+#: written by ``save_design`` before the schema existed (commit a359b6a)
+OLD_FILE = Path(__file__).parent / "data" / "design_paper_v1.json"
+
+
+@pytest.fixture(scope="module")
+def paper():
+    sc = example_scenario("paper")
+    return sc, design(sc)
+
+
+@pytest.fixture(scope="module")
+def written(paper):
+    return json.loads(json.dumps(design_to_dict(paper[1])))
+
+
+def _same(a, b) -> None:
+    assert len(a.L) == len(b.L)
+    for x, y in zip(a.L, b.L, strict=True):
+        np.testing.assert_array_equal(x, y)
+    for ga, gb in zip(a.N, b.N, strict=True):
+        assert [(g.hop, g.sender) for g in ga] == [(g.hop, g.sender) for g in gb]
+        for x, y in zip(ga, gb, strict=True):
+            np.testing.assert_array_equal(x.gain, y.gain)
+    for da, db in zip(a.decomposition.agents, b.decomposition.agents, strict=True):
+        assert da.hops == db.hops
+        for x, y in zip(da.W, db.W, strict=True):
+            np.testing.assert_array_equal(x, y)
+
+
+def test_round_trip_unchanged(paper, tmp_path) -> None:
+    sc, obs = paper
+    path = save_design(obs, tmp_path / "d.json")
+    back = load_design(path, sc)
+    _same(back, obs)
+    assert back.rate == obs.rate
+    assert design_to_dict(back) == design_to_dict(obs)
+    # saving what was read writes the same bytes
+    again = save_design(back, tmp_path / "e.json")
+    assert again.read_text() == path.read_text()
+
+
+def test_old_file_still_loads(paper) -> None:
+    sc, obs = paper
+    back = load_design(OLD_FILE, sc)
+    _same(back, obs)
+    assert json.loads(OLD_FILE.read_text()) == json.loads(json.dumps(design_to_dict(back)))
+
+
+def test_schema_reads_empty_blocks(written) -> None:
+    f = validate_design_file(written)
+    assert isinstance(f, DesignFile)
+    second = f.agents[1]
+    assert second.dims == (2, 0, 2, 0)       # n x 0 bases written as rows of nothing
+    assert np.asarray(second.N[0].gain).size == 0   # a 0 x 2 gain written as []
+    assert second.N[0].sender == "1"
+
+
+def _broken(written, edit):
+    data = copy.deepcopy(written)
+    edit(data)
+    return data
+
+
+def _set(path, value):
+    def edit(data):
+        node = data
+        for key in path[:-1]:
+            node = node[key]
+        node[path[-1]] = value
+    return edit
+
+
+def _delete(path):
+    def edit(data):
+        node = data
+        for key in path[:-1]:
+            node = node[key]
+        del node[path[-1]]
+    return edit
+
+
+CASES = [
+    # (edit, field path, words of the message)
+    (_set(["format"], "multihop-design-0"), "format",
+     "not a multihop design file (format 'multihop-design-0'; expected 'multihop-design-1')"),
+    (_delete(["rate"]), "rate", "`rate` (a number) is required but missing"),
+    (_delete(["agents", 1, "hops"]), "agents[1].hops",
+     '`agents[1] (agent "2").hops` (an integer) is required but missing'),
+    (_set(["agents", 0, "W", 1, 0, 1], "x"), "agents[0].W[1][0][1]",
+     '`agents[0] (agent "1").W[1][0][1]` must be a number; got a string \'x\''),
+    (_set(["agents", 1, "N", 1, "gain"], [[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]]),
+     "agents[1].N[1].gain", '`agents[1] (agent "2").N[1].gain` has shape (3, 2); expected (2, 2)'),
+    (_set(["agents", 2, "L", 0, 0], math.nan), "agents[2].L[0][0]",
+     '`agents[2] (agent "3").L[0][0]` = nan is not finite'),
+    (_set(["agents", 0, "N", 0, "from"], "9"), "agents[0].N[0].from",
+     "`agents[0] (agent \"1\").N[0].from` = '9' is not an agent of the file"),
+    (_set(["agents", 0, "W", 0], [[1.0, 0.0], [0.0, 1.0, 2.0]]), "agents[0].W[0]",
+     '`agents[0] (agent "1").W[0]` is ragged: row 1 has 3 entries'),
+    (_set(["agents", 0, "hops"], 3), "agents[0].W",
+     '`agents[0] (agent "1").W` has 3 matrices; expected hops + 2 = 5'),
+    (_set(["agents", 1, "N", 0, "hop"], 3), "agents[1].N[0].hop",
+     '`agents[1] (agent "2").N[0].hop` = 3 is outside 1..2'),
+    (_set(["agents", 3, "extra"], 1), "agents[3].extra",
+     'unknown key `agents[3] (agent "4").extra`; allowed keys: name, hops, W, L, N'),
+]
+
+
+@pytest.mark.parametrize(("edit", "field", "words"), CASES,
+                         ids=[c[1] for c in CASES])
+def test_malformed_file_names_the_field(paper, written, edit, field, words) -> None:
+    sc, _ = paper
+    data = _broken(written, edit)
+    with pytest.raises(InvalidInputError) as info:
+        design_from_dict(data, sc, source="d.json")
+    assert info.value.field == field
+    assert str(info.value).startswith("d.json: ")
+    assert words in str(info.value), str(info.value)
+
+
+def test_not_an_object(paper) -> None:
+    with pytest.raises(InvalidInputError, match=r"^d\.json: not a multihop design file"
+                                                r" \(format 'list'"):
+        design_from_dict([1, 2], paper[0], source="d.json")
+
+
+def test_nan_written_by_json_is_rejected(paper, written, tmp_path) -> None:
+    data = _broken(written, _set(["agents", 0, "N", 0, "gain", 1, 1], math.nan))
+    path = tmp_path / "d.json"
+    path.write_text(json.dumps(data))   # json writes NaN, and reads it back
+    with pytest.raises(InvalidInputError, match=r'`agents\[0\] \(agent "1"\)\.N\[0\]\.gain\[1\]'
+                                                r'\[1\]` = nan is not finite'):
+        load_design(path, paper[0])
+
+
+@pytest.mark.parametrize(("edit", "field", "words"), [
+    (_set(["agents", 0, "W", 1], [[1.0, 0.0], [0.0, 1.0]]), "agents[0].W[1]",
+     '`agents[0] (agent "1").W[1]` has 2 rows; expected n = 4'),
+    (_set(["agents", 0, "W", 1], [[0.0, 0.0]] * 4), "agents[0].W",
+     "do not form an orthogonal n x n matrix"),
+    (_set(["agents", 0, "L"], [[1.0, 2.0]]), "agents[0].L",
+     '`agents[0] (agent "1").L` has shape (1, 2); expected (2, 1)'),
+    (_set(["agents", 0, "N", 0, "from"], "2"), "agents[0].N[0].from",
+     "'2' is not an in-neighbour of '1'"),
+    (_delete(["agents", 1, "N", 1]), "agents[1].N", "expected one gain per hop 1..2"),
+    (_set(["n"], 5), "n", "made for a plant with n = 5 states"),
+    (_set(["fingerprint", "plant"], "0" * 16), "fingerprint",
+     "made for another scenario (the plant A differs)"),
+])
+def test_checks_against_the_scenario(paper, written, edit, field, words) -> None:
+    data = _broken(written, edit)
+    with pytest.raises(InvalidInputError) as info:
+        design_from_dict(data, paper[0], source="d.json")
+    assert info.value.field == field
+    assert words in str(info.value), str(info.value)
