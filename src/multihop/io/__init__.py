@@ -3,7 +3,8 @@
 * :mod:`multihop.io.files`: the output-path check and the atomic writer every
   output goes through.
 * :mod:`multihop.io.design`: the design JSON (``multihop-design-1``) with its
-  fingerprint of the scenario it was computed for.
+  fingerprint of the scenario it was computed for, read through the pydantic
+  schema of :mod:`multihop.io.design_schema`.
 * :mod:`multihop.io.scenario`: the scenario TOML, read through the pydantic
   schema of :mod:`multihop.io.scenario_schema` (messages:
   :mod:`multihop.io.scenario_errors`), written with :mod:`tomli_w`;

@@ -16,11 +16,11 @@ the field path (``agents[1] (agent "2").N[0].gain``).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any, Literal, get_args, get_origin
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
 from ..exceptions import InvalidInputError
 from .scenario_errors import display_loc, format_loc, join_loc
@@ -67,8 +67,6 @@ def fit_matrix(a: Array, rows: int, cols: int) -> Array | None:
 
 class GainEntry(_Strict):
     """One entry of an agent's ``N``: the gain on what ``from`` sends at ``hop``."""
-
-    model_config = ConfigDict(populate_by_name=True)
 
     hop: int = Field(ge=1)
     sender: str = Field(alias="from")
@@ -169,8 +167,10 @@ def _schema_at(loc: Loc) -> Any:
 
 def _describe(tp: Any) -> str:
     tp = _strip_optional(tp)
-    if _is_model(tp):
+    if _is_model(tp) or get_origin(tp) is dict:
         return "an object"
+    if get_origin(tp) is list and describe_type(get_args(tp)[0]).startswith("a matrix"):
+        return "a list of matrices (each a list of rows of numbers)"
     text = describe_type(tp)
     return "a list of objects" if text == "an array of tables" else text
 
