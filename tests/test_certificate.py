@@ -207,6 +207,7 @@ def test_no_underflow_on_deep_relay_path_with_long_period():
     assert cert.kappa >= lower
 
 
+@pytest.mark.slow
 def test_small_slack_kappa_is_not_below_the_true_sup():
     obs = paper_design(radius=math.exp(-0.1))
     with pytest.raises(CertificateError, match="too close"):
@@ -218,6 +219,7 @@ def test_small_slack_kappa_is_not_below_the_true_sup():
     assert cert.kappa >= lower > 1500
 
 
+@pytest.mark.slow
 def test_small_alpha_T_is_certified_at_the_requested_rate():
     obs = paper_design(rate=0.02)
     for method in ("direct", "cascade"):
@@ -240,6 +242,7 @@ def test_slow_unobserved_mode_keeps_the_requested_rate():
     assert cert.kappa < 100
 
 
+@pytest.mark.slow
 def test_large_local_gains_give_sane_constants():
     """e^{mu h} with the log-norm of A_eps once gave kappa 1e9 against 162 found.
 
@@ -259,6 +262,7 @@ def test_large_local_gains_give_sane_constants():
     assert math.isfinite(cert.gamma_c)
 
 
+@pytest.mark.slow
 def test_five_oscillators_do_not_overflow():
     obs = design(oscillators([1.0, 2.0, 3.0, 4.0, 5.0]))
     for method in FAST:

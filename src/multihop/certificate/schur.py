@@ -51,6 +51,8 @@ Array = NDArray[np.float64]
 
 #: relative safety factor on every bound (rounding of the sparse products)
 _ROUND = 1 + 1e-10
+#: operations the Collatz-Wielandt refinement may spend per call (shared by the sequences)
+_WORK = 3e8
 
 
 @dataclass(frozen=True)
@@ -155,26 +157,42 @@ def _collatz(s: Sequence, ks: NDArray[np.int64], iters: int) -> Array:
     return best
 
 
-def _profile(s: Sequence, u: Array, v: Array, horizon: int) -> tuple[Array, Array]:
-    """Bounds of ``|X_k|`` for ``k < horizon`` with the pair ``(u, v)``, and tail factors.
+class _Profile:
+    """Schur bounds of ``|X_k|`` (``u = v = 1``) and tail factors, extended on demand.
 
-    Returns the bounds and, for each ``k``, the bound of every term ``k' >= k``
-    divided by ``theta^(k'-k)``.
+    ``tails[k]`` bounds every term ``k' >= k`` divided by ``theta^(k'-k)``.
     """
-    a = s.B @ v
-    c = s.psi * u
-    zr = float(np.max(s.psi * s.z / u))
-    ztr = float(np.max((s.B.T @ s.zt) / v))
-    out = np.empty(horizon)
-    tails = np.empty(horizon)
-    for k in range(horizon):
-        r = float(np.max(s.psi * a / u))
-        col = float(np.max((s.B.T @ c) / v))
-        out[k] = math.sqrt(r * col)
-        tails[k] = math.sqrt(float(np.max(a / s.z)) * zr * float(np.max(c / s.zt)) * ztr)
-        a = s.H @ a
-        c = s.Ht @ c
-    return out, tails
+
+    def __init__(self, s: Sequence) -> None:
+        self.H, self.Ht, B, self.Bt = _ops(s)
+        self.s = s
+        self.a = np.asarray(B @ np.ones(s.B.shape[1]), dtype=np.float64)
+        self.c = np.asarray(s.psi, dtype=np.float64).copy()
+        self.zr = float(np.max(s.psi * s.z))
+        self.ztr = float(np.max(np.asarray(self.Bt @ s.zt)))
+        self.best = np.empty(0)
+        self.tails = np.empty(0)
+        self.refined = np.empty(0, dtype=bool)
+
+    def extend(self, horizon: int) -> None:
+        k0 = self.best.size
+        if horizon <= k0:
+            return
+        out = np.empty(horizon - k0)
+        tails = np.empty(horizon - k0)
+        s, a, c = self.s, self.a, self.c
+        for j in range(horizon - k0):
+            r = float(np.max(s.psi * a))
+            col = float(np.max(np.asarray(self.Bt @ c)))
+            out[j] = math.sqrt(r * col)
+            tails[j] = math.sqrt(float(np.max(a / s.z)) * self.zr * float(np.max(c / s.zt))
+                                 * self.ztr)
+            a = np.asarray(self.H @ a)
+            c = np.asarray(self.Ht @ c)
+        self.a, self.c = a, c
+        self.best = np.concatenate([self.best, out])
+        self.tails = np.concatenate([self.tails, tails])
+        self.refined = np.concatenate([self.refined, np.zeros(horizon - k0, dtype=bool)])
 
 
 def nonneg_norm(X: sp.csr_array, iters: int = 30) -> float:
@@ -196,33 +214,36 @@ def nonneg_norm(X: sp.csr_array, iters: int = 30) -> float:
     return min(schur, float(_collatz(s, np.array([0]), iters)[0])) * _ROUND
 
 
-def _refine(s: Sequence, best: Array, mode: str, refine: int, iters: int,
-            work: float = 3e8) -> None:
+def _refine(s: Sequence, best: Array, refined: NDArray[np.bool_], mode: str, refine: int,
+            iters: int, work: float = 3e8) -> None:
     """Replace the terms that matter by their Collatz-Wielandt bounds (in place).
 
     ``sup``: the largest term first, then every term still above the largest
     refined one. ``sum``: the largest terms, up to ``refine`` of them. A term
     ``k`` costs about ``2 k iters nnz(H)`` operations; the terms are taken in
-    order until ``work`` is spent (the others keep Schur's bound).
+    order until ``work`` is spent (the others keep Schur's bound). ``refined``
+    marks the terms already refined (skipped, then updated in place).
     """
     if iters <= 0 or refine <= 0 or best.size == 0:
         return
     unit = 2.0 * iters * max(s.H.nnz + s.B.nnz, 1)
-    done = np.zeros(best.size, dtype=bool)
     if mode == "sup":
         k0 = int(np.argmax(best))
-        best[k0] = min(best[k0], float(_collatz(s, np.array([k0]), iters)[0]))
-        done[k0] = True
-        pick = np.flatnonzero(~done & (best > best[k0]))
+        if not refined[k0]:
+            best[k0] = min(best[k0], float(_collatz(s, np.array([k0]), iters)[0]))
+            refined[k0] = True
+            work -= unit * (k0 + 1)
+        pick = np.flatnonzero(~refined & (best > best[k0]))
         pick = pick[np.argsort(-best[pick], kind="stable")][:refine - 1]
-        work -= unit * (k0 + 1)
     else:
-        pick = np.argsort(-best, kind="stable")[:refine]
+        pick = np.flatnonzero(~refined)
+        pick = pick[np.argsort(-best[pick], kind="stable")][:refine]
     cost = np.cumsum(unit * (pick + 1.0))
     pick = pick[cost <= max(work, 0.0)]
     ks = np.sort(pick)[::-1].astype(np.int64)
     if ks.size:
         best[ks] = np.minimum(best[ks], _collatz(s, ks, iters))
+        refined[ks] = True
 
 
 def weighted_norms(seqs: list[Sequence], mode: str, *, tail_rtol: float = 1e-4,
@@ -272,9 +293,11 @@ def weighted_norms(seqs: list[Sequence], mode: str, *, tail_rtol: float = 1e-4,
         if nb == 0 or m == 0 or s.B.nnz == 0:
             continue
         horizon = 16
+        prof = _Profile(s)
         while True:
-            best, tail = _profile(s, np.ones(nb), np.ones(m), horizon)
-            _refine(s, best, mode, refine, iters)
+            prof.extend(horizon)
+            best, tail = prof.best, prof.tails
+            _refine(s, best, prof.refined, mode, refine, iters, work=_WORK / len(seqs))
             if mode == "sup":
                 val = float(best.max())
                 done = np.flatnonzero(tail <= val)
