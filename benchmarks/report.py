@@ -388,10 +388,10 @@ CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
   propagated exactly for `s < q` periods and spectral (not Frobenius) norms of the
   `d_0` blocks. The certificate costs more (lifting: `q` sparse products and one
   small norm per block pair), still far inside the time and memory goals.
-* **Time at 100 agents.** This run was made with two other sessions running test
-  suites on the 2 cores (load average 3-3.5): the row took 31.4 s, the same network in
-  the growth run of the same benchmark 12.9 s, and alone (load 3.6) 8.0 s; most of it is
-  the lifted comparison at `q = 32` (32 sparse powers, ~170k small block norms each).
+* **Time.** This run was made on a quiet machine (load average below 1). In an earlier
+  run with two other sessions running test suites on the 2 cores (load 3-3.5) the
+  100-agent row took 31 s: most of it is the lifted comparison at `q = 32` (32 sparse
+  powers, ~170k small block norms each), which shares the cores badly.
 * **gamma_C at 1000 agents (~19x, goal 10x).** The common-mode process disturbance
   `d_0` dominates (about 90 % of the bound): it cancels in every consensus innovation
   `W_{j,r-1}^T (e_j - e_i)` in reality, but beyond the lifting horizon (`q = 6` fits
