@@ -375,7 +375,7 @@ def _certificates(res: dict[str, Any]) -> list[str]:
 
 CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
 
-* **30-agent ring in ~5-7 s (was 60 s).** `auto` now has a 10 s default budget, so the
+* **30-agent ring in 3.5-5 s (was 60 s).** `auto` now has a 10 s default budget, so the
   exact `direct` rung (480 x 480 Gram matrices, ~900 `eigvalsh` of ~50 ms: 85-90 % of
   its time) is kept for networks where it is cheap, and the 30-ring takes the
   `cascade` rung, which became tight enough: kappa within 1.25x of the worst case
