@@ -397,6 +397,8 @@ CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
   `W_{j,r-1}^T (e_j - e_i)` in reality, but beyond the lifting horizon (`q = 6` fits
   the budget at 1000 agents, against 32 at 100) the comparison adds the block norms.
   A comparison in disagreement coordinates would keep that cancellation; not done.
+  Tried and not kept: propagating `d_0` exactly for 39 periods instead of 6 (then the
+  lifted tail) gave 891.7 -> 799.5 (17.6x) for 64 s instead of 25 s.
 * **gamma_C of the exact rung on the paper example: 1.76x -> 1.45x (goal 1.5x)** by a
   Cauchy-Schwarz bound with a weighted Gramian (docs/theory.md): the old bound
   integrated the norm of the kernel, `int |K(u)| du`, while the worst disturbance
