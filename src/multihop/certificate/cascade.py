@@ -59,7 +59,7 @@ from .cascade_inputs import BlockScale, edge_groups, gamma_c_bound
 from .cascade_variants import kappa_convolution, kappa_local_exact, powers_by_size
 from .lifted import Lift, choose_lift, lifted_powers
 from .result import CascadeDetails
-from .schur import Sequence, tail_vector, weighted_norms
+from .schur import Sequence, tails, weighted_norms
 
 __all__ = ["cascade_constants"]
 
@@ -198,11 +198,8 @@ def cascade_constants(
     Q, Psi_w, Psi_u, Mu = _flow_factors(fg, order, offs, Pmh, Ph, agent, rate)
     # --- kappa ---
     Hw = (H * math.exp(rate * T)).tocsr()
-    Hwt = Hw.T.tocsr()
-    _, z = tail_vector(Hw, lower=True)     # only z matters for kappa: sup, not a sum
-    _, zt = tail_vector(Hwt, lower=False)
+    Hwt, z, zt, th_w = tails(Hw)
     # (a) the P-norm comparison system, by the weighted Schur test (.schur)
-    th_w = max(tail_vector(Hw, lower=True)[0], tail_vector(Hwt, lower=False)[0])
     kappa, periods = weighted_norms(
         [Sequence(Hw, Hwt, Psi_w, sp.diags_array(Mu).tocsr(), z, zt, th_w)], "sup",
         max_periods=max_periods)
@@ -244,10 +241,7 @@ def cascade_constants(
     kappa *= 1 + 1e-9
     progress(0.45)
     # --- gamma_D ---
-    Ht = H.T.tocsr()
-    th, zu = tail_vector(H, lower=True)
-    th2_, zut = tail_vector(Ht, lower=False)
-    th = max(th, th2_)
+    Ht, zu, zut, th = tails(H)
     gamma_d = 0.0
     if ed.S_sparse.nnz:
         SigS = BlockScale(rows, Ph).norms(ed.S_sparse[perm].tocsr(), edge_groups(sc, n))

@@ -103,8 +103,9 @@ def gamma_c_bound(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
     beta += nu * hu**2 / 2 * Ph_n * Jrow_b * theta2 * phi_u * nAR0
     b_star = spsolve_triangular((sp.eye_array(nb, format="csr") - H).tocsr(), beta, lower=True)
     resp = float(np.linalg.norm(Psi * np.maximum(b_star, 0.0)))
-    for (lift, lpsi), bl in zip(lifts, beta_l, strict=True):
-        Ph_l = np.array([float(spectral_norms(x)) for x in lift.Ph])
+    # |P_a^{1/2}| of each lift's block norms (both remainders below scale with it)
+    ph_l = [np.array([float(spectral_norms(x)) for x in lift.Ph]) for lift, _ in lifts]
+    for (lift, lpsi), bl, Ph_l in zip(lifts, beta_l, ph_l, strict=True):
         r_l = nu * hu**2 / 2 * Ph_l * Jrow_b * theta2 * phi_u * nAR0   # remainder: by G_s
         bl = [b + lift.G[s] @ r_l for s, b in enumerate(bl)]
         resp = min(resp, float(np.linalg.norm(lpsi * lift.resolvent_exact(bl))))
@@ -129,8 +130,7 @@ def gamma_c_bound(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
         gl, _ = weighted_norms([Sequence(H, Ht, hu * phi_u * Psi, c, z, zt, th) for c in cells],
                                "sum", tail_rtol=tail_rtol, max_periods=max_periods, refine=8)
         # lifted: sum_c sum_k |Psi G^k X_c| <= (sum_k |Psi G^k|) (sum_c |X_c|)
-        for (lift, lpsi), cl, xb in zip(lifts, loc_cells_l, xbar_l, strict=True):
-            Ph_l = np.array([float(spectral_norms(x)) for x in lift.Ph])
+        for (lift, lpsi), cl, xb, Ph_l in zip(lifts, loc_cells_l, xbar_l, ph_l, strict=True):
             rem_l = pattern.multiply(np.outer(hu / 2 * Ph_l * Jrow_b * theta2 * phi_u, ARl))
             cnorm = sum(nonneg_norm((c + rem_l).tocsr()) for c in cl)
             resp_l, _ = weighted_norms(lift.sequences(lpsi, sp.eye_array(nb, format="csr")),
@@ -157,16 +157,18 @@ class BlockScale:
             else sp.csr_array((0, 0))
         self.ridx = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
         self.row_block = np.repeat(np.arange(self.nb), [len(r) for r in rows])
+        self.sizes = np.array([len(r) for r in rows], dtype=np.int64)
+        # position of each scaled row within its block, for the padded stack of spectral()
+        self.loc = np.arange(self.ridx.size) - np.repeat(np.cumsum(self.sizes) - self.sizes,
+                                                         self.sizes)
 
     def spectral(self, Y: Array) -> Array:
         """``(nb,)`` spectral norms ``|P_a^{1/2} Y_a|`` of the block rows of a dense ``Y``."""
         if self.nb == 0:
             return np.zeros(0)
         W = np.asarray(self.blk @ Y[self.ridx])
-        sizes = np.bincount(self.row_block, minlength=self.nb)
-        stack = np.zeros((self.nb, int(sizes.max()), W.shape[1]))
-        loc = np.arange(W.shape[0]) - np.repeat(np.cumsum(sizes) - sizes, sizes)
-        stack[self.row_block, loc] = W
+        stack = np.zeros((self.nb, int(self.sizes.max()), W.shape[1]))
+        stack[self.row_block, self.loc] = W
         return spectral_norms(stack) * (1 + 1e-12)
 
     def norms(self, Y: sp.csr_array, col_group: NDArray[np.int64], groups: int | None = None

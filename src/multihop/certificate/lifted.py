@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from scipy.sparse.linalg import spsolve_triangular
 
 from ..blockflow import spectral_norms
-from .schur import Sequence, tail_vector
+from .schur import Sequence, tails
 
 __all__ = ["Lift", "block_norm_matrix", "choose_lift", "lifted_powers"]
 
@@ -182,10 +182,7 @@ class Lift:
         """
         q = self.q
         Gq = (self.G[q] * growth**q).tocsr()
-        Gqt = Gq.T.tocsr()
-        th1, z = tail_vector(Gq, lower=True)
-        th2, zt = tail_vector(Gqt, lower=False)
-        th = max(th1, th2)
+        Gqt, z, zt, th = tails(Gq)
         return [Sequence(Gq, Gqt, psi, (sp.csr_array(Bs[s]) * growth**s).tocsr(), z, zt, th)
                 for s in range(q)]
 

@@ -15,11 +15,12 @@ For ``X >= 0`` and any positive ``u``, ``v``,
 (Cauchy-Schwarz on ``sum_ij X_ij |x_i| |y_j|`` split as
 ``sqrt(X_ij v_j / u_i) |x_i| * sqrt(X_ij u_i / v_j) |y_j|``). ``u = v = 1`` is
 Schur's test; ``v`` the leading right singular vector of ``X`` and
-``u = X v`` make it exact (Perron-Frobenius). Every ``(u, v)`` gives a
-rigorous bound, so the rung tries a few pairs per sequence and keeps, for each
-``k``, the smallest: ``(1, 1)`` and the singular vectors, found by power
-iteration, of the ``X_k`` where the bound with the pairs so far is largest.
-Each pair costs one product with ``H`` and one with ``H^T`` per period.
+``u = X v`` make it exact (Perron-Frobenius; with ``u = X v`` the test reads
+``|X|_2^2 <= max_j (X^T X v)_j / v_j``, the Collatz-Wielandt bound). Every
+``(u, v)`` gives a rigorous bound, so the rung evaluates Schur's test for every
+``k`` (one product with ``H`` and one with ``H^T`` per period), then replaces
+the terms that matter by the Collatz-Wielandt bound after a few power
+iterations, for all those ``k`` at once, within a work budget.
 
 Tails
 -----
@@ -45,13 +46,14 @@ from scipy.sparse.linalg import spsolve_triangular
 
 from ..exceptions import CertificateError
 
-__all__ = ["Sequence", "nonneg_norm", "tail_vector", "weighted_norms"]
+__all__ = ["Sequence", "nonneg_norm", "tail_vector", "tails", "weighted_norms"]
 
 Array = NDArray[np.float64]
 
 #: relative safety factor on every bound (rounding of the sparse products)
 _ROUND = 1 + 1e-10
-#: operations the Collatz-Wielandt refinement may spend per call (shared by the sequences)
+#: operations the Collatz-Wielandt refinement may spend per horizon extension of a
+#: :func:`weighted_norms` call (shared by its sequences)
 _WORK = 3e8
 
 
@@ -98,6 +100,17 @@ def tail_vector(H: sp.csr_array, lower: bool) -> tuple[float, Array]:
     return theta, z
 
 
+def tails(H: sp.csr_array) -> tuple[sp.csr_array, Array, Array, float]:
+    """``H^T``, ``z``, ``zt`` and ``theta`` of a lower-triangular comparison matrix ``H``.
+
+    ``H z <= theta z`` and ``H^T zt <= theta zt`` (:func:`tail_vector`), the
+    pieces a :class:`Sequence` on ``H`` needs besides its weights.
+    """
+    Ht = H.T.tocsr()
+    th1, z = tail_vector(H, lower=True)
+    th2, zt = tail_vector(Ht, lower=False)
+    return Ht, z, zt, max(th1, th2)
+
 
 #: below this many blocks, dense products are faster than sparse ones
 _DENSE = 256
@@ -131,7 +144,8 @@ def _apply_t(ops: tuple[Any, ...], psi: Array, U: Array, ks: NDArray[np.int64]) 
     return np.asarray(Bt @ C, dtype=np.float64)
 
 
-def _collatz(s: Sequence, ks: NDArray[np.int64], iters: int) -> Array:
+def _collatz(s: Sequence, ks: NDArray[np.int64], iters: int,
+             ops: tuple[Any, ...] | None = None) -> Array:
     """Collatz-Wielandt bounds of ``|X_k|_2`` for every ``k`` of ``ks`` at once.
 
     ``|X|_2^2 = rho(X^T X) <= max_j (X^T X v)_j / v_j`` for any ``v > 0``; the
@@ -139,7 +153,7 @@ def _collatz(s: Sequence, ks: NDArray[np.int64], iters: int) -> Array:
     every iterate gives a rigorous bound and the smallest is kept.
     """
     m = s.B.shape[1]
-    ops = _ops(s)
+    ops = _ops(s) if ops is None else ops
     V = np.ones((m, ks.size))
     best = np.full(ks.size, math.inf)
     for _ in range(iters + 1):
@@ -164,7 +178,8 @@ class _Profile:
     """
 
     def __init__(self, s: Sequence) -> None:
-        self.H, self.Ht, B, self.Bt = _ops(s)
+        self.ops = _ops(s)
+        self.H, self.Ht, B, self.Bt = self.ops
         self.s = s
         self.a = np.asarray(B @ np.ones(s.B.shape[1]), dtype=np.float64)
         self.c = np.asarray(s.psi, dtype=np.float64).copy()
@@ -214,23 +229,23 @@ def nonneg_norm(X: sp.csr_array, iters: int = 30) -> float:
     return min(schur, float(_collatz(s, np.array([0]), iters)[0])) * _ROUND
 
 
-def _refine(s: Sequence, best: Array, refined: NDArray[np.bool_], mode: str, refine: int,
-            iters: int, work: float = 3e8) -> None:
+def _refine(prof: _Profile, mode: str, refine: int, iters: int, work: float = 3e8) -> None:
     """Replace the terms that matter by their Collatz-Wielandt bounds (in place).
 
     ``sup``: the largest term first, then every term still above the largest
     refined one. ``sum``: the largest terms, up to ``refine`` of them. A term
     ``k`` costs about ``2 k iters nnz(H)`` operations; the terms are taken in
-    order until ``work`` is spent (the others keep Schur's bound). ``refined``
-    marks the terms already refined (skipped, then updated in place).
+    order until ``work`` is spent (the others keep Schur's bound). Terms the
+    profile marks as refined are skipped; the new ones are marked.
     """
+    s, best, refined = prof.s, prof.best, prof.refined
     if iters <= 0 or refine <= 0 or best.size == 0:
         return
     unit = 2.0 * iters * max(s.H.nnz + s.B.nnz, 1)
     if mode == "sup":
         k0 = int(np.argmax(best))
         if not refined[k0]:
-            best[k0] = min(best[k0], float(_collatz(s, np.array([k0]), iters)[0]))
+            best[k0] = min(best[k0], float(_collatz(s, np.array([k0]), iters, prof.ops)[0]))
             refined[k0] = True
             work -= unit * (k0 + 1)
         pick = np.flatnonzero(~refined & (best > best[k0]))
@@ -242,7 +257,7 @@ def _refine(s: Sequence, best: Array, refined: NDArray[np.bool_], mode: str, ref
     pick = pick[cost <= max(work, 0.0)]
     ks = np.sort(pick)[::-1].astype(np.int64)
     if ks.size:
-        best[ks] = np.minimum(best[ks], _collatz(s, ks, iters))
+        best[ks] = np.minimum(best[ks], _collatz(s, ks, iters, prof.ops))
         refined[ks] = True
 
 
@@ -297,7 +312,7 @@ def weighted_norms(seqs: list[Sequence], mode: str, *, tail_rtol: float = 1e-4,
         while True:
             prof.extend(horizon)
             best, tail = prof.best, prof.tails
-            _refine(s, best, prof.refined, mode, refine, iters, work=_WORK / len(seqs))
+            _refine(prof, mode, refine, iters, work=_WORK / len(seqs))
             if mode == "sup":
                 val = float(best.max())
                 done = np.flatnonzero(tail <= val)
