@@ -202,7 +202,9 @@ def direct_constants(
             if terms % 16 == 0:
                 progress(0.35 + 0.3 * min(1.0, terms / 400))
 
-    exact_terms = max_periods if small else 2 * (ed.design.decomposition.max_hop + 2) + 8
+    # periods whose terms are evaluated exactly when that is expensive: a few hop depths
+    short_terms = 2 * (ed.design.decomposition.max_hop + 2) + 8
+    exact_terms = max_periods if small else short_terms
     # --- gamma_D ---
     gamma_d, periods_w = 0.0, 0
     if S.size:
@@ -240,8 +242,7 @@ def direct_constants(
         Q = np.zeros((ne, ne)) if gram else None
         W = 0.0
         # with the Gram bound, late periods need no exact norms per grid point
-        exact_c = min(exact_terms, 2 * (ed.design.decomposition.max_hop + 2) + 8) if gram \
-            else exact_terms
+        exact_c = min(exact_terms, short_terms) if gram else exact_terms
         while True:
             if periods_d < exact_c:
                 lf = spectral_norms(fgc.apply_stack(Z))            # (gs+1, nu)
