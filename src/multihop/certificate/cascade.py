@@ -204,7 +204,8 @@ def cascade_constants(
         [Sequence(Hw, Hwt, Psi_w, sp.diags_array(Mu).tocsr(), z, zt, th_w)], "sup",
         max_periods=max_periods)
     # (d) the lifted comparison: exact powers M^s for s <= q keep the cancellations
-    lifts = _lift(Mblk, n, rows, Ph, Pmh, Dlist, agent, nmax, lift_budget, zeta, diag, cond)
+    M_am = _sparse_blocks(Mblk, p, n)
+    lifts = _lift(M_am, Mblk, rows, Ph, Pmh, Dlist, agent, nmax, lift_budget, zeta, diag, cond)
     lift_psi = []
     for lift in lifts:
         _, lPsi_w, lPsi_u, lMu = _flow_factors(fg, order, offs, lift.Pmh, lift.Ph, agent, rate)
@@ -258,8 +259,8 @@ def cascade_constants(
     R = ed.R_sparse
     if R.nnz:
         gamma_c = gamma_c_bound(ed, grid, perm, rows, agent, Ph, H, Ht, Psi_u, th, zu, zut,
-                           J_am, tail_rtol, max_periods,
-                           list(zip(lifts, lift_psi, strict=True)))
+                                J_am, M_am, tail_rtol, max_periods,
+                                list(zip(lifts, lift_psi, strict=True)))
     progress(1.0)
     det = CascadeDetails(nb, len(vals), float((diag * math.exp(rate * T)).max(initial=0.0)),
                          periods, grid, float(cond.max(initial=1.0)),
@@ -283,7 +284,7 @@ def _flow_factors(fg: FlowGrid, order: list[tuple[int, int]], offs: list[Array],
     return Q, psi_w[agent], psi_u[agent], Mu
 
 
-def _lift(Mblk: dict[tuple[int, int], Array], n: int, rows: list[NDArray[np.int64]],
+def _lift(M: sp.csr_array, Mblk: dict[tuple[int, int], Array], rows: list[NDArray[np.int64]],
           Ph: list[Array], Pmh: list[Array], D: list[Array], agent: NDArray[np.int64],
           nmax: int, budget: float, zeta: float, diag: Array, cond: Array) -> list[Lift]:
     """Lifted comparisons with the largest ``q >= 2`` within ``budget`` (none if ``q < 2``).
@@ -309,7 +310,6 @@ def _lift(Mblk: dict[tuple[int, int], Array], n: int, rows: list[NDArray[np.int6
         eucl = (c_e < 1) & (1 / (1 - c_e) <= cond / (1 - c_p))
     Ph_l = [np.eye(x.shape[0]) if e else x for x, e in zip(Ph, eucl, strict=True)]
     Pmh_l = [np.eye(x.shape[0]) if e else x for x, e in zip(Pmh, eucl, strict=True)]
-    M = _sparse_blocks(Mblk, p, n)
     out = [Lift(lifted_powers(M, rows, Ph, Pmh, q), Ph, Pmh, M)]
     if eucl.any():
         out.append(Lift(lifted_powers(M, rows, Ph_l, Pmh_l, q), Ph_l, Pmh_l, M))

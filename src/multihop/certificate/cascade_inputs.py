@@ -18,6 +18,7 @@ from scipy.sparse.linalg import spsolve_triangular
 from ..blockflow import spectral_norms
 from ..errordyn import ErrorDynamics
 from ._common import flow_grid
+from .cascade_d0 import Chain, d0_stacked
 from .lifted import Lift
 from .schur import Sequence, nonneg_norm, weighted_norms
 
@@ -35,7 +36,7 @@ def edge_groups(sc: object, n: int) -> NDArray[np.int64]:
 def gamma_c_bound(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
              rows: list[NDArray[np.int64]], agent: NDArray[np.int64], Ph: list[Array],
              H: sp.csr_array, Ht: sp.csr_array, Psi: Array, th: float, z: Array, zt: Array,
-             J_am: sp.csr_array, tail_rtol: float, max_periods: int,
+             J_am: sp.csr_array, M_am: sp.csr_array, tail_rtol: float, max_periods: int,
              lifts: list[tuple[Lift, Array]] | None = None) -> float:
     """``gamma_C``: ``d_0`` as one input on every block, ``d_i`` per agent by cells of ``u``."""
     sc = ed.design.scenario
@@ -101,15 +102,20 @@ def gamma_c_bound(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
                     if s + 1 < lift.q:
                         Zl = (lift.M @ Zl).tocsr()
     beta += nu * hu**2 / 2 * Ph_n * Jrow_b * theta2 * phi_u * nAR0
-    b_star = spsolve_triangular((sp.eye_array(nb, format="csr") - H).tocsr(), beta, lower=True)
-    resp = float(np.linalg.norm(Psi * np.maximum(b_star, 0.0)))
+    b_star = np.maximum(spsolve_triangular((sp.eye_array(nb, format="csr") - H).tocsr(), beta,
+                                           lower=True), 0.0)
+    resp = float(np.linalg.norm(Psi * b_star))
+    chains = [Chain(Psi, b_star, [sp.eye_array(nb, format="csr"), H], Ph_n * Jrow_b)]
     # |P_a^{1/2}| of each lift's block norms (both remainders below scale with it)
     ph_l = [np.array([float(spectral_norms(x)) for x in lift.Ph]) for lift, _ in lifts]
     for (lift, lpsi), bl, Ph_l in zip(lifts, beta_l, ph_l, strict=True):
         r_l = nu * hu**2 / 2 * Ph_l * Jrow_b * theta2 * phi_u * nAR0   # remainder: by G_s
         bl = [b + lift.G[s] @ r_l for s, b in enumerate(bl)]
-        resp = min(resp, float(np.linalg.norm(lpsi * lift.resolvent_exact(bl))))
-    g0 = I0 + resp * (1 + 1e-9)
+        bstar_l = lift.resolvent_exact(bl)
+        resp = min(resp, float(np.linalg.norm(lpsi * bstar_l)))
+        chains.append(Chain(lpsi, bstar_l, lift.G, Ph_l * Jrow_b))
+    # d_0 exact in the stacked norm over the last periods, the comparison beyond (.cascade_d0)
+    g0 = I0 + min(resp * (1 + 1e-9), d0_stacked(ed, M_am, J_am, R0, chains)[0])
     gl = 0.0
     if loc_cells:
         # Taylor remainder of each local cell, entrywise: hu/2 |P_a^{1/2}| |J_a| theta2 phi |A R_i|

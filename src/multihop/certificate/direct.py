@@ -45,12 +45,13 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ..blockflow import spectral_norms, sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
-from ._common import cheap_norm, flow_grid, norm, row_block_norms
+from ._common import FlowGrid, cheap_norm, flow_grid, norm, row_block_norms
 from .result import DirectDetails
 
 __all__ = ["DIRECT_LIMIT", "direct_constants"]
@@ -243,6 +244,12 @@ def direct_constants(
         W = 0.0
         # with the Gram bound, late periods need no exact norms per grid point
         exact_c = min(exact_terms, short_terms) if gram else exact_terms
+        # exact cell Gramians (no Taylor remainder): on small networks, and wherever the
+        # remainder of the point rule matters (large local gains)
+        # (every period where the remainder matters, the short horizon otherwise)
+        stiff = nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * cheap_norm(Jd) > 1e-2 * I0
+        cells = _CellGram(fu, Jd, R, A, hu, max_periods + 1 if stiff else exact_c) \
+            if gram and (ne <= 64 or stiff) else None
         while True:
             if periods_d < exact_c:
                 lf = spectral_norms(fgc.apply_stack(Z))            # (gs+1, nu)
@@ -261,6 +268,8 @@ def direct_constants(
                     W += (hu / 2) * float(wt.sum())
             nY = cheap_norm(Y)  # remainder and tail are small corrections: a cheap bound
             rem += nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * nY
+            if cells is not None:
+                cells.add(periods_d, M_times, acc, rem)
             periods_d += 1
             Z = M_times(Z)
             Zp = M_times(Zp)
@@ -275,10 +284,101 @@ def direct_constants(
         if Q is not None:
             main = min(main, _gram_bound(fgc, Q, W))
         gamma_c = I0 + fgc.phi * main + rem + tail
+        if cells is not None:
+            gamma_c = min(gamma_c, cells.bound(fg, acc, rem) + tail)
     progress(1.0)
     inflation = phi * math.exp(rate * h)
     return kappa, gamma_c, gamma_d, DirectDetails(K0, periods_d, periods_w, grid, inflation,
                                                   t_kappa)
+
+
+class _CellGram:
+    """gamma_C from exact Gramians of the integration cells (Cauchy-Schwarz twice).
+
+    For a cell ``tau in [tau_c, tau_c + hu]`` of a past period,
+    ``E_tau R = E_{tau_c} E_δ R`` and Cauchy-Schwarz in ``δ`` gives
+    ``int |R^T E_δ^T X^T y| dδ <= sqrt(hu y^T X Q_h X^T y)`` with the exact cell
+    Gramian ``Q_h = int_0^hu E_δ R R^T E_δ^T dδ`` and ``X = E_s M^k J E_{tau_c}``;
+    a weighted Cauchy-Schwarz over the cells and periods then gives
+    ``sqrt(W lambda_max(E_s Q E_s^T))`` as in :func:`_gram_bound`. No Taylor
+    remainder: the bound stays sane when ``|A_eps^2 R|`` is huge (large
+    local gains). Periods from ``periods`` on are left to the point rule
+    (``acc`` and ``rem`` after them are added); the current period is
+    ``sum_c sqrt(hu) |E_{v_c} F|`` with ``Q_h <= F F^T``.
+    """
+
+    def __init__(self, fu: FlowGrid, Jd: Array, R: Array, A: object, hu: float,
+                 periods: int) -> None:
+        Ad = np.asarray(A.toarray())                       # type: ignore[attr-defined]
+        F = _gram_factor(_cell_gramian(Ad, R, hu))        # (ne, r): Q_h <= F F^T
+        EF = fu.apply(F)                                   # (nu, ne, r): E_{tau_c} F
+        self.hu = hu
+        self.I0 = math.sqrt(hu) * float(spectral_norms(EF).sum())
+        self.Z = np.matmul(Jd, EF)                         # M^k J E_{tau_c} F, k = 0
+        ne = Jd.shape[0]
+        self.Q = np.zeros((ne, ne))
+        self.W = 0.0
+        self.periods = periods
+        self.acc0: Array | None = None
+        self.rem0 = 0.0
+
+    def add(self, k: int, M_times: Callable[[Array], Array], acc: Array, rem: float) -> None:
+        """Add period ``k`` (call before the point rule's ``acc``/``rem`` of period ``k + 1``)."""
+        if k >= self.periods:
+            return
+        w = np.maximum(math.sqrt(self.hu) * spectral_norms(self.Z), 1e-300)   # (nu,)
+        ne = self.Z.shape[1]
+        X = (self.Z / np.sqrt(w)[:, None, None]).transpose(1, 0, 2).reshape(ne, -1)
+        self.Q += self.hu * (X @ X.T)
+        self.W += float(w.sum())
+        if k + 1 == self.periods:
+            self.acc0, self.rem0 = acc.copy(), rem
+        else:
+            self.Z = M_times(self.Z)
+
+    def bound(self, fgc: FlowGrid, acc: Array, rem: float) -> float:
+        """The current period, the Gram part and the point rule's later periods."""
+        late = 0.0
+        if self.acc0 is not None:
+            late = fgc.phi * float((acc - self.acc0).max()) + (rem - self.rem0)
+        return self.I0 + fgc.phi * _gram_bound(fgc, self.Q, self.W) + late
+
+
+def _cell_gramian(A: Array, R: Array, h: float) -> Array:
+    """``int_0^h e^{A δ} R R^T e^{A^T δ} dδ`` by Van Loan on short sub-cells, then doubling.
+
+    Van Loan's block exponential contains ``e^{-A h}``: sub-cells with
+    ``|A| h0 <= 1`` keep it well conditioned, and
+    ``Q_{2h} = Q_h + e^{A h} Q_h e^{A^T h}`` (a sum of positive semidefinite
+    terms) doubles them back to ``h``.
+    """
+    ne = A.shape[0]
+    nA = float(spectral_norms(A)) if ne else 0.0
+    m = max(0, math.ceil(math.log2(max(nA * h, 1.0))))
+    h0 = h / 2**m
+    B = np.zeros((2 * ne, 2 * ne))
+    B[:ne, :ne] = -A
+    B[:ne, ne:] = R @ R.T
+    B[ne:, ne:] = A.T
+    V = np.asarray(sla.expm(B * h0))
+    Qh = V[ne:, ne:].T @ V[:ne, ne:]
+    Eh = np.asarray(sla.expm(A * h0))
+    for _ in range(m):
+        Qh = Qh + Eh @ Qh @ Eh.T
+        Eh = Eh @ Eh
+    return (Qh + Qh.T) / 2
+
+
+def _gram_factor(Q: Array) -> Array:
+    """``F`` with ``F F^T >= Q`` (rounding of ``Q`` and of the decomposition covered)."""
+    w, V = np.linalg.eigh(Q)
+    top = float(np.abs(w).max(initial=0.0))
+    # eigh is backward stable; a margin of size * eps * |Q| (and the negative part) on every
+    # eigenvalue makes F F^T dominate Q
+    w = np.maximum(w, 0.0) + 16 * Q.shape[0] * np.finfo(float).eps * top + float(
+        np.maximum(-w, 0.0).max(initial=0.0))
+    keep = w > 0
+    return V[:, keep] * np.sqrt(w[keep])
 
 
 def _gram_bound(fg: object, Q: Array, W: float) -> float:
