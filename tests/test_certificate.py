@@ -247,16 +247,15 @@ def test_large_local_gains_give_sane_constants():
     """e^{mu h} with the log-norm of A_eps once gave kappa 1e9 against 162 found.
 
     The grid is refined until sup_{δ<=h} |E_δ| <= 1.1 (within a cost cap), so
-    kappa and gamma_D are tight again. gamma_C stays loose on this extreme
-    design (log-norm 5e3 against a spectral abscissa of -5): its Taylor
-    remainder scales with |A_eps^2 R| (a documented miss), but it is finite and
-    valid.
+    kappa and gamma_D are tight again; gamma_C (log-norm 5e3 against a spectral
+    abscissa of -5) once had a Taylor remainder scaling with |A_eps^2 R| (3.8e8
+    against 380): exact cell Gramians remove it.
     """
     obs = design(oscillators([1.0, 2.0, 3.0, 4.0]))
     ed = error_dynamics(obs)
     cert = certify(obs)
     wc = worst_case(ed, cert.rate)
-    for part, limit in (("kappa", 10.0), ("gamma_d", 10.0), ("gamma_c", math.inf)):
+    for part, limit in (("kappa", 10.0), ("gamma_d", 10.0), ("gamma_c", 10.0)):
         ratio = getattr(cert, part) / getattr(wc, part)
         assert 1.0 <= ratio <= limit, (part, ratio)
     assert math.isfinite(cert.gamma_c)
