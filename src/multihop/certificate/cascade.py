@@ -260,7 +260,8 @@ def cascade_constants(
     if R.nnz:
         gamma_c = gamma_c_bound(ed, grid, perm, rows, agent, Ph, H, Ht, Psi_u, th, zu, zut,
                                 J_am, M_am, tail_rtol, max_periods,
-                                list(zip(lifts, lift_psi, strict=True)))
+                                list(zip(lifts, lift_psi, strict=True)),
+                                progress=lambda f: progress(0.6 + 0.4 * f))
     progress(1.0)
     det = CascadeDetails(nb, len(vals), float((diag * math.exp(rate * T)).max(initial=0.0)),
                          periods, grid, float(cond.max(initial=1.0)),

@@ -42,6 +42,7 @@ period.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,7 +107,8 @@ class Chain:
 
 def d0_stacked(ed: ErrorDynamics, M: sp.csr_array, J_am: sp.csr_array, R0: Array,
                chains: list[Chain], *, cells: int = 16, max_periods: int = 400,
-               tail_rtol: float = 0.01) -> tuple[float, int]:
+               tail_rtol: float = 0.01,
+               progress: Callable[[float], None] | None = None) -> tuple[float, int]:
     """Bound on ``sup_t |e_{d_0}(t)| / ||d_0||_inf`` past the current period (see module notes).
 
     Parameters
@@ -125,6 +127,8 @@ def d0_stacked(ed: ErrorDynamics, M: sp.csr_array, J_am: sp.csr_array, R0: Array
         Most periods propagated exactly.
     tail_rtol : float
         Stop once the tail is below this fraction of the recent part.
+    progress : callable, optional
+        Called with the fraction done (an estimate: the horizon is found on the way).
 
     Returns
     -------
@@ -175,6 +179,10 @@ def d0_stacked(ed: ErrorDynamics, M: sp.csr_array, J_am: sp.csr_array, R0: Array
                 best = min(best, rec + tails[k + 1])
                 if tails[k + 1] <= tail_rtol * rec or rec >= best * (1 - 1e-3):
                     S_used = k + 1
+            if progress is not None:
+                # the horizon is known after the first chunk; before, a geometric guess
+                est = S_used if c0 else max(2 * (k + 1), 16)
+                progress(min(0.99, (c0 + js.size * min(1.0, (k + 1) / est)) / (cells + 1)))
             if k + 1 >= S_used:
                 break
             Y = np.asarray(M @ Y)

@@ -9,6 +9,7 @@ argument is in :mod:`.cascade` and docs/theory.md.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -37,8 +38,12 @@ def gamma_c_bound(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
              rows: list[NDArray[np.int64]], agent: NDArray[np.int64], Ph: list[Array],
              H: sp.csr_array, Ht: sp.csr_array, Psi: Array, th: float, z: Array, zt: Array,
              J_am: sp.csr_array, M_am: sp.csr_array, tail_rtol: float, max_periods: int,
-             lifts: list[tuple[Lift, Array]] | None = None) -> float:
-    """``gamma_C``: ``d_0`` as one input on every block, ``d_i`` per agent by cells of ``u``."""
+             lifts: list[tuple[Lift, Array]] | None = None,
+             progress: Callable[[float], None] | None = None) -> float:
+    """``gamma_C``: ``d_0`` as one input on every block, ``d_i`` per agent by cells of ``u``.
+
+    ``progress`` is called with the fraction of the stacked ``d_0`` bound done.
+    """
     sc = ed.design.scenario
     T, n, p = ed.design.period, sc.n, ed.p
     nu = 2 * grid
@@ -115,7 +120,8 @@ def gamma_c_bound(ed: ErrorDynamics, grid: int, perm: NDArray[np.int64],
         resp = min(resp, float(np.linalg.norm(lpsi * bstar_l)))
         chains.append(Chain(lpsi, bstar_l, lift.G, Ph_l * Jrow_b))
     # d_0 exact in the stacked norm over the last periods, the comparison beyond (.cascade_d0)
-    g0 = I0 + min(resp * (1 + 1e-9), d0_stacked(ed, M_am, J_am, R0, chains)[0])
+    g0 = I0 + min(resp * (1 + 1e-9), d0_stacked(ed, M_am, J_am, R0, chains,
+                                                   progress=progress)[0])
     gl = 0.0
     if loc_cells:
         # Taylor remainder of each local cell, entrywise: hu/2 |P_a^{1/2}| |J_a| theta2 phi |A R_i|
