@@ -370,7 +370,19 @@ def _certificates(res: dict[str, Any]) -> list[str]:
             " `cascade` rung beyond); ratios to the worst case found by search (dense search"
             " up to 64 error states, the matrix-free one beyond); peak RSS of the"
             " certificate alone in a fresh process.", "",
-            render_certificates(res["certificates"]), "", CERTIFICATE_NOTES, ""]
+            render_certificates(res["certificates"]), "", *_hard(res), CERTIFICATE_NOTES, ""]
+
+
+def _hard(res: dict[str, Any]) -> list[str]:
+    """The hard cases of issue 10 (``python -m benchmarks.certificate_hard``), if measured."""
+    from .certificate_hard import render as render_hard
+
+    if "certificate_hard" not in res:
+        return []
+    return ["### Hard cases", "",
+            "Default `auto`; ratios to the worst case found by the dense search (128 grid"
+            " points per period, every value achieved by an explicit initial error or"
+            " disturbance).", "", render_hard(res["certificate_hard"]), ""]
 
 
 CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed

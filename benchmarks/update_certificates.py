@@ -21,6 +21,17 @@ from .report import _certificates
 HERE_RESULTS = Path(__file__).resolve().parent
 
 
+def splice(res: dict) -> None:
+    """Re-render section (e) of RESULTS.md from ``res`` (the other sections are kept)."""
+    md = HERE_RESULTS / "RESULTS.md"
+    text = md.read_text()
+    start = text.find("## (e) Certificates at scale")
+    end = text.find("## Profiles and proposed changes")
+    section = "\n".join(_certificates(res))
+    text = text[:start if start >= 0 else end] + section + text[end:]
+    md.write_text(text)
+
+
 def main() -> None:
     import sys
 
@@ -29,13 +40,7 @@ def main() -> None:
     if "--render-only" not in sys.argv[1:]:
         res["certificates"] = certificates.run(False)
         path.write_text(json.dumps(_jsonable(res), indent=1, sort_keys=False) + "\n")
-    md = HERE_RESULTS / "RESULTS.md"
-    text = md.read_text()
-    start = text.find("## (e) Certificates at scale")
-    end = text.find("## Profiles and proposed changes")
-    section = "\n".join(_certificates(res))
-    text = text[:start if start >= 0 else end] + section + text[end:]
-    md.write_text(text)
+    splice(res)
     print(certificates.render(res["certificates"]))
 
 
