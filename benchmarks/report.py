@@ -400,17 +400,25 @@ CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
   propagated exactly for `s < q` periods and spectral (not Frobenius) norms of the
   `d_0` blocks. The certificate costs more (lifting: `q` sparse products and one
   small norm per block pair), still far inside the time and memory goals.
-* **Time.** This run was made on a quiet machine (load average below 1). In an earlier
+* **Time.** These runs were made on a quiet machine (load average about 1). In an earlier
   run with two other sessions running test suites on the 2 cores (load 3-3.5) the
   100-agent row took 31 s: most of it is the lifted comparison at `q = 32` (32 sparse
   powers, ~170k small block norms each), which shares the cores badly.
-* **gamma_C at 1000 agents (~19x, goal 10x).** The common-mode process disturbance
-  `d_0` dominates (about 90 % of the bound): it cancels in every consensus innovation
-  `W_{j,r-1}^T (e_j - e_i)` in reality, but beyond the lifting horizon (`q = 6` fits
-  the budget at 1000 agents, against 32 at 100) the comparison adds the block norms.
-  A comparison in disagreement coordinates would keep that cancellation; not done.
-  Tried and not kept: propagating `d_0` exactly for 39 periods instead of 6 (then the
-  lifted tail) gave 891.7 -> 799.5 (17.6x) for 64 s instead of 25 s.
+* **gamma_C at 1000 agents: 19.6x -> 4.0x (goal 10x); 100 agents 9.9x -> 5.6x; 30-ring
+  8.7x -> 6.2x.** The common-mode process disturbance `d_0` was about 90 % of the
+  bound: it cancels in every consensus innovation `W_{j,r-1}^T (e_j - e_i)`, and all
+  blocks share one `d_0`, but the block comparison added block norms beyond the
+  lifting horizon and let every block pick its own worst `d_0`. Now
+  (`certificate/cascade_d0.py`, docs/theory.md) the response to `d_0` over the last
+  `S` periods is kept exact as one stacked `(n p) x n` matrix per node of the period
+  (trapezoid rule on a convex integrand, phases interpolated the same way, both
+  remainders rigorous), and only what is older goes through the comparison. At 100
+  agents the `d_0` part went from 82 to 17 (the worst case with `d_0` alone is 14.1);
+  the sensor-noise part (65 of 86) is now the larger one. Cost at 1000 agents: 46
+  periods x 10 phases of a batched flow and 17 spectral norms of 16000 x 16 matrices,
+  ~35 s (25 s -> 61 s; goal 600 s; growth exponent 0.60 -> 0.68). Tried before and not
+  kept: propagating the block norms of `d_0` exactly for 39 periods (17.6x for 64 s):
+  the per-block norms, not the horizon, were the loss.
 * **gamma_C of the exact rung on the paper example: 1.76x -> 1.45x (goal 1.5x)** by a
   Cauchy-Schwarz bound with a weighted Gramian (docs/theory.md): the old bound
   integrated the norm of the kernel, `int |K(u)| du`, while the worst disturbance
@@ -419,15 +427,28 @@ CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
 * **The paper's own radius (0.9 s -> ~0.35 s, goal 0.5 s).** With the Gram bound the
   late periods of the gamma_C sum (~570 of them: the radius is defective, the rate
   is `rho (1 + 1 %)`) no longer need exact norms per grid point.
-* **gamma_C of the exact rung on very non-normal local flows** (one agent with a
-  large gain watching four oscillators, log-norm 5e3 against a spectral abscissa
-  of -5): still absurd (3.8e8 against 380 found). The Taylor remainder of each
-  integration cell scales with `|A_eps^2 R|` (here `|R|` = 5e3: the sensor noise
-  enters through the large gain). Tried and dropped (no better than 7e4): cells
-  refined until the remainder is 1 % (81 s), a factored bound
-  `sum_k |E_s M^k J| int |E_u R|` (3.7e6) and a remainder-free cell bound
-  `|E_s M^k J E_{u_i}| int_0^h |E_δ R|` (1.9e7): each loses the alignment of the
-  kernel with `R`. kappa and gamma_D stay within 1.2x there.
+* **gamma_C of the exact rung on very non-normal local flows: 3.8e8 -> ~600 (1.6x of
+  the worst found).** One agent with a large gain watching four oscillators
+  (`|A_eps|` 1e4, log-norm 5e3, `|R|` 5e3 because the sensor noise enters through the
+  gain): the point rule's Taylor remainder scales with `|A_eps^2 R|`. Exact cell
+  Gramians `Q_h = int_0^h E_δ R R^T E_δ^T dδ` (Van Loan on well-conditioned
+  sub-cells, then doubling) and Cauchy-Schwarz in each cell leave no remainder; the
+  rung uses them wherever the point rule's remainder exceeds 1 % (and on the short
+  horizon below 64 error states) and keeps the smaller bound. Tried before and
+  dropped: finer cells (81 s, 7e4), a factored bound (3.7e6), a remainder-free
+  point bound (1.9e7). The hard-case table above has every constant of every hard
+  case against the worst case found.
+* **Five oscillators (the overflow reproducer): certified, finite, but ~220x above the
+  worst case found on all three constants (missed).** The local gain is ~9e6
+  (`|A_eps|` 8.7e6, log-norm 4.4e6, spectral abscissa -9.6). Between two grid points
+  of the period the exact rung bounds `|E_{s_j + δ} Y| <= phi(h) |E_{s_j} Y|` with
+  `phi(h) = sup_{δ<=h} |E_δ|`, the local transient of the flow: 1.5e4 at `h = T/128`,
+  943 at `T/1024`, 108 at `T/8192` (measured), while `sup_s |E_s|` itself is 5.9e4
+  on a 4000-point grid and the same on 128 points: the transient of a short step
+  is in directions that `E_{s_j} Y` does not occupy. The grid is refined within a
+  cost cap (`1e6 / (n p)^2` points: 2048 here), so `phi` stays ~200. A flow bound that
+  sees the fast-slow split (a block-diagonalising similarity of each local flow, or
+  interpolation with derivatives in a weighted norm) would remove it; not done.
 * **The cascade rung on the hard cases** (deep relay path with `T = 1 s` and the
   paper's consensus: overflow, reported as a `CertificateError`; the large-gain
   oscillators: kappa 8e3x) is far looser than the exact rung, which `auto` uses on
