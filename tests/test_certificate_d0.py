@@ -103,3 +103,40 @@ def test_cell_gramians_tame_large_local_gains():
     cert = certify(obs, method="direct", dynamics=ed)
     wc = worst_case(ed, cert.rate, grid=128)
     assert wc.gamma_c <= cert.gamma_c <= 3.0 * wc.gamma_c
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_between_bounds_the_sup_over_each_cell(seed):
+    """Interpolation with |A^2 E_s Y| (and phi) bounds |E_s Y| at every s of a cell."""
+    from multihop.certificate._common import between, flow_grid
+
+    obs = design(oscillators([1.0, 2.0, 3.0]))
+    ed = error_dynamics(obs)
+    rng = np.random.default_rng(seed)
+    Y = rng.standard_normal((ed.size, 3))
+    fg = flow_grid(ed, 16)
+    A2 = np.matmul(ed.agent_flow, ed.agent_flow)
+    p, n = ed.p, obs.scenario.n
+
+    def norms(Z):
+        return np.linalg.norm(Z, 2, axis=(-2, -1))
+
+    v = norms(fg.apply(Y))
+    a = norms(fg.apply(np.matmul(A2, Y.reshape(p, n, 3)).reshape(ed.size, 3)))
+    b = between(fg, v, a)
+    fine = flow_grid(ed, 16 * 64)
+    w = norms(fine.apply(Y)).reshape(-1)
+    for j in range(16):
+        assert w[64 * j:64 * (j + 1) + 1].max() <= b[j] * (1 + 1e-9)
+
+
+@pytest.mark.slow
+def test_five_oscillators_within_10x_of_the_worst_case():
+    """Gain ~9e6: phi(T/2048) ~ 200 once inflated every constant ~220x; interpolation
+    between grid points (|A^2 E_s Y| instead of sup|E_δ|) removes it."""
+    obs = design(oscillators([1.0, 2.0, 3.0, 4.0, 5.0]))
+    ed = error_dynamics(obs)
+    cert = certify(obs, method="direct", dynamics=ed)
+    wc = worst_case(ed, cert.rate, grid=64)
+    for part in ("kappa", "gamma_c", "gamma_d"):
+        assert 1.0 <= getattr(cert, part) / getattr(wc, part) <= 10.0, part

@@ -51,6 +51,26 @@ class FlowGrid:
         return np.matmul(self.E[j], Y.reshape(p, n, Y.shape[-1])).reshape(p * n, Y.shape[-1])
 
 
+def between(fg: FlowGrid, v: Array, a: Array | None) -> Array:
+    """Bounds on ``sup`` over each grid cell of a sum of norms ``sum_k |E_s Y_k|``.
+
+    ``v[j] = sum_k |E_{s_j} Y_k|`` at the ``grid + 1`` points (any trailing axes),
+    ``a[j] = sum_k |A_eps^2 E_{s_j} Y_k|`` or ``None``. On ``[s_j, s_{j+1}]``,
+    ``E_s Y = E_{s - s_j} Z`` with ``Z = E_{s_j} Y``: at most ``phi |Z|``; and
+    ``E_{s_j + σ} Z`` is the linear interpolation of its end values up to
+    ``h^2 / 8 sup|(E_σ Z)''| <= h^2 / 8 phi |A_eps^2 Z|``, a sum of norms of affine
+    functions is convex (largest at an end): at most
+    ``max(v_j, v_{j+1}) + h^2 / 8 phi a_j``. The smaller is returned, ``(grid, ...)``.
+    The second wins when ``phi`` is large because the flow is very non-normal
+    (large gains): the transient of a short step is in directions that
+    ``E_{s_j} Y`` does not occupy.
+    """
+    out = fg.phi * v[:-1]
+    if a is not None:
+        out = np.minimum(out, np.maximum(v[:-1], v[1:]) + fg.h**2 / 8 * fg.phi * a[:-1])
+    return out * (1 + 1e-12)
+
+
 def flow_grid(ed: ErrorDynamics, grid: int, times: Array | None = None) -> FlowGrid:
     """Build the :class:`FlowGrid` of ``ed`` with ``grid`` cells per period."""
     T = ed.design.period

@@ -51,7 +51,7 @@ from numpy.typing import NDArray
 from ..blockflow import spectral_norms, sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
-from ._common import FlowGrid, cheap_norm, flow_grid, norm, row_block_norms
+from ._common import FlowGrid, between, cheap_norm, flow_grid, norm, row_block_norms
 from .result import DirectDetails
 
 __all__ = ["DIRECT_LIMIT", "direct_constants"]
@@ -102,6 +102,10 @@ def direct_constants(
         cap = max(grid, int(1e6 / max(ne, 1) ** 2))
         while grid < cap and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
             grid *= 2
+        if ne <= 64 and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
+            # very non-normal: cells are bounded by interpolation (_common.between), whose
+            # remainder decides how fine the grid must be
+            grid = _interp_grid(ed, base_grid, grid)
         if ne > 64:  # exact norms are expensive: coarsen while the inflation barely grows
             def infl(g: int) -> float:
                 return float(sup_flow_norm(ed.agent_flow, T / g).max()) * math.exp(rate * T / g)
@@ -133,6 +137,17 @@ def direct_constants(
 
     weight = np.exp(rate * s)
     small = ne <= 64  # batched exact norms at every grid point are cheap
+    # very non-normal local flows (the grid cap kept phi above 1.1): bound between grid
+    # points by interpolation with |A_eps^2 E_s Y| (_common.between), not phi alone
+    A2b = np.matmul(ed.agent_flow, ed.agent_flow)
+
+    def A2_times(X: Array) -> Array:
+        """``A_eps^2 X`` (agent-major rows) for ``X`` (..., ne, m)."""
+        n = ne // p
+        Xb = X.reshape(*X.shape[:-2], p, n, X.shape[-1])
+        return np.matmul(A2b, Xb).reshape(X.shape)
+
+    interp = small and phi > 1.1
     blk_w = blkE * weight[:, None]              # e^{r s_j} |E_{i, s_j}|
     # --- kappa over scaled powers X = N^k ---
     growth = math.exp(rate * T)
@@ -141,7 +156,8 @@ def direct_constants(
     Msum = 0.0  # sum_{j<K0} |M^j|
     k = 0
     if small:
-        kappa, t_kappa, Msum, K0, MK0 = _kappa_batched(fg, M_times, rate, T, max_periods)
+        kappa, t_kappa, Msum, K0, MK0 = _kappa_batched(fg, M_times, rate, T, max_periods,
+                                                       A2_times if interp else None)
         Msum += MK0  # removed again below
     # sup_{δ <= s_j} |E_δ| (rigorous: grid maxima times the inflation) for |E_s X| <= it |X|
     theta_upto = np.maximum.accumulate(blkE.max(axis=1)) * phi
@@ -172,7 +188,8 @@ def direct_constants(
                 f"|(e^(rate T) M)^k| did not fall below 1 within {max_periods} periods: the"
                 f" rate {rate:g} is too close to the spectral radius for the direct rung")
     Msum -= MK0  # the loop added |M^{K0}| too
-    kappa *= phi * math.exp(rate * h)
+    if not small:  # (the batched search bounds the cells itself)
+        kappa *= phi * math.exp(rate * h)
     C_M = Msum / (1.0 - MK0)
     progress(0.35)
 
@@ -210,12 +227,14 @@ def direct_constants(
     gamma_d, periods_w = 0.0, 0
     if S.size:
         if small:
-            acc, tail, periods_w = _summed_batched(fg, M_times, S, theta2 * C_M, tail_rtol,
-                                                   max_periods)
+            acc, acc2, tail, periods_w = _summed_batched(
+                fg, M_times, S, theta2 * C_M, tail_rtol, max_periods,
+                A2_times if interp else None)
+            gamma_d = float(between(fg, acc, acc2).max()) + tail
         else:
             acc, tail, periods_w = summed(
                 S, M_times, lambda Z: theta2 * C_M * cheap_norm(Z), exact_terms)
-        gamma_d = phi * float(acc.max()) + tail
+            gamma_d = phi * float(acc.max()) + tail
     progress(0.65)
     # --- gamma_C ---
     gamma_c, periods_d = 0.0, 0
@@ -248,7 +267,8 @@ def direct_constants(
         # remainder of the point rule matters (large local gains)
         # (every period where the remainder matters, the short horizon otherwise)
         stiff = nu * hu**3 / 6 * theta2 * theta2 * phi_u * A2R * cheap_norm(Jd) > 1e-2 * I0
-        cells = _CellGram(fu, Jd, R, A, hu, max_periods + 1 if stiff else exact_c) \
+        cells = _CellGram(fu, Jd, R, A, hu, max_periods + 1 if stiff else exact_c,
+                          A2_times if interp else None) \
             if gram and (ne <= 64 or stiff) else None
         while True:
             if periods_d < exact_c:
@@ -308,7 +328,7 @@ class _CellGram:
     """
 
     def __init__(self, fu: FlowGrid, Jd: Array, R: Array, A: object, hu: float,
-                 periods: int) -> None:
+                 periods: int, A2_times: Callable[[Array], Array] | None = None) -> None:
         Ad = np.asarray(A.toarray())                       # type: ignore[attr-defined]
         F = _gram_factor(_cell_gramian(Ad, R, hu))        # (ne, r): Q_h <= F F^T
         EF = fu.apply(F)                                   # (nu, ne, r): E_{tau_c} F
@@ -321,6 +341,7 @@ class _CellGram:
         self.periods = periods
         self.acc0: Array | None = None
         self.rem0 = 0.0
+        self.A2_times = A2_times
 
     def add(self, k: int, M_times: Callable[[Array], Array], acc: Array, rem: float) -> None:
         """Add period ``k`` (call before the point rule's ``acc``/``rem`` of period ``k + 1``)."""
@@ -341,7 +362,7 @@ class _CellGram:
         late = 0.0
         if self.acc0 is not None:
             late = fgc.phi * float((acc - self.acc0).max()) + (rem - self.rem0)
-        return self.I0 + fgc.phi * _gram_bound(fgc, self.Q, self.W) + late
+        return self.I0 + _gram_sup(fgc, self.Q, self.W, self.A2_times) + late
 
 
 def _cell_gramian(A: Array, R: Array, h: float) -> Array:
@@ -381,6 +402,37 @@ def _gram_factor(Q: Array) -> Array:
     return V[:, keep] * np.sqrt(w[keep])
 
 
+def _gram_sup(fg: FlowGrid, Q: Array, W: float,
+              A2_times: Callable[[Array], Array] | None) -> float:
+    """``sup_s`` over every ``s`` (not only the grid) of the bound of :func:`_gram_bound`.
+
+    ``sqrt(y^T E_s Q E_s^T y) = |Q^{1/2} E_s^T y|``, so ``sqrt(lambda_max)`` is the
+    norm ``|E_s Q^{1/2}|`` and :func:`._common.between` applies (with
+    ``|A_eps^2 E_s Q^{1/2}|`` from ``A_eps^2 Q A_eps^{2T}``).
+    """
+    v = _gram_lams(fg, Q)
+    a = None
+    if A2_times is not None:
+        Q2 = A2_times(A2_times(Q).T)                # A^2 Q (A^2)^T (Q symmetric)
+        a = _gram_lams(fg, Q2)
+    return math.sqrt(W) * float(between(fg, v, a).max()) * (1 + 1e-9)
+
+
+def _gram_lams(fg: FlowGrid, Q: Array) -> Array:
+    """``sqrt(lambda_max(E_{s_j} Q E_{s_j}^T))`` at every grid point (rounded up)."""
+    E = fg.E
+    K, p, n, _ = E.shape
+    ne = p * n
+    Qs = (Q + Q.T) / 2
+    L = np.matmul(E, Qs.reshape(p, n, ne)[None]).reshape(K, ne, p, n)
+    G = np.matmul(L.transpose(0, 2, 1, 3), E.transpose(0, 1, 3, 2)).transpose(0, 2, 1, 3)
+    G = G.reshape(K, ne, ne)
+    G = (G + G.transpose(0, 2, 1)) / 2
+    lam = np.linalg.eigvalsh(G)[:, -1]
+    lam = lam + 1e-12 * np.abs(np.trace(G, axis1=1, axis2=2)) + 1e-300
+    return np.sqrt(np.maximum(lam, 0.0))
+
+
 def _gram_bound(fg: object, Q: Array, W: float) -> float:
     """``sup_j sqrt(W lambda_max(E_{s_j} Q E_{s_j}^T))`` (rounded up): the Cauchy-Schwarz bound.
 
@@ -404,12 +456,38 @@ def _gram_bound(fg: object, Q: Array, W: float) -> float:
     return math.sqrt(W * float(lam.max())) * (1 + 1e-9)
 
 
-def _kappa_batched(fg: object, M_times: Callable[[Array], Array], rate: float, T: float,
-                   max_periods: int, chunk: int = 32) -> tuple[float, float, float, int, float]:
-    """The kappa search of :func:`direct_constants`, ``chunk`` periods per batched call."""
-    ne = fg.perm.size  # type: ignore[attr-defined]
-    chunk = max(1, min(chunk, int(4e6 // (fg.s.size * ne * ne))))  # type: ignore[attr-defined]
-    weight = np.exp(rate * fg.s)  # type: ignore[attr-defined]
+def _interp_grid(ed: ErrorDynamics, lo: int, hi: int, rtol: float = 0.05) -> int:
+    """Coarsest grid (``lo`` doubled, at most ``hi``) on which :func:`._common.between`
+    loses at most ``rtol`` on the first powers ``M^k``, ``k <= 2`` (tightness only)."""
+    T = ed.design.period
+    perm = np.asarray(ed.agent_order).reshape(-1)
+    M = (ed.J_eps @ ed.flow_matrix(T))[np.ix_(perm, perm)]
+    Y = np.stack([np.eye(ed.size), M, M @ M])
+    A2b = np.matmul(ed.agent_flow, ed.agent_flow)
+    p, n = ed.p, ed.design.scenario.n
+    A2Y = np.matmul(A2b, Y.reshape(3, p, n, -1)).reshape(Y.shape)
+    g = lo
+    while g < hi:
+        fg = flow_grid(ed, g)
+        v = spectral_norms(fg.apply_stack(Y))
+        a = spectral_norms(fg.apply_stack(A2Y))
+        if float((between(fg, v, a) / np.maximum(v[:-1], v[1:])).max()) <= 1 + rtol:
+            return g
+        g *= 2
+    return hi
+
+
+def _kappa_batched(fg: FlowGrid, M_times: Callable[[Array], Array], rate: float, T: float,
+                   max_periods: int, A2_times: Callable[[Array], Array] | None = None,
+                   chunk: int = 32) -> tuple[float, float, float, int, float]:
+    """The kappa search of :func:`direct_constants`, ``chunk`` periods per batched call.
+
+    The kappa returned covers every ``s`` (the cells between grid points are bounded by
+    :func:`._common.between`, with ``A2_times`` if given).
+    """
+    ne = fg.perm.size
+    chunk = max(1, min(chunk, int(4e6 // (fg.s.size * ne * ne))))
+    weight = np.exp(rate * fg.s)
     growth = math.exp(rate * T)
     X = np.eye(ne)
     kappa, t_kappa, Msum = 0.0, 0.0, 0.0
@@ -420,10 +498,13 @@ def _kappa_batched(fg: object, M_times: Callable[[Array], Array], rate: float, T
             stack.append(X)
             X = M_times(X) * growth
         St = np.stack(stack)                                   # N^k, k = k0 .. k0+chunk-1
-        vals = spectral_norms(fg.apply_stack(St)) * weight[:, None]  # type: ignore[attr-defined]
+        v = spectral_norms(fg.apply_stack(St))                 # (grid+1, chunk)
+        a = spectral_norms(fg.apply_stack(A2_times(St))) if A2_times is not None else None
+        # sup over the cell [s_j, s_{j+1}] of e^{r s} |E_s N^k| <= e^{r s_{j+1}} between()
+        vals = between(fg, v, a) * weight[1:, None]
         j, c = np.unravel_index(int(np.argmax(vals)), vals.shape)
         if vals[j, c] > kappa:
-            kappa, t_kappa = float(vals[j, c]), (k0 + int(c)) * T + float(fg.s[j])  # type: ignore[attr-defined]
+            kappa, t_kappa = float(vals[j, c]), (k0 + int(c)) * T + float(fg.s[j])
         A = np.abs(St)
         cheap = np.sqrt(A.sum(axis=1).max(axis=1) * A.sum(axis=2).max(axis=1)) * (1 + 1e-12)
         exact = spectral_norms(St)
@@ -442,12 +523,17 @@ def _kappa_batched(fg: object, M_times: Callable[[Array], Array], rate: float, T
         f" {rate:g} is too close to the spectral radius for the direct rung")
 
 
-def _summed_batched(fg: object, M_times: Callable[[Array], Array], Z0: Array, tail_coef: float,
-                    tail_rtol: float, max_periods: int, chunk: int = 32,
-                    ) -> tuple[Array, float, int]:
-    """``sum_k |E_s M^k Z0|`` per grid point, ``chunk`` terms per batched call, plus the tail."""
-    acc = np.zeros(fg.s.size)  # type: ignore[attr-defined]
-    chunk = max(1, min(chunk, int(4e6 // (fg.s.size * Z0.size))))  # type: ignore[attr-defined]
+def _summed_batched(fg: FlowGrid, M_times: Callable[[Array], Array], Z0: Array,
+                    tail_coef: float, tail_rtol: float, max_periods: int,
+                    A2_times: Callable[[Array], Array] | None = None, chunk: int = 32,
+                    ) -> tuple[Array, Array | None, float, int]:
+    """``sum_k |E_s M^k Z0|`` per grid point, ``chunk`` terms per batched call, plus the tail.
+
+    Also ``sum_k |A_eps^2 E_s M^k Z0|`` if ``A2_times`` is given (else ``None``).
+    """
+    acc = np.zeros(fg.s.size)
+    acc2 = np.zeros(fg.s.size) if A2_times is not None else None
+    chunk = max(1, min(chunk, int(4e6 // (fg.s.size * Z0.size))))
     Z = Z0
     terms = 0
     while True:
@@ -455,8 +541,11 @@ def _summed_batched(fg: object, M_times: Callable[[Array], Array], Z0: Array, ta
         for _ in range(chunk):
             stack.append(Z)
             Z = M_times(Z)
-        acc += spectral_norms(fg.apply_stack(np.stack(stack))).sum(axis=1)  # type: ignore[attr-defined]
+        St = np.stack(stack)
+        acc += spectral_norms(fg.apply_stack(St)).sum(axis=1)
+        if acc2 is not None and A2_times is not None:
+            acc2 += spectral_norms(fg.apply_stack(A2_times(St))).sum(axis=1)
         terms += chunk
         tail = tail_coef * norm(Z)
         if tail <= tail_rtol * max(float(acc.max()), 1e-300) or terms > max_periods:
-            return acc, tail, terms
+            return acc, acc2, tail, terms
