@@ -438,17 +438,21 @@ CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
   dropped: finer cells (81 s, 7e4), a factored bound (3.7e6), a remainder-free
   point bound (1.9e7). The hard-case table above has every constant of every hard
   case against the worst case found.
-* **Five oscillators (the overflow reproducer): certified, finite, but ~220x above the
-  worst case found on all three constants (missed).** The local gain is ~9e6
-  (`|A_eps|` 8.7e6, log-norm 4.4e6, spectral abscissa -9.6). Between two grid points
-  of the period the exact rung bounds `|E_{s_j + δ} Y| <= phi(h) |E_{s_j} Y|` with
-  `phi(h) = sup_{δ<=h} |E_δ|`, the local transient of the flow: 1.5e4 at `h = T/128`,
-  943 at `T/1024`, 108 at `T/8192` (measured), while `sup_s |E_s|` itself is 5.9e4
-  on a 4000-point grid and the same on 128 points: the transient of a short step
-  is in directions that `E_{s_j} Y` does not occupy. The grid is refined within a
-  cost cap (`1e6 / (n p)^2` points: 2048 here), so `phi` stays ~200. A flow bound that
-  sees the fast-slow split (a block-diagonalising similarity of each local flow, or
-  interpolation with derivatives in a weighted norm) would remove it; not done.
+* **Five oscillators (the overflow reproducer): every constant ~220x -> at most 3.5x.**
+  The local gain is ~9e6 (`|A_eps|` 8.7e6, log-norm 4.4e6, all poles near -10: pure
+  non-normality). Between two grid points the exact rung bounded
+  `|E_{s_j + δ} Y| <= phi(h) |E_{s_j} Y|` with `phi(h) = sup_{δ<=h} |E_δ|`, the local
+  transient of the flow: 1.5e4 at `h = T/128`, 943 at `T/1024`, 108 at `T/8192`
+  (measured), while `sup_s |E_s|` itself is 5.9e4 on a 4000-point grid and the same
+  on 128 points: the transient of a short step is in directions that `E_{s_j} Y` does
+  not occupy. Now (`certificate/_common.between`) each cell is also bounded by the
+  linear interpolation of its end values (a sum of norms of affine functions is
+  convex) plus `h^2/8 phi |A_eps^2 E_{s_j} Y|`, and the smaller bound is kept, for
+  kappa, gamma_D and the Gram bound of gamma_C, wherever the grid cap leaves
+  `phi > 1.1` (networks up to 64 error states); the grid is then the coarsest on which
+  the interpolation loses at most 5 % on the first powers of `M`. Four oscillators:
+  6 s -> 1 s and kappa 1.14x -> 1.0x. Five: 24 s (the grid needs 4096 points), above
+  auto's 10 s budget (its estimate does not see the grid).
 * **The cascade rung on the hard cases** (deep relay path with `T = 1 s` and the
   paper's consensus: overflow, reported as a `CertificateError`; the large-gain
   oscillators: kappa 8e3x) is far looser than the exact rung, which `auto` uses on

@@ -140,3 +140,17 @@ def test_five_oscillators_within_10x_of_the_worst_case():
     wc = worst_case(ed, cert.rate, grid=64)
     for part in ("kappa", "gamma_c", "gamma_d"):
         assert 1.0 <= getattr(cert, part) / getattr(wc, part) <= 10.0, part
+
+
+def test_d0_bound_in_chunks_of_nodes_is_valid(monkeypatch):
+    """Large ``n p``: the nodes of the period are propagated in chunks (the horizon is
+    chosen on the first); the bound stays above the worst case and close to one chunk's."""
+    import multihop.certificate.cascade_d0 as cd
+
+    obs = design(deep_chain(8, 2))
+    ed0 = _d0_only(error_dynamics(obs))
+    _, whole, _, _ = cascade_constants(ed0, obs.rate)
+    monkeypatch.setattr(cd, "_MAX_ENTRIES", 3 * ed0.size * obs.scenario.n)
+    _, chunked, _, _ = cascade_constants(ed0, obs.rate)
+    wc = worst_case(ed0, obs.rate, grid=32)
+    assert wc.gamma_c <= chunked <= 1.2 * whole
