@@ -416,9 +416,9 @@ CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
   agents the `d_0` part went from 82 to 17 (the worst case with `d_0` alone is 14.1);
   the sensor-noise part (65 of 86) is now the larger one. Cost at 1000 agents: 46
   periods x 10 phases of a batched flow and 17 spectral norms of 16000 x 16 matrices,
-  ~35 s (25 s -> 61 s; goal 600 s; growth exponent 0.60 -> 0.68). Tried before and not
-  kept: propagating the block norms of `d_0` exactly for 39 periods (17.6x for 64 s):
-  the per-block norms, not the horizon, were the loss.
+  ~30 s (25 s -> 51-61 s over two runs; goal 600 s; growth exponent 0.60 -> 0.70).
+  Tried before and not kept: propagating the block norms of `d_0` exactly for 39
+  periods (17.6x for 64 s): the per-block norms, not the horizon, were the loss.
 * **gamma_C of the exact rung on the paper example: 1.76x -> 1.45x (goal 1.5x)** by a
   Cauchy-Schwarz bound with a weighted Gramian (docs/theory.md): the old bound
   integrated the norm of the kernel, `int |K(u)| du`, while the worst disturbance
