@@ -139,14 +139,7 @@ def direct_constants(
     small = ne <= 64  # batched exact norms at every grid point are cheap
     # very non-normal local flows (the grid cap kept phi above 1.1): bound between grid
     # points by interpolation with |A_eps^2 E_s Y| (_common.between), not phi alone
-    A2b = np.matmul(ed.agent_flow, ed.agent_flow)
-
-    def A2_times(X: Array) -> Array:
-        """``A_eps^2 X`` (agent-major rows) for ``X`` (..., ne, m)."""
-        n = ne // p
-        Xb = X.reshape(*X.shape[:-2], p, n, X.shape[-1])
-        return np.matmul(A2b, Xb).reshape(X.shape)
-
+    A2_times = _a2_times(ed)
     interp = small and phi > 1.1
     blk_w = blkE * weight[:, None]              # e^{r s_j} |E_{i, s_j}|
     # --- kappa over scaled powers X = N^k ---
@@ -433,7 +426,7 @@ def _gram_lams(fg: FlowGrid, Q: Array) -> Array:
     return np.sqrt(np.maximum(lam, 0.0))
 
 
-def _gram_bound(fg: object, Q: Array, W: float) -> float:
+def _gram_bound(fg: FlowGrid, Q: Array, W: float) -> float:
     """``sup_j sqrt(W lambda_max(E_{s_j} Q E_{s_j}^T))`` (rounded up): the Cauchy-Schwarz bound.
 
     For points ``X_i`` with weights ``c_i`` (trapezoid) and any ``w_i > 0``,
@@ -442,18 +435,19 @@ def _gram_bound(fg: object, Q: Array, W: float) -> float:
     than ``sum_i c_i |E X_i|`` up to the alignment of the ``X_i``, and equal
     when they all point the same way.
     """
-    E = fg.E                                   # type: ignore[attr-defined]
-    K, p, n, _ = E.shape
-    ne = p * n
-    Qs = (Q + Q.T) / 2
-    L = np.matmul(E, Qs.reshape(p, n, ne)[None])                # (K, p, n, ne): E Q
-    L = L.reshape(K, ne, p, n)
-    G = np.matmul(L.transpose(0, 2, 1, 3), E.transpose(0, 1, 3, 2))  # (K, p, ne, n): (E Q) E^T
-    G = G.transpose(0, 2, 1, 3).reshape(K, ne, ne)
-    G = (G + G.transpose(0, 2, 1)) / 2
-    lam = np.linalg.eigvalsh(G)[:, -1]
-    lam = lam + 1e-12 * np.abs(np.trace(G, axis1=1, axis2=2)) + 1e-300
-    return math.sqrt(W * float(lam.max())) * (1 + 1e-9)
+    return math.sqrt(W) * float(_gram_lams(fg, Q).max()) * (1 + 1e-9)
+
+
+def _a2_times(ed: ErrorDynamics) -> Callable[[Array], Array]:
+    """``X -> A_eps^2 X`` for agent-major rows, ``X`` of shape (..., n p, m)."""
+    A2b = np.matmul(ed.agent_flow, ed.agent_flow)
+    p, n = ed.p, ed.design.scenario.n
+
+    def times(X: Array) -> Array:
+        Xb = X.reshape(*X.shape[:-2], p, n, X.shape[-1])
+        return np.matmul(A2b, Xb).reshape(X.shape)
+
+    return times
 
 
 def _interp_grid(ed: ErrorDynamics, lo: int, hi: int, rtol: float = 0.05) -> int:
@@ -463,9 +457,7 @@ def _interp_grid(ed: ErrorDynamics, lo: int, hi: int, rtol: float = 0.05) -> int
     perm = np.asarray(ed.agent_order).reshape(-1)
     M = (ed.J_eps @ ed.flow_matrix(T))[np.ix_(perm, perm)]
     Y = np.stack([np.eye(ed.size), M, M @ M])
-    A2b = np.matmul(ed.agent_flow, ed.agent_flow)
-    p, n = ed.p, ed.design.scenario.n
-    A2Y = np.matmul(A2b, Y.reshape(3, p, n, -1)).reshape(Y.shape)
+    A2Y = _a2_times(ed)(Y)
     g = lo
     while g < hi:
         fg = flow_grid(ed, g)
