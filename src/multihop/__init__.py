@@ -39,6 +39,7 @@ from .model import (
     SimulationSpec,
     TimingSpec,
 )
+from .precision import Conditioning, conditioning
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, TrajectoryRun, simulate
 from .sweeps import sweep
@@ -50,6 +51,7 @@ __all__ = [
     "AgentDecomposition",
     "Certificate",
     "CertificateError",
+    "Conditioning",
     "ConsensusGain",
     "Decomposition",
     "DesignError",
@@ -74,6 +76,7 @@ __all__ = [
     "certified_rate",
     "certify",
     "compare",
+    "conditioning",
     "decompose",
     "design",
     "error_dynamics",

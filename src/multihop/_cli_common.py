@@ -78,10 +78,22 @@ def design_for(sc: Scenario, design_file: Path | None) -> Any:
     if design_file is not None:
         from .io import load_design
 
-        return load_design(design_file, sc)
+        obs = load_design(design_file, sc)
+        warn_if_not_triangular(obs)
+        return obs
     from .gains import design as make_design
 
     return make_design(sc)
+
+
+def warn_if_not_triangular(obs: Any) -> None:
+    """Say (once, on stderr) when a design read from a file is not hop-triangular."""
+    from .certificate.perturbation import structure_problem
+    from .errordyn import error_dynamics
+
+    problem = structure_problem(error_dynamics(obs))
+    if problem is not None:
+        say("warning", f"{problem}; it is run as stored, and certificates refuse it")
 
 
 OutputOpt = Annotated[Path | None, typer.Option("-o", "--output", show_default=False,

@@ -66,6 +66,7 @@ def design_cmd(
     from ._report import design_report
     from .gains import design as make_design
     from .io import design_to_dict, save_design
+    from .precision import conditioning
 
     if output is not None and output.suffix.lower() != ".json":
         raise InvalidInputError(f"cannot write a design as {str(output)!r}: the design is JSON;"
@@ -75,9 +76,17 @@ def design_cmd(
     rep = design_report(obs)
     for note in obs.notes:
         common.say("note", note)
+    cond = conditioning(obs)
+    if not cond.safe:
+        common.say("warning", cond.message)
     if json_out:
         common.echo_json({"scenario": sc.name, "hops": list(obs.decomposition.hops), **rep,
                           "meets_property1": obs.meets_property1,
+                          "conditioning": {"safe": cond.safe, "gain": cond.gain,
+                                           "rounding": cond.rounding,
+                                           "transient": cond.transient, "risk": cond.risk,
+                                           "safe_period": cond.safe_period,
+                                           "lower_rate_safe": cond.lower_rate_safe},
                           "output": None if output is None else str(output)})
     if output is None:
         if not json_out:

@@ -14,6 +14,7 @@ from typing import Annotated, Any
 
 import typer
 
+from . import _cli_common as common
 from .certificate import Certificate
 from .exceptions import CertificateError
 
@@ -116,6 +117,8 @@ def margins_cmd(
 
     sc = load_scenario(scenario, overrides=sets or [])
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    if design_file is not None:
+        common.warn_if_not_triangular(obs)
     res = margins(obs, evidence=evidence).as_dict()
     if json_out:
         typer.echo(json.dumps(res, indent=1))

@@ -81,9 +81,33 @@ class ErrorDynamics:
     eta : float
         Spectral radius of ``Phi`` from its diagonal blocks.
     structure_residual : float
-        Largest entry of ``A_eps``, ``J_eps`` above the block-lower-triangular
-        (or off the per-agent diagonal) pattern, relative to their norms:
+        Largest entry of the closed loop *as stored* above the
+        block-lower-triangular hop pattern, relative to the matrices' scale:
         rounding level when Lemma 1's structure holds.
+    upper_flow : ndarray, shape (p, n, n)
+        The blocks ``W_{i,r}^T A_cl W_{i,s}``, ``s > r``, of each agent's flow
+        that the hop pattern drops (zeros elsewhere; same layout as
+        :attr:`agent_flow`). ``agent_flow + upper_flow`` is the flow of the
+        observer as stored.
+    upper_jump_sparse : scipy.sparse.csr_array
+        The jump blocks ``-N_{i,j,r} W_{j,r-1}^T W_{i,s}``, ``s > r``, that the
+        hop pattern drops: ``J_sparse + upper_jump_sparse`` is the jump as stored.
+    worst_block : tuple of (agent, hop, from_hop, part, value)
+        Where the dropped part is largest (``part`` is ``"flow"`` or
+        ``"jump"``, ``value`` the largest absolute entry), or ``None`` when
+        nothing was dropped.
+    is_full : bool
+        True for :attr:`full`: the matrices are those of the observer as
+        stored, and the diagonal-block radius :attr:`eta` is only that of its
+        hop-triangular part.
+
+    Notes
+    -----
+    Certificates are of the observer *as stored* (paper Lemma 1 assumes the
+    exact decomposition). The rungs that use the transition matrices run on
+    :attr:`full`; the rungs that rely on the hop-triangular structure run on
+    this object and carry the dropped part (and rounding) as a perturbation
+    (:mod:`multihop.certificate.perturbation`).
     """
 
     design: ObserverDesign
@@ -96,6 +120,10 @@ class ErrorDynamics:
     diagonal_blocks: tuple[Array, ...]
     eta: float
     structure_residual: float
+    upper_flow: Array | None = field(default=None, repr=False, compare=False)
+    upper_jump_sparse: sp.csr_array | None = field(default=None, repr=False, compare=False)
+    worst_block: tuple[int, int, int, str, float] | None = None
+    is_full: bool = False
     _dense: dict[str, Array] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -194,6 +222,34 @@ class ErrorDynamics:
         """``expm(A_eps t)`` as a dense matrix (small networks; see :data:`DENSE_LIMIT`)."""
         return self.dense_blocks(self.agent_flows(np.array([t]))[0])
 
+    @cached_property
+    def full(self) -> ErrorDynamics:
+        """The error dynamics of the observer as stored: the hop pattern not imposed.
+
+        Equal to ``self`` when nothing was dropped. The flow still never couples
+        agents, so :attr:`agent_flow` keeps its per-agent layout.
+        """
+        if self.is_full or self.worst_block is None:
+            return self
+        assert self.upper_flow is not None
+        assert self.upper_jump_sparse is not None
+        flow = _ro(np.asarray(self.agent_flow) + self.upper_flow)
+        A_up = _Coo()
+        for i in range(self.p):
+            idx = self.agent_order[i]
+            blk = self.upper_flow[i]
+            rr, cc = np.nonzero(blk)
+            if rr.size:
+                A_up.r.append(idx[rr])
+                A_up.c.append(idx[cc])
+                A_up.v.append(blk[rr, cc])
+        A_full = (self.A_sparse + A_up.build(self.A_sparse.shape)).tocsr()
+        J_full = (self.J_sparse + self.upper_jump_sparse).tocsr()
+        return ErrorDynamics(self.design, self.blocks, A_full, J_full, self.R_sparse,
+                             self.S_sparse, flow, self.diagonal_blocks, self.eta, 0.0,
+                             np.zeros_like(self.upper_flow),
+                             sp.csr_array(self.upper_jump_sparse.shape), None, True)
+
     def monodromy(self) -> Array:
         """``Phi = expm(A_eps T) J_eps``: the error map from just before a jump to the next."""
         return self.flow_matrix(self.design.period) @ self.J_eps
@@ -272,9 +328,11 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     dpos = np.cumsum([n, *[a.m for a in sc.agents]])  # d_0 first, then d_1..d_p
     nd = int(dpos[-1])
 
-    Ac, Jc, Rc, Sc = _Coo(), _Coo(), _Coo(), _Coo()
+    Ac, Jc, Rc, Sc, Ju = _Coo(), _Coo(), _Coo(), _Coo(), _Coo()
     flow = np.zeros((p, n, n))
+    flow_up = np.zeros((p, n, n))
     upper = 0.0
+    worst: tuple[int, int, int, str, float] | None = None
     jnorm = 1.0
     for i, ag in enumerate(dec.agents):
         C_i = sc.agents[i].C
@@ -291,7 +349,11 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
                 if s <= r:
                     Ac.add(ra, pos[i, s][0], blk)
                 elif blk.size:
-                    upper = max(upper, float(np.max(np.abs(blk))))
+                    big = float(np.max(np.abs(blk)))
+                    if worst is None or big > worst[4]:
+                        worst = (i, r, s, "flow", big)
+                    upper = max(upper, big)
+                    flow_up[i, starts[r]:starts[r + 1], starts[s]:starts[s + 1]] = blk
                     Fi[starts[r]:starts[r + 1], starts[s]:starts[s + 1]] = 0.0
             Rc.add(ra, 0, W[r].T)
         flow[i] = Fi
@@ -310,7 +372,11 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
                 if s <= r:
                     Jc.add(ra, pos[i, s][0], -blk)
                 elif blk.size:
-                    upper = max(upper, float(np.max(np.abs(blk))))
+                    big = float(np.max(np.abs(blk)))
+                    if worst is None or big > worst[4]:
+                        worst = (i, r, s, "jump", big)
+                    upper = max(upper, big)
+                    Ju.add(ra, pos[i, s][0], -blk)
             Jc.add(ra, pos[j, r - 1][0], g.gain)
             Sc.add(ra, wpos[i, j], -G)
     A_sp = Ac.build((ne, ne))
@@ -331,7 +397,8 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
         diag.append(blk)
         eta = max(eta, float(np.max(np.abs(np.linalg.eigvals(blk)))))
     return ErrorDynamics(design, tuple(blocks), A_sp, J_sp, Rc.build((ne, nd)),
-                         Sc.build((ne, nw)), _ro(flow), tuple(diag), eta, upper / scale)
+                         Sc.build((ne, nw)), _ro(flow), tuple(diag), eta, upper / scale,
+                         _ro(flow_up), Ju.build((ne, ne)), worst)
 
 
 def _ro(a: Array) -> Array:

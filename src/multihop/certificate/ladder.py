@@ -17,6 +17,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+import numpy as np
+
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
 from ..gains import ObserverDesign
@@ -24,6 +26,7 @@ from .cascade import cascade_constants
 from .direct import DIRECT_LIMIT, direct_constants
 from .lyapunov import lyapunov_constants
 from .paper import paper_constants
+from .perturbation import absorb, perturbation, structure_problem
 from .rate import DEFAULT_SLACK, choose_rate
 from .result import Certificate, CombinedDetails
 
@@ -32,6 +35,10 @@ __all__ = ["DEFAULT_BUDGET", "METHODS", "certified_rate", "certify", "certify_al
 
 #: the rungs, tightest first (``auto`` and ``all`` are selections over them)
 METHODS = ("direct", "cascade", "lyapunov", "paper")
+#: rungs that run on the full closed loop as stored (the others rely on the hop pattern)
+FULL_MODEL = frozenset({"direct", "lyapunov"})
+#: largest ``n p`` for which the stored monodromy's radius is computed densely
+RADIUS_CHECK_LIMIT = 800
 #: default time budget of ``method="auto"`` / ``"all"``, seconds
 DEFAULT_BUDGET = 10.0
 
@@ -101,6 +108,13 @@ def _bar(enabled: bool, label: str) -> Iterator[Callable[[float], None]]:
 
 def _run(method: str, ed: ErrorDynamics, eta_used: float, rate: float, grid: int | None,
          progress: Callable[[float], None]) -> tuple[float, float, float, Any]:
+    if method not in METHODS:
+        raise CertificateError(f"unknown certificate method {method!r}; available: auto, all,"
+                               f" {', '.join(METHODS)}")
+    if method not in FULL_MODEL:
+        problem = structure_problem(ed)
+        if problem is not None:
+            raise CertificateError(f"the {method} rung relies on the hop pattern: {problem}")
     if method == "direct":
         return direct_constants(ed, rate, grid=grid, progress=progress)
     if method == "cascade":
@@ -121,19 +135,52 @@ def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float
          extra: tuple[str, ...] = ()) -> Certificate:
     T = design.period
     rate = -math.log(eta_used) / T
+    # run a hair faster than the rate to certify, so that the small-gain step that
+    # carries the constants to the observer as stored keeps the rate (perturbation.py)
+    margin = -math.log(ed.eta) / T - rate if ed.eta > 0 else math.inf
+    rate_run = rate + min(1e-6 * rate, 0.5 * margin)
+    eta_run = math.exp(-rate_run * T)
+    model = ed.full if method in FULL_MODEL else ed
     t0 = time.perf_counter()
     try:
-        kappa, gc, gd, det = _run(method, ed, eta_used, rate, grid, progress)
+        kappa, gc, gd, det = _run(method, model, eta_run, rate_run, grid, progress)
+        if not all(math.isfinite(x) for x in (kappa, gc, gd)):
+            raise CertificateError(f"the {method} rung gave a non-finite constant; try another"
+                                   " method")
+        fit = absorb(ed, perturbation(ed, model, rate_run), rate_run, rate, kappa, gc, gd)
     except (OverflowError, FloatingPointError, ArithmeticError) as err:
         raise CertificateError(f"the {method} rung overflowed ({err}); try another method"
                                ) from err
-    if not all(math.isfinite(x) for x in (kappa, gc, gd)):
-        raise CertificateError(f"the {method} rung gave a non-finite constant; try another"
-                               " method")
-    return Certificate(method=method, rate=rate, requested_rate=design.rate, eta=ed.eta,
-                       eta_used=eta_used, kappa=kappa, gamma_c=gc, gamma_d=gd, details=det,
-                       notes=(_LABELS[method], *extra, *notes),
+    except (np.linalg.LinAlgError, ValueError) as err:
+        if isinstance(err, CertificateError):
+            raise
+        raise CertificateError(f"the {method} rung broke down ({err}); try another method"
+                               ) from err
+    lowered = (fit.note,) if fit.note else ()
+    return Certificate(method=method, rate=fit.rate, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=eta_used, kappa=fit.kappa, gamma_c=fit.gamma_c,
+                       gamma_d=fit.gamma_d, details=det,
+                       notes=(_LABELS[method], *extra, *notes, *lowered),
                        seconds=time.perf_counter() - t0)
+
+
+def _stored_radius_check(ed: ErrorDynamics, eta_used: float) -> str | None:
+    """Refuse a design that is not hop-triangular unless its stored monodromy contracts.
+
+    Returns the one-line reason to refuse, or ``None`` (structure within
+    tolerance, or the stored observer contracts at ``eta_used``: then only the
+    rungs that run on the full closed loop are used).
+    """
+    problem = structure_problem(ed)
+    if problem is None:
+        return None
+    if ed.size > RADIUS_CHECK_LIMIT:
+        return problem
+    rho = float(np.max(np.abs(np.linalg.eigvals(ed.full.monodromy()))))
+    if rho >= eta_used:
+        return (f"{problem}; the observer as stored has spectral radius {rho:.6g} >="
+                f" {eta_used:.6g} = exp(-rate T)")
+    return None
 
 
 def combine(certs: dict[str, Certificate]) -> Certificate:
@@ -252,6 +299,9 @@ def certify(
                               grid=grid or 64, dynamics=dynamics)
     ed = error_dynamics(design) if dynamics is None else dynamics
     eta_used, notes = choose_rate(ed, design.rate, slack)
+    refusal = _stored_radius_check(ed, eta_used)
+    if refusal is not None:
+        raise CertificateError(refusal)
     with _bar(progress, f"certificate ({method})") as bar:
         if method != "auto":
             return _one(design, ed, method, eta_used, notes, grid, bar)
@@ -304,6 +354,9 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
     """
     ed = error_dynamics(design) if dynamics is None else dynamics
     eta_used, notes = choose_rate(ed, design.rate, slack)
+    refusal = _stored_radius_check(ed, eta_used)
+    if refusal is not None:
+        raise CertificateError(refusal)
     out: dict[str, Certificate] = {}
     skipped: dict[str, str] = {}
     with _bar(progress, "certificate ladder") as bar:
@@ -323,7 +376,7 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
 
 def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
                    dynamics: ErrorDynamics | None = None) -> float:
-    """The rate every rung certifies for this design (no constants; ``O(p)``, no matrices).
+    """The rate the rungs certify for this design (no constants).
 
     Parameters
     ----------
@@ -333,13 +386,22 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
         Relative margin above the spectral radius, used only when the radius
         reaches ``exp(-rate T)`` (see :mod:`.rate`).
     dynamics : ErrorDynamics, optional
-        Reuse precomputed Lemma-1 matrices.
+        Reuse precomputed Lemma-1 matrices (built otherwise: the hop pattern
+        of the design as stored is checked, ``O(p n^3)``).
 
     Returns
     -------
     float
         The certified rate: the requested ``design.rate`` where the design's
-        spectral radius reaches it, less otherwise.
+        spectral radius reaches it, less otherwise. :func:`certify` may lower
+        it further (by a note) where rounding must be absorbed.
+
+    Raises
+    ------
+    CertificateError
+        The design as stored is not hop-triangular within
+        :data:`~multihop.certificate.perturbation.STRUCTURE_RTOL` and its
+        monodromy does not contract (or is too large to check), or it is unstable.
 
     Examples
     --------
@@ -347,5 +409,9 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
     >>> round(certified_rate(design(examples.paper(consensus="paper"))), 4)  # defective radius
     0.9005
     """
-    eta_used, _ = choose_rate(design if dynamics is None else dynamics, design.rate, slack)
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    eta_used, _ = choose_rate(ed, design.rate, slack)
+    refusal = _stored_radius_check(ed, eta_used)
+    if refusal is not None:
+        raise CertificateError(refusal)
     return -math.log(eta_used) / design.period
