@@ -82,8 +82,9 @@ class ErrorDynamics:
         Spectral radius of ``Phi`` from its diagonal blocks.
     structure_residual : float
         Largest entry of the closed loop *as stored* above the
-        block-lower-triangular hop pattern, relative to the matrices' scale:
-        rounding level when Lemma 1's structure holds.
+        block-lower-triangular hop pattern, relative to the matrices' scale
+        (:attr:`multihop.ObserverDesign.structure_residual`): rounding level
+        when Lemma 1's structure holds.
     upper_flow : ndarray, shape (p, n, n)
         The blocks ``W_{i,r}^T A_cl W_{i,s}``, ``s > r``, of each agent's flow
         that the hop pattern drops (zeros elsewhere; same layout as
@@ -331,9 +332,7 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     Ac, Jc, Rc, Sc, Ju = _Coo(), _Coo(), _Coo(), _Coo(), _Coo()
     flow = np.zeros((p, n, n))
     flow_up = np.zeros((p, n, n))
-    upper = 0.0
     worst: tuple[int, int, int, str, float] | None = None
-    jnorm = 1.0
     for i, ag in enumerate(dec.agents):
         C_i = sc.agents[i].C
         W = ag.W
@@ -352,7 +351,6 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
                     big = float(np.max(np.abs(blk)))
                     if worst is None or big > worst[4]:
                         worst = (i, r, s, "flow", big)
-                    upper = max(upper, big)
                     flow_up[i, starts[r]:starts[r + 1], starts[s]:starts[s + 1]] = blk
                     Fi[starts[r]:starts[r + 1], starts[s]:starts[s + 1]] = 0.0
             Rc.add(ra, 0, W[r].T)
@@ -366,7 +364,6 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
             ra, _ = pos[i, r]
             Wj = dec.agents[j].W[r - 1]
             G = g.gain @ Wj.T  # n_{i,r} x n
-            jnorm = max(jnorm, float(np.abs(G).sum(axis=1).max()))
             for s in hops:
                 blk = G @ W[s]
                 if s <= r:
@@ -375,13 +372,11 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
                     big = float(np.max(np.abs(blk)))
                     if worst is None or big > worst[4]:
                         worst = (i, r, s, "jump", big)
-                    upper = max(upper, big)
                     Ju.add(ra, pos[i, s][0], -blk)
             Jc.add(ra, pos[j, r - 1][0], g.gain)
             Sc.add(ra, wpos[i, j], -G)
     A_sp = Ac.build((ne, ne))
     J_sp = (Jc.build((ne, ne)) + sp.eye_array(ne, format="csr")).tocsr()
-    scale = max(1.0, float(abs(A_sp).sum(axis=0).max(initial=0.0)), jnorm)
     diag: list[Array] = []
     eta = 0.0
     order = [(i, r) for (i, r, _, _) in blocks]
@@ -397,7 +392,8 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
         diag.append(blk)
         eta = max(eta, float(np.max(np.abs(np.linalg.eigvals(blk)))))
     return ErrorDynamics(design, tuple(blocks), A_sp, J_sp, Rc.build((ne, nd)),
-                         Sc.build((ne, nw)), _ro(flow), tuple(diag), eta, upper / scale,
+                         Sc.build((ne, nw)), _ro(flow), tuple(diag), eta,
+                         design.structure_residual,
                          _ro(flow_up), Ju.build((ne, ne)), worst)
 
 

@@ -189,6 +189,11 @@ class ObserverDesign:
         Smallest singular value of ``Cbar_{i,r}`` (``inf`` for an empty hop).
     targets : DesignTargets
         The request resolved against the period: what the gains aim at.
+    structure_residual : float
+        How far the gains and bases *as stored* are from Lemma 1's hop
+        pattern: the largest entry of the closed loop above it, relative to the
+        matrices' scale (:func:`structure_residual`). Rounding level for a
+        fresh design; a design file with wrong bases shows it here.
     """
 
     scenario: Scenario
@@ -199,6 +204,7 @@ class ObserverDesign:
     consensus_radius: tuple[tuple[float, ...], ...]
     cbar_min_sv: tuple[tuple[float, ...], ...]
     targets: DesignTargets
+    structure_residual: float = 0.0
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -532,7 +538,48 @@ def assemble_design(
     if targets is None:
         targets = resolve_targets(scenario.design, T)
     return ObserverDesign(scenario, decomposition, L, N, tuple(absc), tuple(radii), tuple(svs),
-                          targets)
+                          targets, structure_residual(scenario, decomposition, L, N))
+
+
+def structure_residual(scenario: Scenario, decomposition: Decomposition,
+                       L: Sequence[Array], N: Sequence[Sequence[ConsensusGain]]) -> float:
+    """Largest entry of the stored closed loop above Lemma 1's hop pattern, relative.
+
+    The blocks ``W_{i,r}^T (A - W_{i,0} L_i C_i) W_{i,s}`` of the flow and
+    ``N_{i,j,r} W_{j,r-1}^T W_{i,s}`` of the jump with ``s > r`` vanish for an
+    exact multi-hop decomposition. Their largest absolute entry is divided by
+    ``max(1, |F|_1, |G|_inf)`` (the largest column sum of the flows, the largest
+    row sum of the jump gains ``G = N_{i,j,r} W_{j,r-1}^T``).
+
+    Returns
+    -------
+    float
+        0 when no block lies above the pattern.
+    """
+    A = scenario.plant.A
+    upper, scale = 0.0, 1.0
+    for i, ag in enumerate(decomposition.agents):
+        W = ag.W
+        Wi = np.hstack(W)
+        Acl = A - (W[0] @ L[i] @ scenario.agents[i].C if L[i].size else 0.0)
+        F = Wi.T @ Acl @ Wi
+        starts = np.cumsum([0, *[w.shape[1] for w in W]])
+        lower = np.zeros_like(F)
+        for r in range(len(W)):
+            rows = slice(starts[r], starts[r + 1])
+            lower[rows, :starts[r + 1]] = F[rows, :starts[r + 1]]
+            if starts[r + 1] < F.shape[1] and starts[r + 1] > starts[r]:
+                upper = max(upper, float(np.abs(F[rows, starts[r + 1]:]).max()))
+        scale = max(scale, float(np.abs(lower).sum(axis=0).max(initial=0.0)))
+        for g in N[i]:
+            if not g.gain.size:
+                continue
+            G = g.gain @ decomposition.agents[g.sender].W[g.hop - 1].T
+            scale = max(scale, float(np.abs(G).sum(axis=1).max()))
+            rest = Wi[:, starts[g.hop + 1]:]
+            if rest.shape[1]:
+                upper = max(upper, float(np.abs(G @ rest).max()))
+    return upper / scale
 
 
 def _ro(a: Array) -> Array:

@@ -26,7 +26,7 @@ from .cascade import cascade_constants
 from .direct import DIRECT_LIMIT, direct_constants
 from .lyapunov import lyapunov_constants
 from .paper import paper_constants
-from .perturbation import absorb, perturbation, structure_problem
+from .perturbation import STRUCTURE_RTOL, absorb, perturbation, structure_problem
 from .rate import DEFAULT_SLACK, choose_rate
 from .result import Certificate, CombinedDetails
 
@@ -386,8 +386,9 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
         Relative margin above the spectral radius, used only when the radius
         reaches ``exp(-rate T)`` (see :mod:`.rate`).
     dynamics : ErrorDynamics, optional
-        Reuse precomputed Lemma-1 matrices (built otherwise: the hop pattern
-        of the design as stored is checked, ``O(p n^3)``).
+        Reuse precomputed Lemma-1 matrices (built only when the design's
+        :attr:`~multihop.ObserverDesign.structure_residual` exceeds the
+        tolerance; otherwise ``O(p)``).
 
     Returns
     -------
@@ -409,6 +410,9 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
     >>> round(certified_rate(design(examples.paper(consensus="paper"))), 4)  # defective radius
     0.9005
     """
+    if dynamics is None and not design.structure_residual > STRUCTURE_RTOL:
+        eta_used, _ = choose_rate(design, design.rate, slack)  # O(p): no matrices needed
+        return -math.log(eta_used) / design.period
     ed = error_dynamics(design) if dynamics is None else dynamics
     eta_used, _ = choose_rate(ed, design.rate, slack)
     refusal = _stored_radius_check(ed, eta_used)
