@@ -358,8 +358,19 @@ def _local_gain(
     if Lr is None:
         # shifted filter Riccati equation: (Abar - a I) - L Cr is Hurwitz
         shift = Abar - (target - 1e-3 * max(1.0, abs(target))) * np.eye(n0)
-        P = sla.solve_continuous_are(shift.T, Cr.T, np.eye(n0), np.eye(k))
+        try:
+            P = sla.solve_continuous_are(shift.T, Cr.T, np.eye(n0), np.eye(k))
+        except (ValueError, np.linalg.LinAlgError) as err:
+            raise DesignError(
+                f"agent {name!r}: no local gain L_i reaches abscissa {target:g} (pole"
+                f" placement and the Riccati fallback both failed: {err}); the sensor rows"
+                f" of C_i are nearly collinear on the locally observable modes (singular"
+                f" values {', '.join(f'{x:.3g}' for x in s)}): merge or drop the redundant"
+                " rows, or ask for a slower local_abscissa") from err
         Lr = P @ Cr.T
+        if not np.all(np.isfinite(Lr)):
+            raise DesignError(f"agent {name!r}: the local gain L_i is not finite (nearly"
+                              " collinear sensor rows of C_i): merge or drop them")
     return Lr @ Uk.T
 
 
@@ -478,7 +489,17 @@ def design(
                 raise InvalidInputError(
                     f"consensus target for agent {ag.name!r} hop {r} has shape {Gamma.shape};"
                     f" expected ({nr}, {nr})", f"consensus_targets.{ag.name}.{r}")
-            Nstack = (np.eye(nr) - np.linalg.solve(E, Gamma)) @ np.linalg.pinv(Cbar)
+            try:
+                Nstack = (np.eye(nr) - np.linalg.solve(E, Gamma)) @ np.linalg.pinv(Cbar)
+            except np.linalg.LinAlgError as err:
+                raise DesignError(
+                    f"agent {ag.name!r} hop {r}: expm(W^T A W T) is numerically singular"
+                    f" ({err}): a fast stable mode over the period T = {T:g} s; shorten the"
+                    " period") from err
+            if not np.all(np.isfinite(Nstack)):
+                raise DesignError(
+                    f"agent {ag.name!r} hop {r}: the consensus gains are not finite in double"
+                    f" precision (fast modes over the period T = {T:g} s); shorten the period")
             off = np.cumsum([0, *widths])
             for k, j in enumerate(nbrs):
                 gains.append(ConsensusGain(i, j, r, _ro(Nstack[:, off[k]:off[k + 1]])))

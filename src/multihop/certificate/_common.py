@@ -14,6 +14,7 @@ from ..errordyn import ErrorDynamics
 Array = NDArray[np.float64]
 
 
+
 @dataclass(frozen=True)
 class FlowGrid:
     """Per-agent flows ``E_s`` on ``s_j = j T / grid`` and the inflation between points.

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from ..blas import blas_threads
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
 from ..gains import ObserverDesign
@@ -143,11 +144,12 @@ def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float
     model = ed.full if method in FULL_MODEL else ed
     t0 = time.perf_counter()
     try:
-        kappa, gc, gd, det = _run(method, model, eta_run, rate_run, grid, progress)
-        if not all(math.isfinite(x) for x in (kappa, gc, gd)):
-            raise CertificateError(f"the {method} rung gave a non-finite constant; try another"
-                                   " method")
-        fit = absorb(ed, perturbation(ed, model, rate_run), rate_run, rate, kappa, gc, gd)
+        with blas_threads(model.size, structured=method not in FULL_MODEL):
+            kappa, gc, gd, det = _run(method, model, eta_run, rate_run, grid, progress)
+            if not all(math.isfinite(x) for x in (kappa, gc, gd)):
+                raise CertificateError(f"the {method} rung gave a non-finite constant; try"
+                                       " another method")
+            fit = absorb(ed, perturbation(ed, model, rate_run), rate_run, rate, kappa, gc, gd)
     except (OverflowError, FloatingPointError, ArithmeticError) as err:
         raise CertificateError(f"the {method} rung overflowed ({err}); try another method"
                                ) from err

@@ -52,6 +52,8 @@ class Block:
         Per sender: ``-N_{i,j,r} W_{j,r-1}^T`` (d, n), the noise ``w_{ij}`` of the edge.
     R : ndarray (d, k)
         Disturbance columns of the block (non-zero columns of ``R``).
+    name : str
+        The agent's name (for messages: agents by name, hops as numbers).
     """
 
     agent: int
@@ -63,6 +65,7 @@ class Block:
     neighbour_in: tuple[dict[tuple[int, int], Array], ...]
     S: tuple[Array, ...]
     R: Array
+    name: str = ""
 
     @property
     def key(self) -> tuple[int, int]:
@@ -150,5 +153,5 @@ def block_data(ed: ErrorDynamics, delay: float = 0.0,
         Ra = R[a:b].toarray()
         Ra = Ra[:, np.any(Ra != 0, axis=0)]
         out.append(Block(i, r, Abar, flow_in, tuple(senders), tuple(Z), tuple(nin),
-                         tuple(S) if S else (), Ra))
+                         tuple(S) if S else (), Ra, dec.agents[i].name))
     return out

@@ -16,6 +16,7 @@ import math
 import time
 from dataclasses import dataclass
 
+from ..blas import one_blas_thread
 from ..certificate import Certificate, certified_rate, certify
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
@@ -130,6 +131,7 @@ def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
     return min((block_limit(b, imp, design.period, target) for b in blks), default=math.inf)
 
 
+@one_blas_thread
 def certify_robust(
     design: ObserverDesign,
     *,
@@ -204,8 +206,8 @@ def certify_robust(
     if not lim > 0:
         worst = blks[limits.index(lim)]
         raise CertificateError(
-            f"no positive rate can be certified with {what}: block (agent {worst.agent},"
-            f" hop {worst.hop}) has no norm that contracts over the declared set")
+            f"no positive rate can be certified with {what}: agent {worst.name!r}, hop"
+            f" {worst.hop} has no block norm that contracts over the declared set")
     notes = [f"robust ({imp.kind}): {_argument(imp)}"]
     if rate is not None and not lim > rate:
         raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
@@ -226,7 +228,8 @@ def certify_robust(
                      + (" (compensated: x(s + delay) - expm(A delay) x(s), zero without"
                         " process noise)" if imp.compensated else "") + " to the bound")
     det = RobustDetails(len(blks), cw.couplings, lim, max(m.rho for m in models),
-                        max(m.cond for m in models), c0.gamma_motion, _argument(imp))
+                        max(m.cond for m in models),
+                        c0.gamma_motion if imp.delay > 0 else 0.0, _argument(imp))
     return Certificate(method="robust", rate=use, requested_rate=design.rate, eta=ed.eta,
                        eta_used=math.exp(-use * T), kappa=kappa, gamma_c=c0.gamma_c,
                        gamma_d=c0.gamma_d, details=det,  # type: ignore[arg-type]

@@ -331,7 +331,7 @@ def block_model(blk: Block, imp: Imperfections, T: float, rate: float,
         fo = _flow_only(blk, imp, T, rate, rate if target is None else target)
         if not math.isfinite(fo.S):
             raise CertificateError(
-                f"block (agent {blk.agent}, hop {blk.hop}) does not decay at rate {rate:.6g}")
+                f"agent {blk.name!r}, hop {blk.hop}: its block does not decay at rate {rate:.6g}")
         return fo
     lt = _Letters(blk, imp, T)
     zeta = math.exp(-(rate if target is None else target) * T)
@@ -350,7 +350,7 @@ def block_model(blk: Block, imp: Imperfections, T: float, rate: float,
     if best is None or not math.isfinite(best[2].S):
         lim = best[2].limit if best is not None else -math.inf
         raise CertificateError(
-            f"block (agent {blk.agent}, hop {blk.hop}) does not contract at rate {rate:.6g}"
+            f"agent {blk.name!r}, hop {blk.hop}: its block does not contract at rate {rate:.6g}"
             f" over the declared set (its norm certifies rates below {lim:.6g})")
     return best[2]
 

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from ..blas import one_blas_thread
 from ..certificate import certified_rate
 from ..errordyn import error_dynamics
 from ..exceptions import CertificateError
@@ -234,6 +235,7 @@ def _m_margin(design: ObserverDesign, rate_of: Callable[..., float], target: flo
     return Margin(req, anyr, viol, div, capped=capped)
 
 
+@one_blas_thread
 def margins(design: ObserverDesign, *, evidence: bool = True) -> Margins:
     """All margins of ``design`` (see :func:`margin`).
 
