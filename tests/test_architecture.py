@@ -73,7 +73,7 @@ def test_the_helper_resolves_relative_imports() -> None:
     assert "multihop.simulation.disturbances" in got
     assert "multihop.exceptions" in got
     assert "multihop.cli_sweep" in _imports(PKG / "cli.py")          # a module-level import
-    assert "multihop.robust" in _imports(PKG / "certificate" / "ladder.py")   # a lazy one
+    assert "multihop.errordyn" in _imports(PKG / "_cli_common.py")   # a lazy one
 
 
 def test_the_data_model_imports_only_exceptions_and_validation() -> None:
@@ -151,3 +151,19 @@ def test_one_code_path_for_flow_and_jump() -> None:
                 "runtime/observer.py", "runtime/replay.py"):
         assert engine in _imports(PKG / rel), rel
     assert "multihop.simulation" in _imports(PKG / "baselines" / "hybrid.py")  # simulate()
+
+
+def test_no_import_cycles() -> None:
+    """No module reaches itself through imports (lazy and type-only ones included)."""
+    import networkx as nx
+
+    graph = nx.DiGraph()
+    for f in PKG.rglob("*.py"):
+        graph.add_edges_from((_module(f), t) for t in _imports(f))
+    cycles = [c for c in nx.simple_cycles(graph, length_bound=10) if len(c) > 1]
+    assert cycles == [], cycles
+
+
+def test_robust_builds_on_the_ladder_never_the_reverse() -> None:
+    assert _offenders(_files("certificate/*.py"), ("multihop.robust",)) == {}
+    assert "multihop.certificate" in _imports(PKG / "robust" / "certify.py")

@@ -11,8 +11,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from multihop import design, example_scenario
-from multihop.certificate import certify
+from multihop import certify, design, example_scenario
 from multihop.cli import main
 from multihop.errordyn import error_dynamics
 from multihop.examples import deep_chain

@@ -14,7 +14,7 @@ The flat API::
 
 from __future__ import annotations
 
-from .certificate import Certificate, CertificateError, certified_rate, certify
+from .certificate import Certificate, CertificateError, certified_rate
 from .comparison import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
 from .errordyn import ErrorDynamics, error_dynamics
@@ -28,6 +28,7 @@ from .exceptions import (
 from .experiments import reproduce_paper
 from .gains import ConsensusGain, DesignTargets, ObserverDesign, design, target_from_poles
 from .io import load_design, load_trajectory, save_design, save_trajectory
+from .io.files import package_version as _package_version
 from .model import (
     Agent,
     DesignSpec,
@@ -40,11 +41,12 @@ from .model import (
     TimingSpec,
 )
 from .precision import Conditioning, conditioning
+from .robust import certify
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, TrajectoryRun, simulate
 from .sweeps import sweep
 
-__version__ = "0.1.0"
+__version__ = _package_version()
 
 __all__ = [
     "Agent",

@@ -239,13 +239,11 @@ def certify(
     grid: int | None = None,
     dynamics: ErrorDynamics | None = None,
     progress: bool = False,
-    jitter: float = 0.0,
-    max_consecutive_losses: int | None = None,
-    delay: float = 0.0,
-    compensated: bool = False,
-    loss: float = 0.0,
 ) -> Certificate:
-    """ISS certificate (Theorem 1) for a designed observer.
+    """ISS certificate (Theorem 1) for a designed observer on the nominal network.
+
+    :func:`multihop.certify` adds the declared network imperfections (the
+    robust certificates, :mod:`multihop.robust`, build on this ladder).
 
     Parameters
     ----------
@@ -267,10 +265,6 @@ def certify(
         Reuse precomputed Lemma-1 matrices.
     progress : bool
         Show a progress bar on stderr (when it is a terminal).
-    jitter, max_consecutive_losses, delay, compensated, loss
-        Declared network imperfections: when any is given, the robust
-        certificate of :func:`multihop.robust.certify_robust` (``method``,
-        ``budget`` and ``slack`` unused).
 
     Returns
     -------
@@ -293,12 +287,6 @@ def certify(
     """
     if not budget > 0:
         raise CertificateError(f"`budget` must be > 0 seconds; got {budget}")
-    if jitter or max_consecutive_losses is not None or delay or loss:
-        from ..robust import certify_robust  # the robust package builds on this one
-
-        return certify_robust(design, jitter=jitter, max_consecutive_losses=max_consecutive_losses,
-                              delay=delay, compensated=compensated, loss=loss,
-                              grid=grid or 64, dynamics=dynamics)
     ed = error_dynamics(design) if dynamics is None else dynamics
     eta_used, notes = choose_rate(ed, design.rate, slack)
     refusal = _stored_radius_check(ed, eta_used)

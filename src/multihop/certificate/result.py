@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["CascadeDetails", "Certificate", "CombinedDetails", "DirectDetails",
-           "LyapunovDetails", "PaperDetails"]
+           "LyapunovDetails", "PaperDetails", "WorstCase"]
 
 Array = NDArray[np.float64]
 
@@ -259,3 +259,29 @@ def _plain(v: Any) -> Any:
     if isinstance(v, list | tuple):
         return [_plain(x) for x in v]
     return v
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """Achieved worst cases (lower bounds) for the three parts of the ISS bound.
+
+    Attributes
+    ----------
+    kappa : float
+        Largest ``|e(t)| e^{rate t} / |e(0)|`` reached from the worst initial
+        error found.
+    gamma_c : float
+        Largest error per unit of ``||d||_inf`` (process and measurement noise).
+    gamma_d : float
+        Largest error per unit of ``||w||_inf`` (communication noise).
+    t_kappa : float
+        Time (seconds) at which ``kappa`` was reached.
+    horizon : int
+        Powers of the monodromy used (periods searched, plus one).
+    """
+
+    kappa: float
+    gamma_c: float
+    gamma_d: float
+    t_kappa: float
+    horizon: int

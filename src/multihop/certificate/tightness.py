@@ -21,43 +21,17 @@ to 1 means the certificate is tight.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ..errordyn import ErrorDynamics
+from .result import WorstCase
 
 __all__ = ["WorstCase", "worst_case"]
 
 Array = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class WorstCase:
-    """Achieved worst cases (lower bounds) for the three parts of the ISS bound.
-
-    Attributes
-    ----------
-    kappa : float
-        Largest ``|e(t)| e^{rate t} / |e(0)|`` reached from the worst initial
-        error found.
-    gamma_c : float
-        Largest error per unit of ``||d||_inf`` (process and measurement noise).
-    gamma_d : float
-        Largest error per unit of ``||w||_inf`` (communication noise).
-    t_kappa : float
-        Time (seconds) at which ``kappa`` was reached.
-    horizon : int
-        Powers of the monodromy used (periods searched, plus one).
-    """
-
-    kappa: float
-    gamma_c: float
-    gamma_d: float
-    t_kappa: float
-    horizon: int
 
 
 def _best_direction(G: Array, iters: int = 50) -> float:

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from ..errordyn import ErrorDynamics
-from .tightness import WorstCase
+from .result import WorstCase
 
 __all__ = ["worst_case_sparse"]
 

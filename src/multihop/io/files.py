@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ..exceptions import InvalidInputError, OutputExistsError
 
-__all__ = ["OutputExistsError", "atomic_write", "check_output_path"]
+__all__ = ["OutputExistsError", "atomic_write", "check_output_path", "package_version"]
 
 
 def check_output_path(path: str | os.PathLike[str], *, force: bool = False,
@@ -134,3 +134,13 @@ def atomic_write(path: str | os.PathLike[str], write: Callable[[Path], object], 
             tmp_path.unlink(missing_ok=True)
         raise
     return path
+
+
+def package_version() -> str:
+    """The installed multihop version (written once, in pyproject.toml; ``importlib.metadata``)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("multihop")
+    except PackageNotFoundError:  # pragma: no cover - a source tree that is not installed
+        return "0+unknown"

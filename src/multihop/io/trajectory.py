@@ -170,7 +170,7 @@ def trajectory_to_dataset(traj: Trajectory) -> Any:
     """
     import xarray as xr
 
-    from .. import __version__
+    from .files import package_version
 
     toml, design = _texts(traj)
     lead = ("run",)
@@ -204,7 +204,7 @@ def trajectory_to_dataset(traj: Trajectory) -> Any:
         "Conventions": "CF-1.10",
         "title": f"multihop simulation of {traj.scenario.name!r}: plant and distributed"
                  " hybrid observers",
-        "source": f"multihop {__version__}",
+        "source": f"multihop {package_version()}",
         "references": "R. Bertollo, P. Millán, L. Orihuela, A. Seuret, L. Zaccarian,"
                       " Distributed hybrid observer with prescribed convergence rate for a"
                       " linear plant using multi-hop decomposition, arXiv:2203.10817",

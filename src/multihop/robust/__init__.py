@@ -16,10 +16,10 @@ module              job
 
 from __future__ import annotations
 
-from .certify import RobustDetails, certify_robust, robust_rate
+from .certify import RobustDetails, certify, certify_robust, robust_rate
 from .margins import Margin, Margins, margin, margins
 from .search import SearchResult, ms_rate, search
 from .spec import Imperfections
 
 __all__ = ["Imperfections", "Margin", "Margins", "RobustDetails", "SearchResult",
-           "certify_robust", "margin", "margins", "ms_rate", "robust_rate", "search"]
+           "certify", "certify_robust", "margin", "margins", "ms_rate", "robust_rate", "search"]

@@ -17,7 +17,9 @@ import time
 from dataclasses import dataclass
 
 from ..blas import one_blas_thread
-from ..certificate import Certificate, certified_rate, certify
+from ..certificate import DEFAULT_BUDGET, Certificate, certified_rate
+from ..certificate import certify as certify_nominal
+from ..certificate.rate import DEFAULT_SLACK
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
 from ..gains import ObserverDesign
@@ -196,7 +198,7 @@ def certify_robust(
     imp = _imperfections(design, jitter, max_consecutive_losses, delay, compensated, loss)
     ed = error_dynamics(design) if dynamics is None else dynamics
     if imp.nominal:
-        return certify(design, dynamics=ed)
+        return certify_nominal(design, dynamics=ed)
     T = design.period
     blks = block_data(ed, imp.delay, imp.compensated)
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
@@ -248,3 +250,69 @@ def _argument(imp: Imperfections) -> str:
     if imp.delay > 0:
         parts.append(_ARGUMENT["delay"])
     return "; ".join(parts) or "nominal blocks through the comparison system"
+
+
+def certify(
+    design: ObserverDesign,
+    *,
+    method: str = "auto",
+    budget: float = DEFAULT_BUDGET,
+    slack: float = DEFAULT_SLACK,
+    grid: int | None = None,
+    dynamics: ErrorDynamics | None = None,
+    progress: bool = False,
+    jitter: float = 0.0,
+    max_consecutive_losses: int | None = None,
+    delay: float = 0.0,
+    compensated: bool = False,
+    loss: float = 0.0,
+) -> Certificate:
+    """ISS certificate (Theorem 1) of a designed observer, under declared imperfections.
+
+    Without imperfections: the nominal certificate ladder
+    (:func:`multihop.certificate.certify`, which this builds on). With any of
+    them: :func:`certify_robust` (``method``, ``budget``, ``slack`` and
+    ``progress`` then unused).
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        The observer to certify (:func:`multihop.design`).
+    method : {"auto", "direct", "cascade", "lyapunov", "paper"}
+        Rung of the nominal ladder (``"auto"``: the tightest that fits ``budget``).
+    budget : float
+        Seconds allowed to ``"auto"``.
+    slack : float
+        Relative margin above the spectral radius when it reaches ``exp(-rate T)``.
+    grid : int, optional
+        Grid cells per period for the sup over the time since a jump.
+    dynamics : ErrorDynamics, optional
+        Reuse precomputed Lemma-1 matrices.
+    progress : bool
+        Show a progress bar on stderr (when it is a terminal).
+    jitter, max_consecutive_losses, delay, compensated, loss
+        Declared network imperfections (:class:`Imperfections`).
+
+    Returns
+    -------
+    Certificate
+        ``covers`` lists the declared imperfections.
+
+    Raises
+    ------
+    CertificateError
+        The rung or the declared set cannot be certified.
+
+    Examples
+    --------
+    >>> from multihop import design, example_scenario
+    >>> obs = design(example_scenario("paper"))
+    >>> certify(obs).method, certify(obs, jitter=0.02).method
+    ('direct', 'robust')
+    """
+    if jitter or max_consecutive_losses is not None or delay or loss:
+        return certify_robust(design, jitter=jitter, max_consecutive_losses=max_consecutive_losses,
+                              delay=delay, compensated=compensated, loss=loss,
+                              grid=grid or 64, dynamics=dynamics)
+    return certify_nominal(design, method=method, budget=budget, slack=slack, grid=grid,
+                           dynamics=dynamics, progress=progress)

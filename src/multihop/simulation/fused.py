@@ -24,16 +24,13 @@ queue's, otherwise equal to rounding (``tests/test_fused.py``).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .disturbances import CHUNK
 from .kernels import BlasKernels, Kernels, RowKernels, Step
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .runner import _Integrator
 
 __all__ = ["SyncLoop", "is_synchronous"]
 
@@ -67,13 +64,14 @@ class SyncLoop:
     Parameters
     ----------
     integ : runner._Integrator
+        (typed ``Any`` here: the runner imports this module, not the reverse)
         Settings, streams, schedule and counters of the call.
     deterministic : bool
         :class:`.kernels.RowKernels` (bitwise batch = single) instead of
         :class:`.kernels.BlasKernels`.
     """
 
-    def __init__(self, integ: _Integrator, deterministic: bool) -> None:
+    def __init__(self, integ: Any, deterministic: bool) -> None:
         self.it = integ
         self.kernels: Kernels = RowKernels(integ.mats, integ.disc) if deterministic \
             else BlasKernels(integ.mats, integ.disc)

@@ -133,7 +133,7 @@ def assemble(defn: SweepDefinition, plans: Sequence[PointPlan], grid: NDArray[np
     """
     import xarray as xr
 
-    from .. import __version__
+    from ..io.files import package_version
 
     P, R, S = defn.shape, defn.runs, grid.size
     err = np.full((*P, R, S), math.nan)
@@ -187,7 +187,7 @@ def assemble(defn: SweepDefinition, plans: Sequence[PointPlan], grid: NDArray[np
         "definition": json.dumps(defn.to_dict()),
         "parameters": " ".join(p.path for p in defn.parameters),
         "runs": R, "samples": S, "window": defn.window, "tolerance": defn.tolerance,
-        "seeds": defn.seeds, "multihop_version": __version__,
+        "seeds": defn.seeds, "multihop_version": package_version(),
     }
     return ds
 
