@@ -13,9 +13,10 @@ design time, cheaply, to tell the user early and what to change.
 
 Estimate
 --------
-The certificate refuses, or lowers the rate, when ``kappa beta e^{r T} /
-(1 - e^{-δ0 T})`` is not small (:mod:`multihop.certificate.perturbation`,
-``beta = 2 k u |J| |E_T|`` the rounding of one period's map, ``δ0 = 1e-6 r``).
+The certificate refuses when ``kappa beta / (1 - e^{-r T})`` exceeds 1/2
+(:mod:`multihop.certificate.perturbation`, ``beta = 2 k u |J| |E_T|`` the
+rounding of one period's map): perturbations at rounding level could then
+destroy stability itself.
 At design time ``kappa`` is estimated by ``transient``: on networks with
 ``n p <= DENSE_ESTIMATE`` error states the largest ``e^{r k T} |M^k|`` over
 the first periods (a lower bound of the true transient, from the stored
@@ -43,9 +44,9 @@ from .gains import ObserverDesign, design
 
 __all__ = ["SAFE_RISK", "Conditioning", "conditioning"]
 
-#: largest estimated risk called safe (ten times below where the certificate would lower
-#: the rate: the transient estimate is a lower bound)
-SAFE_RISK = 5e-8
+#: largest estimated risk called safe (ten times below where the certificate refuses:
+#: the transient estimate is a lower bound)
+SAFE_RISK = 0.05
 #: largest ``n p`` for which the transient is estimated from the dense monodromy
 DENSE_ESTIMATE = 400
 UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2
@@ -64,7 +65,7 @@ class Conditioning:
     transient : float
         Estimated transient amplification (module docstring).
     risk : float
-        ``transient beta e^{r T} / (r T)``.
+        ``transient beta / (1 - e^{-r T})``.
     safe : bool
         ``risk <= SAFE_RISK``.
     period : float
@@ -147,8 +148,7 @@ def _estimate(obs: ObserverDesign) -> tuple[float, float, float]:
 
 
 def _risk(obs: ObserverDesign, beta: float, transient: float) -> float:
-    rT = obs.rate * obs.period
-    return transient * beta * math.exp(rT) / rT
+    return transient * beta / -math.expm1(-obs.rate * obs.period)
 
 
 def _risk_at(obs: ObserverDesign, period: float, rate: float | None = None) -> float:

@@ -309,8 +309,13 @@ def certify(
             why.append(f"direct would take ~{est['direct']:.2g} s > budget {budget:g} s"
                        if math.isfinite(est["direct"]) else
                        f"direct needs n p <= {DIRECT_LIMIT} (here {ed.size})")
-        return _one(design, ed, "cascade", eta_used, notes, grid, bar,
-                    ("auto: cascade because " + "; ".join(why),))
+        try:
+            return _one(design, ed, "cascade", eta_used, notes, grid, bar,
+                        ("auto: cascade because " + "; ".join(why),))
+        except CertificateError as err:
+            if not why or not why[0].startswith("direct failed"):
+                raise
+            raise CertificateError(f"{why[0]}; the cascade rung failed too ({err})") from err
 
 
 def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,

@@ -41,10 +41,10 @@ so for ``0 <= ρ < r``, with ``X(t) = sup_{τ <= t} e^{ρ τ} |eps(τ)|``,
 
     g(ρ) = kbar a / (r - ρ) + kappa (b + beta e^{ρ T}) / (1 - e^{-(r - ρ) T}).
 
-If ``g(ρ) < 1``: the stored observer has rate ``ρ`` and transient
+If ``g(ρ) < 1``: the perturbed system has rate ``ρ`` and transient
 ``kappa / (1 - g(ρ))``; the disturbance responses (zero initial error) obey
 the same inequality at ``ρ = 0``: ``gamma / (1 - g(0))``. Both are rigorous
-for the perturbation bounds ``a``, ``b``, ``beta``.
+for the perturbation bounds.
 
 Choices
 -------
@@ -57,11 +57,18 @@ Choices
   works, it is refused, naming the worst block (or the rounding level).
 * ``a`` and ``b`` are the blocks the hop pattern drops, computed from the
   stored gains and bases (zero for the rungs that run on the full closed
-  loop). ``beta = 2 k u |J| |E_T|`` is a rounding *model* (documented, not
-  interval arithmetic): each entry of a period's map and of the rung's
-  products is an inner product of at most ``k`` terms (``k`` the longest row
-  of ``J``, at least ``n``) with relative error at most ``k u`` (``u`` the
-  unit roundoff), taken twice.
+  loop); they are carried rigorously, rate and constants.
+* Rounding is a *guard*, not carried in the rate: like every rung, the
+  certificate is of the observer the stored numbers define exactly, computed
+  in floating point. ``beta = 2 k u |J| |E_T|`` models the rounding of one
+  period's map (``k`` the longest row of ``J``, at least ``n``; ``u`` the unit
+  roundoff; a backward-error model, not interval arithmetic). When the lemma
+  with ``beta`` cannot keep even rate 0 (``g(0) > 1/2``), perturbations at
+  rounding level could destroy stability itself, the observer as run in
+  double precision is not the one certified, and the certificate is refused
+  ("rounding alone defeats the certificate"). Carrying ``beta`` in the rate
+  as well was tried: on near-defective designs (a transient ``1e14``) it
+  lowered a certified 0.99 to 0.45, far below what the pseudospectrum allows.
 * The dropped pattern part is accepted only while
   ``structure_residual <= STRUCTURE_RTOL`` (relative to the matrices' scale):
   above it the structured rungs refuse (the bases are not a multi-hop
@@ -189,14 +196,20 @@ def perturbation(ed: ErrorDynamics, model: ErrorDynamics, rate: float) -> Pertur
     return Perturbation(dflow, djump, beta, theta, jnorm, E_T)
 
 
-def loop_gain(pert: Perturbation, kappa: float, rate: float, rho: float, T: float) -> float:
-    """``g(ρ)`` of the lemma for a rung certified at ``rate`` (``inf`` if ``ρ >= rate``)."""
+def loop_gain(pert: Perturbation, kappa: float, rate: float, rho: float, T: float,
+              rounding: bool = False) -> float:
+    """``g(ρ)`` of the lemma for a rung certified at ``rate`` (``inf`` if ``ρ >= rate``).
+
+    With ``rounding=False`` only the dropped blocks (``a``, ``b``) count; with
+    ``rounding=True`` the rounding model ``beta`` is added.
+    """
+    beta = pert.rounding if rounding else 0.0
     d = rate - rho
     if d <= 0:
-        return math.inf if (pert.flow or pert.jump or pert.rounding) else 0.0
+        return math.inf if (pert.flow or pert.jump or beta) else 0.0
     kbar = max(pert.theta, kappa * pert.jump_norm * pert.theta)
     return (kbar * pert.flow / d
-            + kappa * (pert.jump + pert.rounding * math.exp(rho * T)) / -math.expm1(-d * T))
+            + kappa * (pert.jump + beta * math.exp(rho * T)) / -math.expm1(-d * T))
 
 
 def absorb(ed: ErrorDynamics, pert: Perturbation, rate_run: float, rate_wanted: float,
@@ -221,17 +234,20 @@ def absorb(ed: ErrorDynamics, pert: Perturbation, rate_run: float, rate_wanted: 
     Raises
     ------
     CertificateError
-        No positive rate has a loop gain ``<= 1/2``.
+        Rounding alone could destroy stability (the rounding guard), or no
+        positive rate has a loop gain ``<= 1/2`` for the dropped blocks.
     """
     T = ed.design.period
+    g_round = loop_gain(pert, kappa, rate_run, 0.0, T, rounding=True)
     g0 = loop_gain(pert, kappa, rate_run, 0.0, T)
+    if not g_round <= MAX_LOOP_GAIN:
+        raise CertificateError(_refusal(ed, pert, kappa, g_round,
+                                        rounding=not g0 > MAX_LOOP_GAIN / 2))
     g = loop_gain(pert, kappa, rate_run, rate_wanted, T)
     rho, note = rate_wanted, None
     if not g <= MAX_LOOP_GAIN:
         # largest ρ with g(ρ) <= 1/2 (g decreases as ρ decreases): bisection
         lo, hi = 0.0, rate_wanted
-        if not g0 <= MAX_LOOP_GAIN:
-            raise CertificateError(_refusal(ed, pert, kappa, g0))
         for _ in range(100):
             mid = 0.5 * (lo + hi)
             if loop_gain(pert, kappa, rate_run, mid, T) <= MAX_LOOP_GAIN:
@@ -241,19 +257,12 @@ def absorb(ed: ErrorDynamics, pert: Perturbation, rate_run: float, rate_wanted: 
         rho = lo
         g = loop_gain(pert, kappa, rate_run, rho, T)
         if not rho > 0:
-            raise CertificateError(_refusal(ed, pert, kappa, g0))
+            raise CertificateError(_refusal(ed, pert, kappa, g0, rounding=False))
         note = (f"the rate was lowered from {rate_wanted:.6g} to {rho:.6g} to carry the"
-                f" certificate to the observer as stored ({_what(ed, pert)}; loop gain"
-                f" {g:.3g}, docs/theory.md 'the observer as stored')")
+                f" certificate to the observer as stored ({describe_worst(ed)}; loop gain"
+                f" {g:.3g}, docs/theory.md 'what is certified')")
     return Absorbed(rho, kappa / (1 - g), gamma_c / (1 - g0), gamma_d / (1 - g0), g, g0,
                     pert, note)
-
-
-def _what(ed: ErrorDynamics, pert: Perturbation) -> str:
-    if pert.flow or pert.jump:
-        return describe_worst(ed)
-    return (f"rounding: |J| = {pert.jump_norm:.3g}, |E_T| = {pert.flow_norm:.3g}, rounding"
-            f" level {pert.rounding:.3g} of a period's map")
 
 
 def describe_worst(ed: ErrorDynamics) -> str:
@@ -266,16 +275,19 @@ def describe_worst(ed: ErrorDynamics) -> str:
             f" relative residual {ed.structure_residual:.3g}")
 
 
-def _refusal(ed: ErrorDynamics, pert: Perturbation, kappa: float, g0: float) -> str:
-    if pert.flow + pert.jump > pert.rounding:
-        return (f"the stored design departs from the hop pattern of Lemma 1 ({describe_worst(ed)})"
+def _refusal(ed: ErrorDynamics, pert: Perturbation, kappa: float, g0: float,
+             rounding: bool) -> str:
+    if not rounding:
+        return (f"the stored design departs from the hop pattern of Lemma 1"
+                f" ({describe_worst(ed)})"
                 f" more than the certificate can absorb (kappa {kappa:.3g}, loop gain"
-                f" {g0:.3g} >= {MAX_LOOP_GAIN:g} at every rate): redesign with `multihop design`")
+                f" {g0:.3g} >= {MAX_LOOP_GAIN:g} at every rate): redesign with"
+                " `multihop design`")
     T = ed.design.period
     return (f"rounding alone defeats the certificate: kappa {kappa:.3g} times the rounding"
             f" level {pert.rounding:.3g} of a period's map (|J| = {pert.jump_norm:.3g},"
             f" |E_T| = {pert.flow_norm:.3g})"
-            f" gives a loop gain {g0:.3g} >= {MAX_LOOP_GAIN:g} at every rate: the gains are"
+            f" gives a loop gain {g0:.3g} >= {MAX_LOOP_GAIN:g} even at rate 0: the gains are"
             f" too large for double precision at period T = {T:g}; use a shorter period or a"
             " lower rate (`multihop design` prints the longest safe period)")
 

@@ -29,7 +29,7 @@ from .contraction import block_limit, block_model
 from .multirate import multirate_kappa
 from .spec import Imperfections
 
-__all__ = ["RobustDetails", "certify_robust", "robust_rate"]
+__all__ = ["RobustDetails", "certify", "certify_robust", "rate_to_certify", "robust_rate"]
 
 #: below the block norms' largest rate, the certified rate keeps this relative margin
 RATE_MARGIN = 0.1
@@ -133,6 +133,26 @@ def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
     return min((block_limit(b, imp, design.period, target) for b in blks), default=math.inf)
 
 
+def rate_to_certify(limit: float, target: float) -> float:
+    """The rate the robust certificate claims when its block norms allow rates below ``limit``.
+
+    ``target`` itself when ``limit >= target / (1 - RATE_MARGIN)``, else
+    ``limit (1 - RATE_MARGIN)`` (norms that barely contract give huge
+    constants), ``-inf`` when ``limit <= 0``. The one rule shared by
+    :func:`certify_robust` and :func:`multihop.robust.margins`.
+
+    Examples
+    --------
+    >>> rate_to_certify(1.2, 1.0), rate_to_certify(1.0, 1.0)
+    (1.0, 0.9)
+    """
+    if not limit > 0:
+        return -math.inf
+    if limit >= target / (1 - RATE_MARGIN):
+        return target
+    return min(target, limit * (1 - RATE_MARGIN))
+
+
 @one_blas_thread
 def certify_robust(
     design: ObserverDesign,
@@ -214,10 +234,8 @@ def certify_robust(
     if rate is not None and not lim > rate:
         raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
                                f" norms allow rates below {lim:.6g}")
-    if rate is not None or lim >= target / (1 - RATE_MARGIN):
-        use = target
-    else:
-        use = min(target, lim * (1 - RATE_MARGIN))
+    use = target if rate is not None else rate_to_certify(lim, target)
+    if use < target:
         notes.append(f"rate lowered from {target:.6g} to {use:.6g}: over the declared set the"
                      f" block norms allow rates below {lim:.6g}")
     models = [block_model(b, imp, T, use) for b in blks]

@@ -26,7 +26,7 @@ from ..certificate import certified_rate
 from ..errordyn import error_dynamics
 from ..exceptions import CertificateError
 from ..gains import ObserverDesign
-from .certify import robust_rate
+from .certify import certify_robust, rate_to_certify, robust_rate
 from .search import _periodic, ms_rate
 from .spec import Imperfections
 
@@ -164,19 +164,42 @@ def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Marg
     target = certified_rate(design, dynamics=ed)
 
     def rate_of(**kw: Any) -> float:
+        """The rate the robust certificate claims at these values (the certificate's own rule)."""
         try:
-            return robust_rate(design, dynamics=ed, **kw)
+            return rate_to_certify(robust_rate(design, dynamics=ed, **kw), target)
         except CertificateError:
             return -math.inf
+
+    def certifies(at_least: float, **kw: Any) -> bool:
+        """The full certificate at these values reaches ``at_least``."""
+        try:
+            return certify_robust(design, dynamics=ed, **kw).rate >= at_least * (1 - 1e-12)
+        except CertificateError:
+            return False
+
+    def confirmed(value: float | None, at_least: float, key: str) -> float | None:
+        """``value`` if the full certificate there reaches ``at_least``, else a bisection on it."""
+        if value is None or certifies(at_least, **{key: value}):
+            return value
+        lo, hi = 0.0, value
+        if not certifies(at_least, **{key: lo}):
+            return None
+        for _ in range(8):
+            mid = (lo + hi) / 2
+            if certifies(at_least, **{key: mid}):
+                lo = mid
+            else:
+                hi = mid
+        return lo
 
     if which in ("delay", "delay_compensated"):
         comp = which == "delay_compensated"
         top = T * (1 - 1e-3)
         r = rate_of(delay=top, compensated=comp)
-        req = T if r > target else _largest(lambda v: rate_of(delay=v, compensated=comp)
-                                            > target, T)
+        req = T if r >= target else _largest(lambda v: rate_of(delay=v, compensated=comp)
+                                             >= target, T)
         anyr = T if r > 0 else _largest(lambda v: rate_of(delay=v, compensated=comp) > 0, T)
-        return Margin(req, anyr, None, None, supremum=r > target)
+        return Margin(req, anyr, None, None, supremum=r >= target)
     if which == "jitter":
         key, hi = "jitter", T / 2
     elif which == "loss":
@@ -186,7 +209,7 @@ def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Marg
     else:
         raise CertificateError(f"unknown margin {which!r}; use jitter, delay, delay_compensated,"
                                " max_consecutive_losses or loss")
-    req = _largest(lambda v: rate_of(**{key: v}) > target, hi)
+    req = confirmed(_largest(lambda v: rate_of(**{key: v}) >= target, hi), target, key)
     anyr = _largest(lambda v: rate_of(**{key: v}) > 0, hi)
     end = anyr is not None and anyr >= hi * (1 - 1e-3)
     viol = div = None
@@ -215,7 +238,7 @@ def _m_margin(design: ObserverDesign, rate_of: Callable[..., float], target: flo
             except CertificateError:
                 capped = True
                 break
-        if r > target:
+        if r >= target:
             req = M
         if r > 0:
             anyr = M

@@ -1,0 +1,92 @@
+"""Issue 20 regressions: margins and certify agree, names not positions, honest failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from multihop import (
+    Agent,
+    CertificateError,
+    DesignError,
+    DesignSpec,
+    Network,
+    Plant,
+    Scenario,
+    certified_rate,
+    certify,
+    design,
+    error_dynamics,
+    example_scenario,
+)
+from multihop.blas import blas_threads
+from multihop.robust import Imperfections, certify_robust, margin
+from multihop.robust.blocks import block_data
+from multihop.robust.contraction import block_model
+
+
+@pytest.fixture(scope="module")
+def paper_obs():
+    return design(example_scenario("paper"))
+
+
+@pytest.mark.parametrize("which", ["jitter", "loss"])
+def test_margin_value_certifies_the_rate_margins_promised(paper_obs, which):
+    m = margin(paper_obs, which, evidence=False)
+    assert m.requested_rate is not None
+    cert = certify_robust(paper_obs, **{which: m.requested_rate})
+    assert cert.rate >= certified_rate(paper_obs) * (1 - 1e-12)
+
+
+def test_robust_block_messages_name_the_agent():
+    A = np.array([[0.4, 1.5, 0.0], [-1.5, 0.4, 0.0], [0.0, 0.0, 0.2]])
+    agents = (Agent("north", [[1.0, 0.0, 0.0]]), Agent("east", [[0.0, 0.0, 1.0]]),
+              Agent("south", np.zeros((0, 3))))
+    sc = Scenario(Plant(A), agents,
+                  Network((("north", "east"), ("east", "south"), ("south", "north")), 0.25),
+                  DesignSpec(0.5))
+    blocks = block_data(error_dynamics(design(sc)))
+    local = next(b for b in blocks if not b.senders)
+    with pytest.raises(CertificateError, match=rf"agent '{local.name}', hop 0: its block"):
+        block_model(local, Imperfections(jitter=0.01), 0.25, 10.0)
+    assert {b.name for b in blocks} <= {"north", "east", "south"}
+
+
+@pytest.mark.parametrize("kw", [{"jitter": 0.02}, {"loss": 0.2}, {"max_consecutive_losses": 1}])
+def test_gamma_motion_is_zero_without_delay(paper_obs, kw):
+    assert certify(paper_obs, **kw).details.gamma_motion == 0.0
+
+
+def test_gamma_motion_with_delay_is_positive(paper_obs):
+    assert certify(paper_obs, delay=0.01).details.gamma_motion > 0
+
+
+def test_long_period_fast_modes_fail_with_a_certificate_error_not_numpy():
+    A = np.diag([-8.0, -0.2, 0.3, 1.0])
+    A[2, 3] = 1.0
+    names = ("1", "2", "3", "4")
+    agents = tuple(Agent(k, np.eye(4)[[int(k) - 1]]) for k in names)
+    edges = tuple((names[k], names[(k + 1) % 4]) for k in range(4))
+    sc = Scenario(Plant(A), agents, Network(edges, 10.0), DesignSpec(0.1))
+    with pytest.raises(CertificateError, match="rounding alone defeats the certificate"):
+        certify(design(sc))
+
+
+def test_riccati_fallback_failure_is_a_design_error(monkeypatch):
+    import scipy.signal as ssig
+
+    def fail(*_a, **_k):
+        raise np.linalg.LinAlgError("Failed to find a finite solution.")
+
+    monkeypatch.setattr(ssig, "place_poles", fail)
+    monkeypatch.setattr(sla, "solve_continuous_are", fail)
+    with pytest.raises(DesignError, match=r"agent '1': no local gain.*nearly collinear"):
+        design(example_scenario("paper"))
+
+
+def test_certificates_run_on_one_blas_thread_on_small_blocks():
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    with blas_threads(16):
+        info = [x for x in threadpoolctl.threadpool_info() if x["user_api"] == "blas"]
+        assert all(x["num_threads"] == 1 for x in info)
