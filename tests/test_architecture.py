@@ -77,8 +77,9 @@ def test_the_helper_resolves_relative_imports() -> None:
 
 
 def test_the_data_model_imports_only_exceptions_and_validation() -> None:
-    allowed = {"multihop.exceptions", "multihop._validation", "multihop.model_simulation"}
-    for f in _files("model.py", "model_simulation.py"):
+    allowed = {"multihop.exceptions", "multihop._validation", "multihop.model_simulation",
+               "multihop.model_plant"}
+    for f in _files("model.py", "model_simulation.py", "model_plant.py"):
         assert _imports(f) <= allowed, (f.name, sorted(_imports(f) - allowed))
 
 

@@ -181,7 +181,9 @@ ERRORS = [
     # (old text, new text, field, regex the message must match)
     ('name = "paper-example"', 'name = "x"\nfoo = 1', "foo",
      r"unknown key `foo`; allowed keys at the top level of the file: name, plant, agents"),
-    ("[plant]", "[plant]\nB = 1", "plant.B", r"unknown key `plant.B`; allowed keys at `plant`: A"),
+    ("[plant]", "[plant]\nE = 1", "plant.E",
+     r"unknown key `plant.E`; allowed keys at `plant`: A, B, states, units"),
+    ("[plant]", "[plant]\nB = 1", "plant.B", r"`plant.B` must be a matrix"),
     ("delay = 0.0", "delay = 0.0\ndelai = 0.0", "simulation.timing.delai",
      r"allowed keys at `simulation.timing`: jitter, delay, loss"),
     ("rate = 1.0", "", "design.rate", r"`design.rate` is required but missing: add `rate = "),

@@ -38,7 +38,14 @@ from numpy.typing import NDArray
 
 from ._validation import as_matrix, as_positive
 from .exceptions import InvalidInputError
-from .model_simulation import DisturbanceSpec, Dropout, SimulationSpec, TimingSpec
+from .model_plant import Plant, arrays_equal
+from .model_simulation import (
+    DisturbanceSpec,
+    Dropout,
+    InputSignal,
+    SimulationSpec,
+    TimingSpec,
+)
 
 __all__ = [
     "CONSENSUS_TARGETS",
@@ -46,6 +53,7 @@ __all__ = [
     "DesignSpec",
     "DisturbanceSpec",
     "Dropout",
+    "InputSignal",
     "Network",
     "Plant",
     "Scenario",
@@ -55,77 +63,6 @@ __all__ = [
 
 #: named families of consensus targets (see :func:`multihop.gains.design`)
 CONSENSUS_TARGETS = ("graded", "deadbeat", "radius", "paper", "min-gain")
-
-
-def _arrays_equal(a: object, b: object) -> bool:
-    """Field-wise equality for frozen dataclasses holding numpy arrays."""
-    if type(a) is not type(b):
-        return NotImplemented  # type: ignore[return-value]
-    for f in a.__dataclass_fields__.values():  # type: ignore[attr-defined]
-        if not f.compare:
-            continue
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
-            if not (isinstance(x, np.ndarray) and isinstance(y, np.ndarray)
-                    and x.shape == y.shape and np.array_equal(x, y)):
-                return False
-        elif x != y:
-            return False
-    return True
-
-
-@dataclass(frozen=True, eq=False)
-class Plant:
-    """Linear plant ``dx/dt = A x + d0``.
-
-    Parameters
-    ----------
-    A : array_like, shape (n, n)
-        State matrix.
-
-    Examples
-    --------
-    >>> Plant([[0, 1], [-1, 0]]).n
-    2
-    """
-
-    A: NDArray[np.float64]
-
-    __eq__ = _arrays_equal
-    __hash__ = None  # type: ignore[assignment]
-
-    def __post_init__(self) -> None:
-        A = as_matrix(self.A, "plant.A", square=True)
-        if A.shape[0] == 0:
-            raise InvalidInputError("`plant.A` is empty; the plant needs at least one state",
-                                    "plant.A")
-        object.__setattr__(self, "A", A)
-
-    @property
-    def n(self) -> int:
-        """Number of plant states."""
-        return int(self.A.shape[0])
-
-    @classmethod
-    def from_statespace(cls, sys: Any) -> Plant:
-        """Take ``A`` of a continuous-time :class:`control.StateSpace`.
-
-        The plant of the paper has no control input: ``B`` and ``D`` are ignored
-        (the process disturbance enters every state directly).
-
-        Raises
-        ------
-        InvalidInputError
-            If ``sys`` is a discrete-time system or has no ``A`` matrix.
-        """
-        if not hasattr(sys, "A") or not hasattr(sys, "C"):
-            raise InvalidInputError("expected a control.StateSpace with A and C matrices", "plant")
-        dt = getattr(sys, "dt", 0)
-        if dt not in (0, None):
-            raise InvalidInputError(
-                f"the StateSpace plant must be continuous time (dt = 0); got dt = {dt}", "plant"
-            )
-        return cls(np.asarray(sys.A, dtype=float))
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,17 +76,25 @@ class Agent:
     C : array_like, shape (m_i, n)
         Output matrix ``C_i``: the agent measures ``y_i = C_i x``; zero rows
         (shape ``(0, n)``) for an agent without a sensor.
+    inputs : sequence of int, optional
+        Indices (0-based) of the plant's known inputs this agent knows; its
+        observer copies ``B`` restricted to them. ``None`` (default): every
+        input. The inputs it does not know enter its error as a disturbance
+        (:func:`multihop.input_gain.input_gain` certifies their gain).
 
     Examples
     --------
     >>> Agent("1", [[1, 0, 0, 0]]).m
     1
+    >>> Agent("1", [[1, 0]], inputs=[0]).inputs
+    (0,)
     """
 
     name: str
     C: NDArray[np.float64]
+    inputs: tuple[int, ...] | None = None
 
-    __eq__ = _arrays_equal
+    __eq__ = arrays_equal
     __hash__ = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
@@ -158,6 +103,29 @@ class Agent:
                 f"agent names must be non-empty strings; got {self.name!r}", "agents.name"
             )
         object.__setattr__(self, "C", as_matrix(self.C, f"agent '{self.name}'.C"))
+        if self.inputs is not None:
+            idx = tuple(self.inputs)
+            if not all(isinstance(k, int | np.integer) and not isinstance(k, bool) and k >= 0
+                       for k in idx) or len(set(idx)) != len(idx):
+                raise InvalidInputError(
+                    f"`agent '{self.name}'.inputs` must list distinct input indices (integers"
+                    f" >= 0, 0-based columns of plant.B); got {list(idx)!r}",
+                    f"agents.{self.name}.inputs")
+            object.__setattr__(self, "inputs", tuple(int(k) for k in idx))
+
+    def knows(self, ninputs: int) -> NDArray[np.bool_]:
+        """Mask over the plant's ``ninputs`` inputs: True for those this agent knows.
+
+        Examples
+        --------
+        >>> Agent("a", [[1.0]], inputs=[1]).knows(3).tolist()
+        [False, True, False]
+        """
+        mask = np.ones(ninputs, dtype=bool)
+        if self.inputs is not None:
+            mask[:] = False
+            mask[list(self.inputs)] = True
+        return mask
 
     @property
     def m(self) -> int:
@@ -413,8 +381,14 @@ class Scenario:
                     f"agents[{k}].name",
                 )
             index[ag.name] = k
+            bad = [u for u in ag.inputs or () if u >= self.plant.ninputs]
+            if bad:
+                raise InvalidInputError(
+                    f'`agents[{k}] (agent "{ag.name}").inputs` names inputs {bad}; the plant'
+                    f" has {self.plant.ninputs} input(s) (columns of plant.B, 0-based)",
+                    f"agents[{k}].inputs")
             if ag.m == 0 and ag.C.shape[1] != n:
-                ag = Agent(ag.name, np.zeros((0, n)))  # `C = []`: no sensor
+                ag = Agent(ag.name, np.zeros((0, n)), ag.inputs)  # `C = []`: no sensor
                 agents = (*agents[:k], ag, *agents[k + 1 :])
             elif ag.C.shape[1] != n:
                 detail = (f"has {ag.C.shape[1]} columns; expected {n}, one per plant state"
@@ -506,3 +480,71 @@ class Scenario:
             DesignSpec(rate, local_abscissa, consensus_radius, consensus),
             name=name,
         )
+
+    @classmethod
+    def from_networkx(
+        cls,
+        graph: Any,
+        plant: Any,
+        period: float,
+        rate: float,
+        *,
+        sensors: Mapping[str, Any] | None = None,
+        inputs: Mapping[str, Sequence[int]] | None = None,
+        local_abscissa: float | None = None,
+        consensus_radius: float | None = None,
+        consensus: str = "graded",
+        name: str = "scenario",
+    ) -> Scenario:
+        """Build a scenario on a networkx graph: its nodes are the agents, in node order.
+
+        Parameters
+        ----------
+        graph : networkx.Graph or networkx.DiGraph
+            An edge ``(j, i)`` of a digraph: ``j`` sends to ``i``; an edge of an
+            undirected graph is a two-way link (both directions). Node labels
+            become agent names (``str``).
+        plant : Plant or control.StateSpace
+            The plant (a StateSpace also gives ``B``; its ``D`` must be zero).
+        period, rate : float
+            Exchange period ``T`` and requested rate.
+        sensors : mapping, optional
+            Agent name -> its ``C_i`` (a matrix), or, with a StateSpace plant,
+            the indices of the rows of ``sys.C`` it measures. Default: the node
+            attribute ``"C"`` (a matrix) or ``"outputs"`` (row indices); a node
+            with neither has no sensor.
+        inputs : mapping, optional
+            Agent name -> indices of the known inputs it knows; default the node
+            attribute ``"inputs"``, else every input.
+
+        Examples
+        --------
+        >>> import networkx as nx
+        >>> g = nx.cycle_graph(["a", "b"])            # undirected: a two-way link
+        >>> g.nodes["a"]["C"] = [[1.0, 0.0]]
+        >>> sc = Scenario.from_networkx(g, Plant([[0, 1], [-1, 0]]), 0.1, 1.0)
+        >>> sc.network.edges, sc.agents[1].m
+        ((('a', 'b'), ('b', 'a')), 0)
+        """
+        if not hasattr(graph, "is_directed") or not hasattr(graph, "nodes"):
+            raise InvalidInputError(
+                f"`graph` must be a networkx Graph or DiGraph; got {type(graph).__name__}",
+                "graph")
+        digraph = graph if graph.is_directed() else graph.to_directed()
+        sys = None if isinstance(plant, Plant) else plant
+        pl = plant if isinstance(plant, Plant) else Plant.from_statespace(plant)
+        Cs = None if sys is None else np.asarray(sys.C, dtype=float)
+        agents = []
+        for node, attrs in digraph.nodes(data=True):
+            nm = str(node)
+            given = (sensors or {}).get(nm, attrs.get("C", attrs.get("outputs")))
+            if given is None:
+                C: Any = np.zeros((0, pl.n))
+            elif Cs is not None and np.ndim(given) == 1:
+                C = agents_from_statespace(sys, {nm: list(given)})[0].C
+            else:
+                C = given
+            known = (inputs or {}).get(nm, attrs.get("inputs"))
+            agents.append(Agent(nm, C, None if known is None else tuple(known)))
+        return cls(pl, tuple(agents), Network.from_digraph(digraph, period),
+                   DesignSpec(rate, local_abscissa, consensus_radius, consensus), name=name)

@@ -20,9 +20,102 @@ from numpy.typing import NDArray
 from ._validation import as_matrix, as_positive, as_vector
 from .exceptions import InvalidInputError
 
-__all__ = ["DISTURBANCE_KINDS", "DisturbanceSpec", "Dropout", "SimulationSpec", "TimingSpec"]
+__all__ = ["DISTURBANCE_KINDS", "INTERPOLATIONS", "DisturbanceSpec", "Dropout", "InputSignal",
+           "SimulationSpec", "TimingSpec"]
 
 DISTURBANCE_KINDS = ("ball", "box", "gaussian")
+
+#: how a table of inputs is read between its rows
+INTERPOLATIONS = ("previous", "linear")
+
+
+@dataclass(frozen=True, eq=False)
+class InputSignal:
+    """A known input ``u(t)`` given as a table: piecewise constant or piecewise linear.
+
+    Parameters
+    ----------
+    t : array_like, shape (K,)
+        Increasing times (seconds), ``t[0] >= 0``.
+    u : array_like, shape (K, q)
+        The input at those times, one column per input (column ``k`` of
+        ``plant.B``). A single input may be given as a flat list.
+    interpolation : {"previous", "linear"}
+        ``"previous"``: ``u(t) = u[k]`` on ``[t[k], t[k+1])`` (a step table);
+        ``"linear"``: linear between rows. Before ``t[0]`` and after the last
+        row the first and last rows hold.
+
+    Notes
+    -----
+    The simulator holds ``u`` on each hold step ``[g h, (g + 1) h)`` at its
+    value at ``g h`` (zero-order hold) and integrates ``B u`` exactly there
+    (:mod:`multihop.simulation.engine`). A ``"previous"`` table whose times
+    are multiples of the hold step is therefore simulated exactly (a time
+    within ``1e-9 h`` of a hold-step start counts as at it); a
+    ``"linear"`` table is sampled, with an error of order ``h |du/dt|``.
+
+    Examples
+    --------
+    >>> sig = InputSignal([0.0, 1.0], [[0.0], [2.0]], "linear")
+    >>> sig.at(0.25).tolist(), sig.width
+    ([0.5], 1)
+    >>> InputSignal([0.0, 1.0], [1.0, -1.0]).at([0.5, 1.0, 7.0]).ravel().tolist()
+    [1.0, -1.0, -1.0]
+    """
+
+    t: NDArray[np.float64]
+    u: NDArray[np.float64]
+    interpolation: str = "previous"
+
+    def __post_init__(self) -> None:
+        t = as_vector(self.t, "simulation.inputs.t")
+        u = np.asarray(self.u, dtype=float)
+        if u.ndim == 1:
+            u = u.reshape(-1, 1)
+        u = as_matrix(u, "simulation.inputs.u")
+        if t.size == 0:
+            raise InvalidInputError("`simulation.inputs.t` is empty; give at least one time",
+                                    "simulation.inputs.t")
+        if u.shape[0] != t.size:
+            raise InvalidInputError(
+                f"`simulation.inputs.u` has {u.shape[0]} rows; expected {t.size}, one per"
+                " entry of simulation.inputs.t", "simulation.inputs.u")
+        if t[0] < 0 or np.any(np.diff(t) <= 0):
+            raise InvalidInputError(
+                "`simulation.inputs.t` must be increasing and start at t >= 0",
+                "simulation.inputs.t")
+        if self.interpolation not in INTERPOLATIONS:
+            raise InvalidInputError(
+                f"`simulation.inputs.interpolation` = {self.interpolation!r} is unknown; use"
+                f" one of {', '.join(map(repr, INTERPOLATIONS))}",
+                "simulation.inputs.interpolation")
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "u", u)
+
+    @property
+    def width(self) -> int:
+        """Number of inputs ``q``."""
+        return int(self.u.shape[1])
+
+    def at(self, times: float | NDArray[np.float64] | Sequence[float]) -> NDArray[np.float64]:
+        """``u`` at ``times``: shape ``(q,)`` for a scalar, else ``(len(times), q)``."""
+        tt = np.asarray(times, dtype=float)
+        flat = np.atleast_1d(tt)
+        if self.interpolation == "linear":
+            out = np.stack([np.interp(flat, self.t, self.u[:, k]) for k in range(self.width)],
+                           axis=-1) if self.width else np.zeros((flat.size, 0))
+        else:
+            idx = np.clip(np.searchsorted(self.t, flat, side="right") - 1, 0, self.t.size - 1)
+            out = self.u[idx]
+        return out[0] if tt.ndim == 0 else out
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, InputSignal):
+            return NotImplemented
+        return (np.array_equal(self.t, other.t) and np.array_equal(self.u, other.u)
+                and self.interpolation == other.interpolation)
+
+    __hash__ = None  # type: ignore[assignment]  # holds arrays
 
 
 @dataclass(frozen=True)
@@ -165,6 +258,8 @@ class SimulationSpec:
         Timer jitter, transmission delay and message loss.
     dropout : sequence of Dropout
         Agents that send nothing over given intervals.
+    inputs : InputSignal, optional
+        The known input ``u(t)`` (``q`` = the plant's inputs); ``None``: zero.
 
     Examples
     --------
@@ -182,6 +277,7 @@ class SimulationSpec:
     disturbances: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     timing: TimingSpec = field(default_factory=TimingSpec)
     dropout: tuple[Dropout, ...] = ()
+    inputs: InputSignal | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -208,8 +304,12 @@ class SimulationSpec:
                 raise InvalidInputError(f"`simulation.dropout[{k}]` must be a Dropout",
                                         f"simulation.dropout[{k}]")
         set_(self, "dropout", dropout)
+        if self.inputs is not None and not isinstance(self.inputs, InputSignal):
+            raise InvalidInputError("`simulation.inputs` must be an InputSignal",
+                                    "simulation.inputs")
 
-    def resolved(self, *, period: float, n: int, names: Sequence[str]) -> SimulationSpec:
+    def resolved(self, *, period: float, n: int, names: Sequence[str],
+                 ninputs: int | None = None) -> SimulationSpec:
         """Return a copy with defaults filled in and checked against the scenario.
 
         Parameters
@@ -220,6 +320,8 @@ class SimulationSpec:
             Number of plant states.
         names : sequence of str
             Agent names, in order (``p = len(names)``).
+        ninputs : int, optional
+            Number of known inputs of the plant; checked against ``inputs``.
 
         Raises
         ------
@@ -264,8 +366,13 @@ class SimulationSpec:
                     f" agents: {', '.join(repr(a) for a in names)}",
                     f"simulation.dropout[{k}].agent",
                 )
+        if ninputs is not None and self.inputs is not None and self.inputs.width != ninputs:
+            raise InvalidInputError(
+                f"`simulation.inputs.u` has {self.inputs.width} column(s); the plant has"
+                f" {ninputs} input(s) (columns of plant.B): give one column per input",
+                "simulation.inputs.u")
         return SimulationSpec(self.duration, self.x0, xhat0, h, self.seed, self.timer0,
-                              self.disturbances, self.timing, self.dropout)
+                              self.disturbances, self.timing, self.dropout, self.inputs)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, SimulationSpec):

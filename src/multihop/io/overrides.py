@@ -136,7 +136,7 @@ def apply_overrides(data: Mapping[str, Any], assignments: Sequence[str]) -> dict
     ...
     multihop.exceptions.InvalidInputError: override `simulation.timng.loss=0.1`: unknown key \
 `timng` at `simulation`; allowed keys there: duration, x0, xhat0, hold_step, seed, timer0, \
-disturbances, timing, dropout
+disturbances, timing, dropout, inputs
     """
     if isinstance(assignments, str):
         assignments = [assignments]

@@ -28,6 +28,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,6 +36,7 @@ from pydantic import ValidationError
 
 from ..exceptions import InvalidInputError
 from ..model import Scenario
+from .external import read_external
 from .overrides import apply_overrides
 from .scenario_errors import scenario_error
 from .scenario_schema import validate_scenario
@@ -55,6 +57,7 @@ def parse_scenario(
     source: str = "<string>",
     *,
     overrides: Sequence[str] = (),
+    base: str | os.PathLike[str] | None = None,
 ) -> Scenario:
     """Validate a scenario given as TOML text or as an already parsed dict.
 
@@ -67,6 +70,10 @@ def parse_scenario(
     overrides : sequence of str
         ``"dotted.path=value"`` assignments applied first
         (:func:`~multihop.io.overrides.apply_overrides`).
+    base : path-like, optional
+        Folder of relative file names (``network.graph``,
+        ``simulation.inputs.file``, :mod:`multihop.io.external`); default the
+        working directory.
 
     Returns
     -------
@@ -123,6 +130,10 @@ def parse_scenario(
     except InvalidInputError as err:
         raise InvalidInputError(f"{source}: {err}", err.field) from err
     try:
+        data = read_external(data, None if base is None else Path(base))
+    except InvalidInputError as err:
+        raise InvalidInputError(f"{source}: {err}", err.field) from err
+    try:
         return validate_scenario(data)
     except ValidationError as err:
         exc = scenario_error(err, source, data)
@@ -159,7 +170,7 @@ def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -
     except (OSError, UnicodeDecodeError) as err:
         raise InvalidInputError(f"{source}: cannot read the file as UTF-8 text ({err})",
                                 None) from err
-    return parse_scenario(text, source, overrides=overrides)
+    return parse_scenario(text, source, overrides=overrides, base=Path(source).parent)
 
 
 # ---------------------------------------------------------------------------
@@ -194,8 +205,10 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     d = scenario.design
     out: dict[str, Any] = {
         "name": scenario.name,
-        "plant": {"A": scenario.plant.A.tolist()},
-        "agents": [{"name": a.name, "C": a.C.tolist()} for a in scenario.agents],
+        "plant": _plant_dict(scenario),
+        "agents": [{"name": a.name, "C": a.C.tolist()}
+                   | ({} if a.inputs is None else {"inputs": list(a.inputs)})
+                   for a in scenario.agents],
         "network": {"period": scenario.network.period,
                     "edges": [list(e) for e in scenario.network.edges]},
         "design": {k: v for k, v in (("rate", d.rate), ("local_abscissa", d.local_abscissa),
@@ -217,7 +230,22 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     s["timing"] = {f.name: getattr(sim.timing, f.name) for f in fields(sim.timing)}
     if sim.dropout:
         s["dropout"] = [{"agent": x.agent, "start": x.start, "stop": x.stop} for x in sim.dropout]
+    if sim.inputs is not None:
+        s["inputs"] = {"t": sim.inputs.t.tolist(), "u": sim.inputs.u.tolist(),
+                       "interpolation": sim.inputs.interpolation}
     out["simulation"] = s
+    return out
+
+
+def _plant_dict(scenario: Scenario) -> dict[str, Any]:
+    pl = scenario.plant
+    out: dict[str, Any] = {"A": pl.A.tolist()}
+    if pl.ninputs:
+        out["B"] = pl.B.tolist()  # type: ignore[union-attr]  # set by Plant
+    if pl.states is not None:
+        out["states"] = list(pl.states)
+    if pl.units is not None:
+        out["units"] = list(pl.units)
     return out
 
 

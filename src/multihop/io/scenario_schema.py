@@ -41,6 +41,7 @@ from ..model import (
     DesignSpec,
     DisturbanceSpec,
     Dropout,
+    InputSignal,
     Network,
     Plant,
     Scenario,
@@ -128,10 +129,16 @@ class PlantModel(_Builds):
     """``[plant]``."""
 
     A: Matrix
+    B: Matrix | None = None
+    states: list[str] | None = None
+    units: list[str] | None = None
 
     def build(self) -> Plant:
         """The :class:`~multihop.model.Plant`."""
-        return Plant(np.asarray(self.A))  # validated: already a read-only array
+        return Plant(np.asarray(self.A),  # validated: already a read-only array
+                     None if self.B is None else np.asarray(self.B),
+                     None if self.states is None else tuple(self.states),
+                     None if self.units is None else tuple(self.units))
 
 
 class AgentModel(_Builds):
@@ -139,14 +146,16 @@ class AgentModel(_Builds):
 
     name: str
     C: Matrix
+    inputs: list[int] | None = None
 
     def build(self) -> Agent:
         """The :class:`~multihop.model.Agent` (``C = []``: no sensor)."""
-        return Agent(self.name, np.asarray(self.C))
+        return Agent(self.name, np.asarray(self.C),
+                     None if self.inputs is None else tuple(self.inputs))
 
 
 class NetworkModel(_Builds):
-    """``[network]``."""
+    """``[network]`` (a ``graph = "file"`` is read into ``edges`` before validation)."""
 
     period: float
     edges: list[list[str]]
@@ -206,6 +215,18 @@ class DropoutModel(_Builds):
         return Dropout(self.agent, self.start, self.stop)
 
 
+class InputsModel(_Builds):
+    """``[simulation.inputs]`` (a ``file = "..."`` is read into ``t`` and ``u`` first)."""
+
+    t: Vector
+    u: Matrix
+    interpolation: Literal["previous", "linear"] = "previous"
+
+    def build(self) -> InputSignal:
+        """The :class:`~multihop.model.InputSignal`."""
+        return InputSignal(np.asarray(self.t), np.asarray(self.u), self.interpolation)
+
+
 class SimulationModel(_Builds):
     """``[simulation]``."""
 
@@ -219,6 +240,7 @@ class SimulationModel(_Builds):
     disturbances: DisturbancesModel = Field(default_factory=DisturbanceSpec)  # type: ignore[assignment]
     timing: TimingModel = Field(default_factory=TimingSpec)  # type: ignore[assignment]
     dropout: list[DropoutModel] = []
+    inputs: InputsModel | None = None
 
     def build(self) -> SimulationSpec:
         """The :class:`~multihop.model.SimulationSpec` (checked against the scenario later)."""
@@ -226,7 +248,8 @@ class SimulationModel(_Builds):
         return SimulationSpec(self.duration, np.asarray(self.x0), xhat0, self.hold_step,
                               self.seed, self.timer0, cast(DisturbanceSpec, self.disturbances),
                               cast(TimingSpec, self.timing),
-                              tuple(cast(list[Dropout], self.dropout)))
+                              tuple(cast(list[Dropout], self.dropout)),
+                              cast(InputSignal | None, self.inputs))
 
 
 class ScenarioModel(_Builds):
@@ -253,7 +276,8 @@ class ScenarioModel(_Builds):
         sim = cast(SimulationSpec | None, self.simulation)
         if sim is None:
             return sc
-        sim.resolved(period=network.period, n=sc.n, names=sc.names)  # the checks, once
+        sim.resolved(period=network.period, n=sc.n, names=sc.names,
+                     ninputs=plant.ninputs)  # the checks, once
         return sc.replace(simulation=sim)
 
 

@@ -3,7 +3,7 @@
 Flow (between events)
 ---------------------
 ``dx/dt = A x + d_0`` and ``dxhat_i/dt = A xhat_i + W_{i,0} L_i (y_i - C_i xhat_i)``
-with ``y_i = C_i x + d_i``. With ``K_i = W_{i,0} L_i C_i`` and
+with ``y_i = C_i x + d_i`` (known inputs: see below). With ``K_i = W_{i,0} L_i C_i`` and
 ``B_i = W_{i,0} L_i`` the observer reads
 ``dxhat_i/dt = (A - K_i) xhat_i + K_i x + B_i d_i``. On a step of length
 ``s`` where ``d_0, d_i`` are constant (zero-order hold), the augmented state
@@ -29,6 +29,18 @@ Discretisations are cached by exact step length (:class:`Discretisation`);
 the schedule makes periodic step lengths bitwise equal (:mod:`.events`), so a
 nominal run computes one exponential per distinct step, e.g. one per period
 without disturbances.
+
+Known inputs
+------------
+A plant ``dx/dt = A x + B u + d_0`` with a known input ``u`` (q), held on the
+hold step like the disturbances, adds no new block: the plant sees
+``B u + d_0`` through its ``d_0`` column, and agent ``i``'s observer copies
+``B_i^u u`` with ``B_i^u = B diag(known_i)`` (the columns of the inputs it
+knows, :attr:`ObserverMatrices.Bknown`), an input of its own appended to its
+``d_i``: the last block column of ``F_i`` is ``[0; B_i; 0; 0]`` for ``d_i``
+and ``[0; B_i^u; 0; 0]`` for ``u``. With every input known the error
+``e_i = x - xhat_i`` obeys ``de_i/dt = (A - K_i) e_i + d_0 - B_i d_i``:
+``u`` cancels, and the error does not depend on it.
 
 Jump
 ----
@@ -97,6 +109,11 @@ class ObserverMatrices:
     receivers, senders : ndarray of int, shape (E,)
     edges_into : tuple of ndarray
         Per agent, the indices of the edges it receives.
+    Bplant : ndarray, shape (n, q), optional
+        The plant's input matrix ``B`` (``None``: no known input).
+    Bknown : ndarray, shape (p, n, q), optional
+        ``B_i^u = B diag(known_i)``: the part of ``B u`` agent ``i``'s observer
+        copies (``None``: no known input).
     cache : dict
         Step maps and kernels derived from these matrices, shared by every
         simulation of them (filled on use; not compared).
@@ -110,6 +127,8 @@ class ObserverMatrices:
     receivers: IntArray
     senders: IntArray
     edges_into: tuple[IntArray, ...]
+    Bplant: Array | None = None
+    Bknown: Array | None = None
     #: step maps and kernels derived from these matrices, shared by every simulation of them
     cache: dict[Any, Any] = field(default_factory=dict, compare=False, repr=False)
 
@@ -127,6 +146,16 @@ class ObserverMatrices:
     def edges(self) -> int:
         """Number of edges ``E``."""
         return int(self.G.shape[0])
+
+    @property
+    def q(self) -> int:
+        """Number of known inputs (0 without)."""
+        return 0 if self.Bknown is None else int(self.Bknown.shape[2])
+
+    @property
+    def own_width(self) -> int:
+        """Width of each agent's own held input ``(d_i, u)``: ``m = max_i m_i`` plus ``q``."""
+        return int(self.B.shape[2]) + self.q
 
     @classmethod
     def cached(cls, design: ObserverDesign) -> ObserverMatrices:
@@ -184,9 +213,29 @@ class ObserverMatrices:
                     continue  # empty hop (n_{i,r} = 0): adds nothing; most hops of deep rings
                 Wj = dec.agents[g.sender].W[g.hop - 1]
                 G[pos[i, g.sender]] += Wi[g.hop] @ g.gain @ Wj.T
+        q = sc.plant.ninputs
+        Bp = Bk = None
+        if q:
+            Bp = np.array(sc.plant.B, dtype=float)
+            Bk = np.stack([Bp * ag.knows(q)[None, :] for ag in sc.agents])
         return cls(_ro(np.array(sc.plant.A, dtype=float)), _ro(K), _ro(B), _ro(m), _ro(G),
                    _ro(np.array(recv, dtype=np.int64)), _ro(np.array(send, dtype=np.int64)),
-                   tuple(into))
+                   tuple(into), None if Bp is None else _ro(Bp),
+                   None if Bk is None else _ro(Bk))
+
+    def with_inputs(self, d0: Array, dm: Array, u: Array) -> tuple[Array, Array]:
+        """The held inputs of a step with the known input ``u`` (q,) or (runs, q).
+
+        Returns ``(d_0 + B u, [d_i, u])``: the plant's held input (runs, n) and
+        each agent's own held input (runs, p, m + q), as the generator expects.
+        """
+        if self.Bplant is None:
+            return d0, dm
+        u = np.asarray(u, dtype=float)
+        R, p = dm.shape[0], self.p
+        uu = np.broadcast_to(u, (R, self.q))
+        return d0 + uu @ self.Bplant.T, np.concatenate(
+            [dm, np.broadcast_to(uu[:, None, :], (R, p, self.q))], axis=-1)
 
     def jump(self, xhat: Array, edges: IntArray, messages: Array,
              delivered: NDArray[np.bool_] | None = None) -> Array:
@@ -275,7 +324,8 @@ class Discretisation:
         mats, held = self.mats, self.held
         n, p = mats.n, mats.p
         A, K = mats.A, mats.K
-        mw = mats.B.shape[2] if held else 0
+        m = mats.B.shape[2]
+        mw = mats.own_width if held else 0
         size = 3 * n + mw if held else 2 * n
         F = np.zeros((p, size, size))
         F[:, :n, :n] = A
@@ -283,7 +333,9 @@ class Discretisation:
         F[:, n:2 * n, n:2 * n] = A[None] - K
         if held:
             F[:, :n, 2 * n:3 * n] = np.eye(n)
-            F[:, n:2 * n, 3 * n:] = mats.B
+            F[:, n:2 * n, 3 * n:3 * n + m] = mats.B
+            if mats.Bknown is not None:
+                F[:, n:2 * n, 3 * n + m:] = mats.Bknown   # the known inputs, after d_i
         P = np.zeros((2 * n, 2 * n))
         P[:n, :n] = A
         P[:n, n:] = np.eye(n)
@@ -317,7 +369,8 @@ class Discretisation:
         """Advance ``x`` (runs, n) and ``xhat`` (runs, p, n) exactly by ``s``.
 
         ``d0`` (runs, n) and ``dm`` (runs, p, m) are the held disturbances
-        (required when ``held``).
+        (required when ``held``); with known inputs, ``dm`` is (runs, p, m + q)
+        and both come from :meth:`ObserverMatrices.with_inputs`.
 
         Examples
         --------

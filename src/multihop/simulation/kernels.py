@@ -235,7 +235,7 @@ class BlasKernels:
         """
         mats, disc = self.mats, self.disc
         n, p, L = mats.n, mats.p, len(lengths)
-        m = mats.B.shape[2] if disc.held else 0
+        m = mats.own_width if disc.held else 0
         du = n if disc.held else 0
         nb = 2 * n + L * (du + m)
         eye = np.eye(nb)

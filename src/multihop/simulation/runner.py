@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
-from ..model import Scenario
+from ..model import InputSignal, Scenario
 from .batches import CHUNK_BYTES, ProgressBar, chunk_runs, concat_runs, runs_slice
 from .clocks import AgentClocks
 from .disturbances import BlockStream, NoiseModel, run_streams
@@ -42,6 +42,7 @@ from .links import LinkModel
 from .settings import (
     DisturbanceInput,
     Dropout,
+    InputSource,
     Overrides,
     RunSettings,
     Source,
@@ -97,6 +98,7 @@ def simulate(
     process: DisturbanceInput = None,
     measurement: DisturbanceInput = None,
     communication: DisturbanceInput = None,
+    inputs: InputSource = None,
 ) -> Trajectory:
     """Simulate plant and distributed hybrid observer exactly (paper eqs. 1, 7, 8).
 
@@ -189,6 +191,13 @@ def simulate(
         callable (``f(t)`` at each hold-step start for process and
         measurement, ``f(k)`` for exchange round ``k`` for communication)
         gives the signal itself.
+    inputs : InputSignal, array_like or callable, optional
+        Replaces ``simulation.inputs``, the known input ``u`` of a plant with
+        ``B``: a table (:class:`~multihop.model.InputSignal`), samples
+        ``(steps, q)`` one row per hold step, or ``f(t) -> (q,)`` evaluated at
+        each hold-step start. ``u`` is held on each hold step and ``B u``
+        integrated exactly (:mod:`.engine`); agents copy the inputs they know
+        (``Agent.inputs``).
 
     Returns
     -------
@@ -233,7 +242,7 @@ def simulate(
     settings = resolve_settings(scenario, Overrides(
         duration=duration, x0=x0, xhat0=xhat0, hold_step=hold_step, seed=seed, timer0=timer0,
         dropout=dropout, jitter=jitter, delay=delay, loss=loss, kind=kind, process=process,
-        measurement=measurement, communication=communication))
+        measurement=measurement, communication=communication, inputs=inputs))
     spec = settings.spec
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
         raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
@@ -311,13 +320,45 @@ def _check_design(design: ObserverDesign, scenario: Scenario) -> None:
             and d.network.edges == scenario.network.edges
             and d.network.period == scenario.network.period
             and np.array_equal(d.plant.A, scenario.plant.A)
-            and all(np.array_equal(a.C, b.C) for a, b in zip(d.agents, scenario.agents,
-                                                               strict=True)))
+            and np.array_equal(d.plant.B, scenario.plant.B)  # type: ignore[arg-type]
+            and all(np.array_equal(a.C, b.C) and a.inputs == b.inputs
+                    for a, b in zip(d.agents, scenario.agents, strict=True)))
     if not same:
         raise InvalidInputError(
             f"`design` was made for scenario {d.name!r}, which differs from {scenario.name!r}"
             " (plant, sensors, agents, edges or period): design this scenario with"
             " multihop.design(scenario)", "design")
+
+
+def _input_samples(source: InputSource, q: int, steps: int, h: float) -> Array | None:
+    """The known input at every hold-step start ``g h``: ``(steps, q)``, or ``None``."""
+    if source is None or q == 0:
+        return None
+    times = np.arange(steps) * h
+    if isinstance(source, InputSignal):
+        # a break of the table within 1e-9 h of a hold start counts as at it (rounding of
+        # both times must not move a step of the table by one hold step)
+        nudge = 1e-9 * h if source.interpolation == "previous" else 0.0
+        return np.ascontiguousarray(source.at(times + nudge))
+    if callable(source):
+        rows = []
+        for t in times:
+            try:
+                v = np.asarray(source(float(t)), dtype=float).reshape(-1)
+            except (TypeError, ValueError) as err:
+                raise InvalidInputError(f"`inputs` function failed at t = {t:g}: {err}",
+                                        "inputs") from err
+            if v.shape != (q,) or not np.all(np.isfinite(v)):
+                raise InvalidInputError(
+                    f"`inputs` function returned {v.shape[0]} value(s) at t = {t:g}; expected"
+                    f" q = {q} finite numbers, one per column of plant.B", "inputs")
+            rows.append(v)
+        return np.array(rows)
+    if source.shape[0] < steps:
+        raise InvalidInputError(
+            f"`inputs` array has {source.shape[0]} rows; the simulation needs one per hold"
+            f" step: {steps} (duration / hold_step)", "inputs")
+    return np.ascontiguousarray(source[:steps], dtype=float)
 
 
 def _stream(name: str, source: Source, rngs: Sequence[np.random.Generator], runs: int,
@@ -381,8 +422,13 @@ class _Integrator:
         self.comm = _stream("communication", mine(settings.communication, [n] * E, n),
                             pick("communication"), runs, [n] * E, n, "exchange rounds",
                             lambda k: k)
-        held = self.proc.active or self.meas.active
         steps = math.floor(spec.duration / h - 1e-9) + 1
+        self.u = _input_samples(settings.inputs, mats.q, steps, h)
+        held = self.proc.active or self.meas.active or self.u is not None
+        if self.u is not None and compensated and settings.spec.timing.delay > 0:
+            raise InvalidInputError(
+                "`compensated` propagates messages by expm(A delay), which leaves out the"
+                " known input B u: with inputs, use compensated=False", "compensated")
         for s in (self.proc, self.meas):
             if s.length() is not None and s.length() < steps:  # type: ignore[operator]
                 raise InvalidInputError(
@@ -424,6 +470,12 @@ class _Integrator:
         self._total = bar.total if bar is not None else 0
 
     # -- bookkeeping ----------------------------------------------------------------
+    def held(self, g: int, d0: Array, dm: Array) -> tuple[Array, Array]:
+        """The held inputs of hold step ``g``: the disturbances with the known input added."""
+        if self.u is None:
+            return d0, dm
+        return self.mats.with_inputs(d0, dm, self.u[g])
+
     def _window(self, k: int) -> None:
         below = self.fires.min_round() - 2
         for s in (self.comm, self.loss):
@@ -528,7 +580,8 @@ class _Integrator:
         n, p = mats.n, mats.p
         x = np.tile(np.asarray(spec.x0, dtype=float), (R, 1))
         xh = np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1))
-        d0, dm = np.zeros((R, n)), np.zeros((R, p, mats.B.shape[2]))
+        d0, dm = np.zeros((R, n)), np.zeros((R, p, mats.own_width if self.u is not None
+                                              else mats.B.shape[2]))
         dmax = np.zeros(R)
         cur, j = (0, 0.0), 0
         rt: list[float] = []
@@ -549,6 +602,7 @@ class _Integrator:
                 self.proc.release(g)
                 self.meas.release(g)
                 dmax = np.maximum(dmax, np.sum(d0 * d0, axis=-1) + np.sum(dm * dm, axis=(1, 2)))
+                d0, dm = self.held(g, d0, dm)
             px, pxh = x, xh
             if key != cur and (inst.sample or inst.fires):
                 px, pxh = disc.flow(x, xh, self._step(cur, key), d0, dm)

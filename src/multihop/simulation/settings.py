@@ -18,17 +18,20 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..exceptions import InvalidInputError
-from ..model import DisturbanceSpec, Dropout, Scenario, SimulationSpec, TimingSpec
+from ..model import DisturbanceSpec, Dropout, InputSignal, Scenario, SimulationSpec, TimingSpec
 from .disturbances import NOISE_KINDS, NoiseModel, noise
 
-__all__ = ["DisturbanceInput", "DisturbanceSpec", "Dropout", "Overrides", "RunSettings",
-           "SimulationSpec", "Source", "TimingSpec", "resolve_settings"]
+__all__ = ["DisturbanceInput", "DisturbanceSpec", "Dropout", "InputSource", "Overrides",
+           "RunSettings", "SimulationSpec", "Source", "TimingSpec", "resolve_settings"]
 
 #: a disturbance given by the user: a bound, a noise model, samples or a function
 DisturbanceInput = float | NoiseModel | ArrayLike | Callable[[Any], Any] | None
 
 #: where a resolved disturbance comes from: a noise model, samples, a function or nothing
 Source = NoiseModel | np.ndarray | Callable[[Any], Any] | None
+
+#: the known input ``u``: a table, samples per hold step ``(steps, q)``, ``f(t) -> (q,)``
+InputSource = InputSignal | np.ndarray | Callable[[float], Any] | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +53,11 @@ class Overrides:
     process, measurement, communication
         A bound replaces ``simulation.disturbances.<name>``; a noise model, an
         array of samples or a callable gives the signal itself.
+    inputs
+        Replaces ``simulation.inputs``, the known input ``u``: an
+        :class:`~multihop.model.InputSignal`, an array ``(steps, q)`` (one row
+        per hold step) or a callable ``f(t) -> (q,)`` evaluated at each
+        hold-step start.
 
     Examples
     --------
@@ -75,6 +83,7 @@ class Overrides:
     process: DisturbanceInput = None
     measurement: DisturbanceInput = None
     communication: DisturbanceInput = None
+    inputs: InputSource = None
 
     def keywords(self) -> dict[str, Any]:
         """The overrides as keyword arguments of :func:`~multihop.simulation.simulate`."""
@@ -94,6 +103,8 @@ class RunSettings:
     process, measurement, communication : NoiseModel, ndarray, callable or None
         Where each disturbance comes from (``None``: zero).
     notes : tuple of str
+    inputs : InputSignal, ndarray, callable or None
+        The known input ``u`` (``None``: zero, or a plant without inputs).
     """
 
     scenario: Scenario
@@ -102,6 +113,7 @@ class RunSettings:
     measurement: Source
     communication: Source
     notes: tuple[str, ...]
+    inputs: InputSource = None
 
 
 def _dropouts(value: Any) -> tuple[Dropout, ...]:
@@ -197,7 +209,13 @@ def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> 
     dist = DisturbanceSpec(**bounds, kind=kind)  # type: ignore[arg-type]
     spec = dataclasses.replace(base, **{k: v for k, v in spec_changes.items() if v is not None},
                                timing=timing, disturbances=dist)
-    spec = spec.resolved(period=scenario.network.period, n=scenario.n, names=scenario.names)
+    inputs: InputSource = o.inputs
+    if isinstance(inputs, InputSignal):
+        spec = dataclasses.replace(spec, inputs=inputs)
+        inputs = None
+    spec = spec.resolved(period=scenario.network.period, n=scenario.n, names=scenario.names,
+                         ninputs=scenario.plant.ninputs)
+    inputs = _inputs(scenario, spec, inputs)
     T = scenario.network.period
     if spec.timing.jitter > 0 and spec.timer0 + spec.timing.jitter >= T:
         raise InvalidInputError(
@@ -213,5 +231,25 @@ def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> 
             notes.append(f"{name} disturbance: {src.kind} noise (not {kind!r})")
     assert kind in NOISE_KINDS
     return RunSettings(scenario.replace(simulation=spec), spec, sources["process"],
-                       sources["measurement"], sources["communication"], tuple(notes))
+                       sources["measurement"], sources["communication"], tuple(notes), inputs)
+
+
+def _inputs(scenario: Scenario, spec: SimulationSpec, given: Any) -> InputSource:
+    """The known input of a run: the override (array or callable), else ``spec.inputs``."""
+    q = scenario.plant.ninputs
+    if given is None:
+        return spec.inputs
+    if q == 0:
+        raise InvalidInputError(
+            "`inputs` were given but the plant has no inputs: give plant.B (n x q)", "inputs")
+    if callable(given):
+        return given
+    arr = np.asarray(given, dtype=float)
+    if arr.ndim == 1 and q == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2 or arr.shape[1] != q or not np.all(np.isfinite(arr)):
+        raise InvalidInputError(
+            f"`inputs` as an array must be finite with shape (hold steps, q = {q}); got shape"
+            f" {arr.shape}", "inputs")
+    return arr
 
