@@ -39,6 +39,7 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
@@ -47,6 +48,9 @@ from numpy.typing import NDArray
 from .decomposition import Decomposition, decompose
 from .exceptions import DesignError, InvalidInputError
 from .model import CONSENSUS_TARGETS, DesignSpec, Scenario
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .agent_observer import AgentObserver
 
 __all__ = ["ConsensusGain", "DesignTargets", "ObserverDesign", "assemble_design",
            "consensus_target", "design", "resolve_targets", "target_from_poles"]
@@ -232,6 +236,23 @@ class ObserverDesign:
                 return g.gain
         raise KeyError(f"no gain N[{agent!r}, {sender!r}, hop {hop}]: {sender!r} is not an"
                        f" in-neighbour of {agent!r} or hop is outside 1..l_i")
+
+    def agent(self, name: str) -> AgentObserver:
+        """Agent ``name``'s observer in state coordinates, to step in your own loop.
+
+        A view of this design (:mod:`multihop.agent_observer`): flow matrices,
+        the jump as a function of the received messages, what to send to whom,
+        ``to_statespace()``, and ``flow(y, u, dt)`` / ``jump({sender: msg})``.
+
+        Examples
+        --------
+        >>> from multihop.scenario import example_scenario
+        >>> design(example_scenario("paper")).agent("1").L.shape
+        (4, 1)
+        """
+        from .agent_observer import AgentObserver  # a view built on the engine's maps
+
+        return AgentObserver(self, name)
 
     def property1(self) -> dict[str, bool]:
         """Check Property 1 of the paper and the user's request on the achieved values.
