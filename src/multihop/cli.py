@@ -11,7 +11,8 @@ The commands live in modules by job, each registered here by its
 ``register(app)``: :mod:`multihop.cli_design` (``analyze``, ``design``,
 ``certify``), :mod:`multihop.cli_simulate` (``simulate``, ``plot``,
 ``reproduce paper``), :mod:`multihop.cli_sweep`, :mod:`multihop.cli_runtime`,
-:mod:`multihop.cli_compare` and :mod:`multihop.cli_robust`; what they share
+:mod:`multihop.cli_compare`, :mod:`multihop.cli_robust` and :mod:`multihop.cli_files`
+(``check``, ``export``); what they share
 (options, console, loading, messages) is :mod:`multihop._cli_common`.
 """
 
@@ -104,6 +105,10 @@ _register_compare(app)
 from . import cli_robust as _robust  # noqa: E402 - needs `app`
 
 _robust.register(app)
+
+from .cli_files import register as _register_files  # noqa: E402 - needs `app`
+
+_register_files(app)
 
 
 def _flag(option: str) -> str:

@@ -24,7 +24,8 @@ from pydantic import ValidationError
 from ..exceptions import InvalidInputError
 from .scenario_schema import _is_model, _strip_optional, allowed_keys, describe_type, schema_at
 
-__all__ = ["display_loc", "format_loc", "join_loc", "parse_loc", "scenario_error"]
+__all__ = ["display_loc", "format_loc", "join_loc", "parse_loc", "scenario_error",
+           "scenario_problems"]
 
 Loc = Sequence[str | int]
 
@@ -206,3 +207,20 @@ def scenario_error(err: ValidationError, source: str, data: Any) -> InvalidInput
     cause = errors[0].get("ctx", {}).get("error") if errors[0]["type"] == "value_error" else None
     out.__cause__ = cause if isinstance(cause, InvalidInputError) else err
     return out
+
+
+def scenario_problems(err: ValidationError, source: str, data: Any) -> list[str]:
+    """Every problem of a failed validation, one readable line each (``multihop check``).
+
+    Examples
+    --------
+    >>> from multihop.io.scenario_schema import ScenarioModel
+    >>> data = {"plant": {"A": [[0]], "B": 1}}
+    >>> try:
+    ...     ScenarioModel.model_validate(data)
+    ... except ValidationError as e:
+    ...     print(len(scenario_problems(e, "f.toml", data)) > 1)
+    True
+    """
+    return [f"{source}: {_error_text(e, data)[0]}" for e in sorted(err.errors(), key=_rank)]
+
