@@ -8,7 +8,8 @@
 (:func:`multihop.io.design_to_dict`). ``.nc`` holds the same as an
 :class:`xarray.Dataset` (:func:`trajectory_to_dataset`), following the CF
 conventions (``units``, ``long_name``, ``standard_name`` on every variable;
-states named ``x1 .. xn``). Files are written atomically
+states named by ``plant.states``, default ``x1 .. xn``, with their
+``plant.units`` as the coordinate ``state_units``). Files are written atomically
 (:func:`multihop.io.atomic_write`). Files written before the run axis was kept
 for a single run (``x`` (K, n)) are read as one run.
 
@@ -194,11 +195,14 @@ def trajectory_to_dataset(traj: Trajectory) -> Any:
         "sample_before_jump": ("before_jump", before, {
             **one, "long_name": "index of the record in the hybrid arc"}),
         "agent": ("agent", np.array(traj.names, dtype=str), {"long_name": "agent name"}),
-        "state": ("state", np.array([f"x{k + 1}" for k in range(traj.scenario.n)]),
+        "state": ("state", np.array(traj.scenario.plant.state_names, dtype=str),
                   {"long_name": "plant state component"}),
         "run": ("run", traj.seed + np.arange(traj.runs),
                 {**one, "long_name": "run, named by its random seed"}),
     }
+    if traj.scenario.plant.units is not None:
+        coords["state_units"] = ("state", np.array(traj.scenario.plant.units, dtype=str),
+                                 {"long_name": "unit of each plant state component"})
     dec = traj.design.decomposition if traj.design is not None else None
     attrs: dict[str, Any] = {
         "Conventions": "CF-1.10",

@@ -95,6 +95,8 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
     tr = _single(traj, run)
     i = _agent_index(tr, agent)
     n = tr.scenario.n
+    named = tr.scenario.plant.states is not None     # [plant] states: their names, units
+    labels = tr.scenario.plant.labels if named else tuple(f"$x_{{{k + 1}}}$" for k in range(n))
     idx = list(range(n)) if states is None else [int(k) for k in states]
     bad = [k for k in idx if not 0 <= k < n]
     if bad or not idx:
@@ -128,15 +130,15 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
         for c, (k, a) in enumerate(zip(idx, axes, strict=True)):
             plant_colour = f"C{c % 10}" if one else "black"
             est_colour = plant_colour if one else colour
-            a.plot(tr.t, tr.x[:, k], color=plant_colour, linewidth=0.9,
-                   label=f"$x_{{{k + 1}}}$")
+            a.plot(tr.t, tr.x[:, k], color=plant_colour, linewidth=0.9, label=labels[k])
             a.plot(tr.t, tr.xhat[:, i, k], color=est_colour, linestyle="--",
-                   label=rf"$\hat x_{{{agent},{k + 1}}}$")
+                   label=f"{tr.scenario.plant.state_names[k]}, estimate of {agent}" if named
+                   else rf"$\hat x_{{{agent},{k + 1}}}$")
             if not one:
                 hop = _hop_of_state(tr, i, k)
                 how = ("" if hop is None else ", own sensor (hop 0)" if hop == 0
                        else f", through jumps (hop {hop})")
-                a.set_title(f"state $x_{{{k + 1}}}${how}", loc="left")
+                a.set_title(f"{labels[k] if named else 'state ' + labels[k]}{how}", loc="left")
                 if not own:
                     a.legend(loc="upper right", ncols=2)
             _jump_ticks(a, tr.jump_times)
