@@ -27,6 +27,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Your own network: own-network.md
+  - Your own plant with inputs: inputs.md
   - Running on a network: running.md
   - Imperfect networks: imperfect.md
   - Tutorial (notebook): tutorial.md        # generated from examples/tutorial.ipynb

@@ -29,7 +29,7 @@ DOCS = ROOT / "docs"
 HOOKS = DOCS / "_hooks" / "multihop_docs.py"
 
 #: pages whose ``>>>`` examples are doctests (run from a folder holding ``paper.toml``)
-DOCTEST_PAGES = ("getting-started.md", "own-network.md", "consensus.md")
+DOCTEST_PAGES = ("getting-started.md", "own-network.md", "consensus.md", "inputs.md")
 
 
 def _load_hooks():

@@ -103,7 +103,8 @@ def test_state_names_in_figures_and_netcdf(tmp_path):
     assert any(t.startswith("v1 [m/s]") for t in titles), titles
     legends = [t.get_text() for a in fig.axes for t in (a.get_legend().get_texts()
                                                         if a.get_legend() else [])]
-    assert all("x_" not in t for t in titles + legends)
+    legends += [t.get_text() for lg in fig.legends for t in lg.get_texts()]
+    assert all("x_" not in t for t in titles + legends), legends
     ds = trajectory_to_dataset(traj)
     assert ds["state"].values.tolist() == NAMED
     assert ds["state_units"].values.tolist() == UNITS

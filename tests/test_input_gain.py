@@ -8,8 +8,8 @@ import scipy.linalg as sla
 
 import multihop as mh
 from multihop.errordyn import error_dynamics
-from multihop.input_gain import input_gain, unknown_input_matrix
 from multihop.simulation import simulate
+from multihop.unknown_inputs import input_gain, unknown_input_matrix
 from test_inputs import robots
 
 

@@ -184,6 +184,10 @@ def figures() -> dict[str, bytes]:
         plot_error_norms(traj, certificate=multihop.certify(obs), stacked=True))
     png("no-spanning-tree-network.png",
         plot_network(multihop.decompose(multihop.example_scenario("no-spanning-tree"))))
+    from multihop.plotting import plot_estimates
+
+    robots = multihop.example_scenario("robots")   # docs/inputs.md: commanded trajectory
+    png("robots-tracking.png", plot_estimates(multihop.simulate(robots), "r2"))
     return out
 
 

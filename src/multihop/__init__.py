@@ -14,6 +14,7 @@ The flat API::
 
 from __future__ import annotations
 
+from .agent_observer import AgentObserver
 from .certificate import Certificate, CertificateError, certified_rate, certify
 from .comparison import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
@@ -33,6 +34,7 @@ from .model import (
     DesignSpec,
     DisturbanceSpec,
     Dropout,
+    InputSignal,
     Network,
     Plant,
     Scenario,
@@ -42,12 +44,14 @@ from .model import (
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, TrajectoryRun, simulate
 from .sweeps import sweep
+from .unknown_inputs import InputGain, input_gain
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Agent",
     "AgentDecomposition",
+    "AgentObserver",
     "Certificate",
     "CertificateError",
     "ConsensusGain",
@@ -58,6 +62,8 @@ __all__ = [
     "DisturbanceSpec",
     "Dropout",
     "ErrorDynamics",
+    "InputGain",
+    "InputSignal",
     "InvalidInputError",
     "MultihopError",
     "Network",
@@ -78,6 +84,7 @@ __all__ = [
     "design",
     "error_dynamics",
     "example_scenario",
+    "input_gain",
     "load_design",
     "load_scenario",
     "load_trajectory",

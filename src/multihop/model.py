@@ -80,7 +80,7 @@ class Agent:
         Indices (0-based) of the plant's known inputs this agent knows; its
         observer copies ``B`` restricted to them. ``None`` (default): every
         input. The inputs it does not know enter its error as a disturbance
-        (:func:`multihop.input_gain.input_gain` certifies their gain).
+        (:func:`multihop.unknown_inputs.input_gain` certifies their gain).
 
     Examples
     --------

@@ -148,9 +148,11 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
                               " (solid)", loc="left")
         elif own:
             fig.legend(handles=[
-                Line2D([], [], color="black", linewidth=0.9, label="plant state $x_k$"),
+                Line2D([], [], color="black", linewidth=0.9,
+                       label="plant state" if named else "plant state $x_k$"),
                 Line2D([], [], color=colour, linestyle="--",
-                       label=rf"estimate $\hat x_{{{agent},k}}$ of agent {agent}"),
+                       label=f"estimate of agent {agent}" if named
+                       else rf"estimate $\hat x_{{{agent},k}}$ of agent {agent}"),
                 Line2D([], [], color="0.35", linestyle="none", marker="|", markersize=6,
                        label="jumps (exchanges)")],
                 loc="outside lower center", ncols=3)
