@@ -20,8 +20,8 @@ from multihop.cli import main
 from multihop.scenario import example_text, list_examples, load_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-NAMES = ("ring20", "no-spanning-tree", "not-detectable")
-DETECTABLE = ("ring20", "no-spanning-tree")
+NAMES = ("ring20", "no-spanning-tree", "not-detectable", "robots")
+DETECTABLE = ("ring20", "no-spanning-tree", "robots")
 
 
 def _load(name: str, overrides: list[str] | tuple[str, ...] = ()) -> multihop.Scenario:
