@@ -134,10 +134,10 @@ def save_agent(design: ObserverDesign, name: str, path: str | os.PathLike[str], 
         for k in keys:
             arrays[f"{group}_{k}"] = data[group][k]
     for side in ("receives", "sends"):
-        for k, link in enumerate(data[side]):
+        for pos, link in enumerate(data[side]):
             for key, v in link.items():
                 if key not in ("from", "to"):
-                    arrays[f"{side}_{k}_{key}"] = np.asarray(v)
+                    arrays[f"{side}_{pos}_{key}"] = np.asarray(v)
     meta = {k: v for k, v in data.items() if k not in ("flow", "discrete", "receives", "sends")}
     meta["dt"] = data["discrete"]["dt"]
     meta["receives"] = [lk["from"] for lk in data["receives"]]
