@@ -293,7 +293,7 @@ def test_empty_agent_list() -> None:
 def test_missing_section() -> None:
     # without its header, [design]'s keys land in [network]: the unknown key is reported first
     with pytest.raises(InvalidInputError, match=r"^f.toml: unknown key `network.rate`; allowed"
-                                                r" keys at `network`: period, edges\. .*"
+                                                r" keys at `network`: period, edges, graph\. .*"
                                                 r"\(and 2 more problems\)") as info:
         parse_scenario(edit("[design]\n", ""), "f.toml")
     assert info.value.field == "network.rate"

@@ -159,6 +159,7 @@ class NetworkModel(_Builds):
 
     period: float
     edges: list[list[str]]
+    graph: str | None = None   # read into edges by multihop.io.external before validation
 
     def build(self) -> Network:
         """The :class:`~multihop.model.Network`."""
@@ -221,6 +222,7 @@ class InputsModel(_Builds):
     t: Vector
     u: Matrix
     interpolation: Literal["previous", "linear"] = "previous"
+    file: str | None = None    # read into t and u by multihop.io.external before validation
 
     def build(self) -> InputSignal:
         """The :class:`~multihop.model.InputSignal`."""
