@@ -135,8 +135,10 @@ def test_statespace_with_B_and_a_nonzero_D_is_rejected():
     pl = Plant.from_statespace(sys)
     assert pl.ninputs == 1
     assert np.array_equal(pl.B, [[0.0], [1.0]])
-    sc = Scenario.from_statespace(sys, {"a": [0]}, [], 0.1, 1.0)
+    sc = Scenario.from_statespace(sys, {"a": [0], "b": []}, [("a", "b")], 0.1, 1.0,
+                                  inputs={"b": []})
     assert sc.plant.ninputs == 1
+    assert [a.inputs for a in sc.agents] == [None, ()]
     with pytest.raises(InvalidInputError, match=r"non-zero D .*subtract D u"):
         Plant.from_statespace(control.ss([[0, 1], [0, 0]], [[0], [1]], [[1, 0]], [[2.0]]))
     named = control.ss([[0, 1], [0, 0]], [[0], [1]], [[1, 0]], 0, states=["p", "v"])

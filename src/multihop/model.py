@@ -456,10 +456,13 @@ class Scenario:
         consensus_radius: float | None = None,
         consensus: str = "graded",
         name: str = "scenario",
+        inputs: Mapping[str, Sequence[int]] | None = None,
     ) -> Scenario:
         """Build a scenario from a :class:`control.StateSpace` and a networkx graph.
 
         ``graph`` may also be a sequence of ``(sender, receiver)`` name pairs.
+        The system's ``B`` gives the known inputs (its ``D`` must be zero);
+        ``inputs`` maps an agent name to the inputs it knows (default: all).
 
         Examples
         --------
@@ -473,9 +476,12 @@ class Scenario:
             Network.from_digraph(graph, period) if hasattr(graph, "is_directed")
             else Network(tuple(graph), period)
         )
+        agents = tuple(ag if inputs is None or ag.name not in inputs
+                       else Agent(ag.name, ag.C, tuple(inputs[ag.name]))
+                       for ag in agents_from_statespace(sys, outputs))
         return cls(
             Plant.from_statespace(sys),
-            agents_from_statespace(sys, outputs),
+            agents,
             network,
             DesignSpec(rate, local_abscissa, consensus_radius, consensus),
             name=name,
