@@ -216,6 +216,17 @@ def test_input_errors_name_the_field(old, new, match):
         parse_scenario(TOML.replace(old, new), "robots.toml")
 
 
+def test_a_plant_with_b_and_no_signal_runs_with_u_zero():
+    sc = robots()
+    plain = sc.replace(plant=Plant(sc.plant.A))
+    kw = dict(duration=1.0, x0=[1.0, 0, 0, 0], process=0.1, measurement=0.05, seed=2,
+              deterministic=True)
+    a, b = simulate(sc, **kw), simulate(plain, **kw)
+    assert np.allclose(a.xhat, b.xhat, rtol=0, atol=1e-12)
+    zero_b = control.ss(sc.plant.A, np.zeros((4, 1)), np.eye(4), 0)
+    assert Plant.from_statespace(zero_b).ninputs == 0      # python-control's "no input"
+
+
 def test_simulate_rejects_bad_inputs():
     sc = robots()
     with pytest.raises(InvalidInputError, match=r"returned 1 value\(s\) at t = 0; expected q = 2"):

@@ -132,7 +132,8 @@ class Plant:
                         units: Sequence[str] | None = None) -> Plant:
         """Take ``A`` and ``B`` of a continuous-time :class:`control.StateSpace`.
 
-        ``B`` becomes the input matrix of the known inputs. A non-zero ``D``
+        ``B`` becomes the input matrix of the known inputs (an all-zero ``B``,
+        which python-control needs for a system without inputs, means none). A non-zero ``D``
         (feedthrough ``y = C x + D u``) is rejected: the sensors measure
         ``C_i x`` only. The state names of the system become ``states`` unless
         given (python-control's default names ``x[k]`` are dropped).
@@ -167,6 +168,6 @@ class Plant:
             names = list(getattr(sys, "state_labels", []) or [])
             if names and not all(re.fullmatch(r"x\[\d+\]", s) for s in names):
                 states = names
-        return cls(np.asarray(sys.A, dtype=float), B if B.size else None,
+        return cls(np.asarray(sys.A, dtype=float), B if B.size and np.any(B) else None,
                    None if states is None else tuple(states),
                    None if units is None else tuple(units))

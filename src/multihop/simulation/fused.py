@@ -182,8 +182,7 @@ class SyncLoop:
         x = np.tile(np.asarray(spec.x0, dtype=float), (R, 1))
         xh = ker.state(np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1)))
         d0: Array | None = np.zeros((R, n)) if held else None
-        dm: Array | None = np.zeros((R, p, mats.own_width if it.u is not None else mw)) \
-            if held else None
+        dm: Array | None = np.zeros((R, p, mats.own_width)) if held else None
         zero0, zerom = np.zeros((R, n)), np.zeros((R, p, mw))
         dmax = np.zeros(R)
         used: list[tuple[Array, Array]] = []

@@ -472,9 +472,10 @@ class _Integrator:
     # -- bookkeeping ----------------------------------------------------------------
     def held(self, g: int, d0: Array, dm: Array) -> tuple[Array, Array]:
         """The held inputs of hold step ``g``: the disturbances with the known input added."""
-        if self.u is None:
+        if self.mats.q == 0:
             return d0, dm
-        return self.mats.with_inputs(d0, dm, self.u[g])
+        u = self.u[g] if self.u is not None else np.zeros(self.mats.q)  # no signal: u = 0
+        return self.mats.with_inputs(d0, dm, u)
 
     def _window(self, k: int) -> None:
         below = self.fires.min_round() - 2
@@ -580,8 +581,7 @@ class _Integrator:
         n, p = mats.n, mats.p
         x = np.tile(np.asarray(spec.x0, dtype=float), (R, 1))
         xh = np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1))
-        d0, dm = np.zeros((R, n)), np.zeros((R, p, mats.own_width if self.u is not None
-                                              else mats.B.shape[2]))
+        d0, dm = np.zeros((R, n)), np.zeros((R, p, mats.own_width))
         dmax = np.zeros(R)
         cur, j = (0, 0.0), 0
         rt: list[float] = []
