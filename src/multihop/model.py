@@ -334,7 +334,7 @@ class Scenario:
     Parameters
     ----------
     plant : Plant
-        The observed plant ``dx/dt = A x``.
+        The observed plant ``dx/dt = A x + B u``.
     agents : sequence of Agent
         In order; names must be unique; every ``C_i`` has ``n`` columns.
     network : Network
