@@ -50,7 +50,8 @@ def export_cmd(
     force: ForceOpt = False,
     sets: SetOpt = None,
 ) -> None:
-    """Write one agent's observer matrices and message schedule (JSON or NPZ)."""
+    """Write one agent's observer matrices and message schedule (JSON or NPZ; default file
+    SCENARIO-AGENT.FORMAT). The layout is documented in multihop.io.agent_export."""
     from .exceptions import InvalidInputError
     from .io.agent_export import EXPORT_FORMATS, save_agent
 
