@@ -103,6 +103,13 @@ class AgentObserver:
     thing, set by :meth:`reset`, :meth:`flow` and :meth:`jump`, as the
     ``x`` of a filterpy filter.
 
+    Parameters
+    ----------
+    design : ObserverDesign
+        The design the agent belongs to.
+    name : str
+        The agent's name in its scenario.
+
     Attributes
     ----------
     name : str

@@ -94,6 +94,7 @@ def input_gain(design: ObserverDesign, *, dynamics: ErrorDynamics | None = None,
     Parameters
     ----------
     design : ObserverDesign
+        The design, its agents' known inputs in its scenario (``Agent.inputs``).
     dynamics : ErrorDynamics, optional
         Lemma 1's matrices, if already built.
     rate : float, optional

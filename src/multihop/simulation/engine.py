@@ -274,7 +274,8 @@ class StepMaps(NamedTuple):
 
     ``plant``: ``[Phi | Gamma]`` (n, 2n) with held disturbances, else ``Phi``
     (n, n); ``Ad``: ``Ad_i`` (p, n, n); ``Bu``: ``[Bx_i | Bd0_i]`` (p, n, 2n),
-    else ``Bx_i`` (p, n, n); ``Bdm``: ``Bdi_i`` (p, n, m).
+    else ``Bx_i`` (p, n, n); ``Bdm``: ``Bdi_i`` (p, n, m), with known
+    inputs ``[Bdi_i | Bui_i]`` (p, n, m + q).
     """
 
     plant: Array
