@@ -236,3 +236,14 @@ def test_simulate_rejects_bad_inputs():
     no_b = sc.replace(plant=Plant(sc.plant.A))
     with pytest.raises(InvalidInputError, match=r"the plant has no inputs: give plant.B"):
         simulate(no_b, duration=0.5, x0=[0.0] * 4, inputs=np.zeros((100, 2)))
+
+
+def test_decomposition_design_and_certificate_ignore_known_inputs():
+    sc = robots()
+    plain = sc.replace(plant=Plant(sc.plant.A))
+    d1, d0 = mh.design(sc), mh.design(plain)
+    assert all(np.array_equal(a, b) for a, b in zip(d1.L, d0.L, strict=True))
+    assert d1.decomposition.hops == d0.decomposition.hops
+    c1, c0 = mh.certify(d1, method="direct"), mh.certify(d0, method="direct")
+    assert (c1.rate, c1.kappa, c1.gamma_c, c1.gamma_d) == (c0.rate, c0.kappa, c0.gamma_c,
+                                                           c0.gamma_d)
