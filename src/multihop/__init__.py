@@ -15,7 +15,7 @@ The flat API::
 from __future__ import annotations
 
 from .agent_observer import AgentObserver
-from .certificate import Certificate, CertificateError, certified_rate, certify
+from .certificate import Certificate, CertificateError, certified_rate
 from .comparison import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
 from .errordyn import ErrorDynamics, error_dynamics
@@ -29,6 +29,7 @@ from .exceptions import (
 from .experiments import reproduce_paper
 from .gains import ConsensusGain, DesignTargets, ObserverDesign, design, target_from_poles
 from .io import load_design, load_trajectory, save_design, save_trajectory
+from .io.files import package_version as _package_version
 from .model import (
     Agent,
     DesignSpec,
@@ -41,12 +42,14 @@ from .model import (
     SimulationSpec,
     TimingSpec,
 )
+from .precision import Conditioning, conditioning
+from .robust import certify
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, TrajectoryRun, simulate
 from .sweeps import sweep
 from .unknown_inputs import InputGain, input_gain
 
-__version__ = "0.1.0"
+__version__ = _package_version()
 
 __all__ = [
     "Agent",
@@ -54,6 +57,7 @@ __all__ = [
     "AgentObserver",
     "Certificate",
     "CertificateError",
+    "Conditioning",
     "ConsensusGain",
     "Decomposition",
     "DesignError",
@@ -80,6 +84,7 @@ __all__ = [
     "certified_rate",
     "certify",
     "compare",
+    "conditioning",
     "decompose",
     "design",
     "error_dynamics",

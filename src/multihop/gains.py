@@ -193,6 +193,11 @@ class ObserverDesign:
         Smallest singular value of ``Cbar_{i,r}`` (``inf`` for an empty hop).
     targets : DesignTargets
         The request resolved against the period: what the gains aim at.
+    structure_residual : float
+        How far the gains and bases *as stored* are from Lemma 1's hop
+        pattern: the largest entry of the closed loop above it, relative to the
+        matrices' scale (:func:`structure_residual`). Rounding level for a
+        fresh design; a design file with wrong bases shows it here.
     """
 
     scenario: Scenario
@@ -203,6 +208,7 @@ class ObserverDesign:
     consensus_radius: tuple[tuple[float, ...], ...]
     cbar_min_sv: tuple[tuple[float, ...], ...]
     targets: DesignTargets
+    structure_residual: float = 0.0
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -373,8 +379,19 @@ def _local_gain(
     if Lr is None:
         # shifted filter Riccati equation: (Abar - a I) - L Cr is Hurwitz
         shift = Abar - (target - 1e-3 * max(1.0, abs(target))) * np.eye(n0)
-        P = sla.solve_continuous_are(shift.T, Cr.T, np.eye(n0), np.eye(k))
+        try:
+            P = sla.solve_continuous_are(shift.T, Cr.T, np.eye(n0), np.eye(k))
+        except (ValueError, np.linalg.LinAlgError) as err:
+            raise DesignError(
+                f"agent {name!r}: no local gain L_i reaches abscissa {target:g} (pole"
+                f" placement and the Riccati fallback both failed: {err}); the sensor rows"
+                f" of C_i are nearly collinear on the locally observable modes (singular"
+                f" values {', '.join(f'{x:.3g}' for x in s)}): merge or drop the redundant"
+                " rows, or ask for a slower local_abscissa") from err
         Lr = P @ Cr.T
+        if not np.all(np.isfinite(Lr)):
+            raise DesignError(f"agent {name!r}: the local gain L_i is not finite (nearly"
+                              " collinear sensor rows of C_i): merge or drop them")
     return Lr @ Uk.T
 
 
@@ -493,7 +510,17 @@ def design(
                 raise InvalidInputError(
                     f"consensus target for agent {ag.name!r} hop {r} has shape {Gamma.shape};"
                     f" expected ({nr}, {nr})", f"consensus_targets.{ag.name}.{r}")
-            Nstack = (np.eye(nr) - np.linalg.solve(E, Gamma)) @ np.linalg.pinv(Cbar)
+            try:
+                Nstack = (np.eye(nr) - np.linalg.solve(E, Gamma)) @ np.linalg.pinv(Cbar)
+            except np.linalg.LinAlgError as err:
+                raise DesignError(
+                    f"agent {ag.name!r} hop {r}: expm(W^T A W T) is numerically singular"
+                    f" ({err}): a fast stable mode over the period T = {T:g} s; shorten the"
+                    " period") from err
+            if not np.all(np.isfinite(Nstack)):
+                raise DesignError(
+                    f"agent {ag.name!r} hop {r}: the consensus gains are not finite in double"
+                    f" precision (fast modes over the period T = {T:g} s); shorten the period")
             off = np.cumsum([0, *widths])
             for k, j in enumerate(nbrs):
                 gains.append(ConsensusGain(i, j, r, _ro(Nstack[:, off[k]:off[k + 1]])))
@@ -553,7 +580,48 @@ def assemble_design(
     if targets is None:
         targets = resolve_targets(scenario.design, T)
     return ObserverDesign(scenario, decomposition, L, N, tuple(absc), tuple(radii), tuple(svs),
-                          targets)
+                          targets, structure_residual(scenario, decomposition, L, N))
+
+
+def structure_residual(scenario: Scenario, decomposition: Decomposition,
+                       L: Sequence[Array], N: Sequence[Sequence[ConsensusGain]]) -> float:
+    """Largest entry of the stored closed loop above Lemma 1's hop pattern, relative.
+
+    The blocks ``W_{i,r}^T (A - W_{i,0} L_i C_i) W_{i,s}`` of the flow and
+    ``N_{i,j,r} W_{j,r-1}^T W_{i,s}`` of the jump with ``s > r`` vanish for an
+    exact multi-hop decomposition. Their largest absolute entry is divided by
+    ``max(1, |F|_1, |G|_inf)`` (the largest column sum of the flows, the largest
+    row sum of the jump gains ``G = N_{i,j,r} W_{j,r-1}^T``).
+
+    Returns
+    -------
+    float
+        0 when no block lies above the pattern.
+    """
+    A = scenario.plant.A
+    upper, scale = 0.0, 1.0
+    for i, ag in enumerate(decomposition.agents):
+        W = ag.W
+        Wi = np.hstack(W)
+        Acl = A - (W[0] @ L[i] @ scenario.agents[i].C if L[i].size else 0.0)
+        F = Wi.T @ Acl @ Wi
+        starts = np.cumsum([0, *[w.shape[1] for w in W]])
+        lower = np.zeros_like(F)
+        for r in range(len(W)):
+            rows = slice(starts[r], starts[r + 1])
+            lower[rows, :starts[r + 1]] = F[rows, :starts[r + 1]]
+            if starts[r + 1] < F.shape[1] and starts[r + 1] > starts[r]:
+                upper = max(upper, float(np.abs(F[rows, starts[r + 1]:]).max()))
+        scale = max(scale, float(np.abs(lower).sum(axis=0).max(initial=0.0)))
+        for g in N[i]:
+            if not g.gain.size:
+                continue
+            G = g.gain @ decomposition.agents[g.sender].W[g.hop - 1].T
+            scale = max(scale, float(np.abs(G).sum(axis=1).max()))
+            rest = Wi[:, starts[g.hop + 1]:]
+            if rest.shape[1]:
+                upper = max(upper, float(np.abs(G @ rest).max()))
+    return upper / scale
 
 
 def _ro(a: Array) -> Array:

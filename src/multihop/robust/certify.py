@@ -16,7 +16,10 @@ import math
 import time
 from dataclasses import dataclass
 
-from ..certificate import Certificate, certified_rate, certify
+from ..blas import one_blas_thread
+from ..certificate import DEFAULT_BUDGET, Certificate, certified_rate
+from ..certificate import certify as certify_nominal
+from ..certificate.rate import DEFAULT_SLACK
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
 from ..gains import ObserverDesign
@@ -130,6 +133,7 @@ def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
     return min((block_limit(b, imp, design.period, target) for b in blks), default=math.inf)
 
 
+@one_blas_thread
 def certify_robust(
     design: ObserverDesign,
     *,
@@ -194,7 +198,7 @@ def certify_robust(
     imp = _imperfections(design, jitter, max_consecutive_losses, delay, compensated, loss)
     ed = error_dynamics(design) if dynamics is None else dynamics
     if imp.nominal:
-        return certify(design, dynamics=ed)
+        return certify_nominal(design, dynamics=ed)
     T = design.period
     blks = block_data(ed, imp.delay, imp.compensated)
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
@@ -204,8 +208,8 @@ def certify_robust(
     if not lim > 0:
         worst = blks[limits.index(lim)]
         raise CertificateError(
-            f"no positive rate can be certified with {what}: block (agent {worst.agent},"
-            f" hop {worst.hop}) has no norm that contracts over the declared set")
+            f"no positive rate can be certified with {what}: agent {worst.name!r}, hop"
+            f" {worst.hop} has no block norm that contracts over the declared set")
     notes = [f"robust ({imp.kind}): {_argument(imp)}"]
     if rate is not None and not lim > rate:
         raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
@@ -226,7 +230,8 @@ def certify_robust(
                      + (" (compensated: x(s + delay) - expm(A delay) x(s), zero without"
                         " process noise)" if imp.compensated else "") + " to the bound")
     det = RobustDetails(len(blks), cw.couplings, lim, max(m.rho for m in models),
-                        max(m.cond for m in models), c0.gamma_motion, _argument(imp))
+                        max(m.cond for m in models),
+                        c0.gamma_motion if imp.delay > 0 else 0.0, _argument(imp))
     return Certificate(method="robust", rate=use, requested_rate=design.rate, eta=ed.eta,
                        eta_used=math.exp(-use * T), kappa=kappa, gamma_c=c0.gamma_c,
                        gamma_d=c0.gamma_d, details=det,  # type: ignore[arg-type]
@@ -245,3 +250,69 @@ def _argument(imp: Imperfections) -> str:
     if imp.delay > 0:
         parts.append(_ARGUMENT["delay"])
     return "; ".join(parts) or "nominal blocks through the comparison system"
+
+
+def certify(
+    design: ObserverDesign,
+    *,
+    method: str = "auto",
+    budget: float = DEFAULT_BUDGET,
+    slack: float = DEFAULT_SLACK,
+    grid: int | None = None,
+    dynamics: ErrorDynamics | None = None,
+    progress: bool = False,
+    jitter: float = 0.0,
+    max_consecutive_losses: int | None = None,
+    delay: float = 0.0,
+    compensated: bool = False,
+    loss: float = 0.0,
+) -> Certificate:
+    """ISS certificate (Theorem 1) of a designed observer, under declared imperfections.
+
+    Without imperfections: the nominal certificate ladder
+    (:func:`multihop.certificate.certify`, which this builds on). With any of
+    them: :func:`certify_robust` (``method``, ``budget``, ``slack`` and
+    ``progress`` then unused).
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        The observer to certify (:func:`multihop.design`).
+    method : {"auto", "direct", "cascade", "lyapunov", "paper"}
+        Rung of the nominal ladder (``"auto"``: the tightest that fits ``budget``).
+    budget : float
+        Seconds allowed to ``"auto"``.
+    slack : float
+        Relative margin above the spectral radius when it reaches ``exp(-rate T)``.
+    grid : int, optional
+        Grid cells per period for the sup over the time since a jump.
+    dynamics : ErrorDynamics, optional
+        Reuse precomputed Lemma-1 matrices.
+    progress : bool
+        Show a progress bar on stderr (when it is a terminal).
+    jitter, max_consecutive_losses, delay, compensated, loss
+        Declared network imperfections (:class:`Imperfections`).
+
+    Returns
+    -------
+    Certificate
+        ``covers`` lists the declared imperfections.
+
+    Raises
+    ------
+    CertificateError
+        The rung or the declared set cannot be certified.
+
+    Examples
+    --------
+    >>> from multihop import design, example_scenario
+    >>> obs = design(example_scenario("paper"))
+    >>> certify(obs).method, certify(obs, jitter=0.02).method
+    ('direct', 'robust')
+    """
+    if jitter or max_consecutive_losses is not None or delay or loss:
+        return certify_robust(design, jitter=jitter, max_consecutive_losses=max_consecutive_losses,
+                              delay=delay, compensated=compensated, loss=loss,
+                              grid=grid or 64, dynamics=dynamics)
+    return certify_nominal(design, method=method, budget=budget, slack=slack, grid=grid,
+                           dynamics=dynamics, progress=progress)
