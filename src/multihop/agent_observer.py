@@ -28,16 +28,22 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import InvalidInputError
-from .simulation.engine import Discretisation, ObserverMatrices
+from .simulation.engine import DesignLike, Discretisation, ObserverMatrices
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .gains import ObserverDesign
+
+class _Design(DesignLike, Protocol):
+    """What this view reads of a :class:`multihop.gains.ObserverDesign` (a protocol: the
+    gains module builds this view, so it is not imported back)."""
+
+    @property
+    def period(self) -> float: ...
+
 
 __all__ = ["AgentObserver", "Link", "agent_observer"]
 
@@ -76,7 +82,7 @@ def _ro(a: ArrayLike) -> Array:
     return out
 
 
-def _links(design: ObserverDesign, i: int) -> tuple[Link, ...]:
+def _links(design: _Design, i: int) -> tuple[Link, ...]:
     """Received links of agent ``i``, in-neighbours in edge order."""
     sc, dec = design.scenario, design.decomposition
     n = sc.n
@@ -146,7 +152,7 @@ class AgentObserver:
     True
     """
 
-    def __init__(self, design: ObserverDesign, name: str) -> None:
+    def __init__(self, design: _Design, name: str) -> None:
         sc = design.scenario
         if name not in sc.index:
             raise InvalidInputError(f"unknown agent {name!r}; known agents:"
@@ -291,6 +297,6 @@ class AgentObserver:
                           outputs=list(self.states), name=f"agent_{self.name}")
 
 
-def agent_observer(design: ObserverDesign, name: str) -> AgentObserver:
+def agent_observer(design: _Design, name: str) -> AgentObserver:
     """:class:`AgentObserver` of agent ``name`` (what ``design.agent(name)`` returns)."""
     return AgentObserver(design, name)

@@ -64,15 +64,16 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from ..gains import ObserverDesign
+from ..decomposition import Decomposition
+from ..model import Scenario
 
-__all__ = ["Discretisation", "ObserverMatrices", "StepMaps"]
+__all__ = ["DesignLike", "Discretisation", "ObserverMatrices", "StepMaps"]
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -82,6 +83,27 @@ CACHE_SIZE = 4096
 
 #: ObserverMatrices.cached: id(design) -> (weak reference to the design, matrices)
 _MATS: dict[int, tuple[weakref.ref[Any], ObserverMatrices]] = {}
+
+
+class DesignLike(Protocol):
+    """What the engine reads of a :class:`~multihop.gains.ObserverDesign`.
+
+    A protocol rather than an import of :mod:`multihop.gains`: the design's
+    own views (``design.agent(name)``, :mod:`multihop.agent_observer`) are built
+    on this engine, so the engine must not import the gains module back.
+    """
+
+    @property
+    def scenario(self) -> Scenario: ...
+
+    @property
+    def decomposition(self) -> Decomposition: ...
+
+    @property
+    def L(self) -> tuple[Array, ...]: ...
+
+    @property
+    def N(self) -> tuple[tuple[Any, ...], ...]: ...
 
 
 def _ro(a: NDArray[Any]) -> NDArray[Any]:
@@ -158,7 +180,7 @@ class ObserverMatrices:
         return int(self.B.shape[2]) + self.q
 
     @classmethod
-    def cached(cls, design: ObserverDesign) -> ObserverMatrices:
+    def cached(cls, design: DesignLike) -> ObserverMatrices:
         """:meth:`from_design`, computed once per design object (kept while it lives).
 
         Repeated simulations of one design (Monte Carlo loops, sweeps) then
@@ -173,7 +195,7 @@ class ObserverMatrices:
         return mats
 
     @classmethod
-    def from_design(cls, design: ObserverDesign) -> ObserverMatrices:
+    def from_design(cls, design: DesignLike) -> ObserverMatrices:
         """Precompute ``K_i``, ``B_i`` and ``G_ij`` from a design.
 
         Examples
