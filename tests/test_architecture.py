@@ -77,8 +77,9 @@ def test_the_helper_resolves_relative_imports() -> None:
 
 
 def test_the_data_model_imports_only_exceptions_and_validation() -> None:
-    allowed = {"multihop.exceptions", "multihop._validation", "multihop.model_simulation"}
-    for f in _files("model.py", "model_simulation.py"):
+    allowed = {"multihop.exceptions", "multihop._validation", "multihop.model_simulation",
+               "multihop.model_plant"}
+    for f in _files("model.py", "model_simulation.py", "model_plant.py"):
         assert _imports(f) <= allowed, (f.name, sorted(_imports(f) - allowed))
 
 
@@ -148,7 +149,7 @@ def test_one_code_path_for_flow_and_jump() -> None:
     """The simulator, the robust worst-case search and the runtime agents share the engine."""
     engine = "multihop.simulation.engine"
     for rel in ("simulation/runner.py", "simulation/kernels.py", "robust/search.py",
-                "runtime/observer.py", "runtime/replay.py"):
+                "runtime/observer.py", "runtime/replay.py", "agent_observer.py"):
         assert engine in _imports(PKG / rel), rel
     assert "multihop.simulation" in _imports(PKG / "baselines" / "hybrid.py")  # simulate()
 

@@ -14,6 +14,7 @@ The flat API::
 
 from __future__ import annotations
 
+from .agent_observer import AgentObserver
 from .certificate import Certificate, CertificateError, certified_rate
 from .comparison import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
@@ -34,6 +35,7 @@ from .model import (
     DesignSpec,
     DisturbanceSpec,
     Dropout,
+    InputSignal,
     Network,
     Plant,
     Scenario,
@@ -45,12 +47,14 @@ from .robust import certify
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, TrajectoryRun, simulate
 from .sweeps import sweep
+from .unknown_inputs import InputGain, input_gain
 
 __version__ = _package_version()
 
 __all__ = [
     "Agent",
     "AgentDecomposition",
+    "AgentObserver",
     "Certificate",
     "CertificateError",
     "Conditioning",
@@ -62,6 +66,8 @@ __all__ = [
     "DisturbanceSpec",
     "Dropout",
     "ErrorDynamics",
+    "InputGain",
+    "InputSignal",
     "InvalidInputError",
     "MultihopError",
     "Network",
@@ -83,6 +89,7 @@ __all__ = [
     "design",
     "error_dynamics",
     "example_scenario",
+    "input_gain",
     "load_design",
     "load_scenario",
     "load_trajectory",
