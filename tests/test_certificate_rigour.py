@@ -90,3 +90,40 @@ def test_certificates_run_on_one_blas_thread_on_small_blocks():
     with blas_threads(16):
         info = [x for x in threadpoolctl.threadpool_info() if x["user_api"] == "blas"]
         assert all(x["num_threads"] == 1 for x in info)
+
+
+def test_a_rung_registered_in_one_place_appears_in_method_all(paper_obs, tmp_path, capsys):
+    from multihop.certificate import certify_all
+    from multihop.certificate.rungs import Constants, Rung, register, rung, unregister
+    from multihop.cli import main
+    from multihop.scenario import example_text
+
+    direct = rung("direct")
+
+    def doubled(ed, rate, grid, progress):
+        c = direct.run(ed, rate, grid, progress)
+        return Constants(2 * c.kappa, 2 * c.gamma_c, 2 * c.gamma_d, c.details)
+
+    register(Rung("doubled", "doubled: the direct rung, twice as loose", True,
+                  direct.estimate, doubled))
+    try:
+        certs, skipped = certify_all(paper_obs)
+        assert "doubled" in certs
+        assert not skipped
+        assert certs["doubled"].kappa == pytest.approx(2 * certs["direct"].kappa, rel=1e-9)
+        assert certify(paper_obs, method="doubled").notes[0].startswith("doubled:")
+        path = tmp_path / "paper.toml"
+        path.write_text(example_text("paper"))
+        assert main(["certify", str(path), "--method", "all", "--json"]) == 0
+        assert "doubled" in capsys.readouterr().out
+    finally:
+        unregister("doubled")
+    with pytest.raises(CertificateError, match="unknown certificate method 'doubled'"):
+        certify(paper_obs, method="doubled")
+
+
+def test_certificate_records_its_cost_estimate(paper_obs):
+    cert = certify(paper_obs)
+    assert cert.estimated_seconds is not None
+    assert cert.estimated_seconds > 0
+    assert cert.as_dict()["estimated_seconds"] == cert.estimated_seconds

@@ -54,7 +54,7 @@ from ..exceptions import CertificateError
 from ._common import FlowGrid, between, cheap_norm, flow_grid, norm, row_block_norms
 from .result import DirectDetails
 
-__all__ = ["DIRECT_LIMIT", "direct_constants"]
+__all__ = ["DIRECT_LIMIT", "direct_constants", "direct_grid"]
 
 Array = NDArray[np.float64]
 
@@ -62,6 +62,40 @@ Array = NDArray[np.float64]
 DIRECT_LIMIT = 2000
 #: largest ``n p`` for the Gram (Cauchy-Schwarz) bound of gamma_C (an ``(n p)^2`` sum per cell)
 GRAM_LIMIT = 200
+
+
+def direct_grid(ed: ErrorDynamics, rate: float, grid: int | None = None) -> tuple[int, int]:
+    """``(grid, base_grid)``: the cells per period the direct rung will use, and its base.
+
+    The base is 32 cells (16 above 64 error states); strongly non-normal local
+    flows (large gains) refine it while ``sup_{δ<=h} |E_δ| > 1.1`` (within a
+    cost cap), very non-normal small ones by the interpolation test; above 64
+    error states the grid is coarsened while the inflation barely grows. A
+    given ``grid`` is used as it is. :func:`multihop.certificate.rungs` uses
+    this for the rung's cost estimate.
+    """
+    ne = ed.size
+    T = ed.design.period
+    if grid is not None:
+        return grid, grid
+    grid = 32 if ne <= 64 else 16
+    base_grid = grid
+    # strongly non-normal local flows (large gains) inflate the bound between grid
+    # points: refine while sup_{δ<=h} |E_δ| > 1.1, within a cost cap
+    cap = max(grid, int(1e6 / max(ne, 1) ** 2))
+    while grid < cap and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
+        grid *= 2
+    if ne <= 64 and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
+        # very non-normal: cells are bounded by interpolation (_common.between), whose
+        # remainder decides how fine the grid must be
+        grid = _interp_grid(ed, base_grid, grid)
+    if ne > 64:  # exact norms are expensive: coarsen while the inflation barely grows
+        def infl(g: int) -> float:
+            return float(sup_flow_norm(ed.agent_flow, T / g).max()) * math.exp(rate * T / g)
+        ref = infl(grid)
+        while grid > 4 and infl(grid // 2) <= 1.02 * ref:
+            grid //= 2
+    return grid, base_grid
 
 
 def _progress_noop(_: float) -> None:
@@ -94,26 +128,7 @@ def direct_constants(
                                f" states (here {ne}); use method='cascade'")
     T = ed.design.period
     p = ed.p
-    if grid is None:
-        grid = 32 if ne <= 64 else 16
-        base_grid = grid
-        # strongly non-normal local flows (large gains) inflate the bound between grid
-        # points: refine while sup_{δ<=h} |E_δ| > 1.1, within a cost cap
-        cap = max(grid, int(1e6 / max(ne, 1) ** 2))
-        while grid < cap and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
-            grid *= 2
-        if ne <= 64 and float(sup_flow_norm(ed.agent_flow, T / grid).max()) > 1.1:
-            # very non-normal: cells are bounded by interpolation (_common.between), whose
-            # remainder decides how fine the grid must be
-            grid = _interp_grid(ed, base_grid, grid)
-        if ne > 64:  # exact norms are expensive: coarsen while the inflation barely grows
-            def infl(g: int) -> float:
-                return float(sup_flow_norm(ed.agent_flow, T / g).max()) * math.exp(rate * T / g)
-            ref = infl(grid)
-            while grid > 4 and infl(grid // 2) <= 1.02 * ref:
-                grid //= 2
-    else:
-        base_grid = grid
+    grid, base_grid = direct_grid(ed, rate, grid)
     fg = flow_grid(ed, grid)
     perm = fg.perm
     s, phi, h = fg.s, fg.phi, fg.h

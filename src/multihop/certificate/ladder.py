@@ -1,10 +1,11 @@
 """``certify``: pick a rung, run it, report what was used and why.
 
-Rungs (one module each): ``direct`` (exact transition matrices, dense, the
-tightest on small networks), ``cascade`` (block comparison system, sparse,
-any size), ``lyapunov`` (verified quadratic Lyapunov function, dense) and
-``paper`` (the paper's recipe, reference only). ``"auto"`` (the default) runs
-the tightest rung whose estimated cost fits ``budget`` seconds; ``"all"``
+Rungs (one module each, registered in :mod:`.rungs`): ``direct`` (exact
+transition matrices, dense, the tightest on small networks), ``cascade``
+(block comparison system, sparse, any size), ``lyapunov`` (verified quadratic
+Lyapunov function, dense) and ``paper`` (the paper's recipe, reference only).
+``"auto"`` (the default) runs the tightest rung whose estimated cost fits
+``budget`` seconds; ``"all"``
 (:func:`certify_all`) runs every rung that fits and skips, by name, those that
 do not.
 """
@@ -15,7 +16,6 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any
 
 import numpy as np
 
@@ -23,45 +23,40 @@ from ..blas import blas_threads
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
 from ..gains import ObserverDesign
-from .cascade import cascade_constants
-from .direct import DIRECT_LIMIT, direct_constants
-from .lyapunov import lyapunov_constants
-from .paper import paper_constants
+from .direct import DIRECT_LIMIT
 from .perturbation import STRUCTURE_RTOL, absorb, perturbation, structure_problem
 from .rate import DEFAULT_SLACK, choose_rate
 from .result import Certificate, CombinedDetails
+from .rungs import RUNGS, Constants, rung, rungs
 
 __all__ = ["DEFAULT_BUDGET", "METHODS", "certified_rate", "certify", "certify_all",
            "estimate_seconds"]
 
-#: the rungs, tightest first (``auto`` and ``all`` are selections over them)
-METHODS = ("direct", "cascade", "lyapunov", "paper")
-#: rungs that run on the full closed loop as stored (the others rely on the hop pattern)
-FULL_MODEL = frozenset({"direct", "lyapunov"})
+#: the built-in rungs, tightest first (``auto`` and ``all`` are selections over them;
+#: :func:`multihop.certificate.rungs.register` adds more)
+METHODS = tuple(r.name for r in RUNGS)
 #: largest ``n p`` for which the stored monodromy's radius is computed densely
 RADIUS_CHECK_LIMIT = 800
 #: default time budget of ``method="auto"`` / ``"all"``, seconds
 DEFAULT_BUDGET = 10.0
 
-_LABELS = {"paper": "paper: Proposition 1 / Theorem 1 (reference)",
-           "lyapunov": "lyapunov: well-conditioned P, verified LMI, tight gradient bounds",
-           "direct": "direct: exact transition matrices",
-           "cascade": "cascade: block comparison system on (agent, hop) blocks (sparse)"}
 
+def estimate_seconds(ed: ErrorDynamics, method: str, rate: float | None = None) -> float:
+    """Cost model of a rung on this machine class (used by ``auto`` / ``all``).
 
-def estimate_seconds(ed: ErrorDynamics, method: str) -> float:
-    """Rough cost model of a rung on this machine class (used by ``auto`` / ``all``).
-
-    Dense rungs grow like ``(n p)^3`` per period searched; the cascade like the
-    number of ``(agent, hop)`` couplings. The constants were fitted on a 2-core
-    machine with one BLAS thread (benchmarks/RESULTS.md).
+    Dense rungs grow like ``(n p)^3`` per period searched (the direct rung
+    also with the grid it will use, :func:`~multihop.certificate.direct.direct_grid`);
+    the cascade like the number of ``(agent, hop)`` couplings. The constants
+    were fitted on a 2-core machine with one BLAS thread (benchmarks/RESULTS.md).
 
     Parameters
     ----------
     ed : ErrorDynamics
         Lemma 1's matrices of the design.
-    method : {"direct", "cascade", "lyapunov", "paper"}
-        The rung.
+    method : str
+        A registered rung (:func:`multihop.certificate.rungs.rungs`).
+    rate : float, optional
+        The rate it will run at (default the design's requested rate).
 
     Returns
     -------
@@ -73,21 +68,7 @@ def estimate_seconds(ed: ErrorDynamics, method: str) -> float:
     CertificateError
         Unknown method.
     """
-    ne = ed.size
-    depth = ed.design.decomposition.max_hop + 2
-    if method == "cascade":
-        return 0.5 + 2e-6 * ed.J_sparse.nnz * depth + 1e-4 * ed.p * depth
-    if method == "direct":
-        if ne > DIRECT_LIMIT:
-            return math.inf
-        # fitted: 0.55 s (n p = 16), 1.3 s (160), 45 s (480) on a loaded 2-core machine
-        return 0.3 + 4e-7 * ne**3 * (depth + 10) / 30
-    if method in ("lyapunov", "paper"):
-        if ne > DIRECT_LIMIT:
-            return math.inf
-        return 0.05 + 1.5e-8 * ne**3 * (8 if method == "lyapunov" else 2)
-    raise CertificateError(f"unknown certificate method {method!r}; available: auto, all,"
-                           f" {', '.join(METHODS)}")
+    return rung(method).estimate(ed, ed.design.rate if rate is None else rate)
 
 
 @contextmanager
@@ -107,28 +88,14 @@ def _bar(enabled: bool, label: str) -> Iterator[Callable[[float], None]]:
         yield lambda f: prog.update(task, completed=min(max(f, 0.0), 1.0))
 
 
-def _run(method: str, ed: ErrorDynamics, eta_used: float, rate: float, grid: int | None,
-         progress: Callable[[float], None]) -> tuple[float, float, float, Any]:
-    if method not in METHODS:
-        raise CertificateError(f"unknown certificate method {method!r}; available: auto, all,"
-                               f" {', '.join(METHODS)}")
-    if method not in FULL_MODEL:
+def _run(method: str, ed: ErrorDynamics, rate: float, grid: int | None,
+         progress: Callable[[float], None]) -> Constants:
+    r = rung(method)
+    if not r.full_model:
         problem = structure_problem(ed)
         if problem is not None:
             raise CertificateError(f"the {method} rung relies on the hop pattern: {problem}")
-    if method == "direct":
-        return direct_constants(ed, rate, grid=grid, progress=progress)
-    if method == "cascade":
-        return cascade_constants(ed, rate, grid=grid, progress=progress)
-    if method in ("lyapunov", "paper"):
-        if ed.size > DIRECT_LIMIT:
-            raise CertificateError(f"the {method} rung is dense and limited to n p <="
-                                   f" {DIRECT_LIMIT} error states (here {ed.size});"
-                                   " use method='cascade'")
-        fn = lyapunov_constants if method == "lyapunov" else paper_constants
-        return fn(ed, eta_used, grid or 64)
-    raise CertificateError(f"unknown certificate method {method!r}; available: auto, all,"
-                           f" {', '.join(METHODS)}")
+    return r.run(ed, rate, grid, progress)
 
 
 def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float,
@@ -140,12 +107,17 @@ def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float
     # carries the constants to the observer as stored keeps the rate (perturbation.py)
     margin = -math.log(ed.eta) / T - rate if ed.eta > 0 else math.inf
     rate_run = rate + min(1e-6 * rate, 0.5 * margin)
-    eta_run = math.exp(-rate_run * T)
-    model = ed.full if method in FULL_MODEL else ed
+    full = rung(method).full_model
+    model = ed.full if full else ed
+    try:
+        estimated: float | None = estimate_seconds(ed, method, rate_run)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        estimated = None
     t0 = time.perf_counter()
     try:
-        with blas_threads(model.size, structured=method not in FULL_MODEL):
-            kappa, gc, gd, det = _run(method, model, eta_run, rate_run, grid, progress)
+        with blas_threads(model.size, structured=not full):
+            c = _run(method, model, rate_run, grid, progress)
+            kappa, gc, gd, det = c.kappa, c.gamma_c, c.gamma_d, c.details
             if not all(math.isfinite(x) for x in (kappa, gc, gd)):
                 raise CertificateError(f"the {method} rung gave a non-finite constant; try"
                                        " another method")
@@ -162,8 +134,8 @@ def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float
     return Certificate(method=method, rate=fit.rate, requested_rate=design.rate, eta=ed.eta,
                        eta_used=eta_used, kappa=fit.kappa, gamma_c=fit.gamma_c,
                        gamma_d=fit.gamma_d, details=det,
-                       notes=(_LABELS[method], *extra, *notes, *lowered),
-                       seconds=time.perf_counter() - t0)
+                       notes=(rung(method).label, *extra, *notes, *lowered),
+                       seconds=time.perf_counter() - t0, estimated_seconds=estimated)
 
 
 def _stored_radius_check(ed: ErrorDynamics, eta_used: float) -> str | None:
@@ -355,7 +327,7 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
     out: dict[str, Certificate] = {}
     skipped: dict[str, str] = {}
     with _bar(progress, "certificate ladder") as bar:
-        for m in METHODS:
+        for m in (r.name for r in rungs()):
             est = estimate_seconds(ed, m)
             if est > budget:
                 skipped[m] = (f"estimated {est:.2g} s > budget {budget:g} s"

@@ -199,6 +199,8 @@ class Certificate:
         Network imperfections covered (``{}``: the ideal network of the paper).
     seconds : float
         Wall time spent computing this certificate.
+    estimated_seconds : float or None
+        What the rung's cost model predicted (``None`` where none applies).
     """
 
     method: str
@@ -214,6 +216,7 @@ class Certificate:
     kind: str = "worst-case"
     covers: dict[str, float] = field(default_factory=dict)
     seconds: float = 0.0
+    estimated_seconds: float | None = None
 
     def bound(
         self, t: float | Array, e0: float, d_inf: float = 0.0, w_inf: float = 0.0
