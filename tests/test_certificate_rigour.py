@@ -127,3 +127,28 @@ def test_certificate_records_its_cost_estimate(paper_obs):
     assert cert.estimated_seconds is not None
     assert cert.estimated_seconds > 0
     assert cert.as_dict()["estimated_seconds"] == cert.estimated_seconds
+
+
+def test_clock_offsets_and_async_start_within_the_jitter_are_covered(paper_obs):
+    cert = certify(paper_obs, jitter=0.02, clock_offset=0.01, start_window=0.005)
+    assert cert.covers == {"jitter": 0.02, "clock_offset": 0.01, "start_window": 0.005}
+    assert cert.rate == pytest.approx(certify(paper_obs, jitter=0.02).rate)
+    assert any("clock offsets" in n for n in cert.notes)
+
+
+def test_clock_offsets_beyond_the_jitter_are_refused_with_one_line(paper_obs, paper_file, capsys):
+    from multihop.cli import main
+
+    with pytest.raises(CertificateError, match=r"not certified.*declare --jitter >= 0.03"):
+        certify(paper_obs, jitter=0.01, clock_offset=0.02, start_window=0.01)
+    assert main(["certify", str(paper_file), "--start-window", "0.02"]) == 3
+    err = [x for x in capsys.readouterr().err.splitlines() if x.startswith("error:")]
+    assert len(err) == 1
+    assert "start times up to 0.02 are not certified" in err[0]
+
+
+def test_bernoulli_loss_with_jitter_is_refused_with_one_line(paper_obs):
+    from multihop import MultihopError
+
+    with pytest.raises(MultihopError, match="jitter combined with Bernoulli loss is not certified"):
+        certify(paper_obs, jitter=0.01, loss=0.1)

@@ -123,6 +123,12 @@ def certify_cmd(
                                                " Bernoulli loss Q.")] = None,
     timing_from_scenario: Annotated[bool, typer.Option(
         help="Certify the scenario's [simulation.timing] (jitter, delay, loss).")] = False,
+    clock_offset: Annotated[float | None, typer.Option(
+        help="Constant clock offsets up to this many seconds (covered within --jitter).")]
+    = None,
+    start_window: Annotated[float | None, typer.Option(
+        help="Agents start their timers within this many seconds (covered within"
+             " --jitter).")] = None,
 ) -> None:
     """ISS certificate (Theorem 1): certified rate, kappa, gamma_C, gamma_D."""
     from . import cli_robust
@@ -132,10 +138,11 @@ def certify_cmd(
     sc = common.load(scenario, sets)
     obs = common.design_for(sc, design_file)
     if cli_robust.requested(jitter, max_consecutive_losses, delay, loss,
-                            timing_from_scenario):
+                            timing_from_scenario, clock_offset, start_window):
         return cli_robust.certify_robust_cmd(
             sc, obs, jitter=jitter, max_losses=max_consecutive_losses, delay=delay, loss=loss,
-            compensated=compensated, from_scenario=timing_from_scenario, json_out=json_out)
+            compensated=compensated, from_scenario=timing_from_scenario, json_out=json_out,
+            clock_offset=clock_offset, start_window=start_window)
     if method == "all":
         _certify_all(sc, obs, json_out, budget)
         return

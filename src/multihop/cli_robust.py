@@ -25,19 +25,24 @@ NOT_CERTIFIED = 3
 
 
 def requested(jitter: float | None, max_losses: int | None, delay: float | None,
-              loss: float | None, from_scenario: bool) -> bool:
+              loss: float | None, from_scenario: bool, clock_offset: float | None = None,
+              start_window: float | None = None) -> bool:
     """Did the user declare any imperfection?"""
-    return from_scenario or any(v is not None for v in (jitter, max_losses, delay, loss))
+    return from_scenario or any(v is not None for v in (jitter, max_losses, delay, loss,
+                                                        clock_offset, start_window))
 
 
 def _declared(sc: Any, jitter: float | None, max_losses: int | None, delay: float | None,
-              loss: float | None, compensated: bool, from_scenario: bool) -> dict[str, Any]:
+              loss: float | None, compensated: bool, from_scenario: bool,
+              clock_offset: float | None = None, start_window: float | None = None
+              ) -> dict[str, Any]:
     kw: dict[str, Any] = {}
     if from_scenario and sc.simulation is not None:
         tm = sc.simulation.timing
         kw.update(jitter=tm.jitter, delay=tm.delay, loss=tm.loss)
     for k, v in (("jitter", jitter), ("delay", delay), ("loss", loss),
-                 ("max_consecutive_losses", max_losses)):
+                 ("max_consecutive_losses", max_losses), ("clock_offset", clock_offset),
+                 ("start_window", start_window)):
         if v is not None:
             kw[k] = v
     kw["compensated"] = compensated
@@ -46,12 +51,20 @@ def _declared(sc: Any, jitter: float | None, max_losses: int | None, delay: floa
 
 def certify_robust_cmd(sc: Any, obs: Any, *, jitter: float | None, max_losses: int | None,
                        delay: float | None, loss: float | None, compensated: bool,
-                       from_scenario: bool, json_out: bool) -> None:
+                       from_scenario: bool, json_out: bool, clock_offset: float | None = None,
+                       start_window: float | None = None) -> None:
     """Print the robust certificate, or exit 3 with the largest certifiable value."""
     from ._report import certificate_report
-    from .robust import certify_robust, margin
+    from .robust import Imperfections, certify_robust, margin
 
-    kw = _declared(sc, jitter, max_losses, delay, loss, compensated, from_scenario)
+    kw = _declared(sc, jitter, max_losses, delay, loss, compensated, from_scenario,
+                   clock_offset, start_window)
+    shifts = Imperfections(jitter=kw.get("jitter", 0.0),
+                           clock_offset=kw.get("clock_offset", 0.0),
+                           start_window=kw.get("start_window", 0.0)).uncovered
+    if shifts is not None:
+        typer.echo(f"error: {shifts}", err=True)
+        raise typer.Exit(NOT_CERTIFIED)
     try:
         cert = certify_robust(obs, **kw)
     except CertificateError as err:

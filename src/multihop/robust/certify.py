@@ -82,10 +82,14 @@ class RobustDetails:
 
 
 def _imperfections(design: ObserverDesign, jitter: float, max_consecutive_losses: int | None,
-                   delay: float, compensated: bool, loss: float) -> Imperfections:
+                   delay: float, compensated: bool, loss: float, clock_offset: float = 0.0,
+                   start_window: float = 0.0) -> Imperfections:
     imp = Imperfections(jitter=jitter, max_consecutive_losses=max_consecutive_losses,
-                        delay=delay, compensated=compensated, loss=loss)
+                        delay=delay, compensated=compensated, loss=loss,
+                        clock_offset=clock_offset, start_window=start_window)
     imp.check(design.period)
+    if imp.uncovered is not None:
+        raise CertificateError(imp.uncovered)
     return imp
 
 
@@ -165,6 +169,8 @@ def certify_robust(
     rate: float | None = None,
     grid: int = 64,
     dynamics: ErrorDynamics | None = None,
+    clock_offset: float = 0.0,
+    start_window: float = 0.0,
 ) -> Certificate:
     """ISS certificate valid for every schedule and loss pattern of the declared set.
 
@@ -190,6 +196,11 @@ def certify_robust(
         Grid cells for the sups over the time since a jump.
     dynamics : ErrorDynamics, optional
         Precomputed Lemma-1 matrices.
+    clock_offset, start_window : float
+        Constant clock offsets within ``[-clock_offset, clock_offset]`` and
+        timer starts within ``[0, start_window]``: covered by the jitter
+        certificate when ``clock_offset + start_window <= jitter``
+        (:attr:`Imperfections.uncovered`), refused with one line otherwise.
 
     Returns
     -------
@@ -215,7 +226,8 @@ def certify_robust(
     'mean-square'
     """
     t0 = time.perf_counter()
-    imp = _imperfections(design, jitter, max_consecutive_losses, delay, compensated, loss)
+    imp = _imperfections(design, jitter, max_consecutive_losses, delay, compensated, loss,
+                         clock_offset, start_window)
     ed = error_dynamics(design) if dynamics is None else dynamics
     if imp.nominal:
         return certify_nominal(design, dynamics=ed)
@@ -231,6 +243,10 @@ def certify_robust(
             f"no positive rate can be certified with {what}: agent {worst.name!r}, hop"
             f" {worst.hop} has no block norm that contracts over the declared set")
     notes = [f"robust ({imp.kind}): {_argument(imp)}"]
+    if imp.clock_offset or imp.start_window:
+        notes.append(f"clock offsets <= {imp.clock_offset:g} and starts within"
+                     f" {imp.start_window:g} are covered: they only move each agent's first"
+                     f" exchange, within the declared jitter {imp.jitter:g}")
     if rate is not None and not lim > rate:
         raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
                                f" norms allow rates below {lim:.6g}")
@@ -284,6 +300,8 @@ def certify(
     delay: float = 0.0,
     compensated: bool = False,
     loss: float = 0.0,
+    clock_offset: float = 0.0,
+    start_window: float = 0.0,
 ) -> Certificate:
     """ISS certificate (Theorem 1) of a designed observer, under declared imperfections.
 
@@ -308,7 +326,7 @@ def certify(
         Reuse precomputed Lemma-1 matrices.
     progress : bool
         Show a progress bar on stderr (when it is a terminal).
-    jitter, max_consecutive_losses, delay, compensated, loss
+    jitter, max_consecutive_losses, delay, compensated, loss, clock_offset, start_window
         Declared network imperfections (:class:`Imperfections`).
 
     Returns
@@ -328,9 +346,11 @@ def certify(
     >>> certify(obs).method, certify(obs, jitter=0.02).method
     ('direct', 'robust')
     """
-    if jitter or max_consecutive_losses is not None or delay or loss:
+    if (jitter or max_consecutive_losses is not None or delay or loss or clock_offset
+            or start_window):
         return certify_robust(design, jitter=jitter, max_consecutive_losses=max_consecutive_losses,
                               delay=delay, compensated=compensated, loss=loss,
-                              grid=grid or 64, dynamics=dynamics)
+                              grid=grid or 64, dynamics=dynamics, clock_offset=clock_offset,
+                              start_window=start_window)
     return certify_nominal(design, method=method, budget=budget, slack=slack, grid=grid,
                            dynamics=dynamics, progress=progress)

@@ -28,6 +28,11 @@ class Imperfections:
         The receiver propagates a delayed estimate by ``expm(A delay)`` (time stamps).
     loss : float
         Every message is lost independently with this probability (mean-square).
+    clock_offset : float
+        Every agent's clock is off true time by a constant within
+        ``[-clock_offset, clock_offset]``.
+    start_window : float
+        Agents start their timers at different instants within ``[0, start_window]``.
 
     Examples
     --------
@@ -42,9 +47,11 @@ class Imperfections:
     delay: float = 0.0
     compensated: bool = False
     loss: float = 0.0
+    clock_offset: float = 0.0
+    start_window: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("jitter", "delay", "loss"):
+        for name in ("jitter", "delay", "loss", "clock_offset", "start_window"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
                     or v < 0:
@@ -95,7 +102,35 @@ class Imperfections:
             out["compensated"] = self.compensated
         if self.loss > 0:
             out["loss"] = self.loss
+        if self.clock_offset > 0:
+            out["clock_offset"] = self.clock_offset
+        if self.start_window > 0:
+            out["start_window"] = self.start_window
         return out
+
+    @property
+    def uncovered(self) -> str | None:
+        """Why no certificate covers the declared set (one line), or ``None``.
+
+        A constant clock offset ``o`` and a start at ``s`` only move an agent's
+        first exchange, to ``T + o + s``: that is the first interval of a jitter
+        schedule exactly when ``|o| + s <= jitter``, so such sets are covered
+        by the jitter certificate; larger ones are not certified.
+
+        Examples
+        --------
+        >>> Imperfections(jitter=0.02, clock_offset=0.01, start_window=0.01).uncovered is None
+        True
+        >>> Imperfections(jitter=0.01, clock_offset=0.03).uncovered.split(":")[0]
+        'clock offsets and start times up to 0.03 are not certified'
+        """
+        shift = self.clock_offset + self.start_window
+        if shift <= self.jitter:
+            return None
+        return (f"clock offsets and start times up to {shift:g} are not certified: they move"
+                f" each agent's first exchange to T + offset + start, which is a jitter"
+                f" schedule only within the declared jitter {self.jitter:g}; declare"
+                f" --jitter >= {shift:g} (it then covers them)")
 
     def check(self, period: float) -> None:
         """Bounds that depend on the period ``T`` (as the simulator's)."""
