@@ -152,3 +152,11 @@ def test_bernoulli_loss_with_jitter_is_refused_with_one_line(paper_obs):
 
     with pytest.raises(MultihopError, match="jitter combined with Bernoulli loss is not certified"):
         certify(paper_obs, jitter=0.01, loss=0.1)
+
+
+def test_zero_consecutive_losses_is_the_nominal_certificate(paper_obs):
+    nominal = certify(paper_obs)
+    cert = certify(paper_obs, max_consecutive_losses=0)
+    assert cert.covers == {"max_consecutive_losses": 0}
+    assert (cert.rate, cert.kappa, cert.gamma_c, cert.gamma_d) == (
+        nominal.rate, nominal.kappa, nominal.gamma_c, nominal.gamma_d)

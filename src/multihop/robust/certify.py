@@ -12,6 +12,7 @@ norms allow (said in ``notes``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -230,7 +231,8 @@ def certify_robust(
                          clock_offset, start_window)
     ed = error_dynamics(design) if dynamics is None else dynamics
     if imp.nominal:
-        return certify_nominal(design, dynamics=ed)
+        cert = certify_nominal(design, dynamics=ed)
+        return dataclasses.replace(cert, covers=imp.covers) if imp.covers else cert
     T = design.period
     blks = block_data(ed, imp.delay, imp.compensated)
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)

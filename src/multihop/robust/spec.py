@@ -86,8 +86,13 @@ class Imperfections:
 
     @property
     def nominal(self) -> bool:
-        """Nothing declared: the paper's ideal network."""
-        return not self.covers
+        """The paper's ideal network: nothing declared, or only ``max_consecutive_losses = 0``.
+
+        (At most 0 consecutive losses is no loss: the nominal certificate is the
+        robust one, and it then covers the declaration.)
+        """
+        return not {k: v for k, v in self.covers.items() if k != "max_consecutive_losses"} \
+            and not self.lossy
 
     @property
     def covers(self) -> dict[str, Any]:
