@@ -11,6 +11,7 @@ on exit.
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import ParamSpec, TypeVar
@@ -25,7 +26,9 @@ ONE_THREAD_LIMIT = 1000
 def blas_threads(size: int, structured: bool = False) -> Iterator[None]:
     """One BLAS thread inside a certificate on small blocks (``size <= ONE_THREAD_LIMIT``).
 
-    The structured (sparse, block) rungs always use one thread.
+    The structured (sparse, block) rungs always use one thread. The
+    environment variable ``MULTIHOP_BLAS_LIMIT=0`` turns the limit off (the
+    benchmark of its effect uses it).
 
     Examples
     --------
@@ -34,7 +37,8 @@ def blas_threads(size: int, structured: bool = False) -> Iterator[None]:
     ...     float(np.linalg.norm(np.eye(3)))
     1.7320508075688772
     """
-    if structured or size <= ONE_THREAD_LIMIT:
+    if os.environ.get("MULTIHOP_BLAS_LIMIT", "1") != "0" and (
+            structured or size <= ONE_THREAD_LIMIT):
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(limits=1, user_api="blas"):

@@ -1,0 +1,224 @@
+"""Robust certificates against the worst case a search finds (issue 20).
+
+``python -m benchmarks.robust`` certifies each scenario of :data:`CASES` under
+its declared imperfection (:func:`multihop.certify`), with one BLAS thread and
+with the library's default thread count, and runs the exact-simulation search
+of :func:`multihop.robust.search` (per-agent jitter schedules, loss patterns,
+several initial errors) at the certified rate. It writes ``results.json`` key
+``robust`` and prints the Markdown table; ``--markdown`` splices it into
+RESULTS.md as section (g).
+
+Ratios: ``kappa`` certified / largest transient found (target <= 10), and the
+certified rate / slowest decay found (target >= 0.8).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+#: (label, builder, declared imperfections)
+CASES: list[tuple[str, str, dict[str, Any]]] = [
+    ("paper example, jitter 0.02", "paper", {"jitter": 0.02}),
+    ("paper plant, T = 1, jitter 0.3", "paper_T1", {"jitter": 0.3}),
+    ("relay path (one sensor), jitter 0.03", "relay", {"jitter": 0.03}),
+    ("unstable plant (0.4 +- 1.5j, 0.2), T = 0.25, jitter 0.12", "unstable", {"jitter": 0.12}),
+    ("triple integrator, two senders per block, jitter 0.02", "triple", {"jitter": 0.02}),
+    ("10-agent directed ring, M = 2", "ring10", {"max_consecutive_losses": 2}),
+    ("paper example, at most 2 consecutive losses", "paper", {"max_consecutive_losses": 2}),
+    ("packaged ring20, nominal (direct rung, 160 states)", "ring20", {}),
+]
+
+
+def scenario(kind: str) -> Any:
+    """The scenario of one case."""
+    import multihop
+    from multihop.examples import relay_path
+    from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+
+    paper = multihop.example_scenario("paper")
+    if kind == "paper":
+        return paper
+    if kind == "ring20":
+        return multihop.example_scenario("ring20")
+    if kind == "paper_T1":
+        return multihop.example_scenario("paper", ["network.period=1.0", "design.rate=0.4"])
+    if kind == "relay":
+        return relay_path(4, period=0.1, rate=1.0)
+    if kind == "unstable":
+        A = np.array([[0.4, 1.5, 0.0], [-1.5, 0.4, 0.0], [0.0, 0.0, 0.2]])
+        agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[0.0, 0.0, 1.0]]),
+                  Agent("3", np.zeros((0, 3))))
+        edges = (("1", "2"), ("2", "3"), ("3", "1"))
+        return Scenario(Plant(A), agents, Network(edges, 0.25), DesignSpec(0.5),
+                        name="unstable")
+    if kind == "triple":
+        A = np.diag([1.0, 1.0], 1)
+        agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[1.0, 0.0, 0.0]]),
+                  Agent("3", np.zeros((0, 3))))
+        edges = (("1", "3"), ("2", "3"), ("3", "1"), ("3", "2"))
+        return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0),
+                        name="triple-integrator")
+    if kind == "ring10":
+        p = 10
+        names = [str(k + 1) for k in range(p)]
+        blocks = [np.array([[0.0, w], [-w, 0.0]]) for w in (1.0, 2.0, 3.0)]
+        A = np.zeros((6, 6))
+        for k, b in enumerate(blocks):
+            A[2 * k:2 * k + 2, 2 * k:2 * k + 2] = b
+        rows = [np.eye(6)[[2 * (k % 3)]] if k % 3 == 0 else np.zeros((0, 6)) for k in range(p)]
+        rows[3] = np.eye(6)[[2]]
+        rows[6] = np.eye(6)[[4]]
+        agents = tuple(Agent(n, r) for n, r in zip(names, rows, strict=True))
+        edges = tuple((names[k], names[(k + 1) % p]) for k in range(p))
+        return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0), name="ring10")
+    raise ValueError(kind)
+
+
+def _certify(obs: Any, imp: dict[str, Any], threads: int | None) -> tuple[Any, float]:
+    """``threads=1``: the library's policy (one BLAS thread inside certificates);
+    ``None``: the policy off (``MULTIHOP_BLAS_LIMIT=0``) and every core for BLAS."""
+    from threadpoolctl import threadpool_limits
+
+    import multihop
+
+    old = os.environ.get("MULTIHOP_BLAS_LIMIT")
+    if threads is None:
+        os.environ["MULTIHOP_BLAS_LIMIT"] = "0"
+    try:
+        t0 = time.perf_counter()
+        with threadpool_limits(limits=threads or os.cpu_count(), user_api="blas"):
+            cert = multihop.certify(obs, **imp)
+        return cert, time.perf_counter() - t0
+    finally:
+        if old is None:
+            os.environ.pop("MULTIHOP_BLAS_LIMIT", None)
+        else:
+            os.environ["MULTIHOP_BLAS_LIMIT"] = old
+
+
+def _spin(seconds: float) -> None:  # pragma: no cover - runs in a child process
+    end = time.perf_counter() + seconds
+    x = 0
+    while time.perf_counter() < end:
+        x += 1
+
+
+def measure(quick: bool = False) -> list[dict[str, Any]]:
+    """One row per case, with two busy processes loading the machine (bounded in time)."""
+    import multiprocessing as mp
+
+    load = [mp.Process(target=_spin, args=(120.0 if quick else 1800.0,), daemon=True)
+            for _ in range(2)]
+    for proc in load:
+        proc.start()
+    try:
+        return _measure(quick)
+    finally:
+        for proc in load:
+            proc.terminate()
+            proc.join()
+
+
+def _measure(quick: bool) -> list[dict[str, Any]]:
+    import multihop
+    from multihop.robust import Imperfections, search
+
+    rows = []
+    for label, kind, imp in CASES[:2] if quick else CASES:
+        obs = multihop.design(scenario(kind))
+        try:
+            cert, t1 = _certify(obs, imp, 1)
+            _, tn = _certify(obs, imp, None)
+        except multihop.MultihopError as err:
+            rows.append({"case": label, "error": str(err)})
+            continue
+        if not imp:  # nominal: only the thread policy is measured here
+            rows.append({"case": label, "states": obs.scenario.n * obs.scenario.p,
+                         "rate": cert.rate, "requested": obs.rate, "kappa": cert.kappa,
+                         "seconds_1_thread": t1, "seconds_default": tn})
+            continue
+        found = search(obs, Imperfections(**imp), cert.rate, periods=40 if quick else 150,
+                       starts=2 if quick else 3)
+        rows.append({
+            "case": label, "states": obs.scenario.n * obs.scenario.p, "rate": cert.rate,
+            "requested": obs.rate, "kappa": cert.kappa, "kappa_found": found.kappa,
+            "kappa_ratio": cert.kappa / max(found.kappa, 1e-300),
+            "decay_found": found.decay, "rate_ratio": cert.rate / found.decay
+            if found.decay > 0 and math.isfinite(found.decay) else None,
+            "schedule": found.schedule, "seconds_1_thread": t1, "seconds_default": tn,
+        })
+    return rows
+
+
+def markdown(rows: list[dict[str, Any]]) -> list[str]:
+    """Section (g) of RESULTS.md."""
+    out = ["## (g) Robust certificates against the search (issue 20)", "",
+           "`multihop.certify` under the declared imperfection, against the worst case the"
+           " exact-simulation search (`multihop.robust.search`: per-agent jitter schedules,"
+           " loss patterns, three initial errors, 150 periods) finds at the certified rate."
+           " Targets: kappa within 10x of the largest transient found, rate at least 0.8x"
+           " the slowest decay found. Times: the library's policy (one BLAS thread inside"
+           " certificates on small blocks, `multihop.blas`) and the policy off with every"
+           " core for BLAS, back to back on the same machine while two busy processes load"
+           " both cores.", "",
+           "| case | states | rate (requested) | kappa | found | kappa ratio | decay found |"
+           " rate ratio | s, 1 thread | s, default |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            out.append(f"| {r['case']} | | refused: {r['error']} | | | | | | | |")
+            continue
+        if "kappa_found" not in r:
+            out.append(f"| {r['case']} | {r['states']} | {r['rate']:.4g} ({r['requested']:g}) |"
+                       f" {r['kappa']:.4g} | | | | | {r['seconds_1_thread']:.3g} |"
+                       f" {r['seconds_default']:.3g} |")
+            continue
+        rr = "" if r["rate_ratio"] is None else f"{r['rate_ratio']:.2f}"
+        out.append(f"| {r['case']} | {r['states']} | {r['rate']:.4g} ({r['requested']:g}) |"
+                   f" {r['kappa']:.4g} | {r['kappa_found']:.4g} | {r['kappa_ratio']:.3g}x |"
+                   f" {r['decay_found']:.4g} | {rr} | {r['seconds_1_thread']:.3g} |"
+                   f" {r['seconds_default']:.3g} |")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="two cases, short searches")
+    ap.add_argument("--markdown", action="store_true", help="splice section (g) into RESULTS.md")
+    args = ap.parse_args()
+    rows = measure(args.quick)
+    path = HERE / "results.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data["robust"] = rows
+    if not args.quick:
+        path.write_text(json.dumps(data, indent=1, default=float))
+    text = "\n".join(markdown(rows))
+    print(text)
+    if args.markdown and not args.quick:
+        md = HERE / "RESULTS.md"
+        old = md.read_text()
+        start = old.find("## (g) Robust certificates")
+        end = old.find("\n## ", start + 1) if start >= 0 else -1
+        if start < 0:
+            anchor = old.find("## Profiles and proposed changes")
+            new = old[:anchor] + text + "\n\n" + old[anchor:]
+        else:
+            new = old[:start] + text + "\n" + (old[end:] if end >= 0 else "")
+        md.write_text(new)
+
+
+if __name__ == "__main__":
+    main()
