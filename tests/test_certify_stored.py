@@ -36,8 +36,8 @@ from multihop import (
     error_dynamics,
     simulate,
 )
-from multihop.certificate.perturbation import STRUCTURE_RTOL
 from multihop.cli import main
+from multihop.gains import STRUCTURE_RTOL
 from multihop.io import design_from_dict, design_to_dict
 from strategies import scenarios
 
@@ -146,6 +146,9 @@ def test_hand_edited_design_cli_exit_2(tmp_path, capsys):
     assert len(lines) == 1
     assert "agent 'a', hop 0" in lines[0]
     assert "residual 0.545" in lines[0]
+    # `check` flags it without computing a certificate
+    assert main(["check", str(tmp_path / "two.toml"), "--design", str(tmp_path / "bad.json")]) == 2
+    assert "not a multi-hop decomposition" in capsys.readouterr().err
     # simulating it is allowed (it is run as stored), with a warning on stderr
     (tmp_path / "sim.toml").write_text((tmp_path / "two.toml").read_text()
                                       + "[simulation]\nduration = 1.0\nx0 = [1.0, 1.0]\n")

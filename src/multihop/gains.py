@@ -52,8 +52,18 @@ from .model import CONSENSUS_TARGETS, DesignSpec, Scenario
 if TYPE_CHECKING:  # pragma: no cover
     from .agent_observer import AgentObserver
 
-__all__ = ["ConsensusGain", "DesignTargets", "ObserverDesign", "assemble_design",
-           "consensus_target", "design", "resolve_targets", "target_from_poles"]
+__all__ = [
+    "STRUCTURE_RTOL",
+    "ConsensusGain",
+    "DesignTargets",
+    "ObserverDesign",
+    "assemble_design",
+    "consensus_target",
+    "design",
+    "resolve_targets",
+    "structure_residual",
+    "target_from_poles",
+]
 
 Array = NDArray[np.float64]
 
@@ -581,6 +591,11 @@ def assemble_design(
         targets = resolve_targets(scenario.design, T)
     return ObserverDesign(scenario, decomposition, L, N, tuple(absc), tuple(radii), tuple(svs),
                           targets, structure_residual(scenario, decomposition, L, N))
+
+
+#: largest relative residual of Lemma 1's hop pattern accepted as rounding (see
+#: :func:`structure_residual`; above it the stored bases are not a multi-hop decomposition)
+STRUCTURE_RTOL = 1e-8
 
 
 def structure_residual(scenario: Scenario, decomposition: Decomposition,

@@ -87,12 +87,11 @@ import scipy.sparse as sp
 from ..blockflow import spectral_norms, sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
+from ..gains import STRUCTURE_RTOL
 
 __all__ = ["STRUCTURE_RTOL", "Absorbed", "Perturbation", "absorb", "perturbation",
            "structure_problem"]
 
-#: largest relative residual of the hop pattern the structured rungs accept
-STRUCTURE_RTOL = 1e-8
 #: unit roundoff of double precision
 UNIT_ROUNDOFF = float(np.finfo(float).eps) / 2
 #: largest loop gain accepted by the small-gain step (constants grow by at most 2x)

@@ -20,6 +20,7 @@ import networkx as nx
 from pydantic import ValidationError
 
 from ..exceptions import InvalidInputError
+from ..gains import STRUCTURE_RTOL
 from ..model import Scenario
 from .design import load_design
 from .external import read_external
@@ -92,9 +93,15 @@ def check_files(path: str | os.PathLike[str], design: str | os.PathLike[str] | N
     summary = list(_summary(sc))
     if design is not None:
         try:
-            load_design(design, sc)
+            obs = load_design(design, sc)
             summary.append(f"design: {os.fspath(design)} matches the scenario (fingerprint,"
                            " agents, shapes)")
+            if obs.structure_residual > STRUCTURE_RTOL:
+                problems.append(
+                    f"{os.fspath(design)}: the stored bases are not a multi-hop decomposition"
+                    f" of this plant and network (hop-pattern residual"
+                    f" {obs.structure_residual:.3g} > {STRUCTURE_RTOL:g}): certificates refuse"
+                    " it; redesign with `multihop design`")
         except InvalidInputError as err:
             problems.append(str(err))
     return FileCheck(source, tuple(problems), tuple(summary), sc)
