@@ -88,6 +88,7 @@ def one(kind: str) -> dict[str, Any]:
     parts = ("kappa", "gamma_c", "gamma_d")
     return {"states": ed.size, "method": cert.method, "rate": cert.rate,
             "requested_rate": cert.requested_rate, "certify_seconds": t_cert,
+            "estimated_seconds": cert.estimated_seconds,
             "worst_case_seconds": t_wc, **{k: getattr(cert, k) for k in parts},
             "worst_found": {k: getattr(wc, k) for k in parts},
             "ratio": {k: getattr(cert, k) / getattr(wc, k) if getattr(wc, k) > 0 else None
@@ -103,18 +104,25 @@ def run(log: Any = print) -> list[dict[str, Any]]:
     return out
 
 
+def _estimate(r: dict[str, Any]) -> str:
+    est = r.get("estimated_seconds")
+    if est is None:
+        return "-"
+    return f"{est:.3g} ({r['certify_seconds'] / est:.2g}x)"
+
+
 def render(rows: list[dict[str, Any]]) -> str:
     """The markdown table of the hard cases."""
-    lines = ["| hard case | states | rung | certify s | rate (requested) | kappa (ratio) |"
-             " gamma_C (ratio) | gamma_D (ratio) | all within 10x |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| hard case | states | rung | certify s | estimated s (ratio) | rate (requested) |"
+             " kappa (ratio) | gamma_C (ratio) | gamma_D (ratio) | all within 10x |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         r = row["result"]
         rat = r["ratio"]
         ok = all(v is None or v <= 10 for v in rat.values())
         lines.append(
             f"| {row['label']} | {r['states']} | {r['method']} | {r['certify_seconds']:.3g} |"
-            f" {r['rate']:.4g} ({r['requested_rate']:.4g}) |"
+            f" {_estimate(r)} | {r['rate']:.4g} ({r['requested_rate']:.4g}) |"
             + "".join(f" {r[k]:.4g} ({rat[k]:.3g}x) |" if rat[k] else f" {r[k]:.4g} (-) |"
                       for k in ("kappa", "gamma_c", "gamma_d"))
             + f" {'yes' if ok else 'no'} |")
