@@ -112,15 +112,26 @@ def _estimate(obs: ObserverDesign) -> tuple[float, float, float]:
     gain = max([1.0, *(float(np.linalg.norm(L, 2)) for L in obs.L if L.size),
                 *(float(np.linalg.norm(g.gain, 2)) for row in obs.N for g in row
                   if g.gain.size)])
-    ed = error_dynamics(obs).full
-    J = ed.J_sparse
-    absJ = abs(J)
-    jnorm = math.sqrt(float(absJ.sum(axis=0).max()) * float(absJ.sum(axis=1).max()))
-    E = ed.agent_flows(np.array([T]))[0]
-    E_T = max(1.0, max(float(np.linalg.norm(e, 2)) for e in E))
-    k = max(n, int(np.diff(J.indptr).max(initial=1)))
-    beta = 2 * k * UNIT_ROUNDOFF * jnorm * E_T
-    if ed.size <= DENSE_ESTIMATE:
+    if n * sc.p <= DENSE_ESTIMATE:
+        ed = error_dynamics(obs).full
+        J = ed.J_sparse
+        absJ = abs(J)
+        jnorm = math.sqrt(float(absJ.sum(axis=0).max()) * float(absJ.sum(axis=1).max()))
+        E = ed.agent_flows(np.array([T]))[0]
+        E_T = max(1.0, max(float(np.linalg.norm(e, 2)) for e in E))
+        k = max(n, int(np.diff(J.indptr).max(initial=1)))
+        beta = 2 * k * UNIT_ROUNDOFF * jnorm * E_T
+    else:  # no Lemma-1 matrices: |J| <= 1 + 2 sum_j |N_ijr| per agent, E_T per agent
+        jnorm = 1.0 + 2.0 * max(
+            (sum(float(np.linalg.norm(g.gain, 2)) for g in row if g.gain.size) for row in obs.N),
+            default=0.0)
+        E_T = 1.0
+        for i, ag in enumerate(dec.agents):
+            Acl = A - (ag.W[0] @ obs.L[i] @ sc.agents[i].C if obs.L[i].size else 0.0)
+            E_T = max(E_T, float(np.linalg.norm(sla.expm(Acl * T), 2)))
+        k = n * (1 + max((len(sc.in_neighbours[i]) for i in range(sc.p)), default=0))
+        beta = 2 * k * UNIT_ROUNDOFF * jnorm * E_T
+    if n * sc.p <= DENSE_ESTIMATE:
         M = np.asarray(J @ ed.dense_blocks(E)) * math.exp(r * T)
         s = np.linspace(0.0, T, 9)[1:]
         Es = [ed.dense_blocks(x) * math.exp(r * t) for x, t in zip(ed.agent_flows(s), s,
