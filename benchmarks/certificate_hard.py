@@ -1,6 +1,6 @@
 """The hard cases of issue 10: each certifies, and each constant is within 10x of the worst found.
 
-``python -m benchmarks.certificate_hard`` certifies (default ``auto``) each case
+``python -m benchmarks.certificate_hard`` certifies (``auto``, budget :data:`BUDGET`) each case
 of :data:`CASES`, searches the worst case with the dense search
 (:func:`multihop.certificate.worst_case`, a fine grid: every value found is
 achieved by an explicit initial error or disturbance) and writes the ratios
@@ -25,6 +25,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 
+#: the time budget of ``auto`` here: the exact rung's (honest) estimate exceeds the default
+#: 10 s on the five oscillators (about 35 s), where the cascade is far looser
+BUDGET = 60.0
 #: (label, builder name)
 CASES = [
     ("large local gains: one agent sees four oscillators, one relay", "gains4"),
@@ -80,7 +83,7 @@ def one(kind: str) -> dict[str, Any]:
         obs = design(scenario(kind))
     ed = error_dynamics(obs)
     t = time.perf_counter()
-    cert = certify(obs, dynamics=ed)
+    cert = certify(obs, dynamics=ed, budget=BUDGET)
     t_cert = time.perf_counter() - t
     t = time.perf_counter()
     wc = worst_case(ed, cert.rate, grid=128)

@@ -380,7 +380,10 @@ def _hard(res: dict[str, Any]) -> list[str]:
     if "certificate_hard" not in res:
         return []
     return ["### Hard cases", "",
-            "Default `auto`; ratios to the worst case found by the dense search (128 grid"
+            "`auto` with `--budget 60` (the exact rung's cost estimate exceeds the default"
+            " 10 s on five oscillators, where the cascade is far looser); the estimate"
+            " is shown next to the measured time; ratios to the worst case found by the"
+            " dense search (128 grid"
             " points per period, every value achieved by an explicit initial error or"
             " disturbance).", "", render_hard(res["certificate_hard"]), ""]
 

@@ -42,8 +42,10 @@ import scipy.linalg as sla
 from .errordyn import error_dynamics
 from .gains import ObserverDesign, design
 
-__all__ = ["SAFE_RISK", "Conditioning", "conditioning"]
+__all__ = ["REFUSE_RISK", "SAFE_RISK", "Conditioning", "conditioning", "rounding_risk"]
 
+#: estimated risk above which :func:`multihop.certify` refuses ("rounding alone defeats ...")
+REFUSE_RISK = 0.5
 #: largest estimated risk called safe (ten times below where the certificate refuses:
 #: the transient estimate is a lower bound)
 SAFE_RISK = 0.05
@@ -160,6 +162,24 @@ def _estimate(obs: ObserverDesign) -> tuple[float, float, float]:
 
 def _risk(obs: ObserverDesign, beta: float, transient: float) -> float:
     return transient * beta / -math.expm1(-obs.rate * obs.period)
+
+
+def rounding_risk(obs: ObserverDesign) -> tuple[float, float, float]:
+    """``(risk, transient, beta)`` of the module docstring for a design.
+
+    :func:`multihop.certify` refuses a design whose risk exceeds
+    :data:`REFUSE_RISK`; :func:`conditioning` calls it safe below
+    :data:`SAFE_RISK`.
+
+    Examples
+    --------
+    >>> from multihop import design, example_scenario
+    >>> risk, transient, beta = rounding_risk(design(example_scenario("paper")))
+    >>> risk < SAFE_RISK, transient >= 1
+    (True, True)
+    """
+    _, beta, transient = _estimate(obs)
+    return _risk(obs, beta, transient), transient, beta
 
 
 def _risk_at(obs: ObserverDesign, period: float, rate: float | None = None) -> float:

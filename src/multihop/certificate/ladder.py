@@ -267,7 +267,8 @@ def certify(
     with _bar(progress, f"certificate ({method})") as bar:
         if method != "auto":
             return _one(design, ed, method, eta_used, notes, grid, bar)
-        est = {m: estimate_seconds(ed, m) for m in ("direct", "cascade")}
+        rate = -math.log(eta_used) / design.period
+        est = {m: estimate_seconds(ed, m, rate) for m in ("direct", "cascade")}
         why = []
         if est["direct"] <= budget:
             try:
@@ -327,8 +328,9 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
     out: dict[str, Certificate] = {}
     skipped: dict[str, str] = {}
     with _bar(progress, "certificate ladder") as bar:
+        rate = -math.log(eta_used) / design.period
         for m in (r.name for r in rungs()):
-            est = estimate_seconds(ed, m)
+            est = estimate_seconds(ed, m, rate)
             if est > budget:
                 skipped[m] = (f"estimated {est:.2g} s > budget {budget:g} s"
                               if math.isfinite(est) else

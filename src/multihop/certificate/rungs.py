@@ -86,13 +86,40 @@ def _dense_guard(name: str, ed: ErrorDynamics) -> None:
 
 
 def _direct_estimate(ed: ErrorDynamics, rate: float) -> float:
-    """Fitted on a 2-core machine with one BLAS thread; scales with the grid it will use."""
+    """Seconds of the direct rung: ``0.1 + c (grid + 8) K (n p / 16)^1.65`` (CPU).
+
+    ``K`` estimates the periods the rung will sum (the kappa search runs until
+    ``|(e^{rT} M)^k| < 1``, each sum until its tail is ``1e-4`` of it):
+    ``K = 3 (ln kappa + ln 1e4) / -ln(rho e^{rT}) + 3 depth``, with ``rho`` the
+    spectral radius and ``kappa`` the largest ``|(e^{rT} M)^k|`` over the first
+    periods (dense products, only up to 400 error states; 1 beyond). ``grid``
+    is the grid the rung will use (:func:`~multihop.certificate.direct.direct_grid`).
+    ``c = 0.9e-5`` s was fitted on the hard cases of ``benchmarks.certificate_hard``
+    on a 2-core machine, one BLAS thread (CPU seconds).
+    """
     ne = ed.size
     if ne > DIRECT_LIMIT:
         return math.inf
+    T = ed.design.period
     depth = ed.design.decomposition.max_hop + 2
-    grid, base = direct_grid(ed.full, rate)
-    return 0.3 + 4e-7 * ne**3 * (depth + 10) / 30 * max(1.0, grid / base)
+    full = ed.full
+    grid, _ = direct_grid(full, rate)
+    q = ed.eta * math.exp(rate * T)
+    decay = -math.log(q) if 0 < q < 1 else 1e-3
+    kappa = 1.0
+    if ne <= 400:
+        import numpy as np
+
+        M = np.asarray(full.J_sparse @ full.flow_matrix(T)) * math.exp(rate * T)
+        X = np.eye(ne)
+        for _ in range(min(12, 2 * depth + 4)):
+            X = M @ X
+            nx = float(np.linalg.norm(X, 2))
+            if not math.isfinite(nx):
+                break
+            kappa = max(kappa, nx)
+    periods = min(3 * (math.log(kappa) + math.log(1e4)) / decay + 3 * depth, 60_000)
+    return 0.1 + 0.9e-5 * (grid + 8) * periods * (ne / 16) ** 1.65
 
 
 def _direct_run(ed: ErrorDynamics, rate: float, grid: int | None, progress: Progress
