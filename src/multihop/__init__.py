@@ -41,6 +41,7 @@ from .model import (
 )
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, TrajectoryRun, simulate
+from .stationary_covariance import NoiseCovariance, StationaryError, stationary
 from .sweeps import sweep
 
 __version__ = "0.1.0"
@@ -61,12 +62,14 @@ __all__ = [
     "InvalidInputError",
     "MultihopError",
     "Network",
+    "NoiseCovariance",
     "NotDetectableError",
     "NumericalWarning",
     "ObserverDesign",
     "Plant",
     "Scenario",
     "SimulationSpec",
+    "StationaryError",
     "TimingSpec",
     "Trajectory",
     "TrajectoryRun",
@@ -85,6 +88,7 @@ __all__ = [
     "save_design",
     "save_trajectory",
     "simulate",
+    "stationary",
     "sweep",
     "target_from_poles",
 ]
