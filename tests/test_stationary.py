@@ -1,4 +1,4 @@
-"""The exact stationary covariance (multihop.stationary_covariance) against Monte Carlo and closed forms."""
+"""The exact stationary covariance against Monte Carlo of the simulator and closed forms."""
 
 from __future__ import annotations
 

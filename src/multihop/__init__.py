@@ -17,6 +17,7 @@ from __future__ import annotations
 from .certificate import Certificate, CertificateError, certified_rate, certify
 from .comparison import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
+from .design_noise import noise_design  # registers [design] objective = "noise"
 from .errordyn import ErrorDynamics, error_dynamics
 from .exceptions import (
     DesignError,
@@ -84,6 +85,7 @@ __all__ = [
     "load_design",
     "load_scenario",
     "load_trajectory",
+    "noise_design",
     "reproduce_paper",
     "save_design",
     "save_trajectory",

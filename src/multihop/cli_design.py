@@ -61,6 +61,10 @@ def design_cmd(
         "--json", help="Print a JSON summary (achieved abscissae and radii, Property 1) on"
                        " stdout instead of the design.")] = False,
     sets: SetOpt = None,
+    objective: Annotated[str | None, typer.Option(
+        help="rate (the paper's gains) | noise (gains minimising the stationary RMS error for"
+             " the scenario's [simulation.disturbances], Property 1 kept); replaces"
+             " design.objective.")] = None,
 ) -> None:
     """Compute the observer gains L_i, N_{i,j,r} and write them as JSON."""
     from ._report import design_report
@@ -70,6 +74,8 @@ def design_cmd(
     if output is not None and output.suffix.lower() != ".json":
         raise InvalidInputError(f"cannot write a design as {str(output)!r}: the design is JSON;"
                                 " use a '.json' file name", "output")
+    if objective is not None:
+        sets = [*(sets or []), f"design.objective={objective}"]
     sc = common.load(scenario, sets)
     obs = make_design(sc)
     rep = design_report(obs)
@@ -114,6 +120,9 @@ def certify_cmd(
                                                " Bernoulli loss Q.")] = None,
     timing_from_scenario: Annotated[bool, typer.Option(
         help="Certify the scenario's [simulation.timing] (jitter, delay, loss).")] = False,
+    noise: Annotated[bool, typer.Option(
+        "--noise", help="Add the exact stationary RMS error under the scenario's"
+                        " [simulation.disturbances] (an `rms` block in the JSON).")] = False,
 ) -> None:
     """ISS certificate (Theorem 1): certified rate, kappa, gamma_C, gamma_D."""
     from . import cli_robust
@@ -132,8 +141,11 @@ def certify_cmd(
         return
     cert = make_certificate(obs, method=method, budget=budget, progress=True)
     report = certificate_report(cert)
+    rms = _stationary_rms(sc, obs) if noise else None
     if json_out:
         report["property1"] = obs.property1()
+        if rms is not None:
+            report["rms"] = rms
         common.echo_json(report)
         return
     con = common.out()
@@ -146,8 +158,35 @@ def certify_cmd(
         table.add_row(k, f"{v:.6g}")
     con.print(table)
     con.print("|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf")
+    if rms is not None:
+        con.print(f"stationary RMS error ({rms['method']}): {rms['rms']:.4g} (peak over the"
+                  f" period {rms['peak']:.4g})")
     for note in cert.notes:
         common.say("note", note)
+
+
+def _stationary_rms(sc: Scenario, obs: object) -> dict[str, object]:
+    """The ``rms`` block: exact stationary RMS, or a Monte Carlo estimate above the limit."""
+    from .stationary_covariance import (
+        NoiseCovariance,
+        StationaryLimitError,
+        stationary,
+        stationary_monte_carlo,
+    )
+
+    nz = NoiseCovariance.from_scenario(sc)
+    if not (nz.process.any() or any(S.any() for S in nz.measurement)
+            or any(S.any() for S in nz.communication)):
+        raise InvalidInputError("--noise needs declared noise, and every bound of"
+                                " [simulation.disturbances] is zero: set process / measurement"
+                                " / communication (e.g. --set simulation.disturbances.process"
+                                "=0.01)", "simulation.disturbances")
+    try:
+        st = stationary(obs, nz)  # type: ignore[arg-type]
+    except StationaryLimitError as err:
+        common.say("note", f"{err}; estimating by Monte Carlo instead")
+        st = stationary_monte_carlo(obs, nz)  # type: ignore[arg-type]
+    return st.to_dict(sc.names)
 
 
 def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> None:

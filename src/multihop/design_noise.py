@@ -50,8 +50,17 @@ import scipy.linalg as sla
 import scipy.optimize as so
 from numpy.typing import NDArray
 
+from .decomposition import Decomposition
 from .exceptions import InvalidInputError, MultihopError
-from .gains import ConsensusGain, ObserverDesign, assemble_design, design, resolve_targets
+from .gains import (
+    NOISE_MARGIN,
+    ConsensusGain,
+    ObserverDesign,
+    assemble_design,
+    design,
+    register_objective,
+    resolve_targets,
+)
 from .model import Scenario
 from .stationary_covariance import NoiseCovariance, stationary
 
@@ -60,7 +69,7 @@ __all__ = ["NoiseDesignReport", "noise_design"]
 Array = NDArray[np.float64]
 
 #: relative margin kept below Property 1's bounds (abscissa and radius)
-MARGIN = 0.05
+MARGIN = NOISE_MARGIN
 
 
 @dataclass(frozen=True)
@@ -106,14 +115,17 @@ class _Space:
     """The parametrised family of designs of one scenario."""
 
     def __init__(self, sc: Scenario, noise: NoiseCovariance, margin: float) -> None:
-        base = design(sc)
-        self.sc, self.dec, self.default = sc, base.decomposition, base
+        rate_sc = dataclasses.replace(sc, design=dataclasses.replace(sc.design, objective="rate"))
+        base = design(rate_sc)
+        self.sc, self.dec = sc, base.decomposition
         rate, T = base.rate, base.period
         # Property 1 is the constraint; the default's local_abscissa / consensus_radius are not
         self.shift = -(1.0 + margin) * rate
         self.bmax = math.exp(-(1.0 + margin) * rate * T)
         self.targets = dataclasses.replace(base.targets, local_abscissa=self.shift,
                                            consensus_radius=self.bmax)
+        # the default gains, on the caller's scenario (so a saved design matches it)
+        self.default = assemble_design(sc, self.dec, base.L, base.N, targets=self.targets)
         h = noise.hold_step
         scale = 1.0 if h is None else float(h)
         self.Q0 = noise.process * scale
@@ -291,3 +303,12 @@ def _ro(a: Array) -> Array:
     a = np.ascontiguousarray(a, dtype=float)
     a.setflags(write=False)
     return a
+
+
+def _noise_objective(scenario: Scenario, decomposition: Decomposition | None) -> ObserverDesign:
+    """``[design] objective = "noise"`` in :func:`multihop.design`."""
+    del decomposition  # the noise design decomposes the scenario itself
+    return noise_design(scenario)[0]
+
+
+register_objective("noise", _noise_objective)

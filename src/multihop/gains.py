@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,13 +48,29 @@ from .decomposition import Decomposition, decompose
 from .exceptions import DesignError, InvalidInputError
 from .model import CONSENSUS_TARGETS, DesignSpec, Scenario
 
-__all__ = ["ConsensusGain", "DesignTargets", "ObserverDesign", "assemble_design",
-           "consensus_target", "design", "resolve_targets", "target_from_poles"]
+__all__ = ["NOISE_MARGIN", "ConsensusGain", "DesignTargets", "ObserverDesign", "assemble_design",
+           "consensus_target", "design", "register_objective", "resolve_targets",
+           "target_from_poles"]
 
 Array = NDArray[np.float64]
 
 #: relative slack with which achieved abscissae / radii are compared to the request
 PROPERTY_RTOL = 1e-6
+
+#: ``objective = "noise"``: relative margin below Property 1's bounds (abscissa, radius)
+NOISE_MARGIN = 0.05
+
+#: design objectives other than ``"rate"``, registered by their modules (multihop.design_noise)
+_OBJECTIVES: dict[str, Callable[[Scenario, Decomposition | None], ObserverDesign]] = {}
+
+
+def register_objective(name: str,
+                       func: Callable[[Scenario, Decomposition | None], ObserverDesign]) -> None:
+    """Make :func:`design` call ``func(scenario, decomposition)`` for ``objective = name``.
+
+    The objective's module registers itself (so this module imports none above it).
+    """
+    _OBJECTIVES[name] = func
 
 
 @dataclass(frozen=True)
@@ -131,6 +147,10 @@ def resolve_targets(spec: DesignSpec, period: float, consensus: str | None = Non
     True
     """
     spec.check_period(period)
+    if spec.objective == "noise":   # Property 1 with a margin is the only constraint
+        return DesignTargets(spec.rate, -(1.0 + NOISE_MARGIN) * spec.rate,
+                             math.exp(-(1.0 + NOISE_MARGIN) * spec.rate * period),
+                             spec.consensus, period)
     consensus = spec.consensus if consensus is None else consensus
     if consensus not in CONSENSUS_TARGETS:
         raise InvalidInputError(f"unknown consensus target {consensus!r}; choose one of"
@@ -412,6 +432,12 @@ def design(
     -------
     ObserverDesign
 
+    Notes
+    -----
+    With ``scenario.design.objective = "noise"`` the gains are chosen for the
+    scenario's declared noise by :func:`multihop.design_noise.noise_design`
+    (Property 1 at the requested rate with the margin :data:`NOISE_MARGIN`).
+
     Raises
     ------
     NotDetectableError
@@ -430,6 +456,16 @@ def design(
     >>> design(example_scenario("paper", ["design.consensus=paper"])).targets.defective
     True
     """
+    if scenario.design.objective != "rate":
+        if local_poles or consensus_targets or consensus:
+            raise InvalidInputError(
+                f"`design.objective` = {scenario.design.objective!r} chooses every gain itself;"
+                " drop local_poles / consensus_targets / consensus, or set objective = 'rate'",
+                "design.objective")
+        if scenario.design.objective not in _OBJECTIVES:  # pragma: no cover - registered on import
+            raise DesignError(f"design objective {scenario.design.objective!r} is not"
+                              " registered; import multihop first")
+        return _OBJECTIVES[scenario.design.objective](scenario, decomposition)
     dec = decompose(scenario) if decomposition is None else decomposition
     A, T = scenario.plant.A, scenario.network.period
     spec = resolve_targets(scenario.design, T, consensus)

@@ -42,6 +42,7 @@ from .model_simulation import DisturbanceSpec, Dropout, SimulationSpec, TimingSp
 
 __all__ = [
     "CONSENSUS_TARGETS",
+    "DESIGN_OBJECTIVES",
     "Agent",
     "DesignSpec",
     "DisturbanceSpec",
@@ -55,6 +56,9 @@ __all__ = [
 
 #: named families of consensus targets (see :func:`multihop.gains.design`)
 CONSENSUS_TARGETS = ("graded", "deadbeat", "radius", "paper", "min-gain")
+
+#: what the gains are chosen for: the rate alone (the paper), or also the declared noise
+DESIGN_OBJECTIVES = ("rate", "noise")
 
 
 def _arrays_equal(a: object, b: object) -> bool:
@@ -299,6 +303,12 @@ class DesignSpec:
         ``consensus_radius`` says); ``"min-gain"``
         ``consensus_radius * E / rho(E)``, the smallest gains. The default was
         chosen by measurement on deep rings (``docs/consensus.md``).
+    objective : str
+        ``"rate"`` (default): the gains above, chosen for the rate alone.
+        ``"noise"``: gains minimising the stationary RMS error for the
+        scenario's declared noise under Property 1 at ``rate``
+        (:func:`multihop.design_noise.noise_design`); ``local_abscissa``,
+        ``consensus_radius`` and ``consensus`` are then not used.
 
     Notes
     -----
@@ -317,8 +327,13 @@ class DesignSpec:
     local_abscissa: float | None = None
     consensus_radius: float | None = None
     consensus: str = "graded"
+    objective: str = "rate"
 
     def __post_init__(self) -> None:
+        if self.objective not in DESIGN_OBJECTIVES:
+            raise InvalidInputError(
+                f"`design.objective` = {self.objective!r} is unknown; choose one of"
+                f" {', '.join(repr(c) for c in DESIGN_OBJECTIVES)}", "design.objective")
         rate = as_positive(self.rate, "design.rate")
         object.__setattr__(self, "rate", rate)
         if self.local_abscissa is not None:

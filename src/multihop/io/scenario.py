@@ -200,7 +200,8 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
                     "edges": [list(e) for e in scenario.network.edges]},
         "design": {k: v for k, v in (("rate", d.rate), ("local_abscissa", d.local_abscissa),
                                      ("consensus_radius", d.consensus_radius),
-                                     ("consensus", d.consensus)) if v is not None},
+                                     ("consensus", d.consensus)) if v is not None}
+        | ({"objective": d.objective} if d.objective != "rate" else {}),
     }
     sim = scenario.simulation
     if sim is None:

@@ -163,10 +163,12 @@ class DesignModel(_Builds):
     local_abscissa: float | None = None
     consensus_radius: float | None = None
     consensus: str = "graded"
+    objective: str = "rate"
 
     def build(self) -> DesignSpec:
         """The :class:`~multihop.model.DesignSpec`, as written (defaults left unresolved)."""
-        return DesignSpec(self.rate, self.local_abscissa, self.consensus_radius, self.consensus)
+        return DesignSpec(self.rate, self.local_abscissa, self.consensus_radius, self.consensus,
+                          self.objective)
 
 
 class DisturbancesModel(_Builds):
