@@ -645,9 +645,9 @@ def _white(loop: _Loop, noise: NoiseCovariance) -> _Raw:
         C[:, n:, n:] = np.swapaxes(loop.F[ks], -1, -2)
         Ec = sla.expm(C * T)
         blk = PhiT[i] @ Ec[:, :n, n:]                  # (len(ks), n, n)
-        for a, k in enumerate(ks):
-            QT[i * n:(i + 1) * n, k * n:(k + 1) * n] = blk[a]
-            QT[k * n:(k + 1) * n, i * n:(i + 1) * n] = blk[a].T
+        for a, kk in enumerate(ks.tolist()):
+            QT[i * n:(i + 1) * n, kk * n:(kk + 1) * n] = blk[a]
+            QT[kk * n:(kk + 1) * n, i * n:(i + 1) * n] = blk[a].T
     Qw = loop.jump_noise(noise)
     P, Pp = _solve(loop, PhiT, QT, Qw)
     Pii = np.stack([Pp[i * n:(i + 1) * n, i * n:(i + 1) * n] for i in range(p)])
@@ -689,10 +689,10 @@ def _sqrt_psd(S: Array) -> Array:
     return V * np.sqrt(np.maximum(w, 0.0))
 
 
-def _ro(a: Array) -> Array:
-    a = np.ascontiguousarray(a, dtype=float)
-    a.setflags(write=False)
-    return a
+def _ro(a: NDArray[Any]) -> Array:
+    out = np.ascontiguousarray(a, dtype=np.float64)
+    out.setflags(write=False)
+    return out
 
 
 def stationary_monte_carlo(design: ObserverDesign, noise: NoiseCovariance, *, runs: int = 200,
