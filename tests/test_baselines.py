@@ -232,10 +232,21 @@ def test_kim_shim_predictive_loses_stability_above_its_maximum_period():
 
 
 def test_kim_shim_zero_order_hold_has_an_error_floor():
-    """Sample-and-hold emulation stays bounded but is not consistent: no noise, no decay."""
+    """Sample-and-hold emulation is bounded but not consistent: no noise, no decay, not stable.
+
+    ``stable`` comes from its own error dynamics with the forcing of the moving
+    plant (``forcing_gain``), not from the radius with ``x = 0`` alone.
+    """
     sc = paper_scenario()
     pb = _problem(sc, runs=1, duration=6.0)
     run = kim_shim.run(pb, design(sc), "zoh")
-    assert run.stable
+    assert run.diagnostics["radius"] < 1
+    assert not run.stable
+    assert "does not converge" in run.reason
+    assert run.diagnostics["forcing_gain"] > 0.1
     e = np.linalg.norm(run.nominal_error[0], axis=(-2, -1))
     assert e[-1] > 0.1 * e[0]
+    mats = kim_shim.ObserverMatrices.from_design(design(sc))
+    gamma = run.diagnostics["gamma"]
+    # the model-based hold is consistent: no forcing where its emulation is stable
+    assert kim_shim.forcing_gain(pb, mats, gamma, 0.01, "model") < kim_shim.FORCING_TOL

@@ -126,10 +126,13 @@ def _print_table(table: dict[str, Any], ds: Any) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    cols = {"rmse": "rmse", "rmse_normalised": "x kalman", "decay_rate": "rate",
+    cols = {"rmse_transient": "rmse transient", "rmse_steady": "rmse steady",
+            "rmse_normalised": "x kalman", "rate": "rate", "reaches_rate": "rate met",
             "time_to_1_percent": "t 1%", "bits_per_second": "bit/s", "stable": "stable"}
+    settle = ds.attrs.get("settling_time")
     t = Table(title=f"{ds.attrs['scenario']}: {ds.sizes['run']} runs, T ="
-                    f" {ds.attrs['period']:g} s, window = last {ds.attrs['window']:g} of the run")
+                    f" {ds.attrs['period']:g} s, steady state after"
+                    f" {_fmt(settle)} s (certified settling time)")
     t.add_column("method")
     for head in cols.values():
         t.add_column(head, justify="right")

@@ -17,6 +17,13 @@ Metrics (``window`` = the last ``window`` fraction of the run, default half)
   ``rmse_noise``: the same for ``e - e_nominal``, the part of the error due
   to the disturbances (for a linear method, the error is the noise-free
   error plus that part, so this is the RMSE without the initial transient);
+* ``rmse_transient`` / ``rmse_steady``: the same RMS before / after the
+  *certified settling time* ``t_s = ln(kappa / 0.01) / rate`` of the hybrid
+  designs compared (their certified bound has fallen to 1 % of the initial
+  error; the latest of them, at most 80 % into the run), attribute ``settling_time``;
+* ``rate``: the asymptotic rate of the method's own noise-free error
+  dynamics (its monodromy radius or abscissa), and ``reaches_rate`` (bool):
+  at least the requested rate;
 * ``decay_rate``: least-squares rate of the stacked error ``|col_i e_i|`` of the
   noise-free run (:func:`multihop.experiments.fit_decay`, late half above
   ``1e-10`` of the peak);
@@ -27,7 +34,12 @@ Metrics (``window`` = the last ``window`` fraction of the run, default half)
 * ``messages_per_second``, ``floats_per_message``, ``bits_per_second``
   (float64 payload plus a 28-byte UDP/IP header per message), ``None`` for
   continuous communication (``kalman``) or a method that could not be built;
-* ``stable`` and ``reason``.
+* ``stable`` (bool): the method's own noise-free error dynamics converge,
+  including the forcing of a sample-and-hold by a moving plant
+  (:func:`multihop.baselines.kim_shim.forcing_gain`); ``reason``.
+
+Every variable carries ``units`` and ``long_name``; each method's diagnostics
+are typed attributes ``diagnostics.<method>.<key>``.
 """
 
 from __future__ import annotations
@@ -62,9 +74,36 @@ Array = NDArray[np.float64]
 COMPARE_FORMAT = "multihop-compare/1"
 
 #: per-method scalars of the dataset, in the order of the JSON
-METRICS = ("rmse", "rmse_normalised", "rmse_noise", "decay_rate", "ultimate_bound",
-           "time_to_1_percent", "disagreement", "messages_per_second", "floats_per_message",
-           "bits_per_second")
+METRICS = ("rmse", "rmse_transient", "rmse_steady", "rmse_normalised", "rmse_noise",
+           "rate", "decay_rate", "ultimate_bound", "time_to_1_percent", "disagreement",
+           "messages_per_second", "floats_per_message", "bits_per_second")
+
+#: ``(units, long_name)`` of every variable and coordinate of the dataset
+VARIABLES: dict[str, tuple[str, str]] = {
+    "error": ("state units", "estimation error |x - xhat_i| of each agent"),
+    "error_nominal": ("state units", "estimation error |x - xhat_i| without any disturbance"),
+    "rmse": ("state units", "RMS error over the final window, mean over agents and runs"),
+    "rmse_transient": ("state units", "RMS error before the certified settling time"),
+    "rmse_steady": ("state units", "RMS error after the certified settling time"),
+    "rmse_normalised": ("1", "rmse divided by the centralised Kalman filter's"),
+    "rmse_noise": ("state units", "RMS of the error due to the disturbances (final window)"),
+    "rate": ("1/s", "asymptotic rate of the method's own noise-free error dynamics"),
+    "decay_rate": ("1/s", "least-squares decay rate of the noise-free stacked error"),
+    "ultimate_bound": ("state units", "largest |x - xhat_i| over runs, agents, final window"),
+    "time_to_1_percent": ("s", "time after which the noise-free error stays below 1 %"),
+    "disagreement": ("state units", "mean of max_ij |xhat_i - xhat_j| over the final window"),
+    "messages_per_second": ("1/s", "messages sent per second, all edges"),
+    "floats_per_message": ("1", "float64 values per message (mean over edges)"),
+    "bits_per_second": ("bit/s", "payload and UDP/IP headers per second, all edges"),
+    "stable": ("1", "the method's own noise-free error dynamics converge"),
+    "reaches_rate": ("1", "the method's own rate is at least the requested rate"),
+    "reason": ("1", "why not stable, or what the tuning could not reach"),
+    "estimator": ("1", "estimation method"),
+    "run": ("1", "seed of the Monte Carlo run"),
+    "time": ("s", "time"),
+    "agent": ("1", "agent name"),
+    "period": ("s", "exchange period T"),
+}
 
 
 def parse_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
@@ -159,8 +198,9 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         :meth:`xarray.Dataset.sel` reserves). ``error``
         ``(estimator, run, time, agent)``: ``|x - xhat_i|``; ``error_nominal``
         ``(estimator, time, agent)``: the noise-free run; one variable per
-        metric over ``estimator`` (NaN for "none"); ``stable`` (int8),
-        ``reason`` and ``diagnostics`` (JSON) per method; attributes
+        metric over ``estimator`` (NaN for "none"); ``stable`` and
+        ``reaches_rate`` (bool), ``reason`` per method; attributes
+        ``diagnostics.<method>.<key>``, ``settling_time``,
         ``scenario_toml``, ``seed``, ``runs``, ``window``, ``notes``.
 
     Raises
@@ -234,10 +274,18 @@ def _disagreement(err: Array) -> Array:
     return out
 
 
-def _metrics(pb: Problem, mr: MethodRun, window: float, tol: float) -> dict[str, float | None]:
+def _rms_over(norms: Array, sel: NDArray[np.bool_]) -> float | None:
+    """Mean over runs and agents of the RMS of ``norms`` (runs, K, q) over the records ``sel``."""
+    if not sel.any():
+        return None
+    return float(np.mean(np.sqrt(np.mean(norms[:, sel] ** 2, axis=1))))
+
+
+def _metrics(pb: Problem, mr: MethodRun, window: float, tol: float,
+             settle: float) -> dict[str, float | None]:
     tr = mr.traffic
     out: dict[str, float | None] = {
-        "messages_per_second": tr.messages_per_second,
+        "messages_per_second": tr.messages_per_second, "rate": mr.rate,
         "floats_per_message": tr.floats_per_message, "bits_per_second": tr.bits_per_second}
     if mr.error is None or mr.nominal_error is None:
         return {k: out.get(k) for k in METRICS}
@@ -245,7 +293,9 @@ def _metrics(pb: Problem, mr: MethodRun, window: float, tol: float) -> dict[str,
     w = t >= t[-1] - window * (t[-1] - t[0]) - 1e-12 * max(1.0, t[-1])
     with np.errstate(over="ignore", invalid="ignore"):
         norms = np.linalg.norm(mr.error, axis=-1)                  # (runs, K, q)
-        out["rmse"] = float(np.mean(np.sqrt(np.mean(norms[:, w] ** 2, axis=1))))
+        out["rmse"] = _rms_over(norms, w)
+        out["rmse_transient"] = _rms_over(norms, t < settle)
+        out["rmse_steady"] = _rms_over(norms, t >= settle)
         part = np.linalg.norm(mr.error[:, w] - mr.nominal_error[:, w], axis=-1)
         out["rmse_noise"] = float(np.mean(np.sqrt(np.mean(part ** 2, axis=1))))
         out["ultimate_bound"] = float(np.max(norms[:, w]))
@@ -264,12 +314,43 @@ def _nan(v: float | None) -> float:
     return math.nan if v is None else float(v)
 
 
+#: the steady-state records start at least this fraction of the run before its end
+MIN_STEADY = 0.2
+
+
+def settling_time(pb: Problem, results: list[MethodRun], window: float,
+                  notes: list[str]) -> float:
+    """Start of the steady state: the latest certified settling time of the hybrid designs.
+
+    ``ln(kappa / 0.01) / rate`` (the certified bound has fallen to 1 % of the
+    initial error), over the methods that report one; the final ``window`` of
+    the run when none does; at most ``1 - MIN_STEADY`` of the run (a note says so).
+    """
+    t0, t1 = float(pb.times[0]), float(pb.times[-1])
+    found = [float(r.diagnostics["settling_time"]) for r in results
+             if isinstance(r.diagnostics.get("settling_time"), int | float)]
+    if not found:
+        notes.append("no certified settling time (no hybrid design certified): the steady"
+                     " state is the final window")
+        return t1 - window * (t1 - t0)
+    settle = max(found)
+    cap = t1 - MIN_STEADY * (t1 - t0)
+    if settle > cap:
+        notes.append(f"the certified settling time {settle:.3g} s leaves less than"
+                     f" {MIN_STEADY:.0%} of the run: the steady state starts at {cap:.3g} s"
+                     " (run longer for a certified steady state)")
+        return cap
+    return settle
+
+
 def _dataset(pb: Problem, results: list[MethodRun], window: float, tol: float,
              notes: list[str]) -> Any:
     import xarray as xr
 
     sc = pb.scenario
     names = [r.name for r in results]
+    settle = settling_time(pb, results, window, notes)
+    requested = float(sc.design.rate)
     R, K, p = pb.runs, pb.record.size, sc.p
     err = np.full((len(results), R, K, p), np.nan)
     nom = np.full((len(results), K, p), np.nan)
@@ -279,7 +360,7 @@ def _dataset(pb: Problem, results: list[MethodRun], window: float, tol: float,
             with np.errstate(over="ignore", invalid="ignore"):
                 err[m] = np.linalg.norm(r.error, axis=-1)             # q = 1 broadcasts
                 nom[m] = np.linalg.norm(r.nominal_error[0], axis=-1)
-        for k, v in _metrics(pb, r, window, tol).items():
+        for k, v in _metrics(pb, r, window, tol, settle).items():
             table[k][m] = _nan(v)
     ref = names.index("kalman") if "kalman" in names else None
     if ref is not None and table["rmse"][ref] > 0:
@@ -287,10 +368,11 @@ def _dataset(pb: Problem, results: list[MethodRun], window: float, tol: float,
     data: dict[str, Any] = {
         "error": (("estimator", "run", "time", "agent"), err),
         "error_nominal": (("estimator", "time", "agent"), nom),
-        "stable": (("estimator",), np.array([r.stable for r in results], dtype=np.int8)),
+        "stable": (("estimator",), np.array([bool(r.stable) for r in results], dtype=bool)),
+        "reaches_rate": (("estimator",), np.array(
+            [r.rate is not None and r.rate >= requested * (1 - 1e-9) for r in results],
+            dtype=bool)),
         "reason": (("estimator",), np.array([r.reason or "" for r in results], dtype=object)),
-        "diagnostics": (("estimator",), np.array([json.dumps(_jsonable(r.diagnostics))
-                                               for r in results], dtype=object)),
     }
     for k, column in table.items():
         data[k] = (("estimator",), column)
@@ -300,8 +382,56 @@ def _dataset(pb: Problem, results: list[MethodRun], window: float, tol: float,
     attrs = {"format": COMPARE_FORMAT, "scenario": sc.name, "scenario_toml": dumps_scenario(sc),
              "seed": pb.settings.spec.seed, "runs": R, "window": float(window),
              "tolerance": float(tol), "period": pb.period, "hold_step": pb.hold_step,
-             "header_bytes": 28, "notes": "\n".join(notes)}
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+             "header_bytes": 28, "settling_time": float(settle), "requested_rate": requested,
+             "notes": "\n".join(notes)}
+    attrs.update(_diagnostic_attrs(results))
+    ds = xr.Dataset(data, coords=coords, attrs=attrs)
+    return _label(ds)
+
+
+def _label(ds: Any) -> Any:
+    """Units and a long name on every variable and coordinate."""
+    for name in [*ds.data_vars, *ds.coords]:
+        units, long_name = VARIABLES.get(str(name), ("1", str(name)))
+        ds[name].attrs.update(units=units, long_name=long_name)
+    return ds
+
+
+#: prefix of the per-method diagnostic attributes, ``diagnostics.<method>.<key>``
+DIAG_PREFIX = "diagnostics."
+
+
+def _diagnostic_attrs(results: list[MethodRun]) -> dict[str, Any]:
+    """Each method's diagnostics as typed attributes (numbers, number lists, strings)."""
+    out: dict[str, Any] = {}
+    for r in results:
+        for key, v in _jsonable(r.diagnostics).items():
+            name = f"{DIAG_PREFIX}{r.name}.{key}"
+            if v is None:
+                continue
+            if isinstance(v, bool):
+                out[name] = np.int8(v)
+            elif isinstance(v, list) and all(isinstance(x, int | float) and x is not None
+                                             for x in v):
+                out[name] = np.asarray(v, dtype=float)
+            elif isinstance(v, int | float | str):
+                out[name] = v
+            else:
+                out[name] = json.dumps(v)
+    return out
+
+
+def _diagnostics_of(ds: Any, name: str) -> dict[str, Any]:
+    prefix = f"{DIAG_PREFIX}{name}."
+    out: dict[str, Any] = {}
+    for k, v in ds.attrs.items():
+        if not str(k).startswith(prefix):
+            continue
+        if isinstance(v, np.ndarray):
+            out[k[len(prefix):]] = [_jsonable(x) for x in v.tolist()]
+        else:
+            out[k[len(prefix):]] = _jsonable(v.item() if isinstance(v, np.generic) else v)
+    return out
 
 
 def _jsonable(v: Any) -> Any:
@@ -337,12 +467,14 @@ def summary(ds: Any) -> dict[str, Any]:
     for m, name in enumerate(ds["estimator"].values.tolist()):
         row: dict[str, Any] = {k: _jsonable(float(ds[k].values[m])) for k in METRICS}
         row["stable"] = bool(ds["stable"].values[m])
+        if "reaches_rate" in ds:
+            row["reaches_rate"] = bool(ds["reaches_rate"].values[m])
         reason = str(ds["reason"].values[m])
         if not row["stable"] or reason:
             row["reason"] = reason or None
-        row["diagnostics"] = json.loads(str(ds["diagnostics"].values[m]))
+        row["diagnostics"] = _diagnostics_of(ds, str(name))
         out[str(name)] = row
-    return {"methods": out}
+    return {"methods": out, "settling_time": _jsonable(ds.attrs.get("settling_time"))}
 
 
 def save_comparison(ds: Any, path: str | Path, *, force: bool = True) -> Path:
@@ -437,9 +569,10 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
                                    timer0=None)
         rows.append(compare(sc, names, runs=runs, window=window, overrides=over))
     data: dict[str, Any] = {}
-    for k in (*METRICS, "stable", "reason"):
+    for k in (*METRICS, "stable", "reaches_rate", "reason"):
         data[k] = (("period", "estimator"), np.stack([r[k].values for r in rows]))
-    return xr.Dataset(data, coords={"period": np.asarray(periods, dtype=float),
-                                    "estimator": np.array(names, dtype=str)},
-                      attrs={"format": COMPARE_FORMAT + "-periods", "scenario": scenario.name,
-                             "runs": runs, "window": window})
+    return _label(xr.Dataset(data, coords={"period": np.asarray(periods, dtype=float),
+                                           "estimator": np.array(names, dtype=str)},
+                             attrs={"format": COMPARE_FORMAT + "-periods",
+                                    "scenario": scenario.name, "runs": runs,
+                                    "window": window}))

@@ -3,7 +3,9 @@
 One module per method, each from its paper's equations (see its docstring
 and ``docs/compare.md`` for the tuning rule):
 
-* :mod:`.hybrid`: the paper's observer, run by :func:`multihop.simulation.simulate`;
+* :mod:`.hybrid`: the paper's observer, run by :func:`multihop.simulation.simulate`, with
+  the default gains (``hybrid``) or the noise-aware ones (``hybrid-noise``,
+  :mod:`multihop.design_noise`);
 * :mod:`.kalman`: centralised Kalman–Bucy filter with every sensor (the lower bound);
 * :mod:`.kalman_sampled`: fusion centre receiving every ``y_i(kT)``;
 * :mod:`.dt_multihop`: discrete-time multi-hop observer (del Nozal et al. 2019);
@@ -27,11 +29,12 @@ __all__ = ["DEFAULT_METHODS", "HEADER_BYTES", "METHODS", "NEEDS_DESIGN", "Method
            "Traffic", "build_problem", "runner"]
 
 #: every method, by name, in the order of the tables
-METHODS = ("hybrid", "kalman", "kalman-sampled", "dt-multihop", "kcf", "kim-shim",
-           "kim-shim-predictive")
+METHODS = ("hybrid", "hybrid-noise", "kalman", "kalman-sampled", "dt-multihop", "kcf",
+           "kim-shim", "kim-shim-predictive")
 
 #: what ``multihop compare`` runs without ``--methods``
-DEFAULT_METHODS = ("hybrid", "kalman", "kalman-sampled", "dt-multihop", "kcf", "kim-shim")
+DEFAULT_METHODS = ("hybrid", "hybrid-noise", "kalman", "kalman-sampled", "dt-multihop", "kcf",
+                   "kim-shim")
 
 #: methods that use the hybrid observer's design (its gains or its local observers)
 NEEDS_DESIGN = frozenset({"hybrid", "kim-shim", "kim-shim-predictive"})
@@ -52,6 +55,7 @@ def runner(name: str) -> Callable[[Problem, ObserverDesign | None], MethodRun]:
     """
     table: dict[str, Callable[[Problem, ObserverDesign | None], MethodRun]] = {
         "hybrid": lambda pb, d: hybrid.run(pb, _need(d)),
+        "hybrid-noise": lambda pb, d: hybrid.run_noise(pb),
         "kalman": lambda pb, d: kalman.run(pb),
         "kalman-sampled": lambda pb, d: kalman_sampled.run(pb),
         "dt-multihop": lambda pb, d: dt_multihop.run(pb),

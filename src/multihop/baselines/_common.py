@@ -33,51 +33,24 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.special as sps
 from numpy.typing import NDArray
 
 from ..exceptions import InvalidInputError
 from ..model import DesignSpec, Network, Scenario
-from ..simulation.disturbances import BallNoise, BlockStream, BoxNoise, NoiseModel, run_streams
+from ..simulation.disturbances import BlockStream, NoiseModel, run_streams
 from ..simulation.runner import SAMPLES_PER_PERIOD
 from ..simulation.settings import Overrides, RunSettings, resolve_settings
+from ..stationary_covariance import entry_variance
 
 __all__ = ["HEADER_BYTES", "HeldSystem", "MethodRun", "NoiseCovariances", "Problem",
            "Realisation", "Traffic", "abscissa", "build_problem", "entry_variance",
-           "exchange_update", "initial_covariance", "march", "spectral_radius", "with_period"]
+           "exchange_update", "initial_covariance", "march", "per_period_rate", "spectral_radius",
+           "with_period"]
 
 Array = NDArray[np.float64]
 
 #: bytes of UDP (8) + IPv4 (20) headers counted for every message
 HEADER_BYTES = 28
-
-
-def entry_variance(model: NoiseModel | None, dim: int) -> float:
-    """Variance of one entry of a ``dim``-block drawn by ``model`` (0 without noise).
-
-    ``ball``: ``b² / (dim + 2)``; ``box``: ``b² / (3 dim)``; ``gaussian``
-    (entries ``N(0, s²)``, ``s = b / 2``, scaled onto the sphere of radius ``b``
-    when outside, i.e. ``|v|² = min(s² X, b²)`` with ``X ~ chi²_dim``):
-    ``s² (dim F_{dim+2}(4) + 4 (1 - F_dim(4))) / dim``, ``F_k`` the chi-square
-    distribution function, by ``E[X; X < c] = k F_{k+2}(c)``.
-
-    Examples
-    --------
-    >>> from multihop.simulation import BallNoise, BoxNoise, GaussianNoise
-    >>> entry_variance(BallNoise(1.0), 2), entry_variance(BoxNoise(3.0), 3)
-    (0.25, 1.0)
-    >>> round(entry_variance(GaussianNoise(0.2), 1), 6)     # 0.01 without the scaling
-    0.009205
-    """
-    if model is None or dim == 0:
-        return 0.0
-    b = model.bound
-    if isinstance(model, BallNoise):
-        return b * b / (dim + 2)
-    if isinstance(model, BoxNoise):
-        return b * b / (3 * dim)
-    F = sps.gammainc   # chi-square cdf: F_k(x) = P(k / 2, x / 2)
-    return float((b / 2) ** 2 * (dim * F(dim / 2 + 1, 2.0) + 4.0 * (1.0 - F(dim / 2, 2.0))) / dim)
 
 
 @dataclass(frozen=True)
@@ -278,8 +251,9 @@ class MethodRun:
         Why not ``stable`` (or why it could not be built).
     diagnostics : mapping
         Method-specific numbers (gains, radii, maximum period ...), JSON-ready.
-    times : ndarray or None
-        Record times when they differ from the problem's (never for the built-in methods).
+    rate : float or None
+        Asymptotic rate of the method's own noise-free error dynamics
+        (``-ln(radius) / T`` per period, or ``-abscissa``); ``None`` if unknown.
     """
 
     name: str
@@ -289,6 +263,7 @@ class MethodRun:
     stable: bool
     reason: str | None = None
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    rate: float | None = None
 
 
 def with_period(scenario: Scenario, period: float) -> Scenario:
@@ -598,6 +573,17 @@ def initial_covariance(pb: Problem) -> Array:
     e0 = np.asarray(spec.x0, dtype=float) - pb.xhat0.mean(axis=0)
     n = e0.size
     return max(float(e0 @ e0) / n, 1e-12) * np.eye(n)
+
+
+def per_period_rate(radius: float, period: float) -> float | None:
+    """``-ln(radius) / period``: the rate of a per-period contraction (``None`` if not one).
+
+    Examples
+    --------
+    >>> round(per_period_rate(math.exp(-0.2), 0.1), 12)
+    2.0
+    """
+    return -math.log(radius) / period if 0 < radius < 1 else (math.inf if radius == 0 else None)
 
 
 def spectral_radius(M: Array) -> float:

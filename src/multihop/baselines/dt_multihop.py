@@ -74,6 +74,7 @@ from ._common import (
     Traffic,
     exchange_update,
     march,
+    per_period_rate,
     spectral_radius,
 )
 
@@ -271,4 +272,5 @@ def run(pb: Problem) -> MethodRun:
     return MethodRun(
         NAME, _simulate(pb, dt, pb.noisy), _simulate(pb, dt, pb.nominal),
         Traffic.periodic(list(dt.floats), pb.period), bool(stable),
-        None if stable else f"error dynamics has spectral radius {dt.radius:.4g} >= 1", diag)
+        None if stable else f"error dynamics has spectral radius {dt.radius:.4g} >= 1", diag,
+        per_period_rate(dt.radius, pb.period))

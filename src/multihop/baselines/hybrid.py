@@ -13,20 +13,28 @@ Messages: per edge ``j -> i`` and period, agent ``i`` needs only
 
 from __future__ import annotations
 
+import math
+import warnings
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..certificate.rate import design_radius
+from ..design_noise import noise_design
+from ..exceptions import MultihopError
 from ..gains import ObserverDesign
 from ..simulation import Trajectory, simulate
-from ._common import MethodRun, Problem, Traffic
+from ..stationary_covariance import NoiseCovariance, StationaryLimitError, stationary
+from ._common import MethodRun, Problem, Traffic, per_period_rate
 
-__all__ = ["edge_floats", "on_grid", "run"]
+__all__ = ["NOISE_NAME", "edge_floats", "noise_covariance", "on_grid", "run", "run_noise"]
 
 Array = NDArray[np.float64]
 
 NAME = "hybrid"
+#: the hybrid observer with the noise-aware gains (multihop.design_noise)
+NOISE_NAME = "hybrid-noise"
 
 
 def edge_floats(pb: Problem, design: ObserverDesign) -> list[int]:
@@ -62,11 +70,64 @@ def _simulate(pb: Problem, design: ObserverDesign, runs: int, quiet: bool) -> Tr
                     **over)
 
 
-def run(pb: Problem, design: ObserverDesign) -> MethodRun:
-    """Simulate the hybrid observer on the problem (noisy runs and one noise-free run)."""
+def noise_covariance(pb: Problem) -> NoiseCovariance:
+    """The problem's noise as :class:`~multihop.NoiseCovariance` (held on ``h``)."""
+    cov = pb.covariances
+    E = int(pb.receivers.size)
+    return NoiseCovariance.held(pb.scenario, pb.hold_step, cov.process, list(cov.measurement),
+                                [cov.communication] * E)
+
+
+def run(pb: Problem, design: ObserverDesign, name: str = NAME) -> MethodRun:
+    """Simulate the hybrid observer on the problem (noisy runs and one noise-free run).
+
+    ``diagnostics["stationary_rms"]`` is the exact prediction of
+    :func:`multihop.stationary` for the problem's noise (``None`` above its size limit).
+    """
     noisy = on_grid(pb, _simulate(pb, design, pb.runs, quiet=False))
     nominal = on_grid(pb, _simulate(pb, design, 1, quiet=True))
-    diag = {"hops": list(design.decomposition.hops), "rate": design.rate,
-            "property1": bool(design.meets_property1)}
-    return MethodRun(NAME, noisy, nominal, Traffic.periodic(edge_floats(pb, design),
-                                                            pb.period), True, None, diag)
+    try:
+        predicted: float | None = stationary(design, noise_covariance(pb)).rms
+    except (StationaryLimitError, MultihopError):
+        predicted = None
+    radius = design_radius(design)
+    diag = {"hops": list(design.decomposition.hops), "requested_rate": design.rate,
+            "property1": bool(design.meets_property1), "monodromy_radius": radius,
+            "stationary_rms": predicted, **_settling(design)}
+    return MethodRun(name, noisy, nominal, Traffic.periodic(edge_floats(pb, design), pb.period),
+                     radius < 1, None if radius < 1 else f"monodromy radius {radius:.4g} >= 1",
+                     diag, per_period_rate(radius, pb.period))
+
+
+#: the certified bound kappa e^{-rate t} |e(0)| must have fallen to this fraction of |e(0)|
+SETTLED = 0.01
+
+
+def _settling(design: ObserverDesign) -> dict[str, float]:
+    """``kappa``, the certified rate and the time ``ln(kappa / SETTLED) / rate`` (or nothing)."""
+    from ..certificate import certify
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cert = certify(design, budget=5.0)
+    except MultihopError:
+        return {}
+    if not (cert.rate > 0 and math.isfinite(cert.kappa)):
+        return {}
+    return {"kappa": cert.kappa, "certified_rate": cert.rate,
+            "settling_time": max(0.0, math.log(cert.kappa / SETTLED) / cert.rate)}
+
+
+def run_noise(pb: Problem) -> MethodRun:
+    """The hybrid observer with gains designed for the problem's noise (``hybrid-noise``)."""
+    try:
+        design, rep = noise_design(pb.scenario, noise_covariance(pb))
+    except MultihopError as err:
+        return MethodRun(NOISE_NAME, None, None, Traffic(None, None, None), False,
+                         f"no noise design: {err}")
+    out = run(pb, design, NOISE_NAME)
+    diag = {**out.diagnostics, "stationary_rms_default": rep.rms_default,
+            "kept_default": rep.kept_default, "design_seconds": rep.seconds}
+    return MethodRun(out.name, out.error, out.nominal_error, out.traffic, out.stable,
+                     out.reason, diag, out.rate)

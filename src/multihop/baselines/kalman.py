@@ -169,4 +169,5 @@ def run(pb: Problem) -> MethodRun:
         NAME, _simulate(pb, kb, pb.noisy), _simulate(pb, kb, pb.nominal), Traffic.continuous(),
         bool(stable), None if stable else "A - K C is not Hurwitz (the plant is not detectable"
         " from all the sensors together)",
-        {"abscissa": kb.abscissa, "trace_P": float(np.trace(kb.P))})
+        {"abscissa": kb.abscissa, "trace_P": float(np.trace(kb.P))},
+        -kb.abscissa if kb.abscissa < 0 else None)

@@ -44,6 +44,7 @@ from ._common import (
     Traffic,
     initial_covariance,
     march,
+    per_period_rate,
     spectral_radius,
 )
 
@@ -154,4 +155,5 @@ def run(pb: Problem) -> MethodRun:
         Traffic.periodic([sc.agents[i].m for i in f.sensing], pb.period), bool(stable),
         None if stable else f"(I - K C) e^(AT) has spectral radius {f.radius:.4g} >= 1: the"
         " sampled plant is not detectable from the samples (pathological sampling?)",
-        {"radius": f.radius, "trace_P": float(np.trace(f.P))})
+        {"radius": f.radius, "trace_P": float(np.trace(f.P))},
+        per_period_rate(f.radius, pb.period))

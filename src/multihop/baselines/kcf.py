@@ -48,6 +48,7 @@ from ._common import (
     exchange_update,
     initial_covariance,
     march,
+    per_period_rate,
     spectral_radius,
 )
 from .kalman_sampled import van_loan
@@ -151,4 +152,5 @@ def run(pb: Problem) -> MethodRun:
         NAME, _simulate(pb, gains, pb.noisy), _simulate(pb, gains, pb.nominal),
         Traffic.periodic([pb.scenario.n] * pb.receivers.size, pb.period), bool(stable),
         None if stable else f"error dynamics with the last round's gains has spectral radius"
-        f" {gains.radius:.4g} >= 1 for every eps", {"eps": gains.eps, "radius": gains.radius})
+        f" {gains.radius:.4g} >= 1 for every eps", {"eps": gains.eps, "radius": gains.radius},
+        per_period_rate(gains.radius, pb.period))

@@ -26,8 +26,11 @@ consistent (no error floor without disturbances) but can lose stability when
 the extrapolation horizon ``T`` grows. The
 per-agent flow with the held input is integrated exactly
 (:class:`~._common.HeldSystem`). Stability of the emulation is that of the
-monodromy matrix over one period (with ``x = 0``): ``stable`` is its spectral
-radius ``< 1``, and :attr:`KimShim.max_period` is the largest period, found by
+monodromy matrix over one period (with ``x = 0``), and its consistency that
+of the forcing by a moving plant (:func:`forcing_gain`): ``stable`` means the
+noise-free error converges, i.e. the radius is ``< 1`` *and* the hold leaves no
+steady error on the plant's lasting modes. :attr:`KimShim.max_period` is the largest
+period, found by
 scanning and bisection, below which every period is stable. The held
 neighbour values lag ``x`` by up to ``T``, so even without disturbances the
 error keeps a floor of order ``gamma T |dx/dt|``: the emulation is not
@@ -48,20 +51,34 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ..gains import ObserverDesign
 from ..simulation import ObserverMatrices
-from ._common import HeldSystem, MethodRun, Problem, Realisation, Traffic, abscissa, march
+from ._common import (
+    HeldSystem,
+    MethodRun,
+    Problem,
+    Realisation,
+    Traffic,
+    abscissa,
+    march,
+    per_period_rate,
+)
 from ._common import spectral_radius as _rho
 
-__all__ = ["GAMMA_GRID", "KimShim", "design_kim_shim", "monodromy_radius", "run"]
+__all__ = ["FORCING_TOL", "GAMMA_GRID", "KimShim", "design_kim_shim", "forcing_gain",
+           "monodromy_radius", "run"]
 
 Array = NDArray[np.float64]
 
 NAME = "kim-shim"
 #: the variant with model-based hold
 PREDICTIVE = "kim-shim-predictive"
+
+#: forcing gain (steady error per unit state) below which the emulation counts as consistent
+FORCING_TOL = 1e-8
 
 #: candidate coupling gains
 GAMMA_GRID = tuple(float(v) for v in np.geomspace(1e-2, 1e3, 51))
@@ -75,6 +92,8 @@ class KimShim:
     abscissa: float
     radius: float
     max_period: float
+    reaches_rate: bool
+    forcing: float
 
 
 def _laplacian(pb: Problem) -> Array:
@@ -111,6 +130,43 @@ def monodromy_radius(pb: Problem, mats: ObserverMatrices, gamma: float, T: float
     return _rho(Psi)
 
 
+def forcing_gain(pb: Problem, mats: ObserverMatrices, gamma: float, T: float,
+                 hold: str = "zoh") -> float:
+    """Steady error per unit plant state that the hold leaves on the plant's lasting modes.
+
+    Over one period, in ``(x, e)`` coordinates, ``x+ = Phi x`` and
+    ``e_i+ = Psi_e e + Xi_i x`` with ``Xi_i = Phi - Bx_i - Ad_i - deg_i Bu_i``
+    (``Bx_i``, ``Ad_i``, ``Bu_i`` the blocks of the method's own step map):
+    ``Xi = 0`` is consistency (a zero error stays zero on a moving plant). On a
+    plant mode ``Phi v = lambda v`` with ``|lambda| >= 1`` the error tends to
+    ``(lambda I - Psi_e)^{-1} Xi v lambda^k``; the result is the largest
+    ``|(lambda I - Psi_e)^{-1} Xi v| / |v|`` (0: the noise-free error converges;
+    ``inf``: ``Psi_e`` itself is not stable).
+    """
+    n, p = mats.n, mats.p
+    row, _ = _system(pb, mats, gamma, hold).maps(T)
+    m = mats.B.shape[2]
+    Psi = np.zeros((p * n, p * n))
+    for i in range(p):
+        Psi[i * n:(i + 1) * n, i * n:(i + 1) * n] = row[i, :, n:2 * n]
+    Bu = row[:, :, 3 * n + m:]
+    for i, j in zip(pb.receivers, pb.senders, strict=True):
+        Psi[i * n:(i + 1) * n, j * n:(j + 1) * n] += Bu[i]
+    if _rho(Psi) >= 1:
+        return math.inf
+    Phi = sla.expm(mats.A * T)
+    deg = np.diag(_laplacian(pb))
+    Xi = np.vstack([Phi - row[i, :, :n] - row[i, :, n:2 * n] - deg[i] * Bu[i]
+                    for i in range(p)]).astype(complex)
+    lam, V = np.linalg.eig(Phi)
+    gain = 0.0
+    for k in np.flatnonzero(np.abs(lam) >= 1 - 1e-9):
+        v = V[:, k] / np.linalg.norm(V[:, k])
+        resp = np.linalg.solve(lam[k] * np.eye(p * n) - Psi, Xi @ v)
+        gain = max(gain, float(np.linalg.norm(resp)))
+    return gain
+
+
 def _max_period(pb: Problem, mats: ObserverMatrices, gamma: float, hold: str) -> float:
     grid = np.geomspace(1e-4, 100.0, 49)
     stable = [monodromy_radius(pb, mats, gamma, float(T), hold) < 1 for T in grid]
@@ -143,7 +199,8 @@ def design_kim_shim(pb: Problem, design: ObserverDesign, hold: str = "zoh") -> K
     k = good[0] if good else int(np.argmin(absc))
     gamma = GAMMA_GRID[k]
     return KimShim(gamma, absc[k], monodromy_radius(pb, mats, gamma, pb.period, hold),
-                   _max_period(pb, mats, gamma, hold))
+                   _max_period(pb, mats, gamma, hold), bool(good),
+                   forcing_gain(pb, mats, gamma, pb.period, hold))
 
 
 def _simulate(pb: Problem, mats: ObserverMatrices, ks: KimShim, real: Realisation,
@@ -183,15 +240,29 @@ def run(pb: Problem, design: ObserverDesign, hold: str = "zoh") -> MethodRun:
     if ks.abscissa >= 0:
         reasons.append(f"no coupling gain makes the continuous observer stable (best"
                        f" abscissa {ks.abscissa:.4g})")
+    what = "sample-and-hold" if hold == "zoh" else "model-based-hold"
     if ks.radius >= 1:
-        what = "sample-and-hold" if hold == "zoh" else "model-based-hold"
         reasons.append(f"{what} emulation unstable: T = {pb.period:g} exceeds the"
                        f" maximum period {ks.max_period:.4g} (monodromy radius"
                        f" {ks.radius:.4g})")
+    elif ks.forcing > FORCING_TOL:
+        reasons.append(f"the noise-free error does not converge: the {what} of the moving"
+                       f" plant forces it (steady error up to {ks.forcing:.3g} |x| on the"
+                       " plant's lasting modes)")
+    own = per_period_rate(ks.radius, pb.period)
+    if ks.reaches_rate and own is not None and own < pb.scenario.design.rate:
+        reasons.append(f"the emulation's rate {own:.4g} is below the requested rate"
+                       f" {pb.scenario.design.rate:g} (the continuous observer reaches it)")
+    if not ks.reaches_rate:
+        reasons.append(f"tuning cannot reach the requested rate {pb.scenario.design.rate:g}:"
+                       f" the coupling grid (up to {GAMMA_GRID[-1]:g}) gives at best the"
+                       f" continuous abscissa {ks.abscissa:.4g}")
     diag = {"gamma": ks.gamma, "abscissa": ks.abscissa, "radius": ks.radius,
-            "max_period": ks.max_period}
+            "max_period": ks.max_period, "reaches_rate": ks.reaches_rate,
+            "forcing_gain": ks.forcing}
+    stable = ks.abscissa < 0 and ks.radius < 1 and ks.forcing <= FORCING_TOL
     return MethodRun(
         NAME if hold == "zoh" else PREDICTIVE,
         _simulate(pb, mats, ks, pb.noisy, hold), _simulate(pb, mats, ks, pb.nominal, hold),
-        Traffic.periodic([pb.scenario.n] * pb.receivers.size, pb.period), not reasons,
-        "; ".join(reasons) or None, diag)
+        Traffic.periodic([pb.scenario.n] * pb.receivers.size, pb.period), bool(stable),
+        "; ".join(reasons) or None, diag, own)
