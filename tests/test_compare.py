@@ -18,6 +18,7 @@ from multihop.comparison import (
     save_comparison,
     summary,
 )
+from multihop.exceptions import InvalidInputError
 from multihop.scenario import example_scenario, example_text
 from multihop.simulation import Overrides, simulate
 
@@ -235,3 +236,67 @@ def test_docs_page_examples():
     res = doctest.testfile(str(page), module_relative=False, optionflags=doctest.ELLIPSIS)
     assert res.attempted > 0
     assert res.failed == 0
+
+
+def test_netcdf_labels_booleans_and_structured_diagnostics(small, tmp_path):
+    """Every variable has units and a long name; stable is boolean; diagnostics are typed."""
+    path = save_comparison(small, tmp_path / "c.nc")
+    ds = load_comparison(path)
+    for name in [*ds.data_vars, *ds.coords]:
+        assert ds[name].attrs.get("units"), name
+        assert ds[name].attrs.get("long_name"), name
+    assert ds["stable"].dtype == bool
+    assert ds["reaches_rate"].dtype == bool
+    assert "diagnostics" not in ds.data_vars
+    assert float(ds.attrs["diagnostics.kcf.radius"]) < 1
+    assert list(ds.attrs["diagnostics.hybrid.hops"]) == [1, 2, 1, 2]
+    table = summary(ds)["methods"]
+    assert table["kcf"]["diagnostics"]["radius"] == pytest.approx(
+        float(small.attrs["diagnostics.kcf.radius"]))
+
+
+def test_transient_and_steady_state_are_split_at_the_certified_settling_time(small):
+    t = summary(small)
+    settle = t["settling_time"]
+    kappa = small.attrs["diagnostics.hybrid.kappa"]
+    rate = small.attrs["diagnostics.hybrid.certified_rate"]
+    # the 2 s run is shorter than ln(100 kappa) / rate: the steady state starts 80 % in
+    assert math.log(kappa / 0.01) / rate > 2.0
+    assert settle == pytest.approx(1.6)
+    assert "run longer" in small.attrs["notes"]
+    h = t["methods"]["hybrid"]
+    assert h["rmse_transient"] > h["rmse_steady"]
+    assert t["methods"]["hybrid"]["reaches_rate"]
+    assert t["methods"]["hybrid"]["rate"] >= 1.0
+
+
+def test_kim_shim_is_not_called_stable_when_its_error_does_not_converge(small):
+    row = summary(small)["methods"]["kim-shim"]
+    assert row["stable"] is False
+    assert "does not converge" in row["reason"]
+    assert row["diagnostics"]["forcing_gain"] > 0
+
+
+def test_a_noisy_link_is_seen_by_every_method():
+    sc = paper_scenario()
+    over = Overrides(duration=1.0, x0=X0, hold_step=0.001, **NOISE)
+    a = compare(sc, "hybrid,kcf", runs=2, overrides=over)
+    same = compare(sc, "hybrid,kcf", runs=2, link_noise={("1", "2"): 1.0}, overrides=over)
+    assert np.array_equal(a["error"].values, same["error"].values)
+    loud = compare(sc, "hybrid,kcf", runs=2, link_noise={("1", "2"): 10.0}, overrides=over)
+    assert np.all(loud["rmse_steady"].values > a["rmse_steady"].values)
+    with pytest.raises(InvalidInputError, match="link_noise"):
+        compare(sc, "kcf", runs=1, link_noise={("2", "1"): 2.0}, overrides=over)
+
+
+@pytest.mark.slow
+def test_hybrid_noise_is_a_method_of_its_own():
+    sc = paper_scenario()
+    ds = _compare(sc, "hybrid,hybrid-noise", duration=4.0)
+    t = summary(ds)["methods"]
+    assert t["hybrid-noise"]["stable"]
+    assert t["hybrid-noise"]["reaches_rate"]
+    pred, pred0 = (t["hybrid-noise"]["diagnostics"]["stationary_rms"],
+                   t["hybrid"]["diagnostics"]["stationary_rms"])
+    assert pred < 0.5 * pred0
+    assert t["hybrid-noise"]["diagnostics"]["stationary_rms_default"] == pytest.approx(pred0)

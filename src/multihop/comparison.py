@@ -167,7 +167,8 @@ def _as_overrides(overrides: Overrides | None) -> Overrides:
 
 def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, *,
             runs: int = 20, window: float = 0.5, tolerance: float = 0.01,
-            design: ObserverDesign | None = None, overrides: Overrides | None = None) -> Any:
+            design: ObserverDesign | None = None, overrides: Overrides | None = None,
+            link_noise: Mapping[tuple[str, str], float] | None = None) -> Any:
     """Run every method on the same problem and return the table as an :class:`xarray.Dataset`.
 
     Parameters
@@ -190,6 +191,9 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         ``duration`` ... ``communication`` of :func:`~multihop.simulation.simulate`,
         gathered in one typed :class:`~multihop.simulation.Overrides`
         (synchronous timing only, random disturbances only).
+    link_noise : mapping, optional
+        ``(sender, receiver) -> factor`` on that edge's communication noise
+        (every method sees the same scaled messages).
 
     Returns
     -------
@@ -228,7 +232,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         raise InvalidInputError(f"`tolerance` must lie in (0, 1); got {tolerance!r}",
                                 "tolerance")
     over, notes = _default_noise(scenario, _as_overrides(overrides))
-    pb = build_problem(scenario, runs, over)
+    pb = build_problem(scenario, runs, over, link_noise)
     hyb_error: str | None = None
     if design is None and any(m in NEEDS_DESIGN for m in names):
         from .gains import design as make_design

@@ -180,6 +180,9 @@ class Problem:
     covariances : NoiseCovariances
     noisy, nominal : Realisation
         The Monte Carlo runs, and one run without any disturbance.
+    link_scale : ndarray, shape (E,), optional
+        Factor on each edge's communication noise (``link_noise`` of
+        :func:`build_problem`); ``None``: every link as declared.
     """
 
     scenario: Scenario
@@ -195,6 +198,12 @@ class Problem:
     covariances: NoiseCovariances
     noisy: Realisation = field(repr=False)
     nominal: Realisation = field(repr=False)
+    link_scale: Array | None = None
+
+    @property
+    def edge_scales(self) -> Array:
+        """Per edge, the factor on the communication noise's standard deviation (ones)."""
+        return np.ones(self.receivers.size) if self.link_scale is None else self.link_scale
 
     @property
     def period(self) -> float:
@@ -325,7 +334,8 @@ def _integer_ratio(a: float, b: float, what: str, field_: str) -> int:
     return int(q)
 
 
-def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Problem:
+def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
+                  link_noise: Mapping[tuple[str, str], float] | None = None) -> Problem:
     """Resolve settings, grid and disturbances for :func:`multihop.compare`.
 
     Parameters
@@ -337,6 +347,9 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Proble
     overrides : mapping
         Keyword overrides of the scenario's simulation settings (as for
         :func:`multihop.simulate`).
+    link_noise : mapping, optional
+        ``(sender, receiver) -> factor``: that edge's communication noise is the
+        declared one times ``factor`` (a very noisy link); the others keep it.
 
     Returns
     -------
@@ -374,13 +387,35 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Proble
               for mi in m),
         entry_variance(settings.communication, n) * np.eye(n),  # type: ignore[arg-type]
         h)
+    scale = _link_scale(sc, recv, send, link_noise)
     proto = Problem(sc, settings, overrides, int(runs), N, S, first, record,
                     np.array(recv, dtype=np.int64), np.array(send, dtype=np.int64), cov,
-                    _EMPTY, _EMPTY)
+                    _EMPTY, _EMPTY, scale)
     noisy = _realise(proto, int(runs), noisy=True)
     nominal = _realise(proto, 1, noisy=False)
     return Problem(sc, settings, overrides, int(runs), N, S, first, record,
-                   proto.receivers, proto.senders, cov, noisy, nominal)
+                   proto.receivers, proto.senders, cov, noisy, nominal, scale)
+
+
+def _link_scale(sc: Scenario, recv: list[int], send: list[int],
+                link_noise: Mapping[tuple[str, str], float] | None) -> Array | None:
+    if not link_noise:
+        return None
+    pos = {(sc.names[j], sc.names[i]): e for e, (i, j) in enumerate(zip(recv, send,
+                                                                       strict=True))}
+    out = np.ones(len(recv))
+    for key, f in link_noise.items():
+        k = tuple(key)
+        if k not in pos:
+            raise InvalidInputError(f"`link_noise` names the edge {k!r}, which the network does"
+                                    " not have; give (sender, receiver) of an edge",
+                                    "link_noise")
+        v = float(f)
+        if not (math.isfinite(v) and v >= 0):
+            raise InvalidInputError(f"`link_noise` factor of {k!r} must be finite and >= 0;"
+                                    f" got {f!r}", "link_noise")
+        out[pos[k]] = v  # type: ignore[index]
+    return out
 
 
 _EMPTY = Realisation(np.zeros((0, 0, 0)), np.zeros((0, 0, 0, 0)), np.zeros((0, 0, 0, 0)),
@@ -412,6 +447,8 @@ def _realise(pb: Problem, runs: int, *, noisy: bool) -> Realisation:
     d0 = _draws("process", pick(st.process), seeds, [n], n, S + 1)[:, :, 0]
     dm = _draws("measurement", pick(st.measurement), seeds, m, mw, S + 1)
     w = _draws("communication", pick(st.communication), seeds, [n] * E, n, pb.rounds)
+    if pb.link_scale is not None:
+        w = w * pb.link_scale[None, None, :, None]
     A = sc.plant.A
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n], M[:n, n:] = A, np.eye(n)

@@ -66,6 +66,9 @@ def _simulate(pb: Problem, design: ObserverDesign, runs: int, quiet: bool) -> Tr
     over: dict[str, Any] = pb.overrides.keywords()
     if quiet:
         over.update(process=0.0, measurement=0.0, communication=0.0)
+    elif pb.link_scale is not None:   # the realised per-link noise, in the simulator's order
+        w = pb.noisy.w
+        over["communication"] = w.reshape(w.shape[0], w.shape[1], -1)
     return simulate(pb.scenario, design, runs=runs, sample_times=pb.times, record="samples",
                     **over)
 
@@ -75,7 +78,7 @@ def noise_covariance(pb: Problem) -> NoiseCovariance:
     cov = pb.covariances
     E = int(pb.receivers.size)
     return NoiseCovariance.held(pb.scenario, pb.hold_step, cov.process, list(cov.measurement),
-                                [cov.communication] * E)
+                                [cov.communication * s * s for s in pb.edge_scales[:E]])
 
 
 def run(pb: Problem, design: ObserverDesign, name: str = NAME) -> MethodRun:
