@@ -277,6 +277,7 @@ def test_kim_shim_is_not_called_stable_when_its_error_does_not_converge(small):
     assert row["diagnostics"]["forcing_gain"] > 0
 
 
+@pytest.mark.slow
 def test_a_noisy_link_is_seen_by_every_method():
     sc = paper_scenario()
     over = Overrides(duration=1.0, x0=X0, hold_step=0.001, **NOISE)

@@ -1,0 +1,294 @@
+"""``python -m benchmarks.noise``: accuracy under noise (issue 23), written into RESULTS.md.
+
+Three scenarios, every method of :func:`multihop.compare` on the same seeds and noise:
+
+* ``paper``: the paper's example with its noisy case (Gaussian; process and
+  measurement bounds 0.0179, communication 0.01);
+* ``ring6-hetero``: a directed ring of 6 agents on three oscillators (1, 2 and
+  3 rad/s); agent ``2k`` measures ``x_{2k}``, agent ``2k + 1`` measures
+  ``0.1 x_{2k+1}``: with the common measurement bound, the odd sensors are 10x
+  noisier relative to the state (the simulator has one measurement bound, so
+  the heterogeneity is written in ``C_i``);
+* ``paper-noisy-link``: the paper's example with the messages on the link
+  ``1 -> 2`` ten times noisier (``link_noise``, seen by every method).
+
+For each: the transient and steady-state RMSE (split at the certified settling
+time), traffic, the method's own rate and the stability verdict; the exact
+stationary RMS of both hybrid designs and its check against a 1000-run Monte
+Carlo of the simulator (paper only); the error budget of ``hybrid-noise`` by
+noise source; and the centralised Kalman–Bucy filter as the lower bound.
+
+``--quick`` uses 4 runs, 100 Monte Carlo runs and short durations (a smoke test).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import json
+import math
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg as sla
+
+__all__ = ["main", "ring6", "run"]
+
+HERE = Path(__file__).resolve().parent
+BEGIN, END = "<!-- noise-benchmark: begin -->", "<!-- noise-benchmark: end -->"
+NOISE = {"process": 0.0179, "measurement": 0.0179, "communication": 0.01, "kind": "gaussian"}
+X0 = [1.0, 0.5, -1.0, 0.5]
+
+
+def ring6() -> Any:
+    """The ring of six agents with heterogeneous sensors (see the module docstring)."""
+    from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+
+    def osc(w: float) -> np.ndarray:
+        return np.array([[0.0, w], [-w, 0.0]])
+
+    A = sla.block_diag(osc(1.0), osc(2.0), osc(3.0))
+    names = [f"a{k}" for k in range(6)]
+    agents = []
+    for k in range(6):
+        C = np.zeros((1, 6))
+        C[0, k] = 1.0 if k % 2 == 0 else 0.1
+        agents.append(Agent(names[k], C))
+    edges = tuple((names[k], names[(k + 1) % 6]) for k in range(6))
+    return Scenario(Plant(A), tuple(agents), Network(edges, 0.1), DesignSpec(1.0),
+                    name="ring6-hetero")
+
+
+def _cases(quick: bool) -> list[tuple[str, Any, dict[str, Any], Mapping[tuple[str, str], float]]]:
+    from multihop.scenario import example_scenario
+
+    dur = 6.0 if quick else 20.0
+    paper = example_scenario("paper")
+    ring = ring6()
+    x0r = [1.0, 0.5, -1.0, 0.5, 0.8, -0.3]
+    return [
+        ("paper", paper, {"duration": dur, "x0": X0}, {}),
+        ("ring6-hetero", ring, {"duration": dur, "x0": x0r}, {}),
+        ("paper-noisy-link", paper, {"duration": dur, "x0": X0}, {("1", "2"): 10.0}),
+    ]
+
+
+def _budget(design: Any, nz: Any) -> dict[str, float]:
+    """Exact stationary RMS with one noise source at a time (they add in mean square)."""
+    from multihop.stationary_covariance import NoiseCovariance, stationary
+
+    sc = design.scenario
+    zero_m = [np.zeros_like(S) for S in nz.measurement]
+    zero_w = [np.zeros_like(S) for S in nz.communication]
+    parts = {
+        "process": NoiseCovariance.held(sc, nz.hold_step, nz.process, zero_m, zero_w),
+        "measurement": NoiseCovariance.held(sc, nz.hold_step, 0.0, list(nz.measurement),
+                                            zero_w),
+        "communication": NoiseCovariance.held(sc, nz.hold_step, 0.0, zero_m,
+                                              list(nz.communication)),
+    }
+    return {k: stationary(design, v).rms for k, v in parts.items()}
+
+
+def _monte_carlo(design: Any, runs: int, seed: int = 11) -> dict[str, float]:
+    """Stationary prediction against ``runs`` runs of the simulator (records between exchanges)."""
+    from multihop.simulation import simulate
+    from multihop.stationary_covariance import NoiseCovariance, stationary
+
+    sc = design.scenario
+    h, T = 0.001, design.period
+    nz = NoiseCovariance.from_scenario(sc, hold_step=h, **NOISE)
+    st = stationary(design, nz)
+    q = np.arange(5, round(T / h), 10)              # 9 phases a period, none at an exchange
+    burn, dur = 5.0, 7.0
+    times = np.concatenate([k * T + q * h for k in range(round(burn / T), round(dur / T))])
+    x0 = np.asarray(X0)
+    acc, done = [], 0
+    t0 = time.perf_counter()
+    while done < runs:
+        r = min(250, runs - done)
+        tr = simulate(sc, design, runs=r, sample_times=times, record="samples", duration=dur,
+                      hold_step=h, x0=x0, xhat0=np.tile(x0, (sc.p, 1)), seed=seed + done,
+                      **NOISE)
+        acc.append((tr.error ** 2).sum(-1).mean(axis=(1, 2)))
+        done += r
+    per_run = np.concatenate(acc)
+    mc = float(per_run.mean())
+    se = float(per_run.std(ddof=1) / math.sqrt(per_run.size))
+    pred = float(st.mean_square[np.isin(np.round(st.phases / h, 9), q)].mean())
+    return {"runs": int(per_run.size), "predicted_rms": math.sqrt(pred),
+            "monte_carlo_rms": math.sqrt(mc), "relative_gap": math.sqrt(mc / pred) - 1,
+            "standard_error_rel": 0.5 * se / mc, "seconds": time.perf_counter() - t0,
+            "exact_seconds": st.seconds}
+
+
+def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
+    """Measure everything; returns the JSON-ready results."""
+    from multihop import design, noise_design
+    from multihop.baselines import METHODS
+    from multihop.baselines._common import build_problem
+    from multihop.baselines.hybrid import noise_covariance
+    from multihop.comparison import compare, summary
+    from multihop.simulation import Overrides
+    from multihop.stationary_covariance import stationary
+
+    runs = 4 if quick else 20
+    methods = [m for m in METHODS if m != "kim-shim-predictive"]
+    out: dict[str, Any] = {"runs": runs, "cases": {}}
+    for name, sc, sim, link in _cases(quick):
+        log(f"[noise] {name}: compare {', '.join(methods)} ({runs} runs)")
+        over = Overrides(hold_step=0.001, **sim, **NOISE)
+        t0 = time.perf_counter()
+        ds = compare(sc, methods, runs=runs, overrides=over, link_noise=link or None)
+        table = summary(ds)
+        pb = build_problem(sc, 1, over, link or None)
+        nz = noise_covariance(pb)
+        base = design(sc)
+        tuned, rep = noise_design(sc, nz)
+        case = {
+            "seconds": time.perf_counter() - t0,
+            "settling_time": table["settling_time"],
+            "methods": {m: {k: row.get(k) for k in ("rmse_transient", "rmse_steady", "rmse",
+                                                    "rate", "reaches_rate", "stable",
+                                                    "bits_per_second", "messages_per_second",
+                                                    "floats_per_message", "reason")}
+                        for m, row in table["methods"].items()},
+            "stationary": {"hybrid": stationary(base, nz).rms, "hybrid-noise": rep.rms,
+                           "improvement": stationary(base, nz).rms / rep.rms,
+                           "design_seconds": rep.seconds, "evaluations": rep.evaluations,
+                           "kept_default": rep.kept_default},
+            "budget": {"hybrid": _budget(base, nz), "hybrid-noise": _budget(tuned, nz)},
+            "hybrid_noise_design": {
+                "local_abscissa": [float(a) for a in tuned.local_abscissa],
+                "consensus_radius": [[float(x) for x in row] for row in tuned.consensus_radius],
+                "property1": bool(tuned.meets_property1)},
+        }
+        if name == "paper":
+            mc_runs = 100 if quick else 1000
+            log(f"[noise] {name}: stationary vs {mc_runs}-run Monte Carlo of the simulator")
+            case["monte_carlo"] = {"hybrid": _monte_carlo(base, mc_runs),
+                                   "hybrid-noise": _monte_carlo(tuned, mc_runs)}
+            from multihop import certify
+
+            cert = certify(tuned)
+            case["certificate"] = {"requested_rate": cert.requested_rate,
+                                   "certified_rate": cert.rate, "kappa": cert.kappa,
+                                   "gamma_c": cert.gamma_c, "gamma_d": cert.gamma_d}
+            cert0 = certify(base)
+            case["certificate_default"] = {"certified_rate": cert0.rate, "kappa": cert0.kappa,
+                                           "gamma_c": cert0.gamma_c, "gamma_d": cert0.gamma_d}
+        out["cases"][name] = case
+    return out
+
+
+def _f(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return "∞"
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def markdown(res: Mapping[str, Any]) -> str:
+    """The RESULTS.md section from :func:`run`'s results."""
+    lines = [BEGIN, "", "## (f) Accuracy under noise (issue 23)", "",
+             "Measured by `python -m benchmarks.noise` (every number below is read from its"
+             f" run; {res['runs']} Monte Carlo runs a method, the same seeds and noise for all;"
+             " Gaussian noise, process and measurement bounds 0.0179, communication 0.01,"
+             " hold step 1 ms, T = 0.1 s, rate 1). *transient*: RMSE before the certified"
+             " settling time of the hybrid designs (their bound has fallen to 1 % of the"
+             " initial error), *steady*: after it. *rate*: the asymptotic rate of the"
+             " method's own noise-free error dynamics. `stationary` is the exact prediction"
+             " of `multihop.stationary`.", ""]
+    for name, case in res["cases"].items():
+        st = case["stationary"]
+        lines += [f"### {name}", "",
+                  f"Steady state after {_f(case['settling_time'])} s. Exact stationary RMS:"
+                  f" hybrid {_f(st['hybrid'], 4)}, hybrid-noise {_f(st['hybrid-noise'], 4)}"
+                  f" (**{_f(st['improvement'])}x** better; design {_f(st['design_seconds'])} s,"
+                  f" {st['evaluations']} stationary solutions).", "",
+                  "| method | RMSE transient | RMSE steady | bit/s | rate (1/s) | rate met |"
+                  " stable |", "|---|---|---|---|---|---|---|"]
+        for m, row in case["methods"].items():
+            lines.append(f"| {m} | {_f(row['rmse_transient'])} | {_f(row['rmse_steady'])} |"
+                         f" {_f(row['bits_per_second'])} | {_f(row['rate'])} |"
+                         f" {_f(row['reaches_rate'])} | {_f(row['stable'])} |")
+        reasons = [(m, row["reason"]) for m, row in case["methods"].items() if row["reason"]]
+        if reasons:
+            lines += [""] + [f"* {m}: {r}" for m, r in reasons]
+        b0, b1 = case["budget"]["hybrid"], case["budget"]["hybrid-noise"]
+        lines += ["", "Error budget (exact stationary RMS, one noise source at a time):", "",
+                  "| design | process | measurement | communication |", "|---|---|---|---|",
+                  f"| hybrid | {_f(b0['process'])} | {_f(b0['measurement'])} |"
+                  f" {_f(b0['communication'])} |",
+                  f"| hybrid-noise | {_f(b1['process'])} | {_f(b1['measurement'])} |"
+                  f" {_f(b1['communication'])} |", ""]
+        if "monte_carlo" in case:
+            lines += ["Prediction against the simulator (records between exchanges, after a"
+                      " 5 s burn-in from zero error):", "",
+                      "| design | runs | predicted | Monte Carlo | gap | 1 s.e. |"
+                      " exact solve (s) |", "|---|---|---|---|---|---|---|"]
+            for d, mc in case["monte_carlo"].items():
+                lines.append(f"| {d} | {mc['runs']} | {_f(mc['predicted_rms'], 4)} |"
+                             f" {_f(mc['monte_carlo_rms'], 4)} | {mc['relative_gap']:+.2%} |"
+                             f" {mc['standard_error_rel']:.2%} | {_f(mc['exact_seconds'])} |")
+            c, c0 = case["certificate"], case["certificate_default"]
+            lines += ["", f"Certificate of hybrid-noise: certified rate {_f(c['certified_rate'])}"
+                      f" (requested {_f(c['requested_rate'])}), kappa {_f(c['kappa'])},"
+                      f" gamma_C {_f(c['gamma_c'])}, gamma_D {_f(c['gamma_d'])}; default"
+                      f" design: rate {_f(c0['certified_rate'])}, kappa {_f(c0['kappa'])},"
+                      f" gamma_C {_f(c0['gamma_c'])}, gamma_D {_f(c0['gamma_d'])}.", ""]
+    lines += [END, ""]
+    return "\n".join(lines)
+
+
+def write(res: Mapping[str, Any], folder: Path) -> None:
+    """Replace (or append) the section in ``folder/RESULTS.md``; results in ``noise.json``."""
+    path = folder / "RESULTS.md"
+    text = path.read_text(encoding="utf-8") if path.exists() else ""
+    section = markdown(res)
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1].lstrip("\n")
+        text = head + section + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    path.write_text(text, encoding="utf-8")
+    (folder / "noise.json").write_text(json.dumps(res, indent=1, allow_nan=False,
+                                                  default=_plain) + "\n", encoding="utf-8")
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(type(v))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``[--quick] [--output DIR]``."""
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.noise", description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="small runs (smoke test)")
+    ap.add_argument("--output", type=Path, default=HERE, help="folder of RESULTS.md")
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    res = run(a.quick)
+    res["seconds"] = time.perf_counter() - t0
+    write(res, a.output)
+    print(f"[noise] wrote {a.output / 'RESULTS.md'} ({res['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
+
+
