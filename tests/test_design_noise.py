@@ -116,3 +116,14 @@ def test_paper_example_meets_the_targets_at_the_requested_rate(capsys, tmp_path)
     code, out, err = run_cli(capsys, "design", path, "--objective", "noise", "--json", *sets)
     assert code == 0, err
     assert strict_json(out)["targets"]["local_abscissa"] == pytest.approx(-1.05)
+
+
+def test_objective_survives_the_scenario_file() -> None:
+    from multihop.scenario import dumps_scenario, parse_scenario
+
+    sc = example_scenario("paper", ["design.objective=noise"])
+    assert sc.design.objective == "noise"
+    text = dumps_scenario(sc)
+    assert 'objective = "noise"' in text
+    assert parse_scenario(text).design.objective == "noise"
+    assert 'objective' not in dumps_scenario(example_scenario("paper"))
