@@ -50,6 +50,7 @@ def test_prediction_matches_a_monte_carlo_of_the_simulator() -> None:
     predicted = phase_ms.mean()
     assert abs(mc - predicted) < 4 * se + 1e-3 * predicted, (mc, predicted, se)
     assert se / mc < 0.02        # the check is sharp: 2 % per standard error
+    assert abs(math.sqrt(mc / predicted) - 1) < 0.05     # the RMS within 5 %
 
 
 def test_own_monte_carlo_interval_covers_the_exact_value() -> None:
