@@ -71,6 +71,13 @@ Array = NDArray[np.float64]
 #: relative margin kept below Property 1's bounds (abscissa and radius)
 MARGIN = NOISE_MARGIN
 
+#: seconds allowed to the descent by default
+DEFAULT_BUDGET = 120.0
+
+
+class _OutOfBudget(Exception):
+    """The descent's time budget is spent (caught by :func:`noise_design`)."""
+
 
 @dataclass(frozen=True)
 class NoiseDesignReport:
@@ -89,6 +96,8 @@ class NoiseDesignReport:
     seconds : float
     kept_default : bool
         True when the descent did not beat the default (the default is returned).
+    out_of_budget : bool
+        True when the descent stopped because its time ``budget`` was spent.
     """
 
     rms_default: float
@@ -97,6 +106,7 @@ class NoiseDesignReport:
     evaluations: int
     seconds: float
     kept_default: bool
+    out_of_budget: bool = False
 
 
 @dataclass(frozen=True)
@@ -215,7 +225,7 @@ class _Space:
 
 
 def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
-                 margin: float = MARGIN, maxiter: int = 60,
+                 margin: float = MARGIN, maxiter: int = 60, budget: float = DEFAULT_BUDGET,
                  progress: Callable[[int, float], None] | None = None,
                  ) -> tuple[ObserverDesign, NoiseDesignReport]:
     """Gains meeting Property 1 at the requested rate that minimise the stationary RMS error.
@@ -232,6 +242,10 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
         ``<= -(1 + margin) rate``, consensus radius ``<= exp(-(1 + margin) rate T)``.
     maxiter : int
         Iterations of the descent (0: the starting point, no descent).
+    budget : float
+        Seconds allowed to the descent; it stops with the best point so far
+        when they are spent (each iteration costs one stationary solution per
+        parameter, :attr:`NoiseDesignReport.evaluations` counts them).
     progress : callable, optional
         Called with ``(evaluations, rms)`` after each improvement.
 
@@ -271,8 +285,11 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
     space = _Space(scenario, noise, float(margin))
     count = [0]
     best: dict[str, object] = {"f": math.inf, "x": None}
+    deadline = t0 + float(budget)
 
     def objective(theta: Array) -> float:
+        if count[0] > 1 and time.perf_counter() > deadline:
+            raise _OutOfBudget
         count[0] += 1
         try:
             with warnings.catch_warnings():
@@ -289,14 +306,19 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
     f_default = stationary(space.default, noise).rms
     x0 = space.start()
     f0 = objective(x0) / 1e3
+    stopped = False
     if maxiter > 0 and space.size:
-        so.minimize(objective, x0, method="L-BFGS-B", bounds=space.bounds(),
-                    options={"maxiter": int(maxiter), "eps": 1e-4})
+        try:
+            so.minimize(objective, x0, method="L-BFGS-B", bounds=space.bounds(),
+                        options={"maxiter": int(maxiter), "eps": 1e-4})
+        except _OutOfBudget:
+            stopped = True
     xb = best["x"]
     kept = not (best["f"] < f_default and xb is not None)  # type: ignore[operator]
     out = space.default if kept else space.build(xb)  # type: ignore[arg-type]
     rms = f_default if kept else float(best["f"])  # type: ignore[arg-type]
-    return out, NoiseDesignReport(f_default, f0, rms, count[0], time.perf_counter() - t0, kept)
+    return out, NoiseDesignReport(f_default, f0, rms, count[0], time.perf_counter() - t0, kept,
+                                  stopped)
 
 
 def _ro(a: Array) -> Array:
