@@ -69,6 +69,20 @@ def register_objective(name: str,
     """Make :func:`design` call ``func(scenario, decomposition)`` for ``objective = name``.
 
     The objective's module registers itself (so this module imports none above it).
+
+    Parameters
+    ----------
+    name : str
+        A value of ``design.objective`` other than ``"rate"``
+        (:data:`~multihop.model.DESIGN_OBJECTIVES`).
+    func : callable
+        ``func(scenario, decomposition or None) -> ObserverDesign``.
+
+    Examples
+    --------
+    >>> import multihop
+    >>> "noise" in _OBJECTIVES      # registered by multihop.design_noise
+    True
     """
     _OBJECTIVES[name] = func
 

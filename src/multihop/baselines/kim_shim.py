@@ -142,6 +142,23 @@ def forcing_gain(pb: Problem, mats: ObserverMatrices, gamma: float, T: float,
     ``(lambda I - Psi_e)^{-1} Xi v lambda^k``; the result is the largest
     ``|(lambda I - Psi_e)^{-1} Xi v| / |v|`` (0: the noise-free error converges;
     ``inf``: ``Psi_e`` itself is not stable).
+
+    Parameters
+    ----------
+    pb : Problem
+        The comparison problem (network, Laplacian).
+    mats : ObserverMatrices
+        The hybrid design's matrices (its local gains are used).
+    gamma : float
+        Coupling gain.
+    T : float
+        Exchange period.
+    hold : {"zoh", "model"}
+        Sample-and-hold or model-based hold.
+
+    Returns
+    -------
+    float
     """
     n, p = mats.n, mats.p
     row, _ = _system(pb, mats, gamma, hold).maps(T)
