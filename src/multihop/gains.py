@@ -80,8 +80,8 @@ def register_objective(name: str,
 
     Examples
     --------
-    >>> import multihop
-    >>> "noise" in _OBJECTIVES      # registered by multihop.design_noise
+    >>> import multihop.gains
+    >>> "noise" in multihop.gains._OBJECTIVES      # registered by multihop.design_noise
     True
     """
     _OBJECTIVES[name] = func
