@@ -155,6 +155,7 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
             "seconds": time.perf_counter() - t0,
             "settling_time": table["settling_time"],
             "methods": {m: {k: row.get(k) for k in ("rmse_transient", "rmse_steady", "rmse",
+                                                    "rmse_noise",
                                                     "rate", "reaches_rate", "stable",
                                                     "bits_per_second", "messages_per_second",
                                                     "floats_per_message", "reason")}
@@ -208,8 +209,11 @@ def markdown(res: Mapping[str, Any]) -> str:
              " hold step 1 ms, T = 0.1 s, rate 1). *transient*: RMSE before the certified"
              " settling time of the hybrid designs (their bound has fallen to 1 % of the"
              " initial error), *steady*: after it. *rate*: the asymptotic rate of the"
-             " method's own noise-free error dynamics. `stationary` is the exact prediction"
-             " of `multihop.stationary`.", ""]
+             " method's own noise-free error dynamics. *noise part*: the RMS of the error"
+             " minus the noise-free run's over the last half of the run (what the noise"
+             " causes, without any transient: a slowly converging method's steady RMSE"
+             " still holds its transient). `stationary` is the exact prediction of"
+             " `multihop.stationary`.", ""]
     for name, case in res["cases"].items():
         st = case["stationary"]
         lines += [f"### {name}", "",
@@ -217,12 +221,13 @@ def markdown(res: Mapping[str, Any]) -> str:
                   f" hybrid {_f(st['hybrid'], 4)}, hybrid-noise {_f(st['hybrid-noise'], 4)}"
                   f" (**{_f(st['improvement'])}x** better; design {_f(st['design_seconds'])} s,"
                   f" {st['evaluations']} stationary solutions).", "",
-                  "| method | RMSE transient | RMSE steady | bit/s | rate (1/s) | rate met |"
-                  " stable |", "|---|---|---|---|---|---|---|"]
+                  "| method | RMSE transient | RMSE steady | RMSE of the noise part | bit/s |"
+                  " rate (1/s) | rate met | stable |", "|---|---|---|---|---|---|---|---|"]
         for m, row in case["methods"].items():
             lines.append(f"| {m} | {_f(row['rmse_transient'])} | {_f(row['rmse_steady'])} |"
-                         f" {_f(row['bits_per_second'])} | {_f(row['rate'])} |"
-                         f" {_f(row['reaches_rate'])} | {_f(row['stable'])} |")
+                         f" {_f(row['rmse_noise'])} | {_f(row['bits_per_second'])} |"
+                         f" {_f(row['rate'])} | {_f(row['reaches_rate'])} |"
+                         f" {_f(row['stable'])} |")
         reasons = [(m, row["reason"]) for m, row in case["methods"].items() if row["reason"]]
         if reasons:
             lines += [""] + [f"* {m}: {r}" for m, r in reasons]

@@ -80,9 +80,10 @@ def register_objective(name: str,
 
     Examples
     --------
-    >>> import multihop.gains
-    >>> "noise" in multihop.gains._OBJECTIVES      # registered by multihop.design_noise
+    >>> register_objective("demo", lambda scenario, decomposition: None)
+    >>> "demo" in _OBJECTIVES          # multihop.design_noise registers "noise" this way
     True
+    >>> del _OBJECTIVES["demo"]
     """
     _OBJECTIVES[name] = func
 
