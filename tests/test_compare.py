@@ -301,3 +301,20 @@ def test_hybrid_noise_is_a_method_of_its_own():
                    t["hybrid"]["diagnostics"]["stationary_rms"])
     assert pred < 0.5 * pred0
     assert t["hybrid-noise"]["diagnostics"]["stationary_rms_default"] == pytest.approx(pred0)
+
+
+def test_every_method_loses_the_messages_the_simulator_loses():
+    from multihop import design
+    from multihop.baselines import build_problem
+
+    sc = paper_scenario()
+    over = Overrides(duration=1.0, x0=X0, hold_step=0.001, loss=0.3, **NOISE)
+    pb = build_problem(sc, 3, over)
+    tr = simulate(sc, design(sc), runs=3, **over.keywords())
+    assert pb.noisy.delivered is not None
+    assert pb.noisy.delivered.sum(axis=(1, 2)).tolist() == tr.messages_delivered.tolist()
+    ds = compare(sc, "kcf", runs=1, overrides=over)
+    assert "message loss 0.3" in ds.attrs["notes"]
+    assert np.all(np.isfinite(ds["error"].values))
+    with pytest.raises(InvalidInputError, match="jitter"):
+        compare(sc, "kcf", runs=1, overrides=Overrides(duration=1.0, jitter=0.01))

@@ -125,7 +125,7 @@ def parse_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
     >>> parse_methods("kalmann")
     Traceback (most recent call last):
     ...
-    multihop.exceptions.InvalidInputError: unknown method 'kalmann'; known: hybrid, hybrid-noise, ...
+    multihop.exceptions.InvalidInputError: unknown method 'kalmann'; known: hybrid, ...
     """
     items = [m.strip() for m in methods.split(",")] if isinstance(methods, str) \
         else [str(m).strip() for m in methods]
@@ -190,7 +190,10 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         Simulation settings that replace the scenario's: the keyword arguments
         ``duration`` ... ``communication`` of :func:`~multihop.simulation.simulate`,
         gathered in one typed :class:`~multihop.simulation.Overrides`
-        (synchronous timing only, random disturbances only).
+        (synchronous timing, possibly with message loss; random disturbances only).
+        With ``loss`` every method over the network loses the very messages the
+        simulator loses (its ``"loss"`` stream); ``kalman`` and
+        ``kalman-sampled`` do not use the network and lose nothing.
     link_noise : mapping, optional
         ``(sender, receiver) -> factor`` on that edge's communication noise
         (every method sees the same scaled messages).
@@ -233,6 +236,11 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
                                 "tolerance")
     over, notes = _default_noise(scenario, _as_overrides(overrides))
     pb = build_problem(scenario, runs, over, link_noise)
+    q = float(pb.settings.spec.timing.loss)
+    if q > 0:
+        notes = (*notes, f"message loss {q:g}: every method over the network loses the same"
+                 " messages (the simulator's draws); kalman and kalman-sampled do not use the"
+                 " network")
     hyb_error: str | None = None
     if design is None and any(m in NEEDS_DESIGN for m in names):
         from .gains import design as make_design

@@ -143,12 +143,20 @@ class Realisation:
         :class:`~multihop.simulation.ObserverMatrices`).
     x : ndarray, shape (runs, S + 1, n)
         The plant state on the hold grid.
+    delivered : ndarray of bool, shape (runs, rounds, E), optional
+        False for a lost message (``simulation.timing.loss``, drawn from the
+        simulator's ``"loss"`` stream exactly as it does); ``None``: none lost.
     """
 
     d0: Array
     dm: Array
     w: Array
     x: Array
+    delivered: NDArray[np.bool_] | None = None
+
+    def arrived(self, r: int) -> NDArray[np.bool_] | None:
+        """``(runs, E)``: the messages of round ``r`` that arrive (``None``: all of them)."""
+        return None if self.delivered is None else self.delivered[:, r]
 
     @property
     def runs(self) -> int:
@@ -309,11 +317,12 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
 def _check_supported(settings: RunSettings) -> None:
     spec = settings.spec
     tm = spec.timing
-    for name, value in (("jitter", tm.jitter), ("delay", tm.delay), ("loss", tm.loss)):
+    for name, value in (("jitter", tm.jitter), ("delay", tm.delay)):
         if value > 0:
             raise InvalidInputError(
                 f"`simulation.timing.{name}` = {value:g}: the comparison runs every method on"
-                " the same synchronous schedule; set it to 0", f"simulation.timing.{name}")
+                " the same synchronous schedule (message loss is supported, jitter and delay"
+                " are not); set it to 0", f"simulation.timing.{name}")
     if spec.dropout:
         raise InvalidInputError("`simulation.dropout` is not supported by the comparison;"
                                 " remove the dropout windows", "simulation.dropout")
@@ -458,7 +467,22 @@ def _realise(pb: Problem, runs: int, *, noisy: bool) -> Realisation:
     x[:, 0] = np.asarray(st.spec.x0, dtype=float)
     for g in range(S):
         x[:, g + 1] = x[:, g] @ Phi.T + d0[:, g] @ Gam.T
-    return Realisation(d0, dm, w, x)
+    return Realisation(d0, dm, w, x, _losses(st, seeds, E, pb.rounds))
+
+
+def _losses(st: RunSettings, seeds: list[int], E: int,
+            rounds: int) -> NDArray[np.bool_] | None:
+    """The simulator's loss draws: message ``e`` of round ``r`` arrives iff ``u >= loss``."""
+    q = float(st.spec.timing.loss)
+    if q <= 0 or E == 0 or rounds == 0:
+        return None
+    rngs = [run_streams(s)["loss"] for s in seeds]
+    stream = BlockStream.random("loss", lambda rng, c: rng.random((c, 1, E)), rngs, [E], E)
+    out = np.ones((len(seeds), rounds, E), dtype=bool)
+    for r in range(rounds):
+        out[:, r] = stream.get(r)[:, 0, :] >= q
+        stream.release(r)
+    return out
 
 
 class HeldSystem:
@@ -560,6 +584,9 @@ def exchange_update(pb: Problem, real: Realisation, xh: Array, g: int, r: int,
     recv, send = pb.receivers, pb.senders
     if recv.size:
         diff = xh[:, send] + real.w[:, r] - xh[:, recv]
+        ok = real.arrived(r)
+        if ok is not None:      # a lost message contributes nothing
+            diff = diff * ok[..., None]
         corr = np.einsum("eab,reb->rea", edge, diff)
         np.add.at(out, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
     return out

@@ -228,13 +228,29 @@ def _simulate(pb: Problem, mats: ObserverMatrices, ks: KimShim, real: Realisatio
     deg = np.diag(_laplacian(pb))
     held: dict[str, Array | None] = {"u": np.broadcast_to(pb.xhat0 * deg[:, None],
                                  (real.runs, *pb.xhat0.shape)).copy()}
+    # per edge, the last message received (a lost one leaves the previous value held)
+    last = np.broadcast_to(pb.xhat0[recv], (real.runs, recv.size, pb.xhat0.shape[1])).copy()
 
     def exchange(xh: Array, g: int, r: int) -> Array:
         u = np.zeros_like(xh)
         if recv.size:
-            np.add.at(u, (slice(None), recv), xh[:, send] + real.w[:, r])  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
+            msg = xh[:, send] + real.w[:, r]
+            ok = real.arrived(r)
+            if ok is None:
+                last[...] = msg
+            else:
+                last[...] = np.where(ok[..., None], msg, _advance(last, r))
+            np.add.at(u, (slice(None), recv), last)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
         held["u"] = u
         return xh
+
+    def _advance(values: Array, r: int) -> Array:
+        """A held value at the next exchange (extrapolated over T with the model hold)."""
+        if hold != "model" or r == 0:
+            return values
+        return values @ EA.T
+
+    EA = sla.expm(mats.A * pb.period)
 
     def flow(xh: Array, g: int) -> Array:
         out, held["u"] = sys.step(xh, real.x[:, g], real.d0[:, g], real.dm[:, g], h,
