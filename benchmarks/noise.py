@@ -214,6 +214,7 @@ def markdown(res: Mapping[str, Any]) -> str:
              " causes, without any transient: a slowly converging method's steady RMSE"
              " still holds its transient). `stationary` is the exact prediction of"
              " `multihop.stationary`.", ""]
+    lines += [*_targets(res), "", KCF_NOTE, ""]
     for name, case in res["cases"].items():
         st = case["stationary"]
         lines += [f"### {name}", "",
@@ -257,6 +258,52 @@ def markdown(res: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: what the measurement showed about the kcf baseline (no number typed here)
+KCF_NOTE = ("`kcf`'s consensus gain `eps` is tuned on the last round's gains, and its"
+            " per-node covariances do not converge where a node cannot observe the plant"
+            " alone: its tuning, hence its noise floor, depends on the run's length (a 10 s"
+            " run picks a smaller `eps` and a lower floor than these 20 s runs; the issue's"
+            " table was a 10 s run). The hybrid designs do not depend on the duration.")
+
+
+def _targets(res: Mapping[str, Any]) -> list[str]:
+    """The issue's targets, each checked on the measured numbers."""
+    out = ["| target (issue 23) | measured | met |", "|---|---|---|"]
+    cases = res["cases"]
+
+    def row(text: str, value: str, ok: bool) -> None:
+        out.append(f"| {text} | {value} | {'yes' if ok else '**no**'} |")
+
+    if "paper" in cases:
+        c = cases["paper"]
+        hn, kcf = c["methods"]["hybrid-noise"], c["methods"]["kcf"]
+        row("paper: hybrid-noise steady RMSE <= 0.0027", _f(hn["rmse_steady"], 4),
+            hn["rmse_steady"] is not None and hn["rmse_steady"] <= 0.0027)
+        row("paper: hybrid-noise exact stationary RMS <= 0.0027",
+            _f(c["stationary"]["hybrid-noise"], 4), c["stationary"]["hybrid-noise"] <= 0.0027)
+        row("paper: at or below kcf (steady RMSE, and its noise part)",
+            f"{_f(hn['rmse_steady'], 3)} vs {_f(kcf['rmse_steady'], 3)};"
+            f" {_f(hn['rmse_noise'], 3)} vs {_f(kcf['rmse_noise'], 3)}",
+            hn["rmse_steady"] <= kcf["rmse_steady"] and hn["rmse_noise"] <= kcf["rmse_noise"])
+        if "certificate" in c:
+            cc = c["certificate"]
+            row("paper: certified rate = requested rate",
+                f"{_f(cc['certified_rate'], 6)} / {_f(cc['requested_rate'])}",
+                abs(cc["certified_rate"] - cc["requested_rate"]) <= 1e-9 * cc["requested_rate"])
+        if "monte_carlo" in c:
+            gaps = [abs(v["relative_gap"]) for v in c["monte_carlo"].values()]
+            row("paper: prediction within 5 % of a 1000-run Monte Carlo",
+                ", ".join(f"{g:.2%}" for g in gaps), max(gaps) <= 0.05)
+    for name in ("ring6-hetero", "paper-noisy-link"):
+        if name in cases:
+            s = cases[name]["stationary"]
+            m = cases[name]["methods"]
+            steady = m["hybrid"]["rmse_steady"] / m["hybrid-noise"]["rmse_steady"]
+            row(f"{name}: noise design beats the default by >= 2x (exact; steady RMSE)",
+                f"{_f(s['improvement'])}x; {_f(steady)}x", s["improvement"] >= 2 and steady >= 2)
+    return out
+
+
 def write(res: Mapping[str, Any], folder: Path) -> None:
     """Replace (or append) the section in ``folder/RESULTS.md``; results in ``noise.json``."""
     path = folder / "RESULTS.md"
@@ -280,14 +327,19 @@ def _plain(v: Any) -> Any:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``[--quick] [--output DIR]``."""
+    """Command line: ``[--quick] [--output DIR] [--from-json FILE]``."""
     ap = argparse.ArgumentParser(prog="python -m benchmarks.noise", description=__doc__)
     ap.add_argument("--quick", action="store_true", help="small runs (smoke test)")
     ap.add_argument("--output", type=Path, default=HERE, help="folder of RESULTS.md")
+    ap.add_argument("--from-json", type=Path, default=None,
+                    help="rewrite the section from a noise.json of an earlier run")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    res = run(a.quick)
-    res["seconds"] = time.perf_counter() - t0
+    if a.from_json is not None:
+        res = json.loads(a.from_json.read_text(encoding="utf-8"))
+    else:
+        res = run(a.quick)
+        res["seconds"] = time.perf_counter() - t0
     write(res, a.output)
     print(f"[noise] wrote {a.output / 'RESULTS.md'} ({res['seconds']:.0f} s)")
     return 0
