@@ -128,6 +128,18 @@ def _monte_carlo(design: Any, runs: int, seed: int = 11) -> dict[str, float]:
             "exact_seconds": st.seconds}
 
 
+def scale(p: int = 100, n: int = 16) -> dict[str, Any]:
+    """Wall time of the exact stationary covariance on a directed ring of ``p`` agents."""
+    from benchmarks.cases import ring
+    from multihop import design
+    from multihop.stationary_covariance import EXACT_LIMIT, NoiseCovariance, stationary
+
+    d = design(ring(p, n).scenario)
+    st = stationary(d, NoiseCovariance.held(d.scenario, d.period / 100, 1e-4, 1e-4, 1e-6))
+    return {"p": p, "n": n, "hold_steps": 100, "seconds": st.seconds, "rms": st.rms,
+            "exact_limit": EXACT_LIMIT}
+
+
 def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
     """Measure everything; returns the JSON-ready results."""
     from multihop import design, noise_design
@@ -185,6 +197,8 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
             case["certificate_default"] = {"certified_rate": cert0.rate, "kappa": cert0.kappa,
                                            "gamma_c": cert0.gamma_c, "gamma_d": cert0.gamma_d}
         out["cases"][name] = case
+    log("[noise] scale: the exact stationary covariance at p = 100, n = 16")
+    out["scale"] = scale(20, 8) if quick else scale()
     return out
 
 
@@ -254,6 +268,13 @@ def markdown(res: Mapping[str, Any]) -> str:
                       f" gamma_C {_f(c['gamma_c'])}, gamma_D {_f(c['gamma_d'])}; default"
                       f" design: rate {_f(c0['certified_rate'])}, kappa {_f(c0['kappa'])},"
                       f" gamma_C {_f(c0['gamma_c'])}, gamma_D {_f(c0['gamma_d'])}.", ""]
+    if "scale" in res:
+        sc = res["scale"]
+        lines += [f"Cost of the exact stationary covariance: {_f(sc['seconds'])} s for a directed"
+                  f" ring of {sc['p']} agents with n = {sc['n']} ({sc['hold_steps']} hold steps"
+                  " a period, one core); above p n ="
+                  f" {sc['exact_limit']} `stationary` refuses with its estimated cost and"
+                  " `stationary_monte_carlo` estimates it with a confidence interval.", ""]
     lines += [END, ""]
     return "\n".join(lines)
 

@@ -157,3 +157,17 @@ def test_one_hundred_agents_with_sixteen_states_in_under_a_minute() -> None:
     st = stationary(d, NoiseCovariance.held(d.scenario, d.period / 100, 1e-4, 1e-4, 1e-6))
     assert st.seconds < 60
     assert math.isfinite(st.rms)
+
+
+@pytest.mark.parametrize("eig_limit", [800, 0])
+def test_an_unstable_loop_has_no_stationary_covariance(monkeypatch, eig_limit) -> None:
+    """Both stability checks: the eigenvalues (small), definiteness and residual (large)."""
+    import multihop.stationary_covariance as stc
+    from multihop.exceptions import MultihopError
+
+    monkeypatch.setattr(stc, "EIG_CHECK_LIMIT", eig_limit)
+    d, sc = _scalar(0.5, 0.2)                 # a - l = 0.3 > 0: the local loop diverges
+    with pytest.raises(MultihopError, match="not stable"):
+        stationary(d, NoiseCovariance.held(sc, 0.02, 1e-3, 1e-3))
+    d, sc = _scalar(0.5, 2.0)
+    assert math.isfinite(stationary(d, NoiseCovariance.held(sc, 0.02, 1e-3, 1e-3)).rms)

@@ -99,6 +99,11 @@ Array = NDArray[np.float64]
 #: largest number of error states ``p n`` solved exactly by default (100 agents, n = 16)
 EXACT_LIMIT = 2000
 
+#: largest ``p n`` for which the monodromy's eigenvalues are computed to check stability
+#: (above it, the solution's definiteness and residual are checked instead: same verdict
+#: for every mode the noise excites, at a fraction of the cost)
+EIG_CHECK_LIMIT = 800
+
 #: interior points per hold step at which the peak over the period is searched
 PEAK_POINTS = 4
 
@@ -545,14 +550,26 @@ def _solve(loop: _Loop, PhiT: Array, QT: Array, Qw: Array) -> tuple[Array, Array
     """``P-`` and ``P+`` from the monodromy, the period noise and the jump noise."""
     J = loop.jump()
     M = _left_blockdiag(PhiT, J)
-    rho = float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
-    if not rho < 1.0:
-        raise MultihopError(f"the closed loop is not stable (monodromy spectral radius"
-                            f" {rho:.6g} >= 1): there is no stationary covariance")
+    if M.shape[0] <= EIG_CHECK_LIMIT:
+        rho = float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
+        if not rho < 1.0:
+            raise MultihopError(f"the closed loop is not stable (monodromy spectral radius"
+                                f" {rho:.6g} >= 1): there is no stationary covariance")
     Qtot = QT + _left_blockdiag(PhiT, _left_blockdiag(PhiT, _bd(Qw)).T).T
     Qtot = 0.5 * (Qtot + Qtot.T)
     P = sla.solve_discrete_lyapunov(M, Qtot)
     P = 0.5 * (P + P.T)
+    if M.shape[0] > EIG_CHECK_LIMIT:
+        # large: no eigenvalues (as costly as the solve); an excited mode with |lambda| >= 1
+        # would make P indefinite (v* P v (1 - |lambda|^2) = v* Q v), so check P and the residual
+        scale = max(float(np.abs(Qtot).max(initial=0.0)), 1e-300)
+        res = float(np.abs(M @ P @ M.T + Qtot - P).max(initial=0.0))
+        low = float(sla.eigvalsh(P, subset_by_index=[0, 0])[0])
+        if not (res <= 1e-6 * max(scale, float(np.abs(P).max())) and low >= -1e-9 * float(
+                np.abs(P).max(initial=0.0))):
+            raise MultihopError("the closed loop is not stable (the stationary covariance is"
+                                f" indefinite: smallest eigenvalue {low:.3g}, residual"
+                                f" {res:.3g}): there is no stationary covariance")
     Pp = J @ P @ J.T + _bd(Qw)
     return P, 0.5 * (Pp + Pp.T)
 
