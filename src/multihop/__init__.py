@@ -40,9 +40,10 @@ from .model import (
     SimulationSpec,
     TimingSpec,
 )
+from .noise_covariance import NoiseCovariance
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, TrajectoryRun, simulate
-from .stationary_covariance import NoiseCovariance, StationaryError, stationary
+from .stationary_covariance import StationaryError, stationary
 from .sweeps import sweep
 
 __version__ = "0.1.0"

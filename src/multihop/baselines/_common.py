@@ -37,10 +37,10 @@ from numpy.typing import NDArray
 
 from ..exceptions import InvalidInputError
 from ..model import DesignSpec, Network, Scenario
+from ..noise_covariance import entry_variance
 from ..simulation.disturbances import BlockStream, NoiseModel, run_streams
 from ..simulation.runner import SAMPLES_PER_PERIOD
 from ..simulation.settings import Overrides, RunSettings, resolve_settings
-from ..stationary_covariance import entry_variance
 
 __all__ = ["HEADER_BYTES", "HeldSystem", "MethodRun", "NoiseCovariances", "Problem",
            "Realisation", "Traffic", "abscissa", "build_problem", "entry_variance",
