@@ -61,9 +61,10 @@ def _fmt(v: Any) -> str:
 def compare_cmd(
     scenario: Annotated[Path, typer.Argument(help="Scenario TOML file.", show_default=False)],
     methods: Annotated[str, typer.Option(
-        help="Comma-separated methods: hybrid, kalman, kalman-sampled, dt-multihop, kcf,"
-             " kim-shim, kim-shim-predictive.")] =
-        "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim",
+        help="Comma-separated methods: hybrid, hybrid-noise (the gains designed for the"
+             " noise), kalman, kalman-sampled, dt-multihop, kcf, kim-shim,"
+             " kim-shim-predictive.")] =
+        "hybrid,hybrid-noise,kalman,kalman-sampled,dt-multihop,kcf,kim-shim",
     runs: Annotated[int, typer.Option(help="Monte Carlo runs (seeds seed .. seed+runs-1).")]
         = 20,
     output: Annotated[Path | None, typer.Option(
@@ -126,13 +127,13 @@ def _print_table(table: dict[str, Any], ds: Any) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    cols = {"rmse_transient": "rmse transient", "rmse_steady": "rmse steady",
+    cols = {"rmse_transient": "transient", "rmse_steady": "steady",
             "rmse_normalised": "x kalman", "rate": "rate", "reaches_rate": "rate met",
             "time_to_1_percent": "t 1%", "bits_per_second": "bit/s", "stable": "stable"}
     settle = ds.attrs.get("settling_time")
     t = Table(title=f"{ds.attrs['scenario']}: {ds.sizes['run']} runs, T ="
                     f" {ds.attrs['period']:g} s, steady state after"
-                    f" {_fmt(settle)} s (certified settling time)")
+                    f" {_fmt(settle)} s (certified settling time); RMSE transient / steady")
     t.add_column("method")
     for head in cols.values():
         t.add_column(head, justify="right")
