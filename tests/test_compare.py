@@ -106,8 +106,8 @@ def test_bad_requests_name_the_field():
         parse_methods("hybrid,kalmann")
     with pytest.raises(ValueError, match=r"`window`"):
         _compare(sc, "kalman", window=0.0)
-    with pytest.raises(ValueError, match=r"simulation\.timing\.loss"):
-        _compare(sc, "kalman", loss=0.1)
+    with pytest.raises(ValueError, match=r"simulation\.timing\.delay"):
+        _compare(sc, "kalman", delay=0.01)
 
 
 def test_settings_are_one_typed_overrides():
