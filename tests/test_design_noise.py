@@ -115,7 +115,9 @@ def test_paper_example_meets_the_targets_at_the_requested_rate(capsys, tmp_path)
     sets = [x for s in PAPER_NOISE for x in ("--set", s)]
     code, out, err = run_cli(capsys, "design", path, "--objective", "noise", "--json", *sets)
     assert code == 0, err
-    assert strict_json(out)["targets"]["local_abscissa"] == pytest.approx(-1.05)
+    summary = strict_json(out)
+    assert summary["targets"]["local_abscissa"] == pytest.approx(-1.05)
+    assert summary["rms"]["rms"] == pytest.approx(st.rms, rel=1e-9)
 
 
 def test_objective_survives_the_scenario_file() -> None:

@@ -81,8 +81,13 @@ def design_cmd(
     rep = design_report(obs)
     for note in obs.notes:
         common.say("note", note)
+    rms = _stationary_rms(sc, obs) if sc.design.objective == "noise" else None
+    if rms is not None:
+        common.say("note", f"designed for the declared noise: stationary RMS error"
+                           f" {rms['rms']:.4g} ({rms['method']})")
     if json_out:
         common.echo_json({"scenario": sc.name, "hops": list(obs.decomposition.hops), **rep,
+                          **({"rms": rms} if rms is not None else {}),
                           "meets_property1": obs.meets_property1,
                           "output": None if output is None else str(output)})
     if output is None:
