@@ -243,6 +243,14 @@ def markdown(res: Mapping[str, Any]) -> str:
                          f" {_f(row['rmse_noise'])} | {_f(row['bits_per_second'])} |"
                          f" {_f(row['rate'])} | {_f(row['reaches_rate'])} |"
                          f" {_f(row['stable'])} |")
+        kf = case["methods"].get("kalman", {}).get("rmse_steady")
+        hn = case["methods"].get("hybrid-noise", {}).get("rmse_steady")
+        if kf and hn:
+            lines += ["", f"Distance to the centralised Kalman–Bucy filter (the lower bound of"
+                      f" every linear estimator with these sensors): hybrid-noise's steady RMSE"
+                      f" is {_f(hn / kf)}x the filter's (the default design's:"
+                      f" {_f(case['methods']['hybrid']['rmse_steady'] / kf)}x); the budget"
+                      " below says where the excess comes from."]
         reasons = [(m, row["reason"]) for m, row in case["methods"].items() if row["reason"]]
         if reasons:
             lines += [""] + [f"* {m}: {r}" for m, r in reasons]
