@@ -246,8 +246,10 @@ def markdown(res: Mapping[str, Any]) -> str:
         kf = case["methods"].get("kalman", {}).get("rmse_steady")
         hn = case["methods"].get("hybrid-noise", {}).get("rmse_steady")
         if kf and hn:
-            lines += ["", f"Distance to the centralised Kalman–Bucy filter (the lower bound of"
-                      f" every linear estimator with these sensors): hybrid-noise's steady RMSE"
+            lines += ["", "Distance to the centralised Kalman–Bucy filter (for white noise of"
+                      " these intensities, the lower bound of every linear estimator with"
+                      " these sensors; for the held noise simulated here, the filter tuned to"
+                      f" its intensity): hybrid-noise's steady RMSE"
                       f" is {_f(hn / kf)}x the filter's (the default design's:"
                       f" {_f(case['methods']['hybrid']['rmse_steady'] / kf)}x); the budget"
                       " below says where the excess comes from."]
