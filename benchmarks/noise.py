@@ -157,7 +157,8 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
         log(f"[noise] {name}: compare {', '.join(methods)} ({runs} runs)")
         over = Overrides(hold_step=0.001, **sim, **NOISE)
         t0 = time.perf_counter()
-        ds = compare(sc, methods, runs=runs, overrides=over, link_noise=link or None)
+        ds = compare(sc, methods, runs=runs, overrides=over, link_noise=link or None,
+                     noise_budget=120.0)
         table = summary(ds)
         pb = build_problem(sc, 1, over, link or None)
         nz = noise_covariance(pb)

@@ -168,7 +168,8 @@ def _as_overrides(overrides: Overrides | None) -> Overrides:
 def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, *,
             runs: int = 20, window: float = 0.5, tolerance: float = 0.01,
             design: ObserverDesign | None = None, overrides: Overrides | None = None,
-            link_noise: Mapping[tuple[str, str], float] | None = None) -> Any:
+            link_noise: Mapping[tuple[str, str], float] | None = None,
+            noise_budget: float = 30.0) -> Any:
     """Run every method on the same problem and return the table as an :class:`xarray.Dataset`.
 
     Parameters
@@ -197,6 +198,9 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     link_noise : mapping, optional
         ``(sender, receiver) -> factor`` on that edge's communication noise
         (every method sees the same scaled messages).
+    noise_budget : float
+        Seconds allowed to the descent of the ``hybrid-noise`` design (it
+        keeps the best point found; ``diagnostics.hybrid-noise.design_out_of_budget``).
 
     Returns
     -------
@@ -235,7 +239,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         raise InvalidInputError(f"`tolerance` must lie in (0, 1); got {tolerance!r}",
                                 "tolerance")
     over, notes = _default_noise(scenario, _as_overrides(overrides))
-    pb = build_problem(scenario, runs, over, link_noise)
+    pb = build_problem(scenario, runs, over, link_noise, noise_budget)
     q = float(pb.settings.spec.timing.loss)
     if q > 0:
         notes = (*notes, f"message loss {q:g}: every method over the network loses the same"

@@ -191,6 +191,8 @@ class Problem:
     link_scale : ndarray, shape (E,), optional
         Factor on each edge's communication noise (``link_noise`` of
         :func:`build_problem`); ``None``: every link as declared.
+    noise_budget : float
+        Seconds allowed to the descent of the ``hybrid-noise`` design.
     """
 
     scenario: Scenario
@@ -207,6 +209,7 @@ class Problem:
     noisy: Realisation = field(repr=False)
     nominal: Realisation = field(repr=False)
     link_scale: Array | None = None
+    noise_budget: float = 30.0
 
     @property
     def edge_scales(self) -> Array:
@@ -344,7 +347,8 @@ def _integer_ratio(a: float, b: float, what: str, field_: str) -> int:
 
 
 def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
-                  link_noise: Mapping[tuple[str, str], float] | None = None) -> Problem:
+                  link_noise: Mapping[tuple[str, str], float] | None = None,
+                  noise_budget: float = 30.0) -> Problem:
     """Resolve settings, grid and disturbances for :func:`multihop.compare`.
 
     Parameters
@@ -359,6 +363,8 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
     link_noise : mapping, optional
         ``(sender, receiver) -> factor``: that edge's communication noise is the
         declared one times ``factor`` (a very noisy link); the others keep it.
+    noise_budget : float
+        Seconds allowed to the ``hybrid-noise`` design's descent.
 
     Returns
     -------
@@ -402,8 +408,12 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
                     _EMPTY, _EMPTY, scale)
     noisy = _realise(proto, int(runs), noisy=True)
     nominal = _realise(proto, 1, noisy=False)
+    if not (isinstance(noise_budget, int | float) and noise_budget > 0):
+        raise InvalidInputError(f"`noise_budget` must be a number of seconds > 0; got"
+                                f" {noise_budget!r}", "noise_budget")
     return Problem(sc, settings, overrides, int(runs), N, S, first, record,
-                   proto.receivers, proto.senders, cov, noisy, nominal, scale)
+                   proto.receivers, proto.senders, cov, noisy, nominal, scale,
+                   float(noise_budget))
 
 
 def _link_scale(sc: Scenario, recv: list[int], send: list[int],

@@ -102,9 +102,6 @@ def run(pb: Problem, design: ObserverDesign, name: str = NAME) -> MethodRun:
                      diag, per_period_rate(radius, pb.period))
 
 
-#: seconds the comparison allows the noise design's descent (its best point so far is used)
-NOISE_BUDGET = 60.0
-
 #: the certified bound kappa e^{-rate t} |e(0)| must have fallen to this fraction of |e(0)|
 SETTLED = 0.01
 
@@ -128,7 +125,7 @@ def _settling(design: ObserverDesign) -> dict[str, float]:
 def run_noise(pb: Problem) -> MethodRun:
     """The hybrid observer with gains designed for the problem's noise (``hybrid-noise``)."""
     try:
-        design, rep = noise_design(pb.scenario, noise_covariance(pb), budget=NOISE_BUDGET)
+        design, rep = noise_design(pb.scenario, noise_covariance(pb), budget=pb.noise_budget)
     except MultihopError as err:
         return MethodRun(NOISE_NAME, None, None, Traffic(None, None, None), False,
                          f"no noise design: {err}")
