@@ -28,6 +28,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import dataclasses
 import json
 import math
 import time
@@ -147,6 +148,7 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
     from multihop.baselines._common import build_problem
     from multihop.baselines.hybrid import noise_covariance
     from multihop.comparison import compare, summary
+    from multihop.noise_bounds import communication_floor
     from multihop.simulation import Overrides
     from multihop.stationary_covariance import stationary
 
@@ -197,6 +199,7 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
             cert0 = certify(base)
             case["certificate_default"] = {"certified_rate": cert0.rate, "kappa": cert0.kappa,
                                            "gamma_c": cert0.gamma_c, "gamma_d": cert0.gamma_d}
+        case["communication_floor"] = dataclasses.asdict(communication_floor(base, nz))
         out["cases"][name] = case
     log("[noise] scale: the exact stationary covariance at p = 100, n = 16")
     out["scale"] = scale(20, 8) if quick else scale()
@@ -254,6 +257,14 @@ def markdown(res: Mapping[str, Any]) -> str:
                       f" is {_f(hn / kf)}x the filter's (the default design's:"
                       f" {_f(case['methods']['hybrid']['rmse_steady'] / kf)}x); the budget"
                       " below says where the excess comes from."]
+        fl = case.get("communication_floor")
+        if fl:
+            comm = case["budget"]["hybrid-noise"]["communication"]
+            lines += ["", "Rigorous floor of the communication part for *every* design meeting"
+                      " Property 1 at this rate (`multihop.noise_bounds.communication_floor`,"
+                      f" {len(fl['blocks'])} qualifying hop blocks): {_f(fl['rms'], 3)};"
+                      f" hybrid-noise's communication part is {_f(comm, 3)}"
+                      f" ({_f(comm / fl['rms']) if fl['rms'] > 0 else '–'}x the floor)."]
         reasons = [(m, row["reason"]) for m, row in case["methods"].items() if row["reason"]]
         if reasons:
             lines += [""] + [f"* {m}: {r}" for m, r in reasons]

@@ -171,3 +171,18 @@ def test_an_unstable_loop_has_no_stationary_covariance(monkeypatch, eig_limit) -
         stationary(d, NoiseCovariance.held(sc, 0.02, 1e-3, 1e-3))
     d, sc = _scalar(0.5, 2.0)
     assert math.isfinite(stationary(d, NoiseCovariance.held(sc, 0.02, 1e-3, 1e-3)).rms)
+
+
+@pytest.mark.parametrize("family", ["graded", "deadbeat", "min-gain", "radius"])
+def test_the_communication_floor_is_below_every_design(family: str) -> None:
+    """No design meeting Property 1 beats the fresh-message-noise floor (exact RMS)."""
+    from multihop.noise_bounds import communication_floor
+
+    sc = examples.paper(consensus=family)
+    d = design(sc)
+    nz = NoiseCovariance.held(sc, 0.01, communication=2e-5)
+    floor = communication_floor(d, nz)
+    assert len(floor.blocks) == 4
+    st = stationary(d, nz)
+    assert floor.rms <= st.rms
+    assert all(f <= a for f, a in zip(floor.per_agent_rms, st.rms_agents, strict=True))
