@@ -105,6 +105,9 @@ def run(pb: Problem, design: ObserverDesign, name: str = NAME) -> MethodRun:
 #: the certified bound kappa e^{-rate t} |e(0)| must have fallen to this fraction of |e(0)|
 SETTLED = 0.01
 
+#: seconds allowed to the certificate behind the settling time (the ladder picks its rung)
+SETTLING_BUDGET = 5.0
+
 
 def _settling(design: ObserverDesign) -> dict[str, float]:
     """``kappa``, the certified rate and the time ``ln(kappa / SETTLED) / rate`` (or nothing)."""
@@ -113,7 +116,7 @@ def _settling(design: ObserverDesign) -> dict[str, float]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            cert = certify(design, budget=5.0)
+            cert = certify(design, budget=SETTLING_BUDGET)
     except MultihopError:
         return {}
     if not (cert.rate > 0 and math.isfinite(cert.kappa)):
