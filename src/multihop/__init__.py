@@ -18,6 +18,7 @@ from .agent_observer import AgentObserver
 from .certificate import Certificate, CertificateError, certified_rate
 from .comparison import compare
 from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
+from .design_noise import noise_design  # registers [design] objective = "noise"
 from .errordyn import ErrorDynamics, error_dynamics
 from .exceptions import (
     DesignError,
@@ -42,10 +43,12 @@ from .model import (
     SimulationSpec,
     TimingSpec,
 )
+from .noise_covariance import NoiseCovariance
 from .precision import Conditioning, conditioning
 from .robust import certify
 from .scenario import example_scenario, load_scenario
 from .simulation import Trajectory, TrajectoryRun, simulate
+from .stationary_covariance import StationaryError, stationary
 from .sweeps import sweep
 from .unknown_inputs import InputGain, input_gain
 
@@ -71,12 +74,14 @@ __all__ = [
     "InvalidInputError",
     "MultihopError",
     "Network",
+    "NoiseCovariance",
     "NotDetectableError",
     "NumericalWarning",
     "ObserverDesign",
     "Plant",
     "Scenario",
     "SimulationSpec",
+    "StationaryError",
     "TimingSpec",
     "Trajectory",
     "TrajectoryRun",
@@ -93,10 +98,12 @@ __all__ = [
     "load_design",
     "load_scenario",
     "load_trajectory",
+    "noise_design",
     "reproduce_paper",
     "save_design",
     "save_trajectory",
     "simulate",
+    "stationary",
     "sweep",
     "target_from_poles",
 ]

@@ -33,51 +33,24 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.special as sps
 from numpy.typing import NDArray
 
 from ..exceptions import InvalidInputError
 from ..model import DesignSpec, Network, Scenario
-from ..simulation.disturbances import BallNoise, BlockStream, BoxNoise, NoiseModel, run_streams
+from ..noise_covariance import entry_variance
+from ..simulation.disturbances import BlockStream, NoiseModel, run_streams
 from ..simulation.runner import SAMPLES_PER_PERIOD
 from ..simulation.settings import Overrides, RunSettings, resolve_settings
 
 __all__ = ["HEADER_BYTES", "HeldSystem", "MethodRun", "NoiseCovariances", "Problem",
            "Realisation", "Traffic", "abscissa", "build_problem", "entry_variance",
-           "exchange_update", "initial_covariance", "march", "spectral_radius", "with_period"]
+           "exchange_update", "initial_covariance", "march", "per_period_rate", "spectral_radius",
+           "with_period"]
 
 Array = NDArray[np.float64]
 
 #: bytes of UDP (8) + IPv4 (20) headers counted for every message
 HEADER_BYTES = 28
-
-
-def entry_variance(model: NoiseModel | None, dim: int) -> float:
-    """Variance of one entry of a ``dim``-block drawn by ``model`` (0 without noise).
-
-    ``ball``: ``b² / (dim + 2)``; ``box``: ``b² / (3 dim)``; ``gaussian``
-    (entries ``N(0, s²)``, ``s = b / 2``, scaled onto the sphere of radius ``b``
-    when outside, i.e. ``|v|² = min(s² X, b²)`` with ``X ~ chi²_dim``):
-    ``s² (dim F_{dim+2}(4) + 4 (1 - F_dim(4))) / dim``, ``F_k`` the chi-square
-    distribution function, by ``E[X; X < c] = k F_{k+2}(c)``.
-
-    Examples
-    --------
-    >>> from multihop.simulation import BallNoise, BoxNoise, GaussianNoise
-    >>> entry_variance(BallNoise(1.0), 2), entry_variance(BoxNoise(3.0), 3)
-    (0.25, 1.0)
-    >>> round(entry_variance(GaussianNoise(0.2), 1), 6)     # 0.01 without the scaling
-    0.009205
-    """
-    if model is None or dim == 0:
-        return 0.0
-    b = model.bound
-    if isinstance(model, BallNoise):
-        return b * b / (dim + 2)
-    if isinstance(model, BoxNoise):
-        return b * b / (3 * dim)
-    F = sps.gammainc   # chi-square cdf: F_k(x) = P(k / 2, x / 2)
-    return float((b / 2) ** 2 * (dim * F(dim / 2 + 1, 2.0) + 4.0 * (1.0 - F(dim / 2, 2.0))) / dim)
 
 
 @dataclass(frozen=True)
@@ -170,12 +143,20 @@ class Realisation:
         :class:`~multihop.simulation.ObserverMatrices`).
     x : ndarray, shape (runs, S + 1, n)
         The plant state on the hold grid.
+    delivered : ndarray of bool, shape (runs, rounds, E), optional
+        False for a lost message (``simulation.timing.loss``, drawn from the
+        simulator's ``"loss"`` stream exactly as it does); ``None``: none lost.
     """
 
     d0: Array
     dm: Array
     w: Array
     x: Array
+    delivered: NDArray[np.bool_] | None = None
+
+    def arrived(self, r: int) -> NDArray[np.bool_] | None:
+        """``(runs, E)``: the messages of round ``r`` that arrive (``None``: all of them)."""
+        return None if self.delivered is None else self.delivered[:, r]
 
     @property
     def runs(self) -> int:
@@ -207,6 +188,11 @@ class Problem:
     covariances : NoiseCovariances
     noisy, nominal : Realisation
         The Monte Carlo runs, and one run without any disturbance.
+    link_scale : ndarray, shape (E,), optional
+        Factor on each edge's communication noise (``link_noise`` of
+        :func:`build_problem`); ``None``: every link as declared.
+    noise_budget : float
+        Seconds allowed to the descent of the ``hybrid-noise`` design.
     """
 
     scenario: Scenario
@@ -222,6 +208,13 @@ class Problem:
     covariances: NoiseCovariances
     noisy: Realisation = field(repr=False)
     nominal: Realisation = field(repr=False)
+    link_scale: Array | None = None
+    noise_budget: float = 30.0
+
+    @property
+    def edge_scales(self) -> Array:
+        """Per edge, the factor on the communication noise's standard deviation (ones)."""
+        return np.ones(self.receivers.size) if self.link_scale is None else self.link_scale
 
     @property
     def period(self) -> float:
@@ -278,8 +271,9 @@ class MethodRun:
         Why not ``stable`` (or why it could not be built).
     diagnostics : mapping
         Method-specific numbers (gains, radii, maximum period ...), JSON-ready.
-    times : ndarray or None
-        Record times when they differ from the problem's (never for the built-in methods).
+    rate : float or None
+        Asymptotic rate of the method's own noise-free error dynamics
+        (``-ln(radius) / T`` per period, or ``-abscissa``); ``None`` if unknown.
     """
 
     name: str
@@ -289,6 +283,7 @@ class MethodRun:
     stable: bool
     reason: str | None = None
     diagnostics: Mapping[str, Any] = field(default_factory=dict)
+    rate: float | None = None
 
 
 def with_period(scenario: Scenario, period: float) -> Scenario:
@@ -325,11 +320,12 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
 def _check_supported(settings: RunSettings) -> None:
     spec = settings.spec
     tm = spec.timing
-    for name, value in (("jitter", tm.jitter), ("delay", tm.delay), ("loss", tm.loss)):
+    for name, value in (("jitter", tm.jitter), ("delay", tm.delay)):
         if value > 0:
             raise InvalidInputError(
                 f"`simulation.timing.{name}` = {value:g}: the comparison runs every method on"
-                " the same synchronous schedule; set it to 0", f"simulation.timing.{name}")
+                " the same synchronous schedule (message loss is supported, jitter and delay"
+                " are not); set it to 0", f"simulation.timing.{name}")
     if spec.dropout:
         raise InvalidInputError("`simulation.dropout` is not supported by the comparison;"
                                 " remove the dropout windows", "simulation.dropout")
@@ -350,7 +346,9 @@ def _integer_ratio(a: float, b: float, what: str, field_: str) -> int:
     return int(q)
 
 
-def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Problem:
+def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
+                  link_noise: Mapping[tuple[str, str], float] | None = None,
+                  noise_budget: float = 30.0) -> Problem:
     """Resolve settings, grid and disturbances for :func:`multihop.compare`.
 
     Parameters
@@ -362,6 +360,11 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Proble
     overrides : mapping
         Keyword overrides of the scenario's simulation settings (as for
         :func:`multihop.simulate`).
+    link_noise : mapping, optional
+        ``(sender, receiver) -> factor``: that edge's communication noise is the
+        declared one times ``factor`` (a very noisy link); the others keep it.
+    noise_budget : float
+        Seconds allowed to the ``hybrid-noise`` design's descent.
 
     Returns
     -------
@@ -399,13 +402,39 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides) -> Proble
               for mi in m),
         entry_variance(settings.communication, n) * np.eye(n),  # type: ignore[arg-type]
         h)
+    scale = _link_scale(sc, recv, send, link_noise)
     proto = Problem(sc, settings, overrides, int(runs), N, S, first, record,
                     np.array(recv, dtype=np.int64), np.array(send, dtype=np.int64), cov,
-                    _EMPTY, _EMPTY)
+                    _EMPTY, _EMPTY, scale)
     noisy = _realise(proto, int(runs), noisy=True)
     nominal = _realise(proto, 1, noisy=False)
+    if not (isinstance(noise_budget, int | float) and noise_budget > 0):
+        raise InvalidInputError(f"`noise_budget` must be a number of seconds > 0; got"
+                                f" {noise_budget!r}", "noise_budget")
     return Problem(sc, settings, overrides, int(runs), N, S, first, record,
-                   proto.receivers, proto.senders, cov, noisy, nominal)
+                   proto.receivers, proto.senders, cov, noisy, nominal, scale,
+                   float(noise_budget))
+
+
+def _link_scale(sc: Scenario, recv: list[int], send: list[int],
+                link_noise: Mapping[tuple[str, str], float] | None) -> Array | None:
+    if not link_noise:
+        return None
+    pos = {(sc.names[j], sc.names[i]): e for e, (i, j) in enumerate(zip(recv, send,
+                                                                       strict=True))}
+    out = np.ones(len(recv))
+    for key, f in link_noise.items():
+        k = tuple(key)
+        if k not in pos:
+            raise InvalidInputError(f"`link_noise` names the edge {k!r}, which the network does"
+                                    " not have; give (sender, receiver) of an edge",
+                                    "link_noise")
+        v = float(f)
+        if not (math.isfinite(v) and v >= 0):
+            raise InvalidInputError(f"`link_noise` factor of {k!r} must be finite and >= 0;"
+                                    f" got {f!r}", "link_noise")
+        out[pos[k]] = v  # type: ignore[index]
+    return out
 
 
 _EMPTY = Realisation(np.zeros((0, 0, 0)), np.zeros((0, 0, 0, 0)), np.zeros((0, 0, 0, 0)),
@@ -437,6 +466,8 @@ def _realise(pb: Problem, runs: int, *, noisy: bool) -> Realisation:
     d0 = _draws("process", pick(st.process), seeds, [n], n, S + 1)[:, :, 0]
     dm = _draws("measurement", pick(st.measurement), seeds, m, mw, S + 1)
     w = _draws("communication", pick(st.communication), seeds, [n] * E, n, pb.rounds)
+    if pb.link_scale is not None:
+        w = w * pb.link_scale[None, None, :, None]
     A = sc.plant.A
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n], M[:n, n:] = A, np.eye(n)
@@ -446,7 +477,22 @@ def _realise(pb: Problem, runs: int, *, noisy: bool) -> Realisation:
     x[:, 0] = np.asarray(st.spec.x0, dtype=float)
     for g in range(S):
         x[:, g + 1] = x[:, g] @ Phi.T + d0[:, g] @ Gam.T
-    return Realisation(d0, dm, w, x)
+    return Realisation(d0, dm, w, x, _losses(st, seeds, E, pb.rounds))
+
+
+def _losses(st: RunSettings, seeds: list[int], E: int,
+            rounds: int) -> NDArray[np.bool_] | None:
+    """The simulator's loss draws: message ``e`` of round ``r`` arrives iff ``u >= loss``."""
+    q = float(st.spec.timing.loss)
+    if q <= 0 or E == 0 or rounds == 0:
+        return None
+    rngs = [run_streams(s)["loss"] for s in seeds]
+    stream = BlockStream.random("loss", lambda rng, c: rng.random((c, 1, E)), rngs, [E], E)
+    out = np.ones((len(seeds), rounds, E), dtype=bool)
+    for r in range(rounds):
+        out[:, r] = stream.get(r)[:, 0, :] >= q
+        stream.release(r)
+    return out
 
 
 class HeldSystem:
@@ -548,6 +594,9 @@ def exchange_update(pb: Problem, real: Realisation, xh: Array, g: int, r: int,
     recv, send = pb.receivers, pb.senders
     if recv.size:
         diff = xh[:, send] + real.w[:, r] - xh[:, recv]
+        ok = real.arrived(r)
+        if ok is not None:      # a lost message contributes nothing
+            diff = diff * ok[..., None]
         corr = np.einsum("eab,reb->rea", edge, diff)
         np.add.at(out, (slice(None), recv), corr)  # type: ignore[arg-type]  # numpy stubs reject a (slice, array) index in ufunc.at
     return out
@@ -598,6 +647,17 @@ def initial_covariance(pb: Problem) -> Array:
     e0 = np.asarray(spec.x0, dtype=float) - pb.xhat0.mean(axis=0)
     n = e0.size
     return max(float(e0 @ e0) / n, 1e-12) * np.eye(n)
+
+
+def per_period_rate(radius: float, period: float) -> float | None:
+    """``-ln(radius) / period``: the rate of a per-period contraction (``None`` if not one).
+
+    Examples
+    --------
+    >>> round(per_period_rate(math.exp(-0.2), 0.1), 12)
+    2.0
+    """
+    return -math.log(radius) / period if 0 < radius < 1 else (math.inf if radius == 0 else None)
 
 
 def spectral_radius(M: Array) -> float:
