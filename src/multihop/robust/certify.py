@@ -16,6 +16,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from ..blas import one_blas_thread
 from ..certificate import DEFAULT_BUDGET, Certificate, certified_rate
@@ -141,10 +142,12 @@ def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
 def rate_to_certify(limit: float, target: float) -> float:
     """The rate the robust certificate claims when its block norms allow rates below ``limit``.
 
-    ``target`` itself when ``limit >= target / (1 - RATE_MARGIN)``, else
-    ``limit (1 - RATE_MARGIN)`` (norms that barely contract give huge
-    constants), ``-inf`` when ``limit <= 0``. The one rule shared by
-    :func:`certify_robust` and :func:`multihop.robust.margins`.
+    ``target`` itself when ``limit > target``, else ``limit (1 -
+    RATE_MARGIN)`` (norms that barely contract give huge constants), ``-inf``
+    when ``limit <= 0``. The one rule shared by :func:`certify_robust` and
+    :func:`multihop.robust.margins` (:func:`certify_robust` also falls back to
+    ``limit (1 - RATE_MARGIN)`` when the block norms at ``target`` itself fail,
+    and the margins confirm their values on the full certificate).
 
     Examples
     --------
@@ -153,9 +156,9 @@ def rate_to_certify(limit: float, target: float) -> float:
     """
     if not limit > 0:
         return -math.inf
-    if limit >= target / (1 - RATE_MARGIN):
+    if limit > target:
         return target
-    return min(target, limit * (1 - RATE_MARGIN))
+    return limit * (1 - RATE_MARGIN)
 
 
 @one_blas_thread
@@ -253,13 +256,16 @@ def certify_robust(
         raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
                                f" norms allow rates below {lim:.6g}")
     use = target if rate is not None else rate_to_certify(lim, target)
+    try:
+        models, cw, c0 = _comparisons(blks, imp, T, use, grid)
+    except CertificateError:
+        if rate is not None or use < target:
+            raise
+        use = lim * (1 - RATE_MARGIN)  # the requested rate is too close to the norms' limit
+        models, cw, c0 = _comparisons(blks, imp, T, use, grid)
     if use < target:
         notes.append(f"rate lowered from {target:.6g} to {use:.6g}: over the declared set the"
                      f" block norms allow rates below {lim:.6g}")
-    models = [block_model(b, imp, T, use) for b in blks]
-    models0 = [block_model(b, imp, T, 0.0, target=use) for b in blks]
-    cw = comparison(blks, models, imp, T, use, grid)
-    c0 = comparison(blks, models0, imp, T, 0.0, grid)
     kappa = min(cw.kappa, multirate_kappa(blks, imp, T, use, limits, grid))
     if imp.delay > 0:
         notes.append("with delay, add gamma_motion * sup_s |x(s + delay) - x(s)|"
@@ -273,6 +279,15 @@ def certify_robust(
                        gamma_d=c0.gamma_d, details=det,  # type: ignore[arg-type]
                        notes=tuple(notes), kind=imp.kind, covers=imp.covers,
                        seconds=time.perf_counter() - t0)
+
+
+def _comparisons(blks: list[Block], imp: Imperfections, T: float, use: float, grid: int
+                 ) -> tuple[list[Any], Any, Any]:
+    """Block norms at ``use`` and their comparison; and at 0 for the disturbance gains."""
+    models = [block_model(b, imp, T, use) for b in blks]
+    models0 = [block_model(b, imp, T, 0.0, target=use) for b in blks]
+    return (models, comparison(blks, models, imp, T, use, grid),
+            comparison(blks, models0, imp, T, 0.0, grid))
 
 
 def _argument(imp: Imperfections) -> str:
