@@ -160,3 +160,19 @@ def test_zero_consecutive_losses_is_the_nominal_certificate(paper_obs):
     assert cert.covers == {"max_consecutive_losses": 0}
     assert (cert.rate, cert.kappa, cert.gamma_c, cert.gamma_d) == (
         nominal.rate, nominal.kappa, nominal.gamma_c, nominal.gamma_d)
+
+
+def test_certificate_carries_gamma_u_for_inputs_some_agents_do_not_know():
+    import dataclasses
+
+    from multihop.unknown_inputs import input_gain
+
+    sc = example_scenario("robots")
+    assert certify(design(sc)).gamma_u is None  # every robot knows every command
+    own = sc.replace(agents=tuple(dataclasses.replace(a, inputs=[k])
+                                  for k, a in enumerate(sc.agents)))
+    obs = design(own)
+    cert = certify(obs)
+    assert cert.gamma_u == pytest.approx(input_gain(obs, rate=cert.rate).gamma_u, rel=1e-12)
+    assert cert.gamma_u > 0
+    assert cert.as_dict()["gamma_u"] == cert.gamma_u

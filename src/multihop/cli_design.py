@@ -147,7 +147,7 @@ def certify_cmd(
     """ISS certificate (Theorem 1): certified rate, kappa, gamma_C, gamma_D."""
     from . import cli_robust
     from ._report import certificate_report
-    from .certificate import certify as make_certificate
+    from .robust import certify as make_certificate
 
     sc = common.load(scenario, sets)
     obs = common.design_for(sc, design_file)
@@ -175,10 +175,13 @@ def certify_cmd(
     rows = [("requested rate", cert.requested_rate), ("certified rate", cert.rate),
             ("eta (spectral radius)", cert.eta), ("eta' used", cert.eta_used),
             ("kappa", cert.kappa), ("gamma_C", cert.gamma_c), ("gamma_D", cert.gamma_d)]
+    if cert.gamma_u is not None:
+        rows.append(("gamma_u", cert.gamma_u))
     for k, v in rows:
         table.add_row(k, f"{v:.6g}")
     con.print(table)
-    con.print("|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf")
+    con.print("|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf"
+              + (" + gamma_u ||u||inf" if cert.gamma_u is not None else ""))
     if rms is not None:
         con.print(f"stationary RMS error ({rms['method']}): {rms['rms']:.4g} (peak over the"
                   f" period {rms['peak']:.4g})")

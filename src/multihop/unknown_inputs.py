@@ -36,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from .blas import blas_threads
 from .certificate import Certificate, certified_rate
 from .certificate.direct import direct_constants
 from .errordyn import ErrorDynamics, error_dynamics
@@ -127,6 +128,9 @@ def input_gain(design: ObserverDesign, *, dynamics: ErrorDynamics | None = None,
         return InputGain(0.0, r, unknown, "none", time.perf_counter() - start)
     ed = error_dynamics(design) if dynamics is None else dynamics
     Ru = sp.csr_array(unknown_input_matrix(ed))
-    swapped = dataclasses.replace(ed, R_sparse=Ru, _dense={})
-    _kappa, gamma_u, _gd, _det = direct_constants(swapped, r)
+    # the observer as stored (issue 26): the full closed loop, which the direct rung needs
+    # no hop pattern for; dataclasses.replace keeps nothing cached of the other R
+    swapped = dataclasses.replace(ed.full, R_sparse=Ru, _dense={})
+    with blas_threads(swapped.size):
+        _kappa, gamma_u, _gd, _det = direct_constants(swapped, r)
     return InputGain(float(gamma_u), r, unknown, "direct", time.perf_counter() - start)

@@ -201,6 +201,10 @@ class Certificate:
         Wall time spent computing this certificate.
     estimated_seconds : float or None
         What the rung's cost model predicted (``None`` where none applies).
+    gamma_u : float or None
+        ISS gain of the inputs some agents do not know (the bound gains
+        ``gamma_u ||u||inf``; :func:`multihop.unknown_inputs.input_gain`), where
+        the scenario has such agents; ``None`` otherwise.
     """
 
     method: str
@@ -217,6 +221,7 @@ class Certificate:
     covers: dict[str, float] = field(default_factory=dict)
     seconds: float = 0.0
     estimated_seconds: float | None = None
+    gamma_u: float | None = None
 
     def bound(
         self, t: float | Array, e0: float, d_inf: float = 0.0, w_inf: float = 0.0

@@ -18,6 +18,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from ..blas import one_blas_thread
 from ..certificate import DEFAULT_BUDGET, Certificate, certified_rate
 from ..certificate import certify as certify_nominal
@@ -369,5 +371,26 @@ def certify(
                               delay=delay, compensated=compensated, loss=loss,
                               grid=grid or 64, dynamics=dynamics, clock_offset=clock_offset,
                               start_window=start_window)
-    return certify_nominal(design, method=method, budget=budget, slack=slack, grid=grid,
+    cert = certify_nominal(design, method=method, budget=budget, slack=slack, grid=grid,
                            dynamics=dynamics, progress=progress)
+    return _with_input_gain(design, cert, dynamics)
+
+
+def _with_input_gain(design: ObserverDesign, cert: Certificate,
+                     dynamics: ErrorDynamics | None) -> Certificate:
+    """Add ``gamma_u`` where some agent does not know some input (nominal network)."""
+    sc = design.scenario
+    q = sc.plant.ninputs
+    if not q or not np.any(sc.plant.B) or all(a.knows(q).all() for a in sc.agents):
+        return cert
+    from ..unknown_inputs import input_gain
+
+    try:
+        gain = input_gain(design, dynamics=dynamics, rate=cert.rate)
+    except CertificateError as err:
+        return dataclasses.replace(cert, notes=(*cert.notes, f"gamma_u not certified: {err}"))
+    return dataclasses.replace(
+        cert, gamma_u=gain.gamma_u,
+        notes=(*cert.notes, "gamma_u bounds the inputs some agents do not know"
+               f" ({', '.join(f'{k}: {list(v)}' for k, v in gain.unknown.items())}):"
+               " add gamma_u ||u||inf to the bound"))
