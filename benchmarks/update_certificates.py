@@ -26,7 +26,10 @@ def splice(res: dict) -> None:
     md = HERE_RESULTS / "RESULTS.md"
     text = md.read_text()
     start = text.find("## (e) Certificates at scale")
-    end = text.find("## Profiles and proposed changes")
+    # section (e) ends at the next section of its level: the sections after it are kept
+    end = text.find("\n## ", start + 1) + 1 if start >= 0 else -1
+    if end <= 0:
+        end = text.find("## Profiles and proposed changes")
     section = "\n".join(_certificates(res))
     text = text[:start if start >= 0 else end] + section + text[end:]
     md.write_text(text)
