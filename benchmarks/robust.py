@@ -163,6 +163,31 @@ def _measure(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+#: why the targets are missed (kept with the table when it is regenerated)
+NOTES = """### Why the robust targets are missed (issue 20 stays open)
+
+* **kappa (the ratio column, target 10x).** The robust certificate still bounds each
+  `(agent, hop)` block in its own norm over the declared set and couples the
+  blocks through a sup-norm comparison system (`robust/comparison.py`), one
+  period at a time. The nominal cascade became tight (1.25x-2.3x) only when
+  it was lifted: exact products of the monodromy over `q` periods, in block
+  norms that contract (`certificate/lifted.py`). The robust comparison has
+  no lift yet: every period pays the conversion `sqrt(cond P)` of each block
+  norm again, and on deep networks (the 10-agent ring, depth 6) those factors
+  multiply along the hops. The lift over the worst admissible schedules is the
+  next step; it is not built.
+* **rate (target 0.8x).** Where the block norms over the declared set do not
+  allow the requested rate, the certificate claims 0.9 of the rate they allow
+  (`robust.certify.RATE_MARGIN`: norms that barely contract give huge
+  constants); the search's slowest decay is the exact Floquet rate of periodic
+  schedules, so the gap is that margin plus the norms' conservatism on the
+  non-normal blocks (the triple integrator, the relay path).
+* **Thread policy (the last two columns, both cores loaded).** With the policy
+  off and every core for BLAS, every certificate on small blocks was several
+  times slower than on one thread; `multihop.blas` keeps one BLAS thread
+  inside certificates on blocks up to `n p = 1000`."""
+
+
 def markdown(rows: list[dict[str, Any]]) -> list[str]:
     """Section (g) of RESULTS.md."""
     out = ["## (g) Robust certificates against the search (issue 20)", "",
@@ -191,20 +216,25 @@ def markdown(rows: list[dict[str, Any]]) -> list[str]:
                    f" {r['kappa']:.4g} | {r['kappa_found']:.4g} | {r['kappa_ratio']:.3g}x |"
                    f" {r['decay_found']:.4g} | {rr} | {r['seconds_1_thread']:.3g} |"
                    f" {r['seconds_default']:.3g} |")
-    return out
+    return [*out, "", NOTES, ""]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="two cases, short searches")
     ap.add_argument("--markdown", action="store_true", help="splice section (g) into RESULTS.md")
+    ap.add_argument("--render-only", action="store_true",
+                    help="re-render section (g) from results.json without measuring")
     args = ap.parse_args()
-    rows = measure(args.quick)
     path = HERE / "results.json"
-    data = json.loads(path.read_text()) if path.exists() else {}
-    data["robust"] = rows
-    if not args.quick:
-        path.write_text(json.dumps(data, indent=1, default=float))
+    if args.render_only:
+        rows = json.loads(path.read_text())["robust"]
+    else:
+        rows = measure(args.quick)
+        data = json.loads(path.read_text()) if path.exists() else {}
+        data["robust"] = rows
+        if not args.quick:
+            path.write_text(json.dumps(data, indent=1, default=float))
     text = "\n".join(markdown(rows))
     print(text)
     if args.markdown and not args.quick:
