@@ -176,3 +176,20 @@ def test_certificate_carries_gamma_u_for_inputs_some_agents_do_not_know():
     assert cert.gamma_u == pytest.approx(input_gain(obs, rate=cert.rate).gamma_u, rel=1e-12)
     assert cert.gamma_u > 0
     assert cert.as_dict()["gamma_u"] == cert.gamma_u
+
+
+def test_applies_to_is_the_one_coverage_rule(paper_obs):
+    from multihop.scope import uncertified
+
+    sc = example_scenario("paper", ["simulation.timing.jitter=0.01"])
+    nominal = certify(paper_obs)
+    robust = certify(paper_obs, jitter=0.02)
+    assert not nominal.applies_to(sc.simulation)
+    assert nominal.coverage_gaps(sc.simulation) == ("jitter 0.01 s",)
+    assert uncertified(sc.simulation).endswith("(jitter 0.01 s)")
+    assert robust.applies_to(sc.simulation)
+    assert not robust.applies_to(example_scenario(
+        "paper", ["simulation.timing.jitter=0.03"]).simulation)
+    assert nominal.applies_to(example_scenario("paper").simulation)
+    ms = certify(paper_obs, loss=0.1)
+    assert not ms.applies_to(example_scenario("paper").simulation)

@@ -36,12 +36,7 @@ def uncertified(simulation: Any) -> str | None:
     >>> uncertified(example_scenario("paper").simulation) is None
     True
     """
-    if simulation is None:
-        return None
-    timing = simulation.timing
-    why = [f"{name} {value:g}{unit}" for name, value, unit in (
-        ("jitter", timing.jitter, " s"), ("delay", timing.delay, " s"),
-        ("loss", timing.loss, "")) if value > 0]
-    if simulation.dropout:
-        why.append("dropout")
+    from .certificate.coverage import coverage_gaps
+
+    why = coverage_gaps(simulation)
     return f"{NOT_CERTIFIED} ({', '.join(why)})" if why else None

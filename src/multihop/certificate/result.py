@@ -240,6 +240,20 @@ class Certificate:
             + self.gamma_d * w_inf
         return float(val) if val.ndim == 0 else val
 
+    def coverage_gaps(self, simulation: Any) -> tuple[str, ...]:
+        """What of these simulation settings this certificate does not cover (empty: all).
+
+        The one rule for "does this bound cover this run"
+        (:func:`multihop.certificate.coverage.coverage_gaps`).
+        """
+        from .coverage import coverage_gaps
+
+        return coverage_gaps(simulation, self.covers, self.kind)
+
+    def applies_to(self, simulation: Any) -> bool:
+        """Whether this bound covers a run with these settings (:meth:`coverage_gaps`)."""
+        return not self.coverage_gaps(simulation)
+
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-ready data (no ``inf``/``nan``: ``None``); matrices left out."""
         out: dict[str, Any] = {}

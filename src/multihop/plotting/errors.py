@@ -52,17 +52,13 @@ def _bound_curves(ax: Axes, t: Array, e0: float, certificate: Certificate,
     """Dashed certified decay and, with disturbances, the dash-dotted ISS bound.
 
     Where the certificate does not cover the case simulated by ``traj``
-    (:func:`multihop.scope.uncertified`: jitter, delay, loss, dropout), no
+    (:meth:`multihop.Certificate.coverage_gaps`: jitter, delay, loss, dropout), no
     bound is drawn; the legend says "not certified for this case" instead.
     """
-    from ..scope import uncertified
+    from ..scope import NOT_CERTIFIED
 
-    reason = uncertified(traj.scenario.simulation) if traj is not None else None
-    if traj is not None and certificate.covers:  # a robust certificate: its declared set
-        from ..robust.applies import not_covered
-
-        why = not_covered(certificate, traj)
-        reason = None if why is None else f"not certified for this case ({why})"
+    why = certificate.coverage_gaps(traj.scenario.simulation) if traj is not None else ()
+    reason = f"{NOT_CERTIFIED} ({', '.join(why)})" if why else None
     if reason is not None:
         return ax.plot([], [], linestyle="none", label=f"certified bound: {reason}")
     tt = np.linspace(float(t[0]), float(t[-1]), 400)

@@ -8,9 +8,6 @@ from ..certificate import Certificate
 
 __all__ = ["not_covered"]
 
-_TOL = 1e-12
-
-
 def not_covered(cert: Certificate, traj: Any) -> str | None:
     """Why ``cert`` does not bound the single run ``traj`` (``None``: it does).
 
@@ -28,25 +25,7 @@ def not_covered(cert: Certificate, traj: Any) -> str | None:
     >>> run = NS(scenario=NS(simulation=NS(timing=NS(jitter=0.01, delay=0.0, loss=0.0),
     ...                                    dropout=())))
     >>> not_covered(c, run)
-    'jitter 0.01 is not covered (certificate: 0)'
+    'jitter 0.01 s'
     """
-    sim = getattr(traj.scenario, "simulation", None)
-    if sim is None:
-        return None
-    tm = sim.timing
-    cov = cert.covers
-    if cert.kind == "mean-square":
-        return "a mean-square certificate bounds E|e|^2, not a single run"
-    if tm.jitter > cov.get("jitter", 0.0) + _TOL:
-        return f"jitter {tm.jitter:g} is not covered (certificate: {cov.get('jitter', 0):g})"
-    if abs(tm.delay - cov.get("delay", 0.0)) > _TOL:
-        return f"delay {tm.delay:g} is not covered (certificate: {cov.get('delay', 0):g})"
-    if tm.delay > 0 and cov.get("compensated"):
-        return "the run's delay is not compensated"
-    if tm.delay > 0:
-        return "an uncompensated delay adds the plant-motion term (not drawn)"
-    if tm.loss > 0:
-        return f"Bernoulli loss {tm.loss:g} has unbounded loss runs (no worst-case bound)"
-    if getattr(sim, "dropout", ()):
-        return "dropouts are not covered"
-    return None
+    why = cert.coverage_gaps(getattr(traj.scenario, "simulation", None))
+    return "; ".join(why) if why else None

@@ -66,8 +66,6 @@ def _uncertified(ds: Any, point: Any) -> str | None:
     dropout: :mod:`multihop.scope`), or ``None`` where it does."""
     import tomllib
 
-    from ..scope import NOT_CERTIFIED
-
     try:
         base = tomllib.loads(str(ds.attrs.get("scenario_toml", ""))).get("simulation", {})
     except tomllib.TOMLDecodeError:  # pragma: no cover - written by multihop itself
@@ -79,10 +77,12 @@ def _uncertified(ds: Any, point: Any) -> str | None:
         if path.startswith("simulation.timing.") and key in timing and d in point.coords \
                 and point[d].size == 1:
             timing[key] = float(point[d].values)
-    why = [f"{k} {v:g}" for k, v in timing.items() if v > 0]
-    if base.get("dropout"):
-        why.append("dropout")
-    return f"{NOT_CERTIFIED} ({', '.join(why)})" if why else None
+    from types import SimpleNamespace
+
+    from ..scope import uncertified
+
+    return uncertified(SimpleNamespace(timing=SimpleNamespace(**timing),
+                                       dropout=tuple(base.get("dropout", ()))))
 
 
 def _bound(point: Any) -> np.ndarray | None:
