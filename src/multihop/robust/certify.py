@@ -25,7 +25,7 @@ from ..certificate import DEFAULT_BUDGET, Certificate, certified_rate
 from ..certificate import certify as certify_nominal
 from ..certificate.rate import DEFAULT_SLACK
 from ..errordyn import ErrorDynamics, error_dynamics
-from ..exceptions import CertificateError
+from ..exceptions import CertificateError, InvalidInputError
 from ..gains import ObserverDesign
 from .blocks import Block, block_data
 from .comparison import comparison
@@ -321,6 +321,7 @@ def certify(
     loss: float = 0.0,
     clock_offset: float = 0.0,
     start_window: float = 0.0,
+    imperfections: Imperfections | None = None,
 ) -> Certificate:
     """ISS certificate (Theorem 1) of a designed observer, under declared imperfections.
 
@@ -346,7 +347,10 @@ def certify(
     progress : bool
         Show a progress bar on stderr (when it is a terminal).
     jitter, max_consecutive_losses, delay, compensated, loss, clock_offset, start_window
-        Declared network imperfections (:class:`Imperfections`).
+        Declared network imperfections, one by one.
+    imperfections : Imperfections, optional
+        The same as one value (then the keywords above must be left out); it
+        becomes the certificate's ``covers``.
 
     Returns
     -------
@@ -364,7 +368,18 @@ def certify(
     >>> obs = design(example_scenario("paper"))
     >>> certify(obs).method, certify(obs, jitter=0.02).method
     ('direct', 'robust')
+    >>> certify(obs, imperfections=Imperfections(jitter=0.02)).covers
+    {'jitter': 0.02}
     """
+    if imperfections is not None:
+        if (jitter or max_consecutive_losses is not None or delay or loss or clock_offset
+                or start_window or compensated):
+            raise InvalidInputError("give the imperfections either as `imperfections=` or as"
+                                    " keywords, not both", "imperfections")
+        imp = imperfections
+        jitter, max_consecutive_losses, delay = imp.jitter, imp.max_consecutive_losses, imp.delay
+        compensated, loss = imp.compensated, imp.loss
+        clock_offset, start_window = imp.clock_offset, imp.start_window
     if (jitter or max_consecutive_losses is not None or delay or loss or clock_offset
             or start_window):
         return certify_robust(design, jitter=jitter, max_consecutive_losses=max_consecutive_losses,
