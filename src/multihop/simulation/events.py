@@ -244,6 +244,13 @@ class SampleSource:
         self._pos = 0
         if per_period is not None:
             self._offsets = np.arange(per_period) * (clock.period / per_period)
+            self._grid = tuple(float(o) for o in self._offsets)
+
+    def offsets(self, k: int) -> tuple[float, ...]:
+        """Offsets of :meth:`window` ``k`` (the grid's own tuple before the last window)."""
+        if self._keys is None and k < self.end[0]:
+            return self._grid
+        return tuple(key[1] for key in self.window(k))
 
     def window(self, k: int) -> list[Key]:
         """Sample keys in period window ``k`` (not after ``end``)."""

@@ -24,7 +24,7 @@ queue's, otherwise equal to rounding (``tests/test_fused.py``).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,15 +90,19 @@ class SyncLoop:
                                                                      bool]]] = {}
 
     # -- schedule --------------------------------------------------------------------
-    def _instants(self, k: int) -> list[tuple[float, int | None, bool, bool]]:
-        """``(offset, hold step m, sample, exchange)`` of window ``k``, in order.
+    def _instants(self, k: int) -> Window:
+        """The instants of window ``k``: samples before its first event, then the events.
 
         The grouping of :meth:`.events.Timeline._group`: sorted by (offset, kind),
         entries within ``tol`` of a group's first entry join it, the group's key
-        is its first non-sample entry's. Windows with the same samples repeat
-        (memoised); the hold index is ``k q + m``, the exchange round ``k - base``.
+        is its first non-sample entry's. An event (a hold-step start or the
+        exchange) is ``(offset, hold step m, sample, exchange, after)``, with
+        ``after`` the offsets of the samples that follow it before the next event;
+        ``lead`` are the samples before the first event. Windows with the same
+        samples repeat (memoised); the hold index is ``k q + m``, the exchange
+        round ``k - base``.
         """
-        samples = tuple(key[1] for key in self.it.timeline.samples.window(k))
+        samples = self.it.timeline.samples.offsets(k)
         fires = k >= self.base[0]
         hit = self._memo.get((fires, samples))
         if hit is not None:
@@ -108,7 +112,8 @@ class SyncLoop:
         if fires:
             items.append((self.base[1], _FIRE, 0))
         items.sort(key=lambda e: (e[0], e[1]))
-        out: list[tuple[float, int | None, bool, bool]] = []
+        lead: list[float] = []
+        events: list[tuple[float, int | None, bool, bool, list[float]]] = []
         i, tol = 0, self.tol
         while i < len(items):
             first = items[i][0]
@@ -124,7 +129,11 @@ class SyncLoop:
                 if kind != _SAMPLE and key is None:
                     key = o
                 i += 1
-            out.append((first if key is None else key, hold, sample, fire))
+            if key is None:                      # a sample alone: after the last event
+                (events[-1][4] if events else lead).append(first)
+            else:
+                events.append((key, hold, sample, fire, []))
+        out = Window(tuple(lead), tuple((o, m, sm, f, tuple(af)) for o, m, sm, f, af in events))
         if len(self._memo) < 64:
             self._memo[fires, samples] = out
         return out
@@ -169,8 +178,7 @@ class SyncLoop:
         return self.kernels.jump(xh, w, ok)
 
     # -- main loop -------------------------------------------------------------------
-    def run(self) -> tuple[list[float], list[int], list[Array], list[Array], list[float],
-                           Array]:
+    def run(self) -> tuple[list[float], list[int], Array, Array, list[float], Array]:
         """Walk ``[0, end]``; return the records, the jump times and ``sup |d|^2`` per run."""
         it, ker = self.it, self.kernels
         spec, mats, clock, R = it.settings.spec, it.mats, it.clock, it.runs
@@ -185,31 +193,36 @@ class SyncLoop:
         dmax = np.zeros(R)
         used: list[tuple[Array, Array]] = []
         cur: tuple[int, float] = (0, 0.0)
-        pending: list[Step] = []
+        pending: tuple[Step, ...] = ()
+        lengths: tuple[float, ...] = ()
         j = 0
         rt: list[float] = []
         rj: list[int] = []
-        rx: list[Array] = []
-        rxh: list[Array] = []
+        records = Records(ker, it, R)
         jumps: list[float] = []
         rec_jumps = it.record not in ("samples", "final")
         for k in range(end[0] + 1):
             self._release(k)
-            window = self._instants(k)
+            lead, window = self._instants(k)
             hbase, rnd = k * self.q, k - self.base[0]
-            stop = False
-            for o, m, sample, fire in window:
+            last = k == end[0]
+            if lead:
+                records.defer(len(rt), x, xh, pending, lengths, cur, k, lead, d0, dm)
+                rt.extend([k * T + o for o in lead])
+                rj.extend([j] * len(lead))
+            for o, m, sample, fire, after in window:
                 key = (k, o)
                 g = None if m is None else hbase + m
-                gap = clock.step(key, end)
-                if gap < -clock.tol:
-                    stop = True
-                    break
-                if g is not None and gap <= clock.tol:
-                    g = None
-                jumping = fire
-                if (jumping or g is not None) and key != cur:
-                    pending.append((it._step(cur, key), d0, dm))
+                if last:
+                    gap = clock.step(key, end)
+                    if gap < -clock.tol:
+                        break
+                    if g is not None and gap <= clock.tol:
+                        g = None
+                if (fire or g is not None) and key != cur:
+                    s = it._step(cur, key)
+                    pending += ((s, d0, dm),)
+                    lengths += (s,)
                     cur = key
                 if g is not None:
                     d0 = it.proc.get(g)[:, 0] if it.proc.active else zero0
@@ -222,33 +235,141 @@ class SyncLoop:
                         dmax = _sup(dmax, used)
                         used = []
                     d0, dm = it.held(g, d0, dm)
-                if not (sample or jumping):
-                    continue
-                t = k * T + o
-                if pending:
-                    x, xh = ker.flow_steps(x, xh, pending)
-                    pending = []
-                px, pxh = x, xh
-                if key != cur and sample:
-                    px, pxh = ker.flow(x, xh, it._step(cur, key), d0, dm)
-                if sample or (jumping and rec_jumps):
-                    rt.append(t)
-                    rj.append(j)
-                    rx.append(px)
-                    rxh.append(ker.rows(pxh))
-                if jumping:
+                if fire:
+                    t = k * T + o
+                    if pending:
+                        x, xh = ker.flow_steps(x, xh, pending)
+                        pending, lengths = (), ()
+                    if sample or rec_jumps:
+                        rt.append(t)
+                        rj.append(j)
+                        records.keep(x, ker.rows(xh))
                     xh = self._jump(xh, rnd, t)
                     j += 1
                     jumps.append(t)
                     if sample or rec_jumps:
                         rt.append(t)
                         rj.append(j)
-                        rx.append(x)
-                        rxh.append(ker.rows(xh))
-            if stop:
-                break
+                        records.keep(x, ker.rows(xh))
+                elif sample:
+                    after = (o, *after)
+                if after:
+                    records.defer(len(rt), x, xh, pending, lengths, cur, k, after, d0, dm)
+                    rt.extend([k * T + a for a in after])
+                    rj.extend([j] * len(after))
         if used:
             dmax = _sup(dmax, used)
         it.sent += mats.edges * j
         it.delivered += mats.edges * self.plain
-        return rt, rj, rx, rxh, jumps, dmax
+        X, XH = records.arrays(len(rt))
+        return rt, rj, X, XH, jumps, dmax
+
+
+class Window(NamedTuple):
+    """The instants of one period window (:meth:`SyncLoop._instants`)."""
+
+    lead: tuple[float, ...]
+    events: tuple[tuple[float, int | None, bool, bool, tuple[float, ...]], ...]
+
+
+class Records:
+    """The records of one loop: the values at jumps, and the samples, evaluated in batches.
+
+    A sample at ``t`` is the exact flow from the last state the loop computed
+    (the last jump, or the start) over the steps still pending (the hold steps
+    since then, with their held values) and the partial step to ``t``. It is
+    never fed back, so the loop need not stop at it: the events are computed
+    exactly as with ``record="jumps"`` (the same pending steps, the same
+    composed maps). The samples of a stretch between two events are deferred
+    together (:meth:`defer`); stretches with the same step lengths (the same
+    place in their periods) are stacked along the run axis and flowed together:
+    one batched flow per place and sample instead of one small flow per sample.
+    With :class:`.kernels.RowKernels` every product is an einsum whose sums do
+    not depend on the batch, so the values are bitwise those of one sample at a
+    time (and of the event queue). Deferred stretches are evaluated once their
+    base states hold :data:`DEFERRED_BYTES`, and at the end.
+
+    Parameters
+    ----------
+    ker : Kernels
+        The loop's kernels.
+    integ : runner._Integrator
+        Its ``_step`` gives the step lengths, as in the loop.
+    runs : int
+        Runs of the batch.
+    """
+
+    def __init__(self, ker: Kernels, integ: Any, runs: int) -> None:
+        self.ker, self.it, self.runs = ker, integ, runs
+        self._kept: list[tuple[Array, Array]] = []
+        self._groups: dict[tuple[Any, ...], list[tuple[Any, ...]]] = {}
+        self._done: list[tuple[NDArray[np.int64], Array, Array]] = []
+        self._bytes = 0
+
+    def keep(self, x: Array, xh: Array) -> None:
+        """Record ``(x, xh)`` (runs, n), (runs, p, n) at the next slot."""
+        self._kept.append((x, xh))
+
+    def defer(self, slot: int, x: Array, xh: Array, pending: tuple[Step, ...],
+              lengths: tuple[float, ...], cur: tuple[int, float], k: int,
+              offsets: tuple[float, ...], d0: Array | None, dm: Array | None) -> None:
+        """Samples at ``(k, offsets)`` from the state ``(x, xh)`` at ``cur``, ``pending`` after it.
+
+        They take the record slots ``slot, slot + 1, ...``.
+        """
+        key = (lengths, k - cur[0], cur[1], offsets)
+        self._groups.setdefault(key, []).append((slot, x, xh, pending, d0, dm))
+        self._bytes += 8 * (x.size + xh.size)
+        if self._bytes >= DEFERRED_BYTES:
+            self.evaluate()
+
+    def evaluate(self) -> None:
+        """Flow every deferred stretch, one batch per group of equal step lengths."""
+        ker, R, it = self.ker, self.runs, self.it
+        for (lengths, dk, c, offsets), items in self._groups.items():
+            G = len(items)
+            X = np.concatenate([item[1] for item in items])
+            XH = ker.state(np.concatenate([ker.rows(item[2]) for item in items]))
+            for q, ln in enumerate(lengths):   # the pending steps, one batched flow each
+                X, XH = ker.flow(X, XH, ln, _cat([item[3][q][1] for item in items]),
+                                 _cat([item[3][q][2] for item in items]))
+            d0, dm = _cat([item[4] for item in items]), _cat([item[5] for item in items])
+            xs, xhs = [], []
+            cur = (0, c)
+            for o in offsets:
+                s = it._step(cur, (dk, o)) if (dk, o) != cur else 0.0
+                px, pxh = ker.flow(X, XH, s, d0, dm) if s else (X, XH)
+                xs.append(px.reshape(G, R, -1))
+                xhs.append(ker.rows(pxh).reshape((G, R, *pxh.shape[1:])))
+            slots = np.array([item[0] for item in items], dtype=np.int64)[:, None] \
+                + np.arange(len(offsets))
+            self._done.append((slots, np.stack(xs, axis=1), np.stack(xhs, axis=1)))
+        self._groups.clear()
+        self._bytes = 0
+
+    def arrays(self, K: int) -> tuple[Array, Array]:
+        """Every record as ``x`` (runs, K, n) and ``xhat`` (runs, K, p, n)."""
+        self.evaluate()
+        mats, R = self.it.mats, self.runs
+        X = np.empty((R, K, mats.n))
+        XH = np.empty((R, K, mats.p, mats.n))
+        if self._kept:
+            filled = np.zeros(K, dtype=bool)
+            for slots, _, _ in self._done:
+                filled[slots.reshape(-1)] = True
+            free = np.flatnonzero(~filled)
+            X[:, free] = np.stack([a for a, _ in self._kept], axis=1)
+            XH[:, free] = np.stack([b for _, b in self._kept], axis=1)
+        for slots, gx, gxh in self._done:    # gx: (G, S, R, n) -> records (R, G * S, n)
+            flat = slots.reshape(-1)
+            X[:, flat] = gx.reshape(-1, R, gx.shape[-1]).transpose(1, 0, 2)
+            XH[:, flat] = gxh.reshape((-1, R, *gxh.shape[3:])).transpose(1, 0, 2, 3)
+        return X, XH
+
+
+#: deferred samples are evaluated once they hold this many bytes of base states
+DEFERRED_BYTES = 32 * 1024**2
+
+
+def _cat(parts: list[Array | None]) -> Array | None:
+    return None if parts[0] is None else np.concatenate(parts)  # type: ignore[arg-type]

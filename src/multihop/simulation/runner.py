@@ -51,13 +51,19 @@ from .settings import (
 from .trajectory import Trajectory
 from .trigger import EventTrigger, TriggerState
 
-__all__ = ["CHUNK_BYTES", "ENGINES", "RECORD_MODES", "SAMPLES_PER_PERIOD", "chunk_runs",
-           "simulate"]
+__all__ = ["CHUNK_BYTES", "ENGINES", "PLOT_SAMPLES", "RECORD_MODES", "SAMPLES_PER_PERIOD",
+           "chunk_runs", "grid_per_period", "simulate"]
 
 Array = NDArray[np.float64]
 
-#: spacing of the default output grid: ``period / SAMPLES_PER_PERIOD``
+#: densest default output grid: ``period / SAMPLES_PER_PERIOD`` (short runs)
 SAMPLES_PER_PERIOD = 20
+
+#: the default output grid has about this many points over the whole run (at most
+#: :data:`SAMPLES_PER_PERIOD` per period, at least one): what a figure can show. Every
+#: sample costs a flow of the whole network, so a grid that grew with the horizon
+#: would make the default recording many times slower than the jumps alone.
+PLOT_SAMPLES = 400
 
 #: ``"all"``: output grid and every jump (before and after); ``"samples"``: the
 #: output grid only; ``"jumps"``: ``t = 0``, every jump and the final time;
@@ -113,11 +119,13 @@ def simulate(
         ``seed + r`` and equals the single run with that seed. Needs
         ``jitter = 0`` (all runs then share their jump times).
     sample_times : array_like, optional
-        Output times in ``[0, duration]``; default a grid of
-        ``period / 20`` (with ``t = 0`` and ``duration``). Samples never change
-        the computed values: each is propagated exactly from the last event
-        (bitwise with ``deterministic=True``; otherwise to rounding, since the
-        default kernels compose the hold steps between two records into one map).
+        Output times in ``[0, duration]``; default a grid of about
+        :data:`PLOT_SAMPLES` points in all, at most 20 per period
+        (:func:`grid_per_period`; with ``t = 0`` and ``duration``): what a figure
+        shows. Samples never change the computed values: each is the exact flow
+        from the last event, evaluated in batches after the jumps are known
+        (:class:`.fused.Records`), so the values at the jumps are those of
+        ``record="jumps"``, and bitwise the event queue's with ``deterministic=True``.
     record : {"all", "samples", "jumps", "final"}
         Output grid and jumps, output grid only, ``t = 0``, the jumps and
         ``duration`` only, or ``duration`` only (long runs: the cost is then
@@ -297,6 +305,18 @@ def simulate(
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
 
 
+def grid_per_period(duration: float, period: float) -> int:
+    """Points per period of the default output grid: about :data:`PLOT_SAMPLES` in all.
+
+    Examples
+    --------
+    >>> grid_per_period(1.0, 0.1), grid_per_period(10.0, 0.1), grid_per_period(1e3, 0.1)
+    (20, 4, 1)
+    """
+    periods = max(duration / period, 1e-300)
+    return max(1, min(SAMPLES_PER_PERIOD, math.ceil(PLOT_SAMPLES / periods - 1e-9)))
+
+
 def _sample_times(value: Any, duration: float) -> NDArray[np.float64] | None:
     if value is None:
         return None
@@ -451,7 +471,7 @@ class _Integrator:
         offs, drifts = clocks.arrays(sc) if clocks is not None else (None, None)
         self.fires = FireSchedule(clock, p, spec.timer0, tm.jitter, jit, offs, drifts)
         samples = SampleSource(
-            clock, end, per_period=SAMPLES_PER_PERIOD if times is None else None,
+            clock, end, per_period=grid_per_period(spec.duration, T) if times is None else None,
             times=times, ends_only=record == "jumps")
         self.timeline = Timeline(clock, end, self.fires, samples, h if held else None,
                                  self._window)
@@ -630,13 +650,17 @@ class _Integrator:
                     rxh.append(xh)
         return rt, rj, rx, rxh, jumps, dmax
 
-    def _finish(self, rt: list[float], rj: list[int], rx: list[Array], rxh: list[Array],
+    def _finish(self, rt: list[float], rj: list[int], rx: list[Array] | Array,
+                rxh: list[Array] | Array,
                 jumps: list[float], dmax: Array) -> Trajectory:
         spec, R, n, p = self.settings.spec, self.runs, self.mats.n, self.mats.p
         for r in list(self.wround):
             self.wmax = np.maximum(self.wmax, self.wround.pop(r))
-        X = np.stack(rx, axis=1) if rx else np.zeros((R, 0, n))
-        XH = np.stack(rxh, axis=1) if rxh else np.zeros((R, 0, p, n))
+        if isinstance(rx, np.ndarray):      # the fused loop stacks its own records
+            X, XH = rx, rxh
+        else:
+            X = np.stack(rx, axis=1) if rx else np.zeros((R, 0, n))
+            XH = np.stack(rxh, axis=1) if rxh else np.zeros((R, 0, p, n))
         d_sup, w_sup = np.sqrt(dmax), np.sqrt(self.wmax)
         delivered: Any = self.delivered
         if self.trigger is not None:

@@ -42,7 +42,10 @@ Array = NDArray[np.float64]
 
 
 def _ro(a: Any, dtype: Any = float) -> NDArray[Any]:
-    a = np.array(a, dtype=dtype)
+    """``a`` as a read-only array: a fresh array of the simulator is frozen in place, not copied."""
+    fresh = isinstance(a, np.ndarray) and a.dtype == dtype and a.base is None \
+        and a.flags.c_contiguous
+    a = a if fresh else np.array(a, dtype=dtype)
     a.setflags(write=False)
     return a
 
