@@ -181,12 +181,12 @@ class SyncLoop:
     def run(self) -> tuple[list[float], list[int], Array, Array, list[float], Array]:
         """Walk ``[0, end]``; return the records, the jump times and ``sup |d|^2`` per run."""
         it, ker = self.it, self.kernels
-        spec, mats, clock, R = it.settings.spec, it.mats, it.clock, it.runs
+        mats, clock, R = it.mats, it.clock, it.runs
         n, p, mw = mats.n, mats.p, mats.B.shape[2]
         end, T = it.end, clock.period
         held = it.hold is not None
-        x = np.tile(np.asarray(spec.x0, dtype=float), (R, 1))
-        xh = ker.state(np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1)))
+        x, xh = it.initial_states()
+        xh = ker.state(xh)
         d0: Array | None = np.zeros((R, n)) if held else None
         dm: Array | None = np.zeros((R, p, mats.own_width)) if held else None
         zero0, zerom = np.zeros((R, n)), np.zeros((R, p, mw))

@@ -169,11 +169,13 @@ def simulate(
         Replaces ``simulation.duration`` (seconds; needed when the scenario has
         no ``[simulation]`` section). Every setting below is ``None`` to keep
         the scenario's value.
-    x0 : array_like, shape (n,), optional
+    x0 : array_like, shape (n,) or (runs, n), optional
         Replaces ``simulation.x0``, the plant's initial state (needed without
-        a ``[simulation]`` section).
-    xhat0 : array_like, shape (p, n), optional
-        Replaces ``simulation.xhat0``: the initial estimates, one row per agent.
+        a ``[simulation]`` section); ``(runs, n)``: one per run of the batch
+        (run ``r`` then equals the single run with ``x0[r]`` and seed ``seed + r``).
+    xhat0 : array_like, shape (p, n) or (runs, p, n), optional
+        Replaces ``simulation.xhat0``: the initial estimates, one row per agent;
+        ``(runs, p, n)``: one set per run.
     hold_step : float, optional
         Replaces ``simulation.hold_step``, the zero-order-hold step of the
         disturbances (``period / hold_step`` must be an integer).
@@ -247,6 +249,7 @@ def simulate(
     >>> bool(e[-1] < e[0])
     True
     """
+    x0, xhat0, starts = _per_run_initial(x0, xhat0, runs, scenario)
     settings = resolve_settings(scenario, Overrides(
         duration=duration, x0=x0, xhat0=xhat0, hold_step=hold_step, seed=seed, timer0=timer0,
         dropout=dropout, jitter=jitter, delay=delay, loss=loss, kind=kind, process=process,
@@ -281,6 +284,7 @@ def simulate(
     if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int | np.integer)
                               or chunk < 1):
         raise InvalidInputError(f"`chunk` must be an integer >= 1; got {chunk!r}", "chunk")
+    initial = _initial_states(starts, spec, int(runs), scenario)
     times = _sample_times(sample_times, spec.duration)
     if record == "final":
         times = np.array([float(spec.duration)])
@@ -299,10 +303,60 @@ def simulate(
                                                  / scenario.network.period + 1))
     with bar:
         for first in range(0, int(runs), size):
-            integ = _Integrator(settings, design, mats, min(size, int(runs) - first), times,
-                                record, bar, first, links, compensated, clocks, trigger)
+            count = min(size, int(runs) - first)
+            integ = _Integrator(settings, design, mats, count, times, record, bar, first, links,
+                                compensated, clocks, trigger,
+                                (initial[0][first:first + count], initial[1][first:first + count]))
             parts.append(integ.run(fused, deterministic))
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
+
+
+def _per_run_initial(x0: ArrayLike | None, xhat0: ArrayLike | None, runs: Any,
+                     scenario: Scenario) -> tuple[Any, Any, tuple[Array | None, Array | None]]:
+    """Split per-run initial states ``x0`` (R, n), ``xhat0`` (R, p, n) from the shared ones.
+
+    Returns the values the settings validate (run 0's state for a per-run array)
+    and the per-run arrays (``None`` where the state is shared).
+    """
+    out: list[Array | None] = [None, None]
+    given = [x0, xhat0]
+    n, p = scenario.n, scenario.p
+    forms = (("x0", 2, f"(runs, n = {n})", (n,)),
+             ("xhat0", 3, f"(runs, p = {p}, n = {n})", (p, n)))
+    for q, (name, ndim, shape, want) in enumerate(forms):
+        v = given[q]
+        if v is None:
+            continue
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            continue               # the settings name the field and the problem
+        if a.ndim != ndim:
+            continue
+        if isinstance(runs, int | np.integer) and not isinstance(runs, bool) \
+                and a.shape[0] != runs:
+            raise InvalidInputError(
+                f"`{name}` has {a.shape[0]} rows of per-run initial states {shape}; the batch"
+                f" has runs = {runs}: give one per run, or one state for every run", name)
+        if a.shape[1:] != want or not np.all(np.isfinite(a)):
+            raise InvalidInputError(
+                f"`{name}` as per-run initial states must be finite with shape {shape};"
+                f" got {a.shape}", name)
+        out[q] = a
+        given[q] = a[0]
+    return given[0], given[1], (out[0], out[1])
+
+
+def _initial_states(starts: tuple[Array | None, Array | None], spec: Any, runs: int,
+                    scenario: Scenario) -> tuple[Array, Array]:
+    """Initial ``x`` (runs, n) and ``xhat`` (runs, p, n): per run where given, else shared."""
+    n, p = scenario.n, scenario.p
+    x, xh = starts
+    if x is None:
+        x = np.broadcast_to(np.asarray(spec.x0, dtype=float), (runs, n))
+    if xh is None:
+        xh = np.broadcast_to(np.asarray(spec.xhat0, dtype=float), (runs, p, n))
+    return x, xh
 
 
 def grid_per_period(duration: float, period: float) -> int:
@@ -416,8 +470,10 @@ class _Integrator:
                  bar: ProgressBar | None = None, first: int = 0,
                  links: LinkModel | None = None, compensated: bool = False,
                  clocks: AgentClocks | None = None,
-                 trigger: EventTrigger | None = None) -> None:
+                 trigger: EventTrigger | None = None,
+                 initial: tuple[Array, Array] | None = None) -> None:
         spec, sc = settings.spec, settings.scenario
+        self.initial = initial
         self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
         self.record, self.first = record, first
         T, n, p, E = sc.network.period, mats.n, mats.p, mats.edges
@@ -490,6 +546,14 @@ class _Integrator:
         self._total = bar.total if bar is not None else 0
 
     # -- bookkeeping ----------------------------------------------------------------
+    def initial_states(self) -> tuple[Array, Array]:
+        """``x`` (runs, n) and ``xhat`` (runs, p, n) at ``t = 0``, fresh arrays."""
+        spec, R = self.settings.spec, self.runs
+        if self.initial is None:
+            return (np.tile(np.asarray(spec.x0, dtype=float), (R, 1)),
+                    np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1)))
+        return np.array(self.initial[0], dtype=float), np.array(self.initial[1], dtype=float)
+
     def held(self, g: int, d0: Array, dm: Array) -> tuple[Array, Array]:
         """The held inputs of hold step ``g``: the disturbances with the known input added."""
         if self.mats.q == 0:
@@ -596,11 +660,9 @@ class _Integrator:
 
     def _loop(self) -> tuple[list[float], list[int], list[Array], list[Array], list[float],
                              Array]:
-        spec, mats, clock, disc, R = self.settings.spec, self.mats, self.clock, self.disc, \
-            self.runs
+        mats, clock, disc, R = self.mats, self.clock, self.disc, self.runs
         n, p = mats.n, mats.p
-        x = np.tile(np.asarray(spec.x0, dtype=float), (R, 1))
-        xh = np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1))
+        x, xh = self.initial_states()
         d0, dm = np.zeros((R, n)), np.zeros((R, p, mats.own_width))
         dmax = np.zeros(R)
         cur, j = (0, 0.0), 0
