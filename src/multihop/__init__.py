@@ -14,11 +14,9 @@ The flat API::
 
 from __future__ import annotations
 
-from .agent_observer import AgentObserver
-from .certificate import Certificate, CertificateError, certified_rate
-from .comparison import compare
-from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
-from .errordyn import ErrorDynamics, error_dynamics
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
 from .exceptions import (
     DesignError,
     InvalidInputError,
@@ -26,30 +24,78 @@ from .exceptions import (
     NotDetectableError,
     NumericalWarning,
 )
-from .experiments import reproduce_paper
-from .gains import ConsensusGain, DesignTargets, ObserverDesign, design, target_from_poles
-from .io import load_design, load_trajectory, save_design, save_trajectory
-from .io.files import package_version as _package_version
-from .model import (
-    Agent,
-    DesignSpec,
-    DisturbanceSpec,
-    Dropout,
-    InputSignal,
-    Network,
-    Plant,
-    Scenario,
-    SimulationSpec,
-    TimingSpec,
-)
-from .precision import Conditioning, conditioning
-from .robust import certify
-from .scenario import example_scenario, load_scenario
-from .simulation import Trajectory, TrajectoryRun, simulate
-from .sweeps import sweep
-from .unknown_inputs import InputGain, input_gain
 
-__version__ = _package_version()
+if TYPE_CHECKING:  # the names as the type checkers see them; at run time: __getattr__
+    from .agent_observer import AgentObserver
+    from .certificate import Certificate, CertificateError, certified_rate
+    from .comparison import compare
+    from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
+    from .errordyn import ErrorDynamics, error_dynamics
+    from .experiments import reproduce_paper
+    from .gains import ConsensusGain, DesignTargets, ObserverDesign, design, target_from_poles
+    from .io import load_design, load_trajectory, save_design, save_trajectory
+    from .model import (
+        Agent,
+        DesignSpec,
+        DisturbanceSpec,
+        Dropout,
+        InputSignal,
+        Network,
+        Plant,
+        Scenario,
+        SimulationSpec,
+        TimingSpec,
+    )
+    from .precision import Conditioning, conditioning
+    from .robust import certify
+    from .scenario import example_scenario, load_scenario
+    from .simulation import Trajectory, TrajectoryRun, simulate
+    from .sweeps import sweep
+    from .unknown_inputs import InputGain, input_gain
+
+#: public name -> the module that defines it, imported on first use (PEP 562): ``import
+#: multihop`` then costs little more than numpy, and loads no plotting, Dask, xarray or
+#: pydantic until a name that needs them is used
+_LAZY: dict[str, str] = {
+    **dict.fromkeys(["AgentObserver"], ".agent_observer"),
+    **dict.fromkeys(["Certificate", "CertificateError", "certified_rate"], ".certificate"),
+    **dict.fromkeys(["compare"], ".comparison"),
+    **dict.fromkeys(["AgentDecomposition", "Decomposition", "best_rate", "decompose"],
+                    ".decomposition"),
+    **dict.fromkeys(["ErrorDynamics", "error_dynamics"], ".errordyn"),
+    **dict.fromkeys(["reproduce_paper"], ".experiments"),
+    **dict.fromkeys(["ConsensusGain", "DesignTargets", "ObserverDesign", "design",
+                     "target_from_poles"], ".gains"),
+    **dict.fromkeys(["load_design", "load_trajectory", "save_design", "save_trajectory"],
+                    ".io"),
+    **dict.fromkeys(["Agent", "DesignSpec", "DisturbanceSpec", "Dropout", "InputSignal",
+                     "Network", "Plant", "Scenario", "SimulationSpec", "TimingSpec"], ".model"),
+    **dict.fromkeys(["Conditioning", "conditioning"], ".precision"),
+    **dict.fromkeys(["certify"], ".robust"),
+    **dict.fromkeys(["example_scenario", "load_scenario"], ".scenario"),
+    **dict.fromkeys(["Trajectory", "TrajectoryRun", "simulate"], ".simulation"),
+    **dict.fromkeys(["sweep"], ".sweeps"),
+    **dict.fromkeys(["InputGain", "input_gain"], ".unknown_inputs"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    """The public names, imported from their modules on first use (then cached here)."""
+    if name == "__version__":
+        from .io.files import package_version
+
+        value: Any = package_version()
+    elif name in _LAZY:
+        value = getattr(import_module(_LAZY[name], __name__), name)
+    else:
+        raise AttributeError(f"module 'multihop' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__, "__version__"})
+
 
 __all__ = [
     "Agent",

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from . import _cli_common as common
-from .certificate import Certificate
 from .exceptions import CertificateError
+
+if TYPE_CHECKING:  # pragma: no cover - typing only (start-up: `multihop --help` loads no maths)
+    from .certificate import Certificate
 
 __all__ = ["certify_robust_cmd", "margins_cmd", "register", "requested"]
 
