@@ -310,11 +310,18 @@ class BlockStream:
         self._arg: Callable[[int], Any] = lambda k: k
         self._chunks: dict[int, Array] = {}
         self._next_chunk = 0
-        bidx = np.repeat(np.arange(self.dims.size), self.dims)
-        qidx = np.concatenate([np.arange(d) for d in self.dims]) if self.dims.size \
-            else np.zeros(0, np.int64)
-        self._scatter = (bidx, qidx.astype(np.int64))
+        self._scatter_idx: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
         self.flat = int(self.dims.sum())
+
+    @property
+    def _scatter(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Block and entry of each flat sample (built on first use: most streams never need it)."""
+        if self._scatter_idx is None:
+            bidx = np.repeat(np.arange(self.dims.size), self.dims)
+            qidx = np.concatenate([np.arange(d) for d in self.dims]) if self.dims.size \
+                else np.zeros(0, np.int64)
+            self._scatter_idx = (bidx, qidx.astype(np.int64))
+        return self._scatter_idx
 
     # -- constructors -----------------------------------------------------------------
     @classmethod

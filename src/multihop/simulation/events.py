@@ -244,7 +244,7 @@ class SampleSource:
         self._pos = 0
         if per_period is not None:
             self._offsets = np.arange(per_period) * (clock.period / per_period)
-            self._grid = tuple(float(o) for o in self._offsets)
+            self._grid = tuple(self._offsets.tolist())
 
     def offsets(self, k: int) -> tuple[float, ...]:
         """Offsets of :meth:`window` ``k`` (the grid's own tuple before the last window)."""

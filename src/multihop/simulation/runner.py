@@ -284,7 +284,7 @@ def simulate(
     if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int | np.integer)
                               or chunk < 1):
         raise InvalidInputError(f"`chunk` must be an integer >= 1; got {chunk!r}", "chunk")
-    initial = _initial_states(starts, spec, int(runs), scenario)
+    initial = starts
     times = _sample_times(sample_times, spec.duration)
     if record == "final":
         times = np.array([float(spec.duration)])
@@ -306,7 +306,8 @@ def simulate(
             count = min(size, int(runs) - first)
             integ = _Integrator(settings, design, mats, count, times, record, bar, first, links,
                                 compensated, clocks, trigger,
-                                (initial[0][first:first + count], initial[1][first:first + count]))
+                                tuple(None if a is None else a[first:first + count]
+                                      for a in initial))  # type: ignore[arg-type]
             parts.append(integ.run(fused, deterministic))
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
 
@@ -345,18 +346,6 @@ def _per_run_initial(x0: ArrayLike | None, xhat0: ArrayLike | None, runs: Any,
         out[q] = a
         given[q] = a[0]
     return given[0], given[1], (out[0], out[1])
-
-
-def _initial_states(starts: tuple[Array | None, Array | None], spec: Any, runs: int,
-                    scenario: Scenario) -> tuple[Array, Array]:
-    """Initial ``x`` (runs, n) and ``xhat`` (runs, p, n): per run where given, else shared."""
-    n, p = scenario.n, scenario.p
-    x, xh = starts
-    if x is None:
-        x = np.broadcast_to(np.asarray(spec.x0, dtype=float), (runs, n))
-    if xh is None:
-        xh = np.broadcast_to(np.asarray(spec.xhat0, dtype=float), (runs, p, n))
-    return x, xh
 
 
 def grid_per_period(duration: float, period: float) -> int:
@@ -435,7 +424,8 @@ def _input_samples(source: InputSource, q: int, steps: int, h: float) -> Array |
     return np.ascontiguousarray(source[:steps], dtype=float)
 
 
-def _stream(name: str, source: Source, rngs: Sequence[np.random.Generator], runs: int,
+def _stream(name: str, source: Source, rngs: Callable[[], Sequence[np.random.Generator]],
+            runs: int,
             dims: Sequence[int], width: int, unit: str,
             arg: Callable[[int], Any]) -> BlockStream:
     if source is None:
@@ -444,7 +434,7 @@ def _stream(name: str, source: Source, rngs: Sequence[np.random.Generator], runs
         if source.bound == 0:
             return BlockStream(name, runs, dims, width)
         model = source
-        return BlockStream.random(name, lambda rng, c: model.draw(rng, c, dims, width), rngs,
+        return BlockStream.random(name, lambda rng, c: model.draw(rng, c, dims, width), rngs(),
                                   dims, width)
     if callable(source):
         return BlockStream.from_callable(name, source, runs, dims, width, arg)
@@ -471,7 +461,7 @@ class _Integrator:
                  links: LinkModel | None = None, compensated: bool = False,
                  clocks: AgentClocks | None = None,
                  trigger: EventTrigger | None = None,
-                 initial: tuple[Array, Array] | None = None) -> None:
+                 initial: tuple[Array | None, Array | None] = (None, None)) -> None:
         spec, sc = settings.spec, settings.scenario
         self.initial = initial
         self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
@@ -479,13 +469,18 @@ class _Integrator:
         T, n, p, E = sc.network.period, mats.n, mats.p, mats.edges
         self.clock = clock = Clock(T, max(1e-12 * T, 16 * math.ulp(spec.duration)))
         self.end = end = clock.split(spec.duration)
-        rngs = [run_streams(spec.seed + first + r) for r in range(runs)]
+        made: list[dict[str, np.random.Generator]] = []
+
+        def rngs() -> list[dict[str, np.random.Generator]]:
+            if not made:    # seeded on first use: a noise-free run draws nothing
+                made.extend(run_streams(spec.seed + first + r) for r in range(runs))
+            return made
         assert spec.hold_step is not None  # RunSettings holds a resolved spec
         h = float(spec.hold_step)
         mw = mats.B.shape[2]
 
-        def pick(stream: str) -> list[np.random.Generator]:
-            return [g[stream] for g in rngs]
+        def pick(stream: str) -> Callable[[], list[np.random.Generator]]:
+            return lambda: [g[stream] for g in rngs()]
 
         def mine(source: Source, dims: Sequence[int], width: int) -> Source:
             return runs_slice(source, dims, width, first, runs)
@@ -513,14 +508,14 @@ class _Integrator:
         tm = spec.timing
         self.delay, self.q = tm.delay, tm.loss
         jit = BlockStream.random("jitter", lambda rng, c: rng.uniform(-1.0, 1.0, (c, 1, p)),
-                                 pick("jitter"), [p], p) if tm.jitter > 0 else None
+                                 pick("jitter")(), [p], p) if tm.jitter > 0 else None
         self.loss = BlockStream.random("loss", lambda rng, c: rng.random((c, 1, E)),
-                                       pick("loss"), [E], E) if tm.loss > 0 and E else None
+                                       pick("loss")(), [E], E) if tm.loss > 0 and E else None
         if links is not None and E:  # flags 1.0 / 0.0 compared with q = 0.5 (see .links)
             if tm.loss > 0:
                 raise InvalidInputError("give either `links` or simulation.timing.loss, not"
                                         " both", "links")
-            self.loss, self.q = BlockStream.random("loss", links.sampler(sc), pick("loss"),
+            self.loss, self.q = BlockStream.random("loss", links.sampler(sc), pick("loss")(),
                                                    [E], E), 0.5
         self.compensate = None
         self.trigger = TriggerState(trigger, mats, runs) if trigger is not None and E else None
@@ -549,10 +544,11 @@ class _Integrator:
     def initial_states(self) -> tuple[Array, Array]:
         """``x`` (runs, n) and ``xhat`` (runs, p, n) at ``t = 0``, fresh arrays."""
         spec, R = self.settings.spec, self.runs
-        if self.initial is None:
-            return (np.tile(np.asarray(spec.x0, dtype=float), (R, 1)),
-                    np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1)))
-        return np.array(self.initial[0], dtype=float), np.array(self.initial[1], dtype=float)
+        x, xh = self.initial
+        return (np.tile(np.asarray(spec.x0, dtype=float), (R, 1)) if x is None
+                else np.array(x, dtype=float),
+                np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1)) if xh is None
+                else np.array(xh, dtype=float))
 
     def held(self, g: int, d0: Array, dm: Array) -> tuple[Array, Array]:
         """The held inputs of hold step ``g``: the disturbances with the known input added."""

@@ -195,8 +195,8 @@ def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> 
         "seed": o.seed, "timer0": o.timer0,
         "dropout": None if o.dropout is None else _dropouts(o.dropout)}
     timing_changes = {"jitter": o.jitter, "delay": o.delay, "loss": o.loss}
-    timing = dataclasses.replace(base.timing, **{k: v for k, v in timing_changes.items()
-                                                 if v is not None})
+    changed = {k: v for k, v in timing_changes.items() if v is not None}
+    timing = dataclasses.replace(base.timing, **changed) if changed else base.timing
     kind = o.kind or base.disturbances.kind
     given = {"process": o.process, "measurement": o.measurement,
              "communication": o.communication}
@@ -206,7 +206,9 @@ def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> 
         bounds[name], sources[name] = b, src
         if note:
             notes.append(note)
-    dist = DisturbanceSpec(**bounds, kind=kind)  # type: ignore[arg-type]
+    same = kind == base.disturbances.kind and all(
+        bounds[k] == getattr(base.disturbances, k) for k in bounds)
+    dist = base.disturbances if same else DisturbanceSpec(**bounds, kind=kind)  # type: ignore[arg-type]
     spec = dataclasses.replace(base, **{k: v for k, v in spec_changes.items() if v is not None},
                                timing=timing, disturbances=dist)
     inputs: InputSource = o.inputs

@@ -181,7 +181,7 @@ class Trajectory(_Arc):
             if v.shape not in ((), (1,), (R,)):
                 raise InvalidInputError(
                     f"`{name}` has shape {v.shape}; expected ({R},) (one value per run)", name)
-            set_(self, name, _ro(np.broadcast_to(v, (R,)), dtype))
+            set_(self, name, _ro(v if v.shape == (R,) else np.broadcast_to(v, (R,)), dtype))
         set_(self, "seed", int(self.seed))
         set_(self, "notes", tuple(self.notes))
 
