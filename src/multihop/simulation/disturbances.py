@@ -143,6 +143,15 @@ class _Noise:
               width: int) -> Array:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def draw_runs(self, rngs: Sequence[np.random.Generator], count: int, dims: Sequence[int],
+                  width: int) -> Array:
+        """:meth:`draw` for every run's generator: ``(runs, count, len(dims), width)``.
+
+        Bitwise ``np.stack([draw(rng, ...) for rng in rngs])``; models whose samples
+        are an affine map of uniform numbers fill one array in place instead.
+        """
+        return np.stack([self.draw(rng, count, dims, width) for rng in rngs])
+
 
 @dataclass(frozen=True)
 class BallNoise(_Noise):
@@ -195,6 +204,25 @@ class BoxNoise(_Noise):
               width: int) -> Array:
         half = self.bound * _SHRINK / np.sqrt(np.where(dims > 0, dims, 1))
         return rng.uniform(-1.0, 1.0, (count, dims.size, width)) * half[None, :, None]
+
+    def draw_runs(self, rngs: Sequence[np.random.Generator], count: int, dims: Sequence[int],
+                  width: int) -> Array:
+        """Every run's :meth:`draw` into one array, scaled in place (bitwise the same).
+
+        ``uniform(-1, 1)`` is ``-1 + 2 U`` with ``U = random()``: drawn with
+        ``random(out=...)`` per run, then ``2 U - 1``, the scale and the mask
+        once over the whole block (the same operations on the same numbers).
+        """
+        d = np.asarray(dims, dtype=np.int64)
+        out = np.empty((len(rngs), count, d.size, width))
+        for r, rng in enumerate(rngs):
+            rng.random(out=out[r])
+        out *= 2.0
+        out -= 1.0
+        out *= (self.bound * _SHRINK / np.sqrt(np.where(d > 0, d, 1)))[:, None]
+        if d.size and int(d.min()) < width:
+            out *= _mask(d, width)
+        return out
 
 
 @dataclass(frozen=True)
@@ -309,6 +337,8 @@ class BlockStream:
         self._func: Callable[[Any], Any] | None = None
         self._arg: Callable[[int], Any] = lambda k: k
         self._chunks: dict[int, Array] = {}
+        self._sq: dict[int, Array] = {}
+        self._draw_runs: Callable[[Sequence[np.random.Generator], int], Array] | None = None
         self._next_chunk = 0
         self._scatter_idx: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
         self.flat = int(self.dims.sum())
@@ -327,11 +357,38 @@ class BlockStream:
     @classmethod
     def random(cls, name: str, draw: Callable[[np.random.Generator, int], Array],
                rngs: Sequence[np.random.Generator], dims: Sequence[int],
-               width: int) -> BlockStream:
-        """Drawn by ``draw(rng, count) -> (count, B, width)`` from one generator per run."""
+               width: int,
+               draw_runs: Callable[[Sequence[np.random.Generator], int], Array] | None = None,
+               ) -> BlockStream:
+        """Drawn by ``draw(rng, count) -> (count, B, width)`` from one generator per run.
+
+        ``draw_runs(rngs, count) -> (runs, count, B, width)``, optional, draws every
+        run at once (bitwise the stacked ``draw``; :meth:`BoxNoise.draw_runs`).
+        """
         s = cls(name, len(rngs), dims, width)
         s._draw, s._rngs, s.active = draw, rngs, True
+        s._draw_runs = draw_runs
         return s
+
+    @property
+    def drawn(self) -> bool:
+        """True for a random stream (its chunks know their squared norms: :meth:`sq`)."""
+        return self._draw is not None
+
+    def sq(self, lo: int, hi: int) -> Array:
+        """``|v[g]|^2`` (summed over blocks) for ``lo <= g < hi`` of one chunk, ``(runs, hi - lo)``.
+
+        Random streams only; the chunk must not be released yet. Inactive: zeros.
+        """
+        if not self.active:
+            return np.zeros((self.runs, hi - lo))
+        c = lo // CHUNK
+        self.get(hi - 1)                         # drawn
+        sq = self._sq.get(c)
+        if sq is None:
+            block = self._chunks[c]
+            sq = self._sq[c] = np.sum(block * block, axis=(2, 3))  # the sums of the event queue
+        return sq[:, lo - c * CHUNK:hi - c * CHUNK]
 
     @classmethod
     def from_array(cls, name: str, values: Any, runs: int, dims: Sequence[int],
@@ -394,7 +451,8 @@ class BlockStream:
         while self._next_chunk <= c:
             assert self._draw is not None
             self._chunks[self._next_chunk] = np.stack(
-                [self._draw(rng, CHUNK) for rng in self._rngs])
+                [self._draw(rng, CHUNK) for rng in self._rngs]) if self._draw_runs is None \
+                else self._draw_runs(self._rngs, CHUNK)
             self._next_chunk += 1
         return self._chunks[c][:, index % CHUNK]
 
@@ -418,3 +476,4 @@ class BlockStream:
         """Forget random chunks holding only indices ``< below`` (they will not be asked again)."""
         for c in [c for c in self._chunks if (c + 1) * CHUNK <= below]:
             del self._chunks[c]
+            self._sq.pop(c, None)

@@ -192,6 +192,9 @@ class SyncLoop:
         zero0, zerom = np.zeros((R, n)), np.zeros((R, p, mw))
         dmax = np.zeros(R)
         used: list[tuple[Array, Array]] = []
+        # random streams keep |d|^2 per drawn chunk: sup |d| without a second pass over d
+        fast = all(s.drawn or not s.active for s in (it.proc, it.meas))
+        glast = -1
         cur: tuple[int, float] = (0, 0.0)
         pending: tuple[Step, ...] = ()
         lengths: tuple[float, ...] = ()
@@ -225,15 +228,21 @@ class SyncLoop:
                     lengths += (s,)
                     cur = key
                 if g is not None:
+                    if fast and g and g % CHUNK == 0:   # a whole chunk used: its sup, now
+                        dmax = np.maximum(dmax, (it.proc.sq(g - CHUNK, g)
+                                                 + it.meas.sq(g - CHUNK, g)).max(axis=1))
                     d0 = it.proc.get(g)[:, 0] if it.proc.active else zero0
                     dm = it.meas.get(g) if it.meas.active else zerom
                     if g % CHUNK == 0:
                         it.proc.release(g)
                         it.meas.release(g)
-                    used.append((d0, dm))
-                    if len(used) == 32:
-                        dmax = _sup(dmax, used)
-                        used = []
+                    if fast:
+                        glast = g
+                    else:
+                        used.append((d0, dm))
+                        if len(used) == 32:
+                            dmax = _sup(dmax, used)
+                            used = []
                     d0, dm = it.held(g, d0, dm)
                 if fire:
                     t = k * T + o
@@ -259,6 +268,10 @@ class SyncLoop:
                     rj.extend([j] * len(after))
         if used:
             dmax = _sup(dmax, used)
+        if glast >= 0:
+            lo = glast - glast % CHUNK
+            dmax = np.maximum(dmax, (it.proc.sq(lo, glast + 1)
+                                     + it.meas.sq(lo, glast + 1)).max(axis=1))
         it.sent += mats.edges * j
         it.delivered += mats.edges * self.plain
         X, XH = records.arrays(len(rt))
