@@ -73,6 +73,9 @@ Array = NDArray[np.float64]
 #: number of indices drawn at once by every random stream (fixed: changing it changes the values)
 CHUNK = 256
 
+#: bytes of one block of runs drawn (and reduced) together: about the size of a core's L2 cache
+RUN_BLOCK = 256 * 1024
+
 #: the independent random streams of one run, in ``SeedSequence.spawn`` order
 STREAMS = ("process", "measurement", "communication", "jitter", "loss")
 
@@ -144,13 +147,18 @@ class _Noise:
         raise NotImplementedError
 
     def draw_runs(self, rngs: Sequence[np.random.Generator], count: int, dims: Sequence[int],
-                  width: int) -> Array:
+                  width: int, out: Array | None = None) -> Array:
         """:meth:`draw` for every run's generator: ``(runs, count, len(dims), width)``.
 
-        Bitwise ``np.stack([draw(rng, ...) for rng in rngs])``; models whose samples
-        are an affine map of uniform numbers fill one array in place instead.
+        Bitwise ``np.stack([draw(rng, ...) for rng in rngs])`` (written into ``out``
+        when given); models whose samples are an affine map of uniform numbers
+        fill the array in place instead.
         """
-        return np.stack([self.draw(rng, count, dims, width) for rng in rngs])
+        if out is None:
+            return np.stack([self.draw(rng, count, dims, width) for rng in rngs])
+        for r, rng in enumerate(rngs):
+            out[r] = self.draw(rng, count, dims, width)
+        return out
 
 
 @dataclass(frozen=True)
@@ -206,7 +214,7 @@ class BoxNoise(_Noise):
         return rng.uniform(-1.0, 1.0, (count, dims.size, width)) * half[None, :, None]
 
     def draw_runs(self, rngs: Sequence[np.random.Generator], count: int, dims: Sequence[int],
-                  width: int) -> Array:
+                  width: int, out: Array | None = None) -> Array:
         """Every run's :meth:`draw` into one array, scaled in place (bitwise the same).
 
         ``uniform(-1, 1)`` is ``-1 + 2 U`` with ``U = random()``: drawn with
@@ -214,7 +222,8 @@ class BoxNoise(_Noise):
         once over the whole block (the same operations on the same numbers).
         """
         d = np.asarray(dims, dtype=np.int64)
-        out = np.empty((len(rngs), count, d.size, width))
+        if out is None:
+            out = np.empty((len(rngs), count, d.size, width))
         for r, rng in enumerate(rngs):
             rng.random(out=out[r])
         out *= 2.0
@@ -338,7 +347,8 @@ class BlockStream:
         self._arg: Callable[[int], Any] = lambda k: k
         self._chunks: dict[int, Array] = {}
         self._sq: dict[int, Array] = {}
-        self._draw_runs: Callable[[Sequence[np.random.Generator], int], Array] | None = None
+        self._draw_runs: Callable[[Sequence[np.random.Generator], int, Array], Array] | None \
+            = None
         self._next_chunk = 0
         self._scatter_idx: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
         self.flat = int(self.dims.sum())
@@ -358,12 +368,16 @@ class BlockStream:
     def random(cls, name: str, draw: Callable[[np.random.Generator, int], Array],
                rngs: Sequence[np.random.Generator], dims: Sequence[int],
                width: int,
-               draw_runs: Callable[[Sequence[np.random.Generator], int], Array] | None = None,
+               draw_runs: Callable[[Sequence[np.random.Generator], int, Array], Array]
+               | None = None,
                ) -> BlockStream:
         """Drawn by ``draw(rng, count) -> (count, B, width)`` from one generator per run.
 
-        ``draw_runs(rngs, count) -> (runs, count, B, width)``, optional, draws every
-        run at once (bitwise the stacked ``draw``; :meth:`BoxNoise.draw_runs`).
+        ``draw_runs(rngs, count, out)``, optional, draws every run of ``rngs`` at
+        once into ``out`` ``(len(rngs), count, B, width)`` (bitwise the stacked
+        ``draw``; :meth:`BoxNoise.draw_runs`). The chunk is then drawn a few runs
+        at a time (:data:`RUN_BLOCK`) and its squared norms taken while the
+        block is in cache.
         """
         s = cls(name, len(rngs), dims, width)
         s._draw, s._rngs, s.active = draw, rngs, True
@@ -450,11 +464,25 @@ class BlockStream:
         c = index // CHUNK
         while self._next_chunk <= c:
             assert self._draw is not None
-            self._chunks[self._next_chunk] = np.stack(
-                [self._draw(rng, CHUNK) for rng in self._rngs]) if self._draw_runs is None \
-                else self._draw_runs(self._rngs, CHUNK)
+            if self._draw_runs is None:
+                self._chunks[self._next_chunk] = np.stack(
+                    [self._draw(rng, CHUNK) for rng in self._rngs])
+            else:
+                self._fill(self._next_chunk)
             self._next_chunk += 1
         return self._chunks[c][:, index % CHUNK]
+
+    def _fill(self, c: int) -> None:
+        """Draw chunk ``c`` a block of runs at a time, with its squared norms (in cache)."""
+        assert self._draw_runs is not None
+        R = len(self._rngs)
+        block = np.empty((R, CHUNK, self.dims.size, self.width))
+        sq = np.empty((R, CHUNK))
+        step = max(1, RUN_BLOCK // max(1, CHUNK * self.dims.size * self.width * 8))
+        for r0 in range(0, R, step):
+            part = self._draw_runs(self._rngs[r0:r0 + step], CHUNK, block[r0:r0 + step])
+            np.sum(part * part, axis=(2, 3), out=sq[r0:r0 + step])
+        self._chunks[c], self._sq[c] = block, sq
 
     def _call(self, index: int) -> Array:
         assert self._func is not None

@@ -436,7 +436,8 @@ def _stream(name: str, source: Source, rngs: Callable[[], Sequence[np.random.Gen
         model = source
         return BlockStream.random(name, lambda rng, c: model.draw(rng, c, dims, width), rngs(),
                                   dims, width,
-                                  lambda gens, c: model.draw_runs(gens, c, dims, width))
+                                  lambda gens, c, out: model.draw_runs(gens, c, dims, width,
+                                                                       out))
     if callable(source):
         return BlockStream.from_callable(name, source, runs, dims, width, arg)
     return BlockStream.from_array(name, source, runs, dims, width, unit)
