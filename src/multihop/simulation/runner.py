@@ -63,7 +63,7 @@ SAMPLES_PER_PERIOD = 20
 #: :data:`SAMPLES_PER_PERIOD` per period, at least one): what a figure can show. Every
 #: sample costs a flow of the whole network, so a grid that grew with the horizon
 #: would make the default recording many times slower than the jumps alone.
-PLOT_SAMPLES = 400
+PLOT_SAMPLES = 200
 
 #: ``"all"``: output grid and every jump (before and after); ``"samples"``: the
 #: output grid only; ``"jumps"``: ``t = 0``, every jump and the final time;
@@ -354,7 +354,7 @@ def grid_per_period(duration: float, period: float) -> int:
     Examples
     --------
     >>> grid_per_period(1.0, 0.1), grid_per_period(10.0, 0.1), grid_per_period(1e3, 0.1)
-    (20, 4, 1)
+    (20, 2, 1)
     """
     periods = max(duration / period, 1e-300)
     return max(1, min(SAMPLES_PER_PERIOD, math.ceil(PLOT_SAMPLES / periods - 1e-9)))

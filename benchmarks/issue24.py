@@ -1,0 +1,395 @@
+"""Issue 24: where users spend their time. ``python -m benchmarks.issue24 [--quick]``.
+
+Measures, side by side in one process with one BLAS thread, runs interleaved
+(engine, peer, engine, peer, ...) and the minimum of the repeats kept (the
+machine is shared: the minimum is the least disturbed run):
+
+1. default recording against ``record="jumps"`` (paper, 10 and 100 agents, 100 periods);
+2. small networks: 10 agents, n = 12, against the plain exact peer
+   (:class:`.peers.SparsePeer`), and the fixed cost of a call with its profile;
+3. Monte Carlo on the paper's example (10 s, hold 1 ms, box noise at the paper's
+   bounds, 1000 runs, final state) against the batched numpy peer
+   (:func:`.peers.montecarlo_peer`) and the flop-rate and random-number bounds;
+4. noisy networks against sparse forward Euler (dt = hold step = T / 10) at 100
+   and 1000 agents;
+5. start-up of ``import multihop`` and ``multihop --help`` against
+   ``python -c "import numpy, scipy.linalg"``.
+
+Writes ``benchmarks/issue24.json`` and the section between the ``issue24``
+markers of ``benchmarks/RESULTS.md`` (every number there comes from the json).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
+import cProfile
+import io
+import json
+import pstats
+import shutil
+import subprocess
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multihop import examples, simulate
+from multihop.gains import design
+from multihop.simulation.engine import ObserverMatrices
+
+from . import cases
+from ._common import NOISE_BOUNDS, engine_states, make_noise, quiet_design, rel_error
+from .baselines import Stacked
+from .peers import SparsePeer, euler_peer, montecarlo_peer
+
+HERE = Path(__file__).resolve().parent
+START, END = "<!-- issue24:start -->", "<!-- issue24:end -->"
+
+
+def interleaved(fns: dict[str, Callable[[], Any]], repeats: int) -> dict[str, float]:
+    """Minimum seconds of each function, the functions called in turn ``repeats`` times."""
+    for f in fns.values():
+        f()
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best
+
+
+def _quiet(fn: Callable[..., Any], *a: Any, **kw: Any) -> Any:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fn(*a, **kw)
+
+
+def _noise_kw(T: float) -> dict[str, Any]:
+    d, m, w = NOISE_BOUNDS
+    return {"process": d, "measurement": m, "communication": w, "kind": "box",
+            "hold_step": T / 10}
+
+
+# -- 1. default recording ----------------------------------------------------------------
+def recording(quick: bool) -> list[dict[str, Any]]:
+    rows = []
+    periods = 20 if quick else 100
+    for case in [cases.paper(), cases.random_regular(10, 12), cases.random_regular(100, 12)]:
+        obs, sc = quiet_design(case), case.scenario
+        T = sc.network.period
+        for noisy in (False, True):
+            kw: dict[str, Any] = {"duration": periods * T, "x0": case.x0, "xhat0": case.xhat0}
+            kw.update(_noise_kw(T) if noisy else
+                      {"process": 0.0, "measurement": 0.0, "communication": 0.0})
+            t = interleaved({
+                "default": lambda kw=kw, sc=sc, obs=obs: _quiet(simulate, sc, obs, **kw),
+                "jumps": lambda kw=kw, sc=sc, obs=obs: _quiet(simulate, sc, obs, record="jumps",
+                                                              **kw)}, 3 if quick else 9)
+            full = _quiet(simulate, sc, obs, seed=1, **kw)
+            jumps = _quiet(simulate, sc, obs, seed=1, record="jumps", **kw)
+            dev = rel_error(engine_states(full), engine_states(jumps))
+            rows.append({"case": case.name, "noisy": noisy, "periods": periods,
+                         "records": int(full.t.size), "default_s": t["default"],
+                         "jumps_s": t["jumps"], "ratio": t["default"] / t["jumps"],
+                         "deviation_at_jumps": dev})
+    return rows
+
+
+# -- 2. small networks -------------------------------------------------------------------
+def _profile(fn: Callable[[], Any], calls: int) -> str:
+    prof = cProfile.Profile()
+    prof.enable()
+    for _ in range(calls):
+        fn()
+    prof.disable()
+    out = io.StringIO()
+    pstats.Stats(prof, stream=out).sort_stats("tottime").print_stats(8)
+    lines = [ln for ln in out.getvalue().splitlines() if ln.strip()]
+    keep = [ln for ln in lines if "{" in ln or "/" in ln][-8:]
+    return "\n".join(ln.replace(str(HERE.parent) + "/", "") for ln in keep)
+
+
+def small(quick: bool) -> dict[str, Any]:
+    case = cases.random_regular(10, 12)
+    obs, sc = quiet_design(case), case.scenario
+    T = sc.network.period
+    periods = 20 if quick else 100
+    st = Stacked.from_design(obs)
+    z0 = st.z0(case.x0, case.xhat0)
+    rows = []
+    for noisy in (False, True):
+        noise = make_noise(case, periods, T / 10) if noisy else None
+        kw: dict[str, Any] = {"duration": periods * T, "x0": case.x0, "xhat0": case.xhat0,
+                              "record": "jumps"}
+        kw.update(noise.simulate_kwargs() if noise is not None else {})
+        peer = SparsePeer(st, None if noise is None else noise.hold)
+        t = interleaved({
+            "engine": lambda kw=kw: _quiet(simulate, sc, obs, **kw),
+            "peer": lambda peer=peer, noise=noise: peer.run(z0, periods, noise),
+            "peer_with_setup": lambda noise=noise: SparsePeer(
+                st, None if noise is None else noise.hold).run(z0, periods, noise)},
+            3 if quick else 9)
+        ref = engine_states(_quiet(simulate, sc, obs, **kw))
+        dev = rel_error(peer.run(z0, periods, noise)[1::2], ref)
+        rows.append({"noisy": noisy, "periods": periods, "engine_s": t["engine"],
+                     "peer_s": t["peer"], "peer_setup_s": t["peer_with_setup"],
+                     "speedup": t["peer"] / t["engine"], "deviation": dev})
+    one = {"duration": T, "x0": case.x0, "xhat0": case.xhat0, "record": "jumps",
+           "process": 0.0, "measurement": 0.0, "communication": 0.0}
+    many = dict(one, duration=101 * T)
+    t = interleaved({"one": lambda: simulate(sc, obs, **one),
+                     "many": lambda: simulate(sc, obs, **many)}, 20 if quick else 200)
+    marginal = (t["many"] - t["one"]) / 100
+    return {"case": case.name, "rows": rows, "call_one_period_s": t["one"],
+            "marginal_period_s": marginal, "fixed_s": t["one"] - marginal,
+            "profile": _profile(lambda: simulate(sc, obs, **one), 200)}
+
+
+# -- 3. Monte Carlo ----------------------------------------------------------------------
+def montecarlo(quick: bool) -> dict[str, Any]:
+    sc = examples.paper(consensus="paper")
+    obs = _quiet(design, sc)
+    runs = 100 if quick else 1000
+    duration, hold = (1.0 if quick else 10.0), 1e-3
+    d, m, w = NOISE_BOUNDS
+    kw = {"duration": duration, "hold_step": hold, "process": d, "measurement": m,
+          "communication": w, "kind": "box", "record": "final"}
+    st = Stacked.from_design(obs)
+    spec = sc.simulation
+    assert spec is not None
+    z0 = st.z0(spec.x0, np.zeros((sc.p, sc.n)))
+    t = interleaved({
+        "engine": lambda: _quiet(simulate, sc, obs, runs=runs, seed=0, **kw),
+        "peer": lambda: montecarlo_peer(st, z0, runs, duration, hold, NOISE_BOUNDS)},
+        2 if quick else 3)
+    # flops of the engine's work per run: per period L = T / h composed hold steps
+    mats = ObserverMatrices.cached(obs)
+    n, p, E = mats.n, mats.p, mats.edges
+    mw = mats.own_width
+    L = round(sc.network.period / hold)
+    periods = round(duration / sc.network.period)
+    deg = int(np.bincount(mats.receivers, minlength=p).max())
+    per_period = (2 * (L + 1) * n * p * n + 2 * p * (n + L * mw) * n + 2 * (L + 1) * n * n
+                  + 2 * p * (deg + 1) * n * n)
+    flops = per_period * periods * runs
+    u = np.random.default_rng(0).random((runs, (L + 1) * n))
+    S = np.random.default_rng(1).random(((L + 1) * n, p * n))
+    t_mm = interleaved({"mm": lambda: u @ S}, 20)["mm"]
+    mm_rate = 2 * runs * (L + 1) * n * p * n / t_mm
+    numbers = (round(duration / hold) * (n + int(mats.m.sum())) + periods * E * n) * runs
+    buf = np.empty(2**16)
+    rng = np.random.default_rng(0)
+
+    def draw() -> None:
+        for _ in range(16):
+            rng.random(out=buf)
+
+    t_rng = interleaved({"rng": draw}, 20)["rng"] / (16 * buf.size)
+    flop_bound = flops / mm_rate
+    rng_bound = numbers * t_rng
+    return {"runs": runs, "duration": duration, "hold": hold, "engine_s": t["engine"],
+            "peer_s": t["peer"], "engine_runs_per_s": runs / t["engine"],
+            "peer_runs_per_s": runs / t["peer"], "speedup": t["peer"] / t["engine"],
+            "flops": flops, "matmul_gflops": mm_rate / 1e9, "flop_bound_s": flop_bound,
+            "random_numbers": numbers, "ns_per_number": t_rng * 1e9, "rng_bound_s": rng_bound,
+            "x_flop_bound": t["engine"] / flop_bound,
+            "x_flop_and_rng_bound": t["engine"] / (flop_bound + rng_bound),
+            "profile": _profile(lambda: _quiet(simulate, sc, obs, runs=runs, seed=0, **kw), 1)}
+
+
+# -- 4. against Euler --------------------------------------------------------------------
+def euler(quick: bool) -> list[dict[str, Any]]:
+    rows = []
+    periods = 10 if quick else 100
+    for p in ([100] if quick else [100, 1000]):
+        case = cases.random_regular(p, 12)
+        obs, sc = quiet_design(case), case.scenario
+        T = sc.network.period
+        noise = make_noise(case, periods, T / 10)
+        st = Stacked.from_design(obs)
+        z0 = st.z0(case.x0, case.xhat0)
+        kw: dict[str, Any] = {"duration": periods * T, "x0": case.x0, "xhat0": case.xhat0,
+                              "record": "jumps", **noise.simulate_kwargs()}
+        t = interleaved({"engine": lambda kw=kw, sc=sc, obs=obs: _quiet(simulate, sc, obs, **kw),
+                         "euler": lambda st=st, z0=z0, noise=noise: euler_peer(
+                             st, z0, periods, noise, noise.hold)}, 3 if quick else 5)
+        ref = engine_states(_quiet(simulate, sc, obs, **kw))
+        exact = SparsePeer(st, noise.hold).run(z0, periods, noise)[1::2]
+        eu = euler_peer(st, z0, periods, noise, noise.hold)
+        rows.append({"case": case.name, "periods": periods, "engine_s": t["engine"],
+                     "euler_s": t["euler"], "speedup": t["euler"] / t["engine"],
+                     "engine_error": rel_error(ref, exact), "euler_error": rel_error(eu, exact),
+                     "profile": _profile(lambda kw=kw, sc=sc, obs=obs: _quiet(
+                         simulate, sc, obs, **kw), 1)})
+    return rows
+
+
+# -- 5. start-up -------------------------------------------------------------------------
+def startup(quick: bool) -> dict[str, Any]:
+    py = sys.executable
+    cli = shutil.which("multihop", path=str(Path(py).parent)) or "multihop"
+    cmds = {"numpy_scipy": [py, "-c", "import numpy, scipy.linalg"],
+            "import_multihop": [py, "-c", "import multihop"],
+            "multihop_help": [cli, "--help"]}
+
+    def runner(cmd: list[str]) -> Callable[[], None]:
+        return lambda: subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+
+    t = interleaved({k: runner(c) for k, c in cmds.items()}, 3 if quick else 11)
+    return {**{f"{k}_s": v for k, v in t.items()},
+            "import_ratio": t["import_multihop"] / t["numpy_scipy"],
+            "help_ratio": t["multihop_help"] / t["numpy_scipy"]}
+
+
+# -- report ------------------------------------------------------------------------------
+def _fmt(x: float) -> str:
+    return f"{x:.3g}"
+
+
+def report(res: dict[str, Any]) -> str:
+    """The RESULTS.md section (markdown) from the measured results."""
+    mc, sm, su = res["montecarlo"], res["small"], res["startup"]
+    worst_rec = max(res["recording"], key=lambda r: r["ratio"])
+    worst_small = min(sm["rows"], key=lambda r: r["speedup"])
+    worst_euler = min(res["euler"], key=lambda r: r["speedup"])
+
+    def row(name: str, value: float, thr: float, ok: bool, note: str) -> str:
+        verdict = "met" if ok else "**missed**"
+        return f"| {name} | {_fmt(value)} | {_fmt(thr)} | {verdict} | {note} |"
+
+    L = [START, "", "## (f) Where users spend their time (issue 24)", "",
+         f"Generated by `python -m benchmarks.issue24` on {res['when']} ({res['seconds']:.0f} s);"
+         f" load average at start {res['load'][0]}, at end {res['load'][1]} (2 cores shared with"
+         " other sessions: every pair of timings is interleaved in one process, one BLAS"
+         " thread, and the minimum of the repeats is kept).", "",
+         "| target | measured | threshold |  | from |", "|---|---|---|---|---|",
+         row("default recording within 1.5x of record='jumps' (worst case)", worst_rec["ratio"],
+             1.5, worst_rec["ratio"] <= 1.5,
+             f"{worst_rec['case']} {'noisy' if worst_rec['noisy'] else 'noise-free'}"),
+         row("10 agents n = 12: simulate >= 3x the plain exact sparse peer (worst of"
+             " noise-free / noisy)", worst_small["speedup"], 3, worst_small["speedup"] >= 3,
+             "peer time / engine time, whole 100-period calls, peer matrices prebuilt"),
+         row("fixed cost of a call < 200 us", sm["fixed_s"] * 1e6, 200, sm["fixed_s"] < 2e-4,
+             "one-period call minus one marginal period (us)"),
+         row("Monte Carlo >= 250 runs/s", mc["engine_runs_per_s"], 250,
+             mc["engine_runs_per_s"] >= 250, f"{mc['runs']} runs, {mc['duration']:g} s, hold"
+             f" {mc['hold']:g}, box noise, record='final'"),
+         row("Monte Carlo >= 3x the batched numpy peer", mc["speedup"], 3, mc["speedup"] >= 3,
+             f"peer {_fmt(mc['peer_runs_per_s'])} runs/s"),
+         row("Monte Carlo within 2x of the flop-rate bound", mc["x_flop_bound"], 2,
+             mc["x_flop_bound"] <= 2, f"bound {_fmt(mc['flop_bound_s'])} s; with the random"
+             f" numbers {_fmt(mc['x_flop_and_rng_bound'])}x"),
+         row("noisy, >= 3x forward Euler dt = 0.01 (worst of 100 / 1000 agents)",
+             worst_euler["speedup"], 3, worst_euler["speedup"] >= 3, worst_euler["case"]),
+         row("import multihop within 1.5x of import numpy, scipy.linalg", su["import_ratio"],
+             1.5, su["import_ratio"] <= 1.5,
+             f"{_fmt(su['import_multihop_s'])} s against {_fmt(su['numpy_scipy_s'])} s"),
+         row("multihop --help within 1.5x of import numpy, scipy.linalg", su["help_ratio"], 1.5,
+             su["help_ratio"] <= 1.5, f"{_fmt(su['multihop_help_s'])} s"), "",
+         "### Default recording against record='jumps'", "",
+         "Default: the output grid of `multihop.simulation.runner.grid_per_period` (about"
+         " `PLOT_SAMPLES` points in all, at most 20 per period) and every jump; the samples are"
+         " the exact flow from the last jump, evaluated in batches after the loop"
+         " (`multihop.simulation.fused.Records`). `deviation`: largest relative difference of"
+         " the states at the jumps between the two recordings.", "",
+         "| case | noise | periods | records | default (ms) | jumps (ms) | ratio | deviation |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in res["recording"]:
+        L.append(f"| {r['case']} | {'box' if r['noisy'] else '-'} | {r['periods']} |"
+                 f" {r['records']} | {_fmt(r['default_s'] * 1e3)} | {_fmt(r['jumps_s'] * 1e3)}"
+                 f" | {_fmt(r['ratio'])} | {_fmt(r['deviation_at_jumps'])} |")
+    L += ["", f"### Small networks ({sm['case']}, n = 12)", "",
+          "`simulate(record='jumps')` (whole call, design given) against `benchmarks.peers."
+          "SparsePeer` (CSR block matrices from per-agent `expm`, one loop over periods / hold"
+          " steps; `peer + setup` includes building its matrices).", "",
+          "| noise | periods | engine (ms) | peer (ms) | peer + setup (ms) | peer / engine |"
+          " deviation |", "|---|---|---|---|---|---|---|"]
+    for r in sm["rows"]:
+        L.append(f"| {'held, h = T/10' if r['noisy'] else '-'} | {r['periods']} |"
+                 f" {_fmt(r['engine_s'] * 1e3)} | {_fmt(r['peer_s'] * 1e3)} |"
+                 f" {_fmt(r['peer_setup_s'] * 1e3)} | {_fmt(r['speedup'])} |"
+                 f" {_fmt(r['deviation'])} |")
+    L += ["", f"Fixed cost: a one-period call takes {_fmt(sm['call_one_period_s'] * 1e6)} us, a"
+          f" marginal period {_fmt(sm['marginal_period_s'] * 1e6)} us, so the fixed cost is"
+          f" {_fmt(sm['fixed_s'] * 1e6)} us. Profile of 200 one-period calls (cProfile, top by"
+          " own time):", "", "```", sm["profile"], "```", "",
+          "### Monte Carlo (paper example)", "",
+          "| | seconds | runs/s |", "|---|---|---|",
+          f"| `simulate(runs={mc['runs']}, record='final')` | {_fmt(mc['engine_s'])} |"
+          f" {_fmt(mc['engine_runs_per_s'])} |",
+          f"| batched numpy peer (`benchmarks.peers.montecarlo_peer`) | {_fmt(mc['peer_s'])} |"
+          f" {_fmt(mc['peer_runs_per_s'])} |", "",
+          f"Bounds: {mc['flops']:.3g} flops (composed hold steps, `benchmarks.issue24`) at the"
+          f" measured matmul rate of the shared product's shape ({_fmt(mc['matmul_gflops'])}"
+          f" GFlop/s) take {_fmt(mc['flop_bound_s'])} s; the {mc['random_numbers']:.3g} random"
+          f" numbers at {_fmt(mc['ns_per_number'])} ns each (PCG64 `random`, measured) take"
+          f" {_fmt(mc['rng_bound_s'])} s. Engine: {_fmt(mc['x_flop_bound'])}x the flop bound,"
+          f" {_fmt(mc['x_flop_and_rng_bound'])}x flops plus random numbers. Profile of one call:",
+          "", "```", mc["profile"], "```", "",
+          "### Noisy networks against forward Euler (dt = hold step = T/10 = 0.01)", "",
+          "| case | periods | engine (ms) | Euler (ms) | Euler / engine | engine error |"
+          " Euler error |", "|---|---|---|---|---|---|---|"]
+    for r in res["euler"]:
+        L.append(f"| {r['case']} | {r['periods']} | {_fmt(r['engine_s'] * 1e3)} |"
+                 f" {_fmt(r['euler_s'] * 1e3)} | {_fmt(r['speedup'])} |"
+                 f" {_fmt(r['engine_error'])} | {_fmt(r['euler_error'])} |")
+    for r in res["euler"]:
+        L += ["", f"Profile of the engine on {r['case']}:", "", "```", r["profile"], "```"]
+    L += ["", "### Start-up", "", "| command | seconds (min) | / numpy + scipy.linalg |",
+          "|---|---|---|",
+          f"| `python -c 'import numpy, scipy.linalg'` | {_fmt(su['numpy_scipy_s'])} | 1 |",
+          f"| `python -c 'import multihop'` | {_fmt(su['import_multihop_s'])} |"
+          f" {_fmt(su['import_ratio'])} |",
+          f"| `multihop --help` | {_fmt(su['multihop_help_s'])} | {_fmt(su['help_ratio'])} |",
+          "", END]
+    return "\n".join(L)
+
+
+def write_section(text: str, path: Path = HERE / "RESULTS.md") -> None:
+    """Replace the issue 24 section of ``path`` (append it the first time)."""
+    old = path.read_text(encoding="utf-8")
+    if START in old and END in old:
+        new = old[:old.index(START)] + text + old[old.index(END) + len(END):]
+    else:
+        new = old.rstrip("\n") + "\n\n" + text + "\n"
+    path.write_text(new, encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.issue24")
+    ap.add_argument("--quick", action="store_true", help="tiny sizes (a smoke test)")
+    ap.add_argument("--only", default="", help="comma-separated sections to run again")
+    ap.add_argument("--output", type=Path, default=HERE)
+    args = ap.parse_args(argv)
+    out = args.output / "issue24.json"
+    res: dict[str, Any] = json.loads(out.read_text()) if args.only and out.is_file() else {}
+    t0 = time.perf_counter()
+    load0 = [round(v, 2) for v in os.getloadavg()]
+    sections = {"startup": startup, "recording": recording, "small": small,
+                "montecarlo": montecarlo, "euler": euler}
+    for name, fn in sections.items():
+        if not args.only or name in args.only.split(","):
+            print(f"[issue24] {name}", flush=True)
+            res[name] = fn(args.quick)
+    res["when"] = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    res["seconds"] = time.perf_counter() - t0
+    res["load"] = [load0, [round(v, 2) for v in os.getloadavg()]]
+    out.write_text(json.dumps(res, indent=1, default=float) + "\n", encoding="utf-8")
+    if not args.quick:
+        write_section(report(res), args.output / "RESULTS.md")
+    else:
+        report(res)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
