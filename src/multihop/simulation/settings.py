@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
+import weakref
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -22,7 +23,7 @@ from ..model import DisturbanceSpec, Dropout, InputSignal, Scenario, SimulationS
 from .disturbances import NOISE_KINDS, NoiseModel, noise
 
 __all__ = ["DisturbanceInput", "DisturbanceSpec", "Dropout", "InputSource", "Overrides",
-           "RunSettings", "SimulationSpec", "Source", "TimingSpec", "resolve_settings"]
+           "RunSettings", "SimulationSpec", "Source", "TimingSpec", "resolve", "resolve_settings"]
 
 #: a disturbance given by the user: a bound, a noise model, samples or a function
 DisturbanceInput = float | NoiseModel | ArrayLike | Callable[[Any], Any] | None
@@ -154,7 +155,69 @@ def _source(name: str, value: Any, default: float) -> tuple[float | None, Source
     return 0.0, np.asarray(value, dtype=float), f"{name} disturbance: user-supplied samples"
 
 
+#: resolved settings kept per (scenario object, overrides): a Monte Carlo loop of single
+#: runs resolves the same settings once (the scenario is frozen, the overrides compared
+#: by value; calls with callables, large arrays or dropouts are not kept)
+SETTINGS_CACHE = 64
+
+_SETTINGS: dict[tuple[Any, ...], tuple[weakref.ref[Scenario], RunSettings]] = {}
+
+
+def _fingerprint(o: Overrides) -> tuple[Any, ...] | None:
+    """The overrides by value, or ``None`` when they are not worth keeping (or comparing)."""
+    out: list[Any] = []
+    for f in dataclasses.fields(o):
+        v = getattr(o, f.name)
+        if v is None or isinstance(v, bool | int | float | str | np.integer | np.floating):
+            out.append((f.name, type(v).__name__, v))
+        elif f.name in ("x0", "xhat0") or isinstance(v, list | tuple | np.ndarray):
+            if f.name not in ("x0", "xhat0"):
+                return None
+            try:
+                a = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                return None
+            if a.size > 4096:
+                return None
+            out.append((f.name, a.shape, a.tobytes()))
+        elif isinstance(v, NoiseModel):
+            out.append((f.name, type(v).__name__, v.bound))
+        else:
+            return None
+    return tuple(out)
+
+
 def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> RunSettings:
+    """:func:`resolve` once per scenario object and overrides (see :data:`SETTINGS_CACHE`).
+
+    Raises
+    ------
+    InvalidInputError
+        As :func:`resolve`.
+
+    Examples
+    --------
+    >>> from multihop.scenario import example_scenario
+    >>> sc = example_scenario("paper")
+    >>> resolve_settings(sc, Overrides(seed=1)) is resolve_settings(sc, Overrides(seed=1))
+    True
+    """
+    o = Overrides() if overrides is None else overrides
+    key = _fingerprint(o) if isinstance(o, Overrides) else None
+    if key is None:
+        return resolve(scenario, o)
+    key = (id(scenario), *key)
+    hit = _SETTINGS.get(key)
+    if hit is not None and hit[0]() is scenario:
+        return hit[1]
+    out = resolve(scenario, o)
+    if len(_SETTINGS) >= SETTINGS_CACHE:
+        _SETTINGS.pop(next(iter(_SETTINGS)))
+    _SETTINGS[key] = (weakref.ref(scenario), out)
+    return out
+
+
+def resolve(scenario: Scenario, overrides: Overrides | None = None) -> RunSettings:
     """Merge ``overrides`` into the scenario's simulation section and validate them.
 
     Raises
@@ -167,9 +230,9 @@ def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> 
     --------
     >>> from multihop.scenario import example_scenario
     >>> sc = example_scenario("paper")
-    >>> resolve_settings(sc, Overrides(jitter=0.01)).spec.timing.jitter
+    >>> resolve(sc, Overrides(jitter=0.01)).spec.timing.jitter
     0.01
-    >>> resolve_settings(sc, Overrides(jitter=0.2))  # doctest: +ELLIPSIS
+    >>> resolve(sc, Overrides(jitter=0.2))  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
     multihop.exceptions.InvalidInputError: `simulation.timing.jitter` = 0.2 must be < ...
