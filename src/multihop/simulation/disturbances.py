@@ -347,6 +347,7 @@ class BlockStream:
         self._arg: Callable[[int], Any] = lambda k: k
         self._chunks: dict[int, Array] = {}
         self._sq: dict[int, Array] = {}
+        self._major: set[int] = set()            # chunks stored index-major (CHUNK, runs, ...)
         self._draw_runs: Callable[[Sequence[np.random.Generator], int, Array], Array] | None \
             = None
         self._next_chunk = 0
@@ -470,19 +471,25 @@ class BlockStream:
             else:
                 self._fill(self._next_chunk)
             self._next_chunk += 1
+        if c in self._major:
+            return self._chunks[c][index % CHUNK]
         return self._chunks[c][:, index % CHUNK]
 
     def _fill(self, c: int) -> None:
         """Draw chunk ``c`` a block of runs at a time, with its squared norms (in cache)."""
         assert self._draw_runs is not None
-        R = len(self._rngs)
-        block = np.empty((R, CHUNK, self.dims.size, self.width))
+        R, B, W = len(self._rngs), self.dims.size, self.width
+        block = np.empty((CHUNK, R, B, W))       # index-major: get() is one contiguous slab
         sq = np.empty((R, CHUNK))
-        step = max(1, RUN_BLOCK // max(1, CHUNK * self.dims.size * self.width * 8))
+        step = max(1, RUN_BLOCK // max(1, CHUNK * B * W * 8))
+        tmp = np.empty((min(step, R), CHUNK, B, W))
         for r0 in range(0, R, step):
-            part = self._draw_runs(self._rngs[r0:r0 + step], CHUNK, block[r0:r0 + step])
-            np.sum(part * part, axis=(2, 3), out=sq[r0:r0 + step])
+            k = min(step, R - r0)
+            part = self._draw_runs(self._rngs[r0:r0 + k], CHUNK, tmp[:k])
+            np.sum(part * part, axis=(2, 3), out=sq[r0:r0 + k])
+            block[:, r0:r0 + k] = part.transpose(1, 0, 2, 3)
         self._chunks[c], self._sq[c] = block, sq
+        self._major.add(c)
 
     def _call(self, index: int) -> Array:
         assert self._func is not None
@@ -505,3 +512,4 @@ class BlockStream:
         for c in [c for c in self._chunks if (c + 1) * CHUNK <= below]:
             del self._chunks[c]
             self._sq.pop(c, None)
+            self._major.discard(c)
