@@ -86,8 +86,9 @@ class SyncLoop:
         self._loss = integ.loss if E else None
         self._masked = self._loss is not None or bool(integ.dropouts)
         self.plain = 0          # jumps with every message delivered (counted at the end)
-        self._memo: dict[tuple[bool, tuple[float, ...]], list[tuple[float, int | None, bool,
-                                                                     bool]]] = {}
+        # windows memoised per matrices and schedule (shared by repeated calls of one design)
+        self._memo: dict[tuple[Any, ...], Window] = integ.mats.cache.setdefault(
+            ("windows", T, tuple(self.holds), self.base[1], self.tol), {})
 
     # -- schedule --------------------------------------------------------------------
     def _instants(self, k: int) -> Window:
@@ -134,7 +135,7 @@ class SyncLoop:
             else:
                 events.append((key, hold, sample, fire, []))
         out = Window(tuple(lead), tuple((o, m, sm, f, tuple(af)) for o, m, sm, f, af in events))
-        if len(self._memo) < 64:
+        if len(self._memo) < 256:
             self._memo[fires, samples] = out
         return out
 
@@ -341,6 +342,10 @@ class Records:
         ker, R, it = self.ker, self.runs, self.it
         for (lengths, dk, c, offsets), items in self._groups.items():
             G = len(items)
+            if G == 1 and not lengths and offsets == (c,) and dk == 0:   # at the state itself
+                slot, x, xh = items[0][:3]
+                self._done.append((np.array([[slot]]), x[None, None], ker.rows(xh)[None, None]))
+                continue
             X = np.concatenate([item[1] for item in items])
             XH = ker.state(np.concatenate([ker.rows(item[2]) for item in items]))
             for q, ln in enumerate(lengths):   # the pending steps, one batched flow each
