@@ -93,7 +93,7 @@ def recording(quick: bool) -> list[dict[str, Any]]:
             t = interleaved({
                 "default": lambda kw=kw, sc=sc, obs=obs: _quiet(simulate, sc, obs, **kw),
                 "jumps": lambda kw=kw, sc=sc, obs=obs: _quiet(simulate, sc, obs, record="jumps",
-                                                              **kw)}, 3 if quick else 9)
+                                                              **kw)}, 3 if quick else 21)
             full = _quiet(simulate, sc, obs, seed=1, **kw)
             jumps = _quiet(simulate, sc, obs, seed=1, record="jumps", **kw)
             dev = rel_error(engine_states(full), engine_states(jumps))
@@ -295,6 +295,7 @@ def report(res: dict[str, Any]) -> str:
              f"{_fmt(su['import_multihop_s'])} s against {_fmt(su['numpy_scipy_s'])} s"),
          row("multihop --help within 1.5x of import numpy, scipy.linalg", su["help_ratio"], 1.5,
              su["help_ratio"] <= 1.5, f"{_fmt(su['multihop_help_s'])} s"), "",
+         "### Why the misses are missed", "", *"\n\n".join(_why(res)).split("\n"), "",
          "### Default recording against record='jumps'", "",
          "Default: the output grid of `multihop.simulation.runner.grid_per_period` (about"
          " `PLOT_SAMPLES` points in all, at most 20 per period) and every jump; the samples are"
@@ -352,6 +353,57 @@ def report(res: dict[str, Any]) -> str:
           f"| `multihop --help` | {_fmt(su['multihop_help_s'])} | {_fmt(su['help_ratio'])} |",
           "", END]
     return "\n".join(L)
+
+
+def _why(res: dict[str, Any]) -> list[str]:
+    """The explanation of each missed target, with its numbers from ``res``."""
+    mc, sm = res["montecarlo"], res["small"]
+    out = []
+    free = next(r for r in sm["rows"] if not r["noisy"])
+    noisy = next(r for r in sm["rows"] if r["noisy"])
+    if min(free["speedup"], noisy["speedup"]) < 3:
+        out.append(
+            f"**Small networks.** Noise-free, the peer's period is two CSR products on the"
+            f" stacked state (N = 132): {_fmt(free['peer_s'] / free['periods'] * 1e6)} us per"
+            " period. The engine's marginal period is"
+            f" {_fmt(sm['marginal_period_s'] * 1e6)} us: a flow (the batched per-agent"
+            " product, the shared `x` product and their sum) and a jump (the gather of the"
+            " in-neighbours and one batched product), each a few numpy calls on 10 blocks of"
+            " 12 x 12, plus the window's Python; the whole period is about 35 kflop (a"
+            " microsecond at the matmul rate), so it is bounded by the calls, not the flops."
+            f" The fixed cost ({_fmt(sm['fixed_s'] * 1e6)} us) comes on top. With noise the"
+            " peer does 20 sparse products per period and the engine composes the 10 hold"
+            f" steps into one map ({_fmt(noisy['speedup'])}x). 3x the peer needs about"
+            " 5 us per period all in: one compiled kernel per period, or the LTI recursion on"
+            " the stacked state (one dense product per flow and per jump, records batched"
+            " afterwards as the default recording does). Not done here: it is a third kernel"
+            " family beside `RowKernels` and `BlasKernels`.")
+    if sm["fixed_s"] >= 2e-4:
+        out.append(
+            f"**Fixed cost.** {_fmt(sm['fixed_s'] * 1e6)} us, profiled below: settings"
+            " (cached per scenario and overrides), the integrator's streams and schedule, the"
+            " records and the result's validation, each tens of microseconds of Python.")
+    if mc["speedup"] < 3 or mc["engine_runs_per_s"] < 250:
+        out.append(
+            f"**Monte Carlo.** {_fmt(mc['engine_runs_per_s'])} runs/s against the peer's"
+            f" {_fmt(mc['peer_runs_per_s'])}. The peer draws every run's noise with one"
+            " generator call per hold step; the engine keeps one seeded stream per run (run"
+            " `r` of a batch is the single run with seed `seed + r`, bitwise with"
+            " `deterministic=True`: the reproducibility contract), so it calls 1000"
+            " generators per chunk of 256 hold steps, and takes `sup |d|` per run. The"
+            f" {mc['random_numbers']:.3g} random numbers are the work: at the measured"
+            f" {_fmt(mc['ns_per_number'])} ns each they alone take {_fmt(mc['rng_bound_s'])} s,"
+            f" three times the flops ({_fmt(mc['flop_bound_s'])} s at"
+            f" {_fmt(mc['matmul_gflops'])} GFlop/s); the profile above has the drawing"
+            " (`draw_runs`, `_fill`: draw, scale, squared norms, and the transpose into"
+            " index-major chunks) and the gathering of a period's noise for the composed map"
+            " (`flow_steps`) as the top entries, each a pass over the noise in memory. The"
+            " flop-rate bound leaves the random numbers out; against flops plus random"
+            f" numbers the engine is {_fmt(mc['x_flop_and_rng_bound'])}x. Closer to the"
+            " peer needs the noise of a period drawn straight into the composed map's"
+            " layout (one pass instead of three), or a study-level stream (one generator"
+            " per chunk of runs) that gives up the per-run seeds.")
+    return out or ["Every target is met."]
 
 
 def write_section(text: str, path: Path = HERE / "RESULTS.md") -> None:
