@@ -716,11 +716,13 @@ class _Integrator:
         spec, R, n, p = self.settings.spec, self.runs, self.mats.n, self.mats.p
         for r in list(self.wround):
             self.wmax = np.maximum(self.wmax, self.wround.pop(r))
-        if isinstance(rx, np.ndarray):      # the fused loop stacks its own records
+        X: Array
+        XH: Array
+        if isinstance(rx, np.ndarray) and isinstance(rxh, np.ndarray):  # the fused loop's
             X, XH = rx, rxh
         else:
-            X = np.stack(rx, axis=1) if rx else np.zeros((R, 0, n))
-            XH = np.stack(rxh, axis=1) if rxh else np.zeros((R, 0, p, n))
+            X = np.stack(list(rx), axis=1) if len(rx) else np.zeros((R, 0, n))
+            XH = np.stack(list(rxh), axis=1) if len(rxh) else np.zeros((R, 0, p, n))
         d_sup, w_sup = np.sqrt(dmax), np.sqrt(self.wmax)
         delivered: Any = self.delivered
         if self.trigger is not None:

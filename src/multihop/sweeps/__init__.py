@@ -8,6 +8,8 @@
 * :mod:`.engine`: :func:`sweep`: Dask (a local cluster, or an existing one),
   finished chunks kept in ``<output>.parts/``, resuming;
 * :mod:`.results`: the :class:`xarray.Dataset` and its files;
+* :mod:`.stream`: :func:`stream_runs`: one huge Monte Carlo study (``10**6`` runs
+  and more) streamed chunk by chunk to NetCDF files, resumable, in bounded memory;
 * :mod:`.plotting`: error envelopes against the certified bound, a heat map of
   the steady-state error, the decay rate against a parameter.
 
@@ -21,6 +23,7 @@ from ..io.sweep_store import SWEEP_FORMAT, load_sweep, save_sweep
 from .definition import Parameter, PointPlan, SweepDefinition, parse_values, point_seed
 from .engine import SweepError, sweep
 from .plotting import plot_decay_rate, plot_envelopes, plot_steady_heatmap, save_figures
+from .stream import StreamedRuns, load_runs, stream_runs
 from .tasks import STATUSES
 
 __all__ = [
@@ -28,8 +31,10 @@ __all__ = [
     "SWEEP_FORMAT",
     "Parameter",
     "PointPlan",
+    "StreamedRuns",
     "SweepDefinition",
     "SweepError",
+    "load_runs",
     "load_sweep",
     "parse_values",
     "plot_decay_rate",
@@ -38,5 +43,6 @@ __all__ = [
     "point_seed",
     "save_figures",
     "save_sweep",
+    "stream_runs",
     "sweep",
 ]

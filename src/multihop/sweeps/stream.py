@@ -95,6 +95,7 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
     Parameters
     ----------
     scenario : Scenario
+        The scenario (its ``simulation`` section gives the defaults of ``options``).
     design : ObserverDesign, optional
         Default: :func:`multihop.design` of ``scenario``.
     runs : int
@@ -177,7 +178,11 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
         traj = simulate(scenario, obs, runs=count, seed=int(seed) + first, record="final",
                         **options)
         ds = _summaries(traj, first)
-        atomic_write(target, lambda tmp, ds=ds: ds.to_netcdf(tmp, engine="h5netcdf"))
+
+        def write(tmp: Path, ds: Any = ds) -> None:
+            ds.to_netcdf(tmp, engine="h5netcdf")
+
+        atomic_write(target, write)
         computed += 1
         if on_chunk is not None:
             on_chunk(first, count)
@@ -201,6 +206,16 @@ def _summaries(traj: Any, first: int) -> Any:
 
 def load_runs(path: str | os.PathLike[str]) -> Any:
     """The summaries of a store as one :class:`xarray.Dataset` (runs in order).
+
+    Parameters
+    ----------
+    path : path-like
+        The store folder written by :func:`stream_runs`.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``error``, ``error_per_agent``, ``d_sup``, ``w_sup``, ``delivered`` over ``run``.
 
     Raises
     ------
