@@ -81,6 +81,12 @@ def write(res: dict[str, Any], out: Path) -> tuple[Path, Path]:
     js.write_text(json.dumps(_jsonable(res), indent=1, sort_keys=False) + "\n",
                   encoding="utf-8")
     md.write_text(render(res), encoding="utf-8")
+    extra = out / "issue24.json"     # the issue 24 section (python -m benchmarks.issue24)
+    if extra.is_file():
+        from .issue24 import report as report24
+        from .issue24 import write_section
+
+        write_section(report24(json.loads(extra.read_text(encoding="utf-8"))), md)
     return js, md
 
 

@@ -13,7 +13,9 @@ machine is shared: the minimum is the least disturbed run):
 4. noisy networks against sparse forward Euler (dt = hold step = T / 10) at 100
    and 1000 agents;
 5. start-up of ``import multihop`` and ``multihop --help`` against
-   ``python -c "import numpy, scipy.linalg"``.
+   ``python -c "import numpy, scipy.linalg"``;
+6. a streamed study of 10^5 runs (:func:`multihop.sweeps.stream_runs`): wall time and
+   peak memory in a fresh process.
 
 Writes ``benchmarks/issue24.json`` and the section between the ``issue24``
 markers of ``benchmarks/RESULTS.md`` (every number there comes from the json).
@@ -233,6 +235,40 @@ def euler(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+# -- 6. streamed study ------------------------------------------------------------------
+_STREAM = """
+import resource, sys, time, warnings
+warnings.simplefilter("ignore")
+from multihop import examples
+from multihop.sweeps.stream import load_runs, stream_runs
+runs, chunk, path = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+sc = examples.paper(consensus="paper")
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t0 = time.perf_counter()
+stream_runs(sc, runs=runs, chunk=chunk, path=path, duration=1.0, hold_step=1e-3,
+            process=0.04, measurement=0.04, communication=0.02, kind="box")
+wall = time.perf_counter() - t0
+n = load_runs(path).sizes["run"]
+print(wall, before, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, n)
+"""
+
+
+def streamed(quick: bool) -> dict[str, Any]:
+    import tempfile
+
+    runs, chunk = (2000, 500) if quick else (10**5, 10**4)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, "-c", _STREAM, str(runs), str(chunk),
+                              str(Path(tmp) / "study")], check=True, capture_output=True,
+                             text=True, timeout=1800)
+    wall, before, peak, n = out.stdout.split()
+    assert int(n) == runs
+    return {"runs": runs, "chunk": chunk, "duration": 1.0, "hold": 1e-3, "wall_s": float(wall),
+            "rss_before_gib": int(before) / 2**20, "rss_peak_gib": int(peak) / 2**20,
+            "runs_per_s": runs / float(wall),
+            "extrapolated_1e6_s": float(wall) * 10**6 / runs}
+
+
 # -- 5. start-up -------------------------------------------------------------------------
 def startup(quick: bool) -> dict[str, Any]:
     py = sys.executable
@@ -345,6 +381,18 @@ def report(res: dict[str, Any]) -> str:
                  f" {_fmt(r['engine_error'])} | {_fmt(r['euler_error'])} |")
     for r in res["euler"]:
         L += ["", f"Profile of the engine on {r['case']}:", "", "```", r["profile"], "```"]
+    st = res.get("stream")
+    if st is not None:
+        L += ["", "### A streamed study (`multihop.sweeps.stream_runs`)", "",
+              f"{st['runs']:,} runs of the paper example ({st['duration']:g} s, hold"
+              f" {st['hold']:g}, box noise), chunks of {st['chunk']:,} runs, each chunk's"
+              " summaries one NetCDF file, in a fresh process:"
+              f" {_fmt(st['wall_s'])} s ({_fmt(st['runs_per_s'])} runs/s), peak resident set"
+              f" {_fmt(st['rss_peak_gib'])} GiB ({_fmt(st['rss_before_gib'])} GiB after the"
+              " imports). Memory does not grow with `runs`: one chunk's simulation and"
+              " summaries at a time. At that rate 10^6 runs take about"
+              f" {_fmt(st['extrapolated_1e6_s'] / 60)} min (extrapolated; the 10 s horizon of"
+              " the Monte Carlo rows above, ten times that)."]
     L += ["", "### Start-up", "", "| command | seconds (min) | / numpy + scipy.linalg |",
           "|---|---|---|",
           f"| `python -c 'import numpy, scipy.linalg'` | {_fmt(su['numpy_scipy_s'])} | 1 |",
@@ -427,7 +475,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     load0 = [round(v, 2) for v in os.getloadavg()]
     sections = {"startup": startup, "recording": recording, "small": small,
-                "montecarlo": montecarlo, "euler": euler}
+                "montecarlo": montecarlo, "euler": euler, "stream": streamed}
     for name, fn in sections.items():
         if not args.only or name in args.only.split(","):
             print(f"[issue24] {name}", flush=True)

@@ -170,3 +170,20 @@ def test_helpers() -> None:
 @pytest.mark.parametrize("module", [cases, design_cost, machine, report])
 def test_docstring_examples(module) -> None:
     assert doctest.testmod(module).failed == 0
+
+
+def test_issue24_section_is_rendered_from_its_json(tmp_path: Path) -> None:
+    """The issue 24 section comes from ``issue24.json`` and survives a re-render."""
+    from benchmarks.issue24 import END, START, report, write_section
+
+    res = json.loads((Path(__file__).resolve().parents[1] / "benchmarks" / "issue24.json")
+                     .read_text(encoding="utf-8"))
+    md = tmp_path / "RESULTS.md"
+    md.write_text("# Benchmarks\n\nbody\n", encoding="utf-8")
+    write_section(report(res), md)
+    write_section(report(res), md)                 # replaced, not appended twice
+    text = md.read_text(encoding="utf-8")
+    assert text.count(START) == 1
+    assert text.count(END) == 1
+    assert text.startswith("# Benchmarks")
+    assert f"{res['montecarlo']['runs']}" in text
