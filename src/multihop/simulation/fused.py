@@ -301,7 +301,9 @@ class Records:
     With :class:`.kernels.RowKernels` every product is an einsum whose sums do
     not depend on the batch, so the values are bitwise those of one sample at a
     time (and of the event queue). Deferred stretches are evaluated once their
-    base states hold :data:`DEFERRED_BYTES`, and at the end.
+    base states and held values hold :data:`DEFERRED_BYTES`, and at the end: the
+    deferral adds at most that, plus the few noise chunks those held values keep
+    alive, to the memory of a call.
 
     Parameters
     ----------
@@ -333,7 +335,12 @@ class Records:
         """
         key = (lengths, k - cur[0], cur[1], offsets)
         self._groups.setdefault(key, []).append((slot, x, xh, pending, d0, dm))
-        self._bytes += 8 * (x.size + xh.size)
+        # the held values they need are views into the noise chunks: counted too, so that
+        # the deferred stretch (and the chunks it keeps alive) stays bounded
+        held = sum(a.size + b.size for _, a, b in pending if a is not None and b is not None)
+        if d0 is not None and dm is not None:
+            held += d0.size + dm.size
+        self._bytes += 8 * (x.size + xh.size + held)
         if self._bytes >= DEFERRED_BYTES:
             self.evaluate()
 
