@@ -50,6 +50,7 @@ from multihop.simulation.engine import ObserverMatrices
 from . import cases
 from ._common import NOISE_BOUNDS, engine_states, make_noise, quiet_design, rel_error
 from .baselines import Stacked
+from .machine import period_flops
 from .peers import SparsePeer, euler_peer, montecarlo_peer
 
 HERE = Path(__file__).resolve().parent
@@ -151,7 +152,9 @@ def small(quick: bool) -> dict[str, Any]:
     t = interleaved({"one": lambda: simulate(sc, obs, **one),
                      "many": lambda: simulate(sc, obs, **many)}, 20 if quick else 200)
     marginal = (t["many"] - t["one"]) / 100
-    return {"case": case.name, "rows": rows, "call_one_period_s": t["one"],
+    return {"case": case.name, "n": st.n, "p": st.p, "N": st.n * (st.p + 1),
+            "period_flops": period_flops(1, st.p, st.n, int(st.G.shape[0])),
+            "rows": rows, "call_one_period_s": t["one"],
             "marginal_period_s": marginal, "fixed_s": t["one"] - marginal,
             "profile": _profile(lambda: simulate(sc, obs, **one), 200)}
 
@@ -412,20 +415,23 @@ def _why(res: dict[str, Any]) -> list[str]:
     if min(free["speedup"], noisy["speedup"]) < 3:
         out.append(
             f"**Small networks.** Noise-free, the peer's period is two CSR products on the"
-            f" stacked state (N = 132): {_fmt(free['peer_s'] / free['periods'] * 1e6)} us per"
-            " period. The engine's marginal period is"
-            f" {_fmt(sm['marginal_period_s'] * 1e6)} us: a flow (the batched per-agent"
-            " product, the shared `x` product and their sum) and a jump (the gather of the"
-            " in-neighbours and one batched product), each a few numpy calls on 10 blocks of"
-            " 12 x 12, plus the window's Python; the whole period is about 35 kflop (a"
-            " microsecond at the matmul rate), so it is bounded by the calls, not the flops."
-            f" The fixed cost ({_fmt(sm['fixed_s'] * 1e6)} us) comes on top. With noise the"
-            " peer does 20 sparse products per period and the engine composes the 10 hold"
-            f" steps into one map ({_fmt(noisy['speedup'])}x). 3x the peer needs about"
-            " 5 us per period all in: one compiled kernel per period, or the LTI recursion on"
-            " the stacked state (one dense product per flow and per jump, records batched"
-            " afterwards as the default recording does). Not done here: it is a third kernel"
-            " family beside `RowKernels` and `BlasKernels`.")
+            f" stacked state (N = {sm['N']}):"
+            f" {_fmt(free['peer_s'] / free['periods'] * 1e6)} us per period. The engine's"
+            f" marginal period is {_fmt(sm['marginal_period_s'] * 1e6)} us: a flow (the batched"
+            " per-agent product, the shared `x` product and their sum) and a jump (the gather"
+            " of the in-neighbours and one batched product), each a few numpy calls on"
+            f" {sm['p']} blocks of {sm['n']} x {sm['n']}, plus the window's Python; the whole"
+            f" period is {_fmt(sm['period_flops'] / 1e3)} kflop, so it is bounded by the calls,"
+            f" not the flops. The fixed cost ({_fmt(sm['fixed_s'] * 1e6)} us) comes on top."
+            " With noise the peer does two sparse products per hold step and the engine"
+            f" composes the hold steps of a period into one map ({_fmt(noisy['speedup'])}x)."
+            f" 3x the peer means the whole noise-free call in"
+            f" {_fmt(free['peer_s'] / 3 * 1e6)} us, less than the fixed cost plus"
+            f" {free['periods']} periods at even a few microseconds: one compiled kernel per"
+            " period, or the LTI recursion on the stacked state (one dense product per flow"
+            " and per jump, records batched afterwards as the default recording does), and a"
+            " smaller fixed cost. Not done here: it is a third kernel family beside"
+            " `RowKernels` and `BlasKernels`.")
     if sm["fixed_s"] >= 2e-4:
         out.append(
             f"**Fixed cost.** {_fmt(sm['fixed_s'] * 1e6)} us, profiled below: settings"
@@ -437,11 +443,12 @@ def _why(res: dict[str, Any]) -> list[str]:
             f" {_fmt(mc['peer_runs_per_s'])}. The peer draws every run's noise with one"
             " generator call per hold step; the engine keeps one seeded stream per run (run"
             " `r` of a batch is the single run with seed `seed + r`, bitwise with"
-            " `deterministic=True`: the reproducibility contract), so it calls 1000"
-            " generators per chunk of 256 hold steps, and takes `sup |d|` per run. The"
+            f" `deterministic=True`: the reproducibility contract), so it calls {mc['runs']}"
+            " generators per chunk of hold steps, and takes `sup |d|` per run. The"
             f" {mc['random_numbers']:.3g} random numbers are the work: at the measured"
             f" {_fmt(mc['ns_per_number'])} ns each they alone take {_fmt(mc['rng_bound_s'])} s,"
-            f" three times the flops ({_fmt(mc['flop_bound_s'])} s at"
+            f" {_fmt(mc['rng_bound_s'] / mc['flop_bound_s'])} times the flops"
+            f" ({_fmt(mc['flop_bound_s'])} s at"
             f" {_fmt(mc['matmul_gflops'])} GFlop/s); the profile above has the drawing"
             " (`draw_runs`, `_fill`: draw, scale, squared norms, and the transpose into"
             " index-major chunks) and the gathering of a period's noise for the composed map"
