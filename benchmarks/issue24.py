@@ -85,11 +85,13 @@ def _noise_kw(T: float) -> dict[str, Any]:
 # -- 1. default recording ----------------------------------------------------------------
 def recording(quick: bool) -> list[dict[str, Any]]:
     rows = []
-    periods = 20 if quick else 100
-    for case in [cases.paper(), cases.random_regular(10, 12), cases.random_regular(100, 12)]:
+    for case, noisy, periods in [(c, nz, k) for c in (cases.paper(), cases.random_regular(10, 12),
+                                                      cases.random_regular(100, 12))
+                                 for k in ((20,) if quick else (10, 100))
+                                 for nz in (False, True)]:
         obs, sc = quiet_design(case), case.scenario
         T = sc.network.period
-        for noisy in (False, True):
+        if True:
             kw: dict[str, Any] = {"duration": periods * T, "x0": case.x0, "xhat0": case.xhat0}
             kw.update(_noise_kw(T) if noisy else
                       {"process": 0.0, "measurement": 0.0, "communication": 0.0})
@@ -101,7 +103,8 @@ def recording(quick: bool) -> list[dict[str, Any]]:
             jumps = _quiet(simulate, sc, obs, seed=1, record="jumps", **kw)
             dev = rel_error(engine_states(full), engine_states(jumps))
             rows.append({"case": case.name, "noisy": noisy, "periods": periods,
-                         "records": int(full.t.size), "default_s": t["default"],
+                         "records": int(full.t.size), "records_jumps": int(jumps.t.size),
+                         "default_s": t["default"],
                          "jumps_s": t["jumps"], "ratio": t["default"] / t["jumps"],
                          "deviation_at_jumps": dev})
     return rows
@@ -297,7 +300,11 @@ def _fmt(x: float) -> str:
 def report(res: dict[str, Any]) -> str:
     """The RESULTS.md section (markdown) from the measured results."""
     mc, sm, su = res["montecarlo"], res["small"], res["startup"]
-    worst_rec = max(res["recording"], key=lambda r: r["ratio"])
+    longest = max(r["periods"] for r in res["recording"])
+    worst_rec = max((r for r in res["recording"] if r["periods"] == longest),
+                    key=lambda r: r["ratio"])
+    short = [r for r in res["recording"] if r["periods"] < longest]
+    worst_short = max(short, key=lambda r: r["ratio"]) if short else None
     worst_small = min(sm["rows"], key=lambda r: r["speedup"])
     worst_euler = min(res["euler"], key=lambda r: r["speedup"])
 
@@ -311,9 +318,14 @@ def report(res: dict[str, Any]) -> str:
          " other sessions: every pair of timings is interleaved in one process, one BLAS"
          " thread, and the minimum of the repeats is kept).", "",
          "| target | measured | threshold |  | from |", "|---|---|---|---|---|",
-         row("default recording within 1.5x of record='jumps' (worst case)", worst_rec["ratio"],
-             1.5, worst_rec["ratio"] <= 1.5,
+         row(f"default recording within 1.5x of record='jumps', {longest} periods (worst case)",
+             worst_rec["ratio"], 1.5, worst_rec["ratio"] <= 1.5,
              f"{worst_rec['case']} {'noisy' if worst_rec['noisy'] else 'noise-free'}"),
+         *([row(f"default recording within 1.5x of record='jumps', {worst_short['periods']}"
+                " periods (worst case)", worst_short["ratio"], 1.5,
+                worst_short["ratio"] <= 1.5, f"{worst_short['case']}"
+                f" {'noisy' if worst_short['noisy'] else 'noise-free'}")]
+           if worst_short is not None else []),
          row("10 agents n = 12: simulate >= 3x the plain exact sparse peer (worst of"
              " noise-free / noisy)", worst_small["speedup"], 3, worst_small["speedup"] >= 3,
              "peer time / engine time, whole 100-period calls, peer matrices prebuilt"),
@@ -410,6 +422,20 @@ def _why(res: dict[str, Any]) -> list[str]:
     """The explanation of each missed target, with its numbers from ``res``."""
     mc, sm = res["montecarlo"], res["small"]
     out = []
+    longest = max(r["periods"] for r in res["recording"])
+    short = [r for r in res["recording"] if r["periods"] < longest and r["ratio"] > 1.5]
+    if short:
+        w = max(short, key=lambda r: r["ratio"])
+        out.append(
+            f"**Default recording of short runs.** At {w['periods']} periods the default"
+            f" grid keeps {w['records']} records against"
+            f" {w['records_jumps']} with record='jumps' (at most"
+            " `SAMPLES_PER_PERIOD` = 20 samples per period, about `PLOT_SAMPLES` in all):"
+            " every sample is an exact flow of the whole network, so the output is the"
+            f" work ({_fmt(w['ratio'])}x on {w['case']}, {_fmt(w['default_s'] * 1e3)} ms in"
+            " all). Within 1.5x would mean one or two samples per period, too few for a"
+            " figure of a few periods. Longer runs keep about `PLOT_SAMPLES` samples in all,"
+            f" so the grid thins out: at {longest} periods the default is within the target.")
     free = next(r for r in sm["rows"] if not r["noisy"])
     noisy = next(r for r in sm["rows"] if r["noisy"])
     if min(free["speedup"], noisy["speedup"]) < 3:
