@@ -79,6 +79,22 @@ NOISE_MARGIN = 0.05
 _OBJECTIVES: dict[str, Callable[[Scenario, Decomposition | None], ObserverDesign]] = {}
 
 
+#: the built-in objectives' modules, imported on first use (they register themselves): a
+#: plug-in table, so that ``import multihop`` stays light and this module imports none above it
+OBJECTIVE_MODULES = {"noise": "multihop.design_noise"}
+
+
+def _load_objective(name: str) -> None:
+    """Import the module of a built-in objective (it calls :func:`register_objective`)."""
+    import importlib
+
+    if name in OBJECTIVE_MODULES:
+        importlib.import_module(OBJECTIVE_MODULES[name])
+    if name not in _OBJECTIVES:
+        raise DesignError(f"design objective {name!r} is not registered (known:"
+                          f" rate, {', '.join(sorted({*OBJECTIVE_MODULES, *_OBJECTIVES}))})")
+
+
 def register_objective(name: str,
                        func: Callable[[Scenario, Decomposition | None], ObserverDesign]) -> None:
     """Make :func:`design` call ``func(scenario, decomposition)`` for ``objective = name``.
@@ -526,9 +542,8 @@ def design(
                 f"`design.objective` = {scenario.design.objective!r} chooses every gain itself;"
                 " drop local_poles / consensus_targets / consensus, or set objective = 'rate'",
                 "design.objective")
-        if scenario.design.objective not in _OBJECTIVES:  # pragma: no cover - registered on import
-            raise DesignError(f"design objective {scenario.design.objective!r} is not"
-                              " registered; import multihop first")
+        if scenario.design.objective not in _OBJECTIVES:
+            _load_objective(scenario.design.objective)
         return _OBJECTIVES[scenario.design.objective](scenario, decomposition)
     dec = decompose(scenario) if decomposition is None else decomposition
     A, T = scenario.plant.A, scenario.network.period

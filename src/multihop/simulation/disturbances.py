@@ -73,6 +73,9 @@ Array = NDArray[np.float64]
 #: number of indices drawn at once by every random stream (fixed: changing it changes the values)
 CHUNK = 256
 
+#: bytes of one block of runs drawn (and reduced) together: about the size of a core's L2 cache
+RUN_BLOCK = 256 * 1024
+
 #: the independent random streams of one run, in ``SeedSequence.spawn`` order
 STREAMS = ("process", "measurement", "communication", "jitter", "loss")
 
@@ -143,6 +146,20 @@ class _Noise:
               width: int) -> Array:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def draw_runs(self, rngs: Sequence[np.random.Generator], count: int, dims: Sequence[int],
+                  width: int, out: Array | None = None) -> Array:
+        """:meth:`draw` for every run's generator: ``(runs, count, len(dims), width)``.
+
+        Bitwise ``np.stack([draw(rng, ...) for rng in rngs])`` (written into ``out``
+        when given); models whose samples are an affine map of uniform numbers
+        fill the array in place instead.
+        """
+        if out is None:
+            return np.stack([self.draw(rng, count, dims, width) for rng in rngs])
+        for r, rng in enumerate(rngs):
+            out[r] = self.draw(rng, count, dims, width)
+        return out
+
 
 @dataclass(frozen=True)
 class BallNoise(_Noise):
@@ -195,6 +212,26 @@ class BoxNoise(_Noise):
               width: int) -> Array:
         half = self.bound * _SHRINK / np.sqrt(np.where(dims > 0, dims, 1))
         return rng.uniform(-1.0, 1.0, (count, dims.size, width)) * half[None, :, None]
+
+    def draw_runs(self, rngs: Sequence[np.random.Generator], count: int, dims: Sequence[int],
+                  width: int, out: Array | None = None) -> Array:
+        """Every run's :meth:`draw` into one array, scaled in place (bitwise the same).
+
+        ``uniform(-1, 1)`` is ``-1 + 2 U`` with ``U = random()``: drawn with
+        ``random(out=...)`` per run, then ``2 U - 1``, the scale and the mask
+        once over the whole block (the same operations on the same numbers).
+        """
+        d = np.asarray(dims, dtype=np.int64)
+        if out is None:
+            out = np.empty((len(rngs), count, d.size, width))
+        for r, rng in enumerate(rngs):
+            rng.random(out=out[r])
+        out *= 2.0
+        out -= 1.0
+        out *= (self.bound * _SHRINK / np.sqrt(np.where(d > 0, d, 1)))[:, None]
+        if d.size and int(d.min()) < width:
+            out *= _mask(d, width)
+        return out
 
 
 @dataclass(frozen=True)
@@ -309,22 +346,64 @@ class BlockStream:
         self._func: Callable[[Any], Any] | None = None
         self._arg: Callable[[int], Any] = lambda k: k
         self._chunks: dict[int, Array] = {}
+        self._sq: dict[int, Array] = {}
+        self._major: set[int] = set()            # chunks stored index-major (CHUNK, runs, ...)
+        self._draw_runs: Callable[[Sequence[np.random.Generator], int, Array], Array] | None \
+            = None
         self._next_chunk = 0
-        bidx = np.repeat(np.arange(self.dims.size), self.dims)
-        qidx = np.concatenate([np.arange(d) for d in self.dims]) if self.dims.size \
-            else np.zeros(0, np.int64)
-        self._scatter = (bidx, qidx.astype(np.int64))
+        self._scatter_idx: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
         self.flat = int(self.dims.sum())
+
+    @property
+    def _scatter(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Block and entry of each flat sample (built on first use: most streams never need it)."""
+        if self._scatter_idx is None:
+            bidx = np.repeat(np.arange(self.dims.size), self.dims)
+            qidx = np.concatenate([np.arange(d) for d in self.dims]) if self.dims.size \
+                else np.zeros(0, np.int64)
+            self._scatter_idx = (bidx, qidx.astype(np.int64))
+        return self._scatter_idx
 
     # -- constructors -----------------------------------------------------------------
     @classmethod
     def random(cls, name: str, draw: Callable[[np.random.Generator, int], Array],
                rngs: Sequence[np.random.Generator], dims: Sequence[int],
-               width: int) -> BlockStream:
-        """Drawn by ``draw(rng, count) -> (count, B, width)`` from one generator per run."""
+               width: int,
+               draw_runs: Callable[[Sequence[np.random.Generator], int, Array], Array]
+               | None = None,
+               ) -> BlockStream:
+        """Drawn by ``draw(rng, count) -> (count, B, width)`` from one generator per run.
+
+        ``draw_runs(rngs, count, out)``, optional, draws every run of ``rngs`` at
+        once into ``out`` ``(len(rngs), count, B, width)`` (bitwise the stacked
+        ``draw``; :meth:`BoxNoise.draw_runs`). The chunk is then drawn a few runs
+        at a time (:data:`RUN_BLOCK`) and its squared norms taken while the
+        block is in cache.
+        """
         s = cls(name, len(rngs), dims, width)
         s._draw, s._rngs, s.active = draw, rngs, True
+        s._draw_runs = draw_runs
         return s
+
+    @property
+    def drawn(self) -> bool:
+        """True for a random stream (its chunks know their squared norms: :meth:`sq`)."""
+        return self._draw is not None
+
+    def sq(self, lo: int, hi: int) -> Array:
+        """``|v[g]|^2`` (summed over blocks) for ``lo <= g < hi`` of one chunk, ``(runs, hi - lo)``.
+
+        Random streams only; the chunk must not be released yet. Inactive: zeros.
+        """
+        if not self.active:
+            return np.zeros((self.runs, hi - lo))
+        c = lo // CHUNK
+        self.get(hi - 1)                         # drawn
+        sq = self._sq.get(c)
+        if sq is None:
+            block = self._chunks[c]
+            sq = self._sq[c] = np.sum(block * block, axis=(2, 3))  # the sums of the event queue
+        return sq[:, lo - c * CHUNK:hi - c * CHUNK]
 
     @classmethod
     def from_array(cls, name: str, values: Any, runs: int, dims: Sequence[int],
@@ -386,10 +465,31 @@ class BlockStream:
         c = index // CHUNK
         while self._next_chunk <= c:
             assert self._draw is not None
-            self._chunks[self._next_chunk] = np.stack(
-                [self._draw(rng, CHUNK) for rng in self._rngs])
+            if self._draw_runs is None:
+                self._chunks[self._next_chunk] = np.stack(
+                    [self._draw(rng, CHUNK) for rng in self._rngs])
+            else:
+                self._fill(self._next_chunk)
             self._next_chunk += 1
+        if c in self._major:
+            return self._chunks[c][index % CHUNK]
         return self._chunks[c][:, index % CHUNK]
+
+    def _fill(self, c: int) -> None:
+        """Draw chunk ``c`` a block of runs at a time, with its squared norms (in cache)."""
+        assert self._draw_runs is not None
+        R, B, W = len(self._rngs), self.dims.size, self.width
+        block = np.empty((CHUNK, R, B, W))       # index-major: get() is one contiguous slab
+        sq = np.empty((R, CHUNK))
+        step = max(1, RUN_BLOCK // max(1, CHUNK * B * W * 8))
+        tmp = np.empty((min(step, R), CHUNK, B, W))
+        for r0 in range(0, R, step):
+            k = min(step, R - r0)
+            part = self._draw_runs(self._rngs[r0:r0 + k], CHUNK, tmp[:k])
+            np.sum(part * part, axis=(2, 3), out=sq[r0:r0 + k])
+            block[:, r0:r0 + k] = part.transpose(1, 0, 2, 3)
+        self._chunks[c], self._sq[c] = block, sq
+        self._major.add(c)
 
     def _call(self, index: int) -> Array:
         assert self._func is not None
@@ -411,3 +511,5 @@ class BlockStream:
         """Forget random chunks holding only indices ``< below`` (they will not be asked again)."""
         for c in [c for c in self._chunks if (c + 1) * CHUNK <= below]:
             del self._chunks[c]
+            self._sq.pop(c, None)
+            self._major.discard(c)

@@ -51,13 +51,19 @@ from .settings import (
 from .trajectory import Trajectory
 from .trigger import EventTrigger, TriggerState
 
-__all__ = ["CHUNK_BYTES", "ENGINES", "RECORD_MODES", "SAMPLES_PER_PERIOD", "chunk_runs",
-           "simulate"]
+__all__ = ["CHUNK_BYTES", "ENGINES", "PLOT_SAMPLES", "RECORD_MODES", "SAMPLES_PER_PERIOD",
+           "chunk_runs", "grid_per_period", "simulate"]
 
 Array = NDArray[np.float64]
 
-#: spacing of the default output grid: ``period / SAMPLES_PER_PERIOD``
+#: densest default output grid: ``period / SAMPLES_PER_PERIOD`` (short runs)
 SAMPLES_PER_PERIOD = 20
+
+#: the default output grid has about this many points over the whole run (at most
+#: :data:`SAMPLES_PER_PERIOD` per period, at least one): what a figure can show. Every
+#: sample costs a flow of the whole network, so a grid that grew with the horizon
+#: would make the default recording many times slower than the jumps alone.
+PLOT_SAMPLES = 200
 
 #: ``"all"``: output grid and every jump (before and after); ``"samples"``: the
 #: output grid only; ``"jumps"``: ``t = 0``, every jump and the final time;
@@ -113,11 +119,13 @@ def simulate(
         ``seed + r`` and equals the single run with that seed. Needs
         ``jitter = 0`` (all runs then share their jump times).
     sample_times : array_like, optional
-        Output times in ``[0, duration]``; default a grid of
-        ``period / 20`` (with ``t = 0`` and ``duration``). Samples never change
-        the computed values: each is propagated exactly from the last event
-        (bitwise with ``deterministic=True``; otherwise to rounding, since the
-        default kernels compose the hold steps between two records into one map).
+        Output times in ``[0, duration]``; default a grid of about
+        :data:`PLOT_SAMPLES` points in all, at most 20 per period
+        (:func:`grid_per_period`; with ``t = 0`` and ``duration``): what a figure
+        shows. Samples never change the computed values: each is the exact flow
+        from the last event, evaluated in batches after the jumps are known
+        (:class:`.fused.Records`), so the values at the jumps are those of
+        ``record="jumps"``, and bitwise the event queue's with ``deterministic=True``.
     record : {"all", "samples", "jumps", "final"}
         Output grid and jumps, output grid only, ``t = 0``, the jumps and
         ``duration`` only, or ``duration`` only (long runs: the cost is then
@@ -161,11 +169,13 @@ def simulate(
         Replaces ``simulation.duration`` (seconds; needed when the scenario has
         no ``[simulation]`` section). Every setting below is ``None`` to keep
         the scenario's value.
-    x0 : array_like, shape (n,), optional
+    x0 : array_like, shape (n,) or (runs, n), optional
         Replaces ``simulation.x0``, the plant's initial state (needed without
-        a ``[simulation]`` section).
-    xhat0 : array_like, shape (p, n), optional
-        Replaces ``simulation.xhat0``: the initial estimates, one row per agent.
+        a ``[simulation]`` section); ``(runs, n)``: one per run of the batch
+        (run ``r`` then equals the single run with ``x0[r]`` and seed ``seed + r``).
+    xhat0 : array_like, shape (p, n) or (runs, p, n), optional
+        Replaces ``simulation.xhat0``: the initial estimates, one row per agent;
+        ``(runs, p, n)``: one set per run.
     hold_step : float, optional
         Replaces ``simulation.hold_step``, the zero-order-hold step of the
         disturbances (``period / hold_step`` must be an integer).
@@ -239,6 +249,7 @@ def simulate(
     >>> bool(e[-1] < e[0])
     True
     """
+    x0, xhat0, starts = _per_run_initial(x0, xhat0, runs, scenario)
     settings = resolve_settings(scenario, Overrides(
         duration=duration, x0=x0, xhat0=xhat0, hold_step=hold_step, seed=seed, timer0=timer0,
         dropout=dropout, jitter=jitter, delay=delay, loss=loss, kind=kind, process=process,
@@ -273,6 +284,7 @@ def simulate(
     if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int | np.integer)
                               or chunk < 1):
         raise InvalidInputError(f"`chunk` must be an integer >= 1; got {chunk!r}", "chunk")
+    initial = starts
     times = _sample_times(sample_times, spec.duration)
     if record == "final":
         times = np.array([float(spec.duration)])
@@ -291,10 +303,61 @@ def simulate(
                                                  / scenario.network.period + 1))
     with bar:
         for first in range(0, int(runs), size):
-            integ = _Integrator(settings, design, mats, min(size, int(runs) - first), times,
-                                record, bar, first, links, compensated, clocks, trigger)
+            count = min(size, int(runs) - first)
+            integ = _Integrator(settings, design, mats, count, times, record, bar, first, links,
+                                compensated, clocks, trigger,
+                                tuple(None if a is None else a[first:first + count]
+                                      for a in initial))  # type: ignore[arg-type]
             parts.append(integ.run(fused, deterministic))
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
+
+
+def _per_run_initial(x0: ArrayLike | None, xhat0: ArrayLike | None, runs: Any,
+                     scenario: Scenario) -> tuple[Any, Any, tuple[Array | None, Array | None]]:
+    """Split per-run initial states ``x0`` (R, n), ``xhat0`` (R, p, n) from the shared ones.
+
+    Returns the values the settings validate (run 0's state for a per-run array)
+    and the per-run arrays (``None`` where the state is shared).
+    """
+    out: list[Array | None] = [None, None]
+    given = [x0, xhat0]
+    n, p = scenario.n, scenario.p
+    forms = (("x0", 2, f"(runs, n = {n})", (n,)),
+             ("xhat0", 3, f"(runs, p = {p}, n = {n})", (p, n)))
+    for q, (name, ndim, shape, want) in enumerate(forms):
+        v = given[q]
+        if v is None:
+            continue
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            continue               # the settings name the field and the problem
+        if a.ndim != ndim:
+            continue
+        if isinstance(runs, int | np.integer) and not isinstance(runs, bool) \
+                and a.shape[0] != runs:
+            raise InvalidInputError(
+                f"`{name}` has {a.shape[0]} rows of per-run initial states {shape}; the batch"
+                f" has runs = {runs}: give one per run, or one state for every run", name)
+        if a.shape[1:] != want or not np.all(np.isfinite(a)):
+            raise InvalidInputError(
+                f"`{name}` as per-run initial states must be finite with shape {shape};"
+                f" got {a.shape}", name)
+        out[q] = a
+        given[q] = a[0]
+    return given[0], given[1], (out[0], out[1])
+
+
+def grid_per_period(duration: float, period: float) -> int:
+    """Points per period of the default output grid: about :data:`PLOT_SAMPLES` in all.
+
+    Examples
+    --------
+    >>> grid_per_period(1.0, 0.1), grid_per_period(10.0, 0.1), grid_per_period(1e3, 0.1)
+    (20, 2, 1)
+    """
+    periods = max(duration / period, 1e-300)
+    return max(1, min(SAMPLES_PER_PERIOD, math.ceil(PLOT_SAMPLES / periods - 1e-9)))
 
 
 def _sample_times(value: Any, duration: float) -> NDArray[np.float64] | None:
@@ -361,7 +424,8 @@ def _input_samples(source: InputSource, q: int, steps: int, h: float) -> Array |
     return np.ascontiguousarray(source[:steps], dtype=float)
 
 
-def _stream(name: str, source: Source, rngs: Sequence[np.random.Generator], runs: int,
+def _stream(name: str, source: Source, rngs: Callable[[], Sequence[np.random.Generator]],
+            runs: int,
             dims: Sequence[int], width: int, unit: str,
             arg: Callable[[int], Any]) -> BlockStream:
     if source is None:
@@ -370,8 +434,10 @@ def _stream(name: str, source: Source, rngs: Sequence[np.random.Generator], runs
         if source.bound == 0:
             return BlockStream(name, runs, dims, width)
         model = source
-        return BlockStream.random(name, lambda rng, c: model.draw(rng, c, dims, width), rngs,
-                                  dims, width)
+        return BlockStream.random(name, lambda rng, c: model.draw(rng, c, dims, width), rngs(),
+                                  dims, width,
+                                  lambda gens, c, out: model.draw_runs(gens, c, dims, width,
+                                                                       out))
     if callable(source):
         return BlockStream.from_callable(name, source, runs, dims, width, arg)
     return BlockStream.from_array(name, source, runs, dims, width, unit)
@@ -396,20 +462,27 @@ class _Integrator:
                  bar: ProgressBar | None = None, first: int = 0,
                  links: LinkModel | None = None, compensated: bool = False,
                  clocks: AgentClocks | None = None,
-                 trigger: EventTrigger | None = None) -> None:
+                 trigger: EventTrigger | None = None,
+                 initial: tuple[Array | None, Array | None] = (None, None)) -> None:
         spec, sc = settings.spec, settings.scenario
+        self.initial = initial
         self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
         self.record, self.first = record, first
         T, n, p, E = sc.network.period, mats.n, mats.p, mats.edges
         self.clock = clock = Clock(T, max(1e-12 * T, 16 * math.ulp(spec.duration)))
         self.end = end = clock.split(spec.duration)
-        rngs = [run_streams(spec.seed + first + r) for r in range(runs)]
+        made: list[dict[str, np.random.Generator]] = []
+
+        def rngs() -> list[dict[str, np.random.Generator]]:
+            if not made:    # seeded on first use: a noise-free run draws nothing
+                made.extend(run_streams(spec.seed + first + r) for r in range(runs))
+            return made
         assert spec.hold_step is not None  # RunSettings holds a resolved spec
         h = float(spec.hold_step)
         mw = mats.B.shape[2]
 
-        def pick(stream: str) -> list[np.random.Generator]:
-            return [g[stream] for g in rngs]
+        def pick(stream: str) -> Callable[[], list[np.random.Generator]]:
+            return lambda: [g[stream] for g in rngs()]
 
         def mine(source: Source, dims: Sequence[int], width: int) -> Source:
             return runs_slice(source, dims, width, first, runs)
@@ -437,21 +510,21 @@ class _Integrator:
         tm = spec.timing
         self.delay, self.q = tm.delay, tm.loss
         jit = BlockStream.random("jitter", lambda rng, c: rng.uniform(-1.0, 1.0, (c, 1, p)),
-                                 pick("jitter"), [p], p) if tm.jitter > 0 else None
+                                 pick("jitter")(), [p], p) if tm.jitter > 0 else None
         self.loss = BlockStream.random("loss", lambda rng, c: rng.random((c, 1, E)),
-                                       pick("loss"), [E], E) if tm.loss > 0 and E else None
+                                       pick("loss")(), [E], E) if tm.loss > 0 and E else None
         if links is not None and E:  # flags 1.0 / 0.0 compared with q = 0.5 (see .links)
             if tm.loss > 0:
                 raise InvalidInputError("give either `links` or simulation.timing.loss, not"
                                         " both", "links")
-            self.loss, self.q = BlockStream.random("loss", links.sampler(sc), pick("loss"),
+            self.loss, self.q = BlockStream.random("loss", links.sampler(sc), pick("loss")(),
                                                    [E], E), 0.5
         self.compensate = None
         self.trigger = TriggerState(trigger, mats, runs) if trigger is not None and E else None
         offs, drifts = clocks.arrays(sc) if clocks is not None else (None, None)
         self.fires = FireSchedule(clock, p, spec.timer0, tm.jitter, jit, offs, drifts)
         samples = SampleSource(
-            clock, end, per_period=SAMPLES_PER_PERIOD if times is None else None,
+            clock, end, per_period=grid_per_period(spec.duration, T) if times is None else None,
             times=times, ends_only=record == "jumps")
         self.timeline = Timeline(clock, end, self.fires, samples, h if held else None,
                                  self._window)
@@ -470,6 +543,15 @@ class _Integrator:
         self._total = bar.total if bar is not None else 0
 
     # -- bookkeeping ----------------------------------------------------------------
+    def initial_states(self) -> tuple[Array, Array]:
+        """``x`` (runs, n) and ``xhat`` (runs, p, n) at ``t = 0``, fresh arrays."""
+        spec, R = self.settings.spec, self.runs
+        x, xh = self.initial
+        return (np.tile(np.asarray(spec.x0, dtype=float), (R, 1)) if x is None
+                else np.array(x, dtype=float),
+                np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1)) if xh is None
+                else np.array(xh, dtype=float))
+
     def held(self, g: int, d0: Array, dm: Array) -> tuple[Array, Array]:
         """The held inputs of hold step ``g``: the disturbances with the known input added."""
         if self.mats.q == 0:
@@ -576,11 +658,9 @@ class _Integrator:
 
     def _loop(self) -> tuple[list[float], list[int], list[Array], list[Array], list[float],
                              Array]:
-        spec, mats, clock, disc, R = self.settings.spec, self.mats, self.clock, self.disc, \
-            self.runs
+        mats, clock, disc, R = self.mats, self.clock, self.disc, self.runs
         n, p = mats.n, mats.p
-        x = np.tile(np.asarray(spec.x0, dtype=float), (R, 1))
-        xh = np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1))
+        x, xh = self.initial_states()
         d0, dm = np.zeros((R, n)), np.zeros((R, p, mats.own_width))
         dmax = np.zeros(R)
         cur, j = (0, 0.0), 0
@@ -630,13 +710,19 @@ class _Integrator:
                     rxh.append(xh)
         return rt, rj, rx, rxh, jumps, dmax
 
-    def _finish(self, rt: list[float], rj: list[int], rx: list[Array], rxh: list[Array],
+    def _finish(self, rt: list[float], rj: list[int], rx: list[Array] | Array,
+                rxh: list[Array] | Array,
                 jumps: list[float], dmax: Array) -> Trajectory:
         spec, R, n, p = self.settings.spec, self.runs, self.mats.n, self.mats.p
         for r in list(self.wround):
             self.wmax = np.maximum(self.wmax, self.wround.pop(r))
-        X = np.stack(rx, axis=1) if rx else np.zeros((R, 0, n))
-        XH = np.stack(rxh, axis=1) if rxh else np.zeros((R, 0, p, n))
+        X: Array
+        XH: Array
+        if isinstance(rx, np.ndarray) and isinstance(rxh, np.ndarray):  # the fused loop's
+            X, XH = rx, rxh
+        else:
+            X = np.stack(list(rx), axis=1) if len(rx) else np.zeros((R, 0, n))
+            XH = np.stack(list(rxh), axis=1) if len(rxh) else np.zeros((R, 0, p, n))
         d_sup, w_sup = np.sqrt(dmax), np.sqrt(self.wmax)
         delivered: Any = self.delivered
         if self.trigger is not None:
