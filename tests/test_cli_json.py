@@ -139,7 +139,7 @@ def test_design_output_must_be_json(capsys, paper, tmp_path):
     assert not (tmp_path / "design.txt").exists()
 
 
-@pytest.mark.parametrize("target", ["multihop.certificate.certify",
+@pytest.mark.parametrize("target", ["multihop.robust.certify",
                                     "multihop.sweeps.sweep"])
 def test_ctrl_c_exits_130_with_one_line(capsys, paper, tmp_path, monkeypatch, target):
     def interrupted(*args, **kwargs):
