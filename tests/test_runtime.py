@@ -307,3 +307,23 @@ def test_one_agent_alone_reads_a_recorded_sensor(capsys, paper_files, tmp_path):
         assert z["exchange_round"].size >= 4          # it kept its schedule with no peers
         y = z["y"][5:, 0]
         assert np.all(np.abs(y - np.cos(z["y_time"][5:])) < 1e-2)  # held within 10 ms
+
+
+def test_a_sensorless_relay_runs_and_replays():
+    """Agent "b" has no sensor (C = []): it learns the plant from "a" alone."""
+    from multihop.examples import oscillators
+
+    sc = oscillators()
+    obs = design(sc)
+    cfg = RuntimeConfig.build(sc, None, base_port=free_base(2), loopback=True, duration=2.0,
+                              sample_period=0.005, key=KEY)
+    live = run_live(sc, obs, cfg, x0=[1.0, 0.0])
+    assert live.status == "ok"
+    tr = live.trajectory.run(0)
+    assert np.isfinite(tr.xhat).all()
+    assert set(live.trace["sample_agent"].tolist()) == {0, 1}
+    e = tr.error_norm
+    assert e[-1, 1] < 0.5 * e[0, 1]                 # the relay's error falls too
+    res = replay(live)
+    assert res.max_rel_error <= 1e-6
+    assert res.content_error <= 1e-12

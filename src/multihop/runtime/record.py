@@ -72,8 +72,8 @@ class AgentRecord:
             "xhat0": self.xhat0, "status": self.status,
             "final_step": self.final_step, "final_xhat": self.final_xhat,
             "steps": np.array(self.steps, dtype=np.int64),
-            "xhat": np.array(self.xhat, dtype=float).reshape(-1, n),
-            "y": np.array(self.y, dtype=float).reshape(-1, m),
+            "xhat": np.array(self.xhat, dtype=float).reshape(len(self.xhat), n),
+            "y": np.array(self.y, dtype=float).reshape(len(self.y), m),   # m = 0: a relay
             "y_time": np.array(self.y_time, dtype=float),
             "jump_step": col(self.jumps, 0, np.int64), "jump_round": col(self.jumps, 1, np.int64),
             "jump_xhat": np.array(self.jump_xhat, dtype=float).reshape(-1, n),
