@@ -18,7 +18,7 @@ import pytest
 from multihop import design
 from multihop.cli import main
 from multihop.runtime import Message, RuntimeConfig, encode, load_live, replay, run_live
-from multihop.runtime.codec import KIND_ESTIMATE, KIND_REQUEST, PLANT
+from multihop.runtime.codec import KIND_ESTIMATE, KIND_REQUEST
 from multihop.scenario import example_scenario, example_text
 from multihop.simulation import simulate
 
@@ -149,7 +149,7 @@ def test_replay_detects_a_tampered_trace(nominal, tmp_path):
     assert res.content_error > 1e-3
 
 
-def _fuzz(stop, ports, plant_port, rng, counts):
+def _fuzz(stop, ports, other_port, rng, counts):
     """Send hostile datagrams until ``stop`` (at most 3000)."""
     good_looking = [
         encode(Message(KIND_ESTIMATE, 0, 1, 0, time.time(), np.ones(4)), KEY),        # stale
@@ -157,7 +157,7 @@ def _fuzz(stop, ports, plant_port, rng, counts):
         encode(Message(KIND_ESTIMATE, 0, 1, 2**40, time.time(), np.ones(4)), b"x" * 20),
         encode(Message(KIND_ESTIMATE, 2, 1, 2**40, time.time(), np.ones(4)), KEY),    # sender
         encode(Message(KIND_ESTIMATE, 0, 1, 2**40, time.time(), np.ones(4))),         # no tag
-        encode(Message(KIND_REQUEST, 9, PLANT, 5, time.time(), np.zeros(0)), KEY),
+        encode(Message(KIND_REQUEST, 9, 1, 5, time.time(), np.zeros(1)), KEY),      # sender
     ]
     deadline = time.monotonic() + 150
     while not stop.is_set() and time.monotonic() < deadline:    # until agent 2 is listening
@@ -181,7 +181,7 @@ def _fuzz(stop, ports, plant_port, rng, counts):
                 data = good_looking[int(rng.integers(len(good_looking)))] + b"\x00" * 9
             else:
                 data = good_looking[int(rng.integers(len(good_looking)))]
-            port = plant_port if n % 7 == 0 else ports[1]
+            port = other_port if n % 7 == 0 else ports[1]
             s.sendto(data, ("127.0.0.1", port))
             counts[port] = counts.get(port, 0) + 1
             time.sleep(0.002)
@@ -193,7 +193,8 @@ def test_fuzzed_agents_reject_everything_hostile_and_keep_the_estimate_exact():
     cfg = RuntimeConfig.build(sc, None, base_port=free_base(), loopback=True, duration=2.0,
                               sample_period=0.005, key=KEY)
     stop, counts = threading.Event(), {}
-    th = threading.Thread(target=_fuzz, args=(stop, [p for _, p in cfg.agents], cfg.plant[1],
+    ports = [p for _, p in cfg.agents]
+    th = threading.Thread(target=_fuzz, args=(stop, ports, ports[3],
                                               np.random.default_rng(7), counts))
     th.start()
     try:
@@ -207,8 +208,8 @@ def test_fuzzed_agents_reject_everything_hostile_and_keep_the_estimate_exact():
                                               t["reject_count"], strict=True) if a == 1}
     sent = counts.get(cfg.agents[1][1], 0)
     assert sent > 100
-    assert {"foreign", "truncated", "oversized", "bad-tag", "stale", "future", "sender",
-            "unauthenticated"} <= set(mine), rejected
+    assert {"rate", "foreign", "truncated", "oversized", "bad-tag", "stale", "future",
+            "sender", "unauthenticated"} <= set(mine), rejected
     # loopback delivers nearly everything; those that arrived during the run are all counted
     assert sum(mine.values()) > 0.5 * sent
     res = replay(live)
@@ -251,7 +252,7 @@ def test_fault_kills_and_restarts_an_agent_from_its_checkpoint(capsys, paper_fil
     assert res.content_error <= 1e-12
 
 
-@pytest.mark.parametrize("victim", ["plant-0-0", "agent-1-0"])
+@pytest.mark.parametrize("victim", ["agent-1-0"])
 def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_files, tmp_path,
                                                                victim):
     _, scenario, _ = paper_files
@@ -262,7 +263,7 @@ def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_fil
     def killer():
         deadline = time.monotonic() + 150
         while not done.is_set() and time.monotonic() < deadline:
-            go = keep / "agent-0-0.npz"     # the agents have started and flushed
+            go = keep / "agent-0-0.json"    # the agents have started and flushed
             if pid_file.is_file() and go.is_file():
                 time.sleep(0.6)
                 os.kill(int(pid_file.read_text()), signal.SIGKILL)
@@ -287,26 +288,27 @@ def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_fil
     assert who in live.status
     assert live.trajectory.t.size > 0
     assert np.isfinite(live.trajectory.run(0).xhat[1]).all()
-    assert (keep / "agent-0-0.npz").is_file()
+    assert (keep / "agent-0-0.json").is_file()
 
 
 def test_one_agent_alone_reads_a_recorded_sensor(capsys, paper_files, tmp_path):
-    _, scenario, _ = paper_files
+    _, scenario, key = paper_files
     samples = tmp_path / "y.npz"
     t = np.linspace(0.0, 2.0, 201)
     np.savez(samples, t=t, y=np.cos(t)[:, None])
     out = tmp_path / "agent1.npz"
     code, _, err = run(capsys, "agent", scenario, "--name", "1", "--duration", "0.5", "-o",
                        out, "--base-port", free_base(), "--samples", samples,
-                       "--sample-period", "0.005")
+                       "--sample-period", "0.005", "--key-file", key)
     assert code == 0, err
     assert "status finished" in err
     with np.load(out) as z:
         assert str(z["status"]) == "finished"
-        assert z["steps"][-1] == 100
-        assert z["exchange_round"].size >= 4          # it kept its schedule with no peers
-        y = z["y"][5:, 0]
-        assert np.all(np.abs(y - np.cos(z["y_time"][5:])) < 1e-2)  # held within 10 ms
+        steps = z["steps"]
+        assert steps[-1, 0] == 100
+        assert z["exch"].shape[0] >= 4                # it kept its schedule with no peers
+        y, y_time = steps[5:, 6], steps[5:, 1]
+        assert np.all(np.abs(y - np.cos(y_time)) < 1e-2)         # held within 10 ms
 
 
 def test_a_sensorless_relay_runs_and_replays():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import struct
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -28,7 +27,7 @@ from multihop.runtime.codec import (
 from multihop.runtime.config import load_key, parse_address
 from multihop.runtime.launcher import parse_fault
 from multihop.runtime.observer import LocalObserver
-from multihop.runtime.plant import PlantServer, plant_state
+from multihop.runtime.plant import plant_state
 from multihop.runtime.record import AgentRecord, load_checkpoint, record_path
 from multihop.simulation.engine import Discretisation, ObserverMatrices
 
@@ -144,8 +143,9 @@ def test_rejections_count_by_reason():
 def node(paper, mats, tmp_path):
     sc, _ = paper
     cfg = config(sc, key=KEY)
-    n = AgentNode(LocalObserver(mats, 1), cfg, tmp_path / "a.npz", 0, np.zeros(4))
-    n.record = AgentRecord(1, 0, 4, 1, 0, np.zeros(4))
+    head = record_path(tmp_path, 1, 0)
+    n = AgentNode(LocalObserver(mats, 1), cfg, head, 0, np.zeros(4))
+    n.record = AgentRecord(head, 1, 0, 4, 1, 0, np.zeros(4))
     return n
 
 
@@ -156,58 +156,153 @@ def _estimate(node, sender=0, receiver=1, round_=0, values=None):
 
 def test_agent_accepts_an_estimate_and_rejects_replays_and_strangers(node):
     node.datagram(_estimate(node))
-    assert node.pending == {0: {0: 0}}
+    assert {k: set(v) for k, v in node.pending.items()} == {0: {0}}
     assert node.rejections.total == 0
     node.datagram(_estimate(node))                              # duplicate / replay
     node.datagram(_estimate(node, sender=2, round_=1))          # not an in-neighbour
     node.datagram(_estimate(node, receiver=3, round_=1))        # for another agent
     node.datagram(_estimate(node, round_=1, values=np.ones(3)))  # wrong size
     node.datagram(_estimate(node, round_=50))                   # far ahead
-    node.datagram(encode(Message(KIND_REQUEST, 0, 1, 9, 0.0, np.zeros(0)), KEY))
-    node.datagram(encode(Message(KIND_REPLY, 3, 1, 9, 0.0, np.zeros(1)), KEY))  # not the plant
+    node.datagram(encode(Message(KIND_REQUEST, 0, 1, 9, 0.0, np.zeros(0)), KEY))  # no receiver
+    node.datagram(encode(Message(KIND_REPLY, 3, 1, 9, 0.0, np.zeros(2)), KEY))  # not a sender
     node.datagram(b"\x00" * 3)
-    assert node.rejections.as_dict() == {"truncated": 1, "kind": 1, "sender": 2, "receiver": 1,
+    assert node.rejections.as_dict() == {"truncated": 1, "sender": 3, "receiver": 1,
                                          "dimension": 1, "stale": 1, "future": 1}
-    assert node.pending == {0: {0: 0}}                          # nothing else entered
+    assert {k: set(v) for k, v in node.pending.items()} == {0: {0}}   # nothing else entered
 
 
-def test_agent_counts_late_estimates_and_never_applies_them(node):
+def test_agent_records_late_estimates_with_their_arrival_and_never_applies_them(node):
     node.step = node.N + node.D                     # the jump of round 1 is done
-    node.datagram(_estimate(node, round_=1))
+    node.datagram(_estimate(node, round_=1), ("127.0.0.1", 5), arrival=0.2345)
     assert node.rejections.as_dict() == {"late": 1}
     assert not node.pending
-    assert node.record.applied == [-1]              # recorded, not applied
+    row = node.record.rows["recv"][0]
+    assert row[:5].tolist() == [0, 1, 0.0, 0.2345, -1]    # sender, round, stamp, arrival, unused
+    assert node.record.counts["late"] == 1
 
 
-def test_agent_sample_checks(node):
-    good = encode(Message(KIND_REPLY, PLANT, 1, 4, 1000.5, np.array([0.25])), KEY)
-    node.datagram(good)
-    assert node.y.tolist() == [0.25]
-    assert node.y_time == 0.5
-    node.datagram(good)                                              # stale
-    node.datagram(encode(Message(KIND_REPLY, PLANT, 1, 5, 0.0, np.zeros(2)), KEY))
-    assert node.rejections.as_dict() == {"dimension": 1, "stale": 1}
+def test_agent_rate_limit_counts_a_flood_from_one_source(node):
+    for r in range(200):
+        node.datagram(_estimate(node, round_=r % 2), ("127.0.0.1", 9))
+    got = node.rejections.as_dict()
+    assert got["rate"] >= 200 - 64 - 5              # a burst of 64, then about 80 per second
+    node.datagram(_estimate(node, round_=1), ("127.0.0.1", 10))     # another source: fine
+    assert 1 in node.pending
 
 
-def test_plant_answers_requests_and_counts_the_rest(paper):
+def test_clock_probe_reply_gives_offset_and_round_trip(node):
+    t0 = node.cfg.start + 1.0
+    t1 = t0 + 0.001 + 0.3                            # the peer's clock is 0.3 s ahead
+    t2 = t1 + 0.0005
+    t3 = t2 - 0.3 + 0.001
+    reply = encode(Message(KIND_REPLY, 0, 1, 0, t2, np.array([t0, t1])), KEY)
+    node.datagram(reply, ("127.0.0.1", 1), arrival=t3 - node.cfg.start)
+    off, rtt = node.clock_offsets[0]
+    assert off == pytest.approx(0.3, abs=1e-9)
+    assert rtt == pytest.approx(0.002, abs=1e-9)
+
+
+def test_next_event_and_catch_up_process_every_overdue_step(node):
+    from multihop.runtime.agent import next_event
+
+    N, D = node.N, node.D
+    assert [next_event(s, N, D) for s in (1, D, D + 1, N)] == [D, D, N, N]
+    node.datagram(_estimate(node, round_=0))
+    node._advance_to(N + 3)                          # a late wake-up: every step at once
+    rec = node.record
+    steps = np.concatenate([r.reshape(-1, rec.widths["steps"]) for r in rec.rows["steps"]])
+    assert steps[:, 0].tolist() == list(range(1, N + 4))
+    assert rec.counts["applied"] == 1
+    assert rec.counts["jumps"] == 2
+    assert [r[4] for r in rec.rows["recv"]] == [D]              # applied at its jump step
+
+
+# -- the plant model --------------------------------------------------------------------
+def test_plant_model_is_the_simulators_plant(paper, mats):
+    from multihop.runtime.plant import PlantModel
+    from multihop.simulation import simulate
+    from multihop.simulation.disturbances import BallNoise
+
+    sc, obs = paper
+    h, x0 = 0.01, np.array([1.0, 0.5, -1.0, 0.5])
+    pm0 = PlantModel(sc, LocalObserver(mats, 0).disc.maps(h).plant, x0, h, 3)
+    np.testing.assert_allclose(pm0.states(0, 101), plant_state(np.array(sc.plant.A), x0,
+                                                               np.arange(101) * h),
+                               rtol=1e-11, atol=1e-12)
+    proc, meas = BallNoise(0.05), BallNoise(0.02)
+    pm = PlantModel(sc, LocalObserver(mats, 0).disc.maps(h).plant, x0, h, 3, proc, meas, h)
+    sim = simulate(sc, obs, duration=1.0, x0=x0, hold_step=h, seed=3, process=proc,
+                   sample_times=np.arange(101) * h, record="samples")
+    run = sim.run(0)
+    _, first = np.unique(run.t, return_index=True)      # a jump instant is recorded twice
+    np.testing.assert_allclose(pm.states(0, 101), run.x[first], rtol=1e-9, atol=1e-12)
+    other = PlantModel(sc, LocalObserver(mats, 2).disc.maps(h).plant, x0, h, 3, proc, meas, h)
+    for i in range(4):              # every process computes the same y_i, bit for bit
+        y = np.array([pm.measure(i, m) for m in range(300)])
+        assert np.array_equal(y, np.array([other.measure(i, m) for m in range(300)]))
+        d = y - np.array([np.asarray(sc.agents[i].C) @ pm.state(m) for m in range(300)])
+        assert 0 < np.abs(d).max() <= 0.02
+    far = pm.state(5000)                            # beyond the kept blocks: recomputed
+    assert np.array_equal(far, other.state(5000))
+    assert np.array_equal(pm.state(3), other.state(3))
+
+
+def test_plant_model_needs_a_hold_step_multiple_of_the_sample_period(paper, mats):
+    from multihop.runtime.plant import PlantModel
+    from multihop.simulation.disturbances import BallNoise
+
     sc, _ = paper
-    cfg = config(sc)
-    plant = PlantServer(sc, np.array([1.0, 0.5, -1.0, 0.5]), cfg)
-    reply = plant.answer(encode(Message(KIND_REQUEST, 2, PLANT, 7, 0.0, np.zeros(0))), 1001.0)
-    msg = decode(reply)
-    assert (msg.kind, msg.receiver, msg.seq) == (KIND_REPLY, 2, 7)
-    x1 = plant_state(np.array(sc.plant.A), np.array([1.0, 0.5, -1.0, 0.5]), 1.0)
-    np.testing.assert_allclose(msg.values, x1[2:3], rtol=1e-14)
-    for bad in (encode(Message(KIND_ESTIMATE, 2, PLANT, 7, 0.0, np.zeros(0))),
-                encode(Message(KIND_REQUEST, 9, PLANT, 7, 0.0, np.zeros(0))),
-                encode(Message(KIND_REQUEST, 1, 3, 7, 0.0, np.zeros(0))),
-                encode(Message(KIND_REQUEST, 1, PLANT, 7, 0.0, np.ones(2))), b"junk"):
-        assert plant.answer(bad, 1001.0) is None
-    assert plant.rejections.as_dict() == {"truncated": 1, "kind": 1, "sender": 1,
-                                          "receiver": 1, "dimension": 1}
+    with pytest.raises(InvalidInputError, match="not a multiple of the sample period"):
+        PlantModel(sc, LocalObserver(mats, 0).disc.maps(0.01).plant, np.zeros(4), 0.01, 0,
+                   BallNoise(0.1), None, 0.015)
+
+
+def test_file_and_udp_sensors(tmp_path):
+    import socket
+    import time
+
+    from multihop.runtime.sensors import FileSensor, UdpSensor
+
+    f = tmp_path / "y.npz"
+    np.savez(f, t=np.array([0.0, 0.5]), y=np.array([[1.0], [2.0]]))
+    s = FileSensor.load(f, 1)
+    assert s.live is False
+    assert s.read(0.2).tolist() == [1.0]
+    assert s.read(0.7).tolist() == [2.0]
+    with pytest.raises(InvalidInputError, match="must be"):
+        FileSensor.load(f, 2)
+    u = UdpSensor(("127.0.0.1", 0), 1, KEY)
+    try:
+        addr = u.sock.getsockname()
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+            tx.sendto(encode(Message(KIND_REPLY, PLANT, 0, 1, time.time(), np.array([0.5])),
+                             KEY), addr)
+            tx.sendto(encode(Message(KIND_REPLY, PLANT, 0, 1, time.time(), np.array([9.0])),
+                             KEY), addr)                          # an old seq: ignored
+            tx.sendto(b"junk", addr)
+            deadline = time.monotonic() + 5
+            while u.rejected < 2 and time.monotonic() < deadline:
+                u.read(0.0)
+                time.sleep(0.01)
+        assert u.read(0.0).tolist() == [0.5]
+        assert u.rejected == 2
+        assert u.age() < 5
+    finally:
+        u.close()
 
 
 # -- the local observer is the engine's --------------------------------------------------
+def test_flow_steps_is_the_held_flow_step_by_step(mats):
+    rng = np.random.default_rng(4)
+    obs = LocalObserver(mats, 2)
+    Y = rng.normal(size=(7, 1))
+    x = rng.normal(size=4)
+    got = obs.flow_steps(x, Y, 0.01)
+    for k in range(7):
+        x = obs.flow(x, Y[k], 0.01)
+        np.testing.assert_allclose(got[k], x, rtol=1e-13, atol=1e-15)
+
+
 def test_local_observer_matches_the_engine_for_all_agents(mats):
     rng = np.random.default_rng(3)
     xh = rng.normal(size=(4, 4))
@@ -240,11 +335,10 @@ def test_held_flow_is_the_exact_zero_order_hold(mats):
 # -- settings ----------------------------------------------------------------------------
 def test_config_grid_and_ports(paper):
     sc, _ = paper
-    cfg = RuntimeConfig.build(sc, {"agents": {"3": "10.0.0.3:5000"}, "plant": "10.0.0.9:5001"},
+    cfg = RuntimeConfig.build(sc, {"agents": {"3": "10.0.0.3:5000"}},
                               base_port=48000, duration=2.0)
     assert cfg.agents[2] == ("10.0.0.3", 5000)
     assert cfg.agents[0] == ("127.0.0.1", 48000)
-    assert cfg.plant == ("10.0.0.9", 5001)
     assert cfg.steps_per_period == 100
     assert cfg.steps == 2000
     assert cfg.apply_steps == 10
@@ -252,7 +346,6 @@ def test_config_grid_and_ports(paper):
     lo = RuntimeConfig.build(sc, {"agents": {"3": "10.0.0.3:5000"}}, base_port=48000,
                              loopback=True)
     assert lo.agents[2] == ("127.0.0.1", 48002)
-    assert lo.plant == ("127.0.0.1", 48004)
     started = cfg.with_start(1000.05)
     assert started.start == pytest.approx(1000.1)
     assert started.first_round == 10001
@@ -261,7 +354,8 @@ def test_config_grid_and_ports(paper):
 @pytest.mark.parametrize(("table", "kw", "match"), [
     ({"bogus": 1}, {}, "unknown key `runtime.bogus`"),
     ({"agents": {"9": "h:1"}}, {}, "no agent '9'"),
-    ({"plant": "nohost"}, {}, "host:port"),
+    ({"agents": {"1": "nohost"}}, {}, "host:port"),
+    ({"plant": "127.0.0.1:1"}, {}, "unknown key `runtime.plant`"),
     ({"sample_period": "fast"}, {}, "must be a number"),
     ({}, {"sample_period": 0.03}, "must divide the period"),
     ({}, {"loss": 1.0}, "below 1"),
@@ -295,24 +389,78 @@ def test_parse_address_fault_and_key_errors(paper, tmp_path):
     assert load_key(None) is None
 
 
-def test_record_flush_and_checkpoint(tmp_path):
-    rec = AgentRecord(2, 0, 4, 1, 0, np.zeros(4))
-    rec.steps.append(1)
-    rec.xhat.append(np.ones(4))
-    rec.y.append(np.array([0.5]))
-    rec.y_time.append(0.01)
+def test_record_appends_in_chunks_and_keeps_a_checkpoint(tmp_path):
+    from multihop.runtime.record import read_record
+
+    head = record_path(tmp_path, 2, 0)
+    rec = AgentRecord(head, 2, 0, 4, 1, 0, np.zeros(4))
+    rec.add("steps", np.array([1, 0.01, 1, 1, 1, 1, 0.5]))
     rec.final_step, rec.final_xhat = 1, np.full(4, 2.0)
-    rec.flush(record_path(tmp_path, 2, 0))
+    rec.flush()
+    size = rec.table_path("steps").stat().st_size
+    rec.add("steps", np.array([[2, 0.02, 2, 2, 2, 2, 0.6], [3, 0.03, 3, 3, 3, 3, 0.7]]))
+    rec.flush()
+    assert rec.table_path("steps").stat().st_size == 3 * size      # appended, not rewritten
+    assert not rec.rows["steps"]                                    # memory: one flush
     assert load_checkpoint(tmp_path, 2, 1) == (1, pytest.approx(np.full(4, 2.0)))
     assert load_checkpoint(tmp_path, 3, 1) is None
-    assert sorted(p.name for p in Path(tmp_path).iterdir()) == ["agent-2-0.npz"]
+    with open(rec.table_path("steps"), "ab") as fh:                 # a torn last row
+        fh.write(b"\x00" * 12)
+    back = read_record(head)
+    assert back["steps"][:, 0].tolist() == [1, 2, 3]
+    assert back["jumps"].shape == (0, 6)
+    rec.close()
+
+
+def test_sensorless_record_has_no_sample_columns(tmp_path):
+    from multihop.runtime.record import read_record
+
+    rec = AgentRecord(record_path(tmp_path, 0, 0), 0, 0, 2, 0, 0, np.zeros(2))
+    rec.add("steps", np.array([1, np.nan, 0.1, 0.2]))
+    rec.close()
+    assert read_record(record_path(tmp_path, 0, 0))["steps"].shape == (1, 4)
+
+
+def test_process_plan_and_ready_timeout():
+    from multihop.runtime.launcher import (
+        default_agents_per_process,
+        plan_processes,
+        ready_timeout,
+    )
+
+    assert plan_processes(7, 3) == [(0, 1, 2), (3, 4, 5), (6,)]
+    assert plan_processes(4, 2, alone=[2]) == [(2,), (0, 1), (3,)]
+    assert default_agents_per_process(200, 2) == 50
+    assert ready_timeout(20) > ready_timeout(2)
+    with pytest.raises(InvalidInputError, match="agents_per_process"):
+        plan_processes(3, 0)
+
+
+def test_hosts_map(paper, tmp_path):
+    from multihop.runtime.config import load_hosts
+
+    sc, _ = paper
+    good = tmp_path / "hosts.toml"
+    good.write_text("[agents]\n" + "".join(f'"{k}" = "127.0.0.{k + 1}:27000"\n'
+                                            for k in range(1, 5)))
+    hosts = load_hosts(good, sc)
+    cfg = RuntimeConfig.build(sc, None, duration=1.0, hosts=hosts)
+    assert cfg.agents == tuple((f"127.0.0.{k + 1}", 27000) for k in range(1, 5))
+    for text, match in (('[agents]\n"9" = "h:1"', "no agent '9'"),
+                        ('[agents]\n"1" = "h:1"', "no address for agent"),
+                        ("x = 1", "table"),
+                        ("[agents]\n" + "".join(f'"{k}" = "h:1"\n' for k in range(1, 5)),
+                         "share the address")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        with pytest.raises(InvalidInputError, match=match):
+            load_hosts(bad, sc)
 
 
 # -- scenario [runtime] table and CLI errors (no processes start) -------------------------
 RUNTIME_TABLE = """
 [runtime]
 sample_period = 0.005
-plant = "127.0.0.1:47504"
 [runtime.agents]
 "3" = "10.1.2.3:47502"
 """
@@ -349,6 +497,9 @@ def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
      "'checkpoint' or 'zero'"),
     (["agent", "{f}", "--name", "9", "--duration", "1", "-o", "{d}/a.npz"], "no such agent"),
     (["agent", "{f}", "--name", "1", "--duration", "1", "-o", "{d}/a.nc"], "use a .npz"),
+    (["agent", "{f}", "--name", "1", "--duration", "1", "-o", "{d}/a.npz"], "--key-file"),
+    (["run", "{f}", "--duration", "1", "-o", "{d}/x.npz", "--insecure", "--key-file",
+      "{f}"], "not both"),
     (["replay", "{d}/sim.npz", "-o", "{d}/r.npz"], "without a live trace"),
 ])
 def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, message):

@@ -28,11 +28,14 @@ SetOpt = Annotated[list[str] | None, typer.Option(
 DesignOpt = Annotated[Path | None, typer.Option(
     "--design", help="Use this design JSON (default: design the scenario).", show_default=False)]
 BasePortOpt = Annotated[int | None, typer.Option(
-    "--base-port", help="Agent k listens on UDP port base-port + k, the plant on base-port + p"
-                        " [default: 47000].", show_default=False)]
-KeyOpt = Annotated[Path | None, typer.Option(
-    "--key-file", help="Shared key file: every datagram carries an HMAC-SHA256 tag.",
+    "--base-port", help="Agent k listens on UDP port base-port + k [default: 27000].",
     show_default=False)]
+KeyOpt = Annotated[Path | None, typer.Option(
+    "--key-file", help="Shared key file: every datagram carries an HMAC-SHA256 tag"
+                       " [default: a fresh random key for this run].", show_default=False)]
+InsecureOpt = Annotated[bool, typer.Option(
+    "--insecure", help="No authentication: anyone who can reach the ports can inject"
+                       " estimates.")]
 SampleOpt = Annotated[float | None, typer.Option(
     "--sample-period", help="Sensor sampling and observer step (divides the period)"
                             " [default: runtime.sample_period or period / 100].",
@@ -98,25 +101,32 @@ def run_cmd(
     keep_run: Annotated[Path | None, typer.Option(
         "--keep-run", help="Keep the processes' records and logs in this folder.",
         show_default=False)] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the injected loss and"
-                                                     " jitter.")] = 0,
+    seed: Annotated[int | None, typer.Option(
+        "--seed", help="Seed of the plant's disturbances and of the injected loss and jitter"
+                       " [default: simulation.seed].", show_default=False)] = None,
+    agents_per_process: Annotated[int | None, typer.Option(
+        "--agents-per-process", help="Agents per process, as asyncio tasks, each with its own"
+                                     " socket and clock [default: about two processes per"
+                                     " core].", show_default=False)] = None,
+    insecure: InsecureOpt = False,
     force: ForceOpt = False,
     sets: SetOpt = None,
 ) -> None:
-    """Run plant and agents as processes exchanging UDP datagrams on 127.0.0.1, in real time."""
-    from .runtime import LiveRunError, RuntimeConfig, load_key, parse_fault, run_live
+    """Run the agents as processes exchanging UDP datagrams on 127.0.0.1, in real time."""
+    from .runtime import LiveRunError, RuntimeConfig, parse_fault, run_live
 
     _check_out(output, force)
     sc, table, obs = _setup(scenario, design_file, sets)
     x0, xhat0 = _initial(sc)
     cfg = RuntimeConfig.build(sc, table, base_port=base_port, loopback=True, duration=duration,
-                              loss=loss, delay=delay, jitter=jitter, seed=seed,
-                              key=load_key(key_file), sample_period=sample_period)
+                              loss=loss, delay=delay, jitter=jitter,
+                              seed=_seed(sc, seed), key=_key(key_file, insecure),
+                              sample_period=sample_period)
     faults = [parse_fault(f, sc, duration) for f in fault or []]
     start = time.perf_counter()
     try:
         live = run_live(sc, obs, cfg, x0=x0, xhat0=xhat0, faults=faults, restart=restart,
-                        keep=keep_run)
+                        keep=keep_run, agents_per_process=agents_per_process)
     except LiveRunError as err:
         if err.trace is not None:
             err.trace.save(output, force=True)
@@ -134,6 +144,43 @@ def run_cmd(
                f" {t['msg_sender'].size} messages ({int(t['msg_lost'].sum())} not applied),"
                f" {rejected} datagrams rejected; stacked error {e[0]:.3g} -> {e[-1]:.3g}",
                err=True)
+    typer.echo(_exchange_summary(t), err=True)
+
+
+def _exchange_summary(t: dict) -> str:
+    """One line: on-time share, then the agents with late or missed estimates."""
+    exp, late, miss = (np.asarray(t[k]) for k in ("count_expected", "count_late",
+                                                   "count_missed"))
+    total = int(exp.sum())
+    on_time = int(np.asarray(t["count_applied"]).sum())
+    share = 100.0 * on_time / total if total else 100.0
+    bad = [f"{a}: {int(lt)} late, {int(ms)} missed" for a, lt, ms in
+           zip(t["count_agent"], late, miss, strict=True) if lt or ms]
+    more = f"; {'; '.join(bad[:8])}{' ...' if len(bad) > 8 else ''}" if bad else ""
+    return f"exchanges: {on_time} of {total} estimates on time ({share:.2f} %){more}"
+
+
+def _seed(sc, seed: int | None) -> int:
+    if seed is not None:
+        return int(seed)
+    return int(sc.simulation.seed) if sc.simulation is not None else 0
+
+
+def _key(key_file: Path | None, insecure: bool) -> bytes | None:
+    """The key file's key, a fresh random one, or None with ``--insecure`` (warned)."""
+    import secrets
+    import warnings
+
+    from .runtime import load_key
+
+    if insecure:
+        if key_file is not None:
+            raise InvalidInputError("give either --key-file or --insecure, not both",
+                                    "insecure")
+        warnings.warn("--insecure: datagrams carry no tag; anyone who can reach the agents'"
+                      " ports can inject estimates", UserWarning, stacklevel=2)
+        return None
+    return load_key(key_file) if key_file is not None else secrets.token_bytes(32)
 
 
 def replay_cmd(
@@ -175,11 +222,9 @@ def replay_cmd(
             plt.close(fig)
         msg += f"; figure {plot}"
     typer.echo(msg, err=True)
-    worst = max(res.max_rel_error, 0.0 if math.isnan(res.content_error) else res.content_error)
-    if not worst <= REPLAY_TOLERANCE:
-        raise ReplayMismatchError(
-            f"the replay differs from the live run by {worst:.3g} (relative), more than"
-            f" {REPLAY_TOLERANCE:g}: the deployment did not run the designed observer")
+    problems = res.problems(REPLAY_TOLERANCE)
+    if problems:
+        raise ReplayMismatchError(f"{live_file} does not verify: {'; '.join(problems)}")
 
 
 def agent_cmd(
@@ -192,7 +237,11 @@ def agent_cmd(
         "-o", "--output", help="The agent's record (.npz).", show_default=False)],
     design_file: DesignOpt = None,
     base_port: BasePortOpt = None,
+    hosts: Annotated[Path | None, typer.Option(
+        "--hosts", help="TOML map [agents] name = 'host:port' (replaces [runtime.agents]).",
+        show_default=False)] = None,
     key_file: KeyOpt = None,
+    insecure: InsecureOpt = False,
     sample_period: SampleOpt = None,
     start_at: Annotated[float | None, typer.Option(
         "--start-at", help="Unix time of the start (rounded up to a multiple of the period;"
@@ -201,68 +250,89 @@ def agent_cmd(
         show_default=False)] = None,
     samples: Annotated[Path | None, typer.Option(
         "--samples", help="Read the sensor from a recorded .npz (arrays t, y) instead of the"
-                          " plant process.", show_default=False)] = None,
+                          " plant model.", show_default=False)] = None,
+    sensor_udp: Annotated[str | None, typer.Option(
+        "--sensor-udp", help="host:port: read the sensor from sample datagrams sent there.",
+        show_default=False)] = None,
+    seed: Annotated[int | None, typer.Option(
+        "--seed", help="Seed of the plant model's disturbances [default: simulation.seed].",
+        show_default=False)] = None,
     force: ForceOpt = False,
     sets: SetOpt = None,
 ) -> None:
-    """Run one agent alone (its own machine): the addresses come from [runtime]."""
-    from .runtime import RuntimeConfig, load_key
-    from .runtime.agent import AgentNode
-    from .runtime.observer import LocalObserver
-    from .simulation.engine import ObserverMatrices
+    """Run one agent alone (its own machine): the addresses come from --hosts or [runtime].
+
+    The agents of a deployment share one key file (``--key-file``), or all run
+    ``--insecure``.
+    """
+    import tempfile
+
+    from .runtime.config import load_hosts, parse_address
+    from .runtime.record import read_record
+    from .runtime.sensors import FileSensor, UdpSensor
+    from .runtime.worker import build_nodes
 
     _check_out(output, force, (".npz",))
     sc, table, obs = _setup(scenario, design_file, sets)
     if name not in sc.index:
         raise InvalidInputError(f"--name {name!r}: no such agent; agents are"
                                 f" {', '.join(sc.names)}", "name")
-    _, xhat0 = _initial(sc)
+    if key_file is None and not insecure:
+        raise InvalidInputError("--key-file: the agents of a deployment share one key; give"
+                                " each the same key file (or --insecure)", "key_file")
+    x0, xhat0 = _initial(sc)
     i = sc.index[name]
+    from .runtime import RuntimeConfig
+
     cfg = RuntimeConfig.build(sc, table, base_port=base_port, duration=duration,
-                              key=load_key(key_file), sample_period=sample_period)
+                              key=_key(key_file, insecure), sample_period=sample_period,
+                              seed=_seed(sc, seed),
+                              hosts=load_hosts(hosts, sc) if hosts is not None else None)
     cfg = cfg.with_start(time.time() + 1.0 if start_at is None else start_at)
-    sensor = _recorded_sensor(samples, sc.agents[i].m) if samples is not None else None
-    node = AgentNode(LocalObserver(ObserverMatrices.from_design(obs), i), cfg, output, 0,
-                     xhat0[i], sensor)
+    folder = Path(tempfile.mkdtemp(prefix=f"multihop-agent-{i}-"))
+    try:
+        node = build_nodes(sc, obs, cfg, [i], 0, folder, x0, xhat0)[0]
+    except OSError as err:
+        raise InvalidInputError(f"cannot listen on {cfg.agents[i]}: {err}",
+                                "runtime.agents") from err
+    if samples is not None:
+        node.sensor = FileSensor.load(samples, sc.agents[i].m)
+    elif sensor_udp is not None:
+        node.sensor = UdpSensor(parse_address(sensor_udp, "sensor_udp"), sc.agents[i].m,
+                                cfg.key)
     typer.echo(f"agent {name} on {cfg.agents[i][0]}:{cfg.agents[i][1]}, start at Unix time"
                f" {cfg.start:.3f}, {cfg.steps} steps of {cfg.step:g} s", err=True)
     try:
-        code = asyncio.run(node.run(cfg.agents[i], 0))
+        asyncio.run(node.run(cfg.agents[i], 0))
     except KeyboardInterrupt:
         raise typer.Exit(130) from None
-    except OSError as err:
-        raise InvalidInputError(f"cannot listen on {cfg.agents[i]}: {err}", "runtime.agents") \
-            from err
-    rec = node.record
-    assert rec is not None
+    rec = read_record(node.head)
+    _save_agent_record(output, rec, node.clock_offsets)
     offsets: dict[int, float] = {}
-    for j, _, stamp, recv in rec.received:
-        offsets[j] = min(offsets.get(j, math.inf), recv - stamp)
+    for row in rec["recv"]:
+        j = int(row[0])
+        offsets[j] = min(offsets.get(j, math.inf), row[3] - row[2])
     for j, o in offsets.items():
         typer.echo(f"clock offset + latency from {sc.names[j]}: {o * 1e3:.3f} ms (minimum)",
                    err=True)
-    typer.echo(f"wrote {output}: {len(rec.steps)} steps, {len(rec.jumps)} jumps, status"
-               f" {rec.status}, rejected {node.rejections.as_dict()}", err=True)
-    if code:
-        raise typer.Exit(code)
+    for j, (off, rtt) in sorted(node.clock_offsets.items()):
+        typer.echo(f"clock offset of {sc.names[j]}: {off * 1e3:+.3f} ms (round trip"
+                   f" {rtt * 1e3:.3f} ms)", err=True)
+    c = rec["counts"]
+    typer.echo(f"wrote {output}: {rec['steps'].shape[0]} steps, {c['jumps']} jumps, status"
+               f" {rec['status']}, {c['applied']} of {c['expected']} estimates on time,"
+               f" {c['late']} late, rejected {rec['rejections']}", err=True)
 
 
-def _recorded_sensor(path: Path, m: int):
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            t, y = np.asarray(z["t"], dtype=float), np.asarray(z["y"], dtype=float)
-    except (OSError, ValueError, KeyError) as err:
-        raise InvalidInputError(f"--samples {str(path)!r}: need an .npz with arrays t (S,)"
-                                f" and y (S, m_i) ({err})", "samples") from err
-    y = y.reshape(t.size, -1)
-    if y.shape[1] != m or t.size == 0 or np.any(np.diff(t) < 0):
-        raise InvalidInputError(f"--samples {str(path)!r}: y must be ({t.size}, {m}) with t"
-                                " non-decreasing", "samples")
-
-    def sensor(now: float) -> np.ndarray:
-        return y[max(0, int(np.searchsorted(t, now, side="right")) - 1)]
-
-    return sensor
+def _save_agent_record(output: Path, rec: dict, clock: dict) -> None:
+    arrays = {k: np.asarray(v) for k, v in rec.items() if k not in ("rejections", "counts")}
+    arrays["reject_reason"] = np.array(list(rec["rejections"]), dtype=str)
+    arrays["reject_count"] = np.array(list(rec["rejections"].values()), dtype=np.int64)
+    for k, v in rec["counts"].items():
+        arrays[f"count_{k}"] = np.int64(v)
+    arrays["clock_offset"] = np.array([[j, off, rtt] for j, (off, rtt) in sorted(clock.items())],
+                                      dtype=float).reshape(-1, 3)
+    np.savez(output, **arrays)
 
 
 def register(app: typer.Typer) -> None:

@@ -4,10 +4,12 @@
   optional HMAC-SHA256) and the counted reasons for rejecting one;
 * :mod:`.config`: addresses, clock grid and impairments (``[runtime]`` table);
 * :mod:`.observer`: one agent's observer on the engine's maps;
-* :mod:`.agent`: the asyncio UDP agent; :mod:`.plant`: the real-time plant;
-* :mod:`.record`: what an agent process logs; :mod:`.trace`: the run's output;
-* :mod:`.launcher`: ``run_live`` (processes, faults); :mod:`.replay`: the check
-  against the simulator's code path. See ``docs/running.md``.
+* :mod:`.plant`: the seeded plant model every agent senses from;
+  :mod:`.sensors`: the :class:`Sensor` protocol (model, file, UDP device);
+* :mod:`.agent`: the asyncio UDP agent (catches up, never aborts on timing);
+* :mod:`.record`: what an agent logs, append-only; :mod:`.trace`: the run's output;
+* :mod:`.launcher`: ``run_live`` (processes of several agents, faults);
+  :mod:`.replay`: the check against the simulator's code path. See ``docs/running.md``.
 """
 
 from __future__ import annotations
@@ -15,18 +17,25 @@ from __future__ import annotations
 from .codec import REASONS, DecodeError, Message, decode, encode
 from .config import RuntimeConfig, load_key, load_runtime_scenario
 from .launcher import Fault, LiveRunError, parse_fault, run_live
+from .plant import PlantModel
 from .replay import ReplayResult, replay
+from .sensors import FileSensor, ModelSensor, Sensor, UdpSensor
 from .trace import LiveTrace, load_live
 
 __all__ = [
     "REASONS",
     "DecodeError",
     "Fault",
+    "FileSensor",
     "LiveRunError",
     "LiveTrace",
     "Message",
+    "ModelSensor",
+    "PlantModel",
     "ReplayResult",
     "RuntimeConfig",
+    "Sensor",
+    "UdpSensor",
     "decode",
     "encode",
     "load_key",

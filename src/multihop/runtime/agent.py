@@ -1,4 +1,4 @@
-"""One agent as an asyncio UDP process: sample, flow, exchange, jump, record.
+"""One agent as an asyncio task: sense, flow, exchange, jump, record; never abort on timing.
 
 Clock model
 -----------
@@ -8,20 +8,47 @@ Unix time, so agents on hosts with disciplined clocks share the grid). The
 wall clock is read once to anchor the grid on the monotonic clock, which then
 schedules every step (a wall-clock step during a run does not move it).
 
-At step ``m`` (woken at ``t_m``, or later if the process was held up: then
-every overdue step is taken at once, in order) the agent
+Steps
+-----
+Processing step ``m`` the agent
 
-1. advances its estimate from ``t_{m-1}`` to ``t_m`` exactly with the latest
-   sample held (:class:`.observer.LocalObserver`);
+1. advances its estimate from ``t_{m-1}`` to ``t_m`` exactly with the sample
+   ``y_i(t_{m-1})`` held (:meth:`.observer.LocalObserver.flow_steps`);
 2. if ``m = k N``: sends ``xhat_i(t_m)`` to each out-neighbour (round ``k``);
 3. if ``m = k N + D``: applies the jump (8) with the round-``k`` estimates
-   that have arrived (``D h >= delay + jitter + guard``); a round-``k``
-   estimate arriving later is counted ``late`` and never used;
-4. asks the plant for a new sample (used from the next step on).
+   that have arrived (``D h >= delay + jitter + guard``).
 
-Every value that enters the estimate (samples, received estimates, the step
-they were applied at) is recorded (:mod:`.record`), so :mod:`.replay` can
-recompute the estimates exactly.
+With a sensor that can be read after the fact (``live = False``: the seeded
+plant model, a file) the agent sleeps until its next exchange or jump and
+then processes every step up to it; with a device (``live = True``) it wakes
+at every step and reads it. Either way, an agent that wakes late (held up by
+the CPU, stopped by a signal) first reads every datagram that arrived
+meanwhile, then takes every overdue step in order: it catches up from its
+clock and never gives up.
+
+Messages
+--------
+A round-``k`` estimate is used if it is read before the receiver applies the
+jump of round ``k`` (for a receiver that was held up, that jump comes late
+too). One that arrives later is *late*: recorded with its real arrival time
+(the kernel's receive time stamp where the socket offers it) and never
+used. One that never arrives is *missed*: the jump simply has no
+contribution from that sender (the loss semantics of the robust
+certificates). The record counts expected, applied and late estimates.
+
+Clock offsets
+-------------
+At each of its first :data:`PROBES` exchanges an agent sends each
+in-neighbour ``j`` a clock probe (kind 2, its send time ``t_0``); ``j``
+answers (kind 3) with ``t_0``, its receive time ``t_1`` and its send time
+``t_2``, and the prober notes its receive time ``t_3``. Then
+``offset = ((t_1 - t_0) + (t_2 - t_3)) / 2`` (``j``'s clock minus its own) and
+``rtt = (t_3 - t_0) - (t_2 - t_1)``; the probe with the smallest ``rtt`` is
+kept (:attr:`AgentNode.clock_offsets`, in the record's head).
+
+Every datagram passes a per-sender rate limit (:class:`RateLimit`, by source
+address, before any decoding) and the checks of :mod:`.codec`; whatever fails
+is counted by reason, never raised.
 """
 
 from __future__ import annotations
@@ -29,11 +56,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import signal
+import socket
+import struct
 import time
 from collections.abc import Callable
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,38 +78,88 @@ from .codec import (
 from .config import RuntimeConfig
 from .observer import LocalObserver
 from .record import FLUSH_INTERVAL, AgentRecord
+from .sensors import Sensor
 
-__all__ = ["EXIT_PLANT_SILENT", "AgentNode", "Sensor"]
+__all__ = ["FUTURE_ROUNDS", "AgentNode", "RateLimit"]
 
 Array = NDArray[np.float64]
-#: a sensor callback: seconds since the start -> the measurement ``y_i`` (m_i,)
-Sensor = Callable[[float], Array]
-
-EXIT_PLANT_SILENT = 3
-#: rounds ahead of the receiver's own round still buffered
+#: rounds ahead of the receiver's clock still buffered
 FUTURE_ROUNDS = 2
+#: exchanges at whose time an agent probes its in-neighbours' clocks
+PROBES = 3
+#: datagrams read at most per wake-up of the socket
+MAX_DRAIN = 4096
+#: Linux SO_TIMESTAMPNS (the receive time stamp of each datagram), not exported by Python
+_SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("qq")
+
+
+class RateLimit:
+    """A token bucket per source address: ``burst`` datagrams, refilled at ``rate`` per second.
+
+    At most ``sources`` addresses are tracked; datagrams from further ones are refused.
+
+    Examples
+    --------
+    >>> rl = RateLimit(rate=10.0, burst=2)
+    >>> [rl.allow(("127.0.0.1", 1), 0.0) for _ in range(3)]
+    [True, True, False]
+    >>> rl.allow(("127.0.0.1", 1), 0.1), rl.allow(("127.0.0.1", 2), 0.1)
+    (True, True)
+    """
+
+    def __init__(self, rate: float, burst: int, sources: int = 256) -> None:
+        self.rate, self.burst, self.sources = float(rate), float(burst), sources
+        self._b: dict[object, tuple[float, float]] = {}
+
+    def allow(self, source: object, now: float) -> bool:
+        """Take one token of ``source`` at time ``now`` (seconds); False if none is left."""
+        tokens, last = self._b.get(source, (self.burst, now))
+        if source not in self._b and len(self._b) >= self.sources:
+            return False
+        tokens = min(self.burst, tokens + (now - last) * self.rate)
+        ok = tokens >= 1.0
+        self._b[source] = (tokens - 1.0 if ok else tokens, now)
+        return ok
+
+
+def next_event(s: int, N: int, D: int) -> int:
+    """The first step ``e >= s`` with an exchange (``e % N == 0``) or a jump (``e % N == D``).
+
+    Examples
+    --------
+    >>> [next_event(s, 10, 3) for s in (0, 1, 3, 4, 10)]
+    [0, 3, 3, 10, 10]
+    """
+    r = s % N
+    if r in (0, D):
+        return s
+    return s - r + (D if r < D else N)
 
 
 class AgentNode:
-    """The agent ``index`` of a live run.
+    """Agent ``observer.index`` of a live run (one asyncio task, its own socket and clock).
 
     Parameters
     ----------
     observer : LocalObserver
     config : RuntimeConfig
-    record_file : path
-        Where the record is flushed.
+    head : path
+        Its record's head file (:func:`.record.record_path`).
     segment : int
         0 for the first process of this agent, ``s`` after its ``s``-th restart.
     xhat0 : ndarray, shape (n,)
         Estimate at the first step (the initial estimate, or a checkpoint).
-    sensor : callable, optional
-        Read the measurement locally instead of asking the plant process.
+    sensor : Sensor, optional
+        Where ``y_i`` comes from; None for a relay (``m_i = 0``).
+    rate_limit : RateLimit, optional
+        Default: a burst of 64 datagrams and 8 per period per source.
     """
 
-    def __init__(self, observer: LocalObserver, config: RuntimeConfig, record_file: Path,
-                 segment: int, xhat0: Array, sensor: Sensor | None = None) -> None:
-        self.obs, self.cfg, self.file, self.sensor = observer, config, Path(record_file), sensor
+    def __init__(self, observer: LocalObserver, config: RuntimeConfig, head: object,
+                 segment: int, xhat0: Array, sensor: Sensor | None = None,
+                 rate_limit: RateLimit | None = None) -> None:
+        self.obs, self.cfg, self.head, self.sensor = observer, config, head, sensor
         self.i = observer.index
         self.N, self.D, self.h = config.steps_per_period, config.apply_steps, config.step
         self.K0 = config.first_round
@@ -92,40 +168,76 @@ class AgentNode:
         self.y = np.zeros(observer.m)
         self.y_time = math.nan
         self.rejections = Rejections()
+        self.limit = rate_limit or RateLimit(8.0 / config.period, 64)
         self.last_seq: dict[int, int] = {}
-        self.last_sample_seq = -1
-        self.pending: dict[int, dict[int, int]] = {}   # round -> sender -> received row
+        #: round -> sender -> (send time, arrival time, values)
+        self.pending: dict[int, dict[int, tuple[float, float, Array]]] = {}
         self.step = 0
-        self.record: AgentRecord | None = None
         self.segment = segment
-        self.transport: asyncio.DatagramTransport | None = None
+        self.record: AgentRecord | None = None
+        self.sock: socket.socket | None = None
         self._stop = False
+        self._stamps = False
         self._loop: asyncio.AbstractEventLoop | None = None
-        self.exit_code = 0
+        self._mono0: float | None = None
+        self.send_errors = 0
+        self._probes = 0
+        #: in-neighbour -> (clock offset, round trip) of its best probe, seconds
+        self.clock_offsets: dict[int, tuple[float, float]] = {}
 
     # -- time ------------------------------------------------------------------------
-    def _since_start(self) -> float:
-        return time.time() - self.cfg.start
+    def _clock_step(self) -> int:
+        """The step of this agent's clock now (its processed step before the start)."""
+        if self._mono0 is None:
+            return self.step
+        return math.floor((time.monotonic() - self._mono0) / self.h + 1e-9)
 
     # -- receiving -------------------------------------------------------------------
-    def datagram(self, data: bytes) -> None:
-        """Handle one datagram; anything wrong with it is counted, never raised."""
+    def _drain(self) -> None:
+        """Read every queued datagram (at most :data:`MAX_DRAIN`)."""
+        sock = self.sock
+        if sock is None:
+            return
+        for _ in range(MAX_DRAIN):
+            try:
+                data, anc, _flags, addr = sock.recvmsg(65536, 64)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:       # e.g. an ICMP error report; the next datagram may be fine
+                continue
+            arrival = time.time()
+            for level, kind, raw in anc:
+                if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(raw) >= 16:
+                    sec, ns = _TIMESPEC.unpack_from(raw)
+                    arrival = sec + ns * 1e-9
+            self.datagram(data, addr, arrival - self.cfg.start)
+
+    def datagram(self, data: bytes, source: object = None, arrival: float | None = None
+                 ) -> None:
+        """Handle one datagram from ``source`` that arrived at ``arrival`` (seconds since t_0).
+
+        Anything wrong with it is counted, never raised.
+        """
+        now = time.time() - self.cfg.start
+        arrival = now if arrival is None else arrival
         try:
+            if not self.limit.allow(source, now):
+                raise DecodeError("rate")
             msg = decode(data, self.cfg.key)
             if msg.receiver != self.i:
                 raise DecodeError("receiver", f"for {msg.receiver}")
-            if msg.kind == KIND_ESTIMATE:
-                self._estimate(msg)
+            if msg.kind == KIND_REQUEST:
+                self._probe_request(msg, arrival + self.cfg.start, source)
             elif msg.kind == KIND_REPLY:
-                self._sample(msg)
+                self._probe_reply(msg, arrival + self.cfg.start)
             else:
-                raise DecodeError("kind", "a sample request sent to an agent")
+                self._estimate(msg, arrival)
         except DecodeError as err:
             self.rejections.add(err)
         except Exception:  # pragma: no cover - a bug must not stop the agent
             self.rejections.add(DecodeError("internal"))
 
-    def _estimate(self, msg: Message) -> None:
+    def _estimate(self, msg: Message, arrival: float) -> None:
         j = msg.sender
         if j == PLANT or not self.obs.accepts(j):
             raise DecodeError("sender", f"agent {j} is not an in-neighbour of {self.i}")
@@ -134,59 +246,73 @@ class AgentNode:
         if msg.seq <= self.last_seq.get(j, -1):
             raise DecodeError("stale", f"seq {msg.seq} <= {self.last_seq[j]}")
         k = msg.seq - self.K0
-        if k < 0 or (k + 1) * self.N + self.D <= self.step:
-            raise DecodeError("stale", f"round {k}, older than the previous one")
-        if k * self.N > self.step + FUTURE_ROUNDS * self.N:
+        if k < 0:
+            raise DecodeError("stale", f"round {k} before the start")
+        if k * self.N > max(self.step, self._clock_step()) + FUTURE_ROUNDS * self.N:
             raise DecodeError("future", f"round {k} while at step {self.step}")
         self.last_seq[j] = msg.seq
-        rec = self.record
-        assert rec is not None
-        row = len(rec.received)
-        rec.received.append((j, k, msg.send_time - self.cfg.start, self._since_start()))
-        rec.received_value.append(msg.values)
-        rec.applied.append(-1)
-        if k * self.N + self.D <= self.step:
+        stamp = msg.send_time - self.cfg.start
+        if k * self.N + self.D <= self.step:      # its jump is done: late, recorded, unused
+            self._record_recv(j, k, stamp, arrival, -1, msg.values)
+            assert self.record is not None
+            self.record.counts["late"] += 1
             raise DecodeError("late", f"round {k} arrived after its jump")
-        self.pending.setdefault(k, {})[j] = row
+        self.pending.setdefault(k, {})[j] = (stamp, arrival, msg.values)
 
-    def _sample(self, msg: Message) -> None:
-        if msg.sender != PLANT:
-            raise DecodeError("sender", f"a sample from agent {msg.sender}")
-        if msg.values.size != self.obs.m:
-            raise DecodeError("dimension", f"{msg.values.size} values; m_i = {self.obs.m}")
-        if msg.seq <= self.last_sample_seq:
-            raise DecodeError("stale", f"sample seq {msg.seq} <= {self.last_sample_seq}")
-        self.last_sample_seq = msg.seq
-        self.y, self.y_time = msg.values, msg.send_time - self.cfg.start
-        self._last_sample = time.monotonic()
+    def _probe_request(self, msg: Message, t1: float, source: object) -> None:
+        if msg.sender not in self.obs.receivers or msg.values.size != 1:
+            raise DecodeError("sender", f"a clock probe from {msg.sender}, not an out-neighbour")
+        if not isinstance(source, tuple):
+            return
+        back = Message(KIND_REPLY, self.i, msg.sender, msg.seq, time.time(),
+                       np.array([msg.values[0], t1]))
+        self._send(encode(back, self.cfg.key), self.cfg.agents[msg.sender])
+
+    def _probe_reply(self, msg: Message, t3: float) -> None:
+        j = msg.sender
+        if not self.obs.accepts(j) or msg.values.size != 2:
+            raise DecodeError("sender", f"a clock reply from {j}, not an in-neighbour")
+        t0, t1 = float(msg.values[0]), float(msg.values[1])
+        t2 = msg.send_time
+        rtt = (t3 - t0) - (t2 - t1)
+        if not (rtt >= 0 and t3 - t0 < 10.0):
+            raise DecodeError("stale", "a clock reply that fits no probe")
+        offset = ((t1 - t0) + (t2 - t3)) / 2
+        if j not in self.clock_offsets or rtt < self.clock_offsets[j][1]:
+            self.clock_offsets[j] = (offset, rtt)
+
+    def _probe(self, k: int) -> None:
+        for j in self.obs.senders:
+            probe = Message(KIND_REQUEST, self.i, j, k, time.time(), np.array([time.time()]))
+            self._send(encode(probe, self.cfg.key), self.cfg.agents[j])
+
+    def _record_recv(self, j: int, k: int, stamp: float, arrival: float, applied: int,
+                     values: Array) -> None:
+        assert self.record is not None
+        self.record.add("recv", np.concatenate([[j, k, stamp, arrival, applied], values]))
 
     # -- sending ---------------------------------------------------------------------
     def _send(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self.transport is not None and not self.transport.is_closing():
-            with contextlib.suppress(OSError):   # e.g. a full socket buffer: a lost datagram
-                self.transport.sendto(data, addr)
-
-    def _request_sample(self, m: int) -> None:
-        if self.obs.m == 0:
+        if self.sock is None:
             return
-        if self.sensor is not None:
-            t = self._since_start()
-            self.y, self.y_time = np.asarray(self.sensor(t), dtype=float).reshape(-1), t
-            self._last_sample = time.monotonic()
-            return
-        msg = Message(KIND_REQUEST, self.i, PLANT, m, time.time(), np.zeros(0))
-        self._send(encode(msg, self.cfg.key), self.cfg.plant)
+        try:
+            self.sock.sendto(data, addr)
+        except OSError:           # e.g. a full socket buffer: a lost datagram
+            self.send_errors += 1
 
     def _exchange(self, k: int) -> None:
         rec = self.record
         assert rec is not None
         if k * self.N + self.D > self.cfg.steps:
             return            # its jump would fall after the end of the run
-        now = self._since_start()
-        rec.exchanges.append((k, now))
+        now = time.time() - self.cfg.start
+        rec.add("exch", np.array([k, now]))
+        if self._probes < PROBES and time.time() - self.cfg.start < (k + 1) * self.cfg.period:
+            self._probes += 1
+            self._probe(k)
         for r in self.obs.receivers:
             drop = bool(self.cfg.loss > 0 and self.rng.random() < self.cfg.loss)
-            rec.sent.append((r, k, now, drop))
+            rec.add("sent", np.array([r, k, now, drop]))
             if drop:
                 continue
             data = encode(
@@ -205,99 +331,149 @@ class AgentNode:
         rec = self.record
         assert rec is not None
         rows = self.pending.pop(k, {})
-        msgs = {j: rec.received_value[row] for j, row in rows.items()}
-        for row in rows.values():
-            rec.applied[row] = m
+        msgs = {j: v for j, (_, _, v) in rows.items()}
+        for j, (stamp, arrival, v) in rows.items():
+            self._record_recv(j, k, stamp, arrival, m, v)
         self.xhat = self.obs.jump(self.xhat, msgs)
-        rec.jumps.append((m, k))
-        rec.jump_xhat.append(self.xhat.copy())
+        rec.counts["applied"] += len(rows)
+        rec.counts["expected"] += len(self.obs.senders)
+        rec.counts["jumps"] += 1
+        rec.add("jumps", np.concatenate([[m, k], self.xhat]))
         for old in [r for r in self.pending if r < k]:
-            del self.pending[old]
+            self._forget(old)
 
-    # -- the loop --------------------------------------------------------------------
-    def _advance(self, m: int) -> None:
+    def _forget(self, k: int) -> None:
+        for j, (stamp, arrival, v) in self.pending.pop(k, {}).items():
+            self._record_recv(j, k, stamp, arrival, -1, v)
+
+    # -- the steps -------------------------------------------------------------------
+    def _advance_to(self, due: int) -> None:
+        """Process the steps ``self.step + 1 .. due`` in order (flows, exchanges, jumps)."""
         rec = self.record
         assert rec is not None
-        self.xhat = self.obs.flow(self.xhat, self.y, self.h)
-        self.step = m
-        rec.steps.append(m)
-        rec.xhat.append(self.xhat.copy())
-        rec.y.append(self.y.copy())
-        rec.y_time.append(self.y_time)
-        if m % self.N == 0:
-            self._exchange(m // self.N)
-        if m % self.N == self.D:
-            self._jump((m - self.D) // self.N, m)
-        rec.final_step, rec.final_xhat = m, self.xhat.copy()
+        h, N, D, mi = self.h, self.N, self.D, self.obs.m
+        s = self.step + 1
+        while s <= due:
+            e = min(next_event(s, N, D), due)
+            count = e - s + 1
+            if self.sensor is None or mi == 0:
+                Y = np.zeros((count, mi))
+                yt = np.full(count, math.nan)
+            elif self.sensor.live:
+                Y = np.broadcast_to(self.y, (count, mi))
+                yt = np.full(count, self.y_time)
+            else:
+                yt = (np.arange(s - 1, e) * h)
+                Y = np.array([self.sensor.read(float(t)) for t in yt], dtype=float
+                             ).reshape(count, mi)
+            X = self.obs.flow_steps(self.xhat, Y, h)
+            self.xhat = X[-1].copy()
+            rec.add("steps", np.column_stack([np.arange(s, e + 1), yt, X, Y]))
+            self.step = e
+            if e % N == 0:
+                self._exchange(e // N)
+            elif e % N == D:
+                self._jump((e - D) // N, e)
+            s = e + 1
+        rec.final_step, rec.final_xhat = self.step, self.xhat.copy()
+
+    def _read_live(self) -> None:
+        if self.sensor is not None and self.sensor.live and self.obs.m:
+            t = time.time() - self.cfg.start
+            self.y = np.asarray(self.sensor.read(t), dtype=float).reshape(self.obs.m)
+            self.y_time = t
 
     def _flush(self) -> None:
         rec = self.record
         if rec is not None:
-            rec.rejections = self.rejections.as_dict()
-            rec.flush(self.file)
+            self._sync_head()
+            rec.flush()
+
+    def _sync_head(self) -> None:
+        rec = self.record
+        assert rec is not None
+        rec.rejections = self.rejections.as_dict()
+        rec.counts["send_errors"] = self.send_errors
+        rec.clock = {str(j): list(v) for j, v in self.clock_offsets.items()}
 
     def stop(self) -> None:
         """Finish after the current step (SIGTERM, SIGINT)."""
         self._stop = True
 
-    async def run(self, bind: tuple[str, int], first_step: int | None = None) -> int:
-        """Run until the last step, :meth:`stop`, or the plant falls silent; returns the exit code.
+    def open_socket(self, bind: tuple[str, int]) -> socket.socket:
+        """Bind this agent's UDP socket (non-blocking, with receive time stamps)."""
+        fam = socket.AF_INET6 if ":" in bind[0] else socket.AF_INET
+        sock = socket.socket(fam, socket.SOCK_DGRAM)
+        try:
+            sock.setblocking(False)
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+                self._stamps = True
+            except OSError:
+                self._stamps = False
+            sock.bind(bind)
+        except OSError:
+            sock.close()
+            raise
+        self.sock = sock
+        return sock
 
-        ``first_step``: default the next grid step after now.
+    async def run(self, bind: tuple[str, int], first_step: int | None = None,
+                  on_step: Callable[[int], None] | None = None) -> int:
+        """Run until the last step or :meth:`stop`; returns 0.
+
+        ``first_step``: default the next grid step after now (a restart).
+        ``on_step``: called after each wake-up with the step reached (tests).
         """
         loop = asyncio.get_running_loop()
         self._loop = loop
-        node = self
-
-        class _Proto(asyncio.DatagramProtocol):
-            def datagram_received(self, data: bytes, addr: Any) -> None:
-                node.datagram(data)
-
-            def error_received(self, exc: Exception) -> None:  # e.g. ICMP unreachable
-                pass
-
-        transport, _ = await loop.create_datagram_endpoint(_Proto, local_addr=bind)
-        self.transport = transport   # type: ignore[assignment]
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
-                loop.add_signal_handler(sig, self.stop)
+        sock = self.sock if self.sock is not None else self.open_socket(bind)
+        loop.add_reader(sock.fileno(), self._drain)
         h, M = self.h, self.cfg.steps
         mono0 = time.monotonic() + (self.cfg.start - time.time())
+        self._mono0 = mono0
         if first_step is None:
             first_step = max(0, math.ceil((time.monotonic() - mono0) / h))
-        m = self.step = first_step
-        self.record = AgentRecord(self.i, self.segment, self.obs.n, self.obs.m, m, self.xhat)
-        self.record.final_step = m
-        wait0 = mono0 + m * h - time.monotonic()
-        if wait0 > 0:
-            await asyncio.sleep(wait0)
-        self._last_sample = time.monotonic()
-        silent_after = max(1.0, 10 * self.cfg.period)
-        if m % self.N == 0:
-            self._exchange(m // self.N)
-        self._request_sample(m)
-        last_flush = time.monotonic()
+        m = self.step = min(first_step, M)
+        self.record = rec = AgentRecord(self.head, self.i, self.segment, self.obs.n,  # type: ignore[arg-type]
+                                        self.obs.m, m, self.xhat)
+        live = self.sensor is not None and self.sensor.live and self.obs.m > 0
         try:
+            wait0 = mono0 + m * h - time.monotonic()
+            if wait0 > 0:
+                await asyncio.sleep(wait0)
+            if m % self.N == 0:
+                self._exchange(m // self.N)
+            self._read_live()
+            next_flush = time.monotonic() + FLUSH_INTERVAL
             while m < M and not self._stop:
-                delay = mono0 + (m + 1) * h - time.monotonic()
+                target = m + 1 if live else min(M, next_event(m + 1, self.N, self.D))
+                now = time.monotonic()
+                delay = min(mono0 + target * h, next_flush) - now
                 if delay > 0:
                     await asyncio.sleep(delay)
-                due = min(M, math.floor((time.monotonic() - mono0) / h + 1e-9))
-                for s in range(m + 1, due + 1):
-                    self._advance(s)
-                m = max(m, due)
-                self._request_sample(m)
+                due = min(M, self._clock_step())
+                if due > m:
+                    self._drain()          # what arrived while we slept or were held up
+                    self._advance_to(due)
+                    m = due
+                    self._read_live()
+                    if on_step is not None:
+                        on_step(m)
                 now = time.monotonic()
-                if self.obs.m and now - self._last_sample > silent_after:
-                    self.record.status = "plant silent"
-                    self.exit_code = EXIT_PLANT_SILENT
-                    break
-                if now - last_flush > FLUSH_INTERVAL:
+                if now >= next_flush:
                     self._flush()
-                    last_flush = now
-            else:
-                self.record.status = "stopped" if self._stop and m < M else "finished"
+                    next_flush = max(next_flush + FLUSH_INTERVAL, now)
+            rec.status = "stopped" if self._stop and m < M else "finished"
         finally:
-            self._flush()
-            transport.close()
-        return self.exit_code
+            loop.remove_reader(sock.fileno())
+            self._drain()
+            for k in sorted(self.pending):
+                self._forget(k)
+            self._sync_head()
+            rec.close()
+            sock.close()
+            self.sock = None
+        return 0

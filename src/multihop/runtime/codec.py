@@ -64,6 +64,7 @@ MAX_VALUES = 4096
 
 #: every reason a datagram can be rejected for, in the order they are checked
 REASONS = (
+    "rate",             # over the per-sender rate limit (checked first, before decoding)
     "truncated",        # shorter than the header
     "foreign",          # wrong magic bytes: not a multihop datagram
     "version",          # another protocol version

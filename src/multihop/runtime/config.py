@@ -4,7 +4,6 @@ The ``[runtime]`` table of a scenario file (optional; read here, not by the
 simulator)::
 
     [runtime]
-    plant = "127.0.0.1:27004"      # host:port of the plant process
     sample_period = 0.001          # sensor sampling (default: period / 100)
     guard = 0.01                   # wait after an exchange before the jump
     [runtime.agents]               # agent name -> host:port (default: base port + index)
@@ -24,12 +23,12 @@ from typing import Any
 from ..exceptions import InvalidInputError, literal
 from ..model import Scenario
 
-__all__ = ["DEFAULT_BASE_PORT", "RuntimeConfig", "load_key", "load_runtime_scenario",
-           "parse_address"]
+__all__ = ["DEFAULT_BASE_PORT", "RuntimeConfig", "load_hosts", "load_key",
+           "load_runtime_scenario", "parse_address"]
 
 #: below Linux's ephemeral range (32768-60999), so outgoing sockets never take an agent's port
 DEFAULT_BASE_PORT = 27000
-_KEYS = {"plant", "agents", "sample_period", "guard"}
+_KEYS = {"agents", "sample_period", "guard"}
 
 
 def parse_address(text: Any, field: str) -> tuple[str, int]:
@@ -37,7 +36,7 @@ def parse_address(text: Any, field: str) -> tuple[str, int]:
 
     Examples
     --------
-    >>> parse_address("127.0.0.1:47001", "runtime.plant")
+    >>> parse_address("127.0.0.1:47001", "runtime.agents.1")
     ('127.0.0.1', 47001)
     """
     if not isinstance(text, str) or ":" not in text:
@@ -67,7 +66,6 @@ class RuntimeConfig:
         Extra wait after an exchange before the jump is applied.
     agents : tuple of (host, port)
         Address of each agent (scenario order).
-    plant : (host, port)
     loss, delay, jitter : float
         Injected impairments: drop probability, added delay, +- uniform jitter of the delay.
     seed : int
@@ -83,7 +81,6 @@ class RuntimeConfig:
     sample_period: float
     guard: float
     agents: tuple[tuple[str, int], ...]
-    plant: tuple[str, int]
     loss: float = 0.0
     delay: float = 0.0
     jitter: float = 0.0
@@ -152,7 +149,6 @@ class RuntimeConfig:
         """JSON-able (the key as hex)."""
         d = {f: getattr(self, f) for f in self.__dataclass_fields__}
         d["agents"] = [list(a) for a in self.agents]
-        d["plant"] = list(self.plant)
         d["key"] = self.key.hex() if self.key else None
         return d
 
@@ -161,18 +157,19 @@ class RuntimeConfig:
         """Inverse of :meth:`to_dict`."""
         e = dict(d)
         e["agents"] = tuple((str(h), int(p)) for h, p in e["agents"])
-        e["plant"] = (str(e["plant"][0]), int(e["plant"][1]))
+        e.pop("plant", None)         # files of version 1 (a plant process)
         e["key"] = bytes.fromhex(e["key"]) if e.get("key") else None
         return cls(**e)
 
     @classmethod
     def build(cls, scenario: Scenario, table: Mapping[str, Any] | None, *,
-              base_port: int | None = None, loopback: bool = False, **kw: Any) -> RuntimeConfig:
+              base_port: int | None = None, loopback: bool = False,
+              hosts: Mapping[str, tuple[str, int]] | None = None, **kw: Any) -> RuntimeConfig:
         """Settings from a scenario, its ``[runtime]`` table and command-line values.
 
-        Ports: agent ``k`` at ``base_port + k``, the plant at ``base_port + p``,
-        unless the table names them (ignored with ``loopback``, which puts
-        every process on 127.0.0.1).
+        Ports: agent ``k`` at ``base_port + k`` on 127.0.0.1, unless the table
+        names its address (ignored with ``loopback``); ``hosts``
+        (:func:`load_hosts`) replaces the table's addresses and wins over ``loopback``.
         """
         table = dict(table or {})
         bad = set(table) - _KEYS
@@ -182,11 +179,10 @@ class RuntimeConfig:
                 f"runtime.{sorted(bad)[0]}")
         p, T = scenario.p, scenario.network.period
         base = DEFAULT_BASE_PORT if base_port is None else int(base_port)
-        if not 1024 <= base <= 65535 - p:
-            raise InvalidInputError(f"`{{base_port}}` must be in 1024..{65535 - p}; got {base}",
+        if not 1024 <= base <= 65536 - p:
+            raise InvalidInputError(f"`{{base_port}}` must be in 1024..{65536 - p}; got {base}",
                                     "base_port", options={"base_port": "base_port"})
         agents = [("127.0.0.1", base + k) for k in range(p)]
-        plant = ("127.0.0.1", base + p)
         if not loopback:
             amap = table.get("agents", {})
             if not isinstance(amap, Mapping):
@@ -198,8 +194,8 @@ class RuntimeConfig:
                         f"`runtime.agents.{name}`: no agent {name!r}; agents are"
                         f" {', '.join(scenario.names)}", f"runtime.agents.{name}")
                 agents[scenario.index[name]] = parse_address(addr, f"runtime.agents.{name}")
-            if "plant" in table:
-                plant = parse_address(table["plant"], "runtime.plant")
+        for name, addr in (hosts or {}).items():
+            agents[scenario.index[name]] = addr
         h = table.get("sample_period", T / 100)
         guard = table.get("guard", T / 10)
         for name, v in (("sample_period", h), ("guard", guard)):
@@ -209,7 +205,7 @@ class RuntimeConfig:
         if kw.get("sample_period") is not None:
             h = kw["sample_period"]
         kw.pop("sample_period", None)
-        return cls(T, float(h), float(guard), tuple(agents), plant, **kw)
+        return cls(T, float(h), float(guard), tuple(agents), **kw)
 
 
 def load_runtime_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()
@@ -244,3 +240,46 @@ def load_key(path: str | os.PathLike[str] | None) -> bytes | None:
             " 16 (e.g. `head -c 32 /dev/urandom | xxd -p > key`)", "key_file",
             options={"key_file": "key_file"})
     return key
+
+
+def load_hosts(path: str | os.PathLike[str], scenario: Scenario) -> dict[str, tuple[str, int]]:
+    """The map ``hosts.toml``: a table ``[agents]`` of agent name = ``"host:port"``.
+
+    Every agent of ``scenario`` must be named, and no address used twice::
+
+        [agents]
+        "1" = "127.0.0.2:27000"
+        "2" = "127.0.0.3:27000"
+
+    Raises
+    ------
+    InvalidInputError
+        Unreadable, an unknown or missing agent, a bad or repeated address.
+    """
+    source = os.fspath(path)
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise InvalidInputError(f"cannot read the hosts map {source!r}: {err}",
+                                "hosts") from err
+    amap = data.get("agents")
+    if not isinstance(amap, Mapping):
+        raise InvalidInputError(f"{source}: write a table [agents] with name = 'host:port'",
+                                "hosts")
+    out: dict[str, tuple[str, int]] = {}
+    for name, addr in amap.items():
+        if name not in scenario.index:
+            raise InvalidInputError(f"{source}: `agents.{name}`: no agent {name!r}; agents are"
+                                    f" {', '.join(scenario.names)}", f"agents.{name}")
+        out[name] = parse_address(addr, f"agents.{name}")
+    missing = [nm for nm in scenario.names if nm not in out]
+    if missing:
+        raise InvalidInputError(f"{source}: no address for agent(s) {', '.join(missing)}:"
+                                " the map names every agent", "hosts")
+    seen: dict[tuple[str, int], str] = {}
+    for name, addr in out.items():
+        if addr in seen:
+            raise InvalidInputError(f"{source}: agents {seen[addr]!r} and {name!r} share the"
+                                    f" address {addr[0]}:{addr[1]}", f"agents.{name}")
+        seen[addr] = name
+    return out

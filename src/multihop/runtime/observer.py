@@ -87,6 +87,40 @@ class LocalObserver:
         ym[0, 0, : self.m] = y
         return held_flow(self.disc, xhat[None, None], ym, s)[0, 0]
 
+    def flow_steps(self, xhat: Array, Y: Array, s: float) -> Array:
+        """The estimates after each of ``len(Y)`` steps of ``s``, ``Y[k]`` held on step ``k``.
+
+        The same step map as :meth:`flow` (the blocks ``Ad_i``, ``Bdi_i`` of
+        :meth:`~multihop.simulation.engine.Discretisation.maps`), applied row by
+        row: ``xhat <- Ad_i xhat + Bdi_i y``.
+
+        Parameters
+        ----------
+        xhat : ndarray, shape (n,)
+        Y : ndarray, shape (S, m_i)
+        s : float
+
+        Returns
+        -------
+        ndarray, shape (S, n)
+        """
+        maps = self.disc.maps(s)
+        Ad, Bd = maps.Ad[0], maps.Bdm[0][:, : self.m]
+        Y = np.asarray(Y, dtype=float)
+        Y = Y.reshape(Y.shape[0], self.m)           # (S, 0) for a relay: never reshape(-1, 0)
+        out = np.empty((Y.shape[0], self.n))
+        x = np.asarray(xhat, dtype=float)
+        if self.m:
+            drive = Y @ Bd.T
+            for k in range(Y.shape[0]):
+                x = Ad @ x + drive[k]
+                out[k] = x
+        else:
+            for k in range(Y.shape[0]):
+                x = Ad @ x
+                out[k] = x
+        return out
+
     def jump(self, xhat: Array, messages: dict[int, Array]) -> Array:
         """Eq. (8) for agent ``i`` with the estimates received, ``{sender: xhat_j}``."""
         if not messages:

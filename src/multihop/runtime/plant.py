@@ -1,34 +1,48 @@
-"""The plant process: ``dx/dt = A x`` simulated exactly in real time, sampled on request.
+"""The seeded plant of a live run: ``x`` on the step grid and every sensor's ``y_i``.
 
-The plant has no state to integrate: at Unix time ``t`` it is
-``x(t) = expm(A (t - t_0)) x_0``, evaluated when a request arrives (one 4x4
-exponential costs about 10 microseconds). Agent ``i`` sends a sample
-request (kind 2, ``seq`` its step); the plant answers with ``y_i = C_i x(t)``
-(kind 3, the same ``seq``, send time = ``t``). Requests are checked like any
-datagram (:mod:`.codec`); rejected ones are counted and get no answer.
+There is no plant process. Every agent process holds the same
+:class:`PlantModel` (the scenario, ``x_0``, the seed) and computes its own
+measurement ``y_i(t_m) = C_i x(t_m) + d_i(t_m)`` on the grid ``t_m = m h``;
+the launcher computes the same ``x`` for the trace's ground truth. The only
+traffic of a run is then the exchange every ``T``, as in a deployment.
+
+Propagation
+-----------
+``x_{m+1} = Phi x_m + Gamma d_0(m)`` with ``[Phi | Gamma]`` the plant block
+of the engine's held step map (:meth:`~multihop.simulation.engine.Discretisation.maps`,
+``expm([[A, I], [0, 0]] h)``), exact for ``d_0`` held on the step. The
+disturbances are those of the simulator (:mod:`multihop.simulation.disturbances`):
+``d_0`` and ``d_i`` are drawn from the ``process`` and ``measurement`` streams
+of :func:`~multihop.simulation.disturbances.run_streams` (``seed``), one value
+per hold step ``g`` of ``simulation.hold_step`` (a multiple ``q h`` of the
+sample period: step ``m`` uses ``g = m // q``), so ``d`` has the simulator's
+values and the same float operations run in every process: all agents see
+the same ``x`` bit for bit.
+
+States are computed in blocks of :data:`BLOCK` steps on demand, and only the
+last :data:`KEEP` blocks are kept (bounded memory); asking for an older step
+recomputes from ``x_0`` (a restarted agent does that once).
 """
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
-import signal
-import time
-from typing import Any
+import math
+from collections.abc import Sequence
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from ..exceptions import InvalidInputError
 from ..model import Scenario
-from .codec import KIND_REPLY, KIND_REQUEST, PLANT, DecodeError, Message, Rejections, decode, encode
-from .config import RuntimeConfig
+from ..simulation.disturbances import BlockStream, NoiseModel, noise, run_streams
 
-__all__ = ["PlantServer", "plant_state"]
+__all__ = ["BLOCK", "KEEP", "PlantModel", "plant_state"]
 
 Array = NDArray[np.float64]
-#: the plant serves this long after the last step, so late agents get their samples
-GRACE = 2.0
+#: steps per computed block of plant states
+BLOCK = 256
+#: blocks kept in memory
+KEEP = 16
 
 
 def plant_state(A: Array, x0: Array, t: Array | float) -> Array:
@@ -40,78 +54,160 @@ def plant_state(A: Array, x0: Array, t: Array | float) -> Array:
     >>> np.round(plant_state(A, np.array([1.0, 0.0]), [0.0, np.pi]), 12).tolist()
     [[1.0, 0.0], [-1.0, -0.0]]
     """
+    import scipy.linalg as sla
+
     t = np.asarray(t, dtype=float)
     E = sla.expm(A[None] * t.reshape(-1, 1, 1))
     return (E @ x0).reshape(*t.shape, -1)
 
 
-class PlantServer:
-    """Answers sample requests of the agents of ``scenario``.
+class PlantModel:
+    """The plant and sensors of a scenario on the grid ``t_m = m h`` (see the module notes).
 
     Parameters
     ----------
     scenario : Scenario
+    plant_map : ndarray, shape (n, 2n)
+        ``[Phi | Gamma]`` over one step ``h`` (``Discretisation(..., held=True).maps(h).plant``).
     x0 : ndarray, shape (n,)
-    config : RuntimeConfig
+    step : float
+        The sample period ``h``.
+    seed : int
+        Seed of the disturbance streams (the simulator's ``simulation.seed``).
+    process, measurement : NoiseModel, optional
+        The disturbance models (None: none).
+    hold_step : float, optional
+        Hold step of the disturbances; a multiple of ``step`` (default ``step``).
+
+    Raises
+    ------
+    InvalidInputError
+        ``hold_step`` is not a multiple of ``step`` while a disturbance is on.
+
+    Examples
+    --------
+    >>> from multihop import design
+    >>> from multihop.examples import oscillators
+    >>> from multihop.runtime.observer import LocalObserver
+    >>> from multihop.simulation.engine import ObserverMatrices
+    >>> sc = oscillators(relay=False)
+    >>> obs = LocalObserver(ObserverMatrices.from_design(design(sc)), 0)
+    >>> pm = PlantModel(sc, obs.disc.maps(0.01).plant, np.array([1.0, 0.0]), 0.01, seed=0)
+    >>> bool(np.allclose(pm.state(100), [np.cos(1.0), -np.sin(1.0)]))
+    True
+    >>> pm.measure(0, 100).round(6).tolist()            # y_a = x_1
+    [0.540302]
     """
 
-    def __init__(self, scenario: Scenario, x0: Array, config: RuntimeConfig) -> None:
-        self.A = np.array(scenario.plant.A, dtype=float)
-        self.C = [np.array(a.C, dtype=float) for a in scenario.agents]
-        self.x0 = np.array(x0, dtype=float)
-        self.cfg = config
-        self.rejections = Rejections()
-        self.served = 0
-        self.transport: asyncio.DatagramTransport | None = None
-        self._stop = False
+    def __init__(self, scenario: Scenario, plant_map: Array, x0: Array, step: float,
+                 seed: int, process: NoiseModel | None = None,
+                 measurement: NoiseModel | None = None, hold_step: float | None = None) -> None:
+        n = scenario.n
+        self.n, self.p, self.h = n, scenario.p, float(step)
+        self.C = [np.array(a.C, dtype=float).reshape(-1, n) for a in scenario.agents]
+        self.dims = [c.shape[0] for c in self.C]
+        self.width = max(self.dims, default=0)
+        pm = np.asarray(plant_map, dtype=float)
+        if pm.shape != (n, 2 * n):
+            raise InvalidInputError(f"`plant_map` has shape {pm.shape}; expected ({n}, {2 * n})",
+                                    "plant_map")
+        self.Phi, self.Gamma = np.ascontiguousarray(pm[:, :n]), np.ascontiguousarray(pm[:, n:])
+        self.x0 = np.array(x0, dtype=float).reshape(n)
+        self.seed = int(seed)
+        self.process = process if process is not None and process.bound > 0 else None
+        self.measurement = measurement if measurement is not None and measurement.bound > 0 \
+            else None
+        self.q = 1
+        if (self.process or self.measurement) and hold_step is not None:
+            ratio = float(hold_step) / self.h
+            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
+                raise InvalidInputError(
+                    f"`simulation.hold_step` = {hold_step:g} is not a multiple of the sample"
+                    f" period {self.h:g}: with disturbances the runtime holds d on the"
+                    " simulator's steps; set runtime.sample_period to hold_step / k",
+                    "simulation.hold_step")
+            self.q = round(ratio)
+        self._reset()
 
-    def answer(self, data: bytes, now: float) -> bytes | None:
-        """The reply to one datagram received at Unix time ``now``, or None (counted)."""
-        try:
-            msg = decode(data, self.cfg.key)
-            if msg.kind != KIND_REQUEST:
-                raise DecodeError("kind", "the plant only answers sample requests")
-            if msg.receiver != PLANT:
-                raise DecodeError("receiver", f"for {msg.receiver}")
-            if not 0 <= msg.sender < len(self.C):
-                raise DecodeError("sender", f"no agent {msg.sender}")
-            if msg.values.size:
-                raise DecodeError("dimension", "a request carries no values")
-        except DecodeError as err:
-            self.rejections.add(err)
-            return None
-        x = sla.expm(self.A * (now - self.cfg.start)) @ self.x0   # 2-D: 8x faster than a stack
-        y = self.C[msg.sender] @ x
-        self.served += 1
-        return encode(Message(KIND_REPLY, PLANT, msg.sender, msg.seq, now, y), self.cfg.key)
+    @classmethod
+    def for_run(cls, scenario: Scenario, plant_map: Array, x0: Sequence[float] | Array,
+                step: float, seed: int) -> PlantModel:
+        """The model with the scenario's ``[simulation.disturbances]`` (none without it)."""
+        spec = scenario.simulation
+        if spec is None:
+            return cls(scenario, plant_map, np.asarray(x0, dtype=float), step, seed)
+        dist = spec.disturbances
+        hold = spec.resolved(period=scenario.network.period, n=scenario.n,
+                             names=scenario.names).hold_step
+        return cls(scenario, plant_map, np.asarray(x0, dtype=float), step, seed,
+                   noise(dist.kind, dist.process) if dist.process > 0 else None,
+                   noise(dist.kind, dist.measurement) if dist.measurement > 0 else None,
+                   hold)
 
-    def stop(self) -> None:
-        """Stop serving."""
-        self._stop = True
+    def _reset(self) -> None:
+        rng = run_streams(self.seed)
+        n, dims, w = self.n, self.dims, self.width
+        proc, meas = self.process, self.measurement
+        self._d0 = BlockStream.random("process", lambda g, c: proc.draw(g, c, [n], n),
+                                      [rng["process"]], [n], n) if proc else None
+        self._dm = BlockStream.random("measurement", lambda g, c: meas.draw(g, c, dims, w),
+                                      [rng["measurement"]], dims, w) if meas else None
+        self._blocks: dict[int, tuple[Array, Array]] = {}
+        self._next = 0
+        self._x = self.x0.copy()
 
-    async def serve(self) -> dict[str, Any]:
-        """Serve until ``start + duration + GRACE``; returns counts (served, rejected)."""
-        loop = asyncio.get_running_loop()
-        server = self
+    def _block(self, b: int) -> tuple[Array, Array]:
+        hit = self._blocks.get(b)
+        if hit is not None:
+            return hit
+        if b < self._next:                      # released: recompute from x_0
+            self._reset()
+        while self._next <= b:
+            m0 = self._next * BLOCK
+            X = np.empty((BLOCK, self.n))
+            D = np.zeros((BLOCK, self.p, self.width))
+            x = self._x
+            for s in range(BLOCK):
+                g = (m0 + s) // self.q
+                X[s] = x
+                if self._dm is not None:
+                    D[s] = self._dm.get(g)[0]
+                if self._d0 is not None:
+                    x = self.Phi @ x + self.Gamma @ self._d0.get(g)[0, 0]
+                    self._d0.release(g)
+                else:
+                    x = self.Phi @ x
+                if self._dm is not None:
+                    self._dm.release(g)
+            self._x = x
+            self._blocks[self._next] = (X, D)
+            for old in [k for k in self._blocks if k <= self._next - KEEP]:
+                del self._blocks[old]
+            self._next += 1
+        return self._blocks[b]
 
-        class _Proto(asyncio.DatagramProtocol):
-            def datagram_received(self, data: bytes, addr: Any) -> None:
-                reply = server.answer(data, time.time())
-                if reply is not None and server.transport is not None:
-                    server.transport.sendto(reply, addr)
+    def state(self, m: int) -> Array:
+        """``x(t_m)``, shape (n,)."""
+        X, _ = self._block(m // BLOCK)
+        return X[m % BLOCK]
 
-            def error_received(self, exc: Exception) -> None:
-                pass
+    def states(self, m0: int, m1: int) -> Array:
+        """``x(t_m)`` for ``m0 <= m < m1``, shape (m1 - m0, n)."""
+        out = np.empty((max(0, m1 - m0), self.n))
+        m = m0
+        while m < m1:
+            X, _ = self._block(m // BLOCK)
+            a = m % BLOCK
+            take = min(BLOCK - a, m1 - m)
+            out[m - m0:m - m0 + take] = X[a:a + take]
+            m += take
+        return out
 
-        transport, _ = await loop.create_datagram_endpoint(_Proto, local_addr=self.cfg.plant)
-        self.transport = transport  # type: ignore[assignment]
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
-                loop.add_signal_handler(sig, self.stop)
-        end = self.cfg.start + self.cfg.duration + GRACE
-        try:
-            while not self._stop and time.time() < end:
-                await asyncio.sleep(min(0.05, max(0.0, end - time.time())))
-        finally:
-            transport.close()
-        return {"served": self.served, "rejected": self.rejections.as_dict()}
+    def measure(self, i: int, m: int) -> Array:
+        """``y_i(t_m) = C_i x(t_m) + d_i(g)``, shape (m_i,)."""
+        X, D = self._block(m // BLOCK)
+        return self.C[i] @ X[m % BLOCK] + D[m % BLOCK, i, : self.dims[i]]
+
+    def time_of(self, t: float) -> int:
+        """The grid step at (or just before) ``t`` seconds."""
+        return max(0, math.floor(t / self.h + 1e-9))

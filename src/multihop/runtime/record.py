@@ -1,113 +1,160 @@
-"""What one agent process records, and its file (``agent-<i>-<segment>.npz``).
+"""What one agent records, append-only: ``agent-<i>-<segment>.<table>.f8`` and a head.
 
-An agent appends as it runs and rewrites its file atomically every
-:data:`FLUSH_INTERVAL` seconds and when it stops, so a killed process leaves
-what it recorded up to its last flush. The last recorded state is its
-checkpoint (:func:`load_checkpoint`).
+Each table is a file of float64 rows of fixed width, appended every
+:data:`FLUSH_INTERVAL` seconds and when the agent stops; the rows of a
+flush are written once and never rewritten, so the work of a run is
+O(duration) and the memory holds one flush's rows. The head
+``agent-<i>-<segment>.json`` (status, rejections, counts, last state) is
+small and replaced atomically at each flush. A killed process leaves every
+row up to its last flush (a torn last row is dropped by :func:`read_record`);
+its head's last state is the checkpoint a restart starts from
+(:func:`load_checkpoint`).
 
-Times are seconds since the run's start ``t_0``; steps are indices of the
-grid ``t_m = t_0 + m h``; rounds are exchange indices ``k`` (``t = k T``).
+Tables (``n`` states, ``m`` = this agent's ``m_i``):
+
+==========  ====================================================================
+``steps``   ``m, y_time, xhat (n), y (m)``: the estimate after the flow to
+            ``t_m`` (before a jump), the sample held on ``m - 1 -> m`` and when
+            it was read
+``jumps``   ``m, k, xhat (n)``: the step, the round and the estimate after
+``sent``    ``receiver, k, time, dropped``
+``recv``    ``sender, k, send_time, recv_time, applied_step, value (n)``: one row
+            per estimate accepted from an in-neighbour (``applied_step`` -1: late
+            or never applied), written when its fate is known
+``exch``    ``k, time``: the exchanges as they happened on this agent's clock
+==========  ====================================================================
+
+Times are seconds since the run's start ``t_0``.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FLUSH_INTERVAL", "AgentRecord", "load_checkpoint", "record_path"]
+__all__ = ["FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint", "read_record",
+           "record_path"]
 
+Array = NDArray[np.float64]
 FLUSH_INTERVAL = 0.25
+TABLES = ("steps", "jumps", "sent", "recv", "exch")
 
 
 def record_path(folder: str | os.PathLike[str], index: int, segment: int) -> Path:
-    """File of agent ``index``, process ``segment`` (0 first, 1 after the first restart ...)."""
-    return Path(folder) / f"agent-{index}-{segment}.npz"
+    """Head file of agent ``index``, process ``segment`` (0 first, 1 after a restart ...)."""
+    return Path(folder) / f"agent-{index}-{segment}.json"
+
+
+def _widths(n: int, m: int) -> dict[str, int]:
+    return {"steps": 2 + n + m, "jumps": 2 + n, "sent": 4, "recv": 5 + n, "exch": 2}
 
 
 class AgentRecord:
-    """The log of one agent process (appended while running).
+    """The append-only log of one agent process.
 
-    Rows: ``steps`` (step ``m``, ``xhat`` after the flow to ``t_m`` and before
-    any jump, the sample ``y`` held during the step ``m - 1 -> m`` and its
-    plant time), ``jumps`` (step, round, ``xhat`` after), ``sent`` (receiver,
-    round, send time, injected drop), ``received`` (sender, round, send time
-    of the sender's clock, receive time, value, step it was applied at or
-    ``-1``), ``exchanges`` (round, time), and rejection counts.
+    Parameters
+    ----------
+    head : path
+        The head file (:func:`record_path`); the tables lie next to it.
+    index, segment, n, m, start_step : int
+    xhat0 : ndarray, shape (n,)
+        The estimate this process starts from.
     """
 
-    def __init__(self, index: int, segment: int, n: int, m: int, start_step: int,
-                 xhat0: NDArray[np.float64]) -> None:
+    def __init__(self, head: str | os.PathLike[str], index: int, segment: int, n: int, m: int,
+                 start_step: int, xhat0: Array) -> None:
+        self.head = Path(head)
         self.index, self.segment, self.n, self.m = index, segment, n, m
         self.start_step = start_step
         self.xhat0 = np.array(xhat0, dtype=float)
-        self.steps: list[int] = []
-        self.xhat: list[NDArray[np.float64]] = []
-        self.y: list[NDArray[np.float64]] = []
-        self.y_time: list[float] = []
-        self.jumps: list[tuple[int, int]] = []
-        self.jump_xhat: list[NDArray[np.float64]] = []
-        self.sent: list[tuple[int, int, float, bool]] = []
-        self.received: list[tuple[int, int, float, float]] = []
-        self.received_value: list[NDArray[np.float64]] = []
-        self.applied: list[int] = []
-        self.exchanges: list[tuple[int, float]] = []
+        self.widths = _widths(n, m)
+        self.rows: dict[str, list[Array]] = {k: [] for k in TABLES}
+        self.counts: dict[str, int] = {"applied": 0, "late": 0, "jumps": 0, "expected": 0}
         self.rejections: dict[str, int] = {}
+        #: in-neighbour -> [clock offset, round trip] (seconds)
+        self.clock: dict[str, list[float]] = {}
         self.final_step = start_step
         self.final_xhat = self.xhat0.copy()
         self.status = "running"
+        self._files: dict[str, IO[bytes]] = {}
+        self.bytes_written = 0
 
-    def arrays(self) -> dict[str, Any]:
-        """The record as arrays (the keys of the file)."""
-        n, m = self.n, self.m
+    def table_path(self, table: str) -> Path:
+        """The file of ``table``."""
+        return self.head.with_suffix(f".{table}.f8")
 
-        def col(rows: list[Any], k: int, dtype: Any) -> NDArray[Any]:
-            return np.array([r[k] for r in rows], dtype=dtype)
+    # -- appending ------------------------------------------------------------------
+    def add(self, table: str, row: Array) -> None:
+        """Append one row (or a block of rows, shape (k, width)) to ``table``."""
+        self.rows[table].append(np.asarray(row, dtype=float))
 
-        return {
-            "index": self.index, "segment": self.segment, "start_step": self.start_step,
-            "xhat0": self.xhat0, "status": self.status,
-            "final_step": self.final_step, "final_xhat": self.final_xhat,
-            "steps": np.array(self.steps, dtype=np.int64),
-            "xhat": np.array(self.xhat, dtype=float).reshape(len(self.xhat), n),
-            "y": np.array(self.y, dtype=float).reshape(len(self.y), m),   # m = 0: a relay
-            "y_time": np.array(self.y_time, dtype=float),
-            "jump_step": col(self.jumps, 0, np.int64), "jump_round": col(self.jumps, 1, np.int64),
-            "jump_xhat": np.array(self.jump_xhat, dtype=float).reshape(-1, n),
-            "sent_receiver": col(self.sent, 0, np.int64), "sent_round": col(self.sent, 1, np.int64),
-            "sent_time": col(self.sent, 2, float), "sent_dropped": col(self.sent, 3, bool),
-            "recv_sender": col(self.received, 0, np.int64),
-            "recv_round": col(self.received, 1, np.int64),
-            "recv_send_time": col(self.received, 2, float),
-            "recv_time": col(self.received, 3, float),
-            "recv_value": np.array(self.received_value, dtype=float).reshape(-1, n),
-            "recv_applied": np.array(self.applied, dtype=np.int64),
-            "exchange_round": col(self.exchanges, 0, np.int64),
-            "exchange_time": col(self.exchanges, 1, float),
-            "reject_reason": np.array(list(self.rejections), dtype=str),
-            "reject_count": np.array(list(self.rejections.values()), dtype=np.int64),
-        }
+    def flush(self) -> None:
+        """Append the rows since the last flush, then replace the head."""
+        for table, rows in self.rows.items():
+            if not rows:
+                continue
+            w = self.widths[table]
+            block = np.concatenate([r.reshape(-1, w) for r in rows])
+            fh = self._files.get(table)
+            if fh is None:
+                fh = self._files[table] = open(self.table_path(table), "ab")  # noqa: SIM115
+            data = block.astype("<f8").tobytes()
+            fh.write(data)
+            fh.flush()
+            self.bytes_written += len(data)
+            rows.clear()
+        self._write_head()
 
-    def flush(self, path: str | os.PathLike[str]) -> None:
-        """Rewrite the file atomically (:func:`multihop.io.atomic_write`)."""
-        from ..io.files import atomic_write
+    def _write_head(self) -> None:
+        head = {"index": self.index, "segment": self.segment, "n": self.n, "m": self.m,
+                "start_step": self.start_step, "xhat0": self.xhat0.tolist(),
+                "final_step": self.final_step, "final_xhat": self.final_xhat.tolist(),
+                "status": self.status, "rejections": self.rejections, "counts": self.counts,
+                "clock": self.clock}
+        tmp = self.head.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(head), encoding="utf-8")
+        os.replace(tmp, self.head)
 
-        def write(tmp: Path) -> None:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **self.arrays())
+    def close(self) -> None:
+        """Flush and close the tables."""
+        self.flush()
+        for fh in self._files.values():
+            fh.close()
+        self._files.clear()
 
-        atomic_write(path, write)
+
+def read_record(head: str | os.PathLike[str]) -> dict[str, Any]:
+    """The head's fields and each table as an array (a torn last row dropped).
+
+    Returns
+    -------
+    dict
+        The head (``index``, ``segment``, ``start_step``, ``xhat0``, ``final_*``,
+        ``status``, ``rejections``, ``counts``) and ``steps``, ``jumps``, ``sent``,
+        ``recv``, ``exch`` of shape (rows, width).
+    """
+    path = Path(head)
+    out: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
+    out["xhat0"] = np.array(out["xhat0"], dtype=float)
+    out["final_xhat"] = np.array(out["final_xhat"], dtype=float)
+    for table, w in _widths(int(out["n"]), int(out["m"])).items():
+        f = path.with_suffix(f".{table}.f8")
+        a = np.fromfile(f, dtype="<f8") if f.is_file() else np.zeros(0)
+        out[table] = a[: a.size // w * w].reshape(-1, w).astype(float)
+    return out
 
 
 def load_checkpoint(folder: str | os.PathLike[str], index: int, segment: int
-                    ) -> tuple[int, NDArray[np.float64]] | None:
-    """Last recorded ``(step, xhat)`` of agent ``index`` before process ``segment``, or None."""
+                    ) -> tuple[int, Array] | None:
+    """Last flushed ``(step, xhat)`` of agent ``index`` before process ``segment``, or None."""
     for s in range(segment - 1, -1, -1):
         path = record_path(folder, index, s)
         if path.is_file():
-            with np.load(path, allow_pickle=False) as z:
-                return int(z["final_step"]), np.array(z["final_xhat"], dtype=float)
+            head = json.loads(path.read_text(encoding="utf-8"))
+            return int(head["final_step"]), np.array(head["final_xhat"], dtype=float)
     return None

@@ -14,6 +14,7 @@ exchange step.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,12 +45,41 @@ class ReplayResult:
         estimates at their exchange steps (NaN when no message arrived).
     steps : int
         Steps replayed.
+    nonfinite : tuple of str
+        Agents with a NaN or infinite estimate while they had a process.
+    unfinished : tuple of str
+        Agents whose record stops before the last step (a process that died).
+    forged : int
+        Datagrams rejected as unauthenticated or with a bad tag.
     """
 
     trace: LiveTrace
     max_rel_error: float
     content_error: float
     steps: int
+    nonfinite: tuple[str, ...] = ()
+    unfinished: tuple[str, ...] = ()
+    forged: int = 0
+
+    def problems(self, tolerance: float) -> list[str]:
+        """What is wrong with the run, one phrase each (empty: the run verifies).
+
+        ``tolerance`` bounds :attr:`max_rel_error` and :attr:`content_error`.
+        """
+        out = []
+        if self.nonfinite:
+            out.append(f"non-finite estimates of agent(s) {', '.join(self.nonfinite)}")
+        if self.unfinished:
+            out.append(f"agent(s) {', '.join(self.unfinished)} stopped before the end")
+        if not self.max_rel_error <= tolerance:
+            out.append(f"the replay differs from the live estimates by {self.max_rel_error:.3g}"
+                       f" (relative), more than {tolerance:g}")
+        if not (math.isnan(self.content_error) or self.content_error <= tolerance):
+            out.append(f"applied messages differ from their senders' estimates by"
+                       f" {self.content_error:.3g} (relative)")
+        if self.forged:
+            out.append(f"{self.forged} datagrams failed authentication")
+        return out
 
 
 def relative_difference(a: Array, b: Array) -> float:
@@ -129,7 +159,10 @@ def replay(live: LiveTrace) -> ReplayResult:
                 edges = np.array([r[0] for r in rows], dtype=np.int64)
                 xh = mats.jump(xh, edges, np.stack([r[1] for r in rows])[None])
             jumps[m] = {i: xh[0, i].copy() for i in jumpers[m]}
-    traj = build_trajectory(sc, tr.design, cfg, np.asarray(tr.x[0, 0]), pre, jumps,
+    X = np.zeros((M + 1, n))
+    rows = np.clip(np.rint(tr.t / h).astype(np.int64), 0, M)
+    X[rows] = tr.x[0]
+    traj = build_trajectory(sc, tr.design, cfg, X, pre, jumps,
                             messages=(tr.messages_sent, int(tr.messages_delivered[0])),
                             notes=("replay of a live run",))
     err = relative_difference(tr.xhat, traj.xhat) if traj.xhat.shape == tr.xhat.shape \
@@ -143,7 +176,22 @@ def replay(live: LiveTrace) -> ReplayResult:
             replay_v.append(pre[m, index[str(snd)]])
     content = relative_difference(np.array(live_v), np.array(replay_v)) if live_v \
         else float("nan")
+    first = np.r_[True, np.diff(rows) > 0]            # the row before any jump of a step
+    live_pre = np.full((M + 1, p, n), np.nan)
+    live_pre[rows[first]] = tr.xhat[0][first]
+    bad = alive & ~np.isfinite(live_pre).all(axis=-1)
+    names = sc.names
+    nonfinite = tuple(names[i] for i in range(p) if bad[:, i].any())
+    last = np.full(p, -1)
+    if si.size:
+        np.maximum.at(last, si, sm)
+    for i, m in zip(t["segment_agent"], t["segment_step"], strict=True):
+        last[i] = max(last[i], int(m))
+    unfinished = tuple(names[i] for i in range(p) if last[i] < M)
+    forged = int(sum(int(c) for r, c in zip(t["reject_reason"], t["reject_count"], strict=True)
+                     if str(r) in ("unauthenticated", "bad-tag")))
     extra = dict(t)
     extra["replay_max_rel_error"] = np.float64(err)
     extra["replay_content_error"] = np.float64(content)
-    return ReplayResult(LiveTrace(traj, extra, cfg, live.status), err, content, M + 1)
+    return ReplayResult(LiveTrace(traj, extra, cfg, live.status), err, content, M + 1,
+                        nonfinite, unfinished, forged)

@@ -6,18 +6,20 @@ Everything a trajectory file holds (:mod:`multihop.io.trajectory`: ``t``,
 ``j``, ``x`` (1, K, n), ``xhat`` (1, K, p, n), ``agents`` ...; so ``multihop
 plot`` reads a live file), on the grid ``t_m = m h`` of the run (``h`` the sample period),
 with the values before and after each jump. ``xhat`` is NaN where an agent
-had no process (killed, not yet restarted); ``x`` is the plant,
-``expm(A t) x_0``. Then the trace:
+had no process (killed, not yet restarted); ``x`` is the plant of the
+agents' seeded model (:mod:`.plant`, with the scenario's disturbances).
+Then the trace:
 
 * messages, one row per estimate sent or received: ``msg_sender``,
   ``msg_receiver`` (names), ``msg_round``, ``msg_send_time``,
-  ``msg_recv_time`` (NaN: never arrived), ``msg_lost`` (not used by a jump:
-  dropped, never arrived, late or rejected), ``msg_dropped`` (injected loss),
+  ``msg_recv_time`` (its real arrival time, late or not; NaN: never arrived),
+  ``msg_lost`` (not used by a jump: dropped, never arrived or late),
+  ``msg_late`` (arrived after the jump of its round), ``msg_dropped`` (injected loss),
   ``msg_applied_step`` (-1 if not applied), ``msg_value`` (n values as received);
 * samples, one row per agent and step: ``sample_agent`` (index),
   ``sample_step`` ``m``, ``sample_value`` (the measurement held on the step
-  ``m - 1 -> m``, zero padded to ``max m_i``), ``sample_time`` (when the plant
-  took it; NaN before the first);
+  ``m - 1 -> m``, zero padded to ``max m_i``), ``sample_time`` (when it was
+  read; NaN for a relay);
 * ``segment_agent``, ``segment_step``, ``segment_xhat``: each process's start
   (first process, restarts) and initial estimate;
 * ``exchange_agent``, ``exchange_round``, ``exchange_time``: the exchanges as
@@ -27,6 +29,12 @@ had no process (killed, not yet restarted); ``x`` is the plant,
 * ``reject_agent``, ``reject_reason``, ``reject_count``: rejected datagrams;
 * ``edge_sender``, ``edge_receiver``, ``edge_min_latency``: per edge the
   smallest receive time minus the sender's time stamp (latency plus clock offset);
+* ``count_agent``, ``count_expected``, ``count_applied``, ``count_late``,
+  ``count_missed``, ``count_jumps``: per agent (name), the estimates its jumps
+  expected, used, got too late, and never got;
+* ``clock_agent``, ``clock_peer``, ``clock_offset``, ``clock_rtt``: the
+  peer's clock minus the agent's, measured by a timestamp exchange at the
+  start (:mod:`.agent`), and its round trip;
 * ``fault_agent``, ``fault_start``, ``fault_stop``; ``runtime_json`` (the
   settings, no key) and ``run_status``.
 
@@ -49,13 +57,15 @@ from ..gains import ObserverDesign
 from ..model import Scenario
 from ..simulation.trajectory import Trajectory
 from .config import RuntimeConfig
-from .plant import plant_state
+from .plant import PlantModel
+from .record import read_record
 
-__all__ = ["TRACE_PREFIXES", "LiveTrace", "assemble", "build_trajectory", "load_live"]
+__all__ = ["TRACE_PREFIXES", "LiveTrace", "assemble", "build_trajectory", "ground_truth",
+           "load_live"]
 
 Array = NDArray[np.float64]
 TRACE_PREFIXES = ("msg_", "sample_", "segment_", "exchange_", "jump_", "reject_", "edge_",
-                  "fault_", "runtime_json", "run_status", "replay_")
+                  "count_", "clock_", "fault_", "runtime_json", "run_status", "replay_")
 _NOT_TRACE = {"jump_times"}
 
 
@@ -146,23 +156,26 @@ def load_live(path: str | os.PathLike[str]) -> LiveTrace:
 
 
 def build_trajectory(scenario: Scenario, design: ObserverDesign | None, config: RuntimeConfig,
-                     x0: Array, pre: Array, jumps: dict[int, dict[int, Array]], *,
+                     X: Array, pre: Array, jumps: dict[int, dict[int, Array]], *,
                      messages: tuple[int, int] = (0, 0), notes: tuple[str, ...] = ()
                      ) -> Trajectory:
     """The hybrid arc of a run: ``pre[m]`` (p, n) at ``t_m``, then the jumps of step ``m``.
 
-    ``jumps[m][i]`` is agent ``i``'s estimate after its jump at step ``m``.
+    ``X[m]`` (n,) is the plant at ``t_m``; ``jumps[m][i]`` is agent ``i``'s
+    estimate after its jump at step ``m``.
     """
     h = config.step
     steps = pre.shape[0]
     rt: list[float] = []
     rj: list[int] = []
     rxh: list[Array] = []
+    rm: list[int] = []
     jt: list[float] = []
     j = 0
     for m in range(steps):
         rt.append(m * h)
         rj.append(j)
+        rm.append(m)
         rxh.append(pre[m])
         if m in jumps:
             after = pre[m].copy()
@@ -172,9 +185,10 @@ def build_trajectory(scenario: Scenario, design: ObserverDesign | None, config: 
             jt.append(m * h)
             rt.append(m * h)
             rj.append(j)
+            rm.append(m)
             rxh.append(after)
     t = np.array(rt)
-    x = plant_state(np.array(scenario.plant.A, dtype=float), x0, t)
+    x = np.asarray(X, dtype=float)[np.array(rm, dtype=np.int64)]
     xhat = np.array(rxh).reshape(-1, *pre.shape[1:])
     return Trajectory(t, np.array(rj, dtype=np.int64), x[None], xhat[None], np.array(jt),
                       scenario, design, config.seed, np.zeros(1), np.zeros(1), messages[0],
@@ -183,20 +197,31 @@ def build_trajectory(scenario: Scenario, design: ObserverDesign | None, config: 
 
 def _records(folder: Path) -> list[dict[str, Any]]:
     out = []
-    for path in sorted(folder.glob("agent-*-*.npz")):
+    for path in sorted(folder.glob("agent-*-*.json")):
         try:
-            with np.load(path, allow_pickle=False) as z:
-                out.append({k: z[k] for k in z.files})
-        except (OSError, ValueError, KeyError):  # pragma: no cover - a torn file is skipped
+            out.append(read_record(path))
+        except (OSError, ValueError, KeyError):  # pragma: no cover - a torn head is skipped
             continue
     out.sort(key=lambda r: (int(r["index"]), int(r["segment"])))
     return out
 
 
-def assemble(scenario: Scenario, design: ObserverDesign | None, config: RuntimeConfig,
+def ground_truth(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
+                 x0: Array) -> Array:
+    """``x(t_m)`` for ``m = 0..M``: the agents' seeded plant model (:mod:`.plant`)."""
+    from ..simulation.engine import ObserverMatrices
+    from .observer import LocalObserver
+
+    obs = LocalObserver(ObserverMatrices.cached(design), 0)
+    model = PlantModel.for_run(scenario, obs.disc.maps(config.step).plant, x0, config.step,
+                               config.seed)
+    return model.states(0, config.steps + 1)
+
+
+def assemble(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
              folder: str | os.PathLike[str], x0: Array, *, status: str = "ok",
              faults: tuple[tuple[int, float, float], ...] = ()) -> LiveTrace:
-    """Collect the agents' record files of ``folder`` into a :class:`LiveTrace`."""
+    """Collect the agents' records in ``folder`` into a :class:`LiveTrace`."""
     recs = _records(Path(folder))
     n, p, names = scenario.n, scenario.p, scenario.names
     width = max((a.m for a in scenario.agents), default=0)
@@ -208,6 +233,8 @@ def assemble(scenario: Scenario, design: ObserverDesign | None, config: RuntimeC
         "segment_step", "segment_xhat", "exchange_agent", "exchange_round", "exchange_time",
         "jump_agent", "jump_step", "jump_round", "jump_xhat", "reject_agent", "reject_reason",
         "reject_count")}
+    counts = np.zeros((p, 4), dtype=np.int64)        # expected, applied, late, jumps
+    clock: dict[tuple[int, int], tuple[float, float]] = {}
     msgs: dict[tuple[int, int, int], dict[str, Any]] = {}
     for r in recs:
         i = int(r["index"])
@@ -217,45 +244,58 @@ def assemble(scenario: Scenario, design: ObserverDesign | None, config: RuntimeC
         cols["segment_agent"].append(i)
         cols["segment_step"].append(s0)
         cols["segment_xhat"].append(r["xhat0"])
-        steps = r["steps"]
-        pre[steps, i] = r["xhat"]
+        st = r["steps"]
+        steps = st[:, 0].astype(np.int64)
+        ok = (steps >= 0) & (steps <= M)
+        st, steps = st[ok], steps[ok]
+        pre[steps, i] = st[:, 2:2 + n]
         y = np.zeros((steps.size, width))
-        y[:, : r["y"].shape[1]] = r["y"]
-        cols["sample_agent"].extend([i] * steps.size)
-        cols["sample_step"].extend(steps.tolist())
-        cols["sample_value"].extend(list(y))
-        cols["sample_time"].extend(r["y_time"].tolist())
-        cols["exchange_agent"].extend([i] * r["exchange_round"].size)
-        cols["exchange_round"].extend(r["exchange_round"].tolist())
-        cols["exchange_time"].extend(r["exchange_time"].tolist())
-        for m, k, v in zip(r["jump_step"], r["jump_round"], r["jump_xhat"], strict=True):
-            jumps.setdefault(int(m), {})[i] = v
-            cols["jump_agent"].append(i)
-            cols["jump_step"].append(int(m))
-            cols["jump_round"].append(int(k))
-            cols["jump_xhat"].append(v)
-        for reason, count in zip(r["reject_reason"], r["reject_count"], strict=True):
-            cols["reject_agent"].append(i)
-            cols["reject_reason"].append(str(reason))
-            cols["reject_count"].append(int(count))
-        for rc, k, t, d in zip(r["sent_receiver"], r["sent_round"], r["sent_time"],
-                               r["sent_dropped"], strict=True):
+        y[:, : st.shape[1] - 2 - n] = st[:, 2 + n:]
+        cols["sample_agent"].append(np.full(steps.size, i))
+        cols["sample_step"].append(steps)
+        cols["sample_value"].append(y)
+        cols["sample_time"].append(st[:, 1])
+        ex = r["exch"]
+        cols["exchange_agent"].append(np.full(ex.shape[0], i))
+        cols["exchange_round"].append(ex[:, 0].astype(np.int64))
+        cols["exchange_time"].append(ex[:, 1])
+        jt = r["jumps"]
+        for row in jt:
+            jumps.setdefault(int(row[0]), {})[i] = row[2:]
+        cols["jump_agent"].append(np.full(jt.shape[0], i))
+        cols["jump_step"].append(jt[:, 0].astype(np.int64))
+        cols["jump_round"].append(jt[:, 1].astype(np.int64))
+        cols["jump_xhat"].append(jt[:, 2:])
+        for reason, count in r["rejections"].items():
+            cols["reject_agent"].append(np.array([i]))
+            cols["reject_reason"].append(np.array([reason]))
+            cols["reject_count"].append(np.array([int(count)]))
+        c = r["counts"]
+        counts[i] += [c.get("expected", 0), c.get("applied", 0), c.get("late", 0),
+                      c.get("jumps", 0)]
+        for j, (off, rtt) in r.get("clock", {}).items():
+            if (i, int(j)) not in clock or rtt < clock[i, int(j)][1]:
+                clock[i, int(j)] = (float(off), float(rtt))
+        for rc, k, t, d in r["sent"]:
             row = msgs.setdefault((i, int(rc), int(k)), {})
             row.update(send_time=float(t), dropped=bool(d))
-        for j, k, ts, tr, v, a in zip(r["recv_sender"], r["recv_round"], r["recv_send_time"],
-                                      r["recv_time"], r["recv_value"], r["recv_applied"],
-                                      strict=True):
-            row = msgs.setdefault((int(j), i, int(k)), {})
-            row.update(stamp=float(ts), recv_time=float(tr), value=v, applied=int(a))
+        for rv in r["recv"]:
+            row = msgs.setdefault((int(rv[0]), i, int(rv[1])), {})
+            row.update(stamp=float(rv[2]), recv_time=float(rv[3]), applied=int(rv[4]),
+                       value=rv[5:])
     keys = sorted(msgs, key=lambda key: (key[2], key[0], key[1]))
     trace: dict[str, Any] = {}
+    shapes = {"sample_value": width, "segment_xhat": n, "jump_xhat": n}
     for k, v in cols.items():
-        dtype = str if k == "reject_reason" else (
+        dtype: Any = str if k == "reject_reason" else (
             np.int64 if k.endswith(("agent", "step", "round", "count")) else float)
-        a = np.array(v, dtype=dtype)
-        if k in ("sample_value", "segment_xhat", "jump_xhat"):
-            a = a.reshape(-1, width if k == "sample_value" else n)
-        trace[k] = a
+        if k in shapes:
+            parts = [np.asarray(a, dtype=float).reshape(-1, shapes[k]) for a in v]
+            a = np.concatenate(parts) if parts else np.zeros((0, shapes[k]))
+        else:
+            parts = [np.atleast_1d(np.asarray(a, dtype=dtype)) for a in v]
+            a = np.concatenate(parts) if parts else np.zeros(0, dtype=dtype)
+        trace[k] = a.astype(dtype)
     rows = [msgs[k] for k in keys]
     trace["msg_sender"] = np.array([names[k[0]] for k in keys], dtype=str)
     trace["msg_receiver"] = np.array([names[k[1]] for k in keys], dtype=str)
@@ -264,6 +304,7 @@ def assemble(scenario: Scenario, design: ObserverDesign | None, config: RuntimeC
     trace["msg_recv_time"] = np.array([r.get("recv_time", np.nan) for r in rows])
     trace["msg_applied_step"] = np.array([r.get("applied", -1) for r in rows], dtype=np.int64)
     trace["msg_lost"] = trace["msg_applied_step"] < 0
+    trace["msg_late"] = trace["msg_lost"] & np.isfinite(trace["msg_recv_time"])
     trace["msg_dropped"] = np.array([r.get("dropped", False) for r in rows], dtype=bool)
     trace["msg_value"] = np.array([r.get("value", np.full(n, np.nan)) for r in rows],
                                   dtype=float).reshape(-1, n)
@@ -275,12 +316,24 @@ def assemble(scenario: Scenario, design: ObserverDesign | None, config: RuntimeC
     trace["edge_sender"] = np.array([names[e[0]] for e in lat], dtype=str)
     trace["edge_receiver"] = np.array([names[e[1]] for e in lat], dtype=str)
     trace["edge_min_latency"] = np.array(list(lat.values()), dtype=float)
+    trace["count_agent"] = np.array(names, dtype=str)
+    trace["count_expected"] = counts[:, 0]
+    trace["count_applied"] = counts[:, 1]
+    trace["count_late"] = counts[:, 2]
+    trace["count_missed"] = np.maximum(0, counts[:, 0] - counts[:, 1] - counts[:, 2])
+    trace["count_jumps"] = counts[:, 3]
+    ck = sorted(clock)
+    trace["clock_agent"] = np.array([names[a] for a, _ in ck], dtype=str)
+    trace["clock_peer"] = np.array([names[b] for _, b in ck], dtype=str)
+    trace["clock_offset"] = np.array([clock[c][0] for c in ck], dtype=float)
+    trace["clock_rtt"] = np.array([clock[c][1] for c in ck], dtype=float)
     trace["fault_agent"] = np.array([names[f[0]] for f in faults], dtype=str)
     trace["fault_start"] = np.array([f[1] for f in faults], dtype=float)
     trace["fault_stop"] = np.array([f[2] for f in faults], dtype=float)
     sent = len(keys)
     delivered = int(np.sum(~trace["msg_lost"]))
-    traj = build_trajectory(scenario, design, config, x0, pre, jumps,
+    X = ground_truth(scenario, design, config, x0)
+    traj = build_trajectory(scenario, design, config, X, pre, jumps,
                             messages=(sent, delivered))
     return LiveTrace(traj, trace, replace_key(config), status)
 

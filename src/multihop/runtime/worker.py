@@ -1,23 +1,28 @@
 """Entry point of the processes :mod:`.launcher` starts (``python -m multihop.runtime.worker``).
 
-``worker plant SPEC`` or ``worker agent SPEC INDEX SEGMENT``. The process
-loads the run's files (``SPEC`` is ``run.json`` of the run folder), prepares
-everything, prints ``READY`` and waits (at most ``SPEC["wait"]`` seconds) for
-one line ``GO <t0>`` on its standard input: ``t0`` is the run's start (Unix
-time). A restarted agent (``SEGMENT > 0``) starts from its checkpoint.
+``worker SPEC SEGMENT I1,I2,...`` runs the agents ``I1, I2, ...`` (scenario
+indices) as asyncio tasks of one process, each with its own socket, clock and
+record. The process loads the run's files (``SPEC`` is ``run.json`` of the
+run folder), prepares every agent (matrices, exponentials, the plant model,
+bound sockets), prints ``READY`` and waits (at most ``SPEC["wait"]`` seconds)
+for one line ``GO <t0>`` on its standard input: ``t0`` is the run's start
+(Unix time). A restarted agent (``SEGMENT > 0``) starts from its checkpoint
+at the next step of its clock.
 
-Exit status: 0 done, 3 the plant fell silent, 4 no GO in time, 5 cannot bind
-its port.
+Exit status: 0 done, 4 no GO in time, 5 cannot bind a port.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import select
+import signal
 import sys
 import warnings
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -25,6 +30,8 @@ from typing import Any
 import numpy as np
 
 from .config import RuntimeConfig
+
+__all__ = ["EXIT_BIND", "EXIT_NO_GO", "build_nodes", "main", "run_nodes"]
 
 EXIT_NO_GO, EXIT_BIND = 4, 5
 
@@ -52,54 +59,106 @@ def _wait_go(timeout: float) -> float | None:
     return float(line[1])
 
 
-def main(argv: list[str]) -> int:
-    """Run one worker; returns its exit status.
+def build_nodes(scenario: Any, design: Any, cfg: RuntimeConfig, indices: Sequence[int],
+                segment: int, folder: Path, x0: Any, xhat0: Any, *,
+                checkpoint: bool = True) -> list[Any]:
+    """The :class:`.agent.AgentNode` of each index, plant model shared.
 
-    It writes its process id to ``<role>-<index>-<segment>.pid`` in the run folder.
+    The sockets of the first process (``segment`` 0) are bound here, so that
+    a port in use fails before the start; a spare binds at its restart.
+
+    Raises
+    ------
+    OSError
+        A port cannot be bound.
     """
-    role, spec_file = argv[0], Path(argv[1])
-    spec = json.loads(spec_file.read_text(encoding="utf-8"))
-    tag = "plant-0-0" if role == "plant" else f"agent-{argv[2]}-{argv[3]}"
-    (Path(spec["folder"]) / f"{tag}.pid").write_text(str(os.getpid()), encoding="utf-8")
-    sc, design, cfg = _load(spec)
-    if role == "plant":
-        from .plant import PlantServer
-
-        server = PlantServer(sc, np.array(spec["x0"], dtype=float), cfg)
-        t0 = _wait_go(spec["wait"])
-        if t0 is None:
-            return EXIT_NO_GO
-        server.cfg = replace(cfg, start=t0)
-        try:
-            asyncio.run(server.serve())
-        except OSError as err:
-            print(f"plant: cannot serve on {cfg.plant}: {err}", file=sys.stderr)
-            return EXIT_BIND
-        return 0
     from ..simulation.engine import ObserverMatrices
     from .agent import AgentNode
     from .observer import LocalObserver
+    from .plant import PlantModel
     from .record import load_checkpoint, record_path
+    from .sensors import ModelSensor
 
-    index, segment = int(argv[2]), int(argv[3])
-    obs = LocalObserver(ObserverMatrices.from_design(design), index)
-    obs.disc.maps(cfg.step)              # the one exponential, before the clock starts
+    mats = ObserverMatrices.from_design(design)
+    nodes = []
+    plant = None
+    for i in indices:
+        obs = LocalObserver(mats, i)
+        maps = obs.disc.maps(cfg.step)       # the one exponential, before the clock starts
+        if plant is None:
+            plant = PlantModel.for_run(scenario, maps.plant, np.asarray(x0, dtype=float),
+                                       cfg.step, cfg.seed)
+            plant.state(0)
+        start = np.array(xhat0[i], dtype=float)
+        if segment > 0 and checkpoint:
+            ck = load_checkpoint(folder, i, segment)
+            if ck is not None:
+                start = ck[1]
+        sensor = ModelSensor(plant, i) if obs.m else None
+        node = AgentNode(obs, cfg, record_path(folder, i, segment), segment, start, sensor)
+        if segment > 0:
+            nodes.append(node)       # a spare: its predecessor holds the port until the restart
+            continue
+        try:
+            node.open_socket(cfg.agents[i])
+        except OSError:
+            for nd in nodes:
+                if nd.sock is not None:
+                    nd.sock.close()
+            raise
+        nodes.append(node)
+    return nodes
+
+
+async def run_nodes(nodes: Sequence[Any], first_step: int | None) -> int:
+    """Run every node as a task of this loop; SIGTERM / SIGINT stop them all."""
+    loop = asyncio.get_running_loop()
+
+    def stop() -> None:
+        for nd in nodes:
+            nd.stop()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
+            loop.add_signal_handler(sig, stop)
+    codes = await asyncio.gather(*(nd.run(nd.cfg.agents[nd.i], first_step) for nd in nodes))
+    return max(codes, default=0)
+
+
+def main(argv: list[str]) -> int:
+    """Run one worker; returns its exit status.
+
+    It writes its process id to ``agent-<index>-<segment>.pid`` (one per agent) in the
+    run folder.
+    """
+    spec_file, segment = Path(argv[0]), int(argv[1])
+    indices = [int(s) for s in argv[2].split(",")]
+    spec = json.loads(spec_file.read_text(encoding="utf-8"))
+    folder = Path(spec["folder"])
+    for i in indices:
+        (folder / f"agent-{i}-{segment}.pid").write_text(str(os.getpid()), encoding="utf-8")
+    sc, design, cfg = _load(spec)
+    try:
+        nodes = build_nodes(sc, design, cfg, indices, segment, folder, spec["x0"],
+                            spec["xhat0"], checkpoint=spec.get("restart") != "zero")
+    except OSError as err:
+        print(f"agents {indices}: cannot bind: {err}", file=sys.stderr)
+        return EXIT_BIND
     t0 = _wait_go(spec["wait"])
     if t0 is None:
         return EXIT_NO_GO
     cfg = replace(cfg, start=t0)
-    folder = Path(spec["folder"])
-    xhat0 = np.array(spec["xhat0"][index], dtype=float)
-    if segment > 0 and spec.get("restart", "checkpoint") == "checkpoint":
-        ck = load_checkpoint(folder, index, segment)
-        if ck is not None:
-            xhat0 = ck[1]
-    node = AgentNode(obs, cfg, record_path(folder, index, segment), segment, xhat0)
-    try:
-        return asyncio.run(node.run(cfg.agents[index], 0 if segment == 0 else None))
-    except OSError as err:
-        print(f"agent {index}: cannot bind {cfg.agents[index]}: {err}", file=sys.stderr)
-        return EXIT_BIND
+    for nd in nodes:
+        nd.cfg = cfg
+        nd.K0 = cfg.first_round
+    if segment > 0:                          # the checkpoint may be newer than at READY
+        from .record import load_checkpoint
+
+        for nd in nodes:
+            ck = load_checkpoint(folder, nd.i, segment)
+            if ck is not None and spec.get("restart") != "zero":
+                nd.xhat = ck[1]
+    return asyncio.run(run_nodes(nodes, 0 if segment == 0 else None))
 
 
 if __name__ == "__main__":  # pragma: no cover - a subprocess
