@@ -329,3 +329,75 @@ def test_a_sensorless_relay_runs_and_replays():
     res = replay(live)
     assert res.max_rel_error <= 1e-6
     assert res.content_error <= 1e-12
+
+
+def test_a_stalled_agent_catches_up_and_the_others_stay_within_the_certified_bound(
+        capsys, paper_files, tmp_path):
+    """SIGSTOP agent 3 for 2 s: the run completes, its late estimates are in the trace."""
+    from multihop.robust.certify import certify_robust
+
+    _, scenario, key = paper_files
+    out, keep = tmp_path / "stall.npz", tmp_path / "run"
+    victim = keep / "agent-2-0.pid"
+    done, when = threading.Event(), {}
+
+    def staller():
+        deadline = time.monotonic() + 150
+        while not done.is_set() and time.monotonic() < deadline:
+            if victim.is_file() and (keep / "agent-0-0.json").is_file():
+                time.sleep(0.75)
+                pid = int(victim.read_text())
+                os.kill(pid, signal.SIGSTOP)
+                when["stop"] = time.time()
+                try:
+                    time.sleep(2.0)
+                finally:
+                    os.kill(pid, signal.SIGCONT)
+                when["cont"] = time.time()
+                return
+            time.sleep(0.02)
+
+    th = threading.Thread(target=staller)
+    th.start()
+    try:
+        code, _, err = run(capsys, "run", scenario, "--duration", "5", "-o", out,
+                           "--base-port", free_base(), "--key-file", key, "--keep-run", keep,
+                           "--agents-per-process", "1")
+    finally:
+        done.set()
+        th.join(10)
+    assert code == 0, err
+    assert "cont" in when
+    assert "late" in err                              # the summary names the late estimates
+    live = load_live(out)
+    assert live.status == "ok"
+    tr, t, cfg = live.trajectory.run(0), live.trace, live.config
+    assert np.isfinite(tr.xhat).all()                 # every agent recorded every step
+    assert t["count_agent"].tolist() == ["1", "2", "3", "4"]
+    stall = (when["stop"] - cfg.start, when["cont"] - cfg.start)
+    # agent 4 got agent 3's estimates of the stalled rounds late, with their arrival times
+    late = t["msg_late"] & (t["msg_receiver"] == "4")
+    assert late.sum() >= 10
+    assert int(t["count_late"][3]) == int(late.sum())
+    assert np.isfinite(t["msg_recv_time"][late]).all()
+    jump_time = (t["msg_round"][late] * cfg.steps_per_period + cfg.apply_steps) * cfg.step
+    assert np.all(t["msg_recv_time"][late] >= jump_time - 1e-3)
+    assert np.all(t["msg_recv_time"][late] >= stall[1] - 0.05)
+    assert np.all(t["msg_applied_step"][late] == -1)
+    # the stalled agent used the estimates that waited in its socket: none of its in-edge is late
+    assert int(t["count_late"][2]) <= 1
+    # the certificate for at most L consecutive losses on every edge, with the jump delay D h
+    L = int(np.ceil((stall[1] - stall[0]) / cfg.period)) + 3
+    delay = cfg.apply_steps * cfg.step
+    cert = certify_robust(live.trajectory.design, max_consecutive_losses=L, delay=delay)
+    X = tr.x
+    shift = cfg.apply_steps
+    step_x = X[np.r_[True, np.diff(tr.t) > 0]]
+    motion = float(np.max(np.linalg.norm(step_x[shift:] - step_x[:-shift], axis=1)))
+    e = tr.stacked_error_norm
+    bound = cert.bound(tr.t, float(e[0])) + cert.details.gamma_motion * motion
+    assert np.all(e <= bound)
+    res = replay(live)
+    assert res.max_rel_error <= 1e-6
+    assert res.content_error <= 1e-12
+    assert not res.problems(1e-6)
