@@ -295,10 +295,10 @@ def test_file_and_udp_sensors(tmp_path):
 def test_flow_steps_is_the_held_flow_step_by_step(mats):
     rng = np.random.default_rng(4)
     obs = LocalObserver(mats, 2)
-    Y = rng.normal(size=(7, 1))
+    Y = rng.normal(size=(75, 1))                     # more than two composed blocks
     x = rng.normal(size=4)
     got = obs.flow_steps(x, Y, 0.01)
-    for k in range(7):
+    for k in range(75):
         x = obs.flow(x, Y[k], 0.01)
         np.testing.assert_allclose(got[k], x, rtol=1e-13, atol=1e-15)
 
@@ -395,20 +395,23 @@ def test_record_appends_in_chunks_and_keeps_a_checkpoint(tmp_path):
     head = record_path(tmp_path, 2, 0)
     rec = AgentRecord(head, 2, 0, 4, 1, 0, np.zeros(4))
     rec.add("steps", np.array([1, 0.01, 1, 1, 1, 1, 0.5]))
-    rec.final_step, rec.final_xhat = 1, np.full(4, 2.0)
     rec.flush()
+    assert load_checkpoint(tmp_path, 2, 1) == (1, pytest.approx(np.ones(4)))
     size = rec.table_path("steps").stat().st_size
     rec.add("steps", np.array([[2, 0.02, 2, 2, 2, 2, 0.6], [3, 0.03, 3, 3, 3, 3, 0.7]]))
     rec.flush()
     assert rec.table_path("steps").stat().st_size == 3 * size      # appended, not rewritten
     assert not rec.rows["steps"]                                    # memory: one flush
-    assert load_checkpoint(tmp_path, 2, 1) == (1, pytest.approx(np.full(4, 2.0)))
+    rec.add("jumps", np.array([3, 0, 5, 5, 5, 5]))      # the jump of the last step wins
+    rec.flush()
+    assert load_checkpoint(tmp_path, 2, 1) == (3, pytest.approx(np.full(4, 5.0)))
     assert load_checkpoint(tmp_path, 3, 1) is None
     with open(rec.table_path("steps"), "ab") as fh:                 # a torn last row
         fh.write(b"\x00" * 12)
     back = read_record(head)
     assert back["steps"][:, 0].tolist() == [1, 2, 3]
-    assert back["jumps"].shape == (0, 6)
+    assert back["jumps"].shape == (1, 6)
+    assert back["sent"].shape == (0, 4)
     rec.close()
 
 

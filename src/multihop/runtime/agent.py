@@ -78,7 +78,7 @@ from .codec import (
 from .config import RuntimeConfig
 from .observer import LocalObserver
 from .record import FLUSH_INTERVAL, AgentRecord
-from .sensors import Sensor
+from .sensors import ModelSensor, Sensor
 
 __all__ = ["FUTURE_ROUNDS", "AgentNode", "RateLimit"]
 
@@ -182,6 +182,8 @@ class AgentNode:
         self._mono0: float | None = None
         self.send_errors = 0
         self._probes = 0
+        #: the flow to the next event, computed ahead (rows of the steps table)
+        self._ahead: Array | None = None
         #: in-neighbour -> (clock offset, round trip) of its best probe, seconds
         self.clock_offsets: dict[int, tuple[float, float]] = {}
 
@@ -351,24 +353,13 @@ class AgentNode:
         """Process the steps ``self.step + 1 .. due`` in order (flows, exchanges, jumps)."""
         rec = self.record
         assert rec is not None
-        h, N, D, mi = self.h, self.N, self.D, self.obs.m
+        N, D = self.N, self.D
         s = self.step + 1
         while s <= due:
             e = min(next_event(s, N, D), due)
-            count = e - s + 1
-            if self.sensor is None or mi == 0:
-                Y = np.zeros((count, mi))
-                yt = np.full(count, math.nan)
-            elif self.sensor.live:
-                Y = np.broadcast_to(self.y, (count, mi))
-                yt = np.full(count, self.y_time)
-            else:
-                yt = (np.arange(s - 1, e) * h)
-                Y = np.array([self.sensor.read(float(t)) for t in yt], dtype=float
-                             ).reshape(count, mi)
-            X = self.obs.flow_steps(self.xhat, Y, h)
-            self.xhat = X[-1].copy()
-            rec.add("steps", np.column_stack([np.arange(s, e + 1), yt, X, Y]))
+            block = self._segment(s, e)
+            self.xhat = block[-1, 2:2 + self.obs.n].copy()
+            rec.add("steps", block)
             self.step = e
             if e % N == 0:
                 self._exchange(e // N)
@@ -376,6 +367,53 @@ class AgentNode:
                 self._jump((e - D) // N, e)
             s = e + 1
         rec.final_step, rec.final_xhat = self.step, self.xhat.copy()
+        if self._ahead_ok and self.step < self.cfg.steps:
+            # nothing but a jump changes xhat, and the samples are known: flow to the next
+            # event now, off the critical path of the exchange or jump there; after the
+            # other agents of this process woken at this instant (call_soon)
+            if self._loop is not None:
+                self._loop.call_soon(self._precompute, self.step)
+            else:
+                self._precompute(self.step)
+
+    def _precompute(self, at: int) -> None:
+        if self.step != at or self.record is None or self._ahead is not None:
+            return                            # it moved on meanwhile
+        s = at + 1
+        self._ahead = self._compute(s, min(next_event(s, self.N, self.D), self.cfg.steps))
+
+    @property
+    def _ahead_ok(self) -> bool:
+        """The samples of future steps are known now (a relay, a model, a file)."""
+        return self.sensor is None or not self.sensor.live
+
+    def _segment(self, s: int, e: int) -> Array:
+        """Rows ``m, y_time, xhat, y`` of the steps ``s..e`` (no event inside)."""
+        ahead = self._ahead
+        if ahead is not None and int(ahead[0, 0]) == s and int(ahead[-1, 0]) >= e:
+            k = e - s + 1
+            self._ahead = ahead[k:] if ahead.shape[0] > k else None
+            return ahead[:k]
+        self._ahead = None
+        return self._compute(s, e)
+
+    def _compute(self, s: int, e: int) -> Array:
+        h, mi, count = self.h, self.obs.m, e - s + 1
+        if self.sensor is None or mi == 0:
+            Y = np.zeros((count, mi))
+            yt = np.full(count, math.nan)
+        elif self.sensor.live:
+            Y = np.broadcast_to(self.y, (count, mi))
+            yt = np.full(count, self.y_time)
+        elif isinstance(self.sensor, ModelSensor):       # the plant model: one block
+            yt = np.arange(s - 1, e) * h
+            Y = self.sensor.read_steps(s - 1, e)
+        else:
+            yt = np.arange(s - 1, e) * h
+            Y = np.array([self.sensor.read(float(t)) for t in yt], dtype=float
+                         ).reshape(count, mi)
+        X = self.obs.flow_steps(self.xhat, Y, h)
+        return np.column_stack([np.arange(s, e + 1), yt, X, Y])
 
     def _read_live(self) -> None:
         if self.sensor is not None and self.sensor.live and self.obs.m:

@@ -22,9 +22,11 @@ from numpy.typing import NDArray
 
 from ..simulation.engine import Discretisation, ObserverMatrices
 
-__all__ = ["LocalObserver", "held_flow"]
+__all__ = ["FLOW_BLOCK", "LocalObserver", "held_flow"]
 
 Array = NDArray[np.float64]
+#: steps composed into one product by :meth:`LocalObserver.flow_steps`
+FLOW_BLOCK = 32
 
 
 def held_flow(disc: Discretisation, xhat: Array, y: Array, s: float) -> Array:
@@ -80,6 +82,7 @@ class LocalObserver:
             mats.G[into], np.zeros(k, dtype=np.int64), mats.senders[into],
             (np.arange(k, dtype=np.int64),))
         self.disc = Discretisation(self.mats, held=True)
+        self._powers: dict[float, tuple[Array, Array]] = {}
 
     def flow(self, xhat: Array, y: Array, s: float) -> Array:
         """``xhat`` (n,) after ``s`` seconds with the sample ``y`` (m_i,) held."""
@@ -90,9 +93,13 @@ class LocalObserver:
     def flow_steps(self, xhat: Array, Y: Array, s: float) -> Array:
         """The estimates after each of ``len(Y)`` steps of ``s``, ``Y[k]`` held on step ``k``.
 
-        The same step map as :meth:`flow` (the blocks ``Ad_i``, ``Bdi_i`` of
-        :meth:`~multihop.simulation.engine.Discretisation.maps`), applied row by
-        row: ``xhat <- Ad_i xhat + Bdi_i y``.
+        The step map of :meth:`flow` (the blocks ``Ad_i``, ``Bdi_i`` of
+        :meth:`~multihop.simulation.engine.Discretisation.maps`),
+        ``xhat <- Ad_i xhat + Bdi_i y``, composed over :data:`FLOW_BLOCK` steps
+        at a time: ``xhat_k = Ad_i^{k+1} xhat_0 + sum_{j <= k} Ad_i^{k-j} Bdi_i Y[j]``
+        (the powers and the block-Toeplitz sum computed once), so a period
+        costs a few small products instead of one per step. The result equals
+        the step-by-step map to rounding.
 
         Parameters
         ----------
@@ -104,22 +111,43 @@ class LocalObserver:
         -------
         ndarray, shape (S, n)
         """
+        Y = np.asarray(Y, dtype=float)
+        S = Y.shape[0]
+        Y = Y.reshape(S, self.m)                    # (S, 0) for a relay: never reshape(-1, 0)
+        P, Tm = self._composed(s)
+        n, m, L = self.n, self.m, FLOW_BLOCK
+        out = np.empty((S, n))
+        x = np.asarray(xhat, dtype=float)
+        for a in range(0, S, L):
+            r = min(L, S - a)
+            X = P[:r] @ x
+            if m:
+                X += (Tm[: r * n, : r * m] @ Y[a:a + r].reshape(-1)).reshape(r, n)
+            out[a:a + r] = X
+            x = X[-1]
+        return out
+
+    def _composed(self, s: float) -> tuple[Array, Array]:
+        hit = self._powers.get(s)
+        if hit is not None:
+            return hit
         maps = self.disc.maps(s)
         Ad, Bd = maps.Ad[0], maps.Bdm[0][:, : self.m]
-        Y = np.asarray(Y, dtype=float)
-        Y = Y.reshape(Y.shape[0], self.m)           # (S, 0) for a relay: never reshape(-1, 0)
-        out = np.empty((Y.shape[0], self.n))
-        x = np.asarray(xhat, dtype=float)
-        if self.m:
-            drive = Y @ Bd.T
-            for k in range(Y.shape[0]):
-                x = Ad @ x + drive[k]
-                out[k] = x
-        else:
-            for k in range(Y.shape[0]):
-                x = Ad @ x
-                out[k] = x
-        return out
+        n, m, L = self.n, self.m, FLOW_BLOCK
+        P = np.empty((L, n, n))
+        AB = np.empty((L, n, m))          # Ad^k Bd
+        P[0], AB[0] = Ad, Bd
+        for k in range(1, L):
+            P[k] = Ad @ P[k - 1]
+            AB[k] = Ad @ AB[k - 1]
+        Tm = np.zeros((L * n, L * m))
+        for k in range(L):
+            for j in range(k + 1):
+                Tm[k * n:(k + 1) * n, j * m:(j + 1) * m] = AB[k - j]
+        if len(self._powers) >= 8:
+            self._powers.pop(next(iter(self._powers)))
+        self._powers[s] = (P, Tm)
+        return P, Tm
 
     def jump(self, xhat: Array, messages: dict[int, Array]) -> Array:
         """Eq. (8) for agent ``i`` with the estimates received, ``{sender: xhat_j}``."""

@@ -41,8 +41,8 @@ __all__ = ["BLOCK", "KEEP", "PlantModel", "plant_state"]
 Array = NDArray[np.float64]
 #: steps per computed block of plant states
 BLOCK = 256
-#: blocks kept in memory
-KEEP = 16
+#: blocks kept in memory (agents of one process lagging each other by more recompute)
+KEEP = 64
 
 
 def plant_state(A: Array, x0: Array, t: Array | float) -> Array:
@@ -152,11 +152,11 @@ class PlantModel:
                                       [rng["process"]], [n], n) if proc else None
         self._dm = BlockStream.random("measurement", lambda g, c: meas.draw(g, c, dims, w),
                                       [rng["measurement"]], dims, w) if meas else None
-        self._blocks: dict[int, tuple[Array, Array]] = {}
+        self._blocks: dict[int, tuple[Array, Array | None]] = {}
         self._next = 0
         self._x = self.x0.copy()
 
-    def _block(self, b: int) -> tuple[Array, Array]:
+    def _block(self, b: int) -> tuple[Array, Array | None]:
         hit = self._blocks.get(b)
         if hit is not None:
             return hit
@@ -165,12 +165,12 @@ class PlantModel:
         while self._next <= b:
             m0 = self._next * BLOCK
             X = np.empty((BLOCK, self.n))
-            D = np.zeros((BLOCK, self.p, self.width))
+            D = np.zeros((BLOCK, self.p, self.width)) if self._dm is not None else None
             x = self._x
             for s in range(BLOCK):
                 g = (m0 + s) // self.q
                 X[s] = x
-                if self._dm is not None:
+                if D is not None and self._dm is not None:
                     D[s] = self._dm.get(g)[0]
                 if self._d0 is not None:
                     x = self.Phi @ x + self.Gamma @ self._d0.get(g)[0, 0]
@@ -206,7 +206,23 @@ class PlantModel:
     def measure(self, i: int, m: int) -> Array:
         """``y_i(t_m) = C_i x(t_m) + d_i(g)``, shape (m_i,)."""
         X, D = self._block(m // BLOCK)
-        return self.C[i] @ X[m % BLOCK] + D[m % BLOCK, i, : self.dims[i]]
+        y = self.C[i] @ X[m % BLOCK]
+        return y if D is None else y + D[m % BLOCK, i, : self.dims[i]]
+
+    def measure_steps(self, i: int, m0: int, m1: int) -> Array:
+        """``y_i(t_m)`` for ``m0 <= m < m1``, shape (m1 - m0, m_i): :meth:`measure` per row."""
+        out = np.empty((max(0, m1 - m0), self.dims[i]))
+        m = m0
+        while m < m1:
+            X, D = self._block(m // BLOCK)
+            a = m % BLOCK
+            take = min(BLOCK - a, m1 - m)
+            Y = X[a:a + take] @ self.C[i].T
+            if D is not None:
+                Y += D[a:a + take, i, : self.dims[i]]
+            out[m - m0:m - m0 + take] = Y
+            m += take
+        return out
 
     def time_of(self, t: float) -> int:
         """The grid step at (or just before) ``t`` seconds."""

@@ -5,10 +5,11 @@ Each table is a file of float64 rows of fixed width, appended every
 flush are written once and never rewritten, so the work of a run is
 O(duration) and the memory holds one flush's rows. The head
 ``agent-<i>-<segment>.json`` (status, rejections, counts, last state) is
-small and replaced atomically at each flush. A killed process leaves every
+small and replaced atomically when the record opens, every
+:data:`HEAD_EVERY` flushes and when it closes. A killed process leaves every
 row up to its last flush (a torn last row is dropped by :func:`read_record`);
-its head's last state is the checkpoint a restart starts from
-(:func:`load_checkpoint`).
+its last flushed state (the last ``steps`` row, or the ``jumps`` row of the
+same step) is the checkpoint a restart starts from (:func:`load_checkpoint`).
 
 Tables (``n`` states, ``m`` = this agent's ``m_i``):
 
@@ -42,6 +43,8 @@ __all__ = ["FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint", "read_r
 
 Array = NDArray[np.float64]
 FLUSH_INTERVAL = 0.25
+#: flushes between two rewrites of the head
+HEAD_EVERY = 8
 TABLES = ("steps", "jumps", "sent", "recv", "exch")
 
 
@@ -83,6 +86,8 @@ class AgentRecord:
         self.status = "running"
         self._files: dict[str, IO[bytes]] = {}
         self.bytes_written = 0
+        self._flushes = 0
+        self._write_head()
 
     def table_path(self, table: str) -> Path:
         """The file of ``table``."""
@@ -101,14 +106,16 @@ class AgentRecord:
             w = self.widths[table]
             block = np.concatenate([r.reshape(-1, w) for r in rows])
             fh = self._files.get(table)
-            if fh is None:
-                fh = self._files[table] = open(self.table_path(table), "ab")  # noqa: SIM115
+            if fh is None:     # "wb": a folder kept from an earlier run starts afresh
+                fh = self._files[table] = open(self.table_path(table), "wb")  # noqa: SIM115
             data = block.astype("<f8").tobytes()
             fh.write(data)
             fh.flush()
             self.bytes_written += len(data)
             rows.clear()
-        self._write_head()
+        self._flushes += 1
+        if self._flushes % HEAD_EVERY == 0:
+            self._write_head()
 
     def _write_head(self) -> None:
         head = {"index": self.index, "segment": self.segment, "n": self.n, "m": self.m,
@@ -121,8 +128,12 @@ class AgentRecord:
         os.replace(tmp, self.head)
 
     def close(self) -> None:
-        """Flush and close the tables."""
+        """Flush and close the tables (a table without rows is created empty)."""
+        for table in TABLES:
+            if table not in self._files:
+                self._files[table] = open(self.table_path(table), "wb")  # noqa: SIM115
         self.flush()
+        self._write_head()
         for fh in self._files.values():
             fh.close()
         self._files.clear()
@@ -151,10 +162,25 @@ def read_record(head: str | os.PathLike[str]) -> dict[str, Any]:
 
 def load_checkpoint(folder: str | os.PathLike[str], index: int, segment: int
                     ) -> tuple[int, Array] | None:
-    """Last flushed ``(step, xhat)`` of agent ``index`` before process ``segment``, or None."""
+    """Last flushed ``(step, xhat)`` of agent ``index`` before process ``segment``, or None.
+
+    The last ``steps`` row, replaced by the ``jumps`` row of that step if the
+    jump was flushed too; the process's start when it flushed no step.
+    """
     for s in range(segment - 1, -1, -1):
         path = record_path(folder, index, s)
-        if path.is_file():
-            head = json.loads(path.read_text(encoding="utf-8"))
-            return int(head["final_step"]), np.array(head["final_xhat"], dtype=float)
+        if not path.is_file():
+            continue
+        rec = read_record(path)
+        n = int(rec["n"])
+        best = (int(rec["start_step"]), rec["xhat0"])
+        if rec["steps"].shape[0]:
+            row = rec["steps"][-1]
+            best = (int(row[0]), row[2:2 + n].copy())
+        jumps = rec["jumps"]
+        if jumps.shape[0] and int(jumps[-1, 0]) == best[0]:
+            best = (best[0], jumps[-1, 2:].copy())
+        if rec["steps"].shape[0] == 0 and int(rec["final_step"]) > best[0]:
+            best = (int(rec["final_step"]), rec["final_xhat"])
+        return best
     return None

@@ -81,6 +81,10 @@ class ModelSensor:
         """``y_i`` at the grid step at or before ``t``."""
         return self.plant.measure(self.index, self.plant.time_of(t))
 
+    def read_steps(self, m0: int, m1: int) -> Array:
+        """``y_i(t_m)`` for the grid steps ``m0 <= m < m1`` at once, shape (m1 - m0, m_i)."""
+        return self.plant.measure_steps(self.index, m0, m1)
+
 
 class FileSensor:
     """Recorded samples: ``y[k]`` for the last ``t[k] <= t`` (the first before ``t[0]``).

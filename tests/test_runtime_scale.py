@@ -1,0 +1,40 @@
+"""A network's worth of agents on loopback: 50 agents, several per process (integration tier)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from multihop import design
+from multihop.examples import deep_chain
+from multihop.runtime import RuntimeConfig, replay, run_live
+
+from test_runtime import KEY, free_base
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+
+def test_fifty_agents_thirteen_per_process(tmp_path):
+    sc = deep_chain(50)
+    obs = design(sc)
+    cfg = RuntimeConfig.build(sc, None, base_port=free_base(50), loopback=True, duration=6.0,
+                              key=KEY)
+    live = run_live(sc, obs, cfg, x0=np.ones(sc.n), agents_per_process=13, keep=tmp_path)
+    pids = {p.read_text() for p in tmp_path.glob("agent-*-0.pid")}
+    assert len(pids) == 4                              # 13 + 13 + 13 + 11 agents
+    assert live.status == "ok"
+    tr, t = live.trajectory.run(0), live.trace
+    assert np.isfinite(tr.xhat).all()                  # every agent, every step
+    assert t["count_agent"].size == 50
+    assert np.all(t["count_jumps"] == 60)
+    expected = int(t["count_expected"].sum())
+    assert expected == 50 * 60
+    on_time = int(t["count_applied"].sum()) / expected
+    assert on_time > 0.5, on_time                      # loaded CI: most; an idle machine: all
+    assert int(t["count_late"].sum() + t["count_missed"].sum() + t["count_applied"].sum()) \
+        == expected
+    e = tr.stacked_error_norm
+    assert e[-1] < 0.5 * e[0]
+    res = replay(live)
+    assert res.max_rel_error <= 1e-6
+    assert res.content_error <= 1e-12
