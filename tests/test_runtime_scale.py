@@ -8,7 +8,6 @@ import pytest
 from multihop import design
 from multihop.examples import deep_chain
 from multihop.runtime import RuntimeConfig, replay, run_live
-
 from test_runtime import KEY, free_base
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
