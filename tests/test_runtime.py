@@ -401,3 +401,79 @@ def test_a_stalled_agent_catches_up_and_the_others_stay_within_the_certified_bou
     assert res.max_rel_error <= 1e-6
     assert res.content_error <= 1e-12
     assert not res.problems(1e-6)
+
+
+def _inject(stop, port, counts):
+    """Untagged estimates that would move agent 2's estimate a lot (until ``stop``, <= 2000)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for n in range(2000):
+            if stop.is_set():
+                break
+            data = encode(Message(KIND_ESTIMATE, 0, 1, 2**33 + n, time.time(),
+                                  np.full(4, 1e3)))
+            s.sendto(data, ("127.0.0.1", port))
+            counts["sent"] = counts.get("sent", 0) + 1
+            time.sleep(0.005)
+
+
+def test_a_run_without_a_key_file_authenticates_with_a_fresh_key(capsys, paper_files):
+    _, scenario, _ = paper_files
+    out = paper_files[0] / "fresh.npz"
+    base = free_base()
+    stop, counts = threading.Event(), {}
+    th = threading.Thread(target=_inject, args=(stop, base + 1, counts))
+    th.start()
+    try:
+        code, _, err = run(capsys, "run", scenario, "--duration", "2", "-o", out,
+                           "--base-port", base, "--sample-period", "0.005")
+    finally:
+        stop.set()
+        th.join(10)
+    assert code == 0, err
+    live = load_live(out)
+    t = live.trace
+    mine = {str(r): int(c) for a, r, c in zip(t["reject_agent"], t["reject_reason"],
+                                              t["reject_count"], strict=True) if a == 1}
+    assert mine.get("unauthenticated", 0) + mine.get("rate", 0) > 50, mine
+    assert live.config.key is None                    # the fresh key is never written
+    res = replay(live)
+    assert res.content_error <= 1e-12                 # nothing injected was applied
+    assert res.forged == mine.get("unauthenticated", 0)
+    e = live.trajectory.run(0).stacked_error_norm
+    assert e.max() < 10
+
+
+def test_insecure_warns(capsys, paper_files):
+    _, scenario, _ = paper_files
+    out = paper_files[0] / "insecure.npz"
+    code, _, err = run(capsys, "run", scenario, "--duration", "1", "-o", out, "--base-port",
+                       free_base(), "--sample-period", "0.005", "--insecure")
+    assert code == 0, err
+    assert "warning: --insecure" in err
+    assert load_live(out).status == "ok"
+
+
+def test_replay_exits_2_on_non_finite_estimates_and_forged_datagrams(capsys, nominal,
+                                                                     tmp_path):
+    import dataclasses
+
+    live = load_live(nominal[1])
+    tr = live.trajectory
+    xhat = tr.xhat.copy()
+    xhat[0, 40:, 2] = np.nan                           # agent 3 crashed into NaN
+    broken = type(live)(dataclasses.replace(tr, xhat=xhat), live.trace, live.config,
+                        live.status)
+    bad = tmp_path / "nan.npz"
+    broken.save(bad)
+    code, _, err = run(capsys, "replay", bad, "-o", tmp_path / "r1.npz")
+    assert code == 2
+    assert "non-finite estimates of agent(s) 3" in err
+    t = dict(live.trace)
+    t["reject_agent"] = np.append(t["reject_agent"], 1)
+    t["reject_reason"] = np.append(t["reject_reason"], "bad-tag")
+    t["reject_count"] = np.append(t["reject_count"], 4)
+    forged = tmp_path / "forged.npz"
+    type(live)(tr, t, live.config, live.status).save(forged)
+    code, _, err = run(capsys, "replay", forged, "-o", tmp_path / "r2.npz")
+    assert code == 2
+    assert "4 datagrams failed authentication" in err

@@ -169,7 +169,6 @@ def _seed(sc, seed: int | None) -> int:
 def _key(key_file: Path | None, insecure: bool) -> bytes | None:
     """The key file's key, a fresh random one, or None with ``--insecure`` (warned)."""
     import secrets
-    import warnings
 
     from .runtime import load_key
 
@@ -177,8 +176,8 @@ def _key(key_file: Path | None, insecure: bool) -> bytes | None:
         if key_file is not None:
             raise InvalidInputError("give either --key-file or --insecure, not both",
                                     "insecure")
-        warnings.warn("--insecure: datagrams carry no tag; anyone who can reach the agents'"
-                      " ports can inject estimates", UserWarning, stacklevel=2)
+        typer.echo("warning: --insecure: datagrams carry no tag; anyone who can reach the"
+                   " agents' ports can inject estimates", err=True)
         return None
     return load_key(key_file) if key_file is not None else secrets.token_bytes(32)
 
