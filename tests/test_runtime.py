@@ -477,3 +477,71 @@ def test_replay_exits_2_on_non_finite_estimates_and_forged_datagrams(capsys, nom
     code, _, err = run(capsys, "replay", forged, "-o", tmp_path / "r2.npz")
     assert code == 2
     assert "4 datagrams failed authentication" in err
+
+
+def _hosts_file(folder, base):
+    hosts = folder / "hosts.toml"
+    hosts.write_text("[agents]\n" + "".join(f'"{k + 1}" = "127.0.0.{k + 2}:{base}"\n'
+                                            for k in range(4)))
+    return hosts
+
+
+def test_agents_started_one_by_one_from_a_hosts_map_on_loopback_aliases(paper_files,
+                                                                        tmp_path):
+    """Four `multihop agent` processes, each on its own address 127.0.0.2-5, as on 4 hosts."""
+    import subprocess
+    import sys
+
+    _, scenario, key = paper_files
+    hosts = _hosts_file(tmp_path, free_base(1))
+    start = time.time() + 12.0
+    procs = []
+    for name in "1234":
+        cmd = [sys.executable, "-c", "import sys; from multihop.cli import main;"
+               " sys.exit(main(sys.argv[1:]))", "agent", str(scenario), "--name", name,
+               "--duration", "3", "-o", str(tmp_path / f"agent{name}.npz"), "--hosts",
+               str(hosts), "--key-file", str(key), "--start-at", repr(start),
+               "--sample-period", "0.005"]
+        procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True, env={**os.environ,
+                                                      "OPENBLAS_NUM_THREADS": "1"}))
+    outs = []
+    try:
+        for p in procs:
+            outs.append(p.communicate(timeout=120))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(5)
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err
+        assert "clock offset of" in err
+    for k, name in enumerate("1234"):
+        with np.load(tmp_path / f"agent{name}.npz") as z:
+            assert str(z["status"]) == "finished"
+            assert z["steps"][-1, 0] == 600
+            assert int(z["count_expected"]) == 30
+            assert int(z["count_applied"]) >= 15               # loaded CI: most arrive
+            recv = z["recv"]
+            assert set(recv[:, 0].astype(int)) == {(k - 1) % 4}   # from its in-neighbour
+            off = z["clock_offset"]
+            assert off.shape == (1, 3)
+            assert off[0, 0] == (k - 1) % 4
+            assert abs(off[0, 1]) < 0.01                    # one machine: one clock
+            assert 0 <= off[0, 2] < 0.05
+
+
+def test_run_binds_the_addresses_of_a_hosts_map(capsys, paper_files, tmp_path):
+    _, scenario, key = paper_files
+    hosts = _hosts_file(tmp_path, free_base(1))
+    out = tmp_path / "hosts.npz"
+    code, _, err = run(capsys, "run", scenario, "--duration", "1.5", "-o", out, "--hosts",
+                       hosts, "--key-file", key, "--sample-period", "0.005")
+    assert code == 0, err
+    live = load_live(out)
+    assert [h for h, _ in live.config.agents] == [f"127.0.0.{k}" for k in range(2, 6)]
+    t = live.trace
+    assert t["clock_agent"].tolist() == ["1", "2", "3", "4"]
+    assert np.all(np.abs(t["clock_offset"]) < 0.01)
+    assert replay(live).max_rel_error <= 1e-6

@@ -109,11 +109,16 @@ def run_cmd(
                                      " socket and clock [default: about two processes per"
                                      " core].", show_default=False)] = None,
     insecure: InsecureOpt = False,
+    hosts: Annotated[Path | None, typer.Option(
+        "--hosts", help="TOML map [agents] name = 'host:port': the addresses the agents bind"
+                        " (addresses of this machine, e.g. loopback aliases 127.0.0.x).",
+        show_default=False)] = None,
     force: ForceOpt = False,
     sets: SetOpt = None,
 ) -> None:
-    """Run the agents as processes exchanging UDP datagrams on 127.0.0.1, in real time."""
+    """Run the agents as processes exchanging UDP datagrams on this machine, in real time."""
     from .runtime import LiveRunError, RuntimeConfig, parse_fault, run_live
+    from .runtime.config import load_hosts
 
     _check_out(output, force)
     sc, table, obs = _setup(scenario, design_file, sets)
@@ -121,7 +126,8 @@ def run_cmd(
     cfg = RuntimeConfig.build(sc, table, base_port=base_port, loopback=True, duration=duration,
                               loss=loss, delay=delay, jitter=jitter,
                               seed=_seed(sc, seed), key=_key(key_file, insecure),
-                              sample_period=sample_period)
+                              sample_period=sample_period,
+                              hosts=load_hosts(hosts, sc) if hosts is not None else None)
     faults = [parse_fault(f, sc, duration) for f in fault or []]
     start = time.perf_counter()
     try:
