@@ -78,8 +78,8 @@ def test_json_is_valid_and_complete(small):
     assert methods["kalman"]["bits_per_second"] is None          # continuous: null, not inf
     hyb = methods["hybrid"]
     assert hyb["messages_per_second"] == pytest.approx(4 / 0.1)   # |E| / T
-    assert hyb["floats_per_message"] <= 4
-    assert hyb["bits_per_second"] == pytest.approx(40 * (2 * 64 + 28 * 8))
+    assert hyb["floats_per_message"] == 4                         # the runtime sends n floats
+    assert hyb["bits_per_second"] == pytest.approx(40 * 8 * (28 + 27 + 4 * 8 + 32))
     assert methods["kalman-sampled"]["disagreement"] == 0.0
     # the noise-driven part: kalman's transient is over at once, the hybrid observer's is not
     assert methods["kalman"]["rmse_noise"] == pytest.approx(methods["kalman"]["rmse"], rel=1e-3)

@@ -107,6 +107,12 @@ def test_live_run_converges_and_writes_the_trace(nominal):
     assert set(t["reject_reason"].tolist()) <= {"late"}
     assert int(np.sum(t["reject_count"])) == int(np.sum(~np.isnan(t["msg_recv_time"])
                                                     & t["msg_lost"]))
+    # one traffic figure: what the agents put on the wire is what `compare` reports
+    from multihop.runtime.codec import estimate_bits_per_second, wire_bytes
+
+    assert int(t["count_estimate_bytes"].sum()) == 100 * wire_bytes(4, tagged=True)
+    measured = 8 * int(t["count_estimate_bytes"].sum()) / 2.5
+    assert measured == pytest.approx(estimate_bits_per_second(4, 4, 0.1, tagged=True))
 
 
 def test_live_run_stays_close_to_the_simulator(nominal):

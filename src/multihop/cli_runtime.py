@@ -151,6 +151,20 @@ def run_cmd(
                f" {rejected} datagrams rejected; stacked error {e[0]:.3g} -> {e[-1]:.3g}",
                err=True)
     typer.echo(_exchange_summary(t), err=True)
+    typer.echo(_traffic_summary(sc, cfg, t, duration), err=True)
+
+
+def _traffic_summary(sc, cfg, t: dict, duration: float) -> str:
+    """Measured estimate traffic against the protocol's figure (the one `compare` reports)."""
+    from .runtime.codec import estimate_bits_per_second, wire_bytes
+
+    measured = 8.0 * float(np.sum(t["count_estimate_bytes"])) / duration if duration else 0.0
+    tagged = cfg.key is not None
+    nominal = estimate_bits_per_second(sc.n, len(sc.network.edges), cfg.period, tagged)
+    return (f"traffic: {measured / 1e3:.1f} kbit/s of estimates measured, {nominal / 1e3:.1f}"
+            f" kbit/s for {len(sc.network.edges)} edges every {cfg.period:g} s"
+            f" ({wire_bytes(sc.n, tagged)} bytes each: UDP/IP, header, {sc.n} floats"
+            f"{', tag' if tagged else ''})")
 
 
 def _exchange_summary(t: dict) -> str:

@@ -6,9 +6,14 @@ the very disturbances the baselines see), recorded on the problem's grid
 (``record="samples"``; at an exchange instant the value after the jump is
 kept), and one noise-free call.
 
-Messages: per edge ``j -> i`` and period, agent ``i`` needs only
-``W_{j,r-1}^T xhat_j`` for the hops ``r`` at which it has a gain from ``j``:
-``sum_r n_{j,r-1} <= n`` floats (the blocks are orthogonal).
+Messages: the traffic is that of the runtime's protocol
+(:func:`multihop.runtime.codec.estimate_bits_per_second`, the figure
+``multihop run`` measures): per edge and period one datagram with the full
+estimate (``n`` floats), the 27-byte header, the 32-byte tag and the 28-byte
+UDP/IP header. Agent ``i`` needs only ``W_{j,r-1}^T xhat_j`` for the hops
+``r`` at which it has a gain from ``j`` (``sum_r n_{j,r-1} <= n`` floats,
+:func:`edge_floats`, in the diagnostics as ``projection_floats``); the
+protocol sends ``n`` so that one message format serves every hop.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..gains import ObserverDesign
+from ..runtime.codec import estimate_bits_per_second
 from ..simulation import Trajectory, simulate
 from ._common import MethodRun, Problem, Traffic
 
@@ -68,5 +74,8 @@ def run(pb: Problem, design: ObserverDesign) -> MethodRun:
     nominal = on_grid(pb, _simulate(pb, design, 1, quiet=True))
     diag = {"hops": list(design.decomposition.hops), "rate": design.rate,
             "property1": bool(design.meets_property1)}
-    return MethodRun(NAME, noisy, nominal, Traffic.periodic(edge_floats(pb, design),
-                                                            pb.period), True, None, diag)
+    # the runtime's protocol (multihop.runtime.codec): n floats, header and tag per edge
+    E, n = len(pb.receivers), pb.scenario.n
+    traffic = Traffic(E / pb.period, float(n), estimate_bits_per_second(n, E, pb.period))
+    diag["projection_floats"] = edge_floats(pb, design)
+    return MethodRun(NAME, noisy, nominal, traffic, True, None, diag)

@@ -69,6 +69,7 @@ from .codec import (
     KIND_REPLY,
     KIND_REQUEST,
     PLANT,
+    UDP_IP_BYTES,
     DecodeError,
     Message,
     Rejections,
@@ -181,6 +182,8 @@ class AgentNode:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mono0: float | None = None
         self.send_errors = 0
+        #: bytes on the wire (UDP/IP included) of everything sent, and of the estimates
+        self.bytes_sent = self.estimate_bytes = 0
         self._probes = 0
         #: the flow to the next event, computed ahead (rows of the steps table)
         self._ahead: Array | None = None
@@ -294,13 +297,18 @@ class AgentNode:
         self.record.add("recv", np.concatenate([[j, k, stamp, arrival, applied], values]))
 
     # -- sending ---------------------------------------------------------------------
-    def _send(self, data: bytes, addr: tuple[str, int]) -> None:
+    def _send(self, data: bytes, addr: tuple[str, int], estimate: bool = False) -> None:
         if self.sock is None:
             return
         try:
             self.sock.sendto(data, addr)
         except OSError:           # e.g. a full socket buffer: a lost datagram
             self.send_errors += 1
+            return
+        wire = UDP_IP_BYTES + len(data)
+        self.bytes_sent += wire
+        if estimate:
+            self.estimate_bytes += wire
 
     def _exchange(self, k: int) -> None:
         rec = self.record
@@ -325,9 +333,9 @@ class AgentNode:
             if self.cfg.jitter > 0:
                 wait = max(0.0, wait + self.rng.uniform(-self.cfg.jitter, self.cfg.jitter))
             if wait > 0 and self._loop is not None:
-                self._loop.call_later(wait, self._send, data, addr)
+                self._loop.call_later(wait, self._send, data, addr, True)
             else:
-                self._send(data, addr)
+                self._send(data, addr, True)
 
     def _jump(self, k: int, m: int) -> None:
         rec = self.record
@@ -432,6 +440,8 @@ class AgentNode:
         assert rec is not None
         rec.rejections = self.rejections.as_dict()
         rec.counts["send_errors"] = self.send_errors
+        rec.counts["bytes_sent"] = self.bytes_sent
+        rec.counts["estimate_bytes"] = self.estimate_bytes
         rec.clock = {str(j): list(v) for j, v in self.clock_offsets.items()}
 
     def stop(self) -> None:

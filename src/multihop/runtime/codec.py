@@ -42,12 +42,15 @@ __all__ = [
     "PLANT",
     "REASONS",
     "TAG_BYTES",
+    "UDP_IP_BYTES",
     "VERSION",
     "DecodeError",
     "Message",
     "Rejections",
     "decode",
     "encode",
+    "estimate_bits_per_second",
+    "wire_bytes",
 ]
 
 MAGIC = b"MH"
@@ -61,6 +64,33 @@ HEADER = struct.Struct(">2sBBBHHQdH")
 TAG_BYTES = 32
 #: most float64 values a datagram may carry (keeps every datagram below 64 KiB)
 MAX_VALUES = 4096
+#: UDP (8) and IPv4 (20) header bytes in front of every datagram on the wire
+UDP_IP_BYTES = 28
+
+
+def wire_bytes(count: int, tagged: bool) -> int:
+    """Bytes one datagram of ``count`` values takes on the wire: UDP/IP, header, payload, tag.
+
+    Examples
+    --------
+    >>> wire_bytes(4, tagged=True), wire_bytes(4, tagged=False)   # an estimate, paper example
+    (119, 87)
+    """
+    return UDP_IP_BYTES + HEADER.size + 8 * int(count) + (TAG_BYTES if tagged else 0)
+
+
+def estimate_bits_per_second(n: int, edges: int, period: float, tagged: bool = True) -> float:
+    """The exchange's traffic: one estimate (``n`` values) per edge every ``period``.
+
+    The figure ``multihop compare`` reports for the hybrid observer and ``multihop run``
+    measures (:func:`wire_bytes` of what the agents send).
+
+    Examples
+    --------
+    >>> estimate_bits_per_second(4, 4, 0.1)
+    38080.0
+    """
+    return edges * 8.0 * wire_bytes(n, tagged) / period
 
 #: every reason a datagram can be rejected for, in the order they are checked
 REASONS = (

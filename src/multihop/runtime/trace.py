@@ -31,7 +31,9 @@ Then the trace:
   smallest receive time minus the sender's time stamp (latency plus clock offset);
 * ``count_agent``, ``count_expected``, ``count_applied``, ``count_late``,
   ``count_missed``, ``count_jumps``: per agent (name), the estimates its jumps
-  expected, used, got too late, and never got;
+  expected, used, got too late, and never got; ``count_bytes_sent``,
+  ``count_estimate_bytes``: the bytes it put on the wire (UDP/IP headers
+  included, :func:`.codec.wire_bytes`), all and those of estimates;
 * ``clock_agent``, ``clock_peer``, ``clock_offset``, ``clock_rtt``: the
   peer's clock minus the agent's, measured by a timestamp exchange at the
   start (:mod:`.agent`), and its round trip;
@@ -233,7 +235,7 @@ def assemble(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
         "segment_step", "segment_xhat", "exchange_agent", "exchange_round", "exchange_time",
         "jump_agent", "jump_step", "jump_round", "jump_xhat", "reject_agent", "reject_reason",
         "reject_count")}
-    counts = np.zeros((p, 4), dtype=np.int64)        # expected, applied, late, jumps
+    counts = np.zeros((p, 6), dtype=np.int64)  # expected, applied, late, jumps, bytes, est. bytes
     clock: dict[tuple[int, int], tuple[float, float]] = {}
     msgs: dict[tuple[int, int, int], dict[str, Any]] = {}
     for r in recs:
@@ -272,7 +274,7 @@ def assemble(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
             cols["reject_count"].append(np.array([int(count)]))
         c = r["counts"]
         counts[i] += [c.get("expected", 0), c.get("applied", 0), c.get("late", 0),
-                      c.get("jumps", 0)]
+                      c.get("jumps", 0), c.get("bytes_sent", 0), c.get("estimate_bytes", 0)]
         for j, (off, rtt) in r.get("clock", {}).items():
             if (i, int(j)) not in clock or rtt < clock[i, int(j)][1]:
                 clock[i, int(j)] = (float(off), float(rtt))
@@ -322,6 +324,8 @@ def assemble(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
     trace["count_late"] = counts[:, 2]
     trace["count_missed"] = np.maximum(0, counts[:, 0] - counts[:, 1] - counts[:, 2])
     trace["count_jumps"] = counts[:, 3]
+    trace["count_bytes_sent"] = counts[:, 4]
+    trace["count_estimate_bytes"] = counts[:, 5]
     ck = sorted(clock)
     trace["clock_agent"] = np.array([names[a] for a, _ in ck], dtype=str)
     trace["clock_peer"] = np.array([names[b] for _, b in ck], dtype=str)
