@@ -23,6 +23,8 @@ Tables (``n`` states, ``m`` = this agent's ``m_i``):
             per estimate accepted from an in-neighbour (``applied_step`` -1: late
             or never applied), written when its fate is known
 ``exch``    ``k, time``: the exchanges as they happened on this agent's clock
+``flush``   ``monotonic time, seconds spent, bytes written``: each flush (the
+            record-keeping cost, written with the next flush)
 ==========  ====================================================================
 
 Times are seconds since the run's start ``t_0``.
@@ -32,6 +34,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 from typing import IO, Any
 
@@ -45,7 +48,7 @@ Array = NDArray[np.float64]
 FLUSH_INTERVAL = 0.25
 #: flushes between two rewrites of the head
 HEAD_EVERY = 8
-TABLES = ("steps", "jumps", "sent", "recv", "exch")
+TABLES = ("steps", "jumps", "sent", "recv", "exch", "flush")
 
 
 def record_path(folder: str | os.PathLike[str], index: int, segment: int) -> Path:
@@ -54,7 +57,8 @@ def record_path(folder: str | os.PathLike[str], index: int, segment: int) -> Pat
 
 
 def _widths(n: int, m: int) -> dict[str, int]:
-    return {"steps": 2 + n + m, "jumps": 2 + n, "sent": 4, "recv": 5 + n, "exch": 2}
+    return {"steps": 2 + n + m, "jumps": 2 + n, "sent": 4, "recv": 5 + n, "exch": 2,
+            "flush": 3}
 
 
 class AgentRecord:
@@ -99,7 +103,9 @@ class AgentRecord:
         self.rows[table].append(np.asarray(row, dtype=float))
 
     def flush(self) -> None:
-        """Append the rows since the last flush, then replace the head."""
+        """Append the rows since the last flush (the head every :data:`HEAD_EVERY` flushes)."""
+        t0 = time.perf_counter()
+        before = self.bytes_written
         for table, rows in self.rows.items():
             if not rows:
                 continue
@@ -116,6 +122,8 @@ class AgentRecord:
         self._flushes += 1
         if self._flushes % HEAD_EVERY == 0:
             self._write_head()
+        self.rows["flush"].append(np.array([time.monotonic(), time.perf_counter() - t0,
+                                            self.bytes_written - before]))
 
     def _write_head(self) -> None:
         head = {"index": self.index, "segment": self.segment, "n": self.n, "m": self.m,

@@ -9,7 +9,9 @@ for one line ``GO <t0>`` on its standard input: ``t0`` is the run's start
 (Unix time). A restarted agent (``SEGMENT > 0``) starts from its checkpoint
 at the next step of its clock.
 
-Exit status: 0 done, 4 no GO in time, 5 cannot bind a port.
+Exit status: 0 done, 4 no GO in time, 5 cannot bind a port. After the run it
+writes ``cpu-<first index>-<segment>.json``: the agents and the CPU seconds
+the process used from ``GO`` to the end (benchmarks).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import os
 import select
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import replace
@@ -158,7 +161,13 @@ def main(argv: list[str]) -> int:
             ck = load_checkpoint(folder, nd.i, segment)
             if ck is not None and spec.get("restart") != "zero":
                 nd.xhat = ck[1]
-    return asyncio.run(run_nodes(nodes, 0 if segment == 0 else None))
+    cpu0 = time.process_time()
+    code = asyncio.run(run_nodes(nodes, 0 if segment == 0 else None))
+    usage = {"agents": indices, "cpu_seconds": time.process_time() - cpu0,
+             "duration": cfg.duration}
+    (folder / f"cpu-{indices[0]}-{segment}.json").write_text(json.dumps(usage),
+                                                             encoding="utf-8")
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover - a subprocess
