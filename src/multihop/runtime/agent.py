@@ -420,8 +420,13 @@ class AgentNode:
             yt = np.arange(s - 1, e) * h
             Y = np.array([self.sensor.read(float(t)) for t in yt], dtype=float
                          ).reshape(count, mi)
-        X = self.obs.flow_steps(self.xhat, Y, h)
-        return np.column_stack([np.arange(s, e + 1), yt, X, Y])
+        n = self.obs.n
+        out = np.empty((count, 2 + n + mi))
+        out[:, 0] = np.arange(s, e + 1)
+        out[:, 1] = yt
+        out[:, 2:2 + n] = self.obs.flow_steps(self.xhat, Y, h)
+        out[:, 2 + n:] = Y
+        return out
 
     def _read_live(self) -> None:
         if self.sensor is not None and self.sensor.live and self.obs.m:

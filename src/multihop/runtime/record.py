@@ -46,8 +46,8 @@ __all__ = ["FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint", "read_r
 
 Array = NDArray[np.float64]
 FLUSH_INTERVAL = 0.25
-#: flushes between two rewrites of the head
-HEAD_EVERY = 8
+#: flushes between two rewrites of the head (an atomic replace costs about a millisecond)
+HEAD_EVERY = 40
 TABLES = ("steps", "jumps", "sent", "recv", "exch", "flush")
 
 
