@@ -181,6 +181,28 @@ def test_agent_records_late_estimates_with_their_arrival_and_never_applies_them(
     assert node.record.counts["late"] == 1
 
 
+def test_a_late_estimate_reaches_the_trace_with_its_arrival_time(node, paper, tmp_path):
+    from multihop.runtime.trace import assemble
+
+    sc, obs = paper
+    node.datagram(_estimate(node, round_=0), ("127.0.0.1", 5), arrival=0.004)   # on time
+    node._advance_to(node.N + node.D)               # jumps of rounds 0 and 1 are done
+    node.datagram(_estimate(node, round_=1), ("127.0.0.1", 5), arrival=0.2345)  # late
+    node._sync_head()
+    node.record.close()
+    live = assemble(sc, obs, node.cfg, tmp_path, np.zeros(4))
+    t = live.trace
+    mine = t["msg_receiver"] == "2"                 # agent index 1 is named "2"
+    assert t["msg_round"][mine].tolist() == [0, 1]
+    assert t["msg_late"][mine].tolist() == [False, True]
+    assert t["msg_recv_time"][mine].tolist() == [0.004, 0.2345]   # real arrival, not NaN
+    assert t["msg_applied_step"][mine].tolist() == [node.D, -1]
+    assert t["count_expected"][1] == 2
+    assert t["count_applied"][1] == 1
+    assert t["count_late"][1] == 1
+    assert t["count_missed"][1] == 0                # late is not missed
+
+
 def test_agent_rate_limit_counts_a_flood_from_one_source(node):
     for r in range(200):
         node.datagram(_estimate(node, round_=r % 2), ("127.0.0.1", 9))
