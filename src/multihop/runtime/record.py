@@ -36,7 +36,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -88,7 +88,7 @@ class AgentRecord:
         self.final_step = start_step
         self.final_xhat = self.xhat0.copy()
         self.status = "running"
-        self._files: dict[str, IO[bytes]] = {}
+        self._fds: dict[str, int] = {}
         self.bytes_written = 0
         self._flushes = 0
         self._write_head()
@@ -103,21 +103,25 @@ class AgentRecord:
         self.rows[table].append(np.asarray(row, dtype=float))
 
     def flush(self) -> None:
-        """Append the rows since the last flush (the head every :data:`HEAD_EVERY` flushes)."""
+        """Append the rows since the last flush (the head every :data:`HEAD_EVERY` flushes).
+
+        One ``write`` system call per table with rows (unbuffered: a process
+        killed right after still leaves them in the file).
+        """
         t0 = time.perf_counter()
         before = self.bytes_written
         for table, rows in self.rows.items():
             if not rows:
                 continue
-            w = self.widths[table]
-            block = np.concatenate([r.reshape(-1, w) for r in rows])
-            fh = self._files.get(table)
-            if fh is None:     # "wb": a folder kept from an earlier run starts afresh
-                fh = self._files[table] = open(self.table_path(table), "wb")  # noqa: SIM115
-            data = block.astype("<f8").tobytes()
-            fh.write(data)
-            fh.flush()
-            self.bytes_written += len(data)
+            data = b"".join(np.ascontiguousarray(r, dtype="<f8").tobytes() for r in rows)
+            fd = self._fds.get(table)
+            if fd is None:     # truncate: a folder kept from an earlier run starts afresh
+                fd = self._fds[table] = os.open(self.table_path(table),
+                                                os.O_WRONLY | os.O_CREAT | os.O_TRUNC
+                                                | os.O_APPEND, 0o644)
+            while data:
+                data = data[os.write(fd, data):]
+            self.bytes_written += sum(r.size for r in rows) * 8
             rows.clear()
         self._flushes += 1
         if self._flushes % HEAD_EVERY == 0:
@@ -138,13 +142,15 @@ class AgentRecord:
     def close(self) -> None:
         """Flush and close the tables (a table without rows is created empty)."""
         for table in TABLES:
-            if table not in self._files:
-                self._files[table] = open(self.table_path(table), "wb")  # noqa: SIM115
+            if table not in self._fds:
+                self._fds[table] = os.open(self.table_path(table),
+                                           os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_APPEND,
+                                           0o644)
         self.flush()
         self._write_head()
-        for fh in self._files.values():
-            fh.close()
-        self._files.clear()
+        for fd in self._fds.values():
+            os.close(fd)
+        self._fds.clear()
 
 
 def read_record(head: str | os.PathLike[str]) -> dict[str, Any]:
