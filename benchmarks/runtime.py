@@ -215,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     if "live" in rows:
         sizes = [(8, 3.0, 4, None, None)] if a.quick else [
             (50, 60.0, None, None, None), (50, 60.0, None, 0.025, None),
-            (200, 30.0, 50, 0.025, None), (200, 30.0, 50, 0.025, 0.01)]
+            (200, 30.0, 50, 0.025, None), (200, 30.0, 25, 0.025, None),
+            (200, 30.0, 25, 0.025, 0.01)]
         out["live"] = [live_ring(p, d, k, g, h) for p, d, k, g, h in sizes]
         print("| agents | per process | h | guard | s | on time | late | missed | CPU ms per"
               " agent-s | send lateness p50 / p99 ms | load | replay |")

@@ -11,7 +11,7 @@ import asyncio
 import math
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -344,14 +344,15 @@ def agent_cmd(
 
 
 def _save_agent_record(output: Path, rec: dict, clock: dict) -> None:
-    arrays = {k: np.asarray(v) for k, v in rec.items() if k not in ("rejections", "counts")}
+    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in rec.items()
+                              if k not in ("rejections", "counts", "clock")}
     arrays["reject_reason"] = np.array(list(rec["rejections"]), dtype=str)
     arrays["reject_count"] = np.array(list(rec["rejections"].values()), dtype=np.int64)
     for k, v in rec["counts"].items():
         arrays[f"count_{k}"] = np.int64(v)
     arrays["clock_offset"] = np.array([[j, off, rtt] for j, (off, rtt) in sorted(clock.items())],
                                       dtype=float).reshape(-1, 3)
-    np.savez(output, **arrays)
+    np.savez(output, **arrays)  # type: ignore[arg-type]  # numpy stubs type **kwds as bool
 
 
 def register(app: typer.Typer) -> None:

@@ -160,8 +160,8 @@ def replay(live: LiveTrace) -> ReplayResult:
                 xh = mats.jump(xh, edges, np.stack([r[1] for r in rows])[None])
             jumps[m] = {i: xh[0, i].copy() for i in jumpers[m]}
     X = np.zeros((M + 1, n))
-    rows = np.clip(np.rint(tr.t / h).astype(np.int64), 0, M)
-    X[rows] = tr.x[0]
+    at = np.clip(np.rint(tr.t / h).astype(np.int64), 0, M)      # the step of each record
+    X[at] = tr.x[0]
     traj = build_trajectory(sc, tr.design, cfg, X, pre, jumps,
                             messages=(tr.messages_sent, int(tr.messages_delivered[0])),
                             notes=("replay of a live run",))
@@ -176,9 +176,9 @@ def replay(live: LiveTrace) -> ReplayResult:
             replay_v.append(pre[m, index[str(snd)]])
     content = relative_difference(np.array(live_v), np.array(replay_v)) if live_v \
         else float("nan")
-    first = np.r_[True, np.diff(rows) > 0]            # the row before any jump of a step
+    first = np.r_[True, np.diff(at) > 0]              # the record before any jump of a step
     live_pre = np.full((M + 1, p, n), np.nan)
-    live_pre[rows[first]] = tr.xhat[0][first]
+    live_pre[at[first]] = tr.xhat[0][first]
     bad = alive & ~np.isfinite(live_pre).all(axis=-1)
     names = sc.names
     nonfinite = tuple(names[i] for i in range(p) if bad[:, i].any())
