@@ -269,8 +269,8 @@ def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_fil
     def killer():
         deadline = time.monotonic() + 150
         while not done.is_set() and time.monotonic() < deadline:
-            go = keep / "agent-0-0.json"    # the agents have started and flushed
-            if pid_file.is_file() and go.is_file():
+            go = keep / "agent-0-0.steps.f8"    # the agents have started and flushed
+            if pid_file.is_file() and go.is_file() and go.stat().st_size > 0:
                 time.sleep(0.6)
                 os.kill(int(pid_file.read_text()), signal.SIGKILL)
                 return
@@ -350,7 +350,8 @@ def test_a_stalled_agent_catches_up_and_the_others_stay_within_the_certified_bou
     def staller():
         deadline = time.monotonic() + 150
         while not done.is_set() and time.monotonic() < deadline:
-            if victim.is_file() and (keep / "agent-0-0.json").is_file():
+            go = keep / "agent-0-0.steps.f8"    # the agents have started and flushed
+            if victim.is_file() and go.is_file() and go.stat().st_size > 0:
                 time.sleep(0.75)
                 pid = int(victim.read_text())
                 os.kill(pid, signal.SIGSTOP)
