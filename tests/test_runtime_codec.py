@@ -539,3 +539,15 @@ def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, m
     err = capsys.readouterr().err.strip().splitlines()
     assert message in err[0]
     assert err[0].startswith("error:")
+
+
+def test_run_refuses_disturbances_off_the_sample_grid_before_starting(capsys, runtime_file):
+    from multihop.cli import main
+
+    code = main(["run", str(runtime_file), "--duration", "1", "-o",
+                 str(runtime_file.with_suffix(".npz")), "--set",
+                 "simulation.disturbances.measurement=0.01", "--set",
+                 "simulation.hold_step=0.0125", "--sample-period", "0.005"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "not a multiple of the sample period" in err

@@ -166,6 +166,17 @@ def _name(p: _Proc, names: Sequence[str]) -> str:
     return f"agent {who}" if len(p.indices) == 1 else f"agents {who}"
 
 
+def _check_plant(scenario: Scenario, design: ObserverDesign, cfg: RuntimeConfig,
+                 x0: np.ndarray) -> None:
+    """The agents' plant model can be built (disturbances on the sample grid), here, once."""
+    from ..simulation.engine import ObserverMatrices
+    from .observer import LocalObserver
+    from .plant import PlantModel
+
+    obs = LocalObserver(ObserverMatrices.cached(design), 0)
+    PlantModel.for_run(scenario, obs.disc.maps(cfg.step).plant, x0, cfg.step, cfg.seed)
+
+
 def _check_ports(cfg: RuntimeConfig) -> None:
     for host, port in cfg.agents:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -274,6 +285,7 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
     xh0 = np.zeros((p, n)) if xhat0 is None else np.asarray(xhat0, dtype=float).reshape(p, n)
     K = default_agents_per_process(p) if agents_per_process is None else agents_per_process
     groups = plan_processes(p, K, [f.agent for f in faults])
+    _check_plant(scenario, design, config, x0a)
     _check_ports(config)
     folder = Path(keep) if keep is not None else Path(tempfile.mkdtemp(prefix="multihop-run-"))
     folder.mkdir(parents=True, exist_ok=True)
