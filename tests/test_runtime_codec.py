@@ -551,3 +551,39 @@ def test_run_refuses_disturbances_off_the_sample_grid_before_starting(capsys, ru
     err = capsys.readouterr().err
     assert code == 2
     assert "not a multiple of the sample period" in err
+
+
+class _Device:
+    """A live sensor: read at the time, counts its reads."""
+
+    live = True
+
+    def __init__(self):
+        self.reads = []
+
+    def read(self, t):
+        self.reads.append(t)
+        return np.array([0.5])
+
+
+def test_an_agent_with_a_live_sensor_wakes_every_step_and_holds_its_reads(paper, tmp_path):
+    import asyncio
+    import time
+
+    from multihop.runtime.record import read_record
+    from multihop.runtime.worker import build_nodes
+
+    sc, obs = paper
+    cfg = RuntimeConfig.build(sc, None, base_port=47950, loopback=True, duration=0.3,
+                              sample_period=0.01, key=KEY).with_start(time.time() + 0.3)
+    node = build_nodes(sc, obs, cfg, [1], 0, tmp_path, np.zeros(4), np.zeros((4, 4)))[0]
+    node.sensor = _Device()
+    asyncio.run(node.run(cfg.agents[1], 0))
+    rec = read_record(node.head)
+    steps = rec["steps"]
+    assert steps[:, 0].tolist() == list(range(1, 31))
+    assert rec["status"] == "finished"
+    assert len(node.sensor.reads) >= 10              # at (about) every step it woke at
+    assert np.all(steps[:, 6] == 0.5)                # the held reading
+    assert np.all(np.isfinite(steps[:, 1]))          # and when it was read
+    assert rec["counts"]["jumps"] == 3
