@@ -289,6 +289,8 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
     _check_ports(config)
     folder = Path(keep) if keep is not None else Path(tempfile.mkdtemp(prefix="multihop-run-"))
     folder.mkdir(parents=True, exist_ok=True)
+    for old in (*folder.glob("agent-*-*.*"), *folder.glob("cpu-*-*.json")):
+        old.unlink()             # a kept folder of an earlier run: its records would mix in
     timeout = ready_timeout(len(groups) + len(faults))
     (folder / "scenario.toml").write_text(dumps_scenario(scenario), encoding="utf-8")
     (folder / "design.json").write_text(json.dumps(design_to_dict(design)), encoding="utf-8")
