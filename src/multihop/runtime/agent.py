@@ -60,6 +60,7 @@ import socket
 import struct
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -157,10 +158,11 @@ class AgentNode:
         Default: a burst of 64 datagrams and 8 per period per source.
     """
 
-    def __init__(self, observer: LocalObserver, config: RuntimeConfig, head: object,
+    def __init__(self, observer: LocalObserver, config: RuntimeConfig, head: Path,
                  segment: int, xhat0: Array, sensor: Sensor | None = None,
                  rate_limit: RateLimit | None = None) -> None:
-        self.obs, self.cfg, self.head, self.sensor = observer, config, head, sensor
+        self.obs, self.cfg, self.sensor = observer, config, sensor
+        self.head = Path(head)
         self.i = observer.index
         self.N, self.D, self.h = config.steps_per_period, config.apply_steps, config.step
         self.K0 = config.first_round
@@ -490,7 +492,7 @@ class AgentNode:
         if first_step is None:
             first_step = max(0, math.ceil((time.monotonic() - mono0) / h))
         m = self.step = min(first_step, M)
-        self.record = rec = AgentRecord(self.head, self.i, self.segment, self.obs.n,  # type: ignore[arg-type]
+        self.record = rec = AgentRecord(self.head, self.i, self.segment, self.obs.n,
                                         self.obs.m, m, self.xhat)
         live = self.sensor is not None and self.sensor.live and self.obs.m > 0
         try:
