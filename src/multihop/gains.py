@@ -37,8 +37,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
@@ -48,13 +49,58 @@ from .decomposition import Decomposition, decompose
 from .exceptions import DesignError, InvalidInputError
 from .model import CONSENSUS_TARGETS, DesignSpec, Scenario
 
-__all__ = ["ConsensusGain", "DesignTargets", "ObserverDesign", "assemble_design",
-           "consensus_target", "design", "resolve_targets", "target_from_poles"]
+if TYPE_CHECKING:  # pragma: no cover
+    from .agent_observer import AgentObserver
+
+__all__ = [
+    "NOISE_MARGIN",
+    "STRUCTURE_RTOL",
+    "ConsensusGain",
+    "DesignTargets",
+    "ObserverDesign",
+    "assemble_design",
+    "consensus_target",
+    "design",
+    "register_objective",
+    "resolve_targets",
+    "structure_residual",
+    "target_from_poles",
+]
 
 Array = NDArray[np.float64]
 
 #: relative slack with which achieved abscissae / radii are compared to the request
 PROPERTY_RTOL = 1e-6
+
+#: ``objective = "noise"``: relative margin below Property 1's bounds (abscissa, radius)
+NOISE_MARGIN = 0.05
+
+#: design objectives other than ``"rate"``, registered by their modules (multihop.design_noise)
+_OBJECTIVES: dict[str, Callable[[Scenario, Decomposition | None], ObserverDesign]] = {}
+
+
+def register_objective(name: str,
+                       func: Callable[[Scenario, Decomposition | None], ObserverDesign]) -> None:
+    """Make :func:`design` call ``func(scenario, decomposition)`` for ``objective = name``.
+
+    The objective's module registers itself (so this module imports none above it).
+
+    Parameters
+    ----------
+    name : str
+        A value of ``design.objective`` other than ``"rate"``
+        (:data:`~multihop.model.DESIGN_OBJECTIVES`).
+    func : callable
+        ``func(scenario, decomposition or None) -> ObserverDesign``.
+
+    Examples
+    --------
+    >>> register_objective("demo", lambda scenario, decomposition: None)
+    >>> "demo" in _OBJECTIVES          # multihop.design_noise registers "noise" this way
+    True
+    >>> del _OBJECTIVES["demo"]
+    """
+    _OBJECTIVES[name] = func
 
 
 @dataclass(frozen=True)
@@ -131,6 +177,10 @@ def resolve_targets(spec: DesignSpec, period: float, consensus: str | None = Non
     True
     """
     spec.check_period(period)
+    if spec.objective == "noise":   # Property 1 with a margin is the only constraint
+        return DesignTargets(spec.rate, -(1.0 + NOISE_MARGIN) * spec.rate,
+                             math.exp(-(1.0 + NOISE_MARGIN) * spec.rate * period),
+                             spec.consensus, period)
     consensus = spec.consensus if consensus is None else consensus
     if consensus not in CONSENSUS_TARGETS:
         raise InvalidInputError(f"unknown consensus target {consensus!r}; choose one of"
@@ -189,6 +239,11 @@ class ObserverDesign:
         Smallest singular value of ``Cbar_{i,r}`` (``inf`` for an empty hop).
     targets : DesignTargets
         The request resolved against the period: what the gains aim at.
+    structure_residual : float
+        How far the gains and bases *as stored* are from Lemma 1's hop
+        pattern: the largest entry of the closed loop above it, relative to the
+        matrices' scale (:func:`structure_residual`). Rounding level for a
+        fresh design; a design file with wrong bases shows it here.
     """
 
     scenario: Scenario
@@ -199,6 +254,7 @@ class ObserverDesign:
     consensus_radius: tuple[tuple[float, ...], ...]
     cbar_min_sv: tuple[tuple[float, ...], ...]
     targets: DesignTargets
+    structure_residual: float = 0.0
 
     @property
     def notes(self) -> tuple[str, ...]:
@@ -232,6 +288,23 @@ class ObserverDesign:
                 return g.gain
         raise KeyError(f"no gain N[{agent!r}, {sender!r}, hop {hop}]: {sender!r} is not an"
                        f" in-neighbour of {agent!r} or hop is outside 1..l_i")
+
+    def agent(self, name: str) -> AgentObserver:
+        """Agent ``name``'s observer in state coordinates, to step in your own loop.
+
+        A view of this design (:mod:`multihop.agent_observer`): flow matrices,
+        the jump as a function of the received messages, what to send to whom,
+        ``to_statespace()``, and ``flow(y, u, dt)`` / ``jump({sender: msg})``.
+
+        Examples
+        --------
+        >>> from multihop.scenario import example_scenario
+        >>> design(example_scenario("paper")).agent("1").L.shape
+        (4, 1)
+        """
+        from .agent_observer import AgentObserver  # a view built on the engine's maps
+
+        return AgentObserver(self, name)
 
     def property1(self) -> dict[str, bool]:
         """Check Property 1 of the paper and the user's request on the achieved values.
@@ -352,8 +425,19 @@ def _local_gain(
     if Lr is None:
         # shifted filter Riccati equation: (Abar - a I) - L Cr is Hurwitz
         shift = Abar - (target - 1e-3 * max(1.0, abs(target))) * np.eye(n0)
-        P = sla.solve_continuous_are(shift.T, Cr.T, np.eye(n0), np.eye(k))
+        try:
+            P = sla.solve_continuous_are(shift.T, Cr.T, np.eye(n0), np.eye(k))
+        except (ValueError, np.linalg.LinAlgError) as err:
+            raise DesignError(
+                f"agent {name!r}: no local gain L_i reaches abscissa {target:g} (pole"
+                f" placement and the Riccati fallback both failed: {err}); the sensor rows"
+                f" of C_i are nearly collinear on the locally observable modes (singular"
+                f" values {', '.join(f'{x:.3g}' for x in s)}): merge or drop the redundant"
+                " rows, or ask for a slower local_abscissa") from err
         Lr = P @ Cr.T
+        if not np.all(np.isfinite(Lr)):
+            raise DesignError(f"agent {name!r}: the local gain L_i is not finite (nearly"
+                              " collinear sensor rows of C_i): merge or drop them")
     return Lr @ Uk.T
 
 
@@ -412,6 +496,12 @@ def design(
     -------
     ObserverDesign
 
+    Notes
+    -----
+    With ``scenario.design.objective = "noise"`` the gains are chosen for the
+    scenario's declared noise by :func:`multihop.design_noise.noise_design`
+    (Property 1 at the requested rate with the margin :data:`NOISE_MARGIN`).
+
     Raises
     ------
     NotDetectableError
@@ -430,6 +520,16 @@ def design(
     >>> design(example_scenario("paper", ["design.consensus=paper"])).targets.defective
     True
     """
+    if scenario.design.objective != "rate":
+        if local_poles or consensus_targets or consensus:
+            raise InvalidInputError(
+                f"`design.objective` = {scenario.design.objective!r} chooses every gain itself;"
+                " drop local_poles / consensus_targets / consensus, or set objective = 'rate'",
+                "design.objective")
+        if scenario.design.objective not in _OBJECTIVES:  # pragma: no cover - registered on import
+            raise DesignError(f"design objective {scenario.design.objective!r} is not"
+                              " registered; import multihop first")
+        return _OBJECTIVES[scenario.design.objective](scenario, decomposition)
     dec = decompose(scenario) if decomposition is None else decomposition
     A, T = scenario.plant.A, scenario.network.period
     spec = resolve_targets(scenario.design, T, consensus)
@@ -472,7 +572,17 @@ def design(
                 raise InvalidInputError(
                     f"consensus target for agent {ag.name!r} hop {r} has shape {Gamma.shape};"
                     f" expected ({nr}, {nr})", f"consensus_targets.{ag.name}.{r}")
-            Nstack = (np.eye(nr) - np.linalg.solve(E, Gamma)) @ np.linalg.pinv(Cbar)
+            try:
+                Nstack = (np.eye(nr) - np.linalg.solve(E, Gamma)) @ np.linalg.pinv(Cbar)
+            except np.linalg.LinAlgError as err:
+                raise DesignError(
+                    f"agent {ag.name!r} hop {r}: expm(W^T A W T) is numerically singular"
+                    f" ({err}): a fast stable mode over the period T = {T:g} s; shorten the"
+                    " period") from err
+            if not np.all(np.isfinite(Nstack)):
+                raise DesignError(
+                    f"agent {ag.name!r} hop {r}: the consensus gains are not finite in double"
+                    f" precision (fast modes over the period T = {T:g} s); shorten the period")
             off = np.cumsum([0, *widths])
             for k, j in enumerate(nbrs):
                 gains.append(ConsensusGain(i, j, r, _ro(Nstack[:, off[k]:off[k + 1]])))
@@ -532,7 +642,53 @@ def assemble_design(
     if targets is None:
         targets = resolve_targets(scenario.design, T)
     return ObserverDesign(scenario, decomposition, L, N, tuple(absc), tuple(radii), tuple(svs),
-                          targets)
+                          targets, structure_residual(scenario, decomposition, L, N))
+
+
+#: largest relative residual of Lemma 1's hop pattern accepted as rounding (see
+#: :func:`structure_residual`; above it the stored bases are not a multi-hop decomposition)
+STRUCTURE_RTOL = 1e-8
+
+
+def structure_residual(scenario: Scenario, decomposition: Decomposition,
+                       L: Sequence[Array], N: Sequence[Sequence[ConsensusGain]]) -> float:
+    """Largest entry of the stored closed loop above Lemma 1's hop pattern, relative.
+
+    The blocks ``W_{i,r}^T (A - W_{i,0} L_i C_i) W_{i,s}`` of the flow and
+    ``N_{i,j,r} W_{j,r-1}^T W_{i,s}`` of the jump with ``s > r`` vanish for an
+    exact multi-hop decomposition. Their largest absolute entry is divided by
+    ``max(1, |F|_1, |G|_inf)`` (the largest column sum of the flows, the largest
+    row sum of the jump gains ``G = N_{i,j,r} W_{j,r-1}^T``).
+
+    Returns
+    -------
+    float
+        0 when no block lies above the pattern.
+    """
+    A = scenario.plant.A
+    upper, scale = 0.0, 1.0
+    for i, ag in enumerate(decomposition.agents):
+        W = ag.W
+        Wi = np.hstack(W)
+        Acl = A - (W[0] @ L[i] @ scenario.agents[i].C if L[i].size else 0.0)
+        F = Wi.T @ Acl @ Wi
+        starts = np.cumsum([0, *[w.shape[1] for w in W]])
+        lower = np.zeros_like(F)
+        for r in range(len(W)):
+            rows = slice(starts[r], starts[r + 1])
+            lower[rows, :starts[r + 1]] = F[rows, :starts[r + 1]]
+            if starts[r + 1] < F.shape[1] and starts[r + 1] > starts[r]:
+                upper = max(upper, float(np.abs(F[rows, starts[r + 1]:]).max()))
+        scale = max(scale, float(np.abs(lower).sum(axis=0).max(initial=0.0)))
+        for g in N[i]:
+            if not g.gain.size:
+                continue
+            G = g.gain @ decomposition.agents[g.sender].W[g.hop - 1].T
+            scale = max(scale, float(np.abs(G).sum(axis=1).max()))
+            rest = Wi[:, starts[g.hop + 1]:]
+            if rest.shape[1]:
+                upper = max(upper, float(np.abs(G @ rest).max()))
+    return upper / scale
 
 
 def _ro(a: Array) -> Array:

@@ -1,10 +1,11 @@
 """``certify``: pick a rung, run it, report what was used and why.
 
-Rungs (one module each): ``direct`` (exact transition matrices, dense, the
-tightest on small networks), ``cascade`` (block comparison system, sparse,
-any size), ``lyapunov`` (verified quadratic Lyapunov function, dense) and
-``paper`` (the paper's recipe, reference only). ``"auto"`` (the default) runs
-the tightest rung whose estimated cost fits ``budget`` seconds; ``"all"``
+Rungs (one module each, registered in :mod:`.rungs`): ``direct`` (exact
+transition matrices, dense, the tightest on small networks), ``cascade``
+(block comparison system, sparse, any size), ``lyapunov`` (verified quadratic
+Lyapunov function, dense) and ``paper`` (the paper's recipe, reference only).
+``"auto"`` (the default) runs the tightest rung whose estimated cost fits
+``budget`` seconds; ``"all"``
 (:func:`certify_all`) runs every rung that fits and skips, by name, those that
 do not.
 """
@@ -15,45 +16,47 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any
 
+import numpy as np
+
+from ..blas import blas_threads
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
 from ..gains import ObserverDesign
-from .cascade import cascade_constants
-from .direct import DIRECT_LIMIT, direct_constants
-from .lyapunov import lyapunov_constants
-from .paper import paper_constants
+from .direct import DIRECT_LIMIT
+from .perturbation import STRUCTURE_RTOL, absorb, perturbation, structure_problem
 from .rate import DEFAULT_SLACK, choose_rate
 from .result import Certificate, CombinedDetails
+from .rungs import RUNGS, Constants, rung, rungs
 
 __all__ = ["DEFAULT_BUDGET", "METHODS", "certified_rate", "certify", "certify_all",
            "estimate_seconds"]
 
-#: the rungs, tightest first (``auto`` and ``all`` are selections over them)
-METHODS = ("direct", "cascade", "lyapunov", "paper")
+#: the built-in rungs, tightest first (``auto`` and ``all`` are selections over them;
+#: :func:`multihop.certificate.rungs.register` adds more)
+METHODS = tuple(r.name for r in RUNGS)
+#: largest ``n p`` for which the stored monodromy's radius is computed densely
+RADIUS_CHECK_LIMIT = 800
 #: default time budget of ``method="auto"`` / ``"all"``, seconds
 DEFAULT_BUDGET = 10.0
 
-_LABELS = {"paper": "paper: Proposition 1 / Theorem 1 (reference)",
-           "lyapunov": "lyapunov: well-conditioned P, verified LMI, tight gradient bounds",
-           "direct": "direct: exact transition matrices",
-           "cascade": "cascade: block comparison system on (agent, hop) blocks (sparse)"}
 
+def estimate_seconds(ed: ErrorDynamics, method: str, rate: float | None = None) -> float:
+    """Cost model of a rung on this machine class (used by ``auto`` / ``all``).
 
-def estimate_seconds(ed: ErrorDynamics, method: str) -> float:
-    """Rough cost model of a rung on this machine class (used by ``auto`` / ``all``).
-
-    Dense rungs grow like ``(n p)^3`` per period searched; the cascade like the
-    number of ``(agent, hop)`` couplings. The constants were fitted on a 2-core
-    machine with one BLAS thread (benchmarks/RESULTS.md).
+    Dense rungs grow like ``(n p)^3`` per period searched (the direct rung
+    also with the grid it will use, :func:`~multihop.certificate.direct.direct_grid`);
+    the cascade like the number of ``(agent, hop)`` couplings. The constants
+    were fitted on a 2-core machine with one BLAS thread (benchmarks/RESULTS.md).
 
     Parameters
     ----------
     ed : ErrorDynamics
         Lemma 1's matrices of the design.
-    method : {"direct", "cascade", "lyapunov", "paper"}
-        The rung.
+    method : str
+        A registered rung (:func:`multihop.certificate.rungs.rungs`).
+    rate : float, optional
+        The rate it will run at (default the design's requested rate).
 
     Returns
     -------
@@ -65,21 +68,7 @@ def estimate_seconds(ed: ErrorDynamics, method: str) -> float:
     CertificateError
         Unknown method.
     """
-    ne = ed.size
-    depth = ed.design.decomposition.max_hop + 2
-    if method == "cascade":
-        return 0.5 + 2e-6 * ed.J_sparse.nnz * depth + 1e-4 * ed.p * depth
-    if method == "direct":
-        if ne > DIRECT_LIMIT:
-            return math.inf
-        # fitted: 0.55 s (n p = 16), 1.3 s (160), 45 s (480) on a loaded 2-core machine
-        return 0.3 + 4e-7 * ne**3 * (depth + 10) / 30
-    if method in ("lyapunov", "paper"):
-        if ne > DIRECT_LIMIT:
-            return math.inf
-        return 0.05 + 1.5e-8 * ne**3 * (8 if method == "lyapunov" else 2)
-    raise CertificateError(f"unknown certificate method {method!r}; available: auto, all,"
-                           f" {', '.join(METHODS)}")
+    return rung(method).estimate(ed, ed.design.rate if rate is None else rate)
 
 
 @contextmanager
@@ -99,21 +88,14 @@ def _bar(enabled: bool, label: str) -> Iterator[Callable[[float], None]]:
         yield lambda f: prog.update(task, completed=min(max(f, 0.0), 1.0))
 
 
-def _run(method: str, ed: ErrorDynamics, eta_used: float, rate: float, grid: int | None,
-         progress: Callable[[float], None]) -> tuple[float, float, float, Any]:
-    if method == "direct":
-        return direct_constants(ed, rate, grid=grid, progress=progress)
-    if method == "cascade":
-        return cascade_constants(ed, rate, grid=grid, progress=progress)
-    if method in ("lyapunov", "paper"):
-        if ed.size > DIRECT_LIMIT:
-            raise CertificateError(f"the {method} rung is dense and limited to n p <="
-                                   f" {DIRECT_LIMIT} error states (here {ed.size});"
-                                   " use method='cascade'")
-        fn = lyapunov_constants if method == "lyapunov" else paper_constants
-        return fn(ed, eta_used, grid or 64)
-    raise CertificateError(f"unknown certificate method {method!r}; available: auto, all,"
-                           f" {', '.join(METHODS)}")
+def _run(method: str, ed: ErrorDynamics, rate: float, grid: int | None,
+         progress: Callable[[float], None]) -> Constants:
+    r = rung(method)
+    if not r.full_model:
+        problem = structure_problem(ed)
+        if problem is not None:
+            raise CertificateError(f"the {method} rung relies on the hop pattern: {problem}")
+    return r.run(ed, rate, grid, progress)
 
 
 def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float,
@@ -121,19 +103,58 @@ def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float
          extra: tuple[str, ...] = ()) -> Certificate:
     T = design.period
     rate = -math.log(eta_used) / T
+    # run a hair faster than the rate to certify, so that the small-gain step that
+    # carries the constants to the observer as stored keeps the rate (perturbation.py)
+    margin = -math.log(ed.eta) / T - rate if ed.eta > 0 else math.inf
+    rate_run = rate + min(1e-6 * rate, 0.5 * margin)
+    full = rung(method).full_model
+    model = ed.full if full else ed
+    try:
+        estimated: float | None = estimate_seconds(ed, method, rate_run)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+        estimated = None
     t0 = time.perf_counter()
     try:
-        kappa, gc, gd, det = _run(method, ed, eta_used, rate, grid, progress)
+        with blas_threads(model.size, structured=not full):
+            c = _run(method, model, rate_run, grid, progress)
+            kappa, gc, gd, det = c.kappa, c.gamma_c, c.gamma_d, c.details
+            if not all(math.isfinite(x) for x in (kappa, gc, gd)):
+                raise CertificateError(f"the {method} rung gave a non-finite constant; try"
+                                       " another method")
+            fit = absorb(ed, perturbation(ed, model, rate_run), rate_run, rate, kappa, gc, gd)
     except (OverflowError, FloatingPointError, ArithmeticError) as err:
         raise CertificateError(f"the {method} rung overflowed ({err}); try another method"
                                ) from err
-    if not all(math.isfinite(x) for x in (kappa, gc, gd)):
-        raise CertificateError(f"the {method} rung gave a non-finite constant; try another"
-                               " method")
-    return Certificate(method=method, rate=rate, requested_rate=design.rate, eta=ed.eta,
-                       eta_used=eta_used, kappa=kappa, gamma_c=gc, gamma_d=gd, details=det,
-                       notes=(_LABELS[method], *extra, *notes),
-                       seconds=time.perf_counter() - t0)
+    except (np.linalg.LinAlgError, ValueError) as err:
+        if isinstance(err, CertificateError):
+            raise
+        raise CertificateError(f"the {method} rung broke down ({err}); try another method"
+                               ) from err
+    lowered = (fit.note,) if fit.note else ()
+    return Certificate(method=method, rate=fit.rate, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=eta_used, kappa=fit.kappa, gamma_c=fit.gamma_c,
+                       gamma_d=fit.gamma_d, details=det,
+                       notes=(rung(method).label, *extra, *notes, *lowered),
+                       seconds=time.perf_counter() - t0, estimated_seconds=estimated)
+
+
+def _stored_radius_check(ed: ErrorDynamics, eta_used: float) -> str | None:
+    """Refuse a design that is not hop-triangular unless its stored monodromy contracts.
+
+    Returns the one-line reason to refuse, or ``None`` (structure within
+    tolerance, or the stored observer contracts at ``eta_used``: then only the
+    rungs that run on the full closed loop are used).
+    """
+    problem = structure_problem(ed)
+    if problem is None:
+        return None
+    if ed.size > RADIUS_CHECK_LIMIT:
+        return problem
+    rho = float(np.max(np.abs(np.linalg.eigvals(ed.full.monodromy()))))
+    if rho >= eta_used:
+        return (f"{problem}; the observer as stored has spectral radius {rho:.6g} >="
+                f" {eta_used:.6g} = exp(-rate T)")
+    return None
 
 
 def combine(certs: dict[str, Certificate]) -> Certificate:
@@ -190,13 +211,11 @@ def certify(
     grid: int | None = None,
     dynamics: ErrorDynamics | None = None,
     progress: bool = False,
-    jitter: float = 0.0,
-    max_consecutive_losses: int | None = None,
-    delay: float = 0.0,
-    compensated: bool = False,
-    loss: float = 0.0,
 ) -> Certificate:
-    """ISS certificate (Theorem 1) for a designed observer.
+    """ISS certificate (Theorem 1) for a designed observer on the nominal network.
+
+    :func:`multihop.certify` adds the declared network imperfections (the
+    robust certificates, :mod:`multihop.robust`, build on this ladder).
 
     Parameters
     ----------
@@ -218,10 +237,6 @@ def certify(
         Reuse precomputed Lemma-1 matrices.
     progress : bool
         Show a progress bar on stderr (when it is a terminal).
-    jitter, max_consecutive_losses, delay, compensated, loss
-        Declared network imperfections: when any is given, the robust
-        certificate of :func:`multihop.robust.certify_robust` (``method``,
-        ``budget`` and ``slack`` unused).
 
     Returns
     -------
@@ -244,18 +259,16 @@ def certify(
     """
     if not budget > 0:
         raise CertificateError(f"`budget` must be > 0 seconds; got {budget}")
-    if jitter or max_consecutive_losses is not None or delay or loss:
-        from ..robust import certify_robust  # the robust package builds on this one
-
-        return certify_robust(design, jitter=jitter, max_consecutive_losses=max_consecutive_losses,
-                              delay=delay, compensated=compensated, loss=loss,
-                              grid=grid or 64, dynamics=dynamics)
     ed = error_dynamics(design) if dynamics is None else dynamics
     eta_used, notes = choose_rate(ed, design.rate, slack)
+    refusal = _stored_radius_check(ed, eta_used)
+    if refusal is not None:
+        raise CertificateError(refusal)
     with _bar(progress, f"certificate ({method})") as bar:
         if method != "auto":
             return _one(design, ed, method, eta_used, notes, grid, bar)
-        est = {m: estimate_seconds(ed, m) for m in ("direct", "cascade")}
+        rate = -math.log(eta_used) / design.period
+        est = {m: estimate_seconds(ed, m, rate) for m in ("direct", "cascade")}
         why = []
         if est["direct"] <= budget:
             try:
@@ -269,8 +282,13 @@ def certify(
             why.append(f"direct would take ~{est['direct']:.2g} s > budget {budget:g} s"
                        if math.isfinite(est["direct"]) else
                        f"direct needs n p <= {DIRECT_LIMIT} (here {ed.size})")
-        return _one(design, ed, "cascade", eta_used, notes, grid, bar,
-                    ("auto: cascade because " + "; ".join(why),))
+        try:
+            return _one(design, ed, "cascade", eta_used, notes, grid, bar,
+                        ("auto: cascade because " + "; ".join(why),))
+        except CertificateError as err:
+            if not why or not why[0].startswith("direct failed"):
+                raise
+            raise CertificateError(f"{why[0]}; the cascade rung failed too ({err})") from err
 
 
 def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
@@ -304,11 +322,15 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
     """
     ed = error_dynamics(design) if dynamics is None else dynamics
     eta_used, notes = choose_rate(ed, design.rate, slack)
+    refusal = _stored_radius_check(ed, eta_used)
+    if refusal is not None:
+        raise CertificateError(refusal)
     out: dict[str, Certificate] = {}
     skipped: dict[str, str] = {}
     with _bar(progress, "certificate ladder") as bar:
-        for m in METHODS:
-            est = estimate_seconds(ed, m)
+        rate = -math.log(eta_used) / design.period
+        for m in (r.name for r in rungs()):
+            est = estimate_seconds(ed, m, rate)
             if est > budget:
                 skipped[m] = (f"estimated {est:.2g} s > budget {budget:g} s"
                               if math.isfinite(est) else
@@ -323,7 +345,7 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
 
 def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
                    dynamics: ErrorDynamics | None = None) -> float:
-    """The rate every rung certifies for this design (no constants; ``O(p)``, no matrices).
+    """The rate the rungs certify for this design (no constants).
 
     Parameters
     ----------
@@ -333,13 +355,23 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
         Relative margin above the spectral radius, used only when the radius
         reaches ``exp(-rate T)`` (see :mod:`.rate`).
     dynamics : ErrorDynamics, optional
-        Reuse precomputed Lemma-1 matrices.
+        Reuse precomputed Lemma-1 matrices (built only when the design's
+        :attr:`~multihop.ObserverDesign.structure_residual` exceeds the
+        tolerance; otherwise ``O(p)``).
 
     Returns
     -------
     float
         The certified rate: the requested ``design.rate`` where the design's
-        spectral radius reaches it, less otherwise.
+        spectral radius reaches it, less otherwise. :func:`certify` may lower
+        it further (by a note) where rounding must be absorbed.
+
+    Raises
+    ------
+    CertificateError
+        The design as stored is not hop-triangular within
+        :data:`~multihop.certificate.perturbation.STRUCTURE_RTOL` and its
+        monodromy does not contract (or is too large to check), or it is unstable.
 
     Examples
     --------
@@ -347,5 +379,12 @@ def certified_rate(design: ObserverDesign, *, slack: float = DEFAULT_SLACK,
     >>> round(certified_rate(design(examples.paper(consensus="paper"))), 4)  # defective radius
     0.9005
     """
-    eta_used, _ = choose_rate(design if dynamics is None else dynamics, design.rate, slack)
+    if dynamics is None and not design.structure_residual > STRUCTURE_RTOL:
+        eta_used, _ = choose_rate(design, design.rate, slack)  # O(p): no matrices needed
+        return -math.log(eta_used) / design.period
+    ed = error_dynamics(design) if dynamics is None else dynamics
+    eta_used, _ = choose_rate(ed, design.rate, slack)
+    refusal = _stored_radius_check(ed, eta_used)
+    if refusal is not None:
+        raise CertificateError(refusal)
     return -math.log(eta_used) / design.period

@@ -12,11 +12,15 @@ norms allow (said in ``notes``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
 
-from ..certificate import Certificate, certified_rate, certify
+from ..blas import one_blas_thread
+from ..certificate import DEFAULT_BUDGET, Certificate, certified_rate
+from ..certificate import certify as certify_nominal
+from ..certificate.rate import DEFAULT_SLACK
 from ..errordyn import ErrorDynamics, error_dynamics
 from ..exceptions import CertificateError
 from ..gains import ObserverDesign
@@ -26,7 +30,7 @@ from .contraction import block_limit, block_model
 from .multirate import multirate_kappa
 from .spec import Imperfections
 
-__all__ = ["RobustDetails", "certify_robust", "robust_rate"]
+__all__ = ["RobustDetails", "certify", "certify_robust", "rate_to_certify", "robust_rate"]
 
 #: below the block norms' largest rate, the certified rate keeps this relative margin
 RATE_MARGIN = 0.1
@@ -79,10 +83,14 @@ class RobustDetails:
 
 
 def _imperfections(design: ObserverDesign, jitter: float, max_consecutive_losses: int | None,
-                   delay: float, compensated: bool, loss: float) -> Imperfections:
+                   delay: float, compensated: bool, loss: float, clock_offset: float = 0.0,
+                   start_window: float = 0.0) -> Imperfections:
     imp = Imperfections(jitter=jitter, max_consecutive_losses=max_consecutive_losses,
-                        delay=delay, compensated=compensated, loss=loss)
+                        delay=delay, compensated=compensated, loss=loss,
+                        clock_offset=clock_offset, start_window=start_window)
     imp.check(design.period)
+    if imp.uncovered is not None:
+        raise CertificateError(imp.uncovered)
     return imp
 
 
@@ -130,6 +138,27 @@ def robust_rate(design: ObserverDesign, *, jitter: float = 0.0,
     return min((block_limit(b, imp, design.period, target) for b in blks), default=math.inf)
 
 
+def rate_to_certify(limit: float, target: float) -> float:
+    """The rate the robust certificate claims when its block norms allow rates below ``limit``.
+
+    ``target`` itself when ``limit >= target / (1 - RATE_MARGIN)``, else
+    ``limit (1 - RATE_MARGIN)`` (norms that barely contract give huge
+    constants), ``-inf`` when ``limit <= 0``. The one rule shared by
+    :func:`certify_robust` and :func:`multihop.robust.margins`.
+
+    Examples
+    --------
+    >>> rate_to_certify(1.2, 1.0), rate_to_certify(1.0, 1.0)
+    (1.0, 0.9)
+    """
+    if not limit > 0:
+        return -math.inf
+    if limit >= target / (1 - RATE_MARGIN):
+        return target
+    return min(target, limit * (1 - RATE_MARGIN))
+
+
+@one_blas_thread
 def certify_robust(
     design: ObserverDesign,
     *,
@@ -141,6 +170,8 @@ def certify_robust(
     rate: float | None = None,
     grid: int = 64,
     dynamics: ErrorDynamics | None = None,
+    clock_offset: float = 0.0,
+    start_window: float = 0.0,
 ) -> Certificate:
     """ISS certificate valid for every schedule and loss pattern of the declared set.
 
@@ -166,6 +197,11 @@ def certify_robust(
         Grid cells for the sups over the time since a jump.
     dynamics : ErrorDynamics, optional
         Precomputed Lemma-1 matrices.
+    clock_offset, start_window : float
+        Constant clock offsets within ``[-clock_offset, clock_offset]`` and
+        timer starts within ``[0, start_window]``: covered by the jitter
+        certificate when ``clock_offset + start_window <= jitter``
+        (:attr:`Imperfections.uncovered`), refused with one line otherwise.
 
     Returns
     -------
@@ -191,10 +227,12 @@ def certify_robust(
     'mean-square'
     """
     t0 = time.perf_counter()
-    imp = _imperfections(design, jitter, max_consecutive_losses, delay, compensated, loss)
+    imp = _imperfections(design, jitter, max_consecutive_losses, delay, compensated, loss,
+                         clock_offset, start_window)
     ed = error_dynamics(design) if dynamics is None else dynamics
     if imp.nominal:
-        return certify(design, dynamics=ed)
+        cert = certify_nominal(design, dynamics=ed)
+        return dataclasses.replace(cert, covers=imp.covers) if imp.covers else cert
     T = design.period
     blks = block_data(ed, imp.delay, imp.compensated)
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
@@ -204,16 +242,18 @@ def certify_robust(
     if not lim > 0:
         worst = blks[limits.index(lim)]
         raise CertificateError(
-            f"no positive rate can be certified with {what}: block (agent {worst.agent},"
-            f" hop {worst.hop}) has no norm that contracts over the declared set")
+            f"no positive rate can be certified with {what}: agent {worst.name!r}, hop"
+            f" {worst.hop} has no block norm that contracts over the declared set")
     notes = [f"robust ({imp.kind}): {_argument(imp)}"]
+    if imp.clock_offset or imp.start_window:
+        notes.append(f"clock offsets <= {imp.clock_offset:g} and starts within"
+                     f" {imp.start_window:g} are covered: they only move each agent's first"
+                     f" exchange, within the declared jitter {imp.jitter:g}")
     if rate is not None and not lim > rate:
         raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
                                f" norms allow rates below {lim:.6g}")
-    if rate is not None or lim >= target / (1 - RATE_MARGIN):
-        use = target
-    else:
-        use = min(target, lim * (1 - RATE_MARGIN))
+    use = target if rate is not None else rate_to_certify(lim, target)
+    if use < target:
         notes.append(f"rate lowered from {target:.6g} to {use:.6g}: over the declared set the"
                      f" block norms allow rates below {lim:.6g}")
     models = [block_model(b, imp, T, use) for b in blks]
@@ -226,7 +266,8 @@ def certify_robust(
                      + (" (compensated: x(s + delay) - expm(A delay) x(s), zero without"
                         " process noise)" if imp.compensated else "") + " to the bound")
     det = RobustDetails(len(blks), cw.couplings, lim, max(m.rho for m in models),
-                        max(m.cond for m in models), c0.gamma_motion, _argument(imp))
+                        max(m.cond for m in models),
+                        c0.gamma_motion if imp.delay > 0 else 0.0, _argument(imp))
     return Certificate(method="robust", rate=use, requested_rate=design.rate, eta=ed.eta,
                        eta_used=math.exp(-use * T), kappa=kappa, gamma_c=c0.gamma_c,
                        gamma_d=c0.gamma_d, details=det,  # type: ignore[arg-type]
@@ -245,3 +286,73 @@ def _argument(imp: Imperfections) -> str:
     if imp.delay > 0:
         parts.append(_ARGUMENT["delay"])
     return "; ".join(parts) or "nominal blocks through the comparison system"
+
+
+def certify(
+    design: ObserverDesign,
+    *,
+    method: str = "auto",
+    budget: float = DEFAULT_BUDGET,
+    slack: float = DEFAULT_SLACK,
+    grid: int | None = None,
+    dynamics: ErrorDynamics | None = None,
+    progress: bool = False,
+    jitter: float = 0.0,
+    max_consecutive_losses: int | None = None,
+    delay: float = 0.0,
+    compensated: bool = False,
+    loss: float = 0.0,
+    clock_offset: float = 0.0,
+    start_window: float = 0.0,
+) -> Certificate:
+    """ISS certificate (Theorem 1) of a designed observer, under declared imperfections.
+
+    Without imperfections: the nominal certificate ladder
+    (:func:`multihop.certificate.certify`, which this builds on). With any of
+    them: :func:`certify_robust` (``method``, ``budget``, ``slack`` and
+    ``progress`` then unused).
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        The observer to certify (:func:`multihop.design`).
+    method : {"auto", "direct", "cascade", "lyapunov", "paper"}
+        Rung of the nominal ladder (``"auto"``: the tightest that fits ``budget``).
+    budget : float
+        Seconds allowed to ``"auto"``.
+    slack : float
+        Relative margin above the spectral radius when it reaches ``exp(-rate T)``.
+    grid : int, optional
+        Grid cells per period for the sup over the time since a jump.
+    dynamics : ErrorDynamics, optional
+        Reuse precomputed Lemma-1 matrices.
+    progress : bool
+        Show a progress bar on stderr (when it is a terminal).
+    jitter, max_consecutive_losses, delay, compensated, loss, clock_offset, start_window
+        Declared network imperfections (:class:`Imperfections`).
+
+    Returns
+    -------
+    Certificate
+        ``covers`` lists the declared imperfections.
+
+    Raises
+    ------
+    CertificateError
+        The rung or the declared set cannot be certified.
+
+    Examples
+    --------
+    >>> from multihop import design, example_scenario
+    >>> obs = design(example_scenario("paper"))
+    >>> certify(obs).method, certify(obs, jitter=0.02).method
+    ('direct', 'robust')
+    """
+    if (jitter or max_consecutive_losses is not None or delay or loss or clock_offset
+            or start_window):
+        return certify_robust(design, jitter=jitter, max_consecutive_losses=max_consecutive_losses,
+                              delay=delay, compensated=compensated, loss=loss,
+                              grid=grid or 64, dynamics=dynamics, clock_offset=clock_offset,
+                              start_window=start_window)
+    return certify_nominal(design, method=method, budget=budget, slack=slack, grid=grid,
+                           dynamics=dynamics, progress=progress)
