@@ -37,3 +37,23 @@ def test_fifty_agents_thirteen_per_process(tmp_path):
     res = replay(live)
     assert res.max_rel_error <= 1e-6
     assert res.content_error <= 1e-12
+
+
+def test_the_runtime_benchmark_rows_run():
+    """``benchmarks/runtime.py``: the bare loop and a small live ring (no timing asserted)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from benchmarks.runtime import bare_loop, live_ring
+
+    bare = bare_loop(4, 0.5)
+    assert bare["sent"] == 20
+    assert bare["received"] == 20
+    assert bare["cpu_per_agent_second"] > 0
+    row = live_ring(4, 1.5, per_process=2)
+    assert row["processes"] == 2
+    assert row["expected"] == 4 * 15
+    assert row["replay_error"] <= 1e-6
+    assert row["cpu_seconds"] > 0
+    assert row["bits_per_second"] > 0
