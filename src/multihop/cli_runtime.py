@@ -323,10 +323,14 @@ def agent_cmd(
                f" {cfg.start:.3f}, {cfg.steps} steps of {cfg.step:g} s", err=True)
     try:
         asyncio.run(node.run(cfg.agents[i], 0))
+        rec = read_record(node.head)
+        _save_agent_record(output, rec, node.clock_offsets)
     except KeyboardInterrupt:
         raise typer.Exit(130) from None
-    rec = read_record(node.head)
-    _save_agent_record(output, rec, node.clock_offsets)
+    finally:
+        import shutil
+
+        shutil.rmtree(folder, ignore_errors=True)       # the record is in the output now
     offsets: dict[int, float] = {}
     for row in rec["recv"]:
         j = int(row[0])
