@@ -18,7 +18,7 @@ import pytest
 from multihop import design
 from multihop.cli import main
 from multihop.runtime import Message, RuntimeConfig, encode, load_live, replay, run_live
-from multihop.runtime.codec import KIND_ESTIMATE, KIND_REQUEST, PLANT
+from multihop.runtime.codec import KIND_ESTIMATE, KIND_REQUEST
 from multihop.scenario import example_scenario, example_text
 from multihop.simulation import simulate
 
@@ -107,6 +107,12 @@ def test_live_run_converges_and_writes_the_trace(nominal):
     assert set(t["reject_reason"].tolist()) <= {"late"}
     assert int(np.sum(t["reject_count"])) == int(np.sum(~np.isnan(t["msg_recv_time"])
                                                     & t["msg_lost"]))
+    # one traffic figure: what the agents put on the wire is what `compare` reports
+    from multihop.runtime.codec import estimate_bits_per_second, wire_bytes
+
+    assert int(t["count_estimate_bytes"].sum()) == 100 * wire_bytes(4, tagged=True)
+    measured = 8 * int(t["count_estimate_bytes"].sum()) / 2.5
+    assert measured == pytest.approx(estimate_bits_per_second(4, 4, 0.1, tagged=True))
 
 
 def test_live_run_stays_close_to_the_simulator(nominal):
@@ -149,7 +155,7 @@ def test_replay_detects_a_tampered_trace(nominal, tmp_path):
     assert res.content_error > 1e-3
 
 
-def _fuzz(stop, ports, plant_port, rng, counts):
+def _fuzz(stop, ports, other_port, rng, counts):
     """Send hostile datagrams until ``stop`` (at most 3000)."""
     good_looking = [
         encode(Message(KIND_ESTIMATE, 0, 1, 0, time.time(), np.ones(4)), KEY),        # stale
@@ -157,7 +163,7 @@ def _fuzz(stop, ports, plant_port, rng, counts):
         encode(Message(KIND_ESTIMATE, 0, 1, 2**40, time.time(), np.ones(4)), b"x" * 20),
         encode(Message(KIND_ESTIMATE, 2, 1, 2**40, time.time(), np.ones(4)), KEY),    # sender
         encode(Message(KIND_ESTIMATE, 0, 1, 2**40, time.time(), np.ones(4))),         # no tag
-        encode(Message(KIND_REQUEST, 9, PLANT, 5, time.time(), np.zeros(0)), KEY),
+        encode(Message(KIND_REQUEST, 9, 1, 5, time.time(), np.zeros(1)), KEY),      # sender
     ]
     deadline = time.monotonic() + 150
     while not stop.is_set() and time.monotonic() < deadline:    # until agent 2 is listening
@@ -181,7 +187,7 @@ def _fuzz(stop, ports, plant_port, rng, counts):
                 data = good_looking[int(rng.integers(len(good_looking)))] + b"\x00" * 9
             else:
                 data = good_looking[int(rng.integers(len(good_looking)))]
-            port = plant_port if n % 7 == 0 else ports[1]
+            port = other_port if n % 7 == 0 else ports[1]
             s.sendto(data, ("127.0.0.1", port))
             counts[port] = counts.get(port, 0) + 1
             time.sleep(0.002)
@@ -193,7 +199,8 @@ def test_fuzzed_agents_reject_everything_hostile_and_keep_the_estimate_exact():
     cfg = RuntimeConfig.build(sc, None, base_port=free_base(), loopback=True, duration=2.0,
                               sample_period=0.005, key=KEY)
     stop, counts = threading.Event(), {}
-    th = threading.Thread(target=_fuzz, args=(stop, [p for _, p in cfg.agents], cfg.plant[1],
+    ports = [p for _, p in cfg.agents]
+    th = threading.Thread(target=_fuzz, args=(stop, ports, ports[3],
                                               np.random.default_rng(7), counts))
     th.start()
     try:
@@ -207,8 +214,8 @@ def test_fuzzed_agents_reject_everything_hostile_and_keep_the_estimate_exact():
                                               t["reject_count"], strict=True) if a == 1}
     sent = counts.get(cfg.agents[1][1], 0)
     assert sent > 100
-    assert {"foreign", "truncated", "oversized", "bad-tag", "stale", "future", "sender",
-            "unauthenticated"} <= set(mine), rejected
+    assert {"rate", "foreign", "truncated", "oversized", "bad-tag", "stale", "future",
+            "sender", "unauthenticated"} <= set(mine), rejected
     # loopback delivers nearly everything; those that arrived during the run are all counted
     assert sum(mine.values()) > 0.5 * sent
     res = replay(live)
@@ -251,7 +258,7 @@ def test_fault_kills_and_restarts_an_agent_from_its_checkpoint(capsys, paper_fil
     assert res.content_error <= 1e-12
 
 
-@pytest.mark.parametrize("victim", ["plant-0-0", "agent-1-0"])
+@pytest.mark.parametrize("victim", ["agent-1-0"])
 def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_files, tmp_path,
                                                                victim):
     _, scenario, _ = paper_files
@@ -262,8 +269,8 @@ def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_fil
     def killer():
         deadline = time.monotonic() + 150
         while not done.is_set() and time.monotonic() < deadline:
-            go = keep / "agent-0-0.npz"     # the agents have started and flushed
-            if pid_file.is_file() and go.is_file():
+            go = keep / "agent-0-0.steps.f8"    # the agents have started and flushed
+            if pid_file.is_file() and go.is_file() and go.stat().st_size > 0:
                 time.sleep(0.6)
                 os.kill(int(pid_file.read_text()), signal.SIGKILL)
                 return
@@ -287,23 +294,261 @@ def test_an_unscheduled_death_ends_the_run_with_the_files_kept(capsys, paper_fil
     assert who in live.status
     assert live.trajectory.t.size > 0
     assert np.isfinite(live.trajectory.run(0).xhat[1]).all()
-    assert (keep / "agent-0-0.npz").is_file()
+    assert (keep / "agent-0-0.json").is_file()
 
 
 def test_one_agent_alone_reads_a_recorded_sensor(capsys, paper_files, tmp_path):
-    _, scenario, _ = paper_files
+    _, scenario, key = paper_files
     samples = tmp_path / "y.npz"
     t = np.linspace(0.0, 2.0, 201)
     np.savez(samples, t=t, y=np.cos(t)[:, None])
     out = tmp_path / "agent1.npz"
     code, _, err = run(capsys, "agent", scenario, "--name", "1", "--duration", "0.5", "-o",
                        out, "--base-port", free_base(), "--samples", samples,
-                       "--sample-period", "0.005")
+                       "--sample-period", "0.005", "--key-file", key)
     assert code == 0, err
     assert "status finished" in err
     with np.load(out) as z:
         assert str(z["status"]) == "finished"
-        assert z["steps"][-1] == 100
-        assert z["exchange_round"].size >= 4          # it kept its schedule with no peers
-        y = z["y"][5:, 0]
-        assert np.all(np.abs(y - np.cos(z["y_time"][5:])) < 1e-2)  # held within 10 ms
+        steps = z["steps"]
+        assert steps[-1, 0] == 100
+        assert z["exch"].shape[0] >= 4                # it kept its schedule with no peers
+        y, y_time = steps[5:, 6], steps[5:, 1]
+        assert np.all(np.abs(y - np.cos(y_time)) < 1e-2)         # held within 10 ms
+
+
+def test_a_sensorless_relay_runs_and_replays():
+    """Agent "b" has no sensor (C = []): it learns the plant from "a" alone."""
+    from multihop.examples import oscillators
+
+    sc = oscillators()
+    obs = design(sc)
+    cfg = RuntimeConfig.build(sc, None, base_port=free_base(2), loopback=True, duration=2.0,
+                              sample_period=0.005, key=KEY)
+    live = run_live(sc, obs, cfg, x0=[1.0, 0.0])
+    assert live.status == "ok"
+    tr = live.trajectory.run(0)
+    assert np.isfinite(tr.xhat).all()
+    assert set(live.trace["sample_agent"].tolist()) == {0, 1}
+    e = tr.error_norm
+    assert e[-1, 1] < 0.5 * e[0, 1]                 # the relay's error falls too
+    res = replay(live)
+    assert res.max_rel_error <= 1e-6
+    assert res.content_error <= 1e-12
+
+
+def test_a_stalled_agent_catches_up_and_the_others_stay_within_the_certified_bound(
+        capsys, paper_files, tmp_path):
+    """SIGSTOP agent 3 for 2 s: the run completes, its late estimates are in the trace."""
+    from multihop.robust.certify import certify_robust
+
+    _, scenario, key = paper_files
+    out, keep = tmp_path / "stall.npz", tmp_path / "run"
+    victim = keep / "agent-2-0.pid"
+    done, when = threading.Event(), {}
+
+    def staller():
+        deadline = time.monotonic() + 150
+        while not done.is_set() and time.monotonic() < deadline:
+            go = keep / "agent-0-0.steps.f8"    # the agents have started and flushed
+            if victim.is_file() and go.is_file() and go.stat().st_size > 0:
+                time.sleep(0.75)
+                pid = int(victim.read_text())
+                os.kill(pid, signal.SIGSTOP)
+                when["stop"] = time.time()
+                try:
+                    time.sleep(2.0)
+                finally:
+                    os.kill(pid, signal.SIGCONT)
+                when["cont"] = time.time()
+                return
+            time.sleep(0.02)
+
+    th = threading.Thread(target=staller)
+    th.start()
+    try:
+        code, _, err = run(capsys, "run", scenario, "--duration", "5", "-o", out,
+                           "--base-port", free_base(), "--key-file", key, "--keep-run", keep,
+                           "--agents-per-process", "1")
+    finally:
+        done.set()
+        th.join(10)
+    assert code == 0, err
+    assert "cont" in when
+    assert "late" in err                              # the summary names the late estimates
+    live = load_live(out)
+    assert live.status == "ok"
+    tr, t, cfg = live.trajectory.run(0), live.trace, live.config
+    assert np.isfinite(tr.xhat).all()                 # every agent recorded every step
+    assert t["count_agent"].tolist() == ["1", "2", "3", "4"]
+    stall = (when["stop"] - cfg.start, when["cont"] - cfg.start)
+    # agent 4 got agent 3's estimates of the stalled rounds late, with their arrival times
+    late = t["msg_late"] & (t["msg_receiver"] == "4")
+    assert late.sum() >= 10
+    assert int(t["count_late"][3]) == int(late.sum())
+    assert np.isfinite(t["msg_recv_time"][late]).all()
+    jump_time = (t["msg_round"][late] * cfg.steps_per_period + cfg.apply_steps) * cfg.step
+    assert np.all(t["msg_recv_time"][late] >= jump_time - 1e-3)
+    assert np.all(t["msg_recv_time"][late] >= stall[1] - 0.05)
+    assert np.all(t["msg_applied_step"][late] == -1)
+    # the stalled agent used the estimates that waited in its socket: none of its in-edge is late
+    assert int(t["count_late"][2]) <= 1
+    # the certificate for at most L consecutive losses on every edge, with the jump delay D h
+    L = int(np.ceil((stall[1] - stall[0]) / cfg.period)) + 3
+    delay = cfg.apply_steps * cfg.step
+    cert = certify_robust(live.trajectory.design, max_consecutive_losses=L, delay=delay)
+    X = tr.x
+    shift = cfg.apply_steps
+    step_x = X[np.r_[True, np.diff(tr.t) > 0]]
+    motion = float(np.max(np.linalg.norm(step_x[shift:] - step_x[:-shift], axis=1)))
+    e = tr.stacked_error_norm
+    bound = cert.bound(tr.t, float(e[0])) + cert.details.gamma_motion * motion
+    assert np.all(e <= bound)
+    res = replay(live)
+    assert res.max_rel_error <= 1e-6
+    assert res.content_error <= 1e-12
+    assert not res.problems(1e-6)
+
+
+def _inject(stop, port, counts):
+    """Untagged estimates that would move agent 2's estimate a lot (until ``stop``, <= 2000)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for n in range(2000):
+            if stop.is_set():
+                break
+            data = encode(Message(KIND_ESTIMATE, 0, 1, 2**33 + n, time.time(),
+                                  np.full(4, 1e3)))
+            s.sendto(data, ("127.0.0.1", port))
+            counts["sent"] = counts.get("sent", 0) + 1
+            time.sleep(0.005)
+
+
+def test_a_run_without_a_key_file_authenticates_with_a_fresh_key(capsys, paper_files):
+    _, scenario, _ = paper_files
+    out = paper_files[0] / "fresh.npz"
+    base = free_base()
+    stop, counts = threading.Event(), {}
+    th = threading.Thread(target=_inject, args=(stop, base + 1, counts))
+    th.start()
+    try:
+        code, _, err = run(capsys, "run", scenario, "--duration", "2", "-o", out,
+                           "--base-port", base, "--sample-period", "0.005")
+    finally:
+        stop.set()
+        th.join(10)
+    assert code == 0, err
+    live = load_live(out)
+    t = live.trace
+    mine = {str(r): int(c) for a, r, c in zip(t["reject_agent"], t["reject_reason"],
+                                              t["reject_count"], strict=True) if a == 1}
+    assert mine.get("unauthenticated", 0) + mine.get("rate", 0) > 50, mine
+    assert live.config.key is None                    # the fresh key is never written
+    res = replay(live)
+    assert res.content_error <= 1e-12                 # nothing injected was applied
+    assert res.forged == mine.get("unauthenticated", 0)
+    e = live.trajectory.run(0).stacked_error_norm
+    assert e.max() < 10
+
+
+def test_insecure_warns(capsys, paper_files):
+    _, scenario, _ = paper_files
+    out = paper_files[0] / "insecure.npz"
+    code, _, err = run(capsys, "run", scenario, "--duration", "1", "-o", out, "--base-port",
+                       free_base(), "--sample-period", "0.005", "--insecure")
+    assert code == 0, err
+    assert "warning: --insecure" in err
+    assert load_live(out).status == "ok"
+
+
+def test_replay_exits_2_on_non_finite_estimates_and_forged_datagrams(capsys, nominal,
+                                                                     tmp_path):
+    import dataclasses
+
+    live = load_live(nominal[1])
+    tr = live.trajectory
+    xhat = tr.xhat.copy()
+    xhat[0, 40:, 2] = np.nan                           # agent 3 crashed into NaN
+    broken = type(live)(dataclasses.replace(tr, xhat=xhat), live.trace, live.config,
+                        live.status)
+    bad = tmp_path / "nan.npz"
+    broken.save(bad)
+    code, _, err = run(capsys, "replay", bad, "-o", tmp_path / "r1.npz")
+    assert code == 2
+    assert "non-finite estimates of agent(s) 3" in err
+    t = dict(live.trace)
+    t["reject_agent"] = np.append(t["reject_agent"], 1)
+    t["reject_reason"] = np.append(t["reject_reason"], "bad-tag")
+    t["reject_count"] = np.append(t["reject_count"], 4)
+    forged = tmp_path / "forged.npz"
+    type(live)(tr, t, live.config, live.status).save(forged)
+    code, _, err = run(capsys, "replay", forged, "-o", tmp_path / "r2.npz")
+    assert code == 2
+    assert "4 datagrams failed authentication" in err
+
+
+def _hosts_file(folder, base):
+    hosts = folder / "hosts.toml"
+    hosts.write_text("[agents]\n" + "".join(f'"{k + 1}" = "127.0.0.{k + 2}:{base}"\n'
+                                            for k in range(4)))
+    return hosts
+
+
+def test_agents_started_one_by_one_from_a_hosts_map_on_loopback_aliases(paper_files,
+                                                                        tmp_path):
+    """Four `multihop agent` processes, each on its own address 127.0.0.2-5, as on 4 hosts."""
+    import subprocess
+    import sys
+
+    _, scenario, key = paper_files
+    hosts = _hosts_file(tmp_path, free_base(1))
+    start = time.time() + 12.0
+    procs = []
+    for name in "1234":
+        cmd = [sys.executable, "-c", "import sys; from multihop.cli import main;"
+               " sys.exit(main(sys.argv[1:]))", "agent", str(scenario), "--name", name,
+               "--duration", "3", "-o", str(tmp_path / f"agent{name}.npz"), "--hosts",
+               str(hosts), "--key-file", str(key), "--start-at", repr(start),
+               "--sample-period", "0.005"]
+        procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True, env={**os.environ,
+                                                      "OPENBLAS_NUM_THREADS": "1"}))
+    outs = []
+    try:
+        for p in procs:
+            outs.append(p.communicate(timeout=120))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait(5)
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err
+        assert "clock offset of" in err
+    for k, name in enumerate("1234"):
+        with np.load(tmp_path / f"agent{name}.npz") as z:
+            assert str(z["status"]) == "finished"
+            assert z["steps"][-1, 0] == 600
+            assert int(z["count_expected"]) == 30
+            assert int(z["count_applied"]) >= 15               # loaded CI: most arrive
+            recv = z["recv"]
+            assert set(recv[:, 0].astype(int)) == {(k - 1) % 4}   # from its in-neighbour
+            off = z["clock_offset"]
+            assert off.shape == (1, 3)
+            assert off[0, 0] == (k - 1) % 4
+            assert abs(off[0, 1]) < 0.01                    # one machine: one clock
+            assert 0 <= off[0, 2] < 0.05
+
+
+def test_run_binds_the_addresses_of_a_hosts_map(capsys, paper_files, tmp_path):
+    _, scenario, key = paper_files
+    hosts = _hosts_file(tmp_path, free_base(1))
+    out = tmp_path / "hosts.npz"
+    code, _, err = run(capsys, "run", scenario, "--duration", "1.5", "-o", out, "--hosts",
+                       hosts, "--key-file", key, "--sample-period", "0.005")
+    assert code == 0, err
+    live = load_live(out)
+    assert [h for h, _ in live.config.agents] == [f"127.0.0.{k}" for k in range(2, 6)]
+    t = live.trace
+    assert t["clock_agent"].tolist() == ["1", "2", "3", "4"]
+    assert np.all(np.abs(t["clock_offset"]) < 0.01)
+    assert replay(live).max_rel_error <= 1e-6
