@@ -63,6 +63,10 @@ def _setup(scenario: Path, design_file: Path | None, sets: list[str] | None):
 
     sc, table = load_runtime_scenario(scenario, sets or [])
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    if design_file is not None:
+        from ._cli_common import warn_if_not_triangular
+
+        warn_if_not_triangular(obs)  # run as stored; certificates refuse it
     return sc, table, obs
 
 
