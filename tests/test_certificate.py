@@ -215,7 +215,8 @@ def test_small_slack_kappa_is_not_below_the_true_sup():
         certify(obs, method="direct", slack=1e-4)  # |N^k| stays above 1 for ~1e5 periods
     cert = certify(obs, slack=1e-4)  # auto falls back to the cascade, whose tail is closed
     assert cert.method == "cascade"
-    assert any("direct failed" in note for note in cert.notes)
+    # the cost estimate sees the ~1e5 periods (skipped), or the exact search gives up
+    assert any("direct failed" in note or "direct would take" in note for note in cert.notes)
     lower = scaled_kappa_lower_bound(error_dynamics(obs), cert.rate, periods=6000)
     assert cert.kappa >= lower > 1500
 
