@@ -40,3 +40,11 @@ def test_every_public_name_resolves_lazily():
     assert isinstance(multihop.__version__, str)
     with pytest.raises(AttributeError, match="no attribute 'nonsense'"):
         multihop.nonsense  # noqa: B018
+
+
+def test_submodules_are_reachable_as_attributes():
+    """``multihop.scenario.dumps_scenario`` (the tutorial's spelling) still works lazily."""
+    import multihop
+
+    assert multihop.scenario.dumps_scenario is not None
+    assert multihop.robust.certify_robust is not None

@@ -15,6 +15,7 @@ The flat API::
 from __future__ import annotations
 
 from importlib import import_module
+from importlib.util import find_spec
 from typing import TYPE_CHECKING, Any
 
 from .exceptions import (
@@ -93,6 +94,8 @@ def __getattr__(name: str) -> Any:
         value: Any = package_version()
     elif name in _LAZY:
         value = getattr(import_module(_LAZY[name], __name__), name)
+    elif not name.startswith("_") and find_spec(f"{__name__}.{name}") is not None:
+        value = import_module(f".{name}", __name__)  # ``multihop.scenario`` and the like
     else:
         raise AttributeError(f"module 'multihop' has no attribute {name!r}")
     globals()[name] = value

@@ -205,8 +205,9 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
         times = np.union1d(np.minimum(np.r_[fine, spec.duration], spec.duration), mine)
 
         def one(seed: int, k: int) -> list[dict[str, Array]]:
+            # deterministic: the numbers must not depend on how the runs are chunked
             traj = simulate(sc, obs, runs=k, seed=int(seed), sample_times=times,
-                            record="samples")
+                            record="samples", deterministic=True)
             err = traj.stacked_error_norm                       # (k, K)
             stats = summarise(traj.t, err, spec.duration, window, tolerance)
             stats["d_sup"] = np.asarray(traj.d_sup, dtype=float)
