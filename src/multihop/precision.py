@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from .errordyn import error_dynamics
+from .errordyn import ErrorDynamics, error_dynamics
 from .gains import ObserverDesign, design
 
 __all__ = ["REFUSE_RISK", "SAFE_RISK", "Conditioning", "conditioning", "rounding_risk"]
@@ -107,7 +107,8 @@ class Conditioning:
                 f" what it cannot carry{fix}")
 
 
-def _estimate(obs: ObserverDesign) -> tuple[float, float, float]:
+def _estimate(obs: ObserverDesign, dynamics: ErrorDynamics | None = None
+              ) -> tuple[float, float, float]:
     """``gain``, ``beta`` and the transient estimate of the module docstring."""
     sc, dec = obs.scenario, obs.decomposition
     A, T, n, r = sc.plant.A, obs.period, sc.n, obs.rate
@@ -115,7 +116,7 @@ def _estimate(obs: ObserverDesign) -> tuple[float, float, float]:
                 *(float(np.linalg.norm(g.gain, 2)) for row in obs.N for g in row
                   if g.gain.size)])
     if n * sc.p <= DENSE_ESTIMATE:
-        ed = error_dynamics(obs).full
+        ed = (error_dynamics(obs) if dynamics is None else dynamics).full
         J = ed.J_sparse
         absJ = abs(J)
         jnorm = math.sqrt(float(absJ.sum(axis=0).max()) * float(absJ.sum(axis=1).max()))
@@ -164,8 +165,11 @@ def _risk(obs: ObserverDesign, beta: float, transient: float) -> float:
     return transient * beta / -math.expm1(-obs.rate * obs.period)
 
 
-def rounding_risk(obs: ObserverDesign) -> tuple[float, float, float]:
+def rounding_risk(obs: ObserverDesign, dynamics: ErrorDynamics | None = None
+                  ) -> tuple[float, float, float]:
     """``(risk, transient, beta)`` of the module docstring for a design.
+
+    ``dynamics``: the design's Lemma-1 matrices, if already built.
 
     :func:`multihop.certify` refuses a design whose risk exceeds
     :data:`REFUSE_RISK`; :func:`conditioning` calls it safe below
@@ -178,7 +182,7 @@ def rounding_risk(obs: ObserverDesign) -> tuple[float, float, float]:
     >>> risk < SAFE_RISK, transient >= 1
     (True, True)
     """
-    _, beta, transient = _estimate(obs)
+    _, beta, transient = _estimate(obs, dynamics)
     return _risk(obs, beta, transient), transient, beta
 
 

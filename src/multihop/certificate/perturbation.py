@@ -221,7 +221,7 @@ def absorb(ed: ErrorDynamics, pert: Perturbation, rate_run: float, rate_wanted: 
     from ..precision import REFUSE_RISK, rounding_risk
 
     T = ed.design.period
-    risk, transient, beta = rounding_risk(ed.design)
+    risk, transient, beta = rounding_risk(ed.design, ed)
     if not risk <= REFUSE_RISK:
         raise CertificateError(_rounding_refusal(ed, risk, transient, beta))
     g0 = loop_gain(pert, kappa, rate_run, 0.0, T)
