@@ -115,9 +115,9 @@ def _system(pb: Problem, mats: ObserverMatrices, gamma: float,
     return HeldSystem(A, mats.K, D, mats.B, U, A if hold == "model" else None)
 
 
-def monodromy_radius(pb: Problem, mats: ObserverMatrices, gamma: float, T: float,
-                     hold: str = "zoh") -> float:
-    """Spectral radius of ``xhat(kT) -> xhat((k+1)T)`` with ``x = 0`` and no disturbance."""
+def _error_map(pb: Problem, mats: ObserverMatrices, gamma: float, T: float, hold: str
+               ) -> tuple[Array, Array, Array]:
+    """``Psi`` (the error's period map with ``x = 0``), the step map's rows and its ``Bu``."""
     n, p = mats.n, mats.p
     row, _ = _system(pb, mats, gamma, hold).maps(T)
     m = mats.B.shape[2]
@@ -127,7 +127,13 @@ def monodromy_radius(pb: Problem, mats: ObserverMatrices, gamma: float, T: float
     Bu = row[:, :, 3 * n + m:]
     for i, j in zip(pb.receivers, pb.senders, strict=True):
         Psi[i * n:(i + 1) * n, j * n:(j + 1) * n] += Bu[i]
-    return _rho(Psi)
+    return Psi, row, Bu
+
+
+def monodromy_radius(pb: Problem, mats: ObserverMatrices, gamma: float, T: float,
+                     hold: str = "zoh") -> float:
+    """Spectral radius of ``xhat(kT) -> xhat((k+1)T)`` with ``x = 0`` and no disturbance."""
+    return _rho(_error_map(pb, mats, gamma, T, hold)[0])
 
 
 def forcing_gain(pb: Problem, mats: ObserverMatrices, gamma: float, T: float,
@@ -161,14 +167,7 @@ def forcing_gain(pb: Problem, mats: ObserverMatrices, gamma: float, T: float,
     float
     """
     n, p = mats.n, mats.p
-    row, _ = _system(pb, mats, gamma, hold).maps(T)
-    m = mats.B.shape[2]
-    Psi = np.zeros((p * n, p * n))
-    for i in range(p):
-        Psi[i * n:(i + 1) * n, i * n:(i + 1) * n] = row[i, :, n:2 * n]
-    Bu = row[:, :, 3 * n + m:]
-    for i, j in zip(pb.receivers, pb.senders, strict=True):
-        Psi[i * n:(i + 1) * n, j * n:(j + 1) * n] += Bu[i]
+    Psi, row, Bu = _error_map(pb, mats, gamma, T, hold)
     if _rho(Psi) >= 1:
         return math.inf
     Phi = sla.expm(mats.A * T)
