@@ -50,7 +50,7 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.superfences
   - pymdownx.snippets:
-      base_path: ["."]      # --8<-- "examples/ring20.toml" includes a file of the repository
+      base_path: ["."]      # --8<-- "src/multihop/examples/ring20.toml" includes a file of the repository
       check_paths: true     # a missing file fails the build
 
 plugins:

@@ -67,7 +67,7 @@ def ring6() -> Any:
 
 
 def _cases(quick: bool) -> list[tuple[str, Any, dict[str, Any], Mapping[tuple[str, str], float]]]:
-    from multihop.scenario import example_scenario
+    from multihop import example_scenario
 
     dur = 6.0 if quick else 20.0
     paper = example_scenario("paper")
@@ -146,8 +146,8 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
     from multihop import design, noise_design
     from multihop.baselines import METHODS
     from multihop.baselines._common import build_problem
+    from multihop.baselines.comparison import compare, summary
     from multihop.baselines.hybrid import noise_covariance
-    from multihop.comparison import compare, summary
     from multihop.noise_bounds import communication_floor
     from multihop.simulation import Overrides
     from multihop.stationary_covariance import stationary

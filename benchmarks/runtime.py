@@ -162,11 +162,10 @@ def bare_loop(p: int, duration: float, n: int = 6, period: float = 0.1) -> dict[
 
 def hour_run(duration: float, windows: int = 10) -> dict[str, Any]:
     """The paper's agents for ``duration`` s; record-flush cost per second in ``windows``."""
-    from multihop import design
+    from multihop import design, example_scenario
     from multihop.runtime import RuntimeConfig
     from multihop.runtime.record import read_record, record_path
     from multihop.runtime.worker import build_nodes, run_nodes
-    from multihop.scenario import example_scenario
 
     sc = example_scenario("paper")
     obs = design(sc)

@@ -20,7 +20,7 @@ settings.load_profile("ci")
 
 import pytest  # noqa: E402
 
-from multihop.scenario import example_text  # noqa: E402
+from multihop.io.scenario import example_text  # noqa: E402
 
 
 @pytest.fixture

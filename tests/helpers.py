@@ -9,7 +9,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from multihop import NotDetectableError, design, examples
-from multihop.cli import main
+from multihop.cli.entry import main
 from multihop.exceptions import NumericalWarning
 
 #: the paper's Section V example (variations: edges, A, C, design keywords) and its data

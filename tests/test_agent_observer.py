@@ -8,9 +8,9 @@ import pytest
 import scipy.linalg as sla
 
 import multihop as mh
+from multihop import example_scenario
 from multihop.exceptions import InvalidInputError
 from multihop.model import Agent, DesignSpec, InputSignal, Network, Plant, Scenario
-from multihop.scenario import example_scenario
 from multihop.simulation import simulate
 
 

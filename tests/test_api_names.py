@@ -22,7 +22,7 @@ def test_no_public_name_shadows_a_submodule():
 
 def test_design_and_compare_are_functions_their_modules_have_other_names():
     gains = importlib.import_module("multihop.gains")
-    comparison = importlib.import_module("multihop.comparison")
+    comparison = importlib.import_module("multihop.baselines.comparison")
     assert isinstance(gains, types.ModuleType)
     assert isinstance(comparison, types.ModuleType)
     assert multihop.design is gains.design

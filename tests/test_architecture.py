@@ -72,8 +72,8 @@ def test_the_helper_resolves_relative_imports() -> None:
     assert "multihop.model" in got
     assert "multihop.simulation.disturbances" in got
     assert "multihop.exceptions" in got
-    assert "multihop.cli_sweep" in _imports(PKG / "cli.py")          # a module-level import
-    assert "multihop.errordyn" in _imports(PKG / "_cli_common.py")   # a lazy one
+    assert "multihop.cli.sweep" in _imports(PKG / "cli" / "entry.py")   # a module-level import
+    assert "multihop.errordyn" in _imports(PKG / "cli" / "common.py")   # a lazy one
 
 
 def test_the_data_model_imports_only_exceptions_and_validation() -> None:
@@ -86,9 +86,9 @@ def test_the_data_model_imports_only_exceptions_and_validation() -> None:
 #: the layers of the computation: the file layer, the drivers and the CLI sit above them
 CORE = ("subspaces.py", "diagnosis.py", "decomposition.py", "gains.py", "blockflow.py",
         "errordyn.py", "certificate/*.py", "simulation/*.py", "robust/*.py")
-ABOVE_CORE = ("multihop.io", "multihop.scenario", "multihop.sweeps", "multihop.experiments",
+ABOVE_CORE = ("multihop.io", "multihop.sweeps", "multihop.experiments",
               "multihop.plotting", "multihop.runtime", "multihop.baselines",
-              "multihop.comparison", "multihop.examples", "multihop._report")
+              "multihop.examples", "multihop.cli")
 
 
 def test_the_computation_never_imports_files_drivers_or_figures() -> None:
@@ -109,7 +109,7 @@ def test_each_stage_imports_only_the_ones_below(layer: str, above: tuple[str, ..
 
 def test_simulation_settings_do_not_import_the_file_layer() -> None:
     got = _imports(PKG / "simulation" / "settings.py")
-    assert not [m for m in got if _under(m, ("multihop.io", "multihop.scenario"))]
+    assert not [m for m in got if _under(m, ("multihop.io",))]
     tree = ast.parse((PKG / "simulation" / "settings.py").read_text(encoding="utf-8"))
     third = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
              for a in n.names}
@@ -119,18 +119,17 @@ def test_simulation_settings_do_not_import_the_file_layer() -> None:
 
 
 def test_nothing_imports_the_command_line() -> None:
-    cli = [f for f in _files("*.py") if f.name.startswith(("cli", "_cli"))]
+    cli = _files("cli/*.py")
     others = [f for f in _files("**/*.py") if f not in cli]
-    bad = {str(f.relative_to(PKG)): sorted(m for m in _imports(f)
-                                           if m.partition(".")[2].startswith(("cli", "_cli")))
+    bad = {str(f.relative_to(PKG)): sorted(m for m in _imports(f) if _under(m, ("multihop.cli",)))
            for f in others}
     assert {k: v for k, v in bad.items() if v} == {}
 
 
 #: the modules that draw (matplotlib is imported inside them, nowhere else)
 DRAWING = ("plotting/*.py", "baselines/figures.py", "sweeps/plotting.py", "runtime/plots.py",
-           "experiments/figures.py", "experiments/reports.py", "hybrid_view.py",
-           "cli_simulate.py", "cli_runtime.py")
+           "experiments/figures.py", "experiments/reports.py",
+           "cli/simulate.py", "cli/runtime.py")
 
 
 def test_only_the_figure_modules_import_matplotlib() -> None:
@@ -168,3 +167,20 @@ def test_no_import_cycles() -> None:
 def test_robust_builds_on_the_ladder_never_the_reverse() -> None:
     assert _offenders(_files("certificate/*.py"), ("multihop.robust",)) == {}
     assert "multihop.certificate" in _imports(PKG / "robust" / "certify.py")
+
+
+def _documented_root() -> set[str]:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "architecture.md").read_text(
+        encoding="utf-8")
+    block = text.split("<!-- root-modules -->")[1].split("<!-- /root-modules -->")[0]
+    return {name.strip(" `\n") for name in block.replace("\n", " ").split(",")}
+
+
+def test_the_root_holds_only_the_documented_pipeline_modules() -> None:
+    """Nothing lands at the package root unless docs/architecture.md lists it there."""
+    root = {p.stem for p in PKG.glob("*.py")}
+    assert root == _documented_root(), (sorted(root - _documented_root()),
+                                        sorted(_documented_root() - root))
+    packages = {p.name for p in PKG.iterdir() if (p / "__init__.py").exists()}
+    assert packages == {"certificate", "robust", "simulation", "io", "plotting", "baselines",
+                        "sweeps", "experiments", "runtime", "examples", "cli"}

@@ -95,8 +95,8 @@ def test_certificates_run_on_one_blas_thread_on_small_blocks():
 def test_a_rung_registered_in_one_place_appears_in_method_all(paper_obs, tmp_path, capsys):
     from multihop.certificate import certify_all
     from multihop.certificate.rungs import Constants, Rung, register, rung, unregister
-    from multihop.cli import main
-    from multihop.scenario import example_text
+    from multihop.cli.entry import main
+    from multihop.io.scenario import example_text
 
     direct = rung("direct")
 
@@ -137,7 +137,7 @@ def test_clock_offsets_and_async_start_within_the_jitter_are_covered(paper_obs):
 
 
 def test_clock_offsets_beyond_the_jitter_are_refused_with_one_line(paper_obs, paper_file, capsys):
-    from multihop.cli import main
+    from multihop.cli.entry import main
 
     with pytest.raises(CertificateError, match=r"not certified.*declare --jitter >= 0.03"):
         certify(paper_obs, jitter=0.01, clock_offset=0.02, start_window=0.01)

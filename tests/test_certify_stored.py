@@ -36,7 +36,7 @@ from multihop import (
     error_dynamics,
     simulate,
 )
-from multihop.cli import main
+from multihop.cli.entry import main
 from multihop.gains import STRUCTURE_RTOL
 from multihop.io import design_from_dict, design_to_dict
 from strategies import scenarios

@@ -7,9 +7,9 @@ import json
 import pytest
 
 from helpers import run_cli as run
-from multihop.cli import main
+from multihop import load_scenario
+from multihop.cli.entry import main
 from multihop.io import load_design
-from multihop.scenario import load_scenario
 
 
 def test_example_prints_a_loadable_scenario(capsys, tmp_path):

@@ -6,8 +6,8 @@ import re
 
 import pytest
 
-from multihop.cli import main
-from multihop.scenario import example_text
+from multihop.cli.entry import main
+from multihop.io.scenario import example_text
 
 PAPER = example_text("paper")
 

@@ -9,7 +9,7 @@ import multihop as mh
 from helpers import run_cli
 from multihop.exceptions import InvalidInputError
 from multihop.io.agent_export import load_agent, save_agent
-from multihop.scenario import example_scenario, example_text
+from multihop.io.scenario import example_scenario, example_text
 
 
 def test_check_ok_prints_a_summary(capsys, paper_file, tmp_path):

@@ -15,7 +15,7 @@ import pytest
 from helpers import run_cli as run
 from helpers import strict_json as strict
 from multihop import __version__
-from multihop.scenario import example_text
+from multihop.io.scenario import example_text
 
 
 @pytest.fixture

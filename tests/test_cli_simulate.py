@@ -9,7 +9,7 @@ import pytest
 
 from helpers import run_cli as run
 from multihop.experiments.paper import OUTPUTS
-from multihop.scenario import example_text
+from multihop.io.scenario import example_text
 
 SHORT = ["--set", "simulation.duration=1"]
 

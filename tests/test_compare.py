@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 from helpers import paper_scenario
-from multihop.cli import main
-from multihop.comparison import (
+from multihop.baselines.comparison import (
     compare,
     compare_periods,
     load_comparison,
@@ -18,8 +17,9 @@ from multihop.comparison import (
     save_comparison,
     summary,
 )
+from multihop.cli.entry import main
 from multihop.exceptions import InvalidInputError
-from multihop.scenario import example_scenario, example_text
+from multihop.io.scenario import example_scenario, example_text
 from multihop.simulation import Overrides, simulate
 
 X0 = [1.0, 0.5, -1.0, 0.5]

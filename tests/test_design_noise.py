@@ -12,11 +12,10 @@ import scipy.linalg as sla
 from hypothesis import assume, given, settings
 
 from helpers import design_or_none, run_cli, strict_json
-from multihop import certify, design, examples, noise_design
+from multihop import certify, design, example_scenario, examples, noise_design
 from multihop.certificate.rate import choose_rate
 from multihop.exceptions import InvalidInputError
 from multihop.model import DesignSpec
-from multihop.scenario import example_scenario
 from multihop.stationary_covariance import NoiseCovariance, _loop, stationary
 from strategies import scenarios
 
@@ -121,7 +120,7 @@ def test_paper_example_meets_the_targets_at_the_requested_rate(capsys, tmp_path)
 
 
 def test_objective_survives_the_scenario_file() -> None:
-    from multihop.scenario import dumps_scenario, parse_scenario
+    from multihop.io.scenario import dumps_scenario, parse_scenario
 
     sc = example_scenario("paper", ["design.objective=noise"])
     assert sc.design.objective == "noise"

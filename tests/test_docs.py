@@ -22,7 +22,7 @@ from types import SimpleNamespace
 import pytest
 
 import multihop
-from multihop.scenario import example_text, list_examples
+from multihop.io.scenario import example_text, list_examples
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -78,7 +78,7 @@ def test_build_is_strict_and_complete(site: Path) -> None:
 def test_cli_reference_has_every_command(site: Path) -> None:
     import typer.main
 
-    from multihop.cli import app
+    from multihop.cli.entry import app
 
     root = typer.main.get_command(app)
     ctx = root.context_class(root, info_name="multihop")
@@ -113,7 +113,7 @@ def test_pages_show_what_the_commands_print(site: Path) -> None:
 
 def test_cli_reference_is_generated_from_the_app() -> None:
     """Without building: the generated Markdown lists what ``--help`` lists."""
-    from multihop.cli import main
+    from multihop.cli.entry import main
 
     hooks = _load_hooks()
     md = hooks.cli_reference()

@@ -22,9 +22,10 @@ import pytest
 from numpydoc.docscrape import ClassDoc
 
 CHECKS = ("PR01", "PR02", "PR03", "PR07")
-MODULES = ("multihop", "multihop.baselines", "multihop.certificate", "multihop.comparison",
-           "multihop.decomposition", "multihop.examples", "multihop.experiments", "multihop.io",
-           "multihop.plotting", "multihop.robust", "multihop.scenario", "multihop.simulation",
+MODULES = ("multihop", "multihop.baselines", "multihop.certificate",
+           "multihop.baselines.comparison", "multihop.decomposition", "multihop.examples",
+           "multihop.experiments", "multihop.io",
+           "multihop.plotting", "multihop.robust", "multihop.simulation",
            "multihop.sweeps")
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from multihop import decompose, design, examples
-from multihop.scenario import example_scenario, list_examples
+from multihop.io.scenario import example_scenario, list_examples
 from multihop.simulation.settings import resolve_settings
 
 

@@ -1,4 +1,4 @@
-"""The example scenarios beyond the paper: ``examples/*.toml`` and their packaged copies.
+"""The example scenarios beyond the paper: the packaged ``multihop/examples/*.toml`` (one copy).
 
 Each file must load without warnings; the detectable ones must design and
 certify at their rate, the not-detectable one must fail naming its agents,
@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 import multihop
-from multihop.cli import main
-from multihop.scenario import example_text, list_examples, load_scenario
+from multihop.cli.entry import main
+from multihop.io.scenario import example_text, list_examples, load_scenario
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[1] / "src" / "multihop" / "examples"
 NAMES = ("ring20", "no-spanning-tree", "not-detectable", "robots")
 DETECTABLE = ("ring20", "no-spanning-tree", "robots")
 
@@ -31,9 +31,15 @@ def _load(name: str, overrides: list[str] | tuple[str, ...] = ()) -> multihop.Sc
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_packaged_copy_is_the_same_file(name: str) -> None:
+def test_the_packaged_file_is_what_example_prints(name: str) -> None:
     assert name in list_examples()
     assert example_text(name) == (EXAMPLES / f"{name}.toml").read_text(encoding="utf-8")
+
+
+def test_one_copy_of_each_example() -> None:
+    """The repository's ``examples/`` holds the notebook; the scenario files live in the package."""
+    root = Path(__file__).resolve().parents[1] / "examples"
+    assert sorted(p.name for p in root.glob("*.toml")) == []
 
 
 @pytest.mark.parametrize("name", NAMES)

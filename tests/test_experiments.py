@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from helpers import strict_json
-from multihop import reproduce_paper
-from multihop._report import dumps_json
+from multihop import example_scenario, reproduce_paper
 from multihop.exceptions import InvalidInputError
 from multihop.experiments import paper_cases
 from multihop.experiments.paper import (
@@ -26,7 +25,7 @@ from multihop.experiments.paper import (
     W_INF,
     fit_decay,
 )
-from multihop.scenario import example_scenario
+from multihop.io.summaries import dumps_json
 
 
 @pytest.fixture(scope="module")

@@ -9,12 +9,12 @@ import pytest
 from helpers import osc_toml
 from multihop import plotting
 from multihop.certificate import certify
-from multihop.cli import main
+from multihop.cli.entry import main
 from multihop.examples import oscillators
 from multihop.gains import design
 from multihop.io import save_trajectory
+from multihop.io.scenario import example_scenario, example_text
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-from multihop.scenario import example_scenario, example_text
 from multihop.scope import NOT_CERTIFIED, uncertified
 from multihop.simulation import simulate
 
@@ -167,7 +167,7 @@ def test_cli_bound(capsys, tmp_path, command):
 
 
 def test_hybrid_time_view_draws_jumps_dashed(paper, capsys, tmp_path):
-    from multihop.hybrid_view import plot_hybrid_time
+    from multihop.plotting.hybrid import plot_hybrid_time
 
     sc, obs, _ = paper
     tr = simulate(sc, obs, duration=0.5)

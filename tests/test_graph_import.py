@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from multihop.exceptions import InvalidInputError
+from multihop.io.scenario import example_text, load_scenario, parse_scenario
 from multihop.model import Plant, Scenario
-from multihop.scenario import example_text, load_scenario, parse_scenario
 
 RING = [("1", "2"), ("2", "3"), ("3", "4"), ("4", "1")]
 

@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 import multihop as mh
 from helpers import design_or_none
 from multihop.exceptions import InvalidInputError
+from multihop.io.scenario import dumps_scenario, load_scenario, parse_scenario
 from multihop.model import Agent, DesignSpec, InputSignal, Network, Plant, Scenario
-from multihop.scenario import dumps_scenario, load_scenario, parse_scenario
 from multihop.simulation import ObserverMatrices, simulate
 from strategies import scenarios
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from multihop import example_scenario
 from multihop.exceptions import InvalidInputError
 from multihop.gains import design
 from multihop.io import design_from_dict, design_to_dict, load_design, save_design
 from multihop.io.design_schema import DesignFile, validate_design_file
-from multihop.scenario import example_scenario
 
 #: written by ``save_design`` before the schema existed (commit a359b6a)
 OLD_FILE = Path(__file__).parent / "data" / "design_paper_v1.json"

@@ -9,7 +9,7 @@ import pytest
 from pydantic import ValidationError
 
 from multihop.exceptions import InvalidInputError
-from multihop.io.scenario import parse_scenario, scenario_to_dict
+from multihop.io.scenario import example_text, parse_scenario, scenario_to_dict
 from multihop.io.scenario_errors import display_loc, join_loc, parse_loc
 from multihop.io.scenario_schema import (
     AgentModel,
@@ -19,7 +19,6 @@ from multihop.io.scenario_schema import (
     validate_scenario,
 )
 from multihop.model import Agent, Dropout, Plant, Scenario, SimulationSpec
-from multihop.scenario import example_text
 
 DATA = tomllib.loads(example_text("paper"))
 

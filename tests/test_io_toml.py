@@ -7,7 +7,7 @@ import tomllib
 import pytest
 
 from multihop.exceptions import InvalidInputError
-from multihop.scenario import (
+from multihop.io.scenario import (
     dumps_scenario,
     example_scenario,
     list_examples,

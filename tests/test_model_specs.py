@@ -22,14 +22,13 @@ from multihop import model
 from multihop.exceptions import InvalidInputError
 from multihop.gains import DesignTargets, design, resolve_targets
 from multihop.io import design_fingerprint, design_to_dict, load_design, save_design
+from multihop.io.scenario import example_scenario, example_text, load_scenario
 from multihop.model import DesignSpec, Network, Scenario, SimulationSpec
-from multihop.scenario import example_scenario, example_text, load_scenario
 
 SRC = Path(multihop.__file__).parent
 
 
 def test_every_spec_is_in_the_model_and_exported() -> None:
-    import multihop.scenario as scenario_mod
     import multihop.simulation.settings as settings_mod
 
     for name in ("Plant", "Agent", "Network", "DesignSpec", "Scenario", "SimulationSpec",
@@ -40,7 +39,6 @@ def test_every_spec_is_in_the_model_and_exported() -> None:
         assert getattr(multihop, name) is cls
     for name in ("SimulationSpec", "TimingSpec", "DisturbanceSpec", "Dropout"):
         # the old import paths keep working
-        assert getattr(scenario_mod, name) is getattr(model, name)
         assert getattr(settings_mod, name) is getattr(model, name)
 
 
@@ -172,7 +170,7 @@ def test_dataclasses_replace_revalidates() -> None:
 
 
 def test_sweep_definition_from_file_and_from_python_agree(tmp_path) -> None:
-    from multihop.scenario import parse_scenario
+    from multihop.io.scenario import parse_scenario
     from multihop.sweeps.definition import SweepDefinition
 
     path = tmp_path / "paper.toml"
@@ -210,7 +208,7 @@ def test_simulation_spec_is_kept_as_given(tmp_path) -> None:
 @pytest.mark.parametrize("period", [0.05, 0.2])
 def test_period_change_rederives_the_hold_step(tmp_path, period: float) -> None:
     """A period changed from Python gives ``period / 100``, as from the file or a sweep."""
-    from multihop.scenario import parse_scenario
+    from multihop.io.scenario import parse_scenario
     from multihop.simulation import simulate
     from multihop.simulation.settings import resolve_settings
     from multihop.sweeps.definition import SweepDefinition, point_seed

@@ -10,12 +10,11 @@ import numpy as np
 import pytest
 from matplotlib.collections import LineCollection
 
-from multihop import plotting
+from multihop import example_scenario, plotting
 from multihop.certificate import Certificate, CombinedDetails
 from multihop.decomposition import decompose
 from multihop.exceptions import InvalidInputError, OutputExistsError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-from multihop.scenario import example_scenario
 from multihop.simulation import simulate
 
 pytestmark = pytest.mark.usefixtures("close_figures")

@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from multihop import certify, design, example_scenario
-from multihop.cli import main
+from multihop.cli.entry import main
 from multihop.errordyn import error_dynamics
 from multihop.examples import deep_chain
 from multihop.exceptions import CertificateError, InvalidInputError, NumericalWarning
@@ -291,7 +291,7 @@ def test_certify_forwards_imperfections(paper):
 
 @pytest.mark.slow
 def test_cli_on_thirty_agents(tmp_path, capsys):
-    from multihop.scenario import dumps_scenario
+    from multihop.io.scenario import dumps_scenario
 
     toml = tmp_path / "chain30.toml"
     toml.write_text(dumps_scenario(deep_chain(30, 2)))

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 
 from multihop import design
-from multihop.cli import main
+from multihop.cli.entry import main
+from multihop.io.scenario import example_scenario, example_text
 from multihop.runtime import Message, RuntimeConfig, encode, load_live, replay, run_live
 from multihop.runtime.codec import KIND_ESTIMATE, KIND_REQUEST
-from multihop.scenario import example_scenario, example_text
 from multihop.simulation import simulate
 
 pytestmark = [pytest.mark.integration]

@@ -493,15 +493,15 @@ sample_period = 0.005
 
 @pytest.fixture
 def runtime_file(tmp_path):
-    from multihop.scenario import example_text
+    from multihop.io.scenario import example_text
     path = tmp_path / "rt.toml"
     path.write_text(example_text("paper") + RUNTIME_TABLE)
     return path
 
 
 def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
+    from multihop import load_scenario
     from multihop.runtime import load_runtime_scenario
-    from multihop.scenario import load_scenario
 
     sc, table = load_runtime_scenario(runtime_file)
     assert table["agents"] == {"3": "10.1.2.3:47502"}
@@ -528,7 +528,7 @@ def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
     (["replay", "{d}/sim.npz", "-o", "{d}/r.npz"], "without a live trace"),
 ])
 def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, message):
-    from multihop.cli import main
+    from multihop.cli.entry import main
     from multihop.io import save_trajectory
     from multihop.simulation import simulate
 
@@ -542,7 +542,7 @@ def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, m
 
 
 def test_run_refuses_disturbances_off_the_sample_grid_before_starting(capsys, runtime_file):
-    from multihop.cli import main
+    from multihop.cli.entry import main
 
     code = main(["run", str(runtime_file), "--duration", "1", "-o",
                  str(runtime_file.with_suffix(".npz")), "--set",

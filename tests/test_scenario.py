@@ -15,13 +15,8 @@ import pytest
 
 from multihop.exceptions import InvalidInputError
 from multihop.gains import resolve_targets
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-from multihop.scenario import (
-    DisturbanceSpec,
-    Dropout,
-    SimulationSpec,
-    TimingSpec,
-    apply_overrides,
+from multihop.io.overrides import apply_overrides
+from multihop.io.scenario import (
     dumps_scenario,
     example_scenario,
     example_text,
@@ -29,6 +24,17 @@ from multihop.scenario import (
     load_scenario,
     parse_scenario,
     scenario_to_dict,
+)
+from multihop.model import (
+    Agent,
+    DesignSpec,
+    DisturbanceSpec,
+    Dropout,
+    Network,
+    Plant,
+    Scenario,
+    SimulationSpec,
+    TimingSpec,
 )
 from multihop.simulation.settings import resolve_settings
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from multihop.scenario import Dropout
+from multihop import Dropout
 from multihop.simulation import ObserverMatrices, simulate
 from test_simulation_helpers import X0, paper_design, reference
 

@@ -43,8 +43,8 @@ def test_every_public_name_resolves_lazily():
 
 
 def test_submodules_are_reachable_as_attributes():
-    """``multihop.scenario.dumps_scenario`` (the tutorial's spelling) still works lazily."""
+    """``multihop.io.scenario.dumps_scenario`` (the tutorial's spelling) still works lazily."""
     import multihop
 
-    assert multihop.scenario.dumps_scenario is not None
+    assert multihop.io.scenario.dumps_scenario is not None
     assert multihop.robust.certify_robust is not None

@@ -25,7 +25,7 @@ distributed = pytest.importorskip("distributed")
 from helpers import osc_toml  # noqa: E402
 from multihop import sweep  # noqa: E402
 from multihop.exceptions import InvalidInputError  # noqa: E402
-from multihop.scenario import parse_scenario  # noqa: E402
+from multihop.io.scenario import parse_scenario  # noqa: E402
 from multihop.simulation import simulate  # noqa: E402
 from multihop.sweeps import (  # noqa: E402
     SweepDefinition,
@@ -430,8 +430,8 @@ def test_output_names_are_checked(osc_file, tmp_path):
 
 @pytest.fixture
 def cli(capsys):
-    from multihop.cli import app, main
-    from multihop.cli_sweep import register
+    from multihop.cli.entry import app, main
+    from multihop.cli.sweep import register
 
     register(app)
     register(app)  # twice is harmless

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import multihop
-from multihop.cli import main
+from multihop.cli.entry import main
 from multihop.exceptions import InvalidInputError, MultihopError, OutputExistsError
 from multihop.io import (
     atomic_write,
@@ -242,7 +242,7 @@ def test_cli_says_its_flag_for_an_existing_output(capsys, tmp_path):
     out = tmp_path / "e.json"
     out.write_text("{}")
     toml = tmp_path / "paper.toml"
-    toml.write_text(multihop.scenario.example_text("paper"))
+    toml.write_text(multihop.io.scenario.example_text("paper"))
     assert main(["design", str(toml), "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"error: {str(out)!r} exists; pass --force to overwrite it, or choose"

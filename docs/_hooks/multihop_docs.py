@@ -119,7 +119,7 @@ def cli_reference() -> str:
     """Markdown reference of every ``multihop`` command, from the typer app itself."""
     import typer.main
 
-    from multihop.cli import app
+    from multihop.cli.entry import app
 
     root = typer.main.get_command(app)
     ctx = root.context_class(root, info_name="multihop")
@@ -212,8 +212,8 @@ def compare_figures() -> dict[str, bytes]:
 
     matplotlib.use("Agg")
     import multihop
+    from multihop.baselines.comparison import compare, compare_periods
     from multihop.baselines.figures import plot_envelopes, plot_error_vs_period, plot_pareto
-    from multihop.comparison import compare, compare_periods
     from multihop.simulation import Overrides
 
     methods = "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim,kim-shim-predictive"
@@ -243,7 +243,7 @@ def compare_figures() -> dict[str, bytes]:
 
 def _workdir() -> Path:
     if _state["workdir"] is None:
-        from multihop.scenario import example_text, list_examples
+        from multihop.io.scenario import example_text, list_examples
 
         work = Path(tempfile.mkdtemp(prefix="multihop-docs-"))
         for name in list_examples():
@@ -270,7 +270,7 @@ def _environment(**values: str) -> Any:
 
 def run_cli(args: list[str]) -> tuple[int, str]:
     """Run ``multihop ARGS`` in the scratch folder; return the exit status and the text."""
-    from multihop.cli import main
+    from multihop.cli.entry import main
 
     out, err = io.StringIO(), io.StringIO()
     with _environment(COLUMNS=COLUMNS, NO_COLOR="1"), contextlib.chdir(_workdir()), \

@@ -28,14 +28,21 @@ from .exceptions import (
 
 if TYPE_CHECKING:  # the names as the type checkers see them; at run time: __getattr__
     from .agent_observer import AgentObserver
+    from .baselines.comparison import compare
     from .certificate import Certificate, CertificateError, certified_rate
-    from .comparison import compare
     from .decomposition import AgentDecomposition, Decomposition, best_rate, decompose
     from .design_noise import noise_design
     from .errordyn import ErrorDynamics, error_dynamics
     from .experiments import reproduce_paper
     from .gains import ConsensusGain, DesignTargets, ObserverDesign, design, target_from_poles
     from .io import load_design, load_trajectory, save_design, save_trajectory
+    from .io.scenario import (
+        dumps_scenario,
+        example_scenario,
+        load_scenario,
+        parse_scenario,
+        save_scenario,
+    )
     from .model import (
         Agent,
         DesignSpec,
@@ -51,7 +58,6 @@ if TYPE_CHECKING:  # the names as the type checkers see them; at run time: __get
     from .noise_covariance import NoiseCovariance
     from .precision import Conditioning, conditioning
     from .robust import certify
-    from .scenario import example_scenario, load_scenario
     from .simulation import Trajectory, TrajectoryRun, simulate
     from .stationary_covariance import StationaryError, stationary
     from .sweeps import sweep
@@ -63,7 +69,7 @@ if TYPE_CHECKING:  # the names as the type checkers see them; at run time: __get
 _LAZY: dict[str, str] = {
     **dict.fromkeys(["AgentObserver"], ".agent_observer"),
     **dict.fromkeys(["Certificate", "CertificateError", "certified_rate"], ".certificate"),
-    **dict.fromkeys(["compare"], ".comparison"),
+    **dict.fromkeys(["compare"], ".baselines.comparison"),
     **dict.fromkeys(["AgentDecomposition", "Decomposition", "best_rate", "decompose"],
                     ".decomposition"),
     **dict.fromkeys(["noise_design"], ".design_noise"),
@@ -78,7 +84,8 @@ _LAZY: dict[str, str] = {
     **dict.fromkeys(["NoiseCovariance"], ".noise_covariance"),
     **dict.fromkeys(["Conditioning", "conditioning"], ".precision"),
     **dict.fromkeys(["certify"], ".robust"),
-    **dict.fromkeys(["example_scenario", "load_scenario"], ".scenario"),
+    **dict.fromkeys(["dumps_scenario", "example_scenario", "load_scenario", "parse_scenario",
+                     "save_scenario"], ".io.scenario"),
     **dict.fromkeys(["Trajectory", "TrajectoryRun", "simulate"], ".simulation"),
     **dict.fromkeys(["StationaryError", "stationary"], ".stationary_covariance"),
     **dict.fromkeys(["sweep"], ".sweeps"),
@@ -95,7 +102,7 @@ def __getattr__(name: str) -> Any:
     elif name in _LAZY:
         value = getattr(import_module(_LAZY[name], __name__), name)
     elif not name.startswith("_") and find_spec(f"{__name__}.{name}") is not None:
-        value = import_module(f".{name}", __name__)  # ``multihop.scenario`` and the like
+        value = import_module(f".{name}", __name__)  # ``multihop.io`` and the like
     else:
         raise AttributeError(f"module 'multihop' has no attribute {name!r}")
     globals()[name] = value
@@ -144,6 +151,7 @@ __all__ = [
     "conditioning",
     "decompose",
     "design",
+    "dumps_scenario",
     "error_dynamics",
     "example_scenario",
     "input_gain",
@@ -151,8 +159,10 @@ __all__ = [
     "load_scenario",
     "load_trajectory",
     "noise_design",
+    "parse_scenario",
     "reproduce_paper",
     "save_design",
+    "save_scenario",
     "save_trajectory",
     "simulate",
     "stationary",

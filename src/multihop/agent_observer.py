@@ -140,7 +140,7 @@ class AgentObserver:
     Examples
     --------
     >>> from multihop.gains import design
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> d = design(example_scenario("paper"))
     >>> obs = d.agent("2")
     >>> obs.L.shape, [k.peer for k in obs.receives], [k.peer for k in obs.sends]
@@ -283,7 +283,7 @@ class AgentObserver:
         Examples
         --------
         >>> from multihop.gains import design
-        >>> from multihop.scenario import example_scenario
+        >>> from multihop import example_scenario
         >>> sys = design(example_scenario("paper")).agent("1").to_statespace()
         >>> sys.nstates, sys.ninputs, sys.noutputs
         (4, 1, 4)

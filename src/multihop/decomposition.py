@@ -265,7 +265,7 @@ def decompose(
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> dec = decompose(example_scenario("paper"))
     >>> dec.hops
     (1, 2, 1, 2)

@@ -314,7 +314,7 @@ class ObserverDesign:
 
         Examples
         --------
-        >>> from multihop.scenario import example_scenario
+        >>> from multihop import example_scenario
         >>> design(example_scenario("paper")).agent("1").L.shape
         (4, 1)
         """
@@ -527,7 +527,7 @@ def design(
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> obs = design(example_scenario("paper"))
     >>> obs.meets_property1, obs.notes
     (True, ())

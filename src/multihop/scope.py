@@ -29,7 +29,7 @@ def uncertified(simulation: Any) -> str | None:
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> sc = example_scenario("paper", overrides=["simulation.timing.delay=0.005"])
     >>> uncertified(sc.simulation)
     'not certified for this case (delay 0.005 s)'

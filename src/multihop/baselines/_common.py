@@ -306,7 +306,7 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
     Examples
     --------
     >>> from multihop.gains import resolve_targets
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> sc = with_period(example_scenario("paper", ["design.consensus=paper"]), 3.0)
     >>> sc.network.period, round(resolve_targets(sc.design, 3.0).consensus_radius, 6)
     (3.0, 0.049787)

@@ -145,7 +145,7 @@ def design_dt(pb: Problem, *, rtol: float = DEFAULT_RTOL) -> DTMultiHop:
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> from multihop.baselines._common import build_problem, with_period
     >>> from multihop.simulation import Overrides
     >>> sc = example_scenario("paper", ["design.consensus=paper"])

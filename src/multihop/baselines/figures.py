@@ -5,7 +5,7 @@
   noise-free run;
 * :func:`plot_error_vs_period`: RMSE and noise-free decay rate against the
   exchange period ``T`` for every method (data of
-  :func:`multihop.comparison.compare_periods`); unstable or infeasible points
+  :func:`multihop.baselines.comparison.compare_periods`); unstable or infeasible points
   are drawn as crosses at the top of the panel;
 * :func:`plot_pareto`: RMSE against bits per second, with the Pareto front
   (continuous ``kalman`` drawn at the right edge).
@@ -38,8 +38,8 @@ def plot_envelopes(ds: Any, *, band: tuple[float, float] = (10.0, 90.0)) -> Any:
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
-    >>> from multihop.comparison import compare
+    >>> from multihop import example_scenario
+    >>> from multihop.baselines.comparison import compare
     >>> from multihop.simulation import Overrides
     >>> ds = compare(example_scenario("paper"), "hybrid,kalman", runs=2,
     ...              overrides=Overrides(duration=1.0))

@@ -103,7 +103,7 @@ def kalman_bucy(pb: Problem) -> KalmanBucy:
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> from multihop.baselines._common import build_problem
     >>> from multihop.simulation import Overrides
     >>> pb = build_problem(example_scenario("paper"), 1,

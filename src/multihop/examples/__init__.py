@@ -12,7 +12,7 @@ Three families, one module each:
   :func:`relay_path`), where information travels many hops.
 
 The folder also holds the packaged TOML files (``paper.toml``, ``ring20.toml``,
-...) read by :func:`multihop.scenario.example_scenario`; ``paper()`` builds the
+...) read by :func:`multihop.io.scenario.example_scenario`; ``paper()`` builds the
 same scenario as ``example_scenario("paper")``.
 
 Examples

@@ -20,8 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..model import Agent, DesignSpec, Network, Plant, Scenario
-from ..scenario import SimulationSpec
+from ..model import Agent, DesignSpec, Network, Plant, Scenario, SimulationSpec
 
 __all__ = ["PAPER_A", "PAPER_EDGES", "PAPER_X0", "paper"]
 

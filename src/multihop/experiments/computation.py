@@ -15,13 +15,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._report import certificate_report, json_safe
 from ..certificate import Certificate, certify
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
 from ..gains import design as make_design
+from ..io.scenario import example_scenario
+from ..io.summaries import certificate_report, json_safe
 from ..model import Scenario, SimulationSpec
-from ..scenario import example_scenario
 from ..simulation import Trajectory, simulate
 from ..simulation.settings import resolve_settings
 from .cases import DURATION, FIGURES, PAPER_OVERRIDES, PaperCase, paper_cases

@@ -7,9 +7,9 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from .._report import dumps_json
 from ..exceptions import InvalidInputError
 from ..io import atomic_write, check_output_path
+from ..io.summaries import dumps_json
 from .cases import FIGURES
 from .computation import FINAL_WINDOW, PaperResult, compute_paper
 from .figures import paper_figures

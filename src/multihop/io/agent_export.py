@@ -69,7 +69,7 @@ def agent_to_dict(design: ObserverDesign, name: str, dt: float | None = None) ->
     Examples
     --------
     >>> from multihop.gains import design
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> d = agent_to_dict(design(example_scenario("paper")), "2")
     >>> d["flow"]["L"].shape, [r["from"] for r in d["receives"]], d["discrete"]["dt"]
     ((4, 1), ['1'], 0.001)

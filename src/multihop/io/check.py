@@ -65,7 +65,7 @@ def check_files(path: str | os.PathLike[str], design: str | os.PathLike[str] | N
     Examples
     --------
     >>> import tempfile
-    >>> from multihop.scenario import example_text
+    >>> from multihop.io.scenario import example_text
     >>> f = Path(tempfile.mkdtemp()) / "s.toml"
     >>> _ = f.write_text(example_text("paper").replace("rate = 1.0", "rate = -1.0"))
     >>> check_files(f).problems[0].endswith("`design.rate` must be > 0; got -1.0")

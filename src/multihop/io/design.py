@@ -84,7 +84,7 @@ def design_fingerprint(scenario: Scenario, targets: DesignTargets | None = None
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> a = design_fingerprint(example_scenario("paper"))
     >>> b = design_fingerprint(example_scenario("paper", overrides=["plant.A[0][1]=2"]))
     >>> sorted(a), fingerprint_mismatch(b, a)

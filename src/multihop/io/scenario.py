@@ -24,6 +24,7 @@ file.
 from __future__ import annotations
 
 import os
+import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import fields
@@ -48,6 +49,7 @@ __all__ = [
     "list_examples",
     "load_scenario",
     "parse_scenario",
+    "save_scenario",
     "scenario_to_dict",
 ]
 
@@ -273,7 +275,59 @@ def dumps_scenario(scenario: Scenario) -> str:
     """
     import tomli_w
 
-    return tomli_w.dumps(scenario_to_dict(scenario))
+    return _rows_on_one_line(tomli_w.dumps(scenario_to_dict(scenario)))
+
+
+#: an innermost TOML array as tomli_w writes it: one item per line, no nested brackets
+_INNER_ARRAY = re.compile(r'\[\n((?:[ \t]*(?:"(?:[^"\\\n]|\\.)*"|[^\[\]"\n])*,\n)+)[ \t]*\]')
+
+
+def _rows_on_one_line(text: str) -> str:
+    """``text`` with each innermost array (a vector, a matrix row, an edge) on one line.
+
+    tomli_w writes one entry per line; a matrix then takes ``n * (n + 2)``
+    lines. Items are whole lines ending in ``,`` (a string item never holds a
+    raw newline: TOML escapes it), so joining them changes no value.
+    """
+    def join(m: re.Match[str]) -> str:
+        items = [line.strip().removesuffix(",") for line in m.group(1).splitlines()]
+        return "[" + ", ".join(items) + "]"
+
+    return _INNER_ARRAY.sub(join, text)
+
+
+def save_scenario(scenario: Scenario, path: str | os.PathLike[str], *,
+                  force: bool = False) -> Path:
+    """Write ``scenario`` as a TOML scenario file that :func:`load_scenario` reads back.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to write.
+    path : path-like
+        The ``.toml`` file. Its folder must exist.
+    force : bool
+        Replace an existing file (otherwise :class:`~multihop.io.OutputExistsError`).
+
+    Returns
+    -------
+    pathlib.Path
+        The file written (atomically: an interrupted write leaves no partial file).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> out = save_scenario(example_scenario("paper"), folder / "mine.toml")
+    >>> load_scenario(out).network.period
+    0.1
+    """
+    from .files import atomic_write, check_output_path
+
+    target = check_output_path(path, force=force)
+    text = dumps_scenario(scenario)
+    return atomic_write(target, lambda tmp: tmp.write_text(text, encoding="utf-8"),
+                        force=force)
 
 
 # ---------------------------------------------------------------------------

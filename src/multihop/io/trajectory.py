@@ -4,7 +4,7 @@
 (runs, K, p, n), ``agents`` (p,) names, ``jump_times``, ``seed``, ``d_sup``,
 ``w_sup``, ``messages_delivered`` (runs,), ``messages_sent``,
 ``discretisations``, ``record``, ``notes``, ``scenario_toml``
-(:func:`multihop.scenario.dumps_scenario`) and ``design_json``
+(:func:`multihop.io.scenario.dumps_scenario`) and ``design_json``
 (:func:`multihop.io.design_to_dict`). ``.nc`` holds the same as an
 :class:`xarray.Dataset` (:func:`trajectory_to_dataset`), following the CF
 conventions (``units``, ``long_name``, ``standard_name`` on every variable;
@@ -65,8 +65,8 @@ TRAJECTORY_SUFFIXES = (".npz", ".nc")
 
 
 def _texts(traj: Trajectory) -> tuple[str, str]:
-    from ..scenario import dumps_scenario
     from .design import design_to_dict
+    from .scenario import dumps_scenario
 
     try:
         toml = dumps_scenario(traj.scenario)
@@ -271,8 +271,8 @@ def _arc_from_dataset(ds: Any) -> dict[str, Any]:
 
 def _rebuild(toml: str, design_json: str, scenario: Scenario | None,
              source: str) -> tuple[Scenario, ObserverDesign | None]:
-    from ..scenario import parse_scenario
     from .design import design_from_dict
+    from .scenario import parse_scenario
 
     if scenario is None:
         if not toml:

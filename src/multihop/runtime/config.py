@@ -211,7 +211,7 @@ class RuntimeConfig:
 def load_runtime_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()
                           ) -> tuple[Scenario, dict[str, Any]]:
     """Read a scenario file and its ``[runtime]`` table (``{}`` when absent)."""
-    from ..scenario import load_scenario, parse_scenario
+    from ..io.scenario import load_scenario, parse_scenario
 
     source = os.fspath(path)
     try:

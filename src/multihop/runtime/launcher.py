@@ -128,7 +128,7 @@ def parse_fault(text: str, scenario: Scenario, duration: float) -> Fault:
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> sc = example_scenario("paper")
     >>> parse_fault("3:1-1.5", sc, 3.0)
     Fault(agent=2, start=1.0, stop=1.5)
@@ -274,7 +274,7 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
         (None if nothing started).
     """
     from ..io import design_to_dict
-    from ..scenario import dumps_scenario
+    from ..io.scenario import dumps_scenario
 
     if restart not in ("checkpoint", "zero"):
         raise InvalidInputError(f"`restart` must be 'checkpoint' or 'zero'; got {restart!r}",

@@ -54,7 +54,7 @@ class LocalObserver:
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> from multihop.gains import design
     >>> mats = ObserverMatrices.from_design(design(example_scenario("paper")))
     >>> obs = LocalObserver(mats, 1)

@@ -41,7 +41,7 @@ EXIT_NO_GO, EXIT_BIND = 4, 5
 
 def _load(spec: dict[str, Any]) -> tuple[Any, Any, RuntimeConfig]:
     from ..io import load_design
-    from ..scenario import parse_scenario
+    from ..io.scenario import parse_scenario
 
     folder = Path(spec["folder"])
     with warnings.catch_warnings():      # the launcher has shown them already

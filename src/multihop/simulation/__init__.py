@@ -21,7 +21,7 @@
 
 Examples
 --------
->>> from multihop.scenario import example_scenario
+>>> from multihop import example_scenario
 >>> sc = example_scenario("paper")
 >>> traj = simulate(sc, duration=1.0, record="jumps")
 >>> traj.jump_times.size, traj.t.size        # t = 0, then 10 jumps (before, after)

@@ -305,7 +305,7 @@ def stacked_bounds(p_sensing: int, edges: int, process: float, measurement: floa
     edges : int
         Number of edges ``E`` (messages per exchange round).
     process, measurement, communication : float
-        The per-block bounds of :class:`~multihop.scenario.DisturbanceSpec`.
+        The per-block bounds of :class:`~multihop.io.scenario.DisturbanceSpec`.
 
     Examples
     --------

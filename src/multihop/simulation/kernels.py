@@ -75,7 +75,7 @@ class RowKernels:
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> from multihop.gains import design
     >>> mats = ObserverMatrices.from_design(design(example_scenario("paper")))
     >>> k = RowKernels(mats, Discretisation(mats, held=False))

@@ -197,7 +197,7 @@ def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> 
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> sc = example_scenario("paper")
     >>> resolve_settings(sc, Overrides(seed=1)) is resolve_settings(sc, Overrides(seed=1))
     True
@@ -228,7 +228,7 @@ def resolve(scenario: Scenario, overrides: Overrides | None = None) -> RunSettin
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> sc = example_scenario("paper")
     >>> resolve(sc, Overrides(jitter=0.01)).spec.timing.jitter
     0.01

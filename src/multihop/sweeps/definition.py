@@ -1,7 +1,7 @@
 """What a sweep is: the varied parameters, their values, the points and their seeds.
 
 A sweep varies scenario values given by the same dotted paths as ``--set``
-(:func:`multihop.scenario.apply_overrides`), with values written as ranges or
+(:func:`multihop.io.scenario.apply_overrides`), with values written as ranges or
 lists (:func:`multihop.sweeps.values.parse_values`).
 
 The parameter points are the Cartesian product of the values, in C order (the
@@ -34,8 +34,9 @@ from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from ..exceptions import InvalidInputError, literal
+from ..io.overrides import apply_overrides
+from ..io.scenario import parse_scenario, scenario_to_dict
 from ..model import Scenario
-from ..scenario import apply_overrides, parse_scenario, scenario_to_dict
 from .values import format_bytes, parse_bytes, parse_values, vary_error
 
 __all__ = ["SEED_MODES", "Parameter", "PointPlan", "SweepDefinition", "grid_for", "point_seed"]
@@ -112,7 +113,7 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
         ``"common"``: the scenario's ``simulation.seed``. ``"independent"``:
         62 bits drawn from ``numpy.random.SeedSequence([seed, *h])``, ``h``
         four 32-bit words of the SHA-256 of the scenario's data
-        (:func:`~multihop.scenario.scenario_to_dict` of the scenario with its
+        (:func:`~multihop.io.scenario.scenario_to_dict` of the scenario with its
         simulation resolved, without its ``name`` and ``seed``). The seed is
         thus a function of the point's scenario only:
         the same point in another sweep (another order of the parameters, a
@@ -120,7 +121,7 @@ def point_seed(scenario: Scenario, mode: str = "independent") -> int:
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> sc = example_scenario("paper")
     >>> renamed = sc.replace(name="renamed")
     >>> point_seed(sc) == point_seed(renamed) != point_seed(sc, "common")
@@ -403,7 +404,7 @@ def _base_data(scenario: Any) -> tuple[dict[str, Any], str]:
     if isinstance(scenario, Mapping):
         return dict(scenario), "<scenario>"
     if isinstance(scenario, str | os.PathLike):
-        from ..scenario import load_scenario
+        from ..io.scenario import load_scenario
 
         load_scenario(scenario)  # the file's own messages for a missing or bad file
         with open(scenario, "rb") as fh:

@@ -425,7 +425,7 @@ def sweep(
     Examples
     --------
     >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
-    >>> from multihop.scenario import SimulationSpec
+    >>> from multihop import SimulationSpec
     >>> sc = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]),
     ...               (Agent("a", [[1.0, 0.0]]), Agent("b", [])),
     ...               Network((("a", "b"), ("b", "a")), 0.1), DesignSpec(1.0),

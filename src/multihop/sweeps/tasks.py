@@ -118,7 +118,7 @@ def _guarded(fn: Callable[[], dict[str, Any]], failed: Callable[[str, str], dict
 
 
 def _scenario(base: dict[str, Any], assignments: Sequence[str], source: str) -> Any:
-    from ..scenario import parse_scenario
+    from ..io.scenario import parse_scenario
 
     return parse_scenario(base, source, overrides=list(assignments))
 

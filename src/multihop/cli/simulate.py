@@ -13,9 +13,9 @@ from typing import Annotated, Any
 
 import typer
 
-from . import _cli_common as common
-from ._cli_common import BoundOpt, ForceOpt, OutputOpt, ScenarioArg, SetOpt
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
+from . import common as common
+from .common import BoundOpt, ForceOpt, OutputOpt, ScenarioArg, SetOpt
 
 __all__ = ["PLOT_KINDS", "plot_cmd", "register", "reproduce_paper_cmd", "simulate_cmd"]
 
@@ -39,14 +39,14 @@ def simulate_cmd(
     """Simulate plant and observers (the scenario's \\[simulation] section); write .npz or .nc."""
     import numpy as np
 
-    from .io.trajectory import check_trajectory_suffix, save_trajectory
-    from .simulation import simulate as run_simulation
+    from ..io.trajectory import check_trajectory_suffix, save_trajectory
+    from ..simulation import simulate as run_simulation
 
     out = common.required(output, "trajectory file (.npz or .nc)")
     check_trajectory_suffix(out)
     common.check_new(out, force)
     if plot is not None:
-        from .plotting import figure_format
+        from ..plotting import figure_format
 
         figure_format(plot)
         common.check_new(plot, force)
@@ -79,7 +79,7 @@ def simulate_cmd(
         _save_plot(lambda p: p.plot_error_norms(traj, certificate=cert), plot, force)
         msg += f"; figure {plot}"
     if json_out:
-        from .scope import uncertified
+        from ..scope import uncertified
 
         common.echo_json({"output": str(out), "runs": traj.runs, "records": int(traj.t.size),
                           "jumps": int(traj.jump_times.size), "duration": float(traj.t[-1]),
@@ -93,7 +93,7 @@ def simulate_cmd(
 
 def _bound_for(traj: Any) -> Any:
     """The certificate of the trajectory's design, for ``--bound``."""
-    from .certificate import certify as make_certificate
+    from ..certificate import certify as make_certificate
 
     if traj.design is None:
         raise InvalidInputError("`--bound` needs the design: this trajectory file holds none",
@@ -104,7 +104,7 @@ def _bound_for(traj: Any) -> Any:
 def _save_plot(draw: Any, path: Path, force: bool) -> None:
     import matplotlib.pyplot as plt
 
-    from . import plotting
+    from .. import plotting
 
     fig = draw(plotting)
     try:
@@ -144,8 +144,8 @@ def plot_cmd(
     if agent is not None and kind != "estimates":
         raise InvalidInputError(f"`--agent` applies to --kind estimates only (got --kind"
                                 f" {kind})", "agent")
-    from .io.trajectory import TRAJECTORY_SUFFIXES, load_trajectory
-    from .plotting import figure_format
+    from ..io.trajectory import TRAJECTORY_SUFFIXES, load_trajectory
+    from ..plotting import figure_format
 
     figure_format(out)
     common.check_new(out, force)
@@ -171,7 +171,7 @@ def plot_cmd(
             cert = _bound_for(traj) if bound else None
             _save_plot(lambda p: p.plot_error_norms(traj, certificate=cert), out, force)
         elif kind == "hybrid":
-            from .hybrid_view import plot_hybrid_time
+            from ..plotting.hybrid import plot_hybrid_time
 
             _save_plot(lambda p: plot_hybrid_time(traj), out, force)
         else:
@@ -193,7 +193,7 @@ def reproduce_paper_cmd(
     = False,
 ) -> None:
     """Section V of the paper: Figs. 2-5 (PNG, PDF), summary.json and summary.md."""
-    from .experiments import reproduce_paper
+    from ..experiments import reproduce_paper
 
     out = common.required(output, "output folder")
     result = reproduce_paper(out, force=force, quick=quick)

@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
 
 __all__ = ["hide_flag_types", "not_detectable_report"]
 
@@ -41,8 +41,8 @@ def not_detectable_report(sc: Any, err: Any, json_out: bool, table: Any, out: An
     (``table(title, columns)`` builds it, ``out`` prints it) with the failing
     agents marked, and the best achievable rate.
     """
-    from ._report import dumps_json
-    from .diagnosis import fmt_modes
+    from ..diagnosis import fmt_modes
+    from ..io.summaries import dumps_json
 
     def pairs(eigs: Any) -> list[list[float]]:
         return [[z.real, z.imag] for z in eigs]

@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .exceptions import InvalidInputError
-from .simulation import Trajectory
+from ..exceptions import InvalidInputError
+from ..simulation import Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover - typing only (matplotlib is imported lazily)
     from matplotlib.axes import Axes
@@ -54,7 +54,7 @@ def plot_hybrid_time(traj: Trajectory, ax: Axes | None = None, *,
     'jumps j'
     >>> plt.close(fig)
     """
-    from .plotting.style import SIZE_ONE, _agent_indices, _figure, _styled, agent_colour
+    from .style import SIZE_ONE, _agent_indices, _figure, _styled, agent_colour
 
     if not isinstance(traj, Trajectory):
         raise InvalidInputError(f"expected a Trajectory; got {type(traj).__name__}",

@@ -15,7 +15,7 @@ from typing import Annotated, Any
 
 import typer
 
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
 
 __all__ = ["compare_cmd", "register"]
 
@@ -87,13 +87,19 @@ def compare_cmd(
     sets: SetOpt = None,
 ) -> None:
     """Compare the hybrid observer with baselines on the same noise, seeds and network."""
-    from .comparison import compare, compare_periods, parse_methods, save_comparison, summary
-    from .scenario import load_scenario
+    from ..baselines.comparison import (
+        compare,
+        compare_periods,
+        parse_methods,
+        save_comparison,
+        summary,
+    )
+    from ..io.scenario import load_scenario
 
     names = parse_methods(methods)
     grid = _periods(periods) if periods is not None else None
     if output is not None:
-        from .io.files import check_output_path
+        from ..io.files import check_output_path
 
         check_output_path(output, force=force)
     sc = load_scenario(scenario, overrides=sets or [])
@@ -111,7 +117,7 @@ def compare_cmd(
         save_comparison(ds, output, force=True)
         typer.echo(f"wrote {output}", err=True)
     if plot is not None:
-        from .baselines.figures import save_figures
+        from ..baselines.figures import save_figures
 
         for path in save_figures(ds, plot, sweep=sweep):
             typer.echo(f"wrote {path}", err=True)

@@ -3,7 +3,7 @@
 Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
 ``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
 stderr with exit status 2. ``certify`` with a declared imperfection is
-:func:`multihop.cli_robust.certify_robust_cmd`.
+:func:`multihop.cli.robust.certify_robust_cmd`.
 """
 
 from __future__ import annotations
@@ -13,22 +13,22 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from . import _cli_common as common
-from ._cli_common import JsonOpt, ScenarioArg, SetOpt
-from ._cli_output import not_detectable_report
-from .exceptions import InvalidInputError, MultihopError
+from ..exceptions import InvalidInputError, MultihopError
+from . import common as common
+from .common import JsonOpt, ScenarioArg, SetOpt
+from .output import not_detectable_report
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from .model import Scenario
+    from ..model import Scenario
 
 __all__ = ["analyze_cmd", "certify_cmd", "design_cmd", "register"]
 
 
 def analyze_cmd(scenario: ScenarioArg, json_out: JsonOpt = False, sets: SetOpt = None) -> None:
     """Multi-hop decomposition: l_i, dimensions of W_{i,r}, leftover modes, best rate."""
-    from ._report import decomposition_report, fmt_eigs
-    from .decomposition import decompose
-    from .exceptions import NotDetectableError
+    from ..decomposition import decompose
+    from ..exceptions import NotDetectableError
+    from ..io.summaries import decomposition_report, fmt_eigs
 
     sc = common.load(scenario, sets)
     try:
@@ -67,10 +67,10 @@ def design_cmd(
              " design.objective.")] = None,
 ) -> None:
     """Compute the observer gains L_i, N_{i,j,r} and write them as JSON."""
-    from ._report import design_report
-    from .gains import design as make_design
-    from .io import design_to_dict, save_design
-    from .precision import conditioning
+    from ..gains import design as make_design
+    from ..io import design_to_dict, save_design
+    from ..io.summaries import design_report
+    from ..precision import conditioning
 
     if output is not None and output.suffix.lower() != ".json":
         raise InvalidInputError(f"cannot write a design as {str(output)!r}: the design is JSON;"
@@ -145,9 +145,9 @@ def certify_cmd(
                         " [simulation.disturbances] (an `rms` block in the JSON).")] = False,
 ) -> None:
     """ISS certificate (Theorem 1): certified rate, kappa, gamma_C, gamma_D."""
-    from . import cli_robust
-    from ._report import certificate_report
-    from .robust import certify as make_certificate
+    from ..io.summaries import certificate_report
+    from ..robust import certify as make_certificate
+    from . import robust as cli_robust
 
     sc = common.load(scenario, sets)
     obs = common.design_for(sc, design_file)
@@ -191,7 +191,7 @@ def certify_cmd(
 
 def _stationary_rms(sc: Scenario, obs: object) -> dict[str, object]:
     """The ``rms`` block: exact stationary RMS, or a Monte Carlo estimate above the limit."""
-    from .stationary_covariance import (
+    from ..stationary_covariance import (
         NoiseCovariance,
         StationaryLimitError,
         stationary,
@@ -214,9 +214,9 @@ def _stationary_rms(sc: Scenario, obs: object) -> dict[str, object]:
 
 
 def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> None:
-    from ._report import certificate_report
-    from .certificate import certify_all, combine, worst_case
-    from .errordyn import error_dynamics
+    from ..certificate import certify_all, combine, worst_case
+    from ..errordyn import error_dynamics
+    from ..io.summaries import certificate_report
 
     ed = error_dynamics(obs)  # type: ignore[arg-type]
     ladder, skipped = certify_all(obs, budget=budget, dynamics=ed,  # type: ignore[arg-type]

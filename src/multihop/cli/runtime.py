@@ -16,7 +16,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from .exceptions import InvalidInputError, MultihopError
+from ..exceptions import InvalidInputError, MultihopError
 
 __all__ = ["ReplayMismatchError", "agent_cmd", "register", "replay_cmd", "run_cmd"]
 
@@ -51,20 +51,20 @@ def _check_out(path: Path, force: bool, suffixes: tuple[str, ...] = (".npz", ".n
     if path.suffix.lower() not in suffixes:
         raise InvalidInputError(f"cannot write {str(path)!r}: use a {' or '.join(suffixes)}"
                                 " file name", "output")
-    from .io.files import check_output_path
+    from ..io.files import check_output_path
 
     check_output_path(path, force=force)
 
 
 def _setup(scenario: Path, design_file: Path | None, sets: list[str] | None):
-    from .gains import design as make_design
-    from .io import load_design
-    from .runtime import load_runtime_scenario
+    from ..gains import design as make_design
+    from ..io import load_design
+    from ..runtime import load_runtime_scenario
 
     sc, table = load_runtime_scenario(scenario, sets or [])
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
     if design_file is not None:
-        from ._cli_common import warn_if_not_triangular
+        from .common import warn_if_not_triangular
 
         warn_if_not_triangular(obs)  # run as stored; certificates refuse it
     return sc, table, obs
@@ -121,8 +121,8 @@ def run_cmd(
     sets: SetOpt = None,
 ) -> None:
     """Run the agents as processes exchanging UDP datagrams on this machine, in real time."""
-    from .runtime import LiveRunError, RuntimeConfig, parse_fault, run_live
-    from .runtime.config import load_hosts
+    from ..runtime import LiveRunError, RuntimeConfig, parse_fault, run_live
+    from ..runtime.config import load_hosts
 
     _check_out(output, force)
     sc, table, obs = _setup(scenario, design_file, sets)
@@ -160,7 +160,7 @@ def run_cmd(
 
 def _traffic_summary(sc, cfg, t: dict, duration: float) -> str:
     """Measured estimate traffic against the protocol's figure (the one `compare` reports)."""
-    from .runtime.codec import estimate_bits_per_second, wire_bytes
+    from ..runtime.codec import estimate_bits_per_second, wire_bytes
 
     measured = 8.0 * float(np.sum(t["count_estimate_bytes"])) / duration if duration else 0.0
     tagged = cfg.key is not None
@@ -194,7 +194,7 @@ def _key(key_file: Path | None, insecure: bool) -> bytes | None:
     """The key file's key, a fresh random one, or None with ``--insecure`` (warned)."""
     import secrets
 
-    from .runtime import load_key
+    from ..runtime import load_key
 
     if insecure:
         if key_file is not None:
@@ -218,12 +218,12 @@ def replay_cmd(
     force: ForceOpt = False,
 ) -> None:
     """Recompute a live run from its trace with the simulator's flow and jump; compare."""
-    from .runtime import load_live, replay
+    from ..runtime import load_live, replay
 
     _check_out(output, force)
     if plot is not None:
-        from .io.files import check_output_path
-        from .plotting import figure_format
+        from ..io.files import check_output_path
+        from ..plotting import figure_format
 
         figure_format(plot)
         check_output_path(plot, force=force)
@@ -235,8 +235,8 @@ def replay_cmd(
     if plot is not None:
         import matplotlib.pyplot as plt
 
-        from .plotting import save_figure
-        from .runtime.plots import plot_replay
+        from ..plotting import save_figure
+        from ..runtime.plots import plot_replay
 
         fig = plot_replay(live.trajectory, res.trace.trajectory)
         try:
@@ -290,10 +290,10 @@ def agent_cmd(
     """
     import tempfile
 
-    from .runtime.config import load_hosts, parse_address
-    from .runtime.record import read_record
-    from .runtime.sensors import FileSensor, UdpSensor
-    from .runtime.worker import build_nodes
+    from ..runtime.config import load_hosts, parse_address
+    from ..runtime.record import read_record
+    from ..runtime.sensors import FileSensor, UdpSensor
+    from ..runtime.worker import build_nodes
 
     _check_out(output, force, (".npz",))
     sc, table, obs = _setup(scenario, design_file, sets)
@@ -305,7 +305,7 @@ def agent_cmd(
                                 " each the same key file (or --insecure)", "key_file")
     x0, xhat0 = _initial(sc)
     i = sc.index[name]
-    from .runtime import RuntimeConfig
+    from ..runtime import RuntimeConfig
 
     cfg = RuntimeConfig.build(sc, table, base_port=base_port, duration=duration,
                               key=_key(key_file, insecure), sample_period=sample_period,

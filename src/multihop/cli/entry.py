@@ -8,12 +8,12 @@ infinite value). The computing modules are imported inside the commands, so
 ``multihop --help`` and a mistyped command answer without loading them.
 
 The commands live in modules by job, each registered here by its
-``register(app)``: :mod:`multihop.cli_design` (``analyze``, ``design``,
-``certify``), :mod:`multihop.cli_simulate` (``simulate``, ``plot``,
-``reproduce paper``), :mod:`multihop.cli_sweep`, :mod:`multihop.cli_runtime`,
-:mod:`multihop.cli_compare`, :mod:`multihop.cli_robust` and :mod:`multihop.cli_files`
+``register(app)``: :mod:`multihop.cli.design` (``analyze``, ``design``,
+``certify``), :mod:`multihop.cli.simulate` (``simulate``, ``plot``,
+``reproduce paper``), :mod:`multihop.cli.sweep`, :mod:`multihop.cli.runtime`,
+:mod:`multihop.cli.compare`, :mod:`multihop.cli.robust` and :mod:`multihop.cli.files`
 (``check``, ``export``); what they share
-(options, console, loading, messages) is :mod:`multihop._cli_common`.
+(options, console, loading, messages) is :mod:`multihop.cli.common`.
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from typing import Annotated
 
 import typer
 
-from ._cli_common import say as _say
-from ._cli_common import state as _state
-from ._cli_output import hide_flag_types
-from .exceptions import Interrupted, MultihopError
+from ..exceptions import Interrupted, MultihopError
+from .common import say as _say
+from .common import state as _state
+from .output import hide_flag_types
 
 try:  # typer >= 0.2x vendors click
     from typer._click import exceptions as _click_exc
@@ -50,7 +50,7 @@ hide_flag_types()
 
 def _version(value: bool) -> None:
     if value:
-        from . import __version__
+        from .. import __version__
 
         typer.echo(f"multihop {__version__}")
         raise typer.Exit()
@@ -74,7 +74,7 @@ def example(
     list_all: Annotated[bool, typer.Option("--list", help="List the examples.")] = False,
 ) -> None:
     """Print a built-in scenario file (start from it: multihop example paper > my.toml)."""
-    from .scenario import example_text, list_examples
+    from ..io.scenario import example_text, list_examples
 
     if list_all:
         typer.echo("\n".join(list_examples()))
@@ -82,31 +82,31 @@ def example(
     typer.echo(example_text(name), nl=False)
 
 
-from .cli_design import register as _register_design  # noqa: E402 - needs `app`
+from .design import register as _register_design  # noqa: E402 - needs `app`
 
 _register_design(app)
 
-from .cli_simulate import register as _register_simulate  # noqa: E402 - needs `app`
+from .simulate import register as _register_simulate  # noqa: E402 - needs `app`
 
 _register_simulate(app)
 
-from .cli_sweep import register as _register_sweep  # noqa: E402 - needs `app`
+from .sweep import register as _register_sweep  # noqa: E402 - needs `app`
 
 _register_sweep(app)
 
-from .cli_runtime import register as _register_runtime  # noqa: E402 - needs `app`
+from .runtime import register as _register_runtime  # noqa: E402 - needs `app`
 
 _register_runtime(app)
 
-from .cli_compare import register as _register_compare  # noqa: E402 - needs `app`
+from .compare import register as _register_compare  # noqa: E402 - needs `app`
 
 _register_compare(app)
 
-from . import cli_robust as _robust  # noqa: E402 - needs `app`
+from . import robust as _robust  # noqa: E402 - needs `app`
 
 _robust.register(app)
 
-from .cli_files import register as _register_files  # noqa: E402 - needs `app`
+from .files import register as _register_files  # noqa: E402 - needs `app`
 
 _register_files(app)
 

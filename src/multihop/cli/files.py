@@ -13,8 +13,8 @@ from typing import Annotated
 
 import typer
 
-from . import _cli_common as common
-from ._cli_common import ForceOpt, OutputOpt, ScenarioArg, SetOpt
+from . import common as common
+from .common import ForceOpt, OutputOpt, ScenarioArg, SetOpt
 
 __all__ = ["check_cmd", "export_cmd", "register"]
 
@@ -26,7 +26,7 @@ def check_cmd(
     sets: SetOpt = None,
 ) -> None:
     """Validate a scenario file (and a design): "ok" and a summary, or one line per problem."""
-    from .io.check import check_files
+    from ..io.check import check_files
 
     report = check_files(scenario, design_file, sets or [])
     if not report.ok:
@@ -52,8 +52,8 @@ def export_cmd(
 ) -> None:
     """Write one agent's observer matrices and message schedule (JSON or NPZ; default file
     SCENARIO-AGENT.FORMAT). The layout is documented in multihop.io.agent_export."""
-    from .exceptions import InvalidInputError
-    from .io.agent_export import EXPORT_FORMATS, save_agent
+    from ..exceptions import InvalidInputError
+    from ..io.agent_export import EXPORT_FORMATS, save_agent
 
     if fmt not in EXPORT_FORMATS:
         raise InvalidInputError(f"unknown --format {fmt!r}; use one of"

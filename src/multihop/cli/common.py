@@ -1,7 +1,7 @@
 """What the ``multihop`` commands share: options, the console, loading, messages.
 
-Used by :mod:`multihop.cli` and its command modules (:mod:`multihop.cli_design`,
-:mod:`multihop.cli_simulate` ...); nothing else imports it.
+Used by :mod:`multihop.cli` and its command modules (:mod:`multihop.cli.design`,
+:mod:`multihop.cli.simulate` ...); nothing else imports it.
 """
 
 from __future__ import annotations
@@ -11,12 +11,12 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from .exceptions import InvalidInputError
+from ..exceptions import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover - typing only; imported lazily where used
     from rich.console import Console
 
-    from .model import Scenario
+    from ..model import Scenario
 
 __all__ = ["BoundOpt", "ForceOpt", "JsonOpt", "OutputOpt", "ScenarioArg", "SetOpt",
            "check_new", "design_for", "echo_json", "fmt", "load", "out", "required", "say",
@@ -34,7 +34,7 @@ def say(prefix: str, text: str) -> None:
 
 
 def echo_json(obj: Any) -> None:
-    from ._report import dumps_json
+    from ..io.summaries import dumps_json
 
     typer.echo(dumps_json(obj))
 
@@ -62,7 +62,7 @@ def table(title: str, columns: tuple[str, ...]) -> Any:
 
 
 def load(path: Path, sets: list[str] | None) -> Scenario:
-    from .scenario import load_scenario
+    from ..io.scenario import load_scenario
 
     return load_scenario(path, overrides=sets or [])
 
@@ -76,20 +76,20 @@ def fmt(x: object) -> str:
 def design_for(sc: Scenario, design_file: Path | None) -> Any:
     """The design read from ``design_file`` (checked against ``sc``), or computed."""
     if design_file is not None:
-        from .io import load_design
+        from ..io import load_design
 
         obs = load_design(design_file, sc)
         warn_if_not_triangular(obs)
         return obs
-    from .gains import design as make_design
+    from ..gains import design as make_design
 
     return make_design(sc)
 
 
 def warn_if_not_triangular(obs: Any) -> None:
     """Say (once, on stderr) when a design read from a file is not hop-triangular."""
-    from .certificate.perturbation import structure_problem
-    from .errordyn import error_dynamics
+    from ..certificate.perturbation import structure_problem
+    from ..errordyn import error_dynamics
 
     problem = structure_problem(error_dynamics(obs))
     if problem is not None:
@@ -113,6 +113,6 @@ def required(path: Path | None, what: str) -> Path:
 
 def check_new(path: Path, force: bool) -> None:
     """Fail before any work if ``path`` cannot be written (folder missing, exists)."""
-    from .io.files import check_output_path
+    from ..io.files import check_output_path
 
     check_output_path(path, force=force)

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from .certificate import Certificate
-from .decomposition import Decomposition
-from .gains import ObserverDesign
+from ..certificate import Certificate
+from ..decomposition import Decomposition
+from ..gains import ObserverDesign
 
 __all__ = ["certificate_report", "decomposition_report", "design_report", "dumps_json",
            "fmt_eigs", "json_safe"]

@@ -1,4 +1,4 @@
-"""``multihop.comparison``: the hybrid observer against a zoo of baselines, on equal terms.
+"""``multihop.compare``: the hybrid observer against a zoo of baselines, on equal terms.
 
 Protocol
 --------
@@ -55,15 +55,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .baselines import DEFAULT_METHODS, METHODS, NEEDS_DESIGN, MethodRun, build_problem, runner
-from .baselines._common import Problem, Traffic, with_period
-from .exceptions import InvalidInputError, MultihopError
-from .experiments.paper import fit_decay, paper_cases
-from .gains import ObserverDesign
-from .io import atomic_write
-from .model import Scenario
-from .scenario import dumps_scenario
-from .simulation.settings import Overrides, resolve_settings
+from ..exceptions import InvalidInputError, MultihopError
+from ..experiments.paper import fit_decay, paper_cases
+from ..gains import ObserverDesign
+from ..io import atomic_write
+from ..io.scenario import dumps_scenario
+from ..model import Scenario
+from ..simulation.settings import Overrides, resolve_settings
+from . import DEFAULT_METHODS, METHODS, NEEDS_DESIGN, MethodRun, build_problem, runner
+from ._common import Problem, Traffic, with_period
 
 __all__ = ["COMPARE_FORMAT", "DEFAULT_METHODS", "METHODS", "compare", "compare_periods",
            "load_comparison", "parse_methods", "save_comparison", "summary", "with_period"]
@@ -223,7 +223,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
 
     Examples
     --------
-    >>> from multihop.scenario import example_scenario
+    >>> from multihop import example_scenario
     >>> from multihop.simulation import Overrides
     >>> ds = compare(example_scenario("paper"), "hybrid,kalman,kcf", runs=2,
     ...              overrides=Overrides(duration=2.0))
@@ -247,7 +247,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
                  " network")
     hyb_error: str | None = None
     if design is None and any(m in NEEDS_DESIGN for m in names):
-        from .gains import design as make_design
+        from ..gains import design as make_design
 
         try:
             with warnings.catch_warnings():

@@ -16,7 +16,7 @@ from typing import Annotated, Any
 
 import typer
 
-from .exceptions import Interrupted, InvalidInputError, MultihopError
+from ..exceptions import Interrupted, InvalidInputError, MultihopError
 
 __all__ = ["register", "sweep_cmd", "sweep_plot_cmd"]
 
@@ -69,8 +69,8 @@ def sweep_cmd(
     sets: SetOpt = None,
 ) -> None:
     """Monte Carlo sweep of scenario parameters on Dask (resumable), written as NetCDF."""
-    from .sweeps import SweepDefinition, sweep
-    from .sweeps.values import format_bytes
+    from ..sweeps import SweepDefinition, sweep
+    from ..sweeps.values import format_bytes
 
     if not vary:
         raise InvalidInputError("give at least one --vary dotted.path=values, e.g."
@@ -116,11 +116,11 @@ def sweep_cmd(
 
 def _certificate_cost(defn: Any, plans: Any) -> tuple[int, float]:
     """Distinct certificates of a sweep and their estimated cost (one design is built)."""
-    from .certificate import estimate_seconds
-    from .errordyn import error_dynamics
-    from .gains import design
-    from .sweeps.results import certificate_owners
-    from .sweeps.tasks import _scenario
+    from ..certificate import estimate_seconds
+    from ..errordyn import error_dynamics
+    from ..gains import design
+    from ..sweeps.results import certificate_owners
+    from ..sweeps.tasks import _scenario
 
     owners = certificate_owners(plans)
     reps = [p for p in plans if p.status == "ok" and owners[p.index] == p.index]
@@ -146,13 +146,13 @@ def _quiet_dask() -> None:
 
 
 def _echo_json(obj: Any) -> None:
-    from ._report import dumps_json
+    from ..io.summaries import dumps_json
 
     typer.echo(dumps_json(obj))
 
 
 def _summary(ds: Any, output: Path, seconds: float, json_out: bool = False) -> None:
-    from .io.sweep_store import parameter_dims
+    from ..io.sweep_store import parameter_dims
 
     dims = parameter_dims(ds)
     status = ds["status"]
@@ -196,7 +196,7 @@ def sweep_plot_cmd(
 ) -> None:
     """Figures of a sweep: error envelopes vs the certified bound, steady-state heat map,
     decay rate."""
-    from .sweeps import load_sweep, save_figures
+    from ..sweeps import load_sweep, save_figures
 
     ds = load_sweep(sweep_file)
     chosen = {}

@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from . import _cli_common as common
-from .exceptions import CertificateError
+from ..exceptions import CertificateError
+from . import common as common
 
 if TYPE_CHECKING:  # pragma: no cover - typing only (start-up: `multihop --help` loads no maths)
-    from .certificate import Certificate
+    from ..certificate import Certificate
 
 __all__ = ["certify_robust_cmd", "margins_cmd", "register", "requested"]
 
@@ -56,8 +56,8 @@ def certify_robust_cmd(sc: Any, obs: Any, *, jitter: float | None, max_losses: i
                        from_scenario: bool, json_out: bool, clock_offset: float | None = None,
                        start_window: float | None = None) -> None:
     """Print the robust certificate, or exit 3 with the largest certifiable value."""
-    from ._report import certificate_report
-    from .robust import Imperfections, certify_robust, margin
+    from ..io.summaries import certificate_report
+    from ..robust import Imperfections, certify_robust, margin
 
     kw = _declared(sc, jitter, max_losses, delay, loss, compensated, from_scenario,
                    clock_offset, start_window)
@@ -125,10 +125,10 @@ def margins_cmd(
         "--set", help="Override a scenario value: dotted.path=value (repeatable).")] = None,
 ) -> None:
     """Largest certifiable jitter, delay, consecutive losses and Bernoulli loss."""
-    from .gains import design as make_design
-    from .io import load_design
-    from .robust import margins
-    from .scenario import load_scenario
+    from ..gains import design as make_design
+    from ..io import load_design
+    from ..io.scenario import load_scenario
+    from ..robust import margins
 
     sc = load_scenario(scenario, overrides=sets or [])
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
