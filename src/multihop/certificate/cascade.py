@@ -87,12 +87,16 @@ def _block_norm(D: Array, zeta: float) -> tuple[Array, Array, float, float]:
         w, V = np.linalg.eigh(P)
         if not (w[0] > 0 and np.all(np.isfinite(w))):
             continue
+        # |.|_P is the same norm for every multiple of P, but the couplings between
+        # blocks are not: scale P so that |x|_P >= |x| with equality somewhere, as P = I
+        # (a near-identity P of scale 1/(1 - c^2) once inflated kappa 2.7x)
+        w = w / w[0]
         Ph = (V * np.sqrt(w)) @ V.T
         Pmh = (V / np.sqrt(w)) @ V.T
         c = float(spectral_norms(Ph @ D @ Pmh))
         cond = math.sqrt(w[-1] / w[0])
         score = cond / (1 - c / zeta) if c < zeta else math.inf
-        if score < score_id:
+        if score < score_id * (1 - 1e-9):   # P = I unless a P is really better
             best, score_id = (Ph, Pmh, c, cond), score
     if not best[2] < zeta:
         raise CertificateError("no block norm contracts at this rate (numerically)")
