@@ -39,18 +39,6 @@ def _log(quiet: bool) -> Any:
     return log
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and x != x:
-        return None
-    if hasattr(x, "item") and callable(x.item):
-        return x.item()
-    return x
-
-
 def measure(quick: bool, log: Any = print) -> dict[str, Any]:
     """Run every section; return the results (what ``results.json`` holds)."""
     from . import certificates, design_cost, machine, montecarlo, simulation
@@ -74,11 +62,11 @@ def measure(quick: bool, log: Any = print) -> dict[str, Any]:
 
 def write(res: dict[str, Any], out: Path) -> tuple[Path, Path]:
     """Write ``results.json`` and ``RESULTS.md`` into ``out``."""
-    from .report import render
+    from .report import jsonable, render
 
     out.mkdir(parents=True, exist_ok=True)
     js, md = out / "results.json", out / "RESULTS.md"
-    js.write_text(json.dumps(_jsonable(res), indent=1, sort_keys=False) + "\n",
+    js.write_text(json.dumps(jsonable(res), indent=1, sort_keys=False) + "\n",
                   encoding="utf-8")
     md.write_text(render(res), encoding="utf-8")
     extra = out / "issue24.json"     # the issue 24 section (python -m benchmarks.issue24)

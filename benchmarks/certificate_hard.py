@@ -107,41 +107,16 @@ def run(log: Any = print) -> list[dict[str, Any]]:
     return out
 
 
-def _estimate(r: dict[str, Any]) -> str:
-    est = r.get("estimated_seconds")
-    if est is None:
-        return "-"
-    return f"{est:.3g} ({r['certify_seconds'] / est:.2g}x)"
-
-
-def render(rows: list[dict[str, Any]]) -> str:
-    """The markdown table of the hard cases."""
-    lines = ["| hard case | states | rung | certify s | estimated s (ratio) | rate (requested) |"
-             " kappa (ratio) | gamma_C (ratio) | gamma_D (ratio) | all within 10x |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for row in rows:
-        r = row["result"]
-        rat = r["ratio"]
-        ok = all(v is None or v <= 10 for v in rat.values())
-        lines.append(
-            f"| {row['label']} | {r['states']} | {r['method']} | {r['certify_seconds']:.3g} |"
-            f" {_estimate(r)} | {r['rate']:.4g} ({r['requested_rate']:.4g}) |"
-            + "".join(f" {r[k]:.4g} ({rat[k]:.3g}x) |" if rat[k] else f" {r[k]:.4g} (-) |"
-                      for k in ("kappa", "gamma_c", "gamma_d"))
-            + f" {'yes' if ok else 'no'} |")
-    return "\n".join(lines)
-
-
 def main() -> None:
-    from .__main__ import _jsonable
+    from .report import jsonable, render_hard_cases
     from .update_certificates import splice
 
     path = HERE / "results.json"
     res = json.loads(path.read_text())
     res["certificate_hard"] = run()
-    path.write_text(json.dumps(_jsonable(res), indent=1, sort_keys=False) + "\n")
+    path.write_text(json.dumps(jsonable(res), indent=1, sort_keys=False) + "\n")
     splice(res)
-    print(render(res["certificate_hard"]))
+    print(render_hard_cases(res["certificate_hard"]))
 
 
 if __name__ == "__main__":

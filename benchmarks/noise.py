@@ -144,8 +144,7 @@ def scale(p: int = 100, n: int = 16) -> dict[str, Any]:
 def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
     """Measure everything; returns the JSON-ready results."""
     from multihop import design, noise_design
-    from multihop.baselines import METHODS
-    from multihop.baselines._common import build_problem
+    from multihop.baselines import METHODS, build_problem
     from multihop.baselines.comparison import compare, summary
     from multihop.baselines.hybrid import noise_covariance
     from multihop.noise_bounds import communication_floor

@@ -7,7 +7,7 @@ from typing import Any
 from .notes import NOTES, PROPOSALS
 from .targets import GIB
 
-__all__ = ["render"]
+__all__ = ["certificates_section", "jsonable", "render", "render_hard_cases"]
 
 
 def f(x: Any, digits: int = 3) -> str:
@@ -358,7 +358,7 @@ def _machine(res: dict[str, Any]) -> list[str]:
     return out
 
 
-def _certificates(res: dict[str, Any]) -> list[str]:
+def certificates_section(res: dict[str, Any]) -> list[str]:
     """Section (e): certificates at the scale of the network (issue 10)."""
     from .certificates import render as render_certificates
 
@@ -375,8 +375,6 @@ def _certificates(res: dict[str, Any]) -> list[str]:
 
 def _hard(res: dict[str, Any]) -> list[str]:
     """The hard cases of issue 10 (``python -m benchmarks.certificate_hard``), if measured."""
-    from .certificate_hard import render as render_hard
-
     if "certificate_hard" not in res:
         return []
     return ["### Hard cases", "",
@@ -385,7 +383,7 @@ def _hard(res: dict[str, Any]) -> list[str]:
             " is shown next to the measured time; ratios to the worst case found by the"
             " dense search (128 grid"
             " points per period, every value achieved by an explicit initial error or"
-            " disturbance).", "", render_hard(res["certificate_hard"]), ""]
+            " disturbance).", "", render_hard_cases(res["certificate_hard"]), ""]
 
 
 CERTIFICATE_NOTES = """### What changed, and why the remaining misses are missed
@@ -472,7 +470,45 @@ def render(res: dict[str, Any]) -> str:
     lines += _design(res)
     lines += _montecarlo(res)
     lines += _machine(res)
-    lines += _certificates(res)
+    lines += certificates_section(res)
     lines += ["## Profiles and proposed changes", ""]
     lines += [PROPOSALS.format(**_facts(res)), ""]
+    return "\n".join(lines)
+
+
+def jsonable(x: Any) -> Any:
+    """``x`` with numpy scalars as Python numbers and NaN as ``None`` (for ``results.json``)."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    if isinstance(x, float) and x != x:
+        return None
+    if hasattr(x, "item") and callable(x.item):
+        return x.item()
+    return x
+
+
+def _estimate(r: dict[str, Any]) -> str:
+    est = r.get("estimated_seconds")
+    if est is None:
+        return "-"
+    return f"{est:.3g} ({r['certify_seconds'] / est:.2g}x)"
+
+
+def render_hard_cases(rows: list[dict[str, Any]]) -> str:
+    """The markdown table of the hard cases (:mod:`.certificate_hard` measures them)."""
+    lines = ["| hard case | states | rung | certify s | estimated s (ratio) | rate (requested) |"
+             " kappa (ratio) | gamma_C (ratio) | gamma_D (ratio) | all within 10x |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        r = row["result"]
+        rat = r["ratio"]
+        ok = all(v is None or v <= 10 for v in rat.values())
+        lines.append(
+            f"| {row['label']} | {r['states']} | {r['method']} | {r['certify_seconds']:.3g} |"
+            f" {_estimate(r)} | {r['rate']:.4g} ({r['requested_rate']:.4g}) |"
+            + "".join(f" {r[k]:.4g} ({rat[k]:.3g}x) |" if rat[k] else f" {r[k]:.4g} (-) |"
+                      for k in ("kappa", "gamma_c", "gamma_d"))
+            + f" {'yes' if ok else 'no'} |")
     return "\n".join(lines)

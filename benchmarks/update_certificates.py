@@ -15,8 +15,7 @@ import json
 from pathlib import Path
 
 from . import certificates
-from .__main__ import _jsonable
-from .report import _certificates
+from .report import certificates_section, jsonable
 
 HERE_RESULTS = Path(__file__).resolve().parent
 
@@ -30,7 +29,7 @@ def splice(res: dict) -> None:
     end = text.find("\n## ", start + 1) + 1 if start >= 0 else -1
     if end <= 0:
         end = text.find("## Profiles and proposed changes")
-    section = "\n".join(_certificates(res))
+    section = "\n".join(certificates_section(res))
     text = text[:start if start >= 0 else end] + section + text[end:]
     md.write_text(text)
 
@@ -42,7 +41,7 @@ def main() -> None:
     res = json.loads(path.read_text())
     if "--render-only" not in sys.argv[1:]:
         res["certificates"] = certificates.run(False)
-        path.write_text(json.dumps(_jsonable(res), indent=1, sort_keys=False) + "\n")
+        path.write_text(json.dumps(jsonable(res), indent=1, sort_keys=False) + "\n")
     splice(res)
     print(certificates.render(res["certificates"]))
 
