@@ -19,12 +19,12 @@ from .style import (
     SIZE_COMPARE,
     SIZE_ONE,
     Arc,
-    _agent_indices,
-    _figure,
-    _jump_ticks,
-    _single,
-    _styled,
     agent_colour,
+    agent_indices,
+    figure_axes,
+    jump_ticks,
+    single_run,
+    styled,
 )
 
 __all__ = ["plot_error_comparison", "plot_error_norms"]
@@ -161,17 +161,17 @@ def plot_error_norms(traj: Trajectory, ax: Axes | None = None,
     ('log', True)
     >>> plt.close(fig)
     """
-    tr = _single(traj, 0) if not isinstance(traj, Trajectory) else traj
-    idx = _agent_indices(tr, agents)
-    with _styled():
-        fig, a = _figure(ax, SIZE_ONE)
+    tr = single_run(traj, 0) if not isinstance(traj, Trajectory) else traj
+    idx = agent_indices(tr, agents)
+    with styled():
+        fig, a = figure_axes(ax, SIZE_ONE)
         data = _error_lines(a, tr, idx, 1.0, True, stacked)
         if certificate is not None:
             d = _sup(tr.d_sup) if d_inf is None else float(d_inf)
             w = _sup(tr.w_sup) if w_inf is None else float(w_inf)
             _bound_curves(a, tr.t, _e0(tr), certificate, d, w, tr)
         if jumps:
-            _jump_ticks(a, tr.jump_times)
+            jump_ticks(a, tr.jump_times)
         _decorate_errors(a, tr, data, title, certificate is not None)
         _legends(a, [])
     return fig
@@ -244,24 +244,24 @@ def plot_error_comparison(nominal: Trajectory, other: Trajectory, ax: Axes | Non
     4
     >>> plt.close(fig)
     """
-    nom, oth = _single(nominal, 0), _single(other, 0)
+    nom, oth = single_run(nominal, 0), single_run(other, 0)
     if nom.names != oth.names:
         raise InvalidInputError(
             f"the trajectories have different agents ({list(nom.names)} and"
             f" {list(oth.names)}); compare runs of the same scenario", "other")
     idx = list(range(nom.scenario.p))
-    with _styled():
-        fig, a = _figure(ax, SIZE_COMPARE)
+    with styled():
+        fig, a = figure_axes(ax, SIZE_COMPARE)
         data = _error_lines(a, oth, idx, COMPARE_ALPHA, False, False)
         data += _error_lines(a, nom, idx, 1.0, True, False)
         if certificate is not None:
             d = _sup(oth.d_sup) if d_inf is None else float(d_inf)
             w = _sup(oth.w_sup) if w_inf is None else float(w_inf)
             _bound_curves(a, nom.t, _e0(nom), certificate, d, w, oth)
-        _jump_ticks(a, nom.jump_times)
+        jump_ticks(a, nom.jump_times)
         ticks = "jumps: ticks along the bottom"
         if not np.array_equal(nom.jump_times, oth.jump_times):
-            _jump_ticks(a, oth.jump_times, alpha=0.2, top=True)
+            jump_ticks(a, oth.jump_times, alpha=0.2, top=True)
             ticks = f"jumps: nominal along the bottom, {label} along the top"
         _decorate_errors(a, nom, data, title, certificate is not None)
         _legends(a, [Line2D([], [], color="0.3", label="nominal (opaque)"),

@@ -18,11 +18,11 @@ from .style import (
     SIZE_ONE,
     STYLE,
     Arc,
-    _agent_index,
-    _jump_ticks,
-    _single,
-    _styled,
     agent_colour,
+    agent_index,
+    jump_ticks,
+    single_run,
+    styled,
 )
 
 __all__ = ["plot_estimates"]
@@ -92,8 +92,8 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
     2
     >>> plt.close(fig)
     """
-    tr = _single(traj, run)
-    i = _agent_index(tr, agent)
+    tr = single_run(traj, run)
+    i = agent_index(tr, agent)
     n = tr.scenario.n
     named = tr.scenario.plant.states is not None     # [plant] states: their names, units
     labels = tr.scenario.plant.labels if named else tuple(f"$x_{{{k + 1}}}$" for k in range(n))
@@ -103,7 +103,7 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
         raise InvalidInputError(
             f"`states` must be indices in 0..{n - 1} (0-based); got {list(states or [])}",
             "states")
-    with _styled():
+    with styled():
         own = ax is None
         if ax is None:
             import matplotlib.pyplot as plt
@@ -141,7 +141,7 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
                 a.set_title(f"{labels[k] if named else 'state ' + labels[k]}{how}", loc="left")
                 if not own:
                     a.legend(loc="upper right", ncols=2)
-            _jump_ticks(a, tr.jump_times)
+            jump_ticks(a, tr.jump_times)
         if one:
             axes[0].legend(loc="upper right", ncols=2)
             axes[0].set_title(title or f"estimates of agent {agent} (dashed) and plant states"

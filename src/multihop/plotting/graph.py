@@ -14,10 +14,10 @@ from ..decomposition import Decomposition, decompose
 from ..exceptions import InvalidInputError, NotDetectableError
 from ..model import Scenario
 from .style import (
-    _LEVEL_COLOURS,
+    LEVEL_COLOURS,
     SIZE_GRAPH,
-    _figure,
-    _styled,
+    figure_axes,
+    styled,
 )
 
 __all__ = ["plot_network"]
@@ -109,11 +109,11 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
             return "#f4a6a6"
         if hops is None:
             return "#d9d9d9"
-        return _LEVEL_COLOURS[levels.index(hops[i]) % len(_LEVEL_COLOURS)]
+        return LEVEL_COLOURS[levels.index(hops[i]) % len(LEVEL_COLOURS)]
 
     chain = _path_order(sc)
-    with _styled():
-        fig, a = _figure(ax, SIZE_GRAPH if chain is None else (max(4.0, 1.1 * sc.p), 2.6))
+    with styled():
+        fig, a = figure_axes(ax, SIZE_GRAPH if chain is None else (max(4.0, 1.1 * sc.p), 2.6))
         a.grid(False)
         size = 650
         nodes = list(sc.names)
@@ -149,7 +149,7 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
         if hops is not None and len(levels) > 1:
             from matplotlib.patches import Patch
 
-            a.legend(handles=[Patch(facecolor=_LEVEL_COLOURS[k % len(_LEVEL_COLOURS)],
+            a.legend(handles=[Patch(facecolor=LEVEL_COLOURS[k % len(LEVEL_COLOURS)],
                                     edgecolor="0.2", label=f"$\\ell_i$ = {lv}")
                               for k, lv in enumerate(levels)],
                      loc="upper right", fontsize=7)

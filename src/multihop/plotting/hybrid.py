@@ -54,7 +54,7 @@ def plot_hybrid_time(traj: Trajectory, ax: Axes | None = None, *,
     'jumps j'
     >>> plt.close(fig)
     """
-    from .style import SIZE_ONE, _agent_indices, _figure, _styled, agent_colour
+    from .style import SIZE_ONE, agent_colour, agent_indices, figure_axes, styled
 
     if not isinstance(traj, Trajectory):
         raise InvalidInputError(f"expected a Trajectory; got {type(traj).__name__}",
@@ -63,12 +63,12 @@ def plot_hybrid_time(traj: Trajectory, ax: Axes | None = None, *,
         tr = traj.run(run)
     except IndexError as err:
         raise InvalidInputError(f"`run` = {run}: {err}", "run") from err
-    idx = _agent_indices(tr, agents)
+    idx = agent_indices(tr, agents)
     norms = tr.error_norm
     k = tr.jump_index                       # records just before a jump; k + 1 just after
     cuts = np.r_[0, k + 1, tr.t.size]       # flows: records cuts[m] .. cuts[m + 1] - 1
-    with _styled():
-        fig, a = _figure(ax, SIZE_ONE)
+    with styled():
+        fig, a = figure_axes(ax, SIZE_ONE)
         for i in idx:
             colour = agent_colour(i)
             for m in range(cuts.size - 1):

@@ -20,12 +20,19 @@ from ..simulation import Trajectory, TrajectoryRun
 
 __all__ = [
     "COMPARE_ALPHA",
+    "LEVEL_COLOURS",
     "SIZE_COMPARE",
     "SIZE_GRAPH",
     "SIZE_GRID",
     "SIZE_ONE",
     "STYLE",
     "agent_colour",
+    "agent_index",
+    "agent_indices",
+    "figure_axes",
+    "jump_ticks",
+    "single_run",
+    "styled",
 ]
 
 Array = NDArray[np.float64]
@@ -58,14 +65,15 @@ SIZE_GRID = (5.6, 4.0)
 SIZE_GRAPH = (4.0, 3.6)
 
 #: fills of the agents in plot_network, one per distinct l_i
-_LEVEL_COLOURS = ("#c6dbef", "#fdd0a2", "#c7e9c0", "#dadaeb", "#fcbba1", "#d9d9d9")
+LEVEL_COLOURS = ("#c6dbef", "#fdd0a2", "#c7e9c0", "#dadaeb", "#fcbba1", "#d9d9d9")
 
 #: opacity of the compared (non-ideal) case in :func:`plot_error_comparison`
 COMPARE_ALPHA = 0.35
 
 
 @contextmanager
-def _styled() -> Iterator[None]:
+def styled() -> Iterator[None]:
+    """Draw inside ``with styled():`` to get :data:`STYLE` (the rc parameters of every figure)."""
     with mpl.rc_context(STYLE):  # type: ignore[arg-type]  # stubs want literal rc keys
         yield
 
@@ -91,7 +99,8 @@ def agent_colour(index: int) -> str:
     return f"C{index % 10}"
 
 
-def _figure(ax: Axes | None, size: tuple[float, float]) -> tuple[Figure, Axes]:
+def figure_axes(ax: Axes | None, size: tuple[float, float]) -> tuple[Figure, Axes]:
+    """``ax`` and its figure, or a new figure of ``size`` inches with one axes."""
     if ax is not None:
         return ax.get_figure(), ax  # type: ignore[return-value]
     import matplotlib.pyplot as plt
@@ -100,7 +109,8 @@ def _figure(ax: Axes | None, size: tuple[float, float]) -> tuple[Figure, Axes]:
     return fig, new
 
 
-def _single(traj: Trajectory, run: int) -> TrajectoryRun:
+def single_run(traj: Trajectory, run: int) -> TrajectoryRun:
+    """Run ``run`` of ``traj``; an :class:`InvalidInputError` naming ``run`` or ``trajectory``."""
     if not isinstance(traj, Trajectory):
         raise InvalidInputError(
             f"expected a Trajectory (from multihop.simulate or load_trajectory); got"
@@ -111,7 +121,8 @@ def _single(traj: Trajectory, run: int) -> TrajectoryRun:
         raise InvalidInputError(f"`run` = {run}: {err}", "run") from err
 
 
-def _agent_index(traj: Arc, agent: str) -> int:
+def agent_index(traj: Arc, agent: str) -> int:
+    """Position of agent ``agent`` in the scenario of ``traj``; the known names if unknown."""
     names = traj.names
     if agent not in names:
         raise InvalidInputError(
@@ -119,7 +130,7 @@ def _agent_index(traj: Arc, agent: str) -> int:
     return names.index(agent)
 
 
-def _jump_ticks(ax: Axes, times: Array, *, colour: str = "0.35", alpha: float = 0.6,
+def jump_ticks(ax: Axes, times: Array, *, colour: str = "0.35", alpha: float = 0.6,
                 top: bool = False) -> None:
     """Hybrid-time markers: a short tick at each jump along the bottom (or top) edge."""
     if times.size == 0:
@@ -129,8 +140,7 @@ def _jump_ticks(ax: Axes, times: Array, *, colour: str = "0.35", alpha: float = 
               alpha=alpha, linewidth=0.5, zorder=1)
 
 
-
-
-def _agent_indices(traj: Arc, agents: Sequence[str] | None) -> list[int]:
+def agent_indices(traj: Arc, agents: Sequence[str] | None) -> list[int]:
+    """Positions of ``agents`` (every agent when ``None``), as :func:`agent_index`."""
     return list(range(traj.scenario.p)) if agents is None else [
-        _agent_index(traj, a) for a in agents]
+        agent_index(traj, a) for a in agents]
