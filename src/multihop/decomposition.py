@@ -35,7 +35,8 @@ from .exceptions import InvalidInputError
 from .model import Scenario
 from .subspaces import DEFAULT_RTOL, RankDecision, complement, extend_basis, observable_subspace
 
-__all__ = ["EIG_RTOL", "AgentDecomposition", "Decomposition", "best_rate", "decompose"]
+__all__ = ["EIG_RTOL", "AgentDecomposition", "Decomposition", "HopIteration", "best_rate",
+           "decompose", "iterate_hops"]
 
 EIG_RTOL = 1e-9
 
@@ -136,15 +137,34 @@ class Decomposition:
             ) from None
 
 
-@dataclass
-class _HopState:
-    """Working data of the hop iteration (internal, mutable)."""
+@dataclass(frozen=True)
+class HopIteration:
+    """The hop iteration ``O_{i,r} = O_{i,r-1} + sum_j O_{j,r-1}`` run to its fixed point.
 
-    O: list[Array]
-    W: list[list[Array]]
-    dims: list[list[int]]
-    decisions: list[list[RankDecision]]
-    unobs: list[list[NDArray[np.complex128]]]
+    Per agent ``i`` and round ``r = 0, 1, ...`` (the last round adds nothing):
+    what :func:`decompose` and :func:`best_rate` read, and the sampled-data
+    baseline (:mod:`multihop.baselines.dt_multihop`, the same iteration on
+    ``(C_i, e^{AT})``).
+
+    Attributes
+    ----------
+    O : tuple of ndarray
+        Orthonormal basis of the subspace agent ``i`` observes at the fixed point.
+    W : tuple of tuple of ndarray
+        ``W_{i,r}``: the directions agent ``i`` gains in round ``r``.
+    dims : tuple of tuple of int
+        ``dim O_{i,r}``.
+    decisions : tuple of tuple of RankDecision
+        The rank decisions of each round, with their gaps.
+    unobs : tuple of tuple of ndarray
+        Eigenvalues of ``A`` left unobservable by agent ``i`` after round ``r``.
+    """
+
+    O: tuple[Array, ...]
+    W: tuple[tuple[Array, ...], ...]
+    dims: tuple[tuple[int, ...], ...]
+    decisions: tuple[tuple[RankDecision, ...], ...]
+    unobs: tuple[tuple[NDArray[np.complex128], ...], ...]
 
 
 def _unobservable_eigs(A: Array, Q: Array) -> NDArray[np.complex128]:
@@ -158,21 +178,32 @@ def _slowest(eigs: NDArray[np.complex128]) -> float:
     return float(np.max(eigs.real)) if eigs.size else -math.inf
 
 
-def _iterate_hops(scenario: Scenario, rtol: float) -> _HopState:
+def iterate_hops(scenario: Scenario, rtol: float = DEFAULT_RTOL) -> HopIteration:
     """Run ``O_{i,r} = O_{i,r-1} + sum_j O_{j,r-1}`` up to its fixed point.
 
     The fixed point is reached after at most ``n * p`` rounds: a round in which
     no agent gains a direction repeats forever.
+
+    Examples
+    --------
+    >>> from multihop import example_scenario
+    >>> it = iterate_hops(example_scenario("paper"))
+    >>> [d[-1] for d in it.dims]          # every agent ends up seeing the whole state
+    [4, 4, 4, 4]
     """
     A = scenario.plant.A
-    st = _HopState([], [], [], [], [])
+    O: list[Array] = []
+    W: list[list[Array]] = []
+    dims: list[list[int]] = []
+    decisions: list[list[RankDecision]] = []
+    unobs: list[list[NDArray[np.complex128]]] = []
     for ag in scenario.agents:
         Q, decs = observable_subspace(ag.C, A, rtol=rtol, what=f"agent '{ag.name}' hop 0")
-        st.O.append(Q)
-        st.W.append([Q])
-        st.dims.append([Q.shape[1]])
-        st.decisions.append(list(decs))
-        st.unobs.append([_unobservable_eigs(A, Q)])
+        O.append(Q)
+        W.append([Q])
+        dims.append([Q.shape[1]])
+        decisions.append(list(decs))
+        unobs.append([_unobservable_eigs(A, Q)])
     r = 0
     while True:
         r += 1
@@ -180,20 +211,21 @@ def _iterate_hops(scenario: Scenario, rtol: float) -> _HopState:
         changed = False
         for i, ag in enumerate(scenario.agents):
             nb = scenario.in_neighbours[i]
-            V = np.hstack([st.O[j] for j in nb]) if nb else np.zeros((scenario.n, 0))
-            Wr, dec = extend_basis(st.O[i], V, rtol=rtol,
+            V = np.hstack([O[j] for j in nb]) if nb else np.zeros((scenario.n, 0))
+            Wr, dec = extend_basis(O[i], V, rtol=rtol,
                                    what=f"agent '{ag.name}' hop {r}: new directions")
-            st.decisions[i].append(dec)
-            Q = np.hstack([st.O[i], Wr])
+            decisions[i].append(dec)
+            Q = np.hstack([O[i], Wr])
             changed |= Wr.shape[1] > 0
             newO.append(Q)
-            st.W[i].append(Wr)
-            st.dims[i].append(Q.shape[1])
-            st.unobs[i].append(_unobservable_eigs(A, Q) if Wr.shape[1] else st.unobs[i][-1])
-        st.O = newO
+            W[i].append(Wr)
+            dims[i].append(Q.shape[1])
+            unobs[i].append(_unobservable_eigs(A, Q) if Wr.shape[1] else unobs[i][-1])
+        O = newO
         if not changed:
             break
-    return st
+    return HopIteration(tuple(O), tuple(map(tuple, W)), tuple(map(tuple, dims)),
+                        tuple(map(tuple, decisions)), tuple(map(tuple, unobs)))
 
 
 def _eig_tol(scenario: Scenario) -> float:
@@ -231,10 +263,10 @@ def best_rate(scenario: Scenario, *, rtol: float = DEFAULT_RTOL) -> float:
     >>> best_rate(s)
     3.0
     """
-    return _best_rate(_iterate_hops(scenario, rtol))
+    return _best_rate(iterate_hops(scenario, rtol))
 
 
-def _best_rate(st: _HopState) -> float:
+def _best_rate(st: HopIteration) -> float:
     return min(-_slowest(u[-1]) for u in st.unobs) + 0.0  # + 0.0: no '-0'
 
 
@@ -280,7 +312,7 @@ def decompose(
     def detectable_at(eigs: NDArray[np.complex128]) -> bool:
         return _slowest(eigs) < -alpha - etol
 
-    st = _iterate_hops(scenario, rtol)
+    st = iterate_hops(scenario, rtol)
     sup = _best_rate(st)
     hops = [next((r for r, u in enumerate(us) if detectable_at(u)), None) for us in st.unobs]
     if any(h is None for h in hops):

@@ -63,7 +63,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from ..decomposition import _iterate_hops  # the same hop iteration, on (C_i, e^{AT})
+from ..decomposition import iterate_hops  # the same hop iteration, on (C_i, e^{AT})
 from ..gains import consensus_target, resolve_targets
 from ..model import Plant
 from ..subspaces import DEFAULT_RTOL, complement, observable_subspace
@@ -171,7 +171,7 @@ def design_dt(pb: Problem, *, rtol: float = DEFAULT_RTOL) -> DTMultiHop:
             Qd, _ = observable_subspace(ag.C, Ad, rtol=rtol, what="sampled")
             if Qd.shape[1] < Qc.shape[1]:
                 patho.append(ag.name)
-        st = _iterate_hops(sc.replace(plant=Plant(Ad)), rtol)
+        st = iterate_hops(sc.replace(plant=Plant(Ad)), rtol)
     notes = sorted({str(w.message) for w in caught})
     empty = DTMultiHop(False, None, tuple(patho), (), (), np.zeros((0, n, n)), (), math.nan)
 

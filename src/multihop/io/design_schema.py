@@ -27,12 +27,12 @@ from .scenario_errors import display_loc, format_loc, join_loc
 from .scenario_schema import (
     Loc,
     Matrix,
-    _is_model,
-    _Strict,
-    _strip_optional,
+    StrictModel,
     allowed_keys,
     describe_type,
+    is_model,
     schema_child,
+    strip_optional,
 )
 
 __all__ = ["DESIGN_FORMAT", "AgentEntry", "DesignFile", "GainEntry", "design_error",
@@ -65,7 +65,7 @@ def fit_matrix(a: Array, rows: int, cols: int) -> Array | None:
     return None
 
 
-class GainEntry(_Strict):
+class GainEntry(StrictModel):
     """One entry of an agent's ``N``: the gain on what ``from`` sends at ``hop``."""
 
     hop: int = Field(ge=1)
@@ -73,7 +73,7 @@ class GainEntry(_Strict):
     gain: Matrix
 
 
-class AgentEntry(_Strict):
+class AgentEntry(StrictModel):
     """One entry of ``agents``: hops, bases ``W_0 .. W_{hops+1}``, gains ``L`` and ``N``."""
 
     name: str
@@ -100,7 +100,7 @@ class AgentEntry(_Strict):
         return tuple(np.asarray(w).shape[1] for w in self.W)
 
 
-class DesignFile(_Strict):
+class DesignFile(StrictModel):
     """The whole design file (:func:`multihop.io.design.design_to_dict`)."""
 
     format: Literal["multihop-design-1"]
@@ -166,8 +166,8 @@ def _schema_at(loc: Loc) -> Any:
 
 
 def _describe(tp: Any) -> str:
-    tp = _strip_optional(tp)
-    if _is_model(tp) or get_origin(tp) is dict:
+    tp = strip_optional(tp)
+    if is_model(tp) or get_origin(tp) is dict:
         return "an object"
     if get_origin(tp) is list and describe_type(get_args(tp)[0]).startswith("a matrix"):
         return "a list of matrices (each a list of rows of numbers)"

@@ -22,7 +22,7 @@ from typing import Any, get_args, get_origin
 from pydantic import ValidationError
 
 from ..exceptions import InvalidInputError
-from .scenario_schema import _is_model, _strip_optional, allowed_keys, describe_type, schema_at
+from .scenario_schema import allowed_keys, describe_type, is_model, schema_at, strip_optional
 
 __all__ = ["display_loc", "format_loc", "join_loc", "parse_loc", "scenario_error",
            "scenario_problems"]
@@ -153,9 +153,9 @@ def _error_text(err: Mapping[str, Any], data: Any) -> tuple[str, str]:
     tp = schema_at(loc)
     expected = describe_type(tp)
     if kind == "missing":
-        if _is_model(tp):
+        if is_model(tp):
             fix = f"add a [{path}] table"
-        elif get_origin(tp) is list and _is_model(_strip_optional(get_args(tp)[0])):
+        elif get_origin(tp) is list and is_model(strip_optional(get_args(tp)[0])):
             fix = f"add one [[{path}]] table per entry"
         else:
             fix = f"add `{loc[-1]} = ...` ({expected}) to {_where(loc[:-1], data)}"

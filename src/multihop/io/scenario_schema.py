@@ -52,12 +52,15 @@ from ..model import (
 __all__ = [
     "Matrix",
     "ScenarioModel",
+    "StrictModel",
     "Vector",
     "allowed_keys",
     "describe_type",
+    "is_model",
     "is_string_leaf",
     "schema_at",
     "schema_child",
+    "strip_optional",
     "validate_scenario",
 ]
 
@@ -104,12 +107,15 @@ Vector = Annotated[list[float], BeforeValidator(_from_numpy),
 # ---------------------------------------------------------------------------
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
+    """The base of every table of the scenario and design files: unknown keys, wrong types
+    (no coercion) and non-finite numbers are errors."""
+
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False,
                               arbitrary_types_allowed=True)
 
 
-class _Builds(_Strict):
+class _Builds(StrictModel):
     """A table whose validation returns the model object it describes (:meth:`build`).
 
     Errors raised by the object's constructor are reported by pydantic at the
@@ -303,18 +309,19 @@ def validate_scenario(data: Any) -> Scenario:
 # ---------------------------------------------------------------------------
 
 
-def _strip_optional(tp: Any) -> Any:
+def strip_optional(tp: Any) -> Any:
     """``X | None`` and ``Annotated[X, ...]`` -> ``X``."""
     if get_origin(tp) is Annotated:
         tp = get_args(tp)[0]
     if get_origin(tp) in (Union, types.UnionType):
         args = [a for a in get_args(tp) if a is not type(None)]
         if len(args) == 1:
-            return _strip_optional(args[0])
+            return strip_optional(args[0])
     return tp
 
 
-def _is_model(tp: Any) -> bool:
+def is_model(tp: Any) -> bool:
+    """True when ``tp`` is a table of the schema (a pydantic model class)."""
     return isinstance(tp, type) and issubclass(tp, BaseModel)
 
 
@@ -333,13 +340,13 @@ def schema_child(tp: Any, key: str | int) -> Any:
     >>> schema_child(ScenarioModel, "nope") is None
     True
     """
-    tp = _strip_optional(tp)
+    tp = strip_optional(tp)
     if isinstance(key, int):
         if get_origin(tp) in (list, tuple):
-            return _strip_optional(get_args(tp)[0])
+            return strip_optional(get_args(tp)[0])
         return None
-    if _is_model(tp) and key in tp.model_fields:
-        return _strip_optional(tp.model_fields[key].annotation)
+    if is_model(tp) and key in tp.model_fields:
+        return strip_optional(tp.model_fields[key].annotation)
     return None
 
 
@@ -361,8 +368,8 @@ def allowed_keys(tp: Any) -> tuple[str, ...]:
     >>> allowed_keys(schema_at(["simulation", "timing"]))
     ('jitter', 'delay', 'loss')
     """
-    tp = _strip_optional(tp)
-    return tuple(tp.model_fields) if _is_model(tp) else ()
+    tp = strip_optional(tp)
+    return tuple(tp.model_fields) if is_model(tp) else ()
 
 
 def describe_type(tp: Any) -> str:
@@ -373,18 +380,18 @@ def describe_type(tp: Any) -> str:
     >>> describe_type(schema_at(["agents", 0, "C"]))
     'a matrix (a list of rows of numbers)'
     """
-    tp = _strip_optional(tp)
-    if _is_model(tp):
+    tp = strip_optional(tp)
+    if is_model(tp):
         return "a table"
     if get_origin(tp) is Literal:
         return "one of " + ", ".join(repr(a) for a in get_args(tp))
     if get_origin(tp) is list:
-        inner = _strip_optional(get_args(tp)[0])
+        inner = strip_optional(get_args(tp)[0])
         if inner is float:
             return "a list of numbers"
-        if _is_model(inner):
+        if is_model(inner):
             return "an array of tables"
-        if get_origin(inner) is list and _strip_optional(get_args(inner)[0]) is float:
+        if get_origin(inner) is list and strip_optional(get_args(inner)[0]) is float:
             return "a matrix (a list of rows of numbers)"
         if get_origin(inner) is list:
             return "a list of [sender, receiver] pairs"
@@ -394,5 +401,5 @@ def describe_type(tp: Any) -> str:
 
 def is_string_leaf(tp: Any) -> bool:
     """Whether values at this schema type are strings (``str`` or a string literal)."""
-    tp = _strip_optional(tp)
+    tp = strip_optional(tp)
     return tp is str or get_origin(tp) is Literal
