@@ -327,8 +327,9 @@ class SimulationSpec:
         ------
         InvalidInputError
             ``x0`` or ``xhat0`` of the wrong shape, ``hold_step`` not dividing
-            the period, ``timer0``, jitter or delay too large for the period, a
-            dropout naming an unknown agent.
+            the period, ``timer0``, jitter or delay too large for the period
+            (also ``timer0 + jitter >= period``: a timer could fire at ``t = 0``),
+            a dropout naming an unknown agent.
         """
         p = len(names)
         if self.x0.shape != (n,):
@@ -359,6 +360,13 @@ class SimulationSpec:
                 "simulation.timer0",
             )
         self.timing.check(period)
+        if self.timing.jitter > 0 and self.timer0 + self.timing.jitter >= period:
+            raise InvalidInputError(
+                f"`simulation.timer0` = {self.timer0} plus `simulation.timing.jitter` ="
+                f" {self.timing.jitter} must be < period = {period:g}, so that no timer can"
+                " fire at t = 0; lower timer0",
+                "simulation.timer0",
+            )
         for k, d in enumerate(self.dropout):
             if d.agent not in names:
                 raise InvalidInputError(

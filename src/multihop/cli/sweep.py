@@ -120,14 +120,15 @@ def _certificate_cost(defn: Any, plans: Any) -> tuple[int, float]:
     from ..errordyn import error_dynamics
     from ..gains import design
     from ..sweeps.results import certificate_owners
-    from ..sweeps.tasks import _scenario
+    from ..sweeps.tasks import point_scenario
 
     owners = certificate_owners(plans)
     reps = [p for p in plans if p.status == "ok" and owners[p.index] == p.index]
     if not reps:
         return 0, 0.0
     try:
-        ed = error_dynamics(design(_scenario(defn.scenario, reps[0].assignments, defn.source)))
+        first = point_scenario(defn.scenario, reps[0].assignments, defn.source)
+        ed = error_dynamics(design(first))
         each = min(estimate_seconds(ed, "direct"), estimate_seconds(ed, "cascade"))
     except MultihopError:
         each = float("nan")

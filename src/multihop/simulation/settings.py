@@ -281,12 +281,6 @@ def resolve(scenario: Scenario, overrides: Overrides | None = None) -> RunSettin
     spec = spec.resolved(period=scenario.network.period, n=scenario.n, names=scenario.names,
                          ninputs=scenario.plant.ninputs)
     inputs = _inputs(scenario, spec, inputs)
-    T = scenario.network.period
-    if spec.timing.jitter > 0 and spec.timer0 + spec.timing.jitter >= T:
-        raise InvalidInputError(
-            f"`simulation.timer0` = {spec.timer0} plus `simulation.timing.jitter` ="
-            f" {spec.timing.jitter} must be < period = {T:g}, so that no timer can fire"
-            " at t = 0; lower timer0", "simulation.timer0")
     for name in given:
         src = sources[name]
         if src is None:

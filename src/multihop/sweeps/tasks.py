@@ -41,15 +41,18 @@ import math
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import DesignError, InvalidInputError, NotDetectableError
 
-__all__ = ["RUN_FIELDS", "STATUSES", "certify_point", "classify", "simulate_chunk",
-           "summarise"]
+if TYPE_CHECKING:
+    from ..model import Scenario
+
+__all__ = ["RUN_FIELDS", "STATUSES", "certify_point", "classify", "point_scenario",
+           "simulate_chunk", "summarise"]
 
 Array = NDArray[np.float64]
 
@@ -117,7 +120,8 @@ def _guarded(fn: Callable[[], dict[str, Any]], failed: Callable[[str, str], dict
     return out
 
 
-def _scenario(base: dict[str, Any], assignments: Sequence[str], source: str) -> Any:
+def point_scenario(base: dict[str, Any], assignments: Sequence[str], source: str) -> Scenario:
+    """The scenario of one sweep point: the base file's data with the point's ``--set`` values."""
     from ..io.scenario import parse_scenario
 
     return parse_scenario(base, source, overrides=list(assignments))
@@ -147,7 +151,7 @@ def certify_point(base: dict[str, Any], assignments: Sequence[str], source: str,
         from ..certificate import certify
         from ..gains import design
 
-        sc = _scenario(base, assignments, source)
+        sc = point_scenario(base, assignments, source)
         obs = design(sc)
         cert = certify(obs)
         vals = (cert.rate, cert.requested_rate, cert.kappa, cert.gamma_c, cert.gamma_d)
@@ -195,10 +199,12 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
     def work() -> dict[str, Any]:
         from ..gains import design
         from ..simulation import simulate
+        from ..simulation.settings import resolve_settings
 
-        sc = _scenario(base, assignments, source)
+        sc = point_scenario(base, assignments, source)
         obs = design(sc)
-        spec, T = sc.simulation, sc.network.period
+        # the simulator's own resolution (defaults and every rule), not the raw section
+        spec, T = resolve_settings(sc).spec, sc.network.period
         mine = grid[grid <= spec.duration * (1 + 1e-12)]
         h = T / FINE_PER_PERIOD
         fine = np.arange(math.floor(spec.duration / h + 1e-9) + 1) * h
