@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from .disturbances import CHUNK
 from .kernels import BlasKernels, Kernels, RowKernels, Step
+from .plan import LoopOutput, RunPlan
 
 __all__ = ["SyncLoop", "is_synchronous"]
 
@@ -59,35 +60,37 @@ def is_synchronous(jitter: float, delay: float) -> bool:
 
 
 class SyncLoop:
-    """One synchronous simulation over the state of an ``_Integrator`` (see module notes).
+    """One synchronous simulation of a :class:`~.plan.RunPlan` (see module notes).
 
     Parameters
     ----------
-    integ : runner._Integrator
-        (typed ``Any`` here: the runner imports this module, not the reverse)
-        Settings, streams, schedule and counters of the call.
+    plan : RunPlan
+        Settings, streams and schedule of the chunk (only read; the loop keeps
+        its own counters).
     deterministic : bool
         :class:`.kernels.RowKernels` (bitwise batch = single) instead of
         :class:`.kernels.BlasKernels`.
     """
 
-    def __init__(self, integ: Any, deterministic: bool) -> None:
-        self.it = integ
-        self.kernels: Kernels = RowKernels(integ.mats, integ.disc) if deterministic \
-            else BlasKernels(integ.mats, integ.disc)
-        clock, T = integ.clock, integ.clock.period
-        self.base = integ.fires.base
-        h = integ.hold
+    def __init__(self, plan: RunPlan, deterministic: bool) -> None:
+        self.plan = plan
+        self.kernels: Kernels = RowKernels(plan.mats, plan.disc) if deterministic \
+            else BlasKernels(plan.mats, plan.disc)
+        clock, T = plan.clock, plan.clock.period
+        self.base = plan.fires.base
+        h = plan.hold
         self.q = 0 if h is None else round(T / h)
         self.holds = [] if h is None else [float(o) for o in np.arange(self.q) * h]
         self.tol = clock.tol
-        E = integ.mats.edges
-        self._w = integ.comm if integ.comm.active and E else None
-        self._loss = integ.loss if E else None
-        self._masked = self._loss is not None or bool(integ.dropouts)
+        E = plan.mats.edges
+        self._w = plan.comm if plan.comm.active and E else None
+        self._loss = plan.loss if E else None
+        self._masked = self._loss is not None or bool(plan.dropouts)
         self.plain = 0          # jumps with every message delivered (counted at the end)
+        self.delivered = np.zeros(plan.runs, dtype=np.int64)
+        self.wmax = np.zeros(plan.runs)
         # windows memoised per matrices and schedule (shared by repeated calls of one design)
-        self._memo: dict[tuple[Any, ...], Window] = integ.mats.cache.setdefault(
+        self._memo: dict[tuple[Any, ...], Window] = plan.mats.cache.setdefault(
             ("windows", T, tuple(self.holds), self.base[1], self.tol), {})
 
     # -- schedule --------------------------------------------------------------------
@@ -103,7 +106,7 @@ class SyncLoop:
         samples repeat (memoised); the hold index is ``k q + m``, the exchange
         round ``k - base``.
         """
-        samples = self.it.timeline.samples.offsets(k)
+        samples = self.plan.samples.offsets(k)
         fires = k >= self.base[0]
         hit = self._memo.get((fires, samples))
         if hit is not None:
@@ -142,15 +145,15 @@ class SyncLoop:
     def _release(self, k: int) -> None:
         if k % 32 == 0:                     # streams drop whole chunks of 256 rounds
             below = k - self.base[0] - 2
-            for s in (self.it.comm, self.it.loss):
+            for s in (self.plan.comm, self.plan.loss):
                 if s is not None:
                     s.release(below)
-        if self.it._bar is not None:
-            self.it._bar(k)
+        if self.plan.bar is not None:
+            self.plan.bar(k)
 
     # -- exchanges -------------------------------------------------------------------
     def _jump(self, xh: Array, r: int, t: float) -> Array:
-        it, E = self.it, self.it.mats.edges
+        it, E = self.plan, self.plan.mats.edges
         trig = it.trigger
         if not self._masked and self._w is None and trig is None:  # the plain synchronous jump
             self.plain += 1
@@ -159,7 +162,7 @@ class SyncLoop:
         if self._w is not None:
             w = self._w.get(r)
         if self._loss is not None:
-            ok = self._loss.get(r)[:, 0, :] >= it.q
+            ok = self._loss.get(r)[:, 0, :] >= it.loss_threshold
         if it.dropouts:
             silent = it.dropouts.silent(t)[it.mats.senders]
             if silent.any():
@@ -168,20 +171,20 @@ class SyncLoop:
         if ok is None:
             self.plain += 1
         else:
-            it.delivered += ok.sum(axis=-1)
+            self.delivered += ok.sum(axis=-1)
         if w is not None:
             wsq = np.sum(w * w, axis=-1)
             ws = wsq if ok is None else wsq * ok
-            it.wmax = np.maximum(it.wmax, ws.sum(axis=-1))
+            self.wmax = np.maximum(self.wmax, ws.sum(axis=-1))
         if trig is not None:   # event-triggered sends: the hold error enters as w
             hold = trig.messages(xh, it.mats.senders) - xh[:, it.mats.senders]
             w = hold if w is None else w + hold
         return self.kernels.jump(xh, w, ok)
 
     # -- main loop -------------------------------------------------------------------
-    def run(self) -> tuple[list[float], list[int], Array, Array, list[float], Array]:
-        """Walk ``[0, end]``; return the records, the jump times and ``sup |d|^2`` per run."""
-        it, ker = self.it, self.kernels
+    def run(self) -> LoopOutput:
+        """Walk ``[0, end]``: the records, the jump times, ``sup |d|^2`` and the counters."""
+        it, ker = self.plan, self.kernels
         mats, clock, R = it.mats, it.clock, it.runs
         n, p, mw = mats.n, mats.p, mats.B.shape[2]
         end, T = it.end, clock.period
@@ -224,7 +227,7 @@ class SyncLoop:
                     if g is not None and gap <= clock.tol:
                         g = None
                 if (fire or g is not None) and key != cur:
-                    s = it._step(cur, key)
+                    s = it.step(cur, key)
                     pending += ((s, d0, dm),)
                     lengths += (s,)
                     cur = key
@@ -273,10 +276,9 @@ class SyncLoop:
             lo = glast - glast % CHUNK
             dmax = np.maximum(dmax, (it.proc.sq(lo, glast + 1)
                                      + it.meas.sq(lo, glast + 1)).max(axis=1))
-        it.sent += mats.edges * j
-        it.delivered += mats.edges * self.plain
+        self.delivered += mats.edges * self.plain
         X, XH = records.arrays(len(rt))
-        return rt, rj, X, XH, jumps, dmax
+        return LoopOutput(rt, rj, X, XH, jumps, dmax, mats.edges * j, self.delivered, self.wmax)
 
 
 class Window(NamedTuple):
@@ -309,14 +311,14 @@ class Records:
     ----------
     ker : Kernels
         The loop's kernels.
-    integ : runner._Integrator
-        Its ``_step`` gives the step lengths, as in the loop.
+    plan : RunPlan
+        Its :meth:`~.plan.RunPlan.step` gives the step lengths, as in the loop.
     runs : int
         Runs of the batch.
     """
 
-    def __init__(self, ker: Kernels, integ: Any, runs: int) -> None:
-        self.ker, self.it, self.runs = ker, integ, runs
+    def __init__(self, ker: Kernels, plan: RunPlan, runs: int) -> None:
+        self.ker, self.plan, self.runs = ker, plan, runs
         self._kept: list[tuple[Array, Array]] = []
         self._groups: dict[tuple[Any, ...], list[tuple[Any, ...]]] = {}
         self._done: list[tuple[NDArray[np.int64], Array, Array]] = []
@@ -346,7 +348,7 @@ class Records:
 
     def evaluate(self) -> None:
         """Flow every deferred stretch, one batch per group of equal step lengths."""
-        ker, R, it = self.ker, self.runs, self.it
+        ker, R, it = self.ker, self.runs, self.plan
         for (lengths, dk, c, offsets), items in self._groups.items():
             G = len(items)
             if G == 1 and not lengths and offsets == (c,) and dk == 0:   # at the state itself
@@ -362,7 +364,7 @@ class Records:
             xs, xhs = [], []
             cur = (0, c)
             for o in offsets:
-                s = it._step(cur, (dk, o)) if (dk, o) != cur else 0.0
+                s = it.step(cur, (dk, o)) if (dk, o) != cur else 0.0
                 px, pxh = ker.flow(X, XH, s, d0, dm) if s else (X, XH)
                 xs.append(px.reshape(G, R, -1))
                 xhs.append(ker.rows(pxh).reshape((G, R, *pxh.shape[1:])))
@@ -375,7 +377,7 @@ class Records:
     def arrays(self, K: int) -> tuple[Array, Array]:
         """Every record as ``x`` (runs, K, n) and ``xhat`` (runs, K, p, n)."""
         self.evaluate()
-        mats, R = self.it.mats, self.runs
+        mats, R = self.plan.mats, self.runs
         X = np.empty((R, K, mats.n))
         XH = np.empty((R, K, mats.p, mats.n))
         if self._kept:

@@ -21,8 +21,7 @@ few megabytes of records.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,39 +30,22 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import InvalidInputError
 from ..gains import ObserverDesign
-from ..model import InputSignal, Scenario
-from .batches import CHUNK_BYTES, ProgressBar, chunk_runs, concat_runs, runs_slice
+from ..model import Scenario
+from .batches import CHUNK_BYTES, ProgressBar, chunk_runs, concat_runs
 from .clocks import AgentClocks
-from .disturbances import BlockStream, NoiseModel, run_streams
-from .engine import Discretisation, ObserverMatrices
-from .events import Clock, Dropouts, FireSchedule, Instant, SampleSource, Timeline
+from .engine import ObserverMatrices
+from .events import Instant, Timeline
 from .fused import SyncLoop, is_synchronous
 from .links import LinkModel
-from .settings import (
-    DisturbanceInput,
-    Dropout,
-    InputSource,
-    Overrides,
-    RunSettings,
-    Source,
-    resolve_settings,
-)
+from .plan import PLOT_SAMPLES, SAMPLES_PER_PERIOD, LoopOutput, RunOptions, RunPlan, grid_per_period
+from .settings import DisturbanceInput, Dropout, InputSource, Overrides, resolve_settings
 from .trajectory import Trajectory
-from .trigger import EventTrigger, TriggerState
+from .trigger import EventTrigger
 
 __all__ = ["CHUNK_BYTES", "ENGINES", "PLOT_SAMPLES", "RECORD_MODES", "SAMPLES_PER_PERIOD",
            "chunk_runs", "grid_per_period", "simulate"]
 
 Array = NDArray[np.float64]
-
-#: densest default output grid: ``period / SAMPLES_PER_PERIOD`` (short runs)
-SAMPLES_PER_PERIOD = 20
-
-#: the default output grid has about this many points over the whole run (at most
-#: :data:`SAMPLES_PER_PERIOD` per period, at least one): what a figure can show. Every
-#: sample costs a flow of the whole network, so a grid that grew with the horizon
-#: would make the default recording many times slower than the jumps alone.
-PLOT_SAMPLES = 200
 
 #: ``"all"``: output grid and every jump (before and after); ``"samples"``: the
 #: output grid only; ``"jumps"``: ``t = 0``, every jump and the final time;
@@ -298,17 +280,20 @@ def simulate(
     size = int(runs) if chunk is None else min(int(chunk), int(runs))
     if chunk is None and runs > 1:
         size = chunk_runs(mats, spec.duration / scenario.network.period, int(runs))
+    options = RunOptions(times, record, links, compensated, clocks, trigger)
     parts: list[Trajectory] = []
     bar = ProgressBar(progress, -(-int(runs) // size) * (settings.spec.duration
                                                  / scenario.network.period + 1))
     with bar:
         for first in range(0, int(runs), size):
             count = min(size, int(runs) - first)
-            integ = _Integrator(settings, design, mats, count, times, record, bar, first, links,
-                                compensated, clocks, trigger,
-                                tuple(None if a is None else a[first:first + count]
-                                      for a in initial))  # type: ignore[arg-type]
-            parts.append(integ.run(fused, deterministic))
+            plan = RunPlan.build(settings, design, mats, options, runs=count, first=first,
+                                 initial=(None if initial[0] is None
+                                          else initial[0][first:first + count],
+                                          None if initial[1] is None
+                                          else initial[1][first:first + count]),
+                                 bar=bar)
+            parts.append(_run_plan(plan, fused, deterministic))
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
 
 
@@ -348,18 +333,6 @@ def _per_run_initial(x0: ArrayLike | None, xhat0: ArrayLike | None, runs: Any,
     return given[0], given[1], (out[0], out[1])
 
 
-def grid_per_period(duration: float, period: float) -> int:
-    """Points per period of the default output grid: about :data:`PLOT_SAMPLES` in all.
-
-    Examples
-    --------
-    >>> grid_per_period(1.0, 0.1), grid_per_period(10.0, 0.1), grid_per_period(1e3, 0.1)
-    (20, 2, 1)
-    """
-    periods = max(duration / period, 1e-300)
-    return max(1, min(SAMPLES_PER_PERIOD, math.ceil(PLOT_SAMPLES / periods - 1e-9)))
-
-
 def _sample_times(value: Any, duration: float) -> NDArray[np.float64] | None:
     if value is None:
         return None
@@ -393,56 +366,6 @@ def _check_design(design: ObserverDesign, scenario: Scenario) -> None:
             " multihop.design(scenario)", "design")
 
 
-def _input_samples(source: InputSource, q: int, steps: int, h: float) -> Array | None:
-    """The known input at every hold-step start ``g h``: ``(steps, q)``, or ``None``."""
-    if source is None or q == 0:
-        return None
-    times = np.arange(steps) * h
-    if isinstance(source, InputSignal):
-        # a break of the table within 1e-9 h of a hold start counts as at it (rounding of
-        # both times must not move a step of the table by one hold step)
-        nudge = 1e-9 * h if source.interpolation == "previous" else 0.0
-        return np.ascontiguousarray(source.at(times + nudge))
-    if callable(source):
-        rows = []
-        for t in times:
-            try:
-                v = np.asarray(source(float(t)), dtype=float).reshape(-1)
-            except (TypeError, ValueError) as err:
-                raise InvalidInputError(f"`inputs` function failed at t = {t:g}: {err}",
-                                        "inputs") from err
-            if v.shape != (q,) or not np.all(np.isfinite(v)):
-                raise InvalidInputError(
-                    f"`inputs` function returned {v.shape[0]} value(s) at t = {t:g}; expected"
-                    f" q = {q} finite numbers, one per column of plant.B", "inputs")
-            rows.append(v)
-        return np.array(rows)
-    if source.shape[0] < steps:
-        raise InvalidInputError(
-            f"`inputs` array has {source.shape[0]} rows; the simulation needs one per hold"
-            f" step: {steps} (duration / hold_step)", "inputs")
-    return np.ascontiguousarray(source[:steps], dtype=float)
-
-
-def _stream(name: str, source: Source, rngs: Callable[[], Sequence[np.random.Generator]],
-            runs: int,
-            dims: Sequence[int], width: int, unit: str,
-            arg: Callable[[int], Any]) -> BlockStream:
-    if source is None:
-        return BlockStream(name, runs, dims, width)
-    if isinstance(source, NoiseModel):
-        if source.bound == 0:
-            return BlockStream(name, runs, dims, width)
-        model = source
-        return BlockStream.random(name, lambda rng, c: model.draw(rng, c, dims, width), rngs(),
-                                  dims, width,
-                                  lambda gens, c, out: model.draw_runs(gens, c, dims, width,
-                                                                       out))
-    if callable(source):
-        return BlockStream.from_callable(name, source, runs, dims, width, arg)
-    return BlockStream.from_array(name, source, runs, dims, width, unit)
-
-
 @dataclass
 class _Batch:
     """Messages sampled at one instant for one exchange round."""
@@ -454,177 +377,75 @@ class _Batch:
     wsq: Array | None
 
 
-class _Integrator:
-    """State and bookkeeping of one :func:`simulate` call."""
+class _EventQueue:
+    """The event queue over a :class:`~.plan.RunPlan`: any schedule, one instant at a time.
 
-    def __init__(self, settings: RunSettings, design: ObserverDesign, mats: ObserverMatrices,
-                 runs: int, times: NDArray[np.float64] | None, record: str,
-                 bar: ProgressBar | None = None, first: int = 0,
-                 links: LinkModel | None = None, compensated: bool = False,
-                 clocks: AgentClocks | None = None,
-                 trigger: EventTrigger | None = None,
-                 initial: tuple[Array | None, Array | None] = (None, None)) -> None:
-        spec, sc = settings.spec, settings.scenario
-        self.initial = initial
-        self.settings, self.design, self.mats, self.runs = settings, design, mats, runs
-        self.record, self.first = record, first
-        T, n, p, E = sc.network.period, mats.n, mats.p, mats.edges
-        self.clock = clock = Clock(T, max(1e-12 * T, 16 * math.ulp(spec.duration)))
-        self.end = end = clock.split(spec.duration)
-        made: list[dict[str, np.random.Generator]] = []
+    It keeps its own counters (messages sent and delivered, ``sup |w|^2`` per
+    round); the plan is only read.
+    """
 
-        def rngs() -> list[dict[str, np.random.Generator]]:
-            if not made:    # seeded on first use: a noise-free run draws nothing
-                made.extend(run_streams(spec.seed + first + r) for r in range(runs))
-            return made
-        assert spec.hold_step is not None  # RunSettings holds a resolved spec
-        h = float(spec.hold_step)
-        mw = mats.B.shape[2]
-
-        def pick(stream: str) -> Callable[[], list[np.random.Generator]]:
-            return lambda: [g[stream] for g in rngs()]
-
-        def mine(source: Source, dims: Sequence[int], width: int) -> Source:
-            return runs_slice(source, dims, width, first, runs)
-
-        self.proc = _stream("process", mine(settings.process, [n], n), pick("process"), runs,
-                            [n], n, "hold steps", lambda g: g * h)
-        self.meas = _stream("measurement", mine(settings.measurement, mats.m.tolist(), mw),
-                            pick("measurement"), runs, mats.m.tolist(), mw, "hold steps",
-                            lambda g: g * h)
-        self.comm = _stream("communication", mine(settings.communication, [n] * E, n),
-                            pick("communication"), runs, [n] * E, n, "exchange rounds",
-                            lambda k: k)
-        steps = math.floor(spec.duration / h - 1e-9) + 1
-        self.u = _input_samples(settings.inputs, mats.q, steps, h)
-        held = self.proc.active or self.meas.active or self.u is not None
-        if self.u is not None and compensated and settings.spec.timing.delay > 0:
-            raise InvalidInputError(
-                "`compensated` propagates messages by expm(A delay), which leaves out the"
-                " known input B u: with inputs, use compensated=False", "compensated")
-        for s in (self.proc, self.meas):
-            if s.length() is not None and s.length() < steps:  # type: ignore[operator]
-                raise InvalidInputError(
-                    f"`{s.name}` array has {s.length()} rows; the simulation needs one per hold"
-                    f" step: {steps} (duration / hold_step)", s.name)
-        tm = spec.timing
-        self.delay, self.q = tm.delay, tm.loss
-        jit = BlockStream.random("jitter", lambda rng, c: rng.uniform(-1.0, 1.0, (c, 1, p)),
-                                 pick("jitter")(), [p], p) if tm.jitter > 0 else None
-        self.loss = BlockStream.random("loss", lambda rng, c: rng.random((c, 1, E)),
-                                       pick("loss")(), [E], E) if tm.loss > 0 and E else None
-        if links is not None and E:  # flags 1.0 / 0.0 compared with q = 0.5 (see .links)
-            if tm.loss > 0:
-                raise InvalidInputError("give either `links` or simulation.timing.loss, not"
-                                        " both", "links")
-            self.loss, self.q = BlockStream.random("loss", links.sampler(sc), pick("loss")(),
-                                                   [E], E), 0.5
-        self.compensate = None
-        self.trigger = TriggerState(trigger, mats, runs) if trigger is not None and E else None
-        offs, drifts = clocks.arrays(sc) if clocks is not None else (None, None)
-        self.fires = FireSchedule(clock, p, spec.timer0, tm.jitter, jit, offs, drifts)
-        samples = SampleSource(
-            clock, end, per_period=grid_per_period(spec.duration, T) if times is None else None,
-            times=times, ends_only=record == "jumps")
-        self.timeline = Timeline(clock, end, self.fires, samples, h if held else None,
+    def __init__(self, plan: RunPlan) -> None:
+        self.plan = plan
+        self.timeline = Timeline(plan.clock, plan.end, plan.fires, plan.samples, plan.hold,
                                  self._window)
-        self.disc = Discretisation(mats, held)
-        if compensated and self.delay > 0:
-            self.compensate = self.disc.maps(self.delay).plant[:, :n]  # e^{A delay}
-        self.hold = h if held else None
-        self.dropouts = Dropouts([(sc.index[d.agent], d.start, d.stop) for d in spec.dropout],
-                                 p, clock.tol)
         self._edge_sets: dict[tuple[int, ...], NDArray[np.int64]] = {}
         self.sent = 0
-        self.delivered = np.zeros(runs, dtype=np.int64)
+        self.delivered = np.zeros(plan.runs, dtype=np.int64)
         self.wround: dict[int, Array] = {}
-        self.wmax = np.zeros(runs)
-        self._bar: ProgressBar | None = bar if bar is not None and bar.show else None
-        self._total = bar.total if bar is not None else 0
+        self.wmax = np.zeros(plan.runs)
 
     # -- bookkeeping ----------------------------------------------------------------
-    def initial_states(self) -> tuple[Array, Array]:
-        """``x`` (runs, n) and ``xhat`` (runs, p, n) at ``t = 0``, fresh arrays."""
-        spec, R = self.settings.spec, self.runs
-        x, xh = self.initial
-        return (np.tile(np.asarray(spec.x0, dtype=float), (R, 1)) if x is None
-                else np.array(x, dtype=float),
-                np.tile(np.asarray(spec.xhat0, dtype=float), (R, 1, 1)) if xh is None
-                else np.array(xh, dtype=float))
-
-    def held(self, g: int, d0: Array, dm: Array) -> tuple[Array, Array]:
-        """The held inputs of hold step ``g``: the disturbances with the known input added."""
-        if self.mats.q == 0:
-            return d0, dm
-        u = self.u[g] if self.u is not None else np.zeros(self.mats.q)  # no signal: u = 0
-        return self.mats.with_inputs(d0, dm, u)
-
     def _window(self, k: int) -> None:
-        below = self.fires.min_round() - 2
-        for s in (self.comm, self.loss):
+        plan = self.plan
+        below = plan.fires.min_round() - 2
+        for s in (plan.comm, plan.loss):
             if s is not None:
                 s.release(below)
         for r in [r for r in self.wround if r < below]:
             self.wmax = np.maximum(self.wmax, self.wround.pop(r))
-        if self._bar is not None:
-            self._bar(k)
+        if plan.bar is not None:
+            plan.bar(k)
 
     def _edges(self, agents: tuple[int, ...]) -> NDArray[np.int64]:
         e = self._edge_sets.get(agents)
         if e is None:
-            into = self.mats.edges_into
+            into = self.plan.mats.edges_into
             e = np.concatenate([into[i] for i in agents]) if agents else np.zeros(0, np.int64)
             self._edge_sets[agents] = e
         return e
 
-    def _step(self, a: tuple[int, float], b: tuple[int, float]) -> float:
-        """Length of the step from key ``a`` to ``b``, snapped to a multiple of the hold step.
-
-        Hold instants sit at ``k T + m h``; their offsets are rounded, so the
-        differences ``o_(m+1) - o_m`` differ from ``h`` (and from each other) in the
-        last bits and every hold offset would need its own exponential. A step
-        within ``clock.tol`` of ``q h`` (instants that close are the same instant
-        for the clock) is taken as exactly ``q h``: one discretisation per hold
-        step, and no less accurate.
-        """
-        s = self.clock.step(a, b)
-        h = self.hold
-        if h is not None:
-            q = round(s / h)
-            if q >= 1 and abs(s - q * h) <= self.clock.tol:
-                return q * h
-        return s
-
     # -- exchanges ------------------------------------------------------------------
     def _send(self, inst: Instant, xhat: Array) -> list[_Batch]:
+        plan = self.plan
         by_round: dict[int, list[int]] = {}
         for i, r in inst.fires:
             by_round.setdefault(r, []).append(i)
-        silent = self.dropouts.silent(inst.t) if self.dropouts else None
+        silent = plan.dropouts.silent(inst.t) if plan.dropouts else None
         out = []
         for r, agents in by_round.items():
             edges = self._edges(tuple(agents))
-            senders = self.mats.senders[edges]
-            msgs = xhat[:, senders] if self.trigger is None else \
-                self.trigger.messages(xhat, senders)
+            senders = plan.mats.senders[edges]
+            msgs = xhat[:, senders] if plan.trigger is None else \
+                plan.trigger.messages(xhat, senders)
             wsq = None
-            if self.comm.active and edges.size:
-                w = self.comm.get(r)[:, edges]
+            if plan.comm.active and edges.size:
+                w = plan.comm.get(r)[:, edges]
                 msgs = msgs + w
                 wsq = np.sum(w * w, axis=-1)
-            if self.compensate is not None:   # time stamps: the receiver propagates by e^{A delay}
-                msgs = np.einsum("ab,rkb->rka", self.compensate, msgs)
+            if plan.compensate is not None:   # time stamps: the receiver propagates by e^{A delay}
+                msgs = np.einsum("ab,rkb->rka", plan.compensate, msgs)
             ok = None
-            if self.loss is not None and edges.size:
-                ok = self.loss.get(r)[:, 0, edges] >= self.q
+            if plan.loss is not None and edges.size:
+                ok = plan.loss.get(r)[:, 0, edges] >= plan.loss_threshold
             if silent is not None and silent[senders].any():
-                alive = np.broadcast_to(~silent[senders], (self.runs, edges.size))
+                alive = np.broadcast_to(~silent[senders], (plan.runs, edges.size))
                 ok = alive if ok is None else ok & alive
             self.sent += int(edges.size)
             out.append(_Batch(r, edges, msgs, ok, wsq))
         return out
 
     def _apply(self, xhat: Array, batches: list[_Batch]) -> Array:
+        mats = self.plan.mats
         for b in batches:
             if b.delivered is None:
                 self.delivered += b.edges.size
@@ -635,32 +456,23 @@ class _Integrator:
                 self.wround[b.round] = self.wround.get(b.round, 0.0) + ws.sum(axis=-1)
         if len(batches) == 1:
             b = batches[0]
-            return self.mats.jump(xhat, b.edges, b.messages, b.delivered)
+            return mats.jump(xhat, b.edges, b.messages, b.delivered)
         edges = np.concatenate([b.edges for b in batches])
         msgs = np.concatenate([b.messages for b in batches], axis=1)
         ok = None
         if any(b.delivered is not None for b in batches):
-            ok = np.concatenate([np.ones((self.runs, b.edges.size), bool) if b.delivered is None
-                                 else b.delivered for b in batches], axis=1)
-        return self.mats.jump(xhat, edges, msgs, ok)
+            ok = np.concatenate([np.ones((self.plan.runs, b.edges.size), bool)
+                                 if b.delivered is None else b.delivered for b in batches],
+                                axis=1)
+        return mats.jump(xhat, edges, msgs, ok)
 
     # -- main loop ------------------------------------------------------------------
-    def run(self, fused: bool = False, deterministic: bool = False) -> Trajectory:
-        """The fused synchronous loop (:mod:`.fused`) or the event queue."""
-        out = SyncLoop(self, deterministic).run() if fused else self._loop()
-        for s in (self.proc, self.meas, self.comm, self.loss):
-            if s is not None:     # drop the drawn blocks now: the next chunk draws its own
-                s.release(2**62)
-        self.timeline.on_window = None                  # no cycle through the timeline
-        if self._bar is not None:
-            self._bar.chunk_done(self.end[0] + 1)
-        return self._finish(*out)
-
-    def _loop(self) -> tuple[list[float], list[int], list[Array], list[Array], list[float],
-                             Array]:
-        mats, clock, disc, R = self.mats, self.clock, self.disc, self.runs
+    def run(self) -> LoopOutput:
+        """Walk the timeline; the records, the jump times, ``sup |d|^2`` and the counters."""
+        plan = self.plan
+        mats, clock, disc, R = plan.mats, plan.clock, plan.disc, plan.runs
         n, p = mats.n, mats.p
-        x, xh = self.initial_states()
+        x, xh = plan.initial_states()
         d0, dm = np.zeros((R, n)), np.zeros((R, p, mats.own_width))
         dmax = np.zeros(R)
         cur, j = (0, 0.0), 0
@@ -669,23 +481,23 @@ class _Integrator:
         rx: list[Array] = []
         rxh: list[Array] = []
         jumps: list[float] = []
-        rec_jumps = self.record not in ("samples", "final")
+        rec_jumps = plan.record not in ("samples", "final")
         for inst in self.timeline:
             key = inst.key
-            jumping = bool(inst.applies) or (bool(inst.fires) and self.delay == 0)
+            jumping = bool(inst.applies) or (bool(inst.fires) and plan.delay == 0)
             if (jumping or inst.hold is not None) and key != cur:
-                x, xh = disc.flow(x, xh, self._step(cur, key), d0, dm)
+                x, xh = disc.flow(x, xh, plan.step(cur, key), d0, dm)
                 cur = key
             if inst.hold is not None:
                 g = inst.hold
-                d0, dm = self.proc.get(g)[:, 0], self.meas.get(g)
-                self.proc.release(g)
-                self.meas.release(g)
+                d0, dm = plan.proc.get(g)[:, 0], plan.meas.get(g)
+                plan.proc.release(g)
+                plan.meas.release(g)
                 dmax = np.maximum(dmax, np.sum(d0 * d0, axis=-1) + np.sum(dm * dm, axis=(1, 2)))
-                d0, dm = self.held(g, d0, dm)
+                d0, dm = plan.held(g, d0, dm)
             px, pxh = x, xh
             if key != cur and (inst.sample or inst.fires):
-                px, pxh = disc.flow(x, xh, self._step(cur, key), d0, dm)
+                px, pxh = disc.flow(x, xh, plan.step(cur, key), d0, dm)
             if inst.sample or (jumping and rec_jumps):
                 rt.append(inst.t)
                 rj.append(j)
@@ -693,10 +505,10 @@ class _Integrator:
                 rxh.append(pxh)
             batches = self._send(inst, pxh) if inst.fires else []
             applies = inst.applies
-            if self.delay == 0:
+            if plan.delay == 0:
                 applies = applies + batches
             else:
-                due = clock.normalize(key[0], key[1] + self.delay)
+                due = clock.normalize(key[0], key[1] + plan.delay)
                 for b in batches:
                     self.timeline.push_apply(due, b)
             if applies:
@@ -708,26 +520,26 @@ class _Integrator:
                     rj.append(j)
                     rx.append(x)
                     rxh.append(xh)
-        return rt, rj, rx, rxh, jumps, dmax
-
-    def _finish(self, rt: list[float], rj: list[int], rx: list[Array] | Array,
-                rxh: list[Array] | Array,
-                jumps: list[float], dmax: Array) -> Trajectory:
-        spec, R, n, p = self.settings.spec, self.runs, self.mats.n, self.mats.p
+        self.timeline.on_window = None                  # no cycle through the timeline
         for r in list(self.wround):
             self.wmax = np.maximum(self.wmax, self.wround.pop(r))
-        X: Array
-        XH: Array
-        if isinstance(rx, np.ndarray) and isinstance(rxh, np.ndarray):  # the fused loop's
-            X, XH = rx, rxh
-        else:
-            X = np.stack(list(rx), axis=1) if len(rx) else np.zeros((R, 0, n))
-            XH = np.stack(list(rxh), axis=1) if len(rxh) else np.zeros((R, 0, p, n))
-        d_sup, w_sup = np.sqrt(dmax), np.sqrt(self.wmax)
-        delivered: Any = self.delivered
-        if self.trigger is not None:
-            delivered = delivered - self.trigger.saved
-        return Trajectory(np.array(rt), np.array(rj, dtype=np.int64), X, XH, np.array(jumps),
-                          self.settings.scenario, self.design, spec.seed + self.first, d_sup,
-                          w_sup, self.sent, delivered, self.disc.computed, self.record,
-                          self.settings.notes)
+        X = np.stack(rx, axis=1) if rx else np.zeros((R, 0, n))
+        XH = np.stack(rxh, axis=1) if rxh else np.zeros((R, 0, p, n))
+        return LoopOutput(rt, rj, X, XH, jumps, dmax, self.sent, self.delivered, self.wmax)
+
+
+def _run_plan(plan: RunPlan, fused: bool, deterministic: bool) -> Trajectory:
+    """The fused synchronous loop (:mod:`.fused`) or the event queue, then the trajectory."""
+    out = SyncLoop(plan, deterministic).run() if fused else _EventQueue(plan).run()
+    plan.release()          # drop the drawn blocks now: the next chunk draws its own
+    if plan.bar is not None:
+        plan.bar.chunk_done(plan.end[0] + 1)
+    spec = plan.settings.spec
+    d_sup, w_sup = np.sqrt(out.dmax), np.sqrt(out.wmax)
+    delivered: Any = out.delivered
+    if plan.trigger is not None:
+        delivered = delivered - plan.trigger.saved
+    return Trajectory(np.array(out.t), np.array(out.j, dtype=np.int64), out.x, out.xhat,
+                      np.array(out.jumps), plan.settings.scenario, plan.design,
+                      spec.seed + plan.first, d_sup, w_sup, out.sent, delivered,
+                      plan.disc.computed, plan.record, plan.settings.notes)
