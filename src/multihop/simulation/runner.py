@@ -21,6 +21,7 @@ few megabytes of records.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -72,6 +73,7 @@ def simulate(
     compensated: bool = False,
     clocks: AgentClocks | None = None,
     trigger: EventTrigger | None = None,
+    overrides: Overrides | None = None,
     duration: float | None = None,
     x0: ArrayLike | None = None,
     xhat0: ArrayLike | None = None,
@@ -147,6 +149,9 @@ def simulate(
     trigger : EventTrigger, optional
         Event-triggered sends (:mod:`.trigger`): a message not transmitted is
         not counted in ``messages_delivered``.
+    overrides : Overrides, optional
+        The settings below as one value (:class:`~.settings.Overrides`); the
+        keywords are a shorthand for it. A setting given both ways is an error.
     duration : float, optional
         Replaces ``simulation.duration`` (seconds; needed when the scenario has
         no ``[simulation]`` section). Every setting below is ``None`` to keep
@@ -231,11 +236,12 @@ def simulate(
     >>> bool(e[-1] < e[0])
     True
     """
-    x0, xhat0, starts = _per_run_initial(x0, xhat0, runs, scenario)
-    settings = resolve_settings(scenario, Overrides(
+    over = _merged(overrides, Overrides(
         duration=duration, x0=x0, xhat0=xhat0, hold_step=hold_step, seed=seed, timer0=timer0,
         dropout=dropout, jitter=jitter, delay=delay, loss=loss, kind=kind, process=process,
         measurement=measurement, communication=communication, inputs=inputs))
+    x0_run, xhat0_run, starts = _per_run_initial(over.x0, over.xhat0, runs, scenario)
+    settings = resolve_settings(scenario, dataclasses.replace(over, x0=x0_run, xhat0=xhat0_run))
     spec = settings.spec
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
         raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
@@ -295,6 +301,24 @@ def simulate(
                                  bar=bar)
             parts.append(_run_plan(plan, fused, deterministic))
     return parts[0] if len(parts) == 1 else concat_runs(parts, spec.seed)
+
+
+def _merged(overrides: Overrides | None, keywords: Overrides) -> Overrides:
+    """The ``overrides`` value with the keyword shorthands of :func:`simulate` added."""
+    if overrides is None:
+        return keywords
+    if not isinstance(overrides, Overrides):
+        raise InvalidInputError(
+            f"`overrides` must be a multihop.simulation.Overrides; got"
+            f" {type(overrides).__name__}", "overrides")
+    given = {f.name: getattr(keywords, f.name) for f in dataclasses.fields(keywords)
+             if getattr(keywords, f.name) is not None}
+    both = [k for k in given if getattr(overrides, k) is not None]
+    if both:
+        raise InvalidInputError(
+            f"`{both[0]}` is given twice, in `overrides` and as a keyword of simulate(): give"
+            " it once", both[0])
+    return dataclasses.replace(overrides, **given) if given else overrides
 
 
 def _per_run_initial(x0: ArrayLike | None, xhat0: ArrayLike | None, runs: Any,
