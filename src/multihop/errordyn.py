@@ -51,6 +51,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .blockflow import block_expm
+from .caching import kept
 from .exceptions import MultihopError
 from .gains import ObserverDesign
 
@@ -294,6 +295,9 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     Returns
     -------
     ErrorDynamics
+        Built once per design object and kept on it (:mod:`multihop.caching`):
+        asking again returns the same object, so there is no need to pass it
+        along (the ``dynamics=`` arguments of the certificates are optional).
 
     Examples
     --------
@@ -301,7 +305,14 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     >>> ed = error_dynamics(design(examples.paper(consensus="paper")))
     >>> round(ed.eta, 6), ed.structure_residual < 1e-12
     (0.904837, True)
+    >>> error_dynamics(ed.design) is ed
+    True
     """
+    return kept(design, _build)
+
+
+def _build(design: ObserverDesign) -> ErrorDynamics:
+    """:func:`error_dynamics`, computed."""
     dec = design.decomposition
     sc = design.scenario
     A, T, n, p = sc.plant.A, sc.network.period, sc.n, sc.p

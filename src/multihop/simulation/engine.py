@@ -62,14 +62,14 @@ the oscillator energies drift by about ``1.1e-16`` per step (``1.1e-11`` after
 
 from __future__ import annotations
 
-import weakref
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from ..caching import kept, table
 from ..decomposition import Decomposition
 from ..model import Scenario
 
@@ -80,9 +80,6 @@ IntArray = NDArray[np.int64]
 
 #: cached discretisations kept at most (step lengths); jittered runs see new lengths each event
 CACHE_SIZE = 4096
-
-#: ObserverMatrices.cached: id(design) -> (weak reference to the design, matrices)
-_MATS: dict[int, tuple[weakref.ref[Any], ObserverMatrices]] = {}
 
 
 class DesignLike(Protocol):
@@ -136,9 +133,9 @@ class ObserverMatrices:
     Bknown : ndarray, shape (p, n, q), optional
         ``B_i^u = B diag(known_i)``: the part of ``B u`` agent ``i``'s observer
         copies (``None``: no known input).
-    cache : dict
-        Step maps and kernels derived from these matrices, shared by every
-        simulation of them (filled on use; not compared).
+
+    Step maps and kernels derived from these matrices are kept on them
+    (:mod:`multihop.caching`), shared by every simulation of them.
     """
 
     A: Array
@@ -151,8 +148,6 @@ class ObserverMatrices:
     edges_into: tuple[IntArray, ...]
     Bplant: Array | None = None
     Bknown: Array | None = None
-    #: step maps and kernels derived from these matrices, shared by every simulation of them
-    cache: dict[Any, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def n(self) -> int:
@@ -181,18 +176,12 @@ class ObserverMatrices:
 
     @classmethod
     def cached(cls, design: DesignLike) -> ObserverMatrices:
-        """:meth:`from_design`, computed once per design object (kept while it lives).
+        """:meth:`from_design`, computed once per design object and kept on it.
 
         Repeated simulations of one design (Monte Carlo loops, sweeps) then
-        share the matrices and, through :attr:`cache`, every step map.
+        share the matrices and every step map kept on them (:mod:`multihop.caching`).
         """
-        hit = _MATS.get(id(design))
-        if hit is not None and hit[0]() is design:
-            return hit[1]
-        mats = cls.from_design(design)
-        key = id(design)
-        _MATS[key] = (weakref.ref(design, lambda _r: _MATS.pop(key, None)), mats)
-        return mats
+        return kept(design, _matrices_of)
 
     @classmethod
     def from_design(cls, design: DesignLike) -> ObserverMatrices:
@@ -291,6 +280,10 @@ class ObserverMatrices:
         return xhat + delta
 
 
+def _matrices_of(design: DesignLike) -> ObserverMatrices:
+    return ObserverMatrices.from_design(design)
+
+
 class StepMaps(NamedTuple):
     """Blocks of the exact step map over one step length.
 
@@ -322,12 +315,12 @@ class Discretisation:
     computed : int
         Number of distinct step lengths this instance was asked for. The
         exponentials themselves are cached in ``mats.cache`` and shared by
-        every :class:`Discretisation` of the same matrices.
+        every :class:`Discretisation` of the same matrices (:func:`multihop.caching.table`).
     """
 
     def __init__(self, mats: ObserverMatrices, held: bool) -> None:
         self.mats, self.held = mats, held
-        self._cache: dict[float, StepMaps] = mats.cache.setdefault(("maps", held), {})
+        self._cache: dict[float, StepMaps] = table(mats, "maps", held)
         self._seen: set[float] = set()
         self._gen: tuple[Array, Array] | None = None
         self.computed = 0

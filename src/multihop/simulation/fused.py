@@ -29,6 +29,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..caching import table
 from .disturbances import CHUNK
 from .kernels import BlasKernels, Kernels, RowKernels, Step
 from .plan import LoopOutput, RunPlan
@@ -90,8 +91,8 @@ class SyncLoop:
         self.delivered = np.zeros(plan.runs, dtype=np.int64)
         self.wmax = np.zeros(plan.runs)
         # windows memoised per matrices and schedule (shared by repeated calls of one design)
-        self._memo: dict[tuple[Any, ...], Window] = plan.mats.cache.setdefault(
-            ("windows", T, tuple(self.holds), self.base[1], self.tol), {})
+        self._memo: dict[tuple[Any, ...], Window] = table(
+            plan.mats, "windows", T, tuple(self.holds), self.base[1], self.tol)
 
     # -- schedule --------------------------------------------------------------------
     def _instants(self, k: int) -> Window:

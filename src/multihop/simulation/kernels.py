@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..caching import kept, table
 from .engine import Discretisation, ObserverMatrices
 
 __all__ = ["BlasKernels", "Kernels", "RowKernels", "Step"]
@@ -139,17 +140,14 @@ class BlasKernels:
     def __init__(self, mats: ObserverMatrices, disc: Discretisation,
                  compose: bool = True) -> None:
         self.mats, self.disc, self.compose = mats, disc, compose
-        pre = mats.cache.get("jump")
-        if pre is None:
-            pre = mats.cache["jump"] = _jump_blocks(mats)
+        pre = kept(mats, _jump_blocks)
         (self._slot, self._recv_pos, self._deg, self._uniform, self._GT_edges,
          self._GT_all) = pre
         self._counted: set[tuple[float, ...]] = set()
         held = disc.held
-        self._maps: dict[float, tuple[Array, Array, Array]] = \
-            mats.cache.setdefault(("blas", held), {})
+        self._maps: dict[float, tuple[Array, Array, Array]] = table(mats, "blas", held)
         self._composed: dict[tuple[float, ...], tuple[Array, Array, Array]] = \
-            mats.cache.setdefault(("composed", held), {})
+            table(mats, "composed", held)
 
     # -- layout ------------------------------------------------------------------------
     def state(self, xhat: Array) -> Array:

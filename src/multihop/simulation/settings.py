@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
-import weakref
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..caching import table
 from ..exceptions import InvalidInputError
 from ..model import DisturbanceSpec, Dropout, InputSignal, Scenario, SimulationSpec, TimingSpec
 from .disturbances import NOISE_KINDS, NoiseModel, noise
@@ -155,12 +155,10 @@ def _source(name: str, value: Any, default: float) -> tuple[float | None, Source
     return 0.0, np.asarray(value, dtype=float), f"{name} disturbance: user-supplied samples"
 
 
-#: resolved settings kept per (scenario object, overrides): a Monte Carlo loop of single
-#: runs resolves the same settings once (the scenario is frozen, the overrides compared
-#: by value; calls with callables, large arrays or dropouts are not kept)
+#: resolved settings kept per scenario object and overrides (compared by value), at most
+#: this many per scenario: a Monte Carlo loop of single runs resolves the same settings
+#: once (calls with callables, large arrays or dropouts are not kept)
 SETTINGS_CACHE = 64
-
-_SETTINGS: dict[tuple[Any, ...], tuple[weakref.ref[Scenario], RunSettings]] = {}
 
 
 def _fingerprint(o: Overrides) -> tuple[Any, ...] | None:
@@ -188,7 +186,9 @@ def _fingerprint(o: Overrides) -> tuple[Any, ...] | None:
 
 
 def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> RunSettings:
-    """:func:`resolve` once per scenario object and overrides (see :data:`SETTINGS_CACHE`).
+    """:func:`resolve` once per scenario object and overrides, kept on the scenario.
+
+    See :data:`SETTINGS_CACHE` and :mod:`multihop.caching`.
 
     Raises
     ------
@@ -206,14 +206,14 @@ def resolve_settings(scenario: Scenario, overrides: Overrides | None = None) -> 
     key = _fingerprint(o) if isinstance(o, Overrides) else None
     if key is None:
         return resolve(scenario, o)
-    key = (id(scenario), *key)
-    hit = _SETTINGS.get(key)
-    if hit is not None and hit[0]() is scenario:
-        return hit[1]
+    kept: dict[tuple[Any, ...], RunSettings] = table(scenario, "settings")  # multihop.caching
+    hit = kept.get(key)
+    if hit is not None:
+        return hit
     out = resolve(scenario, o)
-    if len(_SETTINGS) >= SETTINGS_CACHE:
-        _SETTINGS.pop(next(iter(_SETTINGS)))
-    _SETTINGS[key] = (weakref.ref(scenario), out)
+    if len(kept) >= SETTINGS_CACHE:
+        kept.pop(next(iter(kept)), None)
+    kept[key] = out
     return out
 
 
