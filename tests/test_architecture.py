@@ -30,7 +30,7 @@ def _imports(path: Path) -> frozenset[str]:
     """
     package = _module(path) if path.name == "__init__.py" else _module(path).rpartition(".")[0]
     out: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+    for node in ast.walk(_tree(path)):
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names if a.name.split(".")[0] == "multihop")
         elif isinstance(node, ast.ImportFrom):
@@ -136,7 +136,7 @@ def test_only_the_figure_modules_import_matplotlib() -> None:
     drawing = set(_files(*DRAWING))
     users = set()
     for f in _files("**/*.py"):
-        tree = ast.parse(f.read_text(encoding="utf-8"))
+        tree = _tree(f)
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
         if any(m.split(".")[0] == "matplotlib" for m in names):
@@ -184,3 +184,202 @@ def test_the_root_holds_only_the_documented_pipeline_modules() -> None:
     packages = {p.name for p in PKG.iterdir() if (p / "__init__.py").exists()}
     assert packages == {"certificate", "robust", "simulation", "io", "plotting", "baselines",
                         "sweeps", "experiments", "runtime", "examples", "cli"}
+
+
+# -- private names, cycles over the package and the benchmarks, one rule per question ----
+
+ROOT = SRC.parent
+BENCH = ROOT / "benchmarks"
+
+#: private names imported across modules that are known and owned elsewhere: to retire
+#: (robust/, issue 25's certificate/robust part); nothing may be added here
+KNOWN_PRIVATE = {
+    ("multihop.robust.margins", "multihop.robust.search._periodic"),
+    ("multihop.robust.multirate", "multihop.robust.comparison._schur"),
+}
+
+
+def _dotted(path: Path) -> str:
+    base = SRC if path.is_relative_to(SRC) else ROOT
+    parts = list(path.relative_to(base).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+@cache
+def _tree(path: Path) -> ast.Module:
+    return ast.parse(path.read_text(encoding="utf-8"))
+
+
+@cache
+def _is_module(dotted: str) -> bool:
+    for base in (SRC, ROOT):
+        sub = base.joinpath(*dotted.split("."))
+        if sub.is_dir() or sub.with_suffix(".py").exists():
+            return True
+    return False
+
+
+def _project_files() -> list[Path]:
+    return sorted([*PKG.rglob("*.py"), *BENCH.rglob("*.py")])
+
+
+@cache
+def _scan(path: Path) -> tuple[tuple[tuple[str, int], ...], tuple[tuple[str, str, int], ...]]:
+    """One walk of ``path``: its imports (:func:`_targets`) and its ``name._attr`` reads."""
+    me = _dotted(path)
+    package = me if path.name == "__init__.py" else me.rpartition(".")[0]
+    out = []
+    reads = []
+    for node in ast.walk(_tree(path)):
+        if isinstance(node, ast.Import):
+            out += [(a.name, node.lineno) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                target = ".".join([*base, *([node.module] if node.module else [])])
+            else:
+                target = node.module or ""
+            out += [(f"{target}.{a.name}", node.lineno) for a in node.names]
+        elif (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
+              and node.attr.startswith("_") and not node.attr.startswith("__")):
+            reads.append((node.value.id, node.attr, node.lineno))
+    return (tuple((t, line) for t, line in out if t.split(".")[0] in ("multihop", "benchmarks")),
+            tuple(reads))
+
+
+def _targets(path: Path) -> tuple[tuple[str, int], ...]:
+    """``(dotted name, line)`` of every multihop / benchmarks name ``path`` imports.
+
+    ``from m import x`` gives ``m.x`` (a module or a name in ``m``); lazy and
+    ``TYPE_CHECKING`` imports count.
+    """
+    return _scan(path)[0]
+
+
+def _module_of(dotted: str) -> str:
+    """The module a dotted import name lives in (the name itself when it is a module)."""
+    return dotted if _is_module(dotted) else dotted.rpartition(".")[0]
+
+
+def _private_imports(path: Path) -> list[str]:
+    """Private names ``path`` takes from another module (a sibling ``_module`` excepted)."""
+    me = _dotted(path)
+    package = me if path.name == "__init__.py" else me.rpartition(".")[0]
+    bad = []
+    for target, line in _targets(path):
+        parts = target.split(".")
+        hidden = [k for k, w in enumerate(parts) if w.startswith("_") and not w.startswith("__")]
+        if not hidden:
+            continue
+        k = hidden[0]
+        sibling = (".".join(parts[:k]) == package and _is_module(".".join(parts[:k + 1]))
+                   and len(hidden) == 1)
+        if not sibling and (me, target) not in KNOWN_PRIVATE:
+            bad.append(f"{path.relative_to(ROOT)}:{line}: {target}")
+    # module._name through a module bound by an import
+    bound = {target.rpartition(".")[2]: target for target, _ in _targets(path)
+             if _is_module(target)}
+    for name, attr, line in _scan(path)[1]:
+        if name in bound:
+            bad.append(f"{path.relative_to(ROOT)}:{line}: {bound[name]}.{attr}")
+    return bad
+
+
+def test_the_private_name_check_sees_what_it_must() -> None:
+    assert _private_imports(PKG / "robust" / "margins.py") == []       # known, listed
+    assert "multihop.baselines._common.Problem" in {t for t, _ in _targets(
+        PKG / "baselines" / "kcf.py")}
+    assert _private_imports(PKG / "baselines" / "kcf.py") == []        # a sibling _module
+    assert _module_of("multihop.plotting.style.styled") == "multihop.plotting.style"
+    probe = PKG / "plotting" / "_probe_private.py"
+    assert not probe.exists()
+    _scan.cache_clear()
+    _tree.cache_clear()
+    try:
+        probe.write_text("from .style import styled as _s\nfrom ..errordyn import _build\n"
+                         "from ..baselines._common import Problem\n"
+                         "from . import style\nstyle._hidden\n", encoding="utf-8")
+        got = _private_imports(probe)
+    finally:
+        probe.unlink()
+        _scan.cache_clear()
+        _tree.cache_clear()
+    assert [g.rpartition(": ")[2] for g in got] == [
+        "multihop.errordyn._build", "multihop.baselines._common.Problem",
+        "multihop.plotting.style._hidden"]
+
+
+def test_no_private_names_across_modules() -> None:
+    """What modules share has a public name; a package's own ``_module`` serves its siblings."""
+    bad = [b for f in _project_files() for b in _private_imports(f)]
+    assert bad == [], "\n".join(bad)
+
+
+def test_the_private_modules_are_documented() -> None:
+    """Each ``_module.py`` shared within its package is named in docs/architecture.md."""
+    text = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
+    private = [f for f in _project_files()
+               if f.name.startswith("_") and not f.name.startswith("__")]
+    assert private
+    missing = [str(f.relative_to(ROOT)) for f in private
+               if f"`{f.relative_to(PKG if f.is_relative_to(PKG) else ROOT).as_posix()}`"
+               not in text]
+    assert missing == []
+
+
+def test_no_import_cycles_in_the_package_and_the_benchmarks() -> None:
+    """No module reaches itself (lazy and ``TYPE_CHECKING`` imports included)."""
+    import networkx as nx
+
+    graph = nx.DiGraph()
+    files = _project_files()
+    for f in files:
+        me = _dotted(f)
+        graph.add_edges_from((me, m) for m in {_module_of(t) for t, _ in _targets(f)}
+                             if m != me and _is_module(m))
+    assert {"benchmarks.report", "benchmarks.__main__"} <= set(graph)
+    cycles = [c for c in nx.simple_cycles(graph, length_bound=12) if len(c) > 1]
+    assert cycles == [], cycles
+
+
+def test_the_loops_share_a_frozen_plan() -> None:
+    """The fused loop and the event queue read one RunPlan, never each other's state."""
+    import dataclasses
+
+    from multihop.simulation.plan import RunPlan
+
+    assert dataclasses.fields(RunPlan)
+    assert RunPlan.__dataclass_params__.frozen  # type: ignore[attr-defined]
+    fused = {_module_of(t) for t, _ in _targets(PKG / "simulation" / "fused.py")}
+    assert "multihop.simulation.plan" in fused
+    assert "multihop.simulation.runner" not in fused
+    assert "multihop.simulation.plan" in _imports(PKG / "simulation" / "runner.py")
+
+
+def test_the_version_is_read_in_one_place() -> None:
+    """Written once (pyproject.toml), read by ``io.files.package_version`` only."""
+    readers = []
+    for f in _files("**/*.py"):
+        text = f.read_text(encoding="utf-8")
+        if f != PKG / "__init__.py" and "__version__" in text:
+            readers.append(str(f.relative_to(PKG)))
+        assert 'version = "' not in text, f
+    assert readers == []
+    uses = [f for f in _files("**/*.py")
+            if 'version("multihop")' in f.read_text(encoding="utf-8")]
+    assert uses == [PKG / "io" / "files.py"]
+
+
+def test_one_caching_policy() -> None:
+    """Derived values are kept on their owner (multihop.caching), never in id()-keyed globals."""
+    allowed = {"simulation/links.py",      # a sampler's per-run chain state, not a cache
+               "runtime/launcher.py"}      # de-duplication of live workers
+    users = sorted(str(f.relative_to(PKG)) for f in _files("**/*.py")
+                   if any(isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+                          and n.func.id == "id"
+                          for n in ast.walk(_tree(f))))
+    assert set(users) <= allowed, users
+    weak = [str(f.relative_to(PKG)) for f in _files("**/*.py")
+            if "weakref" in {a.name for n in ast.walk(_tree(f))
+                             if isinstance(n, ast.Import) for a in n.names}]
+    assert weak == []

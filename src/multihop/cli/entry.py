@@ -50,9 +50,9 @@ hide_flag_types()
 
 def _version(value: bool) -> None:
     if value:
-        from .. import __version__
+        from ..io.files import package_version
 
-        typer.echo(f"multihop {__version__}")
+        typer.echo(f"multihop {package_version()}")
         raise typer.Exit()
 
 
