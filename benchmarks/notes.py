@@ -158,7 +158,7 @@ Items 1 to 4 are applied (in `src/multihop/simulation/`); the rest are proposals
    differ in the last bits, so a period with q hold steps computed q exponentials of
    the `(p, 3n + m, 3n + m)` stack (scipy's `expm` loops over the p matrices): on
    1000 agents with h = T/10 that was 4 of the 6.4 s of a 20-period run, with the
-   default h = T/100 about 40 s of setup. `runner._Integrator._step` now takes a step
+   default h = T/100 about 40 s of setup. `RunPlan.step` (simulation/plan.py) now takes a step
    within `clock.tol` of `q h` as exactly `q h` (the clock already treats instants
    that close as one); the `expm's` column of (a) shows one per run, and the errors
    against the stacked expm stay at rounding level.

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from multihop.simulation import Discretisation, ObserverMatrices
-from multihop.simulation import runner as _runner
+from multihop.simulation import plan as _plan  # where each chunk builds its Discretisation
 
 __all__ = ["MatmulDiscretisation", "patched_engine"]
 
@@ -94,9 +94,9 @@ class MatmulDiscretisation(Discretisation):
 @contextmanager
 def patched_engine() -> Iterator[None]:
     """Within the block, :func:`multihop.simulate` uses :class:`MatmulDiscretisation`."""
-    saved: Any = _runner.Discretisation
-    _runner.Discretisation = MatmulDiscretisation  # type: ignore[misc]
+    saved: Any = _plan.Discretisation
+    _plan.Discretisation = MatmulDiscretisation  # type: ignore[misc]
     try:
         yield
     finally:
-        _runner.Discretisation = saved
+        _plan.Discretisation = saved

@@ -151,12 +151,12 @@ def test_proposed_flow_matches_the_engine() -> None:
         for u, v in zip(a, b, strict=True):
             assert u.shape == v.shape
             np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-14)
-    from multihop.simulation import runner
+    from multihop.simulation import plan    # each chunk's RunPlan builds its Discretisation
 
     with patched_engine():
-        assert runner.Discretisation is MatmulDiscretisation
+        assert plan.Discretisation is MatmulDiscretisation
         simulate(case.scenario, obs, duration=0.2, x0=case.x0)
-    assert runner.Discretisation is Discretisation
+    assert plan.Discretisation is Discretisation
 
 
 def test_helpers() -> None:

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from ..errordyn import ErrorDynamics
 from .result import WorstCase
+from .tightness_sparse import worst_case_sparse
 
 __all__ = ["WorstCase", "worst_case"]
 
@@ -91,8 +92,6 @@ def worst_case(ed: ErrorDynamics, rate: float, *, horizon: int | None = None,
     search: ``d`` held per period).
     """
     if ed.size > DENSE_SEARCH_LIMIT:
-        from .tightness_sparse import worst_case_sparse
-
         return worst_case_sparse(ed, rate, horizon=horizon)
     T = ed.design.period
     ne = ed.size
