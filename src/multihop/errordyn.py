@@ -126,7 +126,6 @@ class ErrorDynamics:
     upper_jump_sparse: sp.csr_array | None = field(default=None, repr=False, compare=False)
     worst_block: tuple[int, int, int, str, float] | None = None
     is_full: bool = False
-    _dense: dict[str, Array] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def size(self) -> int:
@@ -139,32 +138,31 @@ class ErrorDynamics:
         return len(self.design.decomposition.agents)
 
     def _densify(self, name: str) -> Array:
-        if name not in self._dense:
-            if self.size > DENSE_LIMIT:
-                raise MultihopError(
-                    f"the dense Lemma-1 matrix {name} would have {self.size}^2 entries (more"
-                    f" than DENSE_LIMIT = {DENSE_LIMIT}^2); use ErrorDynamics.{name}_sparse")
-            a = getattr(self, f"{name}_sparse").toarray()
-            a.setflags(write=False)
-            self._dense[name] = a
-        return self._dense[name]
+        if self.size > DENSE_LIMIT:
+            raise MultihopError(
+                f"the dense Lemma-1 matrix {name} would have {self.size}^2 entries (more"
+                f" than DENSE_LIMIT = {DENSE_LIMIT}^2); use ErrorDynamics.{name}_sparse")
+        a = getattr(self, f"{name}_sparse").toarray()
+        a.setflags(write=False)
+        return a  # type: ignore[no-any-return]
 
-    @property
+    # the dense views are kept on the object (multihop.caching: one policy)
+    @cached_property
     def A_eps(self) -> Array:
         """Dense flow matrix (refused above :data:`DENSE_LIMIT` states)."""
         return self._densify("A")
 
-    @property
+    @cached_property
     def J_eps(self) -> Array:
         """Dense jump matrix (refused above :data:`DENSE_LIMIT` states)."""
         return self._densify("J")
 
-    @property
+    @cached_property
     def R(self) -> Array:
         """Dense disturbance matrix of the flow, ``d = (d_0, d_1, ..., d_p)``."""
         return self._densify("R")
 
-    @property
+    @cached_property
     def S(self) -> Array:
         """Dense communication-noise matrix of the jump."""
         return self._densify("S")

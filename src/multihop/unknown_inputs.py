@@ -130,7 +130,7 @@ def input_gain(design: ObserverDesign, *, dynamics: ErrorDynamics | None = None,
     Ru = sp.csr_array(unknown_input_matrix(ed))
     # the observer as stored (issue 26): the full closed loop, which the direct rung needs
     # no hop pattern for; dataclasses.replace keeps nothing cached of the other R
-    swapped = dataclasses.replace(ed.full, R_sparse=Ru, _dense={})
+    swapped = dataclasses.replace(ed.full, R_sparse=Ru)
     with blas_threads(swapped.size):
         _kappa, gamma_u, _gd, _det = direct_constants(swapped, r)
     return InputGain(float(gamma_u), r, unknown, "direct", time.perf_counter() - start)
