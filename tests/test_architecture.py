@@ -383,3 +383,13 @@ def test_one_caching_policy() -> None:
             if "weakref" in {a.name for n in ast.walk(_tree(f))
                              if isinstance(n, ast.Import) for a in n.names}]
     assert weak == []
+    # no cache disguised as a field of a frozen dataclass (a dict excluded from ==)
+    hidden = []
+    for f in _files("**/*.py"):
+        for n in ast.walk(_tree(f)):
+            if (isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id == "field"
+                    and any(k.arg == "compare" for k in n.keywords)
+                    and any(k.arg == "default_factory" and isinstance(k.value, ast.Name)
+                            and k.value.id == "dict" for k in n.keywords)):
+                hidden.append(f"{f.relative_to(PKG)}:{n.lineno}")
+    assert hidden == []

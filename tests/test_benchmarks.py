@@ -151,7 +151,7 @@ def test_proposed_flow_matches_the_engine() -> None:
         for u, v in zip(a, b, strict=True):
             assert u.shape == v.shape
             np.testing.assert_allclose(u, v, rtol=1e-12, atol=1e-14)
-    from multihop.simulation import plan    # each chunk's RunPlan builds its Discretisation
+    from multihop.simulation import plan  # each chunk's RunPlan builds its Discretisation
 
     with patched_engine():
         assert plan.Discretisation is MatmulDiscretisation
