@@ -17,7 +17,9 @@
   the bound convention and the seeding;
 * :mod:`.trajectory`: results as hybrid arcs ``(t, j)`` (their files:
   :mod:`multihop.io.trajectory`);
-* :mod:`.runner`: :func:`simulate`.
+* :mod:`.plan`: one chunk of runs laid out (:class:`~.plan.RunPlan`), read by
+  both loops;
+* :mod:`.runner`: :func:`simulate` (settings, chunks, the event queue).
 
 Examples
 --------

@@ -169,6 +169,17 @@ class RunPlan:
         InvalidInputError
             Samples or inputs too short for the duration, ``links`` together
             with ``simulation.timing.loss``, ``compensated`` with inputs.
+
+        Examples
+        --------
+        >>> from multihop import design, example_scenario
+        >>> from multihop.simulation.settings import Overrides, resolve_settings
+        >>> sc = example_scenario("paper")
+        >>> obs = design(sc)
+        >>> plan = RunPlan.build(resolve_settings(sc, Overrides(duration=1.0)), obs,
+        ...                      ObserverMatrices.cached(obs), RunOptions(None, "jumps"), runs=2)
+        >>> plan.end, plan.hold, plan.step((0, 0.0), (0, 0.05))   # noise-free: no hold steps
+        ((10, 0.0), None, 0.05)
         """
         spec, sc = settings.spec, settings.scenario
         T, n, p, E = sc.network.period, mats.n, mats.p, mats.edges
