@@ -7,8 +7,9 @@ events) and :mod:`.disturbances` for the bound convention and the seeding.
 Two loops walk the schedule: the event queue (:class:`.events.Timeline`, any
 schedule) and, when every agent fires at the same instants (no jitter, no
 delay), the fused synchronous loop (:mod:`.fused`), chosen automatically.
-Both use the same step lengths, grouping and records; with
-``deterministic=True`` their values are bitwise equal.
+Both read the same frozen :class:`~.plan.RunPlan` of each chunk of runs and
+keep their own counters; they use the same step lengths, grouping and
+records, and with ``deterministic=True`` their values are bitwise equal.
 
 Large batches run in chunks of runs (:func:`chunk_runs`): the working memory of
 a chunk (state, temporaries and the noise blocks drawn ahead) stays under
