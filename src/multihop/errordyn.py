@@ -51,6 +51,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .blockflow import block_expm
+from .caching import kept
 from .exceptions import MultihopError
 from .gains import ObserverDesign
 
@@ -125,7 +126,6 @@ class ErrorDynamics:
     upper_jump_sparse: sp.csr_array | None = field(default=None, repr=False, compare=False)
     worst_block: tuple[int, int, int, str, float] | None = None
     is_full: bool = False
-    _dense: dict[str, Array] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def size(self) -> int:
@@ -138,32 +138,31 @@ class ErrorDynamics:
         return len(self.design.decomposition.agents)
 
     def _densify(self, name: str) -> Array:
-        if name not in self._dense:
-            if self.size > DENSE_LIMIT:
-                raise MultihopError(
-                    f"the dense Lemma-1 matrix {name} would have {self.size}^2 entries (more"
-                    f" than DENSE_LIMIT = {DENSE_LIMIT}^2); use ErrorDynamics.{name}_sparse")
-            a = getattr(self, f"{name}_sparse").toarray()
-            a.setflags(write=False)
-            self._dense[name] = a
-        return self._dense[name]
+        if self.size > DENSE_LIMIT:
+            raise MultihopError(
+                f"the dense Lemma-1 matrix {name} would have {self.size}^2 entries (more"
+                f" than DENSE_LIMIT = {DENSE_LIMIT}^2); use ErrorDynamics.{name}_sparse")
+        a = getattr(self, f"{name}_sparse").toarray()
+        a.setflags(write=False)
+        return a  # type: ignore[no-any-return]
 
-    @property
+    # the dense views are kept on the object (multihop.caching: one policy)
+    @cached_property
     def A_eps(self) -> Array:
         """Dense flow matrix (refused above :data:`DENSE_LIMIT` states)."""
         return self._densify("A")
 
-    @property
+    @cached_property
     def J_eps(self) -> Array:
         """Dense jump matrix (refused above :data:`DENSE_LIMIT` states)."""
         return self._densify("J")
 
-    @property
+    @cached_property
     def R(self) -> Array:
         """Dense disturbance matrix of the flow, ``d = (d_0, d_1, ..., d_p)``."""
         return self._densify("R")
 
-    @property
+    @cached_property
     def S(self) -> Array:
         """Dense communication-noise matrix of the jump."""
         return self._densify("S")
@@ -294,6 +293,9 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     Returns
     -------
     ErrorDynamics
+        Built once per design object and kept on it (:mod:`multihop.caching`):
+        asking again returns the same object, so there is no need to pass it
+        along (the ``dynamics=`` arguments of the certificates are optional).
 
     Examples
     --------
@@ -301,7 +303,14 @@ def error_dynamics(design: ObserverDesign) -> ErrorDynamics:
     >>> ed = error_dynamics(design(examples.paper(consensus="paper")))
     >>> round(ed.eta, 6), ed.structure_residual < 1e-12
     (0.904837, True)
+    >>> error_dynamics(ed.design) is ed
+    True
     """
+    return kept(design, _build)
+
+
+def _build(design: ObserverDesign) -> ErrorDynamics:
+    """:func:`error_dynamics`, computed."""
     dec = design.decomposition
     sc = design.scenario
     A, T, n, p = sc.plant.A, sc.network.period, sc.n, sc.p
