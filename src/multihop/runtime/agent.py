@@ -13,17 +13,22 @@ Steps
 Processing step ``m`` the agent
 
 1. advances its estimate from ``t_{m-1}`` to ``t_m`` exactly with the sample
-   ``y_i(t_{m-1})`` held (:meth:`.observer.LocalObserver.flow_steps`);
+   ``y_i(t_{m-1})`` and the known inputs ``u_i(t_{m-1})`` held
+   (:meth:`.observer.LocalObserver.flow_steps`; inputs from a
+   :class:`.inputs.Source`);
 2. if ``m = k N``: sends ``xhat_i(t_m)`` to each out-neighbour (round ``k``);
 3. if ``m = k N + D``: applies the jump (8) with the round-``k`` estimates
    that have arrived (``D h >= delay + jitter + guard``).
 
-With a sensor that can be read after the fact (``live = False``: the seeded
-plant model, a file) the agent sleeps until its next exchange or jump and
-then processes every step up to it; with a device (``live = True``) it wakes
-at every step and reads it. Either way, an agent that wakes late (held up by
-the CPU, stopped by a signal) first reads every datagram that arrived
-meanwhile, then takes every overdue step in order: it catches up from its
+With a sensor and an input source that can be read after the fact (``live =
+False``: the seeded plant model, the scenario's inputs, a file) the agent
+sleeps until its next exchange or jump and then processes every step up to
+it, the flow from one event to the next always in one
+:meth:`~.observer.LocalObserver.flow_steps` call from the estimate after the
+event (so :mod:`.replay` repeats the same float operations); with a device
+(``live = True``) it wakes at every step and reads it. Either way, an agent
+that wakes late (held up by the CPU, stopped by a signal) first reads every
+datagram that arrived meanwhile, then takes every overdue step in order: it catches up from its
 clock and never gives up.
 
 Messages
@@ -78,6 +83,7 @@ from .codec import (
     encode,
 )
 from .config import RuntimeConfig
+from .inputs import ScenarioSource, Source
 from .observer import LocalObserver
 from .record import FLUSH_INTERVAL, AgentRecord
 from .sensors import ModelSensor, Sensor
@@ -156,12 +162,22 @@ class AgentNode:
         Where ``y_i`` comes from; None for a relay (``m_i = 0``).
     rate_limit : RateLimit, optional
         Default: a burst of 64 datagrams and 8 per period per source.
+    inputs : Source, optional
+        Where the known inputs ``u_i`` come from (plants with ``B``); None: ``u = 0``.
+    known : sequence of int, optional
+        The input indices this agent knows, the order of ``inputs.read``
+        (:func:`.inputs.known_inputs`); default all ``q``.
     """
 
     def __init__(self, observer: LocalObserver, config: RuntimeConfig, head: Path,
                  segment: int, xhat0: Array, sensor: Sensor | None = None,
-                 rate_limit: RateLimit | None = None) -> None:
+                 rate_limit: RateLimit | None = None, inputs: Source | None = None,
+                 known: tuple[int, ...] | list[int] | None = None) -> None:
         self.obs, self.cfg, self.sensor = observer, config, sensor
+        self.inputs = inputs if observer.q else None
+        self.known = list(range(observer.q)) if known is None else [int(k) for k in known]
+        #: the input vector (q,) held since the last read of a live source
+        self.u = np.zeros(observer.q)
         self.head = Path(head)
         self.i = observer.index
         self.N, self.D, self.h = config.steps_per_period, config.apply_steps, config.step
@@ -394,17 +410,52 @@ class AgentNode:
 
     @property
     def _ahead_ok(self) -> bool:
-        """The samples of future steps are known now (a relay, a model, a file)."""
-        return self.sensor is None or not self.sensor.live
+        """The samples and inputs of future steps are known now (a relay, a model, a file)."""
+        return (self.sensor is None or not self.sensor.live) and \
+            (self.inputs is None or not self.inputs.live)
+
+    @property
+    def _wakes_every_step(self) -> bool:
+        """A device to read at the time: a live sensor or a live input source."""
+        return (self.sensor is not None and self.sensor.live and self.obs.m > 0) or \
+            (self.inputs is not None and self.inputs.live)
+
+    def _inputs(self, s: int, e: int) -> Array | None:
+        """The input vector (q,) held on each of the steps ``s..e`` (unknown entries 0)."""
+        q, count = self.obs.q, e - s + 1
+        if not q:
+            return None
+        U = np.zeros((count, q))
+        src = self.inputs
+        if src is None or not self.known:
+            return U
+        if src.live:
+            U[:] = self.u
+        elif isinstance(src, ScenarioSource):          # the scenario's table: one block
+            U[:, self.known] = src.read_steps(s - 1, e)
+        else:
+            U[:, self.known] = np.array([src.read(float(t)) for t in np.arange(s - 1, e)
+                                         * self.h], dtype=float).reshape(count, len(self.known))
+        return U
 
     def _segment(self, s: int, e: int) -> Array:
-        """Rows ``m, y_time, xhat, y`` of the steps ``s..e`` (no event inside)."""
+        """Rows ``m, y_time, xhat, y, u`` of the steps ``s..e`` (no event inside).
+
+        With samples known ahead the whole flow from ``s`` to the next event
+        is computed at once (the rest kept for later), whatever ``e`` is: the
+        replay computes it the same way.
+        """
         ahead = self._ahead
         if ahead is not None and int(ahead[0, 0]) == s and int(ahead[-1, 0]) >= e:
             k = e - s + 1
             self._ahead = ahead[k:] if ahead.shape[0] > k else None
             return ahead[:k]
         self._ahead = None
+        if self._ahead_ok:
+            full = self._compute(s, max(e, min(next_event(s, self.N, self.D), self.cfg.steps)))
+            k = e - s + 1
+            self._ahead = full[k:] if full.shape[0] > k else None
+            return full[:k]
         return self._compute(s, e)
 
     def _compute(self, s: int, e: int) -> Array:
@@ -422,12 +473,15 @@ class AgentNode:
             yt = np.arange(s - 1, e) * h
             Y = np.array([self.sensor.read(float(t)) for t in yt], dtype=float
                          ).reshape(count, mi)
-        n = self.obs.n
-        out = np.empty((count, 2 + n + mi))
+        n, q = self.obs.n, self.obs.q
+        U = self._inputs(s, e)
+        out = np.empty((count, 2 + n + mi + q))
         out[:, 0] = np.arange(s, e + 1)
         out[:, 1] = yt
-        out[:, 2:2 + n] = self.obs.flow_steps(self.xhat, Y, h)
-        out[:, 2 + n:] = Y
+        out[:, 2:2 + n] = self.obs.flow_steps(self.xhat, Y, h, U)
+        out[:, 2 + n:2 + n + mi] = Y
+        if U is not None:
+            out[:, 2 + n + mi:] = U
         return out
 
     def _read_live(self) -> None:
@@ -435,6 +489,11 @@ class AgentNode:
             t = time.time() - self.cfg.start
             self.y = np.asarray(self.sensor.read(t), dtype=float).reshape(self.obs.m)
             self.y_time = t
+        if self.inputs is not None and self.inputs.live and self.known:
+            t = time.time() - self.cfg.start
+            self.u = np.zeros(self.obs.q)
+            self.u[self.known] = np.asarray(self.inputs.read(t), dtype=float
+                                            ).reshape(len(self.known))
 
     def _flush(self) -> None:
         rec = self.record
@@ -493,8 +552,8 @@ class AgentNode:
             first_step = max(0, math.ceil((time.monotonic() - mono0) / h))
         m = self.step = min(first_step, M)
         self.record = rec = AgentRecord(self.head, self.i, self.segment, self.obs.n,
-                                        self.obs.m, m, self.xhat)
-        live = self.sensor is not None and self.sensor.live and self.obs.m > 0
+                                        self.obs.m, m, self.xhat, q=self.obs.q)
+        live = self._wakes_every_step
         try:
             wait0 = mono0 + m * h - time.monotonic()
             if wait0 > 0:

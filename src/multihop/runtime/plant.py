@@ -8,9 +8,13 @@ traffic of a run is then the exchange every ``T``, as in a deployment.
 
 Propagation
 -----------
-``x_{m+1} = Phi x_m + Gamma d_0(m)`` with ``[Phi | Gamma]`` the plant block
+``x_{m+1} = Phi x_m + Gamma (d_0(m) + B u(m))`` with ``[Phi | Gamma]`` the plant block
 of the engine's held step map (:meth:`~multihop.simulation.engine.Discretisation.maps`,
-``expm([[A, I], [0, 0]] h)``), exact for ``d_0`` held on the step. The
+``expm([[A, I], [0, 0]] h)``), exact for ``d_0`` and ``u`` held on the step: the
+simulator's plant, which sees the known input ``B u`` through its ``d_0``
+column (:meth:`~multihop.simulation.engine.ObserverMatrices.with_inputs`). The
+known inputs are the scenario's ``[simulation.inputs]`` on the simulator's
+hold grid (:class:`.inputs.ScenarioSource`). The
 disturbances are those of the simulator (:mod:`multihop.simulation.disturbances`):
 ``d_0`` and ``d_i`` are drawn from the ``process`` and ``measurement`` streams
 of :func:`~multihop.simulation.disturbances.run_streams` (``seed``), one value
@@ -33,8 +37,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import InvalidInputError
-from ..model import Scenario
+from ..model import InputSignal, Scenario
 from ..simulation.disturbances import BlockStream, NoiseModel, noise, run_streams
+from .inputs import ScenarioSource, hold_ratio
 
 __all__ = ["BLOCK", "KEEP", "PlantModel", "plant_state"]
 
@@ -77,12 +82,16 @@ class PlantModel:
     process, measurement : NoiseModel, optional
         The disturbance models (None: none).
     hold_step : float, optional
-        Hold step of the disturbances; a multiple of ``step`` (default ``step``).
+        Hold step of the disturbances and inputs; a multiple of ``step`` (default
+        ``step``).
+    inputs : InputSignal, optional
+        The known input ``u(t)`` of a plant with ``B`` (None: ``u = 0``).
 
     Raises
     ------
     InvalidInputError
-        ``hold_step`` is not a multiple of ``step`` while a disturbance is on.
+        ``hold_step`` is not a multiple of ``step`` while a disturbance or an
+        input is on.
 
     Examples
     --------
@@ -101,7 +110,8 @@ class PlantModel:
 
     def __init__(self, scenario: Scenario, plant_map: Array, x0: Array, step: float,
                  seed: int, process: NoiseModel | None = None,
-                 measurement: NoiseModel | None = None, hold_step: float | None = None) -> None:
+                 measurement: NoiseModel | None = None, hold_step: float | None = None,
+                 inputs: InputSignal | None = None) -> None:
         n = scenario.n
         self.n, self.p, self.h = n, scenario.p, float(step)
         self.C = [np.array(a.C, dtype=float).reshape(-1, n) for a in scenario.agents]
@@ -118,21 +128,22 @@ class PlantModel:
         self.measurement = measurement if measurement is not None and measurement.bound > 0 \
             else None
         self.q = 1
-        if (self.process or self.measurement) and hold_step is not None:
-            ratio = float(hold_step) / self.h
-            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
-                raise InvalidInputError(
-                    f"`simulation.hold_step` = {hold_step:g} is not a multiple of the sample"
-                    f" period {self.h:g}: with disturbances the runtime holds d on the"
-                    " simulator's steps; set runtime.sample_period to hold_step / k",
-                    "simulation.hold_step")
-            self.q = round(ratio)
+        B = np.asarray(scenario.plant.B, dtype=float).reshape(n, -1)
+        self.B = np.ascontiguousarray(B) if B.shape[1] and inputs is not None else None
+        if (self.process or self.measurement or self.B is not None) and hold_step is not None:
+            self.q = hold_ratio(hold_step, self.h, "disturbances" if self.B is None
+                                else "inputs")
+        self.inputs = None if self.B is None else ScenarioSource(
+            inputs, tuple(range(self.B.shape[1])), self.h, self.q * self.h)
         self._reset()
 
     @classmethod
     def for_run(cls, scenario: Scenario, plant_map: Array, x0: Sequence[float] | Array,
                 step: float, seed: int) -> PlantModel:
-        """The model with the scenario's ``[simulation.disturbances]`` (none without it)."""
+        """The model with the scenario's ``[simulation.disturbances]`` and ``[simulation.inputs]``.
+
+        None of either without a ``[simulation]`` table.
+        """
         spec = scenario.simulation
         if spec is None:
             return cls(scenario, plant_map, np.asarray(x0, dtype=float), step, seed)
@@ -142,7 +153,7 @@ class PlantModel:
         return cls(scenario, plant_map, np.asarray(x0, dtype=float), step, seed,
                    noise(dist.kind, dist.process) if dist.process > 0 else None,
                    noise(dist.kind, dist.measurement) if dist.measurement > 0 else None,
-                   hold)
+                   hold, spec.inputs if scenario.plant.ninputs else None)
 
     def _reset(self) -> None:
         rng = run_streams(self.seed)
@@ -167,14 +178,20 @@ class PlantModel:
             X = np.empty((BLOCK, self.n))
             D = np.zeros((BLOCK, self.p, self.width)) if self._dm is not None else None
             x = self._x
+            BU = None
+            if self.inputs is not None and self.B is not None:
+                BU = self.inputs.read_steps(m0, m0 + BLOCK) @ self.B.T    # (BLOCK, n)
             for s in range(BLOCK):
                 g = (m0 + s) // self.q
                 X[s] = x
                 if D is not None and self._dm is not None:
                     D[s] = self._dm.get(g)[0]
                 if self._d0 is not None:
-                    x = self.Phi @ x + self.Gamma @ self._d0.get(g)[0, 0]
+                    d0 = self._d0.get(g)[0, 0]
+                    x = self.Phi @ x + self.Gamma @ (d0 if BU is None else d0 + BU[s])
                     self._d0.release(g)
+                elif BU is not None:
+                    x = self.Phi @ x + self.Gamma @ BU[s]
                 else:
                     x = self.Phi @ x
                 if self._dm is not None:

@@ -11,12 +11,13 @@ row up to its last flush (a torn last row is dropped by :func:`read_record`);
 its last flushed state (the last ``steps`` row, or the ``jumps`` row of the
 same step) is the checkpoint a restart starts from (:func:`load_checkpoint`).
 
-Tables (``n`` states, ``m`` = this agent's ``m_i``):
+Tables (``n`` states, ``m`` = this agent's ``m_i``, ``q`` the plant's known inputs):
 
 ==========  ====================================================================
-``steps``   ``m, y_time, xhat (n), y (m)``: the estimate after the flow to
-            ``t_m`` (before a jump), the sample held on ``m - 1 -> m`` and when
-            it was read
+``steps``   ``m, y_time, xhat (n), y (m), u (q)``: the estimate after the flow
+            to ``t_m`` (before a jump), the sample held on ``m - 1 -> m`` and
+            when it was read, and the input vector held on that step (the
+            entries of inputs the agent does not know 0)
 ``jumps``   ``m, k, xhat (n)``: the step, the round and the estimate after
 ``sent``    ``receiver, k, time, dropped``
 ``recv``    ``sender, k, send_time, recv_time, applied_step, value (n)``: one row
@@ -56,8 +57,8 @@ def record_path(folder: str | os.PathLike[str], index: int, segment: int) -> Pat
     return Path(folder) / f"agent-{index}-{segment}.json"
 
 
-def _widths(n: int, m: int) -> dict[str, int]:
-    return {"steps": 2 + n + m, "jumps": 2 + n, "sent": 4, "recv": 5 + n, "exch": 2,
+def _widths(n: int, m: int, q: int = 0) -> dict[str, int]:
+    return {"steps": 2 + n + m + q, "jumps": 2 + n, "sent": 4, "recv": 5 + n, "exch": 2,
             "flush": 3}
 
 
@@ -71,15 +72,17 @@ class AgentRecord:
     index, segment, n, m, start_step : int
     xhat0 : ndarray, shape (n,)
         The estimate this process starts from.
+    q : int, optional
+        The plant's known inputs (columns of ``u`` in ``steps``).
     """
 
     def __init__(self, head: str | os.PathLike[str], index: int, segment: int, n: int, m: int,
-                 start_step: int, xhat0: Array) -> None:
+                 start_step: int, xhat0: Array, q: int = 0) -> None:
         self.head = Path(head)
-        self.index, self.segment, self.n, self.m = index, segment, n, m
+        self.index, self.segment, self.n, self.m, self.q = index, segment, n, m, q
         self.start_step = start_step
         self.xhat0 = np.array(xhat0, dtype=float)
-        self.widths = _widths(n, m)
+        self.widths = _widths(n, m, q)
         self.rows: dict[str, list[Array]] = {k: [] for k in TABLES}
         self.counts: dict[str, int] = {"applied": 0, "late": 0, "jumps": 0, "expected": 0}
         self.rejections: dict[str, int] = {}
@@ -131,7 +134,7 @@ class AgentRecord:
 
     def _write_head(self) -> None:
         head = {"index": self.index, "segment": self.segment, "n": self.n, "m": self.m,
-                "start_step": self.start_step, "xhat0": self.xhat0.tolist(),
+                "q": self.q, "start_step": self.start_step, "xhat0": self.xhat0.tolist(),
                 "final_step": self.final_step, "final_xhat": self.final_xhat.tolist(),
                 "status": self.status, "rejections": self.rejections, "counts": self.counts,
                 "clock": self.clock}
@@ -159,15 +162,16 @@ def read_record(head: str | os.PathLike[str]) -> dict[str, Any]:
     Returns
     -------
     dict
-        The head (``index``, ``segment``, ``start_step``, ``xhat0``, ``final_*``,
-        ``status``, ``rejections``, ``counts``) and ``steps``, ``jumps``, ``sent``,
+        The head (``index``, ``segment``, ``n``, ``m``, ``q``, ``start_step``, ``xhat0``,
+        ``final_*``, ``status``, ``rejections``, ``counts``) and ``steps``, ``jumps``, ``sent``,
         ``recv``, ``exch`` of shape (rows, width).
     """
     path = Path(head)
     out: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
     out["xhat0"] = np.array(out["xhat0"], dtype=float)
     out["final_xhat"] = np.array(out["final_xhat"], dtype=float)
-    for table, w in _widths(int(out["n"]), int(out["m"])).items():
+    out["q"] = int(out.get("q", 0))                # records of version 1: no inputs
+    for table, w in _widths(int(out["n"]), int(out["m"]), out["q"]).items():
         f = path.with_suffix(f".{table}.f8")
         a = np.fromfile(f, dtype="<f8") if f.is_file() else np.zeros(0)
         out[table] = a[: a.size // w * w].reshape(-1, w).astype(float)

@@ -1,15 +1,23 @@
 """``replay``: recompute a live run's estimates from its trace with the simulator's maps.
 
-The replay knows nothing of the network: it takes the recorded sample held
-on each step, the recorded start (and restart) states, and, at each recorded
-jump, the recorded messages applied there, and runs them through
-:class:`~multihop.simulation.engine.Discretisation` (all agents at once,
-held flow with ``x = 0, d_0 = 0, d_i = y``, see :mod:`.observer`) and
-:meth:`~multihop.simulation.engine.ObserverMatrices.jump` (all receivers of
-a step at once), the code of :func:`multihop.simulate`. Agreement with the
-live estimates (to rounding) shows the deployment ran the designed observer;
-it also checks that each message carried the sender's estimate at its
-exchange step.
+The replay knows nothing of the network: it takes the recorded sample and
+known inputs held on each step, the recorded start (and restart) states,
+and, at each recorded jump, the recorded messages applied there, and runs
+them through each agent's :class:`~.observer.LocalObserver`: the held flow of
+:class:`~multihop.simulation.engine.Discretisation` (``x = 0, d_0 = 0``,
+the agent's own input ``(d_i, u) = (y, u)``, see :mod:`.observer`) and
+:meth:`~multihop.simulation.engine.ObserverMatrices.jump`, the maps of
+:func:`multihop.simulate`, built from the design stored in the file.
+
+The flow is composed as the live agent composes it: from each process start
+and each event (exchange or jump step) to the next event, in one
+:meth:`~.observer.LocalObserver.flow_steps` call (:mod:`.agent`). With a
+sensor and an input source read after the fact (the plant model, the
+scenario's inputs, a file) the replay then performs the live run's float
+operations and reproduces its estimates bit for bit (``max_rel_error`` 0);
+with a device read at the time, to rounding. Agreement shows the deployment
+ran the designed observer; the replay also checks that each message carried
+the sender's estimate at its exchange step.
 """
 
 from __future__ import annotations
@@ -21,8 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import InvalidInputError
-from ..simulation.engine import Discretisation, ObserverMatrices
-from .observer import held_flow
+from ..simulation.engine import ObserverMatrices
+from .agent import next_event
+from .observer import LocalObserver
 from .trace import LiveTrace, build_trajectory
 
 __all__ = ["ReplayResult", "relative_difference", "replay"]
@@ -113,52 +122,63 @@ def replay(live: LiveTrace) -> ReplayResult:
                                 "design")
     sc = tr.scenario
     mats = ObserverMatrices.from_design(tr.design)
-    disc = Discretisation(mats, held=True)
-    p, n, width = mats.p, mats.n, int(mats.B.shape[2])
-    M, N, h = cfg.steps, cfg.steps_per_period, cfg.step
+    p, n, width, q = mats.p, mats.n, int(mats.B.shape[2]), mats.q
+    M, N, D, h = cfg.steps, cfg.steps_per_period, cfg.apply_steps, cfg.step
     Y = np.zeros((M + 1, p, width))
+    U = np.zeros((M + 1, p, q))
     alive = np.zeros((M + 1, p), dtype=bool)
     si, sm = t["sample_agent"], t["sample_step"]
     if si.size and (sm.max() > M or si.max() >= p):
         raise InvalidInputError("the trace's samples do not fit the run's steps or agents",
                                 "trace")
     Y[sm, si] = t["sample_value"].reshape(-1, width)[:, :width]
+    if q:
+        if "sample_input" not in t:
+            raise InvalidInputError("the plant has known inputs but the trace records none"
+                                    " (`sample_input`): record it with this version of"
+                                    " `multihop run`", "trace")
+        U[sm, si] = np.asarray(t["sample_input"], dtype=float).reshape(-1, q)
     alive[sm, si] = True
     starts: dict[int, list[tuple[int, Array]]] = {}
     for i, m, x in zip(t["segment_agent"], t["segment_step"], t["segment_xhat"], strict=True):
         if m <= M:
-            starts.setdefault(int(m), []).append((int(i), x))
+            starts.setdefault(int(i), []).append((int(m), np.array(x, dtype=float)))
             alive[m, i] = True
-    jumpers: dict[int, list[int]] = {}
-    for i, m in zip(t["jump_agent"], t["jump_step"], strict=True):
-        jumpers.setdefault(int(m), []).append(int(i))
-    pos = {(int(r), int(s)): e for e, (r, s) in enumerate(zip(mats.receivers, mats.senders,
-                                                                strict=True))}
+    jumpers = {(int(i), int(m)) for i, m in zip(t["jump_agent"], t["jump_step"], strict=True)}
+    edges = set(zip(mats.receivers.tolist(), mats.senders.tolist(), strict=True))
     index = sc.index
-    applied: dict[int, list[tuple[int, Array]]] = {}
+    applied: dict[tuple[int, int], dict[int, Array]] = {}
     for snd, rcv, m, v in zip(t["msg_sender"], t["msg_receiver"], t["msg_applied_step"],
                               t["msg_value"], strict=True):
         if m >= 0:
-            edge = pos.get((index[str(rcv)], index[str(snd)]))
-            if edge is None:
+            i, j = index[str(rcv)], index[str(snd)]
+            if (i, j) not in edges:
                 raise InvalidInputError(f"the trace applies a message {snd} -> {rcv}, which"
                                         " is not an edge of the design", "trace")
-            applied.setdefault(int(m), []).append((edge, v))
-    xh = np.zeros((1, p, n))
+            applied.setdefault((i, int(m)), {})[j] = np.asarray(v, dtype=float)
     pre = np.full((M + 1, p, n), np.nan)
     jumps: dict[int, dict[int, Array]] = {}
-    for m in range(M + 1):
-        if m > 0:
-            xh = held_flow(disc, xh, Y[m][None], h)
-        for i, x in starts.get(m, ()):
-            xh[0, i] = x
-        pre[m] = np.where(alive[m][:, None], xh[0], np.nan)
-        if m in jumpers:
-            rows = sorted(applied.get(m, []), key=lambda r: r[0])
-            if rows:
-                edges = np.array([r[0] for r in rows], dtype=np.int64)
-                xh = mats.jump(xh, edges, np.stack([r[1] for r in rows])[None])
-            jumps[m] = {i: xh[0, i].copy() for i in jumpers[m]}
+    for i in range(p):
+        obs = LocalObserver(mats, i)
+        segs = sorted(starts.get(i, []), key=lambda r: r[0])
+        for k, (m0, x0) in enumerate(segs):
+            stop = segs[k + 1][0] if k + 1 < len(segs) else M + 1   # the next process
+            x = x0
+            pre[m0, i] = x
+            s = m0 + 1
+            while s < stop:
+                e = min(next_event(s, N, D), M)
+                rows = obs.flow_steps(x, Y[s:e + 1, i, :obs.m], h, U[s:e + 1, i] if q else None)
+                last = min(e, stop - 1)
+                pre[s:last + 1, i] = np.where(alive[s:last + 1, i, None], rows[:last - s + 1],
+                                              np.nan)
+                if e >= stop:
+                    break
+                x = rows[-1]
+                if (i, e) in jumpers:
+                    x = obs.jump(x, applied.get((i, e), {}))
+                    jumps.setdefault(e, {})[i] = x.copy()
+                s = e + 1
     X = np.zeros((M + 1, n))
     at = np.clip(np.rint(tr.t / h).astype(np.int64), 0, M)      # the step of each record
     X[at] = tr.x[0]

@@ -19,7 +19,9 @@ Then the trace:
 * samples, one row per agent and step: ``sample_agent`` (index),
   ``sample_step`` ``m``, ``sample_value`` (the measurement held on the step
   ``m - 1 -> m``, zero padded to ``max m_i``), ``sample_time`` (when it was
-  read; NaN for a relay);
+  read; NaN for a relay), ``sample_input`` (the plant's ``q`` known inputs
+  as the agent's observer held them on that step, the inputs it does not
+  know 0; only for a plant with ``B``);
 * ``segment_agent``, ``segment_step``, ``segment_xhat``: each process's start
   (first process, restarts) and initial estimate;
 * ``exchange_agent``, ``exchange_round``, ``exchange_time``: the exchanges as
@@ -227,11 +229,13 @@ def assemble(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
     recs = _records(Path(folder))
     n, p, names = scenario.n, scenario.p, scenario.names
     width = max((a.m for a in scenario.agents), default=0)
+    q = scenario.plant.ninputs
     M = config.steps
     pre = np.full((M + 1, p, n), np.nan)
     jumps: dict[int, dict[int, Array]] = {}
     cols: dict[str, list[Any]] = {k: [] for k in (
-        "sample_agent", "sample_step", "sample_value", "sample_time", "segment_agent",
+        "sample_agent", "sample_step", "sample_value", "sample_time", "sample_input",
+        "segment_agent",
         "segment_step", "segment_xhat", "exchange_agent", "exchange_round", "exchange_time",
         "jump_agent", "jump_step", "jump_round", "jump_xhat", "reject_agent", "reject_reason",
         "reject_count")}
@@ -251,11 +255,15 @@ def assemble(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
         ok = (steps >= 0) & (steps <= M)
         st, steps = st[ok], steps[ok]
         pre[steps, i] = st[:, 2:2 + n]
+        mi, qi = int(r["m"]), int(r["q"])
         y = np.zeros((steps.size, width))
-        y[:, : st.shape[1] - 2 - n] = st[:, 2 + n:]
+        y[:, :mi] = st[:, 2 + n:2 + n + mi]
+        u = np.zeros((steps.size, q))
+        u[:, :qi] = st[:, 2 + n + mi:2 + n + mi + qi]
         cols["sample_agent"].append(np.full(steps.size, i))
         cols["sample_step"].append(steps)
         cols["sample_value"].append(y)
+        cols["sample_input"].append(u)
         cols["sample_time"].append(st[:, 1])
         ex = r["exch"]
         cols["exchange_agent"].append(np.full(ex.shape[0], i))
@@ -287,17 +295,21 @@ def assemble(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
                        value=rv[5:])
     keys = sorted(msgs, key=lambda key: (key[2], key[0], key[1]))
     trace: dict[str, Any] = {}
-    shapes = {"sample_value": width, "segment_xhat": n, "jump_xhat": n}
+    shapes = {"sample_value": width, "sample_input": q, "segment_xhat": n, "jump_xhat": n}
     for k, v in cols.items():
         dtype: Any = str if k == "reject_reason" else (
             np.int64 if k.endswith(("agent", "step", "round", "count")) else float)
         if k in shapes:
-            parts = [np.asarray(a, dtype=float).reshape(-1, shapes[k]) for a in v]
+            w = shapes[k]       # never reshape(-1, 0): (rows, 0) blocks keep their rows
+            parts = [np.asarray(a, dtype=float).reshape(-1, w) if w else
+                     np.asarray(a, dtype=float).reshape(len(a), 0) for a in v]
             a = np.concatenate(parts) if parts else np.zeros((0, shapes[k]))
         else:
             parts = [np.atleast_1d(np.asarray(a, dtype=dtype)) for a in v]
             a = np.concatenate(parts) if parts else np.zeros(0, dtype=dtype)
         trace[k] = a.astype(dtype)
+    if not q:
+        del trace["sample_input"]          # no known input: no column to keep
     rows = [msgs[k] for k in keys]
     trace["msg_sender"] = np.array([names[k[0]] for k in keys], dtype=str)
     trace["msg_receiver"] = np.array([names[k[1]] for k in keys], dtype=str)

@@ -67,6 +67,9 @@ def build_nodes(scenario: Any, design: Any, cfg: RuntimeConfig, indices: Sequenc
                 checkpoint: bool = True) -> list[Any]:
     """The :class:`.agent.AgentNode` of each index, plant model shared.
 
+    Each node reads the known inputs it knows from the scenario's
+    ``[simulation.inputs]`` (:func:`.inputs.scenario_source`).
+
     The sockets of the first process (``segment`` 0) are bound here, so that
     a port in use fails before the start; a spare binds at its restart.
 
@@ -77,6 +80,7 @@ def build_nodes(scenario: Any, design: Any, cfg: RuntimeConfig, indices: Sequenc
     """
     from ..simulation.engine import ObserverMatrices
     from .agent import AgentNode
+    from .inputs import known_inputs, scenario_source
     from .observer import LocalObserver
     from .plant import PlantModel
     from .record import load_checkpoint, record_path
@@ -98,7 +102,9 @@ def build_nodes(scenario: Any, design: Any, cfg: RuntimeConfig, indices: Sequenc
             if ck is not None:
                 start = ck[1]
         sensor = ModelSensor(plant, i) if obs.m else None
-        node = AgentNode(obs, cfg, record_path(folder, i, segment), segment, start, sensor)
+        node = AgentNode(obs, cfg, record_path(folder, i, segment), segment, start, sensor,
+                         inputs=scenario_source(scenario, i, cfg.step),
+                         known=known_inputs(scenario, i))
         if segment > 0:
             nodes.append(node)       # a spare: its predecessor holds the port until the restart
             continue
