@@ -523,6 +523,13 @@ def test_agents_started_one_by_one_from_a_hosts_map_on_loopback_aliases(paper_fi
                 p.wait(5)
     for p, (_, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err
+    # the four records make one live file that replays (whatever arrived in time)
+    merged = tmp_path / "merged.npz"
+    assert main(["merge", str(scenario), *(str(tmp_path / f"agent{nm}.npz") for nm in "1234"),
+                 "-o", str(merged)]) == 0
+    assert main(["replay", str(merged), "-o", str(tmp_path / "replay.npz")]) == 0
+    assert replay(load_live(merged)).max_rel_error == 0.0
+    for _, err in outs:
         assert "clock offset of" in err
     for k, name in enumerate("1234"):
         with np.load(tmp_path / f"agent{name}.npz") as z:

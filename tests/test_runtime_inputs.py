@@ -170,6 +170,20 @@ def _in_memory_run(sc, d, folder, duration=2.0):
     return assemble(sc, d, cfg, folder, x0)
 
 
+def _agent_files(sc, live, folder):
+    """The records of an in-memory run as `multihop agent -o` writes them, one .npz each."""
+    from multihop.runtime.merge import agent_record_arrays
+    from multihop.runtime.record import read_record
+
+    paths = []
+    for i in range(sc.p):
+        rec = read_record(record_path(folder, i, 0))
+        path = folder / f"agent{i}.npz"
+        np.savez(path, **agent_record_arrays(rec, {}, live.config))
+        paths.append(path)
+    return paths
+
+
 def test_in_memory_run_with_inputs_replays_bit_for_bit_and_is_the_simulator(partial, tmp_path):
     sc, d = partial
     live = _in_memory_run(sc, d, tmp_path)
@@ -216,6 +230,34 @@ def test_replay_needs_the_recorded_inputs(partial, tmp_path):
     del live.trace["sample_input"]
     with pytest.raises(InvalidInputError, match="records none"):
         replay(live)
+
+
+def test_standalone_agent_records_merge_into_a_trace_that_replays(partial, tmp_path, capsys):
+    from multihop.runtime.merge import merge_agents
+
+    sc, d = partial
+    live = _in_memory_run(sc, d, tmp_path, duration=1.0)
+    paths = _agent_files(sc, live, tmp_path)
+    merged = merge_agents(sc, d, paths[::-1], sc.simulation.x0)
+    assert merged.status == "ok"
+    assert np.array_equal(merged.trajectory.xhat, live.trajectory.xhat)
+    assert np.array_equal(merged.trace["sample_input"], live.trace["sample_input"])
+    assert replay(merged).max_rel_error == 0.0
+    with pytest.raises(InvalidInputError, match="both records of agent 'r1'"):
+        merge_agents(sc, d, [paths[0], paths[0]], sc.simulation.x0)
+    with pytest.raises(InvalidInputError, match=r"no record of agent\(s\) r2"):
+        merge_agents(sc, d, paths[:1], sc.simulation.x0)
+    with np.load(paths[1]) as z:
+        other = {k: z[k] for k in z.files}
+    other["runtime_json"] = str(other["runtime_json"]).replace('"seed": 0', '"seed": 5')
+    np.savez(paths[1], **other)
+    with pytest.raises(InvalidInputError, match="records of different runs"):
+        merge_agents(sc, d, paths, sc.simulation.x0)
+    scenario = tmp_path / "robots.toml"
+    scenario.write_text(example_text("robots"))
+    code = main(["merge", str(scenario), str(paths[0]), "-o", str(tmp_path / "m.npz")])
+    assert code == 2
+    assert "no record of agent(s) r2" in capsys.readouterr().err
 
 
 def test_a_late_wake_up_computes_the_same_flow(partial, tmp_path):

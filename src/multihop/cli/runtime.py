@@ -1,4 +1,4 @@
-"""The ``multihop run``, ``replay`` and ``agent`` commands (wired by :func:`register`).
+"""The ``multihop run``, ``replay``, ``agent`` and ``merge`` commands (wired by :func:`register`).
 
 Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
 ``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
@@ -18,7 +18,8 @@ import typer
 
 from ..exceptions import InvalidInputError, MultihopError
 
-__all__ = ["ReplayMismatchError", "agent_cmd", "register", "replay_cmd", "run_cmd"]
+__all__ = ["ReplayMismatchError", "agent_cmd", "merge_cmd", "register", "replay_cmd",
+           "run_cmd"]
 
 #: the replay must match the live estimates to this relative difference
 REPLAY_TOLERANCE = 1e-6
@@ -277,6 +278,9 @@ def agent_cmd(
     sensor_udp: Annotated[str | None, typer.Option(
         "--sensor-udp", help="host:port: read the sensor from sample datagrams sent there.",
         show_default=False)] = None,
+    inputs_file: Annotated[Path | None, typer.Option(
+        "--inputs", help="Read the known inputs this agent knows from a recorded .npz (arrays"
+                         " t, u) instead of [simulation.inputs].", show_default=False)] = None,
     seed: Annotated[int | None, typer.Option(
         "--seed", help="Seed of the plant model's disturbances [default: simulation.seed].",
         show_default=False)] = None,
@@ -307,6 +311,14 @@ def agent_cmd(
     i = sc.index[name]
     from ..runtime import RuntimeConfig
 
+    source = None
+    if inputs_file is not None:
+        from ..runtime.inputs import FileSource, known_inputs
+
+        if not sc.plant.ninputs:
+            raise InvalidInputError("--inputs: the plant has no known inputs (give plant.B)",
+                                    "inputs")
+        source = FileSource.load(inputs_file, len(known_inputs(sc, i)))
     cfg = RuntimeConfig.build(sc, table, base_port=base_port, duration=duration,
                               key=_key(key_file, insecure), sample_period=sample_period,
                               seed=_seed(sc, seed),
@@ -323,12 +335,14 @@ def agent_cmd(
     elif sensor_udp is not None:
         node.sensor = UdpSensor(parse_address(sensor_udp, "sensor_udp"), sc.agents[i].m,
                                 cfg.key)
+    if source is not None:
+        node.inputs = source
     typer.echo(f"agent {name} on {cfg.agents[i][0]}:{cfg.agents[i][1]}, start at Unix time"
                f" {cfg.start:.3f}, {cfg.steps} steps of {cfg.step:g} s", err=True)
     try:
         asyncio.run(node.run(cfg.agents[i], 0))
         rec = read_record(node.head)
-        _save_agent_record(output, rec, node.clock_offsets)
+        _save_agent_record(output, rec, node.clock_offsets, cfg)
     except KeyboardInterrupt:
         raise typer.Exit(130) from None
     finally:
@@ -351,21 +365,45 @@ def agent_cmd(
                f" {c['late']} late, rejected {rec['rejections']}", err=True)
 
 
-def _save_agent_record(output: Path, rec: dict, clock: dict) -> None:
-    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in rec.items()
-                              if k not in ("rejections", "counts", "clock")}
-    arrays["reject_reason"] = np.array(list(rec["rejections"]), dtype=str)
-    arrays["reject_count"] = np.array(list(rec["rejections"].values()), dtype=np.int64)
-    for k, v in rec["counts"].items():
-        arrays[f"count_{k}"] = np.int64(v)
-    arrays["clock_offset"] = np.array([[j, off, rtt] for j, (off, rtt) in sorted(clock.items())],
-                                      dtype=float).reshape(-1, 3)
+def _save_agent_record(output: Path, rec: dict, clock: dict, cfg: Any) -> None:
+    from ..runtime.merge import agent_record_arrays
+
+    arrays = agent_record_arrays(rec, clock, cfg)
     np.savez(output, **arrays)  # type: ignore[arg-type]  # numpy stubs type **kwds as bool
 
 
+def merge_cmd(
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file the agents ran.",
+                                             show_default=False)],
+    records: Annotated[list[Path], typer.Argument(
+        help="The agents' records (.npz of `multihop agent -o`), one per agent.",
+        show_default=False)],
+    output: Annotated[Path, typer.Option(
+        "-o", "--output", help="Live trace to write: .npz or .nc (`multihop replay` reads it).",
+        show_default=False)],
+    design_file: DesignOpt = None,
+    force: ForceOpt = False,
+    sets: SetOpt = None,
+) -> None:
+    """Merge the records of standalone agents (`multihop agent`) into one live trace."""
+    from ..runtime.merge import merge_agents
+
+    _check_out(output, force)
+    sc, _table, obs = _setup(scenario, design_file, sets)
+    x0, _ = _initial(sc)
+    live = merge_agents(sc, obs, records, x0)
+    live.save(output, force=True)
+    t = live.trace
+    typer.echo(f"wrote {output}: {sc.p} agents, {live.trajectory.t.size} records,"
+               f" {t['msg_sender'].size} messages ({int(t['msg_lost'].sum())} not applied);"
+               f" status {live.status}", err=True)
+    typer.echo(_exchange_summary(t), err=True)
+
+
 def register(app: typer.Typer) -> None:
-    """Add ``run``, ``replay`` and ``agent`` to ``app`` (once)."""
+    """Add ``run``, ``replay``, ``agent`` and ``merge`` to ``app`` (once)."""
     have = {c.name or getattr(c.callback, "__name__", "") for c in app.registered_commands}
-    for name, fn in (("run", run_cmd), ("replay", replay_cmd), ("agent", agent_cmd)):
+    for name, fn in (("run", run_cmd), ("replay", replay_cmd), ("agent", agent_cmd),
+                     ("merge", merge_cmd)):
         if name not in have:
             app.command(name)(fn)

@@ -224,9 +224,14 @@ def ground_truth(scenario: Scenario, design: ObserverDesign, config: RuntimeConf
 
 def assemble(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig,
              folder: str | os.PathLike[str], x0: Array, *, status: str = "ok",
-             faults: tuple[tuple[int, float, float], ...] = ()) -> LiveTrace:
-    """Collect the agents' records in ``folder`` into a :class:`LiveTrace`."""
-    recs = _records(Path(folder))
+             faults: tuple[tuple[int, float, float], ...] = (),
+             records: list[dict[str, Any]] | None = None) -> LiveTrace:
+    """Collect the agents' records in ``folder`` into a :class:`LiveTrace`.
+
+    ``records`` (:func:`.record.read_record`'s form, sorted by agent and
+    segment) replaces the folder's (:func:`.merge.merge_agents`).
+    """
+    recs = _records(Path(folder)) if records is None else records
     n, p, names = scenario.n, scenario.p, scenario.names
     width = max((a.m for a in scenario.agents), default=0)
     q = scenario.plant.ninputs
