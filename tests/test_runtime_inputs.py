@@ -282,6 +282,42 @@ def test_a_late_wake_up_computes_the_same_flow(partial, tmp_path):
     assert np.array_equal(rows[0], rows[1])
 
 
+class _Joystick:
+    """A live input source (a device): read at the time, held in between."""
+
+    live = True
+
+    def __init__(self):
+        self.reads = 0
+
+    def read(self, t):
+        self.reads += 1
+        return np.array([0.25, -0.25])
+
+
+def test_an_agent_with_a_live_source_wakes_every_step_and_holds_its_reads(tmp_path):
+    import asyncio
+    import time
+
+    from multihop.runtime.record import read_record
+    from multihop.runtime.worker import build_nodes
+
+    sc = robots()
+    d = design(sc)
+    cfg = RuntimeConfig.build(sc, None, base_port=free_base(), loopback=True, duration=0.3,
+                              sample_period=H, key=b"0123456789abcdef").with_start(
+                                  time.time() + 0.3)
+    node = build_nodes(sc, d, cfg, [1], 0, tmp_path, np.zeros(4), np.zeros((2, 4)))[0]
+    node.inputs = _Joystick()
+    asyncio.run(node.run(cfg.agents[1], 0))
+    rec = read_record(node.head)
+    steps = rec["steps"]
+    assert steps[:, 0].tolist() == list(range(1, 31))
+    assert node.inputs.reads >= 10                       # at (about) every step it woke at
+    assert np.all(steps[1:, -2:] == [0.25, -0.25])      # the held command, after its first read
+    assert rec["q"] == 2
+
+
 # -- a live run over loopback ----------------------------------------------------------
 _bases = itertools.count(0)
 

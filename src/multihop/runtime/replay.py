@@ -169,8 +169,8 @@ def replay(live: LiveTrace) -> ReplayResult:
             while s < stop:
                 e = min(next_event(s, N, D), M)
                 rows = obs.flow_steps(x, Y[s:e + 1, i, :obs.m], h, U[s:e + 1, i] if q else None)
-                last = min(e, stop - 1)
-                pre[s:last + 1, i] = np.where(alive[s:last + 1, i, None], rows[:last - s + 1],
+                upto = min(e, stop - 1)
+                pre[s:upto + 1, i] = np.where(alive[s:upto + 1, i, None], rows[:upto - s + 1],
                                               np.nan)
                 if e >= stop:
                     break
