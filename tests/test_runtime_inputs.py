@@ -282,6 +282,17 @@ def test_a_late_wake_up_computes_the_same_flow(partial, tmp_path):
     assert np.array_equal(rows[0], rows[1])
 
 
+def test_run_refuses_inputs_off_the_sample_grid_before_starting(tmp_path, capsys):
+    scenario = tmp_path / "robots.toml"
+    scenario.write_text(example_text("robots"))           # hold step T / 100 = 0.001 s
+    code = main(["run", str(scenario), "--duration", "1", "-o", str(tmp_path / "l.npz"),
+                 "--sample-period", "0.004", "--base-port", str(free_base())])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "is not a multiple of the sample period 0.004: with inputs" in err
+    assert len(err.strip().splitlines()) == 1
+
+
 class _Joystick:
     """A live input source (a device): read at the time, held in between."""
 
