@@ -105,6 +105,19 @@ def test_scenario_source_samples_the_table_as_the_simulator_does():
     assert scenario_source(example_scenario("paper"), 0, H) is None
 
 
+def test_run_live_takes_an_input_table_in_place_of_the_scenarios():
+    from multihop.runtime.launcher import _with_inputs
+
+    sig = InputSignal([0.0], [[1.0, -1.0]])
+    sc = _with_inputs(robots(), sig)
+    assert sc.simulation.inputs == sig
+    assert sc.simulation.x0.tolist() == [0.0, 0.0, 2.0, 0.0]
+    with pytest.raises(InvalidInputError, match="has 1 column"):
+        _with_inputs(robots(), InputSignal([0.0], [[1.0]]))
+    with pytest.raises(InvalidInputError, match="must be an InputSignal"):
+        _with_inputs(robots(), np.ones((3, 2)))
+
+
 def test_file_source(tmp_path):
     f = tmp_path / "u.npz"
     np.savez(f, t=np.array([0.0, 1.0]), u=np.array([[1.0, 2.0], [3.0, 4.0]]))
@@ -381,4 +394,4 @@ def test_live_run_with_inputs_replays_bit_for_bit(tmp_path, capsys):
     np.testing.assert_allclose(tr.x[lfirst], sim.x[first], rtol=1e-9, atol=1e-9)
     if int(t["msg_lost"].sum()) == 0:          # late estimates under CPU load: only roughly
         e_live, e_sim = tr.stacked_error_norm[lfirst], sim.stacked_error_norm[first]
-        assert np.max(np.abs(e_live - e_sim)) <= 0.05 * e_sim[0]
+        assert np.max(np.abs(e_live - e_sim)) <= 0.01 * e_sim[0]      # the ZOH of y: O(h)

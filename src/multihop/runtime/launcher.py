@@ -47,7 +47,7 @@ import numpy as np
 
 from ..exceptions import InvalidInputError, MultihopError, literal
 from ..gains import ObserverDesign
-from ..model import Scenario
+from ..model import InputSignal, Scenario
 from .config import RuntimeConfig
 from .trace import LiveTrace, assemble
 
@@ -177,6 +177,24 @@ def _check_plant(scenario: Scenario, design: ObserverDesign, cfg: RuntimeConfig,
     PlantModel.for_run(scenario, obs.disc.maps(cfg.step).plant, x0, cfg.step, cfg.seed)
 
 
+def _with_inputs(scenario: Scenario, inputs: InputSignal) -> Scenario:
+    """``scenario`` with ``inputs`` as its ``[simulation.inputs]`` (checked against ``B``)."""
+    from dataclasses import replace
+
+    from ..model_simulation import SimulationSpec
+
+    if not isinstance(inputs, InputSignal):
+        raise InvalidInputError("`inputs` must be an InputSignal (a table t, u); a live run"
+                                " reads it in every agent process", "inputs")
+    q = scenario.plant.ninputs
+    if inputs.width != q:
+        raise InvalidInputError(f"`inputs` has {inputs.width} column(s); the plant has {q}"
+                                " input(s) (columns of plant.B)", "inputs")
+    spec = scenario.simulation if scenario.simulation is not None else \
+        SimulationSpec(1.0, np.zeros(scenario.n))     # only its inputs are read
+    return replace(scenario, simulation=replace(spec, inputs=inputs))
+
+
 def _check_ports(cfg: RuntimeConfig) -> None:
     for host, port in cfg.agents:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -246,7 +264,8 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
              x0: Sequence[float] | np.ndarray, xhat0: np.ndarray | None = None,
              faults: Sequence[Fault] = (), restart: str = "checkpoint",
              keep: str | os.PathLike[str] | None = None,
-             agents_per_process: int | None = None) -> LiveTrace:
+             agents_per_process: int | None = None,
+             inputs: InputSignal | None = None) -> LiveTrace:
     """Run the agents as processes in real time on this machine; return the live trace.
 
     Parameters
@@ -266,6 +285,10 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
         removed after a successful run.
     agents_per_process : int, optional
         Agents per process (asyncio tasks); default :func:`default_agents_per_process`.
+    inputs : InputSignal, optional
+        Replaces the scenario's ``[simulation.inputs]``: the known input ``u(t)``
+        of a plant with ``B``, which the plant model integrates and each agent
+        reads the part it knows of (:mod:`.inputs`).
 
     Raises
     ------
@@ -279,6 +302,8 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
     if restart not in ("checkpoint", "zero"):
         raise InvalidInputError(f"`restart` must be 'checkpoint' or 'zero'; got {restart!r}",
                                 "restart")
+    if inputs is not None:
+        scenario = _with_inputs(scenario, inputs)
     n, p = scenario.n, scenario.p
     names = scenario.names
     x0a = np.asarray(x0, dtype=float).reshape(n)
