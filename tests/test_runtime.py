@@ -501,14 +501,16 @@ def test_agents_started_one_by_one_from_a_hosts_map_on_loopback_aliases(paper_fi
 
     _, scenario, key = paper_files
     hosts = _hosts_file(tmp_path, free_base(1))
-    start = time.time() + 12.0
+    design_file = tmp_path / "design.json"      # designed once: the agents only load it
+    assert main(["design", str(scenario), "-o", str(design_file)]) == 0
+    start = time.time() + 20.0                  # four processes starting on a loaded machine
     procs = []
     for name in "1234":
         cmd = [sys.executable, "-c", "import sys; from multihop.cli import main;"
                " sys.exit(main(sys.argv[1:]))", "agent", str(scenario), "--name", name,
                "--duration", "3", "-o", str(tmp_path / f"agent{name}.npz"), "--hosts",
                str(hosts), "--key-file", str(key), "--start-at", repr(start),
-               "--sample-period", "0.005"]
+               "--sample-period", "0.005", "--design", str(design_file)]
         procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True, env={**os.environ,
                                                       "OPENBLAS_NUM_THREADS": "1"}))
@@ -526,7 +528,7 @@ def test_agents_started_one_by_one_from_a_hosts_map_on_loopback_aliases(paper_fi
     # the four records make one live file that replays (whatever arrived in time)
     merged = tmp_path / "merged.npz"
     assert main(["merge", str(scenario), *(str(tmp_path / f"agent{nm}.npz") for nm in "1234"),
-                 "-o", str(merged)]) == 0
+                 "-o", str(merged), "--design", str(design_file)]) == 0
     assert main(["replay", str(merged), "-o", str(tmp_path / "replay.npz")]) == 0
     assert replay(load_live(merged)).max_rel_error == 0.0
     for _, err in outs:
