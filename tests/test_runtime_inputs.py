@@ -395,3 +395,26 @@ def test_live_run_with_inputs_replays_bit_for_bit(tmp_path, capsys):
     if int(t["msg_lost"].sum()) == 0:          # late estimates under CPU load: only roughly
         e_live, e_sim = tr.stacked_error_norm[lfirst], sim.stacked_error_norm[first]
         assert np.max(np.abs(e_live - e_sim)) <= 0.01 * e_sim[0]      # the ZOH of y: O(h)
+
+
+@pytest.mark.integration
+def test_one_agent_alone_reads_its_inputs_from_a_file(tmp_path, capsys):
+    scenario = tmp_path / "robots.toml"
+    scenario.write_text(example_text("robots"))
+    inputs = tmp_path / "u.npz"
+    np.savez(inputs, t=np.array([0.0, 0.25]), u=np.array([[1.0, -1.0], [2.0, -2.0]]))
+    out = tmp_path / "r1.npz"
+    code = main(["agent", str(scenario), "--name", "r1", "--duration", "0.5", "-o", str(out),
+                 "--base-port", str(free_base()), "--inputs", str(inputs), "--sample-period",
+                 "0.005", "--set", "simulation.hold_step=0.005", "--insecure"])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    with np.load(out) as z:
+        assert str(z["status"]) == "finished"
+        steps = z["steps"]
+        assert int(z["q"]) == 2
+    m = steps[:, 0].astype(int)
+    u = steps[:, -2:]                                   # held on m - 1 -> m: u((m - 1) h)
+    early, late = (m - 1) * 0.005 < 0.25 - 1e-9, (m - 1) * 0.005 >= 0.25 - 1e-9
+    assert np.all(u[early] == [1.0, -1.0])
+    assert np.all(u[late] == [2.0, -2.0])
