@@ -11,7 +11,8 @@
 * :mod:`.agent`: the asyncio UDP agent (catches up, never aborts on timing);
 * :mod:`.record`: what an agent logs, append-only; :mod:`.trace`: the run's output;
 * :mod:`.launcher`: ``run_live`` (processes of several agents, faults);
-  :mod:`.replay`: the check against the simulator's code path. See ``docs/running.md``.
+  :mod:`.replay`: the check against the simulator's code path; :mod:`.merge`: one
+  trace from the records of standalone agents. See ``docs/running.md``.
 """
 
 from __future__ import annotations
