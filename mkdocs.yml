@@ -1,6 +1,7 @@
 # Documentation of multihop: `mkdocs build --strict` (tests/test_docs.py does it
 # into a temporary folder) or `mkdocs serve` for a live preview.
-# Needs the docs packages: mkdocs, mkdocs-material, mkdocstrings[python].
+# Needs the docs packages: pip install -e ".[docs]". The pages are plain Markdown
+# with their outputs committed: python docs/_hooks/regen.py regenerates them.
 site_name: multihop
 site_description: >-
   Design, certify and simulate distributed hybrid observers with multi-hop
@@ -21,12 +22,13 @@ exclude_docs: |
   _hooks/
 
 hooks:
-  - docs/_hooks/multihop_docs.py   # CLI reference, tutorial page, command outputs
+  - docs/_hooks/multihop_docs.py   # the tutorial page, the snippets' root
 
 nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Your own network: own-network.md
+  - Parameter sweeps: sweeps.md
   - Your own plant with inputs: inputs.md
   - Running on a network: running.md
   - Imperfect networks: imperfect.md
@@ -37,7 +39,7 @@ nav:
   - How multihop compares: compare.md
   - Theory notes: theory.md
   - Architecture: architecture.md
-  - CLI reference: cli.md                   # generated from the typer app
+  - CLI reference: cli.md                   # generated from the typer app (regen.py)
   - Python API: api.md
 
 markdown_extensions:

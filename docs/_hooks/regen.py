@@ -11,6 +11,10 @@ is committed in them and produced by it, never typed:
 * **numbers in the prose**: a number followed by ``<!--=KEY-->`` (invisible
   on the forge and in the site) is the value :func:`values` computes for
   ``KEY``; :func:`refresh_values` rewrites it;
+* **copies**: a table of another generated file (``<!-- include FILE#HEADING -->``,
+  the benchmarks' targets) or a generated text (``<!-- generated cli -->``, the
+  command-line reference from the typer app), up to ``<!-- /include -->`` or
+  ``<!-- /generated -->``: :func:`refresh_includes`;
 * **figures**: :data:`FIGURES` draws the few PNG files the pages show, into
   ``docs/figures/``.
 
@@ -377,11 +381,38 @@ def section_table(path: Path, heading: str) -> str:
     return "\n".join(rows) + "\n"
 
 
+def cli_reference() -> str:
+    """Every ``multihop`` command, argument and option, by typer's own docs generator.
+
+    What ``typer multihop.cli.entry utils docs --name multihop`` prints, one
+    heading level down (the page has its own title), help text as written
+    (no Rich markup to lose ``[...]`` words to).
+    """
+    import typer
+    import typer.main
+    from typer.cli import get_docs_for_click
+
+    from multihop.cli.entry import app
+
+    command = typer.main.get_command(app)
+    docs = get_docs_for_click(obj=command, ctx=typer.Context(command), name="multihop",
+                              indent=1)
+    return docs.strip() + "\n"
+
+
+#: ``<!-- generated NAME -->`` ... ``<!-- /generated -->``: the text GENERATED[NAME]() makes
+GENERATED: dict[str, Callable[[], str]] = {"cli": cli_reference}
+_GENERATED = re.compile(r"^<!-- generated (?P<name>[\w-]+) -->\n(?P<body>.*?)^<!-- /generated -->$",
+                        re.MULTILINE | re.DOTALL)
+
+
 def refresh_includes(text: str) -> str:
-    """The text with every include region holding the current copy."""
-    return INCLUDE.sub(lambda m: f"<!-- include {m['file']}#{m['heading']} -->\n"
+    """The text with every include and generated region holding its current text."""
+    text = INCLUDE.sub(lambda m: f"<!-- include {m['file']}#{m['heading']} -->\n"
                        f"{section_table(ROOT / m['file'], m['heading'])}<!-- /include -->",
                        text)
+    return _GENERATED.sub(lambda m: f"<!-- generated {m['name']} -->\n"
+                          f"{GENERATED[m['name']]()}<!-- /generated -->", text)
 
 
 def values(keys: set[str]) -> dict[str, str]:
@@ -519,7 +550,7 @@ def regenerate(paths: list[Path], *, check: bool) -> list[str]:
             new = refresh_outputs(text, page, work, note)
         new = refresh_values(refresh_includes(new), known)
         if refresh_includes(text) != text:
-            stale.append(f"{page}: a copied table")
+            stale.append(f"{page}: a copied table or generated text")
         if not check and new != text:
             path.write_text(new, encoding="utf-8")
     return stale

@@ -23,9 +23,32 @@ OUTPUTS: tuple[str, ...] = (*(f"{f}.{ext}" for f in FIGURES for ext in ("png", "
                             "summary.json", "summary.md")
 
 
+def _table(headers: list[str], rows: list[list[str]]) -> list[str]:
+    """A Markdown (GitHub pipe) table of preformatted cells, as lines; ``|`` escaped."""
+    from tabulate import tabulate
+
+    def esc(cells: list[str]) -> list[str]:
+        return [c.replace("|", "\\|") for c in cells]
+
+    return tabulate([esc(r) for r in rows], esc(headers), tablefmt="github",
+                    disable_numparse=True).splitlines()
+
+
 def _markdown(result: PaperResult) -> str:
     s = result.summary()
     st, cert, pc = s["settings"], result.certificate, result.paper_certificate
+    certificates = [
+        [name, f"{c.rate:.6g}", f"{c.kappa:.6g}", f"{c.gamma_c:.6g}", f"{c.gamma_d:.6g}"]
+        for name, c in (("direct (default)", cert), ("paper (reference)", pc))]
+    cases = []
+    for name, c in result.cases.items():   # the result's floats: inf prints as inf
+        fit = c.fit
+        rate = "n/a" if math.isnan(fit.rate) else f"{fit.rate:.3f}"
+        cases.append([
+            name, ", ".join(f"{v:.2e}" for v in c.final_error.values()),
+            f"{c.final_stacked:.2e}", f"{rate} ({fit.window[0]:.2f}-{fit.window[1]:.2f})",
+            f"{c.d_sup:.3g}, {c.w_sup:.3g}", f"{c.iss_final:.3g}",
+            f"{c.iss_margin:.3g}{'' if c.case.within_theorem else ' (outside Thm 1)'}"])
     lines = [
         "# Section V of the paper, reproduced by multihop",
         "",
@@ -41,12 +64,7 @@ def _markdown(result: PaperResult) -> str:
         "|e(t)| <= kappa e^{-rate t} |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf"
         " (stacked norms).",
         "",
-        "| method | certified rate | kappa | gamma_C | gamma_D |",
-        "|---|---|---|---|---|",
-        f"| direct (default) | {cert.rate:.6g} | {cert.kappa:.6g} | {cert.gamma_c:.6g} |"
-        f" {cert.gamma_d:.6g} |",
-        f"| paper (reference) | {pc.rate:.6g} | {pc.kappa:.6g} | {pc.gamma_c:.6g} |"
-        f" {pc.gamma_d:.6g} |",
+        *_table(["method", "certified rate", "kappa", "gamma_C", "gamma_D"], certificates),
         "",
         f"Requested rate {cert.requested_rate:g}; spectral radius of the monodromy"
         f" {cert.eta:.6g}, eta' = {cert.eta_used:.6g}.",
@@ -61,19 +79,9 @@ def _markdown(result: PaperResult) -> str:
         " Theorem 1: jitter and delay lie outside it, the delay acting as an unmodelled"
         " disturbance).",
         "",
-        "| case | final |e_i| per agent | final stacked | fitted rate (window s) |"
-        " realised d, w | ISS bound at end | ISS margin |",
-        "|---|---|---|---|---|---|---|",
+        *_table(["case", "final |e_i| per agent", "final stacked", "fitted rate (window s)",
+                 "realised d, w", "ISS bound at end", "ISS margin"], cases),
     ]
-    for name, c in result.cases.items():   # the result's floats: inf prints as inf
-        fit = c.fit
-        rate = "n/a" if math.isnan(fit.rate) else f"{fit.rate:.3f}"
-        agents = ", ".join(f"{v:.2e}" for v in c.final_error.values())
-        lines.append(
-            f"| {name} | {agents} | {c.final_stacked:.2e} | {rate}"
-            f" ({fit.window[0]:.2f}-{fit.window[1]:.2f}) | {c.d_sup:.3g},"
-            f" {c.w_sup:.3g} | {c.iss_final:.3g} | {c.iss_margin:.3g}"
-            f"{'' if c.case.within_theorem else ' (outside Thm 1)'} |")
     lines += ["", "## Figures", ""]
     lines += [f"- `{f}.png`, `{f}.pdf`: {v['shows']}" for f, v in s["figures"].items()]
     if s["notes"]:
