@@ -1,4 +1,8 @@
-"""The README walk: every console command of README.md, in order, in a fresh folder.
+"""The README: its two first commands, and the walk of every console command, in order.
+
+A newcomer on a fresh machine needs two commands: one installs and runs the
+main job on the built-in example, one runs the tests, exactly as ``.ci/run``
+does (checked here without running them).
 
 A new user copies the ``$ multihop ...`` lines of the README's ``console``
 blocks one after the other; each must exit with status 0 (later commands use
@@ -24,7 +28,7 @@ README = ROOT / "README.md"
 #: selects it. Empty: every console command of the README runs.
 NOT_WALKED_YET: dict[str, str] = {}
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+CI = ROOT / ".ci" / "run"
 
 
 def console_commands(text: str) -> list[str]:
@@ -41,12 +45,29 @@ def console_commands(text: str) -> list[str]:
     return out
 
 
+def _bash_lines(text: str) -> list[str]:
+    """The first line of each ``bash`` block of a Markdown text."""
+    return [block.splitlines()[0] for block in
+            re.findall(r"^```bash\n(.*?)^```", text, flags=re.MULTILINE | re.DOTALL)]
+
+
+def test_readme_opens_with_install_and_run_then_the_tests() -> None:
+    first, second = _bash_lines(README.read_text(encoding="utf-8"))[:2]
+    assert first.startswith("pip install -e . && multihop example paper > paper.toml && ")
+    assert "multihop certify paper.toml" in first
+    ci = [line.strip() for line in CI.read_text(encoding="utf-8").splitlines()]
+    assert second in ci, f"README's test command {second!r} is not what .ci/run runs"
+    assert second.endswith("python -m pytest -q")
+
+
 def test_readme_lists_commands_that_create_their_inputs() -> None:
     commands = console_commands(README.read_text(encoding="utf-8"))
     assert commands[0] == "multihop example paper > paper.toml"
     assert all(c.startswith("multihop ") for c in commands), commands
 
 
+@pytest.mark.integration
+@pytest.mark.slow
 def test_readme_walk(tmp_path: Path) -> None:
     commands = [c for c in console_commands(README.read_text(encoding="utf-8"))
                 if not any(key in c for key in NOT_WALKED_YET)]

@@ -366,19 +366,27 @@ VALUE_GROUPS: dict[str, Callable[[], dict[str, str]]] = {
 # Copies of generated files
 # ---------------------------------------------------------------------------
 
-#: ``<!-- include FILE#HEADING -->`` ... ``<!-- /include -->``: a copy of that section's table
-INCLUDE = re.compile(r"^<!-- include (?P<file>[^#\s]+)#(?P<heading>[^>]+?) -->\n"
-                     r"(?P<body>.*?)^<!-- /include -->$", re.MULTILINE | re.DOTALL)
+#: ``<!-- include FILE#HEADING [rows=FIRST] -->`` ... ``<!-- /include -->``: a copy of
+#: that section's table (only the rows whose first cell is FIRST, with ``rows=``)
+INCLUDE = re.compile(r"^<!-- include (?P<file>[^#\s]+)#(?P<heading>[^>]+?)"
+                     r"(?: rows=(?P<rows>\S+))? -->\n(?P<body>.*?)^<!-- /include -->$",
+                     re.MULTILINE | re.DOTALL)
 
 
-def section_table(path: Path, heading: str) -> str:
-    """The first Markdown table under the heading ``heading`` of a file."""
+def section_table(path: Path, heading: str, rows: str | None = None) -> str:
+    """The first Markdown table under the heading ``heading`` of a file.
+
+    With ``rows``, only the header and the rows whose first cell is ``rows``.
+    """
     text = path.read_text(encoding="utf-8")
     m = re.search(rf"^#+ {re.escape(heading)}\n(.*?)(?=^#|\Z)", text, re.MULTILINE | re.DOTALL)
     if m is None:
         raise KeyError(f"{path.name} has no heading {heading!r}")
-    rows = [line for line in m[1].splitlines() if line.startswith("|")]
-    return "\n".join(rows) + "\n"
+    lines = [line for line in m[1].splitlines() if line.startswith("|")]
+    if rows is not None:
+        lines = lines[:2] + [line for line in lines[2:]
+                             if line.strip("|").split("|")[0].strip() == rows]
+    return "\n".join(lines) + "\n"
 
 
 def cli_reference() -> str:
@@ -408,9 +416,12 @@ _GENERATED = re.compile(r"^<!-- generated (?P<name>[\w-]+) -->\n(?P<body>.*?)^<!
 
 def refresh_includes(text: str) -> str:
     """The text with every include and generated region holding its current text."""
-    text = INCLUDE.sub(lambda m: f"<!-- include {m['file']}#{m['heading']} -->\n"
-                       f"{section_table(ROOT / m['file'], m['heading'])}<!-- /include -->",
-                       text)
+    def include(m: re.Match[str]) -> str:
+        rows = f" rows={m['rows']}" if m["rows"] else ""
+        table = section_table(ROOT / m["file"], m["heading"], m["rows"])
+        return f"<!-- include {m['file']}#{m['heading']}{rows} -->\n{table}<!-- /include -->"
+
+    text = INCLUDE.sub(include, text)
     return _GENERATED.sub(lambda m: f"<!-- generated {m['name']} -->\n"
                           f"{GENERATED[m['name']]()}<!-- /generated -->", text)
 
@@ -455,7 +466,7 @@ def refresh_values(text: str, known: dict[str, str]) -> str:
 # ---------------------------------------------------------------------------
 
 
-def _save(fig: Any, name: str, dpi: int = 80) -> Path:
+def _save(fig: Any, name: str, dpi: int = 100) -> Path:
     import matplotlib.pyplot as plt
 
     path = FIGURE_DIR / name
