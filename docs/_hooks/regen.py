@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import io
 import os
 import re
@@ -357,9 +358,66 @@ def _targets_values() -> dict[str, str]:
     return {"targets.graded_peak": peaks["graded"], "targets.paper_peak": peaks["paper"]}
 
 
+#: the declared sets of docs/imperfect.md: name in the page -> Imperfections keywords
+ROBUST_SETS: dict[str, dict[str, Any]] = {
+    "jitter 0.02": {"jitter": 0.02}, "M = 2": {"max_consecutive_losses": 2},
+    "q = 0.2 (mean square)": {"loss": 0.2},
+    "jitter 0.02, M = 2": {"jitter": 0.02, "max_consecutive_losses": 2}}
+
+
+@functools.cache
+def _robust(consensus: str) -> dict[str, tuple[Any, Any]]:
+    """Robust certificate and worst case found (default search) per declared set."""
+    import warnings
+
+    import multihop
+    from multihop.robust import Imperfections, certify_robust, search
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        obs = multihop.design(multihop.example_scenario(
+            "paper", overrides=[f"design.consensus={consensus}"]))
+        out = {}
+        for name, kw in ROBUST_SETS.items():
+            cert = certify_robust(obs, **kw)
+            out[name] = (cert, search(obs, Imperfections(**kw), cert.rate))
+    return out
+
+
+def robust_table() -> str:
+    """The table of docs/imperfect.md: the paper's radius, each declared set."""
+    rows = []
+    for name, (cert, found) in _robust("paper").items():
+        if name == "jitter 0.02, M = 2":
+            continue
+        rows.append(f"| {name} | {cert.rate:.3f} | {cert.details.rate_limit:.3f} |"
+                    f" {found.decay:.3f} ({found.schedule}) | {cert.kappa:.0f} |"
+                    f" {found.kappa:.2g} | {cert.kappa / found.kappa:.0f} |")
+    return "\n".join([
+        "| declared set | certified rate | rate limit of the block norms | slowest rate found"
+        " | kappa | largest found | ratio |", "|---|---|---|---|---|---|---|", *rows]) + "\n"
+
+
+def _robust_values() -> dict[str, str]:
+    """docs/imperfect.md's prose: the combined set, and the graded targets."""
+    cert, found = _robust("paper")["jitter 0.02, M = 2"]
+    out = {"robust.paper.both.limit": f"{cert.details.rate_limit:.3f}",
+           "robust.paper.both.found": f"{found.decay:.3f}"}
+    for key, name in (("jitter", "jitter 0.02"), ("losses", "M = 2"),
+                      ("loss", "q = 0.2 (mean square)")):
+        cert, found = _robust("graded")[name]
+        out |= {f"robust.graded.{key}.rate": f"{cert.rate:.1f}",
+                f"robust.graded.{key}.limit": f"{cert.details.rate_limit:.3g}",
+                f"robust.graded.{key}.found": f"{found.decay:.3g}",
+                f"robust.graded.{key}.kappa": f"{cert.kappa:.0f}",
+                f"robust.graded.{key}.kappa_found": f"{found.kappa:.1f}"}
+    return out
+
+
 #: groups of values, each computed once, on demand (key prefix -> function)
 VALUE_GROUPS: dict[str, Callable[[], dict[str, str]]] = {
-    "paper": _paper_values, "bench": _bench_values, "targets": _targets_values}
+    "paper": _paper_values, "bench": _bench_values, "targets": _targets_values,
+    "robust": _robust_values}
 
 
 # ---------------------------------------------------------------------------
@@ -409,7 +467,7 @@ def cli_reference() -> str:
 
 
 #: ``<!-- generated NAME -->`` ... ``<!-- /generated -->``: the text GENERATED[NAME]() makes
-GENERATED: dict[str, Callable[[], str]] = {"cli": cli_reference}
+GENERATED: dict[str, Callable[[], str]] = {"cli": cli_reference, "robust": robust_table}
 _GENERATED = re.compile(r"^<!-- generated (?P<name>[\w-]+) -->\n(?P<body>.*?)^<!-- /generated -->$",
                         re.MULTILINE | re.DOTALL)
 
