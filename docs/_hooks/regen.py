@@ -358,6 +358,17 @@ def _targets_values() -> dict[str, str]:
     return {"targets.graded_peak": peaks["graded"], "targets.paper_peak": peaks["paper"]}
 
 
+def _inputs_values() -> dict[str, str]:
+    """docs/inputs.md: ``gamma_u`` of the robots when each knows only its own command."""
+    import multihop
+
+    sc = multihop.example_scenario("robots")
+    own = sc.replace(agents=tuple(multihop.Agent(a.name, a.C, inputs=[k])
+                                  for k, a in enumerate(sc.agents)))
+    gamma_u = multihop.input_gain(multihop.design(own)).gamma_u
+    return {"inputs.gamma_u": f"{gamma_u:.3f}", "inputs.floor": f"{0.5 * gamma_u:.2f}"}
+
+
 #: the declared sets of docs/imperfect.md: name in the page -> Imperfections keywords
 ROBUST_SETS: dict[str, dict[str, Any]] = {
     "jitter 0.02": {"jitter": 0.02}, "M = 2": {"max_consecutive_losses": 2},
@@ -417,7 +428,7 @@ def _robust_values() -> dict[str, str]:
 #: groups of values, each computed once, on demand (key prefix -> function)
 VALUE_GROUPS: dict[str, Callable[[], dict[str, str]]] = {
     "paper": _paper_values, "bench": _bench_values, "targets": _targets_values,
-    "robust": _robust_values}
+    "robust": _robust_values, "inputs": _inputs_values}
 
 
 # ---------------------------------------------------------------------------
