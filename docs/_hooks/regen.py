@@ -369,6 +369,21 @@ def _inputs_values() -> dict[str, str]:
     return {"inputs.gamma_u": f"{gamma_u:.3f}", "inputs.floor": f"{0.5 * gamma_u:.2f}"}
 
 
+def _noise_values() -> dict[str, str]:
+    """docs/theory.md: the noise design (``objective = "noise"``) against the default."""
+    import multihop
+
+    noise = ["simulation.disturbances.process=0.04", "simulation.disturbances.measurement=0.04",
+             "simulation.disturbances.communication=0.02", "simulation.disturbances.kind=gaussian"]
+    out = {}
+    for prefix, extra in (("noise.", ["design.objective=noise"]), ("noise.default_", [])):
+        cert = multihop.certify(multihop.design(
+            multihop.example_scenario("paper", overrides=[*noise, *extra])))
+        out |= {f"{prefix}kappa": _g(cert.kappa), f"{prefix}gamma_c": _g(cert.gamma_c, 2),
+                f"{prefix}gamma_d": _g(cert.gamma_d, 2)}
+    return out
+
+
 #: the declared sets of docs/imperfect.md: name in the page -> Imperfections keywords
 ROBUST_SETS: dict[str, dict[str, Any]] = {
     "jitter 0.02": {"jitter": 0.02}, "M = 2": {"max_consecutive_losses": 2},
@@ -428,7 +443,7 @@ def _robust_values() -> dict[str, str]:
 #: groups of values, each computed once, on demand (key prefix -> function)
 VALUE_GROUPS: dict[str, Callable[[], dict[str, str]]] = {
     "paper": _paper_values, "bench": _bench_values, "targets": _targets_values,
-    "robust": _robust_values, "inputs": _inputs_values}
+    "robust": _robust_values, "inputs": _inputs_values, "noise": _noise_values}
 
 
 # ---------------------------------------------------------------------------
