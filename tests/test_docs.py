@@ -157,7 +157,7 @@ def test_figures_of_the_pages_are_committed_and_small(regen) -> None:
     total = sum(f.stat().st_size for f in (DOCS / "figures").iterdir())
     assert total < FIGURES_MAX_BYTES, f"docs/figures holds {total} bytes"
     assert set(regen.FIGURES) == {"paper", "pages", "compare"}
-    assert set(regen.GENERATED) == {"cli"}
+    assert set(regen.GENERATED) == {"cli", "robust"}
 
 
 # ---------------------------------------------------------------------------
@@ -222,7 +222,7 @@ def test_cli_reference_lists_every_command_and_option(regen) -> None:
 
     from multihop.cli.entry import app, main
 
-    md = regen.cli_reference()
+    md = regen.GENERATED["cli"]()
     root = typer.main.get_command(app)
     ctx = root.context_class(root, info_name="multihop")
     for name in root.list_commands(ctx):
@@ -259,6 +259,7 @@ def test_sphinx_roles_become_code() -> None:
 
 def test_regen_examples_run(regen) -> None:
     assert doctest.testmod(regen).failed == 0
+    assert doctest.testmod(sys.modules["multihop_sources"]).failed == 0
 
 
 # ---------------------------------------------------------------------------
