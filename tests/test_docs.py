@@ -130,9 +130,10 @@ def test_what_varies_is_masked(regen) -> None:
     block = regen.Block("p.md", "certify x", "ISS certificate (direct method, 0.16 s)")
     assert block.matches("ISS certificate (direct method, 1.2 s)")
     assert not block.matches("ISS certificate (lyapunov method, 0.16 s)")
-    live = regen.Block("p.md", "run x", "3031 records, 120 messages", "varies")
-    assert live.matches("3029 records, 118 messages")
-    assert not live.matches("3029 records, 118 datagrams")
+    line = "wrote live.npz: 4 agents, 3 s in {} s wall, {} records, {} messages ({} not applied)"
+    live = regen.Block("p.md", "run x", line.format(7.0, 3031, 120, 0), "varies")
+    assert live.matches(line.format(21.9, 3029, 118, 16) + "\nexchanges: 4 late, 0 missed")
+    assert not live.matches(line.format(7.0, 3031, 120, 0).replace("records", "lines"))
     with pytest.raises(ValueError, match="unknown output option 'colour'"):
         regen.Block("p.md", "x", "", "colour").width  # noqa: B018
 

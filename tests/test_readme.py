@@ -7,8 +7,9 @@ does (checked here without running them).
 A new user copies the ``$ multihop ...`` lines of the README's ``console``
 blocks one after the other; each must exit with status 0 (later commands use
 the files earlier ones wrote, starting with ``multihop example paper >
-paper.toml``). ``multihop`` runs as ``python -m multihop.cli`` with this
-checkout's ``src`` first on the path, through a shell (redirections work).
+paper.toml``). ``multihop`` runs as the console script's entry point
+(``multihop.cli:main``) with this checkout's ``src`` first on the path,
+through a shell (redirections work).
 """
 
 from __future__ import annotations
@@ -74,7 +75,8 @@ def test_readme_walk(tmp_path: Path) -> None:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg", COLUMNS="100",
                PYTHONPATH=os.pathsep.join([str(ROOT / "src"),
                                            *filter(None, [os.environ.get("PYTHONPATH")])]))
-    python = f'"{sys.executable}" -m multihop.cli'
+    # the console script's own entry point, with this checkout's src first on the path
+    python = f"'{sys.executable}' -c 'import sys; from multihop.cli import main; sys.exit(main())'"
     for command in commands:
         shell = re.sub(r"^multihop\b", python, command)
         proc = subprocess.run(shell, shell=True, cwd=tmp_path, env=env, capture_output=True,

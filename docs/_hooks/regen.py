@@ -71,6 +71,8 @@ OUTPUT = re.compile(
 VALUE = re.compile(r"(?P<num>[^\s`<>()\[\]]+)<!--=(?P<key>[\w.-]+)-->")
 _ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]")
 _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
+#: characters compared of a ``varies`` output (numbers masked, spaces collapsed)
+VARIES_PREFIX = 60
 #: what changes from run to run in an output (besides the ``seconds`` columns)
 _VOLATILE = (
     (re.compile(r"\b\d+(?:\.\d+)?(?:e[-+]?\d+)? ?(?:s|ms|seconds)\b"), "<t> s"),
@@ -94,8 +96,9 @@ class Block:
 
     OPTIONS, comma-separated: ``exit N`` (the exit status the command must
     give; default 0), ``width N`` (terminal columns; default the page's),
-    ``varies`` (the numbers change from run to run, as in a live run over
-    UDP: the check compares the text with every number masked).
+    ``varies`` (the output changes from run to run, as in a live run over
+    UDP on a loaded machine: the check compares the first
+    :data:`VARIES_PREFIX` characters, every number masked).
     """
 
     page: str
@@ -131,8 +134,8 @@ class Block:
     def matches(self, fresh: str) -> bool:
         """Whether a fresh output is the committed one (up to what varies)."""
         old, new = normalise(self.output), normalise(fresh)
-        if self.varies:
-            old, new = (" ".join(_NUMBER.sub("#", t).split()) for t in (old, new))
+        if self.varies:   # the numbers and what follows the first line change
+            old, new = (" ".join(_NUMBER.sub("#", t).split())[:VARIES_PREFIX] for t in (old, new))
         return old == new
 
     def markdown(self, output: str) -> str:
