@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import io
 import os
 import re
@@ -327,13 +328,18 @@ def refresh_includes(text: str) -> str:
 # ---------------------------------------------------------------------------
 
 
+@functools.cache
+def _group(prefix: str) -> dict[str, str]:
+    return VALUE_GROUPS[prefix]()
+
+
 def values(keys: set[str]) -> dict[str, str]:
-    """The formatted values of ``keys``; each group computed once."""
+    """The formatted values of ``keys``; each group computed once per process."""
     out: dict[str, str] = {}
     for prefix in sorted({k.split(".")[0] for k in keys}):
         if prefix not in VALUE_GROUPS:
             raise KeyError(f"no value group {prefix!r} (keys {sorted(keys)})")
-        out.update(VALUE_GROUPS[prefix]())
+        out.update(_group(prefix))
     missing = keys - set(out)
     if missing:
         raise KeyError(f"no values for {sorted(missing)}")
