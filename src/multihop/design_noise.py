@@ -62,6 +62,8 @@ from .gains import (
     resolve_targets,
 )
 from .model import Scenario
+from .noise_gradient import ADJOINT_LIMIT, stationary_gradient
+from .simulation.engine import ObserverMatrices
 from .stationary_covariance import NoiseCovariance, stationary
 
 __all__ = ["NoiseDesignReport", "noise_design"]
@@ -70,6 +72,9 @@ Array = NDArray[np.float64]
 
 #: relative margin kept below Property 1's bounds (abscissa and radius)
 MARGIN = NOISE_MARGIN
+
+#: how the descent may get its gradient (:func:`noise_design`'s ``gradient``)
+GRADIENTS = ("adjoint", "finite-differences")
 
 #: seconds allowed to the descent by default
 DEFAULT_BUDGET = 120.0
@@ -98,6 +103,10 @@ class NoiseDesignReport:
         True when the descent did not beat the default (the default is returned).
     out_of_budget : bool
         True when the descent stopped because its time ``budget`` was spent.
+    gradient : str
+        ``"adjoint"`` (exact, :mod:`multihop.noise_gradient`) or
+        ``"finite-differences"`` (white noise, a loop too large for the adjoint
+        sweep, or asked for).
     """
 
     rms_default: float
@@ -107,6 +116,7 @@ class NoiseDesignReport:
     seconds: float
     kept_default: bool
     out_of_budget: bool = False
+    gradient: str = "adjoint"
 
 
 @dataclass(frozen=True)
@@ -177,10 +187,14 @@ class _Space:
                 + [(-8.0, 8.0)] * self.n_weights)
 
     def _L(self, i: int, s: float) -> Array:
+        return self._local_gain(i, s)[0]
+
+    def _local_gain(self, i: int, s: float) -> tuple[Array, Array]:
+        """``L_i`` at ``s_i = s`` and its derivative ``dL_i / ds`` (exact)."""
         loc = self.local[i]
         m = self.sc.agents[i].m
         if loc is None:
-            return np.zeros((0, m))
+            return np.zeros((0, m)), np.zeros((0, m))
         Abar, Ct, W0 = loc
         n0 = Abar.shape[0]
         U, sv, _ = sla.svd(Ct, full_matrices=False)
@@ -191,10 +205,19 @@ class _Space:
         floor = 1e-9 * max(1.0, float(np.trace(Rr)) / max(k, 1))
         Rr = Rr + floor * np.eye(k)
         Qr = math.exp(s) * (W0.T @ self.Q0 @ W0)
-        Qr = 0.5 * (Qr + Qr.T) + 1e-9 * max(float(np.trace(Qr)) / n0, 1e-12) * np.eye(n0)
-        P = sla.solve_continuous_are((Abar - self.shift * np.eye(n0)).T, Cr.T, Qr, Rr)
-        Lr = P @ Cr.T @ np.linalg.inv(Rr)
-        return Lr @ Uk.T
+        Qr = 0.5 * (Qr + Qr.T)
+        dQ = Qr.copy()                                  # d/ds of exp(s) W0^T Q0 W0
+        level = float(np.trace(Qr)) / n0
+        if level > 1e-12:                               # the floor follows the trace
+            dQ = dQ + 1e-9 * level * np.eye(n0)
+        Qr = Qr + 1e-9 * max(level, 1e-12) * np.eye(n0)
+        As = Abar - self.shift * np.eye(n0)
+        P = sla.solve_continuous_are(As.T, Cr.T, Qr, Rr)
+        Rinv = np.linalg.inv(Rr)
+        # d/ds of the Riccati solution: Acl dP + dP Acl^T + dQ = 0, Acl = As - P Cr^T R^-1 Cr
+        Acl = As - P @ Cr.T @ Rinv @ Cr
+        dP = sla.solve_continuous_lyapunov(Acl, -dQ)
+        return P @ Cr.T @ Rinv @ Uk.T, dP @ Cr.T @ Rinv @ Uk.T
 
     def build(self, theta: Array) -> ObserverDesign:
         Ls = tuple(_ro(self._L(i, float(theta[i]))) for i in range(self.n_local))
@@ -224,10 +247,65 @@ class _Space:
         return assemble_design(self.sc, self.dec, Ls, Ns, targets=self.targets)
 
 
+    def value_and_gradient(self, theta: Array, noise: NoiseCovariance) -> tuple[float, Array]:
+        """Stationary RMS of :meth:`build` ``(theta)`` and its exact gradient in ``theta``.
+
+        The gradient in the loop's matrices comes from the adjoint Lyapunov
+        equation (:func:`multihop.noise_gradient.stationary_gradient`), then the
+        chain rule: ``F_i = A - W_{i,0} L_i C_i``, ``G_ij = sum_r W_{i,r} N_{i,j,r}
+        W_{j,r-1}^T``, the Riccati sensitivity of ``L_i`` in ``s_i``, and the
+        closed-form derivatives of the weighted left inverse in ``g`` and ``omega``.
+        """
+        d = self.build(theta)
+        mt = ObserverMatrices.from_design(d)
+        lg = stationary_gradient(np.asarray(mt.A)[None] - mt.K, np.asarray(mt.B),
+                                 np.asarray(mt.G), mt.receivers, mt.senders, d.period, noise)
+        rms = math.sqrt(max(lg.mean_square, 0.0))
+        grad = np.zeros(self.size)
+        for i in range(self.n_local):
+            loc = self.local[i]
+            if loc is None:
+                continue
+            ag = self.sc.agents[i]
+            gB = lg.B[i, :, :ag.m] - lg.F[i] @ ag.C.T       # F_i = A - B_i C_i, B_i = W0 L_i
+            grad[i] = float(np.sum((loc[2].T @ gB) * self._local_gain(i, float(theta[i]))[1]))
+        pos = {(int(i), int(j)): e for e, (i, j) in enumerate(zip(mt.receivers, mt.senders,
+                                                                 strict=True))}
+        g_all = theta[self.n_local:self.n_local + self.n_hops]
+        w_all = theta[self.n_local + self.n_hops:]
+        k = 0
+        for h, (hp, g) in enumerate(zip(self.hops, g_all, strict=True)):
+            ws = w_all[k:k + len(hp.senders)]
+            k0, k = k, k + len(hp.senders)
+            nr = hp.E.shape[0]
+            if nr == 0:
+                continue
+            Wr = self.dec.agents[hp.agent].W[hp.hop]
+            gN = np.hstack([Wr.T @ lg.G[pos[hp.agent, j]] @ self.dec.agents[j].W[hp.hop - 1]
+                            for j in hp.senders])
+            Ehat = hp.E / hp.rhoE if hp.rhoE > 0 else np.eye(nr)
+            om = np.concatenate([np.full(w, math.exp(float(x))) for x, w
+                                 in zip(ws, hp.widths, strict=True)])
+            CtO = hp.Cbar.T * om
+            H = CtO @ hp.Cbar
+            K = np.linalg.solve(H, CtO)
+            pre = np.eye(nr) - hp.Einv @ (float(g) * self.bmax * Ehat)
+            grad[self.n_local + h] = float(np.sum(gN * (-(hp.Einv @ (self.bmax * Ehat)) @ K)))
+            # dK = H^{-1} Cbar^T dOmega (I - Cbar K)
+            gK = pre.T @ gN
+            diag = np.einsum("ab,ba->a", (np.eye(K.shape[1]) - hp.Cbar @ K) @ gK.T,
+                             np.linalg.solve(H, hp.Cbar.T))
+            off = np.cumsum([0, *hp.widths])
+            for q in range(len(hp.senders)):
+                grad[self.n_local + self.n_hops + k0 + q] = float(
+                    om[off[q]] * diag[off[q]:off[q + 1]].sum()) if hp.widths[q] else 0.0
+        return rms, grad / (2.0 * rms) if rms > 0 else grad
+
+
 def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
                  margin: float = MARGIN, maxiter: int = 60, budget: float = DEFAULT_BUDGET,
                  progress: Callable[[int, float], None] | None = None,
-                 ) -> tuple[ObserverDesign, NoiseDesignReport]:
+                 gradient: str = "adjoint") -> tuple[ObserverDesign, NoiseDesignReport]:
     """Gains meeting Property 1 at the requested rate that minimise the stationary RMS error.
 
     Parameters
@@ -248,6 +326,13 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
         parameter, :attr:`NoiseDesignReport.evaluations` counts them).
     progress : callable, optional
         Called with ``(evaluations, rms)`` after each improvement.
+    gradient : {"adjoint", "finite-differences"}
+        How the descent gets its gradient: exact, from the adjoint periodic
+        Lyapunov equation (one forward and one backward sweep per iteration,
+        whatever the number of parameters), or by finite differences (one
+        stationary solution per parameter). The adjoint needs held noise and
+        ``N (p n)^2 <= ADJOINT_LIMIT``; otherwise finite differences are used
+        (:attr:`NoiseDesignReport.gradient` says which).
 
     Returns
     -------
@@ -272,6 +357,9 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
     """
     if not (isinstance(margin, int | float) and 0 < margin < 1):
         raise InvalidInputError(f"`margin` must lie in (0, 1); got {margin!r}", "margin")
+    if gradient not in GRADIENTS:
+        raise InvalidInputError(f"`gradient` must be one of {', '.join(GRADIENTS)}; got"
+                                f" {gradient!r}", "gradient")
     if noise is None:
         noise = NoiseCovariance.from_scenario(scenario)
     if not (np.any(noise.process) or any(np.any(S) for S in noise.measurement)
@@ -283,25 +371,47 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
     t0 = time.perf_counter()
     resolve_targets(scenario.design, scenario.network.period)
     space = _Space(scenario, noise, float(margin))
+    method = gradient
+    if noise.hold_step is None or round(scenario.network.period / noise.hold_step) * (
+            scenario.p * scenario.n) ** 2 > ADJOINT_LIMIT:
+        method = "finite-differences"
     count = [0]
     best: dict[str, object] = {"f": math.inf, "x": None}
     deadline = t0 + float(budget)
+    failed = (1e6, np.zeros(space.size))
 
-    def objective(theta: Array) -> float:
+    def keep(theta: Array, f: float) -> None:
+        if f < best["f"]:  # type: ignore[operator]
+            best["f"], best["x"] = f, theta.copy()
+            if progress is not None:
+                progress(count[0], f)
+
+    def tick() -> None:
         if count[0] > 1 and time.perf_counter() > deadline:
             raise _OutOfBudget
         count[0] += 1
+
+    def objective(theta: Array) -> float:
+        tick()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 f = stationary(space.build(theta), noise).rms
         except (MultihopError, np.linalg.LinAlgError, ValueError):
             return 1e6
-        if f < best["f"]:  # type: ignore[operator]
-            best["f"], best["x"] = f, theta.copy()
-            if progress is not None:
-                progress(count[0], f)
+        keep(theta, f)
         return f * 1e3  # scaled: L-BFGS-B's tolerances are absolute
+
+    def with_gradient(theta: Array) -> tuple[float, Array]:
+        tick()
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                f, g = space.value_and_gradient(theta, noise)
+        except (MultihopError, np.linalg.LinAlgError, ValueError):
+            return failed
+        keep(theta, f)
+        return f * 1e3, g * 1e3
 
     f_default = stationary(space.default, noise).rms
     x0 = space.start()
@@ -309,8 +419,12 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
     stopped = False
     if maxiter > 0 and space.size:
         try:
-            so.minimize(objective, x0, method="L-BFGS-B", bounds=space.bounds(),
-                        options={"maxiter": int(maxiter), "eps": 1e-4})
+            if method == "adjoint":
+                so.minimize(with_gradient, x0, method="L-BFGS-B", jac=True,
+                            bounds=space.bounds(), options={"maxiter": int(maxiter)})
+            else:
+                so.minimize(objective, x0, method="L-BFGS-B", bounds=space.bounds(),
+                            options={"maxiter": int(maxiter), "eps": 1e-4})
         except _OutOfBudget:
             stopped = True
     xb = best["x"]
@@ -318,7 +432,7 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
     out = space.default if kept else space.build(xb)  # type: ignore[arg-type]
     rms = f_default if kept else float(best["f"])  # type: ignore[arg-type]
     return out, NoiseDesignReport(f_default, f0, rms, count[0], time.perf_counter() - t0, kept,
-                                  stopped)
+                                  stopped, method)
 
 
 def _ro(a: Array) -> Array:
