@@ -128,3 +128,83 @@ def test_objective_survives_the_scenario_file() -> None:
     assert 'objective = "noise"' in text
     assert parse_scenario(text).design.objective == "noise"
     assert 'objective' not in dumps_scenario(example_scenario("paper"))
+
+
+def _fd_gradient(space, theta, nz, eps=1e-6) -> np.ndarray:
+    out = np.zeros(theta.size)
+    for k in range(theta.size):
+        e = np.zeros(theta.size)
+        e[k] = eps
+        out[k] = (stationary(space.build(theta + e), nz).rms
+                  - stationary(space.build(theta - e), nz).rms) / (2 * eps)
+    return out
+
+
+@pytest.mark.slow
+@settings(max_examples=5, deadline=None, derandomize=True)
+@given(sc=scenarios(max_agents=3, max_modes=3))
+def test_adjoint_gradient_matches_finite_differences_on_random_cases(sc) -> None:
+    from multihop.design_noise import _Space
+
+    base = design_or_none(sc)
+    assume(base is not None and base.meets_property1)
+    T = sc.network.period
+    nz = NoiseCovariance.held(sc, T / 5, 1e-3, [2e-3 * (i + 1) for i in range(sc.p)],
+                              [1e-4 * (e + 1) for e in range(sum(map(len, sc.in_neighbours)))])
+    space = _Space(sc, nz, 0.05)
+    assume(space.size > 0)
+    rng = np.random.default_rng(7)
+    theta = space.start()
+    theta[:space.n_local] += rng.uniform(-1.0, 1.0, space.n_local)
+    theta[space.n_local:space.n_local + space.n_hops] = rng.uniform(0.2, 0.8, space.n_hops)
+    theta[space.n_local + space.n_hops:] += rng.uniform(-1.0, 1.0, space.n_weights)
+    try:
+        f, g = space.value_and_gradient(theta, nz)
+    except Exception:  # an unstable member of the family (no stationary covariance)
+        assume(False)
+    assert f == pytest.approx(stationary(space.build(theta), nz).rms, rel=1e-9)
+    fd = _fd_gradient(space, theta, nz)
+    assert np.linalg.norm(g - fd) <= 1e-4 * max(np.linalg.norm(fd), 1e-12 * f)
+
+
+def test_adjoint_gradient_with_several_senders_per_hop() -> None:
+    """The consensus weights matter only with two or more senders: a ring with chords."""
+    from multihop.design_noise import _Space
+    from multihop.model import Network
+
+    sc = examples.paper()
+    edges = (*sc.network.edges, ("1", "3"), ("2", "4"))
+    sc = sc.replace(network=Network(edges, sc.network.period))
+    nz = NoiseCovariance.held(sc, 0.01, 1e-4, [1e-4, 1e-2, 1e-4, 1e-3],
+                              [1e-6 * (e + 1) for e in range(len(edges))])
+    space = _Space(sc, nz, 0.05)
+    assert any(len(hp.senders) > 1 and hp.E.size for hp in space.hops)
+    theta = space.start() + np.random.default_rng(3).uniform(-0.5, 0.5, space.size)
+    theta[space.n_local:space.n_local + space.n_hops] = 0.5
+    f, g = space.value_and_gradient(theta, nz)
+    fd = _fd_gradient(space, theta, nz)
+    weights = slice(space.n_local + space.n_hops, None)
+    assert np.linalg.norm(fd[weights]) > 1e-3 * np.linalg.norm(fd)
+    assert np.linalg.norm(g - fd) <= 1e-4 * np.linalg.norm(fd)
+
+
+@pytest.mark.slow
+def test_adjoint_and_finite_difference_descents_reach_the_same_rms() -> None:
+    sc = examples.paper()
+    nz = NoiseCovariance.held(sc, 0.01, 1e-4, [1e-4, 1e-2, 1e-4, 1e-4], 1e-6)
+    d, rep = noise_design(sc, nz, maxiter=30)
+    d2, rep2 = noise_design(sc, nz, maxiter=30, gradient="finite-differences")
+    assert rep.gradient == "adjoint" and rep2.gradient == "finite-differences"
+    assert d.meets_property1
+    assert rep.rms <= rep2.rms * (1 + 1e-3)
+    assert rep.evaluations < rep2.evaluations
+    with pytest.raises(InvalidInputError, match="gradient"):
+        noise_design(sc, nz, gradient="exact")
+
+
+def test_white_noise_descends_by_finite_differences() -> None:
+    sc = examples.paper()
+    nz = NoiseCovariance.white(sc, 1e-3, 1e-3, 1e-6)
+    d, rep = noise_design(sc, nz, maxiter=2)
+    assert rep.gradient == "finite-differences"
+    assert rep.rms <= rep.rms_default * (1 + 1e-12)
