@@ -181,7 +181,7 @@ def test_adjoint_gradient_with_several_senders_per_hop() -> None:
     assert any(len(hp.senders) > 1 and hp.E.size for hp in space.hops)
     theta = space.start() + np.random.default_rng(3).uniform(-0.5, 0.5, space.size)
     theta[space.n_local:space.n_local + space.n_hops] = 0.5
-    f, g = space.value_and_gradient(theta, nz)
+    _, g = space.value_and_gradient(theta, nz)
     fd = _fd_gradient(space, theta, nz)
     weights = slice(space.n_local + space.n_hops, None)
     assert np.linalg.norm(fd[weights]) > 1e-3 * np.linalg.norm(fd)
@@ -193,8 +193,9 @@ def test_adjoint_and_finite_difference_descents_reach_the_same_rms() -> None:
     sc = examples.paper()
     nz = NoiseCovariance.held(sc, 0.01, 1e-4, [1e-4, 1e-2, 1e-4, 1e-4], 1e-6)
     d, rep = noise_design(sc, nz, maxiter=30)
-    d2, rep2 = noise_design(sc, nz, maxiter=30, gradient="finite-differences")
-    assert rep.gradient == "adjoint" and rep2.gradient == "finite-differences"
+    _, rep2 = noise_design(sc, nz, maxiter=30, gradient="finite-differences")
+    assert rep.gradient == "adjoint"
+    assert rep2.gradient == "finite-differences"
     assert d.meets_property1
     assert rep.rms <= rep2.rms * (1 + 1e-3)
     assert rep.evaluations < rep2.evaluations
@@ -205,6 +206,6 @@ def test_adjoint_and_finite_difference_descents_reach_the_same_rms() -> None:
 def test_white_noise_descends_by_finite_differences() -> None:
     sc = examples.paper()
     nz = NoiseCovariance.white(sc, 1e-3, 1e-3, 1e-6)
-    d, rep = noise_design(sc, nz, maxiter=2)
+    _, rep = noise_design(sc, nz, maxiter=2)
     assert rep.gradient == "finite-differences"
     assert rep.rms <= rep.rms_default * (1 + 1e-12)
