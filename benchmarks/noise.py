@@ -166,6 +166,7 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
         nz = noise_covariance(pb)
         base = design(sc)
         tuned, rep = noise_design(sc, nz)
+        _, rep_fd = noise_design(sc, nz, gradient="finite-differences", budget=600.0)
         case = {
             "seconds": time.perf_counter() - t0,
             "settling_time": table["settling_time"],
@@ -178,7 +179,10 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
             "stationary": {"hybrid": stationary(base, nz).rms, "hybrid-noise": rep.rms,
                            "improvement": stationary(base, nz).rms / rep.rms,
                            "design_seconds": rep.seconds, "evaluations": rep.evaluations,
-                           "kept_default": rep.kept_default},
+                           "kept_default": rep.kept_default, "gradient": rep.gradient,
+                           "finite_differences": {"rms": rep_fd.rms, "seconds": rep_fd.seconds,
+                                                  "evaluations": rep_fd.evaluations,
+                                                  "out_of_budget": rep_fd.out_of_budget}},
             "budget": {"hybrid": _budget(base, nz), "hybrid-noise": _budget(tuned, nz)},
             "hybrid_noise_design": {
                 "local_abscissa": [float(a) for a in tuned.local_abscissa],
@@ -232,7 +236,7 @@ def markdown(res: Mapping[str, Any]) -> str:
              " causes, without any transient: a slowly converging method's steady RMSE"
              " still holds its transient). `stationary` is the exact prediction of"
              " `multihop.stationary`.", ""]
-    lines += [*_targets(res), "", KCF_NOTE, ""]
+    lines += [*_targets(res), "", KCF_NOTE, "", *_descent(res), ""]
     for name, case in res["cases"].items():
         st = case["stationary"]
         lines += [f"### {name}", "",
@@ -299,6 +303,27 @@ def markdown(res: Mapping[str, Any]) -> str:
                   " `stationary_monte_carlo` estimates it with a confidence interval.", ""]
     lines += [END, ""]
     return "\n".join(lines)
+
+
+def _descent(res: Mapping[str, Any]) -> list[str]:
+    """The noise design's descent: exact (adjoint) gradient against finite differences."""
+    rows = [(name, c["stationary"]) for name, c in res["cases"].items()
+            if "finite_differences" in c["stationary"]]
+    if not rows:
+        return []
+    out = ["Descent of the noise design (`noise_design`, L-BFGS-B): the exact gradient from"
+           " the adjoint periodic Lyapunov equation against the finite-difference gradient"
+           " (one stationary solution per parameter), same start, same family:", "",
+           "| scenario | RMS reached, adjoint | RMS reached, finite differences | seconds,"
+           " adjoint | seconds, finite differences | speed-up | evaluations (adjoint / fd) |",
+           "|---|---|---|---|---|---|---|"]
+    for name, st in rows:
+        fd = st["finite_differences"]
+        out.append(f"| {name} | {_f(st['hybrid-noise'], 6)} | {_f(fd['rms'], 6)} |"
+                   f" {_f(st['design_seconds'])} | {_f(fd['seconds'])} |"
+                   f" {_f(fd['seconds'] / st['design_seconds'])}x |"
+                   f" {st['evaluations']} / {fd['evaluations']} |")
+    return out
 
 
 #: what the measurement showed about the kcf baseline (no number typed here)

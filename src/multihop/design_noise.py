@@ -28,8 +28,12 @@ Descent
 -------
 The parameters ``(s_i, g_{i,r}, log omega_{i,j,r})`` start from the Kalman
 local gains, the deadbeat-free midpoint ``g = b / 2`` and equal weights, and
-are improved by L-BFGS-B on the exact stationary mean-square error of
-:func:`multihop.stationary` (finite-difference gradient, bounded ``g``). The
+are improved by L-BFGS-B on the exact stationary RMS error of
+:func:`multihop.stationary` (bounded ``g``), with its exact gradient: the
+adjoint periodic Lyapunov equation gives it in the loop's matrices
+(:mod:`multihop.noise_gradient`), the chain rule carries it to the parameters
+(:meth:`_Space.value_and_gradient`). White noise, or a loop too large for the
+adjoint sweep, falls back to finite differences. The
 result is compared with the default design and never returned worse: the
 stationary RMS of the output is at most the default's. The method is a local
 descent on a non-convex objective (a heuristic); its optimality is not
