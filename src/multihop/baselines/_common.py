@@ -41,6 +41,7 @@ from ..noise_covariance import entry_variance
 from ..simulation.disturbances import BlockStream, NoiseModel, run_streams
 from ..simulation.runner import SAMPLES_PER_PERIOD
 from ..simulation.settings import Overrides, RunSettings, resolve_settings
+from .events import Schedule, build_schedule
 
 __all__ = ["HEADER_BYTES", "HeldSystem", "MethodRun", "NoiseCovariances", "Problem",
            "Realisation", "Traffic", "abscissa", "build_problem", "entry_variance",
@@ -193,6 +194,9 @@ class Problem:
         :func:`build_problem`); ``None``: every link as declared.
     noise_budget : float
         Seconds allowed to the descent of the ``hybrid-noise`` design.
+    schedule : Schedule, optional
+        The simulator's exchange instants of every run with timer jitter or a
+        message delay (:mod:`.events`); ``None``: the synchronous schedule.
     """
 
     scenario: Scenario
@@ -210,6 +214,7 @@ class Problem:
     nominal: Realisation = field(repr=False)
     link_scale: Array | None = None
     noise_budget: float = 30.0
+    schedule: Schedule | None = None
 
     @property
     def edge_scales(self) -> Array:
@@ -233,8 +238,13 @@ class Problem:
 
     @property
     def rounds(self) -> int:
-        """Exchange rounds in ``[0, duration]``."""
+        """Exchange rounds in ``[0, duration]`` (of the nominal schedule)."""
         return max(0, (self.steps - self.first) // self.steps_per_period + 1)
+
+    @property
+    def message_rounds(self) -> int:
+        """Rounds of messages drawn: :attr:`rounds`, or more when a jittered agent fires more."""
+        return self.rounds if self.schedule is None else max(self.rounds, self.schedule.rounds)
 
     def round_at(self, g: int) -> int | None:
         """The exchange round at hold index ``g``, or ``None``."""
@@ -319,13 +329,6 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
 
 def _check_supported(settings: RunSettings) -> None:
     spec = settings.spec
-    tm = spec.timing
-    for name, value in (("jitter", tm.jitter), ("delay", tm.delay)):
-        if value > 0:
-            raise InvalidInputError(
-                f"`simulation.timing.{name}` = {value:g}: the comparison runs every method on"
-                " the same synchronous schedule (message loss is supported, jitter and delay"
-                " are not); set it to 0", f"simulation.timing.{name}")
     if spec.dropout:
         raise InvalidInputError("`simulation.dropout` is not supported by the comparison;"
                                 " remove the dropout windows", "simulation.dropout")
@@ -373,8 +376,9 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
     Raises
     ------
     InvalidInputError
-        Non-synchronous timing, dropout, user-supplied disturbance signals, or a
-        duration / timer not on the hold grid.
+        Dropout, user-supplied disturbance signals, or a duration / timer not on
+        the hold grid. Jitter, delay and loss are supported (every method on the
+        simulator's schedule, :mod:`.events`).
     """
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
         raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
@@ -403,9 +407,14 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
         entry_variance(settings.communication, n) * np.eye(n),  # type: ignore[arg-type]
         h)
     scale = _link_scale(sc, recv, send, link_noise)
+    tm = spec.timing
+    sched = None
+    if tm.jitter > 0 or tm.delay > 0:
+        sched = build_schedule([spec.seed + r for r in range(int(runs))], sc.p, T, spec.timer0,
+                               tm.jitter, tm.delay, S * h)
     proto = Problem(sc, settings, overrides, int(runs), N, S, first, record,
                     np.array(recv, dtype=np.int64), np.array(send, dtype=np.int64), cov,
-                    _EMPTY, _EMPTY, scale)
+                    _EMPTY, _EMPTY, scale, schedule=sched)
     noisy = _realise(proto, int(runs), noisy=True)
     nominal = _realise(proto, 1, noisy=False)
     if not (isinstance(noise_budget, int | float) and noise_budget > 0):
@@ -413,7 +422,7 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
                                 f" {noise_budget!r}", "noise_budget")
     return Problem(sc, settings, overrides, int(runs), N, S, first, record,
                    proto.receivers, proto.senders, cov, noisy, nominal, scale,
-                   float(noise_budget))
+                   float(noise_budget), sched)
 
 
 def _link_scale(sc: Scenario, recv: list[int], send: list[int],
@@ -465,7 +474,7 @@ def _realise(pb: Problem, runs: int, *, noisy: bool) -> Realisation:
     pick: Callable[[Any], Any] = (lambda s: s) if noisy else (lambda s: None)
     d0 = _draws("process", pick(st.process), seeds, [n], n, S + 1)[:, :, 0]
     dm = _draws("measurement", pick(st.measurement), seeds, m, mw, S + 1)
-    w = _draws("communication", pick(st.communication), seeds, [n] * E, n, pb.rounds)
+    w = _draws("communication", pick(st.communication), seeds, [n] * E, n, pb.message_rounds)
     if pb.link_scale is not None:
         w = w * pb.link_scale[None, None, :, None]
     A = sc.plant.A
@@ -477,7 +486,7 @@ def _realise(pb: Problem, runs: int, *, noisy: bool) -> Realisation:
     x[:, 0] = np.asarray(st.spec.x0, dtype=float)
     for g in range(S):
         x[:, g + 1] = x[:, g] @ Phi.T + d0[:, g] @ Gam.T
-    return Realisation(d0, dm, w, x, _losses(st, seeds, E, pb.rounds))
+    return Realisation(d0, dm, w, x, _losses(st, seeds, E, pb.message_rounds))
 
 
 def _losses(st: RunSettings, seeds: list[int], E: int,

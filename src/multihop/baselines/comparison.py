@@ -98,6 +98,7 @@ VARIABLES: dict[str, tuple[str, str]] = {
     "stable": ("1", "the method's own noise-free error dynamics converge"),
     "reaches_rate": ("1", "the method's own rate is at least the requested rate"),
     "reason": ("1", "why not stable, or what the tuning could not reach"),
+    "imperfections": ("1", "how the method ran under the declared jitter, delay and loss"),
     "estimator": ("1", "estimation method"),
     "run": ("1", "seed of the Monte Carlo run"),
     "time": ("s", "time"),
@@ -191,10 +192,14 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         Simulation settings that replace the scenario's: the keyword arguments
         ``duration`` ... ``communication`` of :func:`~multihop.simulation.simulate`,
         gathered in one typed :class:`~multihop.simulation.Overrides`
-        (synchronous timing, possibly with message loss; random disturbances only).
-        With ``loss`` every method over the network loses the very messages the
-        simulator loses (its ``"loss"`` stream); ``kalman`` and
-        ``kalman-sampled`` do not use the network and lose nothing.
+        (random disturbances only). With ``loss`` every method over the network
+        loses the very messages the simulator loses (its ``"loss"`` stream);
+        ``kalman`` and ``kalman-sampled`` do not use the network and lose
+        nothing. With ``jitter`` or ``delay`` every method fires at the
+        simulator's instants of the same run and applies each message ``delay``
+        after it was sampled (:mod:`multihop.baselines.events`); ``kalman``
+        has no network and is not affected; the variable ``imperfections``
+        says, per method, how it ran.
     link_noise : mapping, optional
         ``(sender, receiver) -> factor`` on that edge's communication noise
         (every method sees the same scaled messages).
@@ -210,7 +215,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         ``(estimator, run, time, agent)``: ``|x - xhat_i|``; ``error_nominal``
         ``(estimator, time, agent)``: the noise-free run; one variable per
         metric over ``estimator`` (NaN for "none"); ``stable`` and
-        ``reaches_rate`` (bool), ``reason`` per method; attributes
+        ``reaches_rate`` (bool), ``reason`` and ``imperfections`` per method; attributes
         ``diagnostics.<method>.<key>``, ``settling_time``,
         ``scenario_toml``, ``seed``, ``runs``, ``window``, ``notes``.
 
@@ -219,7 +224,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     InvalidInputError
         Unknown method, bad ``runs`` / ``window``, ``overrides`` not an
         :class:`~multihop.simulation.Overrides`, or a setting the comparison
-        does not support (jitter, delay, loss, dropout, user signals).
+        does not support (dropout, user signals).
 
     Examples
     --------
@@ -245,6 +250,7 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         notes = (*notes, f"message loss {q:g}: every method over the network loses the same"
                  " messages (the simulator's draws); kalman and kalman-sampled do not use the"
                  " network")
+    notes = (*notes, *imperfection_notes(pb))
     hyb_error: str | None = None
     if design is None and any(m in NEEDS_DESIGN for m in names):
         from ..gains import design as make_design
@@ -263,6 +269,36 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
             continue
         results.append(runner(name)(pb, design))
     return _dataset(pb, results, window, tolerance, list(notes))
+
+
+def imperfection_notes(pb: Problem) -> tuple[str, ...]:
+    """The note on jitter and delay (empty for the synchronous schedule)."""
+    tm = pb.settings.spec.timing
+    if pb.schedule is None:
+        return ()
+    return (f"jitter {tm.jitter:g} s, delay {tm.delay:g} s: every method fires at the"
+            " simulator's instants (run r: the jitter draws of seed + r) and applies the"
+            " messages sampled at s at s + delay; rate, stable and reaches_rate are those of"
+            " the nominal (synchronous, lossless) schedule",)
+
+
+#: what a method does under declared jitter, delay and loss (``imperfections``)
+IMPERFECTIONS = {
+    "kalman": "no network (continuous sensors at a fusion centre): jitter, delay and loss do"
+              " not apply",
+    "kalman-sampled": "each sensor samples at its own (jittered) instants, the centre applies"
+                      " it after the delay; no loss (the ideal-network fusion centre)",
+}
+
+
+def imperfections(pb: Problem, name: str) -> str:
+    """One line: how ``name`` ran under the declared jitter, delay and loss (``""``: none)."""
+    tm = pb.settings.spec.timing
+    if not (tm.jitter > 0 or tm.delay > 0 or tm.loss > 0):
+        return ""
+    return IMPERFECTIONS.get(
+        name, f"the simulator's schedule: jitter {tm.jitter:g} s, delay {tm.delay:g} s, loss"
+              f" {tm.loss:g} (the same instants and lost messages as every method)")
 
 
 def _stacked(err: Array) -> Array:
@@ -389,6 +425,8 @@ def _dataset(pb: Problem, results: list[MethodRun], window: float, tol: float,
             [r.rate is not None and r.rate >= requested * (1 - 1e-9) for r in results],
             dtype=bool)),
         "reason": (("estimator",), np.array([r.reason or "" for r in results], dtype=object)),
+        "imperfections": (("estimator",), np.array([imperfections(pb, r.name) for r in results],
+                                                   dtype=object)),
     }
     for k, column in table.items():
         data[k] = (("estimator",), column)
@@ -488,6 +526,8 @@ def summary(ds: Any) -> dict[str, Any]:
         reason = str(ds["reason"].values[m])
         if not row["stable"] or reason:
             row["reason"] = reason or None
+        if "imperfections" in ds and str(ds["imperfections"].values[m]):
+            row["imperfections"] = str(ds["imperfections"].values[m])
         row["diagnostics"] = _diagnostics_of(ds, str(name))
         out[str(name)] = row
     return {"methods": out, "settling_time": _jsonable(ds.attrs.get("settling_time"))}

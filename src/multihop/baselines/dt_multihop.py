@@ -67,6 +67,7 @@ from ..decomposition import _iterate_hops  # the same hop iteration, on (C_i, e^
 from ..gains import consensus_target, resolve_targets
 from ..model import Plant
 from ..subspaces import DEFAULT_RTOL, complement, observable_subspace
+from . import imperfect
 from ._common import (
     MethodRun,
     Problem,
@@ -256,6 +257,8 @@ def _simulate(pb: Problem, dt: DTMultiHop, real: Realisation) -> Array:
         return exchange_update(pb, real, xh, g, r, dt.M, dt.G)
 
     xh0 = np.broadcast_to(pb.xhat0, (real.runs, *pb.xhat0.shape))
+    if pb.schedule is not None:        # jitter or delay: each agent at its own instants
+        return imperfect.consensus(pb, real, xh0, lambda k: dt.M, lambda k: dt.G)
     return march(pb, real, xh0, lambda xh, g: xh @ Phi.T, exchange)
 
 

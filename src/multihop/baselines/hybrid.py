@@ -68,15 +68,32 @@ def on_grid(pb: Problem, traj: Trajectory) -> Array:
     return np.ascontiguousarray(err[:, last])
 
 
-def _simulate(pb: Problem, design: ObserverDesign, runs: int, quiet: bool) -> Trajectory:
+def _simulate(pb: Problem, design: ObserverDesign, runs: int, quiet: bool) -> Array:
+    """``x - xhat_i`` at the records: one batched call, or one call a seed under jitter.
+
+    With jitter every run has its own jump times, which ``simulate`` runs one
+    seed at a time (run ``r`` with seed ``seed + r``, as the batched call would).
+    """
     over: dict[str, Any] = pb.overrides.keywords()
+    w = None
     if quiet:
         over.update(process=0.0, measurement=0.0, communication=0.0)
     elif pb.link_scale is not None:   # the realised per-link noise, in the simulator's order
-        w = pb.noisy.w
-        over["communication"] = w.reshape(w.shape[0], w.shape[1], -1)
-    return simulate(pb.scenario, design, runs=runs, sample_times=pb.times, record="samples",
-                    **over)
+        w = pb.noisy.w.reshape(pb.noisy.w.shape[0], pb.noisy.w.shape[1], -1)
+    if runs == 1 or pb.settings.spec.timing.jitter == 0:
+        if w is not None:
+            over["communication"] = w
+        return on_grid(pb, simulate(pb.scenario, design, runs=runs, sample_times=pb.times,
+                                    record="samples", **over))
+    seed = pb.settings.spec.seed
+    out = []
+    for r in range(runs):
+        if w is not None:
+            over["communication"] = w[r:r + 1]
+        over["seed"] = seed + r
+        out.append(on_grid(pb, simulate(pb.scenario, design, runs=1, sample_times=pb.times,
+                                        record="samples", **over)))
+    return np.concatenate(out, axis=0)
 
 
 def noise_covariance(pb: Problem) -> NoiseCovariance:
@@ -91,14 +108,17 @@ def run(pb: Problem, design: ObserverDesign, name: str = NAME) -> MethodRun:
     """Simulate the hybrid observer on the problem (noisy runs and one noise-free run).
 
     ``diagnostics["stationary_rms"]`` is the exact prediction of
-    :func:`multihop.stationary` for the problem's noise (``None`` above its size limit).
+    :func:`multihop.stationary` for the problem's noise (``None`` above its size
+    limit, and with jitter, delay or loss: it is the synchronous, lossless loop's).
     """
-    noisy = on_grid(pb, _simulate(pb, design, pb.runs, quiet=False))
-    nominal = on_grid(pb, _simulate(pb, design, 1, quiet=True))
-    try:
-        predicted: float | None = stationary(design, noise_covariance(pb)).rms
-    except (StationaryLimitError, MultihopError):
-        predicted = None
+    noisy = _simulate(pb, design, pb.runs, quiet=False)
+    nominal = _simulate(pb, design, 1, quiet=True)
+    predicted: float | None = None
+    if pb.schedule is None and pb.settings.spec.timing.loss == 0:
+        try:   # the exact prediction is of the synchronous, lossless loop
+            predicted = stationary(design, noise_covariance(pb)).rms
+        except (StationaryLimitError, MultihopError):
+            predicted = None
     radius = design_radius(design)
     diag = {"hops": list(design.decomposition.hops), "requested_rate": design.rate,
             "property1": bool(design.meets_property1), "monodromy_radius": radius,

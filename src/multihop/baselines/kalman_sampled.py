@@ -37,6 +37,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from . import imperfect
 from ._common import (
     MethodRun,
     Problem,
@@ -142,6 +143,8 @@ def _simulate(pb: Problem, f: SampledKalman, real: Realisation) -> Array:
         return xh + ((z - xh[:, 0] @ f.C.T) @ K.T)[:, None]
 
     xh0 = np.broadcast_to(pb.xhat0.mean(axis=0), (real.runs, 1, pb.scenario.n))
+    if pb.schedule is not None:        # each sensor samples at its own (jittered) instants
+        return imperfect.centre(pb, real, xh0, f.sensing, gains)
     return march(pb, real, xh0, lambda xh, g: xh @ Phi.T, exchange)
 
 

@@ -40,6 +40,7 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
+from . import imperfect
 from ._common import (
     MethodRun,
     Problem,
@@ -141,6 +142,18 @@ def _simulate(pb: Problem, gains: KCFGains, real: Realisation) -> Array:
         return exchange_update(pb, real, xh, g, r, local, gam[recv, None, None] * M[recv])
 
     xh0 = np.broadcast_to(pb.xhat0, (real.runs, *pb.xhat0.shape))
+    if pb.schedule is not None:        # jitter or delay: each agent at its own instants
+
+        def local(k: int) -> list[Array]:
+            K = gains.K[min(k, len(gains.M) - 1)]
+            return [K[i, :, : ag.m] for i, ag in enumerate(sc.agents)]
+
+        def edge(k: int) -> Array:
+            M = gains.M[min(k, len(gains.M) - 1)]
+            gam = gains.eps / (1 + np.linalg.norm(M, axis=(1, 2)))
+            return gam[recv, None, None] * M[recv]
+
+        return imperfect.consensus(pb, real, xh0, local, edge)
     return march(pb, real, xh0, lambda xh, g: xh @ Phi.T, exchange)
 
 

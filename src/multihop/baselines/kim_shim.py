@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 
 from ..gains import ObserverDesign
 from ..simulation import ObserverMatrices
+from . import imperfect
 from ._common import (
     HeldSystem,
     MethodRun,
@@ -257,6 +258,8 @@ def _simulate(pb: Problem, mats: ObserverMatrices, ks: KimShim, real: Realisatio
         return out
 
     xh0 = np.broadcast_to(pb.xhat0, (real.runs, *pb.xhat0.shape))
+    if pb.schedule is not None:        # jitter or delay: each message at its own instant
+        return imperfect.held(pb, real, xh0, sys, deg, hold == "model")
     return march(pb, real, xh0, flow, exchange)
 
 
