@@ -61,8 +61,8 @@ def test_noise_is_the_simulators():
 
 def test_unsupported_settings_are_named():
     sc = paper_scenario()
-    with pytest.raises(ValueError, match=r"simulation\.timing\.jitter"):
-        _problem(sc, jitter=0.01)
+    assert _problem(sc, jitter=0.01).schedule is not None   # supported: the event schedule
+    assert _problem(sc).schedule is None
     with pytest.raises(ValueError, match="random disturbances"):
         _problem(sc, process=lambda t: np.zeros(4))
     with pytest.raises(ValueError, match=r"`runs`"):

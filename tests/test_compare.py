@@ -106,8 +106,8 @@ def test_bad_requests_name_the_field():
         parse_methods("hybrid,kalmann")
     with pytest.raises(ValueError, match=r"`window`"):
         _compare(sc, "kalman", window=0.0)
-    with pytest.raises(ValueError, match=r"simulation\.timing\.delay"):
-        _compare(sc, "kalman", delay=0.01)
+    with pytest.raises(ValueError, match=r"simulation\.timing\.jitter"):
+        _compare(sc, "kalman", jitter=0.5)
 
 
 def test_settings_are_one_typed_overrides():
@@ -184,7 +184,7 @@ def test_cli_table_and_errors(capsys, paper_file, tmp_path):
     assert "kcf" in stdout
     assert "bit/s" in stdout
     for args, match in ((["--methods", "foo"], "unknown method 'foo'"),
-                        (["--set", "simulation.timing.jitter=0.01"], "simulation.timing.jitter"),
+                        (["--set", "simulation.timing.jitter=0.5"], "simulation.timing.jitter"),
                         (["--plot", str(tmp_path), "--periods", "0.1,x"], "--periods")):
         code = main(["compare", str(paper_file), "--runs", "1", *args])
         _, err = capsys.readouterr()
@@ -316,5 +316,110 @@ def test_every_method_loses_the_messages_the_simulator_loses():
     ds = compare(sc, "kcf", runs=1, overrides=over)
     assert "message loss 0.3" in ds.attrs["notes"]
     assert np.all(np.isfinite(ds["error"].values))
-    with pytest.raises(InvalidInputError, match="jitter"):
-        compare(sc, "kcf", runs=1, overrides=Overrides(duration=1.0, jitter=0.01))
+
+
+class _HybridEvents:
+    """The hybrid observer written as an event method: its flow, and its jumps at arrivals."""
+
+    def __init__(self, pb, real, mats):
+        from multihop.baselines._common import HeldSystem
+        from multihop.baselines.events import plant_at
+
+        self.real, self.mats = real, mats
+        self.sys = HeldSystem(mats.A, mats.K, mats.A[None] - mats.K, mats.B)
+        self.into = [np.flatnonzero(mats.receivers == i) for i in range(mats.p)]
+        self.at = plant_at(mats.A, pb.hold_step)
+        self.pending = {}
+
+    def flow(self, xh, g, offset, s):
+        r = self.real
+        return self.sys.step(xh, self.at(r.x[:, g], r.d0[:, g], offset), r.d0[:, g],
+                             r.dm[:, g], s)[0]
+
+    def instant(self, xh, ev):
+        out = xh.copy()
+        for i, k in ev.fires:
+            e = self.into[i]
+            msg = xh[:, self.mats.senders[e]] + self.real.w[ev.runs, k][:, e]
+            ok = None if self.real.delivered is None else self.real.delivered[ev.runs, k][:, e]
+            self.pending[i, k, tuple(ev.runs)] = (msg, ok)
+        for i, k in ev.arrivals:
+            msg, ok = self.pending.pop((i, k, tuple(ev.runs)))
+            out = out + (self.mats.jump(xh, self.into[i], msg, ok) - xh)
+        return out
+
+
+@pytest.mark.parametrize("timing", [{"jitter": 0.01, "delay": 0.004, "loss": 0.2},
+                                    {"delay": 0.02, "loss": 0.1}])
+def test_the_event_schedule_is_the_simulators(timing):
+    """The shared schedule, realisation and event march reproduce simulate() under imperfections."""
+    from multihop import design
+    from multihop.baselines import build_problem
+    from multihop.baselines.events import march_events
+    from multihop.simulation import ObserverMatrices
+
+    sc = paper_scenario()
+    d = design(sc)
+    over = Overrides(duration=0.8, x0=X0, hold_step=0.001, **NOISE, **timing)
+    pb = build_problem(sc, 2, over)
+    assert pb.schedule is not None
+    xh0 = np.broadcast_to(pb.xhat0, (2, *pb.xhat0.shape))
+    mine = march_events(pb.hold_step, pb.steps, pb.record, pb.schedule, pb.noisy.x, xh0,
+                        _HybridEvents(pb, pb.noisy, ObserverMatrices.from_design(d)))
+    for r in range(2):
+        tr = simulate(sc, d, runs=1, sample_times=pb.times, record="samples",
+                      **{**over.keywords(), "seed": r})
+        keep = np.r_[tr.t[1:] != tr.t[:-1], True]
+        np.testing.assert_allclose(mine[r], tr.error[0, keep], rtol=0, atol=1e-9)
+
+
+def test_the_event_march_is_the_synchronous_march_on_a_synchronous_schedule():
+    import dataclasses
+
+    from multihop.baselines import build_problem, kcf, kim_shim
+    from multihop.baselines.events import Schedule
+    from multihop.gains import design
+    from multihop.simulation import ObserverMatrices
+
+    sc = paper_scenario()
+    pb = build_problem(sc, 2, Overrides(duration=0.6, x0=X0, hold_step=0.001, loss=0.3,
+                                        **NOISE))
+    T = pb.period
+    fire = np.array([[[(k + 1) * T - pb.settings.spec.timer0] * sc.p
+                      for k in range(pb.rounds)]] * 2)
+    ev = dataclasses.replace(pb, schedule=Schedule(fire, 0.0, 0.0))
+    g = kcf.kcf_gains(pb)
+    np.testing.assert_array_equal(kcf._simulate(pb, g, pb.noisy), kcf._simulate(ev, g, ev.noisy))
+    d = design(sc)
+    mats = ObserverMatrices.from_design(d)
+    ks = kim_shim.design_kim_shim(pb, d)
+    np.testing.assert_allclose(kim_shim._simulate(pb, mats, ks, pb.noisy, "zoh"),
+                               kim_shim._simulate(ev, mats, ks, ev.noisy, "zoh"), atol=1e-12)
+
+
+@pytest.mark.slow
+def test_every_method_runs_under_jitter_delay_and_loss():
+    sc = paper_scenario()
+    timing = {"jitter": 0.01, "delay": 0.005, "loss": 0.2}
+    ds = _compare(sc, "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim", runs=2,
+                  duration=1.0, **timing)
+    assert np.all(np.isfinite(ds["error"].values))
+    line = dict(zip(ds["estimator"].values.tolist(), ds["imperfections"].values.tolist(),
+                    strict=True))
+    assert "no network" in line["kalman"]
+    assert "jitter 0.01 s, delay 0.005 s, loss 0.2" in line["kcf"]
+    assert "jitter 0.01" in ds.attrs["notes"]
+    assert ds["imperfections"].attrs["long_name"]
+    t = summary(ds)["methods"]
+    assert t["dt-multihop"]["imperfections"] == line["dt-multihop"]
+    assert t["hybrid"]["diagnostics"].get("stationary_rms") is None   # synchronous only
+    # the hybrid numbers are simulate's, one seed at a time (its jitter draws)
+    tr = simulate(sc, runs=1, sample_times=ds["time"].values, record="samples", duration=1.0,
+                  x0=X0, hold_step=0.001, seed=1, **NOISE, **timing)
+    keep = np.r_[tr.t[1:] != tr.t[:-1], True]
+    np.testing.assert_array_equal(ds["error"].sel(estimator="hybrid").values[1],
+                                  tr.error_norm[0, keep])
+    # the noise-free kalman filter does not see the network: the same as without imperfections
+    ref = _compare(sc, "kalman", runs=2, duration=1.0)
+    np.testing.assert_array_equal(ds["error"].sel(estimator="kalman").values,
+                                  ref["error"].sel(estimator="kalman").values)

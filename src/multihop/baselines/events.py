@@ -235,11 +235,11 @@ def march_events(h: float, steps: int, record: NDArray[np.int64], sched: Schedul
     def apply(g: int, o: float) -> None:
         groups: dict[tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]],
                      list[int]] = {}
-        for r, (f, a) in ev.get((g, o), {}).items():
-            groups.setdefault((tuple(sorted(f)), tuple(sorted(a))), []).append(r)
-        for (f, a), rs in groups.items():
+        for r, (fl, al) in ev.get((g, o), {}).items():
+            groups.setdefault((tuple(sorted(fl)), tuple(sorted(al))), []).append(r)
+        for (fires, arrivals), rs in groups.items():
             idx = np.asarray(sorted(rs), dtype=np.int64)
-            xh[idx] = method.instant(xh[idx], Instant(g, o, idx, f, a))
+            xh[idx] = method.instant(xh[idx], Instant(g, o, idx, fires, arrivals))
 
     with np.errstate(over="ignore", invalid="ignore"):
         for g in range(steps + 1):
