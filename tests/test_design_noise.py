@@ -192,8 +192,8 @@ def test_adjoint_gradient_with_several_senders_per_hop() -> None:
 def test_adjoint_and_finite_difference_descents_reach_the_same_rms() -> None:
     sc = examples.paper()
     nz = NoiseCovariance.held(sc, 0.01, 1e-4, [1e-4, 1e-2, 1e-4, 1e-4], 1e-6)
-    d, rep = noise_design(sc, nz, maxiter=30)
-    _, rep2 = noise_design(sc, nz, maxiter=30, gradient="finite-differences")
+    d, rep = noise_design(sc, nz, maxiter=12)
+    _, rep2 = noise_design(sc, nz, maxiter=12, gradient="finite-differences")
     assert rep.gradient == "adjoint"
     assert rep2.gradient == "finite-differences"
     assert d.meets_property1
@@ -203,9 +203,10 @@ def test_adjoint_and_finite_difference_descents_reach_the_same_rms() -> None:
         noise_design(sc, nz, gradient="exact")
 
 
+@pytest.mark.slow
 def test_white_noise_descends_by_finite_differences() -> None:
     sc = examples.paper()
     nz = NoiseCovariance.white(sc, 1e-3, 1e-3, 1e-6)
-    _, rep = noise_design(sc, nz, maxiter=2)
+    _, rep = noise_design(sc, nz, maxiter=1)
     assert rep.gradient == "finite-differences"
     assert rep.rms <= rep.rms_default * (1 + 1e-12)

@@ -186,3 +186,35 @@ def test_the_communication_floor_is_below_every_design(family: str) -> None:
     st = stationary(d, nz)
     assert floor.rms <= st.rms
     assert all(f <= a for f, a in zip(floor.per_agent_rms, st.rms_agents, strict=True))
+
+
+def test_adjoint_gradient_of_the_loop_matches_central_differences() -> None:
+    """The adjoint Lyapunov gradient in F_i, B_i and G_e, on random directions."""
+    from multihop.noise_gradient import stationary_gradient
+    from multihop.simulation import ObserverMatrices
+
+    d = design(examples.paper())
+    sc = d.scenario
+    nz = NoiseCovariance.held(sc, 0.01, 1e-4 * np.diag([1.0, 2.0, 3.0, 4.0]), 1e-4,
+                              [1e-6 * (k + 1) for k in range(4)])
+    mt = ObserverMatrices.from_design(d)
+    base = {"F": np.asarray(mt.A)[None] - mt.K, "B": np.array(mt.B), "G": np.array(mt.G)}
+
+    def f(**kw):
+        return stationary_gradient(kw["F"], kw["B"], kw["G"], mt.receivers, mt.senders,
+                                   d.period, nz)
+
+    g = f(**base)
+    assert g.mean_square == pytest.approx(stationary(d, nz).rms ** 2, rel=1e-10)
+    rng = np.random.default_rng(5)
+    for name in ("F", "B", "G"):
+        D = rng.standard_normal(base[name].shape)
+        eps = 1e-6
+        up = f(**{**base, name: base[name] + eps * D}).mean_square
+        down = f(**{**base, name: base[name] - eps * D}).mean_square
+        fd = (up - down) / (2 * eps)
+        assert float(np.sum(getattr(g, name) * D)) == pytest.approx(fd, rel=1e-5)
+    white = NoiseCovariance.white(sc, 1e-3)
+    with pytest.raises(InvalidInputError, match="held noise only"):
+        stationary_gradient(base["F"], base["B"], base["G"], mt.receivers, mt.senders,
+                            d.period, white)

@@ -625,7 +625,7 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
                                    timer0=None)
         rows.append(compare(sc, names, runs=runs, window=window, overrides=over))
     data: dict[str, Any] = {}
-    for k in (*METRICS, "stable", "reaches_rate", "reason"):
+    for k in (*METRICS, "stable", "reaches_rate", "reason", "imperfections"):
         data[k] = (("period", "estimator"), np.stack([r[k].values for r in rows]))
     return _label(xr.Dataset(data, coords={"period": np.asarray(periods, dtype=float),
                                            "estimator": np.array(names, dtype=str)},
