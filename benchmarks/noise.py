@@ -205,9 +205,54 @@ def run(quick: bool = False, log: Any = print) -> dict[str, Any]:
                                            "gamma_c": cert0.gamma_c, "gamma_d": cert0.gamma_d}
         case["communication_floor"] = dataclasses.asdict(communication_floor(base, nz))
         out["cases"][name] = case
+    out["imperfect"] = imperfect(quick, log)
     log("[noise] scale: the exact stationary covariance at p = 100, n = 16")
     out["scale"] = scale(20, 8) if quick else scale()
     return out
+
+
+#: the declared imperfections of the imperfect-network comparison (those of the robust section)
+IMPERFECT = {"jitter": 0.01, "delay": 0.005, "loss": 0.1}
+
+
+def imperfect(quick: bool = False, log: Any = print) -> dict[str, Any]:
+    """Every method of ``compare`` on the paper's example under jitter, delay and loss."""
+    from multihop import example_scenario
+    from multihop.baselines import METHODS
+    from multihop.baselines.comparison import compare, summary
+    from multihop.simulation import Overrides
+
+    runs = 4 if quick else 20
+    methods = [m for m in METHODS if m != "kim-shim-predictive"]
+    log(f"[noise] paper under jitter, delay and loss: compare ({runs} runs)")
+    over = Overrides(hold_step=0.001, duration=6.0 if quick else 20.0, x0=X0, **NOISE,
+                     **IMPERFECT)
+    t0 = time.perf_counter()
+    table = summary(compare(example_scenario("paper"), methods, runs=runs, overrides=over,
+                            noise_budget=120.0))
+    return {"runs": runs, "timing": dict(IMPERFECT), "seconds": time.perf_counter() - t0,
+            "settling_time": table["settling_time"],
+            "methods": {m: {k: row.get(k) for k in ("rmse_transient", "rmse_steady",
+                                                    "rmse_noise", "stable", "imperfections")}
+                        for m, row in table["methods"].items()}}
+
+
+def _imperfect_lines(res: Mapping[str, Any]) -> list[str]:
+    imp = res.get("imperfect")
+    if not imp:
+        return []
+    tm = imp["timing"]
+    out = [f"### paper, on an imperfect network (jitter {tm['jitter']:g} s, delay"
+           f" {tm['delay']:g} s, loss {tm['loss']:g})", "",
+           f"Every method on the simulator's schedule of each run ({imp['runs']} runs, the same"
+           " exchange instants, delays and lost messages for every method that communicates;"
+           f" steady state after {_f(imp['settling_time'])} s):", "",
+           "| method | RMSE transient | RMSE steady | RMSE of the noise part | how it ran |",
+           "|---|---|---|---|---|"]
+    for m, row in imp["methods"].items():
+        out.append(f"| {m} | {_f(row['rmse_transient'])} | {_f(row['rmse_steady'])} |"
+                   f" {_f(row['rmse_noise'])} | {row.get('imperfections') or '–'} |")
+    return [*out, ""]
 
 
 def _f(v: Any, digits: int = 3) -> str:
@@ -294,6 +339,7 @@ def markdown(res: Mapping[str, Any]) -> str:
                       f" gamma_C {_f(c['gamma_c'])}, gamma_D {_f(c['gamma_d'])}; default"
                       f" design: rate {_f(c0['certified_rate'])}, kappa {_f(c0['kappa'])},"
                       f" gamma_C {_f(c0['gamma_c'])}, gamma_D {_f(c0['gamma_d'])}.", ""]
+    lines += _imperfect_lines(res)
     if "scale" in res:
         sc = res["scale"]
         lines += [f"Cost of the exact stationary covariance: {_f(sc['seconds'])} s for a directed"

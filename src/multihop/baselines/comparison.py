@@ -279,7 +279,9 @@ def imperfection_notes(pb: Problem) -> tuple[str, ...]:
     return (f"jitter {tm.jitter:g} s, delay {tm.delay:g} s: every method fires at the"
             " simulator's instants (run r: the jitter draws of seed + r) and applies the"
             " messages sampled at s at s + delay; rate, stable and reaches_rate are those of"
-            " the nominal (synchronous, lossless) schedule",)
+            " the nominal (synchronous, lossless) schedule"
+            + ("; the noise-free run (rmse_noise, decay_rate, time_to_1_percent) is on run 0's"
+               " schedule" if tm.jitter > 0 else ""),)
 
 
 #: what a method does under declared jitter, delay and loss (``imperfections``)
