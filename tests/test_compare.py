@@ -328,7 +328,7 @@ class _HybridEvents:
         self.real, self.mats = real, mats
         self.sys = HeldSystem(mats.A, mats.K, mats.A[None] - mats.K, mats.B)
         self.into = [np.flatnonzero(mats.receivers == i) for i in range(mats.p)]
-        self.at = plant_at(mats.A, pb.hold_step)
+        self.at = plant_at(mats.A)
         self.pending = {}
 
     def flow(self, xh, g, offset, s):

@@ -148,7 +148,7 @@ def stationary_gradient(F: Array, B: Array, G: Array, receivers: NDArray[np.int6
                                 f" numbers (more than {ADJOINT_LIMIT}); use finite differences",
                                 "noise")
     fw = _forward(F, B, G, receivers, senders, N, h, noise)
-    return _backward(fw, F, B, G, receivers, senders, N, h, period, noise)
+    return _backward(fw, B, G, receivers, senders, N, h, noise)
 
 
 @dataclass(frozen=True)
@@ -231,10 +231,9 @@ def _frechet_grad(X: Array, Gout: Array, h: float) -> Array:
                      for x, g in zip(X, Gout, strict=True)])
 
 
-def _backward(fw: _Forward, F: Array, B: Array, G: Array, recv: NDArray[np.int64],
-              send: NDArray[np.int64], N: int, h: float, period: float,
-              noise: NoiseCovariance) -> LoopGradient:
-    p, n = F.shape[0], F.shape[1]
+def _backward(fw: _Forward, B: Array, G: Array, recv: NDArray[np.int64],
+              send: NDArray[np.int64], N: int, h: float, noise: NoiseCovariance) -> LoopGradient:
+    p, n = fw.Sm.shape[0], fw.Sm.shape[1]
     k = 2 * n
     pn = p * n
     w = 1.0 / (p * N * h)
@@ -288,5 +287,4 @@ def _backward(fw: _Forward, F: Array, B: Array, G: Array, recv: NDArray[np.int64
     for e in range(G.shape[0]):
         bi, bj = blk[int(recv[e])], blk[int(send[e])]
         gG[e] = -gJ[bi, bi] + gJ[bi, bj] + 2.0 * L0[bi, bi] @ G[e] @ noise.communication[e]
-    del period
     return LoopGradient(fw.f, gF, gB, gG)

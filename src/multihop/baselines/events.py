@@ -121,7 +121,7 @@ def build_schedule(seeds: Sequence[int], p: int, period: float, timer0: float, j
             if k * period - jitter * (k + 1) > end + period:
                 break
             k += 1
-        rows.append(per)  # type: ignore[arg-type]
+        rows.append(per)
     rounds = max((len(a) for per in rows for a in per), default=0)
     fire = np.full((len(seeds), rounds, p), np.inf)
     for r, per in enumerate(rows):
@@ -258,7 +258,7 @@ def march_events(h: float, steps: int, record: NDArray[np.int64], sched: Schedul
     return out
 
 
-def plant_at(A: Array, h: float) -> Callable[[Array, Array, float], Array]:
+def plant_at(A: Array) -> Callable[[Array, Array, float], Array]:
     """``x(g h + o)`` from ``x_g`` and the held ``d_0[g]``: ``f(x_g, d0_g, o)`` (cached maps)."""
     n = A.shape[0]
     cache: dict[float, tuple[Array, Array]] = {}
@@ -276,5 +276,4 @@ def plant_at(A: Array, h: float) -> Callable[[Array, Array, float], Array]:
                 cache[o] = hit
         return xg @ hit[0].T + d0 @ hit[1].T
 
-    del h
     return at

@@ -57,7 +57,7 @@ class _Expm:
 class _Base:
     def __init__(self, pb: Problem, real: Realisation) -> None:
         self.pb, self.real = pb, real
-        self.at = plant_at(pb.scenario.plant.A, pb.hold_step)
+        self.at = plant_at(pb.scenario.plant.A)
         self.into = [np.flatnonzero(pb.receivers == i) for i in range(pb.scenario.p)]
         self.pending: dict[tuple[int, int], tuple[Array, NDArray[np.bool_] | None]] = {}
 
