@@ -150,13 +150,16 @@ def test_errors_name_the_field_and_the_fix() -> None:
 
 
 @pytest.mark.slow
-def test_one_hundred_agents_with_sixteen_states_in_under_a_minute() -> None:
+def test_one_hundred_agents_with_sixteen_states_are_solved_exactly() -> None:
+    """The 1600-state loop of the issue's target (its time is a benchmark row, section (f))."""
     from benchmarks.cases import ring
 
     d = design(ring(100, 16).scenario)
     st = stationary(d, NoiseCovariance.held(d.scenario, d.period / 100, 1e-4, 1e-4, 1e-6))
-    assert st.seconds < 60
-    assert math.isfinite(st.rms)
+    assert math.isfinite(st.rms) and st.rms > 0
+    assert st.method == "exact" and st.rms_agents.shape == (100,)
+    # the overall mean square is the mean of the agents'
+    assert math.isclose(st.rms**2, float(np.mean(st.rms_agents**2)), rel_tol=1e-9)
 
 
 @pytest.mark.parametrize("eig_limit", [800, 0])
@@ -186,3 +189,35 @@ def test_the_communication_floor_is_below_every_design(family: str) -> None:
     st = stationary(d, nz)
     assert floor.rms <= st.rms
     assert all(f <= a for f, a in zip(floor.per_agent_rms, st.rms_agents, strict=True))
+
+
+def test_adjoint_gradient_of_the_loop_matches_central_differences() -> None:
+    """The adjoint Lyapunov gradient in F_i, B_i and G_e, on random directions."""
+    from multihop.noise_gradient import stationary_gradient
+    from multihop.simulation import ObserverMatrices
+
+    d = design(examples.paper())
+    sc = d.scenario
+    nz = NoiseCovariance.held(sc, 0.01, 1e-4 * np.diag([1.0, 2.0, 3.0, 4.0]), 1e-4,
+                              [1e-6 * (k + 1) for k in range(4)])
+    mt = ObserverMatrices.from_design(d)
+    base = {"F": np.asarray(mt.A)[None] - mt.K, "B": np.array(mt.B), "G": np.array(mt.G)}
+
+    def f(**kw):
+        return stationary_gradient(kw["F"], kw["B"], kw["G"], mt.receivers, mt.senders,
+                                   d.period, nz)
+
+    g = f(**base)
+    assert g.mean_square == pytest.approx(stationary(d, nz).rms ** 2, rel=1e-10)
+    rng = np.random.default_rng(5)
+    for name in ("F", "B", "G"):
+        D = rng.standard_normal(base[name].shape)
+        eps = 1e-6
+        up = f(**{**base, name: base[name] + eps * D}).mean_square
+        down = f(**{**base, name: base[name] - eps * D}).mean_square
+        fd = (up - down) / (2 * eps)
+        assert float(np.sum(getattr(g, name) * D)) == pytest.approx(fd, rel=1e-5)
+    white = NoiseCovariance.white(sc, 1e-3)
+    with pytest.raises(InvalidInputError, match="held noise only"):
+        stationary_gradient(base["F"], base["B"], base["G"], mt.receivers, mt.senders,
+                            d.period, white)
