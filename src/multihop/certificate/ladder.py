@@ -8,6 +8,26 @@ Lyapunov function, dense) and ``paper`` (the paper's recipe, reference only).
 ``budget`` seconds; ``"all"``
 (:func:`certify_all`) runs every rung that fits and skips, by name, those that
 do not.
+
+The budget is enforced, not only estimated
+------------------------------------------
+A rung's cost is first *estimated* (:func:`estimate_seconds`); a rung whose
+estimate exceeds the budget is not started. A rung that is started under
+``auto`` / ``all`` also runs against a cooperative deadline: at each of its
+progress checkpoints (inside its loops over periods) the time it has used so
+far is compared with the budget, and past it the rung is stopped. The time is
+the smaller of the process's CPU time and the wall-clock time since the rung
+started, so a shared, loaded CPU (where wall-clock time runs ahead of the
+work done) does not stop a rung early, and BLAS threads (CPU time ahead of
+wall-clock time) do not either. A stopped rung returns nothing: no constant is
+ever taken from a rung that did not finish. ``auto`` then falls back to the
+``cascade`` rung, which, as the last rung, always runs to its end; ``all``
+skips the stopped rung, saying why. Rungs without checkpoints (``lyapunov``,
+``paper``) are gated by their estimate only. With one named ``method`` the
+budget does not apply. Every certificate records the estimate and the time
+actually taken (:attr:`~multihop.certificate.Certificate.estimated_seconds`,
+:attr:`~multihop.certificate.Certificate.seconds`, and a ``time:`` note with
+the CPU seconds).
 """
 
 from __future__ import annotations
@@ -16,6 +36,7 @@ import math
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,8 +50,8 @@ from .rate import DEFAULT_SLACK, choose_rate
 from .result import Certificate, CombinedDetails
 from .rungs import RUNGS, Constants, rung, rungs
 
-__all__ = ["DEFAULT_BUDGET", "METHODS", "certified_rate", "certify", "certify_all",
-           "estimate_seconds"]
+__all__ = ["DEFAULT_BUDGET", "METHODS", "Monotone", "OverBudget", "certified_rate", "certify",
+           "certify_all", "estimate_seconds"]
 
 #: the built-in rungs, tightest first (``auto`` and ``all`` are selections over them;
 #: :func:`multihop.certificate.rungs.register` adds more)
@@ -71,13 +92,68 @@ def estimate_seconds(ed: ErrorDynamics, method: str, rate: float | None = None) 
     return rung(method).estimate(ed, ed.design.rate if rate is None else rate)
 
 
+class Monotone:
+    """A progress sink that only ever moves forward, split into consecutive segments.
+
+    Rungs report their own fraction ``0 .. 1``; the ladder runs several rungs
+    (or falls back to a second one) under one bar. Each rung gets a
+    :meth:`segment` of what is left, and a fraction that would move the bar
+    back is held at the value already shown: the sink sees a non-decreasing
+    sequence in ``[0, 1]`` ending with ``1.0``.
+
+    Parameters
+    ----------
+    sink : callable
+        Receives every new fraction.
+
+    Examples
+    --------
+    >>> seen = []
+    >>> bar = Monotone(seen.append)
+    >>> first = bar.segment(0.5)       # the first half of the bar
+    >>> first(1.0); first(0.35)        # a rung that restarts its count: held at 0.5
+    >>> bar.segment(1.0)(0.5)          # half of what is left
+    >>> bar.done()
+    >>> seen
+    [0.5, 0.75, 1.0]
+    """
+
+    def __init__(self, sink: Callable[[float], None]) -> None:
+        self._sink = sink
+        self.value = 0.0
+
+    def __call__(self, fraction: float) -> None:
+        f = min(max(float(fraction), 0.0), 1.0)
+        if f > self.value:
+            self.value = f
+            self._sink(f)
+
+    def segment(self, share: float) -> Callable[[float], None]:
+        """A sink for one step covering ``share`` of what is left of the bar."""
+        lo = self.value
+        hi = lo + max(0.0, min(share, 1.0)) * (1.0 - lo)
+        return lambda f: self(lo + (hi - lo) * min(max(float(f), 0.0), 1.0))
+
+    def done(self) -> None:
+        """Fill the bar."""
+        self(1.0)
+
+
 @contextmanager
-def _bar(enabled: bool, label: str) -> Iterator[Callable[[float], None]]:
-    """A rich progress bar on stderr (only if enabled and stderr is a terminal)."""
+def _bar(enabled: bool | Callable[[float], None], label: str) -> Iterator[Monotone]:
+    """A monotone rich progress bar on stderr (if enabled and stderr is a terminal).
+
+    ``enabled`` may be a callable instead: it then receives the fractions.
+    """
     import sys
 
+    if callable(enabled):
+        bar = Monotone(enabled)
+        yield bar
+        bar.done()
+        return
     if not enabled or not sys.stderr.isatty():
-        yield lambda _f: None
+        yield Monotone(lambda _f: None)
         return
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -85,7 +161,57 @@ def _bar(enabled: bool, label: str) -> Iterator[Callable[[float], None]]:
     with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
                   console=Console(stderr=True), transient=True) as prog:
         task = prog.add_task(label, total=1.0)
-        yield lambda f: prog.update(task, completed=min(max(f, 0.0), 1.0))
+        bar = Monotone(lambda f: prog.update(task, completed=f))
+        yield bar
+        bar.done()
+
+
+class OverBudget(Exception):
+    """A rung ran past its budget at a progress checkpoint and was stopped (no result)."""
+
+    def __init__(self, method: str, used: float, budget: float) -> None:
+        super().__init__(f"the {method} rung was stopped after {used:.2g} s, past the budget"
+                         f" of {budget:g} s")
+        self.method, self.used, self.budget = method, used, budget
+
+
+@dataclass
+class _Clock:
+    """Wall-clock and CPU time since a rung started; ``used`` is the smaller of the two."""
+
+    wall0: float = field(default_factory=time.perf_counter)
+    cpu0: float = field(default_factory=time.process_time)
+
+    @property
+    def wall(self) -> float:
+        return time.perf_counter() - self.wall0
+
+    @property
+    def cpu(self) -> float:
+        return time.process_time() - self.cpu0
+
+    @property
+    def used(self) -> float:
+        return min(self.wall, self.cpu)
+
+
+def _deadline(method: str, clock: _Clock, budget: float | None,
+              progress: Callable[[float], None]) -> Callable[[float], None]:
+    """``progress`` that also stops the rung (:class:`OverBudget`) once past ``budget``."""
+    if budget is None:
+        return progress
+
+    def check(f: float) -> None:
+        progress(f)
+        used = clock.used
+        if used > budget and f < 1.0:  # a finished rung keeps its (correct) result
+            raise OverBudget(method, used, budget)
+    return check
+
+
+def _timing_note(estimated: float | None, clock: _Clock) -> str:
+    est = "no estimate" if estimated is None else f"estimated {estimated:.2g} s"
+    return f"time: {est}, took {clock.wall:.2g} s ({clock.cpu:.2g} s CPU)"
 
 
 def _run(method: str, ed: ErrorDynamics, rate: float, grid: int | None,
@@ -100,7 +226,8 @@ def _run(method: str, ed: ErrorDynamics, rate: float, grid: int | None,
 
 def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float,
          notes: list[str], grid: int | None, progress: Callable[[float], None],
-         extra: tuple[str, ...] = ()) -> Certificate:
+         extra: tuple[str, ...] = (), budget: float | None = None) -> Certificate:
+    """Run one rung; with ``budget``, stop it (:class:`OverBudget`) at a checkpoint past it."""
     T = design.period
     rate = -math.log(eta_used) / T
     # run a hair faster than the rate to certify, so that the small-gain step that
@@ -113,10 +240,10 @@ def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float
         estimated: float | None = estimate_seconds(ed, method, rate_run)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError):
         estimated = None
-    t0 = time.perf_counter()
+    clock = _Clock()
     try:
         with blas_threads(model.size, structured=not full):
-            c = _run(method, model, rate_run, grid, progress)
+            c = _run(method, model, rate_run, grid, _deadline(method, clock, budget, progress))
             kappa, gc, gd, det = c.kappa, c.gamma_c, c.gamma_d, c.details
             if not all(math.isfinite(x) for x in (kappa, gc, gd)):
                 raise CertificateError(f"the {method} rung gave a non-finite constant; try"
@@ -134,8 +261,9 @@ def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float
     return Certificate(method=method, rate=fit.rate, requested_rate=design.rate, eta=ed.eta,
                        eta_used=eta_used, kappa=fit.kappa, gamma_c=fit.gamma_c,
                        gamma_d=fit.gamma_d, details=det,
-                       notes=(rung(method).label, *extra, *notes, *lowered),
-                       seconds=time.perf_counter() - t0, estimated_seconds=estimated)
+                       notes=(rung(method).label, *extra, *notes, *lowered,
+                              _timing_note(estimated, clock)),
+                       seconds=clock.wall, estimated_seconds=estimated)
 
 
 def _stored_radius_check(ed: ErrorDynamics, eta_used: float) -> str | None:
@@ -210,7 +338,7 @@ def certify(
     slack: float = DEFAULT_SLACK,
     grid: int | None = None,
     dynamics: ErrorDynamics | None = None,
-    progress: bool = False,
+    progress: bool | Callable[[float], None] = False,
 ) -> Certificate:
     """ISS certificate (Theorem 1) for a designed observer on the nominal network.
 
@@ -226,7 +354,9 @@ def certify(
         (the exact ``direct`` rung on small networks, ``cascade`` beyond) and
         keeps the best constant per part when several ran.
     budget : float
-        Seconds allowed to ``"auto"``.
+        Seconds allowed to ``"auto"``'s ``direct`` rung: not started when its
+        estimate exceeds it, stopped at a checkpoint past it (then ``cascade``
+        runs instead, to its end; the notes say so). Unused with a named method.
     slack : float
         Relative margin above the spectral radius, used only when the radius
         reaches ``exp(-rate T)`` (see :mod:`.rate`).
@@ -235,12 +365,15 @@ def certify(
         with a rigorous bound between points).
     dynamics : ErrorDynamics, optional
         Reuse precomputed Lemma-1 matrices.
-    progress : bool
-        Show a progress bar on stderr (when it is a terminal).
+    progress : bool or callable
+        Show a progress bar on stderr (when it is a terminal); a callable
+        receives the bar's fractions instead (non-decreasing, ending at 1).
 
     Returns
     -------
     Certificate
+        With the estimated and the actual seconds (``estimated_seconds``,
+        ``seconds``, and a ``time:`` note).
 
     Raises
     ------
@@ -266,24 +399,26 @@ def certify(
         raise CertificateError(refusal)
     with _bar(progress, f"certificate ({method})") as bar:
         if method != "auto":
-            return _one(design, ed, method, eta_used, notes, grid, bar)
+            return _one(design, ed, method, eta_used, notes, grid, bar.segment(1.0))
         rate = -math.log(eta_used) / design.period
         est = {m: estimate_seconds(ed, m, rate) for m in ("direct", "cascade")}
         why = []
         if est["direct"] <= budget:
             try:
-                cert = _one(design, ed, "direct", eta_used, notes, grid, bar,
+                return _one(design, ed, "direct", eta_used, notes, grid, bar.segment(1.0),
                             (f"auto: direct (estimated {est['direct']:.2g} s, budget"
-                             f" {budget:g} s)",))
-                return cert
+                             f" {budget:g} s)",), budget=budget)
+            except OverBudget as err:
+                why.append(f"direct was stopped after {err.used:.2g} s, past the budget of"
+                           f" {budget:g} s (estimated {est['direct']:.2g} s)")
             except CertificateError as err:
                 why.append(f"direct failed ({err})")
         else:
             why.append(f"direct would take ~{est['direct']:.2g} s > budget {budget:g} s"
                        if math.isfinite(est["direct"]) else
                        f"direct needs n p <= {DIRECT_LIMIT} (here {ed.size})")
-        try:
-            return _one(design, ed, "cascade", eta_used, notes, grid, bar,
+        try:  # the last rung: it runs to its end, whatever the budget
+            return _one(design, ed, "cascade", eta_used, notes, grid, bar.segment(1.0),
                         ("auto: cascade because " + "; ".join(why),))
         except CertificateError as err:
             if not why or not why[0].startswith("direct failed"):
@@ -293,7 +428,8 @@ def certify(
 
 def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
                 slack: float = DEFAULT_SLACK, grid: int | None = None,
-                dynamics: ErrorDynamics | None = None, progress: bool = False,
+                dynamics: ErrorDynamics | None = None,
+                progress: bool | Callable[[float], None] = False,
                 ) -> tuple[dict[str, Certificate], dict[str, str]]:
     """Every rung that fits the budget, and the reason each other one was skipped.
 
@@ -302,7 +438,9 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
     design : ObserverDesign
         The observer to certify (:func:`multihop.design`).
     budget : float
-        Seconds allowed to each rung (by :func:`estimate_seconds`).
+        Seconds allowed to each rung: one whose estimate
+        (:func:`estimate_seconds`) exceeds it is skipped, one that runs past
+        it is stopped at a checkpoint and skipped (no constant taken from it).
     slack : float
         Relative margin above the spectral radius, used only when the radius
         reaches ``exp(-rate T)`` (see :mod:`.rate`).
@@ -310,8 +448,9 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
         Grid cells per period for the sup over the time since a jump.
     dynamics : ErrorDynamics, optional
         Reuse precomputed Lemma-1 matrices.
-    progress : bool
-        Show a progress bar on stderr (when it is a terminal).
+    progress : bool or callable
+        Show a progress bar on stderr (when it is a terminal); a callable
+        receives the bar's fractions instead (non-decreasing, ending at 1).
 
     Returns
     -------
@@ -329,17 +468,24 @@ def certify_all(design: ObserverDesign, *, budget: float = DEFAULT_BUDGET,
     skipped: dict[str, str] = {}
     with _bar(progress, "certificate ladder") as bar:
         rate = -math.log(eta_used) / design.period
-        for m in (r.name for r in rungs()):
+        todo = [r.name for r in rungs()]
+        for k, m in enumerate(todo):
+            step = bar.segment(1.0 / (len(todo) - k))  # an equal share of what is left
             est = estimate_seconds(ed, m, rate)
             if est > budget:
                 skipped[m] = (f"estimated {est:.2g} s > budget {budget:g} s"
                               if math.isfinite(est) else
                               f"dense rung limited to n p <= {DIRECT_LIMIT}")
+                step(1.0)
                 continue
             try:
-                out[m] = _one(design, ed, m, eta_used, notes, grid, bar)
+                out[m] = _one(design, ed, m, eta_used, notes, grid, step, budget=budget)
+            except OverBudget as err:
+                skipped[m] = (f"stopped after {err.used:.2g} s, past the budget of {budget:g} s"
+                              f" (estimated {est:.2g} s); no constant is taken from it")
             except CertificateError as err:
                 skipped[m] = str(err)
+            step(1.0)
     return out, skipped
 
 

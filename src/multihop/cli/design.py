@@ -9,7 +9,7 @@ stderr with exit status 2. ``certify`` with a declared imperfection is
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -17,11 +17,13 @@ from ..exceptions import InvalidInputError, MultihopError
 from . import common as common
 from .common import JsonOpt, ScenarioArg, SetOpt
 from .output import not_detectable_report
+from .progress import phase, progress_shown
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from ..model import Scenario
 
-__all__ = ["analyze_cmd", "certify_cmd", "design_cmd", "register"]
+__all__ = ["BOUND", "MEANING", "analyze_cmd", "certificate_table", "certify_cmd", "design_cmd",
+           "register", "timing"]
 
 
 def analyze_cmd(scenario: ScenarioArg, json_out: JsonOpt = False, sets: SetOpt = None) -> None:
@@ -119,8 +121,10 @@ def certify_cmd(
              " networks) | cascade (structured, any size) | lyapunov | paper | all (the"
              " ladder, with the certified/worst-case-found ratios).")] = "auto",
     budget: Annotated[float, typer.Option(
-        help="Seconds allowed to --method auto / all (rungs estimated to exceed it are"
-             " skipped, by name).")] = 10.0,
+        help="Seconds allowed to --method auto / all: a rung estimated to exceed it is not"
+             " started, one that runs past it is stopped (auto then runs cascade; all"
+             " skips it, by name). Time is the smaller of CPU and wall-clock seconds.")]
+    = 10.0,
     json_out: JsonOpt = False,
     sets: SetOpt = None,
     jitter: Annotated[float | None, typer.Option(help="Certify every timer interval in"
@@ -160,7 +164,8 @@ def certify_cmd(
     if method == "all":
         _certify_all(sc, obs, json_out, budget)
         return
-    cert = make_certificate(obs, method=method, budget=budget, progress=True)
+    cert = make_certificate(obs, method=method, budget=budget,
+                            progress=progress_shown(json_out))
     report = certificate_report(cert)
     rms = _stationary_rms(sc, obs) if noise else None
     if json_out:
@@ -170,23 +175,50 @@ def certify_cmd(
         common.echo_json(report)
         return
     con = common.out()
-    table = common.table(f"ISS certificate of {sc.name!r} ({cert.method} method,"
-                         f" {cert.seconds:.2g} s)", ("quantity", "value"))
+    con.print(certificate_table(sc.name, cert))
+    con.print(BOUND + (" + gamma_u ||u||inf" if cert.gamma_u is not None else ""),
+              markup=False)
+    if rms is not None:
+        con.print(f"stationary RMS error ({rms['method']}): {rms['rms']:.4g} (peak over the"
+                  f" period {rms['peak']:.4g})")
+    for note in cert.notes:
+        common.say("note", note)
+
+
+#: the bound of Theorem 1 that the nominal certificate's constants enter
+BOUND = "|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf"
+
+#: what each row of the certificate table means
+MEANING = {
+    "requested rate": "alpha asked for (design.rate)",
+    "certified rate": "decay rate of the bound below",
+    "eta (spectral radius)": "spectral radius of the error's monodromy (one period T)",
+    "eta' used": "contraction per period the certificate uses, exp(-rate T) (>= eta)",
+    "kappa": "overshoot factor on the initial error e(0)",
+    "gamma_C": "gain of the process and measurement noise d",
+    "gamma_D": "gain of the communication noise w",
+    "gamma_u": "gain of the inputs u some agents do not know",
+}
+
+
+def timing(cert: Any) -> str:
+    """``"took 0.3 s, estimated 0.2 s"``: the certificate's actual against estimated time."""
+    est = cert.estimated_seconds
+    return f"took {cert.seconds:.2g} s" + ("" if est is None else f", estimated {est:.2g} s")
+
+
+def certificate_table(name: str, cert: Any) -> Any:
+    """The nominal certificate as a table: quantity, value, and what it is."""
+    table = common.table(f"ISS certificate of {name!r} ({cert.method} method, {timing(cert)})",
+                         ("quantity", "value", "meaning"))
     rows = [("requested rate", cert.requested_rate), ("certified rate", cert.rate),
             ("eta (spectral radius)", cert.eta), ("eta' used", cert.eta_used),
             ("kappa", cert.kappa), ("gamma_C", cert.gamma_c), ("gamma_D", cert.gamma_d)]
     if cert.gamma_u is not None:
         rows.append(("gamma_u", cert.gamma_u))
     for k, v in rows:
-        table.add_row(k, f"{v:.6g}")
-    con.print(table)
-    con.print("|e(t)| <= kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf"
-              + (" + gamma_u ||u||inf" if cert.gamma_u is not None else ""))
-    if rms is not None:
-        con.print(f"stationary RMS error ({rms['method']}): {rms['rms']:.4g} (peak over the"
-                  f" period {rms['peak']:.4g})")
-    for note in cert.notes:
-        common.say("note", note)
+        table.add_row(k, f"{v:.6g}", MEANING[k])
+    return table
 
 
 def _stationary_rms(sc: Scenario, obs: object) -> dict[str, object]:
@@ -220,13 +252,15 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> No
 
     ed = error_dynamics(obs)  # type: ignore[arg-type]
     ladder, skipped = certify_all(obs, budget=budget, dynamics=ed,  # type: ignore[arg-type]
-                                  progress=True)
+                                  progress=progress_shown(json_out))
     if not ladder:
         raise MultihopError("no certificate method succeeded: "
                             + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
     ladder["best"] = combine(ladder)
     rate = next(iter(ladder.values())).rate
-    wc = worst_case(ed, rate)
+    with phase("worst-case search (the lower bounds the ratios compare with)",
+               progress_shown(json_out)):
+        wc = worst_case(ed, rate)
     parts = ("kappa", "gamma_c", "gamma_d")
     rows = {}
     for m, cert in ladder.items():
@@ -242,12 +276,14 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> No
     table = common.table(f"certificate ladder of {sc.name!r} (certified rate {rate:.6g};"
                          " ratio = certified / worst case found)",
                          ("method", "kappa", "gamma_C", "gamma_D", "ratio kappa", "ratio gamma_C",
-                          "ratio gamma_D", "seconds"))
+                          "ratio gamma_D", "seconds (estimated)"))
     for m, rep in rows.items():
         r = rep["ratio_to_worst_found"]
         table.add_row(m, *(f"{rep[p]:.4g}" for p in parts),
                       *(f"{r[p]:.3g}" if r[p] is not None else "-" for p in parts),
-                      f"{ladder[m].seconds:.2g}")
+                      f"{ladder[m].seconds:.2g}" + (
+                          "" if ladder[m].estimated_seconds is None
+                          else f" ({ladder[m].estimated_seconds:.2g})"))
     table.add_row("worst found", *(f"{worst[p]:.4g}" for p in parts), "1", "1", "1", "")
     con.print(table)
     for m, why in skipped.items():

@@ -8,7 +8,6 @@ the largest value that can be (no certificate is printed).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -16,11 +15,13 @@ import typer
 
 from ..exceptions import CertificateError
 from . import common as common
+from .progress import bar, phase, progress_shown
 
 if TYPE_CHECKING:  # pragma: no cover - typing only (start-up: `multihop --help` loads no maths)
     from ..certificate import Certificate
 
-__all__ = ["certify_robust_cmd", "margins_cmd", "register", "requested"]
+__all__ = ["END_OF_SET", "SCAN_CAPPED", "bound_formula", "certify_robust_cmd", "covered",
+           "margins_cmd", "register", "requested"]
 
 #: exit status when the declared imperfection cannot be certified
 NOT_CERTIFIED = 3
@@ -68,13 +69,14 @@ def certify_robust_cmd(sc: Any, obs: Any, *, jitter: float | None, max_losses: i
         typer.echo(f"error: {shifts}", err=True)
         raise typer.Exit(NOT_CERTIFIED)
     try:
-        cert = certify_robust(obs, **kw)
+        with phase("robust certificate", progress_shown(json_out)):
+            cert = certify_robust(obs, **kw)
     except CertificateError as err:
         typer.echo(f"error: {_largest_line(obs, kw, margin)} ({err})", err=True)
         raise typer.Exit(NOT_CERTIFIED) from err
     report = certificate_report(cert)
     if json_out:
-        typer.echo(json.dumps(report, indent=1))
+        common.echo_json(report)
         return
     _print(sc, cert)
 
@@ -92,13 +94,32 @@ def _largest_line(obs: Any, kw: dict[str, Any], margin: Any) -> str:
     return "; ".join(parts) or "the declared imperfections cannot be certified"
 
 
+def covered(covers: dict[str, Any]) -> str:
+    """The declared set in words: ``"jitter = 0.02, delay = 0.005"``."""
+    if not covers:
+        return "the nominal network"
+    return ", ".join(k.replace("_", " ") if isinstance(v, bool) else f"{k} = {v:g}"
+                     for k, v in covers.items() if v is not False)
+
+
+def bound_formula(cert: Certificate) -> str:
+    """The bound the certificate's constants enter, by its kind (and with a delay)."""
+    rhs = "kappa exp(-rate t) |e(0)| + gamma_C ||d||inf + gamma_D ||w||inf"
+    if cert.covers.get("delay"):
+        rhs += " + gamma_motion sup_s |x(s + delay) - x(s)|"
+    if cert.kind == "mean-square":
+        return (f"sqrt(E |e(t)|^2) <= {rhs}   (mean square over the random losses;"
+                " not a bound on each run)")
+    return f"|e(t)| <= {rhs}   (every schedule of the declared set)"
+
+
 def _print(sc: Any, cert: Certificate) -> None:
     from rich.console import Console
     from rich.table import Table
 
     con = Console()
     table = Table(title=f"{cert.kind} certificate of {sc.name!r} covering"
-                        f" {cert.covers or 'the nominal network'}")
+                        f" {covered(cert.covers)}")
     table.add_column("quantity")
     table.add_column("value")
     rows = [("certified rate", cert.rate), ("kappa", cert.kappa), ("gamma_C", cert.gamma_c),
@@ -109,8 +130,17 @@ def _print(sc: Any, cert: Certificate) -> None:
     for k, v in rows:
         table.add_row(k, f"{v:.6g}")
     con.print(table)
+    con.print(bound_formula(cert), markup=False)
     for note in cert.notes:
         con.print(f"note: {note}", markup=False)
+
+
+#: the footnotes of the margins table
+END_OF_SET = ("end of set: the value reached the end of the declared set (jitter < T/2,"
+              " delay < T, loss < 1): every smaller value is certified, and no larger one"
+              " is an admissible imperfection")
+SCAN_CAPPED = ("scan capped: the scan over M consecutive losses stopped at its largest M"
+               " tried (or the enumeration limit): a larger M may also be certified")
 
 
 def margins_cmd(
@@ -134,9 +164,10 @@ def margins_cmd(
     obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
     if design_file is not None:
         common.warn_if_not_triangular(obs)
-    res = margins(obs, evidence=evidence).as_dict()
+    with bar("margins", progress_shown(json_out)) as update:
+        res = margins(obs, evidence=evidence, progress=update).as_dict()
     if json_out:
-        typer.echo(json.dumps(res, indent=1))
+        common.echo_json(res)
         return
     from rich.console import Console
     from rich.table import Table
@@ -149,13 +180,22 @@ def margins_cmd(
     def f(v: Any) -> str:
         return "-" if v is None else f"{v:.4g}"
 
+    marks = {"supremum": END_OF_SET, "capped": SCAN_CAPPED}
+    used = set()
     for k in ("jitter", "delay", "delay_compensated", "max_consecutive_losses", "loss"):
         m = res[k]
-        sup = " (end of set)" if m["supremum"] else ""
-        cap = " (scan capped)" if m["capped"] else ""
-        table.add_row(k, f(m["requested_rate"]), f(m["any_rate"]) + sup + cap,
+        flags = [key for key in marks if m[key]]
+        used.update(flags)
+        tag = "".join(f" ({marks[key].split(':')[0]})" for key in flags)
+        table.add_row(k, f(m["requested_rate"]), f(m["any_rate"]) + tag,
                       f(m["rate_violated_at"]), f(m["diverges_at"]), f(m["conservatism"]))
-    Console().print(table)
+    con = Console()
+    con.print(table)
+    con.print("ratio = search: rate violated at / at requested rate (>= 1: how conservative"
+              " the margin is); - : none found", markup=False)
+    for key in marks:
+        if key in used:
+            con.print(marks[key], markup=False)
 
 
 def register(app: typer.Typer) -> None:

@@ -1,4 +1,10 @@
-"""Plain-data summaries of results, shared by the CLI's tables and its JSON output."""
+"""Plain-data summaries of results, shared by the CLI's tables and its JSON output.
+
+JSON has no infinity. An infinite value is written as the string ``"inf"``
+(or ``"-inf"``): an unbounded best rate, a margin, a continuous bit rate.
+``null`` means missing or undefined (not applicable, not found, NaN). A
+reader gets the number back with ``float(v)`` for either string.
+"""
 
 from __future__ import annotations
 
@@ -16,21 +22,27 @@ __all__ = ["certificate_report", "decomposition_report", "design_report", "dumps
            "fmt_eigs", "json_safe"]
 
 
-def _num(x: float) -> float | None:
-    """A finite float, or ``None`` (JSON ``null``) for an infinite or undefined value."""
-    return float(x) if math.isfinite(x) else None
+def _num(x: float) -> float | str | None:
+    """A finite float; ``"inf"`` / ``"-inf"`` for an infinite one; ``None`` for NaN."""
+    x = float(x)
+    if math.isfinite(x):
+        return x
+    if math.isnan(x):
+        return None
+    return "inf" if x > 0 else "-inf"
 
 
 def json_safe(obj: Any) -> Any:
-    """``obj`` with numpy scalars and arrays made plain, and non-finite floats made ``None``.
+    """``obj`` with numpy scalars and arrays made plain, and non-finite floats spelled out.
 
-    JSON has no infinity: ``null`` stands for an unbounded value (a best rate
-    or margin of ``inf``) as well as an undefined one.
+    JSON has no infinity: an infinite value becomes the string ``"inf"`` (or
+    ``"-inf"``), an undefined one (NaN) ``None`` (``null``).
 
     Examples
     --------
-    >>> json_safe({"a": float("inf"), "b": [np.float64(1.5), np.int64(2)], "c": (1,)})
-    {'a': None, 'b': [1.5, 2], 'c': [1]}
+    >>> json_safe({"a": float("inf"), "b": [np.float64(1.5), np.int64(2)], "c": (1,),
+    ...            "d": float("nan"), "e": -np.inf})
+    {'a': 'inf', 'b': [1.5, 2], 'c': [1], 'd': None, 'e': '-inf'}
     """
     if isinstance(obj, dict):
         return {str(k): json_safe(v) for k, v in obj.items()}
@@ -50,8 +62,8 @@ def dumps_json(obj: Any) -> str:
 
     Examples
     --------
-    >>> dumps_json({"best_rate": float("inf")})
-    '{\\n "best_rate": null\\n}'
+    >>> dumps_json({"best_rate": float("inf"), "fit": float("nan")})
+    '{\\n "best_rate": "inf",\\n "fit": null\\n}'
     """
     import json
 
@@ -104,5 +116,26 @@ def design_report(obs: ObserverDesign) -> dict[str, Any]:
 
 def certificate_report(cert: Certificate) -> dict[str, Any]:
     """The certificate's scalars (``rate``, ``eta``, ``kappa``, ``gamma_c``, ``gamma_d``,
-    ``method``, ``kind``, ``covers``, ``details`` ...), JSON-ready."""
-    return cert.as_dict()
+    ``method``, ``kind``, ``covers``, ``details`` ...), JSON-ready.
+
+    An infinite value is ``"inf"`` (:func:`json_safe`), a missing one ``None``;
+    ``seconds`` (taken) and ``estimated_seconds`` (the cost model's) sit side
+    by side.
+
+    Examples
+    --------
+    >>> from multihop import certify, design, examples
+    >>> rep = certificate_report(certify(design(examples.paper())))
+    >>> rep["method"], rep["seconds"] > 0, rep["estimated_seconds"] > 0
+    ('direct', True, True)
+    """
+    out = cert.as_dict()  # infinite values are None there: put them back, spelled "inf"
+    for f in dataclasses.fields(cert):
+        v = getattr(cert, f.name)
+        if isinstance(v, float) and math.isinf(v):
+            out[f.name] = _num(v)
+    for k, v in dataclasses.asdict(cert.details).items():
+        if isinstance(v, float) and math.isinf(v) and k in out["details"]:
+            out["details"][k] = _num(v)
+    return json_safe(out)
+

@@ -259,7 +259,8 @@ def _m_margin(design: ObserverDesign, rate_of: Callable[..., float], target: flo
 
 
 @one_blas_thread
-def margins(design: ObserverDesign, *, evidence: bool = True) -> Margins:
+def margins(design: ObserverDesign, *, evidence: bool = True,
+            progress: Callable[[float, str], None] | None = None) -> Margins:
     """All margins of ``design`` (see :func:`margin`).
 
     Parameters
@@ -268,6 +269,9 @@ def margins(design: ObserverDesign, *, evidence: bool = True) -> Margins:
         The observer design (:func:`multihop.design`).
     evidence : bool
         Also run the worst-case searches.
+    progress : callable, optional
+        ``progress(fraction, name)`` before each margin (``fraction`` the share
+        done, non-decreasing) and ``progress(1.0, "done")`` at the end.
 
     Returns
     -------
@@ -275,6 +279,12 @@ def margins(design: ObserverDesign, *, evidence: bool = True) -> Margins:
     """
     ed = error_dynamics(design)
     target = certified_rate(design, dynamics=ed)
-    return Margins(target, *(margin(design, k, evidence=evidence) for k in
-                             ("jitter", "delay", "delay_compensated", "max_consecutive_losses",
-                              "loss")))
+    names = ("jitter", "delay", "delay_compensated", "max_consecutive_losses", "loss")
+    done: list[Margin] = []
+    for k, name in enumerate(names):
+        if progress is not None:
+            progress(k / len(names), name)
+        done.append(margin(design, name, evidence=evidence))
+    if progress is not None:
+        progress(1.0, "done")
+    return Margins(target, *done)
