@@ -48,7 +48,7 @@ import dataclasses
 import json
 import math
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -169,7 +169,8 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
             runs: int = 20, window: float = 0.5, tolerance: float = 0.01,
             design: ObserverDesign | None = None, overrides: Overrides | None = None,
             link_noise: Mapping[tuple[str, str], float] | None = None,
-            noise_budget: float = 30.0) -> Any:
+            noise_budget: float = 30.0,
+            progress: Callable[[float, str], None] | None = None) -> Any:
     """Run every method on the same problem and return the table as an :class:`xarray.Dataset`.
 
     Parameters
@@ -201,6 +202,9 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     noise_budget : float
         Seconds allowed to the descent of the ``hybrid-noise`` design (it
         keeps the best point found; ``diagnostics.hybrid-noise.design_out_of_budget``).
+    progress : callable, optional
+        ``progress(fraction, method)`` before each method runs (``fraction``
+        the share of methods done, non-decreasing) and ``progress(1.0, "done")``.
 
     Returns
     -------
@@ -256,12 +260,16 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
         except MultihopError as err:
             hyb_error = f"no hybrid design: {err}"
     results = []
-    for name in names:
+    for k, name in enumerate(names):
+        if progress is not None:
+            progress(k / len(names), name)
         if name in NEEDS_DESIGN and design is None:
             results.append(MethodRun(name, None, None, Traffic(None, None, None), False,
                                      hyb_error))
             continue
         results.append(runner(name)(pb, design))
+    if progress is not None:
+        progress(1.0, "done")
     return _dataset(pb, results, window, tolerance, list(notes))
 
 
@@ -459,13 +467,14 @@ def _jsonable(v: Any) -> Any:
         return bool(v)
     if isinstance(v, int | np.integer):
         return int(v)
-    if isinstance(v, float | np.floating):
-        return float(v) if math.isfinite(v) else None
+    if isinstance(v, float | np.floating):  # JSON: "inf" / "-inf" for infinite, null for NaN
+        return float(v) if math.isfinite(v) else None if math.isnan(v) else \
+            ("inf" if v > 0 else "-inf")
     return v
 
 
 def summary(ds: Any) -> dict[str, Any]:
-    """The JSON table: ``{"methods": {name: {metric: value, ...}}}`` (``None`` for NaN / inf).
+    """The JSON table: ``{"methods": {name: {metric: value, ...}}}`` (``None`` for NaN, ``"inf"``).
 
     Every value is a plain number, a bool, a string or ``None``, so
     ``json.dumps(summary(ds), allow_nan=False)`` always works.
@@ -536,7 +545,8 @@ def load_comparison(path: str | Path) -> Any:
 def compare_periods(scenario: Scenario, periods: Sequence[float],
                     methods: str | Sequence[str] = DEFAULT_METHODS, *, runs: int = 4,
                     min_periods: int = 30, window: float = 0.5,
-                    overrides: Overrides | None = None) -> Any:
+                    overrides: Overrides | None = None,
+                    progress: Callable[[float, str], None] | None = None) -> Any:
     """The comparison at several exchange periods: ``(period, estimator)`` tables.
 
     At each period ``T`` the scenario is :func:`with_period` ``T``, the hold
@@ -562,6 +572,9 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     overrides : Overrides, optional
         Simulation settings, as for :func:`compare` (``hold_step`` and
         ``duration`` are adapted to each period, ``timer0`` is dropped).
+    progress : callable, optional
+        ``progress(fraction, what)`` as the periods and their methods run
+        (non-decreasing), ending with ``progress(1.0, "done")``.
 
     Returns
     -------
@@ -575,7 +588,7 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     base = resolve_settings(scenario, given).spec
     h0, dur = float(base.hold_step), float(base.duration)  # type: ignore[arg-type]  # resolved: never None
     rows = []
-    for T in periods:
+    for k, T in enumerate(periods):
         T = float(T)
         if not (math.isfinite(T) and T > 0):
             raise InvalidInputError(f"periods must be > 0; got {T!r}", "periods")
@@ -583,7 +596,12 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
         h = T / max(1, round(T / h0))
         over = dataclasses.replace(given, hold_step=h, duration=max(dur, min_periods * T),
                                    timer0=None)
-        rows.append(compare(sc, names, runs=runs, window=window, overrides=over))
+        step = None if progress is None else (
+            lambda f, what, k=k, T=T: progress((k + f) / len(periods), f"T = {T:g}: {what}"))
+        rows.append(compare(sc, names, runs=runs, window=window, overrides=over,
+                            progress=step))
+    if progress is not None:
+        progress(1.0, "done")
     data: dict[str, Any] = {}
     for k in (*METRICS, "stable", "reaches_rate", "reason"):
         data[k] = (("period", "estimator"), np.stack([r[k].values for r in rows]))

@@ -16,6 +16,7 @@ from typing import Annotated, Any
 import typer
 
 from ..exceptions import InvalidInputError
+from .progress import bar, progress_shown
 
 __all__ = ["compare_cmd", "register"]
 
@@ -103,13 +104,21 @@ def compare_cmd(
 
         check_output_path(output, force=force)
     sc = load_scenario(scenario, overrides=sets or [])
+    if plot is not None:
+        T = sc.network.period
+        grid = grid or [T * f for f in (0.5, 1, 2, 5, 10, 20, 30)]
+    # the bar's shares: the main comparison and the periods, by the runs each simulates
+    main = runs / (runs + (period_runs * len(grid) if plot is not None and grid else 0))
     try:
-        ds = compare(sc, names, runs=runs, window=window)
-        sweep = None
-        if plot is not None:
-            T = sc.network.period
-            grid = grid or [T * f for f in (0.5, 1, 2, 5, 10, 20, 30)]
-            sweep = compare_periods(sc, grid, names, runs=period_runs, window=window)
+        with bar(f"compare ({len(names)} methods, {runs} runs)",
+                 progress_shown(json_out)) as update:
+            ds = compare(sc, names, runs=runs, window=window,
+                         progress=lambda f, what: update(main * f, what))
+            sweep = None
+            if plot is not None and grid:
+                sweep = compare_periods(
+                    sc, grid, names, runs=period_runs, window=window,
+                    progress=lambda f, what: update(main + (1 - main) * f, what))
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         raise typer.Exit(130) from None

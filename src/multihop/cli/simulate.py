@@ -7,7 +7,6 @@ stderr with exit status 2; Ctrl-C exits with 130.
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -16,6 +15,7 @@ import typer
 from ..exceptions import InvalidInputError
 from . import common as common
 from .common import BoundOpt, ForceOpt, OutputOpt, ScenarioArg, SetOpt
+from .progress import phase, progress_shown
 
 __all__ = ["PLOT_KINDS", "plot_cmd", "register", "reproduce_paper_cmd", "simulate_cmd"]
 
@@ -69,7 +69,7 @@ def simulate_cmd(
         raise InvalidInputError("`--bound` draws on the figure of `--plot`; give --plot too",
                                 "bound")
     obs = common.design_for(sc, design_file)
-    traj = run_simulation(sc, obs, runs=runs, progress=sys.stderr.isatty())
+    traj = run_simulation(sc, obs, runs=runs, progress=progress_shown(json_out))
     save_trajectory(traj, out, force=force)
     final = float(np.max(traj.stacked_error_norm[..., -1]))
     msg = (f"wrote {out}: {traj.runs} run(s), {traj.t.size} records, {traj.jump_times.size}"
@@ -196,7 +196,9 @@ def reproduce_paper_cmd(
     from ..experiments import reproduce_paper
 
     out = common.required(output, "output folder")
-    result = reproduce_paper(out, force=force, quick=quick)
+    with phase("reproducing Section V: design, certificates, the four cases (10 s each),"
+               " Figs. 2-5", progress_shown(json_out)):
+        result = reproduce_paper(out, force=force, quick=quick)
     if json_out:
         common.echo_json(result.summary())
         typer.echo(f"wrote {len(result.files)} files to {out}", err=True)
