@@ -25,13 +25,16 @@ from .style import (
     agent_colour,
 )
 
-__all__ = ["plot_estimates"]
+__all__ = ["how_learnt", "plot_estimates"]
 
 Array = NDArray[np.float64]
 
 
 def _hop_of_state(traj: Arc, agent: int, state: int) -> int | None:
-    """Hop ``r`` whose ``W_{i,r}`` contains the coordinate axis ``e_state`` (None if mixed)."""
+    """Hop ``r`` whose ``W_{i,r}`` contains the coordinate axis ``e_state`` (None if mixed).
+
+    ``r = l_i + 1`` is the agent's unobservable block (see :func:`how_learnt`).
+    """
     if traj.design is None:
         return None
     W = traj.design.decomposition.agents[agent].W
@@ -41,6 +44,22 @@ def _hop_of_state(traj: Arc, agent: int, state: int) -> int | None:
         if w.shape[1] and float(np.linalg.norm(w.T @ e)) > 1 - 1e-9:
             return r
     return None
+
+
+def how_learnt(traj: Arc, agent: int, state: int) -> str:
+    """How agent ``agent`` learns state ``state``, for a panel title ("" when mixed).
+
+    ``", own sensor (hop 0)"``, ``", through jumps (hop r)"``, or, for the
+    last block ``W_{i, l_i + 1}``, ``", unobservable: not reconstructed"``
+    (the agent does not learn it at this rate; its error there decays only
+    as the plant's own modes do).
+    """
+    hop = _hop_of_state(traj, agent, state)
+    if hop is None or traj.design is None:
+        return ""
+    if hop == len(traj.design.decomposition.agents[agent].W) - 1:
+        return ", unobservable: not reconstructed"
+    return ", own sensor (hop 0)" if hop == 0 else f", through jumps (hop {hop})"
 
 
 def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | None = None, *,
@@ -74,7 +93,8 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
     dashed line in the agent's colour. A panel title says through which hop
     the agent learns ``x_k`` when the coordinate axis lies in one ``W_{i,r}``:
     hop 0 is its own sensor (smooth convergence of the flow), hops ``r >= 1``
-    come through the exchanges (convergence by jumps).
+    come through the exchanges (convergence by jumps); the last block
+    ``W_{i, l_i + 1}`` is unobservable and the title says "not reconstructed".
 
     Raises
     ------
@@ -135,9 +155,7 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
                    label=f"{tr.scenario.plant.state_names[k]}, estimate of {agent}" if named
                    else rf"$\hat x_{{{agent},{k + 1}}}$")
             if not one:
-                hop = _hop_of_state(tr, i, k)
-                how = ("" if hop is None else ", own sensor (hop 0)" if hop == 0
-                       else f", through jumps (hop {hop})")
+                how = how_learnt(tr, i, k)
                 a.set_title(f"{labels[k] if named else 'state ' + labels[k]}{how}", loc="left")
                 if not own:
                     a.legend(loc="upper right", ncols=2)

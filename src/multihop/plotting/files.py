@@ -77,6 +77,7 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, force: bool = True
     resolution = STYLE["savefig.dpi"] if dpi is None else dpi
 
     def write(tmp: Path) -> None:
-        fig.savefig(tmp, format=fmt, dpi=resolution)
+        # the tight box: no title, footer or legend outside the canvas is cut off
+        fig.savefig(tmp, format=fmt, dpi=resolution, bbox_inches="tight", pad_inches=0.04)
 
     return atomic_write(path, write, force=force)

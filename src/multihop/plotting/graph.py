@@ -20,7 +20,7 @@ from .style import (
     _styled,
 )
 
-__all__ = ["plot_network"]
+__all__ = ["plot_network", "ring_order"]
 
 Array = NDArray[np.float64]
 
@@ -52,6 +52,33 @@ def _path_order(sc: Scenario) -> list[str] | None:
     return list(nx.dfs_preorder_nodes(U, start))
 
 
+def ring_order(sc: Scenario) -> list[str] | None:
+    """The agents in order around a cycle through all of them, if the graph has an obvious one.
+
+    The scenario's own order when consecutive agents (and the last and the
+    first) are neighbours, edges either way (a ring, possibly with chords);
+    otherwise, if every agent has exactly two neighbours and the graph is
+    connected, the order along that cycle; otherwise ``None``.
+
+    Examples
+    --------
+    >>> from multihop import example_scenario
+    >>> ring_order(example_scenario("ring20"))[:3]
+    ['1', '2', '3']
+    """
+    import networkx as nx
+
+    U = nx.Graph(sc.network.to_digraph(sc.names))
+    names = list(sc.names)
+    if sc.p < 3 or not nx.is_connected(U):
+        return None
+    if all(U.has_edge(names[k], names[(k + 1) % sc.p]) for k in range(sc.p)):
+        return names
+    if all(d == 2 for _, d in U.degree()):
+        return list(nx.dfs_preorder_nodes(U, names[0]))
+    return None
+
+
 def _layout(sc: Scenario) -> dict[str, Any]:
     import networkx as nx
 
@@ -59,9 +86,13 @@ def _layout(sc: Scenario) -> dict[str, Any]:
     chain = _path_order(sc)
     if chain is not None:  # a path is drawn as a path, left to right
         return {v: np.array([float(k), 0.0]) for k, v in enumerate(chain)}
+    ring = ring_order(sc)
+    if ring is not None:  # a ring on a circle, in its order, clockwise from the top
+        ang = np.pi / 2 - 2 * np.pi * np.arange(sc.p) / sc.p
+        return {v: np.array([np.cos(a), np.sin(a)]) for v, a in zip(ring, ang, strict=True)}
     if sc.p <= 12:
         return nx.circular_layout(G)
-    return nx.spring_layout(G, seed=0)
+    return nx.kamada_kawai_layout(nx.Graph(G))
 
 
 def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> Figure:
@@ -112,10 +143,13 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
         return _LEVEL_COLOURS[levels.index(hops[i]) % len(_LEVEL_COLOURS)]
 
     chain = _path_order(sc)
+    # a larger network gets a larger figure and smaller nodes: labels stay readable
+    side = max(SIZE_GRAPH[0], 0.38 * sc.p)
     with _styled():
-        fig, a = _figure(ax, SIZE_GRAPH if chain is None else (max(4.0, 1.1 * sc.p), 2.6))
+        fig, a = _figure(ax, (side, side * SIZE_GRAPH[1] / SIZE_GRAPH[0]) if chain is None
+                         else (max(4.0, 1.1 * sc.p), 2.6))
         a.grid(False)
-        size = 650
+        size = 650 if sc.p <= 12 else 420
         nodes = list(sc.names)
         nx.draw_networkx_nodes(G, pos, ax=a, nodelist=nodes, node_size=size,
                                node_color=[colour(i) for i in range(sc.p)],
@@ -156,7 +190,7 @@ def plot_network(scenario: Scenario | Decomposition, ax: Axes | None = None) -> 
         a.set_title(f"network of {sc.name!r}", loc="left")
         a.text(0.0, 0.0, f"T = {sc.network.period:g} s, rate α = {sc.design.rate:g}; next to"
                " each agent: $\\ell_i$ and dim $W_{i,r}$, r = 0..$\\ell_i$+1",
-               transform=a.transAxes, fontsize=7, color="0.3", va="top")
+               transform=a.transAxes, fontsize=7, color="0.3", va="top", wrap=True)
         if chain is not None:  # one row: room above and below for the labels
             a.set_xlim(-0.6, sc.p - 0.4)
             a.set_ylim(-1.0, 1.0)
