@@ -33,7 +33,7 @@ def test_analyze_table_and_json(capsys, paper_file):
     rep = json.loads(out)
     assert [a["hops"] for a in rep["agents"]] == [1, 2, 1, 2]
     assert rep["agents"][1]["dims"] == [2, 0, 2, 0]
-    assert rep["best_rate"] is None  # JSON has no infinity: null (unbounded)
+    assert rep["best_rate"] == "inf"  # JSON has no infinity: the string "inf" (unbounded)
 
 
 @pytest.mark.slow

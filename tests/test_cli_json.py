@@ -2,8 +2,8 @@
 designs, Ctrl-C, warnings printed once.
 
 Every command that computes something takes ``--json`` and prints strict JSON
-on stdout: parsed here with ``Infinity``/``NaN`` refused (``null`` stands for an
-infinite value).
+on stdout: parsed here with ``Infinity``/``NaN`` refused (the string ``"inf"`` stands
+for an infinite value, ``null`` for a missing one).
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def test_typo_exits_2_with_a_hint(capsys):
 def test_json_of_every_computing_command(capsys, paper, tmp_path):
     code, out, err = run(capsys, "analyze", paper, "--json")
     assert code == 0, err
-    assert strict(out)["best_rate"] is None  # unbounded: null, never "inf"
+    assert strict(out)["best_rate"] == "inf"  # unbounded: the string "inf"; null is missing
     code, out, err = run(capsys, "design", paper, "--json", "-o", tmp_path / "d.json")
     assert code == 0, err
     rep = strict(out)

@@ -39,19 +39,17 @@ def paper_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def summary(paper_dir):
     text = (paper_dir[0] / "summary.json").read_text(encoding="utf-8")
-    assert '"inf"' not in text   # null, never a string, for inf
-    assert '"-inf"' not in text
-    return strict_json(text)
+    return strict_json(text)  # strict: "inf" strings for infinite values, never Infinity
 
 
 def test_summary_values_are_strict_json():
-    # an undefined fit (too short a window) and an unbounded value are null, never "inf"
+    # an undefined fit (too short a window) is null; an unbounded value is the string "inf"
     fit = fit_decay(np.array([0.0, 0.1, 0.2]), np.array([1.0, 0.5, 0.25]))
     assert math.isnan(fit.rate)
     assert fit.as_dict()["rate"] is None
     text = dumps_json({"margin": math.inf, "fit": fit.as_dict()})
     assert strict_json(text) == {
-        "margin": None, "fit": {"rate": None, "window": [0.1, 0.2], "floor": 0.0, "points": 2}}
+        "margin": "inf", "fit": {"rate": None, "window": [0.1, 0.2], "floor": 0.0, "points": 2}}
 
 
 @pytest.mark.integration

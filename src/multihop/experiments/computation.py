@@ -236,9 +236,10 @@ class PaperResult:
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json``: strict JSON data.
 
-        JSON has no infinity and no NaN: ``null`` stands for a value that is
-        infinite (an unbounded constant or margin) or undefined (a decay rate
-        fitted on too short a window), as in every JSON output of multihop.
+        JSON has no infinity and no NaN: an infinite value (an unbounded
+        constant or margin) is the string ``"inf"``, and ``null`` stands for an
+        undefined one (a decay rate fitted on too short a window), as in every
+        JSON output of multihop.
         """
         sc, spec = self.scenario, self.spec
         assert spec.xhat0 is not None  # a resolved spec (SimulationSpec.resolved) has xhat0
