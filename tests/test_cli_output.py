@@ -219,3 +219,21 @@ def test_analyze_json_writes_an_unbounded_best_rate_as_inf(capsys, paper_file) -
 def test_no_progress_without_a_terminal_or_with_json(capsys) -> None:
     assert progress_shown(json_out=False) is False  # captured: not a terminal
     assert progress_shown(json_out=True) is False
+
+
+def test_the_worst_case_search_is_sized_to_the_budget() -> None:
+    from types import SimpleNamespace
+
+    from multihop.cli.design import SEARCH_COST, search_plan
+
+    small = SimpleNamespace(size=16)
+    assert search_plan(small, {}, 10.0) == (64, None, None)         # the full search fits
+    big = SimpleNamespace(size=160)
+    direct = SimpleNamespace(details=SimpleNamespace(periods_kappa=42, periods_d=77,
+                                                     periods_w=67))
+    grid, horizon, note = search_plan(big, {"direct": direct}, 60.0)
+    assert (grid, horizon) == (16, None) and "lower bounds" in note
+    grid, horizon, note = search_plan(big, {"direct": direct}, 10.0)
+    assert grid == 8 and horizon is not None and 4 <= horizon < 78
+    assert SEARCH_COST * horizon * 9 * 160**3 <= 10.0                # within the budget
+    assert f"over {horizon} periods (not 78)" in note

@@ -258,9 +258,12 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> No
                             + "; ".join(f"{k}: {v}" for k, v in skipped.items()))
     ladder["best"] = combine(ladder)
     rate = next(iter(ladder.values())).rate
+    grid, horizon, how = search_plan(ed, ladder, budget)
     with phase("worst-case search (the lower bounds the ratios compare with)",
                progress_shown(json_out)):
-        wc = worst_case(ed, rate)
+        wc = worst_case(ed, rate, grid=grid, horizon=horizon)
+    if how:
+        common.say("note", how)
     parts = ("kappa", "gamma_c", "gamma_d")
     rows = {}
     for m, cert in ladder.items():
@@ -270,7 +273,8 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> No
         rows[m] = rep
     worst = {p: getattr(wc, p) for p in parts}
     if json_out:
-        common.echo_json({"methods": rows, "worst_found": worst, "skipped": skipped})
+        common.echo_json({"methods": rows, "worst_found": worst, "skipped": skipped,
+                          "search": {"grid": grid, "horizon": wc.horizon, "note": how}})
         return
     con = common.out()
     table = common.table(f"certificate ladder of {sc.name!r} (certified rate {rate:.6g};"
@@ -288,6 +292,48 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> No
     con.print(table)
     for m, why in skipped.items():
         con.print(f"skipped {m}: {why}", markup=False)
+
+
+#: CPU seconds per (period, grid point, error state cubed) of the dense worst-case search,
+#: measured on ring20 (n p = 160; 2-core machine, one BLAS thread)
+SEARCH_COST = 1e-8
+
+
+def search_plan(ed: Any, ladder: dict[str, Any], budget: float
+                ) -> tuple[int, int | None, str | None]:
+    """Grid, horizon and a note for the worst-case search of ``--method all`` within ``budget``.
+
+    The search gives lower bounds whatever its grid and horizon, so it is made
+    coarser (grid 64, then 16, then 8 points per period) and then shorter
+    until its estimated cost fits the budget; the note says so. The periods
+    it needs are taken from the ``direct`` rung's details when it ran (300,
+    the search's own cap, otherwise). Above the dense limit the matrix-free
+    search runs as it is.
+    """
+    from ..certificate.tightness import DENSE_SEARCH_LIMIT
+
+    ne = ed.size
+    if ne > DENSE_SEARCH_LIMIT:
+        return 64, None, None
+    det = getattr(ladder.get("direct"), "details", None)
+    periods = 300 if det is None else min(300, 1 + max(det.periods_kappa, det.periods_d,
+                                                       det.periods_w))
+
+    def cost(grid: int, horizon: int) -> float:
+        return SEARCH_COST * horizon * (grid + 1) * ne**3
+
+    for grid in (64, 16, 8):
+        if cost(grid, periods) <= budget:
+            if grid == 64:
+                return grid, None, None
+            return grid, None, (f"worst-case search on {grid} points per period (not 64), to"
+                                f" fit the budget of {budget:g} s (estimated"
+                                f" {cost(grid, periods):.2g} s): its values are lower bounds"
+                                " still; raise --budget for a finer search")
+    horizon = max(4, int(budget / cost(8, 1)))
+    return 8, horizon, (f"worst-case search on 8 points per period over {horizon} periods"
+                        f" (not {periods}), to fit the budget of {budget:g} s: its values are"
+                        " lower bounds still; raise --budget for a longer search")
 
 
 def register(app: typer.Typer) -> None:
