@@ -10,6 +10,7 @@ no constant is ever taken from a stopped rung. These tests use a registered
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -46,7 +47,7 @@ def obs():
 
 
 def _monotone(seen: list[float]) -> bool:
-    return all(0.0 <= a <= b <= 1.0 for a, b in zip(seen, seen[1:], strict=False))
+    return all(0.0 <= a <= b <= 1.0 for a, b in itertools.pairwise(seen))
 
 
 @settings(max_examples=60, deadline=None, derandomize=True)
@@ -76,10 +77,13 @@ def test_the_certificate_bar_is_monotone_and_ends_full(obs) -> None:
 
 def test_the_estimate_and_the_time_taken_are_recorded(obs) -> None:
     cert = certify(obs)
-    assert cert.estimated_seconds is not None and cert.estimated_seconds > 0
+    assert cert.estimated_seconds is not None
+    assert cert.estimated_seconds > 0
     assert cert.seconds > 0
     (note,) = [n for n in cert.notes if n.startswith("time:")]
-    assert "estimated" in note and "took" in note and "CPU" in note
+    assert "estimated" in note
+    assert "took" in note
+    assert "CPU" in note
     rep = certificate_report(cert)
     assert rep["seconds"] == cert.seconds
     assert rep["estimated_seconds"] == cert.estimated_seconds
@@ -108,8 +112,10 @@ def test_auto_falls_back_to_the_cascade_when_direct_overruns(obs, monkeypatch) -
     assert cert.method == "cascade"
     assert cert.kappa >= 50.0                 # the stand-in's constants, never the slow rung's
     (why,) = [n for n in cert.notes if n.startswith("auto: cascade because")]
-    assert "direct was stopped after" in why and "budget of 0.2 s" in why
-    assert _monotone(seen) and seen[-1] == 1.0  # the fallback continues the bar, never back
+    assert "direct was stopped after" in why
+    assert "budget of 0.2 s" in why
+    assert _monotone(seen)
+    assert seen[-1] == 1.0
 
 
 @pytest.mark.slow
@@ -119,10 +125,13 @@ def test_auto_stops_an_overrunning_direct_rung_and_falls_back(obs, monkeypatch) 
     seen: list[float] = []
     cert = certify(obs, budget=0.3, progress=seen.append)
     assert cert.method == "cascade"           # the real cascade: its constants are genuine
-    assert cert.kappa > 1.0 and cert.kappa != 1.0
+    assert cert.kappa > 1.0
+    assert cert.kappa != 1.0
     (why,) = [n for n in cert.notes if n.startswith("auto: cascade because")]
-    assert "direct was stopped after" in why and "budget of 0.3 s" in why
-    assert _monotone(seen) and seen[-1] == 1.0  # the fallback continues the bar, never back
+    assert "direct was stopped after" in why
+    assert "budget of 0.3 s" in why
+    assert _monotone(seen)
+    assert seen[-1] == 1.0
 
 
 def test_all_skips_an_overrunning_rung_by_name(obs, monkeypatch) -> None:
@@ -136,7 +145,9 @@ def test_all_skips_an_overrunning_rung_by_name(obs, monkeypatch) -> None:
         unregister("slow")
     assert "slow" not in out                        # no constant from a stopped rung
     assert skipped["slow"].startswith("stopped after")
-    assert "budget of 0.3 s" in skipped["slow"] and "estimated 0 s" in skipped["slow"]
+    assert "budget of 0.3 s" in skipped["slow"]
+    assert "estimated 0 s" in skipped["slow"]
     assert "direct" in out                          # the others still ran
     assert skipped["cascade"].startswith("estimated")  # not started: over budget by estimate
-    assert _monotone(seen) and seen[-1] == 1.0
+    assert _monotone(seen)
+    assert seen[-1] == 1.0

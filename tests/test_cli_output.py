@@ -58,16 +58,19 @@ def test_the_certificate_table_says_what_each_quantity_is(cert) -> None:
     text = _render(certificate_table("paper-example", cert))
     for row, meaning in MEANING.items():
         if row != "gamma_u":
-            assert row in text and meaning in text
+            assert row in text
+            assert meaning in text
     assert "spectral radius" in MEANING["eta (spectral radius)"]
     assert "exp(-rate T)" in MEANING["eta' used"]
-    assert "took" in text and "estimated" in text  # the time against its estimate
+    assert "took" in text
+    assert "estimated" in text
 
 
 def test_certify_prints_the_table_and_the_bound(capsys, paper_file) -> None:
     code, out, err = run_cli(capsys, "certify", paper_file)
     assert code == 0, err
-    assert "meaning" in out and MEANING["eta' used"] in out
+    assert "meaning" in out
+    assert MEANING["eta' used"] in out
     assert "|e(t)| <= kappa exp(-rate t) |e(0)|" in out
     assert "note: time: estimated" in err
 
@@ -149,7 +152,9 @@ def test_the_margins_progress_is_monotone(monkeypatch) -> None:
     res = margins_module.margins(design(examples.paper()), evidence=False,
                                  progress=lambda f, what: seen.append((f, what)))
     fractions = [f for f, _ in seen]
-    assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
+    assert fractions == sorted(fractions)
+    assert fractions[0] == 0.0
+    assert fractions[-1] == 1.0
     assert [w for _, w in seen][:-1] == ["jitter", "delay", "delay_compensated",
                                          "max_consecutive_losses", "loss"]
     assert res.jitter.any_rate == 0.2
@@ -165,7 +170,9 @@ def test_the_compare_progress_is_monotone() -> None:
     compare_periods(example_scenario("paper"), [0.1, 0.2], "hybrid,kalman", runs=1,
                     min_periods=3, overrides=Overrides(duration=0.3),
                     progress=lambda f, what: seen.append(f))
-    assert seen == sorted(seen) and seen[0] == 0.0 and seen[-1] == 1.0
+    assert seen == sorted(seen)
+    assert seen[0] == 0.0
+    assert seen[-1] == 1.0
     assert len(seen) >= 6  # every method of every period
 
 
@@ -195,7 +202,8 @@ def test_json_spells_infinity_and_keeps_null_for_missing(obj) -> None:
 def test_json_strings_read_back_as_floats() -> None:
     rep = json_safe({"best_rate": math.inf, "floor": -math.inf, "fit": math.nan})
     assert rep == {"best_rate": "inf", "floor": "-inf", "fit": None}
-    assert float(rep["best_rate"]) == math.inf and float(rep["floor"]) == -math.inf
+    assert float(rep["best_rate"]) == math.inf
+    assert float(rep["floor"]) == -math.inf
     assert json.loads(json.dumps(rep)) == rep
 
 
@@ -232,8 +240,11 @@ def test_the_worst_case_search_is_sized_to_the_budget() -> None:
     direct = SimpleNamespace(details=SimpleNamespace(periods_kappa=42, periods_d=77,
                                                      periods_w=67))
     grid, horizon, note = search_plan(big, {"direct": direct}, 60.0)
-    assert (grid, horizon) == (16, None) and "lower bounds" in note
+    assert (grid, horizon) == (16, None)
+    assert "lower bounds" in note
     grid, horizon, note = search_plan(big, {"direct": direct}, 10.0)
-    assert grid == 8 and horizon is not None and 4 <= horizon < 78
+    assert grid == 8
+    assert horizon is not None
+    assert 4 <= horizon < 78
     assert SEARCH_COST * horizon * 9 * 160**3 <= 10.0                # within the budget
     assert f"over {horizon} periods (not 78)" in note

@@ -82,7 +82,8 @@ def test_a_ring_with_chords_is_drawn_on_a_circle_in_its_order() -> None:
     assert np.ptp(radii) < 1e-9 * radii.mean()                  # one circle
     ang = np.unwrap(np.arctan2(xy[:, 1], xy[:, 0]))
     steps = np.diff(ang)
-    assert np.all(steps < 0) and np.allclose(steps, steps[0])  # in order, evenly spaced
+    assert np.all(steps < 0)
+    assert np.allclose(steps, steps[0])
 
 
 def test_a_cycle_in_another_order_is_found() -> None:
@@ -94,7 +95,8 @@ def test_a_cycle_in_another_order_is_found() -> None:
     sc = Scenario(Plant(A), tuple(Agent(n, [[1.0, 0.0]]) for n in names),
                   Network(edges, 0.1), DesignSpec(1.0))
     order = ring_order(sc)
-    assert order is not None and sorted(order) == names
+    assert order is not None
+    assert sorted(order) == names
     for k, v in enumerate(order):  # consecutive on the circle: neighbours in the graph
         w = order[(k + 1) % len(order)]
         assert (v, w) in edges or (w, v) in edges
@@ -118,7 +120,8 @@ def test_no_text_of_a_small_graph_is_clipped() -> None:
 def test_a_large_ring_gets_a_larger_figure_than_a_small_one() -> None:
     small = plot_network(example_scenario("paper")).get_size_inches()
     large = plot_network(example_scenario("ring20")).get_size_inches()
-    assert large[0] > small[0] and large[1] > small[1]
+    assert large[0] > small[0]
+    assert large[1] > small[1]
 
 
 def test_a_saved_figure_keeps_its_title_and_footer(tmp_path) -> None:
@@ -129,7 +132,8 @@ def test_a_saved_figure_keeps_its_title_and_footer(tmp_path) -> None:
     img = mpimg.imread(path)
     # the tight box: the saved image is no larger than the canvas and has content at its edges
     w, h = fig.get_size_inches() * 60
-    assert img.shape[1] <= math.ceil(w) + 2 and img.shape[0] <= math.ceil(h) + 2
+    assert img.shape[1] <= math.ceil(w) + 2
+    assert img.shape[0] <= math.ceil(h) + 2
     assert _texts_outside(fig) == []
 
 

@@ -588,7 +588,7 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
     base = resolve_settings(scenario, given).spec
     h0, dur = float(base.hold_step), float(base.duration)  # type: ignore[arg-type]  # resolved: never None
     rows = []
-    for k, T in enumerate(periods):
+    for done, T in enumerate(periods):
         T = float(T)
         if not (math.isfinite(T) and T > 0):
             raise InvalidInputError(f"periods must be > 0; got {T!r}", "periods")
@@ -597,7 +597,7 @@ def compare_periods(scenario: Scenario, periods: Sequence[float],
         over = dataclasses.replace(given, hold_step=h, duration=max(dur, min_periods * T),
                                    timer0=None)
         step = None if progress is None else (
-            lambda f, what, k=k, T=T: progress((k + f) / len(periods), f"T = {T:g}: {what}"))
+            lambda f, what, i=done, T=T: progress((i + f) / len(periods), f"T = {T:g}: {what}"))
         rows.append(compare(sc, names, runs=runs, window=window, overrides=over,
                             progress=step))
     if progress is not None:

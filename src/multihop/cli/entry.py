@@ -4,8 +4,9 @@ Exit status: 0 on success; 2 for invalid input or an infeasible request (one
 line on stderr, no traceback); 130 when interrupted (Ctrl-C, one line); 1 for
 an internal error (traceback only with ``--debug``). ``--json`` on every
 command that computes something prints strict JSON on stdout (the string ``"inf"``
-for an infinite value, ``null`` for a missing one). The computing modules are imported inside the commands, so
-``multihop --help`` and a mistyped command answer without loading them.
+for an infinite value, ``null`` for a missing one). The computing modules are
+imported inside the commands, so ``multihop --help`` and a mistyped command
+answer without loading them.
 
 The commands live in modules by job, each registered here by its
 ``register(app)``: :mod:`multihop.cli.design` (``analyze``, ``design``,
