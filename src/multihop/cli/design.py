@@ -290,6 +290,9 @@ def _certify_all(sc: Scenario, obs: object, json_out: bool, budget: float) -> No
                           else f" ({ladder[m].estimated_seconds:.2g})"))
     table.add_row("worst found", *(f"{worst[p]:.4g}" for p in parts), "1", "1", "1", "")
     con.print(table)
+    con.print(f"seconds: wall-clock time of each rung, its estimate in brackets; --budget"
+              f" {budget:g} s counts the smaller of CPU and wall-clock time (a loaded machine"
+              " stretches the wall-clock time, not the work)", markup=False)
     for m, why in skipped.items():
         con.print(f"skipped {m}: {why}", markup=False)
 
