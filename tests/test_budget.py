@@ -135,19 +135,25 @@ def test_auto_stops_an_overrunning_direct_rung_and_falls_back(obs, monkeypatch) 
 
 
 def test_all_skips_an_overrunning_rung_by_name(obs, monkeypatch) -> None:
-    register(_slow("slow"))
-    few = (rung("direct"), rung("slow"), rung("cascade"))  # lyapunov and paper: not needed here
-    monkeypatch.setattr(ladder, "rungs", lambda: few)
+    quick = Rung("quick", "quick: a stand-in that finishes at once", True,
+                 lambda ed, rate: 0.0, _quick_cascade)
+    costly = Rung("costly", "costly: estimated far over any budget", True,
+                  lambda ed, rate: 1e9, _slow_run)
+    for r in (quick, _slow("slow"), costly):
+        register(r)
+    monkeypatch.setattr(ladder, "rungs", lambda: (quick, rung("slow"), costly))
     try:
         seen: list[float] = []
         out, skipped = certify_all(obs, budget=0.3, progress=seen.append)
     finally:
-        unregister("slow")
+        for name in ("quick", "slow", "costly"):
+            unregister(name)
     assert "slow" not in out                        # no constant from a stopped rung
     assert skipped["slow"].startswith("stopped after")
     assert "budget of 0.3 s" in skipped["slow"]
     assert "estimated 0 s" in skipped["slow"]
-    assert "direct" in out                          # the others still ran
-    assert skipped["cascade"].startswith("estimated")  # not started: over budget by estimate
+    assert list(out) == ["quick"]                   # the others still ran
+    assert out["quick"].kappa >= 50.0
+    assert skipped["costly"].startswith("estimated 1e+09 s > budget")  # never started
     assert _monotone(seen)
     assert seen[-1] == 1.0
