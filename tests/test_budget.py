@@ -80,10 +80,7 @@ def test_the_estimate_and_the_time_taken_are_recorded(obs) -> None:
     assert cert.estimated_seconds is not None
     assert cert.estimated_seconds > 0
     assert cert.seconds > 0
-    (note,) = [n for n in cert.notes if n.startswith("time:")]
-    assert "estimated" in note
-    assert "took" in note
-    assert "CPU" in note
+    assert not any("took" in n for n in cert.notes)  # notes do not depend on the load
     rep = certificate_report(cert)
     assert rep["seconds"] == cert.seconds
     assert rep["estimated_seconds"] == cert.estimated_seconds

@@ -72,7 +72,8 @@ def test_certify_prints_the_table_and_the_bound(capsys, paper_file) -> None:
     assert "meaning" in out
     assert MEANING["eta' used"] in out
     assert "|e(t)| <= kappa exp(-rate t) |e(0)|" in out
-    assert "note: time: estimated" in err
+    assert "took" in out
+    assert "estimated" in out      # the title: the time against its estimate
 
 
 def test_the_robust_title_names_the_set_in_words() -> None:

@@ -24,10 +24,12 @@ ever taken from a rung that did not finish. ``auto`` then falls back to the
 ``cascade`` rung, which, as the last rung, always runs to its end; ``all``
 skips the stopped rung, saying why. Rungs without checkpoints (``lyapunov``,
 ``paper``) are gated by their estimate only. With one named ``method`` the
-budget does not apply. Every certificate records the estimate and the time
-actually taken (:attr:`~multihop.certificate.Certificate.estimated_seconds`,
-:attr:`~multihop.certificate.Certificate.seconds`, and a ``time:`` note with
-the CPU seconds).
+budget does not apply. Every certificate records the estimate and the
+wall-clock time actually taken
+(:attr:`~multihop.certificate.Certificate.estimated_seconds`,
+:attr:`~multihop.certificate.Certificate.seconds`); they are kept out of the
+notes, so that the notes (stored by sweeps and reports) do not depend on the
+machine's load.
 """
 
 from __future__ import annotations
@@ -209,11 +211,6 @@ def _deadline(method: str, clock: _Clock, budget: float | None,
     return check
 
 
-def _timing_note(estimated: float | None, clock: _Clock) -> str:
-    est = "no estimate" if estimated is None else f"estimated {estimated:.2g} s"
-    return f"time: {est}, took {clock.wall:.2g} s ({clock.cpu:.2g} s CPU)"
-
-
 def _run(method: str, ed: ErrorDynamics, rate: float, grid: int | None,
          progress: Callable[[float], None]) -> Constants:
     r = rung(method)
@@ -261,8 +258,7 @@ def _one(design: ObserverDesign, ed: ErrorDynamics, method: str, eta_used: float
     return Certificate(method=method, rate=fit.rate, requested_rate=design.rate, eta=ed.eta,
                        eta_used=eta_used, kappa=fit.kappa, gamma_c=fit.gamma_c,
                        gamma_d=fit.gamma_d, details=det,
-                       notes=(rung(method).label, *extra, *notes, *lowered,
-                              _timing_note(estimated, clock)),
+                       notes=(rung(method).label, *extra, *notes, *lowered),
                        seconds=clock.wall, estimated_seconds=estimated)
 
 
@@ -373,7 +369,7 @@ def certify(
     -------
     Certificate
         With the estimated and the actual seconds (``estimated_seconds``,
-        ``seconds``, and a ``time:`` note).
+        ``seconds``).
 
     Raises
     ------
