@@ -80,7 +80,8 @@ def design_cmd(
     if objective is not None:
         sets = [*(sets or []), f"design.objective={objective}"]
     sc = common.load(scenario, sets)
-    obs = make_design(sc)
+    with phase(f"designing the gains of {sc.name!r}", progress_shown(json_out)):
+        obs = make_design(sc)
     rep = design_report(obs)
     for note in obs.notes:
         common.say("note", note)
@@ -154,7 +155,9 @@ def certify_cmd(
     from . import robust as cli_robust
 
     sc = common.load(scenario, sets)
-    obs = common.design_for(sc, design_file)
+    with phase(f"designing the gains of {sc.name!r}" if design_file is None else
+               f"reading {str(design_file)!r}", progress_shown(json_out)):
+        obs = common.design_for(sc, design_file)
     if cli_robust.requested(jitter, max_consecutive_losses, delay, loss,
                             timing_from_scenario, clock_offset, start_window):
         return cli_robust.certify_robust_cmd(

@@ -161,7 +161,9 @@ def margins_cmd(
     from ..robust import margins
 
     sc = load_scenario(scenario, overrides=sets or [])
-    obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
+    with phase(f"designing the gains of {sc.name!r}" if design_file is None else
+               f"reading {str(design_file)!r}", progress_shown(json_out)):
+        obs = load_design(design_file, sc) if design_file is not None else make_design(sc)
     if design_file is not None:
         common.warn_if_not_triangular(obs)
     with bar("margins", progress_shown(json_out)) as update:

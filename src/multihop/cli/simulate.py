@@ -68,7 +68,9 @@ def simulate_cmd(
     if bound and plot is None:
         raise InvalidInputError("`--bound` draws on the figure of `--plot`; give --plot too",
                                 "bound")
-    obs = common.design_for(sc, design_file)
+    with phase(f"designing the gains of {sc.name!r}" if design_file is None else
+               f"reading {str(design_file)!r}", progress_shown(json_out)):
+        obs = common.design_for(sc, design_file)
     traj = run_simulation(sc, obs, runs=runs, progress=progress_shown(json_out))
     save_trajectory(traj, out, force=force)
     final = float(np.max(traj.stacked_error_norm[..., -1]))
