@@ -196,10 +196,11 @@ def reproduce_paper_cmd(
 ) -> None:
     """Section V of the paper: Figs. 2-5 (PNG, PDF), summary.json and summary.md."""
     from ..experiments import reproduce_paper
+    from ..experiments.paper import DURATION
 
     out = common.required(output, "output folder")
-    with phase("reproducing Section V: design, certificates, the four cases (10 s each),"
-               " Figs. 2-5", progress_shown(json_out)):
+    with phase(f"reproducing Section V: design, certificates, the four cases ({DURATION:g} s"
+               " each), Figs. 2-5", progress_shown(json_out)):
         result = reproduce_paper(out, force=force, quick=quick)
     if json_out:
         common.echo_json(result.summary())
