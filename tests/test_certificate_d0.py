@@ -26,7 +26,7 @@ from strategies import scenarios
 def _d0_only(ed):
     """The same error system with only the process disturbance ``d_0`` as input."""
     n = ed.design.scenario.n
-    return replace(ed, R_sparse=ed.R_sparse[:, :n].tocsr(), _dense={})
+    return replace(ed, R_sparse=ed.R_sparse[:, :n].tocsr())
 
 
 @pytest.mark.parametrize("scale", [1.0, 1e3])

@@ -156,8 +156,10 @@ def test_one_hundred_agents_with_sixteen_states_are_solved_exactly() -> None:
 
     d = design(ring(100, 16).scenario)
     st = stationary(d, NoiseCovariance.held(d.scenario, d.period / 100, 1e-4, 1e-4, 1e-6))
-    assert math.isfinite(st.rms) and st.rms > 0
-    assert st.method == "exact" and st.rms_agents.shape == (100,)
+    assert math.isfinite(st.rms)
+    assert st.rms > 0
+    assert st.method == "exact"
+    assert st.rms_agents.shape == (100,)
     # the overall mean square is the mean of the agents'
     assert math.isclose(st.rms**2, float(np.mean(st.rms_agents**2)), rel_tol=1e-9)
 
