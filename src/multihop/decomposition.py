@@ -184,6 +184,19 @@ def iterate_hops(scenario: Scenario, rtol: float = DEFAULT_RTOL) -> HopIteration
     The fixed point is reached after at most ``n * p`` rounds: a round in which
     no agent gains a direction repeats forever.
 
+    Parameters
+    ----------
+    scenario : Scenario
+        The plant, the agents' sensors and the network.
+    rtol : float
+        Relative tolerance of the rank decisions (:mod:`multihop.subspaces`).
+
+    Returns
+    -------
+    HopIteration
+        Per agent and hop: the observable subspace, the new directions ``W_{i,r}``,
+        their dimensions and the rank decisions.
+
     Examples
     --------
     >>> from multihop import example_scenario
