@@ -111,8 +111,7 @@ def compare_cmd(
             grid = grid or [T * f for f in (0.5, 1, 2, 5, 10, 20, 30)]
             sweep = compare_periods(sc, grid, names, runs=period_runs, window=window)
     except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(130) from None  # main prints the one line "interrupted"
     if output is not None:
         save_comparison(ds, output, force=True)
         typer.echo(f"wrote {output}", err=True)

@@ -2,7 +2,8 @@
 
 Exit status: 0 on success; 2 for invalid input or an infeasible request (one
 line on stderr, no traceback); 130 when interrupted (Ctrl-C, one line); 1 for
-an internal error (traceback only with ``--debug``). ``--json`` on every
+an internal error (a bug: one line with the path of the saved traceback,
+which ``--debug`` also prints). ``--json`` on every
 command that computes something prints strict JSON on stdout (``null`` for an
 infinite value). The computing modules are imported inside the commands, so
 ``multihop --help`` and a mistyped command answer without loading them.
@@ -18,14 +19,18 @@ The commands live in modules by job, each registered here by its
 
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
+import time
 import traceback
 import warnings
+from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from ..exceptions import Interrupted, MultihopError
+from ..exceptions import Interrupted, MultihopError, OutputExistsError
 from .common import say as _say
 from .common import state as _state
 from .output import hide_flag_types
@@ -35,7 +40,7 @@ try:  # typer >= 0.2x vendors click
 except ImportError:  # pragma: no cover - older typer depends on click
     import click.exceptions as _click_exc  # type: ignore[no-redef]  # one of two imports
 
-__all__ = ["app", "main"]
+__all__ = ["app", "crash_folder", "main", "save_traceback"]
 
 app = typer.Typer(
     name="multihop",
@@ -43,6 +48,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help as written: Rich markup would eat every [word]
 )
 
 hide_flag_types()
@@ -111,54 +117,98 @@ from .files import register as _register_files  # noqa: E402 - needs `app`
 _register_files(app)
 
 
-def _flag(option: str) -> str:
-    """The command-line spelling of a library argument named in an error (``--force``)."""
-    return "--" + option.replace("_", "-")
-
-
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit status (used by the console script and the tests)."""
+    """Run the CLI; returns the exit status (used by the console script and the tests).
+
+    A :class:`~multihop.exceptions.MultihopError` (bad input, an infeasible
+    request) is one line ``error: ...`` and status 2; an :class:`OSError` (a
+    file that cannot be read or written) is one line and status 2 as well.
+    Ctrl-C is one line and status 130. Anything else is a bug: one line with
+    the path of the saved traceback (:func:`save_traceback`) and status 1.
+    """
     args = sys.argv[1:] if argv is None else list(argv)
     _state["debug"] = "--debug" in args
-    told = False
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             rv = app(args=args, prog_name="multihop", standalone_mode=False)
             code = rv if isinstance(rv, int) else 0  # typer.Exit(code) is returned here
+            if code == 130:  # Ctrl-C inside a command: typer turns it into Exit(130)
+                typer.echo("interrupted", err=True)
         except typer.Exit as err:
             code = int(err.exit_code)
         except typer.Abort:
             typer.echo("aborted", err=True)
             code = 1
-        except (Interrupted, KeyboardInterrupt) as err:
-            said = err.render(_flag) if isinstance(err, Interrupted) else str(err)
-            typer.echo(said or "interrupted", err=True)
-            code, told = 130, True
+        except Interrupted as err:  # the command says what was kept and how to go on
+            typer.echo(str(err), err=True)
+            code = 130
+        except KeyboardInterrupt:  # pragma: no cover - typer turns it into Exit(130)
+            typer.echo("interrupted", err=True)
+            code = 130
         except _click_exc.ClickException as err:
             err.show()
             code = 2 if err.exit_code else 0
-        except (MultihopError, ValueError, KeyError, OSError) as err:
-            msg = str(err.args[0]) if isinstance(err, KeyError) and err.args else str(err)
-            if isinstance(err, MultihopError):  # the library's force=True is our --force
-                msg = err.render(_flag)
-            typer.echo(f"error: {msg}", err=True)
+        except OutputExistsError as err:  # the library says force=True; here it is --force
+            typer.echo(f"error: {str(err.path)!r} exists; pass --force to overwrite it, or"
+                       " choose another path", err=True)
+            code = 2
+        except (MultihopError, OSError) as err:
+            typer.echo(f"error: {err}", err=True)
             if _state["debug"]:
                 traceback.print_exc()
             code = 2
-        except Exception:
+        except Exception as err:
             if _state["debug"]:
                 traceback.print_exc()
-            else:
-                typer.echo("internal error (a bug in multihop); rerun with --debug for the"
-                           " traceback and report it", err=True)
+            where = save_traceback(err, args)
+            typer.echo(f"internal error: {type(err).__name__}: {_first_line(err)}; the"
+                       f" traceback is saved in {where}; please report it", err=True)
             code = 1
-        if code == 130 and not told:  # Ctrl-C inside a command (typer returns 130)
-            typer.echo("interrupted", err=True)
         for w in caught:
             _say("warning", str(w.message))
     _state["said"] = set()
     return code
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else "(no message)"
+
+
+def crash_folder() -> Path:
+    """Where tracebacks of internal errors go: ``$XDG_CACHE_HOME/multihop/crashes``.
+
+    ``~/.cache/multihop/crashes`` when ``XDG_CACHE_HOME`` is unset; never the
+    working folder.
+    """
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "multihop" / "crashes"
+
+
+def save_traceback(err: BaseException, args: list[str]) -> Path:
+    """Write the traceback of ``err`` (and the command line) to a new file; return its path.
+
+    The file is in :func:`crash_folder`, or in the system's temporary folder
+    when that cannot be created.
+    """
+    from .. import __version__
+
+    text = (f"multihop {__version__}, python {sys.version.split()[0]}\n"
+            f"command: multihop {' '.join(args)}\n\n"
+            + "".join(traceback.format_exception(type(err), err, err.__traceback__)))
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    for folder in (crash_folder(), Path(tempfile.gettempdir())):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, name = tempfile.mkstemp(prefix=f"multihop-crash-{stamp}-", suffix=".txt",
+                                        dir=folder)
+        except OSError:
+            continue
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        return Path(name)
+    raise RuntimeError("cannot save the traceback anywhere") from err  # pragma: no cover
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -16,7 +16,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from ..exceptions import InvalidInputError, MultihopError
+from ..exceptions import Interrupted, InvalidInputError, MultihopError
 
 __all__ = ["ReplayMismatchError", "agent_cmd", "register", "replay_cmd", "run_cmd"]
 
@@ -142,9 +142,9 @@ def run_cmd(
             err.trace.save(output, force=True)
             raise LiveRunError(f"{err} (wrote what was recorded to {output})") from None
         raise
-    except KeyboardInterrupt:
-        typer.echo("interrupted: the processes were stopped", err=True)
-        raise typer.Exit(130) from None
+    except KeyboardInterrupt:  # main prints the one line and exits with 130
+        raise Interrupted("interrupted: the agents' processes were stopped; nothing was"
+                          f" written to {output}") from None
     live.save(output, force=True)
     tr, t = live.trajectory, live.trace
     e = tr.run(0).stacked_error_norm

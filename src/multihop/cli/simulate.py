@@ -36,7 +36,7 @@ def simulate_cmd(
         "--json", help="Print a JSON summary of the run on stdout.")] = False,
     sets: SetOpt = None,
 ) -> None:
-    """Simulate plant and observers (the scenario's \\[simulation] section); write .npz or .nc."""
+    """Simulate plant and observers (the scenario's [simulation] section); write .npz or .nc."""
     import numpy as np
 
     from ..io.trajectory import check_trajectory_suffix, save_trajectory

@@ -269,10 +269,34 @@ def _client(scheduler: Any, workers: int | None) -> Iterator[Any]:
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, \
-            Client(cluster) as client:
+    with _workers_ignore_ctrl_c():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
         yield client
+
+
+@contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Start the local workers with Ctrl-C (SIGINT) ignored; this process still gets it.
+
+    Ctrl-C reaches every process of the terminal's group. Left alone, each
+    worker dies of it with a traceback (about 90 lines for four workers) before
+    this process says one line and closes the cluster, which stops the workers
+    anyway. An ignored signal stays ignored in a child process, and Python does
+    not install its KeyboardInterrupt handler there, so the workers stay quiet.
+    """
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield                       # signal handlers can only be set in the main thread
+        return
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 def _run_dask(tasks: Sequence[Task], store: Store, scheduler: Any, workers: int | None,
