@@ -299,16 +299,18 @@ def _flow_only(blk: Block, imp: Imperfections, T: float, rate: float,
     E = block_expm(blk.Abar[None], grid)[:, 0]
     phi = float(sup_flow_norm(blk.Abar[None], h)[0])
     raw = spectral_norms(E) * phi                       # sup over [grid_j, grid_j + h]
+    with np.errstate(divide="ignore"):  # a norm that underflows to 0: log -inf, weight 0
+        lograw = np.log(raw)
     best: BlockModel | None = None
     score, top_lim = math.inf, -math.inf
     for m in (1, 2, 4, 8, 16, 32, 64):
         sel = (grid + h >= m * tmin) & (grid <= m * tmax)
         r0 = float(raw[sel].max())
-        lim = -math.log(r0) / (m * tmax) if r0 < 1 else -math.inf
+        lim = (-math.log(r0) / (m * tmax) if r0 > 0 else math.inf) if r0 < 1 else -math.inf
         top_lim = max(top_lim, lim)
-        rho = float((raw[sel] * np.exp(rate * (grid[sel] + h))).max())
+        rho = float(np.exp(lograw[sel] + rate * (grid[sel] + h)).max())  # no inf * 0
         short = grid <= (m - 1) * tmax
-        C = max(1.0, float((raw[short] * np.exp(rate * (grid[short] + h))).max()))
+        C = max(1.0, float(np.exp(lograw[short] + rate * (grid[short] + h)).max()))
         S = _geo(C, rho, m)
         sc = C * S if math.isfinite(S) else math.inf
         if best is None or sc < score:
