@@ -40,7 +40,8 @@ def as_matrix(
     Raises
     ------
     InvalidInputError
-        Ragged, non-numeric, non-finite or wrongly shaped input.
+        Ragged, non-numeric, non-finite or wrongly shaped input, or an entry
+        above :data:`LARGEST_ENTRY` in magnitude.
 
     Examples
     --------
@@ -70,6 +71,7 @@ def as_matrix(
             )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"`{name}` contains NaN or inf; all entries must be finite", name)
+    _check_scale(arr, name)
     if square and arr.shape[0] != arr.shape[1]:
         raise InvalidInputError(
             f"`{name}` must be square; got shape {arr.shape[0]}x{arr.shape[1]}", field=name
@@ -86,6 +88,20 @@ def as_matrix(
     arr = np.ascontiguousarray(arr)
     arr.setflags(write=False)
     return arr
+
+
+#: largest magnitude of a matrix entry: the product of two larger ones overflows a double
+LARGEST_ENTRY = 1e150
+
+
+def _check_scale(arr: NDArray[np.float64], name: str) -> None:
+    big = float(np.max(np.abs(arr))) if arr.size else 0.0
+    if big > LARGEST_ENTRY:
+        raise InvalidInputError(
+            f"`{name}` has an entry of magnitude {big:.3g}; multihop computes in double"
+            f" precision, where products of entries above {LARGEST_ENTRY:.0e} overflow:"
+            " rescale the states (their units) or the time unit so that the entries are"
+            " moderate", name)
 
 
 def as_vector(value: Any, name: str, *, length: int | None = None) -> NDArray[np.float64]:

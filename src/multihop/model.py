@@ -243,6 +243,10 @@ class Network:
         return g
 
 
+#: largest ``rate * period``: ``exp(-2 * 300)`` (the default radius) is still a normal double
+MAX_RATE_PERIOD = 300.0
+
+
 @dataclass(frozen=True)
 class DesignSpec:
     """What the user asks of the observer.
@@ -331,8 +335,18 @@ class DesignSpec:
         Raises
         ------
         InvalidInputError
-            An explicit ``consensus_radius`` above ``exp(-rate * period)``.
+            ``rate * period`` above :data:`MAX_RATE_PERIOD` (the contraction per
+            period ``exp(-rate * period)`` and its square, the default radius,
+            would underflow double precision), or an explicit ``consensus_radius``
+            above ``exp(-rate * period)``.
         """
+        if self.rate * period > MAX_RATE_PERIOD:
+            raise InvalidInputError(
+                f"`network.period` = {period:g} s is too long for `design.rate` = {self.rate:g}:"
+                f" rate * period = {self.rate * period:.3g} is above {MAX_RATE_PERIOD:g}, where"
+                " the contraction per period exp(-rate * period) underflows double precision;"
+                f" use a period of at most {MAX_RATE_PERIOD / self.rate:.3g} s (or a lower rate)",
+                "network.period")
         bmax = math.exp(-self.rate * period)
         if self.consensus_radius is not None and self.consensus_radius > bmax * (1 + 1e-12):
             raise InvalidInputError(

@@ -19,8 +19,8 @@ if TYPE_CHECKING:  # pragma: no cover - typing only; imported lazily where used
     from ..model import Scenario
 
 __all__ = ["BoundOpt", "ForceOpt", "JsonOpt", "OutputOpt", "ScenarioArg", "SetOpt",
-           "check_new", "design_for", "echo_json", "fmt", "load", "out", "required", "say",
-           "state", "table"]
+           "check_new", "check_timing_sources", "design_for", "echo_json", "fmt", "load", "out",
+           "required", "say", "set_keys", "state", "table"]
 
 #: ``--debug`` and the messages already printed in this run (reset by ``main``)
 state: dict[str, Any] = {"debug": False, "said": set()}
@@ -116,3 +116,38 @@ def check_new(path: Path, force: bool) -> None:
     from ..io.files import check_output_path
 
     check_output_path(path, force=force)
+
+
+def set_keys(items: list[str] | None) -> dict[str, str]:
+    """The dotted paths of ``--set``/``--vary`` items (``path=value``) -> the item as given."""
+    keys: dict[str, str] = {}
+    for item in items or []:
+        key, eq, _ = item.partition("=")
+        if eq:
+            keys.setdefault(key.strip(), item)
+    return keys
+
+
+def check_timing_sources(sets: list[str] | None, from_scenario: bool,
+                         flags: dict[str, float | None]) -> None:
+    """Refuse two sources for one imperfection of ``certify``.
+
+    ``flags`` maps ``jitter``, ``delay``, ``loss`` to the value of the option
+    of that name (``None`` when not given). ``--timing-from-scenario`` reads
+    them from ``[simulation.timing]``, so an option beside it would silently
+    win; ``--set simulation.timing.X`` beside ``--X`` gives two values.
+    """
+    given = [k for k, v in flags.items() if v is not None]
+    if from_scenario and given:
+        raise InvalidInputError(
+            f"--timing-from-scenario reads {', '.join(given)} from the scenario's"
+            f" [simulation.timing], and --{given[0]} gives another value: drop one of them"
+            f" (e.g. --set simulation.timing.{given[0]}=... with --timing-from-scenario)",
+            "timing_from_scenario")
+    keys = set_keys(sets)
+    for k in given:
+        item = keys.get(f"simulation.timing.{k}")
+        if item is not None:
+            raise InvalidInputError(
+                f"--set {item} and --{k} {flags[k]:g} both give the {k}: the certificate"
+                f" uses --{k} and ignores [simulation.timing]; drop one of them", k)

@@ -149,6 +149,8 @@ def certify_cmd(
     from ..robust import certify as make_certificate
     from . import robust as cli_robust
 
+    common.check_timing_sources(sets, timing_from_scenario,
+                                {"jitter": jitter, "delay": delay, "loss": loss})
     sc = common.load(scenario, sets)
     obs = common.design_for(sc, design_file)
     if cli_robust.requested(jitter, max_consecutive_losses, delay, loss,

@@ -56,6 +56,21 @@ def _check_out(path: Path, force: bool, suffixes: tuple[str, ...] = (".npz", ".n
     check_output_path(path, force=force)
 
 
+def _check_not_input(source: Path, target: Path, flag: str) -> None:
+    """Refuse an output that is the input file itself (``--force`` would destroy it)."""
+    if source.exists() and target.exists() and source.resolve() == target.resolve():
+        raise InvalidInputError(f"{flag} {str(target)!r} is the live trace being replayed:"
+                                " writing it would destroy the input; choose another file",
+                                "output")
+
+
+def _check_duration(duration: float) -> None:
+    if not (math.isfinite(duration) and duration > 0):
+        raise InvalidInputError(f"--duration must be a number of seconds > 0; got {duration:g}"
+                                " (the agents run that long in real time, e.g. --duration 5)",
+                                "duration")
+
+
 def _setup(scenario: Path, design_file: Path | None, sets: list[str] | None):
     from ..gains import design as make_design
     from ..io import load_design
@@ -124,6 +139,7 @@ def run_cmd(
     from ..runtime import LiveRunError, RuntimeConfig, parse_fault, run_live
     from ..runtime.config import load_hosts
 
+    _check_duration(duration)
     _check_out(output, force)
     sc, table, obs = _setup(scenario, design_file, sets)
     x0, xhat0 = _initial(sc)
@@ -221,7 +237,9 @@ def replay_cmd(
     from ..runtime import load_live, replay
 
     _check_out(output, force)
+    _check_not_input(live_file, output, "-o")
     if plot is not None:
+        _check_not_input(live_file, plot, "--plot")
         from ..io.files import check_output_path
         from ..plotting import figure_format
 
@@ -295,6 +313,7 @@ def agent_cmd(
     from ..runtime.sensors import FileSensor, UdpSensor
     from ..runtime.worker import build_nodes
 
+    _check_duration(duration)
     _check_out(output, force, (".npz",))
     sc, table, obs = _setup(scenario, design_file, sets)
     if name not in sc.index:

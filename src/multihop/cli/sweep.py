@@ -75,6 +75,7 @@ def sweep_cmd(
     if not vary:
         raise InvalidInputError("give at least one --vary dotted.path=values, e.g."
                                 " --vary network.period=0.05:0.5:10", "vary")
+    _check_set_vs_vary(sets, vary)
     if dry_run:
         defn = SweepDefinition.build(scenario, vary, runs=runs, samples=samples,
                                      chunk_runs=chunk_runs, overrides=sets or [],
@@ -112,6 +113,19 @@ def sweep_cmd(
         raise Interrupted(f"interrupted: the finished tasks are kept in {output}.parts; run the"
                           " same command with --resume to finish the sweep") from None
     _summary(ds, output, time.perf_counter() - start, json_out)
+
+
+def _check_set_vs_vary(sets: list[str] | None, vary: list[str]) -> None:
+    """Refuse ``--set P=...`` with ``--vary P=...``: the sweep would replace the value."""
+    from .common import set_keys
+
+    fixed = set_keys(sets)
+    for key, item in set_keys(vary).items():
+        if key in fixed:
+            raise InvalidInputError(
+                f"--set {fixed[key]} and --vary {item} both give `{key}`: the sweep sets it at"
+                f" every point, so the --set value would be ignored; drop --set {key}=... (or"
+                " the --vary)", "vary")
 
 
 def _certificate_cost(defn: Any, plans: Any) -> tuple[int, float]:

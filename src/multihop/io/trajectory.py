@@ -45,6 +45,8 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -284,6 +286,26 @@ def _rebuild(toml: str, design_json: str, scenario: Scenario | None,
     return scenario, design
 
 
+def _read_arrays(path: Path, suffix: str) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """The arrays and notes of a trajectory file (numpy / h5py errors pass through)."""
+    if suffix == ".npz":  # our own handle: closed even when numpy cannot read the file
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
+            if "format" not in z or str(z["format"]) != TRAJECTORY_FORMAT:
+                raise InvalidInputError(f"{path}: not a multihop trajectory file", "trajectory")
+            a = {k: z[k] for k in z.files}
+        return a, tuple(str(s) for s in a["notes"])
+    import xarray as xr
+
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        ds = ds.load()
+    if ds.attrs.get("format") != TRAJECTORY_FORMAT:
+        raise InvalidInputError(f"{path}: not a multihop trajectory file", "trajectory")
+    a = _arc_from_dataset(ds)
+    for k in ("seed", "messages_sent", "discretisations", "record"):
+        a[k] = ds.attrs[k]
+    return a, tuple(s for s in str(ds.attrs.get("notes", "")).split("\n") if s)
+
+
 def load_trajectory(path: str | os.PathLike[str], scenario: Scenario | None = None) -> Trajectory:
     """Read a trajectory written by :func:`save_trajectory` (``.npz`` or ``.nc``).
 
@@ -308,25 +330,17 @@ def load_trajectory(path: str | os.PathLike[str], scenario: Scenario | None = No
     if not path.is_file():
         raise InvalidInputError(f"no such trajectory file: {str(path)!r}", "trajectory")
     suffix = path.suffix.lower()
-    if suffix == ".npz":
-        with np.load(path, allow_pickle=False) as z:
-            if "format" not in z or str(z["format"]) != TRAJECTORY_FORMAT:
-                raise InvalidInputError(f"{path}: not a multihop trajectory file", "trajectory")
-            a = {k: z[k] for k in z.files}
-        notes = tuple(str(s) for s in a["notes"])
-    elif suffix == ".nc":
-        import xarray as xr
-
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            ds = ds.load()
-        if ds.attrs.get("format") != TRAJECTORY_FORMAT:
-            raise InvalidInputError(f"{path}: not a multihop trajectory file", "trajectory")
-        a = _arc_from_dataset(ds)
-        for k in ("seed", "messages_sent", "discretisations", "record"):
-            a[k] = ds.attrs[k]
-        notes = tuple(s for s in str(ds.attrs.get("notes", "")).split("\n") if s)
-    else:
+    if suffix not in (".npz", ".nc"):
         raise InvalidInputError(f"{path}: use a '.npz' or '.nc' trajectory file", "trajectory")
+    try:
+        a, notes = _read_arrays(path, suffix)
+    except InvalidInputError:
+        raise
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, zlib.error) as err:
+        raise InvalidInputError(
+            f"{path}: cannot read this trajectory file ({type(err).__name__}: {err}); it is"
+            " truncated or damaged (an interrupted copy or write?): write it again", "trajectory"
+        ) from err
     x, xhat = np.asarray(a["x"]), np.asarray(a["xhat"])
     if x.ndim == 2:                      # one run, written without the run axis
         x, xhat = x[None], xhat[None]
