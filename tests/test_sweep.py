@@ -37,6 +37,7 @@ from multihop.sweeps import (  # noqa: E402
     plot_steady_heatmap,
     save_figures,
 )
+from multihop.sweeps.engine import UnfinishedSweepError  # noqa: E402
 from multihop.sweeps.tasks import summarise  # noqa: E402
 
 OSC = osc_toml(2.0, """seed = 3
@@ -277,12 +278,10 @@ def test_resume_after_deleting_parts(reference, osc_file, client, tmp_path):
     for name in gone:
         (out.with_name(out.name + ".parts") / name).unlink()
     out.unlink()
-    with pytest.raises(InvalidInputError, match="holds an unfinished sweep: pass resume=True") \
+    with pytest.raises(UnfinishedSweepError, match="holds an unfinished sweep: pass resume=True") \
             as caught:
         _sweep(osc_file, out, client)
-    # the command line spells the same arguments as its flags
-    assert "pass --resume to finish it, or --force to discard" in \
-        caught.value.render(lambda name: f"--{name}")
+    assert caught.value.folder == out.with_name(out.name + ".parts")
     with pytest.raises(InvalidInputError, match=r"another definition \(different runs\)"):
         _sweep(osc_file, out, client, resume=True, runs=RUNS + 1)
     resumed = _sweep(osc_file, out, client, resume=True, keep_parts=True)

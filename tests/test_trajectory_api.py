@@ -204,8 +204,6 @@ def test_check_output_path_names_the_argument_not_a_flag(tmp_path):
     assert err.value.path == out
     assert err.value.field == "output"
     assert "--" not in str(err.value)
-    assert err.value.render(lambda name: f"--{name}").endswith(
-        "exists; pass --force to overwrite it, or choose another path")
     assert check_output_path(out, force=True) == out
     with pytest.raises(InvalidInputError, match=r"folder .*does not exist; create it first"):
         check_output_path(tmp_path / "no" / "a.json")
@@ -231,11 +229,12 @@ def test_atomic_write_keeps_the_old_file_on_failure(tmp_path):
         atomic_write(out, lambda p: p.write_text("two"), force=False)
 
 
-def test_message_options_render_for_the_command_line():
-    err = MultihopError("start again with {force}", options={"force": "force=True"})
-    assert str(err) == "start again with force=True"
-    assert err.render(lambda name: "--" + name) == "start again with --force"
-    assert MultihopError("plain {braces}").render(str) == "plain {braces}"
+def test_messages_are_plain_strings():
+    """No templates: braces in a message are kept as written."""
+    err = MultihopError("plain {braces} and force=True")
+    assert str(err) == "plain {braces} and force=True"
+    assert not hasattr(err, "render")
+
 
 
 def test_cli_says_its_flag_for_an_existing_output(capsys, tmp_path):

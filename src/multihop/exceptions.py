@@ -7,7 +7,6 @@ and from the builtin that describes it best, so that callers may catch either
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 __all__ = [
@@ -19,52 +18,23 @@ __all__ = [
     "NotDetectableError",
     "NumericalWarning",
     "OutputExistsError",
-    "literal",
 ]
 
 
 class MultihopError(Exception):
     """Base class of all errors raised deliberately by multihop.
 
-    A message that tells the caller to pass an argument names it through
-    ``options``: ``message`` is then a template with one ``{name}`` per option,
-    filled with the library's spelling (``{"force": "force=True"}``) for
-    ``str(err)``; :meth:`render` fills it with another spelling (the command
-    line's ``--force``), so the library never names a command-line flag.
-    Literal text in such a template goes through :func:`literal`.
-
-    Parameters
-    ----------
-    message : str
-        What is wrong and the fix (a template when ``options`` is given).
-    options : dict, optional
-        Argument name -> the library's spelling of it, filled into ``message``.
+    The message is a plain string built where the error is raised: what is
+    wrong (expected against actual) and the fix. A message that tells the
+    caller to pass an argument names it as the library spells it
+    (``force=True``); the command line has its own line for the errors whose
+    fix is one of its flags (:class:`OutputExistsError` says ``--force``).
 
     Examples
     --------
-    >>> err = InvalidInputError(literal("'a{1}.nc'") + " exists; pass {force} to overwrite it",
-    ...                         "output", options={"force": "force=True"})
-    >>> str(err)
-    "'a{1}.nc' exists; pass force=True to overwrite it"
-    >>> err.render(lambda name: f"--{name}")
-    "'a{1}.nc' exists; pass --force to overwrite it"
+    >>> str(InvalidInputError("`network.period` must be > 0; got -1.0", "network.period"))
+    '`network.period` must be > 0; got -1.0'
     """
-
-    def __init__(self, message: str = "", *, options: dict[str, str] | None = None) -> None:
-        self.template = message
-        self.options = dict(options or {})
-        super().__init__(message.format(**self.options) if self.options else message)
-
-    def render(self, spell: Callable[[str], str]) -> str:
-        """The message with each option spelled by ``spell(name)`` instead."""
-        if not self.options:
-            return str(self)
-        return self.template.format(**{k: spell(k) for k in self.options})
-
-
-def literal(text: str) -> str:
-    """``text`` escaped for a message template with ``options`` (braces doubled)."""
-    return text.replace("{", "{{").replace("}", "}}")
 
 
 class InvalidInputError(MultihopError, ValueError):
@@ -81,19 +51,17 @@ class InvalidInputError(MultihopError, ValueError):
         What the message says about that field (the message is
         ```field` detail``), so that a file reader can name the field by its
         own path (:mod:`multihop.io.scenario_errors`); derived when omitted.
-    options : dict, optional
-        See :class:`MultihopError`.
 
     Examples
     --------
     >>> e = InvalidInputError("`network.period` must be > 0; got -1.0", "network.period")
-    >>> e.detail
-    'must be > 0; got -1.0'
+    >>> e.field, e.detail
+    ('network.period', 'must be > 0; got -1.0')
     """
 
     def __init__(self, message: str, field: str | None = None, *,
-                 detail: str | None = None, options: dict[str, str] | None = None) -> None:
-        super().__init__(message, options=options)
+                 detail: str | None = None) -> None:
+        super().__init__(message)
         self.field = field
         if detail is None and field and message.startswith(f"`{field}` "):
             detail = message[len(field) + 3:]
@@ -103,20 +71,22 @@ class InvalidInputError(MultihopError, ValueError):
 class OutputExistsError(InvalidInputError):
     """An output exists and replacing it was not asked for (``force=False``).
 
-    The message names the library's argument (``force=True``); the command
-    line renders it with its flag (:meth:`InvalidInputError.render`).
-
     Parameters
     ----------
     path : path-like
         The existing output; kept as the attribute ``path``.
     field : str, optional
         The dotted path of the argument that named it (default ``"output"``).
+
+    Examples
+    --------
+    >>> str(OutputExistsError("a{1}.nc"))
+    "'a{1}.nc' exists; pass force=True to overwrite it, or choose another path"
     """
 
     def __init__(self, path: Any, field: str | None = "output") -> None:
-        super().__init__(literal(repr(str(path))) + " exists; pass {force} to overwrite it,"
-                         " or choose another path", field, options={"force": "force=True"})
+        super().__init__(f"{str(path)!r} exists; pass force=True to overwrite it, or choose"
+                         " another path", field)
         self.path = path
 
     def __reduce__(self) -> tuple[Any, ...]:  # pickled by its path, not by its message
@@ -166,8 +136,6 @@ class DesignError(MultihopError, ValueError):
     ----------
     message : str
         What failed and what to do.
-    options : dict, optional
-        See :class:`MultihopError`.
     """
 
 
@@ -190,6 +158,4 @@ class CertificateError(MultihopError, ValueError):
     ----------
     message : str
         What failed and what to do.
-    options : dict, optional
-        See :class:`MultihopError`.
     """

@@ -70,6 +70,7 @@ def sweep_cmd(
 ) -> None:
     """Monte Carlo sweep of scenario parameters on Dask (resumable), written as NetCDF."""
     from ..sweeps import SweepDefinition, sweep
+    from ..sweeps.engine import UnfinishedSweepError
     from ..sweeps.values import format_bytes
 
     if not vary:
@@ -109,6 +110,10 @@ def sweep_cmd(
                    overrides=sets or [], window=window, tolerance=tolerance, seeds=seeds,
                    max_memory=max_memory, keep_parts=keep_parts,
                    progress=sys.stderr.isatty())
+    except UnfinishedSweepError as err:
+        raise InvalidInputError(f"{str(err.folder)!r} holds an unfinished sweep: pass --resume to"
+                                " finish it, or --force to discard it and start again",
+                                "resume") from None
     except KeyboardInterrupt:
         raise Interrupted(f"interrupted: the finished tasks are kept in {output}.parts; run the"
                           " same command with --resume to finish the sweep") from None

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import InvalidInputError, literal
+from ..exceptions import InvalidInputError
 from ..model import Scenario
 
 __all__ = ["DEFAULT_BASE_PORT", "RuntimeConfig", "load_hosts", "load_key",
@@ -103,17 +103,15 @@ class RuntimeConfig:
             if not (math.isfinite(v) and v >= 0):
                 raise InvalidInputError(f"`{name}` must be >= 0; got {v}", name)
         if self.loss >= 1:
-            raise InvalidInputError(f"`{{loss}}` must be below 1; got {self.loss}", "loss",
-                                    options={"loss": "loss"})
+            raise InvalidInputError(f"`loss` must be below 1; got {self.loss}", "loss")
         if self.apply_steps >= self.steps_per_period:
             raise InvalidInputError(
                 f"delay + jitter + guard = {self.delay + self.jitter + self.guard:g} s must be"
                 f" below the period {T:g} s (the jump of a round is applied before the next"
-                " exchange): lower {delay} / {jitter} or runtime.guard", "delay",
-                options={"delay": "delay", "jitter": "jitter"})
+                " exchange): lower `delay` / `jitter` or runtime.guard", "delay")
         if not (math.isfinite(self.duration) and self.duration >= 0):
-            raise InvalidInputError(f"`{{duration}}` must be >= 0; got {self.duration}",
-                                    "duration", options={"duration": "duration"})
+            raise InvalidInputError(f"`duration` must be >= 0; got {self.duration}",
+                                    "duration")
 
     @property
     def steps_per_period(self) -> int:
@@ -180,8 +178,8 @@ class RuntimeConfig:
         p, T = scenario.p, scenario.network.period
         base = DEFAULT_BASE_PORT if base_port is None else int(base_port)
         if not 1024 <= base <= 65536 - p:
-            raise InvalidInputError(f"`{{base_port}}` must be in 1024..{65536 - p}; got {base}",
-                                    "base_port", options={"base_port": "base_port"})
+            raise InvalidInputError(f"`base_port` must be in 1024..{65536 - p}; got {base}",
+                                    "base_port")
         agents = [("127.0.0.1", base + k) for k in range(p)]
         if not loopback:
             amap = table.get("agents", {})
@@ -231,14 +229,12 @@ def load_key(path: str | os.PathLike[str] | None) -> bytes | None:
     try:
         key = Path(path).read_bytes().strip()
     except OSError as err:
-        raise InvalidInputError(f"cannot read {{key_file}} {literal(repr(os.fspath(path)))}:"
-                                f" {literal(str(err))}", "key_file",
-                                options={"key_file": "key_file"}) from err
+        raise InvalidInputError(f"cannot read the key file {os.fspath(path)!r}: {err}",
+                                "key_file") from err
     if len(key) < 16:
         raise InvalidInputError(
-            f"{{key_file}} {literal(repr(os.fspath(path)))} holds {len(key)} bytes; use at least"
-            " 16 (e.g. `head -c 32 /dev/urandom | xxd -p > key`)", "key_file",
-            options={"key_file": "key_file"})
+            f"the key file {os.fspath(path)!r} holds {len(key)} bytes; use at least"
+            " 16 (e.g. `head -c 32 /dev/urandom | xxd -p > key`)", "key_file")
     return key
 
 

@@ -45,7 +45,7 @@ from typing import IO
 
 import numpy as np
 
-from ..exceptions import InvalidInputError, MultihopError, literal
+from ..exceptions import InvalidInputError, MultihopError
 from ..gains import ObserverDesign
 from ..model import Scenario
 from .config import RuntimeConfig
@@ -97,9 +97,8 @@ def plan_processes(p: int, per_process: int, alone: Sequence[int] = ()
     [(1,), (0, 2), (3, 4)]
     """
     if per_process < 1:
-        raise InvalidInputError(f"`{{agents_per_process}}` must be >= 1; got {per_process}",
-                                "agents_per_process",
-                                options={"agents_per_process": "agents_per_process"})
+        raise InvalidInputError(f"`agents_per_process` must be >= 1; got {per_process}",
+                                "agents_per_process")
     solo = sorted(set(alone))
     rest = [i for i in range(p) if i not in solo]
     return [(i,) for i in solo] + [tuple(rest[k:k + per_process])
@@ -140,14 +139,11 @@ def parse_fault(text: str, scenario: Scenario, duration: float) -> Fault:
     except ValueError:
         start = stop = math.nan
     if name not in scenario.index:
-        raise InvalidInputError(f"{{fault}} {literal(repr(text))}: no agent"
-                                f" {literal(repr(name))}; agents are"
-                                f" {literal(', '.join(scenario.names))}", "fault",
-                                options={"fault": "fault"})
+        raise InvalidInputError(f"fault {text!r}: no agent {name!r}; agents are"
+                                f" {', '.join(scenario.names)}", "fault")
     if not (0 < start < stop < duration):
-        raise InvalidInputError(f"{{fault}} {literal(repr(text))}: write AGENT:START-STOP with"
-                                f" 0 < START < STOP < duration ({duration:g} s)", "fault",
-                                options={"fault": "fault"})
+        raise InvalidInputError(f"fault {text!r}: write AGENT:START-STOP with"
+                                f" 0 < START < STOP < duration ({duration:g} s)", "fault")
     return Fault(scenario.index[name], start, stop)
 
 
@@ -184,8 +180,8 @@ def _check_ports(cfg: RuntimeConfig) -> None:
                 s.bind((host, port))
             except OSError as err:
                 raise InvalidInputError(
-                    f"UDP port {host}:{port} is not free ({literal(str(err))}): choose another"
-                    " {base_port}", "base_port", options={"base_port": "base_port"}) from err
+                    f"UDP port {host}:{port} is not free ({err}): choose another"
+                    " `base_port`", "base_port") from err
 
 
 def _spawn(folder: Path, indices: tuple[int, ...], segment: int = 0) -> _Proc:

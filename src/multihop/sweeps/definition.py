@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
-from ..exceptions import InvalidInputError, literal
+from ..exceptions import InvalidInputError
 from ..io.overrides import apply_overrides
 from ..io.scenario import parse_scenario, scenario_to_dict
 from ..model import Scenario
@@ -241,9 +241,8 @@ class SweepDefinition:
             raise InvalidInputError(f"`seeds` = {self.seeds!r} is unknown; use one of"
                                     f" {', '.join(map(repr, SEED_MODES))}", "seeds")
         if not self.parameters:
-            raise InvalidInputError("a sweep needs at least one varied parameter in {vary}, e.g."
-                                    " network.period=0.05:0.5:10", "vary",
-                                    options={"vary": "`vary`"})
+            raise InvalidInputError("a sweep needs at least one varied parameter in `vary`, e.g."
+                                    " network.period=0.05:0.5:10", "vary")
         paths = [p.path for p in self.parameters]
         if len(set(paths)) != len(paths) or len({p.name for p in self.parameters}) != len(paths):
             raise InvalidInputError("each parameter may be varied once", "vary")
@@ -378,8 +377,8 @@ class SweepDefinition:
             raise InvalidInputError(
                 f"the sweep needs about {format_bytes(need)} ({dims} = {self.points} points x"
                 f" {self.runs} runs x {self.samples} samples x 8 bytes), over the memory budget"
-                f" of {format_bytes(limit)}: lower {{runs}} or {{samples}}, or give fewer values",
-                "max_memory", options={"runs": "`runs`", "samples": "`samples`"})
+                f" of {format_bytes(limit)}: lower `runs` or `samples`, or give fewer values",
+                "max_memory")
 
     # -- manifest -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -421,17 +420,15 @@ def _vary_items(vary: Any) -> list[tuple[str, Any]]:
         for a in vary:
             path, eq, spec = str(a).partition("=")
             if not eq or not path.strip():
-                raise InvalidInputError(f"cannot read {{vary}} entry {literal(repr(str(a)))};"
-                                        " write path=values, e.g. network.period=0.05:0.5:10",
-                                        "vary", options={"vary": "`vary`"})
+                raise InvalidInputError(f"cannot read `vary` entry {str(a)!r}; write"
+                                        " path=values, e.g. network.period=0.05:0.5:10", "vary")
             items.append((path.strip(), spec))
     else:
         raise InvalidInputError("`vary` must map paths to values, e.g."
                                 " {'network.period': '0.05:0.5:10'}", "vary")
     if not items:
-        raise InvalidInputError("a sweep needs at least one varied parameter in {vary}, e.g."
-                                " network.period=0.05:0.5:10", "vary",
-                                options={"vary": "`vary`"})
+        raise InvalidInputError("a sweep needs at least one varied parameter in `vary`, e.g."
+                                " network.period=0.05:0.5:10", "vary")
     seen = set()
     for path, _ in items:
         if path in seen:

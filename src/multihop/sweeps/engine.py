@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import InvalidInputError, MultihopError, literal
+from ..exceptions import InvalidInputError, MultihopError
 from ..io.files import check_output_path
 from ..io.sweep_store import check_sweep_path, save_sweep
 from ..model import Scenario
@@ -51,10 +51,8 @@ from .results import (
 )
 from .tasks import certify_point, simulate_chunk
 
-#: the argument a message tells the caller to pass (the command line says --force)
-_FORCE = {"force": "force=True"}
-
-__all__ = ["PARTS_FORMAT", "FolderStore", "MemoryStore", "SweepError", "sweep"]
+__all__ = ["PARTS_FORMAT", "FolderStore", "MemoryStore", "SweepError", "UnfinishedSweepError",
+           "sweep"]
 
 PARTS_FORMAT = "multihop-sweep-parts-1"
 
@@ -66,9 +64,26 @@ class SweepError(MultihopError, RuntimeError):
     ----------
     message : str
         What failed and what to do.
-    options : dict, optional
-        See :class:`multihop.MultihopError`.
     """
+
+
+class UnfinishedSweepError(InvalidInputError):
+    """The parts folder holds an unfinished sweep and neither ``resume`` nor ``force`` was given.
+
+    Parameters
+    ----------
+    folder : path-like
+        The parts folder; kept as the attribute ``folder`` (the command line
+        names its own flags from it).
+    """
+
+    def __init__(self, folder: Any) -> None:
+        super().__init__(f"{str(folder)!r} holds an unfinished sweep: pass resume=True to"
+                         " finish it, or force=True to discard it and start again", "resume")
+        self.folder = folder
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return type(self), (self.folder,)
 
 
 @dataclass(frozen=True)
@@ -124,10 +139,7 @@ class FolderStore:
         manifest = folder / "manifest.json"
         if folder.exists() and not resume:
             if not force:
-                raise InvalidInputError(
-                    f"{literal(repr(str(folder)))} holds an unfinished sweep: pass {{resume}} to"
-                    " finish it, or {force} to discard it and start again", "resume",
-                    options={"resume": "resume=True", **_FORCE})
+                raise UnfinishedSweepError(folder)
             store.remove()
         if folder.exists() and not manifest.exists() and not any(folder.glob("*.npz")):
             store.remove()  # stopped before its manifest was written: nothing to keep
@@ -136,21 +148,18 @@ class FolderStore:
                 stored = json.loads(manifest.read_text())
             except (OSError, json.JSONDecodeError) as err:
                 raise InvalidInputError(
-                    f"cannot resume from {literal(repr(str(folder)))}: unreadable manifest"
-                    f" ({literal(str(err))}); start again with"
-                    " {force}", "resume", options=_FORCE) from err
+                    f"cannot resume from {str(folder)!r}: unreadable manifest ({err}); start"
+                    " again with force=True", "resume") from err
             if stored.get("format") != PARTS_FORMAT:
                 raise InvalidInputError(f"cannot resume from {str(folder)!r}: not a sweep"
                                         " parts folder", "resume")
             diff = defn.differences(stored.get("definition", {}))
             if diff:
                 raise InvalidInputError(
-                    f"cannot resume from {literal(repr(str(folder)))}: it was started with another"
+                    f"cannot resume from {str(folder)!r}: it was started with another"
                     f" definition (different {', '.join(diff)}); rerun with the same scenario,"
-                    " {vary}, {set}, {runs}, {samples} and {chunk_runs}, or start again with"
-                    " {force}", "resume", options={
-                        "vary": "vary", "set": "overrides", "runs": "runs",
-                        "samples": "samples", "chunk_runs": "chunk_runs", **_FORCE})
+                    " `vary`, `overrides`, `runs`, `samples` and `chunk_runs`, or start again"
+                    " with force=True", "resume")
             return store
         folder.mkdir()
         from ..io import atomic_write
@@ -259,10 +268,9 @@ def _client(scheduler: Any, workers: int | None) -> Iterator[Any]:
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError, ValueError) as err:
-            raise SweepError(f"cannot reach the Dask scheduler at {literal(repr(scheduler))}"
-                             f" ({literal(str(err))}); start one (see docs/sweeps.md) or leave"
-                             " {scheduler} out for a local cluster",
-                             options={"scheduler": "`scheduler`"}) from err
+            raise SweepError(f"cannot reach the Dask scheduler at {scheduler!r} ({err}); start"
+                             " one (see docs/sweeps.md) or leave `scheduler` out for a local"
+                             " cluster") from err
         try:
             yield client
         finally:
@@ -484,10 +492,8 @@ def sweep(
             if not resume:
                 check_output_path(out, force=False, folder_output=out.suffix == ".zarr")
             raise InvalidInputError(
-                f"{literal(repr(str(out)))} exists and there is no unfinished sweep"
-                f" ({literal(parts.name)}) to"
-                " resume: it is complete; pass {force} to compute it again", "force",
-                options=_FORCE)
+                f"{str(out)!r} exists and there is no unfinished sweep ({parts.name}) to"
+                " resume: it is complete; pass force=True to compute it again", "force")
     plans = defn.plans()
     grid = grid_for(plans, defn.samples)
     fresh = out is not None and not _parts_folder(out).exists()
@@ -508,11 +514,10 @@ def sweep(
         raise
     if lost:
         where = (f"the {len(todo) - len(lost)} finished ones are saved in"
-                 f" {literal(repr(str(_parts_folder(out))))}: run the same sweep with {{resume}}"
-                 " to compute the rest" if out is not None else "run the sweep again")
+                 f" {str(_parts_folder(out))!r}: run the same sweep with resume=True to"
+                 " compute the rest" if out is not None else "run the sweep again")
         raise SweepError(f"{len(lost)} of {len(todo)} tasks failed on the cluster (first:"
-                         f" {literal(str(lost[0][0]))}: {literal(str(lost[0][1]))}); {where}",
-                         options={"resume": "resume=True"} if out is not None else None)
+                         f" {lost[0][0]}: {lost[0][1]}); {where}")
     ds = assemble(defn, plans, grid, store)
     if out is not None:
         save_sweep(ds, out)
