@@ -165,21 +165,36 @@ def test_interrupted_error_is_printed_as_is(capsys, monkeypatch, paper_file):
 
 @pytest.mark.slow
 @pytest.mark.integration
-def test_local_dask_workers_ignore_ctrl_c():
-    """The terminal's SIGINT reaches the workers too: they ignore it (no tracebacks)."""
+def test_local_dask_workers_do_not_get_ctrl_c():
+    """The terminal's SIGINT reaches the workers too: they keep it blocked (no tracebacks);
+    this process gets it back once the cluster is up."""
     import os
     import signal
     import time
 
     from multihop.sweeps.engine import _client
 
-    before = signal.getsignal(signal.SIGINT)
     with _client(None, 1) as client:
-        assert signal.getsignal(signal.SIGINT) is before     # restored here
+        assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
         pids = set(client.run(os.getpid).values())
         (pid,) = pids
-        assert client.run(lambda: signal.getsignal(signal.SIGINT) == signal.SIG_IGN) \
-            == dict.fromkeys(client.run(os.getpid), True)
+        blocked = client.run(lambda: signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK,
+                                                                             []))
+        assert list(blocked.values()) == [True]
         os.kill(pid, signal.SIGINT)
         time.sleep(0.5)
         assert set(client.run(os.getpid).values()) == pids   # the same worker, alive
+
+
+def test_ctrl_c_while_the_workers_start_arrives_after():
+    """A Ctrl-C held back during the start is raised at the release, not lost."""
+    import os
+    import signal
+
+    from multihop.sweeps.engine import _ctrl_c_held
+
+    with _ctrl_c_held() as release:
+        os.kill(os.getpid(), signal.SIGINT)      # pending: blocked in this thread
+        with pytest.raises(KeyboardInterrupt):
+            release()
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])

@@ -277,34 +277,50 @@ def _client(scheduler: Any, workers: int | None) -> Iterator[Any]:
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    with _workers_ignore_ctrl_c():
+    with _ctrl_c_held() as release:
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=logging.ERROR)
-    with cluster, Client(cluster) as client:
-        yield client
+        with cluster:
+            release()  # a Ctrl-C pressed while the workers started arrives here
+            with Client(cluster) as client:
+                yield client
 
 
 @contextmanager
-def _workers_ignore_ctrl_c() -> Iterator[None]:
-    """Start the local workers with Ctrl-C (SIGINT) ignored; this process still gets it.
+def _ctrl_c_held() -> Iterator[Callable[[], None]]:
+    """Hold Ctrl-C (SIGINT) back while the local workers start; yield the release.
 
     Ctrl-C reaches every process of the terminal's group. Left alone, each
-    worker dies of it with a traceback (about 90 lines for four workers) before
-    this process says one line and closes the cluster, which stops the workers
-    anyway. An ignored signal stays ignored in a child process, and Python does
-    not install its KeyboardInterrupt handler there, so the workers stay quiet.
+    worker dies of it with a traceback (60 to 90 lines for a few workers)
+    before this process says one line and closes the cluster, which stops the
+    workers anyway. Blocking SIGINT in this thread while the cluster starts
+    makes its event-loop thread, and so every worker process it spawns, keep
+    SIGINT blocked for good (a signal mask survives ``fork`` and ``exec``):
+    the workers never see it. Here it is only held: a Ctrl-C pressed meanwhile
+    arrives as ``KeyboardInterrupt`` at ``release()``.
     """
     import signal
     import threading
 
-    if threading.current_thread() is not threading.main_thread():
-        yield                       # signal handlers can only be set in the main thread
+    if not hasattr(signal, "pthread_sigmask") or \
+            threading.current_thread() is not threading.main_thread():
+        yield lambda: None               # Windows, or not the thread that gets Ctrl-C
         return
-    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()  # its first start unblocks SIGINT again: start it first
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    held = [True]
+
+    def release() -> None:
+        if held[0]:
+            held[0] = False
+            signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
     try:
-        yield
+        yield release
     finally:
-        signal.signal(signal.SIGINT, before)
+        release()
 
 
 def _run_dask(tasks: Sequence[Task], store: Store, scheduler: Any, workers: int | None,
