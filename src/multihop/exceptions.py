@@ -30,11 +30,19 @@ class MultihopError(Exception):
     (``force=True``); the command line has its own line for the errors whose
     fix is one of its flags (:class:`OutputExistsError` says ``--force``).
 
+    Parameters
+    ----------
+    message : str
+        What is wrong and the fix.
+
     Examples
     --------
     >>> str(InvalidInputError("`network.period` must be > 0; got -1.0", "network.period"))
     '`network.period` must be > 0; got -1.0'
     """
+
+    def __init__(self, message: str = "") -> None:
+        super().__init__(message)
 
 
 class InvalidInputError(MultihopError, ValueError):
