@@ -1,8 +1,8 @@
 """The ``multihop run``, ``replay`` and ``agent`` commands (wired by :func:`register`).
 
-Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
-``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
-stderr with exit status 2. Ctrl-C stops the processes and exits with 130.
+Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError`
+subclasses, which ``multihop.cli.main`` prints as one line on stderr with exit
+status 2. Ctrl-C stops the processes, prints one line and exits with 130.
 """
 
 from __future__ import annotations

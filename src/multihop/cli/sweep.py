@@ -1,9 +1,10 @@
 """The ``multihop sweep`` and ``multihop sweep-plot`` commands (wired by :func:`register`).
 
-Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
-``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
-stderr with exit status 2; an interrupted sweep (Ctrl-C) prints one line saying
-how to resume it and exits with status 130.
+Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError`
+subclasses, which ``multihop.cli.main`` prints as one line on stderr with exit
+status 2; an interrupted sweep (Ctrl-C) prints one line saying how to resume it
+and exits with status 130 (the local workers never see the Ctrl-C:
+:func:`multihop.sweeps.engine.sweep` starts them with SIGINT blocked).
 """
 
 from __future__ import annotations
