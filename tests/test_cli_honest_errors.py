@@ -100,6 +100,24 @@ def test_multihop_error_exit_2_one_line(paper_file, capsys, monkeypatch):
     assert capsys.readouterr().err == "error: `design.rate` is wrong; use 1\n"
 
 
+def test_error_line_comes_without_numpy_runtime_warnings(paper_file, capsys, monkeypatch):
+    """Floating-point warnings on the way to an error are dropped; other warnings stay."""
+    import warnings
+
+    from multihop.exceptions import NumericalWarning
+
+    def noisy(*args: object, **kwargs: object) -> None:
+        warnings.warn("overflow encountered in multiply", RuntimeWarning, stacklevel=1)
+        warnings.warn("rank decision close to ambiguous", NumericalWarning, stacklevel=1)
+        raise InvalidInputError("`plant.A` is too large; rescale it", "plant.A")
+
+    monkeypatch.setattr("multihop.decomposition.decompose", noisy)
+    assert main(["analyze", str(paper_file)]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "error: `plant.A` is too large; rescale it",
+        "warning: rank decision close to ambiguous"]
+
+
 def test_existing_output_names_the_flag(paper_file, tmp_path, capsys, monkeypatch):
     """The library says ``force=True``; the command line says ``--force``."""
     from multihop.exceptions import OutputExistsError

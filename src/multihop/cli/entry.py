@@ -166,6 +166,8 @@ def main(argv: list[str] | None = None) -> int:
                        f" traceback is saved in {where}; please report it", err=True)
             code = 1
         for w in caught:
+            if code != 0 and w.category is RuntimeWarning:
+                continue  # numpy's overflow / invalid-value notes on the way to the error line
             _say("warning", str(w.message))
     _state["said"] = set()
     return code
