@@ -299,8 +299,14 @@ def _flow_only(blk: Block, imp: Imperfections, T: float, rate: float,
     E = block_expm(blk.Abar[None], grid)[:, 0]
     phi = float(sup_flow_norm(blk.Abar[None], h)[0])
     raw = spectral_norms(E) * phi                       # sup over [grid_j, grid_j + h]
-    with np.errstate(divide="ignore"):  # a norm that underflows to 0: log -inf, weight 0
-        lograw = np.log(raw)
+
+    def weighted(sel: NDArray[np.bool_]) -> float:
+        """``max e^{rate t} |expm(Abar t)|`` over ``sel``; a norm that underflowed to 0 stays
+        0 (not ``0 * inf``), a weight that overflows makes the window useless (inf)."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            w = np.where(raw[sel] > 0, raw[sel] * np.exp(rate * (grid[sel] + h)), 0.0)
+        return float(w.max())
+
     best: BlockModel | None = None
     score, top_lim = math.inf, -math.inf
     for m in (1, 2, 4, 8, 16, 32, 64):
@@ -308,9 +314,9 @@ def _flow_only(blk: Block, imp: Imperfections, T: float, rate: float,
         r0 = float(raw[sel].max())
         lim = (-math.log(r0) / (m * tmax) if r0 > 0 else math.inf) if r0 < 1 else -math.inf
         top_lim = max(top_lim, lim)
-        rho = float(np.exp(lograw[sel] + rate * (grid[sel] + h)).max())  # no inf * 0
+        rho = weighted(sel)
         short = grid <= (m - 1) * tmax
-        C = max(1.0, float(np.exp(lograw[short] + rate * (grid[short] + h)).max()))
+        C = max(1.0, weighted(short))
         S = _geo(C, rho, m)
         sc = C * S if math.isfinite(S) else math.inf
         if best is None or sc < score:
