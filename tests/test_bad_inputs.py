@@ -218,3 +218,19 @@ def load_trajectory_ok(tmp_path: Path, data: bytes) -> bool:
     good = tmp_path / "good.npz"
     good.write_bytes(data)
     return load_trajectory(good).t.size > 0
+
+
+def test_badly_scaled_plant_is_named_not_blamed_on_the_sensors():
+    """Entries around 1e50 (representable): the design fails and says to rescale."""
+    import numpy as np
+
+    import multihop
+    from multihop.exceptions import DesignError
+    from multihop.model import Plant
+
+    sc = multihop.examples.paper()
+    sc = sc.replace(plant=Plant(np.asarray(sc.plant.A) * 1e50))
+    with pytest.raises(DesignError, match=r"badly scaled against the abscissa -5: rescale") \
+            as err:
+        multihop.design(sc)
+    assert "collinear" not in str(err.value)

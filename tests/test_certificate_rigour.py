@@ -81,7 +81,7 @@ def test_riccati_fallback_failure_is_a_design_error(monkeypatch):
 
     monkeypatch.setattr(ssig, "place_poles", fail)
     monkeypatch.setattr(sla, "solve_continuous_are", fail)
-    with pytest.raises(DesignError, match=r"agent '1': no local gain.*nearly collinear"):
+    with pytest.raises(DesignError, match=r"agent '1': no local gain.*both failed.*local_abscissa"):
         design(example_scenario("paper"))
 
 

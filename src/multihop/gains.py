@@ -400,6 +400,20 @@ def _radius(M: Array) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
 
 
+def _local_gain_hint(Abar: Array, s: Array, target: float) -> str:
+    """Why no local gain was found: collinear sensor rows, or a badly scaled plant."""
+    scale = float(np.max(np.abs(Abar))) if Abar.size else 0.0
+    if s.size and s[-1] < 1e-6 * s[0]:
+        return (f"the sensor rows of C_i are nearly collinear on the locally observable modes"
+                f" (singular values {', '.join(f'{x:.3g}' for x in s)}): merge or drop the"
+                " redundant rows, or ask for a slower local_abscissa")
+    if scale > 1e6 * max(1.0, abs(target)):
+        return (f"the plant's local dynamics (entries up to {scale:.3g}) are badly scaled"
+                f" against the abscissa {target:g}: rescale the time unit or the states so"
+                " that the entries of plant.A are moderate")
+    return "ask for another local_abscissa or give local_poles"
+
+
 def _local_gain(
     Abar: Array, Ct: Array, a: float, poles: Sequence[complex] | None, name: str,
     rate_bound: float,
@@ -446,10 +460,8 @@ def _local_gain(
         except (ValueError, np.linalg.LinAlgError) as err:
             raise DesignError(
                 f"agent {name!r}: no local gain L_i reaches abscissa {target:g} (pole"
-                f" placement and the Riccati fallback both failed: {err}); the sensor rows"
-                f" of C_i are nearly collinear on the locally observable modes (singular"
-                f" values {', '.join(f'{x:.3g}' for x in s)}): merge or drop the redundant"
-                " rows, or ask for a slower local_abscissa") from err
+                f" placement and the Riccati fallback both failed: {err}); "
+                + _local_gain_hint(Abar, s[:k], target)) from err
         Lr = P @ Cr.T
         if not np.all(np.isfinite(Lr)):
             raise DesignError(f"agent {name!r}: the local gain L_i is not finite (nearly"
