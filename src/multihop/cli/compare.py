@@ -120,8 +120,7 @@ def compare_cmd(
                     sc, grid, names, runs=period_runs, window=window,
                     progress=lambda f, what: update(main + (1 - main) * f, what))
     except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(130) from None  # main prints the one line "interrupted"
     if output is not None:
         save_comparison(ds, output, force=True)
         typer.echo(f"wrote {output}", err=True)

@@ -154,6 +154,8 @@ def certify_cmd(
     from ..robust import certify as make_certificate
     from . import robust as cli_robust
 
+    common.check_timing_sources(sets, timing_from_scenario,
+                                {"jitter": jitter, "delay": delay, "loss": loss})
     sc = common.load(scenario, sets)
     with phase(f"designing the gains of {sc.name!r}" if design_file is None else
                f"reading {str(design_file)!r}", progress_shown(json_out)):

@@ -1,8 +1,8 @@
 """The ``multihop run``, ``replay``, ``agent`` and ``merge`` commands (wired by :func:`register`).
 
-Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
-``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
-stderr with exit status 2. Ctrl-C stops the processes and exits with 130.
+Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError`
+subclasses, which ``multihop.cli.main`` prints as one line on stderr with exit
+status 2. Ctrl-C stops the processes, prints one line and exits with 130.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
-from ..exceptions import InvalidInputError, MultihopError
+from ..exceptions import Interrupted, InvalidInputError, MultihopError
 
 __all__ = ["ReplayMismatchError", "agent_cmd", "merge_cmd", "register", "replay_cmd",
            "run_cmd"]
@@ -55,6 +55,21 @@ def _check_out(path: Path, force: bool, suffixes: tuple[str, ...] = (".npz", ".n
     from ..io.files import check_output_path
 
     check_output_path(path, force=force)
+
+
+def _check_not_input(source: Path, target: Path, flag: str) -> None:
+    """Refuse an output that is the input file itself (``--force`` would destroy it)."""
+    if source.exists() and target.exists() and source.resolve() == target.resolve():
+        raise InvalidInputError(f"{flag} {str(target)!r} is the live trace being replayed:"
+                                " writing it would destroy the input; choose another file",
+                                "output")
+
+
+def _check_duration(duration: float) -> None:
+    if not (math.isfinite(duration) and duration > 0):
+        raise InvalidInputError(f"--duration must be a number of seconds > 0; got {duration:g}"
+                                " (the agents run that long in real time, e.g. --duration 5)",
+                                "duration")
 
 
 def _setup(scenario: Path, design_file: Path | None, sets: list[str] | None):
@@ -125,6 +140,7 @@ def run_cmd(
     from ..runtime import LiveRunError, RuntimeConfig, parse_fault, run_live
     from ..runtime.config import load_hosts
 
+    _check_duration(duration)
     _check_out(output, force)
     sc, table, obs = _setup(scenario, design_file, sets)
     x0, xhat0 = _initial(sc)
@@ -143,9 +159,9 @@ def run_cmd(
             err.trace.save(output, force=True)
             raise LiveRunError(f"{err} (wrote what was recorded to {output})") from None
         raise
-    except KeyboardInterrupt:
-        typer.echo("interrupted: the processes were stopped", err=True)
-        raise typer.Exit(130) from None
+    except KeyboardInterrupt:  # main prints the one line and exits with 130
+        raise Interrupted("interrupted: the agents' processes were stopped; nothing was"
+                          f" written to {output}") from None
     live.save(output, force=True)
     tr, t = live.trajectory, live.trace
     e = tr.run(0).stacked_error_norm
@@ -222,7 +238,9 @@ def replay_cmd(
     from ..runtime import load_live, replay
 
     _check_out(output, force)
+    _check_not_input(live_file, output, "-o")
     if plot is not None:
+        _check_not_input(live_file, plot, "--plot")
         from ..io.files import check_output_path
         from ..plotting import figure_format
 
@@ -299,6 +317,7 @@ def agent_cmd(
     from ..runtime.sensors import FileSensor, UdpSensor
     from ..runtime.worker import build_nodes
 
+    _check_duration(duration)
     _check_out(output, force, (".npz",))
     sc, table, obs = _setup(scenario, design_file, sets)
     if name not in sc.index:

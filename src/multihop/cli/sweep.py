@@ -1,9 +1,10 @@
 """The ``multihop sweep`` and ``multihop sweep-plot`` commands (wired by :func:`register`).
 
-Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError` /
-``ValueError`` subclasses, which ``multihop.cli.main`` prints as one line on
-stderr with exit status 2; an interrupted sweep (Ctrl-C) prints one line saying
-how to resume it and exits with status 130.
+Thin like :mod:`multihop.cli`: errors are :class:`~multihop.exceptions.MultihopError`
+subclasses, which ``multihop.cli.main`` prints as one line on stderr with exit
+status 2; an interrupted sweep (Ctrl-C) prints one line saying how to resume it
+and exits with status 130 (the local workers never see the Ctrl-C:
+:func:`multihop.sweeps.engine.sweep` starts them with SIGINT blocked).
 """
 
 from __future__ import annotations
@@ -70,11 +71,13 @@ def sweep_cmd(
 ) -> None:
     """Monte Carlo sweep of scenario parameters on Dask (resumable), written as NetCDF."""
     from ..sweeps import SweepDefinition, sweep
+    from ..sweeps.engine import UnfinishedSweepError
     from ..sweeps.values import format_bytes
 
     if not vary:
         raise InvalidInputError("give at least one --vary dotted.path=values, e.g."
                                 " --vary network.period=0.05:0.5:10", "vary")
+    _check_set_vs_vary(sets, vary)
     if dry_run:
         defn = SweepDefinition.build(scenario, vary, runs=runs, samples=samples,
                                      chunk_runs=chunk_runs, overrides=sets or [],
@@ -108,10 +111,27 @@ def sweep_cmd(
                    overrides=sets or [], window=window, tolerance=tolerance, seeds=seeds,
                    max_memory=max_memory, keep_parts=keep_parts,
                    progress=sys.stderr.isatty())
+    except UnfinishedSweepError as err:
+        raise InvalidInputError(f"{str(err.folder)!r} holds an unfinished sweep: pass --resume to"
+                                " finish it, or --force to discard it and start again",
+                                "resume") from None
     except KeyboardInterrupt:
         raise Interrupted(f"interrupted: the finished tasks are kept in {output}.parts; run the"
                           " same command with --resume to finish the sweep") from None
     _summary(ds, output, time.perf_counter() - start, json_out)
+
+
+def _check_set_vs_vary(sets: list[str] | None, vary: list[str]) -> None:
+    """Refuse ``--set P=...`` with ``--vary P=...``: the sweep would replace the value."""
+    from .common import set_keys
+
+    fixed = set_keys(sets)
+    for key, item in set_keys(vary).items():
+        if key in fixed:
+            raise InvalidInputError(
+                f"--set {fixed[key]} and --vary {item} both give `{key}`: the sweep sets it at"
+                f" every point, so the --set value would be ignored; drop --set {key}=... (or"
+                " the --vary)", "vary")
 
 
 def _certificate_cost(defn: Any, plans: Any) -> tuple[int, float]:
