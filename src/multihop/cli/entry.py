@@ -195,9 +195,9 @@ def save_traceback(err: BaseException, args: list[str]) -> Path:
     The file is in :func:`crash_folder`, or in the system's temporary folder
     when that cannot be created.
     """
-    from .. import __version__
+    from ..io.files import package_version
 
-    text = (f"multihop {__version__}, python {sys.version.split()[0]}\n"
+    text = (f"multihop {package_version()}, python {sys.version.split()[0]}\n"
             f"command: multihop {' '.join(args)}\n\n"
             + "".join(traceback.format_exception(type(err), err, err.__traceback__)))
     stamp = time.strftime("%Y%m%d-%H%M%S")
