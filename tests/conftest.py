@@ -1,3 +1,11 @@
+"""Suite-wide settings and the ``paper_*`` fixture family (see tests/README.md).
+
+The fixtures build the paper's Section V example once per session: scenarios,
+designs and certificates are frozen (their arrays read-only), so one instance
+can serve every test. A test that needs a variation builds it with
+:func:`multihop.examples.paper` or :func:`helpers.paper_at_radius`.
+"""
+
 import os
 import sys
 
@@ -20,7 +28,51 @@ settings.load_profile("ci")
 
 import pytest  # noqa: E402
 
+from helpers import paper_at_radius  # noqa: E402
+from multihop import certify, design, example_scenario  # noqa: E402
 from multihop.io.scenario import example_text  # noqa: E402
+
+
+# -- the paper family ---------------------------------------------------------------------------
+@pytest.fixture(scope="session")
+def paper_scenario():
+    """The packaged Section V example, ``example_scenario("paper")`` (``paper.toml``).
+
+    Four agents on a directed ring, the recommended ``"graded"`` consensus
+    targets, simulation settings of the file (10 s, ``x0 = PAPER_X0``).
+    """
+    return example_scenario("paper")
+
+
+@pytest.fixture(scope="session")
+def paper_design(paper_scenario):
+    """``design(paper_scenario)``; its scenario is ``paper_design.scenario``."""
+    return design(paper_scenario)
+
+
+@pytest.fixture(scope="session")
+def paper_certificate(paper_design):
+    """``certify(paper_design)`` with the default method and budget."""
+    return certify(paper_design)
+
+
+@pytest.fixture(scope="session")
+def paper_own_design():
+    """The paper's own consensus targets (every hop at ``exp(-rate T)``), as ``reproduce paper``.
+
+    ``design(example_scenario("paper", overrides=["design.consensus=paper"]))``.
+    """
+    return design(example_scenario("paper", overrides=["design.consensus=paper"]))
+
+
+@pytest.fixture(scope="session")
+def paper_radius_design():
+    """The simulation tests' design: :func:`helpers.paper_at_radius` (radius ``exp(-0.1)``).
+
+    Hold step 1 ms, 10 s, scenario named ``"paper"``; the scenario is
+    ``paper_radius_design.scenario``.
+    """
+    return design(paper_at_radius())
 
 
 @pytest.fixture

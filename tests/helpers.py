@@ -1,21 +1,68 @@
-"""Independent reference computations used by several test modules."""
+"""Builders and independent reference computations shared by the test modules.
+
+The one place for code that several test files use (tests/README.md lists it);
+test files import from here, never from each other. Fixtures live in conftest.py.
+
+- scenarios: :func:`paper_at_radius`, :func:`shared_sensor`, :func:`robots`,
+  :func:`osc_toml`, :func:`design_or_none`;
+- references written from the paper, independent of the package's own maps:
+  :func:`observer_period`, :func:`propagate`, :func:`reference` (solve_ivp),
+  :func:`edge_list`, :func:`held_samples`;
+- the CLI and its output: :func:`run_cli`, :func:`strict_json`;
+- the live runtime: :data:`KEY`, :func:`free_base`.
+"""
 
 from __future__ import annotations
 
+import itertools
 import json
+import math
+import os
+import socket
 import warnings
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.integrate import solve_ivp
 
-from multihop import NotDetectableError, design, examples
+from multihop import NotDetectableError, design
 from multihop.cli.entry import main
+from multihop.examples import PAPER_A, PAPER_EDGES, PAPER_X0, paper
 from multihop.exceptions import NumericalWarning
+from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 
-#: the paper's Section V example (variations: edges, A, C, design keywords) and its data
-paper_scenario = examples.paper
-PAPER_A = examples.PAPER_A
-RING = examples.PAPER_EDGES
+#: the paper's initial plant state (Sec. V)
+X0 = PAPER_X0
+
+
+# -- scenarios ------------------------------------------------------------------------------------
+def paper_at_radius(radius: float | None = math.exp(-0.1), duration: float = 10.0,
+                    hold_step: float = 0.001) -> Scenario:
+    """Section V (:func:`multihop.examples.paper`) at the consensus radius ``radius``.
+
+    Named ``"paper"``, the name the trajectory files of the simulation tests carry;
+    the session fixture ``paper_radius_design`` is its design with the defaults.
+    """
+    sc = paper(consensus_radius=radius, duration=duration, hold_step=hold_step)
+    return sc.replace(name="paper")
+
+
+def shared_sensor(period: float) -> Scenario:
+    """Paper plant, one sensor seeing x1 + x3 (observable in continuous time), ring of 4."""
+    ags = (Agent("1", [[1.0, 0.0, 1.0, 0.0]]), Agent("2", []), Agent("3", []), Agent("4", []))
+    return Scenario(Plant(PAPER_A), ags, Network(PAPER_EDGES, period), DesignSpec(1.0))
+
+
+def robots(inputs=(None, None), period: float = 0.1) -> Scenario:
+    """Two double integrators (x, v per robot), position sensors, a two-way link."""
+    A = np.zeros((4, 4))
+    A[0, 1] = A[2, 3] = 1.0
+    B = np.zeros((4, 2))
+    B[1, 0] = B[3, 1] = 1.0
+    plant = Plant(A, B, states=("p1", "v1", "p2", "v2"), units=("m", "m/s", "m", "m/s"))
+    agents = (Agent("r1", [[1, 0, 0, 0]], inputs[0]), Agent("r2", [[0, 0, 1, 0]], inputs[1]))
+    return Scenario(plant, agents, Network((("r1", "r2"), ("r2", "r1")), period),
+                    DesignSpec(1.0))
 
 
 def design_or_none(sc):
@@ -121,3 +168,117 @@ rate = 1.0
 duration = {duration!r}
 x0 = [1.0, 0.0]
 {simulation}"""
+
+
+# -- the simulator's independent reference ----------------------------------------------------
+def edge_list(sc):
+    """Edges in the order of w (receivers in agent order, in-neighbours in edge order)."""
+    return [(i, j) for i in range(sc.p) for j in sc.in_neighbours[i]]
+
+
+def reference(obs, x0, xhat0, duration, *, timer0=0.0, h=None, d0=None, dm=None, w=None,
+              rtol=1e-11, atol=1e-12):
+    """Integrate eqs. (1), (7), (8) with solve_ivp interval by interval, then jump.
+
+    ``d0`` (steps, n) and ``dm`` (steps, sum m_i) are held on ``h``; ``w``
+    (rounds, E, n). Returns a list of (t, (x, xhat) before, (x, xhat) after)
+    at every jump ``(k + 1) T - timer0 <= duration``.
+    """
+    sc = obs.scenario
+    A, T, n, p = sc.plant.A, sc.network.period, sc.n, sc.p
+    dec = obs.decomposition
+    B = [dec.agents[i].W[0] @ obs.L[i] for i in range(p)]
+    C = [a.C for a in sc.agents]
+    ms = np.cumsum([0, *[a.m for a in sc.agents]])
+    edges = edge_list(sc)
+    G = {}
+    for i in range(p):
+        for g in obs.N[i]:
+            Gi = dec.agents[i].W[g.hop] @ g.gain @ dec.agents[g.sender].W[g.hop - 1].T
+            G[i, g.sender] = G.get((i, g.sender), 0) + Gi
+    jumps = []
+    k = 0
+    while (k + 1) * T - timer0 <= duration + 1e-12:
+        jumps.append((k + 1) * T - timer0)
+        k += 1
+    pts = set(jumps) | {duration}
+    if h is not None:
+        g = 1
+        while g * h < duration - 1e-12:
+            pts.add(g * h)
+            g += 1
+    pts = sorted(pts)
+    merged = [pts[0]]
+    for t in pts[1:]:
+        if t - merged[-1] > 1e-12:
+            merged.append(t)
+    z = np.concatenate([np.asarray(x0, float), np.asarray(xhat0, float).ravel()])
+    out = []
+    a = 0.0
+    for b in merged:
+        if h is not None and d0 is not None:
+            gi = math.floor(a / h + 1e-9)
+            dd0, ddm = d0[gi], dm[gi]
+        else:
+            dd0, ddm = np.zeros(n), np.zeros(ms[-1])
+
+        def f(_t, z, dd0=dd0, ddm=ddm):
+            x, xh = z[:n], z[n:].reshape(p, n)
+            dx = A @ x + dd0
+            dxh = [A @ xh[i] + B[i] @ (C[i] @ x + ddm[ms[i]:ms[i + 1]] - C[i] @ xh[i])
+                   for i in range(p)]
+            return np.concatenate([dx, *dxh])
+
+        if b > a:
+            z = solve_ivp(f, (a, b), z, method="DOP853", rtol=rtol, atol=atol).y[:, -1]
+        a = b
+        hit = [kk for kk, tj in enumerate(jumps) if abs(tj - b) <= 1e-12]
+        if hit:
+            kk = hit[0]
+            x, xh = z[:n].copy(), z[n:].reshape(p, n).copy()
+            new = xh.copy()
+            for e, (i, j) in enumerate(edges):
+                msg = xh[j] + (w[kk][e] if w is not None else 0.0)
+                if (i, j) in G:
+                    new[i] += G[i, j] @ (msg - xh[i])
+            out.append((b, (x, xh), (x, new)))
+            z = np.concatenate([x, new.ravel()])
+    return out
+
+
+def held_samples(sc, duration, h, rounds, seed, scale=0.05):
+    """Random process / measurement / communication arrays for the user-array path."""
+    rng = np.random.default_rng(seed)
+    steps = math.floor(duration / h - 1e-9) + 1
+    M = sum(a.m for a in sc.agents)
+    E = len(edge_list(sc))
+    return (scale * rng.standard_normal((steps, sc.n)), scale * rng.standard_normal((steps, M)),
+            scale * rng.standard_normal((rounds, E, sc.n)))
+
+
+# -- the live runtime ---------------------------------------------------------------------------
+#: the shared key of the test deployments
+KEY = b"a-shared-key-of-the-test-deployment"
+_bases = itertools.count(0)
+
+
+def free_base(p=4):
+    """A base port with p + 1 free UDP ports above it (each call a new range).
+
+    Below the ephemeral range (32768-60999 on Linux): a port found free there could
+    be handed to an outgoing socket (the fuzzer's, Dask's) before the agents bind it.
+    """
+    start = 20000 + (os.getpid() * 37) % 10000
+    for _ in range(200):
+        base = start + 10 * next(_bases)
+        ok = True
+        for port in range(base, base + p + 1):
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                try:
+                    s.bind(("127.0.0.1", port))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return base
+    raise RuntimeError("no free UDP ports")  # pragma: no cover

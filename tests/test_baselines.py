@@ -8,12 +8,12 @@ import control
 import numpy as np
 import pytest
 
-from helpers import PAPER_A, RING, paper_scenario
-from multihop import design
+from helpers import shared_sensor
+from multihop import design, examples
 from multihop.baselines import Traffic, build_problem, dt_multihop, hybrid, kalman, kcf, kim_shim
 from multihop.baselines._common import entry_variance, with_period
 from multihop.baselines.kalman_sampled import sampled_kalman, van_loan
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+from multihop.examples import PAPER_A
 from multihop.simulation import BallNoise, BoxNoise, GaussianNoise, Overrides, simulate
 
 X0 = [1.0, 0.5, -1.0, 0.5]
@@ -26,13 +26,7 @@ def _problem(sc, runs=2, **over):
 
 
 def _at(period, **spec):
-    return with_period(paper_scenario(**spec), period)
-
-
-def _shared_sensor(period):
-    """Paper plant, one sensor seeing x1 + x3 (observable in continuous time), ring of 4."""
-    ags = (Agent("1", [[1.0, 0.0, 1.0, 0.0]]), Agent("2", []), Agent("3", []), Agent("4", []))
-    return Scenario(Plant(PAPER_A), ags, Network(RING, period), DesignSpec(1.0))
+    return with_period(examples.paper(**spec), period)
 
 
 # -- shared problem ---------------------------------------------------------------------------
@@ -46,7 +40,7 @@ def test_entry_variance_matches_sampled_noise():
 
 def test_noise_is_the_simulators():
     """Feeding the problem's draws to simulate as arrays reproduces simulate's own draws."""
-    sc = paper_scenario()
+    sc = examples.paper()
     pb = _problem(sc, runs=3)
     obs = design(sc)
     kw = {"duration": 2.0, "x0": X0, "hold_step": 0.001, "record": "jumps"}
@@ -60,7 +54,7 @@ def test_noise_is_the_simulators():
 
 
 def test_unsupported_settings_are_named():
-    sc = paper_scenario()
+    sc = examples.paper()
     with pytest.raises(ValueError, match=r"simulation\.timing\.jitter"):
         _problem(sc, jitter=0.01)
     with pytest.raises(ValueError, match="random disturbances"):
@@ -77,7 +71,7 @@ def test_traffic_counts_header_and_payload():
 
 # -- hybrid -----------------------------------------------------------------------------------
 def test_hybrid_sends_projections_only():
-    sc = paper_scenario()
+    sc = examples.paper()
     pb = _problem(sc)
     obs = design(sc)
     floats = hybrid.edge_floats(pb, obs)
@@ -89,7 +83,7 @@ def test_hybrid_sends_projections_only():
 
 # -- kalman -----------------------------------------------------------------------------------
 def test_kalman_covariance_equals_control_lqe():
-    pb = _problem(paper_scenario())
+    pb = _problem(examples.paper())
     kb = kalman.kalman_bucy(pb)
     L, P, _ = control.lqe(np.asarray(PAPER_A, float), np.eye(4), kb.C, kb.Q, kb.R)
     np.testing.assert_allclose(kb.P, P, rtol=1e-8, atol=1e-14)
@@ -99,7 +93,7 @@ def test_kalman_covariance_equals_control_lqe():
 
 def test_kalman_error_covariance_matches_riccati():
     """Monte Carlo steady error variance of the exact simulation against trace P."""
-    pb = _problem(paper_scenario(), runs=16, duration=4.0)
+    pb = _problem(examples.paper(), runs=16, duration=4.0)
     run = kalman.run(pb)
     late = pb.times >= 2.0
     mse = np.mean(np.sum(run.error[:, late, 0] ** 2, axis=-1))
@@ -118,7 +112,7 @@ def test_van_loan_matches_quadrature():
 
 
 def test_sampled_kalman_is_stable_and_sends_samples():
-    pb = _problem(paper_scenario())
+    pb = _problem(examples.paper())
     f = sampled_kalman(pb)
     assert f.radius < 1
     run = kalman_sampled_run(pb)
@@ -154,7 +148,7 @@ def test_dt_multihop_pathological_period_is_detected():
 
 
 def test_dt_multihop_infeasible_when_sampling_hides_modes():
-    pb = _problem(_shared_sensor(math.pi), runs=1, duration=20 * math.pi)
+    pb = _problem(shared_sensor(math.pi), runs=1, duration=20 * math.pi)
     run = dt_multihop.run(pb)
     assert not run.stable
     assert run.error is None
@@ -162,14 +156,14 @@ def test_dt_multihop_infeasible_when_sampling_hides_modes():
     assert "'1'" in run.reason
     assert run.traffic.bits_per_second is None
     # away from the pathological period the same network is fine
-    ok = dt_multihop.design_dt(_problem(_shared_sensor(1.0), runs=1, duration=10.0))
+    ok = dt_multihop.design_dt(_problem(shared_sensor(1.0), runs=1, duration=10.0))
     assert ok.feasible
 
 
 def test_hybrid_keeps_its_rate_at_the_pathological_period():
     from multihop.experiments import fit_decay
 
-    sc = _shared_sensor(math.pi)
+    sc = shared_sensor(math.pi)
     tr = simulate(sc, duration=20 * math.pi, x0=X0, hold_step=math.pi / 100).run(0)
     fit = fit_decay(tr.t, tr.stacked_error_norm, floor=1e-10 * tr.stacked_error_norm.max())
     assert fit.rate >= sc.design.rate
@@ -189,7 +183,7 @@ def test_dt_multihop_simulation_contracts_at_the_radius():
 
 # -- kcf --------------------------------------------------------------------------------------
 def test_kcf_gain_rule_minimises_the_radius():
-    pb = _problem(paper_scenario())
+    pb = _problem(examples.paper())
     g = kcf.kcf_gains(pb)
     radii = [np.max(np.abs(np.linalg.eigvals(kcf.error_matrix(pb, g.K[-1], g.M[-1], e))))
              for e in kcf.EPS_GRID]
@@ -200,7 +194,7 @@ def test_kcf_gain_rule_minimises_the_radius():
 
 # -- kim-shim ---------------------------------------------------------------------------------
 def test_kim_shim_coupling_is_rate_matched():
-    sc = paper_scenario()
+    sc = examples.paper()
     pb = _problem(sc)
     obs = design(sc)
     ks = kim_shim.design_kim_shim(pb, obs)
@@ -237,7 +231,7 @@ def test_kim_shim_zero_order_hold_has_an_error_floor():
     ``stable`` comes from its own error dynamics with the forcing of the moving
     plant (``forcing_gain``), not from the radius with ``x = 0`` alone.
     """
-    sc = paper_scenario()
+    sc = examples.paper()
     pb = _problem(sc, runs=1, duration=6.0)
     run = kim_shim.run(pb, design(sc), "zoh")
     assert run.diagnostics["radius"] < 1

@@ -9,8 +9,8 @@ import pytest
 import scipy.linalg as sla
 from hypothesis import assume, given, settings
 
-from helpers import design_or_none, paper_scenario, propagate
-from multihop import certify, design, error_dynamics
+from helpers import design_or_none, propagate
+from multihop import certify, design, error_dynamics, examples
 from multihop.certificate import (
     METHODS,
     CertificateError,
@@ -28,7 +28,7 @@ FAST = ("direct", "cascade", "lyapunov")
 
 
 def paper_design(radius=None, rate=1.0):
-    sc = paper_scenario(local_abscissa=-5.0 * rate, consensus_radius=radius, rate=rate,
+    sc = examples.paper(local_abscissa=-5.0 * rate, consensus_radius=radius, rate=rate,
                         consensus="graded" if radius is None else "paper")
     return design(sc)
 
@@ -232,10 +232,10 @@ def test_small_alpha_T_is_certified_at_the_requested_rate():
 
 def test_slow_unobserved_mode_keeps_the_requested_rate():
     """A mode at -alpha - 1e-6 that nobody sees: no slack is needed, rate = alpha."""
-    A = sla.block_diag(np.array(paper_scenario().plant.A), [[-1.0 - 1e-6]])
+    A = sla.block_diag(np.array(examples.paper().plant.A), [[-1.0 - 1e-6]])
     C = np.hstack([np.eye(4), np.zeros((4, 1))])
     agents = tuple(Agent(str(i + 1), C[i:i + 1]) for i in range(4))
-    sc = Scenario(Plant(A), agents, Network(paper_scenario().network.edges, 0.1),
+    sc = Scenario(Plant(A), agents, Network(examples.paper().network.edges, 0.1),
                   DesignSpec(1.0))
     obs = design(sc)
     assert certified_rate(obs) == pytest.approx(1.0)

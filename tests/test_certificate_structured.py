@@ -10,8 +10,7 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import paper_scenario
-from multihop import design, error_dynamics
+from multihop import design, error_dynamics, examples
 from multihop.certificate.cascade import cascade_constants
 from multihop.certificate.lifted import block_norm_matrix, choose_lift, lifted_powers
 from multihop.certificate.schur import Sequence, nonneg_norm, tail_vector, weighted_norms
@@ -107,7 +106,7 @@ def test_choose_lift_respects_the_budget():
 
 
 def _ring_design():
-    sc = paper_scenario(local_abscissa=-5.0)
+    sc = examples.paper(local_abscissa=-5.0)
     return design(sc)
 
 

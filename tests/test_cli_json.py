@@ -18,11 +18,6 @@ from multihop import __version__
 from multihop.io.scenario import example_text
 
 
-@pytest.fixture
-def paper(paper_file):
-    return paper_file
-
-
 def test_version(capsys):
     code, out, _ = run(capsys, "--version")
     assert (code, out.strip()) == (0, f"multihop {__version__}")
@@ -51,27 +46,27 @@ def test_typo_exits_2_with_a_hint(capsys):
 
 
 @pytest.mark.slow
-def test_json_of_every_computing_command(capsys, paper, tmp_path):
-    code, out, err = run(capsys, "analyze", paper, "--json")
+def test_json_of_every_computing_command(capsys, paper_file, tmp_path):
+    code, out, err = run(capsys, "analyze", paper_file, "--json")
     assert code == 0, err
     assert strict(out)["best_rate"] is None  # unbounded: null, never "inf"
-    code, out, err = run(capsys, "design", paper, "--json", "-o", tmp_path / "d.json")
+    code, out, err = run(capsys, "design", paper_file, "--json", "-o", tmp_path / "d.json")
     assert code == 0, err
     rep = strict(out)
     assert rep["meets_property1"] is True
     assert rep["hops"] == [1, 2, 1, 2]
-    code, out, err = run(capsys, "design", paper)  # the design itself, also strict JSON
+    code, out, err = run(capsys, "design", paper_file)  # the design itself, also strict JSON
     assert code == 0, err
     assert strict(out)["format"] == "multihop-design-1"
-    code, out, err = run(capsys, "certify", paper, "--design", tmp_path / "d.json", "--json")
+    code, out, err = run(capsys, "certify", paper_file, "--design", tmp_path / "d.json", "--json")
     assert code == 0, err
     assert strict(out)["rate"] == pytest.approx(1.0)
-    code, out, err = run(capsys, "simulate", paper, "-o", tmp_path / "r.npz", "--json",
+    code, out, err = run(capsys, "simulate", paper_file, "-o", tmp_path / "r.npz", "--json",
                          "--set", "simulation.duration=0.5")
     assert code == 0, err
     rep = strict(out)
     assert (rep["runs"], rep["jumps"], rep["certified_case"]) == (1, 5, True)
-    code, out, err = run(capsys, "sweep", paper, "--vary", "network.period=0.1,0.2",
+    code, out, err = run(capsys, "sweep", paper_file, "--vary", "network.period=0.1,0.2",
                          "--runs", 3, "--dry-run", "--json")
     assert code == 0, err
     rep = strict(out)
@@ -81,8 +76,8 @@ def test_json_of_every_computing_command(capsys, paper, tmp_path):
 
 
 @pytest.mark.slow
-def test_sweep_json_summary(capsys, paper, tmp_path):
-    code, out, err = run(capsys, "sweep", paper, "--vary", "network.period=0.1,0.2",
+def test_sweep_json_summary(capsys, paper_file, tmp_path):
+    code, out, err = run(capsys, "sweep", paper_file, "--vary", "network.period=0.1,0.2",
                          "--runs", 2, "--samples", 5, "--scheduler", "inline",
                          "--set", "simulation.duration=0.5", "-o", tmp_path / "s.nc", "--json")
     assert code == 0, err
@@ -111,9 +106,9 @@ def test_not_detectable_json_and_table(capsys, tmp_path):
     assert line.count("0±2j") == 1  # each mode named once, not once per agent
 
 
-def test_stale_design_is_refused(capsys, paper, tmp_path):
+def test_stale_design_is_refused(capsys, paper_file, tmp_path):
     design = tmp_path / "design.json"
-    assert run(capsys, "design", paper, "-o", design)[0] == 0
+    assert run(capsys, "design", paper_file, "-o", design)[0] == 0
     cases = [
         (("--set", "plant.A[0][1]=2"), "the plant A differs"),
         (("--set", "agents[1].C=[[0, 0, 1, 0]]"), "the sensors C of agent '2' differ"),
@@ -124,7 +119,7 @@ def test_stale_design_is_refused(capsys, paper, tmp_path):
     for sets, why in cases:
         for command in ("certify", "simulate"):
             extra = ("-o", tmp_path / "r.npz") if command == "simulate" else ()
-            code, _, err = run(capsys, command, paper, "--design", design, *sets, *extra)
+            code, _, err = run(capsys, command, paper_file, "--design", design, *sets, *extra)
             assert code == 2, (command, sets)
             assert len(err.strip().splitlines()) == 1, err
             assert "made for another scenario" in err, err
@@ -132,8 +127,8 @@ def test_stale_design_is_refused(capsys, paper, tmp_path):
     assert not (tmp_path / "r.npz").exists()
 
 
-def test_design_output_must_be_json(capsys, paper, tmp_path):
-    code, _, err = run(capsys, "design", paper, "-o", tmp_path / "design.txt")
+def test_design_output_must_be_json(capsys, paper_file, tmp_path):
+    code, _, err = run(capsys, "design", paper_file, "-o", tmp_path / "design.txt")
     assert code == 2
     assert "use a '.json' file name" in err
     assert not (tmp_path / "design.txt").exists()
@@ -141,15 +136,15 @@ def test_design_output_must_be_json(capsys, paper, tmp_path):
 
 @pytest.mark.parametrize("target", ["multihop.robust.certify",
                                     "multihop.sweeps.sweep"])
-def test_ctrl_c_exits_130_with_one_line(capsys, paper, tmp_path, monkeypatch, target):
+def test_ctrl_c_exits_130_with_one_line(capsys, paper_file, tmp_path, monkeypatch, target):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(target, interrupted)
     if target.endswith("certify"):
-        args = ("certify", paper)
+        args = ("certify", paper_file)
     else:
-        args = ("sweep", paper, "--vary", "network.period=0.1", "-o", tmp_path / "s.nc")
+        args = ("sweep", paper_file, "--vary", "network.period=0.1", "-o", tmp_path / "s.nc")
     code, _, err = run(capsys, *args)
     assert code == 130
     assert len(err.strip().splitlines()) == 1
@@ -157,8 +152,8 @@ def test_ctrl_c_exits_130_with_one_line(capsys, paper, tmp_path, monkeypatch, ta
 
 
 @pytest.mark.slow
-def test_a_warning_is_printed_once(capsys, paper):
-    code, _, err = run(capsys, "certify", paper, "--set", "design.consensus=paper")
+def test_a_warning_is_printed_once(capsys, paper_file):
+    code, _, err = run(capsys, "certify", paper_file, "--set", "design.consensus=paper")
     assert code == 0
     lines = [ln for ln in err.splitlines() if "is below the requested" in ln]
     assert len(lines) == 1, err  # a note, not also a warning

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from helpers import paper_scenario
+from helpers import shared_sensor
+from multihop import examples
 from multihop.baselines.comparison import (
     compare,
     compare_periods,
@@ -36,12 +37,12 @@ def _compare(sc, methods, runs=2, window=0.5, **over):
 
 @pytest.fixture(scope="module")
 def small():
-    return _compare(paper_scenario(), "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim",
+    return _compare(examples.paper(), "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim",
                     runs=3)
 
 
 def test_hybrid_numbers_are_simulates(small):
-    sc = paper_scenario()
+    sc = examples.paper()
     tr = simulate(sc, runs=3, duration=2.0, x0=X0, hold_step=0.001,
                   sample_times=small["time"].values, record="samples", **NOISE)
     t = tr.t
@@ -101,7 +102,7 @@ def test_netcdf_roundtrip(small, tmp_path):
 
 
 def test_bad_requests_name_the_field():
-    sc = paper_scenario()
+    sc = examples.paper()
     with pytest.raises(ValueError, match="unknown method 'kalmann'"):
         parse_methods("hybrid,kalmann")
     with pytest.raises(ValueError, match=r"`window`"):
@@ -111,7 +112,7 @@ def test_bad_requests_name_the_field():
 
 
 def test_settings_are_one_typed_overrides():
-    sc = paper_scenario()
+    sc = examples.paper()
     with pytest.raises(ValueError, match=r"`overrides` must be a multihop\.simulation\.Overrides"):
         compare(sc, "kalman", runs=1, overrides={"duration": 0.5})  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="unexpected keyword argument 'duration'"):
@@ -130,11 +131,11 @@ def test_noise_free_scenario_gets_the_papers_noise():
 
 
 def test_infeasible_hybrid_is_reported_not_raised():
-    from helpers import PAPER_A, RING
+    from multihop.examples import PAPER_A, PAPER_EDGES
     from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 
     ags = (Agent("1", [[1.0, 0, 0, 0]]), *(Agent(str(i), []) for i in (2, 3, 4)))
-    sc = Scenario(Plant(PAPER_A), ags, Network(RING, 0.1), DesignSpec(1.0))   # x3, x4 unseen
+    sc = Scenario(Plant(PAPER_A), ags, Network(PAPER_EDGES, 0.1), DesignSpec(1.0))   # x3, x4 unseen
     ds = _compare(sc, "hybrid,kalman-sampled", runs=1, duration=0.5)
     table = summary(ds)["methods"]
     assert not table["hybrid"]["stable"]
@@ -143,9 +144,8 @@ def test_infeasible_hybrid_is_reported_not_raised():
 
 
 def test_period_sweep_marks_the_pathological_period():
-    from test_baselines import _shared_sensor
 
-    sw = compare_periods(_shared_sensor(1.0), [1.0, math.pi], "hybrid,dt-multihop", runs=1,
+    sw = compare_periods(shared_sensor(1.0), [1.0, math.pi], "hybrid,dt-multihop", runs=1,
                          min_periods=8, overrides=Overrides(x0=X0, duration=10.0,
                                                             hold_step=0.01, **NOISE))
     stable = sw["stable"].sel(estimator="dt-multihop").values.tolist()
@@ -201,7 +201,7 @@ def test_cli_table_and_errors(capsys, paper_file, tmp_path):
 # -- Monte Carlo checks ----------------------------------------------------------------------
 @pytest.mark.slow
 def test_kalman_is_a_lower_bound_in_noisy_runs():
-    ds = _compare(paper_scenario(), "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim,"
+    ds = _compare(examples.paper(), "hybrid,kalman,kalman-sampled,dt-multihop,kcf,kim-shim,"
                   "kim-shim-predictive", runs=8, duration=10.0)
     table = summary(ds)["methods"]
     best = table["kalman"]["rmse"]
@@ -279,7 +279,7 @@ def test_kim_shim_is_not_called_stable_when_its_error_does_not_converge(small):
 
 @pytest.mark.slow
 def test_a_noisy_link_is_seen_by_every_method():
-    sc = paper_scenario()
+    sc = examples.paper()
     over = Overrides(duration=1.0, x0=X0, hold_step=0.001, **NOISE)
     a = compare(sc, "hybrid,kcf", runs=2, overrides=over)
     same = compare(sc, "hybrid,kcf", runs=2, link_noise={("1", "2"): 1.0}, overrides=over)
@@ -292,7 +292,7 @@ def test_a_noisy_link_is_seen_by_every_method():
 
 @pytest.mark.slow
 def test_hybrid_noise_is_a_method_of_its_own():
-    sc = paper_scenario()
+    sc = examples.paper()
     ds = _compare(sc, "hybrid,hybrid-noise", duration=4.0)
     t = summary(ds)["methods"]
     assert t["hybrid-noise"]["stable"]
@@ -307,7 +307,7 @@ def test_every_method_loses_the_messages_the_simulator_loses():
     from multihop import design
     from multihop.baselines import build_problem
 
-    sc = paper_scenario()
+    sc = examples.paper()
     over = Overrides(duration=1.0, x0=X0, hold_step=0.001, loss=0.3, **NOISE)
     pb = build_problem(sc, 3, over)
     tr = simulate(sc, design(sc), runs=3, **over.keywords())

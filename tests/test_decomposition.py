@@ -9,21 +9,17 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 
-from helpers import PAPER_A, RING, paper_scenario
-from multihop import NotDetectableError, best_rate, decompose
+from multihop import NotDetectableError, best_rate, decompose, examples
+from multihop.examples import PAPER_A
 from multihop.exceptions import NumericalWarning
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.subspaces import complement
 from strategies import literal_stack, obsv_rank, scenarios
 
 
-def paper(edges=RING, rate=1.0, A=PAPER_A, C=None):
-    return paper_scenario(edges=edges, A=A, C=C, rate=rate)
-
-
 def test_paper_example_hops_and_dims():
     """Sec. V: l = (1, 2, 1, 2), dims (2, 2, 0) and (2, 0, 2, 0)."""
-    dec = decompose(paper())
+    dec = decompose(examples.paper())
     assert dec.hops == (1, 2, 1, 2)
     assert dec["1"].dims == (2, 2, 0)
     assert dec["3"].dims == (2, 2, 0)
@@ -37,7 +33,7 @@ def test_paper_example_hops_and_dims():
 
 def test_unknown_agent_lookup():
     with pytest.raises(KeyError, match="unknown agent 'x'"):
-        decompose(paper())["x"]
+        decompose(examples.paper())["x"]
 
 
 def test_not_detectable_names_agents_and_modes():
@@ -45,7 +41,7 @@ def test_not_detectable_names_agents_and_modes():
     # sensors of 3 and 4 see it, so an edge helps; the modes are named once, not per agent
     with pytest.raises(NotDetectableError, match=r"agents '1', '2' cannot see the mode 0±2j,"
                        r" which the sensor of agents '3', '4' see: add an edge") as info:
-        decompose(paper(edges=(("1", "2"), ("2", "3"), ("3", "4"))))
+        decompose(examples.paper(edges=(("1", "2"), ("2", "3"), ("3", "4"))))
     assert str(info.value).count("0±2j") == 1
     assert set(info.value.failing) == {"1", "2"}
     (mode,) = info.value.modes
@@ -59,7 +55,7 @@ def test_not_detectable_reports_best_rate():
     # second oscillator replaced by a stable pair at -0.5: rates below 0.5 are fine
     A = np.array(PAPER_A, dtype=float)
     A[2:, 2:] = [[-0.5, 2.0], [-2.0, -0.5]]
-    sc = paper(edges=(("1", "2"), ("2", "3"), ("3", "4")), A=A)
+    sc = examples.paper(edges=(("1", "2"), ("2", "3"), ("3", "4")), A=A)
     assert best_rate(sc) == pytest.approx(0.5)
     with pytest.raises(NotDetectableError, match=r"fastest rate this network can certify is 0\.5"):
         decompose(sc)
@@ -77,7 +73,7 @@ def test_mode_exactly_at_minus_rate_fails():
 
 def test_rate_must_be_positive():
     with pytest.raises(ValueError, match="rate"):
-        decompose(paper(), rate=0.0)
+        decompose(examples.paper(), rate=0.0)
 
 
 def test_agent_without_sensor_and_no_spanning_tree():

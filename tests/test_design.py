@@ -8,19 +8,21 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 
-from helpers import PAPER_A, design_or_none, paper_scenario
-from multihop import design, target_from_poles
+from helpers import design_or_none
+from multihop import design, examples, target_from_poles
+from multihop.examples import PAPER_A
 from multihop.exceptions import InvalidInputError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from strategies import scenarios
 
 
-def paper(consensus="radius", **spec):
-    return paper_scenario(consensus=consensus, **spec)
+def radius_paper(consensus="radius", **spec):
+    """Section V (:func:`multihop.examples.paper`) with the ``"radius"`` consensus family."""
+    return examples.paper(consensus=consensus, **spec)
 
 
 def test_paper_property1():
-    obs = design(paper(local_abscissa=-5.0, consensus_radius=math.exp(-0.1)))
+    obs = design(radius_paper(local_abscissa=-5.0, consensus_radius=math.exp(-0.1)))
     assert obs.meets_property1
     assert all(v for v in obs.property1().values())
     np.testing.assert_allclose(obs.local_abscissa, -5.0, rtol=1e-9)
@@ -34,7 +36,7 @@ def test_paper_property1():
 
 
 def test_gain_lookup_errors():
-    obs = design(paper())
+    obs = design(radius_paper())
     with pytest.raises(KeyError, match="unknown agent 'zz'"):
         obs.gain("zz", "1", 1)
     with pytest.raises(KeyError, match="not an in-neighbour"):
@@ -43,15 +45,16 @@ def test_gain_lookup_errors():
 
 def test_user_poles_and_targets():
     target = target_from_poles([0.5 + 0.2j, 0.5 - 0.2j])
-    obs = design(paper(), local_poles={"1": [-7.0, -8.0]}, consensus_targets={("2", 2): target})
+    obs = design(radius_paper(), local_poles={"1": [-7.0, -8.0]},
+                 consensus_targets={("2", 2): target})
     assert obs.local_abscissa[0] == pytest.approx(-7.0)
     assert obs.consensus_radius[1][1] == pytest.approx(abs(0.5 + 0.2j))
     with pytest.raises(InvalidInputError, match=r"3 local poles given; .* n_i0 = 2"):
-        design(paper(), local_poles={"3": [-6.0, -7.0, -8.0]})
+        design(radius_paper(), local_poles={"3": [-6.0, -7.0, -8.0]})
     with pytest.raises(InvalidInputError, match="slower than -rate"):
-        design(paper(), local_poles={"3": [-6.0, -0.5]})
+        design(radius_paper(), local_poles={"3": [-6.0, -0.5]})
     with pytest.raises(InvalidInputError, match="unknown agent"):
-        design(paper(), local_poles={"nobody": [-6.0]})
+        design(radius_paper(), local_poles={"nobody": [-6.0]})
 
 
 def test_redundant_and_multi_output_sensors():

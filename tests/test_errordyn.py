@@ -8,15 +8,15 @@ import numpy as np
 import scipy.linalg as sla
 from hypothesis import assume, given
 
-from helpers import design_or_none, observer_period, paper_scenario
-from multihop import design, error_dynamics
+from helpers import design_or_none, observer_period
+from multihop import design, error_dynamics, examples
 from strategies import scenarios
 
 PAPER_RADIUS = math.exp(-0.1)
 
 
 def paper_design(radius=PAPER_RADIUS):
-    return design(paper_scenario(consensus_radius=radius, consensus="radius"))
+    return design(examples.paper(consensus_radius=radius, consensus="radius"))
 
 
 def check_structure(ed):

@@ -8,10 +8,8 @@ import pytest
 
 from helpers import osc_toml
 from multihop import plotting
-from multihop.certificate import certify
 from multihop.cli.entry import main
 from multihop.examples import oscillators
-from multihop.gains import design
 from multihop.io import save_trajectory
 from multihop.io.scenario import example_scenario, example_text
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
@@ -22,13 +20,6 @@ OSC = oscillators()
 
 
 pytestmark = pytest.mark.usefixtures("close_figures")
-
-
-@pytest.fixture(scope="module")
-def paper():
-    sc = example_scenario("paper")
-    obs = design(sc)
-    return sc, obs, certify(obs)
 
 
 def _labels(fig):
@@ -45,8 +36,9 @@ def test_scope_names_every_uncovered_setting():
 
 @pytest.mark.parametrize(("overrides", "drawn"), [({}, True), ({"delay": 0.005}, False),
                                                   ({"loss": 0.2}, False)])
-def test_bound_only_where_it_applies(paper, overrides, drawn):
-    sc, obs, cert = paper
+def test_bound_only_where_it_applies(paper_design, paper_certificate, overrides, drawn):
+    obs, cert = paper_design, paper_certificate
+    sc = obs.scenario
     tr = simulate(sc, obs, duration=1.0, **overrides)
     fig = plotting.plot_error_norms(tr, certificate=cert)
     dashed = [h for h in fig.axes[0].get_lines() if h.get_linestyle() == "--"]
@@ -55,8 +47,9 @@ def test_bound_only_where_it_applies(paper, overrides, drawn):
     assert said is not drawn
 
 
-def test_comparison_with_delay_is_labelled_not_certified(paper):
-    sc, obs, cert = paper
+def test_comparison_with_delay_is_labelled_not_certified(paper_design, paper_certificate):
+    obs, cert = paper_design, paper_certificate
+    sc = obs.scenario
     nominal = simulate(sc, obs, duration=1.0)
     delayed = simulate(sc, obs, duration=1.0, delay=0.005)
     fig = plotting.plot_error_comparison(nominal, delayed, certificate=cert, label="delay")
@@ -64,8 +57,9 @@ def test_comparison_with_delay_is_labelled_not_certified(paper):
     assert any(f"{NOT_CERTIFIED} (delay 0.005 s)" in label for label in _labels(fig))
 
 
-def test_batches_are_drawn_as_envelopes(paper):
-    sc, obs, _ = paper
+def test_batches_are_drawn_as_envelopes(paper_design):
+    obs = paper_design
+    sc = obs.scenario
     tr = simulate(sc, obs, duration=0.5, runs=5, process=0.02)
     fig = plotting.plot_error_norms(tr)
     a = fig.axes[0]
@@ -166,10 +160,12 @@ def test_cli_bound(capsys, tmp_path, command):
     assert "--bound` applies to --kind errors only" in capsys.readouterr().err
 
 
-def test_hybrid_time_view_draws_jumps_dashed(paper, capsys, tmp_path):
+def test_hybrid_time_view_draws_jumps_dashed(paper_design, capsys, tmp_path):
     from multihop.plotting.hybrid import plot_hybrid_time
 
-    sc, obs, _ = paper
+    obs = paper_design
+
+    sc = obs.scenario
     tr = simulate(sc, obs, duration=0.5)
     fig = plot_hybrid_time(tr)
     a, top = fig.axes

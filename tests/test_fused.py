@@ -16,7 +16,6 @@ from multihop.simulation.engine import Discretisation
 from multihop.simulation.kernels import BlasKernels, RowKernels
 from multihop.simulation.runner import chunk_runs
 from strategies import scenarios
-from test_simulation_helpers import paper_design
 
 NOISE = dict(process=0.04, measurement=0.04, communication=0.02, kind="gaussian")
 
@@ -40,15 +39,11 @@ def _rel(a, b):
     return float(np.abs(a - b).max() / np.abs(b).max())
 
 
-@pytest.fixture(scope="module")
-def paper():
-    return paper_design()
-
-
 @pytest.mark.parametrize("kw", SCHEDULES)
 @pytest.mark.parametrize("record", ["all", "jumps", "samples", "final"])
-def test_fused_deterministic_is_bitwise_the_event_queue(paper, kw, record):
-    sc, obs = paper
+def test_fused_deterministic_is_bitwise_the_event_queue(paper_radius_design, kw, record):
+    obs = paper_radius_design
+    sc = obs.scenario
     ev = simulate(sc, obs, duration=2.0, record=record, engine="events", seed=3, **kw).run(0)
     fd = simulate(sc, obs, duration=2.0, record=record, engine="fused", deterministic=True,
                   seed=3, **kw).run(0)
@@ -64,8 +59,9 @@ def test_fused_deterministic_is_bitwise_the_event_queue(paper, kw, record):
     assert _rel(fb.x, ev.x) <= tol
 
 
-def test_sample_times_and_runs(paper):
-    sc, obs = paper
+def test_sample_times_and_runs(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     times = np.random.default_rng(0).uniform(0, 1.5, 23)
     ev = simulate(sc, obs, duration=1.5, sample_times=times, runs=3, engine="events", **NOISE)
     fd = simulate(sc, obs, duration=1.5, sample_times=times, runs=3, deterministic=True,
@@ -73,8 +69,9 @@ def test_sample_times_and_runs(paper):
     assert _same(ev, fd)
 
 
-def test_final_records_only_the_end(paper):
-    sc, obs = paper
+def test_final_records_only_the_end(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=1.05, record="final").run(0)
     full = simulate(sc, obs, duration=1.05, record="jumps").run(0)
     assert traj.t.tolist() == [1.05]
@@ -84,8 +81,9 @@ def test_final_records_only_the_end(paper):
         simulate(sc, obs, duration=1.0, record="final", sample_times=[0.5])
 
 
-def test_engine_choice_is_validated(paper):
-    sc, obs = paper
+def test_engine_choice_is_validated(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     with pytest.raises(InvalidInputError, match="engine"):
         simulate(sc, obs, duration=1.0, engine="fast")
     with pytest.raises(InvalidInputError, match="synchronous"):
@@ -98,8 +96,9 @@ def test_engine_choice_is_validated(paper):
     assert _same(a, b)
 
 
-def test_chunks_do_not_change_the_runs(paper):
-    sc, obs = paper
+def test_chunks_do_not_change_the_runs(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     whole = simulate(sc, obs, duration=1.0, runs=5, seed=7, loss=0.2, record="jumps",
                      deterministic=True, **NOISE)
     parts = simulate(sc, obs, duration=1.0, runs=5, seed=7, loss=0.2, record="jumps",
@@ -118,8 +117,8 @@ def test_chunks_do_not_change_the_runs(paper):
     assert np.array_equal(b.xhat[3], one.xhat)
 
 
-def test_chunk_size_respects_the_budget(paper):
-    _, obs = paper
+def test_chunk_size_respects_the_budget(paper_radius_design):
+    obs = paper_radius_design
     mats = ObserverMatrices.from_design(obs)
     assert chunk_runs(mats, 100, 10_000, budget=1) == 1
     assert chunk_runs(mats, 100, 7, budget=10**12) == 7
@@ -169,8 +168,8 @@ def test_random_networks_batch_equals_single(sc):
         assert float(np.abs(batch.xhat[r] - alone.xhat).max()) <= 1e-12 * scale
 
 
-def test_kernels_agree_on_one_period(paper):
-    _, obs = paper
+def test_kernels_agree_on_one_period(paper_radius_design):
+    obs = paper_radius_design
     mats = ObserverMatrices.from_design(obs)
     rng = np.random.default_rng(2)
     x, xh = rng.standard_normal((5, 4)), rng.standard_normal((5, 4, 4))
@@ -193,8 +192,9 @@ def test_kernels_agree_on_one_period(paper):
         np.testing.assert_allclose(blas.jump(xh, **kw), row.jump(xh, **kw), rtol=0, atol=1e-14)
 
 
-def test_design_matrices_are_cached_per_design(paper):
-    sc, obs = paper
+def test_design_matrices_are_cached_per_design(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     assert ObserverMatrices.cached(obs) is ObserverMatrices.cached(obs)
     first = simulate(sc, obs, duration=1.0, record="jumps").run(0)
     again = simulate(sc, obs, duration=1.0, record="jumps").run(0)

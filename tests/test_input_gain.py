@@ -7,10 +7,10 @@ import pytest
 import scipy.linalg as sla
 
 import multihop as mh
+from helpers import robots
 from multihop.errordyn import error_dynamics
 from multihop.simulation import simulate
 from multihop.unknown_inputs import input_gain, unknown_input_matrix
-from test_inputs import robots
 
 
 def test_every_input_known_gives_zero_gain():

@@ -10,24 +10,12 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import multihop as mh
-from helpers import design_or_none
+from helpers import design_or_none, robots
 from multihop.exceptions import InvalidInputError
 from multihop.io.scenario import dumps_scenario, load_scenario, parse_scenario
-from multihop.model import Agent, DesignSpec, InputSignal, Network, Plant, Scenario
+from multihop.model import InputSignal, Plant, Scenario
 from multihop.simulation import ObserverMatrices, simulate
 from strategies import scenarios
-
-
-def robots(inputs=(None, None), period=0.1) -> Scenario:
-    """Two double integrators (x, v per robot), position sensors, a two-way link."""
-    A = np.zeros((4, 4))
-    A[0, 1] = A[2, 3] = 1.0
-    B = np.zeros((4, 2))
-    B[1, 0] = B[3, 1] = 1.0
-    plant = Plant(A, B, states=("p1", "v1", "p2", "v2"), units=("m", "m/s", "m", "m/s"))
-    agents = (Agent("r1", [[1, 0, 0, 0]], inputs[0]), Agent("r2", [[0, 0, 1, 0]], inputs[1]))
-    return Scenario(plant, agents, Network((("r1", "r2"), ("r2", "r1")), period),
-                    DesignSpec(1.0))
 
 
 def steps_table(rng, q, duration, dt):

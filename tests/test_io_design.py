@@ -10,9 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from multihop import example_scenario
 from multihop.exceptions import InvalidInputError
-from multihop.gains import design
 from multihop.io import design_from_dict, design_to_dict, load_design, save_design
 from multihop.io.design_schema import DesignFile, validate_design_file
 
@@ -21,14 +19,8 @@ OLD_FILE = Path(__file__).parent / "data" / "design_paper_v1.json"
 
 
 @pytest.fixture(scope="module")
-def paper():
-    sc = example_scenario("paper")
-    return sc, design(sc)
-
-
-@pytest.fixture(scope="module")
-def written(paper):
-    return json.loads(json.dumps(design_to_dict(paper[1])))
+def written(paper_design):
+    return json.loads(json.dumps(design_to_dict(paper_design)))
 
 
 def _same(a, b) -> None:
@@ -45,8 +37,9 @@ def _same(a, b) -> None:
             np.testing.assert_array_equal(x, y)
 
 
-def test_round_trip_unchanged(paper, tmp_path) -> None:
-    sc, obs = paper
+def test_round_trip_unchanged(paper_design, tmp_path) -> None:
+    obs = paper_design
+    sc = obs.scenario
     path = save_design(obs, tmp_path / "d.json")
     back = load_design(path, sc)
     _same(back, obs)
@@ -57,8 +50,9 @@ def test_round_trip_unchanged(paper, tmp_path) -> None:
     assert again.read_text() == path.read_text()
 
 
-def test_old_file_still_loads(paper) -> None:
-    sc, obs = paper
+def test_old_file_still_loads(paper_design) -> None:
+    obs = paper_design
+    sc = obs.scenario
     back = load_design(OLD_FILE, sc)
     _same(back, obs)
     assert json.loads(OLD_FILE.read_text()) == json.loads(json.dumps(design_to_dict(back)))
@@ -125,8 +119,8 @@ CASES = [
 
 @pytest.mark.parametrize(("edit", "field", "words"), CASES,
                          ids=[c[1] for c in CASES])
-def test_malformed_file_names_the_field(paper, written, edit, field, words) -> None:
-    sc, _ = paper
+def test_malformed_file_names_the_field(paper_design, written, edit, field, words) -> None:
+    sc = paper_design.scenario
     data = _broken(written, edit)
     with pytest.raises(InvalidInputError) as info:
         design_from_dict(data, sc, source="d.json")
@@ -135,19 +129,19 @@ def test_malformed_file_names_the_field(paper, written, edit, field, words) -> N
     assert words in str(info.value), str(info.value)
 
 
-def test_not_an_object(paper) -> None:
+def test_not_an_object(paper_design) -> None:
     with pytest.raises(InvalidInputError, match=r"^d\.json: not a multihop design file"
                                                 r" \(format 'list'"):
-        design_from_dict([1, 2], paper[0], source="d.json")
+        design_from_dict([1, 2], paper_design.scenario, source="d.json")
 
 
-def test_nan_written_by_json_is_rejected(paper, written, tmp_path) -> None:
+def test_nan_written_by_json_is_rejected(paper_design, written, tmp_path) -> None:
     data = _broken(written, _set(["agents", 0, "N", 0, "gain", 1, 1], math.nan))
     path = tmp_path / "d.json"
     path.write_text(json.dumps(data))   # json writes NaN, and reads it back
     with pytest.raises(InvalidInputError, match=r'`agents\[0\] \(agent "1"\)\.N\[0\]\.gain\[1\]'
                                                 r'\[1\]` = nan is not finite'):
-        load_design(path, paper[0])
+        load_design(path, paper_design.scenario)
 
 
 @pytest.mark.parametrize(("edit", "field", "words"), [
@@ -164,9 +158,9 @@ def test_nan_written_by_json_is_rejected(paper, written, tmp_path) -> None:
     (_set(["fingerprint", "plant"], "0" * 16), "fingerprint",
      "made for another scenario (the plant A differs)"),
 ])
-def test_checks_against_the_scenario(paper, written, edit, field, words) -> None:
+def test_checks_against_the_scenario(paper_design, written, edit, field, words) -> None:
     data = _broken(written, edit)
     with pytest.raises(InvalidInputError) as info:
-        design_from_dict(data, paper[0], source="d.json")
+        design_from_dict(data, paper_design.scenario, source="d.json")
     assert info.value.field == field
     assert words in str(info.value), str(info.value)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from matplotlib.collections import LineCollection
 
-from multihop import example_scenario, plotting
+from multihop import plotting
 from multihop.certificate import Certificate, CombinedDetails
 from multihop.decomposition import decompose
 from multihop.exceptions import InvalidInputError, OutputExistsError
@@ -21,15 +21,11 @@ pytestmark = pytest.mark.usefixtures("close_figures")
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return example_scenario("paper")
-
-
-@pytest.fixture(scope="module")
-def runs(paper):
+def runs(paper_scenario):
     """Nominal and noisy 2-s runs of the paper example."""
-    nominal = simulate(paper, duration=2.0)
-    noisy = simulate(paper, duration=2.0, process=0.02, measurement=0.01, communication=0.01)
+    nominal = simulate(paper_scenario, duration=2.0)
+    noisy = simulate(paper_scenario, duration=2.0, process=0.02, measurement=0.01,
+                     communication=0.01)
     return nominal, noisy
 
 
@@ -126,8 +122,8 @@ def test_error_norms_with_certificate_and_iss_bound(runs):
     assert any(t.get_text().startswith("ISS") for t in below.get_texts())
 
 
-def test_error_norms_of_a_batch(paper):
-    batch = simulate(paper, duration=0.5, runs=3, process=0.01)
+def test_error_norms_of_a_batch(paper_scenario):
+    batch = simulate(paper_scenario, duration=0.5, runs=3, process=0.01)
     a = plotting.plot_error_norms(batch, agents=["2"]).axes[0]
     labels = [str(h.get_label()) for h in a.get_lines()]
     assert labels == ["agent 2", "median (line) and min-max (band) of 3 runs"]  # no run lines
@@ -160,8 +156,8 @@ def test_comparison_needs_the_same_agents(runs):
         plotting.plot_error_comparison(runs[0], tr)
 
 
-def test_network_shows_hops_and_dims(paper):
-    fig = plotting.plot_network(paper)
+def test_network_shows_hops_and_dims(paper_scenario):
+    fig = plotting.plot_network(paper_scenario)
     a = fig.axes[0]
     texts = [t.get_text() for t in a.texts]
     assert "$\\ell$ = 2\n2·0·2·0" in texts
@@ -172,7 +168,7 @@ def test_network_shows_hops_and_dims(paper):
     assert legend == ["$\\ell_i$ = 1", "$\\ell_i$ = 2"]
     # a Decomposition works too, on given axes
     _, ax = plt.subplots()
-    plotting.plot_network(decompose(paper), ax=ax)
+    plotting.plot_network(decompose(paper_scenario), ax=ax)
     assert len(ax.texts) == len(texts)
 
 

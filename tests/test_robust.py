@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from multihop import certify, design, example_scenario
+from multihop import certify, design
 from multihop.cli.entry import main
 from multihop.errordyn import error_dynamics
 from multihop.examples import deep_chain
@@ -27,12 +27,6 @@ PAPER_TOML = "src/multihop/examples/paper.toml"
 PAPER_SET = ["--set", "design.consensus=paper"]
 
 
-@pytest.fixture(scope="module")
-def paper():
-    # the paper's own consensus targets (Sec. V), as `multihop reproduce paper`
-    return design(example_scenario("paper", overrides=["design.consensus=paper"]))
-
-
 def _schedules_hold(obs, cert, imp, periods=60, starts=2, seed=0):
     """max over adversarial + random schedules of e^{rate t}|e(t)|/|e(0)| <= kappa."""
     found = search(obs, imp, cert.rate, periods=periods, starts=starts, seed=seed)
@@ -41,62 +35,67 @@ def _schedules_hold(obs, cert, imp, periods=60, starts=2, seed=0):
     return found
 
 
-def test_blocks_rebuild_the_monodromy_diagonal(paper):
+def test_blocks_rebuild_the_monodromy_diagonal(paper_own_design):
+    obs = paper_own_design
     import scipy.linalg as sla
 
-    ed = error_dynamics(paper)
+    ed = error_dynamics(obs)
     blocks = block_data(ed)
     diag = [d for d in ed.diagonal_blocks if d.size]
-    mine = [b.jump((False,) * len(b.senders)) @ sla.expm(b.Abar * paper.period)
+    mine = [b.jump((False,) * len(b.senders)) @ sla.expm(b.Abar * obs.period)
             for b in sorted(blocks, key=lambda b: (b.hop, b.agent))]
     assert len(diag) == len(mine)
     for a, b in zip(diag, mine, strict=True):
         assert np.allclose(a, b, atol=1e-12)
 
 
-def test_paper_example_certificates_and_conservatism(paper):
+def test_paper_example_certificates_and_conservatism(paper_own_design):
     """Sec. V example: jitter 0.02, M = 2, q = 0.2, each with its conservatism."""
-    T = paper.period
-    cj = certify_robust(paper, jitter=0.02)
+    obs = paper_own_design
+    T = obs.period
+    cj = certify_robust(obs, jitter=0.02)
     assert (cj.kind, cj.covers, cj.method) == ("worst-case", {"jitter": 0.02}, "robust")
-    fj = _schedules_hold(paper, cj, Imperfections(jitter=0.02))
+    fj = _schedules_hold(obs, cj, Imperfections(jitter=0.02))
     # the rate limit of the block norms is within 2 % of the worst periodic schedule
     assert fj.decay / cj.details.rate_limit < 1.02
     assert fj.decay == pytest.approx(1.0 * T / (T + 0.02), rel=1e-6)  # all intervals T + eps
-    cm = certify_robust(paper, max_consecutive_losses=2)
-    fm = _schedules_hold(paper, cm, Imperfections(max_consecutive_losses=2))
+    cm = certify_robust(obs, max_consecutive_losses=2)
+    fm = _schedules_hold(obs, cm, Imperfections(max_consecutive_losses=2))
     assert cm.details.rate_limit == pytest.approx(fm.decay, rel=1e-3)   # exact here
-    cq = certify_robust(paper, loss=0.2)
+    cq = certify_robust(obs, loss=0.2)
     assert cq.kind == "mean-square"
     assert cq.covers == {"loss": 0.2}
-    assert cq.details.rate_limit == pytest.approx(ms_rate(paper, 0.2), rel=1e-3)
+    assert cq.details.rate_limit == pytest.approx(ms_rate(obs, 0.2), rel=1e-3)
     for c in (cj, cm, cq):
         assert math.isfinite(c.kappa)
         assert c.kappa >= 1
         assert c.rate > 0
 
 
-def test_jitter_with_worst_case_losses(paper):
+def test_jitter_with_worst_case_losses(paper_own_design):
+    obs = paper_own_design
     imp = Imperfections(jitter=0.02, max_consecutive_losses=2)
-    cert = certify_robust(paper, jitter=0.02, max_consecutive_losses=2)
+    cert = certify_robust(obs, jitter=0.02, max_consecutive_losses=2)
     assert cert.covers == {"jitter": 0.02, "max_consecutive_losses": 2}
-    found = _schedules_hold(paper, cert, imp, periods=60)
+    found = _schedules_hold(obs, cert, imp, periods=60)
     assert found.decay / cert.details.rate_limit < 1.02     # all long, bursts in phase
     with pytest.raises(InvalidInputError, match="Bernoulli"):
         Imperfections(jitter=0.02, loss=0.1)
 
 
-def test_nominal_request_is_the_ladder(paper):
-    c = certify_robust(paper)
+def test_nominal_request_is_the_ladder(paper_own_design):
+    obs = paper_own_design
+    c = certify_robust(obs)
     assert c.covers == {}
-    assert c.method == certify(paper).method
+    assert c.method == certify(obs).method
 
 
-def test_jitter_certificate_holds_on_the_simulator(paper):
-    cert = certify_robust(paper, jitter=0.02)
+def test_jitter_certificate_holds_on_the_simulator(paper_own_design):
+    obs = paper_own_design
+    cert = certify_robust(obs, jitter=0.02)
     e0 = None
     for seed in range(3):
-        traj = simulate(paper.scenario, paper, duration=6.0, jitter=0.02, seed=seed,
+        traj = simulate(obs.scenario, obs, duration=6.0, jitter=0.02, seed=seed,
                         x0=[1.0, 0.0, 0.5, 0.0], xhat0=np.zeros((4, 4)), process=0.0,
                         measurement=0.0, communication=0.0).run(0)
         e = traj.stacked_error_norm
@@ -104,11 +103,12 @@ def test_jitter_certificate_holds_on_the_simulator(paper):
         assert np.all(e <= cert.bound(traj.t, e0) * (1 + 1e-9))
 
 
-def test_jitter_iss_bound_with_noise(paper):
+def test_jitter_iss_bound_with_noise(paper_own_design):
     """The gains: process, measurement and communication noise on jittered runs."""
-    cert = certify_robust(paper, jitter=0.02)
+    obs = paper_own_design
+    cert = certify_robust(obs, jitter=0.02)
     for seed in range(2):
-        traj = simulate(paper.scenario, paper, duration=4.0, jitter=0.02, seed=seed,
+        traj = simulate(obs.scenario, obs, duration=4.0, jitter=0.02, seed=seed,
                         x0=[1.0, 0.0, 0.5, 0.0], xhat0=np.zeros((4, 4)), process=0.05,
                         measurement=0.05, communication=0.05).run(0)
         e = traj.stacked_error_norm
@@ -124,31 +124,33 @@ def test_cli_timing_from_scenario(capsys):
     assert rep["covers"] == {"jitter": 0.02}
 
 
-def test_delay_certificates(paper):
+def test_delay_certificates(paper_own_design):
+    obs = paper_own_design
     for comp in (False, True):
-        cert = certify_robust(paper, delay=0.05, compensated=comp)
+        cert = certify_robust(obs, delay=0.05, compensated=comp)
         assert cert.covers == {"delay": 0.05, "compensated": comp}
-        assert cert.rate == pytest.approx(certify(paper).rate, rel=0.01)
-        t, logs, _, _ = run_schedule(paper, np.eye(16).reshape(16, 4, 4)[:4],
-                                     lambda i, k: paper.period, None, 8.0, 0.05, comp)
+        assert cert.rate == pytest.approx(certify(obs).rate, rel=0.01)
+        t, logs, _, _ = run_schedule(obs, np.eye(16).reshape(16, 4, 4)[:4],
+                                     lambda i, k: obs.period, None, 8.0, 0.05, comp)
         assert np.all(np.exp(logs + cert.rate * t) <= cert.kappa)
     # uncompensated, moving plant: the motion term of the bound covers it
-    cert = certify_robust(paper, delay=0.05)
-    traj = simulate(paper.scenario, paper, duration=5.0, delay=0.05, x0=[1.0, 0.0, 1.0, 0.0],
+    cert = certify_robust(obs, delay=0.05)
+    traj = simulate(obs.scenario, obs, duration=5.0, delay=0.05, x0=[1.0, 0.0, 1.0, 0.0],
                     xhat0=np.zeros((4, 4)), process=0.0, measurement=0.0,
                     communication=0.0).run(0)
     from scipy.linalg import expm
 
-    A = paper.scenario.plant.A
+    A = obs.scenario.plant.A
     motion = np.linalg.norm(expm(A * 0.05) - np.eye(4), 2) * np.abs(traj.x).max() * 2
     e = traj.stacked_error_norm
     assert np.all(e <= cert.bound(traj.t, e[0]) + cert.details.gamma_motion * motion)
 
 
-def test_mean_square_certificate_on_monte_carlo(paper):
-    cert = certify_robust(paper, loss=0.2)
+def test_mean_square_certificate_on_monte_carlo(paper_own_design):
+    obs = paper_own_design
+    cert = certify_robust(obs, loss=0.2)
     runs = 300
-    traj = simulate(paper.scenario, paper, runs=runs, duration=5.0, loss=0.2, seed=3,
+    traj = simulate(obs.scenario, obs, runs=runs, duration=5.0, loss=0.2, seed=3,
                     x0=[1.0, 0.0, 0.0, 1.0], xhat0=np.zeros((4, 4)), process=0.0,
                     measurement=0.0, communication=0.0, record="jumps")
     ms = np.mean(traj.stacked_error_norm ** 2, axis=0)
@@ -186,21 +188,22 @@ def test_property_random_networks(sc, eps, M, q):
 
 
 @pytest.mark.slow
-def test_margins_certify_at_099(paper):
+def test_margins_certify_at_099(paper_own_design):
+    obs = paper_own_design
     for which, key in (("jitter", "jitter"), ("loss", "loss")):
-        m = margin(paper, which)
+        m = margin(obs, which)
         assert m.requested_rate is not None
         assert m.any_rate >= m.requested_rate
-        target = certify(paper).rate
-        c = certify_robust(paper, rate=target, **{key: 0.99 * m.requested_rate})
+        target = certify(obs).rate
+        c = certify_robust(obs, rate=target, **{key: 0.99 * m.requested_rate})
         assert c.rate == target
-        certify_robust(paper, **{key: 0.99 * m.any_rate})
+        certify_robust(obs, **{key: 0.99 * m.any_rate})
         # the search violates the requested rate just above the margin (tight within 10 %)
         assert m.rate_violated_at is not None
         assert 1.0 <= m.conservatism < 1.1
-    d = margin(paper, "delay")
+    d = margin(obs, "delay")
     assert d.supremum
-    assert d.requested_rate == paper.period
+    assert d.requested_rate == obs.period
 
 
 def test_bad_declarations():
@@ -258,35 +261,37 @@ def test_thirty_agents_sparse():
         assert math.isfinite(cert.kappa)
 
 
-def test_figures_draw_a_bound_only_where_it_applies(paper):
+def test_figures_draw_a_bound_only_where_it_applies(paper_own_design):
+    obs = paper_own_design
     import matplotlib.pyplot as plt
 
     from multihop.plotting import plot_error_comparison
 
     kw = dict(duration=2.0, x0=[1.0, 0.0, 0.5, 0.0], process=0.0, measurement=0.0,
               communication=0.0)
-    nom = simulate(paper.scenario, paper, **kw)
-    jit = simulate(paper.scenario, paper, jitter=0.02, seed=1, **kw)
+    nom = simulate(obs.scenario, obs, **kw)
+    jit = simulate(obs.scenario, obs, jitter=0.02, seed=1, **kw)
 
     def labels(fig):
         return [str(h.get_label()) for h in fig.axes[0].get_lines()]
 
-    fig = plot_error_comparison(nom, jit, certificate=certify(paper), label="jitter")
+    fig = plot_error_comparison(nom, jit, certificate=certify(obs), label="jitter")
     assert not any("kappa" in x for x in labels(fig))
     assert any("not certified for this case" in x for x in labels(fig))
     plt.close(fig)
-    fig = plot_error_comparison(nom, jit, certificate=certify_robust(paper, jitter=0.02),
+    fig = plot_error_comparison(nom, jit, certificate=certify_robust(obs, jitter=0.02),
                                 label="jitter")
     assert any("kappa" in x for x in labels(fig))
     assert not any("not certified" in x for x in labels(fig))
     plt.close(fig)
 
 
-def test_certify_forwards_imperfections(paper):
-    c = certify(paper, jitter=0.02)
+def test_certify_forwards_imperfections(paper_own_design):
+    obs = paper_own_design
+    c = certify(obs, jitter=0.02)
     assert c.covers == {"jitter": 0.02}
     assert c.method == "robust"
-    assert certify(paper, loss=0.2).kind == "mean-square"
+    assert certify(obs, loss=0.2).kind == "mean-square"
 
 
 @pytest.mark.slow

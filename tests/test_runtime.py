@@ -5,7 +5,6 @@ Each run lasts a few seconds of real time plus the processes' start-up.
 
 from __future__ import annotations
 
-import itertools
 import os
 import signal
 import socket
@@ -15,6 +14,7 @@ import time
 import numpy as np
 import pytest
 
+from helpers import KEY, free_base
 from multihop import design
 from multihop.cli.entry import main
 from multihop.io.scenario import example_scenario, example_text
@@ -23,32 +23,6 @@ from multihop.runtime.codec import KIND_ESTIMATE, KIND_REQUEST
 from multihop.simulation import simulate
 
 pytestmark = [pytest.mark.integration]
-
-KEY = b"a-shared-key-of-the-test-deployment"
-_bases = itertools.count(0)
-
-
-def free_base(p=4):
-    """A base port with p + 1 free UDP ports above it (each call a new range).
-
-    Below the ephemeral range (32768-60999 on Linux): a port found free there could
-    be handed to an outgoing socket (the fuzzer's, Dask's) before the agents bind it.
-    """
-    start = 20000 + (os.getpid() * 37) % 10000
-    for _ in range(200):
-        base = start + 10 * next(_bases)
-        ok = True
-        for port in range(base, base + p + 1):
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                try:
-                    s.bind(("127.0.0.1", port))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return base
-    raise RuntimeError("no free UDP ports")  # pragma: no cover
-
 
 def run(capsys, *args):
     code = main([str(a) for a in args])

@@ -9,8 +9,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from helpers import paper_scenario
-from multihop import design
 from multihop.exceptions import InvalidInputError
 from multihop.runtime import REASONS, DecodeError, Message, RuntimeConfig, decode, encode
 from multihop.runtime.agent import AgentNode
@@ -35,14 +33,8 @@ KEY = b"0123456789abcdef-shared-key"
 
 
 @pytest.fixture(scope="module")
-def paper():
-    sc = paper_scenario()
-    return sc, design(sc)
-
-
-@pytest.fixture(scope="module")
-def mats(paper):
-    return ObserverMatrices.from_design(paper[1])
+def mats(paper_design):
+    return ObserverMatrices.from_design(paper_design)
 
 
 def config(sc, **kw):
@@ -140,8 +132,8 @@ def test_rejections_count_by_reason():
 
 # -- receiver checks (an agent without a network) --------------------------------------
 @pytest.fixture
-def node(paper, mats, tmp_path):
-    sc, _ = paper
+def node(paper_design, mats, tmp_path):
+    sc = paper_design.scenario
     cfg = config(sc, key=KEY)
     head = record_path(tmp_path, 1, 0)
     n = AgentNode(LocalObserver(mats, 1), cfg, head, 0, np.zeros(4))
@@ -181,10 +173,12 @@ def test_agent_records_late_estimates_with_their_arrival_and_never_applies_them(
     assert node.record.counts["late"] == 1
 
 
-def test_a_late_estimate_reaches_the_trace_with_its_arrival_time(node, paper, tmp_path):
+def test_a_late_estimate_reaches_the_trace_with_its_arrival_time(node, paper_design, tmp_path):
     from multihop.runtime.trace import assemble
 
-    sc, obs = paper
+    obs = paper_design
+
+    sc = obs.scenario
     node.datagram(_estimate(node, round_=0), ("127.0.0.1", 5), arrival=0.004)   # on time
     node._advance_to(node.N + node.D)               # jumps of rounds 0 and 1 are done
     node.datagram(_estimate(node, round_=1), ("127.0.0.1", 5), arrival=0.2345)  # late
@@ -240,12 +234,14 @@ def test_next_event_and_catch_up_process_every_overdue_step(node):
 
 
 # -- the plant model --------------------------------------------------------------------
-def test_plant_model_is_the_simulators_plant(paper, mats):
+def test_plant_model_is_the_simulators_plant(paper_design, mats):
     from multihop.runtime.plant import PlantModel
     from multihop.simulation import simulate
     from multihop.simulation.disturbances import BallNoise
 
-    sc, obs = paper
+    obs = paper_design
+
+    sc = obs.scenario
     h, x0 = 0.01, np.array([1.0, 0.5, -1.0, 0.5])
     pm0 = PlantModel(sc, LocalObserver(mats, 0).disc.maps(h).plant, x0, h, 3)
     np.testing.assert_allclose(pm0.states(0, 101), plant_state(np.array(sc.plant.A), x0,
@@ -269,11 +265,11 @@ def test_plant_model_is_the_simulators_plant(paper, mats):
     assert np.array_equal(pm.state(3), other.state(3))
 
 
-def test_plant_model_needs_a_hold_step_multiple_of_the_sample_period(paper, mats):
+def test_plant_model_needs_a_hold_step_multiple_of_the_sample_period(paper_design, mats):
     from multihop.runtime.plant import PlantModel
     from multihop.simulation.disturbances import BallNoise
 
-    sc, _ = paper
+    sc = paper_design.scenario
     with pytest.raises(InvalidInputError, match="not a multiple of the sample period"):
         PlantModel(sc, LocalObserver(mats, 0).disc.maps(0.01).plant, np.zeros(4), 0.01, 0,
                    BallNoise(0.1), None, 0.015)
@@ -355,8 +351,8 @@ def test_held_flow_is_the_exact_zero_order_hold(mats):
 
 
 # -- settings ----------------------------------------------------------------------------
-def test_config_grid_and_ports(paper):
-    sc, _ = paper
+def test_config_grid_and_ports(paper_design):
+    sc = paper_design.scenario
     cfg = RuntimeConfig.build(sc, {"agents": {"3": "10.0.0.3:5000"}},
                               base_port=48000, duration=2.0)
     assert cfg.agents[2] == ("10.0.0.3", 5000)
@@ -385,13 +381,13 @@ def test_config_grid_and_ports(paper):
     ({}, {"base_port": 80}, "`base_port` must be in"),
     ({}, {"duration": -1.0}, "duration"),
 ])
-def test_config_errors_name_the_field(paper, table, kw, match):
+def test_config_errors_name_the_field(paper_design, table, kw, match):
     with pytest.raises(InvalidInputError, match=match):
-        RuntimeConfig.build(paper[0], table, **kw)
+        RuntimeConfig.build(paper_design.scenario, table, **kw)
 
 
-def test_parse_address_fault_and_key_errors(paper, tmp_path):
-    sc, _ = paper
+def test_parse_address_fault_and_key_errors(paper_design, tmp_path):
+    sc = paper_design.scenario
     assert parse_address("::1:80", "x") == ("::1", 80)
     with pytest.raises(InvalidInputError, match=r"port in 1\.\.65535"):
         parse_address("h:99999", "runtime.plant")
@@ -461,10 +457,10 @@ def test_process_plan_and_ready_timeout():
         plan_processes(3, 0)
 
 
-def test_hosts_map(paper, tmp_path):
+def test_hosts_map(paper_design, tmp_path):
     from multihop.runtime.config import load_hosts
 
-    sc, _ = paper
+    sc = paper_design.scenario
     good = tmp_path / "hosts.toml"
     good.write_text("[agents]\n" + "".join(f'"{k}" = "127.0.0.{k + 1}:27000"\n'
                                             for k in range(1, 5)))
@@ -527,12 +523,13 @@ def test_runtime_table_is_read_and_other_commands_accept_it(runtime_file):
       "{f}"], "not both"),
     (["replay", "{d}/sim.npz", "-o", "{d}/r.npz"], "without a live trace"),
 ])
-def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, message):
+def test_cli_errors_exit_2_with_one_line(capsys, runtime_file, tmp_path, args, message,
+                                         paper_scenario):
     from multihop.cli.entry import main
     from multihop.io import save_trajectory
     from multihop.simulation import simulate
 
-    save_trajectory(simulate(paper_scenario(), duration=0.2, x0=[1.0, 0, 0, 0]),
+    save_trajectory(simulate(paper_scenario, duration=0.2, x0=[1.0, 0, 0, 0]),
                     tmp_path / "sim.npz")
     argv = [a.format(f=runtime_file, d=tmp_path) for a in args]
     assert main(argv) == 2
@@ -566,14 +563,16 @@ class _Device:
         return np.array([0.5])
 
 
-def test_an_agent_with_a_live_sensor_wakes_every_step_and_holds_its_reads(paper, tmp_path):
+def test_an_agent_with_a_live_sensor_wakes_every_step_and_holds_its_reads(paper_design, tmp_path):
     import asyncio
     import time
 
     from multihop.runtime.record import read_record
     from multihop.runtime.worker import build_nodes
 
-    sc, obs = paper
+    obs = paper_design
+
+    sc = obs.scenario
     cfg = RuntimeConfig.build(sc, None, base_port=47950, loopback=True, duration=0.3,
                               sample_period=0.01, key=KEY).with_start(time.time() + 0.3)
     node = build_nodes(sc, obs, cfg, [1], 0, tmp_path, np.zeros(4), np.zeros((4, 4)))[0]

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import KEY, free_base
 from multihop import design
 from multihop.examples import deep_chain
 from multihop.runtime import RuntimeConfig, replay, run_live
-from test_runtime import KEY, free_base
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

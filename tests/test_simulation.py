@@ -9,17 +9,10 @@ import pytest
 import scipy.linalg as sla
 from hypothesis import assume, given, settings
 
-from helpers import design_or_none
-from multihop import error_dynamics
+from helpers import X0, design_or_none, edge_list, held_samples, paper_at_radius, reference
+from multihop import design, error_dynamics
 from multihop.simulation import Discretisation, ObserverMatrices, simulate
 from strategies import scenarios
-from test_simulation_helpers import (
-    X0,
-    edge_list,
-    held_samples,
-    paper_design,
-    reference,
-)
 
 
 def _compare(traj, ref, rel=1e-8):
@@ -33,8 +26,9 @@ def _compare(traj, ref, rel=1e-8):
             assert np.abs(traj.xhat[rec] - xh).max() <= rel * scale
 
 
-def test_paper_noise_free_equals_solve_ivp():
-    sc, obs = paper_design()
+def test_paper_noise_free_equals_solve_ivp(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=1.0).run(0)
     ref = reference(obs, X0, np.zeros((4, 4)), 1.0)
     _compare(traj, ref)
@@ -42,7 +36,8 @@ def test_paper_noise_free_equals_solve_ivp():
 
 def test_paper_held_noise_equals_solve_ivp_with_split_hold_steps():
     # timer0 = 0.0335 puts every jump inside a hold step of h = 0.01: the step is split there
-    sc, obs = paper_design(hold_step=0.01)
+    sc = paper_at_radius(hold_step=0.01)
+    obs = design(sc)
     d0, dm, w = held_samples(sc, 1.0, 0.01, 12, seed=3)
     traj = simulate(sc, obs, duration=1.0, timer0=0.0335, process=d0, measurement=dm,
                     communication=w).run(0)
@@ -88,7 +83,8 @@ def _eps_reference(ed, eps, s, d):
 
 
 def test_errors_at_jumps_follow_lemma_1():
-    sc, obs = paper_design(hold_step=0.025)
+    sc = paper_at_radius(hold_step=0.025)
+    obs = design(sc)
     ed = error_dynamics(obs)
     d0, dm, w = held_samples(sc, 1.0, 0.025, 12, seed=7)
     traj = simulate(sc, obs, duration=1.0, process=d0, measurement=dm, communication=w,
@@ -109,8 +105,9 @@ def test_errors_at_jumps_follow_lemma_1():
         np.testing.assert_allclose(ed.to_eps(err[i + 1]), eps, atol=1e-12, rtol=0)
 
 
-def test_hybrid_arc_convention():
-    sc, obs = paper_design()
+def test_hybrid_arc_convention(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=1.0, timer0=0.04).run(0)
     assert traj.t[0] == 0.0
     assert traj.j[0] == 0
@@ -132,9 +129,10 @@ def test_hybrid_arc_convention():
 
 
 @pytest.mark.parametrize("deterministic", [True, False])
-def test_sampling_never_changes_the_values(deterministic):
+def test_sampling_never_changes_the_values(paper_radius_design, deterministic):
     """Bitwise with the step-by-step kernels; to rounding when hold steps are composed."""
-    sc, obs = paper_design()
+    obs = paper_radius_design
+    sc = obs.scenario
     kw = dict(duration=2.0, process=0.01, measurement=0.01, communication=0.01,
               deterministic=deterministic)
     full = simulate(sc, obs, **kw).run(0)
@@ -158,7 +156,8 @@ def test_sampling_never_changes_the_values(deterministic):
 
 
 def test_one_exponential_per_distinct_step():
-    sc, obs = paper_design()
+    sc = paper_at_radius()                        # a fresh design: nothing cached yet
+    obs = design(sc)
     assert simulate(sc, obs, duration=10.0, record="jumps").run(0).discretisations == 1
     noisy = simulate(sc, obs, duration=10.0, record="jumps", process=0.01).run(0)
     assert noisy.discretisations <= 100     # at most one per hold-step offset in a period
@@ -168,8 +167,9 @@ def test_one_exponential_per_distinct_step():
     assert Discretisation(mats, held=True)._F.shape == (4, 13, 13)
 
 
-def test_jump_map_matches_the_paper_formula():
-    sc, obs = paper_design()
+def test_jump_map_matches_the_paper_formula(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     mats = ObserverMatrices.from_design(obs)
     rng = np.random.default_rng(2)
     xh = rng.standard_normal((2, 4, 4))
@@ -190,8 +190,9 @@ def test_jump_map_matches_the_paper_formula():
     np.testing.assert_array_equal(lost, xh)
 
 
-def test_zero_error_is_invariant_noise_free():
-    sc, obs = paper_design()
+def test_zero_error_is_invariant_noise_free(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         traj = simulate(sc, obs, duration=1.0, xhat0=np.tile(X0, (4, 1))).run(0)

@@ -10,7 +10,6 @@ from helpers import design_or_none
 from multihop import certify
 from multihop.simulation import simulate
 from strategies import scenarios
-from test_simulation_helpers import paper_design
 
 SLACK = 1e-10
 
@@ -23,14 +22,16 @@ def _cert(obs, grid=64):
 
 
 @pytest.fixture(scope="module")
-def paper():
-    sc, obs = paper_design()
-    return sc, obs, _cert(obs)
+def radius_certificate(paper_radius_design):
+    """The certificate of the session's ``paper_radius_design`` (coarse grid)."""
+    return _cert(paper_radius_design)
 
 
 @pytest.mark.slow
-def test_paper_uges_bound_from_several_initial_errors(paper):
-    sc, obs, cert = paper
+def test_paper_uges_bound_from_several_initial_errors(paper_radius_design, radius_certificate):
+    obs = paper_radius_design
+    sc = obs.scenario
+    cert = radius_certificate
     rng = np.random.default_rng(0)
     for _ in range(4):
         xhat0 = rng.standard_normal((4, 4)) * 3
@@ -54,8 +55,10 @@ def test_random_uges_bound(sc):
 
 
 @pytest.mark.slow
-def test_paper_iss_bound_over_many_seeds(paper):
-    sc, obs, cert = paper
+def test_paper_iss_bound_over_many_seeds(paper_radius_design, radius_certificate):
+    obs = paper_radius_design
+    sc = obs.scenario
+    cert = radius_certificate
     for kind in ("ball", "box", "gaussian"):
         traj = simulate(sc, obs, runs=16, duration=4.0, seed=11, process=0.04, measurement=0.04,
                         communication=0.02, kind=kind, xhat0=np.full((4, 4), 0.5))
@@ -72,13 +75,14 @@ def test_paper_iss_bound_over_many_seeds(paper):
 
 
 @pytest.mark.slow
-def test_long_run_conserves_oscillator_energy(paper):
+def test_long_run_conserves_oscillator_energy(paper_radius_design):
     """1e5 jumps of the marginally stable plant: no drift from repeated exponentials.
 
     Measured: relative energy drift 1.1e-11 (oscillator 1) and 2e-13 (oscillator 2)
     after 1e5 periods, i.e. ~1e-16 per step.
     """
-    sc, obs, _ = paper
+    obs = paper_radius_design
+    sc = obs.scenario
     checkpoints = np.linspace(0.0, 1e4, 11)
     traj = simulate(sc, obs, duration=1e4, record="samples", sample_times=checkpoints).run(0)
     assert traj.jump_times.size == 100_000

@@ -7,14 +7,8 @@ import pytest
 
 from multihop.exceptions import InvalidInputError
 from multihop.simulation import simulate
-from test_simulation_helpers import paper_design
 
 NOISE = dict(process=0.04, measurement=0.04, communication=0.02, kind="box")
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return paper_design()
 
 
 def _starts(sc, runs, seed=0):
@@ -24,8 +18,9 @@ def _starts(sc, runs, seed=0):
 
 @pytest.mark.parametrize("kw", [dict(), dict(NOISE), dict(NOISE, delay=0.01, loss=0.2)])
 @pytest.mark.parametrize("record", ["all", "final"])
-def test_batch_with_per_run_states_is_bitwise_the_single_runs(paper, kw, record):
-    sc, obs = paper
+def test_batch_with_per_run_states_is_bitwise_the_single_runs(paper_radius_design, kw, record):
+    obs = paper_radius_design
+    sc = obs.scenario
     X0, XH0 = _starts(sc, 4)
     batch = simulate(sc, obs, runs=4, duration=1.5, seed=7, x0=X0, xhat0=XH0, record=record,
                      deterministic=True, **kw)
@@ -39,8 +34,9 @@ def test_batch_with_per_run_states_is_bitwise_the_single_runs(paper, kw, record)
         assert got.d_sup == one.d_sup
 
 
-def test_default_kernels_and_chunks_agree_to_rounding(paper):
-    sc, obs = paper
+def test_default_kernels_and_chunks_agree_to_rounding(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     X0, XH0 = _starts(sc, 5, seed=1)
     batch = simulate(sc, obs, runs=5, duration=1.0, seed=2, x0=X0, xhat0=XH0, chunk=2, **NOISE)
     for r in (0, 3, 4):
@@ -51,8 +47,9 @@ def test_default_kernels_and_chunks_agree_to_rounding(paper):
         assert np.array_equal(batch.run(r).x[0], X0[r])
 
 
-def test_shared_and_per_run_states_mix(paper):
-    sc, obs = paper
+def test_shared_and_per_run_states_mix(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     X0, _ = _starts(sc, 3)
     tr = simulate(sc, obs, runs=3, duration=0.45, x0=X0, record="final")
     assert tr.x.shape == (3, 1, sc.n)
@@ -71,7 +68,8 @@ def test_shared_and_per_run_states_mix(paper):
     (dict(xhat0=np.zeros((3, 2, 4))), r"`xhat0` as per-run .* p = 4"),
     (dict(x0=np.full((3, 4), np.nan)), r"`x0` as per-run initial states must be finite"),
 ])
-def test_per_run_states_are_validated(paper, kw, match):
-    sc, obs = paper
+def test_per_run_states_are_validated(paper_radius_design, kw, match):
+    obs = paper_radius_design
+    sc = obs.scenario
     with pytest.raises(InvalidInputError, match=match):
         simulate(sc, obs, runs=3, duration=0.5, **kw)

@@ -17,12 +17,6 @@ from multihop.simulation import (
     simulate,
     stacked_bounds,
 )
-from test_simulation_helpers import paper_design
-
-
-@pytest.fixture(scope="module")
-def paper():
-    return paper_design()
 
 
 # -- generators -------------------------------------------------------------------
@@ -60,8 +54,9 @@ def test_noise_factory_and_streams():
     assert w == pytest.approx(0.04)
 
 
-def test_user_callables_and_array_errors(paper):
-    sc, obs = paper
+def test_user_callables_and_array_errors(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=0.5, process=lambda t: np.full(4, 0.01),
                     measurement=lambda t: 0.01 * np.ones(4),
                     communication=lambda k: np.zeros((4, 4))).run(0)
@@ -78,8 +73,9 @@ def test_user_callables_and_array_errors(paper):
 
 
 # -- validation -------------------------------------------------------------------
-def test_overrides_are_validated(paper):
-    sc, obs = paper
+def test_overrides_are_validated(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     with pytest.raises(ValueError, match=r"simulation\.timing\.jitter"):
         simulate(sc, obs, jitter=0.06)
     with pytest.raises(ValueError, match=r"simulation\.timing\.loss"):
@@ -118,16 +114,17 @@ def test_scenario_without_simulation_section():
     assert traj.design is not None
 
 
-def test_design_for_another_scenario_is_rejected(paper):
-    _sc, obs = paper
+def test_design_for_another_scenario_is_rejected(paper_radius_design):
+    obs = paper_radius_design
     other = Scenario(Plant([[0.0, 1.0], [-1.0, 0.0]]), (Agent("a", [[1.0, 0.0]]),),
                      Network((), 0.1), DesignSpec(1.0))
     with pytest.raises(ValueError, match="design"):
         simulate(other, obs, duration=1.0, x0=[1.0, 0.0])
 
 
-def test_progress_bar_runs(paper):
-    sc, obs = paper
+def test_progress_bar_runs(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     assert simulate(sc, obs, duration=0.5, progress=True).jump_times.size == 5
 
 
@@ -135,8 +132,9 @@ def test_progress_bar_runs(paper):
 @pytest.mark.filterwarnings("ignore:consensus_radius")  # reading the paper scenario back
 @pytest.mark.parametrize("suffix", [".npz", ".nc"])
 @pytest.mark.parametrize("runs", [1, 2])
-def test_round_trip(tmp_path, paper, suffix, runs):
-    sc, obs = paper
+def test_round_trip(tmp_path, paper_radius_design, suffix, runs):
+    obs = paper_radius_design
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=0.5, runs=runs, seed=2, process=0.01, communication=0.01,
                     loss=0.1)
     path = save_trajectory(traj, tmp_path / f"traj{suffix}")
@@ -161,10 +159,12 @@ def test_round_trip(tmp_path, paper, suffix, runs):
     save_trajectory(traj, path)  # force=True replaces it
 
 
-def test_netcdf_dims(tmp_path, paper):
+def test_netcdf_dims(tmp_path, paper_radius_design):
     import xarray as xr
 
-    sc, obs = paper
+    obs = paper_radius_design
+
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=0.3, runs=2)
     ds = trajectory_to_dataset(traj)
     assert ds["xhat"].dims == ("run", "time", "agent", "state")
@@ -177,8 +177,9 @@ def test_netcdf_dims(tmp_path, paper):
         assert back.sizes["run"] == 2
 
 
-def test_file_errors(tmp_path, paper):
-    sc, obs = paper
+def test_file_errors(tmp_path, paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=0.2)
     with pytest.raises(ValueError, match=r"\.npz"):
         save_trajectory(traj, tmp_path / "t.csv")
@@ -191,11 +192,13 @@ def test_file_errors(tmp_path, paper):
         load_trajectory(tmp_path / "other.npz")
 
 
-def test_netcdf_is_self_describing_and_selectable(tmp_path, paper):
+def test_netcdf_is_self_describing_and_selectable(tmp_path, paper_radius_design):
     """CF attributes, states x1..xn, and time selection / interpolation on the file."""
     import xarray as xr
 
-    sc, obs = paper
+    obs = paper_radius_design
+
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=1.0, runs=2)
     path = save_trajectory(traj, tmp_path / "t.nc")
     with xr.open_dataset(path, engine="h5netcdf") as ds:

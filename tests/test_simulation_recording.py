@@ -7,7 +7,6 @@ import pytest
 
 from multihop.simulation import simulate
 from multihop.simulation.runner import PLOT_SAMPLES, SAMPLES_PER_PERIOD, grid_per_period
-from test_simulation_helpers import paper_design
 
 NOISE = dict(process=0.04, measurement=0.04, communication=0.02, kind="box")
 
@@ -20,11 +19,6 @@ CASES = [
 ]
 
 
-@pytest.fixture(scope="module")
-def paper():
-    return paper_design()
-
-
 def _at_jumps(traj):
     one = traj.run(0)
     idx = np.r_[one.jump_index, one.jump_index + 1]
@@ -33,8 +27,10 @@ def _at_jumps(traj):
 
 @pytest.mark.parametrize("kw", CASES)
 @pytest.mark.parametrize("deterministic", [False, True])
-def test_default_recording_equals_jumps_recording_at_the_jumps(paper, kw, deterministic):
-    sc, obs = paper
+def test_default_recording_equals_jumps_recording_at_the_jumps(paper_radius_design, kw,
+                                                              deterministic):
+    obs = paper_radius_design
+    sc = obs.scenario
     full = simulate(sc, obs, duration=3.0, seed=5, deterministic=deterministic, **kw)
     jumps = simulate(sc, obs, duration=3.0, seed=5, deterministic=deterministic,
                      record="jumps", **kw)
@@ -54,9 +50,10 @@ def test_default_recording_equals_jumps_recording_at_the_jumps(paper, kw, determ
     assert np.allclose(grid / step, np.round(grid / step), atol=1e-9)
 
 
-def test_default_samples_are_the_exact_flow_from_the_last_jump(paper):
+def test_default_samples_are_the_exact_flow_from_the_last_jump(paper_radius_design):
     """A deferred sample equals the same time asked for alone (it is never fed back)."""
-    sc, obs = paper
+    obs = paper_radius_design
+    sc = obs.scenario
     full = simulate(sc, obs, duration=2.0, seed=1, deterministic=True, **NOISE).run(0)
     pick = full.t[(full.j > 3) & np.isin(full.t, full.jump_times, invert=True)][::7]
     alone = simulate(sc, obs, duration=2.0, seed=1, deterministic=True, sample_times=pick,
@@ -77,8 +74,9 @@ def test_grid_size_is_what_a_figure_needs():
         assert points <= max(PLOT_SAMPLES + periods, periods)
 
 
-def test_long_default_run_keeps_about_plot_samples(paper):
-    sc, obs = paper
+def test_long_default_run_keeps_about_plot_samples(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     tr = simulate(sc, obs, duration=50.0)           # 500 periods
     # the paper's agents exchange at k T, on the grid: the times are the grid points
     assert np.unique(tr.t).size == 500 * grid_per_period(50.0, 0.1) + 1

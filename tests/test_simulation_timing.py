@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import X0, reference
 from multihop import Dropout
 from multihop.simulation import ObserverMatrices, simulate
-from test_simulation_helpers import X0, paper_design, reference
 
 NOISE = dict(process=0.04, measurement=0.04, communication=0.02, kind="gaussian")
 
@@ -17,13 +17,9 @@ def _same(a, b):
             and np.array_equal(a.xhat, b.xhat))
 
 
-@pytest.fixture(scope="module")
-def paper():
-    return paper_design()
-
-
-def test_zero_imperfections_reproduce_the_nominal_run(paper):
-    sc, obs = paper
+def test_zero_imperfections_reproduce_the_nominal_run(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     nominal = simulate(sc, obs, duration=3.0, **NOISE).run(0)
     zero = simulate(sc, obs, duration=3.0, jitter=0.0, delay=0.0, loss=0.0, **NOISE).run(0)
     late = simulate(sc, obs, duration=3.0, dropout=[("2", 5.0, 6.0)], **NOISE).run(0)
@@ -42,8 +38,9 @@ def test_zero_imperfections_reproduce_the_nominal_run(paper):
 
 
 @pytest.mark.parametrize("kw", [dict(jitter=0.01), dict(delay=0.005), dict(loss=0.3)])
-def test_imperfect_runs_are_reproducible_and_seeded(paper, kw):
-    sc, obs = paper
+def test_imperfect_runs_are_reproducible_and_seeded(paper_radius_design, kw):
+    obs = paper_radius_design
+    sc = obs.scenario
     a = simulate(sc, obs, duration=1.0, seed=4, record="jumps", **kw).run(0)
     b = simulate(sc, obs, duration=1.0, seed=4, record="jumps", **kw).run(0)
     c = simulate(sc, obs, duration=1.0, seed=5, record="jumps", **kw).run(0)
@@ -54,8 +51,9 @@ def test_imperfect_runs_are_reproducible_and_seeded(paper, kw):
         assert not _same(a, c)
 
 
-def test_streams_are_independent(paper):
-    sc, obs = paper
+def test_streams_are_independent(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     base = simulate(sc, obs, duration=2.0, seed=9, communication=0.02).run(0)
     more = simulate(sc, obs, duration=2.0, seed=9, communication=0.02, process=0.01).run(0)
     lossy = simulate(sc, obs, duration=2.0, seed=9, communication=0.02, loss=0.2).run(0)
@@ -65,9 +63,10 @@ def test_streams_are_independent(paper):
     assert lossy.messages_delivered < lossy.messages_sent == base.messages_sent
 
 
-def test_batch_equals_single_runs(paper):
+def test_batch_equals_single_runs(paper_radius_design):
     """Bitwise with the deterministic kernels; to rounding with the default BLAS kernels."""
-    sc, obs = paper
+    obs = paper_radius_design
+    sc = obs.scenario
     batch = simulate(sc, obs, runs=3, duration=2.0, seed=20, loss=0.2, deterministic=True,
                      **NOISE)
     fast = simulate(sc, obs, runs=3, duration=2.0, seed=20, loss=0.2, **NOISE)
@@ -89,8 +88,9 @@ def test_batch_equals_single_runs(paper):
     assert not np.array_equal(batch.xhat[0], batch.xhat[1])
 
 
-def test_jitter_timers_and_intervals(paper):
-    sc, obs = paper
+def test_jitter_timers_and_intervals(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     traj = simulate(sc, obs, duration=2.0, jitter=0.01, seed=1, record="jumps").run(0)
     # one jump per agent firing (the agents no longer fire together)
     assert traj.jump_times.size in range(4 * 19, 4 * 21 + 1)
@@ -103,8 +103,9 @@ def test_jitter_timers_and_intervals(paper):
         simulate(sc, obs, jitter=0.04, timer0=0.07)
 
 
-def test_delay_applies_old_messages_to_current_estimates(paper):
-    sc, obs = paper
+def test_delay_applies_old_messages_to_current_estimates(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     delta = 0.005
     traj = simulate(sc, obs, duration=0.31, delay=delta, record="jumps").run(0)
     np.testing.assert_allclose(traj.jump_times, [0.105, 0.205, 0.305], atol=1e-14)
@@ -126,8 +127,9 @@ def test_delay_applies_old_messages_to_current_estimates(paper):
     assert traj.messages_delivered == 12
 
 
-def test_loss_and_dropout_drop_messages(paper):
-    sc, obs = paper
+def test_loss_and_dropout_drop_messages(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     lossy = simulate(sc, obs, duration=5.0, loss=0.5, seed=3).run(0)
     assert lossy.messages_sent == 200
     assert 60 < lossy.messages_delivered < 140
@@ -141,8 +143,9 @@ def test_loss_and_dropout_drop_messages(paper):
     assert drop.error_norm[-1, 2] < 10 * ref.error_norm[-1, 2] + 1e-6
 
 
-def test_lost_messages_keep_the_estimate(paper):
-    sc, obs = paper
+def test_lost_messages_keep_the_estimate(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     # loss close to 1: almost nothing arrives, each agent runs its local observer only
     traj = simulate(sc, obs, duration=0.1, loss=0.999999, seed=0, record="jumps").run(0)
     ref = reference(obs, X0, np.zeros((4, 4)), 0.1)

@@ -21,7 +21,6 @@ from multihop.io import (
 from multihop.io.trajectory import trajectory_arrays
 from multihop.simulation import Overrides, Trajectory, TrajectoryRun, simulate
 from multihop.simulation.settings import resolve_settings
-from test_simulation_helpers import paper_design
 
 NPZ_KEYS = {"format", "t", "j", "x", "xhat", "agents", "jump_times", "seed", "d_sup", "w_sup",
             "messages_sent", "messages_delivered", "discretisations", "record", "notes",
@@ -29,21 +28,18 @@ NPZ_KEYS = {"format", "t", "j", "x", "xhat", "agents", "jump_times", "seed", "d_
 
 
 @pytest.fixture(scope="module")
-def paper():
-    return paper_design()
-
-
-@pytest.fixture(scope="module")
-def batch(paper):
-    sc, obs = paper
+def batch(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     return simulate(sc, obs, duration=0.5, runs=3, seed=5, process=0.01, communication=0.01,
                     loss=0.2)
 
 
 # -- the run axis -----------------------------------------------------------------------
 @pytest.mark.parametrize("runs", [1, 3])
-def test_shapes_and_types_do_not_depend_on_the_number_of_runs(paper, runs):
-    sc, obs = paper
+def test_shapes_and_types_do_not_depend_on_the_number_of_runs(paper_radius_design, runs):
+    obs = paper_radius_design
+    sc = obs.scenario
     tr = simulate(sc, obs, duration=0.3, runs=runs, process=0.01)
     K = tr.t.size
     assert type(tr) is Trajectory
@@ -88,8 +84,9 @@ def test_run_outside_the_batch_is_an_index_error(batch, k):
         batch.run(k)
 
 
-def test_run_r_of_a_batch_is_the_single_run_with_its_seed(paper):
-    sc, obs = paper
+def test_run_r_of_a_batch_is_the_single_run_with_its_seed(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     kw = dict(duration=0.5, process=0.01, measurement=0.01, deterministic=True)
     batch = simulate(sc, obs, runs=2, seed=7, **kw)
     alone = simulate(sc, obs, seed=8, **kw)
@@ -121,8 +118,9 @@ def test_simulate_settings_are_typed_keyword_only_arguments():
     assert not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
 
 
-def test_unknown_keyword_is_a_clear_type_error(paper):
-    sc, obs = paper
+def test_unknown_keyword_is_a_clear_type_error(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     with pytest.raises(TypeError, match=r"simulate\(\) got an unexpected keyword argument"
                                         r" 'jiter'"):
         simulate(sc, obs, duration=0.2, jiter=0.01)
@@ -134,8 +132,8 @@ def test_unknown_keyword_is_a_clear_type_error(paper):
         simulate(sc, obs, 1)  # type: ignore[misc]
 
 
-def test_overrides_replace_the_scenario_settings(paper):
-    sc, _obs = paper
+def test_overrides_replace_the_scenario_settings(paper_radius_design):
+    sc = paper_radius_design.scenario
     s = resolve_settings(sc, Overrides(duration=0.4, jitter=0.01, loss=0.1, process=0.02,
                                        dropout=[("2", 0.1, 0.2)]))
     assert s.spec.duration == 0.4
@@ -152,8 +150,9 @@ def test_overrides_replace_the_scenario_settings(paper):
 @pytest.mark.filterwarnings("ignore:consensus_radius")
 @pytest.mark.parametrize("suffix", [".npz", ".nc"])
 @pytest.mark.parametrize("runs", [1, 3])
-def test_files_keep_the_run_axis(tmp_path, paper, suffix, runs):
-    sc, obs = paper
+def test_files_keep_the_run_axis(tmp_path, paper_radius_design, suffix, runs):
+    obs = paper_radius_design
+    sc = obs.scenario
     tr = simulate(sc, obs, duration=0.3, runs=runs, seed=4, process=0.01)
     back = load_trajectory(save_trajectory(tr, tmp_path / f"t{suffix}"))
     assert back.x.shape == tr.x.shape
@@ -163,8 +162,9 @@ def test_files_keep_the_run_axis(tmp_path, paper, suffix, runs):
     np.testing.assert_array_equal(back.messages_delivered, tr.messages_delivered)
 
 
-def test_npz_keys_are_the_format(tmp_path, paper):
-    sc, obs = paper
+def test_npz_keys_are_the_format(tmp_path, paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
     tr = simulate(sc, obs, duration=0.2)
     assert set(trajectory_arrays(tr)) == NPZ_KEYS
     with np.load(save_trajectory(tr, tmp_path / "t.npz")) as z:
@@ -178,9 +178,10 @@ def test_npz_keys_are_the_format(tmp_path, paper):
 
 
 @pytest.mark.filterwarnings("ignore:consensus_radius")
-def test_a_file_without_the_run_axis_is_read_as_one_run(tmp_path, paper):
+def test_a_file_without_the_run_axis_is_read_as_one_run(tmp_path, paper_radius_design):
     """Files of one run written before the axis was kept: ``x`` (K, n), scalar sup norms."""
-    sc, obs = paper
+    obs = paper_radius_design
+    sc = obs.scenario
     tr = simulate(sc, obs, duration=0.2, process=0.01)
     arrays = trajectory_arrays(tr)
     arrays.update(x=tr.x[0], xhat=tr.xhat[0], d_sup=tr.d_sup[0], w_sup=tr.w_sup[0],
