@@ -50,12 +50,57 @@ def test_round_trip_unchanged(paper_design, tmp_path) -> None:
     assert again.read_text() == path.read_text()
 
 
+def _full_space(obs):
+    """The basis-free maps of eqs. (7)-(8): ``W_i0 L_i C_i`` and ``W_ir N_ijr W_j(r-1)^T``.
+
+    A basis may change sign or rotate within its subspace on another BLAS; these
+    n x n operators, which the observer actually applies, do not.
+    """
+    sc, dec = obs.scenario, obs.decomposition
+    local = [dec.agents[i].W[0] @ obs.L[i] @ sc.agents[i].C for i in range(sc.p)]
+    coupling = {(i, g.sender, g.hop): dec.agents[i].W[g.hop] @ g.gain
+                @ dec.agents[g.sender].W[g.hop - 1].T
+                for i in range(sc.p) for g in obs.N[i]}
+    return local, coupling
+
+
+def _close(a, b, rtol=1e-8) -> None:
+    """Entrywise close, relative to the size of the matrix (scale-aware)."""
+    scale = max(1.0, float(np.abs(b).max(initial=0.0)))
+    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
+
+
 def test_old_file_still_loads(paper_design) -> None:
+    """A file of an older version loads, meets Property 1 and is today's design to rounding.
+
+    Not bit for bit: the file was written on another machine, and the gains are
+    not unique (they differ by ~1e-14 between BLAS builds).
+    """
     obs = paper_design
-    sc = obs.scenario
-    back = load_design(OLD_FILE, sc)
-    _same(back, obs)
+    back = load_design(OLD_FILE, obs.scenario)
+    # reading and writing the stored file is exact (a property of the code)
     assert json.loads(OLD_FILE.read_text()) == json.loads(json.dumps(design_to_dict(back)))
+    # the invariants: Property 1 at the same spectra, the same multi-hop structure
+    assert back.meets_property1
+    assert all(back.property1().values())
+    assert back.rate == obs.rate
+    np.testing.assert_allclose(back.local_abscissa, obs.local_abscissa, rtol=1e-9)
+    for ra, rb in zip(back.consensus_radius, obs.consensus_radius, strict=True):
+        np.testing.assert_allclose(ra, rb, rtol=0, atol=1e-9)
+    assert back.decomposition.hops == obs.decomposition.hops
+    for da, db in zip(back.decomposition.agents, obs.decomposition.agents, strict=True):
+        assert [w.shape for w in da.W] == [w.shape for w in db.W]
+        for x, y in zip(da.W, db.W, strict=True):       # the same subspaces: projectors
+            _close(x @ x.T, y @ y.T)
+    for ga, gb in zip(back.N, obs.N, strict=True):
+        assert [(g.hop, g.sender) for g in ga] == [(g.hop, g.sender) for g in gb]
+    # the maps the observer applies agree to rounding, relative to their size
+    (la, ca), (lb, cb) = _full_space(back), _full_space(obs)
+    for x, y in zip(la, lb, strict=True):
+        _close(x, y)
+    assert ca.keys() == cb.keys()
+    for key in ca:
+        _close(ca[key], cb[key])
 
 
 def test_schema_reads_empty_blocks(written) -> None:
