@@ -90,3 +90,23 @@ def close_figures():
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+# -- tiers ---------------------------------------------------------------------------------------
+#: doctests of src/ that take more than ~1.5 s each (measured on the 2-core machine): they run
+#: in the slow tier, so the fast tier stays under a minute. Each still runs in the whole suite.
+SLOW_DOCTESTS = frozenset({
+    "multihop.design_noise.noise_design",              # designs and certifies a noisy ring
+    "multihop.certificate.ladder.certify",             # the ladder, several rungs
+    "multihop.robust.margins.margin",                  # a margin search
+    "multihop.robust.certify.certify_robust",          # robust certificates
+    "multihop.robust.certify.certify",
+    "multihop.baselines.comparison.compare",           # every estimator, simulated
+})
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the doctests of :data:`SLOW_DOCTESTS` ``slow`` (src/ has no conftest of its own)."""
+    for item in items:
+        if isinstance(item, pytest.DoctestItem) and item.name in SLOW_DOCTESTS:
+            item.add_marker(pytest.mark.slow)

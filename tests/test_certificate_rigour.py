@@ -26,17 +26,13 @@ from multihop.robust.blocks import block_data
 from multihop.robust.contraction import block_model
 
 
-@pytest.fixture(scope="module")
-def paper_obs():
-    return design(example_scenario("paper"))
-
-
+@pytest.mark.slow  # a margin search per case (~2 s)
 @pytest.mark.parametrize("which", ["jitter", "loss"])
-def test_margin_value_certifies_the_rate_margins_promised(paper_obs, which):
-    m = margin(paper_obs, which, evidence=False)
+def test_margin_value_certifies_the_rate_margins_promised(paper_design, which):
+    m = margin(paper_design, which, evidence=False)
     assert m.requested_rate is not None
-    cert = certify_robust(paper_obs, **{which: m.requested_rate})
-    assert cert.rate >= certified_rate(paper_obs) * (1 - 1e-12)
+    cert = certify_robust(paper_design, **{which: m.requested_rate})
+    assert cert.rate >= certified_rate(paper_design) * (1 - 1e-12)
 
 
 def test_robust_block_messages_name_the_agent():
@@ -54,12 +50,12 @@ def test_robust_block_messages_name_the_agent():
 
 
 @pytest.mark.parametrize("kw", [{"jitter": 0.02}, {"loss": 0.2}, {"max_consecutive_losses": 1}])
-def test_gamma_motion_is_zero_without_delay(paper_obs, kw):
-    assert certify(paper_obs, **kw).details.gamma_motion == 0.0
+def test_gamma_motion_is_zero_without_delay(paper_design, kw):
+    assert certify(paper_design, **kw).details.gamma_motion == 0.0
 
 
-def test_gamma_motion_with_delay_is_positive(paper_obs):
-    assert certify(paper_obs, delay=0.01).details.gamma_motion > 0
+def test_gamma_motion_with_delay_is_positive(paper_design):
+    assert certify(paper_design, delay=0.01).details.gamma_motion > 0
 
 
 def test_long_period_fast_modes_fail_with_a_certificate_error_not_numpy():
@@ -92,7 +88,8 @@ def test_certificates_run_on_one_blas_thread_on_small_blocks():
         assert all(x["num_threads"] == 1 for x in info)
 
 
-def test_a_rung_registered_in_one_place_appears_in_method_all(paper_obs, tmp_path, capsys):
+@pytest.mark.slow  # certify_all and the CLI's --method all (~4 s)
+def test_a_rung_registered_in_one_place_appears_in_method_all(paper_design, tmp_path, capsys):
     from multihop.certificate import certify_all
     from multihop.certificate.rungs import Constants, Rung, register, rung, unregister
     from multihop.cli.entry import main
@@ -107,11 +104,11 @@ def test_a_rung_registered_in_one_place_appears_in_method_all(paper_obs, tmp_pat
     register(Rung("doubled", "doubled: the direct rung, twice as loose", True,
                   direct.estimate, doubled))
     try:
-        certs, skipped = certify_all(paper_obs)
+        certs, skipped = certify_all(paper_design)
         assert "doubled" in certs
         assert not skipped
         assert certs["doubled"].kappa == pytest.approx(2 * certs["direct"].kappa, rel=1e-9)
-        assert certify(paper_obs, method="doubled").notes[0].startswith("doubled:")
+        assert certify(paper_design, method="doubled").notes[0].startswith("doubled:")
         path = tmp_path / "paper.toml"
         path.write_text(example_text("paper"))
         assert main(["certify", str(path), "--method", "all", "--json"]) == 0
@@ -119,44 +116,45 @@ def test_a_rung_registered_in_one_place_appears_in_method_all(paper_obs, tmp_pat
     finally:
         unregister("doubled")
     with pytest.raises(CertificateError, match="unknown certificate method 'doubled'"):
-        certify(paper_obs, method="doubled")
+        certify(paper_design, method="doubled")
 
 
-def test_certificate_records_its_cost_estimate(paper_obs):
-    cert = certify(paper_obs)
+def test_certificate_records_its_cost_estimate(paper_design):
+    cert = certify(paper_design)
     assert cert.estimated_seconds is not None
     assert cert.estimated_seconds > 0
     assert cert.as_dict()["estimated_seconds"] == cert.estimated_seconds
 
 
-def test_clock_offsets_and_async_start_within_the_jitter_are_covered(paper_obs):
-    cert = certify(paper_obs, jitter=0.02, clock_offset=0.01, start_window=0.005)
+def test_clock_offsets_and_async_start_within_the_jitter_are_covered(paper_design):
+    cert = certify(paper_design, jitter=0.02, clock_offset=0.01, start_window=0.005)
     assert cert.covers == {"jitter": 0.02, "clock_offset": 0.01, "start_window": 0.005}
-    assert cert.rate == pytest.approx(certify(paper_obs, jitter=0.02).rate)
+    assert cert.rate == pytest.approx(certify(paper_design, jitter=0.02).rate)
     assert any("clock offsets" in n for n in cert.notes)
 
 
-def test_clock_offsets_beyond_the_jitter_are_refused_with_one_line(paper_obs, paper_file, capsys):
+def test_clock_offsets_beyond_the_jitter_are_refused_with_one_line(paper_design, paper_file,
+                                                                    capsys):
     from multihop.cli.entry import main
 
     with pytest.raises(CertificateError, match=r"not certified.*declare --jitter >= 0.03"):
-        certify(paper_obs, jitter=0.01, clock_offset=0.02, start_window=0.01)
+        certify(paper_design, jitter=0.01, clock_offset=0.02, start_window=0.01)
     assert main(["certify", str(paper_file), "--start-window", "0.02"]) == 3
     err = [x for x in capsys.readouterr().err.splitlines() if x.startswith("error:")]
     assert len(err) == 1
     assert "start times up to 0.02 are not certified" in err[0]
 
 
-def test_bernoulli_loss_with_jitter_is_refused_with_one_line(paper_obs):
+def test_bernoulli_loss_with_jitter_is_refused_with_one_line(paper_design):
     from multihop import MultihopError
 
     with pytest.raises(MultihopError, match="jitter combined with Bernoulli loss is not certified"):
-        certify(paper_obs, jitter=0.01, loss=0.1)
+        certify(paper_design, jitter=0.01, loss=0.1)
 
 
-def test_zero_consecutive_losses_is_the_nominal_certificate(paper_obs):
-    nominal = certify(paper_obs)
-    cert = certify(paper_obs, max_consecutive_losses=0)
+def test_zero_consecutive_losses_is_the_nominal_certificate(paper_design):
+    nominal = certify(paper_design)
+    cert = certify(paper_design, max_consecutive_losses=0)
     assert cert.covers == {"max_consecutive_losses": 0}
     assert (cert.rate, cert.kappa, cert.gamma_c, cert.gamma_d) == (
         nominal.rate, nominal.kappa, nominal.gamma_c, nominal.gamma_d)
@@ -178,12 +176,12 @@ def test_certificate_carries_gamma_u_for_inputs_some_agents_do_not_know():
     assert cert.as_dict()["gamma_u"] == cert.gamma_u
 
 
-def test_applies_to_is_the_one_coverage_rule(paper_obs):
+def test_applies_to_is_the_one_coverage_rule(paper_design):
     from multihop.scope import uncertified
 
     sc = example_scenario("paper", ["simulation.timing.jitter=0.01"])
-    nominal = certify(paper_obs)
-    robust = certify(paper_obs, jitter=0.02)
+    nominal = certify(paper_design)
+    robust = certify(paper_design, jitter=0.02)
     assert not nominal.applies_to(sc.simulation)
     assert nominal.coverage_gaps(sc.simulation) == ("jitter 0.01 s",)
     assert uncertified(sc.simulation).endswith("(jitter 0.01 s)")
@@ -191,5 +189,5 @@ def test_applies_to_is_the_one_coverage_rule(paper_obs):
     assert not robust.applies_to(example_scenario(
         "paper", ["simulation.timing.jitter=0.03"]).simulation)
     assert nominal.applies_to(example_scenario("paper").simulation)
-    ms = certify(paper_obs, loss=0.1)
+    ms = certify(paper_design, loss=0.1)
     assert not ms.applies_to(example_scenario("paper").simulation)

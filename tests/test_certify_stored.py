@@ -226,6 +226,7 @@ def _rotate_bases(obs, angle: float, seed: int):
 @settings(max_examples=25, deadline=None)
 @given(sc=scenarios(max_agents=4, max_modes=3), edit=st.sampled_from([0.0, 0.0, 1e-9, 1e-3, 0.3]),
        period=st.sampled_from([None, None, 1.0, 3.0]), seed=st.integers(0, 2**16))
+@pytest.mark.slow  # 25 random designs, each certified and simulated (~3 s)
 def test_random_designs_refused_or_hold(sc, edit, period, seed):
     if period is not None:
         sc = sc.replace(network=dataclasses.replace(sc.network, period=period))

@@ -143,6 +143,7 @@ def test_infeasible_hybrid_is_reported_not_raised():
     assert table["hybrid"]["rmse"] is None
 
 
+@pytest.mark.slow  # a period sweep (~4 s)
 def test_period_sweep_marks_the_pathological_period():
 
     sw = compare_periods(shared_sensor(1.0), [1.0, math.pi], "hybrid,dt-multihop", runs=1,
@@ -162,6 +163,7 @@ def paper_file(tmp_path):
     return path
 
 
+@pytest.mark.slow  # the CLI over every estimator, figures (~5 s)
 def test_cli_json_output_and_figures(capsys, paper_file, tmp_path):
     out, figs = tmp_path / "cmp.nc", tmp_path / "figs"
     code = main(["compare", str(paper_file), "--methods", "hybrid,kalman,dt-multihop",
@@ -227,6 +229,7 @@ def test_twenty_agent_ring():
                for m in ("hybrid", "kalman", "dt-multihop", "kcf"))
 
 
+@pytest.mark.slow  # the docs page runs comparisons (~2 s)
 def test_docs_page_examples():
     """The ``>>>`` examples of docs/compare.md (pathological sampling at T = pi) run."""
     import doctest

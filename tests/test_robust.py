@@ -27,6 +27,18 @@ PAPER_TOML = "src/multihop/examples/paper.toml"
 PAPER_SET = ["--set", "design.consensus=paper"]
 
 
+@pytest.fixture(scope="module")
+def own_certificate(paper_own_design):
+    """``certify(paper_own_design)``: the nominal ladder's certificate."""
+    return certify(paper_own_design)
+
+
+@pytest.fixture(scope="module")
+def jitter_certificate(paper_own_design):
+    """``certify_robust(paper_own_design, jitter=0.02)``: the Sec. V jitter case."""
+    return certify_robust(paper_own_design, jitter=0.02)
+
+
 def _schedules_hold(obs, cert, imp, periods=60, starts=2, seed=0):
     """max over adversarial + random schedules of e^{rate t}|e(t)|/|e(0)| <= kappa."""
     found = search(obs, imp, cert.rate, periods=periods, starts=starts, seed=seed)
@@ -49,11 +61,11 @@ def test_blocks_rebuild_the_monodromy_diagonal(paper_own_design):
         assert np.allclose(a, b, atol=1e-12)
 
 
-def test_paper_example_certificates_and_conservatism(paper_own_design):
+def test_paper_example_certificates_and_conservatism(paper_own_design, jitter_certificate):
     """Sec. V example: jitter 0.02, M = 2, q = 0.2, each with its conservatism."""
     obs = paper_own_design
     T = obs.period
-    cj = certify_robust(obs, jitter=0.02)
+    cj = jitter_certificate
     assert (cj.kind, cj.covers, cj.method) == ("worst-case", {"jitter": 0.02}, "robust")
     fj = _schedules_hold(obs, cj, Imperfections(jitter=0.02))
     # the rate limit of the block norms is within 2 % of the worst periodic schedule
@@ -83,16 +95,16 @@ def test_jitter_with_worst_case_losses(paper_own_design):
         Imperfections(jitter=0.02, loss=0.1)
 
 
-def test_nominal_request_is_the_ladder(paper_own_design):
+def test_nominal_request_is_the_ladder(paper_own_design, own_certificate):
     obs = paper_own_design
     c = certify_robust(obs)
     assert c.covers == {}
-    assert c.method == certify(obs).method
+    assert c.method == own_certificate.method
 
 
-def test_jitter_certificate_holds_on_the_simulator(paper_own_design):
+def test_jitter_certificate_holds_on_the_simulator(paper_own_design, jitter_certificate):
     obs = paper_own_design
-    cert = certify_robust(obs, jitter=0.02)
+    cert = jitter_certificate
     e0 = None
     for seed in range(3):
         traj = simulate(obs.scenario, obs, duration=6.0, jitter=0.02, seed=seed,
@@ -103,10 +115,10 @@ def test_jitter_certificate_holds_on_the_simulator(paper_own_design):
         assert np.all(e <= cert.bound(traj.t, e0) * (1 + 1e-9))
 
 
-def test_jitter_iss_bound_with_noise(paper_own_design):
+def test_jitter_iss_bound_with_noise(paper_own_design, jitter_certificate):
     """The gains: process, measurement and communication noise on jittered runs."""
     obs = paper_own_design
-    cert = certify_robust(obs, jitter=0.02)
+    cert = jitter_certificate
     for seed in range(2):
         traj = simulate(obs.scenario, obs, duration=4.0, jitter=0.02, seed=seed,
                         x0=[1.0, 0.0, 0.5, 0.0], xhat0=np.zeros((4, 4)), process=0.05,
@@ -124,17 +136,17 @@ def test_cli_timing_from_scenario(capsys):
     assert rep["covers"] == {"jitter": 0.02}
 
 
-def test_delay_certificates(paper_own_design):
+def test_delay_certificates(paper_own_design, own_certificate):
     obs = paper_own_design
-    for comp in (False, True):
-        cert = certify_robust(obs, delay=0.05, compensated=comp)
+    certs = {comp: certify_robust(obs, delay=0.05, compensated=comp) for comp in (False, True)}
+    for comp, cert in certs.items():
         assert cert.covers == {"delay": 0.05, "compensated": comp}
-        assert cert.rate == pytest.approx(certify(obs).rate, rel=0.01)
+        assert cert.rate == pytest.approx(own_certificate.rate, rel=0.01)
         t, logs, _, _ = run_schedule(obs, np.eye(16).reshape(16, 4, 4)[:4],
                                      lambda i, k: obs.period, None, 8.0, 0.05, comp)
         assert np.all(np.exp(logs + cert.rate * t) <= cert.kappa)
     # uncompensated, moving plant: the motion term of the bound covers it
-    cert = certify_robust(obs, delay=0.05)
+    cert = certs[False]
     traj = simulate(obs.scenario, obs, duration=5.0, delay=0.05, x0=[1.0, 0.0, 1.0, 0.0],
                     xhat0=np.zeros((4, 4)), process=0.0, measurement=0.0,
                     communication=0.0).run(0)
@@ -215,6 +227,7 @@ def test_bad_declarations():
         Imperfections(jitter=0.06).check(0.1)
 
 
+@pytest.mark.slow  # four CLI runs, margins among them (~5 s)
 def test_cli_certify_and_margins(capsys):
     assert main(["certify", PAPER_TOML, *PAPER_SET, "--jitter", "0.02", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
@@ -261,7 +274,8 @@ def test_thirty_agents_sparse():
         assert math.isfinite(cert.kappa)
 
 
-def test_figures_draw_a_bound_only_where_it_applies(paper_own_design):
+def test_figures_draw_a_bound_only_where_it_applies(paper_own_design, own_certificate,
+                                                    jitter_certificate):
     obs = paper_own_design
     import matplotlib.pyplot as plt
 
@@ -275,12 +289,11 @@ def test_figures_draw_a_bound_only_where_it_applies(paper_own_design):
     def labels(fig):
         return [str(h.get_label()) for h in fig.axes[0].get_lines()]
 
-    fig = plot_error_comparison(nom, jit, certificate=certify(obs), label="jitter")
+    fig = plot_error_comparison(nom, jit, certificate=own_certificate, label="jitter")
     assert not any("kappa" in x for x in labels(fig))
     assert any("not certified for this case" in x for x in labels(fig))
     plt.close(fig)
-    fig = plot_error_comparison(nom, jit, certificate=certify_robust(obs, jitter=0.02),
-                                label="jitter")
+    fig = plot_error_comparison(nom, jit, certificate=jitter_certificate, label="jitter")
     assert any("kappa" in x for x in labels(fig))
     assert not any("not certified" in x for x in labels(fig))
     plt.close(fig)
