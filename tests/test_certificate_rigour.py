@@ -26,6 +26,12 @@ from multihop.robust.blocks import block_data
 from multihop.robust.contraction import block_model
 
 
+@pytest.fixture(scope="module")
+def jitter_certificate(paper_design):
+    """``certify(paper_design, jitter=0.02)``."""
+    return certify(paper_design, jitter=0.02)
+
+
 @pytest.mark.slow  # a margin search per case (~2 s)
 @pytest.mark.parametrize("which", ["jitter", "loss"])
 def test_margin_value_certifies_the_rate_margins_promised(paper_design, which):
@@ -119,17 +125,18 @@ def test_a_rung_registered_in_one_place_appears_in_method_all(paper_design, tmp_
         certify(paper_design, method="doubled")
 
 
-def test_certificate_records_its_cost_estimate(paper_design):
-    cert = certify(paper_design)
+def test_certificate_records_its_cost_estimate(paper_design, paper_certificate):
+    cert = paper_certificate
     assert cert.estimated_seconds is not None
     assert cert.estimated_seconds > 0
     assert cert.as_dict()["estimated_seconds"] == cert.estimated_seconds
 
 
-def test_clock_offsets_and_async_start_within_the_jitter_are_covered(paper_design):
+def test_clock_offsets_and_async_start_within_the_jitter_are_covered(paper_design,
+                                                                     jitter_certificate):
     cert = certify(paper_design, jitter=0.02, clock_offset=0.01, start_window=0.005)
     assert cert.covers == {"jitter": 0.02, "clock_offset": 0.01, "start_window": 0.005}
-    assert cert.rate == pytest.approx(certify(paper_design, jitter=0.02).rate)
+    assert cert.rate == pytest.approx(jitter_certificate.rate)
     assert any("clock offsets" in n for n in cert.notes)
 
 
@@ -152,8 +159,8 @@ def test_bernoulli_loss_with_jitter_is_refused_with_one_line(paper_design):
         certify(paper_design, jitter=0.01, loss=0.1)
 
 
-def test_zero_consecutive_losses_is_the_nominal_certificate(paper_design):
-    nominal = certify(paper_design)
+def test_zero_consecutive_losses_is_the_nominal_certificate(paper_design, paper_certificate):
+    nominal = paper_certificate
     cert = certify(paper_design, max_consecutive_losses=0)
     assert cert.covers == {"max_consecutive_losses": 0}
     assert (cert.rate, cert.kappa, cert.gamma_c, cert.gamma_d) == (
@@ -176,12 +183,12 @@ def test_certificate_carries_gamma_u_for_inputs_some_agents_do_not_know():
     assert cert.as_dict()["gamma_u"] == cert.gamma_u
 
 
-def test_applies_to_is_the_one_coverage_rule(paper_design):
+def test_applies_to_is_the_one_coverage_rule(paper_design, paper_certificate, jitter_certificate):
     from multihop.scope import uncertified
 
     sc = example_scenario("paper", ["simulation.timing.jitter=0.01"])
-    nominal = certify(paper_design)
-    robust = certify(paper_design, jitter=0.02)
+    nominal = paper_certificate
+    robust = jitter_certificate
     assert not nominal.applies_to(sc.simulation)
     assert nominal.coverage_gaps(sc.simulation) == ("jitter 0.01 s",)
     assert uncertified(sc.simulation).endswith("(jitter 0.01 s)")
