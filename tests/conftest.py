@@ -8,6 +8,7 @@ can serve every test. A test that needs a variation builds it with
 
 import os
 import sys
+import time
 
 # Many tiny expm / eigvalsh calls: OpenBLAS threads only add contention on small
 # matrices (100x slower on a loaded 2-core machine). Set before numpy loads.
@@ -110,3 +111,36 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if isinstance(item, pytest.DoctestItem) and item.name in SLOW_DOCTESTS:
             item.add_marker(pytest.mark.slow)
+
+
+# -- CPU time per test (--cpu-durations) --------------------------------------------------------
+def pytest_addoption(parser):
+    parser.addoption(
+        "--cpu-durations", type=int, default=None, metavar="N",
+        help="list the N tests that used the most CPU time of this process (setup, call and"
+             " teardown): unlike --durations, hardly changed by other load on the machine",
+    )
+
+
+_CPU_SECONDS: dict[str, float] = {}
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if item.config.getoption("--cpu-durations") is None:
+        yield
+        return
+    start = time.process_time()
+    yield
+    _CPU_SECONDS[item.nodeid] = time.process_time() - start
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    n = config.getoption("--cpu-durations")
+    if n is None or not _CPU_SECONDS:
+        return
+    rows = sorted(_CPU_SECONDS.items(), key=lambda kv: -kv[1])
+    terminalreporter.write_sep("=", f"top {n} CPU times (process time, s)")
+    for nodeid, seconds in rows[:n]:
+        terminalreporter.write_line(f"{seconds:7.2f}  {nodeid}")
+    terminalreporter.write_line(f"{sum(_CPU_SECONDS.values()):7.2f}  in all {len(rows)} tests")

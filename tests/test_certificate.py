@@ -230,6 +230,7 @@ def test_small_alpha_T_is_certified_at_the_requested_rate():
         assert math.isfinite(cert.kappa)
 
 
+@pytest.mark.slow  # a 5-state design and the full ladder (~1.1 s)
 def test_slow_unobserved_mode_keeps_the_requested_rate():
     """A mode at -alpha - 1e-6 that nobody sees: no slack is needed, rate = alpha."""
     A = sla.block_diag(np.array(examples.paper().plant.A), [[-1.0 - 1e-6]])

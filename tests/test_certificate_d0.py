@@ -142,6 +142,7 @@ def test_five_oscillators_within_10x_of_the_worst_case():
         assert 1.0 <= getattr(cert, part) / getattr(wc, part) <= 10.0, part
 
 
+@pytest.mark.slow  # the d0 bound node by node (~1.1 s)
 def test_d0_bound_in_chunks_of_nodes_is_valid(monkeypatch):
     """Large ``n p``: the nodes of the period are propagated in chunks (the horizon is
     chosen on the first); the bound stays above the worst case and close to one chunk's."""

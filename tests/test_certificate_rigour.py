@@ -64,6 +64,7 @@ def test_gamma_motion_with_delay_is_positive(paper_design):
     assert certify(paper_design, delay=0.01).details.gamma_motion > 0
 
 
+@pytest.mark.slow  # T = 10: the rounding check (~1.5 s)
 def test_long_period_fast_modes_fail_with_a_certificate_error_not_numpy():
     A = np.diag([-8.0, -0.2, 0.3, 1.0])
     A[2, 3] = 1.0

@@ -110,6 +110,7 @@ def _ring_design():
     return design(sc)
 
 
+@pytest.mark.slow  # lifted norms up to a fine grid (~1.2 s)
 def test_lifting_tightens_and_stays_above_the_exact_sup():
     obs = _ring_design()
     ed = error_dynamics(obs)

@@ -167,6 +167,7 @@ def test_the_refused_design_really_violates_the_old_bound():
     assert err[-1] > 100 * err[0]  # grows: the truncated model's kappa 1.18 was wrong
 
 
+@pytest.mark.slow  # a safe-period search, two certificates (~1.5 s)
 def test_long_period_rounding_is_refused_and_design_says_why():
     sc = long_period()
     obs = design(sc)

@@ -61,6 +61,7 @@ def test_blocks_rebuild_the_monodromy_diagonal(paper_own_design):
         assert np.allclose(a, b, atol=1e-12)
 
 
+@pytest.mark.slow  # three robust certificates, two schedule searches
 def test_paper_example_certificates_and_conservatism(paper_own_design, jitter_certificate):
     """Sec. V example: jitter 0.02, M = 2, q = 0.2, each with its conservatism."""
     obs = paper_own_design
@@ -84,6 +85,7 @@ def test_paper_example_certificates_and_conservatism(paper_own_design, jitter_ce
         assert c.rate > 0
 
 
+@pytest.mark.slow  # a combined certificate and a schedule search
 def test_jitter_with_worst_case_losses(paper_own_design):
     obs = paper_own_design
     imp = Imperfections(jitter=0.02, max_consecutive_losses=2)
@@ -136,6 +138,7 @@ def test_cli_timing_from_scenario(capsys):
     assert rep["covers"] == {"jitter": 0.02}
 
 
+@pytest.mark.slow  # two delay certificates and their schedules
 def test_delay_certificates(paper_own_design, own_certificate):
     obs = paper_own_design
     certs = {comp: certify_robust(obs, delay=0.05, compensated=comp) for comp in (False, True)}
@@ -299,6 +302,7 @@ def test_figures_draw_a_bound_only_where_it_applies(paper_own_design, own_certif
     plt.close(fig)
 
 
+@pytest.mark.slow  # two robust certificates
 def test_certify_forwards_imperfections(paper_own_design):
     obs = paper_own_design
     c = certify(obs, jitter=0.02)

@@ -197,11 +197,19 @@ def test_a_late_estimate_reaches_the_trace_with_its_arrival_time(node, paper_des
     assert t["count_missed"][1] == 0                # late is not missed
 
 
-def test_agent_rate_limit_counts_a_flood_from_one_source(node):
+def test_agent_rate_limit_counts_a_flood_from_one_source(node, monkeypatch):
+    import types
+
+    import multihop.runtime.agent as agent
+
+    # the bucket refills with the wall clock: stop it, so a loaded machine passes no more
+    frozen = agent.time.time()
+    monkeypatch.setattr(agent, "time", types.SimpleNamespace(time=lambda: frozen,
+                                                             monotonic=agent.time.monotonic))
     for r in range(200):
         node.datagram(_estimate(node, round_=r % 2), ("127.0.0.1", 9))
     got = node.rejections.as_dict()
-    assert got["rate"] >= 200 - 64 - 5              # a burst of 64, then about 80 per second
+    assert got["rate"] == 200 - 64                  # a burst of 64, no time to refill
     node.datagram(_estimate(node, round_=1), ("127.0.0.1", 10))     # another source: fine
     assert 1 in node.pending
 
