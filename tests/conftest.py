@@ -76,6 +76,20 @@ def paper_radius_design():
     return design(paper_at_radius())
 
 
+@pytest.fixture(scope="session")
+def five_oscillators_design():
+    """``design(oscillators([1, 2, 3, 4, 5]))``: gains ~9e6, the overflow / tightness case."""
+    from multihop.examples import oscillators
+
+    return design(oscillators([1.0, 2.0, 3.0, 4.0, 5.0]))
+
+
+@pytest.fixture(scope="session")
+def five_oscillators_direct(five_oscillators_design):
+    """``certify(five_oscillators_design, method="direct")`` (two slow tests share it)."""
+    return certify(five_oscillators_design, method="direct")
+
+
 @pytest.fixture
 def paper_file(tmp_path):
     """The packaged paper example written to ``tmp_path / "paper.toml"``."""

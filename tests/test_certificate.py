@@ -27,7 +27,8 @@ from strategies import scenarios
 FAST = ("direct", "cascade", "lyapunov")
 
 
-def paper_design(radius=None, rate=1.0):
+def paper_design_at(radius=None, rate=1.0):
+    """Sec. V at ``rate``: graded targets, or the paper's own at consensus radius ``radius``."""
     sc = examples.paper(local_abscissa=-5.0 * rate, consensus_radius=radius, rate=rate,
                         consensus="graded" if radius is None else "paper")
     return design(sc)
@@ -53,7 +54,7 @@ def scaled_kappa_lower_bound(ed, rate, periods):
 
 
 def test_paper_rung_values_and_rate():
-    obs = paper_design(radius=math.exp(-0.1))
+    obs = paper_design_at(radius=math.exp(-0.1))
     cert = certify(obs, method="paper")
     det = cert.details
     assert cert.eta == pytest.approx(math.exp(-0.1), rel=1e-12)
@@ -73,7 +74,7 @@ def test_paper_rung_values_and_rate():
 @pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 def test_default_radius_certifies_requested_rate(method):
-    cert = certify(paper_design(), method=method)
+    cert = certify(paper_design_at(), method=method)
     assert cert.rate == pytest.approx(1.0)
     assert cert.method == method
     assert cert.kind == "worst-case"
@@ -81,13 +82,13 @@ def test_default_radius_certifies_requested_rate(method):
 
 
 def test_auto_picks_direct_on_small_and_says_why():
-    cert = certify(paper_design())
+    cert = certify(paper_design_at())
     assert cert.method == "direct"
     assert any(note.startswith("auto: direct") for note in cert.notes)
 
 
 def test_auto_falls_back_to_cascade_when_budget_is_tiny():
-    cert = certify(paper_design(), budget=1e-6)
+    cert = certify(paper_design_at(), budget=1e-6)
     assert cert.method == "cascade"
     assert any("budget" in note for note in cert.notes)
 
@@ -96,7 +97,7 @@ def test_auto_falls_back_to_cascade_when_budget_is_tiny():
 @pytest.mark.parametrize("method", [*FAST, "paper"])
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
 def test_paper_bound_holds_with_and_without_disturbances(radius, method):
-    obs = paper_design(radius)
+    obs = paper_design_at(radius)
     cert = certify(obs, method=method)
     ed = error_dynamics(obs)
     rng = np.random.default_rng(1)
@@ -139,7 +140,7 @@ def test_random_bound_holds_and_beats_no_worst_case(sc, method):
 
 @pytest.mark.slow
 def test_ladder_on_paper_example_and_best_per_constant():
-    obs = paper_design()
+    obs = paper_design_at()
     ladder, skipped = certify_all(obs)
     assert set(ladder) == set(METHODS)
     assert skipped == {}
@@ -156,7 +157,7 @@ def test_ladder_on_paper_example_and_best_per_constant():
 
 
 def test_all_skips_rungs_over_budget_by_name():
-    ladder, skipped = certify_all(paper_design(), budget=1e-6)
+    ladder, skipped = certify_all(paper_design_at(), budget=1e-6)
     assert ladder == {}
     assert set(skipped) == set(METHODS)
     assert all("budget" in why for why in skipped.values())
@@ -165,7 +166,7 @@ def test_all_skips_rungs_over_budget_by_name():
 @pytest.mark.slow
 @pytest.mark.parametrize("radius", [None, math.exp(-0.1)])
 def test_direct_tightness_on_paper_example(radius):
-    obs = paper_design(radius)
+    obs = paper_design_at(radius)
     cert = certify(obs, method="direct")
     wc = worst_case(error_dynamics(obs), cert.rate)
     limits = {"kappa": 1.1, "gamma_c": 1.5, "gamma_d": 1.1}
@@ -177,7 +178,7 @@ def test_direct_tightness_on_paper_example(radius):
 @pytest.mark.slow
 def test_direct_constants_agree_with_brute_force():
     """kappa and gamma_D against a fine time grid over a long horizon."""
-    obs = paper_design()
+    obs = paper_design_at()
     ed = error_dynamics(obs)
     kappa, _, gamma_d, _ = direct_constants(ed, 1.0, grid=32)
     T = 0.1
@@ -210,7 +211,7 @@ def test_no_underflow_on_deep_relay_path_with_long_period():
 
 @pytest.mark.slow
 def test_small_slack_kappa_is_not_below_the_true_sup():
-    obs = paper_design(radius=math.exp(-0.1))
+    obs = paper_design_at(radius=math.exp(-0.1))
     with pytest.raises(CertificateError, match="too close"):
         certify(obs, method="direct", slack=1e-4)  # |N^k| stays above 1 for ~1e5 periods
     cert = certify(obs, slack=1e-4)  # auto falls back to the cascade, whose tail is closed
@@ -223,7 +224,7 @@ def test_small_slack_kappa_is_not_below_the_true_sup():
 
 @pytest.mark.slow
 def test_small_alpha_T_is_certified_at_the_requested_rate():
-    obs = paper_design(rate=0.02)
+    obs = paper_design_at(rate=0.02)
     for method in ("direct", "cascade"):
         cert = certify(obs, method=method)
         assert cert.rate == pytest.approx(0.02)
@@ -265,18 +266,18 @@ def test_large_local_gains_give_sane_constants():
 
 
 @pytest.mark.slow
-def test_five_oscillators_do_not_overflow():
-    obs = design(oscillators([1.0, 2.0, 3.0, 4.0, 5.0]))
+def test_five_oscillators_do_not_overflow(five_oscillators_design, five_oscillators_direct):
+    obs = five_oscillators_design
     for method in FAST:
         try:
-            cert = certify(obs, method=method)
+            cert = five_oscillators_direct if method == "direct" else certify(obs, method=method)
         except CertificateError:
             continue  # a clean refusal is acceptable, an OverflowError is not
         assert all(math.isfinite(getattr(cert, p)) for p in ("kappa", "gamma_c", "gamma_d"))
 
 
 def test_lyapunov_rung_verifies_its_inequality():
-    obs = paper_design()
+    obs = paper_design_at()
     cert = certify(obs, method="lyapunov")
     det = cert.details
     assert det.eta_verified <= cert.eta_used
@@ -286,7 +287,7 @@ def test_lyapunov_rung_verifies_its_inequality():
 
 
 def test_unstable_design_is_a_certificate_error():
-    obs = paper_design()
+    obs = paper_design_at()
     ed = error_dynamics(obs)
     from dataclasses import replace
     bad = replace(ed, eta=1.2)
@@ -296,9 +297,9 @@ def test_unstable_design_is_a_certificate_error():
 
 def test_unknown_method_and_bad_budget():
     with pytest.raises(CertificateError, match="unknown certificate method"):
-        certify(paper_design(), method="nope")
+        certify(paper_design_at(), method="nope")
     with pytest.raises(CertificateError, match="budget"):
-        certify(paper_design(), budget=0)
+        certify(paper_design_at(), budget=0)
 
 
 @settings(max_examples=15, deadline=None, derandomize=True)

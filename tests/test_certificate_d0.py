@@ -131,12 +131,13 @@ def test_between_bounds_the_sup_over_each_cell(seed):
 
 
 @pytest.mark.slow
-def test_five_oscillators_within_10x_of_the_worst_case():
+def test_five_oscillators_within_10x_of_the_worst_case(five_oscillators_design,
+                                                        five_oscillators_direct):
     """Gain ~9e6: phi(T/2048) ~ 200 once inflated every constant ~220x; interpolation
     between grid points (|A^2 E_s Y| instead of sup|E_δ|) removes it."""
-    obs = design(oscillators([1.0, 2.0, 3.0, 4.0, 5.0]))
+    obs = five_oscillators_design
     ed = error_dynamics(obs)
-    cert = certify(obs, method="direct", dynamics=ed)
+    cert = five_oscillators_direct
     wc = worst_case(ed, cert.rate, grid=64)
     for part in ("kappa", "gamma_c", "gamma_d"):
         assert 1.0 <= getattr(cert, part) / getattr(wc, part) <= 10.0, part

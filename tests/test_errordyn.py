@@ -15,7 +15,8 @@ from strategies import scenarios
 PAPER_RADIUS = math.exp(-0.1)
 
 
-def paper_design(radius=PAPER_RADIUS):
+def radius_design(radius=PAPER_RADIUS):
+    """Sec. V with the ``"radius"`` consensus family at ``radius``."""
     return design(examples.paper(consensus_radius=radius, consensus="radius"))
 
 
@@ -40,7 +41,7 @@ def check_structure(ed):
 
 
 def test_paper_structure_and_robust_radius():
-    ed = error_dynamics(paper_design())
+    ed = error_dynamics(radius_design())
     check_structure(ed)
     assert ed.size == 16
     assert ed.eta == math.exp(-0.1) or abs(ed.eta - math.exp(-0.1)) < 1e-12
@@ -50,7 +51,7 @@ def test_paper_structure_and_robust_radius():
 
 
 def test_eps_coordinates_are_isometric():
-    ed = error_dynamics(paper_design())
+    ed = error_dynamics(radius_design())
     rng = np.random.default_rng(0)
     e = rng.standard_normal((4, 4))
     eps = ed.to_eps(e)
@@ -81,7 +82,7 @@ def _lemma1_matches_observer(obs, periods=3, seed=0):
 
 
 def test_paper_lemma1_matches_observer():
-    _lemma1_matches_observer(paper_design())
+    _lemma1_matches_observer(radius_design())
 
 
 @given(scenarios())
