@@ -49,8 +49,10 @@ def paper_at_radius(radius: float | None = math.exp(-0.1), duration: float = 10.
 
 def shared_sensor(period: float) -> Scenario:
     """Paper plant, one sensor seeing x1 + x3 (observable in continuous time), ring of 4."""
-    ags = (Agent("1", [[1.0, 0.0, 1.0, 0.0]]), Agent("2", []), Agent("3", []), Agent("4", []))
-    return Scenario(Plant(PAPER_A), ags, Network(PAPER_EDGES, period), DesignSpec(1.0))
+    blind = np.zeros((0, 4))
+    ags = (Agent("1", np.array([[1.0, 0.0, 1.0, 0.0]])), Agent("2", blind), Agent("3", blind),
+           Agent("4", blind))
+    return Scenario(Plant(np.asarray(PAPER_A)), ags, Network(PAPER_EDGES, period), DesignSpec(1.0))
 
 
 def robots(inputs=(None, None), period: float = 0.1) -> Scenario:
@@ -60,7 +62,8 @@ def robots(inputs=(None, None), period: float = 0.1) -> Scenario:
     B = np.zeros((4, 2))
     B[1, 0] = B[3, 1] = 1.0
     plant = Plant(A, B, states=("p1", "v1", "p2", "v2"), units=("m", "m/s", "m", "m/s"))
-    agents = (Agent("r1", [[1, 0, 0, 0]], inputs[0]), Agent("r2", [[0, 0, 1, 0]], inputs[1]))
+    agents = (Agent("r1", np.array([[1.0, 0, 0, 0]]), inputs[0]),
+              Agent("r2", np.array([[0.0, 0, 1, 0]]), inputs[1]))
     return Scenario(plant, agents, Network((("r1", "r2"), ("r2", "r1")), period),
                     DesignSpec(1.0))
 
