@@ -167,6 +167,7 @@ def test_the_refused_design_really_violates_the_old_bound():
     assert err[-1] > 100 * err[0]  # grows: the truncated model's kappa 1.18 was wrong
 
 
+@pytest.mark.slow  # a safe-period search, two certificates (~1.5 s)
 def test_long_period_rounding_is_refused_and_design_says_why():
     sc = long_period()
     obs = design(sc)
@@ -226,6 +227,7 @@ def _rotate_bases(obs, angle: float, seed: int):
 @settings(max_examples=25, deadline=None)
 @given(sc=scenarios(max_agents=4, max_modes=3), edit=st.sampled_from([0.0, 0.0, 1e-9, 1e-3, 0.3]),
        period=st.sampled_from([None, None, 1.0, 3.0]), seed=st.integers(0, 2**16))
+@pytest.mark.slow  # 25 random designs, each certified and simulated (~3 s)
 def test_random_designs_refused_or_hold(sc, edit, period, seed):
     if period is not None:
         sc = sc.replace(network=dataclasses.replace(sc.network, period=period))

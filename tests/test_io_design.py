@@ -10,9 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from multihop import example_scenario
 from multihop.exceptions import InvalidInputError
-from multihop.gains import design
 from multihop.io import design_from_dict, design_to_dict, load_design, save_design
 from multihop.io.design_schema import DesignFile, validate_design_file
 
@@ -21,14 +19,8 @@ OLD_FILE = Path(__file__).parent / "data" / "design_paper_v1.json"
 
 
 @pytest.fixture(scope="module")
-def paper():
-    sc = example_scenario("paper")
-    return sc, design(sc)
-
-
-@pytest.fixture(scope="module")
-def written(paper):
-    return json.loads(json.dumps(design_to_dict(paper[1])))
+def written(paper_design):
+    return json.loads(json.dumps(design_to_dict(paper_design)))
 
 
 def _same(a, b) -> None:
@@ -45,8 +37,9 @@ def _same(a, b) -> None:
             np.testing.assert_array_equal(x, y)
 
 
-def test_round_trip_unchanged(paper, tmp_path) -> None:
-    sc, obs = paper
+def test_round_trip_unchanged(paper_design, tmp_path) -> None:
+    obs = paper_design
+    sc = obs.scenario
     path = save_design(obs, tmp_path / "d.json")
     back = load_design(path, sc)
     _same(back, obs)
@@ -57,11 +50,57 @@ def test_round_trip_unchanged(paper, tmp_path) -> None:
     assert again.read_text() == path.read_text()
 
 
-def test_old_file_still_loads(paper) -> None:
-    sc, obs = paper
-    back = load_design(OLD_FILE, sc)
-    _same(back, obs)
+def _full_space(obs):
+    """The basis-free maps of eqs. (7)-(8): ``W_i0 L_i C_i`` and ``W_ir N_ijr W_j(r-1)^T``.
+
+    A basis may change sign or rotate within its subspace on another BLAS; these
+    n x n operators, which the observer actually applies, do not.
+    """
+    sc, dec = obs.scenario, obs.decomposition
+    local = [dec.agents[i].W[0] @ obs.L[i] @ sc.agents[i].C for i in range(sc.p)]
+    coupling = {(i, g.sender, g.hop): dec.agents[i].W[g.hop] @ g.gain
+                @ dec.agents[g.sender].W[g.hop - 1].T
+                for i in range(sc.p) for g in obs.N[i]}
+    return local, coupling
+
+
+def _close(a, b, rtol=1e-8) -> None:
+    """Entrywise close, relative to the size of the matrix (scale-aware)."""
+    scale = max(1.0, float(np.abs(b).max(initial=0.0)))
+    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
+
+
+def test_old_file_still_loads(paper_design) -> None:
+    """A file of an older version loads, meets Property 1 and is today's design to rounding.
+
+    Not bit for bit: the file was written on another machine, and the gains are
+    not unique (they differ by ~1e-14 between BLAS builds).
+    """
+    obs = paper_design
+    back = load_design(OLD_FILE, obs.scenario)
+    # reading and writing the stored file is exact (a property of the code)
     assert json.loads(OLD_FILE.read_text()) == json.loads(json.dumps(design_to_dict(back)))
+    # the invariants: Property 1 at the same spectra, the same multi-hop structure
+    assert back.meets_property1
+    assert all(back.property1().values())
+    assert back.rate == obs.rate
+    np.testing.assert_allclose(back.local_abscissa, obs.local_abscissa, rtol=1e-9)
+    for ra, rb in zip(back.consensus_radius, obs.consensus_radius, strict=True):
+        np.testing.assert_allclose(ra, rb, rtol=0, atol=1e-9)
+    assert back.decomposition.hops == obs.decomposition.hops
+    for da, db in zip(back.decomposition.agents, obs.decomposition.agents, strict=True):
+        assert [w.shape for w in da.W] == [w.shape for w in db.W]
+        for x, y in zip(da.W, db.W, strict=True):       # the same subspaces: projectors
+            _close(x @ x.T, y @ y.T)
+    for ga, gb in zip(back.N, obs.N, strict=True):
+        assert [(g.hop, g.sender) for g in ga] == [(g.hop, g.sender) for g in gb]
+    # the maps the observer applies agree to rounding, relative to their size
+    (la, ca), (lb, cb) = _full_space(back), _full_space(obs)
+    for x, y in zip(la, lb, strict=True):
+        _close(x, y)
+    assert ca.keys() == cb.keys()
+    for key in ca:
+        _close(ca[key], cb[key])
 
 
 def test_schema_reads_empty_blocks(written) -> None:
@@ -125,8 +164,8 @@ CASES = [
 
 @pytest.mark.parametrize(("edit", "field", "words"), CASES,
                          ids=[c[1] for c in CASES])
-def test_malformed_file_names_the_field(paper, written, edit, field, words) -> None:
-    sc, _ = paper
+def test_malformed_file_names_the_field(paper_design, written, edit, field, words) -> None:
+    sc = paper_design.scenario
     data = _broken(written, edit)
     with pytest.raises(InvalidInputError) as info:
         design_from_dict(data, sc, source="d.json")
@@ -135,19 +174,19 @@ def test_malformed_file_names_the_field(paper, written, edit, field, words) -> N
     assert words in str(info.value), str(info.value)
 
 
-def test_not_an_object(paper) -> None:
+def test_not_an_object(paper_design) -> None:
     with pytest.raises(InvalidInputError, match=r"^d\.json: not a multihop design file"
                                                 r" \(format 'list'"):
-        design_from_dict([1, 2], paper[0], source="d.json")
+        design_from_dict([1, 2], paper_design.scenario, source="d.json")
 
 
-def test_nan_written_by_json_is_rejected(paper, written, tmp_path) -> None:
+def test_nan_written_by_json_is_rejected(paper_design, written, tmp_path) -> None:
     data = _broken(written, _set(["agents", 0, "N", 0, "gain", 1, 1], math.nan))
     path = tmp_path / "d.json"
     path.write_text(json.dumps(data))   # json writes NaN, and reads it back
     with pytest.raises(InvalidInputError, match=r'`agents\[0\] \(agent "1"\)\.N\[0\]\.gain\[1\]'
                                                 r'\[1\]` = nan is not finite'):
-        load_design(path, paper[0])
+        load_design(path, paper_design.scenario)
 
 
 @pytest.mark.parametrize(("edit", "field", "words"), [
@@ -164,9 +203,9 @@ def test_nan_written_by_json_is_rejected(paper, written, tmp_path) -> None:
     (_set(["fingerprint", "plant"], "0" * 16), "fingerprint",
      "made for another scenario (the plant A differs)"),
 ])
-def test_checks_against_the_scenario(paper, written, edit, field, words) -> None:
+def test_checks_against_the_scenario(paper_design, written, edit, field, words) -> None:
     data = _broken(written, edit)
     with pytest.raises(InvalidInputError) as info:
-        design_from_dict(data, paper[0], source="d.json")
+        design_from_dict(data, paper_design.scenario, source="d.json")
     assert info.value.field == field
     assert words in str(info.value), str(info.value)
