@@ -158,3 +158,9 @@ def pytest_terminal_summary(terminalreporter, config):
     for nodeid, seconds in rows[:n]:
         terminalreporter.write_line(f"{seconds:7.2f}  {nodeid}")
     terminalreporter.write_line(f"{sum(_CPU_SECONDS.values()):7.2f}  in all {len(rows)} tests")
+
+
+@pytest.fixture(autouse=True)
+def _crash_files_in_tmp(tmp_path_factory, monkeypatch):
+X
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
