@@ -162,5 +162,5 @@ def pytest_terminal_summary(terminalreporter, config):
 
 @pytest.fixture(autouse=True)
 def _crash_files_in_tmp(tmp_path_factory, monkeypatch):
-    """Internal errors save a traceback under ``$XDG_CACHE_HOME``: the tests' go to a temp folder."""
+    """Internal errors save a traceback under ``$XDG_CACHE_HOME``: the tests' go to a temp dir."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
