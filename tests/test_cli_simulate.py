@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from helpers import run_cli as run
-from multihop.experiments.paper import OUTPUTS
+from multihop.experiments import OUTPUTS
 from multihop.io.scenario import example_text
 
 SHORT = ["--set", "simulation.duration=1"]

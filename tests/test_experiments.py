@@ -16,14 +16,14 @@ import pytest
 from helpers import strict_json
 from multihop import example_scenario, reproduce_paper
 from multihop.exceptions import InvalidInputError
-from multihop.experiments import paper_cases
-from multihop.experiments.paper import (
+from multihop.experiments import (
     D_INF,
     FIGURES,
     OUTPUTS,
     SUMMARY_FORMAT,
     W_INF,
     fit_decay,
+    paper_cases,
 )
 from multihop.io.summaries import dumps_json
 

@@ -56,7 +56,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import InvalidInputError, MultihopError
-from ..experiments.paper import fit_decay, paper_cases
+from ..experiments.cases import paper_cases
+from ..experiments.computation import fit_decay
 from ..gains import ObserverDesign
 from ..io import atomic_write
 from ..io.scenario import dumps_scenario

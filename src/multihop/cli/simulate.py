@@ -196,7 +196,7 @@ def reproduce_paper_cmd(
 ) -> None:
     """Section V of the paper: Figs. 2-5 (PNG, PDF), summary.json and summary.md."""
     from ..experiments import reproduce_paper
-    from ..experiments.paper import DURATION
+    from ..experiments.cases import DURATION
 
     out = common.required(output, "output folder")
     with phase(f"reproducing Section V: design, certificates, the four cases ({DURATION:g} s"

@@ -1,6 +1,6 @@
 """The four cases of Section V and the paper's settings (what is simulated).
 
-See :mod:`multihop.experiments.paper` for the cases and the noise scaling.
+See :mod:`multihop.experiments` for the cases and the noise scaling.
 """
 
 from __future__ import annotations

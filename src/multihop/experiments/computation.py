@@ -1,6 +1,6 @@
 """Section V computed: design, certificates, the four runs and their figures of merit.
 
-See :mod:`multihop.experiments.paper` for what the summary reports.
+See :mod:`multihop.experiments` for what the summary reports.
 """
 
 from __future__ import annotations

@@ -387,7 +387,7 @@ def example_scenario(name: str = "paper", overrides: Sequence[str] = ()) -> Scen
     The packaged ``paper`` example uses the recommended default consensus
     targets (``"graded"``); the paper's own setting is one override away,
     ``overrides=["design.consensus=paper"]`` (what ``multihop reproduce paper``
-    uses, :data:`multihop.experiments.paper.PAPER_OVERRIDES`).
+    uses, :data:`multihop.experiments.PAPER_OVERRIDES`).
 
     Parameters
     ----------
