@@ -10,6 +10,7 @@ import signal
 import socket
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,6 +130,23 @@ def test_replay_detects_a_tampered_trace(nominal, tmp_path):
     assert res.content_error > 1e-3
 
 
+def _udp_bound(port):
+    """Some socket is bound to UDP ``port`` on loopback (read from /proc: never binding it).
+
+    Probing by binding would race with the launcher's own check that the ports are free.
+    """
+    try:
+        lines = Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:  # pragma: no cover - not Linux
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError:
+                return True
+        return False
+    return any(line.split()[1].endswith(f":{port:04X}") for line in lines if line.split())
+
+
 def _fuzz(stop, ports, other_port, rng, counts):
     """Send hostile datagrams until ``stop`` (at most 3000)."""
     good_looking = [
@@ -141,11 +159,8 @@ def _fuzz(stop, ports, other_port, rng, counts):
     ]
     deadline = time.monotonic() + 150
     while not stop.is_set() and time.monotonic() < deadline:    # until agent 2 is listening
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            try:
-                probe.bind(("127.0.0.1", ports[1]))
-            except OSError:
-                break
+        if _udp_bound(ports[1]):
+            break
         time.sleep(0.02)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for n in range(3000):

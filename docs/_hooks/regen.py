@@ -169,8 +169,10 @@ def _mask_columns(lines: list[str], header: str = "seconds") -> list[str]:
         cells = re.split(r"[│┃]", line)
         if line.startswith("┏"):
             masked = None
-        elif len(cells) > 2 and masked is None and header in [c.strip() for c in cells]:
-            masked = [c.strip() for c in cells].index(header)
+        elif len(cells) > 2 and masked is None and any(
+                c.strip().startswith(header) for c in cells):
+            # ``seconds`` or ``seconds (estimated)``: the time taken, and its estimate
+            masked = next(k for k, c in enumerate(cells) if c.strip().startswith(header))
         elif masked is not None and len(cells) > masked and line.startswith("│"):
             cells[masked] = " <t> "
             line = "│".join(cells)
@@ -189,6 +191,8 @@ def normalise(text: str) -> str:
     >>> normalise("design: 0.12 s, estimated 1.3 s")
     'design: <t> s, estimated <t> s'
     >>> normalise("┏━┳━┓\\n┃ m ┃ seconds ┃\\n│ a │ 0.12    │").splitlines()[-1]
+    '│ a │ <t> │'
+    >>> normalise("┏━┳━┓\\n┃ m ┃ seconds (estimated) ┃\\n│ a │ 0.1 (0.2) │").splitlines()[-1]
     '│ a │ <t> │'
     """
     for pattern, repl in _VOLATILE:
