@@ -309,6 +309,7 @@ def test_the_private_name_check_sees_what_it_must() -> None:
         "multihop.plotting.style._hidden"]
 
 
+@pytest.mark.slow  # over ~1 s: the fast tier stays under a minute
 def test_no_private_names_across_modules() -> None:
     """What modules share has a public name; a package's own ``_module`` serves its siblings."""
     bad = [b for f in _project_files() for b in _private_imports(f)]

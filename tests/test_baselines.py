@@ -91,6 +91,7 @@ def test_kalman_covariance_equals_control_lqe():
     assert kb.abscissa < 0
 
 
+@pytest.mark.slow  # over ~1 s: the fast tier stays under a minute
 def test_kalman_error_covariance_matches_riccati():
     """Monte Carlo steady error variance of the exact simulation against trace P."""
     pb = _problem(examples.paper(), runs=16, duration=4.0)

@@ -87,6 +87,7 @@ def test_auto_picks_direct_on_small_and_says_why():
     assert any(note.startswith("auto: direct") for note in cert.notes)
 
 
+@pytest.mark.slow  # over ~1 s: the fast tier stays under a minute
 def test_auto_falls_back_to_cascade_when_budget_is_tiny():
     cert = certify(paper_design_at(), budget=1e-6)
     assert cert.method == "cascade"

@@ -69,6 +69,7 @@ def test_chain_tails_are_the_explicit_products():
     assert ch.response() == pytest.approx(np.linalg.norm(psi * x), rel=1e-9)
 
 
+@pytest.mark.slow  # over ~1 s: the fast tier stays under a minute
 def test_d0_in_the_stacked_norm_is_valid_and_tight_on_a_ring():
     """The common-mode disturbance cancels in the innovations: the block comparison alone
     was ~10x above the worst case found here; the stacked bound is within 1.5x."""

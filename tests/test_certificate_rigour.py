@@ -56,10 +56,12 @@ def test_robust_block_messages_name_the_agent():
 
 
 @pytest.mark.parametrize("kw", [{"jitter": 0.02}, {"loss": 0.2}, {"max_consecutive_losses": 1}])
+@pytest.mark.slow  # over ~1 s: the fast tier stays under a minute
 def test_gamma_motion_is_zero_without_delay(paper_design, kw):
     assert certify(paper_design, **kw).details.gamma_motion == 0.0
 
 
+@pytest.mark.slow  # over ~1 s: the fast tier stays under a minute
 def test_gamma_motion_with_delay_is_positive(paper_design):
     assert certify(paper_design, delay=0.01).details.gamma_motion > 0
 
@@ -133,6 +135,7 @@ def test_certificate_records_its_cost_estimate(paper_design, paper_certificate):
     assert cert.as_dict()["estimated_seconds"] == cert.estimated_seconds
 
 
+@pytest.mark.slow  # over ~1 s: the fast tier stays under a minute
 def test_clock_offsets_and_async_start_within_the_jitter_are_covered(paper_design,
                                                                      jitter_certificate):
     cert = certify(paper_design, jitter=0.02, clock_offset=0.01, start_window=0.005)

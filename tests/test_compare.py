@@ -41,6 +41,7 @@ def small():
                     runs=3)
 
 
+@pytest.mark.slow  # over ~1 s: the fast tier stays under a minute
 def test_hybrid_numbers_are_simulates(small):
     sc = examples.paper()
     tr = simulate(sc, runs=3, duration=2.0, x0=X0, hold_step=0.001,
