@@ -127,3 +127,29 @@ def test_lifting_tightens_and_stays_above_the_exact_sup():
         X = (M @ X) * math.exp(rate * T)
         exact = max(exact, float(np.linalg.norm(X, 2)))
     assert k1 >= exact * (1 - 1e-9)
+
+
+@pytest.mark.slow
+def test_cascade_constants_are_continuous_in_the_rate():
+    """A hair above the rate (the ladder runs there) the cascade's constants barely move.
+
+    Regression: a Lyapunov block norm ``P ~ s I`` of large scale ``s`` was once preferred to
+    ``P = I`` (the same norm) and inflated kappa 2.7x on the paper's radius.
+    """
+    import math
+
+    from multihop import design
+    from multihop.certificate.cascade import cascade_constants
+    from multihop.certificate.rate import choose_rate
+    from multihop.errordyn import error_dynamics
+    from multihop.examples import paper
+
+    obs = design(paper(consensus="paper"))
+    ed = error_dynamics(obs)
+    eta_used, _ = choose_rate(ed, obs.rate, 1e-2)
+    rate = -math.log(eta_used) / obs.period
+    at = cascade_constants(ed, rate)[:3]
+    above = cascade_constants(ed, rate * (1 + 1e-6))[:3]
+    for a, b in zip(at, above, strict=True):
+        assert a <= b * (1 + 1e-9)          # a faster rate never certifies smaller constants
+        assert b <= 1.001 * a
