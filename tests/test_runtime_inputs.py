@@ -7,13 +7,10 @@ reproducible. The live run over loopback is in the integration tier.
 
 from __future__ import annotations
 
-import itertools
-import os
-import socket
-
 import numpy as np
 import pytest
 
+from helpers import free_base
 from multihop import design
 from multihop.cli.entry import main
 from multihop.exceptions import InvalidInputError
@@ -343,24 +340,6 @@ def test_an_agent_with_a_live_source_wakes_every_step_and_holds_its_reads(tmp_pa
 
 
 # -- a live run over loopback ----------------------------------------------------------
-_bases = itertools.count(0)
-
-
-def free_base(p=2):
-    start = 21000 + (os.getpid() * 31) % 9000
-    for _ in range(200):
-        base = start + 10 * next(_bases)
-        ok = True
-        for port in range(base, base + p + 1):
-            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                try:
-                    s.bind(("127.0.0.1", port))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return base
-    raise RuntimeError("no free UDP ports")  # pragma: no cover
 
 
 @pytest.mark.integration
