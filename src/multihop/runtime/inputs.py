@@ -38,8 +38,8 @@ from numpy.typing import NDArray
 from ..exceptions import InvalidInputError
 from ..model import InputSignal, Scenario
 
-__all__ = ["FileSource", "ScenarioSource", "Source", "hold_ratio", "known_inputs",
-           "scenario_source"]
+__all__ = ["FileSource", "ScenarioSource", "Source", "held_at", "hold_ratio", "known_inputs",
+           "load_table", "scenario_source"]
 
 Array = NDArray[np.float64]
 
@@ -180,6 +180,38 @@ def scenario_source(scenario: Scenario, index: int, step: float) -> ScenarioSour
                           float(hold) if hold is not None else step)
 
 
+def load_table(path: str | Path, columns: int, *, what: str, key: str, width: str,
+               note: str = "") -> tuple[Array, Array]:
+    """Arrays ``t`` (S,) and ``key`` (S, columns) of an ``.npz`` recorded table, checked.
+
+    ``what`` names the table (and the field) in the messages, ``width`` its
+    column count (``m_i``), ``note`` says what a column is. Shared by
+    :class:`FileSource` and :class:`multihop.runtime.sensors.FileSensor`.
+
+    Raises
+    ------
+    InvalidInputError
+        The file is unreadable or its arrays do not fit.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            t, v = np.asarray(z["t"], dtype=float), np.asarray(z[key], dtype=float)
+    except (OSError, ValueError, KeyError) as err:
+        raise InvalidInputError(f"{what} {str(path)!r}: need an .npz with arrays t (S,)"
+                                f" and {key} (S, {width}) ({err})", what) from err
+    v = v.reshape(t.size, -1) if t.size else v.reshape(0, columns)
+    if v.shape[1] != columns or t.size == 0 or np.any(np.diff(t) < 0) \
+            or not np.all(np.isfinite(v)):
+        raise InvalidInputError(f"{what} {str(path)!r}: {key} must be ({t.size}, {columns})"
+                                f" finite values{note} with t non-decreasing", what)
+    return t, v
+
+
+def held_at(t: Array, values: Array, at: float) -> Array:
+    """The row of ``values`` held at time ``at`` (zero-order hold on the times ``t``)."""
+    return values[max(0, int(np.searchsorted(t, at, side="right")) - 1)]
+
+
 class FileSource:
     """Recorded inputs: ``u[k]`` for the last ``t[k] <= t`` (the first before ``t[0]``).
 
@@ -211,20 +243,10 @@ class FileSource:
         InvalidInputError
             The file is unreadable or its arrays do not fit.
         """
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                t, u = np.asarray(z["t"], dtype=float), np.asarray(z["u"], dtype=float)
-        except (OSError, ValueError, KeyError) as err:
-            raise InvalidInputError(f"inputs {str(path)!r}: need an .npz with arrays t (S,)"
-                                    f" and u (S, q_i) ({err})", "inputs") from err
-        u = u.reshape(t.size, -1) if t.size else u.reshape(0, q)
-        if u.shape[1] != q or t.size == 0 or np.any(np.diff(t) < 0) \
-                or not np.all(np.isfinite(u)):
-            raise InvalidInputError(
-                f"inputs {str(path)!r}: u must be ({t.size}, {q}) finite values (one column"
-                " per input this agent knows) with t non-decreasing", "inputs")
+        t, u = load_table(path, q, what="inputs", key="u", width="q_i",
+                          note=" (one column per input this agent knows)")
         return cls(t, u)
 
     def read(self, t: float) -> Array:
         """The inputs held at ``t``."""
-        return self.u[max(0, int(np.searchsorted(self.t, t, side="right")) - 1)]
+        return held_at(self.t, self.u, t)

@@ -31,8 +31,8 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import InvalidInputError
 from .codec import KIND_REPLY, DecodeError, decode
+from .inputs import held_at, load_table
 from .plant import PlantModel
 
 __all__ = ["FileSensor", "ModelSensor", "Sensor", "UdpSensor"]
@@ -116,22 +116,12 @@ class FileSensor:
         InvalidInputError
             The file is unreadable or its arrays do not fit.
         """
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                t, y = np.asarray(z["t"], dtype=float), np.asarray(z["y"], dtype=float)
-        except (OSError, ValueError, KeyError) as err:
-            raise InvalidInputError(f"samples {str(path)!r}: need an .npz with arrays t (S,)"
-                                    f" and y (S, m_i) ({err})", "samples") from err
-        y = y.reshape(t.size, -1) if t.size else y.reshape(0, m)
-        if y.shape[1] != m or t.size == 0 or np.any(np.diff(t) < 0) \
-                or not np.all(np.isfinite(y)):
-            raise InvalidInputError(f"samples {str(path)!r}: y must be ({t.size}, {m}) finite"
-                                    " values with t non-decreasing", "samples")
+        t, y = load_table(path, m, what="samples", key="y", width="m_i")
         return cls(t, y)
 
     def read(self, t: float) -> Array:
         """The sample held at ``t``."""
-        return self.y[max(0, int(np.searchsorted(self.t, t, side="right")) - 1)]
+        return held_at(self.t, self.y, t)
 
 
 class UdpSensor:
