@@ -70,7 +70,7 @@ def as_matrix(
                 field=name,
             )
     if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(f"`{name}` contains NaN or inf; all entries must be finite", name)
+        raise InvalidInputError.at_field("contains NaN or inf; all entries must be finite", name)
     _check_scale(arr, name)
     if square and arr.shape[0] != arr.shape[1]:
         raise InvalidInputError(
@@ -97,8 +97,8 @@ LARGEST_ENTRY = 1e150
 def _check_scale(arr: NDArray[np.float64], name: str) -> None:
     big = float(np.max(np.abs(arr))) if arr.size else 0.0
     if big > LARGEST_ENTRY:
-        raise InvalidInputError(
-            f"`{name}` has an entry of magnitude {big:.3g}; multihop computes in double"
+        raise InvalidInputError.at_field(
+            f"has an entry of magnitude {big:.3g}; multihop computes in double"
             f" precision, where products of entries above {LARGEST_ENTRY:.0e} overflow:"
             " rescale the states (their units) or the time unit so that the entries are"
             " moderate", name)
@@ -125,7 +125,7 @@ def as_vector(value: Any, name: str, *, length: int | None = None) -> NDArray[np
             f"`{name}` has length {arr.size}; expected {length}", field=name
         )
     if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(f"`{name}` contains NaN or inf; all entries must be finite", name)
+        raise InvalidInputError.at_field("contains NaN or inf; all entries must be finite", name)
     arr.setflags(write=False)
     return arr
 

@@ -191,7 +191,7 @@ class AgentObserver:
         """Set the estimate (``None``: zeros) and return it."""
         x = np.zeros(self.n) if xhat is None else np.asarray(xhat, dtype=float).reshape(-1)
         if x.shape != (self.n,):
-            raise InvalidInputError(f"`xhat` of agent {self.name!r} has {x.size} entries;"
+            raise InvalidInputError.at_field(f"of agent {self.name!r} has {x.size} entries;"
                                     f" expected n = {self.n}", "xhat")
         self.xhat = x.copy()
         return self.xhat
@@ -205,14 +205,14 @@ class AgentObserver:
         """
         yv = np.asarray(y, dtype=float).reshape(-1)
         if yv.shape != (self.m,):
-            raise InvalidInputError(f"`y` of agent {self.name!r} has {yv.size} entries;"
+            raise InvalidInputError.at_field(f"of agent {self.name!r} has {yv.size} entries;"
                                     f" expected m_i = {self.m}", "y")
         uv = np.zeros(self.q) if u is None else np.asarray(u, dtype=float).reshape(-1)
         if uv.shape != (self.q,):
-            raise InvalidInputError(f"`u` has {uv.size} entries; the plant has q = {self.q}"
+            raise InvalidInputError.at_field(f"has {uv.size} entries; the plant has q = {self.q}"
                                     " input(s)", "u")
         if dt < 0:
-            raise InvalidInputError(f"`dt` = {dt} must be >= 0", "dt")
+            raise InvalidInputError.at_field(f"= {dt} must be >= 0", "dt")
         if dt == 0:
             return self.xhat
         width = self._mats.B.shape[2]

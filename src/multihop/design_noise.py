@@ -360,9 +360,9 @@ def noise_design(scenario: Scenario, noise: NoiseCovariance | None = None, *,
     (True, True)
     """
     if not (isinstance(margin, int | float) and 0 < margin < 1):
-        raise InvalidInputError(f"`margin` must lie in (0, 1); got {margin!r}", "margin")
+        raise InvalidInputError.at_field(f"must lie in (0, 1); got {margin!r}", "margin")
     if gradient not in GRADIENTS:
-        raise InvalidInputError(f"`gradient` must be one of {', '.join(GRADIENTS)}; got"
+        raise InvalidInputError.at_field(f"must be one of {', '.join(GRADIENTS)}; got"
                                 f" {gradient!r}", "gradient")
     if noise is None:
         noise = NoiseCovariance.from_scenario(scenario)

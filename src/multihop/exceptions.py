@@ -75,6 +75,31 @@ class InvalidInputError(MultihopError, ValueError):
             detail = message[len(field) + 3:]
         self.detail = detail
 
+    @classmethod
+    def at_field(cls, detail: str, field: str) -> InvalidInputError:
+        """The error about one named field: the message is ```field` detail``.
+
+        Parameters
+        ----------
+        detail : str
+            What is wrong with the field and the fix, without the field's name.
+        field : str
+            The dotted path of the field.
+
+        Returns
+        -------
+        InvalidInputError
+            With ``field`` and ``detail`` kept, so that a file reader can put its
+            own path for the field in front of ``detail``.
+
+        Examples
+        --------
+        >>> e = InvalidInputError.at_field("must be > 0; got -1.0", "network.period")
+        >>> str(e), e.detail
+        ('`network.period` must be > 0; got -1.0', 'must be > 0; got -1.0')
+        """
+        return cls(f"`{field}` {detail}", field, detail=detail)
+
 
 class OutputExistsError(InvalidInputError):
     """An output exists and replacing it was not asked for (``force=False``).

@@ -550,8 +550,8 @@ def design(
     """
     if scenario.design.objective != "rate":
         if local_poles or consensus_targets or consensus:
-            raise InvalidInputError(
-                f"`design.objective` = {scenario.design.objective!r} chooses every gain itself;"
+            raise InvalidInputError.at_field(
+                f"= {scenario.design.objective!r} chooses every gain itself;"
                 " drop local_poles / consensus_targets / consensus, or set objective = 'rate'",
                 "design.objective")
         if scenario.design.objective not in _OBJECTIVES:

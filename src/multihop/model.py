@@ -303,16 +303,16 @@ class DesignSpec:
 
     def __post_init__(self) -> None:
         if self.objective not in DESIGN_OBJECTIVES:
-            raise InvalidInputError(
-                f"`design.objective` = {self.objective!r} is unknown; choose one of"
+            raise InvalidInputError.at_field(
+                f"= {self.objective!r} is unknown; choose one of"
                 f" {', '.join(repr(c) for c in DESIGN_OBJECTIVES)}", "design.objective")
         rate = as_positive(self.rate, "design.rate")
         object.__setattr__(self, "rate", rate)
         if self.local_abscissa is not None:
             a = float(self.local_abscissa)
             if not math.isfinite(a) or a > -rate:
-                raise InvalidInputError(
-                    f"`design.local_abscissa` = {a} must be <= -rate = {-rate} (the local"
+                raise InvalidInputError.at_field(
+                    f"= {a} must be <= -rate = {-rate} (the local"
                     " observers must be at least as fast as the requested rate)",
                     "design.local_abscissa",
                 )
@@ -320,13 +320,13 @@ class DesignSpec:
         if self.consensus_radius is not None:
             b = float(self.consensus_radius)
             if not math.isfinite(b) or b < 0:
-                raise InvalidInputError(
-                    f"`design.consensus_radius` = {b} must be >= 0", "design.consensus_radius"
+                raise InvalidInputError.at_field(
+                    f"= {b} must be >= 0", "design.consensus_radius"
                 )
             object.__setattr__(self, "consensus_radius", b)
         if self.consensus not in CONSENSUS_TARGETS:
-            raise InvalidInputError(
-                f"`design.consensus` = {self.consensus!r} is not a known family; choose one of"
+            raise InvalidInputError.at_field(
+                f"= {self.consensus!r} is not a known family; choose one of"
                 f" {', '.join(repr(c) for c in CONSENSUS_TARGETS)}", "design.consensus")
 
     def check_period(self, period: float) -> None:
@@ -341,16 +341,16 @@ class DesignSpec:
             above ``exp(-rate * period)``.
         """
         if self.rate * period > MAX_RATE_PERIOD:
-            raise InvalidInputError(
-                f"`network.period` = {period:g} s is too long for `design.rate` = {self.rate:g}:"
+            raise InvalidInputError.at_field(
+                f"= {period:g} s is too long for `design.rate` = {self.rate:g}:"
                 f" rate * period = {self.rate * period:.3g} is above {MAX_RATE_PERIOD:g}, where"
                 " the contraction per period exp(-rate * period) underflows double precision;"
                 f" use a period of at most {MAX_RATE_PERIOD / self.rate:.3g} s (or a lower rate)",
                 "network.period")
         bmax = math.exp(-self.rate * period)
         if self.consensus_radius is not None and self.consensus_radius > bmax * (1 + 1e-12):
-            raise InvalidInputError(
-                f"`design.consensus_radius` = {self.consensus_radius} must lie in"
+            raise InvalidInputError.at_field(
+                f"= {self.consensus_radius} must lie in"
                 f" [0, exp(-rate*period)] = [0, {bmax:.6g}]",
                 "design.consensus_radius",
             )
@@ -397,7 +397,7 @@ class Scenario:
     def __post_init__(self) -> None:
         agents = tuple(self.agents)
         if not agents:
-            raise InvalidInputError("`agents` is empty; give at least one agent", "agents")
+            raise InvalidInputError.at_field("is empty; give at least one agent", "agents")
         n = self.plant.n
         index: dict[str, int] = {}
         for k, ag in enumerate(agents):
@@ -438,11 +438,11 @@ class Scenario:
         object.__setattr__(self, "index", dict(index))
         object.__setattr__(self, "in_neighbours", tuple(tuple(v) for v in nbrs))
         if not isinstance(self.design, DesignSpec):
-            raise InvalidInputError("`design` must be a DesignSpec", "design")
+            raise InvalidInputError.at_field("must be a DesignSpec", "design")
         self.design.check_period(self.network.period)
         if self.simulation is not None and not isinstance(self.simulation, SimulationSpec):
-            raise InvalidInputError(
-                f"`simulation` must be a SimulationSpec or None; got"
+            raise InvalidInputError.at_field(
+                f"must be a SimulationSpec or None; got"
                 f" {type(self.simulation).__name__}", "simulation")
 
     @property
@@ -562,8 +562,8 @@ class Scenario:
         ((('a', 'b'), ('b', 'a')), 0)
         """
         if not hasattr(graph, "is_directed") or not hasattr(graph, "nodes"):
-            raise InvalidInputError(
-                f"`graph` must be a networkx Graph or DiGraph; got {type(graph).__name__}",
+            raise InvalidInputError.at_field(
+                f"must be a networkx Graph or DiGraph; got {type(graph).__name__}",
                 "graph")
         digraph = graph if graph.is_directed() else graph.to_directed()
         sys = None if isinstance(plant, Plant) else plant

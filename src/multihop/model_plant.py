@@ -73,7 +73,7 @@ class Plant:
     def __post_init__(self) -> None:
         A = as_matrix(self.A, "plant.A", square=True)
         if A.shape[0] == 0:
-            raise InvalidInputError("`plant.A` is empty; the plant needs at least one state",
+            raise InvalidInputError.at_field("is empty; the plant needs at least one state",
                                     "plant.A")
         object.__setattr__(self, "A", A)
         n = A.shape[0]
@@ -84,8 +84,8 @@ class Plant:
             B = np.zeros((n, 0))
         B = as_matrix(B, "plant.B")
         if B.shape[0] != n:
-            raise InvalidInputError(
-                f"`plant.B` has {B.shape[0]} rows; expected n = {n} (one row per plant state,"
+            raise InvalidInputError.at_field(
+                f"has {B.shape[0]} rows; expected n = {n} (one row per plant state,"
                 " one column per input)", "plant.B")
         object.__setattr__(self, "B", B)
         for name in ("states", "units"):
@@ -101,7 +101,7 @@ class Plant:
                     " plant state)", f"plant.{name}")
             object.__setattr__(self, name, tuple(value))
         if self.states is not None and len(set(self.states)) != n:
-            raise InvalidInputError(f"`plant.states` has duplicate names: {self.states}",
+            raise InvalidInputError.at_field(f"has duplicate names: {self.states}",
                                     "plant.states")
 
     @property

@@ -74,19 +74,19 @@ class InputSignal:
             u = u.reshape(-1, 1)
         u = as_matrix(u, "simulation.inputs.u")
         if t.size == 0:
-            raise InvalidInputError("`simulation.inputs.t` is empty; give at least one time",
+            raise InvalidInputError.at_field("is empty; give at least one time",
                                     "simulation.inputs.t")
         if u.shape[0] != t.size:
-            raise InvalidInputError(
-                f"`simulation.inputs.u` has {u.shape[0]} rows; expected {t.size}, one per"
+            raise InvalidInputError.at_field(
+                f"has {u.shape[0]} rows; expected {t.size}, one per"
                 " entry of simulation.inputs.t", "simulation.inputs.u")
         if t[0] < 0 or np.any(np.diff(t) <= 0):
-            raise InvalidInputError(
-                "`simulation.inputs.t` must be increasing and start at t >= 0",
+            raise InvalidInputError.at_field(
+                "must be increasing and start at t >= 0",
                 "simulation.inputs.t")
         if self.interpolation not in INTERPOLATIONS:
-            raise InvalidInputError(
-                f"`simulation.inputs.interpolation` = {self.interpolation!r} is unknown; use"
+            raise InvalidInputError.at_field(
+                f"= {self.interpolation!r} is unknown; use"
                 f" one of {', '.join(map(repr, INTERPOLATIONS))}",
                 "simulation.inputs.interpolation")
         object.__setattr__(self, "t", t)
@@ -145,8 +145,8 @@ class DisturbanceSpec:
                                 allow_zero=True)
             object.__setattr__(self, name, value)
         if self.kind not in DISTURBANCE_KINDS:
-            raise InvalidInputError(
-                f"`simulation.disturbances.kind` = {self.kind!r} is unknown; use one of"
+            raise InvalidInputError.at_field(
+                f"= {self.kind!r} is unknown; use one of"
                 f" {', '.join(repr(k) for k in DISTURBANCE_KINDS)}",
                 "simulation.disturbances.kind",
             )
@@ -176,8 +176,8 @@ class TimingSpec:
             value = as_positive(getattr(self, name), f"simulation.timing.{name}", allow_zero=True)
             object.__setattr__(self, name, value)
         if self.loss >= 1:
-            raise InvalidInputError(
-                f"`simulation.timing.loss` = {self.loss} must lie in [0, 1) (a probability;"
+            raise InvalidInputError.at_field(
+                f"= {self.loss} must lie in [0, 1) (a probability;"
                 " 1 would mean no message ever arrives)",
                 "simulation.timing.loss",
             )
@@ -185,14 +185,14 @@ class TimingSpec:
     def check(self, period: float) -> None:
         """Check the bounds that depend on the exchange period ``T``."""
         if self.jitter >= period / 2:
-            raise InvalidInputError(
-                f"`simulation.timing.jitter` = {self.jitter} must be < period/2 ="
+            raise InvalidInputError.at_field(
+                f"= {self.jitter} must be < period/2 ="
                 f" {period / 2:g} so that consecutive exchanges cannot overlap",
                 "simulation.timing.jitter",
             )
         if self.delay >= period:
-            raise InvalidInputError(
-                f"`simulation.timing.delay` = {self.delay} must be < period = {period:g}"
+            raise InvalidInputError.at_field(
+                f"= {self.delay} must be < period = {period:g}"
                 " (a message must arrive before the next one is sent)",
                 "simulation.timing.delay",
             )
@@ -216,15 +216,15 @@ class Dropout:
 
     def __post_init__(self) -> None:
         if not isinstance(self.agent, str) or not self.agent:
-            raise InvalidInputError(
-                f"`simulation.dropout.agent` must be an agent name; got {self.agent!r}",
+            raise InvalidInputError.at_field(
+                f"must be an agent name; got {self.agent!r}",
                 "simulation.dropout.agent",
             )
         start = as_positive(self.start, "simulation.dropout.start", allow_zero=True)
         stop = as_positive(self.stop, "simulation.dropout.stop", allow_zero=True)
         if stop <= start:
-            raise InvalidInputError(
-                f"`simulation.dropout.stop` = {stop} must be > start = {start}",
+            raise InvalidInputError.at_field(
+                f"= {stop} must be > start = {start}",
                 "simulation.dropout.stop",
             )
         object.__setattr__(self, "start", start)
@@ -289,8 +289,8 @@ class SimulationSpec:
             set_(self, "hold_step", as_positive(self.hold_step, "simulation.hold_step"))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) \
                 or self.seed < 0:
-            raise InvalidInputError(
-                f"`simulation.seed` must be an integer >= 0; got {self.seed!r}", "simulation.seed"
+            raise InvalidInputError.at_field(
+                f"must be an integer >= 0; got {self.seed!r}", "simulation.seed"
             )
         set_(self, "seed", int(self.seed))
         set_(self, "timer0", as_positive(self.timer0, "simulation.timer0", allow_zero=True))
@@ -305,7 +305,7 @@ class SimulationSpec:
                                         f"simulation.dropout[{k}]")
         set_(self, "dropout", dropout)
         if self.inputs is not None and not isinstance(self.inputs, InputSignal):
-            raise InvalidInputError("`simulation.inputs` must be an InputSignal",
+            raise InvalidInputError.at_field("must be an InputSignal",
                                     "simulation.inputs")
 
     def resolved(self, *, period: float, n: int, names: Sequence[str],
@@ -333,36 +333,36 @@ class SimulationSpec:
         """
         p = len(names)
         if self.x0.shape != (n,):
-            raise InvalidInputError(
-                f"`simulation.x0` has length {self.x0.size}; expected n = {n}"
+            raise InvalidInputError.at_field(
+                f"has length {self.x0.size}; expected n = {n}"
                 " (one entry per plant state)",
                 "simulation.x0",
             )
         xhat0 = np.zeros((p, n)) if self.xhat0 is None else self.xhat0
         if xhat0.shape != (p, n):
-            raise InvalidInputError(
-                f"`simulation.xhat0` has shape {xhat0.shape[0]}x{xhat0.shape[1]}; expected"
+            raise InvalidInputError.at_field(
+                f"has shape {xhat0.shape[0]}x{xhat0.shape[1]}; expected"
                 f" {p}x{n} (one row of n = {n} entries per agent, in the order of [[agents]])",
                 "simulation.xhat0",
             )
         h = period / 100 if self.hold_step is None else self.hold_step
         steps = period / h
         if round(steps) < 1 or abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
-            raise InvalidInputError(
-                f"`simulation.hold_step` = {h} does not divide the period {period:g}"
+            raise InvalidInputError.at_field(
+                f"= {h} does not divide the period {period:g}"
                 f" (period/hold_step = {steps:.6g}); choose period/N for an integer N,"
                 f" e.g. {period / max(1, round(steps)):g}",
                 "simulation.hold_step",
             )
         if self.timer0 >= period:
-            raise InvalidInputError(
-                f"`simulation.timer0` = {self.timer0} must lie in [0, period) = [0, {period:g})",
+            raise InvalidInputError.at_field(
+                f"= {self.timer0} must lie in [0, period) = [0, {period:g})",
                 "simulation.timer0",
             )
         self.timing.check(period)
         if self.timing.jitter > 0 and self.timer0 + self.timing.jitter >= period:
-            raise InvalidInputError(
-                f"`simulation.timer0` = {self.timer0} plus `simulation.timing.jitter` ="
+            raise InvalidInputError.at_field(
+                f"= {self.timer0} plus `simulation.timing.jitter` ="
                 f" {self.timing.jitter} must be < period = {period:g}, so that no timer can"
                 " fire at t = 0; lower timer0",
                 "simulation.timer0",
@@ -375,8 +375,8 @@ class SimulationSpec:
                     f"simulation.dropout[{k}].agent",
                 )
         if ninputs is not None and self.inputs is not None and self.inputs.width != ninputs:
-            raise InvalidInputError(
-                f"`simulation.inputs.u` has {self.inputs.width} column(s); the plant has"
+            raise InvalidInputError.at_field(
+                f"has {self.inputs.width} column(s); the plant has"
                 f" {ninputs} input(s) (columns of plant.B): give one column per input",
                 "simulation.inputs.u")
         return SimulationSpec(self.duration, self.x0, xhat0, h, self.seed, self.timer0,

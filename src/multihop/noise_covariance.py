@@ -75,14 +75,14 @@ def _psd(a: ArrayLike, dim: int, name: str) -> Array:
     if arr.ndim == 0:
         arr = float(arr) * np.eye(dim)
     if arr.shape != (dim, dim):
-        raise InvalidInputError(f"`{name}` has shape {arr.shape}; expected ({dim}, {dim})"
+        raise InvalidInputError.at_field(f"has shape {arr.shape}; expected ({dim}, {dim})"
                                 " (a covariance matrix, or a scalar for a multiple of I)", name)
     if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(f"`{name}` contains NaN or inf", name)
+        raise InvalidInputError.at_field("contains NaN or inf", name)
     if not np.allclose(arr, arr.T, atol=1e-12 * max(1.0, float(np.abs(arr).max(initial=0)))):
-        raise InvalidInputError(f"`{name}` is not symmetric", name)
+        raise InvalidInputError.at_field("is not symmetric", name)
     if dim and float(np.linalg.eigvalsh(arr).min()) < -1e-12 * max(1.0, float(np.abs(arr).max())):
-        raise InvalidInputError(f"`{name}` is not positive semidefinite (a covariance must be)",
+        raise InvalidInputError.at_field("is not positive semidefinite (a covariance must be)",
                                 name)
     out = 0.5 * (arr + arr.T)
     out.setflags(write=False)
@@ -148,7 +148,7 @@ class NoiseCovariance:
         """
         h = float(hold_step)
         if not (math.isfinite(h) and h > 0):
-            raise InvalidInputError(f"`hold_step` must be > 0; got {hold_step!r}", "hold_step")
+            raise InvalidInputError.at_field(f"must be > 0; got {hold_step!r}", "hold_step")
         T = scenario.network.period
         if abs(T / h - round(T / h)) > 1e-9 * max(1.0, T / h):
             raise InvalidInputError(f"`network.period` = {T} is not a multiple of `hold_step` ="
@@ -215,17 +215,17 @@ class NoiseCovariance:
         h = float(spec.hold_step)  # type: ignore[arg-type]  # resolved: never None
         k0 = spec.timer0 / h
         if abs(k0 - round(k0)) > 1e-9 * max(1.0, k0):
-            raise InvalidInputError(
-                f"`simulation.timer0` = {spec.timer0} is not a multiple of `simulation.hold_step`"
+            raise InvalidInputError.at_field(
+                f"= {spec.timer0} is not a multiple of `simulation.hold_step`"
                 f" = {h}: the exchanges fall inside hold steps; set timer0 = k * hold_step",
                 "simulation.timer0")
         models = {}
         for name in ("process", "measurement", "communication"):
             src = getattr(st, name)
             if src is not None and not isinstance(src, BallNoise | BoxNoise | GaussianNoise):
-                raise InvalidInputError(
-                    f"`{name}` is given as samples or a function: its covariance is unknown;"
-                    f" give a bound (or use NoiseCovariance.held)", name)
+                raise InvalidInputError.at_field(
+                    "is given as samples or a function: its covariance is unknown;"
+                    " give a bound (or use NoiseCovariance.held)", name)
             models[name] = src
         n = sc.n
         E = sum(len(v) for v in sc.in_neighbours)
@@ -240,6 +240,6 @@ def _per(value: Any, count: int, name: str) -> list[Any]:
     if arr is None:
         return [value] * count
     if len(arr) != count:
-        raise InvalidInputError(f"`{name}` has {len(arr)} entries; expected {count} (one per"
+        raise InvalidInputError.at_field(f"has {len(arr)} entries; expected {count} (one per"
                                 f" {'agent' if name == 'measurement' else 'edge'})", name)
     return list(arr)

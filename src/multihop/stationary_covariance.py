@@ -222,7 +222,7 @@ def _measurement_cov(loop: _Loop, noise: NoiseCovariance) -> Array:
 def _check(design: ObserverDesign, noise: NoiseCovariance) -> None:
     sc = design.scenario
     if not isinstance(noise, NoiseCovariance):
-        raise InvalidInputError(f"`noise` must be a multihop.NoiseCovariance (e.g."
+        raise InvalidInputError.at_field(f"must be a multihop.NoiseCovariance (e.g."
                                 f" NoiseCovariance.from_scenario(scenario)); got"
                                 f" {type(noise).__name__}", "noise")
     E = sum(len(v) for v in sc.in_neighbours)
@@ -230,7 +230,7 @@ def _check(design: ObserverDesign, noise: NoiseCovariance) -> None:
             or len(noise.communication) != E \
             or any(S.shape != (a.m, a.m) for S, a in zip(noise.measurement, sc.agents,
                                                            strict=True)):
-        raise InvalidInputError("`noise` was built for another scenario (its sizes do not"
+        raise InvalidInputError.at_field("was built for another scenario (its sizes do not"
                                 f" match n = {sc.n}, p = {sc.p}, {E} edges); build it from"
                                 " this design's scenario", "noise")
     if noise.hold_step is not None:

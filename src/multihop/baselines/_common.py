@@ -330,7 +330,7 @@ def with_period(scenario: Scenario, period: float) -> Scenario:
 def _check_supported(settings: RunSettings) -> None:
     spec = settings.spec
     if spec.dropout:
-        raise InvalidInputError("`simulation.dropout` is not supported by the comparison;"
+        raise InvalidInputError.at_field("is not supported by the comparison;"
                                 " remove the dropout windows", "simulation.dropout")
     for name in ("process", "measurement", "communication"):
         src = getattr(settings, name)
@@ -381,7 +381,7 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
         simulator's schedule, :mod:`.events`).
     """
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
-        raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
+        raise InvalidInputError.at_field(f"must be an integer >= 1; got {runs!r}", "runs")
     settings = resolve_settings(scenario, overrides)
     _check_supported(settings)
     sc, spec = settings.scenario, settings.spec
@@ -418,7 +418,7 @@ def build_problem(scenario: Scenario, runs: int, overrides: Overrides,
     noisy = _realise(proto, int(runs), noisy=True)
     nominal = _realise(proto, 1, noisy=False)
     if not (isinstance(noise_budget, int | float) and noise_budget > 0):
-        raise InvalidInputError(f"`noise_budget` must be a number of seconds > 0; got"
+        raise InvalidInputError.at_field(f"must be a number of seconds > 0; got"
                                 f" {noise_budget!r}", "noise_budget")
     return Problem(sc, settings, overrides, int(runs), N, S, first, record,
                    proto.receivers, proto.senders, cov, noisy, nominal, scale,
@@ -435,12 +435,12 @@ def _link_scale(sc: Scenario, recv: list[int], send: list[int],
     for key, f in link_noise.items():
         k = tuple(key)
         if k not in pos:
-            raise InvalidInputError(f"`link_noise` names the edge {k!r}, which the network does"
+            raise InvalidInputError.at_field(f"names the edge {k!r}, which the network does"
                                     " not have; give (sender, receiver) of an edge",
                                     "link_noise")
         v = float(f)
         if not (math.isfinite(v) and v >= 0):
-            raise InvalidInputError(f"`link_noise` factor of {k!r} must be finite and >= 0;"
+            raise InvalidInputError.at_field(f"factor of {k!r} must be finite and >= 0;"
                                     f" got {f!r}", "link_noise")
         out[pos[k]] = v  # type: ignore[index]
     return out

@@ -133,7 +133,7 @@ def parse_methods(methods: str | Sequence[str]) -> tuple[str, ...]:
         else [str(m).strip() for m in methods]
     items = [m for m in items if m]
     if not items:
-        raise InvalidInputError(f"`methods` is empty; choose from {', '.join(METHODS)}",
+        raise InvalidInputError.at_field(f"is empty; choose from {', '.join(METHODS)}",
                                 "methods")
     for m in items:
         if m not in METHODS:
@@ -161,8 +161,8 @@ def _as_overrides(overrides: Overrides | None) -> Overrides:
     if overrides is None:
         return Overrides()
     if not isinstance(overrides, Overrides):
-        raise InvalidInputError(
-            f"`overrides` must be a multihop.simulation.Overrides (e.g. Overrides(duration=2.0));"
+        raise InvalidInputError.at_field(
+            f"must be a multihop.simulation.Overrides (e.g. Overrides(duration=2.0));"
             f" got {type(overrides).__name__}", "overrides")
     return overrides
 
@@ -244,9 +244,9 @@ def compare(scenario: Scenario, methods: str | Sequence[str] = DEFAULT_METHODS, 
     """
     names = parse_methods(methods)
     if not (isinstance(window, int | float) and 0 < window <= 1):
-        raise InvalidInputError(f"`window` must lie in (0, 1]; got {window!r}", "window")
+        raise InvalidInputError.at_field(f"must lie in (0, 1]; got {window!r}", "window")
     if not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
-        raise InvalidInputError(f"`tolerance` must lie in (0, 1); got {tolerance!r}",
+        raise InvalidInputError.at_field(f"must lie in (0, 1); got {tolerance!r}",
                                 "tolerance")
     over, notes = _default_noise(scenario, _as_overrides(overrides))
     pb = build_problem(scenario, runs, over, link_noise, noise_budget)

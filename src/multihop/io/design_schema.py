@@ -85,8 +85,8 @@ class AgentEntry(StrictModel):
     @model_validator(mode="after")
     def _counts(self) -> AgentEntry:
         if len(self.W) != self.hops + 2:
-            raise InvalidInputError(
-                f"`W` has {len(self.W)} matrices; expected hops + 2 = {self.hops + 2}"
+            raise InvalidInputError.at_field(
+                f"has {len(self.W)} matrices; expected hops + 2 = {self.hops + 2}"
                 f" (W_0 .. W_{self.hops + 1}) (corrupted file?)", "W")
         for k, g in enumerate(self.N):
             if g.hop > self.hops:

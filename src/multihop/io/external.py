@@ -34,13 +34,13 @@ __all__ = ["read_edges", "read_external", "read_inputs"]
 
 def _path(value: Any, base: Path | None, fieldname: str) -> Path:
     if not isinstance(value, str) or not value:
-        raise InvalidInputError(f"`{fieldname}` must be a file name (a string); got {value!r}",
+        raise InvalidInputError.at_field(f"must be a file name (a string); got {value!r}",
                                 fieldname)
     path = Path(value)
     if not path.is_absolute() and base is not None:
         path = base / path
     if not path.is_file():
-        raise InvalidInputError(f"`{fieldname}` = {value!r}: no such file ({path}); give a path"
+        raise InvalidInputError.at_field(f"= {value!r}: no such file ({path}); give a path"
                                 " relative to the scenario file", fieldname)
     return path
 
@@ -135,14 +135,14 @@ def read_external(data: Mapping[str, Any], base: Path | None) -> Any:
     out = copy.deepcopy(dict(data))
     if has_graph:
         if "edges" in net:  # type: ignore[operator]
-            raise InvalidInputError("`network.graph` and `network.edges` are both given; keep"
+            raise InvalidInputError.at_field("and `network.edges` are both given; keep"
                                     " one", "network.graph")
         out["network"] = {k: v for k, v in net.items() if k != "graph"}  # type: ignore[union-attr]
         out["network"]["edges"] = read_edges(_path(net["graph"], base,  # type: ignore[index]
                                                    "network.graph"))
     if has_file:
         if "t" in inputs or "u" in inputs:  # type: ignore[operator]
-            raise InvalidInputError("`simulation.inputs.file` and a table (t, u) are both"
+            raise InvalidInputError.at_field("and a table (t, u) are both"
                                     " given; keep one", "simulation.inputs.file")
         t, u = read_inputs(_path(inputs["file"], base,  # type: ignore[index]
                                  "simulation.inputs.file"))

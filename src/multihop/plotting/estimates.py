@@ -120,8 +120,8 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
     idx = list(range(n)) if states is None else [int(k) for k in states]
     bad = [k for k in idx if not 0 <= k < n]
     if bad or not idx:
-        raise InvalidInputError(
-            f"`states` must be indices in 0..{n - 1} (0-based); got {list(states or [])}",
+        raise InvalidInputError.at_field(
+            f"must be indices in 0..{n - 1} (0-based); got {list(states or [])}",
             "states")
     with styled():
         own = ax is None
@@ -141,8 +141,8 @@ def plot_estimates(traj: Trajectory, agent: str, ax: Axes | Sequence[Axes] | Non
         else:
             axes = list(ax)
             if len(axes) != len(idx):
-                raise InvalidInputError(
-                    f"`ax` has {len(axes)} Axes for {len(idx)} states; pass one Axes per"
+                raise InvalidInputError.at_field(
+                    f"has {len(axes)} Axes for {len(idx)} states; pass one Axes per"
                     " state, a single Axes, or none", "ax")
             fig = axes[0].get_figure()
         one = len(set(map(id, axes))) == 1

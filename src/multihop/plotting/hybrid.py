@@ -62,7 +62,7 @@ def plot_hybrid_time(traj: Trajectory, ax: Axes | None = None, *,
     try:
         tr = traj.run(run)
     except IndexError as err:
-        raise InvalidInputError(f"`run` = {run}: {err}", "run") from err
+        raise InvalidInputError.at_field(f"= {run}: {err}", "run") from err
     idx = agent_indices(tr, agents)
     norms = tr.error_norm
     k = tr.jump_index                       # records just before a jump; k + 1 just after

@@ -118,7 +118,7 @@ def single_run(traj: Trajectory, run: int) -> TrajectoryRun:
     try:
         return traj.run(run)
     except IndexError as err:
-        raise InvalidInputError(f"`run` = {run}: {err}", "run") from err
+        raise InvalidInputError.at_field(f"= {run}: {err}", "run") from err
 
 
 def agent_index(traj: Arc, agent: str) -> int:
