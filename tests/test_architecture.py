@@ -9,6 +9,7 @@ from __future__ import annotations
 import ast
 from functools import cache
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -30,7 +31,7 @@ def _imports(path: Path) -> frozenset[str]:
     """
     package = _module(path) if path.name == "__init__.py" else _module(path).rpartition(".")[0]
     out: set[str] = set()
-    for node in ast.walk(_tree(path)):
+    for node in _nodes(path):
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names if a.name.split(".")[0] == "multihop")
         elif isinstance(node, ast.ImportFrom):
@@ -110,10 +111,10 @@ def test_each_stage_imports_only_the_ones_below(layer: str, above: tuple[str, ..
 def test_simulation_settings_do_not_import_the_file_layer() -> None:
     got = _imports(PKG / "simulation" / "settings.py")
     assert not [m for m in got if _under(m, ("multihop.io",))]
-    tree = ast.parse((PKG / "simulation" / "settings.py").read_text(encoding="utf-8"))
-    third = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
+    f = PKG / "simulation" / "settings.py"
+    third = {a.name.split(".")[0] for n in _nodes(f) if isinstance(n, ast.Import)
              for a in n.names}
-    third |= {(n.module or "").split(".")[0] for n in ast.walk(tree)
+    third |= {(n.module or "").split(".")[0] for n in _nodes(f)
               if isinstance(n, ast.ImportFrom) and not n.level}
     assert not third & {"pydantic", "tomllib", "tomli_w"}
 
@@ -136,9 +137,8 @@ def test_only_the_figure_modules_import_matplotlib() -> None:
     drawing = set(_files(*DRAWING))
     users = set()
     for f in _files("**/*.py"):
-        tree = _tree(f)
-        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-        names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        names = {a.name for n in _nodes(f) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module or "" for n in _nodes(f) if isinstance(n, ast.ImportFrom)}
         if any(m.split(".")[0] == "matplotlib" for m in names):
             users.add(f)
     assert users <= drawing, sorted(str(f.relative_to(PKG)) for f in users - drawing)
@@ -160,8 +160,7 @@ def test_no_import_cycles() -> None:
     graph = nx.DiGraph()
     for f in PKG.rglob("*.py"):
         graph.add_edges_from((_module(f), t) for t in _imports(f))
-    cycles = [c for c in nx.simple_cycles(graph, length_bound=10) if len(c) > 1]
-    assert cycles == [], cycles
+    assert _cycles(graph) == []
 
 
 def test_robust_builds_on_the_ladder_never_the_reverse() -> None:
@@ -211,6 +210,26 @@ def _tree(path: Path) -> ast.Module:
 
 
 @cache
+def _nodes(path: Path) -> tuple[ast.AST, ...]:
+    """Every node of ``path``, walked once for all the checks below."""
+    return tuple(ast.walk(_tree(path)))
+
+
+def _cycles(graph: Any) -> list[list[str]]:
+    """One cycle of each strongly connected group of modules (none when the graph is a DAG).
+
+    Linear in the graph (Tarjan), where enumerating every simple cycle is not.
+    """
+    import networkx as nx
+
+    out = []
+    for group in nx.strongly_connected_components(graph):
+        if len(group) > 1:
+            out.append([a for a, _ in nx.find_cycle(graph.subgraph(group))])
+    return out
+
+
+@cache
 def _is_module(dotted: str) -> bool:
     for base in (SRC, ROOT):
         sub = base.joinpath(*dotted.split("."))
@@ -230,7 +249,7 @@ def _scan(path: Path) -> tuple[tuple[tuple[str, int], ...], tuple[tuple[str, str
     package = me if path.name == "__init__.py" else me.rpartition(".")[0]
     out = []
     reads = []
-    for node in ast.walk(_tree(path)):
+    for node in _nodes(path):
         if isinstance(node, ast.Import):
             out += [(a.name, node.lineno) for a in node.names]
         elif isinstance(node, ast.ImportFrom):
@@ -339,8 +358,7 @@ def test_no_import_cycles_in_the_package_and_the_benchmarks() -> None:
         graph.add_edges_from((me, m) for m in {_module_of(t) for t, _ in _targets(f)}
                              if m != me and _is_module(m))
     assert {"benchmarks.report", "benchmarks.__main__"} <= set(graph)
-    cycles = [c for c in nx.simple_cycles(graph, length_bound=12) if len(c) > 1]
-    assert cycles == [], cycles
+    assert _cycles(graph) == []
 
 
 def test_the_loops_share_a_frozen_plan() -> None:
@@ -378,19 +396,28 @@ def test_one_caching_policy() -> None:
     users = sorted(str(f.relative_to(PKG)) for f in _files("**/*.py")
                    if any(isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
                           and n.func.id == "id"
-                          for n in ast.walk(_tree(f))))
+                          for n in _nodes(f)))
     assert set(users) <= allowed, users
     weak = [str(f.relative_to(PKG)) for f in _files("**/*.py")
-            if "weakref" in {a.name for n in ast.walk(_tree(f))
+            if "weakref" in {a.name for n in _nodes(f)
                              if isinstance(n, ast.Import) for a in n.names}]
     assert weak == []
     # no cache disguised as a field of a frozen dataclass (a dict excluded from ==)
     hidden = []
     for f in _files("**/*.py"):
-        for n in ast.walk(_tree(f)):
+        for n in _nodes(f):
             if (isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id == "field"
                     and any(k.arg == "compare" for k in n.keywords)
                     and any(k.arg == "default_factory" and isinstance(k.value, ast.Name)
                             and k.value.id == "dict" for k in n.keywords)):
                 hidden.append(f"{f.relative_to(PKG)}:{n.lineno}")
     assert hidden == []
+
+
+def test_the_cycle_check_sees_a_planted_cycle() -> None:
+    import networkx as nx
+
+    graph = nx.DiGraph([("a", "b"), ("b", "c"), ("c", "a"), ("c", "d"), ("d", "e")])
+    found = _cycles(graph)
+    assert len(found) == 1 and set(found[0]) == {"a", "b", "c"}
+    assert _cycles(nx.DiGraph([("a", "b"), ("b", "c")])) == []
