@@ -419,5 +419,6 @@ def test_the_cycle_check_sees_a_planted_cycle() -> None:
 
     graph = nx.DiGraph([("a", "b"), ("b", "c"), ("c", "a"), ("c", "d"), ("d", "e")])
     found = _cycles(graph)
-    assert len(found) == 1 and set(found[0]) == {"a", "b", "c"}
+    assert len(found) == 1
+    assert set(found[0]) == {"a", "b", "c"}
     assert _cycles(nx.DiGraph([("a", "b"), ("b", "c")])) == []

@@ -187,6 +187,7 @@ def test_certificate_carries_gamma_u_for_inputs_some_agents_do_not_know():
     assert cert.as_dict()["gamma_u"] == cert.gamma_u
 
 
+@pytest.mark.slow  # a robust certificate (~3 s)
 def test_applies_to_is_the_one_coverage_rule(paper_design, paper_certificate, jitter_certificate):
     from multihop.scope import uncertified
 

@@ -56,6 +56,7 @@ def test_hybrid_numbers_are_simulates(small):
     assert small["run"].values.tolist() == [0, 1, 2]
 
 
+@pytest.mark.slow  # the `small` comparison fixture (~2 s)
 def test_every_method_sees_the_same_plant(small):
     """Same x0, same process noise: the centralised errors differ only by the estimate."""
     e = small["error"].values
@@ -65,6 +66,7 @@ def test_every_method_sees_the_same_plant(small):
     np.testing.assert_allclose(e[:, :, 0], np.linalg.norm(X0))
 
 
+@pytest.mark.slow  # the `small` comparison fixture (~2 s)
 def test_json_is_valid_and_complete(small):
     table = summary(small)
     text = json.dumps(table, allow_nan=False)
@@ -89,6 +91,7 @@ def test_json_is_valid_and_complete(small):
     assert methods["hybrid"]["rmse_noise"] < methods["hybrid"]["rmse"]
 
 
+@pytest.mark.slow  # the `small` comparison fixture (~2 s)
 def test_netcdf_roundtrip(small, tmp_path):
     path = save_comparison(small, tmp_path / "cmp.nc")
     back = load_comparison(path)
@@ -242,6 +245,7 @@ def test_docs_page_examples():
     assert res.failed == 0
 
 
+@pytest.mark.slow  # the `small` comparison fixture (~2 s)
 def test_netcdf_labels_booleans_and_structured_diagnostics(small, tmp_path):
     """Every variable has units and a long name; stable is boolean; diagnostics are typed."""
     path = save_comparison(small, tmp_path / "c.nc")
@@ -259,6 +263,7 @@ def test_netcdf_labels_booleans_and_structured_diagnostics(small, tmp_path):
         float(small.attrs["diagnostics.kcf.radius"]))
 
 
+@pytest.mark.slow  # the `small` comparison fixture (~2 s)
 def test_transient_and_steady_state_are_split_at_the_certified_settling_time(small):
     t = summary(small)
     settle = t["settling_time"]
@@ -274,6 +279,7 @@ def test_transient_and_steady_state_are_split_at_the_certified_settling_time(sma
     assert t["methods"]["hybrid"]["rate"] >= 1.0
 
 
+@pytest.mark.slow  # the `small` comparison fixture (~2 s)
 def test_kim_shim_is_not_called_stable_when_its_error_does_not_converge(small):
     row = summary(small)["methods"]["kim-shim"]
     assert row["stable"] is False

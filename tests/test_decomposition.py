@@ -111,6 +111,7 @@ def _detectable_or_skip(sc):
     return None
 
 
+@pytest.mark.slow  # 40 random scenarios (~2 s)
 @given(scenarios())
 def test_random_decomposition_invariants(sc):
     dec = _detectable_or_skip(sc)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 import scipy.linalg as sla
 from hypothesis import assume, given
 
@@ -60,8 +61,6 @@ def test_eps_coordinates_are_isometric():
 
 
 def pytest_approx(x):
-    import pytest
-
     return pytest.approx(x, rel=1e-12)
 
 
@@ -85,6 +84,7 @@ def test_paper_lemma1_matches_observer():
     _lemma1_matches_observer(radius_design())
 
 
+@pytest.mark.slow  # 40 random scenarios (~2 s)
 @given(scenarios())
 def test_random_structure_and_lemma1(sc):
     obs = design_or_none(sc)

@@ -21,7 +21,8 @@ from multihop.io.scenario import example_text, list_examples, load_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "src" / "multihop" / "examples"
 NAMES = ("ring20", "no-spanning-tree", "not-detectable", "robots")
-DETECTABLE = ("ring20", "no-spanning-tree", "robots")
+DETECTABLE = (pytest.param("ring20", marks=pytest.mark.slow),  # 160 states (~2 s)
+              "no-spanning-tree", "robots")
 
 
 def _load(name: str, overrides: list[str] | tuple[str, ...] = ()) -> multihop.Scenario:
