@@ -60,6 +60,12 @@ class _Base:
         self.at = plant_at(pb.scenario.plant.A)
         self.into = [np.flatnonzero(pb.receivers == i) for i in range(pb.scenario.p)]
         self.pending: dict[tuple[int, int], tuple[Array, NDArray[np.bool_] | None]] = {}
+        self.expm = _Expm(pb.scenario.plant.A)
+
+    def flow(self, xh: Array, g: int, offset: float, s: float) -> Array:
+        """Between instants the estimates are predicted open loop: ``xhat @ e^{A s}^T``."""
+        del g, offset
+        return xh @ self.expm(s).T
 
     def plant(self, ev: Instant) -> Array:
         """``x`` at the instant, ``(len(runs), n)``."""
@@ -100,11 +106,6 @@ class _Consensus(_Base):
                  local: Callable[[int], Sequence[Array]], edge: Callable[[int], Array]) -> None:
         super().__init__(pb, real)
         self.local, self.edge = local, edge
-        self.expm = _Expm(pb.scenario.plant.A)
-
-    def flow(self, xh: Array, g: int, offset: float, s: float) -> Array:
-        del g, offset
-        return xh @ self.expm(s).T
 
     def instant(self, xh: Array, ev: Instant) -> Array:
         pre, out = xh, xh.copy()
@@ -158,11 +159,6 @@ class _Centre(_Base):
         self.gains = gains
         offs = np.cumsum([0] + [pb.scenario.agents[i].m for i in sensing])
         self.cols = {i: slice(int(offs[q]), int(offs[q + 1])) for q, i in enumerate(sensing)}
-        self.expm = _Expm(pb.scenario.plant.A)
-
-    def flow(self, xh: Array, g: int, offset: float, s: float) -> Array:
-        del g, offset
-        return xh @ self.expm(s).T
 
     def instant(self, xh: Array, ev: Instant) -> Array:
         pre, out = xh, xh.copy()
@@ -206,7 +202,6 @@ class _Held(_Base):
                  model: bool) -> None:
         super().__init__(pb, real)
         self.sys, self.model = system, model
-        self.expm = _Expm(pb.scenario.plant.A)
         R = real.runs
         x0 = pb.xhat0
         self.u = np.broadcast_to(x0 * deg[:, None], (R, *x0.shape)).copy()
