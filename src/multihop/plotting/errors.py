@@ -21,6 +21,7 @@ from .style import (
     Arc,
     agent_colour,
     agent_indices,
+    error_norm_axes,
     figure_axes,
     jump_ticks,
     single_run,
@@ -193,10 +194,7 @@ def _legends(a: Axes, style: Sequence[Line2D]) -> None:
 
 def _decorate_errors(a: Axes, tr: Arc, data: Sequence[Array], title: str | None,
                      bounds: bool) -> None:
-    a.set_yscale("log")
-    a.set_xlabel("time t [s]")
-    a.set_ylabel(r"error norm $|x - \hat x_i|$ [state units]")
-    a.set_xlim(float(tr.t[0]), float(tr.t[-1]))
+    error_norm_axes(a, tr.t)
     _log_limits(a, data, headroom=10.0 if bounds else 2.0)
     if title:
         a.set_title(title, loc="left")

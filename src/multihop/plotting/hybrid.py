@@ -54,7 +54,14 @@ def plot_hybrid_time(traj: Trajectory, ax: Axes | None = None, *,
     'jumps j'
     >>> plt.close(fig)
     """
-    from .style import SIZE_ONE, agent_colour, agent_indices, figure_axes, styled
+    from .style import (
+        SIZE_ONE,
+        agent_colour,
+        agent_indices,
+        error_norm_axes,
+        figure_axes,
+        styled,
+    )
 
     if not isinstance(traj, Trajectory):
         raise InvalidInputError(f"expected a Trajectory; got {type(traj).__name__}",
@@ -79,10 +86,7 @@ def plot_hybrid_time(traj: Trajectory, ax: Axes | None = None, *,
                 a.plot([tr.t[kk]] * 2, norms[kk:kk + 2, i], color=colour, linestyle="--",
                        linewidth=0.8, label="_nolegend_")
         a.plot([], [], color="0.3", linestyle="--", linewidth=0.8, label="jump (j -> j + 1)")
-        a.set_yscale("log")
-        a.set_xlabel("time t [s]")
-        a.set_ylabel(r"error norm $|x - \hat x_i|$ [state units]")
-        a.set_xlim(float(tr.t[0]), float(tr.t[-1]))
+        error_norm_axes(a, tr.t)
         top = a.twiny()
         top.set_xlim(a.get_xlim())
         shown = k if k.size <= 12 else k[:: int(np.ceil(k.size / 12))]

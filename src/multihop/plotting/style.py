@@ -130,6 +130,14 @@ def agent_index(traj: Arc, agent: str) -> int:
     return names.index(agent)
 
 
+def error_norm_axes(ax: Axes, t: Array) -> None:
+    """The error-norm axes of every figure: log ``y``, time in seconds over ``t``'s span."""
+    ax.set_yscale("log")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel(r"error norm $|x - \hat x_i|$ [state units]")
+    ax.set_xlim(float(t[0]), float(t[-1]))
+
+
 def jump_ticks(ax: Axes, times: Array, *, colour: str = "0.35", alpha: float = 0.6,
                 top: bool = False) -> None:
     """Hybrid-time markers: a short tick at each jump along the bottom (or top) edge."""
