@@ -35,6 +35,11 @@ def simulate_cmd(
     json_out: Annotated[bool, typer.Option(
         "--json", help="Print a JSON summary of the run on stdout.")] = False,
     sets: SetOpt = None,
+    initial_states: Annotated[Path | None, typer.Option(
+        "--initial-states", help="Per-run initial states: .npz with x0 (runs, n) and/or xhat0"
+                                 " (runs, p, n), or .csv with x0 (one run per line); the runs"
+                                 " are the file's rows (--runs left out or equal).",
+        show_default=False)] = None,
 ) -> None:
     """Simulate plant and observers (the scenario's [simulation] section); write .npz or .nc."""
     import numpy as np
@@ -60,6 +65,19 @@ def simulate_cmd(
             " --set 'simulation.x0=[...]'", "simulation")
     if isinstance(runs, bool) or runs < 1:
         raise InvalidInputError(f"`--runs` must be an integer >= 1; got {runs}", "runs")
+    per_run: dict[str, Any] = {}
+    if initial_states is not None:
+        from ..io.initial_states import load_initial_states
+
+        states = load_initial_states(initial_states, n=sc.n, p=sc.p)
+        if runs not in (1, states.runs):
+            raise InvalidInputError(
+                f"`--runs` {runs} and --initial-states {str(initial_states)!r} ({states.runs}"
+                " rows) differ: leave --runs out (the runs are the file's rows) or give one row"
+                " per run", "runs")
+        runs = states.runs
+        per_run = {k: getattr(states, k) for k in ("x0", "xhat0")
+                   if getattr(states, k) is not None}
     if runs > 1 and sc.simulation.timing.jitter > 0:
         raise InvalidInputError(
             f"`--runs` {runs} needs simulation.timing.jitter = 0 (with jitter every run has its"
@@ -71,7 +89,7 @@ def simulate_cmd(
     with phase(f"designing the gains of {sc.name!r}" if design_file is None else
                f"reading {str(design_file)!r}", progress_shown(json_out)):
         obs = common.design_for(sc, design_file)
-    traj = run_simulation(sc, obs, runs=runs, progress=progress_shown(json_out))
+    traj = run_simulation(sc, obs, runs=runs, progress=progress_shown(json_out), **per_run)
     save_trajectory(traj, out, force=force)
     final = float(np.max(traj.stacked_error_norm[..., -1]))
     msg = (f"wrote {out}: {traj.runs} run(s), {traj.t.size} records, {traj.jump_times.size}"

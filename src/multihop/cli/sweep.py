@@ -27,6 +27,15 @@ VaryOpt = Annotated[list[str] | None, typer.Option(
                    " all combinations).", show_default=False)]
 SetOpt = Annotated[list[str] | None, typer.Option(
     "--set", help="Override a scenario value: dotted.path=value (repeatable).")]
+InitialStatesOpt = Annotated[Path | None, typer.Option(
+    "--initial-states", help="Per-run initial states: .npz with x0 (runs, n) and/or xhat0"
+                             " (runs, p, n), or .csv with x0 (one run per line); run r starts"
+                             " from row r.", show_default=False)]
+SpreadOpt = Annotated[list[str] | None, typer.Option(
+    "--initial-spread", help="Spread the initial states per run: name=law:scale, name x0,"
+                             " xhat0 or error (x0 - xhat0_i), law normal or uniform, e.g."
+                             " error=normal:0.5 (repeatable; drawn from each run's seed).",
+    show_default=False)]
 
 
 def sweep_cmd(
@@ -68,12 +77,25 @@ def sweep_cmd(
         "--json", help="Print the summary (or, with --dry-run, the size) as JSON on stdout.")]
     = False,
     sets: SetOpt = None,
+    store: Annotated[Path | None, typer.Option(
+        "--store", help="Stream one study of --runs runs (no --vary; 10**6 and more) to this"
+                        " folder: per-run summaries, one NetCDF file per chunk of --chunk-runs"
+                        " (default 10000), resumable, in bounded memory.",
+        show_default=False)] = None,
+    initial_states: InitialStatesOpt = None,
+    initial_spread: SpreadOpt = None,
 ) -> None:
     """Monte Carlo sweep of scenario parameters on Dask (resumable), written as NetCDF."""
     from ..sweeps import SweepDefinition, sweep
     from ..sweeps.engine import UnfinishedSweepError
     from ..sweeps.values import format_bytes
 
+    if store is not None:
+        _stream_cmd(scenario, store, vary=vary, output=output, runs=runs,
+                    chunk=chunk_runs, scheduler=scheduler, workers=workers, resume=resume,
+                    force=force, dry_run=dry_run, json_out=json_out, sets=sets,
+                    initial_states=initial_states, initial_spread=initial_spread)
+        return
     if not vary:
         raise InvalidInputError("give at least one --vary dotted.path=values, e.g."
                                 " --vary network.period=0.05:0.5:10", "vary")
@@ -81,7 +103,9 @@ def sweep_cmd(
     if dry_run:
         defn = SweepDefinition.build(scenario, vary, runs=runs, samples=samples,
                                      chunk_runs=chunk_runs, overrides=sets or [],
-                                     window=window, tolerance=tolerance, seeds=seeds)
+                                     window=window, tolerance=tolerance, seeds=seeds,
+                                     initial_states=initial_states,
+                                     initial_spread=initial_spread)
         defn.check_memory(max_memory)
         plans = defn.plans()
         bad = Counter(p.status for p in plans)
@@ -110,7 +134,8 @@ def sweep_cmd(
                    force=force, scheduler=scheduler, workers=workers, chunk_runs=chunk_runs,
                    overrides=sets or [], window=window, tolerance=tolerance, seeds=seeds,
                    max_memory=max_memory, keep_parts=keep_parts,
-                   progress=sys.stderr.isatty())
+                   progress=sys.stderr.isatty(), initial_states=initial_states,
+                   initial_spread=initial_spread)
     except UnfinishedSweepError as err:
         raise InvalidInputError(f"{str(err.folder)!r} holds an unfinished sweep: pass --resume to"
                                 " finish it, or --force to discard it and start again",
@@ -119,6 +144,78 @@ def sweep_cmd(
         raise Interrupted(f"interrupted: the finished tasks are kept in {output}.parts; run the"
                           " same command with --resume to finish the sweep") from None
     _summary(ds, output, time.perf_counter() - start, json_out)
+
+
+def _stream_cmd(scenario: Path, store: Path, *, vary: list[str] | None, output: Path | None,
+                runs: int, chunk: int | None, scheduler: str | None, workers: int | None,
+                resume: bool, force: bool, dry_run: bool, json_out: bool,
+                sets: list[str] | None, initial_states: Path | None,
+                initial_spread: list[str] | None) -> None:
+    """``multihop sweep SCENARIO --store DIR --runs N``: one streamed study."""
+    from ..sweeps.initial import RunStarts
+    from ..sweeps.stream import DEFAULT_CHUNK, remove_store, store_progress, stream_runs
+    from . import common
+
+    if vary:
+        raise InvalidInputError("--store streams one study of --runs runs of the scenario:"
+                                " leave out --vary (sweep the points with -o instead)", "vary")
+    if output is not None:
+        raise InvalidInputError("--store writes the study to its folder; leave out -o",
+                                "output")
+    sc = common.load(scenario, sets)
+    if sc.simulation is None:
+        raise InvalidInputError(f"{scenario}: the scenario has no [simulation] section; a"
+                                " streamed study simulates it: add one (see `multihop example"
+                                " paper`)", "simulation")
+    starts = RunStarts.maybe(initial_states, initial_spread)
+    if starts is not None:
+        starts.check(sc.n, sc.p, runs)
+    size = DEFAULT_CHUNK if chunk is None else chunk
+    there = store_progress(store)
+    if dry_run:
+        chunks = -(-runs // size) if runs >= 1 and size >= 1 else 0
+        if json_out:
+            _echo_json({"store": str(store), "runs": runs, "chunks": chunks,
+                        "on_disk": None if there is None else there[0]})
+        else:
+            typer.echo(f"a streamed study of {runs} runs in {chunks} chunks of {size} to"
+                       f" {store}" + ("" if there is None else
+                                      f" ({there[0]} of {there[1]} chunks on disk)"))
+        return
+    if there is not None and force:
+        remove_store(store)
+    elif there is not None and not resume:
+        done, total = there
+        raise InvalidInputError(
+            f"{str(store)!r} holds a streamed study ({done} of {total} chunks done): pass"
+            " --resume to finish it, or --force to discard it and start again", "resume")
+    elif store.exists() and there is None and any(store.iterdir()):
+        raise InvalidInputError(f"{str(store)!r} exists and is not a store of streamed runs:"
+                                " give a new folder", "store")
+    start = time.perf_counter()
+    _quiet_dask()
+    local = scheduler is None
+    try:
+        done = stream_runs(sc, runs=runs, chunk=size, path=store, seed=sc.simulation.seed,
+                           scheduler="inline" if local and workers == 1 else scheduler,
+                           workers=(workers or _cores()) if local and workers != 1 else None,
+                           progress=sys.stderr.isatty(), initial_states=starts)
+    except KeyboardInterrupt:
+        raise Interrupted(f"interrupted: the finished chunks are kept in {store}; run the same"
+                          " command with --resume to finish the study") from None
+    seconds = time.perf_counter() - start
+    if json_out:
+        _echo_json({"store": str(store), "runs": done.runs, "chunk": done.chunk,
+                    "computed": done.computed, "resumed": done.skipped, "seconds": seconds})
+    typer.echo(f"wrote {store}: {done.runs} runs in {done.computed + done.skipped} chunks"
+               f" ({done.computed} computed, {done.skipped} found on disk) in {seconds:.1f} s",
+               err=True)
+
+
+def _cores() -> int:
+    import os
+
+    return os.cpu_count() or 1
 
 
 def _check_set_vs_vary(sets: list[str] | None, vary: list[str]) -> None:

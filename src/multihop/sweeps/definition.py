@@ -34,9 +34,11 @@ from numpy.typing import NDArray
 from pydantic import ValidationError
 
 from ..exceptions import InvalidInputError
+from ..io.initial_states import InitialStates
 from ..io.overrides import apply_overrides
 from ..io.scenario import parse_scenario, scenario_to_dict
 from ..model import Scenario
+from .initial import RunStarts
 from .values import format_bytes, parse_bytes, parse_values, vary_error
 
 __all__ = ["SEED_MODES", "Parameter", "PointPlan", "SweepDefinition", "grid_for", "point_seed"]
@@ -218,6 +220,10 @@ class SweepDefinition:
     tolerance : float
         Settling threshold relative to ``|e(0)|``.
     seeds : {"independent", "common"}
+    initial : RunStarts or None
+        Per-run initial states (:mod:`multihop.sweeps.initial`): run ``r`` of
+        every point starts from row ``r`` of a file and/or a spread drawn from
+        the run's seed; ``None``: the point's ``x0`` and ``xhat0``.
     """
 
     scenario: dict[str, Any]
@@ -229,6 +235,7 @@ class SweepDefinition:
     window: float = 0.2
     tolerance: float = 0.01
     seeds: str = "independent"
+    initial: RunStarts | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -261,6 +268,8 @@ class SweepDefinition:
         window: float = 0.2,
         tolerance: float = 0.01,
         seeds: str = "independent",
+        initial_states: InitialStates | str | os.PathLike[str] | None = None,
+        initial_spread: Sequence[str] | Mapping[str, str] | None = None,
     ) -> SweepDefinition:
         """Read and check a sweep request.
 
@@ -279,6 +288,12 @@ class SweepDefinition:
             runs per task, balanced.
         overrides : sequence of str
             ``path=value`` assignments applied to the base scenario first.
+        initial_states : path or InitialStates, optional
+            Per-run initial states, one row per run (``runs`` rows;
+            :func:`multihop.io.initial_states.load_initial_states`).
+        initial_spread : sequence of str, optional
+            ``name=law:scale`` spreads of the initial states per run
+            (:mod:`multihop.sweeps.initial`), e.g. ``["error=normal:0.5"]``.
 
         Raises
         ------
@@ -302,11 +317,14 @@ class SweepDefinition:
             _check_values(data, source, path, texts)
             params.append(Parameter(path, name, tuple(values), tuple(texts)))
         runs = _check_int(runs, "runs", 1)
+        initial = RunStarts.maybe(initial_states, initial_spread)
+        if initial is not None:
+            initial.check(base.n, base.p, runs)
         if chunk_runs is None:
             n_chunks = math.ceil(runs / 64)
             chunk_runs = math.ceil(runs / n_chunks)
         return cls(data, source, tuple(params), runs, samples, chunk_runs, window, tolerance,
-                   seeds)
+                   seeds, initial)
 
     # -- the points -----------------------------------------------------------------------
     @property
@@ -389,6 +407,7 @@ class SweepDefinition:
                            for p in self.parameters],
             "runs": self.runs, "samples": self.samples, "chunk_runs": self.chunk_runs,
             "window": self.window, "tolerance": self.tolerance, "seeds": self.seeds,
+            "initial": None if self.initial is None else self.initial.to_dict(),
         }
 
     def differences(self, other: Mapping[str, Any]) -> list[str]:

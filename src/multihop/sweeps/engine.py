@@ -52,7 +52,7 @@ from .results import (
 from .tasks import certify_point, simulate_chunk
 
 __all__ = ["PARTS_FORMAT", "FolderStore", "MemoryStore", "SweepError", "UnfinishedSweepError",
-           "sweep"]
+           "check_scheduler", "open_client", "progress_bar", "sweep"]
 
 PARTS_FORMAT = "multihop-sweep-parts-1"
 
@@ -229,16 +229,19 @@ def _tasks(defn: SweepDefinition, plans: Sequence[Any], grid: NDArray[np.float64
         if owners[p.index] == p.index:  # one certificate per distinct design
             certs.append(Task(certify_name(p.index), certify_point, (base, p.assignments, src)))
         for c, a, b in defn.chunks():
+            starts = None if defn.initial is None else defn.initial.rows(a, b)
             sims.append(Task(chunk_name(p.index, c), simulate_chunk,
                              (base, p.assignments, src, p.seed + a, b - a, grid, defn.window,
-                              defn.tolerance)))
+                              defn.tolerance, starts)))
     return certs + sims  # the long certificates first
 
 
 @contextmanager
-def _progress(enabled: bool, total: int) -> Iterator[Callable[[], None]]:
+def progress_bar(enabled: bool, total: int, label: str = "sweep", unit: str = "tasks",
+                 ) -> Iterator[Callable[..., None]]:
+    """A :mod:`rich` progress bar on stderr; yields ``advance(k=1)`` (a no-op when off)."""
     if not enabled or total == 0:
-        yield lambda: None
+        yield lambda k=1: None
         return
     from rich.console import Console
     from rich.progress import (
@@ -250,15 +253,24 @@ def _progress(enabled: bool, total: int) -> Iterator[Callable[[], None]]:
         TimeRemainingColumn,
     )
 
-    with Progress(TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("tasks"),
+    with Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TextColumn(unit),
                   TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True),
                   transient=True) as bar:
-        task = bar.add_task("sweep", total=total)
-        yield lambda: bar.advance(task)
+        task = bar.add_task(label, total=total)
+        yield lambda k=1: bar.advance(task, k)
 
 
 @contextmanager
-def _client(scheduler: Any, workers: int | None) -> Iterator[Any]:
+def open_client(scheduler: Any, workers: int | None) -> Iterator[Any]:
+    """A Dask client: ``scheduler`` itself (a ``Client``), one connected to an address, or
+    a local cluster of ``workers`` single-threaded processes (``scheduler=None``), started
+    with Ctrl-C held back from the workers and closed on exit.
+
+    Raises
+    ------
+    SweepError
+        An unreachable scheduler.
+    """
     from distributed import Client, LocalCluster
 
     if isinstance(scheduler, Client):
@@ -284,6 +296,9 @@ def _client(scheduler: Any, workers: int | None) -> Iterator[Any]:
             release()  # a Ctrl-C pressed while the workers started arrives here
             with Client(cluster) as client:
                 yield client
+
+
+_client = open_client  # the old name, still imported by tests/test_cli_honest_errors.py
 
 
 @contextmanager
@@ -324,11 +339,11 @@ def _ctrl_c_held() -> Iterator[Callable[[], None]]:
 
 
 def _run_dask(tasks: Sequence[Task], store: Store, scheduler: Any, workers: int | None,
-              retries: int, tick: Callable[[], None]) -> list[tuple[str, str]]:
+              retries: int, tick: Callable[..., None]) -> list[tuple[str, str]]:
     from distributed import as_completed
 
     lost: list[tuple[str, str]] = []
-    with _client(scheduler, workers) as client:
+    with open_client(scheduler, workers) as client:
         token = uuid.uuid4().hex[:8]
         futures = [client.submit(t.fn, *t.args, key=f"multihop-{t.name}-{token}",
                                  retries=retries, pure=False) for t in tasks]
@@ -350,13 +365,14 @@ def _run_dask(tasks: Sequence[Task], store: Store, scheduler: Any, workers: int 
     return lost
 
 
-def _run_inline(tasks: Sequence[Task], store: Store, tick: Callable[[], None]) -> None:
+def _run_inline(tasks: Sequence[Task], store: Store, tick: Callable[..., None]) -> None:
     for t in tasks:
         store.put(t.name, t.fn(*t.args))
         tick()
 
 
-def _check_scheduler(scheduler: Any) -> None:
+def check_scheduler(scheduler: Any) -> None:
+    """Refuse a ``scheduler`` that is not ``None``, ``"inline"``, an address or a ``Client``."""
     if scheduler is None or scheduler == "inline":
         return
     if isinstance(scheduler, str):
@@ -396,6 +412,8 @@ def sweep(
     retries: int = 2,
     keep_parts: bool = False,
     progress: bool = False,
+    initial_states: Any = None,
+    initial_spread: Sequence[str] | Mapping[str, str] | None = None,
 ) -> Any:
     """Monte Carlo sweep of scenario parameters on Dask, resumable.
 
@@ -448,6 +466,14 @@ def sweep(
         Keep ``<output>.parts/`` after writing ``output``.
     progress : bool
         Show a progress bar (:mod:`rich`) on stderr.
+    initial_states : path or InitialStates, optional
+        Per-run initial states: run ``r`` of every point starts from row ``r``
+        (``.npz`` with ``x0`` ``(runs, n)`` and/or ``xhat0`` ``(runs, p, n)``,
+        or ``.csv`` with ``x0``; :mod:`multihop.io.initial_states`).
+    initial_spread : sequence of str, optional
+        Per-run spreads of the initial states, ``name=law:scale`` (``x0``,
+        ``xhat0`` or ``error``; ``normal`` or ``uniform``), drawn from each
+        run's seed (:mod:`multihop.sweeps.initial`).
 
     Returns
     -------
@@ -487,9 +513,10 @@ def sweep(
     """
     defn = SweepDefinition.build(scenario, vary, runs=runs, samples=samples,
                                  chunk_runs=chunk_runs, overrides=overrides, window=window,
-                                 tolerance=tolerance, seeds=seeds)
+                                 tolerance=tolerance, seeds=seeds,
+                                 initial_states=initial_states, initial_spread=initial_spread)
     defn.check_memory(max_memory)
-    _check_scheduler(scheduler)
+    check_scheduler(scheduler)
     for name, value, low in (("retries", retries, 0), ("workers", workers, 1)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int)
                                   or value < low):
@@ -519,7 +546,7 @@ def sweep(
     todo = [t for t in tasks if not store.has(t.name)]
     lost: list[tuple[str, str]] = []
     try:
-        with _progress(progress, len(todo)) as tick:
+        with progress_bar(progress, len(todo)) as tick:
             if scheduler == "inline":
                 _run_inline(todo, store, tick)
             elif todo:

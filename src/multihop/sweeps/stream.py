@@ -10,22 +10,39 @@ and the settings); a second call with the same arguments skips the chunks
 already on disk, so a study killed at any point resumes where it stopped, and
 its summaries are bitwise those of an uninterrupted study (every chunk is a
 fresh, seeded :func:`~multihop.simulate` call). Memory stays bounded by one
-chunk: the simulation's working memory (:data:`multihop.simulation.runner.
-CHUNK_BYTES`) plus the chunk's summaries.
+chunk per process: the simulation's working memory
+(:data:`multihop.simulation.CHUNK_BYTES`; :func:`multihop.simulation.chunk_runs`
+cuts a chunk into batches under it), the chunk's final records and summaries,
+and its per-run initial states (about ``chunk (p + 5 + 2 n + 2 p n) 8`` bytes
+in all beside the working memory), whatever ``runs`` is. An initial-states file
+is read whole once (its size is the file's).
+
+Where the chunks run: in this process (``scheduler=None`` or ``"inline"``,
+the default), or on Dask (an address ``tcp://host:8786`` or a
+``dask.distributed.Client``; or ``workers=N``: a local cluster of ``N``
+processes), the cluster of :func:`multihop.sweeps.sweep`
+(:func:`multihop.sweeps.engine.open_client`). The workers compute the
+summaries of a chunk and return them; only this process writes files, at most
+two chunks per worker in flight (bounded memory here too).
+
+Per-run initial states (``initial_states=`` a file, ``initial_spread=``
+distributions): :mod:`multihop.sweeps.initial`; run ``r`` starts from row ``r``
+of the file, its spreads drawn from its seed.
 
 Summaries per run (variables of the dataset, dimension ``run``): ``error``
 (the stacked error norm ``|col_i(x - xhat_i)|`` at ``duration``),
-``error_per_agent`` (``run, agent``), ``d_sup`` and ``w_sup`` (the largest
-disturbances drawn) and ``delivered`` (messages delivered). :func:`load_runs`
-joins the chunks into one :class:`xarray.Dataset`.
+``error_per_agent`` (``run, agent``), ``initial_error`` (the stacked error
+norm at ``t = 0``), ``d_sup`` and ``w_sup`` (the largest disturbances drawn)
+and ``delivered`` (messages delivered). :func:`load_runs` joins the chunks into
+one :class:`xarray.Dataset`.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -35,14 +52,22 @@ from numpy.typing import NDArray
 from ..exceptions import InvalidInputError
 from ..io.files import atomic_write
 from ..model import Scenario
+from .initial import RunStarts
 
-__all__ = ["RUNS_FORMAT", "StreamedRuns", "load_runs", "stream_runs"]
+__all__ = ["RUNS_FORMAT", "SUMMARIES", "StreamedRuns", "load_runs", "remove_store",
+           "store_progress", "stream_runs"]
 
 #: the ``format`` of a streamed-runs manifest
 RUNS_FORMAT = "multihop-runs-1"
 
 #: default runs per chunk (each chunk is one batched simulate call and one file)
 DEFAULT_CHUNK = 10_000
+
+#: the variables of a chunk (recorded in the manifest)
+SUMMARIES = ("error", "error_per_agent", "initial_error", "d_sup", "w_sup", "delivered")
+
+#: chunks in flight per Dask worker
+IN_FLIGHT_PER_WORKER = 2
 
 
 @dataclass(frozen=True)
@@ -89,6 +114,9 @@ def _chunk_name(first: int) -> str:
 def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
                 path: str | os.PathLike[str], chunk: int = DEFAULT_CHUNK, seed: int = 0,
                 on_chunk: Callable[[int, int], None] | None = None,
+                scheduler: Any = None, workers: int | None = None, progress: bool = False,
+                initial_states: Any = None,
+                initial_spread: Sequence[str] | Mapping[str, str] | None = None,
                 **options: Any) -> StreamedRuns:
     """Simulate ``runs`` seeded runs in chunks, each chunk's summaries to its own file.
 
@@ -108,9 +136,23 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
         Run ``r`` uses the seed ``seed + r``.
     on_chunk : callable, optional
         ``on_chunk(first, count)`` after each chunk is written (progress).
+    scheduler : None, str or dask.distributed.Client
+        ``None`` or ``"inline"``: the chunks run in this process (or, with
+        ``workers``, on a local cluster of that many processes); an address
+        ``tcp://host:8786`` or a ``Client``: on that Dask cluster.
+    workers : int, optional
+        Processes of a local Dask cluster (with ``scheduler=None``).
+    progress : bool
+        Show a progress bar (:mod:`rich`, runs done) on stderr.
+    initial_states : path or InitialStates, optional
+        Per-run initial states, ``runs`` rows (:mod:`multihop.io.initial_states`).
+    initial_spread : sequence of str, optional
+        Per-run spreads ``name=law:scale`` (:mod:`multihop.sweeps.initial`).
     **options
         Keyword arguments of :func:`multihop.simulate` (``duration``,
-        ``process``, ``hold_step`` ...; not ``runs``, ``seed`` or ``record``).
+        ``process``, ``hold_step`` ...; not ``runs``, ``seed`` or ``record``;
+        ``x0`` of shape ``(n,)`` and ``xhat0`` ``(p, n)``: per-run states go
+        through ``initial_states``).
 
     Returns
     -------
@@ -121,8 +163,13 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
     InvalidInputError
         ``runs`` or ``chunk`` not a positive integer, a missing parent folder, an
         option that the store decides (``runs``, ``seed``, ``record``,
-        ``sample_times``, ``chunk``), or a store written with other settings
-        (give another ``path`` or remove it).
+        ``sample_times``, ``chunk``), per-run ``x0`` or ``xhat0`` in
+        ``options``, a bad initial-states file or spread, a bad ``scheduler``,
+        or a store written with other settings (give another ``path`` or
+        remove it).
+    SweepError
+        An unreachable scheduler, or a chunk lost on the cluster (the others
+        are kept: call again to finish).
 
     Examples
     --------
@@ -138,22 +185,74 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
     2
     """
     from ..gains import design as make_design
-    from ..simulation import simulate
+    from .engine import check_scheduler, progress_bar
 
     for name, v in (("runs", runs), ("chunk", chunk)):
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
             raise InvalidInputError(f"`{name}` must be an integer >= 1; got {v!r}", name)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise InvalidInputError(f"`workers` must be an integer >= 1; got {workers!r}",
+                                "workers")
+    check_scheduler(scheduler)
     fixed = sorted(set(options) & {"runs", "seed", "record", "sample_times", "chunk"})
     if fixed:
         raise InvalidInputError(
             f"`{fixed[0]}` is decided by the store (every chunk is simulate(runs=chunk,"
             " seed=seed + first, record='final')): leave it out", fixed[0])
+    for name, ndim in (("x0", 1), ("xhat0", 2)):
+        if name in options and np.ndim(options[name]) > ndim:
+            raise InvalidInputError(
+                f"`{name}` of shape {np.shape(options[name])} gives one per run: pass per-run"
+                " initial states as initial_states= (a file or InitialStates), each chunk"
+                " takes its rows", name)
+    starts = RunStarts.maybe(initial_states, initial_spread)
+    if starts is not None:
+        starts.check(scenario.n, scenario.p, int(runs))
     folder = Path(path)
     if not folder.parent.is_dir():
         raise InvalidInputError(f"cannot create the store {str(folder)!r}: its folder"
                                 f" {str(folder.parent)!r} does not exist", "path")
     manifest = {"format": RUNS_FORMAT, "runs": int(runs), "chunk": int(chunk),
-                **_settings_key(scenario, seed, options)}
+                **_settings_key(scenario, seed, options),
+                "initial": None if starts is None else starts.to_dict(),
+                "summaries": list(SUMMARIES)}
+    _open_store(folder, manifest)
+    obs = make_design(scenario) if design is None else design
+    todo = []
+    skipped = 0
+    for first in range(0, int(runs), int(chunk)):
+        count = min(int(chunk), int(runs) - first)
+        if (folder / _chunk_name(first)).is_file():
+            skipped += 1
+        else:
+            part = None if starts is None else starts.rows(first, first + count)
+            todo.append((first, count, part))
+
+    with progress_bar(progress, int(runs), "runs", "runs") as tick:
+        tick(int(runs) - sum(c for _, c, _ in todo))
+
+        def store(first: int, count: int, ds: Any) -> None:
+            def write(tmp: Path) -> None:
+                ds.to_netcdf(tmp, engine="h5netcdf")
+
+            atomic_write(folder / _chunk_name(first), write)
+            tick(count)
+            if on_chunk is not None:
+                on_chunk(first, count)
+
+        if scheduler in (None, "inline") and workers is None:
+            for first, count, part in todo:
+                store(first, count, chunk_summaries(scenario, obs, count, int(seed) + first,
+                                                    first, part, options))
+        elif todo:
+            _stream_dask(todo, scenario, obs, int(seed), options, store,
+                         None if scheduler == "inline" else scheduler, workers)
+    return StreamedRuns(folder, int(runs), int(chunk), len(todo), skipped)
+
+
+def _open_store(folder: Path, manifest: dict[str, Any]) -> None:
+    """Create the store with its manifest, or check an existing one against it."""
     mfile = folder / "manifest.json"
     if mfile.is_file():
         old = json.loads(mfile.read_text(encoding="utf-8"))
@@ -163,33 +262,113 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
                 f"the store {str(folder)!r} holds a study with another `{diff[0]}`"
                 f" ({old.get(diff[0])!r}, asked {manifest[diff[0]]!r}): give another path or"
                 " remove it", "path")
+        return
+    folder.mkdir(exist_ok=True)
+    text = json.dumps(manifest, indent=1)
+    atomic_write(mfile, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+
+
+def _stream_dask(todo: Sequence[tuple[int, int, RunStarts | None]], scenario: Scenario,
+                 obs: Any, seed: int, options: dict[str, Any],
+                 store: Callable[[int, int, Any], None], scheduler: Any,
+                 workers: int | None) -> None:
+    """Chunks on Dask, at most :data:`IN_FLIGHT_PER_WORKER` per worker at a time."""
+    import uuid
+
+    from distributed import as_completed
+
+    from .engine import SweepError, open_client
+
+    with open_client(scheduler, workers) as client:
+        token = uuid.uuid4().hex[:8]
+        window = max(2, IN_FLIGHT_PER_WORKER * max(1, len(client.scheduler_info().get(
+            "workers", {}))))
+        pending = iter(todo)
+        firsts: dict[str, tuple[int, int]] = {}
+
+        def submit() -> Any:
+            item = next(pending, None)
+            if item is None:
+                return None
+            first, count, part = item
+            fut = client.submit(chunk_summaries, scenario, obs, count, seed + first, first,
+                                part, options, key=f"multihop-runs-{first}-{token}",
+                                pure=False)
+            firsts[fut.key] = (first, count)
+            return fut
+
+        started = [f for f in (submit() for _ in range(window)) if f is not None]
+        queue = as_completed(started)
+        lost: list[str] = []
+        try:
+            for fut in queue:
+                first, count = firsts[fut.key]
+                try:
+                    ds = fut.result()
+                except Exception as err:
+                    lost.append(f"chunk {first}: {type(err).__name__}: {err}")
+                else:
+                    store(first, count, ds)
+                fut.release()
+                nxt = submit()
+                if nxt is not None:
+                    queue.add(nxt)
+        finally:
+            client.cancel([f for f in started if not f.done()])
+        if lost:
+            raise SweepError(f"{len(lost)} chunks failed on the cluster (first: {lost[0]});"
+                             " the others are saved: call again with the same arguments to"
+                             " compute the rest")
+
+
+def chunk_summaries(scenario: Scenario, obs: Any, count: int, seed0: int, first: int,
+                    starts: RunStarts | None, options: dict[str, Any]) -> Any:
+    """Simulate runs ``first .. first + count - 1`` (seeds ``seed0 ...``) and summarise them.
+
+    A pure function of its arguments (what a Dask worker runs).
+
+    Parameters
+    ----------
+    scenario, obs
+        The scenario and its design.
+    count : int
+        Runs in the chunk.
+    seed0 : int
+        Seed of its first run.
+    first : int
+        Index of its first run in the study (the ``run`` coordinate).
+    starts : RunStarts or None
+        The chunk's per-run initial states (:meth:`RunStarts.rows`).
+    options : dict
+        Keyword arguments of :func:`multihop.simulate`.
+
+    Returns
+    -------
+    xarray.Dataset
+        The :data:`SUMMARIES` over ``run``.
+    """
+    from ..simulation import simulate
+    from ..simulation.settings import Overrides, resolve_settings
+
+    names = {f.name for f in fields(Overrides)}
+    spec = resolve_settings(scenario, Overrides(**{k: v for k, v in options.items()
+                                                   if k in names})).spec
+    xhat0 = np.zeros((scenario.p, scenario.n)) if spec.xhat0 is None else spec.xhat0
+    seeds = seed0 + np.arange(count, dtype=np.int64)
+    if starts is None:
+        X0 = np.broadcast_to(spec.x0, (count, scenario.n))
+        XH0 = np.broadcast_to(xhat0, (count, scenario.p, scenario.n))
+        per_run: dict[str, Any] = {}
     else:
-        folder.mkdir(exist_ok=True)
-        text = json.dumps(manifest, indent=1)
-        atomic_write(mfile, lambda tmp: tmp.write_text(text, encoding="utf-8"))
-    obs = make_design(scenario) if design is None else design
-    computed = skipped = 0
-    for first in range(0, int(runs), int(chunk)):
-        count = min(int(chunk), int(runs) - first)
-        target = folder / _chunk_name(first)
-        if target.is_file():
-            skipped += 1
-            continue
-        traj = simulate(scenario, obs, runs=count, seed=int(seed) + first, record="final",
-                        **options)
-        ds = _summaries(traj, first)
-
-        def write(tmp: Path, ds: Any = ds) -> None:
-            ds.to_netcdf(tmp, engine="h5netcdf")
-
-        atomic_write(target, write)
-        computed += 1
-        if on_chunk is not None:
-            on_chunk(first, count)
-    return StreamedRuns(folder, int(runs), int(chunk), computed, skipped)
+        X0, XH0 = starts.starts(spec.x0, xhat0, seeds)
+        per_run = {"x0": X0, "xhat0": XH0}
+    traj = simulate(scenario, obs, runs=count, seed=seed0, record="final",
+                    **{**options, **per_run})
+    e0 = X0[:, None, :] - XH0                             # (runs, p, n)
+    return _summaries(traj, first, np.sqrt(np.einsum("rpn,rpn->r", e0, e0)))
 
 
-def _summaries(traj: Any, first: int) -> Any:
+def _summaries(traj: Any, first: int, initial: NDArray[np.float64]) -> Any:
     import xarray as xr
 
     err = traj.error_norm[:, -1]                       # (runs, p) at duration
@@ -197,11 +376,56 @@ def _summaries(traj: Any, first: int) -> Any:
     total: NDArray[np.float64] = np.sqrt(np.sum(err * err, axis=1))
     return xr.Dataset(
         {"error": ("run", total), "error_per_agent": (("run", "agent"), err),
+         "initial_error": ("run", np.asarray(initial, dtype=float)),
          "d_sup": ("run", np.asarray(traj.d_sup, dtype=float)),
          "w_sup": ("run", np.asarray(traj.w_sup, dtype=float)),
          "delivered": ("run", np.asarray(traj.messages_delivered, dtype=np.int64))},
         coords={"run": run, "agent": list(traj.names)},
         attrs={"format": RUNS_FORMAT, "seed": int(traj.seed)})
+
+
+def store_progress(path: str | os.PathLike[str]) -> tuple[int, int] | None:
+    """``(chunks on disk, chunks in all)`` of a store, or ``None`` where there is none.
+
+    Examples
+    --------
+    >>> store_progress("no-such-folder") is None
+    True
+    """
+    folder = Path(path)
+    mfile = folder / "manifest.json"
+    if not mfile.is_file():
+        return None
+    man = json.loads(mfile.read_text(encoding="utf-8"))
+    firsts = range(0, int(man.get("runs", 0)), max(1, int(man.get("chunk", 1))))
+    return sum((folder / _chunk_name(f)).is_file() for f in firsts), len(firsts)
+
+
+def remove_store(path: str | os.PathLike[str]) -> None:
+    """Delete a store: its manifest, chunks and stray temporary files, then the folder.
+
+    Files the store did not write are left (and so is the folder then).
+
+    Raises
+    ------
+    InvalidInputError
+        ``path`` exists and is not a store (no ``manifest.json``).
+    """
+    import contextlib
+
+    folder = Path(path)
+    if not folder.exists():
+        return
+    if not (folder / "manifest.json").is_file():
+        raise InvalidInputError(f"{str(folder)!r} is not a store of streamed runs (no"
+                                " manifest.json): remove it yourself or give another path",
+                                "path")
+    for f in folder.iterdir():
+        if f.is_file() and (f.name == "manifest.json" or f.name.startswith((".chunk-",
+                            ".manifest.json.", "chunk-"))):
+            f.unlink()
+    with contextlib.suppress(OSError):
+        folder.rmdir()
 
 
 def load_runs(path: str | os.PathLike[str]) -> Any:

@@ -50,6 +50,7 @@ from ..exceptions import DesignError, InvalidInputError, NotDetectableError
 
 if TYPE_CHECKING:
     from ..model import Scenario
+    from .initial import RunStarts
 
 __all__ = ["RUN_FIELDS", "STATUSES", "certify_point", "classify", "point_scenario",
            "simulate_chunk", "summarise"]
@@ -169,7 +170,8 @@ def certify_point(base: dict[str, Any], assignments: Sequence[str], source: str,
 
 
 def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str, seed0: int,
-                   runs: int, grid: Array, window: float, tolerance: float) -> dict[str, Any]:
+                   runs: int, grid: Array, window: float, tolerance: float,
+                   starts: RunStarts | None = None) -> dict[str, Any]:
     """Simulate runs ``seed0 .. seed0 + runs - 1`` of one point and reduce them.
 
     Parameters
@@ -186,6 +188,9 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
         Late window as a fraction of the duration.
     tolerance : float
         Settling threshold relative to ``|e(0)|``.
+    starts : RunStarts, optional
+        Per-run initial states of these runs (its file part cut to them:
+        :meth:`RunStarts.rows`); default the point's ``x0`` and ``xhat0``.
 
     Returns
     -------
@@ -210,10 +215,19 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
         fine = np.arange(math.floor(spec.duration / h + 1e-9) + 1) * h
         times = np.union1d(np.minimum(np.r_[fine, spec.duration], spec.duration), mine)
 
-        def one(seed: int, k: int) -> list[dict[str, Array]]:
+        if starts is None:
+            X0 = XH0 = None
+        else:
+            xhat0 = np.zeros((sc.p, sc.n)) if spec.xhat0 is None else spec.xhat0
+            starts.check(sc.n, sc.p, runs)
+            X0, XH0 = starts.starts(spec.x0, xhat0, seeds)
+
+        def one(seed: int, k: int, j: int) -> list[dict[str, Array]]:
             # deterministic: the numbers must not depend on how the runs are chunked
+            per_run = {} if X0 is None or XH0 is None else \
+                {"x0": X0[j:j + k], "xhat0": XH0[j:j + k]}
             traj = simulate(sc, obs, runs=k, seed=int(seed), sample_times=times,
-                            record="samples", deterministic=True)
+                            record="samples", deterministic=True, **per_run)
             err = traj.stacked_error_norm                       # (k, K)
             stats = summarise(traj.t, err, spec.duration, window, tolerance)
             stats["d_sup"] = np.asarray(traj.d_sup, dtype=float)
@@ -222,9 +236,9 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
             return [stats]
 
         if spec.timing.jitter > 0:  # own jump times per run: simulate() cannot batch them
-            parts = [s for r in range(runs) for s in one(int(seeds[r]), 1)]
+            parts = [s for r in range(runs) for s in one(int(seeds[r]), 1, r)]
         else:
-            parts = one(int(seed0), runs)
+            parts = one(int(seed0), runs, 0)
         out: dict[str, Any] = {k: np.concatenate([p[k] for p in parts])
                                for k in ("error_norm", *RUN_FIELDS)}
         out.update(seed=seeds, status=_text("ok"), reason=_text(""), design_notes=obs.notes)
