@@ -281,8 +281,10 @@ def summarise(t: Array, err: Array, duration: float, window: float,
     last = np.r_[t[1:] != t[:-1], True]  # one record per time (after a jump)
     env = np.maximum.accumulate(err[:, ::-1], axis=1)[:, ::-1]
     steady_max = err[:, late].max(axis=1) if late.any() else np.full(R, math.nan)
-    steady_mean = err[:, late & last].mean(axis=1) if (late & last).any() \
-        else np.full(R, math.nan)
+    # one row at a time: a mean over axis 1 of several rows may sum in another order than
+    # that of one row, and a run's numbers must not depend on the runs beside it
+    steady_mean = np.array([row.mean() for row in err[:, late & last]]) \
+        if (late & last).any() else np.full(R, math.nan)
     e0 = err[:, 0]
     settled = env <= (tolerance * e0)[:, None]
     first = np.argmax(settled, axis=1)
