@@ -11,7 +11,14 @@ import pytest
 
 from multihop.examples import oscillators
 from multihop.exceptions import InvalidInputError
-from multihop.sweeps.stream import load_runs, stream_runs
+from multihop.io.initial_states import save_initial_states
+from multihop.sweeps.stream import (
+    SUMMARIES,
+    load_runs,
+    remove_store,
+    store_progress,
+    stream_runs,
+)
 
 OPTIONS = dict(duration=0.3, x0=[1.0, 0.0], process=0.02, measurement=0.01, kind="box")
 
@@ -45,6 +52,7 @@ def test_a_store_of_another_study_is_refused(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.integration
 def test_a_killed_1e5_run_study_resumes_to_the_same_summaries(tmp_path):
     runs, chunk = 10**5, 10**4
     killed = tmp_path / "killed"
@@ -70,5 +78,159 @@ def test_a_killed_1e5_run_study_resumes_to_the_same_summaries(tmp_path):
                         **OPTIONS)
     a, b = load_runs(killed), load_runs(whole.path)
     assert a.sizes["run"] == runs
-    for name in ("error", "error_per_agent", "d_sup", "w_sup", "delivered"):
+    for name in SUMMARIES:
         assert np.array_equal(a[name].values, b[name].values), name
+
+
+class Killed(BaseException):
+    """Stands for a kill between two chunks (not an Exception: nothing catches it)."""
+
+
+def test_a_study_stopped_mid_way_resumes_to_the_same_summaries(tmp_path):
+    sc = oscillators()
+    path = tmp_path / "s"
+
+    def stop(first, count):
+        if first == 4:
+            (path / ".chunk-000000000006.nc.abc.nc").write_bytes(b"half")  # a killed write
+            raise Killed
+
+    with pytest.raises(Killed):
+        stream_runs(sc, runs=10, chunk=2, path=path, seed=1, on_chunk=stop, **OPTIONS)
+    assert store_progress(path) == (3, 5)
+    with pytest.raises(InvalidInputError, match="unfinished: 2 of 5 chunks missing"):
+        load_runs(path)
+    resumed = stream_runs(sc, runs=10, chunk=2, path=path, seed=1, **OPTIONS)
+    assert (resumed.computed, resumed.skipped) == (2, 3)
+    whole = stream_runs(sc, runs=10, chunk=2, path=tmp_path / "w", seed=1, **OPTIONS).load()
+    a = load_runs(path)
+    for name in SUMMARIES:
+        assert np.array_equal(a[name].values, whole[name].values), name
+    remove_store(path)
+    assert not path.exists()
+
+
+def test_per_run_states_in_a_stream_are_the_batch_and_the_single_runs(tmp_path):
+    sc = oscillators()
+    rng = np.random.default_rng(5)
+    X0, XH0 = rng.standard_normal((5, sc.n)), rng.standard_normal((5, sc.p, sc.n))
+    file = save_initial_states(tmp_path / "starts.npz", x0=X0, xhat0=XH0)
+    kw = dict(OPTIONS, deterministic=True)
+    ds = stream_runs(sc, runs=5, chunk=2, path=tmp_path / "s", seed=9, initial_states=file,
+                     **kw).load()
+    from multihop import simulate
+
+    ref = simulate(sc, runs=5, seed=9, record="final", **{**kw, "x0": X0, "xhat0": XH0})
+    assert np.array_equal(ds["error_per_agent"].values, ref.error_norm[:, -1])
+    for r in (0, 4):
+        one = simulate(sc, seed=9 + r, record="final", **{**kw, "x0": X0[r], "xhat0": XH0[r]})
+        assert np.array_equal(ds["error_per_agent"].values[r], one.error_norm[0, -1])
+    e0 = np.sqrt(((X0[:, None, :] - XH0) ** 2).sum(axis=(1, 2)))
+    assert np.array_equal(ds["initial_error"].values, e0)
+    # a spread: the same numbers whatever the chunking
+    a = stream_runs(sc, runs=5, chunk=2, path=tmp_path / "a", initial_spread=["error=normal:1"],
+                    **kw).load()
+    b = stream_runs(sc, runs=5, chunk=5, path=tmp_path / "b", initial_spread=["error=normal:1"],
+                    **kw).load()
+    assert np.array_equal(a["error"].values, b["error"].values)
+    assert np.unique(a["initial_error"].values).size == 5
+    with pytest.raises(InvalidInputError, match="another `initial`"):
+        stream_runs(sc, runs=5, chunk=2, path=tmp_path / "a",
+                    initial_spread=["error=normal:2"], **kw)
+
+
+@pytest.mark.parametrize(("kw", "match"), [
+    (dict(x0=np.zeros((4, 2))), r"`x0` of shape \(4, 2\) gives one per run: pass per-run"),
+    (dict(workers=0), "`workers` must be an integer >= 1"),
+    (dict(scheduler="nowhere"), "is not an address"),
+    (dict(initial_spread=["x0=normal:0"]), "the scale must be a finite number > 0"),
+])
+def test_bad_stream_requests(tmp_path, kw, match):
+    with pytest.raises(InvalidInputError, match=match):
+        stream_runs(oscillators(), runs=4, path=tmp_path / "s", **{**OPTIONS, **kw})
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_a_stream_on_a_dask_cluster_equals_the_one_in_process(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    sc = oscillators()
+    kw = dict(OPTIONS, deterministic=True, initial_spread=["x0=uniform:1"])
+    here = stream_runs(sc, runs=9, chunk=2, path=tmp_path / "here", **kw).load()
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None, silence_logs=40) as cluster, \
+            distributed.Client(cluster) as client:
+        seen = []
+        done = stream_runs(sc, runs=9, chunk=2, path=tmp_path / "dask", scheduler=client,
+                           on_chunk=lambda f, c: seen.append(f), **kw)
+    assert (done.computed, sorted(seen)) == (5, [0, 2, 4, 6, 8])
+    there = done.load()
+    for name in SUMMARIES:
+        assert np.array_equal(here[name].values, there[name].values), name
+
+
+# -- multihop sweep --store ---------------------------------------------------------------
+
+
+@pytest.fixture
+def cli(capsys):
+    from multihop.cli.entry import main
+
+    def run(*args):
+        code = main([str(a) for a in args])
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return run
+
+
+def _scenario_file(tmp_path):
+    from helpers import osc_toml
+
+    scen = tmp_path / "osc.toml"
+    scen.write_text(osc_toml(0.3, "[simulation.disturbances]\nprocess = 0.02\n"))
+    return scen
+
+
+def test_cli_store_checks_before_any_work(cli, tmp_path):
+    scen, store = _scenario_file(tmp_path), tmp_path / "study"
+    base = ("sweep", scen, "--store", store, "--runs", 7, "--chunk-runs", 3)
+    code, out, _ = cli(*base, "--dry-run")
+    assert code == 0
+    assert "a streamed study of 7 runs in 3 chunks of 3" in out
+    for extra, match in ((("--vary", "network.period=0.1,0.2"), "leave out --vary"),
+                         (("-o", tmp_path / "x.nc"), "leave out -o"),
+                         (("--initial-spread", "x0=normal"), "cannot read it"),
+                         (("--initial-states", tmp_path / "none.npz"), "does not exist")):
+        code, _, err = cli(*base, *extra)
+        assert code == 2
+        assert match in err
+        assert len(err.strip().splitlines()) == 1
+    assert not store.exists()
+
+
+@pytest.mark.slow
+def test_cli_streams_a_study_to_a_store(cli, tmp_path):
+    scen, store = _scenario_file(tmp_path), tmp_path / "study"
+    base = ("sweep", scen, "--store", store, "--runs", 7, "--chunk-runs", 3, "--scheduler",
+            "inline")
+    code, _, err = cli(*base, "--initial-spread", "error=normal:0.5")
+    assert code == 0, err
+    assert f"wrote {store}: 7 runs in 3 chunks (3 computed, 0 found on disk)" in err
+    ds = load_runs(store)
+    assert ds.sizes["run"] == 7
+    assert np.unique(ds["initial_error"].values).size == 7
+    code, _, err = cli(*base, "--initial-spread", "error=normal:0.5")
+    assert code == 2
+    assert "holds a streamed study (3 of 3 chunks done): pass --resume" in err
+    code, _, err = cli(*base, "--initial-spread", "error=normal:0.5", "--resume", "--json")
+    assert code == 0
+    assert "(0 computed, 3 found on disk)" in err
+    code, _, err = cli(*base, "--resume")
+    assert code == 2
+    assert "holds a study with another `initial`" in err
+    code, _, err = cli(*base, "--force")
+    assert code == 0
+    assert "(3 computed, 0 found on disk)" in err
+    assert np.unique(load_runs(store)["initial_error"].values).size == 1

@@ -49,13 +49,16 @@ def starts_file(tmp_path):
 def test_npz_and_csv_round_trip(tmp_path, starts_file):
     path, X0, XH0 = starts_file
     st = load_initial_states(path, n=SC.n, p=SC.p, runs=RUNS)
-    assert np.array_equal(st.x0, X0) and np.array_equal(st.xhat0, XH0)
-    assert st.runs == RUNS and not st.x0.flags.writeable
+    assert np.array_equal(st.x0, X0)
+    assert np.array_equal(st.xhat0, XH0)
+    assert st.runs == RUNS
+    assert not st.x0.flags.writeable
     csv = tmp_path / "x0.csv"
     csv.write_text("# one run per line\n" + "\n".join(",".join(repr(float(v)) for v in row)
                                                        for row in X0) + "\n")
     from_csv = load_initial_states(csv, n=SC.n, p=SC.p)
-    assert np.array_equal(from_csv.x0, X0) and from_csv.xhat0 is None
+    assert np.array_equal(from_csv.x0, X0)
+    assert from_csv.xhat0 is None
     assert st.digest() != from_csv.digest()
     assert st.rows(1, 3).digest() == InitialStates(X0[1:3], XH0[1:3]).digest()
 
@@ -102,7 +105,7 @@ def test_bad_files_name_the_field_and_the_fix(tmp_path, make, match):
 
 def test_save_refuses_other_suffixes_and_existing_files(tmp_path, starts_file):
     path, X0, _ = starts_file
-    with pytest.raises(InvalidInputError, match="written as .npz"):
+    with pytest.raises(InvalidInputError, match=r"written as \.npz"):
         save_initial_states(tmp_path / "s.csv", x0=X0)
     with pytest.raises(InvalidInputError, match="exists"):
         save_initial_states(path, x0=X0)
@@ -130,15 +133,18 @@ def test_spreads_are_per_run_and_do_not_depend_on_the_chunking():
     starts = RunStarts.build(spread=["x0=uniform:0.5", "error=normal:0.1"])
     x0, xhat0 = np.array([1.0, 0.0]), np.zeros((2, 2))
     X0, XH0 = starts.starts(x0, xhat0, seeds=[10, 11, 12])
-    assert np.all(np.abs(X0 - x0) <= 0.5) and not np.array_equal(X0[0], X0[1])
+    assert np.all(np.abs(X0 - x0) <= 0.5)
+    assert not np.array_equal(X0[0], X0[1])
     for r, seed in enumerate([10, 11, 12]):
         one = starts.starts(x0, xhat0, seeds=[seed])
-        assert np.array_equal(one[0][0], X0[r]) and np.array_equal(one[1][0], XH0[r])
+        assert np.array_equal(one[0][0], X0[r])
+        assert np.array_equal(one[1][0], XH0[r])
     # error=normal:s is the law of x0 - xhat0_i
     X0, XH0 = RunStarts.build(spread="error=normal:0.1").starts(x0, xhat0, np.arange(2000))
     e = X0[:, None, :] - XH0
     assert np.array_equal(X0, np.broadcast_to(x0, X0.shape))
-    assert abs(e.std() - 0.1) < 0.005 and abs(e.mean()) < 0.005
+    assert abs(e.std() - 0.1) < 0.005
+    assert abs(e.mean()) < 0.005
     assert str(Spread.parse(" error = normal : 0.1")) == "error=normal:0.1"
 
 
@@ -176,7 +182,7 @@ def test_a_batch_with_per_run_states_is_bitwise_the_single_runs(starts_file, kin
 
 @pytest.mark.slow
 def test_a_sweep_from_a_file_and_a_spread(starts_file):
-    path, X0, XH0 = starts_file
+    path, _X0, _XH0 = starts_file
     vary = {"simulation.timing.loss": [0.0, 0.5]}
     a = sweep(DATA, vary, runs=RUNS, samples=7, chunk_runs=3, scheduler="inline",
               initial_states=path, initial_spread=["x0=normal:0.1"])
@@ -199,7 +205,7 @@ def test_a_sweep_over_x0_entries_varies_the_points():
 
 
 def test_a_sweep_checks_the_file_before_any_work(tmp_path, starts_file):
-    path, X0, _ = starts_file
+    path, _X0, _ = starts_file
     with pytest.raises(InvalidInputError, match="gives 4 runs; the study has runs = 3"):
         SweepDefinition.build(DATA, {"network.period": "0.1"}, runs=3, initial_states=path)
     wide = save_initial_states(tmp_path / "wide.npz", x0=np.zeros((RUNS, 3)))
@@ -239,13 +245,16 @@ def test_cli_simulate_from_a_file(cli, tmp_path, starts_file):
 
     tr = load_trajectory(out)
     assert tr.runs == RUNS
-    assert np.array_equal(tr.x[:, 0], X0) and np.array_equal(tr.xhat[:, 0], XH0)
+    assert np.array_equal(tr.x[:, 0], X0)
+    assert np.array_equal(tr.xhat[:, 0], XH0)
     code, _, err = cli("simulate", scen, "--initial-states", path, "--runs", 2, "-o",
                        tmp_path / "b.npz")
-    assert code == 2 and "`--runs` 2 and --initial-states" in err
+    assert code == 2
+    assert "`--runs` 2 and --initial-states" in err
     bad = _npz(tmp_path, x0=np.full((2, 2), np.nan))
     code, _, err = cli("simulate", scen, "--initial-states", bad, "-o", tmp_path / "c.npz")
-    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1
     assert "`x0` in 'bad.npz' holds 4 NaN" in err
     assert not (tmp_path / "c.npz").exists()
 
@@ -265,7 +274,9 @@ def test_cli_sweep_with_per_run_states(cli, tmp_path, starts_file):
     assert np.unique(load_sweep(out)["initial_error"].values[0]).size == RUNS
     code, _, err = cli("sweep", scen, "--vary", "simulation.timing.loss=0,0.5", "--runs",
                        3, "--initial-states", path, "-o", tmp_path / "t.nc")
-    assert code == 2 and "gives 4 runs; the study has runs = 3" in err
+    assert code == 2
+    assert "gives 4 runs; the study has runs = 3" in err
     code, _, err = cli("sweep", scen, "--vary", "simulation.timing.loss=0", "--initial-spread",
                        "error=gauss:1", "-o", tmp_path / "t.nc")
-    assert code == 2 and "unknown law 'gauss'" in err
+    assert code == 2
+    assert "unknown law 'gauss'" in err

@@ -185,9 +185,9 @@ def _stream_cmd(scenario: Path, store: Path, *, vary: list[str] | None, output: 
     if there is not None and force:
         remove_store(store)
     elif there is not None and not resume:
-        done, total = there
+        have, total = there
         raise InvalidInputError(
-            f"{str(store)!r} holds a streamed study ({done} of {total} chunks done): pass"
+            f"{str(store)!r} holds a streamed study ({have} of {total} chunks done): pass"
             " --resume to finish it, or --force to discard it and start again", "resume")
     elif store.exists() and there is None and any(store.iterdir()):
         raise InvalidInputError(f"{str(store)!r} exists and is not a store of streamed runs:"

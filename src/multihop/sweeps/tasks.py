@@ -224,7 +224,7 @@ def simulate_chunk(base: dict[str, Any], assignments: Sequence[str], source: str
 
         def one(seed: int, k: int, j: int) -> list[dict[str, Array]]:
             # deterministic: the numbers must not depend on how the runs are chunked
-            per_run = {} if X0 is None or XH0 is None else \
+            per_run: dict[str, Any] = {} if X0 is None or XH0 is None else \
                 {"x0": X0[j:j + k], "xhat0": XH0[j:j + k]}
             traj = simulate(sc, obs, runs=k, seed=int(seed), sample_times=times,
                             record="samples", deterministic=True, **per_run)
