@@ -45,6 +45,9 @@ def test_a_store_of_another_study_is_refused(tmp_path):
         stream_runs(sc, runs=4, chunk=2, path=tmp_path / "s", seed=1, **OPTIONS)
     with pytest.raises(InvalidInputError, match="`record` is decided by the store"):
         stream_runs(sc, runs=4, path=tmp_path / "t", record="all", **OPTIONS)
+    other = sc.replace(network=sc.network.__class__(sc.network.edges, 0.15))
+    with pytest.raises(InvalidInputError, match="another `scenario_sha256`"):
+        stream_runs(other, runs=4, chunk=2, path=tmp_path / "s", **OPTIONS)
     with pytest.raises(InvalidInputError, match="`chunk` must be an integer"):
         stream_runs(sc, runs=4, chunk=0, path=tmp_path / "t", **OPTIONS)
     with pytest.raises(InvalidInputError, match="not a store"):

@@ -54,8 +54,8 @@ from ..io.files import atomic_write
 from ..model import Scenario
 from .initial import RunStarts
 
-__all__ = ["RUNS_FORMAT", "SUMMARIES", "StreamedRuns", "load_runs", "remove_store",
-           "store_progress", "stream_runs"]
+__all__ = ["RUNS_FORMAT", "SUMMARIES", "StreamedRuns", "chunk_summaries", "load_runs",
+           "remove_store", "store_progress", "stream_runs"]
 
 #: the ``format`` of a streamed-runs manifest
 RUNS_FORMAT = "multihop-runs-1"
@@ -95,16 +95,32 @@ class StreamedRuns:
         return load_runs(self.path)
 
 
-def _settings_key(scenario: Scenario, seed: int, options: dict[str, Any]) -> dict[str, Any]:
-    """What must match for a store to be resumed (JSON: numbers, strings, lists)."""
+def _sha256(data: Any) -> str:
+    import hashlib
+
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=repr).encode()).hexdigest()
+
+
+def _settings_key(scenario: Scenario, design: Any, seed: int, options: dict[str, Any],
+                  ) -> dict[str, Any]:
+    """What must match for a store to be resumed (JSON: numbers, strings, lists).
+
+    The scenario by its name and the SHA-256 of its data (a store is not resumed
+    with another scenario of the same name), a design given by the caller by
+    the SHA-256 of its gains (``None``: designed from the scenario).
+    """
+    from ..io.design import design_to_dict
+    from ..io.scenario import scenario_to_dict
+
     def plain(v: Any) -> Any:
         if isinstance(v, np.ndarray | list | tuple):
             return np.asarray(v, dtype=float).tolist()
         if isinstance(v, bool | int | float | str) or v is None:
             return v
         return repr(v)
-    return {"scenario": scenario.name, "seed": int(seed),
-            "options": {k: plain(v) for k, v in sorted(options.items())}}
+    return {"scenario": scenario.name, "scenario_sha256": _sha256(scenario_to_dict(scenario)),
+            "design_sha256": None if design is None else _sha256(design_to_dict(design)),
+            "seed": int(seed), "options": {k: plain(v) for k, v in sorted(options.items())}}
 
 
 def _chunk_name(first: int) -> str:
@@ -214,7 +230,7 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
         raise InvalidInputError(f"cannot create the store {str(folder)!r}: its folder"
                                 f" {str(folder.parent)!r} does not exist", "path")
     manifest = {"format": RUNS_FORMAT, "runs": int(runs), "chunk": int(chunk),
-                **_settings_key(scenario, seed, options),
+                **_settings_key(scenario, design, seed, options),
                 "initial": None if starts is None else starts.to_dict(),
                 "summaries": list(SUMMARIES)}
     _open_store(folder, manifest)
