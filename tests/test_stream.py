@@ -147,6 +147,8 @@ def test_per_run_states_in_a_stream_are_the_batch_and_the_single_runs(tmp_path):
     (dict(workers=0), "`workers` must be an integer >= 1"),
     (dict(scheduler="nowhere"), "is not an address"),
     (dict(initial_spread=["x0=normal:0"]), "the scale must be a finite number > 0"),
+    (dict(jitter=0.01), "a streamed study needs jitter = 0"),
+    (dict(hold_step=0.03), "hold_step"),
 ])
 def test_bad_stream_requests(tmp_path, kw, match):
     with pytest.raises(InvalidInputError, match=match):
@@ -205,7 +207,10 @@ def test_cli_store_checks_before_any_work(cli, tmp_path):
     for extra, match in ((("--vary", "network.period=0.1,0.2"), "leave out --vary"),
                          (("-o", tmp_path / "x.nc"), "leave out -o"),
                          (("--initial-spread", "x0=normal"), "cannot read it"),
-                         (("--initial-states", tmp_path / "none.npz"), "does not exist")):
+                         (("--initial-states", tmp_path / "none.npz"), "does not exist"),
+                         (("--runs", 0), "`--runs` must be an integer >= 1"),
+                         (("--set", "simulation.timing.jitter=0.01"),
+                          "--store needs simulation.timing.jitter = 0")):
         code, _, err = cli(*base, *extra)
         assert code == 2
         assert match in err

@@ -80,7 +80,8 @@ def sweep_cmd(
     store: Annotated[Path | None, typer.Option(
         "--store", help="Stream one study of --runs runs (no --vary; 10**6 and more) to this"
                         " folder: per-run summaries, one NetCDF file per chunk of --chunk-runs"
-                        " (default 10000), resumable, in bounded memory.",
+                        " (default 10000), resumable (--resume), in bounded memory; --samples,"
+                        " --window, --tolerance and --seeds do not apply.",
         show_default=False)] = None,
     initial_states: InitialStatesOpt = None,
     initial_spread: SpreadOpt = None,
@@ -162,18 +163,27 @@ def _stream_cmd(scenario: Path, store: Path, *, vary: list[str] | None, output: 
     if output is not None:
         raise InvalidInputError("--store writes the study to its folder; leave out -o",
                                 "output")
+    size = DEFAULT_CHUNK if chunk is None else chunk
+    for name, value in (("--runs", runs), ("--chunk-runs", size)):
+        if value < 1:
+            raise InvalidInputError(f"`{name}` must be an integer >= 1; got {value}",
+                                    name.lstrip("-").replace("-", "_"))
     sc = common.load(scenario, sets)
     if sc.simulation is None:
         raise InvalidInputError(f"{scenario}: the scenario has no [simulation] section; a"
                                 " streamed study simulates it: add one (see `multihop example"
                                 " paper`)", "simulation")
+    if sc.simulation.timing.jitter > 0:
+        raise InvalidInputError(
+            f"--store needs simulation.timing.jitter = 0 (every chunk is one batch of runs"
+            f" sharing their jump times; got {sc.simulation.timing.jitter:g}): set it to 0 or"
+            " sweep with -o (which simulates jittered runs one at a time)", "store")
     starts = RunStarts.maybe(initial_states, initial_spread)
     if starts is not None:
         starts.check(sc.n, sc.p, runs)
-    size = DEFAULT_CHUNK if chunk is None else chunk
     there = store_progress(store)
     if dry_run:
-        chunks = -(-runs // size) if runs >= 1 and size >= 1 else 0
+        chunks = -(-runs // size)
         if json_out:
             _echo_json({"store": str(store), "runs": runs, "chunks": chunks,
                         "on_disk": None if there is None else there[0]})

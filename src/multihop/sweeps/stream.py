@@ -222,6 +222,12 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
                 f"`{name}` of shape {np.shape(options[name])} gives one per run: pass per-run"
                 " initial states as initial_states= (a file or InitialStates), each chunk"
                 " takes its rows", name)
+    spec = _resolved(scenario, options)  # bad settings are refused before the store exists
+    if spec.timing.jitter > 0:
+        raise InvalidInputError(
+            f"a streamed study needs jitter = 0 (every chunk is one batch of runs sharing their"
+            f" jump times; got {spec.timing.jitter:g}): simulate jittered runs one at a time,"
+            " or sweep them (multihop.sweep)", "jitter")
     starts = RunStarts.maybe(initial_states, initial_spread)
     if starts is not None:
         starts.check(scenario.n, scenario.p, int(runs))
@@ -337,6 +343,15 @@ def _stream_dask(todo: Sequence[tuple[int, int, RunStarts | None]], scenario: Sc
                              " compute the rest")
 
 
+def _resolved(scenario: Scenario, options: dict[str, Any]) -> Any:
+    """The simulation settings of the study (``SimulationSpec``), checked."""
+    from ..simulation.settings import Overrides, resolve_settings
+
+    names = {f.name for f in fields(Overrides)}
+    return resolve_settings(scenario, Overrides(**{k: v for k, v in options.items()
+                                                   if k in names})).spec
+
+
 def chunk_summaries(scenario: Scenario, obs: Any, count: int, seed0: int, first: int,
                     starts: RunStarts | None, options: dict[str, Any]) -> Any:
     """Simulate runs ``first .. first + count - 1`` (seeds ``seed0 ...``) and summarise them.
@@ -364,11 +379,8 @@ def chunk_summaries(scenario: Scenario, obs: Any, count: int, seed0: int, first:
         The :data:`SUMMARIES` over ``run``.
     """
     from ..simulation import simulate
-    from ..simulation.settings import Overrides, resolve_settings
 
-    names = {f.name for f in fields(Overrides)}
-    spec = resolve_settings(scenario, Overrides(**{k: v for k, v in options.items()
-                                                   if k in names})).spec
+    spec = _resolved(scenario, options)
     xhat0 = np.zeros((scenario.p, scenario.n)) if spec.xhat0 is None else spec.xhat0
     seeds = seed0 + np.arange(count, dtype=np.int64)
     if starts is None:
