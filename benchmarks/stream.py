@@ -14,7 +14,10 @@ summaries one NetCDF file) in a fresh process with one BLAS thread, and records:
 
 Writes ``benchmarks/stream.json``; ``--write`` also replaces the paragraph
 "A streamed study" of ``benchmarks/RESULTS.md`` (from its heading to the next
-one) with :func:`paragraph` of the json.
+one) with :func:`paragraph` of the json; ``--render --write`` rewrites it from
+the json without measuring. The committed numbers come from::
+
+    nice -n 10 python -m benchmarks.stream --runs 1000000 --small 100000 --spread 20000 --write
 """
 
 from __future__ import annotations
@@ -107,8 +110,9 @@ def paragraph(res: dict[str, Any]) -> str:
                       " the chunks are independent and of equal cost).")
     spread = res.get("spread")
     if spread is not None:
-        lines[-1] += (f" With per-run initial errors (`initial_spread={spread['spread']}`,"
-                      f" {spread['runs']:,} runs) {spread['runs_per_s']:.3g} runs/s.")
+        lines[-1] += (f" With per-run initial errors (`initial_spread={spread['spread']}`, a"
+                      f" shorter study of {spread['runs']:,} runs, where the fixed costs and"
+                      f" the load weigh more): {spread['runs_per_s']:.3g} runs/s.")
     return "\n".join(lines) + "\n"
 
 
@@ -134,8 +138,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spread", type=int, default=0,
                     help="also this many runs with per-run initial errors")
     ap.add_argument("--write", action="store_true", help="update RESULTS.md")
+    ap.add_argument("--render", action="store_true",
+                    help="measure nothing: print (and with --write, write) the paragraph of the"
+                         " json in --output")
     ap.add_argument("--output", type=Path, default=HERE / "stream.json")
     args = ap.parse_args(argv)
+    if args.render:
+        text = paragraph(json.loads(args.output.read_text(encoding="utf-8")))
+        print(text)
+        if args.write:
+            write_paragraph(text)
+        return 0
     res: dict[str, Any] = {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "load": [round(v, 2) for v in os.getloadavg()], "nice": os.nice(0)}
