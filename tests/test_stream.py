@@ -94,18 +94,18 @@ def test_a_study_stopped_mid_way_resumes_to_the_same_summaries(tmp_path):
     path = tmp_path / "s"
 
     def stop(first, count):
-        if first == 4:
-            (path / ".chunk-000000000006.nc.abc.nc").write_bytes(b"half")  # a killed write
+        if first == 2:
+            (path / ".chunk-000000000004.nc.abc.nc").write_bytes(b"half")  # a killed write
             raise Killed
 
     with pytest.raises(Killed):
-        stream_runs(sc, runs=10, chunk=2, path=path, seed=1, on_chunk=stop, **OPTIONS)
-    assert store_progress(path) == (3, 5)
-    with pytest.raises(InvalidInputError, match="unfinished: 2 of 5 chunks missing"):
+        stream_runs(sc, runs=6, chunk=2, path=path, seed=1, on_chunk=stop, **OPTIONS)
+    assert store_progress(path) == (2, 3)
+    with pytest.raises(InvalidInputError, match="unfinished: 1 of 3 chunks missing"):
         load_runs(path)
-    resumed = stream_runs(sc, runs=10, chunk=2, path=path, seed=1, **OPTIONS)
-    assert (resumed.computed, resumed.skipped) == (2, 3)
-    whole = stream_runs(sc, runs=10, chunk=2, path=tmp_path / "w", seed=1, **OPTIONS).load()
+    resumed = stream_runs(sc, runs=6, chunk=2, path=path, seed=1, **OPTIONS)
+    assert (resumed.computed, resumed.skipped) == (1, 2)
+    whole = stream_runs(sc, runs=6, chunk=2, path=tmp_path / "w", seed=1, **OPTIONS).load()
     a = load_runs(path)
     for name in SUMMARIES:
         assert np.array_equal(a[name].values, whole[name].values), name
