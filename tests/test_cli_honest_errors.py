@@ -190,9 +190,9 @@ def test_local_dask_workers_do_not_get_ctrl_c():
     import signal
     import time
 
-    from multihop.sweeps.engine import _client
+    from multihop.sweeps.engine import open_client
 
-    with _client(None, 1) as client:
+    with open_client(None, 1) as client:
         assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
         pids = set(client.run(os.getpid).values())
         (pid,) = pids

@@ -298,7 +298,6 @@ def open_client(scheduler: Any, workers: int | None) -> Iterator[Any]:
                 yield client
 
 
-_client = open_client  # the old name, still imported by tests/test_cli_honest_errors.py
 
 
 @contextmanager
