@@ -197,6 +197,7 @@ class AgentNode:
         self.sock: socket.socket | None = None
         self._stop = False
         self._stamps = False
+        self._reader = False
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mono0: float | None = None
         self.send_errors = 0
@@ -356,13 +357,26 @@ class AgentNode:
                 self._send(data, addr, True)
 
     def _jump(self, k: int, m: int) -> None:
+        rows = self._take(k)
+        self._jumped(k, m, rows, self.obs.jump(self.xhat, self._messages(rows)))
+
+    def _take(self, k: int) -> dict[int, tuple[float, float, Array]]:
+        """The round-``k`` estimates that arrived (sender -> (send time, arrival, values))."""
+        return self.pending.pop(k, {})
+
+    @staticmethod
+    def _messages(rows: dict[int, tuple[float, float, Array]]) -> dict[int, Array]:
+        return {j: v for j, (_, _, v) in rows.items()}
+
+    def _jumped(self, k: int, m: int, rows: dict[int, tuple[float, float, Array]],
+                xhat: Array) -> None:
+        """Record the jump of round ``k`` at step ``m`` with ``rows``; ``xhat`` after it."""
         rec = self.record
         assert rec is not None
-        rows = self.pending.pop(k, {})
-        msgs = {j: v for j, (_, _, v) in rows.items()}
         for j, (stamp, arrival, v) in rows.items():
             self._record_recv(j, k, stamp, arrival, m, v)
-        self.xhat = self.obs.jump(self.xhat, msgs)
+        self.xhat = xhat
+        rec.final_xhat = xhat
         rec.counts["applied"] += len(rows)
         rec.counts["expected"] += len(self.obs.senders)
         rec.counts["jumps"] += 1
@@ -377,22 +391,14 @@ class AgentNode:
     # -- the steps -------------------------------------------------------------------
     def _advance_to(self, due: int) -> None:
         """Process the steps ``self.step + 1 .. due`` in order (flows, exchanges, jumps)."""
-        rec = self.record
-        assert rec is not None
         N, D = self.N, self.D
-        s = self.step + 1
-        while s <= due:
-            e = min(next_event(s, N, D), due)
-            block = self._segment(s, e)
-            self.xhat = block[-1, 2:2 + self.obs.n].copy()
-            rec.add("steps", block)
-            self.step = e
+        while self.step < due:
+            e = min(next_event(self.step + 1, N, D), due)
+            self._flow_to(e)
             if e % N == 0:
                 self._exchange(e // N)
             elif e % N == D:
                 self._jump((e - D) // N, e)
-            s = e + 1
-        rec.final_step, rec.final_xhat = self.step, self.xhat.copy()
         if self._ahead_ok and self.step < self.cfg.steps:
             # nothing but a jump changes xhat, and the samples are known: flow to the next
             # event now, off the critical path of the exchange or jump there; after the
@@ -401,6 +407,16 @@ class AgentNode:
                 self._loop.call_soon(self._precompute, self.step)
             else:
                 self._precompute(self.step)
+
+    def _flow_to(self, e: int) -> None:
+        """Flow through the steps ``self.step + 1 .. e`` (no event before ``e``); record them."""
+        rec = self.record
+        assert rec is not None
+        block = self._segment(self.step + 1, e)
+        self.xhat = block[-1, 2:2 + self.obs.n].copy()
+        rec.add("steps", block)
+        self.step = e
+        rec.final_step, rec.final_xhat = e, self.xhat
 
     def _precompute(self, at: int) -> None:
         if self.step != at or self.record is None or self._ahead is not None:
@@ -459,26 +475,32 @@ class AgentNode:
         return self._compute(s, e)
 
     def _compute(self, s: int, e: int) -> Array:
+        Y, yt = self._samples(s, e)
+        U = self._inputs(s, e)
+        X = self.obs.flow_steps(self.xhat, Y, self.h, U)
+        return self._rows(s, e, yt, X, Y, U)
+
+    def _samples(self, s: int, e: int) -> tuple[Array, Array]:
+        """The samples held on the steps ``s..e`` (shape (e - s + 1, m_i)) and their times."""
         h, mi, count = self.h, self.obs.m, e - s + 1
         if self.sensor is None or mi == 0:
-            Y = np.zeros((count, mi))
-            yt = np.full(count, math.nan)
-        elif self.sensor.live:
-            Y = np.broadcast_to(self.y, (count, mi))
-            yt = np.full(count, self.y_time)
-        elif isinstance(self.sensor, ModelSensor):       # the plant model: one block
-            yt = np.arange(s - 1, e) * h
-            Y = self.sensor.read_steps(s - 1, e)
-        else:
-            yt = np.arange(s - 1, e) * h
-            Y = np.array([self.sensor.read(float(t)) for t in yt], dtype=float
-                         ).reshape(count, mi)
-        n, q = self.obs.n, self.obs.q
-        U = self._inputs(s, e)
-        out = np.empty((count, 2 + n + mi + q))
+            return np.zeros((count, mi)), np.full(count, math.nan)
+        if self.sensor.live:
+            return np.broadcast_to(self.y, (count, mi)), np.full(count, self.y_time)
+        yt = np.arange(s - 1, e) * h
+        if isinstance(self.sensor, ModelSensor):       # the plant model: one block
+            return self.sensor.read_steps(s - 1, e), yt
+        return np.array([self.sensor.read(float(t)) for t in yt], dtype=float
+                        ).reshape(count, mi), yt
+
+    def _rows(self, s: int, e: int, yt: Array, X: Array, Y: Array, U: Array | None
+              ) -> Array:
+        """Rows ``m, y_time, xhat, y, u`` of the ``steps`` table for the steps ``s..e``."""
+        n, mi, q = self.obs.n, self.obs.m, self.obs.q
+        out = np.empty((e - s + 1, 2 + n + mi + q))
         out[:, 0] = np.arange(s, e + 1)
         out[:, 1] = yt
-        out[:, 2:2 + n] = self.obs.flow_steps(self.xhat, Y, h, U)
+        out[:, 2:2 + n] = X
         out[:, 2 + n:2 + n + mi] = Y
         if U is not None:
             out[:, 2 + n + mi:] = U
@@ -498,7 +520,8 @@ class AgentNode:
     def _flush(self) -> None:
         rec = self.record
         if rec is not None:
-            self._sync_head()
+            if rec.head_due:
+                self._sync_head()
             rec.flush()
 
     def _sync_head(self) -> None:
@@ -534,6 +557,44 @@ class AgentNode:
         self.sock = sock
         return sock
 
+    def _begin(self, bind: tuple[str, int], first_step: int | None, readers: bool = True
+               ) -> int:
+        """Open the socket (and its reader), anchor the clock, open the record; the first step.
+
+        ``first_step``: default the next grid step after now (a restart).
+        """
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        sock = self.sock if self.sock is not None else self.open_socket(bind)
+        if readers:
+            loop.add_reader(sock.fileno(), self._drain)
+        self._reader = readers
+        h, M = self.h, self.cfg.steps
+        mono0 = time.monotonic() + (self.cfg.start - time.time())
+        self._mono0 = mono0
+        if first_step is None:
+            first_step = max(0, math.ceil((time.monotonic() - mono0) / h))
+        m = self.step = min(first_step, M)
+        self.record = AgentRecord(self.head, self.i, self.segment, self.obs.n, self.obs.m, m,
+                                  self.xhat, q=self.obs.q)
+        return m
+
+    def _end(self) -> None:
+        """Read the last datagrams, record what is pending, close the record and socket."""
+        rec, sock = self.record, self.sock
+        assert rec is not None
+        if sock is not None and self._loop is not None and self._reader:
+            self._loop.remove_reader(sock.fileno())
+        self._drain()
+        for k in sorted(self.pending):
+            self._forget(k)
+        rec.status = "stopped" if self.step < self.cfg.steps else "finished"
+        self._sync_head()
+        rec.close()
+        if sock is not None:
+            sock.close()
+        self.sock = None
+
     async def run(self, bind: tuple[str, int], first_step: int | None = None,
                   on_step: Callable[[int], None] | None = None) -> int:
         """Run until the last step or :meth:`stop`; returns 0.
@@ -541,18 +602,9 @@ class AgentNode:
         ``first_step``: default the next grid step after now (a restart).
         ``on_step``: called after each wake-up with the step reached (tests).
         """
-        loop = asyncio.get_running_loop()
-        self._loop = loop
-        sock = self.sock if self.sock is not None else self.open_socket(bind)
-        loop.add_reader(sock.fileno(), self._drain)
-        h, M = self.h, self.cfg.steps
-        mono0 = time.monotonic() + (self.cfg.start - time.time())
-        self._mono0 = mono0
-        if first_step is None:
-            first_step = max(0, math.ceil((time.monotonic() - mono0) / h))
-        m = self.step = min(first_step, M)
-        self.record = rec = AgentRecord(self.head, self.i, self.segment, self.obs.n,
-                                        self.obs.m, m, self.xhat, q=self.obs.q)
+        m = self._begin(bind, first_step)
+        assert self._mono0 is not None
+        mono0, h, M = self._mono0, self.h, self.cfg.steps
         live = self._wakes_every_step
         try:
             wait0 = mono0 + m * h - time.monotonic()
@@ -580,14 +632,6 @@ class AgentNode:
                 if now >= next_flush:
                     self._flush()
                     next_flush = max(next_flush + FLUSH_INTERVAL, now)
-            rec.status = "stopped" if self._stop and m < M else "finished"
         finally:
-            loop.remove_reader(sock.fileno())
-            self._drain()
-            for k in sorted(self.pending):
-                self._forget(k)
-            self._sync_head()
-            rec.close()
-            sock.close()
-            self.sock = None
+            self._end()
         return 0

@@ -22,7 +22,6 @@ Nothing a datagram contains can raise anything else.
 
 from __future__ import annotations
 
-import hashlib
 import hmac
 import math
 import struct
@@ -174,7 +173,7 @@ def encode(msg: Message, key: bytes | None = None) -> bytes:
     body = HEADER.pack(MAGIC, VERSION, msg.kind, flags, msg.sender, msg.receiver, msg.seq,
                        msg.send_time, values.size) + values.tobytes()
     if key:
-        body += hmac.new(key, body, hashlib.sha256).digest()
+        body += hmac.digest(key, body, "sha256")      # the one-shot C path
     return body
 
 
@@ -213,7 +212,7 @@ def decode(data: bytes, key: bytes | None = None) -> Message:
                           else "no tag but a key is configured")
     if key:
         body, tag = data[:-TAG_BYTES], data[-TAG_BYTES:]
-        if not hmac.compare_digest(hmac.new(key, body, hashlib.sha256).digest(), tag):
+        if not hmac.compare_digest(hmac.digest(key, body, "sha256"), tag):
             raise DecodeError("bad-tag")
     values = np.frombuffer(data, dtype=">f8", count=count, offset=HEADER.size).astype(float)
     if not math.isfinite(send_time) or not np.all(np.isfinite(values)):

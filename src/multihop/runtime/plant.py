@@ -241,6 +241,34 @@ class PlantModel:
             m += take
         return out
 
+    def measure_group(self, indices: Sequence[int], m0: int, m1: int) -> Array:
+        """``y_i(t_m)`` of the agents ``indices`` (all of one ``m_i``) at once.
+
+        Shape (len(indices), m1 - m0, m_i): one product with the stacked ``C_i``
+        per block of states, the batched form of :meth:`measure_steps`.
+        """
+        idx = [int(i) for i in indices]
+        mi = self.dims[idx[0]] if idx else 0
+        if any(self.dims[i] != mi for i in idx):
+            raise InvalidInputError("`measure_group` takes agents of one measurement size",
+                                    "indices")
+        K, S = len(idx), max(0, m1 - m0)
+        out = np.empty((K, S, mi))
+        if not (K and S and mi):
+            return out
+        C = np.concatenate([self.C[i] for i in idx])          # (K m_i, n)
+        m = m0
+        while m < m1:
+            X, D = self._block(m // BLOCK)
+            a = m % BLOCK
+            take = min(BLOCK - a, m1 - m)
+            Y = (X[a:a + take] @ C.T).reshape(take, K, mi).transpose(1, 0, 2)
+            if D is not None:
+                Y = Y + D[a:a + take, idx, :mi].transpose(1, 0, 2)
+            out[:, m - m0:m - m0 + take] = Y
+            m += take
+        return out
+
     def time_of(self, t: float) -> int:
         """The grid step at (or just before) ``t`` seconds."""
         return max(0, math.floor(t / self.h + 1e-9))

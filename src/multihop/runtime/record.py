@@ -96,6 +96,11 @@ class AgentRecord:
         self._flushes = 0
         self._write_head()
 
+    @property
+    def head_due(self) -> bool:
+        """True if the next :meth:`flush` rewrites the head (bring its fields up to date)."""
+        return (self._flushes + 1) % HEAD_EVERY == 0
+
     def table_path(self, table: str) -> Path:
         """The file of ``table``."""
         return self.head.with_suffix(f".{table}.f8")

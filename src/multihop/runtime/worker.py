@@ -120,7 +120,11 @@ def build_nodes(scenario: Any, design: Any, cfg: RuntimeConfig, indices: Sequenc
 
 
 async def run_nodes(nodes: Sequence[Any], first_step: int | None) -> int:
-    """Run every node as a task of this loop; SIGTERM / SIGINT stop them all."""
+    """Run the nodes on this loop (:func:`.group.run_agents`); SIGTERM / SIGINT stop them all.
+
+    The agents that read their sensor after the fact share one scheduler task
+    (:class:`.group.AgentGroup`); an agent with a live device runs on its own.
+    """
     loop = asyncio.get_running_loop()
 
     def stop() -> None:
@@ -130,8 +134,9 @@ async def run_nodes(nodes: Sequence[Any], first_step: int | None) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
             loop.add_signal_handler(sig, stop)
-    codes = await asyncio.gather(*(nd.run(nd.cfg.agents[nd.i], first_step) for nd in nodes))
-    return max(codes, default=0)
+    from .group import run_agents
+
+    return await run_agents(nodes, first_step)
 
 
 def main(argv: list[str]) -> int:
