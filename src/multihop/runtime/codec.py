@@ -215,7 +215,7 @@ def decode(data: bytes, key: bytes | None = None) -> Message:
         if not hmac.compare_digest(hmac.digest(key, body, "sha256"), tag):
             raise DecodeError("bad-tag")
     values = np.frombuffer(data, dtype=">f8", count=count, offset=HEADER.size).astype(float)
-    if not math.isfinite(send_time) or not np.all(np.isfinite(values)):
+    if not math.isfinite(send_time) or not np.isfinite(values).all():
         raise DecodeError("non-finite")
     return Message(kind, sender, receiver, seq, send_time, values)
 

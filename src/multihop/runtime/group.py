@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from .agent import AgentNode, next_event
 from .observer import ObserverGroup
-from .record import FLUSH_INTERVAL
+from .record import FLUSH_INTERVAL, GROUP_FLUSH_INTERVAL
 from .sensors import ModelSensor
 
 __all__ = ["AgentGroup", "run_agents"]
@@ -209,7 +209,8 @@ class AgentGroup:
         if m % N == 0:
             self._instant(m)
         self._ahead(m)
-        next_flush = time.monotonic() + FLUSH_INTERVAL
+        every = FLUSH_INTERVAL if len(self.nodes) == 1 else GROUP_FLUSH_INTERVAL
+        next_flush = time.monotonic() + every
         while m < M and not any(nd._stop for nd in self.nodes):
             target = min(M, next_event(m + 1, N, D))
             delay = min(mono0 + target * h, next_flush) - time.monotonic()
@@ -226,7 +227,7 @@ class AgentGroup:
             now = time.monotonic()
             if now >= next_flush:
                 self._flush()
-                next_flush = max(next_flush + FLUSH_INTERVAL, now)
+                next_flush = max(next_flush + every, now)
 
 
 async def run_agents(nodes: Sequence[AgentNode], first_step: int | None) -> int:

@@ -1,7 +1,8 @@
 """What one agent records, append-only: ``agent-<i>-<segment>.<table>.f8`` and a head.
 
 Each table is a file of float64 rows of fixed width, appended every
-:data:`FLUSH_INTERVAL` seconds and when the agent stops; the rows of a
+:data:`FLUSH_INTERVAL` seconds (:data:`GROUP_FLUSH_INTERVAL` in a process of
+several agents) and when the agent stops; the rows of a
 flush are written once and never rewritten, so the work of a run is
 O(duration) and the memory holds one flush's rows. The head
 ``agent-<i>-<segment>.json`` (status, rejections, counts, last state) is
@@ -42,11 +43,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint", "read_record",
+__all__ = ["FLUSH_INTERVAL", "GROUP_FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint", "read_record",
            "record_path"]
 
 Array = NDArray[np.float64]
 FLUSH_INTERVAL = 0.25
+#: seconds between flushes in a process of several agents (:class:`.group.AgentGroup`):
+#: each flush costs a ``write`` per table and agent; a faulted agent runs alone, so the
+#: checkpoint a restart starts from stays :data:`FLUSH_INTERVAL` old at most
+GROUP_FLUSH_INTERVAL = 1.0
 #: flushes between two rewrites of the head (an atomic replace costs about a millisecond)
 HEAD_EVERY = 40
 TABLES = ("steps", "jumps", "sent", "recv", "exch", "flush")

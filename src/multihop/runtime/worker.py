@@ -92,6 +92,7 @@ def build_nodes(scenario: Any, design: Any, cfg: RuntimeConfig, indices: Sequenc
     for i in indices:
         obs = LocalObserver(mats, i)
         maps = obs.disc.maps(cfg.step)       # the one exponential, before the clock starts
+        obs.composed(cfg.step)               # and its composed powers
         if plant is None:
             plant = PlantModel.for_run(scenario, maps.plant, np.asarray(x0, dtype=float),
                                        cfg.step, cfg.seed)
