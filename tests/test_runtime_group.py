@@ -124,12 +124,12 @@ def test_a_stalled_group_catches_up_in_event_order_and_replays(tmp_path):
         rec = read_record(nodes[i].head)
         c = rec["counts"]
         assert rec["status"] == "finished"
-        assert c["jumps"] == 12 and c["expected"] == 12
-        assert c["applied"] == 12 and c["late"] == 0        # in-process: none lost to the stall
+        assert c["jumps"] == c["expected"] == 12
+        assert (c["applied"], c["late"]) == (12, 0)          # in-process: none lost to the stall
         ex = rec["exch"]
         late_sends += int(np.sum(ex[:, 1] - ex[:, 0] * cfg.period > 0.15))
     assert late_sends >= 6                      # the stall did hold up the exchanges
     live = assemble(sc, obs, cfg, tmp_path, np.ones(sc.n))
     res = replay(live)
-    assert res.max_rel_error <= 1e-12 and res.content_error <= 1e-12
+    assert max(res.max_rel_error, res.content_error) <= 1e-12
     assert not res.problems(1e-6)

@@ -487,11 +487,12 @@ class AgentNode:
             return np.zeros((count, mi)), np.full(count, math.nan)
         if self.sensor.live:
             return np.broadcast_to(self.y, (count, mi)), np.full(count, self.y_time)
-        yt = np.arange(s - 1, e) * h
+        yt: Array = np.arange(s - 1, e, dtype=np.float64) * h
         if isinstance(self.sensor, ModelSensor):       # the plant model: one block
             return self.sensor.read_steps(s - 1, e), yt
-        return np.array([self.sensor.read(float(t)) for t in yt], dtype=float
-                        ).reshape(count, mi), yt
+        Y: Array = np.array([self.sensor.read(float(t)) for t in yt], dtype=np.float64
+                            ).reshape(count, mi)
+        return Y, yt
 
     def _rows(self, s: int, e: int, yt: Array, X: Array, Y: Array, U: Array | None
               ) -> Array:

@@ -296,7 +296,9 @@ class ObserverGroup:
         self.n = self.observers[0].n
         self._stack: dict[tuple[float, int], Array] = {}
         # the edges into the group, each agent's in its own edge order; receivers local
-        G, recv, into = [], [], []
+        G: list[Array] = []
+        recv: list[int] = []
+        into: list[NDArray[np.int64]] = []
         for k, o in enumerate(self.observers):
             into.append(np.arange(len(recv), len(recv) + len(o.senders), dtype=np.int64))
             G.extend(o.mats.G)
@@ -307,7 +309,7 @@ class ObserverGroup:
             first.A, np.stack([o.mats.K[0] for o in self.observers]),
             np.zeros((len(self.observers), n, 0)),
             np.array([o.m for o in self.observers], dtype=np.int64),
-            np.array(G, dtype=float).reshape(-1, n, n), np.array(recv, dtype=np.int64),
+            np.array(G, dtype=np.float64).reshape(-1, n, n), np.array(recv, dtype=np.int64),
             np.array([j for o in self.observers for j in o.senders], dtype=np.int64),
             tuple(into), first.Bplant, None)
         self._into = into

@@ -43,8 +43,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FLUSH_INTERVAL", "GROUP_FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint", "read_record",
-           "record_path"]
+__all__ = ["FLUSH_INTERVAL", "GROUP_FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint",
+           "read_record", "record_path"]
 
 Array = NDArray[np.float64]
 FLUSH_INTERVAL = 0.25
