@@ -57,3 +57,30 @@ def test_the_runtime_benchmark_rows_run():
     assert row["replay_error"] <= 1e-6
     assert row["cpu_seconds"] > 0
     assert row["bits_per_second"] > 0
+    assert row["cross_edges"] == 2                    # agents (0, 1) and (2, 3): 1 -> 2, 3 -> 0
+    assert 0.0 <= row["on_time_cross"] <= 1.0
+    assert row["on_time_within"] == 1.0               # the scheduler of one task per process
+
+
+def test_section_i_is_written_from_the_json(tmp_path):
+    """``--write-results``: RESULTS.md section (i) rendered from the JSON, the rest kept."""
+    import json
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    sys.path.insert(0, str(root))
+    from benchmarks.runtime import SECTION, main
+
+    res = json.loads((root / "benchmarks" / "runtime_results.json").read_text())
+    md = tmp_path / "RESULTS.md"
+    md.write_text(f"# R\n\n## (h) before\n\ntext\n\n{SECTION}\n\nold\n\n## (j) after\n\nmore\n")
+    js = tmp_path / "r.json"
+    js.write_text(json.dumps(res))
+    assert main(["--output", str(js), "--write-results", str(md), "--from-json"]) == 0
+    text = md.read_text()
+    assert text.startswith("# R\n\n## (h) before\n\ntext\n\n" + SECTION)
+    assert text.endswith("## (j) after\n\nmore\n")
+    assert "old" not in text
+    for r in res["live"]:
+        assert f"| {100 * r['on_time']:.2f} % |" in text
