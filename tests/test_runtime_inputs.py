@@ -167,7 +167,7 @@ def _in_memory_run(sc, d, folder, duration=2.0):
     for nd in nodes:
         nd._send = network
     for nd in nodes:
-        nd._exchange(0)
+        nd.exchange(0)
     events = sorted({m for m in range(1, cfg.steps + 1)
                      if m % cfg.steps_per_period in (0, cfg.apply_steps)} | {cfg.steps})
     for e in events:

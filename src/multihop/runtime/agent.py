@@ -210,14 +210,14 @@ class AgentNode:
         self.clock_offsets: dict[int, tuple[float, float]] = {}
 
     # -- time ------------------------------------------------------------------------
-    def _clock_step(self) -> int:
+    def clock_step(self) -> int:
         """The step of this agent's clock now (its processed step before the start)."""
         if self._mono0 is None:
             return self.step
         return math.floor((time.monotonic() - self._mono0) / self.h + 1e-9)
 
     # -- receiving -------------------------------------------------------------------
-    def _drain(self) -> None:
+    def drain(self) -> None:
         """Read every queued datagram (at most :data:`MAX_DRAIN`)."""
         sock = self.sock
         if sock is None:
@@ -272,7 +272,7 @@ class AgentNode:
         k = msg.seq - self.K0
         if k < 0:
             raise DecodeError("stale", f"round {k} before the start")
-        if k * self.N > max(self.step, self._clock_step()) + FUTURE_ROUNDS * self.N:
+        if k * self.N > max(self.step, self.clock_step()) + FUTURE_ROUNDS * self.N:
             raise DecodeError("future", f"round {k} while at step {self.step}")
         self.last_seq[j] = msg.seq
         stamp = msg.send_time - self.cfg.start
@@ -329,7 +329,8 @@ class AgentNode:
         if estimate:
             self.estimate_bytes += wire
 
-    def _exchange(self, k: int) -> None:
+    def exchange(self, k: int) -> None:
+        """Send the estimate of round ``k`` to every out-neighbour (with injected loss, delay)."""
         rec = self.record
         assert rec is not None
         if k * self.N + self.D > self.cfg.steps:
@@ -357,19 +358,20 @@ class AgentNode:
                 self._send(data, addr, True)
 
     def _jump(self, k: int, m: int) -> None:
-        rows = self._take(k)
-        self._jumped(k, m, rows, self.obs.jump(self.xhat, self._messages(rows)))
+        rows = self.take_round(k)
+        self.record_jump(k, m, rows, self.obs.jump(self.xhat, self.values_of(rows)))
 
-    def _take(self, k: int) -> dict[int, tuple[float, float, Array]]:
+    def take_round(self, k: int) -> dict[int, tuple[float, float, Array]]:
         """The round-``k`` estimates that arrived (sender -> (send time, arrival, values))."""
         return self.pending.pop(k, {})
 
     @staticmethod
-    def _messages(rows: dict[int, tuple[float, float, Array]]) -> dict[int, Array]:
+    def values_of(rows: dict[int, tuple[float, float, Array]]) -> dict[int, Array]:
+        """``{sender: xhat_j}`` of the rows of :meth:`take_round`."""
         return {j: v for j, (_, _, v) in rows.items()}
 
-    def _jumped(self, k: int, m: int, rows: dict[int, tuple[float, float, Array]],
-                xhat: Array) -> None:
+    def record_jump(self, k: int, m: int, rows: dict[int, tuple[float, float, Array]],
+                    xhat: Array) -> None:
         """Record the jump of round ``k`` at step ``m`` with ``rows``; ``xhat`` after it."""
         rec = self.record
         assert rec is not None
@@ -394,12 +396,12 @@ class AgentNode:
         N, D = self.N, self.D
         while self.step < due:
             e = min(next_event(self.step + 1, N, D), due)
-            self._flow_to(e)
+            self.flow_to(e)
             if e % N == 0:
-                self._exchange(e // N)
+                self.exchange(e // N)
             elif e % N == D:
                 self._jump((e - D) // N, e)
-        if self._ahead_ok and self.step < self.cfg.steps:
+        if self.reads_after_the_fact and self.step < self.cfg.steps:
             # nothing but a jump changes xhat, and the samples are known: flow to the next
             # event now, off the critical path of the exchange or jump there; after the
             # other agents of this process woken at this instant (call_soon)
@@ -408,7 +410,7 @@ class AgentNode:
             else:
                 self._precompute(self.step)
 
-    def _flow_to(self, e: int) -> None:
+    def flow_to(self, e: int) -> None:
         """Flow through the steps ``self.step + 1 .. e`` (no event before ``e``); record them."""
         rec = self.record
         assert rec is not None
@@ -425,7 +427,7 @@ class AgentNode:
         self._ahead = self._compute(s, min(next_event(s, self.N, self.D), self.cfg.steps))
 
     @property
-    def _ahead_ok(self) -> bool:
+    def reads_after_the_fact(self) -> bool:
         """The samples and inputs of future steps are known now (a relay, a model, a file)."""
         return (self.sensor is None or not self.sensor.live) and \
             (self.inputs is None or not self.inputs.live)
@@ -436,7 +438,7 @@ class AgentNode:
         return (self.sensor is not None and self.sensor.live and self.obs.m > 0) or \
             (self.inputs is not None and self.inputs.live)
 
-    def _inputs(self, s: int, e: int) -> Array | None:
+    def held_inputs(self, s: int, e: int) -> Array | None:
         """The input vector (q,) held on each of the steps ``s..e`` (unknown entries 0)."""
         q, count = self.obs.q, e - s + 1
         if not q:
@@ -467,7 +469,7 @@ class AgentNode:
             self._ahead = ahead[k:] if ahead.shape[0] > k else None
             return ahead[:k]
         self._ahead = None
-        if self._ahead_ok:
+        if self.reads_after_the_fact:
             full = self._compute(s, max(e, min(next_event(s, self.N, self.D), self.cfg.steps)))
             k = e - s + 1
             self._ahead = full[k:] if full.shape[0] > k else None
@@ -475,12 +477,12 @@ class AgentNode:
         return self._compute(s, e)
 
     def _compute(self, s: int, e: int) -> Array:
-        Y, yt = self._samples(s, e)
-        U = self._inputs(s, e)
+        Y, yt = self.samples(s, e)
+        U = self.held_inputs(s, e)
         X = self.obs.flow_steps(self.xhat, Y, self.h, U)
         return self._rows(s, e, yt, X, Y, U)
 
-    def _samples(self, s: int, e: int) -> tuple[Array, Array]:
+    def samples(self, s: int, e: int) -> tuple[Array, Array]:
         """The samples held on the steps ``s..e`` (shape (e - s + 1, m_i)) and their times."""
         h, mi, count = self.h, self.obs.m, e - s + 1
         if self.sensor is None or mi == 0:
@@ -518,7 +520,8 @@ class AgentNode:
             self.u[self.known] = np.asarray(self.inputs.read(t), dtype=float
                                             ).reshape(len(self.known))
 
-    def _flush(self) -> None:
+    def flush(self) -> None:
+        """Append the record's new rows (and the head's fields when the head is rewritten)."""
         rec = self.record
         if rec is not None:
             if rec.head_due:
@@ -537,6 +540,25 @@ class AgentNode:
     def stop(self) -> None:
         """Finish after the current step (SIGTERM, SIGINT)."""
         self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        """True once :meth:`stop` was called."""
+        return self._stop
+
+    @property
+    def mono0(self) -> float | None:
+        """``t_0`` on the monotonic clock (None before :meth:`begin`)."""
+        return self._mono0
+
+    def set_flow_ahead(self, rows: Array) -> None:
+        """Take ``rows`` (of the ``steps`` table) as the flow from this step to the next event.
+
+        A scheduler that computed the flow of several agents at once
+        (:class:`.group.AgentGroup`) hands each its part; :meth:`flow_to` then
+        takes its steps from it.
+        """
+        self._ahead = rows
 
     def open_socket(self, bind: tuple[str, int]) -> socket.socket:
         """Bind this agent's UDP socket (non-blocking, with receive time stamps)."""
@@ -558,8 +580,8 @@ class AgentNode:
         self.sock = sock
         return sock
 
-    def _begin(self, bind: tuple[str, int], first_step: int | None, readers: bool = True
-               ) -> int:
+    def begin(self, bind: tuple[str, int], first_step: int | None, readers: bool = True
+              ) -> int:
         """Open the socket (and its reader), anchor the clock, open the record; the first step.
 
         ``first_step``: default the next grid step after now (a restart).
@@ -568,7 +590,7 @@ class AgentNode:
         self._loop = loop
         sock = self.sock if self.sock is not None else self.open_socket(bind)
         if readers:
-            loop.add_reader(sock.fileno(), self._drain)
+            loop.add_reader(sock.fileno(), self.drain)
         self._reader = readers
         h, M = self.h, self.cfg.steps
         mono0 = time.monotonic() + (self.cfg.start - time.time())
@@ -580,13 +602,13 @@ class AgentNode:
                                   self.xhat, q=self.obs.q)
         return m
 
-    def _end(self) -> None:
+    def end(self) -> None:
         """Read the last datagrams, record what is pending, close the record and socket."""
         rec, sock = self.record, self.sock
         assert rec is not None
         if sock is not None and self._loop is not None and self._reader:
             self._loop.remove_reader(sock.fileno())
-        self._drain()
+        self.drain()
         for k in sorted(self.pending):
             self._forget(k)
         rec.status = "stopped" if self.step < self.cfg.steps else "finished"
@@ -603,7 +625,7 @@ class AgentNode:
         ``first_step``: default the next grid step after now (a restart).
         ``on_step``: called after each wake-up with the step reached (tests).
         """
-        m = self._begin(bind, first_step)
+        m = self.begin(bind, first_step)
         assert self._mono0 is not None
         mono0, h, M = self._mono0, self.h, self.cfg.steps
         live = self._wakes_every_step
@@ -612,7 +634,7 @@ class AgentNode:
             if wait0 > 0:
                 await asyncio.sleep(wait0)
             if m % self.N == 0:
-                self._exchange(m // self.N)
+                self.exchange(m // self.N)
             self._read_live()
             next_flush = time.monotonic() + FLUSH_INTERVAL
             while m < M and not self._stop:
@@ -621,9 +643,9 @@ class AgentNode:
                 delay = min(mono0 + target * h, next_flush) - now
                 if delay > 0:
                     await asyncio.sleep(delay)
-                due = min(M, self._clock_step())
+                due = min(M, self.clock_step())
                 if due > m:
-                    self._drain()          # what arrived while we slept or were held up
+                    self.drain()          # what arrived while we slept or were held up
                     self._advance_to(due)
                     m = due
                     self._read_live()
@@ -631,8 +653,8 @@ class AgentNode:
                         on_step(m)
                 now = time.monotonic()
                 if now >= next_flush:
-                    self._flush()
+                    self.flush()
                     next_flush = max(next_flush + FLUSH_INTERVAL, now)
         finally:
-            self._end()
+            self.end()
         return 0
