@@ -74,13 +74,14 @@ def test_section_i_is_written_from_the_json(tmp_path):
 
     res = json.loads((root / "benchmarks" / "runtime_results.json").read_text())
     md = tmp_path / "RESULTS.md"
-    md.write_text(f"# R\n\n## (h) before\n\ntext\n\n{SECTION}\n\nold\n\n## (j) after\n\nmore\n")
+    md.write_text(f"# R\n\n## (h) before\n\ntext\n\n{SECTION}\n\nstale-text-marker\n\n"
+                  "## (j) after\n\nmore\n")
     js = tmp_path / "r.json"
     js.write_text(json.dumps(res))
     assert main(["--output", str(js), "--write-results", str(md), "--from-json"]) == 0
     text = md.read_text()
     assert text.startswith("# R\n\n## (h) before\n\ntext\n\n" + SECTION)
     assert text.endswith("## (j) after\n\nmore\n")
-    assert "old" not in text
+    assert "stale-text-marker" not in text
     for r in res["live"]:
         assert f"| {100 * r['on_time']:.2f} % |" in text
