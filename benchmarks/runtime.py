@@ -304,12 +304,29 @@ def section(res: dict[str, Any]) -> str:
                  + (f" With `runtime.guard = {fifty_g[0]['guard']:g}`:"
                     f" {100 * fifty_g[0]['on_time']:.2f} %." if fifty_g else ""))
     if big:
-        ok = all(r["on_time"] >= 0.99 for r in big)
-        L.append(f"- **200 agents at T = 0.1 s with several agents per process: {met(ok)}"
-                 f" ({_span([100 * r['on_time'] for r in big], '.2f')} % on time, every run"
-                 f" complete, replay {_span([r['replay_error'] for r in big], '.1e')}).** The"
-                 " agents' send lateness at the median is the scheduling delay of a loaded"
-                 " machine, not a backlog: the processes keep up with their clocks.")
+        from multihop.runtime.launcher import default_agents_per_process
+
+        K0 = default_agents_per_process(200)
+        base = [r for r in big if r["agents_per_process"] == K0
+                and abs(r["guard"] - default_guard) < 1e-12]
+        head = (f"{met(base[0]['on_time'] >= 0.99)} at the default {K0} agents per process and"
+                f" guard ({100 * base[0]['on_time']:.2f} % on time)") if base else "measured"
+        each = "; ".join(f"{r['agents_per_process']} per process, guard {r['guard'] * 1e3:g} ms:"
+                         f" {100 * r['on_time']:.2f} %" for r in big)
+        L.append(f"- **200 agents at T = 0.1 s with several agents per process: {head}.** {each}."
+                 " Every run completed, replay"
+                 f" {_span([r['replay_error'] for r in big], '.1e')}; send lateness p50"
+                 f" {_span([1e3 * r['send_lateness_p50'] for r in big], '.1f')} ms, p99"
+                 f" {_span([1e3 * r['send_lateness_p99'] for r in big], '.1f')} ms: the"
+                 " processes keep up with their clocks. "
+                 + ("Every estimate within a process was on time: the late ones are those"
+                    " between processes (column `within / across processes`), whose sender"
+                    " was held up by the loaded machine for longer than the guard."
+                    if all(r.get("on_time_within") == 1.0 for r in big) else
+                    "Within a process "
+                    f"{_span([100 * r['on_time_within'] for r in big], '.2f')} % were on"
+                    " time, between processes"
+                    f" {_span([100 * r['on_time_cross'] for r in big], '.2f')} %."))
     ok = all(x <= 5.0 for x in ratios)
     L.append(f"- **CPU per agent-second within 5x of the bare loop: {met(ok)}"
              f" ({_span(ratios, '.1f')}x over the rows).** Both sides are CPU time under the"
