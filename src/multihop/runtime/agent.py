@@ -1,4 +1,10 @@
-"""One agent as an asyncio task: sense, flow, exchange, jump, record; never abort on timing.
+"""One agent of a live run: sense, flow, exchange, jump, record; never abort on timing.
+
+An agent runs as an asyncio task of its own (:meth:`AgentNode.run`: an agent
+with a live device, or alone) or with the other agents of its process on one
+scheduler task (:class:`.group.AgentGroup`, which calls the public steps of
+:class:`AgentNode`: :meth:`~AgentNode.flow_to`, :meth:`~AgentNode.exchange`,
+:meth:`~AgentNode.take_round` and :meth:`~AgentNode.record_jump`).
 
 Clock model
 -----------
@@ -146,7 +152,7 @@ def next_event(s: int, N: int, D: int) -> int:
 
 
 class AgentNode:
-    """Agent ``observer.index`` of a live run (one asyncio task, its own socket and clock).
+    """Agent ``observer.index`` of a live run (its own socket, clock, random stream, record).
 
     Parameters
     ----------

@@ -2,8 +2,8 @@
 
 Start-up: the agents are split into processes of at most ``K`` agents each
 (``agents_per_process``; default :func:`default_agents_per_process`, about
-two processes per core), each agent an asyncio task with its own socket,
-clock and record. Every process loads the run folder, prepares its matrices,
+two processes per core), on one scheduler task each, every agent with its
+own socket, clock and record. Every process loads the run folder, prepares its matrices,
 binds its ports, prints ``READY`` and waits; when all are ready (at most
 :func:`ready_timeout` seconds, which grows with the number of processes) the
 launcher picks ``t_0`` (the next multiple of ``T`` at least :data:`LEAD`
@@ -280,7 +280,7 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
         Keep the run folder (records, logs) here; default a temporary folder,
         removed after a successful run.
     agents_per_process : int, optional
-        Agents per process (asyncio tasks); default :func:`default_agents_per_process`.
+        Agents per process (one scheduler task); default :func:`default_agents_per_process`.
     inputs : InputSignal, optional
         Replaces the scenario's ``[simulation.inputs]``: the known input ``u(t)``
         of a plant with ``B``, which the plant model integrates and each agent

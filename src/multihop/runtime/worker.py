@@ -1,13 +1,13 @@
 """Entry point of the processes :mod:`.launcher` starts (``python -m multihop.runtime.worker``).
 
 ``worker SPEC SEGMENT I1,I2,...`` runs the agents ``I1, I2, ...`` (scenario
-indices) as asyncio tasks of one process, each with its own socket, clock and
-record. The process loads the run's files (``SPEC`` is ``run.json`` of the
-run folder), prepares every agent (matrices, exponentials, the plant model,
-bound sockets), prints ``READY`` and waits (at most ``SPEC["wait"]`` seconds)
-for one line ``GO <t0>`` on its standard input: ``t0`` is the run's start
-(Unix time). A restarted agent (``SEGMENT > 0``) starts from its checkpoint
-at the next step of its clock.
+indices) in one process, on one scheduler task (:class:`.group.AgentGroup`),
+each with its own socket, clock and record. The process loads the run's
+files (``SPEC`` is ``run.json`` of the run folder), prepares every agent
+(matrices, exponentials, the plant model, bound sockets), prints ``READY``
+and waits (at most ``SPEC["wait"]`` seconds) for one line ``GO <t0>`` on its
+standard input: ``t0`` is the run's start (Unix time). A restarted agent
+(``SEGMENT > 0``) starts from its checkpoint at the next step of its clock.
 
 Exit status: 0 done, 4 no GO in time, 5 cannot bind a port. After the run it
 writes ``cpu-<first index>-<segment>.json``: the agents and the CPU seconds
