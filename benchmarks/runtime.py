@@ -367,8 +367,15 @@ def _wrap(line: str, width: int = 92) -> str:
 
 
 def write_section(res: dict[str, Any], path: Path) -> None:
-    """Replace section (i) of ``path`` (to the next ``## `` heading or the end)."""
+    """Replace section (i) of ``path`` (to the next ``## `` heading or the end), or append it.
+
+    ``python -m benchmarks`` renders RESULTS.md anew: calling this afterwards with
+    ``runtime_results.json`` puts the section back.
+    """
     text = path.read_text(encoding="utf-8")
+    if SECTION not in text:
+        path.write_text(text.rstrip("\n") + "\n\n" + section(res), encoding="utf-8")
+        return
     a = text.index(SECTION)
     b = text.find("\n## ", a + len(SECTION))
     tail = "" if b < 0 else text[b + 1:]

@@ -85,3 +85,7 @@ def test_section_i_is_written_from_the_json(tmp_path):
     assert "stale-text-marker" not in text
     for r in res["live"]:
         assert f"| {100 * r['on_time']:.2f} % |" in text
+    bare = tmp_path / "fresh.md"                      # as `python -m benchmarks` leaves it
+    bare.write_text("# R\n\n## (h) before\n")
+    assert main(["--output", str(js), "--write-results", str(bare), "--from-json"]) == 0
+    assert bare.read_text().startswith("# R\n\n## (h) before\n\n" + SECTION)
