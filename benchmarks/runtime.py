@@ -186,6 +186,7 @@ def hour_run(duration: float, windows: int = 10) -> dict[str, Any]:
     obs = design(sc)
     cfg = RuntimeConfig.build(sc, None, base_port=_free_base(4), loopback=True,
                               duration=duration, key=KEY).with_start(time.time() + 1.0)
+    assert sc.simulation is not None            # the paper example has its [simulation]
     folder = Path(tempfile.mkdtemp(prefix="mh-hour-"))
     try:
         x0 = np.asarray(sc.simulation.x0, dtype=float)
