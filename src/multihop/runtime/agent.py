@@ -1,4 +1,10 @@
-"""One agent as an asyncio task: sense, flow, exchange, jump, record; never abort on timing.
+"""One agent of a live run: sense, flow, exchange, jump, record; never abort on timing.
+
+An agent runs as an asyncio task of its own (:meth:`AgentNode.run`: an agent
+with a live device, or alone) or with the other agents of its process on one
+scheduler task (:class:`.group.AgentGroup`, which calls the public steps of
+:class:`AgentNode`: :meth:`~AgentNode.flow_to`, :meth:`~AgentNode.exchange`,
+:meth:`~AgentNode.take_round` and :meth:`~AgentNode.record_jump`).
 
 Clock model
 -----------
@@ -146,7 +152,7 @@ def next_event(s: int, N: int, D: int) -> int:
 
 
 class AgentNode:
-    """Agent ``observer.index`` of a live run (one asyncio task, its own socket and clock).
+    """Agent ``observer.index`` of a live run (its own socket, clock, random stream, record).
 
     Parameters
     ----------
@@ -197,6 +203,7 @@ class AgentNode:
         self.sock: socket.socket | None = None
         self._stop = False
         self._stamps = False
+        self._reader = False
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mono0: float | None = None
         self.send_errors = 0
@@ -209,14 +216,14 @@ class AgentNode:
         self.clock_offsets: dict[int, tuple[float, float]] = {}
 
     # -- time ------------------------------------------------------------------------
-    def _clock_step(self) -> int:
+    def clock_step(self) -> int:
         """The step of this agent's clock now (its processed step before the start)."""
         if self._mono0 is None:
             return self.step
         return math.floor((time.monotonic() - self._mono0) / self.h + 1e-9)
 
     # -- receiving -------------------------------------------------------------------
-    def _drain(self) -> None:
+    def drain(self) -> None:
         """Read every queued datagram (at most :data:`MAX_DRAIN`)."""
         sock = self.sock
         if sock is None:
@@ -271,7 +278,7 @@ class AgentNode:
         k = msg.seq - self.K0
         if k < 0:
             raise DecodeError("stale", f"round {k} before the start")
-        if k * self.N > max(self.step, self._clock_step()) + FUTURE_ROUNDS * self.N:
+        if k * self.N > max(self.step, self.clock_step()) + FUTURE_ROUNDS * self.N:
             raise DecodeError("future", f"round {k} while at step {self.step}")
         self.last_seq[j] = msg.seq
         stamp = msg.send_time - self.cfg.start
@@ -328,7 +335,8 @@ class AgentNode:
         if estimate:
             self.estimate_bytes += wire
 
-    def _exchange(self, k: int) -> None:
+    def exchange(self, k: int) -> None:
+        """Send the estimate of round ``k`` to every out-neighbour (with injected loss, delay)."""
         rec = self.record
         assert rec is not None
         if k * self.N + self.D > self.cfg.steps:
@@ -356,13 +364,27 @@ class AgentNode:
                 self._send(data, addr, True)
 
     def _jump(self, k: int, m: int) -> None:
+        rows = self.take_round(k)
+        self.record_jump(k, m, rows, self.obs.jump(self.xhat, self.values_of(rows)))
+
+    def take_round(self, k: int) -> dict[int, tuple[float, float, Array]]:
+        """The round-``k`` estimates that arrived (sender -> (send time, arrival, values))."""
+        return self.pending.pop(k, {})
+
+    @staticmethod
+    def values_of(rows: dict[int, tuple[float, float, Array]]) -> dict[int, Array]:
+        """``{sender: xhat_j}`` of the rows of :meth:`take_round`."""
+        return {j: v for j, (_, _, v) in rows.items()}
+
+    def record_jump(self, k: int, m: int, rows: dict[int, tuple[float, float, Array]],
+                    xhat: Array) -> None:
+        """Record the jump of round ``k`` at step ``m`` with ``rows``; ``xhat`` after it."""
         rec = self.record
         assert rec is not None
-        rows = self.pending.pop(k, {})
-        msgs = {j: v for j, (_, _, v) in rows.items()}
         for j, (stamp, arrival, v) in rows.items():
             self._record_recv(j, k, stamp, arrival, m, v)
-        self.xhat = self.obs.jump(self.xhat, msgs)
+        self.xhat = xhat
+        rec.final_xhat = xhat
         rec.counts["applied"] += len(rows)
         rec.counts["expected"] += len(self.obs.senders)
         rec.counts["jumps"] += 1
@@ -377,23 +399,15 @@ class AgentNode:
     # -- the steps -------------------------------------------------------------------
     def _advance_to(self, due: int) -> None:
         """Process the steps ``self.step + 1 .. due`` in order (flows, exchanges, jumps)."""
-        rec = self.record
-        assert rec is not None
         N, D = self.N, self.D
-        s = self.step + 1
-        while s <= due:
-            e = min(next_event(s, N, D), due)
-            block = self._segment(s, e)
-            self.xhat = block[-1, 2:2 + self.obs.n].copy()
-            rec.add("steps", block)
-            self.step = e
+        while self.step < due:
+            e = min(next_event(self.step + 1, N, D), due)
+            self.flow_to(e)
             if e % N == 0:
-                self._exchange(e // N)
+                self.exchange(e // N)
             elif e % N == D:
                 self._jump((e - D) // N, e)
-            s = e + 1
-        rec.final_step, rec.final_xhat = self.step, self.xhat.copy()
-        if self._ahead_ok and self.step < self.cfg.steps:
+        if self.reads_after_the_fact and self.step < self.cfg.steps:
             # nothing but a jump changes xhat, and the samples are known: flow to the next
             # event now, off the critical path of the exchange or jump there; after the
             # other agents of this process woken at this instant (call_soon)
@@ -402,6 +416,16 @@ class AgentNode:
             else:
                 self._precompute(self.step)
 
+    def flow_to(self, e: int) -> None:
+        """Flow through the steps ``self.step + 1 .. e`` (no event before ``e``); record them."""
+        rec = self.record
+        assert rec is not None
+        block = self._segment(self.step + 1, e)
+        self.xhat = block[-1, 2:2 + self.obs.n].copy()
+        rec.add("steps", block)
+        self.step = e
+        rec.final_step, rec.final_xhat = e, self.xhat
+
     def _precompute(self, at: int) -> None:
         if self.step != at or self.record is None or self._ahead is not None:
             return                            # it moved on meanwhile
@@ -409,7 +433,7 @@ class AgentNode:
         self._ahead = self._compute(s, min(next_event(s, self.N, self.D), self.cfg.steps))
 
     @property
-    def _ahead_ok(self) -> bool:
+    def reads_after_the_fact(self) -> bool:
         """The samples and inputs of future steps are known now (a relay, a model, a file)."""
         return (self.sensor is None or not self.sensor.live) and \
             (self.inputs is None or not self.inputs.live)
@@ -420,7 +444,7 @@ class AgentNode:
         return (self.sensor is not None and self.sensor.live and self.obs.m > 0) or \
             (self.inputs is not None and self.inputs.live)
 
-    def _inputs(self, s: int, e: int) -> Array | None:
+    def held_inputs(self, s: int, e: int) -> Array | None:
         """The input vector (q,) held on each of the steps ``s..e`` (unknown entries 0)."""
         q, count = self.obs.q, e - s + 1
         if not q:
@@ -451,7 +475,7 @@ class AgentNode:
             self._ahead = ahead[k:] if ahead.shape[0] > k else None
             return ahead[:k]
         self._ahead = None
-        if self._ahead_ok:
+        if self.reads_after_the_fact:
             full = self._compute(s, max(e, min(next_event(s, self.N, self.D), self.cfg.steps)))
             k = e - s + 1
             self._ahead = full[k:] if full.shape[0] > k else None
@@ -459,26 +483,33 @@ class AgentNode:
         return self._compute(s, e)
 
     def _compute(self, s: int, e: int) -> Array:
+        Y, yt = self.samples(s, e)
+        U = self.held_inputs(s, e)
+        X = self.obs.flow_steps(self.xhat, Y, self.h, U)
+        return self._rows(s, e, yt, X, Y, U)
+
+    def samples(self, s: int, e: int) -> tuple[Array, Array]:
+        """The samples held on the steps ``s..e`` (shape (e - s + 1, m_i)) and their times."""
         h, mi, count = self.h, self.obs.m, e - s + 1
         if self.sensor is None or mi == 0:
-            Y = np.zeros((count, mi))
-            yt = np.full(count, math.nan)
-        elif self.sensor.live:
-            Y = np.broadcast_to(self.y, (count, mi))
-            yt = np.full(count, self.y_time)
-        elif isinstance(self.sensor, ModelSensor):       # the plant model: one block
-            yt = np.arange(s - 1, e) * h
-            Y = self.sensor.read_steps(s - 1, e)
-        else:
-            yt = np.arange(s - 1, e) * h
-            Y = np.array([self.sensor.read(float(t)) for t in yt], dtype=float
-                         ).reshape(count, mi)
-        n, q = self.obs.n, self.obs.q
-        U = self._inputs(s, e)
-        out = np.empty((count, 2 + n + mi + q))
+            return np.zeros((count, mi)), np.full(count, math.nan)
+        if self.sensor.live:
+            return np.broadcast_to(self.y, (count, mi)), np.full(count, self.y_time)
+        yt: Array = np.arange(s - 1, e, dtype=np.float64) * h
+        if isinstance(self.sensor, ModelSensor):       # the plant model: one block
+            return self.sensor.read_steps(s - 1, e), yt
+        Y: Array = np.array([self.sensor.read(float(t)) for t in yt], dtype=np.float64
+                            ).reshape(count, mi)
+        return Y, yt
+
+    def _rows(self, s: int, e: int, yt: Array, X: Array, Y: Array, U: Array | None
+              ) -> Array:
+        """Rows ``m, y_time, xhat, y, u`` of the ``steps`` table for the steps ``s..e``."""
+        n, mi, q = self.obs.n, self.obs.m, self.obs.q
+        out = np.empty((e - s + 1, 2 + n + mi + q))
         out[:, 0] = np.arange(s, e + 1)
         out[:, 1] = yt
-        out[:, 2:2 + n] = self.obs.flow_steps(self.xhat, Y, h, U)
+        out[:, 2:2 + n] = X
         out[:, 2 + n:2 + n + mi] = Y
         if U is not None:
             out[:, 2 + n + mi:] = U
@@ -495,10 +526,12 @@ class AgentNode:
             self.u[self.known] = np.asarray(self.inputs.read(t), dtype=float
                                             ).reshape(len(self.known))
 
-    def _flush(self) -> None:
+    def flush(self) -> None:
+        """Append the record's new rows (and the head's fields when the head is rewritten)."""
         rec = self.record
         if rec is not None:
-            self._sync_head()
+            if rec.head_due:
+                self._sync_head()
             rec.flush()
 
     def _sync_head(self) -> None:
@@ -513,6 +546,25 @@ class AgentNode:
     def stop(self) -> None:
         """Finish after the current step (SIGTERM, SIGINT)."""
         self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        """True once :meth:`stop` was called."""
+        return self._stop
+
+    @property
+    def mono0(self) -> float | None:
+        """``t_0`` on the monotonic clock (None before :meth:`begin`)."""
+        return self._mono0
+
+    def set_flow_ahead(self, rows: Array) -> None:
+        """Take ``rows`` (of the ``steps`` table) as the flow from this step to the next event.
+
+        A scheduler that computed the flow of several agents at once
+        (:class:`.group.AgentGroup`) hands each its part; :meth:`flow_to` then
+        takes its steps from it.
+        """
+        self._ahead = rows
 
     def open_socket(self, bind: tuple[str, int]) -> socket.socket:
         """Bind this agent's UDP socket (non-blocking, with receive time stamps)."""
@@ -534,6 +586,44 @@ class AgentNode:
         self.sock = sock
         return sock
 
+    def begin(self, bind: tuple[str, int], first_step: int | None, readers: bool = True
+              ) -> int:
+        """Open the socket (and its reader), anchor the clock, open the record; the first step.
+
+        ``first_step``: default the next grid step after now (a restart).
+        """
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        sock = self.sock if self.sock is not None else self.open_socket(bind)
+        if readers:
+            loop.add_reader(sock.fileno(), self.drain)
+        self._reader = readers
+        h, M = self.h, self.cfg.steps
+        mono0 = time.monotonic() + (self.cfg.start - time.time())
+        self._mono0 = mono0
+        if first_step is None:
+            first_step = max(0, math.ceil((time.monotonic() - mono0) / h))
+        m = self.step = min(first_step, M)
+        self.record = AgentRecord(self.head, self.i, self.segment, self.obs.n, self.obs.m, m,
+                                  self.xhat, q=self.obs.q)
+        return m
+
+    def end(self) -> None:
+        """Read the last datagrams, record what is pending, close the record and socket."""
+        rec, sock = self.record, self.sock
+        assert rec is not None
+        if sock is not None and self._loop is not None and self._reader:
+            self._loop.remove_reader(sock.fileno())
+        self.drain()
+        for k in sorted(self.pending):
+            self._forget(k)
+        rec.status = "stopped" if self.step < self.cfg.steps else "finished"
+        self._sync_head()
+        rec.close()
+        if sock is not None:
+            sock.close()
+        self.sock = None
+
     async def run(self, bind: tuple[str, int], first_step: int | None = None,
                   on_step: Callable[[int], None] | None = None) -> int:
         """Run until the last step or :meth:`stop`; returns 0.
@@ -541,25 +631,16 @@ class AgentNode:
         ``first_step``: default the next grid step after now (a restart).
         ``on_step``: called after each wake-up with the step reached (tests).
         """
-        loop = asyncio.get_running_loop()
-        self._loop = loop
-        sock = self.sock if self.sock is not None else self.open_socket(bind)
-        loop.add_reader(sock.fileno(), self._drain)
-        h, M = self.h, self.cfg.steps
-        mono0 = time.monotonic() + (self.cfg.start - time.time())
-        self._mono0 = mono0
-        if first_step is None:
-            first_step = max(0, math.ceil((time.monotonic() - mono0) / h))
-        m = self.step = min(first_step, M)
-        self.record = rec = AgentRecord(self.head, self.i, self.segment, self.obs.n,
-                                        self.obs.m, m, self.xhat, q=self.obs.q)
+        m = self.begin(bind, first_step)
+        assert self._mono0 is not None
+        mono0, h, M = self._mono0, self.h, self.cfg.steps
         live = self._wakes_every_step
         try:
             wait0 = mono0 + m * h - time.monotonic()
             if wait0 > 0:
                 await asyncio.sleep(wait0)
             if m % self.N == 0:
-                self._exchange(m // self.N)
+                self.exchange(m // self.N)
             self._read_live()
             next_flush = time.monotonic() + FLUSH_INTERVAL
             while m < M and not self._stop:
@@ -568,9 +649,9 @@ class AgentNode:
                 delay = min(mono0 + target * h, next_flush) - now
                 if delay > 0:
                     await asyncio.sleep(delay)
-                due = min(M, self._clock_step())
+                due = min(M, self.clock_step())
                 if due > m:
-                    self._drain()          # what arrived while we slept or were held up
+                    self.drain()          # what arrived while we slept or were held up
                     self._advance_to(due)
                     m = due
                     self._read_live()
@@ -578,16 +659,8 @@ class AgentNode:
                         on_step(m)
                 now = time.monotonic()
                 if now >= next_flush:
-                    self._flush()
+                    self.flush()
                     next_flush = max(next_flush + FLUSH_INTERVAL, now)
-            rec.status = "stopped" if self._stop and m < M else "finished"
         finally:
-            loop.remove_reader(sock.fileno())
-            self._drain()
-            for k in sorted(self.pending):
-                self._forget(k)
-            self._sync_head()
-            rec.close()
-            sock.close()
-            self.sock = None
+            self.end()
         return 0

@@ -1,7 +1,8 @@
 """What one agent records, append-only: ``agent-<i>-<segment>.<table>.f8`` and a head.
 
 Each table is a file of float64 rows of fixed width, appended every
-:data:`FLUSH_INTERVAL` seconds and when the agent stops; the rows of a
+:data:`FLUSH_INTERVAL` seconds (:data:`GROUP_FLUSH_INTERVAL` in a process of
+several agents) and when the agent stops; the rows of a
 flush are written once and never rewritten, so the work of a run is
 O(duration) and the memory holds one flush's rows. The head
 ``agent-<i>-<segment>.json`` (status, rejections, counts, last state) is
@@ -42,11 +43,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint", "read_record",
-           "record_path"]
+__all__ = ["FLUSH_INTERVAL", "GROUP_FLUSH_INTERVAL", "TABLES", "AgentRecord", "load_checkpoint",
+           "read_record", "record_path"]
 
 Array = NDArray[np.float64]
 FLUSH_INTERVAL = 0.25
+#: seconds between flushes in a process of several agents (:class:`.group.AgentGroup`):
+#: each flush costs a ``write`` per table and agent; a faulted agent runs alone, so the
+#: checkpoint a restart starts from stays :data:`FLUSH_INTERVAL` old at most
+GROUP_FLUSH_INTERVAL = 1.0
 #: flushes between two rewrites of the head (an atomic replace costs about a millisecond)
 HEAD_EVERY = 40
 TABLES = ("steps", "jumps", "sent", "recv", "exch", "flush")
@@ -95,6 +100,11 @@ class AgentRecord:
         self.bytes_written = 0
         self._flushes = 0
         self._write_head()
+
+    @property
+    def head_due(self) -> bool:
+        """True if the next :meth:`flush` rewrites the head (bring its fields up to date)."""
+        return (self._flushes + 1) % HEAD_EVERY == 0
 
     def table_path(self, table: str) -> Path:
         """The file of ``table``."""

@@ -1,13 +1,13 @@
 """Entry point of the processes :mod:`.launcher` starts (``python -m multihop.runtime.worker``).
 
 ``worker SPEC SEGMENT I1,I2,...`` runs the agents ``I1, I2, ...`` (scenario
-indices) as asyncio tasks of one process, each with its own socket, clock and
-record. The process loads the run's files (``SPEC`` is ``run.json`` of the
-run folder), prepares every agent (matrices, exponentials, the plant model,
-bound sockets), prints ``READY`` and waits (at most ``SPEC["wait"]`` seconds)
-for one line ``GO <t0>`` on its standard input: ``t0`` is the run's start
-(Unix time). A restarted agent (``SEGMENT > 0``) starts from its checkpoint
-at the next step of its clock.
+indices) in one process, on one scheduler task (:class:`.group.AgentGroup`),
+each with its own socket, clock and record. The process loads the run's
+files (``SPEC`` is ``run.json`` of the run folder), prepares every agent
+(matrices, exponentials, the plant model, bound sockets), prints ``READY``
+and waits (at most ``SPEC["wait"]`` seconds) for one line ``GO <t0>`` on its
+standard input: ``t0`` is the run's start (Unix time). A restarted agent
+(``SEGMENT > 0``) starts from its checkpoint at the next step of its clock.
 
 Exit status: 0 done, 4 no GO in time, 5 cannot bind a port. After the run it
 writes ``cpu-<first index>-<segment>.json``: the agents and the CPU seconds
@@ -92,6 +92,7 @@ def build_nodes(scenario: Any, design: Any, cfg: RuntimeConfig, indices: Sequenc
     for i in indices:
         obs = LocalObserver(mats, i)
         maps = obs.disc.maps(cfg.step)       # the one exponential, before the clock starts
+        obs.composed(cfg.step)               # and its composed powers
         if plant is None:
             plant = PlantModel.for_run(scenario, maps.plant, np.asarray(x0, dtype=float),
                                        cfg.step, cfg.seed)
@@ -120,7 +121,11 @@ def build_nodes(scenario: Any, design: Any, cfg: RuntimeConfig, indices: Sequenc
 
 
 async def run_nodes(nodes: Sequence[Any], first_step: int | None) -> int:
-    """Run every node as a task of this loop; SIGTERM / SIGINT stop them all."""
+    """Run the nodes on this loop (:func:`.group.run_agents`); SIGTERM / SIGINT stop them all.
+
+    The agents that read their sensor after the fact share one scheduler task
+    (:class:`.group.AgentGroup`); an agent with a live device runs on its own.
+    """
     loop = asyncio.get_running_loop()
 
     def stop() -> None:
@@ -130,8 +135,9 @@ async def run_nodes(nodes: Sequence[Any], first_step: int | None) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         with contextlib.suppress(NotImplementedError, RuntimeError):  # not the main thread
             loop.add_signal_handler(sig, stop)
-    codes = await asyncio.gather(*(nd.run(nd.cfg.agents[nd.i], first_step) for nd in nodes))
-    return max(codes, default=0)
+    from .group import run_agents
+
+    return await run_agents(nodes, first_step)
 
 
 def main(argv: list[str]) -> int:
