@@ -125,9 +125,10 @@ def run_cmd(
         "--seed", help="Seed of the plant's disturbances and of the injected loss and jitter"
                        " [default: simulation.seed].", show_default=False)] = None,
     agents_per_process: Annotated[int | None, typer.Option(
-        "--agents-per-process", help="Agents per process, as asyncio tasks, each with its own"
-                                     " socket and clock [default: about two processes per"
-                                     " core].", show_default=False)] = None,
+        "--agents-per-process", help="Agents per process, run by one scheduler task (one"
+                                     " wake-up per event instant for all of them), each with"
+                                     " its own socket and clock [default: about two"
+                                     " processes per core].", show_default=False)] = None,
     insecure: InsecureOpt = False,
     hosts: Annotated[Path | None, typer.Option(
         "--hosts", help="TOML map [agents] name = 'host:port': the addresses the agents bind"
