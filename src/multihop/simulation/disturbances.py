@@ -352,7 +352,7 @@ class BlockStream:
             = None
         self._next_chunk = 0
         self._scatter_idx: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
-        self.flat = int(self.dims.sum())
+        self.flat = sum(int(d) for d in dims)
 
     @property
     def _scatter(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -474,6 +474,33 @@ class BlockStream:
         if c in self._major:
             return self._chunks[c][index % CHUNK]
         return self._chunks[c][:, index % CHUNK]
+
+    def span(self, lo: int, hi: int) -> Array:
+        """``v[lo], ..., v[hi - 1]`` stacked: shape ``(runs, hi - lo, B, width)`` (a new array).
+
+        The values of :meth:`get` (zeros if the stream is inactive), gathered a
+        chunk at a time instead of one index at a time (:mod:`.stacked`).
+        """
+        shape = (self.runs, hi - lo, self.dims.size, self.width)
+        if not self.active or hi <= lo:
+            return np.zeros(shape)
+        if self._array is not None:
+            self.get(hi - 1)                     # the message for a short array
+            return np.array(self._array[:, lo:hi])
+        if self._func is not None:
+            return np.stack([self._call(i) for i in range(lo, hi)], axis=1)
+        self.get(hi - 1)                         # drawn
+        out = np.empty(shape)
+        i = lo
+        while i < hi:
+            c = i // CHUNK
+            j = min(hi, (c + 1) * CHUNK)
+            block = self._chunks[c]
+            a, b = i - c * CHUNK, j - c * CHUNK
+            out[:, i - lo:j - lo] = block[a:b].transpose(1, 0, 2, 3) if c in self._major \
+                else block[:, a:b]
+            i = j
+        return out
 
     def _fill(self, c: int) -> None:
         """Draw chunk ``c`` a block of runs at a time, with its squared norms (in cache)."""

@@ -41,6 +41,7 @@ from .fused import SyncLoop, is_synchronous
 from .links import LinkModel
 from .plan import PLOT_SAMPLES, SAMPLES_PER_PERIOD, LoopOutput, RunOptions, RunPlan, grid_per_period
 from .settings import DisturbanceInput, Dropout, InputSource, Overrides, resolve_settings
+from .stacked import StackedLoop, use_stacked
 from .trajectory import Trajectory
 from .trigger import EventTrigger
 
@@ -242,7 +243,9 @@ def simulate(
         dropout=dropout, jitter=jitter, delay=delay, loss=loss, kind=kind, process=process,
         measurement=measurement, communication=communication, inputs=inputs))
     x0_run, xhat0_run, starts = _per_run_initial(over.x0, over.xhat0, runs, scenario)
-    settings = resolve_settings(scenario, dataclasses.replace(over, x0=x0_run, xhat0=xhat0_run))
+    if x0_run is not over.x0 or xhat0_run is not over.xhat0:    # per-run states: run 0's
+        over = dataclasses.replace(over, x0=x0_run, xhat0=xhat0_run)
+    settings = resolve_settings(scenario, over)
     spec = settings.spec
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
         raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
@@ -555,7 +558,10 @@ class _EventQueue:
 
 def _run_plan(plan: RunPlan, fused: bool, deterministic: bool) -> Trajectory:
     """The fused synchronous loop (:mod:`.fused`) or the event queue, then the trajectory."""
-    out = SyncLoop(plan, deterministic).run() if fused else _EventQueue(plan).run()
+    if fused and use_stacked(plan, deterministic):
+        out = StackedLoop(plan).run()
+    else:
+        out = SyncLoop(plan, deterministic).run() if fused else _EventQueue(plan).run()
     plan.release()          # drop the drawn blocks now: the next chunk draws its own
     if plan.bar is not None:
         plan.bar.chunk_done(plan.end[0] + 1)

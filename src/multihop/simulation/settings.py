@@ -9,6 +9,7 @@ bad value gets the same message, naming the field (``simulation.timing.jitter``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import numbers
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -161,15 +162,21 @@ def _source(name: str, value: Any, default: float) -> tuple[float | None, Source
 SETTINGS_CACHE = 64
 
 
+@functools.cache
+def _fields() -> tuple[str, ...]:
+    """The field names of :class:`Overrides`, in order."""
+    return tuple(f.name for f in dataclasses.fields(Overrides))
+
+
 def _fingerprint(o: Overrides) -> tuple[Any, ...] | None:
     """The overrides by value, or ``None`` when they are not worth keeping (or comparing)."""
     out: list[Any] = []
-    for f in dataclasses.fields(o):
-        v = getattr(o, f.name)
+    for name in _fields():
+        v = getattr(o, name)
         if v is None or isinstance(v, bool | int | float | str | np.integer | np.floating):
-            out.append((f.name, type(v).__name__, v))
-        elif f.name in ("x0", "xhat0") or isinstance(v, list | tuple | np.ndarray):
-            if f.name not in ("x0", "xhat0"):
+            out.append((name, type(v).__name__, v))
+        elif name in ("x0", "xhat0") or isinstance(v, list | tuple | np.ndarray):
+            if name not in ("x0", "xhat0"):
                 return None
             try:
                 a = np.asarray(v, dtype=float)
@@ -177,9 +184,9 @@ def _fingerprint(o: Overrides) -> tuple[Any, ...] | None:
                 return None
             if a.size > 4096:
                 return None
-            out.append((f.name, a.shape, a.tobytes()))
+            out.append((name, a.shape, a.tobytes()))
         elif isinstance(v, NoiseModel):
-            out.append((f.name, type(v).__name__, v.bound))
+            out.append((name, type(v).__name__, v.bound))
         else:
             return None
     return tuple(out)

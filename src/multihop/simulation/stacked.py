@@ -1,0 +1,430 @@
+"""The stacked path: small networks as one LTI recursion on the whole state.
+
+For a small network the cost of a period is the number of numpy calls, not
+the flops: the batched per-agent kernels (:mod:`.kernels`) spend a few calls
+on the flow and a few on the jump, each on ``p`` blocks of ``n x n``. Here the
+state is stacked, ``z = (x, xhat_1, ..., xhat_p)`` of size ``N = n (p + 1)``,
+and every map is one dense matrix:
+
+* a flow over ``c`` hold steps of length ``h`` with the disturbances held on
+  each: ``z <- F^c z + sum_l F^(c-1-l) G u_l``, where ``F`` (``N x N``) and
+  ``G`` (``N x (n + p m)``, the columns of ``u = (d_0, d_1, ..., d_p)``) are
+  the exact step maps of :class:`.engine.Discretisation` over ``h``, stacked;
+  noise-free, one flow of length ``s`` is ``z <- F_s z``;
+* the jump: ``z <- J z + J_w w`` with ``J = I + sum_e (E_s - E_r) G_e`` over
+  the edges ``e = (r <- s)`` and ``J_w`` the ``G_e`` of each message's noise;
+* a period (jump to jump): ``z+_(k+1) = M z+_k + b_k`` with ``M = J F^q`` and
+  ``b_k = J Gamma_q u_k + J_w w_k`` (``Gamma_q = [F^(q-1) G, ..., G]``, the
+  ``q`` hold steps of the period side by side).
+
+The forcing ``b_k`` of a block of periods is one product over all of them,
+the recursion is one ``(runs, N) @ (N, N)`` product per period, and the
+states just before the jumps (``F^q z+_k + Gamma_q u_k``) are one product
+over the block afterwards. The composed matrices are computed once per design
+and schedule (:func:`multihop.caching.table`); they are products of the exact
+step maps, so the states equal those of :class:`.kernels.BlasKernels` to
+rounding (``tests/test_stacked.py``).
+
+Chosen by :func:`use_stacked` for the default kernels (never with
+``deterministic=True``, whose bitwise contract is :class:`.kernels.RowKernels`'),
+a synchronous schedule without loss masks, dropouts, triggers, delay
+compensation or known inputs, ``record="jumps"`` or ``"final"``, exchanges and
+the end on the hold grid, and ``N <= STACKED_MAX`` (the measured crossover,
+``benchmarks/issue24.py``: above it the dense ``N x N`` products cost more
+than the per-agent blocks).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..caching import table
+from .plan import LoopOutput, RunPlan
+
+__all__ = ["STACKED_MAX", "StackedLoop", "use_stacked"]
+
+Array = NDArray[np.float64]
+
+#: largest stacked state ``N = n (p + 1)`` of the stacked path: the measured crossover with
+#: the per-agent kernels (``benchmarks/issue24.py``, section "Small networks")
+STACKED_MAX = 160
+
+#: bytes of the held values of one block of periods (the noise is gathered a block at a time)
+BLOCK_BYTES = 4 * 1024**2
+
+
+def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
+    """True when the synchronous ``plan`` runs on the stacked path (see the module notes).
+
+    Examples
+    --------
+    >>> from multihop import design, example_scenario
+    >>> from multihop.simulation.engine import ObserverMatrices
+    >>> from multihop.simulation.plan import RunOptions
+    >>> from multihop.simulation.settings import Overrides, resolve_settings
+    >>> sc = example_scenario("paper")
+    >>> obs = design(sc)
+    >>> plan = RunPlan.build(resolve_settings(sc, Overrides(duration=1.0)), obs,
+    ...                      ObserverMatrices.cached(obs), RunOptions(None, "jumps"), runs=1)
+    >>> use_stacked(plan, False), use_stacked(plan, True)
+    (True, False)
+    """
+    mats = plan.mats
+    if deterministic or mats.n * (mats.p + 1) > STACKED_MAX:
+        return False
+    if plan.record not in ("jumps", "final") or plan.bar is not None:
+        return False
+    if (plan.loss is not None or bool(plan.dropouts) or plan.trigger is not None
+            or plan.compensate is not None or plan.delay != 0 or mats.q
+            or plan.fires.asynchronous):
+        return False
+    h = plan.hold
+    if h is None:
+        return True
+    tol = plan.clock.tol
+    return all(abs(o - round(o / h) * h) <= tol for o in (plan.fires.base[1], plan.end[1]))
+
+
+class _Maps(NamedTuple):
+    """Stacked maps of one flow segment: ``z <- z @ FT + u @ GT`` (``GT`` None noise-free)."""
+
+    FT: Array
+    GT: Array | None
+
+
+class _Period(NamedTuple):
+    """One period jump to jump: ``z+ <- z+ @ MT + u @ BT + w @ JwT``, before the jump by ``flow``.
+
+    ``xrow`` (n, N) and ``own`` (p, n, n) are the blocks of ``flow.FT`` that are not
+    zero: the plant's state feeds every block, each agent's estimate only its own.
+    """
+
+    MT: Array
+    BT: Array | None
+    flow: _Maps
+    xrow: Array
+    own: Array
+
+
+class StackedLoop:
+    """The stacked recursion of a :class:`~.plan.RunPlan` (see the module notes).
+
+    Parameters
+    ----------
+    plan : RunPlan
+        A plan for which :func:`use_stacked` holds; only read.
+    """
+
+    def __init__(self, plan: RunPlan) -> None:
+        self.plan = plan
+        mats = plan.mats
+        self.n, self.p = mats.n, mats.p
+        self.N = mats.n * (mats.p + 1)
+        self.held = plan.hold is not None
+        self.mw = mats.own_width if self.held else 0
+        self.nu = mats.n + mats.p * self.mw
+        self._memo: dict[tuple[object, ...], object] = table(mats, "stacked", self.held)
+
+    # -- matrices ----------------------------------------------------------------------
+    def _step(self, s: float) -> _Maps:
+        """The stacked exact step over ``s`` (held values as columns ``(d_0, d_1, ..., d_p)``)."""
+        hit = self._memo.get(("step", s))
+        if hit is not None:
+            self.plan.disc.maps(s)                  # counts the step length
+            return hit  # type: ignore[return-value]
+        m = self.plan.disc.maps(s)
+        n, p, N, mw = self.n, self.p, self.N, self.mw
+        F = np.zeros((N, N))
+        F[:n, :n] = m.plant[:, :n]
+        idx = np.arange(p)
+        F4 = F[n:].reshape(p, n, p + 1, n)
+        F4[:, :, 0] = m.Bu[:, :, :n]
+        F4[idx, :, idx + 1] = m.Ad
+        G = None
+        if self.held:
+            G = np.zeros((N, self.nu))
+            G[:n, :n] = m.plant[:, n:]
+            G[n:, :n] = m.Bu[:, :, n:].reshape(p * n, n)
+            G4 = G[n:, n:].reshape(p, n, p, mw)
+            G4[idx, :, idx] = m.Bdm
+            # G is a view of a fresh array: the writes above fill it
+        out = _Maps(np.ascontiguousarray(F.T), None if G is None else np.ascontiguousarray(G.T))
+        self._memo["step", s] = out
+        return out
+
+    def _held(self, c: int) -> _Maps:
+        """``c`` hold steps composed: ``z <- F^c z + [F^(c-1) G, ..., G] (u_1, ..., u_c)``."""
+        h = self.plan.hold
+        assert h is not None
+        one = self._step(h)
+        hit = self._memo.get(("held", h, c))
+        if hit is not None:
+            return hit  # type: ignore[return-value]
+        assert one.GT is not None
+        FT, GT = one.FT, one.GT
+        P = np.eye(self.N)                              # (F^l)^T, l = 0 .. c - 1
+        cols = []
+        for _ in range(c):
+            cols.append(GT @ P)                         # (F^l G)^T
+            P = P @ FT
+        out = _Maps(np.ascontiguousarray(P), np.ascontiguousarray(np.concatenate(cols[::-1])))
+        self._memo["held", h, c] = out
+        return out
+
+    def _flow(self, c: int, s: float) -> _Maps:
+        """The flow of a segment: ``c`` hold steps (held), else one step of length ``s``."""
+        return self._held(c) if self.held else self._step(s)
+
+    def _jump(self) -> tuple[Array, Array]:
+        """``J^T`` and ``J_w^T`` (messages' noise ``w`` as ``(E n)`` columns, edge order)."""
+        hit = self._memo.get(("jump",))
+        if hit is not None:
+            return hit  # type: ignore[return-value]
+        mats, n, N = self.plan.mats, self.n, self.N
+        E = mats.edges
+        J = np.eye(N)
+        Jw = np.zeros((N, E * n))
+        for e in range(E):
+            r = slice(n * (1 + int(mats.receivers[e])), n * (2 + int(mats.receivers[e])))
+            s = slice(n * (1 + int(mats.senders[e])), n * (2 + int(mats.senders[e])))
+            J[r, r] -= mats.G[e]
+            J[r, s] += mats.G[e]
+            Jw[r, e * n:(e + 1) * n] = mats.G[e]
+        out = (np.ascontiguousarray(J.T), np.ascontiguousarray(Jw.T))
+        self._memo["jump",] = out
+        return out
+
+    def _period(self, c: int, s: float) -> _Period:
+        key = ("period", self.plan.hold, c, s)
+        flow = self._flow(c, s)
+        hit = self._memo.get(key)
+        if hit is not None:
+            return hit  # type: ignore[return-value]
+        JT, _ = self._jump()
+        n, p = self.n, self.p
+        ar = np.arange(1, p + 1)
+        out = _Period(np.ascontiguousarray(flow.FT @ JT),
+                      None if flow.GT is None else np.ascontiguousarray(flow.GT @ JT), flow,
+                      np.ascontiguousarray(flow.FT[:n]),
+                      np.ascontiguousarray(flow.FT.reshape(p + 1, n, p + 1, n)[ar, :, ar]))
+        self._memo[key] = out
+        return out
+
+    # -- main loop ---------------------------------------------------------------------
+    def run(self) -> LoopOutput:
+        """Records, jump times, ``sup |d|^2`` and counters, as :class:`.fused.SyncLoop`."""
+        it = self.plan
+        clock, R, n, p, N = it.clock, it.runs, self.n, self.p, self.N
+        T, tol, end, base = clock.period, clock.tol, it.end, it.fires.base
+        # jumps at (base[0] + k, f), k = 0 .. K - 1, as long as they are not after the end
+        f = base[1]
+        K = max(0, end[0] - base[0] + (1 if clock.step((end[0], f), end) >= -tol else 0))
+        h = it.hold
+        q = 0 if h is None else round(T / h)
+        tail = clock.step((base[0] + K - 1, f), end) if K else clock.step((0, 0.0), end)
+        at_end = K > 0 and abs(tail) <= tol       # a jump at the final time
+        keep = it.record == "jumps"
+        # records: t = 0, before / after every jump, the final time (record="final": the
+        # final time, or before / after a jump there)
+        first = 0 if keep else K - 1
+        size = (1 + 2 * K if keep else 2 if at_end else 0) + (0 if at_end else 1)
+        Z = np.empty((R, size, N))
+        x0, xh0 = it.initial                       # per-run states, or the spec's
+        z = np.empty((R, N))
+        z[:, :n] = np.asarray(it.settings.spec.x0 if x0 is None else x0, dtype=float)
+        xh = np.asarray(it.settings.spec.xhat0 if xh0 is None else xh0, dtype=float)
+        z[:, n:] = xh.reshape(-1, p * n)
+        if keep:
+            Z[:, 0] = z
+        self.dmax, self.wmax = np.zeros(R), np.zeros(R)
+        g = 0                                      # next hold step
+        zm = z                                     # the state before the last jump so far
+        if K:                                      # t = 0 to the first jump
+            z, g = self._advance(z, base[0] * q + (0 if h is None else round(f / h)),
+                                 clock.step((0, 0.0), base), g)
+            zm = z
+            JT, JwT = self._jump()
+            w = self._noise(0, 1)
+            z = zm @ JT if w is None else zm @ JT + w[:, 0] @ JwT
+            if keep:
+                Z[:, 1], Z[:, 2] = zm, z
+        k = 1
+        while k < K:                               # whole periods, in blocks (bounded memory)
+            nb = max(1, min(K - k, 256, BLOCK_BYTES // max(1, 8 * R * q * self.nu)))
+            z, zm, before, after, g = self._periods(z, nb, k, q, g, keep)
+            if before is not None:
+                Z[:, 1 + 2 * k:1 + 2 * (k + nb):2] = before
+                Z[:, 2 + 2 * k:2 + 2 * (k + nb):2] = after
+            it.comm.release(k)
+            k += nb
+        if at_end:
+            if not keep:
+                Z[:, 0], Z[:, 1] = zm, z
+        else:
+            cf = 0 if h is None else end[0] * q + round(end[1] / h) - g
+            Z[:, -1], g = self._advance(z, cf, tail, g)
+        fo, eo = self._offset(f, q), self._offset(end[1], q)
+        jumps = (np.arange(base[0], base[0] + K) * T + min(fo, f)).tolist()
+        t = np.empty(size)
+        j = np.empty(size, dtype=np.int64)
+        if keep or at_end:
+            lo = 1 if keep else 0
+            m = 2 * (K - first)
+            t[lo:lo + m] = np.repeat(np.array(jumps[first:]), 2)
+            j[lo:lo + m] = (np.arange(m) + 1) // 2 + first
+        if keep:
+            t[0], j[0] = 0.0, 0
+        if not at_end:
+            t[-1], j[-1] = end[0] * T + eo, K
+        E = it.mats.edges
+        return LoopOutput(t.tolist(), j.tolist(), np.ascontiguousarray(Z[:, :, :n]),
+                          Z[:, :, n:].reshape(R, size, p, n), jumps, self.dmax, E * K,
+                          np.full(R, E * K, dtype=np.int64), self.wmax)
+
+    def _offset(self, o: float, q: int) -> float:
+        """The key of the instant at offset ``o``: a hold-step start within ``tol`` of it, if any.
+
+        Instants within ``Clock.tol`` are one instant keyed by its first event
+        (:meth:`.fused.SyncLoop._instants`): a record's time is that key's.
+        """
+        h = self.plan.hold
+        if h is None:
+            return o
+        m = round(o / h)
+        start = float(m * h)                       # the offsets of np.arange(q) * h
+        return start if m < q and abs(start - o) <= self.plan.clock.tol else o
+
+    def _periods(self, z: Array, nb: int, k: int, q: int, g: int,
+                 keep: bool) -> tuple[Array, Array, Array | None, Array | None, int]:
+        """Periods ``k .. k + nb - 1`` (jump to jump) from ``z`` just after jump ``k - 1``.
+
+        Returns the state after the last, before it, the states before and after
+        every jump of the block (``keep``; else ``None``) and the next hold step.
+        """
+        R, N = z.shape
+        per = self._period(q, self.plan.clock.period)
+        U = None
+        if self.held:
+            U = self._inputs(g, g + nb * q).reshape(R, nb, q * self.nu)
+            g += nb * q
+        w = self._noise(k, k + nb)
+        b = None                                   # the forcing of every period: one product
+        if U is not None:
+            assert per.BT is not None
+            b = U @ per.BT
+        if w is not None:
+            b = w @ self._jump()[1] if b is None else b + w @ self._jump()[1]
+        FT, GT = per.flow
+        if b is None:                              # noise-free: powers of M, no recursion
+            if not keep:
+                y = self._pow(z, nb - 1)           # after jump k + nb - 2
+                zm = y @ FT
+                return zm @ self._jump()[0], zm, None, None, g
+            V = self._powers(z, nb)                # (nb + 1, R, N): z, M z, ..., M^nb z
+            before = self._flow_many(V[:-1].transpose(1, 0, 2), per)
+            return V[-1], before[:, -1], before, V[1:].transpose(1, 0, 2), g
+        else:
+            zp = np.empty((nb, R, N))
+            prev = z
+            for i in range(nb):                    # the recursion: one product per period
+                np.matmul(prev, per.MT, out=zp[i])
+                zp[i] += b[:, i]
+                prev = zp[i]
+            after = zp.transpose(1, 0, 2)          # (R, nb, N)
+            if not keep:
+                zm = (z if nb == 1 else after[:, -2]) @ FT
+                if U is not None:
+                    assert GT is not None
+                    zm = zm + U[:, -1] @ GT
+                return after[:, -1], zm, None, None, g
+        # the states before the jumps, in one structured product (flows do not couple agents)
+        before = self._flow_many(np.concatenate([z[:, None], after[:, :-1]], axis=1), per)
+        if U is not None:
+            assert GT is not None
+            before += U @ GT
+        return after[:, -1], before[:, -1], before, after, g
+
+    def _powers(self, z: Array, nb: int) -> Array:
+        """``z, M z, M^2 z, ..., M^nb z`` as (nb + 1, R, N): doubling, one product per power of two.
+
+        ``[z, ..., M^(c-1) z] -> [M^c z, ..., M^(2c-1) z]`` with ``M^c`` (kept per
+        design): ``log2(nb)`` products of growing width instead of ``nb``
+        matrix-vector products, each bounded by its call and by reading ``M``.
+        """
+        R, N = z.shape
+        V = np.empty((nb + 1, R, N))
+        V[0] = z
+        done, j = 1, 0
+        while done < nb + 1:
+            c = min(done, nb + 1 - done)
+            np.matmul(V[:c].reshape(c * R, N), self._power_T(j),
+                      out=V[done:done + c].reshape(c * R, N))
+            done, j = done + c, j + 1
+        return V
+
+    def _pow(self, z: Array, e: int) -> Array:
+        """``M^e z`` by binary powers (``record='final'``)."""
+        j = 0
+        while e:
+            if e & 1:
+                z = z @ self._power_T(j)
+            e >>= 1
+            j += 1
+        return z
+
+    def _power_T(self, j: int) -> Array:
+        """``(M^(2^j))^T`` of the period map (kept per design and schedule)."""
+        key = ("power", self.plan.clock.period, j)
+        hit = self._memo.get(key)
+        if hit is None:
+            if j == 0:
+                hit = self._period(0, self.plan.clock.period).MT
+            else:
+                prev = self._power_T(j - 1)
+                hit = np.ascontiguousarray(prev @ prev)
+            self._memo[key] = hit
+        return hit  # type: ignore[return-value]
+
+    def _flow_many(self, Z: Array, per: _Period) -> Array:
+        """``Z @ F^T`` for states ``Z`` (R, K, N) by blocks: the ``x`` rows and each agent's."""
+        n, p = self.n, self.p
+        R, K, N = Z.shape
+        out = Z[:, :, :n].reshape(R * K, n) @ per.xrow            # x feeds every block
+        xh = Z[:, :, n:].reshape(R * K, p, n).transpose(1, 0, 2)     # (p, RK, n)
+        out[:, n:] += np.matmul(xh, per.own).transpose(1, 0, 2).reshape(R * K, p * n)
+        return out.reshape(R, K, N)
+
+    def _advance(self, z: Array, c: int, s: float, g: int) -> tuple[Array, int]:
+        """Flow ``z`` over ``c`` hold steps from hold step ``g`` (held), or over ``s``."""
+        if self.held:
+            if c == 0:
+                return z, g
+            mp = self._held(c)
+            U = self._inputs(g, g + c)
+            assert mp.GT is not None
+            return z @ mp.FT + U.reshape(z.shape[0], -1) @ mp.GT, g + c
+        return (z @ self._step(s).FT if s else z), g
+
+    def _inputs(self, lo: int, hi: int) -> Array:
+        """Held values of hold steps ``lo .. hi - 1`` as (R, hi - lo, nu); updates ``sup |d|^2``."""
+        it = self.plan
+        d0 = it.proc.span(lo, hi)[:, :, 0]                        # (R, L, n)
+        dm = it.meas.span(lo, hi)                                  # (R, L, p, mw)
+        sq = np.sum(d0 * d0, axis=-1) + np.sum(dm * dm, axis=(2, 3))
+        self.dmax = np.maximum(self.dmax, sq.max(axis=1))
+        it.proc.release(hi)
+        it.meas.release(hi)
+        R, L = d0.shape[:2]
+        return np.concatenate([d0, dm.reshape(R, L, -1)], axis=-1)
+
+    def _noise(self, r0: int, r1: int) -> Array | None:
+        """Communication noise of rounds ``r0 .. r1 - 1`` (R, rounds, E n); keeps ``sup |w|^2``."""
+        it = self.plan
+        if not (it.comm.active and it.mats.edges):
+            return None
+        w = it.comm.span(r0, r1)                                   # (R, K, E, n)
+        self.wmax = np.maximum(self.wmax, np.sum(w * w, axis=-1).sum(axis=-1).max(axis=1))
+        return w.reshape(w.shape[0], r1 - r0, -1)

@@ -1,0 +1,123 @@
+"""The stacked path of small networks (:mod:`multihop.simulation.stacked`) against the others."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from multihop import design
+from multihop.exceptions import MultihopError, NumericalWarning
+from multihop.simulation import runner, simulate
+from multihop.simulation.engine import ObserverMatrices
+from multihop.simulation.plan import RunOptions, RunPlan
+from multihop.simulation.settings import Overrides, resolve_settings
+from multihop.simulation.stacked import STACKED_MAX, use_stacked
+from strategies import scenarios
+
+NOISE = dict(process=0.04, measurement=0.04, communication=0.02, kind="box")
+
+
+def _per_agent(monkeypatch: pytest.MonkeyPatch, sc, obs, **kw):
+    """The same call on the per-agent kernels (the stacked path switched off)."""
+    with monkeypatch.context() as m:
+        m.setattr(runner, "use_stacked", lambda plan, deterministic: False)
+        return simulate(sc, obs, **kw)
+
+
+def _check_same(a, b, tol=1e-12):
+    """Schedules, counters and records identical; states equal to rounding."""
+    for k in ("t", "j", "jump_times", "messages_delivered"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert a.messages_sent == b.messages_sent
+    np.testing.assert_allclose(a.d_sup, b.d_sup, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(a.w_sup, b.w_sup, rtol=1e-14, atol=0)
+    scale = max(1.0, float(np.abs(b.xhat).max()), float(np.abs(b.x).max()))
+    assert float(np.abs(a.x - b.x).max()) <= tol * scale
+    assert float(np.abs(a.xhat - b.xhat).max()) <= tol * scale
+
+
+def _plan(obs, record="jumps", **kw):
+    sc = obs.scenario
+    return RunPlan.build(resolve_settings(sc, Overrides(duration=1.0, **kw)), obs,
+                         ObserverMatrices.cached(obs), RunOptions(None, record), runs=1)
+
+
+def test_the_choice(paper_radius_design):
+    obs = paper_radius_design
+    assert use_stacked(_plan(obs), False)
+    assert use_stacked(_plan(obs, "final", **NOISE), False)
+    assert not use_stacked(_plan(obs), True)                 # the bitwise contract: RowKernels
+    assert not use_stacked(_plan(obs, "all"), False)         # samples: fused.Records
+    assert not use_stacked(_plan(obs, loss=0.2), False)      # loss masks: BlasKernels
+    assert not use_stacked(_plan(obs, timer0=0.0305, **NOISE), False)  # off the hold grid
+    assert use_stacked(_plan(obs, timer0=0.03, **NOISE), False)
+    mats = ObserverMatrices.cached(obs)
+    assert mats.n * (mats.p + 1) <= STACKED_MAX
+
+
+@pytest.mark.parametrize("record", ["jumps", "final"])
+@pytest.mark.parametrize("kw", [dict(), dict(NOISE), dict(communication=0.02),
+                                dict(NOISE, timer0=0.03, hold_step=0.01),
+                                dict(NOISE, duration=1.055, hold_step=0.005)])
+def test_paper_against_the_event_queue(paper_radius_design, monkeypatch, record, kw):
+    obs = paper_radius_design
+    sc = obs.scenario
+    run = dict(dict(duration=1.0, seed=4, record=record, runs=3), **kw)
+    a = simulate(sc, obs, **run)
+    _check_same(a, simulate(sc, obs, engine="events", **run))
+    _check_same(a, _per_agent(monkeypatch, sc, obs, **run))
+
+
+def test_hold_steps_of_one_design_are_kept_apart(paper_radius_design, monkeypatch):
+    obs = paper_radius_design
+    sc = obs.scenario
+    for h in (0.01, 0.02, 0.01, 0.005):
+        run = dict(duration=0.6, seed=1, record="jumps", hold_step=h, **NOISE)
+        _check_same(simulate(sc, obs, **run), _per_agent(monkeypatch, sc, obs, **run))
+
+
+def test_per_run_initial_states(paper_radius_design):
+    obs = paper_radius_design
+    sc = obs.scenario
+    rng = np.random.default_rng(5)
+    x0, xh0 = rng.standard_normal((4, sc.n)), rng.standard_normal((4, sc.p, sc.n))
+    run = dict(duration=0.7, record="jumps", **NOISE)
+    batch = simulate(sc, obs, runs=4, seed=2, x0=x0, xhat0=xh0, **run)
+    for r in range(4):
+        alone = simulate(sc, obs, seed=2 + r, x0=x0[r], xhat0=xh0[r], **run).run(0)
+        scale = float(np.abs(alone.xhat).max())
+        assert float(np.abs(batch.xhat[r] - alone.xhat).max()) <= 1e-13 * scale
+        assert batch.d_sup[r] == alone.d_sup
+
+
+@settings(max_examples=8, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(sc=scenarios(max_agents=5, max_modes=3), periods=st.integers(1, 12),
+       extra=st.sampled_from([0.0, 0.5]), noisy=st.booleans(), timer=st.integers(0, 4),
+       runs=st.integers(1, 3), record=st.sampled_from(["jumps", "final"]))
+def test_random_networks_equal_the_per_agent_kernels(sc, periods, extra, noisy, timer, runs,
+                                                     record):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
+        try:
+            obs = design(sc)
+        except MultihopError:
+            obs = None
+    assume(obs is not None)   # a random network that cannot be designed: not applicable
+    T = sc.network.period
+    rng = np.random.default_rng(periods)
+    run = dict(duration=(periods + extra) * T, x0=rng.standard_normal(sc.n), record=record,
+               runs=runs, seed=3, timer0=timer * T / 5)
+    if noisy:
+        run.update(process=0.01, measurement=0.01, communication=0.01, hold_step=T / 10)
+    a = simulate(sc, obs, **run)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(runner, "use_stacked", lambda plan, deterministic: False)
+        b = simulate(sc, obs, **run)
+    _check_same(a, b, tol=1e-11)
+    ev = simulate(sc, obs, engine="events", **run)
+    _check_same(a, ev, tol=1e-11)
