@@ -362,16 +362,14 @@ class Records:
                 X, XH = ker.flow(X, XH, ln, _cat([item[3][q][1] for item in items]),
                                  _cat([item[3][q][2] for item in items]))
             d0, dm = _cat([item[4] for item in items]), _cat([item[5] for item in items])
-            xs, xhs = [], []
             cur = (0, c)
-            for o in offsets:
-                s = it.step(cur, (dk, o)) if (dk, o) != cur else 0.0
-                px, pxh = ker.flow(X, XH, s, d0, dm) if s else (X, XH)
-                xs.append(px.reshape(G, R, -1))
-                xhs.append(ker.rows(pxh).reshape((G, R, *pxh.shape[1:])))
+            steps = tuple(it.step(cur, (dk, o)) if (dk, o) != cur else 0.0 for o in offsets)
+            px, pxh = ker.flow_many(X, XH, steps, d0, dm)     # (S, G R, n), (S, G R, p, n)
+            S = len(steps)
             slots = np.array([item[0] for item in items], dtype=np.int64)[:, None] \
-                + np.arange(len(offsets))
-            self._done.append((slots, np.stack(xs, axis=1), np.stack(xhs, axis=1)))
+                + np.arange(S)
+            self._done.append((slots, px.reshape(S, G, R, -1).transpose(1, 0, 2, 3),
+                               pxh.reshape((S, G, R, *pxh.shape[2:])).transpose(1, 0, 2, 3, 4)))
         self._groups.clear()
         self._bytes = 0
 

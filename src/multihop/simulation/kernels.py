@@ -110,6 +110,15 @@ class RowKernels:
             x, xh = self.disc.flow(x, xh, s, d0, dm)
         return x, xh
 
+    def flow_many(self, x: Array, xh: Array, lengths: Sequence[float], d0: Array | None,
+                  dm: Array | None) -> tuple[Array, Array]:
+        """The flows over each of ``lengths`` from one state: ``(S, R, n)``, ``(S, R, p, n)``.
+
+        One exact flow per length, in order (bitwise those flows; ``0``: the state).
+        """
+        out = [self.disc.flow(x, xh, s, d0, dm) if s else (x, xh) for s in lengths]
+        return np.stack([a for a, _ in out]), np.stack([b for _, b in out])
+
     def jump(self, xh: Array, w: Array | None, ok: BoolArray | None) -> Array:
         """Every agent's jump, messages ``xhat_j + w_ij`` (w: (R, E, n)), ``ok``: (R, E)."""
         mats = self.mats
@@ -148,6 +157,8 @@ class BlasKernels:
         self._maps: dict[float, tuple[Array, Array, Array]] = table(mats, "blas", held)
         self._composed: dict[tuple[float, ...], tuple[Array, Array, Array]] = \
             table(mats, "composed", held)
+        self._many: dict[tuple[float, ...], tuple[Array, Array, Array]] = \
+            table(mats, "many", held)
 
     # -- layout ------------------------------------------------------------------------
     def state(self, xhat: Array) -> Array:
@@ -193,6 +204,58 @@ class BlasKernels:
         assert dm is not None
         return self._apply(np.concatenate([xh, dm], axis=-1), np.concatenate([x, d0], axis=-1),
                            maps)
+
+    def flow_many(self, x: Array, xh: Array, lengths: Sequence[float], d0: Array | None,
+                  dm: Array | None) -> tuple[Array, Array]:
+        """The flows over each of ``lengths`` from one state: ``(S, R, n)``, ``(S, R, p, n)``.
+
+        The step maps of every length side by side: three products for all of
+        them (the output samples of a stretch, :class:`.fused.Records`) instead
+        of three per length. A length ``0`` gives the state itself.
+        """
+        S, R = len(lengths), x.shape[0]
+        ownT, sharedT, plantT = self._many_maps(tuple(lengths))
+        if self.disc.held:
+            assert d0 is not None
+            assert dm is not None
+            v, u = np.concatenate([xh, dm], axis=-1), np.concatenate([x, d0], axis=-1)
+        else:
+            v, u = xh, x
+        p, n = self.mats.p, self.mats.n
+        out = (u @ sharedT).reshape(R, S, p, n)
+        out += np.matmul(v.transpose(1, 0, 2), ownT).reshape(p, R, S, n).transpose(1, 2, 0, 3)
+        return (u @ plantT).reshape(R, S, n).transpose(1, 0, 2), out.transpose(1, 0, 2, 3)
+
+    def _many_maps(self, lengths: tuple[float, ...]) -> tuple[Array, Array, Array]:
+        """The step maps of ``lengths`` side by side (a length 0: the identity), kept."""
+        for s in set(lengths):
+            if s:
+                self.disc.maps(s)                 # counts the step lengths used
+        hit = self._many.get(lengths)
+        if hit is None:
+            p, n = self.mats.p, self.mats.n
+            k = n + (self.mats.own_width if self.disc.held else 0)
+            ku = 2 * n if self.disc.held else n
+            own, shared, plant = [], [], []
+            for s in lengths:
+                if s:
+                    o, sh, pl = self._step_maps(s)
+                else:                             # the state itself: exact, ones and zeros
+                    o = np.zeros((p, k, n))
+                    o[:, :n] = np.eye(n)
+                    sh, pl = np.zeros((ku, p * n)), np.zeros((ku, n))
+                    pl[:n] = np.eye(n)
+                own.append(o)
+                shared.append(sh.reshape(ku, p, n))
+                plant.append(pl)
+            c = np.ascontiguousarray
+            hit = (c(np.concatenate(own, axis=-1)),                      # (p, k, S n)
+                   c(np.stack(shared, axis=1).reshape(ku, -1)),          # (ku, S p n)
+                   c(np.concatenate(plant, axis=-1)))                    # (ku, S n)
+            if len(self._many) >= COMPOSED_CACHE:
+                self._many.pop(next(iter(self._many)))
+            self._many[lengths] = hit
+        return hit
 
     def flow_steps(self, x: Array, xh: Array, steps: Sequence[Step]) -> tuple[Array, Array]:
         """The pending steps, as one composed map when there are several."""

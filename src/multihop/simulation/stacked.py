@@ -29,9 +29,9 @@ Chosen by :func:`use_stacked` for the default kernels (never with
 ``deterministic=True``, whose bitwise contract is :class:`.kernels.RowKernels`'),
 a synchronous schedule without loss masks, dropouts, triggers, delay
 compensation or known inputs, ``record="jumps"`` or ``"final"``, exchanges and
-the end on the hold grid, and ``N <= STACKED_MAX`` (the measured crossover,
-``benchmarks/issue24.py``: above it the dense ``N x N`` products cost more
-than the per-agent blocks).
+the end on the hold grid, ``N <= STACKED_MAX`` and at most ``STACKED_RUNS``
+runs (the measured crossover, ``python -m benchmarks.issue24``: beyond it the
+dense ``N x N`` products cost more than the per-agent blocks).
 """
 
 from __future__ import annotations
@@ -44,13 +44,18 @@ from numpy.typing import NDArray
 from ..caching import table
 from .plan import LoopOutput, RunPlan
 
-__all__ = ["STACKED_MAX", "StackedLoop", "use_stacked"]
+__all__ = ["STACKED_MAX", "STACKED_RUNS", "StackedLoop", "use_stacked"]
 
 Array = NDArray[np.float64]
 
-#: largest stacked state ``N = n (p + 1)`` of the stacked path: the measured crossover with
-#: the per-agent kernels (``benchmarks/issue24.py``, section "Small networks")
-STACKED_MAX = 160
+#: largest stacked state ``N = n (p + 1)`` of the stacked path: about the measured crossover
+#: with the per-agent kernels for one run (``python -m benchmarks.issue24``, section "Small
+#: networks": noisy runs cross near N = 250, noise-free ones later)
+STACKED_MAX = 256
+
+#: most runs of a chunk on the stacked path: a batch of runs is a matrix product for the
+#: per-agent kernels too, and from a few runs on their block products do fewer flops
+STACKED_RUNS = 4
 
 #: bytes of the held values of one block of periods (the noise is gathered a block at a time)
 BLOCK_BYTES = 4 * 1024**2
@@ -73,7 +78,7 @@ def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
     (True, False)
     """
     mats = plan.mats
-    if deterministic or mats.n * (mats.p + 1) > STACKED_MAX:
+    if deterministic or mats.n * (mats.p + 1) > STACKED_MAX or plan.runs > STACKED_RUNS:
         return False
     if plan.record not in ("jumps", "final") or plan.bar is not None:
         return False
