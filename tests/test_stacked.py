@@ -121,3 +121,13 @@ def test_random_networks_equal_the_per_agent_kernels(sc, periods, extra, noisy, 
     _check_same(a, b, tol=1e-11)
     ev = simulate(sc, obs, engine="events", **run)
     _check_same(a, ev, tol=1e-11)
+
+
+@pytest.mark.parametrize("shape", [(3, 256, 1, 4), (5, 256, 4, 1), (2, 7, 2, 3), (2, 7, 3, 2),
+                                   (1, 9, 1, 7), (4, 3, 7, 1), (2, 5, 1, 1), (2, 5, 3, 3)])
+def test_sum_squares_is_numpys_sum_bitwise(shape):
+    from multihop.simulation.disturbances import sum_squares
+
+    rng = np.random.default_rng(sum(shape))
+    a = rng.standard_normal(shape) * 10.0 ** rng.integers(-6, 6, shape)
+    assert np.array_equal(sum_squares(a), np.sum(a * a, axis=(2, 3)))

@@ -113,6 +113,33 @@ def _mask(dims: NDArray[np.int64], width: int) -> Array:
     return (np.arange(width)[None, :] < dims[:, None]).astype(float)
 
 
+def sum_squares(a: Array) -> Array:
+    """``np.sum(a * a, axis=(2, 3))`` of ``a`` (k, C, B, W), bitwise, in fewer passes.
+
+    numpy reduces a contiguous run of fewer than 8 elements in order,
+    ``((a_0^2 + a_1^2) + a_2^2) + ...``; over such short trailing axes its
+    reduction loop costs several nanoseconds per element. For ``B W < 8`` the
+    same sums are taken here in the same order, one vectorised pass per term
+    (about five times faster); otherwise ``np.sum`` itself.
+
+    Examples
+    --------
+    >>> a = np.random.default_rng(0).standard_normal((3, 5, 2, 3))
+    >>> bool(np.array_equal(sum_squares(a), np.sum(a * a, axis=(2, 3))))
+    True
+    """
+    k, C, B, W = a.shape
+    if B * W >= 8 or B * W == 0 or not a.flags.c_contiguous:
+        return np.sum(a * a, axis=(2, 3))
+    v = a.reshape(k, C, B * W)
+    out = np.multiply(v[..., 0], v[..., 0])
+    term = np.empty_like(out)
+    for i in range(1, B * W):
+        np.multiply(v[..., i], v[..., i], out=term)
+        out += term
+    return out
+
+
 @dataclass(frozen=True)
 class _Noise:
     """Random vectors whose Euclidean norm never exceeds ``bound``."""
@@ -402,7 +429,7 @@ class BlockStream:
         sq = self._sq.get(c)
         if sq is None:
             block = self._chunks[c]
-            sq = self._sq[c] = np.sum(block * block, axis=(2, 3))  # the sums of the event queue
+            sq = self._sq[c] = sum_squares(block)         # the sums of the event queue
         return sq[:, lo - c * CHUNK:hi - c * CHUNK]
 
     @classmethod
@@ -513,7 +540,7 @@ class BlockStream:
         for r0 in range(0, R, step):
             k = min(step, R - r0)
             part = self._draw_runs(self._rngs[r0:r0 + k], CHUNK, tmp[:k])
-            np.sum(part * part, axis=(2, 3), out=sq[r0:r0 + k])
+            sq[r0:r0 + k] = sum_squares(part)
             block[:, r0:r0 + k] = part.transpose(1, 0, 2, 3)
         self._chunks[c], self._sq[c] = block, sq
         self._major.add(c)
