@@ -131,3 +131,17 @@ def test_sum_squares_is_numpys_sum_bitwise(shape):
     rng = np.random.default_rng(sum(shape))
     a = rng.standard_normal(shape) * 10.0 ** rng.integers(-6, 6, shape)
     assert np.array_equal(sum_squares(a), np.sum(a * a, axis=(2, 3)))
+
+
+@pytest.mark.parametrize(("dims", "width"),
+                         [([3], 3), ([1, 2, 0, 2], 2), ([2, 2, 2], 2), ([1, 3], 4)])
+def test_box_draw_runs_is_the_stacked_draw_bitwise(dims, width):
+    from multihop.simulation.disturbances import BoxNoise
+
+    noise = BoxNoise(0.3)
+    gens = [np.random.default_rng(s) for s in range(3)]
+    again = [np.random.default_rng(s) for s in range(3)]
+    got = noise.draw_runs(gens, 17, dims, width)
+    want = np.stack([noise.draw(g, 17, dims, width) for g in again])
+    assert np.array_equal(got, want)
+    assert np.array_equal(np.signbit(got), np.signbit(want))

@@ -255,9 +255,16 @@ class BoxNoise(_Noise):
             rng.random(out=out[r])
         out *= 2.0
         out -= 1.0
-        out *= (self.bound * _SHRINK / np.sqrt(np.where(d > 0, d, 1)))[:, None]
-        if d.size and int(d.min()) < width:
-            out *= _mask(d, width)
+        half = self.bound * _SHRINK / np.sqrt(np.where(d > 0, d, 1))
+        # the same products as ``out *= half[:, None]`` and ``out *= mask``, by scalars: a
+        # broadcast over the short trailing axes costs ten times more per element
+        if d.size and bool(np.all(half == half[0])):
+            out *= float(half[0])
+        else:
+            for b in range(d.size):
+                out[:, :, b] *= float(half[b])
+        for b in np.flatnonzero(d < width):
+            out[:, :, b, int(d[b]):] *= 0.0
         return out
 
 
@@ -375,6 +382,10 @@ class BlockStream:
         self._chunks: dict[int, Array] = {}
         self._sq: dict[int, Array] = {}
         self._major: set[int] = set()            # chunks stored index-major (CHUNK, runs, ...)
+        #: store the chunks drawn by ``draw_runs`` index-major (``get`` is one contiguous
+        #: slab: steps one at a time) or run-major, as drawn (a period's values of a run are
+        #: then contiguous: composed hold steps, :func:`.kernels.gather`)
+        self.index_major = True
         self._draw_runs: Callable[[Sequence[np.random.Generator], int, Array], Array] | None \
             = None
         self._next_chunk = 0
@@ -533,17 +544,21 @@ class BlockStream:
         """Draw chunk ``c`` a block of runs at a time, with its squared norms (in cache)."""
         assert self._draw_runs is not None
         R, B, W = len(self._rngs), self.dims.size, self.width
-        block = np.empty((CHUNK, R, B, W))       # index-major: get() is one contiguous slab
+        major = self.index_major
+        block = np.empty((CHUNK, R, B, W) if major else (R, CHUNK, B, W))
         sq = np.empty((R, CHUNK))
         step = max(1, RUN_BLOCK // max(1, CHUNK * B * W * 8))
-        tmp = np.empty((min(step, R), CHUNK, B, W))
+        tmp = np.empty((min(step, R), CHUNK, B, W)) if major else block
         for r0 in range(0, R, step):
             k = min(step, R - r0)
-            part = self._draw_runs(self._rngs[r0:r0 + k], CHUNK, tmp[:k])
+            part = self._draw_runs(self._rngs[r0:r0 + k], CHUNK,
+                                   tmp[:k] if major else block[r0:r0 + k])
             sq[r0:r0 + k] = sum_squares(part)
-            block[:, r0:r0 + k] = part.transpose(1, 0, 2, 3)
+            if major:
+                block[:, r0:r0 + k] = part.transpose(1, 0, 2, 3)
         self._chunks[c], self._sq[c] = block, sq
-        self._major.add(c)
+        if major:
+            self._major.add(c)
 
     def _call(self, index: int) -> Array:
         assert self._func is not None

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from ..caching import table
 from .disturbances import CHUNK
-from .kernels import BlasKernels, Kernels, RowKernels, Step
+from .kernels import COMPOSE_MIN_RUNS, BlasKernels, Kernels, RowKernels, Step
 from .plan import LoopOutput, RunPlan
 
 __all__ = ["SyncLoop", "is_synchronous"]
@@ -77,6 +77,9 @@ class SyncLoop:
         self.plan = plan
         self.kernels: Kernels = RowKernels(plan.mats, plan.disc) if deterministic \
             else BlasKernels(plan.mats, plan.disc)
+        if not deterministic and plan.runs >= COMPOSE_MIN_RUNS:
+            for s in (plan.proc, plan.meas):   # composed hold steps read a period per run
+                s.index_major = False
         clock, T = plan.clock, plan.clock.period
         self.base = plan.fires.base
         h = plan.hold

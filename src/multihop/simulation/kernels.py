@@ -268,8 +268,15 @@ class BlasKernels:
         maps = self._composed_maps(tuple(s for s, _, _ in steps))
         if not self.disc.held:
             return self._apply(xh, x, maps)
-        u = np.concatenate([x, *(d0 for _, d0, _ in steps)], axis=-1)  # type: ignore[misc]
-        v = np.concatenate([xh, *(dm for _, _, dm in steps)], axis=-1)  # type: ignore[misc]
+        R, p, n = xh.shape
+        L = len(steps)
+        u = np.empty((R, n * (L + 1)))
+        u[:, :n] = x
+        gather(u[:, n:].reshape(R, L, n), [d0 for _, d0, _ in steps])  # type: ignore[misc]
+        m = steps[0][2].shape[-1]                                    # type: ignore[union-attr]
+        v = np.empty((R, p, n + L * m))
+        v[:, :, :n] = xh
+        gather(v[:, :, n:].reshape(R, p, L, m), [dm for _, _, dm in steps])  # type: ignore[misc]
         return self._apply(v, u, maps)
 
     def _composed_maps(self, lengths: tuple[float, ...]) -> tuple[Array, Array, Array]:
@@ -348,6 +355,44 @@ class BlasKernels:
         diff *= mask[..., None]
         v = diff.reshape(R, p, d * n)
         return xh + np.matmul(v.transpose(1, 0, 2), self._GT_edges).transpose(1, 0, 2)
+
+
+def gather(dst: Array, views: Sequence[Array]) -> None:
+    """``dst[..., l, :] = views[l]`` for every ``l``: a run of equally spaced views in one copy.
+
+    The held values of consecutive hold steps are rows of one noise chunk
+    (:meth:`.disturbances.BlockStream.get`), equally spaced in memory: such a
+    run is one strided view of the chunk, copied at once, instead of one small
+    copy per step (each a loop over the short trailing axes). The values are
+    copied, never computed: the result is the same as copying view by view.
+    """
+    L = len(views)
+    axis = dst.ndim - 2
+    l0 = 0
+    def owner(v: Array) -> Any:
+        return v if v.base is None else v.base
+
+    def same(v: Array, a: Array) -> bool:
+        return owner(v) is owner(a) and v.strides == a.strides and v.shape == a.shape
+
+    step = 0
+    while l0 < L:
+        a = views[l0]
+        addr = a.__array_interface__["data"][0]
+        l1 = l0 + 1
+        if l1 < L and same(views[l1], a):
+            step = views[l1].__array_interface__["data"][0] - addr
+            while l1 < L and same(views[l1], a) \
+                    and views[l1].__array_interface__["data"][0] == addr + (l1 - l0) * step:
+                l1 += 1
+        if l1 - l0 >= 2:
+            run = np.lib.stride_tricks.as_strided(
+                a, (*a.shape[:-1], l1 - l0, a.shape[-1]),
+                (*a.strides[:-1], step, a.strides[-1]), writeable=False)
+            dst[(slice(None),) * axis + (slice(l0, l1),)] = run
+        else:
+            dst[(slice(None),) * axis + (l0,)] = a
+        l0 = l1
 
 
 def _jump_blocks(mats: ObserverMatrices) -> tuple[Any, ...]:
