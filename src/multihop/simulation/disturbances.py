@@ -263,8 +263,8 @@ class BoxNoise(_Noise):
         else:
             for b in range(d.size):
                 out[:, :, b] *= float(half[b])
-        for b in np.flatnonzero(d < width):
-            out[:, :, b, int(d[b]):] *= 0.0
+        for short in np.flatnonzero(d < width).tolist():
+            out[:, :, short, int(d[short]):] *= 0.0
         return out
 
 
