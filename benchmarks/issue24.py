@@ -46,6 +46,9 @@ import numpy as np
 from multihop import examples, simulate
 from multihop.gains import design
 from multihop.simulation.engine import ObserverMatrices
+from multihop.simulation.plan import RunOptions, RunPlan
+from multihop.simulation.settings import Overrides, resolve_settings
+from multihop.simulation.stacked import STACKED_MAX, STACKED_RUNS, StackedLoop, use_stacked
 
 from . import cases
 from ._common import NOISE_BOUNDS, engine_states, make_noise, quiet_design, rel_error
@@ -103,6 +106,7 @@ def recording(quick: bool) -> list[dict[str, Any]]:
             jumps = _quiet(simulate, sc, obs, seed=1, record="jumps", **kw)
             dev = rel_error(engine_states(full), engine_states(jumps))
             rows.append({"case": case.name, "noisy": noisy, "periods": periods,
+                         "N": sc.n * (sc.p + 1),
                          "records": int(full.t.size), "records_jumps": int(jumps.t.size),
                          "default_s": t["default"],
                          "jumps_s": t["jumps"], "ratio": t["default"] / t["jumps"],
@@ -143,7 +147,7 @@ def small(quick: bool) -> dict[str, Any]:
             "peer": lambda peer=peer, noise=noise: peer.run(z0, periods, noise),
             "peer_with_setup": lambda noise=noise: SparsePeer(
                 st, None if noise is None else noise.hold).run(z0, periods, noise)},
-            3 if quick else 9)
+            3 if quick else 31)
         ref = engine_states(_quiet(simulate, sc, obs, **kw))
         dev = rel_error(peer.run(z0, periods, noise)[1::2], ref)
         rows.append({"noisy": noisy, "periods": periods, "engine_s": t["engine"],
@@ -155,11 +159,64 @@ def small(quick: bool) -> dict[str, Any]:
     t = interleaved({"one": lambda: simulate(sc, obs, **one),
                      "many": lambda: simulate(sc, obs, **many)}, 20 if quick else 200)
     marginal = (t["many"] - t["one"]) / 100
+    plan = _plan(sc, obs, one)
+    t_run = interleaved({"run": lambda: StackedLoop(_plan(sc, obs, many)).run(),
+                         "build": lambda: _plan(sc, obs, many)}, 20 if quick else 200)
     return {"case": case.name, "n": st.n, "p": st.p, "N": st.n * (st.p + 1),
+            "stacked": use_stacked(plan, False), "stacked_max": STACKED_MAX,
+            "stacked_runs": STACKED_RUNS,
             "period_flops": period_flops(1, st.p, st.n, int(st.G.shape[0])),
-            "rows": rows, "call_one_period_s": t["one"],
+            "dense_period_flops": 2 * (st.n * (st.p + 1)) ** 2,
+            "rows": rows, "call_one_period_s": t["one"], "call_101_periods_s": t["many"],
+            "loop_101_periods_s": t_run["run"] - t_run["build"],
             "marginal_period_s": marginal, "fixed_s": t["one"] - marginal,
+            "crossover": crossover(quick),
             "profile": _profile(lambda: simulate(sc, obs, **one), 200)}
+
+
+def _plan(sc: Any, obs: Any, kw: dict[str, Any]) -> RunPlan:
+    """The run plan of ``simulate(sc, obs, **kw)`` (one run; ``record`` from ``kw``)."""
+    ov = {k: v for k, v in kw.items() if k != "record"}
+    return RunPlan.build(resolve_settings(sc, Overrides(**ov)), obs, ObserverMatrices.cached(obs),
+                         RunOptions(None, kw["record"]), runs=1)
+
+
+def crossover(quick: bool) -> list[dict[str, Any]]:
+    """The stacked path against the per-agent kernels by size: one run, 100 periods, jumps."""
+    from multihop.simulation import runner, stacked
+
+    rows = []
+    for p in ([10] if quick else [6, 10, 16, 20, 30, 50]):
+        case = cases.random_regular(p, 12)
+        obs, sc = quiet_design(case), case.scenario
+        T = sc.network.period
+        for noisy in (False, True):
+            kw: dict[str, Any] = {"duration": 100 * T, "x0": case.x0, "xhat0": case.xhat0,
+                                  "record": "jumps"}
+            kw.update({"process": 0.04, "measurement": 0.04, "communication": 0.02,
+                       "kind": "box", "hold_step": T / 10} if noisy else
+                      {"process": 0.0, "measurement": 0.0, "communication": 0.0})
+
+            def on(kw: dict[str, Any] = kw, sc: Any = sc, obs: Any = obs) -> Any:
+                old = stacked.STACKED_MAX
+                stacked.STACKED_MAX = 10**9             # the stacked path at any size
+                try:
+                    return _quiet(simulate, sc, obs, **kw)
+                finally:
+                    stacked.STACKED_MAX = old
+
+            def off(kw: dict[str, Any] = kw, sc: Any = sc, obs: Any = obs) -> Any:
+                runner.use_stacked = lambda plan, deterministic: False
+                try:
+                    return _quiet(simulate, sc, obs, **kw)
+                finally:
+                    runner.use_stacked = stacked.use_stacked
+
+            t = interleaved({"stacked": on, "agents": off}, 3 if quick else 11)
+            rows.append({"p": p, "N": 12 * (p + 1), "noisy": noisy, "stacked_s": t["stacked"],
+                         "agents_s": t["agents"], "ratio": t["agents"] / t["stacked"],
+                         "deviation": rel_error(engine_states(on()), engine_states(off()))})
+    return rows
 
 
 # -- 3. Monte Carlo ----------------------------------------------------------------------
@@ -194,6 +251,12 @@ def montecarlo(quick: bool) -> dict[str, Any]:
     t_mm = interleaved({"mm": lambda: u @ S}, 20)["mm"]
     mm_rate = 2 * runs * (L + 1) * n * p * n / t_mm
     numbers = (round(duration / hold) * (n + int(mats.m.sum())) + periods * E * n) * runs
+    from multihop.simulation.disturbances import CHUNK
+
+    def padded(k: int) -> int:
+        return -(-k // CHUNK) * CHUNK                 # drawn in whole chunks of indices
+    drawn = (padded(round(duration / hold)) * (n + p * mats.B.shape[2])
+             + padded(periods) * E * n) * runs
     buf = np.empty(2**16)
     rng = np.random.default_rng(0)
 
@@ -208,7 +271,8 @@ def montecarlo(quick: bool) -> dict[str, Any]:
             "peer_s": t["peer"], "engine_runs_per_s": runs / t["engine"],
             "peer_runs_per_s": runs / t["peer"], "speedup": t["peer"] / t["engine"],
             "flops": flops, "matmul_gflops": mm_rate / 1e9, "flop_bound_s": flop_bound,
-            "random_numbers": numbers, "ns_per_number": t_rng * 1e9, "rng_bound_s": rng_bound,
+            "random_numbers": numbers, "engine_numbers": drawn,
+            "ns_per_number": t_rng * 1e9, "rng_bound_s": rng_bound,
             "x_flop_bound": t["engine"] / flop_bound,
             "x_flop_and_rng_bound": t["engine"] / (flop_bound + rng_bound),
             "profile": _profile(lambda: _quiet(simulate, sc, obs, runs=runs, seed=0, **kw), 1)}
@@ -373,8 +437,22 @@ def report(res: dict[str, Any]) -> str:
     L += ["", f"Fixed cost: a one-period call takes {_fmt(sm['call_one_period_s'] * 1e6)} us, a"
           f" marginal period {_fmt(sm['marginal_period_s'] * 1e6)} us, so the fixed cost is"
           f" {_fmt(sm['fixed_s'] * 1e6)} us. Profile of 200 one-period calls (cProfile, top by"
-          " own time):", "", "```", sm["profile"], "```", "",
-          "### Monte Carlo (paper example)", "",
+          " own time):", "", "```", sm["profile"], "```", ""]
+    if sm.get("crossover"):
+        L += [f"Which path: the stacked path (`multihop.simulation.stacked`) runs plain"
+              " synchronous schedules with record='jumps' or 'final' while"
+              f" N = n (p + 1) <= `STACKED_MAX` = {sm['stacked_max']} and runs <="
+              f" `STACKED_RUNS` = {sm['stacked_runs']}, else the per-agent kernels. The"
+              " crossover, one run, 100 periods, regular3-p with n = 12 (`agents / stacked`"
+              " above 1: the stacked path is faster):", "",
+              "| p | N | noise | stacked (ms) | per-agent (ms) | agents / stacked |"
+              " deviation |", "|---|---|---|---|---|---|---|"]
+        for r in sm["crossover"]:
+            L.append(f"| {r['p']} | {r['N']} | {'held' if r['noisy'] else '-'} |"
+                     f" {_fmt(r['stacked_s'] * 1e3)} | {_fmt(r['agents_s'] * 1e3)} |"
+                     f" {_fmt(r['ratio'])} | {_fmt(r['deviation'])} |")
+        L.append("")
+    L += ["### Monte Carlo (paper example)", "",
           "| | seconds | runs/s |", "|---|---|---|",
           f"| `simulate(runs={mc['runs']}, record='final')` | {_fmt(mc['engine_s'])} |"
           f" {_fmt(mc['engine_runs_per_s'])} |",
@@ -426,64 +504,86 @@ def _why(res: dict[str, Any]) -> list[str]:
     short = [r for r in res["recording"] if r["periods"] < longest and r["ratio"] > 1.5]
     if short:
         w = max(short, key=lambda r: r["ratio"])
+        out_mb = w["records"] * w["N"] * 8 / 2**20
         out.append(
             f"**Default recording of short runs.** At {w['periods']} periods the default"
             f" grid keeps {w['records']} records against"
             f" {w['records_jumps']} with record='jumps' (at most"
-            " `SAMPLES_PER_PERIOD` = 20 samples per period, about `PLOT_SAMPLES` in all):"
-            " every sample is an exact flow of the whole network, so the output is the"
-            f" work ({_fmt(w['ratio'])}x on {w['case']}, {_fmt(w['default_s'] * 1e3)} ms in"
-            " all). Within 1.5x would mean one or two samples per period, too few for a"
-            " figure of a few periods. Longer runs keep about `PLOT_SAMPLES` samples in all,"
-            f" so the grid thins out: at {longest} periods the default is within the target.")
+            " `SAMPLES_PER_PERIOD` = 20 samples per period, about `PLOT_SAMPLES` in all), and"
+            " every sample is an exact flow of the whole network from the last jump. The"
+            " samples of a stretch are now one batched flow"
+            " (`BlasKernels.flow_many`: the step maps of every sample offset side by side,"
+            " three products for all of them instead of three per sample); the worst case is"
+            f" {_fmt(w['ratio'])}x ({w['case']}, {_fmt(w['default_s'] * 1e3)} ms against"
+            f" {_fmt(w['jumps_s'] * 1e3)} ms)."
+            " What is left is the output itself: ten times the records of record='jumps',"
+            " each a flow over every agent (the same flops per sample as a period's flow),"
+            f" {_fmt(out_mb)} MiB written, and their layout into"
+            " `(runs, K, p, n)`. Within 1.5x would mean two or three samples per period, too"
+            " few for a figure of a few periods, so the default grid is kept (changing it"
+            " would change every documented default output). Longer runs keep about"
+            " `PLOT_SAMPLES` samples in all, so the grid thins out: at"
+            f" {longest} periods the default is within the target.")
     free = next(r for r in sm["rows"] if not r["noisy"])
     noisy = next(r for r in sm["rows"] if r["noisy"])
     if min(free["speedup"], noisy["speedup"]) < 3:
+        loop = sm.get("loop_101_periods_s")
         out.append(
-            f"**Small networks.** Noise-free, the peer's period is two CSR products on the"
-            f" stacked state (N = {sm['N']}):"
-            f" {_fmt(free['peer_s'] / free['periods'] * 1e6)} us per period. The engine's"
-            f" marginal period is {_fmt(sm['marginal_period_s'] * 1e6)} us: a flow (the batched"
-            " per-agent product, the shared `x` product and their sum) and a jump (the gather"
-            " of the in-neighbours and one batched product), each a few numpy calls on"
-            f" {sm['p']} blocks of {sm['n']} x {sm['n']}, plus the window's Python; the whole"
-            f" period is {_fmt(sm['period_flops'] / 1e3)} kflop, so it is bounded by the calls,"
-            f" not the flops. The fixed cost ({_fmt(sm['fixed_s'] * 1e6)} us) comes on top."
-            " With noise the peer does two sparse products per hold step and the engine"
-            f" composes the hold steps of a period into one map ({_fmt(noisy['speedup'])}x)."
-            f" 3x the peer means the whole noise-free call in"
-            f" {_fmt(free['peer_s'] / 3 * 1e6)} us, less than the fixed cost plus"
-            f" {free['periods']} periods at even a few microseconds: one compiled kernel per"
-            " period, or the LTI recursion on the stacked state (one dense product per flow"
-            " and per jump, records batched afterwards as the default recording does), and a"
-            " smaller fixed cost. Not done here: it is a third kernel family beside"
-            " `RowKernels` and `BlasKernels`.")
+            f"**Small networks.** Both calls now run on the stacked path"
+            f" (`multihop.simulation.stacked`, N = {sm['N']} <= `STACKED_MAX` ="
+            f" {sm['stacked_max']}): noise-free, the 100 states after the jumps are powers of"
+            " the period map `M = J F` applied by doubling (one product per power of two,"
+            " `M^(2^j)` kept per design), the states before them one block product; noisy,"
+            " the forcing of every period is one product and the recursion one"
+            f" `(1, N) @ (N, N)` product per period ({_fmt(noisy['speedup'])}x the peer)."
+            f" Noise-free the engine is {_fmt(free['speedup'])}x the peer: the peer's period"
+            f" is two CSR products ({_fmt(free['peer_s'] / free['periods'] * 1e6)} us), 3x"
+            f" means the whole call in {_fmt(free['peer_s'] / 3 * 1e6)} us. Of the engine's"
+            f" {_fmt(free['engine_s'] * 1e6)} us the fixed cost of a call is"
+            f" {_fmt(sm['fixed_s'] * 1e6)} us (settings, plan and streams, the result's"
+            " validation: the profile below)"
+            + (f", the loop of 101 periods {_fmt(loop * 1e6)} us" if loop else "")
+            + f", bounded by the dense products: the powers are"
+            f" {_fmt(100 * sm['dense_period_flops'] / 1e6)} Mflop (a dense N x N product per"
+            f" period, against {_fmt(sm['period_flops'] / 1e3)} kflop of the per-agent"
+            " blocks), and no product on the stacked state is cheaper than its N^2 reads."
+            " 3x would need the period in well under a microsecond and the fixed cost near"
+            " 100 us: a compiled kernel (numba is not a dependency) and a plan without the"
+            " per-call validation.")
     if sm["fixed_s"] >= 2e-4:
         out.append(
             f"**Fixed cost.** {_fmt(sm['fixed_s'] * 1e6)} us, profiled below: settings"
             " (cached per scenario and overrides), the integrator's streams and schedule, the"
             " records and the result's validation, each tens of microseconds of Python.")
-    if mc["speedup"] < 3 or mc["engine_runs_per_s"] < 250:
+    if mc["speedup"] < 3 or mc["engine_runs_per_s"] < 250 or mc["x_flop_bound"] > 2:
+        floor = mc["rng_bound_s"] + mc["flop_bound_s"]
         out.append(
             f"**Monte Carlo.** {_fmt(mc['engine_runs_per_s'])} runs/s against the peer's"
-            f" {_fmt(mc['peer_runs_per_s'])}. The peer draws every run's noise with one"
-            " generator call per hold step; the engine keeps one seeded stream per run (run"
-            " `r` of a batch is the single run with seed `seed + r`, bitwise with"
-            f" `deterministic=True`: the reproducibility contract), so it calls {mc['runs']}"
-            " generators per chunk of hold steps, and takes `sup |d|` per run. The"
-            f" {mc['random_numbers']:.3g} random numbers are the work: at the measured"
-            f" {_fmt(mc['ns_per_number'])} ns each they alone take {_fmt(mc['rng_bound_s'])} s,"
+            f" {_fmt(mc['peer_runs_per_s'])} ({_fmt(mc['speedup'])}x). The peer draws the same"
+            f" random numbers ({mc['random_numbers']:.3g}: every hold step's `d` and every"
+            " round's `w` of every run; the engine draws"
+            f" {mc.get('engine_numbers', mc['random_numbers']):.3g}, whole chunks of"
+            " `CHUNK` = 256 indices, so that a value depends on its seed and index only),"
+            " but from one generator per call; the engine keeps one seeded stream per run"
+            " (run `r` of a batch is the single run with seed `seed + r`, bitwise with"
+            " `deterministic=True`). The random numbers are the work: at the measured"
+            f" {_fmt(mc['ns_per_number'])} ns each they take {_fmt(mc['rng_bound_s'])} s,"
             f" {_fmt(mc['rng_bound_s'] / mc['flop_bound_s'])} times the flops"
-            f" ({_fmt(mc['flop_bound_s'])} s at"
-            f" {_fmt(mc['matmul_gflops'])} GFlop/s); the profile above has the drawing"
-            " (`draw_runs`, `_fill`: draw, scale, squared norms, and the transpose into"
-            " index-major chunks) and the gathering of a period's noise for the composed map"
-            " (`flow_steps`) as the top entries, each a pass over the noise in memory. The"
-            " flop-rate bound leaves the random numbers out; against flops plus random"
-            f" numbers the engine is {_fmt(mc['x_flop_and_rng_bound'])}x. Closer to the"
-            " peer needs the noise of a period drawn straight into the composed map's"
-            " layout (one pass instead of three), or a study-level stream (one generator"
-            " per chunk of runs) that gives up the per-run seeds.")
+            f" ({_fmt(mc['flop_bound_s'])} s at {_fmt(mc['matmul_gflops'])} GFlop/s). So"
+            " within 2x of the flop-rate bound cannot be reached by any code that draws"
+            " these numbers with PCG64 (the bound leaves them out), and 3x the peer means"
+            f" {_fmt(mc['peer_s'] / 3)} s, below the {_fmt(floor)} s of random numbers plus"
+            f" flops: against that floor the engine is {_fmt(mc['x_flop_and_rng_bound'])}x."
+            " Done here, each bitwise the values before: the squared norms of a chunk in"
+            " numpy's own summation order without its slow reduction over the short"
+            " trailing axes (`disturbances.sum_squares`), the box noise scaled by scalars"
+            " instead of broadcast products, chunks kept run-major when hold steps are"
+            " composed (no transpose into index-major and back) and a period's held values"
+            " read in one copy (`kernels.gather`). The profile above: drawing (`draw_runs`,"
+            " the generator calls), the composed products (`_apply`), the copy of a"
+            " period's noise (`gather`) and the norms. A study-level stream (one generator"
+            " per chunk of runs) would save only the per-run call overhead, not the"
+            " numbers, and gives up the per-run seeds: not done.")
     return out or ["Every target is met."]
 
 

@@ -214,6 +214,9 @@ class BlasKernels:
         of three per length. A length ``0`` gives the state itself.
         """
         S, R = len(lengths), x.shape[0]
+        if S == 1:                                # one sample: the flow itself
+            px, pxh = self.flow(x, xh, lengths[0], d0, dm) if lengths[0] else (x, xh)
+            return px[None], pxh[None]
         ownT, sharedT, plantT = self._many_maps(tuple(lengths))
         if self.disc.held:
             assert d0 is not None
@@ -269,6 +272,10 @@ class BlasKernels:
         if not self.disc.held:
             return self._apply(xh, x, maps)
         R, p, n = xh.shape
+        if R < COMPOSE_MIN_RUNS:                  # a few runs: the copies are small
+            u = np.concatenate([x, *(d0 for _, d0, _ in steps)], axis=-1)  # type: ignore[misc]
+            v = np.concatenate([xh, *(dm for _, _, dm in steps)], axis=-1)  # type: ignore[misc]
+            return self._apply(v, u, maps)
         L = len(steps)
         u = np.empty((R, n * (L + 1)))
         u[:, :n] = x

@@ -49,8 +49,8 @@ __all__ = ["STACKED_MAX", "STACKED_RUNS", "StackedLoop", "use_stacked"]
 Array = NDArray[np.float64]
 
 #: largest stacked state ``N = n (p + 1)`` of the stacked path: about the measured crossover
-#: with the per-agent kernels for one run (``python -m benchmarks.issue24``, section "Small
-#: networks": noisy runs cross near N = 250, noise-free ones later)
+#: with the per-agent kernels for one run (``python -m benchmarks.issue24``, the table "Which
+#: path" of ``benchmarks/RESULTS.md``; noisy runs cross first)
 STACKED_MAX = 256
 
 #: most runs of a chunk on the stacked path: a batch of runs is a matrix product for the
