@@ -572,8 +572,10 @@ def _why(res: dict[str, Any]) -> list[str]:
             f" ({_fmt(mc['flop_bound_s'])} s at {_fmt(mc['matmul_gflops'])} GFlop/s). So"
             " within 2x of the flop-rate bound cannot be reached by any code that draws"
             " these numbers with PCG64 (the bound leaves them out), and 3x the peer means"
-            f" {_fmt(mc['peer_s'] / 3)} s, below the {_fmt(floor)} s of random numbers plus"
-            f" flops: against that floor the engine is {_fmt(mc['x_flop_and_rng_bound'])}x."
+            f" {_fmt(mc['peer_s'] / 3)} s, "
+            + ("below" if mc["peer_s"] / 3 < floor else "close to")
+            + f" the {_fmt(floor)} s of random numbers plus flops: against that floor the"
+            f" engine is {_fmt(mc['x_flop_and_rng_bound'])}x."
             " Done here, each bitwise the values before: the squared norms of a chunk in"
             " numpy's own summation order without its slow reduction over the short"
             " trailing axes (`disturbances.sum_squares`), the box noise scaled by scalars"
