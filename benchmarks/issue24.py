@@ -107,6 +107,8 @@ def recording(quick: bool) -> list[dict[str, Any]]:
             dev = rel_error(engine_states(full), engine_states(jumps))
             rows.append({"case": case.name, "noisy": noisy, "periods": periods,
                          "N": sc.n * (sc.p + 1),
+                         "jumps_stacked": use_stacked(_plan(sc, obs, dict(kw, record="jumps")),
+                                                      False),
                          "records": int(full.t.size), "records_jumps": int(jumps.t.size),
                          "default_s": t["default"],
                          "jumps_s": t["jumps"], "ratio": t["default"] / t["jumps"],
@@ -501,7 +503,10 @@ def _why(res: dict[str, Any]) -> list[str]:
     mc, sm = res["montecarlo"], res["small"]
     out = []
     longest = max(r["periods"] for r in res["recording"])
-    short = [r for r in res["recording"] if r["periods"] < longest and r["ratio"] > 1.5]
+    short = [r for r in res["recording"] if r["periods"] < longest and r["ratio"] > 1.5
+             and not r.get("jumps_stacked")]
+    big = max((r["ratio"] for r in res["recording"]
+               if r["periods"] == longest and not r.get("jumps_stacked")), default=float("nan"))
     if short:
         w = max(short, key=lambda r: r["ratio"])
         out_mb = w["records"] * w["N"] * 8 / 2**20
@@ -523,7 +528,23 @@ def _why(res: dict[str, Any]) -> list[str]:
             " few for a figure of a few periods, so the default grid is kept (changing it"
             " would change every documented default output). Longer runs keep about"
             " `PLOT_SAMPLES` samples in all, so the grid thins out: at"
-            f" {longest} periods the default is within the target.")
+            f" {longest} periods the default on the per-agent kernels is within"
+            f" {_fmt(big)}x of record='jumps' (worst case).")
+    slow = [r for r in res["recording"] if r["ratio"] > 1.5 and r.get("jumps_stacked")]
+    if slow:
+        w = max(slow, key=lambda r: r["ratio"])
+        out.append(
+            "**Default recording of small networks.** record='jumps' (and 'final') of a small"
+            " network runs on the stacked path (`multihop.simulation.stacked`, below), the"
+            " default recording still on the per-agent kernels with its samples batched after"
+            " the loop: the faster jumps make the ratio larger, up to"
+            f" {_fmt(w['ratio'])}x ({w['case']}, {w['periods']} periods,"
+            f" {'noisy' if w['noisy'] else 'noise-free'}: {_fmt(w['default_s'] * 1e3)} ms"
+            f" against {_fmt(w['jumps_s'] * 1e3)} ms), while the default itself is not"
+            " slower than before. Not done here: the samples on the stacked path (the state at"
+            " a sample offset is `A_o z+_k + B_o u_k` for every period at once, one product"
+            " per offset), which needs the instants' grouping of `fused.SyncLoop` (samples"
+            " within `Clock.tol` of a hold step or an exchange) reproduced exactly.")
     free = next(r for r in sm["rows"] if not r["noisy"])
     noisy = next(r for r in sm["rows"] if r["noisy"])
     if min(free["speedup"], noisy["speedup"]) < 3:

@@ -9,6 +9,8 @@
   and one batched jump per exchange, without per-agent events;
 * :mod:`.kernels`: its batched kernels, BLAS (default) or einsum
   (``deterministic=True``: a run in a batch is bitwise the same run alone);
+* :mod:`.stacked`: small networks on that path (``record="jumps"`` or
+  ``"final"``, a few runs): one dense recursion on the stacked state;
 * :mod:`.trigger`: event-triggered sends (send on delta);
 * :mod:`.clocks`: per-agent clock offset and drift;
 * :mod:`.links`: per-edge, bursty (Gilbert-Elliott) losses and switching graphs;

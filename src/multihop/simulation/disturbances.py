@@ -390,7 +390,7 @@ class BlockStream:
             = None
         self._next_chunk = 0
         self._scatter_idx: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
-        self.flat = sum(int(d) for d in dims)
+        self.flat = int(self.dims.sum()) if isinstance(dims, np.ndarray) else int(sum(dims))
 
     @property
     def _scatter(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:

@@ -124,7 +124,8 @@ def simulate(
         run ``r`` of a batch is then *bitwise* the single run with seed
         ``seed + r`` (and bitwise the event queue's result). The default BLAS
         kernels are faster and agree with it to rounding (relative ``1e-13``
-        in the tests; :mod:`multihop.simulation.kernels`).
+        in the tests; :mod:`multihop.simulation.kernels`), and so does the
+        stacked recursion they use for small networks (:mod:`.stacked`).
     engine : {"auto", "fused", "events"}
         ``"auto"``: the fused synchronous path (:mod:`.fused`: one batched
         flow and one batched jump per exchange) when there is no jitter and no

@@ -17,10 +17,15 @@ and every map is one dense matrix:
   ``b_k = J Gamma_q u_k + J_w w_k`` (``Gamma_q = [F^(q-1) G, ..., G]``, the
   ``q`` hold steps of the period side by side).
 
-The forcing ``b_k`` of a block of periods is one product over all of them,
-the recursion is one ``(runs, N) @ (N, N)`` product per period, and the
-states just before the jumps (``F^q z+_k + Gamma_q u_k``) are one product
-over the block afterwards. The composed matrices are computed once per design
+With noise, the forcing ``b_k`` of a block of periods is one product over all
+of them and the recursion one ``(runs, N) @ (N, N)`` product per period.
+Noise-free, ``z+_k = M^k z+_0``: the powers are applied by doubling,
+``[z, ..., M^(c-1) z] -> [M^c z, ..., M^(2c-1) z]`` with ``M^c`` kept, so
+``log2(K)`` products of growing width replace ``K`` matrix-vector products
+(``record="final"``: binary powers, ``log2(K)`` matrix-vector products). The
+states just before the jumps (``F^q z+_k + Gamma_q u_k``) are one product over
+the block afterwards, by blocks (a flow does not couple the agents). The
+composed matrices are computed once per design
 and schedule (:func:`multihop.caching.table`); they are products of the exact
 step maps, so the states equal those of :class:`.kernels.BlasKernels` to
 rounding (``tests/test_stacked.py``).
@@ -63,6 +68,17 @@ BLOCK_BYTES = 4 * 1024**2
 
 def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
     """True when the synchronous ``plan`` runs on the stacked path (see the module notes).
+
+    Parameters
+    ----------
+    plan : RunPlan
+        A chunk of runs on the synchronous schedule (no jitter, no delay).
+    deterministic : bool
+        The ``deterministic`` of :func:`~.runner.simulate`: never the stacked path.
+
+    Returns
+    -------
+    bool
 
     Examples
     --------
