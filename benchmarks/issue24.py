@@ -144,12 +144,15 @@ def small(quick: bool) -> dict[str, Any]:
                               "record": "jumps"}
         kw.update(noise.simulate_kwargs() if noise is not None else {})
         peer = SparsePeer(st, None if noise is None else noise.hold)
+        # engine and peer interleaved, each with its matrices in cache; the peer's setup
+        # (per-agent expm, sparse assembly) apart: between the two it would evict them
         t = interleaved({
             "engine": lambda kw=kw: _quiet(simulate, sc, obs, **kw),
-            "peer": lambda peer=peer, noise=noise: peer.run(z0, periods, noise),
-            "peer_with_setup": lambda noise=noise: SparsePeer(
-                st, None if noise is None else noise.hold).run(z0, periods, noise)},
+            "peer": lambda peer=peer, noise=noise: peer.run(z0, periods, noise)},
             3 if quick else 31)
+        t.update(interleaved({"peer_with_setup": lambda noise=noise: SparsePeer(
+            st, None if noise is None else noise.hold).run(z0, periods, noise)},
+            2 if quick else 5))
         ref = engine_states(_quiet(simulate, sc, obs, **kw))
         dev = rel_error(peer.run(z0, periods, noise)[1::2], ref)
         rows.append({"noisy": noisy, "periods": periods, "engine_s": t["engine"],
