@@ -480,7 +480,10 @@ def report(res: dict[str, Any]) -> str:
     for r in res["euler"]:
         L += ["", f"Profile of the engine on {r['case']}:", "", "```", r["profile"], "```"]
     st = res.get("stream")
-    if st is not None:
+    own = _stream_paragraph()
+    if own is not None:                      # benchmarks/stream.py's paragraph, from its json
+        L += ["", *own.rstrip("\n").split("\n")]
+    elif st is not None:
         L += ["", "### A streamed study (`multihop.sweeps.stream_runs`)", "",
               f"{st['runs']:,} runs of the paper example ({st['duration']:g} s, hold"
               f" {st['hold']:g}, box noise), chunks of {st['chunk']:,} runs, each chunk's"
@@ -499,6 +502,24 @@ def report(res: dict[str, Any]) -> str:
           f"| `multihop --help` | {_fmt(su['multihop_help_s'])} | {_fmt(su['help_ratio'])} |",
           "", END]
     return "\n".join(L)
+
+
+def _stream_paragraph() -> str | None:
+    """The streamed study's paragraph of ``benchmarks/stream.py`` from ``stream.json``, if any.
+
+    That script measures the study and owns its paragraph; this section keeps it
+    as it is instead of writing the older measurement of ``issue24.json``.
+    """
+    import importlib
+
+    path = HERE / "stream.json"
+    if not path.is_file():
+        return None
+    try:
+        mod = importlib.import_module(".stream", __package__)
+    except ImportError:
+        return None
+    return str(mod.paragraph(json.loads(path.read_text(encoding="utf-8"))))
 
 
 def _why(res: dict[str, Any]) -> list[str]:
