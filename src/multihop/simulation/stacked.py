@@ -169,9 +169,9 @@ class StackedLoop:
             G = np.zeros((N, self.nu))
             G[:n, :n] = m.plant[:, n:]
             G[n:, :n] = m.Bu[:, :, n:].reshape(p * n, n)
-            G4 = G[n:, n:].reshape(p, n, p, mw)
-            G4[idx, :, idx] = m.Bdm
-            # G is a view of a fresh array: the writes above fill it
+            own = np.zeros((p, n, p, mw))               # agent i's d_i feeds its own rows
+            own[idx, :, idx] = m.Bdm
+            G[n:, n:] = own.reshape(p * n, p * mw)
         out = _Maps(np.ascontiguousarray(F.T), None if G is None else np.ascontiguousarray(G.T))
         self._memo["step", s] = out
         return out
