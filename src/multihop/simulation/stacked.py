@@ -337,7 +337,7 @@ class StackedLoop:
             assert per.BT is not None
             b = U @ per.BT
         if w is not None:
-            b = w @ self._jump()[1] if b is None else b + w @ self._jump()[1]
+            b = self._messages(w, b)
         FT, GT = per.flow
         if b is None:                              # noise-free: powers of M, no recursion
             if not keep:
@@ -367,6 +367,29 @@ class StackedLoop:
             assert GT is not None
             before += U @ GT
         return after[:, -1], before[:, -1], before, after, g
+
+    def _messages(self, w: Array, b: Array | None) -> Array:
+        """``b + w J_w^T`` for the messages' noise ``w`` (R, K, E n), edge by edge.
+
+        ``J_w`` has one ``n x n`` block per edge (in the receiver's rows): the
+        products are taken per edge and summed per receiver, not as one dense
+        ``(E n) x N`` product that is mostly zeros.
+        """
+        mats, n, p = self.plan.mats, self.n, self.p
+        R, K = w.shape[:2]
+        E = mats.edges
+        corr = np.matmul(w.reshape(R * K, E, n).transpose(1, 0, 2),
+                         mats.G.transpose(0, 2, 1))              # (E, R K, n): G_e w_e
+        recv = mats.receivers
+        deg = np.bincount(recv, minlength=p)
+        if np.all(deg == deg[0]):                                 # edges grouped by receiver
+            into = corr.reshape(p, int(deg[0]), R * K, n).sum(axis=1)
+        else:
+            into = np.zeros((p, R * K, n))
+            np.add.at(into, recv, corr)
+        out = np.zeros((R, K, self.N)) if b is None else b
+        out[:, :, n:] += into.transpose(1, 0, 2).reshape(R, K, p * n)
+        return out
 
     def _powers(self, z: Array, nb: int) -> Array:
         """``z, M z, M^2 z, ..., M^nb z`` as (nb + 1, R, N): doubling, one product per power of two.
