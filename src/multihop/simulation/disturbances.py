@@ -113,6 +113,33 @@ def _mask(dims: NDArray[np.int64], width: int) -> Array:
     return (np.arange(width)[None, :] < dims[:, None]).astype(float)
 
 
+def sum_squares(a: Array) -> Array:
+    """``np.sum(a * a, axis=(2, 3))`` of ``a`` (k, C, B, W), bitwise, in fewer passes.
+
+    numpy reduces a contiguous run of fewer than 8 elements in order,
+    ``((a_0^2 + a_1^2) + a_2^2) + ...``; over such short trailing axes its
+    reduction loop costs several nanoseconds per element. For ``B W < 8`` the
+    same sums are taken here in the same order, one vectorised pass per term
+    (about five times faster); otherwise ``np.sum`` itself.
+
+    Examples
+    --------
+    >>> a = np.random.default_rng(0).standard_normal((3, 5, 2, 3))
+    >>> bool(np.array_equal(sum_squares(a), np.sum(a * a, axis=(2, 3))))
+    True
+    """
+    k, C, B, W = a.shape
+    if B * W >= 8 or B * W == 0 or not a.flags.c_contiguous:
+        return np.sum(a * a, axis=(2, 3))
+    v = a.reshape(k, C, B * W)
+    out = np.multiply(v[..., 0], v[..., 0])
+    term = np.empty_like(out)
+    for i in range(1, B * W):
+        np.multiply(v[..., i], v[..., i], out=term)
+        out += term
+    return out
+
+
 @dataclass(frozen=True)
 class _Noise:
     """Random vectors whose Euclidean norm never exceeds ``bound``."""
@@ -228,9 +255,16 @@ class BoxNoise(_Noise):
             rng.random(out=out[r])
         out *= 2.0
         out -= 1.0
-        out *= (self.bound * _SHRINK / np.sqrt(np.where(d > 0, d, 1)))[:, None]
-        if d.size and int(d.min()) < width:
-            out *= _mask(d, width)
+        half = self.bound * _SHRINK / np.sqrt(np.where(d > 0, d, 1))
+        # the same products as ``out *= half[:, None]`` and ``out *= mask``, by scalars: a
+        # broadcast over the short trailing axes costs ten times more per element
+        if d.size and bool(np.all(half == half[0])):
+            out *= float(half[0])
+        else:
+            for b in range(d.size):
+                out[:, :, b] *= float(half[b])
+        for short in np.flatnonzero(d < width).tolist():
+            out[:, :, short, int(d[short]):] *= 0.0
         return out
 
 
@@ -348,11 +382,15 @@ class BlockStream:
         self._chunks: dict[int, Array] = {}
         self._sq: dict[int, Array] = {}
         self._major: set[int] = set()            # chunks stored index-major (CHUNK, runs, ...)
+        #: store the chunks drawn by ``draw_runs`` index-major (``get`` is one contiguous
+        #: slab: steps one at a time) or run-major, as drawn (a period's values of a run are
+        #: then contiguous: composed hold steps, :func:`.kernels.gather`)
+        self.index_major = True
         self._draw_runs: Callable[[Sequence[np.random.Generator], int, Array], Array] | None \
             = None
         self._next_chunk = 0
         self._scatter_idx: tuple[NDArray[np.int64], NDArray[np.int64]] | None = None
-        self.flat = int(self.dims.sum())
+        self.flat = int(self.dims.sum()) if isinstance(dims, np.ndarray) else int(sum(dims))
 
     @property
     def _scatter(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -402,7 +440,7 @@ class BlockStream:
         sq = self._sq.get(c)
         if sq is None:
             block = self._chunks[c]
-            sq = self._sq[c] = np.sum(block * block, axis=(2, 3))  # the sums of the event queue
+            sq = self._sq[c] = sum_squares(block)         # the sums of the event queue
         return sq[:, lo - c * CHUNK:hi - c * CHUNK]
 
     @classmethod
@@ -475,21 +513,52 @@ class BlockStream:
             return self._chunks[c][index % CHUNK]
         return self._chunks[c][:, index % CHUNK]
 
+    def span(self, lo: int, hi: int) -> Array:
+        """``v[lo], ..., v[hi - 1]`` stacked: shape ``(runs, hi - lo, B, width)`` (a new array).
+
+        The values of :meth:`get` (zeros if the stream is inactive), gathered a
+        chunk at a time instead of one index at a time (:mod:`.stacked`).
+        """
+        shape = (self.runs, hi - lo, self.dims.size, self.width)
+        if not self.active or hi <= lo:
+            return np.zeros(shape)
+        if self._array is not None:
+            self.get(hi - 1)                     # the message for a short array
+            return np.array(self._array[:, lo:hi])
+        if self._func is not None:
+            return np.stack([self._call(i) for i in range(lo, hi)], axis=1)
+        self.get(hi - 1)                         # drawn
+        out = np.empty(shape)
+        i = lo
+        while i < hi:
+            c = i // CHUNK
+            j = min(hi, (c + 1) * CHUNK)
+            block = self._chunks[c]
+            a, b = i - c * CHUNK, j - c * CHUNK
+            out[:, i - lo:j - lo] = block[a:b].transpose(1, 0, 2, 3) if c in self._major \
+                else block[:, a:b]
+            i = j
+        return out
+
     def _fill(self, c: int) -> None:
         """Draw chunk ``c`` a block of runs at a time, with its squared norms (in cache)."""
         assert self._draw_runs is not None
         R, B, W = len(self._rngs), self.dims.size, self.width
-        block = np.empty((CHUNK, R, B, W))       # index-major: get() is one contiguous slab
+        major = self.index_major
+        block = np.empty((CHUNK, R, B, W) if major else (R, CHUNK, B, W))
         sq = np.empty((R, CHUNK))
         step = max(1, RUN_BLOCK // max(1, CHUNK * B * W * 8))
-        tmp = np.empty((min(step, R), CHUNK, B, W))
+        tmp = np.empty((min(step, R), CHUNK, B, W)) if major else block
         for r0 in range(0, R, step):
             k = min(step, R - r0)
-            part = self._draw_runs(self._rngs[r0:r0 + k], CHUNK, tmp[:k])
-            np.sum(part * part, axis=(2, 3), out=sq[r0:r0 + k])
-            block[:, r0:r0 + k] = part.transpose(1, 0, 2, 3)
+            part = self._draw_runs(self._rngs[r0:r0 + k], CHUNK,
+                                   tmp[:k] if major else block[r0:r0 + k])
+            sq[r0:r0 + k] = sum_squares(part)
+            if major:
+                block[:, r0:r0 + k] = part.transpose(1, 0, 2, 3)
         self._chunks[c], self._sq[c] = block, sq
-        self._major.add(c)
+        if major:
+            self._major.add(c)
 
     def _call(self, index: int) -> Array:
         assert self._func is not None
