@@ -60,6 +60,31 @@ def measure(quick: bool, log: Any = print) -> dict[str, Any]:
     return res
 
 
+def _sections(text: str) -> dict[str, str]:
+    """``## `` heading -> the section's text (to the next ``## `` heading or the end)."""
+    out: dict[str, str] = {}
+    parts = ("\n" + text).split("\n## ")
+    for part in parts[1:]:
+        head = part.split("\n", 1)[0]
+        out[head] = "## " + part.rstrip("\n") + "\n"
+    return out
+
+
+def keep_other_sections(old: str, new: str) -> str:
+    r"""``new``, with the sections of ``old`` that ``new`` lacks appended in their order.
+
+    Examples
+    --------
+    >>> keep_other_sections("# B\n\n## (a) x\n1\n\n## (g) y\n2\n", "# B\n\n## (a) x\n3\n")
+    '# B\n\n## (a) x\n3\n\n## (g) y\n2\n'
+    """
+    have = _sections(new)
+    extra = [body for head, body in _sections(old).items() if head not in have]
+    if not extra:
+        return new
+    return new.rstrip("\n") + "\n\n" + "\n".join(extra)
+
+
 def write(res: dict[str, Any], out: Path) -> tuple[Path, Path]:
     """Write ``results.json`` and ``RESULTS.md`` into ``out``."""
     from .report import jsonable, render
@@ -68,7 +93,10 @@ def write(res: dict[str, Any], out: Path) -> tuple[Path, Path]:
     js, md = out / "results.json", out / "RESULTS.md"
     js.write_text(json.dumps(jsonable(res), indent=1, sort_keys=False) + "\n",
                   encoding="utf-8")
-    md.write_text(render(res), encoding="utf-8")
+    text = render(res)
+    if md.is_file():                 # sections other scripts write ((f), (g), (i) ...) are kept
+        text = keep_other_sections(md.read_text(encoding="utf-8"), text)
+    md.write_text(text, encoding="utf-8")
     extra = out / "issue24.json"     # the issue 24 section (python -m benchmarks.issue24)
     if extra.is_file():
         from .issue24 import report as report24
