@@ -40,14 +40,14 @@ def parse_address(text: Any, field: str) -> tuple[str, int]:
     ('127.0.0.1', 47001)
     """
     if not isinstance(text, str) or ":" not in text:
-        raise InvalidInputError(f"`{field}` must be a 'host:port' string; got {text!r}", field)
+        raise InvalidInputError.at_field(f"must be a 'host:port' string; got {text!r}", field)
     host, _, port = text.rpartition(":")
     try:
         num = int(port)
     except ValueError:
         num = -1
     if not host or not 1 <= num <= 65535:
-        raise InvalidInputError(f"`{field}` = {text!r}: give a host and a port in 1..65535",
+        raise InvalidInputError.at_field(f"= {text!r}: give a host and a port in 1..65535",
                                 field)
     return host, num
 
@@ -92,25 +92,25 @@ class RuntimeConfig:
     def __post_init__(self) -> None:
         T, h = self.period, self.sample_period
         if not (math.isfinite(h) and h > 0):
-            raise InvalidInputError(f"`runtime.sample_period` must be > 0; got {h}",
+            raise InvalidInputError.at_field(f"must be > 0; got {h}",
                                     "runtime.sample_period")
         if abs(T / h - round(T / h)) > 1e-9 * (T / h) or round(T / h) < 1:
-            raise InvalidInputError(
-                f"`runtime.sample_period` = {h:g} must divide the period {T:g} (e.g. period /"
+            raise InvalidInputError.at_field(
+                f"= {h:g} must divide the period {T:g} (e.g. period /"
                 " 100)", "runtime.sample_period")
         for name in ("loss", "delay", "jitter", "guard"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
-                raise InvalidInputError(f"`{name}` must be >= 0; got {v}", name)
+                raise InvalidInputError.at_field(f"must be >= 0; got {v}", name)
         if self.loss >= 1:
-            raise InvalidInputError(f"`loss` must be below 1; got {self.loss}", "loss")
+            raise InvalidInputError.at_field(f"must be below 1; got {self.loss}", "loss")
         if self.apply_steps >= self.steps_per_period:
             raise InvalidInputError(
                 f"delay + jitter + guard = {self.delay + self.jitter + self.guard:g} s must be"
                 f" below the period {T:g} s (the jump of a round is applied before the next"
                 " exchange): lower `delay` / `jitter` or runtime.guard", "delay")
         if not (math.isfinite(self.duration) and self.duration >= 0):
-            raise InvalidInputError(f"`duration` must be >= 0; got {self.duration}",
+            raise InvalidInputError.at_field(f"must be >= 0; got {self.duration}",
                                     "duration")
 
     @property
@@ -178,13 +178,13 @@ class RuntimeConfig:
         p, T = scenario.p, scenario.network.period
         base = DEFAULT_BASE_PORT if base_port is None else int(base_port)
         if not 1024 <= base <= 65536 - p:
-            raise InvalidInputError(f"`base_port` must be in 1024..{65536 - p}; got {base}",
+            raise InvalidInputError.at_field(f"must be in 1024..{65536 - p}; got {base}",
                                     "base_port")
         agents = [("127.0.0.1", base + k) for k in range(p)]
         if not loopback:
             amap = table.get("agents", {})
             if not isinstance(amap, Mapping):
-                raise InvalidInputError("`runtime.agents` must be a table name = 'host:port'",
+                raise InvalidInputError.at_field("must be a table name = 'host:port'",
                                         "runtime.agents")
             for name, addr in amap.items():
                 if name not in scenario.index:

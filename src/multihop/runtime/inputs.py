@@ -88,8 +88,8 @@ def hold_ratio(hold_step: float, step: float, what: str) -> int:
     """
     ratio = float(hold_step) / float(step)
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
-        raise InvalidInputError(
-            f"`simulation.hold_step` = {hold_step:g} is not a multiple of the sample"
+        raise InvalidInputError.at_field(
+            f"= {hold_step:g} is not a multiple of the sample"
             f" period {step:g}: with {what} the runtime holds them on the simulator's"
             " steps; set runtime.sample_period to hold_step / k", "simulation.hold_step")
     return round(ratio)

@@ -97,7 +97,7 @@ def plan_processes(p: int, per_process: int, alone: Sequence[int] = ()
     [(1,), (0, 2), (3, 4)]
     """
     if per_process < 1:
-        raise InvalidInputError(f"`agents_per_process` must be >= 1; got {per_process}",
+        raise InvalidInputError.at_field(f"must be >= 1; got {per_process}",
                                 "agents_per_process")
     solo = sorted(set(alone))
     rest = [i for i in range(p) if i not in solo]
@@ -180,11 +180,11 @@ def _with_inputs(scenario: Scenario, inputs: InputSignal) -> Scenario:
     from ..model_simulation import SimulationSpec
 
     if not isinstance(inputs, InputSignal):
-        raise InvalidInputError("`inputs` must be an InputSignal (a table t, u); a live run"
+        raise InvalidInputError.at_field("must be an InputSignal (a table t, u); a live run"
                                 " reads it in every agent process", "inputs")
     q = scenario.plant.ninputs
     if inputs.width != q:
-        raise InvalidInputError(f"`inputs` has {inputs.width} column(s); the plant has {q}"
+        raise InvalidInputError.at_field(f"has {inputs.width} column(s); the plant has {q}"
                                 " input(s) (columns of plant.B)", "inputs")
     spec = scenario.simulation if scenario.simulation is not None else \
         SimulationSpec(1.0, np.zeros(scenario.n))     # only its inputs are read
@@ -296,7 +296,7 @@ def run_live(scenario: Scenario, design: ObserverDesign, config: RuntimeConfig, 
     from ..io.scenario import dumps_scenario
 
     if restart not in ("checkpoint", "zero"):
-        raise InvalidInputError(f"`restart` must be 'checkpoint' or 'zero'; got {restart!r}",
+        raise InvalidInputError.at_field(f"must be 'checkpoint' or 'zero'; got {restart!r}",
                                 "restart")
     if inputs is not None:
         scenario = _with_inputs(scenario, inputs)

@@ -119,7 +119,7 @@ class PlantModel:
         self.width = max(self.dims, default=0)
         pm = np.asarray(plant_map, dtype=float)
         if pm.shape != (n, 2 * n):
-            raise InvalidInputError(f"`plant_map` has shape {pm.shape}; expected ({n}, {2 * n})",
+            raise InvalidInputError.at_field(f"has shape {pm.shape}; expected ({n}, {2 * n})",
                                     "plant_map")
         self.Phi, self.Gamma = np.ascontiguousarray(pm[:, :n]), np.ascontiguousarray(pm[:, n:])
         self.x0 = np.array(x0, dtype=float).reshape(n)

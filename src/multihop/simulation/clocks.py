@@ -70,6 +70,6 @@ class AgentClocks:
                 v[scenario.index[k]] = float(x)
             out.append(v)
         if np.any(out[0] < 0) or np.any(out[0] >= T):
-            raise InvalidInputError(f"`clocks.offset` values must lie in [0, period) = [0, {T:g})",
+            raise InvalidInputError.at_field(f"values must lie in [0, period) = [0, {T:g})",
                                     "clocks.offset")
         return out[0], out[1]

@@ -322,8 +322,8 @@ def noise(kind: str, bound: float) -> NoiseModel:
     BoxNoise(bound=0.1)
     """
     if kind not in NOISE_KINDS:
-        raise InvalidInputError(
-            f"`simulation.disturbances.kind` = {kind!r} is unknown; use one of"
+        raise InvalidInputError.at_field(
+            f"= {kind!r} is unknown; use one of"
             f" {', '.join(repr(k) for k in NOISE_KINDS)}", "simulation.disturbances.kind")
     return NOISE_KINDS[kind](bound)  # type: ignore[return-value]
 
@@ -460,11 +460,11 @@ class BlockStream:
         if a.ndim == 2:
             a = np.broadcast_to(a, (runs, *a.shape))
         if a.ndim != 3 or a.shape[0] != runs or a.shape[2] != s.flat:
-            raise InvalidInputError(
-                f"`{name}` array has shape {np.shape(values)}; expected ({unit}, {s.flat}) or"
+            raise InvalidInputError.at_field(
+                f"array has shape {np.shape(values)}; expected ({unit}, {s.flat}) or"
                 f" (runs={runs}, {unit}, {s.flat})", name)
         if not np.all(np.isfinite(a)):
-            raise InvalidInputError(f"`{name}` array contains NaN or inf", name)
+            raise InvalidInputError.at_field("array contains NaN or inf", name)
         s._array = s._unflatten(a)
         s.active = True
         return s
@@ -494,8 +494,8 @@ class BlockStream:
             return np.zeros((self.runs, self.dims.size, self.width))
         if self._array is not None:
             if index >= self._array.shape[1]:
-                raise InvalidInputError(
-                    f"`{self.name}` array has {self._array.shape[1]} rows; the simulation"
+                raise InvalidInputError.at_field(
+                    f"array has {self._array.shape[1]} rows; the simulation"
                     f" needs row {index} (give at least {index + 1})", self.name)
             return self._array[:, index]
         if self._func is not None:
@@ -566,13 +566,13 @@ class BlockStream:
         try:
             v = np.asarray(self._func(arg), dtype=float)
         except (TypeError, ValueError) as err:
-            raise InvalidInputError(f"`{self.name}` callable failed at {arg!r}: {err}",
+            raise InvalidInputError.at_field(f"callable failed at {arg!r}: {err}",
                                     self.name) from err
         if v.shape == (self.dims.size, self.width) and np.all(self.dims == self.width):
             v = v.reshape(self.flat)
         if v.shape != (self.flat,) or not np.all(np.isfinite(v)):
-            raise InvalidInputError(
-                f"`{self.name}` callable returned shape {v.shape} at {arg!r}; expected"
+            raise InvalidInputError.at_field(
+                f"callable returned shape {v.shape} at {arg!r}; expected"
                 f" ({self.flat},) finite numbers", self.name)
         return np.broadcast_to(self._unflatten(v), (self.runs, self.dims.size, self.width))
 

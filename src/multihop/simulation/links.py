@@ -50,10 +50,10 @@ def _prob(v: Any, name: str) -> float:
     try:
         x = float(v)
     except (TypeError, ValueError) as err:
-        raise InvalidInputError(f"`{name}` must be a probability in [0, 1]; got {v!r}",
+        raise InvalidInputError.at_field(f"must be a probability in [0, 1]; got {v!r}",
                                 name) from err
     if not 0.0 <= x <= 1.0:
-        raise InvalidInputError(f"`{name}` = {x} must lie in [0, 1] (a probability)", name)
+        raise InvalidInputError.at_field(f"= {x} must lie in [0, 1] (a probability)", name)
     return x
 
 

@@ -213,13 +213,13 @@ class RunPlan:
         u = _input_samples(settings.inputs, mats.q, steps, h)
         held = proc.active or meas.active or u is not None
         if u is not None and options.compensated and spec.timing.delay > 0:
-            raise InvalidInputError(
-                "`compensated` propagates messages by expm(A delay), which leaves out the"
+            raise InvalidInputError.at_field(
+                "propagates messages by expm(A delay), which leaves out the"
                 " known input B u: with inputs, use compensated=False", "compensated")
         for s in (proc, meas):
             if s.length() is not None and s.length() < steps:  # type: ignore[operator]
-                raise InvalidInputError(
-                    f"`{s.name}` array has {s.length()} rows; the simulation needs one per hold"
+                raise InvalidInputError.at_field(
+                    f"array has {s.length()} rows; the simulation needs one per hold"
                     f" step: {steps} (duration / hold_step)", s.name)
         tm = spec.timing
         threshold = tm.loss
@@ -343,17 +343,17 @@ def _input_samples(source: InputSource, q: int, steps: int, h: float) -> Array |
             try:
                 v = np.asarray(source(float(t)), dtype=float).reshape(-1)
             except (TypeError, ValueError) as err:
-                raise InvalidInputError(f"`inputs` function failed at t = {t:g}: {err}",
+                raise InvalidInputError.at_field(f"function failed at t = {t:g}: {err}",
                                         "inputs") from err
             if v.shape != (q,) or not np.all(np.isfinite(v)):
-                raise InvalidInputError(
-                    f"`inputs` function returned {v.shape[0]} value(s) at t = {t:g}; expected"
+                raise InvalidInputError.at_field(
+                    f"function returned {v.shape[0]} value(s) at t = {t:g}; expected"
                     f" q = {q} finite numbers, one per column of plant.B", "inputs")
             rows.append(v)
         return np.array(rows)
     if source.shape[0] < steps:
-        raise InvalidInputError(
-            f"`inputs` array has {source.shape[0]} rows; the simulation needs one per hold"
+        raise InvalidInputError.at_field(
+            f"array has {source.shape[0]} rows; the simulation needs one per hold"
             f" step: {steps} (duration / hold_step)", "inputs")
     return np.ascontiguousarray(source[:steps], dtype=float)
 

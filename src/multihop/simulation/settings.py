@@ -246,7 +246,7 @@ def resolve(scenario: Scenario, overrides: Overrides | None = None) -> RunSettin
     """
     o = Overrides() if overrides is None else overrides
     if not isinstance(o, Overrides):
-        raise InvalidInputError(f"`overrides` must be an Overrides; got {type(o).__name__}",
+        raise InvalidInputError.at_field(f"must be an Overrides; got {type(o).__name__}",
                                 "overrides")
     base = scenario.simulation
     if base is None:
@@ -306,16 +306,16 @@ def _inputs(scenario: Scenario, spec: SimulationSpec, given: Any) -> InputSource
     if given is None:
         return spec.inputs
     if q == 0:
-        raise InvalidInputError(
-            "`inputs` were given but the plant has no inputs: give plant.B (n x q)", "inputs")
+        raise InvalidInputError.at_field(
+            "were given but the plant has no inputs: give plant.B (n x q)", "inputs")
     if callable(given):
         return given
     arr = np.asarray(given, dtype=float)
     if arr.ndim == 1 and q == 1:
         arr = arr[:, None]
     if arr.ndim != 2 or arr.shape[1] != q or not np.all(np.isfinite(arr)):
-        raise InvalidInputError(
-            f"`inputs` as an array must be finite with shape (hold steps, q = {q}); got shape"
+        raise InvalidInputError.at_field(
+            f"as an array must be finite with shape (hold steps, q = {q}); got shape"
             f" {arr.shape}", "inputs")
     return arr
 

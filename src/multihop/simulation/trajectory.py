@@ -179,8 +179,8 @@ class Trajectory(_Arc):
                                                                  np.int64)):
             v = np.asarray(getattr(self, name), dtype=dtype)
             if v.shape not in ((), (1,), (R,)):
-                raise InvalidInputError(
-                    f"`{name}` has shape {v.shape}; expected ({R},) (one value per run)", name)
+                raise InvalidInputError.at_field(
+                    f"has shape {v.shape}; expected ({R},) (one value per run)", name)
             set_(self, name, _ro(v if v.shape == (R,) else np.broadcast_to(v, (R,)), dtype))
         set_(self, "seed", int(self.seed))
         set_(self, "notes", tuple(self.notes))

@@ -52,7 +52,7 @@ class EventTrigger:
         d = self.delta
         if isinstance(d, bool) or not isinstance(d, int | float) or not math.isfinite(d) \
                 or d < 0:
-            raise InvalidInputError(f"`trigger.delta` must be a finite number >= 0; got {d!r}",
+            raise InvalidInputError.at_field(f"must be a finite number >= 0; got {d!r}",
                                     "trigger.delta")
 
     def ultimate_bound(self, gamma_d: float, edges: int) -> float:

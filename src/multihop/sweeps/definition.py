@@ -180,7 +180,7 @@ class PointPlan:
 
 def _check_int(value: Any, name: str, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
-        raise InvalidInputError(f"`{name}` must be an integer >= {minimum}; got {value!r}", name)
+        raise InvalidInputError.at_field(f"must be an integer >= {minimum}; got {value!r}", name)
     return int(value)
 
 
@@ -190,7 +190,7 @@ def _check_fraction(value: Any, name: str) -> float:
     except (TypeError, ValueError):
         v = math.nan
     if not 0 < v < 1:
-        raise InvalidInputError(f"`{name}` must lie in (0, 1); got {value!r}", name)
+        raise InvalidInputError.at_field(f"must lie in (0, 1); got {value!r}", name)
     return v
 
 
@@ -245,7 +245,7 @@ class SweepDefinition:
         set_(self, "window", _check_fraction(self.window, "window"))
         set_(self, "tolerance", _check_fraction(self.tolerance, "tolerance"))
         if self.seeds not in SEED_MODES:
-            raise InvalidInputError(f"`seeds` = {self.seeds!r} is unknown; use one of"
+            raise InvalidInputError.at_field(f"= {self.seeds!r} is unknown; use one of"
                                     f" {', '.join(map(repr, SEED_MODES))}", "seeds")
         if not self.parameters:
             raise InvalidInputError("a sweep needs at least one varied parameter in `vary`, e.g."
@@ -427,7 +427,7 @@ def _base_data(scenario: Any) -> tuple[dict[str, Any], str]:
         load_scenario(scenario)  # the file's own messages for a missing or bad file
         with open(scenario, "rb") as fh:
             return tomllib.load(fh), os.fspath(scenario)
-    raise InvalidInputError(f"`scenario` must be a Scenario, a file path or parsed TOML; got"
+    raise InvalidInputError.at_field(f"must be a Scenario, a file path or parsed TOML; got"
                             f" {type(scenario).__name__}", "scenario")
 
 
@@ -443,7 +443,7 @@ def _vary_items(vary: Any) -> list[tuple[str, Any]]:
                                         " path=values, e.g. network.period=0.05:0.5:10", "vary")
             items.append((path.strip(), spec))
     else:
-        raise InvalidInputError("`vary` must map paths to values, e.g."
+        raise InvalidInputError.at_field("must map paths to values, e.g."
                                 " {'network.period': '0.05:0.5:10'}", "vary")
     if not items:
         raise InvalidInputError("a sweep needs at least one varied parameter in `vary`, e.g."

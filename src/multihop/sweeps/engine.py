@@ -376,14 +376,14 @@ def check_scheduler(scheduler: Any) -> None:
         return
     if isinstance(scheduler, str):
         if "://" not in scheduler and ":" not in scheduler:
-            raise InvalidInputError(
-                f"`scheduler` = {scheduler!r} is not an address; give tcp://host:8786, a"
+            raise InvalidInputError.at_field(
+                f"= {scheduler!r} is not an address; give tcp://host:8786, a"
                 " dask.distributed.Client, 'inline' or nothing (a local cluster)", "scheduler")
         return
     from distributed import Client
 
     if not isinstance(scheduler, Client):
-        raise InvalidInputError(f"`scheduler` must be an address, a dask.distributed.Client or"
+        raise InvalidInputError.at_field(f"must be an address, a dask.distributed.Client or"
                                 f" 'inline'; got {type(scheduler).__name__}", "scheduler")
 
 
@@ -519,13 +519,13 @@ def sweep(
     for name, value, low in (("retries", retries, 0), ("workers", workers, 1)):
         if value is not None and (isinstance(value, bool) or not isinstance(value, int)
                                   or value < low):
-            raise InvalidInputError(f"`{name}` must be an integer >= {low}; got {value!r}",
+            raise InvalidInputError.at_field(f"must be an integer >= {low}; got {value!r}",
                                     name)
     out = check_sweep_path(output) if output is not None else None
     store: Store
     if out is None:
         if resume:
-            raise InvalidInputError("`resume` needs an output file (its parts folder holds the"
+            raise InvalidInputError.at_field("needs an output file (its parts folder holds the"
                                     " finished tasks)", "resume")
         store = MemoryStore()
     else:

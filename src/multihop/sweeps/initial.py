@@ -122,7 +122,7 @@ def _spreads(spread: Any) -> tuple[Spread, ...]:
     if isinstance(spread, Mapping):
         spread = [f"{k}={v}" for k, v in spread.items()]
     if not isinstance(spread, Sequence):
-        raise InvalidInputError("`initial_spread` must be a sequence of name=law:scale"
+        raise InvalidInputError.at_field("must be a sequence of name=law:scale"
                                 " entries, e.g. ['error=normal:0.5']", "initial_spread")
     out = tuple(s if isinstance(s, Spread) else Spread.parse(s) for s in spread)
     names = [s.name for s in out]

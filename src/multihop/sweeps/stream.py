@@ -205,21 +205,21 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
 
     for name, v in (("runs", runs), ("chunk", chunk)):
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-            raise InvalidInputError(f"`{name}` must be an integer >= 1; got {v!r}", name)
+            raise InvalidInputError.at_field(f"must be an integer >= 1; got {v!r}", name)
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
-        raise InvalidInputError(f"`workers` must be an integer >= 1; got {workers!r}",
+        raise InvalidInputError.at_field(f"must be an integer >= 1; got {workers!r}",
                                 "workers")
     check_scheduler(scheduler)
     fixed = sorted(set(options) & {"runs", "seed", "record", "sample_times", "chunk"})
     if fixed:
-        raise InvalidInputError(
-            f"`{fixed[0]}` is decided by the store (every chunk is simulate(runs=chunk,"
+        raise InvalidInputError.at_field(
+            "is decided by the store (every chunk is simulate(runs=chunk,"
             " seed=seed + first, record='final')): leave it out", fixed[0])
     for name, ndim in (("x0", 1), ("xhat0", 2)):
         if name in options and np.ndim(options[name]) > ndim:
-            raise InvalidInputError(
-                f"`{name}` of shape {np.shape(options[name])} gives one per run: pass per-run"
+            raise InvalidInputError.at_field(
+                f"of shape {np.shape(options[name])} gives one per run: pass per-run"
                 " initial states as initial_states= (a file or InitialStates), each chunk"
                 " takes its rows", name)
     spec = _resolved(scenario, options)  # bad settings are refused before the store exists
