@@ -175,6 +175,10 @@ def bare_loop(p: int, duration: float, n: int = 6, period: float = 0.1) -> dict[
             "cpu_per_agent_second": cpu / (p * duration), **got}
 
 
+#: the hour row's cost "grows" when its late windows cost more than this times its early ones
+GROWTH_FACTOR = 1.5
+
+
 def hour_run(duration: float, windows: int = 10) -> dict[str, Any]:
     """The paper's agents for ``duration`` s; record-flush cost per second in ``windows``."""
     from multihop import design, example_scenario
@@ -208,7 +212,8 @@ def hour_run(duration: float, windows: int = 10) -> dict[str, Any]:
     edges = np.linspace(0.0, t.max() + 1e-9, windows + 1)
     per_second = [float(fl[(t >= a) & (t < b), 1].sum() / (b - a))
                   for a, b in itertools.pairwise(edges)]
-    return {"duration": duration, "agents": 4, "steps_per_agent": steps, "flushes": len(fl),
+    return {"scheduler": "group", "duration": duration, "agents": 4, "steps_per_agent": steps,
+            "flushes": len(fl),
             "cpu_seconds": cpu, "cpu_per_agent_second": cpu / (4 * duration),
             "flush_ms_per_second": [1e3 * v for v in per_second],
             "flush_ms_mean": 1e3 * float(fl[:, 1].mean()),
@@ -336,10 +341,19 @@ def section(res: dict[str, Any]) -> str:
     h = res.get("hour")
     if h:
         w = ", ".join(f"{v:.1f}" for v in h["flush_ms_per_second"])
+        v = h["flush_ms_per_second"]
+        half = len(v) // 2
+        first, last = float(np.mean(v[:half])), float(np.mean(v[half:]))
+        grows = last > GROWTH_FACTOR * first
+        code = ("the group scheduler (one task per process)" if h.get("scheduler") == "group"
+                else "the code of that time, one task per agent; not rerun with the group"
+                     " scheduler")
         L.append(f"- **A 1-hour run whose record-keeping cost per second does not grow with time:"
-                 f" met** (measured on {h.get('date', res['date'])}, with the code of that time,"
-                 " one task per agent; not rerun with the group scheduler). The paper's four"
-                 f" agents in one process ran {h['duration']:g} s of real time"
+                 f" {met(not grows)}** (measured on {h.get('date', res['date'])}, with {code};"
+                 f" the last {len(v) - half} windows average {last:.1f} ms/s, the first {half}"
+                 f" {first:.1f} ms/s; more than {GROWTH_FACTOR:g}x would count as growing)."
+                 " The paper's"
+                 f" four agents in one process ran {h['duration']:g} s of real time"
                  f" ({h['steps_per_agent']} steps each, {h['disk_bytes'] / 2 ** 20:.0f} MiB of"
                  " records). The time the agents spent in their record flushes, per second of"
                  f" run, in ten windows: {w} ms/s; each flush writes only the rows since the"
