@@ -117,6 +117,7 @@ SLOW_DOCTESTS = frozenset({
     "multihop.robust.certify.certify_robust",          # robust certificates
     "multihop.robust.certify.certify",
     "multihop.baselines.comparison.compare",           # every estimator, simulated
+    "multihop.baselines.figures.plot_envelopes",        # simulates and draws the envelopes
 })
 
 

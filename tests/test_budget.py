@@ -53,6 +53,7 @@ def _monotone(seen: list[float]) -> bool:
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(st.lists(st.lists(st.floats(-1.0, 2.0), max_size=8), max_size=5),
        st.lists(st.floats(0.0, 1.0), min_size=5, max_size=5))
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_monotone_never_moves_back_and_ends_full(steps, shares) -> None:
     seen: list[float] = []
     bar = Monotone(seen.append)

@@ -37,6 +37,7 @@ def _exact(H, psi, B, K=400):
     return np.array(vals)
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 @settings(max_examples=25, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 10_000), nb=st.integers(1, 12), m=st.integers(1, 4))
 def test_weighted_norms_bound_the_exact_sup_and_sum(seed, nb, m):

@@ -23,6 +23,7 @@ def one_error(err):
     return lines[0]
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_simulate_writes_npz_and_plot(capsys, paper_file, tmp_path):
     out, fig = tmp_path / "run.npz", tmp_path / "fig.png"
     code, _, err = run(capsys, "simulate", paper_file, "-o", out, "--plot", fig, *SHORT)
@@ -49,6 +50,7 @@ def test_simulate_writes_npz_and_plot(capsys, paper_file, tmp_path):
         assert int(z["seed"]) == 3
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_simulate_overrides_runs_design_and_netcdf(capsys, paper_file, tmp_path):
     design = tmp_path / "design.json"
     assert run(capsys, "design", paper_file, "-o", design)[0] == 0
@@ -120,6 +122,7 @@ def test_plot_kinds_from_a_trajectory(capsys, traj_file, tmp_path, kind):
     assert fig.read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_plot_graph_from_a_scenario_and_pdf(capsys, paper_file, tmp_path):
     fig = tmp_path / "g.pdf"
     code, _, err = run(capsys, "plot", paper_file, "--kind", "graph", "-o", fig,

@@ -32,6 +32,7 @@ def _full_radius(d) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 @settings(max_examples=6, deadline=None, derandomize=True)
 @given(sc=scenarios(max_agents=3, max_modes=3))
 def test_random_cases_keep_property1_the_rate_and_never_lose(sc) -> None:

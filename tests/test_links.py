@@ -38,6 +38,7 @@ def test_gilbert_elliott_bursts_and_rate():
     assert abs(runs.mean() - 1 / 0.25) < 0.5   # mean burst length 1 / p_bad_good
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_switching_graph_is_losses_on_the_union_graph(paper_own_design):
     obs = paper_own_design
     names = edge_names(obs.scenario)
@@ -72,6 +73,7 @@ def test_markov_switching_and_bad_inputs(paper_own_design):
         EdgeLoss({names[0]: 1.5})
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_time_stamp_compensation(paper_own_design):
     """With compensation the delayed error dynamics are autonomous: the error of a moving
     plant converges (the compensated certificate holds); without, it stalls at the
@@ -87,6 +89,7 @@ def test_time_stamp_compensation(paper_own_design):
     assert plain.stacked_error_norm[-1] > 100 * e[-1]
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_clock_offset_and_drift(paper_own_design):
     obs = paper_own_design
     from multihop.simulation import AgentClocks

@@ -67,6 +67,7 @@ def test_data_model_does_not_import_the_file_layer(rel: str) -> None:
     assert not bad, f"{rel} imports the file layer: {bad}"
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_object_setattr_only_while_constructing() -> None:
     """``object.__setattr__`` normalises fields in ``__post_init__``; no copy is mutated."""
     offenders = []

@@ -63,6 +63,7 @@ def test_streams_are_independent(paper_radius_design):
     assert lossy.messages_delivered < lossy.messages_sent == base.messages_sent
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_batch_equals_single_runs(paper_radius_design):
     """Bitwise with the deterministic kernels; to rounding with the default BLAS kernels."""
     obs = paper_radius_design

@@ -113,6 +113,7 @@ def test_a_study_stopped_mid_way_resumes_to_the_same_summaries(tmp_path):
     assert not path.exists()
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_per_run_states_in_a_stream_are_the_batch_and_the_single_runs(tmp_path):
     sc = oscillators()
     rng = np.random.default_rng(5)
