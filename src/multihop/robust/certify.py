@@ -31,12 +31,18 @@ from .blocks import Block, block_data
 from .comparison import comparison
 from .contraction import block_limit, block_model
 from .multirate import multirate_kappa
+from .periodmap import EXACT_LIMIT, period_constants, period_limit, period_maps
 from .spec import Imperfections
 
 __all__ = ["RobustDetails", "certify", "certify_robust", "rate_to_certify", "robust_rate"]
 
 #: below the block norms' largest rate, the certified rate keeps this relative margin
 RATE_MARGIN = 0.1
+
+_PERIOD_ARGUMENT = ("exact period map of the synchronous exchanges (delay: sampled at kT,"
+                    " applied at kT + delay; Bernoulli loss: its second-moment operator),"
+                    " kappa the sup of its exact powers with a rigorous tail, gains in"
+                    " L2(Omega) norms (robust.periodmap)")
 
 _ARGUMENT = {
     "jitter": "common quadratic Lyapunov function per (agent, hop) block over every interval"
@@ -74,6 +80,12 @@ class RobustDetails:
         (compensated, non-zero only with process noise); ``0`` without delay.
     argument : str
         The proof in words.
+    source : str
+        The argument that gave ``kappa``: ``"blocks"`` (block norms coupled by a
+        comparison system) or ``"period map"`` (:mod:`multihop.robust.periodmap`;
+        then ``couplings`` counts its edges and ``blocks`` is 0).
+    sources : dict of str to str
+        Per constant, the argument that gave it, where both were computed at one rate.
     """
 
     blocks: int
@@ -83,6 +95,8 @@ class RobustDetails:
     conversion: float
     gamma_motion: float
     argument: str
+    source: str = "blocks"
+    sources: dict[str, str] = dataclasses.field(default_factory=dict)
 
 
 def _imperfections(design: ObserverDesign, jitter: float, max_consecutive_losses: int | None,
@@ -238,6 +252,102 @@ def certify_robust(
     if imp.nominal:
         cert = certify_nominal(design, dynamics=ed)
         return dataclasses.replace(cert, covers=imp.covers) if imp.covers else cert
+    block: Certificate | None = None
+    try:
+        block = _block_certificate(design, imp, ed, rate, grid, t0)
+    except CertificateError as err:
+        if not _period_map_applies(imp, ed):
+            raise
+        failed: CertificateError | None = err
+    else:
+        failed = None
+    period = _period_certificate(design, imp, ed, rate, t0) \
+        if _period_map_applies(imp, ed) else None
+    if period is None:
+        if block is None:
+            assert failed is not None
+            raise failed
+        return block
+    return _choose(block, period)
+
+
+def _period_map_applies(imp: Imperfections, ed: ErrorDynamics) -> bool:
+    """Synchronous exchanges (no jitter, no worst-case losses) with delay or loss, small."""
+    return imp.jitter == 0 and not imp.lossy and (imp.delay > 0 or imp.loss > 0) \
+        and ed.size <= EXACT_LIMIT
+
+
+def _period_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDynamics,
+                        rate: float | None, t0: float) -> Certificate | None:
+    """The exact period-map certificate (:mod:`.periodmap`), or ``None`` where it fails."""
+    target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
+    try:
+        pm = period_maps(ed, imp.delay, imp.compensated, imp.loss)
+        lim = period_limit(pm)
+        if rate is not None and not lim > rate:
+            return None
+        use = target if rate is not None else rate_to_certify(lim, target)
+        if not use > 0:
+            return None
+        try:
+            pc = period_constants(pm, use)
+        except CertificateError:
+            if rate is not None or use < target:
+                return None
+            use = lim * (1 - RATE_MARGIN)
+            pc = period_constants(pm, use)
+    except CertificateError:
+        return None
+    notes = [f"robust ({imp.kind}): {_PERIOD_ARGUMENT}"]
+    if use < target:
+        notes.append(f"rate lowered from {target:.6g} to {use:.6g}: the (mean-square)"
+                     f" period map decays at rate {lim:.6g}")
+    if imp.delay > 0:
+        notes.append(_motion_note(imp))
+    det = RobustDetails(0, len(pm.Z), lim, math.exp(-use * design.period), 1.0,
+                        pc.gamma_motion if imp.delay > 0 else 0.0, _PERIOD_ARGUMENT,
+                        source="period map")
+    return Certificate(method="robust", rate=use, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=math.exp(-use * design.period), kappa=pc.kappa,
+                       gamma_c=pc.gamma_c, gamma_d=pc.gamma_d,
+                       details=det,  # type: ignore[arg-type]
+                       notes=tuple(notes), kind=imp.kind, covers=imp.covers,
+                       seconds=time.perf_counter() - t0)
+
+
+def _choose(block: Certificate | None, period: Certificate) -> Certificate:
+    """The rule: the higher rate first, then the smaller ``kappa``; at one rate every gain
+    is the smaller of the two (each bounds its own part of the linear response)."""
+    if block is None or period.rate > block.rate * (1 + 1e-12):
+        return period
+    if block.rate > period.rate * (1 + 1e-12):
+        return block
+    win, other = (period, block) if period.kappa <= block.kappa else (block, period)
+    gains = {k: min(getattr(win, k), getattr(other, k)) for k in ("gamma_c", "gamma_d")}
+    dw, do = win.details, other.details
+    assert isinstance(dw, RobustDetails)
+    assert isinstance(do, RobustDetails)
+    src = {"kappa": dw.source}
+    src.update({k: dw.source if getattr(win, k) <= getattr(other, k) else do.source
+                for k in ("gamma_c", "gamma_d")})
+    gm = min(dw.gamma_motion, do.gamma_motion)
+    src["gamma_motion"] = dw.source if dw.gamma_motion <= do.gamma_motion else do.source
+    det = dataclasses.replace(dw, gamma_motion=gm, sources=src)
+    note = ("constants: " + ", ".join(f"{k} from the {v}" for k, v in src.items())
+            + " (rule: the higher rate, then the smaller kappa; each gain the smaller)")
+    return dataclasses.replace(win, details=det, notes=(*win.notes, note),  # type: ignore
+                               seconds=max(win.seconds, other.seconds), **gains)
+
+
+def _motion_note(imp: Imperfections) -> str:
+    return ("with delay, add gamma_motion * sup_s |x(s + delay) - x(s)|"
+            + (" (compensated: x(s + delay) - expm(A delay) x(s), zero without"
+               " process noise)" if imp.compensated else "") + " to the bound")
+
+
+def _block_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDynamics,
+                       rate: float | None, grid: int, t0: float) -> Certificate:
+    """The block certificate (:mod:`.contraction`, :mod:`.comparison`, :mod:`.multirate`)."""
     T = design.period
     blks = block_data(ed, imp.delay, imp.compensated)
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
@@ -270,9 +380,7 @@ def certify_robust(
                      f" block norms allow rates below {lim:.6g}")
     kappa = min(cw.kappa, multirate_kappa(blks, imp, T, use, limits, grid))
     if imp.delay > 0:
-        notes.append("with delay, add gamma_motion * sup_s |x(s + delay) - x(s)|"
-                     + (" (compensated: x(s + delay) - expm(A delay) x(s), zero without"
-                        " process noise)" if imp.compensated else "") + " to the bound")
+        notes.append(_motion_note(imp))
     det = RobustDetails(len(blks), cw.couplings, lim, max(m.rho for m in models),
                         max(m.cond for m in models),
                         c0.gamma_motion if imp.delay > 0 else 0.0, _argument(imp))
