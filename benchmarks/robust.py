@@ -38,6 +38,8 @@ CASES: list[tuple[str, str, dict[str, Any]]] = [
     ("triple integrator, two senders per block, jitter 0.02", "triple", {"jitter": 0.02}),
     ("10-agent directed ring, M = 2", "ring10", {"max_consecutive_losses": 2}),
     ("paper example, at most 2 consecutive losses", "paper", {"max_consecutive_losses": 2}),
+    ("paper example, delay 0.05", "paper", {"delay": 0.05}),
+    ("paper example, Bernoulli loss 0.2 (mean square)", "paper", {"loss": 0.2}),
     ("packaged ring20, nominal (direct rung, 160 states)", "ring20", {}),
 ]
 
@@ -164,28 +166,44 @@ def _measure(quick: bool) -> list[dict[str, Any]]:
 
 
 #: why the targets are missed (kept with the table when it is regenerated)
-NOTES = """### Why the robust targets are missed (issue 20 stays open)
+NOTES = """### Which argument gave each row; why the jitter and M targets are missed (issue 20 open)
 
-* **kappa (the ratio column, target 10x).** The robust certificate still bounds each
-  `(agent, hop)` block in its own norm over the declared set and couples the
-  blocks through a sup-norm comparison system (`robust/comparison.py`), one
-  period at a time. The nominal cascade became tight (1.25x-2.3x) only when
-  it was lifted: exact products of the monodromy over `q` periods, in block
-  norms that contract (`certificate/lifted.py`). The robust comparison has
-  no lift yet: every period pays the conversion `sqrt(cond P)` of each block
-  norm again, and on deep networks (the 10-agent ring, depth 6) those factors
-  multiply along the hops. The lift over the worst admissible schedules is the
-  next step; it is not built.
-* **rate (target 0.8x).** Where the block norms over the declared set do not
-  allow the requested rate, the certificate claims 0.9 of the rate they allow
-  (`robust.certify.RATE_MARGIN`: norms that barely contract give huge
-  constants); the search's slowest decay is the exact Floquet rate of periodic
-  schedules, so the gap is that margin plus the norms' conservatism on the
-  non-normal blocks (the triple integrator, the relay path).
+* **Delay and Bernoulli loss (met).** Without jitter the exchanges are
+  synchronous and the error has an exact period map (sampled at `kT`, applied
+  at `kT + delay`; with loss, its second-moment operator). `robust.periodmap`
+  certifies it the way the exact nominal rung does (sup of exact powers, a
+  rigorous tail from the positivity of the second-moment map, gains in
+  `L2(Omega)` norms), and `certify` keeps it where it beats the block
+  certificate (the higher rate, then the smaller kappa; `details.source`,
+  `details.sources`). As delay and loss go to 0 its constants tend to the
+  nominal ones (`tests/test_robust_periodmap.py`: kappa and gamma_d within
+  1.001x at 1e-6, gamma_c within 1.04x on the paper example and 1.14x on a
+  6-agent ring: the flow-input integral is bounded cell by cell, the exact
+  rung's Gram bound is tighter there).
+* **Jitter (kappa ratio, target 10x; not met).** Still the block
+  certificate: each `(agent, hop)` block in its own norm, coupled through a
+  sup-norm comparison system one period at a time (`robust/comparison.py`),
+  paying `sqrt(cond P)` per block per period. The perturbation of the lifted
+  nominal certificate does not apply as stated: an agent firing just after an
+  in-neighbour reads its estimate *after* that neighbour's jump, so even
+  jitter 1e-6 admits every firing order per round (a Gauss-Seidel sweep, an
+  `O(1)` change of the period map, not `O(jitter)`), and the timers drift
+  apart without bound. Where no block a message reads ever jumps (hop-1
+  networks such as the paper example: a fixed order at jitter 1e-6 gives
+  exactly the synchronous transient) the order does not matter and the
+  perturbation route would apply; on deeper networks the limit set is every
+  firing order, which needs products over orders. Not built.
+* **At most M consecutive losses (target 10x; not met).** Also the block
+  certificate; the exact route needs products over loss patterns (`2^edges`
+  per round). `M = 0` is the nominal certificate itself.
+* **rate (target 0.8x).** Where the block norms do not allow the requested
+  rate, the certificate claims 0.9 of the rate they allow
+  (`robust.certify.RATE_MARGIN`); the search's slowest decay is the exact
+  Floquet rate of periodic schedules.
 * **Thread policy (the last two columns, both cores loaded).** With the policy
-  off and every core for BLAS, every certificate on small blocks was several
-  times slower than on one thread; `multihop.blas` keeps one BLAS thread
-  inside certificates on blocks up to `n p = 1000`."""
+  off and every core for BLAS, certificates on small blocks are slower than
+  on one thread; `multihop.blas` keeps one BLAS thread inside certificates on
+  blocks up to `n p = 1000`."""
 
 
 def markdown(rows: list[dict[str, Any]]) -> list[str]:

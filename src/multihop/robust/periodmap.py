@@ -365,9 +365,14 @@ def _current_interval(pm: PeriodMaps, grid: int) -> tuple[Array, float]:
         return np.zeros(grid + 1), 0.0
     Eu = pm.flows(np.arange(grid + 1) * hu)
     rem = _remainder(pm, hu)
+    AR, A2R = _powers_times_R(pm)
+    rem3 = hu**3 / 6 * float(sup_flow_norm(pm.flow, hu).max()) * float(np.linalg.norm(A2R, 2))
     f = [float(np.linalg.norm(E @ pm.R, 2)) for E in Eu]
-    cell = np.array([hu * (f[a] + f[a + 1]) / 2 + rem * float(np.linalg.norm(Eu[a], 2))
-                     for a in range(grid)])
+    g = [float(np.linalg.norm(E @ (pm.R + hu * AR), 2)) for E in Eu]
+    nE = [float(np.linalg.norm(E, 2)) for E in Eu]
+    # per cell: trapezoid + Lipschitz remainder, or the first-order part + its remainder
+    cell = np.array([min(hu * (f[a] + f[a + 1]) / 2 + rem * nE[a],
+                         hu * (f[a] + g[a]) / 2 + rem3 * nE[a]) for a in range(grid)])
     cint = np.concatenate([[0.0], np.cumsum(cell)])
     if pm.delay <= 0:
         return cint, 0.0
@@ -376,6 +381,16 @@ def _current_interval(pm: PeriodMaps, grid: int) -> tuple[Array, float]:
     phi = float(sup_flow_norm(pm.flow, hu).max())
     part = (pm.delay - kf * hu) * phi * f[kf] if kf < grid else 0.0
     return cint, float(cint[kf]) + part
+
+
+def _powers_times_R(pm: PeriodMaps) -> tuple[Array, Array]:
+    """``A_eps R`` and ``A_eps^2 R`` (agent by agent: the flow never couples agents)."""
+    AR = np.zeros_like(pm.R)
+    A2R = np.zeros_like(pm.R)
+    for i, idx in enumerate(pm.agent_order):
+        AR[idx] = pm.flow[i] @ pm.R[idx]
+        A2R[idx] = pm.flow[i] @ AR[idx]
+    return AR, A2R
 
 
 def _remainder(pm: PeriodMaps, hu: float) -> float:
@@ -417,6 +432,11 @@ def _gain_terms(pm: PeriodMaps, grid: int) -> dict[str, Callable[[Array], float]
     EuR = [E @ pm.R for E in Eu]
     nEu = [float(np.linalg.norm(E, 2)) for E in Eu]
     rem = _remainder(pm, hu)
+    AR, A2R = _powers_times_R(pm)
+    EuL = [E @ (pm.R + hu * AR) for E in Eu]
+    phi_u = float(sup_flow_norm(pm.flow, hu).max())
+    # |(E_s - I - s A) R| <= s^2 / 2 phi |A^2 R| on a cell: its integral hu^3 / 6 phi |A^2 R|
+    rem3 = hu**3 / 6 * phi_u * float(np.linalg.norm(A2R, 2))
     ucut = max(math.ceil((pm.T - dl) / hu - 1e-12), 0)
     Bbar = pm.E_d + (1 - q) * sum(pm.Bz, np.zeros((N, N)))
     Dbar = np.eye(N) + (1 - q) * sum(pm.Dz, np.zeros((N, N)))
@@ -430,6 +450,9 @@ def _gain_terms(pm: PeriodMaps, grid: int) -> dict[str, Callable[[Array], float]
         lw = math.sqrt(_lam(W))
         f = [math.sqrt(_lam(x.T @ W @ x)) for x in EuR[:ucut + 1]]
         tot = sum(hu * (f[a] + f[a + 1]) / 2 + rem * lw * nEu[a] for a in range(ucut))
+        # first-order part E_{u_a} (R + s A R) (norm convex in s: trapezoid) + remainder
+        g = [math.sqrt(_lam(x.T @ W @ x)) for x in EuL[:ucut]]
+        tot = min(tot, sum(hu * (f[a] + g[a]) / 2 + rem3 * lw * nEu[a] for a in range(ucut)))
         # or Cauchy-Schwarz: |W^{1/2} int E_u R d| <= sqrt(tau lambda(Gh^T W Gh)) |d|
         tot = min(tot, math.sqrt(tau * _lam(Gh.T @ W @ Gh)))
         if dl > 0:
