@@ -282,6 +282,10 @@ def _period_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyn
     """The exact period-map certificate (:mod:`.periodmap`), or ``None`` where it fails."""
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
     try:
+        nominal_gc: float | None = certify_nominal(design, dynamics=ed).gamma_c
+    except CertificateError:
+        nominal_gc = None
+    try:
         pm = period_maps(ed, imp.delay, imp.compensated, imp.loss)
         lim = period_limit(pm)
         if rate is not None and not lim > rate:
@@ -290,12 +294,12 @@ def _period_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyn
         if not use > 0:
             return None
         try:
-            pc = period_constants(pm, use)
+            pc = period_constants(pm, use, nominal_gamma_c=nominal_gc)
         except CertificateError:
             if rate is not None or use < target:
                 return None
             use = lim * (1 - RATE_MARGIN)
-            pc = period_constants(pm, use)
+            pc = period_constants(pm, use, nominal_gamma_c=nominal_gc)
     except CertificateError:
         return None
     notes = [f"robust ({imp.kind}): {_PERIOD_ARGUMENT}"]

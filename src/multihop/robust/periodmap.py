@@ -101,6 +101,8 @@ class PeriodMaps:
         Per-agent flow generators (for ``E_s`` on a grid).
     agent_order : ndarray (p, n)
         Positions of each agent's coordinates.
+    J : ndarray (N, N)
+        The nominal jump (every message delivered, no delay).
     """
 
     T: float
@@ -116,6 +118,7 @@ class PeriodMaps:
     R: Array
     flow: Array
     agent_order: NDArray[np.int64]
+    J: Array
 
     @property
     def Qbar(self) -> Array:
@@ -183,7 +186,7 @@ def period_maps(ed: ErrorDynamics, delay: float = 0.0, compensated: bool = False
             Dz.append(d)
             X.append(x)
     return PeriodMaps(T, delay, loss, E_T, E_Tm, E_d, Z, Bz, Dz, X, ful.R,
-                      np.asarray(ful.agent_flow), order)
+                      np.asarray(ful.agent_flow), order, np.asarray(J))
 
 
 def _lam(Y: Array) -> float:
@@ -301,8 +304,19 @@ def _unit_iterates(pm: PeriodMaps, lstar: Callable[[Array], Array], rate: float,
     raise CertificateError(f"the period map does not contract within {MAX_PERIODS} periods")
 
 
-def period_constants(pm: PeriodMaps, rate: float, grid: int = 32) -> PeriodConstants:
+def period_constants(pm: PeriodMaps, rate: float, grid: int = 32,
+                     nominal_gamma_c: float | None = None) -> PeriodConstants:
     """``kappa`` (at ``rate``) and the gains of the period-map certificate.
+
+    ``nominal_gamma_c``: the nominal certificate's ``gamma_C``; with it,
+    ``gamma_C`` is also bounded as a perturbation of the nominal response (the
+    smaller bound is kept). Let ``y`` be the nominal system in the same frame,
+    driven by the same ``d`` from ``y_0 = 0`` (``|e_y(t)| <= gamma_C^nom |d|``
+    at every ``t``); ``Delta = x - y`` obeys ``Delta_{k+1} = Q_L Delta_k + (Q_L -
+    Q_0) y_k + (u^L_k - u^0_k)``, ``Delta_0 = v_delay``, with ``Q_0 = J E_T`` and
+    the inputs' difference ``(B_L - J E_delay) v_{T - delay} + (D_L - J) w'``;
+    so ``|e(t)| <= gamma_C^nom |d| + |E_s Delta_k|`` and each term of
+    ``Delta`` is bounded like the other gains.
 
     Raises
     ------
@@ -318,13 +332,14 @@ def period_constants(pm: PeriodMaps, rate: float, grid: int = 32) -> PeriodConst
     phi = float(sup_flow_norm(pm.flow, h).max())
     phid = float(sup_flow_norm(pm.flow, dl).max()) if dl > 0 else 1.0
     nEd = float(np.linalg.norm(pm.E_d, 2))
-    terms = _gain_terms(pm, 2 * grid)
+    terms = _gain_terms(pm, 2 * grid, nominal_gamma_c is not None)
     K_I, F_I = _unit_iterates(pm, lstar, rate, terms)
     cint, c_delay = _current_interval(pm, grid)
     kappa = max(1.0, phid * math.exp(rate * dl))  # t < delay: E_t e(0)
     gains = dict.fromkeys(terms, 0.0)
     first = 0.0  # sup_{k, s} |E_s x_k| per unit of x_0 (for the input before `delay`)
     periods = 0
+    per_s: list[tuple[float, float, float, float]] = []
     for a in range(grid):
         Y = Es[a].T @ Es[a]
         best_k = best0 = 0.0
@@ -353,7 +368,14 @@ def period_constants(pm: PeriodMaps, rate: float, grid: int = 32) -> PeriodConst
         for n in terms:
             gains[n] = max(gains[n], phi * (sums[n] + tails[n])
                            + (float(cint[a + 1]) if n == "c" else 0.0))
+        if "cq" in terms:
+            per_s.append((sums["cq"], tails["cq"], sums["cu"], tails["cu"]))
     gc = gains["c"] + c_delay * first
+    if nominal_gamma_c is not None and "cq" in gains:
+        pert = nominal_gamma_c + max(
+            (phi * ((sq + tq) * nominal_gamma_c + su + tu)) for sq, tq, su, tu in per_s
+        ) + c_delay * first
+        gc = min(gc, pert)
     return PeriodConstants(rate, kappa * _INFL, gc * _INFL, gains["d"] * _INFL,
                            gains["m"] * _INFL, periods, grid, lim)
 
@@ -408,7 +430,8 @@ def _remainder(pm: PeriodMaps, hu: float) -> float:
     return hu * hu / 4 * phi * float(np.linalg.norm(AR, 2))
 
 
-def _gain_terms(pm: PeriodMaps, grid: int) -> dict[str, Callable[[Array], float]]:
+def _gain_terms(pm: PeriodMaps, grid: int, perturbation: bool = False
+                ) -> dict[str, Callable[[Array], float]]:
     """Per gain, the contribution ``f(Y)`` of one input at an application, ``Y`` the
     adjoint iterate: monotone in ``Y`` and ``f(a Y) = sqrt(a) f(Y)`` (the tails use it)."""
     q, dl = pm.q, pm.delay
@@ -460,6 +483,16 @@ def _gain_terms(pm: PeriodMaps, grid: int) -> dict[str, Callable[[Array], float]
         return float(tot)
 
     terms["c"] = fc
+    if perturbation:
+        J = pm.J
+        Q0 = J @ pm.E_T
+        dQ = pm.E_T - Q0 + (1 - q) * sum(pm.Z, np.zeros((N, N)))
+        dB = pm.E_d - J @ pm.E_d + (1 - q) * sum(pm.Bz, np.zeros((N, N)))
+        dD = np.eye(N) - J + (1 - q) * sum(pm.Dz, np.zeros((N, N)))
+        c_full = float(_current_interval(pm, grid)[0][-1])
+        terms["cq"] = lambda Y: math.sqrt(_lam(_star(Y, dQ, pm.Z, v)))
+        terms["cu"] = lambda Y: c_full * math.sqrt(_lam(_star(Y, dB, pm.Bz, v))) + (
+            c_delay * math.sqrt(_lam(_star(Y, dD, pm.Dz, v))) if dl > 0 else 0.0)
     return terms
 
 
