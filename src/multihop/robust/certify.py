@@ -191,6 +191,7 @@ def certify_robust(
     dynamics: ErrorDynamics | None = None,
     clock_offset: float = 0.0,
     start_window: float = 0.0,
+    period_map: bool = True,
 ) -> Certificate:
     """ISS certificate valid for every schedule and loss pattern of the declared set.
 
@@ -221,6 +222,12 @@ def certify_robust(
         timer starts within ``[0, start_window]``: covered by the jitter
         certificate when ``clock_offset + start_window <= jitter``
         (:attr:`Imperfections.uncovered`), refused with one line otherwise.
+    period_map : bool
+        Also try the exact period-map certificate (:mod:`multihop.robust.periodmap`)
+        where it applies (no jitter, no worst-case losses, delay or Bernoulli loss,
+        ``n p <=`` :data:`~multihop.robust.periodmap.EXACT_LIMIT`), and keep the
+        better one: the higher rate, then the smaller ``kappa``
+        (``details.source`` says which).
 
     Returns
     -------
@@ -256,13 +263,13 @@ def certify_robust(
     try:
         block = _block_certificate(design, imp, ed, rate, grid, t0)
     except CertificateError as err:
-        if not _period_map_applies(imp, ed):
+        if not (period_map and _period_map_applies(imp, ed)):
             raise
         failed: CertificateError | None = err
     else:
         failed = None
-    period = _period_certificate(design, imp, ed, rate, t0) \
-        if _period_map_applies(imp, ed) else None
+    use_map = period_map and _period_map_applies(imp, ed)
+    period = _period_certificate(design, imp, ed, rate, t0) if use_map else None
     if period is None:
         if block is None:
             assert failed is not None

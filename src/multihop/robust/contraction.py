@@ -181,7 +181,7 @@ class _Letters:
             return self._lifted_jitter(Ph, Pmh, rate)
         if self.imp.jitter > 0:
             raise CertificateError(
-                f"agent {self.blk.agent} hop {self.blk.hop} hears {k} senders: jitter with"
+                f"agent {self.blk.name!r}, hop {self.blk.hop} hears {k} senders: jitter with"
                 " max_consecutive_losses is certified for one sender per hop only")
         if k <= 1:
             lost = self.pats[-1]
@@ -200,7 +200,7 @@ class _Letters:
         count = (2 ** k) ** m
         if count > MAX_WORDS:
             raise CertificateError(
-                f"agent {self.blk.agent} hop {self.blk.hop}: {count} loss words of length"
+                f"agent {self.blk.name!r}, hop {self.blk.hop}: {count} loss words of length"
                 f" {m} to check (more than {MAX_WORDS}); declare a smaller"
                 " max_consecutive_losses")
         # depth-first over words; products of the latest letter on the left

@@ -173,7 +173,9 @@ def margin(design: ObserverDesign, which: str, *, evidence: bool = True) -> Marg
     def certifies(at_least: float, **kw: Any) -> bool:
         """The full certificate at these values reaches ``at_least``."""
         try:
-            return certify_robust(design, dynamics=ed, **kw).rate >= at_least * (1 - 1e-12)
+            # the block certificate: certify keeps it unless the period map is better
+            return certify_robust(design, dynamics=ed, period_map=False,
+                                  **kw).rate >= at_least * (1 - 1e-12)
         except CertificateError:
             return False
 

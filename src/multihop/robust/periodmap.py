@@ -76,6 +76,8 @@ Array = NDArray[np.float64]
 EXACT_LIMIT = 300
 #: periods iterated at most (the certificate gives up beyond: the block one stays)
 MAX_PERIODS = 4000
+#: largest ``n p`` whose mean-square rate is read from the ``(n p)^2``-square operator
+KRON_LIMIT = 36
 #: relative size of a sum's rigorous tail at which the sum stops
 TAIL_RTOL = 1e-4
 _INFL = 1 + 1e-9
@@ -189,6 +191,14 @@ def period_maps(ed: ErrorDynamics, delay: float = 0.0, compensated: bool = False
                       np.asarray(ful.agent_flow), order, np.asarray(J))
 
 
+def _weight(x: float) -> float:
+    """``e^x``, refused (:class:`CertificateError`) where it would overflow."""
+    if x > 700:
+        raise CertificateError("the period-map certificate needs more periods than its"
+                               " weights allow (rate too close to the decay)")
+    return math.exp(x)
+
+
 def _lam(Y: Array) -> float:
     """``lambda_max`` of a symmetric PSD matrix (rigorous up to rounding: inflated)."""
     if Y.size == 0:
@@ -242,7 +252,7 @@ def _contraction(pm: PeriodMaps, lstar: Callable[[Array], Array], rate: float
         scale = float(np.abs(Y).max())
         c = _lam(Y)
         lim = max(lim, -math.log(c) / (2 * k * T)) if c > 0 else math.inf
-        if c * math.exp(2 * rate * k * T) < 1 - 1e-9:
+        if c <= 0 or math.log(c) + 2 * rate * k * T < math.log1p(-1e-9):
             return k, c, lim
         if not math.isfinite(scale) or scale > 1e200:
             break
@@ -253,20 +263,31 @@ def _contraction(pm: PeriodMaps, lstar: Callable[[Array], Array], rate: float
 def period_limit(pm: PeriodMaps) -> float:
     """Rate of the (mean-square) spectral radius of the period map (estimate, ``<= 0``: none).
 
-    Exact eigenvalues without loss; with loss the growth of ``lambda_max(Lstar^k(I))``
-    over a few hundred periods (a rate to aim at: the certificate checks it).
+    Exact eigenvalues without loss, and with loss up to :data:`KRON_LIMIT` error
+    states (the ``N^2 x N^2`` operator); above, the growth of
+    ``lambda_max(Lstar^k(I))`` over a few hundred periods (a rate to aim at: the
+    certificate checks it).
     """
     if pm.q == 0:
         rho = float(np.max(np.abs(np.linalg.eigvals(pm.Qbar))))
         return -math.log(rho) / pm.T if rho > 0 else math.inf
-    lstar = _lstar(pm)
     N = pm.E_T.shape[0]
+    if N <= KRON_LIMIT:  # the second-moment operator itself, (N^2 x N^2)
+        Qb = pm.Qbar
+        K = np.kron(Qb, Qb)
+        for Z in pm.Z:
+            K += pm.q * (1 - pm.q) * np.kron(Z, Z)
+        rho = float(np.max(np.abs(np.linalg.eigvals(K))))
+        return -math.log(rho) / (2 * pm.T) if rho > 0 else math.inf
+    lstar = _lstar(pm)
     Y = np.eye(N)
     logs = 0.0
     vals = []
     for _ in range(400):
         Y = lstar(Y)
         s = _lam(Y)
+        if not s > 1e-300:
+            return math.inf
         logs += math.log(s)
         Y = Y / s
         vals.append(logs)
@@ -294,7 +315,7 @@ def _unit_iterates(pm: PeriodMaps, lstar: Callable[[Array], Array], rate: float,
     K_I, sums = 0.0, dict.fromkeys(terms, 0.0)
     for m in range(MAX_PERIODS + 1):
         lm = math.sqrt(_lam(Y))
-        wl = lm * math.exp(rate * m * pm.T)
+        wl = lm * _weight(rate * m * pm.T)
         K_I = max(K_I, wl)
         if m and lm < 1e-3 and wl < 1:
             return K_I, {n: v / (1 - lm) for n, v in sums.items()}
@@ -347,7 +368,7 @@ def period_constants(pm: PeriodMaps, rate: float, grid: int = 32,
         k = 0
         while True:
             ly = math.sqrt(_lam(Y))
-            w = math.exp(rate * (k * T + s[a]))
+            w = _weight(rate * (k * T + s[a]))
             best_k = max(best_k, math.sqrt(_lam(pm.E_d.T @ Y @ pm.E_d)) * w)
             best0 = max(best0, ly)
             # every later iterate: Lstar^j(Y_k) <= lambda(Y_k) Lstar^j(I)
