@@ -38,6 +38,8 @@ __all__ = ["RobustDetails", "certify", "certify_robust", "rate_to_certify", "rob
 
 #: below the block norms' largest rate, the certified rate keeps this relative margin
 RATE_MARGIN = 0.1
+#: two certified rates closer than this (relative) count as one when choosing
+RATE_TIE = 1e-6
 
 _PERIOD_ARGUMENT = ("exact period map of the synchronous exchanges (delay: sampled at kT,"
                     " applied at kT + delay; Bernoulli loss: its second-moment operator),"
@@ -329,9 +331,11 @@ def _period_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyn
 def _choose(block: Certificate | None, period: Certificate) -> Certificate:
     """The rule: the higher rate first, then the smaller ``kappa``; at one rate every gain
     is the smaller of the two (each bounds its own part of the linear response)."""
-    if block is None or period.rate > block.rate * (1 + 1e-12):
+    # rates within RATE_TIE are one rate (the block limit and the exact one differ by
+    # rounding where both reach the true limit)
+    if block is None or period.rate > block.rate * (1 + RATE_TIE):
         return period
-    if block.rate > period.rate * (1 + 1e-12):
+    if block.rate > period.rate * (1 + RATE_TIE):
         return block
     win, other = (period, block) if period.kappa <= block.kappa else (block, period)
     gains = {k: min(getattr(win, k), getattr(other, k)) for k in ("gamma_c", "gamma_d")}

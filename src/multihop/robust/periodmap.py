@@ -191,6 +191,14 @@ def period_maps(ed: ErrorDynamics, delay: float = 0.0, compensated: bool = False
                       np.asarray(ful.agent_flow), order, np.asarray(J))
 
 
+def _lams(Y: Array) -> Array:
+    """Batched :func:`_lam` over a stack ``(m, d, d)``."""
+    if Y.shape[0] == 0:
+        return np.zeros(0)
+    Y = (Y + Y.transpose(0, 2, 1)) / 2
+    return np.maximum(np.linalg.eigvalsh(Y)[:, -1], 0.0) * (1 + 1e-10) + 1e-300
+
+
 def _weight(x: float) -> float:
     """``e^x``, refused (:class:`CertificateError`) where it would overflow."""
     if x > 700:
@@ -489,14 +497,18 @@ def _gain_terms(pm: PeriodMaps, grid: int, perturbation: bool = False
     Gh = _gram_factor(pm, Eu[:ucut], hu)
     tau = ucut * hu
 
+    EuR_s = np.stack(EuR[:ucut + 1])
+    EuL_s = np.stack(EuL[:ucut]) if ucut else np.zeros((0, N, pm.R.shape[1]))
+    nEu_a = np.array(nEu[:ucut])
+
     def fc(Y: Array) -> float:
         W = _star(Y, Bbar, pm.Bz, v)
         lw = math.sqrt(_lam(W))
-        f = [math.sqrt(_lam(x.T @ W @ x)) for x in EuR[:ucut + 1]]
-        tot = sum(hu * (f[a] + f[a + 1]) / 2 + rem * lw * nEu[a] for a in range(ucut))
+        f = np.sqrt(_lams(np.matmul(np.matmul(EuR_s.transpose(0, 2, 1), W), EuR_s)))
+        tot = float(np.sum(hu * (f[:-1] + f[1:]) / 2 + rem * lw * nEu_a))
         # first-order part E_{u_a} (R + s A R) (norm convex in s: trapezoid) + remainder
-        g = [math.sqrt(_lam(x.T @ W @ x)) for x in EuL[:ucut]]
-        tot = min(tot, sum(hu * (f[a] + g[a]) / 2 + rem3 * lw * nEu[a] for a in range(ucut)))
+        g = np.sqrt(_lams(np.matmul(np.matmul(EuL_s.transpose(0, 2, 1), W), EuL_s)))
+        tot = min(tot, float(np.sum(hu * (f[:-1] + g) / 2 + rem3 * lw * nEu_a)))
         # or Cauchy-Schwarz: |W^{1/2} int E_u R d| <= sqrt(tau lambda(Gh^T W Gh)) |d|
         tot = min(tot, math.sqrt(tau * _lam(Gh.T @ W @ Gh)))
         if dl > 0:
