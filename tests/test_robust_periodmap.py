@@ -132,3 +132,17 @@ def test_gamma_motion_is_zero_without_delay(paper_own_design):
         assert c.details.gamma_motion == 0.0, kw
         assert c.as_dict()["details"]["gamma_motion"] == 0.0
     assert certify_robust(paper_own_design, delay=0.05).details.gamma_motion > 0
+
+
+@pytest.mark.slow  # a bisection of robust certificates
+def test_margin_is_what_certify_gives_on_the_triple_integrator():
+    """Issue 20 item 3: ``certify`` at the jitter margin reaches the rate the margin promised."""
+    from multihop.certificate import certified_rate
+    from multihop.robust import margin
+
+    obs = design(_triple())
+    m = margin(obs, "jitter", evidence=False)
+    assert m.requested_rate is not None
+    target = certified_rate(obs)
+    assert certify_robust(obs, jitter=m.requested_rate).rate >= target * (1 - 1e-12)
+    assert certify(obs, jitter=m.requested_rate).rate >= target * (1 - 1e-12)

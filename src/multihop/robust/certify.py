@@ -16,7 +16,7 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -339,9 +339,8 @@ def _choose(block: Certificate | None, period: Certificate) -> Certificate:
         return block
     win, other = (period, block) if period.kappa <= block.kappa else (block, period)
     gains = {k: min(getattr(win, k), getattr(other, k)) for k in ("gamma_c", "gamma_d")}
-    dw, do = win.details, other.details
-    assert isinstance(dw, RobustDetails)
-    assert isinstance(do, RobustDetails)
+    dw = cast(RobustDetails, win.details)
+    do = cast(RobustDetails, other.details)
     src = {"kappa": dw.source}
     src.update({k: dw.source if getattr(win, k) <= getattr(other, k) else do.source
                 for k in ("gamma_c", "gamma_d")})

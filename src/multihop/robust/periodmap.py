@@ -59,6 +59,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -127,7 +128,7 @@ class PeriodMaps:
         """``E[Q_L]``."""
         return self.E_T + (1 - self.q) * sum(self.Z, np.zeros_like(self.E_T))
 
-    def flows(self, s: Array) -> Array:
+    def flows(self, s: NDArray[np.floating[Any]]) -> Array:
         """``E_s`` (dense) for every ``s``: ``(len(s), N, N)``."""
         from ..blockflow import block_expm
 
