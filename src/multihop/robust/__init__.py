@@ -8,6 +8,8 @@ module              job
 :mod:`.contraction` robust contraction of one diagonal block (jitter, worst-case
                     losses by lifting, mean-square losses)
 :mod:`.comparison`  the blocks coupled through a sup-norm comparison system
+:mod:`.periodmap`   no jitter, no worst-case losses: the exact period map of
+                    delay and Bernoulli loss (mean square), as the exact rung
 :mod:`.certify`     :func:`certify_robust`: rate, constants, ``Certificate``
 :mod:`.search`      worst cases reached by exact simulation (lower bounds)
 :mod:`.margins`     largest certifiable imperfections, with tightness evidence
