@@ -103,8 +103,10 @@ def test_period_map_certificates_hold_on_the_simulator(paper_own_design):
     assert c.details.source == "period map"
     # the block certificate alone is never better than the choice
     block = certify_robust(obs, loss=0.3, period_map=False)
-    assert (c.rate, -c.kappa) >= (block.rate, -block.kappa)
-    assert c.gamma_c <= block.gamma_c * (1 + 1e-12) or c.rate > block.rate
+    assert c.rate >= block.rate * (1 - 1e-6)      # one rate (rounding apart) ...
+    assert c.kappa <= block.kappa                  # ... then the smaller kappa
+    assert c.gamma_c <= block.gamma_c * (1 + 1e-12)
+    assert c.details.sources["kappa"] == "period map"
 
 
 def _triple() -> Scenario:
