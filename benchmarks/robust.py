@@ -176,10 +176,10 @@ NOTES = """### Which argument gave each row; why the jitter and M targets are mi
   `L2(Omega)` norms), and `certify` keeps it where it beats the block
   certificate (the higher rate, then the smaller kappa; `details.source`,
   `details.sources`). As delay and loss go to 0 its constants tend to the
-  nominal ones (`tests/test_robust_periodmap.py`: kappa and gamma_d within
-  1.001x at 1e-6, gamma_c within 1.04x on the paper example and 1.14x on a
-  6-agent ring: the flow-input integral is bounded cell by cell, the exact
-  rung's Gram bound is tighter there).
+  nominal ones: every constant within 1.1x at 1e-6 on the paper example and
+  on a 6-agent ring (`tests/test_robust_periodmap.py`). Its rate is the
+  requested one where the exact (mean-square) decay exceeds it, so the rate
+  ratio of those rows is requested / exact decay, not conservatism.
 * **Jitter (kappa ratio, target 10x; not met).** Still the block
   certificate: each `(agent, hop)` block in its own norm, coupled through a
   sup-norm comparison system one period at a time (`robust/comparison.py`),
