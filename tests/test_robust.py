@@ -161,6 +161,7 @@ def test_delay_certificates(paper_own_design, own_certificate):
     assert np.all(e <= cert.bound(traj.t, e[0]) + cert.details.gamma_motion * motion)
 
 
+@pytest.mark.slow  # the exact period-map certificate of Bernoulli loss (~10 s) and 300 runs
 def test_mean_square_certificate_on_monte_carlo(paper_own_design):
     obs = paper_own_design
     cert = certify_robust(obs, loss=0.2)
