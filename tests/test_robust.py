@@ -97,6 +97,7 @@ def test_jitter_with_worst_case_losses(paper_own_design):
         Imperfections(jitter=0.02, loss=0.1)
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_nominal_request_is_the_ladder(paper_own_design, own_certificate):
     obs = paper_own_design
     c = certify_robust(obs)
@@ -104,6 +105,7 @@ def test_nominal_request_is_the_ladder(paper_own_design, own_certificate):
     assert c.method == own_certificate.method
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_jitter_certificate_holds_on_the_simulator(paper_own_design, jitter_certificate):
     obs = paper_own_design
     cert = jitter_certificate
@@ -130,6 +132,7 @@ def test_jitter_iss_bound_with_noise(paper_own_design, jitter_certificate):
         assert np.all(e <= bound * (1 + 1e-9))
 
 
+@pytest.mark.slow  # over ~0.6 s of CPU: the fast tier stays under a minute
 def test_cli_timing_from_scenario(capsys):
     args = ["certify", PAPER_TOML, *PAPER_SET, "--set", "simulation.timing.jitter=0.02",
             "--timing-from-scenario", "--json"]
