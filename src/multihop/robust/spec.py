@@ -55,15 +55,15 @@ class Imperfections:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) \
                     or v < 0:
-                raise InvalidInputError(f"`{name}` must be a finite number >= 0; got {v!r}",
+                raise InvalidInputError.at_field(f"must be a finite number >= 0; got {v!r}",
                                         name)
         if self.loss >= 1:
-            raise InvalidInputError(f"`loss` = {self.loss} must lie in [0, 1) (a probability)",
+            raise InvalidInputError.at_field(f"= {self.loss} must lie in [0, 1) (a probability)",
                                     "loss")
         M = self.max_consecutive_losses
         if M is not None and (isinstance(M, bool) or not isinstance(M, int) or M < 0):
-            raise InvalidInputError(
-                f"`max_consecutive_losses` must be an integer >= 0; got {M!r}",
+            raise InvalidInputError.at_field(
+                f"must be an integer >= 0; got {M!r}",
                 "max_consecutive_losses")
         if self.jitter > 0 and self.loss > 0:
             raise InvalidInputError(
@@ -140,10 +140,10 @@ class Imperfections:
     def check(self, period: float) -> None:
         """Bounds that depend on the period ``T`` (as the simulator's)."""
         if self.jitter >= period / 2:
-            raise InvalidInputError(f"`jitter` = {self.jitter} must be < period/2 ="
+            raise InvalidInputError.at_field(f"= {self.jitter} must be < period/2 ="
                                     f" {period / 2:g}", "jitter")
         if self.delay >= period - self.jitter:
-            raise InvalidInputError(
-                f"`delay` = {self.delay} must be < period - jitter ="
+            raise InvalidInputError.at_field(
+                f"= {self.delay} must be < period - jitter ="
                 f" {period - self.jitter:g} (a message must be applied before its"
                 " receiver's next exchange)", "delay")
