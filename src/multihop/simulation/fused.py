@@ -24,6 +24,7 @@ queue's, otherwise equal to rounding (``tests/test_fused.py``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -34,7 +35,7 @@ from .disturbances import CHUNK
 from .kernels import COMPOSE_MIN_RUNS, BlasKernels, Kernels, RowKernels, Step
 from .plan import LoopOutput, RunPlan
 
-__all__ = ["SyncLoop", "is_synchronous"]
+__all__ = ["SyncLoop", "Window", "is_synchronous", "window_instants"]
 
 Array = NDArray[np.float64]
 
@@ -99,49 +100,13 @@ class SyncLoop:
 
     # -- schedule --------------------------------------------------------------------
     def _instants(self, k: int) -> Window:
-        """The instants of window ``k``: samples before its first event, then the events.
-
-        The grouping of :meth:`.events.Timeline._group`: sorted by (offset, kind),
-        entries within ``tol`` of a group's first entry join it, the group's key
-        is its first non-sample entry's. An event (a hold-step start or the
-        exchange) is ``(offset, hold step m, sample, exchange, after)``, with
-        ``after`` the offsets of the samples that follow it before the next event;
-        ``lead`` are the samples before the first event. Windows with the same
-        samples repeat (memoised); the hold index is ``k q + m``, the exchange
-        round ``k - base``.
-        """
+        """The instants of window ``k`` (:func:`window_instants`), memoised per samples."""
         samples = self.plan.samples.offsets(k)
         fires = k >= self.base[0]
         hit = self._memo.get((fires, samples))
         if hit is not None:
             return hit
-        items: list[tuple[float, int, int]] = [(o, _HOLD, m) for m, o in enumerate(self.holds)]
-        items += [(o, _SAMPLE, 0) for o in samples]
-        if fires:
-            items.append((self.base[1], _FIRE, 0))
-        items.sort(key=lambda e: (e[0], e[1]))
-        lead: list[float] = []
-        events: list[tuple[float, int | None, bool, bool, list[float]]] = []
-        i, tol = 0, self.tol
-        while i < len(items):
-            first = items[i][0]
-            hold, sample, fire, key = None, False, False, None
-            while i < len(items) and items[i][0] - first <= tol:
-                o, kind, payload = items[i]
-                if kind == _HOLD:
-                    hold = payload
-                elif kind == _SAMPLE:
-                    sample = True
-                else:
-                    fire = True
-                if kind != _SAMPLE and key is None:
-                    key = o
-                i += 1
-            if key is None:                      # a sample alone: after the last event
-                (events[-1][4] if events else lead).append(first)
-            else:
-                events.append((key, hold, sample, fire, []))
-        out = Window(tuple(lead), tuple((o, m, sm, f, tuple(af)) for o, m, sm, f, af in events))
+        out = window_instants(self.holds, samples, self.base[1] if fires else None, self.tol)
         if len(self._memo) < 256:
             self._memo[fires, samples] = out
         return out
@@ -290,6 +255,69 @@ class Window(NamedTuple):
 
     lead: tuple[float, ...]
     events: tuple[tuple[float, int | None, bool, bool, tuple[float, ...]], ...]
+
+
+def window_instants(holds: Sequence[float], samples: Sequence[float], fire: float | None,
+                    tol: float) -> Window:
+    """The instants of one period window: samples before its first event, then the events.
+
+    The grouping of :meth:`.events.Timeline._group`: sorted by (offset, kind),
+    entries within ``tol`` of a group's first entry join it, the group's key
+    is its first non-sample entry's. An event (a hold-step start or the
+    exchange) is ``(offset, hold step m, sample, exchange, after)``, with
+    ``after`` the offsets of the samples that follow it before the next event;
+    ``lead`` are the samples before the first event. The hold index is
+    ``k q + m`` in window ``k``. Shared by :class:`SyncLoop` and the stacked
+    path (:mod:`.stacked`), so both place the samples alike.
+
+    Parameters
+    ----------
+    holds : sequence of float
+        Offsets of the hold-step starts, ``m h`` (empty: nothing held).
+    samples : sequence of float
+        Offsets of the output samples of the window.
+    fire : float or None
+        Offset of the exchange (``None``: no exchange in this window).
+    tol : float
+        ``Clock.tol``: offsets this close are one instant.
+
+    Returns
+    -------
+    Window
+
+    Examples
+    --------
+    >>> w = window_instants((), (0.0, 0.05, 0.08), 0.05, 1e-12)
+    >>> w.lead, w.events                      # the sample at 0.05 joins the exchange
+    ((0.0,), ((0.05, None, True, True, (0.08,)),))
+    """
+    items: list[tuple[float, int, int]] = [(o, _HOLD, m) for m, o in enumerate(holds)]
+    items += [(o, _SAMPLE, 0) for o in samples]
+    if fire is not None:
+        items.append((fire, _FIRE, 0))
+    items.sort(key=lambda e: (e[0], e[1]))
+    lead: list[float] = []
+    events: list[tuple[float, int | None, bool, bool, list[float]]] = []
+    i = 0
+    while i < len(items):
+        first = items[i][0]
+        hold, sample, fired, key = None, False, False, None
+        while i < len(items) and items[i][0] - first <= tol:
+            o, kind, payload = items[i]
+            if kind == _HOLD:
+                hold = payload
+            elif kind == _SAMPLE:
+                sample = True
+            else:
+                fired = True
+            if kind != _SAMPLE and key is None:
+                key = o
+            i += 1
+        if key is None:                      # a sample alone: after the last event
+            (events[-1][4] if events else lead).append(first)
+        else:
+            events.append((key, hold, sample, fired, []))
+    return Window(tuple(lead), tuple((o, m, sm, f, tuple(af)) for o, m, sm, f, af in events))
 
 
 class Records:

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..caching import table
+from .fused import window_instants
 from .plan import LoopOutput, RunPlan
 
 __all__ = ["STACKED_MAX", "STACKED_RUNS", "StackedLoop", "use_stacked"]
@@ -96,8 +97,11 @@ def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
     mats = plan.mats
     if deterministic or mats.n * (mats.p + 1) > STACKED_MAX or plan.runs > STACKED_RUNS:
         return False
-    if plan.record not in ("jumps", "final") or plan.bar is not None:
+    if plan.bar is not None:
         return False
+    if plan.record not in ("jumps", "final") and (plan.hold is not None
+                                                  or plan.samples.per_period is None):
+        return False                 # samples: the default grid, nothing held (_sampled)
     if (plan.loss is not None or bool(plan.dropouts) or plan.trigger is not None
             or plan.compensate is not None or plan.delay != 0 or mats.q
             or plan.fires.asynchronous):
@@ -128,6 +132,24 @@ class _Period(NamedTuple):
     flow: _Maps
     xrow: Array
     own: Array
+
+
+class _Layout(NamedTuple):
+    """Where the records of the output grid come from (:meth:`StackedLoop._layout`).
+
+    ``t``, ``j``: record times and jump counts; ``jumps``: the number of jumps;
+    ``jump_slots`` the records of the jumps, taken from the rows ``jump_rows``
+    of the recursion's records (``1 + 2 i`` before jump ``i``, ``2 + 2 i`` after
+    it); ``groups``: ``(steps, rows, slots)``, the samples at ``steps`` (S,)
+    from each base row (G,) (``0``: ``t = 0``), into the records ``slots`` (G, S).
+    """
+
+    t: tuple[float, ...]
+    j: tuple[int, ...]
+    jumps: int
+    jump_slots: NDArray[np.int64]
+    jump_rows: NDArray[np.int64]
+    groups: tuple[tuple[tuple[float, ...], NDArray[np.int64], NDArray[np.int64]], ...]
 
 
 class StackedLoop:
@@ -238,6 +260,24 @@ class StackedLoop:
     def run(self) -> LoopOutput:
         """Records, jump times, ``sup |d|^2`` and counters, as :class:`.fused.SyncLoop`."""
         it = self.plan
+        if it.record in ("jumps", "final"):
+            Z, t, j, jumps = self._loop(it.record == "jumps")
+        else:                                      # the output grid (see _sampled)
+            Z, t, j, jumps = self._sampled()
+        R, size, n, p = it.runs, len(t), self.n, self.p
+        K = len(jumps)
+        E = it.mats.edges
+        return LoopOutput(t, j, np.ascontiguousarray(Z[:, :, :n]),
+                          Z[:, :, n:].reshape(R, size, p, n), jumps, self.dmax, E * K,
+                          np.full(R, E * K, dtype=np.int64), self.wmax)
+
+    def _loop(self, keep: bool) -> tuple[Array, list[float], list[int], list[float]]:
+        """The recursion: records ``Z`` (R, size, N), their times and jump counts, the jumps.
+
+        ``keep``: ``t = 0``, before / after every jump and the final time (unless
+        a jump is at it); else the final time (or before / after a jump there).
+        """
+        it = self.plan
         clock, R, n, p, N = it.clock, it.runs, self.n, self.p, self.N
         T, tol, end, base = clock.period, clock.tol, it.end, it.fires.base
         # jumps at (base[0] + k, f), k = 0 .. K - 1, as long as they are not after the end
@@ -247,7 +287,6 @@ class StackedLoop:
         q = 0 if h is None else round(T / h)
         tail = clock.step((base[0] + K - 1, f), end) if K else clock.step((0, 0.0), end)
         at_end = K > 0 and abs(tail) <= tol       # a jump at the final time
-        keep = it.record == "jumps"
         # records: t = 0, before / after every jump, the final time (record="final": the
         # final time, or before / after a jump there)
         first = 0 if keep else K - 1
@@ -300,10 +339,125 @@ class StackedLoop:
             t[0], j[0] = 0.0, 0
         if not at_end:
             t[-1], j[-1] = end[0] * T + eo, K
-        E = it.mats.edges
-        return LoopOutput(t.tolist(), j.tolist(), np.ascontiguousarray(Z[:, :, :n]),
-                          Z[:, :, n:].reshape(R, size, p, n), jumps, self.dmax, E * K,
-                          np.full(R, E * K, dtype=np.int64), self.wmax)
+        return Z, t.tolist(), j.tolist(), jumps
+
+    # -- the output grid -----------------------------------------------------------
+    def _sampled(self) -> tuple[Array, list[float], list[int], list[float]]:
+        """The default recording: the jumps' recursion, then every sample from its jump.
+
+        Noise-free between jumps (nothing held), a sample at ``t`` after jump
+        ``k`` is the exact flow ``F_s z+_k`` over ``s = t - t_k`` (or from
+        ``z_0``): the samples of every base state with the same steps are one
+        block product for all of them (:meth:`_flows`). Times, jump counts and
+        which state each record is follow :meth:`_layout`, the walk of
+        :class:`.fused.SyncLoop`.
+        """
+        Zj, _, _, jumps = self._loop(True)
+        lay = self._layout()
+        if len(jumps) != lay.jumps:                # one schedule, two walks: never apart
+            raise AssertionError(f"stacked layout: {lay.jumps} jumps, the loop {len(jumps)}")
+        R = Zj.shape[0]
+        Z = np.empty((R, len(lay.t), self.N))
+        Z[:, lay.jump_slots] = Zj[:, lay.jump_rows]
+        for steps, rows, slots in lay.groups:
+            Z[:, slots.reshape(-1)] = self._flows(Zj[:, rows], steps).reshape(R, -1, self.N)
+        return Z, list(lay.t), list(lay.j), jumps
+
+    def _layout(self) -> _Layout:
+        """Where every record of the output grid comes from (kept per schedule).
+
+        The walk of :meth:`.fused.SyncLoop.run` without hold steps, over the
+        same windows (:func:`.fused.window_instants`): the record times, the
+        jump counts, the rows of :meth:`_loop`'s records (``keep``) of the
+        jump records, and each sample's base row and step (the steps of
+        :class:`.fused.Records`: from the last jump, or from ``t = 0``).
+        """
+        it = self.plan
+        clock, end, samples = it.clock, it.end, it.samples
+        key = ("layout", it.record, clock, end, it.fires.base, samples.per_period)
+        hit = self._memo.get(key)
+        if hit is not None:
+            return hit  # type: ignore[return-value]
+        T, base = clock.period, it.fires.base
+        rec_jumps = it.record != "samples"
+        t: list[float] = []
+        j: list[int] = []
+        jslots: list[int] = []
+        jrows: list[int] = []
+        by_row: dict[int, list[tuple[int, float]]] = {}
+        cur, row, nj = (0, 0.0), 0, 0
+
+        def sample(k: int, offsets: tuple[float, ...]) -> None:
+            at = by_row.setdefault(row, [])
+            for o in offsets:
+                to = (k - cur[0], o)
+                at.append((len(t), it.step((0, cur[1]), to) if to != (0, cur[1]) else 0.0))
+                t.append(k * T + o)
+                j.append(nj)
+
+        for k in range(end[0] + 1):
+            lead, events = window_instants((), samples.offsets(k),
+                                           base[1] if k >= base[0] else None, clock.tol)
+            sample(k, lead)
+            for o, _, smp, fire, after in events:
+                if k == end[0] and clock.step((k, o), end) < -clock.tol:
+                    break
+                if fire:
+                    if smp or rec_jumps:           # before and after the jump
+                        jslots += [len(t), len(t) + 1]
+                        jrows += [1 + 2 * nj, 2 + 2 * nj]
+                        t += [k * T + o] * 2
+                        j += [nj, nj + 1]
+                    nj += 1
+                    cur, row = (k, o), 2 * nj
+                elif smp:                          # a hold step: never here (nothing held)
+                    after = (o, *after)
+                if after:
+                    sample(k, after)
+        groups: dict[tuple[float, ...], tuple[list[int], list[list[int]]]] = {}
+        for r, items in by_row.items():
+            if items:
+                g = groups.setdefault(tuple(s for _, s in items), ([], []))
+                g[0].append(r)
+                g[1].append([slot for slot, _ in items])
+        out = _Layout(tuple(t), tuple(j), nj, np.array(jslots, dtype=np.int64),
+                      np.array(jrows, dtype=np.int64),
+                      tuple((steps, np.array(rows, dtype=np.int64),
+                             np.array(slots, dtype=np.int64))
+                            for steps, (rows, slots) in groups.items()))
+        if len(self._memo) < 512:
+            self._memo[key] = out
+        return out
+
+    def _flows(self, Z: Array, steps: tuple[float, ...]) -> Array:
+        """``F_s z`` for every state ``Z`` (R, G, N) and step ``s``: (R, G, S, N), by blocks.
+
+        The steps' maps side by side (kept per steps): the plant's rows feed
+        every block (one ``(R G, n) @ (n, S N)`` product), each agent's estimate
+        only its own (one batched product over the agents).
+        """
+        for s in steps:
+            if s:
+                self.plan.disc.maps(s)             # counts the step lengths used
+        hit = self._memo.get(("many", steps))
+        if hit is None:
+            n, p, N = self.n, self.p, self.N
+            ar = np.arange(1, p + 1)
+            FTs = [self._step(s).FT if s else np.eye(N) for s in steps]
+            xrow = np.concatenate([F[:n] for F in FTs], axis=1)                 # (n, S N)
+            own = np.concatenate([F.reshape(p + 1, n, p + 1, n)[ar, :, ar] for F in FTs],
+                                 axis=-1)                                     # (p, n, S n)
+            hit = (np.ascontiguousarray(xrow), np.ascontiguousarray(own))
+            self._memo["many", steps] = hit
+        xrow, own = hit  # type: ignore[misc]
+        n, p, N = self.n, self.p, self.N
+        R, G = Z.shape[:2]
+        S = len(steps)
+        out = (Z[:, :, :n].reshape(R * G, n) @ xrow).reshape(R * G, S, N)
+        xh = Z[:, :, n:].reshape(R * G, p, n).transpose(1, 0, 2)             # (p, R G, n)
+        mine = np.matmul(xh, own).reshape(p, R * G, S, n).transpose(1, 2, 0, 3)
+        out[:, :, n:] += mine.reshape(R * G, S, p * n)
+        return out.reshape(R, G, S, N)
 
     def _offset(self, o: float, q: int) -> float:
         """The key of the instant at offset ``o``: a hold-step start within ``tol`` of it, if any.
