@@ -40,10 +40,10 @@ def _check_same(a, b, tol=1e-12):
     assert float(np.abs(a.xhat - b.xhat).max()) <= tol * scale
 
 
-def _plan(obs, record="jumps", **kw):
+def _plan(obs, record="jumps", times=None, **kw):
     sc = obs.scenario
     return RunPlan.build(resolve_settings(sc, Overrides(duration=1.0, **kw)), obs,
-                         ObserverMatrices.cached(obs), RunOptions(None, record), runs=1)
+                         ObserverMatrices.cached(obs), RunOptions(times, record), runs=1)
 
 
 def test_the_choice(paper_radius_design):
@@ -51,7 +51,10 @@ def test_the_choice(paper_radius_design):
     assert use_stacked(_plan(obs), False)
     assert use_stacked(_plan(obs, "final", **NOISE), False)
     assert not use_stacked(_plan(obs), True)                 # the bitwise contract: RowKernels
-    assert not use_stacked(_plan(obs, "all"), False)         # samples: fused.Records
+    assert use_stacked(_plan(obs, "all"), False)             # the default grid, nothing held
+    assert use_stacked(_plan(obs, "samples", communication=0.02), False)
+    assert not use_stacked(_plan(obs, "all", **NOISE), False)  # held noise: fused.Records
+    assert not use_stacked(_plan(obs, "all", times=np.array([0.0, 0.5])), False)  # given times
     assert not use_stacked(_plan(obs, loss=0.2), False)      # loss masks: BlasKernels
     assert not use_stacked(_plan(obs, timer0=0.0305, **NOISE), False)  # off the hold grid
     assert use_stacked(_plan(obs, timer0=0.03, **NOISE), False)
@@ -145,3 +148,80 @@ def test_box_draw_runs_is_the_stacked_draw_bitwise(dims, width):
     want = np.stack([noise.draw(g, 17, dims, width) for g in again])
     assert np.array_equal(got, want)
     assert np.array_equal(np.signbit(got), np.signbit(want))
+
+
+def _sampled_on_stacked(sc, obs, **kw):
+    """``simulate(sc, obs, **kw)``, asserting that its samples were taken on the stacked path."""
+    from multihop.simulation.stacked import StackedLoop
+
+    seen = []
+    real = StackedLoop._sampled
+
+    def spy(self):
+        seen.append(self.plan.record)
+        return real(self)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(StackedLoop, "_sampled", spy)
+        out = simulate(sc, obs, **kw)
+    assert seen, "the stacked path did not take the samples"
+    return out
+
+
+def _check_at_jumps(default, jumps):
+    """The default's records at ``t = 0`` and at the jumps are record='jumps'' bitwise."""
+    at = np.flatnonzero(np.isin(default.t, default.jump_times))
+    assert at.size == 2 * default.jump_times.size
+    want = np.arange(1, 1 + at.size)
+    assert np.array_equal(default.t[at], jumps.t[want])
+    assert np.array_equal(default.j[at], jumps.j[want])
+    assert np.array_equal(default.x[:, at], jumps.x[:, want])
+    assert np.array_equal(default.xhat[:, at], jumps.xhat[:, want])
+    assert np.array_equal(default.xhat[:, 0], jumps.xhat[:, 0])
+    assert default.t[0] == 0.0
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(communication=0.02, seed=3),
+                                dict(timer0=0.0), dict(timer0=0.05), dict(timer0=0.0305),
+                                dict(duration=1.055), dict(duration=10.0),
+                                dict(duration=0.03, timer0=0.05), dict(runs=3, duration=0.97,
+                                                                       communication=0.02),
+                                dict(record="samples"), dict(record="samples", timer0=0.05)])
+def test_default_recording_paper(paper_radius_design, monkeypatch, kw):
+    obs = paper_radius_design
+    sc = obs.scenario
+    run = dict(dict(duration=1.0, process=0.0, measurement=0.0, communication=0.0), **kw)
+    a = _sampled_on_stacked(sc, obs, **run)
+    b = _per_agent(monkeypatch, sc, obs, **run)
+    _check_same(a, b)
+    assert a.record == b.record
+    assert a.discretisations == b.discretisations
+    _check_same(a, simulate(sc, obs, engine="events", **run))
+    if run.get("record", "all") == "all":
+        _check_at_jumps(a, simulate(sc, obs, **dict(run, record="jumps")))
+
+
+@settings(max_examples=10, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(sc=scenarios(max_agents=5, max_modes=3), periods=st.integers(1, 12),
+       extra=st.sampled_from([0.0, 0.37, 0.5]), link=st.booleans(), timer=st.integers(0, 4),
+       runs=st.integers(1, 3))
+def test_default_recording_of_random_networks(sc, periods, extra, link, timer, runs):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
+        try:
+            obs = design(sc)
+        except MultihopError:
+            obs = None
+    assume(obs is not None)   # a random network that cannot be designed: not applicable
+    T = sc.network.period
+    rng = np.random.default_rng(periods + 7 * timer)
+    run = dict(duration=(periods + extra) * T, x0=rng.standard_normal(sc.n), runs=runs,
+               seed=5, timer0=timer * T / 5, process=0.0, measurement=0.0,
+               communication=0.01 if link else 0.0)
+    a = _sampled_on_stacked(sc, obs, **run)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(runner, "use_stacked", lambda plan, deterministic: False)
+        b = simulate(sc, obs, **run)
+    _check_same(a, b)
+    assert a.discretisations == b.discretisations
+    _check_at_jumps(a, simulate(sc, obs, **dict(run, record="jumps")))

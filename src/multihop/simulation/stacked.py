@@ -260,22 +260,25 @@ class StackedLoop:
     def run(self) -> LoopOutput:
         """Records, jump times, ``sup |d|^2`` and counters, as :class:`.fused.SyncLoop`."""
         it = self.plan
+        R, n, p = it.runs, self.n, self.p
         if it.record in ("jumps", "final"):
             Z, t, j, jumps = self._loop(it.record == "jumps")
+            X, XH = np.ascontiguousarray(Z[:, :, :n]), Z[:, :, n:].reshape(R, len(t), p, n)
         else:                                      # the output grid (see _sampled)
-            Z, t, j, jumps = self._sampled()
-        R, size, n, p = it.runs, len(t), self.n, self.p
+            X, XH, t, j, jumps = self._sampled()
         K = len(jumps)
         E = it.mats.edges
-        return LoopOutput(t, j, np.ascontiguousarray(Z[:, :, :n]),
-                          Z[:, :, n:].reshape(R, size, p, n), jumps, self.dmax, E * K,
+        return LoopOutput(t, j, X, XH, jumps, self.dmax, E * K,
                           np.full(R, E * K, dtype=np.int64), self.wmax)
 
-    def _loop(self, keep: bool) -> tuple[Array, list[float], list[int], list[float]]:
+    def _loop(self, keep: bool, final: bool = True
+              ) -> tuple[Array, list[float], list[int], list[float]]:
         """The recursion: records ``Z`` (R, size, N), their times and jump counts, the jumps.
 
         ``keep``: ``t = 0``, before / after every jump and the final time (unless
         a jump is at it); else the final time (or before / after a jump there).
+        ``final=False`` leaves the record of the final time unset (the output
+        grid takes it as a sample, with the step of its own walk).
         """
         it = self.plan
         clock, R, n, p, N = it.clock, it.runs, self.n, self.p, self.N
@@ -323,7 +326,7 @@ class StackedLoop:
         if at_end:
             if not keep:
                 Z[:, 0], Z[:, 1] = zm, z
-        else:
+        elif final:
             cf = 0 if h is None else end[0] * q + round(end[1] / h) - g
             Z[:, -1], g = self._advance(z, cf, tail, g)
         fo, eo = self._offset(f, q), self._offset(end[1], q)
@@ -342,26 +345,32 @@ class StackedLoop:
         return Z, t.tolist(), j.tolist(), jumps
 
     # -- the output grid -----------------------------------------------------------
-    def _sampled(self) -> tuple[Array, list[float], list[int], list[float]]:
+    def _sampled(self) -> tuple[Array, Array, list[float], list[int], list[float]]:
         """The default recording: the jumps' recursion, then every sample from its jump.
 
-        Noise-free between jumps (nothing held), a sample at ``t`` after jump
-        ``k`` is the exact flow ``F_s z+_k`` over ``s = t - t_k`` (or from
-        ``z_0``): the samples of every base state with the same steps are one
-        block product for all of them (:meth:`_flows`). Times, jump counts and
-        which state each record is follow :meth:`_layout`, the walk of
-        :class:`.fused.SyncLoop`.
+        Nothing held between jumps, a sample at ``t`` after jump ``k`` is the
+        exact flow ``F_s z+_k`` over ``s = t - t_k`` (or ``F_t z_0``): the samples
+        of every base state with the same steps are two products for all of
+        them (:meth:`_flows`). Times, jump counts and which state each record is
+        follow :meth:`_layout`, the walk of :class:`.fused.SyncLoop`. Returns
+        ``x`` (R, K, n), ``xhat`` (R, K, p, n), the times, jump counts and jumps.
         """
-        Zj, _, _, jumps = self._loop(True)
+        Zj, _, _, jumps = self._loop(True, final=False)
         lay = self._layout()
         if len(jumps) != lay.jumps:                # one schedule, two walks: never apart
             raise AssertionError(f"stacked layout: {lay.jumps} jumps, the loop {len(jumps)}")
-        R = Zj.shape[0]
-        Z = np.empty((R, len(lay.t), self.N))
-        Z[:, lay.jump_slots] = Zj[:, lay.jump_rows]
+        R, n, p = Zj.shape[0], self.n, self.p
+        X = np.empty((R, len(lay.t), n))
+        XH = np.empty((R, len(lay.t), p, n))
+        Zs = Zj[:, lay.jump_rows]
+        X[:, lay.jump_slots] = Zs[:, :, :n]
+        XH[:, lay.jump_slots] = Zs[:, :, n:].reshape(R, -1, p, n)
         for steps, rows, slots in lay.groups:
-            Z[:, slots.reshape(-1)] = self._flows(Zj[:, rows], steps).reshape(R, -1, self.N)
-        return Z, list(lay.t), list(lay.j), jumps
+            x, xh = self._flows(Zj[:, rows], steps)   # (R G, S, n), (p, R G, S, n)
+            flat = slots.reshape(-1)
+            X[:, flat] = x.reshape(R, -1, n)
+            XH[:, flat] = xh.reshape(p, R, -1, n).transpose(1, 2, 0, 3)
+        return X, XH, list(lay.t), list(lay.j), jumps
 
     def _layout(self) -> _Layout:
         """Where every record of the output grid comes from (kept per schedule).
@@ -429,35 +438,41 @@ class StackedLoop:
             self._memo[key] = out
         return out
 
-    def _flows(self, Z: Array, steps: tuple[float, ...]) -> Array:
-        """``F_s z`` for every state ``Z`` (R, G, N) and step ``s``: (R, G, S, N), by blocks.
+    def _flows(self, Z: Array, steps: tuple[float, ...]) -> tuple[Array, Array]:
+        """``F_s z`` for every state ``Z`` (R, G, N) and step ``s``, by blocks.
 
-        The steps' maps side by side (kept per steps): the plant's rows feed
-        every block (one ``(R G, n) @ (n, S N)`` product), each agent's estimate
-        only its own (one batched product over the agents).
+        Returns the plant's part (R G, S, n) and the agents' (p, R G, S, n). The
+        steps' maps side by side (kept per steps): the plant's ``e^(A s)`` as one
+        ``(R G, n) @ (n, S n)`` product; agent ``i``'s estimate from
+        ``(x, xhat_i)`` alone (a flow does not couple the agents), one batched
+        ``(p, R G, 2 n) @ (p, 2 n, S n)`` product.
         """
         for s in steps:
             if s:
                 self.plan.disc.maps(s)             # counts the step lengths used
-        hit = self._memo.get(("many", steps))
+        n, p = self.n, self.p
+        hit: tuple[Array, Array] | None = self._memo.get(("many", steps))  # type: ignore[assignment]
         if hit is None:
-            n, p, N = self.n, self.p, self.N
+            N = self.N
             ar = np.arange(1, p + 1)
-            FTs = [self._step(s).FT if s else np.eye(N) for s in steps]
-            xrow = np.concatenate([F[:n] for F in FTs], axis=1)                 # (n, S N)
-            own = np.concatenate([F.reshape(p + 1, n, p + 1, n)[ar, :, ar] for F in FTs],
-                                 axis=-1)                                     # (p, n, S n)
-            hit = (np.ascontiguousarray(xrow), np.ascontiguousarray(own))
+            plant, agents = [], []
+            for s in steps:
+                F = self._step(s).FT if s else np.eye(N)                     # F^T
+                F4 = F.reshape(p + 1, n, p + 1, n)
+                plant.append(F4[0, :, 0])                                    # (n, n)
+                agents.append(np.concatenate([F4[0, :, ar], F4[ar, :, ar]], axis=1))
+            hit = (np.ascontiguousarray(np.concatenate(plant, axis=1)),     # (n, S n)
+                   np.ascontiguousarray(np.concatenate(agents, axis=-1)))  # (p, 2 n, S n)
             self._memo["many", steps] = hit
-        xrow, own = hit  # type: ignore[misc]
-        n, p, N = self.n, self.p, self.N
+        plant_T, agents_T = hit
         R, G = Z.shape[:2]
         S = len(steps)
-        out = (Z[:, :, :n].reshape(R * G, n) @ xrow).reshape(R * G, S, N)
-        xh = Z[:, :, n:].reshape(R * G, p, n).transpose(1, 0, 2)             # (p, R G, n)
-        mine = np.matmul(xh, own).reshape(p, R * G, S, n).transpose(1, 2, 0, 3)
-        out[:, :, n:] += mine.reshape(R * G, S, p * n)
-        return out.reshape(R, G, S, N)
+        x = Z[:, :, :n].reshape(R * G, n)
+        v = np.empty((p, R * G, 2 * n))
+        v[:, :, :n] = x
+        v[:, :, n:] = Z[:, :, n:].reshape(R * G, p, n).transpose(1, 0, 2)
+        return ((x @ plant_T).reshape(R * G, S, n),
+                np.matmul(v, agents_T).reshape(p, R * G, S, n))
 
     def _offset(self, o: float, q: int) -> float:
         """The key of the instant at offset ``o``: a hold-step start within ``tol`` of it, if any.
