@@ -225,3 +225,18 @@ def test_default_recording_of_random_networks(sc, periods, extra, link, timer, r
     _check_same(a, b)
     assert a.discretisations == b.discretisations
     _check_at_jumps(a, simulate(sc, obs, **dict(run, record="jumps")))
+
+
+@pytest.mark.parametrize(("record", "kw"), [("all", {}), ("jumps", {}), ("jumps", NOISE),
+                                            ("final", {}), ("final", NOISE)])
+def test_the_plant_does_not_jump(paper_radius_design, record, kw):
+    obs = paper_radius_design
+    run = dict(dict(duration=1.0, timer0=0.0, seed=2, record=record), **kw)  # a jump at t = 1
+    if not kw:
+        run.update(process=0.0, measurement=0.0, communication=0.0)
+    assert use_stacked(_plan(obs, record, **{k: v for k, v in run.items()
+                                             if k not in ("duration", "record")}), False)
+    traj = simulate(obs.scenario, obs, **run)
+    idx = traj.jump_index
+    assert idx.size >= 1
+    assert np.array_equal(traj.x[:, idx], traj.x[:, idx + 1])       # bitwise, as per-agent

@@ -30,12 +30,26 @@ and schedule (:func:`multihop.caching.table`); they are products of the exact
 step maps, so the states equal those of :class:`.kernels.BlasKernels` to
 rounding (``tests/test_stacked.py``).
 
+The default recording (``record="all"``, and ``"samples"``) on the default
+output grid with nothing held (no process or measurement noise, no inputs;
+the messages' noise may be there): the jumps as above, then each sample is the
+exact flow ``F_s z+_k`` from the last jump (or ``z_0``) over its step ``s``.
+The walk of :class:`.fused.SyncLoop` over the same windows
+(:func:`.fused.window_instants`: samples within ``Clock.tol`` of an exchange
+are its records) gives, once per schedule, the record times and which state
+and step each sample is; the samples of every jump with the same steps (the
+whole periods alike) are then two block products for all of them. The
+records at the jumps are bitwise those of ``record="jumps"``, the samples
+equal the per-agent path's to rounding. With held noise the default stays on
+the per-agent kernels (:class:`.fused.Records`): a sample then needs the held
+values of every hold step since the jump.
+
 Chosen by :func:`use_stacked` for the default kernels (never with
 ``deterministic=True``, whose bitwise contract is :class:`.kernels.RowKernels`'),
 a synchronous schedule without loss masks, dropouts, triggers, delay
-compensation or known inputs, ``record="jumps"`` or ``"final"``, exchanges and
-the end on the hold grid, ``N <= STACKED_MAX`` and at most ``STACKED_RUNS``
-runs (the measured crossover, ``python -m benchmarks.issue24``: beyond it the
+compensation or known inputs, ``record="jumps"`` or ``"final"`` (or the default
+grid, nothing held), exchanges and the end on the hold grid,
+``N <= STACKED_MAX`` and at most ``STACKED_RUNS`` runs (the measured crossover, ``python -m benchmarks.issue24``: beyond it the
 dense ``N x N`` products cost more than the per-agent blocks).
 """
 
@@ -329,6 +343,12 @@ class StackedLoop:
         elif final:
             cf = 0 if h is None else end[0] * q + round(end[1] / h) - g
             Z[:, -1], g = self._advance(z, cf, tail, g)
+        # the plant does not jump: its records after a jump are those before it, bitwise
+        # (the recursion's own x after a jump, M z or a power of M, differs in the last bits)
+        if keep and K:
+            Z[:, 2:2 + 2 * K:2, :n] = Z[:, 1:1 + 2 * K:2, :n]
+        elif at_end:
+            Z[:, 1, :n] = Z[:, 0, :n]
         fo, eo = self._offset(f, q), self._offset(end[1], q)
         jumps = (np.arange(base[0], base[0] + K) * T + min(fo, f)).tolist()
         t = np.empty(size)
