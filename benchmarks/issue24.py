@@ -109,6 +109,8 @@ def recording(quick: bool) -> list[dict[str, Any]]:
                          "N": sc.n * (sc.p + 1),
                          "jumps_stacked": use_stacked(_plan(sc, obs, dict(kw, record="jumps")),
                                                       False),
+                         "default_stacked": use_stacked(_plan(sc, obs, dict(kw, record="all")),
+                                                        False),
                          "records": int(full.t.size), "records_jumps": int(jumps.t.size),
                          "default_s": t["default"],
                          "jumps_s": t["jumps"], "ratio": t["default"] / t["jumps"],
@@ -374,6 +376,8 @@ def report(res: dict[str, Any]) -> str:
                     key=lambda r: r["ratio"])
     short = [r for r in res["recording"] if r["periods"] < longest]
     worst_short = max(short, key=lambda r: r["ratio"]) if short else None
+    both = [r for r in res["recording"] if r.get("default_stacked")]
+    worst_st = max(both, key=lambda r: r["ratio"]) if both else None
     worst_small = min(sm["rows"], key=lambda r: r["speedup"])
     worst_euler = min(res["euler"], key=lambda r: r["speedup"])
 
@@ -395,6 +399,11 @@ def report(res: dict[str, Any]) -> str:
                 worst_short["ratio"] <= 1.5, f"{worst_short['case']}"
                 f" {'noisy' if worst_short['noisy'] else 'noise-free'}")]
            if worst_short is not None else []),
+         *([row("default recording within 1.5x of record='jumps', both on the stacked path"
+                " (small networks, nothing held; worst case)", worst_st["ratio"], 1.5,
+                worst_st["ratio"] <= 1.5, f"{worst_st['case']} {worst_st['periods']} periods"
+                f" {'noisy' if worst_st['noisy'] else 'noise-free'}")]
+           if worst_st is not None else []),
          row("10 agents n = 12: simulate >= 3x the plain exact sparse peer (worst of"
              " noise-free / noisy)", worst_small["speedup"], 3, worst_small["speedup"] >= 3,
              "peer time / engine time, whole 100-period calls, peer matrices prebuilt"),
@@ -419,15 +428,24 @@ def report(res: dict[str, Any]) -> str:
          "### Default recording against record='jumps'", "",
          "Default: the output grid of `multihop.simulation.runner.grid_per_period` (about"
          " `PLOT_SAMPLES` points in all, at most 20 per period) and every jump; the samples are"
-         " the exact flow from the last jump, evaluated in batches after the loop"
-         " (`multihop.simulation.fused.Records`). `deviation`: largest relative difference of"
-         " the states at the jumps between the two recordings.", "",
-         "| case | noise | periods | records | default (ms) | jumps (ms) | ratio | deviation |",
-         "|---|---|---|---|---|---|---|---|"]
+         " the exact flow from the last jump, evaluated in batches after the loop: on the"
+         " stacked path (`multihop.simulation.stacked`, small networks with nothing held) two"
+         " block products per group of steps, else on the per-agent kernels"
+         " (`multihop.simulation.fused.Records`). `path`: which path ran the default and"
+         " record='jumps'. `deviation`: largest relative difference of the states at the"
+         " jumps between the two recordings.", "",
+         "| case | noise | periods | records | path (default / jumps) | default (ms) |"
+         " jumps (ms) | ratio | deviation |",
+         "|---|---|---|---|---|---|---|---|---|"]
+
+    def path(on: Any) -> str:
+        return "-" if on is None else "stacked" if on else "per-agent"
     for r in res["recording"]:
         L.append(f"| {r['case']} | {'box' if r['noisy'] else '-'} | {r['periods']} |"
-                 f" {r['records']} | {_fmt(r['default_s'] * 1e3)} | {_fmt(r['jumps_s'] * 1e3)}"
-                 f" | {_fmt(r['ratio'])} | {_fmt(r['deviation_at_jumps'])} |")
+                 f" {r['records']} | {path(r.get('default_stacked'))} /"
+                 f" {path(r.get('jumps_stacked'))} | {_fmt(r['default_s'] * 1e3)} |"
+                 f" {_fmt(r['jumps_s'] * 1e3)} | {_fmt(r['ratio'])} |"
+                 f" {_fmt(r['deviation_at_jumps'])} |")
     L += ["", f"### Small networks ({sm['case']}, n = 12)", "",
           "`simulate(record='jumps')` (whole call, design given) against `benchmarks.peers."
           "SparsePeer` (CSR block matrices from per-agent `expm`, one loop over periods / hold"
@@ -556,19 +574,35 @@ def _why(res: dict[str, Any]) -> list[str]:
             f" {_fmt(big)}x of record='jumps' (worst case).")
     slow = [r for r in res["recording"] if r["ratio"] > 1.5 and r.get("jumps_stacked")]
     if slow:
-        w = max(slow, key=lambda r: r["ratio"])
-        out.append(
-            "**Default recording of small networks.** record='jumps' (and 'final') of a small"
-            " network runs on the stacked path (`multihop.simulation.stacked`, below), the"
-            " default recording still on the per-agent kernels with its samples batched after"
-            " the loop: the faster jumps make the ratio larger, up to"
-            f" {_fmt(w['ratio'])}x ({w['case']}, {w['periods']} periods,"
-            f" {'noisy' if w['noisy'] else 'noise-free'}: {_fmt(w['default_s'] * 1e3)} ms"
-            f" against {_fmt(w['jumps_s'] * 1e3)} ms), while the default itself is not"
-            " slower than before. Not done here: the samples on the stacked path (the state at"
-            " a sample offset is `A_o z+_k + B_o u_k` for every period at once, one product"
-            " per offset), which needs the instants' grouping of `fused.SyncLoop` (samples"
-            " within `Clock.tol` of a hold step or an exchange) reproduced exactly.")
+        st_rows = [r for r in res["recording"] if r.get("default_stacked")]
+        held = [r for r in slow if not r.get("default_stacked")]
+        text = ("**Default recording of small networks.** record='jumps' (and 'final') of a"
+                " small network runs on the stacked path (`multihop.simulation.stacked`,"
+                " below), and so does now the default recording when nothing is held (no"
+                " process or measurement noise, no inputs): the jumps' recursion as for"
+                " record='jumps', then every sample the exact flow `F_s z+_k` from its jump,"
+                " the samples of all the periods with the same steps two block products"
+                " (the plant's `e^(A s)`, and each agent's `(x, xhat_i)` rows), laid out by"
+                " the walk of `fused.SyncLoop` over the same windows"
+                " (`fused.window_instants`, kept per schedule).")
+        if st_rows:
+            b = max(st_rows, key=lambda r: r["ratio"])
+            text += (f" There the worst ratio is {_fmt(b['ratio'])}x ({b['case']},"
+                     f" {b['periods']} periods, {_fmt(b['default_s'] * 1e3)} ms against"
+                     f" {_fmt(b['jumps_s'] * 1e3)} ms, {b['records']} records against"
+                     f" {b['records_jumps']}): what is left is the samples' flops, each a flow"
+                     f" of every agent (2 p n^2 + n^2 multiply-adds, as on the per-agent"
+                     " path), against a record='jumps' call that is mostly its fixed cost.")
+        if held:
+            h = max(held, key=lambda r: r["ratio"])
+            text += (" With held noise the default stays on the per-agent kernels (a sample"
+                     " then needs the held values of every hold step since the jump, `A_o z+_k"
+                     " + B_o u_k` with `u_k` the period's held values: not done here), so the"
+                     f" faster stacked jumps leave a ratio up to {_fmt(h['ratio'])}x"
+                     f" ({h['case']}, {h['periods']} periods:"
+                     f" {_fmt(h['default_s'] * 1e3)} ms against"
+                     f" {_fmt(h['jumps_s'] * 1e3)} ms).")
+        out.append(text)
     free = next(r for r in sm["rows"] if not r["noisy"])
     noisy = next(r for r in sm["rows"] if r["noisy"])
     if min(free["speedup"], noisy["speedup"]) < 3:
