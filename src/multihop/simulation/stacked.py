@@ -48,9 +48,10 @@ Chosen by :func:`use_stacked` for the default kernels (never with
 ``deterministic=True``, whose bitwise contract is :class:`.kernels.RowKernels`'),
 a synchronous schedule without loss masks, dropouts, triggers, delay
 compensation or known inputs, ``record="jumps"`` or ``"final"`` (or the default
-grid, nothing held), exchanges and the end on the hold grid,
-``N <= STACKED_MAX`` and at most ``STACKED_RUNS`` runs (the measured crossover, ``python -m benchmarks.issue24``: beyond it the
-dense ``N x N`` products cost more than the per-agent blocks).
+grid, nothing held), exchanges and the end on the hold grid, ``N <= STACKED_MAX``
+and at most ``STACKED_RUNS`` runs (the measured crossover, ``python -m
+benchmarks.issue24``: beyond it the dense ``N x N`` products cost more than the
+per-agent blocks).
 """
 
 from __future__ import annotations
