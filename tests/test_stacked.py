@@ -53,7 +53,8 @@ def test_the_choice(paper_radius_design):
     assert not use_stacked(_plan(obs), True)                 # the bitwise contract: RowKernels
     assert use_stacked(_plan(obs, "all"), False)             # the default grid, nothing held
     assert use_stacked(_plan(obs, "samples", communication=0.02), False)
-    assert not use_stacked(_plan(obs, "all", **NOISE), False)  # held noise: fused.Records
+    assert use_stacked(_plan(obs, "all", **NOISE), False)       # held noise too
+    assert not use_stacked(_plan(obs, "all", timer0=0.0305, **NOISE), False)  # off the grid
     assert not use_stacked(_plan(obs, "all", times=np.array([0.0, 0.5])), False)  # given times
     assert not use_stacked(_plan(obs, loss=0.2), False)      # loss masks: BlasKernels
     assert not use_stacked(_plan(obs, timer0=0.0305, **NOISE), False)  # off the hold grid
@@ -185,11 +186,17 @@ def _check_at_jumps(default, jumps):
                                 dict(duration=1.055), dict(duration=10.0),
                                 dict(duration=0.03, timer0=0.05), dict(runs=3, duration=0.97,
                                                                        communication=0.02),
-                                dict(record="samples"), dict(record="samples", timer0=0.05)])
+                                dict(record="samples"), dict(record="samples", timer0=0.05),
+                                dict(NOISE), dict(NOISE, duration=10.0),
+                                dict(NOISE, timer0=0.03, hold_step=0.01),
+                                dict(NOISE, duration=1.055, hold_step=0.005),
+                                dict(NOISE, hold_step=0.0125), dict(NOISE, hold_step=0.1),
+                                dict(NOISE, runs=3, duration=0.97, record="samples")])
 def test_default_recording_paper(paper_radius_design, monkeypatch, kw):
     obs = paper_radius_design
     sc = obs.scenario
-    run = dict(dict(duration=1.0, process=0.0, measurement=0.0, communication=0.0), **kw)
+    run = dict(dict(duration=1.0, process=0.0, measurement=0.0, communication=0.0, seed=4),
+               **kw)
     a = _sampled_on_stacked(sc, obs, **run)
     b = _per_agent(monkeypatch, sc, obs, **run)
     _check_same(a, b)
@@ -200,12 +207,12 @@ def test_default_recording_paper(paper_radius_design, monkeypatch, kw):
         _check_at_jumps(a, simulate(sc, obs, **dict(run, record="jumps")))
 
 
-@settings(max_examples=10, deadline=None, derandomize=True,
+@settings(max_examples=16, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow])
 @given(sc=scenarios(max_agents=5, max_modes=3), periods=st.integers(1, 12),
        extra=st.sampled_from([0.0, 0.37, 0.5]), link=st.booleans(), timer=st.integers(0, 4),
-       runs=st.integers(1, 3))
-def test_default_recording_of_random_networks(sc, periods, extra, link, timer, runs):
+       runs=st.integers(1, 3), held=st.booleans())
+def test_default_recording_of_random_networks(sc, periods, extra, link, timer, runs, held):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
         try:
@@ -218,6 +225,9 @@ def test_default_recording_of_random_networks(sc, periods, extra, link, timer, r
     run = dict(duration=(periods + extra) * T, x0=rng.standard_normal(sc.n), runs=runs,
                seed=5, timer0=timer * T / 5, process=0.0, measurement=0.0,
                communication=0.01 if link else 0.0)
+    if held:                   # held noise on hold steps of T / 10 (the end on their grid)
+        run.update(process=0.01, measurement=0.01, hold_step=T / 10,
+                   duration=(periods + (0.5 if extra else 0.0)) * T)
     a = _sampled_on_stacked(sc, obs, **run)
     with pytest.MonkeyPatch.context() as m:
         m.setattr(runner, "use_stacked", lambda plan, deterministic: False)
@@ -227,8 +237,8 @@ def test_default_recording_of_random_networks(sc, periods, extra, link, timer, r
     _check_at_jumps(a, simulate(sc, obs, **dict(run, record="jumps")))
 
 
-@pytest.mark.parametrize(("record", "kw"), [("all", {}), ("jumps", {}), ("jumps", NOISE),
-                                            ("final", {}), ("final", NOISE)])
+@pytest.mark.parametrize(("record", "kw"), [("all", {}), ("all", NOISE), ("jumps", {}),
+                                            ("jumps", NOISE), ("final", {}), ("final", NOISE)])
 def test_the_plant_does_not_jump(paper_radius_design, record, kw):
     obs = paper_radius_design
     run = dict(dict(duration=1.0, timer0=0.0, seed=2, record=record), **kw)  # a jump at t = 1

@@ -56,7 +56,7 @@ per-agent blocks).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -114,9 +114,8 @@ def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
         return False
     if plan.bar is not None:
         return False
-    if plan.record not in ("jumps", "final") and (plan.hold is not None
-                                                  or plan.samples.per_period is None):
-        return False                 # samples: the default grid, nothing held (_sampled)
+    if plan.record not in ("jumps", "final") and plan.samples.per_period is None:
+        return False                 # samples: the default grid (_sampled), not given times
     if (plan.loss is not None or bool(plan.dropouts) or plan.trigger is not None
             or plan.compensate is not None or plan.delay != 0 or mats.q
             or plan.fires.asynchronous):
@@ -164,7 +163,34 @@ class _Layout(NamedTuple):
     jumps: int
     jump_slots: NDArray[np.int64]
     jump_rows: NDArray[np.int64]
-    groups: tuple[tuple[tuple[float, ...], NDArray[np.int64], NDArray[np.int64]], ...]
+    groups: tuple[tuple[Any, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]], ...]
+
+
+def _groups(by_row: dict[int, list[tuple[int, tuple[float, ...], float, tuple[int, ...]]]]
+            ) -> tuple[tuple[Any, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]], ...]:
+    """The samples of :meth:`StackedLoop._layout` grouped by their steps.
+
+    Base states whose samples have the same steps (pending lengths and
+    partial step, in order) are one group: ``(keys, rows (G,), slots (G, S),
+    holds (G, C))``, ``holds`` the held steps of the longest sample (each
+    sample's are the first ones of them: the hold steps since its jump, in
+    order; ``-1``: nothing held yet, the zero row).
+    """
+    acc: dict[Any, tuple[list[int], list[list[int]], list[tuple[int, ...]]]] = {}
+    for r, items in by_row.items():
+        if not items:
+            continue
+        keys = tuple((lengths, s) for _, lengths, s, _ in items)
+        used = max((u for *_, u in items), key=len)
+        if any(u != used[:len(u)] for *_, u in items):   # one sequence of hold steps per base
+            raise AssertionError("stacked layout: samples of one base hold different steps")
+        g = acc.setdefault(keys, ([], [], []))
+        g[0].append(r)
+        g[1].append([slot for slot, *_ in items])
+        g[2].append(used)
+    return tuple((keys, np.array(rows, dtype=np.int64), np.array(slots, dtype=np.int64),
+                  np.array(holds, dtype=np.int64).reshape(len(rows), -1))
+                 for keys, (rows, slots, holds) in acc.items())
 
 
 class StackedLoop:
@@ -185,6 +211,7 @@ class StackedLoop:
         self.mw = mats.own_width if self.held else 0
         self.nu = mats.n + mats.p * self.mw
         self._memo: dict[tuple[object, ...], object] = table(mats, "stacked", self.held)
+        self._kept: list[Array] | None = None      # held values read (the output grid's)
 
     # -- matrices ----------------------------------------------------------------------
     def _step(self, s: float) -> _Maps:
@@ -369,14 +396,26 @@ class StackedLoop:
     def _sampled(self) -> tuple[Array, Array, list[float], list[int], list[float]]:
         """The default recording: the jumps' recursion, then every sample from its jump.
 
-        Nothing held between jumps, a sample at ``t`` after jump ``k`` is the
-        exact flow ``F_s z+_k`` over ``s = t - t_k`` (or ``F_t z_0``): the samples
-        of every base state with the same steps are two products for all of
-        them (:meth:`_flows`). Times, jump counts and which state each record is
-        follow :meth:`_layout`, the walk of :class:`.fused.SyncLoop`. Returns
-        ``x`` (R, K, n), ``xhat`` (R, K, p, n), the times, jump counts and jumps.
+        A sample at ``t`` after jump ``k`` is the exact flow from ``z+_k`` (or
+        ``z_0``): over the hold steps since the jump, with their held values,
+        and the partial step to ``t`` (noise-free: one step ``s = t - t_k``),
+        ``A z+_k + B (u_g, ..., u_(g+c))``. The samples of every base state with
+        the same steps are two products for all of them (:meth:`_flows`). Times,
+        jump counts, steps and held values of each record follow
+        :meth:`_layout`, the walk of :class:`.fused.SyncLoop`. Returns ``x``
+        (R, K, n), ``xhat`` (R, K, p, n), the times, jump counts and jumps.
         """
-        Zj, _, _, jumps = self._loop(True, final=False)
+        held = self.held
+        self._kept = [] if held else None
+        try:
+            Zj, _, _, jumps = self._loop(True, final=held)   # held: every hold step read
+            U = None
+            if held:
+                assert self._kept is not None
+                U = np.concatenate([*self._kept, np.zeros((self.plan.runs, 1, self.nu))],
+                                   axis=1)                    # the last row: nothing held yet
+        finally:
+            self._kept = None
         lay = self._layout()
         if len(jumps) != lay.jumps:                # one schedule, two walks: never apart
             raise AssertionError(f"stacked layout: {lay.jumps} jumps, the loop {len(jumps)}")
@@ -386,8 +425,8 @@ class StackedLoop:
         Zs = Zj[:, lay.jump_rows]
         X[:, lay.jump_slots] = Zs[:, :, :n]
         XH[:, lay.jump_slots] = Zs[:, :, n:].reshape(R, -1, p, n)
-        for steps, rows, slots in lay.groups:
-            x, xh = self._flows(Zj[:, rows], steps)   # (R G, S, n), (p, R G, S, n)
+        for keys, rows, slots, holds in lay.groups:
+            x, xh = self._flows(Zj[:, rows], keys, None if U is None else U[:, holds])
             flat = slots.reshape(-1)
             X[:, flat] = x.reshape(R, -1, n)
             XH[:, flat] = xh.reshape(p, R, -1, n).transpose(1, 2, 0, 3)
@@ -396,42 +435,59 @@ class StackedLoop:
     def _layout(self) -> _Layout:
         """Where every record of the output grid comes from (kept per schedule).
 
-        The walk of :meth:`.fused.SyncLoop.run` without hold steps, over the
-        same windows (:func:`.fused.window_instants`): the record times, the
-        jump counts, the rows of :meth:`_loop`'s records (``keep``) of the
-        jump records, and each sample's base row and step (the steps of
-        :class:`.fused.Records`: from the last jump, or from ``t = 0``).
+        The walk of :meth:`.fused.SyncLoop.run` over the same windows
+        (:func:`.fused.window_instants`): the record times, the jump counts, the
+        rows of :meth:`_loop`'s records (``keep``) of the jump records, and each
+        sample's base row, the hold steps pending since it, the partial step
+        and the held values (the steps of :class:`.fused.Records`).
         """
         it = self.plan
-        clock, end, samples = it.clock, it.end, it.samples
-        key = ("layout", it.record, clock, end, it.fires.base, samples.per_period)
+        clock, end, samples, h = it.clock, it.end, it.samples, it.hold
+        key = ("layout", it.record, clock, end, it.fires.base, samples.per_period, h)
         hit = self._memo.get(key)
         if hit is not None:
             return hit  # type: ignore[return-value]
         T, base = clock.period, it.fires.base
+        q = 0 if h is None else round(T / h)
+        holds = () if h is None else tuple(float(o) for o in np.arange(q) * h)
         rec_jumps = it.record != "samples"
         t: list[float] = []
         j: list[int] = []
         jslots: list[int] = []
         jrows: list[int] = []
-        by_row: dict[int, list[tuple[int, float]]] = {}
-        cur, row, nj = (0, 0.0), 0, 0
+        # per base row: its samples (slot, pending lengths, partial step, held steps)
+        by_row: dict[int, list[tuple[int, tuple[float, ...], float, tuple[int, ...]]]] = {}
+        cur, row, nj, hcur = (0, 0.0), 0, 0, -1
+        pending: list[tuple[float, int]] = []
 
         def sample(k: int, offsets: tuple[float, ...]) -> None:
             at = by_row.setdefault(row, [])
+            lengths = tuple(ln for ln, _ in pending)
+            used = (*(g for _, g in pending), hcur) if h is not None else ()
             for o in offsets:
                 to = (k - cur[0], o)
-                at.append((len(t), it.step((0, cur[1]), to) if to != (0, cur[1]) else 0.0))
+                at.append((len(t), lengths,
+                           it.step((0, cur[1]), to) if to != (0, cur[1]) else 0.0, used))
                 t.append(k * T + o)
                 j.append(nj)
 
         for k in range(end[0] + 1):
-            lead, events = window_instants((), samples.offsets(k),
+            lead, events = window_instants(holds, samples.offsets(k),
                                            base[1] if k >= base[0] else None, clock.tol)
             sample(k, lead)
-            for o, _, smp, fire, after in events:
-                if k == end[0] and clock.step((k, o), end) < -clock.tol:
-                    break
+            for o, m, smp, fire, after in events:
+                g = None if m is None else k * q + m
+                if k == end[0]:
+                    gap = clock.step((k, o), end)
+                    if gap < -clock.tol:
+                        break
+                    if g is not None and gap <= clock.tol:
+                        g = None
+                if (fire or g is not None) and (k, o) != cur:
+                    pending.append((it.step(cur, (k, o)), hcur))
+                    cur = (k, o)
+                if g is not None:
+                    hcur = g
                 if fire:
                     if smp or rec_jumps:           # before and after the jump
                         jslots += [len(t), len(t) + 1]
@@ -439,61 +495,95 @@ class StackedLoop:
                         t += [k * T + o] * 2
                         j += [nj, nj + 1]
                     nj += 1
-                    cur, row = (k, o), 2 * nj
-                elif smp:                          # a hold step: never here (nothing held)
+                    row, pending = 2 * nj, []
+                elif smp:                          # a sample at a hold step
                     after = (o, *after)
                 if after:
                     sample(k, after)
-        groups: dict[tuple[float, ...], tuple[list[int], list[list[int]]]] = {}
-        for r, items in by_row.items():
-            if items:
-                g = groups.setdefault(tuple(s for _, s in items), ([], []))
-                g[0].append(r)
-                g[1].append([slot for slot, _ in items])
         out = _Layout(tuple(t), tuple(j), nj, np.array(jslots, dtype=np.int64),
-                      np.array(jrows, dtype=np.int64),
-                      tuple((steps, np.array(rows, dtype=np.int64),
-                             np.array(slots, dtype=np.int64))
-                            for steps, (rows, slots) in groups.items()))
+                      np.array(jrows, dtype=np.int64), _groups(by_row))
         if len(self._memo) < 512:
             self._memo[key] = out
         return out
 
-    def _flows(self, Z: Array, steps: tuple[float, ...]) -> tuple[Array, Array]:
-        """``F_s z`` for every state ``Z`` (R, G, N) and step ``s``, by blocks.
+    def _flows(self, Z: Array, keys: tuple[tuple[tuple[float, ...], float], ...],
+               U: Array | None) -> tuple[Array, Array]:
+        """The samples ``A z + B u`` of states ``Z`` (R, G, N) at ``keys``, by blocks.
 
-        Returns the plant's part (R G, S, n) and the agents' (p, R G, S, n). The
-        steps' maps side by side (kept per steps): the plant's ``e^(A s)`` as one
-        ``(R G, n) @ (n, S n)`` product; agent ``i``'s estimate from
-        ``(x, xhat_i)`` alone (a flow does not couple the agents), one batched
-        ``(p, R G, 2 n) @ (p, 2 n, S n)`` product.
+        ``keys``: per sample, the pending hold-step lengths and the partial
+        step; ``U`` (R, G, C, nu): the held values of the hold steps each base
+        state's samples use, in order (``None``: nothing held). Returns the
+        plant's part (R G, S, n) and the agents' (p, R G, S, n). The maps of
+        every sample side by side (kept per ``keys``): the plant's rows from
+        ``(x, d_0's)`` as one product; agent ``i``'s from ``(x, xhat_i, d_0's,
+        d_i's)`` alone (a flow does not couple the agents), one batched product.
         """
-        for s in steps:
-            if s:
-                self.plan.disc.maps(s)             # counts the step lengths used
-        n, p = self.n, self.p
-        hit: tuple[Array, Array] | None = self._memo.get(("many", steps))  # type: ignore[assignment]
+        for lengths, s in keys:
+            for ln in (*lengths, s):
+                if ln:
+                    self.plan.disc.maps(ln)        # counts the step lengths used
+        C = 0 if U is None else U.shape[2]
+        hit: tuple[Array, Array] | None = self._memo.get(("many", keys, C))  # type: ignore[assignment]
         if hit is None:
-            N = self.N
-            ar = np.arange(1, p + 1)
-            plant, agents = [], []
-            for s in steps:
-                F = self._step(s).FT if s else np.eye(N)                     # F^T
-                F4 = F.reshape(p + 1, n, p + 1, n)
-                plant.append(F4[0, :, 0])                                    # (n, n)
-                agents.append(np.concatenate([F4[0, :, ar], F4[ar, :, ar]], axis=1))
-            hit = (np.ascontiguousarray(np.concatenate(plant, axis=1)),     # (n, S n)
-                   np.ascontiguousarray(np.concatenate(agents, axis=-1)))  # (p, 2 n, S n)
-            self._memo["many", steps] = hit
+            hit = self._sample_maps(keys, C)
+            self._memo["many", keys, C] = hit
         plant_T, agents_T = hit
+        n, p = self.n, self.p
         R, G = Z.shape[:2]
-        S = len(steps)
-        x = Z[:, :, :n].reshape(R * G, n)
-        v = np.empty((p, R * G, 2 * n))
-        v[:, :, :n] = x
-        v[:, :, n:] = Z[:, :, n:].reshape(R * G, p, n).transpose(1, 0, 2)
-        return ((x @ plant_T).reshape(R * G, S, n),
-                np.matmul(v, agents_T).reshape(p, R * G, S, n))
+        S = len(keys)
+        RG = R * G
+        mw = self.mw
+        x = Z[:, :, :n].reshape(RG, n)
+        xh = Z[:, :, n:].reshape(RG, p, n).transpose(1, 0, 2)
+        if U is None:
+            vx, v = x, np.empty((p, RG, 2 * n))
+            v[:, :, :n] = x
+            v[:, :, n:] = xh
+        else:
+            d0 = U[..., :n].reshape(RG, C * n)
+            vx = np.concatenate([x, d0], axis=1)
+            dm = U[..., n:].reshape(RG, C, p, mw).transpose(2, 0, 1, 3).reshape(p, RG, C * mw)
+            v = np.concatenate([np.broadcast_to(vx, (p, RG, n + C * n)), xh, dm], axis=-1)
+        return ((vx @ plant_T).reshape(RG, S, n), np.matmul(v, agents_T).reshape(p, RG, S, n))
+
+    def _sample_maps(self, keys: tuple[tuple[tuple[float, ...], float], ...],
+                     C: int) -> tuple[Array, Array]:
+        """The maps of :meth:`_flows`: rows ``x, d_0's``, and ``x, d_0's, xhat_i, d_i's``.
+
+        Per sample the composed flow ``A`` and the forcing ``B_l`` of each held
+        value, from the exact step maps: ``z <- z F^T + u G^T`` per pending
+        step, then the partial one.
+        """
+        n, p, N, mw, nu = self.n, self.p, self.N, self.mw, self.nu
+        ar = np.arange(1, p + 1)
+        plant = np.zeros((n + C * n, len(keys) * n))
+        agents = np.zeros((p, 2 * n + C * (n + mw), len(keys) * n))
+        for c, (lengths, s) in enumerate(keys):
+            P = np.eye(N)                                   # A^T
+            Bs: list[Array] = []                            # B_l^T, (nu, N)
+            for ln in (*lengths, s):
+                if ln:
+                    mp = self._step(ln)
+                    P = P @ mp.FT
+                    Bs = [B @ mp.FT for B in Bs]
+                    if self.held:
+                        assert mp.GT is not None
+                        Bs.append(mp.GT)
+                elif self.held:
+                    Bs.append(np.zeros((nu, N)))            # a partial step of 0
+            cols = slice(c * n, (c + 1) * n)
+            P4 = P.reshape(p + 1, n, p + 1, n)
+            plant[:n, cols] = P4[0, :, 0]
+            agents[:, :n, cols] = P4[0, :, ar]
+            e = n + C * n                                   # rows: x, d_0's, xhat_i, d_i's
+            agents[:, e:e + n, cols] = P4[ar, :, ar]
+            for b, B in enumerate(Bs):
+                B0 = B[:n].reshape(n, p + 1, n)             # d_0 feeds every block
+                plant[n + b * n:n + (b + 1) * n, cols] = B0[:, 0]
+                agents[:, n + b * n:n + (b + 1) * n, cols] = B0[:, 1:].transpose(1, 0, 2)
+                Bm = B[n:].reshape(p, mw, p + 1, n)          # d_i feeds its own block only
+                agents[:, e + n + b * mw:e + n + (b + 1) * mw, cols] = Bm[np.arange(p), :, ar]
+        return np.ascontiguousarray(plant), np.ascontiguousarray(agents)
 
     def _offset(self, o: float, q: int) -> float:
         """The key of the instant at offset ``o``: a hold-step start within ``tol`` of it, if any.
@@ -652,7 +742,10 @@ class StackedLoop:
         it.proc.release(hi)
         it.meas.release(hi)
         R, L = d0.shape[:2]
-        return np.concatenate([d0, dm.reshape(R, L, -1)], axis=-1)
+        out = np.concatenate([d0, dm.reshape(R, L, -1)], axis=-1)
+        if self._kept is not None:                 # the output grid reads them again
+            self._kept.append(out)
+        return out
 
     def _noise(self, r0: int, r1: int) -> Array | None:
         """Communication noise of rounds ``r0 .. r1 - 1`` (R, rounds, E n); keeps ``sup |w|^2``."""
