@@ -400,7 +400,7 @@ def report(res: dict[str, Any]) -> str:
                 f" {'noisy' if worst_short['noisy'] else 'noise-free'}")]
            if worst_short is not None else []),
          *([row("default recording within 1.5x of record='jumps', both on the stacked path"
-                " (small networks, nothing held; worst case)", worst_st["ratio"], 1.5,
+                " (small networks; worst case)", worst_st["ratio"], 1.5,
                 worst_st["ratio"] <= 1.5, f"{worst_st['case']} {worst_st['periods']} periods"
                 f" {'noisy' if worst_st['noisy'] else 'noise-free'}")]
            if worst_st is not None else []),
@@ -429,8 +429,8 @@ def report(res: dict[str, Any]) -> str:
          "Default: the output grid of `multihop.simulation.runner.grid_per_period` (about"
          " `PLOT_SAMPLES` points in all, at most 20 per period) and every jump; the samples are"
          " the exact flow from the last jump, evaluated in batches after the loop: on the"
-         " stacked path (`multihop.simulation.stacked`, small networks with nothing held) two"
-         " block products per group of steps, else on the per-agent kernels"
+         " stacked path (`multihop.simulation.stacked`, small networks) two block products"
+         " per group of steps, else on the per-agent kernels"
          " (`multihop.simulation.fused.Records`). `path`: which path ran the default and"
          " record='jumps'. `deviation`: largest relative difference of the states at the"
          " jumps between the two recordings.", "",
@@ -578,21 +578,24 @@ def _why(res: dict[str, Any]) -> list[str]:
         held = [r for r in slow if not r.get("default_stacked")]
         text = ("**Default recording of small networks.** record='jumps' (and 'final') of a"
                 " small network runs on the stacked path (`multihop.simulation.stacked`,"
-                " below), and so does now the default recording when nothing is held (no"
-                " process or measurement noise, no inputs): the jumps' recursion as for"
-                " record='jumps', then every sample the exact flow `F_s z+_k` from its jump,"
-                " the samples of all the periods with the same steps two block products"
-                " (the plant's `e^(A s)`, and each agent's `(x, xhat_i)` rows), laid out by"
-                " the walk of `fused.SyncLoop` over the same windows"
-                " (`fused.window_instants`, kept per schedule).")
+                " below), and so does now the default recording (the default grid): the"
+                " jumps' recursion as for record='jumps', then every sample the exact flow"
+                " from its jump, `A z+_k + B u` with `u` the held values of the hold steps"
+                " since the jump (noise-free `F_s z+_k`), the samples of all the periods with"
+                " the same steps two block products (the plant's rows from `(x, d_0)`, each"
+                " agent's from `(x, d_0, xhat_i, d_i)`), laid out by the walk of"
+                " `fused.SyncLoop` over the same windows (`fused.window_instants`, kept per"
+                " schedule).")
         if st_rows:
             b = max(st_rows, key=lambda r: r["ratio"])
             text += (f" There the worst ratio is {_fmt(b['ratio'])}x ({b['case']},"
                      f" {b['periods']} periods, {_fmt(b['default_s'] * 1e3)} ms against"
                      f" {_fmt(b['jumps_s'] * 1e3)} ms, {b['records']} records against"
                      f" {b['records_jumps']}): what is left is the samples' flops, each a flow"
-                     f" of every agent (2 p n^2 + n^2 multiply-adds, as on the per-agent"
-                     " path), against a record='jumps' call that is mostly its fixed cost.")
+                     " of every agent (noise-free 2 p n^2 + n^2 multiply-adds, as on the"
+                     " per-agent path; with held noise also the held values of up to a"
+                     " period's hold steps), against a record='jumps' call that is, noise-free,"
+                     " mostly its fixed cost.")
         if held:
             h = max(held, key=lambda r: r["ratio"])
             text += (" With held noise the default stays on the per-agent kernels (a sample"

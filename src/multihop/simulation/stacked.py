@@ -56,6 +56,7 @@ per-agent blocks).
 
 from __future__ import annotations
 
+from itertools import pairwise
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -77,6 +78,9 @@ STACKED_MAX = 256
 #: most runs of a chunk on the stacked path: a batch of runs is a matrix product for the
 #: per-agent kernels too, and from a few runs on their block products do fewer flops
 STACKED_RUNS = 4
+
+#: runs of samples of one jump taken apart with held noise (each with the hold steps it uses)
+SPLIT = 3
 
 #: bytes of the held values of one block of periods (the noise is gathered a block at a time)
 BLOCK_BYTES = 4 * 1024**2
@@ -426,10 +430,18 @@ class StackedLoop:
         X[:, lay.jump_slots] = Zs[:, :, :n]
         XH[:, lay.jump_slots] = Zs[:, :, n:].reshape(R, -1, p, n)
         for keys, rows, slots, holds in lay.groups:
-            x, xh = self._flows(Zj[:, rows], keys, None if U is None else U[:, holds])
-            flat = slots.reshape(-1)
-            X[:, flat] = x.reshape(R, -1, n)
-            XH[:, flat] = xh.reshape(p, R, -1, n).transpose(1, 2, 0, 3)
+            S = len(keys)
+            # held: a sample uses the hold steps since its jump, the later ones of a period
+            # more; in SPLIT runs of samples, each with the held values it can use
+            cuts = [0, S] if U is None else sorted({0, S, *(S * i // SPLIT
+                                                            for i in range(1, SPLIT))})
+            Zb = Zj[:, rows]
+            for lo, hi in pairwise(cuts):
+                C = 0 if U is None else 1 + max(len(ln) for ln, _ in keys[lo:hi])
+                x, xh = self._flows(Zb, keys[lo:hi], None if U is None else U[:, holds[:, :C]])
+                flat = slots[:, lo:hi].reshape(-1)
+                X[:, flat] = x.reshape(R, -1, n)
+                XH[:, flat] = xh.reshape(p, R, -1, n).transpose(1, 2, 0, 3)
         return X, XH, list(lay.t), list(lay.j), jumps
 
     def _layout(self) -> _Layout:
