@@ -57,6 +57,8 @@ def test_the_choice(paper_radius_design):
     assert not use_stacked(_plan(obs, "all", timer0=0.0305, **NOISE), False)  # off the grid
     assert not use_stacked(_plan(obs, "all", times=np.array([0.0, 0.5])), False)  # given times
     assert not use_stacked(_plan(obs, loss=0.2), False)      # loss masks: BlasKernels
+    assert not use_stacked(_plan(obs, dropout=[("2", 0.5, 0.7)]), False)
+    assert use_stacked(_plan(obs, dropout=[("2", 5.0, 6.0)]), False)  # after the end: nothing
     assert not use_stacked(_plan(obs, timer0=0.0305, **NOISE), False)  # off the hold grid
     assert use_stacked(_plan(obs, timer0=0.03, **NOISE), False)
     mats = ObserverMatrices.cached(obs)

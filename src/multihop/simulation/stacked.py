@@ -120,7 +120,7 @@ def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
         return False
     if plan.record not in ("jumps", "final") and plan.samples.per_period is None:
         return False                 # samples: the default grid (_sampled), not given times
-    if (plan.loss is not None or bool(plan.dropouts) or plan.trigger is not None
+    if (plan.loss is not None or _silences(plan) or plan.trigger is not None
             or plan.compensate is not None or plan.delay != 0 or mats.q
             or plan.fires.asynchronous):
         return False
@@ -129,6 +129,13 @@ def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
         return True
     tol = plan.clock.tol
     return all(abs(o - round(o / h) * h) <= tol for o in (plan.fires.base[1], plan.end[1]))
+
+
+def _silences(plan: RunPlan) -> bool:
+    """True when a dropout window of ``plan`` overlaps ``[0, duration]`` (else it does nothing)."""
+    tol, end = plan.clock.tol, plan.clock.join(plan.end)
+    return any(stop > start and start - tol <= end and stop - tol > 0
+               for _, start, stop in plan.dropouts.windows)
 
 
 class _Maps(NamedTuple):
