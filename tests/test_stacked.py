@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from multihop import design
 from multihop.exceptions import MultihopError, NumericalWarning
-from multihop.simulation import runner, simulate
+from multihop.simulation import runner, simulate, stacked
 from multihop.simulation.engine import ObserverMatrices
 from multihop.simulation.plan import RunOptions, RunPlan
 from multihop.simulation.settings import Overrides, resolve_settings
@@ -55,6 +55,11 @@ def test_the_choice(paper_radius_design):
     assert use_stacked(_plan(obs, "samples", communication=0.02), False)
     assert use_stacked(_plan(obs, "all", **NOISE), False)       # held noise too
     assert not use_stacked(_plan(obs, "all", timer0=0.0305, **NOISE), False)  # off the grid
+    with pytest.MonkeyPatch.context() as m:   # the held values the samples keep: bounded
+        m.setattr(stacked, "SAMPLED_HELD_BYTES", 1024)
+        assert not use_stacked(_plan(obs, "all", **NOISE), False)
+        assert use_stacked(_plan(obs, "all"), False)
+        assert use_stacked(_plan(obs, "jumps", **NOISE), False)
     assert not use_stacked(_plan(obs, "all", times=np.array([0.0, 0.5])), False)  # given times
     assert not use_stacked(_plan(obs, loss=0.2), False)      # loss masks: BlasKernels
     assert not use_stacked(_plan(obs, dropout=[("2", 0.5, 0.7)]), False)

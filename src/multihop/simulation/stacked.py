@@ -31,24 +31,24 @@ step maps, so the states equal those of :class:`.kernels.BlasKernels` to
 rounding (``tests/test_stacked.py``).
 
 The default recording (``record="all"``, and ``"samples"``) on the default
-output grid with nothing held (no process or measurement noise, no inputs;
-the messages' noise may be there): the jumps as above, then each sample is the
-exact flow ``F_s z+_k`` from the last jump (or ``z_0``) over its step ``s``.
-The walk of :class:`.fused.SyncLoop` over the same windows
-(:func:`.fused.window_instants`: samples within ``Clock.tol`` of an exchange
-are its records) gives, once per schedule, the record times and which state
-and step each sample is; the samples of every jump with the same steps (the
-whole periods alike) are then two block products for all of them. The
-records at the jumps are bitwise those of ``record="jumps"``, the samples
-equal the per-agent path's to rounding. With held noise the default stays on
-the per-agent kernels (:class:`.fused.Records`): a sample then needs the held
-values of every hold step since the jump.
+output grid: the jumps as above, then each sample is the exact flow from the
+last jump (or ``z_0``): ``A z+_k + B (u_g, ..., u_(g+c))`` over the ``c`` hold
+steps since the jump and the partial step to the sample, with their held
+values (noise-free ``F_s z+_k``). The walk of :class:`.fused.SyncLoop` over
+the same windows (:func:`.fused.window_instants`: samples within ``Clock.tol``
+of an exchange are its records, of a hold step at it) gives, once per
+schedule, the record times and the steps and held values of each sample; the
+samples of every jump with the same steps (the whole periods alike) are then
+two block products for all of them. The records at the jumps are bitwise
+those of ``record="jumps"``, the samples equal the per-agent path's to
+rounding. The held values are read a second time: a noisy run keeps them all
+(at most :data:`SAMPLED_HELD_BYTES`, else the per-agent kernels take it).
 
 Chosen by :func:`use_stacked` for the default kernels (never with
 ``deterministic=True``, whose bitwise contract is :class:`.kernels.RowKernels`'),
 a synchronous schedule without loss masks, dropouts, triggers, delay
 compensation or known inputs, ``record="jumps"`` or ``"final"`` (or the default
-grid, nothing held), exchanges and the end on the hold grid, ``N <= STACKED_MAX``
+grid), exchanges and the end on the hold grid, ``N <= STACKED_MAX``
 and at most ``STACKED_RUNS`` runs (the measured crossover, ``python -m
 benchmarks.issue24``: beyond it the dense ``N x N`` products cost more than the
 per-agent blocks).
@@ -78,6 +78,10 @@ STACKED_MAX = 256
 #: most runs of a chunk on the stacked path: a batch of runs is a matrix product for the
 #: per-agent kernels too, and from a few runs on their block products do fewer flops
 STACKED_RUNS = 4
+
+#: most bytes of held values the output grid keeps on the stacked path (a longer noisy run
+#: takes its samples on the per-agent kernels, whose deferred samples are bounded too)
+SAMPLED_HELD_BYTES = 32 * 1024**2
 
 #: runs of samples of one jump taken apart with held noise (each with the hold steps it uses)
 SPLIT = 3
@@ -118,8 +122,13 @@ def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
         return False
     if plan.bar is not None:
         return False
-    if plan.record not in ("jumps", "final") and plan.samples.per_period is None:
-        return False                 # samples: the default grid (_sampled), not given times
+    if plan.record not in ("jumps", "final"):
+        if plan.samples.per_period is None:
+            return False             # samples: the default grid (_sampled), not given times
+        if plan.hold is not None:    # the samples read every held value again: bounded
+            steps = round(plan.clock.join(plan.end) / plan.hold) + 1
+            if 8 * plan.runs * steps * (mats.n + mats.p * mats.own_width) > SAMPLED_HELD_BYTES:
+                return False
     if (plan.loss is not None or _silences(plan) or plan.trigger is not None
             or plan.compensate is not None or plan.delay != 0 or mats.q
             or plan.fires.asynchronous):
