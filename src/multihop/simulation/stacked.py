@@ -30,23 +30,40 @@ and schedule (:func:`multihop.caching.table`); they are products of the exact
 step maps, so the states equal those of :class:`.kernels.BlasKernels` to
 rounding (``tests/test_stacked.py``).
 
+The default recording (``record="all"``, and ``"samples"``) on the default
+output grid: the jumps as above, then each sample is the exact flow from the
+last jump (or ``z_0``): ``A z+_k + B (u_g, ..., u_(g+c))`` over the ``c`` hold
+steps since the jump and the partial step to the sample, with their held
+values (noise-free ``F_s z+_k``). The walk of :class:`.fused.SyncLoop` over
+the same windows (:func:`.fused.window_instants`: samples within ``Clock.tol``
+of an exchange are its records, of a hold step at it) gives, once per
+schedule, the record times and the steps and held values of each sample; the
+samples of every jump with the same steps (the whole periods alike) are then
+two block products for all of them. The records at the jumps are bitwise
+those of ``record="jumps"``, the samples equal the per-agent path's to
+rounding. The held values are read a second time: a noisy run keeps them all
+(at most :data:`SAMPLED_HELD_BYTES`, else the per-agent kernels take it).
+
 Chosen by :func:`use_stacked` for the default kernels (never with
 ``deterministic=True``, whose bitwise contract is :class:`.kernels.RowKernels`'),
 a synchronous schedule without loss masks, dropouts, triggers, delay
-compensation or known inputs, ``record="jumps"`` or ``"final"``, exchanges and
-the end on the hold grid, ``N <= STACKED_MAX`` and at most ``STACKED_RUNS``
-runs (the measured crossover, ``python -m benchmarks.issue24``: beyond it the
-dense ``N x N`` products cost more than the per-agent blocks).
+compensation or known inputs, ``record="jumps"`` or ``"final"`` (or the default
+grid), exchanges and the end on the hold grid, ``N <= STACKED_MAX``
+and at most ``STACKED_RUNS`` runs (the measured crossover, ``python -m
+benchmarks.issue24``: beyond it the dense ``N x N`` products cost more than the
+per-agent blocks).
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from itertools import pairwise
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..caching import table
+from .fused import window_instants
 from .plan import LoopOutput, RunPlan
 
 __all__ = ["STACKED_MAX", "STACKED_RUNS", "StackedLoop", "use_stacked"]
@@ -61,6 +78,13 @@ STACKED_MAX = 256
 #: most runs of a chunk on the stacked path: a batch of runs is a matrix product for the
 #: per-agent kernels too, and from a few runs on their block products do fewer flops
 STACKED_RUNS = 4
+
+#: most bytes of held values the output grid keeps on the stacked path (a longer noisy run
+#: takes its samples on the per-agent kernels, whose deferred samples are bounded too)
+SAMPLED_HELD_BYTES = 32 * 1024**2
+
+#: runs of samples of one jump taken apart with held noise (each with the hold steps it uses)
+SPLIT = 3
 
 #: bytes of the held values of one block of periods (the noise is gathered a block at a time)
 BLOCK_BYTES = 4 * 1024**2
@@ -96,9 +120,16 @@ def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
     mats = plan.mats
     if deterministic or mats.n * (mats.p + 1) > STACKED_MAX or plan.runs > STACKED_RUNS:
         return False
-    if plan.record not in ("jumps", "final") or plan.bar is not None:
+    if plan.bar is not None:
         return False
-    if (plan.loss is not None or bool(plan.dropouts) or plan.trigger is not None
+    if plan.record not in ("jumps", "final"):
+        if plan.samples.per_period is None:
+            return False             # samples: the default grid (_sampled), not given times
+        if plan.hold is not None:    # the samples read every held value again: bounded
+            steps = round(plan.clock.join(plan.end) / plan.hold) + 1
+            if 8 * plan.runs * steps * (mats.n + mats.p * mats.own_width) > SAMPLED_HELD_BYTES:
+                return False
+    if (plan.loss is not None or _silences(plan) or plan.trigger is not None
             or plan.compensate is not None or plan.delay != 0 or mats.q
             or plan.fires.asynchronous):
         return False
@@ -107,6 +138,13 @@ def use_stacked(plan: RunPlan, deterministic: bool) -> bool:
         return True
     tol = plan.clock.tol
     return all(abs(o - round(o / h) * h) <= tol for o in (plan.fires.base[1], plan.end[1]))
+
+
+def _silences(plan: RunPlan) -> bool:
+    """True when a dropout window of ``plan`` overlaps ``[0, duration]`` (else it does nothing)."""
+    tol, end = plan.clock.tol, plan.clock.join(plan.end)
+    return any(stop > start and start - tol <= end and stop - tol > 0
+               for _, start, stop in plan.dropouts.windows)
 
 
 class _Maps(NamedTuple):
@@ -130,6 +168,51 @@ class _Period(NamedTuple):
     own: Array
 
 
+class _Layout(NamedTuple):
+    """Where the records of the output grid come from (:meth:`StackedLoop._layout`).
+
+    ``t``, ``j``: record times and jump counts; ``jumps``: the number of jumps;
+    ``jump_slots`` the records of the jumps, taken from the rows ``jump_rows``
+    of the recursion's records (``1 + 2 i`` before jump ``i``, ``2 + 2 i`` after
+    it); ``groups``: ``(steps, rows, slots)``, the samples at ``steps`` (S,)
+    from each base row (G,) (``0``: ``t = 0``), into the records ``slots`` (G, S).
+    """
+
+    t: tuple[float, ...]
+    j: tuple[int, ...]
+    jumps: int
+    jump_slots: NDArray[np.int64]
+    jump_rows: NDArray[np.int64]
+    groups: tuple[tuple[Any, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]], ...]
+
+
+def _groups(by_row: dict[int, list[tuple[int, tuple[float, ...], float, tuple[int, ...]]]]
+            ) -> tuple[tuple[Any, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]], ...]:
+    """The samples of :meth:`StackedLoop._layout` grouped by their steps.
+
+    Base states whose samples have the same steps (pending lengths and
+    partial step, in order) are one group: ``(keys, rows (G,), slots (G, S),
+    holds (G, C))``, ``holds`` the held steps of the longest sample (each
+    sample's are the first ones of them: the hold steps since its jump, in
+    order; ``-1``: nothing held yet, the zero row).
+    """
+    acc: dict[Any, tuple[list[int], list[list[int]], list[tuple[int, ...]]]] = {}
+    for r, items in by_row.items():
+        if not items:
+            continue
+        keys = tuple((lengths, s) for _, lengths, s, _ in items)
+        used = max((u for *_, u in items), key=len)
+        if any(u != used[:len(u)] for *_, u in items):   # one sequence of hold steps per base
+            raise AssertionError("stacked layout: samples of one base hold different steps")
+        g = acc.setdefault(keys, ([], [], []))
+        g[0].append(r)
+        g[1].append([slot for slot, *_ in items])
+        g[2].append(used)
+    return tuple((keys, np.array(rows, dtype=np.int64), np.array(slots, dtype=np.int64),
+                  np.array(holds, dtype=np.int64).reshape(len(rows), -1))
+                 for keys, (rows, slots, holds) in acc.items())
+
+
 class StackedLoop:
     """The stacked recursion of a :class:`~.plan.RunPlan` (see the module notes).
 
@@ -148,6 +231,7 @@ class StackedLoop:
         self.mw = mats.own_width if self.held else 0
         self.nu = mats.n + mats.p * self.mw
         self._memo: dict[tuple[object, ...], object] = table(mats, "stacked", self.held)
+        self._kept: list[Array] | None = None      # held values read (the output grid's)
 
     # -- matrices ----------------------------------------------------------------------
     def _step(self, s: float) -> _Maps:
@@ -238,6 +322,27 @@ class StackedLoop:
     def run(self) -> LoopOutput:
         """Records, jump times, ``sup |d|^2`` and counters, as :class:`.fused.SyncLoop`."""
         it = self.plan
+        R, n, p = it.runs, self.n, self.p
+        if it.record in ("jumps", "final"):
+            Z, t, j, jumps = self._loop(it.record == "jumps")
+            X, XH = np.ascontiguousarray(Z[:, :, :n]), Z[:, :, n:].reshape(R, len(t), p, n)
+        else:                                      # the output grid (see _sampled)
+            X, XH, t, j, jumps = self._sampled()
+        K = len(jumps)
+        E = it.mats.edges
+        return LoopOutput(t, j, X, XH, jumps, self.dmax, E * K,
+                          np.full(R, E * K, dtype=np.int64), self.wmax)
+
+    def _loop(self, keep: bool, final: bool = True
+              ) -> tuple[Array, list[float], list[int], list[float]]:
+        """The recursion: records ``Z`` (R, size, N), their times and jump counts, the jumps.
+
+        ``keep``: ``t = 0``, before / after every jump and the final time (unless
+        a jump is at it); else the final time (or before / after a jump there).
+        ``final=False`` leaves the record of the final time unset (the output
+        grid takes it as a sample, with the step of its own walk).
+        """
+        it = self.plan
         clock, R, n, p, N = it.clock, it.runs, self.n, self.p, self.N
         T, tol, end, base = clock.period, clock.tol, it.end, it.fires.base
         # jumps at (base[0] + k, f), k = 0 .. K - 1, as long as they are not after the end
@@ -247,7 +352,6 @@ class StackedLoop:
         q = 0 if h is None else round(T / h)
         tail = clock.step((base[0] + K - 1, f), end) if K else clock.step((0, 0.0), end)
         at_end = K > 0 and abs(tail) <= tol       # a jump at the final time
-        keep = it.record == "jumps"
         # records: t = 0, before / after every jump, the final time (record="final": the
         # final time, or before / after a jump there)
         first = 0 if keep else K - 1
@@ -284,9 +388,15 @@ class StackedLoop:
         if at_end:
             if not keep:
                 Z[:, 0], Z[:, 1] = zm, z
-        else:
+        elif final:
             cf = 0 if h is None else end[0] * q + round(end[1] / h) - g
             Z[:, -1], g = self._advance(z, cf, tail, g)
+        # the plant does not jump: its records after a jump are those before it, bitwise
+        # (the recursion's own x after a jump, M z or a power of M, differs in the last bits)
+        if keep and K:
+            Z[:, 2:2 + 2 * K:2, :n] = Z[:, 1:1 + 2 * K:2, :n]
+        elif at_end:
+            Z[:, 1, :n] = Z[:, 0, :n]
         fo, eo = self._offset(f, q), self._offset(end[1], q)
         jumps = (np.arange(base[0], base[0] + K) * T + min(fo, f)).tolist()
         t = np.empty(size)
@@ -300,10 +410,208 @@ class StackedLoop:
             t[0], j[0] = 0.0, 0
         if not at_end:
             t[-1], j[-1] = end[0] * T + eo, K
-        E = it.mats.edges
-        return LoopOutput(t.tolist(), j.tolist(), np.ascontiguousarray(Z[:, :, :n]),
-                          Z[:, :, n:].reshape(R, size, p, n), jumps, self.dmax, E * K,
-                          np.full(R, E * K, dtype=np.int64), self.wmax)
+        return Z, t.tolist(), j.tolist(), jumps
+
+    # -- the output grid -----------------------------------------------------------
+    def _sampled(self) -> tuple[Array, Array, list[float], list[int], list[float]]:
+        """The default recording: the jumps' recursion, then every sample from its jump.
+
+        A sample at ``t`` after jump ``k`` is the exact flow from ``z+_k`` (or
+        ``z_0``): over the hold steps since the jump, with their held values,
+        and the partial step to ``t`` (noise-free: one step ``s = t - t_k``),
+        ``A z+_k + B (u_g, ..., u_(g+c))``. The samples of every base state with
+        the same steps are two products for all of them (:meth:`_flows`). Times,
+        jump counts, steps and held values of each record follow
+        :meth:`_layout`, the walk of :class:`.fused.SyncLoop`. Returns ``x``
+        (R, K, n), ``xhat`` (R, K, p, n), the times, jump counts and jumps.
+        """
+        held = self.held
+        self._kept = [] if held else None
+        try:
+            Zj, _, _, jumps = self._loop(True, final=held)   # held: every hold step read
+            U = None
+            if held:
+                assert self._kept is not None
+                U = np.concatenate([*self._kept, np.zeros((self.plan.runs, 1, self.nu))],
+                                   axis=1)                    # the last row: nothing held yet
+        finally:
+            self._kept = None
+        lay = self._layout()
+        if len(jumps) != lay.jumps:                # one schedule, two walks: never apart
+            raise AssertionError(f"stacked layout: {lay.jumps} jumps, the loop {len(jumps)}")
+        R, n, p = Zj.shape[0], self.n, self.p
+        X = np.empty((R, len(lay.t), n))
+        XH = np.empty((R, len(lay.t), p, n))
+        Zs = Zj[:, lay.jump_rows]
+        X[:, lay.jump_slots] = Zs[:, :, :n]
+        XH[:, lay.jump_slots] = Zs[:, :, n:].reshape(R, -1, p, n)
+        for keys, rows, slots, holds in lay.groups:
+            S = len(keys)
+            # held: a sample uses the hold steps since its jump, the later ones of a period
+            # more; in SPLIT runs of samples, each with the held values it can use
+            cuts = [0, S] if U is None else sorted({0, S, *(S * i // SPLIT
+                                                            for i in range(1, SPLIT))})
+            Zb = Zj[:, rows]
+            for lo, hi in pairwise(cuts):
+                C = 0 if U is None else 1 + max(len(ln) for ln, _ in keys[lo:hi])
+                x, xh = self._flows(Zb, keys[lo:hi], None if U is None else U[:, holds[:, :C]])
+                flat = slots[:, lo:hi].reshape(-1)
+                X[:, flat] = x.reshape(R, -1, n)
+                XH[:, flat] = xh.reshape(p, R, -1, n).transpose(1, 2, 0, 3)
+        return X, XH, list(lay.t), list(lay.j), jumps
+
+    def _layout(self) -> _Layout:
+        """Where every record of the output grid comes from (kept per schedule).
+
+        The walk of :meth:`.fused.SyncLoop.run` over the same windows
+        (:func:`.fused.window_instants`): the record times, the jump counts, the
+        rows of :meth:`_loop`'s records (``keep``) of the jump records, and each
+        sample's base row, the hold steps pending since it, the partial step
+        and the held values (the steps of :class:`.fused.Records`).
+        """
+        it = self.plan
+        clock, end, samples, h = it.clock, it.end, it.samples, it.hold
+        key = ("layout", it.record, clock, end, it.fires.base, samples.per_period, h)
+        hit = self._memo.get(key)
+        if hit is not None:
+            return hit  # type: ignore[return-value]
+        T, base = clock.period, it.fires.base
+        q = 0 if h is None else round(T / h)
+        holds = () if h is None else tuple(float(o) for o in np.arange(q) * h)
+        rec_jumps = it.record != "samples"
+        t: list[float] = []
+        j: list[int] = []
+        jslots: list[int] = []
+        jrows: list[int] = []
+        # per base row: its samples (slot, pending lengths, partial step, held steps)
+        by_row: dict[int, list[tuple[int, tuple[float, ...], float, tuple[int, ...]]]] = {}
+        cur, row, nj, hcur = (0, 0.0), 0, 0, -1
+        pending: list[tuple[float, int]] = []
+
+        def sample(k: int, offsets: tuple[float, ...]) -> None:
+            at = by_row.setdefault(row, [])
+            lengths = tuple(ln for ln, _ in pending)
+            used = (*(g for _, g in pending), hcur) if h is not None else ()
+            for o in offsets:
+                to = (k - cur[0], o)
+                at.append((len(t), lengths,
+                           it.step((0, cur[1]), to) if to != (0, cur[1]) else 0.0, used))
+                t.append(k * T + o)
+                j.append(nj)
+
+        for k in range(end[0] + 1):
+            lead, events = window_instants(holds, samples.offsets(k),
+                                           base[1] if k >= base[0] else None, clock.tol)
+            sample(k, lead)
+            for o, m, smp, fire, after in events:
+                g = None if m is None else k * q + m
+                if k == end[0]:
+                    gap = clock.step((k, o), end)
+                    if gap < -clock.tol:
+                        break
+                    if g is not None and gap <= clock.tol:
+                        g = None
+                if (fire or g is not None) and (k, o) != cur:
+                    pending.append((it.step(cur, (k, o)), hcur))
+                    cur = (k, o)
+                if g is not None:
+                    hcur = g
+                if fire:
+                    if smp or rec_jumps:           # before and after the jump
+                        jslots += [len(t), len(t) + 1]
+                        jrows += [1 + 2 * nj, 2 + 2 * nj]
+                        t += [k * T + o] * 2
+                        j += [nj, nj + 1]
+                    nj += 1
+                    row, pending = 2 * nj, []
+                elif smp:                          # a sample at a hold step
+                    after = (o, *after)
+                if after:
+                    sample(k, after)
+        out = _Layout(tuple(t), tuple(j), nj, np.array(jslots, dtype=np.int64),
+                      np.array(jrows, dtype=np.int64), _groups(by_row))
+        if len(self._memo) < 512:
+            self._memo[key] = out
+        return out
+
+    def _flows(self, Z: Array, keys: tuple[tuple[tuple[float, ...], float], ...],
+               U: Array | None) -> tuple[Array, Array]:
+        """The samples ``A z + B u`` of states ``Z`` (R, G, N) at ``keys``, by blocks.
+
+        ``keys``: per sample, the pending hold-step lengths and the partial
+        step; ``U`` (R, G, C, nu): the held values of the hold steps each base
+        state's samples use, in order (``None``: nothing held). Returns the
+        plant's part (R G, S, n) and the agents' (p, R G, S, n). The maps of
+        every sample side by side (kept per ``keys``): the plant's rows from
+        ``(x, d_0's)`` as one product; agent ``i``'s from ``(x, xhat_i, d_0's,
+        d_i's)`` alone (a flow does not couple the agents), one batched product.
+        """
+        for lengths, s in keys:
+            for ln in (*lengths, s):
+                if ln:
+                    self.plan.disc.maps(ln)        # counts the step lengths used
+        C = 0 if U is None else U.shape[2]
+        hit: tuple[Array, Array] | None = self._memo.get(("many", keys, C))  # type: ignore[assignment]
+        if hit is None:
+            hit = self._sample_maps(keys, C)
+            self._memo["many", keys, C] = hit
+        plant_T, agents_T = hit
+        n, p = self.n, self.p
+        R, G = Z.shape[:2]
+        S = len(keys)
+        RG = R * G
+        mw = self.mw
+        x = Z[:, :, :n].reshape(RG, n)
+        xh = Z[:, :, n:].reshape(RG, p, n).transpose(1, 0, 2)
+        if U is None:
+            vx, v = x, np.empty((p, RG, 2 * n))
+            v[:, :, :n] = x
+            v[:, :, n:] = xh
+        else:
+            d0 = U[..., :n].reshape(RG, C * n)
+            vx = np.concatenate([x, d0], axis=1)
+            dm = U[..., n:].reshape(RG, C, p, mw).transpose(2, 0, 1, 3).reshape(p, RG, C * mw)
+            v = np.concatenate([np.broadcast_to(vx, (p, RG, n + C * n)), xh, dm], axis=-1)
+        return ((vx @ plant_T).reshape(RG, S, n), np.matmul(v, agents_T).reshape(p, RG, S, n))
+
+    def _sample_maps(self, keys: tuple[tuple[tuple[float, ...], float], ...],
+                     C: int) -> tuple[Array, Array]:
+        """The maps of :meth:`_flows`: rows ``x, d_0's``, and ``x, d_0's, xhat_i, d_i's``.
+
+        Per sample the composed flow ``A`` and the forcing ``B_l`` of each held
+        value, from the exact step maps: ``z <- z F^T + u G^T`` per pending
+        step, then the partial one.
+        """
+        n, p, N, mw, nu = self.n, self.p, self.N, self.mw, self.nu
+        ar = np.arange(1, p + 1)
+        plant = np.zeros((n + C * n, len(keys) * n))
+        agents = np.zeros((p, 2 * n + C * (n + mw), len(keys) * n))
+        for c, (lengths, s) in enumerate(keys):
+            P = np.eye(N)                                   # A^T
+            Bs: list[Array] = []                            # B_l^T, (nu, N)
+            for ln in (*lengths, s):
+                if ln:
+                    mp = self._step(ln)
+                    P = P @ mp.FT
+                    Bs = [B @ mp.FT for B in Bs]
+                    if self.held:
+                        assert mp.GT is not None
+                        Bs.append(mp.GT)
+                elif self.held:
+                    Bs.append(np.zeros((nu, N)))            # a partial step of 0
+            cols = slice(c * n, (c + 1) * n)
+            P4 = P.reshape(p + 1, n, p + 1, n)
+            plant[:n, cols] = P4[0, :, 0]
+            agents[:, :n, cols] = P4[0, :, ar]
+            e = n + C * n                                   # rows: x, d_0's, xhat_i, d_i's
+            agents[:, e:e + n, cols] = P4[ar, :, ar]
+            for b, B in enumerate(Bs):
+                B0 = B[:n].reshape(n, p + 1, n)             # d_0 feeds every block
+                plant[n + b * n:n + (b + 1) * n, cols] = B0[:, 0]
+                agents[:, n + b * n:n + (b + 1) * n, cols] = B0[:, 1:].transpose(1, 0, 2)
+                Bm = B[n:].reshape(p, mw, p + 1, n)          # d_i feeds its own block only
+                agents[:, e + n + b * mw:e + n + (b + 1) * mw, cols] = Bm[np.arange(p), :, ar]
+        return np.ascontiguousarray(plant), np.ascontiguousarray(agents)
 
     def _offset(self, o: float, q: int) -> float:
         """The key of the instant at offset ``o``: a hold-step start within ``tol`` of it, if any.
@@ -462,7 +770,10 @@ class StackedLoop:
         it.proc.release(hi)
         it.meas.release(hi)
         R, L = d0.shape[:2]
-        return np.concatenate([d0, dm.reshape(R, L, -1)], axis=-1)
+        out = np.concatenate([d0, dm.reshape(R, L, -1)], axis=-1)
+        if self._kept is not None:                 # the output grid reads them again
+            self._kept.append(out)
+        return out
 
     def _noise(self, r0: int, r1: int) -> Array | None:
         """Communication noise of rounds ``r0 .. r1 - 1`` (R, rounds, E n); keeps ``sup |w|^2``."""
