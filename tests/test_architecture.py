@@ -422,3 +422,49 @@ def test_the_cycle_check_sees_a_planted_cycle() -> None:
     assert len(found) == 1
     assert set(found[0]) == {"a", "b", "c"}
     assert _cycles(nx.DiGraph([("a", "b"), ("b", "c")])) == []
+
+
+def _sliceable_messages(path: Path) -> list[int]:
+    """Lines of ``InvalidInputError(f"`field` ...", field)`` calls: the message names its
+    field in front, so a file reader would have to slice ``detail`` off the text."""
+    import re
+
+    src = path.read_text(encoding="utf-8")
+    out = []
+    for n in _nodes(path):
+        if not (isinstance(n, ast.Call) and isinstance(n.func, ast.Name | ast.Attribute)):
+            continue
+        if (n.func.id if isinstance(n.func, ast.Name) else n.func.attr) != "InvalidInputError":
+            continue
+        kws = {k.arg: k.value for k in n.keywords}
+        fld = n.args[1] if len(n.args) > 1 else kws.get("field")
+        if not n.args or fld is None:
+            continue
+        msg = ast.get_source_segment(src, n.args[0]) or ""
+        fsrc = ast.get_source_segment(src, fld) or ""
+        if isinstance(fld, ast.Constant | ast.JoinedStr):
+            m = re.match(r'f?(["\'])(.*)\1$', fsrc, re.S)
+            name = m.group(2) if m else None
+        else:
+            name = "{" + fsrc + "}"
+        if name and re.match(r'f?["\']`' + re.escape(name) + "` ", msg):
+            out.append(n.lineno)
+    return out
+
+
+def test_messages_about_a_field_are_built_from_their_two_parts() -> None:
+    """``InvalidInputError.at_field(detail, field)``, never a message sliced afterwards."""
+    bad = {str(f.relative_to(PKG)): lines for f in _files("**/*.py")
+           if (lines := _sliceable_messages(f))}
+    assert bad == {}
+
+
+def test_the_field_message_check_sees_what_it_must(tmp_path) -> None:
+    probe = tmp_path / "probe.py"
+    probe.write_text('def f(x, k):\n'
+                     '    raise InvalidInputError(f"`plant.A` has NaN", "plant.A")\n'
+                     '    raise InvalidInputError(f"`{x}` is wrong", x)\n'
+                     '    raise InvalidInputError(f"`e[{k}]` is wrong", field=f"e[{k}]")\n'
+                     '    raise InvalidInputError.at_field("is wrong", x)\n'
+                     '    raise InvalidInputError("`other` is wrong", x)\n', encoding="utf-8")
+    assert _sliceable_messages(probe) == [2, 3, 4]

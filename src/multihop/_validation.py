@@ -56,34 +56,34 @@ def as_matrix(
         try:
             arr = np.array(value, dtype=float)
         except (TypeError, ValueError) as err:
-            raise InvalidInputError(
-                f"`{name}` must be a matrix of numbers given as a list of rows of equal length;"
+            raise InvalidInputError.at_field(
+                f"must be a matrix of numbers given as a list of rows of equal length;"
                 f" could not read it ({err})",
-                field=name,
+                name,
             ) from err
         if arr.ndim == 1 and arr.size > 0 and cols is not None and arr.size == cols:
             arr = arr.reshape(1, -1)
         if arr.ndim != 2:
-            raise InvalidInputError(
-                f"`{name}` must be a 2-D matrix (a list of rows); got an array with"
+            raise InvalidInputError.at_field(
+                f"must be a 2-D matrix (a list of rows); got an array with"
                 f" {arr.ndim} dimension(s), shape {arr.shape}",
-                field=name,
+                name,
             )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError.at_field("contains NaN or inf; all entries must be finite", name)
     _check_scale(arr, name)
     if square and arr.shape[0] != arr.shape[1]:
-        raise InvalidInputError(
-            f"`{name}` must be square; got shape {arr.shape[0]}x{arr.shape[1]}", field=name
+        raise InvalidInputError.at_field(
+            f"must be square; got shape {arr.shape[0]}x{arr.shape[1]}", name
         )
     if rows is not None and arr.shape[0] != rows:
-        raise InvalidInputError(
-            f"`{name}` has {arr.shape[0]} rows; expected {rows}", field=name
+        raise InvalidInputError.at_field(
+            f"has {arr.shape[0]} rows; expected {rows}", name
         )
     if cols is not None and arr.shape[1] != cols:
-        raise InvalidInputError(
-            f"`{name}` has {arr.shape[1]} columns; expected {cols} (one per plant state)",
-            field=name,
+        raise InvalidInputError.at_field(
+            f"has {arr.shape[1]} columns; expected {cols} (one per plant state)",
+            name,
         )
     arr = np.ascontiguousarray(arr)
     arr.setflags(write=False)
@@ -115,14 +115,14 @@ def as_vector(value: Any, name: str, *, length: int | None = None) -> NDArray[np
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as err:
-        raise InvalidInputError(f"`{name}` must be a list of numbers ({err})", field=name) from err
+        raise InvalidInputError.at_field(f"must be a list of numbers ({err})", name) from err
     if arr.ndim != 1:
-        raise InvalidInputError(
-            f"`{name}` must be a flat list of numbers; got shape {arr.shape}", field=name
+        raise InvalidInputError.at_field(
+            f"must be a flat list of numbers; got shape {arr.shape}", name
         )
     if length is not None and arr.size != length:
-        raise InvalidInputError(
-            f"`{name}` has length {arr.size}; expected {length}", field=name
+        raise InvalidInputError.at_field(
+            f"has length {arr.size}; expected {length}", name
         )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError.at_field("contains NaN or inf; all entries must be finite", name)
@@ -141,10 +141,10 @@ def as_positive(value: Any, name: str, *, allow_zero: bool = False) -> float:
     try:
         x = float(value)
     except (TypeError, ValueError) as err:
-        raise InvalidInputError(f"`{name}` must be a number; got {value!r}", field=name) from err
+        raise InvalidInputError.at_field(f"must be a number; got {value!r}", name) from err
     if not math.isfinite(x):
-        raise InvalidInputError(f"`{name}` must be finite; got {x}", field=name)
+        raise InvalidInputError.at_field(f"must be finite; got {x}", name)
     if x < 0 or (x == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
-        raise InvalidInputError(f"`{name}` must be {bound}; got {x}", field=name)
+        raise InvalidInputError.at_field(f"must be {bound}; got {x}", name)
     return x

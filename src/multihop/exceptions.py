@@ -56,23 +56,24 @@ class InvalidInputError(MultihopError, ValueError):
         The dotted path of the offending input (e.g. ``agents[2].C``) when it
         is known, else ``None``; kept as the attribute ``field``.
     detail : str, optional
-        What the message says about that field (the message is
-        ```field` detail``), so that a file reader can name the field by its
-        own path (:mod:`multihop.io.scenario_errors`); derived when omitted.
+        What the message says about that field, without its name, when the
+        message is ```field` detail`` (build both with :meth:`at_field`), so
+        that a file reader can name the field by its own path
+        (:mod:`multihop.io.scenario_errors`); ``None`` otherwise.
 
     Examples
     --------
-    >>> e = InvalidInputError("`network.period` must be > 0; got -1.0", "network.period")
+    >>> e = InvalidInputError.at_field("must be > 0; got -1.0", "network.period")
     >>> e.field, e.detail
     ('network.period', 'must be > 0; got -1.0')
+    >>> InvalidInputError("the plant has no states", "plant.A").detail is None
+    True
     """
 
     def __init__(self, message: str, field: str | None = None, *,
                  detail: str | None = None) -> None:
         super().__init__(message)
         self.field = field
-        if detail is None and field and message.startswith(f"`{field}` "):
-            detail = message[len(field) + 3:]
         self.detail = detail
 
     @classmethod

@@ -195,20 +195,20 @@ class Network:
         edges: list[tuple[str, str]] = []
         for k, e in enumerate(self.edges):
             if not isinstance(e, Sequence) or isinstance(e, str) or len(e) != 2:
-                raise InvalidInputError(
-                    f"`network.edges[{k}]` must be a pair [sender, receiver]; got {e!r}",
+                raise InvalidInputError.at_field(
+                    f"must be a pair [sender, receiver]; got {e!r}",
                     f"network.edges[{k}]",
                 )
             s, r = str(e[0]), str(e[1])
             if s == r:
-                raise InvalidInputError(
-                    f"`network.edges[{k}]` = [{s!r}, {r!r}] is a self-loop; self-loops are"
+                raise InvalidInputError.at_field(
+                    f"= [{s!r}, {r!r}] is a self-loop; self-loops are"
                     " rejected (an agent always has its own estimate): remove the edge",
                     f"network.edges[{k}]",
                 )
             if (s, r) in edges:
-                raise InvalidInputError(
-                    f"`network.edges[{k}]` = [{s!r}, {r!r}] appears twice; remove the duplicate",
+                raise InvalidInputError.at_field(
+                    f"= [{s!r}, {r!r}] appears twice; remove the duplicate",
                     f"network.edges[{k}]",
                 )
             edges.append((s, r))
@@ -402,10 +402,10 @@ class Scenario:
         index: dict[str, int] = {}
         for k, ag in enumerate(agents):
             if not isinstance(ag, Agent):
-                raise InvalidInputError(f"`agents[{k}]` must be an Agent", f"agents[{k}]")
+                raise InvalidInputError.at_field("must be an Agent", f"agents[{k}]")
             if ag.name in index:
-                raise InvalidInputError(
-                    f"`agents[{k}].name` = {ag.name!r} is a duplicate (also"
+                raise InvalidInputError.at_field(
+                    f"= {ag.name!r} is a duplicate (also"
                     f" agents[{index[ag.name]}]); agent names must be unique",
                     f"agents[{k}].name",
                 )
@@ -428,8 +428,8 @@ class Scenario:
         for k, (s, r) in enumerate(self.network.edges):
             for who, role in ((s, "sender"), (r, "receiver")):
                 if who not in index:
-                    raise InvalidInputError(
-                        f"`network.edges[{k}]` names unknown {role} {who!r}; known agents:"
+                    raise InvalidInputError.at_field(
+                        f"names unknown {role} {who!r}; known agents:"
                         f" {', '.join(repr(a) for a in index)}",
                         f"network.edges[{k}]",
                     )

@@ -93,11 +93,11 @@ class Plant:
             if value is None:
                 continue
             if isinstance(value, str) or not all(isinstance(v, str) for v in value):
-                raise InvalidInputError(f"`plant.{name}` must be a list of strings; got"
+                raise InvalidInputError.at_field(f"must be a list of strings; got"
                                         f" {value!r}", f"plant.{name}")
             if len(value) != n:
-                raise InvalidInputError(
-                    f"`plant.{name}` has {len(value)} entries; expected n = {n} (one per"
+                raise InvalidInputError.at_field(
+                    f"has {len(value)} entries; expected n = {n} (one per"
                     " plant state)", f"plant.{name}")
             object.__setattr__(self, name, tuple(value))
         if self.states is not None and len(set(self.states)) != n:

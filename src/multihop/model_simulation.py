@@ -296,12 +296,12 @@ class SimulationSpec:
         set_(self, "timer0", as_positive(self.timer0, "simulation.timer0", allow_zero=True))
         for name, cls in (("disturbances", DisturbanceSpec), ("timing", TimingSpec)):
             if not isinstance(getattr(self, name), cls):
-                raise InvalidInputError(f"`simulation.{name}` must be a {cls.__name__}",
+                raise InvalidInputError.at_field(f"must be a {cls.__name__}",
                                         f"simulation.{name}")
         dropout = tuple(self.dropout)
         for k, d in enumerate(dropout):
             if not isinstance(d, Dropout):
-                raise InvalidInputError(f"`simulation.dropout[{k}]` must be a Dropout",
+                raise InvalidInputError.at_field("must be a Dropout",
                                         f"simulation.dropout[{k}]")
         set_(self, "dropout", dropout)
         if self.inputs is not None and not isinstance(self.inputs, InputSignal):
@@ -369,8 +369,8 @@ class SimulationSpec:
             )
         for k, d in enumerate(self.dropout):
             if d.agent not in names:
-                raise InvalidInputError(
-                    f"`simulation.dropout[{k}].agent` = {d.agent!r} is not an agent; known"
+                raise InvalidInputError.at_field(
+                    f"= {d.agent!r} is not an agent; known"
                     f" agents: {', '.join(repr(a) for a in names)}",
                     f"simulation.dropout[{k}].agent",
                 )

@@ -90,7 +90,7 @@ class AgentEntry(StrictModel):
                 f" (W_0 .. W_{self.hops + 1}) (corrupted file?)", "W")
         for k, g in enumerate(self.N):
             if g.hop > self.hops:
-                raise InvalidInputError(f"`N[{k}].hop` = {g.hop} is outside 1..{self.hops}"
+                raise InvalidInputError.at_field(f"= {g.hop} is outside 1..{self.hops}"
                                         " (corrupted file?)", f"N[{k}].hop")
         return self
 
@@ -119,15 +119,15 @@ class DesignFile(StrictModel):
                 f = f"agents[{i}].N[{k}]"
                 sender = by_name.get(g.sender)
                 if sender is None:
-                    raise InvalidInputError(
-                        f"`{f}.from` = {g.sender!r} is not an agent of the file (agents:"
+                    raise InvalidInputError.at_field(
+                        f"= {g.sender!r} is not an agent of the file (agents:"
                         f" {', '.join(repr(n) for n in by_name)})", f"{f}.from")
                 rows = a.dims[g.hop] if g.hop < len(a.dims) else 0
                 cols = sender.dims[g.hop - 1] if g.hop - 1 < len(sender.dims) else 0
                 got = np.asarray(g.gain)
                 if fit_matrix(got, rows, cols) is None:
-                    raise InvalidInputError(
-                        f"`{f}.gain` has shape {got.shape}; expected ({rows}, {cols})"
+                    raise InvalidInputError.at_field(
+                        f"has shape {got.shape}; expected ({rows}, {cols})"
                         f" (n_{{i,{g.hop}}} x n_{{j,{g.hop - 1}}} from the bases W)", f"{f}.gain")
         return self
 

@@ -198,7 +198,7 @@ class RuntimeConfig:
         guard = table.get("guard", T / 10)
         for name, v in (("sample_period", h), ("guard", guard)):
             if isinstance(v, bool) or not isinstance(v, int | float):
-                raise InvalidInputError(f"`runtime.{name}` must be a number; got {v!r}",
+                raise InvalidInputError.at_field(f"must be a number; got {v!r}",
                                         f"runtime.{name}")
         if kw.get("sample_period") is not None:
             h = kw["sample_period"]

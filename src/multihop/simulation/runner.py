@@ -249,34 +249,34 @@ def simulate(
     settings = resolve_settings(scenario, over)
     spec = settings.spec
     if isinstance(runs, bool) or not isinstance(runs, int | np.integer) or runs < 1:
-        raise InvalidInputError(f"`runs` must be an integer >= 1; got {runs!r}", "runs")
+        raise InvalidInputError.at_field(f"must be an integer >= 1; got {runs!r}", "runs")
     if runs > 1 and spec.timing.jitter > 0:
-        raise InvalidInputError(
-            f"`runs` = {runs} needs a common jump schedule, but with"
+        raise InvalidInputError.at_field(
+            f"= {runs} needs a common jump schedule, but with"
             f" `simulation.timing.jitter` = {spec.timing.jitter} every run has its own jump"
             " times: call simulate() once per seed (seed=..., runs=1)", "runs")
     if record not in RECORD_MODES:
-        raise InvalidInputError(
-            f"`record` = {record!r} is unknown; use one of {', '.join(map(repr, RECORD_MODES))}",
+        raise InvalidInputError.at_field(
+            f"= {record!r} is unknown; use one of {', '.join(map(repr, RECORD_MODES))}",
             "record")
     if record in ("jumps", "final") and sample_times is not None:
-        raise InvalidInputError(
-            f"`sample_times` is not used with record={record!r} (which keeps only t = 0, the"
+        raise InvalidInputError.at_field(
+            f"is not used with record={record!r} (which keeps only t = 0, the"
             " jumps and the final time, or the final time): use record='all' or 'samples'",
             "sample_times")
     if engine not in ENGINES:
-        raise InvalidInputError(
-            f"`engine` = {engine!r} is unknown; use one of {', '.join(map(repr, ENGINES))}",
+        raise InvalidInputError.at_field(
+            f"= {engine!r} is unknown; use one of {', '.join(map(repr, ENGINES))}",
             "engine")
     sync = is_synchronous(spec.timing.jitter, spec.timing.delay) and clocks is None
     if engine == "fused" and not sync:
-        raise InvalidInputError(
-            "`engine` = 'fused' needs a synchronous schedule (simulation.timing.jitter = 0 and"
+        raise InvalidInputError.at_field(
+            "= 'fused' needs a synchronous schedule (simulation.timing.jitter = 0 and"
             f" delay = 0; got {spec.timing.jitter} and {spec.timing.delay}): use"
             " engine='auto'", "engine")
     if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int | np.integer)
                               or chunk < 1):
-        raise InvalidInputError(f"`chunk` must be an integer >= 1; got {chunk!r}", "chunk")
+        raise InvalidInputError.at_field(f"must be an integer >= 1; got {chunk!r}", "chunk")
     initial = starts
     times = _sample_times(sample_times, spec.duration)
     if record == "final":
@@ -313,15 +313,15 @@ def _merged(overrides: Overrides | None, keywords: Overrides) -> Overrides:
     if overrides is None:
         return keywords
     if not isinstance(overrides, Overrides):
-        raise InvalidInputError(
-            f"`overrides` must be a multihop.simulation.Overrides; got"
+        raise InvalidInputError.at_field(
+            f"must be a multihop.simulation.Overrides; got"
             f" {type(overrides).__name__}", "overrides")
     given = {f.name: getattr(keywords, f.name) for f in dataclasses.fields(keywords)
              if getattr(keywords, f.name) is not None}
     both = [k for k in given if getattr(overrides, k) is not None]
     if both:
-        raise InvalidInputError(
-            f"`{both[0]}` is given twice, in `overrides` and as a keyword of simulate(): give"
+        raise InvalidInputError.at_field(
+            "is given twice, in `overrides` and as a keyword of simulate(): give"
             " it once", both[0])
     return dataclasses.replace(overrides, **given) if given else overrides
 
@@ -350,12 +350,12 @@ def _per_run_initial(x0: ArrayLike | None, xhat0: ArrayLike | None, runs: Any,
             continue
         if isinstance(runs, int | np.integer) and not isinstance(runs, bool) \
                 and a.shape[0] != runs:
-            raise InvalidInputError(
-                f"`{name}` has {a.shape[0]} rows of per-run initial states {shape}; the batch"
+            raise InvalidInputError.at_field(
+                f"has {a.shape[0]} rows of per-run initial states {shape}; the batch"
                 f" has runs = {runs}: give one per run, or one state for every run", name)
         if a.shape[1:] != want or not np.all(np.isfinite(a)):
-            raise InvalidInputError(
-                f"`{name}` as per-run initial states must be finite with shape {shape};"
+            raise InvalidInputError.at_field(
+                f"as per-run initial states must be finite with shape {shape};"
                 f" got {a.shape}", name)
         out[q] = a
         given[q] = a[0]
@@ -368,11 +368,11 @@ def _sample_times(value: Any, duration: float) -> NDArray[np.float64] | None:
     try:
         t = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError) as err:
-        raise InvalidInputError(f"`sample_times` must be numbers ({err})", "sample_times") \
+        raise InvalidInputError.at_field(f"must be numbers ({err})", "sample_times") \
             from err
     if not np.all(np.isfinite(t)) or (t.size and (t.min() < 0 or t.max() > duration * (1 + 1e-12))):
-        raise InvalidInputError(
-            f"`sample_times` must be finite and lie in [0, duration] = [0, {duration:g}]",
+        raise InvalidInputError.at_field(
+            f"must be finite and lie in [0, duration] = [0, {duration:g}]",
             "sample_times")
     return np.unique(np.minimum(t, duration))
 
@@ -389,8 +389,8 @@ def _check_design(design: ObserverDesign, scenario: Scenario) -> None:
             and all(np.array_equal(a.C, b.C) and a.inputs == b.inputs
                     for a, b in zip(d.agents, scenario.agents, strict=True)))
     if not same:
-        raise InvalidInputError(
-            f"`design` was made for scenario {d.name!r}, which differs from {scenario.name!r}"
+        raise InvalidInputError.at_field(
+            f"was made for scenario {d.name!r}, which differs from {scenario.name!r}"
             " (plant, sensors, agents, edges or period): design this scenario with"
             " multihop.design(scenario)", "design")
 

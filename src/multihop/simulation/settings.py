@@ -133,8 +133,8 @@ def _dropouts(value: Any) -> tuple[Dropout, ...]:
         elif isinstance(d, tuple | list) and len(d) == 3:
             out.append(Dropout(*d))
         else:
-            raise InvalidInputError(
-                f"`simulation.dropout[{k}]` must be a Dropout or (agent, start, stop); got {d!r}",
+            raise InvalidInputError.at_field(
+                f"must be a Dropout or (agent, start, stop); got {d!r}",
                 f"simulation.dropout[{k}]")
     return tuple(out)
 
@@ -144,8 +144,8 @@ def _source(name: str, value: Any, default: float) -> tuple[float | None, Source
     if value is None:
         return default, None, None
     if isinstance(value, bool):
-        raise InvalidInputError(
-            f"`simulation.disturbances.{name}` must be a number, a noise model, an array or a"
+        raise InvalidInputError.at_field(
+            f"must be a number, a noise model, an array or a"
             f" callable; got {value!r}", f"simulation.disturbances.{name}")
     if isinstance(value, numbers.Real):
         return float(value), None, None
