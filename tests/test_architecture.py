@@ -424,12 +424,19 @@ def test_the_cycle_check_sees_a_planted_cycle() -> None:
     assert _cycles(nx.DiGraph([("a", "b"), ("b", "c")])) == []
 
 
+def _literal_text(node: ast.AST) -> str | None:
+    """The text of a string literal or f-string as written (placeholders as ``{...}``)."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return node.value
+    if isinstance(node, ast.JoinedStr):
+        text = ast.unparse(node)            # f'...' or f"..."
+        return text[2:-1]
+    return None
+
+
 def _sliceable_messages(path: Path) -> list[int]:
     """Lines of ``InvalidInputError(f"`field` ...", field)`` calls: the message names its
     field in front, so a file reader would have to slice ``detail`` off the text."""
-    import re
-
-    src = path.read_text(encoding="utf-8")
     out = []
     for n in _nodes(path):
         if not (isinstance(n, ast.Call) and isinstance(n.func, ast.Name | ast.Attribute)):
@@ -440,14 +447,11 @@ def _sliceable_messages(path: Path) -> list[int]:
         fld = n.args[1] if len(n.args) > 1 else kws.get("field")
         if not n.args or fld is None:
             continue
-        msg = ast.get_source_segment(src, n.args[0]) or ""
-        fsrc = ast.get_source_segment(src, fld) or ""
-        if isinstance(fld, ast.Constant | ast.JoinedStr):
-            m = re.match(r'f?(["\'])(.*)\1$', fsrc, re.S)
-            name = m.group(2) if m else None
-        else:
-            name = "{" + fsrc + "}"
-        if name and re.match(r'f?["\']`' + re.escape(name) + "` ", msg):
+        msg = _literal_text(n.args[0])
+        name = _literal_text(fld)
+        if name is None:
+            name = "{" + ast.unparse(fld) + "}"
+        if msg is not None and msg.startswith(f"`{name}` "):
             out.append(n.lineno)
     return out
 

@@ -112,7 +112,8 @@ def traj_file(capsys, paper_file, tmp_path):
     return out
 
 
-@pytest.mark.parametrize("kind", ["errors", "estimates", "graph"])
+@pytest.mark.parametrize("kind", ["errors", pytest.param("estimates", marks=pytest.mark.slow),
+                                  "graph"])
 def test_plot_kinds_from_a_trajectory(capsys, traj_file, tmp_path, kind):
     fig = tmp_path / f"{kind}.png"
     extra = ["--agent", "3"] if kind == "estimates" else []

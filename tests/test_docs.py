@@ -32,7 +32,8 @@ REGEN = DOCS / "_hooks" / "regen.py"
 REGENERATE = "python docs/_hooks/regen.py"
 
 #: pages whose ``>>>`` examples are doctests (run from a folder holding ``paper.toml``)
-DOCTEST_PAGES = ("getting-started.md", "own-network.md", "consensus.md", "inputs.md")
+DOCTEST_PAGES = ("getting-started.md", "own-network.md", "consensus.md",
+                 pytest.param("inputs.md", marks=pytest.mark.slow))  # ~1.2 s of CPU
 #: the committed figures stay small (the repository is cloned by every reader)
 FIGURES_MAX_BYTES = 1_500_000
 

@@ -40,7 +40,9 @@ def _rel(a, b):
 
 
 @pytest.mark.parametrize("kw", SCHEDULES)
-@pytest.mark.parametrize("record", ["all", "jumps", "samples", "final"])
+@pytest.mark.parametrize("record", [pytest.param("all", marks=pytest.mark.slow),  # the fast
+                                    "jumps",  # tier keeps two of the four recordings
+                                    pytest.param("samples", marks=pytest.mark.slow), "final"])
 def test_fused_deterministic_is_bitwise_the_event_queue(paper_radius_design, kw, record):
     obs = paper_radius_design
     sc = obs.scenario

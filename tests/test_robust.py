@@ -119,6 +119,7 @@ def test_jitter_certificate_holds_on_the_simulator(paper_own_design, jitter_cert
         assert np.all(e <= cert.bound(traj.t, e0) * (1 + 1e-9))
 
 
+@pytest.mark.slow  # a robust certificate (~1.5 s of CPU)
 def test_jitter_iss_bound_with_noise(paper_own_design, jitter_certificate):
     """The gains: process, measurement and communication noise on jittered runs."""
     obs = paper_own_design
