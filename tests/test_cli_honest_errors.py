@@ -211,8 +211,15 @@ def test_ctrl_c_while_the_workers_start_arrives_after():
 
     from multihop.sweeps.engine import _ctrl_c_held
 
-    with _ctrl_c_held() as release:
-        os.kill(os.getpid(), signal.SIGINT)      # pending: blocked in this thread
-        with pytest.raises(KeyboardInterrupt):
-            release()
+    # a job started in the background of a non-interactive shell inherits SIGINT ignored
+    # (POSIX): Python then installs no handler; this test is about the release, so it
+    # puts Python's own handler in place for its duration
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with _ctrl_c_held() as release:
+            os.kill(os.getpid(), signal.SIGINT)      # pending: blocked in this thread
+            with pytest.raises(KeyboardInterrupt):
+                release()
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])
