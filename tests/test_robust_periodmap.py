@@ -148,3 +148,18 @@ def test_margin_is_what_certify_gives_on_the_triple_integrator():
     target = certified_rate(obs)
     assert certify_robust(obs, jitter=m.requested_rate).rate >= target * (1 - 1e-12)
     assert certify(obs, jitter=m.requested_rate).rate >= target * (1 - 1e-12)
+
+
+@pytest.mark.slow  # two block certificates of 68 states (~6 s)
+def test_large_errors_skip_the_period_map_unless_asked():
+    """Above AUTO_LIMIT error states the default certificate is the block one, with a note."""
+    from multihop.examples import deep_chain
+    from multihop.robust.periodmap import AUTO_LIMIT
+
+    obs = design(deep_chain(17, 2))          # n = 4, p = 17: 68 error states
+    assert obs.scenario.n * obs.scenario.p > AUTO_LIMIT
+    cert = certify_robust(obs, delay=0.01)
+    assert cert.details.source == "blocks"
+    assert any("period map was not tried" in n and "period_map=True" in n for n in cert.notes)
+    assert not any("not tried" in n for n in certify_robust(obs, delay=0.01,
+                                                              period_map=False).notes)

@@ -31,7 +31,7 @@ from .blocks import Block, block_data
 from .comparison import comparison
 from .contraction import block_limit, block_model
 from .multirate import multirate_kappa
-from .periodmap import EXACT_LIMIT, period_constants, period_limit, period_maps
+from .periodmap import AUTO_LIMIT, EXACT_LIMIT, period_constants, period_limit, period_maps
 from .spec import Imperfections
 
 __all__ = ["RobustDetails", "certify", "certify_robust", "rate_to_certify", "robust_rate"]
@@ -193,7 +193,7 @@ def certify_robust(
     dynamics: ErrorDynamics | None = None,
     clock_offset: float = 0.0,
     start_window: float = 0.0,
-    period_map: bool = True,
+    period_map: bool | None = None,
 ) -> Certificate:
     """ISS certificate valid for every schedule and loss pattern of the declared set.
 
@@ -224,12 +224,14 @@ def certify_robust(
         timer starts within ``[0, start_window]``: covered by the jitter
         certificate when ``clock_offset + start_window <= jitter``
         (:attr:`Imperfections.uncovered`), refused with one line otherwise.
-    period_map : bool
+    period_map : bool, optional
         Also try the exact period-map certificate (:mod:`multihop.robust.periodmap`)
-        where it applies (no jitter, no worst-case losses, delay or Bernoulli loss,
-        ``n p <=`` :data:`~multihop.robust.periodmap.EXACT_LIMIT`), and keep the
-        better one: the higher rate, then the smaller ``kappa``
-        (``details.source`` says which).
+        where it applies (no jitter, no worst-case losses, delay or Bernoulli loss),
+        and keep the better one: the higher rate, then the smaller ``kappa``
+        (``details.source`` says which). Default (``None``): where the error has at
+        most :data:`~multihop.robust.periodmap.AUTO_LIMIT` states (its cost grows like
+        the cube of the states; a note says when it was not tried); ``True``: up to
+        :data:`~multihop.robust.periodmap.EXACT_LIMIT` states; ``False``: never.
 
     Returns
     -------
@@ -262,28 +264,34 @@ def certify_robust(
         cert = certify_nominal(design, dynamics=ed)
         return dataclasses.replace(cert, covers=imp.covers) if imp.covers else cert
     block: Certificate | None = None
+    use_map = period_map is not False and _period_map_applies(imp, ed, period_map)
     try:
         block = _block_certificate(design, imp, ed, rate, grid, t0)
     except CertificateError as err:
-        if not (period_map and _period_map_applies(imp, ed)):
+        if not use_map:
             raise
         failed: CertificateError | None = err
     else:
         failed = None
-    use_map = period_map and _period_map_applies(imp, ed)
     period = _period_certificate(design, imp, ed, rate, t0) if use_map else None
     if period is None:
         if block is None:
             assert failed is not None
             raise failed
+        if period_map is None and _period_map_applies(imp, ed, True) and not use_map:
+            note = (f"the exact period map was not tried: {ed.size} error states >"
+                    f" {AUTO_LIMIT} (its cost grows like their cube); period_map=True tries"
+                    f" it up to {EXACT_LIMIT}")
+            return dataclasses.replace(block, notes=(*block.notes, note))
         return block
     return _choose(block, period)
 
 
-def _period_map_applies(imp: Imperfections, ed: ErrorDynamics) -> bool:
+def _period_map_applies(imp: Imperfections, ed: ErrorDynamics, asked: bool | None) -> bool:
     """Synchronous exchanges (no jitter, no worst-case losses) with delay or loss, small."""
+    limit = EXACT_LIMIT if asked else AUTO_LIMIT
     return imp.jitter == 0 and not imp.lossy and (imp.delay > 0 or imp.loss > 0) \
-        and ed.size <= EXACT_LIMIT
+        and ed.size <= limit
 
 
 def _period_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDynamics,

@@ -69,12 +69,17 @@ from ..blockflow import sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 
-__all__ = ["EXACT_LIMIT", "PeriodConstants", "PeriodMaps", "period_constants", "period_maps"]
+__all__ = ["AUTO_LIMIT", "EXACT_LIMIT", "PeriodConstants", "PeriodMaps", "period_constants",
+           "period_maps"]
 
 Array = NDArray[np.float64]
 
 #: largest ``n p`` for which the dense period maps are built
 EXACT_LIMIT = 300
+#: largest ``n p`` for which ``certify`` tries the period maps unasked: they cost about
+#: ``(n p)^3 (edges + 1)`` per period and grid cell (measured: 2-3 s of CPU at 16 states,
+#: 42 s (delay) and 138 s (loss) at 120 states, against 4-5 s for the block certificate)
+AUTO_LIMIT = 64
 #: periods iterated at most (the certificate gives up beyond: the block one stays)
 MAX_PERIODS = 4000
 #: largest ``n p`` whose mean-square rate is read from the ``(n p)^2``-square operator
