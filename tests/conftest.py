@@ -99,6 +99,19 @@ def paper_file(tmp_path):
 
 
 @pytest.fixture
+def cli(capsys):
+    """``cli(*args) -> (exit code, stdout, stderr)`` of ``multihop`` in this process."""
+    from multihop.cli.entry import main
+
+    def run(*args):
+        code = main([str(a) for a in args])
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return run
+
+
+@pytest.fixture
 def close_figures():
     """Close every matplotlib figure after the test (``pytest.mark.usefixtures``)."""
     yield

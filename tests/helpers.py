@@ -285,3 +285,20 @@ def free_base(p=4):
         if ok:
             return base
     raise RuntimeError("no free UDP ports")  # pragma: no cover
+
+
+def designed_or_skip(sc):
+    """``design(sc)`` of a random scenario, or a hypothesis ``assume`` failure where the
+    network cannot be designed (not applicable to the property under test)."""
+    from hypothesis import assume
+
+    from multihop.exceptions import MultihopError
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
+        try:
+            obs = design(sc)
+        except MultihopError:
+            obs = None
+    assume(obs is not None)
+    return obs

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 
+from helpers import designed_or_skip
 from multihop import design
-from multihop.exceptions import InvalidInputError, MultihopError, NumericalWarning
+from multihop.exceptions import InvalidInputError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.simulation import ObserverMatrices, simulate
 from multihop.simulation.engine import Discretisation
@@ -151,13 +150,7 @@ def test_uneven_degrees(kw):
 @settings(max_examples=6, deadline=None, derandomize=True)
 @given(scenarios(max_agents=5, max_modes=3))
 def test_random_networks_batch_equals_single(sc):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
-        try:
-            obs = design(sc)
-        except MultihopError:
-            obs = None
-    assume(obs is not None)   # a random network that cannot be designed: not applicable
+    obs = designed_or_skip(sc)
     x0 = np.random.default_rng(0).standard_normal(sc.n)
     kw = dict(duration=10 * sc.network.period, x0=x0, record="jumps", loss=0.2, process=0.01,
               measurement=0.01, communication=0.01, hold_step=sc.network.period / 5)

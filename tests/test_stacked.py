@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from multihop import design
-from multihop.exceptions import MultihopError, NumericalWarning
+from helpers import designed_or_skip
 from multihop.simulation import runner, simulate, stacked
 from multihop.simulation.engine import ObserverMatrices
 from multihop.simulation.plan import RunOptions, RunPlan
@@ -112,13 +109,7 @@ def test_per_run_initial_states(paper_radius_design):
        runs=st.integers(1, 3), record=st.sampled_from(["jumps", "final"]))
 def test_random_networks_equal_the_per_agent_kernels(sc, periods, extra, noisy, timer, runs,
                                                      record):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
-        try:
-            obs = design(sc)
-        except MultihopError:
-            obs = None
-    assume(obs is not None)   # a random network that cannot be designed: not applicable
+    obs = designed_or_skip(sc)
     T = sc.network.period
     rng = np.random.default_rng(periods)
     run = dict(duration=(periods + extra) * T, x0=rng.standard_normal(sc.n), record=record,
@@ -220,13 +211,7 @@ def test_default_recording_paper(paper_radius_design, monkeypatch, kw):
        extra=st.sampled_from([0.0, 0.37, 0.5]), link=st.booleans(), timer=st.integers(0, 4),
        runs=st.integers(1, 3), held=st.booleans())
 def test_default_recording_of_random_networks(sc, periods, extra, link, timer, runs, held):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
-        try:
-            obs = design(sc)
-        except MultihopError:
-            obs = None
-    assume(obs is not None)   # a random network that cannot be designed: not applicable
+    obs = designed_or_skip(sc)
     T = sc.network.period
     rng = np.random.default_rng(periods + 7 * timer)
     run = dict(duration=(periods + extra) * T, x0=rng.standard_normal(sc.n), runs=runs,

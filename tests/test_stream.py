@@ -179,18 +179,6 @@ def test_a_stream_on_a_dask_cluster_equals_the_one_in_process(tmp_path):
 # -- multihop sweep --store ---------------------------------------------------------------
 
 
-@pytest.fixture
-def cli(capsys):
-    from multihop.cli.entry import main
-
-    def run(*args):
-        code = main([str(a) for a in args])
-        out, err = capsys.readouterr()
-        return code, out, err
-
-    return run
-
-
 def _scenario_file(tmp_path):
     from helpers import osc_toml
 

@@ -222,18 +222,6 @@ def test_a_sweep_checks_the_file_before_any_work(tmp_path, starts_file):
 # -- multihop simulate --initial-states ---------------------------------------------------
 
 
-@pytest.fixture
-def cli(capsys):
-    from multihop.cli.entry import main
-
-    def run(*args):
-        code = main([str(a) for a in args])
-        out, err = capsys.readouterr()
-        return code, out, err
-
-    return run
-
-
 def test_cli_simulate_from_a_file(cli, tmp_path, starts_file):
     path, X0, XH0 = starts_file
     scen = tmp_path / "osc.toml"
