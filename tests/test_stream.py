@@ -199,7 +199,7 @@ def test_cli_store_checks_before_any_work(cli, tmp_path):
                          (("--initial-states", tmp_path / "none.npz"), "does not exist"),
                          (("--runs", 0), "`--runs` must be an integer >= 1"),
                          (("--set", "simulation.timing.jitter=0.01"),
-                          "--store needs simulation.timing.jitter = 0")):
+                          "a streamed study needs jitter = 0 (simulation.timing.jitter")):
         code, _, err = cli(*base, *extra)
         assert code == 2
         assert match in err

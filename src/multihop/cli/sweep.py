@@ -153,8 +153,13 @@ def _stream_cmd(scenario: Path, store: Path, *, vary: list[str] | None, output: 
                 sets: list[str] | None, initial_states: Path | None,
                 initial_spread: list[str] | None) -> None:
     """``multihop sweep SCENARIO --store DIR --runs N``: one streamed study."""
-    from ..sweeps.initial import RunStarts
-    from ..sweeps.stream import DEFAULT_CHUNK, remove_store, store_progress, stream_runs
+    from ..sweeps.stream import (
+        DEFAULT_CHUNK,
+        check_study,
+        remove_store,
+        store_progress,
+        stream_runs,
+    )
     from . import common
 
     if vary:
@@ -173,14 +178,8 @@ def _stream_cmd(scenario: Path, store: Path, *, vary: list[str] | None, output: 
         raise InvalidInputError(f"{scenario}: the scenario has no [simulation] section; a"
                                 " streamed study simulates it: add one (see `multihop example"
                                 " paper`)", "simulation")
-    if sc.simulation.timing.jitter > 0:
-        raise InvalidInputError(
-            f"--store needs simulation.timing.jitter = 0 (every chunk is one batch of runs"
-            f" sharing their jump times; got {sc.simulation.timing.jitter:g}): set it to 0 or"
-            " sweep with -o (which simulates jittered runs one at a time)", "store")
-    starts = RunStarts.maybe(initial_states, initial_spread)
-    if starts is not None:
-        starts.check(sc.n, sc.p, runs)
+    _, starts = check_study(sc, runs=runs, chunk=size, scheduler=scheduler,
+                            initial_states=initial_states, initial_spread=initial_spread)
     there = store_progress(store)
     if dry_run:
         chunks = -(-runs // size)

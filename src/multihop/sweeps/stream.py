@@ -54,8 +54,8 @@ from ..io.files import atomic_write
 from ..model import Scenario
 from .initial import RunStarts
 
-__all__ = ["RUNS_FORMAT", "SUMMARIES", "StreamedRuns", "chunk_summaries", "load_runs",
-           "remove_store", "store_progress", "stream_runs"]
+__all__ = ["RUNS_FORMAT", "SUMMARIES", "StreamedRuns", "check_study", "chunk_summaries",
+           "load_runs", "remove_store", "store_progress", "stream_runs"]
 
 #: the ``format`` of a streamed-runs manifest
 RUNS_FORMAT = "multihop-runs-1"
@@ -201,36 +201,11 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
     2
     """
     from ..gains import design as make_design
-    from .engine import check_scheduler, progress_bar
+    from .engine import progress_bar
 
-    for name, v in (("runs", runs), ("chunk", chunk)):
-        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
-            raise InvalidInputError.at_field(f"must be an integer >= 1; got {v!r}", name)
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers < 1):
-        raise InvalidInputError.at_field(f"must be an integer >= 1; got {workers!r}",
-                                "workers")
-    check_scheduler(scheduler)
-    fixed = sorted(set(options) & {"runs", "seed", "record", "sample_times", "chunk"})
-    if fixed:
-        raise InvalidInputError.at_field(
-            "is decided by the store (every chunk is simulate(runs=chunk,"
-            " seed=seed + first, record='final')): leave it out", fixed[0])
-    for name, ndim in (("x0", 1), ("xhat0", 2)):
-        if name in options and np.ndim(options[name]) > ndim:
-            raise InvalidInputError.at_field(
-                f"of shape {np.shape(options[name])} gives one per run: pass per-run"
-                " initial states as initial_states= (a file or InitialStates), each chunk"
-                " takes its rows", name)
-    spec = _resolved(scenario, options)  # bad settings are refused before the store exists
-    if spec.timing.jitter > 0:
-        raise InvalidInputError(
-            f"a streamed study needs jitter = 0 (every chunk is one batch of runs sharing their"
-            f" jump times; got {spec.timing.jitter:g}): simulate jittered runs one at a time,"
-            " or sweep them (multihop.sweep)", "jitter")
-    starts = RunStarts.maybe(initial_states, initial_spread)
-    if starts is not None:
-        starts.check(scenario.n, scenario.p, int(runs))
+    _, starts = check_study(scenario, runs=runs, chunk=chunk, scheduler=scheduler,
+                            workers=workers, initial_states=initial_states,
+                            initial_spread=initial_spread, **options)
     folder = Path(path)
     if not folder.parent.is_dir():
         raise InvalidInputError(f"cannot create the store {str(folder)!r}: its folder"
@@ -271,6 +246,74 @@ def stream_runs(scenario: Scenario, design: Any = None, *, runs: int,
             _stream_dask(todo, scenario, obs, int(seed), options, store,
                          None if scheduler == "inline" else scheduler, workers)
     return StreamedRuns(folder, int(runs), int(chunk), len(todo), skipped)
+
+
+def check_study(scenario: Scenario, *, runs: int, chunk: int = DEFAULT_CHUNK,
+                scheduler: Any = None, workers: int | None = None, initial_states: Any = None,
+                initial_spread: Sequence[str] | Mapping[str, str] | None = None,
+                **options: Any) -> tuple[Any, RunStarts | None]:
+    """Check a streamed study's request before any work: :func:`stream_runs` calls it first.
+
+    The checks need no store and no design, so a caller (``multihop sweep
+    --store ... --dry-run``) can refuse a bad request before it touches the
+    folder. Parameters as :func:`stream_runs`.
+
+    Returns
+    -------
+    spec : SimulationSettings
+        The resolved simulation settings.
+    starts : RunStarts or None
+        The per-run initial states, checked against ``runs`` and the scenario.
+
+    Raises
+    ------
+    InvalidInputError
+        As :func:`stream_runs`, for everything but the store itself.
+
+    Examples
+    --------
+    >>> from multihop.examples import oscillators
+    >>> from multihop.exceptions import InvalidInputError
+    >>> try:
+    ...     check_study(oscillators(), runs=6, duration=0.3, x0=[1.0, 0.0], jitter=0.01)
+    ... except InvalidInputError as err:
+    ...     print(err.field)
+    jitter
+    >>> check_study(oscillators(), runs=6, duration=0.3, x0=[1.0, 0.0])[1] is None
+    True
+    """
+    from .engine import check_scheduler
+
+    for name, v in (("runs", runs), ("chunk", chunk)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+            raise InvalidInputError.at_field(f"must be an integer >= 1; got {v!r}", name)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise InvalidInputError.at_field(f"must be an integer >= 1; got {workers!r}",
+                                "workers")
+    check_scheduler(scheduler)
+    fixed = sorted(set(options) & {"runs", "seed", "record", "sample_times", "chunk"})
+    if fixed:
+        raise InvalidInputError.at_field(
+            "is decided by the store (every chunk is simulate(runs=chunk,"
+            " seed=seed + first, record='final')): leave it out", fixed[0])
+    for name, ndim in (("x0", 1), ("xhat0", 2)):
+        if name in options and np.ndim(options[name]) > ndim:
+            raise InvalidInputError.at_field(
+                f"of shape {np.shape(options[name])} gives one per run: pass per-run"
+                " initial states as initial_states= (a file or InitialStates), each chunk"
+                " takes its rows", name)
+    spec = _resolved(scenario, options)  # bad settings are refused before the store exists
+    if spec.timing.jitter > 0:
+        raise InvalidInputError(
+            f"a streamed study needs jitter = 0 (simulation.timing.jitter: every chunk is one"
+            f" batch of runs sharing their jump times; got {spec.timing.jitter:g}): set it to 0,"
+            " or sweep jittered runs one at a time (multihop.sweep, `multihop sweep -o`)",
+            "jitter")
+    starts = RunStarts.maybe(initial_states, initial_spread)
+    if starts is not None:
+        starts.check(scenario.n, scenario.p, int(runs))
+    return spec, starts
 
 
 def _open_store(folder: Path, manifest: dict[str, Any]) -> None:
