@@ -4,23 +4,23 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from multihop import certify, design
 from multihop.cli.entry import main
 from multihop.errordyn import error_dynamics
 from multihop.examples import deep_chain
-from multihop.exceptions import CertificateError, InvalidInputError, NumericalWarning
+from multihop.exceptions import CertificateError, InvalidInputError
 from multihop.robust import Imperfections, certify_robust, margin, search
 from multihop.robust.blocks import block_data
 from multihop.robust.search import ms_rate, run_schedule
 from multihop.simulation import simulate
 
+from .helpers import designed_or_skip
 from .strategies import scenarios
 
 PAPER_TOML = "src/multihop/examples/paper.toml"
@@ -186,13 +186,7 @@ def test_mean_square_certificate_on_monte_carlo(paper_own_design):
 @given(sc=scenarios(max_agents=4, max_modes=3), eps=st.sampled_from([0.005, 0.02]),
        M=st.integers(1, 2), q=st.sampled_from([0.1, 0.3]))
 def test_property_random_networks(sc, eps, M, q):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NumericalWarning)  # random cases: close rank calls
-        try:
-            obs = design(sc)
-        except ValueError:
-            obs = None
-    assume(obs is not None)   # a random network that cannot be designed: not applicable
+    obs = designed_or_skip(sc)   # a random network that cannot be designed: not applicable
     for kw in ({"jitter": eps}, {"max_consecutive_losses": M}):
         try:
             cert = certify_robust(obs, **kw)
