@@ -206,8 +206,8 @@ def test_local_dask_workers_do_not_get_ctrl_c():
 
 def test_ctrl_c_while_the_workers_start_arrives_after():
     """A Ctrl-C held back during the start is raised at the release, not lost."""
-    import os
     import signal
+    import threading
 
     from multihop.sweeps.engine import _ctrl_c_held
 
@@ -217,7 +217,8 @@ def test_ctrl_c_while_the_workers_start_arrives_after():
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         with _ctrl_c_held() as release:
-            os.kill(os.getpid(), signal.SIGINT)      # pending: blocked in this thread
+            # to this thread (a test runner may have other threads that do not block it)
+            signal.pthread_kill(threading.get_ident(), signal.SIGINT)   # pending: blocked
             with pytest.raises(KeyboardInterrupt):
                 release()
     finally:

@@ -265,11 +265,9 @@ def test_cli_exit_3_gives_the_largest_value(capsys, tmp_path):
 
 @pytest.mark.slow
 def test_thirty_agents_sparse():
+    """Every imperfection on 30 agents (the margins and jitter: test_cli_on_thirty_agents)."""
     obs = design(deep_chain(30, 2))
-    m = margin(obs, "loss", evidence=False)
-    assert m.requested_rate > 0
-    certify_robust(obs, loss=0.99 * m.requested_rate, rate=1.0)
-    for kw in ({"jitter": 0.005}, {"max_consecutive_losses": 1}, {"loss": 0.05},
+    for kw in ({"max_consecutive_losses": 1}, {"loss": 0.05},
                {"delay": 0.03, "compensated": True}):
         cert = certify_robust(obs, **kw)
         assert cert.rate > 0

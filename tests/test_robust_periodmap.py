@@ -71,9 +71,10 @@ def own_certificate(paper_own_design):
 
 @pytest.mark.slow  # eight robust certificates (each with its nominal and block parts)
 @pytest.mark.parametrize("case", ["paper", "ring6"])
-def test_every_robust_constant_tends_to_the_nominal_one(case, paper_own_design, ring6):
-    """Issue 20: at imperfections 1e-6 every constant within 1.1x of the nominal one."""
-    obs = paper_own_design if case == "paper" else ring6
+def test_every_robust_constant_tends_to_the_nominal_one(case, paper_design, ring6):
+    """Issue 20: at imperfections 1e-6 every constant within 1.1x of the nominal one (the
+    issue's cases: the packaged paper design, kappa 46.6 against 3.49 before, and a ring)."""
+    obs = paper_design if case == "paper" else ring6
     nominal = certify(obs)
     for kw in ({"delay": 1e-6}, {"delay": 1e-6, "compensated": True}, {"loss": 1e-6},
                {"max_consecutive_losses": 0}):
@@ -89,8 +90,8 @@ def test_every_robust_constant_tends_to_the_nominal_one(case, paper_own_design, 
 
 
 @pytest.mark.slow  # certificates and exact schedules
-def test_period_map_certificates_hold_on_the_simulator(paper_own_design):
-    obs = paper_own_design
+def test_period_map_certificates_hold_on_the_simulator(paper_design):
+    obs = paper_design
     for imp in (Imperfections(delay=0.05), Imperfections(delay=0.05, compensated=True)):
         c = certify_robust(obs, delay=imp.delay, compensated=imp.compensated)
         assert c.details.source == "period map"
@@ -127,13 +128,13 @@ def test_messages_name_agents_not_positions():
 
 
 @pytest.mark.slow  # two robust certificates
-def test_gamma_motion_is_zero_without_delay(paper_own_design):
+def test_gamma_motion_is_zero_without_delay(paper_design):
     """Issue 20 item 5: ``details.gamma_motion`` is 0 on jitter-only and loss-only certificates."""
     for kw in ({"jitter": 0.02}, {"loss": 0.2}):
-        c = certify_robust(paper_own_design, **kw)
+        c = certify_robust(paper_design, **kw)
         assert c.details.gamma_motion == 0.0, kw
         assert c.as_dict()["details"]["gamma_motion"] == 0.0
-    assert certify_robust(paper_own_design, delay=0.05).details.gamma_motion > 0
+    assert certify_robust(paper_design, delay=0.05).details.gamma_motion > 0
 
 
 @pytest.mark.slow  # a bisection of robust certificates

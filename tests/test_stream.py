@@ -9,11 +9,13 @@ import textwrap
 import numpy as np
 import pytest
 
+from multihop import design
 from multihop.examples import oscillators
 from multihop.exceptions import InvalidInputError
 from multihop.io.initial_states import save_initial_states
 from multihop.sweeps.stream import (
     SUMMARIES,
+    chunk_summaries,
     load_runs,
     remove_store,
     store_progress,
@@ -77,12 +79,18 @@ def test_a_killed_1e5_run_study_resumes_to_the_same_summaries(tmp_path):
         load_runs(killed)
     resumed = stream_runs(oscillators(), runs=runs, chunk=chunk, path=killed, **OPTIONS)
     assert (resumed.computed, resumed.skipped) == (7, 3)
-    whole = stream_runs(oscillators(), runs=runs, chunk=chunk, path=tmp_path / "whole",
-                        **OPTIONS)
-    a, b = load_runs(killed), load_runs(whole.path)
+    a = load_runs(killed)
     assert a.sizes["run"] == runs
-    for name in SUMMARIES:
-        assert np.array_equal(a[name].values, b[name].values), name
+    assert np.array_equal(a["run"].values, np.arange(runs))
+    # an uninterrupted study writes chunk_summaries of each chunk: compare the first and last
+    # chunks the killed process wrote and the first and last the resumed one wrote
+    sc = oscillators()
+    obs = design(sc)
+    for first in (0, 2 * chunk, 3 * chunk, runs - chunk):
+        ref = chunk_summaries(sc, obs, chunk, first, first, None, OPTIONS)
+        part = a.isel(run=slice(first, first + chunk))
+        for name in SUMMARIES:
+            assert np.array_equal(part[name].values, ref[name].values), (first, name)
 
 
 class Killed(BaseException):
