@@ -76,7 +76,7 @@ _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
 VARIES_PREFIX = 60
 #: what changes from run to run in an output (besides the ``seconds`` columns)
 _VOLATILE = (
-    (re.compile(r"\b\d+(?:\.\d+)?(?:e[-+]?\d+)? ?(?:s|ms|seconds)\b"), "<t> s"),
+    (re.compile(r"\b\d+(?:\.\d+)?(?:e[-+]?\d+)?\s?(?:s|ms|seconds)\b"), "<t> s"),  # \s: a wrap
     (re.compile(r"/tmp/multihop-docs-[^/\s]+"), "<work>"),
 )
 
@@ -133,11 +133,15 @@ class Block:
         return self._option("varies") is not None
 
     def matches(self, fresh: str) -> bool:
-        """Whether a fresh output is the committed one (up to what varies)."""
+        """Whether a fresh output is the committed one (up to what varies).
+
+        Compared word by word: a measured time of another width ("took 1 s" for
+        "took 0.28 s") moves where Rich wraps a line, not what it says.
+        """
         old, new = normalise(self.output), normalise(fresh)
         if self.varies:   # the numbers and what follows the first line change
             old, new = (" ".join(_NUMBER.sub("#", t).split())[:VARIES_PREFIX] for t in (old, new))
-        return old == new
+        return old.split() == new.split()
 
     def markdown(self, output: str) -> str:
         """The block with another output."""
