@@ -267,6 +267,7 @@ def test_large_local_gains_give_sane_constants():
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("five_oscillators")  # one worker computes the shared direct rung
 def test_five_oscillators_do_not_overflow(five_oscillators_design, five_oscillators_direct):
     obs = five_oscillators_design
     for method in FAST:

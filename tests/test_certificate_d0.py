@@ -132,6 +132,7 @@ def test_between_bounds_the_sup_over_each_cell(seed):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("five_oscillators")  # one worker computes the shared direct rung
 def test_five_oscillators_within_10x_of_the_worst_case(five_oscillators_design,
                                                         five_oscillators_direct):
     """Gain ~9e6: phi(T/2048) ~ 200 once inflated every constant ~220x; interpolation

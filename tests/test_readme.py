@@ -58,7 +58,7 @@ def test_readme_opens_with_install_and_run_then_the_tests() -> None:
     assert "multihop certify paper.toml" in first
     ci = [line.strip() for line in CI.read_text(encoding="utf-8").splitlines()]
     assert second in ci, f"README's test command {second!r} is not what .ci/run runs"
-    assert second.endswith("python -m pytest -q")
+    assert second.endswith("python -m pytest -q -n 2")
 
 
 def test_readme_lists_commands_that_create_their_inputs() -> None:
