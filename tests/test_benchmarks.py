@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks import baselines as bl  # noqa: E402
-from benchmarks import cases, design_cost, machine, report  # noqa: E402
+from benchmarks import cases, design_cost, machine, report, suite  # noqa: E402
 from benchmarks._common import (  # noqa: E402
     engine_states,
     make_noise,
@@ -167,7 +167,7 @@ def test_helpers() -> None:
     assert rel_error(z, z) == 0.0
 
 
-@pytest.mark.parametrize("module", [cases, design_cost, machine, report])
+@pytest.mark.parametrize("module", [cases, design_cost, machine, report, suite])
 def test_docstring_examples(module) -> None:
     assert doctest.testmod(module).failed == 0
 
@@ -187,3 +187,21 @@ def test_issue24_section_is_rendered_from_its_json(tmp_path: Path) -> None:
     assert text.count(END) == 1
     assert text.startswith("# Benchmarks")
     assert f"{res['montecarlo']['runs']}" in text
+
+
+def test_suite_section_replaces_itself_and_keeps_the_rest(tmp_path: Path) -> None:
+    """Section (j) is written from a log's summary, replaced in place on a rerun."""
+    log = "....\n1480 passed, 1 skipped in 612.30s (0:10:12)\n\nreal\t11m3.25s\n"
+    res = {"date": "d", "cpus": 2, "whole": {**suite.parse_log(log), "source": "log"}}
+    assert res["whole"]["wall_s"] == pytest.approx(663.25)
+    md = tmp_path / "RESULTS.md"
+    md.write_text("# Benchmarks\n\n## (i) x\nbody\n", encoding="utf-8")
+    suite.write_section(suite.report(res), md)
+    res["whole"]["wall_s"] = 2000.0
+    suite.write_section(suite.report(res), md)
+    text = md.read_text(encoding="utf-8")
+    assert text.count(suite.HEAD) == 1
+    assert "## (i) x\nbody" in text
+    assert "| whole | 1480 passed, 1 skipped | 612 | 2000 | 900 | **missed** |" in text
+    with pytest.raises(ValueError, match="no pytest summary"):
+        suite.parse_log("nothing here")
