@@ -30,6 +30,8 @@ from ..gains import ObserverDesign
 from .blocks import Block, block_data
 from .comparison import comparison
 from .contraction import block_limit, block_model
+from .losswords import AUTO_LIMIT as WORDS_LIMIT
+from .losswords import loss_word_certificate
 from .multirate import multirate_kappa
 from .periodmap import AUTO_LIMIT, EXACT_LIMIT, period_constants, period_limit, period_maps
 from .spec import Imperfections
@@ -84,8 +86,9 @@ class RobustDetails:
         The proof in words.
     source : str
         The argument that gave ``kappa``: ``"blocks"`` (block norms coupled by a
-        comparison system) or ``"period map"`` (:mod:`multihop.robust.periodmap`;
-        then ``couplings`` counts its edges and ``blocks`` is 0).
+        comparison system), ``"period map"`` (:mod:`multihop.robust.periodmap`;
+        then ``couplings`` counts its edges and ``blocks`` is 0) or ``"loss words"``
+        (:mod:`multihop.robust.losswords`; ``couplings`` counts the edges).
     sources : dict of str to str
         Per constant, the argument that gave it, where both were computed at one rate.
     """
@@ -232,6 +235,9 @@ def certify_robust(
         most :data:`~multihop.robust.periodmap.AUTO_LIMIT` states (its cost grows like
         the cube of the states; a note says when it was not tried); ``True``: up to
         :data:`~multihop.robust.periodmap.EXACT_LIMIT` states; ``False``: never.
+        Worst-case losses alone (no jitter, no delay): the same for the products of
+        that map over the loss words (:mod:`multihop.robust.losswords`, up to its
+        :data:`~multihop.robust.losswords.AUTO_LIMIT` unasked).
 
     Returns
     -------
@@ -265,15 +271,17 @@ def certify_robust(
         return dataclasses.replace(cert, covers=imp.covers) if imp.covers else cert
     block: Certificate | None = None
     use_map = period_map is not False and _period_map_applies(imp, ed, period_map)
+    words = period_map is not False and _loss_words_apply(imp, ed, period_map)
     try:
         block = _block_certificate(design, imp, ed, rate, grid, t0)
     except CertificateError as err:
-        if not use_map:
+        if not (use_map or words):
             raise
         failed: CertificateError | None = err
     else:
         failed = None
-    period = _period_certificate(design, imp, ed, rate, t0) if use_map else None
+    period = _period_certificate(design, imp, ed, rate, t0) if use_map else (
+        _words_certificate(design, imp, ed, rate, block, t0) if words else None)
     if period is None:
         if block is None:
             assert failed is not None
@@ -283,8 +291,38 @@ def certify_robust(
                     f" {AUTO_LIMIT} (its cost grows like their cube); period_map=True tries"
                     f" it up to {EXACT_LIMIT}")
             return dataclasses.replace(block, notes=(*block.notes, note))
+        if period_map is None and _loss_words_apply(imp, ed, True) and not words:
+            note = (f"the loss-word certificate was not tried: {ed.size} error states >"
+                    f" {WORDS_LIMIT}; period_map=True tries it up to {EXACT_LIMIT}")
+            return dataclasses.replace(block, notes=(*block.notes, note))
         return block
     return _choose(block, period)
+
+
+def _loss_words_apply(imp: Imperfections, ed: ErrorDynamics, asked: bool | None) -> bool:
+    """Worst-case losses alone (synchronous exchanges, no delay), small enough."""
+    return imp.lossy and imp.jitter == 0 and imp.delay == 0 and \
+        ed.size <= (EXACT_LIMIT if asked else WORDS_LIMIT)
+
+
+def _words_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDynamics,
+                       rate: float | None, block: Certificate | None, t0: float
+                       ) -> Certificate | None:
+    """:func:`.losswords.loss_word_certificate` at the rate the rule compares, as details."""
+    target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
+    out = loss_word_certificate(ed, imp.max_consecutive_losses or 0, target, rate is None,
+                                None if block is None else block.rate)
+    if out is None:
+        return None
+    c, notes = out
+    det = RobustDetails(c.blocks, c.edges, c.rate_limit, math.exp(-c.rate * design.period),
+                        1.0, 0.0, notes[0], source="loss words")
+    return Certificate(method="robust", rate=c.rate, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=math.exp(-c.rate * design.period), kappa=c.kappa,
+                       gamma_c=c.gamma_c, gamma_d=c.gamma_d,
+                       details=det,  # type: ignore[arg-type]
+                       notes=(f"robust ({imp.kind}): {notes[0]}", *notes[1:]), kind=imp.kind,
+                       covers=imp.covers, seconds=time.perf_counter() - t0)
 
 
 def _period_map_applies(imp: Imperfections, ed: ErrorDynamics, asked: bool | None) -> bool:

@@ -6,49 +6,53 @@ exact period map of :mod:`.periodmap`: with ``b_e`` the delivery bit of edge
 (``x_k = e(kT^+)``, ``e(kT + s) = E_s x_k``). At most ``M`` losses in a row on
 every edge make this a *constrained switched system*: a word ``w = L_1 ...
 L_k`` is admissible when no edge has ``M + 1`` zeros in a row within it (the
-losses before ``t = 0`` do not matter: every start state of the per-edge loss
-counters is covered by the counter 0). The certificate bounds, for every
-admissible word,
+losses before ``t = 0`` do not matter, so every start state of the per-edge
+loss counters is covered by the counter 0; every piece of an admissible word
+is admissible). The certificate bounds, for every admissible word,
+``e^{rate (kT + s)} |E_s Q_w|``, ``Q_w = Q_{L_k} ... Q_{L_1}``.
 
-    e^{rate (kT + s)} |E_s Q_w|,   Q_w = Q_{L_k} ... Q_{L_1}.
+Route 1: every word multiplied out
+----------------------------------
+Where the words are few (:data:`WORD_CAP`; always at ``M = 0``),
+:func:`word_sups` forms every admissible ``Q_w`` (forward in time, prefixes
+shared). If ``e^{rate K T} sup_{|w| = K} |Q_w| = c < 1``, a word of length
+``m K + j`` splits into ``m`` admissible ``K``-words and one of length ``j``,
+so ``kappa`` is the largest weighted value over the lengths ``j < K``: exact
+up to the grid of ``s`` (``|E_{s_a + u} y| <= phi |E_{s_a} y|``, ``phi =
+sup_{u <= h} |E_u|``, :func:`multihop.blockflow.sup_flow_norm`). At ``M = 0``
+this is the nominal exact certificate.
 
-Block bounds
-------------
-Let ``a, b`` run over the non-empty ``(agent, hop)`` blocks of Lemma 1 and
-``G(k)_ab >= sup_{|w| = k} |[Q_w]_ab|``. Then ``|Q_w x| <= |G(k)|_2 |x|``
-(``|Q_w x|^2 = sum_a (sum_b |[Q_w]_ab| |x_b|)^2`` at most), and since an
-admissible word split anywhere gives two admissible words,
-``G(j + l) <= G(j) G(l)`` entrywise (submultiplicativity).
+Route 2: block bounds
+---------------------
+Let ``a, b`` run over the non-empty ``(agent, hop)`` blocks of Lemma 1, with
+block norms ``|x_a|_P = |P_a^{1/2} x_a|`` (those of
+:func:`multihop.robust.contraction.block_model`, in which each diagonal block
+contracts over the loss words; Euclidean ``E``). For a pair of norms ``(X,
+Y)`` let ``G_XY(k)_ab >= sup_{|w| = k} |[Q_w]_ab|`` from ``Y`` to ``X``. Then
+``b_X(Q_w x) <= G_XY(k) b_Y(x)`` entrywise (``b`` the vector of block norms,
+``|x| <= |b_E(x)|_2``), and splitting a word gives ``G_XZ(j + l) <= G_XY(j)
+G_YZ(l)``.
 
 * *Exact rows.* The rows of agent ``i`` in ``Q_L`` depend only on the bits of
   ``i``'s in-edges, so the row block ``a`` of ``Q_w`` depends only on the
-  edges upstream of ``a`` within ``k`` rounds. :func:`row_sups` enumerates
-  them: the row block is propagated backwards in time, ``R <- R Q_{L_t}``,
-  branching only over the edges whose receiver rows ``R`` reads (a bit ``R``
-  does not read is taken as a delivery, which leaves ``R`` unchanged and
-  allows every later pattern: the dominant choice), and gives
-  ``G(k)_{a,:}`` exactly for every ``k`` up to the depth where the branches
-  exceed :data:`NODE_CAP`.
-* *Beyond*: ``G(k)_{a,:} = min_j G(j)_{a,:} G(k - j)`` (a rigorous upper bound).
+  edges upstream of ``a``. :func:`row_sups` propagates it backwards in time,
+  ``R <- R Q_{L_t}``, branching only over the edges whose receiver rows ``R``
+  reads (a bit ``R`` does not read is taken as a delivery: it leaves ``R``
+  unchanged and allows every other pattern, the dominant choice), and gives
+  ``G(k)_{a,:}`` exactly up to the depth where the branches exceed
+  :data:`NODE_CAP`.
+* *Beyond*: the smallest split ``min_j G(j) G(k - j)`` (a rigorous bound).
+* *Tail.* If ``e^{rate K T} |G_PP(K)|_2 = c < 1``, a word of length ``i + m K
+  + j`` (latest part ``i < K``) has ``e^{rate t} |E_s Q_w| <= phi e^{rate (s +
+  h + i T)} |F_a G_EP(i)|_2 c^m e^{rate j T} |G_PE(j)|_2`` with ``F_a =
+  [|[E_{s_a}]_cd|]``; so ``kappa`` is the largest of the Euclidean values over
+  the lengths below some ``j`` and that product at ``j``. The rate limit of
+  the bounds is ``max_K -ln |G_PP(K)|_2 / (K T)``.
 
-Tail and rate
--------------
-If ``e^{rate K T} |G(K)|_2 = c <= 1``, every word of length ``m K + j`` has
-``|Q_w| <= |G(j)|_2 c^m`` at most (and the same for ``E_s Q_w``), so
-``kappa`` is the largest weighted value over the lengths ``j < K``. For
-those lengths ``kappa_j`` is the *exact* sup over every admissible word
-(:func:`word_sups`, full products, where the words are few: always at
-``M = 0``, so there the certificate is the nominal exact one) and else the
-block bound ``phi e^{rate (jT + s_a + h)} |F_a G(j)|_2`` with ``F_a =
-[|[E_{s_a}]_cd|]`` on a grid of ``s`` and ``phi = sup_{u <= h} |E_u|``
-between grid points (:func:`multihop.blockflow.sup_flow_norm`;
-``|E_s y| <= phi |E_{s_a} y| <= phi |F_a b(y)|``, ``b(y)`` the block norms).
-The rate is certified where some ``K`` gives ``c < 1``:
-``rate_limit = max_K -ln |G(K)|_2 / (K T)``. Next to it
 :func:`periodic_rate` reports the decay of the slowest *periodic* admissible
-word it tries (bursts of ``M`` losses in phase and staggered by edge):
-``-ln rho(Q_w) / (|w| T)``, an exact upper bound on any certifiable rate
-(a lower bound on the joint spectral radius).
+word it tries (``-ln rho(Q_w) / (|w| T)``: bursts of ``M`` losses in phase,
+staggered by edge, one edge shifted), an exact upper bound on any certifiable
+rate (a lower bound on the joint spectral radius).
 
 Gains
 -----
@@ -56,13 +60,13 @@ Gains
 ``X_e`` (:attr:`.PeriodMaps.X`), so ``gamma_D <= sup_s sum_j sup_{|w| = j}
 |E_s Q_w [X_1 ... X_E]|`` (dropping the lost columns does not increase a
 norm). ``gamma_C``: the flow input of a period enters through ``J_L int_0^T
-E_u R d du``, ``J_L = I + sum_e b_e Bz_e``, and ``|Y int_0^T E_u R d du| <=
-sqrt(T) |Y Gh| |d|_inf`` with ``int_0^T E_u R R^T E_u^T du <= Gh Gh^T``
-(Cauchy-Schwarz in ``L2[0, T]``); the current interval adds ``int_0^s
-|E_u R| du``. Each term is exact for the lengths :func:`word_sups`
-enumerates and a block bound beyond; after ``L`` terms the rest is at most
-``K max_{j < K} |F_a G(j)|_2 |v| c0^{floor(L / K)} / (1 - c0)``, ``c0 =
-|G(K)|_2`` (rate 0), which is added.
+E_u R d du``, ``J_L = I + sum_e b_e Bz_e``, with ``|Y int_0^T E_u R d du| <=
+|Y Gh| |d|_inf`` where ``T int_0^T E_u R R^T E_u^T du <= Gh Gh^T``
+(Cauchy-Schwarz in ``L2[0, T]``; at ``M = 0`` the whole sum at once, as the
+nominal exact rung); the current interval adds ``int_0^s |E_u R| du``. Each
+term is exact where the words are enumerated and a block bound beyond; the
+terms after ``L`` periods are bounded through the same splits (``c0``: the
+contraction at rate 0) and added.
 """
 
 from __future__ import annotations
@@ -82,8 +86,17 @@ from .contraction import block_model
 from .periodmap import PeriodMaps, period_maps
 from .spec import Imperfections
 
-__all__ = ["AUTO_LIMIT", "LossWordConstants", "loss_word_constants", "periodic_rate",
-           "row_sups", "word_sups"]
+__all__ = [
+    "ARGUMENT",
+    "AUTO_LIMIT",
+    "LossWordConstants",
+    "loss_word_certificate",
+    "loss_word_constants",
+    "periodic_rate",
+    "row_sups",
+    "word_constants",
+    "word_sups",
+]
 
 Array = NDArray[np.float64]
 
@@ -96,12 +109,16 @@ NODE_CAP = 40_000
 WORD_CAP = 5_000
 #: multiply-adds allowed to the full-word enumeration
 FLOP_CAP = 4e9
-#: longest word length considered (beyond: the certificate gives up)
+#: longest word length of the block bounds (beyond: the certificate gives up)
 MAX_LENGTH = 400
+#: longest word length multiplied out (where the words are few, as at ``M = 0``)
+FULL_LENGTH = 4000
 #: relative size at which a sum's rigorous tail stops the sum
 TAIL_RTOL = 1e-4
 #: cells of the Gram integral of the flow input (cheap: one matrix)
 GRAM_GRID = 4096
+#: pieces of the period with one Gram factor each (Cauchy-Schwarz per piece)
+GRAM_PIECES = 1
 _INFL = 1 + 1e-9
 
 
@@ -272,12 +289,19 @@ class WordSups:
     """Per length ``j`` and grid point ``s_a``, sups over every admissible word of length ``j``.
 
     ``kappa[j, a] = sup_w |E_{s_a} Q_w|``, ``noise[j, a] = sup_w |E_{s_a} Q_w X|``,
-    ``flow[j, a] = sup_{w, L} |E_{s_a} Q_w J_L Gh|`` (``wL`` admissible).
+    ``flow[j, a] = sup_{w, L} sum_p |E_{s_a} Q_w J_L Gh_p|`` (``wL`` admissible);
+    ``flow_gram[a]``: with one word per length (``M = 0``), the Cauchy-Schwarz bound
+    of the whole sum ``sum_j sum_p |E_{s_a} Q_w J Gh_p xi_jp|`` over the computed
+    lengths (``|xi| <= 1``; :func:`multihop.certificate.direct` does the same), else
+    ``None``; ``horizon``: the first length ``K`` with ``e^{rate K T} sup_w |Q_w| < 1``
+    (0: none among the computed ones).
     """
 
     kappa: Array
     noise: Array
     flow: Array
+    flow_gram: Array | None = None
+    horizon: int = 0
 
     @property
     def lengths(self) -> int:
@@ -285,14 +309,15 @@ class WordSups:
         return int(self.kappa.shape[0])
 
 
-def word_sups(pm: PeriodMaps, M: int, Es: Array, X: Array, Gh: Array,
+def word_sups(pm: PeriodMaps, M: int, Es: Array, X: Array, Gh: Array, rate: float,
               max_length: int, word_cap: int = WORD_CAP, flop_cap: float = FLOP_CAP
               ) -> WordSups:
     """Exact sups over the full admissible words, for the lengths whose words fit the caps.
 
     The words grow forward in time (``P <- Q_L P``) from the loss counters 0,
     with a leading letter ``J_L`` for the flow input (so ``flow`` at ``j`` uses
-    words of ``j + 1`` letters).
+    words of ``j + 1`` letters). Stops once the tail after a length ``K`` (the
+    first with ``e^{rate K T} sup_w |Q_w| = c < 1``) is below ``c^m <= TAIL_RTOL``.
     """
     N = pm.E_T.shape[0]
     E = len(pm.Z)
@@ -305,23 +330,40 @@ def word_sups(pm: PeriodMaps, M: int, Es: Array, X: Array, Gh: Array,
         else np.zeros((1, E), dtype=np.int64)
     J = np.stack([np.eye(N) + sum((pm.Bz[e] for e in range(E) if not lv[e]),
                                   np.zeros((N, N))) for lv in lost])
-    PF, cntF = J @ Gh, lost
+    PF, cntF = J[:, None] @ Gh[None], lost  # (words, pieces, N, r)
     kap, noi, flo = [], [], []
-    for _ in range(max_length):
-        cost = (P.shape[0] + PF.shape[0]) * g * N**3
+    Qc, W = np.zeros((N, N)), 0.0
+    K, c0 = 0, 1.0
+    for j in range(max_length):
+        cost = (P.shape[0] + PF.shape[0] * PF.shape[1]) * g * N**3
         if P.shape[0] > word_cap or PF.shape[0] > word_cap or cost > flop_cap:
             break
         EP = np.einsum("aij,wjk->awik", Es, P)
         kap.append(spectral_norms(EP).max(axis=1))
         noi.append(spectral_norms(EP @ X).max(axis=1) if X.size else np.zeros(g))
-        flo.append(spectral_norms(np.einsum("aij,wjk->awik", Es, PF)).max(axis=1)
-                   if Gh.size else np.zeros(g))
+        flo.append(spectral_norms(np.einsum("aij,wpjk->awpik", Es, PF)).sum(axis=2)
+                   .max(axis=1) if Gh.size else np.zeros(g))
+        if M == 0 and Gh.size:
+            for Y in PF[0]:
+                w = max(float(spectral_norms(Y)), 1e-300)
+                Qc += Y @ Y.T / w
+                W += w
         flop_cap -= cost
+        full = float(spectral_norms(P).max())
+        if not K and j and full * math.exp(rate * j * pm.T) < 1:
+            K, c0 = j, full
+        if K and j % K == 0 and c0 ** (j // K) <= TAIL_RTOL * 1e-3:
+            break
         P, cnt = _grow(P, cnt, pm, Qall, M)
         PF, cntF = _grow(PF, cntF, pm, Qall, M)
     z = np.zeros((0, g))
+    gram = None
+    if M == 0 and Gh.size:
+        Y = Es @ Qc @ Es.transpose(0, 2, 1)
+        lam = np.linalg.eigvalsh((Y + Y.transpose(0, 2, 1)) / 2)[:, -1]
+        gram = np.sqrt(W * np.maximum(lam, 0.0) * (1 + 1e-9)) * (1 + 1e-9)
     return WordSups(np.array(kap) if kap else z, np.array(noi) if noi else z,
-                    np.array(flo) if flo else z)
+                    np.array(flo) if flo else z, gram, K)
 
 
 def _grow(P: Array, cnt: Array, pm: PeriodMaps, Qall: Array, M: int) -> tuple[Array, Array]:
@@ -353,7 +395,7 @@ def periodic_rate(pm: PeriodMaps, M: int) -> float:
     >>> from multihop import design, example_scenario
     >>> from multihop.errordyn import error_dynamics
     >>> pm = period_maps(error_dynamics(design(example_scenario("paper"))))
-    >>> round(periodic_rate(pm, 0), 6) == round(periodic_rate(pm, 0), 6) > 0
+    >>> bool(periodic_rate(pm, 2) < periodic_rate(pm, 0))   # losses slow the decay
     True
     """
     N, E, T = pm.E_T.shape[0], len(pm.Z), pm.T
@@ -378,12 +420,14 @@ def periodic_rate(pm: PeriodMaps, M: int) -> float:
     return min(best, -math.log(rho0) / T if rho0 > 0 else math.inf)
 
 
-def _gram_factor(pm: PeriodMaps, grid: int, fine: int = GRAM_GRID) -> tuple[Array, Array]:
-    """``Gh`` with ``int_0^T E_u R R^T E_u^T du <= Gh Gh^T``, and ``c(s_a) >= int_0^{s_a+h}
-    |E_u R| du`` (rigorous between grid points: ``|(E_delta - I) R| <= (e^{|A| h} - 1)|R|``)."""
+def _gram_factor(pm: PeriodMaps, grid: int, fine: int = GRAM_GRID,
+                 pieces: int = GRAM_PIECES) -> tuple[Array, Array]:
+    """``sqrt(T / P) Gh_p`` per piece (``int_{I_p} E_u R R^T E_u^T du <= Gh_p Gh_p^T``),
+    and ``c(s_a) >= int_0^{s_a+h} |E_u R| du`` (rigorous between grid points: ``|(E_delta
+    - I) R| <= (e^{|A| h} - 1) |R|``, ``(a + b)(a + b)^T <= (1 + t) a a^T + (1 + 1/t) b b^T``)."""
     N = pm.E_T.shape[0]
     if not pm.R.size:
-        return np.zeros((N, 0)), np.zeros(grid)
+        return np.zeros((pieces, N, 0)), np.zeros(grid)
     h = pm.T / fine
     Eu = pm.flows(np.arange(fine) * h)
     nR = float(np.linalg.norm(pm.R, 2))
@@ -391,14 +435,19 @@ def _gram_factor(pm: PeriodMaps, grid: int, fine: int = GRAM_GRID) -> tuple[Arra
     e_h = math.expm1(normA * h) * nR
     t = max(e_h / max(nR, 1e-300), 1e-12)
     inner = (1 + t) * (pm.R @ pm.R.T) + (1 + 1 / t) * e_h**2 * np.eye(N)
-    G = sum((h * (E @ inner @ E.T) for E in Eu), np.zeros((N, N)))
-    w, V = np.linalg.eigh((G + G.T) / 2)
-    Gh = V * np.sqrt(np.maximum(w, 0.0) * (1 + 1e-10)) * (1 + 1e-10)
+    per = fine // pieces
+    Gh = []
+    for p in range(pieces):
+        G = sum((h * (E @ inner @ E.T) for E in Eu[p * per:(p + 1) * per]), np.zeros((N, N)))
+        w, V = np.linalg.eigh((G + G.T) / 2)
+        Gh.append(V * np.sqrt(np.maximum(w, 0.0) * (1 + 1e-10)) * (1 + 1e-10)
+                  * math.sqrt(pm.T / pieces))
     nE = spectral_norms(Eu)
     cell = h * (spectral_norms(Eu @ pm.R) + nE * e_h)
     cum = np.cumsum(cell)
     # c(s_a) for s in the a-th coarse cell: the integral up to its end
-    return np.asarray(Gh, dtype=np.float64), cum[(np.arange(1, grid + 1) * fine) // grid - 1]
+    ends = (np.arange(1, grid + 1) * fine) // grid - 1
+    return np.asarray(np.stack(Gh), dtype=np.float64), cum[ends]
 
 
 def block_norms_P(ed: ErrorDynamics, M: int, rate: float) -> list[tuple[Array, Array]]:
@@ -486,7 +535,7 @@ class _Lift:
         return float(spectral_norms(self.G[name][k]))
 
 
-def loss_word_constants(ed: ErrorDynamics, M: int, rate: float, grid: int = 16,
+def loss_word_constants(ed: ErrorDynamics, M: int, rate: float, grid: int = 32,
                         depth: int = 60) -> LossWordConstants:
     """Rate, ``kappa`` and gains of the loss-word certificate (see the module docstring).
 
@@ -510,17 +559,39 @@ def loss_word_constants(ed: ErrorDynamics, M: int, rate: float, grid: int = 16,
 
     Examples
     --------
-    >>> from multihop import design, example_scenario
+    >>> from multihop import certify, design, example_scenario
     >>> from multihop.errordyn import error_dynamics
-    >>> c = loss_word_constants(error_dynamics(design(example_scenario("paper"))), 2, 0.5)
-    >>> c.rate, 1.0 <= c.kappa < 20, c.rate_limit <= c.periodic_rate * (1 + 1e-9)
-    (0.5, True, True)
+    >>> obs = design(example_scenario("paper"))
+    >>> c = loss_word_constants(error_dynamics(obs), 0, 1.0)   # the nominal network
+    >>> nominal = certify(obs)
+    >>> bool(nominal.kappa * (1 - 1e-6) <= c.kappa <= 1.1 * nominal.kappa)
+    True
     """
     pm = period_maps(ed)
+    return word_constants(pm, _blocks(ed), block_norms_P(ed, M, rate), M, rate, grid, depth)
+
+
+def word_constants(pm: PeriodMaps, cols: list[Array], norms: list[tuple[Array, Array]],
+                   M: int, rate: float, grid: int = 32, depth: int = 60) -> LossWordConstants:
+    """:func:`loss_word_constants` of delay-free period maps ``pm`` with blocks ``cols``
+    and block norms ``norms`` (``(P_a^{1/2}, P_a^{-1/2})`` per block)."""
     T = pm.T
-    cols = _blocks(ed)
-    lift = _Lift(_exact_rows(pm, cols, M, depth, block_norms_P(ed, M, rate)))
     lim_p = periodic_rate(pm, M)
+    h = T / grid
+    s = np.arange(grid) * h
+    Es = pm.flows(s)
+    phi = float(sup_flow_norm(pm.flow, h).max())
+    X = np.hstack(pm.X) if pm.X else np.zeros((pm.E_T.shape[0], 0))
+    Gh, cint = _gram_factor(pm, grid)
+    words = word_sups(pm, M, Es, X, Gh, rate, max_length=FULL_LENGTH)
+    wt = np.exp(rate * (s + h)) * phi
+    full = _full_words(words, rate, T, wt, phi, cint, float(np.linalg.norm(X, 2)) if X.size
+                       else 0.0)
+    if full is not None:
+        kap, gc, gd, K, limit = full
+        return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit, lim_p,
+                                 K, words.lengths, len(cols), len(pm.Z))
+    lift = _Lift(_exact_rows(pm, cols, M, depth, norms))
     K, limit = 0, -math.inf
     for k in range(1, MAX_LENGTH + 1):
         nk = lift.norm("pp", k)
@@ -532,15 +603,7 @@ def loss_word_constants(ed: ErrorDynamics, M: int, rate: float, grid: int = 16,
         raise CertificateError(f"the loss-word bounds do not contract at rate {rate:.6g}"
                                f" within {MAX_LENGTH} periods (they allow rates below"
                                f" {limit:.6g})")
-    h = T / grid
-    s = np.arange(grid) * h
-    Es = pm.flows(s)
-    phi = float(sup_flow_norm(pm.flow, h).max())
     F = np.stack([_abs_blocks(Es[a], cols) for a in range(grid)])
-    X = np.hstack(pm.X) if pm.X else np.zeros((pm.E_T.shape[0], 0))
-    Gh, cint = _gram_factor(pm, grid)
-    words = word_sups(pm, M, Es, X, Gh, max_length=MAX_LENGTH)
-    wt = np.exp(rate * (s + h)) * phi
     G = lift.G
     # latest part (< K rounds, Euclidean rows, P columns): A_i
     A = [max(float(spectral_norms(F[a] @ G["ep"][i])) for a in range(grid))
@@ -563,11 +626,55 @@ def loss_word_constants(ed: ErrorDynamics, M: int, rate: float, grid: int = 16,
     sumA = sum(A)
     gd = _gain(F, lift, sumA, c0, X, cols, words.noise, words.lengths, None, phi) if X.size \
         else 0.0
-    JG = _jump_input(pm, cols, Gh, M) * math.sqrt(T)
-    gc = _gain(F, lift, sumA, c0, JG, None, words.flow * math.sqrt(T), words.lengths,
+    JG = _jump_input(pm, cols, Gh, M)
+    gc = _gain(F, lift, sumA, c0, JG, None, words.flow, words.lengths,
                cint, phi) if Gh.size else 0.0
     return LossWordConstants(rate, best * _INFL, gc * _INFL, gd * _INFL, limit,
                              lim_p, K, words.lengths, len(cols), len(pm.Z))
+
+
+def _full_words(words: WordSups, rate: float, T: float, wt: Array, phi: float, cint: Array,
+                nX: float) -> tuple[float, float, float, int, float] | None:
+    """Route 1, every admissible word multiplied out: ``(kappa, gamma_C, gamma_D, K,
+    rate_limit)`` where some enumerated length ``K`` has ``e^{rate K T} sup_w |Q_w| < 1``
+    (the grid point ``s = 0`` is ``|Q_w|`` itself), else ``None``.
+
+    Tails of the sums after ``L = m K`` terms: a word of length ``i + m K`` has
+    ``|E_s Q_w Y| <= sup |E_s Q_{w_i}| c0^m |Y|``, so they are at most
+    ``sum_{i < K} max_s sup |E_s Q_{w_i}| |Y| c0^m / (1 - c0)``.
+    """
+    n = words.lengths
+    if n < 2:
+        return None
+    full = words.kappa[:, 0]
+    ks = np.arange(n)
+    hit = np.flatnonzero((full * np.exp(rate * ks * T) < 1) & (ks > 0))
+    if not hit.size:
+        return None
+    K = int(hit[0])
+    with np.errstate(divide="ignore"):
+        limit = float(np.max(-np.log(full[1:]) / (ks[1:] * T)))
+    kappa = max(1.0, float(np.max(words.kappa[:K] * wt[None]
+                                  * np.exp(rate * ks[:K] * T)[:, None])))
+    c0 = float(full[K])
+    head = float(np.sum(words.kappa[:K].max(axis=1)))
+    nJ = float(words.flow[0, 0]) if words.flow.size else 0.0  # sup_L sum_p |J_L Gh_p|
+    gains = []
+    for terms, cur, nv in ((words.noise, np.zeros_like(cint), nX),
+                           (words.flow, cint, nJ)):
+        tot = np.cumsum(terms, axis=0)
+        for L in range(K, n + 1, K):
+            tail = head * nv * c0 ** (L // K) / (1 - c0)
+            if tail <= TAIL_RTOL * float(tot[L - 1].max()) or n < L + K:
+                gains.append(float(np.max(cur + phi * tot[L - 1])) + phi * tail)
+                break
+        else:
+            return None
+    if words.flow_gram is not None:  # every computed length at once (Cauchy-Schwarz)
+        L = (n // K) * K
+        tail = head * nJ * c0 ** (L // K) / (1 - c0) + float(words.flow[L:].sum(axis=0).max())
+        gains[1] = min(gains[1], float(np.max(cint + phi * words.flow_gram)) + phi * tail)
+    return kappa, gains[1], gains[0], K, limit
 
 
 def _abs_blocks(Y: Array, cols: list[Array]) -> Array:
@@ -576,7 +683,7 @@ def _abs_blocks(Y: Array, cols: list[Array]) -> Array:
 
 
 def _jump_input(pm: PeriodMaps, cols: list[Array], Gh: Array, M: int) -> Array:
-    """``sup_L |[J_L Gh]_c|_2`` per block (the rows of block ``c`` read its agent's bits)."""
+    """``sup_L sum_p |[J_L Gh_p]_c|_2`` per block (block ``c``'s rows read its agent's bits)."""
     N = pm.E_T.shape[0]
     if not Gh.size:
         return np.zeros(len(cols))
@@ -590,7 +697,7 @@ def _jump_input(pm: PeriodMaps, cols: list[Array], Gh: Array, M: int) -> Array:
         for lost in pats:
             Jc = np.eye(N)[idx] + sum((pm.Bz[e][idx] for e, lo in zip(into, lost, strict=True)
                                        if not lo), np.zeros((len(idx), N)))
-            best = max(best, float(spectral_norms(Jc @ Gh)))
+            best = max(best, float(spectral_norms(Jc[None] @ Gh).sum()))
         out[c] = best
     return out
 
@@ -616,3 +723,43 @@ def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[Ar
             term = np.minimum(term, exact[j])
         tot += term
     raise CertificateError("the loss-word gains did not converge")
+
+
+ARGUMENT = ("exact period map of the synchronous exchanges under every loss word with at"
+            " most M consecutive losses per edge: rows of the products enumerated exactly"
+            " over the loss patterns of the edges upstream, beyond by products of those"
+            " bounds in block norms, kappa the sup over the words shorter than a length"
+            " whose words all contract (rigorous tail), gains summed the same way"
+            " (robust.losswords)")
+
+
+def loss_word_certificate(ed: ErrorDynamics, M: int, target: float, lower: bool,
+                          other: float | None) -> tuple[LossWordConstants, list[str]] | None:
+    """The loss-word constants at the rate the certificate rule compares, with its notes.
+
+    ``target``: the rate asked for (``lower``: it may be lowered, to 0.9 of
+    :func:`periodic_rate` where that is below it); ``other``: the rate of the
+    other certificate, tried next (at one rate the smaller ``kappa`` wins).
+    ``None`` where no tried rate contracts.
+    """
+    pm = period_maps(ed)
+    lim = periodic_rate(pm, M)
+    first = target if not lower or lim > target else 0.9 * lim
+    tries = [first] + ([other] if lower and other is not None and other < first
+                       * (1 - 1e-6) else [])
+    for r in tries:
+        if not r > 0:
+            continue
+        try:
+            c = loss_word_constants(ed, M, r)
+        except CertificateError:
+            continue
+        notes = [ARGUMENT, f"periodic admissible loss words decay at rate {lim:.6g}: no"
+                 " certificate of this set can claim more (exact lower bound on the joint"
+                 " spectral radius)"]
+        if r < target:
+            notes.append(f"rate lowered from {target:.6g} to {r:.6g} (loss words: their"
+                         f" bounds allow rates below {c.rate_limit:.6g} within"
+                         f" {c.horizon} periods)")
+        return c, notes
+    return None
