@@ -119,6 +119,8 @@ TAIL_RTOL = 1e-4
 GRAM_GRID = 4096
 #: pieces of the period with one Gram factor each (Cauchy-Schwarz per piece)
 GRAM_PIECES = 1
+#: per-hop scalings ``theta^hop`` of the block norms tried for the tail of route 2
+THETAS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003)
 _INFL = 1 + 1e-9
 
 
@@ -568,13 +570,18 @@ def loss_word_constants(ed: ErrorDynamics, M: int, rate: float, grid: int = 32,
     True
     """
     pm = period_maps(ed)
-    return word_constants(pm, _blocks(ed), block_norms_P(ed, M, rate), M, rate, grid, depth)
+    hops = np.array([r for (_, r, a, b) in ed.blocks if b > a])
+    return word_constants(pm, _blocks(ed), block_norms_P(ed, M, rate), M, rate, grid, depth,
+                          hops)
 
 
 def word_constants(pm: PeriodMaps, cols: list[Array], norms: list[tuple[Array, Array]],
-                   M: int, rate: float, grid: int = 32, depth: int = 60) -> LossWordConstants:
+                   M: int, rate: float, grid: int = 32, depth: int = 60,
+                   levels: Array | None = None) -> LossWordConstants:
     """:func:`loss_word_constants` of delay-free period maps ``pm`` with blocks ``cols``
-    and block norms ``norms`` (``(P_a^{1/2}, P_a^{-1/2})`` per block)."""
+    and block norms ``norms`` (``(P_a^{1/2}, P_a^{-1/2})`` per block); ``levels``: the hop
+    of each block (every coupling goes to a higher one), for the scalings
+    ``theta^hop`` of the tail (:data:`THETAS`; the smallest ``kappa`` is kept)."""
     T = pm.T
     lim_p = periodic_rate(pm, M)
     h = T / grid
@@ -592,45 +599,77 @@ def word_constants(pm: PeriodMaps, cols: list[Array], norms: list[tuple[Array, A
         return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit, lim_p,
                                  K, words.lengths, len(cols), len(pm.Z))
     lift = _Lift(_exact_rows(pm, cols, M, depth, norms))
-    K, limit = 0, -math.inf
-    for k in range(1, MAX_LENGTH + 1):
-        nk = lift.norm("pp", k)
-        limit = max(limit, -math.log(nk) / (k * T) if nk > 0 else math.inf)
-        if nk * math.exp(rate * k * T) < 1:
-            K = k
-            break
-    if not K:
+    F = np.stack([_abs_blocks(Es[a], cols) for a in range(grid)])
+    lev = np.zeros(len(cols)) if levels is None else np.asarray(levels, dtype=float)
+    best: tuple[float, float, float, int] | None = None
+    limit = -math.inf
+    JG = _jump_input(pm, cols, Gh, M)
+    for theta in THETAS if np.ptp(lev) > 0 else (1.0,):
+        lam = theta ** (lev - lev.min())
+        K, lim = _horizon(lift, lam, rate, T)
+        limit = max(limit, lim)
+        if not K:
+            continue
+        kap, sumA, c0 = _route2_kappa(lift, F, wt, words, lam, rate, T, K)
+        if best is not None and kap >= best[0]:
+            continue
+        gd = _gain(F, lift, sumA, c0, X, cols, words.noise, words.lengths, None, phi,
+                   lam) if X.size else 0.0
+        gc = _gain(F, lift, sumA, c0, JG, None, words.flow, words.lengths, cint, phi,
+                   lam) if Gh.size else 0.0
+        best = (kap, gc, gd, K)
+    if best is None:
         raise CertificateError(f"the loss-word bounds do not contract at rate {rate:.6g}"
                                f" within {MAX_LENGTH} periods (they allow rates below"
                                f" {limit:.6g})")
-    F = np.stack([_abs_blocks(Es[a], cols) for a in range(grid)])
+    kap, gc, gd, K = best
+    return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit,
+                             lim_p, K, words.lengths, len(cols), len(pm.Z))
+
+
+def _scaled(G: Array, lam: Array) -> Array:
+    """``Lambda G Lambda^{-1}``: the block norms of ``sqrt(lam_a) P_a`` (a scalar per block)."""
+    return np.asarray(lam[:, None] * G / lam[None, :], dtype=np.float64)
+
+
+def _horizon(lift: _Lift, lam: Array, rate: float, T: float) -> tuple[int, float]:
+    """First ``K`` with ``e^{rate K T} |Lambda G_PP(K) Lambda^{-1}|_2 < 1`` (0: none within
+    :data:`MAX_LENGTH`), and the rate limit of those bounds."""
+    limit = -math.inf
+    for k in range(1, MAX_LENGTH + 1):
+        lift.upto(k)
+        nk = float(spectral_norms(_scaled(lift.G["pp"][k], lam)))
+        limit = max(limit, -math.log(nk) / (k * T) if nk > 0 else math.inf)
+        if nk * math.exp(rate * k * T) < 1:
+            return k, limit
+    return 0, limit
+
+
+def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
+                  rate: float, T: float, K: int) -> tuple[float, float, float]:
+    """``(kappa, sum_i A_i, c0)`` of route 2 with the block scaling ``lam`` (module
+    docstring: latest part ``A_i = max_a |F_a G_EP(i) Lambda^{-1}|``, tail ``c``,
+    earliest part ``|Lambda G_PE(j)|``)."""
     G = lift.G
-    # latest part (< K rounds, Euclidean rows, P columns): A_i
-    A = [max(float(spectral_norms(F[a] @ G["ep"][i])) for a in range(grid))
+    grid = F.shape[0]
+    A = [max(float(spectral_norms(F[a] @ (G["ep"][i] / lam[None, :]))) for a in range(grid))
          for i in range(K)]
     headw = max(A[i] * float(wt.max()) * math.exp(rate * i * T) for i in range(K))
-    kappa, j0 = 1.0, 0
-    best = math.inf
+    kappa, j0, best = 1.0, 0, math.inf
     while j0 <= MAX_LENGTH:
-        tail = headw * lift.norm("pe", j0) * math.exp(rate * j0 * T)
+        lift.upto(j0)
+        tail = headw * float(spectral_norms(lam[:, None] * G["pe"][j0])) \
+            * math.exp(rate * j0 * T)
         best = min(best, max(kappa, tail))
         if tail <= kappa:
             break
-        lift.upto(j0)
         bound = np.array([float(spectral_norms(F[a] @ G["ee"][j0])) for a in range(grid)])
         if j0 < words.lengths:
             bound = np.minimum(bound, words.kappa[j0])
         kappa = max(kappa, float(np.max(bound * wt)) * math.exp(rate * j0 * T))
         j0 += 1
-    c0 = lift.norm("pp", K)
-    sumA = sum(A)
-    gd = _gain(F, lift, sumA, c0, X, cols, words.noise, words.lengths, None, phi) if X.size \
-        else 0.0
-    JG = _jump_input(pm, cols, Gh, M)
-    gc = _gain(F, lift, sumA, c0, JG, None, words.flow, words.lengths,
-               cint, phi) if Gh.size else 0.0
-    return LossWordConstants(rate, best * _INFL, gc * _INFL, gd * _INFL, limit,
-                             lim_p, K, words.lengths, len(cols), len(pm.Z))
+    c0 = float(spectral_norms(_scaled(G["pp"][K], lam)))
+    return best, sum(A), c0
 
 
 def _full_words(words: WordSups, rate: float, T: float, wt: Array, phi: float, cint: Array,
@@ -703,7 +742,7 @@ def _jump_input(pm: PeriodMaps, cols: list[Array], Gh: Array, M: int) -> Array:
 
 
 def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[Array] | None,
-          exact: Array, nex: int, current: Array | None, phi: float) -> float:
+          exact: Array, nex: int, current: Array | None, phi: float, lam: Array) -> float:
     """``sup_a [current(a) + phi sum_j min(exact_j(a), |F_a G_ee(j) v|)]``, ``v`` the input's
     block norms (``cols`` given: of the matrix ``v``'s row blocks); the terms from ``J``
     on are at most ``sumA |G_pe(J) v| / (1 - c0)`` (module docstring), which is added."""
@@ -715,7 +754,7 @@ def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[Ar
     G = lift.G
     for j in range(MAX_LENGTH + 1):
         lift.upto(j)
-        tail = sumA * float(np.linalg.norm(G["pe"][j] @ v)) / (1 - c0)
+        tail = sumA * float(np.linalg.norm(lam * (G["pe"][j] @ v))) / (1 - c0)
         if tail <= TAIL_RTOL * float(tot.max()) or (j >= MAX_LENGTH and math.isfinite(tail)):
             return float(np.max(cur + phi * tot)) + phi * tail
         term = np.linalg.norm(F @ (G["ee"][j] @ v), axis=1)
