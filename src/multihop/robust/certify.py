@@ -315,8 +315,10 @@ def _words_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
     if out is None:
         return None
     c, notes = out
-    det = RobustDetails(c.blocks, c.edges, c.rate_limit, math.exp(-c.rate * design.period),
-                        1.0, 0.0, notes[0], source="loss words")
+    # rate_limit stays the block norms' (exact per block): the words are tried at their rate
+    lim = c.rate_limit if block is None else cast(RobustDetails, block.details).rate_limit
+    det = RobustDetails(c.blocks, c.edges, lim, math.exp(-c.rate * design.period), 1.0, 0.0,
+                        notes[0], source="loss words")
     return Certificate(method="robust", rate=c.rate, requested_rate=design.rate, eta=ed.eta,
                        eta_used=math.exp(-c.rate * design.period), kappa=c.kappa,
                        gamma_c=c.gamma_c, gamma_d=c.gamma_d,

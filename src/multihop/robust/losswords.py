@@ -651,9 +651,7 @@ def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
     docstring: latest part ``A_i = max_a |F_a G_EP(i) Lambda^{-1}|``, tail ``c``,
     earliest part ``|Lambda G_PE(j)|``)."""
     G = lift.G
-    grid = F.shape[0]
-    A = [max(float(spectral_norms(F[a] @ (G["ep"][i] / lam[None, :]))) for a in range(grid))
-         for i in range(K)]
+    A = [float(spectral_norms(F @ (G["ep"][i] / lam[None, :])).max()) for i in range(K)]
     headw = max(A[i] * float(wt.max()) * math.exp(rate * i * T) for i in range(K))
     kappa, j0, best = 1.0, 0, math.inf
     while j0 <= MAX_LENGTH:
@@ -663,7 +661,7 @@ def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
         best = min(best, max(kappa, tail))
         if tail <= kappa:
             break
-        bound = np.array([float(spectral_norms(F[a] @ G["ee"][j0])) for a in range(grid)])
+        bound = spectral_norms(F @ G["ee"][j0])
         if j0 < words.lengths:
             bound = np.minimum(bound, words.kappa[j0])
         kappa = max(kappa, float(np.max(bound * wt)) * math.exp(rate * j0 * T))
