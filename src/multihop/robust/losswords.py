@@ -100,9 +100,10 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-#: largest ``n p`` for which ``certify`` tries the loss-word certificate unasked (measured:
-#: 8 s at 16 states, the row enumeration alone 18 s at 60 states)
-AUTO_LIMIT = 32
+#: largest ``n p`` for which ``certify`` tries the loss-word certificate unasked (measured,
+#: block certificate included, one BLAS thread: about 5 s at 16 states, 19 s at 60 on the
+#: 10-agent ring of ``benchmarks/robust.py``; the exact rows are what costs)
+AUTO_LIMIT = 64
 #: branches (row products) kept per depth of the exact row enumeration
 NODE_CAP = 40_000
 #: full admissible words enumerated per length (times grid points, see ``FLOP_CAP``)
