@@ -10,6 +10,8 @@ module              job
 :mod:`.comparison`  the blocks coupled through a sup-norm comparison system
 :mod:`.periodmap`   no jitter, no worst-case losses: the exact period map of
                     delay and Bernoulli loss (mean square), as the exact rung
+:mod:`.losswords`   no jitter, at most M losses in a row: products of the period
+                    map over the loss words
 :mod:`.certify`     :func:`certify_robust`: rate, constants, ``Certificate``
 :mod:`.search`      worst cases reached by exact simulation (lower bounds)
 :mod:`.margins`     largest certifiable imperfections, with tightness evidence

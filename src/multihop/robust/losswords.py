@@ -99,6 +99,7 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
+Index = NDArray[np.int64]
 
 #: largest ``n p`` for which ``certify`` tries the loss-word certificate unasked (measured,
 #: block certificate included, one BLAS thread: about 5 s at 16 states, 19 s at 60 on the
@@ -156,16 +157,16 @@ class LossWordConstants:
     edges: int
 
 
-def _blocks(ed: ErrorDynamics) -> list[Array]:
+def _blocks(ed: ErrorDynamics) -> list[Index]:
     """Positions of the non-empty ``(agent, hop)`` blocks in the period maps' order."""
     return [np.arange(a, b) for (_, _, a, b) in ed.blocks if b > a]
 
 
-def _edge_rows(pm: PeriodMaps) -> list[Array]:
+def _edge_rows(pm: PeriodMaps) -> list[Index]:
     return [np.flatnonzero(np.any(Z != 0, axis=1)) for Z in pm.Z]
 
 
-def _block_norms(R: Array, cols: list[Array], scales: list[list[Array]] | None) -> Array:
+def _block_norms(R: Array, cols: list[Index], scales: list[list[Array]] | None) -> Array:
     """``max over the stack of |R[:, :, cols_b] S_b|_2`` per scaling and column block.
 
     The column blocks are padded to one size (zero columns do not change a
@@ -187,7 +188,7 @@ def _block_norms(R: Array, cols: list[Array], scales: list[list[Array]] | None) 
         Y = Rx[:, live]
         if S is not None:
             Sp = np.zeros((live.size, dmax, dmax))
-            for k, b in enumerate(live):
+            for k, b in enumerate(live.tolist()):
                 d = len(cols[b])
                 Sp[k, :d, :d] = S[b]
             Y = Y @ Sp
@@ -195,7 +196,7 @@ def _block_norms(R: Array, cols: list[Array], scales: list[list[Array]] | None) 
     return out
 
 
-def row_sups(pm: PeriodMaps, cols: list[Array], a: int, M: int, depth: int,
+def row_sups(pm: PeriodMaps, cols: list[Index], a: int, M: int, depth: int,
              node_cap: int = NODE_CAP, start: Array | None = None,
              scales: list[list[Array]] | None = None) -> list[Array]:
     """``[sup_{|w| = k} |[Q_w]_ab|_2]_b`` for ``k = 0, 1, ...`` while the branches fit.
@@ -276,7 +277,8 @@ def row_sups(pm: PeriodMaps, cols: list[Array], a: int, M: int, depth: int,
     return out
 
 
-def _admissible_letters(cnt: Array, M: int, E: int) -> list[tuple[Array, Array]]:
+def _admissible_letters(cnt: Index, M: int, E: int
+                        ) -> list[tuple[NDArray[np.bool_], NDArray[np.bool_]]]:
     """Per loss set (bit vector), the nodes that may lose it and their new counters."""
     out = []
     for lost in itertools.product((False, True), repeat=E):
@@ -369,7 +371,7 @@ def word_sups(pm: PeriodMaps, M: int, Es: Array, X: Array, Gh: Array, rate: floa
                     np.array(flo) if flo else z, gram, K)
 
 
-def _grow(P: Array, cnt: Array, pm: PeriodMaps, Qall: Array, M: int) -> tuple[Array, Array]:
+def _grow(P: Array, cnt: Index, pm: PeriodMaps, Qall: Array, M: int) -> tuple[Array, Index]:
     """Every admissible one-letter extension ``Q_L P`` of every word."""
     if M == 0:
         return Qall @ P, cnt
@@ -483,7 +485,7 @@ class _Rows:
     pp: list[list[Array]]
 
 
-def _exact_rows(pm: PeriodMaps, cols: list[Array], M: int, depth: int,
+def _exact_rows(pm: PeriodMaps, cols: list[Index], M: int, depth: int,
                 norms: list[tuple[Array, Array]]) -> _Rows:
     eye = [np.eye(len(c)) for c in cols]
     pmh = [n[1] for n in norms]
@@ -576,7 +578,7 @@ def loss_word_constants(ed: ErrorDynamics, M: int, rate: float, grid: int = 32,
                           hops)
 
 
-def word_constants(pm: PeriodMaps, cols: list[Array], norms: list[tuple[Array, Array]],
+def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, Array]],
                    M: int, rate: float, grid: int = 32, depth: int = 60,
                    levels: Array | None = None) -> LossWordConstants:
     """:func:`loss_word_constants` of delay-free period maps ``pm`` with blocks ``cols``
@@ -715,12 +717,12 @@ def _full_words(words: WordSups, rate: float, T: float, wt: Array, phi: float, c
     return kappa, gains[1], gains[0], K, limit
 
 
-def _abs_blocks(Y: Array, cols: list[Array]) -> Array:
+def _abs_blocks(Y: Array, cols: list[Index]) -> Array:
     """``[|Y_cd|_2]_cd`` (rounded up)."""
     return np.array([[float(spectral_norms(Y[np.ix_(c, d)])) for d in cols] for c in cols])
 
 
-def _jump_input(pm: PeriodMaps, cols: list[Array], Gh: Array, M: int) -> Array:
+def _jump_input(pm: PeriodMaps, cols: list[Index], Gh: Array, M: int) -> Array:
     """``sup_L sum_p |[J_L Gh_p]_c|_2`` per block (block ``c``'s rows read its agent's bits)."""
     N = pm.E_T.shape[0]
     if not Gh.size:
@@ -740,7 +742,7 @@ def _jump_input(pm: PeriodMaps, cols: list[Array], Gh: Array, M: int) -> Array:
     return out
 
 
-def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[Array] | None,
+def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[Index] | None,
           exact: Array, nex: int, current: Array | None, phi: float, lam: Array) -> float:
     """``sup_a [current(a) + phi sum_j min(exact_j(a), |F_a G_ee(j) v|)]``, ``v`` the input's
     block norms (``cols`` given: of the matrix ``v``'s row blocks); the terms from ``J``
