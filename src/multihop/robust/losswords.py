@@ -113,6 +113,8 @@ WORD_CAP = 5_000
 FLOP_CAP = 4e9
 #: longest word length of the block bounds (beyond: the certificate gives up)
 MAX_LENGTH = 400
+#: longest word length of the bounds' ends (the earliest part of the tail, the gain sums)
+END_LENGTH = 1500
 #: longest word length multiplied out (where the words are few, as at ``M = 0``)
 FULL_LENGTH = 4000
 #: relative size at which a sum's rigorous tail stops the sum
@@ -122,7 +124,7 @@ GRAM_GRID = 4096
 #: pieces of the period with one Gram factor each (Cauchy-Schwarz per piece)
 GRAM_PIECES = 1
 #: per-hop scalings ``theta^hop`` of the block norms tried for the tail of route 2
-THETAS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003)
+THETAS = (1.0, 0.7, 0.5, 0.3, 0.1, 0.03, 0.01, 0.003)
 _INFL = 1 + 1e-9
 
 
@@ -657,7 +659,7 @@ def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
     A = [float(spectral_norms(F @ (G["ep"][i] / lam[None, :])).max()) for i in range(K)]
     headw = max(A[i] * float(wt.max()) * math.exp(rate * i * T) for i in range(K))
     kappa, j0, best = 1.0, 0, math.inf
-    while j0 <= MAX_LENGTH:
+    while j0 <= END_LENGTH:
         lift.upto(j0)
         tail = headw * float(spectral_norms(lam[:, None] * G["pe"][j0])) \
             * math.exp(rate * j0 * T)
@@ -753,10 +755,10 @@ def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[In
     cur = np.zeros(grid) if current is None else current
     tot = np.zeros(grid)
     G = lift.G
-    for j in range(MAX_LENGTH + 1):
+    for j in range(END_LENGTH + 1):
         lift.upto(j)
         tail = sumA * float(np.linalg.norm(lam * (G["pe"][j] @ v))) / (1 - c0)
-        if tail <= TAIL_RTOL * float(tot.max()) or (j >= MAX_LENGTH and math.isfinite(tail)):
+        if tail <= TAIL_RTOL * float(tot.max()) or (j >= END_LENGTH and math.isfinite(tail)):
             return float(np.max(cur + phi * tot)) + phi * tail
         term = np.linalg.norm(F @ (G["ee"][j] @ v), axis=1)
         if j < nex:
