@@ -194,7 +194,14 @@ def _block_norms(R: Array, cols: list[Index], scales: list[list[Array]] | None) 
                 d = len(cols[b])
                 Sp[k, :d, :d] = S[b]
             Y = Y @ Sp
-        out[v, live] = spectral_norms(Y).max(axis=0)
+        # |Y|_2 >= |Y|_F / sqrt(rank): only the blocks whose Frobenius norm reaches the
+        # largest one over that can be the largest spectral norm
+        fro = np.sqrt(np.einsum("nbij,nbij->nb", Y, Y))
+        cut = fro.max(axis=0) / math.sqrt(min(Y.shape[-2:])) * (1 - 1e-9)
+        nodes, blk = np.nonzero(fro >= cut[None])
+        best = np.zeros(live.size)
+        np.maximum.at(best, blk, spectral_norms(Y[nodes, blk]))
+        out[v, live] = best
     return out
 
 
@@ -256,7 +263,7 @@ def row_sups(pm: PeriodMaps, cols: list[Index], a: int, M: int, depth: int,
         ids = np.flatnonzero(rel.any(axis=0)) if M > 0 else np.zeros(0, dtype=np.int64)
         allow = rel[:, ids] & (cnt[:, ids] < M)
         base = R @ Qall
-        RZ = [R @ pm.Z[e] for e in ids]
+        RZ = [R[:, :, rows_e[e]] @ pm.Z[e][rows_e[e]] for e in ids]  # Z_e: receiver rows
         kids, kcnt, total = [], [], 0
         for lost in itertools.product((False, True), repeat=len(ids)):
             lv = np.array(lost, dtype=bool)
@@ -604,7 +611,7 @@ def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, A
         return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit, lim_p,
                                  K, words.lengths, len(cols), len(pm.Z))
     lift = _Lift(_exact_rows(pm, cols, M, depth, norms))
-    F = np.stack([_abs_blocks(Es[a], cols) for a in range(grid)])
+    F = _abs_blocks(Es, cols)
     lev = np.zeros(len(cols)) if levels is None else np.asarray(levels, dtype=float)
     best: tuple[float, float, float, int] | None = None
     limit = -math.inf
@@ -720,8 +727,17 @@ def _full_words(words: WordSups, rate: float, T: float, wt: Array, phi: float, c
 
 
 def _abs_blocks(Y: Array, cols: list[Index]) -> Array:
-    """``[|Y_cd|_2]_cd`` (rounded up)."""
-    return np.array([[float(spectral_norms(Y[np.ix_(c, d)])) for d in cols] for c in cols])
+    """``[|Y_cd|_2]_cd`` (rounded up) for a stack ``Y`` ``(m, N, N)``: ``(m, nb, nb)``
+    (blocks padded with zero rows and columns to one size)."""
+    nb, N = len(cols), Y.shape[-1]
+    dmax = max(len(c) for c in cols)
+    pad = np.full((nb, dmax), N)
+    for b, c in enumerate(cols):
+        pad[b, :len(c)] = c
+    Yx = np.zeros((Y.shape[0], N + 1, N + 1))
+    Yx[:, :N, :N] = Y
+    blk = Yx[:, pad[:, None, :, None], pad[None, :, None, :]]  # (m, nb, nb, dmax, dmax)
+    return np.asarray(spectral_norms(blk), dtype=np.float64)
 
 
 def _jump_input(pm: PeriodMaps, cols: list[Index], Gh: Array, M: int) -> Array:
