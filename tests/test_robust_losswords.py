@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 from multihop import certify, design
@@ -117,7 +117,7 @@ def test_paper_example_at_most_two_losses():
 
 
 @pytest.mark.slow
-@settings(max_examples=5, deadline=None, derandomize=True,
+@settings(max_examples=6, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(sc=scenarios(max_agents=3, max_modes=2), M=st.integers(1, 2))
 def test_search_never_beats_the_loss_word_bound(sc, M):
@@ -134,7 +134,9 @@ def test_search_never_beats_the_loss_word_bound(sc, M):
     try:
         c = loss_word_constants(ed, M, min(0.8 * lim, obs.rate))
     except CertificateError:
-        return  # no certificate at this rate: nothing to compare
+        event("no loss-word certificate at this rate")
+        return  # nothing to compare
+    event("compared with the search")
     found = search(obs, Imperfections(max_consecutive_losses=M), c.rate, periods=40,
                    starts=2)
     assert found.kappa <= c.kappa
