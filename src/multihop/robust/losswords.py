@@ -816,8 +816,7 @@ def loss_word_certificate(ed: ErrorDynamics, M: int, target: float, lower: bool,
                  " certificate of this set can claim more (exact lower bound on the joint"
                  " spectral radius)"]
         if r < target:
-            notes.append(f"rate lowered from {target:.6g} to {r:.6g} (loss words: their"
-                         f" bounds allow rates below {c.rate_limit:.6g} within"
-                         f" {c.horizon} periods)")
+            notes.append(f"rate lowered from {target:.6g} to {r:.6g}: below the periodic"
+                         " loss words' rate, with the margin of the block certificate")
         return c, notes
     return None
