@@ -107,6 +107,8 @@ Index = NDArray[np.int64]
 AUTO_LIMIT = 64
 #: branches (row products) kept per depth of the exact row enumeration
 NODE_CAP = 40_000
+#: in-edges of one agent up to which its jumps are enumerated (beyond: a triangle bound)
+MAX_IN_EDGES = 10
 #: full admissible words enumerated per length (times grid points, see ``FLOP_CAP``)
 WORD_CAP = 5_000
 #: multiply-adds allowed to the full-word enumeration
@@ -261,6 +263,8 @@ def row_sups(pm: PeriodMaps, cols: list[Index], a: int, M: int, depth: int,
         rel = np.stack([np.any(R[:, :, r] != 0, axis=(1, 2)) for r in rows_e], axis=1) \
             if E else np.zeros((R.shape[0], 0), dtype=bool)
         ids = np.flatnonzero(rel.any(axis=0)) if M > 0 else np.zeros(0, dtype=np.int64)
+        if 2.0 ** len(ids) > node_cap:  # too many edges read at once: stop here
+            return out
         allow = rel[:, ids] & (cnt[:, ids] < M)
         base = R @ Qall
         RZ = [R[:, :, rows_e[e]] @ pm.Z[e][rows_e[e]] for e in ids]  # Z_e: receiver rows
@@ -336,6 +340,9 @@ def word_sups(pm: PeriodMaps, M: int, Es: Array, X: Array, Gh: Array, rate: floa
     N = pm.E_T.shape[0]
     E = len(pm.Z)
     g = Es.shape[0]
+    if M and word_cap < 2.0 ** E:  # one round alone has too many loss patterns
+        z = np.zeros((0, g))
+        return WordSups(z, z, z)
     Qall = pm.E_T + sum(pm.Z, np.zeros((N, N)))
     P = np.eye(N)[None]
     cnt = np.zeros((1, E), dtype=np.int64)
@@ -749,6 +756,10 @@ def _jump_input(pm: PeriodMaps, cols: list[Index], Gh: Array, M: int) -> Array:
     out = np.zeros(len(cols))
     for c, idx in enumerate(cols):
         into = [e for e, r in enumerate(rows_e) if np.intersect1d(r, idx).size]
+        if M and len(into) > MAX_IN_EDGES:  # the triangle inequality over the edges
+            out[c] = float(spectral_norms(np.eye(N)[idx][None] @ Gh).sum()) + sum(
+                float(spectral_norms(pm.Bz[e][idx][None] @ Gh).sum()) for e in into)
+            continue
         best = 0.0
         pats = itertools.product((False, True), repeat=len(into)) if M \
             else [(False,) * len(into)]
