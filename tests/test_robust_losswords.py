@@ -20,6 +20,7 @@ from multihop.robust.losswords import (
     periodic_rate,
     row_sups,
     word_constants,
+    word_sups,
 )
 from multihop.robust.periodmap import PeriodMaps, period_maps
 
@@ -141,3 +142,34 @@ def test_search_never_beats_the_loss_word_bound(sc, M):
                    starts=2)
     assert found.kappa <= c.kappa
     assert found.decay >= c.rate * (1 - 1e-9)
+
+
+def test_many_edges_are_never_multiplied_out():
+    """14 edges into one agent: 2^14 loss patterns per round exceed the caps."""
+    base = _switched(0.99)
+    E = 14
+    Bz = [(0.99 - 1.0) / E * np.eye(2)] * E
+    pm = PeriodMaps(T=T, delay=0.0, q=0.0, E_T=base.E_T, E_Tm=base.E_T, E_d=np.eye(2),
+                    Z=[b @ base.E_T for b in Bz], Bz=Bz, Dz=Bz, X=[base.X[0]] * E,
+                    R=np.zeros((2, 0)), flow=base.flow, agent_order=base.agent_order,
+                    J=np.eye(2) + sum(Bz))
+    words = word_sups(pm, 1, pm.flows(np.zeros(1)), np.hstack(pm.X), np.zeros((1, 2, 0)),
+                      0.1, max_length=5)
+    assert words.lengths == 0
+    assert len(row_sups(pm, [np.arange(2)], 0, 1, depth=5, node_cap=5000)) == 1
+
+
+@pytest.mark.slow  # 30 declared edges (~10 s)
+def test_complete_graph_holds():
+    from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+
+    names = [str(k) for k in range(6)]
+    agents = tuple(Agent(n, [[1.0, 0.0]] if n == "0" else np.zeros((0, 2))) for n in names)
+    edges = tuple((a, b) for a in names for b in names if a != b)
+    sc = Scenario(Plant(np.array([[0.0, 1.0], [-1.0, 0.0]])), agents, Network(edges, T),
+                  DesignSpec(1.0), name="complete-6")
+    obs = design(sc)
+    c = loss_word_constants(error_dynamics(obs), 1, 0.9)
+    found = search(obs, Imperfections(max_consecutive_losses=1), c.rate, periods=40, starts=2)
+    assert found.kappa <= c.kappa
+    assert found.decay >= c.rate
