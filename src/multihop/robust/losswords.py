@@ -1,0 +1,833 @@
+"""At most ``M`` consecutive losses per edge: products of the exact period maps over loss words.
+
+Without jitter or delay the exchanges are synchronous and the error has the
+exact period map of :mod:`.periodmap`: with ``b_e`` the delivery bit of edge
+``e`` in a round, ``x_{k+1} = Q_L x_k``, ``Q_L = E_T + sum_e b_e Z_e``
+(``x_k = e(kT^+)``, ``e(kT + s) = E_s x_k``). At most ``M`` losses in a row on
+every edge make this a *constrained switched system*: a word ``w = L_1 ...
+L_k`` is admissible when no edge has ``M + 1`` zeros in a row within it (the
+losses before ``t = 0`` do not matter, so every start state of the per-edge
+loss counters is covered by the counter 0; every piece of an admissible word
+is admissible). The certificate bounds, for every admissible word,
+``e^{rate (kT + s)} |E_s Q_w|``, ``Q_w = Q_{L_k} ... Q_{L_1}``.
+
+Route 1: every word multiplied out
+----------------------------------
+Where the words are few (:data:`WORD_CAP`; always at ``M = 0``),
+:func:`word_sups` forms every admissible ``Q_w`` (forward in time, prefixes
+shared). If ``e^{rate K T} sup_{|w| = K} |Q_w| = c < 1``, a word of length
+``m K + j`` splits into ``m`` admissible ``K``-words and one of length ``j``,
+so ``kappa`` is the largest weighted value over the lengths ``j < K``: exact
+up to the grid of ``s`` (``|E_{s_a + u} y| <= phi |E_{s_a} y|``, ``phi =
+sup_{u <= h} |E_u|``, :func:`multihop.blockflow.sup_flow_norm`). At ``M = 0``
+this is the nominal exact certificate.
+
+Route 2: block bounds
+---------------------
+Let ``a, b`` run over the non-empty ``(agent, hop)`` blocks of Lemma 1, with
+block norms ``|x_a|_P = |P_a^{1/2} x_a|`` (those of
+:func:`multihop.robust.contraction.block_model`, in which each diagonal block
+contracts over the loss words; Euclidean ``E``). For a pair of norms ``(X,
+Y)`` let ``G_XY(k)_ab >= sup_{|w| = k} |[Q_w]_ab|`` from ``Y`` to ``X``. Then
+``b_X(Q_w x) <= G_XY(k) b_Y(x)`` entrywise (``b`` the vector of block norms,
+``|x| <= |b_E(x)|_2``), and splitting a word gives ``G_XZ(j + l) <= G_XY(j)
+G_YZ(l)``.
+
+* *Exact rows.* The rows of agent ``i`` in ``Q_L`` depend only on the bits of
+  ``i``'s in-edges, so the row block ``a`` of ``Q_w`` depends only on the
+  edges upstream of ``a``. :func:`row_sups` propagates it backwards in time,
+  ``R <- R Q_{L_t}``, branching only over the edges whose receiver rows ``R``
+  reads (a bit ``R`` does not read is taken as a delivery: it leaves ``R``
+  unchanged and allows every other pattern, the dominant choice), and gives
+  ``G(k)_{a,:}`` exactly up to the depth where the branches exceed
+  :data:`NODE_CAP`.
+* *Beyond*: the smallest split ``min_j G(j) G(k - j)`` (a rigorous bound).
+* *Tail.* If ``e^{rate K T} |G_PP(K)|_2 = c < 1``, a word of length ``i + m K
+  + j`` (latest part ``i < K``) has ``e^{rate t} |E_s Q_w| <= phi e^{rate (s +
+  h + i T)} |F_a G_EP(i)|_2 c^m e^{rate j T} |G_PE(j)|_2`` with ``F_a =
+  [|[E_{s_a}]_cd|]``; so ``kappa`` is the largest of the Euclidean values over
+  the lengths below some ``j`` and that product at ``j``. The rate limit of
+  the bounds is ``max_K -ln |G_PP(K)|_2 / (K T)``.
+
+:func:`periodic_rate` reports the decay of the slowest *periodic* admissible
+word it tries (``-ln rho(Q_w) / (|w| T)``: bursts of ``M`` losses in phase,
+staggered by edge, one edge shifted), an exact upper bound on any certifiable
+rate (a lower bound on the joint spectral radius).
+
+Gains
+-----
+``gamma_D``: the noise of edge ``e`` enters at a delivered exchange through
+``X_e`` (:attr:`.PeriodMaps.X`), so ``gamma_D <= sup_s sum_j sup_{|w| = j}
+|E_s Q_w [X_1 ... X_E]|`` (dropping the lost columns does not increase a
+norm). ``gamma_C``: the flow input of a period enters through ``J_L int_0^T
+E_u R d du``, ``J_L = I + sum_e b_e Bz_e``, with ``|Y int_0^T E_u R d du| <=
+|Y Gh| |d|_inf`` where ``T int_0^T E_u R R^T E_u^T du <= Gh Gh^T``
+(Cauchy-Schwarz in ``L2[0, T]``; at ``M = 0`` the whole sum at once, as the
+nominal exact rung); the current interval adds ``int_0^s |E_u R| du``. Each
+term is exact where the words are enumerated and a block bound beyond; the
+terms after ``L`` periods are bounded through the same splits (``c0``: the
+contraction at rate 0) and added.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..blockflow import spectral_norms, sup_flow_norm
+from ..errordyn import ErrorDynamics
+from ..exceptions import CertificateError
+from .blocks import block_data
+from .contraction import block_model
+from .periodmap import PeriodMaps, period_maps
+from .spec import Imperfections
+
+__all__ = [
+    "ARGUMENT",
+    "AUTO_LIMIT",
+    "LossWordConstants",
+    "loss_word_certificate",
+    "loss_word_constants",
+    "periodic_rate",
+    "row_sups",
+    "word_constants",
+    "word_sups",
+]
+
+Array = NDArray[np.float64]
+Index = NDArray[np.int64]
+
+#: largest ``n p`` for which ``certify`` tries the loss-word certificate unasked (measured,
+#: block certificate included, one BLAS thread: about 5 s at 16 states, 19 s at 60 on the
+#: 10-agent ring of ``benchmarks/robust.py``; the exact rows are what costs)
+AUTO_LIMIT = 64
+#: branches (row products) kept per depth of the exact row enumeration
+NODE_CAP = 40_000
+#: in-edges of one agent up to which its jumps are enumerated (beyond: a triangle bound)
+MAX_IN_EDGES = 10
+#: full admissible words enumerated per length (times grid points, see ``FLOP_CAP``)
+WORD_CAP = 5_000
+#: multiply-adds allowed to the full-word enumeration
+FLOP_CAP = 4e9
+#: longest word length of the block bounds (beyond: the certificate gives up)
+MAX_LENGTH = 400
+#: longest word length of the bounds' ends (the earliest part of the tail, the gain sums)
+END_LENGTH = 1500
+#: longest word length multiplied out (where the words are few, as at ``M = 0``)
+FULL_LENGTH = 4000
+#: relative size at which a sum's rigorous tail stops the sum
+TAIL_RTOL = 1e-4
+#: cells of the Gram integral of the flow input (cheap: one matrix)
+GRAM_GRID = 4096
+#: pieces of the period with one Gram factor each (Cauchy-Schwarz per piece)
+GRAM_PIECES = 1
+#: per-hop scalings ``theta^hop`` of the block norms tried for the tail of route 2
+THETAS = (1.0, 0.7, 0.5, 0.3, 0.1, 0.03, 0.01, 0.003)
+_INFL = 1 + 1e-9
+
+
+@dataclass(frozen=True)
+class LossWordConstants:
+    """Constants of the loss-word certificate at one rate.
+
+    Attributes
+    ----------
+    rate, kappa, gamma_c, gamma_d : float
+    rate_limit : float
+        Largest rate the block bounds certify (``max_K -ln|G(K)|_2 / (K T)``).
+    periodic_rate : float
+        Decay of the slowest periodic admissible word tried: no certificate
+        can claim a higher rate.
+    horizon : int
+        ``K``: words of length ``K`` contract at ``rate`` (the tail).
+    exact_lengths : int
+        Word lengths over which every admissible word was multiplied out.
+    blocks, edges : int
+    """
+
+    rate: float
+    kappa: float
+    gamma_c: float
+    gamma_d: float
+    rate_limit: float
+    periodic_rate: float
+    horizon: int
+    exact_lengths: int
+    blocks: int
+    edges: int
+
+
+def _blocks(ed: ErrorDynamics) -> list[Index]:
+    """Positions of the non-empty ``(agent, hop)`` blocks in the period maps' order."""
+    return [np.arange(a, b) for (_, _, a, b) in ed.blocks if b > a]
+
+
+def _edge_rows(pm: PeriodMaps) -> list[Index]:
+    return [np.flatnonzero(np.any(Z != 0, axis=1)) for Z in pm.Z]
+
+
+def _block_norms(R: Array, cols: list[Index], scales: list[list[Array]] | None) -> Array:
+    """``max over the stack of |R[:, :, cols_b] S_b|_2`` per scaling and column block.
+
+    The column blocks are padded to one size (zero columns do not change a
+    norm) and the norms of the blocks that are not zero are taken at once.
+    """
+    nb = len(cols)
+    dmax = max(len(c) for c in cols)
+    N = R.shape[2]
+    pad = np.full((nb, dmax), N)
+    for b, c in enumerate(cols):
+        pad[b, :len(c)] = c
+    Rx = np.concatenate([R, np.zeros((*R.shape[:2], 1))], axis=2)[:, :, pad]
+    Rx = Rx.transpose(0, 2, 1, 3)  # (nodes, nb, d_a, dmax)
+    live = np.flatnonzero(np.any(Rx != 0, axis=(0, 2, 3)))
+    out = np.zeros((1 if scales is None else len(scales), nb))
+    if not live.size:
+        return out
+    for v, S in enumerate([None] if scales is None else scales):
+        Y = Rx[:, live]
+        if S is not None:
+            Sp = np.zeros((live.size, dmax, dmax))
+            for k, b in enumerate(live.tolist()):
+                d = len(cols[b])
+                Sp[k, :d, :d] = S[b]
+            Y = Y @ Sp
+        # |Y|_2 >= |Y|_F / sqrt(rank): only the blocks whose Frobenius norm reaches the
+        # largest one over that can be the largest spectral norm
+        fro = np.sqrt(np.einsum("nbij,nbij->nb", Y, Y))
+        cut = fro.max(axis=0) / math.sqrt(min(Y.shape[-2:])) * (1 - 1e-9)
+        nodes, blk = np.nonzero(fro >= cut[None])
+        best = np.zeros(live.size)
+        np.maximum.at(best, blk, spectral_norms(Y[nodes, blk]))
+        out[v, live] = best
+    return out
+
+
+def row_sups(pm: PeriodMaps, cols: list[Index], a: int, M: int, depth: int,
+             node_cap: int = NODE_CAP, start: Array | None = None,
+             scales: list[list[Array]] | None = None) -> list[Array]:
+    """``[sup_{|w| = k} |[Q_w]_ab|_2]_b`` for ``k = 0, 1, ...`` while the branches fit.
+
+    Parameters
+    ----------
+    pm : PeriodMaps
+        Delay-free period maps (:func:`multihop.robust.periodmap.period_maps`).
+    cols : list of ndarray
+        Positions of each block.
+    a : int
+        The row block.
+    M : int
+        At most ``M`` consecutive losses per edge.
+    depth : int
+        Longest word.
+    node_cap : int
+        Stop before a depth whose branches exceed this.
+    start : ndarray (d_a, d_a), optional
+        Left factor of the row block (``P_a^{1/2}``; default the identity).
+    scales : list of list of ndarray, optional
+        Right factors per column block (``P_b^{-1/2}``), one list per variant.
+
+    Returns
+    -------
+    list of ndarray (variants, blocks)
+        Entry ``k``: the exact sup over the admissible words of length ``k``
+        of ``|S [Q_w]_ab T_b|_2`` (rounded up).
+
+    Examples
+    --------
+    >>> from multihop import design, example_scenario
+    >>> from multihop.errordyn import error_dynamics
+    >>> ed = error_dynamics(design(example_scenario("paper")))
+    >>> pm = period_maps(ed)
+    >>> rows = row_sups(pm, _blocks(ed), 4, M=0, depth=3)
+    >>> Q = pm.E_T + sum(pm.Z)
+    >>> blk = _blocks(ed)
+    >>> bool(abs(rows[3][0, 0] - np.linalg.norm(np.linalg.matrix_power(Q, 3)[blk[4]][:, blk[0]], 2))
+    ...      < 1e-9)
+    True
+    """
+    N = pm.E_T.shape[0]
+    E = len(pm.Z)
+    rows_e = _edge_rows(pm)
+    Qall = pm.E_T + sum(pm.Z, np.zeros((N, N)))
+    R = np.eye(N)[cols[a]][None]
+    if start is not None:
+        R = start @ R
+    cnt = np.zeros((1, E), dtype=np.int64)
+    out = [_block_norms(R, cols, scales)]
+    for _ in range(depth):
+        rel = np.stack([np.any(R[:, :, r] != 0, axis=(1, 2)) for r in rows_e], axis=1) \
+            if E else np.zeros((R.shape[0], 0), dtype=bool)
+        ids = np.flatnonzero(rel.any(axis=0)) if M > 0 else np.zeros(0, dtype=np.int64)
+        if 2.0 ** len(ids) > node_cap:  # too many edges read at once: stop here
+            return out
+        allow = rel[:, ids] & (cnt[:, ids] < M)
+        base = R @ Qall
+        RZ = [R[:, :, rows_e[e]] @ pm.Z[e][rows_e[e]] for e in ids]  # Z_e: receiver rows
+        kids, kcnt, total = [], [], 0
+        for lost in itertools.product((False, True), repeat=len(ids)):
+            lv = np.array(lost, dtype=bool)
+            ok = np.all(allow[:, lv], axis=1) if lv.any() else np.ones(R.shape[0], bool)
+            if not ok.any():
+                continue
+            child = base[ok].copy()
+            for k in np.flatnonzero(lv):
+                child -= RZ[k][ok]
+            c = np.zeros((int(ok.sum()), E), dtype=np.int64)
+            c[:, ids] = np.where(lv, cnt[ok][:, ids] + 1, 0)
+            kids.append(child)
+            kcnt.append(c)
+            total += child.shape[0]
+            if total > node_cap:
+                return out
+        R = np.concatenate(kids)
+        cnt = np.concatenate(kcnt)
+        out.append(_block_norms(R, cols, scales))
+    return out
+
+
+def _admissible_letters(cnt: Index, M: int, E: int
+                        ) -> list[tuple[NDArray[np.bool_], NDArray[np.bool_]]]:
+    """Per loss set (bit vector), the nodes that may lose it and their new counters."""
+    out = []
+    for lost in itertools.product((False, True), repeat=E):
+        lv = np.array(lost, dtype=bool)
+        ok = np.all(cnt[:, lv] < M, axis=1) if lv.any() else np.ones(cnt.shape[0], bool)
+        if ok.any():
+            out.append((lv, ok))
+    return out
+
+
+@dataclass(frozen=True)
+class WordSups:
+    """Per length ``j`` and grid point ``s_a``, sups over every admissible word of length ``j``.
+
+    ``kappa[j, a] = sup_w |E_{s_a} Q_w|``, ``noise[j, a] = sup_w |E_{s_a} Q_w X|``,
+    ``flow[j, a] = sup_{w, L} sum_p |E_{s_a} Q_w J_L Gh_p|`` (``wL`` admissible);
+    ``flow_gram[a]``: with one word per length (``M = 0``), the Cauchy-Schwarz bound
+    of the whole sum ``sum_j sum_p |E_{s_a} Q_w J Gh_p xi_jp|`` over the computed
+    lengths (``|xi| <= 1``; :func:`multihop.certificate.direct` does the same), else
+    ``None``; ``horizon``: the first length ``K`` with ``e^{rate K T} sup_w |Q_w| < 1``
+    (0: none among the computed ones).
+    """
+
+    kappa: Array
+    noise: Array
+    flow: Array
+    flow_gram: Array | None = None
+    horizon: int = 0
+
+    @property
+    def lengths(self) -> int:
+        """Lengths covered (``0 .. lengths - 1``)."""
+        return int(self.kappa.shape[0])
+
+
+def word_sups(pm: PeriodMaps, M: int, Es: Array, X: Array, Gh: Array, rate: float,
+              max_length: int, word_cap: int = WORD_CAP, flop_cap: float = FLOP_CAP
+              ) -> WordSups:
+    """Exact sups over the full admissible words, for the lengths whose words fit the caps.
+
+    The words grow forward in time (``P <- Q_L P``) from the loss counters 0,
+    with a leading letter ``J_L`` for the flow input (so ``flow`` at ``j`` uses
+    words of ``j + 1`` letters). Stops once the tail after a length ``K`` (the
+    first with ``e^{rate K T} sup_w |Q_w| = c < 1``) is below ``c^m <= TAIL_RTOL``.
+    """
+    N = pm.E_T.shape[0]
+    E = len(pm.Z)
+    g = Es.shape[0]
+    if M and word_cap < 2.0 ** E:  # one round alone has too many loss patterns
+        z = np.zeros((0, g))
+        return WordSups(z, z, z)
+    Qall = pm.E_T + sum(pm.Z, np.zeros((N, N)))
+    P = np.eye(N)[None]
+    cnt = np.zeros((1, E), dtype=np.int64)
+    # flow words: the jump J_L of the input's own round first (its counters), then Q's
+    lost = np.array(list(itertools.product((0, 1), repeat=E)), dtype=np.int64) if M \
+        else np.zeros((1, E), dtype=np.int64)
+    J = np.stack([np.eye(N) + sum((pm.Bz[e] for e in range(E) if not lv[e]),
+                                  np.zeros((N, N))) for lv in lost])
+    PF, cntF = J[:, None] @ Gh[None], lost  # (words, pieces, N, r)
+    kap, noi, flo = [], [], []
+    Qc, W = np.zeros((N, N)), 0.0
+    K, c0 = 0, 1.0
+    for j in range(max_length):
+        cost = (P.shape[0] + PF.shape[0] * PF.shape[1]) * g * N**3
+        if P.shape[0] > word_cap or PF.shape[0] > word_cap or cost > flop_cap:
+            break
+        EP = np.einsum("aij,wjk->awik", Es, P)
+        kap.append(spectral_norms(EP).max(axis=1))
+        noi.append(spectral_norms(EP @ X).max(axis=1) if X.size else np.zeros(g))
+        flo.append(spectral_norms(np.einsum("aij,wpjk->awpik", Es, PF)).sum(axis=2)
+                   .max(axis=1) if Gh.size else np.zeros(g))
+        if M == 0 and Gh.size:
+            for Y in PF[0]:
+                w = max(float(spectral_norms(Y)), 1e-300)
+                Qc += Y @ Y.T / w
+                W += w
+        flop_cap -= cost
+        full = float(spectral_norms(P).max())
+        if not K and j and full * math.exp(rate * j * pm.T) < 1:
+            K, c0 = j, full
+        if K and j % K == 0 and c0 ** (j // K) <= TAIL_RTOL * 1e-3:
+            break
+        P, cnt = _grow(P, cnt, pm, Qall, M)
+        PF, cntF = _grow(PF, cntF, pm, Qall, M)
+    z = np.zeros((0, g))
+    gram = None
+    if M == 0 and Gh.size:
+        Y = Es @ Qc @ Es.transpose(0, 2, 1)
+        lam = np.linalg.eigvalsh((Y + Y.transpose(0, 2, 1)) / 2)[:, -1]
+        gram = np.sqrt(W * np.maximum(lam, 0.0) * (1 + 1e-9)) * (1 + 1e-9)
+    return WordSups(np.array(kap) if kap else z, np.array(noi) if noi else z,
+                    np.array(flo) if flo else z, gram, K)
+
+
+def _grow(P: Array, cnt: Index, pm: PeriodMaps, Qall: Array, M: int) -> tuple[Array, Index]:
+    """Every admissible one-letter extension ``Q_L P`` of every word."""
+    if M == 0:
+        return Qall @ P, cnt
+    E = len(pm.Z)
+    base = Qall @ P
+    ZP = [Z @ P for Z in pm.Z]
+    kids, kc = [], []
+    for lv, ok in _admissible_letters(cnt, M, E):
+        child = base[ok].copy()
+        for e in np.flatnonzero(lv):
+            child -= ZP[e][ok]
+        kids.append(child)
+        kc.append(np.where(lv, cnt[ok] + 1, 0))
+    return np.concatenate(kids), np.concatenate(kc)
+
+
+def periodic_rate(pm: PeriodMaps, M: int) -> float:
+    """Slowest decay rate of the periodic admissible words tried (an exact upper bound).
+
+    Words of period ``M + 1``: on every edge ``M`` losses then a delivery, in
+    phase, staggered by edge, and every single-edge shift pattern
+    (``-ln rho(Q_w) / ((M + 1) T)``), and the all-delivered round.
+
+    Examples
+    --------
+    >>> from multihop import design, example_scenario
+    >>> from multihop.errordyn import error_dynamics
+    >>> pm = period_maps(error_dynamics(design(example_scenario("paper"))))
+    >>> bool(periodic_rate(pm, 2) < periodic_rate(pm, 0))   # losses slow the decay
+    True
+    """
+    N, E, T = pm.E_T.shape[0], len(pm.Z), pm.T
+    Qall = pm.E_T + sum(pm.Z, np.zeros((N, N)))
+
+    def rate_of(phases: list[int]) -> float:
+        P = np.eye(N)
+        for k in range(M + 1):
+            Q = Qall.copy()
+            for e in range(E):
+                if (k + phases[e]) % (M + 1) != M:
+                    Q -= pm.Z[e]
+            P = Q @ P
+        rho = float(np.max(np.abs(np.linalg.eigvals(P))))
+        return -math.log(rho) / ((M + 1) * T) if rho > 0 else math.inf
+
+    cands = [[0] * E, list(range(E))]
+    if M > 0:
+        cands += [[1 if f == e else 0 for f in range(E)] for e in range(E)]
+    best = min(rate_of(c) for c in cands)
+    rho0 = float(np.max(np.abs(np.linalg.eigvals(Qall))))
+    return min(best, -math.log(rho0) / T if rho0 > 0 else math.inf)
+
+
+def _gram_factor(pm: PeriodMaps, grid: int, fine: int = GRAM_GRID,
+                 pieces: int = GRAM_PIECES) -> tuple[Array, Array]:
+    """``sqrt(T / P) Gh_p`` per piece (``int_{I_p} E_u R R^T E_u^T du <= Gh_p Gh_p^T``),
+    and ``c(s_a) >= int_0^{s_a+h} |E_u R| du`` (rigorous between grid points: ``|(E_delta
+    - I) R| <= (e^{|A| h} - 1) |R|``, ``(a + b)(a + b)^T <= (1 + t) a a^T + (1 + 1/t) b b^T``)."""
+    N = pm.E_T.shape[0]
+    if not pm.R.size:
+        return np.zeros((pieces, N, 0)), np.zeros(grid)
+    h = pm.T / fine
+    Eu = pm.flows(np.arange(fine) * h)
+    nR = float(np.linalg.norm(pm.R, 2))
+    normA = max(float(np.linalg.norm(f, 2)) for f in pm.flow)
+    e_h = math.expm1(normA * h) * nR
+    t = max(e_h / max(nR, 1e-300), 1e-12)
+    inner = (1 + t) * (pm.R @ pm.R.T) + (1 + 1 / t) * e_h**2 * np.eye(N)
+    per = fine // pieces
+    Gh = []
+    for p in range(pieces):
+        G = sum((h * (E @ inner @ E.T) for E in Eu[p * per:(p + 1) * per]), np.zeros((N, N)))
+        w, V = np.linalg.eigh((G + G.T) / 2)
+        Gh.append(V * np.sqrt(np.maximum(w, 0.0) * (1 + 1e-10)) * (1 + 1e-10)
+                  * math.sqrt(pm.T / pieces))
+    nE = spectral_norms(Eu)
+    cell = h * (spectral_norms(Eu @ pm.R) + nE * e_h)
+    cum = np.cumsum(cell)
+    # c(s_a) for s in the a-th coarse cell: the integral up to its end
+    ends = (np.arange(1, grid + 1) * fine) // grid - 1
+    return np.asarray(np.stack(Gh), dtype=np.float64), cum[ends]
+
+
+def block_norms_P(ed: ErrorDynamics, M: int, rate: float) -> list[tuple[Array, Array]]:
+    """Per block ``(P_a^{1/2}, P_a^{-1/2})``: the block norm of
+    :func:`multihop.robust.contraction.block_model` at ``rate`` (identity where none)."""
+    imp = Imperfections(max_consecutive_losses=M)
+    T = ed.design.period
+    by_key = {b.key: b for b in block_data(ed)}
+    out = []
+    for (i, r, a, b) in ed.blocks:
+        if b <= a:
+            continue
+        d = b - a
+        try:
+            bm = block_model(by_key[i, r], imp, T, rate) if M else None
+        except CertificateError:
+            bm = None
+        out.append((np.eye(d), np.eye(d)) if bm is None else (bm.Ph, bm.Pmh))
+    return out
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Exact rows of the four norm pairs: ``ee`` (Euclidean to Euclidean), ``ep``
+    (Euclidean rows, ``P`` columns), ``pe``, ``pp``; ``depth[a]`` per row block."""
+
+    ee: list[list[Array]]
+    ep: list[list[Array]]
+    pe: list[list[Array]]
+    pp: list[list[Array]]
+
+
+def _exact_rows(pm: PeriodMaps, cols: list[Index], M: int, depth: int,
+                norms: list[tuple[Array, Array]]) -> _Rows:
+    eye = [np.eye(len(c)) for c in cols]
+    pmh = [n[1] for n in norms]
+    ee, ep, pe, pp = [], [], [], []
+    for a in range(len(cols)):
+        e = row_sups(pm, cols, a, M, depth, scales=[eye, pmh])
+        p = row_sups(pm, cols, a, M, depth, start=norms[a][0], scales=[eye, pmh])
+        ee.append([x[0] for x in e])
+        ep.append([x[1] for x in e])
+        pe.append([x[0] for x in p])
+        pp.append([x[1] for x in p])
+    return _Rows(ee, ep, pe, pp)
+
+
+class _Lift:
+    """``G(k)`` for the four norm pairs: exact rows where enumerated, else the smallest
+    split ``min_j G_late(j) G_early(k - j)`` (``j`` up to the deepest exact row)."""
+
+    def __init__(self, rows: _Rows) -> None:
+        self.rows = rows
+        self.q = [len(r) - 1 for r in rows.ee]
+        self.jmax = max(1, max(self.q, default=1))
+        nb = len(self.q)
+        self.G: dict[str, list[Array]] = {k: [np.eye(nb)] for k in ("ee", "ep", "pe", "pp")}
+
+    def upto(self, k: int) -> None:
+        G, nb = self.G, len(self.q)
+        pairs = {"pp": ("pp", "pp"), "ep": ("ep", "pp"), "pe": ("pp", "pe"),
+                 "ee": ("ep", "pe")}
+        while len(G["pp"]) <= k:
+            n = len(G["pp"])
+            new = {}
+            for name, (lft, rgt) in pairs.items():
+                cand = np.full((nb, nb), np.inf)
+                for j in range(1, min(self.jmax, n - 1) + 1):
+                    cand = np.minimum(cand, G[lft][j] @ G[rgt][n - j])
+                    if name == "ee":
+                        cand = np.minimum(cand, G["ee"][j] @ G["ee"][n - j])
+                rows = getattr(self.rows, name)
+                for a in range(nb):
+                    if n <= self.q[a]:
+                        cand[a] = rows[a][n]
+                if not np.all(np.isfinite(cand)):
+                    raise CertificateError("the loss-word bounds need a row that could not"
+                                           " be enumerated at depth 1 (too many in-edges)")
+                new[name] = cand
+            for name, v in new.items():
+                G[name].append(v)
+
+    def norm(self, name: str, k: int) -> float:
+        self.upto(k)
+        return float(spectral_norms(self.G[name][k]))
+
+
+def loss_word_constants(ed: ErrorDynamics, M: int, rate: float, grid: int = 32,
+                        depth: int = 60) -> LossWordConstants:
+    """Rate, ``kappa`` and gains of the loss-word certificate (see the module docstring).
+
+    Parameters
+    ----------
+    ed : ErrorDynamics
+        Lemma-1 matrices of the design.
+    M : int
+        At most ``M`` consecutive losses on every edge (``0``: the nominal network).
+    rate : float
+        Rate to certify.
+    grid : int
+        Grid cells per period for the sups over ``s``.
+    depth : int
+        Deepest exact row enumeration.
+
+    Raises
+    ------
+    CertificateError
+        No word length contracts at ``rate`` within :data:`MAX_LENGTH`.
+
+    Examples
+    --------
+    >>> from multihop import certify, design, example_scenario
+    >>> from multihop.errordyn import error_dynamics
+    >>> obs = design(example_scenario("paper"))
+    >>> c = loss_word_constants(error_dynamics(obs), 0, 1.0)   # the nominal network
+    >>> nominal = certify(obs)
+    >>> bool(nominal.kappa * (1 - 1e-6) <= c.kappa <= 1.1 * nominal.kappa)
+    True
+    """
+    pm = period_maps(ed)
+    hops = np.array([r for (_, r, a, b) in ed.blocks if b > a])
+    return word_constants(pm, _blocks(ed), block_norms_P(ed, M, rate), M, rate, grid, depth,
+                          hops)
+
+
+def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, Array]],
+                   M: int, rate: float, grid: int = 32, depth: int = 60,
+                   levels: Array | None = None) -> LossWordConstants:
+    """:func:`loss_word_constants` of delay-free period maps ``pm`` with blocks ``cols``
+    and block norms ``norms`` (``(P_a^{1/2}, P_a^{-1/2})`` per block); ``levels``: the hop
+    of each block (every coupling goes to a higher one), for the scalings
+    ``theta^hop`` of the tail (:data:`THETAS`; the smallest ``kappa`` is kept)."""
+    T = pm.T
+    lim_p = periodic_rate(pm, M)
+    h = T / grid
+    s = np.arange(grid) * h
+    Es = pm.flows(s)
+    phi = float(sup_flow_norm(pm.flow, h).max())
+    X = np.hstack(pm.X) if pm.X else np.zeros((pm.E_T.shape[0], 0))
+    Gh, cint = _gram_factor(pm, grid)
+    words = word_sups(pm, M, Es, X, Gh, rate, max_length=FULL_LENGTH)
+    wt = np.exp(rate * (s + h)) * phi
+    full = _full_words(words, rate, T, wt, phi, cint, float(np.linalg.norm(X, 2)) if X.size
+                       else 0.0)
+    if full is not None:
+        kap, gc, gd, K, limit = full
+        return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit, lim_p,
+                                 K, words.lengths, len(cols), len(pm.Z))
+    lift = _Lift(_exact_rows(pm, cols, M, depth, norms))
+    F = _abs_blocks(Es, cols)
+    lev = np.zeros(len(cols)) if levels is None else np.asarray(levels, dtype=float)
+    best: tuple[float, float, float, int] | None = None
+    limit = -math.inf
+    JG = _jump_input(pm, cols, Gh, M)
+    for theta in THETAS if np.ptp(lev) > 0 else (1.0,):
+        lam = theta ** (lev - lev.min())
+        K, lim = _horizon(lift, lam, rate, T)
+        limit = max(limit, lim)
+        if not K:
+            continue
+        kap, sumA, c0 = _route2_kappa(lift, F, wt, words, lam, rate, T, K)
+        if best is not None and kap >= best[0]:
+            continue
+        gd = _gain(F, lift, sumA, c0, X, cols, words.noise, words.lengths, None, phi,
+                   lam) if X.size else 0.0
+        gc = _gain(F, lift, sumA, c0, JG, None, words.flow, words.lengths, cint, phi,
+                   lam) if Gh.size else 0.0
+        best = (kap, gc, gd, K)
+    if best is None:
+        raise CertificateError(f"the loss-word bounds do not contract at rate {rate:.6g}"
+                               f" within {MAX_LENGTH} periods (they allow rates below"
+                               f" {limit:.6g})")
+    kap, gc, gd, K = best
+    return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit,
+                             lim_p, K, words.lengths, len(cols), len(pm.Z))
+
+
+def _scaled(G: Array, lam: Array) -> Array:
+    """``Lambda G Lambda^{-1}``: the block norms of ``sqrt(lam_a) P_a`` (a scalar per block)."""
+    return np.asarray(lam[:, None] * G / lam[None, :], dtype=np.float64)
+
+
+def _horizon(lift: _Lift, lam: Array, rate: float, T: float) -> tuple[int, float]:
+    """First ``K`` with ``e^{rate K T} |Lambda G_PP(K) Lambda^{-1}|_2 < 1`` (0: none within
+    :data:`MAX_LENGTH`), and the rate limit of those bounds."""
+    limit = -math.inf
+    for k in range(1, MAX_LENGTH + 1):
+        lift.upto(k)
+        nk = float(spectral_norms(_scaled(lift.G["pp"][k], lam)))
+        limit = max(limit, -math.log(nk) / (k * T) if nk > 0 else math.inf)
+        if nk * math.exp(rate * k * T) < 1:
+            return k, limit
+    return 0, limit
+
+
+def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
+                  rate: float, T: float, K: int) -> tuple[float, float, float]:
+    """``(kappa, sum_i A_i, c0)`` of route 2 with the block scaling ``lam`` (module
+    docstring: latest part ``A_i = max_a |F_a G_EP(i) Lambda^{-1}|``, tail ``c``,
+    earliest part ``|Lambda G_PE(j)|``)."""
+    G = lift.G
+    A = [float(spectral_norms(F @ (G["ep"][i] / lam[None, :])).max()) for i in range(K)]
+    headw = max(A[i] * float(wt.max()) * math.exp(rate * i * T) for i in range(K))
+    kappa, j0, best = 1.0, 0, math.inf
+    while j0 <= END_LENGTH:
+        lift.upto(j0)
+        tail = headw * float(spectral_norms(lam[:, None] * G["pe"][j0])) \
+            * math.exp(rate * j0 * T)
+        best = min(best, max(kappa, tail))
+        if tail <= kappa:
+            break
+        bound = spectral_norms(F @ G["ee"][j0])
+        if j0 < words.lengths:
+            bound = np.minimum(bound, words.kappa[j0])
+        kappa = max(kappa, float(np.max(bound * wt)) * math.exp(rate * j0 * T))
+        j0 += 1
+    c0 = float(spectral_norms(_scaled(G["pp"][K], lam)))
+    return best, sum(A), c0
+
+
+def _full_words(words: WordSups, rate: float, T: float, wt: Array, phi: float, cint: Array,
+                nX: float) -> tuple[float, float, float, int, float] | None:
+    """Route 1, every admissible word multiplied out: ``(kappa, gamma_C, gamma_D, K,
+    rate_limit)`` where some enumerated length ``K`` has ``e^{rate K T} sup_w |Q_w| < 1``
+    (the grid point ``s = 0`` is ``|Q_w|`` itself), else ``None``.
+
+    Tails of the sums after ``L = m K`` terms: a word of length ``i + m K`` has
+    ``|E_s Q_w Y| <= sup |E_s Q_{w_i}| c0^m |Y|``, so they are at most
+    ``sum_{i < K} max_s sup |E_s Q_{w_i}| |Y| c0^m / (1 - c0)``.
+    """
+    n = words.lengths
+    if n < 2:
+        return None
+    full = words.kappa[:, 0]
+    ks = np.arange(n)
+    hit = np.flatnonzero((full * np.exp(rate * ks * T) < 1) & (ks > 0))
+    if not hit.size:
+        return None
+    K = int(hit[0])
+    with np.errstate(divide="ignore"):
+        limit = float(np.max(-np.log(full[1:]) / (ks[1:] * T)))
+    kappa = max(1.0, float(np.max(words.kappa[:K] * wt[None]
+                                  * np.exp(rate * ks[:K] * T)[:, None])))
+    c0 = float(full[K])
+    head = float(np.sum(words.kappa[:K].max(axis=1)))
+    nJ = float(words.flow[0, 0]) if words.flow.size else 0.0  # sup_L sum_p |J_L Gh_p|
+    gains = []
+    for terms, cur, nv in ((words.noise, np.zeros_like(cint), nX),
+                           (words.flow, cint, nJ)):
+        tot = np.cumsum(terms, axis=0)
+        for L in range(K, n + 1, K):
+            tail = head * nv * c0 ** (L // K) / (1 - c0)
+            if tail <= TAIL_RTOL * float(tot[L - 1].max()) or n < L + K:
+                gains.append(float(np.max(cur + phi * tot[L - 1])) + phi * tail)
+                break
+        else:
+            return None
+    if words.flow_gram is not None:  # every computed length at once (Cauchy-Schwarz)
+        L = (n // K) * K
+        tail = head * nJ * c0 ** (L // K) / (1 - c0) + float(words.flow[L:].sum(axis=0).max())
+        gains[1] = min(gains[1], float(np.max(cint + phi * words.flow_gram)) + phi * tail)
+    return kappa, gains[1], gains[0], K, limit
+
+
+def _abs_blocks(Y: Array, cols: list[Index]) -> Array:
+    """``[|Y_cd|_2]_cd`` (rounded up) for a stack ``Y`` ``(m, N, N)``: ``(m, nb, nb)``
+    (blocks padded with zero rows and columns to one size)."""
+    nb, N = len(cols), Y.shape[-1]
+    dmax = max(len(c) for c in cols)
+    pad = np.full((nb, dmax), N)
+    for b, c in enumerate(cols):
+        pad[b, :len(c)] = c
+    Yx = np.zeros((Y.shape[0], N + 1, N + 1))
+    Yx[:, :N, :N] = Y
+    blk = Yx[:, pad[:, None, :, None], pad[None, :, None, :]]  # (m, nb, nb, dmax, dmax)
+    return np.asarray(spectral_norms(blk), dtype=np.float64)
+
+
+def _jump_input(pm: PeriodMaps, cols: list[Index], Gh: Array, M: int) -> Array:
+    """``sup_L sum_p |[J_L Gh_p]_c|_2`` per block (block ``c``'s rows read its agent's bits)."""
+    N = pm.E_T.shape[0]
+    if not Gh.size:
+        return np.zeros(len(cols))
+    rows_e = _edge_rows(pm)
+    out = np.zeros(len(cols))
+    for c, idx in enumerate(cols):
+        into = [e for e, r in enumerate(rows_e) if np.intersect1d(r, idx).size]
+        if M and len(into) > MAX_IN_EDGES:  # the triangle inequality over the edges
+            out[c] = float(spectral_norms(np.eye(N)[idx][None] @ Gh).sum()) + sum(
+                float(spectral_norms(pm.Bz[e][idx][None] @ Gh).sum()) for e in into)
+            continue
+        best = 0.0
+        pats = itertools.product((False, True), repeat=len(into)) if M \
+            else [(False,) * len(into)]
+        for lost in pats:
+            Jc = np.eye(N)[idx] + sum((pm.Bz[e][idx] for e, lo in zip(into, lost, strict=True)
+                                       if not lo), np.zeros((len(idx), N)))
+            best = max(best, float(spectral_norms(Jc[None] @ Gh).sum()))
+        out[c] = best
+    return out
+
+
+def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[Index] | None,
+          exact: Array, nex: int, current: Array | None, phi: float, lam: Array) -> float:
+    """``sup_a [current(a) + phi sum_j min(exact_j(a), |F_a G_ee(j) v|)]``, ``v`` the input's
+    block norms (``cols`` given: of the matrix ``v``'s row blocks); the terms from ``J``
+    on are at most ``sumA |G_pe(J) v| / (1 - c0)`` (module docstring), which is added."""
+    if cols is not None:
+        v = np.array([float(spectral_norms(v[c])) for c in cols])
+    grid = F.shape[0]
+    cur = np.zeros(grid) if current is None else current
+    tot = np.zeros(grid)
+    G = lift.G
+    for j in range(END_LENGTH + 1):
+        lift.upto(j)
+        tail = sumA * float(np.linalg.norm(lam * (G["pe"][j] @ v))) / (1 - c0)
+        if tail <= TAIL_RTOL * float(tot.max()) or (j >= END_LENGTH and math.isfinite(tail)):
+            return float(np.max(cur + phi * tot)) + phi * tail
+        term = np.linalg.norm(F @ (G["ee"][j] @ v), axis=1)
+        if j < nex:
+            term = np.minimum(term, exact[j])
+        tot += term
+    raise CertificateError("the loss-word gains did not converge")
+
+
+ARGUMENT = ("exact period map of the synchronous exchanges under every loss word with at"
+            " most M consecutive losses per edge: rows of the products enumerated exactly"
+            " over the loss patterns of the edges upstream, beyond by products of those"
+            " bounds in block norms, kappa the sup over the words shorter than a length"
+            " whose words all contract (rigorous tail), gains summed the same way"
+            " (robust.losswords)")
+
+
+def loss_word_certificate(ed: ErrorDynamics, M: int, target: float, lower: bool,
+                          other: float | None) -> tuple[LossWordConstants, list[str]] | None:
+    """The loss-word constants at the rate the certificate rule compares, with its notes.
+
+    ``target``: the rate asked for (``lower``: it may be lowered, to 0.9 of
+    :func:`periodic_rate` where that is below it); ``other``: the rate of the
+    other certificate, tried next (at one rate the smaller ``kappa`` wins).
+    ``None`` where no tried rate contracts.
+    """
+    pm = period_maps(ed)
+    lim = periodic_rate(pm, M)
+    first = target if not lower or lim > target else 0.9 * lim
+    tries = [first] + ([other] if lower and other is not None and other < first
+                       * (1 - 1e-6) else [])
+    for r in tries:
+        if not r > 0:
+            continue
+        try:
+            c = loss_word_constants(ed, M, r)
+        except CertificateError:
+            continue
+        notes = [ARGUMENT, f"periodic admissible loss words decay at rate {lim:.6g}: no"
+                 " certificate of this set can claim more (exact lower bound on the joint"
+                 " spectral radius)"]
+        if r < target:
+            notes.append(f"rate lowered from {target:.6g} to {r:.6g}: below the periodic"
+                         " loss words' rate, with the margin of the block certificate")
+        return c, notes
+    return None
