@@ -80,6 +80,7 @@ def test_tail_is_rigorous_and_tight_on_the_known_switched_system(M):
         word_constants(pm, [np.arange(2)], norms, M, 1.01 * jsr_rate)
 
 
+@pytest.mark.slow  # a certificate of the own-gain paper design (~2 s)
 def test_nominal_network_is_the_nominal_certificate(paper_own_design):
     obs = paper_own_design
     nominal = certify(obs)
