@@ -118,8 +118,9 @@ def _spin(seconds: float) -> None:  # pragma: no cover - runs in a child process
         x += 1
 
 
-def measure(quick: bool = False) -> list[dict[str, Any]]:
-    """One row per case, with two busy processes loading the machine (bounded in time)."""
+def measure(quick: bool = False, only: tuple[str, ...] = ()) -> list[dict[str, Any]]:
+    """One row per case (``only``: the cases whose label contains one of these), with two
+    busy processes loading the machine (bounded in time)."""
     import multiprocessing as mp
 
     load = [mp.Process(target=_spin, args=(120.0 if quick else 1800.0,), daemon=True)
@@ -127,19 +128,22 @@ def measure(quick: bool = False) -> list[dict[str, Any]]:
     for proc in load:
         proc.start()
     try:
-        return _measure(quick)
+        return _measure(quick, only)
     finally:
         for proc in load:
             proc.terminate()
             proc.join()
 
 
-def _measure(quick: bool) -> list[dict[str, Any]]:
+def _measure(quick: bool, only: tuple[str, ...] = ()) -> list[dict[str, Any]]:
     import multihop
     from multihop.robust import Imperfections, search
 
     rows = []
     for label, kind, imp in CASES[:2] if quick else CASES:
+        if only and not any(o in label for o in only):
+            continue
+        when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
         obs = multihop.design(scenario(kind))
         try:
             cert, t1 = _certify(obs, imp, 1)
@@ -150,7 +154,7 @@ def _measure(quick: bool) -> list[dict[str, Any]]:
         if not imp:  # nominal: only the thread policy is measured here
             rows.append({"case": label, "states": obs.scenario.n * obs.scenario.p,
                          "rate": cert.rate, "requested": obs.rate, "kappa": cert.kappa,
-                         "seconds_1_thread": t1, "seconds_default": tn})
+                         "seconds_1_thread": t1, "seconds_default": tn, "measured": when})
             continue
         found = search(obs, Imperfections(**imp), cert.rate, periods=40 if quick else 150,
                        starts=2 if quick else 3)
@@ -161,6 +165,7 @@ def _measure(quick: bool) -> list[dict[str, Any]]:
             "decay_found": found.decay, "rate_ratio": cert.rate / found.decay
             if found.decay > 0 and math.isfinite(found.decay) else None,
             "schedule": found.schedule, "seconds_1_thread": t1, "seconds_default": tn,
+            "source": getattr(cert.details, "source", None), "measured": when,
         })
     return rows
 
@@ -218,22 +223,26 @@ def markdown(rows: list[dict[str, Any]]) -> list[str]:
            " core for BLAS, back to back on the same machine while two busy processes load"
            " both cores.", "",
            "| case | states | rate (requested) | kappa | found | kappa ratio | decay found |"
-           " rate ratio | s, 1 thread | s, default |",
-           "|---|---|---|---|---|---|---|---|---|---|"]
+           " rate ratio | s, 1 thread | s, default | argument |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
-            out.append(f"| {r['case']} | | refused: {r['error']} | | | | | | | |")
+            out.append(f"| {r['case']} | | refused: {r['error']} | | | | | | | | |")
             continue
         if "kappa_found" not in r:
             out.append(f"| {r['case']} | {r['states']} | {r['rate']:.4g} ({r['requested']:g}) |"
                        f" {r['kappa']:.4g} | | | | | {r['seconds_1_thread']:.3g} |"
-                       f" {r['seconds_default']:.3g} |")
+                       f" {r['seconds_default']:.3g} | nominal |")
             continue
         rr = "" if r["rate_ratio"] is None else f"{r['rate_ratio']:.2f}"
         out.append(f"| {r['case']} | {r['states']} | {r['rate']:.4g} ({r['requested']:g}) |"
                    f" {r['kappa']:.4g} | {r['kappa_found']:.4g} | {r['kappa_ratio']:.3g}x |"
                    f" {r['decay_found']:.4g} | {rr} | {r['seconds_1_thread']:.3g} |"
-                   f" {r['seconds_default']:.3g} |")
+                   f" {r['seconds_default']:.3g} | {r.get('source') or ''} |")
+    dates = sorted({r["measured"] for r in rows if r.get("measured")})
+    if dates:
+        out += ["", "Rows measured (`python -m benchmarks.robust`, `--only` reruns some rows and"
+                " keeps the others): " + ", ".join(dates) + "."]
     return [*out, "", NOTES, ""]
 
 
@@ -241,6 +250,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="two cases, short searches")
     ap.add_argument("--markdown", action="store_true", help="splice section (g) into RESULTS.md")
+    ap.add_argument("--only", default="",
+                    help="comma-separated substrings of case labels: rerun those rows only")
     ap.add_argument("--render-only", action="store_true",
                     help="re-render section (g) from results.json without measuring")
     args = ap.parse_args()
@@ -248,8 +259,13 @@ def main() -> None:
     if args.render_only:
         rows = json.loads(path.read_text())["robust"]
     else:
-        rows = measure(args.quick)
+        only = tuple(o for o in args.only.split(",") if o)
+        rows = measure(args.quick, only)
         data = json.loads(path.read_text()) if path.exists() else {}
+        if only:   # the other rows as they were, in the order of CASES
+            fresh = {r["case"]: r for r in rows}
+            old = {r["case"]: r for r in data.get("robust", [])}
+            rows = [fresh.get(c) or old[c] for c, _, _ in CASES if c in fresh or c in old]
         data["robust"] = rows
         if not args.quick:
             path.write_text(json.dumps(data, indent=1, default=float))
