@@ -171,7 +171,7 @@ def _measure(quick: bool, only: tuple[str, ...] = ()) -> list[dict[str, Any]]:
 
 
 #: why the targets are missed (kept with the table when it is regenerated)
-NOTES = """### Which argument gave each row; why the jitter and M targets are missed (issue 20 open)
+NOTES = """### Which argument gave each row; why targets are missed
 
 * **Delay and Bernoulli loss (met).** Without jitter the exchanges are
   synchronous and the error has an exact period map (sampled at `kT`, applied
@@ -198,9 +198,23 @@ NOTES = """### Which argument gave each row; why the jitter and M targets are mi
   exactly the synchronous transient) the order does not matter and the
   perturbation route would apply; on deeper networks the limit set is every
   firing order, which needs products over orders. Not built.
-* **At most M consecutive losses (target 10x; not met).** Also the block
-  certificate; the exact route needs products over loss patterns (`2^edges`
-  per round). `M = 0` is the nominal certificate itself.
+* **At most M consecutive losses (`robust.losswords`, argument "loss
+  words").** Without jitter and delay the error is a constrained switched
+  system `x+ = Q_L x` (`Q_L` affine in the delivery bits; on every edge at
+  most M losses in a row). Where the admissible words are few every product
+  is formed exactly, with an exact tail (every word of some length K
+  contracts, so longer words split), and `M = 0` is the nominal exact
+  certificate. Otherwise each `(agent, hop)` row block is enumerated exactly
+  over the loss patterns of the edges upstream of it (agent `i`'s rows read
+  only `i`'s in-edge bits), up to a branch budget, and longer words are
+  bounded by products of those bounds in the block norms, with a tail tested
+  in norms scaled by `theta^hop`. Where the kappa target is missed (the
+  10-agent ring) the deep hops are enumerable only a few periods deep within
+  the budget, and the products of bounds beyond that add independently chosen
+  worst cases (profiled by the helper that built it: about 27x is lost
+  before the tail; a four times larger budget halves kappa at seven times the
+  time). The search's largest transient is itself a lower bound: exact
+  products of periodic burst words reach larger ones.
 * **rate (target 0.8x).** Where the block norms do not allow the requested
   rate, the certificate claims 0.9 of the rate they allow
   (`robust.certify.RATE_MARGIN`); the search's slowest decay is the exact
@@ -239,6 +253,15 @@ def markdown(rows: list[dict[str, Any]]) -> list[str]:
                    f" {r['kappa']:.4g} | {r['kappa_found']:.4g} | {r['kappa_ratio']:.3g}x |"
                    f" {r['decay_found']:.4g} | {rr} | {r['seconds_1_thread']:.3g} |"
                    f" {r['seconds_default']:.3g} | {r.get('source') or ''} |")
+    judged = [r for r in rows if "kappa_ratio" in r]
+    for what, ok in (("kappa within 10x", lambda r: r["kappa_ratio"] <= 10),
+                     ("rate at least 0.8x (or the requested rate: a certificate claims no"
+                      " more than asked)", lambda r: r["rate_ratio"] is None
+                      or r["rate_ratio"] >= 0.8 or r["rate"] >= r["requested"] * (1 - 1e-9))):
+        met = [r["case"] for r in judged if ok(r)]
+        missed = [r["case"] for r in judged if not ok(r)]
+        out += ["", f"**{what}**: met on {len(met)} of {len(judged)} rows"
+                + (f"; missed on: {'; '.join(missed)}." if missed else ".")]
     dates = sorted({r["measured"] for r in rows if r.get("measured")})
     if dates:
         out += ["", "Rows measured (`python -m benchmarks.robust`, `--only` reruns some rows and"
