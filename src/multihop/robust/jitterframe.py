@@ -1,0 +1,757 @@
+"""Jitter in the receiving agent's own event frame: exact products over its intervals.
+
+When the firing order cannot matter
+-----------------------------------
+An agent's jump changes only its own coordinates, and only those of its
+hops that hear a sender (the *jumping* coordinates; hop 0 and every hop with
+no sender only flow). Agent ``i`` firing at ``t`` reads ``e_j(t)`` of its
+in-neighbours ``j`` (:mod:`multihop.simulation.events`: the values before any
+jump at that instant). Jitter makes the order of near-simultaneous firings
+arbitrary, which matters exactly where a message reads coordinates that the
+sender's own jumps change. This module certifies two cases where it cannot:
+
+* **one timer**: the coordinates of only one agent ever jump (only one agent
+  hears messages, e.g. a fusion agent fed by sensing agents). The error is then a
+  linear hybrid system driven by that agent's timer alone;
+* **flowing messages** (several receivers): every message reads only
+  coordinates that never jump, and no flowing coordinate is driven by a jumping
+  one (per edge ``(i, j)``: ``J_eps[J_i, J_j] = 0``; per agent:
+  ``A_eps[F, J] = 0``). Then the flowing part ``x_F`` is autonomous,
+  ``x_F(t) = expm(A_F t) x_F(0)``, and each receiver's jumping coordinates
+  ``x_{J_i}`` form, together with ``x_F``, a one-timer system
+  ``z_i = (x_F, x_{J_i})`` (its own timer, ``x_F`` a continuous-time signal).
+
+Anything else (a message reads a hop its sender's jumps change: the relay
+path, the paper example, whose hop 2 reads hop 1) is refused with the reason,
+and the block certificate stays.
+
+One timer, every interval in ``[T - eps, T + eps]``
+---------------------------------------------------
+With ``E_s = expm(A s)`` and ``N(tau) = e^{r tau} J E_tau``, the error at
+``t = tau_1 + ... + tau_m + s`` (``s`` in the current interval, ``s < T +
+eps``; the first interval is a jitter interval too, as the simulator's timer
+from phase 0) is ``e^{r t} e(t) = O(s) N(tau_m) ... N(tau_1) e(0)``, ``O(s) =
+e^{r s} E_s``. The worst transient is the sup over every sequence.
+
+*Cells.* ``[T - eps, T + eps]`` is cut into ``G`` cells ``tau_g + [-h, h]``;
+in a cell ``N(tau) = N_g (I + Delta)``, ``I + Delta = e^{r d} E_d``, ``|Delta|
+<= eta = e^{(|A| + r) h} - 1``, so for every ``X >= 0``
+
+    N(tau)^T X N(tau) <= (1 + eta) N_g^T X N_g + eta (1 + eta) lambda_max(N_g^T X N_g) I
+
+(``(a + b)(a + b)^T <= (1 + theta) a a^T + (1 + 1/theta) b b^T``, ``theta =
+eta``). ``L(X)`` is a Loewner upper bound of these ``G`` matrices, merged two
+at a time by ``Y + (C - Y)_+`` (the positive part: ``>= Y`` and ``>= C``).
+By induction ``P^T O^T O P <= L^m(O^T O)`` for every product ``P`` of ``m``
+intervals: only the monotonicity of congruence is used.
+
+*Head and tail.* ``Z_m = L^m(I)`` bounds every product of ``m`` intervals:
+``|P_m|^2 <= c_m = lambda_max(Z_m)``. With ``K`` the first ``m`` with ``c =
+c_K < 1``, a product of ``l + jK`` intervals splits into ``j`` blocks of
+``K`` (applied first) and ``l``, so its output is at most ``c^{j/2}`` times
+an output of ``l`` intervals: ``kappa`` is the sup over ``m < H`` (``H >= K``),
+and ``sqrt(c)`` times the outputs of ``l in [H - K, H)`` bound the rest.
+
+*Between grid points.* For ``s in [s_a, s_a + h_s]``, ``|E_s y| <= phi(h_s)
+|E_{s_a} y|`` (:func:`multihop.blockflow.sup_flow_norm`) and ``e^{r s} <=
+e^{r s_a} e^{r h_s}``; for a row block ``Q`` (several receivers) ``Q E_s = Q
+E_{s_a} + Q E_{s_a} (E_d - I)`` adds ``(e^{|A| h_s} - 1) |E_{s_a} y|``.
+
+*Gains* (rate 0, the same forms): ``gamma_D = sup_s sum_m sup |O(s) P_m S|``
+(the noise enters after the jump, ``S``); ``gamma_C`` adds, per completed
+interval, ``int_0^{T + eps} |O(s) P_m J E_v R| dv`` (trapezoid plus the
+Lipschitz remainder ``h_v^2 / 4 |X E_{v_b}| phi(h_v) |A R|``, the integrand
+being non-negative the interval's own length can be replaced by ``T + eps``)
+and the current interval ``int_0^s |E_v R| dv``. The tails beyond the
+computed terms are the geometric ones of ``c`` at rate 0, added.
+
+Several receivers (flowing messages)
+------------------------------------
+With ``u = |x_F(0)|``, ``v_i = |x_{J_i}(0)|`` and the per-receiver sups ``a_i``
+(its rows, its own columns) and ``b_i`` (its rows, the flowing columns),
+``e^{2 r t} |e(t)|^2 <= k_F^2 u^2 + sum_i (a_i v_i + b_i u)^2``, so ``kappa^2``
+is the largest eigenvalue of that ``(1 + p_J)``-square form; ``gamma_C^2 <=
+c_F^2 + sum_i gamma_{C,i}^2`` and ``gamma_D^2 <= sum_i gamma_{D,i}^2`` (each
+receiver's noise stays in its own rows). As ``eps -> 0`` the one-timer
+constants tend to the nominal exact ones (:mod:`multihop.certificate.direct`);
+the several-receiver ones to that split bound.
+
+References
+----------
+The paper (Lemma 1: the hop-triangular blocks; Theorem 1: the ISS bound).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from ..blockflow import sup_flow_norm
+from ..errordyn import ErrorDynamics
+from ..exceptions import CertificateError
+
+__all__ = ["FrameConstants", "FramePartition", "frame_constants", "frame_partition"]
+
+Array = NDArray[np.float64]
+Index = NDArray[np.int64]
+
+#: target inflation ``eta`` of one interval cell (sets the number of cells)
+CELL_ETA = 0.004
+#: most interval cells
+MAX_CELLS = 96
+#: most cells for the whole error as one system (beyond: the cascade alone)
+WHOLE_CELLS = 96
+#: most intervals iterated (the route gives up beyond: the block certificate stays)
+MAX_STEPS = 4000
+#: cells of the current interval ``s``: at least this many, refined until ``phi(h_s) <=
+#: PHI_TARGET`` (at most :data:`S_MAX`)
+S_GRID = 32
+S_MAX = 512
+#: the fine ``s`` forms are merged (Loewner upper bounds) into this many groups
+S_GROUPS = 32
+PHI_TARGET = 1.02
+#: cells of the flow input ``v`` over one interval (trapezoid + Lipschitz remainder)
+V_GRID = 32
+#: a gain's sum stops when its rigorous tail is below this fraction of it
+TAIL_RTOL = 1e-4
+_INFL = 1 + 1e-9
+
+ARGUMENT = ("per receiving agent's own event frame: exact products over its intervals"
+            " in [T - eps, T + eps] (cells with a rigorous inflation, Loewner upper"
+            " bounds), the coordinates that never jump as a continuous-time signal"
+            " (robust.jitterframe)")
+
+
+@dataclass(frozen=True)
+class FramePartition:
+    """Coordinates that only flow and the jumping ones of each receiver.
+
+    Attributes
+    ----------
+    flowing : ndarray of int
+        Positions in ``eps`` that no jump changes.
+    jumping : tuple of ndarray of int
+        Per receiver (an agent whose coordinates jump), its jumping positions.
+    receivers : tuple of int
+        Those agents (0-based positions; :attr:`names` for messages).
+    names : tuple of str
+        Their names.
+    reason : str or None
+        Why the route does not apply (``None``: it does).
+    """
+
+    flowing: Index
+    jumping: tuple[Index, ...]
+    receivers: tuple[int, ...]
+    names: tuple[str, ...]
+    reason: str | None
+
+    @property
+    def applies(self) -> bool:
+        """The firing order cannot matter (one receiver, or messages read flowing hops)."""
+        return self.reason is None
+
+
+def frame_partition(ed: ErrorDynamics) -> FramePartition:
+    """Split the error of the observer as stored into flowing and jumping coordinates.
+
+    Examples
+    --------
+    >>> from multihop import design, example_scenario
+    >>> from multihop.errordyn import error_dynamics
+    >>> fp = frame_partition(error_dynamics(design(example_scenario("paper"))))
+    >>> fp.applies, fp.reason.split(":")[0]
+    (False, "agent '2' reads hop 1 of agent '1'")
+    """
+    ful = ed.full
+    A, J = np.asarray(ful.A_eps), np.asarray(ful.J_eps)
+    N = ful.size
+    names = [ag.name for ag in ed.design.decomposition.agents]
+    hop = np.zeros(N, dtype=np.int64)
+    for _, r, a, b in ful.blocks:
+        hop[a:b] = r
+    moved = np.any(J != np.eye(N), axis=1)
+    jumping, receivers = [], []
+    for i, idx in enumerate(ful.agent_order):
+        rows = np.sort(idx[moved[idx]])
+        if rows.size:
+            jumping.append(rows)
+            receivers.append(i)
+    flowing = np.flatnonzero(~moved)
+    reason = None
+    if len(receivers) > 1:
+        reason = _why_not(A, J, flowing, jumping, receivers, names, hop, ful.agent_order)
+    return FramePartition(flowing, tuple(jumping), tuple(receivers),
+                          tuple(names[i] for i in receivers), reason)
+
+
+def _why_not(A: Array, J: Array, flowing: Index, jumping: list[Index], receivers: list[int],
+             names: list[str], hop: Index, order: NDArray[np.int64]) -> str | None:
+    """The first edge whose message reads a jumping hop, or flow driven by one."""
+    for a, (i, rows) in enumerate(zip(receivers, jumping, strict=True)):
+        for b, (j, cols) in enumerate(zip(receivers, jumping, strict=True)):
+            if a == b:
+                continue
+            blk = J[np.ix_(rows, cols)]
+            if np.any(blk):
+                c = cols[np.flatnonzero(np.any(blk, axis=0))[0]]
+                return (f"agent {names[i]!r} reads hop {hop[c]} of agent {names[j]!r}:"
+                        f" {names[j]!r}'s own jumps change it, so the firing order within a"
+                        " round matters under jitter")
+    for i, rows in zip(receivers, jumping, strict=True):
+        own = np.intersect1d(order[i], flowing)
+        blk = A[np.ix_(own, rows)]
+        if np.any(blk):
+            f = own[np.flatnonzero(np.any(blk, axis=1))[0]]
+            return (f"hop {hop[f]} of agent {names[i]!r} only flows but is driven by its"
+                    " jumping hops: it is not a continuous-time signal")
+    return None
+
+
+@dataclass(frozen=True)
+class FrameConstants:
+    """Constants of the event-frame certificate at one rate.
+
+    Attributes
+    ----------
+    rate, kappa, gamma_c, gamma_d : float
+    receivers : int
+        One-timer systems certified (``1``: the whole error has one timer).
+    cells : int
+        Interval cells of ``[T - eps, T + eps]``.
+    steps : int
+        Intervals after which every product contracts (``K``) at ``rate``.
+    contraction : float
+        ``sqrt(c)``: the bound on every product of ``K`` weighted intervals.
+    limit : float
+        Rate of the worst product over the iterated intervals (at rate 0; a
+        diagnostic).
+    """
+
+    rate: float
+    kappa: float
+    gamma_c: float
+    gamma_d: float
+    receivers: int
+    cells: int
+    steps: int
+    contraction: float
+    limit: float
+
+
+class _Timer:
+    """One linear hybrid system driven by one jittered timer (see the module docstring)."""
+
+    def __init__(self, A: Array, J: Array, R: Array, S: Array, T: float, eps: float) -> None:
+        self.A, self.J, self.R, self.S, self.T, self.eps = A, J, R, S, T, eps
+        self.N = A.shape[0]
+        self.normA = float(np.linalg.norm(A, 2)) * _INFL
+        grid = S_GRID
+        while True:
+            self.hs = (T + eps) / grid
+            self.phi = float(sup_flow_norm(A[None], self.hs)[0]) if self.N else 1.0
+            if self.phi <= PHI_TARGET or grid >= S_MAX:
+                break
+            grid *= 2
+        self.grid = grid
+        self.per = grid // S_GROUPS if grid > S_GROUPS else 1   # fine cells per group
+        self.groups = grid // self.per
+        self.s = np.arange(grid) * self.hs
+        self.Es = _powers(sla.expm(A * self.hs), grid + 1)
+
+    def cells(self, rate: float) -> _Cells:
+        """The interval cells at ``rate`` (see :class:`_Cells`)."""
+        eps, T = self.eps, self.T
+        At = self.A + rate * np.eye(self.N)
+        NT = math.exp(rate * T) * self.J @ sla.expm(self.A * T)
+        P, Pm = _metric(NT)
+        ratio = math.sqrt(float(_lmax((Pm @ (NT @ At).T @ P @ (NT @ At) @ Pm)[None])[0])
+                          / float(_lmax((Pm @ NT.T @ P @ NT @ Pm)[None])[0]))
+        G = 1 if eps == 0 else int(min(MAX_CELLS, max(1, math.ceil(2 * eps * ratio / CELL_ETA))))
+        h = 2 * eps / G
+        taus = T - eps + np.arange(G) * h
+        Ng = np.stack([math.exp(rate * t) * self.J @ sla.expm(self.A * t) for t in taus])
+        # |E_u|_P <= e^{mu_P(A) u}: the log-norm of P^{1/2} A P^{-1/2}
+        Ph = sla.sqrtm(P).real
+        B = Ph @ self.A @ Pm
+        muP = float(np.linalg.eigvalsh((B + B.T) / 2)[-1]) if self.N else 0.0
+        psi = h * math.exp((max(muP, 0.0) + abs(rate)) * h) * _INFL
+        return _Cells(Ng, Ng @ At[None], psi, P, Pm)
+
+    def iterate(self, Y: Array, rate: float, steps: int) -> tuple[list[Array], list[float]]:
+        """``L^m(Y)`` for ``m < steps`` (``Y`` a stack), and ``c_m`` from ``Z_m = L^m(I)``."""
+        cells = self.cells(rate)
+        stack = np.concatenate([np.eye(self.N)[None], Y])
+        forms, cs = [], []
+        for _ in range(steps):
+            forms.append(stack[1:])
+            cs.append(_lmax(stack[:1])[0])
+            stack = _step(stack, cells)
+        return forms, cs
+
+
+@dataclass(frozen=True)
+class _Cells:
+    """Interval cells ``[tau_g, tau_g + h]`` and the metric of their inflation.
+
+    In a cell ``N(tau) = N_g (I + Delta)``, ``Delta = Psi (A + r I)``, ``Psi = int_0^d
+    e^{r u} E_u du`` (commutes with ``A``), ``|Psi|_P <= psi``.
+    """
+
+    Ng: Array
+    NgA: Array
+    psi: float
+    P: Array
+    Pm: Array  # P^{-1/2}
+
+
+def _metric(NT: Array) -> tuple[Array, Array]:
+    """A metric ``P`` in which ``NT`` nearly contracts (``P = sum rho0^{-2m} NT^m^T NT^m``),
+    and ``P^{-1/2}``; the identity where ``NT`` does not contract."""
+    N = NT.shape[0]
+    rho = float(np.max(np.abs(np.linalg.eigvals(NT)))) if N else 0.0
+    if not rho < 1:
+        return np.eye(N), np.eye(N)
+    rho0 = math.sqrt(max(rho, 1e-3))
+    P = sla.solve_discrete_lyapunov((NT / rho0).T, np.eye(N))
+    P = (P + P.T) / 2
+    w, V = np.linalg.eigh(P)
+    if not w[0] > 0:
+        return np.eye(N), np.eye(N)
+    P = P / w[0]
+    w = w / w[0]
+    return P, (V / np.sqrt(w)) @ V.T
+
+
+def _powers(E: Array, k: int) -> Array:
+    """``E^0, ..., E^{k - 1}`` (``expm(A j h)``: exact up to rounding)."""
+    out = np.empty((k, *E.shape))
+    out[0] = np.eye(E.shape[0])
+    for j in range(1, k):
+        out[j] = out[j - 1] @ E
+    return out
+
+
+def _lmax(Y: Array) -> Array:
+    """Batched ``lambda_max`` of symmetric PSD matrices, inflated for rounding."""
+    if Y.shape[-1] == 0:
+        return np.zeros(Y.shape[0])
+    Y = (Y + np.swapaxes(Y, -1, -2)) / 2
+    return np.maximum(np.linalg.eigvalsh(Y)[..., -1], 0.0) * (1 + 1e-10) + 1e-300
+
+
+def _step(Y: Array, cells: _Cells) -> Array:
+    """``L(Y)``: the cells' bounds merged into one Loewner upper bound (batched over ``Y``).
+
+    Per cell ``X = N_g^T Y N_g`` and ``Delta^T X Delta = Psi^T (A~^T X A~) Psi <= e_g P``,
+    ``e_g = psi^2 lambda_P((N_g A~)^T Y (N_g A~))`` (``lambda_P(M) = lambda_max(P^{-1/2} M
+    P^{-1/2})``), so ``(I + Delta)^T X (I + Delta) <= (1 + theta) X + (1 + 1/theta) e_g P``
+    with ``theta = sqrt(e_g / lambda_P(X))``.
+    """
+    out: Array | None = None
+    Pm = cells.Pm[None]
+    for Nm, NA in zip(cells.Ng, cells.NgA, strict=True):
+        X = Nm.T[None] @ Y @ Nm[None]
+        X = (X + np.swapaxes(X, -1, -2)) / 2
+        if cells.psi > 0:
+            lx = _lmax(Pm @ X @ Pm)
+            e = cells.psi ** 2 * _lmax(Pm @ (NA.T[None] @ Y @ NA[None]) @ Pm)
+            th = np.sqrt(e / lx)
+            X = (1 + th)[:, None, None] * X + ((1 + 1 / np.maximum(th, 1e-300)) * e
+                                                )[:, None, None] * cells.P[None]
+        out = X if out is None else _upper(out, X)
+    assert out is not None
+    return out + 1e-12 * _lmax(out)[:, None, None] * np.eye(Y.shape[-1])
+
+
+def _upper(Y: Array, C: Array) -> Array:
+    """``Y + (C - Y)_+``: above both ``Y`` and ``C`` (batched)."""
+    D = C - Y
+    w, V = np.linalg.eigh((D + np.swapaxes(D, -1, -2)) / 2)
+    w = np.maximum(w, 0.0)
+    if not np.any(w):
+        return Y
+    return Y + (V * w[:, None, :]) @ np.swapaxes(V, -1, -2)
+
+
+def _contract(tm: _Timer, rate: float, target: float = 1.0) -> tuple[int, float, float]:
+    """``(K, c, limit)``: ``c = lambda_max(L^K(I)) < target`` (every ``K``-product)."""
+    cells = tm.cells(rate)
+    Z = np.eye(tm.N)[None]
+    lim = -math.inf
+    for m in range(1, MAX_STEPS + 1):
+        Z = _step(Z, cells)
+        c = float(_lmax(Z)[0])
+        lim = max(lim, -math.log(c) / (2 * m * tm.T) + rate) if c > 0 else math.inf
+        if c < target:
+            return m, c, lim
+        if not math.isfinite(c) or c > 1e200:
+            break
+    raise CertificateError(f"the products over the intervals in [T - eps, T + eps] do not"
+                           f" contract at rate {rate:.6g} within {MAX_STEPS} intervals"
+                           f" (their rate is about {lim:.6g})")
+
+
+def _outputs(tm: _Timer, rate: float, rows: Index | None) -> Array:
+    """``O(s_a)^T O(s_a)`` merged per group of fine cells: the rows, then (with a row
+    block) every row."""
+    w = np.exp(2 * rate * tm.s)[:, None, None]
+    Es = tm.Es[:-1]
+    full = _group(tm, w * (np.swapaxes(Es, 1, 2) @ Es))
+    if rows is None:
+        return full
+    Er = Es[:, rows]
+    return np.concatenate([_group(tm, w * (np.swapaxes(Er, 1, 2) @ Er)), full])
+
+
+def _group(tm: _Timer, Y: Array) -> Array:
+    """One Loewner upper bound per group of ``tm.per`` consecutive forms."""
+    Y = Y.reshape(tm.groups, tm.per, *Y.shape[1:])
+    out = Y[:, 0]
+    for k in range(1, tm.per):
+        out = _upper(out, Y[:, k])
+    return out
+
+
+class _Between:
+    """Bound for ``s`` in a grid cell from the forms at its left end (module docstring)."""
+
+    def __init__(self, tm: _Timer, rate: float, rows: Index | None) -> None:
+        self.split = rows is not None
+        self.w = math.exp(abs(rate) * tm.hs)
+        self.phi = tm.phi
+        self.eta = math.expm1(tm.normA * tm.hs)
+        self.S = tm.groups
+
+    def __call__(self, vals: Array) -> Array:
+        """``vals``: per form (rows, then every row), the same functional."""
+        if not self.split:
+            return self.w * self.phi * vals
+        return self.w * (vals[:self.S] + self.eta * vals[self.S:])
+
+
+def _kappas(tm: _Timer, rate: float, rows: Index | None,
+            colsets: list[Index | None]) -> tuple[list[float], int, float]:
+    """Worst weighted transient of the rows, per column set; ``K`` and ``sqrt(c)``."""
+    K, c, _ = _contract(tm, rate)
+    H = 2 * K
+    forms, _ = tm.iterate(_outputs(tm, rate, rows), rate, H)
+    btw = _Between(tm, rate, rows)
+    full = np.array([btw(np.sqrt(_lmax(Y))).max() for Y in forms])
+    tail = math.sqrt(c) * float(full[H - K:].max())
+    out = []
+    for cols in colsets:
+        if cols is None:
+            head = float(full.max())
+        else:
+            head = max(float(btw(np.sqrt(_lmax(Y[:, cols][:, :, cols]))).max())
+                       for Y in forms)
+        out.append(max(head, tail) * _INFL)
+    return out, K, math.sqrt(c)
+
+
+def _gains(tm: _Timer, rows: Index | None) -> tuple[float, float, float]:
+    """``(gamma_C, gamma_D, limit)`` of the rows (rate 0; module docstring)."""
+    K0, c0, lim = _contract(tm, 0.0, 0.25)
+    geo = math.sqrt(c0) / (1 - math.sqrt(c0))
+    cells = tm.cells(0.0)
+    btw = _Between(tm, 0.0, rows)
+    hv = (tm.T + tm.eps) / V_GRID
+    Ev = _powers(sla.expm(tm.A * hv), V_GRID + 1)
+    JE = tm.J[None] @ Ev
+    M = JE @ tm.R[None]                                                    # (V + 1, N, k)
+    nJE = np.linalg.norm(JE, 2, axis=(1, 2)) * _INFL
+    nAR = float(np.linalg.norm(tm.A @ tm.R, 2)) * _INFL if tm.R.size else 0.0
+    phiv = float(sup_flow_norm(tm.A[None], hv)[0]) if tm.N else 1.0
+    lipR = phiv * nAR
+    # first-order part E_{v_b} (R + d A R) (its norm is convex in d: trapezoid) and the
+    # remainder |(E_d - I - d A) R| <= d^2 / 2 phi |A^2 R| (integral hv^3 / 6 phi |A^2 R|)
+    ML = JE[:-1] @ (tm.R + hv * tm.A @ tm.R)[None]
+    rem3 = hv ** 3 / 6 * phiv * float(np.linalg.norm(tm.A @ tm.A @ tm.R, 2)) * _INFL \
+        if tm.R.size else 0.0
+    nS = float(np.linalg.norm(tm.S, 2)) if tm.S.size else 0.0
+    # int_0^{T + eps} |J E_v R| dv (per unit output norm): the tail of gamma_C
+    cmax = float(np.sum(hv * (np.linalg.norm(M[:-1], 2, axis=(1, 2))
+                              + np.linalg.norm(M[1:], 2, axis=(1, 2))) / 2
+                        + hv * hv / 4 * nJE[:-1] * lipR)) if tm.R.size else 0.0
+    cur = _current(tm, rows, tm.phi * nAR)
+    stack = _outputs(tm, 0.0, rows)
+    sum_c = np.zeros(tm.groups)
+    sum_d = np.zeros(tm.groups)
+    hist: list[Array] = []
+    for m in range(MAX_STEPS):
+        lam = _lmax(stack)
+        nrm = np.sqrt(lam)
+        if tm.S.size:
+            sum_d += btw(np.sqrt(_lmax(tm.S.T[None] @ stack @ tm.S[None])))
+        if tm.R.size:
+            f = np.sqrt(_lmax(np.swapaxes(M, 1, 2)[None] @ stack[:, None] @ M[None]))
+            g = np.sqrt(_lmax(np.swapaxes(ML, 1, 2)[None] @ stack[:, None] @ ML[None]))
+            cell = np.minimum(hv * (f[:, :-1] + f[:, 1:]) / 2 + hv * hv / 4 * nrm[:, None]
+                              * nJE[None, :-1] * lipR,
+                              hv * (f[:, :-1] + g) / 2 + rem3 * nrm[:, None] * nJE[None, :-1])
+            sum_c += btw(cell.sum(axis=1))
+        hist.append(btw(nrm))
+        if m + 1 >= K0:
+            back = np.sum(hist[-K0:], axis=0)
+            tc, td = geo * cmax * back, geo * nS * back
+            if np.all(tc <= TAIL_RTOL * np.maximum(sum_c, 1e-300) + (sum_c == 0) * tc) and \
+                    np.all(td <= TAIL_RTOL * np.maximum(sum_d, 1e-300) + (sum_d == 0) * td):
+                break
+        stack = _step(stack, cells)
+    else:
+        back = np.sum(hist[-K0:], axis=0)
+        tc, td = geo * cmax * back, geo * nS * back
+    gc = float(np.max(cur + sum_c + tc)) * _INFL
+    gd = float(np.max(sum_d + td)) * _INFL
+    return gc, gd, lim
+
+
+def _current(tm: _Timer, rows: Index | None, lipR: float) -> Array:
+    """``int_0^{s_a + h_s} |Q E_v R| dv`` per cell ``a`` (trapezoid + Lipschitz remainder)."""
+    if not tm.R.size:
+        return np.zeros(tm.groups)
+    Q = tm.Es if rows is None else tm.Es[:, rows]
+    f = np.linalg.norm(Q @ tm.R[None], 2, axis=(1, 2))
+    nQ = np.linalg.norm(Q, 2, axis=(1, 2))
+    cell = tm.hs * (f[:-1] + f[1:]) / 2 + tm.hs ** 2 / 4 * nQ[:-1] * lipR
+    return np.cumsum(cell)[tm.per - 1::tm.per] * _INFL    # at the end of each group
+
+
+class _Flowing:
+    """The coordinates that never jump: ``x_F(t) = expm(A_F t) x_F(0)`` on a fine grid."""
+
+    def __init__(self, A: Array, R: Array, T: float, eps: float, rate: float) -> None:
+        self.n = A.shape[0]
+        tm = _Timer(A, np.eye(self.n), R, np.zeros((self.n, 0)), T, eps)
+        h, per = tm.hs, tm.grid
+        E1 = sla.expm(A * h)
+        self.T, self.eps, self.rate, self.h = T, eps, rate, h
+        self.phi = tm.phi
+        norms, fr, vals = [], [], []
+        E = np.eye(self.n)
+        t = 0.0
+        nR = float(np.linalg.norm(R, 2)) if R.size else 0.0
+        AR = float(np.linalg.norm(A @ R, 2)) * tm.phi if R.size else 0.0
+        integral, k = 0.0, 0
+        while True:
+            nE = float(np.linalg.norm(E, 2)) * _INFL
+            norms.append(nE * math.exp(rate * t))
+            En = E @ E1
+            if R.size:
+                fa = float(np.linalg.norm(E @ R, 2))
+                fb = float(np.linalg.norm(En @ R, 2))
+                integral += h * (fa + fb) / 2 + h * h / 4 * nE * AR
+            fr.append(integral)
+            vals.append(nE)
+            k += 1
+            t = k * h
+            E = En
+            if k % per == 0 and norms[-1] < 1e-3 and nE < 0.5 and k > 4 * per:
+                break
+            if k > 400 * per:
+                raise CertificateError("the coordinates that never jump do not decay fast"
+                                       " enough for the event-frame route")
+        self.w = np.array(norms) * tm.phi * math.exp(abs(rate) * h)   # sup over each cell
+        self.tail = nE                 # |E_F(t_end)| < 1: every later stretch repeats
+        self.t_end = t
+        self.w_end = nE * math.exp(rate * t)
+        self.gain = (integral / (1 - nE)) * _INFL if R.size else 0.0
+
+    def f(self, j: int) -> float:
+        """``sup e^{r t} |E_F(t)|`` over ``t in [j (T - eps), j (T + eps)]`` (cells covering it).
+
+        Beyond the grid ``t = q t_end + t'``: ``e^{r t} |E_F(t)| <= w_end^q sup_{t'} e^{r t'}
+        |E_F(t')|`` with ``w_end = e^{r t_end} |E_F(t_end)|``.
+        """
+        lo = int(math.floor(j * (self.T - self.eps) / self.h))
+        hi = int(math.ceil(j * (self.T + self.eps) / self.h))
+        if hi < self.w.size:
+            return float(self.w[lo:hi + 1].max())
+        q = int((j * (self.T - self.eps)) // self.t_end)
+        return float(self.w.max()) * self.w_end ** q
+
+    @property
+    def kappa(self) -> float:
+        """``sup_t e^{r t} |E_F(t)|`` (the weighted norm is below ``1e-3`` at the end)."""
+        return float(self.w.max())
+
+
+def _sup_rows(A: Array, J: Array, rows: Index, cols: Index, lo: float, hi: float,
+              rate: float, jump: bool) -> float:
+    """``sup_{t in [lo, hi]} e^{r t} |(J E_t)[rows, cols]|`` (``J = I`` unless ``jump``).
+
+    On cells of ``h``: ``X E_{t + d} = X E_t + X E_t (E_d - I)``, ``|E_d - I| <= e^{|A| h} - 1``.
+    """
+    nA = float(np.linalg.norm(A, 2)) * _INFL
+    G = max(1, math.ceil((hi - lo) * (nA + abs(rate)) / 0.01))
+    G = min(G, 20000)
+    h = (hi - lo) / G
+    E = sla.expm(A * lo)
+    E1 = sla.expm(A * h)
+    eta = math.expm1(nA * h)
+    best = 0.0
+    for g in range(G + 1):
+        X = (J @ E if jump else E)[rows]
+        val = float(np.linalg.norm(X[:, cols], 2)) + float(np.linalg.norm(X, 2)) * eta
+        best = max(best, val * math.exp(rate * (lo + g * h) + abs(rate) * h))
+        E = E @ E1
+    return best * _INFL
+
+
+def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: float,
+              eps: float, rate: float, flowing: _Flowing) -> tuple[float, float, float, float,
+                                                                   int, float]:
+    """Cascade of one receiver: ``(a, b, gamma_C, gamma_D, K, sqrt c)`` (module docstring)."""
+    z = np.concatenate([F, rows])
+    own = np.arange(F.size, z.size)
+    Fz = np.arange(F.size)
+    Az, Jz = A[np.ix_(z, z)], J[np.ix_(z, z)]
+    tj = _Timer(A[np.ix_(rows, rows)], J[np.ix_(rows, rows)], R[rows], S[rows], T, eps)
+    K, c, _ = _contract(tj, rate)
+    L = max(4 * K, 64)
+    forms, _ = tj.iterate(_outputs(tj, rate, None), rate, 2 * K)
+    btw = _Between(tj, rate, None)
+    kap = [float(btw(np.sqrt(_lmax(Y))).max()) for Y in forms]
+    while len(kap) < L:
+        kap.append(kap[-K] * math.sqrt(c))
+    a = max(kap) * _INFL
+    mu = _sup_rows(Az, Jz, own, Fz, T - eps, T + eps, rate, True)
+    xi = _sup_rows(Az, Jz, own, Fz, 0.0, T + eps, rate, False)
+    f = [1.0]
+    Lf = 0
+    while len(f) < 2 * L or not Lf or len(f) < 4 * Lf:
+        f.append(flowing.f(len(f)))
+        if not Lf and f[-1] <= 0.5:
+            Lf = len(f) - 1
+        if len(f) > 100 * L:
+            raise CertificateError("the coordinates that never jump decay too slowly at this"
+                                   " rate for the event-frame route")
+    M = len(f)
+    f_tail = sum(f[M - Lf:]) * f[Lf] / (1 - f[Lf])   # sum_{j >= M} f_j (f_{j + Lf} <= f_j f_Lf)
+    b = 0.0
+    for m in range(0, L + 1):
+        conv = sum(kap[m - k] * f[k - 1] for k in range(1, m + 1))
+        b = max(b, mu * conv + xi * f[m])
+    # m > L: terms with k - 1 < L / 2 meet kappa_{>= L/2}, the others at most sup kappa
+    half = L // 2
+    b = max(b, mu * (max(kap[half:]) * sum(f[:half]) + a * (sum(f[half:]) + f_tail))
+            + xi * max(f[L:]))
+    # gains: the receiver's own inputs, and the flowing response (|x_F| <= c_F |d|) as input
+    gc, gd, _ = _gains(tj, None)
+    te = _Timer(tj.A, tj.J, np.zeros((rows.size, 0)), np.eye(rows.size), T, eps)
+    _, sum_states, _ = _gains(te, None)          # sup_s sum_m sup |O(s) P_m|
+    H, D, B = J[np.ix_(rows, F)], J[np.ix_(rows, rows)], A[np.ix_(rows, F)]
+    # int_0^{T + eps} |E_J(v) B| dv <= (T + eps) sup_v |E_J(v)| |B|
+    iota = (T + eps) * _sup_rows(tj.A, tj.J, np.arange(rows.size), np.arange(rows.size),
+                                 0.0, T + eps, 0.0, False) * float(np.linalg.norm(B, 2))
+    beta = float(np.linalg.norm(H, 2)) + float(np.linalg.norm(D, 2)) * iota
+    gc += flowing.gain * (beta * sum_states + iota)
+    return a, b * _INFL, gc * _INFL, gd, K, math.sqrt(c)
+
+
+def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConstants:
+    """``kappa`` at ``rate`` and the gains of the event-frame certificate under ``jitter``.
+
+    Parameters
+    ----------
+    ed : ErrorDynamics
+        The Lemma-1 matrices (the observer as stored, ``ed.full``, is used).
+    jitter : float
+        Every interval of every agent's timer lies in ``[T - jitter, T + jitter]``.
+    rate : float
+        The rate of ``kappa``.
+
+    Returns
+    -------
+    FrameConstants
+
+    Raises
+    ------
+    CertificateError
+        The route does not apply (:func:`frame_partition`: the reason), or the
+        products do not contract at ``rate`` within :data:`MAX_STEPS` intervals.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from multihop import certify, design
+    >>> from multihop.errordyn import error_dynamics
+    >>> from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+    >>> A = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    >>> sc = Scenario(Plant(A), (Agent("s", [[1.0, 0.0]]), Agent("f", np.zeros((0, 2)))),
+    ...               Network((("s", "f"),), 0.1), DesignSpec(1.0))
+    >>> obs = design(sc)
+    >>> fc = frame_constants(error_dynamics(obs), 1e-6, 1.0)
+    >>> nom = certify(obs)
+    >>> fc.receivers, bool(abs(fc.kappa / nom.kappa - 1) < 0.1)
+    (1, True)
+    """
+    fp = frame_partition(ed)
+    if not fp.applies:
+        raise CertificateError(f"the event-frame route does not apply: {fp.reason}")
+    ful = ed.full
+    T = ed.design.period
+    A, J = np.asarray(ful.A_eps), np.asarray(ful.J_eps)
+    R, S = np.asarray(ful.R), np.asarray(ful.S)
+    whole: FrameConstants | None = None
+    if len(fp.receivers) <= 1:
+        try:
+            whole = _whole(A, J, R, S, T, jitter, rate, len(fp.receivers))
+        except CertificateError:
+            if not fp.receivers:
+                raise
+    if not fp.receivers:
+        assert whole is not None
+        return whole
+    split = _split(A, J, R, S, fp, T, jitter, rate, whole)
+    if whole is None:
+        return split
+    # both bound the same quantities: each constant the smaller
+    return FrameConstants(rate, min(whole.kappa, split.kappa),
+                          min(whole.gamma_c, split.gamma_c), min(whole.gamma_d, split.gamma_d),
+                          1, max(whole.cells, split.cells), whole.steps, whole.contraction,
+                          max(whole.limit, split.limit))
+
+
+def _whole(A: Array, J: Array, R: Array, S: Array, T: float, eps: float, rate: float,
+           receivers: int) -> FrameConstants:
+    """The whole error as one timer's system (at most one receiver)."""
+    tm = _Timer(A, J, R, S, T, eps)
+    Ng = tm.cells(rate).Ng
+    if Ng.shape[0] > WHOLE_CELLS:
+        raise CertificateError(f"{Ng.shape[0]} interval cells: the whole-error products are"
+                               " left to the cascade")
+    (kappa,), K, con = _kappas(tm, rate, None, [None])
+    gc, gd, lim = _gains(tm, None)
+    return FrameConstants(rate, kappa, gc, gd, receivers, Ng.shape[0], K, con, lim)
+
+
+def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float, eps: float,
+           rate: float, whole: FrameConstants | None) -> FrameConstants:
+    """Each receiver's cascade on the flowing signal, combined (module docstring)."""
+    F = fp.flowing
+    flowing = _Flowing(A[np.ix_(F, F)], R[F], T, eps, rate)
+    a, b, gcs, gds = [], [], [], []
+    K, con = 0, 0.0
+    for rows in fp.jumping:
+        ai, bi, gc, gd, Ki, ci = _receiver(A, J, R, S, F, rows, T, eps, rate, flowing)
+        a.append(ai)
+        b.append(bi)
+        gcs.append(gc)
+        gds.append(gd)
+        K, con = max(K, Ki), max(con, ci)
+    p = len(a)
+    Mq = np.zeros((p + 1, p + 1))
+    Mq[0, 0] = flowing.kappa ** 2 + sum(x * x for x in b)
+    for k in range(p):
+        Mq[0, k + 1] = Mq[k + 1, 0] = a[k] * b[k]
+        Mq[k + 1, k + 1] = a[k] ** 2
+    kappa = math.sqrt(float(np.linalg.eigvalsh(Mq)[-1])) * _INFL
+    gamma_c = math.sqrt(flowing.gain ** 2 + sum(g * g for g in gcs)) * _INFL
+    gamma_d = math.sqrt(sum(g * g for g in gds)) * _INFL
+    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con, -math.inf)
