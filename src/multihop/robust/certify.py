@@ -30,6 +30,8 @@ from ..gains import ObserverDesign
 from .blocks import Block, block_data
 from .comparison import comparison
 from .contraction import block_limit, block_model
+from .jitterframe import ARGUMENT as _FRAME_ARGUMENT
+from .jitterframe import frame_constants, frame_partition
 from .multirate import multirate_kappa
 from .periodmap import AUTO_LIMIT, EXACT_LIMIT, period_constants, period_limit, period_maps
 from .spec import Imperfections
@@ -232,6 +234,10 @@ def certify_robust(
         most :data:`~multihop.robust.periodmap.AUTO_LIMIT` states (its cost grows like
         the cube of the states; a note says when it was not tried); ``True``: up to
         :data:`~multihop.robust.periodmap.EXACT_LIMIT` states; ``False``: never.
+        Jitter alone is also certified in each receiver's event frame
+        (:mod:`multihop.robust.jitterframe`) where the firing order cannot matter,
+        and the better one kept the same way; ``period_map=False`` turns that off too
+        (the block certificate alone).
 
     Returns
     -------
@@ -263,6 +269,12 @@ def certify_robust(
     if imp.nominal:
         cert = certify_nominal(design, dynamics=ed)
         return dataclasses.replace(cert, covers=imp.covers) if imp.covers else cert
+    frame = None if period_map is False else _frame_certificate(design, imp, ed, rate, t0)
+    if isinstance(frame, Certificate):
+        try:
+            return _choose(_block_certificate(design, imp, ed, rate, grid, t0), frame)
+        except CertificateError:
+            return frame
     block: Certificate | None = None
     use_map = period_map is not False and _period_map_applies(imp, ed, period_map)
     try:
@@ -283,8 +295,45 @@ def certify_robust(
                     f" {AUTO_LIMIT} (its cost grows like their cube); period_map=True tries"
                     f" it up to {EXACT_LIMIT}")
             return dataclasses.replace(block, notes=(*block.notes, note))
-        return block
+        return block if frame is None else dataclasses.replace(block, notes=(*block.notes, frame))
     return _choose(block, period)
+
+
+def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDynamics,
+                       rate: float | None, t0: float) -> Certificate | str | None:
+    """Jitter alone in the receivers' event frames (:mod:`.jitterframe`): the certificate,
+    a note saying why not (the route refused), or ``None`` (not jitter alone)."""
+    if not (imp.jitter > 0 and not imp.lossy and imp.delay == 0 and imp.loss == 0):
+        return None
+    fp = frame_partition(ed)
+    if not fp.applies:
+        return f"the event-frame route (robust.jitterframe) does not apply: {fp.reason}"
+    target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
+    fc = None
+    for use in (target,) if rate is not None else (target, target * (1 - RATE_MARGIN)):
+        try:
+            fc = frame_constants(ed, imp.jitter, use)
+            break
+        except CertificateError as err:
+            why = str(err)
+    if fc is None:
+        return f"the event-frame route (robust.jitterframe) failed: {why}"
+    notes = [f"robust ({imp.kind}): {_FRAME_ARGUMENT}"]
+    if fc.rate < target:
+        notes.append(f"rate lowered from {target:.6g} to {fc.rate:.6g}: the event-frame"
+                     " products do not contract at the requested rate")
+    if imp.clock_offset or imp.start_window:
+        notes.append(f"clock offsets <= {imp.clock_offset:g} and starts within"
+                     f" {imp.start_window:g} are covered: they only move each agent's first"
+                     f" exchange, within the declared jitter {imp.jitter:g}")
+    det = RobustDetails(fc.receivers, fc.cells, fc.limit, fc.contraction, 1.0, 0.0,
+                        _FRAME_ARGUMENT, source="event frame")
+    return Certificate(method="robust", rate=fc.rate, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=math.exp(-fc.rate * design.period), kappa=fc.kappa,
+                       gamma_c=fc.gamma_c, gamma_d=fc.gamma_d,
+                       details=det,  # type: ignore[arg-type]
+                       notes=tuple(notes), kind=imp.kind, covers=imp.covers,
+                       seconds=time.perf_counter() - t0)
 
 
 def _period_map_applies(imp: Imperfections, ed: ErrorDynamics, asked: bool | None) -> bool:

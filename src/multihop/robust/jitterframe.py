@@ -174,7 +174,7 @@ def frame_partition(ed: ErrorDynamics) -> FramePartition:
     hop = np.zeros(N, dtype=np.int64)
     for _, r, a, b in ful.blocks:
         hop[a:b] = r
-    moved = np.any(J != np.eye(N), axis=1)
+    moved = np.any(np.eye(N) != J, axis=1)
     jumping, receivers = [], []
     for i, idx in enumerate(ful.agent_order):
         rows = np.sort(idx[moved[idx]])
@@ -535,7 +535,6 @@ class _Flowing:
         norms, fr, vals = [], [], []
         E = np.eye(self.n)
         t = 0.0
-        nR = float(np.linalg.norm(R, 2)) if R.size else 0.0
         AR = float(np.linalg.norm(A @ R, 2)) * tm.phi if R.size else 0.0
         integral, k = 0.0, 0
         while True:
@@ -557,9 +556,9 @@ class _Flowing:
                 raise CertificateError("the coordinates that never jump do not decay fast"
                                        " enough for the event-frame route")
         self.w = np.array(norms) * tm.phi * math.exp(abs(rate) * h)   # sup over each cell
-        self.tail = nE                 # |E_F(t_end)| < 1: every later stretch repeats
-        self.t_end = t
-        self.w_end = nE * math.exp(rate * t)
+        self.t_end = t - h             # the last point evaluated: |E_F(t_end)| = nE < 1
+        self.tail = nE                 # every later stretch of t_end repeats, times nE
+        self.w_end = nE * math.exp(rate * self.t_end)
         self.gain = (integral / (1 - nE)) * _INFL if R.size else 0.0
 
     def f(self, j: int) -> float:
@@ -568,8 +567,8 @@ class _Flowing:
         Beyond the grid ``t = q t_end + t'``: ``e^{r t} |E_F(t)| <= w_end^q sup_{t'} e^{r t'}
         |E_F(t')|`` with ``w_end = e^{r t_end} |E_F(t_end)|``.
         """
-        lo = int(math.floor(j * (self.T - self.eps) / self.h))
-        hi = int(math.ceil(j * (self.T + self.eps) / self.h))
+        lo = math.floor(j * (self.T - self.eps) / self.h)
+        hi = math.ceil(j * (self.T + self.eps) / self.h)
         if hi < self.w.size:
             return float(self.w[lo:hi + 1].max())
         q = int((j * (self.T - self.eps)) // self.t_end)
@@ -634,7 +633,7 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
     M = len(f)
     f_tail = sum(f[M - Lf:]) * f[Lf] / (1 - f[Lf])   # sum_{j >= M} f_j (f_{j + Lf} <= f_j f_Lf)
     b = 0.0
-    for m in range(0, L + 1):
+    for m in range(L + 1):
         conv = sum(kap[m - k] * f[k - 1] for k in range(1, m + 1))
         b = max(b, mu * conv + xi * f[m])
     # m > L: terms with k - 1 < L / 2 meet kappa_{>= L/2}, the others at most sup kappa
