@@ -10,6 +10,7 @@ module              job
 :mod:`.comparison`  the blocks coupled through a sup-norm comparison system
 :mod:`.periodmap`   no jitter, no worst-case losses: the exact period map of
                     delay and Bernoulli loss (mean square), as the exact rung
+:mod:`.jitterframe` jitter where the firing order cannot matter (event frames)
 :mod:`.certify`     :func:`certify_robust`: rate, constants, ``Certificate``
 :mod:`.search`      worst cases reached by exact simulation (lower bounds)
 :mod:`.margins`     largest certifiable imperfections, with tightness evidence

@@ -730,6 +730,25 @@ def _whole(A: Array, J: Array, R: Array, S: Array, T: float, eps: float, rate: f
     return FrameConstants(rate, kappa, gc, gd, receivers, Ng.shape[0], K, con, lim)
 
 
+def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: float,
+               eps: float, rate: float, best: tuple[float, float, float, float]
+               ) -> tuple[float, float, float, float]:
+    """``(a, b, gamma_C, gamma_D)`` of one receiver from the products of its one-timer system
+    ``z = (x_F, x_J)`` (its rows; its own and the flowing columns), each the smaller of
+    these and ``best`` (both bound the same quantities); ``best`` where they fail."""
+    z = np.concatenate([F, rows])
+    tm = _Timer(A[np.ix_(z, z)], J[np.ix_(z, z)], R[z], S[z], T, eps)
+    own = np.arange(F.size, z.size)
+    try:
+        if tm.cells(rate).Ng.shape[0] > WHOLE_CELLS:
+            return best
+        (a, b), _, _ = _kappas(tm, rate, own, [own, np.arange(F.size)])
+        gc, gd, _ = _gains(tm, own)
+    except CertificateError:
+        return best
+    return min(a, best[0]), min(b, best[1]), min(gc, best[2]), min(gd, best[3])
+
+
 def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float, eps: float,
            rate: float, whole: FrameConstants | None) -> FrameConstants:
     """Each receiver's cascade on the flowing signal, combined (module docstring)."""
@@ -739,6 +758,7 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
     K, con = 0, 0.0
     for rows in fp.jumping:
         ai, bi, gc, gd, Ki, ci = _receiver(A, J, R, S, F, rows, T, eps, rate, flowing)
+        ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
         a.append(ai)
         b.append(bi)
         gcs.append(gc)

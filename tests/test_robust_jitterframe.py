@@ -1,0 +1,169 @@
+"""Jitter in the receivers' event frames (robust.jitterframe): sound, tight, nominal at 0."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from helpers import designed_or_skip
+from multihop import certify, design, example_scenario
+from multihop.errordyn import error_dynamics
+from multihop.exceptions import CertificateError
+from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
+from multihop.robust import Imperfections, certify_robust, search
+from multihop.robust.jitterframe import frame_constants, frame_partition
+from multihop.robust.search import run_schedule
+
+
+def _fusion(A, sensors, fusion=1, period=0.1, rate=1.0, name="fusion"):
+    """``sensors`` agents that each observe the whole state (rows of ``C``), ``fusion`` blind
+    agents, each hearing every sensing agent: the messages read hop 0 (it never jumps)."""
+    n = A.shape[0]
+    agents = [Agent(f"s{k + 1}", C) for k, C in enumerate(sensors)]
+    agents += [Agent(f"f{k + 1}", np.zeros((0, n))) for k in range(fusion)]
+    edges = tuple((f"s{k + 1}", f"f{m + 1}") for k in range(len(sensors)) for m in range(fusion))
+    return Scenario(Plant(A), tuple(agents), Network(edges, period), DesignSpec(rate), name=name)
+
+
+def _triple():
+    """The benchmark's triple integrator: two senders per block into one blind agent."""
+    A = np.diag([1.0, 1.0], 1)
+    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[1.0, 0.0, 0.0]]),
+              Agent("3", np.zeros((0, 3))))
+    edges = (("1", "3"), ("2", "3"), ("3", "1"), ("3", "2"))
+    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0),
+                    name="triple-integrator")
+
+
+_OSC = np.array([[0.0, 1.0], [-1.0, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def oscillator():
+    return design(_fusion(_OSC, [[[1.0, 0.0]]], name="oscillator"))
+
+
+def test_partition_names_why_the_paper_example_is_refused():
+    ed = error_dynamics(design(example_scenario("paper")))
+    fp = frame_partition(ed)
+    assert not fp.applies
+    # names, not positions: agent '2' (position 1) reads hop 1 of agent '1' (position 0)
+    assert fp.reason.startswith("agent '2' reads hop 1 of agent '1'")
+    assert "firing order" in fp.reason
+    with pytest.raises(CertificateError, match="event-frame route does not apply"):
+        frame_constants(ed, 0.01, 1.0)
+
+
+def test_certify_falls_back_to_the_block_certificate_with_a_note():
+    obs = design(example_scenario("paper"))
+    cert = certify_robust(obs, jitter=0.02)
+    assert cert.details.source == "blocks"
+    assert any("event-frame route (robust.jitterframe) does not apply" in n
+               for n in cert.notes)
+
+
+def test_partition_of_fusion_networks(oscillator):
+    fp = frame_partition(error_dynamics(oscillator))
+    assert fp.applies
+    assert fp.names == ("f1",)
+    assert fp.flowing.size == 2
+    two = design(_fusion(_OSC, [[[1.0, 0.0]], [[0.0, 1.0]]], fusion=2))
+    fp2 = frame_partition(error_dynamics(two))
+    assert fp2.applies
+    assert fp2.names == ("f1", "f2")
+    assert sum(r.size for r in fp2.jumping) + fp2.flowing.size == error_dynamics(two).size
+
+
+def test_one_timer_limit_is_the_nominal_certificate(oscillator):
+    """jitter 1e-6: every constant within 1.1x of the nominal exact rung (small network)."""
+    nom = certify(oscillator)
+    fc = frame_constants(error_dynamics(oscillator), 1e-6, nom.rate)
+    assert fc.receivers == 1
+    for got, ref in ((fc.kappa, nom.kappa), (fc.gamma_c, nom.gamma_c),
+                     (fc.gamma_d, nom.gamma_d)):
+        assert 0.5 * ref < got <= 1.1 * ref
+    # the bound holds on the nominal run itself
+    T = oscillator.period
+    ed = error_dynamics(oscillator)
+    e0 = ed.from_eps(np.eye(ed.size))
+    t, logs, _, _ = run_schedule(oscillator, e0, lambda i, k: T, None, 60 * T)
+    # worst transient over the basis starts <= the certified kappa (norm of the matrix >= col)
+    assert float(np.exp(logs + nom.rate * t[None]).max()) <= fc.kappa
+
+
+@pytest.mark.slow  # ~8 s: 9 states, a fine s grid (fast local observers)
+def test_limit_on_the_triple_integrator_and_the_gain_against_the_blocks():
+    obs = design(_triple())
+    nom = certify(obs)
+    ed = error_dynamics(obs)
+    fc = frame_constants(ed, 1e-6, nom.rate)
+    for got, ref in ((fc.kappa, nom.kappa), (fc.gamma_c, nom.gamma_c),
+                     (fc.gamma_d, nom.gamma_d)):
+        assert 0.5 * ref < got <= 1.1 * ref
+    cert = certify_robust(obs, jitter=0.02)
+    assert cert.details.source == "event frame"
+    assert cert.rate == pytest.approx(nom.rate)
+    assert cert.details.gamma_motion == 0.0
+    blocks = certify_robust(obs, jitter=0.02, period_map=False)
+    assert cert.kappa < blocks.kappa / 100
+    found = search(obs, Imperfections(jitter=0.02), cert.rate, periods=60, starts=2)
+    assert found.kappa <= cert.kappa <= 10 * found.kappa
+    assert cert.rate <= found.decay
+
+
+def _schedules(T, eps, p, seed):
+    """Interval schedules of the declared set (first interval included): extremes, random."""
+    rng = np.random.default_rng(seed)
+    ext = rng.choice([-1.0, 1.0], size=(p, 400))
+    uni = rng.uniform(-1.0, 1.0, size=(p, 400))
+    return [lambda i, k: T - eps, lambda i, k: T + eps,
+            lambda i, k: T + eps * (1 if (k + i) % 2 else -1),
+            lambda i, k: T + eps * float(ext[i, k % 400]),
+            lambda i, k: T + eps * float(uni[i, k % 400])]
+
+
+@st.composite
+def _fusion_cases(draw):
+    n = draw(st.integers(2, 3))
+    seed = draw(st.integers(0, 10_000))
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n)) * 0.8
+    sensors = [rng.standard_normal((1, n)) for _ in range(draw(st.integers(1, 2)))]
+    fusion = draw(st.sampled_from([1, 2, 2]))
+    eps = draw(st.sampled_from([1e-3, 0.01, 0.02]))
+    return _fusion(A, sensors, fusion=fusion, rate=0.5, name=f"random{seed}"), eps, seed
+
+
+@pytest.mark.slow  # ~1 min: certificates and exact simulations on random fusion networks
+# (one receiver, and two receivers on flowing messages)
+@settings(max_examples=5, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(case=_fusion_cases())
+def test_no_schedule_beats_the_event_frame_bound(case):
+    sc, eps, seed = case
+    obs = designed_or_skip(sc)
+    ed = error_dynamics(obs)
+    assert frame_partition(ed).applies
+    rate = certify(obs).rate
+    try:
+        fc = frame_constants(ed, eps, rate)
+    except CertificateError:
+        return  # no contraction at this rate: the route refuses, nothing claimed
+    T, p = obs.period, sc.p
+    rng = np.random.default_rng(seed)
+    e0 = rng.standard_normal((3, p, sc.n))
+    e0 /= np.linalg.norm(e0.reshape(3, -1), axis=1)[:, None, None]
+    worst = 0.0
+    for iv in _schedules(T, eps, p, seed):
+        t, logs, _, _ = run_schedule(obs, e0, iv, None, 80 * T)
+        worst = max(worst, float(np.exp(logs + rate * t[None]).max()))
+    assert worst <= fc.kappa
+    found = search(obs, Imperfections(jitter=eps), rate, periods=40, starts=2, seed=seed)
+    assert found.kappa <= fc.kappa
+    assert rate <= found.decay * (1 + 1e-9) or math.isinf(found.decay)
+    assert fc.gamma_c > 0
+    assert fc.gamma_d > 0
