@@ -352,19 +352,21 @@ def _step(Y: Array, cells: _Cells) -> Array:
     P^{-1/2})``), so ``(I + Delta)^T X (I + Delta) <= (1 + theta) X + (1 + 1/theta) e_g P``
     with ``theta = sqrt(e_g / lambda_P(X))``.
     """
-    out: Array | None = None
-    Pm = cells.Pm[None]
-    for Nm, NA in zip(cells.Ng, cells.NgA, strict=True):
-        X = Nm.T[None] @ Y @ Nm[None]
-        X = (X + np.swapaxes(X, -1, -2)) / 2
-        if cells.psi > 0:
-            lx = _lmax(Pm @ X @ Pm)
-            e = cells.psi ** 2 * _lmax(Pm @ (NA.T[None] @ Y @ NA[None]) @ Pm)
-            th = np.sqrt(e / lx)
-            X = (1 + th)[:, None, None] * X + ((1 + 1 / np.maximum(th, 1e-300)) * e
-                                                )[:, None, None] * cells.P[None]
-        out = X if out is None else _upper(out, X)
-    assert out is not None
+    Ng, NA = cells.Ng[:, None], cells.NgA[:, None]              # (G, 1, N, N)
+    X = np.swapaxes(Ng, -1, -2) @ Y[None] @ Ng                     # (G, F, N, N)
+    X = (X + np.swapaxes(X, -1, -2)) / 2
+    if cells.psi > 0:
+        Pm = cells.Pm
+        lx = _lmax(Pm @ X @ Pm)
+        e = cells.psi ** 2 * _lmax(Pm @ (np.swapaxes(NA, -1, -2) @ Y[None] @ NA) @ Pm)
+        th = np.sqrt(e / lx)
+        X = (1 + th)[..., None, None] * X + ((1 + 1 / np.maximum(th, 1e-300)) * e
+                                              )[..., None, None] * cells.P
+    while X.shape[0] > 1:  # merge the cells pairwise (any order gives an upper bound)
+        odd = X[-1:] if X.shape[0] % 2 else X[:0]
+        half = X.shape[0] // 2
+        X = np.concatenate([_upper(X[:half], X[half:2 * half]), odd])
+    out = X[0]
     return out + 1e-12 * _lmax(out)[:, None, None] * np.eye(Y.shape[-1])
 
 
@@ -375,7 +377,7 @@ def _upper(Y: Array, C: Array) -> Array:
     w = np.maximum(w, 0.0)
     if not np.any(w):
         return Y
-    return Y + (V * w[:, None, :]) @ np.swapaxes(V, -1, -2)
+    return Y + (V * w[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
 def _contract(tm: _Timer, rate: float, target: float = 1.0) -> tuple[int, float, float]:
@@ -758,7 +760,8 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
     K, con = 0, 0.0
     for rows in fp.jumping:
         ai, bi, gc, gd, Ki, ci = _receiver(A, J, R, S, F, rows, T, eps, rate, flowing)
-        ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
+        if len(fp.jumping) > 1:  # (one receiver: its one-timer system is the whole error)
+            ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
         a.append(ai)
         b.append(bi)
         gcs.append(gc)
