@@ -87,7 +87,9 @@ class RobustDetails:
     source : str
         The argument that gave ``kappa``: ``"blocks"`` (block norms coupled by a
         comparison system) or ``"period map"`` (:mod:`multihop.robust.periodmap`;
-        then ``couplings`` counts its edges and ``blocks`` is 0).
+        then ``couplings`` counts its edges and ``blocks`` is 0) or ``"event frame"``
+        (:mod:`multihop.robust.jitterframe`; then ``blocks`` counts the receivers and
+        ``couplings`` the interval cells).
     sources : dict of str to str
         Per constant, the argument that gave it, where both were computed at one rate.
     """

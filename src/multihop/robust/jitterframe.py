@@ -33,16 +33,25 @@ eps``; the first interval is a jitter interval too, as the simulator's timer
 from phase 0) is ``e^{r t} e(t) = O(s) N(tau_m) ... N(tau_1) e(0)``, ``O(s) =
 e^{r s} E_s``. The worst transient is the sup over every sequence.
 
-*Cells.* ``[T - eps, T + eps]`` is cut into ``G`` cells ``tau_g + [-h, h]``;
-in a cell ``N(tau) = N_g (I + Delta)``, ``I + Delta = e^{r d} E_d``, ``|Delta|
-<= eta = e^{(|A| + r) h} - 1``, so for every ``X >= 0``
+*Cells.* ``[T - eps, T + eps]`` is cut into ``G`` cells ``[tau_g, tau_g + h]``;
+in a cell ``N(tau) = N_g (I + Delta)`` with ``Delta = e^{r d} E_d - I = Psi A~``,
+``A~ = A + r I``, ``Psi = int_0^d e^{r u} E_u du`` (a function of ``A``: it
+commutes with ``A~``), ``|Psi|_P <= psi = h e^{(mu_P(A) + r) h}`` in a metric
+``P`` in which the nominal map ``N_T`` contracts (``P = sum_m rho0^{-2m}
+(N_T^m)^T N_T^m``, ``mu_P`` the log-norm of ``A`` in it). For every ``X >= 0``,
+``X = N_g^T Y N_g``,
 
-    N(tau)^T X N(tau) <= (1 + eta) N_g^T X N_g + eta (1 + eta) lambda_max(N_g^T X N_g) I
+    N(tau)^T Y N(tau) <= (1 + theta) X + (1 + 1/theta) e_g P,
+    e_g = psi^2 lambda_P((N_g A~)^T Y (N_g A~)),
 
-(``(a + b)(a + b)^T <= (1 + theta) a a^T + (1 + 1/theta) b b^T``, ``theta =
-eta``). ``L(X)`` is a Loewner upper bound of these ``G`` matrices, merged two
-at a time by ``Y + (C - Y)_+`` (the positive part: ``>= Y`` and ``>= C``).
-By induction ``P^T O^T O P <= L^m(O^T O)`` for every product ``P`` of ``m``
+(``(a + b)(a + b)^T <= (1 + theta) a a^T + (1 + 1/theta) b b^T``, ``Delta^T X
+Delta = Psi^T (A~^T X A~) Psi``, ``lambda_P(M) = lambda_max(P^{-1/2} M
+P^{-1/2})``, ``theta = sqrt(e_g / lambda_P(X))``). The metric keeps the
+inflation in the directions the nominal map contracts: in the Euclidean one a
+strongly non-normal period map (fast local observers) turns it into growth.
+``L(Y)`` is a Loewner upper bound of the ``G`` cells' bounds, merged pairwise
+by ``Y + (C - Y)_+`` (the positive part: ``>= Y`` and ``>= C``). By induction
+``P_m^T O^T O P_m <= L^m(O^T O)`` for every product ``P_m`` of ``m``
 intervals: only the monotonicity of congruence is used.
 
 *Head and tail.* ``Z_m = L^m(I)`` bounds every product of ``m`` intervals:
@@ -52,29 +61,54 @@ c_K < 1``, a product of ``l + jK`` intervals splits into ``j`` blocks of
 an output of ``l`` intervals: ``kappa`` is the sup over ``m < H`` (``H >= K``),
 and ``sqrt(c)`` times the outputs of ``l in [H - K, H)`` bound the rest.
 
-*Between grid points.* For ``s in [s_a, s_a + h_s]``, ``|E_s y| <= phi(h_s)
-|E_{s_a} y|`` (:func:`multihop.blockflow.sup_flow_norm`) and ``e^{r s} <=
-e^{r s_a} e^{r h_s}``; for a row block ``Q`` (several receivers) ``Q E_s = Q
+*Between grid points.* The ``s`` grid is refined until ``phi(h_s) <=``
+:data:`PHI_TARGET`; the forms of :data:`S_GROUPS` groups of consecutive points are
+merged (upper bounds) before they are iterated. For ``s in [s_a, s_a + h_s]``,
+``|E_s y| <= phi(h_s) |E_{s_a} y|`` (:func:`multihop.blockflow.sup_flow_norm`)
+and ``e^{r s} <= e^{r s_a} e^{r h_s}``; for a row block ``Q`` (several receivers) ``Q E_s = Q
 E_{s_a} + Q E_{s_a} (E_d - I)`` adds ``(e^{|A| h_s} - 1) |E_{s_a} y|``.
 
 *Gains* (rate 0, the same forms): ``gamma_D = sup_s sum_m sup |O(s) P_m S|``
 (the noise enters after the jump, ``S``); ``gamma_C`` adds, per completed
-interval, ``int_0^{T + eps} |O(s) P_m J E_v R| dv`` (trapezoid plus the
-Lipschitz remainder ``h_v^2 / 4 |X E_{v_b}| phi(h_v) |A R|``, the integrand
+interval, ``int_0^{T + eps} |O(s) P_m J E_v R| dv`` (per cell the smaller of a
+trapezoid plus the Lipschitz remainder ``h_v^2 / 4 |X E_{v_b}| phi(h_v) |A R|``
+and the trapezoid of the first-order part ``E_{v_b} (R + d A R)``, convex in
+``d``, plus ``h_v^3 / 6 |X E_{v_b}| phi(h_v) |A^2 R|``; the integrand
 being non-negative the interval's own length can be replaced by ``T + eps``)
 and the current interval ``int_0^s |E_v R| dv``. The tails beyond the
 computed terms are the geometric ones of ``c`` at rate 0, added.
 
+Cascade on the flowing signal
+-----------------------------
+Where the cells are too many for the whole error (fast local observers make
+``N(tau)`` vary fast with ``tau``), a receiver's jumping coordinates alone
+(small, slow) carry the products: ``x_J+ = D E_J(tau) x_J + U(tau) x_F(t_-)``
+over each interval (``U`` exact: ``x_F`` is autonomous). With ``kappa_l`` the
+worst weighted output of ``l`` of its own intervals, ``mu = sup e^{r tau}
+|U(tau)|``, ``xi = sup_s e^{r s} |E(s)[J, F]|`` and ``f_j = sup e^{r t}
+|E_F(t)|`` over ``t in [j (T - eps), j (T + eps)]`` (continuous time, a fine
+grid; ``f`` is submultiplicative, which bounds its tail),
+
+    e^{r t} |x_J(t)| <= a |x_J(0)| + b |x_F(0)|,  a = sup_l kappa_l,
+    b = sup_m [mu sum_{k=1}^m kappa_{m-k} f_{k-1} + xi f_m].
+
+The gains add the flowing response ``|x_F| <= c_F |d|`` as an input of the
+receiver (at its jumps through ``J[J, F]``, over its intervals through
+``A[J, F]``). For one receiver the whole-error products and this cascade bound
+the same constants: each is the smaller.
+
 Several receivers (flowing messages)
 ------------------------------------
 With ``u = |x_F(0)|``, ``v_i = |x_{J_i}(0)|`` and the per-receiver sups ``a_i``
-(its rows, its own columns) and ``b_i`` (its rows, the flowing columns),
+(its rows, its own columns) and ``b_i`` (its rows, the flowing columns; each
+the smaller of its cascade and of the products of its one-timer system ``z_i``),
 ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2 + sum_i (a_i v_i + b_i u)^2``, so ``kappa^2``
 is the largest eigenvalue of that ``(1 + p_J)``-square form; ``gamma_C^2 <=
 c_F^2 + sum_i gamma_{C,i}^2`` and ``gamma_D^2 <= sum_i gamma_{D,i}^2`` (each
 receiver's noise stays in its own rows). As ``eps -> 0`` the one-timer
 constants tend to the nominal exact ones (:mod:`multihop.certificate.direct`);
-the several-receiver ones to that split bound.
+the several-receiver ones to that split bound, which can exceed the nominal
+constants (each receiver's worst time is taken apart).
 
 References
 ----------
@@ -228,8 +262,8 @@ class FrameConstants:
     contraction : float
         ``sqrt(c)``: the bound on every product of ``K`` weighted intervals.
     limit : float
-        Rate of the worst product over the iterated intervals (at rate 0; a
-        diagnostic).
+        ``rate - ln(contraction) / (steps T)``: every product of the declared
+        intervals decays at least this fast (the route's rate limit is above it).
     """
 
     rate: float
@@ -716,7 +750,7 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConst
     return FrameConstants(rate, min(whole.kappa, split.kappa),
                           min(whole.gamma_c, split.gamma_c), min(whole.gamma_d, split.gamma_d),
                           1, max(whole.cells, split.cells), whole.steps, whole.contraction,
-                          max(whole.limit, split.limit))
+                          max(whole.limit, split.limit))  # both are proven
 
 
 def _whole(A: Array, J: Array, R: Array, S: Array, T: float, eps: float, rate: float,
@@ -728,8 +762,9 @@ def _whole(A: Array, J: Array, R: Array, S: Array, T: float, eps: float, rate: f
         raise CertificateError(f"{Ng.shape[0]} interval cells: the whole-error products are"
                                " left to the cascade")
     (kappa,), K, con = _kappas(tm, rate, None, [None])
-    gc, gd, lim = _gains(tm, None)
-    return FrameConstants(rate, kappa, gc, gd, receivers, Ng.shape[0], K, con, lim)
+    gc, gd, _ = _gains(tm, None)
+    return FrameConstants(rate, kappa, gc, gd, receivers, Ng.shape[0], K, con,
+                          rate - math.log(con) / (K * T))
 
 
 def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: float,
@@ -776,4 +811,5 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
     kappa = math.sqrt(float(np.linalg.eigvalsh(Mq)[-1])) * _INFL
     gamma_c = math.sqrt(flowing.gain ** 2 + sum(g * g for g in gcs)) * _INFL
     gamma_d = math.sqrt(sum(g * g for g in gds)) * _INFL
-    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con, -math.inf)
+    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con,
+                          rate - math.log(con) / (K * T))
