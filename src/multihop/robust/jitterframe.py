@@ -141,6 +141,8 @@ MAX_CELLS = 96
 WHOLE_CELLS = 96
 #: most intervals iterated (the route gives up beyond: the block certificate stays)
 MAX_STEPS = 4000
+#: intervals without progress of the contraction bound after which the route gives up
+STALL = 150
 #: cells of the current interval ``s``: at least this many, refined until ``phi(h_s) <=
 #: PHI_TARGET`` (at most :data:`S_MAX`)
 S_GRID = 32
@@ -419,17 +421,20 @@ def _contract(tm: _Timer, rate: float, target: float = 1.0) -> tuple[int, float,
     cells = tm.cells(rate)
     Z = np.eye(tm.N)[None]
     lim = -math.inf
+    best, since = math.inf, 0
     for m in range(1, MAX_STEPS + 1):
         Z = _step(Z, cells)
         c = float(_lmax(Z)[0])
         lim = max(lim, -math.log(c) / (2 * m * tm.T) + rate) if c > 0 else math.inf
         if c < target:
             return m, c, lim
-        if not math.isfinite(c) or c > 1e200:
+        # stalled: no progress over STALL intervals (the bound will not reach the target)
+        best, since = (c, 0) if c < best * (1 - 1e-3) else (best, since + 1)
+        if not math.isfinite(c) or c > 1e200 or since > STALL:
             break
     raise CertificateError(f"the products over the intervals in [T - eps, T + eps] do not"
-                           f" contract at rate {rate:.6g} within {MAX_STEPS} intervals"
-                           f" (their rate is about {lim:.6g})")
+                           f" contract at rate {rate:.6g} (bound stalled after {m}"
+                           " intervals)")
 
 
 def _outputs(tm: _Timer, rate: float, rows: Index | None) -> Array:
