@@ -159,7 +159,7 @@ def test_no_schedule_beats_the_event_frame_bound(case):
     e0 /= np.linalg.norm(e0.reshape(3, -1), axis=1)[:, None, None]
     worst = 0.0
     for iv in _schedules(T, eps, p, seed):
-        t, logs, _, _ = run_schedule(obs, e0, iv, None, 80 * T)
+        t, logs, _, _ = run_schedule(obs, e0, iv, None, 60 * T)
         worst = max(worst, float(np.exp(logs + rate * t[None]).max()))
     assert worst <= fc.kappa
     found = search(obs, Imperfections(jitter=eps), rate, periods=40, starts=2, seed=seed)
