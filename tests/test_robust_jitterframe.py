@@ -47,22 +47,42 @@ def oscillator():
     return design(_fusion(_OSC, [[[1.0, 0.0]]], name="oscillator"))
 
 
-def test_partition_names_why_the_paper_example_is_refused():
-    ed = error_dynamics(design(example_scenario("paper")))
+def _ring(p=3):
+    """A directed ring of ``p`` agents, each seeing one of ``p`` oscillators: every hop 2 reads
+    the sender's hop 1, around the ring (a cycle of reads of jumping hops)."""
+    names = [str(k + 1) for k in range(p)]
+    A = np.zeros((2 * p, 2 * p))
+    for k in range(p):
+        A[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[0.0, k + 1.0], [-(k + 1.0), 0.0]]
+    agents = tuple(Agent(n, np.eye(2 * p)[[2 * k]]) for k, n in enumerate(names))
+    edges = tuple((names[k], names[(k + 1) % p]) for k in range(p))
+    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0), name="ring")
+
+
+def test_partition_of_the_paper_example_is_a_chain_of_reads():
+    fp = frame_partition(error_dynamics(design(example_scenario("paper"))))
+    assert fp.applies
+    # names, not positions: '2' reads the jumping hop 1 of '1', '4' that of '3'
+    assert [[fp.names[j] for j in r] for r in fp.reads] == [[], ["1"], [], ["3"]]
+    assert [fp.names[k] for k in fp.order] == ["1", "3", "2", "4"]
+
+
+def test_partition_refuses_a_cycle_of_reads():
+    ed = error_dynamics(design(_ring(3)))
     fp = frame_partition(ed)
     assert not fp.applies
-    # names, not positions: agent '2' (position 1) reads hop 1 of agent '1' (position 0)
-    assert fp.reason.startswith("agent '2' reads hop 1 of agent '1'")
+    assert fp.reason.startswith("messages read jumping hops around a cycle of agents ('1'"
+                                " reads '3' reads '2' reads '1')")
     assert "firing order" in fp.reason
     with pytest.raises(CertificateError, match="event-frame route does not apply"):
         frame_constants(ed, 0.01, 1.0)
 
 
 def test_certify_falls_back_to_the_block_certificate_with_a_note():
-    obs = design(example_scenario("paper"))
-    cert = certify_robust(obs, jitter=0.02)
+    obs = design(_ring(3))
+    cert = certify_robust(obs, jitter=0.01)
     assert cert.details.source == "blocks"
-    assert any("event-frame route (robust.jitterframe) does not apply" in n
+    assert any("event-frame route (robust.jitterframe) does not apply: messages read" in n
                for n in cert.notes)
 
 
@@ -115,6 +135,20 @@ def test_limit_on_the_triple_integrator_and_the_gain_against_the_blocks():
     assert cert.rate <= found.decay
 
 
+@pytest.mark.slow  # ~40 s: four receivers, two of them reading the others' jumping hop 1
+def test_paper_example_through_the_chain_of_reads():
+    obs = design(example_scenario("paper"))
+    cert = certify_robust(obs, jitter=0.02)
+    assert cert.details.source == "event frame"
+    assert cert.rate == pytest.approx(certify(obs).rate)
+    found = search(obs, Imperfections(jitter=0.02), cert.rate, periods=60, starts=2)
+    assert found.kappa <= cert.kappa <= 10 * found.kappa
+    blocks = certify_robust(obs, jitter=0.02, period_map=False)
+    assert cert.kappa < blocks.kappa / 5
+    assert cert.gamma_c <= blocks.gamma_c
+    assert cert.gamma_d <= blocks.gamma_d
+
+
 def _schedules(T, eps, p, seed):
     """Interval schedules of the declared set (first interval included): extremes, random."""
     rng = np.random.default_rng(seed)
@@ -128,6 +162,12 @@ def _schedules(T, eps, p, seed):
 
 @st.composite
 def _fusion_cases(draw):
+    if draw(st.integers(0, 2)) == 0:  # a relay path: a chain of reads of jumping hops
+        from multihop.examples import relay_path
+
+        p = draw(st.integers(3, 4))
+        eps = draw(st.sampled_from([1e-3, 0.01, 0.02]))
+        return relay_path(p, period=0.1, rate=1.0), eps, p
     n = draw(st.integers(2, 3))
     seed = draw(st.integers(0, 10_000))
     rng = np.random.default_rng(seed)
@@ -138,8 +178,8 @@ def _fusion_cases(draw):
     return _fusion(A, sensors, fusion=fusion, rate=0.5, name=f"random{seed}"), eps, seed
 
 
-@pytest.mark.slow  # ~1 min: certificates and exact simulations on random fusion networks
-# (one receiver, and two receivers on flowing messages)
+@pytest.mark.slow  # ~1-2 min: certificates and exact simulations on random networks
+# (fusion: one receiver, two receivers on flowing messages; relay paths: chains of reads)
 @settings(max_examples=5, deadline=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(case=_fusion_cases())

@@ -178,6 +178,11 @@ class FramePartition:
         Their names.
     reason : str or None
         Why the route does not apply (``None``: it does).
+    reads : tuple of tuple of int
+        Per receiver, the receivers (positions in :attr:`receivers`) whose jumping
+        coordinates its messages read: an acyclic graph where the route applies.
+    order : tuple of int
+        The receivers (positions) in an order where every one comes after those it reads.
     """
 
     flowing: Index
@@ -185,10 +190,13 @@ class FramePartition:
     receivers: tuple[int, ...]
     names: tuple[str, ...]
     reason: str | None
+    reads: tuple[tuple[int, ...], ...] = ()
+    order: tuple[int, ...] = ()
 
     @property
     def applies(self) -> bool:
-        """The firing order cannot matter (one receiver, or messages read flowing hops)."""
+        """The route applies: flowing hops are not driven by jumping ones, and the reads of
+        jumping hops form an acyclic graph of receivers."""
         return self.reason is None
 
 
@@ -200,8 +208,8 @@ def frame_partition(ed: ErrorDynamics) -> FramePartition:
     >>> from multihop import design, example_scenario
     >>> from multihop.errordyn import error_dynamics
     >>> fp = frame_partition(error_dynamics(design(example_scenario("paper"))))
-    >>> fp.applies, fp.reason.split(":")[0]
-    (False, "agent '2' reads hop 1 of agent '1'")
+    >>> fp.applies, fp.names, [[fp.names[j] for j in r] for r in fp.reads]
+    (True, ('1', '2', '3', '4'), [[], ['1'], [], ['3']])
     """
     ful = ed.full
     A, J = np.asarray(ful.A_eps), np.asarray(ful.J_eps)
@@ -218,26 +226,46 @@ def frame_partition(ed: ErrorDynamics) -> FramePartition:
             jumping.append(rows)
             receivers.append(i)
     flowing = np.flatnonzero(~moved)
-    reason = None
-    if len(receivers) > 1:
-        reason = _why_not(A, J, flowing, jumping, receivers, names, hop, ful.agent_order)
+    reads = tuple(tuple(b for b, cols in enumerate(jumping)
+                        if b != a and np.any(J[np.ix_(rows, cols)]))
+                  for a, rows in enumerate(jumping))
+    order = _topological(reads)
+    reason = _why_not(A, flowing, jumping, receivers, names, hop, ful.agent_order)
+    if reason is None and order is None:
+        cyc = " reads ".join(repr(names[receivers[k]]) for k in _cycle(reads))
+        reason = (f"messages read jumping hops around a cycle of agents ({cyc}): each"
+                  " one's jumps change what the next one reads, so the firing order within"
+                  " a round matters under jitter")
     return FramePartition(flowing, tuple(jumping), tuple(receivers),
-                          tuple(names[i] for i in receivers), reason)
+                          tuple(names[i] for i in receivers), reason, reads,
+                          order or ())
 
 
-def _why_not(A: Array, J: Array, flowing: Index, jumping: list[Index], receivers: list[int],
+def _topological(reads: tuple[tuple[int, ...], ...]) -> tuple[int, ...] | None:
+    """An order where each receiver follows those it reads; ``None`` on a cycle."""
+    done: list[int] = []
+    left = set(range(len(reads)))
+    while left:
+        ready = sorted(k for k in left if all(j in done for j in reads[k]))
+        if not ready:
+            return None
+        done += ready
+        left -= set(ready)
+    return tuple(done)
+
+
+def _cycle(reads: tuple[tuple[int, ...], ...]) -> list[int]:
+    """One cycle of the read graph (it has one)."""
+    k, path = next(k for k in range(len(reads)) if reads[k]), []
+    while k not in path:
+        path.append(k)
+        k = reads[k][0] if reads[k] else path[0]
+    return [*path[path.index(k):], k]
+
+
+def _why_not(A: Array, flowing: Index, jumping: list[Index], receivers: list[int],
              names: list[str], hop: Index, order: NDArray[np.int64]) -> str | None:
-    """The first edge whose message reads a jumping hop, or flow driven by one."""
-    for a, (i, rows) in enumerate(zip(receivers, jumping, strict=True)):
-        for b, (j, cols) in enumerate(zip(receivers, jumping, strict=True)):
-            if a == b:
-                continue
-            blk = J[np.ix_(rows, cols)]
-            if np.any(blk):
-                c = cols[np.flatnonzero(np.any(blk, axis=0))[0]]
-                return (f"agent {names[i]!r} reads hop {hop[c]} of agent {names[j]!r}:"
-                        f" {names[j]!r}'s own jumps change it, so the firing order within a"
-                        " round matters under jitter")
+    """A flowing hop driven by a jumping one (it would not be a continuous signal)."""
     for i, rows in zip(receivers, jumping, strict=True):
         own = np.intersect1d(order[i], flowing)
         blk = A[np.ix_(own, rows)]
@@ -644,9 +672,10 @@ def _sup_rows(A: Array, J: Array, rows: Index, cols: Index, lo: float, hi: float
 
 
 def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: float,
-              eps: float, rate: float, flowing: _Flowing) -> tuple[float, float, float, float,
-                                                                   int, float]:
-    """Cascade of one receiver: ``(a, b, gamma_C, gamma_D, K, sqrt c)`` (module docstring)."""
+              eps: float, rate: float, flowing: _Flowing
+              ) -> tuple[float, float, float, float, int, float, float, float]:
+    """Cascade of one receiver: ``(a, b, gamma_C, gamma_D, K, sqrt c, sum_l kappa_l,
+    sup_s sum_m sup |O(s) P_m|)`` (the last at rate 0; module docstring)."""
     z = np.concatenate([F, rows])
     own = np.arange(F.size, z.size)
     Fz = np.arange(F.size)
@@ -691,7 +720,9 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
                                  0.0, T + eps, 0.0, False) * float(np.linalg.norm(B, 2))
     beta = float(np.linalg.norm(H, 2)) + float(np.linalg.norm(D, 2)) * iota
     gc += flowing.gain * (beta * sum_states + iota)
-    return a, b * _INFL, gc * _INFL, gd, K, math.sqrt(c)
+    q = math.sqrt(c)
+    sum_kap = (sum(kap) + sum(kap[-K:]) * q / (1 - q)) * _INFL  # kappa_{l + K} <= q kappa_l
+    return a, b * _INFL, gc * _INFL, gd, K, q, sum_kap, sum_states
 
 
 def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConstants:
@@ -793,28 +824,36 @@ def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T:
 
 def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float, eps: float,
            rate: float, whole: FrameConstants | None) -> FrameConstants:
-    """Each receiver's cascade on the flowing signal, combined (module docstring)."""
+    """Each receiver's cascade on the flowing signal and on the receivers it reads, combined
+    (module docstring)."""
     F = fp.flowing
     flowing = _Flowing(A[np.ix_(F, F)], R[F], T, eps, rate)
-    a, b, gcs, gds = [], [], [], []
+    p = len(fp.jumping)
+    # per receiver: its coefficients on (|x_F(0)|, |x_J1(0)|, ...) and its gains, in order
+    vec: dict[int, Array] = {}
+    gcs: dict[int, float] = {}
+    gds: dict[int, float] = {}
     K, con = 0, 0.0
-    for rows in fp.jumping:
-        ai, bi, gc, gd, Ki, ci = _receiver(A, J, R, S, F, rows, T, eps, rate, flowing)
-        if len(fp.jumping) > 1:  # (one receiver: its one-timer system is the whole error)
+    for k in fp.order:
+        rows = fp.jumping[k]
+        ai, bi, gc, gd, Ki, ci, sk, s0 = _receiver(A, J, R, S, F, rows, T, eps, rate, flowing)
+        if p > 1:  # (one receiver: its one-timer system is the whole error)
             ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
-        a.append(ai)
-        b.append(bi)
-        gcs.append(gc)
-        gds.append(gd)
+        v = np.zeros(p + 1)
+        v[0], v[k + 1] = bi, ai
+        for j in fp.reads[k]:  # read at its jumps: e^{r t}|x_Jj(t)| <= vec_j . (u, v)
+            h = float(np.linalg.norm(J[np.ix_(rows, fp.jumping[j])], 2)) * _INFL
+            v = v + sk * h * vec[j]
+            gc += s0 * h * gcs[j]
+            gd += s0 * h * gds[j]
+        vec[k], gcs[k], gds[k] = v, gc, gd
         K, con = max(K, Ki), max(con, ci)
-    p = len(a)
     Mq = np.zeros((p + 1, p + 1))
-    Mq[0, 0] = flowing.kappa ** 2 + sum(x * x for x in b)
-    for k in range(p):
-        Mq[0, k + 1] = Mq[k + 1, 0] = a[k] * b[k]
-        Mq[k + 1, k + 1] = a[k] ** 2
+    Mq[0, 0] = flowing.kappa ** 2
+    for v in vec.values():
+        Mq += np.outer(v, v)
     kappa = math.sqrt(float(np.linalg.eigvalsh(Mq)[-1])) * _INFL
-    gamma_c = math.sqrt(flowing.gain ** 2 + sum(g * g for g in gcs)) * _INFL
-    gamma_d = math.sqrt(sum(g * g for g in gds)) * _INFL
-    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con,
-                          rate - math.log(con) / (K * T))
+    gamma_c = math.sqrt(flowing.gain ** 2 + sum(g * g for g in gcs.values())) * _INFL
+    gamma_d = math.sqrt(sum(g * g for g in gds.values())) * _INFL
+    # (the receivers' own products decay faster; the certificate claims ``rate``)
+    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con, rate)
