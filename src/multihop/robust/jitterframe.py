@@ -8,22 +8,26 @@ no sender only flow). Agent ``i`` firing at ``t`` reads ``e_j(t)`` of its
 in-neighbours ``j`` (:mod:`multihop.simulation.events`: the values before any
 jump at that instant). Jitter makes the order of near-simultaneous firings
 arbitrary, which matters exactly where a message reads coordinates that the
-sender's own jumps change. This module certifies two cases where it cannot:
+sender's own jumps change. The route needs:
+
+* no flowing coordinate driven by a jumping one (``A_eps[F, J] = 0``): the
+  flowing part is then autonomous, ``x_F(t) = expm(A_F t) x_F(0)``, a
+  continuous-time signal whatever the timers do;
+* the *reads* of jumping coordinates (receiver ``i`` reads receiver ``j`` where
+  ``J_eps[J_i, J_j] != 0``) form an acyclic graph. Whatever the order, the value
+  ``i`` reads is one that ``j``'s coordinates take at that instant (before or
+  after ``j``'s jump), so it is bounded by ``j``'s own certificate, which does
+  not depend on ``i``.
+
+A cycle of such reads (a ring where every hop 2 reads the sender's hop 1) is
+refused with the agents named, and the block certificate stays.
 
 * **one timer**: the coordinates of only one agent ever jump (only one agent
-  hears messages, e.g. a fusion agent fed by sensing agents). The error is then a
-  linear hybrid system driven by that agent's timer alone;
-* **flowing messages** (several receivers): every message reads only
-  coordinates that never jump, and no flowing coordinate is driven by a jumping
-  one (per edge ``(i, j)``: ``J_eps[J_i, J_j] = 0``; per agent:
-  ``A_eps[F, J] = 0``). Then the flowing part ``x_F`` is autonomous,
-  ``x_F(t) = expm(A_F t) x_F(0)``, and each receiver's jumping coordinates
-  ``x_{J_i}`` form, together with ``x_F``, a one-timer system
-  ``z_i = (x_F, x_{J_i})`` (its own timer, ``x_F`` a continuous-time signal).
-
-Anything else (a message reads a hop its sender's jumps change: the relay
-path, the paper example, whose hop 2 reads hop 1) is refused with the reason,
-and the block certificate stays.
+  hears messages, e.g. a fusion agent fed by sensing agents): the whole error
+  is a linear hybrid system driven by that agent's timer alone;
+* **several receivers**: each receiver's jumping coordinates ``x_{J_i}`` form,
+  with ``x_F``, a one-timer system ``z_i = (x_F, x_{J_i})`` on its own timer,
+  driven at its jumps by the receivers it reads.
 
 One timer, every interval in ``[T - eps, T + eps]``
 ---------------------------------------------------
@@ -97,15 +101,19 @@ receiver (at its jumps through ``J[J, F]``, over its intervals through
 ``A[J, F]``). For one receiver the whole-error products and this cascade bound
 the same constants: each is the smaller.
 
-Several receivers (flowing messages)
-------------------------------------
+Several receivers
+-----------------
 With ``u = |x_F(0)|``, ``v_i = |x_{J_i}(0)|`` and the per-receiver sups ``a_i``
 (its rows, its own columns) and ``b_i`` (its rows, the flowing columns; each
 the smaller of its cascade and of the products of its one-timer system ``z_i``),
-``e^{2 r t} |e(t)|^2 <= k_F^2 u^2 + sum_i (a_i v_i + b_i u)^2``, so ``kappa^2``
-is the largest eigenvalue of that ``(1 + p_J)``-square form; ``gamma_C^2 <=
-c_F^2 + sum_i gamma_{C,i}^2`` and ``gamma_D^2 <= sum_i gamma_{D,i}^2`` (each
-receiver's noise stays in its own rows). As ``eps -> 0`` the one-timer
+``e^{r t} |x_{J_i}(t)| <= w_i . (u, v)`` with ``w_i = b_i e_u + a_i e_i + sum_j
+S_i |J[J_i, J_j]| w_j`` over the receivers ``j`` it reads (in the graph's
+order; ``S_i = sum_l kappa_l`` of its own products: the read value enters at
+each of its jumps and then follows them). So ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2
++ sum_i (w_i . (u, v))^2`` and ``kappa^2`` is the largest eigenvalue of that
+``(1 + p_J)``-square form; ``gamma_C^2 <= c_F^2 + sum_i gamma_{C,i}^2`` and
+``gamma_D^2 <= sum_i gamma_{D,i}^2``, each ``gamma_i`` adding ``S^0_i
+|J[J_i, J_j]| gamma_j`` for what it reads (``S^0_i`` the same sum at rate 0). As ``eps -> 0`` the one-timer
 constants tend to the nominal exact ones (:mod:`multihop.certificate.direct`);
 the several-receiver ones to that split bound, which can exceed the nominal
 constants (each receiver's worst time is taken apart).
