@@ -114,8 +114,8 @@ each of its jumps and then follows them). So ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2
 ``(1 + p_J)``-square form; ``gamma_C^2 <= c_F^2 + sum_i gamma_{C,i}^2`` and
 ``gamma_D^2 <= sum_i gamma_{D,i}^2``, each ``gamma_i`` adding ``S^0_i
 |J[J_i, J_j]| gamma_j`` for what it reads (``S^0_i`` the same sum at rate 0).
-As ``eps -> 0`` the one-timer constants tend to the nominal exact ones (:mod:`multihop.certificate.direct`);
-the several-receiver ones to that split bound, which can exceed the nominal
+As ``eps -> 0`` the one-timer constants tend to the nominal exact ones
+(:mod:`multihop.certificate.direct`); the several-receiver ones to that split bound, which can exceed the nominal
 constants (each receiver's worst time is taken apart).
 
 References
