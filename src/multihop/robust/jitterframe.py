@@ -115,8 +115,9 @@ each of its jumps and then follows them). So ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2
 ``gamma_D^2 <= sum_i gamma_{D,i}^2``, each ``gamma_i`` adding ``S^0_i
 |J[J_i, J_j]| gamma_j`` for what it reads (``S^0_i`` the same sum at rate 0).
 As ``eps -> 0`` the one-timer constants tend to the nominal exact ones
-(:mod:`multihop.certificate.direct`); the several-receiver ones to that split bound, which can exceed the nominal
-constants (each receiver's worst time is taken apart).
+(:mod:`multihop.certificate.direct`); the several-receiver ones to that
+combination, which can exceed the nominal constants (each receiver's worst
+instant is taken apart).
 
 References
 ----------
