@@ -812,19 +812,34 @@ def _whole(A: Array, J: Array, R: Array, S: Array, T: float, eps: float, rate: f
                           rate - math.log(con) / (K * T))
 
 
+def _inputs(A: Array, J: Array, F: Index, rows: Index) -> Index:
+    """The flowing coordinates that reach ``rows`` (read at its jumps, in its flow, and
+    what drives those in the flow)."""
+    need = np.any(J[np.ix_(rows, F)] != 0, axis=0) | np.any(A[np.ix_(rows, F)] != 0, axis=0)
+    AF = A[np.ix_(F, F)] != 0
+    while True:
+        more = need | np.any(AF[need], axis=0)
+        if np.array_equal(more, need):
+            return F[need]
+        need = more
+
+
 def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: float,
                eps: float, rate: float, best: tuple[float, float, float, float]
                ) -> tuple[float, float, float, float]:
     """``(a, b, gamma_C, gamma_D)`` of one receiver from the products of its one-timer system
     ``z = (x_F, x_J)`` (its rows; its own and the flowing columns), each the smaller of
-    these and ``best`` (both bound the same quantities); ``best`` where they fail."""
-    z = np.concatenate([F, rows])
+    these and ``best`` (both bound the same quantities); ``best`` where they fail.
+    Only the flowing coordinates the receiver depends on are kept (they flow on their
+    own: the rest cannot reach it)."""
+    Fi = _inputs(A, J, F, rows)
+    z = np.concatenate([Fi, rows])
     tm = _Timer(A[np.ix_(z, z)], J[np.ix_(z, z)], R[z], S[z], T, eps)
-    own = np.arange(F.size, z.size)
+    own = np.arange(Fi.size, z.size)
     try:
         if tm.cells(rate).Ng.shape[0] > WHOLE_CELLS:
             return best
-        (a, b), _, _ = _kappas(tm, rate, own, [own, np.arange(F.size)])
+        (a, b), _, _ = _kappas(tm, rate, own, [own, np.arange(Fi.size)])
         gc, gd, _ = _gains(tm, own)
     except CertificateError:
         return best
