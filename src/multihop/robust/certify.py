@@ -274,9 +274,13 @@ def certify_robust(
     frame = None if period_map is False else _frame_certificate(design, imp, ed, rate, t0)
     if isinstance(frame, Certificate):
         try:
-            return _choose(_block_certificate(design, imp, ed, rate, grid, t0), frame)
+            blk = _block_certificate(design, imp, ed, rate, grid, t0)
         except CertificateError:
             return frame
+        fd = cast(RobustDetails, frame.details)
+        det = dataclasses.replace(  # rate_limit: what the block norms allow (the field's rule)
+            fd, rate_limit=max(cast(RobustDetails, blk.details).rate_limit, fd.rate_limit))
+        return _choose(blk, dataclasses.replace(frame, details=det))  # type: ignore[arg-type]
     block: Certificate | None = None
     use_map = period_map is not False and _period_map_applies(imp, ed, period_map)
     try:
