@@ -827,9 +827,10 @@ def _inputs(A: Array, J: Array, F: Index, rows: Index) -> Index:
 def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: float,
                eps: float, rate: float, best: tuple[float, float, float, float]
                ) -> tuple[float, float, float, float]:
-    """``(a, b, gamma_C, gamma_D)`` of one receiver from the products of its one-timer system
-    ``z = (x_F, x_J)`` (its rows; its own and the flowing columns), each the smaller of
-    these and ``best`` (both bound the same quantities); ``best`` where they fail.
+    """``(a, b, gamma_C, gamma_D)`` of one receiver: ``a, b`` from the products of its
+    one-timer system ``z = (x_F, x_J)`` (its rows; its own and the flowing columns), each
+    the smaller of these and ``best`` (both bound the same quantities); ``best`` where they
+    fail.
     Only the flowing coordinates the receiver depends on are kept (they flow on their
     own: the rest cannot reach it)."""
     Fi = _inputs(A, J, F, rows)
@@ -840,10 +841,10 @@ def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T:
         if tm.cells(rate).Ng.shape[0] > WHOLE_CELLS:
             return best
         (a, b), _, _ = _kappas(tm, rate, own, [own, np.arange(Fi.size)])
-        gc, gd, _ = _gains(tm, own)
     except CertificateError:
         return best
-    return min(a, best[0]), min(b, best[1]), min(gc, best[2]), min(gd, best[3])
+    # the gains stay the cascade's: theirs from these products cost several times more
+    return min(a, best[0]), min(b, best[1]), best[2], best[3]
 
 
 def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float, eps: float,
