@@ -301,7 +301,15 @@ def certify_robust(
                     f" {AUTO_LIMIT} (its cost grows like their cube); period_map=True tries"
                     f" it up to {EXACT_LIMIT}")
             return dataclasses.replace(block, notes=(*block.notes, note))
-        return block if frame is None else dataclasses.replace(block, notes=(*block.notes, frame))
+        if frame is None:
+            return block
+        # the event frame failed at the requested rate: compared at the block one's
+        again = _frame_certificate(design, imp, ed, block.rate, t0) \
+            if rate is None and "failed" in frame else frame
+        if isinstance(again, Certificate):
+            return _choose(block, dataclasses.replace(again, notes=(
+                *again.notes, f"compared at the block certificate's rate: {frame}")))
+        return dataclasses.replace(block, notes=(*block.notes, frame))
     return _choose(block, period)
 
 
@@ -315,19 +323,11 @@ def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
     if not fp.applies:
         return f"the event-frame route (robust.jitterframe) does not apply: {fp.reason}"
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
-    fc = None
-    for use in (target,) if rate is not None else (target, target * (1 - RATE_MARGIN)):
-        try:
-            fc = frame_constants(ed, imp.jitter, use)
-            break
-        except CertificateError as err:
-            why = str(err)
-    if fc is None:
-        return f"the event-frame route (robust.jitterframe) failed: {why}"
+    try:
+        fc = frame_constants(ed, imp.jitter, target)
+    except CertificateError as err:
+        return f"the event-frame route (robust.jitterframe) failed: {err}"
     notes = [f"robust ({imp.kind}): {_FRAME_ARGUMENT}"]
-    if fc.rate < target:
-        notes.append(f"rate lowered from {target:.6g} to {fc.rate:.6g}: the event-frame"
-                     " products do not contract at the requested rate")
     if imp.clock_offset or imp.start_window:
         notes.append(f"clock offsets <= {imp.clock_offset:g} and starts within"
                      f" {imp.start_window:g} are covered: they only move each agent's first"

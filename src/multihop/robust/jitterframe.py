@@ -516,7 +516,9 @@ def _kappas(tm: _Timer, rate: float, rows: Index | None,
             colsets: list[Index | None]) -> tuple[list[float], int, float]:
     """Worst weighted transient of the rows, per column set; ``K`` and ``sqrt(c)``."""
     K, c, _ = _contract(tm, rate)
-    H = 2 * K
+    # H = K suffices for the full columns (the tail is sqrt(c) times the head); a column
+    # block's head can be much smaller than its tail term: there H = 2 K
+    H = K if all(cols is None for cols in colsets) else 2 * K
     forms, _ = tm.iterate(_outputs(tm, rate, rows), rate, H)
     btw = _Between(tm, rate, rows)
     full = np.array([btw(np.sqrt(_lmax(Y))).max() for Y in forms])
@@ -605,6 +607,11 @@ class _Flowing:
 
     def __init__(self, A: Array, R: Array, T: float, eps: float, rate: float) -> None:
         self.n = A.shape[0]
+        slow = float(np.max(np.linalg.eigvals(A).real)) if self.n else -math.inf
+        if slow + rate > -0.02 * abs(rate) - 1e-9:
+            raise CertificateError(f"the coordinates that never jump decay at rate {-slow:.6g},"
+                                   f" not faster than {rate:.6g}: the event-frame route"
+                                   " needs them faster")
         tm = _Timer(A, np.eye(self.n), R, np.zeros((self.n, 0)), T, eps)
         h, per = tm.hs, tm.grid
         E1 = sla.expm(A * h)
