@@ -277,10 +277,7 @@ def certify_robust(
             blk = _block_certificate(design, imp, ed, rate, grid, t0)
         except CertificateError:
             return frame
-        fd = cast(RobustDetails, frame.details)
-        det = dataclasses.replace(  # rate_limit: what the block norms allow (the field's rule)
-            fd, rate_limit=max(cast(RobustDetails, blk.details).rate_limit, fd.rate_limit))
-        return _choose(blk, dataclasses.replace(frame, details=det))  # type: ignore[arg-type]
+        return _choose(blk, _block_limit(frame, blk))
     block: Certificate | None = None
     use_map = period_map is not False and _period_map_applies(imp, ed, period_map)
     try:
@@ -307,10 +304,18 @@ def certify_robust(
         again = _frame_certificate(design, imp, ed, block.rate, t0) \
             if rate is None and "failed" in frame else frame
         if isinstance(again, Certificate):
-            return _choose(block, dataclasses.replace(again, notes=(
-                *again.notes, f"compared at the block certificate's rate: {frame}")))
+            return _choose(block, _block_limit(dataclasses.replace(again, notes=(
+                *again.notes, f"compared at the block certificate's rate: {frame}")), block))
         return dataclasses.replace(block, notes=(*block.notes, frame))
     return _choose(block, period)
+
+
+def _block_limit(frame: Certificate, block: Certificate) -> Certificate:
+    """``details.rate_limit`` keeps its meaning (what the block norms allow) where both ran."""
+    fd = cast(RobustDetails, frame.details)
+    lim = max(cast(RobustDetails, block.details).rate_limit, fd.rate_limit)
+    return dataclasses.replace(frame, details=dataclasses.replace(  # type: ignore[arg-type]
+        fd, rate_limit=lim))
 
 
 def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDynamics,
