@@ -274,6 +274,7 @@ def test_thirty_agents_sparse():
         assert math.isfinite(cert.kappa)
 
 
+@pytest.mark.slow  # the jitter certificate of the own-gain design (event frame, ~40 s of CPU)
 def test_figures_draw_a_bound_only_where_it_applies(paper_own_design, own_certificate,
                                                     jitter_certificate):
     obs = paper_own_design

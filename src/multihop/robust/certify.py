@@ -30,6 +30,8 @@ from ..gains import ObserverDesign
 from .blocks import Block, block_data
 from .comparison import comparison
 from .contraction import block_limit, block_model
+from .jitterframe import ARGUMENT as _FRAME_ARGUMENT
+from .jitterframe import frame_constants, frame_partition
 from .losswords import AUTO_LIMIT as WORDS_LIMIT
 from .losswords import loss_word_certificate
 from .multirate import multirate_kappa
@@ -87,8 +89,10 @@ class RobustDetails:
     source : str
         The argument that gave ``kappa``: ``"blocks"`` (block norms coupled by a
         comparison system), ``"period map"`` (:mod:`multihop.robust.periodmap`;
-        then ``couplings`` counts its edges and ``blocks`` is 0) or ``"loss words"``
-        (:mod:`multihop.robust.losswords`; ``couplings`` counts the edges).
+        then ``couplings`` counts its edges and ``blocks`` is 0), ``"loss words"``
+        (:mod:`multihop.robust.losswords`; ``couplings`` counts the edges) or ``"event
+        frame"`` (:mod:`multihop.robust.jitterframe`; then ``blocks`` counts the receivers
+        and ``couplings`` the interval cells).
     sources : dict of str to str
         Per constant, the argument that gave it, where both were computed at one rate.
     """
@@ -237,7 +241,10 @@ def certify_robust(
         :data:`~multihop.robust.periodmap.EXACT_LIMIT` states; ``False``: never.
         Worst-case losses alone (no jitter, no delay): the same for the products of
         that map over the loss words (:mod:`multihop.robust.losswords`, up to its
-        :data:`~multihop.robust.losswords.AUTO_LIMIT` unasked).
+        :data:`~multihop.robust.losswords.AUTO_LIMIT` unasked). Jitter alone is also
+        certified in each receiver's event frame (:mod:`multihop.robust.jitterframe`)
+        where the firing order cannot matter, and the better one kept the same way;
+        ``period_map=False`` turns that off too (the block certificate alone).
 
     Returns
     -------
@@ -269,6 +276,13 @@ def certify_robust(
     if imp.nominal:
         cert = certify_nominal(design, dynamics=ed)
         return dataclasses.replace(cert, covers=imp.covers) if imp.covers else cert
+    frame = None if period_map is False else _frame_certificate(design, imp, ed, rate, t0)
+    if isinstance(frame, Certificate):
+        try:
+            blk = _block_certificate(design, imp, ed, rate, grid, t0)
+        except CertificateError:
+            return frame
+        return _choose(blk, _block_limit(frame, blk))
     block: Certificate | None = None
     use_map = period_map is not False and _period_map_applies(imp, ed, period_map)
     words = period_map is not False and _loss_words_apply(imp, ed, period_map)
@@ -295,8 +309,53 @@ def certify_robust(
             note = (f"the loss-word certificate was not tried: {ed.size} error states >"
                     f" {WORDS_LIMIT}; period_map=True tries it up to {EXACT_LIMIT}")
             return dataclasses.replace(block, notes=(*block.notes, note))
-        return block
+        if frame is None:
+            return block
+        # the event frame failed at the requested rate: compared at the block one's
+        again = _frame_certificate(design, imp, ed, block.rate, t0) \
+            if rate is None and "failed" in frame else frame
+        if isinstance(again, Certificate):
+            return _choose(block, _block_limit(dataclasses.replace(again, notes=(
+                *again.notes, f"compared at the block certificate's rate: {frame}")), block))
+        return dataclasses.replace(block, notes=(*block.notes, frame))
     return _choose(block, period)
+
+
+def _block_limit(frame: Certificate, block: Certificate) -> Certificate:
+    """``details.rate_limit`` keeps its meaning (what the block norms allow) where both ran."""
+    fd = cast(RobustDetails, frame.details)
+    lim = max(cast(RobustDetails, block.details).rate_limit, fd.rate_limit)
+    return dataclasses.replace(frame, details=dataclasses.replace(  # type: ignore[arg-type]
+        fd, rate_limit=lim))
+
+
+def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDynamics,
+                       rate: float | None, t0: float) -> Certificate | str | None:
+    """Jitter alone in the receivers' event frames (:mod:`.jitterframe`): the certificate,
+    a note saying why not (the route refused), or ``None`` (not jitter alone)."""
+    if not (imp.jitter > 0 and not imp.lossy and imp.delay == 0 and imp.loss == 0):
+        return None
+    fp = frame_partition(ed)
+    if not fp.applies:
+        return f"the event-frame route (robust.jitterframe) does not apply: {fp.reason}"
+    target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
+    try:
+        fc = frame_constants(ed, imp.jitter, target)
+    except CertificateError as err:
+        return f"the event-frame route (robust.jitterframe) failed: {err}"
+    notes = [f"robust ({imp.kind}): {_FRAME_ARGUMENT}"]
+    if imp.clock_offset or imp.start_window:
+        notes.append(f"clock offsets <= {imp.clock_offset:g} and starts within"
+                     f" {imp.start_window:g} are covered: they only move each agent's first"
+                     f" exchange, within the declared jitter {imp.jitter:g}")
+    det = RobustDetails(fc.receivers, fc.cells, fc.limit, fc.contraction, 1.0, 0.0,
+                        _FRAME_ARGUMENT, source="event frame")
+    return Certificate(method="robust", rate=fc.rate, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=math.exp(-fc.rate * design.period), kappa=fc.kappa,
+                       gamma_c=fc.gamma_c, gamma_d=fc.gamma_d,
+                       details=det,  # type: ignore[arg-type]
+                       notes=tuple(notes), kind=imp.kind, covers=imp.covers,
+                       seconds=time.perf_counter() - t0)
 
 
 def _loss_words_apply(imp: Imperfections, ed: ErrorDynamics, asked: bool | None) -> bool:
