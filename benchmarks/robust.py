@@ -185,19 +185,27 @@ NOTES = """### Which argument gave each row; why targets are missed
   on a 6-agent ring (`tests/test_robust_periodmap.py`). Its rate is the
   requested one where the exact (mean-square) decay exceeds it, so the rate
   ratio of those rows is requested / exact decay, not conservatism.
-* **Jitter (kappa ratio, target 10x; not met).** Still the block
-  certificate: each `(agent, hop)` block in its own norm, coupled through a
-  sup-norm comparison system one period at a time (`robust/comparison.py`),
-  paying `sqrt(cond P)` per block per period. The perturbation of the lifted
-  nominal certificate does not apply as stated: an agent firing just after an
-  in-neighbour reads its estimate *after* that neighbour's jump, so even
-  jitter 1e-6 admits every firing order per round (a Gauss-Seidel sweep, an
-  `O(1)` change of the period map, not `O(jitter)`), and the timers drift
-  apart without bound. Where no block a message reads ever jumps (hop-1
-  networks such as the paper example: a fixed order at jitter 1e-6 gives
-  exactly the synchronous transient) the order does not matter and the
-  perturbation route would apply; on deeper networks the limit set is every
-  firing order, which needs products over orders. Not built.
+* **Jitter (`robust.jitterframe`, argument "event frame").** An agent's
+  jump changes only its own jumping coordinates; a message of the edge
+  `(i, j)` reads `e_j` at `i`'s instant, so where it reads coordinates that
+  never jump the firing order does not matter, and where it reads `j`'s
+  jumping ones the value is one they take at that instant, covered by `j`'s
+  own bound. Where no flowing coordinate is driven by a jumping one and these
+  reads form an acyclic graph of agents (the paper example, the relay path,
+  the triple integrator), each receiver's error is bounded by products over
+  its own intervals in `[T - eps, T + eps]` (cells with a rigorous
+  inflation, in a metric where the nominal period map contracts), the
+  receivers chained along the graph, and `certify` keeps it where it beats
+  the block certificate. Elsewhere (a cycle of such reads) the block
+  certificate stays: each `(agent, hop)` block in its own norm, coupled
+  through a sup-norm comparison one period at a time, paying `sqrt(cond P)`
+  per block per period. Where the kappa target is still missed (the unstable
+  plant at T = 0.25) the certified rate is close to the slowest decay found,
+  so the chained receivers multiply slowly contracting sums and the event
+  frame gives a larger kappa than the block certificate, which is kept. With
+  several receivers the constants at jitter 1e-6 do not reach the nominal
+  ones within 1.1x (each receiver's worst instant is bounded separately and
+  then combined); with one receiver they do (`tests/test_robust_jitterframe.py`).
 * **At most M consecutive losses (`robust.losswords`, argument "loss
   words").** Without jitter and delay the error is a constrained switched
   system `x+ = Q_L x` (`Q_L` affine in the delivery bits; on every edge at
