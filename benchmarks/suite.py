@@ -86,11 +86,17 @@ def report(res: dict[str, Any]) -> str:
         wall = r["wall_s"] if r["wall_s"] is not None else r["pytest_s"]
         met = "**met**" if wall < TARGETS[name] and r.get("returncode", 0) == 0 else "**missed**"
         lines.append(f"| {name} | {r['counts']} | {r['pytest_s']:.0f} | {wall:.0f} |"
-                     f" {TARGETS[name]:.0f} | {met} | {r.get('load_start', '')},"
-                     f" {r.get('load_end', '')} | {r['source']} |")
+                     f" {TARGETS[name]:.0f} | {met} | {_load(r)} | {r['source']} |")
     lines += ["", "The whole suite's wall time from a `.ci/run` log includes the fresh"
               " install (a new virtual environment and `pip install -e .[test]`)."]
     return "\n".join(lines) + "\n"
+
+
+def _load(r: dict[str, Any]) -> str:
+    """The load averages of a row, or why there are none."""
+    if "load_start" not in r:
+        return "not recorded (read from a log)"
+    return f"{r['load_start']}, {r['load_end']}"
 
 
 def write_section(text: str, path: Path) -> None:
