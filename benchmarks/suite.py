@@ -36,6 +36,7 @@ COMMANDS = {"fast": [sys.executable, "-m", "pytest", "-q", "-n", "2", "-p", "no:
             "whole": [sys.executable, "-m", "pytest", "-q", "-n", "2", "-p", "no:cacheprovider"]}
 _SUMMARY = re.compile(r"^=*\s*(?P<counts>\d+ passed.*?) in (?P<s>[\d.]+)s", re.MULTILINE)
 _REAL = re.compile(r"^real\s+(?P<m>\d+)m(?P<s>[\d.]+)s", re.MULTILINE)
+_USER = re.compile(r"^(?:user|sys)\s+(?P<m>\d+)m(?P<s>[\d.]+)s", re.MULTILINE)
 
 
 def parse_log(text: str) -> dict[str, Any]:
@@ -44,7 +45,7 @@ def parse_log(text: str) -> dict[str, Any]:
     Examples
     --------
     >>> parse_log("..\\n1 passed, 1 skipped in 3.50s (0:00:03)\\nreal\\t1m2.5s\\n")
-    {'counts': '1 passed, 1 skipped', 'pytest_s': 3.5, 'wall_s': 62.5}
+    {'counts': '1 passed, 1 skipped', 'pytest_s': 3.5, 'wall_s': 62.5, 'cpu_s': None}
     """
     hits = list(_SUMMARY.finditer(text))
     if not hits:
@@ -52,8 +53,9 @@ def parse_log(text: str) -> dict[str, Any]:
     last = hits[-1]
     real = list(_REAL.finditer(text))
     wall = (60 * int(real[-1]["m"]) + float(real[-1]["s"])) if real else None
+    cpu = [60 * int(m["m"]) + float(m["s"]) for m in _USER.finditer(text)][-2:]
     return {"counts": last["counts"].rstrip(", "), "pytest_s": float(last["s"]),
-            "wall_s": wall}
+            "wall_s": wall, "cpu_s": sum(cpu) if len(cpu) == 2 else None}
 
 
 def run_tier(name: str) -> dict[str, Any]:
@@ -77,18 +79,26 @@ def report(res: dict[str, Any]) -> str:
              " minutes, on a quiet 2-core machine, two test workers (`-n 2`, pytest-xdist)."
              " The load average is the machine's at the start and end of each run (other"
              " sessions share it: above about 1, the run was not quiet).", "",
-             "| tier | tests | pytest's time (s) | wall (s) | target (s) |  | load at start,"
-             " end | from |", "|---|---|---|---|---|---|---|---|"]
-    for name in ("fast", "whole"):
-        r = res.get(name)
+             "| tier | tests | pytest's time (s) | wall (s) | CPU (s, all processes) |"
+             " target (s) |  | load at start, end | from |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    rows = [("fast", res.get("fast"))] + [("whole", r) for r in res.get("wholes", [])] \
+        + ([("whole", res["whole"])] if "whole" in res else [])
+    for name, r in rows:
         if r is None:
             continue
         wall = r["wall_s"] if r["wall_s"] is not None else r["pytest_s"]
-        met = "**met**" if wall < TARGETS[name] and r.get("returncode", 0) == 0 else "**missed**"
-        lines.append(f"| {name} | {r['counts']} | {r['pytest_s']:.0f} | {wall:.0f} |"
+        # the target is on pytest's own time (the install is not the suite)
+        met = "**met**" if r["pytest_s"] < TARGETS[name] and r.get("returncode", 0) == 0 \
+            else "**missed**"
+        cpu = "" if r.get("cpu_s") is None else f"{r['cpu_s']:.0f}"
+        lines.append(f"| {name} | {r['counts']} | {r['pytest_s']:.0f} | {wall:.0f} | {cpu} |"
                      f" {TARGETS[name]:.0f} | {met} | {_load(r)} | {r['source']} |")
     lines += ["", "The whole suite's wall time from a `.ci/run` log includes the fresh"
-              " install (a new virtual environment and `pip install -e .[test]`)."]
+              " install (a new virtual environment and `pip install -e .[test]`); the target is"
+              " judged on pytest's own time. Several logs of the same commit on this shared"
+              " machine differ by their CPU time (the same work: a slower host, not more"
+              " work), which is why each is a row."]
     return "\n".join(lines) + "\n"
 
 
@@ -113,8 +123,8 @@ def write_section(text: str, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.suite")
-    ap.add_argument("--whole-from-log", type=Path, default=None,
-                    help="read the whole suite from the log of `time .ci/run`")
+    ap.add_argument("--whole-from-log", type=Path, nargs="+", default=None,
+                    help="read the whole suite from logs of `time .ci/run` (a row each)")
     ap.add_argument("--from-json", action="store_true", help="only rewrite section (j)")
     ap.add_argument("--output", type=Path, default=HERE / "suite.json")
     ap.add_argument("--results", type=Path, default=HERE / "RESULTS.md")
@@ -125,9 +135,10 @@ def main(argv: list[str] | None = None) -> int:
         res = {"date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
                "cpus": os.cpu_count(), "fast": run_tier("fast")}
         if args.whole_from_log is not None:
-            text = args.whole_from_log.read_text(encoding="utf-8", errors="replace")
-            res["whole"] = {**parse_log(text), "source": f"`time .ci/run` log"
-                            f" ({args.whole_from_log.name}, fresh clone)"}
+            res["wholes"] = [
+                {**parse_log(log.read_text(encoding="utf-8", errors="replace")),
+                 "source": f"`time .ci/run` log ({log.name}, fresh clone)"}
+                for log in args.whole_from_log]
         else:
             res["whole"] = run_tier("whole")
         args.output.write_text(json.dumps(res, indent=1) + "\n", encoding="utf-8")

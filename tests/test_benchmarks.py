@@ -191,9 +191,11 @@ def test_issue24_section_is_rendered_from_its_json(tmp_path: Path) -> None:
 
 def test_suite_section_replaces_itself_and_keeps_the_rest(tmp_path: Path) -> None:
     """Section (j) is written from a log's summary, replaced in place on a rerun."""
-    log = "....\n1480 passed, 1 skipped in 612.30s (0:10:12)\n\nreal\t11m3.25s\n"
+    log = ("....\n1480 passed, 1 skipped in 612.30s (0:10:12)\n\nreal\t11m3.25s\n"
+           "user\t20m0.5s\nsys\t0m30.0s\n")
     res = {"date": "d", "cpus": 2, "whole": {**suite.parse_log(log), "source": "log"}}
     assert res["whole"]["wall_s"] == pytest.approx(663.25)
+    assert res["whole"]["cpu_s"] == pytest.approx(1230.5)
     md = tmp_path / "RESULTS.md"
     md.write_text("# Benchmarks\n\n## (i) x\nbody\n", encoding="utf-8")
     suite.write_section(suite.report(res), md)
@@ -202,6 +204,9 @@ def test_suite_section_replaces_itself_and_keeps_the_rest(tmp_path: Path) -> Non
     text = md.read_text(encoding="utf-8")
     assert text.count(suite.HEAD) == 1
     assert "## (i) x\nbody" in text
-    assert "| whole | 1480 passed, 1 skipped | 612 | 2000 | 900 | **missed** |" in text
+    assert "| whole | 1480 passed, 1 skipped | 612 | 2000 | 1230 | 900 | **met** |" in text
+    res["whole"]["pytest_s"] = 901.0
+    suite.write_section(suite.report(res), md)
+    assert "| 901 | 2000 | 1230 | 900 | **missed** |" in md.read_text(encoding="utf-8")
     with pytest.raises(ValueError, match="no pytest summary"):
         suite.parse_log("nothing here")
