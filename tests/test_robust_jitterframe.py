@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import designed_or_skip
+from helpers import designed_or_skip, triple_integrator
 from multihop import certify, design, example_scenario
 from multihop.errordyn import error_dynamics
 from multihop.exceptions import CertificateError
@@ -28,15 +28,6 @@ def _fusion(A, sensors, fusion=1, period=0.1, rate=1.0, name="fusion"):
     edges = tuple((f"s{k + 1}", f"f{m + 1}") for k in range(len(sensors)) for m in range(fusion))
     return Scenario(Plant(A), tuple(agents), Network(edges, period), DesignSpec(rate), name=name)
 
-
-def _triple():
-    """The benchmark's triple integrator: two senders per block into one blind agent."""
-    A = np.diag([1.0, 1.0], 1)
-    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[1.0, 0.0, 0.0]]),
-              Agent("3", np.zeros((0, 3))))
-    edges = (("1", "3"), ("2", "3"), ("3", "1"), ("3", "2"))
-    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0),
-                    name="triple-integrator")
 
 
 _OSC = np.array([[0.0, 1.0], [-1.0, 0.0]])
@@ -117,7 +108,7 @@ def test_one_timer_limit_is_the_nominal_certificate(oscillator):
 
 @pytest.mark.slow  # ~8 s: 9 states, a fine s grid (fast local observers)
 def test_limit_on_the_triple_integrator_and_the_gain_against_the_blocks():
-    obs = design(_triple())
+    obs = design(triple_integrator())
     nom = certify(obs)
     ed = error_dynamics(obs)
     fc = frame_constants(ed, 1e-6, nom.rate)

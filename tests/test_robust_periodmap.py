@@ -15,6 +15,8 @@ from multihop.robust import Imperfections, certify_robust, search
 from multihop.robust.periodmap import period_constants, period_limit, period_maps
 from multihop.robust.search import ms_rate, run_schedule
 
+from .helpers import triple_integrator
+
 
 def _ring(p: int = 6) -> Scenario:
     """A directed ring of ``p`` agents on three oscillators, three sensing agents (depth 4)."""
@@ -110,19 +112,11 @@ def test_period_map_certificates_hold_on_the_simulator(paper_design):
     assert c.details.sources["kappa"] == "period map"
 
 
-def _triple() -> Scenario:
-    """Issue 20's triple integrator: agent '3' (position 2) hears two senders per block."""
-    A = np.diag([1.0, 1.0], 1)
-    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[1.0, 0.0, 0.0]]),
-              Agent("3", np.zeros((0, 3))))
-    edges = (("1", "3"), ("2", "3"), ("3", "1"), ("3", "2"))
-    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0), name="triple")
-
 
 @pytest.mark.slow  # ~3 s on a loaded machine
 def test_messages_name_agents_not_positions():
     """Issue 20 item 5: the agent named '3' sits at position 2."""
-    obs = design(_triple())
+    obs = design(triple_integrator())
     with pytest.raises(CertificateError, match=r"agent '3', hop \d+ hears 2 senders"):
         certify_robust(obs, jitter=0.02, max_consecutive_losses=1)
 
@@ -143,7 +137,7 @@ def test_margin_is_what_certify_gives_on_the_triple_integrator():
     from multihop.certificate import certified_rate
     from multihop.robust import margin
 
-    obs = design(_triple())
+    obs = design(triple_integrator())
     m = margin(obs, "jitter", evidence=False)
     assert m.requested_rate is not None
     target = certified_rate(obs)
