@@ -13,6 +13,7 @@ from multihop import design
 from multihop.examples import oscillators
 from multihop.exceptions import InvalidInputError
 from multihop.io.initial_states import save_initial_states
+from multihop.sweeps.engine import local_cluster
 from multihop.sweeps.stream import (
     SUMMARIES,
     chunk_summaries,
@@ -172,8 +173,7 @@ def test_a_stream_on_a_dask_cluster_equals_the_one_in_process(tmp_path):
     sc = oscillators()
     kw = dict(OPTIONS, deterministic=True, initial_spread=["x0=uniform:1"])
     here = stream_runs(sc, runs=9, chunk=2, path=tmp_path / "here", **kw).load()
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None, silence_logs=40) as cluster, \
+    with local_cluster(2) as cluster, \
             distributed.Client(cluster) as client:
         seen = []
         done = stream_runs(sc, runs=9, chunk=2, path=tmp_path / "dask", scheduler=client,

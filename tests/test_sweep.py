@@ -37,7 +37,7 @@ from multihop.sweeps import (  # noqa: E402
     plot_steady_heatmap,
     save_figures,
 )
-from multihop.sweeps.engine import UnfinishedSweepError  # noqa: E402
+from multihop.sweeps.engine import UnfinishedSweepError, local_cluster  # noqa: E402
 from multihop.sweeps.tasks import summarise  # noqa: E402
 
 OSC = osc_toml(2.0, """seed = 3
@@ -81,8 +81,7 @@ def osc_file(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=40)
+    cluster = local_cluster(2)
     c = distributed.Client(cluster)
     yield c
     c.close()

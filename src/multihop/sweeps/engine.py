@@ -52,7 +52,7 @@ from .results import (
 from .tasks import certify_point, simulate_chunk
 
 __all__ = ["PARTS_FORMAT", "FolderStore", "MemoryStore", "SweepError", "UnfinishedSweepError",
-           "check_scheduler", "open_client", "progress_bar", "sweep"]
+           "check_scheduler", "local_cluster", "open_client", "progress_bar", "sweep"]
 
 PARTS_FORMAT = "multihop-sweep-parts-1"
 
@@ -260,6 +260,31 @@ def progress_bar(enabled: bool, total: int, label: str = "sweep", unit: str = "t
         yield lambda k=1: bar.advance(task, k)
 
 
+def local_cluster(workers: int) -> Any:
+    """A local Dask cluster of ``workers`` single-threaded processes, quiet, without a
+    dashboard, and with the scheduler's HTTP server on a free port.
+
+    Dask's scheduler serves HTTP on port 8787 even without a dashboard; a second cluster on
+    the same machine (another sweep, a Jupyter session, a parallel test) would find it taken
+    and warn. Here the port is the operating system's choice.
+
+    Parameters
+    ----------
+    workers : int
+        Number of worker processes.
+
+    Returns
+    -------
+    distributed.LocalCluster
+        A started cluster; close it (or use it as a context manager) when done.
+    """
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                        dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
+                        silence_logs=logging.ERROR)
+
+
 @contextmanager
 def open_client(scheduler: Any, workers: int | None) -> Iterator[Any]:
     """A Dask client: ``scheduler`` itself (a ``Client``), one connected to an address, or
@@ -271,7 +296,7 @@ def open_client(scheduler: Any, workers: int | None) -> Iterator[Any]:
     SweepError
         An unreachable scheduler.
     """
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if isinstance(scheduler, Client):
         yield scheduler
@@ -289,13 +314,10 @@ def open_client(scheduler: Any, workers: int | None) -> Iterator[Any]:
             client.close()
         return
     n = workers or os.cpu_count() or 1
-    with _ctrl_c_held() as release:
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
-        with cluster:
-            release()  # a Ctrl-C pressed while the workers started arrives here
-            with Client(cluster) as client:
-                yield client
+    with _ctrl_c_held() as release, local_cluster(n) as cluster:
+        release()  # a Ctrl-C pressed while the workers started arrives here
+        with Client(cluster) as client:
+            yield client
 
 
 
