@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -321,6 +322,28 @@ def certify_robust(
     return _choose(block, period)
 
 
+def _robust(design: ObserverDesign, ed: ErrorDynamics, imp: Imperfections, rate: float,
+            kappa: float, gamma_c: float, gamma_d: float, det: RobustDetails,
+            notes: Sequence[str], t0: float) -> Certificate:
+    """The one constructor of a robust certificate, whichever argument gave its constants:
+    ``covers`` is the declared set, ``seconds`` counts from ``t0``."""
+    return Certificate(method="robust", rate=rate, requested_rate=design.rate, eta=ed.eta,
+                       eta_used=math.exp(-rate * design.period), kappa=kappa,
+                       gamma_c=gamma_c, gamma_d=gamma_d,
+                       details=det,  # type: ignore[arg-type]
+                       notes=tuple(notes), kind=imp.kind, covers=imp.covers,
+                       seconds=time.perf_counter() - t0)
+
+
+def _offset_notes(imp: Imperfections) -> list[str]:
+    """The note of a covered clock offset or start window (none without)."""
+    if not (imp.clock_offset or imp.start_window):
+        return []
+    return [f"clock offsets <= {imp.clock_offset:g} and starts within {imp.start_window:g}"
+            f" are covered: they only move each agent's first exchange, within the declared"
+            f" jitter {imp.jitter:g}"]
+
+
 def _block_limit(frame: Certificate, block: Certificate) -> Certificate:
     """``details.rate_limit`` keeps its meaning (what the block norms allow) where both ran."""
     fd = cast(RobustDetails, frame.details)
@@ -344,18 +367,10 @@ def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
     except CertificateError as err:
         return f"the event-frame route (robust.jitterframe) failed: {err}"
     notes = [f"robust ({imp.kind}): {_FRAME_ARGUMENT}"]
-    if imp.clock_offset or imp.start_window:
-        notes.append(f"clock offsets <= {imp.clock_offset:g} and starts within"
-                     f" {imp.start_window:g} are covered: they only move each agent's first"
-                     f" exchange, within the declared jitter {imp.jitter:g}")
+    notes += _offset_notes(imp)
     det = RobustDetails(fc.receivers, fc.cells, fc.limit, fc.contraction, 1.0, 0.0,
                         _FRAME_ARGUMENT, source="event frame")
-    return Certificate(method="robust", rate=fc.rate, requested_rate=design.rate, eta=ed.eta,
-                       eta_used=math.exp(-fc.rate * design.period), kappa=fc.kappa,
-                       gamma_c=fc.gamma_c, gamma_d=fc.gamma_d,
-                       details=det,  # type: ignore[arg-type]
-                       notes=tuple(notes), kind=imp.kind, covers=imp.covers,
-                       seconds=time.perf_counter() - t0)
+    return _robust(design, ed, imp, fc.rate, fc.kappa, fc.gamma_c, fc.gamma_d, det, notes, t0)
 
 
 def _loss_words_apply(imp: Imperfections, ed: ErrorDynamics, asked: bool | None) -> bool:
@@ -378,12 +393,8 @@ def _words_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
     lim = c.rate_limit if block is None else cast(RobustDetails, block.details).rate_limit
     det = RobustDetails(c.blocks, c.edges, lim, math.exp(-c.rate * design.period), 1.0, 0.0,
                         notes[0], source="loss words")
-    return Certificate(method="robust", rate=c.rate, requested_rate=design.rate, eta=ed.eta,
-                       eta_used=math.exp(-c.rate * design.period), kappa=c.kappa,
-                       gamma_c=c.gamma_c, gamma_d=c.gamma_d,
-                       details=det,  # type: ignore[arg-type]
-                       notes=(f"robust ({imp.kind}): {notes[0]}", *notes[1:]), kind=imp.kind,
-                       covers=imp.covers, seconds=time.perf_counter() - t0)
+    return _robust(design, ed, imp, c.rate, c.kappa, c.gamma_c, c.gamma_d, det,
+                   (f"robust ({imp.kind}): {notes[0]}", *notes[1:]), t0)
 
 
 def _period_map_applies(imp: Imperfections, ed: ErrorDynamics, asked: bool | None) -> bool:
@@ -427,12 +438,7 @@ def _period_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyn
     det = RobustDetails(0, len(pm.Z), lim, math.exp(-use * design.period), 1.0,
                         pc.gamma_motion if imp.delay > 0 else 0.0, _PERIOD_ARGUMENT,
                         source="period map")
-    return Certificate(method="robust", rate=use, requested_rate=design.rate, eta=ed.eta,
-                       eta_used=math.exp(-use * design.period), kappa=pc.kappa,
-                       gamma_c=pc.gamma_c, gamma_d=pc.gamma_d,
-                       details=det,  # type: ignore[arg-type]
-                       notes=tuple(notes), kind=imp.kind, covers=imp.covers,
-                       seconds=time.perf_counter() - t0)
+    return _robust(design, ed, imp, use, pc.kappa, pc.gamma_c, pc.gamma_d, det, notes, t0)
 
 
 def _choose(block: Certificate | None, period: Certificate) -> Certificate:
@@ -481,10 +487,7 @@ def _block_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
             f"no positive rate can be certified with {what}: agent {worst.name!r}, hop"
             f" {worst.hop} has no block norm that contracts over the declared set")
     notes = [f"robust ({imp.kind}): {_argument(imp)}"]
-    if imp.clock_offset or imp.start_window:
-        notes.append(f"clock offsets <= {imp.clock_offset:g} and starts within"
-                     f" {imp.start_window:g} are covered: they only move each agent's first"
-                     f" exchange, within the declared jitter {imp.jitter:g}")
+    notes += _offset_notes(imp)
     if rate is not None and not lim > rate:
         raise CertificateError(f"rate {rate:g} cannot be certified with {what}: the block"
                                f" norms allow rates below {lim:.6g}")
@@ -505,11 +508,7 @@ def _block_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
     det = RobustDetails(len(blks), cw.couplings, lim, max(m.rho for m in models),
                         max(m.cond for m in models),
                         c0.gamma_motion if imp.delay > 0 else 0.0, _argument(imp))
-    return Certificate(method="robust", rate=use, requested_rate=design.rate, eta=ed.eta,
-                       eta_used=math.exp(-use * T), kappa=kappa, gamma_c=c0.gamma_c,
-                       gamma_d=c0.gamma_d, details=det,  # type: ignore[arg-type]
-                       notes=tuple(notes), kind=imp.kind, covers=imp.covers,
-                       seconds=time.perf_counter() - t0)
+    return _robust(design, ed, imp, use, kappa, c0.gamma_c, c0.gamma_d, det, notes, t0)
 
 
 def _comparisons(blks: list[Block], imp: Imperfections, T: float, use: float, grid: int
