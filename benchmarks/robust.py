@@ -4,7 +4,8 @@
 its declared imperfection (:func:`multihop.certify`), with one BLAS thread and
 with the library's default thread count, and runs the exact-simulation search
 of :func:`multihop.robust.search` (per-agent jitter schedules, loss patterns,
-several initial errors) at the certified rate. It writes ``results.json`` key
+the worst over every initial error, and a local search of :data:`REFINE` more
+schedules) at the certified rate. It writes ``results.json`` key
 ``robust`` and prints the Markdown table; ``--markdown`` splices it into
 RESULTS.md as section (g).
 
@@ -28,6 +29,9 @@ from typing import Any
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+
+#: schedules the search's local search adds per case (``search(..., refine=REFINE)``)
+REFINE = 100
 
 #: (label, builder, declared imperfections)
 CASES: list[tuple[str, str, dict[str, Any]]] = [
@@ -157,14 +161,15 @@ def _measure(quick: bool, only: tuple[str, ...] = ()) -> list[dict[str, Any]]:
                          "seconds_1_thread": t1, "seconds_default": tn, "measured": when})
             continue
         found = search(obs, Imperfections(**imp), cert.rate, periods=40 if quick else 150,
-                       starts=2 if quick else 3)
+                       starts=2 if quick else 3, refine=10 if quick else REFINE)
         rows.append({
             "case": label, "states": obs.scenario.n * obs.scenario.p, "rate": cert.rate,
             "requested": obs.rate, "kappa": cert.kappa, "kappa_found": found.kappa,
             "kappa_ratio": cert.kappa / max(found.kappa, 1e-300),
             "decay_found": found.decay, "rate_ratio": cert.rate / found.decay
             if found.decay > 0 and math.isfinite(found.decay) else None,
-            "schedule": found.schedule, "seconds_1_thread": t1, "seconds_default": tn,
+            "schedule": found.schedule, "kappa_schedule": found.kappa_schedule,
+            "seconds_1_thread": t1, "seconds_default": tn,
             "source": getattr(cert.details, "source", None), "measured": when,
         })
     return rows
@@ -238,29 +243,32 @@ def markdown(rows: list[dict[str, Any]]) -> list[str]:
     out = ["## (g) Robust certificates against the search (issue 20)", "",
            "`multihop.certify` under the declared imperfection, against the worst case the"
            " exact-simulation search (`multihop.robust.search`: per-agent jitter schedules,"
-           " loss patterns, three initial errors, 150 periods) finds at the certified rate."
+           " loss patterns, 150 periods, the worst over every initial error, i.e. the spectral"
+           f" norm of the transition matrix, and a local search of {REFINE} more schedules)"
+           " finds at the certified rate."
            " Targets: kappa within 10x of the largest transient found, rate at least 0.8x"
            " the slowest decay found. Times: the library's policy (one BLAS thread inside"
            " certificates on small blocks, `multihop.blas`) and the policy off with every"
            " core for BLAS, back to back on the same machine while two busy processes load"
            " both cores.", "",
            "| case | states | rate (requested) | kappa | found | kappa ratio | decay found |"
-           " rate ratio | s, 1 thread | s, default | argument |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           " rate ratio | s, 1 thread | s, default | argument | worst schedule found |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
-            out.append(f"| {r['case']} | | refused: {r['error']} | | | | | | | | |")
+            out.append(f"| {r['case']} | | refused: {r['error']} | | | | | | | | | |")
             continue
         if "kappa_found" not in r:
             out.append(f"| {r['case']} | {r['states']} | {r['rate']:.4g} ({r['requested']:g}) |"
                        f" {r['kappa']:.4g} | | | | | {r['seconds_1_thread']:.3g} |"
-                       f" {r['seconds_default']:.3g} | nominal |")
+                       f" {r['seconds_default']:.3g} | nominal | |")
             continue
         rr = "" if r["rate_ratio"] is None else f"{r['rate_ratio']:.2f}"
         out.append(f"| {r['case']} | {r['states']} | {r['rate']:.4g} ({r['requested']:g}) |"
                    f" {r['kappa']:.4g} | {r['kappa_found']:.4g} | {r['kappa_ratio']:.3g}x |"
                    f" {r['decay_found']:.4g} | {rr} | {r['seconds_1_thread']:.3g} |"
-                   f" {r['seconds_default']:.3g} | {r.get('source') or ''} |")
+                   f" {r['seconds_default']:.3g} | {r.get('source') or ''} |"
+                   f" {r.get('kappa_schedule') or ''} |")
     judged = [r for r in rows if "kappa_ratio" in r]
     for what, ok in (("kappa within 10x", lambda r: r["kappa_ratio"] <= 10),
                      ("rate at least 0.8x (or the requested rate: a certificate claims no"

@@ -33,7 +33,7 @@ from ..gains import ObserverDesign
 from ..simulation.engine import Discretisation, ObserverMatrices
 from .spec import Imperfections
 
-__all__ = ["SearchResult", "run_schedule", "search"]
+__all__ = ["OPERATOR_LIMIT", "SearchResult", "run_schedule", "search"]
 
 Array = NDArray[np.float64]
 
@@ -58,6 +58,8 @@ class SearchResult:
     decay_estimate : float
         Slowest decay over the second half of the finite runs (biased low by
         polynomial transients of Jordan chains).
+    kappa_schedule : str
+        The schedule that gave ``kappa``.
     """
 
     kappa: float
@@ -65,6 +67,7 @@ class SearchResult:
     schedule: str
     tried: int
     decay_estimate: float = math.inf
+    kappa_schedule: str = ""
 
     @property
     def diverges(self) -> bool:
@@ -74,7 +77,7 @@ class SearchResult:
 
 def run_schedule(design: ObserverDesign, e0: Array, intervals: Callable[[int, int], float],
                  delivered: Callable[[int, int, int], bool] | None, horizon: float,
-                 delay: float = 0.0, compensated: bool = False,
+                 delay: float = 0.0, compensated: bool = False, operator: bool = False,
                  ) -> tuple[Array, Array, Array, Array]:
     """Exact error norms at every event for a prescribed schedule.
 
@@ -89,12 +92,20 @@ def run_schedule(design: ObserverDesign, e0: Array, intervals: Callable[[int, in
         ``delivered(i, k, e)``: is edge ``e``'s message at agent ``i``'s
         ``k``-th exchange delivered.
     horizon : float
+    delay : float
+        Every message applied this long after it is sent.
+    compensated : bool
+        Delayed messages predicted forward by the plant's flow over ``delay``.
+    operator : bool
+        The runs are the columns of one matrix (pass the basis, ``e0 = I``): ``log_norm``
+        is then one row, ``ln`` of the spectral norm of the transition matrix, the worst
+        ``|e(t)| / |e(0)|`` over *all* initial errors for this schedule.
 
     Returns
     -------
     t : ndarray (events,)
     log_norm : ndarray (runs, events)
-        ``ln |e(t)|`` (stacked), just before and after every jump.
+        ``ln |e(t)|`` (stacked), just before and after every jump (one row if ``operator``).
     xhat, logscale : ndarray
         The estimates at ``horizon`` (``-e``), to be multiplied by ``exp(logscale)``
         (states are renormalised to avoid overflow).
@@ -113,7 +124,12 @@ def run_schedule(design: ObserverDesign, e0: Array, intervals: Callable[[int, in
     tol = 1e-12 * design.period
     t = 0.0
     ts: list[float] = [0.0]
-    logs: list[Array] = [np.log(np.linalg.norm(xh.reshape(R, -1), axis=1))]
+    def size(v: Array) -> Array:
+        if operator:
+            return np.full(R, np.linalg.norm(v.reshape(R, -1), 2))
+        return np.linalg.norm(v.reshape(R, -1), axis=1)
+
+    logs: list[Array] = [np.log(size(xh))]
     while True:
         cand = [float(nxt.min())] + [a[0] for a in pending]
         tn = min(cand)
@@ -123,7 +139,7 @@ def run_schedule(design: ObserverDesign, e0: Array, intervals: Callable[[int, in
             x, xh = disc.flow(x, xh, tn - t)
             t = tn
         ts.append(t)
-        logs.append(logscale + np.log(np.linalg.norm(xh.reshape(R, -1), axis=1)))
+        logs.append(logscale + np.log(size(xh)))
         firing = np.flatnonzero(nxt <= t + tol)
         edges_l, msgs_l, ok_l = [], [], []
         for i in firing:
@@ -155,8 +171,10 @@ def run_schedule(design: ObserverDesign, e0: Array, intervals: Callable[[int, in
             ok = np.broadcast_to(np.concatenate([b[3] for b in batch]), (R, ed.size))
             xh = mats.jump(xh, ed, ms, ok)
             ts.append(t)
-            logs.append(logscale + np.log(np.linalg.norm(xh.reshape(R, -1), axis=1)))
+            logs.append(logscale + np.log(size(xh)))
         s = np.linalg.norm(xh.reshape(R, -1), axis=1)
+        if operator:
+            s = np.full(R, s.max())
         if np.any(s > 1e50) or np.any(s < 1e-50):
             sc = np.where(s > 0, s, 1.0)
             xh = xh / sc[:, None, None]
@@ -164,7 +182,8 @@ def run_schedule(design: ObserverDesign, e0: Array, intervals: Callable[[int, in
             pending = [(a, b, c / sc[:, None, None], d) for a, b, c, d in pending]
     if horizon > t:
         x, xh = disc.flow(x, xh, horizon - t)
-    return np.array(ts), np.stack(logs, axis=1), xh, logscale
+    out = np.stack(logs, axis=1)
+    return np.array(ts), out[:1] if operator else out, xh, logscale
 
 
 def _jitter_schedules(T: float, eps: float, p: int, seed: int
@@ -213,9 +232,21 @@ def _decay(t: Array, logs: Array) -> float:
     return float(np.min((a - b) / dt))
 
 
+#: largest stacked error dimension ``p n`` for which the search propagates the whole basis
+#: (the exact worst over initial errors); above it, ``starts`` random initial errors
+OPERATOR_LIMIT = 400
+
+
 def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: int = 150,
-           starts: int = 3, seed: int = 0) -> SearchResult:
+           starts: int = 3, seed: int = 0, refine: int = 0) -> SearchResult:
     """Run the adversarial schedules of the declared set; worst ``kappa`` and decay found.
+
+    Every schedule is admissible: each agent's first exchange is at its first
+    interval (in ``[T - eps, T + eps]``, as the simulator's timer from phase 0)
+    and no edge loses more than ``M`` messages in a row. Up to
+    :data:`OPERATOR_LIMIT` error states the whole basis is propagated, so
+    ``kappa`` is the spectral norm of the transition matrix: the worst over
+    *every* initial error for that schedule, not over a few random ones.
 
     Parameters
     ----------
@@ -228,9 +259,16 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
     periods : int
         Exchange periods simulated per schedule.
     starts : int
-        Random initial errors per schedule.
+        Random initial errors per schedule, above :data:`OPERATOR_LIMIT` error states and
+        for Bernoulli loss (Monte Carlo); unused otherwise.
     seed : int
         Seed of the initial errors and of the random schedules.
+    refine : int
+        Extra schedules tried by a local search (jitter and at most ``M`` losses): from
+        the worst of the named schedules and of random per-edge burst patterns, flip
+        interval signs (``T - eps`` / ``T + eps``) or delivery bits before the worst
+        instant, keeping a change that raises ``kappa`` (a lower bound still: every
+        schedule tried is admissible). ``0``: the named schedules only.
 
     Returns
     -------
@@ -240,37 +278,122 @@ def search(design: ObserverDesign, imp: Imperfections, rate: float, *, periods: 
     --------
     >>> from multihop import design, example_scenario
     >>> obs = design(example_scenario("paper"))
-    >>> res = search(obs, Imperfections(jitter=0.02), 0.5, periods=30, starts=1)
+    >>> res = search(obs, Imperfections(jitter=0.02), 0.5, periods=30)
     >>> res.kappa >= 1.0, res.tried, res.decay > 0
     (True, 7, True)
     """
     sc = design.scenario
     T, p, n = design.period, sc.p, sc.n
     rng = np.random.default_rng(seed)
-    e0 = rng.standard_normal((starts, p, n))
-    e0 /= np.linalg.norm(e0.reshape(starts, -1), axis=1)[:, None, None]
+    operator = p * n <= OPERATOR_LIMIT and imp.loss == 0
+    if operator:
+        e0 = np.eye(p * n).reshape(p * n, p, n)
+    else:
+        e0 = rng.standard_normal((starts, p, n))
+        e0 /= np.linalg.norm(e0.reshape(starts, -1), axis=1)[:, None, None]
     horizon = periods * T
     if imp.loss > 0:
         return _bernoulli(design, imp, rate, e0, horizon, seed)
-    first = 0.5 * T
     scheds = _jitter_schedules(T, imp.jitter, p, seed) if imp.jitter > 0 else \
         {"periodic": lambda i, k: T}
     E = sum(len(x) for x in sc.in_neighbours)
+    M = imp.max_consecutive_losses or 0
     losses: dict[str, Callable[[int, int, int], bool] | None] = {"none": None}
     if imp.lossy:
-        losses = dict(_loss_patterns(imp.max_consecutive_losses or 0, E, seed).items())
+        losses = dict(_loss_patterns(M, E, seed).items())
     worst_decay, name = _periodic(design, imp)
-    best_k, est, tried = 0.0, math.inf, 0
-    for _sn, f in scheds.items():
-        for _ln, g in losses.items():
-            def iv(i: int, k: int, f: Callable[[int, int], float] = f) -> float:
-                return first if k == 0 else f(i, k)
-            t, logs, _, _ = run_schedule(design, e0, iv, g, horizon, imp.delay,
-                                         imp.compensated)
+    best_k, est, tried, worst = 0.0, math.inf, 0, ""
+
+    def run(f: Callable[[int, int], float], g: Callable[[int, int, int], bool] | None
+            ) -> tuple[float, float, float]:
+        t, logs, _, _ = run_schedule(design, e0, f, g, horizon, imp.delay, imp.compensated,
+                                     operator=operator)
+        v = np.exp(logs + rate * t[None]).max(axis=0)
+        a = int(np.argmax(v))
+        return float(v[a]), float(t[a]), _decay(t, logs)
+
+    for sn, f in scheds.items():
+        for ln, g in losses.items():
+            k, _, d = run(f, g)
             tried += 1
-            best_k = max(best_k, float(np.exp(logs + rate * t[None]).max()))
-            est = min(est, _decay(t, logs))
-    return SearchResult(best_k, worst_decay, name, tried, est)
+            est = min(est, d)
+            if k > best_k:
+                best_k, worst = k, sn if ln == "none" else f"{sn}, {ln}"
+    if refine > 0 and imp.delay == 0 and (imp.jitter > 0 or M > 0):
+        k, label, used = _refine(run, T, imp.jitter, M, p, E, periods, refine, rng)
+        tried += used
+        if k > best_k:
+            best_k, worst = k, label
+    return SearchResult(best_k, worst_decay, name, tried, est, worst)
+
+
+def _refine(run: Callable[..., tuple[float, float, float]], T: float, eps: float, M: int,
+            p: int, E: int, periods: int, budget: int, rng: np.random.Generator
+            ) -> tuple[float, str, int]:
+    """Local search over admissible schedules (interval signs, delivery bits)."""
+    K = int(periods * T / max(T - eps, 1e-300)) + 3
+    ks = np.arange(K)
+
+    def sched(S: Array, W: NDArray[np.bool_]) -> tuple[Callable[[int, int], float],
+                                                      Callable[[int, int, int], bool] | None]:
+        def f(i: int, k: int) -> float:
+            return T + eps * float(S[i, min(k, K - 1)])
+
+        def g(i: int, k: int, e: int) -> bool:
+            return bool(W[e, min(k, K - 1)])
+        return f, (g if M > 0 else None)
+
+    starts: list[tuple[str, Array, NDArray[np.bool_]]] = []
+    ones = np.ones((p, K))
+    alt = np.where(ks % 2 == 1, 1.0, -1.0)[None] * ones
+    signs = [("all long", ones), ("all short", -ones), ("alternating", alt),
+             ("random extremes", rng.choice([-1.0, 1.0], size=(p, K)))] if eps > 0 else \
+        [("periodic", ones)]
+    words: list[tuple[str, NDArray[np.bool_]]] = [("", np.ones((E, K), dtype=bool))]
+    if M > 0:
+        words = [("bursts in phase", np.broadcast_to(ks % (M + 1) == M, (E, K)).copy())]
+        for _ in range(max(1, budget // 4)):
+            burst = rng.integers(0, M + 1, size=E)  # losses per burst, at most M
+            phase = rng.integers(0, M + 1, size=E)
+            words.append(("random bursts", (ks[None] + phase[:, None]) % (burst[:, None] + 1)
+                          == burst[:, None]))
+    for sn, S in signs:
+        for wn, W in words:
+            starts.append((", ".join(x for x in (sn if eps > 0 else "", wn) if x), S, W))
+    used = 0
+    best, label, S0, W0, at = 0.0, "", signs[0][1], words[0][1], 0.0
+    for lab, S, W in starts[:max(budget // 2, 1)]:
+        k, a, _ = run(*sched(S, W))
+        used += 1
+        if k > best:
+            best, label, S0, W0, at = k, lab, S, W, a
+    S, W, flips = S0.copy(), W0.copy(), 0
+    while used < budget:
+        kmax = max(1, min(K - 1, int(at / max(T - eps, 1e-300)) + 1))
+        S2, W2 = S.copy(), W.copy()
+        if eps > 0 and (M == 0 or rng.random() < 0.5):
+            i, k0 = int(rng.integers(p)), int(rng.integers(0, kmax))
+            S2[i, k0:k0 + int(rng.integers(1, 6))] *= -1
+        else:
+            e, k0 = int(rng.integers(E)), int(rng.integers(0, kmax))
+            W2[e, k0] = not W2[e, k0]
+            if not _admissible(W2[e], M):
+                continue
+        k, a, _ = run(*sched(S2, W2))
+        used += 1
+        if k > best:
+            best, S, W, at, flips = k, S2, W2, a, flips + 1
+    return best, f"{label}, refined ({flips} changes)" if flips else label, used
+
+
+def _admissible(row: NDArray[np.bool_], M: int) -> bool:
+    """At most ``M`` losses (``False``) in a row."""
+    run = 0
+    for ok in row:
+        run = 0 if ok else run + 1
+        if run > M:
+            return False
+    return True
 
 
 def _constant(tau: float) -> Callable[[int, int], float]:
