@@ -83,6 +83,7 @@ from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 from .blocks import block_data
 from .contraction import block_model
+from .lossdp import CounterDP
 from .periodmap import PeriodMaps, period_maps
 from .spec import Imperfections
 
@@ -520,12 +521,16 @@ class _Lift:
     """``G(k)`` for the four norm pairs: exact rows where enumerated, else the smallest
     split ``min_j G_late(j) G_early(k - j)`` (``j`` up to the deepest exact row)."""
 
-    def __init__(self, rows: _Rows) -> None:
+    def __init__(self, rows: _Rows, dp: CounterDP | None = None) -> None:
         self.rows = rows
+        self.dp = dp
         self.q = [len(r) - 1 for r in rows.ee]
         self.jmax = max(1, max(self.q, default=1))
         nb = len(self.q)
-        self.G: dict[str, list[Array]] = {k: [np.eye(nb)] for k in ("ee", "ep", "pe", "pp")}
+        # length 0: Q_w = I, so G(0) is diagonal with |S_a T_a| (the rows at depth 0)
+        self.G: dict[str, list[Array]] = {
+            k: [np.array([getattr(rows, k)[a][0] for a in range(nb)])]
+            for k in ("ee", "ep", "pe", "pp")}
 
     def upto(self, k: int) -> None:
         G, nb = self.G, len(self.q)
@@ -544,10 +549,15 @@ class _Lift:
                 for a in range(nb):
                     if n <= self.q[a]:
                         cand[a] = rows[a][n]
+                new[name] = cand
+            if self.dp is not None:  # the counter DP, tightened by G(n - 1) (lossdp)
+                dpv = self.dp.step({name: G[name][n - 1] for name in pairs})
+                for name in pairs:
+                    new[name] = np.minimum(new[name], dpv[name])
+            for cand in new.values():
                 if not np.all(np.isfinite(cand)):
                     raise CertificateError("the loss-word bounds need a row that could not"
                                            " be enumerated at depth 1 (too many in-edges)")
-                new[name] = cand
             for name, v in new.items():
                 G[name].append(v)
 
@@ -617,7 +627,7 @@ def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, A
         kap, gc, gd, K, limit = full
         return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit, lim_p,
                                  K, words.lengths, len(cols), len(pm.Z))
-    lift = _Lift(_exact_rows(pm, cols, M, depth, norms))
+    lift = _Lift(_exact_rows(pm, cols, M, depth, norms), CounterDP(pm, cols, norms, M))
     F = _abs_blocks(Es, cols)
     lev = np.zeros(len(cols)) if levels is None else np.asarray(levels, dtype=float)
     best: tuple[float, float, float, int] | None = None
