@@ -15,7 +15,9 @@ from multihop import certify, design
 from multihop.errordyn import error_dynamics
 from multihop.exceptions import CertificateError, NumericalWarning
 from multihop.robust import Imperfections, certify_robust, search
+from multihop.robust.lossdp import CounterDP
 from multihop.robust.losswords import (
+    _blocks,
     loss_word_constants,
     periodic_rate,
     row_sups,
@@ -78,6 +80,96 @@ def test_tail_is_rigorous_and_tight_on_the_known_switched_system(M):
     # no rate at or above the joint spectral radius is certified
     with pytest.raises(CertificateError, match="do not contract"):
         word_constants(pm, [np.arange(2)], norms, M, 1.01 * jsr_rate)
+
+
+@pytest.mark.parametrize("M", [0, 1, 2])
+def test_counter_dp_is_exact_on_the_known_switched_system(M):
+    """One edge, orthogonal letters: the counters give the fewest deliveries exactly."""
+    pm = _switched()
+    dp = CounterDP(pm, [np.arange(2)], [(np.eye(2), np.eye(2))], M)
+    assert dp.current()["ee"][0, 0] == pytest.approx(1.0)
+    for k in range(1, 13):
+        G = dp.step({})
+        for name in ("ee", "ep", "pe", "pp"):
+            assert G[name][0, 0] == pytest.approx(_exact_sup(k, M), rel=1e-8)  # rounded up
+            assert G[name][0, 0] >= _exact_sup(k, M)
+
+
+def _brute_block_sups(pm, cols, norms, M, depth):
+    """``max_w |S_a [Q_w]_ab T_b|`` per length over every admissible word (brute force)."""
+    N, E = pm.E_T.shape[0], len(pm.Z)
+    Qall = pm.E_T + sum(pm.Z)
+    letters = [np.array(b, dtype=bool) for b in np.ndindex(*(2,) * E)]
+    words = [(np.eye(N), np.zeros(E, dtype=int))]
+    side = {"e": [np.eye(len(c)) for c in cols], "p": [n[0] for n in norms]}
+    inv = {"e": side["e"], "p": [n[1] for n in norms]}
+    out = []
+    for _ in range(depth):
+        nxt = []
+        for P, cnt in words:
+            for lost in letters:
+                if np.any(cnt[lost] >= M):
+                    continue
+                Q = Qall - sum((pm.Z[e] for e in np.flatnonzero(lost)), np.zeros((N, N)))
+                nxt.append((Q @ P, np.where(lost, cnt + 1, 0)))
+        words = nxt
+        sup = {}
+        for so in "ep":
+            for si in "ep":
+                G = np.zeros((len(cols), len(cols)))
+                for P, _ in words:
+                    for a, ca in enumerate(cols):
+                        for b, cb in enumerate(cols):
+                            v = np.linalg.norm(side[so][a] @ P[np.ix_(ca, cb)] @ inv[si][b], 2)
+                            G[a, b] = max(G[a, b], v)
+                sup[so + si] = G
+        out.append(sup)
+    return out
+
+
+def test_counter_dp_bounds_every_block_entry():
+    """Against every admissible word of the relay path (three edges), in random block norms
+    (the argument holds for any norms ``P_a``)."""
+    from multihop.examples import relay_path
+
+    ed = error_dynamics(design(relay_path(3, period=0.1, rate=1.0)))
+    pm, cols = period_maps(ed), _blocks(ed)
+    rng = np.random.default_rng(7)
+    norms = []
+    for c in cols:
+        A = rng.standard_normal((len(c), len(c)))
+        w, V = np.linalg.eigh(np.eye(len(c)) + A @ A.T)
+        norms.append((V * np.sqrt(w) @ V.T, V / np.sqrt(w) @ V.T))
+    dp = CounterDP(pm, cols, norms, 1)
+    exact = _brute_block_sups(pm, cols, norms, 1, depth=4)
+    for k in range(4):
+        G = dp.step({})
+        for name, ref in exact[k].items():
+            assert np.all(G[name] >= ref * (1 - 1e-9) - 1e-12), (k, name)
+
+
+@pytest.mark.slow  # the loss-word certificate of 60 error states (~20 s)
+def test_ring_of_ten_at_two_losses_is_within_ten_times_an_exact_product():
+    """Issue 20's 10-agent ring at M = 2: the deep hops through the counter bounds."""
+    from benchmarks.robust import scenario
+
+    obs = design(scenario("ring10"))
+    pm = period_maps(error_dynamics(obs))
+    lim = periodic_rate(pm, 2)
+    rate = 0.9 * lim  # the rate the certificate rule claims here
+    c = loss_word_constants(error_dynamics(obs), 2, rate)
+    # exact products of admissible periodic words (bursts of two losses in phase)
+    Qall = pm.E_T + sum(pm.Z)
+    low = 1.0
+    for shift in range(3):
+        P = np.eye(Qall.shape[0])
+        for k in range(1, 300):
+            lost = (k + shift) % 3 != 2
+            P = (Qall - sum(pm.Z) if lost else Qall) @ P
+            low = max(low, math.exp(rate * k * T) * np.linalg.norm(P, 2))
+    assert low <= c.kappa <= 10 * low
+    assert c.rate_limit <= lim * (1 + 1e-9)
+    assert c.rate >= 0.8 * lim
 
 
 @pytest.mark.slow  # a certificate of the own-gain paper design (~2 s)

@@ -41,7 +41,17 @@ G_YZ(l)``.
   unchanged and allows every other pattern, the dominant choice), and gives
   ``G(k)_{a,:}`` exactly up to the depth where the branches exceed
   :data:`NODE_CAP`.
-* *Beyond*: the smallest split ``min_j G(j) G(k - j)`` (a rigorous bound).
+* *Beyond*: the smallest of the split ``min_j G(j) G(k - j)`` (a rigorous
+  bound, but each half takes its own worst word and the halves may meet in a
+  run of up to ``2 M`` losses) and the counter bound of :mod:`.lossdp`: the
+  block entries advanced one period at a time while the runs of losses that
+  end the word on each agent's in-edges are kept, so only admissible letters
+  follow (every entry of ``G`` is the smaller of the bounds at each length,
+  and the counter bound is tightened by ``G`` before each period). On the
+  10-agent ring of ``benchmarks/robust.py`` this is what reaches the deep
+  hops: there the exact rows go only a few periods deep.
+* ``G(0)`` is diagonal, ``|S_a T_a|`` for the norms ``S`` of the rows and
+  ``T`` of the columns (``|P_a^{-1/2}|`` for ``G_EP(0)``).
 * *Tail.* If ``e^{rate K T} |G_PP(K)|_2 = c < 1``, a word of length ``i + m K
   + j`` (latest part ``i < K``) has ``e^{rate t} |E_s Q_w| <= phi e^{rate (s +
   h + i T)} |F_a G_EP(i)|_2 c^m e^{rate j T} |G_PE(j)|_2`` with ``F_a =
@@ -103,11 +113,11 @@ Array = NDArray[np.float64]
 Index = NDArray[np.int64]
 
 #: largest ``n p`` for which ``certify`` tries the loss-word certificate unasked (measured,
-#: block certificate included, one BLAS thread: about 5 s at 16 states, 19 s at 60 on the
-#: 10-agent ring of ``benchmarks/robust.py``; the exact rows are what costs)
+#: block certificate included, one BLAS thread: about 7 s at 16 states, 20-30 s at 60 on the
+#: 10-agent ring of ``benchmarks/robust.py``)
 AUTO_LIMIT = 64
 #: branches (row products) kept per depth of the exact row enumeration
-NODE_CAP = 40_000
+NODE_CAP = 10_000
 #: in-edges of one agent up to which its jumps are enumerated (beyond: a triangle bound)
 MAX_IN_EDGES = 10
 #: full admissible words enumerated per length (times grid points, see ``FLOP_CAP``)
@@ -524,6 +534,8 @@ class _Lift:
     def __init__(self, rows: _Rows, dp: CounterDP | None = None) -> None:
         self.rows = rows
         self.dp = dp
+        #: ``[|F_a G_EE(j)|_2]_a`` per length ``j`` (the sup over ``s`` of route 2)
+        self.flow_cache: dict[int, Array] = {}
         self.q = [len(r) - 1 for r in rows.ee]
         self.jmax = max(1, max(self.q, default=1))
         nb = len(self.q)
@@ -690,7 +702,9 @@ def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
         best = min(best, max(kappa, tail))
         if tail <= kappa:
             break
-        bound = spectral_norms(F @ G["ee"][j0])
+        if j0 not in lift.flow_cache:  # the same for every scaling lam: computed once
+            lift.flow_cache[j0] = spectral_norms(F @ G["ee"][j0])
+        bound = lift.flow_cache[j0]
         if j0 < words.lengths:
             bound = np.minimum(bound, words.kappa[j0])
         kappa = max(kappa, float(np.max(bound * wt)) * math.exp(rate * j0 * T))
@@ -807,7 +821,9 @@ def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[In
 ARGUMENT = ("exact period map of the synchronous exchanges under every loss word with at"
             " most M consecutive losses per edge: rows of the products enumerated exactly"
             " over the loss patterns of the edges upstream, beyond by products of those"
-            " bounds in block norms, kappa the sup over the words shorter than a length"
+            " bounds in block norms and by block bounds advanced one period at a time over"
+            " the per-agent loss counters (robust.lossdp), kappa the sup over the words"
+            " shorter than a length"
             " whose words all contract (rigorous tail), gains summed the same way"
             " (robust.losswords)")
 
