@@ -95,6 +95,36 @@ def test_counter_dp_is_exact_on_the_known_switched_system(M):
             assert G[name][0, 0] >= _exact_sup(k, M)
 
 
+def _many_edges(E: int, shrink: float = 0.5) -> PeriodMaps:
+    """``E`` edges into one agent, each delivery shrinking by ``(1 - shrink) / E``: a word's
+    norm is the product of ``1 - (1 - shrink) n_k / E`` (``n_k`` deliveries in round ``k``)."""
+    base = _switched(shrink)
+    Bz = [(shrink - 1.0) / E * np.eye(2)] * E
+    return PeriodMaps(T=T, delay=0.0, q=0.0, E_T=base.E_T, E_Tm=base.E_T, E_d=np.eye(2),
+                      Z=[b @ base.E_T for b in Bz], Bz=Bz, Dz=Bz, X=[base.X[0]] * E,
+                      R=np.zeros((2, 0)), flow=base.flow, agent_order=base.agent_order,
+                      J=np.eye(2) + sum(Bz))
+
+
+def test_counter_dp_with_many_in_edges():
+    eye = [(np.eye(2), np.eye(2))]
+    pm = _many_edges(5)
+    # five in-edges, M = 1: 32 letters, 32 counter states: counted; the norms multiply
+    # (scalar times rotation), so the DP is the exact sup (against every admissible word)
+    dp = CounterDP(pm, [np.arange(2)], eye, 1)
+    for k, ex in enumerate(_brute_block_sups(pm, [np.arange(2)], eye, 1, depth=3)):
+        assert dp.step({})["ee"][0, 0] == pytest.approx(ex["ee"][0, 0], rel=1e-8)
+    # M = 2: 243 states times 32 letters exceed DP_CAP: no counters, every word (a bound)
+    dp = CounterDP(pm, [np.arange(2)], eye, 2)
+    for k in range(1, 7):
+        assert _exact_sup(k, 2) <= dp.step({})["ee"][0, 0] <= 1 + 1e-8
+    # nine in-edges: 512 letters exceed LETTER_CAP: the rows come from the other bounds
+    dp = CounterDP(_many_edges(9), [np.arange(2)], eye, 1)
+    assert np.isinf(dp.current()["pp"][0, 0])
+    bound = {name: np.full((1, 1), 0.7) for name in ("ee", "ep", "pe", "pp")}
+    assert np.isinf(dp.step(bound)["pp"][0, 0])
+
+
 def _brute_block_sups(pm, cols, norms, M, depth):
     """``max_w |S_a [Q_w]_ab T_b|`` per length over every admissible word (brute force)."""
     N, E = pm.E_T.shape[0], len(pm.Z)

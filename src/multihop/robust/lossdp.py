@@ -45,7 +45,9 @@ entrywise bound of ``sup_{|w| = k}``, which is all the block bounds of
 
 Where an agent has so many in-edges that its states and letters exceed
 :data:`DP_CAP`, its counters are dropped (one state, every letter allowed: a
-larger set of words, still a bound).
+larger set of words, still a bound); beyond :data:`LETTER_CAP` letters its
+rows are left to the other bounds alone (they enter the others' steps as
+``u``).
 """
 
 from __future__ import annotations
@@ -59,13 +61,16 @@ from numpy.typing import NDArray
 from ..blockflow import spectral_norms
 from .periodmap import PeriodMaps
 
-__all__ = ["DP_CAP", "CounterDP"]
+__all__ = ["DP_CAP", "LETTER_CAP", "CounterDP"]
 
 Array = NDArray[np.float64]
 Index = NDArray[np.int64]
 
 #: counter states times letters per agent above which its counters are dropped
 DP_CAP = 4096
+#: letters (loss sets of its in-edges) per agent above which the agent is left to the other
+#: bounds (its block norms are tabulated once per letter)
+LETTER_CAP = 256
 #: the two block norms: Euclidean (``e``) and ``P_a^{1/2}`` (``p``)
 NORMS = ("e", "p")
 #: stands for an unknown bound in products (0 times it stays 0)
@@ -78,13 +83,13 @@ class _Agent:
 
     ``H[out + in][l]``: ``(own + other)`` block norms of the letter ``l``
     (``own``: ``(nb_i, nb_i)``, ``other``: ``(nb_i, nb)`` with the own columns 0);
-    ``moves``: per letter, the source states that allow it and their targets.
+    ``moves``: ``(letter, source state, target state)`` of every allowed move.
     """
 
     blocks: Index
     H_own: dict[str, Array]
     H_other: dict[str, Array]
-    moves: list[tuple[Index, Index]]
+    moves: tuple[Index, Index, Index]
     states: int
 
 
@@ -172,7 +177,7 @@ class CounterDP:
                 continue
             edges = [e for e, r in enumerate(recv) if i in r] if M else []
             d = len(edges)
-            if 2 ** d > DP_CAP:  # too many letters: its rows come from the other bounds
+            if 2 ** d > LETTER_CAP:  # too many letters: its rows come from the other bounds
                 self.passive.append(own)
                 continue
             counted = (M + 1) ** d * 2 ** d <= DP_CAP
@@ -192,19 +197,22 @@ class CounterDP:
                         oth[:, own] = 0.0
                         H_other.setdefault(so + si, []).append(oth)
             states = (M + 1) ** d if counted else 1
-            moves = []
-            for lost in letters:
+            ml, ms, mt = [], [], []
+            for li, lost in enumerate(letters):
                 if not counted:
-                    moves.append((np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64)))
+                    ml.append(li)
+                    ms.append(0)
+                    mt.append(0)
                     continue
-                src, dst = [], []
                 for c in itertools.product(range(M + 1), repeat=d):
                     if any(lo and ce >= M for lo, ce in zip(lost, c, strict=True)):
                         continue
                     nxt = [ce + 1 if lo else 0 for lo, ce in zip(lost, c, strict=True)]
-                    src.append(_code(c, M))
-                    dst.append(_code(nxt, M))
-                moves.append((np.array(src, dtype=np.int64), np.array(dst, dtype=np.int64)))
+                    ml.append(li)
+                    ms.append(_code(c, M))
+                    mt.append(_code(nxt, M))
+            moves = (np.array(ml, dtype=np.int64), np.array(ms, dtype=np.int64),
+                     np.array(mt, dtype=np.int64))
             self.agents.append(_Agent(own, {k: np.stack(v) for k, v in H_own.items()},
                                       {k: np.stack(v) for k, v in H_other.items()}, moves,
                                       states))
@@ -262,20 +270,18 @@ class CounterDP:
             r = self.reach[n]
             nr = np.zeros_like(r)
             outs = {so: np.zeros_like(self.Y[so][n]) for so in NORMS}
-            for li, (src, dst) in enumerate(ag.moves):
-                ok = r[src]
-                if not ok.any():
-                    continue
-                s, t = src[ok], dst[ok]
-                nr[t] = True
-                for so in NORMS:
-                    best = None
-                    for si in NORMS:
-                        val = ag.H_own[so + si][li] @ self.Y[si][n][s] \
-                            + (ag.H_other[so + si][li] @ u[si])[None]
-                        best = val if best is None else np.minimum(best, val)
-                    assert best is not None
-                    np.maximum.at(outs[so], t, best)
+            ml, ms, mt = ag.moves
+            ok = r[ms]
+            ml, ms, mt = ml[ok], ms[ok], mt[ok]
+            nr[mt] = True
+            for so in NORMS:
+                best = None
+                for si in NORMS:
+                    val = ag.H_own[so + si][ml] @ self.Y[si][n][ms] \
+                        + (ag.H_other[so + si] @ u[si])[ml]
+                    best = val if best is None else np.minimum(best, val)
+                assert best is not None
+                np.maximum.at(outs[so], mt, best)
             newR.append(nr)
             for so in NORMS:
                 newY[so].append(outs[so])
