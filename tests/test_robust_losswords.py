@@ -112,7 +112,7 @@ def test_counter_dp_with_many_in_edges():
     # five in-edges, M = 1: 32 letters, 32 counter states: counted; the norms multiply
     # (scalar times rotation), so the DP is the exact sup (against every admissible word)
     dp = CounterDP(pm, [np.arange(2)], eye, 1)
-    for k, ex in enumerate(_brute_block_sups(pm, [np.arange(2)], eye, 1, depth=3)):
+    for ex in _brute_block_sups(pm, [np.arange(2)], eye, 1, depth=3):
         assert dp.step({})["ee"][0, 0] == pytest.approx(ex["ee"][0, 0], rel=1e-8)
     # M = 2: 243 states times 32 letters exceed DP_CAP: no counters, every word (a bound)
     dp = CounterDP(pm, [np.arange(2)], eye, 2)
