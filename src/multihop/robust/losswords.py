@@ -651,7 +651,8 @@ def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, A
         limit = max(limit, lim)
         if not K:
             continue
-        kap, sumA, c0 = _route2_kappa(lift, F, wt, words, lam, rate, T, K)
+        kap, sumA, c0 = _route2_kappa(lift, F, wt, words, lam, rate, T, K,
+                                      math.inf if best is None else best[0])
         if best is not None and kap >= best[0]:
             continue
         gd = _gain(F, lift, sumA, c0, X, cols, words.noise, words.lengths, None, phi,
@@ -687,10 +688,14 @@ def _horizon(lift: _Lift, lam: Array, rate: float, T: float) -> tuple[int, float
 
 
 def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
-                  rate: float, T: float, K: int) -> tuple[float, float, float]:
+                  rate: float, T: float, K: int, stop_at: float = math.inf
+                  ) -> tuple[float, float, float]:
     """``(kappa, sum_i A_i, c0)`` of route 2 with the block scaling ``lam`` (module
     docstring: latest part ``A_i = max_a |F_a G_EP(i) Lambda^{-1}|``, tail ``c``,
-    earliest part ``|Lambda G_PE(j)|``)."""
+    earliest part ``|Lambda G_PE(j)|``). The values over the lengths below ``j`` do not
+    depend on ``lam`` and only grow with ``j``: once they reach ``stop_at`` (a ``kappa``
+    already found) no ``j`` can beat it, and the search stops (the result is then at least
+    ``stop_at``)."""
     G = lift.G
     A = [float(spectral_norms(F @ (G["ep"][i] / lam[None, :])).max()) for i in range(K)]
     headw = max(A[i] * float(wt.max()) * math.exp(rate * i * T) for i in range(K))
@@ -708,6 +713,8 @@ def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
         if j0 < words.lengths:
             bound = np.minimum(bound, words.kappa[j0])
         kappa = max(kappa, float(np.max(bound * wt)) * math.exp(rate * j0 * T))
+        if kappa >= stop_at:
+            break
         j0 += 1
     c0 = float(spectral_norms(_scaled(G["pp"][K], lam)))
     return best, sum(A), c0
