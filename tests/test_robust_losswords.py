@@ -127,34 +127,43 @@ def test_counter_dp_with_many_in_edges():
 
 def _brute_block_sups(pm, cols, norms, M, depth):
     """``max_w |S_a [Q_w]_ab T_b|`` per length over every admissible word (brute force)."""
+    from multihop.blockflow import spectral_norms
+
     N, E = pm.E_T.shape[0], len(pm.Z)
-    Qall = pm.E_T + sum(pm.Z)
+    Qall = pm.E_T + sum(pm.Z, np.zeros((N, N)))
     letters = [np.array(b, dtype=bool) for b in np.ndindex(*(2,) * E)]
-    words = [(np.eye(N), np.zeros(E, dtype=int))]
+    P, cnt = np.eye(N)[None], np.zeros((1, E), dtype=int)
     side = {"e": [np.eye(len(c)) for c in cols], "p": [n[0] for n in norms]}
     inv = {"e": side["e"], "p": [n[1] for n in norms]}
     out = []
     for _ in range(depth):
-        nxt = []
-        for P, cnt in words:
-            for lost in letters:
-                if np.any(cnt[lost] >= M):
-                    continue
-                Q = Qall - sum((pm.Z[e] for e in np.flatnonzero(lost)), np.zeros((N, N)))
-                nxt.append((Q @ P, np.where(lost, cnt + 1, 0)))
-        words = nxt
+        kids, kc = [], []
+        for lost in letters:
+            ok = np.all(cnt[:, lost] < M, axis=1)
+            if not ok.any():
+                continue
+            Q = Qall - sum((pm.Z[e] for e in np.flatnonzero(lost)), np.zeros((N, N)))
+            kids.append(Q @ P[ok])
+            kc.append(np.where(lost, cnt[ok] + 1, 0))
+        P, cnt = np.concatenate(kids), np.concatenate(kc)
         sup = {}
         for so in "ep":
             for si in "ep":
-                G = np.zeros((len(cols), len(cols)))
-                for P, _ in words:
-                    for a, ca in enumerate(cols):
-                        for b, cb in enumerate(cols):
-                            v = np.linalg.norm(side[so][a] @ P[np.ix_(ca, cb)] @ inv[si][b], 2)
-                            G[a, b] = max(G[a, b], v)
-                sup[so + si] = G
+                sup[so + si] = np.array([[float(spectral_norms(
+                    side[so][a] @ P[:, ca][:, :, cb] @ inv[si][b]).max())
+                    for b, cb in enumerate(cols)] for a, ca in enumerate(cols)])
         out.append(sup)
     return out
+
+
+def _random_norms(cols, seed):
+    rng = np.random.default_rng(seed)
+    norms = []
+    for c in cols:
+        A = rng.standard_normal((len(c), len(c)))
+        w, V = np.linalg.eigh(np.eye(len(c)) + A @ A.T)
+        norms.append((V * np.sqrt(w) @ V.T, V / np.sqrt(w) @ V.T))
+    return norms
 
 
 def test_counter_dp_bounds_every_block_entry():
@@ -164,18 +173,37 @@ def test_counter_dp_bounds_every_block_entry():
 
     ed = error_dynamics(design(relay_path(3, period=0.1, rate=1.0)))
     pm, cols = period_maps(ed), _blocks(ed)
-    rng = np.random.default_rng(7)
-    norms = []
-    for c in cols:
-        A = rng.standard_normal((len(c), len(c)))
-        w, V = np.linalg.eigh(np.eye(len(c)) + A @ A.T)
-        norms.append((V * np.sqrt(w) @ V.T, V / np.sqrt(w) @ V.T))
+    norms = _random_norms(cols, 7)
     dp = CounterDP(pm, cols, norms, 1)
     exact = _brute_block_sups(pm, cols, norms, 1, depth=4)
     for k in range(4):
         G = dp.step({})
         for name, ref in exact[k].items():
             assert np.all(G[name] >= ref * (1 - 1e-9) - 1e-12), (k, name)
+
+
+@pytest.mark.slow  # brute force over every admissible word of random networks (~1-3 s)
+@settings(max_examples=8, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@given(sc=scenarios(max_agents=3, max_modes=2), M=st.integers(1, 2))
+def test_property_counter_dp_never_below_an_admissible_word(sc, M):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumericalWarning)
+        try:
+            obs = design(sc)
+        except ValueError:
+            obs = None
+    assume(obs is not None)
+    ed = error_dynamics(obs)
+    pm, cols = period_maps(ed), _blocks(ed)
+    assume(1 <= len(pm.Z) <= 4 and cols)
+    norms = _random_norms(cols, len(pm.Z))
+    event(f"{len(pm.Z)} edges")
+    dp = CounterDP(pm, cols, norms, M)
+    for k, ref in enumerate(_brute_block_sups(pm, cols, norms, M, depth=3)):
+        G = dp.step({})
+        for name, r in ref.items():
+            assert np.all(G[name] >= r * (1 - 1e-9) - 1e-12), (k, name)
 
 
 @pytest.mark.slow  # the loss-word certificate of 60 error states (~20 s)
