@@ -180,42 +180,7 @@ class CounterDP:
             if 2 ** d > LETTER_CAP:  # too many letters: its rows come from the other bounds
                 self.passive.append(own)
                 continue
-            counted = (M + 1) ** d * 2 ** d <= DP_CAP
-            letters = list(itertools.product((False, True), repeat=d)) if M \
-                else [(False,) * d]
-            rows = np.concatenate([cols[a] for a in own])
-            H_own: dict[str, list[Array]] = {}
-            H_other: dict[str, list[Array]] = {}
-            for lost in letters:
-                R = _letter_rows(pm, rows, edges, lost, Qall)
-                for so in NORMS:
-                    left = [side[so][a] for a in own]
-                    for si in NORMS:
-                        tab = _block_norm_table(R, [cols[a] for a in own], cols, left, inv[si])
-                        H_own.setdefault(so + si, []).append(tab[:, own])
-                        oth = tab.copy()
-                        oth[:, own] = 0.0
-                        H_other.setdefault(so + si, []).append(oth)
-            states = (M + 1) ** d if counted else 1
-            ml, ms, mt = [], [], []
-            for li, lost in enumerate(letters):
-                if not counted:
-                    ml.append(li)
-                    ms.append(0)
-                    mt.append(0)
-                    continue
-                for c in itertools.product(range(M + 1), repeat=d):
-                    if any(lo and ce >= M for lo, ce in zip(lost, c, strict=True)):
-                        continue
-                    nxt = [ce + 1 if lo else 0 for lo, ce in zip(lost, c, strict=True)]
-                    ml.append(li)
-                    ms.append(_code(c, M))
-                    mt.append(_code(nxt, M))
-            moves = (np.array(ml, dtype=np.int64), np.array(ms, dtype=np.int64),
-                     np.array(mt, dtype=np.int64))
-            self.agents.append(_Agent(own, {k: np.stack(v) for k, v in H_own.items()},
-                                      {k: np.stack(v) for k, v in H_other.items()}, moves,
-                                      states))
+            self.agents.append(_agent(pm, cols, own, edges, M, side, inv, Qall))
         # Y[s]: per agent (states, nb_i, 2 nb): columns in the E norm, then in the P norm
         self.Y: dict[str, list[Array]] = {}
         self.reach: list[NDArray[np.bool_]] = []
@@ -281,12 +246,54 @@ class CounterDP:
                         + (ag.H_other[so + si] @ u[si])[ml]
                     best = val if best is None else np.minimum(best, val)
                 assert best is not None
+                # 0 times an overflowed bound: the term is 0, inf is still a bound
+                best[np.isnan(best)] = np.inf
                 np.maximum.at(outs[so], mt, best)
             newR.append(nr)
             for so in NORMS:
                 newY[so].append(outs[so])
         self.Y, self.reach = newY, newR
         return self.current()
+
+
+def _agent(pm: PeriodMaps, cols: list[Index], own: Index, edges: list[int], M: int,
+           side: dict[str, list[Array]], inv: dict[str, list[Array]], Qall: Array) -> _Agent:
+    """The block norms of every letter of one agent (blocks ``own``, in-edges ``edges``)
+    and its allowed moves (one state and every letter where they exceed :data:`DP_CAP`)."""
+    d = len(edges)
+    counted = (M + 1) ** d * 2 ** d <= DP_CAP
+    letters = list(itertools.product((False, True), repeat=d)) if M else [(False,) * d]
+    rows = np.concatenate([cols[a] for a in own])
+    H_own: dict[str, list[Array]] = {}
+    H_other: dict[str, list[Array]] = {}
+    for lost in letters:
+        R = _letter_rows(pm, rows, edges, lost, Qall)
+        for so in NORMS:
+            left = [side[so][a] for a in own]
+            for si in NORMS:
+                tab = _block_norm_table(R, [cols[a] for a in own], cols, left, inv[si])
+                H_own.setdefault(so + si, []).append(tab[:, own])
+                oth = tab.copy()
+                oth[:, own] = 0.0
+                H_other.setdefault(so + si, []).append(oth)
+    ml, ms, mt = [], [], []
+    for li, lost in enumerate(letters):
+        if not counted:
+            ml.append(li)
+            ms.append(0)
+            mt.append(0)
+            continue
+        for c in itertools.product(range(M + 1), repeat=d):
+            if any(lo and ce >= M for lo, ce in zip(lost, c, strict=True)):
+                continue
+            ml.append(li)
+            ms.append(_code(c, M))
+            mt.append(_code([ce + 1 if lo else 0 for lo, ce in zip(lost, c, strict=True)], M))
+    moves = (np.array(ml, dtype=np.int64), np.array(ms, dtype=np.int64),
+             np.array(mt, dtype=np.int64))
+    return _Agent(own, {k: np.stack(v) for k, v in H_own.items()},
+                  {k: np.stack(v) for k, v in H_other.items()}, moves,
+                  (M + 1) ** d if counted else 1)
 
 
 def _code(c: tuple[int, ...] | list[int], M: int) -> int:
