@@ -529,7 +529,9 @@ def _exact_rows(pm: PeriodMaps, cols: list[Index], M: int, depth: int,
 
 class _Lift:
     """``G(k)`` for the four norm pairs: exact rows where enumerated, else the smallest
-    split ``min_j G_late(j) G_early(k - j)`` (``j`` up to the deepest exact row)."""
+    split ``min_j G_late(j) G_early(k - j)`` (``j`` up to the deepest exact row), and in
+    every case at most the counter bound of ``dp`` (:class:`.lossdp.CounterDP`, advanced
+    in step with ``G`` and tightened by ``G(k - 1)`` before each period)."""
 
     def __init__(self, rows: _Rows, dp: CounterDP | None = None) -> None:
         self.rows = rows
