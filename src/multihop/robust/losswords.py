@@ -667,8 +667,24 @@ def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, A
                                f" within {MAX_LENGTH} periods (they allow rates below"
                                f" {limit:.6g})")
     kap, gc, gd, K = best
+    # the horizon stops at the first contracting length: the limit also over the lengths
+    # computed since (up to MAX_LENGTH), at no further cost
+    for theta in THETAS if np.ptp(lev) > 0 else (1.0,):
+        limit = max(limit, _rate_limit(lift, theta ** (lev - lev.min()), T))
     return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit,
                              lim_p, K, words.lengths, len(cols), len(pm.Z))
+
+
+def _rate_limit(lift: _Lift, lam: Array, T: float) -> float:
+    """``max_k -ln |Lambda G_PP(k) Lambda^{-1}|_2 / (k T)`` over the computed lengths
+    ``1 .. MAX_LENGTH``."""
+    n = min(MAX_LENGTH, len(lift.G["pp"]) - 1)
+    if n < 1:
+        return -math.inf
+    G = np.stack([_scaled(lift.G["pp"][k], lam) for k in range(1, n + 1)])
+    nk = spectral_norms(G)
+    with np.errstate(divide="ignore"):
+        return float(np.max(-np.log(nk) / (np.arange(1, n + 1) * T)))
 
 
 def _scaled(G: Array, lam: Array) -> Array:
