@@ -206,7 +206,7 @@ def test_property_counter_dp_never_below_an_admissible_word(sc, M):
             assert np.all(G[name] >= r * (1 - 1e-9) - 1e-12), (k, name)
 
 
-@pytest.mark.slow  # the loss-word certificate of 60 error states (~20 s)
+@pytest.mark.slow  # the loss-word certificate of 60 error states (~7 s, 25 s loaded)
 def test_ring_of_ten_at_two_losses_is_within_ten_times_an_exact_product():
     """Issue 20's 10-agent ring at M = 2: the deep hops through the counter bounds."""
     from benchmarks.robust import scenario
