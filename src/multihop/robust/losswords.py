@@ -41,7 +41,17 @@ G_YZ(l)``.
   unchanged and allows every other pattern, the dominant choice), and gives
   ``G(k)_{a,:}`` exactly up to the depth where the branches exceed
   :data:`NODE_CAP`.
-* *Beyond*: the smallest split ``min_j G(j) G(k - j)`` (a rigorous bound).
+* *Beyond*: the smallest of the split ``min_j G(j) G(k - j)`` (a rigorous
+  bound, but each half takes its own worst word and the halves may meet in a
+  run of up to ``2 M`` losses) and the counter bound of :mod:`.lossdp`: the
+  block entries advanced one period at a time while the runs of losses that
+  end the word on each agent's in-edges are kept, so only admissible letters
+  follow (every entry of ``G`` is the smaller of the bounds at each length,
+  and the counter bound is tightened by ``G`` before each period). On the
+  10-agent ring of ``benchmarks/robust.py`` this is what reaches the deep
+  hops: there the exact rows go only a few periods deep.
+* ``G(0)`` is diagonal, ``|S_a T_a|`` for the norms ``S`` of the rows and
+  ``T`` of the columns (``|P_a^{-1/2}|`` for ``G_EP(0)``).
 * *Tail.* If ``e^{rate K T} |G_PP(K)|_2 = c < 1``, a word of length ``i + m K
   + j`` (latest part ``i < K``) has ``e^{rate t} |E_s Q_w| <= phi e^{rate (s +
   h + i T)} |F_a G_EP(i)|_2 c^m e^{rate j T} |G_PE(j)|_2`` with ``F_a =
@@ -83,6 +93,7 @@ from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 from .blocks import block_data
 from .contraction import block_model
+from .lossdp import CounterDP
 from .periodmap import PeriodMaps, period_maps
 from .spec import Imperfections
 
@@ -102,11 +113,11 @@ Array = NDArray[np.float64]
 Index = NDArray[np.int64]
 
 #: largest ``n p`` for which ``certify`` tries the loss-word certificate unasked (measured,
-#: block certificate included, one BLAS thread: about 5 s at 16 states, 19 s at 60 on the
-#: 10-agent ring of ``benchmarks/robust.py``; the exact rows are what costs)
+#: block certificate included, one BLAS thread: about 7 s at 16 states, 20-30 s at 60 on the
+#: 10-agent ring of ``benchmarks/robust.py``)
 AUTO_LIMIT = 64
 #: branches (row products) kept per depth of the exact row enumeration
-NODE_CAP = 40_000
+NODE_CAP = 10_000
 #: in-edges of one agent up to which its jumps are enumerated (beyond: a triangle bound)
 MAX_IN_EDGES = 10
 #: full admissible words enumerated per length (times grid points, see ``FLOP_CAP``)
@@ -518,14 +529,22 @@ def _exact_rows(pm: PeriodMaps, cols: list[Index], M: int, depth: int,
 
 class _Lift:
     """``G(k)`` for the four norm pairs: exact rows where enumerated, else the smallest
-    split ``min_j G_late(j) G_early(k - j)`` (``j`` up to the deepest exact row)."""
+    split ``min_j G_late(j) G_early(k - j)`` (``j`` up to the deepest exact row), and in
+    every case at most the counter bound of ``dp`` (:class:`.lossdp.CounterDP`, advanced
+    in step with ``G`` and tightened by ``G(k - 1)`` before each period)."""
 
-    def __init__(self, rows: _Rows) -> None:
+    def __init__(self, rows: _Rows, dp: CounterDP | None = None) -> None:
         self.rows = rows
+        self.dp = dp
+        #: ``[|F_a G_EE(j)|_2]_a`` per length ``j`` (the sup over ``s`` of route 2)
+        self.flow_cache: dict[int, Array] = {}
         self.q = [len(r) - 1 for r in rows.ee]
         self.jmax = max(1, max(self.q, default=1))
         nb = len(self.q)
-        self.G: dict[str, list[Array]] = {k: [np.eye(nb)] for k in ("ee", "ep", "pe", "pp")}
+        # length 0: Q_w = I, so G(0) is diagonal with |S_a T_a| (the rows at depth 0)
+        self.G: dict[str, list[Array]] = {
+            k: [np.array([getattr(rows, k)[a][0] for a in range(nb)])]
+            for k in ("ee", "ep", "pe", "pp")}
 
     def upto(self, k: int) -> None:
         G, nb = self.G, len(self.q)
@@ -544,10 +563,15 @@ class _Lift:
                 for a in range(nb):
                     if n <= self.q[a]:
                         cand[a] = rows[a][n]
+                new[name] = cand
+            if self.dp is not None:  # the counter DP, tightened by G(n - 1) (lossdp)
+                dpv = self.dp.step({name: G[name][n - 1] for name in pairs})
+                for name in pairs:
+                    new[name] = np.minimum(new[name], dpv[name])
+            for cand in new.values():
                 if not np.all(np.isfinite(cand)):
                     raise CertificateError("the loss-word bounds need a row that could not"
                                            " be enumerated at depth 1 (too many in-edges)")
-                new[name] = cand
             for name, v in new.items():
                 G[name].append(v)
 
@@ -617,7 +641,7 @@ def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, A
         kap, gc, gd, K, limit = full
         return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit, lim_p,
                                  K, words.lengths, len(cols), len(pm.Z))
-    lift = _Lift(_exact_rows(pm, cols, M, depth, norms))
+    lift = _Lift(_exact_rows(pm, cols, M, depth, norms), CounterDP(pm, cols, norms, M))
     F = _abs_blocks(Es, cols)
     lev = np.zeros(len(cols)) if levels is None else np.asarray(levels, dtype=float)
     best: tuple[float, float, float, int] | None = None
@@ -629,7 +653,8 @@ def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, A
         limit = max(limit, lim)
         if not K:
             continue
-        kap, sumA, c0 = _route2_kappa(lift, F, wt, words, lam, rate, T, K)
+        kap, sumA, c0 = _route2_kappa(lift, F, wt, words, lam, rate, T, K,
+                                      math.inf if best is None else best[0])
         if best is not None and kap >= best[0]:
             continue
         gd = _gain(F, lift, sumA, c0, X, cols, words.noise, words.lengths, None, phi,
@@ -642,8 +667,24 @@ def word_constants(pm: PeriodMaps, cols: list[Index], norms: list[tuple[Array, A
                                f" within {MAX_LENGTH} periods (they allow rates below"
                                f" {limit:.6g})")
     kap, gc, gd, K = best
+    # the horizon stops at the first contracting length: the limit also over the lengths
+    # computed since (up to MAX_LENGTH), at no further cost
+    for theta in THETAS if np.ptp(lev) > 0 else (1.0,):
+        limit = max(limit, _rate_limit(lift, theta ** (lev - lev.min()), T))
     return LossWordConstants(rate, kap * _INFL, gc * _INFL, gd * _INFL, limit,
                              lim_p, K, words.lengths, len(cols), len(pm.Z))
+
+
+def _rate_limit(lift: _Lift, lam: Array, T: float) -> float:
+    """``max_k -ln |Lambda G_PP(k) Lambda^{-1}|_2 / (k T)`` over the computed lengths
+    ``1 .. MAX_LENGTH``."""
+    n = min(MAX_LENGTH, len(lift.G["pp"]) - 1)
+    if n < 1:
+        return -math.inf
+    G = np.stack([_scaled(lift.G["pp"][k], lam) for k in range(1, n + 1)])
+    nk = spectral_norms(G)
+    with np.errstate(divide="ignore"):
+        return float(np.max(-np.log(nk) / (np.arange(1, n + 1) * T)))
 
 
 def _scaled(G: Array, lam: Array) -> Array:
@@ -665,10 +706,14 @@ def _horizon(lift: _Lift, lam: Array, rate: float, T: float) -> tuple[int, float
 
 
 def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
-                  rate: float, T: float, K: int) -> tuple[float, float, float]:
+                  rate: float, T: float, K: int, stop_at: float = math.inf
+                  ) -> tuple[float, float, float]:
     """``(kappa, sum_i A_i, c0)`` of route 2 with the block scaling ``lam`` (module
     docstring: latest part ``A_i = max_a |F_a G_EP(i) Lambda^{-1}|``, tail ``c``,
-    earliest part ``|Lambda G_PE(j)|``)."""
+    earliest part ``|Lambda G_PE(j)|``). The values over the lengths below ``j`` do not
+    depend on ``lam`` and only grow with ``j``: once they reach ``stop_at`` (a ``kappa``
+    already found) no ``j`` can beat it, and the search stops (the result is then at least
+    ``stop_at``)."""
     G = lift.G
     A = [float(spectral_norms(F @ (G["ep"][i] / lam[None, :])).max()) for i in range(K)]
     headw = max(A[i] * float(wt.max()) * math.exp(rate * i * T) for i in range(K))
@@ -680,10 +725,14 @@ def _route2_kappa(lift: _Lift, F: Array, wt: Array, words: WordSups, lam: Array,
         best = min(best, max(kappa, tail))
         if tail <= kappa:
             break
-        bound = spectral_norms(F @ G["ee"][j0])
+        if j0 not in lift.flow_cache:  # the same for every scaling lam: computed once
+            lift.flow_cache[j0] = spectral_norms(F @ G["ee"][j0])
+        bound = lift.flow_cache[j0]
         if j0 < words.lengths:
             bound = np.minimum(bound, words.kappa[j0])
         kappa = max(kappa, float(np.max(bound * wt)) * math.exp(rate * j0 * T))
+        if kappa >= stop_at:
+            break
         j0 += 1
     c0 = float(spectral_norms(_scaled(G["pp"][K], lam)))
     return best, sum(A), c0
@@ -797,7 +846,9 @@ def _gain(F: Array, lift: _Lift, sumA: float, c0: float, v: Array, cols: list[In
 ARGUMENT = ("exact period map of the synchronous exchanges under every loss word with at"
             " most M consecutive losses per edge: rows of the products enumerated exactly"
             " over the loss patterns of the edges upstream, beyond by products of those"
-            " bounds in block norms, kappa the sup over the words shorter than a length"
+            " bounds in block norms and by block bounds advanced one period at a time over"
+            " the per-agent loss counters (robust.lossdp), kappa the sup over the words"
+            " shorter than a length"
             " whose words all contract (rigorous tail), gains summed the same way"
             " (robust.losswords)")
 
