@@ -12,6 +12,7 @@ module              job
                     delay and Bernoulli loss (mean square), as the exact rung
 :mod:`.losswords`   no jitter, at most M losses in a row: products of the period
                     map over the loss words
+:mod:`.lossdp`      the loss words' block bounds per counter state (runs of losses)
 :mod:`.jitterframe` jitter where the firing order cannot matter (event frames)
 :mod:`.certify`     :func:`certify_robust`: rate, constants, ``Certificate``
 :mod:`.search`      worst cases reached by exact simulation (lower bounds)
