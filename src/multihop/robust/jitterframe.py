@@ -136,6 +136,8 @@ from numpy.typing import NDArray
 from ..blockflow import sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
+from .periodmap import ROUNDING as _INFL
+from .periodmap import TAIL_RTOL
 
 __all__ = ["FrameConstants", "FramePartition", "frame_constants", "frame_partition"]
 
@@ -161,9 +163,6 @@ S_GROUPS = 32
 PHI_TARGET = 1.02
 #: cells of the flow input ``v`` over one interval (trapezoid + Lipschitz remainder)
 V_GRID = 32
-#: a gain's sum stops when its rigorous tail is below this fraction of it
-TAIL_RTOL = 1e-4
-_INFL = 1 + 1e-9
 
 ARGUMENT = ("per receiving agent's own event frame: exact products over its intervals"
             " in [T - eps, T + eps] (cells with a rigorous inflation, Loewner upper"

@@ -86,7 +86,9 @@ MAX_PERIODS = 4000
 KRON_LIMIT = 36
 #: relative size of a sum's rigorous tail at which the sum stops
 TAIL_RTOL = 1e-4
-_INFL = 1 + 1e-9
+#: relative inflation of a computed bound for rounding (shared by the robust certificates)
+ROUNDING = 1 + 1e-9
+_INFL = ROUNDING
 
 
 @dataclass(frozen=True)
