@@ -126,6 +126,7 @@ The paper (Lemma 1: the hop-triangular blocks; Theorem 1: the ISS bound).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -136,6 +137,7 @@ from numpy.typing import NDArray
 from ..blockflow import sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
+from .jitterhead import head_kappa
 from .periodmap import ROUNDING as _INFL
 from .periodmap import TAIL_RTOL
 
@@ -302,6 +304,9 @@ class FrameConstants:
     limit : float
         ``rate - ln(contraction) / (steps T)``: every product of the declared
         intervals decays at least this fast (the route's rate limit is above it).
+    head_rounds : int
+        ``H`` where ``kappa`` came from the synchronised head of :mod:`.jitterhead`
+        (several receivers, small jitter), ``0`` where not.
     """
 
     rate: float
@@ -313,6 +318,7 @@ class FrameConstants:
     steps: int
     contraction: float
     limit: float
+    head_rounds: int = 0
 
 
 class _Timer:
@@ -794,7 +800,9 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConst
     if not fp.receivers:
         assert whole is not None
         return whole
-    split = _split(A, J, R, S, fp, T, jitter, rate, whole)
+    split, tail = _split(A, J, R, S, fp, T, jitter, rate, whole)
+    if len(fp.receivers) > 1:
+        split = _with_head(split, A, J, ful.agent_order, fp, T, jitter, rate, tail)
     if whole is None:
         return split
     # both bound the same quantities: each constant the smaller
@@ -853,15 +861,28 @@ def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T:
     return min(a, best[0]), min(b, best[1]), best[2], best[3]
 
 
+def _with_head(split: FrameConstants, A: Array, J: Array, order: NDArray[np.int64],
+               fp: FramePartition, T: float, eps: float, rate: float,
+               tail: float) -> FrameConstants:
+    """The smaller ``kappa`` of the chain of reads and of the synchronised head
+    (:mod:`.jitterhead`), where the head applies; both bound the same quantity."""
+    hb = head_kappa(A, J, order, fp.receivers, T, eps, rate, tail)
+    if hb is None or not hb.kappa < split.kappa:
+        return split
+    return dataclasses.replace(split, kappa=hb.kappa, head_rounds=hb.rounds)
+
+
 def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float, eps: float,
-           rate: float, whole: FrameConstants | None) -> FrameConstants:
+           rate: float, whole: FrameConstants | None) -> tuple[FrameConstants, float]:
     """Each receiver's cascade on the flowing signal and on the receivers it reads, combined
-    (module docstring)."""
+    (module docstring); and the tail factor ``C`` of a restart at every receiver's own jump
+    (:mod:`.jitterhead`)."""
     F = fp.flowing
     flowing = _Flowing(A[np.ix_(F, F)], R[F], T, eps, rate)
     p = len(fp.jumping)
     # per receiver: its coefficients on (|x_F(0)|, |x_J1(0)|, ...) and its gains, in order
     vec: dict[int, Array] = {}
+    omega: dict[int, float] = {}      # the restart's coefficients (jitterhead, tail)
     gcs: dict[int, float] = {}
     gds: dict[int, float] = {}
     K, con = 0, 0.0
@@ -872,9 +893,11 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
             ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
         v = np.zeros(p + 1)
         v[0], v[k + 1] = bi, ai
+        omega[k] = math.hypot(ai, bi)   # a |x_J| + b |x_F| <= hypot(a, b) |e|
         for j in fp.reads[k]:  # read at its jumps: e^{r t}|x_Jj(t)| <= vec_j . (u, v)
             h = float(np.linalg.norm(J[np.ix_(rows, fp.jumping[j])], 2)) * _INFL
             v = v + sk * h * vec[j]
+            omega[k] += sk * h * max(1.0, omega[j])
             gc += s0 * h * gcs[j]
             gd += s0 * h * gds[j]
         vec[k], gcs[k], gds[k] = v, gc, gd
@@ -887,4 +910,5 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
     gamma_c = math.sqrt(flowing.gain ** 2 + sum(g * g for g in gcs.values())) * _INFL
     gamma_d = math.sqrt(sum(g * g for g in gds.values())) * _INFL
     # (the receivers' own products decay faster; the certificate claims ``rate``)
-    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con, rate)
+    tail = math.sqrt(flowing.kappa ** 2 + sum(w * w for w in omega.values())) * _INFL
+    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con, rate), tail
