@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -16,6 +17,7 @@ from multihop.exceptions import CertificateError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.robust import Imperfections, certify_robust, search
 from multihop.robust.jitterframe import frame_constants, frame_partition
+from multihop.robust.jitterhead import head_kappa, round_maps
 from multihop.robust.search import run_schedule
 
 
@@ -198,3 +200,95 @@ def test_no_schedule_beats_the_event_frame_bound(case):
     assert rate <= found.decay * (1 + 1e-9) or math.isinf(found.decay)
     assert fc.gamma_c > 0
     assert fc.gamma_d > 0
+
+
+# -- several receivers, small jitter: the synchronised head (robust.jitterhead) ----------
+
+_WORD = ((1, 1), (0, 1), (1, 1), (0, 1), (0, 0), (0, 0), (1, 0), (0, 0))
+"""Per round, per pair (sender '1' -> reader '2', '3' -> '4'): 1 where the sender fires
+just before its reader (the reader reads its jumped hop 1), 0 where both fire together: a
+word of firing orders found by a beam search over the switched system of a round."""
+
+
+def test_round_maps_of_the_paper_example():
+    ed = error_dynamics(design(example_scenario("paper")))
+    fp = frame_partition(ed)
+    rm = round_maps(np.asarray(ed.full.J_eps), ed.full.agent_order, fp.receivers)
+    J = np.asarray(ed.full.J_eps)
+    # two readers, each firing with its sender or after it: four maps, the nominal among them
+    assert rm.full.shape[0] == 4
+    assert sum(np.array_equal(M, J) for M in rm.full) == 1
+    # the prefixes start at the identity and end at every full map
+    assert any(np.array_equal(W, np.eye(J.shape[0])) for W in rm.prefixes)
+    assert all(any(np.array_equal(M, W) for W in rm.prefixes) for M in rm.full)
+    assert rm.segment >= max(np.linalg.norm(M, 2) for M in rm.full)
+
+
+def test_head_refuses_where_the_windows_overlap():
+    ed = error_dynamics(design(example_scenario("paper")))
+    fp = frame_partition(ed)
+    args = (np.asarray(ed.full.A_eps), np.asarray(ed.full.J_eps), ed.full.agent_order,
+            fp.receivers, ed.design.period)
+    # (2 H + 1) eps < T leaves fewer than MIN_ROUNDS rounds at jitter 0.02 (T = 0.1)
+    assert head_kappa(*args, 0.02, 1.0, 10.0) is None
+    assert head_kappa(*args, 1e-6, -0.5, 10.0) is None       # a negative rate
+    assert head_kappa(*args, 1e-6, 1.0, math.inf) is None    # no tail
+
+
+@pytest.mark.slow  # ~10 s: the head over 50 rounds, 4 firing orders, exact simulations
+def test_several_receivers_limit_of_kappa_and_the_firing_orders():
+    """Paper example (four receivers, two reading the others' jumping hop 1) at jitter 1e-6:
+    kappa within 1.1x of the nominal certificate, the rate the nominal one; the exact
+    simulator, with a word of firing orders realised by offsets of 1e-7, goes above the
+    nominal system's own transient and stays below the bound."""
+    obs = design(example_scenario("paper"))
+    nom = certify(obs)
+    ed = error_dynamics(obs)
+    fc = frame_constants(ed, 1e-6, nom.rate)
+    assert fc.head_rounds > 0
+    assert fc.rate == nom.rate
+    assert nom.kappa <= fc.kappa <= 1.1 * nom.kappa
+    cert = certify_robust(obs, jitter=1e-6)
+    assert cert.details.source == "event frame"
+    assert cert.kappa == pytest.approx(fc.kappa)
+    assert cert.rate == pytest.approx(nom.rate)
+    # the gains stay the chain of reads' (sups over all time: the phases drift anywhere)
+    assert cert.gamma_c >= nom.gamma_c
+    assert cert.gamma_d >= nom.gamma_d
+    # the firing-order word, realised: sender k fires 1e-7 before its reader where 1
+    T, d = obs.period, 1e-7
+    senders = {0: 0, 2: 1}                               # agent position -> pair
+
+    def off(i, k):
+        w = _WORD[k - 1] if 1 <= k <= len(_WORD) else (0, 0)
+        return -d * w[senders[i]] if i in senders else 0.0
+
+    def iv(i, k):
+        return T + off(i, k + 1) - off(i, k)
+
+    ful = ed.full
+    A, J = np.asarray(ful.A_eps), np.asarray(ful.J_eps)
+    E_T = sla.expm(A * T)
+
+    def jump(group):
+        M = np.eye(A.shape[0])
+        for i in group:
+            M[ful.agent_order[i]] = J[ful.agent_order[i]]
+        return M
+
+    P = np.eye(A.shape[0])          # the word's product, for its worst start
+    for w in _WORD:
+        first = [s for s, c in zip((0, 2), w, strict=True) if c]
+        P = jump([i for i in range(4) if i not in first]) @ jump(first) @ E_T @ P
+    Os = [sla.expm(A * s) for s in np.arange(32) * T / 32]
+    O = max(Os, key=lambda O: np.linalg.norm(O @ P, 2))
+    x0 = np.linalg.svd(O @ P)[2][0]
+    t, logs, _, _ = run_schedule(obs, ed.from_eps(x0[None]), iv, None, 10 * T)
+    worst = float(np.exp(logs + nom.rate * t[None]).max())
+    # the nominal system's own worst transient (exact powers of its period map, same grid)
+    Q = J @ E_T
+    nominal_exact = max(math.exp(nom.rate * (k * T + a * T / 32))
+                        * np.linalg.norm(Os[a] @ np.linalg.matrix_power(Q, k), 2)
+                        for k in range(40) for a in range(32))
+    assert worst > nominal_exact          # the limit is the switched system, not the nominal
+    assert worst <= fc.kappa
