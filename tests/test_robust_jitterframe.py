@@ -292,3 +292,5 @@ def test_several_receivers_limit_of_kappa_and_the_firing_orders():
                         for k in range(40) for a in range(32))
     assert worst > nominal_exact          # the limit is the switched system, not the nominal
     assert worst <= fc.kappa
+    found = search(obs, Imperfections(jitter=1e-6), nom.rate, periods=60, starts=2)
+    assert found.kappa <= fc.kappa
