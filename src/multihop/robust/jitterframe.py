@@ -138,6 +138,9 @@ from ..blockflow import sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 from .jitterhead import head_kappa
+from .loewner import contraction_metric as _metric
+from .loewner import lambda_max as _lmax
+from .loewner import loewner_upper as _upper
 from .periodmap import ROUNDING as _INFL
 from .periodmap import TAIL_RTOL
 
@@ -387,24 +390,6 @@ class _Cells:
     Pm: Array  # P^{-1/2}
 
 
-def _metric(NT: Array) -> tuple[Array, Array]:
-    """A metric ``P`` in which ``NT`` nearly contracts (``P = sum rho0^{-2m} NT^m^T NT^m``),
-    and ``P^{-1/2}``; the identity where ``NT`` does not contract."""
-    N = NT.shape[0]
-    rho = float(np.max(np.abs(np.linalg.eigvals(NT)))) if N else 0.0
-    if not rho < 1:
-        return np.eye(N), np.eye(N)
-    rho0 = math.sqrt(max(rho, 1e-3))
-    P = sla.solve_discrete_lyapunov((NT / rho0).T, np.eye(N))
-    P = (P + P.T) / 2
-    w, V = np.linalg.eigh(P)
-    if not w[0] > 0:
-        return np.eye(N), np.eye(N)
-    P = P / w[0]
-    w = w / w[0]
-    return P, (V / np.sqrt(w)) @ V.T
-
-
 def _powers(E: Array, k: int) -> Array:
     """``E^0, ..., E^{k - 1}`` (``expm(A j h)``: exact up to rounding)."""
     out = np.empty((k, *E.shape))
@@ -412,14 +397,6 @@ def _powers(E: Array, k: int) -> Array:
     for j in range(1, k):
         out[j] = out[j - 1] @ E
     return out
-
-
-def _lmax(Y: Array) -> Array:
-    """Batched ``lambda_max`` of symmetric PSD matrices, inflated for rounding."""
-    if Y.shape[-1] == 0:
-        return np.zeros(Y.shape[0])
-    Y = (Y + np.swapaxes(Y, -1, -2)) / 2
-    return np.maximum(np.linalg.eigvalsh(Y)[..., -1], 0.0) * (1 + 1e-10) + 1e-300
 
 
 def _step(Y: Array, cells: _Cells) -> Array:
@@ -446,16 +423,6 @@ def _step(Y: Array, cells: _Cells) -> Array:
         X = np.concatenate([_upper(X[:half], X[half:2 * half]), odd])
     out = X[0]
     return out + 1e-12 * _lmax(out)[:, None, None] * np.eye(Y.shape[-1])
-
-
-def _upper(Y: Array, C: Array) -> Array:
-    """``Y + (C - Y)_+``: above both ``Y`` and ``C`` (batched)."""
-    D = C - Y
-    w, V = np.linalg.eigh((D + np.swapaxes(D, -1, -2)) / 2)
-    w = np.maximum(w, 0.0)
-    if not np.any(w):
-        return Y
-    return Y + (V * w[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
 def _contract(tm: _Timer, rate: float, target: float = 1.0) -> tuple[int, float, float]:

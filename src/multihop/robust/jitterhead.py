@@ -96,6 +96,8 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from ..blockflow import sup_flow_norm
+from .loewner import Metric, contraction_metric, merge, merge_metric
+from .loewner import lambda_max as _lam
 from .periodmap import ROUNDING
 
 __all__ = ["HEAD_RECEIVERS", "HeadBound", "head_kappa", "round_maps"]
@@ -216,19 +218,6 @@ def round_maps(J: Array, agent_order: NDArray[np.int64], receivers: tuple[int, .
     return RoundMaps(_distinct(full), _distinct(prefixes), seg * ROUNDING)
 
 
-def _lam(Y: Array) -> Array:
-    Y = (Y + np.swapaxes(Y, -1, -2)) / 2
-    return np.maximum(np.linalg.eigvalsh(Y)[..., -1], 0.0) * (1 + 1e-10) + 1e-300
-
-
-def _upper(Y: Array, C: Array) -> Array:
-    """``Y + (C - Y)_+`` (batched): above both."""
-    D = C - Y
-    w, V = np.linalg.eigh((D + np.swapaxes(D, -1, -2)) / 2)
-    w = np.maximum(w, 0.0)
-    return Y + (V * w[..., None, :]) @ np.swapaxes(V, -1, -2)
-
-
 def _perturbed(M: Array, Y: Array, delta: float) -> Array:
     """Upper bound of ``(M + Delta)^T Y (M + Delta)`` over ``|Delta| <= delta`` (batched
     over ``Y``), ``theta`` minimising the bound on the top eigenvalue."""
@@ -277,8 +266,10 @@ def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
                                                      @ np.stack(Es))
     between = float(sup_flow_norm(A[None], h)[0]) * math.exp(abs(rate) * h) * ROUNDING
     w2 = math.exp(2 * rate * (T + eps))
+    P, _ = contraction_metric(math.exp(rate * T) * J @ E_T)
+    back, fwdm = merge_metric(P, True), merge_metric(P, False)
     fwd = _forward(Ms, Ws, stretch, w2, H_max, lambda k: _delta(k, eps, nA, rm.segment, aW),
-                   between, tail)
+                   between, tail, fwdm)
     best: HeadBound | None = None
     last = min(H_max, fwd.shape[0])
     tries = [MIN_ROUNDS * 2 ** j for j in range(12) if MIN_ROUNDS * 2 ** j < last]
@@ -293,7 +284,7 @@ def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
             U = min(float(vals[STRETCH_GRID:].max()), fwd[k, 1])
             head = max(head, between * st, U)
             if k < H - 1:
-                Y = _lstep(Y, Ms, w2, delta)
+                Y = _lstep(Y, Ms, w2, delta, back)
         bound = HeadBound(float(max(head, tail * U)) * ROUNDING, H, head, tail * U,
                           rm.full.shape[0])
         if best is not None and not bound.kappa < best.kappa:
@@ -305,7 +296,8 @@ def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
 
 
 def _forward(Ms: Array, Ws: Array, stretch: Array, w2: float, rounds: int,
-             delta: Callable[[int], float], between: float, tail: float) -> Array:
+             delta: Callable[[int], float], between: float, tail: float,
+             metric: Metric | None = None) -> Array:
     """Per round ``k``: the stretch and window outputs from ``Z_k >= P_k P_k^T`` (every
     product ``P_k`` of ``k`` weighted rounds, ``delta_k`` in round ``k``), ``(k, 2)``;
     stops once the tail ``tail * window`` is below the outputs so far (a longer head
@@ -324,7 +316,7 @@ def _forward(Ms: Array, Ws: Array, stretch: Array, w2: float, rounds: int,
         top = max(top, between * st, win)
         if tail * win <= top or not max(st, win) < 1e6:
             break
-        Z = _lstep(Z[None], Mt, w2, d)[0]
+        Z = _lstep(Z[None], Mt, w2, d, metric)[0]
     return np.array(out)
 
 
@@ -335,10 +327,13 @@ def _congruence(Y: Array, Z: Array) -> Array:
     return Zh[None] @ Y @ Zh[None]
 
 
-def _lstep(Y: Array, maps: Array, weight: float, delta: float) -> Array:
-    """One Loewner step over ``maps`` with perturbations ``<= delta``, merged."""
+def _lstep(Y: Array, maps: Array, weight: float, delta: float,
+           metric: Metric | None = None) -> Array:
+    """One Loewner step over ``maps`` with perturbations ``<= delta``, merged in
+    ``metric``'s coordinates (:func:`.loewner.merge`)."""
     nxt = weight * _perturbed(maps[0][None], Y, delta)
     for M in maps[1:]:
-        nxt = _upper(nxt, weight * _perturbed(M[None], Y, delta))
+        nxt = merge(nxt, weight * _perturbed(M[None], Y, delta), metric)
     # the merge in floating point: a margin far above its rounding
-    return nxt + 1e-12 * _lam(nxt)[:, None, None] * np.eye(Y.shape[-1])
+    margin = 1e-12 if metric is None else metric[2]
+    return nxt + margin * _lam(nxt)[:, None, None] * np.eye(Y.shape[-1])
