@@ -117,7 +117,10 @@ each of its jumps and then follows them). So ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2
 As ``eps -> 0`` the one-timer constants tend to the nominal exact ones
 (:mod:`multihop.certificate.direct`); the several-receiver ones to that
 combination, which can exceed the nominal constants (each receiver's worst
-instant is taken apart).
+instant is taken apart). For small jitter :mod:`.jitterhead` bounds ``kappa``
+again (a synchronised head of rounds over the firing orders, this combination
+restarted at each receiver's own jump as its tail, ``omega_i = hypot(a_i, b_i)
++ sum_j S_i |J[J_i, J_j]| max(1, omega_j)``), and the smaller is kept.
 
 References
 ----------

@@ -49,14 +49,23 @@ prefix state.
 *Loewner iteration.* For ``Y >= 0`` and ``|Delta| <= delta``, ``(M +
 Delta)^T Y (M + Delta) <= (1 + theta) M^T Y M + (1 + 1/theta) delta^2
 lambda_max(Y) I`` for every ``theta > 0``; the forms of the ``sigma`` are merged
-into one upper bound (``Y + (C - Y)_+``). With ``w = e^{2 r (T + eps)}`` (``b_{k+1}
-- b_k = T + eps``), ``delta = delta_{H-1}`` (``delta_k`` grows with ``k``) and
-the output forms
+into one upper bound (``Y + (C - Y)_+`` in the coordinates of the nominal map's
+contraction metric ``P``, :mod:`.loewner`: in Euclidean ones the merges of a
+strongly non-normal map lose much more). By induction, with ``L`` that step,
+``P_k^T Y P_k <= L^k(Y)`` for every product ``P_k`` of ``k`` admissible rounds
+(only the monotonicity of congruence is used). The same step on Gram matrices,
+``Z_{k+1} >= (M + Delta) Z_k (M + Delta)^T`` from ``Z_0 = I``, gives a second
+bound of each output, ``lambda_max(O Z_k O^T)``, with the perturbation of round
+``k`` itself instead of the largest one; each output is the smaller of the two.
+With ``w = e^{2 r (T + eps)}`` (``b_{k+1} - b_k = T + eps``), ``delta =
+delta_{H-1}`` in the backward one (``delta_k`` grows with ``k``) and the output
+forms
 
 * ``e^{2 r s} E_s^T E_s`` on a grid of the stretch ``s in [0, T)`` (between
   grid points ``|E_{s_a + u} y| <= phi(h) |E_{s_a} y|``, ``e^{r u} <= e^{r h}``),
 * ``w ((1 + theta) (W_pi E_T)^T W_pi E_T + (1 + 1/theta) delta^2 I)`` for the
-  states inside the next window (``t <= b_{k+1}``),
+  states inside the next window (``t <= b_{k+1}``, so ``e^{r t} <= e^{r b_k}
+  sqrt(w)`` for ``r >= 0``: a negative rate is refused),
 
 ``L^k`` of an output form bounds that output after ``k`` rounds for every
 schedule (monotonicity of congruence): ``kappa_head = sup_{k < H}`` of them.
@@ -68,10 +77,11 @@ From ``W_H`` on, receiver ``i`` restarts its event-frame bound at its own
 eps]``, the flowing coordinates are autonomous): with ``U = sup_{t in W_H}
 e^{r t} |e(t)|`` (the window output above at ``k = H - 1``) and the
 receiver's constants ``a_i, b_i, S_i`` (:mod:`.jitterframe`),
-``e^{r t} |x_{J_i}(t)| <= (a_i + b_i) U + sum_j S_i |J[J_i, J_j]| sup_{t' >=
-sigma_i} e^{r t'} |x_{J_j}(t')|`` for ``t >= sigma_i``, and the last sup is at
+``e^{r t} |x_{J_i}(t)| <= hypot(a_i, b_i) U + sum_j S_i |J[J_i, J_j]| sup_{t'
+>= sigma_i} e^{r t'} |x_{J_j}(t')|`` for ``t >= sigma_i`` (``a_i |x_{J_i}| + b_i
+|x_F| <= hypot(a_i, b_i) |e|``: disjoint coordinates), and the last sup is at
 most ``max(U, omega_j U)`` (``t'`` in ``W_H`` or after ``sigma_j``). So
-``omega_i = a_i + b_i + sum_j S_i |J[J_i, J_j]| max(1, omega_j)`` in the read
+``omega_i = hypot(a_i, b_i) + sum_j S_i |J[J_i, J_j]| max(1, omega_j)`` in the read
 order, the flowing part is at most ``kappa_F U``, and for ``t >= b_H``
 ``e^{r t} |e(t)| <= C U``, ``C = sqrt(kappa_F^2 + sum_i omega_i^2)``.
 ``kappa = min_H max(kappa_head(H), C U_H)`` over the horizons tried.
@@ -106,6 +116,8 @@ Array = NDArray[np.float64]
 
 #: most receivers whose firing orders are enumerated (their ordered partitions)
 HEAD_RECEIVERS = 5
+#: most distinct firing orders of a round (each one a map merged at every round)
+MAX_ORDERS = 16
 #: fewest rounds for a head to be worth it (``(2 H + 1) eps < T`` bounds ``H``)
 MIN_ROUNDS = 8
 #: most rounds of a head
@@ -242,8 +254,9 @@ def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
     """``kappa`` at ``rate`` from a synchronised head and the event-frame tail ``tail`` (``C``).
 
     ``None`` where it does not apply: too many receivers (more than
-    :data:`HEAD_RECEIVERS`), a negative rate, or fewer than :data:`MIN_ROUNDS`
-    disjoint windows (``(2 H + 1) eps < T``).
+    :data:`HEAD_RECEIVERS`) or firing orders (more than :data:`MAX_ORDERS`), a
+    negative rate, no finite tail, or fewer than :data:`MIN_ROUNDS` disjoint
+    windows (``(2 H + 1) eps < T``).
     """
     H_max = min(MAX_ROUNDS, math.ceil((T / eps - 1) / 2) - 1) if eps > 0 else MAX_ROUNDS
     if len(receivers) > HEAD_RECEIVERS or rate < 0 or H_max < MIN_ROUNDS \
@@ -251,6 +264,8 @@ def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
         return None
     N = A.shape[0]
     rm = round_maps(J, agent_order, receivers)
+    if rm.full.shape[0] > MAX_ORDERS:
+        return None
     E_T = sla.expm(A * T)
     Ms = rm.full @ E_T[None]
     Ws = rm.prefixes @ E_T[None]
