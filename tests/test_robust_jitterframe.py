@@ -159,7 +159,7 @@ def _fusion_cases(draw):
         from multihop.examples import relay_path
 
         p = draw(st.integers(3, 4))
-        eps = draw(st.sampled_from([1e-3, 0.01, 0.02]))
+        eps = draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.02]))
         return relay_path(p, period=0.1, rate=1.0), eps, p
     n = draw(st.integers(2, 3))
     seed = draw(st.integers(0, 10_000))
@@ -167,7 +167,7 @@ def _fusion_cases(draw):
     A = rng.standard_normal((n, n)) * 0.8
     sensors = [rng.standard_normal((1, n)) for _ in range(draw(st.integers(1, 2)))]
     fusion = draw(st.sampled_from([1, 2, 2]))
-    eps = draw(st.sampled_from([1e-3, 0.01, 0.02]))
+    eps = draw(st.sampled_from([1e-6, 1e-3, 0.01, 0.02]))
     return _fusion(A, sensors, fusion=fusion, rate=0.5, name=f"random{seed}"), eps, seed
 
 
@@ -292,5 +292,23 @@ def test_several_receivers_limit_of_kappa_and_the_firing_orders():
                         for k in range(40) for a in range(32))
     assert worst > nominal_exact          # the limit is the switched system, not the nominal
     assert worst <= fc.kappa
+    found = search(obs, Imperfections(jitter=1e-6), nom.rate, periods=60, starts=2)
+    assert found.kappa <= fc.kappa
+
+
+@pytest.mark.slow  # ~5 s: three receivers, a chain of two reads
+def test_several_receivers_limit_on_a_relay_path():
+    """A relay path of four agents (each reads the jumping hop of the one before: reads
+    chained twice) at jitter 1e-6: kappa within 1.1x of the nominal certificate, and no
+    schedule of the search above it."""
+    from multihop.examples import relay_path
+
+    obs = design(relay_path(4, period=0.1, rate=1.0))
+    nom = certify(obs)
+    ed = error_dynamics(obs)
+    assert len(frame_partition(ed).receivers) == 3
+    fc = frame_constants(ed, 1e-6, nom.rate)
+    assert fc.head_rounds > 0
+    assert nom.kappa <= fc.kappa <= 1.1 * nom.kappa
     found = search(obs, Imperfections(jitter=1e-6), nom.rate, periods=60, starts=2)
     assert found.kappa <= fc.kappa
