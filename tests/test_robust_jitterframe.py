@@ -312,3 +312,30 @@ def test_several_receivers_limit_on_a_relay_path():
     assert nom.kappa <= fc.kappa <= 1.1 * nom.kappa
     found = search(obs, Imperfections(jitter=1e-6), nom.rate, periods=60, starts=2)
     assert found.kappa <= fc.kappa
+
+
+def _unstable():
+    """The benchmark's unstable plant (0.4 +- 1.5j, 0.2), T = 0.25: three receivers, '1'
+    reads the jumping hop of '3', which reads that of '2'."""
+    A = np.array([[0.4, 1.5, 0.0], [-1.5, 0.4, 0.0], [0.0, 0.0, 0.2]])
+    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[0.0, 0.0, 1.0]]),
+              Agent("3", np.zeros((0, 3))))
+    edges = (("1", "2"), ("2", "3"), ("3", "1"))
+    return Scenario(Plant(A), agents, Network(edges, 0.25), DesignSpec(0.5), name="unstable")
+
+
+@pytest.mark.slow  # ~5 s: the event frame and the block certificate at jitter 0.12
+def test_read_couplings_through_the_products_give_the_gain():
+    """Each read enters through ``B = J[J_i, J_j]`` and the reader's own products applied to
+    ``B`` (not ``|B|`` times their norms): on the unstable plant the event frame's
+    ``gamma_C`` is then the certificate's, below the block one."""
+    obs = design(_unstable())
+    ed = error_dynamics(obs)
+    fp = frame_partition(ed)
+    assert [[fp.names[j] for j in r] for r in fp.reads] == [["3"], [], ["2"]]
+    cert = certify_robust(obs, jitter=0.12)
+    blocks = certify_robust(obs, jitter=0.12, period_map=False)
+    assert cert.details.sources["gamma_c"] == "event frame"
+    # (with |B| times the reader's sums it was about half the block one)
+    assert cert.gamma_c < blocks.gamma_c / 4
+    assert cert.kappa <= blocks.kappa

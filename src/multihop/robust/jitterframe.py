@@ -107,20 +107,24 @@ With ``u = |x_F(0)|``, ``v_i = |x_{J_i}(0)|`` and the per-receiver sups ``a_i``
 (its rows, its own columns) and ``b_i`` (its rows, the flowing columns; each
 the smaller of its cascade and of the products of its one-timer system ``z_i``),
 ``e^{r t} |x_{J_i}(t)| <= w_i . (u, v)`` with ``w_i = b_i e_u + a_i e_i + sum_j
-S_i |J[J_i, J_j]| w_j`` over the receivers ``j`` it reads (in the graph's
-order; ``S_i = sum_l kappa_l`` of its own products: the read value enters at
-each of its jumps and then follows them). So ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2
-+ sum_i (w_i . (u, v))^2`` and ``kappa^2`` is the largest eigenvalue of that
-``(1 + p_J)``-square form; ``gamma_C^2 <= c_F^2 + sum_i gamma_{C,i}^2`` and
-``gamma_D^2 <= sum_i gamma_{D,i}^2``, each ``gamma_i`` adding ``S^0_i
-|J[J_i, J_j]| gamma_j`` for what it reads (``S^0_i`` the same sum at rate 0).
+S_ij w_j`` over the receivers ``j`` it reads (in the graph's order). The read
+value ``B x_{J_j}``, ``B = J[J_i, J_j]``, enters at each of ``i``'s jumps and
+then follows its products, so ``S_ij = sum_l sup_s |O(s) P_l B|`` over its own
+products ``P_l`` (the first ``2 K`` from the same forms, ``B^T L^l(O^T O) B``;
+beyond, ``|O P_{l + K} B| <= kappa_l |P_K B| <= kappa_l sqrt(c) |B|``), at most
+``|B| sum_l kappa_l``. So ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2 + sum_i (w_i . (u,
+v))^2`` and ``kappa^2`` is the largest eigenvalue of that ``(1 + p_J)``-square
+form; ``gamma_C^2 <= c_F^2 + sum_i gamma_{C,i}^2`` and ``gamma_D^2 <= sum_i
+gamma_{D,i}^2``, each ``gamma_i`` adding ``S^0_ij gamma_j`` for what it reads
+(``S^0_ij = sup_s sum_m sup |O(s) P_m B|`` at rate 0: the noise gain of its
+one-timer system with ``B`` as the noise matrix).
 As ``eps -> 0`` the one-timer constants tend to the nominal exact ones
 (:mod:`multihop.certificate.direct`); the several-receiver ones to that
 combination, which can exceed the nominal constants (each receiver's worst
 instant is taken apart). For small jitter :mod:`.jitterhead` bounds ``kappa``
 again (a synchronised head of rounds over the firing orders, this combination
 restarted at each receiver's own jump as its tail, ``omega_i = hypot(a_i, b_i)
-+ sum_j S_i |J[J_i, J_j]| max(1, omega_j)``), and the smaller is kept.
++ sum_j S_ij max(1, omega_j)``), and the smaller is kept.
 
 References
 ----------
@@ -663,10 +667,11 @@ def _sup_rows(A: Array, J: Array, rows: Index, cols: Index, lo: float, hi: float
 
 
 def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: float,
-              eps: float, rate: float, flowing: _Flowing
-              ) -> tuple[float, float, float, float, int, float, float, float]:
-    """Cascade of one receiver: ``(a, b, gamma_C, gamma_D, K, sqrt c, sum_l kappa_l,
-    sup_s sum_m sup |O(s) P_m|)`` (the last at rate 0; module docstring)."""
+              eps: float, rate: float, flowing: _Flowing, reads: list[Array]
+              ) -> tuple[float, float, float, float, int, float, list[float], list[float]]:
+    """Cascade of one receiver: ``(a, b, gamma_C, gamma_D, K, sqrt c, [sum_l kappa_l^B],
+    [sup_s sum_m sup |O(s) P_m B|])``, per read coupling ``B`` of ``reads`` (the last at
+    rate 0; module docstring)."""
     z = np.concatenate([F, rows])
     own = np.arange(F.size, z.size)
     Fz = np.arange(F.size)
@@ -713,7 +718,17 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
     gc += flowing.gain * (beta * sum_states + iota)
     q = math.sqrt(c)
     sum_kap = (sum(kap) + sum(kap[-K:]) * q / (1 - q)) * _INFL  # kappa_{l + K} <= q kappa_l
-    return a, b * _INFL, gc * _INFL, gd, K, q, sum_kap, sum_states
+    # per read coupling B: the products applied to B itself, the first 2 K exactly
+    # (|O P_l B| from the same forms), beyond |O P_{l + K} B| <= kappa_l |P_K B| <= kappa_l q |B|
+    tail_kap = (sum(kap[K:]) + sum(kap[-K:]) * q / (1 - q)) * q
+    sks, s0s = [], []
+    for Bj in reads:
+        nB = float(np.linalg.norm(Bj, 2)) * _INFL
+        head = sum(float(btw(np.sqrt(_lmax(Bj.T[None] @ Y @ Bj[None]))).max()) for Y in forms)
+        sks.append(min(sum_kap * nB, (head + tail_kap * nB) * _INFL))
+        tb = _Timer(tj.A, tj.J, np.zeros((rows.size, 0)), Bj, T, eps)
+        s0s.append(min(sum_states * nB, _gains(tb, None)[1]))
+    return a, b * _INFL, gc * _INFL, gd, K, q, sks, s0s
 
 
 def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConstants:
@@ -858,18 +873,20 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
     K, con = 0, 0.0
     for k in fp.order:
         rows = fp.jumping[k]
-        ai, bi, gc, gd, Ki, ci, sk, s0 = _receiver(A, J, R, S, F, rows, T, eps, rate, flowing)
+        Bs = [J[np.ix_(rows, fp.jumping[j])] for j in fp.reads[k]]
+        ai, bi, gc, gd, Ki, ci, sks, s0s = _receiver(A, J, R, S, F, rows, T, eps, rate,
+                                                     flowing, Bs)
         if p > 1:  # (one receiver: its one-timer system is the whole error)
             ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
         v = np.zeros(p + 1)
         v[0], v[k + 1] = bi, ai
         omega[k] = math.hypot(ai, bi)   # a |x_J| + b |x_F| <= hypot(a, b) |e|
-        for j in fp.reads[k]:  # read at its jumps: e^{r t}|x_Jj(t)| <= vec_j . (u, v)
-            h = float(np.linalg.norm(J[np.ix_(rows, fp.jumping[j])], 2)) * _INFL
-            v = v + sk * h * vec[j]
-            omega[k] += sk * h * max(1.0, omega[j])
-            gc += s0 * h * gcs[j]
-            gd += s0 * h * gds[j]
+        # read at its jumps: e^{r t}|x_Jj(t)| <= vec_j . (u, v), through B = J[J_k, J_j]
+        for j, sk, s0 in zip(fp.reads[k], sks, s0s, strict=True):
+            v = v + sk * vec[j]
+            omega[k] += sk * max(1.0, omega[j])
+            gc += s0 * gcs[j]
+            gd += s0 * gds[j]
         vec[k], gcs[k], gds[k] = v, gc, gd
         K, con = max(K, Ki), max(con, ci)
     Mq = np.zeros((p + 1, p + 1))

@@ -76,12 +76,12 @@ From ``W_H`` on, receiver ``i`` restarts its event-frame bound at its own
 ``H``-th jump ``sigma_i`` (its next interval is again in ``[T - eps, T +
 eps]``, the flowing coordinates are autonomous): with ``U = sup_{t in W_H}
 e^{r t} |e(t)|`` (the window output above at ``k = H - 1``) and the
-receiver's constants ``a_i, b_i, S_i`` (:mod:`.jitterframe`),
-``e^{r t} |x_{J_i}(t)| <= hypot(a_i, b_i) U + sum_j S_i |J[J_i, J_j]| sup_{t'
->= sigma_i} e^{r t'} |x_{J_j}(t')|`` for ``t >= sigma_i`` (``a_i |x_{J_i}| + b_i
+receiver's constants ``a_i, b_i, S_ij`` (:mod:`.jitterframe`),
+``e^{r t} |x_{J_i}(t)| <= hypot(a_i, b_i) U + sum_j S_ij sup_{t' >= sigma_i}
+e^{r t'} |x_{J_j}(t')|`` for ``t >= sigma_i`` (``a_i |x_{J_i}| + b_i
 |x_F| <= hypot(a_i, b_i) |e|``: disjoint coordinates), and the last sup is at
 most ``max(U, omega_j U)`` (``t'`` in ``W_H`` or after ``sigma_j``). So
-``omega_i = hypot(a_i, b_i) + sum_j S_i |J[J_i, J_j]| max(1, omega_j)`` in the read
+``omega_i = hypot(a_i, b_i) + sum_j S_ij max(1, omega_j)`` in the read
 order, the flowing part is at most ``kappa_F U``, and for ``t >= b_H``
 ``e^{r t} |e(t)| <= C U``, ``C = sqrt(kappa_F^2 + sum_i omega_i^2)``.
 ``kappa = min_H max(kappa_head(H), C U_H)`` over the horizons tried.
