@@ -13,6 +13,9 @@ module              job
 :mod:`.losswords`   no jitter, at most M losses in a row: products of the period
                     map over the loss words
 :mod:`.jitterframe` jitter where the firing order cannot matter (event frames)
+:mod:`.jitterhead`  several receivers, small jitter: a head of rounds over the
+                    firing orders, the event frames after it
+:mod:`.loewner`     Loewner-order primitives of both (upper bounds, metrics)
 :mod:`.certify`     :func:`certify_robust`: rate, constants, ``Certificate``
 :mod:`.search`      worst cases reached by exact simulation (lower bounds)
 :mod:`.margins`     largest certifiable imperfections, with tightness evidence
