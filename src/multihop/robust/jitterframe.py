@@ -107,17 +107,24 @@ With ``u = |x_F(0)|``, ``v_i = |x_{J_i}(0)|`` and the per-receiver sups ``a_i``
 (its rows, its own columns) and ``b_i`` (its rows, the flowing columns; each
 the smaller of its cascade and of the products of its one-timer system ``z_i``),
 ``e^{r t} |x_{J_i}(t)| <= w_i . (u, v)`` with ``w_i = b_i e_u + a_i e_i + sum_j
-S_i |J[J_i, J_j]| w_j`` over the receivers ``j`` it reads (in the graph's
-order; ``S_i = sum_l kappa_l`` of its own products: the read value enters at
-each of its jumps and then follows them). So ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2
-+ sum_i (w_i . (u, v))^2`` and ``kappa^2`` is the largest eigenvalue of that
-``(1 + p_J)``-square form; ``gamma_C^2 <= c_F^2 + sum_i gamma_{C,i}^2`` and
-``gamma_D^2 <= sum_i gamma_{D,i}^2``, each ``gamma_i`` adding ``S^0_i
-|J[J_i, J_j]| gamma_j`` for what it reads (``S^0_i`` the same sum at rate 0).
+S_ij w_j`` over the receivers ``j`` it reads (in the graph's order). The read
+value ``B x_{J_j}``, ``B = J[J_i, J_j]``, enters at each of ``i``'s jumps and
+then follows its products, so ``S_ij = sum_l sup_s |O(s) P_l B|`` over its own
+products ``P_l`` (the first ``2 K`` from the same forms, ``B^T L^l(O^T O) B``;
+beyond, ``|O P_{l + K} B| <= kappa_l |P_K B| <= kappa_l sqrt(c) |B|``), at most
+``|B| sum_l kappa_l``. So ``e^{2 r t} |e(t)|^2 <= k_F^2 u^2 + sum_i (w_i . (u,
+v))^2`` and ``kappa^2`` is the largest eigenvalue of that ``(1 + p_J)``-square
+form; ``gamma_C^2 <= c_F^2 + sum_i gamma_{C,i}^2`` and ``gamma_D^2 <= sum_i
+gamma_{D,i}^2``, each ``gamma_i`` adding ``S^0_ij gamma_j`` for what it reads
+(``S^0_ij = sup_s sum_m sup |O(s) P_m B|`` at rate 0: the noise gain of its
+one-timer system with ``B`` as the noise matrix).
 As ``eps -> 0`` the one-timer constants tend to the nominal exact ones
 (:mod:`multihop.certificate.direct`); the several-receiver ones to that
 combination, which can exceed the nominal constants (each receiver's worst
-instant is taken apart).
+instant is taken apart). For small jitter :mod:`.jitterhead` bounds ``kappa``
+again (a synchronised head of rounds over the firing orders, this combination
+restarted at each receiver's own jump as its tail, ``omega_i = hypot(a_i, b_i)
++ sum_j S_ij max(1, omega_j)``), and the smaller is kept.
 
 References
 ----------
@@ -126,6 +133,7 @@ The paper (Lemma 1: the hop-triangular blocks; Theorem 1: the ISS bound).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -136,6 +144,12 @@ from numpy.typing import NDArray
 from ..blockflow import sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
+from .jitterhead import head_kappa
+from .loewner import contraction_metric as _metric
+from .loewner import lambda_max as _lmax
+from .loewner import loewner_upper as _upper
+from .periodmap import ROUNDING as _INFL
+from .periodmap import TAIL_RTOL
 
 __all__ = ["FrameConstants", "FramePartition", "frame_constants", "frame_partition"]
 
@@ -161,9 +175,6 @@ S_GROUPS = 32
 PHI_TARGET = 1.02
 #: cells of the flow input ``v`` over one interval (trapezoid + Lipschitz remainder)
 V_GRID = 32
-#: a gain's sum stops when its rigorous tail is below this fraction of it
-TAIL_RTOL = 1e-4
-_INFL = 1 + 1e-9
 
 ARGUMENT = ("per receiving agent's own event frame: exact products over its intervals"
             " in [T - eps, T + eps] (cells with a rigorous inflation, Loewner upper"
@@ -303,6 +314,9 @@ class FrameConstants:
     limit : float
         ``rate - ln(contraction) / (steps T)``: every product of the declared
         intervals decays at least this fast (the route's rate limit is above it).
+    head_rounds : int
+        ``H`` where ``kappa`` came from the synchronised head of :mod:`.jitterhead`
+        (several receivers, small jitter), ``0`` where not.
     """
 
     rate: float
@@ -314,6 +328,7 @@ class FrameConstants:
     steps: int
     contraction: float
     limit: float
+    head_rounds: int = 0
 
 
 class _Timer:
@@ -382,24 +397,6 @@ class _Cells:
     Pm: Array  # P^{-1/2}
 
 
-def _metric(NT: Array) -> tuple[Array, Array]:
-    """A metric ``P`` in which ``NT`` nearly contracts (``P = sum rho0^{-2m} NT^m^T NT^m``),
-    and ``P^{-1/2}``; the identity where ``NT`` does not contract."""
-    N = NT.shape[0]
-    rho = float(np.max(np.abs(np.linalg.eigvals(NT)))) if N else 0.0
-    if not rho < 1:
-        return np.eye(N), np.eye(N)
-    rho0 = math.sqrt(max(rho, 1e-3))
-    P = sla.solve_discrete_lyapunov((NT / rho0).T, np.eye(N))
-    P = (P + P.T) / 2
-    w, V = np.linalg.eigh(P)
-    if not w[0] > 0:
-        return np.eye(N), np.eye(N)
-    P = P / w[0]
-    w = w / w[0]
-    return P, (V / np.sqrt(w)) @ V.T
-
-
 def _powers(E: Array, k: int) -> Array:
     """``E^0, ..., E^{k - 1}`` (``expm(A j h)``: exact up to rounding)."""
     out = np.empty((k, *E.shape))
@@ -407,14 +404,6 @@ def _powers(E: Array, k: int) -> Array:
     for j in range(1, k):
         out[j] = out[j - 1] @ E
     return out
-
-
-def _lmax(Y: Array) -> Array:
-    """Batched ``lambda_max`` of symmetric PSD matrices, inflated for rounding."""
-    if Y.shape[-1] == 0:
-        return np.zeros(Y.shape[0])
-    Y = (Y + np.swapaxes(Y, -1, -2)) / 2
-    return np.maximum(np.linalg.eigvalsh(Y)[..., -1], 0.0) * (1 + 1e-10) + 1e-300
 
 
 def _step(Y: Array, cells: _Cells) -> Array:
@@ -441,16 +430,6 @@ def _step(Y: Array, cells: _Cells) -> Array:
         X = np.concatenate([_upper(X[:half], X[half:2 * half]), odd])
     out = X[0]
     return out + 1e-12 * _lmax(out)[:, None, None] * np.eye(Y.shape[-1])
-
-
-def _upper(Y: Array, C: Array) -> Array:
-    """``Y + (C - Y)_+``: above both ``Y`` and ``C`` (batched)."""
-    D = C - Y
-    w, V = np.linalg.eigh((D + np.swapaxes(D, -1, -2)) / 2)
-    w = np.maximum(w, 0.0)
-    if not np.any(w):
-        return Y
-    return Y + (V * w[..., None, :]) @ np.swapaxes(V, -1, -2)
 
 
 def _contract(tm: _Timer, rate: float, target: float = 1.0) -> tuple[int, float, float]:
@@ -688,10 +667,11 @@ def _sup_rows(A: Array, J: Array, rows: Index, cols: Index, lo: float, hi: float
 
 
 def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: float,
-              eps: float, rate: float, flowing: _Flowing
-              ) -> tuple[float, float, float, float, int, float, float, float]:
-    """Cascade of one receiver: ``(a, b, gamma_C, gamma_D, K, sqrt c, sum_l kappa_l,
-    sup_s sum_m sup |O(s) P_m|)`` (the last at rate 0; module docstring)."""
+              eps: float, rate: float, flowing: _Flowing, reads: list[Array]
+              ) -> tuple[float, float, float, float, int, float, list[float], list[float]]:
+    """Cascade of one receiver: ``(a, b, gamma_C, gamma_D, K, sqrt c, [sum_l kappa_l^B],
+    [sup_s sum_m sup |O(s) P_m B|])``, per read coupling ``B`` of ``reads`` (the last at
+    rate 0; module docstring)."""
     z = np.concatenate([F, rows])
     own = np.arange(F.size, z.size)
     Fz = np.arange(F.size)
@@ -738,7 +718,17 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
     gc += flowing.gain * (beta * sum_states + iota)
     q = math.sqrt(c)
     sum_kap = (sum(kap) + sum(kap[-K:]) * q / (1 - q)) * _INFL  # kappa_{l + K} <= q kappa_l
-    return a, b * _INFL, gc * _INFL, gd, K, q, sum_kap, sum_states
+    # per read coupling B: the products applied to B itself, the first 2 K exactly
+    # (|O P_l B| from the same forms), beyond |O P_{l + K} B| <= kappa_l |P_K B| <= kappa_l q |B|
+    tail_kap = (sum(kap[K:]) + sum(kap[-K:]) * q / (1 - q)) * q
+    sks, s0s = [], []
+    for Bj in reads:
+        nB = float(np.linalg.norm(Bj, 2)) * _INFL
+        head = sum(float(btw(np.sqrt(_lmax(Bj.T[None] @ Y @ Bj[None]))).max()) for Y in forms)
+        sks.append(min(sum_kap * nB, (head + tail_kap * nB) * _INFL))
+        tb = _Timer(tj.A, tj.J, np.zeros((rows.size, 0)), Bj, T, eps)
+        s0s.append(min(sum_states * nB, _gains(tb, None)[1]))
+    return a, b * _INFL, gc * _INFL, gd, K, q, sks, s0s
 
 
 def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConstants:
@@ -795,7 +785,9 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConst
     if not fp.receivers:
         assert whole is not None
         return whole
-    split = _split(A, J, R, S, fp, T, jitter, rate, whole)
+    split, tail = _split(A, J, R, S, fp, T, jitter, rate, whole)
+    if len(fp.receivers) > 1:
+        split = _with_head(split, A, J, ful.agent_order, fp, T, jitter, rate, tail)
     if whole is None:
         return split
     # both bound the same quantities: each constant the smaller
@@ -854,30 +846,47 @@ def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T:
     return min(a, best[0]), min(b, best[1]), best[2], best[3]
 
 
+def _with_head(split: FrameConstants, A: Array, J: Array, order: NDArray[np.int64],
+               fp: FramePartition, T: float, eps: float, rate: float,
+               tail: float) -> FrameConstants:
+    """The smaller ``kappa`` of the chain of reads and of the synchronised head
+    (:mod:`.jitterhead`), where the head applies; both bound the same quantity."""
+    hb = head_kappa(A, J, order, fp.receivers, T, eps, rate, tail)
+    if hb is None or not hb.kappa < split.kappa:
+        return split
+    return dataclasses.replace(split, kappa=hb.kappa, head_rounds=hb.rounds)
+
+
 def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float, eps: float,
-           rate: float, whole: FrameConstants | None) -> FrameConstants:
+           rate: float, whole: FrameConstants | None) -> tuple[FrameConstants, float]:
     """Each receiver's cascade on the flowing signal and on the receivers it reads, combined
-    (module docstring)."""
+    (module docstring); and the tail factor ``C`` of a restart at every receiver's own jump
+    (:mod:`.jitterhead`)."""
     F = fp.flowing
     flowing = _Flowing(A[np.ix_(F, F)], R[F], T, eps, rate)
     p = len(fp.jumping)
     # per receiver: its coefficients on (|x_F(0)|, |x_J1(0)|, ...) and its gains, in order
     vec: dict[int, Array] = {}
+    omega: dict[int, float] = {}      # the restart's coefficients (jitterhead, tail)
     gcs: dict[int, float] = {}
     gds: dict[int, float] = {}
     K, con = 0, 0.0
     for k in fp.order:
         rows = fp.jumping[k]
-        ai, bi, gc, gd, Ki, ci, sk, s0 = _receiver(A, J, R, S, F, rows, T, eps, rate, flowing)
+        Bs = [J[np.ix_(rows, fp.jumping[j])] for j in fp.reads[k]]
+        ai, bi, gc, gd, Ki, ci, sks, s0s = _receiver(A, J, R, S, F, rows, T, eps, rate,
+                                                     flowing, Bs)
         if p > 1:  # (one receiver: its one-timer system is the whole error)
             ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
         v = np.zeros(p + 1)
         v[0], v[k + 1] = bi, ai
-        for j in fp.reads[k]:  # read at its jumps: e^{r t}|x_Jj(t)| <= vec_j . (u, v)
-            h = float(np.linalg.norm(J[np.ix_(rows, fp.jumping[j])], 2)) * _INFL
-            v = v + sk * h * vec[j]
-            gc += s0 * h * gcs[j]
-            gd += s0 * h * gds[j]
+        omega[k] = math.hypot(ai, bi)   # a |x_J| + b |x_F| <= hypot(a, b) |e|
+        # read at its jumps: e^{r t}|x_Jj(t)| <= vec_j . (u, v), through B = J[J_k, J_j]
+        for j, sk, s0 in zip(fp.reads[k], sks, s0s, strict=True):
+            v = v + sk * vec[j]
+            omega[k] += sk * max(1.0, omega[j])
+            gc += s0 * gcs[j]
+            gd += s0 * gds[j]
         vec[k], gcs[k], gds[k] = v, gc, gd
         K, con = max(K, Ki), max(con, ci)
     Mq = np.zeros((p + 1, p + 1))
@@ -888,4 +897,5 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
     gamma_c = math.sqrt(flowing.gain ** 2 + sum(g * g for g in gcs.values())) * _INFL
     gamma_d = math.sqrt(sum(g * g for g in gds.values())) * _INFL
     # (the receivers' own products decay faster; the certificate claims ``rate``)
-    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con, rate)
+    tail = math.sqrt(flowing.kappa ** 2 + sum(w * w for w in omega.values())) * _INFL
+    return FrameConstants(rate, kappa, gamma_c, gamma_d, p, 0, K, con, rate), tail
