@@ -178,6 +178,14 @@ def _measure(quick: bool, only: tuple[str, ...] = ()) -> list[dict[str, Any]]:
 #: why the targets are missed (kept with the table when it is regenerated)
 NOTES = """### Which argument gave each row; why targets are missed
 
+* **The search (the "found" column).** Every schedule it tries is admissible
+  (each agent's first exchange is a jitter interval; earlier tables started
+  every timer at `T/2`, outside the declared set), and for each it takes the
+  spectral norm of the transition matrix, the worst over every initial error
+  (earlier tables: three random initial errors, up to about 2x below it),
+  then a local search over interval signs and delivery bits (`refine`). It is
+  a lower bound on the true worst transient; the ratio against it is an upper
+  bound on the certificate's conservatism.
 * **Delay and Bernoulli loss (met).** Without jitter the exchanges are
   synchronous and the error has an exact period map (sampled at `kT`, applied
   at `kT + delay`; with loss, its second-moment operator). `robust.periodmap`
@@ -220,14 +228,12 @@ NOTES = """### Which argument gave each row; why targets are missed
   certificate. Otherwise each `(agent, hop)` row block is enumerated exactly
   over the loss patterns of the edges upstream of it (agent `i`'s rows read
   only `i`'s in-edge bits), up to a branch budget, and longer words are
-  bounded by products of those bounds in the block norms, with a tail tested
-  in norms scaled by `theta^hop`. Where the kappa target is missed (the
-  10-agent ring) the deep hops are enumerable only a few periods deep within
-  the budget, and the products of bounds beyond that add independently chosen
-  worst cases (profiled by the helper that built it: about 27x is lost
-  before the tail; a four times larger budget halves kappa at seven times the
-  time). The search's largest transient is itself a lower bound: exact
-  products of periodic burst words reach larger ones.
+  bounded one period at a time by a dynamic programme over counter states
+  (`robust.lossdp`: per agent, the run of losses ending the word on each
+  in-edge, so that only admissible letters follow; the split products of the
+  previous version admitted runs of up to 2M losses where two halves met),
+  with a tail tested in norms scaled by `theta^hop`. On the 10-agent ring this
+  took kappa from 335 to the value in the table, at a third of the time.
 * **rate (target 0.8x).** Where the block norms do not allow the requested
   rate, the certificate claims 0.9 of the rate they allow
   (`robust.certify.RATE_MARGIN`); the search's slowest decay is the exact
