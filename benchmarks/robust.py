@@ -213,12 +213,31 @@ NOTES = """### Which argument gave each row; why targets are missed
   certificate stays: each `(agent, hop)` block in its own norm, coupled
   through a sup-norm comparison one period at a time, paying `sqrt(cond P)`
   per block per period. Where the kappa target is still missed (the unstable
-  plant at T = 0.25) the certified rate is close to the slowest decay found,
-  so the chained receivers multiply slowly contracting sums and the event
-  frame gives a larger kappa than the block certificate, which is kept. With
-  several receivers the constants at jitter 1e-6 do not reach the nominal
-  ones within 1.1x (each receiver's worst instant is bounded separately and
-  then combined); with one receiver they do (`tests/test_robust_jitterframe.py`).
+  plant at T = 0.25, jitter/T = 0.48) the certified rate is close to the
+  slowest decay found, and the event frame gives a larger kappa than the block
+  certificate, which is kept (its gamma_C comes from the event frame). Profiled
+  by the helper: receiver '2' taken with its flowing inputs does not contract
+  at rate 0.5 in the cell bound for about 150 intervals (flowing coefficient
+  about 35), receiver '3' reads it through a sum of slowly contracting
+  products (about 27), and the event frame's kappa is essentially their
+  product; more cells lower it slowly (400 cells: 1465 in 4.4 s; 1600 cells:
+  over 300 s), merging cells in the contraction metric and products of two
+  or three rounds made it worse. What is missing is the chained pair treated
+  jointly, as a two-timer system.
+* **The limit (jitter 1e-6).** The eps -> 0 limit is not the nominal system:
+  a sender may fire just before its reader in one round and with it in the
+  next, so the limit is a switched system over the firing orders of a round.
+  `robust.jitterhead` bounds a head of rounds over those orders (each agent's
+  k-th jump within its own window while the windows are disjoint, a
+  perturbation proportional to `(4k + 3) eps`, Loewner bounds forward and
+  backward), and the event frame restarted at every receiver's own jump after
+  it: kappa and the rate within 1.1x of the nominal on the paper example and
+  on a 4-agent relay path (`tests/test_robust_jitterframe.py`); the exact
+  simulator realises a firing-order word above the nominal transient and
+  below the bound. The gains gamma_C and gamma_D are not within 1.1x: they
+  are sups over all time, when the drift has moved the timers' phases
+  anywhere in `[0, T)`, and a bound tending to the nominal gains would have to
+  show that no phase offset does worse than synchronous timers.
 * **At most M consecutive losses (`robust.losswords`, argument "loss
   words").** Without jitter and delay the error is a constrained switched
   system `x+ = Q_L x` (`Q_L` affine in the delivery bits; on every edge at
