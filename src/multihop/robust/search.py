@@ -367,8 +367,9 @@ def _refine(run: Callable[..., tuple[float, float, float]], T: float, eps: float
         used += 1
         if k > best:
             best, label, S0, W0, at = k, lab, S, W, a
-    S, W, flips = S0.copy(), W0.copy(), 0
-    while used < budget:
+    S, W, flips, attempts = S0.copy(), W0.copy(), 0, 0
+    while used < budget and attempts < 20 * budget:  # an inadmissible flip is not run
+        attempts += 1
         kmax = max(1, min(K - 1, int(at / max(T - eps, 1e-300)) + 1))
         S2, W2 = S.copy(), W.copy()
         if eps > 0 and (M == 0 or rng.random() < 0.5):
