@@ -233,6 +233,10 @@ def test_head_refuses_where_the_windows_overlap():
     assert head_kappa(*args, 0.02, 1.0, 10.0) is None
     assert head_kappa(*args, 1e-6, -0.5, 10.0) is None       # a negative rate
     assert head_kappa(*args, 1e-6, 1.0, math.inf) is None    # no tail
+    # fast modes against the window: the perturbation bound overflows, the head stands down
+    # (a CI run found an OverflowError here: T = 10 s, modes at 20 rad/s, jitter 0.5)
+    A = np.asarray(ed.full.A_eps)
+    assert head_kappa(A * 1e4, *args[1:], 1e-4, 1.0, 10.0) is None
 
 
 @pytest.mark.slow  # ~10 s: the head over 50 rounds, 4 firing orders, exact simulations

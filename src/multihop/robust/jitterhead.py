@@ -243,9 +243,14 @@ def _perturbed(M: Array, Y: Array, delta: float) -> Array:
 
 
 def _delta(k: int, eps: float, nA: float, G: float, aW: float) -> float:
+    """``delta_k`` of the module docstring; ``inf`` where it overflows (fast modes against
+    long windows: the head then stands down)."""
     tau = (4 * k + 3) * eps
-    grow = math.exp(nA * tau)
-    return G * math.exp(G * nA * grow * tau) * grow * tau * aW * ROUNDING
+    try:
+        grow = math.exp(nA * tau)
+        return G * math.exp(G * nA * grow * tau) * grow * tau * aW * ROUNDING
+    except OverflowError:
+        return math.inf
 
 
 def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
@@ -255,8 +260,9 @@ def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
 
     ``None`` where it does not apply: too many receivers (more than
     :data:`HEAD_RECEIVERS`) or firing orders (more than :data:`MAX_ORDERS`), a
-    negative rate, no finite tail, or fewer than :data:`MIN_ROUNDS` disjoint
-    windows (``(2 H + 1) eps < T``).
+    negative rate, no finite tail, fewer than :data:`MIN_ROUNDS` disjoint
+    windows (``(2 H + 1) eps < T``), or a first round whose perturbation bound
+    overflows (fast modes against a long window).
     """
     H_max = min(MAX_ROUNDS, math.ceil((T / eps - 1) / 2) - 1) if eps > 0 else MAX_ROUNDS
     if len(receivers) > HEAD_RECEIVERS or rate < 0 or H_max < MIN_ROUNDS \
@@ -266,10 +272,12 @@ def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
     rm = round_maps(J, agent_order, receivers)
     if rm.full.shape[0] > MAX_ORDERS:
         return None
+    nA = float(np.linalg.norm(A, 2)) * ROUNDING
+    if not math.isfinite(_delta(0, eps, nA, rm.segment, 1.0)):
+        return None                 # the first round's perturbation already overflows
     E_T = sla.expm(A * T)
     Ms = rm.full @ E_T[None]
     Ws = rm.prefixes @ E_T[None]
-    nA = float(np.linalg.norm(A, 2)) * ROUNDING
     aW = float(np.max(np.linalg.norm(A[None] @ Ws, 2, axis=(1, 2)))) * ROUNDING
     h = T / STRETCH_GRID
     Eh = sla.expm(A * h)
@@ -290,6 +298,8 @@ def head_kappa(A: Array, J: Array, agent_order: NDArray[np.int64],
     tries = [MIN_ROUNDS * 2 ** j for j in range(12) if MIN_ROUNDS * 2 ** j < last]
     for H in [*tries, last] if last >= MIN_ROUNDS else []:
         delta = _delta(H - 1, eps, nA, rm.segment, aW)
+        if not math.isfinite(delta):
+            break                   # a longer head only adds perturbation
         Y = np.concatenate([stretch, w2 * _perturbed(Ws, np.eye(N)[None], delta)])
         head = U = 0.0
         for k in range(H):   # backward: L^k of the output forms, delta_{H-1} in every round
@@ -325,6 +335,8 @@ def _forward(Ms: Array, Ws: Array, stretch: Array, w2: float, rounds: int,
     top = 0.0
     for k in range(rounds):
         d = delta(k)
+        if not math.isfinite(d):
+            break
         st = float(np.sqrt(_lam(_congruence(stretch, Z))).max())
         win = float(np.sqrt(w2 * _lam(_perturbed(Wt, Z[None], d))).max())
         out.append((st, win))
