@@ -366,6 +366,9 @@ def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
         fc = frame_constants(ed, imp.jitter, target)
     except CertificateError as err:
         return f"the event-frame route (robust.jitterframe) failed: {err}"
+    except (ArithmeticError, np.linalg.LinAlgError) as err:  # the block certificate stays
+        return (f"the event-frame route (robust.jitterframe) failed: its bounds overflowed"
+                f" ({type(err).__name__}: {err})")
     notes = [f"robust ({imp.kind}): {_FRAME_ARGUMENT}"]
     notes += _offset_notes(imp)
     det = RobustDetails(fc.receivers, fc.cells, fc.limit, fc.contraction, 1.0, 0.0,
@@ -384,8 +387,11 @@ def _words_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
                        ) -> Certificate | None:
     """:func:`.losswords.loss_word_certificate` at the rate the rule compares, as details."""
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
-    out = loss_word_certificate(ed, imp.max_consecutive_losses or 0, target, rate is None,
-                                None if block is None else block.rate)
+    try:
+        out = loss_word_certificate(ed, imp.max_consecutive_losses or 0, target, rate is None,
+                                    None if block is None else block.rate)
+    except (ArithmeticError, np.linalg.LinAlgError):
+        return None      # its bounds overflowed: the block certificate stays
     if out is None:
         return None
     c, notes = out
