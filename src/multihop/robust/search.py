@@ -16,8 +16,11 @@ only the schedule is chosen here, adversarially, within the declared set:
 
 The plant is at rest (``x = 0``), so ``e = -xhat`` and the runs measure the
 error dynamics only; states are renormalised to avoid under/overflow. For each
-schedule ``kappa_found = max_t e^{rate t} |e(t)| / |e(0)|`` and the decay rate
-``-(ln|e|)'`` over the second half of the horizon.
+schedule ``kappa_found = max_t e^{rate t} |e(t)| / |e(0)|``, the sup over every
+initial error (the whole basis is propagated: the spectral norm of the
+transition matrix, up to :data:`OPERATOR_LIMIT` states), and the decay rate
+``-(ln|e|)'`` over the second half of the horizon. ``refine`` adds a local
+search over admissible schedules (:func:`search`).
 """
 
 from __future__ import annotations
