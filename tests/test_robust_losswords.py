@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -13,7 +12,7 @@ from hypothesis import strategies as st
 
 from multihop import certify, design
 from multihop.errordyn import error_dynamics
-from multihop.exceptions import CertificateError, NumericalWarning
+from multihop.exceptions import CertificateError
 from multihop.robust import Imperfections, certify_robust, search
 from multihop.robust.lossdp import CounterDP
 from multihop.robust.losswords import (
@@ -26,6 +25,7 @@ from multihop.robust.losswords import (
 )
 from multihop.robust.periodmap import PeriodMaps, period_maps
 
+from .helpers import designed_or_skip
 from .strategies import scenarios
 
 T = 0.1
@@ -187,13 +187,7 @@ def test_counter_dp_bounds_every_block_entry():
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(sc=scenarios(max_agents=3, max_modes=2), M=st.integers(1, 2))
 def test_property_counter_dp_never_below_an_admissible_word(sc, M):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NumericalWarning)
-        try:
-            obs = design(sc)
-        except ValueError:
-            obs = None
-    assume(obs is not None)
+    obs = designed_or_skip(sc)
     ed = error_dynamics(obs)
     pm, cols = period_maps(ed), _blocks(ed)
     assume(1 <= len(pm.Z) <= 4 and cols)
@@ -273,13 +267,7 @@ def test_paper_example_at_most_two_losses():
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(sc=scenarios(max_agents=3, max_modes=2), M=st.integers(1, 2))
 def test_search_never_beats_the_loss_word_bound(sc, M):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NumericalWarning)
-        try:
-            obs = design(sc)
-        except ValueError:
-            obs = None
-    assume(obs is not None)
+    obs = designed_or_skip(sc)
     ed = error_dynamics(obs)
     lim = periodic_rate(period_maps(ed), M)
     assume(lim > 0)
