@@ -372,14 +372,19 @@ def test_a_stalled_agent_catches_up_and_the_others_stay_within_the_certified_bou
     assert t["count_agent"].tolist() == ["1", "2", "3", "4"]
     stall = (when["stop"] - cfg.start, when["cont"] - cfg.start)
     # agent 4 got agent 3's estimates of the stalled rounds late, with their arrival times
-    late = t["msg_late"] & (t["msg_receiver"] == "4")
-    assert late.sum() >= 10
+    # (judged on the rounds that fell in the stall: on a busy machine a sender behind the clock
+    # makes a message late at another time too, the load's and not the stall's)
+    into4 = t["msg_receiver"] == "4"
+    late = t["msg_late"] & into4
     assert int(t["count_late"][3]) == int(late.sum())
     assert np.isfinite(t["msg_recv_time"][late]).all()
-    jump_time = (t["msg_round"][late] * cfg.steps_per_period + cfg.apply_steps) * cfg.step
-    assert np.all(t["msg_recv_time"][late] >= jump_time - 1e-3)
-    assert np.all(t["msg_recv_time"][late] >= stall[1] - 0.05)
+    jump_time = (t["msg_round"] * cfg.steps_per_period + cfg.apply_steps) * cfg.step
+    assert np.all(t["msg_recv_time"][late] >= jump_time[late] - 1e-3)
     assert np.all(t["msg_applied_step"][late] == -1)
+    stalled = late & (t["msg_sender"] == "3") & (jump_time >= stall[0]) \
+        & (jump_time < stall[1] - 0.05)
+    assert stalled.sum() >= 10
+    assert np.all(t["msg_recv_time"][stalled] >= stall[1] - 0.05)
     # the stalled agent used the estimates that waited in its socket: of those sent to it while
     # it stood still, at most one is late (one late at another time is the load's: its sender,
     # not the stall, was behind; that happens on a busy machine)
