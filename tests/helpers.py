@@ -55,18 +55,6 @@ def shared_sensor(period: float) -> Scenario:
     return Scenario(Plant(np.asarray(PAPER_A)), ags, Network(PAPER_EDGES, period), DesignSpec(1.0))
 
 
-def triple_integrator() -> Scenario:
-    """Issue 20's triple integrator (``benchmarks/robust.py``'s "triple"): agents '1' and '2'
-    see the first state, agent '3' (position 2) sees nothing and hears both, two senders
-    per block."""
-    A = np.diag([1.0, 1.0], 1)
-    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[1.0, 0.0, 0.0]]),
-              Agent("3", np.zeros((0, 3))))
-    edges = (("1", "3"), ("2", "3"), ("3", "1"), ("3", "2"))
-    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0),
-                    name="triple-integrator")
-
-
 def robots(inputs=(None, None), period: float = 0.1) -> Scenario:
     """Two double integrators (x, v per robot), position sensors, a two-way link."""
     A = np.zeros((4, 4))

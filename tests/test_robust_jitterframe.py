@@ -10,9 +10,10 @@ import scipy.linalg as sla
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import designed_or_skip, triple_integrator
+from helpers import designed_or_skip
 from multihop import certify, design, example_scenario
 from multihop.errordyn import error_dynamics
+from multihop.examples import triple_integrator
 from multihop.exceptions import CertificateError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.robust import Imperfections, certify_robust, search

@@ -9,13 +9,12 @@ import pytest
 
 from multihop import certify, design
 from multihop.errordyn import error_dynamics
+from multihop.examples import triple_integrator
 from multihop.exceptions import CertificateError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.robust import Imperfections, certify_robust, search
 from multihop.robust.periodmap import period_constants, period_limit, period_maps
 from multihop.robust.search import ms_rate, run_schedule
-
-from .helpers import triple_integrator
 
 
 def _ring(p: int = 6) -> Scenario:

@@ -9,7 +9,8 @@ Three families, one module each:
   one sensing agent, with an optional sensorless relay (:func:`oscillators`),
   the smallest scenario with a hop.
 * :mod:`multihop.examples.chains`: deep hop chains (:func:`deep_chain`,
-  :func:`relay_path`), where information travels many hops.
+  :func:`relay_path`), where information travels many hops, and a Jordan chain
+  fused by one agent (:func:`triple_integrator`).
 
 The folder also holds the packaged TOML files (``paper.toml``, ``ring20.toml``,
 ...) read by :func:`multihop.io.scenario.example_scenario`; ``paper()`` builds the
@@ -25,7 +26,7 @@ Examples
 
 from __future__ import annotations
 
-from .chains import deep_chain, relay_path
+from .chains import deep_chain, relay_path, triple_integrator
 from .harmonic import oscillators
 from .section5 import PAPER_A, PAPER_EDGES, PAPER_X0, paper
 
@@ -37,4 +38,5 @@ __all__ = [
     "oscillators",
     "paper",
     "relay_path",
+    "triple_integrator",
 ]

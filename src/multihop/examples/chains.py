@@ -4,7 +4,10 @@
 oscillators) drives the consensus-target measurements of
 ``benchmarks/consensus_targets.py`` and the deep-network tests;
 :func:`relay_path` (one sensing agent and a path of sensorless relays) has
-hop depth ``p``, the worst case for the certificate's hop-by-hop constants.
+hop depth ``p``, the worst case for the certificate's hop-by-hop constants;
+:func:`triple_integrator` (a Jordan chain of three integrators, fused by one
+blind agent from two sensing ones) is the robust certificates' hardest small
+case (``benchmarks/robust.py``).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import scipy.linalg as sla
 
 from ..model import Agent, DesignSpec, Network, Plant, Scenario
 
-__all__ = ["deep_chain", "relay_path"]
+__all__ = ["deep_chain", "relay_path", "triple_integrator"]
 
 
 def deep_chain(p: int = 30, k: int = 3, *, path: bool = False, period: float = 0.1,
@@ -103,3 +106,36 @@ def relay_path(p: int = 8, *, period: float = 1.0, rate: float = 1.0,
     edges = tuple((str(k), str(k + 1)) for k in range(1, p))
     return Scenario(Plant(A), agents, Network(edges, period),
                     DesignSpec(rate, consensus=consensus), name=f"relay-{p}")
+
+
+def triple_integrator(*, period: float = 0.1, rate: float = 1.0) -> Scenario:
+    """A triple integrator (one Jordan block) seen by two agents and fused by a third.
+
+    Agents ``"1"`` and ``"2"`` measure the first state; ``"3"`` measures nothing,
+    hears both and is heard by both (two senders per block of the fusion agent).
+
+    Parameters
+    ----------
+    period : float
+        Exchange period ``T`` in seconds.
+    rate : float
+        Requested rate ``alpha``.
+
+    Returns
+    -------
+    Scenario
+        Named ``"triple-integrator"``.
+
+    Examples
+    --------
+    >>> from multihop import decompose
+    >>> sc = triple_integrator()
+    >>> sc.n, sc.p, decompose(sc).hops
+    (3, 3, (0, 0, 1))
+    """
+    A = np.diag([1.0, 1.0], 1)
+    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[1.0, 0.0, 0.0]]),
+              Agent("3", np.zeros((0, 3))))
+    edges = (("1", "3"), ("2", "3"), ("3", "1"), ("3", "2"))
+    return Scenario(Plant(A), agents, Network(edges, period), DesignSpec(rate),
+                    name="triple-integrator")
