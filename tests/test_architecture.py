@@ -148,7 +148,8 @@ def test_one_code_path_for_flow_and_jump() -> None:
     """The simulator, the robust worst-case search and the runtime agents share the engine."""
     engine = "multihop.simulation.engine"
     for rel in ("simulation/runner.py", "simulation/kernels.py", "robust/search.py",
-                "runtime/observer.py", "runtime/replay.py", "agent_observer.py"):
+                "robust/gainsearch.py", "runtime/observer.py", "runtime/replay.py",
+                "agent_observer.py"):
         assert engine in _imports(PKG / rel), rel
     assert "multihop.simulation" in _imports(PKG / "baselines" / "hybrid.py")  # simulate()
 

@@ -19,6 +19,8 @@ module              job
 :mod:`.loewner`     Loewner-order primitives of both (upper bounds, metrics)
 :mod:`.certify`     :func:`certify_robust`: rate, constants, ``Certificate``
 :mod:`.search`      worst cases reached by exact simulation (lower bounds)
+:mod:`.gainsearch`  disturbance and noise gains reached by exact simulation, on
+                    the synchronous schedule and drifted phases (lower bounds)
 :mod:`.margins`     largest certifiable imperfections, with tightness evidence
 ==================  ===========================================================
 """
