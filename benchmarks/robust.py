@@ -51,7 +51,7 @@ CASES: list[tuple[str, str, dict[str, Any]]] = [
 def scenario(kind: str) -> Any:
     """The scenario of one case."""
     import multihop
-    from multihop.examples import relay_path
+    from multihop.examples import relay_path, triple_integrator
     from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 
     paper = multihop.example_scenario("paper")
@@ -71,12 +71,7 @@ def scenario(kind: str) -> Any:
         return Scenario(Plant(A), agents, Network(edges, 0.25), DesignSpec(0.5),
                         name="unstable")
     if kind == "triple":
-        A = np.diag([1.0, 1.0], 1)
-        agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[1.0, 0.0, 0.0]]),
-                  Agent("3", np.zeros((0, 3))))
-        edges = (("1", "3"), ("2", "3"), ("3", "1"), ("3", "2"))
-        return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0),
-                        name="triple-integrator")
+        return triple_integrator(period=0.1, rate=1.0)
     if kind == "ring10":
         p = 10
         names = [str(k + 1) for k in range(p)]
@@ -120,6 +115,55 @@ def _spin(seconds: float) -> None:  # pragma: no cover - runs in a child process
     x = 0
     while time.perf_counter() < end:
         x += 1
+
+
+#: (label, builder, jitter) of the gains table: the certified gains against the gains search
+GAIN_CASES: list[tuple[str, str, float]] = [
+    ("paper example, jitter 1e-6 (the limit)", "paper", 1e-6),
+    ("paper example, jitter 0.02", "paper", 0.02),
+    ("relay path (one sensor), jitter 1e-6", "relay", 1e-6),
+    ("relay path (one sensor), jitter 0.03", "relay", 0.03),
+    ("triple integrator, jitter 0.02", "triple", 0.02),
+    ("unstable plant, T = 0.25, jitter 0.12", "unstable", 0.12),
+    ("paper plant, T = 1, jitter 0.3", "paper_T1", 0.3),
+]
+
+
+def measure_gains(only: tuple[str, ...] = ()) -> list[dict[str, Any]]:
+    """One row per gains case: nominal and robust gains, and what the gains search reaches
+    (:func:`multihop.robust.gainsearch.gain_search`: the synchronous schedule, every firing
+    order of a round, random drifted phases)."""
+    import multihop
+    from multihop.robust import Imperfections
+    from multihop.robust.gainsearch import drift_schedules, gain_search
+
+    rows = []
+    for label, kind, eps in GAIN_CASES:
+        if only and not any(o in label for o in only):
+            continue
+        when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+        obs = multihop.design(scenario(kind))
+        nom = multihop.certify(obs)
+        t0 = time.perf_counter()
+        rob = multihop.certify(obs, jitter=eps)
+        t1 = time.perf_counter()
+        res = gain_search(obs, Imperfections(jitter=eps),
+                          schedules=drift_schedules(obs.scenario.p, orders=24, phases=16),
+                          iterations=GAIN_ITERATIONS, norm_sums=True)
+        t2 = time.perf_counter()
+        rows.append({"case": label, "nominal_c": nom.gamma_c, "nominal_d": nom.gamma_d,
+                     "robust_c": rob.gamma_c, "robust_d": rob.gamma_d,
+                     "found_c": res.gamma_c, "found_d": res.gamma_d,
+                     "schedule_c": res.schedule_c, "schedule_d": res.schedule_d,
+                     "sync_c": res.synchronous_c, "sync_d": res.synchronous_d,
+                     "norm_sum_c": res.norm_sum_c, "norm_sum_d": res.norm_sum_d,
+                     "tried": res.tried, "seconds_certify": t1 - t0, "seconds_search": t2 - t1,
+                     "source": getattr(rob.details, "source", None), "measured": when})
+    return rows
+
+
+#: ascent steps per output instant of the gains search (``gain_search(iterations=...)``)
+GAIN_ITERATIONS = 12
 
 
 def measure(quick: bool = False, only: tuple[str, ...] = ()) -> list[dict[str, Any]]:
@@ -234,10 +278,16 @@ NOTES = """### Which argument gave each row; why targets are missed
   it: kappa and the rate within 1.1x of the nominal on the paper example and
   on a 4-agent relay path (`tests/test_robust_jitterframe.py`); the exact
   simulator realises a firing-order word above the nominal transient and
-  below the bound. The gains gamma_C and gamma_D are not within 1.1x: they
-  are sups over all time, when the drift has moved the timers' phases
-  anywhere in `[0, T)`, and a bound tending to the nominal gains would have to
-  show that no phase offset does worse than synchronous timers.
+  below the bound. The gains gamma_C and gamma_D are not within 1.1x (the
+  gains table above): they are sups over all time, and from a zero error the
+  timers can drift, with no input, to any phases and firing order before the
+  disturbance acts. The gains search (`robust.gainsearch`) shows that drifted
+  phases and firing orders do reach more than synchronous timers, so the
+  limit of a sound gain is the sup over phases and orders, not the nominal
+  gain; what it reaches stays below 1.1x the nominal certificate's gains,
+  so that target is not excluded, but the chained bound (each receiver's
+  worst instant apart, summed in squares) does not reach it. Covering the
+  torus of phase offsets jointly is what is missing.
 * **At most M consecutive losses (`robust.losswords`, argument "loss
   words").** Without jitter and delay the error is a constrained switched
   system `x+ = Q_L x` (`Q_L` affine in the delivery bits; on every edge at
@@ -263,7 +313,55 @@ NOTES = """### Which argument gave each row; why targets are missed
   blocks up to `n p = 1000`."""
 
 
-def markdown(rows: list[dict[str, Any]]) -> list[str]:
+def gains_markdown(rows: list[dict[str, Any]]) -> list[str]:
+    """The gains table of section (g)."""
+    if not rows:
+        return []
+    out = ["### The gains against the gains search", "",
+           "`gamma_C` and `gamma_D` of `multihop.certify(design, jitter=...)` (and of the"
+           " nominal certificate) against the largest `sup |e|` from a zero error that"
+           " `multihop.robust.gainsearch.gain_search` reaches per unit `|d|_inf` / `|w|_inf`"
+           " (the synchronous schedule, every firing order of a round, 16 random drifted"
+           f" phases; {GAIN_ITERATIONS} ascent steps per output instant; each value is the"
+           " simulator's, driven by an admissible input on an admissible schedule). A sound"
+           " gain is never below the search's; the ratio bounds the certificate's"
+           " conservatism. \"norm sums\": the nominal certificate's kind of bound (a sum of"
+           " operator norms over cells and rounds, `phased_norm_sums`) at the worst of the"
+           " same schedules: no bound of that kind is below it. Target at jitter 1e-6: each"
+           " robust gain within 1.1x of the nominal one.", "",
+           "| case | gamma_C robust | nominal | found (synchronous) | worst phases | ratio |"
+           " norm sums | gamma_D robust | nominal | found (synchronous) | worst phases |"
+           " ratio | norm sums | robust / nominal (C, D) | s, certify | s, search |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(
+            f"| {r['case']} | {r['robust_c']:.4g} | {r['nominal_c']:.4g} |"
+            f" {r['found_c']:.4g} ({r['sync_c']:.4g}) | {r['schedule_c']} |"
+            f" {r['robust_c'] / r['found_c']:.3g}x | {r['norm_sum_c']:.4g} |"
+            f" {r['robust_d']:.4g} |"
+            f" {r['nominal_d']:.4g} | {r['found_d']:.4g} ({r['sync_d']:.4g}) |"
+            f" {r['schedule_d']} | {r['robust_d'] / r['found_d']:.3g}x |"
+            f" {r['norm_sum_d']:.4g} |"
+            f" {r['robust_c'] / r['nominal_c']:.3g}, {r['robust_d'] / r['nominal_d']:.3g} |"
+            f" {r['seconds_certify']:.3g} | {r['seconds_search']:.3g} |")
+    tol = 1 + 1e-9
+    beaten = [r["case"] for r in rows
+              if r["found_c"] > r["robust_c"] * tol or r["found_d"] > r["robust_d"] * tol]
+    limit = [r for r in rows if "1e-6" in r["case"]]
+    met = [r["case"] for r in limit
+           if r["robust_c"] <= 1.1 * r["nominal_c"] and r["robust_d"] <= 1.1 * r["nominal_d"]]
+    out += ["", f"**never beaten**: {len(rows) - len(beaten)} of {len(rows)} rows"
+            + (f"; BEATEN on: {'; '.join(beaten)}." if beaten else "."),
+            "", f"**gains within 1.1x of the nominal at jitter 1e-6**: met on {len(met)} of"
+            f" {len(limit)} rows" + (f" ({'; '.join(met)})." if met else ".")]
+    dates = sorted({r["measured"] for r in rows if r.get("measured")})
+    out += ["", "Rows measured (`python -m benchmarks.robust --gains`): " + ", ".join(dates)
+            + "."]
+    return out
+
+
+def markdown(rows: list[dict[str, Any]], gains: list[dict[str, Any]] | None = None
+             ) -> list[str]:
     """Section (g) of RESULTS.md."""
     out = ["## (g) Robust certificates against the search (issue 20)", "",
            "`multihop.certify` under the declared imperfection, against the worst case the"
@@ -307,7 +405,7 @@ def markdown(rows: list[dict[str, Any]]) -> list[str]:
     if dates:
         out += ["", "Rows measured (`python -m benchmarks.robust`, `--only` reruns some rows and"
                 " keeps the others): " + ", ".join(dates) + "."]
-    return [*out, "", NOTES, ""]
+    return [*out, "", *gains_markdown(gains or []), "", NOTES, ""]
 
 
 def main() -> None:
@@ -316,16 +414,26 @@ def main() -> None:
     ap.add_argument("--markdown", action="store_true", help="splice section (g) into RESULTS.md")
     ap.add_argument("--only", default="",
                     help="comma-separated substrings of case labels: rerun those rows only")
+    ap.add_argument("--gains", action="store_true",
+                    help="measure the gains table only (results.json key robust_gains)")
     ap.add_argument("--render-only", action="store_true",
                     help="re-render section (g) from results.json without measuring")
     args = ap.parse_args()
     path = HERE / "results.json"
-    if args.render_only:
-        rows = json.loads(path.read_text())["robust"]
+    data = json.loads(path.read_text()) if path.exists() else {}
+    if args.gains:
+        only = tuple(o for o in args.only.split(",") if o)
+        fresh = {r["case"]: r for r in measure_gains(only)}
+        old = {r["case"]: r for r in data.get("robust_gains", [])}
+        data["robust_gains"] = [fresh.get(c) or old[c] for c, _, _ in GAIN_CASES
+                                if c in fresh or c in old]
+        path.write_text(json.dumps(data, indent=1, default=float))
+        rows = data.get("robust", [])
+    elif args.render_only:
+        rows = data["robust"]
     else:
         only = tuple(o for o in args.only.split(",") if o)
         rows = measure(args.quick, only)
-        data = json.loads(path.read_text()) if path.exists() else {}
         if only:   # the other rows as they were, in the order of CASES
             fresh = {r["case"]: r for r in rows}
             old = {r["case"]: r for r in data.get("robust", [])}
@@ -333,7 +441,7 @@ def main() -> None:
         data["robust"] = rows
         if not args.quick:
             path.write_text(json.dumps(data, indent=1, default=float))
-    text = "\n".join(markdown(rows))
+    text = "\n".join(markdown(rows, data.get("robust_gains")))
     print(text)
     if args.markdown and not args.quick:
         md = HERE / "RESULTS.md"

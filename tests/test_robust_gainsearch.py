@@ -11,7 +11,12 @@ import multihop
 from multihop.exceptions import MultihopError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.robust import Imperfections
-from multihop.robust.gainsearch import drift_schedules, gain_search, phased_gains
+from multihop.robust.gainsearch import (
+    drift_schedules,
+    gain_search,
+    phased_gains,
+    phased_norm_sums,
+)
 from multihop.simulation.engine import ObserverMatrices
 
 from .helpers import designed_or_skip
@@ -59,6 +64,20 @@ def test_the_nominal_certificate_is_never_beaten(paper):
     assert res.schedule_c == "synchronous"
     assert 0 < res.gamma_c <= cert.gamma_c * REL
     assert 0 < res.gamma_d <= cert.gamma_d * REL
+
+
+def test_the_norm_sums_bound_the_reached_gains_and_stay_below_the_nominal_rung(paper):
+    """Triangle inequality on the same grid; the exact rung sums integrals of the same norms."""
+    for ph in ([0.0] * 4, [0.0, 0.3, 0.6, 0.9]):
+        gc, gd = phased_gains(paper, ph, periods=30, steps=10, outputs=2)
+        nc, nd = phased_norm_sums(paper, ph, periods=30, steps=10, outputs=40)  # every point
+        assert gc <= nc * REL
+        assert gd <= nd * REL
+    cert = multihop.certify(paper)
+    assert nc > 0
+    nc, nd = phased_norm_sums(paper, [0.0] * 4, periods=30, steps=10)
+    assert nc <= cert.gamma_c * REL
+    assert nd <= cert.gamma_d * REL
 
 
 def test_bad_input_is_refused_with_the_field(paper):

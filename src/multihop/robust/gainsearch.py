@@ -48,7 +48,8 @@ from ..gains import ObserverDesign
 from ..simulation.engine import Discretisation, ObserverMatrices
 from .spec import Imperfections
 
-__all__ = ["ORDER_GAP", "GainSearchResult", "drift_schedules", "gain_search", "phased_gains"]
+__all__ = ["ORDER_GAP", "GainSearchResult", "drift_schedules", "gain_search", "phased_gains",
+           "phased_norm_sums"]
 
 Array = NDArray[np.float64]
 
@@ -71,6 +72,9 @@ class GainSearchResult:
         The same on the synchronous schedule (the nominal network).
     tried : int
         Schedules simulated.
+    norm_sum_c, norm_sum_d : float
+        Largest :func:`phased_norm_sums` over the same schedules (``nan`` when not
+        asked): what a bound that sums operator norms over rounds is at least.
     """
 
     gamma_c: float
@@ -80,6 +84,8 @@ class GainSearchResult:
     synchronous_c: float
     synchronous_d: float
     tried: int
+    norm_sum_c: float = math.nan
+    norm_sum_d: float = math.nan
 
 
 def drift_schedules(p: int, *, orders: int = 24, phases: int = 8, seed: int = 0
@@ -290,11 +296,7 @@ def phased_gains(design: ObserverDesign, phases: Sequence[float], *, periods: in
     True
     """
     p = design.scenario.p
-    ph = np.asarray(phases, dtype=float)
-    if ph.shape != (p,) or not np.all(np.isfinite(ph)) or np.any(ph < 0) or np.any(ph >= 1):
-        raise MultihopError(f"phases: expected {p} values in [0, 1) (one per agent, in units"
-                            f" of T), got {list(np.atleast_1d(ph))}")
-    plan = _Plan(design, ph.tolist(), periods, steps)
+    plan = _Plan(design, _phases(design, phases).tolist(), periods, steps)
     rng = np.random.default_rng(seed)
     T = design.period
     lasts = sorted({int(np.searchsorted(plan.t, (periods - 1 + s) * T - 1e-12 * T))
@@ -318,10 +320,68 @@ def phased_gains(design: ObserverDesign, phases: Sequence[float], *, periods: in
     return out["c"], out["d"]
 
 
+def phased_norm_sums(design: ObserverDesign, phases: Sequence[float], *, periods: int = 50,
+                     steps: int = 20, outputs: int = 8) -> tuple[float, float]:
+    """The nominal certificate's kind of bound, evaluated on one phased schedule.
+
+    ``sup_s [sum_c |C Phi(t_s, t_c) G_c| , sum_k |[C Phi(t_s, t_m) H_m]_{m in round k}|]``:
+    a sum of operator norms over the cells of the held disturbance and over the
+    rounds of noise, from the output instants of the last period back to ``t =
+    0`` (just after and just before a jump there). With ``outputs`` covering
+    every point of the last period it is at least the gain :func:`phased_gains`
+    reaches on the same grid (the triangle inequality; the schedule repeats with
+    period ``T``, so an earlier instant has fewer terms than the same phase in
+    the last period) and below the ``int |E R|``-type sums of
+    :mod:`multihop.certificate.direct`; where it exceeds a target on an
+    admissible schedule, no bound that sums norms over rounds (as the nominal
+    exact rung does) can meet that target for the declared set.
+
+    Examples
+    --------
+    >>> from multihop import certify, design, example_scenario
+    >>> obs = design(example_scenario("paper"))
+    >>> nc, nd = phased_norm_sums(obs, [0.0] * 4, periods=30, steps=10, outputs=2)
+    >>> nd <= certify(obs).gamma_d
+    True
+    """
+    plan = _Plan(design, _phases(design, phases).tolist(), periods, steps)
+    T = design.period
+    lasts = sorted({int(np.searchsorted(plan.t, (periods - 1 + s) * T - 1e-12 * T))
+                    for s in np.linspace(0.0, 1.0, outputs, endpoint=False)}
+                   | {plan.t.size - 1})
+    best_c = best_d = 0.0
+    ends = [(k, False) for k in lasts] + [(k, True) for k in lasts if k in plan.firing]
+    for last, before in ends:           # before: the left limit at a jump (sup over t has it)
+        X = plan.C.copy()
+        gc = 0.0
+        rounds: dict[int, list[Array]] = {}
+        for m in range(last, -1, -1):
+            jm = plan._jumps.get(m)
+            if jm is not None and not (before and m == last):
+                rounds.setdefault(plan.firing[m][0][1], []).append(X @ jm[1])
+                X = X @ jm[0]
+            if m > 0:
+                F, G = plan.step(float(plan.t[m] - plan.t[m - 1]))
+                gc += float(np.linalg.norm(X @ G, 2))
+                X = X @ F
+        gd = sum(float(np.linalg.norm(np.hstack(b), 2)) for b in rounds.values())
+        best_c, best_d = max(best_c, gc), max(best_d, gd)
+    return best_c, best_d
+
+
+def _phases(design: ObserverDesign, phases: Sequence[float]) -> Array:
+    p = design.scenario.p
+    ph = np.asarray(phases, dtype=float)
+    if ph.shape != (p,) or not np.all(np.isfinite(ph)) or np.any(ph < 0) or np.any(ph >= 1):
+        raise MultihopError(f"phases: expected {p} values in [0, 1) (one per agent, in units"
+                            f" of T), got {list(np.atleast_1d(ph))}")
+    return ph
+
+
 def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
                 schedules: Mapping[str, Sequence[float]] | None = None, periods: int = 50,
-                steps: int = 20, outputs: int = 4, iterations: int = 6, seed: int = 0
-                ) -> GainSearchResult:
+                steps: int = 20, outputs: int = 4, iterations: int = 6, seed: int = 0,
+                norm_sums: bool = False) -> GainSearchResult:
     """The largest gains reached over the phased schedules the declared set admits.
 
     Parameters
@@ -336,6 +396,8 @@ def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
         or it is added.
     periods, steps, outputs, iterations, seed
         As :func:`phased_gains`.
+    norm_sums : bool
+        Also evaluate :func:`phased_norm_sums` on every schedule.
 
     Returns
     -------
@@ -363,7 +425,11 @@ def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
     scheds = {"synchronous": (0.0,) * p, **dict(schedules)}
     best = {"c": (0.0, ""), "d": (0.0, "")}
     sync = (0.0, 0.0)
+    sums = (math.nan, math.nan)
     for name, ph in scheds.items():
+        if norm_sums:
+            nc, nd = phased_norm_sums(design, ph, periods=periods, steps=steps)
+            sums = (nc, nd) if math.isnan(sums[0]) else (max(sums[0], nc), max(sums[1], nd))
         gc, gd = phased_gains(design, ph, periods=periods, steps=steps, outputs=outputs,
                               iterations=iterations, seed=seed)
         if name == "synchronous":
@@ -373,4 +439,4 @@ def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
         if gd > best["d"][0]:
             best["d"] = (gd, name)
     return GainSearchResult(best["c"][0], best["d"][0], best["c"][1], best["d"][1], sync[0],
-                            sync[1], len(scheds))
+                            sync[1], len(scheds), *sums)
