@@ -10,7 +10,7 @@ import scipy.linalg as sla
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
-from multihop import certify, design
+from multihop import certify, design, example_scenario
 from multihop.errordyn import error_dynamics
 from multihop.exceptions import CertificateError
 from multihop.robust import Imperfections, certify_robust, search
@@ -312,3 +312,19 @@ def test_complete_graph_holds():
     found = search(obs, Imperfections(max_consecutive_losses=1), c.rate, periods=40, starts=2)
     assert found.kappa <= c.kappa
     assert found.decay >= c.rate
+
+
+@pytest.mark.slow  # the block certificate at M = 1 (~2 s, 5 s loaded)
+def test_an_overflow_in_the_loss_words_keeps_the_block_certificate_with_a_note(monkeypatch):
+    """A numerical failure of the loss-word route is a note, and the block certificate stands."""
+    import importlib
+
+    rc = importlib.import_module("multihop.robust.certify")  # the module, not the function
+
+    def overflow(*_a, **_k):
+        raise OverflowError("math range error")
+    monkeypatch.setattr(rc, "loss_word_certificate", overflow)
+    obs = design(example_scenario("paper"))
+    c = certify_robust(obs, max_consecutive_losses=1)
+    assert c.details.source != "loss words"
+    assert any("loss-word route" in n and "overflowed" in n for n in c.notes)

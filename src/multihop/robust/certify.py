@@ -297,10 +297,13 @@ def certify_robust(
         failed = None
     period = _period_certificate(design, imp, ed, rate, t0) if use_map else (
         _words_certificate(design, imp, ed, rate, block, t0) if words else None)
-    if period is None:
+    overflow = period if isinstance(period, str) else None
+    if period is None or overflow is not None:
         if block is None:
             assert failed is not None
             raise failed
+        if overflow is not None:
+            return dataclasses.replace(block, notes=(*block.notes, overflow))
         if period_map is None and _period_map_applies(imp, ed, True) and not use_map:
             note = (f"the exact period map was not tried: {ed.size} error states >"
                     f" {AUTO_LIMIT} (its cost grows like their cube); period_map=True tries"
@@ -384,14 +387,16 @@ def _loss_words_apply(imp: Imperfections, ed: ErrorDynamics, asked: bool | None)
 
 def _words_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDynamics,
                        rate: float | None, block: Certificate | None, t0: float
-                       ) -> Certificate | None:
-    """:func:`.losswords.loss_word_certificate` at the rate the rule compares, as details."""
+                       ) -> Certificate | str | None:
+    """:func:`.losswords.loss_word_certificate` at the rate the rule compares, as details
+    (a note where its bounds overflowed, ``None`` where it does not beat the block one)."""
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
     try:
         out = loss_word_certificate(ed, imp.max_consecutive_losses or 0, target, rate is None,
                                     None if block is None else block.rate)
-    except (ArithmeticError, np.linalg.LinAlgError):
-        return None      # its bounds overflowed: the block certificate stays
+    except (ArithmeticError, np.linalg.LinAlgError) as err:  # the block certificate stays
+        return (f"the loss-word route (robust.losswords) failed: its bounds overflowed"
+                f" ({type(err).__name__}: {err})")
     if out is None:
         return None
     c, notes = out
