@@ -32,7 +32,7 @@ from .blocks import Block, block_data
 from .comparison import comparison
 from .contraction import block_limit, block_model
 from .jitterframe import ARGUMENT as _FRAME_ARGUMENT
-from .jitterframe import frame_constants, frame_partition
+from .jitterframe import FrameConstants, FramePartition, frame_constants, frame_partition
 from .losswords import AUTO_LIMIT as WORDS_LIMIT
 from .losswords import loss_word_certificate
 from .multirate import multirate_kappa
@@ -45,6 +45,13 @@ __all__ = ["RobustDetails", "certify", "certify_robust", "rate_to_certify", "rob
 RATE_MARGIN = 0.1
 #: two certified rates closer than this (relative) count as one when choosing
 RATE_TIE = 1e-6
+#: most receiver components chained by the component frames (:mod:`.jittersplit`)
+SPLIT_LIMIT = 24
+
+_SPLIT_ARGUMENT = ("per decoupled component of each receiving agent, in that agent's own"
+                   " event frame: exact products over its intervals in [T - eps, T + eps],"
+                   " the flowing input through its exact image at each jump, components"
+                   " chained along their reads (robust.jittersplit, robust.jitterframe)")
 
 _PERIOD_ARGUMENT = ("exact period map of the synchronous exchanges (delay: sampled at kT,"
                     " applied at kT + delay; Bernoulli loss: its second-moment operator),"
@@ -91,9 +98,11 @@ class RobustDetails:
         The argument that gave ``kappa``: ``"blocks"`` (block norms coupled by a
         comparison system), ``"period map"`` (:mod:`multihop.robust.periodmap`;
         then ``couplings`` counts its edges and ``blocks`` is 0), ``"loss words"``
-        (:mod:`multihop.robust.losswords`; ``couplings`` counts the edges) or ``"event
+        (:mod:`multihop.robust.losswords`; ``couplings`` counts the edges), ``"event
         frame"`` (:mod:`multihop.robust.jitterframe`; then ``blocks`` counts the receivers
-        and ``couplings`` the interval cells).
+        and ``couplings`` the interval cells) or ``"component frames"`` (the same per
+        decoupled component of each receiver, :mod:`multihop.robust.jittersplit`;
+        ``blocks`` counts the components).
     sources : dict of str to str
         Per constant, the argument that gave it, where both were computed at one rate.
     """
@@ -359,21 +368,57 @@ def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
     if not (imp.jitter > 0 and not imp.lossy and imp.delay == 0 and imp.loss == 0):
         return None
     fp = frame_partition(ed)
-    if not fp.applies:
-        return f"the event-frame route (robust.jitterframe) does not apply: {fp.reason}"
     target = certified_rate(design, dynamics=ed) if rate is None else float(rate)
-    try:
-        fc = frame_constants(ed, imp.jitter, target)
-    except CertificateError as err:
-        return f"the event-frame route (robust.jitterframe) failed: {err}"
-    except (ArithmeticError, np.linalg.LinAlgError) as err:  # the block certificate stays
-        return (f"the event-frame route (robust.jitterframe) failed: its bounds overflowed"
-                f" ({type(err).__name__}: {err})")
-    notes = [f"robust ({imp.kind}): {_FRAME_ARGUMENT}"]
+    split = _split_constants(ed, imp, target, fp)
+    if not fp.applies and not isinstance(split, FrameConstants):
+        return f"the event-frame route (robust.jitterframe) does not apply: {fp.reason}"
+    fc: FrameConstants | str = split
+    if fp.applies:
+        try:
+            fc = frame_constants(ed, imp.jitter, target)
+        except CertificateError as err:
+            fc = f"the event-frame route (robust.jitterframe) failed: {err}"
+        except (ArithmeticError, np.linalg.LinAlgError) as err:  # the block one stays
+            fc = (f"the event-frame route (robust.jitterframe) failed: its bounds overflowed"
+                  f" ({type(err).__name__}: {err})")
+    notes, arg, source = [f"robust ({imp.kind}): {_FRAME_ARGUMENT}"], _FRAME_ARGUMENT, \
+        "event frame"
+    if isinstance(split, FrameConstants) and (isinstance(fc, str) or split.kappa < fc.kappa):
+        if isinstance(fc, FrameConstants):   # one rate, one quantity: each gain the smaller
+            split = dataclasses.replace(split, gamma_c=min(split.gamma_c, fc.gamma_c),
+                                        gamma_d=min(split.gamma_d, fc.gamma_d))
+        fc, arg, source = split, _SPLIT_ARGUMENT, "component frames"
+        notes = [f"robust ({imp.kind}): {_SPLIT_ARGUMENT}"]
+    elif isinstance(split, str):
+        notes.append(split)
+    if isinstance(fc, str):
+        return fc
     notes += _offset_notes(imp)
     det = RobustDetails(fc.receivers, fc.cells, fc.limit, fc.contraction, 1.0, 0.0,
-                        _FRAME_ARGUMENT, source="event frame")
+                        arg, source=source)
     return _robust(design, ed, imp, fc.rate, fc.kappa, fc.gamma_c, fc.gamma_d, det, notes, t0)
+
+
+def _split_constants(ed: ErrorDynamics, imp: Imperfections, target: float,
+                     coarse: FramePartition) -> FrameConstants | str | None:
+    """The event frames of the receivers' decoupled components (:mod:`.jittersplit`):
+    ``None`` where no receiver splits (the same certificate), a note where the finer
+    route fails or is too large (:data:`SPLIT_LIMIT` components)."""
+    fp = frame_partition(ed, components=True)
+    if len(fp.jumping) == len(coarse.jumping):
+        return None
+    if not fp.applies:
+        return f"the component frames (robust.jittersplit) do not apply: {fp.reason}"
+    if len(fp.jumping) > SPLIT_LIMIT:
+        return (f"the component frames (robust.jittersplit) were not tried:"
+                f" {len(fp.jumping)} components > {SPLIT_LIMIT}")
+    try:
+        return frame_constants(ed, imp.jitter, target, components=True)
+    except CertificateError as err:
+        return f"the component frames (robust.jittersplit) failed: {err}"
+    except (ArithmeticError, np.linalg.LinAlgError) as err:
+        return (f"the component frames (robust.jittersplit) failed: its bounds overflowed"
+                f" ({type(err).__name__}: {err})")
 
 
 def _loss_words_apply(imp: Imperfections, ed: ErrorDynamics, asked: bool | None) -> bool:

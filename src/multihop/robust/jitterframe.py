@@ -145,6 +145,8 @@ from ..blockflow import sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 from .jitterhead import head_kappa
+from .jittersplit import components as _components
+from .jittersplit import image_norms, input_coefficient
 from .loewner import contraction_metric as _metric
 from .loewner import lambda_max as _lmax
 from .loewner import loewner_upper as _upper
@@ -220,8 +222,12 @@ class FramePartition:
         return self.reason is None
 
 
-def frame_partition(ed: ErrorDynamics) -> FramePartition:
+def frame_partition(ed: ErrorDynamics, components: bool = False) -> FramePartition:
     """Split the error of the observer as stored into flowing and jumping coordinates.
+
+    ``components``: each receiver's jumping coordinates split further into the parts no
+    flow or jump couples (:func:`multihop.robust.jittersplit.components`; then
+    :attr:`FramePartition.receivers` repeats an agent once per component).
 
     Examples
     --------
@@ -243,8 +249,9 @@ def frame_partition(ed: ErrorDynamics) -> FramePartition:
     for i, idx in enumerate(ful.agent_order):
         rows = np.sort(idx[moved[idx]])
         if rows.size:
-            jumping.append(rows)
-            receivers.append(i)
+            parts = _components(A, J, rows) if components else [rows]
+            jumping += parts
+            receivers += [i] * len(parts)
     flowing = np.flatnonzero(~moved)
     reads = tuple(tuple(b for b, cols in enumerate(jumping)
                         if b != a and np.any(J[np.ix_(rows, cols)]))
@@ -259,6 +266,11 @@ def frame_partition(ed: ErrorDynamics) -> FramePartition:
     return FramePartition(flowing, tuple(jumping), tuple(receivers),
                           tuple(names[i] for i in receivers), reason, reads,
                           order or ())
+
+
+def _agents(fp: FramePartition) -> tuple[int, ...]:
+    """The receiving agents, once each (a partition into components repeats them)."""
+    return tuple(dict.fromkeys(fp.receivers))
 
 
 def _topological(reads: tuple[tuple[int, ...], ...]) -> tuple[int, ...] | None:
@@ -706,6 +718,10 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
     half = L // 2
     b = max(b, mu * (max(kap[half:]) * sum(f[:half]) + a * (sum(f[half:]) + f_tail))
             + xi * max(f[L:]))
+    if not np.any(A[np.ix_(rows, F)]):   # no flowing drive: the input's exact image
+        h = image_norms(A[np.ix_(F, F)], J[np.ix_(rows, F)], T, eps, rate)
+        hb = [mu * fk for fk in f[:M]]             # h_k <= mu f_{k-1}, k = 1 .. M
+        b = min(b, input_coefficient(kap, K, math.sqrt(c), h, hb, mu * f_tail))
     # gains: the receiver's own inputs, and the flowing response (|x_F| <= c_F |d|) as input
     gc, gd, _ = _gains(tj, None)
     te = _Timer(tj.A, tj.J, np.zeros((rows.size, 0)), np.eye(rows.size), T, eps)
@@ -731,7 +747,8 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
     return a, b * _INFL, gc * _INFL, gd, K, q, sks, s0s
 
 
-def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConstants:
+def frame_constants(ed: ErrorDynamics, jitter: float, rate: float,
+                    components: bool = False) -> FrameConstants:
     """``kappa`` at ``rate`` and the gains of the event-frame certificate under ``jitter``.
 
     Parameters
@@ -742,6 +759,9 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConst
         Every interval of every agent's timer lies in ``[T - jitter, T + jitter]``.
     rate : float
         The rate of ``kappa``.
+    components : bool
+        Chain the decoupled components of each receiver rather than the receivers
+        (:func:`frame_partition`, :mod:`multihop.robust.jittersplit`).
 
     Returns
     -------
@@ -768,17 +788,18 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConst
     >>> fc.receivers, bool(abs(fc.kappa / nom.kappa - 1) < 0.1)
     (1, True)
     """
-    fp = frame_partition(ed)
+    fp = frame_partition(ed, components)
     if not fp.applies:
         raise CertificateError(f"the event-frame route does not apply: {fp.reason}")
+    agents = len(_agents(fp))
     ful = ed.full
     T = ed.design.period
     A, J = np.asarray(ful.A_eps), np.asarray(ful.J_eps)
     R, S = np.asarray(ful.R), np.asarray(ful.S)
     whole: FrameConstants | None = None
-    if len(fp.receivers) <= 1:
+    if agents <= 1:
         try:
-            whole = _whole(A, J, R, S, T, jitter, rate, len(fp.receivers))
+            whole = _whole(A, J, R, S, T, jitter, rate, agents)
         except CertificateError:
             if not fp.receivers:
                 raise
@@ -786,7 +807,7 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float) -> FrameConst
         assert whole is not None
         return whole
     split, tail = _split(A, J, R, S, fp, T, jitter, rate, whole)
-    if len(fp.receivers) > 1:
+    if agents > 1:
         split = _with_head(split, A, J, ful.agent_order, fp, T, jitter, rate, tail)
     if whole is None:
         return split
@@ -851,7 +872,7 @@ def _with_head(split: FrameConstants, A: Array, J: Array, order: NDArray[np.int6
                tail: float) -> FrameConstants:
     """The smaller ``kappa`` of the chain of reads and of the synchronised head
     (:mod:`.jitterhead`), where the head applies; both bound the same quantity."""
-    hb = head_kappa(A, J, order, fp.receivers, T, eps, rate, tail)
+    hb = head_kappa(A, J, order, _agents(fp), T, eps, rate, tail)
     if hb is None or not hb.kappa < split.kappa:
         return split
     return dataclasses.replace(split, kappa=hb.kappa, head_rounds=hb.rounds)
@@ -876,7 +897,8 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
         Bs = [J[np.ix_(rows, fp.jumping[j])] for j in fp.reads[k]]
         ai, bi, gc, gd, Ki, ci, sks, s0s = _receiver(A, J, R, S, F, rows, T, eps, rate,
                                                      flowing, Bs)
-        if p > 1:  # (one receiver: its one-timer system is the whole error)
+        if p > 1 and not (whole is not None and len(_agents(fp)) == 1):
+            # (one receiver: its one-timer system is the whole error)
             ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
         v = np.zeros(p + 1)
         v[0], v[k + 1] = bi, ai
