@@ -54,7 +54,8 @@ def test_components_split_only_what_nothing_couples():
         for a, pa in enumerate(parts):
             for pb in parts[a + 1:]:   # no flow and no jump between two components
                 for M in (A, J):
-                    assert not np.any(M[np.ix_(pa, pb)]) and not np.any(M[np.ix_(pb, pa)])
+                    assert not np.any(M[np.ix_(pa, pb)])
+                    assert not np.any(M[np.ix_(pb, pa)])
             # ... and each one connected (it does not split further)
             sub = (A[np.ix_(pa, pa)] != 0) | (J[np.ix_(pa, pa)] != 0)
             reach = np.eye(pa.size, dtype=bool) | sub | sub.T
@@ -104,7 +105,8 @@ def test_partition_of_the_unstable_plant_into_components(unstable):
     ed = error_dynamics(unstable)
     coarse, fine = frame_partition(ed), frame_partition(ed, components=True)
     assert coarse.names == ("1", "2", "3")
-    assert fine.applies and fine.names == ("1", "2", "3", "3")
+    assert fine.applies
+    assert fine.names == ("1", "2", "3", "3")
     assert [c.tolist() for c in fine.jumping] == [[6], [3, 4], [5], [7, 8]]
     # agent '1' reads x3 of '3' (hop 1), '3' reads (x1, x2) of '2' (hop 2): no longer summed
     # over the slowly contracting products of its hop 1
@@ -149,7 +151,8 @@ def test_unstable_plant_within_ten_times_the_search(unstable):
     assert _worst(unstable, 0.12, cert.rate, 0) <= cert.kappa
     blocks = certify_robust(unstable, jitter=0.12, period_map=False)
     assert cert.kappa < blocks.kappa / 10
-    assert cert.gamma_c <= blocks.gamma_c and cert.gamma_d <= blocks.gamma_d
+    assert cert.gamma_c <= blocks.gamma_c
+    assert cert.gamma_d <= blocks.gamma_d
 
 
 @pytest.mark.slow  # ~6 s: five jitter levels
@@ -200,7 +203,8 @@ def test_no_schedule_beats_the_component_frames(case):
     obs = designed_or_skip(sc)
     ed = error_dynamics(obs)
     fine = frame_partition(ed, components=True)
-    assert fine.applies and len(fine.jumping) > len(frame_partition(ed).jumping)
+    assert fine.applies
+    assert len(fine.jumping) > len(frame_partition(ed).jumping)
     rate = certify(obs).rate
     try:
         fc = frame_constants(ed, eps, rate, components=True)
@@ -209,4 +213,42 @@ def test_no_schedule_beats_the_component_frames(case):
     assert _worst(obs, eps, rate, seed, periods=40) <= fc.kappa
     found = search(obs, Imperfections(jitter=eps), rate, periods=40, starts=2, seed=seed)
     assert found.kappa <= fc.kappa
-    assert fc.gamma_c > 0 and fc.gamma_d > 0
+    assert fc.gamma_c > 0
+    assert fc.gamma_d > 0
+
+
+def _ring(p=3):
+    """A directed ring of ``p`` agents, each seeing one of ``p`` oscillators: every hop 2 reads
+    the sender's hop 1, around the ring (a cycle of reads between agents, none between the
+    agents' hops)."""
+    names = [str(k + 1) for k in range(p)]
+    A = np.zeros((2 * p, 2 * p))
+    for k in range(p):
+        A[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[0.0, k + 1.0], [-(k + 1.0), 0.0]]
+    agents = tuple(Agent(n, np.eye(2 * p)[[2 * k]]) for k, n in enumerate(names))
+    edges = tuple((names[k], names[(k + 1) % p]) for k in range(p))
+    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0), name="ring")
+
+
+def test_components_of_a_ring_read_without_a_cycle():
+    ed = error_dynamics(design(_ring(3)))
+    assert not frame_partition(ed).applies
+    fine = frame_partition(ed, components=True)
+    assert fine.applies
+    assert fine.names == ("1", "1", "2", "2", "3", "3")
+    # each hop 2 reads the sender's hop 1, which reads only hop 0 (it never jumps)
+    assert [[fine.names[j] for j in r] for r in fine.reads] == [[], ["3"], [], ["1"], [], ["2"]]
+    assert all(not fine.reads[j] for r in fine.reads for j in r)
+
+
+@pytest.mark.slow  # ~10 s: the certificate and a search on a 3-agent ring
+def test_component_frames_certify_a_ring_the_event_frame_refuses():
+    obs = design(_ring(3))
+    cert = certify_robust(obs, jitter=0.01)
+    assert cert.details.source == "component frames"
+    assert any("event-frame route (robust.jitterframe) does not apply" in n for n in cert.notes)
+    found = search(obs, Imperfections(jitter=0.01), cert.rate, periods=60, starts=2)
+    assert found.kappa <= cert.kappa
+    assert cert.rate <= found.decay
+    blocks = certify_robust(obs, jitter=0.01, period_map=False)
+    assert cert.kappa < blocks.kappa

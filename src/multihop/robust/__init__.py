@@ -16,6 +16,8 @@ module              job
 :mod:`.jitterframe` jitter where the firing order cannot matter (event frames)
 :mod:`.jitterhead`  several receivers, small jitter: a head of rounds over the
                     firing orders, the event frames after it
+:mod:`.jittersplit` finer event frames: a receiver's decoupled components, the
+                    flowing input's exact image at each jump
 :mod:`.loewner`     Loewner-order primitives of both (upper bounds, metrics)
 :mod:`.certify`     :func:`certify_robust`: rate, constants, ``Certificate``
 :mod:`.search`      worst cases reached by exact simulation (lower bounds)

@@ -292,7 +292,7 @@ def certify_robust(
             blk = _block_certificate(design, imp, ed, rate, grid, t0)
         except CertificateError:
             return frame
-        return _choose(blk, _block_limit(frame, blk))
+        return _split_note(_choose(blk, _block_limit(frame, blk)), frame)
     block: Certificate | None = None
     use_map = period_map is not False and _period_map_applies(imp, ed, period_map)
     words = period_map is not False and _loss_words_apply(imp, ed, period_map)
@@ -372,7 +372,8 @@ def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
     split = _split_constants(ed, imp, target, fp)
     if not fp.applies and not isinstance(split, FrameConstants):
         return f"the event-frame route (robust.jitterframe) does not apply: {fp.reason}"
-    fc: FrameConstants | str = split
+    fc: FrameConstants | str = \
+        f"the event-frame route (robust.jitterframe) does not apply: {fp.reason}"
     if fp.applies:
         try:
             fc = frame_constants(ed, imp.jitter, target)
@@ -387,8 +388,10 @@ def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
         if isinstance(fc, FrameConstants):   # one rate, one quantity: each gain the smaller
             split = dataclasses.replace(split, gamma_c=min(split.gamma_c, fc.gamma_c),
                                         gamma_d=min(split.gamma_d, fc.gamma_d))
-        fc, arg, source = split, _SPLIT_ARGUMENT, "component frames"
         notes = [f"robust ({imp.kind}): {_SPLIT_ARGUMENT}"]
+        if isinstance(fc, str):   # why the agents' own frames gave nothing
+            notes.append(fc)
+        fc, arg, source = split, _SPLIT_ARGUMENT, "component frames"
     elif isinstance(split, str):
         notes.append(split)
     if isinstance(fc, str):
@@ -397,6 +400,14 @@ def _frame_certificate(design: ObserverDesign, imp: Imperfections, ed: ErrorDyna
     det = RobustDetails(fc.receivers, fc.cells, fc.limit, fc.contraction, 1.0, 0.0,
                         arg, source=source)
     return _robust(design, ed, imp, fc.rate, fc.kappa, fc.gamma_c, fc.gamma_d, det, notes, t0)
+
+
+def _split_note(cert: Certificate, frame: Certificate) -> Certificate:
+    """Why the component frames did not give the event frame's constants, kept where
+    the block certificate won."""
+    extra = tuple(n for n in frame.notes if n.startswith("the component frames")
+                  and n not in cert.notes)
+    return dataclasses.replace(cert, notes=(*cert.notes, *extra)) if extra else cert
 
 
 def _split_constants(ed: ErrorDynamics, imp: Imperfections, target: float,

@@ -96,6 +96,11 @@ grid; ``f`` is submultiplicative, which bounds its tail),
     e^{r t} |x_J(t)| <= a |x_J(0)| + b |x_F(0)|,  a = sup_l kappa_l,
     b = sup_m [mu sum_{k=1}^m kappa_{m-k} f_{k-1} + xi f_m].
 
+Where ``A[J, F] = 0`` the input at the ``k``-th jump is ``H E_F(t_k) x_F(0)``
+exactly, and ``b`` is also bounded through that image on the ``k``-th jump's
+window (:mod:`.jittersplit`); the smaller is kept. With ``components`` the
+receivers are the decoupled components of each agent's jumping coordinates
+(:func:`multihop.robust.jittersplit.components`; the proof is there).
 The gains add the flowing response ``|x_F| <= c_F |d|`` as an input of the
 receiver (at its jumps through ``J[J, F]``, over its intervals through
 ``A[J, F]``). For one receiver the whole-error products and this cascade bound
