@@ -250,7 +250,8 @@ def frame_partition(ed: ErrorDynamics, components: bool = False) -> FramePartiti
     for _, r, a, b in ful.blocks:
         hop[a:b] = r
     moved = np.any(np.eye(N) != J, axis=1)
-    jumping, receivers = [], []
+    jumping: list[Index] = []
+    receivers: list[int] = []
     for i, idx in enumerate(ful.agent_order):
         rows = np.sort(idx[moved[idx]])
         if rows.size:

@@ -145,6 +145,8 @@ def image_norms(AF: Array, H: Array, T: float, eps: float, rate: float) -> Array
     t = np.arange(G + 1) * dt
     # over [t_g, t_g + dt]: |H E_F(t_g + d)| <= |H E_F(t_g)| e^{|A_F| dt}, e^{r d} <= e^{|r| dt}
     cell = vals * np.exp(rate * t + (nA + abs(rate)) * dt) * ROUNDING
+    # the powers are products of many factors: an absolute margin for their rounding too
+    cell = cell + 1e-12 * float(cell.max(initial=0.0))
     out = []
     k = 1
     while k * (T + eps) < t_max:
