@@ -253,7 +253,9 @@ def certify_robust(
         that map over the loss words (:mod:`multihop.robust.losswords`, up to its
         :data:`~multihop.robust.losswords.AUTO_LIMIT` unasked). Jitter alone is also
         certified in each receiver's event frame (:mod:`multihop.robust.jitterframe`)
-        where the firing order cannot matter, and the better one kept the same way;
+        where the firing order cannot matter (also per decoupled component of each
+        receiver, :mod:`multihop.robust.jittersplit`, where some receiver splits: the
+        smaller ``kappa`` of the two frames), and the better one kept the same way;
         ``period_map=False`` turns that off too (the block certificate alone).
 
     Returns
