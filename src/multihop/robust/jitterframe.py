@@ -230,9 +230,18 @@ class FramePartition:
 def frame_partition(ed: ErrorDynamics, components: bool = False) -> FramePartition:
     """Split the error of the observer as stored into flowing and jumping coordinates.
 
-    ``components``: each receiver's jumping coordinates split further into the parts no
-    flow or jump couples (:func:`multihop.robust.jittersplit.components`; then
-    :attr:`FramePartition.receivers` repeats an agent once per component).
+    Parameters
+    ----------
+    ed : ErrorDynamics
+        The Lemma-1 matrices (the observer as stored, ``ed.full``).
+    components : bool
+        Split each receiver's jumping coordinates further into the parts no flow or
+        jump couples (:func:`multihop.robust.jittersplit.components`; then
+        :attr:`FramePartition.receivers` repeats an agent once per component).
+
+    Returns
+    -------
+    FramePartition
 
     Examples
     --------

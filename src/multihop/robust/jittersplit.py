@@ -118,6 +118,22 @@ def image_norms(AF: Array, H: Array, T: float, eps: float, rate: float) -> Array
     """``h_k = sup_{t in W_k} e^{r t} |H E_F(t)|`` for ``k = 1 ..`` while ``W_k`` lies in
     the grid (``W_k = [k (T - eps), k (T + eps)]``; module docstring).
 
+    Parameters
+    ----------
+    AF : ndarray (f, f)
+        The flow of the coordinates that never jump.
+    H : ndarray (c, f)
+        What a component's jump reads of them (``J_eps[C, F]``).
+    T, eps : float
+        The period and the jitter.
+    rate : float
+        The weight ``e^{rate t}``.
+
+    Returns
+    -------
+    ndarray
+        ``h_1, h_2, ...`` for the windows inside ``[0, IMAGE_SPAN T)``.
+
     Examples
     --------
     >>> import numpy as np
@@ -169,6 +185,7 @@ def input_coefficient(kap: list[float], K: int, q: float, h: Array, h_bound: lis
     K : int
         Intervals after which every own product contracts by ``q``.
     q : float
+        That contraction: every product of ``K`` own intervals has norm at most ``q``.
     h : ndarray
         ``h_k`` (:func:`image_norms`) for ``k = 1 .. len(h)``.
     h_bound : list of float
