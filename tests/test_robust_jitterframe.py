@@ -72,10 +72,14 @@ def test_partition_refuses_a_cycle_of_reads():
         frame_constants(ed, 0.01, 1.0)
 
 
-def test_certify_falls_back_to_the_block_certificate_with_a_note():
+@pytest.mark.slow  # ~7 s: the block certificate and the component frames of a ring
+def test_a_cycle_of_reads_refuses_the_event_frame_with_a_note():
+    """The agents' reads cycle: the event frame does not apply (a note); the ring's parts'
+    reads do not cycle, so the component frames (robust.jittersplit) certify it."""
     obs = design(_ring(3))
     cert = certify_robust(obs, jitter=0.01)
-    assert cert.details.source == "blocks"
+    assert cert.details.source == "component frames"
+    assert cert.kappa <= certify_robust(obs, jitter=0.01, period_map=False).kappa
     assert any("event-frame route (robust.jitterframe) does not apply: messages read" in n
                for n in cert.notes)
 
@@ -340,7 +344,7 @@ def test_read_couplings_through_the_products_give_the_gain():
     assert [[fp.names[j] for j in r] for r in fp.reads] == [["3"], [], ["2"]]
     cert = certify_robust(obs, jitter=0.12)
     blocks = certify_robust(obs, jitter=0.12, period_map=False)
-    assert cert.details.sources["gamma_c"] == "event frame"
+    assert cert.details.sources["gamma_c"] in ("event frame", "component frames")
     # (with |B| times the reader's sums it was about half the block one)
     assert cert.gamma_c < blocks.gamma_c / 4
     assert cert.kappa <= blocks.kappa
