@@ -256,18 +256,15 @@ NOTES = """### Which argument gave each row; why targets are missed
   the block certificate. Elsewhere (a cycle of such reads) the block
   certificate stays: each `(agent, hop)` block in its own norm, coupled
   through a sup-norm comparison one period at a time, paying `sqrt(cond P)`
-  per block per period. Where the kappa target is still missed (the unstable
-  plant at T = 0.25, jitter/T = 0.48) the certified rate is close to the
-  slowest decay found, and the event frame gives a larger kappa than the block
-  certificate, which is kept (its gamma_C comes from the event frame). Profiled
-  by the helper: receiver '2' taken with its flowing inputs does not contract
-  at rate 0.5 in the cell bound for about 150 intervals (flowing coefficient
-  about 35), receiver '3' reads it through a sum of slowly contracting
-  products (about 27), and the event frame's kappa is essentially their
-  product; more cells lower it slowly (400 cells: 1465 in 4.4 s; 1600 cells:
-  over 300 s), merging cells in the contraction metric and products of two
-  or three rounds made it worse. What is missing is the chained pair treated
-  jointly, as a two-timer system.
+  per block per period. On the unstable plant at T = 0.25 (jitter/T = 0.48),
+  the event frame alone gave a kappa above the block certificate's (its
+  receiver '3' read '2' through the sum of *all* its products, and '2''s
+  flowing input was a product of two sups); `robust.jittersplit` (argument
+  "component frames") splits each receiver into the components that no flow
+  and no jump couples (agent '3''s hop 1 and hop 2: the read reaches only the
+  fast one) and bounds the flowing input through its exact image on each
+  jump's window, which met the target. What is left there is the chained
+  pair still taken apart; a joint two-timer bound could gain at most about 2x.
 * **The limit (jitter 1e-6).** The eps -> 0 limit is not the nominal system:
   a sender may fire just before its reader in one round and with it in the
   next, so the limit is a switched system over the firing orders of a round.
@@ -285,9 +282,15 @@ NOTES = """### Which argument gave each row; why targets are missed
   phases and firing orders do reach more than synchronous timers, so the
   limit of a sound gain is the sup over phases and orders, not the nominal
   gain; what it reaches stays below 1.1x the nominal certificate's gains,
-  so that target is not excluded, but the chained bound (each receiver's
-  worst instant apart, summed in squares) does not reach it. Covering the
-  torus of phase offsets jointly is what is missing.
+  so that target is not excluded by the truth, but the chained bound (each
+  receiver's worst instant apart, summed in squares) does not reach it. The
+  "norm sums" columns say how far a bound of the nominal exact rung's kind
+  (operator norms summed over cells and rounds, on each phased schedule) can
+  go: for gamma_C they stay below 1.1x the nominal on the schedules tried, so
+  a bound covering the torus of phase offsets jointly could meet the target;
+  for gamma_D a firing order already puts them above it, so no bound of that
+  kind can, and the target would need the exact induced norm of the
+  noise-to-error map, which the nominal rung does not compute either.
 * **At most M consecutive losses (`robust.losswords`, argument "loss
   words").** Without jitter and delay the error is a constrained switched
   system `x+ = Q_L x` (`Q_L` affine in the delivery bits; on every edge at

@@ -12,6 +12,7 @@ from multihop.exceptions import MultihopError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.robust import Imperfections
 from multihop.robust.gainsearch import (
+    ORDER_GAP,
     drift_schedules,
     gain_search,
     phased_gains,
@@ -138,3 +139,17 @@ def test_property_certified_gains_are_never_beaten(sc):
                       steps=8, outputs=2, iterations=4)
     assert res.gamma_c <= rob.gamma_c * REL
     assert res.gamma_d <= rob.gamma_d * REL
+
+
+@pytest.mark.slow  # ~3 s: one firing order, the norm sums and the ascent
+def test_on_one_firing_order_no_norm_sum_bound_meets_the_gamma_d_limit(paper):
+    """docs/imperfect.md: firing order 4, 2, 1, 3 (each a moment after the last) puts the
+    nominal rung's kind of bound above 1.1x the nominal gamma_D, while the noise it takes
+    to get there stays below it."""
+    gap = ORDER_GAP
+    ph = [2 * gap, gap, 3 * gap, 0.0]
+    nom = multihop.certify(paper)
+    _, nd = phased_norm_sums(paper, ph)
+    _, gd = phased_gains(paper, ph)
+    assert nd > 1.1 * nom.gamma_d
+    assert gd < 1.1 * nom.gamma_d
