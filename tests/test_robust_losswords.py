@@ -15,15 +15,9 @@ from multihop.errordyn import error_dynamics
 from multihop.exceptions import CertificateError
 from multihop.robust import Imperfections, certify_robust, search
 from multihop.robust.lossdp import CounterDP
-from multihop.robust.losswords import (
-    _blocks,
-    loss_word_constants,
-    periodic_rate,
-    row_sups,
-    word_constants,
-    word_sups,
-)
+from multihop.robust.losswords import loss_word_constants, word_constants
 from multihop.robust.periodmap import PeriodMaps, period_maps
+from multihop.robust.wordsups import blocks_of, periodic_rate, row_sups, word_sups
 
 from .helpers import designed_or_skip
 from .strategies import scenarios
@@ -172,7 +166,7 @@ def test_counter_dp_bounds_every_block_entry():
     from multihop.examples import relay_path
 
     ed = error_dynamics(design(relay_path(3, period=0.1, rate=1.0)))
-    pm, cols = period_maps(ed), _blocks(ed)
+    pm, cols = period_maps(ed), blocks_of(ed)
     norms = _random_norms(cols, 7)
     dp = CounterDP(pm, cols, norms, 1)
     exact = _brute_block_sups(pm, cols, norms, 1, depth=4)
@@ -189,7 +183,7 @@ def test_counter_dp_bounds_every_block_entry():
 def test_property_counter_dp_never_below_an_admissible_word(sc, M):
     obs = designed_or_skip(sc)
     ed = error_dynamics(obs)
-    pm, cols = period_maps(ed), _blocks(ed)
+    pm, cols = period_maps(ed), blocks_of(ed)
     assume(1 <= len(pm.Z) <= 4 and cols)
     norms = _random_norms(cols, len(pm.Z))
     event(f"{len(pm.Z)} edges")

@@ -12,6 +12,8 @@ module              job
                     delay and Bernoulli loss (mean square), as the exact rung
 :mod:`.losswords`   no jitter, at most M losses in a row: products of the period
                     map over the loss words
+:mod:`.wordsups`    the admissible loss words enumerated (exact rows, full words,
+                    periodic words)
 :mod:`.lossdp`      the loss words' block bounds per counter state (runs of losses)
 :mod:`.jitterframe` jitter where the firing order cannot matter (event frames)
 :mod:`.jitterhead`  several receivers, small jitter: a head of rounds over the

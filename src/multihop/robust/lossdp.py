@@ -143,10 +143,10 @@ class CounterDP:
     --------
     >>> from multihop import design, example_scenario
     >>> from multihop.errordyn import error_dynamics
-    >>> from multihop.robust.losswords import _blocks
+    >>> from multihop.robust.wordsups import blocks_of
     >>> from multihop.robust.periodmap import period_maps
     >>> ed = error_dynamics(design(example_scenario("paper")))
-    >>> pm, cols = period_maps(ed), _blocks(ed)
+    >>> pm, cols = period_maps(ed), blocks_of(ed)
     >>> eye = [(np.eye(len(c)), np.eye(len(c))) for c in cols]
     >>> dp = CounterDP(pm, cols, eye, M=0)
     >>> G = dp.step({})
