@@ -32,9 +32,11 @@ module              job
 from __future__ import annotations
 
 from .certify import RobustDetails, certify, certify_robust, robust_rate
+from .gainsearch import GainSearchResult, gain_search
 from .margins import Margin, Margins, margin, margins
 from .search import SearchResult, ms_rate, search
 from .spec import Imperfections
 
-__all__ = ["Imperfections", "Margin", "Margins", "RobustDetails", "SearchResult",
-           "certify", "certify_robust", "margin", "margins", "ms_rate", "robust_rate", "search"]
+__all__ = ["GainSearchResult", "Imperfections", "Margin", "Margins", "RobustDetails",
+           "SearchResult", "certify", "certify_robust", "gain_search", "margin", "margins",
+           "ms_rate", "robust_rate", "search"]
