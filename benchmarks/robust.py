@@ -286,11 +286,13 @@ NOTES = """### Which argument gave each row; why targets are missed
   receiver's worst instant apart, summed in squares) does not reach it. The
   "norm sums" columns say how far a bound of the nominal exact rung's kind
   (operator norms summed over cells and rounds, on each phased schedule) can
-  go: for gamma_C they stay below 1.1x the nominal on the schedules tried, so
-  a bound covering the torus of phase offsets jointly could meet the target;
-  for gamma_D a firing order already puts them above it, so no bound of that
-  kind can, and the target would need the exact induced norm of the
-  noise-to-error map, which the nominal rung does not compute either.
+  go: for gamma_C they stay below 1.1x the nominal on the schedules tried (both
+  rows at 1e-6), so a bound covering the torus of phase offsets jointly could
+  meet the target; for gamma_D on the paper example a firing order already
+  puts them above it, so no bound of that kind can there, and the target
+  would need the exact induced norm of the noise-to-error map, which the
+  nominal rung does not compute either (on the relay path they stay just
+  below it).
 * **At most M consecutive losses (`robust.losswords`, argument "loss
   words").** Without jitter and delay the error is a constrained switched
   system `x+ = Q_L x` (`Q_L` affine in the delivery bits; on every edge at
