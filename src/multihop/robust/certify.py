@@ -31,8 +31,9 @@ from ..gains import ObserverDesign
 from .blocks import Block, block_data
 from .comparison import comparison
 from .contraction import block_limit, block_model
+from .framepartition import FramePartition, frame_partition
 from .jitterframe import ARGUMENT as _FRAME_ARGUMENT
-from .jitterframe import FrameConstants, FramePartition, frame_constants, frame_partition
+from .jitterframe import FrameConstants, frame_constants
 from .losswords import AUTO_LIMIT as WORDS_LIMIT
 from .losswords import loss_word_certificate
 from .multirate import multirate_kappa

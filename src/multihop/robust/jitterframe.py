@@ -149,8 +149,8 @@ from numpy.typing import NDArray
 from ..blockflow import sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
+from .framepartition import FramePartition, agents_of, frame_partition
 from .jitterhead import head_kappa
-from .jittersplit import components as _components
 from .jittersplit import image_norms, input_coefficient
 from .loewner import contraction_metric as _metric
 from .loewner import lambda_max as _lmax
@@ -187,140 +187,6 @@ ARGUMENT = ("per receiving agent's own event frame: exact products over its inte
             " in [T - eps, T + eps] (cells with a rigorous inflation, Loewner upper"
             " bounds), the coordinates that never jump as a continuous-time signal"
             " (robust.jitterframe)")
-
-
-@dataclass(frozen=True)
-class FramePartition:
-    """Coordinates that only flow and the jumping ones of each receiver.
-
-    Attributes
-    ----------
-    flowing : ndarray of int
-        Positions in ``eps`` that no jump changes.
-    jumping : tuple of ndarray of int
-        Per receiver (an agent whose coordinates jump), its jumping positions.
-    receivers : tuple of int
-        Those agents (0-based positions; :attr:`names` for messages).
-    names : tuple of str
-        Their names.
-    reason : str or None
-        Why the route does not apply (``None``: it does).
-    reads : tuple of tuple of int
-        Per receiver, the receivers (positions in :attr:`receivers`) whose jumping
-        coordinates its messages read: an acyclic graph where the route applies.
-    order : tuple of int
-        The receivers (positions) in an order where every one comes after those it reads.
-    """
-
-    flowing: Index
-    jumping: tuple[Index, ...]
-    receivers: tuple[int, ...]
-    names: tuple[str, ...]
-    reason: str | None
-    reads: tuple[tuple[int, ...], ...] = ()
-    order: tuple[int, ...] = ()
-
-    @property
-    def applies(self) -> bool:
-        """The route applies: flowing hops are not driven by jumping ones, and the reads of
-        jumping hops form an acyclic graph of receivers."""
-        return self.reason is None
-
-
-def frame_partition(ed: ErrorDynamics, components: bool = False) -> FramePartition:
-    """Split the error of the observer as stored into flowing and jumping coordinates.
-
-    Parameters
-    ----------
-    ed : ErrorDynamics
-        The Lemma-1 matrices (the observer as stored, ``ed.full``).
-    components : bool
-        Split each receiver's jumping coordinates further into the parts no flow or
-        jump couples (:func:`multihop.robust.jittersplit.components`; then
-        :attr:`FramePartition.receivers` repeats an agent once per component).
-
-    Returns
-    -------
-    FramePartition
-
-    Examples
-    --------
-    >>> from multihop import design, example_scenario
-    >>> from multihop.errordyn import error_dynamics
-    >>> fp = frame_partition(error_dynamics(design(example_scenario("paper"))))
-    >>> fp.applies, fp.names, [[fp.names[j] for j in r] for r in fp.reads]
-    (True, ('1', '2', '3', '4'), [[], ['1'], [], ['3']])
-    """
-    ful = ed.full
-    A, J = np.asarray(ful.A_eps), np.asarray(ful.J_eps)
-    N = ful.size
-    names = [ag.name for ag in ed.design.decomposition.agents]
-    hop = np.zeros(N, dtype=np.int64)
-    for _, r, a, b in ful.blocks:
-        hop[a:b] = r
-    moved = np.any(np.eye(N) != J, axis=1)
-    jumping: list[Index] = []
-    receivers: list[int] = []
-    for i, idx in enumerate(ful.agent_order):
-        rows = np.sort(idx[moved[idx]])
-        if rows.size:
-            parts = _components(A, J, rows) if components else [rows]
-            jumping += parts
-            receivers += [i] * len(parts)
-    flowing = np.flatnonzero(~moved)
-    reads = tuple(tuple(b for b, cols in enumerate(jumping)
-                        if b != a and np.any(J[np.ix_(rows, cols)]))
-                  for a, rows in enumerate(jumping))
-    order = _topological(reads)
-    reason = _why_not(A, flowing, jumping, receivers, names, hop, ful.agent_order)
-    if reason is None and order is None:
-        cyc = " reads ".join(repr(names[receivers[k]]) for k in _cycle(reads))
-        reason = (f"messages read jumping hops around a cycle of agents ({cyc}): each"
-                  " one's jumps change what the next one reads, so the firing order within"
-                  " a round matters under jitter")
-    return FramePartition(flowing, tuple(jumping), tuple(receivers),
-                          tuple(names[i] for i in receivers), reason, reads,
-                          order or ())
-
-
-def _agents(fp: FramePartition) -> tuple[int, ...]:
-    """The receiving agents, once each (a partition into components repeats them)."""
-    return tuple(dict.fromkeys(fp.receivers))
-
-
-def _topological(reads: tuple[tuple[int, ...], ...]) -> tuple[int, ...] | None:
-    """An order where each receiver follows those it reads; ``None`` on a cycle."""
-    done: list[int] = []
-    left = set(range(len(reads)))
-    while left:
-        ready = sorted(k for k in left if all(j in done for j in reads[k]))
-        if not ready:
-            return None
-        done += ready
-        left -= set(ready)
-    return tuple(done)
-
-
-def _cycle(reads: tuple[tuple[int, ...], ...]) -> list[int]:
-    """One cycle of the read graph (it has one)."""
-    k, path = next(k for k in range(len(reads)) if reads[k]), []
-    while k not in path:
-        path.append(k)
-        k = reads[k][0] if reads[k] else path[0]
-    return [*path[path.index(k):], k]
-
-
-def _why_not(A: Array, flowing: Index, jumping: list[Index], receivers: list[int],
-             names: list[str], hop: Index, order: NDArray[np.int64]) -> str | None:
-    """A flowing hop driven by a jumping one (it would not be a continuous signal)."""
-    for i, rows in zip(receivers, jumping, strict=True):
-        own = np.intersect1d(order[i], flowing)
-        blk = A[np.ix_(own, rows)]
-        if np.any(blk):
-            f = own[np.flatnonzero(np.any(blk, axis=1))[0]]
-            return (f"hop {hop[f]} of agent {names[i]!r} only flows but is driven by its"
-                    " jumping hops: it is not a continuous-time signal")
-    return None
 
 
 @dataclass(frozen=True)
@@ -806,7 +672,7 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float,
     fp = frame_partition(ed, components)
     if not fp.applies:
         raise CertificateError(f"the event-frame route does not apply: {fp.reason}")
-    agents = len(_agents(fp))
+    agents = len(agents_of(fp))
     ful = ed.full
     T = ed.design.period
     A, J = np.asarray(ful.A_eps), np.asarray(ful.J_eps)
@@ -887,7 +753,7 @@ def _with_head(split: FrameConstants, A: Array, J: Array, order: NDArray[np.int6
                tail: float) -> FrameConstants:
     """The smaller ``kappa`` of the chain of reads and of the synchronised head
     (:mod:`.jitterhead`), where the head applies; both bound the same quantity."""
-    hb = head_kappa(A, J, order, _agents(fp), T, eps, rate, tail)
+    hb = head_kappa(A, J, order, agents_of(fp), T, eps, rate, tail)
     if hb is None or not hb.kappa < split.kappa:
         return split
     return dataclasses.replace(split, kappa=hb.kappa, head_rounds=hb.rounds)
@@ -912,7 +778,7 @@ def _split(A: Array, J: Array, R: Array, S: Array, fp: FramePartition, T: float,
         Bs = [J[np.ix_(rows, fp.jumping[j])] for j in fp.reads[k]]
         ai, bi, gc, gd, Ki, ci, sks, s0s = _receiver(A, J, R, S, F, rows, T, eps, rate,
                                                      flowing, Bs)
-        if p > 1 and not (whole is not None and len(_agents(fp)) == 1):
+        if p > 1 and not (whole is not None and len(agents_of(fp)) == 1):
             # (one receiver: its one-timer system is the whole error)
             ai, bi, gc, gd = _augmented(A, J, R, S, F, rows, T, eps, rate, (ai, bi, gc, gd))
         v = np.zeros(p + 1)
