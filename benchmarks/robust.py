@@ -51,7 +51,7 @@ CASES: list[tuple[str, str, dict[str, Any]]] = [
 def scenario(kind: str) -> Any:
     """The scenario of one case."""
     import multihop
-    from multihop.examples import relay_path, triple_integrator
+    from multihop.examples import relay_path, triple_integrator, unstable_ring
     from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 
     paper = multihop.example_scenario("paper")
@@ -64,12 +64,7 @@ def scenario(kind: str) -> Any:
     if kind == "relay":
         return relay_path(4, period=0.1, rate=1.0)
     if kind == "unstable":
-        A = np.array([[0.4, 1.5, 0.0], [-1.5, 0.4, 0.0], [0.0, 0.0, 0.2]])
-        agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[0.0, 0.0, 1.0]]),
-                  Agent("3", np.zeros((0, 3))))
-        edges = (("1", "2"), ("2", "3"), ("3", "1"))
-        return Scenario(Plant(A), agents, Network(edges, 0.25), DesignSpec(0.5),
-                        name="unstable")
+        return unstable_ring(period=0.25, rate=0.5)
     if kind == "triple":
         return triple_integrator(period=0.1, rate=1.0)
     if kind == "ring10":

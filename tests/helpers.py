@@ -55,6 +55,19 @@ def shared_sensor(period: float) -> Scenario:
     return Scenario(Plant(np.asarray(PAPER_A)), ags, Network(PAPER_EDGES, period), DesignSpec(1.0))
 
 
+def oscillator_ring(p: int = 3) -> Scenario:
+    """A directed ring of ``p`` agents, agent ``k`` seeing the first coordinate of oscillator
+    ``k`` (frequency ``k`` rad/s), T = 0.1: every hop 2 reads the sender's hop 1, around the
+    ring (a cycle of reads between agents, none between an agent's hops)."""
+    names = [str(k + 1) for k in range(p)]
+    A = np.zeros((2 * p, 2 * p))
+    for k in range(p):
+        A[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[0.0, k + 1.0], [-(k + 1.0), 0.0]]
+    agents = tuple(Agent(n, np.eye(2 * p)[[2 * k]]) for k, n in enumerate(names))
+    edges = tuple((names[k], names[(k + 1) % p]) for k in range(p))
+    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0), name="ring")
+
+
 def robots(inputs=(None, None), period: float = 0.1) -> Scenario:
     """Two double integrators (x, v per robot), position sensors, a two-way link."""
     A = np.zeros((4, 4))

@@ -10,10 +10,10 @@ import scipy.linalg as sla
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import designed_or_skip
+from helpers import designed_or_skip, oscillator_ring
 from multihop import certify, design, example_scenario
 from multihop.errordyn import error_dynamics
-from multihop.examples import triple_integrator
+from multihop.examples import triple_integrator, unstable_ring
 from multihop.exceptions import CertificateError
 from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.robust import Imperfections, certify_robust, search
@@ -42,15 +42,9 @@ def oscillator():
 
 
 def _ring(p=3):
-    """A directed ring of ``p`` agents, each seeing one of ``p`` oscillators: every hop 2 reads
-    the sender's hop 1, around the ring (a cycle of reads of jumping hops)."""
-    names = [str(k + 1) for k in range(p)]
-    A = np.zeros((2 * p, 2 * p))
-    for k in range(p):
-        A[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[0.0, k + 1.0], [-(k + 1.0), 0.0]]
-    agents = tuple(Agent(n, np.eye(2 * p)[[2 * k]]) for k, n in enumerate(names))
-    edges = tuple((names[k], names[(k + 1) % p]) for k in range(p))
-    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0), name="ring")
+    """Every hop 2 reads the sender's hop 1, around the ring (a cycle of reads of jumping
+    hops): :func:`helpers.oscillator_ring`."""
+    return oscillator_ring(p)
 
 
 def test_partition_of_the_paper_example_is_a_chain_of_reads():
@@ -326,11 +320,7 @@ def test_several_receivers_limit_on_a_relay_path():
 def _unstable():
     """The benchmark's unstable plant (0.4 +- 1.5j, 0.2), T = 0.25: three receivers, '1'
     reads the jumping hop of '3', which reads that of '2'."""
-    A = np.array([[0.4, 1.5, 0.0], [-1.5, 0.4, 0.0], [0.0, 0.0, 0.2]])
-    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[0.0, 0.0, 1.0]]),
-              Agent("3", np.zeros((0, 3))))
-    edges = (("1", "2"), ("2", "3"), ("3", "1"))
-    return Scenario(Plant(A), agents, Network(edges, 0.25), DesignSpec(0.5), name="unstable")
+    return unstable_ring()
 
 
 @pytest.mark.slow  # ~5 s: the event frame and the block certificate at jitter 0.12

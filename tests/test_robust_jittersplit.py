@@ -13,24 +13,21 @@ from hypothesis import strategies as st
 from helpers import designed_or_skip
 from multihop import certify, design
 from multihop.errordyn import error_dynamics
+from multihop.examples import unstable_ring
 from multihop.exceptions import CertificateError
-from multihop.model import Agent, DesignSpec, Network, Plant, Scenario
 from multihop.robust import Imperfections, certify_robust, search
 from multihop.robust.jitterframe import frame_constants, frame_partition
 from multihop.robust.jittersplit import components, image_norms, input_coefficient
 from multihop.robust.search import run_schedule
 
+from .helpers import oscillator_ring
+
 
 def _unstable(sigma=0.4, omega=1.5, third=0.2, period=0.25, rate=0.5):
-    """The unstable plant of ``benchmarks/robust.py``: '1' senses x1, '2' senses x3, '3' is
-    blind, edges 1 -> 2 -> 3 -> 1. Agent '3' learns x3 at hop 1 and (x1, x2) at hop 2: two
-    parts of its error that no flow or jump couples."""
-    A = np.array([[sigma, omega, 0.0], [-omega, sigma, 0.0], [0.0, 0.0, third]])
-    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[0.0, 0.0, 1.0]]),
-              Agent("3", np.zeros((0, 3))))
-    edges = (("1", "2"), ("2", "3"), ("3", "1"))
-    return Scenario(Plant(A), agents, Network(edges, period), DesignSpec(rate),
-                    name="unstable")
+    """The unstable plant of ``benchmarks/robust.py``
+    (:func:`multihop.examples.unstable_ring`): agent '3' learns x3 at hop 1 and (x1, x2) at
+    hop 2, two parts of its error that no flow or jump couples."""
+    return unstable_ring(sigma, omega, third, period=period, rate=rate)
 
 
 @pytest.fixture(scope="module")
@@ -218,16 +215,9 @@ def test_no_schedule_beats_the_component_frames(case):
 
 
 def _ring(p=3):
-    """A directed ring of ``p`` agents, each seeing one of ``p`` oscillators: every hop 2 reads
-    the sender's hop 1, around the ring (a cycle of reads between agents, none between the
-    agents' hops)."""
-    names = [str(k + 1) for k in range(p)]
-    A = np.zeros((2 * p, 2 * p))
-    for k in range(p):
-        A[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[0.0, k + 1.0], [-(k + 1.0), 0.0]]
-    agents = tuple(Agent(n, np.eye(2 * p)[[2 * k]]) for k, n in enumerate(names))
-    edges = tuple((names[k], names[(k + 1) % p]) for k in range(p))
-    return Scenario(Plant(A), agents, Network(edges, 0.1), DesignSpec(1.0), name="ring")
+    """A cycle of reads between agents, none between the agents' hops
+    (:func:`helpers.oscillator_ring`)."""
+    return oscillator_ring(p)
 
 
 def test_components_of_a_ring_read_without_a_cycle():

@@ -7,7 +7,8 @@ Three families, one module each:
   directed ring, and its variations (other edges, sensors, design requests).
 * :mod:`multihop.examples.harmonic`: a bank of undamped oscillators seen by
   one sensing agent, with an optional sensorless relay (:func:`oscillators`),
-  the smallest scenario with a hop.
+  the smallest scenario with a hop, and a growing rotation on a ring of three
+  (:func:`unstable_ring`).
 * :mod:`multihop.examples.chains`: deep hop chains (:func:`deep_chain`,
   :func:`relay_path`), where information travels many hops, and a Jordan chain
   fused by one agent (:func:`triple_integrator`).
@@ -27,7 +28,7 @@ Examples
 from __future__ import annotations
 
 from .chains import deep_chain, relay_path, triple_integrator
-from .harmonic import oscillators
+from .harmonic import oscillators, unstable_ring
 from .section5 import PAPER_A, PAPER_EDGES, PAPER_X0, paper
 
 __all__ = [
@@ -39,4 +40,5 @@ __all__ = [
     "paper",
     "relay_path",
     "triple_integrator",
+    "unstable_ring",
 ]
