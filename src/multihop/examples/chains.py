@@ -134,7 +134,7 @@ def triple_integrator(*, period: float = 0.1, rate: float = 1.0) -> Scenario:
     (3, 3, (0, 0, 1))
     """
     A = np.diag([1.0, 1.0], 1)
-    agents = (Agent("1", [[1.0, 0.0, 0.0]]), Agent("2", [[1.0, 0.0, 0.0]]),
+    agents = (Agent("1", np.array([[1.0, 0.0, 0.0]])), Agent("2", np.array([[1.0, 0.0, 0.0]])),
               Agent("3", np.zeros((0, 3))))
     edges = (("1", "3"), ("2", "3"), ("3", "1"), ("3", "2"))
     return Scenario(Plant(A), agents, Network(edges, period), DesignSpec(rate),

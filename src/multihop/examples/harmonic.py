@@ -97,7 +97,7 @@ def unstable_ring(sigma: float = 0.4, omega: float = 1.5, third: float = 0.2, *,
     """
     A = np.array([[sigma, omega, 0.0], [-omega, sigma, 0.0], [0.0, 0.0, third]])
     a, b, c = names
-    agents = (Agent(a, [[1.0, 0.0, 0.0]]), Agent(b, [[0.0, 0.0, 1.0]]),
+    agents = (Agent(a, np.array([[1.0, 0.0, 0.0]])), Agent(b, np.array([[0.0, 0.0, 1.0]])),
               Agent(c, np.zeros((0, 3))))
     edges = ((a, b), (b, c), (c, a))
     return Scenario(Plant(A), agents, Network(edges, period), DesignSpec(rate),

@@ -309,13 +309,12 @@ def certify_robust(
         failed = None
     period = _period_certificate(design, imp, ed, rate, t0) if use_map else (
         _words_certificate(design, imp, ed, rate, block, t0) if words else None)
-    overflow = period if isinstance(period, str) else None
-    if period is None or overflow is not None:
+    if not isinstance(period, Certificate):      # None, or a note: its bounds overflowed
         if block is None:
             assert failed is not None
             raise failed
-        if overflow is not None:
-            return dataclasses.replace(block, notes=(*block.notes, overflow))
+        if isinstance(period, str):
+            return dataclasses.replace(block, notes=(*block.notes, period))
         if period_map is None and _period_map_applies(imp, ed, True) and not use_map:
             note = (f"the exact period map was not tried: {ed.size} error states >"
                     f" {AUTO_LIMIT} (its cost grows like their cube); period_map=True tries"
