@@ -96,6 +96,22 @@ def drift_schedules(p: int, *, orders: int = 24, phases: int = 8, seed: int = 0
     ``p!`` when there are no more, else random ones), and ``phases`` random
     phase vectors (agent 1 at 0).
 
+    Parameters
+    ----------
+    p : int
+        Number of agents.
+    orders : int
+        Most firing orders.
+    phases : int
+        Random phase vectors.
+    seed : int
+        Seed of the random orders and phases.
+
+    Returns
+    -------
+    dict of str to tuple of float
+        Named phase vectors, in units of ``T``.
+
     Examples
     --------
     >>> s = drift_schedules(3, orders=6, phases=1)
@@ -273,6 +289,7 @@ def phased_gains(design: ObserverDesign, phases: Sequence[float], *, periods: in
     Parameters
     ----------
     design : ObserverDesign
+        The observer design (:func:`multihop.design`).
     phases : sequence of float
         Agent ``i`` exchanges at ``(k + phases[i]) T``, ``phases[i]`` in ``[0, 1)``.
     periods : int
@@ -286,6 +303,12 @@ def phased_gains(design: ObserverDesign, phases: Sequence[float], *, periods: in
         Ascent steps per output instant.
     seed : int
         Seed of the first output directions.
+
+    Returns
+    -------
+    tuple of float
+        ``(gamma_C, gamma_D)``: the largest ``sup |e|`` reached per unit ``|d|_inf`` and
+        per unit ``|w|_inf``.
 
     Examples
     --------
@@ -335,6 +358,24 @@ def phased_norm_sums(design: ObserverDesign, phases: Sequence[float], *, periods
     :mod:`multihop.certificate.direct`; where it exceeds a target on an
     admissible schedule, no bound that sums norms over rounds (as the nominal
     exact rung does) can meet that target for the declared set.
+
+    Parameters
+    ----------
+    design : ObserverDesign
+        The observer design (:func:`multihop.design`).
+    phases : sequence of float
+        Agent ``i`` exchanges at ``(k + phases[i]) T``, ``phases[i]`` in ``[0, 1)``.
+    periods : int
+        Horizon, in periods (the sums run back to ``t = 0``).
+    steps : int
+        Cells of the held disturbance per period (the firing instants added).
+    outputs : int
+        Output instants tried in the last period (and the end of the horizon).
+
+    Returns
+    -------
+    tuple of float
+        ``(gamma_C, gamma_D)`` of this kind of bound on this schedule.
 
     Examples
     --------
@@ -387,6 +428,7 @@ def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
     Parameters
     ----------
     design : ObserverDesign
+        The observer design (:func:`multihop.design`).
     imp : Imperfections, optional
         Jitter only (or nothing: the nominal network, the synchronous schedule).
         Under jitter every phased schedule is admissible (module docstring):
@@ -394,8 +436,16 @@ def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
     schedules : mapping of str to phases, optional
         Named phase vectors (units of ``T``); they must include ``"synchronous"``
         or it is added.
-    periods, steps, outputs, iterations, seed
-        As :func:`phased_gains`.
+    periods : int
+        Horizon of each schedule, in periods (as :func:`phased_gains`).
+    steps : int
+        Cells of the held disturbance per period.
+    outputs : int
+        Output instants tried in the last period.
+    iterations : int
+        Ascent steps per output instant.
+    seed : int
+        Seed of the first output directions and of :func:`drift_schedules`.
     norm_sums : bool
         Also evaluate :func:`phased_norm_sums` on every schedule.
 
