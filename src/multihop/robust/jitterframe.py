@@ -31,56 +31,10 @@ refused with the agents named, and the block certificate stays.
 
 One timer, every interval in ``[T - eps, T + eps]``
 ---------------------------------------------------
-With ``E_s = expm(A s)`` and ``N(tau) = e^{r tau} J E_tau``, the error at
-``t = tau_1 + ... + tau_m + s`` (``s`` in the current interval, ``s < T +
-eps``; the first interval is a jitter interval too, as the simulator's timer
-from phase 0) is ``e^{r t} e(t) = O(s) N(tau_m) ... N(tau_1) e(0)``, ``O(s) =
-e^{r s} E_s``. The worst transient is the sup over every sequence.
-
-*Cells.* ``[T - eps, T + eps]`` is cut into ``G`` cells ``[tau_g, tau_g + h]``;
-in a cell ``N(tau) = N_g (I + Delta)`` with ``Delta = e^{r d} E_d - I = Psi A~``,
-``A~ = A + r I``, ``Psi = int_0^d e^{r u} E_u du`` (a function of ``A``: it
-commutes with ``A~``), ``|Psi|_P <= psi = h e^{(mu_P(A) + r) h}`` in a metric
-``P`` in which the nominal map ``N_T`` contracts (``P = sum_m rho0^{-2m}
-(N_T^m)^T N_T^m``, ``mu_P`` the log-norm of ``A`` in it). For every ``X >= 0``,
-``X = N_g^T Y N_g``,
-
-    N(tau)^T Y N(tau) <= (1 + theta) X + (1 + 1/theta) e_g P,
-    e_g = psi^2 lambda_P((N_g A~)^T Y (N_g A~)),
-
-(``(a + b)(a + b)^T <= (1 + theta) a a^T + (1 + 1/theta) b b^T``, ``Delta^T X
-Delta = Psi^T (A~^T X A~) Psi``, ``lambda_P(M) = lambda_max(P^{-1/2} M
-P^{-1/2})``, ``theta = sqrt(e_g / lambda_P(X))``). The metric keeps the
-inflation in the directions the nominal map contracts: in the Euclidean one a
-strongly non-normal period map (fast local observers) turns it into growth.
-``L(Y)`` is a Loewner upper bound of the ``G`` cells' bounds, merged pairwise
-by ``Y + (C - Y)_+`` (the positive part: ``>= Y`` and ``>= C``). By induction
-``P_m^T O^T O P_m <= L^m(O^T O)`` for every product ``P_m`` of ``m``
-intervals: only the monotonicity of congruence is used.
-
-*Head and tail.* ``Z_m = L^m(I)`` bounds every product of ``m`` intervals:
-``|P_m|^2 <= c_m = lambda_max(Z_m)``. With ``K`` the first ``m`` with ``c =
-c_K < 1``, a product of ``l + jK`` intervals splits into ``j`` blocks of
-``K`` (applied first) and ``l``, so its output is at most ``c^{j/2}`` times
-an output of ``l`` intervals: ``kappa`` is the sup over ``m < H`` (``H >= K``),
-and ``sqrt(c)`` times the outputs of ``l in [H - K, H)`` bound the rest.
-
-*Between grid points.* The ``s`` grid is refined until ``phi(h_s) <=``
-:data:`PHI_TARGET`; the forms of :data:`S_GROUPS` groups of consecutive points are
-merged (upper bounds) before they are iterated. For ``s in [s_a, s_a + h_s]``,
-``|E_s y| <= phi(h_s) |E_{s_a} y|`` (:func:`multihop.blockflow.sup_flow_norm`)
-and ``e^{r s} <= e^{r s_a} e^{r h_s}``; for a row block ``Q`` (several receivers) ``Q E_s = Q
-E_{s_a} + Q E_{s_a} (E_d - I)`` adds ``(e^{|A| h_s} - 1) |E_{s_a} y|``.
-
-*Gains* (rate 0, the same forms): ``gamma_D = sup_s sum_m sup |O(s) P_m S|``
-(the noise enters after the jump, ``S``); ``gamma_C`` adds, per completed
-interval, ``int_0^{T + eps} |O(s) P_m J E_v R| dv`` (per cell the smaller of a
-trapezoid plus the Lipschitz remainder ``h_v^2 / 4 |X E_{v_b}| phi(h_v) |A R|``
-and the trapezoid of the first-order part ``E_{v_b} (R + d A R)``, convex in
-``d``, plus ``h_v^3 / 6 |X E_{v_b}| phi(h_v) |A^2 R|``; the integrand
-being non-negative the interval's own length can be replaced by ``T + eps``)
-and the current interval ``int_0^s |E_v R| dv``. The tails beyond the
-computed terms are the geometric ones of ``c`` at rate 0, added.
+The products of one linear hybrid system driven by one jittered timer (cells
+of the interval range with a rigorous inflation, Loewner upper bounds, the
+head and the tail, the gains) are :mod:`.onetimer`'s; its docstring has the
+proofs.
 
 Cascade on the flowing signal
 -----------------------------
@@ -146,42 +100,22 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from ..blockflow import sup_flow_norm
 from ..errordyn import ErrorDynamics
 from ..exceptions import CertificateError
 from .framepartition import FramePartition, agents_of, frame_partition
 from .jitterhead import head_kappa
 from .jittersplit import image_norms, input_coefficient
-from .loewner import contraction_metric as _metric
 from .loewner import lambda_max as _lmax
-from .loewner import loewner_upper as _upper
+from .onetimer import Between, OneTimer, contract, gains, kappas, outputs
 from .periodmap import ROUNDING as _INFL
-from .periodmap import TAIL_RTOL
 
 __all__ = ["FrameConstants", "FramePartition", "frame_constants", "frame_partition"]
 
 Array = NDArray[np.float64]
 Index = NDArray[np.int64]
 
-#: target inflation ``eta`` of one interval cell (sets the number of cells)
-CELL_ETA = 0.004
-#: most interval cells
-MAX_CELLS = 96
 #: most cells for the whole error as one system (beyond: the cascade alone)
 WHOLE_CELLS = 96
-#: most intervals iterated (the route gives up beyond: the block certificate stays)
-MAX_STEPS = 4000
-#: intervals without progress of the contraction bound after which the route gives up
-STALL = 150
-#: cells of the current interval ``s``: at least this many, refined until ``phi(h_s) <=
-#: PHI_TARGET`` (at most :data:`S_MAX`)
-S_GRID = 32
-S_MAX = 512
-#: the fine ``s`` forms are merged (Loewner upper bounds) into this many groups
-S_GROUPS = 32
-PHI_TARGET = 1.02
-#: cells of the flow input ``v`` over one interval (trapezoid + Lipschitz remainder)
-V_GRID = 32
 
 ARGUMENT = ("per receiving agent's own event frame: exact products over its intervals"
             " in [T - eps, T + eps] (cells with a rigorous inflation, Loewner upper"
@@ -224,256 +158,6 @@ class FrameConstants:
     head_rounds: int = 0
 
 
-class _Timer:
-    """One linear hybrid system driven by one jittered timer (see the module docstring)."""
-
-    def __init__(self, A: Array, J: Array, R: Array, S: Array, T: float, eps: float) -> None:
-        self.A, self.J, self.R, self.S, self.T, self.eps = A, J, R, S, T, eps
-        self.N = A.shape[0]
-        self.normA = float(np.linalg.norm(A, 2)) * _INFL
-        grid = S_GRID
-        while True:
-            self.hs = (T + eps) / grid
-            self.phi = float(sup_flow_norm(A[None], self.hs)[0]) if self.N else 1.0
-            if self.phi <= PHI_TARGET or grid >= S_MAX:
-                break
-            grid *= 2
-        self.grid = grid
-        self.per = grid // S_GROUPS if grid > S_GROUPS else 1   # fine cells per group
-        self.groups = grid // self.per
-        self.s = np.arange(grid) * self.hs
-        self.Es = _powers(sla.expm(A * self.hs), grid + 1)
-
-    def cells(self, rate: float) -> _Cells:
-        """The interval cells at ``rate`` (see :class:`_Cells`)."""
-        eps, T = self.eps, self.T
-        At = self.A + rate * np.eye(self.N)
-        NT = math.exp(rate * T) * self.J @ sla.expm(self.A * T)
-        P, Pm = _metric(NT)
-        ratio = math.sqrt(float(_lmax((Pm @ (NT @ At).T @ P @ (NT @ At) @ Pm)[None])[0])
-                          / float(_lmax((Pm @ NT.T @ P @ NT @ Pm)[None])[0]))
-        G = 1 if eps == 0 else int(min(MAX_CELLS, max(1, math.ceil(2 * eps * ratio / CELL_ETA))))
-        h = 2 * eps / G
-        taus = T - eps + np.arange(G) * h
-        Ng = np.stack([math.exp(rate * t) * self.J @ sla.expm(self.A * t) for t in taus])
-        # |E_u|_P <= e^{mu_P(A) u}: the log-norm of P^{1/2} A P^{-1/2}
-        Ph = sla.sqrtm(P).real
-        B = Ph @ self.A @ Pm
-        muP = float(np.linalg.eigvalsh((B + B.T) / 2)[-1]) if self.N else 0.0
-        psi = h * math.exp((max(muP, 0.0) + abs(rate)) * h) * _INFL
-        return _Cells(Ng, Ng @ At[None], psi, P, Pm)
-
-    def iterate(self, Y: Array, rate: float, steps: int) -> tuple[list[Array], list[float]]:
-        """``L^m(Y)`` for ``m < steps`` (``Y`` a stack), and ``c_m`` from ``Z_m = L^m(I)``."""
-        cells = self.cells(rate)
-        stack = np.concatenate([np.eye(self.N)[None], Y])
-        forms, cs = [], []
-        for _ in range(steps):
-            forms.append(stack[1:])
-            cs.append(_lmax(stack[:1])[0])
-            stack = _step(stack, cells)
-        return forms, cs
-
-
-@dataclass(frozen=True)
-class _Cells:
-    """Interval cells ``[tau_g, tau_g + h]`` and the metric of their inflation.
-
-    In a cell ``N(tau) = N_g (I + Delta)``, ``Delta = Psi (A + r I)``, ``Psi = int_0^d
-    e^{r u} E_u du`` (commutes with ``A``), ``|Psi|_P <= psi``.
-    """
-
-    Ng: Array
-    NgA: Array
-    psi: float
-    P: Array
-    Pm: Array  # P^{-1/2}
-
-
-def _powers(E: Array, k: int) -> Array:
-    """``E^0, ..., E^{k - 1}`` (``expm(A j h)``: exact up to rounding)."""
-    out = np.empty((k, *E.shape))
-    out[0] = np.eye(E.shape[0])
-    for j in range(1, k):
-        out[j] = out[j - 1] @ E
-    return out
-
-
-def _step(Y: Array, cells: _Cells) -> Array:
-    """``L(Y)``: the cells' bounds merged into one Loewner upper bound (batched over ``Y``).
-
-    Per cell ``X = N_g^T Y N_g`` and ``Delta^T X Delta = Psi^T (A~^T X A~) Psi <= e_g P``,
-    ``e_g = psi^2 lambda_P((N_g A~)^T Y (N_g A~))`` (``lambda_P(M) = lambda_max(P^{-1/2} M
-    P^{-1/2})``), so ``(I + Delta)^T X (I + Delta) <= (1 + theta) X + (1 + 1/theta) e_g P``
-    with ``theta = sqrt(e_g / lambda_P(X))``.
-    """
-    Ng, NA = cells.Ng[:, None], cells.NgA[:, None]              # (G, 1, N, N)
-    X = np.swapaxes(Ng, -1, -2) @ Y[None] @ Ng                     # (G, F, N, N)
-    X = (X + np.swapaxes(X, -1, -2)) / 2
-    if cells.psi > 0:
-        Pm = cells.Pm
-        lx = _lmax(Pm @ X @ Pm)
-        e = cells.psi ** 2 * _lmax(Pm @ (np.swapaxes(NA, -1, -2) @ Y[None] @ NA) @ Pm)
-        th = np.sqrt(e / lx)
-        X = (1 + th)[..., None, None] * X + ((1 + 1 / np.maximum(th, 1e-300)) * e
-                                              )[..., None, None] * cells.P
-    while X.shape[0] > 1:  # merge the cells pairwise (any order gives an upper bound)
-        odd = X[-1:] if X.shape[0] % 2 else X[:0]
-        half = X.shape[0] // 2
-        X = np.concatenate([_upper(X[:half], X[half:2 * half]), odd])
-    out = X[0]
-    return out + 1e-12 * _lmax(out)[:, None, None] * np.eye(Y.shape[-1])
-
-
-def _contract(tm: _Timer, rate: float, target: float = 1.0) -> tuple[int, float, float]:
-    """``(K, c, limit)``: ``c = lambda_max(L^K(I)) < target`` (every ``K``-product)."""
-    cells = tm.cells(rate)
-    Z = np.eye(tm.N)[None]
-    lim = -math.inf
-    best, since = math.inf, 0
-    for m in range(1, MAX_STEPS + 1):
-        Z = _step(Z, cells)
-        c = float(_lmax(Z)[0])
-        lim = max(lim, -math.log(c) / (2 * m * tm.T) + rate) if c > 0 else math.inf
-        if c < target:
-            return m, c, lim
-        # stalled: no progress over STALL intervals (the bound will not reach the target)
-        best, since = (c, 0) if c < best * (1 - 1e-3) else (best, since + 1)
-        if not math.isfinite(c) or c > 1e200 or since > STALL:
-            break
-    raise CertificateError(f"the products over the intervals in [T - eps, T + eps] do not"
-                           f" contract at rate {rate:.6g} (bound stalled after {m}"
-                           " intervals)")
-
-
-def _outputs(tm: _Timer, rate: float, rows: Index | None) -> Array:
-    """``O(s_a)^T O(s_a)`` merged per group of fine cells: the rows, then (with a row
-    block) every row."""
-    w = np.exp(2 * rate * tm.s)[:, None, None]
-    Es = tm.Es[:-1]
-    full = _group(tm, w * (np.swapaxes(Es, 1, 2) @ Es))
-    if rows is None:
-        return full
-    Er = Es[:, rows]
-    return np.concatenate([_group(tm, w * (np.swapaxes(Er, 1, 2) @ Er)), full])
-
-
-def _group(tm: _Timer, Y: Array) -> Array:
-    """One Loewner upper bound per group of ``tm.per`` consecutive forms."""
-    Y = Y.reshape(tm.groups, tm.per, *Y.shape[1:])
-    out = Y[:, 0]
-    for k in range(1, tm.per):
-        out = _upper(out, Y[:, k])
-    return out
-
-
-class _Between:
-    """Bound for ``s`` in a grid cell from the forms at its left end (module docstring)."""
-
-    def __init__(self, tm: _Timer, rate: float, rows: Index | None) -> None:
-        self.split = rows is not None
-        self.w = math.exp(abs(rate) * tm.hs)
-        self.phi = tm.phi
-        self.eta = math.expm1(tm.normA * tm.hs)
-        self.S = tm.groups
-
-    def __call__(self, vals: Array) -> Array:
-        """``vals``: per form (rows, then every row), the same functional."""
-        if not self.split:
-            return self.w * self.phi * vals
-        return self.w * (vals[:self.S] + self.eta * vals[self.S:])
-
-
-def _kappas(tm: _Timer, rate: float, rows: Index | None,
-            colsets: list[Index | None]) -> tuple[list[float], int, float]:
-    """Worst weighted transient of the rows, per column set; ``K`` and ``sqrt(c)``."""
-    K, c, _ = _contract(tm, rate)
-    # H = K suffices for the full columns (the tail is sqrt(c) times the head); a column
-    # block's head can be much smaller than its tail term: there H = 2 K
-    H = K if all(cols is None for cols in colsets) else 2 * K
-    forms, _ = tm.iterate(_outputs(tm, rate, rows), rate, H)
-    btw = _Between(tm, rate, rows)
-    full = np.array([btw(np.sqrt(_lmax(Y))).max() for Y in forms])
-    tail = math.sqrt(c) * float(full[H - K:].max())
-    out = []
-    for cols in colsets:
-        if cols is None:
-            head = float(full.max())
-        else:
-            head = max(float(btw(np.sqrt(_lmax(Y[:, cols][:, :, cols]))).max())
-                       for Y in forms)
-        out.append(max(head, tail) * _INFL)
-    return out, K, math.sqrt(c)
-
-
-def _gains(tm: _Timer, rows: Index | None) -> tuple[float, float, float]:
-    """``(gamma_C, gamma_D, limit)`` of the rows (rate 0; module docstring)."""
-    K0, c0, lim = _contract(tm, 0.0, 0.25)
-    geo = math.sqrt(c0) / (1 - math.sqrt(c0))
-    cells = tm.cells(0.0)
-    btw = _Between(tm, 0.0, rows)
-    hv = (tm.T + tm.eps) / V_GRID
-    Ev = _powers(sla.expm(tm.A * hv), V_GRID + 1)
-    JE = tm.J[None] @ Ev
-    M = JE @ tm.R[None]                                                    # (V + 1, N, k)
-    nJE = np.linalg.norm(JE, 2, axis=(1, 2)) * _INFL
-    nAR = float(np.linalg.norm(tm.A @ tm.R, 2)) * _INFL if tm.R.size else 0.0
-    phiv = float(sup_flow_norm(tm.A[None], hv)[0]) if tm.N else 1.0
-    lipR = phiv * nAR
-    # first-order part E_{v_b} (R + d A R) (its norm is convex in d: trapezoid) and the
-    # remainder |(E_d - I - d A) R| <= d^2 / 2 phi |A^2 R| (integral hv^3 / 6 phi |A^2 R|)
-    ML = JE[:-1] @ (tm.R + hv * tm.A @ tm.R)[None]
-    rem3 = hv ** 3 / 6 * phiv * float(np.linalg.norm(tm.A @ tm.A @ tm.R, 2)) * _INFL \
-        if tm.R.size else 0.0
-    nS = float(np.linalg.norm(tm.S, 2)) if tm.S.size else 0.0
-    # int_0^{T + eps} |J E_v R| dv (per unit output norm): the tail of gamma_C
-    cmax = float(np.sum(hv * (np.linalg.norm(M[:-1], 2, axis=(1, 2))
-                              + np.linalg.norm(M[1:], 2, axis=(1, 2))) / 2
-                        + hv * hv / 4 * nJE[:-1] * lipR)) if tm.R.size else 0.0
-    cur = _current(tm, rows, tm.phi * nAR)
-    stack = _outputs(tm, 0.0, rows)
-    sum_c = np.zeros(tm.groups)
-    sum_d = np.zeros(tm.groups)
-    hist: list[Array] = []
-    for m in range(MAX_STEPS):
-        lam = _lmax(stack)
-        nrm = np.sqrt(lam)
-        if tm.S.size:
-            sum_d += btw(np.sqrt(_lmax(tm.S.T[None] @ stack @ tm.S[None])))
-        if tm.R.size:
-            f = np.sqrt(_lmax(np.swapaxes(M, 1, 2)[None] @ stack[:, None] @ M[None]))
-            g = np.sqrt(_lmax(np.swapaxes(ML, 1, 2)[None] @ stack[:, None] @ ML[None]))
-            cell = np.minimum(hv * (f[:, :-1] + f[:, 1:]) / 2 + hv * hv / 4 * nrm[:, None]
-                              * nJE[None, :-1] * lipR,
-                              hv * (f[:, :-1] + g) / 2 + rem3 * nrm[:, None] * nJE[None, :-1])
-            sum_c += btw(cell.sum(axis=1))
-        hist.append(btw(nrm))
-        if m + 1 >= K0:
-            back = np.sum(hist[-K0:], axis=0)
-            tc, td = geo * cmax * back, geo * nS * back
-            if np.all(tc <= TAIL_RTOL * np.maximum(sum_c, 1e-300) + (sum_c == 0) * tc) and \
-                    np.all(td <= TAIL_RTOL * np.maximum(sum_d, 1e-300) + (sum_d == 0) * td):
-                break
-        stack = _step(stack, cells)
-    else:
-        back = np.sum(hist[-K0:], axis=0)
-        tc, td = geo * cmax * back, geo * nS * back
-    gc = float(np.max(cur + sum_c + tc)) * _INFL
-    gd = float(np.max(sum_d + td)) * _INFL
-    return gc, gd, lim
-
-
-def _current(tm: _Timer, rows: Index | None, lipR: float) -> Array:
-    """``int_0^{s_a + h_s} |Q E_v R| dv`` per cell ``a`` (trapezoid + Lipschitz remainder)."""
-    if not tm.R.size:
-        return np.zeros(tm.groups)
-    Q = tm.Es if rows is None else tm.Es[:, rows]
-    f = np.linalg.norm(Q @ tm.R[None], 2, axis=(1, 2))
-    nQ = np.linalg.norm(Q, 2, axis=(1, 2))
-    cell = tm.hs * (f[:-1] + f[1:]) / 2 + tm.hs ** 2 / 4 * nQ[:-1] * lipR
-    return np.cumsum(cell)[tm.per - 1::tm.per] * _INFL    # at the end of each group
-
-
 class _Flowing:
     """The coordinates that never jump: ``x_F(t) = expm(A_F t) x_F(0)`` on a fine grid."""
 
@@ -484,7 +168,7 @@ class _Flowing:
             raise CertificateError(f"the coordinates that never jump decay at rate {-slow:.6g},"
                                    f" not faster than {rate:.6g}: the event-frame route"
                                    " needs them faster")
-        tm = _Timer(A, np.eye(self.n), R, np.zeros((self.n, 0)), T, eps)
+        tm = OneTimer(A, np.eye(self.n), R, np.zeros((self.n, 0)), T, eps)
         h, per = tm.hs, tm.grid
         E1 = sla.expm(A * h)
         self.T, self.eps, self.rate, self.h = T, eps, rate, h
@@ -569,11 +253,11 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
     own = np.arange(F.size, z.size)
     Fz = np.arange(F.size)
     Az, Jz = A[np.ix_(z, z)], J[np.ix_(z, z)]
-    tj = _Timer(A[np.ix_(rows, rows)], J[np.ix_(rows, rows)], R[rows], S[rows], T, eps)
-    K, c, _ = _contract(tj, rate)
+    tj = OneTimer(A[np.ix_(rows, rows)], J[np.ix_(rows, rows)], R[rows], S[rows], T, eps)
+    K, c, _ = contract(tj, rate)
     L = max(4 * K, 64)
-    forms, _ = tj.iterate(_outputs(tj, rate, None), rate, 2 * K)
-    btw = _Between(tj, rate, None)
+    forms, _ = tj.iterate(outputs(tj, rate, None), rate, 2 * K)
+    btw = Between(tj, rate, None)
     kap = [float(btw(np.sqrt(_lmax(Y))).max()) for Y in forms]
     while len(kap) < L:
         kap.append(kap[-K] * math.sqrt(c))
@@ -604,9 +288,9 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
         hb = [mu * fk for fk in f[:M]]             # h_k <= mu f_{k-1}, k = 1 .. M
         b = min(b, input_coefficient(kap, K, math.sqrt(c), h, hb, mu * f_tail))
     # gains: the receiver's own inputs, and the flowing response (|x_F| <= c_F |d|) as input
-    gc, gd, _ = _gains(tj, None)
-    te = _Timer(tj.A, tj.J, np.zeros((rows.size, 0)), np.eye(rows.size), T, eps)
-    _, sum_states, _ = _gains(te, None)          # sup_s sum_m sup |O(s) P_m|
+    gc, gd, _ = gains(tj, None)
+    te = OneTimer(tj.A, tj.J, np.zeros((rows.size, 0)), np.eye(rows.size), T, eps)
+    _, sum_states, _ = gains(te, None)          # sup_s sum_m sup |O(s) P_m|
     H, D, B = J[np.ix_(rows, F)], J[np.ix_(rows, rows)], A[np.ix_(rows, F)]
     # int_0^{T + eps} |E_J(v) B| dv <= (T + eps) sup_v |E_J(v)| |B|
     iota = (T + eps) * _sup_rows(tj.A, tj.J, np.arange(rows.size), np.arange(rows.size),
@@ -623,8 +307,8 @@ def _receiver(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T: 
         nB = float(np.linalg.norm(Bj, 2)) * _INFL
         head = sum(float(btw(np.sqrt(_lmax(Bj.T[None] @ Y @ Bj[None]))).max()) for Y in forms)
         sks.append(min(sum_kap * nB, (head + tail_kap * nB) * _INFL))
-        tb = _Timer(tj.A, tj.J, np.zeros((rows.size, 0)), Bj, T, eps)
-        s0s.append(min(sum_states * nB, _gains(tb, None)[1]))
+        tb = OneTimer(tj.A, tj.J, np.zeros((rows.size, 0)), Bj, T, eps)
+        s0s.append(min(sum_states * nB, gains(tb, None)[1]))
     return a, b * _INFL, gc * _INFL, gd, K, q, sks, s0s
 
 
@@ -652,7 +336,7 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float,
     ------
     CertificateError
         The route does not apply (:func:`frame_partition`: the reason), or the
-        products do not contract at ``rate`` within :data:`MAX_STEPS` intervals.
+        products do not contract at ``rate`` within :data:`.onetimer.MAX_STEPS` intervals.
 
     Examples
     --------
@@ -702,13 +386,13 @@ def frame_constants(ed: ErrorDynamics, jitter: float, rate: float,
 def _whole(A: Array, J: Array, R: Array, S: Array, T: float, eps: float, rate: float,
            receivers: int) -> FrameConstants:
     """The whole error as one timer's system (at most one receiver)."""
-    tm = _Timer(A, J, R, S, T, eps)
+    tm = OneTimer(A, J, R, S, T, eps)
     Ng = tm.cells(rate).Ng
     if Ng.shape[0] > WHOLE_CELLS:
         raise CertificateError(f"{Ng.shape[0]} interval cells: the whole-error products are"
                                " left to the cascade")
-    (kappa,), K, con = _kappas(tm, rate, None, [None])
-    gc, gd, _ = _gains(tm, None)
+    (kappa,), K, con = kappas(tm, rate, None, [None])
+    gc, gd, _ = gains(tm, None)
     return FrameConstants(rate, kappa, gc, gd, receivers, Ng.shape[0], K, con,
                           rate - math.log(con) / (K * T))
 
@@ -736,12 +420,12 @@ def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T:
     own: the rest cannot reach it)."""
     Fi = _inputs(A, J, F, rows)
     z = np.concatenate([Fi, rows])
-    tm = _Timer(A[np.ix_(z, z)], J[np.ix_(z, z)], R[z], S[z], T, eps)
+    tm = OneTimer(A[np.ix_(z, z)], J[np.ix_(z, z)], R[z], S[z], T, eps)
     own = np.arange(Fi.size, z.size)
     try:
         if tm.cells(rate).Ng.shape[0] > WHOLE_CELLS:
             return best
-        (a, b), _, _ = _kappas(tm, rate, own, [own, np.arange(Fi.size)])
+        (a, b), _, _ = kappas(tm, rate, own, [own, np.arange(Fi.size)])
     except CertificateError:
         return best
     # the gains stay the cascade's: theirs from these products cost several times more
