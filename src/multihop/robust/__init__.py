@@ -18,6 +18,8 @@ module                    job
 :mod:`.framepartition`    where the event frames apply: flowing and jumping
                           coordinates, the reads between receivers
 :mod:`.jitterframe`       jitter where the firing order cannot matter (event frames)
+:mod:`.onetimer`          one hybrid system on one jittered timer: the products over
+                          its intervals, the event frames' building block
 :mod:`.jitterhead`        several receivers, small jitter: a head of rounds over the
                           firing orders, the event frames after it
 :mod:`.jittersplit`       finer event frames: a receiver's decoupled components, the
