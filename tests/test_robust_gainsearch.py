@@ -67,6 +67,7 @@ def test_the_nominal_certificate_is_never_beaten(paper):
     assert 0 < res.gamma_d <= cert.gamma_d * REL
 
 
+@pytest.mark.slow  # ~2 s: four schedules on a fine grid (the fast tier stays under a minute)
 def test_the_norm_sums_bound_the_reached_gains_and_stay_below_the_nominal_rung(paper):
     """Triangle inequality on the same grid; the exact rung sums integrals of the same norms."""
     for ph in ([0.0] * 4, [0.0, 0.3, 0.6, 0.9]):
