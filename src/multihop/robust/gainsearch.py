@@ -139,9 +139,10 @@ class _Plan:
 
     def __init__(self, design: ObserverDesign, phases: Sequence[float], periods: int,
                  steps: int) -> None:
-        mats = ObserverMatrices.from_design(design)
+        mats = ObserverMatrices.cached(design)    # step maps shared by every schedule
         self.mats, self.disc = mats, Discretisation(mats, held=True)
         T = design.period
+        self.T, self.periods = T, periods
         p, n = mats.p, mats.n
         self.p, self.n, self.m = p, n, mats.B.shape[2]
         horizon = periods * T
@@ -164,6 +165,13 @@ class _Plan:
             C[i * n:(i + 1) * n, :n] = np.eye(n)
             C[i * n:(i + 1) * n, n + i * n:n + (i + 1) * n] = -np.eye(n)
         self.C = C
+
+    def outputs(self, count: int) -> list[int]:
+        """Indices of ``count`` output instants spread over the last period, and the end."""
+        T, last = self.T, self.t.size - 1
+        ks = {min(int(np.searchsorted(self.t, (self.periods - 1 + s) * T - 1e-12 * T)), last)
+              for s in np.linspace(0.0, 1.0, count, endpoint=False)}
+        return sorted(ks | {last})
 
     def step(self, h: float) -> tuple[Array, Array]:
         """``(F, G)``: the state ``(x, xhat)`` and held ``d`` over a step ``h``."""
@@ -321,10 +329,7 @@ def phased_gains(design: ObserverDesign, phases: Sequence[float], *, periods: in
     p = design.scenario.p
     plan = _Plan(design, _phases(design, phases).tolist(), periods, steps)
     rng = np.random.default_rng(seed)
-    T = design.period
-    lasts = sorted({int(np.searchsorted(plan.t, (periods - 1 + s) * T - 1e-12 * T))
-                    for s in np.linspace(0.0, 1.0, outputs, endpoint=False)})
-    lasts = sorted({min(k, plan.t.size - 1) for k in lasts} | {plan.t.size - 1})
+    lasts = plan.outputs(outputs)
     out = {}
     for which in ("c", "d"):
         best = 0.0
@@ -386,10 +391,7 @@ def phased_norm_sums(design: ObserverDesign, phases: Sequence[float], *, periods
     True
     """
     plan = _Plan(design, _phases(design, phases).tolist(), periods, steps)
-    T = design.period
-    lasts = sorted({int(np.searchsorted(plan.t, (periods - 1 + s) * T - 1e-12 * T))
-                    for s in np.linspace(0.0, 1.0, outputs, endpoint=False)}
-                   | {plan.t.size - 1})
+    lasts = plan.outputs(outputs)
     best_c = best_d = 0.0
     ends = [(k, False) for k in lasts] + [(k, True) for k in lasts if k in plan.firing]
     for last, before in ends:           # before: the left limit at a jump (sup over t has it)
