@@ -151,6 +151,7 @@ def measure_gains(only: tuple[str, ...] = ()) -> list[dict[str, Any]]:
                      "found_c": res.gamma_c, "found_d": res.gamma_d,
                      "schedule_c": res.schedule_c, "schedule_d": res.schedule_d,
                      "sync_c": res.synchronous_c, "sync_d": res.synchronous_d,
+                     "paired_d": res.paired_d,
                      "norm_sum_c": res.norm_sum_c, "norm_sum_d": res.norm_sum_d,
                      "tried": res.tried, "seconds_certify": t1 - t0, "seconds_search": t2 - t1,
                      "source": getattr(rob.details, "source", None), "measured": when})
@@ -270,24 +271,23 @@ NOTES = """### Which argument gave each row; why targets are missed
   it: kappa and the rate within 1.1x of the nominal on the paper example and
   on a 4-agent relay path (`tests/test_robust_jitterframe.py`); the exact
   simulator realises a firing-order word above the nominal transient and
-  below the bound. The gains gamma_C and gamma_D are not within 1.1x (the
-  gains table above): they are sups over all time, and from a zero error the
-  timers can drift, with no input, to any phases and firing order before the
-  disturbance acts. The gains search (`robust.gainsearch`) shows that drifted
-  phases and firing orders do reach more than synchronous timers, so the
-  limit of a sound gain is the sup over phases and orders, not the nominal
-  gain; what it reaches stays below 1.1x the nominal certificate's gains,
-  so that target is not excluded by the truth, but the chained bound (each
-  receiver's worst instant apart, summed in squares) does not reach it. The
-  "norm sums" columns say how far a bound of the nominal exact rung's kind
-  (operator norms summed over cells and rounds, on each phased schedule) can
-  go: for gamma_C they stay below 1.1x the nominal on the schedules tried (both
-  rows at 1e-6), so a bound covering the torus of phase offsets jointly could
-  meet the target; for gamma_D on the paper example a firing order already
-  puts them above it, so no bound of that kind can there, and the target
-  would need the exact induced norm of the noise-to-error map, which the
-  nominal rung does not compute either (on the relay path they stay just
-  below it).
+  below the bound. The gains are sups over all time, and from a zero error
+  the timers drift, with no input, to any phases and firing order before the
+  inputs act, and apart by whole periods: then no two agents' exchanges in
+  the last tens of periods share a round index, and each agent's noise of
+  norm 1 per exchange is admissible (`robust.gainsearch`, "rounds
+  unpaired"). gamma_C: each receiver's gain now comes from its one-timer
+  system with the flowing coordinates it reads (their response inside the
+  state, where the cascade took it as an input of size `c_F`), which met
+  the target on both rows at 1e-6 (the table; before, 1.4-1.8x; tests in
+  `tests/test_robust_jitterframe.py`). gamma_D: the
+  target is not attainable. With the rounds unpaired the simulator reaches
+  more than 1.1x the nominal gamma_D on both rows (the summary line above), so
+  every sound certificate at jitter 1e-6 is above it; the nominal gamma_D
+  holds only because without jitter a round is one instant and the agents'
+  noises share its unit norm. The chain of reads' gamma_D is within the
+  ratio column of what the search reaches: it is the limit
+  (`tests/test_robust_gainsearch.py`).
 * **At most M consecutive losses (`robust.losswords`, argument "loss
   words").** Without jitter and delay the error is a constrained switched
   system `x+ = Q_L x` (`Q_L` affine in the delivery bits; on every edge at
@@ -327,11 +327,15 @@ def gains_markdown(rows: list[dict[str, Any]]) -> list[str]:
            " gain is never below the search's; the ratio bounds the certificate's"
            " conservatism. \"norm sums\": the nominal certificate's kind of bound (a sum of"
            " operator norms over cells and rounds, `phased_norm_sums`) at the worst of the"
-           " same schedules: no bound of that kind is below it. Target at jitter 1e-6: each"
-           " robust gain within 1.1x of the nominal one.", "",
+           " same schedules: no bound of that kind is below it. gamma_D found: with the"
+           " rounds unpaired (each agent's noise of norm 1 per exchange: admissible under"
+           " jitter, the timers drift apart by whole periods; `robust.gainsearch`), in"
+           " brackets the noise paired per round and the synchronous schedule's. Target at"
+           " jitter 1e-6: each robust gain within 1.1x of the nominal one.", "",
            "| case | gamma_C robust | nominal | found (synchronous) | worst phases | ratio |"
-           " norm sums | gamma_D robust | nominal | found (synchronous) | worst phases |"
-           " ratio | norm sums | robust / nominal (C, D) | s, certify | s, search |",
+           " norm sums | gamma_D robust | nominal | found, unpaired (paired; synchronous) |"
+           " worst phases | ratio | norm sums | robust / nominal (C, D) | s, certify |"
+           " s, search |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(
@@ -339,7 +343,8 @@ def gains_markdown(rows: list[dict[str, Any]]) -> list[str]:
             f" {r['found_c']:.4g} ({r['sync_c']:.4g}) | {r['schedule_c']} |"
             f" {r['robust_c'] / r['found_c']:.3g}x | {r['norm_sum_c']:.4g} |"
             f" {r['robust_d']:.4g} |"
-            f" {r['nominal_d']:.4g} | {r['found_d']:.4g} ({r['sync_d']:.4g}) |"
+            f" {r['nominal_d']:.4g} | {r['found_d']:.4g} ({r.get('paired_d', math.nan):.4g};"
+            f" {r['sync_d']:.4g}) |"
             f" {r['schedule_d']} | {r['robust_d'] / r['found_d']:.3g}x |"
             f" {r['norm_sum_d']:.4g} |"
             f" {r['robust_c'] / r['nominal_c']:.3g}, {r['robust_d'] / r['nominal_d']:.3g} |"
@@ -348,12 +353,20 @@ def gains_markdown(rows: list[dict[str, Any]]) -> list[str]:
     beaten = [r["case"] for r in rows
               if r["found_c"] > r["robust_c"] * tol or r["found_d"] > r["robust_d"] * tol]
     limit = [r for r in rows if "1e-6" in r["case"]]
-    met = [r["case"] for r in limit
-           if r["robust_c"] <= 1.1 * r["nominal_c"] and r["robust_d"] <= 1.1 * r["nominal_d"]]
+    met_c = [r["case"] for r in limit if r["robust_c"] <= 1.1 * r["nominal_c"]]
+    met_d = [r["case"] for r in limit if r["robust_d"] <= 1.1 * r["nominal_d"]]
+    above = [r for r in limit if r["found_d"] > 1.1 * r["nominal_d"]]
     out += ["", f"**never beaten**: {len(rows) - len(beaten)} of {len(rows)} rows"
             + (f"; BEATEN on: {'; '.join(beaten)}." if beaten else "."),
-            "", f"**gains within 1.1x of the nominal at jitter 1e-6**: met on {len(met)} of"
-            f" {len(limit)} rows" + (f" ({'; '.join(met)})." if met else ".")]
+            "", f"**gamma_C within 1.1x of the nominal at jitter 1e-6**: met on {len(met_c)} of"
+            f" {len(limit)} rows" + (f" ({'; '.join(met_c)})." if met_c else "."),
+            "", f"**gamma_D within 1.1x of the nominal at jitter 1e-6**: met on {len(met_d)} of"
+            f" {len(limit)} rows" + (f" ({'; '.join(met_d)})" if met_d else "")
+            + (f"; on {len(above)} the search itself reaches more than 1.1x the nominal"
+               " (" + "; ".join(f"{r['case']}: {r['found_d'] / r['nominal_d']:.3g}x, the"
+                                f" certificate {r['robust_d'] / r['found_d']:.4g}x of it"
+                                for r in above)
+               + "), so no sound certificate can meet it there." if above else ".")]
     dates = sorted({r["measured"] for r in rows if r.get("measured")})
     out += ["", "Rows measured (`python -m benchmarks.robust --gains`): " + ", ".join(dates)
             + "."]

@@ -142,11 +142,38 @@ def test_property_certified_gains_are_never_beaten(sc):
     assert res.gamma_d <= rob.gamma_d * REL
 
 
+@pytest.mark.slow  # ~6 s: the synchronous phases, the noise paired and unpaired
+def test_unpaired_rounds_put_every_sound_gamma_d_above_the_nominal_one(paper):
+    """docs/imperfect.md, "the limit": under jitter the drift unpairs the rounds (module
+    docstring), so each agent's noise of norm 1 per exchange is admissible; on the
+    synchronous phases the simulator driven by it reaches 1.4x the nominal gamma_D, so no
+    sound certificate at jitter 1e-6 is within 1.1x of the nominal gamma_D, and the chain of
+    reads' gamma_D is within 1% of what it reaches. Paired per round, the same ascent stays
+    below the nominal certificate."""
+    nom = multihop.certify(paper)
+    cert = multihop.certify(paper, jitter=1e-6)
+    _, paired = phased_gains(paper, [0.0] * 4, periods=40, steps=10)
+    _, unpaired = phased_gains(paper, [0.0] * 4, periods=40, steps=10, paired=False)
+    assert paired <= nom.gamma_d * REL
+    assert unpaired > 1.3 * nom.gamma_d
+    assert unpaired <= cert.gamma_d * REL
+    assert cert.gamma_d <= 1.01 * unpaired
+    res = gain_search(paper, Imperfections(jitter=1e-6), schedules={}, periods=40, steps=10)
+    assert res.gamma_d == pytest.approx(unpaired)
+    assert res.schedule_d == "synchronous, rounds unpaired"
+    assert res.paired_d == pytest.approx(paired)
+    assert res.synchronous_d == pytest.approx(paired)
+    # without jitter the rounds stay paired: gamma_d is the per-round one
+    nominal = gain_search(paper, periods=40, steps=10)
+    assert nominal.gamma_d == pytest.approx(paired)
+    assert nominal.schedule_d == "synchronous"
+
+
 @pytest.mark.slow  # ~3 s: one firing order, the norm sums and the ascent
-def test_on_one_firing_order_no_norm_sum_bound_meets_the_gamma_d_limit(paper):
-    """docs/imperfect.md: firing order 4, 2, 1, 3 (each a moment after the last) puts the
-    nominal rung's kind of bound above 1.1x the nominal gamma_D, while the noise it takes
-    to get there stays below it."""
+def test_on_one_firing_order_no_norm_sum_bound_meets_the_paired_gamma_d(paper):
+    """Firing order 4, 2, 1, 3 (each a moment after the last) puts the nominal rung's kind
+    of bound above 1.1x the nominal gamma_D even with the noise paired per round, while the
+    noise it takes to get there stays below it."""
     gap = ORDER_GAP
     ph = [2 * gap, gap, 3 * gap, 0.0]
     nom = multihop.certify(paper)

@@ -255,8 +255,10 @@ def test_several_receivers_limit_of_kappa_and_the_firing_orders():
     assert cert.details.source == "event frame"
     assert cert.kappa == pytest.approx(fc.kappa)
     assert cert.rate == pytest.approx(nom.rate)
-    # the gains stay the chain of reads' (sups over all time: the phases drift anywhere)
-    assert cert.gamma_c >= nom.gamma_c
+    # gamma_C: each receiver's gain from its one-timer system with the flowing coordinates
+    # it reads (within 1.1x of the nominal); gamma_D stays the chain of reads', above the
+    # nominal as it must be (test_robust_gainsearch: the rounds unpaired by the drift)
+    assert nom.gamma_c <= cert.gamma_c <= 1.1 * nom.gamma_c
     assert cert.gamma_d >= nom.gamma_d
     # the firing-order word, realised: sender k fires 1e-7 before its reader where 1
     T, d = obs.period, 1e-7
@@ -302,8 +304,8 @@ def test_several_receivers_limit_of_kappa_and_the_firing_orders():
 @pytest.mark.slow  # ~5 s: three receivers, a chain of two reads
 def test_several_receivers_limit_on_a_relay_path():
     """A relay path of four agents (each reads the jumping hop of the one before: reads
-    chained twice) at jitter 1e-6: kappa within 1.1x of the nominal certificate, and no
-    schedule of the search above it."""
+    chained twice) at jitter 1e-6: kappa and gamma_C within 1.1x of the nominal
+    certificate, and no schedule of the search above kappa."""
     from multihop.examples import relay_path
 
     obs = design(relay_path(4, period=0.1, rate=1.0))
@@ -313,6 +315,7 @@ def test_several_receivers_limit_on_a_relay_path():
     fc = frame_constants(ed, 1e-6, nom.rate)
     assert fc.head_rounds > 0
     assert nom.kappa <= fc.kappa <= 1.1 * nom.kappa
+    assert fc.gamma_c <= 1.1 * nom.gamma_c
     found = search(obs, Imperfections(jitter=1e-6), nom.rate, periods=60, starts=2)
     assert found.kappa <= fc.kappa
 

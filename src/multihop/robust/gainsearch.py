@@ -21,6 +21,20 @@ phased schedule bound the certificate's from below. Phases a moment apart
 jitter (:mod:`multihop.robust.jitterhead`). Without jitter only the
 synchronous schedule is admissible.
 
+**Rounds unpaired.** The noise bound is per *round*: the vector of every
+edge's ``w`` at one round index. Without jitter a round is one instant. Under
+jitter the timers also drift apart by whole periods (agent ``i`` ``m_i``
+periods ahead after ``m_i T / eps`` intervals of ``T + eps``), and with
+offsets ``m_i`` that differ by more than the horizon, no two agents' exchanges
+within the horizon share a round index: each index's round vector holds one
+agent's noise (the others' exchanges of that index lie before the horizon,
+where the noise is zero, or after the output instant). So every noise with
+each agent's own received noise of norm at most 1 per exchange is admissible
+(``paired=False``), on the same phases, and it reaches more than the noise
+paired in time: the limit of ``gamma_D`` as the jitter goes to 0 is this
+unpaired gain, above the nominal one wherever two agents' noises add up at
+one output instant.
+
 **Inputs.** The error map is linear, ``e(t_f) = sum_c G_c d_c + sum_m H_m w_m``
 (``d`` held on the cells of a grid, ``w_m`` the noise of the jump at point
 ``m``), so for an output direction ``v`` the input ``d_c = G_c^T v / |G_c^T
@@ -69,12 +83,16 @@ class GainSearchResult:
     schedule_c, schedule_d : str
         The schedules that gave them.
     synchronous_c, synchronous_d : float
-        The same on the synchronous schedule (the nominal network).
+        The same on the synchronous schedule (the nominal network: the noise per round).
     tried : int
         Schedules simulated.
     norm_sum_c, norm_sum_d : float
         Largest :func:`phased_norm_sums` over the same schedules (``nan`` when not
         asked): what a bound that sums operator norms over rounds is at least.
+    paired_d, schedule_paired_d : float, str
+        Under jitter ``gamma_d`` is reached with the rounds unpaired (module docstring);
+        these are the largest with the noise bounded per round at one instant, and its
+        schedule (``gamma_d`` and its schedule without jitter).
     """
 
     gamma_c: float
@@ -86,6 +104,8 @@ class GainSearchResult:
     tried: int
     norm_sum_c: float = math.nan
     norm_sum_d: float = math.nan
+    paired_d: float = math.nan
+    schedule_paired_d: str = ""
 
 
 def drift_schedules(p: int, *, orders: int = 24, phases: int = 8, seed: int = 0
@@ -226,16 +246,27 @@ class _Plan:
                 lam = F.T @ lam
         return gd, gw
 
-    def inputs(self, gd: dict[int, Array], gw: dict[int, Array], which: str
-               ) -> tuple[dict[int, Array], dict[int, Array]]:
-        """The maximising inputs: ``d`` of unit norm per cell, ``w`` of unit norm per round."""
+    def inputs(self, gd: dict[int, Array], gw: dict[int, Array], which: str,
+               paired: bool = True) -> tuple[dict[int, Array], dict[int, Array]]:
+        """The maximising inputs: ``d`` of unit norm per cell, ``w`` of unit norm per round
+        (``paired``) or per agent's exchange (rounds unpaired: module docstring)."""
         if which == "c":
             return {c: _unit(g) for c, g in gd.items()}, {}
+        if not paired:
+            n, into = self.n, self.mats.edges_into
+            w: dict[int, Array] = {}
+            for m, g in gw.items():
+                w[m] = np.zeros_like(g)
+                for agent, _k in self.firing[m]:
+                    cols = (np.asarray(into[agent], dtype=np.int64)[:, None] * n
+                            + np.arange(n)[None]).ravel()
+                    w[m][cols] = _unit(g[cols])
+            return {}, w
         rounds: dict[int, list[int]] = {}
         for m in gw:
             for _agent, k in self.firing[m]:
                 rounds.setdefault(k, []).append(m)
-        w: dict[int, Array] = {}
+        w = {}
         for ms in rounds.values():
             ms = sorted(set(ms))
             nn = math.sqrt(sum(float(gw[m] @ gw[m]) for m in ms))
@@ -290,8 +321,8 @@ def _err(x: Array, xh: Array) -> float:
 
 
 def phased_gains(design: ObserverDesign, phases: Sequence[float], *, periods: int = 50,
-                 steps: int = 20, outputs: int = 4, iterations: int = 6, seed: int = 0
-                 ) -> tuple[float, float]:
+                 steps: int = 20, outputs: int = 4, iterations: int = 6, seed: int = 0,
+                 paired: bool = True) -> tuple[float, float]:
     """``(gamma_C, gamma_D)`` reached on one phased schedule (lower bounds).
 
     Parameters
@@ -311,6 +342,9 @@ def phased_gains(design: ObserverDesign, phases: Sequence[float], *, periods: in
         Ascent steps per output instant.
     seed : int
         Seed of the first output directions.
+    paired : bool
+        Bound the noise per round (``True``) or per agent's exchange (``False``: the
+        rounds unpaired, admissible under jitter; module docstring).
 
     Returns
     -------
@@ -326,26 +360,28 @@ def phased_gains(design: ObserverDesign, phases: Sequence[float], *, periods: in
     >>> 0.0 < gd <= gc
     True
     """
-    p = design.scenario.p
     plan = _Plan(design, _phases(design, phases).tolist(), periods, steps)
+    return (_reach(plan, "c", True, outputs, iterations, seed),
+            _reach(plan, "d", paired, outputs, iterations, seed))
+
+
+def _reach(plan: _Plan, which: str, paired: bool, outputs: int, iterations: int,
+           seed: int) -> float:
+    """The ascent of :func:`phased_gains` for one gain, on one plan."""
     rng = np.random.default_rng(seed)
-    lasts = plan.outputs(outputs)
-    out = {}
-    for which in ("c", "d"):
-        best = 0.0
-        for last in lasts:
-            v = _unit(rng.standard_normal(p * design.scenario.n))
-            d: dict[int, Array] = {}
-            w: dict[int, Array] = {}
-            for _ in range(iterations):
-                d, w = plan.inputs(*plan.adjoint(v, last), which)
-                e = plan.propagate(d, w, last)
-                if not np.linalg.norm(e) > 0:
-                    break
-                v = _unit(e)
-            best = max(best, plan.simulate(d, w, last))
-        out[which] = best
-    return out["c"], out["d"]
+    best = 0.0
+    for last in plan.outputs(outputs):
+        v = _unit(rng.standard_normal(plan.p * plan.n))
+        d: dict[int, Array] = {}
+        w: dict[int, Array] = {}
+        for _ in range(iterations):
+            d, w = plan.inputs(*plan.adjoint(v, last), which, paired)
+            e = plan.propagate(d, w, last)
+            if not np.linalg.norm(e) > 0:
+                break
+            v = _unit(e)
+        best = max(best, plan.simulate(d, w, last))
+    return best
 
 
 def phased_norm_sums(design: ObserverDesign, phases: Sequence[float], *, periods: int = 50,
@@ -390,7 +426,12 @@ def phased_norm_sums(design: ObserverDesign, phases: Sequence[float], *, periods
     >>> nd <= certify(obs).gamma_d
     True
     """
-    plan = _Plan(design, _phases(design, phases).tolist(), periods, steps)
+    return _norm_sums(_Plan(design, _phases(design, phases).tolist(), periods, steps),
+                      outputs)
+
+
+def _norm_sums(plan: _Plan, outputs: int) -> tuple[float, float]:
+    """:func:`phased_norm_sums` on one plan."""
     lasts = plan.outputs(outputs)
     best_c = best_d = 0.0
     ends = [(k, False) for k in lasts] + [(k, True) for k in lasts if k in plan.firing]
@@ -433,8 +474,9 @@ def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
         The observer design (:func:`multihop.design`).
     imp : Imperfections, optional
         Jitter only (or nothing: the nominal network, the synchronous schedule).
-        Under jitter every phased schedule is admissible (module docstring):
-        :func:`drift_schedules` unless ``schedules`` is given.
+        Under jitter every phased schedule is admissible, and the noise with its rounds
+        unpaired (module docstring): :func:`drift_schedules` unless ``schedules`` is
+        given; ``gamma_d`` is then the unpaired one and ``paired_d`` the noise per round.
     schedules : mapping of str to phases, optional
         Named phase vectors (units of ``T``); they must include ``"synchronous"``
         or it is added.
@@ -475,20 +517,26 @@ def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
         raise MultihopError("gain_search: without jitter only the synchronous schedule is"
                             " admissible; declare jitter > 0 for phased schedules")
     scheds = {"synchronous": (0.0,) * p, **dict(schedules)}
-    best = {"c": (0.0, ""), "d": (0.0, "")}
+    best = {"c": (0.0, ""), "d": (0.0, ""), "u": (0.0, "")}
     sync = (0.0, 0.0)
     sums = (math.nan, math.nan)
     for name, ph in scheds.items():
+        plan = _Plan(design, _phases(design, ph).tolist(), periods, steps)
         if norm_sums:
-            nc, nd = phased_norm_sums(design, ph, periods=periods, steps=steps)
+            nc, nd = _norm_sums(plan, 8)
             sums = (nc, nd) if math.isnan(sums[0]) else (max(sums[0], nc), max(sums[1], nd))
-        gc, gd = phased_gains(design, ph, periods=periods, steps=steps, outputs=outputs,
-                              iterations=iterations, seed=seed)
+        got = {"c": _reach(plan, "c", True, outputs, iterations, seed),
+               "d": _reach(plan, "d", True, outputs, iterations, seed)}
+        if imp.jitter > 0:
+            got["u"] = _reach(plan, "d", False, outputs, iterations, seed)
         if name == "synchronous":
-            sync = (gc, gd)
-        if gc > best["c"][0]:
-            best["c"] = (gc, name)
-        if gd > best["d"][0]:
-            best["d"] = (gd, name)
-    return GainSearchResult(best["c"][0], best["d"][0], best["c"][1], best["d"][1], sync[0],
-                            sync[1], len(scheds), *sums)
+            sync = (got["c"], got["d"])
+        for key, val in got.items():
+            if val > best[key][0]:
+                best[key] = (val, name)
+    gd, sd = best["d"]
+    if imp.jitter > 0 and best["u"][0] > gd:
+        gd, sd = best["u"][0], best["u"][1] + ", rounds unpaired"
+    return GainSearchResult(best["c"][0], gd, best["c"][1], sd, sync[0], sync[1],
+                            len(scheds), *sums, paired_d=best["d"][0],
+                            schedule_paired_d=best["d"][1])

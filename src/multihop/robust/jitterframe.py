@@ -57,7 +57,9 @@ receivers are the decoupled components of each agent's jumping coordinates
 (:func:`multihop.robust.jittersplit.components`; the proof is there).
 The gains add the flowing response ``|x_F| <= c_F |d|`` as an input of the
 receiver (at its jumps through ``J[J, F]``, over its intervals through
-``A[J, F]``). For one receiver the whole-error products and this cascade bound
+``A[J, F]``); where its one-timer system ``z_i = (x_F, x_{J_i})`` (below) has
+few cells, the gains of its rows from that system's products (the flowing
+response part of the state) are taken too, and the smaller kept. For one receiver the whole-error products and this cascade bound
 the same constants: each is the smaller.
 
 Several receivers
@@ -413,9 +415,10 @@ def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T:
                eps: float, rate: float, best: tuple[float, float, float, float]
                ) -> tuple[float, float, float, float]:
     """``(a, b, gamma_C, gamma_D)`` of one receiver: ``a, b`` from the products of its
-    one-timer system ``z = (x_F, x_J)`` (its rows; its own and the flowing columns), each
-    the smaller of these and ``best`` (both bound the same quantities); ``best`` where they
-    fail.
+    one-timer system ``z = (x_F, x_J)`` (its rows; its own and the flowing columns), and
+    the gains of its rows from the same system (:func:`.onetimer.gains`, the flowing
+    response inside the state rather than an input of size ``c_F``), each the smaller of
+    these and ``best`` (both bound the same quantities); ``best`` where they fail.
     Only the flowing coordinates the receiver depends on are kept (they flow on their
     own: the rest cannot reach it)."""
     Fi = _inputs(A, J, F, rows)
@@ -428,8 +431,16 @@ def _augmented(A: Array, J: Array, R: Array, S: Array, F: Index, rows: Index, T:
         (a, b), _, _ = kappas(tm, rate, own, [own, np.arange(Fi.size)])
     except CertificateError:
         return best
-    # the gains stay the cascade's: theirs from these products cost several times more
-    return min(a, best[0]), min(b, best[1]), best[2], best[3]
+    gc, gd = best[2], best[3]
+    try:
+        # the gains of its rows from the same system's products: the flowing response is
+        # then the state's own, not a bounded signal of size c_F (the cascade's)
+        if tm.cells(0.0).Ng.shape[0] <= WHOLE_CELLS:
+            zc, zd, _ = gains(tm, own)
+            gc, gd = min(gc, zc), min(gd, zd)
+    except CertificateError:
+        pass
+    return min(a, best[0]), min(b, best[1]), gc, gd
 
 
 def _with_head(split: FrameConstants, A: Array, J: Array, order: NDArray[np.int64],
