@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from multihop import certify, design
+from multihop import certify, design, example_scenario
 from multihop.cli.entry import main
 from multihop.errordyn import error_dynamics
 from multihop.examples import deep_chain
@@ -322,3 +322,23 @@ def test_cli_on_thirty_agents(tmp_path, capsys):
     assert main(["margins", str(toml), "--json", "--no-evidence"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["loss"]["any_rate"] > 0
+
+
+@pytest.mark.slow  # the block certificate at jitter 0.02 and at M = 1 (~2 s each, 5 s loaded)
+@pytest.mark.parametrize(("route", "declared", "source", "named"), [
+    ("frame_constants", {"jitter": 0.02}, "event frame", "event-frame route"),
+    ("loss_word_certificate", {"max_consecutive_losses": 1}, "loss words", "loss-word route"),
+])
+def test_an_overflow_in_an_exact_route_keeps_the_block_certificate_with_a_note(
+        monkeypatch, route, declared, source, named):
+    """A numerical failure of an exact route is a note, and the block certificate stands."""
+    import importlib
+
+    rc = importlib.import_module("multihop.robust.certify")  # the module, not the function
+
+    def overflow(*_a, **_k):
+        raise OverflowError("math range error")
+    monkeypatch.setattr(rc, route, overflow)
+    c = certify_robust(design(example_scenario("paper")), **declared)
+    assert c.details.source != source
+    assert any(named in n and "overflowed" in n for n in c.notes)

@@ -341,18 +341,3 @@ def test_read_couplings_through_the_products_give_the_gain():
     # (with |B| times the reader's sums it was about half the block one)
     assert cert.gamma_c < blocks.gamma_c / 4
     assert cert.kappa <= blocks.kappa
-
-
-def test_an_overflow_in_the_event_frame_keeps_the_block_certificate(monkeypatch):
-    """A numerical failure of the event frame is a note, and the block certificate stands."""
-    import importlib
-
-    rc = importlib.import_module("multihop.robust.certify")  # the module, not the function
-
-    def overflow(*_a, **_k):
-        raise OverflowError("math range error")
-    monkeypatch.setattr(rc, "frame_constants", overflow)
-    obs = design(example_scenario("paper"))
-    c = certify_robust(obs, jitter=0.02)
-    assert c.details.source != "event frame"
-    assert any("event-frame route" in n and "overflowed" in n for n in c.notes)

@@ -239,8 +239,6 @@ def test_nominal_network_is_the_nominal_certificate(paper_own_design):
 
 @pytest.mark.slow  # block and loss-word certificates, and the search (~15 s)
 def test_paper_example_at_most_two_losses():
-    from multihop import example_scenario
-
     obs = design(example_scenario("paper"))
     imp = Imperfections(max_consecutive_losses=2)
     c = certify_robust(obs, max_consecutive_losses=2)
@@ -306,19 +304,3 @@ def test_complete_graph_holds():
     found = search(obs, Imperfections(max_consecutive_losses=1), c.rate, periods=40, starts=2)
     assert found.kappa <= c.kappa
     assert found.decay >= c.rate
-
-
-@pytest.mark.slow  # the block certificate at M = 1 (~2 s, 5 s loaded)
-def test_an_overflow_in_the_loss_words_keeps_the_block_certificate_with_a_note(monkeypatch):
-    """A numerical failure of the loss-word route is a note, and the block certificate stands."""
-    import importlib
-
-    rc = importlib.import_module("multihop.robust.certify")  # the module, not the function
-
-    def overflow(*_a, **_k):
-        raise OverflowError("math range error")
-    monkeypatch.setattr(rc, "loss_word_certificate", overflow)
-    obs = design(example_scenario("paper"))
-    c = certify_robust(obs, max_consecutive_losses=1)
-    assert c.details.source != "loss words"
-    assert any("loss-word route" in n and "overflowed" in n for n in c.notes)
