@@ -185,6 +185,9 @@ class _Plan:
             C[i * n:(i + 1) * n, :n] = np.eye(n)
             C[i * n:(i + 1) * n, n + i * n:n + (i + 1) * n] = -np.eye(n)
         self.C = C
+        #: the noise columns of each agent's in-edges
+        self.noise_cols = [(np.asarray(mats.edges_into[i], dtype=np.int64)[:, None] * n
+                            + np.arange(n)[None]).ravel() for i in range(p)]
 
     def outputs(self, count: int) -> list[int]:
         """Indices of ``count`` output instants spread over the last period, and the end."""
@@ -253,13 +256,11 @@ class _Plan:
         if which == "c":
             return {c: _unit(g) for c, g in gd.items()}, {}
         if not paired:
-            n, into = self.n, self.mats.edges_into
             w: dict[int, Array] = {}
             for m, g in gw.items():
                 w[m] = np.zeros_like(g)
                 for agent, _k in self.firing[m]:
-                    cols = (np.asarray(into[agent], dtype=np.int64)[:, None] * n
-                            + np.arange(n)[None]).ravel()
+                    cols = self.noise_cols[agent]
                     w[m][cols] = _unit(g[cols])
             return {}, w
         rounds: dict[int, list[int]] = {}

@@ -59,8 +59,9 @@ The gains add the flowing response ``|x_F| <= c_F |d|`` as an input of the
 receiver (at its jumps through ``J[J, F]``, over its intervals through
 ``A[J, F]``); where its one-timer system ``z_i = (x_F, x_{J_i})`` (below) has
 few cells, the gains of its rows from that system's products (the flowing
-response part of the state) are taken too, and the smaller kept. For one receiver the whole-error products and this cascade bound
-the same constants: each is the smaller.
+response part of the state) are taken too, and the smaller kept. For one
+receiver the whole-error products and this cascade bound the same constants:
+each is the smaller.
 
 Several receivers
 -----------------
