@@ -364,7 +364,7 @@ def gains_markdown(rows: list[dict[str, Any]]) -> list[str]:
             f" {len(limit)} rows" + (f" ({'; '.join(met_d)})" if met_d else "")
             + (f"; on {len(above)} the search itself reaches more than 1.1x the nominal"
                " (" + "; ".join(f"{r['case']}: {r['found_d'] / r['nominal_d']:.3g}x, the"
-                                f" certificate {r['robust_d'] / r['found_d']:.4g}x of it"
+                                f" certificate {r['robust_d'] / r['found_d']:.4f}x of it"
                                 for r in above)
                + "), so no sound certificate can meet it there." if above else ".")]
     dates = sorted({r["measured"] for r in rows if r.get("measured")})
