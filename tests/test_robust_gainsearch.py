@@ -130,16 +130,18 @@ def test_property_certified_gains_are_never_beaten(sc):
     res = gain_search(obs, periods=30, steps=8, outputs=2, iterations=4)
     assert res.gamma_c <= nom.gamma_c * REL
     assert res.gamma_d <= nom.gamma_d * REL
-    eps = 0.05 * obs.period
-    try:
-        rob = multihop.certify(obs, jitter=eps)
-    except MultihopError:
-        return
-    res = gain_search(obs, Imperfections(jitter=eps),
-                      schedules=drift_schedules(sc.p, orders=6, phases=2), periods=30,
-                      steps=8, outputs=2, iterations=4)
-    assert res.gamma_c <= rob.gamma_c * REL
-    assert res.gamma_d <= rob.gamma_d * REL
+    # a large jitter (the block certificate, coarse frames) and a small one (the receivers'
+    # one-timer gains have few cells there); the search's noise with the rounds unpaired
+    for eps in (0.05 * obs.period, 1e-3 * obs.period):
+        try:
+            rob = multihop.certify(obs, jitter=eps)
+        except MultihopError:
+            continue
+        res = gain_search(obs, Imperfections(jitter=eps),
+                          schedules=drift_schedules(sc.p, orders=6, phases=2), periods=30,
+                          steps=8, outputs=2, iterations=4)
+        assert res.gamma_c <= rob.gamma_c * REL
+        assert res.gamma_d <= rob.gamma_d * REL
 
 
 @pytest.mark.slow  # ~6 s: the synchronous phases, the noise paired and unpaired
