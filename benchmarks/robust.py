@@ -286,8 +286,8 @@ NOTES = """### Which argument gave each row; why targets are missed
   every sound certificate at jitter 1e-6 is above it; the nominal gamma_D
   holds only because without jitter a round is one instant and the agents'
   noises share its unit norm. The chain of reads' gamma_D is within the
-  ratio column of what the search reaches: it is the limit
-  (`tests/test_robust_gainsearch.py`).
+  ratio column of what the search reaches; where that ratio is 1, no sound
+  bound is lower (`tests/test_robust_gainsearch.py`).
 * **At most M consecutive losses (`robust.losswords`, argument "loss
   words").** Without jitter and delay the error is a constrained switched
   system `x+ = Q_L x` (`Q_L` affine in the delivery bits; on every edge at

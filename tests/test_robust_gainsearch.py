@@ -148,7 +148,7 @@ def test_property_certified_gains_are_never_beaten(sc):
 def test_unpaired_rounds_put_every_sound_gamma_d_above_the_nominal_one(paper):
     """docs/imperfect.md, "the limit": under jitter the drift unpairs the rounds (module
     docstring), so each agent's noise of norm 1 per exchange is admissible; on the
-    synchronous phases the simulator driven by it reaches 1.4x the nominal gamma_D, so no
+    synchronous phases the simulator driven by it reaches more than 1.3x the nominal gamma_D, so no
     sound certificate at jitter 1e-6 is within 1.1x of the nominal gamma_D, and the chain of
     reads' gamma_D is within 1% of what it reaches. Paired per round, the same ascent stays
     below the nominal certificate."""

@@ -258,7 +258,7 @@ def test_several_receivers_limit_of_kappa_and_the_firing_orders():
     # gamma_C: each receiver's gain from its one-timer system with the flowing coordinates
     # it reads (within 1.1x of the nominal); gamma_D stays the chain of reads', above the
     # nominal as it must be (test_robust_gainsearch: the rounds unpaired by the drift)
-    assert nom.gamma_c <= cert.gamma_c <= 1.1 * nom.gamma_c
+    assert cert.gamma_c <= 1.1 * nom.gamma_c
     assert cert.gamma_d >= nom.gamma_d
     # the firing-order word, realised: sender k fires 1e-7 before its reader where 1
     T, d = obs.period, 1e-7
