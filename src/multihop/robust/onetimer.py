@@ -123,9 +123,17 @@ class OneTimer:
         self.groups = grid // self.per
         self.s = np.arange(grid) * self.hs
         self.Es = powers(sla.expm(A * self.hs), grid + 1)
+        self._cells: dict[float, Cells] = {}
 
     def cells(self, rate: float) -> Cells:
-        """The interval cells at ``rate`` (see :class:`Cells`)."""
+        """The interval cells at ``rate`` (see :class:`Cells`), computed once per rate (the
+        contraction, the iteration, the gains and the callers' cell counts share them)."""
+        hit = self._cells.get(rate)
+        if hit is None:
+            hit = self._cells[rate] = self._new_cells(rate)
+        return hit
+
+    def _new_cells(self, rate: float) -> Cells:
         eps, T = self.eps, self.T
         At = self.A + rate * np.eye(self.N)
         NT = math.exp(rate * T) * self.J @ sla.expm(self.A * T)
@@ -141,7 +149,10 @@ class OneTimer:
         B = Ph @ self.A @ Pm
         muP = float(np.linalg.eigvalsh((B + B.T) / 2)[-1]) if self.N else 0.0
         psi = h * math.exp((max(muP, 0.0) + abs(rate)) * h) * _INFL
-        return Cells(Ng, Ng @ At[None], psi, P, Pm)
+        NgA = Ng @ At[None]
+        for a in (Ng, NgA, P, Pm):       # shared by every caller: read-only
+            a.flags.writeable = False
+        return Cells(Ng, NgA, psi, P, Pm)
 
     def iterate(self, Y: Array, rate: float, steps: int) -> tuple[list[Array], list[float]]:
         """``L^m(Y)`` for ``m < steps`` (``Y`` a stack), and ``c_m`` from ``Z_m = L^m(I)``."""
