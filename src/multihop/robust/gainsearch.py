@@ -62,13 +62,17 @@ from ..gains import ObserverDesign
 from ..simulation.engine import Discretisation, ObserverMatrices
 from .spec import Imperfections
 
-__all__ = ["ORDER_GAP", "GainSearchResult", "drift_schedules", "gain_search", "phased_gains",
-           "phased_norm_sums"]
+__all__ = ["NORM_SUM_OUTPUTS", "ORDER_GAP", "GainSearchResult", "drift_schedules",
+           "gain_search", "phased_gains", "phased_norm_sums"]
 
 Array = NDArray[np.float64]
 
 ORDER_GAP = 1e-9
 """Phase gap, relative to ``T``, between agents that fire one after another in a round."""
+
+NORM_SUM_OUTPUTS = 8
+"""Output instants of the last period at which :func:`phased_norm_sums` sums (its default,
+and :func:`gain_search`'s with ``norm_sums``)."""
 
 
 @dataclass(frozen=True)
@@ -386,7 +390,7 @@ def _reach(plan: _Plan, which: str, paired: bool, outputs: int, iterations: int,
 
 
 def phased_norm_sums(design: ObserverDesign, phases: Sequence[float], *, periods: int = 50,
-                     steps: int = 20, outputs: int = 8) -> tuple[float, float]:
+                     steps: int = 20, outputs: int = NORM_SUM_OUTPUTS) -> tuple[float, float]:
     """The nominal certificate's kind of bound, evaluated on one phased schedule.
 
     ``sup_s [sum_c |C Phi(t_s, t_c) G_c| , sum_k |[C Phi(t_s, t_m) H_m]_{m in round k}|]``:
@@ -524,7 +528,7 @@ def gain_search(design: ObserverDesign, imp: Imperfections | None = None, *,
     for name, ph in scheds.items():
         plan = _Plan(design, _phases(design, ph).tolist(), periods, steps)
         if norm_sums:
-            nc, nd = _norm_sums(plan, 8)
+            nc, nd = _norm_sums(plan, NORM_SUM_OUTPUTS)
             sums = (nc, nd) if math.isnan(sums[0]) else (max(sums[0], nc), max(sums[1], nd))
         got = {"c": _reach(plan, "c", True, outputs, iterations, seed),
                "d": _reach(plan, "d", True, outputs, iterations, seed)}
